@@ -31,7 +31,9 @@ def rot_z(angle: float) -> FloatArray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def transform(rotation: FloatArray | None = None, translation: FloatArray | None = None) -> FloatArray:
+def transform(
+    rotation: FloatArray | None = None, translation: FloatArray | None = None
+) -> FloatArray:
     """Homogeneous (4, 4) transform from a rotation (3, 3) and a translation (3,) [m]."""
     T = np.eye(4)
     if rotation is not None:
@@ -85,13 +87,19 @@ def log3(R: FloatArray) -> FloatArray:
     Robust near 0 and near pi (uses the symmetric part there).
     """
     R = np.asarray(R, dtype=float)
+    if R.ndim != 3:
+        return _log3_batch(R.reshape(-1, 3, 3)).reshape(R.shape[:-1])
+    return _log3_batch(R)
+
+
+def _log3_batch(R: FloatArray) -> FloatArray:
     tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
-    cos_t = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
-    theta = np.arccos(cos_t)
     vee = np.stack(
         [R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]],
         axis=-1,
     )
+    # atan2 keeps full precision near 0 and near pi (arccos loses half the digits there)
+    theta = np.arctan2(0.5 * np.linalg.norm(vee, axis=-1), np.clip((tr - 1.0) / 2.0, -1.0, 1.0))
     sin_t = np.sin(theta)
     small = theta < 1e-6
     near_pi = theta > np.pi - 1e-3
@@ -154,26 +162,42 @@ def quat_from_matrix(R: FloatArray) -> FloatArray:
     # branch w
     s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
     qw = np.stack(
-        [(R[..., 2, 1] - R[..., 1, 2]) / s, (R[..., 0, 2] - R[..., 2, 0]) / s,
-         (R[..., 1, 0] - R[..., 0, 1]) / s, 0.25 * s],
+        [
+            (R[..., 2, 1] - R[..., 1, 2]) / s,
+            (R[..., 0, 2] - R[..., 2, 0]) / s,
+            (R[..., 1, 0] - R[..., 0, 1]) / s,
+            0.25 * s,
+        ],
         axis=-1,
     )
     sx = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2.0
     qx = np.stack(
-        [0.25 * sx, (R[..., 0, 1] + R[..., 1, 0]) / sx, (R[..., 0, 2] + R[..., 2, 0]) / sx,
-         (R[..., 2, 1] - R[..., 1, 2]) / sx],
+        [
+            0.25 * sx,
+            (R[..., 0, 1] + R[..., 1, 0]) / sx,
+            (R[..., 0, 2] + R[..., 2, 0]) / sx,
+            (R[..., 2, 1] - R[..., 1, 2]) / sx,
+        ],
         axis=-1,
     )
     sy = np.sqrt(np.maximum(1.0 - m00 + m11 - m22, 1e-300)) * 2.0
     qy = np.stack(
-        [(R[..., 0, 1] + R[..., 1, 0]) / sy, 0.25 * sy, (R[..., 1, 2] + R[..., 2, 1]) / sy,
-         (R[..., 0, 2] - R[..., 2, 0]) / sy],
+        [
+            (R[..., 0, 1] + R[..., 1, 0]) / sy,
+            0.25 * sy,
+            (R[..., 1, 2] + R[..., 2, 1]) / sy,
+            (R[..., 0, 2] - R[..., 2, 0]) / sy,
+        ],
         axis=-1,
     )
     sz = np.sqrt(np.maximum(1.0 - m00 - m11 + m22, 1e-300)) * 2.0
     qz = np.stack(
-        [(R[..., 0, 2] + R[..., 2, 0]) / sz, (R[..., 1, 2] + R[..., 2, 1]) / sz, 0.25 * sz,
-         (R[..., 1, 0] - R[..., 0, 1]) / sz],
+        [
+            (R[..., 0, 2] + R[..., 2, 0]) / sz,
+            (R[..., 1, 2] + R[..., 2, 1]) / sz,
+            0.25 * sz,
+            (R[..., 1, 0] - R[..., 0, 1]) / sz,
+        ],
         axis=-1,
     )
     q = np.where((k == 0)[..., None], qw, q)
@@ -247,7 +271,9 @@ def exp6(xi: FloatArray) -> FloatArray:
 
 def pose_from_xyz_quat(xyz: FloatArray, quat_xyzw: FloatArray) -> FloatArray:
     """(4, 4) transform from a translation [m] and a quaternion (x, y, z, w)."""
-    return transform(matrix_from_quat(np.asarray(quat_xyzw, dtype=float)), np.asarray(xyz, dtype=float))
+    return transform(
+        matrix_from_quat(np.asarray(quat_xyzw, dtype=float)), np.asarray(xyz, dtype=float)
+    )
 
 
 def xyz_quat_from_pose(T: FloatArray) -> tuple[FloatArray, FloatArray]:

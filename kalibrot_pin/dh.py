@@ -81,7 +81,9 @@ def _check_transform(T: FloatArray, name: str) -> None:
     R = T[:3, :3]
     err = np.abs(R.T @ R - np.eye(3)).max()
     if err > 1e-6 or np.linalg.det(R) < 0.0:
-        raise ModelError(f"`{name}` rotation part is not a rotation (orthonormality error {err:.2e})")
+        raise ModelError(
+            f"`{name}` rotation part is not a rotation (orthonormality error {err:.2e})"
+        )
 
 
 def parse_joint_types(joint_types: str | Sequence[str]) -> tuple[str, ...]:
@@ -147,8 +149,10 @@ class DHModel:
         hayati = tuple(bool(h) for h in self.hayati) if len(self.hayati) else (False,) * n
         if len(hayati) != n:
             raise ModelError(f"`hayati` has {len(hayati)} entries but the model has {n} links")
-        names = tuple(str(s) for s in self.joint_names) if len(self.joint_names) else tuple(
-            f"q{i + 1}" for i in range(n)
+        names = (
+            tuple(str(s) for s in self.joint_names)
+            if len(self.joint_names)
+            else tuple(f"q{i + 1}" for i in range(n))
         )
         if len(names) != n:
             raise ModelError(f"`joint_names` has {len(names)} entries but the model has {n} joints")
@@ -218,7 +222,9 @@ class DHModel:
         """Return a copy whose DH parameters are the flat vector ``x`` (4 n,)."""
         arr = np.asarray(x, dtype=float)
         if arr.shape != (self.n_params,):
-            raise ModelError(f"parameter vector must have shape ({self.n_params},), got {arr.shape}")
+            raise ModelError(
+                f"parameter vector must have shape ({self.n_params},), got {arr.shape}"
+            )
         return dataclasses.replace(self, params=arr.reshape(self.n_joints, PARAMS_PER_LINK))
 
     def replace(self, **changes: object) -> DHModel:
@@ -236,7 +242,9 @@ class DHModel:
         arr = np.asarray(x, dtype=float)
         if arr.ndim != 1 or arr.size % PARAMS_PER_LINK:
             raise ModelError(f"parameter vector length must be a multiple of 4, got {arr.shape}")
-        return cls(params=arr.reshape(-1, PARAMS_PER_LINK), joint_types=tuple(joint_types), **kwargs)  # type: ignore[arg-type]
+        return cls(
+            params=arr.reshape(-1, PARAMS_PER_LINK), joint_types=tuple(joint_types), **kwargs
+        )  # type: ignore[arg-type]
 
     def neutral_configuration(self) -> FloatArray:
         """The zero joint configuration (n,)."""
@@ -288,11 +296,15 @@ def link_structure(convention: str, joint_type: str, hayati: bool) -> LinkStruct
     if convention == "standard":
         if hayati:
             return LinkStructure((("R", 2, 1), ("T", 0, 2), ("R", 0, 3), ("R", 1, 0)), 0)
-        return LinkStructure((("R", 2, 1), ("T", 2, 0), ("T", 0, 2), ("R", 0, 3)), 0 if revolute else 1)
+        return LinkStructure(
+            (("R", 2, 1), ("T", 2, 0), ("T", 0, 2), ("R", 0, 3)), 0 if revolute else 1
+        )
     if convention == "modified":
         if hayati:
             return LinkStructure((("R", 0, 3), ("T", 0, 2), ("R", 1, 0), ("R", 2, 1)), 3)
-        return LinkStructure((("R", 0, 3), ("T", 0, 2), ("R", 2, 1), ("T", 2, 0)), 2 if revolute else 3)
+        return LinkStructure(
+            (("R", 0, 3), ("T", 0, 2), ("R", 2, 1), ("T", 2, 0)), 2 if revolute else 3
+        )
     raise ConventionError(f"unknown DH convention {convention!r}; expected one of {CONVENTIONS}")
 
 

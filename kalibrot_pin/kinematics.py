@@ -60,7 +60,9 @@ def as_configurations(model: DHModel, q: ArrayLike, name: str = "q") -> FloatArr
     return arr
 
 
-def _rotate(cols: list[FloatArray], axis: int, c: FloatArray | float, s: FloatArray | float) -> None:
+def _rotate(
+    cols: list[FloatArray], axis: int, c: FloatArray | float, s: FloatArray | float
+) -> None:
     """In place on the column list: R <- R · Rot(axis, angle) given cos/sin."""
     a, b = (axis + 1) % 3, (axis + 2) % 3
     ca, cb = cols[a], cols[b]

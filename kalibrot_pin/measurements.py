@@ -68,7 +68,9 @@ class MeasurementSet:
         if self.rotations is not None:
             rot = np.array(self.rotations, dtype=float)
             if rot.shape != (M, 3, 3):
-                raise DatasetError(f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}")
+                raise DatasetError(
+                    f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}"
+                )
         if pts.shape[1] == 0 and rot is None:
             raise DatasetError(f"measurements{where} hold neither points nor orientations")
         rows = np.arange(2, M + 2) if self.rows is None else np.array(self.rows, dtype=np.int64)
@@ -151,7 +153,7 @@ class MeasurementSet:
     def kfold(
         self, k: int = 5, rng: np.random.Generator | int | None = 0
     ) -> list[tuple[MeasurementSet, MeasurementSet]]:
-        """k (train, test) folds of a seeded permutation."""
+        """Split into k (train, test) folds of a seeded permutation."""
         if not 2 <= k <= self.n_samples:
             raise DatasetError(f"`k` must be in [2, {self.n_samples}], got {k}")
         perm = _rng(rng).permutation(self.n_samples)

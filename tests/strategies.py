@@ -1,0 +1,53 @@
+"""Hypothesis strategies shared by the tests: random DH robots and configurations."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import strategies as st
+
+from kalibrot_pin import DHModel
+from kalibrot_pin._se3 import exp3, transform
+
+
+@st.composite
+def poses(draw, scale: float = 1.0) -> np.ndarray:
+    """A random rigid transform (4, 4)."""
+    w = np.array(draw(st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3)))
+    t = np.array(draw(st.lists(st.floats(-scale, scale), min_size=3, max_size=3)))
+    return transform(exp3(w), t)
+
+
+@st.composite
+def dh_models(draw, min_joints: int = 1, max_joints: int = 7) -> DHModel:
+    """A random DH robot: random joint types, convention, Hayati links, base and tool."""
+    n = draw(st.integers(min_joints, max_joints))
+    types = draw(st.lists(st.sampled_from("rp"), min_size=n, max_size=n))
+    convention = draw(st.sampled_from(["standard", "modified"]))
+    hayati = [t == "r" and draw(st.booleans()) for t in types]
+    seed = draw(st.integers(0, 2**32 - 1))
+    rng = np.random.default_rng(seed)
+    params = np.column_stack(
+        [
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-np.pi, np.pi, n),
+            rng.uniform(-0.5, 0.5, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ]
+    )
+    return DHModel(
+        params=params,
+        joint_types="".join(types),
+        convention=convention,
+        hayati=tuple(hayati),
+        base=draw(poses()),
+        tool=draw(poses(0.2)),
+    )
+
+
+def configurations(model: DHModel, m: int, seed: int) -> np.ndarray:
+    """m random joint configurations (rad / m) of ``model``."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-np.pi, np.pi, (m, model.n_joints))
+    pris = model.is_prismatic
+    q[:, pris] = rng.uniform(-0.3, 0.3, (m, int(pris.sum())))
+    return q
