@@ -447,7 +447,7 @@ def _loads(text: str, source: str) -> DHModelSpec:
         where = ""
         for const in ("NaN", "-Infinity", "Infinity"):
             pos = text.find(const)
-            if pos >= 0 and str(err).startswith(const.lstrip("-")):
+            if pos >= 0 and str(err).startswith(const):
                 line = text.count("\n", 0, pos) + 1
                 where = f" at line {line}, column {pos - (text.rfind(chr(10), 0, pos) + 1) + 1}"
                 break
