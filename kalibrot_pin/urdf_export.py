@@ -1,0 +1,523 @@
+"""DH -> URDF: write a calibrated URDF by patching the original, or generate one from a DH model.
+
+:func:`calibrated_urdf_text` / :func:`write_calibrated_urdf` take the :class:`URDFChain`
+a calibration started from and the calibrated :class:`DHModel`, and rewrite **only** the
+``<origin>`` of the chain's joints (moving joints and the fixed joints on the way) in the
+**original XML text**. Everything else (meshes with their ``package://`` paths, inertias,
+limits, ``<mimic>``, ``<transmission>``, ``<gazebo>``, comments, formatting) is kept
+verbatim; yourdfpy's writer would drop several of these tags.
+
+How the calibrated geometry is mapped onto the URDF:
+
+* the base link stays the world frame; links before the first moving joint do not move;
+* every URDF link moved by joint ``k`` keeps its pose relative to the frame right after
+  joint ``k``'s elementary motion (:func:`kalibrot_pin.urdf.joint_frames`), whose z axis is
+  the joint axis line: so each joint axis still passes through its child link origin and
+  the ``<axis>`` elements never need to change;
+* the tip link is placed at ``F_n · tool`` of the calibrated model (the fixed joint leading
+  to it absorbs the tool change). If the tip is directly the child of the last moving joint,
+  an extra fixed link ``<tip>_calibrated`` carries the calibrated tool pose;
+* joint zero offsets (theta, d) are folded into the origins, never into
+  ``<calibration rising>`` (which Pinocchio and robot_state_publisher ignore).
+
+:func:`urdf_from_dh` generates a URDF from a bare DH model (cylinders along the links, one
+link per DH frame and a ``tool`` link).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import re
+import tempfile
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin import _se3
+from kalibrot_pin.dh import DHModel, split_link
+from kalibrot_pin.exceptions import OutputError, URDFError
+from kalibrot_pin.urdf import URDFChain, dh_frames, joint_frames, parse_urdf
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+MEASUREMENT_FRAME_LINK = "measurement_frame"
+MARKER_LINK_PREFIX = "marker_"
+_UNCHANGED_TOL = 1e-14
+
+
+# ----------------------------------------------------------------------------- numbers
+def _fmt(x: float) -> str:
+    x = float(x)
+    if abs(x) < 1e-15:
+        return "0"
+    s = repr(x)
+    return s[:-2] if s.endswith(".0") else s
+
+
+def _rpy(R: FloatArray) -> FloatArray:
+    import pinocchio as pin
+
+    return np.asarray(pin.rpy.matrixToRpy(np.ascontiguousarray(R)), dtype=float)
+
+
+def origin_attributes(T: FloatArray) -> tuple[str, str]:
+    """URDF ``(xyz, rpy)`` attribute strings of a (4, 4) transform (round-trip exact)."""
+    xyz = " ".join(_fmt(v) for v in T[:3, 3])
+    rpy = " ".join(_fmt(v) for v in _rpy(T[:3, :3]))
+    return xyz, rpy
+
+
+def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
+    try:
+        arr = np.array(T, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise URDFError(f"{what} must be a numeric (4, 4) transform: {err}") from err
+    if arr.shape == (3,):
+        arr = _se3.transform(None, arr)
+    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+        raise URDFError(
+            f"{what} must be a finite (4, 4) transform or a (3,) point, got {arr.shape}"
+        )
+    R = arr[:3, :3]
+    if (
+        np.abs(R.T @ R - np.eye(3)).max() > 1e-6
+        or np.linalg.det(R) < 0
+        or not np.allclose(arr[3], [0, 0, 0, 1])
+    ):
+        raise URDFError(f"{what} is not a rigid transform (rotation not orthonormal)")
+    return arr
+
+
+# ----------------------------------------------------------------------------- XML scan
+_MASK_RE = re.compile(r"<!--.*?-->|<!\[CDATA\[.*?\]\]>|<\?.*?\?>|<!DOCTYPE[^>]*>", re.S)
+_TAG_RE = re.compile(r"<(/?)([A-Za-z_][\w:.\-]*)((?:[^>\"']|\"[^\"]*\"|'[^']*')*?)(/?)>")
+_NAME_RE = re.compile(r"\bname\s*=\s*(?:\"([^\"]*)\"|'([^']*)')")
+
+
+def _mask(text: str) -> str:
+    return _MASK_RE.sub(lambda m: " " * len(m.group(0)), text)
+
+
+class _Span:
+    __slots__ = ("start", "start_tag_end", "end", "origin")
+
+    def __init__(self, start: int, start_tag_end: int) -> None:
+        self.start = start
+        self.start_tag_end = start_tag_end
+        self.end = -1
+        self.origin: tuple[int, int] | None = None
+
+
+def _scan_joints(text: str, source: str) -> tuple[dict[str, _Span], int, int]:
+    """Spans of top-level ``<joint>`` elements, end of ``<robot>`` start tag, ``</robot>``."""
+    masked = _mask(text)
+    stack: list[str] = []
+    joints: dict[str, _Span] = {}
+    current: _Span | None = None
+    robot_open = robot_close = -1
+    for m in _TAG_RE.finditer(masked):
+        closing, tag, attrs, selfclose = m.group(1), m.group(2), m.group(3), m.group(4)
+        if closing:
+            if not stack or stack[-1] != tag:
+                raise URDFError(f"{source}: unbalanced </{tag}> at character {m.start()}")
+            stack.pop()
+            if tag == "joint" and current is not None and len(stack) == 1:
+                current.end = m.end()
+                current = None
+            if tag == "robot" and not stack:
+                robot_close = m.start()
+            continue
+        if tag == "robot" and not stack:
+            robot_open = m.end()
+        if tag == "joint" and stack == ["robot"] and not selfclose:
+            nm = _NAME_RE.search(attrs)
+            if nm:
+                current = _Span(m.start(), m.end())
+                joints[nm.group(1) if nm.group(1) is not None else nm.group(2)] = current
+        if tag == "origin" and stack == ["robot", "joint"] and current is not None:
+            if current.origin is None:
+                current.origin = (m.start(), m.end())
+        if not selfclose:
+            stack.append(tag)
+    if robot_open < 0 or robot_close < 0:
+        raise URDFError(f"{source}: no <robot> ... </robot> element")
+    return joints, robot_open, robot_close
+
+
+def _set_attr(tag: str, attr: str, value: str) -> str:
+    pat = re.compile(r"(\b" + attr + r"\s*=\s*)(\"[^\"]*\"|'[^']*')")
+    if pat.search(tag):
+        return pat.sub(lambda m: m.group(1) + f'"{value}"', tag, count=1)
+    m = re.match(r"<origin\b", tag)
+    assert m is not None
+    return tag[: m.end()] + f' {attr}="{value}"' + tag[m.end() :]
+
+
+def _indent_before(text: str, pos: int) -> str:
+    line_start = text.rfind("\n", 0, pos) + 1
+    prefix = text[line_start:pos]
+    return prefix if prefix.strip() == "" else ""
+
+
+# ----------------------------------------------------------------------------- export
+def calibrated_link_poses(chain: URDFChain, calibrated: DHModel) -> tuple[FloatArray, FloatArray]:
+    """Calibrated poses (in the base link frame, q = 0) of the chain's path links.
+
+    Returns:
+        ``(poses, tip_residual)``: poses (L, 4, 4) of :attr:`URDFChain.path_links`, and the
+        residual transform (4, 4) from the placed tip link to the calibrated tool pose
+        (identity unless the tip link is the child of the last moving joint).
+    """
+    _check_compatible(chain, calibrated)
+    J = joint_frames(chain.model)
+    Jc = joint_frames(calibrated)
+    Fc = dh_frames(calibrated)
+    moves = [Jc[k] @ _se3.inverse(J[k]) for k in range(chain.n_joints)]
+    poses = np.empty_like(chain.link_poses)
+    for k, (body, T) in enumerate(zip(chain.path_bodies, chain.link_poses, strict=True)):
+        poses[k] = T if body == 0 else moves[body - 1] @ T
+    T_tool = Fc[-1] @ calibrated.tool
+    tree_joints = parse_urdf(chain.urdf_text, chain.source).joints
+    last = tree_joints[chain.path_joint_names[-1]]
+    residual = np.eye(4)
+    if last.type == "fixed":
+        poses[-1] = T_tool
+    else:
+        residual = _se3.inverse(poses[-1]) @ T_tool
+    return poses, residual
+
+
+def _check_compatible(chain: URDFChain, calibrated: DHModel) -> None:
+    if not isinstance(calibrated, DHModel):
+        raise URDFError(f"`calibrated` must be a DHModel, got {type(calibrated).__name__}")
+    if calibrated.n_joints != chain.n_joints or calibrated.joint_types != chain.model.joint_types:
+        raise URDFError(
+            f"calibrated model has joints {calibrated.joint_types} but the chain "
+            f"{chain.base_link!r} -> {chain.tip!r} of {chain.source} has {chain.model.joint_types}"
+        )
+
+
+def calibrated_urdf_text(
+    chain: URDFChain,
+    calibrated: DHModel,
+    *,
+    measurement_frame: ArrayLike | None = None,
+    markers: Sequence[ArrayLike] | None = None,
+) -> str:
+    """The original URDF text with the chain's joint origins set to the calibrated model.
+
+    Args:
+        chain: The chain the calibration started from (:func:`~kalibrot_pin.urdf.dh_from_urdf`).
+        calibrated: The calibrated DH model, same joints as ``chain.model`` (its world frame
+            is the chain's base link; any convention or Hayati choice).
+        measurement_frame: Optional ``T_meas_base`` (4, 4): pose of the chain's base link in
+            the measurement frame. Adds a link ``measurement_frame`` as the new root, with a
+            fixed joint ``measurement_frame_joint`` to the old root (joints between the root
+            and the base link are taken at zero).
+        markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
+            calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
+
+    Returns:
+        The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
+        changed are rewritten (or inserted when the joint had none).
+
+    Raises:
+        URDFError: Incompatible model, bad transforms or a new link name that already exists.
+    """
+    poses, residual = calibrated_link_poses(chain, calibrated)
+    text = chain.urdf_text
+    source = chain.source
+    tree = parse_urdf(text, source)
+    spans, robot_open, robot_close = _scan_joints(text, source)
+    edits: list[tuple[int, int, str]] = []
+    for k, jn in enumerate(chain.path_joint_names):
+        new = _se3.inverse(poses[k]) @ poses[k + 1]
+        old = tree.joints[jn].origin
+        if np.abs(new - old).max() <= _UNCHANGED_TOL:
+            continue
+        span = spans.get(jn)
+        if span is None:  # pragma: no cover - parse_urdf and the scanner agree on joints
+            raise URDFError(f"{source}: cannot locate <joint name={jn!r}> in the text")
+        xyz, rpy = origin_attributes(new)
+        if span.origin is not None:
+            a, b = span.origin
+            tag = _set_attr(_set_attr(text[a:b], "xyz", xyz), "rpy", rpy)
+            edits.append((a, b, tag))
+        else:
+            ind = _indent_before(text, span.start)
+            edits.append(
+                (
+                    span.start_tag_end,
+                    span.start_tag_end,
+                    f'\n{ind}  <origin xyz="{xyz}" rpy="{rpy}"/>',
+                )
+            )
+    existing = set(tree.links)
+    head: list[str] = []
+    tail: list[str] = []
+    if measurement_frame is not None:
+        T_mb = _check_rigid(measurement_frame, "`measurement_frame`")
+        roots = tree.roots
+        if len(roots) != 1:
+            raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; cannot add a parent")
+        if MEASUREMENT_FRAME_LINK in existing:
+            raise URDFError(f"{source}: a link named {MEASUREMENT_FRAME_LINK!r} already exists")
+        T_root_base = np.eye(4)
+        for jn in tree.path_to(chain.base_link):
+            T_root_base = T_root_base @ tree.joints[jn].origin
+        xyz, rpy = origin_attributes(T_mb @ _se3.inverse(T_root_base))
+        head.append(
+            f'\n  <link name="{MEASUREMENT_FRAME_LINK}"/>\n'
+            f'  <joint name="{MEASUREMENT_FRAME_LINK}_joint" type="fixed">\n'
+            f'    <parent link="{MEASUREMENT_FRAME_LINK}"/>\n'
+            f'    <child link="{roots[0]}"/>\n'
+            f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+            f"  </joint>"
+        )
+    tip_parent = chain.tip_link
+    if np.abs(residual - np.eye(4)).max() > 1e-12:
+        tool_link = f"{chain.tip_link}_calibrated"
+        if tool_link in existing:
+            raise URDFError(f"{source}: a link named {tool_link!r} already exists")
+        logger.warning(
+            "tip %r is the child of the last moving joint; the calibrated tool pose goes to a "
+            "new fixed link %r",
+            chain.tip_link,
+            tool_link,
+        )
+        tail.append(_fixed_link_text(tool_link, chain.tip_link, residual))
+        tip_parent = tool_link
+    for i, mk in enumerate(markers or ()):
+        T_tm = _check_rigid(mk, f"`markers[{i}]`")
+        name = f"{MARKER_LINK_PREFIX}{i + 1}"
+        if name in existing:
+            raise URDFError(f"{source}: a link named {name!r} already exists")
+        tail.append(_fixed_link_text(name, tip_parent, T_tm))
+    if head:
+        edits.append((robot_open, robot_open, "".join(head)))
+    if tail:
+        edits.append((robot_close, robot_close, "".join(tail) + "\n"))
+    out = text
+    for a, b, rep in sorted(edits, key=lambda e: e[0], reverse=True):
+        out = out[:a] + rep + out[b:]
+    parse_urdf(out, f"patched {source}")  # the result must still be a valid tree
+    return out
+
+
+def _fixed_link_text(name: str, parent: str, T: FloatArray) -> str:
+    xyz, rpy = origin_attributes(T)
+    return (
+        f'  <link name="{name}"/>\n'
+        f'  <joint name="{name}_joint" type="fixed">\n'
+        f'    <parent link="{parent}"/>\n'
+        f'    <child link="{name}"/>\n'
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+        f"  </joint>\n"
+    )
+
+
+def write_text_atomic(
+    text: str, path: str | os.PathLike[str], *, force: bool = False, inputs: Sequence[Path] = ()
+) -> Path:
+    """Write ``text`` to ``path`` atomically (temp file in the same directory + os.replace).
+
+    Raises:
+        OutputError: ``path`` is one of ``inputs``, exists without ``force``, or its
+            directory does not exist.
+    """
+    out = Path(path)
+    _check_output(out, force=force, inputs=inputs)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(text)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, out)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return out
+
+
+def write_calibrated_urdf(
+    chain: URDFChain,
+    calibrated: DHModel,
+    path: str | os.PathLike[str],
+    *,
+    measurement_frame: ArrayLike | None = None,
+    markers: Sequence[ArrayLike] | None = None,
+    force: bool = False,
+) -> Path:
+    """Write the calibrated URDF (see :func:`calibrated_urdf_text`) atomically to ``path``.
+
+    Args:
+        chain: The chain the calibration started from.
+        calibrated: The calibrated DH model.
+        path: Output file; never the chain's input URDF.
+        measurement_frame: Optional ``T_meas_base`` (4, 4), see :func:`calibrated_urdf_text`.
+        markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
+        force: Overwrite an existing output file.
+
+    Returns:
+        The path written.
+
+    Raises:
+        OutputError: ``path`` is the input file, or exists without ``force``.
+    """
+    inputs = [chain.urdf_path] if chain.urdf_path is not None else []
+    _check_output(path, force=force, inputs=inputs)  # before any work
+    text = calibrated_urdf_text(
+        chain, calibrated, measurement_frame=measurement_frame, markers=markers
+    )
+    return write_text_atomic(text, path, force=force, inputs=inputs)
+
+
+def _check_output(path: str | os.PathLike[str], *, force: bool, inputs: Sequence[Path]) -> None:
+    """Raise :class:`OutputError` if ``path`` must not be written."""
+    out = Path(path)
+    for inp in inputs:
+        if out.resolve() == Path(inp).resolve():
+            raise OutputError(f"refusing to overwrite the input file {inp}")
+    if out.exists() and not force:
+        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
+    if not out.parent.is_dir():
+        raise OutputError(f"output directory {out.parent} does not exist")
+
+
+# ----------------------------------------------------------------------------- generation
+def _cylinder_visual(vec: FloatArray, radius: float, material: str) -> str:
+    """A cylinder visual from the link origin to ``vec`` (3,) [m] (empty if too short)."""
+    length = float(np.linalg.norm(vec))
+    if length < 1e-6:
+        return ""
+    z = vec / length
+    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    x = np.cross(ref, z)
+    x /= np.linalg.norm(x)
+    T = _se3.transform(np.column_stack([x, np.cross(z, x), z]), 0.5 * vec)
+    xyz, rpy = origin_attributes(T)
+    return (
+        "    <visual>\n"
+        f'      <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+        f'      <geometry><cylinder radius="{_fmt(radius)}" length="{_fmt(length)}"/></geometry>\n'
+        f'      <material name="{material}"/>\n'
+        "    </visual>\n"
+    )
+
+
+def _joint_visual(axis: int, radius: float) -> str:
+    z = np.zeros(3)
+    z[axis] = 1.0
+    rot = {0: "0 1.5707963267948966 0", 1: "-1.5707963267948966 0 0", 2: "0 0 0"}[axis]
+    return (
+        "    <visual>\n"
+        f'      <origin xyz="0 0 0" rpy="{rot}"/>\n'
+        f'      <geometry><cylinder radius="{_fmt(1.5 * radius)}" '
+        f'length="{_fmt(4 * radius)}"/></geometry>\n'
+        '      <material name="joint"/>\n'
+        "    </visual>\n"
+    )
+
+
+def urdf_from_dh(model: DHModel, *, name: str | None = None, link_radius: float = 0.02) -> str:
+    """Generate a URDF from a bare DH model (simple cylinder visuals, no meshes).
+
+    The tree is ``base_link -> frame_0 -> [joint i] -> link_i -> frame_i -> ... -> tool``:
+    ``frame_k`` links sit at DH frame k, ``link_i`` at the frame right after joint i's
+    elementary motion (the joint's axis is one of its x/y/z axes), ``tool`` at
+    ``frame_n · tool``. Joint names are :attr:`DHModel.joint_names`; limits come from
+    ``joint_limits`` (default +-pi rad, +-1 m; infinite revolute limits give continuous
+    joints). The FK from ``base_link`` to ``tool`` equals the model's.
+
+    Args:
+        model: The DH model (world frame = ``base_link``).
+        name: Robot name (default ``model.name``).
+        link_radius: Radius of the link cylinders [m].
+
+    Returns:
+        The URDF XML text.
+    """
+    robot = name if name is not None else model.name
+    lines = [
+        '<?xml version="1.0"?>',
+        f"<!-- Generated by kalibrot_pin.urdf_export.urdf_from_dh from a {model.convention} "
+        f"DH model ({model.n_joints} joints). -->",
+        f'<robot name="{robot}">',
+        '  <material name="link"><color rgba="0.75 0.75 0.78 1"/></material>',
+        '  <material name="joint"><color rgba="0.9 0.45 0.1 1"/></material>',
+        '  <link name="base_link"/>',
+    ]
+    lines += _fixed_joint_lines("frame_0_joint", "base_link", "frame_0", np.asarray(model.base))
+    lines.append('  <link name="frame_0"/>')
+    for i in range(model.n_joints):
+        pre, kind, axis, post = split_link(model, i)
+        jname = model.joint_names[i]
+        lo, hi = (
+            (-math.pi, math.pi)
+            if model.joint_limits is None and kind == "R"
+            else (-1.0, 1.0)
+            if model.joint_limits is None
+            else tuple(float(v) for v in model.joint_limits[i])
+        )
+        jtype = "revolute" if kind == "R" else "prismatic"
+        if kind == "R" and math.isinf(lo) and math.isinf(hi):
+            jtype = "continuous"
+        ax = ["0", "0", "0"]
+        ax[axis] = "1"
+        xyz, rpy = origin_attributes(pre)
+        lines += [
+            f'  <joint name="{jname}" type="{jtype}">',
+            f'    <parent link="frame_{i}"/>',
+            f'    <child link="link_{i + 1}"/>',
+            f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
+            f'    <axis xyz="{" ".join(ax)}"/>',
+        ]
+        if jtype != "continuous":
+            lim_lo = _fmt(lo) if math.isfinite(lo) else "-1e9"
+            lim_hi = _fmt(hi) if math.isfinite(hi) else "1e9"
+            lines.append(
+                f'    <limit lower="{lim_lo}" upper="{lim_hi}" effort="100" velocity="2"/>'
+            )
+        lines.append("  </joint>")
+        vis = _joint_visual(axis, link_radius) + _cylinder_visual(post[:3, 3], link_radius, "link")
+        lines.append(f'  <link name="link_{i + 1}">\n{vis}  </link>')
+        lines += _fixed_joint_lines(f"frame_{i + 1}_joint", f"link_{i + 1}", f"frame_{i + 1}", post)
+        lines.append(f'  <link name="frame_{i + 1}"/>')
+    n = model.n_joints
+    lines += _fixed_joint_lines("tool_joint", f"frame_{n}", "tool", np.asarray(model.tool))
+    tool_vis = _cylinder_visual(np.asarray(model.tool)[:3, 3], 0.5 * link_radius, "link")
+    lines.append(
+        f'  <link name="tool">\n{tool_vis}  </link>' if tool_vis else '  <link name="tool"/>'
+    )
+    lines.append("</robot>")
+    return "\n".join(lines) + "\n"
+
+
+def _fixed_joint_lines(name: str, parent: str, child: str, T: FloatArray) -> list[str]:
+    xyz, rpy = origin_attributes(T)
+    return [
+        f'  <joint name="{name}" type="fixed">',
+        f'    <parent link="{parent}"/>',
+        f'    <child link="{child}"/>',
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
+        "  </joint>",
+    ]
+
+
+__all__ = [
+    "MARKER_LINK_PREFIX",
+    "MEASUREMENT_FRAME_LINK",
+    "calibrated_link_poses",
+    "calibrated_urdf_text",
+    "origin_attributes",
+    "urdf_from_dh",
+    "write_calibrated_urdf",
+    "write_text_atomic",
+]
