@@ -341,13 +341,15 @@ def _standard_link(
     d = float(p[2] - u[2] * k)
     nx, ny = p[0] - k * u[0], p[1] - k * u[1]
     a = math.hypot(nx, ny)
-    if a > _EPS_SMALL:
+    cx, cy = -u[1], u[0]  # e_z x u: exact direction of the normal, precise unless parallel
+    if a >= math.sqrt(D):
         theta = math.atan2(ny, nx)
     else:
-        # (nearly) intersecting axes: x along +-(z x u), a = signed tiny offset
-        cx, cy = -u[1], u[0]
         theta = math.atan2(cy, cx)
-        if abs(theta) > math.pi / 2:
+        if a > _EPS_SMALL:  # x from the normal's sign (a > 0)
+            if nx * cx + ny * cy < 0:
+                theta = theta - math.copysign(math.pi, theta)
+        elif abs(theta) > math.pi / 2:  # intersecting: the x closest to the previous one
             theta = theta - math.copysign(math.pi, theta)
         a = nx * math.cos(theta) + ny * math.sin(theta)
     up = _rot_z(-theta) @ u
@@ -465,12 +467,16 @@ def _build_modified(
             x = _last_x(T_tip, z, x_prev)
         else:
             v = feet_next[i] - origins[i]
-            if np.linalg.norm(v) > _EPS_SMALL:
-                x = _unit(v)
+            c = np.cross(z, U[i + 1])
+            nv, nc = float(np.linalg.norm(v)), float(np.linalg.norm(c))
+            if nv > _EPS_SMALL and nv >= nc:
+                x = v / nv
             elif not parallel[i] and not hay[i + 1]:
-                x = _unit(np.cross(z, U[i + 1]))
-                if x @ x_prev < 0:
+                x = c / nc
+                if (nv > _EPS_SMALL and x @ v < 0) or (nv <= _EPS_SMALL and x @ x_prev < 0):
                     x = -x
+            elif nv > _EPS_SMALL:
+                x = v / nv
             else:
                 x = (
                     _last_x(np.eye(4), z, x_prev)
@@ -624,11 +630,18 @@ class URDFChain:
         return out
 
 
+def _not_found(name: str, available: Sequence[str], kind: str, source: str) -> FrameNotFound:
+    """A :class:`FrameNotFound` whose message starts with the file name."""
+    err = FrameNotFound(name, available, kind=kind)
+    err.args = (f"{source}: {err.args[0]}",)
+    return err
+
+
 def _pin_frame_id(pm: Any, link: str, source: str) -> int:
     import pinocchio as pin
 
     if not pm.existFrame(link, pin.FrameType.BODY):
-        raise FrameNotFound(link, [f.name for f in pm.frames], kind=f"Pinocchio frame in {source}")
+        raise _not_found(link, [f.name for f in pm.frames], "Pinocchio BODY frame", source)
     return int(pm.getFrameId(link, pin.FrameType.BODY))
 
 
@@ -692,7 +705,7 @@ def dh_from_urdf(
             raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; pass `base`")
         base = roots[0]
     elif base not in tree.links:
-        raise FrameNotFound(base, tree.links, kind=f"base link in {source}")
+        raise _not_found(base, tree.links, "base link", source)
     full = tree.path_to(tip_link)
     parents = [tree.joints[j].parent for j in full]
     if base == tip_link:
