@@ -1,0 +1,164 @@
+"""One call from a model (or a problem) and measurements to a :class:`CalibrationResult`."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem
+from kalibrot_pin.result import CalibrationResult, IntermediateResult
+from kalibrot_pin.solvers import get_solver
+
+
+def calibrate(
+    model: DHModel | CalibrationProblem,
+    data: MeasurementSet,
+    *,
+    solver: str = "pinv",
+    estimate: Sequence[str] | ArrayLike | None = None,
+    bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
+    weights: Mapping[str, float] | ArrayLike | None = None,
+    orientation: str = "log",
+    measurement_frame: str | ArrayLike = "estimate",
+    markers: str | ArrayLike | None = "estimate",
+    loss: str = "linear",
+    loss_scale: float | None = None,
+    test: MeasurementSet | float | None = None,
+    max_iter: int = 100,
+    damping: float = 1e-3,
+    ftol: float = 1e-10,
+    xtol: float = 1e-10,
+    gtol: float = 1e-10,
+    cost_tol: float = 0.0,
+    verbose: int = 0,
+    callback: Callable[[IntermediateResult], Any] | None = None,
+    identifiable_only: bool = True,
+    rank_tol: float = 1e-7,
+    outlier_threshold: float | None = None,
+    chunk_size: int = DEFAULT_CHUNK,
+    rng: np.random.Generator | int | None = None,
+) -> CalibrationResult:
+    r"""Calibrate a robot model on measured points (and orientations).
+
+    Minimises, over the estimated parameters ``x`` (DH parameters, measurement frame,
+    markers; the paper's equation 5 with weights and a robust loss)::
+
+        cost(x) = 0.5 sum_m rho( sum_rows w_row (y_m,row - f_row(q_m, x))^2 )
+
+    by Levenberg-Marquardt on the normal equations (``"pinv"``, eq. 16) or by box-constrained
+    QP steps (``"qp"``, eq. 17). By default only an identifiable subset of the requested
+    parameters is estimated (pivoted QR on the column-scaled Jacobian at the start); the
+    others are held at their initial values and named in a :class:`RankDeficientWarning`.
+
+    Args:
+        model: Nominal :class:`DHModel` (initial guess), or a ready
+            :class:`CalibrationProblem` (then the problem options below are ignored).
+        data: Training measurements.
+        solver: ``"pinv"`` or ``"qp"``.
+        estimate: Parameter names (or a mask over the problem's parameter names) to
+            estimate. Default: every DH parameter, plus the measurement frame and markers
+            when they are ``"estimate"``.
+        bounds: ``(lower, upper)`` over the DH parameters (4 n) or over all parameters, or a
+            mapping name -> (lo, hi). Default nominal +- 0.1 m / +- 0.3 rad. Enforced by
+            ``"qp"`` only.
+        weights: Per-component weights, e.g. ``{"x": 1, "y": 1, "rz": 1}`` for a planar
+            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw).
+        orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's
+            4 quaternion rows, sign aligned to the measurement) or ``"none"``. With
+            position-only data ``"log"`` falls back to ``"none"``.
+        measurement_frame: ``"estimate"`` (registered, then estimated), ``"identity"`` or a
+            fixed (4, 4) ``T_sensor_world``.
+        markers: ``"estimate"``, None (at the tool origin, fixed) or fixed positions (K, 3)
+            / poses (K, 4, 4) in the tool frame.
+        loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
+        loss_scale: Robust scale [m] (default automatic).
+        test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
+        max_iter: Maximum iterations. damping: initial LM lambda (scaled system).
+        ftol: Relative cost decrease tolerance. xtol: step tolerance.
+        gtol: Gradient tolerance. cost_tol: absolute cost threshold.
+        verbose: 0, 1 (final report) or 2 (per-iteration table).
+        callback: Called with an :class:`IntermediateResult` after every iteration;
+            ``StopIteration`` stops cleanly.
+        identifiable_only: Restrict estimation to an identifiable subset.
+        rank_tol: Relative singular-value threshold for the rank.
+        outlier_threshold: Outlier distance [m] (default 3 robust sigmas).
+        chunk_size: Configurations per chunk of the normal equations.
+        rng: Seed or generator for the test split.
+
+    Returns:
+        A :class:`CalibrationResult`; non-convergence is reported by ``success`` /
+        ``status`` / ``message``, not raised.
+
+    Example:
+        >>> import numpy as np
+        >>> from kalibrot_pin import DHModel, forward_kinematics
+        >>> from kalibrot_pin.measurements import MeasurementSet
+        >>> true = DHModel([[0, 0.01, 1.0, 0], [0, -0.02, 0.52, 0]], "rr")
+        >>> q = np.random.default_rng(0).uniform(-2, 2, (50, 2))
+        >>> data = MeasurementSet(q, true.joint_names, forward_kinematics(true, q).positions)
+        >>> nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")
+        >>> res = calibrate(nominal, data, estimate=["theta1", "a1", "theta2", "a2"],
+        ...                 measurement_frame="identity", markers=None, weights=[1, 1, 0])
+        >>> res.success, round(float(res.model.params[1, 2]), 6)
+        (True, 0.52)
+    """
+    if not isinstance(data, MeasurementSet):
+        raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
+    test_set: MeasurementSet | None
+    if test is None or isinstance(test, MeasurementSet):
+        test_set = test
+    elif isinstance(test, (float, int)) and not isinstance(test, bool):
+        data, test_set = data.split(float(test), rng=rng)
+    else:
+        raise ProblemError(
+            f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
+        )
+    run = get_solver(solver)  # validates the name before any work
+    if isinstance(model, CalibrationProblem):
+        problem = model
+    elif isinstance(model, DHModel):
+        orient = orientation
+        if orient == "log" and data.rotations is None:
+            orient = "none"
+        problem = CalibrationProblem.create(
+            model,
+            n_markers=data.n_markers,
+            orientation=orient,
+            estimate=estimate,
+            weights=weights,
+            bounds=bounds,
+            measurement_frame=measurement_frame,
+            markers=markers,
+            loss=loss,
+            loss_scale=loss_scale,
+            identifiable_only=identifiable_only,
+            rank_tol=rank_tol,
+            chunk_size=chunk_size,
+        )
+    else:
+        raise ProblemError(
+            f"`model` must be a DHModel or a CalibrationProblem, got {type(model).__name__}"
+        )
+    return run(  # type: ignore[no-any-return]
+        problem,
+        data,
+        test=test_set,
+        max_iter=max_iter,
+        damping=damping,
+        ftol=ftol,
+        xtol=xtol,
+        gtol=gtol,
+        cost_tol=cost_tol,
+        verbose=verbose,
+        callback=callback,
+        outlier_threshold=outlier_threshold,
+    )
+
+
+__all__ = ["calibrate"]

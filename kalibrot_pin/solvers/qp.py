@@ -1,0 +1,85 @@
+"""The ``qp`` solver: the damped step as a box-constrained QP (the paper's equation 17).
+
+Each iteration solves::
+
+    min_ds  0.5 ds^T (Hs + lambda I) ds - gs^T ds   s.t.  lb <= ds <= ub,
+
+on the Jacobi-scaled normal equations, with the bounds re-centred at the current point
+(``lb = (x_min - x) / D``, ``ub = (x_max - x) / D``), so the parameters never leave
+``[x_min, x_max]``. The QP is solved by proxsuite's dense ProxQP (imported here only); its
+solution is clipped to the box since ProxQP may exceed it by ``eps_abs``. The
+Levenberg-Marquardt loop is the one of :mod:`kalibrot_pin.solvers.pinv`.
+
+Parameters whose lower and upper bounds are equal are frozen. Angle parameters whose bounds
+span a whole turn (e.g. ``[-pi, pi]``) are treated as unbounded and wrapped back into
+their interval at the end, so that a value near ``+-pi`` is not blocked by the wrap point.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin.exceptions import SolverNotFound
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.problem import CalibrationProblem
+from kalibrot_pin.result import CalibrationResult
+from kalibrot_pin.solvers.pinv import pinv_step, run_levenberg_marquardt
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+
+def qp_step(
+    Hs: FloatArray, gs: FloatArray, damping: float, lb: FloatArray, ub: FloatArray
+) -> FloatArray:
+    """Box-constrained damped step solved by ``proxsuite.proxqp.dense`` (clipped to the box)."""
+    try:
+        from proxsuite import proxqp
+    except ImportError as err:  # pragma: no cover - proxsuite is a core dependency
+        raise SolverNotFound(
+            "the 'qp' solver needs proxsuite: pip install kalibrot-pin (or pip install proxsuite)"
+        ) from err
+    n = Hs.shape[0]
+    if not (np.any(np.isfinite(lb)) or np.any(np.isfinite(ub))):
+        return pinv_step(Hs, gs, damping, lb, ub)
+    P = np.ascontiguousarray(Hs + damping * np.eye(n))
+    qp = proxqp.dense.QP(n, 0, 0, True)
+    qp.settings.eps_abs = 1e-12
+    qp.settings.eps_rel = 0.0
+    qp.settings.max_iter = 10_000
+    qp.init(P, -gs, None, None, None, None, None, lb, ub)
+    qp.solve()
+    x = np.array(qp.results.x, dtype=float)
+    if qp.results.info.status != proxqp.QPSolverOutput.PROXQP_SOLVED or not np.all(np.isfinite(x)):
+        logger.debug(
+            "ProxQP status %s; using the clipped unconstrained step", qp.results.info.status
+        )
+        x = pinv_step(Hs, gs, damping, lb, ub)
+        if not np.all(np.isfinite(x)):
+            x = np.zeros(n)
+    return np.clip(x, lb, ub)
+
+
+def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> CalibrationResult:
+    """Calibrate with the ``qp`` solver (LM steps as box-constrained QPs, eq. 17).
+
+    Args:
+        problem: The calibration problem (its ``lower`` / ``upper`` bounds are enforced).
+        data: Training measurements.
+        **options: Keyword options of
+            :func:`kalibrot_pin.solvers.pinv.run_levenberg_marquardt`.
+
+    Returns:
+        A :class:`CalibrationResult` whose DH parameters and marker positions lie within
+        the bounds.
+    """
+    return run_levenberg_marquardt(
+        problem, data, step=qp_step, solver_name="qp", bounded=True, **options
+    )
+
+
+__all__ = ["qp_step", "solve"]
