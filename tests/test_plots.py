@@ -1,0 +1,219 @@
+"""Tests of the matplotlib figures: content (markers, bars, cells, ticks, scales), files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+matplotlib = pytest.importorskip("matplotlib")
+matplotlib.use("Agg")
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from kalibrot_pin import DHModel, forward_kinematics  # noqa: E402
+from kalibrot_pin.exceptions import DatasetError, OutputError  # noqa: E402
+from kalibrot_pin.plots import (  # noqa: E402
+    parameter_group,
+    plot_convergence,
+    plot_identification_matrix,
+    plot_observability,
+    plot_parameter_errors,
+    plot_parameters,
+    plot_residuals,
+    plot_robot,
+    save_figure,
+)
+
+NAMES = ["d1", "theta1", "a1", "alpha1", "d2", "theta2", "a2", "alpha2"]
+
+
+def _lines(ax, gid):
+    return [ln for ln in ax.get_lines() if ln.get_gid() == gid]
+
+
+def _ticklabels(ax, axis="x"):
+    ticks = ax.get_xticklabels() if axis == "x" else ax.get_yticklabels()
+    return [t.get_text() for t in ticks]
+
+
+@pytest.fixture
+def values():
+    rng = np.random.default_rng(0)
+    initial = rng.normal(0.0, 0.5, len(NAMES))
+    final = initial + rng.normal(0.0, 0.02, len(NAMES))
+    return initial, final
+
+
+def test_parameters_one_marker_each_and_names_as_ticks(values):
+    initial, final = values
+    ax = plot_parameters(NAMES, initial, final)
+    (ini,) = _lines(ax, "initial")
+    (fin,) = _lines(ax, "final")
+    np.testing.assert_allclose(ini.get_ydata(), initial)
+    np.testing.assert_allclose(fin.get_ydata(), final)
+    assert len(fin.get_xdata()) == len(NAMES)
+    assert _ticklabels(ax) == NAMES
+    assert not [c for c in ax.collections if c.get_gid() == "bounds"]  # no bounds given
+    assert not _lines(ax, "true")
+    # grouped by joint: one separator between joint 1 and joint 2
+    assert len(_lines(ax, "joint-separator")) == 1
+    texts = [t.get_text() for t in ax.texts]
+    assert texts == ["joint 1", "joint 2"]
+
+
+def test_parameters_bounds_drawn_only_where_given(values):
+    initial, final = values
+    lower = initial - 0.1
+    upper = initial + 0.1
+    lower[2] = -np.inf
+    upper[2] = np.inf  # a1 unbounded: no segment
+    ax = plot_parameters(NAMES, initial, final, true=initial, lower=lower, upper=upper)
+    (bounds,) = [c for c in ax.collections if c.get_gid() == "bounds"]
+    segs = bounds.get_segments()
+    assert len(segs) == len(NAMES) - 1
+    xs = sorted(float(s[0][0]) for s in segs)
+    assert 2.0 not in xs
+    seg0 = next(s for s in segs if s[0][0] == 0.0)
+    np.testing.assert_allclose(sorted([seg0[0][1], seg0[1][1]]), [lower[0], upper[0]])
+    (true,) = _lines(ax, "true")
+    np.testing.assert_allclose(true.get_ydata(), initial)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "bounds" in labels
+
+
+def test_parameters_relative_shifts_every_series(values):
+    initial, final = values
+    ax = plot_parameters(NAMES, initial, final, lower=initial - 0.1, relative=True)
+    np.testing.assert_allclose(_lines(ax, "initial")[0].get_ydata(), 0.0)
+    np.testing.assert_allclose(_lines(ax, "final")[0].get_ydata(), final - initial)
+    np.testing.assert_allclose(_lines(ax, "lower-caps")[0].get_ydata(), -0.1)
+    assert "change" in ax.get_ylabel()
+
+
+def test_parameters_shape_mismatch_is_reported(values):
+    initial, final = values
+    with pytest.raises(DatasetError, match="`final` has 7 values but there are 8"):
+        plot_parameters(NAMES, initial, final[:7])
+
+
+def test_parameter_errors_bars(values):
+    initial, final = values
+    true = initial + 0.05
+    ax = plot_parameter_errors(NAMES, final, true)
+    assert len(ax.patches) == len(NAMES)
+    np.testing.assert_allclose([p.get_height() for p in ax.patches], final - true)
+    ax2 = plot_parameter_errors(NAMES, final, true, initial=initial)
+    assert len(ax2.patches) == 2 * len(NAMES)
+    assert _ticklabels(ax2) == NAMES
+
+
+def test_identification_matrix_cells_and_names():
+    K = np.zeros((4, 4))
+    K[0, 0] = 1.0
+    K[1, 1] = 0.5
+    K[1, 3] = -0.5
+    K[2, 2] = 1e-12  # below tol: white
+    names = NAMES[:4]
+    ax = plot_identification_matrix(K, names)
+    (img,) = ax.get_images()
+    mask = np.asarray(img.get_array())
+    np.testing.assert_array_equal(mask, (np.abs(K) > 1e-8).astype(float))
+    assert mask.sum() == 3
+    assert _ticklabels(ax, "x") == names and _ticklabels(ax, "y") == names
+    # black where non-zero: the colormap maps 1 to black
+    assert img.cmap(img.norm(1.0))[:3] == pytest.approx((0.0, 0.0, 0.0))
+
+
+def test_identification_matrix_rectangular_and_errors():
+    K = np.ones((2, 3))
+    ax = plot_identification_matrix(K, ["a", "b", "c"])
+    assert _ticklabels(ax, "y") == ["1", "2"]
+    with pytest.raises(DatasetError, match="3 columns but there are 2 names"):
+        plot_identification_matrix(K, ["a", "b"])
+    with pytest.raises(DatasetError, match="2-D"):
+        plot_identification_matrix(np.ones(3), ["a", "b", "c"])
+
+
+def test_convergence_log_scale_one_line_per_solver():
+    hist = {"pinv": [10.0, 1.0, 0.1, 0.01], "qp": [10.0, 2.0, 0.5], "lm": [10.0, 0.0, 1e-3]}
+    ax = plot_convergence(hist)
+    assert ax.get_yscale() == "log"
+    lines = ax.get_lines()
+    assert [ln.get_label() for ln in lines] == ["pinv", "qp", "lm"]
+    assert len(lines[0].get_xdata()) == 4 and len(lines[1].get_xdata()) == 3
+    assert np.isnan(lines[2].get_ydata()[1])  # a zero cost is not drawn on a log axis
+    single = plot_convergence([3.0, 2.0, 1.0])
+    assert len(single.get_lines()) == 1
+    with pytest.raises(DatasetError, match="empty"):
+        plot_convergence({})
+
+
+def test_observability_layouts_agree():
+    per_iter = [{"O1": 1.0, "O2": 0.1}, {"O1": 2.0, "O2": 0.2}, {"O1": 3.0, "O2": 0.3}]
+    ax = plot_observability(per_iter)
+    ax2 = plot_observability({"O1": [1.0, 2.0, 3.0], "O2": [0.1, 0.2, 0.3]})
+    for a, b in zip(ax.get_lines(), ax2.get_lines(), strict=True):
+        assert a.get_label() == b.get_label()
+        np.testing.assert_allclose(a.get_ydata(), b.get_ydata())
+    assert ax.get_yscale() == "log"
+    assert plot_observability([1.0, 2.0], log=False).get_yscale() == "linear"
+
+
+def test_residuals_histograms_and_norm():
+    rng = np.random.default_rng(1)
+    before = rng.normal(0.0, 2e-3, (50, 3))
+    after = rng.normal(0.0, 2e-4, (40, 3))
+    fig = plot_residuals(before, after, ["x", "y", "z"], scale=1e3, unit="mm", bins=10)
+    axes = fig.get_axes()
+    assert len(axes) == 4
+    for ax, name in zip(axes[:3], "xyz", strict=True):
+        assert len(ax.patches) == 20  # 10 bins before + 10 after
+        assert ax.get_xlabel() == f"{name} [mm]"
+        heights = [p.get_height() for p in ax.patches]
+        assert sum(heights[:10]) == 50 and sum(heights[10:]) == 40
+    norm_ax = axes[3]
+    (nb,) = _lines(norm_ax, "norm-before")
+    np.testing.assert_allclose(nb.get_ydata(), 1e3 * np.linalg.norm(before, axis=1))
+    with pytest.raises(DatasetError, match="3 component names"):
+        plot_residuals(before[:, :2], after, ["x", "y", "z"])
+
+
+def test_robot_links_join_frame_origins():
+    model = DHModel([[0.3, 0, 0.2, np.pi / 2], [0, 0, 0.4, 0], [0, 0, 0.3, 0]], "rrr")
+    q = np.array([0.1, -0.4, 0.7])
+    ax = plot_robot(model, q)
+    (links,) = _lines(ax, "links")
+    x, y, z = links.get_data_3d()
+    fk = forward_kinematics(model, q, frames=True)
+    expected = np.vstack([fk.frames[0, :, :3, 3], fk.positions])
+    np.testing.assert_allclose(np.stack([x, y, z], axis=1), expected, atol=1e-12)
+    assert len(_lines(ax, "triad")) == 3 * (model.n_joints + 2)
+    ax2 = plot_robot(model, q, triads=False)
+    assert not _lines(ax2, "triad")
+    with pytest.raises(DatasetError, match="one configuration"):
+        plot_robot(model, np.zeros((2, 3)))
+
+
+def test_save_figure_writes_png_and_svg_atomically(tmp_path, values):
+    ax = plot_parameters(NAMES, *values)
+    paths = save_figure(ax, tmp_path / "sub" / "params")
+    assert [p.name for p in paths] == ["params.png", "params.svg"]
+    assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "<svg" in paths[1].read_text()
+    assert not list((tmp_path / "sub").glob("*.tmp"))
+    with pytest.raises(OutputError, match="exist"):
+        save_figure(ax.figure, tmp_path / "sub" / "params", force=False)
+    with pytest.raises(OutputError, match="Figure or Axes"):
+        save_figure("not a figure", tmp_path / "x")
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.from_regex(r"\A(d|theta|a|alpha|beta)[1-9][0-9]?\Z"))
+def test_parameter_group_is_the_joint_number(name):
+    digits = "".join(ch for ch in name if ch.isdigit())
+    assert parameter_group(name) == digits
+
+
+def test_parameter_group_of_base_and_tool():
+    assert parameter_group("base_rx") == "base" and parameter_group("tool_z") == "tool"
