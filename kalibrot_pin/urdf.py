@@ -650,9 +650,7 @@ def _resolve_tip(tree: URDFTree, tip: str) -> str:
         return tip
     if tip in tree.joints:
         return tree.joints[tip].child
-    raise FrameNotFound(
-        tip, [*tree.links, *tree.joints], kind=f"tip link or joint in {tree.source}"
-    )
+    raise _not_found(tip, [*tree.links, *tree.joints], "tip link or joint", tree.source)
 
 
 def dh_from_urdf(
