@@ -221,11 +221,11 @@ def _units(ctx: _Ctx, value: object) -> tuple[float, float]:
     _unknown_keys(ctx, "units", value, ("length", "angle"))
     length = value.get("length", "m")
     angle = value.get("angle", "rad")
-    if length not in _LENGTHS:
+    if not isinstance(length, str) or length not in _LENGTHS:
         raise ctx.fail(
             "units", f"'length' must be one of {tuple(_LENGTHS)}, got {_describe(length)}"
         )
-    if angle not in _ANGLES:
+    if not isinstance(angle, str) or angle not in _ANGLES:
         raise ctx.fail("units", f"'angle' must be one of {tuple(_ANGLES)}, got {_describe(angle)}")
     return _LENGTHS[length], _ANGLES[angle]
 
