@@ -200,6 +200,14 @@ def _check_compatible(chain: URDFChain, calibrated: DHModel) -> None:
             f"calibrated model has joints {calibrated.joint_types} but the chain "
             f"{chain.base_link!r} -> {chain.tip!r} of {chain.source} has {chain.model.joint_types}"
         )
+    if calibrated.convention != chain.model.convention or calibrated.hayati != chain.model.hayati:
+        # the joint frames (where link meshes hang) are only comparable in one parametrisation
+        raise URDFError(
+            f"calibrated model is {calibrated.convention} DH with Hayati links "
+            f"{[i + 1 for i, h in enumerate(calibrated.hayati) if h]} but the chain of "
+            f"{chain.source} is {chain.model.convention} with Hayati links "
+            f"{list(chain.hayati_links)}; calibrate chain.model's parameters"
+        )
 
 
 def calibrated_urdf_text(
@@ -213,8 +221,8 @@ def calibrated_urdf_text(
 
     Args:
         chain: The chain the calibration started from (:func:`~kalibrot_pin.urdf.dh_from_urdf`).
-        calibrated: The calibrated DH model, same joints as ``chain.model`` (its world frame
-            is the chain's base link; any convention or Hayati choice).
+        calibrated: The calibrated DH model: ``chain.model`` with new parameters, base and
+            tool (same joints, convention and Hayati links; world frame = the base link).
         measurement_frame: Optional ``T_meas_base`` (4, 4): pose of the chain's base link in
             the measurement frame. Adds a link ``measurement_frame`` as the new root, with a
             fixed joint ``measurement_frame_joint`` to the old root (joints between the root
