@@ -200,7 +200,7 @@ def _frame(ctx: _Ctx, key: str, value: object, length: float, angle: float) -> F
     T[:3, 3] = xyz * length
     if "quat_xyzw" in value:
         quat = np.array(_numbers(ctx, key, "quat_xyzw", value["quat_xyzw"], 4), dtype=float)
-        norm = float(np.linalg.norm(quat))
+        norm = math.hypot(*quat.tolist())
         if abs(norm - 1.0) > 1e-6:
             raise ctx.fail(key, f"'quat_xyzw' must be a unit quaternion, got norm {norm:.9g}")
         T[:3, :3] = _se3.matrix_from_quat(quat)
