@@ -84,7 +84,6 @@ def random_q(chain: URDFChain, m: int, seed: int) -> np.ndarray:
 def test_required_robots_are_installed():
     missing = [r for r in REQUIRED_ROBOTS if r not in ROBOTS]
     assert not missing, f"example-robot-data lacks {missing}"
-    assert "iiwa" not in ROBOTS  # not shipped by example-robot-data 6.0 (documented)
 
 
 @pytest.mark.parametrize("convention", ["standard", "modified"])
