@@ -672,14 +672,20 @@ class CalibrationProblem:
                 frame = _se3.transform(_project_rotation(Rm), np.zeros(3))
             return CalibrationState(state.model, frame, markers, state.marker_rotation)
         meas = obs.points.reshape(-1, 3)
-        for _ in range(8 if (est_mk and self.register_frame) else 1):
+        # alternate: rigid registration (Kabsch) given the markers, then the markers in
+        # closed form (mean of the tool-frame points) given the frame
+        for _ in range(200 if (est_mk and self.register_frame) else 1):
             if self.register_frame:
                 pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
                 frame = kabsch(pts.reshape(-1, 3), meas)
             if est_mk:
                 Rf, tf = frame[:3, :3], frame[:3, 3]
                 local = np.einsum("ji,mkj->mki", Rf, obs.points - tf) - p_tool[:, None, :]
-                markers = np.einsum("mji,mkj->mki", R_tool, local).mean(axis=0)
+                new = np.einsum("mji,mkj->mki", R_tool, local).mean(axis=0)
+                change = float(np.abs(new - markers).max())
+                markers = new
+                if change < 1e-13:
+                    break
         R_X = state.marker_rotation
         if est_rx and obs.rotations is not None:
             pred = frame[:3, :3] @ R_tool  # (M, 3, 3)

@@ -268,19 +268,6 @@ def run_levenberg_marquardt(
             scols = fcols[bp.independent]
         else:
             scols = fcols
-        held = [names[j] for j in fcols[~bp.independent]]
-        if held:
-            what = (
-                "held at their initial values"
-                if problem.identifiable_only
-                else ("estimated anyway (identifiable_only=False): their values are arbitrary")
-            )
-            warnings.warn(
-                f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
-                f"separately (rank {bp.rank}); {what}: {', '.join(held)}",
-                RankDeficientWarning,
-                stacklevel=3,
-            )
     else:
         scols = np.zeros(0, dtype=np.int64)
     spos = np.searchsorted(fcols, scols)  # positions of S inside F
@@ -388,6 +375,11 @@ def run_levenberg_marquardt(
                 )  # fmt: skip
                 bp_final = bp_it
                 last_rank, last_K, last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
+                if problem.identifiable_only and bp_it.rank != scols.size:
+                    # the rank changed along the way (e.g. a special initial geometry):
+                    # re-select the identifiable subset at the current point
+                    scols = fcols[bp_it.independent]
+                    spos = np.searchsorted(fcols, scols)
                 last_obs = obs_of(ne.H)
                 if actual <= ftol * old_cost:
                     status = 2
@@ -430,6 +422,25 @@ def run_levenberg_marquardt(
 
     # ---- assemble the result
     assert status is not None
+    if bp_final is not None:
+        held = [names[j] for j in fcols if j not in set(scols.tolist())]
+        dependent = [names[j] for j in fcols[~bp_final.independent]]
+        if problem.identifiable_only and held:
+            warnings.warn(
+                f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
+                f"separately (rank {bp_final.rank}); held at their initial values: "
+                f"{', '.join(held)}",
+                RankDeficientWarning,
+                stacklevel=3,
+            )
+        elif not problem.identifiable_only and dependent:
+            warnings.warn(
+                f"the data cannot identify {len(dependent)} of the {fcols.size} requested "
+                f"parameters separately (rank {bp_final.rank}); estimated anyway "
+                f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
+                RankDeficientWarning,
+                stacklevel=3,
+            )
     x = state.coordinates(with_rot)
     if bounded and np.any(circle):
         xw = _wrap_into(x, problem.lower, problem.upper, circle)

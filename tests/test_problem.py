@@ -1,0 +1,163 @@
+"""The calibration problem: Jacobian against finite differences, registration, validation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kalibrot_pin import _se3
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.problem import (
+    CalibrationProblem,
+    CalibrationState,
+    adjoint,
+    kabsch,
+    robust_rho,
+)
+
+
+def _random_case(rng, orientation, convention, K=2, M=7):
+    n = 4
+    model = DHModel(
+        rng.normal(size=(n, 4)) * 0.5,
+        "rrpr",
+        convention=convention,
+        base=_se3.exp6(rng.normal(size=6)),
+        tool=_se3.exp6(rng.normal(size=6)),
+    )
+    q = rng.normal(size=(M, n))
+    R = np.stack([_se3.exp3(rng.normal(size=3)) for _ in range(M)])
+    data = MeasurementSet(
+        q, model.joint_names, rng.normal(size=(M, K, 3)), R if orientation != "none" else None
+    )
+    problem = CalibrationProblem.create(model, n_markers=K, orientation=orientation)
+    state = CalibrationState(
+        model, _se3.exp6(rng.normal(size=6)), rng.normal(size=(K, 3)), _se3.exp3(rng.normal(size=3))
+    )
+    return problem, problem.observations(data), state
+
+
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+@pytest.mark.parametrize("orientation", ["log", "quaternion", "none"])
+def test_jacobian_matches_central_differences(orientation, convention):
+    rng = np.random.default_rng(3)
+    problem, obs, state = _random_case(rng, orientation, convention)
+    J = problem.jacobian(state, obs)
+    N = len(problem.parameter_names)
+    assert J.shape == (obs.n_samples, problem.n_rows, N)
+    eps = 1e-6
+    for j in range(N):
+        d = np.zeros(N)
+        d[j] = eps
+        fd = -(problem.residuals(state.retract(d), obs) - problem.residuals(state.retract(-d), obs))
+        np.testing.assert_allclose(J[:, :, j], fd / (2 * eps), atol=2e-7, err_msg=problem.parameter_names[j])
+
+
+def test_normal_equations_do_not_depend_on_the_chunk_size():
+    rng = np.random.default_rng(4)
+    problem, obs, state = _random_case(rng, "log", "standard", M=23)
+    cols = np.flatnonzero(problem.estimate)
+    a = problem.normal_equations(state, obs, cols)
+    b = problem.replace(chunk_size=5).normal_equations(state, obs, cols)
+    np.testing.assert_allclose(a.H, b.H, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(a.g, b.g, rtol=1e-12, atol=1e-12)
+    J = problem.jacobian(state, obs, cols)
+    r = problem.residuals(state, obs)
+    w = problem.row_weights
+    H = np.einsum("mrj,r,mrk->jk", J, w, J)
+    np.testing.assert_allclose(a.H, H, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(a.g, np.einsum("mrj,r,mr->j", J, w, r), rtol=1e-10, atol=1e-10)
+    assert a.cost == pytest.approx(0.5 * np.sum(w * r * r))
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**31 - 1))
+def test_kabsch_recovers_a_rigid_transform(seed):
+    rng = np.random.default_rng(seed)
+    T = _se3.exp6(rng.normal(size=6) * 2)
+    src = rng.normal(size=(12, 3))
+    dst = src @ T[:3, :3].T + T[:3, 3]
+    np.testing.assert_allclose(kabsch(src, dst), T, atol=1e-9)
+
+
+def test_adjoint_maps_local_increments():
+    rng = np.random.default_rng(5)
+    T = _se3.exp6(rng.normal(size=6))
+    xi = rng.normal(size=6) * 1e-7
+    lhs = T @ _se3.exp6(xi) @ _se3.inverse(T)
+    rhs = _se3.exp6(adjoint(T) @ xi)
+    np.testing.assert_allclose(lhs, rhs, atol=1e-13)
+
+
+def test_registration_recovers_frame_and_markers_without_noise():
+    rng = np.random.default_rng(6)
+    model = DHModel([[0.3, 0, 0.2, np.pi / 2], [0, 0.1, 0.4, 0], [0.05, 0, 0.3, -np.pi / 2]], "rrr")
+    frame = _se3.exp6(np.array([1.0, -2.0, 0.5, 0.3, -0.2, 1.0]))
+    markers = np.array([[0.05, 0.02, 0.1], [-0.03, 0.04, 0.08]])
+    q = rng.uniform(-2, 2, size=(40, 3))
+    from kalibrot_pin.kinematics import forward_kinematics
+
+    fk = forward_kinematics(model, q)
+    pts = fk.positions[:, None, :] + np.einsum("mij,kj->mki", fk.rotations, markers)
+    pts = pts @ frame[:3, :3].T + frame[:3, 3]
+    data = MeasurementSet(q, model.joint_names, pts)
+    problem = CalibrationProblem.create(model, n_markers=2, orientation="none")
+    state = problem.initial_state(problem.observations(data))
+    np.testing.assert_allclose(state.frame, frame, atol=1e-8)
+    np.testing.assert_allclose(state.markers, markers, atol=1e-8)
+
+
+def test_robust_losses_match_their_definitions():
+    s = np.array([0.0, 0.5, 1.0, 4.0, 100.0])
+    rho, drho = robust_rho(s, "huber", 1.0)
+    np.testing.assert_allclose(rho, [0, 0.5, 1.0, 3.0, 19.0])
+    np.testing.assert_allclose(drho, [1, 1, 1, 0.5, 0.1])
+    rho, drho = robust_rho(s, "soft_l1", 2.0)
+    np.testing.assert_allclose(rho, 8 * (np.sqrt(1 + s / 4) - 1))
+    np.testing.assert_allclose(drho, 1 / np.sqrt(1 + s / 4))
+    h = 1e-7
+    num = (robust_rho(s + h, "soft_l1", 2.0)[0] - robust_rho(s - h + 2 * h * (s == 0), "soft_l1", 2.0)[0])
+    assert np.all(np.isfinite(num))
+
+
+def test_default_parameters_and_bounds(planar_2r):
+    p = CalibrationProblem.create(planar_2r, n_markers=1, orientation="none")
+    names = p.parameter_names
+    assert names[:8] == ("d1", "theta1", "a1", "alpha1", "d2", "theta2", "a2", "alpha2")
+    assert set(p.estimated_names) == set(names[:8]) | {
+        "frame_x", "frame_y", "frame_z", "frame_rx", "frame_ry", "frame_rz",
+        "marker1_x", "marker1_y", "marker1_z",
+    }  # fmt: skip
+    j = names.index("a1")
+    assert (p.lower[j], p.upper[j]) == pytest.approx((0.9, 1.1))
+    j = names.index("theta2")
+    assert (p.lower[j], p.upper[j]) == pytest.approx((-0.3, 0.3))
+    assert np.all(np.isinf(p.lower[8:]))
+    q = CalibrationProblem.create(planar_2r, weights={"x": 1, "y": 1, "rz": 1})
+    np.testing.assert_array_equal(q.weights, [1, 1, 0, 0, 0, 1])
+
+
+def test_invalid_problems_are_rejected_with_named_messages(planar_2r):
+    with pytest.raises(ProblemError, match="unknown parameter 'a9'"):
+        CalibrationProblem.create(planar_2r, estimate=["a9"])
+    with pytest.raises(ProblemError, match="unknown component"):
+        CalibrationProblem.create(planar_2r, weights={"w": 1})
+    with pytest.raises(ProblemError, match="weights"):
+        CalibrationProblem.create(planar_2r, weights=[1, 2])
+    with pytest.raises(ProblemError, match="pose parameters"):
+        CalibrationProblem.create(planar_2r, bounds={"frame_x": (-1, 1)})
+    with pytest.raises(ProblemError, match="a1: lower bound"):
+        CalibrationProblem.create(planar_2r, bounds={"a1": (2, 1)})
+    with pytest.raises(ProblemError, match="orientation form"):
+        CalibrationProblem.create(planar_2r, orientation="euler")
+    with pytest.raises(ProblemError, match="measurement_frame"):
+        CalibrationProblem.create(planar_2r, measurement_frame="guess")
+    data = MeasurementSet(np.zeros((3, 2)), ("q1", "q2"), np.zeros((3, 1, 3)))
+    with pytest.raises(ProblemError, match="needs measured orientations"):
+        CalibrationProblem.create(planar_2r, orientation="log").observations(data)
+    with pytest.raises(DatasetError, match="1 points per configuration but the problem expects 2"):
+        CalibrationProblem.create(planar_2r, n_markers=2, orientation="none").observations(data)
