@@ -63,9 +63,11 @@ def parameter_group(name: str) -> str:
     return name.split("_", 1)[0] if "_" in name else name
 
 
-def _group_separators(ax: Any, names: Sequence[str]) -> None:
+def _group_separators(ax: Any, names: Sequence[str], groups: Sequence[str] | None = None) -> None:
     """Thin vertical lines between joints and the joint label above each group."""
-    groups = [parameter_group(s) for s in names]
+    groups = [parameter_group(s) for s in names] if groups is None else [str(g) for g in groups]
+    if len(groups) != len(names):
+        raise DatasetError(f"`groups` has {len(groups)} entries for {len(names)} parameters")
     starts = [0] + [i for i in range(1, len(groups)) if groups[i] != groups[i - 1]]
     ends = [*starts[1:], len(groups)]
     for s in starts[1:]:
@@ -97,6 +99,7 @@ def plot_parameters(
     upper: ArrayLike | None = None,
     *,
     relative: bool = False,
+    groups: Sequence[str] | None = None,
     ax: Any = None,
     title: str | None = "Parameters: initial and calibrated",
 ) -> Any:
@@ -111,6 +114,8 @@ def plot_parameters(
         upper: Optional upper bounds, shape (p,) (``+inf`` where unbounded).
         relative: Plot every series minus ``initial`` (the change from the nominal value),
             which makes small changes and tight bounds visible next to large values.
+        groups: Group (joint) label of each parameter (default from the names:
+            ``theta3`` -> joint 3, ``base_x`` -> base).
         ax: Axes to draw on (default: a new figure).
         title: Axes title (None for none).
 
@@ -156,7 +161,7 @@ def plot_parameters(
         ax.plot(x, tru, label="true", gid="true", **TRUE_STYLE)
     ax.axhline(0.0, color="0.7", linewidth=0.6, zorder=0)
     _name_ticks(ax, names)
-    _group_separators(ax, names)
+    _group_separators(ax, names, groups)
     ax.set_ylabel("change from initial [m or rad]" if relative else "value [m or rad]")
     if title:
         ax.set_title(title, pad=14)
@@ -537,18 +542,35 @@ def save_figure(
             raise OutputError(f"output file(s) exist: {existing}; pass force=True to overwrite")
     base.parent.mkdir(parents=True, exist_ok=True)
     written = []
-    for fmt, target in zip(formats, targets, strict=True):
-        fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-        os.close(fd)
-        try:
-            figure.savefig(tmp, format=fmt, dpi=dpi)
-            os.replace(tmp, target)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-        written.append(target)
+    engine = figure.get_layout_engine()
+    try:
+        for fmt, target in zip(formats, targets, strict=True):
+            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+            os.close(fd)
+            try:
+                figure.savefig(tmp, format=fmt, dpi=dpi)
+                os.chmod(tmp, _FILE_MODE)
+                os.replace(tmp, target)
+            except BaseException:
+                with contextlib.suppress(OSError):
+                    os.unlink(tmp)
+                raise
+            written.append(target)
+            if engine is not None:  # the layout is done: do not redo it for every format
+                figure.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            figure.set_layout_engine(engine)
     return written
+
+
+def _umask_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _umask_mode()
 
 
 __all__ = [

@@ -555,6 +555,15 @@ class LiveViewer:
         self.close()
 
 
+def _umask_mode() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+_FILE_MODE = _umask_mode()
+
+
 def write_text_atomic(path: str | os.PathLike[str], text: str, *, force: bool = False) -> Path:
     """Write ``text`` to ``path`` through a temporary file in the same directory + ``os.replace``.
 
@@ -571,6 +580,7 @@ def write_text_atomic(path: str | os.PathLike[str], text: str, *, force: bool = 
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as fh:
             fh.write(text)
+        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600 files; give the usual permissions
         os.replace(tmp, out)
     except BaseException:
         with contextlib.suppress(OSError):
