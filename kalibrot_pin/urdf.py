@@ -448,7 +448,7 @@ def _build_modified(
                 i + 1, i + 2, s, i + 2,
             )  # fmt: skip
     origins = np.zeros((n, 3))
-    feet_next = [None] * n  # foot on axis i+1 of the normal leaving axis i
+    feet_next = [np.zeros(3)] * n  # foot on axis i+1 of the normal leaving axis i
     origins[n - 1] = _project_on_line(T_tip[:3, 3], P[n - 1], U[n - 1])
     for i in range(n - 2, -1, -1):
         if hay[i + 1] or parallel[i]:
@@ -478,11 +478,8 @@ def _build_modified(
             elif nv > _EPS_SMALL:
                 x = v / nv
             else:
-                x = (
-                    _last_x(np.eye(4), z, x_prev)
-                    if _perp_unit(x_prev, z) is None
-                    else (_perp_unit(x_prev, z))
-                )
+                xp = _perp_unit(x_prev, z)
+                x = xp if xp is not None else _last_x(np.eye(4), z, x_prev)
         F = _frame(origins[i], x, z)
         frames.append(F)
         x_prev = F[:3, 0]
@@ -796,7 +793,7 @@ def dh_frames(model: DHModel, q: ArrayLike | None = None) -> FloatArray:
     """
     qq = np.zeros(model.n_joints) if q is None else np.asarray(q, dtype=float).reshape(-1)
     if qq.shape != (model.n_joints,):
-        raise DatasetError(f"`q` must have shape ({model.n_joints},), got {np.shape(q)}")
+        raise DatasetError(f"`q` must have shape ({model.n_joints},), got {qq.shape}")
     out = np.empty((model.n_joints + 1, 4, 4))
     T = np.array(model.base)
     out[0] = T
