@@ -80,6 +80,7 @@ def generated_texts() -> dict[str, str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Write (or with ``--check`` compare) the shipped URDFs; return the exit code."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="compare only, do not write")
     args = parser.parse_args(argv)
