@@ -488,7 +488,12 @@ def dh_model_to_dict(
     Returns:
         A dict ready for ``json.dump`` (no NaN / Infinity: open bounds are ``null``).
     """
-    spec = DHModelSpec(model=model, lower=lower, upper=upper, estimate=estimate)
+    spec = DHModelSpec(
+        model=model,
+        lower=lower,  # type: ignore[arg-type]  # validated and converted in __post_init__
+        upper=upper,  # type: ignore[arg-type]
+        estimate=estimate,  # type: ignore[arg-type]
+    )
     joints = []
     for i in range(model.n_joints):
         pnames = _joint_param_names(model.hayati[i])

@@ -20,6 +20,7 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -336,8 +337,8 @@ def perturb_model(
 
 
 # --------------------------------------------------------------------------- paper cases
-def _frozen(arr: ArrayLike, dtype: type = float) -> NDArray:
-    out = np.array(arr, dtype=dtype)
+def _frozen(arr: ArrayLike, dtype: type = float) -> NDArray[Any]:
+    out: NDArray[Any] = np.array(arr, dtype=dtype)
     out.setflags(write=False)
     return out
 
@@ -397,8 +398,8 @@ def _case(
 ) -> PaperCase:
     return PaperCase(
         name=name,
-        true=DHModel(np.array(true), types, name=f"paper_{name}"),
-        initial=DHModel(np.array(initial), types, name=f"paper_{name}"),
+        true=DHModel(np.array(true), tuple(types), name=f"paper_{name}"),
+        initial=DHModel(np.array(initial), tuple(types), name=f"paper_{name}"),
         lower=_frozen(np.reshape(lower, -1)),
         upper=_frozen(np.reshape(upper, -1)),
         estimate=_frozen(np.reshape(estimate, -1), bool),
