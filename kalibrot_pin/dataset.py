@@ -188,6 +188,12 @@ def _parse_table(text: str, source: str) -> _Table:
         raise DatasetError(f"{source}: the file is empty; expected a header row and data rows")
     if "\r" in text:
         text = text.replace("\r\n", "\n")
+        if "\r" in text:
+            line = text.count("\n", 0, text.index("\r")) + 1
+            raise DatasetError(
+                f"{source}, row {line}: carriage return without line feed (old Mac line "
+                "endings?); expected LF or CRLF line endings"
+            )
     lines = text.split("\n")
     while lines and not lines[-1].strip():
         lines.pop()

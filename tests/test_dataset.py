@@ -173,6 +173,7 @@ ERRORS = [
     ("q1;x;y;z\n1;2;3;4\n", r"row 1: .*';'; expected comma-separated values"),
     ("q1\tx\ty\tz\n1\t2\t3\t4\n", r"row 1: .*a tab; expected comma-separated values"),
     ("q1,x,y,z\n1;2;3;4\n", r"row 2: 1 field\(s\).*expected comma-separated values"),
+    ("q1,x,y,z\r1,2,3,4\r", r"row 1: carriage return without line feed"),
     ("q1,x,y,z,qx2,qy2,qz2,qw2\n" + "0," * 7 + "1\n", r"orientation columns for marker 2"),
 ]
 
