@@ -569,6 +569,31 @@ class URDFChain:
 
         return pin.buildModelFromXML(self.urdf_text)
 
+    def pinocchio_geometry(
+        self, model: pinocchio.Model | None = None, kind: str = "visual"
+    ) -> pinocchio.GeometryModel:
+        """Pinocchio geometry (``"visual"`` or ``"collision"``) of the URDF.
+
+        Meshes are resolved through :attr:`package_dirs` and the URDF's own directory.
+
+        Args:
+            model: The model from :meth:`pinocchio_model` (built when None).
+            kind: ``"visual"`` or ``"collision"``.
+        """
+        import pinocchio as pin
+
+        kinds = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}
+        if kind not in kinds:
+            raise URDFError(f"unknown geometry kind {kind!r}; expected one of {tuple(kinds)}")
+        pm = self.pinocchio_model() if model is None else model
+        dirs = list(self.package_dirs)
+        if self.urdf_path is not None:
+            dirs.append(str(self.urdf_path.parent))
+        try:
+            return pin.buildGeomFromUrdfString(pm, self.urdf_text, kinds[kind], package_dirs=dirs)
+        except (RuntimeError, ValueError) as err:
+            raise URDFError(f"{self.source}: cannot load the {kind} geometry: {err}") from err
+
     @cached_property
     def _pin_indices(self) -> tuple[int, int, tuple[tuple[int, int], ...], int]:
         import pinocchio as pin

@@ -240,6 +240,16 @@ def test_chain_fields_and_repr(tmp_path):
     assert same.urdf_path is None and same.model.allclose(chain.model, atol=0.0)
 
 
+def test_pinocchio_geometry_resolves_package_meshes():
+    chain = load_robot_chain("panda")
+    geom = chain.pinocchio_geometry()
+    paths = [g.meshPath for g in geom.geometryObjects]
+    assert len(paths) == 11 and all(Path(p).is_file() for p in paths)
+    assert chain.pinocchio_geometry(kind="collision").ngeoms > 0
+    with pytest.raises(URDFError, match=r"unknown geometry kind 'mesh'"):
+        chain.pinocchio_geometry(kind="mesh")
+
+
 def test_mimic_joint_outside_the_chain_is_ignored():
     specs = [("revolute", (0, 0, 0.1), (0, 0, 0), (0, 0, 1))] * 2
     fingers = [
