@@ -184,7 +184,7 @@ def _parse_table(text: str, source: str) -> _Table:
     """Header + numeric body of a comma-separated text, fully validated."""
     if text.startswith("\ufeff"):
         text = text[1:]
-    if not text.strip():
+    if not text or text.isspace():
         raise DatasetError(f"{source}: the file is empty; expected a header row and data rows")
     if "\r" in text:
         text = text.replace("\r\n", "\n")
@@ -197,7 +197,7 @@ def _parse_table(text: str, source: str) -> _Table:
     lines = text.split("\n")
     while lines and not lines[-1].strip():
         lines.pop()
-    quick = "\n#" not in text and "\n\n" not in text and not text.lstrip().startswith("#")
+    quick = "\n#" not in text and "\n\n" not in text and not re.match(r"\s*#", text)
     values: FloatArray | None = None
     hint: int | None = None
     n_body = -1
