@@ -1,0 +1,111 @@
+"""The bundled example: a UR5 measured by a laser tracker, calibrated end to end.
+
+Everything is generated here (no data files ship with the package): the "true" robot is
+the example-robot-data UR5 with its joint origins off by about 1 mm and 0.15 deg and its
+joint zero offsets off by about 0.2 deg; a tracker of unknown pose measures a marker 10 cm
+from the flange with 0.05 mm noise at 300 training and 100 test configurations. The demo
+calibrates the nominal URDF on the training set and writes, into one folder:
+
+* ``train.csv``, ``test.csv``: the measurements (the CSV format of ``docs/formats.md``);
+* ``ur5_true.urdf``: the simulated true robot, for comparison;
+* ``ur5_calibrated.urdf``: the calibrated URDF (meshes untouched, joint origins patched);
+* ``result.json``: the result (``kalibrot-pin/result@1``);
+* ``report/index.html``: the report (plots and the 3-D scene), unless disabled.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from kalibrot_pin.exceptions import OutputError
+
+NOISE = 5e-5  # 0.05 mm
+MARKER = (0.01, -0.02, 0.1)  # 10 cm from the flange [m]
+FRAME_XYZ = (2.1, -0.6, 0.35)  # the tracker 2 m away [m]
+FRAME_RPY = (0.02, -0.03, 2.4)  # [rad]
+OUTPUTS = ("train.csv", "test.csv", "ur5_true.urdf", "ur5_calibrated.urdf", "result.json", "report")
+
+
+def run_demo(
+    out: str | os.PathLike[str] = "kalibrot-demo",
+    *,
+    force: bool = False,
+    solver: str = "pinv",
+    report: bool = True,
+    seed: int = 7,
+) -> str:
+    """Simulate, calibrate and export the UR5 example; returns a printable summary.
+
+    Args:
+        out: Output folder (created).
+        force: Replace the outputs of a previous run in ``out``.
+        solver: ``"pinv"`` or ``"qp"``.
+        report: Also write the HTML report (plots and meshcat scene).
+        seed: Seed of the simulation.
+
+    Raises:
+        OutputError: ``out`` already holds demo outputs and ``force`` is False.
+    """
+    from kalibrot_pin._se3 import matrix_from_rpy, transform
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.cli import RESULT_FORMAT
+    from kalibrot_pin.dataset import write_measurements
+    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+    folder = Path(out)
+    existing = [name for name in OUTPUTS if (folder / name).exists()]
+    if existing and not force:
+        raise OutputError(
+            f"{folder} already holds {', '.join(existing)}; pass --force to replace them"
+        )
+    folder.mkdir(parents=True, exist_ok=True)
+    rng = np.random.default_rng(seed)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=rng)
+    frame = transform(matrix_from_rpy(np.array(FRAME_RPY)), np.array(FRAME_XYZ))
+    marker = [np.array(MARKER)]
+    data = {}
+    for name, m in (("train", 300), ("test", 100)):
+        q = random_configurations(chain.model, m, rng)
+        data[name] = simulate_measurements(
+            true, q, measurement_frame=frame, markers=marker, noise_position=NOISE, rng=rng
+        )
+        write_measurements(folder / f"{name}.csv", data[name], force=True)
+    write_calibrated_urdf(chain, true, folder / "ur5_true.urdf", force=True)
+    result = calibrate(chain.model, data["train"], test=data["test"], solver=solver)
+    write_calibrated_urdf(
+        chain,
+        result.model,
+        folder / "ur5_calibrated.urdf",
+        markers=list(result.markers),
+        force=True,
+    )
+    payload = result.to_dict()
+    payload["format"] = RESULT_FORMAT
+    payload["robot"] = {"source": "robot:ur5", "base_link": chain.base_link, "tip": chain.tip}
+    from kalibrot_pin._io import write_text_atomic
+
+    write_text_atomic(folder / "result.json", json.dumps(payload, indent=1) + "\n", force=True)
+    if report:
+        from kalibrot_pin.report import write_report
+
+        write_report(folder / "report", result, data["train"], data["test"], force=True)
+    floor = NOISE * math.sqrt(3.0)
+    test_rms = result.test_errors.position_rms if result.test_errors else float("nan")
+    nominal = result.problem  # errors of the nominal model are in the first history entry
+    del nominal
+    lines = [
+        "kalibrot-pin demo: UR5 (example-robot-data), laser tracker of unknown pose, marker 10 cm",
+        f"  true robot off by ~1 mm / 0.15 deg (joint offsets ~0.2 deg); noise {NOISE * 1e3:.3f} mm",
+        result.summary(),
+        f"  held-out position RMS {test_rms * 1e3:.4f} mm vs noise floor {floor * 1e3:.4f} mm "
+        f"(ratio {test_rms / floor:.3f})",
+    ]
+    return "\n".join(lines)
