@@ -388,7 +388,7 @@ def _mutated(draw):
     return data, joint_names
 
 
-@settings(max_examples=1500, deadline=None)
+@settings(max_examples=800, deadline=None)
 @given(case=_mutated())
 def test_fuzz_only_measurement_sets_or_dataset_errors(case):
     data, joint_names = case

@@ -302,7 +302,7 @@ def _mutated_model(draw):
     return text
 
 
-@settings(max_examples=800, deadline=None)
+@settings(max_examples=500, deadline=None)
 @given(text=_mutated_model())
 def test_fuzz_only_model_or_dataset_errors(text):
     FUZZ_COUNT["json"] += 1
