@@ -79,9 +79,12 @@ def calibrate(
         loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
         loss_scale: Robust scale [m] (default automatic).
         test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
-        max_iter: Maximum iterations. damping: initial LM lambda (scaled system).
-        ftol: Relative cost decrease tolerance. xtol: step tolerance.
-        gtol: Gradient tolerance. cost_tol: absolute cost threshold.
+        max_iter: Maximum iterations.
+        damping: Initial LM lambda (relative to the unit diagonal of the scaled system).
+        ftol: Relative cost decrease tolerance.
+        xtol: Step tolerance.
+        gtol: Gradient tolerance.
+        cost_tol: Absolute cost threshold.
         verbose: 0, 1 (final report) or 2 (per-iteration table).
         callback: Called with an :class:`IntermediateResult` after every iteration;
             ``StopIteration`` stops cleanly.

@@ -237,7 +237,7 @@ def base_parameters(
     r = 0
     if idx.size:
         Hs = H[np.ix_(idx, idx)] / np.outer(d[idx], d[idx])
-        lam, V = np.linalg.eigh(Hs)
+        lam, V = scipy.linalg.eigh(Hs, check_finite=False)
         s = np.sqrt(np.clip(lam, 0.0, None))
         small = s <= rank_tol * s.max()
         r = int(np.count_nonzero(~small))

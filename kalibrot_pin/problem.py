@@ -159,8 +159,11 @@ class CalibrationState:
         return CalibrationState(model, frame, markers, R_X)
 
     def coordinates(self, with_marker_rotation: bool = True) -> FloatArray:
-        """Flat coordinates: DH values, then (xyz, rotation vector) of base, tool, frame,
-        the marker positions and the rotation vector of ``R_X``."""
+        """Flat coordinates (N,) in the order of the parameter names.
+
+        DH values, then (xyz, rotation vector) of base, tool, frame, the marker positions and
+        the rotation vector of ``R_X``.
+        """
         parts = [self.model.vector]
         for T in (self.model.base, self.model.tool, self.frame):
             parts += [T[:3, 3], _se3.log3(T[:3, :3])]
@@ -694,8 +697,10 @@ class CalibrationProblem:
 
     # ------------------------------------------------------------------ model
     def predict(self, state: CalibrationState, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Predicted points (M, K, 3) [m] and tracked-frame rotations (M, 3, 3) in the sensor
-        frame for validated joint values ``q`` (M, n)."""
+        """Predicted points (M, K, 3) [m] and tracked-frame rotations (M, 3, 3).
+
+        Both in the sensor frame, for validated joint values ``q`` (M, n).
+        """
         cp = chain_pass(state.sensor_model(), q, jacobian=False)
         pts = cp.position.T[:, None, :] + np.einsum("ijm,kj->mki", cp.rotation, state.markers)
         R = np.einsum("ijm,jk->mik", cp.rotation, state.marker_rotation)

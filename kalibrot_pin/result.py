@@ -392,8 +392,7 @@ class CalibrationResult:
 
     @property
     def unidentifiable_names(self) -> tuple[str, ...]:
-        """Requested parameters held at their initial value because the data cannot
-        identify them separately."""
+        """Requested parameters held at their initial value (not identifiable separately)."""
         req = set(self.problem.estimated_names)
         return tuple(p.name for p in self.parameters if p.name in req and not p.estimated)
 
@@ -427,8 +426,10 @@ class CalibrationResult:
         return R
 
     def residuals(self, data: MeasurementSet) -> FloatArray:
-        """Unweighted residuals (M, rows), measured minus predicted: 3 per marker, then the
-        orientation rows of the problem's form."""
+        """Unweighted residuals (M, rows), measured minus predicted.
+
+        3 rows per marker, then the orientation rows of the problem's form.
+        """
         return self.problem.residuals(self.state, self.problem.observations(data))
 
     def evaluate(self, data: MeasurementSet) -> ErrorReport:

@@ -25,7 +25,11 @@ from kalibrot_pin.simulate import paper_3r, paper_kuka, paper_stanford
 KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
 COMPONENTS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 
-CASES = {"3r": (paper_3r, "3r"), "stanford": (paper_stanford, "stanford"), "kuka": (paper_kuka, "Kuka")}
+CASES = {
+    "3r": (paper_3r, "3r"),
+    "stanford": (paper_stanford, "stanford"),
+    "kuka": (paper_kuka, "Kuka"),
+}
 # (cost bound in the original metric, position RMSE [m], rotation RMS [deg]) per solver.
 # Costs: the plain Levenberg-Marquardt optimum of the README (0.02547, 0.0392, 0.0302346),
 # rounded up in the last digit; for kuka/qp the bound-constrained optimum (true values sit
@@ -58,17 +62,19 @@ def kalibrot_metric(model, q, P, used) -> float:
 
 
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
-@pytest.mark.parametrize(
-    "case", ["3r", "stanford", pytest.param("kuka", marks=pytest.mark.slow)]
-)
+@pytest.mark.parametrize("case", ["3r", "stanford", pytest.param("kuka", marks=pytest.mark.slow)])
 def test_reaches_the_optimum_where_the_original_stalls(case, solver):
     if not KALIBROT.is_dir():
         pytest.skip("../shared/datasets/kalibrot is not beside the repository")
     make, stem = CASES[case]
     pc = make()
-    clean_q, clean_p = (f"Q_{stem}_2.csv", f"P_m_{stem}_2.csv") if case != "kuka" else (
-        "Q_Kuka.csv",
-        "P_m_Kuka.csv",
+    clean_q, clean_p = (
+        (f"Q_{stem}_2.csv", f"P_m_{stem}_2.csv")
+        if case != "kuka"
+        else (
+            "Q_Kuka.csv",
+            "P_m_Kuka.csv",
+        )
     )
     data = read_kalibrot_pair(
         KALIBROT / f"Q_{stem}_3.csv", KALIBROT / f"P_m_{stem}_3.csv", quaternion_tolerance=0.5

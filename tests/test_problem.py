@@ -54,7 +54,9 @@ def test_jacobian_matches_central_differences(orientation, convention):
         d = np.zeros(N)
         d[j] = eps
         fd = -(problem.residuals(state.retract(d), obs) - problem.residuals(state.retract(-d), obs))
-        np.testing.assert_allclose(J[:, :, j], fd / (2 * eps), atol=2e-7, err_msg=problem.parameter_names[j])
+        np.testing.assert_allclose(
+            J[:, :, j], fd / (2 * eps), atol=2e-7, err_msg=problem.parameter_names[j]
+        )
 
 
 def test_normal_equations_do_not_depend_on_the_chunk_size():
@@ -120,7 +122,10 @@ def test_robust_losses_match_their_definitions():
     np.testing.assert_allclose(rho, 8 * (np.sqrt(1 + s / 4) - 1))
     np.testing.assert_allclose(drho, 1 / np.sqrt(1 + s / 4))
     h = 1e-7
-    num = (robust_rho(s + h, "soft_l1", 2.0)[0] - robust_rho(s - h + 2 * h * (s == 0), "soft_l1", 2.0)[0])
+    num = (
+        robust_rho(s + h, "soft_l1", 2.0)[0]
+        - robust_rho(s - h + 2 * h * (s == 0), "soft_l1", 2.0)[0]
+    )
     assert np.all(np.isfinite(num))
 
 

@@ -44,8 +44,9 @@ def qp_step(
             "the 'qp' solver needs proxsuite: pip install kalibrot-pin (or pip install proxsuite)"
         ) from err
     n = Hs.shape[0]
-    if not (np.any(np.isfinite(lb)) or np.any(np.isfinite(ub))):
-        return pinv_step(Hs, gs, damping, lb, ub)
+    free_step = pinv_step(Hs, gs, damping, lb, ub)
+    if np.all(np.isfinite(free_step)) and np.all(free_step >= lb) and np.all(free_step <= ub):
+        return free_step  # no bound active: the QP's solution is the unconstrained step
     P = np.ascontiguousarray(Hs + damping * np.eye(n))
     qp = proxqp.dense.QP(n, 0, 0, True)
     qp.settings.eps_abs = 1e-12
@@ -61,7 +62,22 @@ def qp_step(
         x = pinv_step(Hs, gs, damping, lb, ub)
         if not np.all(np.isfinite(x)):
             x = np.zeros(n)
-    return np.clip(x, lb, ub)
+    x = np.clip(x, lb, ub)
+    # polish on the active set (ProxQP is accurate to eps_abs only): fix the variables at
+    # their bounds and solve the equality-constrained rest exactly
+    tol = 1e-9 * (1.0 + np.abs(x))
+    fixed = (x - lb <= tol) | (ub - x <= tol)
+    if np.any(~fixed):
+        f = ~fixed
+        rhs = gs[f] - P[np.ix_(f, fixed)] @ x[fixed]
+        try:
+            xf = np.linalg.solve(P[np.ix_(f, f)], rhs)
+        except np.linalg.LinAlgError:  # pragma: no cover - P is positive definite
+            return x
+        if np.all(xf >= lb[f]) and np.all(xf <= ub[f]):
+            x = x.copy()
+            x[f] = xf
+    return x
 
 
 def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> CalibrationResult:

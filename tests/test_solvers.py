@@ -1,0 +1,344 @@
+"""Solvers: recovery, bounds, masks, invariance, failure modes, paper experiments (Table I)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kalibrot_pin import _se3
+from kalibrot_pin.calibrate import calibrate
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning, SolverNotFound
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.simulate import paper_3r, paper_stanford, simulate_measurements
+from kalibrot_pin.solvers import available_solvers, get_solver
+
+NOMINAL = DHModel(
+    [
+        [0.35, 0.0, 0.05, np.pi / 2],
+        [0.0, np.pi / 2, 0.45, 0.0],
+        [0.0, 0.0, 0.05, np.pi / 2],
+        [0.40, 0.0, 0.0, -np.pi / 2],
+        [0.0, 0.0, 0.0, np.pi / 2],
+        [0.08, 0.0, 0.0, 0.0],
+    ],
+    "rrrrrr",
+    name="arm6",
+)
+FRAME = _se3.exp6(np.array([1.2, -0.4, 0.3, 0.2, -0.1, 0.7]))
+MARKER = _se3.exp6(np.array([0.03, -0.02, 0.06, 0.1, 0.2, -0.3]))
+
+
+def _truth(seed=0):
+    rng = np.random.default_rng(seed)
+    return NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=2e-3, size=24))
+
+
+def _data(model, M, seed, noise=0.0, orientation=True):
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-2.5, 2.5, size=(M, 6))
+    return simulate_measurements(
+        model, q, measurement_frame=FRAME, markers=[MARKER], orientation=orientation,
+        noise_position=noise, noise_orientation=noise, rng=rng,
+    )  # fmt: skip
+
+
+def _quiet(fn, *args, **kwargs):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RankDeficientWarning)
+        return fn(*args, **kwargs)
+
+
+def test_registry_and_unknown_solver():
+    assert available_solvers() == ("pinv", "qp")
+    with pytest.raises(SolverNotFound, match="unknown solver 'lm'; available solvers: pinv, qp"):
+        get_solver("lm")
+    data = _data(NOMINAL, 5, 0)
+    with pytest.raises(SolverNotFound, match="available solvers"):
+        calibrate(NOMINAL, data, solver="lm")
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_noise_free_recovery_with_unknown_frame_and_marker(solver):
+    # first find which parameters the data cannot identify, then make a truth that differs
+    # from the nominal model only in identifiable ones: they must be recovered exactly
+    probe = _quiet(calibrate, NOMINAL, _data(_truth(), 60, 1), solver=solver, max_iter=50)
+    held = set(probe.unidentifiable_names)
+    assert len(held) == 24 + 12 - (4 * 6 + 6)  # 4R + 6 identifiable with full-pose data
+    x = NOMINAL.vector.copy()
+    perturb = _truth().vector - NOMINAL.vector
+    keep = np.array([n not in held for n in NOMINAL.parameter_names])
+    true = NOMINAL.with_vector(x + perturb * keep)
+    train, test = _data(true, 60, 2), _data(true, 30, 3)
+    res = _quiet(calibrate, NOMINAL, train, solver=solver, test=test, max_iter=50)
+    assert res.success, res.message
+    assert set(res.unidentifiable_names) == held
+    np.testing.assert_allclose(res.model.vector, true.vector, atol=1e-9)
+    np.testing.assert_allclose(res.measurement_frame, FRAME, atol=1e-9)
+    np.testing.assert_allclose(res.markers[0], MARKER, atol=1e-9)
+    np.testing.assert_allclose(res.predict(test), test.points, atol=1e-9)
+    assert res.test_errors is not None and res.test_errors.position_rms < 1e-9
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_noisy_test_error_is_at_the_noise_floor(solver):
+    sigma = 1e-3
+    true = _truth(4)
+    train, test = _data(true, 400, 5, noise=sigma), _data(true, 300, 6, noise=sigma)
+    res = _quiet(calibrate, NOMINAL, train, solver=solver, test=test)
+    assert res.success
+    floor = np.sqrt(3) * sigma  # RMS distance of a point with i.i.d. noise per coordinate
+    assert res.test_errors is not None
+    assert res.test_errors.position_rms <= 1.10 * floor
+    assert res.test_errors.orientation_rms <= 1.10 * np.sqrt(3) * sigma
+    initial_rms = np.sqrt(
+        np.mean(
+            np.sum(
+                (_quiet(calibrate, NOMINAL, test, max_iter=0).predict(test) - test.points) ** 2,
+                axis=2,
+            )
+        )
+    )
+    assert initial_rms > 5 * floor
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.001, 0.05))
+def test_qp_never_leaves_its_bounds(seed, width):
+    rng = np.random.default_rng(seed)
+    nominal = DHModel([[0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.5, 0.0], [0.0, 0.0, 0.3, 0.0]], "rrr")
+    true = nominal.with_vector(nominal.vector + rng.normal(scale=0.05, size=12))
+    q = rng.uniform(-2, 2, size=(40, 3))
+    data = simulate_measurements(true, q, orientation=True)
+    x0 = nominal.vector
+    lo, hi = x0 - width, x0 + width * rng.uniform(0.2, 1.0, size=12)
+    res = _quiet(
+        calibrate, nominal, data, solver="qp", bounds=(lo, hi), measurement_frame="identity",
+        markers=None, max_iter=15,
+    )  # fmt: skip
+    x = res.model.vector
+    assert np.all(x >= lo) and np.all(x <= hi)
+    assert np.all(np.isfinite(res.x))
+    for h in res.history:
+        assert np.isfinite(h.cost)
+
+
+def test_qp_agrees_with_pinv_without_active_bounds():
+    true = _truth(7)
+    data = _data(true, 80, 8, noise=1e-4)
+    wide = (NOMINAL.vector - 1.0, NOMINAL.vector + 1.0)
+    a = _quiet(calibrate, NOMINAL, data, solver="pinv", bounds=wide)
+    b = _quiet(calibrate, NOMINAL, data, solver="qp", bounds=wide)
+    assert not np.any(b.active_mask)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-8)
+    assert a.nit == b.nit
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_masked_parameters_do_not_move(solver):
+    true = _truth(9)
+    data = _data(true, 50, 10, noise=1e-4)
+    est = [
+        "theta2",
+        "a2",
+        "theta3",
+        "d4",
+        "alpha5",
+        *[f"frame_{c}" for c in ("x", "y", "z", "rx", "ry", "rz")],
+    ]
+    res = _quiet(calibrate, NOMINAL, data, solver=solver, estimate=est, markers=MARKER)
+    for p in res.parameters:
+        if p.name not in est:
+            assert p.final == p.initial, p.name
+    assert sum(p.estimated for p in res.parameters) == len(est)
+    np.testing.assert_allclose(res.markers[0], MARKER, atol=0)
+    assert any(abs(p.final - p.initial) > 1e-4 for p in res.parameters if p.name in est)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_shuffling_rows_changes_nothing(solver):
+    data = _data(_truth(11), 70, 12, noise=1e-3)
+    perm = np.random.default_rng(13).permutation(70)
+    a = _quiet(calibrate, NOMINAL, data, solver=solver)
+    b = _quiet(calibrate, NOMINAL, data.subset(perm), solver=solver)
+    np.testing.assert_allclose(a.x, b.x, atol=1e-10)
+    assert a.nit == b.nit
+    c = _quiet(calibrate, NOMINAL, data, solver=solver)
+    np.testing.assert_array_equal(a.x, c.x)  # deterministic
+
+
+def test_stopping_reasons_are_results_not_exceptions():
+    data = _data(_truth(14), 40, 15, noise=1e-3)
+    res = _quiet(calibrate, NOMINAL, data, max_iter=1)
+    assert (res.status, res.success, res.nit) == (0, False, 1)
+    assert "maximum number of iterations" in res.message
+    seen = []
+
+    def cb(info):
+        seen.append(info.nit)
+        if info.nit == 2:
+            raise StopIteration
+
+    res = _quiet(calibrate, NOMINAL, data, callback=cb)
+    assert (res.status, res.success, res.nit, seen) == (-2, False, 2, [1, 2])
+    assert "callback" in res.message
+    with pytest.raises(ProblemError, match="max_iter"):
+        calibrate(NOMINAL, data, max_iter=-1)
+    with pytest.raises(ProblemError, match="damping"):
+        calibrate(NOMINAL, data, damping=0.0)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_far_off_start_and_metre_outliers_stay_sane(solver):
+    true = _truth(16)
+    data = _data(true, 120, 17, noise=1e-4)
+    rng = np.random.default_rng(18)
+    pts = data.points.copy()
+    bad = rng.choice(120, size=6, replace=False)
+    pts[bad] += rng.normal(scale=2.0, size=(6, 1, 3))
+    dirty = MeasurementSet(data.q, data.joint_names, pts, data.rotations)
+    far = NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=0.08, size=24))
+    res = _quiet(calibrate, far, dirty, solver=solver, loss="huber", loss_scale=0.01)
+    assert np.all(np.isfinite(res.x))
+    assert np.abs(res.model.params[:, [0, 2]]).max() < 2.0
+    assert res.status in (0, 1, 2, 3, 5)
+    if solver == "qp":
+        p = res.problem
+        n4 = far.n_params
+        assert np.all(res.x[:n4] >= p.lower[:n4]) and np.all(res.x[:n4] <= p.upper[:n4])
+    found = {o.row for o in res.outliers}
+    assert {int(data.rows[i]) for i in bad} <= found
+    assert len(found) <= 10
+    assert res.train_errors.position_rms > 0.1  # the outliers are still in the data
+
+
+def test_robust_loss_beats_linear_on_outliers():
+    true = _truth(19)
+    data = _data(true, 150, 20, noise=1e-4)
+    test = _data(true, 100, 21, noise=0.0)
+    rng = np.random.default_rng(22)
+    pts = data.points.copy()
+    bad = rng.choice(150, size=8, replace=False)
+    pts[bad] += rng.normal(scale=0.5, size=(8, 1, 3))
+    dirty = MeasurementSet(data.q, data.joint_names, pts, data.rotations)
+    lin = _quiet(calibrate, NOMINAL, dirty, test=test)
+    hub = _quiet(calibrate, NOMINAL, dirty, test=test, loss="huber", loss_scale=0.002)
+    soft = _quiet(calibrate, NOMINAL, dirty, test=test, loss="soft_l1")
+    assert hub.test_errors.position_rms < 0.2 * lin.test_errors.position_rms
+    assert soft.test_errors.position_rms < 0.2 * lin.test_errors.position_rms
+    assert hub.test_errors.position_rms < 1e-3
+
+
+def _warned_names(fn, *args, **kwargs):
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        res = fn(*args, **kwargs)
+    msgs = [str(x.message) for x in w if issubclass(x.category, RankDeficientWarning)]
+    assert msgs, "expected a RankDeficientWarning"
+    return res, msgs[0]
+
+
+def test_a_joint_that_never_moves_is_reported():
+    true = _truth(23)
+    rng = np.random.default_rng(24)
+    q = rng.uniform(-2, 2, size=(80, 6))
+    q[:, 2] = 0.3  # joint 3 never moves: 4 identifiable parameters fewer (4 x 5 + 6)
+    data = simulate_measurements(
+        true, q, measurement_frame=FRAME, markers=[MARKER], orientation=True
+    )
+    res, msg = _warned_names(calibrate, NOMINAL, data)
+    assert res.rank == 26
+    held = res.unidentifiable_names
+    assert len(held) == 36 - 26 and all(n in msg for n in held)
+    assert res.success
+    np.testing.assert_allclose(res.predict(data), data.points, atol=1e-9)
+
+
+def test_identical_configurations_and_too_few_configurations():
+    true = _truth(25)
+    q = np.tile(np.array([[0.1, 0.5, -0.3, 0.7, 0.2, -0.4]]), (10, 1))
+    data = simulate_measurements(
+        true, q, measurement_frame=FRAME, markers=[MARKER], orientation=True
+    )
+    res, msg = _warned_names(calibrate, NOMINAL, data, measurement_frame=FRAME, markers=[MARKER])
+    assert res.rank <= 6 and res.success
+    np.testing.assert_allclose(res.predict(data), data.points, atol=1e-9)
+    few = _data(true, 3, 26)  # 3 configurations x 6 rows = 18 < 24 + 12 parameters
+    res, msg = _warned_names(calibrate, NOMINAL, few)
+    assert res.rank <= 18
+    np.testing.assert_allclose(res.predict(few), few.points, atol=1e-9)
+    assert np.all(np.isfinite(res.x))
+
+
+def test_position_only_data_cannot_give_a_marker_orientation():
+    true = _truth(27)
+    data = _data(true, 50, 28, orientation=False)
+    est = list(NOMINAL.parameter_names[4:8]) + [
+        "marker1_x",
+        "marker1_y",
+        "marker1_z",
+        "marker_rx",
+        "marker_ry",
+        "marker_rz",
+    ]
+    res, msg = _warned_names(
+        calibrate, NOMINAL.with_vector(np.r_[true.vector[:4], NOMINAL.vector[4:8], true.vector[8:]]),
+        data, estimate=est, measurement_frame=FRAME,
+    )  # fmt: skip
+    for name in ("marker_rx", "marker_ry", "marker_rz"):
+        assert name in msg
+        assert not res.parameter(name).estimated
+    np.testing.assert_allclose(res.model.vector[4:8], true.vector[4:8], atol=1e-9)
+    np.testing.assert_allclose(res.markers[0][:3, 3], MARKER[:3, 3], atol=1e-9)
+
+
+# ------------------------------------------------------------------ the paper's Table I
+def _paper_run(make, solver):
+    pc = make()
+    data = simulate_measurements(
+        pc.true,
+        pc.configurations(),
+        orientation=True,
+        noise_position=0.1,
+        quaternion_noise=0.05,
+        rng=0,
+    )
+    est = [n for n, e in zip(pc.initial.parameter_names, pc.estimate, strict=True) if e]
+    res = _quiet(
+        calibrate, pc.initial, data, solver=solver, estimate=est, bounds=(pc.lower, pc.upper),
+        weights={c: 1.0 for c in pc.components}, orientation="quaternion",
+        measurement_frame="identity", markers=None, damping=pc.damping, max_iter=300,
+    )  # fmt: skip
+    return pc, data, res
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_paper_planar_3r(solver):
+    pc, data, res = _paper_run(paper_3r, solver)
+    assert res.success and res.rank == 6 and not res.unidentifiable_names
+    assert res.nit <= 15  # the paper: 11 iterations for both solvers
+    err = np.abs(res.model.vector - pc.true.vector)[pc.estimate]
+    assert err.max() < 0.05  # 0.1 m noise: errors of ~1e-2 are what the data allow
+    assert res.cost_history[-1] < 0.3 * res.cost_history[0]
+    assert np.all(np.diff(res.cost_history) <= 0)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_paper_stanford(solver):
+    pc, data, res = _paper_run(paper_stanford, solver)
+    assert res.success and res.rank == 22  # two parameters only in combination
+    assert set(res.unidentifiable_names) == {"d3", "a3"}
+    assert any(e.startswith("d4 + 1") for e in res.base.expressions)  # d4 absorbs d3
+    assert res.nit <= 30  # the paper: pinv 22, qp 26
+    mean_cost = 2 * res.cost / data.n_samples
+    assert mean_cost < 0.0375  # noise floor of the normalised-quaternion cost
+    names = pc.true.parameter_names
+    err = dict(zip(names, res.model.vector - pc.true.vector, strict=True))
+    for n in names:
+        if n not in ("theta3", "theta4", "d3", "a3"):  # theta3 + theta4 only, as alpha3 ~ 0
+            assert abs(err[n]) < 0.03, n
+    assert abs(err["theta3"] + err["theta4"]) < 0.03
