@@ -1,0 +1,125 @@
+"""Identifiability: rank counts of serial robots, base parameters, K, observability."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kalibrot_pin import _se3
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.identifiability import (
+    base_parameters,
+    identification_matrix,
+    observability_indices,
+    parameter_std,
+)
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.problem import CalibrationProblem
+
+
+def _rank(seed: int, full_pose: bool, convention: str) -> tuple[int, int, int]:
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 7))
+    types = "".join(rng.choice(["r", "p"], size=n, p=[0.7, 0.3]))
+    model = DHModel(
+        rng.uniform(-0.5, 0.5, size=(n, 4)) * [1, 3, 1, 3], types, convention=convention
+    )
+    q = rng.uniform(-2, 2, size=(80, n))
+    R = np.stack([_se3.exp3(v) for v in rng.normal(size=(80, 3))]) if full_pose else None
+    data = MeasurementSet(q, model.joint_names, rng.normal(size=(80, 1, 3)), R)
+    problem = CalibrationProblem.create(
+        model, orientation="log" if full_pose else "none", measurement_frame="identity"
+    )
+    est = problem.estimate.copy()
+    kinds = problem.parameter_kinds
+    est |= np.array([k == "frame" for k in kinds])
+    obs = problem.observations(data)
+    state = problem.initial_state(obs)
+    cols = np.flatnonzero(est)
+    ne = problem.normal_equations(state, obs, cols)
+    bp = base_parameters(ne.H, [problem.parameter_names[j] for j in cols], normal=True)
+    R_count = types.count("r")
+    return bp.rank, R_count, n - R_count
+
+
+@pytest.mark.parametrize("convention", ["standard", "modified"])
+@pytest.mark.parametrize("seed", range(6))
+def test_identifiable_count_of_serial_robots(seed, convention):
+    rank, R, P = _rank(seed, True, convention)
+    assert rank == 4 * R + 2 * P + 6
+    rank, R, P = _rank(seed, False, convention)
+    assert rank == 4 * R + 2 * P + 3
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.integers(1, 4))
+def test_identification_matrix_keeps_predictions(seed, deficiency):
+    rng = np.random.default_rng(seed)
+    N = 8
+    B = rng.normal(size=(50, N - deficiency))
+    J = B @ rng.normal(size=(N - deficiency, N)) * rng.uniform(0.1, 10, size=N)
+    bp = base_parameters(J)
+    assert bp.rank == N - deficiency
+    assert bp.independent.sum() == bp.rank
+    # J dx = J K dx for every dx: the base parameters carry all that the data can see
+    np.testing.assert_allclose(J @ (np.eye(N) - bp.K), 0.0, atol=1e-8 * np.abs(J).max())
+    assert np.all(bp.K[~bp.independent] == 0.0)
+    np.testing.assert_allclose(J @ bp.null_space, 0.0, atol=1e-8 * np.abs(J).max())
+    # the independent columns have full rank
+    assert np.linalg.matrix_rank(J[:, bp.independent]) == bp.rank
+    np.testing.assert_allclose(identification_matrix(J.T @ J, normal=True), bp.K, atol=1e-6)
+
+
+def test_base_parameters_of_a_known_combination():
+    J = np.array([[1.0, 2.0, 0.0], [0.5, 1.0, 1.0], [0.0, 0.0, 3.0]])  # col 1 = 2 col 0
+    bp = base_parameters(J, ["a", "b", "c"], normal=False)
+    assert bp.rank == 2
+    assert bp.dependent_names == ("b",)
+    assert bp.expressions[0] == "a + 2 b"
+    assert list(bp.identifiable) == [False, False, True]
+    # preference keeps b instead of a
+    bp2 = base_parameters(J, ["a", "b", "c"], normal=False, preference=[1.0, 10.0, 1.0])
+    assert bp2.dependent_names == ("a",)
+    assert bp2.expressions[0] == "b + 0.5 a"
+    zero = base_parameters(np.array([[1.0, 0.0]]), ["x", "y"], normal=False)
+    assert zero.rank == 1 and zero.dependent_names == ("y",) and zero.expressions == ("x",)
+
+
+def test_observability_indices_match_the_svd():
+    rng = np.random.default_rng(1)
+    J = rng.normal(size=(200, 6)) * [1, 2, 3, 4, 5, 60]
+    s = np.linalg.svd(J, compute_uv=False)
+    for o in (
+        observability_indices(J),
+        observability_indices(J.T @ J),
+        observability_indices(J.reshape(50, 4, 6)),
+    ):
+        assert o.log_o1 == pytest.approx(np.sum(np.log(s)))
+        assert o.o2 == pytest.approx(s[0] / s[-1])
+        assert o.o3 == pytest.approx(s[-1])
+        assert o.o4 == pytest.approx(s[-1] ** 2 / s[0])
+    big = observability_indices(np.eye(400) * 1e3, normal=False)
+    assert np.isfinite(big.log_o1) and big.log_o1 == pytest.approx(400 * np.log(1e3))
+    deficient = observability_indices(np.array([[1.0, 1.0], [2.0, 2.0]]), normal=False)
+    assert deficient.log_o1 == -np.inf and deficient.o2 == np.inf
+    assert deficient.to_dict()["o2"] is None
+
+
+def test_parameter_std_is_the_covariance_diagonal():
+    rng = np.random.default_rng(2)
+    J = rng.normal(size=(100, 3)) * [1, 10, 0.1]
+    std, cov = parameter_std(J.T @ J, 4.0)
+    np.testing.assert_allclose(cov, 4.0 * np.linalg.inv(J.T @ J), rtol=1e-10)
+    np.testing.assert_allclose(std, np.sqrt(np.diag(cov)))
+
+
+def test_bad_input_is_rejected():
+    with pytest.raises(ProblemError, match="2 names given for 3"):
+        base_parameters(np.eye(3), ["a", "b"])
+    with pytest.raises(ProblemError, match="non-finite"):
+        observability_indices(np.array([[np.nan, 1.0]]))
+    with pytest.raises(ProblemError, match="preference"):
+        base_parameters(np.eye(2), preference=[1.0, -1.0])

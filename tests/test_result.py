@@ -1,0 +1,73 @@
+"""CalibrationResult: JSON export, summary, predictions, evaluation."""
+
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+
+from kalibrot_pin import _se3
+from kalibrot_pin.calibrate import calibrate
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import RankDeficientWarning
+from kalibrot_pin.result import RESULT_FORMAT
+from kalibrot_pin.simulate import simulate_measurements
+
+NOMINAL = DHModel([[0.3, 0, 0.1, np.pi / 2], [0, 0.2, 0.5, 0], [0.1, 0, 0.3, -np.pi / 2]], "rrr")
+FRAME = _se3.exp6(np.array([0.5, 0.2, -0.1, 0.0, 0.1, 0.4]))
+
+
+def _result():
+    rng = np.random.default_rng(0)
+    true = NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=3e-3, size=12))
+    q = rng.uniform(-2, 2, size=(100, 3))
+    data = simulate_measurements(
+        true, q, measurement_frame=FRAME, markers=[[0.02, 0.0, 0.05], [0.0, 0.03, 0.04]],
+        noise_position=1e-4, rng=1,
+    )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RankDeficientWarning)
+        return calibrate(NOMINAL, data, test=0.25, rng=3), data
+
+
+def test_to_dict_is_json_ready_and_complete():
+    res, _ = _result()
+    d = json.loads(json.dumps(res.to_dict(), allow_nan=False))
+    assert d["format"] == RESULT_FORMAT == "kalibrot-pin/result@1"
+    assert set(d["measurement_frame"]) == {"xyz", "quat_xyzw"}
+    np.testing.assert_allclose(d["measurement_frame"]["xyz"], res.measurement_frame[:3, 3])
+    R = _se3.matrix_from_quat(np.array(d["measurement_frame"]["quat_xyzw"]))
+    np.testing.assert_allclose(R, res.measurement_frame[:3, :3], atol=1e-12)
+    assert len(d["markers"]) == 2
+    row = d["parameters"][0]
+    assert set(row) >= {"name", "joint", "initial", "final", "std", "estimated", "identifiable"}
+    assert d["iterations"] == res.nit == len(d["history"])
+    assert d["train"]["n_samples"] == 75 and d["test"]["n_samples"] == 25
+    assert d["rank"] == res.rank and isinstance(d["base_parameters"], list)
+    assert set(d["timings"]) == {"kinematics", "normal_equations", "step", "bookkeeping", "total"}
+
+
+def test_predict_evaluate_and_residuals_agree():
+    res, data = _result()
+    pts = res.predict(data)
+    assert pts.shape == (100, 2, 3)
+    np.testing.assert_allclose(res.predict(data.q), pts)
+    r = res.residuals(data)
+    np.testing.assert_allclose(r.reshape(100, 2, 3), data.points - pts, atol=1e-15)
+    err = res.evaluate(data)
+    assert err.position_rms == np.sqrt(np.mean(np.sum((data.points - pts) ** 2, axis=2)))
+    assert err.position_rms < 3e-4
+    assert err.r2["x"] > 0.999999
+    assert res.train_errors.mse["x"] < 2e-8
+    assert res.success and res.cost_history[0] > res.cost_history[-1]
+    assert np.all(np.isfinite(res.std[[p.estimated for p in res.parameters]]))
+
+
+def test_summary_names_the_status_and_parameters():
+    res, _ = _result()
+    text = res.summary()
+    assert "success" in text and res.message in text
+    assert "theta2" in text and "position RMS" in text
+    assert repr(res).startswith("CalibrationResult(solver='pinv'")
+    assert res.parameter("a2").joint == "q2"
