@@ -605,6 +605,8 @@ def show_calibration(
     frame_triads: bool = True,
     background: Sequence[float] | None = (1.0, 1.0, 1.0),
     camera: ArrayLike | None = None,
+    center_view: bool = True,
+    grid: bool = False,
     title: str = "kalibrot-pin calibration",
 ) -> CalibrationScene:
     """Build the scene of a calibration: two robots, measured and predicted points.
@@ -630,8 +632,11 @@ def show_calibration(
         play: Start the animation when the page opens (otherwise scrub it in the controls).
         frame_triads: Draw base and tool triads of DH robots.
         background: RGB of the page background (None: meshcat's default gradient).
-        camera: Camera position [m] in the world frame (it looks at the origin: meshcat
-            0.3 cannot move the orbit target). Default: in front of and above the scene.
+        camera: Camera position [m] relative to the view centre (meshcat 0.3 orbits about
+            the origin). Default: in front of and above the scene, framing it.
+        center_view: Shift the whole scene (robots, points and grid, by one transform on
+            ``/meshcat``) so that the middle of its bounding box is at the orbit centre.
+        grid: Show meshcat's ground grid (hidden by default: it renders poorly on white).
         title: Title of the page and of its legend.
 
     Returns:
@@ -740,7 +745,19 @@ def show_calibration(
     positions = [P[:, :3, 3] for P in all_poses]
     if meas is not None:
         positions.append(meas.reshape(-1, 3) @ Tm[:3, :3].T + Tm[:3, 3])
-    cam = camera if camera is not None else _default_camera(np.concatenate(positions))
+    pts = np.concatenate(positions)
+    # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
+    # the middle of what is drawn sits there. `scene_shift` is reported in the docs.
+    center = np.zeros(3)
+    if center_view and pts.size:
+        center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    shift = np.eye(4)
+    shift[:3, 3] = -center
+    for node in (ROOT, ("Grid",), ("Axes",)):
+        commands.append(_pack(SetTransform(shift, MPath(node)).lower()))
+    if not grid:
+        commands.append(_pack(SetProperty("visible", False, MPath(("Grid",))).lower()))
+    cam = camera if camera is not None else _default_camera(pts - center)
     cam_path = MPath(("Cameras", "default", "rotated", "<object>"))
     # three.js frame of the rotated camera group: (x, z_up, -y) of the scene
     cam3 = [float(cam[0]), float(cam[2]), float(-cam[1])]
@@ -759,8 +776,8 @@ def _default_camera(points: FloatArray) -> FloatArray:
     """A camera position [m] that frames ``points`` (N, 3), looking at the origin."""
     radius = float(np.max(np.linalg.norm(points, axis=1))) if points.size else 1.0
     radius = max(radius, 0.1)
-    direction = np.array([1.0, -0.8, 0.45])
-    return 2.0 * radius * direction / np.linalg.norm(direction)
+    direction = np.array([1.0, -0.8, 0.5])
+    return 1.9 * radius * direction / np.linalg.norm(direction)
 
 
 def _animation_command(tracks: dict[str, FloatArray], *, fps: float, play: bool) -> dict[str, Any]:
