@@ -743,40 +743,44 @@ class CalibrationProblem:
         assert J0 is not None
         kinds = self.parameter_kinds
         Nc = columns.size
-        J = np.zeros((Nc, 3 * K + o_rows, Mc))
-        twist_idx = []
-        twists = []
-        Ad = None
-        for ci, c in enumerate(columns):
-            kind = kinds[c]
-            if kind in ("dh", "base", "tool"):
-                twist_idx.append(ci)
-                twists.append(J0[c])
-            elif kind == "frame":
-                if Ad is None:
-                    Ad = adjoint(_se3.inverse(state.model.base))
-                j = c - (n4 + 12)
-                tw = np.tensordot(Ad[:, j], J0[n4 : n4 + 6], axes=(0, 0))
-                twist_idx.append(ci)
-                twists.append(tw)
-            elif kind == "marker":
-                m = c - (n4 + 18)
-                k, axis = divmod(m, 3)
-                J[ci, 3 * k : 3 * k + 3] = R_tool[:, axis]
-            else:  # marker rotation: world angular velocity R_tool R_X e_j
-                j = c - (n4 + 18 + 3 * K)
-                w = np.einsum("ijm,j->im", R_tool, state.marker_rotation[:, j])  # (3, Mc)
-                if o_rows:
-                    assert R_pred is not None
-                    J[ci, 3 * K :] = self._orientation_rows(w[None], R_pred, obs)[0]
-        if twists:
-            T = np.stack(twists)  # (Nt, 6, Mc)
-            idx = np.array(twist_idx)
+        R_rows = 3 * K + o_rows
+        # twist-type columns (DH, base, tool, frame) come first in the sorted column order
+        twist = np.array([kinds[c] in ("dh", "base", "tool", "frame") for c in columns], bool)
+        Nt = int(twist.sum())
+        if not np.all(twist[:Nt]):
+            raise ProblemError("columns must be sorted (parameter order)")
+        J = np.empty((Nc, R_rows, Mc))
+        if Nt:
+            direct = np.array([kinds[c] != "frame" for c in columns[:Nt]], bool)
+            T = np.empty((Nt, 6, Mc))
+            T[direct] = J0[columns[:Nt][direct]]
+            if not np.all(direct):
+                Ad = adjoint(_se3.inverse(state.model.base))
+                js = columns[:Nt][~direct] - (n4 + 12)
+                T[~direct] = np.tensordot(Ad[:, js].T, J0[n4 : n4 + 6], axes=1)
             for k in range(K):
-                J[idx, 3 * k : 3 * k + 3] = T[:, 0:3] + _cross_rows(T[:, 3:6], r_k[k])
+                blk = J[:Nt, 3 * k : 3 * k + 3]
+                if np.any(state.markers[k]):
+                    r = r_k[k]
+                    blk[:, 0] = T[:, 0] + T[:, 4] * r[2] - T[:, 5] * r[1]
+                    blk[:, 1] = T[:, 1] + T[:, 5] * r[0] - T[:, 3] * r[2]
+                    blk[:, 2] = T[:, 2] + T[:, 3] * r[1] - T[:, 4] * r[0]
+                else:
+                    blk[...] = T[:, 0:3]
             if o_rows:
                 assert R_pred is not None
-                J[idx, 3 * K :] = self._orientation_rows(T[:, 3:6], R_pred, obs)
+                J[:Nt, 3 * K :] = self._orientation_rows(T[:, 3:6], R_pred, obs)
+        for ci in range(Nt, Nc):
+            c = columns[ci]
+            J[ci] = 0.0
+            if kinds[c] == "marker":
+                k, axis = divmod(int(c - (n4 + 18)), 3)
+                J[ci, 3 * k : 3 * k + 3] = R_tool[:, axis]
+            elif o_rows:  # marker rotation: world angular velocity R_tool R_X e_j
+                assert R_pred is not None
+                j = int(c - (n4 + 18 + 3 * K))
+                w = np.einsum("ijm,j->im", R_tool, state.marker_rotation[:, j])  # (3, Mc)
+                J[ci, 3 * K :] = self._orientation_rows(w[None], R_pred, obs)[0]
         return res, J
 
     def _orientation_rows(self, w: FloatArray, R_pred: FloatArray, obs: Observations) -> FloatArray:
@@ -845,13 +849,18 @@ class CalibrationProblem:
             t1 = time.perf_counter()
             assert J is not None
             s_all[sl] = w @ (res * res)
-            sw = np.broadcast_to(w[:, None], res.shape)
+            sw = np.broadcast_to(np.sqrt(w)[:, None], res.shape)
             if point_weights is not None:
-                sw = sw * point_weights[sl][None, :]
-            A = J.reshape(Nc, -1)
-            Aw = A * sw.reshape(1, -1)
-            H += Aw @ A.T
-            g += Aw @ res.reshape(-1)
+                sw = sw * np.sqrt(point_weights[sl])[None, :]
+            if np.all(w == 1.0) and point_weights is None:
+                As = J.reshape(Nc, -1)
+                rs = res.reshape(-1)
+            else:
+                swf = sw.reshape(1, -1)
+                As = J.reshape(Nc, -1) * swf
+                rs = res.reshape(-1) * swf[0]
+            H += As @ As.T  # a matrix times its own transpose: BLAS syrk
+            g += As @ rs
             t_acc += time.perf_counter() - t1
             t_kin += t1 - t0
         return NormalEquations(
