@@ -62,7 +62,7 @@ def kalibrot_metric(model, q, P, used) -> float:
 
 
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
-@pytest.mark.parametrize("case", ["3r", "stanford", pytest.param("kuka", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("case", ["3r", "stanford", "kuka"])
 def test_reaches_the_optimum_where_the_original_stalls(case, solver):
     if not KALIBROT.is_dir():
         pytest.skip("../shared/datasets/kalibrot is not beside the repository")
