@@ -478,7 +478,7 @@ class CalibrationProblem:
             model=model,
             n_markers=n_markers,
             orientation=orientation,
-            estimate=np.zeros(n4 + 21 + 3 * n_markers),
+            estimate=np.zeros(n4 + 21 + 3 * n_markers, dtype=bool),
             weights=np.ones(3 + len(ORIENTATION_COMPONENTS[orientation])),
             lower=np.full(n4 + 21 + 3 * n_markers, -np.inf),
             upper=np.full(n4 + 21 + 3 * n_markers, np.inf),

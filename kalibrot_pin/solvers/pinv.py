@@ -65,7 +65,7 @@ def pinv_step(
         c = scipy.linalg.cho_factor(A, check_finite=False)
         return scipy.linalg.cho_solve(c, gs, check_finite=False)
     except (np.linalg.LinAlgError, ValueError):
-        return np.linalg.lstsq(A, gs, rcond=None)[0]
+        return np.asarray(np.linalg.lstsq(A, gs, rcond=None)[0], dtype=float)
 
 
 def _check_options(
@@ -489,11 +489,9 @@ def run_levenberg_marquardt(
         )
         for j in range(N)
     )
-    t0 = time.perf_counter()
     train_err = compute_errors(problem, state, obs)
     test_err = compute_errors(problem, state, test_obs) if test_obs is not None else None
     outliers, thr = find_outliers(problem, state, obs, outlier_threshold)
-    t_extra = time.perf_counter() - t0
     total = time.perf_counter() - t_start
     base_final = bp_final if bp_final is not None else base_parameters(np.zeros((0, 0)), [])
     if bp_final is not None and len(base_final.names) != len(fcols):  # pragma: no cover
@@ -532,8 +530,7 @@ def run_levenberg_marquardt(
             kinematics=timers["kin"],
             normal_equations=timers["ne"],
             step=timers["step"],
-            bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0)
-            + 0.0 * t_extra,
+            bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0),
             total=total,
         ),
         problem=problem,
