@@ -464,7 +464,7 @@ def plot_robot(
 
     qq = np.zeros((1, model.n_joints)) if q is None else as_configurations(model, q)
     if qq.shape[0] != 1:
-        raise DatasetError(f"`q` must be one configuration (n,), got shape {np.shape(q)}")
+        raise DatasetError(f"`q` must be one configuration (n,), got shape {qq.shape}")
     fk = forward_kinematics(model, qq, frames=True)
     assert fk.frames is not None
     frames = np.concatenate([fk.frames[0], fk.transforms()[:1]], axis=0)  # (n + 2, 4, 4)

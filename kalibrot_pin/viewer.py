@@ -163,7 +163,7 @@ def _dh_drawing(model: DHModel, q: FloatArray, rgba: RGBA, *, triads: bool) -> _
     return out
 
 
-def _vertex_normals(vertices: FloatArray, faces: NDArray[np.uint32]) -> NDArray[np.float32]:
+def _vertex_normals(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> NDArray[np.float32]:
     """Area-weighted unit vertex normals (V, 3) of a triangle mesh."""
     v = vertices.astype(np.float64)
     face_n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
@@ -174,7 +174,7 @@ def _vertex_normals(vertices: FloatArray, faces: NDArray[np.uint32]) -> NDArray[
     return (normals / np.where(norm > 0, norm, 1.0)).astype(np.float32)
 
 
-def _mesh_geometry(vertices: FloatArray, faces: NDArray[np.uint32]) -> Any:
+def _mesh_geometry(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> Any:
     """A meshcat BufferGeometry with positions, vertex normals (for shading) and an index."""
     mg = _import_meshcat().geometry
 
@@ -304,7 +304,7 @@ def _pin_drawing(
     mat = _material(rgba)
     out = _Drawing()
     objs = list(geom_model.geometryObjects)
-    paths = []
+    paths: list[str | None] = []
     for j, obj in enumerate(objs):
         key = (id(geom_model), j)  # geom_model outlives the call; obj.geometry ids do not
         geom = cache.get(key)
@@ -322,11 +322,11 @@ def _pin_drawing(
         pin.updateGeometryPlacements(pin_model, data, geom_model, gdata)
         for j in range(len(objs)):
             poses[j, m] = gdata.oMg[j].homogeneous
-    for j, path in enumerate(paths):
-        if path is not None:
+    for j, node in enumerate(paths):
+        if node is not None:
             P = poses[j].copy()
             P[:, :3, :3] = P[:, :3, :3] * scales[j][None, None, :]
-            out.poses[path] = P
+            out.poses[node] = P
     return out
 
 
@@ -345,7 +345,7 @@ def _robot_drawing(
     pair = _as_pinocchio_pair(robot, label)
     qa = np.zeros((1, 0)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
     if qa.ndim != 2 or not np.all(np.isfinite(qa)):
-        raise DatasetError(f"`q` must be a finite (M, nq) array, got shape {np.shape(q)}")
+        raise DatasetError(f"`q` must be a finite (M, nq) array, got shape {qa.shape}")
     return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache)
 
 
@@ -757,7 +757,12 @@ def show_calibration(
         commands.append(_pack(SetTransform(shift, MPath(node)).lower()))
     if not grid:
         commands.append(_pack(SetProperty("visible", False, MPath(("Grid",))).lower()))
-    cam = camera if camera is not None else _default_camera(pts - center)
+    if camera is not None:
+        cam = np.asarray(camera, dtype=float).reshape(-1)
+        if cam.shape != (3,) or not np.all(np.isfinite(cam)):
+            raise ModelError(f"`camera` must be a finite position (3,) [m], got {camera!r}")
+    else:
+        cam = _default_camera(pts - center)
     cam_path = MPath(("Cameras", "default", "rotated", "<object>"))
     # three.js frame of the rotated camera group: (x, z_up, -y) of the scene
     cam3 = [float(cam[0]), float(cam[2]), float(-cam[1])]
