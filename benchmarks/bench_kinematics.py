@@ -55,12 +55,9 @@ def pin_loop(pm, q):
 
     data = pm.createData()
     fid = pm.getFrameId("tool")
-    out = np.empty((q.shape[0], 3))
-    for m in range(q.shape[0]):
-        pin.forwardKinematics(pm, data, q[m])
+    for row in q:  # the bare loop: no copy of the result, the fastest baseline
+        pin.forwardKinematics(pm, data, row)
         pin.updateFramePlacement(pm, data, fid)
-        out[m] = data.oMf[fid].translation
-    return out
 
 
 def main() -> None:

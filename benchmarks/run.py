@@ -1,0 +1,288 @@
+"""Calibration benchmarks W1-W3, each against baselines measured in the same run.
+
+Workloads (measurement frame and marker estimated, both solvers):
+
+* **W1** the Kalibrot paper's Stanford arm, paper protocol (63 joint combinations x 51
+  points = 3,213 configurations), full pose (position + orientation of a tracked frame);
+* **W2** Kalibrot scale: 63,500 position-only points of a perturbed Panda
+  (example-robot-data, tip ``panda_hand_tcp``), 0.05 mm noise, 5,000 held-out points;
+* **W3** 1,000,000 points of the same arm.
+
+For each: wall time and peak resident memory of the whole ``kalibrot-pin calibrate``
+process, iterations, time per iteration split into FK + Jacobian / normal equations / step /
+bookkeeping (from RESULT.json), held-out RMS against the noise floor. Baselines measured in
+the same run on the same file: ``numpy.loadtxt`` of the CSV plus a plain Pinocchio
+``forwardKinematics`` loop over every row; and (W1) the same calibration with
+finite-difference Jacobians. Also ``import kalibrot_pin`` and ``kalibrot-pin --help`` times.
+
+Usage::
+
+    python benchmarks/run.py                  # W1, W2 and W3 (about 2-3 minutes)
+    python benchmarks/run.py --workloads W1 W2 --json benchmarks/results/latest.json
+
+Data files are generated once into ``--workdir`` (default ``benchmarks/data``) and reused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+NOISE = 5e-5
+PANDA_TIP = "panda_hand_tcp"
+FRAME = np.array(
+    [[0.36, -0.93, 0.0, 1.8], [0.93, 0.36, 0.05, -0.4], [-0.02, -0.05, 1.0, 0.3], [0, 0, 0, 1]]
+)
+MARKER = np.array([0.01, -0.02, 0.1])
+
+
+def _orthonormal(T: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(T[:3, :3])
+    out = T.copy()
+    out[:3, :3] = U @ Vt
+    return out
+
+
+def run_process(cmd: list[str]) -> dict[str, float]:
+    """Run a command; wall time [s], peak RSS [MB] (os.wait4), exit status."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    _, status, usage = os.wait4(proc.pid, 0)
+    wall = time.perf_counter() - t0
+    err = proc.stderr.read().decode() if proc.stderr else ""
+    code = os.waitstatus_to_exitcode(status)
+    if code not in (0, 1):
+        raise RuntimeError(f"{' '.join(cmd)} failed ({code}):\n{err}")
+    return {"wall_s": wall, "peak_rss_MB": usage.ru_maxrss / 1024.0, "exit": code}
+
+
+def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
+    """numpy.loadtxt of the CSV + a Pinocchio forwardKinematics loop over every row."""
+    import pinocchio as pin
+
+    from kalibrot_pin.robots import load_robot_chain
+
+    chain = load_robot_chain("panda", PANDA_TIP)
+    model = chain.pinocchio_model()
+    data = model.createData()
+    fid = chain.tip_frame_id
+    t0 = time.perf_counter()
+    header = csv.open(encoding="utf-8").readline().strip().split(",")
+    table = np.loadtxt(csv, delimiter=",", skiprows=1)
+    t_load = time.perf_counter() - t0
+    q = chain.pinocchio_configuration(table[:, [header.index(s) for s in joint_names]])
+    t1 = time.perf_counter()
+    for row in q:
+        pin.forwardKinematics(model, data, row)
+        pin.updateFramePlacement(model, data, fid)
+    t_fk = time.perf_counter() - t1
+    return {"load_s": t_load, "fk_sweep_s": t_fk, "total_s": t_load + t_fk}
+
+
+def make_panda_data(workdir: Path, m_train: int, tag: str) -> tuple[Path, Path, Path]:
+    """Simulated Panda measurements (train + 5,000 test) from one perturbed true robot."""
+    from kalibrot_pin.dataset import write_measurements
+    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+    train, test, true_urdf = (
+        workdir / f"{tag}_train.csv",
+        workdir / f"{tag}_test.csv",
+        workdir / "panda_true.urdf",
+    )
+    if train.exists() and test.exists() and true_urdf.exists():
+        return train, test, true_urdf
+    rng = np.random.default_rng(2021)
+    chain = load_robot_chain("panda", PANDA_TIP)
+    true = perturb_model(chain.model, rng=rng)
+    frame = _orthonormal(FRAME)
+    for path, m in ((train, m_train), (test, 5000)):
+        q = random_configurations(chain.model, m, rng)
+        data = simulate_measurements(
+            true, q, measurement_frame=frame, markers=[MARKER], noise_position=NOISE, rng=rng
+        )
+        write_measurements(path, data, force=True)
+    write_calibrated_urdf(chain, true, true_urdf, force=True)
+    return train, test, true_urdf
+
+
+def make_stanford_data(workdir: Path) -> tuple[Path, Path]:
+    """W1: the paper's Stanford arm, paper protocol, full pose of a tracked frame."""
+    from kalibrot_pin._se3 import exp3, transform
+    from kalibrot_pin.dataset import write_measurements
+    from kalibrot_pin.model_io import write_dh_model
+    from kalibrot_pin.simulate import paper_stanford, perturb_model, simulate_measurements
+
+    data_path, model_path = workdir / "w1_stanford.csv", workdir / "w1_stanford_nominal.json"
+    if data_path.exists() and model_path.exists():
+        return data_path, model_path
+    rng = np.random.default_rng(21)
+    case = paper_stanford()
+    true = perturb_model(case.true, rng=rng)
+    marker = transform(exp3(np.array([0.1, -0.2, 0.3])), np.array([0.02, 0.01, 0.08]))
+    data = simulate_measurements(
+        true,
+        case.configurations(),
+        measurement_frame=_orthonormal(FRAME),
+        markers=[marker],
+        orientation=True,
+        noise_position=NOISE,
+        noise_orientation=math.radians(0.01),
+        rng=rng,
+    )
+    write_measurements(data_path, data, force=True)
+    write_dh_model(model_path, case.true, force=True)
+    return data_path, model_path
+
+
+def held_out_rms(result_json: Path) -> float | None:
+    payload = json.loads(result_json.read_text(encoding="utf-8"))
+    test = payload.get("test") or {}
+    return test.get("position_rms")
+
+
+def calibrate_cmd(
+    robot_args: list[str], data: Path, out: Path, solver: str, test: Path | None
+) -> list[str]:
+    cmd = [sys.executable, "-m", "kalibrot_pin", "calibrate", *robot_args, "--data", str(data)]
+    if test is not None:
+        cmd += ["--test", str(test)]
+    return cmd + ["--solver", solver, "--result", str(out), "--force", "--quiet"]
+
+
+def summarise(result_json: Path) -> dict[str, float]:
+    payload = json.loads(result_json.read_text(encoding="utf-8"))
+    t = payload["timings"]
+    nit = max(int(payload["iterations"]), 1)
+    return {
+        "iterations": payload["iterations"],
+        "success": payload["success"],
+        "message": payload["message"],
+        "kinematics_per_iter_s": t["kinematics"] / nit,
+        "normal_equations_per_iter_s": t["normal_equations"] / nit,
+        "step_per_iter_s": t["step"] / nit,
+        "bookkeeping_per_iter_s": t["bookkeeping"] / nit,
+        "solve_s": t["total"],
+        "train_rms_m": payload["train"]["position_rms"],
+        "test_rms_m": (payload.get("test") or {}).get("position_rms"),
+    }
+
+
+def startup_times() -> dict[str, float]:
+    def best(cmd: list[str]) -> float:
+        times = []
+        for _ in range(3):
+            t0 = time.perf_counter()
+            subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+            times.append(time.perf_counter() - t0)
+        return min(times)
+
+    return {
+        "python_bare_s": best([sys.executable, "-c", "pass"]),
+        "import_kalibrot_pin_s": best([sys.executable, "-c", "import kalibrot_pin"]),
+        "cli_help_s": best([sys.executable, "-m", "kalibrot_pin", "--help"]),
+    }
+
+
+def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float] | None:
+    """W1 with analytic vs finite-difference Jacobians (library call, same options)."""
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.dataset import read_measurements
+    from kalibrot_pin.model_io import read_dh_model
+
+    spec = read_dh_model(model_path)
+    data = read_measurements(data_path, joint_names=spec.model.joint_names)
+    out: dict[str, float] = {}
+    results = {}
+    for jac in ("analytic", "fd"):
+        t0 = time.perf_counter()
+        try:
+            res = calibrate(spec.model, data, jacobian=jac)  # type: ignore[call-arg]
+        except TypeError:
+            return None  # this version has no finite-difference option
+        out[f"{jac}_s"] = time.perf_counter() - t0
+        out[f"{jac}_iterations"] = res.nit
+        out[f"{jac}_cost"] = res.cost
+        results[jac] = res
+    out["speedup_analytic_vs_fd"] = out["fd_s"] / out["analytic_s"]
+    out["max_parameter_difference"] = float(
+        np.max(np.abs(results["analytic"].model.vector - results["fd"].model.vector))
+    )
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument(
+        "--workloads", nargs="+", default=["W1", "W2", "W3"], choices=["W1", "W2", "W3"]
+    )
+    ap.add_argument("--workdir", type=Path, default=Path(__file__).resolve().parent / "data")
+    ap.add_argument("--json", type=Path, help="write all figures to this JSON file")
+    args = ap.parse_args()
+    args.workdir.mkdir(parents=True, exist_ok=True)
+    report: dict[str, object] = {"startup": startup_times()}
+    print("startup:", {k: round(v, 3) for k, v in report["startup"].items()})  # type: ignore[union-attr]
+    floor = math.sqrt(3.0) * NOISE
+    w2_wall: dict[str, float] = {}
+    from kalibrot_pin.robots import load_robot_chain
+
+    joint_names = list(load_robot_chain("panda", PANDA_TIP).joint_names)
+    for w in args.workloads:
+        rows: dict[str, object] = {}
+        if w == "W1":
+            data_path, model_path = make_stanford_data(args.workdir)
+            robot = ["--dh", str(model_path)]
+            for solver in ("pinv", "qp"):
+                res = args.workdir / f"w1_{solver}.json"
+                proc = run_process(calibrate_cmd(robot, data_path, res, solver, None))
+                rows[solver] = {**proc, **summarise(res)}
+            fd = fd_comparison(data_path, model_path)
+            rows["finite_differences"] = fd if fd is not None else "not available"
+        else:
+            m = 63_500 if w == "W2" else 1_000_000
+            train, test, _ = make_panda_data(args.workdir, m, w.lower())
+            base = baseline_load_and_fk(train, joint_names)
+            rows["baseline"] = base
+            robot = ["--robot", "panda", "--tip", PANDA_TIP]
+            for solver in ("pinv", "qp"):
+                res = args.workdir / f"{w.lower()}_{solver}.json"
+                proc = run_process(calibrate_cmd(robot, train, res, solver, test))
+                s = summarise(res)
+                row = {
+                    **proc,
+                    **s,
+                    "ratio_to_baseline": proc["wall_s"] / base["total_s"],
+                    "iteration_in_fk_sweeps": (
+                        s["kinematics_per_iter_s"]
+                        + s["normal_equations_per_iter_s"]
+                        + s["step_per_iter_s"]
+                    )
+                    / base["fk_sweep_s"],
+                    "test_rms_over_noise_floor": (s["test_rms_m"] or float("nan")) / floor,
+                }
+                if w == "W2":
+                    w2_wall[solver] = proc["wall_s"]
+                elif solver in w2_wall:
+                    row["scaling_vs_linear_from_W2"] = proc["wall_s"] / (
+                        w2_wall[solver] * m / 63_500
+                    )
+                rows[solver] = row
+        report[w] = rows
+        print(f"== {w}")
+        print(json.dumps(rows, indent=1, default=str))
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps(report, indent=1, default=str) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
