@@ -53,9 +53,12 @@ class _Robot:
         return info
 
 
-def _add_robot_options(p: argparse.ArgumentParser, *, tip_required: bool = False) -> None:
-    g = p.add_argument_group("robot (one of --urdf, --robot, --dh)")
-    src = g.add_mutually_exclusive_group(required=True)
+def _add_robot_options(
+    p: argparse.ArgumentParser, *, tip_required: bool = False, dataset: bool = False
+) -> None:
+    title = "robot (one of --urdf, --robot, --dh" + (", or --dataset)" if dataset else ")")
+    g = p.add_argument_group(title)
+    src = g.add_mutually_exclusive_group(required=not dataset)
     src.add_argument("--urdf", type=Path, metavar="FILE", help="a URDF file")
     src.add_argument(
         "--robot", metavar="NAME", help="an example-robot-data robot (ur5, panda, kinova, ...)"
@@ -83,6 +86,17 @@ def _add_robot_options(p: argparse.ArgumentParser, *, tip_required: bool = False
 
 
 def _load_robot(args: argparse.Namespace) -> _Robot:
+    if getattr(args, "loaded_dataset", None) is not None:
+        ds = args.loaded_dataset
+        return _Robot(
+            ds.model,
+            chain=ds.chain,
+            spec=ds.spec,
+            source=f"dataset:{ds.info.folder}",
+            inputs=tuple(p.resolve() for p in ds.info.input_files),
+        )
+    if args.urdf is None and args.robot is None and args.dh is None:
+        raise ProblemError("give the robot: one of --urdf FILE, --robot NAME, --dh MODEL.json")
     if getattr(args, "dh", None) is not None:
         from kalibrot_pin.model_io import read_dh_model
 
@@ -161,14 +175,67 @@ def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
         for n, t in zip(robot.model.joint_names, robot.model.joint_types, strict=True)
         if t == "prismatic"
     ]
-    return read_measurements(
+    data = read_measurements(
         path,
         joint_names=robot.model.joint_names,
-        length_unit=args.length_unit,
-        angle_unit=getattr(args, "angle_unit", "rad"),
+        length_unit=getattr(args, "length_unit", None) or "m",
+        angle_unit=getattr(args, "angle_unit", None) or "rad",
         orientation="ignore" if getattr(args, "positions_only", False) else None,
         prismatic_joints=prismatic,
     )
+    return _select(data, args, path)
+
+
+def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
+    """Apply --use-markers and --exclude-rows; warn about markers copied in every row."""
+    from kalibrot_pin.datasets import duplicate_markers, exclude_rows, select_markers
+
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        data = select_markers(data, use, f"--use-markers: {path}")
+    else:
+        dup = duplicate_markers(data)
+        if dup:
+            pairs = ", ".join(f"{i} = {j}" for i, j in dup)
+            warnings.warn(
+                f"{path}: markers {pairs} are identical in every row (counted twice); "
+                "choose markers with --use-markers",
+                stacklevel=2,
+            )
+    rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
+    if rows:
+        data = exclude_rows(data, rows, f"--exclude-rows: {path}")
+    return data
+
+
+def _ints(value: str | None, option: str) -> list[int] | None:
+    if value is None:
+        return None
+    try:
+        out = [int(s) for s in value.split(",") if s.strip()]
+    except ValueError:
+        raise ProblemError(
+            f"{option}: expected comma-separated positive integers, got {value!r}"
+        ) from None
+    if not out or any(v < 1 for v in out):
+        raise ProblemError(f"{option}: expected comma-separated positive integers, got {value!r}")
+    return out
+
+
+def _root_from_base(robot: _Robot) -> Any:
+    """``T_root_base`` (4, 4): pose of the chain's base link in the URDF root link, or None.
+
+    Joints off the chain are at Pinocchio's neutral value. None for a bare DH model (no
+    URDF: the measurement frame is then the pose of the DH world frame).
+    """
+    if robot.chain is None:
+        return None
+    import pinocchio as pin
+
+    pm = robot.chain.pinocchio_model()
+    data = pm.createData()
+    pin.framesForwardKinematics(pm, data, pin.neutral(pm))
+    return data.oMf[robot.chain.base_frame_id].homogeneous.copy()
 
 
 def _estimate_names(
@@ -236,16 +303,59 @@ def _bounds(robot: _Robot) -> Any:
 def _result_payload(
     result: Any, robot: _Robot, args: argparse.Namespace, elapsed: float
 ) -> dict[str, Any]:
+    return result_payload(result, robot, args.length_unit or "m", elapsed)
+
+
+def result_payload(
+    result: Any, robot: _Robot, length_unit: str = "m", elapsed: float | None = None
+) -> dict[str, Any]:
+    """RESULT.json content: ``result.to_dict()`` with the frames a URDF user needs.
+
+    ``measurement_frame`` is the pose of the URDF ROOT link in the measurement frame (so
+    that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated URDF
+    alone, joints off the chain at zero); ``measurement_frame_base_link`` is the pose of
+    the chain's base link (the DH world frame) in the measurement frame.
+    """
+    import numpy as np
+
+    from kalibrot_pin._se3 import inverse, xyz_quat_from_pose
+
+    def pose(T: Any) -> dict[str, list[float]]:
+        xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
+        return {"xyz": [float(v) for v in xyz], "quat_xyzw": [float(v) for v in quat]}
+
     payload = result.to_dict()
     payload["format"] = RESULT_FORMAT
     payload["robot"] = robot.describe()
-    payload["units"] = {"length": "m", "angle": "rad", "input_length_unit": args.length_unit}
-    payload["wall_time"] = elapsed
-    payload["measurement_frame_meaning"] = (
-        "pose of the chain's base link (the URDF root link by default) in the measurement frame"
-    )
+    payload["units"] = {"length": "m", "angle": "rad", "input_length_unit": length_unit}
+    if elapsed is not None:
+        payload["wall_time"] = elapsed
+    T_sensor_base = np.asarray(result.measurement_frame, dtype=float)
+    T_root_base = _root_from_base(robot)
+    payload["measurement_frame_base_link"] = pose(T_sensor_base)
+    if T_root_base is not None:
+        payload["measurement_frame"] = pose(T_sensor_base @ inverse(T_root_base))
+        payload["root_link"] = _root_link(robot)
+        payload["measurement_frame_meaning"] = (
+            f"pose of the URDF root link {payload['root_link']!r} in the measurement frame: "
+            "p = measurement_frame * FK_root_tip(q) * markers[k] (joints off the chain at 0); "
+            "measurement_frame_base_link is the pose of the chain's base link "
+            f"{robot.chain.base_link!r}"
+        )
+    else:
+        payload["measurement_frame_meaning"] = (
+            "pose of the DH model's world frame in the measurement frame: "
+            "p = measurement_frame * FK_tool(q) * markers[k]"
+        )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
     return payload
+
+
+def _root_link(robot: _Robot) -> str:
+    from kalibrot_pin.urdf import parse_urdf
+
+    roots = parse_urdf(robot.chain.urdf_text, robot.chain.source).roots
+    return str(roots[0]) if roots else ""
 
 
 def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
@@ -278,53 +388,225 @@ def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
 
 
 # --------------------------------------------------------------------------- commands
+def _apply_dataset(args: argparse.Namespace) -> None:
+    """Load --dataset DIR into ``args`` (robot, data, units, calibration settings)."""
+    args.loaded_dataset = None
+    if getattr(args, "dataset", None) is None:
+        return
+    given = [o for o, v in (("--urdf", args.urdf), ("--robot", args.robot), ("--dh", args.dh)) if v]
+    given += [
+        o for o, v in (("--data", args.data), ("--tip", args.tip), ("--base", args.base)) if v
+    ]
+    given += [
+        o
+        for o, v in (("--length-unit", args.length_unit), ("--angle-unit", args.angle_unit))
+        if v is not None
+    ]
+    if given:
+        raise ProblemError(
+            f"--dataset {args.dataset} gives the robot, the data and their units; "
+            f"do not combine it with {', '.join(given)}"
+        )
+    from kalibrot_pin.datasets import load_dataset
+
+    ds = load_dataset(args.dataset)
+    info = ds.info
+    if args.use_markers is not None and info.markers is not None:
+        raise ProblemError(
+            f"--use-markers: the dataset {args.dataset} already selects markers {list(info.markers)}"
+        )
+    if args.test is not None and info.test is not None:
+        raise ProblemError(f"--test: the dataset {args.dataset} already has a test set")
+    for note in ds.warnings:
+        warnings.warn(note, stacklevel=2)
+    args.loaded_dataset = ds
+    args.length_unit = info.length_unit
+    args.angle_unit = info.angle_unit
+    if args.components is None and info.components is not None:
+        args.components = ",".join(info.components)
+    if args.orientation is None:
+        args.orientation = info.orientation_residual
+    if args.measurement_frame is None:
+        args.measurement_frame = info.measurement_frame
+    if args.markers is None:
+        args.markers = info.marker_mode
+    if args.solver is None and info.solver is not None:
+        args.solver = info.solver
+
+
+def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> dict[str, Any]:
+    """Keyword arguments of :func:`kalibrot_pin.calibrate` from the command line."""
+    weights = None
+    comps = _names(args.components)
+    if comps is not None:
+        if not comps:
+            raise ProblemError("--components: expected comma-separated names such as x,y,z")
+        weights = dict.fromkeys(comps, 1.0)
+    return {
+        "solver": args.solver,
+        "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
+        "bounds": _bounds(robot),
+        "weights": weights,
+        "orientation": args.orientation,
+        "measurement_frame": args.measurement_frame,
+        "markers": None if args.markers == "tool" else "estimate",
+        "loss": args.loss,
+        "loss_scale": args.loss_scale,
+        "max_iter": args.max_iter,
+        "damping": args.damping,
+        "identifiable_only": not args.all_parameters,
+        "outlier_threshold": args.outlier_threshold,
+    }
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Reject out-of-range numeric options before any work."""
+    checks = [
+        ("--max-iter", args.max_iter, args.max_iter is not None and args.max_iter >= 1),
+        ("--damping", args.damping, math.isfinite(args.damping) and args.damping >= 0),
+    ]
+    for option, value in (
+        ("--loss-scale", args.loss_scale),
+        ("--outlier-threshold", args.outlier_threshold),
+    ):
+        if value is not None:
+            checks.append((option, value, math.isfinite(value) and value > 0))
+    if args.test_fraction is not None:
+        f = args.test_fraction
+        checks.append(("--test-fraction", f, math.isfinite(f) and 0 < f < 1))
+    if args.kfold is not None:
+        checks.append(("--kfold", args.kfold, args.kfold >= 2))
+    for option, value, ok in checks:
+        if not ok:
+            expected = {
+                "--max-iter": "an integer >= 1",
+                "--damping": "a finite number >= 0",
+                "--test-fraction": "a number in (0, 1)",
+                "--kfold": "an integer >= 2",
+            }.get(option, "a finite number > 0")
+            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+
+
+def _kfold(
+    robot: _Robot, args: argparse.Namespace, data: Any, options: dict[str, Any]
+) -> dict[str, Any]:
+    """K-fold cross-validation: held-out errors of fits on k - 1 folds."""
+    import numpy as np
+
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.exceptions import DatasetError
+
+    k = int(args.kfold)
+    if k > data.n_samples:
+        raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    folds = []
+    pos2 = ori2 = 0.0
+    n_pos = n_ori = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed)):
+            res = calibrate(robot.model, train, test=test, verbose=0, **options)
+            err = res.test_errors
+            fold = {
+                "fold": i + 1,
+                "train_samples": train.n_samples,
+                "test_rows": [int(r) for r in test.rows] if test.rows is not None else None,
+                "train_position_rms": res.train_errors.position_rms,
+                "test_position_rms": err.position_rms,
+                "test_orientation_rms": err.orientation_rms,
+                "success": bool(res.success),
+            }
+            folds.append(fold)
+            if err.position_rms is not None:
+                pos2 += err.position_rms**2 * test.n_samples
+                n_pos += test.n_samples
+            if err.orientation_rms is not None:
+                ori2 += err.orientation_rms**2 * test.n_samples
+                n_ori += test.n_samples
+    return {
+        "k": k,
+        "seed": args.seed,
+        "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
+        "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
+        "folds": folds,
+    }
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     if args.out is None and args.result is None and args.report is None:
         raise ProblemError("nothing to write: give --out, --result and/or --report")
+    _check_numbers(args)
+    _apply_dataset(args)
+    ds = args.loaded_dataset
+    if ds is None and args.data is None:
+        raise ProblemError("give the measurements: --data TRAIN.csv (or --dataset DIR)")
+    args.solver = args.solver or "pinv"
+    args.orientation = args.orientation or "log"
+    args.measurement_frame = args.measurement_frame or "estimate"
+    args.markers = args.markers or "estimate"
     robot = _load_robot(args)
-    inputs = [*robot.inputs, args.data.resolve()] + ([args.test.resolve()] if args.test else [])
+    inputs = list(robot.inputs)
+    inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
     _check_output(args.out, inputs, args.force, "--out")
     _check_output(args.result, inputs, args.force, "--result")
     _check_output(args.report, inputs, args.force, "--report")
     outs = [p.resolve() for p in (args.out, args.result) if p is not None]
     if len(set(outs)) != len(outs):
         raise OutputError("--out and --result must be different files")
-    data = _read_data(args.data, robot, args, "--data")
-    test: Any = _read_data(args.test, robot, args, "--test") if args.test else args.test_fraction
+    if ds is not None:
+        data = _select_rows(ds.train, args)
+        test: Any = ds.test if ds.test is not None else None
+    else:
+        data = _read_data(args.data, robot, args, "--data")
+        test = None
+    if args.test is not None:
+        test = _read_data(args.test, robot, args, "--test")
+    elif test is None:
+        test = args.test_fraction
     from kalibrot_pin.calibrate import calibrate
 
-    result = calibrate(
-        robot.model,
-        data,
-        solver=args.solver,
-        estimate=_estimate_names(robot, args, data.n_markers, data.has_orientation),
-        bounds=_bounds(robot),
-        orientation=args.orientation,
-        measurement_frame=args.measurement_frame,
-        markers=None if args.markers == "tool" else "estimate",
-        loss=args.loss,
-        loss_scale=args.loss_scale,
-        test=test,
-        max_iter=args.max_iter,
-        damping=args.damping,
-        verbose=args.verbose,
-        identifiable_only=not args.all_parameters,
-        outlier_threshold=args.outlier_threshold,
-        rng=args.seed,
-    )
+    options = _calibration_options(robot, args, data)
+    result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
+    payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    if args.kfold is not None:
+        cv = _kfold(robot, args, data, options)
+        if payload is not None:
+            payload["kfold"] = cv
     if args.out is not None:
         _write_model_output(robot, result, args.out)
-    if args.result is not None:
-        _write_json(args.result, _result_payload(result, robot, args, time.perf_counter() - t0))
+    if payload is not None:
+        payload["wall_time"] = time.perf_counter() - t0
+        _write_json(args.result, payload)
     if args.report is not None:
         _write_report(args.report, result, data, test, robot)
     if not args.quiet:
         print(result.summary())
+        if args.kfold is not None:
+            pos = cv["position_rms"]
+            ori = cv["orientation_rms"]
+            line = f"  {cv['k']}-fold held-out: position RMS "
+            line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+            if ori is not None:
+                line += f", rotation RMS {math.degrees(ori):.4g} deg"
+            print(line)
         for path in (args.out, args.result, args.report):
             if path is not None:
                 print(f"wrote {path}")
     return 0 if result.success else 1
+
+
+def _select_rows(data: Any, args: argparse.Namespace) -> Any:
+    """--use-markers and --exclude-rows on a dataset's measurements."""
+    from kalibrot_pin.datasets import exclude_rows, select_markers
+
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        data = select_markers(data, use, f"--use-markers: {data.source}")
+    rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
+    if rows:
+        data = exclude_rows(data, rows, f"--exclude-rows: {data.source}")
+    return data
 
 
 def _write_report(directory: Path, result: Any, data: Any, test: Any, robot: _Robot) -> None:
@@ -396,10 +678,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             payload["measurement_frame"]["xyz"], payload["measurement_frame"]["quat_xyzw"]
         )
         markers = [pose_from_xyz_quat(m["xyz"], m["quat_xyzw"]) for m in payload["markers"]]
+        if not markers:
+            raise ValueError("no marker")
     except (KeyError, TypeError, ValueError) as err:
         raise ProblemError(
             f"--result {args.result}: missing or malformed 'measurement_frame'/'markers' ({err})"
         ) from err
+    T_root_base = _root_from_base(robot)
+    if T_root_base is not None:
+        frame = np.asarray(frame) @ T_root_base  # root pose -> base-link pose in the sensor
     data = _read_data(args.data, robot, args, "--data")
     if data.n_markers != len(markers) and not (data.n_markers == 0 and len(markers) == 1):
         raise ProblemError(
@@ -571,6 +858,68 @@ def _cmd_view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_datasets(args: argparse.Namespace) -> int:
+    from kalibrot_pin.datasets import (
+        describe_dataset,
+        find_datasets,
+        generate_paper_datasets,
+        generator_cases,
+        load_dataset,
+    )
+
+    if args.generate is not None:
+        cases = generator_cases(args.generate)
+        if args.folder is None:
+            raise ProblemError(
+                "--generate NAME needs the output folder: datasets --generate NAME DIR"
+            )
+        folders = generate_paper_datasets(
+            args.folder, cases, noise_position=args.noise, seed=args.seed, force=args.force
+        )
+        for f in folders:
+            print(f"wrote {f}/ (dataset.json, measurements.csv, model.json, true.json)")
+        return 0
+    root = args.folder if args.folder is not None else Path.cwd()
+    found = find_datasets(root)
+    if not found:
+        raise ProblemError(f"{root}: no dataset folder (no dataset.json) found")
+    reports: list[dict[str, Any]] = []
+    failures = 0
+    for folder in found:
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                info = load_dataset(folder)
+            reports.append({"valid": True, **describe_dataset(info)})
+        except KalibrotError as err:
+            failures += 1
+            reports.append({"valid": False, "folder": str(folder), "error": str(err)})
+    if args.json:
+        print(json.dumps(reports, indent=1))
+    else:
+        for r in reports:
+            if not r["valid"]:
+                print(f"INVALID {r['folder']}: {r['error']}")
+                continue
+            tr = r["train"]
+            what = f"{tr['samples']} samples, {tr['markers']} marker(s)"
+            what += ", orientation" if tr["orientation"] else ""
+            if r["test"]:
+                what += f"; test {r['test']['samples']} samples"
+            chain = f" {r['base']} -> {r['tip']}," if r["tip"] else ""
+            print(f"ok {r['name']}: {r['robot']},{chain} {len(r['joints'])} joints; {what}")
+            print(f"   {r['folder']}  licence: {r['licence'] or '-'}")
+            for w in r["warnings"]:
+                print(f"   warning: {w}")
+    if failures:
+        print(
+            f"kalibrot-pin: error: {failures} of {len(reports)} dataset(s) are invalid",
+            file=sys.stderr,
+        )
+        return 2
+    return 0
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from kalibrot_pin.demo import run_demo
 
@@ -582,14 +931,29 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 # --------------------------------------------------------------------------- parser
+class _UsageError(Exception):
+    """An argparse error, reported as one ``kalibrot-pin: error:`` line."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``kalibrot-pin: error: calibrate: ...``), no exit."""
+
+    def error(self, message: str) -> Any:  # type: ignore[override]
+        command = self.prog.removeprefix("kalibrot-pin").strip()
+        where = f"{command}: " if command else ""
+        raise _UsageError(
+            f"{where}{message} (see kalibrot-pin {command} --help)".replace("  ", " ")
+        )
+
+
 def get_argument_parser() -> argparse.ArgumentParser:
     """The argument parser of ``kalibrot-pin`` with all subcommands."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="kalibrot-pin",
         description="Robot kinematic calibration on DH models and URDFs, checked with Pinocchio.",
     )
     parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
     cal = sub.add_parser(
         "calibrate",
@@ -597,29 +961,51 @@ def get_argument_parser() -> argparse.ArgumentParser:
         description="Calibrate a robot from a URDF (or a DH model) on a measurement CSV and write "
         "the calibrated URDF, RESULT.json and an optional HTML report.",
     )
-    _add_robot_options(cal)
+    _add_robot_options(cal, dataset=True)
     cal.add_argument(
-        "--data", type=Path, required=True, metavar="TRAIN.csv", help="training measurements"
+        "--dataset",
+        type=Path,
+        metavar="DIR",
+        help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
     )
+    cal.add_argument("--data", type=Path, metavar="TRAIN.csv", help="training measurements")
     tg = cal.add_mutually_exclusive_group()
     tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
     tg.add_argument(
         "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
     )
+    cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
-        "--solver", choices=("pinv", "qp"), default="pinv", help="solver (default pinv)"
+        "--length-unit", choices=("m", "cm", "mm"), help="unit of the CSV positions (default m)"
     )
     cal.add_argument(
-        "--length-unit", choices=("m", "cm", "mm"), default="m", help="unit of the CSV positions"
-    )
-    cal.add_argument(
-        "--angle-unit", choices=("rad", "deg"), default="rad", help="unit of the CSV angles"
+        "--angle-unit", choices=("rad", "deg"), help="unit of the CSV angles (default rad)"
     )
     cal.add_argument(
         "--orientation",
         choices=("log", "quaternion"),
-        default="log",
-        help="orientation residual when orientations are measured",
+        help="orientation residual when orientations are measured (default log)",
+    )
+    cal.add_argument(
+        "--components",
+        metavar="NAMES",
+        help="pose components in the cost, e.g. x,y,qz,qw (default all)",
+    )
+    cal.add_argument(
+        "--use-markers",
+        metavar="LIST",
+        help="CSV marker numbers to use, e.g. 1 or 1,2,3 (default all)",
+    )
+    cal.add_argument(
+        "--exclude-rows",
+        metavar="LINES",
+        help="leave out these CSV line numbers (as reported in the result's outliers)",
+    )
+    cal.add_argument(
+        "--kfold",
+        type=int,
+        metavar="K",
+        help="also report K-fold cross-validated (held-out) errors",
     )
     cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
     cal.add_argument(
@@ -631,13 +1017,11 @@ def get_argument_parser() -> argparse.ArgumentParser:
     cal.add_argument(
         "--measurement-frame",
         choices=("estimate", "identity"),
-        default="estimate",
         help="estimate the sensor frame (default) or take it as the robot base frame",
     )
     cal.add_argument(
         "--markers",
         choices=("estimate", "tool"),
-        default="estimate",
         help="estimate the marker offsets (default) or put them at the tip origin",
     )
     cal.add_argument(
@@ -697,6 +1081,8 @@ def get_argument_parser() -> argparse.ArgumentParser:
     ev.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m")
     ev.add_argument("--angle-unit", choices=("rad", "deg"), default="rad")
     ev.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    ev.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
+    ev.add_argument("--exclude-rows", metavar="LINES", help="leave out these CSV line numbers")
     ev.add_argument("--json", action="store_true", help="print the errors as JSON")
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -762,6 +1148,25 @@ def get_argument_parser() -> argparse.ArgumentParser:
     view.add_argument("--force", action="store_true")
     view.set_defaults(func=_cmd_view)
 
+    dsp = sub.add_parser(
+        "datasets",
+        help="list and validate dataset folders, or generate the paper's simulated sets",
+        description="List and validate every dataset folder (a folder with a dataset.json, "
+        "docs/datasets.md) under FOLDER (default: the current folder), or, with --generate, "
+        "write the Kalibrot paper's simulated datasets (3R, Stanford arm, KUKA) into FOLDER.",
+    )
+    dsp.add_argument("folder", nargs="?", type=Path, metavar="FOLDER")
+    dsp.add_argument(
+        "--generate",
+        metavar="NAME",
+        help="paper-3r, paper-stanford, paper-kuka or paper (all three)",
+    )
+    dsp.add_argument("--noise", type=float, default=0.0, help="position noise std [m] (default 0)")
+    dsp.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    dsp.add_argument("--json", action="store_true", help="print the listing as JSON")
+    dsp.add_argument("--force", action="store_true", help="replace generated files")
+    dsp.set_defaults(func=_cmd_datasets)
+
     demo = sub.add_parser(
         "demo",
         help="calibrate the bundled example end to end",
@@ -784,9 +1189,19 @@ def _format_warning(
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 success, 1 not converged, 2 bad input)."""
+    """Run the command line; returns the exit status (0 success, 1 not converged, 2 bad input).
+
+    Errors are one line on stderr, ``kalibrot-pin: error: ...``, never a traceback; a
+    closed output pipe (``kalibrot-pin dh ... | head``) ends the command quietly.
+    """
     parser = get_argument_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError as err:
+        print(f"kalibrot-pin: error: {err}", file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
@@ -794,11 +1209,31 @@ def main(argv: Sequence[str] | None = None) -> int:
     warnings.formatwarning = _format_warning  # type: ignore[assignment]
     try:
         return int(args.func(args))
+    except BrokenPipeError:
+        _silence_stdout()
+        return 0
     except KalibrotError as err:
-        print(f"kalibrot-pin: error: {err}", file=sys.stderr)
+        print(f"kalibrot-pin: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except OSError as err:
-        print(f"kalibrot-pin: error: {err}", file=sys.stderr)
+        print(f"kalibrot-pin: error: {_one_line(err)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("kalibrot-pin: interrupted", file=sys.stderr)
+        return 130
     finally:
         warnings.formatwarning = previous
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split())
+
+
+def _silence_stdout() -> None:
+    """After EPIPE: point stdout at /dev/null so the interpreter's final flush is quiet."""
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError, AttributeError):  # pragma: no cover - no real stdout
+        pass
