@@ -1,0 +1,121 @@
+"""Run every example script headless (subprocess, temporary --out) and check what it reports."""
+
+from __future__ import annotations
+
+import ast
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
+SCRIPTS = sorted(p for p in EXAMPLES.glob("*.py"))
+
+
+def run(script: str, out: Path, *extra: str) -> str:
+    env = dict(os.environ, MPLBACKEND="Agg")
+    proc = subprocess.run(
+        [sys.executable, str(EXAMPLES / script), "--out", str(out), *extra],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=env,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc.stdout
+
+
+def floats_after(text: str, label: str) -> list[float]:
+    return [float(v) for v in re.findall(re.escape(label) + r"\s*([-+0-9.eE]+)", text)]
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=lambda p: p.name)
+def test_example_conventions(path: Path) -> None:
+    """Module docstring, PEP 723 header, __main__ guard, --out and --show options."""
+    text = path.read_text(encoding="utf-8")
+    assert text.startswith("# /// script\n"), "PEP 723 header first"
+    tree = ast.parse(text)
+    doc = ast.get_docstring(tree)
+    assert doc and len(doc) > 200, "a module docstring saying what the example shows"
+    assert 'if __name__ == "__main__":' in text
+    assert '"--out"' in text and '"--show"' in text
+
+
+def test_examples_readme_lists_every_example() -> None:
+    readme = (EXAMPLES / "README.md").read_text(encoding="utf-8")
+    for path in SCRIPTS:
+        assert path.name in readme, f"{path.name} missing from examples/README.md"
+
+
+@pytest.mark.slow
+def test_reproduce_kalibrot_paper(tmp_path: Path) -> None:
+    out = run("reproduce_kalibrot_paper.py", tmp_path, "--cases", "3r,stanford")
+    for stem in (
+        "parameter_errors_pinv",
+        "parameter_errors_qp",
+        "identification_matrix",
+        "convergence",
+    ):
+        for case in ("3r", "stanford"):
+            assert (tmp_path / f"{case}_{stem}.png").stat().st_size > 1000
+            assert (tmp_path / f"{case}_{stem}.svg").is_file()
+    # the paper's finding: on the Stanford arm a3 and d4 are not identifiable separately
+    protocol = re.search(r"stanford.*?protocol.*?not identifiable separately: ([^;]+);", out, re.S)
+    assert protocol is not None
+    assert {"a3", "d4"} <= {s.strip() for s in protocol.group(1).split(",")}
+    # with 0.1 m of noise the estimated parameters are within a few 1e-2 of the truth (3R)
+    rows = re.findall(r"^\s+(pinv|qp)\s+((?:\s*[-0-9.]+){6})\s*$", out, re.M)
+    assert len(rows) >= 2
+    for _, values in rows[:2]:
+        assert max(abs(float(v)) for v in values.split()) < 0.06
+    # theta3 + theta4 (the identifiable sum) is recovered on the Stanford arm
+    sums = floats_after(out, "theta3 + theta4 error")
+    assert len(sums) == 2 and all(abs(s) < 0.05 for s in sums)
+    iterations = [int(v) for v in re.findall(r"(\d+) iterations", out)]
+    assert len(iterations) == 4 and all(1 <= n < 200 for n in iterations)
+
+
+def test_calibrate_ur5_tracker(tmp_path: Path) -> None:
+    out = run("calibrate_ur5_tracker.py", tmp_path)
+    for name in ("train.csv", "test.csv", "ur5_calibrated.urdf", "result.json"):
+        assert (tmp_path / name).stat().st_size > 100
+    (ratio,) = floats_after(out, "ratio")
+    assert 0.85 < ratio < 1.15  # test RMS within 15% of the noise floor
+    assert "success" in out
+
+
+def test_calibrate_panda_mocap(tmp_path: Path) -> None:
+    out = run("calibrate_panda_mocap.py", tmp_path)
+    for name in ("train.csv", "test.csv", "panda_calibrated.urdf", "result.json"):
+        assert (tmp_path / name).stat().st_size > 100
+    ratios = floats_after(out, "(ratio")
+    assert len(ratios) == 2 and all(0.85 < r < 1.15 for r in ratios)
+
+
+def test_identifiability_kinova(tmp_path: Path) -> None:
+    out = run("identifiability_kinova.py", tmp_path, "--configurations", "60")
+    for conv in ("standard", "modified"):
+        assert (tmp_path / f"kinova_{conv}_identification_matrix.png").is_file()
+    ranks = [int(v) for v in re.findall(r"position only: rank (\d+) of 36", out)]
+    full = [int(v) for v in re.findall(r"full pose\s*: rank (\d+) of 36", out)]
+    assert len(ranks) == 2 and len(full) == 2
+    assert ranks[0] == ranks[1]  # the convention does not change what is identifiable
+    assert all(f > r for f, r in zip(full, ranks, strict=True))  # orientation adds rank
+    o1 = floats_after(out, "log O1")
+    # O1 grows with the number of configurations (last 5 values: 10..300 configurations)
+    assert o1[-5:] == sorted(o1[-5:])
+
+
+def test_export_and_view(tmp_path: Path) -> None:
+    out = run("export_and_view_calibrated_urdf.py", tmp_path)
+    assert (tmp_path / "ur5_calibrated.urdf").is_file()
+    html = (tmp_path / "scene.html").read_text(encoding="utf-8")
+    assert "<html" in html.lower() and len(html) > 100_000
+    diffs = [
+        float(v) for v in re.findall(r"difference to the calibrated DH model ([0-9.e+-]+) m", out)
+    ]
+    assert diffs and diffs[0] < 1e-9
