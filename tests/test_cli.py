@@ -1,0 +1,410 @@
+"""The ``kalibrot-pin`` command line through ``main([...])``: success paths and bad input.
+
+Every bad input must give exit code 2, ONE line ``kalibrot-pin: error: ...`` on stderr, no
+traceback, and no output file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from kalibrot_pin.cli import main
+from kalibrot_pin.dataset import read_measurements, write_measurements
+from kalibrot_pin.robots import load_robot_chain
+from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
+
+REPO = Path(__file__).resolve().parents[1]
+PLANAR = REPO / "urdf" / "planar_3r.urdf"
+COMMANDS = ("calibrate", "evaluate", "dh", "simulate", "view", "datasets", "demo")
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
+    code = main([str(a) for a in args])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def assert_error(result: tuple[int, str, str], *fragments: str) -> None:
+    code, _, err = result
+    assert code == 2
+    assert "Traceback" not in err
+    lines = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
+    assert len(lines) == 1, err
+    for f in fragments:
+        assert f in lines[0], lines[0]
+
+
+@pytest.fixture(scope="module")
+def ur5_csv(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("ur5 data ü")  # a space and a non-ASCII character
+    rng = np.random.default_rng(0)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=rng)
+    data = simulate_measurements(
+        true,
+        random_configurations(chain.model, 80, rng),
+        markers=[np.array([0.0, 0.01, 0.1])],
+        noise_position=5e-5,
+        rng=rng,
+    )
+    return write_measurements(folder / "train données.csv", data)
+
+
+# --------------------------------------------------------------------------- success paths
+@pytest.mark.parametrize("command", COMMANDS)
+def test_help_everywhere(command: str, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, command, "--help")
+    assert code == 0
+    assert f"kalibrot-pin {command}" in out
+
+
+def test_no_command_prints_help(capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys)
+    assert code == 0 and "calibrate" in out and "datasets" in out
+
+
+def test_calibrate_evaluate_with_spaces_and_unicode(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "sortie ñ é"
+    folder.mkdir()
+    out, res = folder / "calibré.urdf", folder / "résultat.json"
+    code, stdout, _ = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--out", out, "--result", res
+    )
+    assert code == 0 and out.is_file() and res.is_file()
+    assert "wrote" in stdout
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    train_rms = payload["train"]["position_rms"]
+    assert train_rms < 1.3 * np.sqrt(3) * 5e-5
+    code, stdout, _ = run(
+        capsys,
+        "evaluate",
+        "--urdf",
+        out,
+        "--tip",
+        "tool0",
+        "--base",
+        "base_link",
+        "--result",
+        res,
+        "--data",
+        ur5_csv,
+        "--json",
+    )
+    assert code == 0
+    assert json.loads(stdout)["position_rms"] == pytest.approx(train_rms, rel=1e-6)
+
+
+def test_dh_json_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, _ = run(capsys, "dh", "--urdf", PLANAR, "--tip", "tool", "--json")
+    assert code == 0
+    model_file = tmp_path / "m.json"
+    model_file.write_text(out, encoding="utf-8")
+    code, table, _ = run(capsys, "dh", "--dh", model_file)
+    assert code == 0 and "3 joints" in table
+
+
+def test_simulate_then_calibrate_dh_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run(capsys, "dh", "--urdf", PLANAR, "--tip", "tool", "--json")
+    model_file = tmp_path / "planar.json"
+    model_file.write_text(out, encoding="utf-8")
+    csv = tmp_path / "sim.csv"
+    code, _, _ = run(
+        capsys, "simulate", "--dh", model_file, "--out", csv, "--perturb", "--samples", 60
+    )
+    assert code == 0 and csv.is_file()
+    out_model, res = tmp_path / "cal.json", tmp_path / "res.json"
+    code, _, _ = run(
+        capsys,
+        "calibrate",
+        "--dh",
+        model_file,
+        "--data",
+        csv,
+        "--components",
+        "x,y",
+        "--measurement-frame",
+        "identity",
+        "--markers",
+        "tool",
+        "--out",
+        out_model,
+        "--result",
+        res,
+        "--quiet",
+    )
+    assert code == 0
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    mse = payload["train"]["mse"]  # noise 5e-5 m per axis; z is not in the cost
+    assert mse["x"] < (1.5 * 5e-5) ** 2 and mse["y"] < (1.5 * 5e-5) ** 2
+    assert mse["z"] > 10 * mse["x"]
+    assert json.loads(out_model.read_text(encoding="utf-8"))["format"].startswith("kalibrot-pin/dh")
+
+
+def test_kfold_and_marker_selection(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = tmp_path / "r.json"
+    code, out, _ = run(
+        capsys,
+        "calibrate",
+        "--robot",
+        "ur5",
+        "--data",
+        ur5_csv,
+        "--use-markers",
+        "1",
+        "--exclude-rows",
+        "2,3",
+        "--kfold",
+        "4",
+        "--result",
+        res,
+    )
+    assert code == 0 and "4-fold held-out" in out
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    cv = payload["kfold"]
+    assert cv["k"] == 4 and len(cv["folds"]) == 4
+    held = sorted(r for f in cv["folds"] for r in f["test_rows"])
+    assert held == list(range(4, 82))  # lines 2, 3 excluded; every other row held out once
+    assert payload["train"]["n_samples"] == 78
+    assert cv["position_rms"] > payload["train"]["position_rms"]
+
+
+def test_duplicate_markers_warn(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    rng = np.random.default_rng(1)
+    chain = load_robot_chain("ur5")
+    m = np.array([0.0, 0.0, 0.1])
+    data = simulate_measurements(
+        chain.model, random_configurations(chain.model, 30, rng), markers=[m, m + 0.05, m + 0.05]
+    )
+    csv = write_measurements(tmp_path / "dup.csv", data)
+    code, _, err = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", csv, "--result", tmp_path / "r.json"
+    )
+    assert code == 0
+    assert "kalibrot-pin: warning:" in err and "markers 2 = 3" in err
+
+
+def test_broken_pipe_is_quiet() -> None:
+    cmd = f"'{sys.executable}' -m kalibrot_pin dh --robot panda | head -n 1"
+    proc = subprocess.run(cmd, shell=True, capture_output=True, text=True, timeout=60)
+    assert proc.stdout.count("\n") == 1
+    assert proc.stderr == ""
+
+
+# --------------------------------------------------------------------------- bad input
+def test_missing_files(ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "o.urdf"
+    assert_error(
+        run(
+            capsys,
+            "calibrate",
+            "--urdf",
+            tmp_path / "nope.urdf",
+            "--tip",
+            "t",
+            "--data",
+            ur5_csv,
+            "--out",
+            out,
+        ),
+        "nope.urdf",
+    )
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--data", tmp_path / "none.csv", "--out", out),
+        "none.csv",
+    )
+    assert_error(run(capsys, "dh", "--dh", tmp_path / "m.json"), "m.json")
+    assert not out.exists()
+
+
+def test_unknown_names(ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out, res = tmp_path / "o.urdf", tmp_path / "r.json"
+    base = ["--data", ur5_csv, "--out", out, "--result", res]
+    assert_error(run(capsys, "calibrate", "--robot", "ur5", "--tip", "nose", *base), "nose")
+    assert_error(run(capsys, "calibrate", "--robot", "ur55", *base), "ur55")
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--estimate", "d1,zeta9", *base), "zeta9"
+    )
+    assert_error(run(capsys, "calibrate", "--robot", "ur5", "--fix", "bogus", *base), "bogus")
+    assert_error(run(capsys, "dh", "--urdf", PLANAR, "--tip", "tool", "--base", "moon"), "moon")
+    assert not out.exists() and not res.exists()
+
+
+def test_tip_not_below_base(capsys: pytest.CaptureFixture[str]) -> None:
+    assert_error(
+        run(capsys, "dh", "--robot", "ur5", "--tip", "base_link", "--base", "wrist_3_link"),
+        "wrist_3_link",
+    )
+
+
+def test_non_serial_chain(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    text = PLANAR.read_text(encoding="utf-8")
+    # link_2 gets a second parent: not a tree
+    extra = (
+        '<joint name="loop" type="fixed"><parent link="link_1"/><child link="link_2"/>'
+        "</joint></robot>"
+    )
+    bad = tmp_path / "loop.urdf"
+    bad.write_text(text.replace("</robot>", extra), encoding="utf-8")
+    assert_error(run(capsys, "dh", "--urdf", bad, "--tip", "tool"), "link_2")
+    mimic = tmp_path / "mimic.urdf"
+    mimic.write_text(
+        text.replace(
+            '<joint name="joint_3" type="revolute">',
+            '<joint name="joint_3" type="revolute"><mimic joint="joint_2"/>',
+        ),
+        encoding="utf-8",
+    )
+    assert_error(run(capsys, "dh", "--urdf", mimic, "--tip", "tool"), "mimic")
+
+
+def test_csv_joints_do_not_match(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = tmp_path / "r.json"
+    assert_error(
+        run(capsys, "calibrate", "--robot", "panda", "--data", ur5_csv, "--result", res),
+        "panda_joint1",
+    )
+    assert not res.exists()
+
+
+def test_output_is_an_input(ur5_csv: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    before = ur5_csv.read_bytes()
+    for option in ("--out", "--result"):
+        assert_error(
+            run(
+                capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, option, ur5_csv, "--force"
+            ),
+            "input",
+        )
+    assert ur5_csv.read_bytes() == before
+
+
+def test_existing_output_needs_force(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, res = tmp_path / "o.urdf", tmp_path / "r.json"
+    out.write_text("keep", encoding="utf-8")
+    assert_error(
+        run(
+            capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--out", out, "--result", res
+        ),
+        "--force",
+    )
+    assert out.read_text(encoding="utf-8") == "keep" and not res.exists()
+    assert_error(
+        run(
+            capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--out", res, "--result", res
+        ),
+        "different",
+    )
+
+
+def test_bad_output_directory(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    missing = tmp_path / "no such dir" / "r.json"
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", missing),
+        "does not exist",
+    )
+    assert not missing.parent.exists()
+    if os.geteuid() == 0:
+        return  # root can write anywhere
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o555)
+    try:
+        code, _, err = run(
+            capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", locked / "r.json"
+        )
+        assert_error((code, "", err))
+        assert list(locked.iterdir()) == []
+    finally:
+        locked.chmod(0o755)
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "fragment"),
+    [
+        ("--damping", "abc", "--damping"),
+        ("--damping", "nan", "--damping"),
+        ("--max-iter", "0", "--max-iter"),
+        ("--max-iter", "1.5", "--max-iter"),
+        ("--kfold", "1", "--kfold"),
+        ("--kfold", "500", "--kfold"),
+        ("--test-fraction", "1.5", "--test-fraction"),
+        ("--loss-scale", "-1", "--loss-scale"),
+        ("--use-markers", "0", "--use-markers"),
+        ("--use-markers", "2", "marker"),
+        ("--exclude-rows", "x", "--exclude-rows"),
+        ("--exclude-rows", "1", "line"),
+        ("--solver", "magic", "--solver"),
+    ],
+)
+def test_bad_numbers_and_choices(
+    option: str,
+    value: str,
+    fragment: str,
+    ur5_csv: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    res = tmp_path / "r.json"
+    assert_error(
+        run(
+            capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", res, option, value
+        ),
+        fragment,
+    )
+    assert not res.exists()
+
+
+@pytest.mark.parametrize(
+    ("option", "value"), [("--frame", "1,2,3"), ("--marker", "a,b,c"), ("--samples", "many")]
+)
+def test_simulate_bad_options(
+    option: str, value: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "s.csv"
+    assert_error(run(capsys, "simulate", "--robot", "ur5", "--out", out, option, value), option)
+    assert not out.exists()
+
+
+def test_nothing_to_write_and_no_robot(ur5_csv: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert_error(run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv), "nothing to write")
+    assert_error(run(capsys, "calibrate", "--data", ur5_csv, "--result", "x.json"), "--urdf")
+    assert not Path("x.json").exists()
+
+
+def test_evaluate_bad_result_file(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json", encoding="utf-8")
+    assert_error(
+        run(capsys, "evaluate", "--robot", "ur5", "--result", bad, "--data", ur5_csv), "bad.json"
+    )
+    bad.write_text(json.dumps({"format": "other"}), encoding="utf-8")
+    assert_error(
+        run(capsys, "evaluate", "--robot", "ur5", "--result", bad, "--data", ur5_csv), "result@1"
+    )
+
+
+def test_data_rows_are_read_back(ur5_csv: Path) -> None:
+    """The fixture CSV (non-ASCII path) reads back with file line numbers 2..81."""
+    data = read_measurements(ur5_csv)
+    assert data.rows is not None and list(data.rows[:2]) == [2, 3] and data.n_samples == 80
