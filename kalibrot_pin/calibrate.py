@@ -43,6 +43,7 @@ def calibrate(
     outlier_threshold: float | None = None,
     chunk_size: int = DEFAULT_CHUNK,
     rng: np.random.Generator | int | None = None,
+    check_data: bool = True,
 ) -> CalibrationResult:
     r"""Calibrate a robot model on measured points (and orientations).
 
@@ -93,6 +94,19 @@ def calibrate(
         outlier_threshold: Outlier distance [m] (default 3 robust sigmas).
         chunk_size: Configurations per chunk of the normal equations.
         rng: Seed or generator for the test split.
+        check_data: Check the data against the nominal model before the solver
+            (:func:`kalibrot_pin.diagnostics.check_data`): unit slips (millimetres read as
+            metres, degrees as radians), quaternions in (w, x, y, z) order, swapped joint
+            columns raise :class:`DatasetError`; suspicious values issue a
+            :class:`DataWarning`; data that cannot identify some parameters (a joint that
+            never moves, identical configurations, collinear points) a
+            :class:`RankDeficientWarning`. Costs a few forward passes on at most 400
+            configurations.
+
+    Raises:
+        DatasetError: Malformed data, or (with ``check_data``) a detected unit or
+            convention slip; the message names the likely cause and the option to pass.
+        ProblemError: Inconsistent options.
 
     Returns:
         A :class:`CalibrationResult`; non-convergence is reported by ``success`` /
@@ -148,6 +162,10 @@ def calibrate(
         raise ProblemError(
             f"`model` must be a DHModel or a CalibrationProblem, got {type(model).__name__}"
         )
+    if check_data:
+        from kalibrot_pin.diagnostics import check_data as _check
+
+        _check(problem, data, stacklevel=2)
     return run(  # type: ignore[no-any-return]
         problem,
         data,
