@@ -1,0 +1,80 @@
+"""Measured FIGAROH-plus datasets through the command line (skipped without ../shared).
+
+The nominal figures (only the measurement frame and the marker fitted) must reproduce the
+README's "nominal residual"; the full fits are judged on held-out (k-fold) errors.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+SHARED = Path(__file__).resolve().parents[2] / "shared"
+FIG = SHARED / "datasets" / "figaroh-plus"
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "real_figaroh_datasets.py"
+
+pytestmark = pytest.mark.skipif(not FIG.is_dir(), reason="../shared/datasets/figaroh-plus missing")
+
+
+@pytest.fixture(scope="module")
+def example() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("real_figaroh_datasets", EXAMPLE)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_ur10e_camera(example: ModuleType, tmp_path: Path) -> None:
+    name = "UR10e camera (6-D)"
+    nom = example.calibrate_case(name, SHARED, tmp_path, nominal=True, kfold=5)
+    full = example.calibrate_case(name, SHARED, tmp_path, nominal=False, kfold=5)
+    # README: 3.83 mm / 0.51 deg with X, Y fitted on the nominal URDF
+    assert nom["train"]["position_rms"] == pytest.approx(3.83e-3, abs=0.02e-3)
+    assert math.degrees(nom["train"]["orientation_rms"]) == pytest.approx(0.51, abs=0.01)
+    assert nom["train"]["n_samples"] == 23
+    # the full fit lowers the training error a lot more than the held-out one (23 samples)
+    assert full["train"]["position_rms"] < 0.85 * nom["train"]["position_rms"]
+    assert full["kfold"]["position_rms"] > 1.2 * full["train"]["position_rms"]
+    assert full["kfold"]["position_rms"] < nom["kfold"]["position_rms"]
+    assert (tmp_path / "UR10e_camera__6_D__full.urdf").is_file()
+
+
+def test_tiago_outlier_and_overfitting(example: ModuleType, tmp_path: Path) -> None:
+    all_rows = example.calibrate_case(
+        "TIAGo mocap, marker 1, 35 rows", SHARED, tmp_path, nominal=True, kfold=5
+    )
+    # README: 12.04 mm on all 35 rows, row index 9 (file line 11) 66 mm off
+    assert all_rows["train"]["position_rms"] == pytest.approx(12.04e-3, abs=0.1e-3)
+    worst = all_rows["outliers"][0]
+    assert (worst["row"], worst["index"]) == (11, 9)
+    assert worst["position_error"] == pytest.approx(0.066, abs=0.002)
+    assert len(all_rows["outliers"]) == 1
+    clean_nom = example.calibrate_case(
+        "TIAGo mocap, marker 1, 34 rows", SHARED, tmp_path, nominal=True, kfold=5
+    )
+    clean_full = example.calibrate_case(
+        "TIAGo mocap, marker 1, 34 rows", SHARED, tmp_path, nominal=False, kfold=5
+    )
+    # README: erd tiago, 34 rows, marker 1: 4.09 mm
+    assert clean_nom["train"]["n_samples"] == 34
+    assert clean_nom["train"]["position_rms"] == pytest.approx(4.09e-3, abs=0.05e-3)
+    # 34 samples, ~33 parameters: training error halves, held-out error does not improve
+    assert clean_full["train"]["position_rms"] < 0.7 * clean_nom["train"]["position_rms"]
+    assert clean_full["kfold"]["position_rms"] > clean_nom["kfold"]["position_rms"]
+
+
+def test_talos_free_flyer_robot(example: ModuleType, tmp_path: Path) -> None:
+    name = "TALOS left arm mocap"
+    nom = example.calibrate_case(name, SHARED, tmp_path, nominal=True, kfold=3)
+    full = example.calibrate_case(name, SHARED, tmp_path, nominal=False, kfold=3)
+    # README: 5.16 mm with the marker offset and the rigid frame fitted
+    assert nom["train"]["position_rms"] == pytest.approx(5.16e-3, abs=0.02e-3)
+    assert nom["robot"]["base_link"] == "base_link"
+    assert full["success"]
+    # 61 samples: the full fit holds up on held-out data (well below the nominal)
+    assert full["kfold"]["position_rms"] < 0.3 * nom["kfold"]["position_rms"]
