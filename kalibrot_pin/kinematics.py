@@ -95,27 +95,57 @@ class ChainPass:
     Attributes:
         position: Tool origin in the world frame, shape (3, M) [m].
         rotation: Tool orientation, shape (3, 3, M): ``rotation[:, j, m]`` is column j.
-        jacobian: Position and world angular rows, shape (4 n + 12, 6, M), or None.
+        points: World positions of the K tool-frame points asked for, shape (K, 3, M) (the
+            tool origin, K = 1, by default).
+        jacobian_points: Derivatives of those points, shape (4 n + 12, 3 K, M) (rows
+            ``3 k .. 3 k + 2`` belong to point k), or None.
+        jacobian_angular: World angular-velocity rows, shape (4 n + 12, 3, M), or None.
         frames: World poses of frames 0..n, shape (M, n + 1, 4, 4), or None.
     """
 
     position: FloatArray
     rotation: FloatArray
-    jacobian: FloatArray | None
+    points: FloatArray
+    jacobian_points: FloatArray | None
+    jacobian_angular: FloatArray | None
     frames: FloatArray | None
+
+    @property
+    def jacobian(self) -> FloatArray | None:
+        """Rows of the first point then the angular rows, shape (4 n + 12, 6, M), or None."""
+        if self.jacobian_points is None or self.jacobian_angular is None:
+            return None
+        return np.concatenate([self.jacobian_points[:, 0:3], self.jacobian_angular], axis=1)
+
+
+def _cross_into(out: FloatArray, w: FloatArray, d: FloatArray, tmp: FloatArray) -> None:
+    """``out = w x d`` for (3, M) arrays (``w`` may broadcast), without temporaries."""
+    for i in range(3):
+        a, b = (i + 1) % 3, (i + 2) % 3
+        np.multiply(w[a], d[b], out=out[i])
+        np.multiply(w[b], d[a], out=tmp)
+        out[i] -= tmp
 
 
 def chain_pass(
-    model: DHModel, q: FloatArray, *, jacobian: bool = True, frames: bool = False
+    model: DHModel,
+    q: FloatArray,
+    *,
+    jacobian: bool = True,
+    frames: bool = False,
+    points: FloatArray | None = None,
 ) -> ChainPass:
     """Forward kinematics (and optionally the Jacobian) in one vectorised pass.
 
     Args:
         model: The robot model.
         q: Joint values, shape (M, n) [rad or m], already validated.
-        jacobian: Whether to build the (4 n + 12, 6, M) Jacobian (position rows, then the
-            world-frame angular velocity rows) of the tool pose.
+        jacobian: Whether to build the Jacobian of the points and the world angular rows
+            of the tool frame with respect to the 4 n + 12 parameters.
         frames: Whether to return the world pose of every DH frame 0..n.
+        points: Points rigidly attached to the tool, shape (K, 3) [m] in the tool frame,
+            whose positions and position Jacobians are wanted (default: the tool origin).
+            K may be 0 (angular rows only).
 
     Returns:
         A :class:`ChainPass`.
@@ -138,47 +168,62 @@ def chain_pass(
                 if is_joint:
                     ang = qT[i] + value
                     _rotate(cols, axis, np.cos(ang), np.sin(ang))
-                    if jacobian:
-                        records.append((4 * i + col, "R", cols[axis], p))
-                else:
-                    if jacobian:
-                        records.append((4 * i + col, "R", cols[axis], p))
-                    if value != 0.0:
-                        _rotate(cols, axis, np.cos(value), np.sin(value))
+                elif value != 0.0:
+                    _rotate(cols, axis, np.cos(value), np.sin(value))
+                if jacobian:  # the rotation axis is unchanged by the rotation itself
+                    records.append((4 * i + col, "R", cols[axis], p))
             else:
                 if jacobian:
                     records.append((4 * i + col, "T", cols[axis], p))
-                t = qT[i] + value if is_joint else value
-                if is_joint or value != 0.0:
-                    p = p + cols[axis] * t
+                if is_joint:
+                    p = p + cols[axis] * (qT[i] + value)
+                elif value != 0.0:
+                    p = p + cols[axis] * value
         if frames:
             frame_list.append((list(cols), p))
     cols, p = _apply_constant(cols, p, model.tool)
-    R_tool_world = np.stack([np.broadcast_to(c, (3, M)) for c in cols], axis=1)  # (3, 3, M)
+    cols = [np.broadcast_to(c, (3, M)) for c in cols]
     p = np.broadcast_to(p, (3, M))
-    J = None
+    R_tool_world = np.stack(cols, axis=1)  # (3, 3, M)
+    offsets = np.zeros((1, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
+    K = offsets.shape[0]
+    P = np.empty((K, 3, M))
+    for kk in range(K):
+        m = offsets[kk]
+        P[kk] = p + cols[0] * m[0] + cols[1] * m[1] + cols[2] * m[2]
+    Jp = Jw = None
     if jacobian:
         N = model.n_params + 12
-        J = np.empty((N, 6, M))
-        for k, kind, w, o in records:
+        Jp = np.empty((N, 3 * K, M))
+        Jw = np.empty((N, 3, M))
+        tmp = np.empty(M)
+        diff = np.empty((3, M))
+        for c, kind, w, o in records:
             if kind == "R":
-                J[k, 0:3] = _cross(w, p - o)
-                J[k, 3:6] = w
+                for kk in range(K):
+                    np.subtract(P[kk], o, out=diff)
+                    _cross_into(Jp[c, 3 * kk : 3 * kk + 3], w, diff, tmp)
+                Jw[c] = w
             else:
-                J[k, 0:3] = w
-                J[k, 3:6] = 0.0
-        base_o = B[:3, 3:4]
+                for kk in range(K):
+                    Jp[c, 3 * kk : 3 * kk + 3] = w
+                Jw[c] = 0.0
         off = model.n_params
+        base_o = B[:3, 3:4]
         for j in range(3):
-            w = B[:3, j : j + 1]
-            J[off + j, 0:3] = w
-            J[off + j, 3:6] = 0.0
-            J[off + 3 + j, 0:3] = _cross(np.broadcast_to(w, (3, M)), p - base_o)
-            J[off + 3 + j, 3:6] = w
-            J[off + 6 + j, 0:3] = cols[j]
-            J[off + 6 + j, 3:6] = 0.0
-            J[off + 9 + j, 0:3] = 0.0
-            J[off + 9 + j, 3:6] = cols[j]
+            w_b = B[:3, j : j + 1]
+            for kk in range(K):
+                rows = slice(3 * kk, 3 * kk + 3)
+                Jp[off + j, rows] = w_b
+                np.subtract(P[kk], base_o, out=diff)
+                _cross_into(Jp[off + 3 + j, rows], w_b, diff, tmp)
+                Jp[off + 6 + j, rows] = cols[j]
+                np.subtract(P[kk], p, out=diff)
+                _cross_into(Jp[off + 9 + j, rows], cols[j], diff, tmp)
+            Jw[off + j] = 0.0
+            Jw[off + 3 + j] = w_b
+            Jw[off + 6 + j] = 0.0
+            Jw[off + 9 + j] = cols[j]
     F = None
     if frames:
         F = np.zeros((M, n + 1, 4, 4))
@@ -187,7 +232,14 @@ def chain_pass(
                 F[:, i, :3, j] = np.broadcast_to(fc[j], (3, M)).T
             F[:, i, :3, 3] = np.broadcast_to(fp, (3, M)).T
             F[:, i, 3, 3] = 1.0
-    return ChainPass(position=np.ascontiguousarray(p), rotation=R_tool_world, jacobian=J, frames=F)
+    return ChainPass(
+        position=np.ascontiguousarray(p),
+        rotation=R_tool_world,
+        points=P,
+        jacobian_points=Jp,
+        jacobian_angular=Jw,
+        frames=F,
+    )
 
 
 @dataclass(frozen=True)

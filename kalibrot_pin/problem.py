@@ -707,23 +707,25 @@ class CalibrationProblem:
         return pts, R
 
     def _chunk(
-        self,
-        state: CalibrationState,
-        obs: Observations,
-        columns: NDArray[np.int64] | None,
-    ) -> tuple[FloatArray, FloatArray | None]:
-        """Residuals (R, Mc) and, if ``columns`` is given, Jacobian rows (Nc, R, Mc)."""
+        self, state: CalibrationState, obs: Observations, jacobian: bool
+    ) -> tuple[FloatArray, list[tuple[FloatArray | None, FloatArray | None]] | None]:
+        """Residuals (R, Mc) and, if asked, the Jacobian of the predictions on the *basis*.
+
+        The basis columns (see :meth:`_basis_matrix`) are the chain's 4 n + 12 columns, then
+        (K > 1) one column per marker coordinate, then (orientation measured) the 3 rotation
+        increments of the tracked frame. The Jacobian comes as groups ``(position rows
+        (Ng, 3 K, Mc) or None, orientation rows (Ng, o, Mc) or None)`` so that the normal
+        equations are formed block by block, without stacking or copying the rows.
+        """
         model = state.sensor_model()
-        n4 = model.n_params
         K = self.n_markers
-        cp = chain_pass(model, obs.q, jacobian=columns is not None)
+        cp = chain_pass(model, obs.q, jacobian=jacobian, points=state.markers[:K])
         Mc = obs.q.shape[0]
         R_tool = cp.rotation  # (3, 3, Mc)
         o_rows = len(ORIENTATION_COMPONENTS[self.orientation])
         res = np.empty((3 * K + o_rows, Mc))
-        r_k = [np.einsum("ijm,j->im", R_tool, state.markers[k]) for k in range(K)]  # (3, Mc)
         for k in range(K):
-            res[3 * k : 3 * k + 3] = obs.points[:, k, :].T - (cp.position + r_k[k])
+            res[3 * k : 3 * k + 3] = obs.points[:, k, :].T - cp.points[k]
         R_pred = None
         if o_rows:
             R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
@@ -737,51 +739,60 @@ class CalibrationProblem:
                 flip = np.einsum("mi,mi->m", qm, obs.quaternions) < 0.0
                 qm[flip] = -qm[flip]
                 res[3 * K :] = (obs.quaternions - qm).T
-        if columns is None:
+        if not jacobian:
             return res, None
-        J0 = cp.jacobian
-        assert J0 is not None
-        kinds = self.parameter_kinds
-        Nc = columns.size
-        R_rows = 3 * K + o_rows
-        # twist-type columns (DH, base, tool, frame) come first in the sorted column order
-        twist = np.array([kinds[c] in ("dh", "base", "tool", "frame") for c in columns], bool)
-        Nt = int(twist.sum())
-        if not np.all(twist[:Nt]):
-            raise ProblemError("columns must be sorted (parameter order)")
-        J = np.empty((Nc, R_rows, Mc))
-        if Nt:
-            direct = np.array([kinds[c] != "frame" for c in columns[:Nt]], bool)
-            T = np.empty((Nt, 6, Mc))
-            T[direct] = J0[columns[:Nt][direct]]
-            if not np.all(direct):
-                Ad = adjoint(_se3.inverse(state.model.base))
-                js = columns[:Nt][~direct] - (n4 + 12)
-                T[~direct] = np.tensordot(Ad[:, js].T, J0[n4 : n4 + 6], axes=1)
+        assert cp.jacobian_points is not None and cp.jacobian_angular is not None
+        groups: list[tuple[FloatArray | None, FloatArray | None]] = []
+        J_o = None
+        if o_rows:
+            assert R_pred is not None
+            J_o = self._orientation_rows(cp.jacobian_angular, R_pred, obs)
+        groups.append((cp.jacobian_points if K else None, J_o))
+        if K > 1:  # marker k moves point k only
+            E = np.zeros((3 * K, 3 * K, Mc))
             for k in range(K):
-                blk = J[:Nt, 3 * k : 3 * k + 3]
-                if np.any(state.markers[k]):
-                    r = r_k[k]
-                    blk[:, 0] = T[:, 0] + T[:, 4] * r[2] - T[:, 5] * r[1]
-                    blk[:, 1] = T[:, 1] + T[:, 5] * r[0] - T[:, 3] * r[2]
-                    blk[:, 2] = T[:, 2] + T[:, 3] * r[1] - T[:, 4] * r[0]
+                for a in range(3):
+                    E[3 * k + a, 3 * k : 3 * k + 3] = R_tool[:, a]
+            groups.append((E, None))
+        if o_rows:  # tracked-frame rotation: world angular velocity R_tool R_X e_j
+            assert R_pred is not None
+            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)  # (3, 3, Mc)
+            groups.append((None, self._orientation_rows(w, R_pred, obs)))
+        return res, groups
+
+    def _basis_matrix(self, state: CalibrationState, columns: NDArray[np.int64]) -> FloatArray:
+        """``S`` (Nb, Nc): each requested parameter column as a combination of basis columns.
+
+        DH, base and tool columns are chain columns; a measurement-frame increment is the
+        chain's base increment through ``Ad(base^-1)``; with one marker its coordinates are
+        the tool translations; markers (K > 1) and the tracked-frame rotation have their own
+        basis columns.
+        """
+        n4 = self.model.n_params
+        N0 = n4 + 12
+        K = self.n_markers
+        o_rows = len(ORIENTATION_COMPONENTS[self.orientation])
+        n_mk = 3 * K if K > 1 else 0
+        S = np.zeros((N0 + n_mk + (3 if o_rows else 0), columns.size))
+        kinds = self.parameter_kinds
+        Ad = None
+        for ci, c in enumerate(columns):
+            kind = kinds[c]
+            if kind in ("dh", "base", "tool"):
+                S[c, ci] = 1.0
+            elif kind == "frame":
+                if Ad is None:
+                    Ad = adjoint(_se3.inverse(state.model.base))
+                S[n4 : n4 + 6, ci] = Ad[:, c - N0]
+            elif kind == "marker":
+                k, axis = divmod(int(c - (N0 + 6)), 3)
+                if K == 1:
+                    S[n4 + 6 + axis, ci] = 1.0
                 else:
-                    blk[...] = T[:, 0:3]
-            if o_rows:
-                assert R_pred is not None
-                J[:Nt, 3 * K :] = self._orientation_rows(T[:, 3:6], R_pred, obs)
-        for ci in range(Nt, Nc):
-            c = columns[ci]
-            J[ci] = 0.0
-            if kinds[c] == "marker":
-                k, axis = divmod(int(c - (n4 + 18)), 3)
-                J[ci, 3 * k : 3 * k + 3] = R_tool[:, axis]
-            elif o_rows:  # marker rotation: world angular velocity R_tool R_X e_j
-                assert R_pred is not None
-                j = int(c - (n4 + 18 + 3 * K))
-                w = np.einsum("ijm,j->im", R_tool, state.marker_rotation[:, j])  # (3, Mc)
-                J[ci, 3 * K :] = self._orientation_rows(w[None], R_pred, obs)[0]
-        return res, J
+                    S[N0 + 3 * k + axis, ci] = 1.0
+            elif o_rows:  # marker rotation (no effect on positions)
+                S[N0 + n_mk + int(c - (N0 + 6 + 3 * K)), ci] = 1.0
+        return S
 
     def _orientation_rows(self, w: FloatArray, R_pred: FloatArray, obs: Observations) -> FloatArray:
         if self.orientation == "log":
@@ -793,7 +804,7 @@ class CalibrationProblem:
         out = np.empty((obs.n_samples, self.n_rows))
         for start in range(0, obs.n_samples, self.chunk_size):
             sl = slice(start, start + self.chunk_size)
-            res, _ = self._chunk(state, obs.subset(sl), None)
+            res, _ = self._chunk(state, obs.subset(sl), False)
             out[sl] = res.T
         return out
 
@@ -802,8 +813,23 @@ class CalibrationProblem:
     ) -> FloatArray:
         """Jacobian of the *predictions* (M, n_rows, N) (for tests and small problems)."""
         cols = np.arange(len(self.parameter_names)) if columns is None else np.asarray(columns)
-        _, J = self._chunk(state, obs, cols.astype(np.int64))
-        assert J is not None
+        cols = cols.astype(np.int64)
+        S = self._basis_matrix(state, cols)
+        _, groups = self._chunk(state, obs, True)
+        assert groups is not None
+        K3 = 3 * self.n_markers
+        R = self.n_rows
+        M = obs.n_samples
+        blocks = []
+        for Jp, Jo in groups:
+            ng = (Jp if Jp is not None else Jo).shape[0]  # type: ignore[union-attr]
+            blk = np.zeros((ng, R, M))
+            if Jp is not None:
+                blk[:, :K3] = Jp
+            if Jo is not None:
+                blk[:, K3:] = Jo
+            blocks.append(blk)
+        J = np.einsum("bc,brm->crm", S, np.concatenate(blocks, axis=0))
         return np.ascontiguousarray(np.moveaxis(J, (0, 1, 2), (2, 1, 0)))
 
     def sq_norms(self, state: CalibrationState, obs: Observations) -> FloatArray:
@@ -812,7 +838,7 @@ class CalibrationProblem:
         out = np.empty(obs.n_samples)
         for start in range(0, obs.n_samples, self.chunk_size):
             sl = slice(start, start + self.chunk_size)
-            res, _ = self._chunk(state, obs.subset(sl), None)
+            res, _ = self._chunk(state, obs.subset(sl), False)
             out[sl] = w @ (res * res)
         return out
 
@@ -824,6 +850,11 @@ class CalibrationProblem:
         point_weights: FloatArray | None = None,
     ) -> NormalEquations:
         """Accumulate ``H = J^T W J`` and ``g = J^T W r`` over chunks of configurations.
+
+        The Gram matrix of the basis columns is accumulated block by block (one BLAS
+        product per block and chunk, on views of the chain pass's arrays: no row is copied
+        when the weights are all one), then ``H = S^T H_b S`` and ``g = S^T g_b`` with the
+        small combination matrix ``S`` of :meth:`_basis_matrix`.
 
         Args:
             state: Current parameters.
@@ -837,35 +868,60 @@ class CalibrationProblem:
         import time
 
         w = self.row_weights
-        Nc = columns.size
-        H = np.zeros((Nc, Nc))
-        g = np.zeros(Nc)
+        K3 = 3 * self.n_markers
+        S = self._basis_matrix(state, np.asarray(columns, dtype=np.int64))
+        Nb = S.shape[0]
+        Hb = np.zeros((Nb, Nb))
+        gb = np.zeros(Nb)
         s_all = np.empty(obs.n_samples)
+        unit = bool(np.all(w == 1.0)) and point_weights is None
         t_kin = t_acc = 0.0
         for start in range(0, obs.n_samples, self.chunk_size):
             sl = slice(start, start + self.chunk_size)
             t0 = time.perf_counter()
-            res, J = self._chunk(state, obs.subset(sl), columns)
+            res, groups = self._chunk(state, obs.subset(sl), True)
             t1 = time.perf_counter()
-            assert J is not None
+            assert groups is not None
             s_all[sl] = w @ (res * res)
-            sw = np.broadcast_to(np.sqrt(w)[:, None], res.shape)
-            if point_weights is not None:
-                sw = sw * np.sqrt(point_weights[sl])[None, :]
-            if np.all(w == 1.0) and point_weights is None:
-                As = J.reshape(Nc, -1)
-                rs = res.reshape(-1)
-            else:
-                swf = sw.reshape(1, -1)
-                As = J.reshape(Nc, -1) * swf
-                rs = res.reshape(-1) * swf[0]
-            H += As @ As.T  # a matrix times its own transpose: BLAS syrk
-            g += As @ rs
+            wr = None
+            if not unit:
+                pw = np.ones(res.shape[1]) if point_weights is None else point_weights[sl]
+                wr = w[:, None] * pw[None, :]
+            parts = []  # per group: (offset, [(flat rows, flat weighted rows, residual part)])
+            off = 0
+            for Jp, Jo in groups:
+                ng = (Jp if Jp is not None else Jo).shape[0]  # type: ignore[union-attr]
+                items = []
+                for blk, rows in ((Jp, slice(0, K3)), (Jo, slice(K3, None))):
+                    if blk is None or blk.shape[1] == 0:
+                        continue
+                    A = blk.reshape(ng, -1)
+                    r = res[rows]
+                    if wr is None:
+                        items.append((rows, A, A, r.reshape(-1)))
+                    else:
+                        ww = wr[rows].reshape(-1)
+                        items.append((rows, A, A * ww, (r * wr[rows]).reshape(-1)))
+                parts.append((off, ng, items))
+                off += ng
+            for i, (oi, ni, items_i) in enumerate(parts):
+                for _rows, A, _Aw, rw in items_i:
+                    gb[oi : oi + ni] += A @ rw
+                for oj, nj, items_j in parts[i:]:
+                    blk_h = np.zeros((ni, nj))
+                    for rows_i, _A, Aw, _rw in items_i:
+                        for rows_j, Aj, _Awj, _rwj in items_j:
+                            if rows_i == rows_j:
+                                blk_h += Aw @ Aj.T
+                    Hb[oi : oi + ni, oj : oj + nj] += blk_h
+                    if oj != oi:
+                        Hb[oj : oj + nj, oi : oi + ni] += blk_h.T
             t_acc += time.perf_counter() - t1
             t_kin += t1 - t0
+        H = S.T @ Hb @ S
         return NormalEquations(
             H=0.5 * (H + H.T),
-            g=g,
+            g=S.T @ gb,
             cost=0.5 * float(s_all.sum()),
             sq_norms=s_all,
             n_residuals=int(np.count_nonzero(w) * obs.n_samples),

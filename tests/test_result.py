@@ -56,7 +56,8 @@ def test_predict_evaluate_and_residuals_agree():
     r = res.residuals(data)
     np.testing.assert_allclose(r.reshape(100, 2, 3), data.points - pts, atol=1e-15)
     err = res.evaluate(data)
-    assert err.position_rms == np.sqrt(np.mean(np.sum((data.points - pts) ** 2, axis=2)))
+    expected = np.sqrt(np.mean(np.sum((data.points - pts) ** 2, axis=2)))
+    np.testing.assert_allclose(err.position_rms, expected, rtol=1e-12)
     assert err.position_rms < 3e-4
     assert err.r2["x"] > 0.999999
     assert res.train_errors.mse["x"] < 2e-8
