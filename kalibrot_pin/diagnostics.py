@@ -353,7 +353,7 @@ def _joint_value_findings(
                 )
             )
         spread = np.ptp(q[:, revolute], axis=0)
-        if 0 < spread.max() <= FULL_TURN / 180.0 + 1e-12:
+        if 0 < spread.max() <= 2 * FULL_TURN * math.pi / 180.0:
             maybe_rad = True
     if model.joint_limits is not None and q.size:
         lim = np.asarray(model.joint_limits, dtype=float)
@@ -410,64 +410,84 @@ def diagnose(
     pos_res = ori_res = None
     if M >= MIN_SAMPLES and np.unique(sub.q, axis=0).shape[0] >= MIN_SAMPLES:
         p_tool, R_tool = _fk(problem, sub.q)
-        model = problem.model
-        revolute = np.array([t == "revolute" for t in model.joint_types])
         if problem.n_markers:
-            pts = sub.points
-            pos_res = position_residual(p_tool, R_tool, pts)
-            findings += _length_findings(pts, pos_res, reach, p_tool, R_tool)
-            base_err = pos_res
-
-            def residual_of(q: FloatArray) -> float:
-                p, R = _fk(problem, q)
-                return position_residual(p, R, pts)
-        else:
-            base_err = None
+            pos_res = position_residual(p_tool, R_tool, sub.points)
         if sub.rotations is not None:
             ori_res = orientation_residual(R_tool, sub.rotations)
-            findings += _quaternion_findings(R_tool, sub.rotations, ori_res)
-            if base_err is None:
-                base_err = ori_res
-
-                def residual_of(q: FloatArray) -> float:
-                    return orientation_residual(_fk(problem, q)[1], sub.rotations)  # type: ignore[arg-type]
-
-        if base_err is not None:
-            unit = "m" if problem.n_markers else "rad"
-            for flag, factor, msg, hint in (
-                (maybe_deg, math.pi / 180.0, "joint values look like degrees", "deg"),
-                (maybe_rad, 180.0 / math.pi, "joint values look like radians read as degrees",
-                 "rad"),
-            ):  # fmt: skip
-                if not flag:
-                    continue
-                q2 = sub.q.copy()
-                q2[:, revolute] *= factor
-                alt = residual_of(q2)
-                if alt * IMPROVEMENT_RATIO <= base_err:
-                    findings = [f for f in findings if f.check != "angle_unit"]
-                    findings.append(
-                        Finding(
-                            "angle_unit",
-                            "error",
-                            f"{msg} (registration residual {base_err:.3g} {unit}; {alt:.3g} "
-                            f"{unit} after converting): pass angle_unit='{hint}' / "
-                            f"--angle-unit {hint}",
-                            base_err / max(alt, 1e-300),
-                            IMPROVEMENT_RATIO,
-                        )
-                    )
-            threshold = (
-                max(SUSPICIOUS_RESIDUAL, SUSPICIOUS_FRACTION * reach)
-                if problem.n_markers
-                else SUSPICIOUS_ANGLE
-            )
-            already = any(f.severity == "error" for f in findings)
-            if base_err > threshold and not already and 2 <= model.n_joints <= 12:
-                findings += _swap_findings(problem, sub, base_err, residual_of, unit)
+        findings += _residual_findings(
+            problem, sub, p_tool, R_tool, pos_res, ori_res, reach, maybe_deg, maybe_rad
+        )
     order = {"error": 0, "warning": 1, "rank": 2}
     findings.sort(key=lambda f: order[f.severity])
     return DataDiagnosis(tuple(findings), pos_res, ori_res, reach, int(idx.size))
+
+
+def _residual_findings(
+    problem: CalibrationProblem,
+    sub: Observations,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    pos_res: float | None,
+    ori_res: float | None,
+    reach: float,
+    maybe_deg: bool,
+    maybe_rad: bool,
+) -> list[Finding]:
+    """Slips found by re-registration: angle unit, length unit / quaternion, joint order.
+
+    A later check runs only when no earlier one explained the data.
+    """
+    model = problem.model
+    revolute = np.array([t == "revolute" for t in model.joint_types])
+    rotations = sub.rotations
+
+    def residual_of(q: FloatArray) -> float:
+        p, R = _fk(problem, q)
+        if pos_res is not None:
+            return position_residual(p, R, sub.points)
+        assert rotations is not None
+        return orientation_residual(R, rotations)
+
+    base_err = pos_res if pos_res is not None else ori_res
+    if base_err is None:
+        return []
+    unit = "m" if pos_res is not None else "rad"
+    for flag, factor, msg, hint in (
+        (maybe_deg, math.pi / 180.0, "joint values look like degrees", "deg"),
+        (maybe_rad, 180.0 / math.pi, "joint values look like radians read as degrees", "rad"),
+    ):
+        if not flag:
+            continue
+        q2 = sub.q.copy()
+        q2[:, revolute] *= factor
+        alt = residual_of(q2)
+        if alt * IMPROVEMENT_RATIO <= base_err:
+            return [
+                Finding(
+                    "angle_unit",
+                    "error",
+                    f"{msg} (registration residual {base_err:.3g} {unit}; {alt:.3g} {unit} "
+                    f"after converting): pass angle_unit='{hint}' / --angle-unit {hint}",
+                    base_err / max(alt, 1e-300),
+                    IMPROVEMENT_RATIO,
+                )
+            ]
+    out: list[Finding] = []
+    if pos_res is not None:
+        out += _length_findings(sub.points, pos_res, reach, p_tool, R_tool)
+    if rotations is not None and ori_res is not None:
+        out += _quaternion_findings(R_tool, rotations, ori_res)
+    if any(f.severity == "error" for f in out):
+        return out
+    threshold = (
+        max(SUSPICIOUS_RESIDUAL, SUSPICIOUS_FRACTION * reach)
+        if pos_res is not None
+        else SUSPICIOUS_ANGLE
+    )
+    if base_err > threshold and 2 <= model.n_joints <= 12:
+        out = [f for f in out if f.check != "quaternion_order"]
+        out += _swap_findings(problem, sub, base_err, residual_of, unit)
+    return out
 
 
 def _length_findings(
@@ -476,8 +496,12 @@ def _length_findings(
     out = []
     flat = pts.reshape(-1, 3)
     extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
-    for scale, msg in _LENGTH_SCALES if res > SUSPICIOUS_RESIDUAL else ():
-        alt = position_residual(p_tool, R_tool, pts * scale)
+    tried = [
+        (position_residual(p_tool, R_tool, pts * scale), scale, msg)
+        for scale, msg in (_LENGTH_SCALES if res > SUSPICIOUS_RESIDUAL else ())
+    ]
+    if tried:
+        alt, scale, msg = min(tried)
         if alt * IMPROVEMENT_RATIO <= res:
             hint = _LENGTH_HINT[scale]
             out.append(

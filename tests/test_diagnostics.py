@@ -1,0 +1,218 @@
+"""Data checks: unit and convention slips are detected, named and not silently fitted."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kalibrot_pin import DHModel, _se3
+from kalibrot_pin.calibrate import calibrate
+from kalibrot_pin.dataset import read_measurements, write_measurements
+from kalibrot_pin.diagnostics import (
+    IMPROVEMENT_RATIO,
+    check_data,
+    diagnose,
+    orientation_residual,
+    position_residual,
+)
+from kalibrot_pin.exceptions import DatasetError, DataWarning
+from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.problem import CalibrationProblem
+from kalibrot_pin.simulate import perturb_model, simulate_measurements
+
+P2 = np.pi / 2
+UR5 = DHModel(
+    [
+        [0.089, 0, 0, P2],
+        [0, 0, -0.425, 0],
+        [0, 0, -0.392, 0],
+        [0.109, 0, 0, P2],
+        [0.095, 0, 0, -P2],
+        [0.082, 0, 0, 0],
+    ],
+    "rrrrrr",
+    joint_names=("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"),
+)
+FRAME = _se3.transform(_se3.rot_z(0.3) @ _se3.rot_x(0.2), [1.0, 2.0, 0.5])
+MARKER = [0.05, 0.0, 0.02]
+
+
+def _data(m=150, seed=0, orientation=True, noise=1e-4):
+    true = perturb_model(UR5, length_std=2e-3, angle_std=2e-3, rng=seed)
+    q = np.random.default_rng(seed + 1).uniform(-2, 2, (m, 6))
+    return simulate_measurements(
+        true,
+        q,
+        measurement_frame=FRAME,
+        markers=[MARKER],
+        orientation=orientation,
+        noise_position=noise,
+        rng=seed + 2,
+    )
+
+
+def _problem(data):
+    return CalibrationProblem.create(
+        UR5, n_markers=data.n_markers, orientation="log" if data.has_orientation else "none"
+    )
+
+
+def _replace(data, **changes):
+    kw = dict(q=data.q, joint_names=data.joint_names, points=data.points, rotations=data.rotations)
+    kw.update(changes)
+    return MeasurementSet(**kw)
+
+
+def test_clean_data_has_no_finding_and_small_residuals():
+    data = _data()
+    diag = diagnose(_problem(data), data)
+    assert diag.findings == ()
+    assert diag.position_residual < 0.01  # nominal errors of a few mm
+    assert diag.orientation_residual < 0.01
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_data(_problem(data), data)
+
+
+@pytest.mark.parametrize(
+    ("scale", "hint"), [(1e3, "length_unit='mm'"), (1e2, "length_unit='cm'"), (1e-3, "'m'")]
+)
+def test_length_unit_slips_are_errors_naming_the_option(scale, hint):
+    data = _data()
+    bad = _replace(data, points=data.points * scale)
+    diag = diagnose(_problem(bad), bad)
+    (err,) = diag.errors
+    assert err.check == "length_unit" and hint in err.message and err.value >= IMPROVEMENT_RATIO
+    assert "after scaling" in err.message
+    with pytest.raises(DatasetError, match="positions look like"):
+        calibrate(UR5, bad)
+
+
+def test_millimetre_csv_end_to_end_and_the_fix(tmp_path):
+    data = _data(80)
+    path = tmp_path / "in mm.csv"
+    write_measurements(path, data, length_unit="mm")
+    as_metres = read_measurements(path, joint_names=UR5.joint_names)
+    with pytest.raises(DatasetError, match=r"in mm\.csv: positions look like millimetres.*mm"):
+        calibrate(UR5, as_metres)
+    fixed = read_measurements(path, joint_names=UR5.joint_names, length_unit="mm")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate(UR5, fixed)
+    assert res.success and res.train_errors.position_rms < 1e-3
+
+
+def test_degrees_read_as_radians_is_an_error():
+    data = _data()
+    bad = _replace(data, q=np.degrees(data.q))
+    with pytest.raises(DatasetError, match=r"look like degrees .* angle_unit='deg'"):
+        calibrate(UR5, bad)
+    diag = diagnose(_problem(bad), bad)
+    assert diag.errors[0].check == "angle_unit"
+
+
+def test_radians_read_as_degrees_is_an_error():
+    data = _data()
+    bad = _replace(data, q=np.radians(data.q))
+    (err,) = diagnose(_problem(bad), bad).errors
+    assert err.check == "angle_unit" and "radians read as degrees" in err.message
+
+
+def test_values_beyond_two_pi_that_are_not_degrees_only_warn():
+    data = _data()
+    q = data.q.copy()
+    q[0, 5] += 4 * np.pi  # a continuous wrist joint wound up: same pose
+    odd = _replace(data, q=q)
+    diag = diagnose(_problem(odd), odd)
+    assert not diag.errors
+    assert [f.check for f in diag.warnings] == ["angle_unit"]
+    assert "2 pi" in diag.warnings[0].message
+
+
+def test_joint_limits_are_checked():
+    data = _data()
+    limits = np.tile([[-1.0, 1.0]], (6, 1))
+    model = UR5.replace(joint_limits=limits)
+    prob = CalibrationProblem.create(model, n_markers=1)
+    diag = diagnose(prob, data)
+    lim = [f for f in diag.warnings if f.check == "joint_limits"]
+    assert len(lim) == 6 and "outside its limits [-1, 1]" in lim[0].message
+    ok = CalibrationProblem.create(UR5.replace(joint_limits=np.tile([[-2.1, 2.1]], (6, 1))))
+    assert not [f for f in diagnose(ok, data).findings if f.check == "joint_limits"]
+
+
+@pytest.mark.parametrize("order", [(3, 0, 1, 2), (1, 2, 3, 0)])
+def test_quaternion_component_order_is_detected(order):
+    data = _data()
+    q = _se3.quat_from_matrix(data.rotations)[:, list(order)]
+    bad = _replace(data, rotations=_se3.matrix_from_quat(q))
+    diag = diagnose(_problem(bad), bad)
+    (err,) = diag.errors
+    assert err.check == "quaternion_order" and "reordering" in err.message
+    assert diag.position_residual < 0.01  # points are fine: only the quaternions are off
+    with pytest.raises(DatasetError, match="quaternions look like"):
+        calibrate(UR5, bad)
+
+
+def test_swapped_joint_columns_are_detected_from_the_csv_header(tmp_path):
+    data = _data(100, orientation=False)
+    names = list(UR5.joint_names)
+    names[0], names[3] = names[3], names[0]  # the file labels the columns in the wrong order
+    path = tmp_path / "swapped.csv"
+    write_measurements(path, _replace(data, joint_names=tuple(names)))
+    read = read_measurements(path, joint_names=UR5.joint_names)
+    with pytest.raises(DatasetError, match="'shoulder_pan' and 'wrist_1' look swapped"):
+        calibrate(UR5, read)
+    res = calibrate(UR5, read, check_data=False, max_iter=3)  # the option turns checks off
+    assert res.train_errors.position_rms > 0.01
+
+
+def test_poor_fit_without_a_known_cause_only_warns():
+    data = _data(100, orientation=False)
+    far = UR5.with_vector(UR5.vector + np.random.default_rng(3).normal(scale=0.1, size=24))
+    with pytest.warns(DataWarning, match="fits the data poorly"):
+        check_data(CalibrationProblem.create(far, n_markers=1, orientation="none"), data)
+
+
+def test_registration_residuals_are_rigid_invariant_and_scale_sensitive():
+    data = _data(60, noise=0.0)
+    true = perturb_model(UR5, length_std=2e-3, angle_std=2e-3, rng=0)
+    from kalibrot_pin.kinematics import forward_kinematics
+
+    fk = forward_kinematics(true, data.q)
+    r = position_residual(fk.positions, fk.rotations, data.points)
+    assert r < 1e-9  # the true model, any frame, the marker found in closed form
+    assert position_residual(fk.positions, fk.rotations, data.points * 2) > 0.1
+    R = orientation_residual(fk.rotations, data.rotations)
+    assert R < 1e-7
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 10_000), axis=st.sampled_from(["mm", "deg", "swap", "quat"]))
+def test_property_every_slip_is_named_and_the_clean_data_pass(seed, axis):
+    data = _data(60, seed=seed)
+    prob = _problem(data)
+    assert not diagnose(prob, data).errors
+    if axis == "mm":
+        bad = _replace(data, points=data.points * 1e3)
+    elif axis == "deg":
+        bad = _replace(data, q=np.degrees(data.q))
+    elif axis == "swap":
+        bad = _replace(data, q=data.q[:, [0, 4, 2, 3, 1, 5]], rotations=None)
+    else:
+        bad = _replace(
+            data,
+            rotations=_se3.matrix_from_quat(_se3.quat_from_matrix(data.rotations)[:, [3, 0, 1, 2]]),
+        )
+    expected = {
+        "mm": "length_unit",
+        "deg": "angle_unit",
+        "swap": "joint_order",
+        "quat": "quaternion_order",
+    }
+    errs = diagnose(_problem(bad), bad).errors
+    assert errs and errs[0].check == expected[axis]
