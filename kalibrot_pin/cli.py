@@ -507,6 +507,7 @@ def _kfold(
         for i, (train, test) in enumerate(data.kfold(k, rng=args.seed)):
             res = calibrate(robot.model, train, test=test, verbose=0, **options)
             err = res.test_errors
+            assert err is not None  # a test set was given
             fold = {
                 "fold": i + 1,
                 "train_samples": train.n_samples,
@@ -709,9 +710,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         print(f"{args.data}: {errors.n_samples} samples")
         if errors.position_rms is not None:
-            print(
-                f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {errors.max_position_error * 1e3:.4f} mm"
-            )
+            worst = errors.max_position_error or 0.0
+            print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
         if errors.orientation_rms is not None:
             print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
         for k, v in errors.mse.items():
