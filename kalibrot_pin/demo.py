@@ -53,7 +53,7 @@ def run_demo(
     """
     from kalibrot_pin._se3 import matrix_from_rpy, transform
     from kalibrot_pin.calibrate import calibrate
-    from kalibrot_pin.cli import RESULT_FORMAT
+    from kalibrot_pin.cli import _Robot, result_payload
     from kalibrot_pin.dataset import write_measurements
     from kalibrot_pin.robots import load_robot_chain
     from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
@@ -87,20 +87,17 @@ def run_demo(
         markers=list(result.markers),
         force=True,
     )
-    payload = result.to_dict()
-    payload["format"] = RESULT_FORMAT
-    payload["robot"] = {"source": "robot:ur5", "base_link": chain.base_link, "tip": chain.tip}
+    payload = result_payload(result, _Robot(chain.model, chain=chain, source="robot:ur5"))
     from kalibrot_pin._io import write_text_atomic
 
-    write_text_atomic(folder / "result.json", json.dumps(payload, indent=1) + "\n", force=True)
+    text = json.dumps(payload, indent=1, allow_nan=False) + "\n"
+    write_text_atomic(folder / "result.json", text, force=True)
     if report:
         from kalibrot_pin.report import write_report
 
         write_report(folder / "report", result, data["train"], data["test"], force=True)
     floor = NOISE * math.sqrt(3.0)
     test_rms = result.test_errors.position_rms if result.test_errors else float("nan")
-    nominal = result.problem  # errors of the nominal model are in the first history entry
-    del nominal
     lines = [
         "kalibrot-pin demo: UR5 (example-robot-data), laser tracker of unknown pose, marker 10 cm",
         f"  true robot off by ~1 mm / 0.15 deg (joint offsets ~0.2 deg); noise {NOISE * 1e3:.3f} mm",

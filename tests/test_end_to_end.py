@@ -136,3 +136,16 @@ def test_root_link_frame_when_base_is_not_the_root(tmp_path: Path) -> None:
     assert payload["measurement_frame"] != payload["measurement_frame_base_link"]
     pred, meas = pinocchio_predict(out, res, csv, "tool0")
     np.testing.assert_allclose(pred, meas, atol=1e-8)
+
+
+def test_demo_outputs_predict_with_pinocchio(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """``kalibrot-pin demo``: its URDF + result.json predict its test.csv at the noise floor."""
+    out = tmp_path / "démo out"
+    assert main(["demo", "--out", str(out), "--no-report"]) == 0
+    assert "noise floor" in capsys.readouterr().out
+    pred, meas = pinocchio_predict(
+        out / "ur5_calibrated.urdf", out / "result.json", out / "test.csv", "tool0"
+    )
+    rms = float(np.sqrt(np.mean(np.sum((pred - meas) ** 2, axis=2))))
+    assert rms < 1.15 * FLOOR
+    assert main(["demo", "--out", str(out), "--no-report"]) == 2  # exists, no --force
