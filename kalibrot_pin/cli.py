@@ -230,12 +230,17 @@ def _root_from_base(robot: _Robot) -> Any:
     """
     if robot.chain is None:
         return None
-    import pinocchio as pin
+    import numpy as np
 
-    pm = robot.chain.pinocchio_model()
-    data = pm.createData()
-    pin.framesForwardKinematics(pm, data, pin.neutral(pm))
-    return data.oMf[robot.chain.base_frame_id].homogeneous.copy()
+    from kalibrot_pin.urdf import parse_urdf
+
+    # compose the joint origins from the root down to the base link (moving joints at zero,
+    # which is Pinocchio's neutral value for them): no Pinocchio model needed
+    tree = parse_urdf(robot.chain.urdf_text, robot.chain.source)
+    T = np.eye(4)
+    for name in tree.path_to(robot.chain.base_link):
+        T = T @ tree.joints[name].origin
+    return T
 
 
 def _estimate_names(

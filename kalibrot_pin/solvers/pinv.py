@@ -294,6 +294,7 @@ def run_levenberg_marquardt(
     last_exprs = bp.expressions if bp is not None else ()
     bp_final = bp
 
+    accepted = True  # the first trial is evaluated optimistically (see below)
     while status is None:
         assert ne is not None
         H = ne.H[np.ix_(spos, spos)]
@@ -333,6 +334,7 @@ def run_levenberg_marquardt(
         dx = ds / d
         step_norm = float(np.linalg.norm(dx))
         pred = float(gs @ ds - 0.5 * ds @ (Hs @ ds))
+        optimistic = accepted
         accepted = False
         trial_cost = float("nan")
         if np.all(np.isfinite(dx)):
@@ -345,10 +347,18 @@ def run_levenberg_marquardt(
                 clipped = np.where(add_all, np.clip(xt, lower, upper), xt)
                 if np.any(clipped != xt):
                     trial = _set_additive(trial, clipped, problem)
-            t0 = time.perf_counter()
+            ne_trial = None
             with np.errstate(all="ignore"):
-                s_trial = problem.sq_norms(trial, obs)
-            timers["kin"] += time.perf_counter() - t0
+                if loss == "linear" and optimistic:
+                    # the last step was accepted, so this one most likely is too: form the
+                    # normal equations at the trial point at once (their residual pass gives
+                    # the trial cost), saving a separate forward pass per accepted step
+                    ne_trial = evaluate(trial, s_cur)
+                    s_trial = ne_trial.sq_norms
+                else:
+                    t0 = time.perf_counter()
+                    s_trial = problem.sq_norms(trial, obs)
+                    timers["kin"] += time.perf_counter() - t0
             nfev += 1
             trial_cost = cost_of(s_trial, c_scale) if np.all(np.isfinite(s_trial)) else np.nan
             if np.isfinite(trial_cost) and trial_cost < cost:
@@ -365,7 +375,7 @@ def run_levenberg_marquardt(
             if loss != "linear":
                 c_scale = scale_of(s_cur)
             cost = cost_of(s_cur, c_scale)
-            ne = evaluate(state, s_cur)
+            ne = ne_trial if ne_trial is not None else evaluate(state, s_cur)
             if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
                 status = -1
             else:
