@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import logging
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -12,8 +14,10 @@ from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem
-from kalibrot_pin.result import CalibrationResult, IntermediateResult
+from kalibrot_pin.result import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
 from kalibrot_pin.solvers import get_solver
+
+logger = logging.getLogger(__name__)
 
 
 def calibrate(
@@ -127,6 +131,9 @@ def calibrate(
     """
     if not isinstance(data, MeasurementSet):
         raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
+    if data.n_samples == 0:
+        where = f"{data.source}: " if data.source else ""
+        raise DatasetError(f"{where}the measurements hold no configuration; expected at least 1")
     test_set: MeasurementSet | None
     if test is None or isinstance(test, MeasurementSet):
         test_set = test
@@ -166,7 +173,7 @@ def calibrate(
         from kalibrot_pin.diagnostics import check_data as _check
 
         _check(problem, data, stacklevel=2)
-    return run(  # type: ignore[no-any-return]
+    result: CalibrationResult = run(
         problem,
         data,
         test=test_set,
@@ -180,6 +187,55 @@ def calibrate(
         callback=callback,
         outlier_threshold=outlier_threshold,
     )
+    return divergence_guard(result)
 
 
-__all__ = ["calibrate"]
+DIVERGENCE_FLOOR = 1.0
+"""Smallest divergence limit [m] (see :func:`divergence_guard`)."""
+
+
+def divergence_guard(result: CalibrationResult) -> CalibrationResult:
+    """Mark a result whose DH lengths moved by more than the robot's reach as diverged.
+
+    A calibration corrects a nominal model by millimetres to centimetres; a DH length (``d``
+    or ``a``) that moved by more than ``max(DIVERGENCE_FLOOR, reach)`` (reach: the sum of the
+    nominal ``|d|``, ``|a|`` and tool offset) comes from a far-off start or nearly parallel
+    axes (the common normal runs away), not from the data. Such a result is returned with
+    ``success=False``, ``status=-4`` and a message naming the parameter and the figures;
+    a non-finite estimate gets ``status=-1``.
+
+    Args:
+        result: A solver's result.
+
+    Returns:
+        ``result`` unchanged, or a copy flagged as diverged.
+    """
+    if result.problem is None or result.status < 0:
+        return result
+    if not np.all(np.isfinite(result.x)):
+        return dataclasses.replace(
+            result, success=False, status=-1, message=TERMINATION_MESSAGES[-1]
+        )
+    nominal = result.problem.model
+    P = np.abs(nominal.params)
+    reach = float(P[:, 0].sum() + P[:, 2].sum() + np.linalg.norm(nominal.tool[:3, 3]))
+    limit = max(DIVERGENCE_FLOOR, reach)
+    names = nominal.parameter_names
+    moved = np.abs(result.model.vector - nominal.vector)
+    lengths = np.array([n[0] in "da" and not n.startswith("alpha") for n in names])
+    bad = np.flatnonzero(lengths & (moved > limit))
+    if bad.size == 0:
+        return result
+    j = int(bad[np.argmax(moved[bad])])
+    detail = (
+        f" {names[j]} moved by {moved[j]:.3g} m to {result.model.vector[j]:.4g} m (limit "
+        f"{limit:.3g} m, the nominal reach): start closer to the truth, fix the parameters of "
+        "nearly parallel axes, or use solver='qp' with bounds."
+    )
+    logger.warning("calibration diverged:%s", detail)
+    return dataclasses.replace(
+        result, success=False, status=-4, message=TERMINATION_MESSAGES[-4] + detail
+    )
+
+
+__all__ = ["DIVERGENCE_FLOOR", "calibrate", "divergence_guard"]

@@ -129,23 +129,30 @@ def _project(M: FloatArray) -> FloatArray:
     return U @ D @ Vt
 
 
-def position_residual(p_tool: FloatArray, R_tool: FloatArray, points: FloatArray) -> float:
+def position_residual(
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    points: FloatArray,
+    markers: FloatArray | None = None,
+) -> float:
     """RMS distance [m] after registering the frame and marker positions (alternated).
 
     Args:
         p_tool: Model tool positions (M, 3) [m] in the model world frame.
         R_tool: Model tool rotations (M, 3, 3).
         points: Measured points (M, K, 3) [m] in the sensor frame.
+        markers: Fixed marker positions (K, 3) [m] in the tool frame, or None to fit them.
 
     Returns:
         ``sqrt(mean ||T p_k(q) - y_k||^2)`` at the (locally) best rigid ``T`` and markers.
     """
     M, K, _ = points.shape
-    markers = np.zeros((K, 3))
+    fixed = markers is not None
+    markers = np.zeros((K, 3)) if markers is None else np.asarray(markers, dtype=float)
     meas = points.reshape(-1, 3)
     frame = np.eye(4)
     with np.errstate(all="ignore"):
-        for _ in range(60):
+        for _ in range(1 if fixed else 60):
             pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
             frame = kabsch(pts.reshape(-1, 3), meas)
             Rf, tf = frame[:3, :3], frame[:3, 3]
@@ -161,12 +168,15 @@ def position_residual(p_tool: FloatArray, R_tool: FloatArray, points: FloatArray
     return value if math.isfinite(value) else math.inf
 
 
-def orientation_residual(R_tool: FloatArray, R_meas: FloatArray) -> float:
+def orientation_residual(
+    R_tool: FloatArray, R_meas: FloatArray, marker_rotation: FloatArray | None = None
+) -> float:
     """RMS angle [rad] of ``R_meas ~ A R_tool B`` after fitting both rotations ``A``, ``B``.
 
     Args:
         R_tool: Model tool rotations (M, 3, 3).
         R_meas: Measured rotations (M, 3, 3) in the sensor frame.
+        marker_rotation: Fixed ``B`` (3, 3), or None to fit it.
 
     Returns:
         The RMS rotation angle of the remaining error (alternating two-sided Procrustes,
@@ -175,11 +185,15 @@ def orientation_residual(R_tool: FloatArray, R_meas: FloatArray) -> float:
     best = math.inf
     starts = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])]
     starts.append(np.diag([-1.0, -1.0, 1.0]))
+    fixed = marker_rotation is not None
+    if fixed:
+        starts = [np.asarray(marker_rotation, dtype=float)]
     for B in starts:
         A = np.eye(3)
         for _ in range(30):
             A_new = _project(np.tensordot(R_meas, R_tool @ B, axes=([0, 2], [0, 2])))
-            B = _project(np.tensordot(A_new @ R_tool, R_meas, axes=([0, 1], [0, 1])))
+            if not fixed:
+                B = _project(np.tensordot(A_new @ R_tool, R_meas, axes=([0, 1], [0, 1])))
             done = float(np.abs(A_new - A).max()) < 1e-12
             A = A_new
             if done:
@@ -410,16 +424,28 @@ def diagnose(
     pos_res = ori_res = None
     if M >= MIN_SAMPLES and np.unique(sub.q, axis=0).shape[0] >= MIN_SAMPLES:
         p_tool, R_tool = _fk(problem, sub.q)
+        mk, rx = _fixed_markers(problem)
         if problem.n_markers:
-            pos_res = position_residual(p_tool, R_tool, sub.points)
+            pos_res = position_residual(p_tool, R_tool, sub.points, mk)
         if sub.rotations is not None:
-            ori_res = orientation_residual(R_tool, sub.rotations)
+            ori_res = orientation_residual(R_tool, sub.rotations, rx)
         findings += _residual_findings(
             problem, sub, p_tool, R_tool, pos_res, ori_res, reach, maybe_deg, maybe_rad
         )
     order = {"error": 0, "warning": 1, "rank": 2}
     findings.sort(key=lambda f: order[f.severity])
     return DataDiagnosis(tuple(findings), pos_res, ori_res, reach, int(idx.size))
+
+
+def _fixed_markers(problem: CalibrationProblem) -> tuple[FloatArray | None, FloatArray | None]:
+    """The problem's marker positions / rotation when they are not estimated (else None)."""
+    kinds = problem.parameter_kinds
+    est_mk = any(e and k == "marker" for e, k in zip(problem.estimate, kinds, strict=True))
+    est_rx = any(e and k == "marker_rot" for e, k in zip(problem.estimate, kinds, strict=True))
+    return (
+        None if est_mk else problem.markers,
+        None if est_rx else problem.marker_rotation,
+    )
 
 
 def _residual_findings(
@@ -440,13 +466,14 @@ def _residual_findings(
     model = problem.model
     revolute = np.array([t == "revolute" for t in model.joint_types])
     rotations = sub.rotations
+    mk, rx = _fixed_markers(problem)
 
     def residual_of(q: FloatArray) -> float:
         p, R = _fk(problem, q)
         if pos_res is not None:
-            return position_residual(p, R, sub.points)
+            return position_residual(p, R, sub.points, mk)
         assert rotations is not None
-        return orientation_residual(R, rotations)
+        return orientation_residual(R, rotations, rx)
 
     base_err = pos_res if pos_res is not None else ori_res
     if base_err is None:
@@ -474,9 +501,9 @@ def _residual_findings(
             ]
     out: list[Finding] = []
     if pos_res is not None:
-        out += _length_findings(sub.points, pos_res, reach, p_tool, R_tool)
+        out += _length_findings(sub.points, pos_res, reach, p_tool, R_tool, mk)
     if rotations is not None and ori_res is not None:
-        out += _quaternion_findings(R_tool, rotations, ori_res)
+        out += _quaternion_findings(R_tool, rotations, ori_res, rx)
     if any(f.severity == "error" for f in out):
         return out
     threshold = (
@@ -491,13 +518,18 @@ def _residual_findings(
 
 
 def _length_findings(
-    pts: FloatArray, res: float, reach: float, p_tool: FloatArray, R_tool: FloatArray
+    pts: FloatArray,
+    res: float,
+    reach: float,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    markers: FloatArray | None,
 ) -> list[Finding]:
     out = []
     flat = pts.reshape(-1, 3)
     extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
     tried = [
-        (position_residual(p_tool, R_tool, pts * scale), scale, msg)
+        (position_residual(p_tool, R_tool, pts * scale, markers), scale, msg)
         for scale, msg in (_LENGTH_SCALES if res > SUSPICIOUS_RESIDUAL else ())
     ]
     if tried:
@@ -534,14 +566,16 @@ def _reorder(R: FloatArray, order: tuple[int, int, int, int]) -> FloatArray:
     return _se3.matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
 
 
-def _quaternion_findings(R_tool: FloatArray, R_meas: FloatArray, res: float) -> list[Finding]:
+def _quaternion_findings(
+    R_tool: FloatArray, R_meas: FloatArray, res: float, marker_rotation: FloatArray | None
+) -> list[Finding]:
     if res <= SUSPICIOUS_ANGLE:
         return []
     for order, what in (
         ((1, 2, 3, 0), "(w, x, y, z) given as (x, y, z, w): the qx column holds w"),
         ((3, 0, 1, 2), "(x, y, z, w) given as (w, x, y, z): the qw column holds z"),
     ):
-        alt = orientation_residual(R_tool, _reorder(R_meas, order))
+        alt = orientation_residual(R_tool, _reorder(R_meas, order), marker_rotation)
         if alt * IMPROVEMENT_RATIO <= res:
             return [
                 Finding(
