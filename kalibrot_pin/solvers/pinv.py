@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
+from kalibrot_pin._threads import blas_single_threaded
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
 from kalibrot_pin.identifiability import (
     BaseParameters,
@@ -121,6 +122,7 @@ def _set_additive(
     return CalibrationState(model, state.frame, markers, state.marker_rotation)
 
 
+@blas_single_threaded
 def run_levenberg_marquardt(
     problem: CalibrationProblem,
     data: MeasurementSet,
