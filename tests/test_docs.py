@@ -170,7 +170,9 @@ LINK = re.compile(r"\]\(([^)#\s]+\.md)(?:#[^)]*)?\)")
 
 @pytest.mark.parametrize("page", sorted(DOCS.glob("*.md")), ids=lambda p: p.name)
 def test_links_between_pages_resolve(page: Path) -> None:
+    # README-sections.md is written for README.md at the repository root
+    base = ROOT if page.name == "README-sections.md" else page.parent
     for target in LINK.findall(page.read_text(encoding="utf-8")):
         if "://" in target:
             continue
-        assert (page.parent / target).resolve().is_file(), f"{page.name} links to missing {target}"
+        assert (base / target).resolve().is_file(), f"{page.name} links to missing {target}"
