@@ -193,11 +193,12 @@ def startup_times() -> dict[str, float]:
     }
 
 
-def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float] | None:
+def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float]:
     """W1 with analytic vs finite-difference Jacobians (library call, same options)."""
     from kalibrot_pin.calibrate import calibrate
     from kalibrot_pin.dataset import read_measurements
     from kalibrot_pin.model_io import read_dh_model
+    from kalibrot_pin.problem import CalibrationProblem
 
     spec = read_dh_model(model_path)
     data = read_measurements(data_path, joint_names=spec.model.joint_names)
@@ -205,10 +206,10 @@ def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float] | None:
     results = {}
     for jac in ("analytic", "fd"):
         t0 = time.perf_counter()
-        try:
-            res = calibrate(spec.model, data, jacobian=jac)  # type: ignore[call-arg]
-        except TypeError:
-            return None  # this version has no finite-difference option
+        problem = CalibrationProblem.create(
+            spec.model, n_markers=data.n_markers, orientation="log", jacobian_method=jac
+        )
+        res = calibrate(problem, data)
         out[f"{jac}_s"] = time.perf_counter() - t0
         out[f"{jac}_iterations"] = res.nit
         out[f"{jac}_cost"] = res.cost
@@ -245,8 +246,7 @@ def main() -> None:
                 res = args.workdir / f"w1_{solver}.json"
                 proc = run_process(calibrate_cmd(robot, data_path, res, solver, None))
                 rows[solver] = {**proc, **summarise(res)}
-            fd = fd_comparison(data_path, model_path)
-            rows["finite_differences"] = fd if fd is not None else "not available"
+            rows["finite_differences"] = fd_comparison(data_path, model_path)
         else:
             m = 63_500 if w == "W2" else 1_000_000
             train, test, _ = make_panda_data(args.workdir, m, w.lower())

@@ -63,6 +63,8 @@ ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
     "none": (),
 }
 DEFAULT_CHUNK = 20_000
+JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
+FD_STEP = 1e-6
 DEFAULT_LENGTH_BOUND = 0.1
 DEFAULT_ANGLE_BOUND = 0.3
 
@@ -308,6 +310,7 @@ class CalibrationProblem:
     identifiable_only: bool = True
     rank_tol: float = 1e-7
     chunk_size: int = DEFAULT_CHUNK
+    jacobian_method: str = "analytic"
 
     def __post_init__(self) -> None:
         if self.orientation not in ORIENTATION_FORMS:
@@ -371,6 +374,11 @@ class CalibrationProblem:
             raise ProblemError(f"`loss_scale` must be > 0 [m], got {self.loss_scale}")
         if self.chunk_size < 1:
             raise ProblemError(f"`chunk_size` must be >= 1, got {self.chunk_size}")
+        if self.jacobian_method not in JACOBIAN_METHODS:
+            raise ProblemError(
+                f"unknown `jacobian_method` {self.jacobian_method!r}; expected one of "
+                f"{JACOBIAN_METHODS}"
+            )
 
     # ------------------------------------------------------------------ construction
     @classmethod
@@ -390,6 +398,7 @@ class CalibrationProblem:
         identifiable_only: bool = True,
         rank_tol: float = 1e-7,
         chunk_size: int = DEFAULT_CHUNK,
+        jacobian_method: str = "analytic",
     ) -> CalibrationProblem:
         """Build a problem with sensible defaults.
 
@@ -417,6 +426,8 @@ class CalibrationProblem:
             identifiable_only: Estimate only an identifiable subset.
             rank_tol: Relative singular value threshold for the rank.
             chunk_size: Configurations per chunk.
+            jacobian_method: ``"analytic"`` (default) or ``"fd"``: central finite differences of
+                the residuals (2 forward passes per parameter; for comparisons only).
 
         Returns:
             The problem.
@@ -555,6 +566,7 @@ class CalibrationProblem:
             identifiable_only=identifiable_only,
             rank_tol=rank_tol,
             chunk_size=chunk_size,
+            jacobian_method=jacobian_method,
         )
 
     def replace(self, **changes: object) -> CalibrationProblem:
@@ -760,6 +772,26 @@ class CalibrationProblem:
             groups.append((None, self._orientation_rows(w, R_pred, obs)))
         return res, groups
 
+    def _fd_chunk(
+        self, state: CalibrationState, obs: Observations, columns: NDArray[np.int64]
+    ) -> tuple[FloatArray, list[tuple[FloatArray | None, FloatArray | None]]]:
+        """Residuals and the Jacobian of the predictions by central differences (baseline).
+
+        Two forward passes per requested parameter, step :data:`FD_STEP` on the retraction
+        (the same coordinates as the analytic Jacobian).
+        """
+        res, _ = self._chunk(state, obs, False)
+        K3 = 3 * self.n_markers
+        N = len(self.parameter_names)
+        J = np.empty((columns.size, res.shape[0], res.shape[1]))
+        for ci, c in enumerate(columns):
+            d = np.zeros(N)
+            d[c] = FD_STEP
+            plus, _ = self._chunk(state.retract(d), obs, False)
+            minus, _ = self._chunk(state.retract(-d), obs, False)
+            J[ci] = (minus - plus) / (2.0 * FD_STEP)  # residual = measured - predicted
+        return res, [(J[:, :K3] if K3 else None, J[:, K3:] if J.shape[1] > K3 else None)]
+
     def _basis_matrix(self, state: CalibrationState, columns: NDArray[np.int64]) -> FloatArray:
         """``S`` (Nb, Nc): each requested parameter column as a combination of basis columns.
 
@@ -869,7 +901,11 @@ class CalibrationProblem:
 
         w = self.row_weights
         K3 = 3 * self.n_markers
-        S = self._basis_matrix(state, np.asarray(columns, dtype=np.int64))
+        columns = np.asarray(columns, dtype=np.int64)
+        if self.jacobian_method == "fd":
+            S = np.eye(columns.size)
+        else:
+            S = self._basis_matrix(state, columns)
         Nb = S.shape[0]
         Hb = np.zeros((Nb, Nb))
         gb = np.zeros(Nb)
@@ -879,7 +915,10 @@ class CalibrationProblem:
         for start in range(0, obs.n_samples, self.chunk_size):
             sl = slice(start, start + self.chunk_size)
             t0 = time.perf_counter()
-            res, groups = self._chunk(state, obs.subset(sl), True)
+            if self.jacobian_method == "fd":
+                res, groups = self._fd_chunk(state, obs.subset(sl), columns)
+            else:
+                res, groups = self._chunk(state, obs.subset(sl), True)
             t1 = time.perf_counter()
             assert groups is not None
             s_all[sl] = w @ (res * res)
@@ -972,7 +1011,9 @@ def default_bounds(problem: CalibrationProblem) -> tuple[FloatArray, FloatArray]
 
 
 __all__ = [
+    "FD_STEP",
     "FRAME_NAMES",
+    "JACOBIAN_METHODS",
     "LOSSES",
     "MARKER_ROTATION_NAMES",
     "ORIENTATION_FORMS",

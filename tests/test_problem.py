@@ -166,3 +166,17 @@ def test_invalid_problems_are_rejected_with_named_messages(planar_2r):
         CalibrationProblem.create(planar_2r, orientation="log").observations(data)
     with pytest.raises(DatasetError, match="1 points per configuration but the problem expects 2"):
         CalibrationProblem.create(planar_2r, n_markers=2, orientation="none").observations(data)
+
+
+def test_finite_difference_normal_equations_match_the_analytic_ones():
+    rng = np.random.default_rng(5)
+    problem, obs, state = _random_case(rng, "log", "standard", M=11)
+    cols = np.flatnonzero(problem.estimate)
+    a = problem.normal_equations(state, obs, cols)
+    fd = problem.replace(jacobian_method="fd").normal_equations(state, obs, cols)
+    scale = np.sqrt(np.outer(np.diag(a.H), np.diag(a.H))) + 1e-30
+    np.testing.assert_allclose(fd.H / scale, a.H / scale, atol=1e-6)
+    np.testing.assert_allclose(fd.g, a.g, atol=1e-6 * (np.abs(a.g).max() + 1e-30))
+    assert fd.cost == a.cost
+    with pytest.raises(ProblemError, match="unknown `jacobian_method`"):
+        CalibrationProblem.create(problem.model, jacobian_method="numeric")
