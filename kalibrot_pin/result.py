@@ -27,8 +27,8 @@ FloatArray = NDArray[np.float64]
 RESULT_FORMAT = "kalibrot-pin/result@1"
 
 TERMINATION_MESSAGES: dict[int, str] = {
-    -4: "Diverged: a DH length moved by more than the robot's reach (far-off start or nearly "
-    "parallel axes); the estimate is not trustworthy.",
+    -4: "Diverged: a DH length moved by more than the robot's reach (nearly parallel axes in "
+    "standard DH, or a far-off start); the estimate is not trustworthy.",
     -3: "The cost is not finite at the initial point (NaN or overflow in the model).",
     -2: "Stopped by the callback.",
     -1: "Numerical failure: non-finite cost or step.",
