@@ -229,8 +229,9 @@ def divergence_guard(result: CalibrationResult) -> CalibrationResult:
     j = int(bad[np.argmax(moved[bad])])
     detail = (
         f" {names[j]} moved by {moved[j]:.3g} m to {result.model.vector[j]:.4g} m (limit "
-        f"{limit:.3g} m, the nominal reach): start closer to the truth, fix the parameters of "
-        "nearly parallel axes, or use solver='qp' with bounds."
+        f"{limit:.3g} m, the nominal reach): use the modified convention with Hayati links "
+        "for nearly parallel axes, fix their parameters, start closer to the truth, or use "
+        "solver='qp' with bounds."
     )
     logger.warning("calibration diverged:%s", detail)
     return dataclasses.replace(

@@ -1,0 +1,348 @@
+"""Hostile inputs end to end: CLI fuzzing, atomic outputs, unusual paths, message census.
+
+Every malformed input must end in a KalibrotError (library) or in exit code 2 with ONE line
+``kalibrot-pin: error: ...`` on stderr (CLI), never in a traceback or a silent result.
+Outputs are written atomically, never over an input, and replaced only with ``force``.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import io
+import os
+import tempfile
+import warnings
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from kalibrot_pin import DHModel
+from kalibrot_pin.cli import main
+from kalibrot_pin.dataset import read_measurements, write_measurements
+from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.model_io import read_dh_model, write_dh_model
+from kalibrot_pin.simulate import perturb_model, simulate_measurements
+
+PACKAGE = Path(__file__).resolve().parents[1] / "kalibrot_pin"
+URDF = Path(__file__).resolve().parents[1] / "urdf" / "planar_3r.urdf"
+FUZZ_COUNT: Counter[str] = Counter()
+MODEL = DHModel(  # no parallel axes: standard DH is well conditioned
+    [[0.3, 0.0, 0.05, np.pi / 2], [0.1, 0.0, 0.4, -0.6], [0.0, 0.0, 0.35, 0.0]],
+    "rrr",
+    joint_names=("j1", "j2", "j3"),
+)
+_TMP = Path(tempfile.mkdtemp(prefix="kalibrot hostile ü "))
+MODEL_JSON = write_dh_model(_TMP / "model ü.json", MODEL)
+
+
+def _dataset(m=40, seed=0):
+    true = perturb_model(MODEL, length_std=1e-3, angle_std=1e-3, rng=seed)
+    q = np.random.default_rng(seed).uniform(-2, 2, (m, 3))
+    return simulate_measurements(true, q, markers=[[0.02, 0.0, 0.01]], noise_position=1e-5, rng=1)
+
+
+CSV = _TMP / "train data.csv"
+write_measurements(CSV, _dataset())
+CSV_TEXT = CSV.read_text()
+
+
+def _cli(argv):
+    out, err = io.StringIO(), io.StringIO()
+    with (
+        contextlib.redirect_stdout(out),
+        contextlib.redirect_stderr(err),
+        warnings.catch_warnings(),
+    ):
+        warnings.simplefilter("ignore")
+        code = main([str(a) for a in argv])
+    return code, out.getvalue(), err.getvalue()
+
+
+def _assert_clean_error(code, err, *needles):
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and lines[0].startswith("kalibrot-pin: error: "), err
+    assert "Traceback" not in err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+# --------------------------------------------------------------------------- CLI fuzzing
+@st.composite
+def _hostile_csv(draw):
+    lines = CSV_TEXT.split("\n")
+    op = draw(st.integers(0, 11))
+    if op == 0:  # truncated row
+        k = draw(st.integers(1, len(lines) - 2))
+        lines[k] = lines[k][: draw(st.integers(0, max(len(lines[k]) - 1, 0)))]
+    elif op == 1:  # text in a numeric column
+        k = draw(st.integers(1, len(lines) - 2))
+        cells = lines[k].split(",")
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(
+            st.sampled_from(["abc", "", "1,2", "--"])
+        )
+        lines[k] = ",".join(cells)
+    elif op == 2:  # duplicated or shifted header
+        lines[0] = draw(st.sampled_from([lines[0].replace("j2", "j1"), "," + lines[0]]))
+    elif op == 3:  # wrong separator
+        lines = [ln.replace(",", draw(st.sampled_from([";", "\t", " "]))) for ln in lines]
+    elif op == 4:  # NaN / inf / huge
+        k = draw(st.integers(1, len(lines) - 2))
+        cells = lines[k].split(",")
+        cells[draw(st.integers(0, len(cells) - 1))] = draw(
+            st.sampled_from(["nan", "inf", "1e400", "9e9"])
+        )
+        lines[k] = ",".join(cells)
+    elif op == 5:  # joints missing / extra
+        lines[0] = draw(
+            st.sampled_from([lines[0].replace("j3", "j9"), lines[0].replace("j1,", "")])
+        )
+    elif op == 6:  # empty file or header only
+        lines = draw(st.sampled_from([[], [lines[0]]]))
+    elif op == 7:  # positions in millimetres read as metres
+        body = [",".join(c if i < 3 else repr(float(c) * 1000) for i, c in enumerate(ln.split(",")))
+                for ln in lines[1:] if ln]  # fmt: skip
+        lines = [lines[0], *body]
+    elif op == 8:  # degrees read as radians
+        body = [",".join(repr(float(np.degrees(float(c)))) if i < 3 else c for i, c in enumerate(ln.split(",")))
+                for ln in lines[1:] if ln]  # fmt: skip
+        lines = [lines[0], *body]
+    elif op == 9:  # joint columns labelled in the wrong order
+        lines[0] = lines[0].replace("j1", "jX").replace("j2", "j1").replace("jX", "j2")
+    elif op == 10:  # non-UTF-8
+        return ("\n".join(lines)).encode("latin-1") + b"\xff\xfe", op
+    else:  # BOM + CRLF (valid)
+        return ("\ufeff" + "\r\n".join(lines)).encode("utf-8"), op
+    return "\n".join(lines).encode("utf-8"), op
+
+
+@settings(max_examples=40, deadline=None)
+@given(case=_hostile_csv())
+def test_fuzz_cli_calibrate_exits_2_with_one_line(case):
+    raw, op = case
+    FUZZ_COUNT["cli"] += 1
+    data = _TMP / f"fuzz {FUZZ_COUNT['cli']}.csv"
+    data.write_bytes(raw)
+    result = _TMP / f"result {FUZZ_COUNT['cli']}.json"
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", data, "--result", result, "--max-iter", "20"]
+    )
+    if code in (0, 1):
+        assert op in (0, 1, 2, 4, 5, 11), f"op {op} was fitted silently"  # benign mutations only
+        assert result.is_file()
+        FUZZ_COUNT["cli_ok"] += 1
+        return
+    _assert_clean_error(code, err)
+    assert not result.exists()
+    if op == 7:
+        assert "millimetres" in err and "--length-unit mm" in err
+    if op == 8:
+        assert "degrees" in err and "--angle-unit deg" in err
+    if op == 9:
+        assert "look swapped" in err
+
+
+def test_cli_unit_slip_messages_name_the_option():
+    body = [",".join(c if i < 3 else repr(float(c) * 1000) for i, c in enumerate(ln.split(",")))
+            for ln in CSV_TEXT.split("\n")[1:] if ln]  # fmt: skip
+    mm = _TMP / "in mm.csv"
+    mm.write_text("\n".join([CSV_TEXT.split("\n")[0], *body]) + "\n")
+    out = _TMP / "mm result.json"
+    code, _, err = _cli(["calibrate", "--dh", MODEL_JSON, "--data", mm, "--result", out])
+    _assert_clean_error(code, err, "positions look like millimetres", "--length-unit mm")
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", mm, "--result", out, "--length-unit", "mm"]
+    )
+    assert code == 0 and out.is_file(), err
+
+
+def test_cli_never_overwrites_an_input_or_an_existing_output(tmp_path):
+    data = tmp_path / "d.csv"
+    data.write_text(CSV_TEXT)
+    before = data.read_bytes()
+    code, _, err = _cli(["calibrate", "--dh", MODEL_JSON, "--data", data, "--result", data])
+    _assert_clean_error(code, err, "input")
+    assert data.read_bytes() == before
+    res = tmp_path / "r.json"
+    res.write_text("previous")
+    code, _, err = _cli(["calibrate", "--dh", MODEL_JSON, "--data", data, "--result", res])
+    _assert_clean_error(code, err, "--force")
+    assert res.read_text() == "previous"
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", data, "--result", res, "--force"]
+    )
+    assert code == 0 and res.read_text() != "previous", err
+
+
+# --------------------------------------------------------------------------- atomic writes
+def _writers(tmp: Path):
+    """(name, target path, write(force) callable) for every public writer."""
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.urdf import dh_from_urdf
+    from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+    data = _dataset(30)
+    chain = dh_from_urdf(URDF, "tool")
+    out = {
+        "measurements": tmp / "mesures é.csv",
+        "dh model": tmp / "modèle dh.json",
+        "urdf": tmp / "robot calibré.urdf",
+    }
+    return [
+        ("measurements", out["measurements"], lambda f: write_measurements(out["measurements"], data, force=f)),
+        ("dh model", out["dh model"], lambda f: write_dh_model(out["dh model"], MODEL, force=f)),
+        ("urdf", out["urdf"], lambda f: write_calibrated_urdf(chain, chain.model, out["urdf"], force=f)),
+    ], calibrate  # fmt: skip
+
+
+@pytest.mark.parametrize("stage", ["replace", "write"])
+def test_a_failure_mid_write_leaves_the_previous_file_intact(tmp_path, monkeypatch, stage):
+    writers, _ = _writers(tmp_path)
+    real_replace, real_fdopen = os.replace, os.fdopen
+
+    def boom_replace(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    def half_fdopen(fd, *a, **k):
+        fh = real_fdopen(fd, *a, **k)
+        real_write = fh.write
+
+        def write_half(s):
+            real_write(s[: len(s) // 2])
+            raise OSError(28, "No space left on device")
+
+        fh.write = write_half
+        return fh
+
+    for name, path, write in writers:
+        path.write_text("previous content")
+        if stage == "replace":
+            monkeypatch.setattr(os, "replace", boom_replace)
+        else:
+            monkeypatch.setattr(os, "fdopen", half_fdopen)
+        with pytest.raises(OSError):
+            write(True)
+        monkeypatch.setattr(os, "replace", real_replace)
+        monkeypatch.setattr(os, "fdopen", real_fdopen)
+        assert path.read_text() == "previous content", name
+        leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+        assert leftovers == [], (name, leftovers)
+
+
+def test_outputs_are_replaced_only_with_force_and_never_an_input(tmp_path):
+    writers, _ = _writers(tmp_path)
+    for name, path, write in writers:
+        write(False)
+        first = path.read_bytes()
+        path.write_bytes(b"edited by hand")
+        with pytest.raises(OutputError, match="force"):
+            write(False)
+        assert path.read_bytes() == b"edited by hand", name
+        write(True)
+        assert path.read_bytes() == first, name
+    data = read_measurements(tmp_path / "mesures é.csv")
+    with pytest.raises(OutputError, match="input"):
+        write_measurements(tmp_path / "mesures é.csv", data, force=True)
+    spec = read_dh_model(tmp_path / "modèle dh.json")
+    with pytest.raises(OutputError):
+        write_dh_model(tmp_path / "modèle dh.json", spec, force=True)
+    from kalibrot_pin.urdf import dh_from_urdf
+    from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+    copy = tmp_path / "entrée robot.urdf"
+    copy.write_bytes(URDF.read_bytes())
+    chain = dh_from_urdf(copy, "tool")
+    with pytest.raises(OutputError, match="input"):
+        write_calibrated_urdf(chain, chain.model, copy, force=True)
+    assert copy.read_bytes() == URDF.read_bytes()
+
+
+def test_paths_with_spaces_and_non_ascii_round_trip(tmp_path):
+    folder = tmp_path / "données d'étalonnage 測定"
+    folder.mkdir()
+    data = _dataset(12)
+    p = write_measurements(folder / "mesures 1 ü.csv", data)
+    back = read_measurements(p)
+    np.testing.assert_array_equal(back.q, data.q)
+    np.testing.assert_array_equal(back.points, data.points)
+    m = write_dh_model(folder / "modèle ü.json", MODEL)
+    np.testing.assert_array_equal(read_dh_model(m).model.params, MODEL.params)
+    from kalibrot_pin.urdf import dh_from_urdf
+    from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+    chain = dh_from_urdf(URDF, "tool")
+    u = write_calibrated_urdf(chain, chain.model, folder / "robot é.urdf")
+    np.testing.assert_allclose(dh_from_urdf(u, "tool").model.params, chain.model.params, atol=1e-12)
+
+
+def test_write_report_is_atomic_and_needs_force(tmp_path, monkeypatch):
+    pytest.importorskip("matplotlib")
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.report import write_report
+
+    data = _dataset(20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate(MODEL, data, max_iter=5)
+    folder = tmp_path / "rapport é"
+    files = write_report(folder, res, data, scene=False)
+    index = folder / "index.html"
+    assert index.is_file() and files is not None
+    first = index.read_bytes()
+    with pytest.raises(OutputError, match="force"):
+        write_report(folder, res, data, scene=False)
+
+    def boom(*a, **k):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", boom)
+    with pytest.raises(OSError):
+        write_report(folder, res, data, scene=False, force=True)
+    assert index.read_bytes() == first
+    assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
+
+
+# --------------------------------------------------------------------------- census
+def _error_templates():
+    """Distinct ``raise XError(<message>)`` message templates in kalibrot_pin/**/*.py."""
+    templates = set()
+    for path in sorted(PACKAGE.rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        for node in ast.walk(tree):
+            if not isinstance(node, ast.Raise) or not isinstance(node.exc, ast.Call):
+                continue
+            func = node.exc.func
+            name = func.id if isinstance(func, ast.Name) else getattr(func, "attr", "")
+            if not (name.endswith(("Error", "NotFound")) or name in ("fail", "_not_found")):
+                continue
+            if name in ("AssertionError", "NotImplementedError"):
+                continue
+            args = node.exc.args
+            text = ast.unparse(args[0]) if args else "<no message>"
+            templates.add((name, text))
+    return templates
+
+
+def test_error_message_census():
+    templates = _error_templates()
+    kinds = Counter(name for name, _ in templates)
+    print(f"\ndistinct error message templates: {len(templates)} ({dict(kinds)})")
+    assert len(templates) >= 200
+    # builtins raised inside the package: internal sentinels caught on the spot (cli, model_io),
+    # the lazy-import hint (viewer) and kinematics' orientation-name check (report to lead)
+    builtin = {n for n in kinds if n in dir(__builtins__) or n in ("ValueError", "ImportError")}
+    assert sum(kinds[n] for n in builtin) <= 6, builtin
+
+
+def test_fuzz_count_recorded():
+    """Runs after the fuzz tests (file order): how many hostile inputs were tried."""
+    if FUZZ_COUNT["cli"] == 0:
+        pytest.skip("fuzz test not run in this session")
+    n, ok = FUZZ_COUNT["cli"], FUZZ_COUNT["cli_ok"]
+    print(f"\nCLI fuzz inputs tried: {n} ({ok} calibrated, {n - ok} clean errors)")
+    assert n >= 20 and n - ok > 0
