@@ -15,9 +15,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from kalibrot_pin._linalg import pinvh, qr_pivots
 from kalibrot_pin.exceptions import ProblemError
 
 FloatArray = NDArray[np.float64]
@@ -180,7 +180,7 @@ def base_parameters(
     taken from ``H``'s eigen-decomposition and the rank ``r`` counts the singular values
     above ``rank_tol * s_max``. The ``N - r`` null vectors ``V_2`` define the
     unidentifiable directions. The dependent parameters are chosen by pivoted QR of
-    ``V_2^T`` (:func:`scipy.linalg.qr` with ``pivoting=True``) so that the block ``V_22``
+    ``V_2^T`` (Householder QR with column pivoting) so that the block ``V_22``
     is as well conditioned as possible; the others form the identifiable subset and the
     base parameters are (the paper's equation 18, after [Gautier 1990])::
 
@@ -237,7 +237,7 @@ def base_parameters(
     r = 0
     if idx.size:
         Hs = H[np.ix_(idx, idx)] / np.outer(d[idx], d[idx])
-        lam, V = scipy.linalg.eigh(Hs, check_finite=False)
+        lam, V = np.linalg.eigh(Hs)
         s = np.sqrt(np.clip(lam, 0.0, None))
         small = s <= rank_tol * s.max()
         r = int(np.count_nonzero(~small))
@@ -257,7 +257,7 @@ def base_parameters(
         V2s = V2s / np.where(colnorm > 0, colnorm, 1.0)
         # ties: keep earlier parameters independent (dependent ones are the later columns)
         tie = 1.0 + 1e-3 * (N - np.arange(N)) / N
-        _, _, piv = scipy.linalg.qr(V2s.T / (pref * tie)[None, :], pivoting=True, mode="economic")
+        piv = qr_pivots(V2s.T / (pref * tie)[None, :])
         dep = np.sort(piv[:n_dep])
         independent[dep] = False
         ind = np.flatnonzero(independent)
@@ -323,7 +323,7 @@ def parameter_std(H: FloatArray, sigma2: float) -> tuple[FloatArray, FloatArray]
     d = np.where(d > 0, d, 1.0)
     Hs = H / np.outer(d, d)
     try:
-        inv = scipy.linalg.pinvh(Hs) / np.outer(d, d)
+        inv = pinvh(Hs) / np.outer(d, d)
     except (np.linalg.LinAlgError, ValueError):  # pragma: no cover - defensive
         n = H.shape[0]
         return np.full(n, np.nan), np.full((n, n), np.nan)

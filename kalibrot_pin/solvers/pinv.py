@@ -22,9 +22,9 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-import scipy.linalg
 from numpy.typing import NDArray
 
+from kalibrot_pin._linalg import solve_spd
 from kalibrot_pin._threads import blas_single_threaded
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
 from kalibrot_pin.identifiability import (
@@ -63,8 +63,7 @@ def pinv_step(
     del lb, ub
     A = Hs + damping * np.eye(Hs.shape[0])
     try:
-        c = scipy.linalg.cho_factor(A, check_finite=False)
-        return scipy.linalg.cho_solve(c, gs, check_finite=False)
+        return solve_spd(A, gs)
     except (np.linalg.LinAlgError, ValueError):
         return np.asarray(np.linalg.lstsq(A, gs, rcond=None)[0], dtype=float)
 
