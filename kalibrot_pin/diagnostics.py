@@ -236,7 +236,7 @@ def _fmt_len(v: float) -> str:
 
 
 def _static_joint_findings(problem: CalibrationProblem, obs: Observations) -> list[Finding]:
-    out = []
+    out: list[Finding] = []
     q = obs.q
     if q.shape[0] < 2:
         return out
@@ -265,7 +265,7 @@ def _static_joint_findings(problem: CalibrationProblem, obs: Observations) -> li
 
 
 def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Finding]:
-    out = []
+    out: list[Finding] = []
     M = obs.n_samples
     est = problem.estimated_names
     if M >= 2:
@@ -345,7 +345,7 @@ def _joint_value_findings(
     problem: CalibrationProblem, obs: Observations
 ) -> tuple[list[Finding], bool, bool]:
     """Range checks of joint values; returns findings and (maybe degrees, maybe radians)."""
-    out = []
+    out: list[Finding] = []
     model = problem.model
     revolute = np.array([t == "revolute" for t in model.joint_types])
     q = obs.q
@@ -525,7 +525,7 @@ def _length_findings(
     R_tool: FloatArray,
     markers: FloatArray | None,
 ) -> list[Finding]:
-    out = []
+    out: list[Finding] = []
     flat = pts.reshape(-1, 3)
     extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
     tried = [
