@@ -62,7 +62,7 @@ ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
     "quaternion": ("qx", "qy", "qz", "qw"),
     "none": (),
 }
-DEFAULT_CHUNK = 20_000
+DEFAULT_CHUNK = 4096
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 FD_STEP = 1e-6
 DEFAULT_LENGTH_BOUND = 0.1
