@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin._version import __version__
-from kalibrot_pin.exceptions import KalibrotError, OutputError, ProblemError
+from kalibrot_pin.exceptions import DataWarning, KalibrotError, OutputError, ProblemError
 
 RESULT_FORMAT = "kalibrot-pin/result@1"
 
@@ -200,6 +200,7 @@ def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
             warnings.warn(
                 f"{path}: markers {pairs} are identical in every row (counted twice); "
                 "choose markers with --use-markers",
+                DataWarning,
                 stacklevel=2,
             )
     rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
@@ -1187,12 +1188,6 @@ def get_argument_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _format_warning(
-    message: Any, category: Any, filename: str, lineno: int, line: Any = None
-) -> str:
-    return f"kalibrot-pin: warning: {message}\n"
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status (0 success, 1 not converged, 2 bad input).
 
@@ -1210,8 +1205,26 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 0
-    previous = warnings.formatwarning
-    warnings.formatwarning = _format_warning  # type: ignore[assignment]
+    with warnings.catch_warnings():
+        # warnings are part of the tool's output: one line each on stderr, whatever the
+        # caller's warning filters (e.g. a test runner's) say
+        warnings.simplefilter("default")
+        warnings.showwarning = _show_warning
+        return _run(args)
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
+    print(f"kalibrot-pin: warning: {_one_line(message)}", file=sys.stderr)  # type: ignore[arg-type]
+
+
+def _run(args: argparse.Namespace) -> int:
     try:
         return int(args.func(args))
     except BrokenPipeError:
@@ -1226,8 +1239,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("kalibrot-pin: interrupted", file=sys.stderr)
         return 130
-    finally:
-        warnings.formatwarning = previous
 
 
 def _one_line(err: BaseException) -> str:
