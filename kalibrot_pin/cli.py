@@ -635,34 +635,9 @@ def _write_report(directory: Path, result: Any, data: Any, test: Any, robot: _Ro
 
 def _urdf_scenes(robot: _Robot, result: Any) -> tuple[Any, Any]:
     """(pinocchio model, visual geometry) of the nominal and the calibrated URDF."""
-    import tempfile
+    from kalibrot_pin.viewer import urdf_scene_robots
 
-    import pinocchio as pin
-
-    from kalibrot_pin.urdf_export import calibrated_urdf_text
-
-    chain = robot.chain
-    dirs = list(chain.package_dirs)
-    src_dir = chain.urdf_path.parent if chain.urdf_path else Path.cwd()
-
-    def load(text: str) -> tuple[Any, Any]:
-        with tempfile.NamedTemporaryFile("w", suffix=".urdf", dir=src_dir, delete=False) as f:
-            f.write(text)
-            name = f.name
-        try:
-            model = pin.buildModelFromUrdf(name)
-            visual = pin.buildGeomFromUrdf(model, name, pin.GeometryType.VISUAL, package_dirs=dirs)
-        finally:
-            os.unlink(name)
-        return model, visual
-
-    try:
-        nominal = load(chain.urdf_text)
-        calibrated = load(calibrated_urdf_text(chain, result.model))
-    except (OSError, ValueError, RuntimeError):
-        # meshes missing or unreadable: fall back to the DH stick figures
-        return chain.model, result.model
-    return nominal, calibrated
+    return urdf_scene_robots(robot.chain, result.model)
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:

@@ -94,8 +94,18 @@ def run_demo(
     write_text_atomic(folder / "result.json", text, force=True)
     if report:
         from kalibrot_pin.report import write_report
+        from kalibrot_pin.viewer import urdf_scene_robots
 
-        write_report(folder / "report", result, data["train"], data["test"], force=True)
+        nominal_scene, calibrated_scene = urdf_scene_robots(chain, result.model)
+        write_report(
+            folder / "report",
+            result,
+            data["train"],
+            data["test"],
+            nominal_scene=nominal_scene,
+            calibrated_scene=calibrated_scene,
+            force=True,
+        )
     floor = NOISE * math.sqrt(3.0)
     test_rms = result.test_errors.position_rms if result.test_errors else float("nan")
     lines = [

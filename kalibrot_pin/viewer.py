@@ -860,3 +860,33 @@ __all__ = [
     "static_html",
     "write_static_html",
 ]
+
+
+def urdf_scene_robots(chain: Any, calibrated: DHModel) -> tuple[Any, Any]:
+    """The nominal and the calibrated robot of a URDF chain, with their meshes, for a scene.
+
+    Args:
+        chain: The :class:`~kalibrot_pin.urdf.URDFChain` the calibration started from.
+        calibrated: The calibrated DH model (``chain.model``'s parametrisation).
+
+    Returns:
+        Two ``(pinocchio.Model, visual GeometryModel)`` pairs: the original URDF and the
+        calibrated URDF (:func:`~kalibrot_pin.urdf_export.calibrated_urdf_text`), both built
+        from text (nothing is written). When the meshes cannot be loaded, the two DH models
+        instead (drawn as simple link geometry).
+    """
+    import dataclasses
+
+    from kalibrot_pin.exceptions import URDFError
+    from kalibrot_pin.urdf_export import calibrated_urdf_text
+
+    try:
+        cal_chain = dataclasses.replace(chain, urdf_text=calibrated_urdf_text(chain, calibrated))
+        pairs = []
+        for c in (chain, cal_chain):
+            model = c.pinocchio_model()
+            pairs.append((model, c.pinocchio_geometry(model)))
+    except (URDFError, OSError, RuntimeError, ValueError) as err:
+        logger.info("meshes unavailable (%s): drawing the DH models", err)
+        return chain.model, calibrated
+    return pairs[0], pairs[1]
