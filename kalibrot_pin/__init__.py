@@ -69,11 +69,43 @@ _LAZY = {
     "start_viewer": "kalibrot_pin.viewer",
     "write_static_html": "kalibrot_pin.viewer",
     "write_report": "kalibrot_pin.report",
+    "DataDiagnosis": "kalibrot_pin.diagnostics",
+    "check_data": "kalibrot_pin.diagnostics",
+    "diagnose": "kalibrot_pin.diagnostics",
+    "DatasetInfo": "kalibrot_pin.datasets",
+    "read_dataset": "kalibrot_pin.datasets",
+    "load_dataset": "kalibrot_pin.datasets",
+    "find_datasets": "kalibrot_pin.datasets",
+    "generate_paper_datasets": "kalibrot_pin.datasets",
+    "plot_parameters": "kalibrot_pin.plots",
+    "plot_parameter_errors": "kalibrot_pin.plots",
+    "plot_identification_matrix": "kalibrot_pin.plots",
+    "plot_convergence": "kalibrot_pin.plots",
+    "plot_observability": "kalibrot_pin.plots",
+    "plot_residuals": "kalibrot_pin.plots",
+    "plot_robot": "kalibrot_pin.plots",
+    "save_figure": "kalibrot_pin.plots",
+    "parse_measurements": "kalibrot_pin.dataset",
+    "PaperCase": "kalibrot_pin.simulate",
+    "urdf_scene_robots": "kalibrot_pin.viewer",
 }
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from kalibrot_pin.calibrate import calibrate
-    from kalibrot_pin.dataset import read_kalibrot_pair, read_measurements, write_measurements
+    from kalibrot_pin.dataset import (
+        parse_measurements,
+        read_kalibrot_pair,
+        read_measurements,
+        write_measurements,
+    )
+    from kalibrot_pin.datasets import (
+        DatasetInfo,
+        find_datasets,
+        generate_paper_datasets,
+        load_dataset,
+        read_dataset,
+    )
+    from kalibrot_pin.diagnostics import DataDiagnosis, check_data, diagnose
     from kalibrot_pin.identifiability import (
         BaseParameters,
         ObservabilityIndices,
@@ -83,11 +115,22 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     )
     from kalibrot_pin.model_io import DHModelSpec, read_dh_model, write_dh_model
     from kalibrot_pin.pin_model import to_pinocchio_model, to_pinocchio_parameter_model
+    from kalibrot_pin.plots import (
+        plot_convergence,
+        plot_identification_matrix,
+        plot_observability,
+        plot_parameter_errors,
+        plot_parameters,
+        plot_residuals,
+        plot_robot,
+        save_figure,
+    )
     from kalibrot_pin.problem import CalibrationProblem
     from kalibrot_pin.report import write_report
     from kalibrot_pin.result import CalibrationResult, ErrorReport
     from kalibrot_pin.robots import available_robots, load_robot_chain, load_robot_description
     from kalibrot_pin.simulate import (
+        PaperCase,
         paper_3r,
         paper_configurations,
         paper_kuka,
@@ -99,7 +142,12 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from kalibrot_pin.solvers import available_solvers
     from kalibrot_pin.urdf import URDFChain, dh_from_urdf
     from kalibrot_pin.urdf_export import calibrated_urdf_text, urdf_from_dh, write_calibrated_urdf
-    from kalibrot_pin.viewer import show_calibration, start_viewer, write_static_html
+    from kalibrot_pin.viewer import (
+        show_calibration,
+        start_viewer,
+        urdf_scene_robots,
+        write_static_html,
+    )
 
 
 def __getattr__(name: str) -> Any:
@@ -124,8 +172,10 @@ __all__ = [
     "ConventionError",
     "DHModel",
     "DHModelSpec",
+    "DataDiagnosis",
     "DataWarning",
     "DatasetError",
+    "DatasetInfo",
     "ErrorReport",
     "FKResult",
     "FrameNotFound",
@@ -135,6 +185,7 @@ __all__ = [
     "ModelError",
     "ObservabilityIndices",
     "OutputError",
+    "PaperCase",
     "ProblemError",
     "RankDeficientWarning",
     "SolverNotFound",
@@ -146,9 +197,14 @@ __all__ = [
     "base_parameters",
     "calibrate",
     "calibrated_urdf_text",
+    "check_data",
     "dh_from_urdf",
+    "diagnose",
+    "find_datasets",
     "forward_kinematics",
+    "generate_paper_datasets",
     "identification_matrix",
+    "load_dataset",
     "load_robot_chain",
     "load_robot_description",
     "observability_indices",
@@ -156,18 +212,29 @@ __all__ = [
     "paper_configurations",
     "paper_kuka",
     "paper_stanford",
+    "parse_measurements",
     "perturb_model",
+    "plot_convergence",
+    "plot_identification_matrix",
+    "plot_observability",
+    "plot_parameter_errors",
+    "plot_parameters",
+    "plot_residuals",
+    "plot_robot",
     "pose_jacobian",
     "random_configurations",
+    "read_dataset",
     "read_dh_model",
     "read_kalibrot_pair",
     "read_measurements",
+    "save_figure",
     "show_calibration",
     "simulate_measurements",
     "start_viewer",
     "to_pinocchio_model",
     "to_pinocchio_parameter_model",
     "urdf_from_dh",
+    "urdf_scene_robots",
     "write_calibrated_urdf",
     "write_dh_model",
     "write_measurements",

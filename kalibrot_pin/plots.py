@@ -332,8 +332,9 @@ def plot_observability(
     """Observability indices (O1 .. O5) per iteration, one line per index.
 
     Args:
-        history: ``{"O1": values, ...}`` with values per iteration, or a sequence of
-            per-iteration dicts ``[{"O1": .., "O2": ..}, ...]``, or one sequence of values.
+        history: ``{"O1": values, ...}`` with values of shape (n_iterations,), or a sequence
+            of per-iteration dicts ``[{"O1": .., "O2": ..}, ...]``, or one sequence of values
+            (the indices are dimensionless ratios of singular values, O1 as a log).
         ax: Axes to draw on (default: a new figure).
         log: Log-scale the y axis (the indices span decades).
         title: Axes title.
