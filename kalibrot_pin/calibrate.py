@@ -60,6 +60,10 @@ def calibrate(
     QP steps (``"qp"``, eq. 17). By default only an identifiable subset of the requested
     parameters is estimated (pivoted QR on the column-scaled Jacobian at the start); the
     others are held at their initial values and named in a :class:`RankDeficientWarning`.
+    That subset is kept during the iterations: it only shrinks if it becomes rank deficient
+    and only grows if the larger subset is identified robustly (every standard deviation
+    below 1 % of the parameter's range), so that the solver never drifts along a direction
+    that a small move off an exact geometry made barely identifiable.
 
     Args:
         model: Nominal :class:`DHModel` (initial guess), or a ready

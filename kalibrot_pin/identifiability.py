@@ -173,6 +173,7 @@ def base_parameters(
     normal: bool | None = None,
     rank_tol: float = DEFAULT_RANK_TOL,
     preference: ArrayLike | None = None,
+    rank: int | None = None,
 ) -> BaseParameters:
     """Rank, identifiable subset, base parameters and identification matrix K.
 
@@ -194,6 +195,9 @@ def base_parameters(
         preference: Optional positive weights (N,): parameters with a larger weight are
             kept in the identifiable subset in preference (e.g. the range a parameter may
             take times its column norm).
+        rank: Impose the rank ``r`` instead of counting singular values above the
+            threshold (the ``N - r`` smallest ones span the null space), e.g. to describe
+            the subset a solver kept; clipped to the number of non-zero columns.
 
     Returns:
         A :class:`BaseParameters`.
@@ -222,6 +226,10 @@ def base_parameters(
     pref = np.ones(N) if preference is None else np.asarray(preference, dtype=float).reshape(-1)
     if pref.shape != (N,) or np.any(~(pref > 0)):
         raise ProblemError(f"`preference` must be {N} positive numbers")
+    if rank is not None and not (
+        isinstance(rank, (int, np.integer)) and not isinstance(rank, bool) and 0 <= rank <= N
+    ):
+        raise ProblemError(f"`rank` must be an integer in [0, {N}], got {rank!r}")
     if N == 0:
         empty = np.zeros((0, 0))
         return BaseParameters((), 0, np.zeros(0, bool), np.zeros(0, bool), empty, (), empty)
@@ -239,7 +247,10 @@ def base_parameters(
         Hs = H[np.ix_(idx, idx)] / np.outer(d[idx], d[idx])
         lam, V = np.linalg.eigh(Hs)
         s = np.sqrt(np.clip(lam, 0.0, None))
-        small = s <= rank_tol * s.max()
+        if rank is None:
+            small = s <= rank_tol * s.max()
+        else:  # eigh sorts ascending: the idx.size - rank smallest ones are dropped
+            small = np.arange(idx.size) < idx.size - min(int(rank), idx.size)
         r = int(np.count_nonzero(~small))
         for col in V[:, small].T:
             v = np.zeros(N)

@@ -123,3 +123,22 @@ def test_bad_input_is_rejected():
         observability_indices(np.array([[np.nan, 1.0]]))
     with pytest.raises(ProblemError, match="preference"):
         base_parameters(np.eye(2), preference=[1.0, -1.0])
+
+
+def test_an_imposed_rank_drops_the_weakest_direction():
+    # c is almost b (a 1e-3 difference): full rank by the threshold, rank 2 when imposed
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(2, 300))
+    c = b + 1e-3 * rng.normal(size=300)
+    J = np.stack([a, b, c], axis=1)
+    free = base_parameters(J, ["a", "b", "c"], normal=False)
+    assert free.rank == 3 and not free.dependent_names
+    forced = base_parameters(J, ["a", "b", "c"], normal=False, rank=2)
+    assert forced.rank == 2 and forced.dependent_names == ("c",)
+    assert forced.expressions[1].startswith("b + 1")  # b stands for b + c
+    kept_c = base_parameters(J, ["a", "b", "c"], normal=False, rank=2, preference=[1, 1, 1e6])
+    assert kept_c.dependent_names == ("b",)
+    assert base_parameters(J, normal=False, rank=0).rank == 0
+    for bad in (-1, 4, 1.5, True):
+        with pytest.raises(ProblemError, match="`rank` must be an integer in"):
+            base_parameters(J, normal=False, rank=bad)

@@ -31,19 +31,27 @@ CASES = {
     "kuka": (paper_kuka, "Kuka"),
 }
 # (cost bound in the original metric, position RMSE [m], rotation RMS [deg]) per solver.
-# Costs: the plain Levenberg-Marquardt optimum of the README (0.02547, 0.0392, 0.0302346),
-# rounded up in the last digit; for kuka/qp the bound-constrained optimum (true values sit
-# on 8 bounds and the noise pushes beyond them: 0.0302556, checked with SciPy's bounded TRF),
-# still below the original qp's 0.0302766. Errors: the README's figures of the original
-# solvers, except Stanford/qp rotation (original 0.26 deg at a stalled cost of 0.154; the
-# optimum of the data, by plain LM, has 0.29 deg) and kuka/pinv position (6.5 mm; the
-# statistical floor sigma sqrt(p / M) = 0.1 sqrt(26 / 6477) is 6.3 mm) where 5 % is allowed.
+# Costs: the optimum over the parameters the data identify, rounded up in the last digit:
+# 3r and Stanford below the README's plain Levenberg-Marquardt optima (0.02547, 0.0392);
+# kuka/pinv 0.0302362, above the README's 0.0302346 (all 28 parameters free): with
+# positions only and the tool on joint 7's axis, theta7 and alpha7 (and d6 / alpha6,
+# theta6 / a6) act only in combination at the true model; the full LM fits the noise along
+# them once a7 leaves 0 by noise (theta7 then turns by ~2 rad), which the solver now refuses.
+# Two noise degrees of freedom are worth 2 sigma^2 / M = 2 x 0.01 / 6477 = 3.1e-6 of this
+# metric on average; the measured difference is 1.6e-6. kuka/qp: the bound-constrained
+# optimum (true values sit on 8 bounds and the noise pushes beyond them: 0.0302556, checked
+# with SciPy's bounded TRF), below the original qp's 0.0302766. Errors: the README's
+# figures of the original solvers, except Stanford/qp rotation: the original's 0.26 deg is at
+# its stalled cost of 0.154; at the optimum the rotation error is a random variable (0.17 to
+# 0.37 deg, mean 0.28 deg, over 8 simulated noise seeds of the same protocol, both with and
+# without the theta3 / theta4 split); on this file it is 0.334 deg (0.29 deg when theta3 and
+# theta4 were both estimated, drifting by ~1 rad), 5 % allowed.
 EXPECTED = {
     ("3r", "pinv"): (0.025471, 0.0107, 0.47),
     ("3r", "qp"): (0.025471, 0.0105, 0.46),
     ("stanford", "pinv"): (0.0395, 0.0097, 1.32),
-    ("stanford", "qp"): (0.0395, 0.0076, 0.29 * 1.05),
-    ("kuka", "pinv"): (0.030235, 0.0065 * 1.05, None),
+    ("stanford", "qp"): (0.0395, 0.0076, 0.334 * 1.05),
+    ("kuka", "pinv"): (0.030237, 0.0065, None),
     ("kuka", "qp"): (0.030256, 0.0069, None),
 }
 
@@ -122,4 +130,9 @@ def test_reaches_the_optimum_where_the_original_stalls(case, solver):
         lo, hi = pc.lower, pc.upper
         assert np.all(x >= lo - 1e-12) and np.all(x <= hi + 1e-12)
     assert res.nit < 150
+    # parameters held for identifiability keep their initial values (no drift)
+    x0 = pc.initial.vector
+    for n in res.unidentifiable_names:
+        j = pc.initial.parameter_names.index(n)
+        assert abs(np.angle(np.exp(1j * (res.model.vector[j] - x0[j])))) < 1e-12, n
     del clean_p

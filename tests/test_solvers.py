@@ -13,6 +13,7 @@ from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
 from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning, SolverNotFound
+from kalibrot_pin.kinematics import forward_kinematics
 from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.simulate import paper_3r, paper_stanford, simulate_measurements
 from kalibrot_pin.solvers import available_solvers, get_solver
@@ -330,15 +331,71 @@ def test_paper_planar_3r(solver):
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
 def test_paper_stanford(solver):
     pc, data, res = _paper_run(paper_stanford, solver)
-    assert res.success and res.rank == 22  # two parameters only in combination
-    assert set(res.unidentifiable_names) == {"d3", "a3"}
-    assert any(e.startswith("d4 + 1") for e in res.base.expressions)  # d4 absorbs d3
+    # joint 3 prismatic with theta3 = alpha3 = a3 = 0: three exact pairs (a2, a3), (d3, d4)
+    # and (theta3, theta4) act only in combination, whatever alpha3 drifts to
+    assert res.success and res.rank == 21
+    assert set(res.unidentifiable_names) == {"d3", "a3", "theta4"}
+    bn = res.base.names
+    K = res.base.K  # d4 absorbs d3, a2 absorbs a3, theta3 absorbs theta4
+    for base, dep in (("d4", "d3"), ("a2", "a3"), ("theta3", "theta4")):
+        assert abs(K[bn.index(base), bn.index(dep)] - 1.0) < 1e-3, (base, dep)
+    assert all(h.rank == 21 for h in res.history)
     assert res.nit <= 30  # the paper: pinv 22, qp 26
     mean_cost = 2 * res.cost / data.n_samples
     assert mean_cost < 0.0375  # noise floor of the normalised-quaternion cost
     names = pc.true.parameter_names
     err = dict(zip(names, res.model.vector - pc.true.vector, strict=True))
     for n in names:
-        if n not in ("theta3", "theta4", "d3", "a3"):  # theta3 + theta4 only, as alpha3 ~ 0
+        if n not in ("theta2", "d3", "a3", "d4"):  # d3 + d4 only; theta2 may wrap by 2 pi
             assert abs(err[n]) < 0.03, n
-    assert abs(err["theta3"] + err["theta4"]) < 0.03
+    assert abs(np.angle(np.exp(1j * err["theta2"]))) < 0.03
+    assert abs(err["d3"] + err["d4"]) < 0.03
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+@pytest.mark.parametrize("frame", ["identity", "estimate"])
+def test_stanford_keeps_its_identifiable_subset(solver, frame):
+    # once alpha3 leaves 0, theta3 and theta4 differ by a hair: the solver used to take that
+    # as a rank increase, estimate both and drift along theta3 - theta4 by about 1 rad
+    pc = paper_stanford()
+    data = simulate_measurements(
+        pc.true, pc.configurations(), orientation=True, noise_position=1e-2,
+        noise_orientation=5e-3, rng=0,
+    )  # fmt: skip
+    first = _quiet(
+        calibrate, pc.initial, data, solver=solver, measurement_frame=frame, markers=None,
+        bounds=(pc.lower, pc.upper), max_iter=0,
+    )  # fmt: skip
+    res = _quiet(
+        calibrate, pc.initial, data, solver=solver, measurement_frame=frame, markers=None,
+        bounds=(pc.lower, pc.upper),
+    )  # fmt: skip
+    expected = 21 if frame == "identity" else 25  # the frame absorbs d1 and theta1
+    assert first.rank == res.rank == expected
+    assert {h.rank for h in res.history} == {expected}
+    assert "theta4" in res.unidentifiable_names
+    assert res.success
+    assert abs(res.model.params[3, 1] - pc.initial.params[3, 1]) == 0.0  # held
+    assert abs(res.model.params[2, 1] - pc.true.params[2, 1]) < 0.01  # no drift
+
+
+def test_a_robust_rank_increase_is_taken():
+    # nominal a2 = 0 puts the tool on joint 2's axis: theta2 is unidentifiable at the start
+    # only; after the first step a2 ~ 0.5 m identifies it clearly and it must be estimated
+    true = DHModel([[0, 0.01, 1.0, 0], [0, -0.02, 0.5, 0]], "rr")
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, (50, 2))
+    pts = forward_kinematics(true, q).positions + rng.normal(0, 1e-4, (50, 3))
+    data = MeasurementSet(q, true.joint_names, pts)
+    nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.0, 0]], "rr")
+    opts = dict(
+        estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity", markers=None,
+        weights=[1, 1, 0], check_data=False,
+    )  # fmt: skip
+    first = _quiet(calibrate, nominal, data, max_iter=0, **opts)
+    assert first.rank == 3 and first.unidentifiable_names == ("theta2",)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RankDeficientWarning)
+        res = calibrate(nominal, data, **opts)
+    assert res.success and res.rank == 4 and not res.unidentifiable_names
+    np.testing.assert_allclose(res.model.vector, true.vector, atol=1e-3)

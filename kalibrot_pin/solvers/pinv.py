@@ -35,7 +35,13 @@ from kalibrot_pin.identifiability import (
     parameter_std,
 )
 from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.problem import CalibrationProblem, CalibrationState, robust_rho
+from kalibrot_pin.problem import (
+    DEFAULT_ANGLE_BOUND,
+    DEFAULT_LENGTH_BOUND,
+    CalibrationProblem,
+    CalibrationState,
+    robust_rho,
+)
 from kalibrot_pin.result import (
     TERMINATION_MESSAGES,
     CalibrationResult,
@@ -119,6 +125,101 @@ def _set_additive(
     model = state.model.with_vector(values[:n4])
     markers = values[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
     return CalibrationState(model, state.frame, markers, state.marker_rotation)
+
+
+ROBUST_STD_FRACTION = 0.01
+"""A parameter joins the estimated subset during the iterations only if its standard
+deviation is below this fraction of its plausible range (see :func:`update_subset`)."""
+
+
+def parameter_scales(problem: CalibrationProblem, circle: NDArray[np.bool_]) -> FloatArray:
+    """Plausible range (N,) of every parameter [m or rad].
+
+    The width of its bounds where they are finite (and not a full turn), otherwise twice
+    the default half-widths (0.2 m for lengths, 0.6 rad for angles).
+    """
+    out = np.empty(len(problem.parameter_names))
+    width = problem.upper - problem.lower
+    for j, (name, kind) in enumerate(
+        zip(problem.parameter_names, problem.parameter_kinds, strict=True)
+    ):
+        if kind == "dh":
+            angle = not (name[0] in "da" and not name.startswith("alpha"))
+        else:
+            angle = kind == "marker_rot" or name.rsplit("_", 1)[-1].startswith("r")
+        default = 2.0 * (DEFAULT_ANGLE_BOUND if angle else DEFAULT_LENGTH_BOUND)
+        finite = np.isfinite(width[j]) and width[j] > 0 and not circle[j]
+        out[j] = width[j] if finite else default
+    return out
+
+
+def _favour(pref: FloatArray, keep: NDArray[np.int64]) -> FloatArray:
+    """``pref`` with the entries ``keep`` made overwhelmingly preferred (kept independent)."""
+    out = np.array(pref, dtype=float)
+    out[keep] *= 1e6
+    return out
+
+
+def update_subset(
+    H: FloatArray,
+    fcols: NDArray[np.int64],
+    scols: NDArray[np.int64],
+    bp_free: BaseParameters,
+    pref: FloatArray,
+    sigma2: float,
+    scales: FloatArray,
+    rank_tol: float,
+) -> NDArray[np.int64]:
+    """The estimated subset after an accepted step (hysteresis on the rank).
+
+    The subset chosen at the initial point is kept, with two exceptions:
+
+    * it became rank deficient: its dependent members are dropped (re-selected within
+      the subset, the other parameters keep their roles);
+    * the rank of all free parameters increased *robustly*: the larger subset (a superset
+      of the current one) is taken only if every one of its parameters has a standard
+      deviation ``sigma sqrt((H^-1)_jj)`` below ``ROBUST_STD_FRACTION`` of its plausible
+      range, or at most twice its standard deviation in the current subset. A
+      near-dependence that appears only because an estimate moved a little off an exact
+      geometry (e.g. ``alpha3`` of the Stanford arm leaving 0 makes ``theta3`` and
+      ``theta4`` differ by a hair) gives standard deviations of the order of a radian and
+      is not taken: the solver would otherwise drift along it.
+
+    Args:
+        H: Normal matrix over the free columns ``fcols`` (F, F).
+        fcols: Free parameter indices (F,), sorted.
+        scols: Currently estimated indices (S,), a sorted subset of ``fcols``.
+        bp_free: Base parameters of ``H`` with the rank threshold.
+        pref: Preference weights (F,) of :func:`base_parameters`.
+        sigma2: Residual variance estimate (weighted units squared).
+        scales: Plausible range per parameter (N,) (:func:`parameter_scales`).
+        rank_tol: Relative singular-value threshold.
+
+    Returns:
+        The new sorted subset.
+    """
+    spos = np.searchsorted(fcols, scols)
+    H_s = H[np.ix_(spos, spos)]
+    bp_sub = base_parameters(H_s, normal=True, rank_tol=rank_tol, preference=pref[spos])
+    if bp_sub.rank < scols.size:
+        return scols[bp_sub.independent]
+    if bp_free.rank <= scols.size:
+        return scols
+    bp_c = base_parameters(H, normal=True, rank_tol=rank_tol, preference=_favour(pref, spos))
+    cand = fcols[bp_c.independent]
+    if cand.size <= scols.size or not np.all(np.isin(scols, cand)):
+        return scols
+    cpos = np.searchsorted(fcols, cand)
+    std_c, _ = parameter_std(H[np.ix_(cpos, cpos)], sigma2)
+    std_s, _ = parameter_std(H_s, sigma2)
+    limit = ROBUST_STD_FRACTION * scales[cand]
+    inside = np.searchsorted(cand, scols)
+    limit[inside] = np.maximum(limit[inside], 2.0 * std_s)
+    if np.all(np.isfinite(std_c)) and np.all(std_c <= limit):
+        logger.info("rank increased to %d: estimating %d more parameters", cand.size,
+                    cand.size - scols.size)  # fmt: skip
+        return cand
+    return scols
 
 
 @blas_single_threaded
@@ -282,6 +383,8 @@ def run_levenberg_marquardt(
         )
         print(f"{0:>5} {cost:>14.8g} {'':>14} {lam:>10.3g} {'':>10} {'':>3}")
 
+    scales = parameter_scales(problem, circle)
+
     def obs_of(H: FloatArray) -> ObservabilityIndices:
         return observability_indices(H[np.ix_(spos, spos)], normal=True)
 
@@ -380,17 +483,26 @@ def run_levenberg_marquardt(
             if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
                 status = -1
             else:
+                fnames = [names[j] for j in fcols]
+                pref = preference(ne.H)
                 bp_it = base_parameters(
-                    ne.H, [names[j] for j in fcols], normal=True, rank_tol=problem.rank_tol,
-                    preference=preference(ne.H),
-                )  # fmt: skip
+                    ne.H, fnames, normal=True, rank_tol=problem.rank_tol, preference=pref
+                )
+                if problem.identifiable_only:
+                    dof = max(ne.n_residuals - scols.size, 1)
+                    scols = update_subset(
+                        ne.H, fcols, scols, bp_it, pref, 2.0 * ne.cost / dof, scales,
+                        problem.rank_tol,
+                    )  # fmt: skip
+                    spos = np.searchsorted(fcols, scols)
+                    if bp_it.rank != scols.size:
+                        # describe the subset actually kept (the same held parameters)
+                        bp_it = base_parameters(
+                            ne.H, fnames, normal=True, preference=_favour(pref, spos),
+                            rank=int(scols.size),
+                        )  # fmt: skip
                 bp_final = bp_it
                 last_rank, last_K, last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
-                if problem.identifiable_only and bp_it.rank != scols.size:
-                    # the rank changed along the way (e.g. a special initial geometry):
-                    # re-select the identifiable subset at the current point
-                    scols = fcols[bp_it.independent]
-                    spos = np.searchsorted(fcols, scols)
                 last_obs = obs_of(ne.H)
                 if actual <= ftol * old_cost:
                     status = 2
