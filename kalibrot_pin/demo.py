@@ -107,7 +107,9 @@ def run_demo(
             force=True,
         )
     floor = NOISE * math.sqrt(3.0)
-    test_rms = result.test_errors.position_rms if result.test_errors else float("nan")
+    test_rms = float("nan")
+    if result.test_errors is not None and result.test_errors.position_rms is not None:
+        test_rms = result.test_errors.position_rms
     lines = [
         "kalibrot-pin demo: UR5 (example-robot-data), laser tracker of unknown pose, marker 10 cm",
         f"  true robot off by ~1 mm / 0.15 deg (joint offsets ~0.2 deg); noise {NOISE * 1e3:.3f} mm",

@@ -243,8 +243,10 @@ class DHModel:
         if arr.ndim != 1 or arr.size % PARAMS_PER_LINK:
             raise ModelError(f"parameter vector length must be a multiple of 4, got {arr.shape}")
         return cls(
-            params=arr.reshape(-1, PARAMS_PER_LINK), joint_types=tuple(joint_types), **kwargs
-        )  # type: ignore[arg-type]
+            params=arr.reshape(-1, PARAMS_PER_LINK),
+            joint_types=tuple(joint_types),
+            **kwargs,  # type: ignore[arg-type]
+        )
 
     def neutral_configuration(self) -> FloatArray:
         """The zero joint configuration (n,)."""

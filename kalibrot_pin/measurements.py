@@ -81,9 +81,9 @@ class MeasurementSet:
             if np.any(bad):
                 r = int(np.argwhere(bad)[0][0])
                 raise DatasetError(f"`{name}`{where}, row {rows[r]}: value is not finite")
-        for arr in (q, pts, rot, rows):
-            if arr is not None:
-                arr.setflags(write=False)
+        for frozen in (q, pts, rot, rows):
+            if frozen is not None:
+                frozen.setflags(write=False)
         object.__setattr__(self, "q", q)
         object.__setattr__(self, "joint_names", names)
         object.__setattr__(self, "points", pts)
