@@ -34,7 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
 from kalibrot_pin.dh import DHModel, link_structure
-from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.exceptions import DatasetError, ProblemError
 
 FloatArray = NDArray[np.float64]
 Orientation = Literal["angular", "local", "log", "quaternion", "none"]
@@ -348,7 +348,7 @@ def orientation_rows(
         out[:, 0:3] = 0.5 * (s * w + wxv)
         out[:, 3] = -0.5 * np.einsum("kim,im->km", w, v)
         return out
-    raise ValueError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
+    raise ProblemError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
 
 
 def model_quaternions(rotation: FloatArray, reference: FloatArray | None = None) -> FloatArray:
@@ -390,6 +390,9 @@ def pose_jacobian(
         Array of shape (M, rows, 4 n [+ 12]) with rows = 3 + 3 (or 3 + 4 for quaternions,
         3 for ``"none"``). Position rows are in metres per unit parameter, in the world frame.
 
+    Raises:
+        ProblemError: Unknown ``orientation`` (a ``ValueError``).
+
     Example:
         >>> from kalibrot_pin import DHModel, pose_jacobian
         >>> arm = DHModel([[0, 0, 1.0, 0]], "r")
@@ -397,7 +400,7 @@ def pose_jacobian(
         [[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]
     """
     if orientation not in ORIENTATIONS:
-        raise ValueError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
+        raise ProblemError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
     qq = as_configurations(model, q)
     cp = chain_pass(model, qq, jacobian=True)
     J = cp.jacobian

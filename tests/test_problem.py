@@ -180,3 +180,16 @@ def test_finite_difference_normal_equations_match_the_analytic_ones():
     assert fd.cost == a.cost
     with pytest.raises(ProblemError, match="unknown `jacobian_method`"):
         CalibrationProblem.create(problem.model, jacobian_method="numeric")
+
+
+def test_an_unknown_orientation_name_is_a_problem_error():
+    from kalibrot_pin.kinematics import orientation_rows, pose_jacobian
+
+    arm = DHModel([[0, 0, 1.0, 0]], "r")
+    with pytest.raises(ProblemError, match=r"unknown orientation 'euler'; expected one of"):
+        pose_jacobian(arm, [[0.0]], orientation="euler")
+    w = np.zeros((1, 3, 2))
+    R = np.repeat(np.eye(3)[:, :, None], 2, axis=2)
+    with pytest.raises(ProblemError, match=r"unknown orientation 'rpy'") as info:
+        orientation_rows(w, R, "rpy")
+    assert isinstance(info.value, ValueError)  # callers catching ValueError still work
