@@ -399,3 +399,26 @@ def test_a_robust_rank_increase_is_taken():
         res = calibrate(nominal, data, **opts)
     assert res.success and res.rank == 4 and not res.unidentifiable_names
     np.testing.assert_allclose(res.model.vector, true.vector, atol=1e-3)
+
+
+@pytest.mark.parametrize("entry", ["calibrate", "solvers.solve", "qp.solve"])
+def test_rank_warning_points_at_the_callers_line(entry):
+    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.solvers import qp, solve
+
+    nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.0, 0]], "rr")  # theta2 has no effect
+    q = np.random.default_rng(0).uniform(-2, 2, (20, 2))
+    data = MeasurementSet(q, nominal.joint_names, forward_kinematics(nominal, q).positions)
+    opts = dict(estimate=["theta1", "a1", "theta2"], measurement_frame="identity", markers=None)
+    problem = CalibrationProblem.create(nominal, orientation="none", weights=[1, 1, 0], **opts)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        if entry == "calibrate":
+            calibrate(nominal, data, weights=[1, 1, 0], check_data=False, **opts)
+        elif entry == "solvers.solve":
+            solve(problem, data)
+        else:
+            qp.solve(problem, data)
+    rank = [w for w in caught if issubclass(w.category, RankDeficientWarning)]
+    assert len(rank) == 1 and "theta2" in str(rank[0].message)
+    assert rank[0].filename == __file__

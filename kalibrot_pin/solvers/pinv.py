@@ -16,6 +16,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -60,6 +62,24 @@ logger = logging.getLogger(__name__)
 MAX_DAMPING = 1e16
 TWO_PI = 2.0 * math.pi
 _ANGLE_PREFIXES = ("theta", "alpha", "beta")
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+
+
+def external_stacklevel() -> int:
+    """``warnings.warn`` stack level of the first caller outside the package.
+
+    Counted from the function that calls this one (level 1), so that a warning issued deep
+    in the solver points at the user's line, whether it came through :func:`calibrate`,
+    :func:`kalibrot_pin.solvers.solve` or a solver module's ``solve``.
+    """
+    frame = sys._getframe(1)
+    level = 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+        frame = frame.f_back  # type: ignore[assignment]
+        level += 1
+    return level
 
 
 def pinv_step(
@@ -554,7 +574,7 @@ def run_levenberg_marquardt(
                 f"separately (rank {bp_final.rank}); held at their initial values: "
                 f"{', '.join(held)}",
                 RankDeficientWarning,
-                stacklevel=3,
+                stacklevel=external_stacklevel(),
             )
         elif not problem.identifiable_only and dependent:
             warnings.warn(
@@ -562,7 +582,7 @@ def run_levenberg_marquardt(
                 f"parameters separately (rank {bp_final.rank}); estimated anyway "
                 f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
                 RankDeficientWarning,
-                stacklevel=3,
+                stacklevel=external_stacklevel(),
             )
     x = state.coordinates(with_rot)
     if bounded and np.any(circle):
