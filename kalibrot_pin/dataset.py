@@ -29,7 +29,6 @@ import logging
 import math
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Collection, Iterable, Sequence
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._io import write_text_atomic
 from kalibrot_pin.exceptions import DatasetError, DataWarning, OutputError
 from kalibrot_pin.measurements import MeasurementSet
 
@@ -788,17 +788,6 @@ def write_measurements(
         raise DatasetError("measurements hold non-finite values after unit conversion")
     body = "\n".join(",".join(map(repr, row)) for row in values.tolist())
     text = ",".join(header) + "\n" + body + "\n"
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-                fh.write(text)
-            os.replace(tmp, out)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as err:
-        raise OutputError(f"{out}: cannot be written ({err.strerror or err})") from err
+    write_text_atomic(out, text, force=True)
     logger.info("wrote %d measurements to %s", M, out)
     return out

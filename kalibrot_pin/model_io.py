@@ -30,7 +30,6 @@ import difflib
 import json
 import math
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._io import write_text_atomic
 from kalibrot_pin.dh import DHModel, parse_joint_types
 from kalibrot_pin.exceptions import ModelError, OutputError
 
@@ -577,19 +577,7 @@ def write_dh_model(
     if out.is_dir():
         raise OutputError(f"{out}: is a directory")
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                fh.write(text)
-            os.replace(tmp, out)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-    except OSError as err:
-        raise OutputError(f"{out}: cannot be written ({err.strerror or err})") from err
-    return out
+    return write_text_atomic(out, text, force=True)
 
 
 def loads_dh_model(text: str, source: str = "<string>") -> DHModelSpec:

@@ -15,7 +15,6 @@ from __future__ import annotations
 import contextlib
 import os
 import re
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kalibrot_pin._io import atomic_output
 from kalibrot_pin.exceptions import DatasetError, OutputError
 
 FloatArray = NDArray[np.float64]
@@ -546,16 +546,9 @@ def save_figure(
     engine = figure.get_layout_engine()
     try:
         for fmt, target in zip(formats, targets, strict=True):
-            fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-            os.close(fd)
-            try:
+            with atomic_output(target, force=True) as (fd, tmp):
+                os.close(fd)
                 figure.savefig(tmp, format=fmt, dpi=dpi)
-                os.chmod(tmp, _FILE_MODE)
-                os.replace(tmp, target)
-            except BaseException:
-                with contextlib.suppress(OSError):
-                    os.unlink(tmp)
-                raise
             written.append(target)
             if engine is not None:  # the layout is done: do not redo it for every format
                 figure.set_layout_engine("none")
@@ -563,15 +556,6 @@ def save_figure(
         if engine is not None:
             figure.set_layout_engine(engine)
     return written
-
-
-def _umask_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-_FILE_MODE = _umask_mode()
 
 
 __all__ = [

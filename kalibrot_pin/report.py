@@ -34,8 +34,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin._io import write_text_atomic
 from kalibrot_pin.exceptions import OutputError
-from kalibrot_pin.viewer import write_text_atomic
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)

@@ -30,14 +30,13 @@ import logging
 import math
 import os
 import re
-import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kalibrot_pin import _se3
+from kalibrot_pin import _io, _se3
 from kalibrot_pin.dh import DHModel, split_link
 from kalibrot_pin.exceptions import OutputError, URDFError
 from kalibrot_pin.urdf import URDFChain, dh_frames, joint_frames, parse_urdf
@@ -340,18 +339,7 @@ def write_text_atomic(
     """
     out = Path(path)
     _check_output(out, force=force, inputs=inputs)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return out
+    return _io.write_text_atomic(out, text, force=True)
 
 
 def write_calibrated_urdf(

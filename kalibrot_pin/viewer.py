@@ -33,7 +33,6 @@ import html as html_lib
 import io
 import logging
 import os
-import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -43,6 +42,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._io import write_text_atomic
 from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
 from kalibrot_pin.kinematics import as_configurations, forward_kinematics
@@ -553,40 +553,6 @@ class LiveViewer:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-def _umask_mode() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return 0o666 & ~mask
-
-
-_FILE_MODE = _umask_mode()
-
-
-def write_text_atomic(path: str | os.PathLike[str], text: str, *, force: bool = False) -> Path:
-    """Write ``text`` to ``path`` through a temporary file in the same directory + ``os.replace``.
-
-    Raises:
-        OutputError: ``path`` exists and ``force`` is False, or is a directory.
-    """
-    out = Path(path)
-    if out.is_dir():
-        raise OutputError(f"output path {out} is a directory; expected a file name")
-    if out.exists() and not force:
-        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.chmod(tmp, _FILE_MODE)  # mkstemp makes 0600 files; give the usual permissions
-        os.replace(tmp, out)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
-    return out
 
 
 def show_calibration(
