@@ -272,10 +272,11 @@ def _estimate_names(
                     s for s, k in zip(names, probe.parameter_kinds, strict=True) if k == "frame"
                 ]
             elif item == "markers":
+                # marker rotations only when orientations are measured
                 chosen += [
                     s
                     for s, k in zip(names, probe.parameter_kinds, strict=True)
-                    if k.startswith("marker")
+                    if k == "marker" or (k == "marker_rot" and orientation)
                 ]
             elif item in names:
                 chosen.append(item)

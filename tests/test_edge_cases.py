@@ -214,3 +214,21 @@ def test_results_are_bitwise_deterministic(solver):
     assert a.cost_history.tobytes() == b.cost_history.tobytes()
     assert a.test_errors.position_rms == b.test_errors.position_rms
     assert a.status == b.status and a.nit == b.nit
+
+
+@pytest.mark.parametrize("orientation", [False, True])
+def test_cli_estimate_markers_asks_for_marker_rotations_only_with_orientations(orientation):
+    import argparse
+
+    from kalibrot_pin.cli import _estimate_names, _Robot
+
+    model = DHModel([[0.3, 0, 0.2, 0], [0, 0, 0.25, 0]], "rr")
+    args = argparse.Namespace(
+        estimate="markers", fix=None, measurement_frame="estimate", markers="estimate"
+    )
+    names = _estimate_names(_Robot(model=model), args, 2, orientation)
+    assert [n for n in names if n.startswith("marker") and n[6] != "_"] == [
+        "marker1_x", "marker1_y", "marker1_z", "marker2_x", "marker2_y", "marker2_z",
+    ]  # fmt: skip
+    rotations = [n for n in names if n.startswith("marker_r")]
+    assert rotations == (["marker_rx", "marker_ry", "marker_rz"] if orientation else [])
