@@ -74,8 +74,11 @@ def calibrate(
             estimate. Default: every DH parameter, plus the measurement frame and markers
             when they are ``"estimate"``.
         bounds: ``(lower, upper)`` over the DH parameters (4 n) or over all parameters, or a
-            mapping name -> (lo, hi). Default nominal +- 0.1 m / +- 0.3 rad. Enforced by
-            ``"qp"`` only.
+            mapping name -> (lo, hi). DH parameters not given (all of them by default, those
+            left out of a mapping) get the default bounds nominal +- 0.1 m / +- 0.3 rad.
+            Enforced by ``"qp"`` only; when the QP ends with an estimated parameter on a
+            default bound, the result lists it in ``at_default_bounds`` and says so in its
+            message (give that parameter's bounds explicitly if the limit is unintended).
         weights: Per-component weights, e.g. ``{"x": 1, "y": 1, "rz": 1}`` for a planar
             robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw).
         orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's

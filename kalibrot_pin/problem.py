@@ -292,6 +292,11 @@ class CalibrationProblem:
         identifiable_only: Estimate only an identifiable subset (pivoted QR) by default.
         rank_tol: Relative singular-value threshold of the column-scaled Jacobian.
         chunk_size: Configurations per chunk when accumulating the normal equations.
+        jacobian_method: ``"analytic"`` or ``"fd"``.
+        default_bounded: Mask over :attr:`parameter_names` of the bounds that are the
+            defaults of :func:`default_bounds` (not given by the caller), or None (all
+            given). A ``"qp"`` result names the estimated parameters that end on such a
+            bound (:attr:`CalibrationResult.at_default_bounds`).
     """
 
     model: DHModel
@@ -311,6 +316,7 @@ class CalibrationProblem:
     rank_tol: float = 1e-7
     chunk_size: int = DEFAULT_CHUNK
     jacobian_method: str = "analytic"
+    default_bounded: BoolArray | None = None
 
     def __post_init__(self) -> None:
         if self.orientation not in ORIENTATION_FORMS:
@@ -324,6 +330,12 @@ class CalibrationProblem:
         if self.n_markers == 0 and self.orientation == "none":
             raise ProblemError("a problem needs measured points or an orientation form")
         N = len(self.parameter_names)
+        if self.default_bounded is not None:
+            db = np.array(self.default_bounded, dtype=bool)
+            if db.shape != (N,):
+                raise ProblemError(f"`default_bounded` must have shape ({N},), got {db.shape}")
+            db.setflags(write=False)
+            object.__setattr__(self, "default_bounded", db)
         for name in ("estimate", "lower", "upper"):
             arr = np.array(getattr(self, name), dtype=bool if name == "estimate" else float)
             if arr.shape != (N,):
@@ -413,9 +425,13 @@ class CalibrationProblem:
             weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (missing
                 components get 0 when a mapping is given) or a sequence of 3 + o numbers.
                 Default: all ones.
-            bounds: ``(lower, upper)`` full vectors, or a mapping name -> (lo, hi) overriding
-                the defaults (nominal +- 0.1 m for lengths, +- 0.3 rad for angles; marker
-                positions and pose parameters unbounded).
+            bounds: ``(lower, upper)`` full vectors (over the 4 n DH parameters or over all
+                parameters), or a mapping name -> (lo, hi). With a mapping (or None) every
+                DH parameter left out keeps the **default** bounds: nominal +- 0.1 m for
+                lengths, +- 0.3 rad for angles; marker positions and pose parameters are
+                unbounded. Only the ``"qp"`` solver enforces bounds; its result names the
+                estimated parameters that end on a default bound
+                (:attr:`CalibrationResult.at_default_bounds`, also noted in its message).
             measurement_frame: ``"estimate"`` (initialised by registration), ``"identity"``
                 (fixed) or a (4, 4) ``T_sensor_world`` (fixed unless listed in ``estimate``).
             markers: ``"estimate"`` (initialised at the tool origin, then refined by an
@@ -528,6 +544,7 @@ class CalibrationProblem:
                 )
         # bounds
         lower, upper = default_bounds(probe)
+        defaulted = np.isfinite(lower) | np.isfinite(upper)
         if bounds is not None:
             if isinstance(bounds, Mapping):
                 for key, (lo, hi) in bounds.items():
@@ -537,6 +554,7 @@ class CalibrationProblem:
                         )
                     j = names.index(key)
                     lower[j], upper[j] = float(lo), float(hi)
+                    defaulted[j] = False
             else:
                 try:
                     lo_arr = np.array(bounds[0], dtype=float).reshape(-1)
@@ -545,8 +563,10 @@ class CalibrationProblem:
                     raise ProblemError(f"`bounds` must be (lower, upper): {err}") from err
                 if lo_arr.shape == (n4,) and hi_arr.shape == (n4,):
                     lower[:n4], upper[:n4] = lo_arr, hi_arr
+                    defaulted[:] = False
                 elif lo_arr.shape == (N,) and hi_arr.shape == (N,):
                     lower, upper = lo_arr.copy(), hi_arr.copy()
+                    defaulted[:] = False
                 else:
                     raise ProblemError(
                         f"`bounds` arrays must have {n4} (DH) or {N} entries, got "
@@ -567,6 +587,7 @@ class CalibrationProblem:
             rank_tol=rank_tol,
             chunk_size=chunk_size,
             jacobian_method=jacobian_method,
+            default_bounded=defaulted,
         )
 
     def replace(self, **changes: object) -> CalibrationProblem:

@@ -393,6 +393,19 @@ class CalibrationResult:
         return tuple(p.name for p in self.parameters if p.estimated)
 
     @property
+    def at_default_bounds(self) -> tuple[str, ...]:
+        """Estimated parameters that ended on a *default* bound (not one given by the caller).
+
+        Only a bounded solver (``"qp"``) stops at bounds; the default bounds are nominal
+        +- 0.1 m / +- 0.3 rad (:func:`kalibrot_pin.problem.default_bounds`).
+        """
+        db = self.problem.default_bounded
+        if db is None:
+            return ()
+        on = (np.asarray(self.active_mask) != 0) & db
+        return tuple(n for n, a in zip(self.parameter_names, on, strict=True) if a)
+
+    @property
     def unidentifiable_names(self) -> tuple[str, ...]:
         """Requested parameters held at their initial value (not identifiable separately)."""
         req = set(self.problem.estimated_names)
@@ -510,6 +523,7 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),

@@ -72,3 +72,29 @@ def test_summary_names_the_status_and_parameters():
     assert "theta2" in text and "position RMS" in text
     assert repr(res).startswith("CalibrationResult(solver='pinv'")
     assert res.parameter("a2").joint == "q2"
+
+
+def test_a_qp_stopped_by_a_default_bound_says_so():
+    from kalibrot_pin.kinematics import forward_kinematics
+    from kalibrot_pin.measurements import MeasurementSet
+
+    true = DHModel([[0, 0.01, 1.15, 0], [0, -0.02, 0.5, 0]], "rr")  # a1 = nominal + 0.15 m
+    nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")
+    q = np.random.default_rng(0).uniform(-2, 2, (40, 2))
+    data = MeasurementSet(q, true.joint_names, forward_kinematics(true, q).positions)
+    opts = dict(
+        solver="qp", estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity",
+        markers=None, weights=[1, 1, 0], check_data=False,
+    )  # fmt: skip
+    partial = calibrate(nominal, data, bounds={"theta1": (-1.0, 1.0)}, **opts)
+    assert partial.at_default_bounds == ("a1",)
+    assert partial.model.params[0, 2] == 1.1  # stopped at nominal + 0.1 m
+    assert "a1 ended on a default bound (nominal +- 0.1 m" in partial.message
+    assert json.loads(json.dumps(partial.to_dict()))["at_default_bounds"] == ["a1"]
+    explicit = calibrate(nominal, data, bounds={"a1": (0.9, 1.1)}, **opts)
+    assert explicit.at_default_bounds == () and "default bound" not in explicit.message
+    assert explicit.active_mask[explicit.parameter_names.index("a1")] == 1  # on its own bound
+    free = calibrate(nominal, data, bounds={"a1": (0.5, 1.5)}, **opts)
+    assert free.at_default_bounds == () and abs(free.model.params[0, 2] - 1.15) < 1e-9
+    pinv = calibrate(nominal, data, **{**opts, "solver": "pinv"})
+    assert pinv.at_default_bounds == ()  # bounds are not enforced

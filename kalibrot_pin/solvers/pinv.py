@@ -609,6 +609,15 @@ def run_levenberg_marquardt(
         tol = 1e-10 * np.maximum(1.0, np.abs(x))
         active[(x - problem.lower <= tol) & estimated] = -1
         active[(problem.upper - x <= tol) & estimated] = 1
+    if bounded and problem.default_bounded is not None:
+        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
+        if on_default:
+            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
+            message += (
+                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
+                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
+                "bounds if that limit is not intended."
+            )
     if not bounded:
         outside = [
             names[j]
