@@ -422,3 +422,38 @@ def test_rank_warning_points_at_the_callers_line(entry):
     rank = [w for w in caught if issubclass(w.category, RankDeficientWarning)]
     assert len(rank) == 1 and "theta2" in str(rank[0].message)
     assert rank[0].filename == __file__
+
+
+def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
+    # marker on joint 6's axis: theta5 / d5 and a6 / alpha6 are equivalent along a curved
+    # manifold at the true model; the 0.1 mm marker estimate off the axis made them look
+    # identifiable, and the solver crept along it (100 iterations, theta5 off by 0.18 rad)
+    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.simulate import perturb_model, random_configurations
+
+    nominal = load_robot_chain("ur5", convention="modified").model
+    rng = np.random.default_rng(11)
+    true = perturb_model(nominal, rng=rng)
+    marker = [np.array([0.0, 0.0, 0.1])]
+    train = simulate_measurements(
+        true, random_configurations(nominal, 150, rng), markers=marker, noise_position=5e-5,
+        rng=rng,
+    )  # fmt: skip
+    test = simulate_measurements(
+        true, random_configurations(nominal, 300, 5), markers=marker, noise_position=5e-5,
+        rng=6,
+    )  # fmt: skip
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = calibrate(nominal, train, test=test, check_data=False)
+    assert res.success and res.nit <= 15, (res.status, res.nit)
+    assert res.test_errors.position_rms < 1.05 * 5e-5 * np.sqrt(3)  # at the noise floor
+    assert res.rank == 25 and res.observability.o2 < 100
+    held = res.unidentifiable_names
+    assert "theta6" in held and "d6" in held  # on the axis: exactly unidentifiable
+    assert len({"theta5", "d5", "a6", "alpha6"} & set(held)) == 2  # two noise directions
+    for name in held:  # held at the nominal values
+        j = res.parameter_names.index(name)
+        assert res.x[j] == res.x0[j], name
+    msg = [str(w.message) for w in caught if issubclass(w.category, RankDeficientWarning)]
+    assert len(msg) == 1 and "measurement noise decides" in msg[0]

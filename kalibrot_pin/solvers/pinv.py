@@ -14,6 +14,7 @@ predicted decrease), rejected ones multiply it by ``nu`` (2, 4, 8, ...).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import os
@@ -26,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin import _se3
 from kalibrot_pin._linalg import solve_spd
 from kalibrot_pin._threads import blas_single_threaded
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
@@ -242,6 +244,74 @@ def update_subset(
     return scols
 
 
+SETTLED = 1e-3
+"""An accepted step that decreases the cost by less than this fraction means the fit has
+reached the noise level: the noise-dominated directions are checked then."""
+UNIDENTIFIED_FRACTION = 0.5
+"""A direction whose standard deviation exceeds this fraction of a parameter's plausible
+range is decided by the noise, not by the data (see :func:`noise_dominated`)."""
+
+
+def noise_dominated(H: FloatArray, sigma2: float, scales: FloatArray) -> int:
+    """Number of directions of ``H`` along which the noise, not the data, sets the estimate.
+
+    Eigen-directions ``v_k`` (singular values ``s_k``) of the column-scaled normal matrix;
+    direction ``k`` moves parameter ``j`` by a standard deviation
+    ``sigma |v_kj| / (s_k ||J_j||)``. It is noise-dominated when that exceeds
+    :data:`UNIDENTIFIED_FRACTION` of the parameter's plausible range for some ``j``: e.g.
+    a marker on the last joint's axis makes ``theta5``, ``d5`` and the last link's ``a6``,
+    ``alpha6`` of a modified-DH UR5 equivalent along a curved manifold, which a marker
+    estimate 0.1 mm off the axis makes look identifiable (singular value 4e-4) while its
+    standard deviation is a radian.
+
+    Args:
+        H: Normal matrix (S, S) of the estimated parameters.
+        sigma2: Residual variance estimate.
+        scales: Plausible ranges (S,) [m or rad].
+
+    Returns:
+        The count (0 when every direction is determined by the data).
+    """
+    if H.shape[0] == 0 or not sigma2 > 0:
+        return 0
+    d = np.sqrt(np.clip(np.diag(H), 0.0, None))
+    if not np.all(d > 0):
+        return 0
+    lam, V = np.linalg.eigh(H / np.outer(d, d))
+    s = np.sqrt(np.clip(lam, 0.0, None))
+    with np.errstate(divide="ignore"):
+        contrib = math.sqrt(sigma2) * np.abs(V) / (s[None, :] * (d * scales)[:, None])
+    return int(np.count_nonzero(contrib.max(axis=0) > UNIDENTIFIED_FRACTION))
+
+
+def _reset_coordinates(
+    state: CalibrationState, x0: FloatArray, columns: NDArray[np.int64], problem: CalibrationProblem
+) -> CalibrationState:
+    """``state`` with the coordinates ``columns`` set back to their values in ``x0``."""
+    c = state.coordinates(True)
+    c[columns] = x0[columns]
+    n4 = problem.model.n_params
+    K = problem.n_markers
+    touched = set(int(j) for j in columns)
+
+    def pose(T: FloatArray, o: int) -> FloatArray:
+        if not touched & set(range(o, o + 6)):
+            return T
+        return _se3.transform(_se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
+
+    model = state.model.with_vector(c[:n4])
+    model = dataclasses.replace(
+        model, base=pose(state.model.base, n4), tool=pose(state.model.tool, n4 + 6)
+    )
+    frame = pose(state.frame, n4 + 12)
+    markers = c[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
+    o = n4 + 18 + 3 * K
+    R_X = state.marker_rotation
+    if touched & {o, o + 1, o + 2}:
+        R_X = _se3.exp3(c[o : o + 3])
+    return CalibrationState(model, frame, markers, R_X)
+
+
 @blas_single_threaded
 def run_levenberg_marquardt(
     problem: CalibrationProblem,
@@ -418,6 +488,7 @@ def run_levenberg_marquardt(
     last_exprs = bp.expressions if bp is not None else ()
     bp_final = bp
 
+    held_by_noise: list[str] = []
     accepted = True  # the first trial is evaluated optimistically (see below)
     while status is None:
         assert ne is not None
@@ -508,13 +579,46 @@ def run_levenberg_marquardt(
                 bp_it = base_parameters(
                     ne.H, fnames, normal=True, rank_tol=problem.rank_tol, preference=pref
                 )
+                demoted = np.zeros(0, dtype=np.int64)
                 if problem.identifiable_only:
                     dof = max(ne.n_residuals - scols.size, 1)
+                    sigma2 = 2.0 * ne.cost / dof
                     scols = update_subset(
-                        ne.H, fcols, scols, bp_it, pref, 2.0 * ne.cost / dof, scales,
-                        problem.rank_tol,
-                    )  # fmt: skip
+                        ne.H, fcols, scols, bp_it, pref, sigma2, scales, problem.rank_tol
+                    )
                     spos = np.searchsorted(fcols, scols)
+                    if actual <= SETTLED * old_cost:
+                        # the fit is at the noise level: hold directions the noise decides
+                        n_weak = noise_dominated(ne.H[np.ix_(spos, spos)], sigma2, scales[scols])
+                        if 0 < n_weak < scols.size:
+                            bp_w = base_parameters(
+                                ne.H[np.ix_(spos, spos)], normal=True, preference=pref[spos],
+                                rank=int(scols.size - n_weak),
+                            )  # fmt: skip
+                            demoted = scols[~bp_w.independent]
+                            scols = scols[bp_w.independent]
+                            spos = np.searchsorted(fcols, scols)
+                            logger.info(
+                                "%s: the noise decides %d direction(s); held at their initial "
+                                "values: %s", solver_name, n_weak,
+                                ", ".join(names[j] for j in demoted),
+                            )  # fmt: skip
+                            held_by_noise.extend(names[j] for j in demoted)
+                            state = _reset_coordinates(state, x0, demoted, problem)
+                            t0 = time.perf_counter()
+                            s_cur = problem.sq_norms(state, obs)
+                            timers["kin"] += time.perf_counter() - t0
+                            nfev += 1
+                            if loss != "linear":
+                                c_scale = scale_of(s_cur)
+                            cost = cost_of(s_cur, c_scale)
+                            ne = evaluate(state, s_cur)
+                            lam, nu = float(damping), 2.0
+                            pref = preference(ne.H)
+                            bp_it = base_parameters(
+                                ne.H, fnames, normal=True, rank_tol=problem.rank_tol,
+                                preference=pref,
+                            )  # fmt: skip
                     if bp_it.rank != scols.size:
                         # describe the subset actually kept (the same held parameters)
                         bp_it = base_parameters(
@@ -524,7 +628,9 @@ def run_levenberg_marquardt(
                 bp_final = bp_it
                 last_rank, last_K, last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
                 last_obs = obs_of(ne.H)
-                if actual <= ftol * old_cost:
+                if demoted.size:
+                    pass  # the reset point is a new start: no convergence test yet
+                elif actual <= ftol * old_cost:
                     status = 2
                 elif step_norm <= xtol * (xtol + x_norm):
                     status = 3
@@ -569,10 +675,16 @@ def run_levenberg_marquardt(
         held = [names[j] for j in fcols if j not in set(scols.tolist())]
         dependent = [names[j] for j in fcols[~bp_final.independent]]
         if problem.identifiable_only and held:
+            noisy = (
+                f" ({', '.join(held_by_noise)}: along directions the measurement noise decides, "
+                f"standard deviation above {UNIDENTIFIED_FRACTION:g} of their range)"
+                if held_by_noise
+                else ""
+            )
             warnings.warn(
                 f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
                 f"separately (rank {bp_final.rank}); held at their initial values: "
-                f"{', '.join(held)}",
+                f"{', '.join(held)}{noisy}",
                 RankDeficientWarning,
                 stacklevel=external_stacklevel(),
             )
