@@ -936,6 +936,7 @@ class CalibrationProblem:
         for start in range(0, obs.n_samples, self.chunk_size):
             sl = slice(start, start + self.chunk_size)
             t0 = time.perf_counter()
+            groups: list[tuple[FloatArray | None, FloatArray | None]] | None
             if self.jacobian_method == "fd":
                 res, groups = self._fd_chunk(state, obs.subset(sl), columns)
             else:
