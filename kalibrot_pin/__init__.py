@@ -12,6 +12,10 @@ import importlib
 from typing import TYPE_CHECKING, Any
 
 from kalibrot_pin._version import __version__
+
+# imported eagerly: the module of the same name would otherwise shadow the function once
+# any code imports ``kalibrot_pin.calibrate`` (cheap: numpy only)
+from kalibrot_pin.calibrate import calibrate  # noqa: E402
 from kalibrot_pin.dh import BASE_TOOL_NAMES, CONVENTIONS, DHModel
 from kalibrot_pin.exceptions import (
     ConventionError,
@@ -32,7 +36,6 @@ from kalibrot_pin.measurements import MeasurementSet
 
 # name -> module, imported on first attribute access (PEP 562)
 _LAZY = {
-    "calibrate": "kalibrot_pin.calibrate",
     "CalibrationProblem": "kalibrot_pin.problem",
     "CalibrationResult": "kalibrot_pin.result",
     "ErrorReport": "kalibrot_pin.result",
@@ -91,7 +94,6 @@ _LAZY = {
 }
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
-    from kalibrot_pin.calibrate import calibrate
     from kalibrot_pin.dataset import (
         parse_measurements,
         read_kalibrot_pair,

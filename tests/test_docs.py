@@ -34,7 +34,13 @@ def load_script(name: str) -> ModuleType:
 def test_generated_page_is_up_to_date(name: str, page: str) -> None:
     text = load_script(name).render()
     committed = (DOCS / page).read_text(encoding="utf-8")
-    assert committed == text, f"docs/{page} is stale: run python docs/scripts/{name}.py"
+    if committed != text:
+        import difflib
+
+        diff = "".join(
+            list(difflib.unified_diff(committed.splitlines(True), text.splitlines(True)))[:40]
+        )
+        raise AssertionError(f"docs/{page} is stale: run python docs/scripts/{name}.py\n{diff}")
 
 
 def test_cli_page_lists_every_option() -> None:
