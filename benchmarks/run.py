@@ -17,7 +17,7 @@ finite-difference Jacobians. Also ``import kalibrot_pin`` and ``kalibrot-pin --h
 
 Usage::
 
-    python benchmarks/run.py                  # W1, W2 and W3 (about 2-3 minutes)
+    python benchmarks/run.py                  # W1, W2 (best of 3) and W3 (about 3 minutes)
     python benchmarks/run.py --workloads W1 W2 --json benchmarks/results/latest.json
 
 Data files are generated once into ``--workdir`` (default ``benchmarks/data``) and reused.
@@ -85,6 +85,25 @@ def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
         pin.updateFramePlacement(model, data, fid)
     t_fk = time.perf_counter() - t1
     return {"load_s": t_load, "fk_sweep_s": t_fk, "total_s": t_load + t_fk}
+
+
+BASELINE_SCRIPT = """
+import sys, numpy as np, pinocchio as pin
+from kalibrot_pin.robots import load_robot_chain
+chain = load_robot_chain("panda", "panda_hand_tcp")
+model = chain.pinocchio_model(); data = model.createData(); fid = chain.tip_frame_id
+header = open(sys.argv[1], encoding="utf-8").readline().strip().split(",")
+table = np.loadtxt(sys.argv[1], delimiter=",", skiprows=1)
+q = chain.pinocchio_configuration(table[:, [header.index(s) for s in chain.joint_names]])
+for row in q:
+    pin.forwardKinematics(model, data, row)
+    pin.updateFramePlacement(model, data, fid)
+"""
+
+
+def baseline_process(csv: Path) -> dict[str, float]:
+    """The same baseline as a whole process (interpreter, imports, load, FK loop)."""
+    return run_process([sys.executable, "-c", BASELINE_SCRIPT, str(csv)])
 
 
 def make_panda_data(workdir: Path, m_train: int, tag: str) -> tuple[Path, Path, Path]:
@@ -228,6 +247,9 @@ def main() -> None:
     )
     ap.add_argument("--workdir", type=Path, default=Path(__file__).resolve().parent / "data")
     ap.add_argument("--json", type=Path, help="write all figures to this JSON file")
+    ap.add_argument(
+        "--repeat", type=int, default=3, help="W2: best of this many runs of every measurement"
+    )
     args = ap.parse_args()
     args.workdir.mkdir(parents=True, exist_ok=True)
     report: dict[str, object] = {"startup": startup_times()}
@@ -250,17 +272,27 @@ def main() -> None:
         else:
             m = 63_500 if w == "W2" else 1_000_000
             train, test, _ = make_panda_data(args.workdir, m, w.lower())
-            base = baseline_load_and_fk(train, joint_names)
+            rep = args.repeat if w == "W2" else 1
+            base = min(
+                (baseline_load_and_fk(train, joint_names) for _ in range(rep)),
+                key=lambda b: b["total_s"],
+            )
             rows["baseline"] = base
+            base_proc = min(
+                (baseline_process(train) for _ in range(rep)), key=lambda b: b["wall_s"]
+            )
+            rows["baseline_process"] = base_proc
             robot = ["--robot", "panda", "--tip", PANDA_TIP]
             for solver in ("pinv", "qp"):
                 res = args.workdir / f"{w.lower()}_{solver}.json"
-                proc = run_process(calibrate_cmd(robot, train, res, solver, test))
+                cmd = calibrate_cmd(robot, train, res, solver, test)
+                proc = min((run_process(cmd) for _ in range(rep)), key=lambda p: p["wall_s"])
                 s = summarise(res)
                 row = {
                     **proc,
                     **s,
                     "ratio_to_baseline": proc["wall_s"] / base["total_s"],
+                    "ratio_to_baseline_process": proc["wall_s"] / base_proc["wall_s"],
                     "iteration_in_fk_sweeps": (
                         s["kinematics_per_iter_s"]
                         + s["normal_equations_per_iter_s"]

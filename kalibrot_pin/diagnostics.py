@@ -269,8 +269,7 @@ def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Find
     M = obs.n_samples
     est = problem.estimated_names
     if M >= 2:
-        distinct = np.unique(obs.q, axis=0).shape[0]
-        if distinct == 1:
+        if bool(np.all(obs.q == obs.q[0])):  # O(M); np.unique(axis=0) would sort the rows
             out.append(
                 Finding(
                     "identical_configurations",
