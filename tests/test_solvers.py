@@ -457,3 +457,20 @@ def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
         assert res.x[j] == res.x0[j], name
     msg = [str(w.message) for w in caught if issubclass(w.category, RankDeficientWarning)]
     assert len(msg) == 1 and "measurement noise decides" in msg[0]
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_warm_start_on_a_subset_reaches_the_same_optimum(solver, monkeypatch):
+    from kalibrot_pin.solvers import pinv as pinv_module
+
+    true = _truth(41)
+    data = _data(true, 600, 42, noise=5e-5)
+    monkeypatch.setattr(pinv_module, "WARM_START_MIN", 500)
+    monkeypatch.setattr(pinv_module, "WARM_START_SAMPLES", 100)
+    warm = calibrate(NOMINAL, data, solver=solver)
+    monkeypatch.setattr(pinv_module, "WARM_START_MIN", 10**9)
+    cold = calibrate(NOMINAL, data, solver=solver)
+    assert "warm start" in warm.message and "warm start" not in cold.message
+    assert warm.success and cold.success
+    np.testing.assert_allclose(warm.cost, cold.cost, rtol=1e-8)
+    np.testing.assert_allclose(warm.predict(data), cold.predict(data), atol=1e-9)

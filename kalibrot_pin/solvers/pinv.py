@@ -62,6 +62,10 @@ StepFunction = Callable[[FloatArray, FloatArray, float, FloatArray, FloatArray],
 logger = logging.getLogger(__name__)
 
 MAX_DAMPING = 1e16
+WARM_START_MIN = 16_384
+"""Configurations from which the iterations start on a subset (coarse to fine)."""
+WARM_START_SAMPLES = 4_096
+"""Size of that subset (every k-th configuration)."""
 TWO_PI = 2.0 * math.pi
 _ANGLE_PREFIXES = ("theta", "alpha", "beta")
 
@@ -330,8 +334,16 @@ def run_levenberg_marquardt(
     verbose: int = 0,
     callback: Callable[[IntermediateResult], Any] | None = None,
     outlier_threshold: float | None = None,
+    _start: CalibrationState | None = None,
 ) -> CalibrationResult:
     """Levenberg-Marquardt on the normal equations; ``step`` computes one scaled step.
+
+    With many configurations (at least :data:`WARM_START_MIN`) and the linear loss, the
+    iterations first run on an evenly strided subset of about :data:`WARM_START_SAMPLES`
+    configurations (coarse to fine); the full data then start from that point, so the
+    expensive full passes are only the last few iterations. The result (history, ``nit``,
+    stopping test, errors) is that of the full-data run; the initial values reported are
+    still the nominal ones.
 
     Args:
         problem: The calibration problem.
@@ -373,7 +385,7 @@ def run_levenberg_marquardt(
         lower[circle], upper[circle] = -np.inf, np.inf
 
     t0 = time.perf_counter()
-    state = problem.initial_state(obs)
+    state = problem.initial_state(obs) if _start is None else _start
     timers["kin"] += time.perf_counter() - t0
     x0 = state.coordinates(with_rot)
     if bounded:
@@ -412,6 +424,39 @@ def run_levenberg_marquardt(
     c_scale = scale_of(s_cur) if loss != "linear" else 1.0
     cost = cost_of(s_cur, c_scale)
     initial_cost = cost
+
+    warm_note = ""
+    M = obs.n_samples
+    if _start is None and loss == "linear" and M >= WARM_START_MIN and max_iter > 0:
+        stride = math.ceil(M / WARM_START_SAMPLES)
+        sub = data.subset(np.arange(0, M, stride))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the full-data run below reports what it finds
+            pre = run_levenberg_marquardt(
+                problem, sub, step=step, solver_name=solver_name, bounded=bounded,
+                max_iter=max_iter, damping=damping, ftol=max(ftol, 1e-8), xtol=xtol,
+                gtol=gtol, verbose=0, _start=state,
+            )  # fmt: skip
+        nfev += pre.nfev
+        timers["kin"] += pre.timings.kinematics
+        timers["ne"] += pre.timings.normal_equations
+        timers["step"] += pre.timings.step
+        if pre.status >= 0 and np.isfinite(pre.cost):
+            t0 = time.perf_counter()
+            s_warm = problem.sq_norms(pre.state, obs)
+            timers["kin"] += time.perf_counter() - t0
+            nfev += 1
+            if np.all(np.isfinite(s_warm)) and cost_of(s_warm, c_scale) < cost:
+                state, s_cur = pre.state, s_warm
+                cost = cost_of(s_cur, c_scale)
+                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
+                    damping = min(damping, max(pre.history[-1].damping, 1e-12))
+                warm_note = f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
+                logger.info(
+                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
+                )
+        if verbose == 2 and warm_note:
+            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
 
     def point_weights(s: FloatArray, c: float) -> FloatArray | None:
         if loss == "linear":
@@ -703,7 +748,7 @@ def run_levenberg_marquardt(
             state = _set_additive(state, xw, problem)
             x = state.coordinates(with_rot)
     success = status in (1, 2, 3, 4, 5, 6)
-    message = TERMINATION_MESSAGES[status]
+    message = TERMINATION_MESSAGES[status] + warm_note
     estimated = np.zeros(N, dtype=bool)
     estimated[scols] = True
     std = np.full(N, np.nan)
