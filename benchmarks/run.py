@@ -106,6 +106,43 @@ def baseline_process(csv: Path) -> dict[str, float]:
     return run_process([sys.executable, "-c", BASELINE_SCRIPT, str(csv)])
 
 
+def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
+    """One full-data LM iteration, measured directly (best of 3).
+
+    With the optimistic evaluation an iteration is one normal-equation pass at the trial
+    point (FK + Jacobian + accumulation, which also gives the trial cost) plus the small
+    damped solve; a rejected step costs a forward pass more.
+    """
+    import warnings
+
+    from kalibrot_pin._threads import single_threaded_blas
+    from kalibrot_pin.dataset import read_measurements
+    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.solvers.pinv import pinv_step
+
+    chain = load_robot_chain("panda", PANDA_TIP)
+    data = read_measurements(train, joint_names=joint_names)
+    problem = CalibrationProblem.create(chain.model, n_markers=data.n_markers, orientation="none")
+    obs = problem.observations(data)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        state = problem.initial_state(obs)
+    cols = np.flatnonzero(problem.estimate)
+    best_ne = best_fk = np.inf
+    with single_threaded_blas():
+        for _ in range(3):
+            t0 = time.perf_counter()
+            ne = problem.normal_equations(state, obs, cols)
+            d = np.sqrt(np.diag(ne.H)) + 1e-300
+            pinv_step(ne.H / np.outer(d, d), ne.g / d, 1e-3, d, d)
+            best_ne = min(best_ne, time.perf_counter() - t0)
+            t0 = time.perf_counter()
+            problem.sq_norms(state, obs)
+            best_fk = min(best_fk, time.perf_counter() - t0)
+    return {"iteration_s": best_ne, "forward_pass_s": best_fk}
+
+
 def make_panda_data(workdir: Path, m_train: int, tag: str) -> tuple[Path, Path, Path]:
     """Simulated Panda measurements (train + 5,000 test) from one perturbed true robot."""
     from kalibrot_pin.dataset import write_measurements
@@ -282,6 +319,12 @@ def main() -> None:
                 (baseline_process(train) for _ in range(rep)), key=lambda b: b["wall_s"]
             )
             rows["baseline_process"] = base_proc
+            it = iteration_cost(train, joint_names)
+            it["iteration_in_fk_sweeps"] = it["iteration_s"] / base["fk_sweep_s"]
+            it["rejected_iteration_in_fk_sweeps"] = (
+                it["iteration_s"] + it["forward_pass_s"]
+            ) / base["fk_sweep_s"]
+            rows["iteration"] = it
             robot = ["--robot", "panda", "--tip", PANDA_TIP]
             for solver in ("pinv", "qp"):
                 res = args.workdir / f"{w.lower()}_{solver}.json"
@@ -293,12 +336,6 @@ def main() -> None:
                     **s,
                     "ratio_to_baseline": proc["wall_s"] / base["total_s"],
                     "ratio_to_baseline_process": proc["wall_s"] / base_proc["wall_s"],
-                    "iteration_in_fk_sweeps": (
-                        s["kinematics_per_iter_s"]
-                        + s["normal_equations_per_iter_s"]
-                        + s["step_per_iter_s"]
-                    )
-                    / base["fk_sweep_s"],
                     "test_rms_over_noise_floor": (s["test_rms_m"] or float("nan")) / floor,
                 }
                 if w == "W2":

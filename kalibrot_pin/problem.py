@@ -63,6 +63,8 @@ ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
     "none": (),
 }
 DEFAULT_CHUNK = 4096
+REGISTRATION_SAMPLES = 8192
+"""At most this many (evenly strided) configurations register the initial frame and markers."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 FD_STEP = 1e-6
 DEFAULT_LENGTH_BOUND = 0.1
@@ -696,6 +698,9 @@ class CalibrationProblem:
         est_rx = any(e and k == "marker_rot" for e, k in zip(self.estimate, kinds, strict=True))
         if not (self.register_frame or est_mk or est_rx):
             return state
+        if obs.n_samples > REGISTRATION_SAMPLES:  # a starting point: a strided subset will do
+            stride = -(-obs.n_samples // REGISTRATION_SAMPLES)
+            obs = obs.subset(slice(None, None, stride))
         cp = chain_pass(self.model, obs.q, jacobian=False)
         p_tool = cp.position.T  # (M, 3) world
         R_tool = np.moveaxis(cp.rotation, -1, 0)  # (M, 3, 3)

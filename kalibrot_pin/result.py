@@ -222,10 +222,16 @@ class Timings:
 
 
 def compute_errors(
-    problem: CalibrationProblem, state: CalibrationState, obs: Observations
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Observations,
+    residuals: FloatArray | None = None,
 ) -> ErrorReport:
-    """Errors of the model at ``state`` on the observations (all components, unweighted)."""
-    res = problem.residuals(state, obs)  # (M, rows)
+    """Errors of the model at ``state`` on the observations (all components, unweighted).
+
+    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
+    """
+    res = problem.residuals(state, obs) if residuals is None else residuals  # (M, rows)
     K = problem.n_markers
     comps = problem.component_names
     mse: dict[str, float] = {}
@@ -266,6 +272,7 @@ def find_outliers(
     state: CalibrationState,
     obs: Observations,
     threshold: float | None = None,
+    residuals: FloatArray | None = None,
 ) -> tuple[tuple[Outlier, ...], float]:
     """Configurations whose point error exceeds ``threshold`` [m] (default 3 robust sigmas).
 
@@ -273,11 +280,13 @@ def find_outliers(
     default threshold on the per-configuration distance is ``3 sigma sqrt(k)`` with k the
     number of used position rows per configuration.
 
+    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
+
     Returns:
         ``(outliers, threshold)``, worst first.
     """
     K = problem.n_markers
-    res = problem.residuals(state, obs)
+    res = problem.residuals(state, obs) if residuals is None else residuals
     ang = None
     if problem.orientation != "none" and obs.rotations is not None:
         _, R_pred = problem.predict(state, obs.q)

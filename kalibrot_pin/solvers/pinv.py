@@ -425,45 +425,6 @@ def run_levenberg_marquardt(
     cost = cost_of(s_cur, c_scale)
     initial_cost = cost
 
-    warm_note = ""
-    M = obs.n_samples
-    if _start is None and loss == "linear" and M >= WARM_START_MIN and max_iter > 0:
-        stride = math.ceil(M / WARM_START_SAMPLES)
-        sub = data.subset(np.arange(0, M, stride))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the full-data run below reports what it finds
-            pre = run_levenberg_marquardt(
-                problem, sub, step=step, solver_name=solver_name, bounded=bounded,
-                max_iter=max_iter, damping=damping, ftol=max(ftol, 1e-8), xtol=xtol,
-                gtol=gtol, verbose=0, _start=state,
-            )  # fmt: skip
-        nfev += pre.nfev
-        timers["kin"] += pre.timings.kinematics
-        timers["ne"] += pre.timings.normal_equations
-        timers["step"] += pre.timings.step
-        if pre.status >= 0 and np.isfinite(pre.cost):
-            t0 = time.perf_counter()
-            s_warm = problem.sq_norms(pre.state, obs)
-            timers["kin"] += time.perf_counter() - t0
-            nfev += 1
-            if np.all(np.isfinite(s_warm)) and cost_of(s_warm, c_scale) < cost:
-                state, s_cur = pre.state, s_warm
-                cost = cost_of(s_cur, c_scale)
-                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
-                    damping = min(damping, max(pre.history[-1].damping, 1e-12))
-                warm_note = f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
-                logger.info(
-                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
-                )
-        if verbose == 2 and warm_note:
-            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
-
-    def point_weights(s: FloatArray, c: float) -> FloatArray | None:
-        if loss == "linear":
-            return None
-        _, drho = robust_rho(s, loss, c)
-        return drho
-
     history: list[IterationRecord] = []
     status: int | None = None
     nit = njev = 0
@@ -488,12 +449,52 @@ def run_levenberg_marquardt(
         pref = np.where(big, 10.0 * top, finite_inf)
         return np.maximum(pref, 1e-12 * top)
 
+    def point_weights(s: FloatArray, c: float) -> FloatArray | None:
+        if loss == "linear":
+            return None
+        _, drho = robust_rho(s, loss, c)
+        return drho
+
+    warm_note = ""
+    ne_warm = None
+    M = obs.n_samples
+    if _start is None and loss == "linear" and M >= WARM_START_MIN and max_iter > 0:
+        stride = math.ceil(M / WARM_START_SAMPLES)
+        sub = data.subset(np.arange(0, M, stride))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the full-data run below reports what it finds
+            pre = run_levenberg_marquardt(
+                problem, sub, step=step, solver_name=solver_name, bounded=bounded,
+                max_iter=max_iter, damping=damping, ftol=max(ftol, 1e-8), xtol=xtol,
+                gtol=gtol, verbose=0, _start=state,
+            )  # fmt: skip
+        nfev += pre.nfev
+        timers["kin"] += pre.timings.kinematics
+        timers["ne"] += pre.timings.normal_equations
+        timers["step"] += pre.timings.step
+        if pre.status >= 0 and np.isfinite(pre.cost) and fcols.size:
+            # the normal equations at the warm point also give its cost: keep them
+            ne_try = evaluate(pre.state, s_cur)
+            s_warm = ne_try.sq_norms
+            nfev += 1
+            if np.all(np.isfinite(s_warm)) and cost_of(s_warm, c_scale) < cost:
+                state, s_cur, ne_warm = pre.state, s_warm, ne_try
+                cost = cost_of(s_cur, c_scale)
+                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
+                    lam = min(lam, max(pre.history[-1].damping, 1e-12))
+                warm_note = f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
+                logger.info(
+                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
+                )
+        if verbose == 2 and warm_note:
+            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
+
     if not np.isfinite(cost):
         status = -3
     ne = None
     bp: BaseParameters | None = None
     if status is None and fcols.size:
-        ne = evaluate(state, s_cur)
+        ne = ne_warm if ne_warm is not None else evaluate(state, s_cur)
         if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
             status = -3
     if ne is not None and status is None:
@@ -798,9 +799,10 @@ def run_levenberg_marquardt(
         )
         for j in range(N)
     )
-    train_err = compute_errors(problem, state, obs)
+    res_train = problem.residuals(state, obs)
+    train_err = compute_errors(problem, state, obs, res_train)
     test_err = compute_errors(problem, state, test_obs) if test_obs is not None else None
-    outliers, thr = find_outliers(problem, state, obs, outlier_threshold)
+    outliers, thr = find_outliers(problem, state, obs, outlier_threshold, res_train)
     total = time.perf_counter() - t_start
     base_final = bp_final if bp_final is not None else base_parameters(np.zeros((0, 0)), [])
     if bp_final is not None and len(base_final.names) != len(fcols):  # pragma: no cover
