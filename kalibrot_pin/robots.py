@@ -14,7 +14,6 @@ Example:
 
 from __future__ import annotations
 
-import importlib.metadata
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -79,17 +78,21 @@ def robots_directory() -> Path:
     Raises:
         URDFError: example-robot-data is not installed (``pip install example-robot-data``).
     """
-    candidates: list[Path] = []
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-        candidates.append(Path(str(dist.locate_file(ROBOTS_SUBDIR))))
-    except importlib.metadata.PackageNotFoundError:
-        pass
-    candidates += [Path(p) / ROBOTS_SUBDIR for p in sys.path if p]
+    # site-packages first (cheap); the installed distribution's record only if needed
+    candidates = [Path(p) / ROBOTS_SUBDIR for p in sys.path if p]
     candidates.append(Path(sys.prefix, "share", "example-robot-data", "robots"))
     for c in candidates:
         if c.is_dir():
             return c
+    import importlib.metadata
+
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+        located = Path(str(dist.locate_file(ROBOTS_SUBDIR)))
+        if located.is_dir():
+            return located
+    except importlib.metadata.PackageNotFoundError:
+        pass
     raise URDFError(
         "example-robot-data robots directory not found (looked for "
         f"{ROBOTS_SUBDIR} in site-packages); install it with `pip install example-robot-data`"
