@@ -161,11 +161,13 @@ def _origin_matrix(elem: ET.Element | None, where: str) -> FloatArray:
 
 def _read_source(urdf: str | os.PathLike[str]) -> tuple[str, Path | None]:
     """Return ``(xml_text, path or None)`` for a file path or an XML string."""
-    if isinstance(urdf, str) and urdf.lstrip("\ufeff \t\r\n").startswith("<"):
+    if isinstance(urdf, str) and ("<" in urdf or "\n" in urdf):
+        # XML text (a file name has neither a tag nor a line break): parse errors name it
         return urdf.lstrip("\ufeff"), None  # a UTF-8 BOM is not part of the XML
     path = Path(urdf)
     if not path.is_file():
-        raise URDFError(f"URDF file not found: {path}")
+        shown = str(path) if len(str(path)) <= 200 else str(path)[:200] + "..."
+        raise URDFError(f"URDF file not found: {shown}")
     try:
         return path.read_text(encoding="utf-8-sig"), path
     except (OSError, UnicodeDecodeError) as err:
