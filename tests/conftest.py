@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 
@@ -10,7 +11,15 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
+from hypothesis import settings  # noqa: E402
+
 from kalibrot_pin import DHModel  # noqa: E402
+
+# CI runs the property tests with a fixed seed (reproducible failures, no flaky runs);
+# locally every run explores new examples. `HYPOTHESIS_PROFILE=dev pytest` forces that in CI.
+settings.register_profile("ci", derandomize=True, database=None, print_blob=True)
+settings.register_profile("dev", print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "dev"))
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 
