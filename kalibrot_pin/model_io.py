@@ -550,9 +550,10 @@ def write_dh_model(
         path: Output JSON file.
         model: The model, or a :class:`DHModelSpec` (its bounds and mask are used unless
             given here).
-        lower: Lower bounds (4 n,) or None.
-        upper: Upper bounds (4 n,) or None.
-        estimate: Estimate mask (4 n,) or None.
+        lower: Lower bounds of the DH parameters, shape (4 n,), in metres and radians (the
+            order of ``model.vector``), or None.
+        upper: Upper bounds, shape (4 n,), metres and radians, or None.
+        estimate: Estimate mask, shape (4 n,) of bools, or None.
         force: Overwrite an existing file (never the spec's own source file).
 
     Returns:

@@ -60,7 +60,7 @@ SHAPE_WORDS = re.compile(r"shape|\(\s*\w+\s*,|\(4,\s*4\)|\[(?:m|rad)\b|metres|ra
 
 
 # public names whose docstrings still lack shapes/units (reported to their owners)
-KNOWN_GAPS = {"write_dh_model"}
+KNOWN_GAPS: set[str] = set()  # public names whose docstrings still lack shapes or units
 
 
 def public_objects() -> list[tuple[str, object]]:
