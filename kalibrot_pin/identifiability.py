@@ -289,7 +289,11 @@ def base_parameters(
         terms = [names[j]]
         for c in np.flatnonzero(~independent):
             a = K[j, c]
-            if abs(a) > 1e-9 * max(1.0, np.abs(K[j]).max()):
+            # show a term when it matters in the column-scaled (effect) units: a weak
+            # numerical cross-term of the fitted geometry (say 1e-6 of a metre per metre) is
+            # not a combination the data define; K itself keeps every coefficient
+            effect = abs(a) * d[j] / d[c] if d[j] > 0 and d[c] > 0 else abs(a)
+            if abs(a) > 1e-9 * max(1.0, np.abs(K[j]).max()) and effect > 1e-3:
                 terms.append(f"{'-' if a < 0 else '+'} {abs(a):.6g} {names[c]}")
         expressions.append(" ".join(terms))
     return BaseParameters(
