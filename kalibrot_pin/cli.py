@@ -830,13 +830,22 @@ def _cmd_view(args: argparse.Namespace) -> int:
         viewer.write_static_html(args.html, nominal, calibrated, force=args.force, **options)
         print(f"wrote {args.html}")
         return 0
+    import signal
+
+    def _stop(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt
+
     live = viewer.start_viewer(nominal, calibrated, open=args.open, **options)
-    print(f"meshcat scene at {live.url} (Ctrl-C to stop)")
+    previous = signal.signal(signal.SIGTERM, _stop)  # `kill` stops the server too
+    print(f"meshcat scene at {live.url} (Ctrl-C to stop)", flush=True)
     try:
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
+        pass
+    finally:
         live.close()
+        signal.signal(signal.SIGTERM, previous)
     return 0
 
 
@@ -1185,6 +1194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         # warnings are part of the tool's output: one line each on stderr, whatever the
         # caller's warning filters (e.g. a test runner's) say
         warnings.simplefilter("default")
+        warnings.simplefilter("ignore", DeprecationWarning)  # third-party deprecations
         warnings.showwarning = _show_warning
         return _run(args)
 
