@@ -36,7 +36,7 @@ def calibrate(
     test: MeasurementSet | float | None = None,
     max_iter: int = 100,
     damping: float = 1e-3,
-    ftol: float = 1e-10,
+    ftol: float = 1e-8,
     xtol: float = 1e-10,
     gtol: float = 1e-10,
     cost_tol: float = 0.0,

@@ -327,7 +327,7 @@ def run_levenberg_marquardt(
     test: MeasurementSet | None = None,
     max_iter: int = 100,
     damping: float = 1e-3,
-    ftol: float = 1e-10,
+    ftol: float = 1e-8,
     xtol: float = 1e-10,
     gtol: float = 1e-10,
     cost_tol: float = 0.0,
