@@ -51,3 +51,17 @@ def configurations(model: DHModel, m: int, seed: int) -> np.ndarray:
     pris = model.is_prismatic
     q[:, pris] = rng.uniform(-0.3, 0.3, (m, int(pris.sum())))
     return q
+
+
+def ur5_like(joint_names: tuple[str, ...] = ()) -> DHModel:
+    """A UR5-like standard DH arm (parallel axes 2-3-4), the shared small test robot."""
+    p2 = np.pi / 2
+    params = [
+        [0.089, 0, 0, p2],
+        [0, 0, -0.425, 0],
+        [0, 0, -0.392, 0],
+        [0.109, 0, 0, p2],
+        [0.095, 0, 0, -p2],
+        [0.082, 0, 0, 0],
+    ]
+    return DHModel(params, "rrrrrr", joint_names=joint_names)

@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import ur5_like
 
-from kalibrot_pin import DHModel, _se3
+from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
 from kalibrot_pin.dataset import read_measurements, write_measurements
 from kalibrot_pin.diagnostics import (
@@ -25,18 +26,7 @@ from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.simulate import perturb_model, simulate_measurements
 
 P2 = np.pi / 2
-UR5 = DHModel(
-    [
-        [0.089, 0, 0, P2],
-        [0, 0, -0.425, 0],
-        [0, 0, -0.392, 0],
-        [0.109, 0, 0, P2],
-        [0.095, 0, 0, -P2],
-        [0.082, 0, 0, 0],
-    ],
-    "rrrrrr",
-    joint_names=("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"),
-)
+UR5 = ur5_like(("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
 FRAME = _se3.transform(_se3.rot_z(0.3) @ _se3.rot_x(0.2), [1.0, 2.0, 0.5])
 MARKER = [0.05, 0.0, 0.02]
 

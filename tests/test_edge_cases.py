@@ -11,6 +11,7 @@ import warnings
 
 import numpy as np
 import pytest
+from strategies import ur5_like
 
 from kalibrot_pin import DHModel, _se3
 from kalibrot_pin.calibrate import calibrate
@@ -19,17 +20,7 @@ from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.simulate import perturb_model, simulate_measurements
 
 P2 = np.pi / 2
-NOMINAL = DHModel(
-    [
-        [0.089, 0, 0, P2],
-        [0, 0, -0.425, 0],
-        [0, 0, -0.392, 0],
-        [0.109, 0, 0, P2],
-        [0.095, 0, 0, -P2],
-        [0.082, 0, 0, 0],
-    ],
-    "rrrrrr",
-)
+NOMINAL = ur5_like()
 FRAME = _se3.transform(_se3.rot_y(0.4) @ _se3.rot_z(-0.2), [0.8, -1.0, 0.3])
 MARKER = [0.03, 0.01, 0.05]
 TRUE = perturb_model(NOMINAL, length_std=2e-3, angle_std=2e-3, rng=5)

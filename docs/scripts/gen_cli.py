@@ -118,13 +118,10 @@ def render() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Write the page (or, with ``--check``, exit 1 when it is out of date)."""
-    args = sys.argv[1:] if argv is None else argv
-    text = render()
-    if "--check" in args:
-        return 0 if PAGE.is_file() and PAGE.read_text(encoding="utf-8") == text else 1
-    PAGE.write_text(text, encoding="utf-8")
-    print(f"wrote {PAGE}")
-    return 0
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from _page import write_or_check
+
+    return write_or_check(PAGE, render, argv)
 
 
 if __name__ == "__main__":
