@@ -474,3 +474,30 @@ def test_warm_start_on_a_subset_reaches_the_same_optimum(solver, monkeypatch):
     assert warm.success and cold.success
     np.testing.assert_allclose(warm.cost, cold.cost, rtol=1e-8)
     np.testing.assert_allclose(warm.predict(data), cold.predict(data), atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+def test_all_parameters_with_columns_that_move_nothing(solver):
+    # positions of the flange origin only, a6 = 0 held: theta6 and alpha6 of the last link
+    # then have Jacobian columns of rounding noise (1e-17); with identifiable_only=False they
+    # must take no step (Jacobi scaling once turned such a column into a 1e13 rad step that
+    # ended the run at its second iteration) and the rest must reach the subset's optimum
+    true = _truth(7).with_vector(_truth(7).vector * (np.array(NOMINAL.parameter_names) != "a6"))
+    rng = np.random.default_rng(8)
+    q = rng.uniform(-2.5, 2.5, size=(300, 6))
+    data = simulate_measurements(true, q, orientation=False, noise_position=1e-4, rng=rng)
+    kw = dict(
+        solver=solver, measurement_frame="identity", markers=None, orientation="none",
+        estimate=["a2", "d4", "a3", "d6", "theta6", "alpha6"],
+    )  # fmt: skip
+    sub = _quiet(calibrate, NOMINAL, data, **kw)
+    full = _quiet(calibrate, NOMINAL, data, identifiable_only=False, **kw)
+    assert sub.success and full.success, (sub.message, full.message)
+    names = NOMINAL.parameter_names
+    assert set(sub.unidentifiable_names) == {"theta6", "alpha6"}
+    for n in ("theta6", "alpha6"):
+        j = names.index(n)
+        assert full.model.vector[j] == NOMINAL.vector[j], n
+    assert full.nit <= 10
+    assert full.cost <= sub.cost * (1 + 1e-9)
+    np.testing.assert_allclose(full.predict(data), sub.predict(data), atol=1e-9)

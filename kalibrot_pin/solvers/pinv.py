@@ -62,6 +62,9 @@ StepFunction = Callable[[FloatArray, FloatArray, float, FloatArray, FloatArray],
 logger = logging.getLogger(__name__)
 
 MAX_DAMPING = 1e16
+DEAD_COLUMN = 1e-10
+"""A parameter whose Jacobian column, times its plausible range, is below this fraction of
+the largest such product moves nothing: it takes no step."""
 WARM_START_MIN = 16_384
 """Configurations from which the iterations start on a subset (coarse to fine)."""
 WARM_START_SAMPLES = 4_096
@@ -541,7 +544,14 @@ def run_levenberg_marquardt(
         H = ne.H[np.ix_(spos, spos)]
         g = ne.g[spos]
         d = np.sqrt(np.clip(np.diag(H), 0.0, None))
-        d = np.where(d > 0, d, 1.0)
+        # a column that cannot move the residuals (``||J_j||`` times the parameter's
+        # plausible range is rounding noise next to the others, e.g. theta7 while a7 = 0
+        # with positions only) takes no step: Jacobi scaling would blow its step up by 1e13
+        effect = d * scales[scols]
+        dead = effect <= DEAD_COLUMN * (float(effect.max()) if effect.size else 0.0)
+        d = np.where(dead, 1.0, d)
+        H = np.where(dead[:, None] | dead[None, :], 0.0, H)
+        g = np.where(dead, 0.0, g)
         Hs = H / np.outer(d, d)
         gs = g / d
         rnorm = math.sqrt(max(2.0 * cost, 0.0))
