@@ -91,6 +91,8 @@ _LAZY = {
     "parse_measurements": "kalibrot_pin.dataset",
     "PaperCase": "kalibrot_pin.simulate",
     "urdf_scene_robots": "kalibrot_pin.viewer",
+    "VarianceComponents": "kalibrot_pin.weighting",
+    "variance_components": "kalibrot_pin.weighting",
 }
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
@@ -150,6 +152,7 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
         urdf_scene_robots,
         write_static_html,
     )
+    from kalibrot_pin.weighting import VarianceComponents, variance_components
 
 
 def __getattr__(name: str) -> Any:
@@ -193,6 +196,7 @@ __all__ = [
     "SolverNotFound",
     "URDFChain",
     "URDFError",
+    "VarianceComponents",
     "__version__",
     "available_robots",
     "available_solvers",
@@ -237,6 +241,7 @@ __all__ = [
     "to_pinocchio_parameter_model",
     "urdf_from_dh",
     "urdf_scene_robots",
+    "variance_components",
     "write_calibrated_urdf",
     "write_dh_model",
     "write_measurements",

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -28,6 +29,7 @@ def calibrate(
     estimate: Sequence[str] | ArrayLike | None = None,
     bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
     weights: Mapping[str, float] | ArrayLike | None = None,
+    auto_weights: bool = False,
     orientation: str = "log",
     measurement_frame: str | ArrayLike = "estimate",
     markers: str | ArrayLike | None = "estimate",
@@ -80,7 +82,14 @@ def calibrate(
             default bound, the result lists it in ``at_default_bounds`` and says so in its
             message (give that parameter's bounds explicitly if the limit is unintended).
         weights: Per-component weights, e.g. ``{"x": 1, "y": 1, "rz": 1}`` for a planar
-            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw).
+            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw). A component
+            with weight 0 is not used.
+        auto_weights: Weight the orientation rows against the positions by their noise
+            levels, estimated from the residuals (variance components,
+            :mod:`kalibrot_pin.weighting`): calibrate, estimate, re-weight, until the
+            weights settle (usually 2-3 calibrations). ``weights`` give the start and
+            which components are used. The result's ``variance_components`` holds the
+            noise levels. Needs ``loss="linear"``; no effect with position-only data.
         orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's
             4 quaternion rows, sign aligned to the measurement) or ``"none"``. With
             position-only data ``"log"`` falls back to ``"none"``.
@@ -151,6 +160,8 @@ def calibrate(
             f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
         )
     run = get_solver(solver)  # validates the name before any work
+    if auto_weights and loss != "linear":
+        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={loss!r}")
     if isinstance(model, CalibrationProblem):
         problem = model
     elif isinstance(model, DHModel):
@@ -180,21 +191,71 @@ def calibrate(
         from kalibrot_pin.diagnostics import check_data as _check
 
         _check(problem, data, stacklevel=2)
-    result: CalibrationResult = run(
-        problem,
-        data,
-        test=test_set,
-        max_iter=max_iter,
-        damping=damping,
-        ftol=ftol,
-        xtol=xtol,
-        gtol=gtol,
-        cost_tol=cost_tol,
-        verbose=verbose,
-        callback=callback,
-        outlier_threshold=outlier_threshold,
-    )
-    return divergence_guard(result)
+
+    def solve(p: CalibrationProblem) -> CalibrationResult:
+        return divergence_guard(
+            run(
+                p,
+                data,
+                test=test_set,
+                max_iter=max_iter,
+                damping=damping,
+                ftol=ftol,
+                xtol=xtol,
+                gtol=gtol,
+                cost_tol=cost_tol,
+                verbose=verbose,
+                callback=callback,
+                outlier_threshold=outlier_threshold,
+            )
+        )
+
+    result = solve(problem)
+    if auto_weights:
+        if problem.loss != "linear":
+            raise ProblemError(
+                f"`auto_weights=True` needs loss='linear', got loss={problem.loss!r}"
+            )
+        result = _reweighted(result, data, solve, verbose)
+    return result
+
+
+def _reweighted(
+    result: CalibrationResult,
+    data: MeasurementSet,
+    solve: Callable[[CalibrationProblem], CalibrationResult],
+    verbose: int,
+) -> CalibrationResult:
+    """Calibrate and re-weight by the estimated variance components until they settle."""
+    from kalibrot_pin.weighting import MAX_ROUNDS, WEIGHT_RTOL, variance_components
+
+    rounds, converged = 1, False
+    while True:
+        vc = variance_components(result, data)
+        used = np.asarray(result.problem.weights, dtype=float)
+        if len(vc.groups) < 2 or not result.success:
+            converged = len(vc.groups) < 2
+            break
+        new = np.asarray(vc.weights, dtype=float)
+        on = used > 0
+        change = float(np.max(np.abs(np.log(new[on] / used[on]))))
+        if verbose:
+            ratio = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
+            print(f"weights round {rounds}: noise {ratio}; weight change {change:.3g}")
+        if change <= math.log1p(WEIGHT_RTOL):
+            converged = True
+            break
+        if rounds >= MAX_ROUNDS:
+            break
+        result = solve(dataclasses.replace(result.problem, weights=new))
+        rounds += 1
+    vc = dataclasses.replace(
+        vc, weights=tuple(float(w) for w in result.problem.weights), rounds=rounds,
+        converged=converged,
+    )  # fmt: skip
+    if not converged:
+        logger.warning("auto_weights: the weights did not settle in %d rounds", rounds)
+    return dataclasses.replace(result, variance_components=vc)
 
 
 DIVERGENCE_FLOOR = 1.0

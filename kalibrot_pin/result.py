@@ -22,6 +22,7 @@ from kalibrot_pin.identifiability import BaseParameters, ObservabilityIndices
 from kalibrot_pin.kinematics import as_configurations
 from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState, Observations
+from kalibrot_pin.weighting import VarianceComponents
 
 FloatArray = NDArray[np.float64]
 RESULT_FORMAT = "kalibrot-pin/result@1"
@@ -355,6 +356,9 @@ class CalibrationResult:
         solver: Solver name. timings: :class:`Timings`.
         problem, state: The problem and the final state (for predictions).
         initial_cost: Cost at the start.
+        variance_components: With ``auto_weights=True``: the noise levels estimated from the
+            residuals and the weights used (:class:`kalibrot_pin.weighting.VarianceComponents`);
+            None otherwise.
     """
 
     x: FloatArray
@@ -389,6 +393,7 @@ class CalibrationResult:
     timings: Timings
     problem: CalibrationProblem
     state: CalibrationState
+    variance_components: VarianceComponents | None = None
 
     # ---------------------------------------------------------------- views
     @property
@@ -481,6 +486,17 @@ class CalibrationResult:
             lines.append(
                 f"  {label}: {err.n_samples} samples, position RMS {pos}, rotation RMS {ori}"
             )
+        vc = self.variance_components
+        if vc is not None:
+            units = {"position": "m", "orientation": ""}
+            noise = ", ".join(
+                f"{g} {s:.3g}{(' ' + units[g]) if units[g] else ''}"
+                for g, s in zip(vc.groups, vc.sigma, strict=True)
+            )
+            state = "" if vc.converged else ", not settled"
+            lines.append(
+                f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"
+            )
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
         if self.outliers:
@@ -536,6 +552,10 @@ class CalibrationResult:
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),
+            "weights": [float(w) for w in self.problem.weights],
+            "variance_components": None
+            if self.variance_components is None
+            else self.variance_components.to_dict(),
         }
 
     def __repr__(self) -> str:

@@ -35,6 +35,7 @@ def trial(
     marker=(0.01, -0.02, 0.1),
     estimate_markers: bool = True,
     limits_scale: float = 1.0,
+    auto_weights: bool = False,
 ):
     """Calibrate one simulated campaign; (test RMS [m], log O1, O3, rank)."""
     chain = load_robot_chain("ur5", convention="modified")
@@ -59,6 +60,7 @@ def trial(
             train,
             test=test,
             markers="estimate" if estimate_markers else np.array([marker]),
+            auto_weights=auto_weights,
         )
     return r.test_errors.position_rms, r.observability.log_o1, r.observability.o3, r.rank
 
@@ -94,6 +96,10 @@ if __name__ == "__main__":
         [
             ("positions", dict(m=50)),
             ("positions + orientation (0.05 deg)", dict(m=50, orientation=True)),
+            (
+                "positions + orientation (0.05 deg), `auto_weights=True`",
+                dict(m=50, orientation=True, auto_weights=True),
+            ),
         ],
     )
     table(
