@@ -18,7 +18,7 @@ import pytest
 from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
 from kalibrot_pin.dataset import read_kalibrot_pair
-from kalibrot_pin.exceptions import RankDeficientWarning
+from kalibrot_pin.exceptions import DataWarning, RankDeficientWarning
 from kalibrot_pin.kinematics import forward_kinematics
 from kalibrot_pin.simulate import paper_3r, paper_kuka, paper_stanford
 
@@ -69,21 +69,12 @@ def kalibrot_metric(model, q, P, used) -> float:
     return float(np.mean(np.sum(r[:, used] ** 2, axis=1)))
 
 
-@pytest.mark.parametrize("solver", ["pinv", "qp"])
-@pytest.mark.parametrize("case", ["3r", "stanford", "kuka"])
-def test_reaches_the_optimum_where_the_original_stalls(case, solver):
+def _run(case, solver, **options):
+    """Calibrate a Kalibrot test file with the original's settings; (case, result, metric)."""
     if not KALIBROT.is_dir():
         pytest.skip("../shared/datasets/kalibrot is not beside the repository")
     make, stem = CASES[case]
     pc = make()
-    clean_q, clean_p = (
-        (f"Q_{stem}_2.csv", f"P_m_{stem}_2.csv")
-        if case != "kuka"
-        else (
-            "Q_Kuka.csv",
-            "P_m_Kuka.csv",
-        )
-    )
     data = read_kalibrot_pair(
         KALIBROT / f"Q_{stem}_3.csv", KALIBROT / f"P_m_{stem}_3.csv", quaternion_tolerance=0.5
     )
@@ -92,38 +83,49 @@ def test_reaches_the_optimum_where_the_original_stalls(case, solver):
     if orientation == "none":
         data = data.__class__(data.q, data.joint_names, data.points, None, data.rows, data.source)
     estimate = [n for n, e in zip(pc.initial.parameter_names, pc.estimate, strict=True) if e]
+    kw = dict(
+        solver=solver,
+        estimate=estimate,
+        bounds=(pc.lower, pc.upper),
+        weights={c: 1.0 for c in pc.components},
+        orientation=orientation,
+        measurement_frame="identity",
+        markers=None,
+        damping=pc.damping,
+        max_iter=300,
+    )
+    kw.update(options)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RankDeficientWarning)
-        res = calibrate(
-            pc.initial,
-            data,
-            solver=solver,
-            estimate=estimate,
-            bounds=(pc.lower, pc.upper),
-            weights={c: 1.0 for c in pc.components},
-            orientation=orientation,
-            measurement_frame="identity",
-            markers=None,
-            damping=pc.damping,
-            max_iter=300,
-        )
-    assert res.success, res.message
+        warnings.simplefilter("ignore", DataWarning)  # the initial guesses are far off
+        res = calibrate(pc.initial, data, **kw)
     P = _raw(f"P_m_{stem}_3.csv")
     q = _raw(f"Q_{stem}_3.csv")
+    return pc, res, kalibrot_metric(res.model, q, P, used), kalibrot_metric(pc.initial, q, P, used)
+
+
+def _errors_vs_true(pc, model, case):
+    """(position RMSE [m], rotation RMS [deg]) of ``model`` against the true one."""
+    stem = CASES[case][1]
+    qc = _raw(f"Q_{stem}_2.csv" if case != "kuka" else "Q_Kuka.csv")
+    fe, ft = forward_kinematics(model, qc), forward_kinematics(pc.true, qc)
+    pos = float(np.sqrt(np.mean(np.sum((fe.positions - ft.positions) ** 2, axis=1))))
+    ang = np.linalg.norm(_se3.log3(np.einsum("mji,mjk->mik", ft.rotations, fe.rotations)), axis=1)
+    return pos, float(np.degrees(np.sqrt(np.mean(ang**2))))
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+@pytest.mark.parametrize("case", ["3r", "stanford", "kuka"])
+def test_reaches_the_optimum_where_the_original_stalls(case, solver):
+    pc, res, metric, metric0 = _run(case, solver)
+    assert res.success, res.message
     cost_bound, pos_bound, rot_bound = EXPECTED[(case, solver)]
-    metric0 = kalibrot_metric(pc.initial, q, P, used)
-    metric = kalibrot_metric(res.model, q, P, used)
     assert metric0 > 3 * metric
     assert metric <= cost_bound, (metric, res.nit)
-    qc = _raw(clean_q)
-    fe, ft = forward_kinematics(res.model, qc), forward_kinematics(pc.true, qc)
-    pos_rmse = float(np.sqrt(np.mean(np.sum((fe.positions - ft.positions) ** 2, axis=1))))
+    pos_rmse, rot_rms = _errors_vs_true(pc, res.model, case)
     assert pos_rmse <= pos_bound
     if rot_bound is not None:
-        ang = np.linalg.norm(
-            _se3.log3(np.einsum("mji,mjk->mik", ft.rotations, fe.rotations)), axis=1
-        )
-        assert np.degrees(np.sqrt(np.mean(ang**2))) <= rot_bound
+        assert rot_rms <= rot_bound
     # the QP never leaves its box
     if solver == "qp":
         x = res.model.vector
@@ -135,4 +137,38 @@ def test_reaches_the_optimum_where_the_original_stalls(case, solver):
     for n in res.unidentifiable_names:
         j = pc.initial.parameter_names.index(n)
         assert abs(np.angle(np.exp(1j * (res.model.vector[j] - x0[j])))) < 1e-12, n
-    del clean_p
+
+
+def test_kuka_all_parameters_reach_the_plain_lm_optimum_by_fitting_noise():
+    # identifiable_only=False estimates all 28 parameters, as the original and the README's
+    # plain Levenberg-Marquardt do: the cost reaches their optimum, 0.0302346, but the
+    # last 1.6e-6 of it is noise (theta7 with a7, d6 and a6 move along directions the
+    # positions barely see: theta7 turns by radians), and the model is further from the
+    # true one than the identifiable subset's
+    pc, full, metric_full, _ = _run("kuka", "pinv", identifiable_only=False)
+    _, sub, metric_sub, _ = _run("kuka", "pinv")
+    assert full.success, full.message
+    assert metric_full <= 0.0302350
+    assert metric_sub - metric_full < 2 * 2 * 0.01 / 6477  # below 2 noise dof on average
+    assert _errors_vs_true(pc, full.model, "kuka")[0] > _errors_vs_true(pc, sub.model, "kuka")[0]
+    assert full.nit < 60
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+@pytest.mark.parametrize("case", ["3r", "stanford"])
+def test_noise_weights_bring_the_model_closer_to_the_truth(case, solver):
+    # the files' noise is 0.1 m per coordinate and 0.05 per quaternion component: unit
+    # weights are not the maximum-likelihood estimate; auto_weights finds the ratio
+    pc, unit, _, _ = _run(case, solver)
+    _, auto, metric, _ = _run(case, solver, auto_weights=True)
+    vc = auto.variance_components
+    assert auto.success and vc is not None and vc.converged
+    assert vc.sigma[0] == pytest.approx(0.1, rel=0.05)
+    # below 0.05: the solver fits the measured quaternions normalised to unit length,
+    # which removes their radial noise (0.05 sqrt(3/4) = 0.043 on Stanford)
+    assert 0.035 < vc.sigma[1] < 0.05
+    pos_u, rot_u = _errors_vs_true(pc, unit.model, case)
+    pos_a, rot_a = _errors_vs_true(pc, auto.model, case)
+    assert pos_a < pos_u and rot_a < rot_u
+    if case == "stanford":
+        assert metric <= 0.0395  # still at the noise floor of the original's unit-weight metric
