@@ -89,15 +89,19 @@ def test_public_name_is_documented(name: str, obj: object) -> None:
 
 
 def cli_message_templates() -> list[str]:
-    """Static text of every ``raise <KalibrotError subclass>(...)`` message in cli.py."""
+    """Static text of every ``raise <KalibrotError subclass>(...)`` message in kalibrot_pin/cli/."""
     error_names = {
         n
         for n, v in vars(exceptions).items()
         if inspect.isclass(v) and issubclass(v, exceptions.KalibrotError)
     }
-    tree = ast.parse((ROOT / "kalibrot_pin" / "cli.py").read_text(encoding="utf-8"))
+    paths = sorted((ROOT / "kalibrot_pin" / "cli").glob("*.py"))
+    assert paths, "kalibrot_pin/cli/ holds no modules"
+    nodes = [
+        node for path in paths for node in ast.walk(ast.parse(path.read_text(encoding="utf-8")))
+    ]
     out = []
-    for node in ast.walk(tree):
+    for node in nodes:
         if not (isinstance(node, ast.Raise) and isinstance(node.exc, ast.Call)):
             continue
         func = node.exc.func

@@ -1,0 +1,317 @@
+"""``kalibrot-pin calibrate``: calibrate a URDF or DH model on measurements.
+
+Its options, the settings a ``--dataset`` folder gives, the run and the K-fold
+cross-validation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin.cli._common import (
+    _add_robot_options,
+    _check_output,
+    _ints,
+    _load_robot,
+    _read_data,
+    _Robot,
+)
+from kalibrot_pin.cli._options import _calibration_options, _check_numbers
+from kalibrot_pin.cli._outputs import (
+    _result_payload,
+    _write_json,
+    _write_model_output,
+    _write_report,
+)
+from kalibrot_pin.exceptions import OutputError, ProblemError
+
+
+def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
+    """Add the ``calibrate`` command to ``sub``."""
+    cal = sub.add_parser(
+        "calibrate",
+        help="calibrate a URDF or DH model on measurements",
+        description="Calibrate a robot from a URDF (or a DH model) on a measurement CSV and write "
+        "the calibrated URDF, RESULT.json and an optional HTML report.",
+    )
+    _add_robot_options(cal, dataset=True)
+    cal.add_argument(
+        "--dataset",
+        type=Path,
+        metavar="DIR",
+        help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
+    )
+    cal.add_argument("--data", type=Path, metavar="TRAIN.csv", help="training measurements")
+    tg = cal.add_mutually_exclusive_group()
+    tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
+    tg.add_argument(
+        "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
+    )
+    cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
+    cal.add_argument(
+        "--length-unit", choices=("m", "cm", "mm"), help="unit of the CSV positions (default m)"
+    )
+    cal.add_argument(
+        "--angle-unit", choices=("rad", "deg"), help="unit of the CSV angles (default rad)"
+    )
+    cal.add_argument(
+        "--orientation",
+        choices=("log", "quaternion"),
+        help="orientation residual when orientations are measured (default log)",
+    )
+    cal.add_argument(
+        "--components",
+        metavar="NAMES",
+        help="pose components in the cost, e.g. x,y,qz,qw (default all)",
+    )
+    cal.add_argument(
+        "--use-markers",
+        metavar="LIST",
+        help="CSV marker numbers to use, e.g. 1 or 1,2,3 (default all)",
+    )
+    cal.add_argument(
+        "--exclude-rows",
+        metavar="LINES",
+        help="leave out these CSV line numbers (as reported in the result's outliers)",
+    )
+    cal.add_argument(
+        "--kfold",
+        type=int,
+        metavar="K",
+        help="also report K-fold cross-validated (held-out) errors",
+    )
+    cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    cal.add_argument(
+        "--estimate",
+        metavar="NAMES",
+        help="comma-separated parameters to estimate ('dh', 'frame', 'markers' or names)",
+    )
+    cal.add_argument("--fix", metavar="NAMES", help="comma-separated parameters to hold at nominal")
+    cal.add_argument(
+        "--measurement-frame",
+        choices=("estimate", "identity"),
+        help="estimate the sensor frame (default) or take it as the robot base frame",
+    )
+    cal.add_argument(
+        "--markers",
+        choices=("estimate", "tool"),
+        help="estimate the marker offsets (default) or put them at the tip origin",
+    )
+    cal.add_argument(
+        "--loss",
+        choices=("linear", "huber", "soft_l1"),
+        default="linear",
+        help="robust loss (IRLS)",
+    )
+    cal.add_argument("--loss-scale", type=float, metavar="M", help="robust loss scale [m]")
+    cal.add_argument(
+        "--outlier-threshold",
+        type=float,
+        metavar="M",
+        help="outlier distance [m] (default 3 robust sigmas)",
+    )
+    cal.add_argument("--max-iter", type=int, default=100, help="maximum iterations (default 100)")
+    cal.add_argument(
+        "--damping", type=float, default=1e-3, help="initial Levenberg-Marquardt lambda"
+    )
+    cal.add_argument(
+        "--all-parameters",
+        action="store_true",
+        help="estimate unidentifiable parameters too (not recommended)",
+    )
+    cal.add_argument("--seed", type=int, default=0, help="seed of the test split")
+    cal.add_argument(
+        "--verbose", type=int, choices=(0, 1, 2), default=0, help="solver output level"
+    )
+    cal.add_argument(
+        "--out",
+        type=Path,
+        metavar="CALIBRATED.urdf",
+        help="calibrated URDF (or .json DH model for --dh)",
+    )
+    cal.add_argument(
+        "--result",
+        type=Path,
+        metavar="RESULT.json",
+        help="result file (format kalibrot-pin/result@1)",
+    )
+    cal.add_argument(
+        "--report", type=Path, metavar="DIR", help="write an HTML report (plots, 3-D scene) here"
+    )
+    cal.add_argument("--force", action="store_true", help="replace existing outputs")
+    cal.add_argument("--quiet", action="store_true", help="print nothing on success")
+    cal.set_defaults(func=_cmd_calibrate)
+
+
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    if args.out is None and args.result is None and args.report is None:
+        raise ProblemError("nothing to write: give --out, --result and/or --report")
+    _check_numbers(args)
+    _apply_dataset(args)
+    ds = args.loaded_dataset
+    if ds is None and args.data is None:
+        raise ProblemError("give the measurements: --data TRAIN.csv (or --dataset DIR)")
+    args.solver = args.solver or "pinv"
+    args.orientation = args.orientation or "log"
+    args.measurement_frame = args.measurement_frame or "estimate"
+    args.markers = args.markers or "estimate"
+    robot = _load_robot(args)
+    inputs = list(robot.inputs)
+    inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
+    _check_output(args.out, inputs, args.force, "--out")
+    _check_output(args.result, inputs, args.force, "--result")
+    _check_output(args.report, inputs, args.force, "--report")
+    outs = [p.resolve() for p in (args.out, args.result) if p is not None]
+    if len(set(outs)) != len(outs):
+        raise OutputError("--out and --result must be different files")
+    if ds is not None:
+        data = _select_rows(ds.train, args)
+        test: Any = ds.test if ds.test is not None else None
+    else:
+        data = _read_data(args.data, robot, args, "--data")
+        test = None
+    if args.test is not None:
+        test = _read_data(args.test, robot, args, "--test")
+    elif test is None:
+        test = args.test_fraction
+    from kalibrot_pin.calibrate import calibrate
+
+    options = _calibration_options(robot, args, data)
+    result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
+    payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    if args.kfold is not None:
+        cv = _kfold(robot, args, data, options)
+        if payload is not None:
+            payload["kfold"] = cv
+    if args.out is not None:
+        _write_model_output(robot, result, args.out)
+    if payload is not None:
+        payload["wall_time"] = time.perf_counter() - t0
+        _write_json(args.result, payload)
+    if args.report is not None:
+        _write_report(args.report, result, data, test, robot)
+    if not args.quiet:
+        print(result.summary())
+        if args.kfold is not None:
+            pos = cv["position_rms"]
+            ori = cv["orientation_rms"]
+            line = f"  {cv['k']}-fold held-out: position RMS "
+            line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+            if ori is not None:
+                line += f", rotation RMS {math.degrees(ori):.4g} deg"
+            print(line)
+        for path in (args.out, args.result, args.report):
+            if path is not None:
+                print(f"wrote {path}")
+    return 0 if result.success else 1
+
+
+def _select_rows(data: Any, args: argparse.Namespace) -> Any:
+    """--use-markers and --exclude-rows on a dataset's measurements."""
+    from kalibrot_pin.datasets import exclude_rows, select_markers
+
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        data = select_markers(data, use, f"--use-markers: {data.source}")
+    rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
+    if rows:
+        data = exclude_rows(data, rows, f"--exclude-rows: {data.source}")
+    return data
+
+
+def _apply_dataset(args: argparse.Namespace) -> None:
+    """Load --dataset DIR into ``args`` (robot, data, units, calibration settings)."""
+    args.loaded_dataset = None
+    if getattr(args, "dataset", None) is None:
+        return
+    given = [o for o, v in (("--urdf", args.urdf), ("--robot", args.robot), ("--dh", args.dh)) if v]
+    given += [
+        o for o, v in (("--data", args.data), ("--tip", args.tip), ("--base", args.base)) if v
+    ]
+    given += [
+        o
+        for o, v in (("--length-unit", args.length_unit), ("--angle-unit", args.angle_unit))
+        if v is not None
+    ]
+    if given:
+        raise ProblemError(
+            f"--dataset {args.dataset} gives the robot, the data and their units; "
+            f"do not combine it with {', '.join(given)}"
+        )
+    from kalibrot_pin.datasets import load_dataset
+
+    ds = load_dataset(args.dataset)
+    info = ds.info
+    if args.use_markers is not None and info.markers is not None:
+        raise ProblemError(
+            f"--use-markers: the dataset {args.dataset} already selects markers {list(info.markers)}"
+        )
+    if args.test is not None and info.test is not None:
+        raise ProblemError(f"--test: the dataset {args.dataset} already has a test set")
+    for note in ds.warnings:
+        warnings.warn(note, stacklevel=2)
+    args.loaded_dataset = ds
+    args.length_unit = info.length_unit
+    args.angle_unit = info.angle_unit
+    if args.components is None and info.components is not None:
+        args.components = ",".join(info.components)
+    if args.orientation is None:
+        args.orientation = info.orientation_residual
+    if args.measurement_frame is None:
+        args.measurement_frame = info.measurement_frame
+    if args.markers is None:
+        args.markers = info.marker_mode
+    if args.solver is None and info.solver is not None:
+        args.solver = info.solver
+
+
+def _kfold(
+    robot: _Robot, args: argparse.Namespace, data: Any, options: dict[str, Any]
+) -> dict[str, Any]:
+    """K-fold cross-validation: held-out errors of fits on k - 1 folds."""
+    import numpy as np
+
+    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.exceptions import DatasetError
+
+    k = int(args.kfold)
+    if k > data.n_samples:
+        raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    folds = []
+    pos2 = ori2 = 0.0
+    n_pos = n_ori = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed)):
+            res = calibrate(robot.model, train, test=test, verbose=0, **options)
+            err = res.test_errors
+            assert err is not None  # a test set was given
+            fold = {
+                "fold": i + 1,
+                "train_samples": train.n_samples,
+                "test_rows": [int(r) for r in test.rows] if test.rows is not None else None,
+                "train_position_rms": res.train_errors.position_rms,
+                "test_position_rms": err.position_rms,
+                "test_orientation_rms": err.orientation_rms,
+                "success": bool(res.success),
+            }
+            folds.append(fold)
+            if err.position_rms is not None:
+                pos2 += err.position_rms**2 * test.n_samples
+                n_pos += test.n_samples
+            if err.orientation_rms is not None:
+                ori2 += err.orientation_rms**2 * test.n_samples
+                n_ori += test.n_samples
+    return {
+        "k": k,
+        "seed": args.seed,
+        "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
+        "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
+        "folds": folds,
+    }

@@ -1,0 +1,130 @@
+"""The calibration settings of ``calibrate``.
+
+Range checks of the numeric options, and the keyword arguments of
+:func:`kalibrot_pin.calibrate`: the parameters to estimate, their bounds, the weights.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import Any
+
+from kalibrot_pin.cli._common import _names, _Robot
+from kalibrot_pin.exceptions import ProblemError
+
+
+def _check_numbers(args: argparse.Namespace) -> None:
+    """Reject out-of-range numeric options before any work."""
+    checks = [
+        ("--max-iter", args.max_iter, args.max_iter is not None and args.max_iter >= 1),
+        ("--damping", args.damping, math.isfinite(args.damping) and args.damping >= 0),
+    ]
+    for option, value in (
+        ("--loss-scale", args.loss_scale),
+        ("--outlier-threshold", args.outlier_threshold),
+    ):
+        if value is not None:
+            checks.append((option, value, math.isfinite(value) and value > 0))
+    if args.test_fraction is not None:
+        f = args.test_fraction
+        checks.append(("--test-fraction", f, math.isfinite(f) and 0 < f < 1))
+    if args.kfold is not None:
+        checks.append(("--kfold", args.kfold, args.kfold >= 2))
+    for option, value, ok in checks:
+        if not ok:
+            expected = {
+                "--max-iter": "an integer >= 1",
+                "--damping": "a finite number >= 0",
+                "--test-fraction": "a number in (0, 1)",
+                "--kfold": "an integer >= 2",
+            }.get(option, "a finite number > 0")
+            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+
+
+def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> dict[str, Any]:
+    """Keyword arguments of :func:`kalibrot_pin.calibrate` from the command line."""
+    weights = None
+    comps = _names(args.components)
+    if comps is not None:
+        if not comps:
+            raise ProblemError("--components: expected comma-separated names such as x,y,z")
+        weights = dict.fromkeys(comps, 1.0)
+    return {
+        "solver": args.solver,
+        "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
+        "bounds": _bounds(robot),
+        "weights": weights,
+        "orientation": args.orientation,
+        "measurement_frame": args.measurement_frame,
+        "markers": None if args.markers == "tool" else "estimate",
+        "loss": args.loss,
+        "loss_scale": args.loss_scale,
+        "max_iter": args.max_iter,
+        "damping": args.damping,
+        "identifiable_only": not args.all_parameters,
+        "outlier_threshold": args.outlier_threshold,
+    }
+
+
+def _estimate_names(
+    robot: _Robot, args: argparse.Namespace, n_markers: int, orientation: bool
+) -> Any:
+    """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults)."""
+    from kalibrot_pin.problem import CalibrationProblem
+
+    explicit = _names(args.estimate)
+    fixed = set(_names(args.fix) or [])
+    if explicit is None and not fixed and (robot.spec is None or robot.spec.estimate is None):
+        return None
+    probe = CalibrationProblem.create(
+        robot.model,
+        n_markers=n_markers,
+        orientation="log" if orientation else "none",
+        measurement_frame=args.measurement_frame,
+        markers=None if args.markers == "tool" else "estimate",
+    )
+    names = list(probe.parameter_names)
+    if explicit is not None:
+        chosen = []
+        for item in explicit:
+            if item == "dh":
+                chosen += list(robot.model.parameter_names)
+            elif item in ("frame", "measurement_frame"):
+                chosen += [
+                    s for s, k in zip(names, probe.parameter_kinds, strict=True) if k == "frame"
+                ]
+            elif item == "markers":
+                # marker rotations only when orientations are measured
+                chosen += [
+                    s
+                    for s, k in zip(names, probe.parameter_kinds, strict=True)
+                    if k == "marker" or (k == "marker_rot" and orientation)
+                ]
+            elif item in names:
+                chosen.append(item)
+            else:
+                raise ProblemError(
+                    f"--estimate: unknown parameter {item!r}; valid: {', '.join(names)}"
+                )
+    else:
+        chosen = [s for s, e in zip(names, probe.estimate, strict=True) if e]
+        if robot.spec is not None and robot.spec.estimate is not None:
+            dh_names = robot.model.parameter_names
+            off = {s for s, e in zip(dh_names, robot.spec.estimate, strict=True) if not e}
+            chosen = [s for s in chosen if s not in off]
+    for item in fixed:
+        if item not in names:
+            raise ProblemError(f"--fix: unknown parameter {item!r}; valid: {', '.join(names)}")
+    return [s for s in chosen if s not in fixed]
+
+
+def _bounds(robot: _Robot) -> Any:
+    if robot.spec is None or robot.spec.lower is None or robot.spec.upper is None:
+        return None
+    names = robot.model.parameter_names
+    return {
+        s: (float(lo), float(hi))
+        for s, lo, hi in zip(names, robot.spec.lower, robot.spec.upper, strict=True)
+        if math.isfinite(lo) or math.isfinite(hi)
+    }

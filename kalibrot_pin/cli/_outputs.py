@@ -1,0 +1,132 @@
+"""What ``calibrate`` writes: RESULT.json, the calibrated model and the HTML report.
+
+``demo`` writes its RESULT.json with :func:`result_payload` too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin.cli._common import _Robot, _root_from_base
+
+RESULT_FORMAT = "kalibrot-pin/result@1"
+
+
+def _result_payload(
+    result: Any, robot: _Robot, args: argparse.Namespace, elapsed: float
+) -> dict[str, Any]:
+    return result_payload(result, robot, args.length_unit or "m", elapsed)
+
+
+def result_payload(
+    result: Any, robot: _Robot, length_unit: str = "m", elapsed: float | None = None
+) -> dict[str, Any]:
+    """RESULT.json content: ``result.to_dict()`` with the frames a URDF user needs.
+
+    ``measurement_frame`` is the pose of the URDF ROOT link in the measurement frame (so
+    that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated URDF
+    alone, joints off the chain at zero); ``measurement_frame_base_link`` is the pose of
+    the chain's base link (the DH world frame) in the measurement frame.
+    """
+    import numpy as np
+
+    from kalibrot_pin._se3 import inverse, xyz_quat_from_pose
+
+    def pose(T: Any) -> dict[str, list[float]]:
+        xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
+        return {"xyz": [float(v) for v in xyz], "quat_xyzw": [float(v) for v in quat]}
+
+    payload = result.to_dict()
+    payload["format"] = RESULT_FORMAT
+    payload["robot"] = robot.describe()
+    payload["units"] = {"length": "m", "angle": "rad", "input_length_unit": length_unit}
+    if elapsed is not None:
+        payload["wall_time"] = elapsed
+    T_sensor_base = np.asarray(result.measurement_frame, dtype=float)
+    T_root_base = _root_from_base(robot)
+    payload["measurement_frame_base_link"] = pose(T_sensor_base)
+    if T_root_base is not None:
+        payload["measurement_frame"] = pose(T_sensor_base @ inverse(T_root_base))
+        payload["root_link"] = _root_link(robot)
+        payload["measurement_frame_meaning"] = (
+            f"pose of the URDF root link {payload['root_link']!r} in the measurement frame: "
+            "p = measurement_frame * FK_root_tip(q) * markers[k] (joints off the chain at 0); "
+            "measurement_frame_base_link is the pose of the chain's base link "
+            f"{robot.chain.base_link!r}"
+        )
+    else:
+        payload["measurement_frame_meaning"] = (
+            "pose of the DH model's world frame in the measurement frame: "
+            "p = measurement_frame * FK_tool(q) * markers[k]"
+        )
+    payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
+    return payload
+
+
+def _root_link(robot: _Robot) -> str:
+    from kalibrot_pin.urdf import parse_urdf
+
+    roots = parse_urdf(robot.chain.urdf_text, robot.chain.source).roots
+    return str(roots[0]) if roots else ""
+
+
+def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
+    """Write the calibrated model: a patched URDF, or a DH JSON / generated URDF."""
+    markers = list(result.markers)
+    if robot.chain is not None:
+        from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+        write_calibrated_urdf(
+            robot.chain, result.model, out, measurement_frame=None, markers=markers, force=True
+        )
+        return
+    if out.suffix.lower() == ".json":
+        from kalibrot_pin.model_io import write_dh_model
+
+        spec = robot.spec
+        write_dh_model(
+            out,
+            result.model,
+            lower=None if spec is None else spec.lower,
+            upper=None if spec is None else spec.upper,
+            estimate=None if spec is None else spec.estimate,
+            force=True,
+        )
+        return
+    from kalibrot_pin._io import write_text_atomic
+    from kalibrot_pin.urdf_export import urdf_from_dh
+
+    write_text_atomic(out, urdf_from_dh(result.model), force=True)
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    from kalibrot_pin._io import write_text_atomic
+
+    write_text_atomic(path, json.dumps(payload, indent=1, allow_nan=False) + "\n", force=True)
+
+
+def _write_report(directory: Path, result: Any, data: Any, test: Any, robot: _Robot) -> None:
+    from kalibrot_pin.report import write_report
+
+    nominal_scene = calibrated_scene = None
+    if robot.chain is not None:
+        nominal_scene, calibrated_scene = _urdf_scenes(robot, result)
+    write_report(
+        directory,
+        result,
+        data,
+        test if not isinstance(test, float) else None,
+        nominal_scene=nominal_scene,
+        calibrated_scene=calibrated_scene,
+        force=True,
+    )
+
+
+def _urdf_scenes(robot: _Robot, result: Any) -> tuple[Any, Any]:
+    """(pinocchio model, visual geometry) of the nominal and the calibrated URDF."""
+    from kalibrot_pin.viewer import urdf_scene_robots
+
+    return urdf_scene_robots(robot.chain, result.model)

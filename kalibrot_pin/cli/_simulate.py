@@ -1,0 +1,110 @@
+"""``kalibrot-pin simulate``: a simulated measurement CSV (and the true robot)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin.cli._common import _add_robot_options, _check_output, _floats, _load_robot
+
+
+def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
+    """Add the ``simulate`` command to ``sub``."""
+    sim = sub.add_parser(
+        "simulate",
+        help="write a simulated measurement CSV",
+        description="Simulate measurements of a (optionally perturbed) robot: the Kalibrot paper's "
+        "protocol or random configurations, noise, an unknown sensor frame and a marker.",
+    )
+    _add_robot_options(sim)
+    sim.add_argument("--out", type=Path, required=True, metavar="DATA.csv")
+    sim.add_argument("--protocol", choices=("random", "paper"), default="random")
+    sim.add_argument("--samples", type=int, default=300, help="random configurations (default 300)")
+    sim.add_argument(
+        "--noise", type=float, default=5e-5, help="position noise std [m] (default 5e-5)"
+    )
+    sim.add_argument("--orientation", action="store_true", help="also measure the orientation")
+    sim.add_argument(
+        "--orientation-noise", type=float, default=0.0, help="orientation noise std [rad]"
+    )
+    sim.add_argument(
+        "--frame",
+        metavar="X,Y,Z,R,P,Y",
+        help="sensor frame: pose of the base in the sensor [m, rad]",
+    )
+    sim.add_argument("--marker", metavar="X,Y,Z", help="marker position in the tip frame [m]")
+    sim.add_argument(
+        "--perturb", action="store_true", help="simulate a perturbed 'true' robot (~1 mm, 0.15 deg)"
+    )
+    sim.add_argument(
+        "--true-out", type=Path, metavar="FILE", help="write the true robot (URDF or DH JSON)"
+    )
+    sim.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m")
+    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--force", action="store_true", help="replace existing outputs")
+    sim.set_defaults(func=_cmd_simulate)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from kalibrot_pin._se3 import matrix_from_rpy, transform
+    from kalibrot_pin.dataset import write_measurements
+    from kalibrot_pin.simulate import (
+        paper_configurations,
+        perturb_model,
+        random_configurations,
+        simulate_measurements,
+    )
+
+    robot = _load_robot(args)
+    _check_output(args.out, robot.inputs, args.force, "--out")
+    _check_output(args.true_out, robot.inputs, args.force, "--true-out")
+    rng = np.random.default_rng(args.seed)
+    model = robot.model
+    true = perturb_model(model, rng=rng) if args.perturb else model
+    if args.protocol == "paper":
+        if model.joint_limits is not None and np.all(np.isfinite(model.joint_limits)):
+            lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
+        else:
+            lo = np.where(model.is_prismatic, 0.0, -np.pi)
+            hi = np.where(model.is_prismatic, 0.5, np.pi)
+        q = paper_configurations(lo, hi)
+    else:
+        q = random_configurations(model, args.samples, rng)
+    frame = None
+    if args.frame:
+        v = _floats(args.frame, 6, "--frame")
+        frame = transform(matrix_from_rpy(np.array(v[3:])), np.array(v[:3]))
+    markers = None
+    if args.marker:
+        v = _floats(args.marker, 3, "--marker")
+        markers = [np.array(v)]
+    data = simulate_measurements(
+        true,
+        q,
+        measurement_frame=frame,
+        markers=markers,
+        orientation=args.orientation,
+        noise_position=args.noise,
+        noise_orientation=args.orientation_noise,
+        rng=rng,
+    )
+    write_measurements(args.out, data, length_unit=args.length_unit, force=args.force)
+    if args.true_out is not None:
+        if robot.chain is not None:
+            from kalibrot_pin.urdf_export import write_calibrated_urdf
+
+            write_calibrated_urdf(robot.chain, true, args.true_out, force=args.force)
+        else:
+            from kalibrot_pin.model_io import write_dh_model
+
+            write_dh_model(args.true_out, true, force=args.force)
+    print(
+        f"wrote {args.out}: {data.n_samples} configurations, {data.n_markers} marker(s)"
+        + (", orientation" if data.has_orientation else "")
+    )
+    if args.true_out is not None:
+        print(f"wrote {args.true_out} (the simulated true robot)")
+    return 0
