@@ -353,6 +353,10 @@ def test_bad_output_directory(
         ("--exclude-rows", "x", "--exclude-rows"),
         ("--exclude-rows", "1", "line"),
         ("--solver", "magic", "--solver"),
+        ("--weights", "x=1,y", "--weights: expected component=weight"),
+        ("--weights", "x=-1", "--weights: expected component=weight"),
+        ("--weights", "x=1,x=2", "given twice"),
+        ("--weights", "x=1,w=1", "unknown component"),
     ],
 )
 def test_bad_numbers_and_choices(
@@ -408,3 +412,58 @@ def test_data_rows_are_read_back(ur5_csv: Path) -> None:
     """The fixture CSV (non-ASCII path) reads back with file line numbers 2..81."""
     data = read_measurements(ur5_csv)
     assert data.rows is not None and list(data.rows[:2]) == [2, 3] and data.n_samples == 80
+
+
+def test_weights_and_auto_weights(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # a UR5 seen by a tracker with 0.05 mm points and 2 deg orientations: unit weights let
+    # the orientation rows spoil the points; --auto-weights finds the noise ratio and the
+    # weights it used are in RESULT.json; --weights sets them by hand
+    rng = np.random.default_rng(11)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=rng)
+    kw = dict(
+        markers=[np.array([0.0, 0.01, 0.1])], orientation=True, noise_position=5e-5,
+        noise_orientation=np.radians(2.0), rng=rng,
+    )  # fmt: skip
+    train = write_measurements(
+        tmp_path / "train.csv",
+        simulate_measurements(true, random_configurations(chain.model, 150, rng), **kw),
+    )
+    test = write_measurements(
+        tmp_path / "test.csv",
+        simulate_measurements(true, random_configurations(chain.model, 100, rng), **kw),
+    )
+    out = {}
+    for tag, extra in (
+        ("unit", []),
+        ("auto", ["--auto-weights"]),
+        ("hand", ["--weights", f"x=1,y=1,z=1,rx={(5e-5 / np.radians(2.0)) ** 2}"]),
+    ):
+        res = tmp_path / f"{tag}.json"
+        args = ["calibrate", "--robot", "ur5", "--data", train, "--test", test, "--result", res]
+        code, _, _ = run(capsys, *args, *extra, "--quiet")
+        assert code == 0, tag
+        out[tag] = json.loads(res.read_text(encoding="utf-8"))
+    floor = np.sqrt(3) * 5e-5
+    assert out["unit"]["test"]["position_rms"] > 3 * floor
+    assert out["auto"]["test"]["position_rms"] < 1.15 * floor
+    vc = out["auto"]["variance_components"]
+    assert vc["groups"] == ["position", "orientation"] and vc["converged"]
+    assert vc["sigma"][0] == pytest.approx(5e-5, rel=0.1)
+    assert vc["sigma"][1] == pytest.approx(np.radians(2.0), rel=0.1)
+    ratio = (vc["sigma"][0] / vc["sigma"][1]) ** 2  # the weights settled within 1 %
+    assert out["auto"]["weights"][3:] == pytest.approx([ratio] * 3, rel=0.02)
+    assert out["unit"]["variance_components"] is None
+    # by hand: only rx among the orientation rows, the rest 0
+    assert out["hand"]["weights"][:4] == pytest.approx([1, 1, 1, (5e-5 / np.radians(2.0)) ** 2])
+    assert out["hand"]["weights"][4:] == [0.0, 0.0]
+
+
+def test_weights_and_components_exclude_each_other(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = tmp_path / "r.json"
+    args = ["calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", res]
+    assert_error(run(capsys, *args, "--weights", "x=1", "--components", "x,y"), "give one of them")
+    assert_error(run(capsys, *args, "--auto-weights", "--loss", "huber"), "needs loss='linear'")
+    assert not res.exists()

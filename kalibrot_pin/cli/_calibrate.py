@@ -70,6 +70,18 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="pose components in the cost, e.g. x,y,qz,qw (default all)",
     )
     cal.add_argument(
+        "--weights",
+        metavar="SPEC",
+        help="per-component weights on squared residuals, e.g. x=1,y=1,z=1,rx=0.01,ry=0.01,"
+        "rz=0.01 (components not named get 0; instead of --components)",
+    )
+    cal.add_argument(
+        "--auto-weights",
+        action="store_true",
+        help="weight orientation against positions by their noise levels, estimated from the "
+        "residuals (re-calibrates until the weights settle)",
+    )
+    cal.add_argument(
         "--use-markers",
         metavar="LIST",
         help="CSV marker numbers to use, e.g. 1 or 1,2,3 (default all)",
@@ -259,7 +271,7 @@ def _apply_dataset(args: argparse.Namespace) -> None:
     args.loaded_dataset = ds
     args.length_unit = info.length_unit
     args.angle_unit = info.angle_unit
-    if args.components is None and info.components is not None:
+    if args.components is None and args.weights is None and info.components is not None:
         args.components = ",".join(info.components)
     if args.orientation is None:
         args.orientation = info.orientation_residual

@@ -50,6 +50,10 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         if not comps:
             raise ProblemError("--components: expected comma-separated names such as x,y,z")
         weights = dict.fromkeys(comps, 1.0)
+    if args.weights is not None:
+        if comps is not None:
+            raise ProblemError("--weights and --components: give one of them, not both")
+        weights = _weight_spec(args.weights)
     return {
         "solver": args.solver,
         "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
@@ -63,8 +67,30 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         "max_iter": args.max_iter,
         "damping": args.damping,
         "identifiable_only": not args.all_parameters,
+        "auto_weights": args.auto_weights,
         "outlier_threshold": args.outlier_threshold,
     }
+
+
+def _weight_spec(value: str) -> dict[str, float]:
+    """``x=1,y=1,rz=0.5`` -> ``{"x": 1.0, "y": 1.0, "rz": 0.5}`` (names checked later)."""
+    out: dict[str, float] = {}
+    for item in (s.strip() for s in value.split(",")):
+        name, sep, number = item.partition("=")
+        name = name.strip()
+        try:
+            w = float(number) if sep else float("nan")
+        except ValueError:
+            w = float("nan")
+        if not name or not (math.isfinite(w) and w >= 0):
+            raise ProblemError(
+                f"--weights: expected component=weight pairs such as x=1,y=1,rz=0.5 "
+                f"(weights finite and >= 0), got {item!r}"
+            )
+        if name in out:
+            raise ProblemError(f"--weights: component {name!r} is given twice")
+        out[name] = w
+    return out
 
 
 def _estimate_names(
