@@ -11,8 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import _Robot, _root_from_base
-
-RESULT_FORMAT = "kalibrot-pin/result@1"
+from kalibrot_pin.result import RESULT_FORMAT
 
 
 def _result_payload(
