@@ -259,6 +259,17 @@ def matrix_from_rpy(rpy: FloatArray) -> FloatArray:
     return R
 
 
+def adjoint(T: FloatArray) -> FloatArray:
+    """(6, 6) adjoint of ``T`` acting on twists ``(v, w)``: ``T [xi] T^-1 = [Ad_T xi]``."""
+    R = T[:3, :3]
+    p = T[:3, 3]
+    A = np.zeros((6, 6))
+    A[:3, :3] = R
+    A[3:, 3:] = R
+    A[:3, 3:] = skew(p) @ R
+    return A
+
+
 def exp6(xi: FloatArray) -> FloatArray:
     """Homogeneous transform of a local increment ``xi = (v, w)`` (6,): translation then rotation.
 

@@ -42,10 +42,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._se3 import adjoint
 from kalibrot_pin.dh import BASE_TOOL_NAMES, DHModel
 from kalibrot_pin.exceptions import DatasetError, ProblemError
-from kalibrot_pin.kinematics import as_configurations, chain_pass, orientation_rows
+from kalibrot_pin.kinematics import as_configurations, chain_pass
 from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.registration import initial_state, kabsch
+from kalibrot_pin.state import CalibrationState, NormalEquations, Observations
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -63,190 +66,11 @@ ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
     "none": (),
 }
 DEFAULT_CHUNK = 4096
-REGISTRATION_SAMPLES = 8192
 """At most this many (evenly strided) configurations register the initial frame and markers."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 FD_STEP = 1e-6
 DEFAULT_LENGTH_BOUND = 0.1
 DEFAULT_ANGLE_BOUND = 0.3
-
-
-# --------------------------------------------------------------------------- helpers
-def _cross_rows(u: FloatArray, v: FloatArray) -> FloatArray:
-    """Cross product along axis 1 of (N, 3, M) arrays ``u`` with (3, M) ``v``."""
-    return np.stack(
-        [
-            u[:, 1] * v[2] - u[:, 2] * v[1],
-            u[:, 2] * v[0] - u[:, 0] * v[2],
-            u[:, 0] * v[1] - u[:, 1] * v[0],
-        ],
-        axis=1,
-    )
-
-
-def adjoint(T: FloatArray) -> FloatArray:
-    """(6, 6) adjoint of ``T`` acting on twists ``(v, w)``: ``T [xi] T^-1 = [Ad_T xi]``."""
-    R = T[:3, :3]
-    p = T[:3, 3]
-    A = np.zeros((6, 6))
-    A[:3, :3] = R
-    A[3:, 3:] = R
-    A[:3, 3:] = _se3.skew(p) @ R
-    return A
-
-
-def kabsch(source: FloatArray, target: FloatArray) -> FloatArray:
-    """Rigid transform (4, 4) ``T`` minimising ``sum ||T·source_i - target_i||^2`` (Kabsch).
-
-    Args:
-        source: Points (P, 3) [m] in the frame being registered (here: model world frame).
-        target: The same points (P, 3) [m] measured in the target frame (the sensor frame).
-
-    Returns:
-        ``T_target_source`` (4, 4). Degenerate point sets (collinear, identical) give one of
-        the minimisers.
-    """
-    cs = source.mean(axis=0)
-    ct = target.mean(axis=0)
-    C = (target - ct).T @ (source - cs)
-    U, _, Vt = np.linalg.svd(C)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    R = U @ D @ Vt
-    return _se3.transform(R, ct - R @ cs)
-
-
-def _project_rotation(M: FloatArray) -> FloatArray:
-    U, _, Vt = np.linalg.svd(M)
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt)) or 1.0])
-    return U @ D @ Vt
-
-
-# --------------------------------------------------------------------------- state
-@dataclass(frozen=True, eq=False)
-class CalibrationState:
-    """A point of the parameter space: model, measurement frame and markers (immutable).
-
-    Attributes:
-        model: The DH model (with its own ``base`` and ``tool``).
-        frame: ``T_sensor_world`` (4, 4): pose of the model world frame in the sensor frame.
-        markers: Marker positions in the tool frame, shape (K, 3) [m].
-        marker_rotation: ``R_X`` (3, 3), orientation of the tracked frame in the tool frame.
-    """
-
-    model: DHModel
-    frame: FloatArray
-    markers: FloatArray
-    marker_rotation: FloatArray
-
-    def retract(self, delta: FloatArray) -> CalibrationState:
-        """Apply a full-length increment (see the module docstring for the layout)."""
-        n4 = self.model.n_params
-        K = self.markers.shape[0]
-        model = self.model
-        changes: dict[str, object] = {}
-        if np.any(delta[:n4]):
-            changes["params"] = (model.vector + delta[:n4]).reshape(-1, 4)
-        if np.any(delta[n4 : n4 + 6]):
-            changes["base"] = model.base @ _se3.exp6(delta[n4 : n4 + 6])
-        if np.any(delta[n4 + 6 : n4 + 12]):
-            changes["tool"] = model.tool @ _se3.exp6(delta[n4 + 6 : n4 + 12])
-        if changes:
-            model = dataclasses.replace(model, **changes)  # type: ignore[arg-type]
-        o = n4 + 12
-        frame = self.frame @ _se3.exp6(delta[o : o + 6]) if np.any(delta[o : o + 6]) else self.frame
-        o += 6
-        markers = self.markers + delta[o : o + 3 * K].reshape(K, 3)
-        o += 3 * K
-        R_X = self.marker_rotation
-        if delta.size > o and np.any(delta[o : o + 3]):
-            R_X = R_X @ _se3.exp3(delta[o : o + 3])
-        return CalibrationState(model, frame, markers, R_X)
-
-    def coordinates(self, with_marker_rotation: bool = True) -> FloatArray:
-        """Flat coordinates (N,) in the order of the parameter names.
-
-        DH values, then (xyz, rotation vector) of base, tool, frame, the marker positions and
-        the rotation vector of ``R_X``.
-        """
-        parts = [self.model.vector]
-        for T in (self.model.base, self.model.tool, self.frame):
-            parts += [T[:3, 3], _se3.log3(T[:3, :3])]
-        parts.append(self.markers.reshape(-1))
-        if with_marker_rotation:
-            parts.append(_se3.log3(self.marker_rotation))
-        return np.concatenate(parts)
-
-    def marker_poses(self) -> list[FloatArray]:
-        """Marker poses (4, 4) in the tool frame: marker 1 with ``R_X``, others identity."""
-        out = []
-        for k in range(self.markers.shape[0]):
-            R = self.marker_rotation if k == 0 else np.eye(3)
-            out.append(_se3.transform(R, self.markers[k]))
-        if not out:
-            out.append(_se3.transform(self.marker_rotation, np.zeros(3)))
-        return out
-
-    def sensor_model(self) -> DHModel:
-        """The model with ``base`` replaced by ``T_sensor_world · base`` (cached)."""
-        cached = self.__dict__.get("_sensor_model")
-        if cached is None:
-            cached = dataclasses.replace(self.model, base=self.frame @ self.model.base)
-            object.__setattr__(self, "_sensor_model", cached)
-        return cached
-
-
-# --------------------------------------------------------------------------- observations
-@dataclass(frozen=True, eq=False)
-class Observations:
-    """Validated measurement arrays, reordered to the model's joints (internal).
-
-    Attributes:
-        q: (M, n) joint values. points: (M, K, 3) [m]. rotations: (M, 3, 3) or None.
-        quaternions: (M, 4) measured quaternions (x, y, z, w) or None. rows: (M,) source rows.
-    """
-
-    q: FloatArray
-    points: FloatArray
-    rotations: FloatArray | None
-    quaternions: FloatArray | None
-    rows: NDArray[np.int64]
-    source: str | None
-
-    @property
-    def n_samples(self) -> int:
-        """Number of configurations M."""
-        return int(self.q.shape[0])
-
-    def subset(self, idx: slice | NDArray[np.int64]) -> Observations:
-        """Observations of a slice of configurations."""
-        return Observations(
-            self.q[idx],
-            self.points[idx],
-            None if self.rotations is None else self.rotations[idx],
-            None if self.quaternions is None else self.quaternions[idx],
-            self.rows[idx],
-            self.source,
-        )
-
-
-@dataclass(frozen=True)
-class NormalEquations:
-    """Normal equations over a set of columns, accumulated over all configurations.
-
-    Attributes:
-        H: ``J^T W J`` (N, N). g: ``J^T W r`` (N,), r = measured - predicted.
-        cost: ``0.5 sum rho(s_m)``. sq_norms: per-configuration weighted squared norm s_m (M,).
-        n_residuals: Number of residual rows with non-zero weight.
-        kinematics_time, accumulate_time: seconds spent in the chain pass / in forming H, g.
-    """
-
-    H: FloatArray
-    g: FloatArray
-    cost: float
-    sq_norms: FloatArray
-    n_residuals: int
-    kinematics_time: float
-    accumulate_time: float
 
 
 def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, FloatArray]:
@@ -689,49 +513,11 @@ class CalibrationProblem:
         return Observations(q, np.asarray(data.points), rot, quat, rows, data.source)
 
     def initial_state(self, obs: Observations) -> CalibrationState:
-        """Starting point: nominal model, registered (or given) frame and markers."""
-        state = CalibrationState(
-            self.model, self.measurement_frame, self.markers.copy(), self.marker_rotation
-        )
-        kinds = self.parameter_kinds
-        est_mk = any(e and k == "marker" for e, k in zip(self.estimate, kinds, strict=True))
-        est_rx = any(e and k == "marker_rot" for e, k in zip(self.estimate, kinds, strict=True))
-        if not (self.register_frame or est_mk or est_rx):
-            return state
-        if obs.n_samples > REGISTRATION_SAMPLES:  # a starting point: a strided subset will do
-            stride = -(-obs.n_samples // REGISTRATION_SAMPLES)
-            obs = obs.subset(slice(None, None, stride))
-        cp = chain_pass(self.model, obs.q, jacobian=False)
-        p_tool = cp.position.T  # (M, 3) world
-        R_tool = np.moveaxis(cp.rotation, -1, 0)  # (M, 3, 3)
-        K = self.n_markers
-        markers = state.markers.copy()
-        frame = state.frame
-        if K == 0:
-            if obs.rotations is not None:
-                Rm = np.einsum("mij,mkj->ik", obs.rotations, R_tool @ state.marker_rotation)
-                frame = _se3.transform(_project_rotation(Rm), np.zeros(3))
-            return CalibrationState(state.model, frame, markers, state.marker_rotation)
-        meas = obs.points.reshape(-1, 3)
-        # alternate: rigid registration (Kabsch) given the markers, then the markers in
-        # closed form (mean of the tool-frame points) given the frame
-        for _ in range(200 if (est_mk and self.register_frame) else 1):
-            if self.register_frame:
-                pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
-                frame = kabsch(pts.reshape(-1, 3), meas)
-            if est_mk:
-                Rf, tf = frame[:3, :3], frame[:3, 3]
-                local = np.einsum("ji,mkj->mki", Rf, obs.points - tf) - p_tool[:, None, :]
-                new = np.einsum("mji,mkj->mki", R_tool, local).mean(axis=0)
-                change = float(np.abs(new - markers).max())
-                markers = new
-                if change < 1e-13:
-                    break
-        R_X = state.marker_rotation
-        if est_rx and obs.rotations is not None:
-            pred = frame[:3, :3] @ R_tool  # (M, 3, 3)
-            R_X = _project_rotation(np.einsum("mji,mjk->ik", pred, obs.rotations))
-        return CalibrationState(state.model, frame, markers, R_X)
+        """Starting point: nominal model, registered (or given) frame and markers.
+
+        See :func:`kalibrot_pin.registration.initial_state`.
+        """
+        return initial_state(self, obs)
 
     # ------------------------------------------------------------------ model
     def predict(self, state: CalibrationState, q: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -747,158 +533,29 @@ class CalibrationProblem:
     def _chunk(
         self, state: CalibrationState, obs: Observations, jacobian: bool
     ) -> tuple[FloatArray, list[tuple[FloatArray | None, FloatArray | None]] | None]:
-        """Residuals (R, Mc) and, if asked, the Jacobian of the predictions on the *basis*.
+        from kalibrot_pin import _assembly
 
-        The basis columns (see :meth:`_basis_matrix`) are the chain's 4 n + 12 columns, then
-        (K > 1) one column per marker coordinate, then (orientation measured) the 3 rotation
-        increments of the tracked frame. The Jacobian comes as groups ``(position rows
-        (Ng, 3 K, Mc) or None, orientation rows (Ng, o, Mc) or None)`` so that the normal
-        equations are formed block by block, without stacking or copying the rows.
-        """
-        model = state.sensor_model()
-        K = self.n_markers
-        cp = chain_pass(model, obs.q, jacobian=jacobian, points=state.markers[:K])
-        Mc = obs.q.shape[0]
-        R_tool = cp.rotation  # (3, 3, Mc)
-        o_rows = len(ORIENTATION_COMPONENTS[self.orientation])
-        res = np.empty((3 * K + o_rows, Mc))
-        for k in range(K):
-            res[3 * k : 3 * k + 3] = obs.points[:, k, :].T - cp.points[k]
-        R_pred = None
-        if o_rows:
-            R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
-            if self.orientation == "log":
-                assert obs.rotations is not None
-                err = _se3.log3(np.einsum("mji,jkm->mik", obs.rotations, R_pred))
-                res[3 * K :] = -err.T
-            else:
-                assert obs.quaternions is not None
-                qm = _se3.quat_from_matrix(np.moveaxis(R_pred, -1, 0))
-                flip = np.einsum("mi,mi->m", qm, obs.quaternions) < 0.0
-                qm[flip] = -qm[flip]
-                res[3 * K :] = (obs.quaternions - qm).T
-        if not jacobian:
-            return res, None
-        assert cp.jacobian_points is not None and cp.jacobian_angular is not None
-        groups: list[tuple[FloatArray | None, FloatArray | None]] = []
-        J_o = None
-        if o_rows:
-            assert R_pred is not None
-            J_o = self._orientation_rows(cp.jacobian_angular, R_pred, obs)
-        groups.append((cp.jacobian_points if K else None, J_o))
-        if K > 1:  # marker k moves point k only
-            E = np.zeros((3 * K, 3 * K, Mc))
-            for k in range(K):
-                for a in range(3):
-                    E[3 * k + a, 3 * k : 3 * k + 3] = R_tool[:, a]
-            groups.append((E, None))
-        if o_rows:  # tracked-frame rotation: world angular velocity R_tool R_X e_j
-            assert R_pred is not None
-            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)  # (3, 3, Mc)
-            groups.append((None, self._orientation_rows(w, R_pred, obs)))
-        return res, groups
-
-    def _fd_chunk(
-        self, state: CalibrationState, obs: Observations, columns: NDArray[np.int64]
-    ) -> tuple[FloatArray, list[tuple[FloatArray | None, FloatArray | None]]]:
-        """Residuals and the Jacobian of the predictions by central differences (baseline).
-
-        Two forward passes per requested parameter, step :data:`FD_STEP` on the retraction
-        (the same coordinates as the analytic Jacobian).
-        """
-        res, _ = self._chunk(state, obs, False)
-        K3 = 3 * self.n_markers
-        N = len(self.parameter_names)
-        J = np.empty((columns.size, res.shape[0], res.shape[1]))
-        for ci, c in enumerate(columns):
-            d = np.zeros(N)
-            d[c] = FD_STEP
-            plus, _ = self._chunk(state.retract(d), obs, False)
-            minus, _ = self._chunk(state.retract(-d), obs, False)
-            J[ci] = (minus - plus) / (2.0 * FD_STEP)  # residual = measured - predicted
-        return res, [(J[:, :K3] if K3 else None, J[:, K3:] if J.shape[1] > K3 else None)]
-
-    def _basis_matrix(self, state: CalibrationState, columns: NDArray[np.int64]) -> FloatArray:
-        """``S`` (Nb, Nc): each requested parameter column as a combination of basis columns.
-
-        DH, base and tool columns are chain columns; a measurement-frame increment is the
-        chain's base increment through ``Ad(base^-1)``; with one marker its coordinates are
-        the tool translations; markers (K > 1) and the tracked-frame rotation have their own
-        basis columns.
-        """
-        n4 = self.model.n_params
-        N0 = n4 + 12
-        K = self.n_markers
-        o_rows = len(ORIENTATION_COMPONENTS[self.orientation])
-        n_mk = 3 * K if K > 1 else 0
-        S = np.zeros((N0 + n_mk + (3 if o_rows else 0), columns.size))
-        kinds = self.parameter_kinds
-        Ad = None
-        for ci, c in enumerate(columns):
-            kind = kinds[c]
-            if kind in ("dh", "base", "tool"):
-                S[c, ci] = 1.0
-            elif kind == "frame":
-                if Ad is None:
-                    Ad = adjoint(_se3.inverse(state.model.base))
-                S[n4 : n4 + 6, ci] = Ad[:, c - N0]
-            elif kind == "marker":
-                k, axis = divmod(int(c - (N0 + 6)), 3)
-                if K == 1:
-                    S[n4 + 6 + axis, ci] = 1.0
-                else:
-                    S[N0 + 3 * k + axis, ci] = 1.0
-            elif o_rows:  # marker rotation (no effect on positions)
-                S[N0 + n_mk + int(c - (N0 + 6 + 3 * K)), ci] = 1.0
-        return S
-
-    def _orientation_rows(self, w: FloatArray, R_pred: FloatArray, obs: Observations) -> FloatArray:
-        if self.orientation == "log":
-            return orientation_rows(w, R_pred, "log", obs.rotations)
-        return orientation_rows(w, R_pred, "quaternion", obs.quaternions)
+        return _assembly.chunk(self, state, obs, jacobian)
 
     def residuals(self, state: CalibrationState, obs: Observations) -> FloatArray:
         """Unweighted residuals (M, n_rows): measured minus predicted, per configuration."""
-        out = np.empty((obs.n_samples, self.n_rows))
-        for start in range(0, obs.n_samples, self.chunk_size):
-            sl = slice(start, start + self.chunk_size)
-            res, _ = self._chunk(state, obs.subset(sl), False)
-            out[sl] = res.T
-        return out
+        from kalibrot_pin import _assembly
+
+        return _assembly.residuals(self, state, obs)
 
     def jacobian(
         self, state: CalibrationState, obs: Observations, columns: ArrayLike | None = None
     ) -> FloatArray:
         """Jacobian of the *predictions* (M, n_rows, N) (for tests and small problems)."""
-        cols = np.arange(len(self.parameter_names)) if columns is None else np.asarray(columns)
-        cols = cols.astype(np.int64)
-        S = self._basis_matrix(state, cols)
-        _, groups = self._chunk(state, obs, True)
-        assert groups is not None
-        K3 = 3 * self.n_markers
-        R = self.n_rows
-        M = obs.n_samples
-        blocks = []
-        for Jp, Jo in groups:
-            ng = (Jp if Jp is not None else Jo).shape[0]  # type: ignore[union-attr]
-            blk = np.zeros((ng, R, M))
-            if Jp is not None:
-                blk[:, :K3] = Jp
-            if Jo is not None:
-                blk[:, K3:] = Jo
-            blocks.append(blk)
-        J = np.einsum("bc,brm->crm", S, np.concatenate(blocks, axis=0))
-        return np.ascontiguousarray(np.moveaxis(J, (0, 1, 2), (2, 1, 0)))
+        from kalibrot_pin import _assembly
+
+        return _assembly.jacobian(self, state, obs, columns)
 
     def sq_norms(self, state: CalibrationState, obs: Observations) -> FloatArray:
         """Per-configuration weighted squared residual norms ``s_m`` (M,), FK only."""
-        w = self.row_weights
-        out = np.empty(obs.n_samples)
-        for start in range(0, obs.n_samples, self.chunk_size):
-            sl = slice(start, start + self.chunk_size)
-            res, _ = self._chunk(state, obs.subset(sl), False)
-            out[sl] = w @ (res * res)
-        return out
+        from kalibrot_pin import _assembly
+
+        return _assembly.sq_norms(self, state, obs)
 
     def normal_equations(
         self,
@@ -909,10 +566,7 @@ class CalibrationProblem:
     ) -> NormalEquations:
         """Accumulate ``H = J^T W J`` and ``g = J^T W r`` over chunks of configurations.
 
-        The Gram matrix of the basis columns is accumulated block by block (one BLAS
-        product per block and chunk, on views of the chain pass's arrays: no row is copied
-        when the weights are all one), then ``H = S^T H_b S`` and ``g = S^T g_b`` with the
-        small combination matrix ``S`` of :meth:`_basis_matrix`.
+        See :func:`kalibrot_pin._assembly.normal_equations`.
 
         Args:
             state: Current parameters.
@@ -923,77 +577,9 @@ class CalibrationProblem:
         Returns:
             The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
         """
-        import time
+        from kalibrot_pin import _assembly
 
-        w = self.row_weights
-        K3 = 3 * self.n_markers
-        columns = np.asarray(columns, dtype=np.int64)
-        if self.jacobian_method == "fd":
-            S = np.eye(columns.size)
-        else:
-            S = self._basis_matrix(state, columns)
-        Nb = S.shape[0]
-        Hb = np.zeros((Nb, Nb))
-        gb = np.zeros(Nb)
-        s_all = np.empty(obs.n_samples)
-        unit = bool(np.all(w == 1.0)) and point_weights is None
-        t_kin = t_acc = 0.0
-        for start in range(0, obs.n_samples, self.chunk_size):
-            sl = slice(start, start + self.chunk_size)
-            t0 = time.perf_counter()
-            groups: list[tuple[FloatArray | None, FloatArray | None]] | None
-            if self.jacobian_method == "fd":
-                res, groups = self._fd_chunk(state, obs.subset(sl), columns)
-            else:
-                res, groups = self._chunk(state, obs.subset(sl), True)
-            t1 = time.perf_counter()
-            assert groups is not None
-            s_all[sl] = w @ (res * res)
-            wr = None
-            if not unit:
-                pw = np.ones(res.shape[1]) if point_weights is None else point_weights[sl]
-                wr = w[:, None] * pw[None, :]
-            parts = []  # per group: (offset, [(flat rows, flat weighted rows, residual part)])
-            off = 0
-            for Jp, Jo in groups:
-                ng = (Jp if Jp is not None else Jo).shape[0]  # type: ignore[union-attr]
-                items = []
-                for blk, rows in ((Jp, slice(0, K3)), (Jo, slice(K3, None))):
-                    if blk is None or blk.shape[1] == 0:
-                        continue
-                    A = blk.reshape(ng, -1)
-                    r = res[rows]
-                    if wr is None:
-                        items.append((rows, A, A, r.reshape(-1)))
-                    else:
-                        ww = wr[rows].reshape(-1)
-                        items.append((rows, A, A * ww, (r * wr[rows]).reshape(-1)))
-                parts.append((off, ng, items))
-                off += ng
-            for i, (oi, ni, items_i) in enumerate(parts):
-                for _rows, A, _Aw, rw in items_i:
-                    gb[oi : oi + ni] += A @ rw
-                for oj, nj, items_j in parts[i:]:
-                    blk_h = np.zeros((ni, nj))
-                    for rows_i, _A, Aw, _rw in items_i:
-                        for rows_j, Aj, _Awj, _rwj in items_j:
-                            if rows_i == rows_j:
-                                blk_h += Aw @ Aj.T
-                    Hb[oi : oi + ni, oj : oj + nj] += blk_h
-                    if oj != oi:
-                        Hb[oj : oj + nj, oi : oi + ni] += blk_h.T
-            t_acc += time.perf_counter() - t1
-            t_kin += t1 - t0
-        H = S.T @ Hb @ S
-        return NormalEquations(
-            H=0.5 * (H + H.T),
-            g=S.T @ gb,
-            cost=0.5 * float(s_all.sum()),
-            sq_norms=s_all,
-            n_residuals=int(np.count_nonzero(w) * obs.n_samples),
-            kinematics_time=t_kin,
-            accumulate_time=t_acc,
-        )
+        return _assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
 def _check_pose(T: FloatArray, name: str) -> None:
