@@ -25,9 +25,10 @@ What had to be said on the command line (the "conversion"):
   flagged in RESULT.json's ``outliers`` and left out with ``--exclude-rows 11``.
 * TALOS: ``--robot talos --tip gripper_left_base_link --base base_link``: example-robot-data
   loads TALOS with a free-flyer root; the URDF itself starts at ``base_link``, which is the
-  base of the chain (the free-flyer is the identity). The ``t`` column is ignored. The QP
-  solver is used: with ``pinv`` (no bounds) six parameters leave the default bounds and the
-  cost creeps down for 100 iterations (same held-out error, "not converged").
+  base of the chain (the free-flyer is the identity). The ``t`` column is ignored. The 61
+  poses move the arm on about four degrees of freedom: four wrist directions are decided by
+  the noise and held (the warning names them), and the default ``pinv`` solver converges in
+  25 iterations (``qp`` gives the same fit).
 
 Run: ``python examples/real_figaroh_datasets.py [--shared ../shared] [--out DIR]``.
 """
@@ -75,7 +76,7 @@ CASES: dict[str, tuple[list[str], str, list[str], float]] = {
     "TALOS left arm mocap": (
         ["--robot", "talos", "--tip", "gripper_left_base_link", "--base", "base_link"],
         "talos_left_arm_02_10_contact.csv",
-        ["--solver", "qp"],  # pinv leaves the default bounds and creeps for 100 iterations
+        [],
         5.16,
     ),
 }

@@ -75,6 +75,9 @@ def test_talos_free_flyer_robot(example: ModuleType, tmp_path: Path) -> None:
     # README: 5.16 mm with the marker offset and the rigid frame fitted
     assert nom["train"]["position_rms"] == pytest.approx(5.16e-3, abs=0.02e-3)
     assert nom["robot"]["base_link"] == "base_link"
-    assert full["success"]
+    # the default pinv solver converges: the wrist directions the noise decides are held
+    # (before, it crept along them for 100 iterations, d6 0.2 m off)
+    assert full["solver"] == "pinv" and full["success"] and full["iterations"] < 40
+    assert "outside" not in full["message"]  # nothing wandered off its default bounds
     # 61 samples: the full fit holds up on held-out data (well below the nominal)
     assert full["kfold"]["position_rms"] < 0.3 * nom["kfold"]["position_rms"]

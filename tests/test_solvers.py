@@ -459,6 +459,66 @@ def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
     assert len(msg) == 1 and "measurement noise decides" in msg[0]
 
 
+def test_model_minimum_is_the_fraction_of_the_cost_left_by_the_gauss_newton_step():
+    from kalibrot_pin.solvers.pinv import model_minimum
+
+    rng = np.random.default_rng(5)
+    J = rng.normal(size=(30, 4)) * [1.0, 1e-3, 10.0, 1.0]  # badly scaled columns
+    r = rng.normal(size=30)
+    left = np.sum((r - J @ np.linalg.lstsq(J, r, rcond=None)[0]) ** 2) / np.sum(r**2)
+    got = model_minimum(J.T @ J, J.T @ r, 0.5 * float(r @ r), np.ones(4))
+    assert got == pytest.approx(left, rel=1e-9)
+    assert model_minimum(J.T @ J, np.zeros(4), 1.0, np.ones(4)) == 1.0  # at the minimum
+    assert model_minimum(np.zeros((0, 0)), np.zeros(0), 1.0, np.ones(0)) == 1.0
+
+
+def _arm_session(true, M, rng, noise):
+    """TALOS torso + left arm, configurations on a 4-D family (joints moving together, the
+    wrist's arm_left_5 nearly still), as in the measured FIGAROH session; one marker."""
+    centre = np.array([-0.2, 0.2, -0.85, 1.35, -0.05, -1.5, 0.0, 0.0, -0.12])
+    L = np.zeros((9, 4))
+    L[[3, 4, 7], 0] = [0.5, 0.6, 0.13]
+    L[[1, 5, 8], 1] = [0.3, 0.6, 0.2]
+    L[[0, 2], 2] = [0.55, 0.35]
+    L[[0, 1, 5], 3] = [0.3, -0.2, 0.3]
+    jitter = 0.01 * np.array([1, 1, 1, 1, 1, 1, 0.3, 1, 1])
+    q = centre + rng.uniform(-1, 1, (M, 4)) @ L.T + rng.normal(0, 1, (M, 9)) * jitter
+    fk = forward_kinematics(true, q)
+    marker = np.array([0.056, 0.003, 0.021])
+    points = fk.positions + fk.rotations @ marker + rng.normal(0, noise, (M, 3))
+    return MeasurementSet(q, true.joint_names, points[:, None, :])
+
+
+@pytest.mark.parametrize("seed", [0, 3])
+def test_noise_directions_of_a_narrow_valley_are_held_before_the_solver_creeps(seed):
+    # correlated configurations leave wrist directions (theta6, alpha7, theta8, d6, ...)
+    # that the noise decides, in a narrow curved valley: the damped steps are short and each
+    # lowers the cost by a steady fraction of a percent, so a check that waited for a step
+    # below 0.1 % came late (iteration 6-21 here, never within 100 iterations on the
+    # measured TALOS data); the Gauss-Newton model already sees the noise level at the first
+    # iterations. Putting only the held parameters back after the others had moved along the
+    # valley with them sent the cost 100-3000 times above the initial one.
+    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.simulate import perturb_model
+
+    nominal = load_robot_chain("talos", "gripper_left_base_link", "base_link").model
+    rng = np.random.default_rng(seed)
+    true = perturb_model(nominal, rng=rng)
+    train = _arm_session(true, 40, rng, 3e-4)
+    test = _arm_session(true, 400, np.random.default_rng(1000 + seed), 0.0)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = calibrate(nominal, train, test=test, check_data=False)
+    assert res.success and res.nit < 30, (res.status, res.nit)  # before: 30, 51
+    assert max(h.cost for h in res.history) <= res.initial_cost  # LM never climbs
+    msg = [str(w.message) for w in caught if issubclass(w.category, RankDeficientWarning)]
+    assert len(msg) == 1 and "measurement noise decides" in msg[0]
+    for name in res.unidentifiable_names:  # held at the nominal values
+        j = res.parameter_names.index(name)
+        assert res.x[j] == res.x0[j], name
+    assert res.test_errors.position_rms < 0.45e-3  # held: no loss (0.39, 0.32 mm either way)
+
+
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
 def test_warm_start_on_a_subset_reaches_the_same_optimum(solver, monkeypatch):
     from kalibrot_pin.solvers import pinv as pinv_module

@@ -251,9 +251,10 @@ def update_subset(
     return scols
 
 
-SETTLED = 1e-3
-"""An accepted step that decreases the cost by less than this fraction means the fit has
-reached the noise level: the noise-dominated directions are checked then."""
+NOISE_LEVEL = 0.5
+"""The fit is at the noise level (the noise-dominated directions are checked) when the
+minimum of the Gauss-Newton model of the estimated subset is at least this fraction of the
+current cost: the undamped step could at most halve it (see :func:`model_minimum`)."""
 UNIDENTIFIED_FRACTION = 0.5
 """A direction whose standard deviation exceeds this fraction of a parameter's plausible
 range is decided by the noise, not by the data (see :func:`noise_dominated`)."""
@@ -289,6 +290,48 @@ def noise_dominated(H: FloatArray, sigma2: float, scales: FloatArray) -> int:
     with np.errstate(divide="ignore"):
         contrib = math.sqrt(sigma2) * np.abs(V) / (s[None, :] * (d * scales)[:, None])
     return int(np.count_nonzero(contrib.max(axis=0) > UNIDENTIFIED_FRACTION))
+
+
+def scaled_system(
+    H: FloatArray, g: FloatArray, scales: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Jacobi-scaled normal equations ``(Hs, gs, d)`` with ``Hs = H / (d d^T)``, ``gs = g / d``.
+
+    ``d = sqrt(diag H)``. A column that cannot move the residuals (``||J_j||`` times the
+    parameter's plausible range ``scales`` is rounding noise next to the others, e.g.
+    theta7 while a7 = 0 with positions only) takes no step: its row and column are zeroed
+    and ``d_j = 1`` (Jacobi scaling would blow its step up by 1e13).
+    """
+    d = np.sqrt(np.clip(np.diag(H), 0.0, None))
+    effect = d * scales
+    dead = effect <= DEAD_COLUMN * (float(effect.max()) if effect.size else 0.0)
+    d = np.where(dead, 1.0, d)
+    H = np.where(dead[:, None] | dead[None, :], 0.0, H)
+    g = np.where(dead, 0.0, g)
+    return H / np.outer(d, d), g / d, d
+
+
+def model_minimum(H: FloatArray, g: FloatArray, cost: float, scales: FloatArray) -> float:
+    """Fraction of ``cost`` left at the minimum of the Gauss-Newton model (in [0, 1]).
+
+    The model ``cost - g^T dx + 0.5 dx^T H dx`` of the normal equations ``H``, ``g`` at
+    the current point (``cost`` is the value they were formed for: ``0.5 sum w_m s_m`` with
+    the IRLS weights) predicts the decrease ``0.5 g^T H^-1 g`` of the undamped step. What is
+    left, ``1 - decrease / cost``, is what the local model cannot explain: times the
+    residual variance it estimates the noise variance without waiting for the iterations to
+    get there. In a narrow curved valley the damped steps are short and the cost falls by a
+    steady fraction per step for many iterations, while the model already sees how far it
+    can fall (the decrease along the valley's flat directions is overestimated, if anything,
+    which makes the estimate conservative).
+    """
+    if not cost > 0 or H.shape[0] == 0:
+        return 1.0
+    Hs, gs, _ = scaled_system(H, g, scales)
+    gn = pinv_step(Hs, gs, 1e-12, gs, gs)
+    decrease = 0.5 * float(gs @ gn)
+    if not math.isfinite(decrease):
+        return 0.0
+    return min(max(1.0 - decrease / cost, 0.0), 1.0)
 
 
 def _reset_coordinates(
@@ -401,6 +444,7 @@ def run_levenberg_marquardt(
             state = _set_additive(state, xp, problem)
             x0 = state.coordinates(with_rot)
 
+    start_state = state  # a demotion may restart from here (see below)
     requested = problem.estimate.copy()
     free = requested.copy()
     if bounded:
@@ -413,6 +457,7 @@ def run_levenberg_marquardt(
     s_cur = problem.sq_norms(state, obs)
     timers["kin"] += time.perf_counter() - t0
     nfev = 1
+    s_start = s_cur
 
     def scale_of(s: FloatArray) -> float:
         if problem.loss_scale is not None:
@@ -541,19 +586,8 @@ def run_levenberg_marquardt(
     accepted = True  # the first trial is evaluated optimistically (see below)
     while status is None:
         assert ne is not None
-        H = ne.H[np.ix_(spos, spos)]
-        g = ne.g[spos]
-        d = np.sqrt(np.clip(np.diag(H), 0.0, None))
-        # a column that cannot move the residuals (``||J_j||`` times the parameter's
-        # plausible range is rounding noise next to the others, e.g. theta7 while a7 = 0
-        # with positions only) takes no step: Jacobi scaling would blow its step up by 1e13
-        effect = d * scales[scols]
-        dead = effect <= DEAD_COLUMN * (float(effect.max()) if effect.size else 0.0)
-        d = np.where(dead, 1.0, d)
-        H = np.where(dead[:, None] | dead[None, :], 0.0, H)
-        g = np.where(dead, 0.0, g)
-        Hs = H / np.outer(d, d)
-        gs = g / d
+        # columns that cannot move the residuals take no step (see scaled_system)
+        Hs, gs, d = scaled_system(ne.H[np.ix_(spos, spos)], ne.g[spos], scales[scols])
         rnorm = math.sqrt(max(2.0 * cost, 0.0))
         optimality = float(np.max(np.abs(gs)) / rnorm) if rnorm > 0 else 0.0
         if cost <= cost_tol:
@@ -643,9 +677,18 @@ def run_levenberg_marquardt(
                         ne.H, fcols, scols, bp_it, pref, sigma2, scales, problem.rank_tol
                     )
                     spos = np.searchsorted(fcols, scols)
-                    if actual <= SETTLED * old_cost:
-                        # the fit is at the noise level: hold directions the noise decides
-                        n_weak = noise_dominated(ne.H[np.ix_(spos, spos)], sigma2, scales[scols])
+                    # the cost the normal equations model (IRLS-weighted for robust losses)
+                    pw = point_weights(s_cur, c_scale)
+                    model_cost = 0.5 * float(np.sum(s_cur if pw is None else pw * s_cur))
+                    left = model_minimum(
+                        ne.H[np.ix_(spos, spos)], ne.g[spos], model_cost, scales[scols]
+                    )
+                    if left >= NOISE_LEVEL:
+                        # the fit is at the noise level: hold the directions the noise decides,
+                        # with the noise variance of the local model's minimum
+                        n_weak = noise_dominated(
+                            ne.H[np.ix_(spos, spos)], left * sigma2, scales[scols]
+                        )
                         if 0 < n_weak < scols.size:
                             bp_w = base_parameters(
                                 ne.H[np.ix_(spos, spos)], normal=True, preference=pref[spos],
@@ -660,11 +703,17 @@ def run_levenberg_marquardt(
                                 ", ".join(names[j] for j in demoted),
                             )  # fmt: skip
                             held_by_noise.extend(names[j] for j in demoted)
+                            # the other parameters moved along the same directions to make up
+                            # for the demoted ones: putting only those back can land far above
+                            # the initial cost; restart from the initial point then
                             state = _reset_coordinates(state, x0, demoted, problem)
                             t0 = time.perf_counter()
                             s_cur = problem.sq_norms(state, obs)
                             timers["kin"] += time.perf_counter() - t0
                             nfev += 1
+                            if not cost_of(s_cur, c_scale) <= cost_of(s_start, c_scale):
+                                logger.info("%s: restarting from the initial point", solver_name)
+                                state, s_cur = start_state, s_start
                             if loss != "linear":
                                 c_scale = scale_of(s_cur)
                             cost = cost_of(s_cur, c_scale)
