@@ -460,7 +460,7 @@ def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
 
 
 def test_model_minimum_is_the_fraction_of_the_cost_left_by_the_gauss_newton_step():
-    from kalibrot_pin.solvers.pinv import model_minimum
+    from kalibrot_pin.solvers._subset import model_minimum
 
     rng = np.random.default_rng(5)
     J = rng.normal(size=(30, 4)) * [1.0, 1e-3, 10.0, 1.0]  # badly scaled columns
@@ -521,14 +521,14 @@ def test_noise_directions_of_a_narrow_valley_are_held_before_the_solver_creeps(s
 
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
 def test_warm_start_on_a_subset_reaches_the_same_optimum(solver, monkeypatch):
-    from kalibrot_pin.solvers import pinv as pinv_module
+    from kalibrot_pin.solvers import _lm as lm_module
 
     true = _truth(41)
     data = _data(true, 600, 42, noise=5e-5)
-    monkeypatch.setattr(pinv_module, "WARM_START_MIN", 500)
-    monkeypatch.setattr(pinv_module, "WARM_START_SAMPLES", 100)
+    monkeypatch.setattr(lm_module, "WARM_START_MIN", 500)
+    monkeypatch.setattr(lm_module, "WARM_START_SAMPLES", 100)
     warm = calibrate(NOMINAL, data, solver=solver)
-    monkeypatch.setattr(pinv_module, "WARM_START_MIN", 10**9)
+    monkeypatch.setattr(lm_module, "WARM_START_MIN", 10**9)
     cold = calibrate(NOMINAL, data, solver=solver)
     assert "warm start" in warm.message and "warm start" not in cold.message
     assert warm.success and cold.success

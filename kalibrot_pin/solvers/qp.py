@@ -8,7 +8,7 @@ on the Jacobi-scaled normal equations, with the bounds re-centred at the current
 (``lb = (x_min - x) / D``, ``ub = (x_max - x) / D``), so the parameters never leave
 ``[x_min, x_max]``. The QP is solved by proxsuite's dense ProxQP (imported here only); its
 solution is clipped to the box since ProxQP may exceed it by ``eps_abs``. The
-Levenberg-Marquardt loop is the one of :mod:`kalibrot_pin.solvers.pinv`.
+Levenberg-Marquardt loop is the one of :mod:`kalibrot_pin.solvers._lm`.
 
 Parameters whose lower and upper bounds are equal are frozen. Angle parameters whose bounds
 span a whole turn (e.g. ``[-pi, pi]``) are treated as unbounded and wrapped back into
@@ -27,7 +27,8 @@ from kalibrot_pin.exceptions import SolverNotFound
 from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.result import CalibrationResult
-from kalibrot_pin.solvers.pinv import pinv_step, run_levenberg_marquardt
+from kalibrot_pin.solvers._lm import run_levenberg_marquardt
+from kalibrot_pin.solvers._step import pinv_step
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
@@ -87,7 +88,7 @@ def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> 
         problem: The calibration problem (its ``lower`` / ``upper`` bounds are enforced).
         data: Training measurements.
         **options: Keyword options of
-            :func:`kalibrot_pin.solvers.pinv.run_levenberg_marquardt`.
+            :func:`kalibrot_pin.solvers._lm.run_levenberg_marquardt`.
 
     Returns:
         A :class:`CalibrationResult` whose DH parameters and marker positions lie within
