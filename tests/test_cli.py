@@ -467,3 +467,40 @@ def test_weights_and_components_exclude_each_other(
     assert_error(run(capsys, *args, "--weights", "x=1", "--components", "x,y"), "give one of them")
     assert_error(run(capsys, *args, "--auto-weights", "--loss", "huber"), "needs loss='linear'")
     assert not res.exists()
+
+
+def test_kfold_compares_with_the_nominal_model(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # 80 configurations, 0.05 mm noise, a perturbed UR5: calibration helps on held-out poses
+    res = tmp_path / "good.json"
+    code, out, err = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--kfold", 4, "--result", res
+    )
+    assert code == 0 and "predicts held-out configurations worse" not in err
+    cv = json.loads(res.read_text(encoding="utf-8"))["kfold"]
+    assert cv["reference"]["estimated"] == "frame and markers fitted"
+    assert cv["position_rms"] < cv["reference"]["position_rms"] / 5
+    assert "nominal model (frame and markers fitted)" in out
+    # the nominal model is the true one and 14 noisy configurations: a full fit only fits noise
+    rng = np.random.default_rng(5)
+    chain = load_robot_chain("ur5")
+    data = simulate_measurements(
+        chain.model, random_configurations(chain.model, 14, rng),
+        markers=[np.array([0.0, 0.01, 0.1])], noise_position=1e-3, rng=rng,
+    )  # fmt: skip
+    csv = write_measurements(tmp_path / "few.csv", data)
+    res = tmp_path / "few.json"
+    code, _, err = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res
+    )
+    assert code in (0, 1)
+    cv = json.loads(res.read_text(encoding="utf-8"))["kfold"]
+    assert cv["position_rms"] > cv["reference"]["position_rms"]
+    warning = [s for s in err.splitlines() if "predicts held-out configurations worse" in s]
+    assert len(warning) == 1 and "14 configurations are too few" in warning[0]
+    # a fit of the frame and markers alone is its own reference
+    res = tmp_path / "pose.json"
+    run(capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res,
+        "--estimate", "frame,markers")  # fmt: skip
+    assert "reference" not in json.loads(res.read_text(encoding="utf-8"))["kfold"]

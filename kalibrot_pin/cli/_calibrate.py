@@ -198,7 +198,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
     if args.kfold is not None:
-        cv = _kfold(robot, args, data, options)
+        cv = _kfold(robot, args, data, options, result)
         if payload is not None:
             payload["kfold"] = cv
     if args.out is not None:
@@ -217,6 +217,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
             if ori is not None:
                 line += f", rotation RMS {math.degrees(ori):.4g} deg"
+            ref = cv.get("reference")
+            if ref is not None and ref["position_rms"] is not None:
+                line += f"; nominal model ({ref['estimated']}): {ref['position_rms'] * 1e3:.4g} mm"
             print(line)
         for path in (args.out, args.result, args.report):
             if path is not None:
@@ -284,17 +287,65 @@ def _apply_dataset(args: argparse.Namespace) -> None:
 
 
 def _kfold(
-    robot: _Robot, args: argparse.Namespace, data: Any, options: dict[str, Any]
+    robot: _Robot,
+    args: argparse.Namespace,
+    data: Any,
+    options: dict[str, Any],
+    result: Any,
 ) -> dict[str, Any]:
-    """K-fold cross-validation: held-out errors of fits on k - 1 folds."""
-    import numpy as np
+    """K-fold cross-validation: held-out errors of fits on k - 1 folds.
 
-    from kalibrot_pin.calibrate import calibrate
+    When DH parameters are estimated, the same folds are also fitted with the DH model held
+    at its nominal values (only the measurement frame and markers estimated, as far as the
+    calibration estimates them): the ``reference``. A calibrated model that predicts the
+    held-out configurations worse than that reference overfits, and a warning says so.
+    """
     from kalibrot_pin.exceptions import DatasetError
 
     k = int(args.kfold)
     if k > data.n_samples:
         raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    out = _kfold_run(robot, args, data, options, k)
+    problem = result.problem
+    kinds = problem.parameter_kinds
+    est = [bool(e) for e in problem.estimate]
+    n_dh = sum(e and kd == "dh" for e, kd in zip(est, kinds, strict=True))
+    if n_dh == 0:
+        return out
+    pose = [
+        n
+        for n, kd, e in zip(problem.parameter_names, kinds, est, strict=True)
+        if e and kd in ("frame", "marker", "marker_rot")
+    ]
+    ref_options = dict(options, estimate=pose) if pose else dict(options, max_iter=0)
+    ref = _kfold_run(robot, args, data, ref_options, k)
+    what = "frame and markers fitted" if pose else "nothing fitted"
+    out["reference"] = {
+        "estimated": what,
+        "position_rms": ref["position_rms"],
+        "orientation_rms": ref["orientation_rms"],
+    }
+    cal, nom = out["position_rms"], ref["position_rms"]
+    if cal is not None and nom is not None and cal > nom:
+        warnings.warn(
+            f"the calibrated model predicts held-out configurations worse than the nominal one "
+            f"({cal * 1e3:.4g} mm vs {nom * 1e3:.4g} mm, {k}-fold, {what} for the nominal): "
+            f"{data.n_samples} configurations are too few for the "
+            f"{len(result.estimated_names)} parameters estimated; measure more configurations "
+            "or estimate fewer (--estimate, --fix)",
+            stacklevel=2,
+        )
+    return out
+
+
+def _kfold_run(
+    robot: _Robot, args: argparse.Namespace, data: Any, options: dict[str, Any], k: int
+) -> dict[str, Any]:
+    """Fit on k - 1 folds, predict the k-th; per-fold and pooled held-out errors."""
+    import numpy as np
+
+    from kalibrot_pin.calibrate import calibrate
+
     folds = []
     pos2 = ori2 = 0.0
     n_pos = n_ori = 0
