@@ -209,6 +209,17 @@ class DHModel:
         return _parameter_names(self.hayati)
 
     @property
+    def joint_offset_names(self) -> tuple[str, ...]:
+        """Names of the joint zero offsets (n,), the parameters the joint values add to.
+
+        ``theta<i>`` of a revolute joint, ``d<i>`` of a prismatic one. Estimating only these (``calibrate(..., estimate=model.joint_offset_names)``, CLI
+        ``--estimate offsets``) is the smallest calibration, for small datasets.
+        """
+        return tuple(
+            f"{'d' if t == 'prismatic' else 'theta'}{i + 1}" for i, t in enumerate(self.joint_types)
+        )
+
+    @property
     def vector(self) -> FloatArray:
         """The DH parameters as a flat vector (4 n,), in :attr:`parameter_names` order."""
         return self.params.reshape(-1).copy()

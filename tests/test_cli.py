@@ -504,3 +504,23 @@ def test_kfold_compares_with_the_nominal_model(
     run(capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res,
         "--estimate", "frame,markers")  # fmt: skip
     assert "reference" not in json.loads(res.read_text(encoding="utf-8"))["kfold"]
+
+
+def test_estimate_joint_offsets_only(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    res = tmp_path / "offsets.json"
+    code, _, _ = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", res,
+        "--estimate", "offsets,frame,markers", "--quiet",
+    )  # fmt: skip
+    assert code == 0
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    offsets = set(load_robot_chain("ur5").model.joint_offset_names)
+    assert offsets == {f"theta{i}" for i in range(1, 7)}
+    dh = set(load_robot_chain("ur5").model.parameter_names)
+    moved = {p["name"] for p in payload["parameters"] if p["estimated"] and p["name"] in dh}
+    # theta1 trades with the sensor frame's rotation about z, theta6 with the marker's
+    # position about the last axis; the other offsets are estimated
+    assert moved == offsets - {"theta1", "theta6"}
+    assert set(payload["unidentifiable"]) == {"theta1", "theta6"}

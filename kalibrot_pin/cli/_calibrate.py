@@ -101,7 +101,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument(
         "--estimate",
         metavar="NAMES",
-        help="comma-separated parameters to estimate ('dh', 'frame', 'markers' or names)",
+        help="comma-separated parameters to estimate: 'dh' (all DH parameters), 'offsets' (the "
+        "joint zero offsets), 'frame', 'markers' or parameter names",
     )
     cal.add_argument("--fix", metavar="NAMES", help="comma-separated parameters to hold at nominal")
     cal.add_argument(

@@ -116,6 +116,8 @@ def _estimate_names(
         for item in explicit:
             if item == "dh":
                 chosen += list(robot.model.parameter_names)
+            elif item == "offsets":
+                chosen += list(robot.model.joint_offset_names)
             elif item in ("frame", "measurement_frame"):
                 chosen += [
                     s for s, k in zip(names, probe.parameter_kinds, strict=True) if k == "frame"
