@@ -590,31 +590,7 @@ def run_levenberg_marquardt(
 
     # ---- assemble the result
     assert status is not None
-    if bp_final is not None:
-        held = [names[j] for j in fcols if j not in set(scols.tolist())]
-        dependent = [names[j] for j in fcols[~bp_final.independent]]
-        if problem.identifiable_only and held:
-            noisy = (
-                f" ({', '.join(held_by_noise)}: along directions the measurement noise decides, "
-                f"standard deviation above {UNIDENTIFIED_FRACTION:g} of their range)"
-                if held_by_noise
-                else ""
-            )
-            warnings.warn(
-                f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
-                f"separately (rank {bp_final.rank}); held at their initial values: "
-                f"{', '.join(held)}{noisy}",
-                RankDeficientWarning,
-                stacklevel=external_stacklevel(),
-            )
-        elif not problem.identifiable_only and dependent:
-            warnings.warn(
-                f"the data cannot identify {len(dependent)} of the {fcols.size} requested "
-                f"parameters separately (rank {bp_final.rank}); estimated anyway "
-                f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
-                RankDeficientWarning,
-                stacklevel=external_stacklevel(),
-            )
+    _warn_held(problem, fcols, scols, bp_final, held_by_noise)
     x = state.coordinates(with_rot)
     if bounded and np.any(circle):
         xw = _wrap_into(x, problem.lower, problem.upper, circle)
@@ -635,43 +611,9 @@ def run_levenberg_marquardt(
     identifiable = np.zeros(N, dtype=bool)
     if bp_final is not None:
         identifiable[fcols] = bp_final.identifiable
-    active = np.zeros(N, dtype=np.int64)
-    if bounded:
-        tol = 1e-10 * np.maximum(1.0, np.abs(x))
-        active[(x - problem.lower <= tol) & estimated] = -1
-        active[(problem.upper - x <= tol) & estimated] = 1
-    if bounded and problem.default_bounded is not None:
-        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
-        if on_default:
-            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
-            message += (
-                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
-                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
-                "bounds if that limit is not intended."
-            )
-    if not bounded:
-        outside = [
-            names[j]
-            for j in np.flatnonzero(estimated)
-            if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
-        ]
-        if outside:
-            message += f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
-    joints = problem.parameter_joints
-    rows = tuple(
-        ParameterRow(
-            name=names[j],
-            joint=joints[j],
-            initial=float(x0[j]),
-            final=float(x[j]),
-            std=float(std[j]),
-            estimated=bool(estimated[j]),
-            identifiable=bool(identifiable[j]),
-            lower=float(problem.lower[j]),
-            upper=float(problem.upper[j]),
-        )
-        for j in range(N)
-    )
+    active, notes = _bound_notes(problem, x, estimated, bounded, circle, solver_name)
+    message += notes
+    rows = _parameter_rows(problem, x0, x, std, estimated, identifiable)
     res_train = problem.residuals(state, obs)
     train_err = compute_errors(problem, state, obs, res_train)
     test_err = compute_errors(problem, state, test_obs) if test_obs is not None else None
@@ -724,6 +666,108 @@ def run_levenberg_marquardt(
         print(result.summary() if verbose == 1 else f"{message} ({nit} iterations)")
     logger.debug("%s: %s after %d iterations, cost %.6g", solver_name, message, nit, cost)
     return result
+
+
+def _warn_held(
+    problem: CalibrationProblem,
+    fcols: NDArray[np.int64],
+    scols: NDArray[np.int64],
+    bp_final: BaseParameters | None,
+    held_by_noise: list[str],
+) -> None:
+    """The :class:`RankDeficientWarning` naming the parameters held (or estimated anyway)."""
+    if bp_final is None:
+        return
+    names = problem.parameter_names
+    held = [names[j] for j in fcols if j not in set(scols.tolist())]
+    dependent = [names[j] for j in fcols[~bp_final.independent]]
+    if problem.identifiable_only and held:
+        noisy = (
+            f" ({', '.join(held_by_noise)}: along directions the measurement noise decides, "
+            f"standard deviation above {UNIDENTIFIED_FRACTION:g} of their range)"
+            if held_by_noise
+            else ""
+        )
+        warnings.warn(
+            f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
+            f"separately (rank {bp_final.rank}); held at their initial values: "
+            f"{', '.join(held)}{noisy}",
+            RankDeficientWarning,
+            stacklevel=external_stacklevel(),
+        )
+    elif not problem.identifiable_only and dependent:
+        warnings.warn(
+            f"the data cannot identify {len(dependent)} of the {fcols.size} requested "
+            f"parameters separately (rank {bp_final.rank}); estimated anyway "
+            f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
+            RankDeficientWarning,
+            stacklevel=external_stacklevel(),
+        )
+
+
+def _bound_notes(
+    problem: CalibrationProblem,
+    x: FloatArray,
+    estimated: NDArray[np.bool_],
+    bounded: bool,
+    circle: NDArray[np.bool_],
+    solver_name: str,
+) -> tuple[NDArray[np.int64], str]:
+    """Active-bound mask (N,) (-1 / 0 / +1) and the message notes on bounds."""
+    names = problem.parameter_names
+    N = len(names)
+    message = ""
+    active = np.zeros(N, dtype=np.int64)
+    if bounded:
+        tol = 1e-10 * np.maximum(1.0, np.abs(x))
+        active[(x - problem.lower <= tol) & estimated] = -1
+        active[(problem.upper - x <= tol) & estimated] = 1
+    if bounded and problem.default_bounded is not None:
+        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
+        if on_default:
+            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
+            message += (
+                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
+                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
+                "bounds if that limit is not intended."
+            )
+    if not bounded:
+        outside = [
+            names[j]
+            for j in np.flatnonzero(estimated)
+            if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
+        ]
+        if outside:
+            message += f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
+    return active, message
+
+
+def _parameter_rows(
+    problem: CalibrationProblem,
+    x0: FloatArray,
+    x: FloatArray,
+    std: FloatArray,
+    estimated: NDArray[np.bool_],
+    identifiable: NDArray[np.bool_],
+) -> tuple[ParameterRow, ...]:
+    """The per-parameter table of the result."""
+    names = problem.parameter_names
+    N = len(names)
+    joints = problem.parameter_joints
+    return tuple(
+        ParameterRow(
+            name=names[j],
+            joint=joints[j],
+            initial=float(x0[j]),
+            final=float(x[j]),
+            std=float(std[j]),
+            estimated=bool(estimated[j]),
+            identifiable=bool(identifiable[j]),
+            lower=float(problem.lower[j]),
+            upper=float(problem.upper[j]),
+        )
+        for j in range(N)
+    )
 
 
 __all__ = ["StepFunction", "external_stacklevel", "run_levenberg_marquardt"]
