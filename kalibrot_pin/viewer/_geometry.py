@@ -1,0 +1,323 @@
+"""Robot geometry for the scene: DH link frames and Pinocchio (URDF) meshes, with poses.
+
+A :class:`~kalibrot_pin.dh.DHModel` is drawn as cylinders between its frame origins, a
+cylinder per revolute joint axis and a box per prismatic joint; a Pinocchio visual model as
+its meshes (triangle soups, so that each robot gets its own colour).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin.dh import DHModel
+from kalibrot_pin.exceptions import DatasetError, ModelError
+from kalibrot_pin.kinematics import as_configurations, forward_kinematics
+from kalibrot_pin.viewer._style import RGBA, _import_meshcat, _material
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger("kalibrot_pin.viewer")  # one logger for the package, as before
+
+
+def _segment_transforms(p0: FloatArray, p1: FloatArray) -> FloatArray:
+    """(M, 4, 4) transforms mapping a unit three.js cylinder (along y) onto segments p0->p1."""
+    d = p1 - p0
+    length = np.linalg.norm(d, axis=1)
+    short = length < 1e-9
+    u = np.where(short[:, None], [0.0, 0.0, 1.0], d / np.where(short, 1.0, length)[:, None])
+    ref = np.where((np.abs(u[:, 2]) < 0.9)[:, None], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0])
+    x = np.cross(u, ref)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    z = np.cross(x, u)
+    T = np.zeros((p0.shape[0], 4, 4))
+    T[:, :3, 0] = x
+    T[:, :3, 1] = u * np.where(short, 1e-6, length)[:, None]
+    T[:, :3, 2] = z
+    T[:, :3, 3] = 0.5 * (p0 + p1)
+    T[:, 3, 3] = 1.0
+    return T
+
+
+_Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
+
+
+@dataclass
+class _Drawing:
+    """Objects of one robot (relative path -> meshcat object) and their world poses."""
+
+    objects: dict[str, Any] = field(default_factory=dict)
+    poses: dict[str, FloatArray] = field(default_factory=dict)  # path -> (M, 4, 4)
+
+
+def _dh_drawing(model: DHModel, q: FloatArray, rgba: RGBA, *, triads: bool) -> _Drawing:
+    """Cylinders between DH frame origins, joint cylinders/boxes, tool and base triads."""
+    mg = _import_meshcat().geometry
+    fk = forward_kinematics(model, q, frames=True)
+    frames = fk.frames
+    assert frames is not None
+    tool = fk.transforms()
+    origins = np.concatenate([frames[:, :, :3, 3], tool[:, None, :3, 3]], axis=1)  # (M, n+2, 3)
+    reach = float(np.max(np.linalg.norm(origins[0] - origins[0, :1], axis=1)))
+    size = min(max(0.025 * reach, 0.004), 0.05)
+    mat = _material(rgba)
+    out = _Drawing()
+    n = model.n_joints
+    for k in range(n + 1):
+        path = f"links/link{k + 1}" if k < n else "links/tool"
+        out.objects[path] = mg.Mesh(mg.Cylinder(1.0, 0.6 * size), mat)
+        out.poses[path] = _segment_transforms(origins[:, k], origins[:, k + 1])
+    axis_frame = 0 if model.convention == "standard" else 1
+    for i in range(n):
+        path = f"joints/{model.joint_names[i]}"
+        if model.joint_types[i] == "prismatic":
+            geom = mg.Box((1.6 * size, 1.6 * size, 3.0 * size))
+            pose = frames[:, i + axis_frame]
+        else:
+            geom = mg.Cylinder(3.0 * size, 1.2 * size)
+            pose = frames[:, i + axis_frame] @ _Y_TO_Z
+        out.objects[path] = mg.Mesh(geom, mat)
+        out.poses[path] = pose
+    if triads:
+        scale = max(4.0 * size, 0.05)
+        for name, pose in (("frames/base", frames[:, 0]), ("frames/tool", tool)):
+            out.objects[name] = mg.triad(scale)
+            out.poses[name] = pose
+    return out
+
+
+def _vertex_normals(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> NDArray[np.float32]:
+    """Area-weighted unit vertex normals (V, 3) of a triangle mesh."""
+    v = vertices.astype(np.float64)
+    face_n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
+    normals = np.zeros_like(v)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_n)
+    norm = np.linalg.norm(normals, axis=1, keepdims=True)
+    return (normals / np.where(norm > 0, norm, 1.0)).astype(np.float32)
+
+
+def _mesh_geometry(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> Any:
+    """A meshcat BufferGeometry with positions, vertex normals (for shading) and an index."""
+    mg = _import_meshcat().geometry
+
+    class ShadedMesh(mg.TriangularMeshGeometry):  # type: ignore[misc, name-defined]
+        """Triangle mesh that also sends vertex normals (meshcat's sends none: flat black)."""
+
+        def lower(self, object_data: Any) -> dict[str, Any]:
+            out = super().lower(object_data)
+            normals = _vertex_normals(self.vertices, self.faces)
+            out["data"]["attributes"]["normal"] = mg.pack_numpy_array(normals.T)
+            return out
+
+    return ShadedMesh(vertices, faces)
+
+
+def _unit_sphere(n_lon: int = 10, n_lat: int = 6) -> tuple[FloatArray, NDArray[np.uint32]]:
+    """A low-poly UV sphere of radius 1: vertices (V, 3) and faces (F, 3)."""
+    lat = np.linspace(0.0, np.pi, n_lat + 1)[1:-1]
+    lon = np.linspace(0.0, 2.0 * np.pi, n_lon, endpoint=False)
+    ring = np.stack(
+        [np.outer(np.sin(lat), np.cos(lon)), np.outer(np.sin(lat), np.sin(lon))], axis=-1
+    )
+    z = np.repeat(np.cos(lat)[:, None], n_lon, axis=1)
+    body = np.concatenate([ring, z[..., None]], axis=-1).reshape(-1, 3)
+    vertices = np.vstack([[0.0, 0.0, 1.0], body, [0.0, 0.0, -1.0]])
+    faces = []
+    last = len(vertices) - 1
+    for j in range(n_lon):
+        k = (j + 1) % n_lon
+        faces.append([0, 1 + j, 1 + k])
+        base = 1 + (n_lat - 2) * n_lon
+        faces.append([last, base + k, base + j])
+        for i in range(n_lat - 2):
+            a, b = 1 + i * n_lon + j, 1 + i * n_lon + k
+            c, d = a + n_lon, b + n_lon
+            faces += [[a, c, b], [b, c, d]]
+    return vertices, np.array(faces, dtype=np.uint32)
+
+
+def _spheres_mesh(centers: FloatArray, radius: float) -> Any:
+    """One triangle mesh holding a small sphere [m] at each of ``centers`` (N, 3)."""
+    v, f = _unit_sphere()
+    verts = (centers[:, None, :] + radius * v[None]).reshape(-1, 3)
+    faces = f[None] + (len(v) * np.arange(len(centers), dtype=np.uint32))[:, None, None]
+    return _mesh_geometry(verts.astype(np.float32), faces.reshape(-1, 3).astype(np.uint32))
+
+
+def _bvh_mesh(geom: Any) -> Any:
+    """Triangle mesh (meshcat) of a coal BVH model (vertices float32, faces uint32)."""
+    vertices = np.asarray(geom.vertices(), dtype=np.float32)
+    tri = geom.tri_indices
+    faces = np.array([[t[0], t[1], t[2]] for t in map(tri, range(geom.num_tris))], dtype=np.uint32)
+    return _mesh_geometry(vertices, faces)
+
+
+def _geometry_of(obj: Any) -> Any | None:
+    """The meshcat geometry of a Pinocchio GeometryObject, or None (with a log line)."""
+    mg = _import_meshcat().geometry
+    try:
+        import coal
+    except ImportError:  # pragma: no cover - pin ships coal
+        coal = None
+    g = obj.geometry
+    if coal is not None:
+        if isinstance(g, coal.BVHModelBase):
+            return _bvh_mesh(g)
+        if isinstance(g, coal.Box):
+            return mg.Box(tuple(2.0 * np.asarray(g.halfSide)))
+        if isinstance(g, coal.Sphere):
+            return mg.Sphere(float(g.radius))
+        if isinstance(g, (coal.Cylinder, coal.Capsule)):
+            return _RotatedCylinder(2.0 * float(g.halfLength), float(g.radius))
+    mesh_path = str(getattr(obj, "meshPath", ""))
+    if mesh_path.lower().endswith(".stl"):
+        return mg.StlMeshGeometry.from_file(mesh_path)
+    if mesh_path.lower().endswith(".obj"):
+        return mg.ObjMeshGeometry.from_file(mesh_path)
+    logger.warning("geometry %r (%s) cannot be drawn; skipped", obj.name, type(g).__name__)
+    return None
+
+
+def _rotated_cylinder_class() -> Any:
+    mg = _import_meshcat().geometry
+
+    class RotatedCylinder(mg.Cylinder):  # type: ignore[misc, name-defined]
+        """A cylinder along z (coal's convention) instead of three.js's y."""
+
+        def intrinsic_transform(self) -> FloatArray:
+            return _Y_TO_Z
+
+    return RotatedCylinder
+
+
+def _RotatedCylinder(height: float, radius: float) -> Any:  # noqa: N802 - a factory
+    return _rotated_cylinder_class()(height, radius)
+
+
+def _pin_configurations(pin_model: Any, q: FloatArray, label: str) -> FloatArray:
+    """(M, nq) configurations; a q with fewer columns fills the first ones (rest neutral)."""
+    import pinocchio as pin
+
+    nq = int(pin_model.nq)
+    if q.shape[1] > nq:
+        raise DatasetError(
+            f"`q` has {q.shape[1]} columns but the {label} Pinocchio model has nq = {nq}"
+        )
+    full = np.tile(pin.neutral(pin_model), (q.shape[0], 1))
+    full[:, : q.shape[1]] = q
+    return full
+
+
+def _pin_drawing(
+    pin_model: Any,
+    geom_model: Any,
+    q: FloatArray,
+    rgba: RGBA,
+    label: str,
+    cache: dict[tuple[int, int], Any],
+) -> _Drawing:
+    """Meshes of a Pinocchio visual model at each configuration (one FK per configuration)."""
+    import pinocchio as pin
+
+    qq = _pin_configurations(pin_model, q, label)
+    data = pin_model.createData()
+    gdata = pin.GeometryData(geom_model)
+    mg = _import_meshcat().geometry
+    mat = _material(rgba)
+    out = _Drawing()
+    objs = list(geom_model.geometryObjects)
+    paths: list[str | None] = []
+    for j, obj in enumerate(objs):
+        key = (id(geom_model), j)  # geom_model outlives the call; obj.geometry ids do not
+        geom = cache.get(key)
+        if geom is None:
+            geom = _geometry_of(obj)
+            cache[key] = geom
+        path = f"visuals/{obj.name}"
+        paths.append(path if geom is not None else None)
+        if geom is not None:
+            out.objects[path] = mg.Mesh(geom, mat)
+    scales = [np.asarray(obj.meshScale, dtype=float) for obj in objs]
+    poses = np.zeros((len(objs), qq.shape[0], 4, 4))
+    for m in range(qq.shape[0]):  # Pinocchio has no batched FK; M is small (frames shown)
+        pin.forwardKinematics(pin_model, data, qq[m])
+        pin.updateGeometryPlacements(pin_model, data, geom_model, gdata)
+        for j in range(len(objs)):
+            poses[j, m] = gdata.oMg[j].homogeneous
+    for j, node in enumerate(paths):
+        if node is not None:
+            P = poses[j].copy()
+            P[:, :3, :3] = P[:, :3, :3] * scales[j][None, None, :]
+            out.poses[node] = P
+    return out
+
+
+def _robot_drawing(
+    robot: Any,
+    q: FloatArray | None,
+    rgba: RGBA,
+    label: str,
+    *,
+    triads: bool,
+    cache: dict[tuple[int, int], Any],
+) -> _Drawing:
+    if isinstance(robot, DHModel):
+        qq = np.zeros((1, robot.n_joints)) if q is None else as_configurations(robot, q)
+        return _dh_drawing(robot, qq, rgba, triads=triads)
+    pair = _as_pinocchio_pair(robot, label)
+    qa = np.zeros((1, 0)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+    if qa.ndim != 2 or not np.all(np.isfinite(qa)):
+        raise DatasetError(f"`q` must be a finite (M, nq) array, got shape {qa.shape}")
+    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache)
+
+
+def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
+    if isinstance(robot, tuple) and len(robot) == 2:
+        pair = robot
+    elif hasattr(robot, "model") and hasattr(robot, "visual_model"):
+        pair = (robot.model, robot.visual_model)
+    else:
+        raise ModelError(
+            f"`{label}` must be a DHModel, a (pinocchio.Model, pinocchio.GeometryModel) pair or "
+            f"an object with `model` and `visual_model` attributes, got {type(robot).__name__}"
+        )
+    if not hasattr(pair[0], "nq") or not hasattr(pair[1], "geometryObjects"):
+        raise ModelError(
+            f"`{label}` pair must be (pinocchio.Model, pinocchio.GeometryModel), got "
+            f"({type(pair[0]).__name__}, {type(pair[1]).__name__})"
+        )
+    return pair
+
+
+def urdf_scene_robots(chain: Any, calibrated: DHModel) -> tuple[Any, Any]:
+    """The nominal and the calibrated robot of a URDF chain, with their meshes, for a scene.
+
+    Args:
+        chain: The :class:`~kalibrot_pin.urdf.URDFChain` the calibration started from.
+        calibrated: The calibrated DH model (``chain.model``'s parametrisation).
+
+    Returns:
+        Two ``(pinocchio.Model, visual GeometryModel)`` pairs: the original URDF and the
+        calibrated URDF (:func:`~kalibrot_pin.urdf_export.calibrated_urdf_text`), both built
+        from text (nothing is written). When the meshes cannot be loaded, the two DH models
+        instead (drawn as simple link geometry).
+    """
+    import dataclasses
+
+    from kalibrot_pin.exceptions import URDFError
+    from kalibrot_pin.urdf_export import calibrated_urdf_text
+
+    try:
+        cal_chain = dataclasses.replace(chain, urdf_text=calibrated_urdf_text(chain, calibrated))
+        pairs = []
+        for c in (chain, cal_chain):
+            model = c.pinocchio_model()
+            pairs.append((model, c.pinocchio_geometry(model)))
+    except (URDFError, OSError, RuntimeError, ValueError) as err:
+        logger.info("meshes unavailable (%s): drawing the DH models", err)
+        return chain.model, calibrated
+    return pairs[0], pairs[1]

@@ -1,0 +1,164 @@
+"""The recorded meshcat scene: replayed into a live server or written as a static page."""
+
+from __future__ import annotations
+
+import base64
+import contextlib
+import html as html_lib
+import io
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin._io import write_text_atomic
+from kalibrot_pin.viewer._style import RGBA, _hex, _import_meshcat
+
+
+@dataclass
+class _Command:
+    kind: str
+    path: str
+    data: bytes
+
+
+def _pack(command: dict[str, Any]) -> _Command:
+    import umsgpack
+
+    return _Command(command["type"], command["path"], umsgpack.packb(command))
+
+
+_HTML = """<!DOCTYPE html>
+<html lang="en">
+<head>
+<meta charset="utf-8">
+<title>{title}</title>
+<style>
+body {{ margin: 0; font-family: sans-serif; }}
+#meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
+#kalibrot-legend {{ position: absolute; left: 10px; top: 10px; background: rgba(255,255,255,0.85);
+  padding: 6px 10px; border-radius: 4px; font-size: 13px; line-height: 1.5; }}
+#kalibrot-legend span {{ display: inline-block; width: 12px; height: 12px; margin-right: 6px;
+  vertical-align: middle; border: 1px solid #555; }}
+</style>
+</head>
+<body>
+<div id="meshcat-pane"></div>
+<div id="kalibrot-legend"><b>{title}</b><br>{legend}</div>
+<script>
+{mainjs}
+</script>
+<script>
+var viewer = new MeshCat.Viewer(document.getElementById("meshcat-pane"));
+var kalibrotCommands = [
+{commands}
+];
+kalibrotCommands.forEach(function (b64) {{
+  var raw = atob(b64);
+  var bytes = new Uint8Array(raw.length);
+  for (var i = 0; i < raw.length; i++) {{ bytes[i] = raw.charCodeAt(i); }}
+  viewer.handle_command_bytearray(bytes);
+}});
+document.body.setAttribute("data-kalibrot-commands", String(kalibrotCommands.length));
+</script>
+</body>
+</html>
+"""
+
+
+@dataclass
+class CalibrationScene:
+    """A recorded meshcat scene: replay it into a live viewer or write it as a static page.
+
+    Build it with :func:`show_calibration`. ``commands`` are the meshcat commands in order
+    (msgpack-encoded as the meshcat server stores them); ``legend`` maps labels to RGBA
+    colours for the page's legend; ``n_frames`` is the number of configurations shown.
+    """
+
+    commands: list[_Command]
+    legend: dict[str, RGBA]
+    n_frames: int
+    title: str = "kalibrot-pin calibration"
+
+    def html(self) -> str:
+        """A self-contained HTML page (three.js and meshes inlined; works offline)."""
+        from meshcat.servers.zmqserver import VIEWER_ROOT
+
+        mainjs = Path(VIEWER_ROOT, "main.min.js").read_text(encoding="utf-8")
+        commands = ",\n".join(
+            '"' + base64.b64encode(c.data).decode("ascii") + '"' for c in self.commands
+        )
+        legend = "<br>".join(
+            f'<span style="background:#{_hex(rgba):06x};opacity:{max(rgba[3], 0.5):.2f}">'
+            f"</span>{html_lib.escape(label)}"
+            for label, rgba in self.legend.items()
+        )
+        return _HTML.format(
+            title=html_lib.escape(self.title), legend=legend, mainjs=mainjs, commands=commands
+        )
+
+    def write_html(self, path: str | os.PathLike[str], *, force: bool = False) -> Path:
+        """Write :meth:`html` atomically to ``path`` (refuses to overwrite unless ``force``)."""
+        return write_text_atomic(path, self.html(), force=force)
+
+    def replay(self, visualizer: Any) -> None:
+        """Send every command to a connected ``meshcat.Visualizer`` (its window's zmq socket)."""
+        sock = visualizer.window.zmq_socket
+        for c in self.commands:
+            sock.send_multipart([c.kind.encode("utf-8"), c.path.encode("utf-8"), c.data])
+            sock.recv()
+
+    def serve(self, *, open: bool = False, zmq_url: str | None = None) -> LiveViewer:  # noqa: A002
+        """Start a meshcat server (or connect to ``zmq_url``) and show the scene there.
+
+        Args:
+            open: Open the page in the default web browser (False: only return the URL).
+            zmq_url: Connect to a running ``meshcat-server`` instead of starting one.
+
+        Returns:
+            A :class:`LiveViewer` (``.url``; call ``.close()`` or use it as a context manager).
+        """
+        meshcat = _import_meshcat()
+        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL
+            vis = meshcat.Visualizer(zmq_url=zmq_url)
+        viewer = LiveViewer(visualizer=vis, url=str(vis.url()))
+        try:
+            self.replay(vis)
+        except BaseException:
+            viewer.close()
+            raise
+        if open:
+            vis.open()
+        return viewer
+
+
+@dataclass
+class LiveViewer:
+    """A running meshcat viewer: ``url`` to open in a browser, ``close()`` to stop the server."""
+
+    visualizer: Any
+    url: str
+
+    def close(self) -> None:
+        """Close the zmq socket and stop the server subprocess this process started (if any)."""
+        window = self.visualizer.window
+        with contextlib.suppress(Exception):
+            window.zmq_socket.close(linger=0)
+        proc = getattr(window, "server_proc", None)
+        if proc is not None and proc.poll() is None:
+            proc.terminate()
+            try:
+                proc.wait(timeout=5)
+            except Exception:  # pragma: no cover - a stuck server
+                proc.kill()
+                proc.wait(timeout=5)
+        if proc is not None:
+            for stream in (proc.stdout, proc.stderr):
+                if stream is not None:
+                    stream.close()
+
+    def __enter__(self) -> LiveViewer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,331 @@
+"""The public entries: :func:`show_calibration` builds the scene; static page or live server."""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin import _se3
+from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
+from kalibrot_pin.viewer._geometry import _robot_drawing, _spheres_mesh
+from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
+from kalibrot_pin.viewer._style import (
+    CALIBRATED_COLOR,
+    ERROR_COLOR,
+    MAX_SPHERES,
+    MEASURED_COLOR,
+    NOMINAL_COLOR,
+    PREDICTED_COLOR,
+    RGBA,
+    ROOT,
+    _check_rgba,
+    _import_meshcat,
+    _material,
+)
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger("kalibrot_pin.viewer")  # one logger for the package, as before
+
+
+def _as_points(value: Any, name: str) -> FloatArray | None:
+    if value is None:
+        return None
+    pts = getattr(value, "points", value)
+    try:
+        arr = np.array(pts, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`{name}` must be a numeric (M, K, 3) or (M, 3) array: {err}") from err
+    if arr.ndim == 2 and arr.shape[1] == 3:
+        arr = arr[:, None, :]
+    if arr.ndim != 3 or arr.shape[2] != 3:
+        raise DatasetError(f"`{name}` must have shape (M, K, 3) or (M, 3), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        r = int(np.argwhere(~np.isfinite(arr))[0][0])
+        raise DatasetError(f"`{name}` sample {r}: point is not finite")
+    return arr
+
+
+def _check_frame(T: ArrayLike | None, name: str) -> FloatArray:
+    if T is None:
+        return np.eye(4)
+    arr = np.array(T, dtype=float)
+    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+        raise ModelError(f"`{name}` must be a finite (4, 4) transform, got shape {arr.shape}")
+    R = arr[:3, :3]
+    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or not np.allclose(arr[3], [0, 0, 0, 1]):
+        raise ModelError(f"`{name}` is not a rigid transform")
+    return arr
+
+
+def _pose_keys(T: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Position (M, 3), quaternion (M, 4) xyzw and scale (M, 3) of (M, 4, 4) transforms."""
+    scale = np.linalg.norm(T[:, :3, :3], axis=1)
+    R = T[:, :3, :3] / np.where(scale > 0, scale, 1.0)[:, None, :]
+    return T[:, :3, 3], _se3.quat_from_matrix(R), scale
+
+
+def show_calibration(
+    nominal: Any,
+    calibrated: Any | None = None,
+    *,
+    q: ArrayLike | None = None,
+    measured: Any | None = None,
+    predicted: ArrayLike | None = None,
+    measurement_frame: ArrayLike | None = None,
+    nominal_color: Sequence[float] = NOMINAL_COLOR,
+    calibrated_color: Sequence[float] = CALIBRATED_COLOR,
+    max_frames: int = 60,
+    fps: float = 2.0,
+    play: bool = False,
+    frame_triads: bool = True,
+    background: Sequence[float] | None = (1.0, 1.0, 1.0),
+    camera: ArrayLike | None = None,
+    center_view: bool = True,
+    grid: bool = False,
+    title: str = "kalibrot-pin calibration",
+) -> CalibrationScene:
+    """Build the scene of a calibration: two robots, measured and predicted points.
+
+    Args:
+        nominal: The nominal robot: a :class:`DHModel`, a ``(pinocchio.Model,
+            pinocchio.GeometryModel)`` pair or an object with ``model`` / ``visual_model``.
+        calibrated: The calibrated robot (same kinds), or None to show only ``nominal``.
+        q: Joint values, shape (M, n) or (n,) [rad, m]. For a Pinocchio model with more
+            configuration entries (``nq``, e.g. Panda's fingers) the missing trailing ones
+            take their neutral values. Default: ``measured.q`` if ``measured`` is a
+            :class:`~kalibrot_pin.measurements.MeasurementSet`, else the zero configuration.
+        measured: Measured points in the measurement frame, shape (M, K, 3) or (M, 3) [m],
+            or a ``MeasurementSet`` (its ``points``).
+        predicted: Points the calibrated model predicts, same shape as ``measured`` [m], in
+            the measurement frame; red segments join each measured point to its prediction.
+        measurement_frame: ``T_world_measurement`` (4, 4): pose of the measurement frame in
+            the robots' world frame, drawn as a triad. Default identity.
+        nominal_color: RGBA in [0, 1] of the nominal robot (default grey, alpha 0.45).
+        calibrated_color: RGBA of the calibrated robot (default solid orange).
+        max_frames: At most this many configurations are animated (evenly sub-sampled).
+        fps: Configurations per second of the animation.
+        play: Start the animation when the page opens (otherwise scrub it in the controls).
+        frame_triads: Draw base and tool triads of DH robots.
+        background: RGB of the page background (None: meshcat's default gradient).
+        camera: Camera position [m] relative to the view centre (meshcat 0.3 orbits about
+            the origin). Default: in front of and above the scene, framing it.
+        center_view: Shift the whole scene (robots, points and grid, by one transform on
+            ``/meshcat``) so that the middle of its bounding box is at the orbit centre.
+        grid: Show meshcat's ground grid (hidden by default: it renders poorly on white).
+        title: Title of the page and of its legend.
+
+    Returns:
+        A :class:`CalibrationScene` (``.html()``, ``.write_html(path)``, ``.serve()``).
+
+    Raises:
+        ModelError: A robot of an unknown kind, a bad colour or measurement frame.
+        DatasetError: Joint values or points of the wrong shape, or not finite.
+    """
+    ncol = _check_rgba(nominal_color, "nominal_color")
+    ccol = _check_rgba(calibrated_color, "calibrated_color")
+    Tm = _check_frame(measurement_frame, "measurement_frame")
+    if max_frames < 1:
+        raise ModelError(f"`max_frames` must be >= 1, got {max_frames}")
+    if not fps > 0:
+        raise ModelError(f"`fps` must be positive, got {fps}")
+    if q is None and measured is not None and hasattr(measured, "q"):
+        q = measured.q
+    meas = _as_points(measured, "measured")
+    pred = _as_points(predicted, "predicted")
+    qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+    M = 1 if qa is None else qa.shape[0]
+    for arr, name in ((meas, "measured"), (pred, "predicted")):
+        if arr is not None and qa is not None and arr.shape[0] != M:
+            raise DatasetError(f"`{name}` has {arr.shape[0]} samples but `q` has {M} rows")
+    if meas is not None and pred is not None and meas.shape != pred.shape:
+        raise DatasetError(
+            f"`predicted` has shape {pred.shape} but `measured` has shape {meas.shape}"
+        )
+    frames_idx = np.unique(np.linspace(0, M - 1, min(M, max_frames)).round().astype(int))
+    q_shown = None if qa is None else qa[frames_idx]
+
+    cache: dict[tuple[int, int], Any] = {}
+    robots = [("nominal", nominal, ncol)]
+    if calibrated is not None:
+        robots.append(("calibrated", calibrated, ccol))
+    commands: list[_Command] = []
+    tracks: dict[str, FloatArray] = {}
+    all_poses: list[FloatArray] = []
+    mcat = _import_meshcat()
+    mg = mcat.geometry
+    from meshcat.commands import SetObject, SetProperty, SetTransform
+    from meshcat.path import Path as MPath
+
+    def mpath(rel: str) -> Any:
+        return MPath((*ROOT, *rel.split("/")))
+
+    for root, robot, rgba in robots:
+        drawing = _robot_drawing(robot, q_shown, rgba, root, triads=frame_triads, cache=cache)
+        for rel, obj in drawing.objects.items():
+            commands.append(_pack(SetObject(obj, path=mpath(f"{root}/{rel}")).lower()))
+        for rel, poses in drawing.poses.items():
+            all_poses.append(poses)
+            p = mpath(f"{root}/{rel}")
+            commands.append(_pack(SetTransform(poses[0], p).lower()))
+            if poses.shape[0] > 1:
+                tracks[p.lower()] = poses
+
+    legend: dict[str, RGBA] = {"nominal": ncol}
+    if calibrated is not None:
+        legend["calibrated"] = ccol
+    scale = 0.01
+    if meas is not None or pred is not None:
+        ref = meas if meas is not None else pred
+        assert ref is not None
+        world = ref @ Tm[:3, :3].T + Tm[:3, 3]
+        extent = float(np.ptp(world.reshape(-1, 3), axis=0).max()) if world.size else 1.0
+        scale = min(max(0.02 * extent, 0.006), 0.04)
+    for arr, name, rgba in (
+        (meas, "measured", MEASURED_COLOR),
+        (pred, "predicted", PREDICTED_COLOR),
+    ):
+        if arr is None:
+            continue
+        world = arr.reshape(-1, 3) @ Tm[:3, :3].T + Tm[:3, 3]
+        if world.shape[0] <= MAX_SPHERES:
+            obj = mg.Mesh(_spheres_mesh(world, 0.5 * scale), _material(rgba))
+        else:  # too many for meshes: screen-facing squares
+            colors = np.tile(np.array(rgba[:3], dtype=np.float32), (world.shape[0], 1))
+            obj = mg.Points(
+                mg.PointsGeometry(world.astype(np.float32).T, color=colors.T),
+                mg.PointsMaterial(size=scale, color=0xFFFFFF),
+            )
+        commands.append(_pack(SetObject(obj, path=mpath(f"measurements/{name}")).lower()))
+        legend[f"{name} points"] = rgba
+    if meas is not None and pred is not None:
+        seg = np.stack([meas.reshape(-1, 3), pred.reshape(-1, 3)], axis=1).reshape(-1, 3)
+        seg = (seg @ Tm[:3, :3].T + Tm[:3, 3]).astype(np.float32)
+        obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
+        commands.append(_pack(SetObject(obj, path=mpath("measurements/errors")).lower()))
+        legend["error segments"] = ERROR_COLOR
+    if meas is not None and len(frames_idx) > 1:
+        current = meas[frames_idx, 0]
+        T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
+        T[:, :3, 3] = current @ Tm[:3, :3].T + Tm[:3, 3]
+        p = mpath("measurements/current")
+        commands.append(
+            _pack(SetObject(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR), p).lower())
+        )
+        commands.append(_pack(SetTransform(T[0], p).lower()))
+        tracks[p.lower()] = T
+    if measurement_frame is not None or meas is not None:
+        p = mpath("measurements/frame")
+        commands.append(_pack(SetObject(mg.triad(0.15), path=p).lower()))
+        commands.append(_pack(SetTransform(Tm, p).lower()))
+    positions = [P[:, :3, 3] for P in all_poses]
+    if meas is not None:
+        positions.append(meas.reshape(-1, 3) @ Tm[:3, :3].T + Tm[:3, 3])
+    pts = np.concatenate(positions)
+    # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
+    # the middle of what is drawn sits there. `scene_shift` is reported in the docs.
+    center = np.zeros(3)
+    if center_view and pts.size:
+        center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    shift = np.eye(4)
+    shift[:3, 3] = -center
+    for node in (ROOT, ("Grid",), ("Axes",)):
+        commands.append(_pack(SetTransform(shift, MPath(node)).lower()))
+    if not grid:
+        commands.append(_pack(SetProperty("visible", False, MPath(("Grid",))).lower()))
+    if camera is not None:
+        cam = np.asarray(camera, dtype=float).reshape(-1)
+        if cam.shape != (3,) or not np.all(np.isfinite(cam)):
+            raise ModelError(f"`camera` must be a finite position (3,) [m], got {camera!r}")
+    else:
+        cam = _default_camera(pts - center)
+    cam_path = MPath(("Cameras", "default", "rotated", "<object>"))
+    # three.js frame of the rotated camera group: (x, z_up, -y) of the scene
+    cam3 = [float(cam[0]), float(cam[2]), float(-cam[1])]
+    commands.append(_pack(SetProperty("position", cam3, cam_path).lower()))
+    if background is not None:
+        bg = list(_check_rgba(background, "background")[:3])
+        for key in ("top_color", "bottom_color"):
+            commands.append(_pack(SetProperty(key, bg, MPath(("Background",))).lower()))
+    if tracks:
+        commands.append(_pack(_animation_command(tracks, fps=fps, play=play)))
+    logger.debug("scene: %d commands, %d animated nodes", len(commands), len(tracks))
+    return CalibrationScene(commands=commands, legend=legend, n_frames=len(frames_idx), title=title)
+
+
+def _default_camera(points: FloatArray) -> FloatArray:
+    """A camera position [m] that frames ``points`` (N, 3), looking at the origin."""
+    radius = float(np.max(np.linalg.norm(points, axis=1))) if points.size else 1.0
+    radius = max(radius, 0.1)
+    direction = np.array([1.0, -0.8, 0.5])
+    return 1.9 * radius * direction / np.linalg.norm(direction)
+
+
+def _animation_command(tracks: dict[str, FloatArray], *, fps: float, play: bool) -> dict[str, Any]:
+    """A meshcat ``set_animation`` command: per node, position / quaternion / scale keys."""
+    animations = []
+    for path, T in tracks.items():
+        pos, quat, scl = _pose_keys(T)
+        keys = range(T.shape[0])
+        clip_tracks = [
+            {
+                "name": f".{name}",
+                "type": jstype,
+                "keys": [{"time": k, "value": [float(v) for v in values[k]]} for k in keys],
+            }
+            for name, jstype, values in (
+                ("position", "vector3", pos),
+                ("quaternion", "quaternion", quat),
+                ("scale", "vector3", scl),
+            )
+        ]
+        animations.append(
+            {"path": path, "clip": {"fps": float(fps), "name": "default", "tracks": clip_tracks}}
+        )
+    return {
+        "type": "set_animation",
+        "animations": animations,
+        "options": {"play": bool(play), "repetitions": 1},
+        "path": "",
+    }
+
+
+def static_html(nominal: Any, calibrated: Any | None = None, **options: Any) -> str:
+    """Self-contained HTML of :func:`show_calibration` (same arguments); works offline."""
+    return show_calibration(nominal, calibrated, **options).html()
+
+
+def write_static_html(
+    path: str | os.PathLike[str],
+    nominal: Any,
+    calibrated: Any | None = None,
+    *,
+    force: bool = False,
+    **options: Any,
+) -> Path:
+    """Write :func:`static_html` to ``path`` atomically (``force`` to overwrite); returns it."""
+    out = Path(path)
+    if out.exists() and not force:  # fail before the (costly) scene is built
+        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
+    return show_calibration(nominal, calibrated, **options).write_html(out, force=force)
+
+
+def start_viewer(
+    nominal: Any,
+    calibrated: Any | None = None,
+    *,
+    open: bool = False,  # noqa: A002
+    zmq_url: str | None = None,
+    **options: Any,
+) -> LiveViewer:
+    """Show :func:`show_calibration`'s scene (same options) in a live meshcat server.
+
+    Never opens a browser unless ``open`` is True. Returns a :class:`LiveViewer`: its
+    ``url`` to visit, and ``close()`` (or a ``with`` block) to stop the server subprocess.
+    """
+    return show_calibration(nominal, calibrated, **options).serve(open=open, zmq_url=zmq_url)
