@@ -155,22 +155,3 @@ __all__ = [
     "reach_bound",
 ]
 
-
-__all__ = [
-    "COLLINEAR_RATIO",
-    "EXTENT_RATIO",
-    "IMPROVEMENT_RATIO",
-    "MAX_SAMPLES",
-    "MIN_SAMPLES",
-    "STATIC_RANGE",
-    "SUSPICIOUS_ANGLE",
-    "SUSPICIOUS_FRACTION",
-    "SUSPICIOUS_RESIDUAL",
-    "DataDiagnosis",
-    "Finding",
-    "check_data",
-    "diagnose",
-    "orientation_residual",
-    "position_residual",
-    "reach_bound",
-]
