@@ -154,4 +154,3 @@ __all__ = [
     "position_residual",
     "reach_bound",
 ]
-
