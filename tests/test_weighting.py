@@ -6,6 +6,8 @@ import warnings
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
@@ -114,3 +116,24 @@ def test_a_robust_loss_is_refused():
     train = _data(_truth(8), 50, 9, 1e-3, 1e-2)
     with pytest.raises(ProblemError, match="auto_weights=True. needs loss='linear'"):
         calibrate(NOMINAL, train, auto_weights=True, loss="huber")
+
+
+@settings(max_examples=10, deadline=None)
+@given(
+    log_sp=st.floats(-5.0, -2.0),
+    log_so=st.floats(-4.0, -1.5),
+    m=st.integers(40, 160),
+    seed=st.integers(0, 2**16),
+)
+def test_redundancy_shares_add_up(log_sp, log_so, m, seed):
+    # whatever the noise levels and the number of configurations, the two groups' shares of
+    # the redundancy are each within (0, n_g) and add up to n_rows - n_estimated
+    train = _data(_truth(seed), m, seed + 1, 10.0**log_sp, 10.0**log_so)
+    res = _quiet(NOMINAL, train, max_iter=30)
+    vc = variance_components(res, train)
+    assert vc.groups == ("position", "orientation")
+    assert all(0 < r < n for r, n in zip(vc.redundancy, vc.n_rows, strict=True))
+    assert sum(vc.redundancy) == pytest.approx(6 * m - len(res.estimated_names), abs=1e-6)
+    # the weights they imply put both groups' variance factors on the positions' one
+    assert vc.weights[:3] == (1.0, 1.0, 1.0)
+    assert vc.weights[3] > 0
