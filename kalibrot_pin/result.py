@@ -488,10 +488,12 @@ class CalibrationResult:
             )
         vc = self.variance_components
         if vc is not None:
-            units = {"position": "m", "orientation": ""}
+            units = {
+                "position": " m",
+                "orientation": " rad" if self.problem.orientation == "log" else " (quaternion)",
+            }
             noise = ", ".join(
-                f"{g} {s:.3g}{(' ' + units[g]) if units[g] else ''}"
-                for g, s in zip(vc.groups, vc.sigma, strict=True)
+                f"{g} {s:.3g}{units[g]}" for g, s in zip(vc.groups, vc.sigma, strict=True)
             )
             state = "" if vc.converged else ", not settled"
             lines.append(

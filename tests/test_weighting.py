@@ -110,6 +110,9 @@ def test_the_result_records_the_weights_and_the_noise():
     assert d["weights"][3] == pytest.approx(vc["weights"][3])
     assert vc["weights"][3] == pytest.approx((vc["sigma"][0] / vc["sigma"][1]) ** 2, rel=0.03)
     assert _quiet(NOMINAL, train, max_iter=2).to_dict()["variance_components"] is None
+    line = [s for s in _quiet(NOMINAL, train, auto_weights=True).summary().splitlines()
+            if "noise estimated" in s]  # fmt: skip
+    assert len(line) == 1 and " m, orientation " in line[0] and " rad (" in line[0]
 
 
 def test_a_robust_loss_is_refused():
