@@ -387,6 +387,18 @@ def _index_html(
         ],
         ["solve time [s]", _fmt(timings.get("total"))],
     ]
+    vc = s.get("variance_components")
+    if isinstance(vc, Mapping) and vc.get("sigma"):
+        noise = ", ".join(
+            f"{html.escape(str(g))} {_fmt(v)}"
+            for g, v in zip(vc.get("groups") or [], vc.get("sigma") or [], strict=False)
+        )
+        rows.append(
+            [
+                "noise estimated from the residuals (auto weights)",
+                f"{noise} ({_fmt(vc.get('rounds'))} rounds)",
+            ]
+        )
     parts += ["<h2>Summary</h2>", _table(["", "value"], rows, "summary")]
 
     err_rows = []

@@ -177,3 +177,15 @@ window.addEventListener("load", function () {
     assert m, "the probe script did not run"
     ok, total = int(m.group(1)), int(m.group(2))
     assert total == len(files.figures) and ok == total
+
+
+def test_report_shows_the_estimated_noise(calibrated, tmp_path):
+    _, result, _, _, _ = calibrated
+    d = result_dict(result)
+    text = write_report(tmp_path / "plain", d).index.read_text()
+    assert "noise estimated" not in text  # unit weights: nothing estimated
+    d["variance_components"] = {"groups": ["position", "orientation"], "sigma": [1e-4, 2e-3],
+                                "rounds": 3}  # fmt: skip
+    rows = _cells(write_report(tmp_path / "auto", d).index.read_text(), "summary")
+    row = [r for r in rows if r and r[0].startswith("noise estimated")]
+    assert len(row) == 1 and "position" in row[0][1] and "(3 rounds)" in row[0][1]
