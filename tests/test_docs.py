@@ -186,3 +186,26 @@ def test_links_between_pages_resolve(page: Path) -> None:
         if "://" in target:
             continue
         assert (base / target).resolve().is_file(), f"{page.name} links to missing {target}"
+
+
+def test_internals_names_every_module() -> None:
+    # docs/internals.md is the module map: every module and subpackage module of
+    # kalibrot_pin/ is named there (as `name.py`, `package/` plus its `_module`, or `name.py`
+    # inside a package row)
+    page = (DOCS / "internals.md").read_text(encoding="utf-8")
+    pkg = ROOT / "kalibrot_pin"
+    missing = []
+    for path in sorted(pkg.rglob("*.py")):
+        rel = path.relative_to(pkg)
+        if len(rel.parts) == 1:
+            if f"`{rel.name}`" not in page:
+                missing.append(str(rel))
+        else:
+            sub, name = rel.parts[0], path.stem
+            rows = [ln for ln in page.splitlines() if f"`{sub}/" in ln]
+            named = any(
+                f"`{sub}/{name}.py`" in r or (f"`{sub}/`" in r and f"`{name}`" in r) for r in rows
+            )
+            if not (named or (name == "__init__" and rows)):
+                missing.append(str(rel))
+    assert not missing, f"docs/internals.md does not name: {missing}"
