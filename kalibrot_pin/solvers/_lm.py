@@ -14,8 +14,6 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-import os
-import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -24,9 +22,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin import _se3
 from kalibrot_pin._threads import blas_single_threaded
-from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
 from kalibrot_pin.identifiability import (
     BaseParameters,
     ObservabilityIndices,
@@ -36,8 +32,6 @@ from kalibrot_pin.identifiability import (
 )
 from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.problem import (
-    DEFAULT_ANGLE_BOUND,
-    DEFAULT_LENGTH_BOUND,
     CalibrationProblem,
     CalibrationState,
     robust_rho,
@@ -47,7 +41,6 @@ from kalibrot_pin.result import (
     CalibrationResult,
     IntermediateResult,
     IterationRecord,
-    ParameterRow,
     Timings,
     compute_errors,
     find_outliers,
@@ -55,12 +48,22 @@ from kalibrot_pin.result import (
 from kalibrot_pin.solvers._step import pinv_step, scaled_system
 from kalibrot_pin.solvers._subset import (
     NOISE_LEVEL,
-    UNIDENTIFIED_FRACTION,
-    _favour,
+    favour,
     model_minimum,
     noise_dominated,
     parameter_scales,
     update_subset,
+)
+from kalibrot_pin.solvers._support import (
+    bound_notes,
+    check_options,
+    external_stacklevel,
+    full_circle,
+    parameter_rows,
+    reset_coordinates,
+    set_additive,
+    warn_held,
+    wrap_into,
 )
 
 FloatArray = NDArray[np.float64]
@@ -73,107 +76,545 @@ WARM_START_MIN = 16_384
 """Configurations from which the iterations start on a subset (coarse to fine)."""
 WARM_START_SAMPLES = 4_096
 """Size of that subset (every k-th configuration)."""
-TWO_PI = 2.0 * math.pi
-_ANGLE_PREFIXES = ("theta", "alpha", "beta")
 
 
-_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+@dataclasses.dataclass
+class _Options:
+    """The options of one run (see :func:`run_levenberg_marquardt`)."""
+
+    step: StepFunction
+    solver_name: str
+    bounded: bool
+    max_iter: int
+    damping: float
+    ftol: float
+    xtol: float
+    gtol: float
+    cost_tol: float
+    verbose: int
+    callback: Callable[[IntermediateResult], Any] | None
+    outlier_threshold: float | None
 
 
-def external_stacklevel() -> int:
-    """``warnings.warn`` stack level of the first caller outside the package.
+class _Run:
+    """One Levenberg-Marquardt run: the fixed context and the state the iterations change.
 
-    Counted from the function that calls this one (level 1), so that a warning issued deep
-    in the solver points at the user's line, whether it came through :func:`calibrate`,
-    :func:`kalibrot_pin.solvers.solve` or a solver module's ``solve``.
+    The phases are methods: :meth:`warm_start` (coarse to fine), :meth:`start` (normal
+    equations and identifiable subset at the starting point), :meth:`iterate` (the loop;
+    :meth:`_trial` evaluates a step, :meth:`_accept` updates the subset after an accepted
+    one) and :meth:`result`.
     """
-    frame = sys._getframe(1)
-    level = 1
-    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
-        frame = frame.f_back  # type: ignore[assignment]
-        level += 1
-    return level
 
+    def __init__(
+        self,
+        problem: CalibrationProblem,
+        data: MeasurementSet,
+        test: MeasurementSet | None,
+        opts: _Options,
+        start: CalibrationState | None,
+    ) -> None:
+        self.t_start = time.perf_counter()
+        self.timers = {"kin": 0.0, "ne": 0.0, "step": 0.0}
+        self.problem, self.data, self.opts = problem, data, opts
+        self.obs = problem.observations(data)
+        self.test_obs = problem.observations(test) if test is not None else None
+        self.names = problem.parameter_names
+        self.kinds = problem.parameter_kinds
+        self.lower, self.upper = problem.lower.copy(), problem.upper.copy()
+        self.circle = full_circle(problem)
+        if opts.bounded:
+            self.lower[self.circle], self.upper[self.circle] = -np.inf, np.inf
+        self.given_start = start is not None
 
-def _check_options(
-    max_iter: int, damping: float, ftol: float, xtol: float, gtol: float, cost_tol: float,
-    verbose: int,
-) -> None:  # fmt: skip
-    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
-        raise ProblemError(f"`max_iter` must be a non-negative integer, got {max_iter!r}")
-    if not (np.isfinite(damping) and damping > 0):
-        raise ProblemError(f"`damping` must be a positive number, got {damping!r}")
-    for name, v in (("ftol", ftol), ("xtol", xtol), ("gtol", gtol), ("cost_tol", cost_tol)):
-        if not (np.isfinite(v) and v >= 0):
-            raise ProblemError(f"`{name}` must be a non-negative number, got {v!r}")
-    if verbose not in (0, 1, 2):
-        raise ProblemError(f"`verbose` must be 0, 1 or 2, got {verbose!r}")
+        t0 = time.perf_counter()
+        state = problem.initial_state(self.obs) if start is None else start
+        self.timers["kin"] += time.perf_counter() - t0
+        x0 = state.coordinates(True)
+        if opts.bounded:
+            additive = np.array([k in ("dh", "marker") for k in self.kinds])
+            xp = wrap_into(x0, problem.lower, problem.upper, self.circle | additive)
+            xp = np.where(additive, np.clip(xp, self.lower, self.upper), xp)
+            if np.any(xp != x0):
+                moved = [self.names[j] for j in np.flatnonzero(xp != x0)]
+                logger.info("initial values moved into the bounds: %s", ", ".join(moved))
+                state = set_additive(state, xp, problem)
+                x0 = state.coordinates(True)
+        self.state, self.x0 = state, x0
+        self.start_state = state  # a demotion may restart from here (see _accept)
+        free = problem.estimate.copy()
+        if opts.bounded:
+            free &= ~(problem.lower == problem.upper)
+        self.fcols = np.flatnonzero(free)
 
+        t0 = time.perf_counter()
+        self.s_cur = problem.sq_norms(state, self.obs)
+        self.timers["kin"] += time.perf_counter() - t0
+        self.nfev = 1
+        self.s_start = self.s_cur
+        self.c_scale = self.scale_of(self.s_cur) if problem.loss != "linear" else 1.0
+        self.cost = self.cost_of(self.s_cur)
+        self.initial_cost = self.cost
 
-def _full_circle(problem: CalibrationProblem) -> NDArray[np.bool_]:
-    """Angle parameters whose bounds span a whole turn (treated as unbounded, then wrapped)."""
-    names = problem.parameter_names
-    kinds = problem.parameter_kinds
-    return np.array(
-        [
-            k == "dh" and n.startswith(_ANGLE_PREFIXES) and (u - lo) >= TWO_PI - 1e-9
-            for n, k, lo, u in zip(names, kinds, problem.lower, problem.upper, strict=True)
-        ]
-    )
+        self.history: list[IterationRecord] = []
+        self.status: int | None = None
+        self.nit = self.njev = 0
+        self.lam = float(opts.damping)
+        self.nu = 2.0
+        self.optimality = float("nan")
+        self.warm_note = ""
+        self.ne: Any = None
+        self.scols = np.zeros(0, dtype=np.int64)
+        self.spos = np.zeros(0, dtype=np.int64)
+        self.scales = parameter_scales(problem, self.circle)
+        self.bp_final: BaseParameters | None = None
+        self.last_rank = 0
+        self.last_K: FloatArray | None = None
+        self.last_exprs: tuple[str, ...] = ()
+        self.last_obs = observability_indices(np.zeros((0, 0)), normal=True)
+        self.held_by_noise: list[str] = []
 
+    # ------------------------------------------------------------------ helpers
+    def scale_of(self, s: FloatArray) -> float:
+        """Robust loss scale: the given one, or 3 times the median residual norm."""
+        if self.problem.loss_scale is not None:
+            return float(self.problem.loss_scale)
+        med = float(np.median(np.sqrt(s))) if s.size else 0.0
+        return max(3.0 * med, 1e-12)
 
-def _wrap_into(
-    x: FloatArray, lo: FloatArray, hi: FloatArray, mask: NDArray[np.bool_]
-) -> FloatArray:
-    """Shift angles by multiples of 2 pi into [lo, hi] where possible (``mask`` entries)."""
-    out = x.copy()
-    for j in np.flatnonzero(mask):
-        if lo[j] <= out[j] <= hi[j] or not (np.isfinite(lo[j]) and np.isfinite(hi[j])):
-            continue
-        k = math.ceil((lo[j] - out[j]) / TWO_PI)
-        cand = out[j] + k * TWO_PI
-        if cand <= hi[j] + 1e-12:
-            out[j] = min(cand, hi[j])
-    return out
+    def cost_of(self, s: FloatArray) -> float:
+        """``0.5 sum rho(s_m)`` at the current loss scale."""
+        rho, _ = robust_rho(s, self.problem.loss, self.c_scale)
+        return 0.5 * float(np.sum(rho))
 
+    def point_weights(self, s: FloatArray) -> FloatArray | None:
+        """IRLS weights ``rho'(s_m)`` (None for the linear loss)."""
+        if self.problem.loss == "linear":
+            return None
+        _, drho = robust_rho(s, self.problem.loss, self.c_scale)
+        return drho
 
-def _set_additive(
-    state: CalibrationState, values: FloatArray, problem: CalibrationProblem
-) -> CalibrationState:
-    """Replace the DH and marker-position coordinates of ``state`` by ``values`` (N,)."""
-    n4 = problem.model.n_params
-    K = problem.n_markers
-    model = state.model.with_vector(values[:n4])
-    markers = values[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
-    return CalibrationState(model, state.frame, markers, state.marker_rotation)
+    def evaluate(self, st: CalibrationState, s: FloatArray) -> Any:
+        """Normal equations over the free columns at ``st`` (``s``: its squared norms)."""
+        ne = self.problem.normal_equations(st, self.obs, self.fcols, self.point_weights(s))
+        self.timers["kin"] += ne.kinematics_time
+        self.timers["ne"] += ne.accumulate_time
+        self.njev += 1
+        return ne
 
+    def sq_norms(self, st: CalibrationState) -> FloatArray:
+        """Squared residual norms at ``st`` (one forward pass)."""
+        t0 = time.perf_counter()
+        s = self.problem.sq_norms(st, self.obs)
+        self.timers["kin"] += time.perf_counter() - t0
+        self.nfev += 1
+        return s
 
-def _reset_coordinates(
-    state: CalibrationState, x0: FloatArray, columns: NDArray[np.int64], problem: CalibrationProblem
-) -> CalibrationState:
-    """``state`` with the coordinates ``columns`` set back to their values in ``x0``."""
-    c = state.coordinates(True)
-    c[columns] = x0[columns]
-    n4 = problem.model.n_params
-    K = problem.n_markers
-    touched = set(int(j) for j in columns)
+    def preference(self, H: FloatArray) -> FloatArray:
+        """Pivoting preference: column norm times bound width (unbounded ones first)."""
+        d = np.sqrt(np.clip(np.diag(H), 0.0, None))
+        rng = (self.problem.upper - self.problem.lower)[self.fcols]
+        big = np.isinf(rng) | self.circle[self.fcols]
+        finite_inf = d * np.where(big, 0.0, rng)
+        top = float(finite_inf.max()) if finite_inf.size and finite_inf.max() > 0 else 1.0
+        pref = np.where(big, 10.0 * top, finite_inf)
+        return np.maximum(pref, 1e-12 * top)
 
-    def pose(T: FloatArray, o: int) -> FloatArray:
-        if not touched & set(range(o, o + 6)):
-            return T
-        return _se3.transform(_se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
+    def base(self, H: FloatArray, **kw: Any) -> BaseParameters:
+        """Base parameters of ``H`` over the free columns."""
+        return base_parameters(H, [self.names[j] for j in self.fcols], normal=True, **kw)
 
-    model = state.model.with_vector(c[:n4])
-    model = dataclasses.replace(
-        model, base=pose(state.model.base, n4), tool=pose(state.model.tool, n4 + 6)
-    )
-    frame = pose(state.frame, n4 + 12)
-    markers = c[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
-    o = n4 + 18 + 3 * K
-    R_X = state.marker_rotation
-    if touched & {o, o + 1, o + 2}:
-        R_X = _se3.exp3(c[o : o + 3])
-    return CalibrationState(model, frame, markers, R_X)
+    # ------------------------------------------------------------------ phases
+    def warm_start(self) -> None:
+        """Iterate first on a strided subset when the data are large (coarse to fine)."""
+        opts, M = self.opts, self.obs.n_samples
+        if self.given_start or self.problem.loss != "linear" or M < WARM_START_MIN:
+            return
+        if opts.max_iter <= 0:
+            return
+        stride = math.ceil(M / WARM_START_SAMPLES)
+        sub = self.data.subset(np.arange(0, M, stride))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # the full-data run below reports what it finds
+            pre = run_levenberg_marquardt(
+                self.problem, sub, step=opts.step, solver_name=opts.solver_name,
+                bounded=opts.bounded, max_iter=opts.max_iter, damping=opts.damping,
+                ftol=max(opts.ftol, 1e-8), xtol=opts.xtol, gtol=opts.gtol, verbose=0,
+                _start=self.state,
+            )  # fmt: skip
+        self.nfev += pre.nfev
+        self.timers["kin"] += pre.timings.kinematics
+        self.timers["ne"] += pre.timings.normal_equations
+        self.timers["step"] += pre.timings.step
+        if pre.status >= 0 and np.isfinite(pre.cost) and self.fcols.size:
+            # the normal equations at the warm point also give its cost: keep them
+            ne_try = self.evaluate(pre.state, self.s_cur)
+            s_warm = ne_try.sq_norms
+            self.nfev += 1
+            if np.all(np.isfinite(s_warm)) and self.cost_of(s_warm) < self.cost:
+                self.state, self.s_cur, self.ne = pre.state, s_warm, ne_try
+                self.cost = self.cost_of(self.s_cur)
+                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
+                    self.lam = min(self.lam, max(pre.history[-1].damping, 1e-12))
+                self.warm_note = (
+                    f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
+                )
+                logger.info(
+                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
+                )
+        if opts.verbose == 2 and self.warm_note:
+            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
+
+    def start(self) -> None:
+        """Normal equations and the identifiable subset at the starting point."""
+        problem = self.problem
+        if not np.isfinite(self.cost):
+            self.status = -3
+        bp: BaseParameters | None = None
+        if self.status is None and self.fcols.size:
+            if self.ne is None:
+                self.ne = self.evaluate(self.state, self.s_cur)
+            if not (np.all(np.isfinite(self.ne.H)) and np.all(np.isfinite(self.ne.g))):
+                self.status = -3
+        else:
+            self.ne = None
+        if self.ne is not None and self.status is None:
+            bp = self.base(
+                self.ne.H, rank_tol=problem.rank_tol, preference=self.preference(self.ne.H)
+            )
+            self.scols = self.fcols[bp.independent] if problem.identifiable_only else self.fcols
+        self.spos = np.searchsorted(self.fcols, self.scols)  # positions of S inside F
+        if self.status is None and self.scols.size == 0:
+            self.status = 6
+        if self.opts.verbose == 2:
+            print(
+                f"{'iter':>5} {'cost':>14} {'trial cost':>14} {'lambda':>10} {'|step|':>10} "
+                f"{'ok':>3}"
+            )
+            print(f"{0:>5} {self.cost:>14.8g} {'':>14} {self.lam:>10.3g} {'':>10} {'':>3}")
+        if self.ne is not None and bp is not None:
+            self.last_obs = self.obs_of(self.ne.H)
+            self.last_K, self.last_rank, self.last_exprs = bp.K, bp.rank, bp.expressions
+        self.bp_final = bp
+
+    def obs_of(self, H: FloatArray) -> ObservabilityIndices:
+        """Observability indices of ``H`` on the estimated subset."""
+        return observability_indices(H[np.ix_(self.spos, self.spos)], normal=True)
+
+    def iterate(self) -> None:
+        """The Levenberg-Marquardt loop, until a stopping test sets :attr:`status`."""
+        opts = self.opts
+        accepted = True  # the first trial is evaluated optimistically (see _trial)
+        while self.status is None:
+            ne = self.ne
+            assert ne is not None
+            # columns that cannot move the residuals take no step (see scaled_system)
+            Hs, gs, d = scaled_system(
+                ne.H[np.ix_(self.spos, self.spos)], ne.g[self.spos], self.scales[self.scols]
+            )
+            rnorm = math.sqrt(max(2.0 * self.cost, 0.0))
+            self.optimality = float(np.max(np.abs(gs)) / rnorm) if rnorm > 0 else 0.0
+            if self.cost <= opts.cost_tol:
+                self.status = 4
+                break
+            if self.optimality <= opts.gtol:
+                self.status = 1
+                break
+            t0 = time.perf_counter()
+            gn = pinv_step(Hs, gs, 1e-12, gs, gs)
+            self.timers["step"] += time.perf_counter() - t0
+            if 0.5 * float(gs @ gn) <= opts.ftol * self.cost * 0.5:
+                self.status = 2
+                break
+            if self.nit >= opts.max_iter:
+                self.status = 0
+                break
+            x_cur = self.state.coordinates(True)
+            scols = self.scols
+            lb = np.full(scols.size, -np.inf)
+            ub = np.full(scols.size, np.inf)
+            if opts.bounded:
+                add = np.array([self.kinds[j] in ("dh", "marker") for j in scols])
+                lb = np.where(add, self.lower[scols] - x_cur[scols], -np.inf) * d
+                ub = np.where(add, self.upper[scols] - x_cur[scols], np.inf) * d
+            t0 = time.perf_counter()
+            ds = opts.step(Hs, gs, self.lam, lb, ub)
+            self.timers["step"] += time.perf_counter() - t0
+            self.nit += 1
+            dx = ds / d
+            step_norm = float(np.linalg.norm(dx))
+            pred = float(gs @ ds - 0.5 * ds @ (Hs @ ds))
+            trial, s_trial, ne_trial, trial_cost = self._trial(dx, optimistic=accepted)
+            accepted = bool(np.isfinite(trial_cost) and trial_cost < self.cost)
+            if accepted:
+                assert trial is not None and s_trial is not None
+                actual = self.cost - trial_cost
+                rho = actual / pred if pred > 0 else 0.0
+                self.lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+                self.nu = 2.0
+                x_norm = float(np.linalg.norm(x_cur[scols]))
+                self._accept(trial, s_trial, ne_trial, actual, step_norm, x_norm)
+            else:
+                self.lam *= self.nu
+                self.nu *= 2.0
+                if self.lam > MAX_DAMPING:
+                    finite = np.isfinite(trial_cost) or np.all(np.isfinite(dx))
+                    self.status = 5 if finite else -1
+            self._record(trial_cost, step_norm, accepted)
+
+    def _trial(
+        self, dx: FloatArray, optimistic: bool
+    ) -> tuple[CalibrationState | None, FloatArray | None, Any, float]:
+        """The trial point of step ``dx``, its squared norms, normal equations, cost.
+
+        After an accepted step the next one most likely is accepted too (``optimistic``):
+        the normal equations are then formed at the trial point at once (their residual
+        pass gives the trial cost), saving a separate forward pass per accepted step.
+        """
+        if not np.all(np.isfinite(dx)):
+            return None, None, None, float("nan")
+        problem = self.problem
+        delta = np.zeros(len(self.names))
+        delta[self.scols] = dx
+        trial = self.state.retract(delta)
+        if self.opts.bounded:
+            xt = trial.coordinates(True)
+            add_all = np.array([k in ("dh", "marker") for k in self.kinds])
+            clipped = np.where(add_all, np.clip(xt, self.lower, self.upper), xt)
+            if np.any(clipped != xt):
+                trial = set_additive(trial, clipped, problem)
+        ne_trial = None
+        with np.errstate(all="ignore"):
+            if problem.loss == "linear" and optimistic:
+                ne_trial = self.evaluate(trial, self.s_cur)
+                s_trial = ne_trial.sq_norms
+                self.nfev += 1
+            else:
+                s_trial = self.sq_norms(trial)
+        trial_cost = self.cost_of(s_trial) if np.all(np.isfinite(s_trial)) else float("nan")
+        return trial, s_trial, ne_trial, trial_cost
+
+    def _accept(
+        self,
+        trial: CalibrationState,
+        s_trial: FloatArray,
+        ne_trial: Any,
+        actual: float,
+        step_norm: float,
+        x_norm: float,
+    ) -> None:
+        """Move to the accepted trial point; update the subset; test convergence."""
+        problem, opts = self.problem, self.opts
+        self.state, self.s_cur = trial, s_trial
+        old_cost = self.cost
+        if problem.loss != "linear":
+            self.c_scale = self.scale_of(self.s_cur)
+        self.cost = self.cost_of(self.s_cur)
+        ne = ne_trial if ne_trial is not None else self.evaluate(self.state, self.s_cur)
+        self.ne = ne
+        if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
+            self.status = -1
+            return
+        pref = self.preference(ne.H)
+        bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
+        demoted = np.zeros(0, dtype=np.int64)
+        if problem.identifiable_only:
+            dof = max(ne.n_residuals - self.scols.size, 1)
+            sigma2 = 2.0 * ne.cost / dof
+            self.scols = update_subset(
+                ne.H, self.fcols, self.scols, bp_it, pref, sigma2, self.scales, problem.rank_tol
+            )
+            self.spos = np.searchsorted(self.fcols, self.scols)
+            demoted = self._hold_noise_directions(pref, sigma2)
+            if demoted.size:
+                ne = self.ne
+                pref = self.preference(ne.H)
+                bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
+            if bp_it.rank != self.scols.size:
+                # describe the subset actually kept (the same held parameters)
+                bp_it = self.base(
+                    ne.H, preference=favour(pref, self.spos), rank=int(self.scols.size)
+                )
+        self.bp_final = bp_it
+        self.last_rank, self.last_K, self.last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
+        self.last_obs = self.obs_of(ne.H)
+        if demoted.size:
+            pass  # the reset point is a new start: no convergence test yet
+        elif actual <= opts.ftol * old_cost:
+            self.status = 2
+        elif step_norm <= opts.xtol * (opts.xtol + x_norm):
+            self.status = 3
+
+    def _hold_noise_directions(self, pref: FloatArray, sigma2: float) -> NDArray[np.int64]:
+        """Hold the directions the noise decides, once the fit is at the noise level.
+
+        The fit is at the noise level when the Gauss-Newton model's minimum is at least
+        :data:`NOISE_LEVEL` of the cost; the noise variance is then that of the model's
+        minimum. The demoted parameters go back to their initial values; if that lands above
+        the initial cost (the others had moved with them), the run restarts from the
+        initial point. Returns the demoted columns (empty when nothing changed).
+        """
+        ne, problem = self.ne, self.problem
+        spos, scols = self.spos, self.scols
+        # the cost the normal equations model (IRLS-weighted for robust losses)
+        pw = self.point_weights(self.s_cur)
+        model_cost = 0.5 * float(np.sum(self.s_cur if pw is None else pw * self.s_cur))
+        H_s = ne.H[np.ix_(spos, spos)]
+        left = model_minimum(H_s, ne.g[spos], model_cost, self.scales[scols])
+        if left < NOISE_LEVEL:
+            return np.zeros(0, dtype=np.int64)
+        n_weak = noise_dominated(H_s, left * sigma2, self.scales[scols])
+        if not 0 < n_weak < scols.size:
+            return np.zeros(0, dtype=np.int64)
+        bp_w = base_parameters(
+            H_s, normal=True, preference=pref[spos], rank=int(scols.size - n_weak)
+        )
+        demoted = scols[~bp_w.independent]
+        self.scols = scols[bp_w.independent]
+        self.spos = np.searchsorted(self.fcols, self.scols)
+        names = self.names
+        logger.info(
+            "%s: the noise decides %d direction(s); held at their initial values: %s",
+            self.opts.solver_name, n_weak, ", ".join(names[j] for j in demoted),
+        )  # fmt: skip
+        self.held_by_noise.extend(names[j] for j in demoted)
+        state = reset_coordinates(self.state, self.x0, demoted, problem)
+        s = self.sq_norms(state)
+        if not self.cost_of(s) <= self.cost_of(self.s_start):
+            logger.info("%s: restarting from the initial point", self.opts.solver_name)
+            state, s = self.start_state, self.s_start
+        self.state, self.s_cur = state, s
+        if problem.loss != "linear":
+            self.c_scale = self.scale_of(self.s_cur)
+        self.cost = self.cost_of(self.s_cur)
+        self.ne = self.evaluate(self.state, self.s_cur)
+        self.lam, self.nu = float(self.opts.damping), 2.0
+        return demoted
+
+    def _record(self, trial_cost: float, step_norm: float, accepted: bool) -> None:
+        """History, the verbose table row and the callback of one iteration."""
+        self.history.append(
+            IterationRecord(
+                iteration=self.nit,
+                cost=self.cost,
+                trial_cost=trial_cost,
+                damping=self.lam,
+                step_norm=step_norm,
+                accepted=accepted,
+                rank=self.last_rank,
+                observability=self.last_obs,
+                identification_matrix=self.last_K,
+                base_parameters=self.last_exprs,
+                elapsed=time.perf_counter() - self.t_start,
+            )
+        )
+        if self.opts.verbose == 2:
+            print(
+                f"{self.nit:>5} {self.cost:>14.8g} {trial_cost:>14.8g} {self.lam:>10.3g} "
+                f"{step_norm:>10.3g} {'y' if accepted else 'n':>3}"
+            )
+        if self.opts.callback is not None:
+            try:
+                self.opts.callback(
+                    IntermediateResult(
+                        self.nit, self.state.coordinates(True), self.cost, self.lam, step_norm,
+                        accepted,
+                    )
+                )  # fmt: skip
+            except StopIteration:
+                self.status = -2 if self.status is None else self.status
+
+    def result(self) -> CalibrationResult:
+        """The :class:`CalibrationResult` of the finished run (and the warnings)."""
+        problem, opts = self.problem, self.opts
+        status = self.status
+        assert status is not None
+        names, N = self.names, len(self.names)
+        fcols, scols, spos = self.fcols, self.scols, self.spos
+        warn_held(problem, fcols, scols, self.bp_final, self.held_by_noise)
+        state = self.state
+        x = state.coordinates(True)
+        if opts.bounded and np.any(self.circle):
+            xw = wrap_into(x, problem.lower, problem.upper, self.circle)
+            if np.any(xw != x):
+                state = set_additive(state, xw, problem)
+                x = state.coordinates(True)
+        message = TERMINATION_MESSAGES[status] + self.warm_note
+        estimated = np.zeros(N, dtype=bool)
+        estimated[scols] = True
+        std = np.full(N, np.nan)
+        cov = np.zeros((scols.size, scols.size))
+        ne = self.ne
+        if ne is not None and scols.size and status != -1:
+            lin_cost = 0.5 * float(np.sum(self.s_cur))
+            dof = max(ne.n_residuals - scols.size, 1)
+            sd, cov = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
+            std[scols] = sd
+        identifiable = np.zeros(N, dtype=bool)
+        if self.bp_final is not None:
+            identifiable[fcols] = self.bp_final.identifiable
+        active, notes = bound_notes(
+            problem, x, estimated, opts.bounded, self.circle, opts.solver_name
+        )
+        message += notes
+        obs = self.obs
+        res_train = problem.residuals(state, obs)
+        train_err = compute_errors(problem, state, obs, res_train)
+        test_err = (
+            compute_errors(problem, state, self.test_obs) if self.test_obs is not None else None
+        )
+        outliers, thr = find_outliers(problem, state, obs, opts.outlier_threshold, res_train)
+        timers = self.timers
+        total = time.perf_counter() - self.t_start
+        base_final = self.bp_final
+        if base_final is None or len(base_final.names) != len(fcols):
+            base_final = base_parameters(np.zeros((0, 0)), [])
+        result = CalibrationResult(
+            x=x,
+            x0=self.x0,
+            success=status in (1, 2, 3, 4, 5, 6),
+            status=status,
+            message=message,
+            nit=self.nit,
+            nfev=self.nfev,
+            njev=self.njev,
+            cost=self.cost,
+            initial_cost=self.initial_cost,
+            optimality=self.optimality,
+            active_mask=active,
+            model=state.model,
+            parameter_names=names,
+            parameters=parameter_rows(problem, self.x0, x, std, estimated, identifiable),
+            std=std,
+            covariance=cov,
+            covariance_names=tuple(names[j] for j in scols),
+            measurement_frame=state.frame,
+            markers=tuple(state.marker_poses()),
+            history=tuple(self.history),
+            train_errors=train_err,
+            test_errors=test_err,
+            outliers=outliers,
+            outlier_threshold=thr,
+            rank=self.last_rank,
+            base=base_final,
+            observability=self.last_obs,
+            solver=opts.solver_name,
+            timings=Timings(
+                kinematics=timers["kin"],
+                normal_equations=timers["ne"],
+                step=timers["step"],
+                bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0),
+                total=total,
+            ),
+            problem=problem,
+            state=state,
+        )
+        if opts.verbose >= 1:
+            print(result.summary() if opts.verbose == 1 else f"{message} ({self.nit} iterations)")
+        logger.debug(
+            "%s: %s after %d iterations, cost %.6g", opts.solver_name, message, self.nit,
+            self.cost,
+        )  # fmt: skip
+        return result
 
 
 @blas_single_threaded
@@ -230,544 +671,17 @@ def run_levenberg_marquardt(
     Returns:
         A :class:`CalibrationResult` (never raises on non-convergence).
     """
-    _check_options(max_iter, damping, ftol, xtol, gtol, cost_tol, verbose)
-    t_start = time.perf_counter()
-    timers = {"kin": 0.0, "ne": 0.0, "step": 0.0}
-    obs = problem.observations(data)
-    test_obs = problem.observations(test) if test is not None else None
-    names = problem.parameter_names
-    N = len(names)
-    with_rot = True
-    kinds = problem.parameter_kinds
-    lower, upper = problem.lower.copy(), problem.upper.copy()
-    circle = _full_circle(problem)
-    if bounded:
-        lower[circle], upper[circle] = -np.inf, np.inf
-
-    t0 = time.perf_counter()
-    state = problem.initial_state(obs) if _start is None else _start
-    timers["kin"] += time.perf_counter() - t0
-    x0 = state.coordinates(with_rot)
-    if bounded:
-        additive = np.array([k in ("dh", "marker") for k in kinds])
-        xp = _wrap_into(x0, problem.lower, problem.upper, circle | additive)
-        xp = np.where(additive, np.clip(xp, lower, upper), xp)
-        if np.any(xp != x0):
-            moved = [names[j] for j in np.flatnonzero(xp != x0)]
-            logger.info("initial values moved into the bounds: %s", ", ".join(moved))
-            state = _set_additive(state, xp, problem)
-            x0 = state.coordinates(with_rot)
-
-    start_state = state  # a demotion may restart from here (see below)
-    requested = problem.estimate.copy()
-    free = requested.copy()
-    if bounded:
-        free &= ~(problem.lower == problem.upper)
-    fcols = np.flatnonzero(free)
-
-    # ---- robust loss state
-    loss = problem.loss
-    t0 = time.perf_counter()
-    s_cur = problem.sq_norms(state, obs)
-    timers["kin"] += time.perf_counter() - t0
-    nfev = 1
-    s_start = s_cur
-
-    def scale_of(s: FloatArray) -> float:
-        if problem.loss_scale is not None:
-            return float(problem.loss_scale)
-        med = float(np.median(np.sqrt(s))) if s.size else 0.0
-        return max(3.0 * med, 1e-12)
-
-    def cost_of(s: FloatArray, c: float) -> float:
-        rho, _ = robust_rho(s, loss, c)
-        return 0.5 * float(np.sum(rho))
-
-    c_scale = scale_of(s_cur) if loss != "linear" else 1.0
-    cost = cost_of(s_cur, c_scale)
-    initial_cost = cost
-
-    history: list[IterationRecord] = []
-    status: int | None = None
-    nit = njev = 0
-    lam = float(damping)
-    nu = 2.0
-    optimality = float("nan")
-
-    def evaluate(st: CalibrationState, s: FloatArray) -> Any:
-        nonlocal njev
-        ne = problem.normal_equations(st, obs, fcols, point_weights(s, c_scale))
-        timers["kin"] += ne.kinematics_time
-        timers["ne"] += ne.accumulate_time
-        njev += 1
-        return ne
-
-    def preference(H: FloatArray) -> FloatArray:
-        d = np.sqrt(np.clip(np.diag(H), 0.0, None))
-        rng = (problem.upper - problem.lower)[fcols]
-        big = np.isinf(rng) | circle[fcols]
-        finite_inf = d * np.where(big, 0.0, rng)
-        top = float(finite_inf.max()) if finite_inf.size and finite_inf.max() > 0 else 1.0
-        pref = np.where(big, 10.0 * top, finite_inf)
-        return np.maximum(pref, 1e-12 * top)
-
-    def point_weights(s: FloatArray, c: float) -> FloatArray | None:
-        if loss == "linear":
-            return None
-        _, drho = robust_rho(s, loss, c)
-        return drho
-
-    warm_note = ""
-    ne_warm = None
-    M = obs.n_samples
-    if _start is None and loss == "linear" and M >= WARM_START_MIN and max_iter > 0:
-        stride = math.ceil(M / WARM_START_SAMPLES)
-        sub = data.subset(np.arange(0, M, stride))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # the full-data run below reports what it finds
-            pre = run_levenberg_marquardt(
-                problem, sub, step=step, solver_name=solver_name, bounded=bounded,
-                max_iter=max_iter, damping=damping, ftol=max(ftol, 1e-8), xtol=xtol,
-                gtol=gtol, verbose=0, _start=state,
-            )  # fmt: skip
-        nfev += pre.nfev
-        timers["kin"] += pre.timings.kinematics
-        timers["ne"] += pre.timings.normal_equations
-        timers["step"] += pre.timings.step
-        if pre.status >= 0 and np.isfinite(pre.cost) and fcols.size:
-            # the normal equations at the warm point also give its cost: keep them
-            ne_try = evaluate(pre.state, s_cur)
-            s_warm = ne_try.sq_norms
-            nfev += 1
-            if np.all(np.isfinite(s_warm)) and cost_of(s_warm, c_scale) < cost:
-                state, s_cur, ne_warm = pre.state, s_warm, ne_try
-                cost = cost_of(s_cur, c_scale)
-                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
-                    lam = min(lam, max(pre.history[-1].damping, 1e-12))
-                warm_note = f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
-                logger.info(
-                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
-                )
-        if verbose == 2 and warm_note:
-            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
-
-    if not np.isfinite(cost):
-        status = -3
-    ne = None
-    bp: BaseParameters | None = None
-    if status is None and fcols.size:
-        ne = ne_warm if ne_warm is not None else evaluate(state, s_cur)
-        if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
-            status = -3
-    if ne is not None and status is None:
-        bp = base_parameters(
-            ne.H, [names[j] for j in fcols], normal=True, rank_tol=problem.rank_tol,
-            preference=preference(ne.H),
-        )  # fmt: skip
-        if problem.identifiable_only:
-            scols = fcols[bp.independent]
-        else:
-            scols = fcols
-    else:
-        scols = np.zeros(0, dtype=np.int64)
-    spos = np.searchsorted(fcols, scols)  # positions of S inside F
-
-    if status is None and scols.size == 0:
-        status = 6
-
-    if verbose == 2:
-        print(
-            f"{'iter':>5} {'cost':>14} {'trial cost':>14} {'lambda':>10} {'|step|':>10} {'ok':>3}"
-        )
-        print(f"{0:>5} {cost:>14.8g} {'':>14} {lam:>10.3g} {'':>10} {'':>3}")
-
-    scales = parameter_scales(problem, circle)
-
-    def obs_of(H: FloatArray) -> ObservabilityIndices:
-        return observability_indices(H[np.ix_(spos, spos)], normal=True)
-
-    last_obs = (
-        obs_of(ne.H)
-        if (ne is not None and bp is not None)
-        else observability_indices(np.zeros((0, 0)), normal=True)
-    )
-    last_K = bp.K if bp is not None else None
-    last_rank = bp.rank if bp is not None else 0
-    last_exprs = bp.expressions if bp is not None else ()
-    bp_final = bp
-
-    held_by_noise: list[str] = []
-    accepted = True  # the first trial is evaluated optimistically (see below)
-    while status is None:
-        assert ne is not None
-        # columns that cannot move the residuals take no step (see scaled_system)
-        Hs, gs, d = scaled_system(ne.H[np.ix_(spos, spos)], ne.g[spos], scales[scols])
-        rnorm = math.sqrt(max(2.0 * cost, 0.0))
-        optimality = float(np.max(np.abs(gs)) / rnorm) if rnorm > 0 else 0.0
-        if cost <= cost_tol:
-            status = 4
-            break
-        if optimality <= gtol:
-            status = 1
-            break
-        t0 = time.perf_counter()
-        gn = pinv_step(Hs, gs, 1e-12, gs, gs)
-        timers["step"] += time.perf_counter() - t0
-        if 0.5 * float(gs @ gn) <= ftol * cost * 0.5:
-            status = 2
-            break
-        if nit >= max_iter:
-            status = 0
-            break
-        x_cur = state.coordinates(with_rot)
-        lb = np.full(scols.size, -np.inf)
-        ub = np.full(scols.size, np.inf)
-        if bounded:
-            add = np.array([kinds[j] in ("dh", "marker") for j in scols])
-            lb = np.where(add, lower[scols] - x_cur[scols], -np.inf) * d
-            ub = np.where(add, upper[scols] - x_cur[scols], np.inf) * d
-        t0 = time.perf_counter()
-        ds = step(Hs, gs, lam, lb, ub)
-        timers["step"] += time.perf_counter() - t0
-        nit += 1
-        dx = ds / d
-        step_norm = float(np.linalg.norm(dx))
-        pred = float(gs @ ds - 0.5 * ds @ (Hs @ ds))
-        optimistic = accepted
-        accepted = False
-        trial_cost = float("nan")
-        if np.all(np.isfinite(dx)):
-            delta = np.zeros(N)
-            delta[scols] = dx
-            trial = state.retract(delta)
-            if bounded:
-                xt = trial.coordinates(with_rot)
-                add_all = np.array([k in ("dh", "marker") for k in kinds])
-                clipped = np.where(add_all, np.clip(xt, lower, upper), xt)
-                if np.any(clipped != xt):
-                    trial = _set_additive(trial, clipped, problem)
-            ne_trial = None
-            with np.errstate(all="ignore"):
-                if loss == "linear" and optimistic:
-                    # the last step was accepted, so this one most likely is too: form the
-                    # normal equations at the trial point at once (their residual pass gives
-                    # the trial cost), saving a separate forward pass per accepted step
-                    ne_trial = evaluate(trial, s_cur)
-                    s_trial = ne_trial.sq_norms
-                else:
-                    t0 = time.perf_counter()
-                    s_trial = problem.sq_norms(trial, obs)
-                    timers["kin"] += time.perf_counter() - t0
-            nfev += 1
-            trial_cost = cost_of(s_trial, c_scale) if np.all(np.isfinite(s_trial)) else np.nan
-            if np.isfinite(trial_cost) and trial_cost < cost:
-                accepted = True
-        if accepted:
-            actual = cost - trial_cost
-            rho = actual / pred if pred > 0 else 0.0
-            lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-            nu = 2.0
-            x_norm = float(np.linalg.norm(x_cur[scols]))
-            state = trial
-            s_cur = s_trial
-            old_cost = cost
-            if loss != "linear":
-                c_scale = scale_of(s_cur)
-            cost = cost_of(s_cur, c_scale)
-            ne = ne_trial if ne_trial is not None else evaluate(state, s_cur)
-            if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
-                status = -1
-            else:
-                fnames = [names[j] for j in fcols]
-                pref = preference(ne.H)
-                bp_it = base_parameters(
-                    ne.H, fnames, normal=True, rank_tol=problem.rank_tol, preference=pref
-                )
-                demoted = np.zeros(0, dtype=np.int64)
-                if problem.identifiable_only:
-                    dof = max(ne.n_residuals - scols.size, 1)
-                    sigma2 = 2.0 * ne.cost / dof
-                    scols = update_subset(
-                        ne.H, fcols, scols, bp_it, pref, sigma2, scales, problem.rank_tol
-                    )
-                    spos = np.searchsorted(fcols, scols)
-                    # the cost the normal equations model (IRLS-weighted for robust losses)
-                    pw = point_weights(s_cur, c_scale)
-                    model_cost = 0.5 * float(np.sum(s_cur if pw is None else pw * s_cur))
-                    left = model_minimum(
-                        ne.H[np.ix_(spos, spos)], ne.g[spos], model_cost, scales[scols]
-                    )
-                    if left >= NOISE_LEVEL:
-                        # the fit is at the noise level: hold the directions the noise decides,
-                        # with the noise variance of the local model's minimum
-                        n_weak = noise_dominated(
-                            ne.H[np.ix_(spos, spos)], left * sigma2, scales[scols]
-                        )
-                        if 0 < n_weak < scols.size:
-                            bp_w = base_parameters(
-                                ne.H[np.ix_(spos, spos)], normal=True, preference=pref[spos],
-                                rank=int(scols.size - n_weak),
-                            )  # fmt: skip
-                            demoted = scols[~bp_w.independent]
-                            scols = scols[bp_w.independent]
-                            spos = np.searchsorted(fcols, scols)
-                            logger.info(
-                                "%s: the noise decides %d direction(s); held at their initial "
-                                "values: %s", solver_name, n_weak,
-                                ", ".join(names[j] for j in demoted),
-                            )  # fmt: skip
-                            held_by_noise.extend(names[j] for j in demoted)
-                            # the other parameters moved along the same directions to make up
-                            # for the demoted ones: putting only those back can land far above
-                            # the initial cost; restart from the initial point then
-                            state = _reset_coordinates(state, x0, demoted, problem)
-                            t0 = time.perf_counter()
-                            s_cur = problem.sq_norms(state, obs)
-                            timers["kin"] += time.perf_counter() - t0
-                            nfev += 1
-                            if not cost_of(s_cur, c_scale) <= cost_of(s_start, c_scale):
-                                logger.info("%s: restarting from the initial point", solver_name)
-                                state, s_cur = start_state, s_start
-                            if loss != "linear":
-                                c_scale = scale_of(s_cur)
-                            cost = cost_of(s_cur, c_scale)
-                            ne = evaluate(state, s_cur)
-                            lam, nu = float(damping), 2.0
-                            pref = preference(ne.H)
-                            bp_it = base_parameters(
-                                ne.H, fnames, normal=True, rank_tol=problem.rank_tol,
-                                preference=pref,
-                            )  # fmt: skip
-                    if bp_it.rank != scols.size:
-                        # describe the subset actually kept (the same held parameters)
-                        bp_it = base_parameters(
-                            ne.H, fnames, normal=True, preference=_favour(pref, spos),
-                            rank=int(scols.size),
-                        )  # fmt: skip
-                bp_final = bp_it
-                last_rank, last_K, last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
-                last_obs = obs_of(ne.H)
-                if demoted.size:
-                    pass  # the reset point is a new start: no convergence test yet
-                elif actual <= ftol * old_cost:
-                    status = 2
-                elif step_norm <= xtol * (xtol + x_norm):
-                    status = 3
-        else:
-            lam *= nu
-            nu *= 2.0
-            if lam > MAX_DAMPING:
-                status = 5 if np.isfinite(trial_cost) or np.all(np.isfinite(dx)) else -1
-        history.append(
-            IterationRecord(
-                iteration=nit,
-                cost=cost,
-                trial_cost=trial_cost,
-                damping=lam,
-                step_norm=step_norm,
-                accepted=accepted,
-                rank=last_rank,
-                observability=last_obs,
-                identification_matrix=last_K,
-                base_parameters=last_exprs,
-                elapsed=time.perf_counter() - t_start,
-            )
-        )
-        if verbose == 2:
-            print(
-                f"{nit:>5} {cost:>14.8g} {trial_cost:>14.8g} {lam:>10.3g} {step_norm:>10.3g} "
-                f"{'y' if accepted else 'n':>3}"
-            )
-        if callback is not None:
-            try:
-                callback(
-                    IntermediateResult(
-                        nit, state.coordinates(with_rot), cost, lam, step_norm, accepted
-                    )
-                )
-            except StopIteration:
-                status = -2 if status is None else status
-
-    # ---- assemble the result
-    assert status is not None
-    _warn_held(problem, fcols, scols, bp_final, held_by_noise)
-    x = state.coordinates(with_rot)
-    if bounded and np.any(circle):
-        xw = _wrap_into(x, problem.lower, problem.upper, circle)
-        if np.any(xw != x):
-            state = _set_additive(state, xw, problem)
-            x = state.coordinates(with_rot)
-    success = status in (1, 2, 3, 4, 5, 6)
-    message = TERMINATION_MESSAGES[status] + warm_note
-    estimated = np.zeros(N, dtype=bool)
-    estimated[scols] = True
-    std = np.full(N, np.nan)
-    cov = np.zeros((scols.size, scols.size))
-    if ne is not None and scols.size and status != -1:
-        lin_cost = 0.5 * float(np.sum(s_cur))
-        dof = max(ne.n_residuals - scols.size, 1)
-        sd, cov = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
-        std[scols] = sd
-    identifiable = np.zeros(N, dtype=bool)
-    if bp_final is not None:
-        identifiable[fcols] = bp_final.identifiable
-    active, notes = _bound_notes(problem, x, estimated, bounded, circle, solver_name)
-    message += notes
-    rows = _parameter_rows(problem, x0, x, std, estimated, identifiable)
-    res_train = problem.residuals(state, obs)
-    train_err = compute_errors(problem, state, obs, res_train)
-    test_err = compute_errors(problem, state, test_obs) if test_obs is not None else None
-    outliers, thr = find_outliers(problem, state, obs, outlier_threshold, res_train)
-    total = time.perf_counter() - t_start
-    base_final = bp_final if bp_final is not None else base_parameters(np.zeros((0, 0)), [])
-    if bp_final is not None and len(base_final.names) != len(fcols):  # pragma: no cover
-        base_final = base_parameters(np.zeros((0, 0)), [])
-    result = CalibrationResult(
-        x=x,
-        x0=x0,
-        success=success,
-        status=status,
-        message=message,
-        nit=nit,
-        nfev=nfev,
-        njev=njev,
-        cost=cost,
-        initial_cost=initial_cost,
-        optimality=optimality,
-        active_mask=active,
-        model=state.model,
-        parameter_names=names,
-        parameters=rows,
-        std=std,
-        covariance=cov,
-        covariance_names=tuple(names[j] for j in scols),
-        measurement_frame=state.frame,
-        markers=tuple(state.marker_poses()),
-        history=tuple(history),
-        train_errors=train_err,
-        test_errors=test_err,
-        outliers=outliers,
-        outlier_threshold=thr,
-        rank=last_rank,
-        base=base_final,
-        observability=last_obs,
-        solver=solver_name,
-        timings=Timings(
-            kinematics=timers["kin"],
-            normal_equations=timers["ne"],
-            step=timers["step"],
-            bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0),
-            total=total,
-        ),
-        problem=problem,
-        state=state,
-    )
-    if verbose >= 1:
-        print(result.summary() if verbose == 1 else f"{message} ({nit} iterations)")
-    logger.debug("%s: %s after %d iterations, cost %.6g", solver_name, message, nit, cost)
-    return result
-
-
-def _warn_held(
-    problem: CalibrationProblem,
-    fcols: NDArray[np.int64],
-    scols: NDArray[np.int64],
-    bp_final: BaseParameters | None,
-    held_by_noise: list[str],
-) -> None:
-    """The :class:`RankDeficientWarning` naming the parameters held (or estimated anyway)."""
-    if bp_final is None:
-        return
-    names = problem.parameter_names
-    held = [names[j] for j in fcols if j not in set(scols.tolist())]
-    dependent = [names[j] for j in fcols[~bp_final.independent]]
-    if problem.identifiable_only and held:
-        noisy = (
-            f" ({', '.join(held_by_noise)}: along directions the measurement noise decides, "
-            f"standard deviation above {UNIDENTIFIED_FRACTION:g} of their range)"
-            if held_by_noise
-            else ""
-        )
-        warnings.warn(
-            f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
-            f"separately (rank {bp_final.rank}); held at their initial values: "
-            f"{', '.join(held)}{noisy}",
-            RankDeficientWarning,
-            stacklevel=external_stacklevel(),
-        )
-    elif not problem.identifiable_only and dependent:
-        warnings.warn(
-            f"the data cannot identify {len(dependent)} of the {fcols.size} requested "
-            f"parameters separately (rank {bp_final.rank}); estimated anyway "
-            f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
-            RankDeficientWarning,
-            stacklevel=external_stacklevel(),
-        )
-
-
-def _bound_notes(
-    problem: CalibrationProblem,
-    x: FloatArray,
-    estimated: NDArray[np.bool_],
-    bounded: bool,
-    circle: NDArray[np.bool_],
-    solver_name: str,
-) -> tuple[NDArray[np.int64], str]:
-    """Active-bound mask (N,) (-1 / 0 / +1) and the message notes on bounds."""
-    names = problem.parameter_names
-    N = len(names)
-    message = ""
-    active = np.zeros(N, dtype=np.int64)
-    if bounded:
-        tol = 1e-10 * np.maximum(1.0, np.abs(x))
-        active[(x - problem.lower <= tol) & estimated] = -1
-        active[(problem.upper - x <= tol) & estimated] = 1
-    if bounded and problem.default_bounded is not None:
-        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
-        if on_default:
-            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
-            message += (
-                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
-                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
-                "bounds if that limit is not intended."
-            )
-    if not bounded:
-        outside = [
-            names[j]
-            for j in np.flatnonzero(estimated)
-            if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
-        ]
-        if outside:
-            message += f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
-    return active, message
-
-
-def _parameter_rows(
-    problem: CalibrationProblem,
-    x0: FloatArray,
-    x: FloatArray,
-    std: FloatArray,
-    estimated: NDArray[np.bool_],
-    identifiable: NDArray[np.bool_],
-) -> tuple[ParameterRow, ...]:
-    """The per-parameter table of the result."""
-    names = problem.parameter_names
-    N = len(names)
-    joints = problem.parameter_joints
-    return tuple(
-        ParameterRow(
-            name=names[j],
-            joint=joints[j],
-            initial=float(x0[j]),
-            final=float(x[j]),
-            std=float(std[j]),
-            estimated=bool(estimated[j]),
-            identifiable=bool(identifiable[j]),
-            lower=float(problem.lower[j]),
-            upper=float(problem.upper[j]),
-        )
-        for j in range(N)
-    )
+    check_options(max_iter, damping, ftol, xtol, gtol, cost_tol, verbose)
+    opts = _Options(
+        step=step, solver_name=solver_name, bounded=bounded, max_iter=max_iter,
+        damping=damping, ftol=ftol, xtol=xtol, gtol=gtol, cost_tol=cost_tol, verbose=verbose,
+        callback=callback, outlier_threshold=outlier_threshold,
+    )  # fmt: skip
+    run = _Run(problem, data, test, opts, _start)
+    run.warm_start()
+    run.start()
+    run.iterate()
+    return run.result()
 
 
 __all__ = ["StepFunction", "external_stacklevel", "run_levenberg_marquardt"]

@@ -48,7 +48,7 @@ def parameter_scales(problem: CalibrationProblem, circle: NDArray[np.bool_]) -> 
     return out
 
 
-def _favour(pref: FloatArray, keep: NDArray[np.int64]) -> FloatArray:
+def favour(pref: FloatArray, keep: NDArray[np.int64]) -> FloatArray:
     """``pref`` with the entries ``keep`` made overwhelmingly preferred (kept independent)."""
     out = np.array(pref, dtype=float)
     out[keep] *= 1e6
@@ -100,7 +100,7 @@ def update_subset(
         return scols[bp_sub.independent]
     if bp_free.rank <= scols.size:
         return scols
-    bp_c = base_parameters(H, normal=True, rank_tol=rank_tol, preference=_favour(pref, spos))
+    bp_c = base_parameters(H, normal=True, rank_tol=rank_tol, preference=favour(pref, spos))
     cand = fcols[bp_c.independent]
     if cand.size <= scols.size or not np.all(np.isin(scols, cand)):
         return scols
@@ -185,6 +185,7 @@ __all__ = [
     "NOISE_LEVEL",
     "ROBUST_STD_FRACTION",
     "UNIDENTIFIED_FRACTION",
+    "favour",
     "model_minimum",
     "noise_dominated",
     "parameter_scales",

@@ -1,0 +1,246 @@
+"""Pieces of a Levenberg-Marquardt run: option checks, angles and bounds, result parts.
+
+The result parts are the held-parameter warning, the bound notes and the parameter table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import os
+import sys
+import warnings
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin import _se3
+from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
+from kalibrot_pin.identifiability import BaseParameters
+from kalibrot_pin.problem import (
+    DEFAULT_ANGLE_BOUND,
+    DEFAULT_LENGTH_BOUND,
+    CalibrationProblem,
+    CalibrationState,
+)
+from kalibrot_pin.result import ParameterRow
+from kalibrot_pin.solvers._subset import UNIDENTIFIED_FRACTION
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+TWO_PI = 2.0 * math.pi
+_ANGLE_PREFIXES = ("theta", "alpha", "beta")
+
+
+_PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+
+
+def external_stacklevel() -> int:
+    """``warnings.warn`` stack level of the first caller outside the package.
+
+    Counted from the function that calls this one (level 1), so that a warning issued deep
+    in the solver points at the user's line, whether it came through :func:`calibrate`,
+    :func:`kalibrot_pin.solvers.solve` or a solver module's ``solve``.
+    """
+    frame = sys._getframe(1)
+    level = 1
+    while frame is not None and os.path.abspath(frame.f_code.co_filename).startswith(_PACKAGE_DIR):
+        frame = frame.f_back  # type: ignore[assignment]
+        level += 1
+    return level
+
+
+def check_options(
+    max_iter: int, damping: float, ftol: float, xtol: float, gtol: float, cost_tol: float,
+    verbose: int,
+) -> None:  # fmt: skip
+    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
+        raise ProblemError(f"`max_iter` must be a non-negative integer, got {max_iter!r}")
+    if not (np.isfinite(damping) and damping > 0):
+        raise ProblemError(f"`damping` must be a positive number, got {damping!r}")
+    for name, v in (("ftol", ftol), ("xtol", xtol), ("gtol", gtol), ("cost_tol", cost_tol)):
+        if not (np.isfinite(v) and v >= 0):
+            raise ProblemError(f"`{name}` must be a non-negative number, got {v!r}")
+    if verbose not in (0, 1, 2):
+        raise ProblemError(f"`verbose` must be 0, 1 or 2, got {verbose!r}")
+
+
+def full_circle(problem: CalibrationProblem) -> NDArray[np.bool_]:
+    """Angle parameters whose bounds span a whole turn (treated as unbounded, then wrapped)."""
+    names = problem.parameter_names
+    kinds = problem.parameter_kinds
+    return np.array(
+        [
+            k == "dh" and n.startswith(_ANGLE_PREFIXES) and (u - lo) >= TWO_PI - 1e-9
+            for n, k, lo, u in zip(names, kinds, problem.lower, problem.upper, strict=True)
+        ]
+    )
+
+
+def wrap_into(x: FloatArray, lo: FloatArray, hi: FloatArray, mask: NDArray[np.bool_]) -> FloatArray:
+    """Shift angles by multiples of 2 pi into [lo, hi] where possible (``mask`` entries)."""
+    out = x.copy()
+    for j in np.flatnonzero(mask):
+        if lo[j] <= out[j] <= hi[j] or not (np.isfinite(lo[j]) and np.isfinite(hi[j])):
+            continue
+        k = math.ceil((lo[j] - out[j]) / TWO_PI)
+        cand = out[j] + k * TWO_PI
+        if cand <= hi[j] + 1e-12:
+            out[j] = min(cand, hi[j])
+    return out
+
+
+def set_additive(
+    state: CalibrationState, values: FloatArray, problem: CalibrationProblem
+) -> CalibrationState:
+    """Replace the DH and marker-position coordinates of ``state`` by ``values`` (N,)."""
+    n4 = problem.model.n_params
+    K = problem.n_markers
+    model = state.model.with_vector(values[:n4])
+    markers = values[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
+    return CalibrationState(model, state.frame, markers, state.marker_rotation)
+
+
+def reset_coordinates(
+    state: CalibrationState, x0: FloatArray, columns: NDArray[np.int64], problem: CalibrationProblem
+) -> CalibrationState:
+    """``state`` with the coordinates ``columns`` set back to their values in ``x0``."""
+    c = state.coordinates(True)
+    c[columns] = x0[columns]
+    n4 = problem.model.n_params
+    K = problem.n_markers
+    touched = set(int(j) for j in columns)
+
+    def pose(T: FloatArray, o: int) -> FloatArray:
+        if not touched & set(range(o, o + 6)):
+            return T
+        return _se3.transform(_se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
+
+    model = state.model.with_vector(c[:n4])
+    model = dataclasses.replace(
+        model, base=pose(state.model.base, n4), tool=pose(state.model.tool, n4 + 6)
+    )
+    frame = pose(state.frame, n4 + 12)
+    markers = c[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
+    o = n4 + 18 + 3 * K
+    R_X = state.marker_rotation
+    if touched & {o, o + 1, o + 2}:
+        R_X = _se3.exp3(c[o : o + 3])
+    return CalibrationState(model, frame, markers, R_X)
+
+
+def warn_held(
+    problem: CalibrationProblem,
+    fcols: NDArray[np.int64],
+    scols: NDArray[np.int64],
+    bp_final: BaseParameters | None,
+    held_by_noise: list[str],
+) -> None:
+    """The :class:`RankDeficientWarning` naming the parameters held (or estimated anyway)."""
+    if bp_final is None:
+        return
+    names = problem.parameter_names
+    held = [names[j] for j in fcols if j not in set(scols.tolist())]
+    dependent = [names[j] for j in fcols[~bp_final.independent]]
+    if problem.identifiable_only and held:
+        noisy = (
+            f" ({', '.join(held_by_noise)}: along directions the measurement noise decides, "
+            f"standard deviation above {UNIDENTIFIED_FRACTION:g} of their range)"
+            if held_by_noise
+            else ""
+        )
+        warnings.warn(
+            f"the data cannot identify {len(held)} of the {fcols.size} requested parameters "
+            f"separately (rank {bp_final.rank}); held at their initial values: "
+            f"{', '.join(held)}{noisy}",
+            RankDeficientWarning,
+            stacklevel=external_stacklevel(),
+        )
+    elif not problem.identifiable_only and dependent:
+        warnings.warn(
+            f"the data cannot identify {len(dependent)} of the {fcols.size} requested "
+            f"parameters separately (rank {bp_final.rank}); estimated anyway "
+            f"(identifiable_only=False), their values are arbitrary: {', '.join(dependent)}",
+            RankDeficientWarning,
+            stacklevel=external_stacklevel(),
+        )
+
+
+def bound_notes(
+    problem: CalibrationProblem,
+    x: FloatArray,
+    estimated: NDArray[np.bool_],
+    bounded: bool,
+    circle: NDArray[np.bool_],
+    solver_name: str,
+) -> tuple[NDArray[np.int64], str]:
+    """Active-bound mask (N,) (-1 / 0 / +1) and the message notes on bounds."""
+    names = problem.parameter_names
+    N = len(names)
+    message = ""
+    active = np.zeros(N, dtype=np.int64)
+    if bounded:
+        tol = 1e-10 * np.maximum(1.0, np.abs(x))
+        active[(x - problem.lower <= tol) & estimated] = -1
+        active[(problem.upper - x <= tol) & estimated] = 1
+    if bounded and problem.default_bounded is not None:
+        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
+        if on_default:
+            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
+            message += (
+                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
+                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
+                "bounds if that limit is not intended."
+            )
+    if not bounded:
+        outside = [
+            names[j]
+            for j in np.flatnonzero(estimated)
+            if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
+        ]
+        if outside:
+            message += f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
+    return active, message
+
+
+def parameter_rows(
+    problem: CalibrationProblem,
+    x0: FloatArray,
+    x: FloatArray,
+    std: FloatArray,
+    estimated: NDArray[np.bool_],
+    identifiable: NDArray[np.bool_],
+) -> tuple[ParameterRow, ...]:
+    """The per-parameter table of the result."""
+    names = problem.parameter_names
+    N = len(names)
+    joints = problem.parameter_joints
+    return tuple(
+        ParameterRow(
+            name=names[j],
+            joint=joints[j],
+            initial=float(x0[j]),
+            final=float(x[j]),
+            std=float(std[j]),
+            estimated=bool(estimated[j]),
+            identifiable=bool(identifiable[j]),
+            lower=float(problem.lower[j]),
+            upper=float(problem.upper[j]),
+        )
+        for j in range(N)
+    )
+
+
+__all__ = [
+    "bound_notes",
+    "check_options",
+    "external_stacklevel",
+    "full_circle",
+    "parameter_rows",
+    "reset_coordinates",
+    "set_additive",
+    "warn_held",
+    "wrap_into",
+]
