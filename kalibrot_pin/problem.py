@@ -42,6 +42,17 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._problem_options import (
+    DEFAULT_ANGLE_BOUND,
+    DEFAULT_LENGTH_BOUND,
+    bounds_option,
+    default_bounds,
+    default_mask,
+    markers_option,
+    mask_from,
+    measurement_frame_option,
+    weights_option,
+)
 from kalibrot_pin._se3 import adjoint
 from kalibrot_pin.dh import BASE_TOOL_NAMES, DHModel
 from kalibrot_pin.exceptions import DatasetError, ProblemError
@@ -66,11 +77,9 @@ ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
     "none": (),
 }
 DEFAULT_CHUNK = 4096
-"""At most this many (evenly strided) configurations register the initial frame and markers."""
+"""Configurations per chunk when the residuals and normal equations are accumulated."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 FD_STEP = 1e-6
-DEFAULT_LENGTH_BOUND = 0.1
-DEFAULT_ANGLE_BOUND = 0.3
 
 
 def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, FloatArray]:
@@ -279,54 +288,8 @@ class CalibrationProblem:
                 f"unknown orientation form {orientation!r}; expected one of {ORIENTATION_FORMS}"
             )
         n4 = model.n_params
-        # measurement frame
-        register = False
-        est_frame = False
-        if isinstance(measurement_frame, str):
-            if measurement_frame == "estimate":
-                frame, register, est_frame = np.eye(4), True, True
-            elif measurement_frame == "identity":
-                frame = np.eye(4)
-            else:
-                raise ProblemError(
-                    f"`measurement_frame` must be 'estimate', 'identity' or a (4, 4) array, "
-                    f"got {measurement_frame!r}"
-                )
-        else:
-            frame = np.array(measurement_frame, dtype=float)
-            if frame.shape != (4, 4):
-                raise ProblemError(f"`measurement_frame` must be (4, 4), got {frame.shape}")
-            _check_pose(frame, "measurement_frame")
-        # markers
-        est_markers = False
-        R_X = np.eye(3)
-        if markers is None or (isinstance(markers, str) and markers in ("none", "identity")):
-            mk = np.zeros((n_markers, 3))
-        elif isinstance(markers, str):
-            if markers != "estimate":
-                raise ProblemError(
-                    f"`markers` must be 'estimate', 'none' or arrays, got {markers!r}"
-                )
-            mk = np.zeros((n_markers, 3))
-            est_markers = True
-        else:
-            arr = np.array(markers, dtype=float)
-            if arr.ndim == 3 and arr.shape[1:] == (4, 4):
-                for k in range(arr.shape[0]):
-                    _check_pose(arr[k], f"markers[{k}]")
-                mk = arr[:, :3, 3]
-                if arr.shape[0]:
-                    R_X = arr[0, :3, :3]
-            elif arr.ndim == 2 and arr.shape == (4, 4) and n_markers <= 1:
-                _check_pose(arr, "markers")
-                mk = arr[None, :3, 3][:n_markers]
-                R_X = arr[:3, :3]
-            else:
-                mk = arr.reshape(-1, 3) if arr.size else np.zeros((0, 3))
-            if mk.shape[0] != n_markers:
-                raise ProblemError(
-                    f"`markers` gives {mk.shape[0]} markers but the data have {n_markers} points"
-                )
+        frame, register, est_frame = measurement_frame_option(measurement_frame)
+        mk, R_X, est_markers = markers_option(markers, n_markers)
         probe = cls(
             model=model,
             n_markers=n_markers,
@@ -338,66 +301,12 @@ class CalibrationProblem:
             markers=mk,
         )
         names = probe.parameter_names
-        N = len(names)
-        kinds = probe.parameter_kinds
-        # estimate mask
         if estimate is None:
-            mask = np.array([k == "dh" for k in kinds])
-            if est_frame:
-                mask |= np.array([k == "frame" for k in kinds])
-            if est_markers:
-                mask |= np.array([k == "marker" for k in kinds])
-                if orientation != "none":
-                    mask |= np.array([k == "marker_rot" for k in kinds])
+            mask = default_mask(probe.parameter_kinds, est_frame, est_markers, orientation)
         else:
-            mask = _mask_from(estimate, names, "estimate")
-        # weights
-        comps = probe.component_names
-        if weights is None:
-            w = np.ones(len(comps))
-        elif isinstance(weights, Mapping):
-            unknown = [k for k in weights if k not in comps]
-            if unknown:
-                raise ProblemError(
-                    f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
-                )
-            w = np.array([float(weights.get(c, 0.0)) for c in comps])
-        else:
-            w = np.array(weights, dtype=float).reshape(-1)
-            if w.shape != (len(comps),):
-                raise ProblemError(
-                    f"`weights` must have {len(comps)} entries ({list(comps)}), got {w.shape[0]}"
-                )
-        # bounds
-        lower, upper = default_bounds(probe)
-        defaulted = np.isfinite(lower) | np.isfinite(upper)
-        if bounds is not None:
-            if isinstance(bounds, Mapping):
-                for key, (lo, hi) in bounds.items():
-                    if key not in names:
-                        raise ProblemError(
-                            f"`bounds`: unknown parameter {key!r}; parameters are {list(names)}"
-                        )
-                    j = names.index(key)
-                    lower[j], upper[j] = float(lo), float(hi)
-                    defaulted[j] = False
-            else:
-                try:
-                    lo_arr = np.array(bounds[0], dtype=float).reshape(-1)
-                    hi_arr = np.array(bounds[1], dtype=float).reshape(-1)
-                except (TypeError, ValueError, IndexError) as err:
-                    raise ProblemError(f"`bounds` must be (lower, upper): {err}") from err
-                if lo_arr.shape == (n4,) and hi_arr.shape == (n4,):
-                    lower[:n4], upper[:n4] = lo_arr, hi_arr
-                    defaulted[:] = False
-                elif lo_arr.shape == (N,) and hi_arr.shape == (N,):
-                    lower, upper = lo_arr.copy(), hi_arr.copy()
-                    defaulted[:] = False
-                else:
-                    raise ProblemError(
-                        f"`bounds` arrays must have {n4} (DH) or {N} entries, got "
-                        f"{lo_arr.shape} and {hi_arr.shape}"
-                    )
+            mask = mask_from(estimate, names, "estimate")
+        w = weights_option(weights, probe.component_names)
+        lower, upper, defaulted = bounds_option(bounds, names, n4, *default_bounds(probe))
         return dataclasses.replace(
             probe,
             estimate=mask,
@@ -582,48 +491,9 @@ class CalibrationProblem:
         return _assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
-def _check_pose(T: FloatArray, name: str) -> None:
-    if not np.all(np.isfinite(T)) or not np.allclose(T[3], [0, 0, 0, 1]):
-        raise ProblemError(f"`{name}` must be a finite homogeneous transform")
-    R = T[:3, :3]
-    if np.abs(R.T @ R - np.eye(3)).max() > 1e-6 or np.linalg.det(R) < 0:
-        raise ProblemError(f"`{name}` rotation part is not a rotation matrix")
-
-
-def _mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: str) -> BoolArray:
-    if isinstance(value, str):
-        value = [value]
-    arr = np.asarray(value)
-    if arr.dtype == bool:
-        if arr.shape == (len(names),):
-            return arr.copy()
-        raise ProblemError(f"`{what}` mask must have {len(names)} entries, got {arr.shape}")
-    mask = np.zeros(len(names), dtype=bool)
-    for s in list(value):  # type: ignore[arg-type]
-        s = str(s)
-        if s not in names:
-            raise ProblemError(f"`{what}`: unknown parameter {s!r}; parameters are {list(names)}")
-        mask[names.index(s)] = True
-    return mask
-
-
-def default_bounds(problem: CalibrationProblem) -> tuple[FloatArray, FloatArray]:
-    """Default box bounds: DH lengths nominal +- 0.1 m, DH angles +- 0.3 rad, the rest free."""
-    N = len(problem.parameter_names)
-    lower = np.full(N, -np.inf)
-    upper = np.full(N, np.inf)
-    x = problem.model.vector
-    for j, name in enumerate(problem.model.parameter_names):
-        half = (
-            DEFAULT_LENGTH_BOUND
-            if name[0] in ("d", "a") and not name.startswith("alpha")
-            else DEFAULT_ANGLE_BOUND
-        )
-        lower[j], upper[j] = x[j] - half, x[j] + half
-    return lower, upper
-
-
 __all__ = [
+    "DEFAULT_ANGLE_BOUND",
+    "DEFAULT_LENGTH_BOUND",
     "FD_STEP",
     "FRAME_NAMES",
     "JACOBIAN_METHODS",
