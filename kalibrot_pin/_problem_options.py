@@ -129,7 +129,14 @@ def weights_option(
                 f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
             )
         return np.array([float(weights.get(c, 0.0)) for c in comps])
-    w = np.array(weights, dtype=float).reshape(-1)
+    hint = " (noise-level weights: auto_weights=True)" if isinstance(weights, str) else ""
+    try:
+        w = np.array(weights, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise ProblemError(
+            f"`weights` must be a mapping component -> weight or {len(comps)} numbers "
+            f"({list(comps)}), got {weights!r}{hint}"
+        ) from None
     if w.shape != (len(comps),):
         raise ProblemError(
             f"`weights` must have {len(comps)} entries ({list(comps)}), got {w.shape[0]}"

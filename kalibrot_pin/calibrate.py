@@ -90,6 +90,7 @@ def calibrate(
             weights settle (usually 2-3 calibrations). ``weights`` give the start and
             which components are used. The result's ``variance_components`` holds the
             noise levels. Needs ``loss="linear"``; no effect with position-only data.
+            ``verbose`` and ``callback`` see the iterations of every round.
         orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's
             4 quaternion rows, sign aligned to the measurement) or ``"none"``. With
             position-only data ``"log"`` falls back to ``"none"``.

@@ -140,3 +140,11 @@ def test_redundancy_shares_add_up(log_sp, log_so, m, seed):
     # the weights they imply put both groups' variance factors on the positions' one
     assert vc.weights[:3] == (1.0, 1.0, 1.0)
     assert vc.weights[3] > 0
+
+
+def test_weights_that_are_not_numbers_get_a_clear_error():
+    train = _data(_truth(8), 30, 9, 1e-3, 1e-2)
+    with pytest.raises(ProblemError, match=r"`weights` must be a mapping .*auto_weights=True"):
+        calibrate(NOMINAL, train, weights="auto")
+    with pytest.raises(ProblemError, match=r"`weights` must be a mapping component -> weight"):
+        calibrate(NOMINAL, train, weights=[1, 1, 1, "a", 1, 1])
