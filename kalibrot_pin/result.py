@@ -6,6 +6,11 @@ Field names follow SciPy's ``OptimizeResult`` where they apply (``x``, ``success
 markers, a per-parameter table, the per-iteration history, errors on the training and
 test sets, an outlier report, identifiability and timings. :meth:`CalibrationResult.to_dict`
 is JSON-ready (format ``"kalibrot-pin/result@1"``).
+
+The small records (:class:`IntermediateResult`, :class:`IterationRecord`,
+:class:`ParameterRow`, :class:`Timings`) are defined in :mod:`kalibrot_pin._records`, the
+errors and outliers (:class:`ErrorReport`, :func:`compute_errors`, :class:`Outlier`,
+:func:`find_outliers`) in :mod:`kalibrot_pin._errors`; both are re-exported here.
 """
 
 from __future__ import annotations
@@ -17,11 +22,19 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _se3
+from kalibrot_pin._errors import ErrorReport, Outlier, compute_errors, find_outliers
+from kalibrot_pin._records import (
+    IntermediateResult,
+    IterationRecord,
+    ParameterRow,
+    Timings,
+    _f,
+)
 from kalibrot_pin.dh import DHModel
 from kalibrot_pin.identifiability import BaseParameters, ObservabilityIndices
 from kalibrot_pin.kinematics import as_configurations
 from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.problem import CalibrationProblem, CalibrationState, Observations
+from kalibrot_pin.problem import CalibrationProblem, CalibrationState
 from kalibrot_pin.weighting import VarianceComponents
 
 FloatArray = NDArray[np.float64]
@@ -42,282 +55,6 @@ TERMINATION_MESSAGES: dict[int, str] = {
     "precision of the cost.",
     6: "Nothing to estimate: no free identifiable parameter.",
 }
-
-
-def _f(v: float) -> float | None:
-    return float(v) if v is not None and np.isfinite(v) else None
-
-
-@dataclass(frozen=True)
-class IntermediateResult:
-    """What the ``callback`` receives after every iteration.
-
-    Attributes:
-        nit: Iteration number (1-based). x: current coordinates (N,). cost: current cost.
-        damping: LM damping after the iteration. step_norm: norm of the tried step.
-        accepted: whether the step was accepted.
-    """
-
-    nit: int
-    x: FloatArray
-    cost: float
-    damping: float
-    step_norm: float
-    accepted: bool
-
-
-@dataclass(frozen=True)
-class IterationRecord:
-    """One iteration of the solver.
-
-    Attributes:
-        iteration: 1-based iteration number.
-        cost: Cost after the iteration (the accepted one).
-        trial_cost: Cost at the tried point.
-        damping: LM damping lambda used for the step.
-        step_norm: Euclidean norm of the step (parameter units).
-        accepted: Whether the step was accepted.
-        rank: Rank of the column-scaled Jacobian of the requested parameters.
-        observability: Observability indices on the estimated subset.
-        identification_matrix: K (N_req, N_req) over the requested parameters, or None.
-        base_parameters: Base parameter expressions at this iteration.
-        elapsed: Seconds since the start.
-    """
-
-    iteration: int
-    cost: float
-    trial_cost: float
-    damping: float
-    step_norm: float
-    accepted: bool
-    rank: int
-    observability: ObservabilityIndices | None
-    identification_matrix: FloatArray | None
-    base_parameters: tuple[str, ...]
-    elapsed: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary (without K)."""
-        return {
-            "iteration": self.iteration,
-            "cost": _f(self.cost),
-            "trial_cost": _f(self.trial_cost),
-            "damping": _f(self.damping),
-            "step_norm": _f(self.step_norm),
-            "accepted": self.accepted,
-            "rank": self.rank,
-            "observability": None if self.observability is None else self.observability.to_dict(),
-            "elapsed": self.elapsed,
-        }
-
-
-@dataclass(frozen=True)
-class ParameterRow:
-    """One parameter of the table: values in metres / radians (coordinates).
-
-    ``estimated``: moved by the solver; ``identifiable``: identifiable on its own from the
-    data (not only in a combination).
-    """
-
-    name: str
-    joint: str
-    initial: float
-    final: float
-    std: float
-    estimated: bool
-    identifiable: bool
-    lower: float
-    upper: float
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        return {
-            "name": self.name,
-            "joint": self.joint,
-            "initial": self.initial,
-            "final": self.final,
-            "std": _f(self.std),
-            "estimated": self.estimated,
-            "identifiable": self.identifiable,
-            "lower": _f(self.lower),
-            "upper": _f(self.upper),
-        }
-
-
-@dataclass(frozen=True)
-class ErrorReport:
-    """Prediction errors on a set of measurements.
-
-    Attributes:
-        n_samples: Number of configurations.
-        components: Component names (x, y, z, then the orientation components).
-        mse: Mean squared error per component (over markers for x, y, z) [m^2 or rad^2].
-        r2: Coefficient of determination per component (None when undefined).
-        position_rms: ``sqrt(mean ||p_meas - p_pred||^2)`` over points [m].
-        orientation_rms: RMS of the rotation angle of ``R_meas^T R_pred`` [rad] (or None).
-        max_position_error: Largest point distance [m].
-    """
-
-    n_samples: int
-    components: tuple[str, ...]
-    mse: dict[str, float]
-    r2: dict[str, float | None]
-    position_rms: float | None
-    orientation_rms: float | None
-    max_position_error: float | None
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        return {
-            "n_samples": self.n_samples,
-            "mse": {k: _f(v) for k, v in self.mse.items()},
-            "r2": {k: _f(v) if v is not None else None for k, v in self.r2.items()},
-            "position_rms": _f(self.position_rms) if self.position_rms is not None else None,
-            "orientation_rms": _f(self.orientation_rms)
-            if self.orientation_rms is not None
-            else None,
-            "max_position_error": _f(self.max_position_error)
-            if self.max_position_error is not None
-            else None,
-        }
-
-
-@dataclass(frozen=True)
-class Outlier:
-    """A suspicious configuration: source-file row, index, and how far off it is."""
-
-    row: int
-    index: int
-    position_error: float
-    orientation_error: float | None
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dictionary."""
-        return {
-            "row": self.row,
-            "index": self.index,
-            "position_error": self.position_error,
-            "orientation_error": self.orientation_error,
-        }
-
-
-@dataclass(frozen=True)
-class Timings:
-    """Wall-clock seconds: chain passes (FK + Jacobian), normal equations, steps, the rest."""
-
-    kinematics: float
-    normal_equations: float
-    step: float
-    bookkeeping: float
-    total: float
-
-    def to_dict(self) -> dict[str, float]:
-        """JSON-ready dictionary."""
-        return {
-            "kinematics": self.kinematics,
-            "normal_equations": self.normal_equations,
-            "step": self.step,
-            "bookkeeping": self.bookkeeping,
-            "total": self.total,
-        }
-
-
-def compute_errors(
-    problem: CalibrationProblem,
-    state: CalibrationState,
-    obs: Observations,
-    residuals: FloatArray | None = None,
-) -> ErrorReport:
-    """Errors of the model at ``state`` on the observations (all components, unweighted).
-
-    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
-    """
-    res = problem.residuals(state, obs) if residuals is None else residuals  # (M, rows)
-    K = problem.n_markers
-    comps = problem.component_names
-    mse: dict[str, float] = {}
-    r2: dict[str, float | None] = {}
-    pos_rms = max_pos = None
-    if K:
-        dp = res[:, : 3 * K].reshape(-1, K, 3)
-        for c in range(3):
-            e = dp[:, :, c]
-            mse[comps[c]] = float(np.mean(e * e))
-            y = obs.points[:, :, c]
-            sst = float(np.sum((y - y.mean()) ** 2))
-            r2[comps[c]] = 1.0 - float(np.sum(e * e)) / sst if sst > 1e-300 else None
-        dist2 = np.sum(dp * dp, axis=2)
-        pos_rms = float(np.sqrt(dist2.mean()))
-        max_pos = float(np.sqrt(dist2.max()))
-    ori_rms = None
-    if problem.orientation != "none" and obs.rotations is not None:
-        o = res[:, 3 * K :]
-        if problem.orientation == "log":
-            signal = _se3.log3(obs.rotations)
-        else:
-            assert obs.quaternions is not None
-            signal = obs.quaternions
-        for c, name in enumerate(comps[3:]):
-            mse[name] = float(np.mean(o[:, c] ** 2))
-            y = signal[:, c]
-            sst = float(np.sum((y - y.mean()) ** 2))
-            r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
-        _, R_pred = problem.predict(state, obs.q)
-        ang = np.linalg.norm(_se3.log3(np.einsum("mji,mjk->mik", obs.rotations, R_pred)), axis=1)
-        ori_rms = float(np.sqrt(np.mean(ang**2)))
-    return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos)
-
-
-def find_outliers(
-    problem: CalibrationProblem,
-    state: CalibrationState,
-    obs: Observations,
-    threshold: float | None = None,
-    residuals: FloatArray | None = None,
-) -> tuple[tuple[Outlier, ...], float]:
-    """Configurations whose point error exceeds ``threshold`` [m] (default 3 robust sigmas).
-
-    The robust sigma is ``1.4826 · median(|r|)`` over the weighted position components; the
-    default threshold on the per-configuration distance is ``3 sigma sqrt(k)`` with k the
-    number of used position rows per configuration.
-
-    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
-
-    Returns:
-        ``(outliers, threshold)``, worst first.
-    """
-    K = problem.n_markers
-    res = problem.residuals(state, obs) if residuals is None else residuals
-    ang = None
-    if problem.orientation != "none" and obs.rotations is not None:
-        _, R_pred = problem.predict(state, obs.q)
-        ang = np.linalg.norm(_se3.log3(np.einsum("mji,mjk->mik", obs.rotations, R_pred)), axis=1)
-    if K:
-        used = np.tile(problem.weights[:3] > 0, K)
-        dp = res[:, : 3 * K][:, used]
-        e = np.sqrt(np.sum(dp * dp, axis=1))
-        if threshold is None:
-            sigma = 1.4826 * float(np.median(np.abs(dp))) if dp.size else 0.0
-            threshold = 3.0 * sigma * np.sqrt(max(int(used.sum()), 1))
-    elif ang is not None:
-        e = ang
-        if threshold is None:
-            threshold = 3.0 * 1.4826 * float(np.median(ang))
-    else:  # pragma: no cover - a problem always has points or orientation
-        return (), float("nan")
-    thr = float(threshold)
-    idx = np.flatnonzero(e > thr) if thr > 0 else np.zeros(0, dtype=int)
-    idx = idx[np.argsort(-e[idx])]
-    out = tuple(
-        Outlier(
-            row=int(obs.rows[i]),
-            index=int(i),
-            position_error=float(e[i]),
-            orientation_error=None if ang is None else float(ang[i]),
-        )
-        for i in idx
-    )
-    return out, thr
 
 
 def _pose_dict(T: FloatArray) -> dict[str, list[float]]:
