@@ -27,9 +27,7 @@ link per DH frame and a ``tool`` link).
 from __future__ import annotations
 
 import logging
-import math
 import os
-import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -37,7 +35,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import _io, _se3
-from kalibrot_pin.dh import DHModel, split_link
+from kalibrot_pin._urdf_generate import urdf_from_dh
+from kalibrot_pin._urdf_text import _indent_before, _scan_joints, _set_attr, origin_attributes
+from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import OutputError, URDFError
 from kalibrot_pin.urdf import URDFChain, dh_frames, joint_frames, parse_urdf
 
@@ -47,28 +47,6 @@ logger = logging.getLogger(__name__)
 MEASUREMENT_FRAME_LINK = "measurement_frame"
 MARKER_LINK_PREFIX = "marker_"
 _UNCHANGED_TOL = 1e-14
-
-
-# ----------------------------------------------------------------------------- numbers
-def _fmt(x: float) -> str:
-    x = float(x)
-    if abs(x) < 1e-15:
-        return "0"
-    s = repr(x)
-    return s[:-2] if s.endswith(".0") else s
-
-
-def _rpy(R: FloatArray) -> FloatArray:
-    import pinocchio as pin
-
-    return np.asarray(pin.rpy.matrixToRpy(np.ascontiguousarray(R)), dtype=float)
-
-
-def origin_attributes(T: FloatArray) -> tuple[str, str]:
-    """URDF ``(xyz, rpy)`` attribute strings of a (4, 4) transform (round-trip exact)."""
-    xyz = " ".join(_fmt(v) for v in T[:3, 3])
-    rpy = " ".join(_fmt(v) for v in _rpy(T[:3, :3]))
-    return xyz, rpy
 
 
 def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
@@ -90,77 +68,6 @@ def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
     ):
         raise URDFError(f"{what} is not a rigid transform (rotation not orthonormal)")
     return arr
-
-
-# ----------------------------------------------------------------------------- XML scan
-_MASK_RE = re.compile(r"<!--.*?-->|<!\[CDATA\[.*?\]\]>|<\?.*?\?>|<!DOCTYPE[^>]*>", re.S)
-_TAG_RE = re.compile(r"<(/?)([A-Za-z_][\w:.\-]*)((?:[^>\"']|\"[^\"]*\"|'[^']*')*?)(/?)>")
-_NAME_RE = re.compile(r"\bname\s*=\s*(?:\"([^\"]*)\"|'([^']*)')")
-
-
-def _mask(text: str) -> str:
-    return _MASK_RE.sub(lambda m: " " * len(m.group(0)), text)
-
-
-class _Span:
-    __slots__ = ("start", "start_tag_end", "end", "origin")
-
-    def __init__(self, start: int, start_tag_end: int) -> None:
-        self.start = start
-        self.start_tag_end = start_tag_end
-        self.end = -1
-        self.origin: tuple[int, int] | None = None
-
-
-def _scan_joints(text: str, source: str) -> tuple[dict[str, _Span], int, int]:
-    """Spans of top-level ``<joint>`` elements, end of ``<robot>`` start tag, ``</robot>``."""
-    masked = _mask(text)
-    stack: list[str] = []
-    joints: dict[str, _Span] = {}
-    current: _Span | None = None
-    robot_open = robot_close = -1
-    for m in _TAG_RE.finditer(masked):
-        closing, tag, attrs, selfclose = m.group(1), m.group(2), m.group(3), m.group(4)
-        if closing:
-            if not stack or stack[-1] != tag:
-                raise URDFError(f"{source}: unbalanced </{tag}> at character {m.start()}")
-            stack.pop()
-            if tag == "joint" and current is not None and len(stack) == 1:
-                current.end = m.end()
-                current = None
-            if tag == "robot" and not stack:
-                robot_close = m.start()
-            continue
-        if tag == "robot" and not stack:
-            robot_open = m.end()
-        if tag == "joint" and stack == ["robot"] and not selfclose:
-            nm = _NAME_RE.search(attrs)
-            if nm:
-                current = _Span(m.start(), m.end())
-                joints[nm.group(1) if nm.group(1) is not None else nm.group(2)] = current
-        if tag == "origin" and stack == ["robot", "joint"] and current is not None:
-            if current.origin is None:
-                current.origin = (m.start(), m.end())
-        if not selfclose:
-            stack.append(tag)
-    if robot_open < 0 or robot_close < 0:
-        raise URDFError(f"{source}: no <robot> ... </robot> element")
-    return joints, robot_open, robot_close
-
-
-def _set_attr(tag: str, attr: str, value: str) -> str:
-    pat = re.compile(r"(\b" + attr + r"\s*=\s*)(\"[^\"]*\"|'[^']*')")
-    if pat.search(tag):
-        return pat.sub(lambda m: m.group(1) + f'"{value}"', tag, count=1)
-    m = re.match(r"<origin\b", tag)
-    assert m is not None
-    return tag[: m.end()] + f' {attr}="{value}"' + tag[m.end() :]
-
-
-def _indent_before(text: str, pos: int) -> str:
-    line_start = text.rfind("\n", 0, pos) + 1
-    prefix = text[line_start:pos]
-    return prefix if prefix.strip() == "" else ""
 
 
 # ----------------------------------------------------------------------------- export
@@ -385,126 +292,6 @@ def _check_output(path: str | os.PathLike[str], *, force: bool, inputs: Sequence
         raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
     if not out.parent.is_dir():
         raise OutputError(f"output directory {out.parent} does not exist")
-
-
-# ----------------------------------------------------------------------------- generation
-def _cylinder_visual(vec: FloatArray, radius: float, material: str) -> str:
-    """A cylinder visual from the link origin to ``vec`` (3,) [m] (empty if too short)."""
-    length = float(np.linalg.norm(vec))
-    if length < 1e-6:
-        return ""
-    z = vec / length
-    ref = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-    x = np.cross(ref, z)
-    x /= np.linalg.norm(x)
-    T = _se3.transform(np.column_stack([x, np.cross(z, x), z]), 0.5 * vec)
-    xyz, rpy = origin_attributes(T)
-    return (
-        "    <visual>\n"
-        f'      <origin xyz="{xyz}" rpy="{rpy}"/>\n'
-        f'      <geometry><cylinder radius="{_fmt(radius)}" length="{_fmt(length)}"/></geometry>\n'
-        f'      <material name="{material}"/>\n'
-        "    </visual>\n"
-    )
-
-
-def _joint_visual(axis: int, radius: float) -> str:
-    z = np.zeros(3)
-    z[axis] = 1.0
-    rot = {0: "0 1.5707963267948966 0", 1: "-1.5707963267948966 0 0", 2: "0 0 0"}[axis]
-    return (
-        "    <visual>\n"
-        f'      <origin xyz="0 0 0" rpy="{rot}"/>\n'
-        f'      <geometry><cylinder radius="{_fmt(1.5 * radius)}" '
-        f'length="{_fmt(4 * radius)}"/></geometry>\n'
-        '      <material name="joint"/>\n'
-        "    </visual>\n"
-    )
-
-
-def urdf_from_dh(model: DHModel, *, name: str | None = None, link_radius: float = 0.02) -> str:
-    """Generate a URDF from a bare DH model (simple cylinder visuals, no meshes).
-
-    The tree is ``base_link -> frame_0 -> [joint i] -> link_i -> frame_i -> ... -> tool``:
-    ``frame_k`` links sit at DH frame k, ``link_i`` at the frame right after joint i's
-    elementary motion (the joint's axis is one of its x/y/z axes), ``tool`` at
-    ``frame_n · tool``. Joint names are :attr:`DHModel.joint_names`; limits come from
-    ``joint_limits`` (default +-pi rad, +-1 m; infinite revolute limits give continuous
-    joints). The FK from ``base_link`` to ``tool`` equals the model's.
-
-    Args:
-        model: The DH model (world frame = ``base_link``).
-        name: Robot name (default ``model.name``).
-        link_radius: Radius of the link cylinders [m].
-
-    Returns:
-        The URDF XML text.
-    """
-    robot = name if name is not None else model.name
-    lines = [
-        '<?xml version="1.0"?>',
-        f"<!-- Generated by kalibrot_pin.urdf_export.urdf_from_dh from a {model.convention} "
-        f"DH model ({model.n_joints} joints). -->",
-        f'<robot name="{robot}">',
-        '  <material name="link"><color rgba="0.75 0.75 0.78 1"/></material>',
-        '  <material name="joint"><color rgba="0.9 0.45 0.1 1"/></material>',
-        '  <link name="base_link"/>',
-    ]
-    lines += _fixed_joint_lines("frame_0_joint", "base_link", "frame_0", np.asarray(model.base))
-    lines.append('  <link name="frame_0"/>')
-    for i in range(model.n_joints):
-        pre, kind, axis, post = split_link(model, i)
-        jname = model.joint_names[i]
-        lo, hi = (
-            (-math.pi, math.pi)
-            if model.joint_limits is None and kind == "R"
-            else (-1.0, 1.0)
-            if model.joint_limits is None
-            else tuple(float(v) for v in model.joint_limits[i])
-        )
-        jtype = "revolute" if kind == "R" else "prismatic"
-        if kind == "R" and math.isinf(lo) and math.isinf(hi):
-            jtype = "continuous"
-        ax = ["0", "0", "0"]
-        ax[axis] = "1"
-        xyz, rpy = origin_attributes(pre)
-        lines += [
-            f'  <joint name="{jname}" type="{jtype}">',
-            f'    <parent link="frame_{i}"/>',
-            f'    <child link="link_{i + 1}"/>',
-            f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
-            f'    <axis xyz="{" ".join(ax)}"/>',
-        ]
-        if jtype != "continuous":
-            lim_lo = _fmt(lo) if math.isfinite(lo) else "-1e9"
-            lim_hi = _fmt(hi) if math.isfinite(hi) else "1e9"
-            lines.append(
-                f'    <limit lower="{lim_lo}" upper="{lim_hi}" effort="100" velocity="2"/>'
-            )
-        lines.append("  </joint>")
-        vis = _joint_visual(axis, link_radius) + _cylinder_visual(post[:3, 3], link_radius, "link")
-        lines.append(f'  <link name="link_{i + 1}">\n{vis}  </link>')
-        lines += _fixed_joint_lines(f"frame_{i + 1}_joint", f"link_{i + 1}", f"frame_{i + 1}", post)
-        lines.append(f'  <link name="frame_{i + 1}"/>')
-    n = model.n_joints
-    lines += _fixed_joint_lines("tool_joint", f"frame_{n}", "tool", np.asarray(model.tool))
-    tool_vis = _cylinder_visual(np.asarray(model.tool)[:3, 3], 0.5 * link_radius, "link")
-    lines.append(
-        f'  <link name="tool">\n{tool_vis}  </link>' if tool_vis else '  <link name="tool"/>'
-    )
-    lines.append("</robot>")
-    return "\n".join(lines) + "\n"
-
-
-def _fixed_joint_lines(name: str, parent: str, child: str, T: FloatArray) -> list[str]:
-    xyz, rpy = origin_attributes(T)
-    return [
-        f'  <joint name="{name}" type="fixed">',
-        f'    <parent link="{parent}"/>',
-        f'    <child link="{child}"/>',
-        f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
-        "  </joint>",
-    ]
 
 
 __all__ = [
