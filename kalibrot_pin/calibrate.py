@@ -240,9 +240,10 @@ def _reweighted(
         new = np.asarray(vc.weights, dtype=float)
         on = used > 0
         change = float(np.max(np.abs(np.log(new[on] / used[on]))))
-        if verbose:
-            ratio = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
-            print(f"weights round {rounds}: noise {ratio}; weight change {change:.3g}")
+        noise = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
+        logger.info("auto_weights round %d: noise %s; weight change %.3g", rounds, noise, change)
+        if verbose == 2:  # a line of the per-iteration output (the solver's verbose table)
+            print(f"weights round {rounds}: noise {noise}; weight change {change:.3g}")
         if change <= math.log1p(WEIGHT_RTOL):
             converged = True
             break

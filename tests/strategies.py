@@ -1,4 +1,4 @@
-"""Hypothesis strategies shared by the tests: random DH robots and configurations."""
+"""Shared by the tests: hypothesis strategies (random DH robots, configurations) and robots."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import strategies as st
 
 from kalibrot_pin import DHModel
-from kalibrot_pin._se3 import exp3, transform
+from kalibrot_pin._se3 import exp3, exp6, transform
 
 
 @st.composite
@@ -65,3 +65,25 @@ def ur5_like(joint_names: tuple[str, ...] = ()) -> DHModel:
         [0.082, 0, 0, 0],
     ]
     return DHModel(params, "rrrrrr", joint_names=joint_names)
+
+
+def arm6(name: str | None = None) -> DHModel:
+    """A 6R arm (standard DH) of the solver tests: UR-like offsets, a spherical-ish wrist."""
+    return DHModel(
+        [
+            [0.35, 0.0, 0.05, np.pi / 2],
+            [0.0, np.pi / 2, 0.45, 0.0],
+            [0.0, 0.0, 0.05, np.pi / 2],
+            [0.40, 0.0, 0.0, -np.pi / 2],
+            [0.0, 0.0, 0.0, np.pi / 2],
+            [0.08, 0.0, 0.0, 0.0],
+        ],
+        "rrrrrr",
+        name=name,
+    )
+
+
+SENSOR_FRAME = exp6(np.array([1.2, -0.4, 0.3, 0.2, -0.1, 0.7]))
+"""A tracker pose ``T_sensor_world`` far from the identity."""
+MARKER_POSE = exp6(np.array([0.03, -0.02, 0.06, 0.1, 0.2, -0.3]))
+"""A marker pose in the tool frame, off the last axis."""

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import MARKER_POSE, SENSOR_FRAME, arm6
 
-from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
 from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning, SolverNotFound
@@ -18,20 +18,9 @@ from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.simulate import paper_3r, paper_stanford, simulate_measurements
 from kalibrot_pin.solvers import available_solvers, get_solver
 
-NOMINAL = DHModel(
-    [
-        [0.35, 0.0, 0.05, np.pi / 2],
-        [0.0, np.pi / 2, 0.45, 0.0],
-        [0.0, 0.0, 0.05, np.pi / 2],
-        [0.40, 0.0, 0.0, -np.pi / 2],
-        [0.0, 0.0, 0.0, np.pi / 2],
-        [0.08, 0.0, 0.0, 0.0],
-    ],
-    "rrrrrr",
-    name="arm6",
-)
-FRAME = _se3.exp6(np.array([1.2, -0.4, 0.3, 0.2, -0.1, 0.7]))
-MARKER = _se3.exp6(np.array([0.03, -0.02, 0.06, 0.1, 0.2, -0.3]))
+NOMINAL = arm6(name="arm6")
+FRAME = SENSOR_FRAME
+MARKER = MARKER_POSE
 
 
 def _truth(seed=0):

@@ -8,27 +8,16 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import MARKER_POSE, SENSOR_FRAME, arm6
 
-from kalibrot_pin import _se3
 from kalibrot_pin.calibrate import calibrate
-from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import DataWarning, ProblemError, RankDeficientWarning
 from kalibrot_pin.simulate import simulate_measurements
 from kalibrot_pin.weighting import variance_components
 
-NOMINAL = DHModel(
-    [
-        [0.35, 0.0, 0.05, np.pi / 2],
-        [0.0, np.pi / 2, 0.45, 0.0],
-        [0.0, 0.0, 0.05, np.pi / 2],
-        [0.40, 0.0, 0.0, -np.pi / 2],
-        [0.0, 0.0, 0.0, np.pi / 2],
-        [0.08, 0.0, 0.0, 0.0],
-    ],
-    "rrrrrr",
-)
-FRAME = _se3.exp6(np.array([1.2, -0.4, 0.3, 0.2, -0.1, 0.7]))
-MARKER = _se3.exp6(np.array([0.03, -0.02, 0.06, 0.1, 0.2, -0.3]))
+NOMINAL = arm6()
+FRAME = SENSOR_FRAME
+MARKER = MARKER_POSE
 
 
 def _truth(seed):
