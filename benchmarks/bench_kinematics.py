@@ -24,7 +24,7 @@ import tracemalloc
 
 import numpy as np
 
-from kalibrot_pin import DHModel, forward_kinematics, pose_jacobian, to_pinocchio_model
+from kalibrot_pin.model import DHModel, forward_kinematics, pose_jacobian, to_pinocchio_model
 
 
 def iiwa() -> DHModel:

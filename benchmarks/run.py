@@ -68,7 +68,7 @@ def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
     """numpy.loadtxt of the CSV + a Pinocchio forwardKinematics loop over every row."""
     import pinocchio as pin
 
-    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.urdf import load_robot_chain
 
     chain = load_robot_chain("panda", PANDA_TIP)
     model = chain.pinocchio_model()
@@ -89,7 +89,7 @@ def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
 
 BASELINE_SCRIPT = """
 import sys, numpy as np, pinocchio as pin
-from kalibrot_pin.robots import load_robot_chain
+from kalibrot_pin.urdf.robots import load_robot_chain
 chain = load_robot_chain("panda", "panda_hand_tcp")
 model = chain.pinocchio_model(); data = model.createData(); fid = chain.tip_frame_id
 header = open(sys.argv[1], encoding="utf-8").readline().strip().split(",")
@@ -115,11 +115,11 @@ def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
     """
     import warnings
 
-    from kalibrot_pin._threads import single_threaded_blas
-    from kalibrot_pin.dataset import read_measurements
+    from kalibrot_pin.data.csv import read_measurements
     from kalibrot_pin.problem import CalibrationProblem
-    from kalibrot_pin.robots import load_robot_chain
-    from kalibrot_pin.solvers.pinv import pinv_step
+    from kalibrot_pin.solvers._step import pinv_step
+    from kalibrot_pin.solvers._threads import single_threaded_blas
+    from kalibrot_pin.urdf import load_robot_chain
 
     chain = load_robot_chain("panda", PANDA_TIP)
     data = read_measurements(train, joint_names=joint_names)
@@ -145,10 +145,9 @@ def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
 
 def make_panda_data(workdir: Path, m_train: int, tag: str) -> tuple[Path, Path, Path]:
     """Simulated Panda measurements (train + 5,000 test) from one perturbed true robot."""
-    from kalibrot_pin.dataset import write_measurements
-    from kalibrot_pin.robots import load_robot_chain
-    from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
-    from kalibrot_pin.urdf_export import write_calibrated_urdf
+    from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.data.csv import write_measurements
+    from kalibrot_pin.urdf import load_robot_chain, write_calibrated_urdf
 
     train, test, true_urdf = (
         workdir / f"{tag}_train.csv",
@@ -173,10 +172,11 @@ def make_panda_data(workdir: Path, m_train: int, tag: str) -> tuple[Path, Path, 
 
 def make_stanford_data(workdir: Path) -> tuple[Path, Path]:
     """W1: the paper's Stanford arm, paper protocol, full pose of a tracked frame."""
-    from kalibrot_pin._se3 import exp3, transform
-    from kalibrot_pin.dataset import write_measurements
-    from kalibrot_pin.model_io import write_dh_model
-    from kalibrot_pin.simulate import paper_stanford, perturb_model, simulate_measurements
+    from kalibrot_pin.data import perturb_model, simulate_measurements
+    from kalibrot_pin.data.csv import write_measurements
+    from kalibrot_pin.data.model_file import write_dh_model
+    from kalibrot_pin.data.paper import paper_stanford
+    from kalibrot_pin.geometry import exp3, transform
 
     data_path, model_path = workdir / "w1_stanford.csv", workdir / "w1_stanford_nominal.json"
     if data_path.exists() and model_path.exists():
@@ -251,10 +251,10 @@ def startup_times() -> dict[str, float]:
 
 def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float]:
     """W1 with analytic vs finite-difference Jacobians (library call, same options)."""
-    from kalibrot_pin.calibrate import calibrate
-    from kalibrot_pin.dataset import read_measurements
-    from kalibrot_pin.model_io import read_dh_model
+    from kalibrot_pin.data.csv import read_measurements
+    from kalibrot_pin.data.model_file import read_dh_model
     from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.solvers import calibrate
 
     spec = read_dh_model(model_path)
     data = read_measurements(data_path, joint_names=spec.model.joint_names)
@@ -293,7 +293,7 @@ def main() -> None:
     print("startup:", {k: round(v, 3) for k, v in report["startup"].items()})  # type: ignore[union-attr]
     floor = math.sqrt(3.0) * NOISE
     w2_wall: dict[str, float] = {}
-    from kalibrot_pin.robots import load_robot_chain
+    from kalibrot_pin.urdf import load_robot_chain
 
     joint_names = list(load_robot_chain("panda", PANDA_TIP).joint_names)
     for w in args.workloads:

@@ -27,16 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kalibrot_pin import (
-    calibrate,
-    load_robot_chain,
-    perturb_model,
-    random_configurations,
-    simulate_measurements,
-    write_calibrated_urdf,
-    write_measurements,
-)
-from kalibrot_pin._se3 import matrix_from_rpy, transform
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data.csv import write_measurements
+from kalibrot_pin.geometry import matrix_from_rpy, transform
+from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.urdf import load_robot_chain, write_calibrated_urdf
 
 NOISE = 5e-5  # tracker noise per coordinate [m]
 MARKER = np.array([0.01, -0.02, 0.10])  # reflector in the tool frame [m]

@@ -26,17 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kalibrot_pin import (
-    calibrate,
-    dh_from_urdf,
-    forward_kinematics,
-    load_robot_chain,
-    perturb_model,
-    random_configurations,
-    simulate_measurements,
-    write_calibrated_urdf,
-    write_static_html,
-)
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.model import forward_kinematics
+from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.urdf import dh_from_urdf, load_robot_chain, write_calibrated_urdf
+from kalibrot_pin.viewer import write_static_html
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -101,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     write_static_html(html, nominal, calibrated, q=q[:20], force=True)
     print(f"wrote {html} ({html.stat().st_size / 1e6:.1f} MB, self-contained)")
     if args.show:
-        from kalibrot_pin import start_viewer
+        from kalibrot_pin.viewer import start_viewer
 
         live = start_viewer(nominal, calibrated, q=q[:20], open=True)
         input(f"meshcat at {live.url}; press Enter to stop ")

@@ -27,15 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from kalibrot_pin import (
-    base_parameters,
-    load_robot_chain,
-    observability_indices,
-    plots,
-    pose_jacobian,
-    random_configurations,
-)
-from kalibrot_pin.dh import BASE_TOOL_NAMES
+from kalibrot_pin import plots
+from kalibrot_pin.analysis import base_parameters, observability_indices
+from kalibrot_pin.data import random_configurations
+from kalibrot_pin.model import BASE_TOOL_NAMES, pose_jacobian
+from kalibrot_pin.urdf import load_robot_chain
 
 SIGMA = 5e-5  # position noise per coordinate [m]
 

@@ -8,8 +8,8 @@ Step by step, for the planar 3R arm (Table Ia), the Stanford arm (Table Ib) and 
 KUKA-size 7R arm of Kalibrot's tests:
 
 1. take the paper's true and initial DH tables, bounds, estimated parameters and pose
-   components (:func:`kalibrot_pin.paper_3r`, :func:`~kalibrot_pin.paper_stanford`,
-   :func:`~kalibrot_pin.paper_kuka`);
+   components (:func:`kalibrot_pin.data.paper.paper_3r`, :func:`~kalibrot_pin.data.paper.paper_stanford`,
+   :func:`~kalibrot_pin.data.paper.paper_kuka`);
 2. simulate the paper's protocol: 51 samples of a sinusoid for each of the 2^n - 1 subsets
    of moving joints, Gaussian noise of 0.1 m on x, y, z and 0.05 on every quaternion
    component (positions only for the 7R arm, as in Kalibrot's test);
@@ -34,17 +34,12 @@ from pathlib import Path
 
 import numpy as np
 
-from kalibrot_pin import (
-    base_parameters,
-    calibrate,
-    forward_kinematics,
-    paper_3r,
-    paper_kuka,
-    paper_stanford,
-    plots,
-    pose_jacobian,
-)
-from kalibrot_pin.simulate import COMPONENTS, simulate_measurements
+from kalibrot_pin import plots
+from kalibrot_pin.analysis import base_parameters
+from kalibrot_pin.data import simulate_measurements
+from kalibrot_pin.data.paper import COMPONENTS, paper_3r, paper_kuka, paper_stanford
+from kalibrot_pin.model import forward_kinematics, pose_jacobian
+from kalibrot_pin.solvers import calibrate
 
 NOISE_POSITION = 0.1  # [m], the paper's noise on x, y, z
 NOISE_QUATERNION = 0.05  # on each quaternion component

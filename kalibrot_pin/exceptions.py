@@ -67,3 +67,19 @@ class RankDeficientWarning(KalibrotWarning):
 
 class DataWarning(KalibrotWarning):
     """Something in the data looks suspicious (ignored column, unit slip, outliers)."""
+
+
+__all__ = [
+    "ConventionError",
+    "DataWarning",
+    "DatasetError",
+    "FrameNotFound",
+    "KalibrotError",
+    "KalibrotWarning",
+    "ModelError",
+    "OutputError",
+    "ProblemError",
+    "RankDeficientWarning",
+    "SolverNotFound",
+    "URDFError",
+]

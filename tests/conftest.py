@@ -13,7 +13,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from hypothesis import settings  # noqa: E402
 
-from kalibrot_pin import DHModel  # noqa: E402
+from kalibrot_pin.model import DHModel  # noqa: E402
 
 # CI runs the property tests with a fixed seed (reproducible failures, no flaky runs);
 # locally every run explores new examples. `HYPOTHESIS_PROFILE=dev pytest` forces that in CI.

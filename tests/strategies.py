@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 from hypothesis import strategies as st
 
-from kalibrot_pin import DHModel
-from kalibrot_pin._se3 import exp3, exp6, transform
+from kalibrot_pin.geometry import exp3, exp6, transform
+from kalibrot_pin.model import DHModel
 
 
 @st.composite

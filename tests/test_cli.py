@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from kalibrot_pin.cli import main
-from kalibrot_pin.dataset import read_measurements, write_measurements
-from kalibrot_pin.robots import load_robot_chain
-from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data.csv import read_measurements, write_measurements
+from kalibrot_pin.urdf import load_robot_chain
 
 REPO = Path(__file__).resolve().parents[1]
 PLANAR = REPO / "urdf" / "planar_3r.urdf"

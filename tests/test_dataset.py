@@ -1,4 +1,4 @@
-"""Tests of the measurement CSV format (kalibrot_pin.dataset)."""
+"""Tests of the measurement CSV format (kalibrot_pin.data.csv)."""
 
 from __future__ import annotations
 
@@ -11,15 +11,15 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import _se3
-from kalibrot_pin.dataset import (
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.data.csv import (
     parse_measurements,
     read_kalibrot_pair,
     read_measurements,
     write_measurements,
 )
 from kalibrot_pin.exceptions import DatasetError, DataWarning, OutputError
-from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.geometry import se3
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 FIGAROH = SHARED / "datasets" / "figaroh-plus"
@@ -33,7 +33,7 @@ def _random_set(rng: np.random.Generator, m: int, n: int, k: int, ori: bool) -> 
         q=rng.uniform(-3, 3, (m, n)),
         joint_names=[f"q{i + 1}" for i in range(n)],
         points=rng.normal(size=(m, k, 3)),
-        rotations=_se3.matrix_from_quat(quat) if ori else None,
+        rotations=se3.matrix_from_quat(quat) if ori else None,
     )
 
 
@@ -89,20 +89,20 @@ def test_degrees_scale_rpy_and_revolute_joints():
     text = _csv("q1,d2,x,y,z,phix,phiy,phiz", "90,0.5,1,2,3,0,0,180")
     d = parse_measurements(text, angle_unit="deg", prismatic_joints=["d2"])
     np.testing.assert_allclose(d.q, [[math.pi / 2, 0.5]])
-    np.testing.assert_allclose(d.rotations[0], _se3.rot_z(math.pi), atol=1e-15)
+    np.testing.assert_allclose(d.rotations[0], se3.rot_z(math.pi), atol=1e-15)
 
 
 def test_rpy_convention_is_rz_ry_rx():
     r, p, y = 0.3, -0.4, 1.2
     d = parse_measurements(_csv("q1,x1,y1,z1,phix1,phiy1,phiz1", f"0,1,2,3,{r},{p},{y}"))
-    expected = _se3.rot_z(y) @ _se3.rot_y(p) @ _se3.rot_x(r)
+    expected = se3.rot_z(y) @ se3.rot_y(p) @ se3.rot_x(r)
     np.testing.assert_allclose(d.rotations[0], expected, atol=1e-15)
 
 
 def test_quaternion_order_is_xyzw_and_small_errors_renormalised():
     s = math.sqrt(0.5)
     d = parse_measurements(_csv("q1,x,y,z,qx,qy,qz,qw", f"0,0,0,0,0,0,{s * 1.0005},{s}"))
-    np.testing.assert_allclose(d.rotations[0], _se3.rot_z(math.pi / 2), atol=1e-3)
+    np.testing.assert_allclose(d.rotations[0], se3.rot_z(math.pi / 2), atol=1e-3)
     assert abs(np.linalg.det(d.rotations[0]) - 1) < 1e-12
 
 
@@ -252,7 +252,7 @@ def test_figaroh_ur10_rpy(figaroh):
     assert d.n_samples == 23 and d.joint_names[0] == "shoulder_pan_joint"
     np.testing.assert_array_equal(d.q, raw[:, 6:])
     np.testing.assert_array_equal(d.points[:, 0], raw[:, :3])
-    np.testing.assert_allclose(d.rotations, _se3.matrix_from_rpy(raw[:, 3:6]), atol=0)
+    np.testing.assert_allclose(d.rotations, se3.matrix_from_rpy(raw[:, 3:6]), atol=0)
 
 
 def test_figaroh_tiago_four_markers(figaroh):
@@ -282,7 +282,7 @@ def test_kalibrot_pair(stem):
     P = np.loadtxt(pf, delimiter=",", skiprows=1)
     np.testing.assert_array_equal(d.q, Q)
     np.testing.assert_array_equal(d.points[:, 0], P[:, :3])
-    dots = np.abs(np.sum(_se3.quat_from_matrix(d.rotations) * P[:, 3:], axis=1))
+    dots = np.abs(np.sum(se3.quat_from_matrix(d.rotations) * P[:, 3:], axis=1))
     np.testing.assert_allclose(dots, 1.0, atol=1e-14)
 
 
@@ -313,10 +313,10 @@ def _valid_text(rng: np.random.Generator) -> tuple[str, tuple[str, ...]]:
     blocks = [d.q, d.points.reshape(d.n_samples, -1)]
     if fmt == "quat":
         header += ["qx", "qy", "qz", "qw"]
-        blocks.append(_se3.quat_from_matrix(d.rotations))
+        blocks.append(se3.quat_from_matrix(d.rotations))
     elif fmt == "rpy":
         header += ["phix", "phiy", "phiz"]
-        blocks.append(_se3.rpy_from_matrix(d.rotations))
+        blocks.append(se3.rpy_from_matrix(d.rotations))
     rows = [",".join(map(repr, r)) for r in np.hstack(blocks).tolist()]
     return _csv(",".join(header), *rows), d.joint_names
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from kalibrot_pin.cli import main
-from kalibrot_pin.datasets import (
+from kalibrot_pin.data.datasets import (
     DATASET_FORMAT,
     dataset_from_dict,
     find_datasets,
@@ -18,8 +18,8 @@ from kalibrot_pin.datasets import (
     load_dataset,
     read_dataset,
 )
+from kalibrot_pin.data.model_file import read_dh_model
 from kalibrot_pin.exceptions import DatasetError, OutputError
-from kalibrot_pin.model_io import read_dh_model
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 FIG = SHARED / "datasets" / "figaroh-plus"
@@ -97,7 +97,7 @@ def test_paper_sets_match_the_kalibrot_files(paper: Path) -> None:
     """Our simulator + the paper's trajectories give the Kalibrot noise-free 3R file."""
     if not KAL.is_dir():
         pytest.skip("../shared/datasets/kalibrot missing")
-    from kalibrot_pin.dataset import read_kalibrot_pair
+    from kalibrot_pin.data.csv import read_kalibrot_pair
 
     ref = read_kalibrot_pair(KAL / "Q_3r_2.csv", KAL / "P_m_3r_2.csv")
     ours = load_dataset(paper / "paper-3r").train

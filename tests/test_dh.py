@@ -3,8 +3,8 @@ import pytest
 from hypothesis import given, settings
 from strategies import dh_models
 
-from kalibrot_pin import ConventionError, DHModel, ModelError
-from kalibrot_pin.dh import link_transform, split_link
+from kalibrot_pin.exceptions import ConventionError, ModelError
+from kalibrot_pin.model import DHModel, link_transform, split_link
 
 
 def test_parameter_names_and_vector(stanford):

@@ -10,24 +10,23 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import ur5_like
 
-from kalibrot_pin import _se3
-from kalibrot_pin.calibrate import calibrate
-from kalibrot_pin.dataset import read_measurements, write_measurements
-from kalibrot_pin.diagnostics import (
+from kalibrot_pin.analysis import (
     IMPROVEMENT_RATIO,
     check_data,
     diagnose,
     orientation_residual,
     position_residual,
 )
+from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measurements
+from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import DatasetError, DataWarning
-from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import CalibrationProblem
-from kalibrot_pin.simulate import perturb_model, simulate_measurements
+from kalibrot_pin.solvers import calibrate
 
 P2 = np.pi / 2
 UR5 = ur5_like(("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
-FRAME = _se3.transform(_se3.rot_z(0.3) @ _se3.rot_x(0.2), [1.0, 2.0, 0.5])
+FRAME = se3.transform(se3.rot_z(0.3) @ se3.rot_x(0.2), [1.0, 2.0, 0.5])
 MARKER = [0.05, 0.0, 0.02]
 
 
@@ -138,8 +137,8 @@ def test_joint_limits_are_checked():
 @pytest.mark.parametrize("order", [(3, 0, 1, 2), (1, 2, 3, 0)])
 def test_quaternion_component_order_is_detected(order):
     data = _data()
-    q = _se3.quat_from_matrix(data.rotations)[:, list(order)]
-    bad = _replace(data, rotations=_se3.matrix_from_quat(q))
+    q = se3.quat_from_matrix(data.rotations)[:, list(order)]
+    bad = _replace(data, rotations=se3.matrix_from_quat(q))
     diag = diagnose(_problem(bad), bad)
     (err,) = diag.errors
     assert err.check == "quaternion_order" and "reordering" in err.message
@@ -171,7 +170,7 @@ def test_poor_fit_without_a_known_cause_only_warns():
 def test_registration_residuals_are_rigid_invariant_and_scale_sensitive():
     data = _data(60, noise=0.0)
     true = perturb_model(UR5, length_std=2e-3, angle_std=2e-3, rng=0)
-    from kalibrot_pin.kinematics import forward_kinematics
+    from kalibrot_pin.model import forward_kinematics
 
     fk = forward_kinematics(true, data.q)
     r = position_residual(fk.positions, fk.rotations, data.points)
@@ -196,7 +195,7 @@ def test_property_every_slip_is_named_and_the_clean_data_pass(seed, axis):
     else:
         bad = _replace(
             data,
-            rotations=_se3.matrix_from_quat(_se3.quat_from_matrix(data.rotations)[:, [3, 0, 1, 2]]),
+            rotations=se3.matrix_from_quat(se3.quat_from_matrix(data.rotations)[:, [3, 0, 1, 2]]),
         )
     expected = {
         "mm": "length_unit",

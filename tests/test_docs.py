@@ -13,7 +13,6 @@ from types import ModuleType
 
 import pytest
 
-import kalibrot_pin
 from kalibrot_pin import cli, exceptions
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -64,11 +63,17 @@ KNOWN_GAPS: set[str] = set()  # public names whose docstrings still lack shapes 
 
 
 def public_objects() -> list[tuple[str, object]]:
-    return [
-        (n, getattr(kalibrot_pin, n))
-        for n in kalibrot_pin.__all__
-        if callable(getattr(kalibrot_pin, n)) or inspect.isclass(getattr(kalibrot_pin, n))
-    ]
+    """Every public callable and class of every documented subpackage."""
+    import importlib
+
+    out = []
+    for sub in load_script("gen_api").SUBPACKAGES:
+        module = importlib.import_module(f"kalibrot_pin.{sub}")
+        for n in getattr(module, "__all__", ()):
+            obj = getattr(module, n)
+            if callable(obj) or inspect.isclass(obj):
+                out.append((f"{sub}.{n}", obj))
+    return out
 
 
 @pytest.mark.parametrize(
@@ -189,23 +194,24 @@ def test_links_between_pages_resolve(page: Path) -> None:
 
 
 def test_internals_names_every_module() -> None:
-    # docs/internals.md is the module map: every module and subpackage module of
-    # kalibrot_pin/ is named there (as `name.py`, `package/` plus its `_module`, or `name.py`
-    # inside a package row)
+    # docs/internals.md is the module map: every module of kalibrot_pin/ is named there,
+    # root modules in the first column, the others in the row of their package (`pkg/`)
     page = (DOCS / "internals.md").read_text(encoding="utf-8")
+    rows = {}
+    for line in page.splitlines():
+        if line.startswith("| `"):
+            cells = line.split("|")
+            for name in re.findall(r"`([^`]+)`", cells[1]):
+                rows[name] = cells[3] if len(cells) > 3 else ""
     pkg = ROOT / "kalibrot_pin"
     missing = []
     for path in sorted(pkg.rglob("*.py")):
         rel = path.relative_to(pkg)
         if len(rel.parts) == 1:
-            if f"`{rel.name}`" not in page:
+            if rel.name not in rows:
                 missing.append(str(rel))
-        else:
-            sub, name = rel.parts[0], path.stem
-            rows = [ln for ln in page.splitlines() if f"`{sub}/" in ln]
-            named = any(
-                f"`{sub}/{name}.py`" in r or (f"`{sub}/`" in r and f"`{name}`" in r) for r in rows
-            )
-            if not (named or (name == "__init__" and rows)):
-                missing.append(str(rel))
+            continue
+        row = rows.get(rel.parent.as_posix() + "/")
+        if row is None or (path.stem != "__init__" and f"`{path.name}`" not in row):
+            missing.append(str(rel))
     assert not missing, f"docs/internals.md does not name: {missing}"

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from strategies import ur5_like
 
-from kalibrot_pin import DHModel, _se3
-from kalibrot_pin.calibrate import calibrate
+from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measurements
 from kalibrot_pin.exceptions import DatasetError, DataWarning, RankDeficientWarning
-from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.simulate import perturb_model, simulate_measurements
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.solvers import calibrate
 
 P2 = np.pi / 2
 NOMINAL = ur5_like()
-FRAME = _se3.transform(_se3.rot_y(0.4) @ _se3.rot_z(-0.2), [0.8, -1.0, 0.3])
+FRAME = se3.transform(se3.rot_y(0.4) @ se3.rot_z(-0.2), [0.8, -1.0, 0.3])
 MARKER = [0.03, 0.01, 0.05]
 TRUE = perturb_model(NOMINAL, length_std=2e-3, angle_std=2e-3, rng=5)
 
@@ -149,7 +149,7 @@ def test_a_far_off_start_stops_cleanly_inside_the_bounds(solver):
 
 
 def test_the_divergence_guard_flags_a_400_m_link_only():
-    from kalibrot_pin.calibrate import divergence_guard
+    from kalibrot_pin.solvers import divergence_guard
 
     data = _sim(np.random.default_rng(13).uniform(-2, 2, (40, 6)))
     res, _, _ = _record(calibrate, NOMINAL, data)
@@ -165,7 +165,7 @@ def test_the_divergence_guard_flags_a_400_m_link_only():
 
 
 def test_a_wrong_tip_frame_is_flagged_and_does_not_blow_up():
-    tool = _se3.transform(_se3.rot_x(0.5), [0.0, 0.25, 0.4])  # data measured at another frame
+    tool = se3.transform(se3.rot_x(0.5), [0.0, 0.25, 0.4])  # data measured at another frame
     q = np.random.default_rng(8).uniform(-2, 2, (80, 6))
     data = simulate_measurements(
         TRUE.replace(tool=tool), q, measurement_frame=FRAME, orientation=True
@@ -211,7 +211,8 @@ def test_results_are_bitwise_deterministic(solver):
 def test_cli_estimate_markers_asks_for_marker_rotations_only_with_orientations(orientation):
     import argparse
 
-    from kalibrot_pin.cli import _estimate_names, _Robot
+    from kalibrot_pin.cli._common import _Robot
+    from kalibrot_pin.cli._options import _estimate_names
 
     model = DHModel([[0.3, 0, 0.2, 0], [0, 0, 0.25, 0]], "rr")
     args = argparse.Namespace(

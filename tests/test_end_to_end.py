@@ -19,11 +19,11 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from kalibrot_pin._se3 import matrix_from_rpy, transform
 from kalibrot_pin.cli import main
-from kalibrot_pin.dataset import read_measurements, write_measurements
-from kalibrot_pin.robots import load_robot_chain
-from kalibrot_pin.simulate import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data.csv import read_measurements, write_measurements
+from kalibrot_pin.geometry import matrix_from_rpy, transform
+from kalibrot_pin.urdf import load_robot_chain
 
 NOISE = 5e-5
 FLOOR = math.sqrt(3.0) * NOISE

@@ -21,12 +21,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import DHModel
 from kalibrot_pin.cli import main
-from kalibrot_pin.dataset import read_measurements, write_measurements
+from kalibrot_pin.data import perturb_model, simulate_measurements
+from kalibrot_pin.data.csv import read_measurements, write_measurements
+from kalibrot_pin.data.model_file import read_dh_model, write_dh_model
 from kalibrot_pin.exceptions import OutputError
-from kalibrot_pin.model_io import read_dh_model, write_dh_model
-from kalibrot_pin.simulate import perturb_model, simulate_measurements
+from kalibrot_pin.model import DHModel
 
 PACKAGE = Path(__file__).resolve().parents[1] / "kalibrot_pin"
 URDF = Path(__file__).resolve().parents[1] / "urdf" / "planar_3r.urdf"
@@ -182,9 +182,8 @@ def test_cli_never_overwrites_an_input_or_an_existing_output(tmp_path):
 # --------------------------------------------------------------------------- atomic writes
 def _writers(tmp: Path):
     """(name, target path, write(force) callable) for every public writer."""
-    from kalibrot_pin.calibrate import calibrate
-    from kalibrot_pin.urdf import dh_from_urdf
-    from kalibrot_pin.urdf_export import write_calibrated_urdf
+    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.urdf import dh_from_urdf, write_calibrated_urdf
 
     data = _dataset(30)
     chain = dh_from_urdf(URDF, "tool")
@@ -251,8 +250,7 @@ def test_outputs_are_replaced_only_with_force_and_never_an_input(tmp_path):
     spec = read_dh_model(tmp_path / "modèle dh.json")
     with pytest.raises(OutputError):
         write_dh_model(tmp_path / "modèle dh.json", spec, force=True)
-    from kalibrot_pin.urdf import dh_from_urdf
-    from kalibrot_pin.urdf_export import write_calibrated_urdf
+    from kalibrot_pin.urdf import dh_from_urdf, write_calibrated_urdf
 
     copy = tmp_path / "entrée robot.urdf"
     copy.write_bytes(URDF.read_bytes())
@@ -272,8 +270,7 @@ def test_paths_with_spaces_and_non_ascii_round_trip(tmp_path):
     np.testing.assert_array_equal(back.points, data.points)
     m = write_dh_model(folder / "modèle ü.json", MODEL)
     np.testing.assert_array_equal(read_dh_model(m).model.params, MODEL.params)
-    from kalibrot_pin.urdf import dh_from_urdf
-    from kalibrot_pin.urdf_export import write_calibrated_urdf
+    from kalibrot_pin.urdf import dh_from_urdf, write_calibrated_urdf
 
     chain = dh_from_urdf(URDF, "tool")
     u = write_calibrated_urdf(chain, chain.model, folder / "robot é.urdf")
@@ -282,8 +279,8 @@ def test_paths_with_spaces_and_non_ascii_round_trip(tmp_path):
 
 def test_write_report_is_atomic_and_needs_force(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
-    from kalibrot_pin.calibrate import calibrate
     from kalibrot_pin.report import write_report
+    from kalibrot_pin.solvers import calibrate
 
     data = _dataset(20)
     with warnings.catch_warnings():

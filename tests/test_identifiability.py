@@ -7,16 +7,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import _se3
-from kalibrot_pin.dh import DHModel
-from kalibrot_pin.exceptions import ProblemError
-from kalibrot_pin.identifiability import (
+from kalibrot_pin.analysis import (
     base_parameters,
     identification_matrix,
     observability_indices,
     parameter_std,
 )
-from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import CalibrationProblem
 
 
@@ -28,7 +28,7 @@ def _rank(seed: int, full_pose: bool, convention: str) -> tuple[int, int, int]:
         rng.uniform(-0.5, 0.5, size=(n, 4)) * [1, 3, 1, 3], types, convention=convention
     )
     q = rng.uniform(-2, 2, size=(80, n))
-    R = np.stack([_se3.exp3(v) for v in rng.normal(size=(80, 3))]) if full_pose else None
+    R = np.stack([se3.exp3(v) for v in rng.normal(size=(80, 3))]) if full_pose else None
     data = MeasurementSet(q, model.joint_names, rng.normal(size=(80, 1, 3)), R)
     problem = CalibrationProblem.create(
         model, orientation="log" if full_pose else "none", measurement_frame="identity"

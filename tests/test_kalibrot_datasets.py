@@ -15,12 +15,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from kalibrot_pin import _se3
-from kalibrot_pin.calibrate import calibrate
-from kalibrot_pin.dataset import read_kalibrot_pair
+from kalibrot_pin.data.csv import read_kalibrot_pair
+from kalibrot_pin.data.paper import paper_3r, paper_kuka, paper_stanford
 from kalibrot_pin.exceptions import DataWarning, RankDeficientWarning
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.simulate import paper_3r, paper_kuka, paper_stanford
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import forward_kinematics
+from kalibrot_pin.solvers import calibrate
 
 KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
 COMPONENTS = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -110,7 +110,7 @@ def _errors_vs_true(pc, model, case):
     qc = _raw(f"Q_{stem}_2.csv" if case != "kuka" else "Q_Kuka.csv")
     fe, ft = forward_kinematics(model, qc), forward_kinematics(pc.true, qc)
     pos = float(np.sqrt(np.mean(np.sum((fe.positions - ft.positions) ** 2, axis=1))))
-    ang = np.linalg.norm(_se3.log3(np.einsum("mji,mjk->mik", ft.rotations, fe.rotations)), axis=1)
+    ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", ft.rotations, fe.rotations)), axis=1)
     return pos, float(np.degrees(np.sqrt(np.mean(ang**2))))
 
 

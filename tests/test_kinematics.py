@@ -5,12 +5,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import configurations, dh_models
 
-from kalibrot_pin import DatasetError, DHModel, forward_kinematics, pose_jacobian
-from kalibrot_pin._se3 import exp6, log3, quat_from_matrix
-from kalibrot_pin.dh import link_transform
-from kalibrot_pin.pin_model import (
+from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.geometry import exp6, log3, quat_from_matrix
+from kalibrot_pin.model import (
+    DHModel,
+    forward_kinematics,
+    link_transform,
     parameter_configuration,
     pinocchio_tool_poses,
+    pose_jacobian,
     to_pinocchio_model,
     to_pinocchio_parameter_model,
 )

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from kalibrot_pin import DatasetError, MeasurementSet
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import DatasetError
 
 
 def _set(m=20, k=2, rotations=False):

@@ -1,4 +1,4 @@
-"""Tests of the DH model JSON format (kalibrot_pin.model_io)."""
+"""Tests of the DH model JSON format (kalibrot_pin.data.model_file)."""
 
 from __future__ import annotations
 
@@ -11,11 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import _se3
-from kalibrot_pin.dh import DHModel
-from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.model_io import (
+from kalibrot_pin.data.model_file import (
     FORMAT,
     DHModelSpec,
     dh_model_from_dict,
@@ -24,7 +20,10 @@ from kalibrot_pin.model_io import (
     read_dh_model,
     write_dh_model,
 )
-from kalibrot_pin.simulate import paper_kuka, paper_stanford
+from kalibrot_pin.data.paper import paper_kuka, paper_stanford
+from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel, forward_kinematics
 
 FUZZ_COUNT = {"json": 0, "valid": 0}
 
@@ -53,8 +52,8 @@ def _random_model(rng: np.random.Generator) -> DHModel:
     n = int(rng.integers(1, 7))
     types = "".join(rng.choice(["r", "p"], n))
     hayati = [t == "r" and bool(rng.integers(2)) for t in types]
-    base = _se3.transform(_se3.exp3(rng.normal(size=3)), rng.normal(size=3))
-    tool = _se3.transform(_se3.exp3(rng.normal(size=3)), rng.normal(size=3))
+    base = se3.transform(se3.exp3(rng.normal(size=3)), rng.normal(size=3))
+    tool = se3.transform(se3.exp3(rng.normal(size=3)), rng.normal(size=3))
     lim = np.sort(rng.uniform(-3, 3, (n, 2)), axis=1) if rng.integers(2) else None
     return DHModel(
         rng.normal(size=(n, 4)),
@@ -78,7 +77,7 @@ def test_read_example(tmp_path):
     assert m.joint_names == ("shoulder", "elbow", "slide") and m.hayati == (False, True, False)
     assert m.parameter_names[4] == "beta2" and m.joint_types[2] == "prismatic"
     np.testing.assert_allclose(m.base[:3, 3], [0.1, 0.2, 0.3])
-    np.testing.assert_allclose(m.base[:3, :3], _se3.matrix_from_rpy(np.array([0.0, 0.1, 0.2])))
+    np.testing.assert_allclose(m.base[:3, :3], se3.matrix_from_rpy(np.array([0.0, 0.1, 0.2])))
     np.testing.assert_allclose(m.tool[:3, 3], [0, 0, 0.05])
     assert spec.estimate == (True, True, False, False) + (True,) * 4 + (False,) * 4
     assert spec.lower[0] == 0.2 and spec.upper[0] == 0.4 and np.isinf(spec.lower[1:]).all()
@@ -101,7 +100,7 @@ def test_units_mm_deg_converted():
     np.testing.assert_allclose(m.model.joint_limits[2], [0, 0.5])
     np.testing.assert_allclose(m.model.joint_limits[0], [math.radians(-3), math.radians(3)])
     np.testing.assert_allclose(m.model.base[:3, 3], [0.1, 0, 0])
-    np.testing.assert_allclose(m.model.base[:3, :3], _se3.rot_z(math.pi / 2), atol=1e-15)
+    np.testing.assert_allclose(m.model.base[:3, :3], se3.rot_z(math.pi / 2), atol=1e-15)
 
 
 # --------------------------------------------------------------------------- round trip
@@ -157,7 +156,7 @@ def test_write_read_file_and_fk_equal(tmp_path):
 
 
 def test_gimbal_lock_frame_written_as_quaternion():
-    tool = _se3.transform(_se3.rot_y(math.pi / 2) @ _se3.rot_x(0.3), [0, 0, 0.1])
+    tool = se3.transform(se3.rot_y(math.pi / 2) @ se3.rot_x(0.3), [0, 0, 0.1])
     m = DHModel(np.zeros((1, 4)), "r", tool=tool)
     d = dh_model_to_dict(m)
     assert "quat_xyzw" in d["tool"]

@@ -4,8 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import configurations, dh_models
 
-from kalibrot_pin import forward_kinematics, to_pinocchio_model
-from kalibrot_pin.pin_model import pinocchio_tool_poses
+from kalibrot_pin.model import forward_kinematics, pinocchio_tool_poses, to_pinocchio_model
 
 
 @settings(max_examples=30, deadline=None)

@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from kalibrot_pin import DHModel, forward_kinematics  # noqa: E402
 from kalibrot_pin.exceptions import DatasetError, OutputError  # noqa: E402
+from kalibrot_pin.model import DHModel, forward_kinematics  # noqa: E402
 from kalibrot_pin.plots import (  # noqa: E402
     parameter_group,
     plot_convergence,

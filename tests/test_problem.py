@@ -7,17 +7,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import _se3
-from kalibrot_pin.dh import DHModel
+from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
-from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.problem import (
-    CalibrationProblem,
-    CalibrationState,
-    adjoint,
-    kabsch,
-    robust_rho,
-)
+from kalibrot_pin.geometry import adjoint, kabsch, se3
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.problem import CalibrationProblem, CalibrationState, robust_rho
 
 
 def _random_case(rng, orientation, convention, K=2, M=7):
@@ -26,17 +20,17 @@ def _random_case(rng, orientation, convention, K=2, M=7):
         rng.normal(size=(n, 4)) * 0.5,
         "rrpr",
         convention=convention,
-        base=_se3.exp6(rng.normal(size=6)),
-        tool=_se3.exp6(rng.normal(size=6)),
+        base=se3.exp6(rng.normal(size=6)),
+        tool=se3.exp6(rng.normal(size=6)),
     )
     q = rng.normal(size=(M, n))
-    R = np.stack([_se3.exp3(rng.normal(size=3)) for _ in range(M)])
+    R = np.stack([se3.exp3(rng.normal(size=3)) for _ in range(M)])
     data = MeasurementSet(
         q, model.joint_names, rng.normal(size=(M, K, 3)), R if orientation != "none" else None
     )
     problem = CalibrationProblem.create(model, n_markers=K, orientation=orientation)
     state = CalibrationState(
-        model, _se3.exp6(rng.normal(size=6)), rng.normal(size=(K, 3)), _se3.exp3(rng.normal(size=3))
+        model, se3.exp6(rng.normal(size=6)), rng.normal(size=(K, 3)), se3.exp3(rng.normal(size=3))
     )
     return problem, problem.observations(data), state
 
@@ -80,7 +74,7 @@ def test_normal_equations_do_not_depend_on_the_chunk_size():
 @given(st.integers(0, 2**31 - 1))
 def test_kabsch_recovers_a_rigid_transform(seed):
     rng = np.random.default_rng(seed)
-    T = _se3.exp6(rng.normal(size=6) * 2)
+    T = se3.exp6(rng.normal(size=6) * 2)
     src = rng.normal(size=(12, 3))
     dst = src @ T[:3, :3].T + T[:3, 3]
     np.testing.assert_allclose(kabsch(src, dst), T, atol=1e-9)
@@ -88,20 +82,20 @@ def test_kabsch_recovers_a_rigid_transform(seed):
 
 def test_adjoint_maps_local_increments():
     rng = np.random.default_rng(5)
-    T = _se3.exp6(rng.normal(size=6))
+    T = se3.exp6(rng.normal(size=6))
     xi = rng.normal(size=6) * 1e-7
-    lhs = T @ _se3.exp6(xi) @ _se3.inverse(T)
-    rhs = _se3.exp6(adjoint(T) @ xi)
+    lhs = T @ se3.exp6(xi) @ se3.inverse(T)
+    rhs = se3.exp6(adjoint(T) @ xi)
     np.testing.assert_allclose(lhs, rhs, atol=1e-13)
 
 
 def test_registration_recovers_frame_and_markers_without_noise():
     rng = np.random.default_rng(6)
     model = DHModel([[0.3, 0, 0.2, np.pi / 2], [0, 0.1, 0.4, 0], [0.05, 0, 0.3, -np.pi / 2]], "rrr")
-    frame = _se3.exp6(np.array([1.0, -2.0, 0.5, 0.3, -0.2, 1.0]))
+    frame = se3.exp6(np.array([1.0, -2.0, 0.5, 0.3, -0.2, 1.0]))
     markers = np.array([[0.05, 0.02, 0.1], [-0.03, 0.04, 0.08]])
     q = rng.uniform(-2, 2, size=(40, 3))
-    from kalibrot_pin.kinematics import forward_kinematics
+    from kalibrot_pin.model import forward_kinematics
 
     fk = forward_kinematics(model, q)
     pts = fk.positions[:, None, :] + np.einsum("mij,kj->mki", fk.rotations, markers)
@@ -183,7 +177,7 @@ def test_finite_difference_normal_equations_match_the_analytic_ones():
 
 
 def test_an_unknown_orientation_name_is_a_problem_error():
-    from kalibrot_pin.kinematics import orientation_rows, pose_jacobian
+    from kalibrot_pin.model import orientation_rows, pose_jacobian
 
     arm = DHModel([[0, 0, 1.0, 0]], "r")
     with pytest.raises(ProblemError, match=r"unknown orientation 'euler'; expected one of"):

@@ -14,15 +14,15 @@ pytest.importorskip("meshcat")
 
 import browser  # noqa: E402
 
-from kalibrot_pin import DHModel  # noqa: E402
 from kalibrot_pin.exceptions import OutputError  # noqa: E402
+from kalibrot_pin.model import DHModel  # noqa: E402
 from kalibrot_pin.report import result_dict, write_report  # noqa: E402
 
 
 @pytest.fixture(scope="module")
 def calibrated():
-    from kalibrot_pin.calibrate import calibrate
-    from kalibrot_pin.simulate import perturb_model, simulate_measurements
+    from kalibrot_pin.data import perturb_model, simulate_measurements
+    from kalibrot_pin.solvers import calibrate
 
     p = np.pi / 2
     nominal = DHModel(

@@ -7,15 +7,15 @@ import warnings
 
 import numpy as np
 
-from kalibrot_pin import _se3
-from kalibrot_pin.calibrate import calibrate
-from kalibrot_pin.dh import DHModel
+from kalibrot_pin.data import simulate_measurements
 from kalibrot_pin.exceptions import RankDeficientWarning
-from kalibrot_pin.result import RESULT_FORMAT
-from kalibrot_pin.simulate import simulate_measurements
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.results import RESULT_FORMAT
+from kalibrot_pin.solvers import calibrate
 
 NOMINAL = DHModel([[0.3, 0, 0.1, np.pi / 2], [0, 0.2, 0.5, 0], [0.1, 0, 0.3, -np.pi / 2]], "rrr")
-FRAME = _se3.exp6(np.array([0.5, 0.2, -0.1, 0.0, 0.1, 0.4]))
+FRAME = se3.exp6(np.array([0.5, 0.2, -0.1, 0.0, 0.1, 0.4]))
 
 
 def _result():
@@ -37,7 +37,7 @@ def test_to_dict_is_json_ready_and_complete():
     assert d["format"] == RESULT_FORMAT == "kalibrot-pin/result@1"
     assert set(d["measurement_frame"]) == {"xyz", "quat_xyzw"}
     np.testing.assert_allclose(d["measurement_frame"]["xyz"], res.measurement_frame[:3, 3])
-    R = _se3.matrix_from_quat(np.array(d["measurement_frame"]["quat_xyzw"]))
+    R = se3.matrix_from_quat(np.array(d["measurement_frame"]["quat_xyzw"]))
     np.testing.assert_allclose(R, res.measurement_frame[:3, :3], atol=1e-12)
     assert len(d["markers"]) == 2
     row = d["parameters"][0]
@@ -75,8 +75,8 @@ def test_summary_names_the_status_and_parameters():
 
 
 def test_a_qp_stopped_by_a_default_bound_says_so():
-    from kalibrot_pin.kinematics import forward_kinematics
-    from kalibrot_pin.measurements import MeasurementSet
+    from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.model import forward_kinematics
 
     true = DHModel([[0, 0.01, 1.15, 0], [0, -0.02, 0.5, 0]], "rr")  # a1 = nominal + 0.15 m
     nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")

@@ -7,14 +7,14 @@ from pathlib import Path
 
 import pytest
 
-from kalibrot_pin import FrameNotFound
-from kalibrot_pin.robots import (
+from kalibrot_pin.exceptions import FrameNotFound
+from kalibrot_pin.urdf import (
     available_robots,
     load_robot_chain,
     load_robot_description,
+    parse_urdf,
     robots_directory,
 )
-from kalibrot_pin.urdf import parse_urdf
 
 ROBOTS = available_robots()
 

@@ -1,4 +1,4 @@
-"""Tests of the simulator and the paper's test cases (kalibrot_pin.simulate)."""
+"""Tests of the simulator and the paper's test cases (kalibrot_pin.data.simulate)."""
 
 from __future__ import annotations
 
@@ -11,20 +11,17 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import _se3
-from kalibrot_pin.dh import DHModel
-from kalibrot_pin.exceptions import DatasetError, ModelError
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.simulate import (
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data.paper import (
     COMPONENTS,
     paper_3r,
     paper_configurations,
     paper_kuka,
     paper_stanford,
-    perturb_model,
-    random_configurations,
-    simulate_measurements,
 )
+from kalibrot_pin.exceptions import DatasetError, ModelError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel, forward_kinematics
 
 KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
 CASES = [
@@ -124,7 +121,7 @@ def _arm() -> DHModel:
     return DHModel(
         [[0.3, 0.1, 0.05, math.pi / 2], [0.0, -0.2, 0.4, 0.0], [0.1, 0.0, 0.02, -math.pi / 2]],
         "rrp",
-        tool=_se3.transform(_se3.rot_x(0.3), [0.0, 0.0, 0.1]),
+        tool=se3.transform(se3.rot_x(0.3), [0.0, 0.0, 0.1]),
     )
 
 
@@ -132,8 +129,8 @@ def test_simulate_matches_fk_composition():
     model = _arm()
     rng = np.random.default_rng(0)
     q = random_configurations(model, 50, rng)
-    S = _se3.transform(_se3.rot_z(0.7) @ _se3.rot_y(-0.2), [1.0, -2.0, 0.5])
-    marker_pose = _se3.transform(_se3.rot_y(0.4), [0.01, 0.02, 0.03])
+    S = se3.transform(se3.rot_z(0.7) @ se3.rot_y(-0.2), [1.0, -2.0, 0.5])
+    marker_pose = se3.transform(se3.rot_y(0.4), [0.01, 0.02, 0.03])
     d = simulate_measurements(
         model, q, measurement_frame=S, markers=[marker_pose, [0.1, 0.0, 0.0]], orientation=True
     )
@@ -156,11 +153,11 @@ def test_noise_statistics():
     err = noisy.points - clean.points
     assert abs(err.std() - 1e-3) < 5e-5 and abs(err.mean()) < 5e-5
     rel = np.einsum("mji,mjk->mik", clean.rotations, noisy.rotations)
-    angles = np.linalg.norm(np.array([_se3.log3(R) for R in rel[:500]]), axis=1)
+    angles = np.linalg.norm(np.array([se3.log3(R) for R in rel[:500]]), axis=1)
     # the norm of a 3D Gaussian vector with std s has mean s * sqrt(8 / pi)
     assert abs(angles.mean() - 0.01 * math.sqrt(8 / math.pi)) < 1e-3
     qn = simulate_measurements(model, q[:2000], orientation=True, quaternion_noise=0.05, rng=3)
-    dq = _se3.quat_from_matrix(qn.rotations) - _se3.quat_from_matrix(clean.rotations[:2000])
+    dq = se3.quat_from_matrix(qn.rotations) - se3.quat_from_matrix(clean.rotations[:2000])
     assert 0.02 < np.abs(dq).mean() < 0.06  # renormalised: direction noise kept
 
 

@@ -10,13 +10,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import MARKER_POSE, SENSOR_FRAME, arm6
 
-from kalibrot_pin.calibrate import calibrate
-from kalibrot_pin.dh import DHModel
+from kalibrot_pin.data import MeasurementSet, simulate_measurements
+from kalibrot_pin.data.paper import paper_3r, paper_stanford
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning, SolverNotFound
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.simulate import paper_3r, paper_stanford, simulate_measurements
-from kalibrot_pin.solvers import available_solvers, get_solver
+from kalibrot_pin.model import DHModel, forward_kinematics
+from kalibrot_pin.solvers import available_solvers, calibrate, get_solver
 
 NOMINAL = arm6(name="arm6")
 FRAME = SENSOR_FRAME
@@ -417,8 +415,8 @@ def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
     # marker on joint 6's axis: theta5 / d5 and a6 / alpha6 are equivalent along a curved
     # manifold at the true model; the 0.1 mm marker estimate off the axis made them look
     # identifiable, and the solver crept along it (100 iterations, theta5 off by 0.18 rad)
-    from kalibrot_pin.robots import load_robot_chain
-    from kalibrot_pin.simulate import perturb_model, random_configurations
+    from kalibrot_pin.data import perturb_model, random_configurations
+    from kalibrot_pin.urdf import load_robot_chain
 
     nominal = load_robot_chain("ur5", convention="modified").model
     rng = np.random.default_rng(11)
@@ -487,8 +485,8 @@ def test_noise_directions_of_a_narrow_valley_are_held_before_the_solver_creeps(s
     # measured TALOS data); the Gauss-Newton model already sees the noise level at the first
     # iterations. Putting only the held parameters back after the others had moved along the
     # valley with them sent the cost 100-3000 times above the initial one.
-    from kalibrot_pin.robots import load_robot_chain
-    from kalibrot_pin.simulate import perturb_model
+    from kalibrot_pin.data import perturb_model
+    from kalibrot_pin.urdf import load_robot_chain
 
     nominal = load_robot_chain("talos", "gripper_left_base_link", "base_link").model
     rng = np.random.default_rng(seed)

@@ -11,11 +11,18 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin import FrameNotFound, URDFError
-from kalibrot_pin._se3 import exp3, inverse, matrix_from_rpy, transform
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.robots import available_robots, load_robot_chain
-from kalibrot_pin.urdf import URDFChain, dh_frames, dh_from_urdf, joint_frames, parse_urdf
+from kalibrot_pin.exceptions import FrameNotFound, URDFError
+from kalibrot_pin.geometry import exp3, inverse, matrix_from_rpy, transform
+from kalibrot_pin.model import forward_kinematics
+from kalibrot_pin.urdf import (
+    URDFChain,
+    available_robots,
+    dh_frames,
+    dh_from_urdf,
+    joint_frames,
+    load_robot_chain,
+    parse_urdf,
+)
 
 REQUIRED_ROBOTS = ("ur5", "ur10", "panda", "kinova", "xarm7", "z1", "talos_arm")
 ROBOTS = available_robots()

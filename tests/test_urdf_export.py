@@ -15,18 +15,20 @@ from hypothesis import strategies as st
 from strategies import configurations, dh_models
 from test_urdf import GOOD, ROBOTS, random_q, synthetic_urdfs
 
-from kalibrot_pin import DHModel, OutputError, URDFError
-from kalibrot_pin._se3 import exp6, inverse
-from kalibrot_pin.kinematics import forward_kinematics
-from kalibrot_pin.robots import load_robot_chain
-from kalibrot_pin.urdf import URDFChain, dh_from_urdf, parse_urdf
-from kalibrot_pin.urdf_export import (
+from kalibrot_pin.exceptions import OutputError, URDFError
+from kalibrot_pin.geometry import exp6, inverse
+from kalibrot_pin.model import DHModel, forward_kinematics
+from kalibrot_pin.urdf import (
+    URDFChain,
     calibrated_link_poses,
     calibrated_urdf_text,
-    origin_attributes,
+    dh_from_urdf,
+    load_robot_chain,
+    parse_urdf,
     urdf_from_dh,
     write_calibrated_urdf,
 )
+from kalibrot_pin.urdf._text import origin_attributes
 
 URDF_DIR = Path(__file__).resolve().parents[1] / "urdf"
 
@@ -250,7 +252,7 @@ def test_write_refuses_input_and_existing_files(tmp_path):
 
 
 def test_origin_attributes_round_trip_near_gimbal_lock():
-    from kalibrot_pin._se3 import matrix_from_rpy
+    from kalibrot_pin.geometry import matrix_from_rpy
 
     rng = np.random.default_rng(0)
     for pitch in (np.pi / 2, -np.pi / 2, np.pi / 2 - 1e-9, 0.3):
@@ -271,7 +273,7 @@ def test_origin_attributes_round_trip_near_gimbal_lock():
 def test_urdf_from_dh_has_the_model_fk(model, seed):
     import pinocchio as pin
 
-    from kalibrot_pin.pin_model import pinocchio_tool_poses
+    from kalibrot_pin.model import pinocchio_tool_poses
 
     text = urdf_from_dh(model)
     pm = pin.buildModelFromXML(text)

@@ -14,9 +14,9 @@ umsgpack = pytest.importorskip("umsgpack")
 
 import browser  # noqa: E402  (tests/ is on sys.path through conftest)
 
-from kalibrot_pin import DHModel, forward_kinematics  # noqa: E402
+from kalibrot_pin.data import MeasurementSet  # noqa: E402
 from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError  # noqa: E402
-from kalibrot_pin.measurements import MeasurementSet  # noqa: E402
+from kalibrot_pin.model import DHModel, forward_kinematics  # noqa: E402
 from kalibrot_pin.viewer import (  # noqa: E402
     CALIBRATED_COLOR,
     show_calibration,

@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import MARKER_POSE, SENSOR_FRAME, arm6
 
-from kalibrot_pin.calibrate import calibrate
+from kalibrot_pin.analysis import variance_components
+from kalibrot_pin.data import simulate_measurements
 from kalibrot_pin.exceptions import DataWarning, ProblemError, RankDeficientWarning
-from kalibrot_pin.simulate import simulate_measurements
-from kalibrot_pin.weighting import variance_components
+from kalibrot_pin.solvers import calibrate
 
 NOMINAL = arm6()
 FRAME = SENSOR_FRAME

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kalibrot_pin.dh import DHModel
-from kalibrot_pin.urdf_export import urdf_from_dh
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.urdf import urdf_from_dh
 
 HERE = Path(__file__).resolve().parent
 PI = math.pi

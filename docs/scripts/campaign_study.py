@@ -13,14 +13,10 @@ import warnings
 
 import numpy as np
 
-from kalibrot_pin import (
-    calibrate,
-    load_robot_chain,
-    perturb_model,
-    random_configurations,
-    simulate_measurements,
-)
-from kalibrot_pin._se3 import matrix_from_rpy, transform
+from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.geometry import matrix_from_rpy, transform
+from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.urdf import load_robot_chain
 
 NOISE = 1e-4  # [m] per coordinate
 FRAME = transform(matrix_from_rpy(np.array([0.02, -0.03, 2.4])), np.array([2.1, -0.6, 0.35]))

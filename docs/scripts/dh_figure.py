@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from kalibrot_pin import DHModel, forward_kinematics
+from kalibrot_pin.model import DHModel, forward_kinematics
 
 OUT = Path(__file__).resolve().parents[1] / "img" / "dh_frames"
 

@@ -7,7 +7,7 @@ checked before any work and written atomically). Heavy modules are imported insi
 subcommands so that ``kalibrot-pin --help`` stays fast.
 
 The package holds one module per command (``_calibrate``, ``_evaluate``, ``_dh``,
-``_simulate``, ``_view``, ``_datasets``, ``_demo``, each with its options and its run), the
+``_simulate``, ``_view``, ``_datasets``, ``demo``, each with its options and its run), the
 pieces they share (``_common``), the calibration settings (``_options``) and what
 ``calibrate`` writes (``_outputs``); this module assembles the parser and runs a command.
 """
@@ -21,16 +21,11 @@ import warnings
 from collections.abc import Sequence
 from typing import Any
 
-from kalibrot_pin._version import __version__
-from kalibrot_pin.cli import _calibrate, _datasets, _demo, _dh, _evaluate, _simulate, _view
-
-# imported from kalibrot_pin.cli by kalibrot_pin.demo and the tests
-from kalibrot_pin.cli._common import _Robot as _Robot
-from kalibrot_pin.cli._options import _estimate_names as _estimate_names
-from kalibrot_pin.cli._outputs import RESULT_FORMAT, result_payload
+from kalibrot_pin import __version__
+from kalibrot_pin.cli import _calibrate, _datasets, _dh, _evaluate, _simulate, _view, demo
 from kalibrot_pin.exceptions import KalibrotError
 
-__all__ = ["RESULT_FORMAT", "get_argument_parser", "main", "result_payload"]
+__all__ = ["get_argument_parser", "main"]
 
 
 class _UsageError(Exception):
@@ -62,7 +57,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _simulate.add_parser(sub)
     _view.add_parser(sub)
     _datasets.add_parser(sub)
-    _demo.add_parser(sub)
+    demo.add_parser(sub)
     return parser
 
 

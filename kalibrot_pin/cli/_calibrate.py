@@ -193,7 +193,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         test = _read_data(args.test, robot, args, "--test")
     elif test is None:
         test = args.test_fraction
-    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.solvers import calibrate
 
     options = _calibration_options(robot, args, data)
     result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
@@ -230,7 +230,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
     """--use-markers and --exclude-rows on a dataset's measurements."""
-    from kalibrot_pin.datasets import exclude_rows, select_markers
+    from kalibrot_pin.data.datasets import exclude_rows, select_markers
 
     use = _ints(getattr(args, "use_markers", None), "--use-markers")
     if use is not None:
@@ -260,7 +260,7 @@ def _apply_dataset(args: argparse.Namespace) -> None:
             f"--dataset {args.dataset} gives the robot, the data and their units; "
             f"do not combine it with {', '.join(given)}"
         )
-    from kalibrot_pin.datasets import load_dataset
+    from kalibrot_pin.data.datasets import load_dataset
 
     ds = load_dataset(args.dataset)
     info = ds.info
@@ -345,7 +345,7 @@ def _kfold_run(
     """Fit on k - 1 folds, predict the k-th; per-fold and pooled held-out errors."""
     import numpy as np
 
-    from kalibrot_pin.calibrate import calibrate
+    from kalibrot_pin.solvers import calibrate
 
     folds = []
     pos2 = ori2 = 0.0

@@ -87,13 +87,13 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
     if args.urdf is None and args.robot is None and args.dh is None:
         raise ProblemError("give the robot: one of --urdf FILE, --robot NAME, --dh MODEL.json")
     if getattr(args, "dh", None) is not None:
-        from kalibrot_pin.model_io import read_dh_model
+        from kalibrot_pin.data.model_file import read_dh_model
 
         _require_file(args.dh, "--dh")
         spec = read_dh_model(args.dh)
         return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
     if getattr(args, "robot", None) is not None:
-        from kalibrot_pin.robots import load_robot_chain
+        from kalibrot_pin.urdf import load_robot_chain
 
         chain = load_robot_chain(args.robot, args.tip, args.base, convention=args.convention)
         return _Robot(chain.model, chain=chain, source=f"robot:{args.robot}")
@@ -150,7 +150,7 @@ def _floats(value: str, count: int, option: str) -> list[float]:
 
 
 def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str) -> Any:
-    from kalibrot_pin.dataset import read_measurements
+    from kalibrot_pin.data.csv import read_measurements
 
     _require_file(path, option)
     prismatic = [
@@ -171,7 +171,7 @@ def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
 
 def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
     """Apply --use-markers and --exclude-rows; warn about markers copied in every row."""
-    from kalibrot_pin.datasets import duplicate_markers, exclude_rows, select_markers
+    from kalibrot_pin.data.datasets import duplicate_markers, exclude_rows, select_markers
 
     use = _ints(getattr(args, "use_markers", None), "--use-markers")
     if use is not None:

@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _cmd_datasets(args: argparse.Namespace) -> int:
-    from kalibrot_pin.datasets import (
+    from kalibrot_pin.data.datasets import (
         describe_dataset,
         find_datasets,
         generate_paper_datasets,

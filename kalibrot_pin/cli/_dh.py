@@ -27,7 +27,7 @@ def _cmd_dh(args: argparse.Namespace) -> int:
     robot = _load_robot(args)
     model = robot.model
     if args.json:
-        from kalibrot_pin.model_io import dh_model_to_dict
+        from kalibrot_pin.data.model_file import dh_model_to_dict
 
         print(json.dumps(dh_model_to_dict(model), indent=1))
         return 0

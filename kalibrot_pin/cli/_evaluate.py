@@ -15,8 +15,8 @@ from kalibrot_pin.cli._common import (
     _require_file,
     _root_from_base,
 )
-from kalibrot_pin.cli._outputs import RESULT_FORMAT
 from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.results import RESULT_FORMAT
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -42,9 +42,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from kalibrot_pin._se3 import pose_from_xyz_quat
+    from kalibrot_pin.geometry import pose_from_xyz_quat
     from kalibrot_pin.problem import CalibrationProblem
-    from kalibrot_pin.result import compute_errors
+    from kalibrot_pin.results import compute_errors
 
     robot = _load_robot(args)
     _require_file(args.result, "--result")

@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import _Robot, _root_from_base
-from kalibrot_pin.result import RESULT_FORMAT
+from kalibrot_pin.results import RESULT_FORMAT
 
 
 def _result_payload(
@@ -32,7 +32,7 @@ def result_payload(
     """
     import numpy as np
 
-    from kalibrot_pin._se3 import inverse, xyz_quat_from_pose
+    from kalibrot_pin.geometry import inverse, xyz_quat_from_pose
 
     def pose(T: Any) -> dict[str, list[float]]:
         xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
@@ -76,14 +76,14 @@ def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
     """Write the calibrated model: a patched URDF, or a DH JSON / generated URDF."""
     markers = list(result.markers)
     if robot.chain is not None:
-        from kalibrot_pin.urdf_export import write_calibrated_urdf
+        from kalibrot_pin.urdf import write_calibrated_urdf
 
         write_calibrated_urdf(
             robot.chain, result.model, out, measurement_frame=None, markers=markers, force=True
         )
         return
     if out.suffix.lower() == ".json":
-        from kalibrot_pin.model_io import write_dh_model
+        from kalibrot_pin.data.model_file import write_dh_model
 
         spec = robot.spec
         write_dh_model(
@@ -95,14 +95,14 @@ def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
             force=True,
         )
         return
-    from kalibrot_pin._io import write_text_atomic
-    from kalibrot_pin.urdf_export import urdf_from_dh
+    from kalibrot_pin.files import write_text_atomic
+    from kalibrot_pin.urdf import urdf_from_dh
 
     write_text_atomic(out, urdf_from_dh(result.model), force=True)
 
 
 def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    from kalibrot_pin._io import write_text_atomic
+    from kalibrot_pin.files import write_text_atomic
 
     write_text_atomic(path, json.dumps(payload, indent=1, allow_nan=False) + "\n", force=True)
 

@@ -49,14 +49,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from kalibrot_pin._se3 import matrix_from_rpy, transform
-    from kalibrot_pin.dataset import write_measurements
-    from kalibrot_pin.simulate import (
-        paper_configurations,
-        perturb_model,
-        random_configurations,
-        simulate_measurements,
-    )
+    from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.data.csv import write_measurements
+    from kalibrot_pin.data.paper import paper_configurations
+    from kalibrot_pin.geometry import matrix_from_rpy, transform
 
     robot = _load_robot(args)
     _check_output(args.out, robot.inputs, args.force, "--out")
@@ -94,11 +90,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     write_measurements(args.out, data, length_unit=args.length_unit, force=args.force)
     if args.true_out is not None:
         if robot.chain is not None:
-            from kalibrot_pin.urdf_export import write_calibrated_urdf
+            from kalibrot_pin.urdf import write_calibrated_urdf
 
             write_calibrated_urdf(robot.chain, true, args.true_out, force=args.force)
         else:
-            from kalibrot_pin.model_io import write_dh_model
+            from kalibrot_pin.data.model_file import write_dh_model
 
             write_dh_model(args.true_out, true, force=args.force)
     print(

@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kalibrot_pin._io import atomic_output
 from kalibrot_pin.exceptions import DatasetError, OutputError
+from kalibrot_pin.files import atomic_output
 
 FloatArray = NDArray[np.float64]
 

@@ -29,7 +29,7 @@ def plot_robot(
     two models.
 
     Args:
-        model: A :class:`~kalibrot_pin.dh.DHModel`.
+        model: A :class:`~kalibrot_pin.model.dh.DHModel`.
         q: Joint values, shape (n,) [rad, m] (default zeros).
         ax: A 3-D Axes (default: a new figure with one).
         color: Colour of the links.
@@ -40,7 +40,7 @@ def plot_robot(
     Returns:
         The 3-D Axes. The link line (gid ``"links"``) holds the n + 2 origins.
     """
-    from kalibrot_pin.kinematics import as_configurations, forward_kinematics
+    from kalibrot_pin.model import as_configurations, forward_kinematics
 
     qq = np.zeros((1, model.n_joints)) if q is None else as_configurations(model, q)
     if qq.shape[0] != 1:

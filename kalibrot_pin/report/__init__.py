@@ -12,7 +12,7 @@
     parameter_errors.png/svg   when the true parameters are known (synthetic data)
     scene.html          self-contained meshcat scene (nominal grey, calibrated orange)
 
-The inputs are duck-typed: ``result`` is a :class:`~kalibrot_pin.result.CalibrationResult`
+The inputs are duck-typed: ``result`` is a :class:`~kalibrot_pin.results.result.CalibrationResult`
 or the dictionary of its ``to_dict()`` (keys ``parameters``, ``train``, ``test``,
 ``solver``, ``iterations``, ``message``, ``history``, ``observability``, ``rank``,
 ``timings``); missing keys leave out the matching part. Residuals before calibration

@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from kalibrot_pin._io import write_text_atomic
 from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.files import write_text_atomic
 from kalibrot_pin.report._html import _index_html
 from kalibrot_pin.report._inputs import (
     FloatArray,
@@ -56,8 +56,8 @@ def write_report(
 
     Args:
         directory: Output directory (created if needed).
-        result: A :class:`~kalibrot_pin.result.CalibrationResult`, or its ``to_dict()``.
-        data: Training :class:`~kalibrot_pin.measurements.MeasurementSet` (residual plots,
+        result: A :class:`~kalibrot_pin.results.result.CalibrationResult`, or its ``to_dict()``.
+        data: Training :class:`~kalibrot_pin.data.measurements.MeasurementSet` (residual plots,
             errors before calibration and the points of the scene need it).
         test: Optional test set (residual plots of the test set).
         nominal_scene: Nominal robot for the 3-D scene: a DHModel or a ``(pinocchio.Model,
@@ -195,7 +195,7 @@ def write_report(
 def _write_scene(
     out: Path, result: Any, data: Any, nominal: Any, calibrated: Any, title: str | None
 ) -> Path | None:
-    from kalibrot_pin import _se3
+    from kalibrot_pin.geometry import se3
     from kalibrot_pin.viewer import show_calibration
 
     problem = getattr(result, "problem", None)
@@ -219,7 +219,7 @@ def _write_scene(
                 logger.warning("predictions not available for the scene: %s", err)
         T_sensor_world = getattr(result, "measurement_frame", None)
         if T_sensor_world is not None:
-            options["measurement_frame"] = _se3.inverse(np.asarray(T_sensor_world, dtype=float))
+            options["measurement_frame"] = se3.inverse(np.asarray(T_sensor_world, dtype=float))
     scene = show_calibration(
         nominal, calibrated, title=title or "kalibrot-pin calibration", **options
     )

@@ -22,21 +22,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin._threads import blas_single_threaded
-from kalibrot_pin.identifiability import (
+from kalibrot_pin.analysis import (
     BaseParameters,
     ObservabilityIndices,
     base_parameters,
     observability_indices,
     parameter_std,
 )
-from kalibrot_pin.measurements import MeasurementSet
-from kalibrot_pin.problem import (
-    CalibrationProblem,
-    CalibrationState,
-    robust_rho,
-)
-from kalibrot_pin.result import (
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.problem import CalibrationProblem, CalibrationState, robust_rho
+from kalibrot_pin.results import (
     TERMINATION_MESSAGES,
     CalibrationResult,
     IntermediateResult,
@@ -57,7 +52,6 @@ from kalibrot_pin.solvers._subset import (
 from kalibrot_pin.solvers._support import (
     bound_notes,
     check_options,
-    external_stacklevel,
     full_circle,
     parameter_rows,
     reset_coordinates,
@@ -65,6 +59,7 @@ from kalibrot_pin.solvers._support import (
     warn_held,
     wrap_into,
 )
+from kalibrot_pin.solvers._threads import blas_single_threaded
 
 FloatArray = NDArray[np.float64]
 StepFunction = Callable[[FloatArray, FloatArray, float, FloatArray, FloatArray], FloatArray]
@@ -684,4 +679,4 @@ def run_levenberg_marquardt(
     return run.result()
 
 
-__all__ = ["StepFunction", "external_stacklevel", "run_levenberg_marquardt"]
+__all__ = ["StepFunction", "run_levenberg_marquardt"]

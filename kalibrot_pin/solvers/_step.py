@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin._linalg import solve_spd
+from kalibrot_pin.geometry import solve_spd
 
 FloatArray = NDArray[np.float64]
 

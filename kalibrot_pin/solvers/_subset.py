@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.identifiability import BaseParameters, base_parameters, parameter_std
+from kalibrot_pin.analysis import BaseParameters, base_parameters, parameter_std
 from kalibrot_pin.problem import DEFAULT_ANGLE_BOUND, DEFAULT_LENGTH_BOUND, CalibrationProblem
 from kalibrot_pin.solvers._step import pinv_step, scaled_system
 

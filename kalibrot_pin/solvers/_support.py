@@ -15,16 +15,16 @@ import warnings
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin import _se3
+from kalibrot_pin.analysis import BaseParameters
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
-from kalibrot_pin.identifiability import BaseParameters
+from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import (
     DEFAULT_ANGLE_BOUND,
     DEFAULT_LENGTH_BOUND,
     CalibrationProblem,
     CalibrationState,
 )
-from kalibrot_pin.result import ParameterRow
+from kalibrot_pin.results import ParameterRow
 from kalibrot_pin.solvers._subset import UNIDENTIFIED_FRACTION
 
 FloatArray = NDArray[np.float64]
@@ -116,7 +116,7 @@ def reset_coordinates(
     def pose(T: FloatArray, o: int) -> FloatArray:
         if not touched & set(range(o, o + 6)):
             return T
-        return _se3.transform(_se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
+        return se3.transform(se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
 
     model = state.model.with_vector(c[:n4])
     model = dataclasses.replace(
@@ -127,7 +127,7 @@ def reset_coordinates(
     o = n4 + 18 + 3 * K
     R_X = state.marker_rotation
     if touched & {o, o + 1, o + 2}:
-        R_X = _se3.exp3(c[o : o + 3])
+        R_X = se3.exp3(c[o : o + 3])
     return CalibrationState(model, frame, markers, R_X)
 
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from kalibrot_pin.measurements import MeasurementSet
+from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.problem import CalibrationProblem
-from kalibrot_pin.result import CalibrationResult
+from kalibrot_pin.results import CalibrationResult
 from kalibrot_pin.solvers._lm import run_levenberg_marquardt
 from kalibrot_pin.solvers._step import pinv_step
 
@@ -42,4 +42,4 @@ def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> 
     )
 
 
-__all__ = ["pinv_step", "run_levenberg_marquardt", "solve"]
+__all__ = ["solve"]

@@ -23,10 +23,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import SolverNotFound
-from kalibrot_pin.measurements import MeasurementSet
 from kalibrot_pin.problem import CalibrationProblem
-from kalibrot_pin.result import CalibrationResult
+from kalibrot_pin.results import CalibrationResult
 from kalibrot_pin.solvers._lm import run_levenberg_marquardt
 from kalibrot_pin.solvers._step import pinv_step
 

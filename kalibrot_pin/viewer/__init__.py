@@ -7,7 +7,7 @@ predicts (purple), red error segments between them and a triad for the measureme
 frame. With several configurations the robots step through them as a meshcat
 animation (the "Animations" folder of the page's controls plays it or scrubs through it).
 
-A robot is either a :class:`~kalibrot_pin.dh.DHModel`, drawn with simple geometry
+A robot is either a :class:`~kalibrot_pin.model.dh.DHModel`, drawn with simple geometry
 (cylinders between the DH frame origins, one cylinder per revolute joint axis, a box
 per prismatic joint), or a ``(pinocchio.Model, pinocchio.GeometryModel)`` pair, e.g.
 from ``pinocchio.buildModelsFromUrdf(path, package_dirs=..., geometry_types=VISUAL)``;
@@ -29,12 +29,7 @@ from __future__ import annotations
 
 from kalibrot_pin.viewer._geometry import urdf_scene_robots as urdf_scene_robots
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer
-from kalibrot_pin.viewer._show import (
-    show_calibration,
-    start_viewer,
-    static_html,
-    write_static_html,
-)
+from kalibrot_pin.viewer._show import show_calibration, start_viewer, static_html, write_static_html
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
 
 __all__ = [
@@ -45,5 +40,6 @@ __all__ = [
     "show_calibration",
     "start_viewer",
     "static_html",
+    "urdf_scene_robots",
     "write_static_html",
 ]

@@ -1,6 +1,6 @@
 """Robot geometry for the scene: DH link frames and Pinocchio (URDF) meshes, with poses.
 
-A :class:`~kalibrot_pin.dh.DHModel` is drawn as cylinders between its frame origins, a
+A :class:`~kalibrot_pin.model.dh.DHModel` is drawn as cylinders between its frame origins, a
 cylinder per revolute joint axis and a box per prismatic joint; a Pinocchio visual model as
 its meshes (triangle soups, so that each robot gets its own colour).
 """
@@ -14,9 +14,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.dh import DHModel
 from kalibrot_pin.exceptions import DatasetError, ModelError
-from kalibrot_pin.kinematics import as_configurations, forward_kinematics
+from kalibrot_pin.model import DHModel, as_configurations, forward_kinematics
 from kalibrot_pin.viewer._style import RGBA, _import_meshcat, _material
 
 FloatArray = NDArray[np.float64]
@@ -302,14 +301,14 @@ def urdf_scene_robots(chain: Any, calibrated: DHModel) -> tuple[Any, Any]:
 
     Returns:
         Two ``(pinocchio.Model, visual GeometryModel)`` pairs: the original URDF and the
-        calibrated URDF (:func:`~kalibrot_pin.urdf_export.calibrated_urdf_text`), both built
+        calibrated URDF (:func:`~kalibrot_pin.urdf.export.calibrated_urdf_text`), both built
         from text (nothing is written). When the meshes cannot be loaded, the two DH models
         instead (drawn as simple link geometry).
     """
     import dataclasses
 
     from kalibrot_pin.exceptions import URDFError
-    from kalibrot_pin.urdf_export import calibrated_urdf_text
+    from kalibrot_pin.urdf import calibrated_urdf_text
 
     try:
         cal_chain = dataclasses.replace(chain, urdf_text=calibrated_urdf_text(chain, calibrated))

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin._io import write_text_atomic
+from kalibrot_pin.files import write_text_atomic
 from kalibrot_pin.viewer._style import RGBA, _hex, _import_meshcat
 
 

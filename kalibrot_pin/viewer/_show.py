@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kalibrot_pin import _se3
 from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
+from kalibrot_pin.geometry import se3
 from kalibrot_pin.viewer._geometry import _robot_drawing, _spheres_mesh
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
 from kalibrot_pin.viewer._style import (
@@ -67,7 +67,7 @@ def _pose_keys(T: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Position (M, 3), quaternion (M, 4) xyzw and scale (M, 3) of (M, 4, 4) transforms."""
     scale = np.linalg.norm(T[:, :3, :3], axis=1)
     R = T[:, :3, :3] / np.where(scale > 0, scale, 1.0)[:, None, :]
-    return T[:, :3, 3], _se3.quat_from_matrix(R), scale
+    return T[:, :3, 3], se3.quat_from_matrix(R), scale
 
 
 def show_calibration(
@@ -99,7 +99,7 @@ def show_calibration(
         q: Joint values, shape (M, n) or (n,) [rad, m]. For a Pinocchio model with more
             configuration entries (``nq``, e.g. Panda's fingers) the missing trailing ones
             take their neutral values. Default: ``measured.q`` if ``measured`` is a
-            :class:`~kalibrot_pin.measurements.MeasurementSet`, else the zero configuration.
+            :class:`~kalibrot_pin.data.measurements.MeasurementSet`, else the zero configuration.
         measured: Measured points in the measurement frame, shape (M, K, 3) or (M, 3) [m],
             or a ``MeasurementSet`` (its ``points``).
         predicted: Points the calibrated model predicts, same shape as ``measured`` [m], in

@@ -1,0 +1,131 @@
+"""Registration residuals of the nominal model on the data: the slip checks' yardstick."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin.analysis._findings import SUSPICIOUS_ANGLE
+from kalibrot_pin.geometry import kabsch, project_rotation
+from kalibrot_pin.model import chain_pass
+from kalibrot_pin.problem import CalibrationProblem
+
+FloatArray = NDArray[np.float64]
+
+
+def position_residual(
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    points: FloatArray,
+    markers: FloatArray | None = None,
+) -> float:
+    """RMS distance [m] after registering the frame and marker positions (alternated).
+
+    Args:
+        p_tool: Model tool positions (M, 3) [m] in the model world frame.
+        R_tool: Model tool rotations (M, 3, 3).
+        points: Measured points (M, K, 3) [m] in the sensor frame.
+        markers: Fixed marker positions (K, 3) [m] in the tool frame, or None to fit them.
+
+    Returns:
+        ``sqrt(mean ||T p_k(q) - y_k||^2)`` at the (locally) best rigid ``T`` and markers.
+    """
+    M, K, _ = points.shape
+    fixed = markers is not None
+    markers = np.zeros((K, 3)) if markers is None else np.asarray(markers, dtype=float)
+    meas = points.reshape(-1, 3)
+    frame = np.eye(4)
+    with np.errstate(all="ignore"):
+        for _ in range(1 if fixed else 60):
+            pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
+            frame = kabsch(pts.reshape(-1, 3), meas)
+            Rf, tf = frame[:3, :3], frame[:3, 3]
+            local = np.einsum("ji,mkj->mki", Rf, points - tf) - p_tool[:, None, :]
+            new = np.einsum("mji,mkj->mki", R_tool, local).mean(axis=0)
+            done = float(np.abs(new - markers).max()) < 1e-12
+            markers = new
+            if done:
+                break
+        pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
+        pred = pts.reshape(-1, 3) @ frame[:3, :3].T + frame[:3, 3]
+        value = float(np.sqrt(np.mean(np.sum((pred - meas) ** 2, axis=1))))
+    return value if math.isfinite(value) else math.inf
+
+
+def orientation_residual(
+    R_tool: FloatArray, R_meas: FloatArray, marker_rotation: FloatArray | None = None
+) -> float:
+    """RMS angle [rad] of ``R_meas ~ A R_tool B`` after fitting both rotations ``A``, ``B``.
+
+    Args:
+        R_tool: Model tool rotations (M, 3, 3).
+        R_meas: Measured rotations (M, 3, 3) in the sensor frame.
+        marker_rotation: Fixed ``B`` (3, 3), or None to fit it.
+
+    Returns:
+        The RMS rotation angle of the remaining error (alternating two-sided Procrustes,
+        started from a few ``B`` so that a half-turn marker rotation is found too).
+    """
+    best = math.inf
+    starts = [np.eye(3), np.diag([1.0, -1.0, -1.0]), np.diag([-1.0, 1.0, -1.0])]
+    starts.append(np.diag([-1.0, -1.0, 1.0]))
+    fixed = marker_rotation is not None
+    if fixed:
+        starts = [np.asarray(marker_rotation, dtype=float)]
+    for B in starts:
+        A = np.eye(3)
+        for _ in range(30):
+            A_new = project_rotation(np.tensordot(R_meas, R_tool @ B, axes=([0, 2], [0, 2])))
+            if not fixed:
+                B = project_rotation(np.tensordot(A_new @ R_tool, R_meas, axes=([0, 1], [0, 1])))
+            done = float(np.abs(A_new - A).max()) < 1e-12
+            A = A_new
+            if done:
+                break
+        E = A @ R_tool @ B
+        c = (np.einsum("mij,mij->m", E, R_meas) - 1.0) / 2.0
+        ang = np.arccos(np.clip(c, -1.0, 1.0))
+        best = min(best, float(np.sqrt(np.mean(ang**2))))
+        if best <= SUSPICIOUS_ANGLE:
+            break
+    return best
+
+
+def reach_bound(problem: CalibrationProblem, q: FloatArray) -> float:
+    """Upper bound [m] of the distance from the base to the tool (and markers)."""
+    model = problem.model
+    P = np.abs(model.params)
+    total = float(P[:, 0].sum() + P[:, 2].sum())
+    prismatic = np.array([t == "prismatic" for t in model.joint_types])
+    if prismatic.any() and q.size:
+        total += float(np.abs(q[:, prismatic]).max(axis=0).sum())
+    total += float(np.linalg.norm(model.tool[:3, 3]))
+    if problem.markers.size:
+        total += float(np.linalg.norm(problem.markers, axis=1).max())
+    return max(total, 1e-3)
+
+
+def _fk(problem: CalibrationProblem, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+    cp = chain_pass(problem.model, q, jacobian=False)
+    return cp.position.T, np.moveaxis(cp.rotation, -1, 0)
+
+
+def _fmt_len(v: float) -> str:
+    if not math.isfinite(v):
+        return "inf"
+    if abs(v) < 0.1:
+        return f"{v * 1e3:.3g} mm"
+    return f"{v:.3g} m"
+
+
+def _fixed_markers(problem: CalibrationProblem) -> tuple[FloatArray | None, FloatArray | None]:
+    """The problem's marker positions / rotation when they are not estimated (else None)."""
+    kinds = problem.parameter_kinds
+    est_mk = any(e and k == "marker" for e, k in zip(problem.estimate, kinds, strict=True))
+    est_rx = any(e and k == "marker_rot" for e, k in zip(problem.estimate, kinds, strict=True))
+    return (
+        None if est_mk else problem.markers,
+        None if est_rx else problem.marker_rotation,
+    )

@@ -1,0 +1,224 @@
+"""Unit and convention slips: undo a candidate slip, register again, compare residuals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin.analysis._findings import (
+    _LENGTH_HINT,
+    _LENGTH_SCALES,
+    EXTENT_RATIO,
+    IMPROVEMENT_RATIO,
+    SUSPICIOUS_ANGLE,
+    SUSPICIOUS_FRACTION,
+    SUSPICIOUS_RESIDUAL,
+    Finding,
+)
+from kalibrot_pin.analysis._residuals import (
+    _fixed_markers,
+    _fk,
+    _fmt_len,
+    orientation_residual,
+    position_residual,
+)
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.problem import CalibrationProblem, Observations
+
+FloatArray = NDArray[np.float64]
+
+
+def _residual_findings(
+    problem: CalibrationProblem,
+    sub: Observations,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    pos_res: float | None,
+    ori_res: float | None,
+    reach: float,
+    maybe_deg: bool,
+    maybe_rad: bool,
+) -> list[Finding]:
+    """Slips found by re-registration: angle unit, length unit / quaternion, joint order.
+
+    A later check runs only when no earlier one explained the data.
+    """
+    model = problem.model
+    revolute = np.array([t == "revolute" for t in model.joint_types])
+    rotations = sub.rotations
+    mk, rx = _fixed_markers(problem)
+
+    def residual_of(q: FloatArray) -> float:
+        p, R = _fk(problem, q)
+        if pos_res is not None:
+            return position_residual(p, R, sub.points, mk)
+        assert rotations is not None
+        return orientation_residual(R, rotations, rx)
+
+    base_err = pos_res if pos_res is not None else ori_res
+    if base_err is None:
+        return []
+    unit = "m" if pos_res is not None else "rad"
+    for flag, factor, msg, hint in (
+        (maybe_deg, math.pi / 180.0, "joint values look like degrees", "deg"),
+        (maybe_rad, 180.0 / math.pi, "joint values look like radians read as degrees", "rad"),
+    ):
+        if not flag:
+            continue
+        q2 = sub.q.copy()
+        q2[:, revolute] *= factor
+        alt = residual_of(q2)
+        if alt * IMPROVEMENT_RATIO <= base_err:
+            return [
+                Finding(
+                    "angle_unit",
+                    "error",
+                    f"{msg} (registration residual {base_err:.3g} {unit}; {alt:.3g} {unit} "
+                    f"after converting): pass angle_unit='{hint}' / --angle-unit {hint}",
+                    base_err / max(alt, 1e-300),
+                    IMPROVEMENT_RATIO,
+                )
+            ]
+    out: list[Finding] = []
+    if pos_res is not None:
+        out += _length_findings(sub.points, pos_res, reach, p_tool, R_tool, mk)
+    if rotations is not None and ori_res is not None:
+        out += _quaternion_findings(R_tool, rotations, ori_res, rx)
+    if any(f.severity == "error" for f in out):
+        return out
+    threshold = (
+        max(SUSPICIOUS_RESIDUAL, SUSPICIOUS_FRACTION * reach)
+        if pos_res is not None
+        else SUSPICIOUS_ANGLE
+    )
+    if base_err > threshold and 2 <= model.n_joints <= 12:
+        out = [f for f in out if f.check != "quaternion_order"]
+        out += _swap_findings(problem, sub, base_err, residual_of, unit)
+    return out
+
+
+def _length_findings(
+    pts: FloatArray,
+    res: float,
+    reach: float,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    markers: FloatArray | None,
+) -> list[Finding]:
+    out: list[Finding] = []
+    flat = pts.reshape(-1, 3)
+    extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
+    tried = [
+        (position_residual(p_tool, R_tool, pts * scale, markers), scale, msg)
+        for scale, msg in (_LENGTH_SCALES if res > SUSPICIOUS_RESIDUAL else ())
+    ]
+    if tried:
+        alt, scale, msg = min(tried)
+        if alt * IMPROVEMENT_RATIO <= res:
+            hint = _LENGTH_HINT[scale]
+            out.append(
+                Finding(
+                    "length_unit",
+                    "error",
+                    f"{msg} (registration residual {_fmt_len(res)}; {_fmt_len(alt)} after "
+                    f"scaling by {scale:g}): pass length_unit='{hint}' / --length-unit {hint}",
+                    res / max(alt, 1e-300),
+                    IMPROVEMENT_RATIO,
+                )
+            )
+            return out
+    if extent > EXTENT_RATIO * reach or extent < reach / EXTENT_RATIO:
+        out.append(
+            Finding(
+                "length_unit",
+                "warning",
+                f"the measured points spread over {_fmt_len(extent)} while the robot reaches "
+                f"at most {_fmt_len(reach)} (ratio {extent / reach:.3g}): wrong length unit?",
+                extent / reach,
+                EXTENT_RATIO,
+            )
+        )
+    return out
+
+
+def _reorder(R: FloatArray, order: tuple[int, int, int, int]) -> FloatArray:
+    q = se3.quat_from_matrix(R)[:, list(order)]
+    return se3.matrix_from_quat(q / np.linalg.norm(q, axis=1, keepdims=True))
+
+
+def _quaternion_findings(
+    R_tool: FloatArray, R_meas: FloatArray, res: float, marker_rotation: FloatArray | None
+) -> list[Finding]:
+    if res <= SUSPICIOUS_ANGLE:
+        return []
+    for order, what in (
+        ((1, 2, 3, 0), "(w, x, y, z) given as (x, y, z, w): the qx column holds w"),
+        ((3, 0, 1, 2), "(x, y, z, w) given as (w, x, y, z): the qw column holds z"),
+    ):
+        alt = orientation_residual(R_tool, _reorder(R_meas, order), marker_rotation)
+        if alt * IMPROVEMENT_RATIO <= res:
+            return [
+                Finding(
+                    "quaternion_order",
+                    "error",
+                    f"the quaternions look like {what} (orientation registration residual "
+                    f"{res:.3g} rad; {alt:.3g} rad after reordering): write the columns "
+                    "qx,qy,qz,qw in that order (scalar last)",
+                    res / max(alt, 1e-300),
+                    IMPROVEMENT_RATIO,
+                )
+            ]
+    return [
+        Finding(
+            "quaternion_order",
+            "warning",
+            f"the measured orientations do not fit the nominal model (registration residual "
+            f"{res:.3g} rad > {SUSPICIOUS_ANGLE:g}): wrong tip frame, rpy convention or "
+            "quaternion order?",
+            res,
+            SUSPICIOUS_ANGLE,
+        )
+    ]
+
+
+def _swap_findings(
+    problem: CalibrationProblem, sub: Observations, res: float, residual_of: object, unit: str
+) -> list[Finding]:
+    model = problem.model
+    n = model.n_joints
+    best = (math.inf, -1, -1)
+    for i in range(n):
+        for j in range(i + 1, n):
+            if model.joint_types[i] != model.joint_types[j]:
+                continue
+            q2 = sub.q.copy()
+            q2[:, [i, j]] = q2[:, [j, i]]
+            alt = residual_of(q2)  # type: ignore[operator]
+            if alt < best[0]:
+                best = (alt, i, j)
+    alt, i, j = best
+    if i >= 0 and alt * IMPROVEMENT_RATIO <= res:
+        a, b = model.joint_names[i], model.joint_names[j]
+        return [
+            Finding(
+                "joint_order",
+                "error",
+                f"the joint columns {a!r} and {b!r} look swapped (registration residual "
+                f"{res:.3g} {unit}; {alt:.3g} {unit} with the two columns exchanged): check "
+                "the CSV header's joint names",
+                res / max(alt, 1e-300),
+                IMPROVEMENT_RATIO,
+            )
+        ]
+    return [
+        Finding(
+            "registration",
+            "warning",
+            f"the nominal model fits the data poorly even after registration (residual "
+            f"{res:.3g} {unit}): wrong tip frame, markers, or a far-off nominal model?",
+            res,
+            0.0,
+        )
+    ]

@@ -1,0 +1,301 @@
+"""Reading and checking a dataset folder's ``dataset.json``; finding dataset folders.
+
+Every path in ``dataset.json`` is relative to the folder and must stay inside it; every
+problem is a :class:`~kalibrot_pin.exceptions.DatasetError` naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin.data.datasets._info import (
+    DATASET_FILE,
+    DATASET_FORMAT,
+    DatasetInfo,
+    MeasurementFile,
+)
+from kalibrot_pin.exceptions import DatasetError
+
+_TOP_KEYS = (
+    "format",
+    "name",
+    "description",
+    "robot",
+    "measurements",
+    "calibration",
+    "sensor",
+    "frames",
+    "initial_guess",
+    "licence",
+    "license",
+    "source",
+    "reference",
+    "notes",
+)
+_ROBOT_KEYS = ("urdf", "dh", "example_robot_data", "tip", "base", "convention", "package_dirs")
+_MEAS_KEYS = (
+    "train",
+    "test",
+    "length_unit",
+    "angle_unit",
+    "orientation",
+    "markers",
+    "exclude_rows",
+    "quaternion_tolerance",
+)
+_CAL_KEYS = ("components", "orientation", "measurement_frame", "markers", "solver")
+
+
+def _where(folder: Path) -> str:
+    return str(folder / DATASET_FILE)
+
+
+def _str(src: str, key: str, value: object, choices: Sequence[str] | None = None) -> str:
+    if not isinstance(value, str) or not value.strip():
+        raise DatasetError(f"{src}: {key!r} must be a non-empty string, got {value!r}")
+    if choices is not None and value not in choices:
+        raise DatasetError(f"{src}: {key!r} must be one of {list(choices)}, got {value!r}")
+    return value
+
+
+def _rel_path(src: str, folder: Path, key: str, value: object, must_exist: bool = True) -> Path:
+    text = _str(src, key, value)
+    rel = Path(text)
+    if rel.is_absolute() or ".." in rel.parts:
+        raise DatasetError(
+            f"{src}: {key!r} = {text!r} must be a path relative to the dataset folder "
+            "(no absolute path, no '..')"
+        )
+    path = folder / rel
+    if must_exist and not path.is_file():
+        raise DatasetError(f"{src}: {key!r}: file not found: {path}")
+    return path
+
+
+def _unknown(src: str, where: str, obj: dict[str, Any], allowed: Sequence[str]) -> None:
+    bad = sorted(k for k in obj if k not in allowed)
+    if bad:
+        raise DatasetError(f"{src}: unknown key(s) {bad} in {where}; allowed: {list(allowed)}")
+
+
+def _object(src: str, key: str, value: object) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise DatasetError(f"{src}: {key!r} must be a JSON object, got {type(value).__name__}")
+    return value
+
+
+def _measurement_file(src: str, folder: Path, key: str, value: object) -> MeasurementFile:
+    if isinstance(value, dict):
+        _unknown(src, f"measurements.{key}", value, ("joints", "poses"))
+        if "joints" not in value or "poses" not in value:
+            raise DatasetError(
+                f"{src}: measurements.{key} as an object needs 'joints' and 'poses' "
+                "(a Kalibrot Q_*.csv / P_m_*.csv pair)"
+            )
+        return MeasurementFile(
+            _rel_path(src, folder, f"measurements.{key}.joints", value["joints"]),
+            _rel_path(src, folder, f"measurements.{key}.poses", value["poses"]),
+        )
+    return MeasurementFile(_rel_path(src, folder, f"measurements.{key}", value))
+
+
+def _int_list(src: str, key: str, value: object, minimum: int) -> tuple[int, ...]:
+    if not isinstance(value, list) or not all(
+        isinstance(v, int) and not isinstance(v, bool) and v >= minimum for v in value
+    ):
+        raise DatasetError(f"{src}: {key!r} must be a list of integers >= {minimum}, got {value!r}")
+    if len(set(value)) != len(value):
+        raise DatasetError(f"{src}: {key!r} has repeated entries: {value!r}")
+    return tuple(value)
+
+
+def dataset_from_dict(data: object, folder: str | os.PathLike[str]) -> DatasetInfo:
+    """Check a parsed ``dataset.json`` object and resolve its paths against ``folder``.
+
+    Args:
+        data: The JSON object.
+        folder: The dataset folder.
+
+    Returns:
+        The dataset description.
+
+    Raises:
+        DatasetError: Any malformed or missing entry (the message names the file and key).
+    """
+    root = Path(folder)
+    src = _where(root)
+    obj = _object(src, "the top level", data)
+    _unknown(src, "the top level", obj, _TOP_KEYS)
+    fmt = obj.get("format")
+    if fmt != DATASET_FORMAT:
+        raise DatasetError(f"{src}: 'format' must be {DATASET_FORMAT!r}, got {fmt!r}")
+    name = _str(src, "name", obj.get("name", root.resolve().name))
+    description = obj.get("description", "")
+    if not isinstance(description, str):
+        raise DatasetError(f"{src}: 'description' must be a string")
+    robot = _object(src, "robot", obj.get("robot"))
+    _unknown(src, "robot", robot, _ROBOT_KEYS)
+    sources = [k for k in ("urdf", "dh", "example_robot_data") if k in robot]
+    if len(sources) != 1:
+        raise DatasetError(
+            f"{src}: 'robot' needs exactly one of 'urdf', 'dh', 'example_robot_data'; "
+            f"got {sources or 'none'}"
+        )
+    urdf = _rel_path(src, root, "robot.urdf", robot["urdf"]) if "urdf" in robot else None
+    dh = _rel_path(src, root, "robot.dh", robot["dh"]) if "dh" in robot else None
+    erd = (
+        _str(src, "robot.example_robot_data", robot["example_robot_data"])
+        if not (urdf or dh)
+        else None
+    )
+    tip = robot.get("tip")
+    if tip is not None:
+        tip = _str(src, "robot.tip", tip)
+    if urdf is not None and tip is None:
+        raise DatasetError(f"{src}: 'robot.tip' (the tip frame) is required with 'robot.urdf'")
+    base = robot.get("base")
+    if base is not None:
+        base = _str(src, "robot.base", base)
+    convention = _str(
+        src, "robot.convention", robot.get("convention", "standard"), ("standard", "modified")
+    )
+    pkg = robot.get("package_dirs", [])
+    if not isinstance(pkg, list):
+        raise DatasetError(f"{src}: 'robot.package_dirs' must be a list of folders")
+    package_dirs = tuple(root / _str(src, "robot.package_dirs", p) for p in pkg)
+
+    meas = _object(src, "measurements", obj.get("measurements"))
+    _unknown(src, "measurements", meas, _MEAS_KEYS)
+    if "train" not in meas:
+        raise DatasetError(f"{src}: 'measurements.train' (the measurement CSV) is required")
+    train = _measurement_file(src, root, "train", meas["train"])
+    test = _measurement_file(src, root, "test", meas["test"]) if meas.get("test") else None
+    length_unit = _str(
+        src, "measurements.length_unit", meas.get("length_unit", "m"), ("m", "cm", "mm")
+    )
+    angle_unit = _str(src, "measurements.angle_unit", meas.get("angle_unit", "rad"), ("rad", "deg"))
+    orientation = _str(
+        src, "measurements.orientation", meas.get("orientation", "auto"), ("auto", "ignore")
+    )
+    markers = None
+    if meas.get("markers") is not None:
+        markers = _int_list(src, "measurements.markers", meas["markers"], 1)
+        if not markers:
+            raise DatasetError(f"{src}: 'measurements.markers' must not be empty")
+    exclude = _int_list(src, "measurements.exclude_rows", meas.get("exclude_rows", []), 1)
+    qtol = meas.get("quaternion_tolerance", 1e-3)
+    if not isinstance(qtol, (int, float)) or isinstance(qtol, bool) or not 0 < qtol < 1:
+        raise DatasetError(f"{src}: 'measurements.quaternion_tolerance' must be in (0, 1)")
+
+    cal = _object(src, "calibration", obj.get("calibration", {}))
+    _unknown(src, "calibration", cal, _CAL_KEYS)
+    components = None
+    if cal.get("components") is not None:
+        comps = cal["components"]
+        if not isinstance(comps, list) or not comps or not all(isinstance(c, str) for c in comps):
+            raise DatasetError(f"{src}: 'calibration.components' must be a list of names")
+        components = tuple(comps)
+    solver = cal.get("solver")
+    if solver is not None:
+        solver = _str(src, "calibration.solver", solver, ("pinv", "qp"))
+    meta = {k: obj[k] for k in obj if k not in ("format", "name", "description")}
+    for k in ("robot", "measurements", "calibration"):
+        meta.pop(k, None)
+    return DatasetInfo(
+        folder=root,
+        name=name,
+        description=description,
+        urdf=urdf,
+        dh=dh,
+        robot=erd,
+        tip=tip,
+        base=base,
+        convention=convention,
+        package_dirs=package_dirs,
+        train=train,
+        test=test,
+        length_unit=length_unit,
+        angle_unit=angle_unit,
+        orientation=orientation,
+        markers=markers,
+        exclude_rows=exclude,
+        quaternion_tolerance=float(qtol),
+        components=components,
+        orientation_residual=_str(
+            src, "calibration.orientation", cal.get("orientation", "log"), ("log", "quaternion")
+        ),
+        measurement_frame=_str(
+            src,
+            "calibration.measurement_frame",
+            cal.get("measurement_frame", "estimate"),
+            ("estimate", "identity"),
+        ),
+        marker_mode=_str(
+            src, "calibration.markers", cal.get("markers", "estimate"), ("estimate", "tool")
+        ),
+        solver=solver,
+        metadata=meta,
+    )
+
+
+def read_dataset(folder: str | os.PathLike[str]) -> DatasetInfo:
+    """Read and check ``folder/dataset.json`` (see ``docs/datasets.md``).
+
+    Args:
+        folder: The dataset folder (or the ``dataset.json`` file itself).
+
+    Raises:
+        DatasetError: No such folder or file, invalid JSON (line and column), or any
+            malformed entry.
+    """
+    root = Path(folder)
+    if root.is_file() and root.name == DATASET_FILE:
+        root = root.parent
+    if not root.is_dir():
+        raise DatasetError(f"{root}: dataset folder not found")
+    src = _where(root)
+    try:
+        text = (root / DATASET_FILE).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise DatasetError(f"{root}: not a dataset folder (no {DATASET_FILE})") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise DatasetError(f"{src}: cannot be read ({err})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise DatasetError(
+            f"{src}: invalid JSON at line {err.lineno}, column {err.colno}: {err.msg}"
+        ) from None
+    return dataset_from_dict(data, root)
+
+
+def find_datasets(root: str | os.PathLike[str], max_depth: int = 3) -> list[Path]:
+    """Dataset folders (holding a ``dataset.json``) under ``root``, sorted, ``root`` included.
+
+    Raises:
+        DatasetError: ``root`` is not a folder.
+    """
+    top = Path(root)
+    if not top.is_dir():
+        raise DatasetError(f"{top}: folder not found")
+    found: list[Path] = []
+
+    def walk(folder: Path, depth: int) -> None:
+        if (folder / DATASET_FILE).is_file():
+            found.append(folder)
+        if depth >= max_depth:
+            return
+        try:
+            children = sorted(p for p in folder.iterdir() if p.is_dir())
+        except OSError:
+            return
+        for child in children:
+            if not child.name.startswith("."):
+                walk(child, depth + 1)
+
+    walk(top, 0)
+    return found

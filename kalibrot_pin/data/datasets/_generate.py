@@ -1,0 +1,155 @@
+"""Generating the Kalibrot paper's simulated datasets (``kalibrot-pin datasets --generate``)."""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from kalibrot_pin.data.datasets._info import DATASET_FORMAT
+from kalibrot_pin.exceptions import DatasetError, OutputError
+
+PAPER_CASES = ("3r", "stanford", "kuka")
+GENERATORS = ("paper", "paper-3r", "paper-stanford", "paper-kuka")
+
+
+def _write_json(path: Path, payload: dict[str, Any]) -> None:
+    from kalibrot_pin.files import write_text_atomic
+
+    write_text_atomic(path, json.dumps(payload, indent=1, allow_nan=False) + "\n", force=True)
+
+
+def generate_paper_datasets(
+    directory: str | os.PathLike[str],
+    cases: Sequence[str] = PAPER_CASES,
+    *,
+    noise_position: float = 0.0,
+    noise_orientation: float = 0.0,
+    seed: int = 0,
+    force: bool = False,
+) -> list[Path]:
+    """Write the Kalibrot paper's simulated datasets, one folder per case.
+
+    Each folder ``paper-<case>`` gets ``measurements.csv`` (the paper's joint trajectories,
+    the flange pose with its quaternion, simulated by
+    :func:`~kalibrot_pin.data.simulate.simulate_measurements` from the true model),
+    ``model.json`` (the paper's initial guess, bounds and estimate mask), ``true.json``
+    (the true model) and ``dataset.json`` (measurement frame = robot base, markers at the
+    flange, the paper's pose components and the QP solver).
+
+    Args:
+        directory: Parent folder (created if missing).
+        cases: Among ``"3r"``, ``"stanford"``, ``"kuka"``.
+        noise_position: Position noise std [m] (the paper's data are noise-free).
+        noise_orientation: Orientation noise std [rad].
+        seed: Seed of the noise.
+        force: Replace the files of a previous run.
+
+    Returns:
+        The dataset folders written.
+
+    Raises:
+        DatasetError: Unknown case. OutputError: Existing files without ``force``, or the
+            parent of ``directory`` does not exist.
+    """
+    from kalibrot_pin.data import paper, simulate
+    from kalibrot_pin.data.csv._write import write_measurements
+    from kalibrot_pin.data.model_file._write import write_dh_model
+
+    bad = [c for c in cases if c not in PAPER_CASES]
+    if bad or not cases:
+        raise DatasetError(f"unknown paper case(s) {bad}; expected some of {list(PAPER_CASES)}")
+    top = Path(directory)
+    if not top.resolve().parent.is_dir():
+        raise OutputError(f"{top}: parent folder {top.resolve().parent} does not exist")
+    if top.exists() and not top.is_dir():
+        raise OutputError(f"{top} exists and is not a folder")
+    names = ("dataset.json", "measurements.csv", "model.json", "true.json")
+    if not force:
+        existing = [top / f"paper-{c}" / n for c in cases for n in names]
+        existing = [p for p in existing if p.exists()]
+        if existing:
+            raise OutputError(f"{existing[0]} exists; pass --force (force=True) to replace it")
+    builders = {
+        "3r": paper.paper_3r,
+        "stanford": paper.paper_stanford,
+        "kuka": paper.paper_kuka,
+    }
+    rng = np.random.default_rng(seed)
+    out = []
+    for c in cases:
+        case = builders[c]()
+        folder = top / f"paper-{c}"
+        folder.mkdir(parents=True, exist_ok=True)
+        q = case.configurations()
+        data = simulate.simulate_measurements(
+            case.true,
+            q,
+            orientation=True,
+            noise_position=noise_position,
+            noise_orientation=noise_orientation,
+            rng=rng,
+        )
+        write_measurements(folder / "measurements.csv", data, force=True)
+        write_dh_model(
+            folder / "model.json",
+            case.initial,
+            lower=case.lower,
+            upper=case.upper,
+            estimate=case.estimate,
+            force=True,
+        )
+        write_dh_model(folder / "true.json", case.true, force=True)
+        quaternion = any(s.startswith("q") for s in case.components)
+        meta = {
+            "format": DATASET_FORMAT,
+            "name": f"paper-{c}",
+            "description": f"Kalibrot paper (IROS 2021) simulated case {c!r}: {case!r}, "
+            f"{q.shape[0]} configurations (51 (2^n - 1) joint sinusoids), simulated by "
+            "kalibrot-pin from the true model in true.json.",
+            "robot": {"dh": "model.json"},
+            "measurements": {"train": "measurements.csv", "length_unit": "m", "angle_unit": "rad"},
+            "calibration": {
+                "components": list(case.components),
+                "orientation": "quaternion" if quaternion else "log",
+                "measurement_frame": "identity",
+                "markers": "tool",
+                "solver": "qp",
+            },
+            "sensor": {
+                "type": "simulated",
+                "measures": "flange pose (position and unit quaternion xyzw)",
+                "noise_position_m": noise_position,
+                "noise_orientation_rad": noise_orientation,
+                "seed": seed,
+            },
+            "frames": {
+                "measurement_frame": "the robot base frame (DH frame 0)",
+                "tracked_frame": "the flange (DH frame n, tool = identity)",
+            },
+            "initial_guess": {"dh": "model.json (the paper's initial table, bounds, mask)"},
+            "reference": {"true_model": "true.json", "damping": case.damping},
+            "licence": "CC0-1.0 (generated data)",
+            "source": {
+                "generator": f"kalibrot-pin datasets --generate paper-{c}",
+                "paper": "Kalibrot, IROS 2021",
+            },
+        }
+        _write_json(folder / "dataset.json", meta)
+        out.append(folder)
+    return out
+
+
+def generator_cases(name: str) -> tuple[str, ...]:
+    """The paper cases of a ``--generate`` name (``paper`` = all three).
+
+    Raises:
+        DatasetError: Unknown generator name.
+    """
+    if name not in GENERATORS:
+        raise DatasetError(f"unknown generator {name!r}; expected one of {list(GENERATORS)}")
+    return PAPER_CASES if name == "paper" else (name.removeprefix("paper-"),)

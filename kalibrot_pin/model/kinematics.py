@@ -1,0 +1,417 @@
+"""Batched forward kinematics and the analytic pose Jacobian of a :class:`DHModel`.
+
+Everything here is numpy only and vectorised over the M configurations: there is
+no Python loop over data points, only over the (few) elementary motions of the
+chain. Internally the arrays are structure-of-arrays, shape (3, M), which keeps
+every operation a contiguous elementwise pass.
+
+Jacobian columns are, in order, the 4 n DH parameters (:attr:`DHModel.parameter_names`),
+then 6 **base** and 6 **tool** parameters (:data:`kalibrot_pin.model.dh.BASE_TOOL_NAMES`):
+local SE(3) increments ``base <- base · exp(xi)``, ``tool <- tool · exp(xi)`` with
+``xi = (x, y, z, rx, ry, rz)`` (translation along, then rotation about, the frame's own
+axes; the derivative at ``xi = 0`` is the same for any retraction).
+
+Rows: 3 position rows (derivative of the tool origin in the world frame, metres per
+unit parameter), then orientation rows in one of these forms:
+
+* ``"angular"``: world-frame angular velocity ``w`` with ``dR = [w]x R`` (3 rows);
+* ``"local"``: tool-frame angular velocity ``R^T w`` (3 rows);
+* ``"log"``: derivative of the rotation-vector error ``log(R_ref^T R)`` (3 rows, exact:
+  the inverse right Jacobian of SO(3) is applied); ``R_ref`` defaults to ``R`` itself;
+* ``"quaternion"``: derivative of the tool quaternion ``(qx, qy, qz, qw)`` (4 rows, the
+  paper's 7-row form), with the sign of the quaternion chosen to agree with a reference
+  quaternion (or ``qw >= 0``), so that residual and derivative use the same sign;
+* ``"none"``: position rows only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model.dh import DHModel, link_structure
+
+FloatArray = NDArray[np.float64]
+Orientation = Literal["angular", "local", "log", "quaternion", "none"]
+ORIENTATIONS: tuple[str, ...] = ("angular", "local", "log", "quaternion", "none")
+
+
+def as_configurations(model: DHModel, q: ArrayLike, name: str = "q") -> FloatArray:
+    """Validate joint values: (M, n) or (n,) -> float array (M, n), finite."""
+    try:
+        arr = np.asarray(q, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`{name}` must be numeric: {err}") from err
+    if arr.ndim == 1:
+        arr = arr[None, :]
+    if arr.ndim != 2 or arr.shape[1] != model.n_joints:
+        raise DatasetError(
+            f"`{name}` must have shape (M, {model.n_joints}) for a {model.n_joints}-joint chain, "
+            f"got {np.shape(q)}"
+        )
+    if not np.all(np.isfinite(arr)):
+        r, c = np.argwhere(~np.isfinite(arr))[0]
+        raise DatasetError(f"`{name}` row {r}, joint {model.joint_names[c]}: value is not finite")
+    return arr
+
+
+def _rotate(
+    cols: list[FloatArray], axis: int, c: FloatArray | float, s: FloatArray | float
+) -> None:
+    """In place on the column list: R <- R · Rot(axis, angle) given cos/sin."""
+    a, b = (axis + 1) % 3, (axis + 2) % 3
+    ca, cb = cols[a], cols[b]
+    cols[a] = c * ca + s * cb
+    cols[b] = c * cb - s * ca
+
+
+def _cross(u: FloatArray, v: FloatArray) -> FloatArray:
+    """Cross product of (3, M) arrays (or (3, 1) broadcasts)."""
+    return np.stack(
+        [u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]]
+    )
+
+
+def _apply_constant(
+    cols: list[FloatArray], p: FloatArray, T: FloatArray
+) -> tuple[list[FloatArray], FloatArray]:
+    """(R, p) <- (R, p) · T for a constant (4, 4) transform T."""
+    C = T[:3, :3]
+    t = T[:3, 3]
+    p_new = p + cols[0] * t[0] + cols[1] * t[1] + cols[2] * t[2]
+    new_cols = [cols[0] * C[0, j] + cols[1] * C[1, j] + cols[2] * C[2, j] for j in range(3)]
+    return new_cols, p_new
+
+
+@dataclass(frozen=True)
+class ChainPass:
+    """One pass down the chain (structure of arrays; internal to the package).
+
+    Attributes:
+        position: Tool origin in the world frame, shape (3, M) [m].
+        rotation: Tool orientation, shape (3, 3, M): ``rotation[:, j, m]`` is column j.
+        points: World positions of the K tool-frame points asked for, shape (K, 3, M) (the
+            tool origin, K = 1, by default).
+        jacobian_points: Derivatives of those points, shape (4 n + 12, 3 K, M) (rows
+            ``3 k .. 3 k + 2`` belong to point k), or None.
+        jacobian_angular: World angular-velocity rows, shape (4 n + 12, 3, M), or None.
+        frames: World poses of frames 0..n, shape (M, n + 1, 4, 4), or None.
+    """
+
+    position: FloatArray
+    rotation: FloatArray
+    points: FloatArray
+    jacobian_points: FloatArray | None
+    jacobian_angular: FloatArray | None
+    frames: FloatArray | None
+
+    @property
+    def jacobian(self) -> FloatArray | None:
+        """Rows of the first point then the angular rows, shape (4 n + 12, 6, M), or None."""
+        if self.jacobian_points is None or self.jacobian_angular is None:
+            return None
+        return np.concatenate([self.jacobian_points[:, 0:3], self.jacobian_angular], axis=1)
+
+
+def _cross_into(out: FloatArray, w: FloatArray, d: FloatArray, tmp: FloatArray) -> None:
+    """``out = w x d`` for (3, M) arrays (``w`` may broadcast), without temporaries."""
+    for i in range(3):
+        a, b = (i + 1) % 3, (i + 2) % 3
+        np.multiply(w[a], d[b], out=out[i])
+        np.multiply(w[b], d[a], out=tmp)
+        out[i] -= tmp
+
+
+def chain_pass(
+    model: DHModel,
+    q: FloatArray,
+    *,
+    jacobian: bool = True,
+    frames: bool = False,
+    points: FloatArray | None = None,
+) -> ChainPass:
+    """Forward kinematics (and optionally the Jacobian) in one vectorised pass.
+
+    Args:
+        model: The robot model.
+        q: Joint values, shape (M, n) [rad or m], already validated.
+        jacobian: Whether to build the Jacobian of the points and the world angular rows
+            of the tool frame with respect to the 4 n + 12 parameters.
+        frames: Whether to return the world pose of every DH frame 0..n.
+        points: Points rigidly attached to the tool, shape (K, 3) [m] in the tool frame,
+            whose positions and position Jacobians are wanted (default: the tool origin).
+            K may be 0 (angular rows only).
+
+    Returns:
+        A :class:`ChainPass`.
+    """
+    M = q.shape[0]
+    n = model.n_joints
+    qT = np.ascontiguousarray(q.T)
+    B = model.base
+    cols = [np.broadcast_to(B[:3, j : j + 1], (3, M)) for j in range(3)]
+    p = np.broadcast_to(B[:3, 3:4], (3, M))
+    records: list[tuple[int, str, FloatArray, FloatArray]] = []
+    frame_list: list[tuple[list[FloatArray], FloatArray]] = [(list(cols), p)] if frames else []
+    params = model.params
+    for i in range(n):
+        st = link_structure(model.convention, model.joint_types[i], model.hayati[i])
+        for k, (kind, axis, col) in enumerate(st.elements):
+            value = params[i, col]
+            is_joint = k == st.joint_at
+            if kind == "R":
+                if is_joint:
+                    ang = qT[i] + value
+                    _rotate(cols, axis, np.cos(ang), np.sin(ang))
+                elif value != 0.0:
+                    _rotate(cols, axis, np.cos(value), np.sin(value))
+                if jacobian:  # the rotation axis is unchanged by the rotation itself
+                    records.append((4 * i + col, "R", cols[axis], p))
+            else:
+                if jacobian:
+                    records.append((4 * i + col, "T", cols[axis], p))
+                if is_joint:
+                    p = p + cols[axis] * (qT[i] + value)
+                elif value != 0.0:
+                    p = p + cols[axis] * value
+        if frames:
+            frame_list.append((list(cols), p))
+    cols, p = _apply_constant(cols, p, model.tool)
+    cols = [np.broadcast_to(c, (3, M)) for c in cols]
+    p = np.broadcast_to(p, (3, M))
+    R_tool_world = np.stack(cols, axis=1)  # (3, 3, M)
+    offsets = np.zeros((1, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
+    K = offsets.shape[0]
+    P = np.empty((K, 3, M))
+    for kk in range(K):
+        m = offsets[kk]
+        P[kk] = p + cols[0] * m[0] + cols[1] * m[1] + cols[2] * m[2]
+    Jp = Jw = None
+    if jacobian:
+        N = model.n_params + 12
+        Jp = np.empty((N, 3 * K, M))
+        Jw = np.empty((N, 3, M))
+        tmp = np.empty(M)
+        diff = np.empty((3, M))
+        for c, kind, w, o in records:
+            if kind == "R":
+                for kk in range(K):
+                    np.subtract(P[kk], o, out=diff)
+                    _cross_into(Jp[c, 3 * kk : 3 * kk + 3], w, diff, tmp)
+                Jw[c] = w
+            else:
+                for kk in range(K):
+                    Jp[c, 3 * kk : 3 * kk + 3] = w
+                Jw[c] = 0.0
+        off = model.n_params
+        base_o = B[:3, 3:4]
+        for j in range(3):
+            w_b = B[:3, j : j + 1]
+            for kk in range(K):
+                rows = slice(3 * kk, 3 * kk + 3)
+                Jp[off + j, rows] = w_b
+                np.subtract(P[kk], base_o, out=diff)
+                _cross_into(Jp[off + 3 + j, rows], w_b, diff, tmp)
+                Jp[off + 6 + j, rows] = cols[j]
+                np.subtract(P[kk], p, out=diff)
+                _cross_into(Jp[off + 9 + j, rows], cols[j], diff, tmp)
+            Jw[off + j] = 0.0
+            Jw[off + 3 + j] = w_b
+            Jw[off + 6 + j] = 0.0
+            Jw[off + 9 + j] = cols[j]
+    F = None
+    if frames:
+        F = np.zeros((M, n + 1, 4, 4))
+        for i, (fc, fp) in enumerate(frame_list):
+            for j in range(3):
+                F[:, i, :3, j] = np.broadcast_to(fc[j], (3, M)).T
+            F[:, i, :3, 3] = np.broadcast_to(fp, (3, M)).T
+            F[:, i, 3, 3] = 1.0
+    return ChainPass(
+        position=np.ascontiguousarray(p),
+        rotation=R_tool_world,
+        points=P,
+        jacobian_points=Jp,
+        jacobian_angular=Jw,
+        frames=F,
+    )
+
+
+@dataclass(frozen=True)
+class FKResult:
+    """Tool poses of M configurations (and optionally every intermediate DH frame).
+
+    Attributes:
+        positions: Tool origins in the world frame, shape (M, 3) [m].
+        rotations: Tool orientations in the world frame, shape (M, 3, 3).
+        frames: World poses of DH frames 0..n, shape (M, n + 1, 4, 4) (frame 0 is ``base``;
+            the tool is not included), or None when not requested.
+    """
+
+    positions: FloatArray
+    rotations: FloatArray
+    frames: FloatArray | None = None
+
+    def quaternions(self) -> FloatArray:
+        """Tool orientations as unit quaternions (x, y, z, w), w >= 0, shape (M, 4)."""
+        return se3.quat_from_matrix(self.rotations)
+
+    def transforms(self) -> FloatArray:
+        """Tool poses as homogeneous transforms ``T_world_tool``, shape (M, 4, 4)."""
+        M = self.positions.shape[0]
+        T = np.zeros((M, 4, 4))
+        T[:, :3, :3] = self.rotations
+        T[:, :3, 3] = self.positions
+        T[:, 3, 3] = 1.0
+        return T
+
+
+def forward_kinematics(model: DHModel, q: ArrayLike, *, frames: bool = False) -> FKResult:
+    """Tool poses for a batch of configurations, in one vectorised pass.
+
+    Args:
+        model: The robot model.
+        q: Joint values, shape (M, n) or (n,) [rad for revolute, m for prismatic joints].
+        frames: Also return the world pose of every DH frame 0..n (for plots).
+
+    Returns:
+        An :class:`FKResult` with positions (M, 3) [m] and rotations (M, 3, 3) of the tool
+        frame in the world frame (``base · L_1 ··· L_n · tool``).
+
+    Example:
+        >>> from kalibrot_pin import DHModel, forward_kinematics
+        >>> arm = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")
+        >>> forward_kinematics(arm, [0.0, 0.0]).positions.round(3).tolist()
+        [[1.5, 0.0, 0.0]]
+    """
+    qq = as_configurations(model, q)
+    cp = chain_pass(model, qq, jacobian=False, frames=frames)
+    return FKResult(
+        positions=np.ascontiguousarray(cp.position.T),
+        rotations=np.ascontiguousarray(np.moveaxis(cp.rotation, -1, 0)),
+        frames=cp.frames,
+    )
+
+
+def orientation_rows(
+    jac_angular: FloatArray,
+    rotation: FloatArray,
+    orientation: str,
+    reference: FloatArray | None = None,
+) -> FloatArray:
+    """Convert world angular-velocity rows into the requested orientation rows.
+
+    Args:
+        jac_angular: World angular rows, shape (N, 3, M).
+        rotation: Tool rotations, shape (3, 3, M) (structure of arrays).
+        orientation: One of ``"angular"``, ``"local"``, ``"log"``, ``"quaternion"``.
+        reference: For ``"log"``: reference rotations (M, 3, 3), the error is
+            ``log(R_ref^T R)``. For ``"quaternion"``: reference quaternions (M, 4) (x, y, z, w)
+            whose sign the model quaternion follows.
+
+    Returns:
+        Rows of shape (N, 3, M) (or (N, 4, M) for quaternions).
+    """
+    if orientation == "angular":
+        return jac_angular
+    # local angular velocity: R^T w ; R[:, j, m] is column j -> (R^T w)_j = col_j . w
+    local = np.einsum("ijm,kim->kjm", rotation, jac_angular)
+    if orientation == "local":
+        return local
+    R = np.moveaxis(rotation, -1, 0)  # (M, 3, 3)
+    if orientation == "log":
+        if reference is None:
+            return local
+        ref = np.asarray(reference, dtype=float)
+        r = se3.log3(np.einsum("mji,mjk->mik", ref, R))
+        Jinv = se3.jr_inv(r)  # (M, 3, 3)
+        return np.einsum("mab,kbm->kam", Jinv, local)
+    if orientation == "quaternion":
+        quat = model_quaternions(rotation, reference)  # (M, 4)
+        v = quat[:, :3].T  # (3, M)
+        s = quat[:, 3]
+        w = jac_angular  # (N, 3, M)
+        out = np.empty((w.shape[0], 4, w.shape[2]))
+        wxv = np.stack(
+            [
+                w[:, 1] * v[2] - w[:, 2] * v[1],
+                w[:, 2] * v[0] - w[:, 0] * v[2],
+                w[:, 0] * v[1] - w[:, 1] * v[0],
+            ],
+            axis=1,
+        )
+        out[:, 0:3] = 0.5 * (s * w + wxv)
+        out[:, 3] = -0.5 * np.einsum("kim,im->km", w, v)
+        return out
+    raise ProblemError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
+
+
+def model_quaternions(rotation: FloatArray, reference: FloatArray | None = None) -> FloatArray:
+    """Quaternions (M, 4) (x, y, z, w) of rotations (3, 3, M), sign-aligned with ``reference``.
+
+    Without a reference the sign gives ``w >= 0``. With a reference (M, 4), each quaternion is
+    flipped so that its dot product with the reference is non-negative (a quaternion and its
+    negative are the same rotation).
+    """
+    quat = se3.quat_from_matrix(np.moveaxis(rotation, -1, 0))
+    if reference is not None:
+        ref = np.asarray(reference, dtype=float)
+        flip = np.einsum("mi,mi->m", quat, ref) < 0.0
+        quat = np.where(flip[:, None], -quat, quat)
+    return quat
+
+
+def pose_jacobian(
+    model: DHModel,
+    q: ArrayLike,
+    *,
+    orientation: str = "angular",
+    reference: ArrayLike | None = None,
+    base_tool: bool = True,
+) -> FloatArray:
+    """Analytic Jacobian of the tool pose with respect to every geometric parameter.
+
+    Args:
+        model: The robot model.
+        q: Joint values, shape (M, n) or (n,).
+        orientation: Form of the orientation rows: ``"angular"`` (world angular velocity),
+            ``"local"`` (tool-frame angular velocity), ``"log"`` (rotation-vector error
+            ``log(R_ref^T R)``), ``"quaternion"`` (4 rows, ``qx, qy, qz, qw``) or ``"none"``.
+        reference: Reference rotations (M, 3, 3) for ``"log"`` or quaternions (M, 4) for
+            ``"quaternion"`` (see :func:`orientation_rows`).
+        base_tool: Include the 6 base and 6 tool columns after the 4 n DH columns.
+
+    Returns:
+        Array of shape (M, rows, 4 n [+ 12]) with rows = 3 + 3 (or 3 + 4 for quaternions,
+        3 for ``"none"``). Position rows are in metres per unit parameter, in the world frame.
+
+    Raises:
+        ProblemError: Unknown ``orientation`` (a ``ValueError``).
+
+    Example:
+        >>> from kalibrot_pin import DHModel, pose_jacobian
+        >>> arm = DHModel([[0, 0, 1.0, 0]], "r")
+        >>> pose_jacobian(arm, [0.0], orientation="none", base_tool=False)[0].round(3).tolist()
+        [[0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0]]
+    """
+    if orientation not in ORIENTATIONS:
+        raise ProblemError(f"unknown orientation {orientation!r}; expected one of {ORIENTATIONS}")
+    qq = as_configurations(model, q)
+    cp = chain_pass(model, qq, jacobian=True)
+    J = cp.jacobian
+    assert J is not None
+    if not base_tool:
+        J = J[: model.n_params]
+    pos = J[:, 0:3]
+    if orientation == "none":
+        rows = pos
+    else:
+        ref = None if reference is None else np.asarray(reference, dtype=float)
+        rot = orientation_rows(J[:, 3:6], cp.rotation, orientation, ref)
+        rows = np.concatenate([pos, rot], axis=1)
+    return np.ascontiguousarray(np.moveaxis(rows, (0, 1, 2), (2, 1, 0)))

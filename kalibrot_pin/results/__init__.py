@@ -1,0 +1,27 @@
+"""The outcome of a calibration: the immutable :class:`CalibrationResult` and its parts.
+
+Field names follow SciPy's ``OptimizeResult`` where they apply; the result adds the
+calibrated model, the parameter table, the history, errors on the training and test sets,
+outliers, identifiability and timings, and :meth:`CalibrationResult.to_dict` gives the
+``kalibrot-pin/result@1`` JSON.
+"""
+
+from __future__ import annotations
+
+from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors, find_outliers
+from kalibrot_pin.results.records import IntermediateResult, IterationRecord, ParameterRow, Timings
+from kalibrot_pin.results.result import RESULT_FORMAT, TERMINATION_MESSAGES, CalibrationResult
+
+__all__ = [
+    "RESULT_FORMAT",
+    "TERMINATION_MESSAGES",
+    "CalibrationResult",
+    "ErrorReport",
+    "IntermediateResult",
+    "IterationRecord",
+    "Outlier",
+    "ParameterRow",
+    "Timings",
+    "compute_errors",
+    "find_outliers",
+]

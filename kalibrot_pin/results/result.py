@@ -1,0 +1,304 @@
+"""The outcome of a calibration: an immutable :class:`CalibrationResult` and its parts.
+
+Field names follow SciPy's ``OptimizeResult`` where they apply (``x``, ``success``,
+``status``, ``message``, ``nit``, ``nfev``, ``njev``, ``cost``, ``optimality``,
+``active_mask``); the domain fields add the calibrated model, the measurement frame and
+markers, a per-parameter table, the per-iteration history, errors on the training and
+test sets, an outlier report, identifiability and timings. :meth:`CalibrationResult.to_dict`
+is JSON-ready (format ``"kalibrot-pin/result@1"``).
+
+The small records (:class:`IntermediateResult`, :class:`IterationRecord`,
+:class:`ParameterRow`, :class:`Timings`) are defined in :mod:`kalibrot_pin.results.records`, the
+errors and outliers (:class:`ErrorReport`, :func:`compute_errors`, :class:`Outlier`,
+:func:`find_outliers`) in :mod:`kalibrot_pin.results.errors`; both are re-exported here.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin.analysis import BaseParameters, ObservabilityIndices, VarianceComponents
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel, as_configurations
+from kalibrot_pin.problem import CalibrationProblem, CalibrationState
+from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors
+from kalibrot_pin.results.records import (
+    IterationRecord,
+    ParameterRow,
+    Timings,
+    _f,
+)
+
+FloatArray = NDArray[np.float64]
+RESULT_FORMAT = "kalibrot-pin/result@1"
+
+TERMINATION_MESSAGES: dict[int, str] = {
+    -4: "Diverged: a DH length moved by more than the robot's reach (nearly parallel axes in "
+    "standard DH, or a far-off start); the estimate is not trustworthy.",
+    -3: "The cost is not finite at the initial point (NaN or overflow in the model).",
+    -2: "Stopped by the callback.",
+    -1: "Numerical failure: non-finite cost or step.",
+    0: "The maximum number of iterations was reached before convergence.",
+    1: "`gtol` termination: the gradient is orthogonal to the residuals.",
+    2: "`ftol` termination: the relative decrease of the cost is below `ftol`.",
+    3: "`xtol` termination: the step is below `xtol`.",
+    4: "The cost is below `cost_tol`.",
+    5: "No step decreases the cost any more (damping at its maximum): converged to the "
+    "precision of the cost.",
+    6: "Nothing to estimate: no free identifiable parameter.",
+}
+
+
+def _pose_dict(T: FloatArray) -> dict[str, list[float]]:
+    xyz, quat = se3.xyz_quat_from_pose(T)
+    return {"xyz": [float(v) for v in xyz], "quat_xyzw": [float(v) for v in quat]}
+
+
+@dataclass(frozen=True, eq=False)
+class CalibrationResult:
+    """The outcome of :func:`kalibrot_pin.calibrate` (immutable).
+
+    Attributes:
+        x: Final coordinates of every parameter (N,) (see
+            :meth:`kalibrot_pin.problem.CalibrationState.coordinates`).
+        x0: Initial coordinates (N,) (after the registration of the measurement frame).
+        success: Whether the solver converged. status: termination code
+            (:data:`TERMINATION_MESSAGES`). message: why it stopped.
+        nit: Iterations (accepted and rejected steps). nfev: cost evaluations.
+        njev: Jacobian (normal equation) evaluations.
+        cost: Final cost ``0.5 sum rho(s_m)``. optimality: max scaled gradient cosine.
+        active_mask: Per parameter -1 / 0 / +1 (at lower bound, free, at upper bound).
+        model: The calibrated DH model (with its base and tool).
+        parameter_names: Names of the N parameters.
+        parameters: Per-parameter table (:class:`ParameterRow`).
+        std: Standard deviations (N,) (NaN for parameters not estimated).
+        covariance: Covariance ``sigma^2 H^-1`` over the estimated parameters.
+        covariance_names: Names of the rows/columns of ``covariance``.
+        measurement_frame: ``T_sensor_world`` (4, 4).
+        markers: Marker poses (4, 4) in the tool frame, in the CSV order.
+        history: Per-iteration records.
+        train_errors / test_errors: :class:`ErrorReport` (test None without a test set).
+        outliers: Suspicious configurations. outlier_threshold: the threshold used [m].
+        rank: Rank of the column-scaled Jacobian of the requested parameters (final).
+        base: :class:`BaseParameters` at the final point (over the requested parameters).
+        observability: :class:`ObservabilityIndices` on the estimated subset (final).
+        solver: Solver name. timings: :class:`Timings`.
+        problem, state: The problem and the final state (for predictions).
+        initial_cost: Cost at the start.
+        variance_components: With ``auto_weights=True``: the noise levels estimated from the
+            residuals and the weights used (:class:`kalibrot_pin.analysis.weighting.VarianceComponents`);
+            None otherwise.
+    """
+
+    x: FloatArray
+    x0: FloatArray
+    success: bool
+    status: int
+    message: str
+    nit: int
+    nfev: int
+    njev: int
+    cost: float
+    initial_cost: float
+    optimality: float
+    active_mask: NDArray[np.int64]
+    model: DHModel
+    parameter_names: tuple[str, ...]
+    parameters: tuple[ParameterRow, ...]
+    std: FloatArray
+    covariance: FloatArray
+    covariance_names: tuple[str, ...]
+    measurement_frame: FloatArray
+    markers: tuple[FloatArray, ...]
+    history: tuple[IterationRecord, ...]
+    train_errors: ErrorReport
+    test_errors: ErrorReport | None
+    outliers: tuple[Outlier, ...]
+    outlier_threshold: float
+    rank: int
+    base: BaseParameters
+    observability: ObservabilityIndices
+    solver: str
+    timings: Timings
+    problem: CalibrationProblem
+    state: CalibrationState
+    variance_components: VarianceComponents | None = None
+
+    # ---------------------------------------------------------------- views
+    @property
+    def cost_history(self) -> FloatArray:
+        """Cost after each iteration (starting with the initial cost), shape (nit + 1,)."""
+        return np.array([self.initial_cost] + [h.cost for h in self.history])
+
+    @property
+    def estimated_names(self) -> tuple[str, ...]:
+        """Names of the parameters the solver moved."""
+        return tuple(p.name for p in self.parameters if p.estimated)
+
+    @property
+    def at_default_bounds(self) -> tuple[str, ...]:
+        """Estimated parameters that ended on a *default* bound (not one given by the caller).
+
+        Only a bounded solver (``"qp"``) stops at bounds; the default bounds are nominal
+        +- 0.1 m / +- 0.3 rad (:func:`kalibrot_pin.problem.default_bounds`).
+        """
+        db = self.problem.default_bounded
+        if db is None:
+            return ()
+        on = (np.asarray(self.active_mask) != 0) & db
+        return tuple(n for n, a in zip(self.parameter_names, on, strict=True) if a)
+
+    @property
+    def unidentifiable_names(self) -> tuple[str, ...]:
+        """Requested parameters held at their initial value (not identifiable separately)."""
+        req = set(self.problem.estimated_names)
+        return tuple(p.name for p in self.parameters if p.name in req and not p.estimated)
+
+    def parameter(self, name: str) -> ParameterRow:
+        """The table row of parameter ``name``."""
+        for p in self.parameters:
+            if p.name == name:
+                return p
+        from kalibrot_pin.exceptions import FrameNotFound
+
+        raise FrameNotFound(name, self.parameter_names, kind="parameter")
+
+    # ---------------------------------------------------------------- predictions
+    def _q(self, data: MeasurementSet | ArrayLike) -> FloatArray:
+        if isinstance(data, MeasurementSet):
+            return self.problem.observations(data).q
+        return as_configurations(self.model, data)
+
+    def predict(self, data: MeasurementSet | ArrayLike) -> FloatArray:
+        """Predicted marker positions in the sensor frame, shape (M, K, 3) [m].
+
+        Args:
+            data: A :class:`MeasurementSet` or joint values (M, n).
+        """
+        pts, _ = self.problem.predict(self.state, self._q(data))
+        return pts
+
+    def predict_rotations(self, data: MeasurementSet | ArrayLike) -> FloatArray:
+        """Predicted tracked-frame orientations in the sensor frame, shape (M, 3, 3)."""
+        _, R = self.problem.predict(self.state, self._q(data))
+        return R
+
+    def residuals(self, data: MeasurementSet) -> FloatArray:
+        """Unweighted residuals (M, rows), measured minus predicted.
+
+        3 rows per marker, then the orientation rows of the problem's form.
+        """
+        return self.problem.residuals(self.state, self.problem.observations(data))
+
+    def evaluate(self, data: MeasurementSet) -> ErrorReport:
+        """Errors of the calibrated model on ``data``."""
+        return compute_errors(self.problem, self.state, self.problem.observations(data))
+
+    # ---------------------------------------------------------------- reports
+    def summary(self) -> str:
+        """A human-readable report: status, errors, parameter table."""
+        lines = [
+            f"kalibrot-pin calibration ({self.solver}): {'success' if self.success else 'FAILED'}",
+            f"  {self.message}",
+            f"  iterations {self.nit}, cost {self.initial_cost:.6g} -> {self.cost:.6g}, "
+            f"rank {self.rank}, {len(self.estimated_names)} parameters estimated",
+        ]
+        for label, err in (("train", self.train_errors), ("test", self.test_errors)):
+            if err is None:
+                continue
+            pos = f"{err.position_rms * 1e3:.4g} mm" if err.position_rms is not None else "-"
+            ori = (
+                f"{np.degrees(err.orientation_rms):.4g} deg"
+                if err.orientation_rms is not None
+                else "-"
+            )
+            lines.append(
+                f"  {label}: {err.n_samples} samples, position RMS {pos}, rotation RMS {ori}"
+            )
+        vc = self.variance_components
+        if vc is not None:
+            units = {
+                "position": " m",
+                "orientation": " rad" if self.problem.orientation == "log" else " (quaternion)",
+            }
+            noise = ", ".join(
+                f"{g} {s:.3g}{units[g]}" for g, s in zip(vc.groups, vc.sigma, strict=True)
+            )
+            state = "" if vc.converged else ", not settled"
+            lines.append(
+                f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"
+            )
+        if self.unidentifiable_names:
+            lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.outliers:
+            rows = ", ".join(str(o.row) for o in self.outliers[:10])
+            more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
+            lines.append(f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}")
+        lines.append(f"  {'parameter':<12} {'joint':<18} {'initial':>12} {'final':>12} {'std':>10}")
+        for p in self.parameters:
+            if not (p.estimated or p.name in self.problem.estimated_names):
+                continue
+            std = f"{p.std:.3g}" if np.isfinite(p.std) else "-"
+            flag = "" if p.estimated else "  (held)"
+            lines.append(
+                f"  {p.name:<12} {p.joint:<18} {p.initial:>12.6f} {p.final:>12.6f} {std:>10}{flag}"
+            )
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary (format ``"kalibrot-pin/result@1"``)."""
+        return {
+            "format": RESULT_FORMAT,
+            "solver": self.solver,
+            "success": self.success,
+            "status": self.status,
+            "message": self.message,
+            "iterations": self.nit,
+            "nfev": self.nfev,
+            "njev": self.njev,
+            "cost": _f(self.cost),
+            "initial_cost": _f(self.initial_cost),
+            "optimality": _f(self.optimality),
+            "model": {
+                "name": self.model.name,
+                "convention": self.model.convention,
+                "joint_types": list(self.model.joint_types),
+                "joint_names": list(self.model.joint_names),
+                "hayati": list(self.model.hayati),
+                "params": self.model.params.tolist(),
+                "base": self.model.base.tolist(),
+                "tool": self.model.tool.tolist(),
+            },
+            "measurement_frame": _pose_dict(self.measurement_frame),
+            "markers": [_pose_dict(T) for T in self.markers],
+            "parameters": [p.to_dict() for p in self.parameters],
+            "train": self.train_errors.to_dict(),
+            "test": None if self.test_errors is None else self.test_errors.to_dict(),
+            "outliers": [o.to_dict() for o in self.outliers],
+            "outlier_threshold": _f(self.outlier_threshold),
+            "rank": self.rank,
+            "base_parameters": list(self.base.expressions),
+            "unidentifiable": list(self.unidentifiable_names),
+            "at_default_bounds": list(self.at_default_bounds),
+            "observability": self.observability.to_dict(),
+            "history": [h.to_dict() for h in self.history],
+            "timings": self.timings.to_dict(),
+            "weights": [float(w) for w in self.problem.weights],
+            "variance_components": None
+            if self.variance_components is None
+            else self.variance_components.to_dict(),
+        }
+
+    def __repr__(self) -> str:
+        return (
+            f"CalibrationResult(solver={self.solver!r}, success={self.success}, "
+            f"status={self.status}, nit={self.nit}, cost={self.cost:.6g})"
+        )
+
+
+__all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]

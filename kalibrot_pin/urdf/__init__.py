@@ -1,0 +1,56 @@
+"""URDF in and out: the URDF tree, the chain as an exact DH model, the calibrated URDF.
+
+* :func:`parse_urdf` reads and checks the XML into a :class:`URDFTree`;
+* :func:`dh_from_urdf` fits DH (or Hayati) frames to the chain's joint axes and returns a
+  :class:`URDFChain`: the :class:`~kalibrot_pin.model.DHModel` plus the constant offsets
+  from each DH frame to its URDF link frame, so that export is exact;
+* :func:`write_calibrated_urdf` patches only the chain's joint ``<origin>`` elements in the
+  original text (meshes, ``<mimic>``, ``<transmission>`` and comments kept verbatim);
+  :func:`urdf_from_dh` generates a URDF from a bare DH model;
+* :func:`load_robot_chain` gives the robots of example-robot-data by name.
+"""
+
+from __future__ import annotations
+
+from kalibrot_pin.urdf.chain import URDFChain, dh_from_urdf
+from kalibrot_pin.urdf.export import (
+    MARKER_LINK_PREFIX,
+    MEASUREMENT_FRAME_LINK,
+    calibrated_link_poses,
+    calibrated_urdf_text,
+    write_calibrated_urdf,
+)
+from kalibrot_pin.urdf.fit import DEFAULT_PARALLEL_TOLERANCE, dh_frames, joint_frames
+from kalibrot_pin.urdf.generate import urdf_from_dh
+from kalibrot_pin.urdf.robots import (
+    RobotDescription,
+    available_robots,
+    load_robot_chain,
+    load_robot_description,
+    robots_directory,
+)
+from kalibrot_pin.urdf.tree import KNOWN_TYPES, MOVING_TYPES, URDFJoint, URDFTree, parse_urdf
+
+__all__ = [
+    "DEFAULT_PARALLEL_TOLERANCE",
+    "KNOWN_TYPES",
+    "MARKER_LINK_PREFIX",
+    "MEASUREMENT_FRAME_LINK",
+    "MOVING_TYPES",
+    "RobotDescription",
+    "URDFChain",
+    "URDFJoint",
+    "URDFTree",
+    "available_robots",
+    "calibrated_link_poses",
+    "calibrated_urdf_text",
+    "dh_frames",
+    "dh_from_urdf",
+    "joint_frames",
+    "load_robot_chain",
+    "load_robot_description",
+    "parse_urdf",
+    "robots_directory",
+    "urdf_from_dh",
+    "write_calibrated_urdf",
+]

@@ -1,0 +1,381 @@
+"""URDF -> DH: extract the serial chain between two URDF frames as an exact :class:`DHModel`.
+
+:func:`dh_from_urdf` reads a URDF (a file or an XML string), walks the kinematic tree
+from a base link down to a tip frame (a link, or a joint: the joint's child link), skips
+fixed joints, ignores branches (gripper fingers, sensors, other limbs) and builds a DH
+model whose forward kinematics equals the URDF's for every configuration.
+
+Conventions
+-----------
+* The DH model's **world frame is the base link frame**: ``model.base`` is
+  ``T_baselink_DH0`` and ``model.tool`` is ``T_DHn_tip``.
+* **DH q equals the URDF joint value** (``q_dh == q_urdf``, no sign or offset), also for
+  negative or non-z axes: the DH z axis of each joint is taken along the URDF's signed
+  axis, so CSV columns are URDF joint values. :meth:`URDFChain.to_dh_q` only validates.
+* Joint axis lines are computed at the zero configuration; successive frames follow the
+  common normal of consecutive axis lines (skew, intersecting, parallel and coincident
+  cases, with ``|z1 x z2|^2`` as denominator so nearly parallel axes do not cancel).
+* Consecutive axes parallel within ``parallel_tolerance`` make classic DH ill-defined
+  (the common normal slides or lands metres away). For a revolute joint the link then
+  uses **Hayati's variant** (``beta`` about y replaces ``d``): in the standard
+  convention link ``i`` when axes ``i`` and ``i + 1`` are parallel, in the modified
+  convention link ``i + 1``. :attr:`URDFChain.hayati_links` lists them (1-based).
+* Per body, :attr:`URDFChain.link_offsets` holds the constant ``T_DHk_linkk`` between DH
+  frame ``k`` and the URDF link frame moved by joint ``k`` (``k = 0``: the base link).
+
+Continuous joints (``nq = 2`` in Pinocchio) are one revolute DH joint; use
+:meth:`URDFChain.pinocchio_configuration` to build Pinocchio configurations.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin.exceptions import ConventionError, FrameNotFound, URDFError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import CONVENTIONS, DHModel
+from kalibrot_pin.urdf.fit import (
+    DEFAULT_PARALLEL_TOLERANCE,
+    _Axes,
+    _build_modified,
+    _build_standard,
+    dh_frames,
+)
+from kalibrot_pin.urdf.tree import KNOWN_TYPES as KNOWN_TYPES
+from kalibrot_pin.urdf.tree import MOVING_TYPES, URDFJoint, URDFTree, _read_source, parse_urdf
+
+if TYPE_CHECKING:  # pragma: no cover
+    import pinocchio
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class URDFChain:
+    """A serial chain of a URDF with its exact DH model (immutable).
+
+    Attributes:
+        model: The DH model; world = base link frame, ``joint_names`` = URDF joint names,
+            ``joint_limits`` from the URDF (``+-inf`` for continuous joints).
+        base_link: Name of the base link (the DH world frame).
+        tip: The tip frame as requested (a link or a joint name).
+        tip_link: The URDF link whose frame is the tip (``model.tool`` ends there).
+        joint_names: URDF names of the n moving joints of the chain, base to tip.
+        urdf_joint_types: URDF types of those joints (``revolute``/``continuous``/``prismatic``).
+        fixed_joint_names: URDF names of the fixed joints on the way, base to tip.
+        path_joint_names: All joints from base link to tip link, in order.
+        path_links: Links from base link to tip link, in order (``len(path_joint_names) + 1``).
+        path_bodies: For each path link, the DH body it moves with (0 = base, i = after
+            joint i).
+        link_offsets: ``T_DHk_linkk``, shape (n + 1, 4, 4): pose of the URDF link moved by
+            joint k (the child of joint k; k = 0: the base link) in DH frame k.
+        link_poses: Pose of each path link in the base link frame at q = 0, shape
+            (len(path_links), 4, 4).
+        hayati_links: 1-based indices of the links that use Hayati's variant.
+        urdf_text: The source URDF XML text (verbatim).
+        urdf_path: The source file, or None when built from a string.
+        package_dirs: Directories to resolve ``package://`` mesh paths.
+    """
+
+    model: DHModel
+    base_link: str
+    tip: str
+    tip_link: str
+    joint_names: tuple[str, ...]
+    urdf_joint_types: tuple[str, ...]
+    fixed_joint_names: tuple[str, ...]
+    path_joint_names: tuple[str, ...]
+    path_links: tuple[str, ...]
+    path_bodies: tuple[int, ...]
+    link_offsets: FloatArray
+    link_poses: FloatArray
+    hayati_links: tuple[int, ...]
+    urdf_text: str = field(repr=False)
+    urdf_path: Path | None = None
+    package_dirs: tuple[str, ...] = ()
+
+    def __repr__(self) -> str:
+        src = self.urdf_path.name if self.urdf_path else "<string>"
+        return (
+            f"URDFChain({src}: {self.base_link!r} -> {self.tip!r}, {self.model.n_joints} joints, "
+            f"{self.model.convention}, hayati links {list(self.hayati_links)})"
+        )
+
+    @property
+    def n_joints(self) -> int:
+        """Number of moving joints n."""
+        return self.model.n_joints
+
+    @property
+    def source(self) -> str:
+        """The URDF file name, or ``"<string>"``, for messages."""
+        return str(self.urdf_path) if self.urdf_path else "<string>"
+
+    def to_dh_q(self, q_urdf: ArrayLike) -> FloatArray:
+        """DH joint values (M, n) of URDF joint values (M, n) or (n,): equal by construction.
+
+        The sign of negative axes is handled inside the DH model (its z axes follow the URDF
+        axes), so this only validates the shape and finiteness and returns a float copy.
+        """
+        from kalibrot_pin.model import as_configurations
+
+        return as_configurations(self.model, q_urdf, name="q_urdf").copy()
+
+    # ---------------------------------------------------------------- Pinocchio helpers
+    def pinocchio_model(self) -> pinocchio.Model:
+        """A ``pinocchio.Model`` of the whole URDF (no geometry), from the stored text."""
+        import pinocchio as pin
+
+        return pin.buildModelFromXML(self.urdf_text)
+
+    def pinocchio_geometry(
+        self, model: pinocchio.Model | None = None, kind: str = "visual"
+    ) -> pinocchio.GeometryModel:
+        """Pinocchio geometry (``"visual"`` or ``"collision"``) of the URDF.
+
+        Meshes are resolved through :attr:`package_dirs` and the URDF's own directory.
+
+        Args:
+            model: The model from :meth:`pinocchio_model` (built when None).
+            kind: ``"visual"`` or ``"collision"``.
+        """
+        import pinocchio as pin
+
+        kinds = {"visual": pin.GeometryType.VISUAL, "collision": pin.GeometryType.COLLISION}
+        if kind not in kinds:
+            raise URDFError(f"unknown geometry kind {kind!r}; expected one of {tuple(kinds)}")
+        pm = self.pinocchio_model() if model is None else model
+        dirs = list(self.package_dirs)
+        if self.urdf_path is not None:
+            dirs.append(str(self.urdf_path.parent))
+        try:
+            return pin.buildGeomFromUrdfString(pm, self.urdf_text, kinds[kind], package_dirs=dirs)
+        except (RuntimeError, ValueError) as err:
+            raise URDFError(f"{self.source}: cannot load the {kind} geometry: {err}") from err
+
+    @cached_property
+    def _pin_indices(self) -> tuple[int, int, tuple[tuple[int, int], ...], int]:
+        import pinocchio as pin
+
+        pm = self.pinocchio_model()
+        tip_id = _pin_frame_id(pm, self.tip_link, self.source)
+        base_id = _pin_frame_id(pm, self.base_link, self.source)
+        idx = []
+        for name in self.joint_names:
+            jid = pm.getJointId(name)
+            idx.append((int(pm.joints[jid].idx_q), int(pm.joints[jid].nq)))
+        del pin
+        return tip_id, base_id, tuple(idx), int(pm.nq)
+
+    @property
+    def tip_frame_id(self) -> int:
+        """Id of the tip link's BODY frame in :meth:`pinocchio_model`."""
+        return self._pin_indices[0]
+
+    @property
+    def base_frame_id(self) -> int:
+        """Id of the base link's BODY frame in :meth:`pinocchio_model`."""
+        return self._pin_indices[1]
+
+    def pinocchio_configuration(self, q: ArrayLike) -> FloatArray:
+        """Pinocchio configurations (M, nq) of chain joint values (M, n) or (n,).
+
+        Joints outside the chain are at Pinocchio's neutral value; continuous joints are
+        written as ``(cos q, sin q)``.
+        """
+        import pinocchio as pin
+
+        qq = self.to_dh_q(q)
+        pm = self.pinocchio_model()
+        out = np.tile(pin.neutral(pm), (qq.shape[0], 1))
+        for c, (iq, nq) in enumerate(self._pin_indices[2]):
+            if nq == 2:
+                out[:, iq] = np.cos(qq[:, c])
+                out[:, iq + 1] = np.sin(qq[:, c])
+            else:
+                out[:, iq] = qq[:, c]
+        return out
+
+    def pinocchio_tip_poses(self, q: ArrayLike) -> FloatArray:
+        """Reference loop: Pinocchio's ``T_baselink_tip`` (M, 4, 4) for joint values (M, n)."""
+        import pinocchio as pin
+
+        pm = self.pinocchio_model()
+        data = pm.createData()
+        Q = self.pinocchio_configuration(q)
+        out = np.empty((Q.shape[0], 4, 4))
+        for m in range(Q.shape[0]):
+            pin.framesForwardKinematics(pm, data, Q[m])
+            T_b = data.oMf[self.base_frame_id].homogeneous
+            out[m] = se3.inverse(T_b) @ data.oMf[self.tip_frame_id].homogeneous
+        return out
+
+
+def _not_found(name: str, available: Sequence[str], kind: str, source: str) -> FrameNotFound:
+    """A :class:`FrameNotFound` whose message starts with the file name."""
+    err = FrameNotFound(name, available, kind=kind)
+    err.args = (f"{source}: {err.args[0]}",)
+    return err
+
+
+def _pin_frame_id(pm: Any, link: str, source: str) -> int:
+    import pinocchio as pin
+
+    if not pm.existFrame(link, pin.FrameType.BODY):
+        raise _not_found(link, [f.name for f in pm.frames], "Pinocchio BODY frame", source)
+    return int(pm.getFrameId(link, pin.FrameType.BODY))
+
+
+def _resolve_tip(tree: URDFTree, tip: str) -> str:
+    if tip in tree.links:
+        return tip
+    if tip in tree.joints:
+        return tree.joints[tip].child
+    raise _not_found(tip, [*tree.links, *tree.joints], "tip link or joint", tree.source)
+
+
+def dh_from_urdf(
+    urdf: str | os.PathLike[str],
+    tip: str,
+    base: str | None = None,
+    *,
+    package_dirs: Sequence[str | os.PathLike[str]] | None = None,
+    convention: str = "standard",
+    parallel_tolerance: float = DEFAULT_PARALLEL_TOLERANCE,
+    hayati: bool = True,
+    name: str | None = None,
+) -> URDFChain:
+    """Extract the serial chain ``base -> tip`` of a URDF as an exact DH model.
+
+    Args:
+        urdf: Path to a URDF file, or the URDF XML text itself.
+        tip: The tip frame: a link name, or a joint name (its child link's frame).
+        base: The base link (the DH world frame); default: the root link of the tree.
+        package_dirs: Directories for ``package://`` mesh paths (kept for viewers).
+        convention: ``"standard"`` (default) or ``"modified"`` DH.
+        parallel_tolerance: Angle [rad] below which consecutive axes count as parallel
+            and a revolute link uses Hayati's variant.
+        hayati: Allow Hayati's variant (False: classic DH everywhere, possibly with huge d).
+        name: Name of the DH model (default: the URDF robot name).
+
+    Returns:
+        A :class:`URDFChain` whose ``model`` has the URDF's forward kinematics:
+        ``T_baselink_tip(q) = forward_kinematics(chain.model, q)`` with ``q`` the URDF joint
+        values of ``chain.joint_names``.
+
+    Raises:
+        URDFError: Missing file, malformed XML, tip not below base, a mimic joint or an
+            unsupported joint type (floating, planar) in the chain, no moving joint.
+        FrameNotFound: Unknown base or tip (the message lists the valid names).
+    """
+    if convention not in CONVENTIONS:
+        raise ConventionError(
+            f"unknown DH convention {convention!r}; expected one of {CONVENTIONS}"
+        )
+    if not (0.0 <= float(parallel_tolerance) < math.pi / 4):
+        raise URDFError(f"`parallel_tolerance` must be in [0, pi/4) rad, got {parallel_tolerance}")
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    tip_link = _resolve_tip(tree, tip)
+    if base is None:
+        roots = tree.roots
+        if len(roots) != 1:
+            raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; pass `base`")
+        base = roots[0]
+    elif base not in tree.links:
+        raise _not_found(base, tree.links, "base link", source)
+    full = tree.path_to(tip_link)
+    parents = [tree.joints[j].parent for j in full]
+    if base == tip_link:
+        raise URDFError(f"{source}: tip {tip!r} is the base link {base!r}; no joint in between")
+    if base not in parents:
+        raise URDFError(
+            f"{source}: tip {tip!r} (link {tip_link!r}) is not below base link {base!r}; "
+            f"its ancestors are {parents[::-1]}"
+        )
+    path_joints = full[parents.index(base) :]
+    moving: list[URDFJoint] = []
+    fixed: list[str] = []
+    links = [base]
+    bodies = [0]
+    poses = [np.eye(4)]
+    T = np.eye(4)
+    for jn in path_joints:
+        j = tree.joints[jn]
+        where = f"{source}: joint {jn!r}"
+        if j.type in ("floating", "planar"):
+            raise URDFError(f"{where} of type {j.type!r} is inside the chain; not supported")
+        if j.type in MOVING_TYPES and j.mimic is not None:
+            raise URDFError(
+                f"{where} mimics joint {j.mimic!r} inside the chain (not a serial chain of "
+                "independent joints)"
+            )
+        if j.type in MOVING_TYPES:
+            moving.append(j)
+        else:
+            fixed.append(jn)
+        T = T @ j.origin
+        links.append(j.child)
+        bodies.append(len(moving))
+        poses.append(T.copy())
+    if not moving:
+        raise URDFError(f"{source}: no moving joint between {base!r} and {tip!r}")
+    poses_arr = np.array(poses)
+    child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
+    points = np.array([child_pose[j.child][:3, 3] for j in moving])
+    dirs = np.array([child_pose[j.child][:3, :3] @ j.axis for j in moving])
+    revolute = [j.type != "prismatic" for j in moving]
+    T_tip = poses_arr[-1]
+    axes = _Axes(points, dirs)
+    builder = _build_standard if convention == "standard" else _build_modified
+    params, T_base, hay = builder(axes, revolute, T_tip, float(parallel_tolerance), hayati)
+    jtypes = tuple("prismatic" if j.type == "prismatic" else "revolute" for j in moving)
+    limits = np.array([j.limits for j in moving], dtype=float)
+    model = DHModel(
+        params=params,
+        joint_types=jtypes,
+        convention=convention,
+        hayati=hay,
+        base=T_base,
+        tool=np.eye(4),
+        joint_names=tuple(j.name for j in moving),
+        joint_limits=limits,
+        name=name if name is not None else tree.name,
+    )
+    frames = dh_frames(model)
+    model = model.replace(tool=se3.inverse(frames[-1]) @ T_tip)
+    offsets = np.empty((len(moving) + 1, 4, 4))
+    offsets[0] = se3.inverse(frames[0])
+    for i, j in enumerate(moving):
+        offsets[i + 1] = se3.inverse(frames[i + 1]) @ child_pose[j.child]
+    return URDFChain(
+        model=model,
+        base_link=base,
+        tip=tip,
+        tip_link=tip_link,
+        joint_names=model.joint_names,
+        urdf_joint_types=tuple(j.type for j in moving),
+        fixed_joint_names=tuple(fixed),
+        path_joint_names=tuple(path_joints),
+        path_links=tuple(links),
+        path_bodies=tuple(bodies),
+        link_offsets=offsets,
+        link_poses=poses_arr,
+        hayati_links=tuple(i + 1 for i, h in enumerate(hay) if h),
+        urdf_text=text,
+        urdf_path=path,
+        package_dirs=tuple(str(p) for p in (package_dirs or ())),
+    )
+
+
+__all__ = ["URDFChain", "dh_from_urdf"]

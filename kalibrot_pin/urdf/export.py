@@ -1,0 +1,291 @@
+"""DH -> URDF: write a calibrated URDF by patching the original, or generate one from a DH model.
+
+:func:`calibrated_urdf_text` / :func:`write_calibrated_urdf` take the :class:`URDFChain`
+a calibration started from and the calibrated :class:`DHModel`, and rewrite **only** the
+``<origin>`` of the chain's joints (moving joints and the fixed joints on the way) in the
+**original XML text**. Everything else (meshes with their ``package://`` paths, inertias,
+limits, ``<mimic>``, ``<transmission>``, ``<gazebo>``, comments, formatting) is kept
+verbatim; yourdfpy's writer would drop several of these tags.
+
+How the calibrated geometry is mapped onto the URDF:
+
+* the base link stays the world frame; links before the first moving joint do not move;
+* every URDF link moved by joint ``k`` keeps its pose relative to the frame right after
+  joint ``k``'s elementary motion (:func:`kalibrot_pin.urdf.joint_frames`), whose z axis is
+  the joint axis line: so each joint axis still passes through its child link origin and
+  the ``<axis>`` elements never need to change;
+* the tip link is placed at ``F_n · tool`` of the calibrated model (the fixed joint leading
+  to it absorbs the tool change). If the tip is directly the child of the last moving joint,
+  an extra fixed link ``<tip>_calibrated`` carries the calibrated tool pose;
+* joint zero offsets (theta, d) are folded into the origins, never into
+  ``<calibration rising>`` (which Pinocchio and robot_state_publisher ignore).
+
+:func:`urdf_from_dh` generates a URDF from a bare DH model (cylinders along the links, one
+link per DH frame and a ``tool`` link).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin import files
+from kalibrot_pin.exceptions import OutputError, URDFError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.urdf._text import _indent_before, _scan_joints, _set_attr, origin_attributes
+from kalibrot_pin.urdf.chain import URDFChain
+from kalibrot_pin.urdf.fit import dh_frames, joint_frames
+from kalibrot_pin.urdf.tree import parse_urdf
+
+FloatArray = NDArray[np.float64]
+logger = logging.getLogger(__name__)
+
+MEASUREMENT_FRAME_LINK = "measurement_frame"
+MARKER_LINK_PREFIX = "marker_"
+_UNCHANGED_TOL = 1e-14
+
+
+def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
+    try:
+        arr = np.array(T, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise URDFError(f"{what} must be a numeric (4, 4) transform: {err}") from err
+    if arr.shape == (3,):
+        arr = se3.transform(None, arr)
+    if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
+        raise URDFError(
+            f"{what} must be a finite (4, 4) transform or a (3,) point, got {arr.shape}"
+        )
+    R = arr[:3, :3]
+    if (
+        np.abs(R.T @ R - np.eye(3)).max() > 1e-6
+        or np.linalg.det(R) < 0
+        or not np.allclose(arr[3], [0, 0, 0, 1])
+    ):
+        raise URDFError(f"{what} is not a rigid transform (rotation not orthonormal)")
+    return arr
+
+
+# ----------------------------------------------------------------------------- export
+def calibrated_link_poses(chain: URDFChain, calibrated: DHModel) -> tuple[FloatArray, FloatArray]:
+    """Calibrated poses (in the base link frame, q = 0) of the chain's path links.
+
+    Returns:
+        ``(poses, tip_residual)``: poses (L, 4, 4) of :attr:`URDFChain.path_links`, and the
+        residual transform (4, 4) from the placed tip link to the calibrated tool pose
+        (identity unless the tip link is the child of the last moving joint).
+    """
+    _check_compatible(chain, calibrated)
+    J = joint_frames(chain.model)
+    Jc = joint_frames(calibrated)
+    Fc = dh_frames(calibrated)
+    moves = [Jc[k] @ se3.inverse(J[k]) for k in range(chain.n_joints)]
+    poses = np.empty_like(chain.link_poses)
+    for k, (body, T) in enumerate(zip(chain.path_bodies, chain.link_poses, strict=True)):
+        poses[k] = T if body == 0 else moves[body - 1] @ T
+    T_tool = Fc[-1] @ calibrated.tool
+    tree_joints = parse_urdf(chain.urdf_text, chain.source).joints
+    last = tree_joints[chain.path_joint_names[-1]]
+    residual = np.eye(4)
+    if last.type == "fixed":
+        poses[-1] = T_tool
+    else:
+        residual = se3.inverse(poses[-1]) @ T_tool
+    return poses, residual
+
+
+def _check_compatible(chain: URDFChain, calibrated: DHModel) -> None:
+    if not isinstance(calibrated, DHModel):
+        raise URDFError(f"`calibrated` must be a DHModel, got {type(calibrated).__name__}")
+    if calibrated.n_joints != chain.n_joints or calibrated.joint_types != chain.model.joint_types:
+        raise URDFError(
+            f"calibrated model has joints {calibrated.joint_types} but the chain "
+            f"{chain.base_link!r} -> {chain.tip!r} of {chain.source} has {chain.model.joint_types}"
+        )
+    if calibrated.convention != chain.model.convention or calibrated.hayati != chain.model.hayati:
+        # the joint frames (where link meshes hang) are only comparable in one parametrisation
+        raise URDFError(
+            f"calibrated model is {calibrated.convention} DH with Hayati links "
+            f"{[i + 1 for i, h in enumerate(calibrated.hayati) if h]} but the chain of "
+            f"{chain.source} is {chain.model.convention} with Hayati links "
+            f"{list(chain.hayati_links)}; calibrate chain.model's parameters"
+        )
+
+
+def calibrated_urdf_text(
+    chain: URDFChain,
+    calibrated: DHModel,
+    *,
+    measurement_frame: ArrayLike | None = None,
+    markers: Sequence[ArrayLike] | None = None,
+) -> str:
+    """The original URDF text with the chain's joint origins set to the calibrated model.
+
+    Args:
+        chain: The chain the calibration started from (:func:`~kalibrot_pin.urdf.dh_from_urdf`).
+        calibrated: The calibrated DH model: ``chain.model`` with new parameters, base and
+            tool (same joints, convention and Hayati links; world frame = the base link).
+        measurement_frame: Optional ``T_meas_base`` (4, 4): pose of the chain's base link in
+            the measurement frame. Adds a link ``measurement_frame`` as the new root, with a
+            fixed joint ``measurement_frame_joint`` to the old root (joints between the root
+            and the base link are taken at zero).
+        markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
+            calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
+
+    Returns:
+        The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
+        changed are rewritten (or inserted when the joint had none).
+
+    Raises:
+        URDFError: Incompatible model, bad transforms or a new link name that already exists.
+    """
+    poses, residual = calibrated_link_poses(chain, calibrated)
+    text = chain.urdf_text
+    source = chain.source
+    tree = parse_urdf(text, source)
+    spans, robot_open, robot_close = _scan_joints(text, source)
+    edits: list[tuple[int, int, str]] = []
+    for k, jn in enumerate(chain.path_joint_names):
+        new = se3.inverse(poses[k]) @ poses[k + 1]
+        old = tree.joints[jn].origin
+        if np.abs(new - old).max() <= _UNCHANGED_TOL:
+            continue
+        span = spans.get(jn)
+        if span is None:  # pragma: no cover - parse_urdf and the scanner agree on joints
+            raise URDFError(f"{source}: cannot locate <joint name={jn!r}> in the text")
+        xyz, rpy = origin_attributes(new)
+        if span.origin is not None:
+            a, b = span.origin
+            tag = _set_attr(_set_attr(text[a:b], "xyz", xyz), "rpy", rpy)
+            edits.append((a, b, tag))
+        else:
+            ind = _indent_before(text, span.start)
+            edits.append(
+                (
+                    span.start_tag_end,
+                    span.start_tag_end,
+                    f'\n{ind}  <origin xyz="{xyz}" rpy="{rpy}"/>',
+                )
+            )
+    existing = set(tree.links)
+    head: list[str] = []
+    tail: list[str] = []
+    if measurement_frame is not None:
+        T_mb = _check_rigid(measurement_frame, "`measurement_frame`")
+        roots = tree.roots
+        if len(roots) != 1:
+            raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; cannot add a parent")
+        if MEASUREMENT_FRAME_LINK in existing:
+            raise URDFError(f"{source}: a link named {MEASUREMENT_FRAME_LINK!r} already exists")
+        T_root_base = np.eye(4)
+        for jn in tree.path_to(chain.base_link):
+            T_root_base = T_root_base @ tree.joints[jn].origin
+        xyz, rpy = origin_attributes(T_mb @ se3.inverse(T_root_base))
+        head.append(
+            f'\n  <link name="{MEASUREMENT_FRAME_LINK}"/>\n'
+            f'  <joint name="{MEASUREMENT_FRAME_LINK}_joint" type="fixed">\n'
+            f'    <parent link="{MEASUREMENT_FRAME_LINK}"/>\n'
+            f'    <child link="{roots[0]}"/>\n'
+            f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+            f"  </joint>"
+        )
+    tip_parent = chain.tip_link
+    if np.abs(residual - np.eye(4)).max() > 1e-12:
+        tool_link = f"{chain.tip_link}_calibrated"
+        if tool_link in existing:
+            raise URDFError(f"{source}: a link named {tool_link!r} already exists")
+        logger.warning(
+            "tip %r is the child of the last moving joint; the calibrated tool pose goes to a "
+            "new fixed link %r",
+            chain.tip_link,
+            tool_link,
+        )
+        tail.append(_fixed_link_text(tool_link, chain.tip_link, residual))
+        tip_parent = tool_link
+    for i, mk in enumerate(markers or ()):
+        T_tm = _check_rigid(mk, f"`markers[{i}]`")
+        name = f"{MARKER_LINK_PREFIX}{i + 1}"
+        if name in existing:
+            raise URDFError(f"{source}: a link named {name!r} already exists")
+        tail.append(_fixed_link_text(name, tip_parent, T_tm))
+    if head:
+        edits.append((robot_open, robot_open, "".join(head)))
+    if tail:
+        edits.append((robot_close, robot_close, "".join(tail) + "\n"))
+    out = text
+    for a, b, rep in sorted(edits, key=lambda e: e[0], reverse=True):
+        out = out[:a] + rep + out[b:]
+    parse_urdf(out, f"patched {source}")  # the result must still be a valid tree
+    return out
+
+
+def _fixed_link_text(name: str, parent: str, T: FloatArray) -> str:
+    xyz, rpy = origin_attributes(T)
+    return (
+        f'  <link name="{name}"/>\n'
+        f'  <joint name="{name}_joint" type="fixed">\n'
+        f'    <parent link="{parent}"/>\n'
+        f'    <child link="{name}"/>\n'
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+        f"  </joint>\n"
+    )
+
+
+def write_calibrated_urdf(
+    chain: URDFChain,
+    calibrated: DHModel,
+    path: str | os.PathLike[str],
+    *,
+    measurement_frame: ArrayLike | None = None,
+    markers: Sequence[ArrayLike] | None = None,
+    force: bool = False,
+) -> Path:
+    """Write the calibrated URDF (see :func:`calibrated_urdf_text`) atomically to ``path``.
+
+    Args:
+        chain: The chain the calibration started from.
+        calibrated: The calibrated DH model.
+        path: Output file; never the chain's input URDF.
+        measurement_frame: Optional ``T_meas_base`` (4, 4), see :func:`calibrated_urdf_text`.
+        markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
+        force: Overwrite an existing output file.
+
+    Returns:
+        The path written.
+
+    Raises:
+        OutputError: ``path`` is the input file, or exists without ``force``.
+    """
+    inputs = [chain.urdf_path] if chain.urdf_path is not None else []
+    _check_output(path, force=force, inputs=inputs)  # before any work
+    text = calibrated_urdf_text(
+        chain, calibrated, measurement_frame=measurement_frame, markers=markers
+    )
+    return files.write_text_atomic(path, text, force=force, inputs=inputs)
+
+
+def _check_output(path: str | os.PathLike[str], *, force: bool, inputs: Sequence[Path]) -> None:
+    """Raise :class:`OutputError` if ``path`` must not be written."""
+    out = Path(path)
+    for inp in inputs:
+        if out.resolve() == Path(inp).resolve():
+            raise OutputError(f"refusing to overwrite the input file {inp}")
+    if out.exists() and not force:
+        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
+    if not out.parent.is_dir():
+        raise OutputError(f"output directory {out.parent} does not exist")
+
+
+__all__ = [
+    "MARKER_LINK_PREFIX",
+    "MEASUREMENT_FRAME_LINK",
+    "calibrated_link_poses",
+    "calibrated_urdf_text",
+    "write_calibrated_urdf",
+]

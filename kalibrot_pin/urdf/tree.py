@@ -1,0 +1,233 @@
+"""URDF text -> :class:`URDFTree`: the links and joints of a URDF, parsed and validated.
+
+Only the kinematic elements are read (``<link name>``, ``<joint>`` with its type, parent,
+child, origin, axis, limits and mimic); no mesh is loaded. Numbers, names, joint types and
+the tree shape (one parent joint per link) are checked here, with messages naming the file.
+:func:`kalibrot_pin.urdf.dh_from_urdf` walks the result.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from kalibrot_pin.exceptions import URDFError
+from kalibrot_pin.geometry import se3
+
+FloatArray = NDArray[np.float64]
+
+MOVING_TYPES: tuple[str, ...] = ("revolute", "continuous", "prismatic")
+KNOWN_TYPES: tuple[str, ...] = (
+    "revolute",
+    "continuous",
+    "prismatic",
+    "fixed",
+    "floating",
+    "planar",
+)
+
+
+@dataclass(frozen=True)
+class URDFJoint:
+    """One ``<joint>`` of a URDF, as parsed (SI units).
+
+    Attributes:
+        name: Joint name.
+        type: URDF joint type (``revolute``, ``continuous``, ``prismatic``, ``fixed``, ...).
+        parent: Parent link name.
+        child: Child link name.
+        origin: ``T_parent_joint`` (= pose of the child link frame at q = 0), shape (4, 4).
+        axis: Unit joint axis in the joint (child) frame, shape (3,).
+        limits: ``(lower, upper)`` [rad or m]; ``(-inf, inf)`` when absent or continuous.
+        mimic: Name of the mimicked joint, or None.
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    origin: FloatArray
+    axis: FloatArray
+    limits: tuple[float, float]
+    mimic: str | None = None
+
+    def motion(self, q: float) -> FloatArray:
+        """(4, 4) motion of the joint at value ``q`` (rotation about / translation along axis)."""
+        if self.type in ("revolute", "continuous"):
+            return se3.transform(se3.exp3(self.axis * q))
+        if self.type == "prismatic":
+            return se3.transform(None, self.axis * q)
+        return np.eye(4)
+
+
+@dataclass(frozen=True)
+class URDFTree:
+    """The kinematic tree of a URDF (links and joints), parsed once.
+
+    Attributes:
+        name: Robot name (``<robot name>``).
+        links: Link names, in file order.
+        joints: Joints by name (top-level ``<joint>`` elements only).
+        parent_joint: For each child link, the name of its parent joint.
+        source: File path or ``"<string>"``, for messages.
+    """
+
+    name: str
+    links: tuple[str, ...]
+    joints: dict[str, URDFJoint]
+    parent_joint: dict[str, str]
+    source: str
+
+    @property
+    def roots(self) -> tuple[str, ...]:
+        """Links without a parent joint."""
+        return tuple(lk for lk in self.links if lk not in self.parent_joint)
+
+    def path_to(self, link: str) -> list[str]:
+        """Joint names from the root of ``link``'s tree down to ``link``."""
+        out: list[str] = []
+        seen = {link}
+        while link in self.parent_joint:
+            jn = self.parent_joint[link]
+            out.append(jn)
+            link = self.joints[jn].parent
+            if link in seen:  # pragma: no cover - excluded by the single-parent check
+                raise URDFError(f"{self.source}: kinematic loop through link {link!r}")
+            seen.add(link)
+        return out[::-1]
+
+
+def _floats(text: str | None, n: int, default: Sequence[float], where: str) -> FloatArray:
+    if text is None:
+        return np.array(default, dtype=float)
+    parts = text.replace(",", " ").split()
+    try:
+        vals = np.array([float(s) for s in parts], dtype=float)
+    except ValueError:
+        vals = np.array([])
+    if vals.shape != (n,) or not np.all(np.isfinite(vals)):
+        raise URDFError(f"{where}: expected {n} finite numbers, got {text!r}")
+    return vals
+
+
+def _origin_matrix(elem: ET.Element | None, where: str) -> FloatArray:
+    if elem is None:
+        return np.eye(4)
+    xyz = _floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where} <origin xyz>")
+    rpy = _floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where} <origin rpy>")
+    return se3.transform(se3.matrix_from_rpy(rpy), xyz)
+
+
+def _read_source(urdf: str | os.PathLike[str]) -> tuple[str, Path | None]:
+    """Return ``(xml_text, path or None)`` for a file path or an XML string."""
+    if isinstance(urdf, str) and ("<" in urdf or "\n" in urdf):
+        # XML text (a file name has neither a tag nor a line break): parse errors name it
+        return urdf.lstrip("\ufeff"), None  # a UTF-8 BOM is not part of the XML
+    path = Path(urdf)
+    if not path.is_file():
+        shown = str(path) if len(str(path)) <= 200 else str(path)[:200] + "..."
+        raise URDFError(f"URDF file not found: {shown}")
+    try:
+        return path.read_text(encoding="utf-8-sig"), path
+    except (OSError, UnicodeDecodeError) as err:
+        raise URDFError(f"cannot read URDF file {path}: {err}") from err
+
+
+def parse_urdf(text: str, source: str = "<string>") -> URDFTree:
+    """Parse URDF XML text into a :class:`URDFTree` (no meshes are loaded).
+
+    Args:
+        text: The URDF XML text.
+        source: File name used in error messages.
+
+    Raises:
+        URDFError: Malformed XML, a joint referring to an unknown link, a link with two
+            parent joints (a loop), a bad number or a zero-length axis.
+    """
+    try:
+        root = ET.fromstring(text)
+    except ET.ParseError as err:
+        raise URDFError(f"{source}: malformed XML: {err}") from err
+    if root.tag != "robot":
+        raise URDFError(f"{source}: root element is <{root.tag}>, expected <robot>")
+    links: list[str] = []
+    for el in root.findall("link"):
+        name = el.get("name")
+        if not name:
+            raise URDFError(f"{source}: a <link> has no name")
+        if name in links:
+            raise URDFError(f"{source}: link {name!r} is defined twice")
+        links.append(name)
+    link_set = set(links)
+    joints: dict[str, URDFJoint] = {}
+    parent_joint: dict[str, str] = {}
+    for el in root.findall("joint"):
+        name = el.get("name")
+        if not name:
+            raise URDFError(f"{source}: a <joint> has no name")
+        where = f"{source}: joint {name!r}"
+        if name in joints:
+            raise URDFError(f"{where} is defined twice")
+        jtype = el.get("type", "")
+        if jtype not in KNOWN_TYPES:
+            raise URDFError(f"{where}: unknown type {jtype!r}; expected one of {KNOWN_TYPES}")
+        pe, ce = el.find("parent"), el.find("child")
+        parent = pe.get("link") if pe is not None else None
+        child = ce.get("link") if ce is not None else None
+        if not parent or not child:
+            raise URDFError(f"{where}: needs <parent link=...> and <child link=...>")
+        for role, lk in (("parent", parent), ("child", child)):
+            if lk not in link_set:
+                raise URDFError(f"{where}: {role} link {lk!r} is not defined")
+        if child in parent_joint:
+            raise URDFError(
+                f"{where}: link {child!r} is already the child of joint {parent_joint[child]!r} "
+                "(a kinematic loop; a URDF must be a tree)"
+            )
+        axis = np.array([1.0, 0.0, 0.0])
+        if jtype in MOVING_TYPES:
+            ae = el.find("axis")
+            axis = _floats(ae.get("xyz") if ae is not None else None, 3, (1.0, 0.0, 0.0),
+                           f"{where} <axis xyz>")  # fmt: skip
+            norm = float(np.linalg.norm(axis))
+            if norm < 1e-9:
+                raise URDFError(f"{where}: zero-length <axis xyz={ae.get('xyz')!r}>")  # type: ignore[union-attr]
+            axis = axis / norm
+        lo, hi = -math.inf, math.inf
+        le = el.find("limit")
+        if le is not None and jtype in ("revolute", "prismatic"):
+            lo = float(_floats(le.get("lower"), 1, (0.0,), f"{where} <limit lower>")[0])
+            hi = float(_floats(le.get("upper"), 1, (0.0,), f"{where} <limit upper>")[0])
+            if lo > hi:
+                raise URDFError(f"{where}: <limit> lower {lo} is above upper {hi}")
+        me = el.find("mimic")
+        joints[name] = URDFJoint(
+            name=name,
+            type=jtype,
+            parent=parent,
+            child=child,
+            origin=_origin_matrix(el.find("origin"), where),
+            axis=axis,
+            limits=(lo, hi),
+            mimic=me.get("joint") if me is not None else None,
+        )
+        parent_joint[child] = name
+    if not links:
+        raise URDFError(f"{source}: no <link> element")
+    return URDFTree(
+        name=root.get("name", "robot"),
+        links=tuple(links),
+        joints=joints,
+        parent_joint=parent_joint,
+        source=source,
+    )
+
+
+__all__ = ["KNOWN_TYPES", "MOVING_TYPES", "URDFJoint", "URDFTree", "parse_urdf"]
