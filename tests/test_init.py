@@ -33,6 +33,6 @@ def test_the_facade_re_exports_each_name_from_its_subpackage():
         assert home.startswith("kalibrot_pin."), name
         parts = home.split(".")
         owners = [".".join(parts[:k]) for k in range(2, len(parts) + 1)]
-        assert any(
-            name in getattr(importlib.import_module(o), "__all__", ()) for o in owners
-        ), f"{name}: none of {owners} exports it"
+        assert any(name in getattr(importlib.import_module(o), "__all__", ()) for o in owners), (
+            f"{name}: none of {owners} exports it"
+        )

@@ -67,7 +67,9 @@ def load(package_dir: Path) -> dict[str, Module]:
         for node in ast.walk(tree):
             if id(node) in skip or not isinstance(node, ast.ImportFrom) or node.level:
                 continue
-            if node.module and (node.module == ROOT_PACKAGE or node.module.startswith(ROOT_PACKAGE + ".")):
+            if node.module and (
+                node.module == ROOT_PACKAGE or node.module.startswith(ROOT_PACKAGE + ".")
+            ):
                 for alias in node.names:
                     mod.imports.append((node.module, alias.name, node.lineno))
         out[mod.name] = mod
@@ -138,7 +140,9 @@ def duplicate_import_paths(modules: dict[str, Module]) -> list[str]:
         groups: list[set[str]] = []
         for w in sorted(where, key=len):
             for g in groups:
-                if any(w.startswith(o + ".") for o in g) and unit(w, modules) == unit(next(iter(g)), modules):
+                if any(w.startswith(o + ".") for o in g) and unit(w, modules) == unit(
+                    next(iter(g)), modules
+                ):
                     g.add(w)
                     break
             else:
