@@ -11,7 +11,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.geometry import adjoint, kabsch, se3
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import CalibrationProblem, CalibrationState, robust_rho
+from kalibrot_pin.problem import CalibrationProblem, robust_rho
 
 
 def _random_case(rng, orientation, convention, K=2, M=7):
@@ -29,8 +29,13 @@ def _random_case(rng, orientation, convention, K=2, M=7):
         q, model.joint_names, rng.normal(size=(M, K, 3)), R if orientation != "none" else None
     )
     problem = CalibrationProblem.create(model, n_markers=K, orientation=orientation)
-    state = CalibrationState(
-        model, se3.exp6(rng.normal(size=6)), rng.normal(size=(K, 3)), se3.exp3(rng.normal(size=3))
+    frame, markers, R_X = (
+        se3.exp6(rng.normal(size=6)),
+        rng.normal(size=(K, 3)),
+        se3.exp3(rng.normal(size=3)),
+    )
+    state = problem.initial.replace(
+        frame=frame, marker_rot=R_X, **{f"marker{k + 1}": markers[k] for k in range(K)}
     )
     return problem, problem.observations(data), state
 

@@ -37,6 +37,7 @@ from kalibrot_pin.analysis.identifiability import (
 )
 from kalibrot_pin.analysis.weighting import (
     MAX_ROUNDS,
+    MIN_REDUNDANCY,
     WEIGHT_RTOL,
     VarianceComponents,
     variance_components,
@@ -49,6 +50,7 @@ __all__ = [
     "IMPROVEMENT_RATIO",
     "MAX_ROUNDS",
     "MAX_SAMPLES",
+    "MIN_REDUNDANCY",
     "MIN_SAMPLES",
     "STATIC_RANGE",
     "SUSPICIOUS_ANGLE",

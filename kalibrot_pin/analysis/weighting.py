@@ -1,13 +1,14 @@
-"""Weights from the data: variance components of the position and orientation residuals.
+"""Weights from the data: variance components of the residual groups.
 
-A tracker that measures points and orientations has two noise levels, ``sigma_p`` [m] on
-every point coordinate and ``sigma_o`` on every orientation row [rad for ``"log"``,
-quaternion units for ``"quaternion"``]. Least squares is the maximum-likelihood estimate
-only when each group of rows is weighted by ``1 / sigma_g^2``; with unit weights, metres
-and radians are added as if they were equally precise, and the noisier group degrades the
-other's estimate (``docs/campaign.md``).
+Every residual row belongs to a noise group: ``position`` (a sensor's point coordinates
+[m]), ``orientation`` (a sensor's orientation rows [rad for ``"log"``, quaternion units for
+``"quaternion"``]), ``fixed_point`` (fixed-point rows [m]), ``plane`` (contacts [m]),
+``distance`` (known distances [m]). Least squares is the maximum-likelihood estimate only
+when each group is weighted by ``1 / sigma_g^2``; with unit weights, metres and radians are
+added as if they were equally precise, and the noisier group degrades the other's estimate
+(``docs/campaign.md``).
 
-:func:`variance_components` estimates both levels from the residuals of a calibration
+:func:`variance_components` estimates the levels from the residuals of a calibration
 (Förstner's estimator): with weights ``w_g``, the variance factor of group ``g`` is
 
 .. code-block:: text
@@ -17,9 +18,11 @@ other's estimate (``docs/campaign.md``).
 where ``N_g = J_g^T w_g J_g`` is the normal matrix of the group's rows alone, ``N`` their
 sum and ``red_g`` the group's share of the redundancy (the red_g add up to
 ``n_rows - n_estimated``). :func:`kalibrot_pin.calibrate` with ``auto_weights=True`` repeats
-calibrate -> estimate -> re-weight (``w_g <- w_g / s_g^2``, the position weight kept at 1,
-so the cost stays in square metres) until the weight ratio changes by less than
-:data:`WEIGHT_RTOL`, which typically takes two or three rounds.
+calibrate -> estimate -> re-weight (``w_g <- w_g s_ref^2 / s_g^2``: the first group, the
+reference, keeps its weights, so the cost stays in its units) until the weights change by
+less than :data:`WEIGHT_RTOL`, which typically takes two or three rounds. A group whose
+redundancy is below :data:`MIN_REDUNDANCY` (a single known distance) carries no estimate
+of its own noise: its weight stays as given, relative to the reference.
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ WEIGHT_RTOL = 0.01
 """Relative change of the orientation/position weight ratio that ends the rounds."""
 MAX_ROUNDS = 8
 """Most calibrate -> re-weight rounds of ``auto_weights=True``."""
+MIN_REDUNDANCY = 1.0
+"""Smallest redundancy share for which a group's noise level is estimated."""
 
 
 @dataclass(frozen=True)
@@ -50,14 +55,15 @@ class VarianceComponents:
     """Noise levels estimated from the residuals, and the weights they imply.
 
     Attributes:
-        groups: ``("position", "orientation")``, or the one group the weights use.
-        sigma: Estimated noise standard deviation per group: per point coordinate [m],
-            per orientation row [rad for ``"log"``, quaternion units for
-            ``"quaternion"``].
+        groups: The noise groups with rows of non-zero weight (``position``,
+            ``orientation``, ``fixed_point``, ``plane``, ``distance``), in the order of
+            the problem's weight components.
+        sigma: Estimated noise standard deviation per group, per row [m, rad or
+            quaternion units]; NaN where the redundancy is too small to tell.
         redundancy: Each group's share of the redundancy ``n_g - tr(N^-1 N_g)``.
         n_rows: Residual rows per group.
-        weights: Per-component weights (x, y, z, then the orientation components) that
-            weight each group by ``1 / sigma_g^2`` relative to the positions (position
+        weights: Per-component weights (over the problem's weight components) that
+            weight each group by ``1 / sigma_g^2`` relative to the reference group (its
             weights 1).
         rounds: Calibrations run (1 when only computed, not iterated).
         converged: Whether the weight ratio settled within :data:`WEIGHT_RTOL`.
@@ -85,11 +91,11 @@ class VarianceComponents:
 
 
 def variance_components(result: CalibrationResult, data: MeasurementSet) -> VarianceComponents:
-    """Estimate the position and orientation noise levels from a calibration's residuals.
+    """Estimate the noise level of every residual group from a calibration's residuals.
 
-    Uses the training data kept in the result's problem and state: one pass for the
-    residuals and one normal-equation pass per group at the final point, over the
-    estimated parameters.
+    Uses the training data and the result's problem and state: one pass for the residuals
+    and one normal-equation pass per group at the final point, over the estimated
+    parameters.
 
     Args:
         result: A calibration with the default (linear) loss.
@@ -100,64 +106,68 @@ def variance_components(result: CalibrationResult, data: MeasurementSet) -> Vari
     """
     problem, state = result.problem, result.state
     obs = problem.observations(data)
+    comps = problem.component_names
     w = np.asarray(problem.weights, dtype=float)
-    K3 = 3 * problem.n_markers
-    n_o = w.size - 3
-    groups: list[tuple[str, FloatArray]] = []
-    if np.any(w[:3] > 0):
-        pos_w = w.copy()
-        pos_w[3:] = 0.0
-        groups.append(("position", pos_w))
-    if n_o and np.any(w[3:] > 0):
-        ori_w = w.copy()
-        ori_w[:3] = 0.0
-        groups.append(("orientation", ori_w))
+    group_of = {
+        c: g
+        for m in problem.measurements
+        for c, g in zip(m.row_components, m.row_groups, strict=True)
+    }
+    for m in problem.measurements:  # components without rows (x, y, z without markers)
+        for c in m.weight_components:
+            group_of.setdefault(c, "position" if c in ("x", "y", "z") else "orientation")
+    order: list[str] = []
+    for c, wc in zip(comps, w, strict=True):
+        g = group_of[c]
+        if wc > 0 and g not in order:
+            order.append(g)
     cols = np.array([j for j, p in enumerate(result.parameters) if p.estimated], dtype=np.int64)
-    res = problem.residuals(state, obs)  # (M, rows)
-    row_w = problem.row_weights
-    sq = res * res * row_w[None, :]
-    Ns = []
-    for _, wg in groups:
+    residuals = problem.residuals_by_model(state, obs)
+    Ns, sums, counts = [], [], []
+    for g in order:
+        wg = np.where([group_of[c] == g for c in comps], w, 0.0)
         pg = dataclasses.replace(problem, weights=wg)
-        ne = pg.normal_equations(state, obs, cols)
-        Ns.append(ne.H)
-    N = np.sum(Ns, axis=0)
+        Ns.append(pg.normal_equations(state, obs, cols).H)
+        total, n = 0.0, 0
+        for m in problem.measurements:
+            rw = pg.row_weights_of(m)
+            r = residuals[m.name]
+            total += float(np.sum(r * r * rw[None, :]))
+            n += int(np.count_nonzero(rw)) * r.shape[0]
+        sums.append(total)
+        counts.append(n)
+    N = np.sum(Ns, axis=0) if Ns else np.zeros((cols.size, cols.size))
     d = np.sqrt(np.clip(np.diag(N), 0.0, None))
     d = np.where(d > 0, d, 1.0)
     dd = np.outer(d, d)
     inv = pinvh(N / dd) if cols.size else np.zeros((0, 0))  # traces are scale-invariant
-    names, sigmas, reds, rows = [], [], [], []
-    factors = []
-    M = obs.n_samples
-    for (name, _), Ng in zip(groups, Ns, strict=True):
-        if name == "position":
-            sel = np.zeros(row_w.size, dtype=bool)
-            sel[:K3] = np.tile(w[:3] > 0, problem.n_markers)
-            w_ref = w[:3][w[:3] > 0]
-        else:
-            sel = np.zeros(row_w.size, dtype=bool)
-            sel[K3:] = w[3:] > 0
-            w_ref = w[3:][w[3:] > 0]
-        n_g = int(np.count_nonzero(sel)) * M
+    sigmas, reds, factors = [], [], []
+    for g, Ng, total, n_g in zip(order, Ns, sums, counts, strict=True):
         red = float(n_g - np.trace(inv @ (Ng / dd))) if cols.size else float(n_g)
-        s2 = float(sq[:, sel].sum()) / red if red > 0 else float("nan")
+        s2 = total / red if red >= MIN_REDUNDANCY else float("nan")
+        w_ref = np.mean([wc for c, wc in zip(comps, w, strict=True) if group_of[c] == g and wc > 0])
         factors.append(s2)
-        names.append(name)
-        # noise per row of the group: the variance factor over the group's (common) weight
-        sigmas.append(float(np.sqrt(s2 / float(np.mean(w_ref)))) if s2 == s2 else float("nan"))
+        sigmas.append(float(np.sqrt(s2 / float(w_ref))) if s2 == s2 else float("nan"))
         reds.append(red)
-        rows.append(n_g)
     new_w = w.copy()
-    if len(factors) == 2 and all(np.isfinite(f) and f > 0 for f in factors):
-        ratio = factors[0] / factors[1]
-        new_w[3:] = w[3:] * ratio
+    if factors and np.isfinite(factors[0]) and factors[0] > 0:
+        for g, f in zip(order[1:], factors[1:], strict=True):
+            if np.isfinite(f) and f > 0:
+                sel = np.array([group_of[c] == g for c in comps])
+                new_w[sel] = w[sel] * factors[0] / f
     return VarianceComponents(
-        groups=tuple(names),
+        groups=tuple(order),
         sigma=tuple(sigmas),
         redundancy=tuple(reds),
-        n_rows=tuple(rows),
+        n_rows=tuple(counts),
         weights=tuple(float(x) for x in new_w),
     )
 
 
-__all__ = ["MAX_ROUNDS", "WEIGHT_RTOL", "VarianceComponents", "variance_components"]
+__all__ = [
+    "MAX_ROUNDS",
+    "MIN_REDUNDANCY",
+    "WEIGHT_RTOL",
+    "VarianceComponents",
+    "variance_components",
+]

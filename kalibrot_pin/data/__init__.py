@@ -8,7 +8,7 @@ three robots are in :mod:`kalibrot_pin.data.paper`.
 
 from __future__ import annotations
 
-from kalibrot_pin.data.measurements import MeasurementSet
+from kalibrot_pin.data.measurements import LABEL_COLUMNS, MeasurementSet
 from kalibrot_pin.data.simulate import (
     DEFAULT_PRISMATIC_RANGE,
     DEFAULT_REVOLUTE_RANGE,
@@ -20,6 +20,7 @@ from kalibrot_pin.data.simulate import (
 __all__ = [
     "DEFAULT_PRISMATIC_RANGE",
     "DEFAULT_REVOLUTE_RANGE",
+    "LABEL_COLUMNS",
     "MeasurementSet",
     "perturb_model",
     "random_configurations",

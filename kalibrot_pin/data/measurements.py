@@ -1,10 +1,14 @@
-"""Measurement sets: joint values with the measured points (and orientation) per configuration.
+"""Measurement sets: joint values with what was measured at each configuration.
 
 A :class:`MeasurementSet` holds M configurations of an n-joint chain and, for each, the
 positions of K measured points (markers) in the **measurement frame** (the sensor's
 frame: laser tracker, motion capture, camera world), and optionally the measured
-orientation of one tracked frame (the frame of marker 0). Units are SI: metres and
-radians (metres for prismatic joints).
+orientation of one tracked frame (the frame of marker 0). Rows may instead carry a
+**label**: a ``point`` label says the configuration put the marker at a fixed, unknown
+point shared by all rows of that label (a ball in a socket); a ``plane`` label, on a
+plane; a ``sensor`` label says which sensor measured the row's points. Such rows hold no
+points (NaN). Known distances between fixed points (or markers) complete the set. Units
+are SI: metres and radians (metres for prismatic joints).
 
 Reading and writing the CSV format lives in :mod:`kalibrot_pin.data.csv`.
 """
@@ -12,7 +16,7 @@ Reading and writing the CSV format lives in :mod:`kalibrot_pin.data.csv`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,6 +45,11 @@ class MeasurementSet:
         rows: Row numbers in the source file (1-based, header = row 1) for messages and
             outlier reports, shape (M,); defaults to 2..M+1.
         source: Name of the file the data came from, for messages (or None).
+        labels: Per-row labels by label column (:data:`LABEL_COLUMNS`: ``"point"``,
+            ``"plane"``, ``"sensor"``), each a tuple of M strings (``""``: no label), or
+            None. Rows with a ``point`` or ``plane`` label may hold no points (all NaN).
+        distances: Known distances ``(a, b, d)`` [m] between fixed points (labels of the
+            ``point`` column) or markers (``marker1``, ...).
     """
 
     q: FloatArray
@@ -49,6 +58,8 @@ class MeasurementSet:
     rotations: FloatArray | None = None
     rows: NDArray[np.int64] | None = None
     source: str | None = None
+    labels: Mapping[str, tuple[str, ...]] | None = None
+    distances: tuple[tuple[str, str, float], ...] = ()
 
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
@@ -71,16 +82,35 @@ class MeasurementSet:
                 raise DatasetError(
                     f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}"
                 )
-        if pts.shape[1] == 0 and rot is None:
-            raise DatasetError(f"measurements{where} hold neither points nor orientations")
         rows = np.arange(2, M + 2) if self.rows is None else np.array(self.rows, dtype=np.int64)
         if rows.shape != (M,):
             raise DatasetError(f"`rows`{where} must have shape ({M},), got {rows.shape}")
-        for name, arr in (("q", q), ("points", pts)):
-            bad = ~np.isfinite(arr)
-            if np.any(bad):
-                r = int(np.argwhere(bad)[0][0])
-                raise DatasetError(f"`{name}`{where}, row {rows[r]}: value is not finite")
+        labels = _check_labels(self.labels, M, where)
+        contact = np.zeros(M, dtype=bool)
+        for key in ("point", "plane"):
+            if labels is not None and key in labels:
+                contact |= np.array([bool(x) for x in labels[key]])
+        if pts.shape[1] == 0 and rot is None and not np.any(contact):
+            raise DatasetError(f"measurements{where} hold neither points nor orientations")
+        bad = ~np.isfinite(q)
+        if np.any(bad):
+            r = int(np.argwhere(bad)[0][0])
+            raise DatasetError(f"`q`{where}, row {rows[r]}: value is not finite")
+        # a row without points (NaN) must be a contact row; no infinities anywhere
+        flat = pts.reshape(M, pts.shape[1] * 3)
+        absent = np.all(np.isnan(flat), axis=1) & (pts.shape[1] > 0)
+        bad_pts = ~np.isfinite(flat) & ~(absent & contact)[:, None]
+        if np.any(bad_pts):
+            r = int(np.argwhere(bad_pts)[0][0])
+            raise DatasetError(f"`points`{where}, row {rows[r]}: value is not finite")
+        if rot is not None:
+            rflat = rot.reshape(M, 9)
+            r_absent = np.all(np.isnan(rflat), axis=1)
+            bad_rot = ~np.isfinite(rflat) & ~(r_absent & contact)[:, None]
+            if np.any(bad_rot):
+                r = int(np.argwhere(bad_rot)[0][0])
+                raise DatasetError(f"`rotations`{where}, row {rows[r]}: value is not finite")
+        dists = _check_distances(self.distances, labels, where)
         for frozen in (q, pts, rot, rows):
             if frozen is not None:
                 frozen.setflags(write=False)
@@ -89,6 +119,8 @@ class MeasurementSet:
         object.__setattr__(self, "points", pts)
         object.__setattr__(self, "rotations", rot)
         object.__setattr__(self, "rows", rows)
+        object.__setattr__(self, "labels", labels)
+        object.__setattr__(self, "distances", dists)
 
     @property
     def n_samples(self) -> int:
@@ -105,12 +137,34 @@ class MeasurementSet:
         """Whether the orientation of the tracked frame was measured."""
         return self.rotations is not None
 
+    @property
+    def sensor_rows(self) -> NDArray[np.bool_]:
+        """Mask (M,) of the rows measured by a sensor (finite points or orientation)."""
+        M = self.n_samples
+        has = np.zeros(M, dtype=bool)
+        if self.n_markers:
+            has |= np.all(np.isfinite(self.points.reshape(M, 3 * self.n_markers)), axis=1)
+        if self.rotations is not None:
+            has |= np.all(np.isfinite(self.rotations.reshape(M, 9)), axis=1)
+        return has
+
+    def label(self, column: str) -> NDArray[np.str_] | None:
+        """The labels (M,) of a label column, or None when the set has no such column."""
+        if not self.labels or column not in self.labels:
+            return None
+        return np.asarray(self.labels[column], dtype=str)
+
     def __len__(self) -> int:
         return self.n_samples
 
     def __repr__(self) -> str:
         ori = ", orientation" if self.has_orientation else ""
         src = f", from {self.source!r}" if self.source else ""
+        for key in ("point", "plane"):
+            lab = self.label(key)
+            if lab is not None:
+                groups = sorted({x for x in lab if x})
+                ori += f", {len(groups)} {key} group{'s' if len(groups) != 1 else ''}"
         return (
             f"MeasurementSet({self.n_samples} samples, {len(self.joint_names)} joints, "
             f"{self.n_markers} markers{ori}{src})"
@@ -121,12 +175,24 @@ class MeasurementSet:
         idx = np.asarray(index)
         if idx.dtype == bool:
             idx = np.flatnonzero(idx)
+        labels = (
+            None
+            if self.labels is None
+            else {k: tuple(np.asarray(v, dtype=object)[idx]) for k, v in self.labels.items()}
+        )
+        points = set(labels.get("point", ())) if labels else set()
+        kept = tuple(
+            d for d in self.distances
+            if all(x in points or x.startswith("marker") for x in d[:2])
+        )  # fmt: skip
         return dataclasses.replace(
             self,
             q=self.q[idx],
             points=self.points[idx],
             rotations=None if self.rotations is None else self.rotations[idx],
             rows=self.rows[idx] if self.rows is not None else None,
+            labels=labels,
+            distances=kept,
         )
 
     def reorder_joints(self, joint_names: Sequence[str]) -> MeasurementSet:
@@ -164,3 +230,57 @@ class MeasurementSet:
             train = np.sort(np.concatenate([folds[j] for j in range(k) if j != i]))
             out.append((self.subset(train), self.subset(test)))
         return out
+
+
+LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
+"""The label columns a measurement set may carry."""
+
+
+def _check_labels(
+    labels: Mapping[str, Sequence[str]] | None, M: int, where: str
+) -> dict[str, tuple[str, ...]] | None:
+    if labels is None:
+        return None
+    if not isinstance(labels, Mapping):
+        raise DatasetError(f"`labels`{where} must be a mapping column -> labels")
+    out = {}
+    for key, values in labels.items():
+        if key not in LABEL_COLUMNS:
+            raise DatasetError(
+                f"`labels`{where}: unknown label column {key!r}; expected one of {LABEL_COLUMNS}"
+            )
+        vals = tuple("" if v is None else str(v) for v in values)
+        if len(vals) != M:
+            raise DatasetError(f"`labels`{where}[{key!r}] has {len(vals)} entries for {M} rows")
+        out[key] = vals
+    return out
+
+
+def _check_distances(
+    distances: Sequence[tuple[str, str, float]],
+    labels: Mapping[str, tuple[str, ...]] | None,
+    where: str,
+) -> tuple[tuple[str, str, float], ...]:
+    out = []
+    points = set(labels.get("point", ())) if labels else set()
+    for item in distances or ():
+        try:
+            a, b, d = item
+            d = float(d)
+        except (TypeError, ValueError):
+            raise DatasetError(
+                f"`distances`{where}: expected (a, b, distance), got {item!r}"
+            ) from None
+        if not (np.isfinite(d) and d > 0):
+            raise DatasetError(f"`distances`{where}: {a}:{b} must be a positive distance, got {d}")
+        for x in (a, b):
+            if not (x in points or str(x).startswith("marker")):
+                raise DatasetError(
+                    f"`distances`{where}: {x!r} is not a fixed point of the data "
+                    f"({sorted(p for p in points if p)}) nor a marker"
+                )
+        out.append((str(a), str(b), d))
+    return tuple(out)
+
+
+__all__ = ["LABEL_COLUMNS", "MeasurementSet"]

@@ -1,4 +1,4 @@
-"""Private SO(3)/SE(3) helpers, vectorised over a leading batch axis.
+"""SO(3) and SE(3) helpers, vectorised over a leading batch axis.
 
 Quaternions are ``(x, y, z, w)`` (Hamilton, scalar last) as in Pinocchio.
 Homogeneous transforms are (4, 4) arrays; ``T_a_b`` is the pose of frame ``b``

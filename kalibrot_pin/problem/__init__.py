@@ -1,52 +1,110 @@
-"""The calibration problem: what is estimated, from which measurements, how it is weighted.
+"""The calibration problem: parameter blocks, measurement models, normal equations.
 
-:class:`CalibrationProblem` holds the nominal model, the parameter layout, the estimate
-mask, bounds and weights; it turns measurements into :class:`Observations` and gives the
-residuals, their Jacobian and the normal equations, chunk by chunk over configurations.
-:class:`CalibrationState` is a point of the parameter space.
+* :mod:`.blocks`: the parameter blocks (DH table, poses, rotations, points, planes), each
+  knowing its names, units, manifold, default bounds and retraction;
+* :mod:`.measurements`: the measurement models (points and orientations in a sensor's
+  frame, fixed points, known distances, plane contacts), each giving residual rows and their
+  exact Jacobian per block;
+* :class:`ParameterLayout`: the blocks' flat parameter vector; :class:`CalibrationState`:
+  a value per block;
+* :class:`CalibrationProblem`: layout + models + what is estimated, weighted, bounded; it
+  turns measurements into :class:`Observations` and gives the residuals and the normal
+  equations, chunk by chunk over samples.
 """
 
 from __future__ import annotations
 
-from kalibrot_pin.problem.options import (
+from kalibrot_pin.problem.blocks import (
+    BLOCK_TYPES,
     DEFAULT_ANGLE_BOUND,
     DEFAULT_LENGTH_BOUND,
-    FD_STEP,
-    ORIENTATION_COMPONENTS,
-    POSITION_COMPONENTS,
-    default_bounds,
+    DHBlock,
+    ParameterBlock,
+    PlaneBlock,
+    PointBlock,
+    PoseBlock,
+    RotationBlock,
 )
+from kalibrot_pin.problem.layout import ParameterLayout
+from kalibrot_pin.problem.measurements import (
+    MEASUREMENT_TYPES,
+    ORIENTATION_COMPONENTS,
+    ORIENTATION_FORMS,
+    POSITION_COMPONENTS,
+    DistanceMeasurement,
+    Evaluation,
+    FixedPointMeasurement,
+    MeasurementModel,
+    PlaneMeasurement,
+    SensorMeasurement,
+    consistency,
+    predicted_points,
+)
+from kalibrot_pin.problem.options import FD_STEP
 from kalibrot_pin.problem.problem import (
     DEFAULT_CHUNK,
-    FRAME_NAMES,
     JACOBIAN_METHODS,
     LOSSES,
-    MARKER_ROTATION_NAMES,
-    ORIENTATION_FORMS,
     CalibrationProblem,
     robust_rho,
 )
 from kalibrot_pin.problem.start import REGISTRATION_SAMPLES, initial_state
-from kalibrot_pin.problem.state import CalibrationState, NormalEquations, Observations
+from kalibrot_pin.problem.state import (
+    BASE_BLOCK,
+    DH_BLOCK,
+    FRAME_BLOCK,
+    MARKER_ROTATION_BLOCK,
+    TOOL_BLOCK,
+    CalibrationState,
+    NormalEquations,
+    Observations,
+    frame_block,
+    marker_block,
+    plane_block,
+    point_block,
+)
 
 __all__ = [
+    "BASE_BLOCK",
+    "BLOCK_TYPES",
     "DEFAULT_ANGLE_BOUND",
     "DEFAULT_CHUNK",
     "DEFAULT_LENGTH_BOUND",
+    "DH_BLOCK",
     "FD_STEP",
-    "FRAME_NAMES",
+    "FRAME_BLOCK",
     "JACOBIAN_METHODS",
     "LOSSES",
-    "MARKER_ROTATION_NAMES",
+    "MARKER_ROTATION_BLOCK",
+    "MEASUREMENT_TYPES",
     "ORIENTATION_COMPONENTS",
     "ORIENTATION_FORMS",
     "POSITION_COMPONENTS",
     "REGISTRATION_SAMPLES",
+    "TOOL_BLOCK",
     "CalibrationProblem",
     "CalibrationState",
+    "DHBlock",
+    "DistanceMeasurement",
+    "Evaluation",
+    "FixedPointMeasurement",
+    "MeasurementModel",
     "NormalEquations",
     "Observations",
-    "default_bounds",
+    "ParameterBlock",
+    "ParameterLayout",
+    "PlaneBlock",
+    "PlaneMeasurement",
+    "PointBlock",
+    "PoseBlock",
+    "RotationBlock",
+    "SensorMeasurement",
+    "consistency",
+    "frame_block",
     "initial_state",
+    "marker_block",
+    "plane_block",
+    "point_block",
+    "predicted_points",
     "robust_rho",
 ]

@@ -1,36 +1,23 @@
 """The options of :meth:`kalibrot_pin.problem.CalibrationProblem.create`, checked and parsed.
 
 Each function turns one user-facing option (the measurement frame, the markers, the
-estimate mask, the weights, the bounds) into arrays, or raises
-:class:`~kalibrot_pin.exceptions.ProblemError` naming the option and what was expected.
+estimate mask, the weights, the bounds, the known distances and planes) into arrays, or
+raises :class:`~kalibrot_pin.exceptions.ProblemError` naming the option and what was
+expected.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import ProblemError
 
-if TYPE_CHECKING:
-    from kalibrot_pin.problem.problem import CalibrationProblem
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-DEFAULT_LENGTH_BOUND = 0.1
-"""Half-width [m] of the default bounds of a DH length (``d``, ``a``) around its nominal."""
-DEFAULT_ANGLE_BOUND = 0.3
-"""Half-width [rad] of the default bounds of a DH angle around its nominal."""
-POSITION_COMPONENTS: tuple[str, ...] = ("x", "y", "z")
-ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
-    "log": ("rx", "ry", "rz"),
-    "quaternion": ("qx", "qy", "qz", "qw"),
-    "none": (),
-}
 FD_STEP = 1e-6
 """Step of the central differences of ``jacobian_method="fd"``."""
 
@@ -92,20 +79,6 @@ def markers_option(
     return mk, R_X, False
 
 
-def default_mask(
-    kinds: tuple[str, ...], est_frame: bool, est_markers: bool, orientation: str
-) -> BoolArray:
-    """The default estimate mask: every DH parameter, plus the frame and markers if asked."""
-    mask = np.array([k == "dh" for k in kinds])
-    if est_frame:
-        mask |= np.array([k == "frame" for k in kinds])
-    if est_markers:
-        mask |= np.array([k == "marker" for k in kinds])
-        if orientation != "none":
-            mask |= np.array([k == "marker_rot" for k in kinds])
-    return mask
-
-
 def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: str) -> BoolArray:
     """A boolean mask over ``names`` from parameter names or a boolean array."""
     if isinstance(value, str):
@@ -125,9 +98,15 @@ def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: st
 
 
 def weights_option(
-    weights: Mapping[str, float] | ArrayLike | None, comps: tuple[str, ...]
+    weights: Mapping[str, float] | ArrayLike | None,
+    comps: tuple[str, ...],
+    selectable: tuple[str, ...] = (),
 ) -> FloatArray:
-    """Per-component weights (3 + o,) from a mapping, numbers, or None (all ones)."""
+    """Per-component weights over ``comps`` from a mapping, numbers, or None (all ones).
+
+    With a mapping, the ``selectable`` components (the pose components of a sensor) that it
+    leaves out get 0 (the mapping selects which ones are used); the others keep 1.
+    """
     if weights is None:
         return np.ones(len(comps))
     if isinstance(weights, Mapping):
@@ -136,7 +115,7 @@ def weights_option(
             raise ProblemError(
                 f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
             )
-        return np.array([float(weights.get(c, 0.0)) for c in comps])
+        return np.array([float(weights.get(c, 0.0 if c in selectable else 1.0)) for c in comps])
     hint = " (noise-level weights: auto_weights=True)" if isinstance(weights, str) else ""
     try:
         w = np.array(weights, dtype=float).reshape(-1)
@@ -161,7 +140,8 @@ def bounds_option(
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
     """(lower, upper, which are still the defaults) from the ``bounds`` option.
 
-    ``lower``, ``upper`` are the default bounds (:func:`default_bounds`), updated in place.
+    ``lower``, ``upper`` are the default bounds (the blocks' ``default_bounds``), updated in
+    place; ``n4`` is the number of DH parameters (the first ``n4`` names).
     """
     defaulted = np.isfinite(lower) | np.isfinite(upper)
     if bounds is None:
@@ -196,34 +176,65 @@ def bounds_option(
     return lower, upper, defaulted
 
 
-def default_bounds(problem: CalibrationProblem) -> tuple[FloatArray, FloatArray]:
-    """Default box bounds: DH lengths nominal +- 0.1 m, DH angles +- 0.3 rad, the rest free."""
-    N = len(problem.parameter_names)
-    lower = np.full(N, -np.inf)
-    upper = np.full(N, np.inf)
-    x = problem.model.vector
-    for j, name in enumerate(problem.model.parameter_names):
-        half = (
-            DEFAULT_LENGTH_BOUND
-            if name[0] in ("d", "a") and not name.startswith("alpha")
-            else DEFAULT_ANGLE_BOUND
-        )
-        lower[j], upper[j] = x[j] - half, x[j] + half
-    return lower, upper
+def distances_option(
+    distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None,
+) -> tuple[tuple[str, str, float], ...]:
+    """Known distances ``(a, b, d)`` [m] from a mapping ``{(a, b): d}`` or triples."""
+    if not distances:
+        return ()
+    items = (
+        [(a, b, d) for (a, b), d in distances.items()]
+        if isinstance(distances, Mapping)
+        else list(distances)
+    )
+    out = []
+    for item in items:
+        try:
+            a, b, d = item
+            d = float(d)
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"`distances`: expected (a, b, distance) or {{(a, b): distance}}, got {item!r}"
+            ) from None
+        if not (np.isfinite(d) and d > 0):
+            raise ProblemError(f"`distances`: {a}:{b} must be a positive distance [m], got {d}")
+        if a == b:
+            raise ProblemError(f"`distances`: {a}:{b} names the same point twice")
+        out.append((str(a), str(b), d))
+    return tuple(out)
+
+
+def planes_option(
+    planes: Sequence[str] | Mapping[str, ArrayLike | None] | None,
+) -> dict[str, FloatArray | None]:
+    """Plane labels -> a given plane (4,) ``(n, d)`` (unit normal, offset [m]) or None."""
+    if not planes:
+        return {}
+    if not isinstance(planes, Mapping):
+        return {str(p): None for p in planes}
+    out: dict[str, FloatArray | None] = {}
+    for label, value in planes.items():
+        if value is None:
+            out[str(label)] = None
+            continue
+        v = np.array(value, dtype=float).reshape(-1)
+        if v.shape != (4,) or not np.all(np.isfinite(v)):
+            raise ProblemError(f"`planes`: {label!r} must be (n_x, n_y, n_z, d), got {value!r}")
+        norm = float(np.linalg.norm(v[:3]))
+        if not norm > 0:
+            raise ProblemError(f"`planes`: {label!r} has a zero normal")
+        out[str(label)] = np.concatenate([v[:3] / norm, [v[3] / norm]])
+    return out
 
 
 __all__ = [
     "FD_STEP",
-    "ORIENTATION_COMPONENTS",
-    "POSITION_COMPONENTS",
-    "DEFAULT_ANGLE_BOUND",
-    "DEFAULT_LENGTH_BOUND",
     "bounds_option",
     "check_pose",
-    "default_bounds",
-    "default_mask",
+    "distances_option",
     "markers_option",
     "mask_from",
     "measurement_frame_option",
+    "planes_option",
     "weights_option",
 ]

@@ -1,77 +1,82 @@
-"""The calibration problem: what is estimated, how residuals are weighted, and the model.
+"""The calibration problem: parameter blocks, measurement models, and what is estimated.
 
-Measurement model (one configuration ``q``, K markers, frames named ``T_a_b`` as in
-:mod:`kalibrot_pin.model.dh`)::
+A :class:`CalibrationProblem` is a :class:`~kalibrot_pin.problem.layout.ParameterLayout` of
+named parameter blocks (the DH table, the model's base and tool, each sensor's frame, each
+marker, the tracked frame's rotation, fixed points, planes), a tuple of measurement models
+(points and orientations in a sensor frame, fixed points, known distances, plane contacts;
+:mod:`kalibrot_pin.problem.measurements`), and the options of the fit: the estimate mask
+(the paper's W_p), per-component weights (the paper's ``W^T W``), box bounds, the robust
+loss. The cost is ``0.5 · sum_m rho(s_m)`` with ``s_m`` the weighted squared norm of sample
+``m`` of any model and ``rho`` the loss (identity for ``"linear"``).
 
-    p_k   = T_sensor_world · base · L_1(q_1) ··· L_n(q_n) · tool · m_k       (k = 1..K)
-    R_obs = R_sensor_tool · R_X                                            (tracked frame)
-
-``T_sensor_world`` is the **measurement frame** (pose of the model's world frame in the
-sensor frame), ``m_k`` are the **marker positions** in the tool frame and ``R_X`` the
-orientation of the tracked frame (marker 1) in the tool frame.
-
-Parameter vector (:attr:`CalibrationProblem.parameter_names`), in this order:
-
-* ``4 n`` DH parameters (``d1, theta1, a1, alpha1, ...``), **additive**;
-* 6 ``base_*`` and 6 ``tool_*`` parameters of the model's own base and tool, local SE(3)
-  increments ``T <- T · exp(xi)`` with ``xi = (x, y, z, rx, ry, rz)``;
-* 6 ``frame_*`` parameters of the measurement frame, local increments;
-* ``3 K`` marker positions ``marker<k>_x/y/z`` [m] in the tool frame, additive;
-* 3 ``marker_rx/ry/rz``: local rotation increments of ``R_X`` (they only affect the
-  orientation residuals; with ``orientation="none"`` they are not identifiable).
-
-Residuals are *measured minus predicted*: ``r = p_meas - p`` for points; for orientation
-``"log"`` the rotation-vector error ``r = -log(R_meas^T R_pred)``; for ``"quaternion"``
-``r = q_meas - q_pred`` (Kalibrot's 4 rows ``qx, qy, qz, qw``) with the model quaternion's
-sign aligned to the measured one. Per-component weights multiply squared residuals
-(the paper's ``W^T W``). The cost is ``0.5 · sum_m rho(s_m)`` with ``s_m`` the weighted
-squared norm of configuration ``m`` and ``rho`` the loss (identity for ``"linear"``).
-
-Everything is vectorised over configurations and accumulated in chunks: the normal
-equations ``H = J^T W J`` and ``g = J^T W r`` are formed chunk by chunk, never the tall
-stacked Jacobian.
+Everything is vectorised over samples and accumulated in chunks: the normal equations
+``H = J^T W J`` and ``g = J^T W r`` are formed chunk by chunk
+(:mod:`kalibrot_pin.problem.assembly`), never the tall stacked Jacobian.
 """
 
 from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
-from kalibrot_pin.geometry import se3
-from kalibrot_pin.model import BASE_TOOL_NAMES, DHModel, as_configurations, chain_pass
-from kalibrot_pin.problem import assembly
-from kalibrot_pin.problem.options import (
-    FD_STEP,
+from kalibrot_pin.geometry import quat_from_matrix
+from kalibrot_pin.model import DHModel, as_configurations
+from kalibrot_pin.problem import assembly, start
+from kalibrot_pin.problem.blocks import (
+    DHBlock,
+    ParameterBlock,
+    PointBlock,
+    PoseBlock,
+    RotationBlock,
+)
+from kalibrot_pin.problem.layout import ParameterLayout
+from kalibrot_pin.problem.measurements import (
     ORIENTATION_COMPONENTS,
+    ORIENTATION_FORMS,
     POSITION_COMPONENTS,
+    DistanceMeasurement,
+    FixedPointMeasurement,
+    MeasurementModel,
+    PlaneMeasurement,
+    SensorMeasurement,
+)
+from kalibrot_pin.problem.options import (
     bounds_option,
-    default_bounds,
-    default_mask,
+    distances_option,
     markers_option,
     mask_from,
     measurement_frame_option,
+    planes_option,
     weights_option,
 )
-from kalibrot_pin.problem.start import initial_state
-from kalibrot_pin.problem.state import CalibrationState, NormalEquations, Observations
+from kalibrot_pin.problem.state import (
+    BASE_BLOCK,
+    DH_BLOCK,
+    FRAME_BLOCK,
+    MARKER_ROTATION_BLOCK,
+    TOOL_BLOCK,
+    CalibrationState,
+    NormalEquations,
+    Observations,
+    frame_block,
+    marker_block,
+    plane_block,
+    point_block,
+)
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-FRAME_NAMES: tuple[str, ...] = (
-    "frame_x", "frame_y", "frame_z", "frame_rx", "frame_ry", "frame_rz",
-)  # fmt: skip
-MARKER_ROTATION_NAMES: tuple[str, ...] = ("marker_rx", "marker_ry", "marker_rz")
-ORIENTATION_FORMS: tuple[str, ...] = ("log", "quaternion", "none")
 LOSSES: tuple[str, ...] = ("linear", "huber", "soft_l1")
 DEFAULT_CHUNK = 4096
-"""Configurations per chunk when the residuals and normal equations are accumulated."""
+"""Samples per chunk when the residuals and normal equations are accumulated."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 
 
@@ -95,49 +100,60 @@ def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, Floa
     raise ProblemError(f"unknown loss {loss!r}; expected one of {LOSSES}")
 
 
+def _legacy_kind(block: ParameterBlock) -> str:
+    if block.kind in ("dh", "point", "plane") and block.role != "marker":
+        return block.kind
+    if block.kind == "pose":
+        return block.name.split(":")[0]
+    if block.kind == "rotation":
+        return "marker_rot"
+    return "marker"
+
+
 # --------------------------------------------------------------------------- problem
 @dataclass(frozen=True, eq=False)
 class CalibrationProblem:
-    """What to estimate from which measurements (immutable). Build it with :meth:`create`.
+    """What to estimate from which measurements (immutable).
+
+    Build it with :meth:`create` or :meth:`for_data`.
 
     Attributes:
         model: Nominal DH model (initial guess), with its own base and tool.
-        n_markers: Number of measured points per configuration K (>= 0).
-        orientation: Orientation residual form: ``"log"``, ``"quaternion"`` or ``"none"``.
+        layout: The parameter blocks (:attr:`parameter_names` is their flat vector).
+        measurements: The measurement models.
+        initial: Initial values of every block (nominal model, given or identity frames,
+            markers; fixed points and planes are started from the data).
         estimate: Boolean mask over :attr:`parameter_names` (the paper's W_p).
-        weights: Per-component weights, shape (3 + o,): x, y, z (for every marker) then the
-            o orientation components (``rx, ry, rz`` or ``qx, qy, qz, qw``).
+        weights: Per-component weights over :attr:`component_names` (``x, y, z`` of every
+            marker, the orientation components, then ``fixed_point``, ``distance``,
+            ``plane`` as the models need them).
         lower, upper: Box bounds over :attr:`parameter_names` (coordinates of
-            :meth:`CalibrationState.coordinates`); infinite on pose parameters.
-        measurement_frame: Initial (or fixed) ``T_sensor_world`` (4, 4).
-        register_frame: Initialise the measurement frame by rigid registration (Kabsch) of
-            the nominal model's points onto the measurements, instead of ``measurement_frame``.
-        markers: Initial (or fixed) marker positions in the tool frame (K, 3) [m].
-        marker_rotation: Initial (or fixed) ``R_X`` (3, 3).
+            :meth:`CalibrationState.coordinates`); only additive blocks can be bounded.
+        register: Frame blocks started by rigid registration (Kabsch) of the nominal
+            model's points onto the measurements instead of their initial value.
+        given: Blocks whose initial value was given and that are not started from the data
+            (a known plane).
         loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (robust, by IRLS).
-        loss_scale: Robust scale [m] (in weighted residual units), or None for automatic
-            (3 x the median per-configuration residual norm, refreshed at each iteration).
+        loss_scale: Robust scale [m] (in weighted residual units), or None for automatic.
         identifiable_only: Estimate only an identifiable subset (pivoted QR) by default.
         rank_tol: Relative singular-value threshold of the column-scaled Jacobian.
-        chunk_size: Configurations per chunk when accumulating the normal equations.
+        chunk_size: Samples per chunk when accumulating the normal equations.
         jacobian_method: ``"analytic"`` or ``"fd"``.
         default_bounded: Mask over :attr:`parameter_names` of the bounds that are the
-            defaults of :func:`default_bounds` (not given by the caller), or None (all
-            given). A ``"qp"`` result names the estimated parameters that end on such a
-            bound (:attr:`CalibrationResult.at_default_bounds`).
+            blocks' defaults (not given by the caller), or None (all given). A ``"qp"``
+            result names the estimated parameters that end on such a bound.
     """
 
     model: DHModel
-    n_markers: int
-    orientation: str
+    layout: ParameterLayout
+    measurements: tuple[MeasurementModel, ...]
+    initial: CalibrationState
     estimate: BoolArray
     weights: FloatArray
     lower: FloatArray
     upper: FloatArray
-    measurement_frame: FloatArray = field(default_factory=lambda: np.eye(4))
-    register_frame: bool = False
-    markers: FloatArray = field(default_factory=lambda: np.zeros((1, 3)))
-    marker_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    register: tuple[str, ...] = ()
+    given: tuple[str, ...] = ()
     loss: str = "linear"
     loss_scale: float | None = None
     identifiable_only: bool = True
@@ -147,17 +163,18 @@ class CalibrationProblem:
     default_bounded: BoolArray | None = None
 
     def __post_init__(self) -> None:
-        if self.orientation not in ORIENTATION_FORMS:
-            raise ProblemError(
-                f"unknown orientation form {self.orientation!r}; expected one of {ORIENTATION_FORMS}"
-            )
         if self.loss not in LOSSES:
             raise ProblemError(f"unknown loss {self.loss!r}; expected one of {LOSSES}")
-        if self.n_markers < 0:
-            raise ProblemError(f"`n_markers` must be >= 0, got {self.n_markers}")
-        if self.n_markers == 0 and self.orientation == "none":
-            raise ProblemError("a problem needs measured points or an orientation form")
-        N = len(self.parameter_names)
+        if not self.measurements:
+            raise ProblemError("a problem needs at least one measurement model")
+        names = {m.name for m in self.measurements}
+        if len(names) != len(self.measurements):
+            raise ProblemError("measurement models must have distinct names")
+        for m in self.measurements:
+            missing = [b for b in m.blocks if b not in self.layout]
+            if missing:
+                raise ProblemError(f"measurement {m.name!r} needs missing blocks {missing}")
+        N = self.layout.size
         if self.default_bounded is not None:
             db = np.array(self.default_bounded, dtype=bool)
             if db.shape != (N,):
@@ -179,18 +196,16 @@ class CalibrationProblem:
                 f"parameter {self.parameter_names[j]}: lower bound {self.lower[j]} is above "
                 f"upper bound {self.upper[j]}"
             )
-        kinds = self.parameter_kinds
-        boxed = np.array([k in ("dh", "marker") for k in kinds])
         finite = np.isfinite(self.lower) | np.isfinite(self.upper)
-        bad = np.flatnonzero(finite & ~boxed)
+        bad = np.flatnonzero(finite & ~self.layout.additive)
         if bad.size:
-            names = [self.parameter_names[j] for j in bad]
+            names_ = [self.parameter_names[j] for j in bad]
             raise ProblemError(
-                "bounds apply to DH parameters and marker positions only; finite bounds given "
-                f"for pose parameters {names}"
+                "bounds apply to DH parameters and point positions only; finite bounds given "
+                f"for pose parameters {names_}"
             )
         w = np.array(self.weights, dtype=float)
-        n_w = 3 + len(ORIENTATION_COMPONENTS[self.orientation])
+        n_w = len(self.component_names)
         if w.shape != (n_w,) or np.any(~np.isfinite(w)) or np.any(w < 0):
             raise ProblemError(
                 f"`weights` must be {n_w} finite non-negative numbers "
@@ -198,18 +213,6 @@ class CalibrationProblem:
             )
         w.setflags(write=False)
         object.__setattr__(self, "weights", w)
-        frame = np.array(self.measurement_frame, dtype=float)
-        if frame.shape != (4, 4):
-            raise ProblemError(f"`measurement_frame` must be (4, 4), got {frame.shape}")
-        object.__setattr__(self, "measurement_frame", frame)
-        mk = np.array(self.markers, dtype=float).reshape(-1, 3)
-        if mk.shape[0] != max(self.n_markers, 0):
-            raise ProblemError(f"`markers` must be ({self.n_markers}, 3), got {mk.shape}")
-        object.__setattr__(self, "markers", mk)
-        R_X = np.array(self.marker_rotation, dtype=float)
-        if R_X.shape != (3, 3):
-            raise ProblemError(f"`marker_rotation` must be (3, 3), got {R_X.shape}")
-        object.__setattr__(self, "marker_rotation", R_X)
         if self.loss_scale is not None and not self.loss_scale > 0:
             raise ProblemError(f"`loss_scale` must be > 0 [m], got {self.loss_scale}")
         if self.chunk_size < 1:
@@ -233,6 +236,10 @@ class CalibrationProblem:
         bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
         measurement_frame: str | ArrayLike = "estimate",
         markers: str | ArrayLike | None = "estimate",
+        fixed_points: Sequence[str] = (),
+        distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
+        planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
+        sensors: Sequence[str] | None = None,
         loss: str = "linear",
         loss_scale: float | None = None,
         identifiable_only: bool = True,
@@ -244,34 +251,45 @@ class CalibrationProblem:
 
         Args:
             model: Nominal DH model (initial guess).
-            n_markers: Measured points per configuration K.
-            orientation: ``"log"`` (default), ``"quaternion"`` or ``"none"``.
+            n_markers: Points per configuration K measured by the sensor(s) (0: none).
+            orientation: ``"log"`` (default), ``"quaternion"`` or ``"none"``: the form of the
+                sensor's orientation residual (``"none"``: no orientation measured).
             estimate: Parameter names to estimate, or a boolean mask over
-                :attr:`parameter_names`. Default: all DH parameters, plus the measurement
-                frame if ``measurement_frame="estimate"`` and the markers if
-                ``markers="estimate"``. The model's base/tool are fixed by default.
-            weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (missing
-                components get 0 when a mapping is given) or a sequence of 3 + o numbers.
-                Default: all ones.
+                :attr:`parameter_names`. Default: all DH parameters, the sensor frames if
+                ``measurement_frame="estimate"``, the markers if ``markers="estimate"``,
+                the fixed points and the planes that are not given. The model's base and
+                tool are fixed by default.
+            weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (the
+                sensor's pose components it leaves out get 0; ``fixed_point``,
+                ``distance``, ``plane`` left out keep 1) or a sequence over
+                :attr:`component_names`. Default: all ones.
             bounds: ``(lower, upper)`` full vectors (over the 4 n DH parameters or over all
                 parameters), or a mapping name -> (lo, hi). With a mapping (or None) every
                 DH parameter left out keeps the **default** bounds: nominal +- 0.1 m for
-                lengths, +- 0.3 rad for angles; marker positions and pose parameters are
-                unbounded. Only the ``"qp"`` solver enforces bounds; its result names the
-                estimated parameters that end on a default bound
-                (:attr:`CalibrationResult.at_default_bounds`, also noted in its message).
+                lengths, +- 0.3 rad for angles; points and pose parameters are unbounded.
+                Only the ``"qp"`` solver enforces bounds.
             measurement_frame: ``"estimate"`` (initialised by registration), ``"identity"``
                 (fixed) or a (4, 4) ``T_sensor_world`` (fixed unless listed in ``estimate``).
             markers: ``"estimate"`` (initialised at the tool origin, then refined by an
                 alternating registration), None / ``"none"`` (markers at the tool origin,
                 fixed), or (K, 3) positions / a list of (4, 4) poses (fixed unless listed).
+            fixed_points: Labels of the fixed-point groups (the ``point`` column of the data):
+                each group's configurations put marker 1 at one unknown point.
+            distances: Known distances [m] between fixed points or markers:
+                ``{("A", "B"): 0.05}`` names fixed points ``A``, ``B`` (or ``marker1``...).
+            planes: Labels of the plane-contact groups (the ``plane`` column), or a mapping
+                label -> a known plane ``(n_x, n_y, n_z, d)`` (``n · p = d`` in the world
+                frame [m]) or None (unknown).
+            sensors: Sensor labels (the ``sensor`` column): one frame block per sensor.
+                Default: one sensor when there are measured points or orientations.
             loss: ``"linear"``, ``"huber"`` or ``"soft_l1"``.
             loss_scale: Robust scale [m] or None (automatic).
             identifiable_only: Estimate only an identifiable subset.
             rank_tol: Relative singular value threshold for the rank.
-            chunk_size: Configurations per chunk.
-            jacobian_method: ``"analytic"`` (default) or ``"fd"``: central finite differences of
-                the residuals (2 forward passes per parameter; for comparisons only).
+            chunk_size: Samples per chunk.
+            jacobian_method: ``"analytic"`` (default) or ``"fd"``: central finite
+                differences of the residuals (2 forward passes per parameter; for
+                comparisons only).
 
         Returns:
             The problem.
@@ -280,35 +298,134 @@ class CalibrationProblem:
             raise ProblemError(
                 f"unknown orientation form {orientation!r}; expected one of {ORIENTATION_FORMS}"
             )
-        n4 = model.n_params
+        if n_markers < 0:
+            raise ProblemError(f"`n_markers` must be >= 0, got {n_markers}")
+        has_sensor = n_markers > 0 or orientation != "none"
+        sensor_labels = tuple(sensors) if sensors is not None else (("",) if has_sensor else ())
+        if sensor_labels and not has_sensor:
+            raise ProblemError("sensors are given but nothing is measured in their frames")
+        fixed = tuple(str(p) for p in fixed_points)
+        plane_values = planes_option(planes)
+        dists = distances_option(distances)
+        if not (sensor_labels or fixed or plane_values):
+            raise ProblemError("a problem needs measured points or an orientation form")
         frame, register, est_frame = measurement_frame_option(measurement_frame)
-        mk, R_X, est_markers = markers_option(markers, n_markers)
-        probe = cls(
-            model=model,
-            n_markers=n_markers,
-            orientation=orientation,
-            estimate=np.zeros(n4 + 21 + 3 * n_markers, dtype=bool),
-            weights=np.ones(3 + len(ORIENTATION_COMPONENTS[orientation])),
-            lower=np.full(n4 + 21 + 3 * n_markers, -np.inf),
-            upper=np.full(n4 + 21 + 3 * n_markers, np.inf),
-            markers=mk,
+        K = n_markers if sensor_labels else 0
+        mk, R_X, est_markers = markers_option(markers, K)
+        n_marker_blocks = max(K, 1 if (fixed or plane_values) else 0)
+        if n_marker_blocks > K:
+            mk = np.vstack([mk, np.zeros((n_marker_blocks - K, 3))])
+
+        # the models, then the blocks they need
+        models: list[MeasurementModel] = [
+            SensorMeasurement(
+                name="sensor" if not s else f"sensor:{s}",
+                sensor=s,
+                n_markers=K,
+                orientation=orientation,
+            )  # fmt: skip
+            for s in sensor_labels
+        ]
+        models += [FixedPointMeasurement(name=f"fixed_point:{p}", label=p) for p in fixed]
+        models += [PlaneMeasurement(name=f"plane:{p}", label=p) for p in plane_values]
+        known_points = {point_block(p) for p in fixed} | {
+            marker_block(k + 1) for k in range(n_marker_blocks)
+        }
+        for a, b, d in dists:
+            ends = [x if x.startswith("marker") else point_block(x) for x in (a, b)]
+            for x, blk in zip((a, b), ends, strict=True):
+                if blk not in known_points:
+                    raise ProblemError(
+                        f"`distances`: {x!r} is neither a fixed point ({list(fixed)}) nor a "
+                        f"marker (marker1..marker{n_marker_blocks})"
+                    )
+            models.append(
+                DistanceMeasurement(name=f"distance:{a}:{b}", a=ends[0], b=ends[1], distance=d)
+            )
+
+        blocks: list[ParameterBlock] = [
+            DHBlock.of(model),
+            PoseBlock(name=BASE_BLOCK, role="robot", owner="base", prefix="base"),
+            PoseBlock(name=TOOL_BLOCK, role="robot", owner="tool", prefix="tool"),
+        ]
+        blocks += [
+            PoseBlock(
+                name=frame_block(s),
+                role="sensor",
+                owner="measurement_frame" if not s else s,
+                prefix=FRAME_BLOCK if not s else f"{FRAME_BLOCK}_{s}",
+            )  # fmt: skip
+            for s in sensor_labels
+        ]
+        blocks += [
+            PointBlock(
+                name=marker_block(k + 1),
+                role="marker",
+                owner=marker_block(k + 1),
+                prefix=marker_block(k + 1),
+            )  # fmt: skip
+            for k in range(n_marker_blocks)
+        ]
+        blocks.append(
+            RotationBlock(
+                name=MARKER_ROTATION_BLOCK, role="marker", owner="marker1", prefix="marker"
+            )
         )
-        names = probe.parameter_names
+        for m in models:
+            blocks += list(m.new_blocks())
+        layout = ParameterLayout(tuple(blocks))
+
+        values: dict[str, Any] = {
+            DH_BLOCK: model.params,
+            BASE_BLOCK: model.base,
+            TOOL_BLOCK: model.tool,
+            MARKER_ROTATION_BLOCK: R_X,
+        }
+        for s in sensor_labels:
+            values[frame_block(s)] = frame
+        for k in range(n_marker_blocks):
+            values[marker_block(k + 1)] = mk[k]
+        for p in fixed:
+            values[point_block(p)] = np.zeros(3)
+        given = []
+        for label, plane in plane_values.items():
+            values[plane_block(label)] = np.array([0.0, 0.0, 1.0, 0.0]) if plane is None else plane
+            if plane is not None:
+                given.append(plane_block(label))
+        initial = CalibrationState(layout, values)
+
+        names = layout.names
         if estimate is None:
-            mask = default_mask(probe.parameter_kinds, est_frame, est_markers, orientation)
+            mask = layout.mask(blocks=[DH_BLOCK])
+            if est_frame:
+                mask |= layout.mask(roles=["sensor"])
+            if est_markers:
+                mask |= layout.mask(kinds=["point"], roles=["marker"])
+                if orientation != "none" and sensor_labels:
+                    mask |= layout.mask(blocks=[MARKER_ROTATION_BLOCK])
+            mask |= layout.mask(roles=["nuisance"])
+            if given:
+                mask &= ~layout.mask(blocks=given)
         else:
             mask = mask_from(estimate, names, "estimate")
-        w = weights_option(weights, probe.component_names)
-        lower, upper, defaulted = bounds_option(bounds, names, n4, *default_bounds(probe))
-        return dataclasses.replace(
-            probe,
+        comps = _component_names(models)
+        w = weights_option(
+            weights, comps, POSITION_COMPONENTS + ORIENTATION_COMPONENTS[orientation]
+        )
+        lower, upper = layout.default_bounds(initial)
+        n4 = model.n_params
+        lower, upper, defaulted = bounds_option(bounds, names, n4, lower, upper)
+        return cls(
+            model=model,
+            layout=layout,
+            measurements=tuple(models),
+            initial=initial,
             estimate=mask,
             weights=w,
             lower=lower,
             upper=upper,
-            measurement_frame=frame,
-            register_frame=register,
-            marker_rotation=R_X,
+            register=tuple(frame_block(s) for s in sensor_labels) if register else (),
+            given=tuple(given),
             loss=loss,
             loss_scale=loss_scale,
             identifiable_only=identifiable_only,
@@ -318,6 +435,38 @@ class CalibrationProblem:
             default_bounded=defaulted,
         )
 
+    @classmethod
+    def for_data(
+        cls, model: DHModel, data: MeasurementSet, *, orientation: str = "log", **options: Any
+    ) -> CalibrationProblem:
+        """A problem for the measurement types found in ``data`` (see :meth:`create`).
+
+        The sensor's markers and orientation, the fixed-point and plane groups (the
+        ``point`` and ``plane`` label columns), the sensors (the ``sensor`` column) and the
+        known distances of ``data`` define the measurement models; ``orientation="log"``
+        falls back to ``"none"`` when no orientation is measured.
+        """
+        labels = data.labels or {}
+        sensor_rows = data.sensor_rows
+        K = data.n_markers if np.any(sensor_rows) else 0
+        orient = orientation if data.rotations is not None and np.any(sensor_rows) else "none"
+        sensors = (
+            sorted({str(s) for s, r in zip(labels["sensor"], sensor_rows, strict=True) if r})
+            if "sensor" in labels
+            else None
+        )
+        if sensors is None and not (K or orient != "none"):
+            sensors = []
+        opts = dict(options)
+        opts.setdefault(
+            "fixed_points", tuple(dict.fromkeys(x for x in labels.get("point", ()) if x))
+        )
+        if "planes" not in opts:
+            opts["planes"] = tuple(dict.fromkeys(x for x in labels.get("plane", ()) if x))
+        if data.distances and "distances" not in opts:
+            opts["distances"] = data.distances
+        return cls.create(model, n_markers=K, orientation=orient, sensors=sensors, **opts)
+
     def replace(self, **changes: object) -> CalibrationProblem:
         """Return a copy with some fields changed (``dataclasses.replace``)."""
         return dataclasses.replace(self, **changes)  # type: ignore[arg-type]
@@ -325,53 +474,87 @@ class CalibrationProblem:
     # ------------------------------------------------------------------ naming
     @property
     def parameter_names(self) -> tuple[str, ...]:
-        """All parameter names (see the module docstring for the layout)."""
-        names = list(self.model.parameter_names) + list(BASE_TOOL_NAMES) + list(FRAME_NAMES)
-        for k in range(self.n_markers):
-            names += [f"marker{k + 1}_x", f"marker{k + 1}_y", f"marker{k + 1}_z"]
-        names += list(MARKER_ROTATION_NAMES)
-        return tuple(names)
+        """All parameter names, block by block (see :attr:`layout`)."""
+        return self.layout.names
 
     @property
     def parameter_kinds(self) -> tuple[str, ...]:
-        """Per parameter: ``dh``, ``base``, ``tool``, ``frame``, ``marker`` or ``marker_rot``."""
-        kinds = ["dh"] * self.model.n_params + ["base"] * 6 + ["tool"] * 6 + ["frame"] * 6
-        kinds += ["marker"] * (3 * self.n_markers)
-        kinds += ["marker_rot"] * 3
-        return tuple(kinds)
+        """Per parameter, a short name of its block's kind.
+
+        One of ``dh``, ``base``, ``tool``, ``frame``, ``marker``, ``marker_rot``, ``point``,
+        ``plane``.
+        """
+        return tuple(_legacy_kind(b) for b in self.layout for _ in range(b.size))
 
     @property
     def parameter_joints(self) -> tuple[str, ...]:
         """Per parameter, the joint (DH) or the object it belongs to."""
-        out = []
-        for name, kind in zip(self.parameter_names, self.parameter_kinds, strict=True):
-            if kind == "dh":
-                out.append(self.model.joint_names[int("".join(c for c in name if c.isdigit())) - 1])
-            elif kind == "marker":
-                out.append(name.split("_")[0])
-            elif kind == "marker_rot":
-                out.append("marker1")
-            elif kind == "frame":
-                out.append("measurement_frame")
-            else:
-                out.append(kind)
-        return tuple(out)
+        return self.layout.owners
 
     @property
     def component_names(self) -> tuple[str, ...]:
-        """Residual component names: x, y, z then the orientation components."""
-        return POSITION_COMPONENTS + ORIENTATION_COMPONENTS[self.orientation]
+        """Weight components: ``x, y, z``, the orientation components, ``fixed_point``..."""
+        return _component_names(self.measurements)
+
+    @property
+    def sensors(self) -> tuple[SensorMeasurement, ...]:
+        """The sensor models (points and orientations in a sensor's frame)."""
+        return tuple(m for m in self.measurements if isinstance(m, SensorMeasurement))
+
+    @property
+    def sensor(self) -> SensorMeasurement | None:
+        """The default sensor model, or None."""
+        return next(
+            (m for m in self.sensors if not m.sensor), self.sensors[0] if self.sensors else None
+        )
+
+    @property
+    def n_markers(self) -> int:
+        """Points per configuration K measured by the sensors (0 without a sensor)."""
+        return max((m.n_markers for m in self.sensors), default=0)
+
+    @property
+    def orientation(self) -> str:
+        """The sensors' orientation residual form (``"none"`` without a sensor)."""
+        s = self.sensor
+        return s.orientation if s is not None else "none"
+
+    @property
+    def measurement_frame(self) -> FloatArray:
+        """Initial (or fixed) ``T_sensor_world`` (4, 4) of the default sensor."""
+        return self.initial.frame
+
+    @property
+    def markers(self) -> FloatArray:
+        """Initial (or fixed) marker positions in the tool frame (K, 3) [m]."""
+        return self.initial.markers
+
+    @property
+    def marker_rotation(self) -> FloatArray:
+        """Initial (or fixed) ``R_X`` (3, 3)."""
+        return self.initial.marker_rotation
+
+    @property
+    def register_frame(self) -> bool:
+        """Whether a sensor frame is started by registration."""
+        return bool(self.register)
 
     @property
     def n_rows(self) -> int:
-        """Residual rows per configuration: 3 K + orientation rows."""
-        return 3 * self.n_markers + len(ORIENTATION_COMPONENTS[self.orientation])
+        """Residual rows per configuration of the default sensor: 3 K + orientation rows."""
+        s = self.sensor
+        return s.rows_per_sample if s is not None else 0
+
+    def row_weights_of(self, model: MeasurementModel) -> FloatArray:
+        """Weights per residual row of ``model`` (R,)."""
+        w = dict(zip(self.component_names, self.weights, strict=True))
+        return np.array([w[c] for c in model.row_components])
 
     @property
     def row_weights(self) -> FloatArray:
-        """Weights per residual row (n_rows,)."""
-        o = len(ORIENTATION_COMPONENTS[self.orientation])
-        return np.concatenate([np.tile(self.weights[:3], self.n_markers), self.weights[3 : 3 + o]])
+        """Weights per residual row (n_rows,) of the default sensor."""
+        s = self.sensor
+        return self.row_weights_of(s) if s is not None else np.zeros(0)
 
     @property
     def estimated_names(self) -> tuple[str, ...]:
@@ -395,10 +578,11 @@ class CalibrationProblem:
                     f"{list(model.joint_names)}"
                 )
         q = as_configurations(model, data.q)
-        if data.n_markers != self.n_markers:
+        where = f" {data.source}" if data.source else ""
+        if self.sensors and data.n_markers != self.n_markers:
             raise DatasetError(
-                f"data{' ' + data.source if data.source else ''} have {data.n_markers} points "
-                f"per configuration but the problem expects {self.n_markers}"
+                f"data{where} have {data.n_markers} points per configuration but the problem "
+                f"expects {self.n_markers}"
             )
         rot = data.rotations
         quat = None
@@ -408,47 +592,82 @@ class CalibrationProblem:
                     f"orientation form {self.orientation!r} needs measured orientations, but the "
                     "data hold positions only; use orientation='none'"
                 )
-            quat = se3.quat_from_matrix(rot)
+            finite = np.all(np.isfinite(rot.reshape(len(rot), 9)), axis=1)
+            quat = np.full((len(rot), 4), np.nan)
+            if np.any(finite):
+                quat[finite] = quat_from_matrix(rot[finite])
         else:
             rot = None
         rows = np.asarray(data.rows) if data.rows is not None else np.arange(2, len(q) + 2)
-        return Observations(q, np.asarray(data.points), rot, quat, rows, data.source)
+        labels = {k: np.asarray(v, dtype=str) for k, v in (data.labels or {}).items()}
+        obs = Observations(q, np.asarray(data.points), rot, quat, rows, data.source, labels)
+        samples = tuple(m.sample_rows(obs) if m.uses_rows else None for m in self.measurements)
+        for m, s in zip(self.measurements, samples, strict=True):
+            if s is not None and s.size == 0:
+                raise DatasetError(f"data{where} hold no sample for the measurement {m.name!r}")
+        return dataclasses.replace(obs, samples=samples)
 
     def initial_state(self, obs: Observations) -> CalibrationState:
-        """Starting point: nominal model, registered (or given) frame and markers.
+        """Starting point: nominal model, registered (or given) frames, markers, points.
 
         See :func:`kalibrot_pin.problem.start.initial_state`.
         """
-        return initial_state(self, obs)
+        return start.initial_state(self, obs)
 
     # ------------------------------------------------------------------ model
     def predict(self, state: CalibrationState, q: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Predicted points (M, K, 3) [m] and tracked-frame rotations (M, 3, 3).
+        """Predicted points (M, K, 3) [m] and rotations (M, 3, 3) of the default sensor.
 
-        Both in the sensor frame, for validated joint values ``q`` (M, n).
+        In the sensor's frame, for validated joint values ``q`` (M, n).
         """
-        cp = chain_pass(state.sensor_model(), q, jacobian=False)
-        pts = cp.position.T[:, None, :] + np.einsum("ijm,kj->mki", cp.rotation, state.markers)
-        R = np.einsum("ijm,jk->mik", cp.rotation, state.marker_rotation)
-        return pts, R
+        s = self.sensor
+        if s is None:
+            raise ProblemError("the problem has no sensor: nothing is measured in a sensor frame")
+        return s.predict(state, q)
 
-    def _chunk(
-        self, state: CalibrationState, obs: Observations, jacobian: bool
-    ) -> tuple[FloatArray, list[tuple[FloatArray | None, FloatArray | None]] | None]:
-        return assembly.chunk(self, state, obs, jacobian)
+    def residuals_by_model(
+        self, state: CalibrationState, obs: Observations
+    ) -> dict[str, FloatArray]:
+        """Unweighted residuals per measurement model: name -> (M_i, R_i).
+
+        Measured minus predicted, in the order of the model's samples.
+        """
+        return assembly.residuals_by_model(self, state, obs)
 
     def residuals(self, state: CalibrationState, obs: Observations) -> FloatArray:
-        """Unweighted residuals (M, n_rows): measured minus predicted, per configuration."""
-        return assembly.residuals(self, state, obs)
+        """Unweighted residuals (M, R) of the default sensor: measured minus predicted.
+
+        3 rows per marker, then the orientation rows. A problem without a sensor (fixed
+        points only) has none: use :meth:`residuals_by_model`.
+        """
+        s = self.sensor
+        if s is None:
+            raise ProblemError("the problem has no sensor; use residuals_by_model()")
+        return self.residuals_by_model(state, obs)[s.name]
 
     def jacobian(
-        self, state: CalibrationState, obs: Observations, columns: ArrayLike | None = None
+        self,
+        state: CalibrationState,
+        obs: Observations,
+        columns: ArrayLike | None = None,
+        model: str | None = None,
     ) -> FloatArray:
-        """Jacobian of the *predictions* (M, n_rows, N) (for tests and small problems)."""
-        return assembly.jacobian(self, state, obs, columns)
+        """Jacobian of the *predictions* (M, R, N) of one model (for tests and small problems).
+
+        ``model`` names the measurement model (default: the default sensor).
+        """
+        name = (
+            model
+            if model is not None
+            else (self.sensor.name if self.sensor else self.measurements[0].name)
+        )
+        return assembly.jacobian(self, state, obs, columns, name)
 
     def sq_norms(self, state: CalibrationState, obs: Observations) -> FloatArray:
-        """Per-configuration weighted squared residual norms ``s_m`` (M,), FK only."""
+        """Per-sample weighted squared residual norms ``s_m`` (forward passes only).
+
+        All models' samples, concatenated in model order.
+        """
         return assembly.sq_norms(self, state, obs)
 
     def normal_equations(
@@ -458,7 +677,7 @@ class CalibrationProblem:
         columns: NDArray[np.int64],
         point_weights: FloatArray | None = None,
     ) -> NormalEquations:
-        """Accumulate ``H = J^T W J`` and ``g = J^T W r`` over chunks of configurations.
+        """Accumulate ``H = J^T W J`` and ``g = J^T W r`` over chunks of samples.
 
         See :func:`kalibrot_pin.problem.assembly.normal_equations`.
 
@@ -466,7 +685,8 @@ class CalibrationProblem:
             state: Current parameters.
             obs: Observations.
             columns: Indices of the parameter columns (into :attr:`parameter_names`).
-            point_weights: Optional per-configuration IRLS weights (M,).
+            point_weights: Optional per-sample IRLS weights (in the order of
+                :meth:`sq_norms`).
 
         Returns:
             The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
@@ -474,13 +694,19 @@ class CalibrationProblem:
         return assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
+def _component_names(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
+    out: list[str] = []
+    for m in models:
+        for c in m.weight_components:
+            if c not in out:
+                out.append(c)
+    return tuple(out)
+
+
 __all__ = [
-    "CalibrationProblem",
-    "FD_STEP",
-    "FRAME_NAMES",
+    "DEFAULT_CHUNK",
     "JACOBIAN_METHODS",
     "LOSSES",
-    "MARKER_ROTATION_NAMES",
-    "ORIENTATION_FORMS",
+    "CalibrationProblem",
     "robust_rho",
 ]

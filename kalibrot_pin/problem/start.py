@@ -1,9 +1,10 @@
-"""Where the iterations start: the measurement frame and the markers, by registration.
+"""Where the iterations start: sensor frames and markers by registration, then the rest.
 
-No guess is needed for the pose of the robot in the sensor frame: the nominal model's
+No guess is needed for the pose of the robot in a sensor's frame: the nominal model's
 points are registered onto the measured ones (Kabsch), alternating with the marker
 positions in closed form. Measured orientations give the tracked frame's rotation in
-closed form too.
+closed form too. The blocks a measurement model brings (a fixed point, a plane) are then
+started by the model itself from the nominal predictions.
 """
 
 from __future__ import annotations
@@ -13,11 +14,17 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.geometry import kabsch, project_rotation, se3
+from kalibrot_pin.geometry import kabsch, project_rotation, transform
 from kalibrot_pin.model import chain_pass
-from kalibrot_pin.problem.state import CalibrationState, Observations
+from kalibrot_pin.problem.state import (
+    MARKER_ROTATION_BLOCK,
+    CalibrationState,
+    Observations,
+    marker_block,
+)
 
 if TYPE_CHECKING:
+    from kalibrot_pin.problem.measurements import SensorMeasurement
     from kalibrot_pin.problem.problem import CalibrationProblem
 
 FloatArray = NDArray[np.float64]
@@ -27,62 +34,97 @@ REGISTRATION_SAMPLES = 8192
 
 
 def initial_state(problem: CalibrationProblem, obs: Observations) -> CalibrationState:
-    """Starting point: nominal model, registered (or given) frame and markers.
+    """Starting point: nominal model, registered (or given) frames, markers, points, planes.
 
-    With the frame to register, rigid registration (Kabsch) of the nominal model's points
-    onto the measurements, alternated with the markers in closed form; with marker
-    positions or the tracked-frame rotation estimated, their closed-form start. Uses at most
-    :data:`REGISTRATION_SAMPLES` configurations (a strided subset).
+    For each sensor whose frame is to be registered, rigid registration (Kabsch) of the
+    nominal model's points onto its measurements, alternated with the markers in closed form
+    (when they are estimated); the tracked frame's rotation in closed form when it is
+    estimated. Uses at most :data:`REGISTRATION_SAMPLES` configurations per sensor (a strided
+    subset). Then each measurement model starts the blocks it brings.
 
     Args:
-        problem: The problem (nominal model, initial frame and markers, what is estimated).
+        problem: The problem (nominal model, initial frames and markers, what is estimated).
         obs: Its observations.
 
     Returns:
         The initial :class:`CalibrationState`.
     """
-    state = CalibrationState(
-        problem.model, problem.measurement_frame, problem.markers.copy(), problem.marker_rotation
+    state = problem.initial
+    layout = problem.layout
+    est = problem.estimate
+    K = problem.n_markers
+    est_mk = K > 0 and bool(
+        np.any(est & layout.mask(blocks=[marker_block(k + 1) for k in range(K)]))
     )
-    kinds = problem.parameter_kinds
-    est_mk = any(e and k == "marker" for e, k in zip(problem.estimate, kinds, strict=True))
-    est_rx = any(e and k == "marker_rot" for e, k in zip(problem.estimate, kinds, strict=True))
-    if not (problem.register_frame or est_mk or est_rx):
-        return state
-    if obs.n_samples > REGISTRATION_SAMPLES:  # a starting point: a strided subset will do
-        stride = -(-obs.n_samples // REGISTRATION_SAMPLES)
-        obs = obs.subset(slice(None, None, stride))
-    cp = chain_pass(problem.model, obs.q, jacobian=False)
+    est_rx = bool(np.any(est & layout.mask(blocks=[MARKER_ROTATION_BLOCK])))
+    for i, sensor in enumerate(problem.sensors):
+        rows = obs.samples[i] if i < len(obs.samples) else None
+        if rows is None or rows.size == 0:
+            continue
+        register = sensor.frame in problem.register
+        if register or est_mk or est_rx:
+            state = _register(problem, state, obs, rows, sensor, register, est_mk, est_rx)
+    for i, model in enumerate(problem.measurements):
+        rows = obs.samples[i]
+        if rows is None or rows.size == 0:
+            continue
+        new = {b.name for b in model.new_blocks()} - set(problem.given)
+        if new:
+            values = {k: v for k, v in model.start(state, obs, rows).items() if k in new}
+            if values:
+                state = state.replace(**values)
+    return state
+
+
+def _register(
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Observations,
+    rows: NDArray[np.int64],
+    sensor: SensorMeasurement,
+    register: bool,
+    est_mk: bool,
+    est_rx: bool,
+) -> CalibrationState:
+    """A sensor's frame (and the markers, the tracked frame's rotation) in closed form."""
+    if rows.size > REGISTRATION_SAMPLES:  # a starting point: a strided subset will do
+        stride = -(-rows.size // REGISTRATION_SAMPLES)
+        rows = rows[::stride]
+    cp = chain_pass(state.model, obs.q[rows], jacobian=False)
     p_tool = cp.position.T  # (M, 3) world
     R_tool = np.moveaxis(cp.rotation, -1, 0)  # (M, 3, 3)
-    K = problem.n_markers
-    markers = state.markers.copy()
-    frame = state.frame
+    K = sensor.n_markers
+    markers = state.markers[:K].copy()
+    frame = np.asarray(state.values[sensor.frame], dtype=float)
+    rotations = None if obs.rotations is None else obs.rotations[rows]
     if K == 0:
-        if obs.rotations is not None:
-            Rm = np.einsum("mij,mkj->ik", obs.rotations, R_tool @ state.marker_rotation)
-            frame = se3.transform(project_rotation(Rm), np.zeros(3))
-        return CalibrationState(state.model, frame, markers, state.marker_rotation)
-    meas = obs.points.reshape(-1, 3)
+        if rotations is not None and register:
+            Rm = np.einsum("mij,mkj->ik", rotations, R_tool @ state.marker_rotation)
+            frame = transform(project_rotation(Rm), np.zeros(3))
+        return state.replace(**{sensor.frame: frame})
+    points = obs.points[rows, :K]
+    meas = points.reshape(-1, 3)
     # alternate: rigid registration (Kabsch) given the markers, then the markers in
     # closed form (mean of the tool-frame points) given the frame
-    for _ in range(200 if (est_mk and problem.register_frame) else 1):
-        if problem.register_frame:
+    for _ in range(200 if (est_mk and register) else 1):
+        if register:
             pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
             frame = kabsch(pts.reshape(-1, 3), meas)
         if est_mk:
             Rf, tf = frame[:3, :3], frame[:3, 3]
-            local = np.einsum("ji,mkj->mki", Rf, obs.points - tf) - p_tool[:, None, :]
+            local = np.einsum("ji,mkj->mki", Rf, points - tf) - p_tool[:, None, :]
             new = np.einsum("mji,mkj->mki", R_tool, local).mean(axis=0)
             change = float(np.abs(new - markers).max())
             markers = new
             if change < 1e-13:
                 break
-    R_X = state.marker_rotation
-    if est_rx and obs.rotations is not None:
+    values: dict[str, object] = {sensor.frame: frame}
+    for k in range(K):
+        values[marker_block(k + 1)] = markers[k]
+    if est_rx and rotations is not None:
         pred = frame[:3, :3] @ R_tool  # (M, 3, 3)
-        R_X = project_rotation(np.einsum("mji,mjk->ik", pred, obs.rotations))
-    return CalibrationState(state.model, frame, markers, R_X)
+        values[MARKER_ROTATION_BLOCK] = project_rotation(np.einsum("mji,mjk->ik", pred, rotations))
+    return state.replace(**values)
 
 
 __all__ = ["REGISTRATION_SAMPLES", "initial_state"]

@@ -1,102 +1,172 @@
 """Value types of a calibration: parameter-space points, observations, normal equations.
 
-See :mod:`kalibrot_pin.problem` for the parameter layout and the measurement model.
+A :class:`CalibrationState` holds one value per parameter block of a
+:class:`~kalibrot_pin.problem.layout.ParameterLayout` (the DH parameters, the base and tool
+poses, the sensor frames, the markers, fixed points, planes). See
+:mod:`kalibrot_pin.problem.problem` for the measurement models.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.geometry import se3
+from kalibrot_pin.geometry import transform
 from kalibrot_pin.model import DHModel
+from kalibrot_pin.problem.layout import ParameterLayout
 
 FloatArray = NDArray[np.float64]
+
+DH_BLOCK = "dh"
+"""Name of the block of the chain's DH parameters."""
+BASE_BLOCK = "base"
+"""Name of the block of the model's own base pose ``T_world_DH0``."""
+TOOL_BLOCK = "tool"
+"""Name of the block of the model's own tool pose ``T_DHn_tool``."""
+FRAME_BLOCK = "frame"
+"""Name of the block of the (default) sensor's frame ``T_sensor_world``."""
+MARKER_ROTATION_BLOCK = "marker_rot"
+"""Name of the block of the tracked frame's rotation ``R_X`` in the tool frame."""
+
+
+def marker_block(k: int) -> str:
+    """Name of the block of marker ``k`` (1-based), its position in the tool frame."""
+    return f"marker{k}"
+
+
+def frame_block(sensor: str) -> str:
+    """Name of the frame block of sensor ``sensor`` (``""``: the default sensor)."""
+    return FRAME_BLOCK if not sensor else f"{FRAME_BLOCK}:{sensor}"
+
+
+def point_block(label: str) -> str:
+    """Name of the block of the fixed point ``label`` (in the model's world frame)."""
+    return f"point:{label}"
+
+
+def plane_block(label: str) -> str:
+    """Name of the block of the plane ``label`` (in the model's world frame)."""
+    return f"plane:{label}"
 
 
 @dataclass(frozen=True, eq=False)
 class CalibrationState:
-    """A point of the parameter space: model, measurement frame and markers (immutable).
+    """A point of the parameter space: one value per parameter block (immutable).
 
     Attributes:
-        model: The DH model (with its own ``base`` and ``tool``).
-        frame: ``T_sensor_world`` (4, 4): pose of the model world frame in the sensor frame.
-        markers: Marker positions in the tool frame, shape (K, 3) [m].
-        marker_rotation: ``R_X`` (3, 3), orientation of the tracked frame in the tool frame.
+        layout: The parameter layout (the blocks).
+        values: Block name -> value (DH parameters (n, 4); poses (4, 4); rotations (3, 3);
+            points (3,) [m]; planes (4,) ``(n, d)``).
     """
 
-    model: DHModel
-    frame: FloatArray
-    markers: FloatArray
-    marker_rotation: FloatArray
+    layout: ParameterLayout
+    values: Mapping[str, Any]
+
+    def with_values(self, values: Mapping[str, Any]) -> CalibrationState:
+        """A state of the same layout with other values."""
+        return CalibrationState(self.layout, dict(values))
+
+    def replace(self, **values: Any) -> CalibrationState:
+        """A copy with the values of some blocks replaced (``state.replace(frame=T)``)."""
+        new = dict(self.values)
+        new.update(values)
+        return CalibrationState(self.layout, new)
+
+    def coordinates(self) -> FloatArray:
+        """Flat coordinates (N,) in the order of the layout's parameter names."""
+        return self.layout.coordinates(self)
 
     def retract(self, delta: FloatArray) -> CalibrationState:
-        """Apply a full-length increment (see the module docstring for the layout)."""
-        n4 = self.model.n_params
-        K = self.markers.shape[0]
-        model = self.model
-        changes: dict[str, object] = {}
-        if np.any(delta[:n4]):
-            changes["params"] = (model.vector + delta[:n4]).reshape(-1, 4)
-        if np.any(delta[n4 : n4 + 6]):
-            changes["base"] = model.base @ se3.exp6(delta[n4 : n4 + 6])
-        if np.any(delta[n4 + 6 : n4 + 12]):
-            changes["tool"] = model.tool @ se3.exp6(delta[n4 + 6 : n4 + 12])
-        if changes:
-            model = dataclasses.replace(model, **changes)  # type: ignore[arg-type]
-        o = n4 + 12
-        frame = self.frame @ se3.exp6(delta[o : o + 6]) if np.any(delta[o : o + 6]) else self.frame
-        o += 6
-        markers = self.markers + delta[o : o + 3 * K].reshape(K, 3)
-        o += 3 * K
-        R_X = self.marker_rotation
-        if delta.size > o and np.any(delta[o : o + 3]):
-            R_X = R_X @ se3.exp3(delta[o : o + 3])
-        return CalibrationState(model, frame, markers, R_X)
+        """Apply a full-length step (N,) block by block (see the blocks' ``retract``)."""
+        return self.layout.retract(self, delta)
 
-    def coordinates(self, with_marker_rotation: bool = True) -> FloatArray:
-        """Flat coordinates (N,) in the order of the parameter names.
+    # ------------------------------------------------------------------ derived views
+    def _cached(self, key: str, make: Any) -> Any:
+        value = self.__dict__.get(key)
+        if value is None:
+            value = make()
+            object.__setattr__(self, key, value)
+        return value
 
-        DH values, then (xyz, rotation vector) of base, tool, frame, the marker positions and
-        the rotation vector of ``R_X``.
-        """
-        parts = [self.model.vector]
-        for T in (self.model.base, self.model.tool, self.frame):
-            parts += [T[:3, 3], se3.log3(T[:3, :3])]
-        parts.append(self.markers.reshape(-1))
-        if with_marker_rotation:
-            parts.append(se3.log3(self.marker_rotation))
-        return np.concatenate(parts)
+    @property
+    def model(self) -> DHModel:
+        """The DH model of this state (the nominal structure with the DH, base, tool values)."""
+
+        def make() -> DHModel:
+            nominal = self.layout[DH_BLOCK].model  # type: ignore[attr-defined]
+            return dataclasses.replace(
+                nominal,
+                params=self.values[DH_BLOCK],
+                base=self.values[BASE_BLOCK],
+                tool=self.values[TOOL_BLOCK],
+            )
+
+        return self._cached("_model", make)  # type: ignore[no-any-return]
+
+    @property
+    def frame(self) -> FloatArray:
+        """``T_sensor_world`` (4, 4) of the default sensor (identity when there is none)."""
+        return np.asarray(self.values.get(FRAME_BLOCK, np.eye(4)), dtype=float)
+
+    @property
+    def n_markers(self) -> int:
+        """Number of marker blocks K."""
+        return sum(1 for b in self.layout if b.role == "marker" and b.kind == "point")
+
+    @property
+    def markers(self) -> FloatArray:
+        """Marker positions in the tool frame, shape (K, 3) [m]."""
+        pts = [self.values[b.name] for b in self.layout if b.role == "marker" and b.kind == "point"]
+        return np.array(pts, dtype=float).reshape(-1, 3)
+
+    @property
+    def marker_rotation(self) -> FloatArray:
+        """``R_X`` (3, 3), the tracked frame's orientation in the tool frame."""
+        return np.asarray(self.values.get(MARKER_ROTATION_BLOCK, np.eye(3)), dtype=float)
 
     def marker_poses(self) -> list[FloatArray]:
         """Marker poses (4, 4) in the tool frame: marker 1 with ``R_X``, others identity."""
+        markers = self.markers
         out = []
-        for k in range(self.markers.shape[0]):
+        for k in range(markers.shape[0]):
             R = self.marker_rotation if k == 0 else np.eye(3)
-            out.append(se3.transform(R, self.markers[k]))
+            out.append(transform(R, markers[k]))
         if not out:
-            out.append(se3.transform(self.marker_rotation, np.zeros(3)))
+            out.append(transform(self.marker_rotation, np.zeros(3)))
         return out
 
-    def sensor_model(self) -> DHModel:
-        """The model with ``base`` replaced by ``T_sensor_world · base`` (cached)."""
-        cached = self.__dict__.get("_sensor_model")
-        if cached is None:
-            cached = dataclasses.replace(self.model, base=self.frame @ self.model.base)
-            object.__setattr__(self, "_sensor_model", cached)
-        return cached
+    def sensor_model(self, sensor: str = "") -> DHModel:
+        """The model with ``base`` replaced by ``T_sensor_world · base`` (cached per sensor)."""
+        name = frame_block(sensor)
+
+        def make() -> DHModel:
+            frame = np.asarray(self.values.get(name, np.eye(4)), dtype=float)
+            return dataclasses.replace(self.model, base=frame @ self.model.base)
+
+        return self._cached(f"_sensor_model:{name}", make)  # type: ignore[no-any-return]
 
 
 @dataclass(frozen=True, eq=False)
 class Observations:
-    """Validated measurement arrays, reordered to the model's joints (internal).
+    """Validated measurement arrays in the model's joint order, and who uses which rows.
 
     Attributes:
-        q: (M, n) joint values. points: (M, K, 3) [m]. rotations: (M, 3, 3) or None.
-        quaternions: (M, 4) measured quaternions (x, y, z, w) or None. rows: (M,) source rows.
+        q: (M, n) joint values [rad or m].
+        points: (M, K, 3) measured points [m] in their sensor's frame (NaN on rows that
+            have none, e.g. fixed-point rows).
+        rotations: (M, 3, 3) measured orientations, or None (NaN on rows that have none).
+        quaternions: (M, 4) measured quaternions (x, y, z, w), or None.
+        rows: (M,) row numbers in the source file.
+        source: Name of the file, for messages.
+        labels: Per-row labels (M,) by label column (``"point"``, ``"plane"``,
+            ``"sensor"``); ``""`` where a row has none.
+        samples: Per measurement model of the problem, the rows of the data it uses, or
+            None for a model of constraints that uses no row (a known distance).
     """
 
     q: FloatArray
@@ -105,6 +175,8 @@ class Observations:
     quaternions: FloatArray | None
     rows: NDArray[np.int64]
     source: str | None
+    labels: Mapping[str, NDArray[np.str_]] = dataclasses.field(default_factory=dict)
+    samples: tuple[NDArray[np.int64] | None, ...] = ()
 
     @property
     def n_samples(self) -> int:
@@ -112,26 +184,39 @@ class Observations:
         return int(self.q.shape[0])
 
     def subset(self, idx: slice | NDArray[np.int64]) -> Observations:
-        """Observations of a slice of configurations."""
+        """Observations of a subset of the configurations (sample indices remapped)."""
+        keep = np.arange(self.n_samples)[idx]
+        position = np.full(self.n_samples, -1, dtype=np.int64)
+        position[keep] = np.arange(keep.size)
+        samples: list[NDArray[np.int64] | None] = []
+        for s in self.samples:
+            if s is None:
+                samples.append(None)
+            else:
+                p = position[s]
+                samples.append(p[p >= 0])
         return Observations(
-            self.q[idx],
-            self.points[idx],
-            None if self.rotations is None else self.rotations[idx],
-            None if self.quaternions is None else self.quaternions[idx],
-            self.rows[idx],
+            self.q[keep],
+            self.points[keep],
+            None if self.rotations is None else self.rotations[keep],
+            None if self.quaternions is None else self.quaternions[keep],
+            self.rows[keep],
             self.source,
+            {k: v[keep] for k, v in self.labels.items()},
+            tuple(samples),
         )
 
 
 @dataclass(frozen=True)
 class NormalEquations:
-    """Normal equations over a set of columns, accumulated over all configurations.
+    """Normal equations over a set of columns, accumulated over all samples.
 
     Attributes:
         H: ``J^T W J`` (N, N). g: ``J^T W r`` (N,), r = measured - predicted.
-        cost: ``0.5 sum rho(s_m)``. sq_norms: per-configuration weighted squared norm s_m (M,).
+        cost: ``0.5 sum s_m`` (the linear cost). sq_norms: per-sample weighted squared norm
+            s_m, all measurement models' samples concatenated in model order.
         n_residuals: Number of residual rows with non-zero weight.
-        kinematics_time, accumulate_time: seconds spent in the chain pass / in forming H, g.
+        kinematics_time, accumulate_time: seconds spent in the models / in forming H, g.
     """
 
     H: FloatArray
@@ -143,4 +228,17 @@ class NormalEquations:
     accumulate_time: float
 
 
-__all__ = ["CalibrationState", "NormalEquations", "Observations"]
+__all__ = [
+    "BASE_BLOCK",
+    "DH_BLOCK",
+    "FRAME_BLOCK",
+    "MARKER_ROTATION_BLOCK",
+    "TOOL_BLOCK",
+    "CalibrationState",
+    "NormalEquations",
+    "Observations",
+    "frame_block",
+    "marker_block",
+    "plane_block",
+    "point_block",
+]

@@ -8,7 +8,14 @@ outliers, identifiability and timings, and :meth:`CalibrationResult.to_dict` giv
 
 from __future__ import annotations
 
-from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors, find_outliers
+from kalibrot_pin.results.errors import (
+    ErrorReport,
+    Outlier,
+    compute_errors,
+    evaluation_setup,
+    find_outliers,
+    model_metrics,
+)
 from kalibrot_pin.results.records import IntermediateResult, IterationRecord, ParameterRow, Timings
 from kalibrot_pin.results.result import RESULT_FORMAT, TERMINATION_MESSAGES, CalibrationResult
 
@@ -23,5 +30,7 @@ __all__ = [
     "ParameterRow",
     "Timings",
     "compute_errors",
+    "evaluation_setup",
     "find_outliers",
+    "model_metrics",
 ]

@@ -12,17 +12,26 @@ Re-exported by :mod:`kalibrot_pin.results.result`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import DatasetError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState, Observations
 from kalibrot_pin.results.records import _f
 
-__all__ = ["ErrorReport", "Outlier", "compute_errors", "find_outliers"]
+__all__ = [
+    "ErrorReport",
+    "Outlier",
+    "compute_errors",
+    "evaluation_setup",
+    "find_outliers",
+    "model_metrics",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -39,6 +48,12 @@ class ErrorReport:
         position_rms: ``sqrt(mean ||p_meas - p_pred||^2)`` over points [m].
         orientation_rms: RMS of the rotation angle of ``R_meas^T R_pred`` [rad] (or None).
         max_position_error: Largest point distance [m].
+        metrics: Figures of the other measurement types [m], from the predictions:
+            ``consistency`` (mean over the fixed-point groups of the mean distance of the
+            predicted points from their group's mean) and ``consistency:<label>`` per
+            group; ``distance_error`` (the largest absolute error of a known distance) and
+            ``distance_error:<a>:<b>`` (signed); ``flatness`` / ``flatness:<label>`` (RMS
+            distance of the predicted contacts from their best plane).
     """
 
     n_samples: int
@@ -48,6 +63,17 @@ class ErrorReport:
     position_rms: float | None
     orientation_rms: float | None
     max_position_error: float | None
+    metrics: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def consistency(self) -> float | None:
+        """Mean fixed-point consistency [m] (None without fixed points)."""
+        return self.metrics.get("consistency")
+
+    @property
+    def distance_error(self) -> float | None:
+        """Largest absolute error of a known distance [m] (None without distances)."""
+        return self.metrics.get("distance_error")
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary."""
@@ -62,6 +88,7 @@ class ErrorReport:
             "max_position_error": _f(self.max_position_error)
             if self.max_position_error is not None
             else None,
+            "metrics": {k: _f(v) for k, v in self.metrics.items()},
         }
 
 
@@ -92,42 +119,71 @@ def compute_errors(
 ) -> ErrorReport:
     """Errors of the model at ``state`` on the observations (all components, unweighted).
 
-    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
+    ``residuals`` (M, rows), if given, are the default sensor's ``problem.residuals(state,
+    obs)`` already computed. The other measurement models give :attr:`ErrorReport.metrics`.
     """
-    res = problem.residuals(state, obs) if residuals is None else residuals  # (M, rows)
-    K = problem.n_markers
-    comps = problem.component_names
+    sensor = problem.sensor
+    comps: tuple[str, ...] = ()
     mse: dict[str, float] = {}
     r2: dict[str, float | None] = {}
-    pos_rms = max_pos = None
-    if K:
-        dp = res[:, : 3 * K].reshape(-1, K, 3)
-        for c in range(3):
-            e = dp[:, :, c]
-            mse[comps[c]] = float(np.mean(e * e))
-            y = obs.points[:, :, c]
-            sst = float(np.sum((y - y.mean()) ** 2))
-            r2[comps[c]] = 1.0 - float(np.sum(e * e)) / sst if sst > 1e-300 else None
-        dist2 = np.sum(dp * dp, axis=2)
-        pos_rms = float(np.sqrt(dist2.mean()))
-        max_pos = float(np.sqrt(dist2.max()))
-    ori_rms = None
-    if problem.orientation != "none" and obs.rotations is not None:
-        o = res[:, 3 * K :]
-        if problem.orientation == "log":
-            signal = se3.log3(obs.rotations)
+    pos_rms = max_pos = ori_rms = None
+    if sensor is not None:
+        rows = obs.samples[problem.measurements.index(sensor)]
+        assert rows is not None
+        res = problem.residuals(state, obs) if residuals is None else residuals  # (M, rows)
+        K = sensor.n_markers
+        comps = sensor.weight_components
+        points = obs.points[rows]
+        if K:
+            dp = res[:, : 3 * K].reshape(-1, K, 3)
+            for c in range(3):
+                e = dp[:, :, c]
+                mse[comps[c]] = float(np.mean(e * e))
+                y = points[:, :, c]
+                sst = float(np.sum((y - y.mean()) ** 2))
+                r2[comps[c]] = 1.0 - float(np.sum(e * e)) / sst if sst > 1e-300 else None
+            dist2 = np.sum(dp * dp, axis=2)
+            pos_rms = float(np.sqrt(dist2.mean()))
+            max_pos = float(np.sqrt(dist2.max()))
+        if sensor.orientation != "none" and obs.rotations is not None:
+            rotations = obs.rotations[rows]
+            o = res[:, 3 * K :]
+            if sensor.orientation == "log":
+                signal = se3.log3(rotations)
+            else:
+                assert obs.quaternions is not None
+                signal = obs.quaternions[rows]
+            for c, name in enumerate(comps[3:]):
+                mse[name] = float(np.mean(o[:, c] ** 2))
+                y = signal[:, c]
+                sst = float(np.sum((y - y.mean()) ** 2))
+                r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
+            _, R_pred = sensor.predict(state, obs.q[rows])
+            ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", rotations, R_pred)), axis=1)
+            ori_rms = float(np.sqrt(np.mean(ang**2)))
+    metrics = model_metrics(problem, state, obs)
+    return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos, metrics)
+
+
+def model_metrics(
+    problem: CalibrationProblem, state: CalibrationState, obs: Observations
+) -> dict[str, float]:
+    """The figures of the measurement models other than sensors (see :class:`ErrorReport`)."""
+    out: dict[str, float] = {}
+    groups: dict[str, list[float]] = {}
+    for model, rows in zip(problem.measurements, obs.samples, strict=True):
+        for key, value in model.metrics(state, obs, rows).items():
+            label = model.name.split(":", 1)[1] if ":" in model.name else model.name
+            out[f"{key}:{label}"] = value
+            groups.setdefault(key, []).append(value)
+    for key, values in groups.items():
+        if key == "distance_error":
+            out[key] = float(max(abs(v) for v in values))
+        elif key == "flatness":
+            out[key] = float(np.sqrt(np.mean(np.square(values))))
         else:
-            assert obs.quaternions is not None
-            signal = obs.quaternions
-        for c, name in enumerate(comps[3:]):
-            mse[name] = float(np.mean(o[:, c] ** 2))
-            y = signal[:, c]
-            sst = float(np.sum((y - y.mean()) ** 2))
-            r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
-        _, R_pred = problem.predict(state, obs.q)
-        ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", obs.rotations, R_pred)), axis=1)
-        ori_rms = float(np.sqrt(np.mean(ang**2)))
-    return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos)
+            out[key] = float(np.mean(values))
+    return out
 
 
 def find_outliers(
@@ -139,23 +195,32 @@ def find_outliers(
 ) -> tuple[tuple[Outlier, ...], float]:
     """Configurations whose point error exceeds ``threshold`` [m] (default 3 robust sigmas).
 
-    The robust sigma is ``1.4826 · median(|r|)`` over the weighted position components; the
-    default threshold on the per-configuration distance is ``3 sigma sqrt(k)`` with k the
-    number of used position rows per configuration.
+    With a sensor, its point errors: the robust sigma is ``1.4826 · median(|r|)`` over the
+    weighted position components, the default threshold on the per-configuration distance
+    ``3 sigma sqrt(k)`` with k the number of used position rows per configuration (the
+    orientation error alone when no point is measured). Without a sensor, the residual
+    norms of the fixed-point and plane rows, each model against its own median.
 
-    ``residuals`` (M, rows), if given, are ``problem.residuals(state, obs)`` already computed.
+    ``residuals`` (M, rows), if given, are the default sensor's residuals already computed.
 
     Returns:
         ``(outliers, threshold)``, worst first.
     """
-    K = problem.n_markers
+    sensor = problem.sensor
+    if sensor is None:
+        return _contact_outliers(problem, state, obs, threshold)
+    rows = obs.samples[problem.measurements.index(sensor)]
+    assert rows is not None
+    K = sensor.n_markers
     res = problem.residuals(state, obs) if residuals is None else residuals
     ang = None
-    if problem.orientation != "none" and obs.rotations is not None:
-        _, R_pred = problem.predict(state, obs.q)
-        ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", obs.rotations, R_pred)), axis=1)
+    if sensor.orientation != "none" and obs.rotations is not None:
+        _, R_pred = sensor.predict(state, obs.q[rows])
+        ang = np.linalg.norm(
+            se3.log3(np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)), axis=1
+        )
     if K:
-        used = np.tile(problem.weights[:3] > 0, K)
+        used = np.tile(problem.row_weights_of(sensor)[:3] > 0, K)
         dp = res[:, : 3 * K][:, used]
         e = np.sqrt(np.sum(dp * dp, axis=1))
         if threshold is None:
@@ -165,18 +230,91 @@ def find_outliers(
         e = ang
         if threshold is None:
             threshold = 3.0 * 1.4826 * float(np.median(ang))
-    else:  # pragma: no cover - a problem always has points or orientation
+    else:  # pragma: no cover - a sensor always has points or orientation
         return (), float("nan")
     thr = float(threshold)
     idx = np.flatnonzero(e > thr) if thr > 0 else np.zeros(0, dtype=int)
     idx = idx[np.argsort(-e[idx])]
     out = tuple(
         Outlier(
-            row=int(obs.rows[i]),
-            index=int(i),
+            row=int(obs.rows[rows[i]]),
+            index=int(rows[i]),
             position_error=float(e[i]),
             orientation_error=None if ang is None else float(ang[i]),
         )
         for i in idx
     )
     return out, thr
+
+
+def _contact_outliers(
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Observations,
+    threshold: float | None,
+) -> tuple[tuple[Outlier, ...], float]:
+    """Outliers among the fixed-point and plane rows (residual norms, robust threshold)."""
+    by_model = problem.residuals_by_model(state, obs)
+    found: list[tuple[int, float]] = []
+    thr_used = float("nan") if threshold is None else float(threshold)
+    for model, rows in zip(problem.measurements, obs.samples, strict=True):
+        if rows is None or rows.size == 0:
+            continue
+        r = by_model[model.name]
+        e = np.sqrt(np.sum(r * r, axis=1))
+        if threshold is None:
+            sigma = 1.4826 * float(np.median(np.abs(r)))
+            thr = 3.0 * sigma * np.sqrt(r.shape[1])
+            thr_used = thr if not np.isfinite(thr_used) else max(thr_used, thr)
+        else:
+            thr = float(threshold)
+        if thr > 0:
+            found += [(int(rows[i]), float(e[i])) for i in np.flatnonzero(e > thr)]
+    found.sort(key=lambda t: -t[1])
+    return (
+        tuple(Outlier(int(obs.rows[i]), i, err, None) for i, err in found),
+        thr_used,
+    )
+
+
+def evaluation_setup(
+    problem: CalibrationProblem, state: CalibrationState, data: MeasurementSet
+) -> tuple[CalibrationProblem, CalibrationState, Observations]:
+    """The problem, state and observations to evaluate ``state`` on (held-out) ``data``.
+
+    When ``data`` holds samples for every measurement model of ``problem`` (and nothing
+    else), these are ``problem`` and ``state`` themselves. Otherwise (another placement's
+    fixed points, a test file without orientations...) a problem for the measurement types
+    of ``data`` is built, holding the calibrated robot, sensor frames and markers fixed, and
+    its own nuisance blocks (the new fixed points and planes) are started from the
+    calibrated model's predictions; the figures of :class:`ErrorReport` do not depend on them.
+
+    Raises:
+        DatasetError: ``data`` does not fit the problem (joints, marker count).
+    """
+    try:
+        obs = problem.observations(data)
+    except DatasetError:
+        obs = None
+    if obs is not None and _labels_known(problem, data):
+        return problem, state, obs
+    test = CalibrationProblem.for_data(
+        problem.model,
+        data,
+        orientation=problem.orientation if problem.orientation != "none" else "log",
+        measurement_frame=state.frame,
+        markers=None,
+    )
+    shared = {b.name: state.values[b.name] for b in test.layout if b.name in state.layout}
+    test = test.replace(initial=test.initial.replace(**shared))
+    obs = test.observations(data)
+    return test, test.initial_state(obs), obs
+
+
+def _labels_known(problem: CalibrationProblem, data: MeasurementSet) -> bool:
+    known = {m.name for m in problem.measurements}
+    for column, prefix in (("point", "fixed_point"), ("plane", "plane")):
+        labels = data.label(column)
+        if labels is not None and any(f"{prefix}:{x}" not in known for x in set(labels) if x):
+            return False
+    return True

@@ -26,7 +26,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, as_configurations
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState
-from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors
+from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors, evaluation_setup
 from kalibrot_pin.results.records import (
     IterationRecord,
     ParameterRow,
@@ -171,7 +171,7 @@ class CalibrationResult:
     # ---------------------------------------------------------------- predictions
     def _q(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         if isinstance(data, MeasurementSet):
-            return self.problem.observations(data).q
+            return evaluation_setup(self.problem, self.state, data)[2].q
         return as_configurations(self.model, data)
 
     def predict(self, data: MeasurementSet | ArrayLike) -> FloatArray:
@@ -189,15 +189,20 @@ class CalibrationResult:
         return R
 
     def residuals(self, data: MeasurementSet) -> FloatArray:
-        """Unweighted residuals (M, rows), measured minus predicted.
+        """Unweighted residuals (M, rows) of the sensor's rows, measured minus predicted.
 
         3 rows per marker, then the orientation rows of the problem's form.
         """
-        return self.problem.residuals(self.state, self.problem.observations(data))
+        problem, state, obs = evaluation_setup(self.problem, self.state, data)
+        return problem.residuals(state, obs)
 
     def evaluate(self, data: MeasurementSet) -> ErrorReport:
-        """Errors of the calibrated model on ``data``."""
-        return compute_errors(self.problem, self.state, self.problem.observations(data))
+        """Errors of the calibrated model on (held-out) ``data``.
+
+        Held-out fixed points (another placement of a fixture) are judged by the
+        consistency and distance errors of the predictions (:class:`ErrorReport`).
+        """
+        return compute_errors(*evaluation_setup(self.problem, self.state, data))
 
     # ---------------------------------------------------------------- reports
     def summary(self) -> str:
@@ -217,9 +222,16 @@ class CalibrationResult:
                 if err.orientation_rms is not None
                 else "-"
             )
-            lines.append(
-                f"  {label}: {err.n_samples} samples, position RMS {pos}, rotation RMS {ori}"
-            )
+            line = f"  {label}: {err.n_samples} samples"
+            if err.position_rms is not None or err.orientation_rms is not None:
+                line += f", position RMS {pos}, rotation RMS {ori}"
+            if err.consistency is not None:
+                line += f", consistency {err.consistency * 1e3:.4g} mm"
+            if err.distance_error is not None:
+                line += f", distance error {err.distance_error * 1e3:.4g} mm"
+            if "flatness" in err.metrics:
+                line += f", plane flatness {err.metrics['flatness'] * 1e3:.4g} mm"
+            lines.append(line)
         vc = self.variance_components
         if vc is not None:
             units = {
@@ -276,6 +288,14 @@ class CalibrationResult:
             },
             "measurement_frame": _pose_dict(self.measurement_frame),
             "markers": [_pose_dict(T) for T in self.markers],
+            "points": {
+                b.owner: b.describe(self.state.values[b.name])
+                for b in self.problem.layout.select(kinds=["point"], roles=["nuisance"])
+            },
+            "planes": {
+                b.owner: b.describe(self.state.values[b.name])
+                for b in self.problem.layout.select(kinds=["plane"])
+            },
             "parameters": [p.to_dict() for p in self.parameters],
             "train": self.train_errors.to_dict(),
             "test": None if self.test_errors is None else self.test_errors.to_dict(),
@@ -289,6 +309,7 @@ class CalibrationResult:
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),
             "weights": [float(w) for w in self.problem.weights],
+            "weight_components": list(self.problem.component_names),
             "variance_components": None
             if self.variance_components is None
             else self.variance_components.to_dict(),

@@ -38,6 +38,7 @@ from kalibrot_pin.results import (
     IterationRecord,
     Timings,
     compute_errors,
+    evaluation_setup,
     find_outliers,
 )
 from kalibrot_pin.solvers._step import pinv_step, scaled_system
@@ -112,9 +113,12 @@ class _Run:
         self.timers = {"kin": 0.0, "ne": 0.0, "step": 0.0}
         self.problem, self.data, self.opts = problem, data, opts
         self.obs = problem.observations(data)
-        self.test_obs = problem.observations(test) if test is not None else None
+        # the held-out set is checked now (before any work) and evaluated at the end
+        self.test = test
+        if test is not None:
+            evaluation_setup(problem, problem.initial, test)
         self.names = problem.parameter_names
-        self.kinds = problem.parameter_kinds
+        self.additive = problem.layout.additive
         self.lower, self.upper = problem.lower.copy(), problem.upper.copy()
         self.circle = full_circle(problem)
         if opts.bounded:
@@ -124,16 +128,16 @@ class _Run:
         t0 = time.perf_counter()
         state = problem.initial_state(self.obs) if start is None else start
         self.timers["kin"] += time.perf_counter() - t0
-        x0 = state.coordinates(True)
+        x0 = state.coordinates()
         if opts.bounded:
-            additive = np.array([k in ("dh", "marker") for k in self.kinds])
+            additive = self.additive
             xp = wrap_into(x0, problem.lower, problem.upper, self.circle | additive)
             xp = np.where(additive, np.clip(xp, self.lower, self.upper), xp)
             if np.any(xp != x0):
                 moved = [self.names[j] for j in np.flatnonzero(xp != x0)]
                 logger.info("initial values moved into the bounds: %s", ", ".join(moved))
                 state = set_additive(state, xp, problem)
-                x0 = state.coordinates(True)
+                x0 = state.coordinates()
         self.state, self.x0 = state, x0
         self.start_state = state  # a demotion may restart from here (see _accept)
         free = problem.estimate.copy()
@@ -323,12 +327,12 @@ class _Run:
             if self.nit >= opts.max_iter:
                 self.status = 0
                 break
-            x_cur = self.state.coordinates(True)
+            x_cur = self.state.coordinates()
             scols = self.scols
             lb = np.full(scols.size, -np.inf)
             ub = np.full(scols.size, np.inf)
             if opts.bounded:
-                add = np.array([self.kinds[j] in ("dh", "marker") for j in scols])
+                add = self.additive[scols]
                 lb = np.where(add, self.lower[scols] - x_cur[scols], -np.inf) * d
                 ub = np.where(add, self.upper[scols] - x_cur[scols], np.inf) * d
             t0 = time.perf_counter()
@@ -372,9 +376,8 @@ class _Run:
         delta[self.scols] = dx
         trial = self.state.retract(delta)
         if self.opts.bounded:
-            xt = trial.coordinates(True)
-            add_all = np.array([k in ("dh", "marker") for k in self.kinds])
-            clipped = np.where(add_all, np.clip(xt, self.lower, self.upper), xt)
+            xt = trial.coordinates()
+            clipped = np.where(self.additive, np.clip(xt, self.lower, self.upper), xt)
             if np.any(clipped != xt):
                 trial = set_additive(trial, clipped, problem)
         ne_trial = None
@@ -511,7 +514,7 @@ class _Run:
             try:
                 self.opts.callback(
                     IntermediateResult(
-                        self.nit, self.state.coordinates(True), self.cost, self.lam, step_norm,
+                        self.nit, self.state.coordinates(), self.cost, self.lam, step_norm,
                         accepted,
                     )
                 )  # fmt: skip
@@ -527,12 +530,12 @@ class _Run:
         fcols, scols, spos = self.fcols, self.scols, self.spos
         warn_held(problem, fcols, scols, self.bp_final, self.held_by_noise)
         state = self.state
-        x = state.coordinates(True)
+        x = state.coordinates()
         if opts.bounded and np.any(self.circle):
             xw = wrap_into(x, problem.lower, problem.upper, self.circle)
             if np.any(xw != x):
                 state = set_additive(state, xw, problem)
-                x = state.coordinates(True)
+                x = state.coordinates()
         message = TERMINATION_MESSAGES[status] + self.warm_note
         estimated = np.zeros(N, dtype=bool)
         estimated[scols] = True
@@ -552,10 +555,12 @@ class _Run:
         )
         message += notes
         obs = self.obs
-        res_train = problem.residuals(state, obs)
+        res_train = problem.residuals(state, obs) if problem.sensor is not None else None
         train_err = compute_errors(problem, state, obs, res_train)
         test_err = (
-            compute_errors(problem, state, self.test_obs) if self.test_obs is not None else None
+            compute_errors(*evaluation_setup(problem, state, self.test))
+            if self.test is not None
+            else None
         )
         outliers, thr = find_outliers(problem, state, obs, opts.outlier_threshold, res_train)
         timers = self.timers

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.analysis import BaseParameters, base_parameters, parameter_std
-from kalibrot_pin.problem import DEFAULT_ANGLE_BOUND, DEFAULT_LENGTH_BOUND, CalibrationProblem
+from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.solvers._step import pinv_step, scaled_system
 
 FloatArray = NDArray[np.float64]
@@ -30,22 +30,13 @@ deviation is below this fraction of its plausible range (see :func:`update_subse
 def parameter_scales(problem: CalibrationProblem, circle: NDArray[np.bool_]) -> FloatArray:
     """Plausible range (N,) of every parameter [m or rad].
 
-    The width of its bounds where they are finite (and not a full turn), otherwise twice
-    the default half-widths (0.2 m for lengths, 0.6 rad for angles).
+    The width of its bounds where they are finite (and not a full turn), otherwise the
+    block's plausible range (twice the default half-widths: 0.2 m for lengths, 0.6 rad for
+    angles).
     """
-    out = np.empty(len(problem.parameter_names))
     width = problem.upper - problem.lower
-    for j, (name, kind) in enumerate(
-        zip(problem.parameter_names, problem.parameter_kinds, strict=True)
-    ):
-        if kind == "dh":
-            angle = not (name[0] in "da" and not name.startswith("alpha"))
-        else:
-            angle = kind == "marker_rot" or name.rsplit("_", 1)[-1].startswith("r")
-        default = 2.0 * (DEFAULT_ANGLE_BOUND if angle else DEFAULT_LENGTH_BOUND)
-        finite = np.isfinite(width[j]) and width[j] > 0 and not circle[j]
-        out[j] = width[j] if finite else default
-    return out
+    finite = np.isfinite(width) & (width > 0) & ~circle
+    return np.where(finite, width, problem.layout.scales())
 
 
 def favour(pref: FloatArray, keep: NDArray[np.int64]) -> FloatArray:

@@ -5,7 +5,6 @@ The result parts are the held-parameter warning, the bound notes and the paramet
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 import os
@@ -17,7 +16,6 @@ from numpy.typing import NDArray
 
 from kalibrot_pin.analysis import BaseParameters
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
-from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import (
     DEFAULT_ANGLE_BOUND,
     DEFAULT_LENGTH_BOUND,
@@ -31,7 +29,6 @@ FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
 
 TWO_PI = 2.0 * math.pi
-_ANGLE_PREFIXES = ("theta", "alpha", "beta")
 
 
 _PACKAGE_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
@@ -68,15 +65,9 @@ def check_options(
 
 
 def full_circle(problem: CalibrationProblem) -> NDArray[np.bool_]:
-    """Angle parameters whose bounds span a whole turn (treated as unbounded, then wrapped)."""
-    names = problem.parameter_names
-    kinds = problem.parameter_kinds
-    return np.array(
-        [
-            k == "dh" and n.startswith(_ANGLE_PREFIXES) and (u - lo) >= TWO_PI - 1e-9
-            for n, k, lo, u in zip(names, kinds, problem.lower, problem.upper, strict=True)
-        ]
-    )
+    """Additive angles whose bounds span a whole turn (treated as unbounded, then wrapped)."""
+    layout = problem.layout
+    return layout.additive & layout.angles & ((problem.upper - problem.lower) >= TWO_PI - 1e-9)
 
 
 def wrap_into(x: FloatArray, lo: FloatArray, hi: FloatArray, mask: NDArray[np.bool_]) -> FloatArray:
@@ -95,40 +86,15 @@ def wrap_into(x: FloatArray, lo: FloatArray, hi: FloatArray, mask: NDArray[np.bo
 def set_additive(
     state: CalibrationState, values: FloatArray, problem: CalibrationProblem
 ) -> CalibrationState:
-    """Replace the DH and marker-position coordinates of ``state`` by ``values`` (N,)."""
-    n4 = problem.model.n_params
-    K = problem.n_markers
-    model = state.model.with_vector(values[:n4])
-    markers = values[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
-    return CalibrationState(model, state.frame, markers, state.marker_rotation)
+    """Replace the additive coordinates of ``state`` (DH parameters, points) by ``values`` (N,)."""
+    return problem.layout.with_coordinates(state, values, np.flatnonzero(problem.layout.additive))
 
 
 def reset_coordinates(
     state: CalibrationState, x0: FloatArray, columns: NDArray[np.int64], problem: CalibrationProblem
 ) -> CalibrationState:
     """``state`` with the coordinates ``columns`` set back to their values in ``x0``."""
-    c = state.coordinates(True)
-    c[columns] = x0[columns]
-    n4 = problem.model.n_params
-    K = problem.n_markers
-    touched = set(int(j) for j in columns)
-
-    def pose(T: FloatArray, o: int) -> FloatArray:
-        if not touched & set(range(o, o + 6)):
-            return T
-        return se3.transform(se3.exp3(c[o + 3 : o + 6]), c[o : o + 3])
-
-    model = state.model.with_vector(c[:n4])
-    model = dataclasses.replace(
-        model, base=pose(state.model.base, n4), tool=pose(state.model.tool, n4 + 6)
-    )
-    frame = pose(state.frame, n4 + 12)
-    markers = c[n4 + 18 : n4 + 18 + 3 * K].reshape(K, 3)
-    o = n4 + 18 + 3 * K
-    R_X = state.marker_rotation
-    if touched & {o, o + 1, o + 2}:
-        R_X = se3.exp3(c[o : o + 3])
-    return CalibrationState(model, frame, markers, R_X)
+    return problem.layout.with_coordinates(state, x0, columns)
 
 
 def warn_held(
@@ -216,7 +182,7 @@ def parameter_rows(
     """The per-parameter table of the result."""
     names = problem.parameter_names
     N = len(names)
-    joints = problem.parameter_joints
+    joints = problem.layout.owners
     return tuple(
         ParameterRow(
             name=names[j],

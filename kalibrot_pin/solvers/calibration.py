@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem
+from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock
 from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
 from kalibrot_pin.solvers.registry import get_solver
 
@@ -33,6 +33,8 @@ def calibrate(
     orientation: str = "log",
     measurement_frame: str | ArrayLike = "estimate",
     markers: str | ArrayLike | None = "estimate",
+    distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
+    planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
     loss: str = "linear",
     loss_scale: float | None = None,
     test: MeasurementSet | float | None = None,
@@ -98,6 +100,12 @@ def calibrate(
             fixed (4, 4) ``T_sensor_world``.
         markers: ``"estimate"``, None (at the tool origin, fixed) or fixed positions (K, 3)
             / poses (K, 4, 4) in the tool frame.
+        distances: Known distances [m] between fixed points (labels of the data's
+            ``point`` column) or markers, ``{("A", "B"): 0.05}``; default: those of the
+            data (:attr:`MeasurementSet.distances`).
+        planes: Plane-contact groups: labels, or a mapping label -> a known plane
+            ``(n_x, n_y, n_z, d)`` in the world frame (``n · p = d`` [m]) or None; default:
+            the labels of the data's ``plane`` column, all unknown.
         loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
         loss_scale: Robust scale [m] (default automatic).
         test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
@@ -166,13 +174,15 @@ def calibrate(
     if isinstance(model, CalibrationProblem):
         problem = model
     elif isinstance(model, DHModel):
-        orient = orientation
-        if orient == "log" and data.rotations is None:
-            orient = "none"
-        problem = CalibrationProblem.create(
+        extra: dict[str, Any] = {}
+        if distances is not None:
+            extra["distances"] = distances
+        if planes is not None:
+            extra["planes"] = planes
+        problem = CalibrationProblem.for_data(
             model,
-            n_markers=data.n_markers,
-            orientation=orient,
+            data,
+            orientation=orientation,
             estimate=estimate,
             weights=weights,
             bounds=bounds,
@@ -183,6 +193,7 @@ def calibrate(
             identifiable_only=identifiable_only,
             rank_tol=rank_tol,
             chunk_size=chunk_size,
+            **extra,
         )
     else:
         raise ProblemError(
@@ -292,7 +303,7 @@ def divergence_guard(result: CalibrationResult) -> CalibrationResult:
     limit = max(DIVERGENCE_FLOOR, reach)
     names = nominal.parameter_names
     moved = np.abs(result.model.vector - nominal.vector)
-    lengths = np.array([n[0] in "da" and not n.startswith("alpha") for n in names])
+    lengths = np.array([u == "m" for u in DHBlock.of(nominal).units])
     bad = np.flatnonzero(lengths & (moved > limit))
     if bad.size == 0:
         return result

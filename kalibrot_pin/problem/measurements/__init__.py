@@ -1,0 +1,50 @@
+"""Measurement models: each kind of measurement gives residual rows and their Jacobian.
+
+:class:`MeasurementModel` is the extension family (residuals measured minus predicted, the
+Jacobian of the predictions per parameter block, vectorised over a chunk of samples; row
+weights, noise groups and units); the registry :data:`MEASUREMENT_TYPES` maps each kind to
+its class. A new kind of measurement is one new module with a subclass plus an entry here.
+
+* ``sensor``: points (and one orientation) in a sensor's frame (tracker, motion capture);
+* ``fixed_point``: a group of configurations puts a marker at one unknown point;
+* ``distance``: a known distance between two points (fixed points or markers);
+* ``plane``: a group of configurations puts a marker on one plane.
+"""
+
+from __future__ import annotations
+
+from kalibrot_pin.problem.measurements.base import Evaluation, MeasurementModel
+from kalibrot_pin.problem.measurements.distance import DistanceMeasurement
+from kalibrot_pin.problem.measurements.fixed_point import (
+    FixedPointMeasurement,
+    consistency,
+    predicted_points,
+)
+from kalibrot_pin.problem.measurements.plane import PlaneMeasurement
+from kalibrot_pin.problem.measurements.sensor import (
+    ORIENTATION_COMPONENTS,
+    ORIENTATION_FORMS,
+    POSITION_COMPONENTS,
+    SensorMeasurement,
+)
+
+MEASUREMENT_TYPES: dict[str, type[MeasurementModel]] = {
+    cls.kind: cls
+    for cls in (SensorMeasurement, FixedPointMeasurement, DistanceMeasurement, PlaneMeasurement)
+}
+"""Measurement kind -> class."""
+
+__all__ = [
+    "MEASUREMENT_TYPES",
+    "ORIENTATION_COMPONENTS",
+    "ORIENTATION_FORMS",
+    "POSITION_COMPONENTS",
+    "DistanceMeasurement",
+    "Evaluation",
+    "FixedPointMeasurement",
+    "MeasurementModel",
+    "PlaneMeasurement",
+    "SensorMeasurement",
+    "consistency",
+    "predicted_points",
+]

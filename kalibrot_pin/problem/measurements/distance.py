@@ -1,0 +1,110 @@
+"""A known distance between two points: two sockets of a fixture, two markers of a body.
+
+Fixed points alone leave the robot's overall scale free (scaling every length, marker and
+point together keeps every residual); one known distance fixes it. The constraint is
+between two point blocks, fixed points (``point:A``) or markers (``marker1``), and uses no
+row of the data::
+
+    r = d_known - || P_a - P_b ||          (one row)
+
+On held-out data, :meth:`DistanceMeasurement.metrics` compares the distance between the
+means of the two groups' predicted points with the known one (the distance error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, predicted_points
+from kalibrot_pin.problem.state import CalibrationState, Observations
+
+
+@dataclass(frozen=True)
+class DistanceMeasurement(MeasurementModel):
+    """The distance between two point blocks is known.
+
+    Attributes:
+        a, b: The two point blocks (``point:<label>`` or ``marker<k>``).
+        distance: The known distance [m] (> 0).
+    """
+
+    a: str = ""
+    b: str = ""
+    distance: float = 0.0
+
+    kind: ClassVar[str] = "distance"
+    uses_rows: ClassVar[bool] = False
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """The two points."""
+        return (self.a, self.b)
+
+    @property
+    def row_components(self) -> tuple[str, ...]:
+        """``distance``."""
+        return ("distance",)
+
+    @property
+    def row_groups(self) -> tuple[str, ...]:
+        """The ``distance`` group."""
+        return ("distance",)
+
+    @property
+    def row_units(self) -> tuple[str, ...]:
+        """Metres."""
+        return ("m",)
+
+    @property
+    def n_constraints(self) -> int:
+        """One constraint."""
+        return 1
+
+    def sample_rows(self, obs: Observations) -> IntArray:
+        """None: the constraint uses no data row."""
+        return np.zeros(0, dtype=np.int64)
+
+    def evaluate(
+        self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
+    ) -> Evaluation:
+        """Residual ``d - |P_a - P_b|`` (1, 1) and the Jacobians of the prediction."""
+        d = np.asarray(state.values[self.a], dtype=float) - np.asarray(
+            state.values[self.b], dtype=float
+        )
+        length = float(np.linalg.norm(d))
+        res = np.array([[self.distance - length]])
+        if not jacobian:
+            return Evaluation(res)
+        u = d / length if length > 0 else np.zeros(3)
+        return Evaluation(res, {self.a: u.reshape(3, 1, 1), self.b: -u.reshape(3, 1, 1)})
+
+    def metrics(
+        self, state: CalibrationState, obs: Observations, rows: IntArray | None
+    ) -> dict[str, float]:
+        """``distance_error`` [m]: the signed error of the predicted distance.
+
+        Between the means of the two groups' predicted points (fixed points), or between
+        the two markers.
+        """
+        ends = []
+        for block in (self.a, self.b):
+            if block.startswith("point:"):
+                labels = obs.labels.get(FixedPointMeasurement.label_column)
+                r = (
+                    np.zeros(0, dtype=np.int64)
+                    if labels is None
+                    else np.flatnonzero(labels == block[6:])
+                )
+                if r.size == 0:
+                    return {}
+                ends.append(predicted_points(state, obs.q[r]).mean(axis=0))
+            else:
+                ends.append(np.asarray(state.values[block], dtype=float))
+        return {"distance_error": float(np.linalg.norm(ends[0] - ends[1]) - self.distance)}
+
+
+__all__ = ["DistanceMeasurement"]

@@ -1,0 +1,151 @@
+"""Fixed points: configurations that put a marker at one unknown point of the world.
+
+A ball on the flange seated in a socket, a probe in a nest: every configuration ``q`` of
+the group ``label`` puts marker ``m`` (in the tool frame) at the same unknown point ``P``
+(in the model's world frame, the URDF root)::
+
+    r = P - base · L_1(q_1) ··· L_n(q_n) · tool · m        (3 rows per configuration)
+
+``P`` is a block of its own (:func:`~kalibrot_pin.problem.state.point_block`), started at the
+mean of the nominal predictions. Fixed points alone never fix the robot's base pose (the
+points move with it) nor, without a known distance, its overall scale.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, ClassVar
+
+import numpy as np
+
+from kalibrot_pin.model import chain_pass
+from kalibrot_pin.problem.blocks import PointBlock
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.state import (
+    BASE_BLOCK,
+    DH_BLOCK,
+    TOOL_BLOCK,
+    CalibrationState,
+    Observations,
+    marker_block,
+    point_block,
+)
+
+if TYPE_CHECKING:
+    from kalibrot_pin.problem.blocks import ParameterBlock
+
+
+def predicted_points(state: CalibrationState, q: np.ndarray, marker: int = 1) -> np.ndarray:
+    """World positions (M, 3) [m] of marker ``marker`` at the configurations ``q`` (M, n)."""
+    cp = chain_pass(state.model, q, jacobian=False, points=state.markers[marker - 1 : marker])
+    return np.ascontiguousarray(cp.points[0].T)
+
+
+def consistency(points: np.ndarray) -> float:
+    """Mean distance [m] of points (M, 3) from their mean (the socket's consistency)."""
+    return float(np.mean(np.linalg.norm(points - points.mean(axis=0), axis=1)))
+
+
+@dataclass(frozen=True)
+class FixedPointMeasurement(MeasurementModel):
+    """The configurations of one group put a marker at one unknown point.
+
+    Attributes:
+        label: The group's label (the ``point`` column of the data).
+        marker: The marker (1-based) that touches the point.
+    """
+
+    label: str = ""
+    marker: int = 1
+
+    kind: ClassVar[str] = "fixed_point"
+    label_column: ClassVar[str] = "point"
+    """The label column of the data that selects this model's rows."""
+
+    @property
+    def point(self) -> str:
+        """Name of the point's block."""
+        return point_block(self.label)
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """DH, base, tool, the marker and the point."""
+        return (DH_BLOCK, BASE_BLOCK, TOOL_BLOCK, marker_block(self.marker), self.point)
+
+    @property
+    def row_components(self) -> tuple[str, ...]:
+        """One weight for the three rows: ``fixed_point``."""
+        return ("fixed_point",) * 3
+
+    @property
+    def row_groups(self) -> tuple[str, ...]:
+        """The ``fixed_point`` noise group."""
+        return ("fixed_point",) * 3
+
+    @property
+    def row_units(self) -> tuple[str, ...]:
+        """Metres."""
+        return ("m",) * 3
+
+    def new_blocks(self) -> tuple[ParameterBlock, ...]:
+        """The point ``point:<label>`` (in the world frame)."""
+        return (
+            PointBlock(
+                name=self.point, role="nuisance", owner=self.label, prefix=f"point_{self.label}"
+            ),
+        )
+
+    def sample_rows(self, obs: Observations) -> IntArray:
+        """Rows labelled ``label`` in the ``point`` column."""
+        labels = obs.labels.get(self.label_column)
+        if labels is None:
+            return np.zeros(0, dtype=np.int64)
+        return np.flatnonzero(labels == self.label).astype(np.int64)
+
+    def start(self, state: CalibrationState, obs: Observations, rows: IntArray) -> dict[str, Any]:
+        """The point at the mean of the nominal predictions."""
+        return {self.point: predicted_points(state, obs.q[rows], self.marker).mean(axis=0)}
+
+    def evaluate(
+        self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
+    ) -> Evaluation:
+        """Residuals ``P - p(q)`` (3, Mc) and the Jacobians of the predictions."""
+        assert idx is not None
+        k = self.marker - 1
+        q = obs.q[idx]
+        cp = chain_pass(state.model, q, jacobian=jacobian, points=state.markers[k : k + 1])
+        P = np.asarray(state.values[self.point], dtype=float)
+        res = P[:, None] - cp.points[0]
+        if not jacobian:
+            return Evaluation(res)
+        assert cp.jacobian_points is not None
+        n4 = state.model.n_params
+        J = cp.jacobian_points
+        Mc = q.shape[0]
+        # the point is "measured": the prediction's derivative along it is -I
+        point = np.zeros((3, 3, Mc))
+        for a in range(3):
+            point[a, a] = -1.0
+        jac = {
+            DH_BLOCK: J[:n4],
+            BASE_BLOCK: J[n4 : n4 + 6],
+            TOOL_BLOCK: J[n4 + 6 : n4 + 12],
+            marker_block(self.marker): np.ascontiguousarray(np.swapaxes(cp.rotation, 0, 1)),
+            self.point: point,
+        }
+        return Evaluation(res, jac)
+
+    def metrics(
+        self, state: CalibrationState, obs: Observations, rows: IntArray | None
+    ) -> dict[str, float]:
+        """``consistency``: mean distance [m] of the predicted points from their mean."""
+        if rows is None or rows.size == 0:
+            return {}
+        return {"consistency": consistency(predicted_points(state, obs.q[rows], self.marker))}
+
+
+__all__ = [
+    "FixedPointMeasurement",
+    "consistency",
+    "predicted_points",
+]

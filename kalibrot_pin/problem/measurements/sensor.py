@@ -1,0 +1,206 @@
+"""Points, and the orientation of one tracked frame, measured in a sensor's frame.
+
+A laser tracker, a motion-capture system or a camera in the world reports, per
+configuration ``q``, the positions of K markers on the robot and optionally the orientation
+of one tracked frame (the frame of marker 1), in its own frame::
+
+    p_k   = T_sensor_world · base · L_1(q_1) ··· L_n(q_n) · tool · m_k       (k = 1..K)
+    R_obs = R_sensor_tool · R_X
+
+``T_sensor_world`` is the sensor's **frame** block, ``m_k`` the **marker** blocks (tool
+frame), ``R_X`` the tracked frame's rotation block. Orientation residuals come in two forms:
+``"log"``, the rotation-vector error ``r = -log(R_meas^T R_pred)`` (exact Jacobian through
+the inverse right Jacobian of SO(3)), and ``"quaternion"``, Kalibrot's 4 rows
+``r = q_meas - q_pred`` with the model quaternion's sign aligned to the measured one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from kalibrot_pin.geometry import adjoint, inverse, log3, quat_from_matrix
+from kalibrot_pin.model import chain_pass, orientation_rows
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.state import (
+    BASE_BLOCK,
+    DH_BLOCK,
+    MARKER_ROTATION_BLOCK,
+    TOOL_BLOCK,
+    CalibrationState,
+    Observations,
+    frame_block,
+    marker_block,
+)
+
+POSITION_COMPONENTS: tuple[str, ...] = ("x", "y", "z")
+ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
+    "log": ("rx", "ry", "rz"),
+    "quaternion": ("qx", "qy", "qz", "qw"),
+    "none": (),
+}
+ORIENTATION_FORMS: tuple[str, ...] = tuple(ORIENTATION_COMPONENTS)
+
+
+@dataclass(frozen=True)
+class SensorMeasurement(MeasurementModel):
+    """K points (and one orientation) per configuration, in a sensor's frame.
+
+    Attributes:
+        sensor: Sensor label (``""``: the default sensor); its frame block is
+            :func:`~kalibrot_pin.problem.state.frame_block` of it.
+        n_markers: Points per configuration K (>= 0).
+        orientation: ``"log"``, ``"quaternion"`` or ``"none"``.
+    """
+
+    sensor: str = ""
+    n_markers: int = 1
+    orientation: str = "none"
+
+    kind: ClassVar[str] = "sensor"
+
+    @property
+    def frame(self) -> str:
+        """Name of this sensor's frame block."""
+        return frame_block(self.sensor)
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """DH, base, tool, the frame, the markers and (with orientations) ``marker_rot``."""
+        out = [DH_BLOCK, BASE_BLOCK, TOOL_BLOCK, self.frame]
+        out += [marker_block(k + 1) for k in range(self.n_markers)]
+        if self.orientation != "none":
+            out.append(MARKER_ROTATION_BLOCK)
+        return tuple(out)
+
+    @property
+    def orientation_components(self) -> tuple[str, ...]:
+        """``rx, ry, rz`` (log), ``qx, qy, qz, qw`` (quaternion) or nothing."""
+        return ORIENTATION_COMPONENTS[self.orientation]
+
+    @property
+    def row_components(self) -> tuple[str, ...]:
+        """``x, y, z`` per marker, then the orientation components."""
+        return POSITION_COMPONENTS * self.n_markers + self.orientation_components
+
+    @property
+    def weight_components(self) -> tuple[str, ...]:
+        """``x, y, z`` (also without markers) and the orientation components."""
+        return POSITION_COMPONENTS + self.orientation_components
+
+    @property
+    def row_groups(self) -> tuple[str, ...]:
+        """``position`` rows, then ``orientation`` rows."""
+        o = len(self.orientation_components)
+        return ("position",) * (3 * self.n_markers) + ("orientation",) * o
+
+    @property
+    def row_units(self) -> tuple[str, ...]:
+        """Metres, then radians (log) or quaternion units."""
+        o = len(self.orientation_components)
+        unit = "rad" if self.orientation == "log" else "1"
+        return ("m",) * (3 * self.n_markers) + (unit,) * o
+
+    def sample_rows(self, obs: Observations) -> IntArray:
+        """Rows of this sensor that hold its measurements."""
+        M = obs.n_samples
+        mine = np.ones(M, dtype=bool)
+        labels = obs.labels.get("sensor")
+        if labels is not None:
+            mine &= labels == self.sensor
+        elif self.sensor:
+            mine[:] = False
+        if self.n_markers:
+            mine &= np.all(
+                np.isfinite(obs.points[:, : self.n_markers].reshape(M, 3 * self.n_markers)), axis=1
+            )
+        if self.orientation != "none":
+            if obs.rotations is None:
+                mine[:] = False
+            else:
+                mine &= np.all(np.isfinite(obs.rotations.reshape(M, 9)), axis=1)
+        return np.flatnonzero(mine).astype(np.int64)
+
+    def predict(self, state: CalibrationState, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted points (M, K, 3) [m] and tracked-frame rotations (M, 3, 3), sensor frame."""
+        cp = chain_pass(state.sensor_model(self.sensor), q, jacobian=False)
+        mk = state.markers[: self.n_markers]
+        pts = cp.position.T[:, None, :] + np.einsum("ijm,kj->mki", cp.rotation, mk)
+        R = np.einsum("ijm,jk->mik", cp.rotation, state.marker_rotation)
+        return pts, R
+
+    def evaluate(
+        self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
+    ) -> Evaluation:
+        """Residuals (3 K + o, Mc) and the Jacobians of the predictions."""
+        assert idx is not None
+        K = self.n_markers
+        q = obs.q[idx]
+        model = state.sensor_model(self.sensor)
+        cp = chain_pass(model, q, jacobian=jacobian, points=state.markers[:K])
+        Mc = q.shape[0]
+        R_tool = cp.rotation  # (3, 3, Mc), in the sensor frame
+        o_rows = len(self.orientation_components)
+        res = np.empty((3 * K + o_rows, Mc))
+        points = obs.points[idx]
+        for k in range(K):
+            res[3 * k : 3 * k + 3] = points[:, k, :].T - cp.points[k]
+        R_pred = None
+        rotations = quaternions = None
+        if o_rows:
+            R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
+            if self.orientation == "log":
+                assert obs.rotations is not None
+                rotations = obs.rotations[idx]
+                err = log3(np.einsum("mji,jkm->mik", rotations, R_pred))
+                res[3 * K :] = -err.T
+            else:
+                assert obs.quaternions is not None
+                quaternions = obs.quaternions[idx]
+                qm = quat_from_matrix(np.moveaxis(R_pred, -1, 0))
+                flip = np.einsum("mi,mi->m", qm, quaternions) < 0.0
+                qm[flip] = -qm[flip]
+                res[3 * K :] = (quaternions - qm).T
+        if not jacobian:
+            return Evaluation(res)
+        assert cp.jacobian_points is not None and cp.jacobian_angular is not None
+        n4 = state.model.n_params
+        reference = rotations if self.orientation == "log" else quaternions
+        chain = np.empty((n4 + 12, 3 * K + o_rows, Mc))
+        chain[:, : 3 * K] = cp.jacobian_points
+        if o_rows:
+            assert R_pred is not None
+            chain[:, 3 * K :] = orientation_rows(
+                cp.jacobian_angular, R_pred, self.orientation, reference
+            )
+        base = chain[n4 : n4 + 6]
+        # a frame increment is the chain's base increment through Ad(base^-1)
+        Ad = adjoint(inverse(state.model.base))
+        jac = {
+            DH_BLOCK: chain[:n4],
+            BASE_BLOCK: base,
+            TOOL_BLOCK: chain[n4 + 6 : n4 + 12],
+            self.frame: np.einsum("jc,jrm->crm", Ad, base),
+        }
+        for k in range(K):  # marker k moves point k only, along the tool axes
+            E = np.zeros((3, 3 * K + o_rows, Mc))
+            for a in range(3):
+                E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
+            jac[marker_block(k + 1)] = E
+        if o_rows:  # tracked-frame rotation: angular velocity R_tool R_X e_j
+            assert R_pred is not None
+            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)  # (3, 3, Mc)
+            E = np.zeros((3, 3 * K + o_rows, Mc))
+            E[:, 3 * K :] = orientation_rows(w, R_pred, self.orientation, reference)
+            jac[MARKER_ROTATION_BLOCK] = E
+        return Evaluation(res, jac)
+
+
+__all__ = [
+    "ORIENTATION_COMPONENTS",
+    "ORIENTATION_FORMS",
+    "POSITION_COMPONENTS",
+    "SensorMeasurement",
+]
