@@ -14,7 +14,9 @@ from kalibrot_pin.data.simulate import (
     DEFAULT_REVOLUTE_RANGE,
     perturb_model,
     random_configurations,
+    simulate_fixed_points,
     simulate_measurements,
+    simulate_plane_contacts,
 )
 
 __all__ = [
@@ -24,5 +26,7 @@ __all__ = [
     "MeasurementSet",
     "perturb_model",
     "random_configurations",
+    "simulate_fixed_points",
     "simulate_measurements",
+    "simulate_plane_contacts",
 ]

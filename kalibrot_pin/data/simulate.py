@@ -6,6 +6,9 @@
 * :func:`simulate_measurements`: what a position / pose sensor would read for a model
   (measurement frame, markers on the tool, Gaussian noise), as a
   :class:`~kalibrot_pin.data.measurements.MeasurementSet`;
+* :func:`simulate_fixed_points`: a ball-in-socket campaign (groups of configurations that put
+  a marker at one point, by inverse kinematics of the model);
+* :func:`simulate_plane_contacts`: contacts of a probe with a plane;
 * :func:`perturb_model`: a "true" robot a little off a nominal model;
 * :func:`paper_3r`, :func:`paper_stanford`, :func:`paper_kuka`: the paper's simulated test
   cases (true and initial DH tables, bounds, estimated parameters, components used).
@@ -32,7 +35,14 @@ from kalibrot_pin.exceptions import DatasetError, ModelError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, as_configurations, forward_kinematics
 
-__all__ = ["perturb_model", "random_configurations", "simulate_measurements"]
+__all__ = [
+    "IK_TOLERANCE",
+    "perturb_model",
+    "random_configurations",
+    "simulate_fixed_points",
+    "simulate_measurements",
+    "simulate_plane_contacts",
+]
 
 FloatArray = NDArray[np.float64]
 DEFAULT_REVOLUTE_RANGE = (-math.pi, math.pi)
@@ -226,6 +236,224 @@ def simulate_measurements(
             quat[norm < 1e-9] = [0.0, 0.0, 0.0, 1.0]
             rot = se3.matrix_from_quat(quat)
     return MeasurementSet(q=qq, joint_names=model.joint_names, points=pts, rotations=rot)
+
+
+IK_TOLERANCE = 1e-11
+"""Position error [m] below which a simulated contact configuration is accepted."""
+
+
+def _joint_columns(model: DHModel) -> NDArray[np.int64]:
+    """Columns of the DH Jacobian that the joint values add to (theta or d per joint)."""
+    return np.array(
+        [4 * i + (0 if t == "prismatic" else 1) for i, t in enumerate(model.joint_types)],
+        dtype=np.int64,
+    )
+
+
+def _reach(
+    model: DHModel,
+    q0: FloatArray,
+    targets: FloatArray,
+    marker: FloatArray,
+    limits: FloatArray,
+    iterations: int = 100,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Configurations (M, n) near ``q0`` that put ``marker`` at ``targets`` (M, 3).
+
+    Batched damped least squares on the position of the marker (vectorised over the
+    configurations); returns the configurations and a mask of those that reached their
+    target within :data:`IK_TOLERANCE` and the joint limits.
+    """
+    from kalibrot_pin.model import chain_pass
+
+    q = q0.copy()
+    cols = _joint_columns(model)
+    for _ in range(iterations):
+        cp = chain_pass(model, q, jacobian=True, points=marker[None, :])
+        err = targets.T - cp.points[0]  # (3, M)
+        assert cp.jacobian_points is not None
+        J = np.moveaxis(cp.jacobian_points[cols], (0, 1, 2), (2, 1, 0))  # (M, 3, n)
+        JJ = J @ np.swapaxes(J, 1, 2) + 1e-9 * np.eye(3)
+        step = np.swapaxes(J, 1, 2) @ np.linalg.solve(JJ, err.T[:, :, None])
+        q = q + step[:, :, 0]
+        if float(np.abs(err).max()) < IK_TOLERANCE:
+            break
+    cp = chain_pass(model, q, jacobian=False, points=marker[None, :])
+    ok = np.linalg.norm(targets.T - cp.points[0], axis=0) < 1e3 * IK_TOLERANCE
+    ok &= np.all((q >= limits[:, 0]) & (q <= limits[:, 1]), axis=1)
+    return q, ok
+
+
+def _limits(model: DHModel) -> FloatArray:
+    lim = np.array(
+        [
+            DEFAULT_PRISMATIC_RANGE if t == "prismatic" else DEFAULT_REVOLUTE_RANGE
+            for t in model.joint_types
+        ],
+        dtype=float,
+    )
+    if model.joint_limits is not None:
+        given = np.asarray(model.joint_limits, dtype=float)
+        finite = np.isfinite(given)
+        lim[finite] = given[finite]
+    return lim
+
+
+def simulate_fixed_points(
+    model: DHModel,
+    n_points: int = 2,
+    per_point: int = 30,
+    *,
+    marker: ArrayLike = (0.0, 0.0, 0.0),
+    spread: float = 0.6,
+    seating_noise: float = 0.0,
+    joint_noise: float = 0.0,
+    labels: Sequence[str] | None = None,
+    points: ArrayLike | None = None,
+    rng: np.random.Generator | int | None = None,
+) -> MeasurementSet:
+    """A ball-in-socket campaign: groups of configurations that put a marker at one point.
+
+    For each group a point ``P_g`` (given, or the marker's position at a random
+    configuration), then ``per_point`` configurations drawn around that configuration
+    (joint offsets up to ``spread`` rad) and moved by inverse kinematics of ``model`` until
+    the marker sits at ``P_g`` plus the seating noise. The known distances between the
+    points are recorded in :attr:`MeasurementSet.distances`.
+
+    Args:
+        model: The robot ("true") model.
+        n_points: Number of fixed points (groups).
+        per_point: Configurations per point.
+        marker: The marker (the ball's centre) in the tool frame [m].
+        spread: Largest joint offset [rad or m] of a group's starting configurations.
+        seating_noise: Std [m] of the ball's position error at each seating.
+        joint_noise: Std [rad or m] of the recorded joint values' errors.
+        labels: Group labels (default ``P1 .. Pn``).
+        points: The points (n_points, 3) [m] in the world frame (default: reached from
+            random configurations).
+        rng: Random generator or seed.
+
+    Returns:
+        A :class:`MeasurementSet` without measured points (K = 0), with the ``point``
+        labels and the distances between all pairs of points.
+    """
+    gen = _rng(rng)
+    m = np.asarray(marker, dtype=float).reshape(3)
+    names = list(labels) if labels is not None else [f"P{g + 1}" for g in range(n_points)]
+    if len(names) != n_points:
+        raise DatasetError(f"`labels` has {len(names)} names for {n_points} points")
+    lim = _limits(model)
+    given = None if points is None else np.asarray(points, dtype=float).reshape(n_points, 3)
+    qs, labs, centres = [], [], []
+    for g in range(n_points):
+        for _attempt in range(50):
+            q_c = random_configurations(lim * 0.8, 1, gen)[0]
+            if given is not None:
+                q_c, ok = _reach(model, q_c[None, :], given[g][None, :], m, lim)
+                if not ok[0]:
+                    continue
+                q_c = q_c[0]
+            P = forward_kinematics(model, q_c).transforms()[0] @ np.r_[m, 1.0]
+            found = np.zeros((0, model.n_joints))
+            for _round in range(20):
+                need = per_point - found.shape[0]
+                if need <= 0:
+                    break
+                start = q_c + gen.uniform(-spread, spread, size=(2 * need, model.n_joints))
+                start = np.clip(start, lim[:, 0], lim[:, 1])
+                target = P[:3] + gen.normal(0.0, seating_noise, size=(2 * need, 3))
+                q, ok = _reach(model, start, target, m, lim)
+                found = np.vstack([found, q[ok][:need]])
+            if found.shape[0] == per_point:
+                break
+        else:
+            raise DatasetError(f"could not reach point {names[g]} from {per_point} configurations")
+        qs.append(found)
+        labs += [names[g]] * per_point
+        centres.append(P[:3])
+    q = np.vstack(qs)
+    if joint_noise > 0:
+        q = q + gen.normal(0.0, joint_noise, size=q.shape)
+    dists = tuple(
+        (names[a], names[b], float(np.linalg.norm(centres[a] - centres[b])))
+        for a in range(n_points)
+        for b in range(a + 1, n_points)
+    )
+    return MeasurementSet(
+        q=q,
+        joint_names=model.joint_names,
+        points=np.zeros((q.shape[0], 0, 3)),
+        labels={"point": tuple(labs)},
+        distances=dists,
+    )
+
+
+def simulate_plane_contacts(
+    model: DHModel,
+    plane: ArrayLike,
+    n: int = 60,
+    *,
+    marker: ArrayLike = (0.0, 0.0, 0.0),
+    radius: float = 0.3,
+    contact_noise: float = 0.0,
+    joint_noise: float = 0.0,
+    label: str = "table",
+    rng: np.random.Generator | int | None = None,
+) -> MeasurementSet:
+    """Contacts with a plane: configurations that put a marker on ``plane`` at random places.
+
+    Args:
+        model: The robot ("true") model.
+        plane: ``(n_x, n_y, n_z, d)``: the plane ``n · p = d`` [m] in the world frame.
+        n: Number of contacts.
+        marker: The contact point (a probe tip) in the tool frame [m].
+        radius: The contacts are drawn in a disk of this radius [m] on the plane, around
+            the point of the plane nearest to the robot's reachable centre.
+        contact_noise: Std [m] of the contact point's distance off the plane.
+        joint_noise: Std [rad or m] of the recorded joint values' errors.
+        label: The plane's label.
+        rng: Random generator or seed.
+
+    Returns:
+        A :class:`MeasurementSet` without measured points, with the ``plane`` labels.
+    """
+    gen = _rng(rng)
+    m = np.asarray(marker, dtype=float).reshape(3)
+    v = np.asarray(plane, dtype=float).reshape(4)
+    nrm = v[:3] / np.linalg.norm(v[:3])
+    d = v[3] / np.linalg.norm(v[:3])
+    lim = _limits(model)
+    q_pool = random_configurations(lim * 0.8, 400, gen)
+    fk = forward_kinematics(model, q_pool)
+    tips = fk.positions + np.einsum("mij,j->mi", fk.rotations, m)
+    centre = tips.mean(axis=0)
+    centre = centre - (nrm @ centre - d) * nrm
+    u = np.cross(nrm, [1.0, 0.0, 0.0] if abs(nrm[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(nrm, u)
+    found = np.zeros((0, model.n_joints))
+    for _round in range(40):
+        need = n - found.shape[0]
+        if need <= 0:
+            break
+        r = radius * np.sqrt(gen.uniform(size=2 * need))
+        a = gen.uniform(0, 2 * np.pi, size=2 * need)
+        target = centre + (r * np.cos(a))[:, None] * u + (r * np.sin(a))[:, None] * w
+        target += gen.normal(0.0, contact_noise, size=(2 * need, 1)) * nrm
+        near = np.argmin(np.linalg.norm(tips[None, :, :] - target[:, None, :], axis=2), axis=1)
+        q, ok = _reach(model, q_pool[near], target, m, lim)
+        found = np.vstack([found, q[ok][:need]])
+    if found.shape[0] < n:
+        raise DatasetError(f"could not reach {n} contacts on the plane")
+    q = found
+    if joint_noise > 0:
+        q = q + gen.normal(0.0, joint_noise, size=q.shape)
+    return MeasurementSet(
+        q=q,
+        joint_names=model.joint_names,
+        points=np.zeros((n, 0, 3)),
+        labels={"plane": (label,) * n},
+    )
 
 
 def perturb_model(

@@ -45,7 +45,9 @@ from kalibrot_pin.problem.problem import (
     DEFAULT_CHUNK,
     JACOBIAN_METHODS,
     LOSSES,
+    RIGID_SAMPLES,
     CalibrationProblem,
+    rigid_parameters,
     robust_rho,
 )
 from kalibrot_pin.problem.start import REGISTRATION_SAMPLES, initial_state
@@ -81,6 +83,7 @@ __all__ = [
     "ORIENTATION_FORMS",
     "POSITION_COMPONENTS",
     "REGISTRATION_SAMPLES",
+    "RIGID_SAMPLES",
     "TOOL_BLOCK",
     "CalibrationProblem",
     "CalibrationState",
@@ -106,5 +109,6 @@ __all__ = [
     "plane_block",
     "point_block",
     "predicted_points",
+    "rigid_parameters",
     "robust_rho",
 ]

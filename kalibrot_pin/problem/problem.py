@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -100,6 +100,37 @@ def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, Floa
     raise ProblemError(f"unknown loss {loss!r}; expected one of {LOSSES}")
 
 
+RIGID_SAMPLES = 12
+"""Random configurations on which :func:`rigid_parameters` compares the twists."""
+
+
+def rigid_parameters(model: DHModel) -> tuple[str, ...]:
+    """DH parameters whose change moves the whole robot rigidly (like its base).
+
+    A parameter is *rigid* when the twist it induces on the tool (in the world frame, at the
+    origin) is the same at every configuration: ``d1`` and ``theta1`` of a standard DH
+    chain (they precede or commute with joint 1), all of link 1 in the modified convention.
+    Nothing measured in the world alone (fixed points, planes) can tell such a change from
+    a move of the world itself.
+    """
+    from kalibrot_pin.model import chain_pass
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2.0, 2.0, (RIGID_SAMPLES, model.n_joints))
+    cp = chain_pass(model, q, jacobian=True)
+    assert cp.jacobian_points is not None and cp.jacobian_angular is not None
+    n4 = model.n_params
+    w = cp.jacobian_angular[:n4]
+    v = cp.jacobian_points[:n4, 0:3] - np.cross(w, cp.position[None], axis=1)
+    twist = np.concatenate([v, w], axis=1)  # (4 n, 6, M)
+    dev = np.abs(twist - twist[:, :, :1]).max(axis=(1, 2))
+    size = np.abs(twist).max(axis=(1, 2))
+    names = model.parameter_names
+    return tuple(
+        names[j] for j in range(n4) if size[j] > 0 and dev[j] <= 1e-9 * max(1.0, float(size[j]))
+    )
+
+
 def _legacy_kind(block: ParameterBlock) -> str:
     if block.kind in ("dh", "point", "plane") and block.role != "marker":
         return block.kind
@@ -142,6 +173,11 @@ class CalibrationProblem:
         default_bounded: Mask over :attr:`parameter_names` of the bounds that are the
             blocks' defaults (not given by the caller), or None (all given). A ``"qp"``
             result names the estimated parameters that end on such a bound.
+        gauge: Parameters the measurement set-up cannot determine by construction, with
+            the reason (name -> reason), held at their nominal values by default: without a
+            sensor frame, the DH parameters that move the robot rigidly (the world is
+            where the fixed points and planes are); without a sensor or a known distance,
+            one length that fixes the overall scale.
     """
 
     model: DHModel
@@ -161,6 +197,7 @@ class CalibrationProblem:
     chunk_size: int = DEFAULT_CHUNK
     jacobian_method: str = "analytic"
     default_bounded: BoolArray | None = None
+    gauge: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -311,10 +348,8 @@ class CalibrationProblem:
             raise ProblemError("a problem needs measured points or an orientation form")
         frame, register, est_frame = measurement_frame_option(measurement_frame)
         K = n_markers if sensor_labels else 0
-        mk, R_X, est_markers = markers_option(markers, K)
         n_marker_blocks = max(K, 1 if (fixed or plane_values) else 0)
-        if n_marker_blocks > K:
-            mk = np.vstack([mk, np.zeros((n_marker_blocks - K, 3))])
+        mk, R_X, est_markers = markers_option(markers, n_marker_blocks)
 
         # the models, then the blocks they need
         models: list[MeasurementModel] = [
@@ -395,8 +430,10 @@ class CalibrationProblem:
         initial = CalibrationState(layout, values)
 
         names = layout.names
+        gauge = _gauge(model, bool(sensor_labels), bool(dists))
         if estimate is None:
             mask = layout.mask(blocks=[DH_BLOCK])
+            mask &= ~np.isin(np.array(names), list(gauge))
             if est_frame:
                 mask |= layout.mask(roles=["sensor"])
             if est_markers:
@@ -433,6 +470,7 @@ class CalibrationProblem:
             chunk_size=chunk_size,
             jacobian_method=jacobian_method,
             default_bounded=defaulted,
+            gauge=gauge,
         )
 
     @classmethod
@@ -694,6 +732,31 @@ class CalibrationProblem:
         return assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
+def _gauge(model: DHModel, sensor: bool, distance: bool) -> dict[str, str]:
+    """The gauge of a set-up (see :attr:`CalibrationProblem.gauge`)."""
+    if sensor:
+        return {}
+    out = {
+        n: "nothing measured in a sensor frame: fixed points and planes do not fix the "
+        "robot's base pose"
+        for n in rigid_parameters(model)
+    }
+    if not distance:
+        units = DHBlock.of(model).units
+        lengths = [
+            (abs(float(v)), n)
+            for n, u, v in zip(model.parameter_names, units, model.vector, strict=True)
+            if u == "m" and n not in out
+        ]
+        if lengths and max(lengths)[0] > 0:
+            name = max(lengths)[1]
+            out[name] = (
+                "no known distance: the overall scale is not identifiable; it is fixed by "
+                f"the nominal {name}"
+            )
+    return out
+
+
 def _component_names(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
     out: list[str] = []
     for m in models:
@@ -705,8 +768,10 @@ def _component_names(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
 
 __all__ = [
     "DEFAULT_CHUNK",
+    "RIGID_SAMPLES",
     "JACOBIAN_METHODS",
     "LOSSES",
     "CalibrationProblem",
+    "rigid_parameters",
     "robust_rho",
 ]
