@@ -59,21 +59,32 @@ def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Find
                     tuple(est),
                 )
             )
+    equations = 0
+    for m, s_rows in zip(problem.measurements, obs.samples, strict=True):
+        n = m.n_constraints if s_rows is None else s_rows.size
+        equations += n * int(np.count_nonzero(problem.row_weights_of(m)))
     rows = int(np.count_nonzero(problem.row_weights))
-    if M * rows < len(est):
+    if equations < len(est):
+        what = (
+            f"{M} configurations x {rows} residual rows = {equations} equations"
+            if len(problem.measurements) == 1 and problem.sensor is not None
+            else f"{M} configurations give {equations} equations"
+        )
         out.append(
             Finding(
                 "few_configurations",
                 "rank",
-                f"{M} configurations x {rows} residual rows = {M * rows} equations for "
-                f"{len(est)} requested parameters: at most {M * rows} can be identified",
-                float(M * rows),
+                f"{what} for {len(est)} requested parameters: at most {equations} can be "
+                "identified",
+                float(equations),
                 float(len(est)),
-                tuple(est[M * rows :]),
+                tuple(est[equations:]),
             )
         )
-    if problem.n_markers and M >= 3:
-        pts = obs.points[:, 0, :]
+    sensor = problem.sensor
+    srows = None if sensor is None else obs.samples[problem.measurements.index(sensor)]
+    if problem.n_markers and srows is not None and srows.size >= 3:
+        pts = obs.points[srows, 0, :]
         s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
         if s[0] > 0 and s[1] <= COLLINEAR_RATIO * s[0]:
             frame = tuple(

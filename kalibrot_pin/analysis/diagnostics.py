@@ -77,6 +77,13 @@ def diagnose(
     findings = _static_joint_findings(problem, obs) + _count_findings(problem, obs)
     joint_findings, maybe_deg, maybe_rad = _joint_value_findings(problem, obs)
     findings += joint_findings
+    sensor = problem.sensor
+    if sensor is None:  # fixed points and planes: no registration residual to check
+        findings.sort(key=lambda f: {"error": 0, "warning": 1, "rank": 2}[f.severity])
+        return DataDiagnosis(tuple(findings), None, None, reach_bound(problem, obs.q), 0)
+    rows = obs.samples[problem.measurements.index(sensor)]
+    assert rows is not None
+    obs = obs.subset(rows)  # the residual checks look at the sensor's rows
     M = obs.n_samples
     idx = np.unique(np.linspace(0, M - 1, min(M, max_samples)).round().astype(np.int64))
     sub = obs.subset(idx)

@@ -46,6 +46,8 @@ class PointBlock(ParameterBlock):
 
     def retract(self, value: Any, delta: FloatArray) -> Any:
         """``p + delta``."""
+        if not np.any(delta):
+            return value
         return np.asarray(value, dtype=float).reshape(3) + delta
 
     def from_coordinates(self, value: Any, coords: FloatArray, which: BoolArray) -> Any:
