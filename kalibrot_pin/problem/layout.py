@@ -183,6 +183,14 @@ class ParameterLayout:
                 changed = True
         return state.with_values(values) if changed else state
 
+    def coordinate_jacobian(self, state: CalibrationState) -> FloatArray:
+        """Block-diagonal derivative (N, N) of the coordinates with respect to a step."""
+        out = np.zeros((self.size, self.size))
+        for b in self.blocks:
+            sl = self.slices[b.name]
+            out[sl, sl] = b.coordinate_jacobian(state.values[b.name])
+        return out
+
     def default_bounds(self, state: CalibrationState) -> tuple[FloatArray, FloatArray]:
         """Default bounds (lower, upper), each (N,), around the values of ``state``."""
         lo, hi = [], []

@@ -76,8 +76,11 @@ class CalibrationResult:
         model: The calibrated DH model (with its base and tool).
         parameter_names: Names of the N parameters.
         parameters: Per-parameter table (:class:`ParameterRow`).
-        std: Standard deviations (N,) (NaN for parameters not estimated).
-        covariance: Covariance ``sigma^2 H^-1`` over the estimated parameters.
+        std: Standard deviations (N,) of the coordinates ``x`` (NaN for parameters not
+            estimated), from :attr:`covariance`.
+        covariance: Covariance of the estimated parameters' coordinates (those of ``x``:
+            rotation vectors for rotations), ``A sigma^2 H^-1 A^T`` with ``H`` over the
+            solver's local steps and ``A`` their derivative to the coordinates.
         covariance_names: Names of the rows/columns of ``covariance``.
         measurement_frame: ``T_sensor_world`` (4, 4).
         markers: Marker poses (4, 4) in the tool frame, in the CSV order.

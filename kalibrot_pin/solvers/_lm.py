@@ -545,8 +545,11 @@ class _Run:
         if ne is not None and scols.size and status != -1:
             lin_cost = 0.5 * float(np.sum(self.s_cur))
             dof = max(ne.n_residuals - scols.size, 1)
-            sd, cov = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
-            std[scols] = sd
+            _, cov_local = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
+            # the steps' covariance mapped onto the reported coordinates (rotation vectors)
+            A = problem.layout.coordinate_jacobian(state)[np.ix_(scols, scols)]
+            cov = A @ cov_local @ A.T
+            std[scols] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         identifiable = np.zeros(N, dtype=bool)
         if self.bp_final is not None:
             identifiable[fcols] = self.bp_final.identifiable

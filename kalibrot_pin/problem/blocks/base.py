@@ -100,6 +100,26 @@ class ParameterBlock(ABC):
     def from_coordinates(self, value: Any, coords: FloatArray, which: BoolArray) -> Any:
         """``value`` with the coordinates ``which`` (size,) set to ``coords`` (size,)."""
 
+    def coordinate_jacobian(self, value: Any) -> FloatArray:
+        """Derivative (size, size) of the coordinates with respect to a step at ``value``.
+
+        Column ``j`` is ``d coordinates(retract(value, h e_j)) / dh`` at ``h = 0``: it maps
+        a covariance of the steps (the solver's local coordinates) onto the coordinates
+        that the result reports. Identity for additive blocks; central differences unless a
+        block knows it exactly.
+        """
+        if self.additive:
+            return np.eye(self.size)
+        h = 1e-7
+        out = np.empty((self.size, self.size))
+        for j in range(self.size):
+            d = np.zeros(self.size)
+            d[j] = h
+            plus = self.coordinates(self.retract(value, d))
+            minus = self.coordinates(self.retract(value, -d))
+            out[:, j] = (plus - minus) / (2.0 * h)
+        return out
+
     def default_bounds(self, value: Any) -> tuple[FloatArray, FloatArray]:
         """Default box bounds (lower, upper), each (size,): unbounded unless overridden."""
         return np.full(self.size, -np.inf), np.full(self.size, np.inf)

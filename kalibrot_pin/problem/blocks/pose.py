@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from kalibrot_pin.geometry import exp3, exp6, log3, transform, xyz_quat_from_pose
+from kalibrot_pin.geometry import exp3, exp6, jr_inv, log3, transform, xyz_quat_from_pose
 from kalibrot_pin.problem.blocks.base import ANGLE, LENGTH, BoolArray, FloatArray, ParameterBlock
 
 AXES: tuple[str, ...] = ("x", "y", "z", "rx", "ry", "rz")
@@ -52,6 +52,18 @@ class PoseBlock(ParameterBlock):
         if not np.any(delta):
             return value
         return np.asarray(value) @ exp6(delta)
+
+    def coordinate_jacobian(self, value: Any) -> FloatArray:
+        """``[[R, 0], [0, Jr^-1(log R)]]``, the coordinates' derivative per local step.
+
+        A local step moves the translation along the frame's own axes and the rotation
+        vector through the inverse right Jacobian of SO(3).
+        """
+        T = np.asarray(value, dtype=float)
+        out = np.zeros((6, 6))
+        out[:3, :3] = T[:3, :3]
+        out[3:, 3:] = jr_inv(log3(T[:3, :3]))
+        return out
 
     def from_coordinates(self, value: Any, coords: FloatArray, which: BoolArray) -> Any:
         """The pose whose coordinates ``which`` are replaced by ``coords``."""

@@ -11,7 +11,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from kalibrot_pin.geometry import exp3, log3
+from kalibrot_pin.geometry import exp3, jr_inv, log3
 from kalibrot_pin.problem.blocks.base import ANGLE, BoolArray, FloatArray, ParameterBlock
 
 
@@ -48,6 +48,10 @@ class RotationBlock(ParameterBlock):
         if not np.any(delta):
             return value
         return np.asarray(value) @ exp3(delta)
+
+    def coordinate_jacobian(self, value: Any) -> FloatArray:
+        """``Jr^-1(log R)``: the rotation vector's change per local step."""
+        return np.asarray(jr_inv(self.coordinates(value)), dtype=float)
 
     def from_coordinates(self, value: Any, coords: FloatArray, which: BoolArray) -> Any:
         """The rotation whose rotation-vector entries ``which`` are replaced."""
