@@ -57,6 +57,15 @@ def n_samples(problem: CalibrationProblem, obs: Observations) -> int:
     )
 
 
+def sample_dofs(problem: CalibrationProblem, obs: Observations) -> NDArray[np.int64]:
+    """Rows with a non-zero weight per sample, all models' samples in order (see :func:`chunks`)."""
+    parts = []
+    for m, rows in zip(problem.measurements, obs.samples, strict=True):
+        n = m.n_constraints if rows is None else rows.size
+        parts.append(np.full(n, int(np.count_nonzero(problem.row_weights_of(m))), dtype=np.int64))
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
+
+
 def residuals_by_model(
     problem: CalibrationProblem, state: CalibrationState, obs: Observations
 ) -> dict[str, FloatArray]:
@@ -232,4 +241,12 @@ def jacobian(
     return np.ascontiguousarray(np.moveaxis(J, (0, 1, 2), (2, 1, 0)))
 
 
-__all__ = ["chunks", "jacobian", "n_samples", "normal_equations", "residuals_by_model", "sq_norms"]
+__all__ = [
+    "chunks",
+    "jacobian",
+    "n_samples",
+    "normal_equations",
+    "residuals_by_model",
+    "sample_dofs",
+    "sq_norms",
+]

@@ -701,6 +701,10 @@ class CalibrationProblem:
         )
         return assembly.jacobian(self, state, obs, columns, name)
 
+    def sample_dofs(self, obs: Observations) -> NDArray[np.int64]:
+        """Rows with a non-zero weight per sample (in the order of :meth:`sq_norms`)."""
+        return assembly.sample_dofs(self, obs)
+
     def sq_norms(self, state: CalibrationState, obs: Observations) -> FloatArray:
         """Per-sample weighted squared residual norms ``s_m`` (forward passes only).
 

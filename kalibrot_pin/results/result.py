@@ -93,6 +93,9 @@ class CalibrationResult:
         solver: Solver name. timings: :class:`Timings`.
         problem, state: The problem and the final state (for predictions).
         initial_cost: Cost at the start.
+        loss_scale: With a robust loss, the scale at the end (the median over samples of the
+            automatic per-sample scales, or the given one) [weighted residual units, m for
+            positions]; None for the linear loss.
         variance_components: With ``auto_weights=True``: the noise levels estimated from the
             residuals and the weights used (:class:`kalibrot_pin.analysis.weighting.VarianceComponents`);
             None otherwise.
@@ -131,6 +134,7 @@ class CalibrationResult:
     problem: CalibrationProblem
     state: CalibrationState
     variance_components: VarianceComponents | None = None
+    loss_scale: float | None = None
 
     # ---------------------------------------------------------------- views
     @property
@@ -248,8 +252,17 @@ class CalibrationResult:
             lines.append(
                 f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"
             )
+        if self.problem.loss != "linear":
+            scale = "-" if self.loss_scale is None else f"{self.loss_scale * 1e3:.3g} mm"
+            how = "automatic" if self.problem.loss_scale is None else "given"
+            lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.problem.gauge:
+            held = ", ".join(self.problem.gauge)
+            lines.append(
+                f"  held by the set-up: {held} ({'; '.join(sorted(set(self.problem.gauge.values())))})"
+            )
         if self.outliers:
             rows = ", ".join(str(o.row) for o in self.outliers[:10])
             more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
@@ -307,10 +320,18 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),
+            "loss": {
+                "name": self.problem.loss,
+                "scale": "automatic"
+                if self.problem.loss_scale is None
+                else self.problem.loss_scale,
+                "final_scale": None if self.loss_scale is None else _f(self.loss_scale),
+            },
             "weights": [float(w) for w in self.problem.weights],
             "weight_components": list(self.problem.component_names),
             "variance_components": None

@@ -150,6 +150,12 @@ class _Run:
         self.timers["kin"] += time.perf_counter() - t0
         self.nfev = 1
         self.s_start = self.s_cur
+        if problem.loss != "linear":
+            from scipy.stats import chi2
+
+            dofs = problem.sample_dofs(self.obs)
+            self.chi2_median = chi2.median(np.maximum(dofs, 1))
+            self.chi2_95 = chi2.ppf(0.95, np.maximum(dofs, 1))
         self.c_scale = self.scale_of(self.s_cur) if problem.loss != "linear" else 1.0
         self.cost = self.cost_of(self.s_cur)
         self.initial_cost = self.cost
@@ -173,12 +179,20 @@ class _Run:
         self.held_by_noise: list[str] = []
 
     # ------------------------------------------------------------------ helpers
-    def scale_of(self, s: FloatArray) -> float:
-        """Robust loss scale: the given one, or 3 times the median residual norm."""
+    def scale_of(self, s: FloatArray) -> Any:
+        """Robust loss scale: the given one, or per sample from a robust noise level.
+
+        Automatic: the noise variance per row ``sigma^2`` is the median over samples of
+        ``s_m / median(chi^2_k)`` (``k`` the sample's rows; a median, so that outliers
+        below half the samples do not move it), and sample ``m``'s scale is
+        ``sqrt(chi^2_k(0.95) sigma^2)``: a clean sample exceeds it with probability 5 %.
+        """
         if self.problem.loss_scale is not None:
             return float(self.problem.loss_scale)
-        med = float(np.median(np.sqrt(s))) if s.size else 0.0
-        return max(3.0 * med, 1e-12)
+        if not s.size:
+            return 1e-12
+        sigma2 = float(np.median(s / self.chi2_median))
+        return np.maximum(np.sqrt(self.chi2_95 * sigma2), 1e-12)
 
     def cost_of(self, s: FloatArray) -> float:
         """``0.5 sum rho(s_m)`` at the current loss scale."""
@@ -610,6 +624,9 @@ class _Run:
             ),
             problem=problem,
             state=state,
+            loss_scale=None
+            if problem.loss == "linear"
+            else float(np.median(np.broadcast_to(self.c_scale, self.s_cur.shape))),
         )
         if opts.verbose >= 1:
             print(result.summary() if opts.verbose == 1 else f"{message} ({self.nit} iterations)")
