@@ -12,7 +12,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from kalibrot_pin.exceptions import FrameNotFound, URDFError
-from kalibrot_pin.geometry import exp3, inverse, matrix_from_rpy, transform
+from kalibrot_pin.geometry import exp3, matrix_from_rpy, transform
 from kalibrot_pin.model import forward_kinematics
 from kalibrot_pin.urdf import (
     URDFChain,
@@ -124,10 +124,9 @@ def test_link_offsets_move_with_their_dh_frames(robot):
     links = [chain.base_link] + [tree.joints[j].child for j in chain.joint_names]
     for m in range(q.shape[0]):
         pin.framesForwardKinematics(pm, data, Q[m])
-        T_base = data.oMf[pm.getFrameId(chain.base_link, pin.FrameType.BODY)].homogeneous
-        F = dh_frames(chain.model, q[m])
+        F = dh_frames(chain.model, q[m])  # in the URDF root frame, as Pinocchio's oMf
         for k, link in enumerate(links):
-            T_link = inverse(T_base) @ data.oMf[pm.getFrameId(link, pin.FrameType.BODY)].homogeneous
+            T_link = data.oMf[pm.getFrameId(link, pin.FrameType.BODY)].homogeneous
             np.testing.assert_allclose(F[k] @ chain.link_offsets[k], T_link, atol=1e-12)
 
 

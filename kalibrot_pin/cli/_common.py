@@ -204,24 +204,3 @@ def _ints(value: str | None, option: str) -> list[int] | None:
     if not out or any(v < 1 for v in out):
         raise ProblemError(f"{option}: expected comma-separated positive integers, got {value!r}")
     return out
-
-
-def _root_from_base(robot: _Robot) -> Any:
-    """``T_root_base`` (4, 4): pose of the chain's base link in the URDF root link, or None.
-
-    Joints off the chain are at Pinocchio's neutral value. None for a bare DH model (no
-    URDF: the measurement frame is then the pose of the DH world frame).
-    """
-    if robot.chain is None:
-        return None
-    import numpy as np
-
-    from kalibrot_pin.urdf import parse_urdf
-
-    # compose the joint origins from the root down to the base link (moving joints at zero,
-    # which is Pinocchio's neutral value for them): no Pinocchio model needed
-    tree = parse_urdf(robot.chain.urdf_text, robot.chain.source)
-    T = np.eye(4)
-    for name in tree.path_to(robot.chain.base_link):
-        T = T @ tree.joints[name].origin
-    return T

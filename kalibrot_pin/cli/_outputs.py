@@ -10,29 +10,37 @@ import json
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _Robot, _root_from_base
+from kalibrot_pin.cli._common import _Robot
 from kalibrot_pin.results import RESULT_FORMAT
 
 
 def _result_payload(
     result: Any, robot: _Robot, args: argparse.Namespace, elapsed: float
 ) -> dict[str, Any]:
-    return result_payload(result, robot, args.length_unit or "m", elapsed)
+    return result_payload(
+        result, robot, args.length_unit or "m", elapsed, angle_unit=args.angle_unit or "rad"
+    )
 
 
 def result_payload(
-    result: Any, robot: _Robot, length_unit: str = "m", elapsed: float | None = None
+    result: Any,
+    robot: _Robot,
+    length_unit: str = "m",
+    elapsed: float | None = None,
+    *,
+    angle_unit: str = "rad",
 ) -> dict[str, Any]:
-    """RESULT.json content: ``result.to_dict()`` with the frames a URDF user needs.
+    """RESULT.json content: ``result.to_dict()`` with the robot, the units and named frames.
 
-    ``measurement_frame`` is the pose of the URDF ROOT link in the measurement frame (so
-    that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated URDF
-    alone, joints off the chain at zero); ``measurement_frame_base_link`` is the pose of
-    the chain's base link (the DH world frame) in the measurement frame.
+    ``measurement_frame`` is ``result.measurement_frame`` unchanged: the pose of the DH
+    model's world frame in the measurement frame, which for a URDF chain is the URDF ROOT
+    link (so that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated
+    URDF in Pinocchio, joints off the chain at zero); ``measurement_frame_base_link`` is the
+    pose of the chain's base link in the measurement frame.
     """
     import numpy as np
 
-    from kalibrot_pin.geometry import inverse, xyz_quat_from_pose
+    from kalibrot_pin.geometry import xyz_quat_from_pose
 
     def pose(T: Any) -> dict[str, list[float]]:
         xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
@@ -41,20 +49,24 @@ def result_payload(
     payload = result.to_dict()
     payload["format"] = RESULT_FORMAT
     payload["robot"] = robot.describe()
-    payload["units"] = {"length": "m", "angle": "rad", "input_length_unit": length_unit}
+    payload["units"] = {
+        "length": "m",
+        "angle": "rad",
+        "input_length_unit": length_unit,
+        "input_angle_unit": angle_unit,
+    }
     if elapsed is not None:
         payload["wall_time"] = elapsed
-    T_sensor_base = np.asarray(result.measurement_frame, dtype=float)
-    T_root_base = _root_from_base(robot)
-    payload["measurement_frame_base_link"] = pose(T_sensor_base)
-    if T_root_base is not None:
-        payload["measurement_frame"] = pose(T_sensor_base @ inverse(T_root_base))
-        payload["root_link"] = _root_link(robot)
+    T_sensor_root = np.asarray(result.measurement_frame, dtype=float)
+    if robot.chain is not None:
+        chain = robot.chain
+        payload["root_link"] = chain.root_link
+        payload["measurement_frame_base_link"] = pose(T_sensor_root @ chain.base_link_pose)
         payload["measurement_frame_meaning"] = (
-            f"pose of the URDF root link {payload['root_link']!r} in the measurement frame: "
+            f"pose of the URDF root link {chain.root_link!r} in the measurement frame: "
             "p = measurement_frame * FK_root_tip(q) * markers[k] (joints off the chain at 0); "
             "measurement_frame_base_link is the pose of the chain's base link "
-            f"{robot.chain.base_link!r}"
+            f"{chain.base_link!r}"
         )
     else:
         payload["measurement_frame_meaning"] = (
@@ -63,13 +75,6 @@ def result_payload(
         )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
     return payload
-
-
-def _root_link(robot: _Robot) -> str:
-    from kalibrot_pin.urdf import parse_urdf
-
-    roots = parse_urdf(robot.chain.urdf_text, robot.chain.source).roots
-    return str(roots[0]) if roots else ""
 
 
 def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:

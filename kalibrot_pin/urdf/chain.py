@@ -7,8 +7,14 @@ model whose forward kinematics equals the URDF's for every configuration.
 
 Conventions
 -----------
-* The DH model's **world frame is the base link frame**: ``model.base`` is
-  ``T_baselink_DH0`` and ``model.tool`` is ``T_DHn_tip``.
+* The DH model's **world frame is the URDF root link frame** (Pinocchio's world of a
+  fixed-base ``buildModelFromUrdf``): ``model.base`` is ``T_root_DH0 = T_root_baselink ·
+  T_baselink_DH0`` and ``model.tool`` is ``T_DHn_tip``, so ``forward_kinematics(chain.model,
+  q)`` equals Pinocchio's ``oMf[tip]`` for every chain. The joints between the root and the
+  base link (none unless ``base`` is given below the root) are taken at zero, which is
+  Pinocchio's neutral value (a free-flyer or floating root joint at the identity);
+  :attr:`URDFChain.base_link_pose` is the resulting ``T_root_baselink``. The DH table itself
+  is fitted in the base link frame (DH frame 0's x axis follows the base link's x axis).
 * **DH q equals the URDF joint value** (``q_dh == q_urdf``, no sign or offset), also for
   negative or non-z axes: the DH z axis of each joint is taken along the URDF's signed
   axis, so CSV columns are URDF joint values. :meth:`URDFChain.to_dh_q` only validates.
@@ -21,7 +27,8 @@ Conventions
   convention link ``i`` when axes ``i`` and ``i + 1`` are parallel, in the modified
   convention link ``i + 1``. :attr:`URDFChain.hayati_links` lists them (1-based).
 * Per body, :attr:`URDFChain.link_offsets` holds the constant ``T_DHk_linkk`` between DH
-  frame ``k`` and the URDF link frame moved by joint ``k`` (``k = 0``: the base link).
+  frame ``k`` and the URDF link frame moved by joint ``k`` (``k = 0``: the base link);
+  :attr:`URDFChain.link_poses` the path links' poses in the root frame at q = 0.
 
 Continuous joints (``nq = 2`` in Pinocchio) are one revolute DH joint; use
 :meth:`URDFChain.pinocchio_configuration` to build Pinocchio configurations.
@@ -64,9 +71,9 @@ class URDFChain:
     """A serial chain of a URDF with its exact DH model (immutable).
 
     Attributes:
-        model: The DH model; world = base link frame, ``joint_names`` = URDF joint names,
-            ``joint_limits`` from the URDF (``+-inf`` for continuous joints).
-        base_link: Name of the base link (the DH world frame).
+        model: The DH model; world = the URDF root link frame, ``joint_names`` = URDF joint
+            names, ``joint_limits`` from the URDF (``+-inf`` for continuous joints).
+        base_link: Name of the chain's base link (the parent of its first joint).
         tip: The tip frame as requested (a link or a joint name).
         tip_link: The URDF link whose frame is the tip (``model.tool`` ends there).
         joint_names: URDF names of the n moving joints of the chain, base to tip.
@@ -78,12 +85,15 @@ class URDFChain:
             joint i).
         link_offsets: ``T_DHk_linkk``, shape (n + 1, 4, 4): pose of the URDF link moved by
             joint k (the child of joint k; k = 0: the base link) in DH frame k.
-        link_poses: Pose of each path link in the base link frame at q = 0, shape
+        link_poses: Pose of each path link in the URDF root frame at q = 0, shape
             (len(path_links), 4, 4).
         hayati_links: 1-based indices of the links that use Hayati's variant.
         urdf_text: The source URDF XML text (verbatim).
         urdf_path: The source file, or None when built from a string.
         package_dirs: Directories to resolve ``package://`` mesh paths.
+        root_link: The URDF root link above the base link (the DH world frame).
+        base_link_pose: ``T_root_baselink`` (4, 4): the base link in the root frame, the
+            joints in between at zero (identity when the base link is the root).
     """
 
     model: DHModel
@@ -102,6 +112,8 @@ class URDFChain:
     urdf_text: str = field(repr=False)
     urdf_path: Path | None = None
     package_dirs: tuple[str, ...] = ()
+    root_link: str = ""
+    base_link_pose: FloatArray = field(default_factory=lambda: np.eye(4), repr=False)
 
     def __repr__(self) -> str:
         src = self.urdf_path.name if self.urdf_path else "<string>"
@@ -206,7 +218,11 @@ class URDFChain:
         return out
 
     def pinocchio_tip_poses(self, q: ArrayLike) -> FloatArray:
-        """Reference loop: Pinocchio's ``T_baselink_tip`` (M, 4, 4) for joint values (M, n)."""
+        """Reference loop: Pinocchio's ``oMf[tip]`` = ``T_root_tip`` (M, 4, 4) for joint values (M, n).
+
+        Joints off the chain are at Pinocchio's neutral value; this equals
+        ``forward_kinematics(self.model, q)``.
+        """
         import pinocchio as pin
 
         pm = self.pinocchio_model()
@@ -215,8 +231,7 @@ class URDFChain:
         out = np.empty((Q.shape[0], 4, 4))
         for m in range(Q.shape[0]):
             pin.framesForwardKinematics(pm, data, Q[m])
-            T_b = data.oMf[self.base_frame_id].homogeneous
-            out[m] = se3.inverse(T_b) @ data.oMf[self.tip_frame_id].homogeneous
+            out[m] = data.oMf[self.tip_frame_id].homogeneous
         return out
 
 
@@ -243,6 +258,21 @@ def _resolve_tip(tree: URDFTree, tip: str) -> str:
     raise _not_found(tip, [*tree.links, *tree.joints], "tip link or joint", tree.source)
 
 
+def _root_pose(tree: URDFTree, link: str) -> tuple[str, FloatArray]:
+    """The root link above ``link`` and ``T_root_link`` (4, 4), the joints in between at zero.
+
+    Zero is Pinocchio's neutral value of every joint type (a ``floating`` or ``planar``
+    joint at the identity, a continuous joint at ``(cos, sin) = (1, 0)``), so the pose equals
+    Pinocchio's ``oMf[link]`` at ``pinocchio.neutral`` of a fixed-base model.
+    """
+    T = np.eye(4)
+    path = tree.path_to(link)
+    for jn in path:
+        T = T @ tree.joints[jn].origin
+    root = tree.joints[path[0]].parent if path else link
+    return root, T
+
+
 def dh_from_urdf(
     urdf: str | os.PathLike[str],
     tip: str,
@@ -259,7 +289,8 @@ def dh_from_urdf(
     Args:
         urdf: Path to a URDF file, or the URDF XML text itself.
         tip: The tip frame: a link name, or a joint name (its child link's frame).
-        base: The base link (the DH world frame); default: the root link of the tree.
+        base: The chain's base link; default: the root link of the tree. The DH world
+            frame is the root link in any case (joints above ``base`` at zero).
         package_dirs: Directories for ``package://`` mesh paths (kept for viewers).
         convention: ``"standard"`` (default) or ``"modified"`` DH.
         parallel_tolerance: Angle [rad] below which consecutive axes count as parallel
@@ -269,8 +300,8 @@ def dh_from_urdf(
 
     Returns:
         A :class:`URDFChain` whose ``model`` has the URDF's forward kinematics:
-        ``T_baselink_tip(q) = forward_kinematics(chain.model, q)`` with ``q`` the URDF joint
-        values of ``chain.joint_names``.
+        ``T_root_tip(q) = forward_kinematics(chain.model, q)`` (Pinocchio's ``oMf[tip]``)
+        with ``q`` the URDF joint values of ``chain.joint_names``, joints off the chain at 0.
 
     Raises:
         URDFError: Missing file, malformed XML, tip not below base, a mimic joint or an
@@ -352,15 +383,25 @@ def dh_from_urdf(
         joint_limits=limits,
         name=name if name is not None else tree.name,
     )
+    # the DH frames were fitted in the base link frame (so the DH table does not depend on
+    # where the base link sits); the model's world frame is the URDF root: every pose below
+    # is in the root frame, with the joints between the root and the base link at zero
+    root_link, T_root_base = _root_pose(tree, base)
+    model = model.replace(base=T_root_base @ T_base)
+    poses_arr = T_root_base @ poses_arr
+    child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
+    T_tip = poses_arr[-1]
     frames = dh_frames(model)
     model = model.replace(tool=se3.inverse(frames[-1]) @ T_tip)
     offsets = np.empty((len(moving) + 1, 4, 4))
-    offsets[0] = se3.inverse(frames[0])
+    offsets[0] = se3.inverse(frames[0]) @ T_root_base
     for i, j in enumerate(moving):
         offsets[i + 1] = se3.inverse(frames[i + 1]) @ child_pose[j.child]
     return URDFChain(
         model=model,
         base_link=base,
+        root_link=root_link,
+        base_link_pose=T_root_base,
         tip=tip,
         tip_link=tip_link,
         joint_names=model.joint_names,

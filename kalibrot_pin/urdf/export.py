@@ -9,7 +9,8 @@ verbatim; yourdfpy's writer would drop several of these tags.
 
 How the calibrated geometry is mapped onto the URDF:
 
-* the base link stays the world frame; links before the first moving joint do not move;
+* the URDF root stays the world frame (as in :func:`~kalibrot_pin.urdf.dh_from_urdf`); the
+  links above the chain's base link and those before its first moving joint do not move;
 * every URDF link moved by joint ``k`` keeps its pose relative to the frame right after
   joint ``k``'s elementary motion (:func:`kalibrot_pin.urdf.joint_frames`), whose z axis is
   the joint axis line: so each joint axis still passes through its child link origin and
@@ -74,7 +75,7 @@ def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
 
 # ----------------------------------------------------------------------------- export
 def calibrated_link_poses(chain: URDFChain, calibrated: DHModel) -> tuple[FloatArray, FloatArray]:
-    """Calibrated poses (in the base link frame, q = 0) of the chain's path links.
+    """Calibrated poses (in the URDF root frame, q = 0) of the chain's path links.
 
     Returns:
         ``(poses, tip_residual)``: poses (L, 4, 4) of :attr:`URDFChain.path_links`, and the
@@ -130,11 +131,11 @@ def calibrated_urdf_text(
     Args:
         chain: The chain the calibration started from (:func:`~kalibrot_pin.urdf.dh_from_urdf`).
         calibrated: The calibrated DH model: ``chain.model`` with new parameters, base and
-            tool (same joints, convention and Hayati links; world frame = the base link).
-        measurement_frame: Optional ``T_meas_base`` (4, 4): pose of the chain's base link in
-            the measurement frame. Adds a link ``measurement_frame`` as the new root, with a
-            fixed joint ``measurement_frame_joint`` to the old root (joints between the root
-            and the base link are taken at zero).
+            tool (same joints, convention and Hayati links; world frame = the URDF root).
+        measurement_frame: Optional ``T_meas_root`` (4, 4): pose of the URDF root link in
+            the measurement frame (``CalibrationResult.measurement_frame``). Adds a link
+            ``measurement_frame`` as the new root, with a fixed joint
+            ``measurement_frame_joint`` to the old root.
         markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
             calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
 
@@ -177,16 +178,13 @@ def calibrated_urdf_text(
     head: list[str] = []
     tail: list[str] = []
     if measurement_frame is not None:
-        T_mb = _check_rigid(measurement_frame, "`measurement_frame`")
+        T_mr = _check_rigid(measurement_frame, "`measurement_frame`")
         roots = tree.roots
         if len(roots) != 1:
             raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; cannot add a parent")
         if MEASUREMENT_FRAME_LINK in existing:
             raise URDFError(f"{source}: a link named {MEASUREMENT_FRAME_LINK!r} already exists")
-        T_root_base = np.eye(4)
-        for jn in tree.path_to(chain.base_link):
-            T_root_base = T_root_base @ tree.joints[jn].origin
-        xyz, rpy = origin_attributes(T_mb @ se3.inverse(T_root_base))
+        xyz, rpy = origin_attributes(T_mr)
         head.append(
             f'\n  <link name="{MEASUREMENT_FRAME_LINK}"/>\n'
             f'  <joint name="{MEASUREMENT_FRAME_LINK}_joint" type="fixed">\n'
@@ -252,7 +250,7 @@ def write_calibrated_urdf(
         chain: The chain the calibration started from.
         calibrated: The calibrated DH model.
         path: Output file; never the chain's input URDF.
-        measurement_frame: Optional ``T_meas_base`` (4, 4), see :func:`calibrated_urdf_text`.
+        measurement_frame: Optional ``T_meas_root`` (4, 4), see :func:`calibrated_urdf_text`.
         markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
         force: Overwrite an existing output file.
 
