@@ -408,6 +408,223 @@ def test_evaluate_bad_result_file(
     )
 
 
+# ---------------------------------------------- evaluate trusts nothing (issue 12, item 2)
+@pytest.fixture(scope="module")
+def ur5_result(ur5_csv: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """A UR5 calibration through the CLI: metres, and the same data in millimetres."""
+    folder = tmp_path_factory.mktemp("ur5 result")
+    data = read_measurements(ur5_csv)
+    mm_csv = write_measurements(folder / "train_mm.csv", data, length_unit="mm")
+    rng = np.random.default_rng(3)
+    with_rot = simulate_measurements(
+        load_robot_chain("ur5").model,
+        random_configurations(load_robot_chain("ur5").model, 30, rng),
+        orientation=True,
+    )
+    ori_csv = write_measurements(folder / "orientations.csv", with_rot)
+    paths = {"csv": ur5_csv, "mm_csv": mm_csv, "ori_csv": ori_csv}
+    for tag, csv, unit in (("", ur5_csv, "m"), ("_mm", mm_csv, "mm")):
+        out, res = folder / f"cal{tag}.urdf", folder / f"R{tag}.json"
+        args = ["calibrate", "--robot", "ur5", "--data", csv, "--length-unit", unit]
+        assert main([str(a) for a in [*args, "--out", out, "--result", res, "--quiet"]]) == 0
+        paths[f"urdf{tag}"], paths[f"result{tag}"] = out, res
+    return paths
+
+
+def _rms(capsys: pytest.CaptureFixture[str], *args: object) -> float:
+    code, out, err = run(capsys, "evaluate", *args, "--json")
+    assert code == 0, err
+    return float(json.loads(out)["position_rms"])
+
+
+def test_evaluate_takes_tip_units_and_robot_from_result(
+    ur5_result: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Millimetres without --length-unit (1408978 mm before), no --tip, no robot option."""
+    r = ur5_result
+    train = json.loads(r["result_mm"].read_text(encoding="utf-8"))["train"]["position_rms"]
+    assert train < 1.3 * np.sqrt(3) * 5e-5
+    assert _rms(capsys, "--result", r["result_mm"], "--data", r["mm_csv"]) == pytest.approx(
+        train, rel=1e-9
+    )
+    assert _rms(capsys, "--urdf", r["urdf_mm"], "--result", r["result_mm"], "--data",
+                r["mm_csv"]) == pytest.approx(train, rel=1e-9)  # fmt: skip
+    # --robot ur5 is the robot RESULT.json was calibrated from: its calibrated model is used
+    assert _rms(capsys, "--robot", "ur5", "--result", r["result_mm"], "--data",
+                r["mm_csv"]) == pytest.approx(train, rel=1e-9)  # fmt: skip
+    payload = json.loads(r["result_mm"].read_text(encoding="utf-8"))
+    assert payload["units"]["input_length_unit"] == "mm"
+    assert payload["units"]["input_angle_unit"] == "rad"
+
+
+@pytest.mark.parametrize(
+    "args, fragments",
+    [
+        (  # millimetres read as metres (the data checks of calibrate)
+            ["--result", "{result}", "--data", "{mm_csv}"],
+            ["train_mm.csv: positions look like millimetres read as metres"],
+        ),
+        (  # w-first quaternions (144.7 deg before)
+            ["--result", "{result}", "--data", "{wfirst}"],
+            ["look like (w, x, y, z) given as (x, y, z, w)"],
+        ),
+        (  # a wrong --tip (106 mm before)
+            [
+                "--urdf",
+                "{urdf}",
+                "--tip",
+                "wrist_3_link",
+                "--result",
+                "{result}",
+                "--data",
+                "{csv}",
+            ],
+            ["--tip wrist_3_link disagrees with", "robot.tip is 'tool0'", "mm and 90 deg off"],
+        ),
+        (
+            ["--result", "{result_mm}", "--data", "{mm_csv}", "--length-unit", "m"],
+            ["--length-unit m disagrees with", "units.input_length_unit is 'mm'"],
+        ),
+        (
+            ["--robot", "panda", "--result", "{result}", "--data", "{csv}"],
+            ["--robot panda disagrees with", "robot.source is 'robot:ur5'"],
+        ),
+        (  # the nominal URDF file: neither RESULT.json's robot (robot:ur5) nor calibrated
+            ["--urdf", "{nominal}", "--result", "{result}", "--data", "{csv}"],
+            ["is neither the calibrated model of", "nor its robot.source 'robot:ur5'"],
+        ),
+        (
+            [
+                "--urdf",
+                "{urdf}",
+                "--convention",
+                "modified",
+                "--result",
+                "{result}",
+                "--data",
+                "{csv}",
+            ],  # fmt: skip
+            ["--convention modified disagrees with", "model.convention is 'standard'"],
+        ),
+        (
+            ["--result", "{result}", "--data", "{csv}", "--base", "shoulder_link"],
+            ["--base shoulder_link disagrees with", "robot.base_link is 'base_link'"],
+        ),
+    ],
+    ids=["mm", "w-first", "tip", "unit", "robot", "nominal-urdf", "convention", "base"],
+)
+def test_evaluate_refuses_wrong_data_and_disagreeing_options(
+    args: list[str],
+    fragments: list[str],
+    ur5_result: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    text = ur5_result["ori_csv"].read_text(encoding="utf-8").splitlines()
+    header = text[0].split(",")
+    order = [header.index(c) for c in ("qw", "qx", "qy", "qz")]
+    cols = [header.index(c) for c in ("qx", "qy", "qz", "qw")]
+    rows = []
+    for line in text[1:]:
+        cells = line.split(",")
+        values = [cells[i] for i in order]
+        for i, v in zip(cols, values, strict=True):
+            cells[i] = v
+        rows.append(",".join(cells))
+    wfirst = tmp_path / "wfirst.csv"
+    wfirst.write_text("\n".join([text[0], *rows]) + "\n", encoding="utf-8")
+    nominal = str(load_robot_chain("ur5").urdf_path)
+    names = {k: str(v) for k, v in ur5_result.items()}
+    argv = [a.format(wfirst=wfirst, nominal=nominal, **names) for a in args]
+    assert_error(run(capsys, "evaluate", *argv), *fragments)
+
+
+def _edit(payload: dict, key: str, value: object) -> None:
+    """Set ``payload[key]`` for a dotted key with [i] indices (value None: delete)."""
+    import re
+
+    parts = [int(p) if p.isdigit() else p for p in re.findall(r"[^.\[\]]+", key)]
+    obj = payload
+    for p in parts[:-1]:
+        obj = obj[p]
+    if value is None:
+        del obj[parts[-1]]
+    else:
+        obj[parts[-1]] = value
+
+
+RESULT_EDITS = [
+        ("measurement_frame.xyz", [True, False, True],
+         "measurement_frame.xyz[0]: expected a number, got true"),
+        ("measurement_frame.xyz.0", 1e300,
+         "measurement_frame.xyz[0]: 1e+300 m is out of range (at most 1e+06 m)"),
+        ("measurement_frame.xyz.1", "HUGE",
+         "measurement_frame.xyz[1]: number out of range"),
+        ("markers.0.quat_xyzw", [0.5, 0.5, 0.5, 1.2],
+         "markers[0].quat_xyzw: not a unit quaternion (norm 1.47986)"),
+        ("measurement_frame.quat_xyzw", "0 0 0 1",
+         "measurement_frame.quat_xyzw: expected a list of 4 numbers, got '0 0 0 1'"),
+        ("measurement_frame", None, "measurement_frame: missing"),
+        ("markers", [], "markers: expected a non-empty list of poses, got a list of 0"),
+        ("model.base", [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
+         "model.base: not a rigid transform"),
+        ("model.params.0.2", "NAN", "model.params[0][2]: expected a finite number, got nan"),
+        ("model.hayati.0", 1, "model.hayati[0]: expected true or false, got 1"),
+        ("model.joint_types.0", "hinge",
+         "model.joint_types[0]: expected one of revolute, prismatic, got 'hinge'"),
+        ("model.params.1", [0, 0, 0], "model.params[1]: expected [d or beta, theta, a, alpha]"),
+        ("units.input_length_unit", "inch",
+         "units.input_length_unit: expected one of m, cm, mm, got 'inch'"),
+        ("robot.joint_names.0", "q1", "robot.joint_names: ['q1', "),
+        ("robot.tip", 3, "robot.tip: expected a non-empty string, got 3"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "key, value, message", RESULT_EDITS, ids=[f"{k}={v}"[:40] for k, v, _ in RESULT_EDITS]
+)
+def test_evaluate_validates_every_result_field(
+    key: str,
+    value: object,
+    message: str,
+    ur5_result: dict[str, Path],
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Booleans in the xyz (1411 mm before), 1e300 (inf mm), NaN, huge integers, ..."""
+    payload = json.loads(ur5_result["result"].read_text(encoding="utf-8"))
+    _edit(payload, key, value)
+    text = json.dumps(payload)
+    text = text.replace('"HUGE"', "1" + "0" * 400).replace('"NAN"', "NaN")
+    bad = tmp_path / "R.json"
+    bad.write_text(text, encoding="utf-8")
+    args = ["--result", bad, "--data", ur5_result["csv"]]
+    assert_error(run(capsys, "evaluate", *args), f"{bad}: {message}")
+    assert_error(run(capsys, "evaluate", "--urdf", ur5_result["urdf"], *args), f"{bad}: {message}")
+
+
+def test_evaluate_marker_count_and_moved_sensor(
+    ur5_result: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    payload = json.loads(ur5_result["result"].read_text(encoding="utf-8"))
+    two = dict(payload, markers=payload["markers"] * 2)
+    bad = tmp_path / "two.json"
+    bad.write_text(json.dumps(two), encoding="utf-8")
+    assert_error(
+        run(capsys, "evaluate", "--result", bad, "--data", ur5_result["csv"]),
+        "has 1 markers but --result",
+        "has 2",
+    )
+    # a sensor that moved 0.3 m since the calibration: the errors are reported, with a warning
+    moved = json.loads(json.dumps(payload))
+    moved["measurement_frame"]["xyz"][0] += 0.3
+    path = tmp_path / "moved.json"
+    path.write_text(json.dumps(moved), encoding="utf-8")
+    code, out, err = run(capsys, "evaluate", "--result", path, "--data", ur5_result["csv"])
+    assert code == 0 and "position RMS 300." in out
+    assert "kalibrot-pin: warning:" in err and "registered afresh on these data" in err
+
+
 def test_data_rows_are_read_back(ur5_csv: Path) -> None:
     """The fixture CSV (non-ASCII path) reads back with file line numbers 2..81."""
     data = read_measurements(ur5_csv)

@@ -43,11 +43,18 @@ class _Robot:
 
 
 def _add_robot_options(
-    p: argparse.ArgumentParser, *, tip_required: bool = False, dataset: bool = False
+    p: argparse.ArgumentParser,
+    *,
+    tip_required: bool = False,
+    dataset: bool = False,
+    optional: str | None = None,
 ) -> None:
+    """The robot options; ``optional``: the title's note when none of them is required."""
     title = "robot (one of --urdf, --robot, --dh" + (", or --dataset)" if dataset else ")")
+    if optional is not None:
+        title = f"robot (at most one of --urdf, --robot, --dh; {optional})"
     g = p.add_argument_group(title)
-    src = g.add_mutually_exclusive_group(required=not dataset)
+    src = g.add_mutually_exclusive_group(required=not dataset and optional is None)
     src.add_argument("--urdf", type=Path, metavar="FILE", help="a URDF file")
     src.add_argument(
         "--robot", metavar="NAME", help="an example-robot-data robot (ur5, panda, kinova, ...)"

@@ -62,7 +62,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "convention and CSV units default to those of RESULT.json; a robot option must be "
         "RESULT.json's robot or reproduce its calibrated model (the calibrated URDF).",
     )
-    _add_robot_options(ev)
+    _add_robot_options(ev, optional="default: the calibrated model of RESULT.json")
     ev.set_defaults(convention=None)  # None: RESULT.json's
     ev.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
     ev.add_argument("--data", type=Path, required=True, metavar="TEST.csv")
@@ -387,11 +387,17 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: _Saved, q: Any)
     dp, dr = _max_pose_gap(robot.model, saved.model, q)
     if dp <= MATCH_TOL and dr <= MATCH_TOL:
         return  # the calibrated URDF / DH file of this result
+    gap = f"{dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg"
+    if args.tip is not None and saved.tip is not None and args.tip != saved.tip:
+        raise ProblemError(
+            f"--tip {args.tip} disagrees with {args.result}: robot.tip is {saved.tip!r} (the "
+            f"chain to {args.tip!r} is up to {gap} off its calibrated model on {args.data})"
+        )
     src = "" if saved.source is None else f" nor its robot.source {saved.source!r}"
     raise ProblemError(
         f"{what} is neither the calibrated model of {args.result}{src}: their tip poses differ "
-        f"by up to {dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg on {args.data}; give the "
-        "calibrated URDF written with this result (and its tip), or no robot option"
+        f"by up to {gap} on {args.data}; give the calibrated URDF written with this result "
+        "(and its tip), or no robot option"
     )
 
 
@@ -410,6 +416,16 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
                 )
             _agree(value, known, option, args.result, key)
         return None
+    option, value = _robot_option(args) or ("", "")
+    if (
+        option == "--robot"
+        and saved.source is not None
+        and saved.source.startswith("robot:")
+        and not _is_saved_robot(option, value, saved)
+    ):
+        raise ProblemError(
+            f"--robot {value} disagrees with {args.result}: robot.source is {saved.source!r}"
+        )
     explicit_tip = args.tip is not None
     if args.dh is None:
         if not explicit_tip:

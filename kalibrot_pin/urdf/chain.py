@@ -289,8 +289,10 @@ def dh_from_urdf(
     Args:
         urdf: Path to a URDF file, or the URDF XML text itself.
         tip: The tip frame: a link name, or a joint name (its child link's frame).
-        base: The chain's base link; default: the root link of the tree. The DH world
-            frame is the root link in any case (joints above ``base`` at zero).
+        base: The chain's base link; default: the root link of the tree, or the child of a
+            ``floating`` / ``planar`` root joint (one with no moving joint above it). The DH
+            world frame is the root link in any case (joints above ``base`` at zero, a
+            free-flyer at the identity).
         package_dirs: Directories for ``package://`` mesh paths (kept for viewers).
         convention: ``"standard"`` (default) or ``"modified"`` DH.
         parallel_tolerance: Angle [rad] below which consecutive axes count as parallel
@@ -323,6 +325,15 @@ def dh_from_urdf(
         if len(roots) != 1:
             raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; pass `base`")
         base = roots[0]
+        # a floating (free-flyer) or planar ROOT joint (no moving joint above it) cannot be
+        # in a serial chain: by default the chain starts below it, the joint at the identity
+        # (Pinocchio's neutral)
+        for jn in tree.path_to(tip_link):
+            jtype = tree.joints[jn].type
+            if jtype in MOVING_TYPES:
+                break
+            if jtype in ("floating", "planar"):
+                base = tree.joints[jn].child
     elif base not in tree.links:
         raise _not_found(base, tree.links, "base link", source)
     full = tree.path_to(tip_link)
