@@ -108,7 +108,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument(
         "--measurement-frame",
         choices=("estimate", "identity"),
-        help="estimate the sensor frame (default) or take it as the robot base frame",
+        help="estimate the sensor frame (default) or take it as the robot's world frame (the "
+        "URDF root link)",
     )
     cal.add_argument(
         "--markers",

@@ -48,6 +48,15 @@ def _cmd_dh(args: argparse.Namespace) -> int:
             f"{d:>12.6f} {th:>12.6f} {a:>12.6f} {al:>12.6f}{tag}"
         )
     np.set_printoptions(precision=6, suppress=True)
+    chain = robot.chain
+    if chain is not None and chain.base_link == chain.root_link:
+        print(f"world frame: the URDF root link {chain.root_link!r} (the chain's base link)")
+    elif chain is not None:
+        print(
+            f"world frame: the URDF root link {chain.root_link!r}; the chain's base link "
+            f"{chain.base_link!r} in it (T_world_base, joints in between at 0):"
+        )
+        print(np.array2string(chain.base_link_pose))
     print("base (T_world_0):")
     print(np.array2string(model.base))
     print("tool (T_n_tool):")

@@ -64,6 +64,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     _add_robot_options(ev, optional="default: the calibrated model of RESULT.json")
     ev.set_defaults(convention=None)  # None: RESULT.json's
+    defaults = {
+        "tip": "tip link or frame of the chain (default: RESULT.json's robot.tip)",
+        "base": "base link of the chain (default: RESULT.json's robot.base_link)",
+        "convention": "DH convention of a URDF chain (default: RESULT.json's model.convention)",
+    }
+    for action in ev._actions:
+        action.help = defaults.get(action.dest, action.help)
     ev.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
     ev.add_argument("--data", type=Path, required=True, metavar="TEST.csv")
     ev.add_argument(
