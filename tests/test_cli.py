@@ -16,7 +16,12 @@ import numpy as np
 import pytest
 
 from kalibrot_pin.cli import main
-from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data import (
+    MeasurementSet,
+    perturb_model,
+    random_configurations,
+    simulate_measurements,
+)
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.urdf import load_robot_chain
 
@@ -623,6 +628,35 @@ def test_evaluate_marker_count_and_moved_sensor(
     code, out, err = run(capsys, "evaluate", "--result", path, "--data", ur5_result["csv"])
     assert code == 0 and "position RMS 300." in out
     assert "kalibrot-pin: warning:" in err and "registered afresh on these data" in err
+
+
+def test_evaluate_orientations_only(
+    ur5_result: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A CSV with orientations and no point: the first marker pose carries the rotation."""
+    full = read_measurements(ur5_result["ori_csv"])
+    M = full.n_samples
+    data = MeasurementSet(full.q, full.joint_names, np.zeros((M, 0, 3)), rotations=full.rotations)
+    assert data.n_markers == 0
+    csv = write_measurements(tmp_path / "rotations.csv", data)
+    code, out, err = run(capsys, "evaluate", "--result", ur5_result["result"], "--data", csv)
+    assert code == 0, err
+    assert "rotation RMS" in out and "position RMS" not in out
+
+
+def test_dh_prints_the_world_frame(capsys: pytest.CaptureFixture[str]) -> None:
+    """``dh --robot kinova``: the world is the root 'base'; base = T_root_DH0."""
+    code, out, _ = run(capsys, "dh", "--robot", "kinova")
+    assert code == 0
+    assert (
+        "world frame: the URDF root link 'base'; the chain's base link 'j2s6s200_link_base'" in out
+    )
+    block = out.split("base (T_world_0):\n")[1].split("tool")[0]
+    rows = [line.strip(" []").split() for line in block.strip().splitlines()]
+    printed = np.array([[float(v) for v in r] for r in rows])
+    np.testing.assert_allclose(printed, load_robot_chain("kinova").model.base, atol=1e-6)
+    code, out, _ = run(capsys, "dh", "--robot", "panda")
+    assert "world frame: the URDF root link 'panda_link0' (the chain's base link)" in out
 
 
 def test_data_rows_are_read_back(ur5_csv: Path) -> None:

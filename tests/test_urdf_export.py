@@ -43,7 +43,7 @@ def perturbed(model: DHModel, seed: int, scale: float = 1e-2) -> DHModel:
 
 
 def pin_tip_poses(text: str, chain: URDFChain, q: np.ndarray, tip: str | None = None) -> np.ndarray:
-    """Pinocchio T_base_tip of a URDF text, through a fresh chain on that text."""
+    """Pinocchio T_root_tip (oMf[tip]) of a URDF text, through a fresh chain on that text."""
     other = dh_from_urdf(text, tip or chain.tip_link, chain.base_link)
     return other.pinocchio_tip_poses(q)
 

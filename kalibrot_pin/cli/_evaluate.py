@@ -501,7 +501,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         orientation=orient,
         estimate=[],
         measurement_frame=saved.frame,
-        markers=[np.asarray(T) for T in saved.markers],
+        # orientations only: the first pose carries the tracked frame's rotation
+        markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,
     )
     diagnosis = check_data(problem, data)  # unit slips, quaternion order, swapped joints

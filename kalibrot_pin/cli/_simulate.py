@@ -31,7 +31,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     sim.add_argument(
         "--frame",
         metavar="X,Y,Z,R,P,Y",
-        help="sensor frame: pose of the base in the sensor [m, rad]",
+        help="sensor frame: pose of the robot's world frame (the URDF root link) in the sensor "
+        "[m, rad]",
     )
     sim.add_argument("--marker", metavar="X,Y,Z", help="marker position in the tip frame [m]")
     sim.add_argument(
