@@ -469,7 +469,6 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
 
 # ------------------------------------------------------------------------------ command
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    import numpy as np
 
     from kalibrot_pin.analysis import check_data
     from kalibrot_pin.problem import CalibrationProblem
