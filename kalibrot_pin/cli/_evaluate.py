@@ -446,7 +446,7 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
     if (
         robot.chain is not None
         and not explicit_tip
-        and f'"{calibrated_tip}"' in robot.chain.urdf_text
+        and any(f"{c}{calibrated_tip}{c}" in robot.chain.urdf_text for c in "\"'")
     ):
         # a tip that is the child of the last moving joint got a "<tip>_calibrated" link
         # carrying the calibrated tool in the calibrated URDF: use it when it is there
