@@ -630,6 +630,30 @@ def test_evaluate_marker_count_and_moved_sensor(
     assert "kalibrot-pin: warning:" in err and "registered afresh on these data" in err
 
 
+def test_evaluate_library_file_checks_a_robot_option_against_its_model(
+    ur5_result: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A to_dict() file names no robot: a robot option must reproduce its model."""
+    payload = json.loads(ur5_result["result"].read_text(encoding="utf-8"))
+    for key in ("robot", "units", "root_link", "measurement_frame_base_link"):
+        del payload[key]
+    lib = tmp_path / "library.json"
+    lib.write_text(json.dumps(payload), encoding="utf-8")
+    csv = ur5_result["csv"]
+    rms = _rms(capsys, "--result", lib, "--data", csv)
+    assert _rms(capsys, "--urdf", ur5_result["urdf"], "--tip", "tool0", "--result", lib,
+                "--data", csv) == pytest.approx(rms, rel=1e-9)  # fmt: skip
+    assert_error(
+        run(capsys, "evaluate", "--robot", "ur5", "--result", lib, "--data", csv),
+        "--robot ur5 (chain 'base_link' -> 'tool0') is not the calibrated model of",
+        "their tip poses differ by up to",
+    )
+    assert_error(
+        run(capsys, "evaluate", "--tip", "tool0", "--result", lib, "--data", csv),
+        "names no robot.tip",
+    )
+
+
 def test_evaluate_orientations_only(
     ur5_result: dict[str, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -401,8 +401,9 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: _Saved, q: Any)
             f"chain to {args.tip!r} is up to {gap} off its calibrated model on {args.data})"
         )
     src = "" if saved.source is None else f" nor its robot.source {saved.source!r}"
+    neither = "is not" if saved.source is None else "is neither"
     raise ProblemError(
-        f"{what} is neither the calibrated model of {args.result}{src}: their tip poses differ "
+        f"{what} {neither} the calibrated model of {args.result}{src}: their tip poses differ "
         f"by up to {gap} on {args.data}; give the calibrated URDF written with this result "
         "(and its tip), or no robot option"
     )
