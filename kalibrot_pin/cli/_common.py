@@ -43,11 +43,18 @@ class _Robot:
 
 
 def _add_robot_options(
-    p: argparse.ArgumentParser, *, tip_required: bool = False, dataset: bool = False
+    p: argparse.ArgumentParser,
+    *,
+    tip_required: bool = False,
+    dataset: bool = False,
+    optional: str | None = None,
 ) -> None:
+    """The robot options; ``optional``: the title's note when none of them is required."""
     title = "robot (one of --urdf, --robot, --dh" + (", or --dataset)" if dataset else ")")
+    if optional is not None:
+        title = f"robot (at most one of --urdf, --robot, --dh; {optional})"
     g = p.add_argument_group(title)
-    src = g.add_mutually_exclusive_group(required=not dataset)
+    src = g.add_mutually_exclusive_group(required=not dataset and optional is None)
     src.add_argument("--urdf", type=Path, metavar="FILE", help="a URDF file")
     src.add_argument(
         "--robot", metavar="NAME", help="an example-robot-data robot (ur5, panda, kinova, ...)"
@@ -204,24 +211,3 @@ def _ints(value: str | None, option: str) -> list[int] | None:
     if not out or any(v < 1 for v in out):
         raise ProblemError(f"{option}: expected comma-separated positive integers, got {value!r}")
     return out
-
-
-def _root_from_base(robot: _Robot) -> Any:
-    """``T_root_base`` (4, 4): pose of the chain's base link in the URDF root link, or None.
-
-    Joints off the chain are at Pinocchio's neutral value. None for a bare DH model (no
-    URDF: the measurement frame is then the pose of the DH world frame).
-    """
-    if robot.chain is None:
-        return None
-    import numpy as np
-
-    from kalibrot_pin.urdf import parse_urdf
-
-    # compose the joint origins from the root down to the base link (moving joints at zero,
-    # which is Pinocchio's neutral value for them): no Pinocchio model needed
-    tree = parse_urdf(robot.chain.urdf_text, robot.chain.source)
-    T = np.eye(4)
-    for name in tree.path_to(robot.chain.base_link):
-        T = T @ tree.joints[name].origin
-    return T
