@@ -165,7 +165,7 @@ def test_the_plane_tangent_is_the_derivative_of_its_retraction():
 
 
 def test_the_registries_name_every_kind():
-    assert set(MEASUREMENT_TYPES) == {"sensor", "fixed_point", "distance", "plane"}
+    assert set(MEASUREMENT_TYPES) == {"sensor", "fixed_point", "distance", "plane", "prior"}
     assert set(BLOCK_TYPES) == {"dh", "pose", "rotation", "point", "plane"}
     for kind, cls in MEASUREMENT_TYPES.items():
         assert cls.kind == kind
@@ -311,7 +311,7 @@ def test_one_set_may_mix_a_tracker_and_fixed_points():
     assert problem.gauge == {}  # the tracker fixes the world and the scale
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(model, data)
+        res = calibrate(model, data, weights="unit")  # noise-free: no noise level to weigh by
     assert res.success
     assert res.train_errors.position_rms < 1e-9
     assert res.train_errors.consistency < 1e-9

@@ -48,7 +48,7 @@ def calibrated():
     train, test = data.split(0.25, rng=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # rank deficiency is expected (base/tool vs DH)
-        result = calibrate(nominal, train, test=test, solver="qp")
+        result = calibrate(nominal, train, test=test, solver="qp", weights="unit")
     truth = dict(zip(nominal.parameter_names, true.vector, strict=True))
     return nominal, result, train, test, truth
 

@@ -66,8 +66,8 @@ def test_noise_weights_restore_the_position_accuracy():
     sp, so = 1e-4, 5e-2
     true = _truth(3)
     train, test = _data(true, 300, 4, sp, so), _data(true, 300, 5, sp, so)
-    unit = _quiet(NOMINAL, train, test=test)
-    auto = _quiet(NOMINAL, train, test=test, auto_weights=True)
+    unit = _quiet(NOMINAL, train, test=test, weights="unit")
+    auto = _quiet(NOMINAL, train, test=test)  # noise-level weights by default
     floor = np.sqrt(3) * sp
     assert unit.test_errors.position_rms > 3 * floor
     assert auto.test_errors.position_rms <= 1.10 * floor
@@ -79,7 +79,7 @@ def test_position_only_data_is_one_group():
     rng = np.random.default_rng(7)
     q = rng.uniform(-2.5, 2.5, size=(200, 6))
     data = simulate_measurements(true, q, measurement_frame=FRAME, noise_position=1e-4, rng=rng)
-    plain = _quiet(NOMINAL, data)
+    plain = _quiet(NOMINAL, data, auto_weights=False)
     auto = _quiet(NOMINAL, data, auto_weights=True)
     vc = auto.variance_components
     assert vc is not None and vc.groups == ("position",) and vc.rounds == 1
@@ -98,7 +98,9 @@ def test_the_result_records_the_weights_and_the_noise():
     assert vc["groups"] == ["position", "orientation"]
     assert d["weights"][3] == pytest.approx(vc["weights"][3])
     assert vc["weights"][3] == pytest.approx((vc["sigma"][0] / vc["sigma"][1]) ** 2, rel=0.03)
-    assert _quiet(NOMINAL, train, max_iter=2).to_dict()["variance_components"] is None
+    assert (
+        _quiet(NOMINAL, train, max_iter=2, weights="unit").to_dict()["variance_components"] is None
+    )
     line = [s for s in _quiet(NOMINAL, train, auto_weights=True).summary().splitlines()
             if "noise estimated" in s]  # fmt: skip
     assert len(line) == 1 and " m, orientation " in line[0] and " rad (" in line[0]

@@ -36,6 +36,7 @@ from kalibrot_pin.analysis.identifiability import (
     singular_values,
 )
 from kalibrot_pin.analysis.weighting import (
+    KNOWN_NOISE_FLOOR,
     MAX_ROUNDS,
     MIN_REDUNDANCY,
     WEIGHT_RTOL,
@@ -48,6 +49,7 @@ __all__ = [
     "DEFAULT_RANK_TOL",
     "EXTENT_RATIO",
     "IMPROVEMENT_RATIO",
+    "KNOWN_NOISE_FLOOR",
     "MAX_ROUNDS",
     "MAX_SAMPLES",
     "MIN_REDUNDANCY",

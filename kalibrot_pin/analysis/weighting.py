@@ -20,9 +20,11 @@ sum and ``red_g`` the group's share of the redundancy (the red_g add up to
 ``n_rows - n_estimated``). :func:`kalibrot_pin.calibrate` with ``auto_weights=True`` repeats
 calibrate -> estimate -> re-weight (``w_g <- w_g s_ref^2 / s_g^2``: the first group, the
 reference, keeps its weights, so the cost stays in its units) until the weights change by
-less than :data:`WEIGHT_RTOL`, which typically takes two or three rounds. A group whose
-redundancy is below :data:`MIN_REDUNDANCY` (a single known distance) carries no estimate
-of its own noise: its weight stays as given, relative to the reference.
+less than :data:`WEIGHT_RTOL`, which typically takes two or three rounds. Rows normalised by
+a given accuracy (a known distance, a prior: their noise is 1 by construction) get the
+reference's variance factor as weight, which makes the cost a posterior. Any other group
+whose redundancy is below :data:`MIN_REDUNDANCY` carries no estimate of its own noise: its
+weight stays as given.
 """
 
 from __future__ import annotations
@@ -48,6 +50,10 @@ MAX_ROUNDS = 8
 """Most calibrate -> re-weight rounds of ``auto_weights=True``."""
 MIN_REDUNDANCY = 1.0
 """Smallest redundancy share for which a group's noise level is estimated."""
+KNOWN_NOISE_FLOOR = 1e-12
+"""Smallest weight of the rows normalised by a given accuracy: the reference group's
+variance factor is not believed below (1 um)^2, so that a noise-free fit does not drop a
+known distance (the scale) or a prior."""
 
 
 @dataclass(frozen=True)
@@ -150,10 +156,13 @@ def variance_components(result: CalibrationResult, data: MeasurementSet) -> Vari
         sigmas.append(float(np.sqrt(s2 / float(w_ref))) if s2 == s2 else float("nan"))
         reds.append(red)
     new_w = w.copy()
+    known = {g for m in problem.measurements if m.known_noise for g in m.row_groups}
     if factors and np.isfinite(factors[0]) and factors[0] > 0:
         for g, f in zip(order[1:], factors[1:], strict=True):
-            if np.isfinite(f) and f > 0:
-                sel = np.array([group_of[c] == g for c in comps])
+            sel = np.array([group_of[c] == g for c in comps])
+            if g in known:  # unit noise by construction: weighted by the reference's
+                new_w[sel] = max(factors[0], KNOWN_NOISE_FLOOR)
+            elif np.isfinite(f) and f > 0:
                 new_w[sel] = w[sel] * factors[0] / f
     return VarianceComponents(
         groups=tuple(order),
@@ -166,6 +175,7 @@ def variance_components(result: CalibrationResult, data: MeasurementSet) -> Vari
 
 __all__ = [
     "MAX_ROUNDS",
+    "KNOWN_NOISE_FLOOR",
     "MIN_REDUNDANCY",
     "WEIGHT_RTOL",
     "VarianceComponents",

@@ -97,18 +97,29 @@ def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: st
     return mask
 
 
+KNOWN_NOISE_WEIGHT = 1e-6
+"""Starting weight of the rows normalised by a given standard deviation (a known distance,
+a prior): the weight of unit-noise rows against rows of 1 mm (1 mrad) noise of weight 1.
+Noise-level weights replace it by the estimated noise of the reference group."""
+
+
 def weights_option(
-    weights: Mapping[str, float] | ArrayLike | None,
+    weights: Mapping[str, float] | ArrayLike | str | None,
     comps: tuple[str, ...],
     selectable: tuple[str, ...] = (),
+    defaults: Mapping[str, float] | None = None,
 ) -> FloatArray:
-    """Per-component weights over ``comps`` from a mapping, numbers, or None (all ones).
+    """Per-component weights over ``comps`` from a mapping, numbers, ``"unit"`` or None.
 
-    With a mapping, the ``selectable`` components (the pose components of a sensor) that it
-    leaves out get 0 (the mapping selects which ones are used); the others keep 1.
+    None and ``"unit"`` give 1 to every component but those of ``defaults`` (the rows
+    normalised by a known accuracy: :data:`KNOWN_NOISE_WEIGHT`). With a mapping, the
+    ``selectable`` components (the pose components of a sensor) that it leaves out get 0
+    (the mapping selects which ones are used); the others keep their default.
     """
-    if weights is None:
-        return np.ones(len(comps))
+    base = {c: 1.0 for c in comps}
+    base.update({c: w for c, w in (defaults or {}).items() if c in base})
+    if weights is None or (isinstance(weights, str) and weights == "unit"):
+        return np.array([base[c] for c in comps])
     if isinstance(weights, Mapping):
         unknown = [k for k in weights if k not in comps]
         if unknown:
@@ -178,30 +189,77 @@ def bounds_option(
 
 def distances_option(
     distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None,
-) -> tuple[tuple[str, str, float], ...]:
-    """Known distances ``(a, b, d)`` [m] from a mapping ``{(a, b): d}`` or triples."""
+    std: float,
+) -> tuple[tuple[str, str, float, float], ...]:
+    """Known distances ``(a, b, d, std)`` [m] from ``{(a, b): d}`` or triples ``(a, b, d)``.
+
+    A quadruple ``(a, b, d, std)`` (or a mapping value ``(d, std)``) gives the distance's
+    own accuracy; otherwise ``std``.
+    """
     if not distances:
         return ()
     items = (
-        [(a, b, d) for (a, b), d in distances.items()]
+        [(a, b, *(d if isinstance(d, (tuple, list)) else (d,))) for (a, b), d in distances.items()]
         if isinstance(distances, Mapping)
-        else list(distances)
+        else [tuple(x) for x in distances]
     )
     out = []
     for item in items:
         try:
-            a, b, d = item
-            d = float(d)
+            if len(item) not in (3, 4):
+                raise ValueError
+            a, b = item[0], item[1]
+            d = float(item[2])  # type: ignore[arg-type]
+            s = float(item[3]) if len(item) == 4 else float(std)  # type: ignore[arg-type]
         except (TypeError, ValueError):
             raise ProblemError(
-                f"`distances`: expected (a, b, distance) or {{(a, b): distance}}, got {item!r}"
+                f"`distances`: expected (a, b, distance[, std]) or {{(a, b): distance}}, got "
+                f"{item!r}"
             ) from None
         if not (np.isfinite(d) and d > 0):
             raise ProblemError(f"`distances`: {a}:{b} must be a positive distance [m], got {d}")
+        if not (np.isfinite(s) and s > 0):
+            raise ProblemError(f"`distances`: {a}:{b} needs a positive accuracy [m], got {s}")
         if a == b:
             raise ProblemError(f"`distances`: {a}:{b} names the same point twice")
-        out.append((str(a), str(b), d))
+        out.append((str(a), str(b), d, s))
     return tuple(out)
+
+
+def prior_option(
+    prior: float | tuple[float, float] | Mapping[str, float] | None,
+    names: tuple[str, ...],
+    units: tuple[str, ...],
+) -> FloatArray | None:
+    """Tolerances (4 n,) [m, rad] of the DH parameters from the ``prior`` option.
+
+    A number applies to lengths [m] and angles [rad] alike; a pair is (lengths, angles); a
+    mapping name -> tolerance sets some parameters (the others get no prior: infinite).
+    """
+    if prior is None:
+        return None
+    if isinstance(prior, Mapping):
+        sigma = np.full(len(names), np.inf)
+        for key, value in prior.items():
+            if key not in names:
+                raise ProblemError(
+                    f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
+                )
+            sigma[names.index(key)] = float(value)
+    else:
+        try:
+            values = np.atleast_1d(np.asarray(prior, dtype=float))
+            pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
+            ) from None
+        if len(pair) != 2:
+            raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
+        sigma = np.array([pair[0] if u == "m" else pair[1] for u in units])
+    if np.any(~(sigma > 0)):
+        raise ProblemError(f"`prior` tolerances must be positive, got {prior!r}")
+    return sigma
 
 
 def planes_option(
@@ -229,6 +287,8 @@ def planes_option(
 
 __all__ = [
     "FD_STEP",
+    "KNOWN_NOISE_WEIGHT",
+    "prior_option",
     "bounds_option",
     "check_pose",
     "distances_option",

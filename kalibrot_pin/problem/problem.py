@@ -38,6 +38,7 @@ from kalibrot_pin.problem.blocks import (
 )
 from kalibrot_pin.problem.layout import ParameterLayout
 from kalibrot_pin.problem.measurements import (
+    DISTANCE_STD,
     ORIENTATION_COMPONENTS,
     ORIENTATION_FORMS,
     POSITION_COMPONENTS,
@@ -45,15 +46,18 @@ from kalibrot_pin.problem.measurements import (
     FixedPointMeasurement,
     MeasurementModel,
     PlaneMeasurement,
+    PriorMeasurement,
     SensorMeasurement,
 )
 from kalibrot_pin.problem.options import (
+    KNOWN_NOISE_WEIGHT,
     bounds_option,
     distances_option,
     markers_option,
     mask_from,
     measurement_frame_option,
     planes_option,
+    prior_option,
     weights_option,
 )
 from kalibrot_pin.problem.state import (
@@ -277,6 +281,8 @@ class CalibrationProblem:
         distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
         planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
         sensors: Sequence[str] | None = None,
+        distance_std: float = DISTANCE_STD,
+        prior: float | tuple[float, float] | Mapping[str, float] | None = None,
         loss: str = "linear",
         loss_scale: float | None = None,
         identifiable_only: bool = True,
@@ -319,6 +325,12 @@ class CalibrationProblem:
                 frame [m]) or None (unknown).
             sensors: Sensor labels (the ``sensor`` column): one frame block per sensor.
                 Default: one sensor when there are measured points or orientations.
+            distance_std: Accuracy [m] of the known distances that do not give their own
+                (``{("A", "B"): (0.05, 1e-4)}``).
+            prior: Tolerances of the nominal DH parameters (a regulariser, see
+                :mod:`kalibrot_pin.problem.measurements.prior`): one number [m and rad], a
+                pair (lengths [m], angles [rad]), or a mapping name -> tolerance. None: no
+                prior.
             loss: ``"linear"``, ``"huber"`` or ``"soft_l1"``.
             loss_scale: Robust scale [m] or None (automatic).
             identifiable_only: Estimate only an identifiable subset.
@@ -343,7 +355,7 @@ class CalibrationProblem:
             raise ProblemError("sensors are given but nothing is measured in their frames")
         fixed = tuple(str(p) for p in fixed_points)
         plane_values = planes_option(planes)
-        dists = distances_option(distances)
+        dists = distances_option(distances, distance_std)
         if not (sensor_labels or fixed or plane_values):
             raise ProblemError("a problem needs measured points or an orientation form")
         frame, register, est_frame = measurement_frame_option(measurement_frame)
@@ -366,7 +378,7 @@ class CalibrationProblem:
         known_points = {point_block(p) for p in fixed} | {
             marker_block(k + 1) for k in range(n_marker_blocks)
         }
-        for a, b, d in dists:
+        for a, b, d, d_std in dists:
             ends = [x if x.startswith("marker") else point_block(x) for x in (a, b)]
             for x, blk in zip((a, b), ends, strict=True):
                 if blk not in known_points:
@@ -375,7 +387,19 @@ class CalibrationProblem:
                         f"marker (marker1..marker{n_marker_blocks})"
                     )
             models.append(
-                DistanceMeasurement(name=f"distance:{a}:{b}", a=ends[0], b=ends[1], distance=d)
+                DistanceMeasurement(
+                    name=f"distance:{a}:{b}", a=ends[0], b=ends[1], distance=d, std=d_std
+                )
+            )
+        sigma = prior_option(prior, model.parameter_names, DHBlock.of(model).units)
+        if sigma is not None:
+            finite = np.isfinite(sigma)
+            models.append(
+                PriorMeasurement(
+                    name="prior",
+                    nominal=np.where(finite, model.vector, 0.0),
+                    sigma=np.where(finite, sigma, 1.0),
+                )
             )
 
         blocks: list[ParameterBlock] = [
@@ -446,8 +470,11 @@ class CalibrationProblem:
         else:
             mask = mask_from(estimate, names, "estimate")
         comps = _component_names(models)
+        known = {
+            c: KNOWN_NOISE_WEIGHT for m in models if m.known_noise for c in m.weight_components
+        }
         w = weights_option(
-            weights, comps, POSITION_COMPONENTS + ORIENTATION_COMPONENTS[orientation]
+            weights, comps, POSITION_COMPONENTS + ORIENTATION_COMPONENTS[orientation], known
         )
         lower, upper = layout.default_bounds(initial)
         n4 = model.n_params

@@ -28,13 +28,14 @@ def calibrate(
     solver: str = "pinv",
     estimate: Sequence[str] | ArrayLike | None = None,
     bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
-    weights: Mapping[str, float] | ArrayLike | None = None,
-    auto_weights: bool = False,
+    weights: Mapping[str, float] | ArrayLike | str | None = None,
+    auto_weights: bool | None = None,
     orientation: str = "log",
     measurement_frame: str | ArrayLike = "estimate",
     markers: str | ArrayLike | None = "estimate",
     distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
     planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
+    prior: float | tuple[float, float] | Mapping[str, float] | None = None,
     loss: str = "linear",
     loss_scale: float | None = None,
     test: MeasurementSet | float | None = None,
@@ -84,15 +85,18 @@ def calibrate(
             default bound, the result lists it in ``at_default_bounds`` and says so in its
             message (give that parameter's bounds explicitly if the limit is unintended).
         weights: Per-component weights, e.g. ``{"x": 1, "y": 1, "rz": 1}`` for a planar
-            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw). A component
-            with weight 0 is not used.
-        auto_weights: Weight the orientation rows against the positions by their noise
-            levels, estimated from the residuals (variance components,
-            :mod:`kalibrot_pin.analysis.weighting`): calibrate, estimate, re-weight, until the
-            weights settle (usually 2-3 calibrations). ``weights`` give the start and
-            which components are used. The result's ``variance_components`` holds the
-            noise levels. Needs ``loss="linear"``; no effect with position-only data.
-            ``verbose`` and ``callback`` see the iterations of every round.
+            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw; ``fixed_point``,
+            ``plane``, ``distance``, ``prior``). A component with weight 0 is not used.
+            ``"unit"``: unit weights (Kalibrot's), no noise-level weighting.
+        auto_weights: Weight every group of residual rows (positions, orientations, fixed
+            points, plane contacts) by its noise level, estimated from the residuals
+            (variance components, :mod:`kalibrot_pin.analysis.weighting`): calibrate,
+            estimate, re-weight, until the weights settle (usually 2-3 calibrations); rows
+            normalised by a given accuracy (known distances, a prior) are weighted by the
+            reference group's noise. Default (None): on, unless ``weights`` are given or the
+            loss is robust. ``weights`` give the start and which components are used. The
+            result's ``variance_components`` holds the noise levels. ``verbose`` and
+            ``callback`` see the iterations of every round.
         orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's
             4 quaternion rows, sign aligned to the measurement) or ``"none"``. With
             position-only data ``"log"`` falls back to ``"none"``.
@@ -106,6 +110,9 @@ def calibrate(
         planes: Plane-contact groups: labels, or a mapping label -> a known plane
             ``(n_x, n_y, n_z, d)`` in the world frame (``n · p = d`` [m]) or None; default:
             the labels of the data's ``plane`` column, all unknown.
+        prior: Tolerances of the nominal DH parameters, a regulariser that steers only what
+            the data cannot tell apart: one number [m and rad], a pair (lengths [m], angles
+            [rad]) or a mapping name -> tolerance (:mod:`kalibrot_pin.problem.measurements.prior`).
         loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
         loss_scale: Robust scale [m] (default automatic).
         test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
@@ -169,6 +176,12 @@ def calibrate(
             f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
         )
     run = get_solver(solver)  # validates the name before any work
+    if auto_weights is None:
+        auto_weights = (
+            weights is None
+            and loss == "linear"
+            and not (isinstance(model, CalibrationProblem) and model.loss != "linear")
+        )
     if auto_weights and loss != "linear":
         raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={loss!r}")
     if isinstance(model, CalibrationProblem):
@@ -179,6 +192,8 @@ def calibrate(
             extra["distances"] = distances
         if planes is not None:
             extra["planes"] = planes
+        if prior is not None:
+            extra["prior"] = prior
         problem = CalibrationProblem.for_data(
             model,
             data,

@@ -8,19 +8,21 @@ its class. A new kind of measurement is one new module with a subclass plus an e
 * ``sensor``: points (and one orientation) in a sensor's frame (tracker, motion capture);
 * ``fixed_point``: a group of configurations puts a marker at one unknown point;
 * ``distance``: a known distance between two points (fixed points or markers);
-* ``plane``: a group of configurations puts a marker on one plane.
+* ``plane``: a group of configurations puts a marker on one plane;
+* ``prior``: the nominal parameters are known to a tolerance (a regulariser).
 """
 
 from __future__ import annotations
 
 from kalibrot_pin.problem.measurements.base import Evaluation, MeasurementModel
-from kalibrot_pin.problem.measurements.distance import DistanceMeasurement
+from kalibrot_pin.problem.measurements.distance import DISTANCE_STD, DistanceMeasurement
 from kalibrot_pin.problem.measurements.fixed_point import (
     FixedPointMeasurement,
     consistency,
     predicted_points,
 )
 from kalibrot_pin.problem.measurements.plane import PlaneMeasurement
+from kalibrot_pin.problem.measurements.prior import PriorMeasurement
 from kalibrot_pin.problem.measurements.sensor import (
     ORIENTATION_COMPONENTS,
     ORIENTATION_FORMS,
@@ -30,11 +32,18 @@ from kalibrot_pin.problem.measurements.sensor import (
 
 MEASUREMENT_TYPES: dict[str, type[MeasurementModel]] = {
     cls.kind: cls
-    for cls in (SensorMeasurement, FixedPointMeasurement, DistanceMeasurement, PlaneMeasurement)
+    for cls in (
+        SensorMeasurement,
+        FixedPointMeasurement,
+        DistanceMeasurement,
+        PlaneMeasurement,
+        PriorMeasurement,
+    )
 }
 """Measurement kind -> class."""
 
 __all__ = [
+    "DISTANCE_STD",
     "MEASUREMENT_TYPES",
     "ORIENTATION_COMPONENTS",
     "ORIENTATION_FORMS",
@@ -44,6 +53,7 @@ __all__ = [
     "FixedPointMeasurement",
     "MeasurementModel",
     "PlaneMeasurement",
+    "PriorMeasurement",
     "SensorMeasurement",
     "consistency",
     "predicted_points",

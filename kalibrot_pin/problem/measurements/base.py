@@ -98,6 +98,10 @@ class MeasurementModel(ABC):
 
     uses_rows: ClassVar[bool] = True
     """Whether the model's samples are rows of the data (else: its own constraints)."""
+    known_noise: ClassVar[bool] = False
+    """Whether the rows are normalised by given standard deviations (their noise is 1 by
+    construction): noise-level weights then weight them by the reference group's noise
+    instead of estimating theirs."""
 
     @property
     def n_constraints(self) -> int:

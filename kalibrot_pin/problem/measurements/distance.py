@@ -5,7 +5,11 @@ point together keeps every residual); one known distance fixes it. The constrain
 between two point blocks, fixed points (``point:A``) or markers (``marker1``), and uses no
 row of the data::
 
-    r = d_known - || P_a - P_b ||          (one row)
+    r = (d_known - || P_a - P_b ||) / sigma_d          (one row)
+
+normalised by the distance's accuracy ``sigma_d`` (:data:`DISTANCE_STD` by default): its
+noise is 1 by construction (:attr:`DistanceMeasurement.known_noise`), and noise-level
+weights weight it against the fixed points by their estimated noise.
 
 On held-out data, :meth:`DistanceMeasurement.metrics` compares the distance between the
 means of the two groups' predicted points with the known one (the distance error).
@@ -22,6 +26,9 @@ from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, Measure
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, predicted_points
 from kalibrot_pin.problem.state import CalibrationState, Observations
 
+DISTANCE_STD = 5e-5
+"""Default accuracy [m] of a known distance (a machined or printed fixture: 0.05 mm)."""
+
 
 @dataclass(frozen=True)
 class DistanceMeasurement(MeasurementModel):
@@ -30,14 +37,17 @@ class DistanceMeasurement(MeasurementModel):
     Attributes:
         a, b: The two point blocks (``point:<label>`` or ``marker<k>``).
         distance: The known distance [m] (> 0).
+        std: Its accuracy [m] (> 0).
     """
 
     a: str = ""
     b: str = ""
     distance: float = 0.0
+    std: float = DISTANCE_STD
 
     kind: ClassVar[str] = "distance"
     uses_rows: ClassVar[bool] = False
+    known_noise: ClassVar[bool] = True
 
     @property
     def blocks(self) -> tuple[str, ...]:
@@ -56,8 +66,8 @@ class DistanceMeasurement(MeasurementModel):
 
     @property
     def row_units(self) -> tuple[str, ...]:
-        """Metres."""
-        return ("m",)
+        """Normalised by the accuracy (no unit)."""
+        return ("1",)
 
     @property
     def n_constraints(self) -> int:
@@ -71,15 +81,15 @@ class DistanceMeasurement(MeasurementModel):
     def evaluate(
         self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
     ) -> Evaluation:
-        """Residual ``d - |P_a - P_b|`` (1, 1) and the Jacobians of the prediction."""
+        """Residual ``(d - |P_a - P_b|) / std`` (1, 1) and the Jacobians of the prediction."""
         d = np.asarray(state.values[self.a], dtype=float) - np.asarray(
             state.values[self.b], dtype=float
         )
         length = float(np.linalg.norm(d))
-        res = np.array([[self.distance - length]])
+        res = np.array([[(self.distance - length) / self.std]])
         if not jacobian:
             return Evaluation(res)
-        u = d / length if length > 0 else np.zeros(3)
+        u = d / length / self.std if length > 0 else np.zeros(3)
         return Evaluation(res, {self.a: u.reshape(3, 1, 1), self.b: -u.reshape(3, 1, 1)})
 
     def metrics(
@@ -107,4 +117,4 @@ class DistanceMeasurement(MeasurementModel):
         return {"distance_error": float(np.linalg.norm(ends[0] - ends[1]) - self.distance)}
 
 
-__all__ = ["DistanceMeasurement"]
+__all__ = ["DISTANCE_STD", "DistanceMeasurement"]
