@@ -235,7 +235,7 @@ def test_write_refuses_input_and_existing_files(tmp_path):
     src.write_text(GOOD)
     chain = dh_from_urdf(src, "tip")
     cal = perturbed(chain.model, seed=5)
-    with pytest.raises(OutputError, match=r"refusing to overwrite the input file .*robot\.urdf"):
+    with pytest.raises(OutputError, match=r"output file .*robot\.urdf is also an input file"):
         write_calibrated_urdf(chain, cal, src, force=True)
     out = tmp_path / "out.urdf"
     write_calibrated_urdf(chain, cal, out)
@@ -245,7 +245,7 @@ def test_write_refuses_input_and_existing_files(tmp_path):
     assert out.read_text() == first
     write_calibrated_urdf(chain, chain.model, out, force=True)
     assert out.read_text() == GOOD
-    with pytest.raises(OutputError, match=r"output directory .*missing does not exist"):
+    with pytest.raises(OutputError, match=r"directory .*missing does not exist"):
         write_calibrated_urdf(chain, cal, tmp_path / "missing" / "x.urdf")
     assert sorted(os.listdir(tmp_path)) == ["out.urdf", "robot.urdf"]  # no temp files left
     assert src.read_text() == GOOD

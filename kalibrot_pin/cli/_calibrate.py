@@ -15,7 +15,6 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
-    _check_output,
     _ints,
     _load_robot,
     _read_data,
@@ -23,12 +22,14 @@ from kalibrot_pin.cli._common import (
 )
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
+    _plan_outputs,
     _result_payload,
     _write_json,
     _write_model_output,
     _write_report,
 )
-from kalibrot_pin.exceptions import OutputError, ProblemError
+from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.files import OutputTransaction
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -162,6 +163,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    with OutputTransaction(force=args.force, hint="--force") as tx:
+        return _calibrate(args, tx)
+
+
+def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     t0 = time.perf_counter()
     if args.out is None and args.result is None and args.report is None:
         raise ProblemError("nothing to write: give --out, --result and/or --report")
@@ -177,12 +183,7 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     robot = _load_robot(args)
     inputs = list(robot.inputs)
     inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
-    _check_output(args.out, inputs, args.force, "--out")
-    _check_output(args.result, inputs, args.force, "--result")
-    _check_output(args.report, inputs, args.force, "--report")
-    outs = [p.resolve() for p in (args.out, args.result) if p is not None]
-    if len(set(outs)) != len(outs):
-        raise OutputError("--out and --result must be different files")
+    _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
     if ds is not None:
         data = _select_rows(ds.train, args)
         test: Any = ds.test if ds.test is not None else None
@@ -203,12 +204,13 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         if payload is not None:
             payload["kfold"] = cv
     if args.out is not None:
-        _write_model_output(robot, result, args.out)
+        _write_model_output(robot, result, args.out, tx)
     if payload is not None:
         payload["wall_time"] = time.perf_counter() - t0
-        _write_json(args.result, payload)
+        _write_json(args.result, payload, tx)
     if args.report is not None:
-        _write_report(args.report, result, data, test, robot)
+        _write_report(args.report, result, data, test, robot, tx)
+    tx.commit()  # all outputs or none
     if not args.quiet:
         print(result.summary())
         if args.kfold is not None:

@@ -49,9 +49,13 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
             raise ProblemError(
                 "--generate NAME needs the output folder: datasets --generate NAME DIR"
             )
-        folders = generate_paper_datasets(
-            args.folder, cases, noise_position=args.noise, seed=args.seed, force=args.force
-        )
+        from kalibrot_pin.files import OutputTransaction
+
+        with OutputTransaction(force=args.force, hint="--force") as tx:
+            folders = generate_paper_datasets(
+                args.folder, cases, noise_position=args.noise, seed=args.seed, transaction=tx
+            )
+            tx.commit()
         for f in folders:
             print(f"wrote {f}/ (dataset.json, measurements.csv, model.json, true.json)")
         return 0

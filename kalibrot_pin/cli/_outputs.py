@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import _Robot, _root_from_base
+from kalibrot_pin.files import OutputTransaction
 from kalibrot_pin.results import RESULT_FORMAT
 
 
@@ -72,14 +74,25 @@ def _root_link(robot: _Robot) -> str:
     return str(roots[0]) if roots else ""
 
 
-def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
+def _plan_outputs(
+    tx: OutputTransaction, args: argparse.Namespace, robot: _Robot, inputs: Sequence[Path]
+) -> None:
+    """Plan and reserve --out, --result and --report in ``tx``, before any work."""
+    tx.add_inputs([*inputs, robot.chain.urdf_path if robot.chain is not None else None])
+    tx.add_file(args.out, label="--out")
+    tx.add_file(args.result, label="--result")
+    tx.add_directory(args.report, label="--report")
+    tx.reserve()
+
+
+def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransaction) -> None:
     """Write the calibrated model: a patched URDF, or a DH JSON / generated URDF."""
     markers = list(result.markers)
     if robot.chain is not None:
         from kalibrot_pin.urdf import write_calibrated_urdf
 
         write_calibrated_urdf(
-            robot.chain, result.model, out, measurement_frame=None, markers=markers, force=True
+            robot.chain, result.model, out, measurement_frame=None, markers=markers, transaction=tx
         )
         return
     if out.suffix.lower() == ".json":
@@ -92,22 +105,21 @@ def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:
             lower=None if spec is None else spec.lower,
             upper=None if spec is None else spec.upper,
             estimate=None if spec is None else spec.estimate,
-            force=True,
+            transaction=tx,
         )
         return
-    from kalibrot_pin.files import write_text_atomic
     from kalibrot_pin.urdf import urdf_from_dh
 
-    write_text_atomic(out, urdf_from_dh(result.model), force=True)
+    tx.write_text(out, urdf_from_dh(result.model))
 
 
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    from kalibrot_pin.files import write_text_atomic
-
-    write_text_atomic(path, json.dumps(payload, indent=1, allow_nan=False) + "\n", force=True)
+def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> None:
+    tx.write_text(path, json.dumps(payload, indent=1, allow_nan=False) + "\n")
 
 
-def _write_report(directory: Path, result: Any, data: Any, test: Any, robot: _Robot) -> None:
+def _write_report(
+    directory: Path, result: Any, data: Any, test: Any, robot: _Robot, tx: OutputTransaction
+) -> None:
     from kalibrot_pin.report import write_report
 
     nominal_scene = calibrated_scene = None
@@ -120,7 +132,7 @@ def _write_report(directory: Path, result: Any, data: Any, test: Any, robot: _Ro
         test if not isinstance(test, float) else None,
         nominal_scene=nominal_scene,
         calibrated_scene=calibrated_scene,
-        force=True,
+        transaction=tx,
     )
 
 

@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _check_output, _floats, _load_robot
+from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot
+from kalibrot_pin.files import OutputTransaction
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -47,6 +48,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    with OutputTransaction(force=args.force, hint="--force") as tx:
+        return _simulate(args, tx)
+
+
+def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     import numpy as np
 
     from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
@@ -55,8 +61,11 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     from kalibrot_pin.geometry import matrix_from_rpy, transform
 
     robot = _load_robot(args)
-    _check_output(args.out, robot.inputs, args.force, "--out")
-    _check_output(args.true_out, robot.inputs, args.force, "--true-out")
+    chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+    tx.add_inputs([*robot.inputs, chain_urdf])
+    tx.add_file(args.out, label="--out")
+    tx.add_file(args.true_out, label="--true-out")
+    tx.reserve()  # before the simulation
     rng = np.random.default_rng(args.seed)
     model = robot.model
     true = perturb_model(model, rng=rng) if args.perturb else model
@@ -87,16 +96,17 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         noise_orientation=args.orientation_noise,
         rng=rng,
     )
-    write_measurements(args.out, data, length_unit=args.length_unit, force=args.force)
+    write_measurements(args.out, data, length_unit=args.length_unit, transaction=tx)
     if args.true_out is not None:
         if robot.chain is not None:
             from kalibrot_pin.urdf import write_calibrated_urdf
 
-            write_calibrated_urdf(robot.chain, true, args.true_out, force=args.force)
+            write_calibrated_urdf(robot.chain, true, args.true_out, transaction=tx)
         else:
             from kalibrot_pin.data.model_file import write_dh_model
 
-            write_dh_model(args.true_out, true, force=args.force)
+            write_dh_model(args.true_out, true, transaction=tx)
+    tx.commit()
     print(
         f"wrote {args.out}: {data.n_samples} configurations, {data.n_markers} marker(s)"
         + (", orientation" if data.has_orientation else "")

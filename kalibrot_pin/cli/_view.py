@@ -9,12 +9,12 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
-    _check_output,
     _load_robot,
     _read_data,
     _require_file,
 )
 from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.files import OutputTransaction
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -40,9 +40,17 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    with OutputTransaction(force=args.force, hint="--force") as tx:
+        return _view(args, tx)
+
+
+def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     robot = _load_robot(args)
     if args.html is not None:
-        _check_output(args.html, robot.inputs, args.force, "--html")
+        chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+        tx.add_inputs([*robot.inputs, chain_urdf, args.calibrated, args.data])
+        tx.add_file(args.html, label="--html")
+        tx.reserve()  # before the scene is built
     from kalibrot_pin import viewer
 
     nominal: Any = robot.model
@@ -65,7 +73,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
         options["q"] = data.q
         options["measured"] = data.points
     if args.html is not None:
-        viewer.write_static_html(args.html, nominal, calibrated, force=args.force, **options)
+        viewer.write_static_html(args.html, nominal, calibrated, transaction=tx, **options)
+        tx.commit()
         print(f"wrote {args.html}")
         return 0
     import signal

@@ -26,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.files import OutputTransaction
 
 NOISE = 5e-5  # 0.05 mm
 MARKER = (0.01, -0.02, 0.1)  # 10 cm from the flange [m]
@@ -52,8 +53,29 @@ def run_demo(
         seed: Seed of the simulation.
 
     Raises:
-        OutputError: ``out`` already holds demo outputs and ``force`` is False.
+        OutputError: ``out`` already holds demo outputs and ``force`` is False, or an output
+            cannot be written (then none is).
     """
+    folder = Path(out)
+    existing = [name for name in OUTPUTS if os.path.lexists(folder / name)]
+    if existing and not force:
+        raise OutputError(
+            f"{folder} already holds {', '.join(existing)}; pass --force to replace them"
+        )
+    with OutputTransaction(force=force, hint="--force") as tx:
+        for name in OUTPUTS:
+            if name == "report":
+                if report:
+                    tx.add_directory(folder / name, label="--out", parents=True)
+            else:
+                tx.add_file(folder / name, label="--out", parents=True)
+        tx.reserve()  # before the work
+        summary = _run_demo(folder, solver, report, seed, tx)
+        tx.commit()
+    return summary
+
+
+def _run_demo(folder: Path, solver: str, report: bool, seed: int, tx: OutputTransaction) -> str:
     from kalibrot_pin.cli._common import _Robot
     from kalibrot_pin.cli._outputs import result_payload
     from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
@@ -62,13 +84,6 @@ def run_demo(
     from kalibrot_pin.solvers import calibrate
     from kalibrot_pin.urdf import load_robot_chain, write_calibrated_urdf
 
-    folder = Path(out)
-    existing = [name for name in OUTPUTS if (folder / name).exists()]
-    if existing and not force:
-        raise OutputError(
-            f"{folder} already holds {', '.join(existing)}; pass --force to replace them"
-        )
-    folder.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     chain = load_robot_chain("ur5")
     true = perturb_model(chain.model, rng=rng)
@@ -80,21 +95,18 @@ def run_demo(
         data[name] = simulate_measurements(
             true, q, measurement_frame=frame, markers=marker, noise_position=NOISE, rng=rng
         )
-        write_measurements(folder / f"{name}.csv", data[name], force=True)
-    write_calibrated_urdf(chain, true, folder / "ur5_true.urdf", force=True)
+        write_measurements(folder / f"{name}.csv", data[name], transaction=tx)
+    write_calibrated_urdf(chain, true, folder / "ur5_true.urdf", transaction=tx)
     result = calibrate(chain.model, data["train"], test=data["test"], solver=solver)
     write_calibrated_urdf(
         chain,
         result.model,
         folder / "ur5_calibrated.urdf",
         markers=list(result.markers),
-        force=True,
+        transaction=tx,
     )
     payload = result_payload(result, _Robot(chain.model, chain=chain, source="robot:ur5"))
-    from kalibrot_pin.files import write_text_atomic
-
-    text = json.dumps(payload, indent=1, allow_nan=False) + "\n"
-    write_text_atomic(folder / "result.json", text, force=True)
+    tx.write_text(folder / "result.json", json.dumps(payload, indent=1, allow_nan=False) + "\n")
     if report:
         from kalibrot_pin.report import write_report
         from kalibrot_pin.viewer import urdf_scene_robots
@@ -107,7 +119,7 @@ def run_demo(
             data["test"],
             nominal_scene=nominal_scene,
             calibrated_scene=calibrated_scene,
-            force=True,
+            transaction=tx,
         )
     floor = NOISE * math.sqrt(3.0)
     test_rms = float("nan")

@@ -11,7 +11,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError, OutputError
-from kalibrot_pin.files import atomic_output
+from kalibrot_pin.files import OutputTransaction, joined
 
 FloatArray = NDArray[np.float64]
 
@@ -44,18 +44,26 @@ def save_figure(
     formats: Sequence[str] = ("png", "svg"),
     dpi: int = 120,
     force: bool = True,
+    transaction: OutputTransaction | None = None,
 ) -> list[Path]:
-    """Save a figure (or the figure of an Axes) as PNG and SVG, each written atomically.
+    """Save a figure (or the figure of an Axes) as PNG and SVG, all files or none.
 
     Args:
         fig: A matplotlib Figure, or an Axes (its figure is saved).
-        path_without_ext: Output path without extension, e.g. ``"out/parameters"``.
+        path_without_ext: Output path without extension, e.g. ``"out/parameters"`` (its
+            folder is created when missing).
         formats: File formats (extensions) to write.
         dpi: Resolution of raster formats.
         force: Overwrite existing files (False: raise :class:`OutputError`).
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner) instead of on its own.
 
     Returns:
         The written paths, one per format.
+
+    Raises:
+        OutputError: A file exists (without ``force``), is being written by another run, or
+            cannot be written.
     """
     figure = getattr(fig, "figure", None) if not hasattr(fig, "savefig") else fig
     if figure is None or not hasattr(figure, "savefig"):
@@ -64,22 +72,23 @@ def save_figure(
     if base.suffix.lower().lstrip(".") in {f.lower() for f in formats}:
         base = base.with_suffix("")
     targets = [base.with_name(f"{base.name}.{fmt}") for fmt in formats]
-    if not force:
-        existing = [str(t) for t in targets if t.exists()]
-        if existing:
-            raise OutputError(f"output file(s) exist: {existing}; pass force=True to overwrite")
-    base.parent.mkdir(parents=True, exist_ok=True)
-    written = []
     engine = figure.get_layout_engine()
-    try:
-        for fmt, target in zip(formats, targets, strict=True):
-            with atomic_output(target, force=True) as (fd, tmp):
-                os.close(fd)
-                figure.savefig(tmp, format=fmt, dpi=dpi)
-            written.append(target)
-            if engine is not None:  # the layout is done: do not redo it for every format
-                figure.set_layout_engine("none")
-    finally:
-        if engine is not None:
-            figure.set_layout_engine(engine)
-    return written
+    with joined(transaction) as tx:
+        for target in targets:
+            tx.ensure_file(target, force=force, parents=True)
+        tx.reserve()
+        try:
+            for fmt, target in zip(formats, targets, strict=True):
+                tmp = tx.temporary(target)
+                try:
+                    figure.savefig(tmp, format=fmt, dpi=dpi)
+                except OSError as err:
+                    raise OutputError(
+                        f"output file {target}: cannot be written ({err.strerror or err})"
+                    ) from err
+                if engine is not None:  # the layout is done: do not redo it for every format
+                    figure.set_layout_engine("none")
+        finally:
+            if engine is not None:
+                figure.set_layout_engine(engine)
+    return targets

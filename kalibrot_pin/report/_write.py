@@ -12,8 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from kalibrot_pin.exceptions import OutputError
-from kalibrot_pin.files import write_text_atomic
+from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.report._html import _index_html
 from kalibrot_pin.report._inputs import (
     FloatArray,
@@ -51,11 +50,17 @@ def write_report(
     residual_components: Sequence[str] | None = None,
     title: str | None = None,
     force: bool = False,
+    transaction: OutputTransaction | None = None,
 ) -> ReportFiles:
-    """Write the HTML report of a calibration into ``directory``.
+    """Write the HTML report of a calibration into ``directory``, all files or none.
+
+    The report is built in a temporary folder next to ``directory`` and renamed into place
+    when complete (see :class:`~kalibrot_pin.files.OutputTransaction`): a failure leaves no
+    half-written report and the previous one intact.
 
     Args:
-        directory: Output directory (created if needed).
+        directory: Output directory: a new path (its parents are created) or an empty
+            folder. An existing report needs ``force``.
         result: A :class:`~kalibrot_pin.results.result.CalibrationResult`, or its ``to_dict()``.
         data: Training :class:`~kalibrot_pin.data.measurements.MeasurementSet` (residual plots,
             errors before calibration and the points of the scene need it).
@@ -71,30 +76,82 @@ def write_report(
             (M, c) when ``result`` is a plain dictionary.
         residual_components: Names of the c residual columns (default from the problem).
         title: Page title (default ``"Calibration of <robot name>"``).
-        force: Overwrite an existing report (``index.html``) in ``directory``.
+        force: Replace a report written earlier into ``directory`` by kalibrot-pin: its
+            files (those named in its manifest ``.kalibrot-output.json``) are replaced or
+            removed, any other file in the folder is kept. A folder that kalibrot-pin did
+            not write (e.g. your own ``convergence.png`` and ``scene.html``, with or
+            without an ``index.html``) is never written into, even with ``force``.
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner with the other outputs) instead of on its own.
 
     Returns:
-        A :class:`ReportFiles` with the written paths and the time each part took.
+        A :class:`ReportFiles` with the written paths (in ``directory``) and the time each
+        part took.
 
     Raises:
-        OutputError: ``directory`` is a file, or holds a report and ``force`` is False.
+        OutputError: ``directory`` is a file; it is not empty and ``force`` is False; it
+            holds files kalibrot-pin did not write; it is being written by another run; or
+            it cannot be written.
     """
+    t_start = time.perf_counter()
+    final = Path(directory)
+    summary = result_dict(result)
+    with joined(transaction) as tx:
+        tx.ensure_directory(final, label="report directory", force=force, parents=True)
+        out = tx.temporary(final)  # reserved, before any work; renamed to `final` at commit
+        written = _write_files(
+            out,
+            summary,
+            result,
+            data,
+            test,
+            nominal_scene=nominal_scene,
+            calibrated_scene=calibrated_scene,
+            scene=scene,
+            true_parameters=true_parameters,
+            residuals=residuals,
+            residual_components=residual_components,
+            title=title,
+        )
+    index, figures, scene_path, timings = written
+
+    def moved(p: Path) -> Path:
+        return final / p.relative_to(out)
+
+    timings["total"] = time.perf_counter() - t_start
+    logger.info("report written to %s in %.2f s", final, timings["total"])
+    return ReportFiles(
+        index=moved(index),
+        figures={k: [moved(p) for p in v] for k, v in figures.items()},
+        scene=None if scene_path is None else moved(scene_path),
+        timings=timings,
+    )
+
+
+def _write_files(
+    out: Path,
+    summary: dict[str, Any],
+    result: Any,
+    data: Any,
+    test: Any,
+    *,
+    nominal_scene: Any,
+    calibrated_scene: Any,
+    scene: bool,
+    true_parameters: Mapping[str, float] | None,
+    residuals: Mapping[str, tuple[Any, Any]] | None,
+    residual_components: Sequence[str] | None,
+    title: str | None,
+) -> tuple[Path, dict[str, list[Path]], Path | None, dict[str, float]]:
+    """The report's files, written into the (temporary) folder ``out``."""
     from kalibrot_pin import plots
 
-    t_start = time.perf_counter()
-    out = Path(directory)
-    if out.exists() and not out.is_dir():
-        raise OutputError(f"report directory {out} is an existing file")
-    if (out / "index.html").exists() and not force:
-        raise OutputError(f"{out / 'index.html'} exists; pass force=True to overwrite the report")
-    summary = result_dict(result)
-    out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     figures: dict[str, list[Path]] = {}
     captions: dict[str, str] = {}
 
     def save(name: str, fig: Any, caption: str) -> None:
-        figures[name] = plots.save_figure(fig, out / name, force=True)
+        figures[name] = plots.save_figure(fig, out / name, force=False)
         captions[name] = caption
 
     t0 = time.perf_counter()
@@ -185,11 +242,10 @@ def write_report(
     )
     page_title = title or f"Calibration of {name or 'the robot'}"
     text = _index_html(page_title, summary, stats_before, captions, scene_path, true_parameters)
-    index = write_text_atomic(out / "index.html", text, force=True)
+    index = out / "index.html"
+    index.write_text(text, encoding="utf-8")  # the folder is renamed into place when complete
     timings["index"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_start
-    logger.info("report written to %s in %.2f s", index, timings["total"])
-    return ReportFiles(index=index, figures=figures, scene=scene_path, timings=timings)
+    return index, figures, scene_path, timings
 
 
 def _write_scene(
@@ -223,4 +279,4 @@ def _write_scene(
     scene = show_calibration(
         nominal, calibrated, title=title or "kalibrot-pin calibration", **options
     )
-    return scene.write_html(out / "scene.html", force=True)
+    return scene.write_html(out / "scene.html")

@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin import files
-from kalibrot_pin.exceptions import OutputError, URDFError
+from kalibrot_pin.exceptions import URDFError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
 from kalibrot_pin.urdf._text import _indent_before, _scan_joints, _set_attr, origin_attributes
@@ -245,41 +245,36 @@ def write_calibrated_urdf(
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
     force: bool = False,
+    transaction: files.OutputTransaction | None = None,
 ) -> Path:
     """Write the calibrated URDF (see :func:`calibrated_urdf_text`) atomically to ``path``.
 
     Args:
         chain: The chain the calibration started from.
         calibrated: The calibrated DH model.
-        path: Output file; never the chain's input URDF.
+        path: Output file; never the chain's input URDF. Its folder must exist.
         measurement_frame: Optional ``T_meas_base`` (4, 4), see :func:`calibrated_urdf_text`.
         markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
         force: Overwrite an existing output file.
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner with the other outputs) instead of on its own.
 
     Returns:
         The path written.
 
     Raises:
-        OutputError: ``path`` is the input file, or exists without ``force``.
+        OutputError: ``path`` is the input file, exists without ``force``, is being written
+            by another run, or cannot be written.
     """
-    inputs = [chain.urdf_path] if chain.urdf_path is not None else []
-    _check_output(path, force=force, inputs=inputs)  # before any work
-    text = calibrated_urdf_text(
-        chain, calibrated, measurement_frame=measurement_frame, markers=markers
-    )
-    return files.write_text_atomic(path, text, force=force, inputs=inputs)
-
-
-def _check_output(path: str | os.PathLike[str], *, force: bool, inputs: Sequence[Path]) -> None:
-    """Raise :class:`OutputError` if ``path`` must not be written."""
-    out = Path(path)
-    for inp in inputs:
-        if out.resolve() == Path(inp).resolve():
-            raise OutputError(f"refusing to overwrite the input file {inp}")
-    if out.exists() and not force:
-        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
-    if not out.parent.is_dir():
-        raise OutputError(f"output directory {out.parent} does not exist")
+    with files.joined(transaction) as tx:
+        tx.add_inputs([chain.urdf_path])
+        tx.ensure_file(path, force=force)
+        tx.reserve()  # before any work
+        text = calibrated_urdf_text(
+            chain, calibrated, measurement_frame=measurement_frame, markers=markers
+        )
+        tx.write_text(path, text)
+    return Path(path)
 
 
 __all__ = [

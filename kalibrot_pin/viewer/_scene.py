@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.files import write_text_atomic
+from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.viewer._style import RGBA, _hex, _import_meshcat
 
 
@@ -97,9 +97,30 @@ class CalibrationScene:
             title=html_lib.escape(self.title), legend=legend, mainjs=mainjs, commands=commands
         )
 
-    def write_html(self, path: str | os.PathLike[str], *, force: bool = False) -> Path:
-        """Write :meth:`html` atomically to ``path`` (refuses to overwrite unless ``force``)."""
-        return write_text_atomic(path, self.html(), force=force)
+    def write_html(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        force: bool = False,
+        transaction: OutputTransaction | None = None,
+    ) -> Path:
+        """Write :meth:`html` atomically to ``path`` (refuses to overwrite unless ``force``).
+
+        Args:
+            path: Output file (its folder is created when missing).
+            force: Replace an existing file.
+            transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+                (committed by its owner with the other outputs) instead of on its own.
+
+        Raises:
+            OutputError: The file exists (without ``force``), is being written by another
+                run, or cannot be written.
+        """
+        with joined(transaction) as tx:
+            tx.ensure_file(path, force=force, parents=True)
+            tx.reserve()
+            tx.write_text(path, self.html())
+        return Path(path)
 
     def replay(self, visualizer: Any) -> None:
         """Send every command to a connected ``meshcat.Visualizer`` (its window's zmq socket)."""

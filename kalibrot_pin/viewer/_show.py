@@ -11,7 +11,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
+from kalibrot_pin.exceptions import DatasetError, ModelError
+from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.viewer._geometry import _robot_drawing, _spheres_mesh
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
@@ -306,13 +307,21 @@ def write_static_html(
     calibrated: Any | None = None,
     *,
     force: bool = False,
+    transaction: OutputTransaction | None = None,
     **options: Any,
 ) -> Path:
-    """Write :func:`static_html` to ``path`` atomically (``force`` to overwrite); returns it."""
+    """Write :func:`static_html` to ``path`` atomically (``force`` to overwrite); returns it.
+
+    The output is checked and reserved before the (costly) scene is built; with
+    ``transaction`` (an :class:`~kalibrot_pin.files.OutputTransaction`) it is committed by
+    the transaction's owner with the other outputs.
+    """
     out = Path(path)
-    if out.exists() and not force:  # fail before the (costly) scene is built
-        raise OutputError(f"output file {out} exists; pass force=True to overwrite it")
-    return show_calibration(nominal, calibrated, **options).write_html(out, force=force)
+    with joined(transaction) as tx:
+        tx.ensure_file(out, force=force, parents=True)
+        tx.reserve()
+        show_calibration(nominal, calibrated, **options).write_html(out, transaction=tx)
+    return out
 
 
 def start_viewer(

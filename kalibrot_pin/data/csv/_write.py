@@ -14,8 +14,8 @@ from kalibrot_pin.data.csv._columns import _measurement_kind
 from kalibrot_pin.data.csv._convert import ANGLE_UNITS, LENGTH_UNITS, _unit
 from kalibrot_pin.data.csv._table import _looks_like_number
 from kalibrot_pin.data.measurements import MeasurementSet
-from kalibrot_pin.exceptions import DatasetError, OutputError
-from kalibrot_pin.files import write_text_atomic
+from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.geometry import se3
 
 logger = logging.getLogger("kalibrot_pin.data.csv")  # one logger for the package, as before
@@ -38,15 +38,6 @@ def _check_column_name(name: str) -> None:
         )
 
 
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        if a.exists() and b.exists():
-            return a.samefile(b)
-    except OSError:
-        pass
-    return a.resolve() == b.resolve()
-
-
 def write_measurements(
     path: PathLike,
     data: MeasurementSet,
@@ -57,6 +48,7 @@ def write_measurements(
     prismatic_joints: Collection[str] | None = None,
     inputs: Iterable[PathLike] = (),
     force: bool = False,
+    transaction: OutputTransaction | None = None,
 ) -> Path:
     """Write measurements in the CSV format read by :func:`read_measurements`.
 
@@ -77,12 +69,15 @@ def write_measurements(
         inputs: Input files of the run; writing over one of them is refused (``data.source``
             is always considered an input).
         force: Overwrite an existing file (never an input).
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner with the other outputs) instead of on its own.
 
     Returns:
         The path written.
 
     Raises:
-        OutputError: The path exists (without ``force``), is an input, or cannot be written.
+        OutputError: The path exists (without ``force``), is an input, is being written by
+            another run, or cannot be written.
         DatasetError: Invalid options or joint names that cannot be CSV columns.
     """
     if not isinstance(data, MeasurementSet):
@@ -97,13 +92,6 @@ def write_measurements(
     in_paths = [Path(p) for p in inputs]
     if data.source:
         in_paths += [Path(s.strip()) for s in data.source.split(" + ")]
-    for p in in_paths:
-        if _same_file(out, p):
-            raise OutputError(f"{out}: refusing to overwrite the input file {p}")
-    if out.exists() and not force:
-        raise OutputError(f"{out}: file exists; pass force=True to overwrite it")
-    if out.is_dir():
-        raise OutputError(f"{out}: is a directory")
     for s in data.joint_names:
         _check_column_name(s)
     prismatic = set(prismatic_joints or ())
@@ -133,8 +121,11 @@ def write_measurements(
     values = np.hstack(blocks)
     if not np.all(np.isfinite(values)):
         raise DatasetError("measurements hold non-finite values after unit conversion")
-    body = "\n".join(",".join(map(repr, row)) for row in values.tolist())
-    text = ",".join(header) + "\n" + body + "\n"
-    write_text_atomic(out, text, force=True)
+    with joined(transaction) as tx:
+        tx.add_inputs(in_paths)
+        tx.ensure_file(out, force=force, parents=True)
+        tx.reserve()  # before the text is built
+        body = "\n".join(",".join(map(repr, row)) for row in values.tolist())
+        tx.write_text(out, ",".join(header) + "\n" + body + "\n")
     logger.info("wrote %d measurements to %s", M, out)
     return out

@@ -6,21 +6,15 @@ import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
 from kalibrot_pin.data.datasets._info import DATASET_FORMAT
 from kalibrot_pin.exceptions import DatasetError, OutputError
+from kalibrot_pin.files import OutputTransaction, joined
 
 PAPER_CASES = ("3r", "stanford", "kuka")
 GENERATORS = ("paper", "paper-3r", "paper-stanford", "paper-kuka")
-
-
-def _write_json(path: Path, payload: dict[str, Any]) -> None:
-    from kalibrot_pin.files import write_text_atomic
-
-    write_text_atomic(path, json.dumps(payload, indent=1, allow_nan=False) + "\n", force=True)
 
 
 def generate_paper_datasets(
@@ -31,6 +25,7 @@ def generate_paper_datasets(
     noise_orientation: float = 0.0,
     seed: int = 0,
     force: bool = False,
+    transaction: OutputTransaction | None = None,
 ) -> list[Path]:
     """Write the Kalibrot paper's simulated datasets, one folder per case.
 
@@ -48,18 +43,17 @@ def generate_paper_datasets(
         noise_orientation: Orientation noise std [rad].
         seed: Seed of the noise.
         force: Replace the files of a previous run.
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner) instead of on its own. Either way the files of every
+            case are written all or none.
 
     Returns:
         The dataset folders written.
 
     Raises:
-        DatasetError: Unknown case. OutputError: Existing files without ``force``, or the
-            parent of ``directory`` does not exist.
+        DatasetError: Unknown case. OutputError: Existing files without ``force``, the
+            parent of ``directory`` does not exist, or a file cannot be written.
     """
-    from kalibrot_pin.data import paper, simulate
-    from kalibrot_pin.data.csv._write import write_measurements
-    from kalibrot_pin.data.model_file._write import write_dh_model
-
     bad = [c for c in cases if c not in PAPER_CASES]
     if bad or not cases:
         raise DatasetError(f"unknown paper case(s) {bad}; expected some of {list(PAPER_CASES)}")
@@ -69,11 +63,27 @@ def generate_paper_datasets(
     if top.exists() and not top.is_dir():
         raise OutputError(f"{top} exists and is not a folder")
     names = ("dataset.json", "measurements.csv", "model.json", "true.json")
-    if not force:
-        existing = [top / f"paper-{c}" / n for c in cases for n in names]
-        existing = [p for p in existing if p.exists()]
-        if existing:
-            raise OutputError(f"{existing[0]} exists; pass --force (force=True) to replace it")
+    with joined(transaction) as tx:
+        for c in cases:
+            for n in names:
+                tx.ensure_file(top / f"paper-{c}" / n, force=force, parents=True)
+        tx.reserve()  # before the simulation
+        folders = _generate(top, cases, noise_position, noise_orientation, seed, tx)
+    return folders
+
+
+def _generate(
+    top: Path,
+    cases: Sequence[str],
+    noise_position: float,
+    noise_orientation: float,
+    seed: int,
+    tx: OutputTransaction,
+) -> list[Path]:
+    from kalibrot_pin.data import paper, simulate
+    from kalibrot_pin.data.csv._write import write_measurements
+    from kalibrot_pin.data.model_file._write import write_dh_model
+
     builders = {
         "3r": paper.paper_3r,
         "stanford": paper.paper_stanford,
@@ -84,7 +94,6 @@ def generate_paper_datasets(
     for c in cases:
         case = builders[c]()
         folder = top / f"paper-{c}"
-        folder.mkdir(parents=True, exist_ok=True)
         q = case.configurations()
         data = simulate.simulate_measurements(
             case.true,
@@ -94,16 +103,16 @@ def generate_paper_datasets(
             noise_orientation=noise_orientation,
             rng=rng,
         )
-        write_measurements(folder / "measurements.csv", data, force=True)
+        write_measurements(folder / "measurements.csv", data, transaction=tx)
         write_dh_model(
             folder / "model.json",
             case.initial,
             lower=case.lower,
             upper=case.upper,
             estimate=case.estimate,
-            force=True,
+            transaction=tx,
         )
-        write_dh_model(folder / "true.json", case.true, force=True)
+        write_dh_model(folder / "true.json", case.true, transaction=tx)
         quaternion = any(s.startswith("q") for s in case.components)
         meta = {
             "format": DATASET_FORMAT,
@@ -139,7 +148,7 @@ def generate_paper_datasets(
                 "paper": "Kalibrot, IROS 2021",
             },
         }
-        _write_json(folder / "dataset.json", meta)
+        tx.write_text(folder / "dataset.json", json.dumps(meta, indent=1, allow_nan=False) + "\n")
         out.append(folder)
     return out
 

@@ -17,8 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.data.model_file._spec import FORMAT, DHModelSpec, _joint_param_names
-from kalibrot_pin.exceptions import OutputError
-from kalibrot_pin.files import write_text_atomic
+from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
 
@@ -112,6 +111,7 @@ def write_dh_model(
     upper: ArrayLike | None = None,
     estimate: Sequence[bool] | ArrayLike | None = None,
     force: bool = False,
+    transaction: OutputTransaction | None = None,
 ) -> Path:
     """Write a DH model file (atomically; refuses to overwrite without ``force``).
 
@@ -124,27 +124,29 @@ def write_dh_model(
         upper: Upper bounds, shape (4 n,), metres and radians, or None.
         estimate: Estimate mask, shape (4 n,) of bools, or None.
         force: Overwrite an existing file (never the spec's own source file).
+        transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
+            (committed by its owner with the other outputs) instead of on its own.
 
     Returns:
         The path written.
 
     Raises:
-        OutputError: The file exists without ``force``, is the input, or cannot be written.
+        OutputError: The file exists without ``force``, is the input, is being written by
+            another run, or cannot be written.
         ModelError: Bounds or mask of the wrong length.
     """
     out = Path(path)
+    source = None
     if isinstance(model, DHModelSpec):
-        if model.source and Path(model.source).exists() and out.exists():
-            if out.resolve() == Path(model.source).resolve():
-                raise OutputError(f"{out}: refusing to overwrite the input model file")
+        source = model.source or None
         lower = model.lower if lower is None else lower
         upper = model.upper if upper is None else upper
         estimate = model.estimate if estimate is None else estimate
         model = model.model
     data = dh_model_to_dict(model, lower, upper, estimate)
-    if out.exists() and not force:
-        raise OutputError(f"{out}: file exists; pass force=True to overwrite it")
-    if out.is_dir():
-        raise OutputError(f"{out}: is a directory")
     text = json.dumps(data, indent=2, allow_nan=False) + "\n"
-    return write_text_atomic(out, text, force=True)
+    with joined(transaction) as tx:
+        tx.add_inputs([source])
+        tx.ensure_file(out, force=force, parents=True)
+        tx.write_text(out, text)
+    return out
