@@ -752,6 +752,11 @@ class OutputTransaction:
         )
 
     # ------------------------------------------------------------------ writing
+    def describe(self, path: PathLike) -> str:
+        """The planned output ``path`` as messages name it (``"--report out/rep"``)."""
+        o = self._find(path)
+        return f"output {path}" if o is None else f"{o.label} {o.path}"
+
     def _planned(self, path: PathLike) -> _Output:
         o = self._find(path)
         if o is None:

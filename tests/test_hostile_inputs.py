@@ -10,6 +10,7 @@ from __future__ import annotations
 import ast
 import contextlib
 import io
+import json
 import os
 import tempfile
 import warnings
@@ -343,3 +344,265 @@ def test_fuzz_count_recorded():
     n, ok = FUZZ_COUNT["cli"], FUZZ_COUNT["cli_ok"]
     print(f"\nCLI fuzz inputs tried: {n} ({ok} calibrated, {n - ok} clean errors)")
     assert n >= 20 and n - ok > 0
+
+
+# --------------------------------------------------------------------------- outputs (issue 12)
+# Every command's outputs are one transaction: never over an input, never two on one path,
+# checked and reserved before the work, written all or none, and refused (not silently
+# replaced) when another run or program writes the same path meanwhile.
+def _assert_output_error(code, err, *needles):
+    """Exit 2 and one error line (warnings of the solve may come before it)."""
+    assert code == 2, err
+    lines = [ln for ln in err.splitlines() if ln.startswith("kalibrot-pin: error: ")]
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for needle in needles:
+        assert needle in lines[0], lines[0]
+
+
+def _listing(folder: Path) -> list[str]:
+    return sorted(str(p.relative_to(folder)) for p in folder.rglob("*"))
+
+
+def _planar_csv(path: Path) -> Path:
+    from kalibrot_pin.urdf import dh_from_urdf
+
+    chain = dh_from_urdf(URDF, "tool")
+    q = np.random.default_rng(0).uniform(-1, 1, (10, chain.model.n_joints))
+    return write_measurements(path, simulate_measurements(chain.model, q))
+
+
+def test_view_never_writes_its_html_over_an_input(tmp_path):
+    # item 7: `view --data d.csv --html d.csv --force` replaced the CSV with HTML
+    data = _planar_csv(tmp_path / "d.csv")
+    cal = tmp_path / "cal.urdf"
+    cal.write_bytes(URDF.read_bytes())
+    before = {p: p.read_bytes() for p in (data, cal)}
+    for path in (data, cal):
+        code, _, err = _cli(
+            ["view", "--urdf", URDF, "--tip", "tool", "--data", data, "--calibrated", cal,
+             "--html", path, "--force"]
+        )  # fmt: skip
+        _assert_output_error(code, err, f"--html {path} is also an input file")
+    assert {p: p.read_bytes() for p in (data, cal)} == before
+    assert _listing(tmp_path) == ["cal.urdf", "d.csv"]
+
+
+def test_simulate_refuses_two_outputs_on_one_path(tmp_path):
+    # item 7: `simulate --out X --true-out X` wrote the CSV, then the true model over it
+    x = tmp_path / "x.csv"
+    code, _, err = _cli(
+        ["simulate", "--dh", MODEL_JSON, "--samples", "5", "--out", x, "--true-out", x, "--force"]
+    )
+    _assert_output_error(code, err, f"--out {x} and --true-out {x} are the same path")
+    assert _listing(tmp_path) == []
+
+
+def test_calibrate_refuses_an_output_inside_the_report_folder(tmp_path):
+    # item 7: `--out rep/scene.html --report rep` had the report overwrite the calibrated model
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    for option, name in (("--out", "scene.html"), ("--result", "index.html")):
+        code, _, err = _cli(
+            ["calibrate", "--dh", MODEL_JSON, "--data", CSV, option, rep / name, "--report", rep,
+             "--force"]
+        )  # fmt: skip
+        _assert_output_error(code, err, f"{option} {rep / name} is inside --report {rep}")
+    data = rep / "d.csv"
+    data.write_text(CSV_TEXT)
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", data, "--report", rep, "--force"]
+    )
+    _assert_output_error(code, err, f"--report {rep} contains the input file {data}")
+    assert _listing(tmp_path) == ["rep", "rep/d.csv"]
+
+
+def _read_only(monkeypatch, folder: Path) -> None:
+    """Make ``folder`` refuse new entries with EROFS (root ignores permission bits)."""
+    import errno
+
+    real_open, real_mkdir = os.open, os.mkdir
+
+    def refuse(path):
+        if os.path.abspath(path).startswith(str(folder)):
+            raise OSError(errno.EROFS, os.strerror(errno.EROFS), str(path))
+
+    def ro_open(path, flags, *a, **k):
+        if flags & os.O_CREAT:
+            refuse(path)
+        return real_open(path, flags, *a, **k)
+
+    def ro_mkdir(path, *a, **k):
+        refuse(path)
+        return real_mkdir(path, *a, **k)
+
+    monkeypatch.setattr(os, "open", ro_open)
+    monkeypatch.setattr(os, "mkdir", ro_mkdir)
+
+
+def test_calibrate_checks_every_output_before_the_solve(tmp_path, monkeypatch):
+    # item 8: a read-only --report or --result folder failed after cal.json (and r.json) were
+    # written, and the rerun was then refused with "exists"
+    import kalibrot_pin.solvers
+
+    ro = tmp_path / "read-only"
+    ro.mkdir()
+    solves = []
+    real = kalibrot_pin.solvers.calibrate
+    monkeypatch.setattr(
+        kalibrot_pin.solvers, "calibrate", lambda *a, **k: solves.append(1) or real(*a, **k)
+    )
+    out, res = tmp_path / "cal.json", tmp_path / "r.json"
+    base = ["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--out", out]
+    with monkeypatch.context() as m:
+        _read_only(m, ro)
+        for extra, bad in ((["--result", res, "--report", ro / "rep"], "--report"),
+                           (["--result", ro / "r.json"], "--result")):  # fmt: skip
+            code, _, err = _cli(base + extra)
+            _assert_output_error(code, err, f"{bad} {ro}", "cannot be written (Read-only file")
+    assert solves == [] and _listing(tmp_path) == ["read-only"]
+    code, _, err = _cli(base + ["--result", res, "--report", tmp_path / "rep"])  # no --force
+    assert code == 0, err
+    assert out.is_file() and res.is_file() and (tmp_path / "rep" / "index.html").is_file()
+
+
+def test_a_full_disk_while_writing_the_report_leaves_no_output(tmp_path, monkeypatch):
+    # item 8: cal.json and r.json stayed behind when the report could not be written
+    pytest.importorskip("matplotlib")
+    import errno
+
+    import matplotlib.figure
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    out, res, rep = tmp_path / "cal.json", tmp_path / "r.json", tmp_path / "rep"
+    argv = ["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--out", out, "--result", res,
+            "--report", rep]  # fmt: skip
+    with monkeypatch.context() as m:
+        m.setattr(matplotlib.figure.Figure, "savefig", full)
+        code, _, err = _cli(argv)
+    _assert_output_error(code, err, f"--report {rep}: cannot be written (No space left on device)")
+    assert _listing(tmp_path) == []  # no output, no temporary
+    code, _, err = _cli(argv)  # the rerun is not refused with "exists"
+    assert code == 0, err
+    assert out.is_file() and res.is_file() and (rep / "index.html").is_file()
+
+
+_SLOW_COMMIT = """
+import os, sys, time
+from kalibrot_pin.cli import main
+
+def slow(*a, **k):  # the run is killed while it puts its output in place
+    print("writing", flush=True)
+    time.sleep(600)
+
+os.replace = slow
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_simulate_killed_while_writing_leaves_nothing_behind_after_the_rerun(tmp_path):
+    # item 8: a SIGKILL left a 128 MB .sim.csv.*.tmp for ever
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "sim.csv"
+    argv = ["simulate", "--dh", str(MODEL_JSON), "--samples", "3000", "--out", str(out)]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _SLOW_COMMIT, *argv], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "writing"
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    assert len(os.listdir(tmp_path)) >= 1  # the killed run's temporary
+    code, _, err = _cli(argv)  # no --force needed
+    assert code == 0, err
+    assert sorted(os.listdir(tmp_path)) == ["sim.csv"]
+    assert read_measurements(out).n_samples == 3000
+
+
+def test_a_file_created_at_the_out_path_during_the_run_is_not_replaced(tmp_path, monkeypatch):
+    # item 9: outputs were checked at the start and written with force at the end
+    import kalibrot_pin.solvers
+
+    out, res = tmp_path / "cal.json", tmp_path / "r.json"
+    real = kalibrot_pin.solvers.calibrate
+
+    def meddle(*a, **k):
+        out.write_text("the user's own model")  # another program writes the path meanwhile
+        return real(*a, **k)
+
+    monkeypatch.setattr(kalibrot_pin.solvers, "calibrate", meddle)
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--out", out, "--result", res]
+    )
+    _assert_output_error(
+        code, err, f"--out {out} was created or changed by another program during the run"
+    )
+    assert out.read_text() == "the user's own model"
+    assert _listing(tmp_path) == ["cal.json"]
+
+
+def test_a_second_calibration_on_the_same_paths_is_refused(tmp_path, monkeypatch):
+    # item 9: two calibrations writing the same paths both ended with exit 0
+    pytest.importorskip("matplotlib")
+    import kalibrot_pin.solvers
+
+    out, res, rep = tmp_path / "cal.json", tmp_path / "r.json", tmp_path / "rep"
+    argv = ["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--out", out, "--result", res,
+            "--report", rep]  # fmt: skip
+    real = kalibrot_pin.solvers.calibrate
+    second: dict[str, tuple[int, str, str]] = {}
+
+    def while_solving(*a, **k):
+        if "started" not in second:
+            second["started"] = (0, "", "")
+            second["run"] = _cli(argv)  # started while the first run solves
+        return real(*a, **k)
+
+    monkeypatch.setattr(kalibrot_pin.solvers, "calibrate", while_solving)
+    code, _, err = _cli(argv)
+    assert code == 0, err
+    code2, _, err2 = second["run"]
+    _assert_output_error(code2, err2, "is being written by another kalibrot-pin run")
+    assert json.loads(res.read_text())["format"] == "kalibrot-pin/result@1"
+    assert sorted(os.listdir(tmp_path)) == ["cal.json", "r.json", "rep"]
+
+
+def test_write_report_never_overwrites_the_users_own_files(tmp_path):
+    # item 10: write_report(dir, force=False) replaced convergence.png and scene.html in a
+    # folder without index.html
+    pytest.importorskip("matplotlib")
+    pytest.importorskip("meshcat")
+    from kalibrot_pin.report import write_report
+    from kalibrot_pin.solvers import calibrate
+
+    data = _dataset(20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = calibrate(MODEL, data, max_iter=5)
+    mine = tmp_path / "my plots"
+    mine.mkdir()
+    (mine / "convergence.png").write_bytes(b"my own figure")
+    (mine / "scene.html").write_text("my own scene")
+    before = {p.name: p.read_bytes() for p in mine.iterdir()}
+    with pytest.raises(OutputError, match=r"my plots exists; pass force=True to replace it"):
+        write_report(mine, res, data)
+    with pytest.raises(OutputError, match=r"holds files that kalibrot-pin did not write"):
+        write_report(mine, res, data, force=True)
+    assert {p.name: p.read_bytes() for p in mine.iterdir()} == before
+    code, _, err = _cli(
+        ["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--report", mine, "--force"]
+    )
+    _assert_output_error(code, err, f"--report {mine} holds files that kalibrot-pin did not")
+    assert {p.name: p.read_bytes() for p in mine.iterdir()} == before
+    # a report of its own: force replaces the report's files and keeps the user's
+    rep = tmp_path / "rep"
+    first = write_report(rep, res, data, scene=False)
+    assert first.index == rep / "index.html" and first.index.is_file()
+    (rep / "notes.txt").write_text("my notes")
+    write_report(rep, res, data, scene=True, force=True)
+    assert (rep / "notes.txt").read_text() == "my notes" and (rep / "scene.html").is_file()

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from kalibrot_pin.exceptions import OutputError
 from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.report._html import _index_html
 from kalibrot_pin.report._inputs import (
@@ -99,20 +100,25 @@ def write_report(
     with joined(transaction) as tx:
         tx.ensure_directory(final, label="report directory", force=force, parents=True)
         out = tx.temporary(final)  # reserved, before any work; renamed to `final` at commit
-        written = _write_files(
-            out,
-            summary,
-            result,
-            data,
-            test,
-            nominal_scene=nominal_scene,
-            calibrated_scene=calibrated_scene,
-            scene=scene,
-            true_parameters=true_parameters,
-            residuals=residuals,
-            residual_components=residual_components,
-            title=title,
-        )
+        try:
+            written = _write_files(
+                out,
+                summary,
+                result,
+                data,
+                test,
+                nominal_scene=nominal_scene,
+                calibrated_scene=calibrated_scene,
+                scene=scene,
+                true_parameters=true_parameters,
+                residuals=residuals,
+                residual_components=residual_components,
+                title=title,
+            )
+        except OSError as err:  # a full disk: name the report, not its temporary folder
+            cause = err.__cause__ if isinstance(err.__cause__, OSError) else err
+            reason = cause.strerror or str(cause)
+            raise OutputError(f"{tx.describe(final)}: cannot be written ({reason})") from err
     index, figures, scene_path, timings = written
 
     def moved(p: Path) -> Path:
