@@ -224,17 +224,17 @@ def _placeholder_text(token: str) -> bytes:
     ).encode("ascii")
 
 
-def _lock(fd: int) -> bool:
-    """Take the exclusive lock of ``fd`` without waiting; False if another holds it."""
-    if _fcntl is None:  # pragma: no cover
-        return True
+def _lock(fd: int) -> Literal["locked", "busy", "unsupported"]:
+    """Take the exclusive lock of ``fd`` without waiting."""
+    if _fcntl is None:  # pragma: no cover - not POSIX
+        return "unsupported"
     try:
         _fcntl.flock(fd, _fcntl.LOCK_EX | _fcntl.LOCK_NB)
     except BlockingIOError:
-        return False
-    except OSError:  # no locks on this file system: rely on the PID
-        return True
-    return True
+        return "busy"
+    except OSError:  # no locks on this file system: the PID decides
+        return "unsupported"
+    return "locked"
 
 
 def _probe(path: Path) -> _Probe:
@@ -261,10 +261,8 @@ def _probe(path: Path) -> _Probe:
         return _Probe("other")
     m = re.search(rb"^pid (\d+)$", head, re.MULTILINE)
     pid = int(m.group(1)) if m else None
-    if not _lock(fd):
-        os.close(fd)
-        return _Probe("live", pid)
-    if _fcntl is None and pid is not None and _pid_alive(pid):  # pragma: no cover
+    lock = _lock(fd)
+    if lock == "busy" or (lock == "unsupported" and (pid is None or _pid_alive(pid))):
         os.close(fd)
         return _Probe("live", pid)
     return _Probe("stale", pid, fd)
@@ -467,7 +465,8 @@ class OutputTransaction:
         """The planned file output ``path``, planned now (as :meth:`add_file`) if it is not.
 
         A library writer joining a caller's transaction calls this: the caller's planning
-        (label, ``force``) wins.
+        (label, ``force``) wins; a path planned here is replaced if ``force`` or the
+        transaction's ``force`` says so.
 
         Raises:
             OutputError: as :meth:`add_file`, or ``path`` was written already in this
@@ -492,7 +491,7 @@ class OutputTransaction:
     def _ensure(self, path: PathLike, kind: str, label: str, force: bool, parents: bool) -> Path:
         o = self._find(path)
         if o is None:
-            added = self._add(path, kind, label, force, parents)  # type: ignore[arg-type]
+            added = self._add(path, kind, label, force or self.force, parents)  # type: ignore[arg-type]
             assert added is not None
             return added
         if o.kind != kind:

@@ -80,6 +80,10 @@ def test_generate_cli_refuses_existing(paper: Path, capsys: pytest.CaptureFixtur
     code, _, err = run(capsys, "datasets", "--generate", "paper-3r", paper)
     assert code == 2 and "--force" in err and "Traceback" not in err
     assert (paper / "paper-3r" / "measurements.csv").read_bytes() == before
+    code, _, err = run(capsys, "datasets", "--generate", "paper-3r", paper, "--force")
+    assert code == 0, err  # the same files again (same seed), all four replaced
+    assert (paper / "paper-3r" / "measurements.csv").read_bytes() == before
+    assert not [p.name for p in (paper / "paper-3r").iterdir() if p.name.startswith(".")]
     code, _, err = run(capsys, "datasets", "--generate", "paper-9r", paper)
     assert code == 2 and "paper-9r" in err
 

@@ -27,6 +27,7 @@ from kalibrot_pin.data import perturb_model, simulate_measurements
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.data.model_file import read_dh_model, write_dh_model
 from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.files import MANIFEST
 from kalibrot_pin.model import DHModel
 
 PACKAGE = Path(__file__).resolve().parents[1] / "kalibrot_pin"
@@ -230,7 +231,7 @@ def test_a_failure_mid_write_leaves_the_previous_file_intact(tmp_path, monkeypat
         monkeypatch.setattr(os, "replace", real_replace)
         monkeypatch.setattr(os, "fdopen", real_fdopen)
         assert path.read_text() == "previous content", name
-        leftovers = [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+        leftovers = [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]
         assert leftovers == [], (name, leftovers)
 
 
@@ -302,7 +303,8 @@ def test_write_report_is_atomic_and_needs_force(tmp_path, monkeypatch):
     with pytest.raises(OSError):
         write_report(folder, res, data, scene=False, force=True)
     assert index.read_bytes() == first
-    assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name]  # no temporary left
+    assert not [p for p in folder.iterdir() if p.name.startswith(".") and p.name != MANIFEST]
 
 
 # --------------------------------------------------------------------------- census

@@ -201,7 +201,7 @@ def test_save_figure_writes_png_and_svg_atomically(tmp_path, values):
     assert [p.name for p in paths] == ["params.png", "params.svg"]
     assert paths[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "<svg" in paths[1].read_text()
-    assert not list((tmp_path / "sub").glob("*.tmp"))
+    assert sorted(p.name for p in (tmp_path / "sub").iterdir()) == ["params.png", "params.svg"]
     with pytest.raises(OutputError, match="exist"):
         save_figure(ax.figure, tmp_path / "sub" / "params", force=False)
     with pytest.raises(OutputError, match="Figure or Axes"):

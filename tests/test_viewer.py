@@ -186,7 +186,7 @@ def test_static_html_is_self_contained(ur_like, tmp_path):
         write_static_html(out, ur_like)
     write_static_html(out, ur_like, _perturbed(ur_like), force=True)
     assert "calibrated" in out.read_text()
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.html"]  # no temporary left
 
 
 @pytest.mark.parametrize(

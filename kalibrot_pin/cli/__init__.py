@@ -2,8 +2,9 @@
 
 Subcommands: ``calibrate``, ``evaluate``, ``dh``, ``simulate``, ``view``, ``datasets`` and
 ``demo``. Every subcommand exits 0 on success and, on bad input, prints one line
-``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (outputs are
-checked before any work and written atomically). Heavy modules are imported inside the
+``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (a command's
+outputs are one ``kalibrot_pin.files.OutputTransaction``: reserved before any work and
+written all or none). Heavy modules are imported inside the
 subcommands so that ``kalibrot-pin --help`` stays fast.
 
 The package holds one module per command (``_calibrate``, ``_evaluate``, ``_dh``,
