@@ -38,6 +38,7 @@ from kalibrot_pin.results import (
     IterationRecord,
     Timings,
     compute_errors,
+    evaluation_setup,
     find_outliers,
 )
 from kalibrot_pin.solvers._step import pinv_step, scaled_system
@@ -112,9 +113,12 @@ class _Run:
         self.timers = {"kin": 0.0, "ne": 0.0, "step": 0.0}
         self.problem, self.data, self.opts = problem, data, opts
         self.obs = problem.observations(data)
-        self.test_obs = problem.observations(test) if test is not None else None
+        # the held-out set is checked now (before any work) and evaluated at the end
+        self.test = test
+        if test is not None:
+            evaluation_setup(problem, problem.initial, test)
         self.names = problem.parameter_names
-        self.kinds = problem.parameter_kinds
+        self.additive = problem.layout.additive
         self.lower, self.upper = problem.lower.copy(), problem.upper.copy()
         self.circle = full_circle(problem)
         if opts.bounded:
@@ -124,16 +128,16 @@ class _Run:
         t0 = time.perf_counter()
         state = problem.initial_state(self.obs) if start is None else start
         self.timers["kin"] += time.perf_counter() - t0
-        x0 = state.coordinates(True)
+        x0 = state.coordinates()
         if opts.bounded:
-            additive = np.array([k in ("dh", "marker") for k in self.kinds])
+            additive = self.additive
             xp = wrap_into(x0, problem.lower, problem.upper, self.circle | additive)
             xp = np.where(additive, np.clip(xp, self.lower, self.upper), xp)
             if np.any(xp != x0):
                 moved = [self.names[j] for j in np.flatnonzero(xp != x0)]
                 logger.info("initial values moved into the bounds: %s", ", ".join(moved))
                 state = set_additive(state, xp, problem)
-                x0 = state.coordinates(True)
+                x0 = state.coordinates()
         self.state, self.x0 = state, x0
         self.start_state = state  # a demotion may restart from here (see _accept)
         free = problem.estimate.copy()
@@ -146,6 +150,12 @@ class _Run:
         self.timers["kin"] += time.perf_counter() - t0
         self.nfev = 1
         self.s_start = self.s_cur
+        if problem.loss != "linear":
+            from scipy.stats import chi2
+
+            dofs = problem.sample_dofs(self.obs)
+            self.chi2_median = chi2.median(np.maximum(dofs, 1))
+            self.chi2_95 = chi2.ppf(0.95, np.maximum(dofs, 1))
         self.c_scale = self.scale_of(self.s_cur) if problem.loss != "linear" else 1.0
         self.cost = self.cost_of(self.s_cur)
         self.initial_cost = self.cost
@@ -169,12 +179,20 @@ class _Run:
         self.held_by_noise: list[str] = []
 
     # ------------------------------------------------------------------ helpers
-    def scale_of(self, s: FloatArray) -> float:
-        """Robust loss scale: the given one, or 3 times the median residual norm."""
+    def scale_of(self, s: FloatArray) -> Any:
+        """Robust loss scale: the given one, or per sample from a robust noise level.
+
+        Automatic: the noise variance per row ``sigma^2`` is the median over samples of
+        ``s_m / median(chi^2_k)`` (``k`` the sample's rows; a median, so that outliers
+        below half the samples do not move it), and sample ``m``'s scale is
+        ``sqrt(chi^2_k(0.95) sigma^2)``: a clean sample exceeds it with probability 5 %.
+        """
         if self.problem.loss_scale is not None:
             return float(self.problem.loss_scale)
-        med = float(np.median(np.sqrt(s))) if s.size else 0.0
-        return max(3.0 * med, 1e-12)
+        if not s.size:
+            return 1e-12
+        sigma2 = float(np.median(s / self.chi2_median))
+        return np.maximum(np.sqrt(self.chi2_95 * sigma2), 1e-12)
 
     def cost_of(self, s: FloatArray) -> float:
         """``0.5 sum rho(s_m)`` at the current loss scale."""
@@ -323,12 +341,12 @@ class _Run:
             if self.nit >= opts.max_iter:
                 self.status = 0
                 break
-            x_cur = self.state.coordinates(True)
+            x_cur = self.state.coordinates()
             scols = self.scols
             lb = np.full(scols.size, -np.inf)
             ub = np.full(scols.size, np.inf)
             if opts.bounded:
-                add = np.array([self.kinds[j] in ("dh", "marker") for j in scols])
+                add = self.additive[scols]
                 lb = np.where(add, self.lower[scols] - x_cur[scols], -np.inf) * d
                 ub = np.where(add, self.upper[scols] - x_cur[scols], np.inf) * d
             t0 = time.perf_counter()
@@ -372,9 +390,8 @@ class _Run:
         delta[self.scols] = dx
         trial = self.state.retract(delta)
         if self.opts.bounded:
-            xt = trial.coordinates(True)
-            add_all = np.array([k in ("dh", "marker") for k in self.kinds])
-            clipped = np.where(add_all, np.clip(xt, self.lower, self.upper), xt)
+            xt = trial.coordinates()
+            clipped = np.where(self.additive, np.clip(xt, self.lower, self.upper), xt)
             if np.any(clipped != xt):
                 trial = set_additive(trial, clipped, problem)
         ne_trial = None
@@ -511,7 +528,7 @@ class _Run:
             try:
                 self.opts.callback(
                     IntermediateResult(
-                        self.nit, self.state.coordinates(True), self.cost, self.lam, step_norm,
+                        self.nit, self.state.coordinates(), self.cost, self.lam, step_norm,
                         accepted,
                     )
                 )  # fmt: skip
@@ -527,12 +544,12 @@ class _Run:
         fcols, scols, spos = self.fcols, self.scols, self.spos
         warn_held(problem, fcols, scols, self.bp_final, self.held_by_noise)
         state = self.state
-        x = state.coordinates(True)
+        x = state.coordinates()
         if opts.bounded and np.any(self.circle):
             xw = wrap_into(x, problem.lower, problem.upper, self.circle)
             if np.any(xw != x):
                 state = set_additive(state, xw, problem)
-                x = state.coordinates(True)
+                x = state.coordinates()
         message = TERMINATION_MESSAGES[status] + self.warm_note
         estimated = np.zeros(N, dtype=bool)
         estimated[scols] = True
@@ -542,8 +559,11 @@ class _Run:
         if ne is not None and scols.size and status != -1:
             lin_cost = 0.5 * float(np.sum(self.s_cur))
             dof = max(ne.n_residuals - scols.size, 1)
-            sd, cov = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
-            std[scols] = sd
+            _, cov_local = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
+            # the steps' covariance mapped onto the reported coordinates (rotation vectors)
+            A = problem.layout.coordinate_jacobian(state)[np.ix_(scols, scols)]
+            cov = A @ cov_local @ A.T
+            std[scols] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
         identifiable = np.zeros(N, dtype=bool)
         if self.bp_final is not None:
             identifiable[fcols] = self.bp_final.identifiable
@@ -552,10 +572,12 @@ class _Run:
         )
         message += notes
         obs = self.obs
-        res_train = problem.residuals(state, obs)
+        res_train = problem.residuals(state, obs) if problem.sensor is not None else None
         train_err = compute_errors(problem, state, obs, res_train)
         test_err = (
-            compute_errors(problem, state, self.test_obs) if self.test_obs is not None else None
+            compute_errors(*evaluation_setup(problem, state, self.test))
+            if self.test is not None
+            else None
         )
         outliers, thr = find_outliers(problem, state, obs, opts.outlier_threshold, res_train)
         timers = self.timers
@@ -602,6 +624,9 @@ class _Run:
             ),
             problem=problem,
             state=state,
+            loss_scale=None
+            if problem.loss == "linear"
+            else float(np.median(np.broadcast_to(self.c_scale, self.s_cur.shape))),
         )
         if opts.verbose >= 1:
             print(result.summary() if opts.verbose == 1 else f"{message} ({self.nit} iterations)")
