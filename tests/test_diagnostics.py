@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import ur5_like
+from strategies import configurations, dh_models, ur5_like
 
 from kalibrot_pin.analysis import (
     IMPROVEMENT_RATIO,
@@ -16,6 +17,7 @@ from kalibrot_pin.analysis import (
     diagnose,
     orientation_residual,
     position_residual,
+    position_scale,
 )
 from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measurements
 from kalibrot_pin.data.csv import read_measurements, write_measurements
@@ -67,18 +69,100 @@ def test_clean_data_has_no_finding_and_small_residuals():
         check_data(_problem(data), data)
 
 
-@pytest.mark.parametrize(
-    ("scale", "hint"), [(1e3, "length_unit='mm'"), (1e2, "length_unit='cm'"), (1e-3, "'m'")]
-)
-def test_length_unit_slips_are_errors_naming_the_option(scale, hint):
+SLIPS = [  # positions x scale: (what happened, the unit to pass)
+    (1e3, "millimetres read as metres", "mm"),
+    (1e2, "centimetres read as metres", "cm"),
+    (1e1, "millimetres read as centimetres", "mm"),
+    (1e-1, "centimetres read as millimetres", "cm"),
+    (1e-2, "metres read as centimetres", "m"),
+    (1e-3, "metres read as millimetres", "m"),
+]
+
+
+@pytest.mark.parametrize(("scale", "what", "unit"), SLIPS)
+def test_length_unit_slips_are_errors_naming_the_option(scale, what, unit):
+    # every slip between m, cm and mm (x10 and x100 slipped through before: issue 12, item 3)
     data = _data()
     bad = _replace(data, points=data.points * scale)
     diag = diagnose(_problem(bad), bad)
     (err,) = diag.errors
-    assert err.check == "length_unit" and hint in err.message and err.value >= IMPROVEMENT_RATIO
+    assert err.check == "length_unit" and err.value >= IMPROVEMENT_RATIO
+    assert f"positions look like {what}" in err.message
+    assert f"length_unit='{unit}' / --length-unit {unit}" in err.message
+    span = re.search(r"the points span ([0-9.e+-]+) times what the nominal model", err.message)
+    assert span is not None and float(span.group(1)) == pytest.approx(scale, rel=0.05)
     assert "after scaling" in err.message
     with pytest.raises(DatasetError, match="positions look like"):
         calibrate(UR5, bad)
+
+
+@pytest.mark.parametrize(("scale", "what", "unit"), SLIPS)
+def test_unit_slips_are_found_with_the_frame_and_markers_of_a_result(scale, what, unit):
+    # `evaluate` checks new data against a calibration's fixed frame and markers
+    data = _data(60, orientation=False)
+    bad = _replace(data, points=data.points * scale, rotations=None)
+    prob = CalibrationProblem.create(
+        UR5, n_markers=1, orientation="none", measurement_frame=FRAME, markers=[MARKER],
+        identifiable_only=False,
+    )  # fmt: skip
+    with pytest.raises(DatasetError, match=f"{what}.*--length-unit {unit}"):
+        check_data(prob, bad)
+    check_data(prob, data)  # the right unit passes
+
+
+def test_a_slip_with_a_prismatic_joint_scales_its_values_too():
+    # the CSV reader scales prismatic joint columns by --length-unit as well
+    from kalibrot_pin.data.paper import paper_stanford
+
+    pc = paper_stanford()
+    q = pc.configurations()[::20]
+    data = simulate_measurements(pc.true, q, noise_position=1e-4, rng=0)
+    prismatic = np.array(pc.true.is_prismatic)
+    q_cm = data.q.copy()
+    q_cm[:, prismatic] *= 0.1  # centimetres read as millimetres
+    bad = MeasurementSet(q_cm, data.joint_names, data.points * 0.1)
+    prob = CalibrationProblem.create(pc.true, n_markers=1, orientation="none")
+    with pytest.raises(DatasetError, match="centimetres read as millimetres.*--length-unit cm"):
+        check_data(prob, bad)
+
+
+def test_a_span_off_by_a_factor_that_is_no_unit_warns():
+    data = _data(100, orientation=False)
+    odd = _replace(data, points=data.points * 3.0, rotations=None)
+    diag = diagnose(_problem(odd), odd)
+    assert not diag.errors
+    (span,) = [f for f in diag.warnings if f.check == "span"]
+    assert "the points span 2.99" in span.message and "wrong robot" in span.message
+    assert span.value == pytest.approx(3.0, rel=0.01)
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    model=dh_models(2, 7),
+    seed=st.integers(0, 10_000),
+    log_scale=st.floats(-3.5, 3.5),
+    fixed=st.booleans(),
+)
+def test_property_position_scale_is_the_similarity_scale(model, seed, log_scale, fixed):
+    # oracle: points made by a known similarity (scale s, any rigid frame) of the model's
+    # marker points; the estimate is s, invariant to the frame, with fitted or fixed markers.
+    # Fitted markers need 3 joints or more: a 2-joint chain with intersecting axes moves its
+    # points on a sphere, whose scale a marker farther out reproduces exactly
+    from kalibrot_pin.model import forward_kinematics
+
+    fixed = fixed or model.n_joints < 3
+    q = configurations(model, 40, seed)
+    fk = forward_kinematics(model, q)
+    if np.ptp(fk.positions, axis=0).max() < 1e-3:
+        return  # a robot whose tool does not move: no span to compare
+    rng = np.random.default_rng(seed)
+    marker = rng.uniform(-0.1, 0.1, 3)
+    pts = fk.positions + np.einsum("mij,j->mi", fk.rotations, marker)
+    s = 10.0**log_scale
+    T = se3.exp6(rng.normal(size=6))
+    y = s * pts @ T[:3, :3].T + T[:3, 3]
+    est = position_scale(fk.positions, fk.rotations, y[:, None, :], marker[None] if fixed else None)
+    assert est == pytest.approx(s, rel=1e-6)
 
 
 def test_millimetre_csv_end_to_end_and_the_fix(tmp_path):

@@ -133,7 +133,9 @@ def test_a_far_off_start_stops_cleanly_inside_the_bounds(solver):
     far = NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=[0.3, 0.6, 0.3, 0.6] * 6))
     res, _, _ = _record(calibrate, far, data, solver=solver, max_iter=40)
     assert np.all(np.isfinite(res.x)) and np.isfinite(res.cost)
-    assert res.status in (-4, 0, 1, 2, 3, 5) and res.message
+    # -6: lengths 0.3 m off the truth are moved back by more than a calibration corrects,
+    # so the result is flagged as implausible (the far-off start is the nominal model)
+    assert res.status in (-6, -4, 0, 1, 2, 3, 5) and res.message
     assert res.cost <= res.initial_cost
     moved = np.abs(res.model.vector - far.vector).reshape(-1, 4)[:, [0, 2]]
     if moved.max() > 1.5:  # a runaway link is never reported as a success
@@ -141,6 +143,8 @@ def test_a_far_off_start_stops_cleanly_inside_the_bounds(solver):
         assert "moved by" in res.message and "solver='qp'" in res.message
     else:
         assert res.status != -4
+    if moved.max() >= 0.1:  # more than the default bound: never a success
+        assert res.status in (-6, -4) and not res.success and "moved by" in res.message
     if solver == "qp":
         p = res.problem
         est = p.estimate

@@ -93,6 +93,10 @@ def _run(case, solver, **options):
         markers=None,
         damping=pc.damping,
         max_iter=300,
+        # the files' noise, 0.1 m per coordinate and 0.05 per quaternion component, is far
+        # beyond any real sensor: the caller says so, else the fit is "not a calibration" (-7)
+        max_residual=1.0,
+        max_rotation_residual=np.pi,
     )
     kw.update(options)
     with warnings.catch_warnings():

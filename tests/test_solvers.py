@@ -296,10 +296,13 @@ def _paper_run(make, solver):
         rng=0,
     )
     est = [n for n, e in zip(pc.initial.parameter_names, pc.estimate, strict=True) if e]
+    # the paper's noise, 0.1 m per coordinate (0.17 m RMS), is far beyond any real sensor:
+    # the caller says so (max_residual), else the result is "not a calibration" (status -7)
     res = _quiet(
         calibrate, pc.initial, data, solver=solver, estimate=est, bounds=(pc.lower, pc.upper),
         weights={c: 1.0 for c in pc.components}, orientation="quaternion",
         measurement_frame="identity", markers=None, damping=pc.damping, max_iter=300,
+        max_residual=1.0, max_rotation_residual=np.pi,
     )  # fmt: skip
     return pc, data, res
 
@@ -375,9 +378,11 @@ def test_a_robust_rank_increase_is_taken():
     pts = forward_kinematics(true, q).positions + rng.normal(0, 1e-4, (50, 3))
     data = MeasurementSet(q, true.joint_names, pts)
     nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.0, 0]], "rr")
+    # a2 = 0 for a true 0.5 m is a deliberately far-off start: the explicit bounds say that
+    # the caller finds a2 anywhere in [-1, 1] plausible (else status -6, implausible change)
     opts = dict(
         estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity", markers=None,
-        weights=[1, 1, 0], check_data=False,
+        weights=[1, 1, 0], check_data=False, bounds={"a2": (-1.0, 1.0)},
     )  # fmt: skip
     first = _quiet(calibrate, nominal, data, max_iter=0, **opts)
     assert first.rank == 3 and first.unidentifiable_names == ("theta2",)

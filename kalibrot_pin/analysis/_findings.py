@@ -30,12 +30,48 @@ STATIC_RANGE = 1e-9
 COLLINEAR_RATIO = 1e-6
 """Second over first singular value of the centred points below which they are collinear."""
 
-_LENGTH_SCALES: tuple[tuple[float, str], ...] = (
-    (1e-3, "positions look like millimetres read as metres"),
-    (1e-2, "positions look like centimetres read as metres"),
-    (1e3, "positions look like metres read as millimetres"),
+SPAN_RATIO_WARNING = 2.0
+"""Measured points spanning more than this times (or less than 1/this) what the nominal model
+predicts over the same configurations (:func:`position_scale`) get a warning."""
+SLIP_TOLERANCE = 1.5
+"""A scale within this factor of 10, 100 or 1000 (or of their inverses) is named as a length-unit
+slip (:func:`length_slip`)."""
+
+LENGTH_SLIPS: dict[int, tuple[str, str]] = {
+    3: ("millimetres read as metres", "mm"),
+    2: ("centimetres read as metres", "cm"),
+    1: ("millimetres read as centimetres", "mm"),
+    -1: ("centimetres read as millimetres", "cm"),
+    -2: ("metres read as centimetres", "m"),
+    -3: ("metres read as millimetres", "m"),
+}
+"""Length-unit slips between ``m``, ``cm`` and ``mm`` by the power of ten ``k`` they scale the
+positions by (positions ``10**k`` times too large): (what happened, the unit to pass)."""
+
+_LENGTH_SCALES: tuple[tuple[float, str], ...] = tuple(
+    (10.0**-k, f"positions look like {what}") for k, (what, _) in LENGTH_SLIPS.items()
 )
-_LENGTH_HINT = {1e-3: "mm", 1e-2: "cm", 1e3: "m"}
+_LENGTH_HINT = {10.0**-k: unit for k, (_, unit) in LENGTH_SLIPS.items()}
+
+
+def length_slip(ratio: float) -> tuple[int, str, str] | None:
+    """The length-unit slip that scales lengths by ``ratio``, if it is one.
+
+    Args:
+        ratio: Measured over expected size (positions, or calibrated over nominal lengths).
+
+    Returns:
+        ``(k, what, unit)``: positions ``10**k`` times too large, e.g. ``(1, "millimetres read
+        as centimetres", "mm")``, when ``ratio`` is within :data:`SLIP_TOLERANCE` of ``10**k``
+        (k = +-1, +-2, +-3); else None.
+    """
+    if not (math.isfinite(ratio) and ratio > 0):
+        return None
+    k = round(math.log10(ratio))
+    if k not in LENGTH_SLIPS or abs(math.log10(ratio) - k) > math.log10(SLIP_TOLERANCE):
+        return None
+    what, unit = LENGTH_SLIPS[k]
+    return k, what, unit
 
 
 @dataclass(frozen=True)
@@ -46,7 +82,7 @@ class Finding:
         check: Name of the check (``"length_unit"``, ``"angle_unit"``, ``"joint_limits"``,
             ``"quaternion_order"``, ``"joint_order"``, ``"static_joint"``,
             ``"identical_configurations"``, ``"few_configurations"``,
-            ``"collinear_points"``, ``"marker_orientation"``).
+            ``"collinear_points"``, ``"marker_orientation"``, ``"span"``).
         severity: ``"error"`` (the fit would be meaningless), ``"warning"`` (suspicious) or
             ``"rank"`` (some parameters cannot be identified).
         message: What was seen, the figure that triggered it and what to do.

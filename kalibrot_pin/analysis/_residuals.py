@@ -8,7 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.analysis._findings import SUSPICIOUS_ANGLE
-from kalibrot_pin.geometry import kabsch, project_rotation
+from kalibrot_pin.geometry import kabsch, project_rotation, se3
 from kalibrot_pin.model import chain_pass
 from kalibrot_pin.problem import CalibrationProblem
 
@@ -52,6 +52,98 @@ def position_residual(
         pred = pts.reshape(-1, 3) @ frame[:3, :3].T + frame[:3, 3]
         value = float(np.sqrt(np.mean(np.sum((pred - meas) ** 2, axis=1))))
     return value if math.isfinite(value) else math.inf
+
+
+def position_scale(
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    points: FloatArray,
+    markers: FloatArray | None = None,
+) -> float:
+    """Size of the measured point cloud relative to the model's, by a similarity registration.
+
+    Fits ``y_k ~ s R p_k(q) + t`` (scale ``s``, rotation ``R``, translation ``t``, and the
+    marker positions ``p_k = p_tool + R_tool m_k`` unless they are given) in least squares.
+    A rigid registration cannot absorb a scale, so ``s`` is the ratio of the data's span to
+    the span the model predicts over the same configurations: about 1 for data in the
+    model's length unit, 10, 100 or 1000 (or their inverses) after a length-unit slip.
+
+    The start alternates Kabsch rotations with the exact linear solve for ``s``, ``s m_k``
+    and ``R^T t`` given the rotation; Gauss-Newton steps on all of them (accepted while the
+    cost decreases) then converge quadratically.
+
+    Args:
+        p_tool: Model tool positions (M, 3) [m] in the model world frame.
+        R_tool: Model tool rotations (M, 3, 3).
+        points: Measured points (M, K, 3) [m] in the sensor frame.
+        markers: Fixed marker positions (K, 3) [m] in the tool frame, or None to fit them.
+
+    Returns:
+        The scale ``s`` (dimensionless, >= 0; 0 when the data do not fit any positive scale).
+    """
+    M, K, _ = points.shape
+    fixed = markers is not None
+    mk = np.zeros((K, 3)) if markers is None else np.asarray(markers, dtype=float)
+    meas = points.reshape(-1, 3)
+    eye = np.broadcast_to(np.eye(3), (M, K, 3, 3))
+    tool = np.zeros((M, K, 3, 3 * K))  # d(R_m m_k)/d(m), block k
+    for k in range(K):
+        tool[:, k, :, 3 * k : 3 * k + 3] = R_tool
+
+    def marker_points(m: FloatArray) -> FloatArray:
+        return p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, m)  # (M, K, 3)
+
+    with np.errstate(all="ignore"):
+        R = kabsch(marker_points(mk).reshape(-1, 3), meas)[:3, :3]
+        s, t = 0.0, np.zeros(3)
+        for _ in range(10):  # start: R by Kabsch, the rest linear given R
+            local = np.einsum("ji,mkj->mki", R, points)  # R^T y = s p_k + t'
+            if fixed:
+                cols = [marker_points(mk)[..., None]]
+            else:  # s p_k = s p_tool + R_m u_k with u_k = s m_k
+                cols = [np.broadcast_to(p_tool[:, None, :, None], (M, K, 3, 1)), tool]
+            A = np.concatenate([*cols, eye], axis=3).reshape(3 * M * K, -1)
+            sol = np.linalg.lstsq(A, local.reshape(-1), rcond=None)[0]
+            s = float(sol[0])
+            if not (math.isfinite(s) and s > 1e-12):
+                return 0.0
+            if not fixed:
+                mk = sol[1 : 1 + 3 * K].reshape(K, 3) / s
+            t = R @ sol[-3:]
+            R = kabsch(marker_points(mk).reshape(-1, 3), meas)[:3, :3]
+
+        def residual(s: float, R: FloatArray, t: FloatArray, m: FloatArray) -> FloatArray:
+            return points - s * np.einsum("ij,mkj->mki", R, marker_points(m)) - t
+
+        r = residual(s, R, t, mk)
+        cost = float(np.sum(r * r))
+        for _ in range(30):  # Gauss-Newton on (s, rotation vector, t, markers)
+            q = marker_points(mk)
+            cols = [
+                -np.einsum("ij,mkj->mki", R, q)[..., None],
+                s * np.einsum("ij,mkjl->mkil", R, se3.skew(q)),
+                -eye,
+            ]
+            if not fixed:
+                cols.append(-s * np.einsum("ij,mkjl->mkil", R, tool))
+            J = np.concatenate(cols, axis=3).reshape(3 * M * K, -1)
+            step = np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0]
+            trial = (
+                s + float(step[0]),
+                R @ se3.exp3(step[1:4]),
+                t + step[4:7],
+                mk if fixed else mk + step[7:].reshape(K, 3),
+            )
+            r_new = residual(*trial)
+            new_cost = float(np.sum(r_new * r_new))
+            if not new_cost < cost:
+                break
+            s, R, t, mk = trial
+            small = float(np.abs(step).max()) <= 1e-12 * (1.0 + abs(s))
+            r, cost = r_new, new_cost
+            if small:
+                break
+    return s if math.isfinite(s) and s > 0 else 0.0
 
 
 def orientation_residual(

@@ -12,10 +12,12 @@ from kalibrot_pin.analysis._findings import (
     _LENGTH_SCALES,
     EXTENT_RATIO,
     IMPROVEMENT_RATIO,
+    SPAN_RATIO_WARNING,
     SUSPICIOUS_ANGLE,
     SUSPICIOUS_FRACTION,
     SUSPICIOUS_RESIDUAL,
     Finding,
+    length_slip,
 )
 from kalibrot_pin.analysis._residuals import (
     _fixed_markers,
@@ -23,6 +25,7 @@ from kalibrot_pin.analysis._residuals import (
     _fmt_len,
     orientation_residual,
     position_residual,
+    position_scale,
 )
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import CalibrationProblem, Observations
@@ -83,7 +86,7 @@ def _residual_findings(
             ]
     out: list[Finding] = []
     if pos_res is not None:
-        out += _length_findings(sub.points, pos_res, reach, p_tool, R_tool, mk)
+        out += _length_findings(problem, sub, pos_res, reach, p_tool, R_tool, mk)
     if rotations is not None and ori_res is not None:
         out += _quaternion_findings(R_tool, rotations, ori_res, rx)
     if any(f.severity == "error" for f in out):
@@ -100,20 +103,38 @@ def _residual_findings(
 
 
 def _length_findings(
-    pts: FloatArray,
+    problem: CalibrationProblem,
+    sub: Observations,
     res: float,
     reach: float,
     p_tool: FloatArray,
     R_tool: FloatArray,
     markers: FloatArray | None,
 ) -> list[Finding]:
+    """Length-unit slips: the data's span against the nominal model's, then re-registration.
+
+    The span ratio (:func:`position_scale`) says how much larger the measured point cloud is
+    than the nominal model predicts; each slip between m, cm and mm (x10, x100, x1000 and
+    their inverses) is undone on the points (and on prismatic joint values, which the CSV
+    reader scales by the same unit) and registered again. A slip that divides the residual by
+    :data:`IMPROVEMENT_RATIO` is an error naming the unit to pass.
+    """
     out: list[Finding] = []
+    pts = sub.points
     flat = pts.reshape(-1, 3)
     extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
-    tried = [
-        (position_residual(p_tool, R_tool, pts * scale, markers), scale, msg)
-        for scale, msg in (_LENGTH_SCALES if res > SUSPICIOUS_RESIDUAL else ())
-    ]
+    ratio = position_scale(p_tool, R_tool, pts, markers)
+    span = f"the points span {ratio:.4g} times what the nominal model predicts"
+    prismatic = np.array([t == "prismatic" for t in problem.model.joint_types])
+    tried = []
+    if res > SUSPICIOUS_RESIDUAL:
+        for scale, msg in _LENGTH_SCALES:
+            tried.append((position_residual(p_tool, R_tool, pts * scale, markers), scale, msg))
+            if prismatic.any():
+                q2 = sub.q.copy()
+                q2[:, prismatic] *= scale
+                p2, R2 = _fk(problem, q2)
+                tried.append((position_residual(p2, R2, pts * scale, markers), scale, msg))
     if tried:
         alt, scale, msg = min(tried)
         if alt * IMPROVEMENT_RATIO <= res:
@@ -122,8 +143,9 @@ def _length_findings(
                 Finding(
                     "length_unit",
                     "error",
-                    f"{msg} (registration residual {_fmt_len(res)}; {_fmt_len(alt)} after "
-                    f"scaling by {scale:g}): pass length_unit='{hint}' / --length-unit {hint}",
+                    f"{msg} ({span}; registration residual {_fmt_len(res)}; {_fmt_len(alt)} "
+                    f"after scaling by {scale:g}): pass length_unit='{hint}' / --length-unit "
+                    f"{hint}",
                     res / max(alt, 1e-300),
                     IMPROVEMENT_RATIO,
                 )
@@ -138,6 +160,19 @@ def _length_findings(
                 f"at most {_fmt_len(reach)} (ratio {extent / reach:.3g}): wrong length unit?",
                 extent / reach,
                 EXTENT_RATIO,
+            )
+        )
+    elif not (1.0 / SPAN_RATIO_WARNING <= ratio <= SPAN_RATIO_WARNING):
+        slip = length_slip(ratio)
+        cause = f"{slip[1]}?" if slip else "wrong length unit, wrong robot or wrong joint values?"
+        out.append(
+            Finding(
+                "span",
+                "warning",
+                f"{span} over the same configurations (expected about 1, outside "
+                f"[{1 / SPAN_RATIO_WARNING:g}, {SPAN_RATIO_WARNING:g}]): {cause}",
+                ratio,
+                SPAN_RATIO_WARNING,
             )
         )
     return out

@@ -14,9 +14,13 @@ How a slip is detected: the nominal model's tool poses are rigidly registered on
 measurements (measurement frame by Kabsch, marker positions in closed form, alternated;
 orientations by a two-sided rotation fit). A rigid registration cannot absorb a scale
 factor, a permutation of quaternion components or of joint columns, so the registration
-residual is large. Each candidate slip is then undone on the data (points x 1e-3, joints
+residual is large. Each candidate slip is then undone on the data (points x 1e-3 ... 1e3, joints
 x pi/180, quaternion reordered, two joint columns swapped) and registered again; a residual
-that drops by :data:`IMPROVEMENT_RATIO` or more names the likely cause. The checks are
+that drops by :data:`IMPROVEMENT_RATIO` or more names the likely cause. Length units are
+also judged by the data's span: a similarity registration (:func:`position_scale`) gives the
+ratio of the measured point cloud's size to the one the nominal model predicts over the same
+configurations (about 1; 10, 100, 1000 or their inverses after a slip between m, cm and mm,
+all six tried). The checks are
 vectorised and cheap: at most :data:`MAX_SAMPLES` configurations (evenly spaced), one
 forward-kinematics pass per candidate (and joint swaps only when the residual is already
 suspicious).

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 import warnings
 from pathlib import Path
@@ -29,6 +30,28 @@ from kalibrot_pin.cli._outputs import (
     _write_report,
 )
 from kalibrot_pin.exceptions import OutputError, ProblemError
+
+EXIT_NOTHING_IDENTIFIED = 3
+"""Exit code of a calibration that identified nothing (status -5); nothing is written."""
+EXIT_NOT_A_CALIBRATION = 4
+"""Exit code of a fit that is not a calibration (status -6 implausible lengths, -7 residual far
+beyond any sensor noise); nothing is written."""
+_REJECTED = {-5: EXIT_NOTHING_IDENTIFIED, -6: EXIT_NOT_A_CALIBRATION, -7: EXIT_NOT_A_CALIBRATION}
+FEW_EQUATIONS_PER_PARAMETER = 5
+"""K-fold warning: fewer residual equations per estimated parameter than this support "too few
+configurations" (the noise fitted into the parameters inflates held-out errors by
+``sqrt((r + 1) / (r - 1))``, 22 % at r = 5)."""
+NOISY_RESIDUAL = 0.01
+"""K-fold warning: a training RMS corrected for the fitted parameters (``train * sqrt(E / (E -
+n))``, the noise estimate of a right model) above this [m] is more than the sensors used for
+calibration measure (tracker 0.01-0.1 mm, motion capture about 1 mm, a camera a few mm): the
+data hold errors other than noise."""
+CORRUPT_FACTOR = 2.0
+"""K-fold warning: a held-out RMS above this times what fitting the noise explains
+(``train * sqrt((E_f + n) / (E_f - n))``, E_f equations of a fold's training part, n
+parameters) points at corrupt data; judged only with at least
+:data:`FEW_EQUATIONS_PER_PARAMETER` equations per parameter in a fold (with fewer, held-out
+errors of an ill-conditioned fit are not predictable)."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -133,6 +156,20 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "--damping", type=float, default=1e-3, help="initial Levenberg-Marquardt lambda"
     )
     cal.add_argument(
+        "--max-residual",
+        type=float,
+        metavar="M",
+        help="training position RMS [m] above which the fit is not a calibration (exit 4; "
+        "default 0.02, or a tenth of the robot's reach if smaller; inf: no limit)",
+    )
+    cal.add_argument(
+        "--max-rotation-residual",
+        type=float,
+        metavar="DEG",
+        help="training rotation RMS [deg] above which the fit is not a calibration (exit 4; "
+        "default 5)",
+    )
+    cal.add_argument(
         "--all-parameters",
         action="store_true",
         help="estimate unidentifiable parameters too (not recommended)",
@@ -166,6 +203,12 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.out is None and args.result is None and args.report is None:
         raise ProblemError("nothing to write: give --out, --result and/or --report")
     _check_numbers(args)
+    for option, value in (
+        ("--max-residual", args.max_residual),
+        ("--max-rotation-residual", args.max_rotation_residual),
+    ):
+        if value is not None and not value > 0:
+            raise ProblemError(f"{option}: expected a number > 0 (inf: no limit), got {value!r}")
     _apply_dataset(args)
     ds = args.loaded_dataset
     if ds is None and args.data is None:
@@ -196,7 +239,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     from kalibrot_pin.solvers import calibrate
 
     options = _calibration_options(robot, args, data)
+    options["max_residual"] = args.max_residual
+    if args.max_rotation_residual is not None:
+        options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
     result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
+    if result.status in _REJECTED:  # not a calibration: nothing is written
+        if not args.quiet:
+            print(result.summary())
+        reason = " ".join(result.message.split())
+        print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
+        return _REJECTED[result.status]
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
     if args.kfold is not None:
         cv = _kfold(robot, args, data, options, result)
@@ -328,15 +380,92 @@ def _kfold(
     }
     cal, nom = out["position_rms"], ref["position_rms"]
     if cal is not None and nom is not None and cal > nom:
-        warnings.warn(
-            f"the calibrated model predicts held-out configurations worse than the nominal one "
-            f"({cal * 1e3:.4g} mm vs {nom * 1e3:.4g} mm, {k}-fold, {what} for the nominal): "
-            f"{data.n_samples} configurations are too few for the "
-            f"{len(result.estimated_names)} parameters estimated; measure more configurations "
-            "or estimate fewer (--estimate, --fix)",
-            stacklevel=2,
-        )
+        warnings.warn(_kfold_warning(result, data, out, nom, what), stacklevel=2)
     return out
+
+
+def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what: str) -> str:
+    """What is known when the calibrated model predicts held-out data worse than the nominal.
+
+    The held-out and training figures, then the likely causes, most likely first: corrupt or
+    mislabelled data (when outliers were found, one fold predicts far worse than the others,
+    the training residual corrected for the fitted parameters exceeds :data:`NOISY_RESIDUAL`,
+    or the held-out error is more than :data:`CORRUPT_FACTOR` times what fitting the noise
+    into the parameters explains), too few configurations (only when there are fewer than
+    :data:`FEW_EQUATIONS_PER_PARAMETER` residual equations per estimated parameter), and
+    overfitting.
+    """
+    import numpy as np
+
+    cal, k = out["position_rms"], out["k"]
+    rows = int(np.count_nonzero(result.problem.row_weights))
+    E, n, M = data.n_samples * rows, len(result.estimated_names), data.n_samples
+    train = result.train_errors.position_rms
+    known = (
+        f"the calibrated model predicts held-out configurations worse than the nominal one "
+        f"({cal * 1e3:.4g} mm vs {nom * 1e3:.4g} mm RMS, {k}-fold, {what} for the nominal)"
+    )
+    if train is not None:
+        known += f"; it fits its training data to {train * 1e3:.4g} mm"
+    known += f" with {n} parameters from {M} configurations x {rows} rows = {E} equations"
+    evidence = []
+    if result.outliers:
+        listed = ", ".join(str(o.row) for o in result.outliers[:8])
+        more = ", ..." if len(result.outliers) > 8 else ""
+        evidence.append(f"{len(result.outliers)} outlier configuration(s) at rows {listed}{more}")
+    folds = [f for f in out["folds"] if f["test_position_rms"] is not None]
+    if len(folds) >= 3:
+        errs = np.array([f["test_position_rms"] for f in folds])
+        worst = int(np.argmax(errs))
+        rest = float(np.median(np.delete(errs, worst)))
+        if errs[worst] > 3.0 * rest:
+            f = folds[worst]
+            rows_of = "" if f["test_rows"] is None else f" (rows {_rows(f['test_rows'])})"
+            evidence.append(
+                f"fold {f['fold']}{rows_of} is predicted to {errs[worst] * 1e3:.4g} mm, the "
+                f"others to {rest * 1e3:.4g} mm (median)"
+            )
+    if train is not None and E > n:
+        sigma = train * math.sqrt(E / (E - n))
+        if sigma > NOISY_RESIDUAL:
+            evidence.append(
+                f"the training residual, {sigma * 1e3:.4g} mm once corrected for the {n} "
+                f"fitted parameters, is more than a sensor's noise (> {NOISY_RESIDUAL * 1e3:g} mm)"
+            )
+        E_fold = E * (k - 1) / k
+        expected = train * math.sqrt((E_fold + n) / max(E_fold - n, 1e-300))
+        if E_fold >= FEW_EQUATIONS_PER_PARAMETER * n and cal > CORRUPT_FACTOR * expected:
+            evidence.append(
+                f"the held-out error is {cal / expected:.3g} times what fitting the noise into "
+                f"{n} parameters explains ({expected * 1e3:.4g} mm)"
+            )
+    causes = []
+    if evidence:
+        named = bool(result.outliers) or any(e.startswith("fold") for e in evidence)
+        causes.append(
+            "corrupt or mislabelled data: "
+            + "; ".join(evidence)
+            + ("; check those rows (--exclude-rows)" if named else "; check the marker labels")
+            + " or try --loss huber"
+        )
+    if E < FEW_EQUATIONS_PER_PARAMETER * n:
+        causes.append(
+            f"too few configurations: {E / max(n, 1):.3g} equations per parameter (fewer than "
+            f"{FEW_EQUATIONS_PER_PARAMETER}); measure more configurations or estimate fewer "
+            "(--estimate, --fix)"
+        )
+    causes.append(
+        "overfitting: some estimated parameters are poorly excited by these configurations "
+        "(see their standard deviations in the result); estimate fewer (--estimate, --fix) or "
+        "spread the configurations over the workspace"
+    )
+    listed = "; ".join(f"({i}) {c}" for i, c in enumerate(causes, 1))
+    return f"{known}. Likely causes, most likely first: {listed}"
+
+
+def _rows(rows: list[int]) -> str:
+    shown = ", ".join(str(r) for r in rows[:8])
+    return shown + (", ..." if len(rows) > 8 else "")
 
 
 def _kfold_run(

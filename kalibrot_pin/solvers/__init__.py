@@ -9,15 +9,31 @@ solver is one module with a ``solve(problem, data, **options)`` function plus an
 
 from __future__ import annotations
 
-from kalibrot_pin.solvers.calibration import DIVERGENCE_FLOOR, calibrate, divergence_guard
+from kalibrot_pin.solvers.calibration import (
+    DIVERGENCE_FLOOR,
+    LENGTH_CHANGE_FRACTION,
+    MAX_RESIDUAL,
+    MAX_RESIDUAL_FRACTION,
+    MAX_ROTATION_RESIDUAL,
+    SCALE_CHANGE_LIMIT,
+    calibrate,
+    divergence_guard,
+    plausibility_guard,
+)
 from kalibrot_pin.solvers.registry import SOLVERS, available_solvers, get_solver, solve
 
 __all__ = [
     "DIVERGENCE_FLOOR",
+    "LENGTH_CHANGE_FRACTION",
+    "MAX_RESIDUAL",
+    "MAX_RESIDUAL_FRACTION",
+    "MAX_ROTATION_RESIDUAL",
+    "SCALE_CHANGE_LIMIT",
     "SOLVERS",
     "available_solvers",
     "calibrate",
     "divergence_guard",
     "get_solver",
+    "plausibility_guard",
     "solve",
 ]

@@ -50,6 +50,8 @@ def calibrate(
     chunk_size: int = DEFAULT_CHUNK,
     rng: np.random.Generator | int | None = None,
     check_data: bool = True,
+    max_residual: float | None = None,
+    max_rotation_residual: float | None = None,
 ) -> CalibrationResult:
     r"""Calibrate a robot model on measured points (and orientations).
 
@@ -123,6 +125,12 @@ def calibrate(
             never moves, identical configurations, collinear points) a
             :class:`RankDeficientWarning`. Costs a few forward passes on at most 400
             configurations.
+        max_residual: Training position RMS [m] above which the fit is not a calibration
+            (status -7, see :func:`plausibility_guard`). Default: :data:`MAX_RESIDUAL`
+            (20 mm) or :data:`MAX_RESIDUAL_FRACTION` of the robot's reach, the smaller;
+            ``math.inf`` turns the check off.
+        max_rotation_residual: The same for the orientation RMS [rad] (default
+            :data:`MAX_ROTATION_RESIDUAL`, 5 deg).
 
     Raises:
         DatasetError: Malformed data, or (with ``check_data``) a detected unit or
@@ -131,7 +139,9 @@ def calibrate(
 
     Returns:
         A :class:`CalibrationResult`; non-convergence is reported by ``success`` /
-        ``status`` / ``message``, not raised.
+        ``status`` / ``message``, not raised. So is a fit that is not a calibration
+        (:func:`plausibility_guard`): nothing identified (status -5), DH lengths changed
+        implausibly (-6), a residual far beyond any sensor noise (-7).
 
     Example:
         >>> import numpy as np
@@ -160,6 +170,12 @@ def calibrate(
         raise ProblemError(
             f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
         )
+    for option, value in (
+        ("max_residual", max_residual),
+        ("max_rotation_residual", max_rotation_residual),
+    ):
+        if value is not None and (isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0)):
+            raise ProblemError(f"`{option}` must be a number > 0 (math.inf: no limit), got {value!r}")
     run = get_solver(solver)  # validates the name before any work
     if auto_weights and loss != "linear":
         raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={loss!r}")
@@ -194,21 +210,25 @@ def calibrate(
         _check(problem, data, stacklevel=2)
 
     def solve(p: CalibrationProblem) -> CalibrationResult:
-        return divergence_guard(
-            run(
-                p,
-                data,
-                test=test_set,
-                max_iter=max_iter,
-                damping=damping,
-                ftol=ftol,
-                xtol=xtol,
-                gtol=gtol,
-                cost_tol=cost_tol,
-                verbose=verbose,
-                callback=callback,
-                outlier_threshold=outlier_threshold,
-            )
+        result = run(
+            p,
+            data,
+            test=test_set,
+            max_iter=max_iter,
+            damping=damping,
+            ftol=ftol,
+            xtol=xtol,
+            gtol=gtol,
+            cost_tol=cost_tol,
+            verbose=verbose,
+            callback=callback,
+            outlier_threshold=outlier_threshold,
+        )
+        return plausibility_guard(
+            divergence_guard(result),
+            data,
+            max_residual=max_residual,
+            max_rotation_residual=max_rotation_residual,
         )
 
     result = solve(problem)
@@ -309,4 +329,263 @@ def divergence_guard(result: CalibrationResult) -> CalibrationResult:
     )
 
 
-__all__ = ["DIVERGENCE_FLOOR", "calibrate", "divergence_guard"]
+MAX_RESIDUAL = 0.02
+"""Training position RMS [m] above which a fit is not a calibration (:func:`plausibility_guard`).
+
+The noisiest sensors used for calibration measure to a few millimetres (a laser tracker
+0.01-0.1 mm, motion capture about 1 mm, a camera on markers a few mm); after fitting every
+parameter the residual of a right model is at that level. 20 mm RMS is several times the
+worst of them: the model does not describe the data."""
+MAX_RESIDUAL_FRACTION = 0.1
+"""...or this fraction of the robot's reach, when smaller (a 20 mm residual on a 10 cm robot
+explains nothing either)."""
+MAX_ROTATION_RESIDUAL = math.radians(5.0)
+"""Training orientation RMS [rad] above which a fit is not a calibration (5 deg; trackers and
+IMUs measure to about 0.1 deg, marker poses from a camera to about 1 deg)."""
+LENGTH_CHANGE_FRACTION = 0.1
+"""A DH length that moves by more than this fraction of the nominal reach, or by the default
+bound (:data:`~kalibrot_pin.problem.DEFAULT_LENGTH_BOUND`, 0.1 m) if smaller, is implausible."""
+SCALE_CHANGE_LIMIT = 0.05
+"""Estimated DH lengths that change together by a common factor off 1 by more than this are
+implausible (sensor scale errors are below 1 %, manufacturing tolerances too)."""
+_ROBOT_KINDS = ("dh", "base", "tool")
+
+
+def plausibility_guard(
+    result: CalibrationResult,
+    data: MeasurementSet,
+    *,
+    max_residual: float | None = None,
+    max_rotation_residual: float | None = None,
+) -> CalibrationResult:
+    """Mark a result that is not a calibration as such (``success=False``, negative status).
+
+    A solver converges on any data; these checks say whether what it converged to is a
+    calibration. In order, the first that applies:
+
+    * status -5, **nothing identified**: no parameter was estimated (none requested, or none
+      identifiable); robot (DH, base, tool) parameters were requested but the data identify
+      none of them (only the measurement frame and markers were fitted, the "calibrated"
+      model is the nominal one); or the training data give no more residual equations than
+      estimated parameters (the fit interpolates the data whatever their noise).
+    * status -6, **implausible lengths**: an estimated DH length (``d<i>``, ``a<i>``) with
+      default bounds moved by ``min(DEFAULT_LENGTH_BOUND, LENGTH_CHANGE_FRACTION * reach)``
+      or more (0.1 m on a 1 m robot: a calibration corrects millimetres), or the estimated
+      lengths changed together by a common factor off 1 by more than
+      :data:`SCALE_CHANGE_LIMIT` (the change is mostly that factor: a length-unit slip, named
+      when the factor is near 10, 100 or 1000 or an inverse, or another robot). Lengths with
+      bounds given by the caller are the caller's judgement and are not checked.
+    * status -7, **residual beyond sensor noise**: the training position RMS (over the used
+      components, the reported outliers left out) exceeds ``max_residual`` (default
+      ``min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)``), or the orientation RMS exceeds
+      ``max_rotation_residual`` (default :data:`MAX_ROTATION_RESIDUAL`).
+
+    Results already failed (negative status) are returned unchanged; a non-converged one
+    (status 0) can still become -6 or -7. The message is the status's
+    :data:`~kalibrot_pin.results.TERMINATION_MESSAGES` entry followed by the figures and the
+    likely causes.
+
+    Args:
+        result: A solver's result (after :func:`divergence_guard`).
+        data: The training measurements of that result.
+        max_residual: Position RMS limit [m] (``math.inf``: no limit), or None (default).
+        max_rotation_residual: Orientation RMS limit [rad], or None (default).
+
+    Returns:
+        ``result`` unchanged, or a copy with ``success=False``, ``status`` -5, -6 or -7.
+    """
+    if result.problem is None or result.status < 0:
+        return result
+    for status, detail in (
+        (-5, _nothing_identified(result, data)),
+        (-6, _implausible_lengths(result, data)),
+        (-7, _beyond_noise(result, data, max_residual, max_rotation_residual)),
+    ):
+        if detail is None:
+            continue
+        if result.status == 0:
+            detail += " (The solver also stopped at max_iter.)"
+        logger.info("not a calibration (status %d):%s", status, detail)
+        return dataclasses.replace(
+            result, success=False, status=status, message=TERMINATION_MESSAGES[status] + detail
+        )
+    return result
+
+
+def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str | None:
+    problem = result.problem
+    kinds = dict(zip(problem.parameter_names, problem.parameter_kinds, strict=True))
+    requested = problem.estimated_names
+    estimated = result.estimated_names
+    robot = [n for n in requested if kinds[n] in _ROBOT_KINDS]
+    rows = int(np.count_nonzero(problem.row_weights))
+    equations = data.n_samples * rows
+    need = math.ceil(5 * max(len(requested), 1) / max(rows, 1))
+    more = (
+        f" Measure more configurations, moving every joint (about {need} for the "
+        f"{len(requested)} requested parameters, 5 equations per parameter)."
+    )
+    if not estimated:
+        if not requested:
+            return " No parameter was requested (the estimate list is empty)."
+        return (
+            f" None of the {len(requested)} requested parameters is identifiable from these "
+            f"data (rank {result.rank})." + more
+        )
+    if robot and not any(kinds[n] in _ROBOT_KINDS for n in estimated):
+        return (
+            f" None of the {len(robot)} requested robot parameters is identifiable from these "
+            f"data (rank {result.rank}); only {', '.join(estimated)} were fitted, so the "
+            "model is the nominal one." + more
+        )
+    if equations <= len(estimated):
+        return (
+            f" {data.n_samples} configurations x {rows} residual rows = {equations} equations "
+            f"for {len(estimated)} estimated parameters: the fit interpolates the data (no "
+            "redundancy; the residual is zero whatever the noise), so nothing is verified."
+            + more
+        )
+    return None
+
+
+def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str | None:
+    from kalibrot_pin.analysis import length_slip, reach_bound
+    from kalibrot_pin.problem import DEFAULT_LENGTH_BOUND
+
+    problem = result.problem
+    nominal = problem.model
+    n4 = nominal.n_params
+    names = nominal.parameter_names
+    x0 = np.asarray(nominal.vector, dtype=float)
+    x1 = np.asarray(result.model.vector, dtype=float)
+    estimated = set(result.estimated_names)
+    db = problem.default_bounded
+    defaulted = np.zeros(n4, dtype=bool) if db is None else np.asarray(db[:n4], dtype=bool)
+    lengths = np.array([n[0] in "da" and not n.startswith("alpha") for n in names])
+    checked = lengths & defaulted & np.array([n in estimated for n in names])
+    if not checked.any():
+        return None
+    reach = reach_bound(problem, problem.observations(data).q)
+    limit = min(DEFAULT_LENGTH_BOUND, LENGTH_CHANGE_FRACTION * reach)
+    moved = np.abs(x1 - x0)
+    bad = np.flatnonzero(checked & (moved >= limit * (1.0 - 1e-9)))
+    scale = None
+    big = checked & (np.abs(x0) >= 0.01 * reach)
+    if np.count_nonzero(big) >= 2:
+        L0, L1 = x0[big], x1[big]
+        s = float(L0 @ L1 / (L0 @ L0))
+        change = float(np.linalg.norm(L1 - L0))
+        if abs(s - 1.0) > SCALE_CHANGE_LIMIT and np.linalg.norm(L1 - s * L0) <= 0.5 * change:
+            scale = s
+    if bad.size == 0 and scale is None:
+        return None
+    parts = []
+    if bad.size:
+        j = int(bad[np.argmax(moved[bad])])
+        others = f", and {bad.size - 1} more DH length(s)" if bad.size > 1 else ""
+        parts.append(
+            f"{names[j]} moved by {moved[j]:.3g} m ({x0[j]:.4g} -> {x1[j]:.4g} m; limit "
+            f"{limit:.3g} m, the default bound {DEFAULT_LENGTH_BOUND:g} m or "
+            f"{LENGTH_CHANGE_FRACTION:.0%} of the reach {reach:.3g} m, the smaller){others}"
+        )
+    if scale is not None:
+        what = f"the estimated DH lengths changed together by a factor {scale:.3g}"
+        slip = length_slip(scale)
+        if slip is not None:
+            k, how, unit = slip
+            size = f"{10.0**k:g} times too large" if k > 0 else f"{10.0**-k:g} times too small"
+            what += (
+                f": the positions are {size} for this robot, {how}? pass "
+                f"length_unit='{unit}' / --length-unit {unit}"
+            )
+        else:
+            what += " (another robot, or a sensor with a scale error?)"
+        parts.append(what)
+    return (
+        " "
+        + "; ".join(parts)
+        + ". Check the length unit and the robot; for a rough nominal model, give the bounds "
+        "you find plausible (bounds=, or a DH model file with bounds): they replace this check."
+    )
+
+
+def _beyond_noise(
+    result: CalibrationResult,
+    data: MeasurementSet,
+    max_residual: float | None,
+    max_rotation_residual: float | None,
+) -> str | None:
+    from kalibrot_pin.analysis import reach_bound
+    from kalibrot_pin.geometry import se3
+
+    problem = result.problem
+    obs = problem.observations(data)
+    M, K = obs.n_samples, problem.n_markers
+    keep = np.ones(M, dtype=bool)
+    keep[[o.index for o in result.outliers if 0 <= o.index < M]] = False
+    if not keep.any():
+        keep[:] = True
+    left_out = f", {M - int(keep.sum())} outlier configurations left out" if not keep.all() else ""
+    res = problem.residuals(result.state, obs)
+    w = np.asarray(problem.weights, dtype=float)
+    parts = []
+    if K and (w[:3] > 0).any():
+        if max_residual is None:
+            reach = reach_bound(problem, obs.q)
+            limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)
+            how = (
+                f"the default: {MAX_RESIDUAL * 1e3:g} mm, or {MAX_RESIDUAL_FRACTION:.0%} of "
+                f"the reach {reach:.3g} m if smaller"
+            )
+        else:
+            limit, how = float(max_residual), "max_residual"
+        dp = res[:, : 3 * K].reshape(M, K, 3)[:, :, w[:3] > 0]
+        rms = float(np.sqrt(np.mean(np.sum(dp[keep] ** 2, axis=2))))
+        if not rms <= limit:
+            parts.append(
+                f"training position RMS {rms * 1e3:.4g} mm{left_out} > {limit * 1e3:.4g} mm "
+                f"({how}; max_residual= / --max-residual M to change it)"
+            )
+    if problem.orientation != "none" and obs.rotations is not None and (w[3:] > 0).any():
+        limit = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
+        if problem.orientation == "log":
+            o = res[:, 3 * K :][:, w[3:] > 0]
+            ang2 = np.sum(o * o, axis=1)
+        else:
+            _, R_pred = problem.predict(result.state, obs.q)
+            rel = np.einsum("mji,mjk->mik", obs.rotations, R_pred)
+            ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
+        rms = float(np.sqrt(np.mean(ang2[keep])))
+        if not rms <= limit:
+            parts.append(
+                f"training rotation RMS {math.degrees(rms):.4g} deg{left_out} > "
+                f"{math.degrees(limit):.4g} deg (max_rotation_residual= / "
+                "--max-rotation-residual DEG to change it)"
+            )
+    if not parts:
+        return None
+    worst = ""
+    if result.outliers:
+        rows = ", ".join(str(o.row) for o in result.outliers[:5])
+        more = ", ..." if len(result.outliers) > 5 else ""
+        worst = f"; outliers at rows {rows}{more}"
+    return (
+        " "
+        + "; ".join(parts)
+        + worst
+        + ". Check the tip frame (--tip), the markers (rigidly fixed, labels not swapped), "
+        "the joint columns (order, unit) and the robot."
+    )
+
+
+__all__ = [
+    "DIVERGENCE_FLOOR",
+    "LENGTH_CHANGE_FRACTION",
+    "MAX_RESIDUAL",
+    "MAX_RESIDUAL_FRACTION",
+    "MAX_ROTATION_RESIDUAL",
+    "SCALE_CHANGE_LIMIT",
+    "calibrate",
+    "divergence_guard",
+    "plausibility_guard",
+]
