@@ -498,7 +498,10 @@ def test_kfold_compares_with_the_nominal_model(
     cv = json.loads(res.read_text(encoding="utf-8"))["kfold"]
     assert cv["position_rms"] > cv["reference"]["position_rms"]
     warning = [s for s in err.splitlines() if "predicts held-out configurations worse" in s]
-    assert len(warning) == 1 and "14 configurations are too few" in warning[0]
+    # 14 x 3 = 42 equations for 27 parameters and a clean fit (1 mm noise): the sample size
+    # is the likely cause, not the data (the warning named only the sample size before)
+    assert len(warning) == 1 and "(1) too few configurations: 1.56 equations per" in warning[0]
+    assert "corrupt" not in warning[0] and "(2) overfitting" in warning[0]
     # a fit of the frame and markers alone is its own reference
     res = tmp_path / "pose.json"
     run(capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res,
@@ -524,3 +527,174 @@ def test_estimate_joint_offsets_only(
     # position about the last axis; the other offsets are estimated
     assert moved == offsets - {"theta1", "theta6"}
     assert set(payload["unidentifiable"]) == {"theta1", "theta6"}
+
+
+# --------------------------------------------------------------------------- verdicts (issue 12)
+SLIPS = [  # (unit the file is written in, unit given on the command line, unit to pass)
+    ("m", "mm", "m"),  # x0.001
+    ("m", "cm", "m"),  # x0.01
+    ("cm", "mm", "cm"),  # x0.1
+    ("mm", "cm", "mm"),  # x10
+    ("cm", "m", "cm"),  # x100
+    ("mm", "m", "mm"),  # x1000
+]
+
+
+def _no_outputs(folder: Path, *names: str) -> None:
+    assert not [n for n in names if (folder / n).exists()]
+
+
+@pytest.mark.parametrize(("written", "given", "expected"), SLIPS)
+def test_calibrate_every_unit_slip_exits_2_writing_nothing(
+    ur5_csv: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    written: str,
+    given: str,
+    expected: str,
+) -> None:
+    # x10 and x100 used to exit 0, "success", with links shrunk or grown tenfold
+    chain = load_robot_chain("ur5")
+    data = read_measurements(ur5_csv, joint_names=chain.model.joint_names)
+    csv = write_measurements(tmp_path / f"in {written}.csv", data, length_unit=written)
+    result = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", csv, "--length-unit", given,
+        "--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json",
+        "--report", tmp_path / "rep",
+    )  # fmt: skip
+    assert_error(result, "positions look like", f"--length-unit {expected}", "the points span")
+    _no_outputs(tmp_path, "cal.urdf", "r.json", "rep")
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="evaluate does not run kalibrot_pin.analysis.check_data on this branch: the "
+    "helper rewriting evaluate's validation adds the call (issue 12, item 2); remove this "
+    "marker when both are merged",
+)
+@pytest.mark.parametrize(("written", "given", "expected"), SLIPS)
+def test_evaluate_every_unit_slip_exits_2(
+    ur5_csv: Path,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    written: str,
+    given: str,
+    expected: str,
+) -> None:
+    out, res = tmp_path / "cal.urdf", tmp_path / "r.json"
+    code, _, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--out", out,
+                     "--result", res, "--quiet")  # fmt: skip
+    assert code == 0
+    chain = load_robot_chain("ur5")
+    data = read_measurements(ur5_csv, joint_names=chain.model.joint_names)
+    csv = write_measurements(tmp_path / f"in {written}.csv", data, length_unit=written)
+    result = run(
+        capsys, "evaluate", "--urdf", out, "--tip", "tool0", "--base", "base_link",
+        "--result", res, "--data", csv, "--length-unit", given,
+    )  # fmt: skip
+    assert_error(result, "positions look like", f"--length-unit {expected}")
+
+
+def test_calibrating_another_robot_exits_4_writing_nothing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # a UR10 measured and calibrated as a UR5: it fits (a2 0.425 -> 0.612 m), but that is not
+    # a calibration of the UR5
+    rng = np.random.default_rng(3)
+    ur10 = load_robot_chain("ur10").model
+    data = simulate_measurements(
+        ur10, random_configurations(ur10, 80, rng), markers=[np.array([0.0, 0.01, 0.1])],
+        noise_position=5e-5, rng=rng,
+    )  # fmt: skip
+    csv = write_measurements(tmp_path / "ur10.csv", data)
+    code, out, err = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", csv, "--out", tmp_path / "cal.urdf",
+        "--result", tmp_path / "r.json",
+    )  # fmt: skip
+    assert code == 4
+    (line,) = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
+    assert line.startswith("kalibrot-pin: error: Implausible: DH lengths changed")
+    assert "a2 moved by 0.187 m (0.425 -> 0.612 m" in line
+    assert "changed together by a factor 1.4" in line and line.endswith("Nothing written.")
+    assert "FAILED" in out
+    _no_outputs(tmp_path, "cal.urdf", "r.json")
+
+
+def test_nothing_identified_exits_3_writing_nothing(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # three rows: 9 equations for 33 parameters; the "calibrated" URDF was the nominal one
+    three = tmp_path / "three.csv"
+    three.write_text("\n".join(ur5_csv.read_text(encoding="utf-8").splitlines()[:4]) + "\n")
+    outs = ("--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json")
+    for data, extra, fragment in (
+        (three, (), "None of the 24 requested robot parameters is identifiable"),
+        (ur5_csv, ("--estimate", ""), "No parameter was requested"),
+    ):
+        code, out, err = run(capsys, "calibrate", "--robot", "ur5", "--data", data, *outs, *extra)
+        assert code == 3, err
+        (line,) = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
+        assert line.startswith("kalibrot-pin: error: Nothing identified:") and fragment in line
+        assert "Traceback" not in err and "FAILED" in out
+        _no_outputs(tmp_path, "cal.urdf", "r.json")
+
+
+def test_a_fit_beyond_sensor_noise_exits_4_unless_the_limit_is_raised(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # the marker is 0.1 m off the tip; held at the tip (--markers tool) nothing can absorb it
+    args = ("calibrate", "--robot", "ur5", "--data", ur5_csv, "--markers", "tool",
+            "--estimate", "offsets,frame", "--result", tmp_path / "r.json")  # fmt: skip
+    code, _, err = run(capsys, *args)
+    assert code == 4
+    (line,) = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
+    assert line.startswith("kalibrot-pin: error: Not a calibration: the training residual")
+    assert "mm > 20 mm" in line and "--max-residual M" in line
+    _no_outputs(tmp_path, "r.json")
+    code, _, err = run(capsys, *args, "--max-residual", "inf", "--quiet")
+    assert code == 0 and (tmp_path / "r.json").is_file(), err
+    assert_error(run(capsys, *args, "--max-residual", "0"), "--max-residual: expected a number > 0")
+
+
+def _swapped_marker_sets(tmp_path: Path) -> tuple[Path, Path]:
+    """21 mocap poses of a perturbed UR5 (1 mm noise); in 8 rows the marker label was swapped
+    with a neighbour 60 mm away (the situation of issue 12, items 16 and 19)."""
+    rng = np.random.default_rng(0)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, length_std=3e-3, angle_std=3e-3, rng=rng)
+    q = random_configurations(chain.model, 21, rng)
+    clean = simulate_measurements(true, q, markers=[np.array([0.0, 0.05, 0.1])],
+                                  noise_position=1e-3, rng=rng)  # fmt: skip
+    other = simulate_measurements(true, q, markers=[np.array([0.06, 0.05, 0.1])],
+                                  noise_position=1e-3, rng=rng)  # fmt: skip
+    bad = rng.choice(21, 8, replace=False)
+    pts = clean.points.copy()
+    pts[bad] = other.points[bad]
+    from kalibrot_pin.data import MeasurementSet
+
+    corrupt = MeasurementSet(clean.q, clean.joint_names, pts)
+    return (
+        write_measurements(tmp_path / "clean.csv", clean),
+        write_measurements(tmp_path / "swapped.csv", corrupt),
+    )
+
+
+def test_kfold_warning_puts_corrupt_data_before_the_sample_size(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    clean, swapped = _swapped_marker_sets(tmp_path)
+    args = ("calibrate", "--robot", "ur5", "--kfold", 5, "--max-residual", "inf", "--quiet")
+    code, _, err = run(capsys, *args, "--data", clean, "--result", tmp_path / "clean.json")
+    assert code == 0 and "predicts held-out configurations worse" not in err  # same poses: fine
+    cv = json.loads((tmp_path / "clean.json").read_text(encoding="utf-8"))["kfold"]
+    assert cv["position_rms"] < cv["reference"]["position_rms"] / 2
+    code, _, err = run(capsys, *args, "--data", swapped, "--result", tmp_path / "bad.json")
+    (warning,) = [s for s in err.splitlines() if "predicts held-out configurations worse" in s]
+    cv = json.loads((tmp_path / "bad.json").read_text(encoding="utf-8"))["kfold"]
+    known = (
+        f"({cv['position_rms'] * 1e3:.4g} mm vs {cv['reference']['position_rms'] * 1e3:.4g} mm RMS"
+    )
+    assert known in warning and "21 configurations x 3 rows = 63 equations" in warning
+    first = warning.index("(1) corrupt or mislabelled data: the training residual")
+    assert first < warning.index("(2) too few configurations") < warning.index("(3) overfitting")
+    assert "too few for the" not in warning  # the old message blamed the sample size only

@@ -81,3 +81,31 @@ def test_talos_free_flyer_robot(example: ModuleType, tmp_path: Path) -> None:
     assert "outside" not in full["message"]  # nothing wandered off its default bounds
     # 61 samples: the full fit holds up on held-out data (well below the nominal)
     assert full["kfold"]["position_rms"] < 0.3 * nom["kfold"]["position_rms"]
+
+
+def test_tiago_kfold_warning_names_the_corrupt_row_before_the_sample_size(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # issue 12, item 19: the warning blamed the sample size whatever the cause
+    from kalibrot_pin.cli import main
+
+    base = ["calibrate", "--robot", "tiago", "--tip", "wrist_ft_tool_link", "--data",
+            str(FIG / "qualysis_base_hand_calibration.csv"), "--use-markers", "1",
+            "--estimate", "dh,frame,markers", "--kfold", "5", "--quiet"]  # fmt: skip
+    warnings_of = {}
+    for case, extra in (("all", []), ("clean", ["--exclude-rows", "11"])):
+        code = main([*base, *extra, "--result", str(tmp_path / f"{case}.json")])
+        assert code == 0
+        err = capsys.readouterr().err
+        (warning,) = [s for s in err.splitlines() if "predicts held-out configurations" in s]
+        warnings_of[case] = warning
+    # row 11 is 66 mm off: corrupt data first, the sample size second
+    assert (
+        "(1) corrupt or mislabelled data: 1 configuration(s) more than twice" in warnings_of["all"]
+    )
+    assert (
+        "at rows 11;" in warnings_of["all"] and "(2) too few configurations" in warnings_of["all"]
+    )
+    # without it: 34 rows for 32 parameters, the sample size first, no corrupt data
+    assert "(1) too few configurations: 3.19 equations per" in warnings_of["clean"]
+    assert "corrupt" not in warnings_of["clean"]

@@ -553,3 +553,137 @@ def test_all_parameters_with_columns_that_move_nothing(solver):
     assert full.nit <= 10
     assert full.cost <= sub.cost * (1 + 1e-9)
     np.testing.assert_allclose(full.predict(data), sub.predict(data), atol=1e-9)
+
+
+# ------------------------------------------------------------------ verdicts (issue 12)
+# A solver converges on any data; a result is a success only if it is a calibration:
+# status -5 nothing identified, -6 implausible DH lengths, -7 residual beyond sensor noise.
+def _scaled(data, scale):
+    return MeasurementSet(data.q, data.joint_names, data.points * scale, data.rotations)
+
+
+def _points(model, M, seed, noise=1e-4):
+    """Positions only: the tracker on the marker."""
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-2.5, 2.5, size=(M, 6))
+    return simulate_measurements(
+        model, q, measurement_frame=FRAME, markers=[MARKER[:3, 3]], noise_position=noise, rng=rng
+    )
+
+
+@pytest.mark.parametrize("solver", ["pinv", "qp"])
+@pytest.mark.parametrize("scale", [1e1, 1e2, 1e3, 1e-1, 1e-2, 1e-3])
+def test_a_unit_slip_fitted_with_the_checks_off_is_never_a_success(solver, scale):
+    # centimetres read as millimetres used to give "success" and links shrunk tenfold
+    data = _points(_truth(7), 120, 8)
+    res = _quiet(calibrate, NOMINAL, _scaled(data, scale), solver=solver, check_data=False)
+    assert not res.success and res.status in (-4, -6, -7), res.message
+    if solver == "pinv" and res.status == -6:  # the lengths scaled by the slip: unit named
+        unit = {1e1: "mm", 1e2: "cm", 1e3: "mm", 1e-1: "cm", 1e-2: "m", 1e-3: "m"}[scale]
+        assert f"--length-unit {unit}" in res.message, res.message
+
+
+def test_lengths_scaled_together_are_implausible_even_when_each_move_is_small():
+    # a robot 8 % larger than the nominal (another model of the family, or a sensor with a
+    # scale error): every length moves by less than the 0.1 m limit, together by 1.08
+    true = NOMINAL.with_vector(NOMINAL.vector * np.where(_lengths(NOMINAL), 1.08, 1.0))
+    res = _quiet(calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), check_data=False)
+    moved = np.abs(res.model.vector - NOMINAL.vector)[_lengths(NOMINAL)]
+    assert moved.max() < 0.1
+    assert res.status == -6 and not res.success
+    assert "changed together by a factor 1.08" in res.message
+    assert "another robot, or a sensor with a scale error" in res.message
+    # the same change is accepted when the caller's bounds allow it
+    bounds = {n: (-2.0, 2.0) for n, is_len in zip(NOMINAL.parameter_names, _lengths(NOMINAL),
+                                                  strict=True) if is_len}  # fmt: skip
+    ok = _quiet(calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), bounds=bounds)
+    assert ok.success, ok.message
+
+
+def _lengths(model):
+    return np.array([n[0] in "da" and not n.startswith("alpha") for n in model.parameter_names])
+
+
+def test_a_length_moved_beyond_the_default_bound_is_implausible():
+    params = NOMINAL.params.copy()
+    params[1, 2] += 0.15  # a2: 0.45 -> 0.60 m, a different robot
+    true = NOMINAL.replace(params=params)
+    res = _quiet(calibrate, NOMINAL, _data(true, 150, 10, noise=1e-4), check_data=False)
+    assert res.status == -6 and not res.success
+    assert "a2 moved by 0.15 m (0.45 -> 0.6 m; limit 0.1 m" in res.message
+
+
+@pytest.mark.parametrize(
+    ("m", "options", "fragment"),
+    [
+        (3, {}, "None of the 24 requested robot parameters is identifiable"),
+        (40, {"estimate": []}, "No parameter was requested"),
+        (4, {"identifiable_only": False}, "4 configurations x 3 residual rows = 12 equations"),
+    ],
+)
+def test_a_fit_that_identifies_nothing_is_status_minus_5(m, options, fragment):
+    # three configurations (9 equations for 33 parameters) used to be a "success" whose
+    # calibrated model is the nominal one plus a fitted frame and marker
+    data = _points(_truth(11), m, 12)
+    res = _quiet(calibrate, NOMINAL, data, check_data=False, **options)
+    assert res.status == -5 and not res.success
+    assert res.message.startswith("Nothing identified") and fragment in res.message
+
+
+def test_registration_alone_is_a_calibration_of_the_frame():
+    # asking for the frame and markers only (no robot parameter) is not "nothing identified"
+    data = _data(_truth(13), 30, 14, noise=1e-4)
+    names = [f"frame_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")]
+    names += ["marker1_x", "marker1_y", "marker1_z", "marker_rx", "marker_ry", "marker_rz"]
+    res = _quiet(calibrate, NOMINAL, data, estimate=names)
+    assert res.success and res.status > 0, res.message
+
+
+def test_a_residual_beyond_sensor_noise_is_not_a_success():
+    # the data measured at a frame 0.3 m off the tip, the markers held at the tip and the
+    # joint offsets and sensor frame estimated: the fit converges, centimetres off every point
+    tool = np.eye(4)
+    tool[:3, 3] = [0.0, 0.2, 0.25]
+    data = _points(_truth(15).replace(tool=tool), 100, 16)
+    est = [*NOMINAL.joint_offset_names, *(f"frame_{a}" for a in ("x", "y", "z", "rx", "ry", "rz"))]
+    res = _quiet(calibrate, NOMINAL, data, markers=None, check_data=False, estimate=est)
+    rms = res.train_errors.position_rms
+    assert rms > 0.02
+    assert res.status == -7 and not res.success
+    assert f"training position RMS {rms * 1e3:.4g} mm > 20 mm" in res.message
+    assert "Check the tip frame (--tip)" in res.message
+    off = _quiet(calibrate, NOMINAL, data, markers=None, check_data=False, estimate=est,
+                 max_residual=np.inf)  # fmt: skip
+    assert off.success and off.x.tobytes() == res.x.tobytes()
+
+
+def test_orientations_beyond_sensor_noise_are_not_a_success():
+    data = _data(_truth(17), 120, 18, noise=0.0)
+    rng = np.random.default_rng(19)
+    from kalibrot_pin.geometry import exp3
+
+    noisy = MeasurementSet(data.q, data.joint_names, data.points,
+                           data.rotations @ exp3(rng.normal(scale=0.1, size=(120, 3))))  # fmt: skip
+    res = _quiet(calibrate, NOMINAL, noisy, check_data=False)
+    assert res.status == -7 and "training rotation RMS" in res.message
+    assert "> 5 deg" in res.message
+    ok = _quiet(calibrate, NOMINAL, noisy, check_data=False, max_rotation_residual=np.pi)
+    assert ok.success, ok.message
+
+
+def test_gross_outliers_are_left_out_of_the_residual_verdict():
+    data = _points(_truth(20), 150, 21)
+    pts = data.points.copy()
+    pts[[3, 50, 90]] += 2.0  # three points 3.5 m off: reported as outliers, not the fit
+    dirty = MeasurementSet(data.q, data.joint_names, pts, rows=data.rows)
+    res = _quiet(calibrate, NOMINAL, dirty, loss="huber", check_data=False)
+    assert res.train_errors.position_rms > 0.1  # the plain RMS counts the outliers
+    assert res.success, res.message
+    assert {o.index for o in res.outliers} >= {3, 50, 90}
+
+
+@pytest.mark.parametrize("value", [0.0, -1.0, float("nan"), True, "1"])
+def test_max_residual_must_be_positive(value):
+    data = _data(_truth(), 10, 0)
+    with pytest.raises(ProblemError, match="`max_residual` must be a number > 0"):
+        calibrate(NOMINAL, data, max_residual=value)

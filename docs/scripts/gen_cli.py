@@ -23,8 +23,12 @@ HEADER = """# Command line reference
 `kalibrot-pin COMMAND [options]` (or `python -m kalibrot_pin COMMAND ...`). Every command exits
 0 on success, 1 when a calibration ran but did not converge, and 2 on bad input, after printing
 one line `kalibrot-pin: error: ...` to stderr and writing nothing (see
-[troubleshooting](troubleshooting.md)). Lengths are metres and angles radians unless an option
-says otherwise (`--length-unit`, `--angle-unit`).
+[troubleshooting](troubleshooting.md)). `calibrate` also exits 3 when the data identified
+nothing (status -5) and 4 when the fit is not a calibration (status -6: DH lengths changed
+implausibly, e.g. after a length-unit slip or on another robot; -7: a residual far beyond any
+sensor noise, `--max-residual`); then it prints the summary, one `kalibrot-pin: error: ...` line,
+and writes nothing (see [solvers](solvers.md#when-a-converged-fit-is-not-a-calibration)). Lengths
+are metres and angles radians unless an option says otherwise (`--length-unit`, `--angle-unit`).
 """
 
 

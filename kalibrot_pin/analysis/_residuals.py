@@ -127,10 +127,13 @@ def position_scale(
             if not fixed:
                 cols.append(-s * np.einsum("ij,mkjl->mkil", R, tool))
             J = np.concatenate(cols, axis=3).reshape(3 * M * K, -1)
-            step = np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0]
+            step: FloatArray = np.asarray(
+                np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0], dtype=np.float64
+            )
+            turn: FloatArray = se3.exp3(step[1:4])
             trial = (
                 s + float(step[0]),
-                R @ se3.exp3(step[1:4]),
+                R @ turn,
                 t + step[4:7],
                 mk if fixed else mk + step[7:].reshape(K, 3),
             )

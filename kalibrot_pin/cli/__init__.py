@@ -62,7 +62,11 @@ def get_argument_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 success, 1 not converged, 2 bad input).
+    """Run the command line; returns the exit status.
+
+    0 success, 1 not converged, 2 bad input; ``calibrate`` also 3 (nothing identified) and 4
+    (the fit is not a calibration: implausible lengths, residual beyond sensor noise), with
+    nothing written.
 
     Errors are one line on stderr, ``kalibrot-pin: error: ...``, never a traceback; a
     closed output pipe (``kalibrot-pin dh ... | head``) ends the command quietly.

@@ -388,7 +388,8 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     """What is known when the calibrated model predicts held-out data worse than the nominal.
 
     The held-out and training figures, then the likely causes, most likely first: corrupt or
-    mislabelled data (when outliers were found, one fold predicts far worse than the others,
+    mislabelled data (when configurations lie more than twice the outlier threshold off, one
+    fold predicts far worse than the others,
     the training residual corrected for the fitted parameters exceeds :data:`NOISY_RESIDUAL`,
     or the held-out error is more than :data:`CORRUPT_FACTOR` times what fitting the noise
     into the parameters explains), too few configurations (only when there are fewer than
@@ -409,10 +410,14 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
         known += f"; it fits its training data to {train * 1e3:.4g} mm"
     known += f" with {n} parameters from {M} configurations x {rows} rows = {E} equations"
     evidence = []
-    if result.outliers:
-        listed = ", ".join(str(o.row) for o in result.outliers[:8])
-        more = ", ..." if len(result.outliers) > 8 else ""
-        evidence.append(f"{len(result.outliers)} outlier configuration(s) at rows {listed}{more}")
+    gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
+    if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
+        listed = ", ".join(str(o.row) for o in gross[:8])
+        more = ", ..." if len(gross) > 8 else ""
+        evidence.append(
+            f"{len(gross)} configuration(s) more than twice the outlier threshold "
+            f"({result.outlier_threshold * 1e3:.3g} mm) off, at rows {listed}{more}"
+        )
     folds = [f for f in out["folds"] if f["test_position_rms"] is not None]
     if len(folds) >= 3:
         errs = np.array([f["test_position_rms"] for f in folds])
@@ -441,7 +446,7 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
             )
     causes = []
     if evidence:
-        named = bool(result.outliers) or any(e.startswith("fold") for e in evidence)
+        named = bool(gross) or any(e.startswith("fold") for e in evidence)
         causes.append(
             "corrupt or mislabelled data: "
             + "; ".join(evidence)

@@ -174,8 +174,12 @@ def calibrate(
         ("max_residual", max_residual),
         ("max_rotation_residual", max_rotation_residual),
     ):
-        if value is not None and (isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0)):
-            raise ProblemError(f"`{option}` must be a number > 0 (math.inf: no limit), got {value!r}")
+        if value is not None and (
+            isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0)
+        ):
+            raise ProblemError(
+                f"`{option}` must be a number > 0 (math.inf: no limit), got {value!r}"
+            )
     run = get_solver(solver)  # validates the name before any work
     if auto_weights and loss != "linear":
         raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={loss!r}")
@@ -442,8 +446,7 @@ def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str 
         return (
             f" {data.n_samples} configurations x {rows} residual rows = {equations} equations "
             f"for {len(estimated)} estimated parameters: the fit interpolates the data (no "
-            "redundancy; the residual is zero whatever the noise), so nothing is verified."
-            + more
+            "redundancy; the residual is zero whatever the noise), so nothing is verified." + more
         )
     return None
 
