@@ -90,6 +90,8 @@ def test_a_qp_stopped_by_a_default_bound_says_so():
     assert partial.at_default_bounds == ("a1",)
     assert partial.model.params[0, 2] == 1.1  # stopped at nominal + 0.1 m
     assert "a1 ended on a default bound (nominal +- 0.1 m" in partial.message
+    # the data want a1 0.15 m off its nominal: not a calibration of that nominal (issue 12)
+    assert partial.status == -6 and not partial.success and "a1 moved by 0.1 m" in partial.message
     assert json.loads(json.dumps(partial.to_dict()))["at_default_bounds"] == ["a1"]
     explicit = calibrate(nominal, data, bounds={"a1": (0.9, 1.1)}, **opts)
     assert explicit.at_default_bounds == () and "default bound" not in explicit.message

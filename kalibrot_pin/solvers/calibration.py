@@ -386,8 +386,8 @@ def plausibility_guard(
 
     Results already failed (negative status) are returned unchanged; a non-converged one
     (status 0) can still become -6 or -7. The message is the status's
-    :data:`~kalibrot_pin.results.TERMINATION_MESSAGES` entry followed by the figures and the
-    likely causes.
+    :data:`~kalibrot_pin.results.TERMINATION_MESSAGES` entry, the figures and the likely
+    causes, then ``"The solver: "`` and the solver's own message (its notes kept).
 
     Args:
         result: A solver's result (after :func:`divergence_guard`).
@@ -407,12 +407,9 @@ def plausibility_guard(
     ):
         if detail is None:
             continue
-        if result.status == 0:
-            detail += " (The solver also stopped at max_iter.)"
         logger.info("not a calibration (status %d):%s", status, detail)
-        return dataclasses.replace(
-            result, success=False, status=status, message=TERMINATION_MESSAGES[status] + detail
-        )
+        message = f"{TERMINATION_MESSAGES[status]}{detail} The solver: {result.message}"
+        return dataclasses.replace(result, success=False, status=status, message=message)
     return result
 
 
