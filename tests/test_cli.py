@@ -841,12 +841,6 @@ def test_calibrate_every_unit_slip_exits_2_writing_nothing(
     _no_outputs(tmp_path, "cal.urdf", "r.json", "rep")
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="evaluate does not run kalibrot_pin.analysis.check_data on this branch: the "
-    "helper rewriting evaluate's validation adds the call (issue 12, item 2); remove this "
-    "marker when both are merged",
-)
 @pytest.mark.parametrize(("written", "given", "expected"), SLIPS)
 def test_evaluate_every_unit_slip_exits_2(
     ur5_csv: Path,
@@ -856,18 +850,21 @@ def test_evaluate_every_unit_slip_exits_2(
     given: str,
     expected: str,
 ) -> None:
+    # calibrated on a file in `given`; evaluated on a file in `written`, read in RESULT.json's
+    # unit (`given`) as evaluate does: a slip the data checks must catch
     out, res = tmp_path / "cal.urdf", tmp_path / "r.json"
-    code, _, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--out", out,
-                     "--result", res, "--quiet")  # fmt: skip
-    assert code == 0
     chain = load_robot_chain("ur5")
     data = read_measurements(ur5_csv, joint_names=chain.model.joint_names)
+    train = write_measurements(tmp_path / f"train {given}.csv", data, length_unit=given)
+    code, _, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", train, "--length-unit",
+                     given, "--out", out, "--result", res, "--quiet")  # fmt: skip
+    assert code == 0
     csv = write_measurements(tmp_path / f"in {written}.csv", data, length_unit=written)
-    result = run(
-        capsys, "evaluate", "--urdf", out, "--tip", "tool0", "--base", "base_link",
-        "--result", res, "--data", csv, "--length-unit", given,
-    )  # fmt: skip
-    assert_error(result, "positions look like", f"--length-unit {expected}")
+    result = run(capsys, "evaluate", "--result", res, "--data", csv)
+    assert_error(result, "positions look like", f"the file looks like {expected}: convert it")
+    # an explicit unit that disagrees with RESULT.json is refused too
+    result = run(capsys, "evaluate", "--result", res, "--data", csv, "--length-unit", expected)
+    assert_error(result, f"--length-unit {expected} disagrees with")
 
 
 def test_calibrating_another_robot_exits_4_writing_nothing(

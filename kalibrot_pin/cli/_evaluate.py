@@ -30,7 +30,7 @@ from kalibrot_pin.cli._common import (
     _require_file,
     _Robot,
 )
-from kalibrot_pin.exceptions import DataWarning, KalibrotError, ProblemError
+from kalibrot_pin.exceptions import DatasetError, DataWarning, KalibrotError, ProblemError
 from kalibrot_pin.results import RESULT_FORMAT
 
 QUAT_TOL = 1e-4
@@ -505,7 +505,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,
     )
-    diagnosis = check_data(problem, data)  # unit slips, quaternion order, swapped joints
+    try:
+        diagnosis = check_data(problem, data)  # unit slips, quaternion order, swapped joints
+    except DatasetError as err:
+        # evaluate reads the CSV in RESULT.json's unit: the remedy is the file, not an option
+        text = str(err)
+        if ": pass length_unit=" not in text:
+            raise
+        head, _, tail = text.partition(": pass length_unit=")
+        unit = tail.split("'")[1] if "'" in tail else "?"
+        raise DatasetError(
+            f"{head}: evaluate reads {args.data} in {args.length_unit} (RESULT.json's "
+            f"units.input_length_unit); the file looks like {unit}: convert it "
+            f"(kalibrot_pin.data.csv.write_measurements(..., length_unit='{args.length_unit}'))"
+        ) from None
     obs = problem.observations(data)
     errors = compute_errors(problem, problem.initial_state(obs), obs)
     report = errors.to_dict()

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock
+from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock, SensorMeasurement
 from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
 from kalibrot_pin.solvers.registry import get_solver
 
@@ -378,7 +378,6 @@ bound (:data:`~kalibrot_pin.problem.DEFAULT_LENGTH_BOUND`, 0.1 m) if smaller, is
 SCALE_CHANGE_LIMIT = 0.05
 """Estimated DH lengths that change together by a common factor off 1 by more than this are
 implausible (sensor scale errors are below 1 %, manufacturing tolerances too)."""
-_ROBOT_KINDS = ("dh", "base", "tool")
 
 
 def plausibility_guard(
@@ -441,13 +440,15 @@ def plausibility_guard(
 
 def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str | None:
     problem = result.problem
-    kinds = dict(zip(problem.parameter_names, problem.parameter_kinds, strict=True))
+    robot_mask = problem.layout.mask(roles=["robot"])
+    is_robot = dict(zip(problem.parameter_names, robot_mask, strict=True))
     requested = problem.estimated_names
     estimated = result.estimated_names
-    robot = [n for n in requested if kinds[n] in _ROBOT_KINDS]
-    rows = int(np.count_nonzero(problem.row_weights))
-    equations = data.n_samples * rows
-    need = math.ceil(5 * max(len(requested), 1) / max(rows, 1))
+    robot = [n for n in requested if is_robot[n]]
+    obs = problem.observations(data)
+    equations = int(problem.sample_dofs(obs).sum())
+    per_row = equations / max(data.n_samples, 1)
+    need = math.ceil(5 * max(len(requested), 1) / max(per_row, 1e-9))
     more = (
         f" Measure more configurations, moving every joint (about {need} for the "
         f"{len(requested)} requested parameters, 5 equations per parameter)."
@@ -459,17 +460,23 @@ def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str 
             f" None of the {len(requested)} requested parameters is identifiable from these "
             f"data (rank {result.rank})." + more
         )
-    if robot and not any(kinds[n] in _ROBOT_KINDS for n in estimated):
+    if robot and not any(is_robot[n] for n in estimated):
         return (
             f" None of the {len(robot)} requested robot parameters is identifiable from these "
             f"data (rank {result.rank}); only {', '.join(estimated)} were fitted, so the "
             "model is the nominal one." + more
         )
     if equations <= len(estimated):
+        rows = problem.n_rows if len(problem.measurements) == 1 else None
+        what = (
+            f"{data.n_samples} configurations x {rows} residual rows = {equations} equations"
+            if rows is not None
+            else f"{data.n_samples} configurations give {equations} equations"
+        )
         return (
-            f" {data.n_samples} configurations x {rows} residual rows = {equations} equations "
-            f"for {len(estimated)} estimated parameters: the fit interpolates the data (no "
-            "redundancy; the residual is zero whatever the noise), so nothing is verified." + more
+            f" {what} for {len(estimated)} estimated parameters: the fit interpolates the data "
+            "(no redundancy; the residual is zero whatever the noise), so nothing is verified."
+            + more
         )
     return None
 
@@ -487,7 +494,7 @@ def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str
     estimated = set(result.estimated_names)
     db = problem.default_bounded
     defaulted = np.zeros(n4, dtype=bool) if db is None else np.asarray(db[:n4], dtype=bool)
-    lengths = np.array([n[0] in "da" and not n.startswith("alpha") for n in names])
+    lengths = np.array([u == "m" for u in DHBlock.of(nominal).units])
     checked = lengths & defaulted & np.array([n in estimated for n in names])
     if not checked.any():
         return None
@@ -546,55 +553,73 @@ def _beyond_noise(
 
     problem = result.problem
     obs = problem.observations(data)
-    M, K = obs.n_samples, problem.n_markers
+    M = obs.n_samples
     keep = np.ones(M, dtype=bool)
     keep[[o.index for o in result.outliers if 0 <= o.index < M]] = False
     if not keep.any():
         keep[:] = True
     left_out = f", {M - int(keep.sum())} outlier configurations left out" if not keep.all() else ""
-    res = problem.residuals(result.state, obs)
-    w = np.asarray(problem.weights, dtype=float)
+    if max_residual is None:
+        reach = reach_bound(problem, obs.q)
+        limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)
+        how = (
+            f"the default: {MAX_RESIDUAL * 1e3:g} mm, or {MAX_RESIDUAL_FRACTION:.0%} of "
+            f"the reach {reach:.3g} m if smaller"
+        )
+    else:
+        limit, how = float(max_residual), "max_residual"
     parts = []
-    if K and (w[:3] > 0).any():
-        if max_residual is None:
-            reach = reach_bound(problem, obs.q)
-            limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)
-            how = (
-                f"the default: {MAX_RESIDUAL * 1e3:g} mm, or {MAX_RESIDUAL_FRACTION:.0%} of "
-                f"the reach {reach:.3g} m if smaller"
-            )
+    by_model = problem.residuals_by_model(result.state, obs)
+    for model, rows in zip(problem.measurements, obs.samples, strict=True):
+        if rows is None or rows.size == 0:
+            continue
+        res = by_model[model.name]
+        w = problem.row_weights_of(model)
+        kept = keep[rows]
+        if not kept.any():
+            kept[:] = True
+        metres = np.array([u == "m" for u in model.row_units]) & (w > 0)
+        if isinstance(model, SensorMeasurement):
+            K = model.n_markers
+            dp = res[:, : 3 * K].reshape(-1, K, 3)[:, :, w[:3] > 0] if K else np.zeros((0, 0, 0))
+            d2 = np.sum(dp**2, axis=2)[kept] if K and (w[:3] > 0).any() else None
+            what = "position"
         else:
-            limit, how = float(max_residual), "max_residual"
-        dp = res[:, : 3 * K].reshape(M, K, 3)[:, :, w[:3] > 0]
-        rms = float(np.sqrt(np.mean(np.sum(dp[keep] ** 2, axis=2))))
-        if not rms <= limit:
-            parts.append(
-                f"training position RMS {rms * 1e3:.4g} mm{left_out} > {limit * 1e3:.4g} mm "
-                f"({how}; max_residual= / --max-residual M to change it)"
-            )
-    if problem.orientation != "none" and obs.rotations is not None and (w[3:] > 0).any():
-        limit = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
-        if problem.orientation == "log":
-            o = res[:, 3 * K :][:, w[3:] > 0]
-            ang2 = np.sum(o * o, axis=1)
-        else:
-            _, R_pred = problem.predict(result.state, obs.q)
-            rel = np.einsum("mji,mjk->mik", obs.rotations, R_pred)
-            ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
-        rms = float(np.sqrt(np.mean(ang2[keep])))
-        if not rms <= limit:
-            parts.append(
-                f"training rotation RMS {math.degrees(rms):.4g} deg{left_out} > "
-                f"{math.degrees(limit):.4g} deg (max_rotation_residual= / "
-                "--max-rotation-residual DEG to change it)"
-            )
+            d2 = np.sum(res[:, metres] ** 2, axis=1)[kept, None] if metres.any() else None
+            what = model.kind.replace("_", " ")
+        if d2 is not None:
+            rms = float(np.sqrt(np.mean(d2)))
+            if not rms <= limit:
+                parts.append(
+                    f"training {what} RMS {rms * 1e3:.4g} mm{left_out} > {limit * 1e3:.4g} mm "
+                    f"({how}; max_residual= / --max-residual M to change it)"
+                )
+        if isinstance(model, SensorMeasurement) and model.orientation != "none":
+            wo = w[3 * model.n_markers :]
+            if not (wo > 0).any() or obs.rotations is None:
+                continue
+            rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
+            if model.orientation == "log":
+                o = res[:, 3 * model.n_markers :][:, wo > 0]
+                ang2 = np.sum(o * o, axis=1)
+            else:
+                _, R_pred = model.predict(result.state, obs.q[rows])
+                rel = np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)
+                ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
+            rms = float(np.sqrt(np.mean(ang2[kept])))
+            if not rms <= rlim:
+                parts.append(
+                    f"training rotation RMS {math.degrees(rms):.4g} deg{left_out} > "
+                    f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
+                    "--max-rotation-residual DEG to change it)"
+                )
     if not parts:
         return None
     worst = ""
     if result.outliers:
-        rows = ", ".join(str(o.row) for o in result.outliers[:5])
+        listed = ", ".join(str(o.row) for o in result.outliers[:5])
         more = ", ..." if len(result.outliers) > 5 else ""
-        worst = f"; outliers at rows {rows}{more}"
+        worst = f"; outliers at rows {listed}{more}"
     return (
         " "
         + "; ".join(parts)
