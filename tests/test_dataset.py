@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import math
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import FIGAROH, KALIBROT
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -21,9 +21,6 @@ from kalibrot_pin.data.csv import (
 from kalibrot_pin.exceptions import DatasetError, DataWarning, OutputError
 from kalibrot_pin.geometry import se3
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-FIGAROH = SHARED / "datasets" / "figaroh-plus"
-KALIBROT = SHARED / "datasets" / "kalibrot"
 FUZZ_COUNT = {"csv": 0, "valid": 0}
 
 
@@ -240,9 +237,7 @@ def test_write_header_layout(tmp_path):
 # --------------------------------------------------------------------------- real files
 @pytest.fixture
 def figaroh():
-    if not FIGAROH.is_dir():
-        pytest.skip("../shared is not beside the repository")
-    return FIGAROH
+    return FIGAROH  # tests/data/figaroh-plus (Apache-2.0, shipped)
 
 
 def test_figaroh_ur10_rpy(figaroh):
@@ -272,10 +267,9 @@ def test_figaroh_talos_time_column_warning(figaroh):
     np.testing.assert_array_equal(d2.q, d.q[:, 2:][:, ::-1])
 
 
+@pytest.mark.kalibrot_data("reading Kalibrot's file pairs")
 @pytest.mark.parametrize("stem", ["3r_2", "stanford_2", "Kuka"])
 def test_kalibrot_pair(stem):
-    if not KALIBROT.is_dir():
-        pytest.skip("../shared is not beside the repository")
     qf, pf = KALIBROT / f"Q_{stem}.csv", KALIBROT / f"P_m_{stem}.csv"
     d = read_kalibrot_pair(qf, pf)
     Q = np.loadtxt(qf, delimiter=",", skiprows=1)
@@ -286,9 +280,8 @@ def test_kalibrot_pair(stem):
     np.testing.assert_allclose(dots, 1.0, atol=1e-14)
 
 
+@pytest.mark.kalibrot_data("reading Kalibrot's file pairs")
 def test_kalibrot_noisy_pair_needs_tolerance():
-    if not KALIBROT.is_dir():
-        pytest.skip("../shared is not beside the repository")
     qf, pf = KALIBROT / "Q_3r_3.csv", KALIBROT / "P_m_3r_3.csv"
     with pytest.raises(DatasetError, match=r"P_m_3r_3\.csv, row \d+, columns qx,qy,qz,qw"):
         read_kalibrot_pair(qf, pf)

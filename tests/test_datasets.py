@@ -8,6 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import FIGAROH as FIG
+from conftest import KALIBROT as KAL
 
 from kalibrot_pin.cli import main
 from kalibrot_pin.data.datasets import (
@@ -20,10 +22,6 @@ from kalibrot_pin.data.datasets import (
 )
 from kalibrot_pin.data.model_file import read_dh_model
 from kalibrot_pin.exceptions import DatasetError, OutputError
-
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-FIG = SHARED / "datasets" / "figaroh-plus"
-KAL = SHARED / "datasets" / "kalibrot"
 
 
 def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
@@ -93,10 +91,9 @@ def test_generate_kuka_cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -
         generate_paper_datasets(tmp_path / "a" / "b", ("3r",))
 
 
+@pytest.mark.kalibrot_data("the paper simulator against Kalibrot's files")
 def test_paper_sets_match_the_kalibrot_files(paper: Path) -> None:
     """Our simulator + the paper's trajectories give the Kalibrot noise-free 3R file."""
-    if not KAL.is_dir():
-        pytest.skip("../shared/datasets/kalibrot missing")
     from kalibrot_pin.data.csv import read_kalibrot_pair
 
     ref = read_kalibrot_pair(KAL / "Q_3r_2.csv", KAL / "P_m_3r_2.csv")
@@ -193,9 +190,7 @@ def _link(folder: Path, *names: str) -> None:
 
 @pytest.fixture
 def figaroh(tmp_path: Path) -> Path:
-    """The FIGAROH-plus files described as datasets (links to ../shared, no copies)."""
-    if not FIG.is_dir():
-        pytest.skip("../shared/datasets/figaroh-plus missing")
+    """The FIGAROH-plus files described as datasets (links to tests/data, no copies)."""
     common = {
         "format": DATASET_FORMAT,
         "licence": "Apache-2.0",

@@ -10,10 +10,10 @@ the noise-free files.
 from __future__ import annotations
 
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import KALIBROT
 
 from kalibrot_pin.data.csv import read_kalibrot_pair
 from kalibrot_pin.data.paper import paper_3r, paper_kuka, paper_stanford
@@ -22,7 +22,9 @@ from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import forward_kinematics
 from kalibrot_pin.solvers import calibrate
 
-KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
+# Kalibrot's files are not redistributable: without them these tests are skipped and the end
+# of the run says so (tests/conftest.py).
+pytestmark = pytest.mark.kalibrot_data("the README's Kalibrot comparison")
 COMPONENTS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 
 CASES = {
@@ -71,8 +73,6 @@ def kalibrot_metric(model, q, P, used) -> float:
 
 def _run(case, solver, **options):
     """Calibrate a Kalibrot test file with the original's settings; (case, result, metric)."""
-    if not KALIBROT.is_dir():
-        pytest.skip("../shared/datasets/kalibrot is not beside the repository")
     make, stem = CASES[case]
     pc = make()
     data = read_kalibrot_pair(

@@ -1,4 +1,4 @@
-"""Measured FIGAROH-plus datasets through the command line (skipped without ../shared).
+"""Measured FIGAROH-plus datasets through the command line (tests/data/figaroh-plus).
 
 The nominal figures (only the measurement frame and the marker fitted) must reproduce the
 README's "nominal residual"; the full fits are judged on held-out (k-fold) errors.
@@ -12,12 +12,19 @@ from pathlib import Path
 from types import ModuleType
 
 import pytest
+from conftest import FIGAROH
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
-FIG = SHARED / "datasets" / "figaroh-plus"
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "real_figaroh_datasets.py"
 
-pytestmark = pytest.mark.skipif(not FIG.is_dir(), reason="../shared/datasets/figaroh-plus missing")
+
+@pytest.fixture(scope="module")
+def shared(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A folder laid out as the example expects (``datasets/figaroh-plus``), linking to the
+    shipped copy in tests/data."""
+    root = tmp_path_factory.mktemp("shared")
+    (root / "datasets").mkdir()
+    (root / "datasets" / "figaroh-plus").symlink_to(FIGAROH, target_is_directory=True)
+    return root
 
 
 @pytest.fixture(scope="module")
@@ -29,10 +36,10 @@ def example() -> ModuleType:
     return module
 
 
-def test_ur10e_camera(example: ModuleType, tmp_path: Path) -> None:
+def test_ur10e_camera(example: ModuleType, shared: Path, tmp_path: Path) -> None:
     name = "UR10e camera (6-D)"
-    nom = example.calibrate_case(name, SHARED, tmp_path, nominal=True, kfold=5)
-    full = example.calibrate_case(name, SHARED, tmp_path, nominal=False, kfold=5)
+    nom = example.calibrate_case(name, shared, tmp_path, nominal=True, kfold=5)
+    full = example.calibrate_case(name, shared, tmp_path, nominal=False, kfold=5)
     # README: 3.83 mm / 0.51 deg with X, Y fitted on the nominal URDF
     assert nom["train"]["position_rms"] == pytest.approx(3.83e-3, abs=0.02e-3)
     assert math.degrees(nom["train"]["orientation_rms"]) == pytest.approx(0.51, abs=0.01)
@@ -44,9 +51,9 @@ def test_ur10e_camera(example: ModuleType, tmp_path: Path) -> None:
     assert (tmp_path / "UR10e_camera__6_D__full.urdf").is_file()
 
 
-def test_tiago_outlier_and_overfitting(example: ModuleType, tmp_path: Path) -> None:
+def test_tiago_outlier_and_overfitting(example: ModuleType, shared: Path, tmp_path: Path) -> None:
     all_rows = example.calibrate_case(
-        "TIAGo mocap, marker 1, 35 rows", SHARED, tmp_path, nominal=True, kfold=5
+        "TIAGo mocap, marker 1, 35 rows", shared, tmp_path, nominal=True, kfold=5
     )
     # README: 12.04 mm on all 35 rows, row index 9 (file line 11) 66 mm off
     assert all_rows["train"]["position_rms"] == pytest.approx(12.04e-3, abs=0.1e-3)
@@ -55,10 +62,10 @@ def test_tiago_outlier_and_overfitting(example: ModuleType, tmp_path: Path) -> N
     assert worst["position_error"] == pytest.approx(0.066, abs=0.002)
     assert len(all_rows["outliers"]) == 1
     clean_nom = example.calibrate_case(
-        "TIAGo mocap, marker 1, 34 rows", SHARED, tmp_path, nominal=True, kfold=5
+        "TIAGo mocap, marker 1, 34 rows", shared, tmp_path, nominal=True, kfold=5
     )
     clean_full = example.calibrate_case(
-        "TIAGo mocap, marker 1, 34 rows", SHARED, tmp_path, nominal=False, kfold=5
+        "TIAGo mocap, marker 1, 34 rows", shared, tmp_path, nominal=False, kfold=5
     )
     # README: erd tiago, 34 rows, marker 1: 4.09 mm
     assert clean_nom["train"]["n_samples"] == 34
@@ -68,10 +75,10 @@ def test_tiago_outlier_and_overfitting(example: ModuleType, tmp_path: Path) -> N
     assert clean_full["kfold"]["position_rms"] > clean_nom["kfold"]["position_rms"]
 
 
-def test_talos_free_flyer_robot(example: ModuleType, tmp_path: Path) -> None:
+def test_talos_free_flyer_robot(example: ModuleType, shared: Path, tmp_path: Path) -> None:
     name = "TALOS left arm mocap"
-    nom = example.calibrate_case(name, SHARED, tmp_path, nominal=True, kfold=3)
-    full = example.calibrate_case(name, SHARED, tmp_path, nominal=False, kfold=3)
+    nom = example.calibrate_case(name, shared, tmp_path, nominal=True, kfold=3)
+    full = example.calibrate_case(name, shared, tmp_path, nominal=False, kfold=3)
     # README: 5.16 mm with the marker offset and the rigid frame fitted
     assert nom["train"]["position_rms"] == pytest.approx(5.16e-3, abs=0.02e-3)
     assert nom["robot"]["base_link"] == "base_link"

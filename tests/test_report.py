@@ -1,9 +1,11 @@
-"""Tests of the HTML report: files, tables, figures, scene, timing, and a real browser."""
+"""Tests of the HTML report: files, tables, figures, scene, and a real browser.
+
+How long a report takes is measured in ``benchmarks/``, never here.
+"""
 
 from __future__ import annotations
 
 import re
-import time
 import warnings
 
 import numpy as np
@@ -57,9 +59,7 @@ def calibrated():
 def report(calibrated, tmp_path_factory):
     _, result, train, test, truth = calibrated
     out = tmp_path_factory.mktemp("report") / "rep"
-    t0 = time.perf_counter()
-    files = write_report(out, result, train, test, true_parameters=truth)
-    return files, time.perf_counter() - t0
+    return write_report(out, result, train, test, true_parameters=truth)
 
 
 def _cells(html_text: str, table_class: str) -> list[list[str]]:
@@ -69,10 +69,9 @@ def _cells(html_text: str, table_class: str) -> list[list[str]]:
     return [re.findall(r"<t[dh]>(.*?)</t[dh]>", r, re.S) for r in rows]
 
 
-def test_report_files_tables_and_timing(calibrated, report):
+def test_report_files_and_tables(calibrated, report):
     _, result, _, _, _ = calibrated
-    files, elapsed = report
-    assert elapsed < 30.0  # seconds, measured ~3-6 s on the 2-core CI machine
+    files = report
     out = files.index.parent
     text = files.index.read_text()
     expected = {
@@ -159,7 +158,7 @@ def test_report_with_explicit_residuals_and_scene_robots(calibrated, tmp_path):
 def test_browser_loads_every_report_image(report):
     if browser.find_chromium() is None:
         pytest.skip("chromium is not installed (apt-get install -y chromium)")
-    files, _ = report
+    files = report
     probe = """
 <script>
 window.addEventListener("load", function () {

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import KALIBROT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -23,7 +23,6 @@ from kalibrot_pin.exceptions import DatasetError, ModelError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, forward_kinematics
 
-KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
 CASES = [
     (paper_3r, "3r", "3r_2"),
     (paper_stanford, "stanford", "stanford_2"),
@@ -31,13 +30,15 @@ CASES = [
 ]
 
 
+SIMULATOR = "the paper simulator against Kalibrot's files"
+
+
 def _load(name: str) -> np.ndarray:
-    if not KALIBROT.is_dir():
-        pytest.skip("../shared is not beside the repository")
     return np.loadtxt(KALIBROT / name, delimiter=",", skiprows=1)
 
 
 # --------------------------------------------------------------------------- trajectories
+@pytest.mark.kalibrot_data(SIMULATOR)
 @pytest.mark.parametrize("factory,robot,stem", CASES)
 def test_paper_configurations_reproduce_data_bit_for_bit(factory, robot, stem):
     Q = _load(f"Q_{stem}.csv")
@@ -77,6 +78,7 @@ def test_random_configurations_respect_limits():
 
 
 # --------------------------------------------------------------------------- paper cases
+@pytest.mark.kalibrot_data(SIMULATOR)
 @pytest.mark.parametrize("factory,robot,stem", CASES)
 def test_paper_cases_match_reference_json(factory, robot, stem):
     _load(f"Q_{stem}.csv")
@@ -100,6 +102,7 @@ def test_paper_cases_match_reference_json(factory, robot, stem):
     assert np.all(case.lower <= case.upper)
 
 
+@pytest.mark.kalibrot_data(SIMULATOR)
 @pytest.mark.parametrize("factory,robot,stem", CASES)
 def test_true_models_reproduce_clean_poses(factory, robot, stem):
     Q = _load(f"Q_{stem}.csv")
