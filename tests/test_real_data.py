@@ -88,3 +88,25 @@ def test_talos_free_flyer_robot(example: ModuleType, shared: Path, tmp_path: Pat
     assert "outside" not in full["message"]  # nothing wandered off its default bounds
     # 61 samples: the full fit holds up on held-out data (well below the nominal)
     assert full["kfold"]["position_rms"] < 0.3 * nom["kfold"]["position_rms"]
+
+
+def test_shipped_data_are_as_their_readmes_say() -> None:
+    """tests/data holds the licensed copies: each with its licence, MUKCa's 24 recordings."""
+    import numpy as np
+    from conftest import DATA, MUKCA
+
+    from kalibrot_pin.urdf import dh_from_urdf
+
+    for folder in (FIGAROH, MUKCA):
+        assert (folder / "LICENSE").is_file() and (folder / "README.md").is_file()
+    assert "Apache License, Version 2.0" in (FIGAROH / "LICENSE").read_text(encoding="utf-8")
+    assert "MIT License" in (MUKCA / "LICENSE").read_text(encoding="utf-8")
+    files = sorted(MUKCA.glob("panda_*/*/hole_*.csv"))
+    placements = {f.parent.relative_to(MUKCA).as_posix() for f in files}
+    assert len(placements) == 3 + 9 and len(files) == 24
+    rows = [np.loadtxt(f, delimiter=",", ndmin=2) for f in files]
+    assert all(r.shape[1] == 7 and 30 <= r.shape[0] <= 37 for r in rows)
+    assert sum(r.shape[0] for r in rows) == 741
+    chain = dh_from_urdf(MUKCA / "panda.urdf", "ball_link", "panda_link0")
+    assert chain.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
+    assert sum(f.stat().st_size for f in DATA.rglob("*") if f.is_file()) < 500_000
