@@ -9,7 +9,7 @@ Workloads (measurement frame and marker estimated, both solvers):
 * **W3** 1,000,000 points of the same arm.
 
 For each: wall time and peak resident memory of the whole ``kalibrot-pin calibrate``
-process, iterations, time per iteration split into FK + Jacobian / normal equations / step /
+process (measured from a fresh, small launcher process, see :data:`LAUNCHER`), iterations, time per iteration split into FK + Jacobian / normal equations / step /
 bookkeeping (from RESULT.json), held-out RMS against the noise floor. Baselines measured in
 the same run on the same file: ``numpy.loadtxt`` of the CSV plus a plain Pinocchio
 ``forwardKinematics`` loop over every row; and (W1) the same calibration with
@@ -28,7 +28,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import subprocess
 import sys
 import time
@@ -51,17 +50,53 @@ def _orthonormal(T: np.ndarray) -> np.ndarray:
     return out
 
 
+# The peak memory of a process is measured from a fresh, small parent. On Linux a child's
+# ``ru_maxrss`` starts at its parent's high-water mark (the forked copy of the parent's memory
+# is counted until ``exec``), so a child of this harness, which holds the W3 data (~1 GB),
+# would report the harness's peak. This launcher imports nothing but the standard library
+# (-S: not even site), forks and execs the measured command, and reports the child's own
+# ``ru_maxrss`` (os.wait4) and wall time; its own high-water mark (VmHWM, ~10 MB), which the
+# child inherits, is reported beside it. Linux only (fork, /proc).
+LAUNCHER = """
+import os, sys, time
+t0 = time.perf_counter()
+pid = os.fork()
+if pid == 0:
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, 1)
+    try:
+        os.execv(sys.argv[1], sys.argv[1:])
+    finally:
+        os._exit(127)
+_, status, usage = os.wait4(pid, 0)
+wall = time.perf_counter() - t0
+with open("/proc/self/status") as f:  # own high-water mark (ru_maxrss holds the harness's)
+    own = next(line.split()[1] for line in f if line.startswith("VmHWM:"))
+print(wall, usage.ru_maxrss, own, os.waitstatus_to_exitcode(status))
+"""
+
+
 def run_process(cmd: list[str]) -> dict[str, float]:
-    """Run a command; wall time [s], peak RSS [MB] (os.wait4), exit status."""
-    t0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    wall = time.perf_counter() - t0
-    err = proc.stderr.read().decode() if proc.stderr else ""
-    code = os.waitstatus_to_exitcode(status)
-    if code not in (0, 1):
-        raise RuntimeError(f"{' '.join(cmd)} failed ({code}):\n{err}")
-    return {"wall_s": wall, "peak_rss_MB": usage.ru_maxrss / 1024.0, "exit": code}
+    """Run a command from a fresh small launcher; wall time [s], peak RSS [MB], exit status.
+
+    ``launcher_peak_rss_MB`` is the launcher's own peak: the floor below which the measured
+    process's figure cannot go (what it inherits at fork).
+    """
+    proc = subprocess.run(
+        [sys.executable, "-S", "-c", LAUNCHER, *cmd], capture_output=True, text=True, check=False
+    )
+    try:
+        wall, child_kb, own_kb, code = proc.stdout.split()
+    except ValueError as exc:
+        raise RuntimeError(f"launcher failed on {' '.join(cmd)}:\n{proc.stderr}") from exc
+    if int(code) not in (0, 1):
+        raise RuntimeError(f"{' '.join(cmd)} failed ({code}):\n{proc.stderr}")
+    return {
+        "wall_s": float(wall),
+        "peak_rss_MB": int(child_kb) / 1024.0,
+        "launcher_peak_rss_MB": int(own_kb) / 1024.0,
+        "exit": int(code),
+    }
 
 
 def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
