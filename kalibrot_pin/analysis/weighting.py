@@ -87,7 +87,7 @@ class VarianceComponents:
         """JSON-ready dictionary."""
         return {
             "groups": list(self.groups),
-            "sigma": [float(s) for s in self.sigma],
+            "sigma": [float(s) if np.isfinite(s) else None for s in self.sigma],
             "redundancy": [float(r) for r in self.redundancy],
             "n_rows": list(self.n_rows),
             "weights": [float(w) for w in self.weights],

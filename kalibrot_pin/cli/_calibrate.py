@@ -99,11 +99,53 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="per-component weights on squared residuals, e.g. x=1,y=1,z=1,rx=0.01,ry=0.01,"
         "rz=0.01 (components not named get 0; instead of --components)",
     )
-    cal.add_argument(
+    wg = cal.add_mutually_exclusive_group()
+    wg.add_argument(
         "--auto-weights",
+        action="store_const",
+        const=True,
+        help="weight every group of rows (positions, orientations, fixed points, planes) by its "
+        "noise level, estimated from the residuals (the default unless --weights or "
+        "--components are given or the loss is robust)",
+    )
+    wg.add_argument(
+        "--unit-weights",
         action="store_true",
-        help="weight orientation against positions by their noise levels, estimated from the "
-        "residuals (re-calibrates until the weights settle)",
+        help="unit weights (Kalibrot's): no noise-level weighting",
+    )
+    cal.add_argument(
+        "--sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="ball-in-socket recordings instead of --data: one folder per placement holding one "
+        "header-less CSV of joint values per socket (docs/formats.md)",
+    )
+    cal.add_argument(
+        "--test-sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="held-out socket recordings (other placements)",
+    )
+    cal.add_argument(
+        "--distance",
+        action="append",
+        metavar="A:B=D",
+        help="a known distance between two fixed points (socket names, in --length-unit), "
+        "e.g. hole_0:hole_1=0.050; repeatable",
+    )
+    cal.add_argument(
+        "--distance-std",
+        type=float,
+        metavar="M",
+        help="accuracy of the known distances [m] (default 5e-5)",
+    )
+    cal.add_argument(
+        "--prior",
+        metavar="LENGTH,ANGLE",
+        help="tolerances of the nominal DH parameters, e.g. 0.002,0.002 [m, rad]: a prior that "
+        "steers only what the data cannot tell apart",
     )
     cal.add_argument(
         "--use-markers",
@@ -218,8 +260,12 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             raise ProblemError(f"{option}: expected a number > 0 (inf: no limit), got {value!r}")
     _apply_dataset(args)
     ds = args.loaded_dataset
-    if ds is None and args.data is None:
-        raise ProblemError("give the measurements: --data TRAIN.csv (or --dataset DIR)")
+    if args.sockets is not None and (args.data is not None or ds is not None):
+        raise ProblemError("--sockets: give the measurements once (--sockets, --data or --dataset)")
+    if ds is None and args.data is None and args.sockets is None:
+        raise ProblemError(
+            "give the measurements: --data TRAIN.csv (or --sockets DIR..., --dataset DIR)"
+        )
     args.solver = args.solver or "pinv"
     args.orientation = args.orientation or "log"
     args.measurement_frame = args.measurement_frame or "estimate"
@@ -227,20 +273,34 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     robot = _load_robot(args)
     inputs = list(robot.inputs)
     inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
+    inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
     _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
     if ds is not None:
         data = _select_rows(ds.train, args)
         test: Any = ds.test if ds.test is not None else None
+    elif args.sockets is not None:
+        data = _read_sockets(args.sockets, robot, args, "--sockets")
+        test = None
     else:
         data = _read_data(args.data, robot, args, "--data")
         test = None
     if args.test is not None:
         test = _read_data(args.test, robot, args, "--test")
+    elif args.test_sockets is not None:
+        test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
     elif test is None:
         test = args.test_fraction
     from kalibrot_pin.solvers import calibrate
 
     options = _calibration_options(robot, args, data)
+    if args.distance_std is not None:
+        if not (math.isfinite(args.distance_std) and args.distance_std > 0):
+            raise ProblemError(
+                f"--distance-std: expected a positive number [m], got {args.distance_std!r}"
+            )
+        options["distances"] = [(*d, args.distance_std) for d in data.distances]
+    if args.prior is not None:
+        options["prior"] = _prior(args.prior)
     options["max_residual"] = args.max_residual
     if args.max_rotation_residual is not None:
         options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
@@ -281,6 +341,44 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             if path is not None:
                 print(f"wrote {path}")
     return 0 if result.success else 1
+
+
+def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+    """Socket recordings (one folder per placement) with the --distance options."""
+    from kalibrot_pin.data import parse_distance, read_sockets
+    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+    from kalibrot_pin.exceptions import DatasetError
+
+    unit = LENGTH_UNITS[args.length_unit or "m"]
+    distances = []
+    for text in args.distance or []:
+        try:
+            a, b, d = parse_distance(text)
+        except DatasetError as err:
+            raise ProblemError(f"--distance: {err}") from None
+        distances.append((a, b, d * unit))
+    return read_sockets(
+        folders,
+        robot.model.joint_names,
+        distances=distances,
+        length_scale=unit,
+        angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
+        prismatic=[t == "prismatic" for t in robot.model.joint_types],
+    )
+
+
+def _prior(text: str) -> tuple[float, float]:
+    """``--prior 0.002,0.002`` -> (lengths [m], angles [rad])."""
+    parts = [s.strip() for s in text.split(",")]
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise ProblemError(
+            f"--prior: expected two positive numbers LENGTH,ANGLE [m, rad], e.g. 0.002,0.002, got {text!r}"
+        )
+    return values[0], values[1]
 
 
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
@@ -356,22 +454,33 @@ def _kfold(
     calibration estimates them): the ``reference``. A calibrated model that predicts the
     held-out configurations worse than that reference overfits, and a warning says so.
     """
+    import numpy as np
+
     from kalibrot_pin.exceptions import DatasetError
 
     k = int(args.kfold)
-    if k > data.n_samples:
+    groups = data.placements()
+    if groups is None and k > data.n_samples:
         raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    if groups is not None and k > len(set(groups.tolist())):
+        raise DatasetError(
+            f"--kfold {k}: the data have only {len(set(groups.tolist()))} placements (the folds "
+            "hold out whole placements)"
+        )
     out = _kfold_run(robot, args, data, options, k)
     problem = result.problem
-    kinds = problem.parameter_kinds
-    est = [bool(e) for e in problem.estimate]
-    n_dh = sum(e and kd == "dh" for e, kd in zip(est, kinds, strict=True))
-    if n_dh == 0:
+    layout = problem.layout
+    est = np.asarray(problem.estimate, dtype=bool)
+    if not np.any(est & layout.mask(blocks=["dh"])):
         return out
     pose = [
         n
-        for n, kd, e in zip(problem.parameter_names, kinds, est, strict=True)
-        if e and kd in ("frame", "marker", "marker_rot")
+        for n, e in zip(
+            problem.parameter_names,
+            est & layout.mask(roles=["sensor", "marker", "nuisance"]),
+            strict=True,
+        )
+        if e
     ]
     ref_options = dict(options, estimate=pose) if pose else dict(options, max_iter=0)
     ref = _kfold_run(robot, args, data, ref_options, k)
@@ -489,7 +598,7 @@ def _kfold_run(
     n_pos = n_ori = 0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed)):
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=data.placements())):
             res = calibrate(robot.model, train, test=test, verbose=0, **options)
             err = res.test_errors
             assert err is not None  # a test set was given

@@ -72,7 +72,23 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     for action in ev._actions:
         action.help = defaults.get(action.dest, action.help)
     ev.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
-    ev.add_argument("--data", type=Path, required=True, metavar="TEST.csv")
+    src = ev.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", type=Path, metavar="TEST.csv")
+    src.add_argument(
+        "--sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="held-out ball-in-socket recordings (one folder per placement): reports the "
+        "consistency and the distance error",
+    )
+    ev.add_argument(
+        "--distance",
+        action="append",
+        metavar="A:B=D",
+        help="a known distance between two sockets (in the length unit), e.g. "
+        "hole_0:hole_1=0.050; repeatable",
+    )
     ev.add_argument(
         "--length-unit",
         choices=_LENGTH_UNITS,
@@ -485,7 +501,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     )
     given = _load_given_robot(args, saved)
     reader = _Robot(saved.model, source=str(args.result))
-    data = _read_data(args.data, reader, args, "--data")
+    if args.sockets is not None:
+        from kalibrot_pin.cli._calibrate import _read_sockets
+
+        data = _read_sockets(args.sockets, reader, args, "--sockets")
+        args.data = ", ".join(str(f) for f in args.sockets)
+    else:
+        data = _read_data(args.data, reader, args, "--data")
     if data.n_markers != len(saved.markers) and not (
         data.n_markers == 0 and len(saved.markers) == 1
     ):
@@ -494,14 +516,12 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if given is not None:
         _check_robot(args, given, saved, data.q)
-    orient = "log" if data.has_orientation else "none"
-    problem = CalibrationProblem.create(
+    problem = CalibrationProblem.for_data(
         saved.model,
-        n_markers=data.n_markers,
-        orientation=orient,
+        data,
         estimate=[],
         measurement_frame=saved.frame,
-        # orientations only: the first pose carries the tracked frame's rotation
+        # orientations only (or fixed points): the first pose carries the marker
         markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,
     )
@@ -548,6 +568,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
         if errors.orientation_rms is not None:
             print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
+        if errors.consistency is not None:
+            print(f"  fixed-point consistency {errors.consistency * 1e3:.4f} mm (mean distance of "
+                  "the predicted points from their socket's mean)")  # fmt: skip
+            for key, v in errors.metrics.items():
+                if key.startswith("consistency:"):
+                    print(f"    {key.split(':', 1)[1]}: {v * 1e3:.4f} mm")
+        if errors.distance_error is not None:
+            print(f"  distance error {errors.distance_error * 1e3:.4f} mm (mean |error|; max "
+                  f"{errors.metrics['distance_error_max'] * 1e3:.4f} mm)")  # fmt: skip
         for k, v in errors.mse.items():
             unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
             scale = 1e6 if k in ("x", "y", "z") else 1.0

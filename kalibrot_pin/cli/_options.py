@@ -44,7 +44,7 @@ def _check_numbers(args: argparse.Namespace) -> None:
 
 def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> dict[str, Any]:
     """Keyword arguments of :func:`kalibrot_pin.calibrate` from the command line."""
-    weights = None
+    weights: dict[str, float] | str | None = None
     comps = _names(args.components)
     if comps is not None:
         if not comps:
@@ -54,6 +54,8 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         if comps is not None:
             raise ProblemError("--weights and --components: give one of them, not both")
         weights = _weight_spec(args.weights)
+    if weights is None and getattr(args, "unit_weights", False):
+        weights = "unit"
     return {
         "solver": args.solver,
         "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
@@ -67,7 +69,7 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         "max_iter": args.max_iter,
         "damping": args.damping,
         "identifiable_only": not args.all_parameters,
-        "auto_weights": args.auto_weights,
+        "auto_weights": False if getattr(args, "unit_weights", False) else args.auto_weights,
         "outlier_threshold": args.outlier_threshold,
     }
 

@@ -1,4 +1,4 @@
-"""Measurements in and out: the :class:`MeasurementSet` value type and simulated campaigns.
+"""Measurements in and out: the :class:`MeasurementSet`, socket recordings, simulation.
 
 The file formats have their own subpackages: :mod:`kalibrot_pin.data.csv` (the
 measurement CSV), :mod:`kalibrot_pin.data.model_file` (the DH-model JSON) and
@@ -18,14 +18,18 @@ from kalibrot_pin.data.simulate import (
     simulate_measurements,
     simulate_plane_contacts,
 )
+from kalibrot_pin.data.sockets import SOCKET_PATTERN, parse_distance, read_sockets
 
 __all__ = [
     "DEFAULT_PRISMATIC_RANGE",
     "DEFAULT_REVOLUTE_RANGE",
     "LABEL_COLUMNS",
     "MeasurementSet",
+    "SOCKET_PATTERN",
+    "parse_distance",
     "perturb_model",
     "random_configurations",
+    "read_sockets",
     "simulate_fixed_points",
     "simulate_measurements",
     "simulate_plane_contacts",

@@ -217,19 +217,49 @@ class MeasurementSet:
         return self.subset(np.sort(perm[n_test:])), self.subset(np.sort(perm[:n_test]))
 
     def kfold(
-        self, k: int = 5, rng: np.random.Generator | int | None = 0
+        self,
+        k: int = 5,
+        rng: np.random.Generator | int | None = 0,
+        groups: Sequence[str] | None = None,
     ) -> list[tuple[MeasurementSet, MeasurementSet]]:
-        """Split into k (train, test) folds of a seeded permutation."""
-        if not 2 <= k <= self.n_samples:
-            raise DatasetError(f"`k` must be in [2, {self.n_samples}], got {k}")
-        perm = _rng(rng).permutation(self.n_samples)
-        folds = np.array_split(perm, k)
+        """Split into k (train, test) folds of a seeded permutation.
+
+        With ``groups`` (one label per row, e.g. :meth:`placements`), whole groups go to
+        one fold: a fold holds out a placement of a fixture, never part of one.
+        """
+        if groups is None:
+            if not 2 <= k <= self.n_samples:
+                raise DatasetError(f"`k` must be in [2, {self.n_samples}], got {k}")
+            perm = _rng(rng).permutation(self.n_samples)
+            folds = np.array_split(perm, k)
+        else:
+            labels = np.asarray(groups, dtype=str)
+            if labels.shape != (self.n_samples,):
+                raise DatasetError(f"`groups` must have one label per row ({self.n_samples})")
+            names = np.array(sorted(set(labels.tolist())))
+            if not 2 <= k <= names.size:
+                raise DatasetError(
+                    f"`k` must be in [2, {names.size}] (the number of groups), got {k}"
+                )
+            order = names[_rng(rng).permutation(names.size)]
+            folds = [np.flatnonzero(np.isin(labels, part)) for part in np.array_split(order, k)]
         out = []
         for i in range(k):
             test = np.sort(folds[i])
             train = np.sort(np.concatenate([folds[j] for j in range(k) if j != i]))
             out.append((self.subset(train), self.subset(test)))
         return out
+
+    def placements(self) -> NDArray[np.str_] | None:
+        """Per row, the placement of its fixed point, or None without placements.
+
+        The placement is the part of the ``point`` label before ``/`` (``front`` for
+        ``front/hole_0``, as :func:`kalibrot_pin.data.read_sockets` writes them).
+        """
+        labels = self.label("point")
+        if labels is None or not any("/" in x for x in labels):
+            return None
+        return np.array([x.split("/", 1)[0] if "/" in x else "" for x in labels], dtype=str)
 
 
 LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")

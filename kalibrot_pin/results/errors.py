@@ -51,8 +51,8 @@ class ErrorReport:
         metrics: Figures of the other measurement types [m], from the predictions:
             ``consistency`` (mean over the fixed-point groups of the mean distance of the
             predicted points from their group's mean) and ``consistency:<label>`` per
-            group; ``distance_error`` (the largest absolute error of a known distance) and
-            ``distance_error:<a>:<b>`` (signed); ``flatness`` / ``flatness:<label>`` (RMS
+            group; ``distance_error`` (the mean absolute error of the known distances),
+            ``distance_error_max`` and ``distance_error:<a>:<b>`` (signed); ``flatness`` / ``flatness:<label>`` (RMS
             distance of the predicted contacts from their best plane).
     """
 
@@ -72,7 +72,7 @@ class ErrorReport:
 
     @property
     def distance_error(self) -> float | None:
-        """Largest absolute error of a known distance [m] (None without distances)."""
+        """Mean absolute error of the known distances [m] (None without distances)."""
         return self.metrics.get("distance_error")
 
     def to_dict(self) -> dict[str, Any]:
@@ -178,7 +178,8 @@ def model_metrics(
             groups.setdefault(key, []).append(value)
     for key, values in groups.items():
         if key == "distance_error":
-            out[key] = float(max(abs(v) for v in values))
+            out[key] = float(np.mean(np.abs(values)))
+            out["distance_error_max"] = float(np.max(np.abs(values)))
         elif key == "flatness":
             out[key] = float(np.sqrt(np.mean(np.square(values))))
         else:

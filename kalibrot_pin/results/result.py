@@ -250,11 +250,12 @@ class CalibrationResult:
         vc = self.variance_components
         if vc is not None:
             units = {
-                "position": " m",
                 "orientation": " rad" if self.problem.orientation == "log" else " (quaternion)",
             }
             noise = ", ".join(
-                f"{g} {s:.3g}{units[g]}" for g, s in zip(vc.groups, vc.sigma, strict=True)
+                f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
+                for g, s in zip(vc.groups, vc.sigma, strict=True)
+                if np.isfinite(s)
             )
             state = "" if vc.converged else ", not settled"
             lines.append(

@@ -305,7 +305,7 @@ def _reweighted(
         vc, weights=tuple(float(w) for w in result.problem.weights), rounds=rounds,
         converged=converged,
     )  # fmt: skip
-    if not converged:
+    if not converged and rounds > 1:
         logger.warning("auto_weights: the weights did not settle in %d rounds", rounds)
     return dataclasses.replace(result, variance_components=vc)
 
