@@ -9,6 +9,7 @@ the noise-free files.
 
 from __future__ import annotations
 
+import os
 import warnings
 from pathlib import Path
 
@@ -22,7 +23,10 @@ from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import forward_kinematics
 from kalibrot_pin.solvers import calibrate
 
-KALIBROT = Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
+KALIBROT = Path(
+    os.environ.get("KALIBROT_DATA")
+    or Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
+)
 COMPONENTS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 
 CASES = {

@@ -24,6 +24,13 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 DEFAULT_RANK_TOL = 1e-7
+DEFAULT_DISPLAY_TOL = 0.05
+"""Smallest column-scaled coefficient of a dependent parameter shown in a base parameter.
+
+Below it a coefficient is a cross-term of the fitted geometry (at the nominal geometry it is
+0: e.g. ``d1 + 0.00136 theta4`` on Kalibrot's Stanford file, from a 0.007 rad noise-level
+tilt), not a combination to read; :attr:`BaseParameters.K` keeps it.
+"""
 
 
 @dataclass(frozen=True)
@@ -71,9 +78,14 @@ class BaseParameters:
         identifiable: Mask (N,) of the parameters identifiable *separately* (not involved in
             any unidentifiable combination).
         K: Identification matrix (N, N) (the paper's equation 18): ``dx_B = K dx``; rows of
-            the dependent parameters are zero.
-        expressions: One string per base parameter, e.g. ``"d4 + 1 d3"``.
+            the dependent parameters are zero. Raw: every coefficient, however small.
+        expressions: One string per base parameter, e.g. ``"d4 + 1 d3"``, with the terms
+            of :attr:`K_display` (the small cross-terms are left out).
         null_space: Unidentifiable directions (N, N - r), in parameter units, unit columns.
+        K_display: ``K`` with the coefficients of dependent parameters set to 0 where their
+            column-scaled size ``|K_ij| ||J_i|| / ||J_j||`` is below the ``display_tol`` of
+            :func:`base_parameters`: what the expressions say and the K map to draw
+            (:func:`kalibrot_pin.plots.plot_identification_matrix`).
     """
 
     names: tuple[str, ...]
@@ -83,6 +95,7 @@ class BaseParameters:
     K: FloatArray
     expressions: tuple[str, ...]
     null_space: FloatArray
+    K_display: FloatArray
 
     @property
     def dependent_names(self) -> tuple[str, ...]:
@@ -174,6 +187,7 @@ def base_parameters(
     rank_tol: float = DEFAULT_RANK_TOL,
     preference: ArrayLike | None = None,
     rank: int | None = None,
+    display_tol: float = DEFAULT_DISPLAY_TOL,
 ) -> BaseParameters:
     """Rank, identifiable subset, base parameters and identification matrix K.
 
@@ -198,6 +212,15 @@ def base_parameters(
         rank: Impose the rank ``r`` instead of counting singular values above the
             threshold (the ``N - r`` smallest ones span the null space), e.g. to describe
             the subset a solver kept; clipped to the number of non-zero columns.
+        display_tol: Smallest coefficient of a dependent parameter shown in the
+            expressions and in ``K_display``, measured column-scaled, ``|K_ij| ||J_i|| /
+            ||J_j||`` (the change of base parameter i, in units of its own effect, when
+            parameter j changes by its own unit effect; the base parameter's own
+            coefficient is 1). At a fitted estimate, a nominal geometry's exact
+            combinations (``theta3 + 1 theta4``) come with cross-terms of the size of the
+            geometry's deviations from the nominal one (``d1 + 0.00136 theta4``): 0.005-0.015
+            on Kalibrot's noisy Stanford file, where the combinations are 1. ``K`` keeps every
+            coefficient; 0 shows them all.
 
     Returns:
         A :class:`BaseParameters`.
@@ -230,9 +253,13 @@ def base_parameters(
         isinstance(rank, (int, np.integer)) and not isinstance(rank, bool) and 0 <= rank <= N
     ):
         raise ProblemError(f"`rank` must be an integer in [0, {N}], got {rank!r}")
+    if not (isinstance(display_tol, (int, float)) and 0.0 <= display_tol < 1.0):
+        raise ProblemError(f"`display_tol` must be a number in [0, 1), got {display_tol!r}")
     if N == 0:
         empty = np.zeros((0, 0))
-        return BaseParameters((), 0, np.zeros(0, bool), np.zeros(0, bool), empty, (), empty)
+        return BaseParameters(
+            (), 0, np.zeros(0, bool), np.zeros(0, bool), empty, (), empty, empty.copy()
+        )
     d = np.sqrt(np.clip(np.diag(H), 0.0, None))
     dmax = float(d.max())
     active = d > 1e-12 * dmax if dmax > 0 else np.zeros(N, dtype=bool)
@@ -284,17 +311,19 @@ def base_parameters(
         else (np.ones(N, dtype=bool))
     )
     identifiable &= active
+    # a term is shown when it matters in the column-scaled (effect) units: a cross-term of
+    # the fitted geometry is not a combination the data define; K itself keeps every one
+    K_display = K.copy()
     expressions = []
     for j in np.flatnonzero(independent):
         terms = [names[j]]
         for c in np.flatnonzero(~independent):
             a = K[j, c]
-            # show a term when it matters in the column-scaled (effect) units: a weak
-            # numerical cross-term of the fitted geometry (say 1e-6 of a metre per metre) is
-            # not a combination the data define; K itself keeps every coefficient
             effect = abs(a) * d[j] / d[c] if d[j] > 0 and d[c] > 0 else abs(a)
-            if abs(a) > 1e-9 * max(1.0, np.abs(K[j]).max()) and effect > 1e-3:
+            if abs(a) > 1e-9 * max(1.0, np.abs(K[j]).max()) and effect >= display_tol:
                 terms.append(f"{'-' if a < 0 else '+'} {abs(a):.6g} {names[c]}")
+            else:
+                K_display[j, c] = 0.0
         expressions.append(" ".join(terms))
     return BaseParameters(
         names=names,
@@ -304,6 +333,7 @@ def base_parameters(
         K=K,
         expressions=tuple(expressions),
         null_space=V2,
+        K_display=K_display,
     )
 
 

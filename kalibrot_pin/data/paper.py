@@ -5,7 +5,10 @@
 * :data:`COMPONENTS`: the pose components of the paper, in its order;
 * :class:`PaperCase`, :func:`paper_3r`, :func:`paper_stanford`, :func:`paper_kuka`: the
   paper's simulated test cases (true and initial DH tables, bounds, estimated parameters,
-  components used).
+  components used);
+* :func:`kalibrot_metric`: the cost the original package prints (``err``), in its own
+  quaternion-sign-sensitive form or sign-aligned, to compare an estimate with its figures;
+  :func:`kalibrot_quaternions`: its quaternion sign (branch) rule.
 
 Re-exported by :mod:`kalibrot_pin.data.simulate`, which holds the generic simulator.
 """
@@ -13,18 +16,22 @@ Re-exported by :mod:`kalibrot_pin.data.simulate`, which holds the generic simula
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from kalibrot_pin.exceptions import DatasetError
-from kalibrot_pin.model import DHModel
+from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.geometry import quat_from_matrix
+from kalibrot_pin.model import DHModel, as_configurations, forward_kinematics
 
 __all__ = [
     "COMPONENTS",
     "PaperCase",
+    "kalibrot_metric",
+    "kalibrot_quaternions",
     "paper_3r",
     "paper_configurations",
     "paper_kuka",
@@ -279,3 +286,186 @@ def paper_kuka() -> PaperCase:
         q_max=[pi] + [h] * 6,
         damping=1e-2,
     )
+
+
+# --------------------------------------------------------------------------- Kalibrot's cost
+KALIBROT_TRACE_TOL = 1e-12
+"""Trace above which Kalibrot's quaternion conversion takes its ``qw`` branch."""
+
+
+def kalibrot_quaternions(rotations: ArrayLike) -> FloatArray:
+    """Quaternions (x, y, z, w) of rotations with the original Kalibrot's sign rule.
+
+    A rotation has two quaternions, ``q`` and ``-q``. The original package's conversion picks
+    one by the branch its formula takes, and that branch's pivot component is positive:
+
+    * ``trace(R) > 1e-12``: the pivot is ``w``;
+    * otherwise the largest diagonal entry decides: ``x`` when ``R_11 > R_22`` and
+      ``R_11 > R_33``, else ``y`` when ``R_22 > R_33``, else ``z`` (so ``w`` may be negative).
+
+    This package's own quaternions (:func:`kalibrot_pin.geometry.quat_from_matrix`) have
+    ``w >= 0`` everywhere instead. Both rules give the same quaternion up to sign, and they
+    can differ only for rotations by 120 degrees or more (``trace(R) <= 0``); there the
+    original's sign jumps wherever the rotation crosses from one branch to another (at
+    ``trace(R) = 1e-12`` or where two diagonal entries are equal).
+
+    Args:
+        rotations: Rotation matrices, shape (M, 3, 3) or (3, 3).
+
+    Returns:
+        Unit quaternions (x, y, z, w), shape (M, 4) (or (4,) for one rotation).
+
+    Raises:
+        DatasetError: ``rotations`` is not numeric, finite, of shape (..., 3, 3).
+    """
+    try:
+        R = np.array(rotations, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`rotations` must be numeric, got {rotations!r}") from err
+    if R.ndim not in (2, 3) or R.shape[-2:] != (3, 3):
+        raise DatasetError(f"`rotations` must have shape (M, 3, 3) or (3, 3), got {R.shape}")
+    if not np.all(np.isfinite(R)):
+        raise DatasetError("`rotations` must be finite")
+    q = quat_from_matrix(R)
+    r11, r22, r33 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
+    pivot = np.where(
+        r11 + r22 + r33 > KALIBROT_TRACE_TOL,
+        3,
+        np.where((r11 > r22) & (r11 > r33), 0, np.where(r22 > r33, 1, 2)),
+    )
+    sign = np.where(np.take_along_axis(q, pivot[..., None], axis=-1) < 0.0, -1.0, 1.0)
+    return np.asarray(q * sign)
+
+
+def _component_indices(dim: Sequence[int | str]) -> list[int]:
+    """0-based indices into :data:`COMPONENTS` of names or Kalibrot's 1-based indices."""
+    if isinstance(dim, str):
+        dim = [dim]
+    out: list[int] = []
+    for d in dim:
+        if isinstance(d, str):
+            if d not in COMPONENTS:
+                raise ProblemError(f"`dim`: unknown component {d!r}; expected one of {COMPONENTS}")
+            k = COMPONENTS.index(d)
+        elif isinstance(d, int | np.integer) and not isinstance(d, bool) and 1 <= d <= 7:
+            k = int(d) - 1
+        else:
+            raise ProblemError(
+                f"`dim`: {d!r} is neither a component name {COMPONENTS} nor a 1-based index "
+                "1..7 (Kalibrot's `dim`)"
+            )
+        if k in out:
+            raise ProblemError(f"`dim`: component {COMPONENTS[k]!r} is given twice")
+        out.append(k)
+    if not out:
+        raise ProblemError("`dim` is empty; expected the used components, e.g. ('x', 'y', 'z')")
+    return out
+
+
+def kalibrot_metric(
+    model: DHModel,
+    Q: ArrayLike,
+    P_m: ArrayLike,
+    dim: Sequence[int | str] = COMPONENTS,
+    W: ArrayLike | None = None,
+    *,
+    variant: Literal["kalibrot", "aligned"] = "kalibrot",
+) -> float:
+    """The cost the original Kalibrot prints (``err``) for a model on raw measured poses.
+
+    With the model pose ``P_i = [p_i, q_i]`` (tool position [m], then the quaternion
+    (x, y, z, w) of the tool rotation) at configuration ``i``, the measured pose ``Pm_i`` and
+    the used components ``k`` in ``dim``::
+
+        err = (1 / M) * sum_i sum_k (W_ik * (Pm_ik - P_ik))^2
+
+    the mean over all M configurations of the squared weighted residual. It has no 1/2 (this
+    package's ``result.cost`` is half the weighted sum), the weights multiply the residual
+    (they enter squared) and the measured quaternion is used as it is in the file: not
+    renormalised (:func:`kalibrot_pin.data.csv.read_kalibrot_pair` renormalises it) and not
+    sign-aligned. The two variants differ only in the model quaternion's sign:
+
+    * ``variant="kalibrot"``: the original's sign rule (:func:`kalibrot_quaternions`, the
+      pivot of its conversion branch positive). This is the number Kalibrot prints and
+      stores as its error per iteration. Where the model's rotation crosses a branch
+      boundary near a half-turn, ``q`` changes to ``-q`` and the point's squared residual
+      jumps by about ``|2 q|^2 = 4`` (with all four quaternion components used), so the
+      cost jumps by about ``4 / M`` per such point, although the model hardly moved.
+    * ``variant="aligned"``: the model quaternion's sign is chosen per point so that its
+      dot product with the raw measured quaternion (all four components) is >= 0. It does
+      not depend on any sign convention and is continuous in the model.
+
+    Without quaternion components in ``dim`` both variants are the same number. Kalibrot's
+    ``P(q, x)`` is standard DH with a base transform, which is what
+    :func:`kalibrot_pin.model.forward_kinematics` computes for such a model (other
+    conventions and a tool transform are accepted too: the formula only needs the pose).
+
+    Args:
+        model: The robot model (e.g. ``result.model``, or a :class:`PaperCase`'s ``true``).
+        Q: Joint values, one configuration per row, shape (M, n) [rad or m] (Kalibrot's
+            ``Q.T``).
+        P_m: Measured poses ``[x y z qx qy qz qw]``, one per row, shape (M, 7) [m and unit-
+            less] (Kalibrot's ``P_m.T``, all seven components, before its ``P_m(dim, :)``).
+        dim: Used components: names from :data:`COMPONENTS` (``("x", "y", "qz", "qw")``) or
+            Kalibrot's 1-based indices (``[1, 2, 6, 7]``); default all seven.
+        W: Weights multiplying the residual of the used components: None (all 1), a
+            scalar, shape (k,) per used component, or (M, k) per configuration (Kalibrot's
+            ``W.T``), with k = ``len(dim)``.
+        variant: ``"kalibrot"`` (the original's sign-sensitive number) or ``"aligned"``.
+
+    Returns:
+        The cost (unitless as printed; m^2 for position-only components at unit weights).
+
+    Raises:
+        DatasetError: ``Q`` or ``P_m`` have the wrong shape or non-finite values.
+        ProblemError: Unknown ``variant``, bad ``dim`` or a ``W`` of the wrong shape.
+
+    Example:
+        The number Kalibrot printed for a 3R calibration, from its own files (the raw
+        ``P_m``, not the renormalised one of ``read_kalibrot_pair``)::
+
+            Q = np.loadtxt("Q_3r_3.csv", delimiter=",", skiprows=1)
+            P_m = np.loadtxt("P_m_3r_3.csv", delimiter=",", skiprows=1)
+            kalibrot_metric(result.model, Q, P_m, ("x", "y", "qz", "qw"))   # 0.0254700
+            kalibrot_metric(result.model, Q, P_m, [1, 2, 6, 7], variant="aligned")
+    """
+    if variant not in ("kalibrot", "aligned"):
+        raise ProblemError(f"`variant` must be 'kalibrot' or 'aligned', got {variant!r}")
+    if not isinstance(model, DHModel):
+        raise ProblemError(f"`model` must be a DHModel, got {type(model).__name__}")
+    q = as_configurations(model, Q, "Q")
+    M = q.shape[0]
+    try:
+        P = np.array(P_m, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`P_m` must be numeric: {err}") from err
+    if P.ndim == 1:
+        P = P[None, :]
+    if P.shape != (M, 7):
+        hint = (
+            " (one pose per row: transpose Kalibrot's 7 x m P_m)"
+            if P.shape == (7, M)
+            else " ([x y z qx qy qz qw] per row, one row per configuration of `Q`)"
+        )
+        raise DatasetError(f"`P_m` must have shape ({M}, 7), got {P.shape}{hint}")
+    if not np.all(np.isfinite(P)):
+        r, c = np.argwhere(~np.isfinite(P))[0]
+        raise DatasetError(f"`P_m` row {r}, component {COMPONENTS[c]}: value is not finite")
+    idx = _component_indices(dim)
+    fk = forward_kinematics(model, q)
+    quat = kalibrot_quaternions(fk.rotations)
+    if variant == "aligned":
+        quat = np.where((np.sum(quat * P[:, 3:], axis=1) < 0.0)[:, None], -quat, quat)
+    r = (P - np.concatenate([fk.positions, quat], axis=1))[:, idx]
+    if W is not None:
+        try:
+            w = np.array(W, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ProblemError(f"`W` must be numeric: {err}") from err
+        if w.shape not in ((), (len(idx),), (M, len(idx))) or not np.all(np.isfinite(w)):
+            raise ProblemError(
+                f"`W` must be finite, a scalar or of shape ({len(idx)},) or ({M}, {len(idx)}) "
+                f"for {len(idx)} used components, got shape {w.shape}"
+            )
+        r = r * w
+    return float(np.sum(r * r) / M)

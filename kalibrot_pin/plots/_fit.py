@@ -55,19 +55,34 @@ def plot_convergence(
     return ax
 
 
-def _history_series(history: Any) -> dict[str, FloatArray]:
-    """``{index name: values per iteration}`` from several history layouts."""
+_OBSERVABILITY_KEYS: tuple[str, ...] = ("log_o1", "o2", "o3", "o4")
+"""The indices drawn from a calibration's history (``ObservabilityIndices`` attributes)."""
+
+
+def _history_series(history: Any) -> tuple[FloatArray | None, dict[str, FloatArray]]:
+    """(x values or None, ``{index name: values per iteration}``) from several layouts."""
     if isinstance(history, Mapping):
-        return {str(k): np.asarray(v, dtype=float).reshape(-1) for k, v in history.items()}
+        return None, {str(k): np.asarray(v, dtype=float).reshape(-1) for k, v in history.items()}
     items = list(history)
+    if items and hasattr(items[0], "observability"):  # result.history: IterationRecord's
+        kept = [it for it in items if getattr(it, "observability", None) is not None]
+        x = np.array([float(getattr(it, "iteration", k + 1)) for k, it in enumerate(kept)])
+        return x, {
+            k: np.array([float(getattr(it.observability, k)) for it in kept])
+            for k in _OBSERVABILITY_KEYS
+        }
+    if items and all(hasattr(it, "o3") for it in items):  # ObservabilityIndices
+        return None, {
+            k: np.array([float(getattr(it, k)) for it in items]) for k in _OBSERVABILITY_KEYS
+        }
     if items and isinstance(items[0], Mapping):
         keys = [k for k in items[0] if all(k in it for it in items)]
-        return {str(k): np.array([float(it[k]) for it in items]) for k in keys}
-    return {"observability": np.asarray(items, dtype=float).reshape(-1)}
+        return None, {str(k): np.array([float(it[k]) for it in items]) for k in keys}
+    return None, {"observability": np.asarray(items, dtype=float).reshape(-1)}
 
 
 def plot_observability(
-    history: Mapping[str, ArrayLike] | Sequence[Mapping[str, float]] | ArrayLike,
+    history: Sequence[Any] | Mapping[str, ArrayLike] | Sequence[Mapping[str, float]] | ArrayLike,
     *,
     ax: Any = None,
     log: bool = True,
@@ -76,22 +91,31 @@ def plot_observability(
     """Observability indices (O1 .. O5) per iteration, one line per index.
 
     Args:
-        history: ``{"O1": values, ...}`` with values of shape (n_iterations,), or a sequence
-            of per-iteration dicts ``[{"O1": .., "O2": ..}, ...]``, or one sequence of values
+        history: A calibration's ``result.history`` (its ``IterationRecord``'s: the lines
+            are ``log_o1``, ``o2``, ``o3``, ``o4`` over the iteration numbers; iterations
+            without indices are left out), a sequence of ``ObservabilityIndices``,
+            ``{"O1": values, ...}`` with values of shape (n_iterations,), a sequence of
+            per-iteration dicts ``[{"O1": .., "O2": ..}, ...]``, or one sequence of values
             (the indices are dimensionless ratios of singular values, O1 as a log).
         ax: Axes to draw on (default: a new figure).
-        log: Log-scale the y axis (the indices span decades).
+        log: Log-scale the y axis (the indices span decades; non-positive values, such as a
+            negative ``log_o1``, are then not drawn).
         title: Axes title.
 
     Returns:
         The matplotlib Axes.
+
+    Raises:
+        DatasetError: ``history`` holds no observability values.
     """
-    series = _history_series(history)
-    if not series:
+    x, series = _history_series(history)
+    if not series or all(y.size == 0 for y in series.values()):
         raise DatasetError("`history` holds no observability values")
     ax = _new_axes(ax, figsize=(6.0, 4.0))
     for name, y in series.items():
-        ax.plot(np.arange(y.size), np.where(y > 0, y, np.nan) if log else y, marker=".", label=name)
+        xs = np.arange(y.size) if x is None else x
+        drawn = np.isfinite(y) & (y > 0) if log else np.isfinite(y)  # o2 is inf at rank loss
+        ax.plot(xs, np.where(drawn, y, np.nan), marker=".", label=name)
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("iteration")

@@ -184,8 +184,8 @@ def plot_parameter_errors(
 
 
 def plot_identification_matrix(
-    K: ArrayLike,
-    names: Sequence[str],
+    K: ArrayLike | Any,
+    names: Sequence[str] | None = None,
     *,
     row_names: Sequence[str] | None = None,
     tol: float = 1e-8,
@@ -196,9 +196,12 @@ def plot_identification_matrix(
 
     Args:
         K: Identification matrix, shape (r, p): row i tells which parameters the i-th
-            identifiable combination involves (square p x p in Kalibrot's form).
+            identifiable combination involves (square p x p in Kalibrot's form); or a
+            :class:`~kalibrot_pin.analysis.BaseParameters` (e.g. ``result.base``): its
+            ``K_display`` (without the small cross-terms of a fitted geometry, as in its
+            expressions; its raw ``K`` keeps them) and its names.
         names: Parameter names of the columns, length p (also the rows when ``K`` is square
-            and ``row_names`` is None).
+            and ``row_names`` is None); taken from a ``BaseParameters`` when None.
         row_names: Names of the r rows (default: ``names`` if square, else ``1..r``).
         tol: Magnitude above which an entry counts as non-zero.
         ax: Axes to draw on (default: a new figure).
@@ -207,6 +210,12 @@ def plot_identification_matrix(
     Returns:
         The matplotlib Axes; its image holds the 0/1 mask.
     """
+    if hasattr(K, "K_display") and hasattr(K, "names"):  # BaseParameters
+        if names is None:
+            names = list(K.names)
+        K = K.K_display
+    if names is None:
+        raise DatasetError("`names` are needed with a K matrix (or pass result.base)")
     try:
         M = np.asarray(K, dtype=float)
     except (TypeError, ValueError) as err:

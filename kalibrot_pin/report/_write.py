@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.exceptions import OutputError, ProblemError
 from kalibrot_pin.files import write_text_atomic
 from kalibrot_pin.report._html import _index_html
 from kalibrot_pin.report._inputs import (
@@ -46,7 +46,7 @@ def write_report(
     nominal_scene: Any = None,
     calibrated_scene: Any = None,
     scene: bool = True,
-    true_parameters: Mapping[str, float] | None = None,
+    true_parameters: Mapping[str, float] | Any = None,
     residuals: Mapping[str, tuple[Any, Any]] | None = None,
     residual_components: Sequence[str] | None = None,
     title: str | None = None,
@@ -65,8 +65,10 @@ def write_report(
             DH model.
         calibrated_scene: Calibrated robot for the scene (default: ``result.model``).
         scene: Write ``scene.html`` (needs robots: from the result object or given above).
-        true_parameters: ``{name: true value}`` (synthetic data): adds the parameter-error
-            figure and a column of the table.
+        true_parameters: The true values (synthetic data): ``{name: value}``, an array
+            (N,) over the result's ``parameter_names``, or a DHModel (its
+            ``parameter_names`` and ``vector``). Adds the parameter-error figure and a
+            column of the table.
         residuals: Explicit ``{"train": (before, after), "test": (before, after)}`` residuals
             (M, c) when ``result`` is a plain dictionary.
         residual_components: Names of the c residual columns (default from the problem).
@@ -78,6 +80,8 @@ def write_report(
 
     Raises:
         OutputError: ``directory`` is a file, or holds a report and ``force`` is False.
+        ProblemError: ``true_parameters`` is an array of another length than the result's
+            parameters.
     """
     from kalibrot_pin import plots
 
@@ -88,6 +92,7 @@ def write_report(
     if (out / "index.html").exists() and not force:
         raise OutputError(f"{out / 'index.html'} exists; pass force=True to overwrite the report")
     summary = result_dict(result)
+    true_parameters = _true_values(true_parameters, summary)
     out.mkdir(parents=True, exist_ok=True)
     timings: dict[str, float] = {}
     figures: dict[str, list[Path]] = {}
@@ -140,7 +145,7 @@ def write_report(
             save("observability", ax, "Observability indices per iteration")
     base = getattr(result, "base", None)
     if base is not None and getattr(base, "K", None) is not None:
-        ax = plots.plot_identification_matrix(base.K, list(base.names))
+        ax = plots.plot_identification_matrix(base)  # its K_display, as its expressions
         save("identification", ax, "Identification matrix (black: non-zero)")
     timings["figures"] = time.perf_counter() - t0
 
@@ -190,6 +195,27 @@ def write_report(
     timings["total"] = time.perf_counter() - t_start
     logger.info("report written to %s in %.2f s", index, timings["total"])
     return ReportFiles(index=index, figures=figures, scene=scene_path, timings=timings)
+
+
+def _true_values(true: Any, summary: Mapping[str, Any]) -> dict[str, float] | None:
+    """``true_parameters`` as ``{name: value}``: from a mapping, a DHModel or an array (N,)."""
+    if true is None:
+        return None
+    if isinstance(true, Mapping):
+        return {str(k): float(v) for k, v in true.items()}
+    if hasattr(true, "parameter_names") and hasattr(true, "vector"):  # a DHModel
+        return dict(zip(true.parameter_names, map(float, true.vector), strict=True))
+    names = [str(p["name"]) for p in summary.get("parameters") or []]
+    try:
+        values = np.asarray(true, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ProblemError(f"`true_parameters` must be numbers: {err}") from err
+    if values.shape != (len(names),):
+        raise ProblemError(
+            f"`true_parameters` has shape {values.shape}; expected ({len(names)},), one value "
+            "per name of the result's parameter_names, a {name: value} mapping or a DHModel"
+        )
+    return dict(zip(names, map(float, values), strict=True))
 
 
 def _write_scene(

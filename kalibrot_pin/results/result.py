@@ -162,9 +162,34 @@ class CalibrationResult:
 
     @property
     def unidentifiable_names(self) -> tuple[str, ...]:
-        """Requested parameters held at their initial value (not identifiable separately)."""
-        req = set(self.problem.estimated_names)
-        return tuple(p.name for p in self.parameters if p.name in req and not p.estimated)
+        """Requested parameters held at their initial value (not identifiable separately).
+
+        Parameters a bounded solver kept because ``lower == upper`` are not among them (see
+        :attr:`frozen_names`).
+        """
+        req, frozen = set(self.problem.estimated_names), set(self.frozen_names)
+        return tuple(
+            p.name
+            for p in self.parameters
+            if p.name in req and not p.estimated and p.name not in frozen
+        )
+
+    @property
+    def frozen_names(self) -> tuple[str, ...]:
+        """Requested parameters frozen by their bounds (``lower == upper``, bounded solver).
+
+        A bounded solver (``"qp"``) does not move them; the others (``"pinv"``) ignore bounds
+        and estimate them, and then they are not frozen. The base parameters
+        (:attr:`base`) are over the parameters the solver was free to move, so a frozen
+        parameter is not among their names.
+        """
+        req, free = set(self.problem.estimated_names), set(self.base.names)
+        lower, upper = self.problem.lower, self.problem.upper
+        return tuple(
+            p.name
+            for j, p in enumerate(self.parameters)
+            if p.name in req and not p.estimated and lower[j] == upper[j] and p.name not in free
+        )
 
     def parameter(self, name: str) -> ParameterRow:
         """The table row of parameter ``name``."""
@@ -258,6 +283,10 @@ class CalibrationResult:
             lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.frozen_names:
+            lines.append(
+                f"  frozen by their bounds (lower = upper): {', '.join(self.frozen_names)}"
+            )
         if self.problem.gauge:
             held = ", ".join(self.problem.gauge)
             lines.append(
@@ -268,11 +297,12 @@ class CalibrationResult:
             more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
             lines.append(f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}")
         lines.append(f"  {'parameter':<12} {'joint':<18} {'initial':>12} {'final':>12} {'std':>10}")
+        frozen = set(self.frozen_names)
         for p in self.parameters:
             if not (p.estimated or p.name in self.problem.estimated_names):
                 continue
             std = f"{p.std:.3g}" if np.isfinite(p.std) else "-"
-            flag = "" if p.estimated else "  (held)"
+            flag = "" if p.estimated else "  (frozen)" if p.name in frozen else "  (held)"
             lines.append(
                 f"  {p.name:<12} {p.joint:<18} {p.initial:>12.6f} {p.final:>12.6f} {std:>10}{flag}"
             )
@@ -320,6 +350,7 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),

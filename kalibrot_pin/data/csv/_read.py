@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Collection, Sequence
 from pathlib import Path
@@ -180,6 +181,7 @@ def read_kalibrot_pair(
     for col in ("x", "y", "z", "qx", "qy", "qz", "qw"):
         if col not in pt.header:
             raise DatasetError(f"{ps}: column {col!r} missing; expected x,y,z,qx,qy,qz,qw")
+    _check_quaternion_norms(pt, ps, quaternion_tolerance)
     table = _Table(
         header=qt.header + pt.header,
         values=np.hstack([qt.values, pt.values]),
@@ -194,4 +196,28 @@ def read_kalibrot_pair(
         orientation="require",
         prismatic_joints=None,
         quaternion_tolerance=quaternion_tolerance,
+    )
+
+
+def _check_quaternion_norms(pt: _Table, ps: str, tolerance: float) -> None:
+    """Refuse quaternions off unit length by more than ``tolerance``, naming the option."""
+    cols = [pt.header.index(c) for c in ("qx", "qy", "qz", "qw")]
+    dev = np.abs(np.linalg.norm(pt.values[:, cols], axis=1) - 1.0)
+    if not np.all(np.isfinite(dev)) or not np.any(dev > tolerance):
+        return  # non-finite cells are named by _build
+    r = int(np.flatnonzero(dev > tolerance)[0])
+    k = int(np.argmax(dev))
+    head = (
+        f"{ps}, row {pt.rows[r]}, columns qx,qy,qz,qw: quaternion norm "
+        f"{np.linalg.norm(pt.values[r, cols]):.6g}; expected a unit quaternion (|norm - 1| <= "
+        f"{tolerance:g})"
+    )
+    if dev[k] >= 0.5:  # not noise: no tolerance makes these rotations
+        raise DatasetError(f"{head}; row {pt.rows[k]} is {dev[k]:.3g} off: not a quaternion?")
+    step = 10.0 ** math.floor(math.log10(dev[k]))
+    suggest = math.ceil(dev[k] / step) * step
+    raise DatasetError(
+        f"{head}; the largest |norm - 1| in the file is {dev[k]:.3g}: quaternion_tolerance="
+        f"{suggest:.2g} accepts and renormalises them (read_kalibrot_pair's argument, or "
+        "measurements.quaternion_tolerance in a dataset.json)"
     )
