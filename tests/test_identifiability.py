@@ -14,7 +14,7 @@ from kalibrot_pin.analysis import (
     parameter_std,
 )
 from kalibrot_pin.data import MeasurementSet
-from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import CalibrationProblem
@@ -142,3 +142,85 @@ def test_an_imposed_rank_drops_the_weakest_direction():
     for bad in (-1, 4, 1.5, True):
         with pytest.raises(ProblemError, match="`rank` must be an integer in"):
             base_parameters(J, normal=False, rank=bad)
+
+
+def test_expressions_and_k_display_leave_out_the_fitted_geometrys_cross_terms():
+    # the Stanford arm of the paper at an estimate 0.007 off the true geometry (the size of
+    # a fit to Kalibrot's noisy file): its exact combinations a2 + a3, d3 + d4 and
+    # theta3 + theta4 come with cross-terms like "d2 + 0.00886 a3 - 0.00436 theta4", which
+    # vanish at the true geometry; they stay in K, not in the expressions or in K_display
+    from kalibrot_pin.data.paper import paper_stanford
+    from kalibrot_pin.model import pose_jacobian
+
+    pc = paper_stanford()
+    rng = np.random.default_rng(0)
+    model = pc.true.with_vector(pc.true.vector + rng.normal(0.0, 0.007, 24))
+    J = pose_jacobian(model, pc.configurations(), orientation="quaternion", base_tool=False)
+    names = model.parameter_names
+    bp = base_parameters(J, names, rank=21)
+    combos = [e for e in bp.expressions if " " in e]
+    pairs = [(e.split()[0], e.split()[3]) for e in combos]
+    assert len(combos) == 3 and all(len(e.split()) == 4 for e in combos), combos
+    assert pairs == [("a2", "a3"), ("d3", "d4"), ("theta3", "theta4")]
+    dep = ~bp.independent
+    coupled = {(names.index(a), names.index(b)) for a, b in pairs}
+    K_cross = bp.K[:, dep].copy()
+    for j, c in coupled:
+        K_cross[j, list(np.flatnonzero(dep)).index(c)] = 0.0
+    # the raw K keeps 1e-5 .. 1e-2 cross-terms; K_display only the combinations
+    assert 1e-3 < np.abs(K_cross).max() < 0.05
+    shown = np.argwhere(bp.K_display[:, dep] != 0)
+    assert {(int(j), int(np.flatnonzero(dep)[c])) for j, c in shown} == coupled
+    np.testing.assert_array_equal(bp.K_display[:, bp.independent], bp.K[:, bp.independent])
+    # display_tol=0 shows every term; the true geometry has none
+    every = base_parameters(J, names, rank=21, display_tol=0.0)
+    assert "d2 + 0.00885803 a3 + 0.000289277 d4 - 0.00436385 theta4" in every.expressions
+    np.testing.assert_allclose(every.K_display, every.K, rtol=0, atol=1e-9)  # all but 1e-9
+    Jt = pose_jacobian(pc.true, pc.configurations(), orientation="quaternion", base_tool=False)
+    true_bp = base_parameters(Jt, names, rank=21, display_tol=0.0)
+    assert [e for e in true_bp.expressions if " " in e] == [
+        "a2 + 1 a3",
+        "d3 + 1 d4",
+        "theta3 + 1 theta4",
+    ]
+    with pytest.raises(ProblemError, match="display_tol"):
+        base_parameters(J, names, rank=21, display_tol=1.0)
+
+
+def test_parameters_frozen_by_equal_bounds_are_not_reported_unidentifiable():
+    import warnings
+
+    from kalibrot_pin.data import simulate_measurements
+    from kalibrot_pin.solvers import calibrate
+
+    arm = DHModel([[0.1, 0.0, 0.5, np.pi / 2], [0.0, 0.2, 0.4, 0.0], [0.0, 0.0, 0.3, 0.0]], "rrr")
+    q = np.random.default_rng(0).uniform(-2, 2, (60, 3))
+    data = simulate_measurements(arm, q, noise_position=1e-4, rng=1)
+    start = arm.with_vector(arm.vector + 0.01)
+    # d2 and d3 move the tip together (parallel axes 2 and 3): one of them is held; a2 is
+    # frozen by its bounds (min = max, as Kalibrot's DH_param_lims allow)
+    kw = dict(
+        estimate=["theta1", "a1", "d2", "theta2", "a2", "d3", "theta3", "a3"],
+        bounds={"a2": (0.41, 0.41)},
+        measurement_frame="identity",
+        markers=None,
+        orientation="none",
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        res = calibrate(start, data, solver="qp", **kw)
+    assert res.frozen_names == ("a2",)
+    assert res.unidentifiable_names == ("d3",)
+    assert res.model.vector[arm.parameter_names.index("a2")] == 0.41
+    lines = res.summary().splitlines()
+    assert "  held (not identifiable): d3" in lines
+    assert "  frozen by their bounds (lower = upper): a2" in lines
+    assert any(ln.startswith("  a2 ") and ln.endswith("(frozen)") for ln in lines)
+    assert res.to_dict()["frozen"] == ["a2"] and res.to_dict()["unidentifiable"] == ["d3"]
+    held = [str(w.message) for w in caught if issubclass(w.category, RankDeficientWarning)]
+    assert held and all("a2" not in m for m in held)
+    # pinv ignores bounds: it estimates a2, which is then not frozen
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        free = calibrate(start, data, solver="pinv", **kw)
+    assert free.frozen_names == () and "a2" in free.estimated_names

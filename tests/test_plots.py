@@ -217,3 +217,52 @@ def test_parameter_group_is_the_joint_number(name):
 
 def test_parameter_group_of_base_and_tool():
     assert parameter_group("base_rx") == "base" and parameter_group("tool_z") == "tool"
+
+
+def test_observability_of_a_calibration_history():
+    # docs/kalibrot.md and docs/visualization.md: plot_observability(result.history)
+    import warnings
+
+    from kalibrot_pin.data import simulate_measurements
+    from kalibrot_pin.solvers import calibrate
+
+    arm = DHModel([[0.1, 0, 0.5, np.pi / 2], [0, 0, 0.4, 0], [0, 0, 0.3, 0]], "rrr")
+    q = np.random.default_rng(0).uniform(-2, 2, (40, 3))
+    data = simulate_measurements(arm, q, noise_position=1e-4, rng=1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # base / tool against the DH parameters
+        res = calibrate(arm.with_vector(arm.vector + 0.01), data)
+    ax = plot_observability(res.history)
+    lines = ax.get_lines()
+    assert [ln.get_label() for ln in lines] == ["log_o1", "o2", "o3", "o4"]
+    records = [h for h in res.history if h.observability is not None]
+    assert len(records) >= 2
+    for ln in lines:
+        name = ln.get_label()
+        np.testing.assert_array_equal(ln.get_xdata(), [h.iteration for h in records])
+        np.testing.assert_allclose(
+            ln.get_ydata(), [getattr(h.observability, name) for h in records]
+        )
+    # the final indices alone (a sequence of ObservabilityIndices) give the same lines
+    ax2 = plot_observability([h.observability for h in records], log=False)
+    np.testing.assert_allclose(ax2.get_lines()[2].get_ydata(), lines[2].get_ydata())
+    with pytest.raises(DatasetError, match="no observability values"):
+        plot_observability([])
+
+
+def test_identification_matrix_of_base_parameters_draws_what_the_expressions_say():
+    from kalibrot_pin.analysis import base_parameters
+
+    # c equals a + b (exactly) and carries a small cross-term with d
+    rng = np.random.default_rng(4)
+    a, b, d = rng.normal(size=(3, 200))
+    J = np.stack([a, b, a + b + 0.01 * d, d], axis=1)
+    bp = base_parameters(J, ["a", "b", "c", "d"], rank=3)
+    assert bp.expressions == ("a + 1 c", "b + 1 c", "d")
+    assert bp.K[3, 2] == pytest.approx(0.01, rel=0.05) and bp.K_display[3, 2] == 0.0
+    ax = plot_identification_matrix(bp)
+    mask = np.asarray(ax.get_images()[0].get_array())
+    np.testing.assert_array_equal(mask, (bp.K_display != 0).astype(float))
+    assert _ticklabels(ax, "x") == ["a", "b", "c", "d"]
+    with pytest.raises(DatasetError, match="names"):
+        plot_identification_matrix(np.eye(2))

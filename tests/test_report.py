@@ -14,7 +14,7 @@ pytest.importorskip("meshcat")
 
 import browser  # noqa: E402
 
-from kalibrot_pin.exceptions import OutputError  # noqa: E402
+from kalibrot_pin.exceptions import OutputError, ProblemError  # noqa: E402
 from kalibrot_pin.model import DHModel  # noqa: E402
 from kalibrot_pin.report import result_dict, write_report  # noqa: E402
 
@@ -189,3 +189,30 @@ def test_report_shows_the_estimated_noise(calibrated, tmp_path):
     rows = _cells(write_report(tmp_path / "auto", d).index.read_text(), "summary")
     row = [r for r in rows if r and r[0].startswith("noise estimated")]
     assert len(row) == 1 and "position" in row[0][1] and "(3 rounds)" in row[0][1]
+
+
+def test_report_takes_true_values_as_an_array_or_a_model(calibrated, tmp_path):
+    nominal, result, train, _, truth = calibrated
+    # an array over result.parameter_names (the DH values, then the others at their estimate)
+    values = np.array([truth.get(n, result.x[j]) for j, n in enumerate(result.parameter_names)])
+    mapping = dict(zip(result.parameter_names, values, strict=True))
+    tables = {}
+    for key, true in (("array", values), ("mapping", mapping)):
+        files = write_report(tmp_path / key, result, train, scene=False, true_parameters=true)
+        assert "parameter_errors" in files.figures
+        tables[key] = _cells(files.index.read_text(), "parameters")
+    assert tables["array"] == tables["mapping"]
+    # the true DHModel: its parameter names and values
+    true_model = nominal.with_vector(np.array([truth[n] for n in nominal.parameter_names]))
+    files = write_report(tmp_path / "model", result, train, scene=False, true_parameters=true_model)
+    model_table = _cells(files.index.read_text(), "parameters")
+    dh_rows = [
+        (row_m, row_a)
+        for row_m, row_a in zip(model_table[1:], tables["array"][1:], strict=True)
+        if row_a[0] in nominal.parameter_names
+    ]
+    assert len(dh_rows) == len(nominal.parameter_names)
+    assert all(row_m == row_a for row_m, row_a in dh_rows)
+    with pytest.raises(ProblemError, match=r"shape \(3,\); expected \(\d+,\), one value per name"):
+        write_report(tmp_path / "bad", result, train, scene=False, true_parameters=values[:3])
+    assert not (tmp_path / "bad").exists()

@@ -289,7 +289,7 @@ def paper_kuka() -> PaperCase:
 
 
 # --------------------------------------------------------------------------- Kalibrot's cost
-KALIBROT_TRACE_TOL = 1e-12
+_TRACE_TOL = 1e-12
 """Trace above which Kalibrot's quaternion conversion takes its ``qw`` branch."""
 
 
@@ -329,7 +329,7 @@ def kalibrot_quaternions(rotations: ArrayLike) -> FloatArray:
     q = quat_from_matrix(R)
     r11, r22, r33 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
     pivot = np.where(
-        r11 + r22 + r33 > KALIBROT_TRACE_TOL,
+        r11 + r22 + r33 > _TRACE_TOL,
         3,
         np.where((r11 > r22) & (r11 > r33), 0, np.where(r22 > r33, 1, 2)),
     )
