@@ -209,8 +209,8 @@ def test_parameters_frozen_by_equal_bounds_are_not_reported_unidentifiable():
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = calibrate(start, data, solver="qp", **kw)
-    assert res.frozen_names == ("a2",)
     assert res.unidentifiable_names == ("d3",)
+    assert res.frozen_names == ("a2",)
     assert res.model.vector[arm.parameter_names.index("a2")] == 0.41
     lines = res.summary().splitlines()
     assert "  held (not identifiable): d3" in lines
