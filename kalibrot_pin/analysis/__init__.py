@@ -14,16 +14,25 @@ from kalibrot_pin.analysis._findings import (
     COLLINEAR_RATIO,
     EXTENT_RATIO,
     IMPROVEMENT_RATIO,
+    LENGTH_SLIPS,
     MAX_SAMPLES,
     MIN_SAMPLES,
+    SLIP_TOLERANCE,
+    SPAN_RATIO_WARNING,
     STATIC_RANGE,
     SUSPICIOUS_ANGLE,
     SUSPICIOUS_FRACTION,
     SUSPICIOUS_RESIDUAL,
     DataDiagnosis,
     Finding,
+    length_slip,
 )
-from kalibrot_pin.analysis._residuals import orientation_residual, position_residual, reach_bound
+from kalibrot_pin.analysis._residuals import (
+    orientation_residual,
+    position_residual,
+    position_scale,
+    reach_bound,
+)
 from kalibrot_pin.analysis.diagnostics import check_data, diagnose
 from kalibrot_pin.analysis.identifiability import (
     DEFAULT_RANK_TOL,
@@ -36,6 +45,7 @@ from kalibrot_pin.analysis.identifiability import (
     singular_values,
 )
 from kalibrot_pin.analysis.weighting import (
+    KNOWN_NOISE_FLOOR,
     MAX_ROUNDS,
     MIN_REDUNDANCY,
     WEIGHT_RTOL,
@@ -48,10 +58,14 @@ __all__ = [
     "DEFAULT_RANK_TOL",
     "EXTENT_RATIO",
     "IMPROVEMENT_RATIO",
+    "KNOWN_NOISE_FLOOR",
+    "LENGTH_SLIPS",
     "MAX_ROUNDS",
     "MAX_SAMPLES",
     "MIN_REDUNDANCY",
     "MIN_SAMPLES",
+    "SLIP_TOLERANCE",
+    "SPAN_RATIO_WARNING",
     "STATIC_RANGE",
     "SUSPICIOUS_ANGLE",
     "SUSPICIOUS_FRACTION",
@@ -66,10 +80,12 @@ __all__ = [
     "check_data",
     "diagnose",
     "identification_matrix",
+    "length_slip",
     "observability_indices",
     "orientation_residual",
     "parameter_std",
     "position_residual",
+    "position_scale",
     "reach_bound",
     "singular_values",
     "variance_components",
