@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import KALIBROT
 
 from kalibrot_pin.data.csv import read_kalibrot_pair
 from kalibrot_pin.data.paper import kalibrot_metric, paper_3r, paper_kuka, paper_stanford
@@ -29,11 +30,10 @@ from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import forward_kinematics
 from kalibrot_pin.solvers import calibrate
 
-KALIBROT = Path(
-    os.environ.get("KALIBROT_DATA")
-    or Path(__file__).resolve().parents[2] / "shared" / "datasets" / "kalibrot"
-)
 ROOT = Path(__file__).resolve().parents[1]
+# Kalibrot's files are not redistributable: without them these tests are skipped and the end
+# of the run says so (tests/conftest.py).
+pytestmark = pytest.mark.kalibrot_data("the README's Kalibrot comparison")
 COMPONENTS = ("x", "y", "z", "qx", "qy", "qz", "qw")
 
 CASES = {
@@ -132,11 +132,6 @@ ORIGINAL_ERRORS = {
 }
 
 
-def _files():
-    if not KALIBROT.is_dir():
-        pytest.skip("../shared/datasets/kalibrot is not beside the repository (or KALIBROT_DATA)")
-
-
 def _raw(name: str) -> np.ndarray:
     return np.loadtxt(KALIBROT / name, delimiter=",", skiprows=1)
 
@@ -154,7 +149,6 @@ def _run(case, solver, **options):
     Returns:
         (case, result, aligned metric of the result, aligned metric of the initial guess).
     """
-    _files()
     make, stem = CASES[case]
     pc = make()
     data = read_kalibrot_pair(
@@ -254,7 +248,6 @@ def test_reaches_the_optimum_in_both_metrics(case, solver):
 
 @pytest.mark.parametrize("case", ["3r", "stanford", "kuka"])
 def test_the_metric_is_the_cost_the_original_printed(case):
-    _files()
     pc = CASES[case][0]()
     assert _metric(case, pc.initial) == pytest.approx(ORIGINAL_INITIAL[case], abs=5e-7)
     for (c, solver), (vector, printed, aligned) in ORIGINAL.items():
@@ -331,7 +324,6 @@ def _numbers_and_words(text: str) -> list[object]:
 
 def test_the_3r_snippet_of_the_docs_prints_what_the_docs_show(tmp_path):
     # docs/kalibrot.md, "A Kalibrot script, translated": run in the folder of the files
-    _files()
     page = (ROOT / "docs" / "kalibrot.md").read_text(encoding="utf-8")
     section = page[page.index("## A Kalibrot script, translated") :]
     code = re.search(r"```python\n(.*?)```", section, re.S)
