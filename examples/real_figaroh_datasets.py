@@ -92,8 +92,8 @@ def calibrate_case(
     result = out / f"{tag}.json"
     args = ["calibrate", *[a.format(fig=fig) for a in robot], "--data", str(fig / data)]
     args += [*extra, "--kfold", str(kfold), "--result", str(result), "--force", "--quiet"]
-    if nominal:
-        args += ["--estimate", "frame,markers"]
+    if nominal:  # as the datasets' README: the registration with unit weights
+        args += ["--estimate", "frame,markers", "--unit-weights"]
     else:
         args += ["--out", str(out / f"{tag}.urdf")]
     with warnings.catch_warnings():

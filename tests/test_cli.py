@@ -710,7 +710,7 @@ def test_weights_and_auto_weights(tmp_path: Path, capsys: pytest.CaptureFixture[
     )
     out = {}
     for tag, extra in (
-        ("unit", []),
+        ("unit", ["--unit-weights"]),
         ("auto", ["--auto-weights"]),
         ("hand", ["--weights", f"x=1,y=1,z=1,rx={(5e-5 / np.radians(2.0)) ** 2}"]),
     ):
