@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -186,14 +186,15 @@ def test_calibrate_dataset_conflicts(tmp_path: Path, capsys: pytest.CaptureFixtu
 
 # --------------------------------------------------------------------------- the real datasets
 def _link(folder: Path, *names: str) -> None:
+    # copies: a symbolic link to a file outside the dataset folder is refused
     folder.mkdir()
     for n in names:
-        os.symlink(FIG / n, folder / n)
+        shutil.copyfile(FIG / n, folder / n)
 
 
 @pytest.fixture
 def figaroh(tmp_path: Path) -> Path:
-    """The FIGAROH-plus files described as datasets (links to ../shared, no copies)."""
+    """The FIGAROH-plus files described as datasets (copies of ../shared)."""
     if not FIG.is_dir():
         pytest.skip("../shared/datasets/figaroh-plus missing")
     common = {

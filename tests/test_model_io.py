@@ -222,7 +222,7 @@ def test_errors_name_file_joint_and_key(data, match):
             r"line 2, column \d+: NaN",
         ),
         ("[1, 2]", "top level"),
-        ('{"a": 1e999}', "unknown key"),
+        ('{"a": 1e999}', r"line 1, column 7: number 1e999 is too large for a float"),
     ],
 )
 def test_json_text_errors(text, match):

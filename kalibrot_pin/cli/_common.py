@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -137,9 +138,40 @@ def _names(value: str | None) -> list[str] | None:
     return [s.strip() for s in value.split(",") if s.strip()]
 
 
+# plain ASCII decimal notation only (Python's float() and int() also take "1_0.5", "nan" and
+# full-width or other Unicode digits)
+_DECIMAL_RE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")
+_INTEGER_RE = re.compile(r"[+-]?[0-9]+")
+
+
+def number(text: str) -> float:
+    """A finite float written in plain ASCII decimal notation (an argparse ``type``).
+
+    Raises:
+        ValueError: Anything else (argparse then says ``invalid number value``).
+    """
+    s = text.strip()
+    value = float(s) if _DECIMAL_RE.fullmatch(s) else math.nan
+    if not math.isfinite(value):
+        raise ValueError(f"not a finite number in decimal notation: {text!r}")
+    return value
+
+
+def integer(text: str) -> int:
+    """An integer written in plain ASCII digits (an argparse ``type``).
+
+    Raises:
+        ValueError: Anything else (argparse then says ``invalid integer value``).
+    """
+    s = text.strip()
+    if not _INTEGER_RE.fullmatch(s) or len(s) > 18:
+        raise ValueError(f"not an integer in plain digits: {text!r}")
+    return int(s)
+
+
 def _floats(value: str, count: int, option: str) -> list[float]:
     try:
-        out = [float(s) for s in value.split(",")]
+        out = [number(s) for s in value.split(",")]
     except ValueError as err:
         raise ProblemError(
             f"{option}: expected {count} comma-separated numbers, got {value!r}"
@@ -196,7 +228,7 @@ def _ints(value: str | None, option: str) -> list[int] | None:
     if value is None:
         return None
     try:
-        out = [int(s) for s in value.split(",") if s.strip()]
+        out = [integer(s) for s in value.split(",") if s.strip()]
     except ValueError:
         raise ProblemError(
             f"{option}: expected comma-separated positive integers, got {value!r}"
@@ -216,11 +248,10 @@ def _root_from_base(robot: _Robot) -> Any:
         return None
     import numpy as np
 
-    from kalibrot_pin.urdf import parse_urdf
-
     # compose the joint origins from the root down to the base link (moving joints at zero,
-    # which is Pinocchio's neutral value for them): no Pinocchio model needed
-    tree = parse_urdf(robot.chain.urdf_text, robot.chain.source)
+    # which is Pinocchio's neutral value for them): no Pinocchio model needed; the tree was
+    # parsed once, by dh_from_urdf
+    tree = robot.chain.tree
     T = np.eye(4)
     for name in tree.path_to(robot.chain.base_link):
         T = T @ tree.joints[name].origin

@@ -48,10 +48,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     robot = _load_robot(args)
     _require_file(args.result, "--result")
-    try:
-        payload = json.loads(args.result.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ProblemError(f"--result {args.result}: not a readable JSON file ({err})") from err
+    from kalibrot_pin.data import read_json  # strict: duplicate keys, NaN, depth, huge integers
+
+    payload = read_json(args.result, "--result", error=ProblemError)
     if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
         raise ProblemError(f"--result {args.result}: expected a {RESULT_FORMAT!r} file")
     try:

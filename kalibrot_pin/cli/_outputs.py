@@ -66,9 +66,7 @@ def result_payload(
 
 
 def _root_link(robot: _Robot) -> str:
-    from kalibrot_pin.urdf import parse_urdf
-
-    roots = parse_urdf(robot.chain.urdf_text, robot.chain.source).roots
+    roots = robot.chain.tree.roots  # parsed once, by dh_from_urdf
     return str(roots[0]) if roots else ""
 
 

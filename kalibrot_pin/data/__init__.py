@@ -3,11 +3,13 @@
 The file formats have their own subpackages: :mod:`kalibrot_pin.data.csv` (the
 measurement CSV), :mod:`kalibrot_pin.data.model_file` (the DH-model JSON) and
 :mod:`kalibrot_pin.data.datasets` (dataset folders); the Kalibrot paper's protocol and its
-three robots are in :mod:`kalibrot_pin.data.paper`.
+three robots are in :mod:`kalibrot_pin.data.paper`. Every JSON file is read by the one strict
+reader :func:`read_json` (:mod:`kalibrot_pin.data.json_file`).
 """
 
 from __future__ import annotations
 
+from kalibrot_pin.data.json_file import JSON_MAX_DEPTH, JSON_MAX_INT_DIGITS, loads_json, read_json
 from kalibrot_pin.data.measurements import MeasurementSet
 from kalibrot_pin.data.simulate import (
     DEFAULT_PRISMATIC_RANGE,
@@ -20,8 +22,12 @@ from kalibrot_pin.data.simulate import (
 __all__ = [
     "DEFAULT_PRISMATIC_RANGE",
     "DEFAULT_REVOLUTE_RANGE",
+    "JSON_MAX_DEPTH",
+    "JSON_MAX_INT_DIGITS",
     "MeasurementSet",
+    "loads_json",
     "perturb_model",
     "random_configurations",
+    "read_json",
     "simulate_measurements",
 ]

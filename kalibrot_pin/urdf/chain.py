@@ -110,6 +110,15 @@ class URDFChain:
             f"{self.model.convention}, hayati links {list(self.hayati_links)})"
         )
 
+    @cached_property
+    def tree(self) -> URDFTree:
+        """The whole URDF as a :class:`~kalibrot_pin.urdf.URDFTree`, parsed once.
+
+        :func:`dh_from_urdf` keeps the tree it parsed here; a chain made otherwise (e.g.
+        ``dataclasses.replace(chain, urdf_text=...)``) parses :attr:`urdf_text` on first use.
+        """
+        return parse_urdf(self.urdf_text, self.source)
+
     @property
     def n_joints(self) -> int:
         """Number of moving joints n."""
@@ -358,7 +367,7 @@ def dh_from_urdf(
     offsets[0] = se3.inverse(frames[0])
     for i, j in enumerate(moving):
         offsets[i + 1] = se3.inverse(frames[i + 1]) @ child_pose[j.child]
-    return URDFChain(
+    chain = URDFChain(
         model=model,
         base_link=base,
         tip=tip,
@@ -376,6 +385,8 @@ def dh_from_urdf(
         urdf_path=path,
         package_dirs=tuple(str(p) for p in (package_dirs or ())),
     )
+    chain.__dict__["tree"] = tree  # the cached_property's slot: the text is parsed once
+    return chain
 
 
 __all__ = ["URDFChain", "dh_from_urdf"]

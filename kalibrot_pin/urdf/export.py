@@ -90,7 +90,7 @@ def calibrated_link_poses(chain: URDFChain, calibrated: DHModel) -> tuple[FloatA
     for k, (body, T) in enumerate(zip(chain.path_bodies, chain.link_poses, strict=True)):
         poses[k] = T if body == 0 else moves[body - 1] @ T
     T_tool = Fc[-1] @ calibrated.tool
-    tree_joints = parse_urdf(chain.urdf_text, chain.source).joints
+    tree_joints = chain.tree.joints
     last = tree_joints[chain.path_joint_names[-1]]
     residual = np.eye(4)
     if last.type == "fixed":
@@ -148,7 +148,7 @@ def calibrated_urdf_text(
     poses, residual = calibrated_link_poses(chain, calibrated)
     text = chain.urdf_text
     source = chain.source
-    tree = parse_urdf(text, source)
+    tree = chain.tree
     spans, robot_open, robot_close = _scan_joints(text, source)
     edits: list[tuple[int, int, str]] = []
     for k, jn in enumerate(chain.path_joint_names):

@@ -4,12 +4,19 @@ Only the kinematic elements are read (``<link name>``, ``<joint>`` with its type
 child, origin, axis, limits and mimic); no mesh is loaded. Numbers, names, joint types and
 the tree shape (one parent joint per link) are checked here, with messages naming the file.
 :func:`kalibrot_pin.urdf.dh_from_urdf` walks the result.
+
+The text must mean the same to Pinocchio's URDF parser (which expands no entity): a DOCTYPE
+with an internal subset, an ``<!ENTITY>`` declaration and any entity reference other than
+the five predefined ones (``&amp; &lt; &gt; &quot; &apos;``) are refused up front (character
+references ``&#...;`` are accepted). Numbers are plain ASCII decimals. Parsing is linear in
+the size of the text.
 """
 
 from __future__ import annotations
 
 import math
 import os
+import re
 import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -104,25 +111,35 @@ class URDFTree:
         return out[::-1]
 
 
-def _floats(text: str | None, n: int, default: Sequence[float], where: str) -> FloatArray:
+# plain ASCII decimal notation only: no "1_0", no full-width or other Unicode digits, no
+# "nan"/"inf" (Python's float() accepts all of these, the URDF's C++ readers do not);
+# numbers are separated by blanks (or commas), one regex per attribute
+_DECIMAL = r"([+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)"
+_SEP = r"[ \t\n\r,]"
+_NUMBERS_RE = {
+    n: re.compile(_SEP + "*" + (_SEP + "+").join([_DECIMAL] * n) + _SEP + "*") for n in (1, 3)
+}
+
+
+def _floats(text: str | None, n: int, default: Sequence[float], where: str) -> list[float]:
+    """``n`` finite numbers of an attribute value in plain ASCII decimal notation."""
     if text is None:
-        return np.array(default, dtype=float)
-    parts = text.replace(",", " ").split()
-    try:
-        vals = np.array([float(s) for s in parts], dtype=float)
-    except ValueError:
-        vals = np.array([])
-    if vals.shape != (n,) or not np.all(np.isfinite(vals)):
-        raise URDFError(f"{where}: expected {n} finite numbers, got {text!r}")
-    return vals
+        return list(default)
+    m = _NUMBERS_RE[n].fullmatch(text)
+    if m is not None:
+        vals = [float(g) for g in m.groups()]
+        if all(math.isfinite(v) for v in vals):
+            return vals
+    raise URDFError(f"{where}: expected {n} finite numbers, got {text!r}")
 
 
-def _origin_matrix(elem: ET.Element | None, where: str) -> FloatArray:
+def _origin(elem: ET.Element | None, where: str) -> tuple[list[float], list[float]]:
+    """``(xyz, rpy)`` of an ``<origin>`` element (zeros when absent) [m, rad]."""
     if elem is None:
-        return np.eye(4)
+        return [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     xyz = _floats(elem.get("xyz"), 3, (0.0, 0.0, 0.0), f"{where} <origin xyz>")
     rpy = _floats(elem.get("rpy"), 3, (0.0, 0.0, 0.0), f"{where} <origin rpy>")
-    return se3.transform(se3.matrix_from_rpy(rpy), xyz)
+    return xyz, rpy
 
 
 def _read_source(urdf: str | os.PathLike[str]) -> tuple[str, Path | None]:
@@ -140,17 +157,50 @@ def _read_source(urdf: str | os.PathLike[str]) -> tuple[str, Path | None]:
         raise URDFError(f"cannot read URDF file {path}: {err}") from err
 
 
+# comments, CDATA sections and processing instructions: their text is not markup
+_NOT_MARKUP_RE = re.compile(r"<!--.*?-->|<!\[CDATA\[.*?\]\]>|<\?.*?\?>", re.S)
+_DTD_RE = re.compile(r"<!DOCTYPE\b[^>\[]*\[|<!ENTITY\b")
+_ENTITY_REF_RE = re.compile(r"&(?!(?:amp|lt|gt|quot|apos);)([A-Za-z_:][\w.:\-]*);")
+
+
+def _check_no_entities(text: str, source: str) -> None:
+    """Refuse entity declarations and references that Pinocchio's parser would not expand."""
+    masked = _NOT_MARKUP_RE.sub(lambda m: " " * len(m.group(0)), text)
+    dtd = _DTD_RE.search(masked)
+    ref = _ENTITY_REF_RE.search(masked)
+    if dtd is None and ref is None:
+        return
+    if dtd is not None and (ref is None or dtd.start() < ref.start()):
+        line = text.count("\n", 0, dtd.start()) + 1
+        raise URDFError(
+            f"{source}, line {line}: entity declarations (<!DOCTYPE ... [ ... ]> or <!ENTITY>) "
+            "are not supported (Pinocchio's URDF parser does not expand them); expected a URDF "
+            "without a DOCTYPE internal subset"
+        )
+    assert ref is not None
+    line = text.count("\n", 0, ref.start()) + 1
+    raise URDFError(
+        f"{source}, line {line}: entity reference '&{ref.group(1)};' is not supported "
+        "(Pinocchio's URDF parser does not expand entities); expected plain text, "
+        "&amp; &lt; &gt; &quot; &apos; or a character reference &#...;"
+    )
+
+
 def parse_urdf(text: str, source: str = "<string>") -> URDFTree:
-    """Parse URDF XML text into a :class:`URDFTree` (no meshes are loaded).
+    """Parse URDF XML text into a :class:`URDFTree` (no meshes are loaded), in linear time.
 
     Args:
         text: The URDF XML text.
         source: File name used in error messages.
 
     Raises:
-        URDFError: Malformed XML, a joint referring to an unknown link, a link with two
-            parent joints (a loop), a bad number or a zero-length axis.
+        URDFError: Malformed XML, an entity declaration or a reference to an entity other
+            than the five predefined ones, a joint referring to an unknown link, a link with
+            two parent joints (a loop), a bad number or a zero-length axis.
     """
+    if not isinstance(text, str):
+        raise URDFError(f"{source}: expected the URDF XML text, got {type(text).__name__}")
+    _check_no_entities(text, source)
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
@@ -158,23 +208,31 @@ def parse_urdf(text: str, source: str = "<string>") -> URDFTree:
     if root.tag != "robot":
         raise URDFError(f"{source}: root element is <{root.tag}>, expected <robot>")
     links: list[str] = []
+    link_set: set[str] = set()
     for el in root.findall("link"):
         name = el.get("name")
         if not name:
             raise URDFError(f"{source}: a <link> has no name")
-        if name in links:
+        if name in link_set:
             raise URDFError(f"{source}: link {name!r} is defined twice")
         links.append(name)
-    link_set = set(links)
-    joints: dict[str, URDFJoint] = {}
+        link_set.add(name)
+    # one pass over the joints checks them in file order (the first bad one is reported);
+    # the origin matrices are then built in one vectorised step
+    fields: list[tuple[str, str, str, str, tuple[float, float], str | None]] = []
+    xyzs: list[list[float]] = []
+    rpys: list[list[float]] = []
+    axes: list[list[float]] = []
     parent_joint: dict[str, str] = {}
+    joint_names: set[str] = set()
     for el in root.findall("joint"):
         name = el.get("name")
         if not name:
             raise URDFError(f"{source}: a <joint> has no name")
         where = f"{source}: joint {name!r}"
-        if name in joints:
+        if name in joint_names:
             raise URDFError(f"{where} is defined twice")
+        joint_names.add(name)
         jtype = el.get("type", "")
         if jtype not in KNOWN_TYPES:
             raise URDFError(f"{where}: unknown type {jtype!r}; expected one of {KNOWN_TYPES}")
@@ -191,34 +249,48 @@ def parse_urdf(text: str, source: str = "<string>") -> URDFTree:
                 f"{where}: link {child!r} is already the child of joint {parent_joint[child]!r} "
                 "(a kinematic loop; a URDF must be a tree)"
             )
-        axis = np.array([1.0, 0.0, 0.0])
+        axis = [1.0, 0.0, 0.0]
         if jtype in MOVING_TYPES:
             ae = el.find("axis")
             axis = _floats(ae.get("xyz") if ae is not None else None, 3, (1.0, 0.0, 0.0),
                            f"{where} <axis xyz>")  # fmt: skip
-            norm = float(np.linalg.norm(axis))
+            norm = math.hypot(*axis)
             if norm < 1e-9:
                 raise URDFError(f"{where}: zero-length <axis xyz={ae.get('xyz')!r}>")  # type: ignore[union-attr]
-            axis = axis / norm
+            axis = [a / norm for a in axis]
         lo, hi = -math.inf, math.inf
         le = el.find("limit")
         if le is not None and jtype in ("revolute", "prismatic"):
-            lo = float(_floats(le.get("lower"), 1, (0.0,), f"{where} <limit lower>")[0])
-            hi = float(_floats(le.get("upper"), 1, (0.0,), f"{where} <limit upper>")[0])
+            lo = _floats(le.get("lower"), 1, (0.0,), f"{where} <limit lower>")[0]
+            hi = _floats(le.get("upper"), 1, (0.0,), f"{where} <limit upper>")[0]
             if lo > hi:
                 raise URDFError(f"{where}: <limit> lower {lo} is above upper {hi}")
+        xyz, rpy = _origin(el.find("origin"), where)
         me = el.find("mimic")
+        mimic = me.get("joint") if me is not None else None
+        fields.append((name, jtype, parent, child, (lo, hi), mimic))
+        xyzs.append(xyz)
+        rpys.append(rpy)
+        axes.append(axis)
+        parent_joint[child] = name
+    origins = np.zeros((len(fields), 4, 4))
+    if fields:
+        origins[:, :3, :3] = se3.matrix_from_rpy(np.array(rpys, dtype=float))
+        origins[:, :3, 3] = np.array(xyzs, dtype=float)
+        origins[:, 3, 3] = 1.0
+    axis_arr = np.array(axes, dtype=float).reshape(-1, 3)
+    joints: dict[str, URDFJoint] = {}
+    for k, (name, jtype, parent, child, limits, mimic) in enumerate(fields):
         joints[name] = URDFJoint(
             name=name,
             type=jtype,
             parent=parent,
             child=child,
-            origin=_origin_matrix(el.find("origin"), where),
-            axis=axis,
-            limits=(lo, hi),
-            mimic=me.get("joint") if me is not None else None,
+            origin=origins[k],
+            axis=axis_arr[k],
+            limits=limits,
+            mimic=mimic,
         )
-        parent_joint[child] = name
     if not links:
         raise URDFError(f"{source}: no <link> element")
     return URDFTree(

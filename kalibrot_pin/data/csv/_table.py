@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.exceptions import DatasetError, DataWarning
 
 FloatArray = NDArray[np.float64]
 
@@ -24,6 +24,12 @@ HUGE_VALUE = 1e6
 
 _NUMBER_RE = re.compile(
     r"^\s*[-+]?(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|nan|inf)\s*$", re.I
+)
+# a value cell: plain ASCII decimal notation (what numpy.loadtxt reads), or nan / inf, which
+# are refused afterwards as "not finite"; Python's float() also takes "1_0.5" and
+# full-width or other Unicode digits, which are not numbers here
+_VALUE_RE = re.compile(
+    r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf(?:inity)?)", re.I
 )
 
 
@@ -102,6 +108,37 @@ def _parse_header(line: str, line_no: int, source: str) -> tuple[str, ...]:
     return tuple(cells)
 
 
+def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int) -> list[str]:
+    """Drop empty columns at the end of every line (a trailing comma), with a warning.
+
+    Only when the header's last cells are empty AND every data row's cells in those columns
+    are empty; otherwise the lines are returned unchanged (an empty column name is then an
+    error of :func:`_parse_header`).
+    """
+    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]
+    if not keep:
+        return lines
+    cells = lines[keep[0]].split(",")
+    k = 0
+    while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
+        k += 1
+    if k == 0:
+        return lines
+    out = list(lines)
+    for i in keep:
+        parts = lines[i].rsplit(",", k)
+        if len(parts) != k + 1 or any(c.strip() for c in parts[1:]):
+            return lines
+        out[i] = parts[0]
+    warnings.warn(
+        f"{source}: the header and every row end with {k} empty column(s) (a trailing comma "
+        "on every line); ignored",
+        DataWarning,
+        stacklevel=stacklevel,
+    )
+    return out
+
+
 def _scan_rows(
     lines: Sequence[str], line_nos: Sequence[int], header: tuple[str, ...], source: str
 ) -> FloatArray:
@@ -122,18 +159,22 @@ def _scan_rows(
                 raise DatasetError(
                     f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
                 )
-            try:
-                out[r, j] = float(cell)
-            except ValueError:
+            value = cell.strip()
+            if not _VALUE_RE.fullmatch(value):
                 raise DatasetError(
                     f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
-                    f"{cell.strip()[:40]!r}"
-                ) from None
+                    f"{value[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
+                )
+            out[r, j] = float(value)
     return out
 
 
-def _parse_table(text: str, source: str) -> _Table:
-    """Header + numeric body of a comma-separated text, fully validated."""
+def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
+    """Header + numeric body of a comma-separated text, fully validated.
+
+    Empty columns at the end of every line (a trailing comma) are dropped with a
+    :class:`~kalibrot_pin.exceptions.DataWarning` (``stacklevel`` points it at the caller).
+    """
     if text.startswith("\ufeff"):
         text = text[1:]
     if not text or text.isspace():
@@ -149,6 +190,7 @@ def _parse_table(text: str, source: str) -> _Table:
     lines = text.split("\n")
     while lines and not lines[-1].strip():
         lines.pop()
+    lines = _drop_trailing_empty_columns(lines, source, stacklevel + 1)
     quick = "\n#" not in text and "\n\n" not in text and not re.match(r"\s*#", text)
     values: FloatArray | None = None
     hint: int | None = None

@@ -1,12 +1,13 @@
 """Reading and checking a dataset folder's ``dataset.json``; finding dataset folders.
 
-Every path in ``dataset.json`` is relative to the folder and must stay inside it; every
-problem is a :class:`~kalibrot_pin.exceptions.DatasetError` naming the file and the key.
+Every path in ``dataset.json`` is relative to the folder and must stay inside it, also once
+symbolic links are followed (a link to a file outside the folder is refused, and the
+refused file is never read); every problem is a
+:class:`~kalibrot_pin.exceptions.DatasetError` naming the file and the key.
 """
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Sequence
 from pathlib import Path
@@ -18,6 +19,7 @@ from kalibrot_pin.data.datasets._info import (
     DatasetInfo,
     MeasurementFile,
 )
+from kalibrot_pin.data.json_file import read_json
 from kalibrot_pin.exceptions import DatasetError
 
 _TOP_KEYS = (
@@ -71,9 +73,24 @@ def _rel_path(src: str, folder: Path, key: str, value: object, must_exist: bool 
             "(no absolute path, no '..')"
         )
     path = folder / rel
+    _check_inside(src, folder, key, path)
     if must_exist and not path.is_file():
         raise DatasetError(f"{src}: {key!r}: file not found: {path}")
     return path
+
+
+def _check_inside(src: str, folder: Path, key: str, path: Path) -> None:
+    """Refuse a path that leaves ``folder`` once symbolic links are followed."""
+    base = folder.resolve()
+    try:
+        target = path.resolve()
+    except (OSError, RuntimeError) as err:  # a symlink loop
+        raise DatasetError(f"{src}: {key!r}: {path} cannot be resolved ({err})") from None
+    if not target.is_relative_to(base):
+        raise DatasetError(
+            f"{src}: {key!r}: {path} resolves to {target}, outside the dataset folder {base} "
+            "(a symbolic link?); expected a file inside the folder"
+        )
 
 
 def _unknown(src: str, where: str, obj: dict[str, Any], allowed: Sequence[str]) -> None:
@@ -166,7 +183,10 @@ def dataset_from_dict(data: object, folder: str | os.PathLike[str]) -> DatasetIn
     pkg = robot.get("package_dirs", [])
     if not isinstance(pkg, list):
         raise DatasetError(f"{src}: 'robot.package_dirs' must be a list of folders")
-    package_dirs = tuple(root / _str(src, "robot.package_dirs", p) for p in pkg)
+    package_dirs = tuple(
+        _rel_path(src, root, f"robot.package_dirs[{i}]", p, must_exist=False)
+        for i, p in enumerate(pkg)
+    )
 
     meas = _object(src, "measurements", obj.get("measurements"))
     _unknown(src, "measurements", meas, _MEAS_KEYS)
@@ -249,27 +269,18 @@ def read_dataset(folder: str | os.PathLike[str]) -> DatasetInfo:
         folder: The dataset folder (or the ``dataset.json`` file itself).
 
     Raises:
-        DatasetError: No such folder or file, invalid JSON (line and column), or any
-            malformed entry.
+        DatasetError: No such folder or file, invalid JSON (line and column), a key given
+            twice, NaN or out-of-range numbers, too deep nesting (the strict
+            :func:`~kalibrot_pin.data.read_json`), or any malformed entry.
     """
     root = Path(folder)
     if root.is_file() and root.name == DATASET_FILE:
         root = root.parent
     if not root.is_dir():
         raise DatasetError(f"{root}: dataset folder not found")
-    src = _where(root)
-    try:
-        text = (root / DATASET_FILE).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise DatasetError(f"{root}: not a dataset folder (no {DATASET_FILE})") from None
-    except (OSError, UnicodeDecodeError) as err:
-        raise DatasetError(f"{src}: cannot be read ({err})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise DatasetError(
-            f"{src}: invalid JSON at line {err.lineno}, column {err.colno}: {err.msg}"
-        ) from None
+    if not (root / DATASET_FILE).is_file():
+        raise DatasetError(f"{root}: not a dataset folder (no {DATASET_FILE})")
+    data = read_json(root / DATASET_FILE)  # strict: duplicate keys, NaN, depth, huge integers
     return dataset_from_dict(data, root)
 
 

@@ -5,11 +5,12 @@ from __future__ import annotations
 import os
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from kalibrot_pin.data.datasets._description import read_dataset
+from kalibrot_pin.data.datasets._description import _check_inside, read_dataset
 from kalibrot_pin.data.datasets._info import DatasetInfo, MeasurementFile
 from kalibrot_pin.data.measurements import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError
@@ -108,6 +109,7 @@ def load_dataset(info: DatasetInfo | str | os.PathLike[str]) -> LoadedDataset:
     """
     if not isinstance(info, DatasetInfo):
         info = read_dataset(info)
+    _check_paths(info)
     chain = spec = None
     if info.dh is not None:
         from kalibrot_pin.data.model_file._read import read_dh_model
@@ -133,6 +135,25 @@ def load_dataset(info: DatasetInfo | str | os.PathLike[str]) -> LoadedDataset:
     train = _read(info, info.train, model, notes)
     test = None if info.test is None else _read(info, info.test, model, notes)
     return LoadedDataset(info, model, chain, spec, train, test, tuple(notes))
+
+
+def _check_paths(info: DatasetInfo) -> None:
+    """Refuse a file of ``info`` outside its folder, symbolic links followed.
+
+    Checked again here: a :class:`DatasetInfo` may be built by hand, or a link changed
+    since ``dataset.json`` was read.
+    """
+    src = str(info.folder / "dataset.json")
+    named: list[tuple[str, Path | None]] = [("robot.urdf", info.urdf), ("robot.dh", info.dh)]
+    named += [(f"robot.package_dirs[{i}]", p) for i, p in enumerate(info.package_dirs)]
+    for key, mf in (("measurements.train", info.train), ("measurements.test", info.test)):
+        if mf is not None:
+            named += [(key, mf.path)] if mf.poses is None else [
+                (f"{key}.joints", mf.path), (f"{key}.poses", mf.poses)
+            ]  # fmt: skip
+    for key, path in named:
+        if path is not None:
+            _check_inside(src, info.folder, key, Path(path))
 
 
 def _read(info: DatasetInfo, mf: MeasurementFile, model: Any, notes: list[str]) -> MeasurementSet:

@@ -8,7 +8,6 @@ format is described in :mod:`kalibrot_pin.data.model_file`.
 from __future__ import annotations
 
 import difflib
-import json
 import math
 import os
 from collections.abc import Mapping, Sequence
@@ -18,6 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin.data.json_file import loads_json, read_json
 from kalibrot_pin.data.model_file._spec import FORMAT, DHModelSpec, _joint_param_names
 from kalibrot_pin.exceptions import ModelError
 from kalibrot_pin.geometry import se3
@@ -307,49 +307,18 @@ def read_dh_model(path: str | os.PathLike[str]) -> DHModelSpec:
         The model with its optional bounds and estimate mask, in SI units.
 
     Raises:
-        ModelError: Unreadable file, invalid JSON (with line and column), NaN/Infinity
-            literals, or any malformed entry (naming the joint and the key).
+        ModelError: Unreadable file, invalid JSON (with line and column), a key given
+            twice, NaN/Infinity or out-of-range number literals, nesting deeper than
+            :data:`~kalibrot_pin.data.json_file.JSON_MAX_DEPTH`, or any malformed entry (naming
+            the joint and the key).
     """
     p = Path(path)
-    source = str(p)
-    try:
-        raw = p.read_bytes()
-    except FileNotFoundError:
-        raise ModelError(f"{source}: file not found") from None
-    except OSError as err:
-        raise ModelError(f"{source}: cannot be read ({err.strerror or err})") from None
-    try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError as err:
-        raise ModelError(
-            f"{source}: byte {err.start} is not valid UTF-8; expected a JSON text file"
-        ) from None
-    return _loads(text, source)
-
-
-def _reject_constant(name: str) -> None:
-    raise ValueError(f"{name} is not valid JSON (numbers must be finite)")
+    data = read_json(p, error=ModelError)  # strict: duplicate keys, NaN, depth, huge integers
+    return dh_model_from_dict(data, str(p))
 
 
 def _loads(text: str, source: str) -> DHModelSpec:
-    if not text.strip():
-        raise ModelError(f"{source}: the file is empty; expected a JSON object")
-    try:
-        data = json.loads(text, parse_constant=_reject_constant)
-    except json.JSONDecodeError as err:
-        raise ModelError(
-            f"{source}: invalid JSON at line {err.lineno}, column {err.colno}: {err.msg}"
-        ) from None
-    except (ValueError, RecursionError) as err:
-        where = ""
-        for const in ("NaN", "-Infinity", "Infinity"):
-            pos = text.find(const)
-            if pos >= 0 and str(err).startswith(const):
-                line = text.count("\n", 0, pos) + 1
-                where = f" at line {line}, column {pos - (text.rfind(chr(10), 0, pos) + 1) + 1}"
-                break
-        raise ModelError(f"{source}: invalid JSON{where}: {err}") from None
-    return dh_model_from_dict(data, source)
+    return dh_model_from_dict(loads_json(text, source, error=ModelError), source)
 
 
 def loads_dh_model(text: str, source: str = "<string>") -> DHModelSpec:
