@@ -418,3 +418,82 @@ def test_fuzz_count_recorded():
     print(f"\nCSV fuzz inputs tried: {n} ({ok} parsed, {n - ok} DatasetError)")
     assert n >= 100
     assert 0 < ok < n  # the mutations reach both outcomes
+
+
+# --------------------------------------------------------------------------- issue 12
+@pytest.mark.parametrize("cell", ["1_0.5", "\uff11\uff12", "\u0663", "0x10", "1e5_0", "\uff11.5"])
+def test_only_plain_ascii_decimals_are_numbers(cell):
+    # Python's float() reads "1_0.5" as 10.5 and full-width "１２" as 12; numpy.loadtxt does not
+    text = _csv("q1,x,y,z", "0.1,0.2,0.3,0.4", f"0.1,{cell},0.3,0.4")
+    with pytest.raises(DatasetError, match=rf"f\.csv, row 3, column 'x': expected a number, got "
+                       rf"'{cell}' \(plain ASCII decimal notation"):  # fmt: skip
+        parse_measurements(text, source="f.csv")
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.text(alphabet="0123456789+-.eE_nai\uff11\u0663x", min_size=1, max_size=8))
+def test_csv_number_grammar_against_float(cell):
+    """A cell is read iff float() reads it as a finite number |v| <= 1e6 AND it is ASCII
+    without '_' (the oracle), whether the fast or the row-by-row path reads it."""
+    try:
+        value = float(cell)
+        number = cell.isascii() and "_" not in cell
+    except ValueError:
+        value, number = math.nan, False
+    expected = number and math.isfinite(value) and abs(value) <= 1e6
+    for other in ("0.5", "bad"):  # "bad" in another row forces the row-by-row scan
+        text = _csv("q1,x,y,z", f"0.1,{cell},0.3,0.4", f"0.2,0.1,0.3,{other}")
+        try:
+            d = parse_measurements(text, source="f.csv")
+        except DatasetError as err:
+            if other == "bad" and "row 3" in str(err):
+                assert number, err  # the scan read row 2's cell as a number
+                continue
+            assert not expected, err
+            assert "row 2, column 'x'" in str(err)
+        else:
+            assert expected and d.points[0, 0, 0] == value
+
+
+def test_a_trailing_comma_on_every_line_is_accepted_with_a_warning():
+    plain = _csv("q1,q2,x,y,z", "0.1,0.2,1,2,3", "# note", "0.3,0.4,4,5,6")
+    trailing = "\n".join(
+        ln + "," if ln and not ln.startswith("#") else ln for ln in plain.split("\n")
+    )
+    assert trailing.count(",\n") == 3
+    with pytest.warns(DataWarning, match=r"f\.csv: the header and every row end with 1 empty "
+                      r"column\(s\) \(a trailing comma on every line\); ignored"):  # fmt: skip
+        d = parse_measurements(trailing, source="f.csv")
+    ref = parse_measurements(plain, source="f.csv")
+    assert d.joint_names == ref.joint_names == ("q1", "q2")
+    np.testing.assert_array_equal(d.q, ref.q)
+    np.testing.assert_array_equal(d.points, ref.points)
+    np.testing.assert_array_equal(d.rows, ref.rows)
+    two = trailing.replace(",\n", ", ,\n")
+    with pytest.warns(DataWarning, match=r"end with 2 empty column\(s\)"):
+        parse_measurements(two, source="f.csv")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "q1,x,y,z,\n1,2,3,4,\n1,2,3,4,5\n",  # one row has a value in the unnamed column
+        "q1,x,y,z,\n1,2,3,4,\n1,2,3,4\n",  # one row has no trailing comma
+        "q1,,x,y,z\n1,,2,3,4\n",  # an empty name in the middle
+    ],
+)
+def test_only_empty_trailing_columns_are_accepted(text):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(DatasetError, match=r"row 1, column \d: empty column name"):
+            parse_measurements(text, source="f.csv")
+
+
+def test_the_real_trailing_comma_file_is_read():
+    path = FIGAROH / "tiago_eye_hand_palhey5_401.csv"
+    if not path.is_file():
+        pytest.skip("../shared/datasets/figaroh-plus missing")
+    with pytest.warns(DataWarning, match="trailing comma"):
+        d = read_measurements(path)
+    assert d.n_samples == 401 and d.n_markers == 1 and d.has_orientation
+    assert d.joint_names[0] == "arm_1_joint" and len(d.joint_names) == 9

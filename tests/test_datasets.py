@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -294,3 +295,80 @@ def test_real_dataset_calibrates(
     payload = json.loads(res.read_text(encoding="utf-8"))
     assert payload["train"]["n_samples"] == 34
     assert payload["train"]["position_rms"] == pytest.approx(4.09e-3, abs=0.05e-3)
+
+
+# --------------------------------------------------------------------------- issue 12
+SECRET = "root:x:0:0:secret-first-line\n"
+
+
+@pytest.mark.parametrize("key", ["train", "dh"])
+def test_a_symlink_out_of_the_folder_is_refused_unread(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], key: str
+) -> None:
+    folder, outside = tmp_path / "ds", tmp_path / "private"
+    folder.mkdir(), outside.mkdir()
+    d = _minimal(folder)
+    (outside / "secret.txt").write_text(SECRET, "utf-8")
+    name = "m.csv" if key == "train" else "model.json"
+    (folder / name).unlink()
+    (folder / name).symlink_to(outside / "secret.txt")
+    (folder / "dataset.json").write_text(json.dumps(d), "utf-8")
+    label = "measurements.train" if key == "train" else "robot.dh"
+    with pytest.raises(DatasetError) as info:
+        read_dataset(folder)
+    msg = str(info.value)
+    assert f"'{label}': {folder / name} resolves to {outside.resolve() / 'secret.txt'}" in msg
+    assert f"outside the dataset folder {folder.resolve()}" in msg
+    assert "root:x" not in msg and "secret-first-line" not in msg  # the file was not read
+    res = tmp_path / "r.json"
+    code, out, err = run(capsys, "calibrate", "--dataset", folder, "--result", res)
+    assert code == 2 and "outside the dataset folder" in err and not res.exists()
+    assert len(err.strip().splitlines()) == 1 and "root:x" not in out + err
+    code, out, err = run(capsys, "datasets", folder)
+    assert code == 2 and "outside the dataset folder" in out and "root:x" not in out + err
+
+
+def test_a_symlink_inside_the_folder_is_followed(tmp_path: Path) -> None:
+    d = _minimal(tmp_path)
+    (tmp_path / "data").mkdir()
+    (tmp_path / "m.csv").rename(tmp_path / "data" / "real.csv")
+    (tmp_path / "m.csv").symlink_to(tmp_path / "data" / "real.csv")
+    assert load_dataset(dataset_from_dict(d, tmp_path)).train.n_samples == 3
+
+
+def test_a_hand_built_info_cannot_point_outside(tmp_path: Path) -> None:
+    import dataclasses
+
+    from kalibrot_pin.data.datasets import MeasurementFile
+
+    folder = tmp_path / "ds"
+    folder.mkdir()
+    info = dataset_from_dict(_minimal(folder), folder)
+    (tmp_path / "other.csv").write_text(SECRET, "utf-8")
+    bad = dataclasses.replace(info, train=MeasurementFile(tmp_path / "other.csv"))
+    with pytest.raises(DatasetError, match=r"'measurements.train': .* outside the dataset folder"):
+        load_dataset(bad)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ('{"format": "x", "format": "y"}', r"duplicate key 'format' in one JSON object"),
+        ("[" * 100_000 + "]" * 100_000, r"JSON nested more than 64 levels deep at line 1, col"),
+        ('{"format": ' + "9" * 5000 + "}", r"integer literal 9+\.\.\. has 5000 digits"),
+        ('{"format": NaN}', r"line 1, column 12: NaN is not valid JSON"),
+    ],
+    ids=["duplicate", "deep", "huge-int", "nan"],
+)
+def test_hostile_dataset_json_is_one_clear_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], text: str, match: str
+) -> None:
+    _minimal(tmp_path)
+    (tmp_path / "dataset.json").write_text(text, "utf-8")
+    with pytest.raises(DatasetError, match=rf"^{re.escape(str(tmp_path))}/dataset.json: .*{match}"):
+        read_dataset(tmp_path)
+    res = tmp_path / "r.json"
+    code, _, err = run(capsys, "calibrate", "--dataset", tmp_path, "--result", res)
+    assert code == 2 and not res.exists() and "Traceback" not in err
+    assert err.startswith(f"kalibrot-pin: error: {tmp_path / 'dataset.json'}: ")
+    assert len(err.strip().splitlines()) == 1

@@ -304,6 +304,137 @@ def test_write_report_is_atomic_and_needs_force(tmp_path, monkeypatch):
     assert not [p for p in folder.iterdir() if p.name.endswith(".tmp")]
 
 
+# --------------------------------------------------------------------------- issue 12
+ENTITY_URDF = (
+    URDF.read_text()
+    .replace(
+        '<robot name="planar_3r">',
+        '<!DOCTYPE robot [<!ENTITY one "1 0 0">]>\n<robot name="planar_3r">',
+    )
+    .replace('<origin xyz="1 0 0" rpy="0 0 0"/>', '<origin xyz="&one;" rpy="0 0 0"/>', 1)
+)
+
+
+def test_cli_refuses_an_urdf_entity_before_any_work(tmp_path):
+    assert "&one;" in ENTITY_URDF
+    urdf = tmp_path / "entity.urdf"
+    urdf.write_text(ENTITY_URDF)
+    before = sorted(tmp_path.iterdir())
+    code, _, err = _cli(["calibrate", "--urdf", urdf, "--tip", "tool", "--data", CSV,
+                         "--out", tmp_path / "o.urdf", "--report", tmp_path / "rep"])  # fmt: skip
+    _assert_clean_error(code, err, f"{urdf}, line 3: entity declarations", "Pinocchio")
+    assert sorted(tmp_path.iterdir()) == before
+    code, _, err = _cli(["dh", "--urdf", urdf, "--tip", "tool"])
+    _assert_clean_error(code, err, "entity declarations")
+
+
+def _result_json(tmp_path):
+    res = tmp_path / "r.json"
+    code, _, err = _cli(["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--result", res])
+    assert code == 0, err
+    return res.read_text()
+
+
+@pytest.mark.parametrize("attack", ["deep", "huge-int", "duplicate", "nan"])
+def test_cli_evaluate_refuses_hostile_result_json(tmp_path, attack):
+    text = _result_json(tmp_path)
+    head, sep, rest = text.partition('"measurement_frame": {')
+    assert sep
+    if attack == "deep":
+        text = head + '"deep": ' + "[" * 50_000 + "]" * 50_000 + ", " + sep + rest
+        needle = "JSON nested more than 64 levels deep"
+    elif attack == "huge-int":
+        text = head + sep + rest.replace('"xyz": [', '"xyz": [' + "1" * 400 + ", ", 1)
+        needle = "integer literal 1111"
+    elif attack == "duplicate":
+        text = head + sep + '"xyz": [5, 5, 5], ' + rest
+        needle = "duplicate key 'xyz'"
+    else:
+        text = head + sep + rest.replace('"xyz": [', '"xyz": [NaN, ', 1)
+        needle = "NaN is not valid JSON"
+    bad = tmp_path / "bad.json"
+    bad.write_text(text)
+    code, out, err = _cli(["evaluate", "--dh", MODEL_JSON, "--data", CSV, "--result", bad])
+    _assert_clean_error(code, err, f"--result {bad}: ", needle)
+    assert out == ""
+
+
+def test_cli_refuses_a_huge_integer_in_a_dh_model(tmp_path):
+    import json
+
+    d = json.loads(MODEL_JSON.read_text())
+    d["joints"][0]["d"] = 0.3
+    text = json.dumps(d).replace('"d": 0.3', '"d": ' + "3" * 400, 1)
+    bad = tmp_path / "huge.json"
+    bad.write_text(text)
+    res = tmp_path / "r.json"
+    code, _, err = _cli(["calibrate", "--dh", bad, "--data", CSV, "--result", res])
+    _assert_clean_error(code, err, f"{bad}: invalid JSON at line 1", "has 400 digits")
+    assert not res.exists()
+
+
+def test_a_calibration_parses_its_urdf_text_once(tmp_path, monkeypatch):
+    import kalibrot_pin.urdf as urdf_pkg
+    import kalibrot_pin.urdf.chain as chain_module
+    import kalibrot_pin.urdf.export as export_module
+    from kalibrot_pin.urdf import tree as tree_module
+
+    data = tmp_path / "sim.csv"
+    code, _, err = _cli(["simulate", "--urdf", URDF, "--tip", "tool", "--out", data,
+                         "--perturb", "--samples", "40"])  # fmt: skip
+    assert code == 0, err
+    original = URDF.read_text()
+    parsed: list[str] = []
+    real = tree_module.parse_urdf
+
+    def counting(text, source="<string>"):
+        parsed.append("original" if text == original else "patched")
+        return real(text, source)
+
+    for module in (tree_module, chain_module, export_module, urdf_pkg):
+        monkeypatch.setattr(module, "parse_urdf", counting)
+    code, _, err = _cli(["calibrate", "--urdf", URDF, "--tip", "tool", "--data", data,
+                         "--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json"])  # fmt: skip
+    assert code == 0, err
+    assert parsed.count("original") == 1, parsed  # was 5: dh_from_urdf, root pose, root link, ...
+    assert parsed.count("patched") == 1  # the written URDF is checked once
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["simulate", "--noise", "1_0"], "argument --noise: invalid number value: '1_0'"),
+        (["simulate", "--samples", "\uff14\uff10"], "argument --samples: invalid integer value"),
+        (["simulate", "--frame", "1_0,0,0,0,0,0"], "--frame: expected 6 comma-separated numbers"),
+        (["simulate", "--marker", "0,0,\uff11"], "--marker: expected 3 comma-separated numbers"),
+    ],
+)
+def test_cli_numbers_are_plain_ascii_decimals(tmp_path, argv, needle):
+    out = tmp_path / "s.csv"
+    code, _, err = _cli([*argv[:1], "--dh", MODEL_JSON, "--out", out, *argv[1:]])
+    _assert_clean_error(code, err, needle)
+    assert not out.exists()
+    code, _, err = _cli(["calibrate", "--dh", MODEL_JSON, "--data", CSV, "--result",
+                         tmp_path / "r.json", "--exclude-rows", "1_0"])  # fmt: skip
+    _assert_clean_error(code, err, "--exclude-rows: expected comma-separated positive integers")
+
+
+def test_cli_reads_a_trailing_comma_file_with_one_warning(tmp_path):
+    lines = [ln + "," for ln in CSV_TEXT.split("\n") if ln]
+    data = tmp_path / "trailing.csv"
+    data.write_text("\n".join(lines) + "\n")
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["calibrate", "--dh", str(MODEL_JSON), "--data", str(data), "--result",
+                     str(tmp_path / "r.json"), "--quiet"])  # fmt: skip
+    assert code == 0, err.getvalue()
+    warned = [ln for ln in err.getvalue().splitlines() if "trailing comma" in ln]
+    assert warned == [
+        f"kalibrot-pin: warning: {data}: the header and every row end with 1 empty column(s) "
+        "(a trailing comma on every line); ignored"
+    ]
+
+
 # --------------------------------------------------------------------------- census
 def _error_templates():
     """Distinct ``raise XError(<message>)`` message templates in kalibrot_pin/**/*.py."""

@@ -321,3 +321,67 @@ def test_fuzz_count_recorded():
     n, ok = FUZZ_COUNT["json"], FUZZ_COUNT["valid"]
     print(f"\nJSON fuzz inputs tried: {n} ({ok} valid, {n - ok} errors)")
     assert n >= 100 and 0 < ok < n
+
+
+# --------------------------------------------------------------------------- issue 12: strict JSON
+def test_a_duplicate_key_is_refused_not_last_wins(tmp_path):
+    text = json.dumps(_example()).replace('"d": 0.3,', '"d": 0.3, "d": 5.0,', 1)
+    assert json.loads(text)["joints"][0]["d"] == 5.0  # what Python alone would silently read
+    path = tmp_path / "dup.json"
+    path.write_text(text)
+    with pytest.raises(ModelError, match=r"dup\.json: invalid JSON: duplicate key 'd' in one "
+                       r"JSON object; expected each key once"):  # fmt: skip
+        read_dh_model(path)
+
+
+@pytest.mark.parametrize("digits", [400, 5000])
+def test_a_huge_integer_is_refused_not_an_overflow(digits):
+    text = json.dumps(_example()).replace('"a": 0.4', '"a": ' + "7" * digits, 1)
+    with pytest.raises(ModelError, match=rf"m\.json: invalid JSON at line 1, column \d+: integer "
+                       rf"literal 7+\.\.\. has {digits} digits; expected at most 25"):  # fmt: skip
+        loads_dh_model(text, source="m.json")
+
+
+def test_deep_nesting_is_refused_before_python_recurses():
+    from kalibrot_pin.data import JSON_MAX_DEPTH, loads_json
+
+    ok = "[" * JSON_MAX_DEPTH + "]" * JSON_MAX_DEPTH
+    assert loads_json(ok, "x.json") == json.loads(ok)
+    deep = '{"s": "[[[[[[[[", "a":\n' + "[" * 200_000 + "]" * 200_000 + "}"
+    with pytest.raises(ModelError, match=r"m\.json: JSON nested more than 64 levels deep at line "
+                       r"2, column 64; expected"):  # fmt: skip
+        loads_dh_model(deep, source="m.json")
+
+
+def test_not_utf8_names_line_and_byte(tmp_path):
+    from kalibrot_pin.data import read_json
+
+    (tmp_path / "b.json").write_bytes(b'{"a":\n "\xff"}')
+    with pytest.raises(DatasetError, match=r"b\.json, line 2, column 3: byte 0xff is not "
+                       r"valid UTF-8"):  # fmt: skip
+        read_json(tmp_path / "b.json")
+    with pytest.raises(DatasetError, match=r"^--result .*none\.json: file not found$"):
+        read_json(tmp_path / "none.json", "--result")
+
+
+_JSON = st.recursive(
+    st.none()
+    | st.booleans()
+    | st.integers(-(10**20), 10**20)
+    | st.floats(allow_nan=False, allow_infinity=False)
+    | st.text(max_size=6),
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=4), inner, max_size=4)
+    ),
+    max_leaves=20,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(_JSON, st.integers(0, 3))
+def test_strict_reader_equals_json_loads_on_valid_json(value, indent):
+    """Oracle: the standard json module, on any JSON without duplicate keys, NaN or depth > 64."""
+    from kalibrot_pin.data import loads_json
+
+    text = json.dumps(value, indent=indent or None, ensure_ascii=bool(indent % 2))
+    assert loads_json(text, "x.json") == json.loads(text)

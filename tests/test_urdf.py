@@ -453,3 +453,131 @@ def test_parse_helpers_are_consistent():
         tree.joints["tip_joint"].origin,
         transform(matrix_from_rpy(np.array([0.3, -0.2, 0.1])), np.array([0.05, 0.01, 0.1])),
     )
+
+
+# ----------------------------------------------------------------------------- issue 12
+ENTITY_ORIGIN = (
+    '<?xml version="1.0"?>\n<!DOCTYPE robot [\n  <!ENTITY off "0.5 0 0">\n]>\n'
+    + GOOD.replace('xyz="0.0 0.0 0.1"', 'xyz="&off;"', 1)
+)
+
+
+def test_an_entity_declaration_is_refused_with_its_line(tmp_path):
+    # Python's XML parser expands &off; and Pinocchio's does not: two different robots
+    path = tmp_path / "ent.urdf"
+    path.write_text(ENTITY_ORIGIN)
+    with pytest.raises(URDFError, match=r"ent\.urdf, line 2: entity declarations .* are not "
+                       r"supported \(Pinocchio's URDF parser does not expand them\)"):  # fmt: skip
+        dh_from_urdf(path, "tip")
+    named = ENTITY_ORIGIN.replace('name="j1"', 'name="&off;"').replace('xyz="&off;"', 'xyz="0 0 1"')
+    with pytest.raises(URDFError, match=r"line 2: entity declarations"):
+        parse_urdf(named)
+
+
+def test_an_entity_reference_is_refused_with_its_line():
+    ref = GOOD.replace('name="j2"', 'name="&joint2;"')
+    line = ref[: ref.index("&joint2;")].count("\n") + 1
+    with pytest.raises(URDFError, match=rf"<string>, line {line}: entity reference '&joint2;' is "
+                       r"not supported"):  # fmt: skip
+        parse_urdf(ref)
+
+
+def test_predefined_entities_and_character_references_read_as_pinocchio_reads_them():
+    import pinocchio as pin
+
+    xml = GOOD.replace('name="j2"', 'name="j&#50;&amp;&lt;"').replace(
+        'xyz="0.0 0.0 0.1"', 'xyz="&#48;.25 0 0.1"', 1
+    )
+    xml = xml.replace("<robot", "<!-- &nope; <!ENTITY x 'y'> -->\n<robot", 1)
+    xml = xml.replace('<link name="l1"/>', '<link name="l1"><![CDATA[&nope;]]></link>', 1)
+    assert "CDATA" in xml
+    xml = '<?xml version="1.0"?>\n<!DOCTYPE robot>\n' + xml.split("\n", 1)[1]
+    tree = parse_urdf(xml)
+    assert "j2&<" in tree.joints
+    pm = pin.buildModelFromXML(xml)
+    assert list(pm.names)[1:] == ["j1", "j2&<"]
+    np.testing.assert_allclose(
+        pm.jointPlacements[1].translation, tree.joints["j1"].origin[:3, 3], atol=1e-15
+    )
+    assert tree.joints["j1"].origin[0, 3] == 0.25
+
+
+@pytest.mark.parametrize("text", ["1_0 0 0", "\uff11 0 0", "0x1 0 0", "1 0 \u0663", "inf 0 0"])
+def test_urdf_numbers_are_plain_ascii_decimals(text):
+    bad = GOOD.replace('xyz="0.0 0.0 0.1"', f'xyz="{text}"', 1)
+    with pytest.raises(URDFError, match=r"joint 'j1' <origin xyz>: expected 3 finite numbers"):
+        parse_urdf(bad)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.text(alphabet="0123456789+-.eE_ni\uff11\u0663x", min_size=1, max_size=8))
+def test_urdf_number_grammar_against_float(token):
+    """Accepted iff Python's float() reads it as a finite number AND it is ASCII without '_'."""
+    try:
+        value = float(token)
+        expected = math.isfinite(value) and token.isascii() and "_" not in token
+    except ValueError:
+        expected = False
+    xml = GOOD.replace('<limit lower="-2" upper="2"', f'<limit lower="{token}" upper="1.79e308"', 1)
+    try:
+        lo = parse_urdf(xml).joints["j1"].limits[0]
+    except URDFError as err:
+        assert not expected, err
+        assert "<limit lower>: expected 1 finite numbers" in str(err)
+    else:
+        assert expected and lo == value
+
+
+class _CountingStr(str):
+    """A name that counts its equality comparisons (a dict or set lookup compares once)."""
+
+    comparisons = 0
+
+    def __eq__(self, other):
+        _CountingStr.comparisons += 1
+        return str.__eq__(self, other)
+
+    __hash__ = str.__hash__
+
+
+def _comparisons_to_parse(n_links: int, monkeypatch) -> int:
+    import xml.etree.ElementTree as ET
+
+    import kalibrot_pin.urdf.tree as tree_module
+
+    real = ET.fromstring
+
+    def counting_fromstring(text):
+        root = real(text)
+        for el in root.iter():
+            for key, value in el.attrib.items():
+                el.set(key, _CountingStr(value))
+        return root
+
+    monkeypatch.setattr(tree_module.ET, "fromstring", counting_fromstring)
+    xml = serial_xml([("revolute", (0, 0, 0.1), (0, 0, 0), (0, 0, 1))] * 2)
+    extra = "".join(
+        f'<link name="x{i}"/>' + joint_xml(f"xj{i}", "fixed", f"x{i - 1}" if i else "l0", f"x{i}")
+        for i in range(n_links)
+    )
+    xml = xml.replace("</robot>", extra + "</robot>")
+    _CountingStr.comparisons = 0
+    tree = parse_urdf(xml)
+    assert len(tree.links) == n_links + 4
+    return _CountingStr.comparisons
+
+
+def test_parsing_is_linear_in_the_number_of_links(monkeypatch):
+    """Name comparisons grow 10x for 10x links (the duplicate-link check was quadratic)."""
+    small = _comparisons_to_parse(300, monkeypatch)
+    large = _comparisons_to_parse(3000, monkeypatch)
+    assert large <= 12 * small, (small, large)
+
+
+def test_a_chain_keeps_its_parsed_tree():
+    chain = dh_from_urdf(GOOD, "tip")
+    assert chain.tree is chain.tree and set(chain.tree.joints) == {"j1", "j2", "tip_joint"}
+    import dataclasses
+
+    other = dataclasses.replace(chain, urdf_text=GOOD.replace('name="j2"', 'name="k2"'))
+    assert "k2" in other.tree.joints  # a new text is parsed again, never a stale tree

@@ -20,6 +20,8 @@ from kalibrot_pin.cli._common import (
     _load_robot,
     _read_data,
     _Robot,
+    integer,
+    number,
 )
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
@@ -50,7 +52,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     tg = cal.add_mutually_exclusive_group()
     tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
     tg.add_argument(
-        "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
+        "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
     cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
@@ -93,7 +95,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument(
         "--kfold",
-        type=int,
+        type=integer,
         metavar="K",
         help="also report K-fold cross-validated (held-out) errors",
     )
@@ -121,25 +123,27 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         default="linear",
         help="robust loss (IRLS)",
     )
-    cal.add_argument("--loss-scale", type=float, metavar="M", help="robust loss scale [m]")
+    cal.add_argument("--loss-scale", type=number, metavar="M", help="robust loss scale [m]")
     cal.add_argument(
         "--outlier-threshold",
-        type=float,
+        type=number,
         metavar="M",
         help="outlier distance [m] (default 3 robust sigmas)",
     )
-    cal.add_argument("--max-iter", type=int, default=100, help="maximum iterations (default 100)")
     cal.add_argument(
-        "--damping", type=float, default=1e-3, help="initial Levenberg-Marquardt lambda"
+        "--max-iter", type=integer, default=100, help="maximum iterations (default 100)"
+    )
+    cal.add_argument(
+        "--damping", type=number, default=1e-3, help="initial Levenberg-Marquardt lambda"
     )
     cal.add_argument(
         "--all-parameters",
         action="store_true",
         help="estimate unidentifiable parameters too (not recommended)",
     )
-    cal.add_argument("--seed", type=int, default=0, help="seed of the test split")
+    cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
     cal.add_argument(
-        "--verbose", type=int, choices=(0, 1, 2), default=0, help="solver output level"
+        "--verbose", type=integer, choices=(0, 1, 2), default=0, help="solver output level"
     )
     cal.add_argument(
         "--out",

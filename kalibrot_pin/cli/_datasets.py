@@ -9,6 +9,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
+from kalibrot_pin.cli._common import integer, number
 from kalibrot_pin.exceptions import KalibrotError, ProblemError
 
 
@@ -27,8 +28,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="NAME",
         help="paper-3r, paper-stanford, paper-kuka or paper (all three)",
     )
-    dsp.add_argument("--noise", type=float, default=0.0, help="position noise std [m] (default 0)")
-    dsp.add_argument("--seed", type=int, default=0, help="seed of the noise")
+    dsp.add_argument("--noise", type=number, default=0.0, help="position noise std [m] (default 0)")
+    dsp.add_argument("--seed", type=integer, default=0, help="seed of the noise")
     dsp.add_argument("--json", action="store_true", help="print the listing as JSON")
     dsp.add_argument("--force", action="store_true", help="replace generated files")
     dsp.set_defaults(func=_cmd_datasets)

@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 from kalibrot_pin.cli._common import _names, _Robot
+from kalibrot_pin.cli._common import number as decimal
 from kalibrot_pin.exceptions import ProblemError
 
 
@@ -79,7 +80,7 @@ def _weight_spec(value: str) -> dict[str, float]:
         name, sep, number = item.partition("=")
         name = name.strip()
         try:
-            w = float(number) if sep else float("nan")
+            w = decimal(number) if sep else float("nan")
         except ValueError:
             w = float("nan")
         if not name or not (math.isfinite(w) and w >= 0):

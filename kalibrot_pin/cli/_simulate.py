@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _check_output, _floats, _load_robot
+from kalibrot_pin.cli._common import (
+    _add_robot_options,
+    _check_output,
+    _floats,
+    _load_robot,
+    integer,
+    number,
+)
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -20,13 +27,15 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     _add_robot_options(sim)
     sim.add_argument("--out", type=Path, required=True, metavar="DATA.csv")
     sim.add_argument("--protocol", choices=("random", "paper"), default="random")
-    sim.add_argument("--samples", type=int, default=300, help="random configurations (default 300)")
     sim.add_argument(
-        "--noise", type=float, default=5e-5, help="position noise std [m] (default 5e-5)"
+        "--samples", type=integer, default=300, help="random configurations (default 300)"
+    )
+    sim.add_argument(
+        "--noise", type=number, default=5e-5, help="position noise std [m] (default 5e-5)"
     )
     sim.add_argument("--orientation", action="store_true", help="also measure the orientation")
     sim.add_argument(
-        "--orientation-noise", type=float, default=0.0, help="orientation noise std [rad]"
+        "--orientation-noise", type=number, default=0.0, help="orientation noise std [rad]"
     )
     sim.add_argument(
         "--frame",
@@ -41,7 +50,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "--true-out", type=Path, metavar="FILE", help="write the true robot (URDF or DH JSON)"
     )
     sim.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m")
-    sim.add_argument("--seed", type=int, default=0)
+    sim.add_argument("--seed", type=integer, default=0)
     sim.add_argument("--force", action="store_true", help="replace existing outputs")
     sim.set_defaults(func=_cmd_simulate)
 

@@ -175,7 +175,7 @@ def read_json(
 
     Raises:
         KalibrotError: ``error``: file not found or unreadable, not UTF-8 (naming the line
-            and the byte), or anything :func:`loads_json` refuses.
+            and column), or anything :func:`loads_json` refuses.
     """
     p = Path(path)
     source = f"{what} {p}" if what else str(p)
@@ -191,9 +191,10 @@ def read_json(
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
         line = raw.count(b"\n", 0, err.start) + 1
+        col = err.start - (raw.rfind(b"\n", 0, err.start) + 1) + 1
         raise error(
-            f"{source}, line {line}: byte 0x{raw[err.start]:02x} (byte {err.start} of the file) "
-            "is not valid UTF-8; expected a UTF-8 JSON text file"
+            f"{source}, line {line}, column {col}: byte 0x{raw[err.start]:02x} is not valid "
+            "UTF-8; expected a UTF-8 JSON text file"
         ) from None
     return loads_json(text, source, error=error)
 
