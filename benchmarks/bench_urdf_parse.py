@@ -8,11 +8,14 @@ same run:
 * ``dh``: :func:`kalibrot_pin.urdf.dh_from_urdf` from the text to the last link (one parse
   plus the walk down all N - 1 joints and the DH fit);
 * ``xml``: ``xml.etree.ElementTree.fromstring`` of the same text, the baseline: what any
-  parser must spend.
+  parser must spend; ``xml_nogc`` the same with the cyclic garbage collector paused, as
+  ``parse_urdf`` does (the collector rescans the growing element tree: about 3x the time at
+  280,000 links).
 
-Reports seconds (best of ``--repeat``), microseconds per link and the **growth per 10x
-links**, ``(t2 / t1) ** (1 / log10(N2 / N1))`` between consecutive sizes: 10 means linear,
-100 quadratic. Usage::
+Reports seconds (best of ``--repeat``), microseconds per link, ``parse / xml_nogc`` (flat
+when the package adds linear work to the XML parser's) and the **growth per 10x links**,
+``(t2 / t1) ** (1 / log10(N2 / N1))`` between consecutive sizes: 10 means linear, 100
+quadratic. Usage::
 
     python benchmarks/bench_urdf_parse.py [--sizes 1000 10000 100000 280000] [--json out.json]
 """
@@ -20,6 +23,7 @@ links**, ``(t2 / t1) ** (1 / log10(N2 / N1))`` between consecutive sizes: 10 mea
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import math
 import time
@@ -57,6 +61,14 @@ def chain_urdf(n_links: int) -> str:
     return "\n".join(out) + "\n"
 
 
+def _without_gc(fn, *args):
+    gc.disable()
+    try:
+        return fn(*args)
+    finally:
+        gc.enable()
+
+
 def best(fn, repeat: int) -> float:
     times = []
     for _ in range(repeat):
@@ -88,15 +100,17 @@ def main() -> None:
         repeat = args.repeat if n <= 100_000 else 1
         row = {"links": n, "megabytes": len(text) / 1e6}
         row["xml"] = best(lambda t=text: ET.fromstring(t), repeat)
+        row["xml_nogc"] = best(lambda t=text: _without_gc(ET.fromstring, t), repeat)
         row["parse"] = best(lambda t=text: parse_urdf(t), repeat)
         row["dh"] = best(lambda t=text, n=n: dh_from_urdf(t, f"link_{n - 1}"), repeat)
         rows.append(row)
         print(
-            f"{n:>8} links ({row['megabytes']:.1f} MB): xml {row['xml']:.3f} s, "
-            f"parse {row['parse']:.3f} s, dh {row['dh']:.3f} s",
+            f"{n:>8} links ({row['megabytes']:.1f} MB): xml {row['xml']:.3f} s (gc paused "
+            f"{row['xml_nogc']:.3f} s), parse {row['parse']:.3f} s, dh {row['dh']:.3f} s",
             flush=True,
         )
     print()
+    # parse/xml: against the XML parser with the collector paused
     print(f"{'links':>8} {'parse s':>9} {'us/link':>8} {'x/10x':>6} {'dh s':>8} {'x/10x':>6} "
           f"{'parse/xml':>9}")  # fmt: skip
     g_parse = growth(sizes, [r["parse"] for r in rows])
@@ -107,7 +121,7 @@ def main() -> None:
         fd = "-" if gd is None else f"{gd:.1f}"
         print(
             f"{r['links']:>8} {r['parse']:>9.3f} {1e6 * r['parse'] / r['links']:>8.1f} {fp:>6} "
-            f"{r['dh']:>8.3f} {fd:>6} {r['parse'] / r['xml']:>9.1f}"
+            f"{r['dh']:>8.3f} {fd:>6} {r['parse'] / r['xml_nogc']:>9.1f}"
         )
     print("growth per 10x links: 10 = linear, 100 = quadratic")
     if args.json:
