@@ -393,8 +393,8 @@ def test_a_calibration_parses_its_urdf_text_once(tmp_path, monkeypatch):
 
     for module in (tree_module, chain_module, export_module, urdf_pkg):
         monkeypatch.setattr(module, "parse_urdf", counting)
-    code, _, err = _cli(["calibrate", "--urdf", URDF, "--tip", "tool", "--data", data,
-                         "--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json"])  # fmt: skip
+    outs = ["--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json"]
+    code, _, err = _cli(["calibrate", "--urdf", URDF, "--tip", "tool", "--data", data, *outs])
     assert code == 0, err
     assert parsed.count("original") == 1, parsed  # was 5: dh_from_urdf, root pose, root link, ...
     assert parsed.count("patched") == 1  # the written URDF is checked once

@@ -69,8 +69,9 @@ def _check_depth(text: str, masked: str, source: str, error: type[KalibrotError]
     too_deep = np.flatnonzero(np.cumsum(step) > JSON_MAX_DEPTH)
     if too_deep.size:
         pos = len(raw[: int(where[too_deep[0]])].decode("utf-8", "surrogatepass"))
+        at = _line_col(text, pos)
         raise error(
-            f"{source}: JSON nested more than {JSON_MAX_DEPTH} levels deep at {_line_col(text, pos)}; "
+            f"{source}: JSON nested more than {JSON_MAX_DEPTH} levels deep at {at}; "
             "expected the documented structure"
         )
 
