@@ -2,8 +2,9 @@
 
 Subcommands: ``calibrate``, ``evaluate``, ``dh``, ``simulate``, ``view``, ``datasets`` and
 ``demo``. Every subcommand exits 0 on success and, on bad input, prints one line
-``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (outputs are
-checked before any work and written atomically). Heavy modules are imported inside the
+``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (a command's
+outputs are one ``kalibrot_pin.files.OutputTransaction``: reserved before any work and
+written all or none). Heavy modules are imported inside the
 subcommands so that ``kalibrot-pin --help`` stays fast.
 
 The package holds one module per command (``_calibrate``, ``_evaluate``, ``_dh``,
@@ -62,7 +63,11 @@ def get_argument_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit status (0 success, 1 not converged, 2 bad input).
+    """Run the command line; returns the exit status.
+
+    0 success, 1 not converged, 2 bad input; ``calibrate`` also 3 (nothing identified) and 4
+    (the fit is not a calibration: implausible lengths, residual beyond sensor noise), with
+    nothing written.
 
     Errors are one line on stderr, ``kalibrot-pin: error: ...``, never a traceback; a
     closed output pipe (``kalibrot-pin dh ... | head``) ends the command quietly.

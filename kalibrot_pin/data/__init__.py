@@ -10,13 +10,15 @@ reader :func:`read_json` (:mod:`kalibrot_pin.data.json_file`).
 from __future__ import annotations
 
 from kalibrot_pin.data.json_file import JSON_MAX_DEPTH, JSON_MAX_INT_DIGITS, loads_json, read_json
-from kalibrot_pin.data.measurements import MeasurementSet
+from kalibrot_pin.data.measurements import LABEL_COLUMNS, MeasurementSet
 from kalibrot_pin.data.simulate import (
     DEFAULT_PRISMATIC_RANGE,
     DEFAULT_REVOLUTE_RANGE,
     perturb_model,
     random_configurations,
+    simulate_fixed_points,
     simulate_measurements,
+    simulate_plane_contacts,
 )
 
 __all__ = [
@@ -24,10 +26,13 @@ __all__ = [
     "DEFAULT_REVOLUTE_RANGE",
     "JSON_MAX_DEPTH",
     "JSON_MAX_INT_DIGITS",
+    "LABEL_COLUMNS",
     "MeasurementSet",
     "loads_json",
     "perturb_model",
     "random_configurations",
     "read_json",
+    "simulate_fixed_points",
     "simulate_measurements",
+    "simulate_plane_contacts",
 ]

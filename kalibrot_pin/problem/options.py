@@ -1,36 +1,23 @@
 """The options of :meth:`kalibrot_pin.problem.CalibrationProblem.create`, checked and parsed.
 
 Each function turns one user-facing option (the measurement frame, the markers, the
-estimate mask, the weights, the bounds) into arrays, or raises
-:class:`~kalibrot_pin.exceptions.ProblemError` naming the option and what was expected.
+estimate mask, the weights, the bounds, the known distances and planes) into arrays, or
+raises :class:`~kalibrot_pin.exceptions.ProblemError` naming the option and what was
+expected.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import ProblemError
 
-if TYPE_CHECKING:
-    from kalibrot_pin.problem.problem import CalibrationProblem
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-DEFAULT_LENGTH_BOUND = 0.1
-"""Half-width [m] of the default bounds of a DH length (``d``, ``a``) around its nominal."""
-DEFAULT_ANGLE_BOUND = 0.3
-"""Half-width [rad] of the default bounds of a DH angle around its nominal."""
-POSITION_COMPONENTS: tuple[str, ...] = ("x", "y", "z")
-ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
-    "log": ("rx", "ry", "rz"),
-    "quaternion": ("qx", "qy", "qz", "qw"),
-    "none": (),
-}
 FD_STEP = 1e-6
 """Step of the central differences of ``jacobian_method="fd"``."""
 
@@ -92,20 +79,6 @@ def markers_option(
     return mk, R_X, False
 
 
-def default_mask(
-    kinds: tuple[str, ...], est_frame: bool, est_markers: bool, orientation: str
-) -> BoolArray:
-    """The default estimate mask: every DH parameter, plus the frame and markers if asked."""
-    mask = np.array([k == "dh" for k in kinds])
-    if est_frame:
-        mask |= np.array([k == "frame" for k in kinds])
-    if est_markers:
-        mask |= np.array([k == "marker" for k in kinds])
-        if orientation != "none":
-            mask |= np.array([k == "marker_rot" for k in kinds])
-    return mask
-
-
 def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: str) -> BoolArray:
     """A boolean mask over ``names`` from parameter names or a boolean array."""
     if isinstance(value, str):
@@ -124,19 +97,36 @@ def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: st
     return mask
 
 
+KNOWN_NOISE_WEIGHT = 1e-6
+"""Starting weight of the rows normalised by a given standard deviation (a known distance,
+a prior): the weight of unit-noise rows against rows of 1 mm (1 mrad) noise of weight 1.
+Noise-level weights replace it by the estimated noise of the reference group."""
+
+
 def weights_option(
-    weights: Mapping[str, float] | ArrayLike | None, comps: tuple[str, ...]
+    weights: Mapping[str, float] | ArrayLike | str | None,
+    comps: tuple[str, ...],
+    selectable: tuple[str, ...] = (),
+    defaults: Mapping[str, float] | None = None,
 ) -> FloatArray:
-    """Per-component weights (3 + o,) from a mapping, numbers, or None (all ones)."""
-    if weights is None:
-        return np.ones(len(comps))
+    """Per-component weights over ``comps`` from a mapping, numbers, ``"unit"`` or None.
+
+    None and ``"unit"`` give 1 to every component but those of ``defaults`` (the rows
+    normalised by a known accuracy: :data:`KNOWN_NOISE_WEIGHT`). With a mapping, the
+    ``selectable`` components (the pose components of a sensor) that it leaves out get 0
+    (the mapping selects which ones are used); the others keep their default.
+    """
+    base = {c: 1.0 for c in comps}
+    base.update({c: w for c, w in (defaults or {}).items() if c in base})
+    if weights is None or (isinstance(weights, str) and weights == "unit"):
+        return np.array([base[c] for c in comps])
     if isinstance(weights, Mapping):
         unknown = [k for k in weights if k not in comps]
         if unknown:
             raise ProblemError(
                 f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
             )
-        return np.array([float(weights.get(c, 0.0)) for c in comps])
+        return np.array([float(weights.get(c, 0.0 if c in selectable else 1.0)) for c in comps])
     hint = " (noise-level weights: auto_weights=True)" if isinstance(weights, str) else ""
     try:
         w = np.array(weights, dtype=float).reshape(-1)
@@ -161,7 +151,8 @@ def bounds_option(
 ) -> tuple[FloatArray, FloatArray, BoolArray]:
     """(lower, upper, which are still the defaults) from the ``bounds`` option.
 
-    ``lower``, ``upper`` are the default bounds (:func:`default_bounds`), updated in place.
+    ``lower``, ``upper`` are the default bounds (the blocks' ``default_bounds``), updated in
+    place; ``n4`` is the number of DH parameters (the first ``n4`` names).
     """
     defaulted = np.isfinite(lower) | np.isfinite(upper)
     if bounds is None:
@@ -196,34 +187,114 @@ def bounds_option(
     return lower, upper, defaulted
 
 
-def default_bounds(problem: CalibrationProblem) -> tuple[FloatArray, FloatArray]:
-    """Default box bounds: DH lengths nominal +- 0.1 m, DH angles +- 0.3 rad, the rest free."""
-    N = len(problem.parameter_names)
-    lower = np.full(N, -np.inf)
-    upper = np.full(N, np.inf)
-    x = problem.model.vector
-    for j, name in enumerate(problem.model.parameter_names):
-        half = (
-            DEFAULT_LENGTH_BOUND
-            if name[0] in ("d", "a") and not name.startswith("alpha")
-            else DEFAULT_ANGLE_BOUND
-        )
-        lower[j], upper[j] = x[j] - half, x[j] + half
-    return lower, upper
+def distances_option(
+    distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None,
+    std: float,
+) -> tuple[tuple[str, str, float, float], ...]:
+    """Known distances ``(a, b, d, std)`` [m] from ``{(a, b): d}`` or triples ``(a, b, d)``.
+
+    A quadruple ``(a, b, d, std)`` (or a mapping value ``(d, std)``) gives the distance's
+    own accuracy; otherwise ``std``.
+    """
+    if not distances:
+        return ()
+    items = (
+        [(a, b, *(d if isinstance(d, (tuple, list)) else (d,))) for (a, b), d in distances.items()]
+        if isinstance(distances, Mapping)
+        else [tuple(x) for x in distances]
+    )
+    out = []
+    for item in items:
+        try:
+            if len(item) not in (3, 4):
+                raise ValueError
+            a, b = item[0], item[1]
+            d = float(item[2])  # type: ignore[arg-type]
+            s = float(item[3]) if len(item) == 4 else float(std)  # type: ignore[arg-type]
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"`distances`: expected (a, b, distance[, std]) or {{(a, b): distance}}, got "
+                f"{item!r}"
+            ) from None
+        if not (np.isfinite(d) and d > 0):
+            raise ProblemError(f"`distances`: {a}:{b} must be a positive distance [m], got {d}")
+        if not (np.isfinite(s) and s > 0):
+            raise ProblemError(f"`distances`: {a}:{b} needs a positive accuracy [m], got {s}")
+        if a == b:
+            raise ProblemError(f"`distances`: {a}:{b} names the same point twice")
+        out.append((str(a), str(b), d, s))
+    return tuple(out)
+
+
+def prior_option(
+    prior: float | tuple[float, float] | Mapping[str, float] | None,
+    names: tuple[str, ...],
+    units: tuple[str, ...],
+) -> FloatArray | None:
+    """Tolerances (4 n,) [m, rad] of the DH parameters from the ``prior`` option.
+
+    A number applies to lengths [m] and angles [rad] alike; a pair is (lengths, angles); a
+    mapping name -> tolerance sets some parameters (the others get no prior: infinite).
+    """
+    if prior is None:
+        return None
+    if isinstance(prior, Mapping):
+        sigma = np.full(len(names), np.inf)
+        for key, value in prior.items():
+            if key not in names:
+                raise ProblemError(
+                    f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
+                )
+            sigma[names.index(key)] = float(value)
+    else:
+        try:
+            values = np.atleast_1d(np.asarray(prior, dtype=float))
+            pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
+            ) from None
+        if len(pair) != 2:
+            raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
+        sigma = np.array([pair[0] if u == "m" else pair[1] for u in units])
+    if np.any(~(sigma > 0)):
+        raise ProblemError(f"`prior` tolerances must be positive, got {prior!r}")
+    return sigma
+
+
+def planes_option(
+    planes: Sequence[str] | Mapping[str, ArrayLike | None] | None,
+) -> dict[str, FloatArray | None]:
+    """Plane labels -> a given plane (4,) ``(n, d)`` (unit normal, offset [m]) or None."""
+    if not planes:
+        return {}
+    if not isinstance(planes, Mapping):
+        return {str(p): None for p in planes}
+    out: dict[str, FloatArray | None] = {}
+    for label, value in planes.items():
+        if value is None:
+            out[str(label)] = None
+            continue
+        v = np.array(value, dtype=float).reshape(-1)
+        if v.shape != (4,) or not np.all(np.isfinite(v)):
+            raise ProblemError(f"`planes`: {label!r} must be (n_x, n_y, n_z, d), got {value!r}")
+        norm = float(np.linalg.norm(v[:3]))
+        if not norm > 0:
+            raise ProblemError(f"`planes`: {label!r} has a zero normal")
+        out[str(label)] = np.concatenate([v[:3] / norm, [v[3] / norm]])
+    return out
 
 
 __all__ = [
     "FD_STEP",
-    "ORIENTATION_COMPONENTS",
-    "POSITION_COMPONENTS",
-    "DEFAULT_ANGLE_BOUND",
-    "DEFAULT_LENGTH_BOUND",
+    "KNOWN_NOISE_WEIGHT",
+    "prior_option",
     "bounds_option",
     "check_pose",
-    "default_bounds",
-    "default_mask",
+    "distances_option",
     "markers_option",
     "mask_from",
     "measurement_frame_option",
+    "planes_option",
     "weights_option",
 ]

@@ -26,7 +26,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, as_configurations
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState
-from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors
+from kalibrot_pin.results.errors import ErrorReport, Outlier, compute_errors, evaluation_setup
 from kalibrot_pin.results.records import (
     IterationRecord,
     ParameterRow,
@@ -38,6 +38,14 @@ FloatArray = NDArray[np.float64]
 RESULT_FORMAT = "kalibrot-pin/result@1"
 
 TERMINATION_MESSAGES: dict[int, str] = {
+    -7: "Not a calibration: the training residual is far beyond any plausible sensor noise, so "
+    "the model does not explain the data (wrong tip frame, wrong or swapped markers, joint "
+    "columns in the wrong order or unit, or another robot).",
+    -6: "Implausible: DH lengths changed by more than a calibration corrects (a length-unit "
+    "slip, another robot or a wrong nominal model); the estimate is not trustworthy.",
+    -5: "Nothing identified: the data determine none of the requested robot parameters, or "
+    "give no more equations than estimated parameters (the fit interpolates them); the result "
+    "is not a calibration.",
     -4: "Diverged: a DH length moved by more than the robot's reach (nearly parallel axes in "
     "standard DH, or a far-off start); the estimate is not trustworthy.",
     -3: "The cost is not finite at the initial point (NaN or overflow in the model).",
@@ -76,8 +84,11 @@ class CalibrationResult:
         model: The calibrated DH model (with its base and tool).
         parameter_names: Names of the N parameters.
         parameters: Per-parameter table (:class:`ParameterRow`).
-        std: Standard deviations (N,) (NaN for parameters not estimated).
-        covariance: Covariance ``sigma^2 H^-1`` over the estimated parameters.
+        std: Standard deviations (N,) of the coordinates ``x`` (NaN for parameters not
+            estimated), from :attr:`covariance`.
+        covariance: Covariance of the estimated parameters' coordinates (those of ``x``:
+            rotation vectors for rotations), ``A sigma^2 H^-1 A^T`` with ``H`` over the
+            solver's local steps and ``A`` their derivative to the coordinates.
         covariance_names: Names of the rows/columns of ``covariance``.
         measurement_frame: ``T_sensor_world`` (4, 4).
         markers: Marker poses (4, 4) in the tool frame, in the CSV order.
@@ -90,6 +101,9 @@ class CalibrationResult:
         solver: Solver name. timings: :class:`Timings`.
         problem, state: The problem and the final state (for predictions).
         initial_cost: Cost at the start.
+        loss_scale: With a robust loss, the scale at the end (the median over samples of the
+            automatic per-sample scales, or the given one) [weighted residual units, m for
+            positions]; None for the linear loss.
         variance_components: With ``auto_weights=True``: the noise levels estimated from the
             residuals and the weights used (:class:`kalibrot_pin.analysis.weighting.VarianceComponents`);
             None otherwise.
@@ -128,6 +142,7 @@ class CalibrationResult:
     problem: CalibrationProblem
     state: CalibrationState
     variance_components: VarianceComponents | None = None
+    loss_scale: float | None = None
 
     # ---------------------------------------------------------------- views
     @property
@@ -171,7 +186,7 @@ class CalibrationResult:
     # ---------------------------------------------------------------- predictions
     def _q(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         if isinstance(data, MeasurementSet):
-            return self.problem.observations(data).q
+            return evaluation_setup(self.problem, self.state, data)[2].q
         return as_configurations(self.model, data)
 
     def predict(self, data: MeasurementSet | ArrayLike) -> FloatArray:
@@ -189,15 +204,20 @@ class CalibrationResult:
         return R
 
     def residuals(self, data: MeasurementSet) -> FloatArray:
-        """Unweighted residuals (M, rows), measured minus predicted.
+        """Unweighted residuals (M, rows) of the sensor's rows, measured minus predicted.
 
         3 rows per marker, then the orientation rows of the problem's form.
         """
-        return self.problem.residuals(self.state, self.problem.observations(data))
+        problem, state, obs = evaluation_setup(self.problem, self.state, data)
+        return problem.residuals(state, obs)
 
     def evaluate(self, data: MeasurementSet) -> ErrorReport:
-        """Errors of the calibrated model on ``data``."""
-        return compute_errors(self.problem, self.state, self.problem.observations(data))
+        """Errors of the calibrated model on (held-out) ``data``.
+
+        Held-out fixed points (another placement of a fixture) are judged by the
+        consistency and distance errors of the predictions (:class:`ErrorReport`).
+        """
+        return compute_errors(*evaluation_setup(self.problem, self.state, data))
 
     # ---------------------------------------------------------------- reports
     def summary(self) -> str:
@@ -217,9 +237,16 @@ class CalibrationResult:
                 if err.orientation_rms is not None
                 else "-"
             )
-            lines.append(
-                f"  {label}: {err.n_samples} samples, position RMS {pos}, rotation RMS {ori}"
-            )
+            line = f"  {label}: {err.n_samples} samples"
+            if err.position_rms is not None or err.orientation_rms is not None:
+                line += f", position RMS {pos}, rotation RMS {ori}"
+            if err.consistency is not None:
+                line += f", consistency {err.consistency * 1e3:.4g} mm"
+            if err.distance_error is not None:
+                line += f", distance error {err.distance_error * 1e3:.4g} mm"
+            if "flatness" in err.metrics:
+                line += f", plane flatness {err.metrics['flatness'] * 1e3:.4g} mm"
+            lines.append(line)
         vc = self.variance_components
         if vc is not None:
             units = {
@@ -233,8 +260,17 @@ class CalibrationResult:
             lines.append(
                 f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"
             )
+        if self.problem.loss != "linear":
+            scale = "-" if self.loss_scale is None else f"{self.loss_scale * 1e3:.3g} mm"
+            how = "automatic" if self.problem.loss_scale is None else "given"
+            lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.problem.gauge:
+            held = ", ".join(self.problem.gauge)
+            lines.append(
+                f"  held by the set-up: {held} ({'; '.join(sorted(set(self.problem.gauge.values())))})"
+            )
         if self.outliers:
             rows = ", ".join(str(o.row) for o in self.outliers[:10])
             more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
@@ -276,6 +312,14 @@ class CalibrationResult:
             },
             "measurement_frame": _pose_dict(self.measurement_frame),
             "markers": [_pose_dict(T) for T in self.markers],
+            "points": {
+                b.owner: b.describe(self.state.values[b.name])
+                for b in self.problem.layout.select(kinds=["point"], roles=["nuisance"])
+            },
+            "planes": {
+                b.owner: b.describe(self.state.values[b.name])
+                for b in self.problem.layout.select(kinds=["plane"])
+            },
             "parameters": [p.to_dict() for p in self.parameters],
             "train": self.train_errors.to_dict(),
             "test": None if self.test_errors is None else self.test_errors.to_dict(),
@@ -284,11 +328,20 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),
+            "loss": {
+                "name": self.problem.loss,
+                "scale": "automatic"
+                if self.problem.loss_scale is None
+                else self.problem.loss_scale,
+                "final_scale": None if self.loss_scale is None else _f(self.loss_scale),
+            },
             "weights": [float(w) for w in self.problem.weights],
+            "weight_components": list(self.problem.component_names),
             "variance_components": None
             if self.variance_components is None
             else self.variance_components.to_dict(),
