@@ -563,8 +563,8 @@ RESULT_EDITS = [
      "measurement_frame.xyz[0]: expected a number, got true"),
     ("measurement_frame.xyz.0", 1e300,
      "measurement_frame.xyz[0]: 1e+300 m is out of range (at most 1e+06 m)"),
-    ("measurement_frame.xyz.1", "HUGE",
-     "measurement_frame.xyz[1]: number out of range"),
+    ("measurement_frame.xyz.1", "HUGE",  # refused by the strict JSON reader (data.read_json)
+     "invalid JSON at line 1, column"),
     ("markers.0.quat_xyzw", [0.5, 0.5, 0.5, 1.2],
      "markers[0].quat_xyzw: not a unit quaternion (norm 1.47986)"),
     ("measurement_frame.quat_xyzw", "0 0 0 1",
@@ -573,7 +573,7 @@ RESULT_EDITS = [
     ("markers", [], "markers: expected a non-empty list of poses, got a list of 0"),
     ("model.base", [[2, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]],
      "model.base: not a rigid transform"),
-    ("model.params.0.2", "NAN", "model.params[0][2]: expected a finite number, got nan"),
+    ("model.params.0.2", "NAN", "invalid JSON at line 1, column"),  # the strict reader
     ("model.hayati.0", 1, "model.hayati[0]: expected true or false, got 1"),
     ("model.joint_types.0", "hinge",
      "model.joint_types[0]: expected one of revolute, prismatic, got 'hinge'"),

@@ -122,7 +122,7 @@ def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int)
     k = 0
     while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
         k += 1
-    if k == 0:
+    if k == 0 or not any(c.strip() for c in cells[:-k]):
         return lines
     out = list(lines)
     for i in keep:
