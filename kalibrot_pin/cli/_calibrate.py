@@ -20,6 +20,9 @@ from kalibrot_pin.cli._common import (
     _load_robot,
     _read_data,
     _Robot,
+    integer,
+    limit,
+    number,
 )
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
@@ -74,7 +77,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     tg = cal.add_mutually_exclusive_group()
     tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
     tg.add_argument(
-        "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
+        "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
     cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
@@ -159,7 +162,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument(
         "--kfold",
-        type=int,
+        type=integer,
         metavar="K",
         help="also report K-fold cross-validated (held-out) errors",
     )
@@ -188,27 +191,29 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         default="linear",
         help="robust loss (IRLS)",
     )
-    cal.add_argument("--loss-scale", type=float, metavar="M", help="robust loss scale [m]")
+    cal.add_argument("--loss-scale", type=number, metavar="M", help="robust loss scale [m]")
     cal.add_argument(
         "--outlier-threshold",
-        type=float,
+        type=number,
         metavar="M",
         help="outlier distance [m] (default 3 robust sigmas)",
     )
-    cal.add_argument("--max-iter", type=int, default=100, help="maximum iterations (default 100)")
     cal.add_argument(
-        "--damping", type=float, default=1e-3, help="initial Levenberg-Marquardt lambda"
+        "--max-iter", type=integer, default=100, help="maximum iterations (default 100)"
+    )
+    cal.add_argument(
+        "--damping", type=number, default=1e-3, help="initial Levenberg-Marquardt lambda"
     )
     cal.add_argument(
         "--max-residual",
-        type=float,
+        type=limit,
         metavar="M",
         help="training position RMS [m] above which the fit is not a calibration (exit 4; "
         "default 0.02, or a tenth of the robot's reach if smaller; inf: no limit)",
     )
     cal.add_argument(
         "--max-rotation-residual",
-        type=float,
+        type=limit,
         metavar="DEG",
         help="training rotation RMS [deg] above which the fit is not a calibration (exit 4; "
         "default 5)",
@@ -218,9 +223,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="estimate unidentifiable parameters too (not recommended)",
     )
-    cal.add_argument("--seed", type=int, default=0, help="seed of the test split")
+    cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
     cal.add_argument(
-        "--verbose", type=int, choices=(0, 1, 2), default=0, help="solver output level"
+        "--verbose", type=integer, choices=(0, 1, 2), default=0, help="solver output level"
     )
     cal.add_argument(
         "--out",
