@@ -966,7 +966,7 @@ def test_kfold_warning_puts_corrupt_data_before_the_sample_size(
     known = (
         f"({cv['position_rms'] * 1e3:.4g} mm vs {cv['reference']['position_rms'] * 1e3:.4g} mm RMS"
     )
-    assert known in warning and "21 configurations x 3 rows = 63 equations" in warning
+    assert known in warning and "21 configurations (63 equations)" in warning
     first = warning.index("(1) corrupt or mislabelled data: the training residual")
     assert first < warning.index("(2) too few configurations") < warning.index("(3) overfitting")
     assert "too few for the" not in warning  # the old message blamed the sample size only

@@ -222,7 +222,11 @@ def test_cli_estimate_markers_asks_for_marker_rotations_only_with_orientations(o
     args = argparse.Namespace(
         estimate="markers", fix=None, measurement_frame="estimate", markers="estimate"
     )
-    names = _estimate_names(_Robot(model=model), args, 2, orientation)
+    from kalibrot_pin.data import MeasurementSet
+
+    rot = np.tile(np.eye(3), (4, 1, 1)) if orientation else None
+    data = MeasurementSet(np.zeros((4, 2)), model.joint_names, np.zeros((4, 2, 3)), rot)
+    names = _estimate_names(_Robot(model=model), args, data)
     assert [n for n in names if n.startswith("marker") and n[6] != "_"] == [
         "marker1_x", "marker1_y", "marker1_z", "marker2_x", "marker2_y", "marker2_z",
     ]  # fmt: skip

@@ -287,10 +287,10 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
         data = _read_sockets(args.sockets, robot, args, "--sockets")
         test = None
     else:
-        data = _read_data(args.data, robot, args, "--data")
+        data = _with_distances(_read_data(args.data, robot, args, "--data"), args)
         test = None
     if args.test is not None:
-        test = _read_data(args.test, robot, args, "--test")
+        test = _with_distances(_read_data(args.test, robot, args, "--test"), args)
     elif args.test_sockets is not None:
         test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
     elif test is None:
@@ -336,6 +336,10 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             ori = cv["orientation_rms"]
             line = f"  {cv['k']}-fold held-out: position RMS "
             line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+            if cv.get("consistency") is not None:
+                line += f", consistency {cv['consistency'] * 1e3:.4g} mm (by placement)"
+            if cv.get("distance_error") is not None:
+                line += f", distance error {cv['distance_error'] * 1e3:.4g} mm"
             if ori is not None:
                 line += f", rotation RMS {math.degrees(ori):.4g} deg"
             ref = cv.get("reference")
@@ -348,28 +352,61 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     return 0 if result.success else 1
 
 
-def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
-    """Socket recordings (one folder per placement) with the --distance options."""
-    from kalibrot_pin.data import parse_distance, read_sockets
-    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+def _distances(args: argparse.Namespace) -> list[tuple[str, str, float]]:
+    """The --distance options, in metres."""
+    from kalibrot_pin.data import parse_distance
+    from kalibrot_pin.data.csv import LENGTH_UNITS
     from kalibrot_pin.exceptions import DatasetError
 
-    unit = LENGTH_UNITS[args.length_unit or "m"]
-    distances = []
-    for text in args.distance or []:
+    unit = LENGTH_UNITS[getattr(args, "length_unit", None) or "m"]
+    out = []
+    for text in getattr(args, "distance", None) or []:
         try:
             a, b, d = parse_distance(text)
         except DatasetError as err:
             raise ProblemError(f"--distance: {err}") from None
-        distances.append((a, b, d * unit))
-    return read_sockets(
-        folders,
-        robot.model.joint_names,
-        distances=distances,
-        length_scale=unit,
-        angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
-        prismatic=[t == "prismatic" for t in robot.model.joint_types],
-    )
+        out.append((a, b, d * unit))
+    return out
+
+
+def _with_distances(data: Any, args: argparse.Namespace) -> Any:
+    """A CSV's measurements with the --distance options between its fixed points."""
+    from kalibrot_pin.data import with_distances
+    from kalibrot_pin.exceptions import DatasetError
+
+    distances = _distances(args)
+    if not distances:
+        return data
+    try:
+        return with_distances(data, distances)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+
+
+def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+    """Socket recordings (one folder per placement) with the --distance options."""
+    from kalibrot_pin.data import read_sockets
+    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+    from kalibrot_pin.exceptions import DatasetError
+
+    unit = LENGTH_UNITS[args.length_unit or "m"]
+    try:
+        distances = _distances(args)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+    try:
+        return read_sockets(
+            folders,
+            robot.model.joint_names,
+            distances=distances,
+            length_scale=unit,
+            angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
+            prismatic=[t == "prismatic" for t in robot.model.joint_types],
+        )
+    except DatasetError as err:
+        if str(err).startswith("distance "):
+            raise ProblemError(f"--distance: {err}") from None
+        raise
 
 
 def _prior(text: str) -> tuple[float, float]:
@@ -482,7 +519,7 @@ def _kfold(
         n
         for n, e in zip(
             problem.parameter_names,
-            est & layout.mask(roles=["sensor", "marker", "nuisance"]),
+            est & layout.mask(roles=["sensor", "marker"]),
             strict=True,
         )
         if e
@@ -516,8 +553,9 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     import numpy as np
 
     cal, k = out["position_rms"], out["k"]
-    rows = int(np.count_nonzero(result.problem.row_weights))
-    E, n, M = data.n_samples * rows, len(result.estimated_names), data.n_samples
+    problem = result.problem
+    E = int(problem.sample_dofs(problem.observations(data)).sum())
+    n, M = len(result.estimated_names), data.n_samples
     train = result.train_errors.position_rms
     known = (
         f"the calibrated model predicts held-out configurations worse than the nominal one "
@@ -525,7 +563,7 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     )
     if train is not None:
         known += f"; it fits its training data to {train * 1e3:.4g} mm"
-    known += f" with {n} parameters from {M} configurations x {rows} rows = {E} equations"
+    known += f" with {n} parameters from {M} configurations ({E} equations)"
     evidence = []
     gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
     if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
@@ -601,9 +639,11 @@ def _kfold_run(
     folds = []
     pos2 = ori2 = 0.0
     n_pos = n_ori = 0
+    cons, dists = [], []
+    groups = data.placements()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=data.placements())):
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=groups)):
             res = calibrate(robot.model, train, test=test, verbose=0, **options)
             err = res.test_errors
             assert err is not None  # a test set was given
@@ -616,6 +656,14 @@ def _kfold_run(
                 "test_orientation_rms": err.orientation_rms,
                 "success": bool(res.success),
             }
+            if groups is not None:
+                fold["test_placements"] = sorted(set(test.placements().tolist()))
+                fold["test_consistency"] = err.consistency
+                fold["test_distance_error"] = err.distance_error
+                if err.consistency is not None:
+                    cons.append(err.consistency)
+                if err.distance_error is not None:
+                    dists.append(err.distance_error)
             folds.append(fold)
             if err.position_rms is not None:
                 pos2 += err.position_rms**2 * test.n_samples
@@ -628,5 +676,7 @@ def _kfold_run(
         "seed": args.seed,
         "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
         "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
+        "consistency": float(np.mean(cons)) if cons else None,
+        "distance_error": float(np.mean(dists)) if dists else None,
         "folds": folds,
     }

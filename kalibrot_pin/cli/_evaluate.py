@@ -505,7 +505,9 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         data = _read_sockets(args.sockets, reader, args, "--sockets")
         args.data = ", ".join(str(f) for f in args.sockets)
     else:
-        data = _read_data(args.data, reader, args, "--data")
+        from kalibrot_pin.cli._calibrate import _with_distances
+
+        data = _with_distances(_read_data(args.data, reader, args, "--data"), args)
     if data.n_markers != len(saved.markers) and not (
         data.n_markers == 0 and len(saved.markers) == 1
     ):

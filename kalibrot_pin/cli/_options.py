@@ -59,7 +59,7 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         weights = "unit"
     return {
         "solver": args.solver,
-        "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
+        "estimate": _estimate_names(robot, args, data),
         "bounds": _bounds(robot),
         "weights": weights,
         "orientation": args.orientation,
@@ -96,24 +96,32 @@ def _weight_spec(value: str) -> dict[str, float]:
     return out
 
 
-def _estimate_names(
-    robot: _Robot, args: argparse.Namespace, n_markers: int, orientation: bool
-) -> Any:
-    """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults)."""
+def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
+    """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults).
+
+    ``--estimate`` takes parameter names and the groups ``dh``, ``offsets`` (the joint zero
+    offsets), ``frame`` (the sensor frames) and ``markers`` (positions, and the tracked
+    frame's rotation when orientations are measured); fixed points and planes are always
+    estimated.
+    """
     from kalibrot_pin.problem import CalibrationProblem
 
     explicit = _names(args.estimate)
     fixed = set(_names(args.fix) or [])
     if explicit is None and not fixed and (robot.spec is None or robot.spec.estimate is None):
         return None
-    probe = CalibrationProblem.create(
+    probe = CalibrationProblem.for_data(
         robot.model,
-        n_markers=n_markers,
-        orientation="log" if orientation else "none",
+        data,
         measurement_frame=args.measurement_frame,
         markers=None if args.markers == "tool" else "estimate",
     )
+    layout = probe.layout
     names = list(probe.parameter_names)
+
+    def group(mask: Any) -> list[str]:
+        return [s for s, m in zip(names, mask, strict=True) if m]
+
     if explicit is not None:
         chosen = []
         for item in explicit:
@@ -122,16 +130,11 @@ def _estimate_names(
             elif item == "offsets":
                 chosen += list(robot.model.joint_offset_names)
             elif item in ("frame", "measurement_frame"):
-                chosen += [
-                    s for s, k in zip(names, probe.parameter_kinds, strict=True) if k == "frame"
-                ]
-            elif item == "markers":
-                # marker rotations only when orientations are measured
-                chosen += [
-                    s
-                    for s, k in zip(names, probe.parameter_kinds, strict=True)
-                    if k == "marker" or (k == "marker_rot" and orientation)
-                ]
+                chosen += group(layout.mask(roles=["sensor"]))
+            elif item == "markers":  # marker rotations only when orientations are measured
+                chosen += group(layout.mask(roles=["marker"], kinds=["point"]))
+                if probe.orientation != "none":
+                    chosen += group(layout.mask(roles=["marker"], kinds=["rotation"]))
             elif item in names:
                 chosen.append(item)
             else:
@@ -147,7 +150,8 @@ def _estimate_names(
     for item in fixed:
         if item not in names:
             raise ProblemError(f"--fix: unknown parameter {item!r}; valid: {', '.join(names)}")
-    return [s for s in chosen if s not in fixed]
+    nuisance = set(group(layout.mask(roles=["nuisance"])))  # estimated anyway, per data set
+    return [s for s in chosen if s not in fixed and s not in nuisance]
 
 
 def _bounds(robot: _Robot) -> Any:

@@ -20,7 +20,7 @@ from kalibrot_pin.data.simulate import (
     simulate_measurements,
     simulate_plane_contacts,
 )
-from kalibrot_pin.data.sockets import SOCKET_PATTERN, parse_distance, read_sockets
+from kalibrot_pin.data.sockets import SOCKET_PATTERN, parse_distance, read_sockets, with_distances
 
 __all__ = [
     "DEFAULT_PRISMATIC_RANGE",
@@ -36,6 +36,7 @@ __all__ = [
     "random_configurations",
     "read_json",
     "read_sockets",
+    "with_distances",
     "simulate_fixed_points",
     "simulate_measurements",
     "simulate_plane_contacts",

@@ -13,6 +13,7 @@ or ``("hole_0", "hole_1", 0.05)``, one distance per placement that has both sock
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import re
 from collections.abc import Sequence
@@ -85,7 +86,7 @@ def read_sockets(
     qs: list[np.ndarray] = []
     labels: list[str] = []
     rows: list[int] = []
-    per_placement: dict[str, list[str]] = {}
+    seen: set[str] = set()
     for folder in folders:
         path = Path(folder)
         if not path.is_dir():
@@ -94,47 +95,61 @@ def read_sockets(
         if not files:
             raise DatasetError(f"{path}: no socket file ({SOCKET_PATTERN}) in the folder")
         placement = path.name
-        if placement in per_placement:
+        if placement in seen:
             raise DatasetError(f"{path}: two placement folders are named {placement!r}")
-        per_placement[placement] = []
+        seen.add(placement)
         for f in files:
             q, lines = _read_joint_rows(f, n)
             qs.append(q * scale)
-            label = f"{placement}/{f.stem}"
-            per_placement[placement].append(f.stem)
-            labels += [label] * len(q)
+            labels += [f"{placement}/{f.stem}"] * len(q)
             rows += lines
-    dists = []
-    for item in distances:
-        a, b, d = (
-            parse_distance(item)
-            if isinstance(item, str)
-            else (str(item[0]), str(item[1]), float(item[2]))
-        )
-        found = False
-        for placement, sockets in per_placement.items():
-            la = a if "/" in a else f"{placement}/{a}"
-            lb = b if "/" in b else f"{placement}/{b}"
-            if la in (f"{placement}/{s}" for s in sockets) and lb in (
-                f"{placement}/{s}" for s in sockets
-            ):
-                dists.append((la, lb, d))
-                found = True
-        if not found:
-            raise DatasetError(
-                f"distance {a}:{b}: no placement has both sockets (sockets: "
-                f"{sorted({s for v in per_placement.values() for s in v})})"
-            )
     q = np.vstack(qs) if qs else np.zeros((0, n))
-    return MeasurementSet(
+    data = MeasurementSet(
         q=q,
         joint_names=names,
         points=np.zeros((q.shape[0], 0, 3)),
         rows=np.array(rows, dtype=np.int64),
         source=", ".join(str(f) for f in folders),
         labels={"point": tuple(labels)},
-        distances=tuple(dists),
     )
+    return with_distances(data, distances)
+
+
+def with_distances(
+    data: MeasurementSet, distances: Sequence[str | tuple[str, str, float]]
+) -> MeasurementSet:
+    """``data`` with known distances between its fixed points added.
+
+    A distance names two ``point`` labels of ``data`` (``"A:B=0.05"`` or ``("A", "B",
+    0.05)`` [m]); for labels with a placement prefix (``front/hole_0``), a name without the
+    prefix (``hole_0``) applies in every placement that has both sockets.
+
+    Raises:
+        DatasetError: A malformed distance, or one that names no pair of fixed points.
+    """
+    labels = data.label("point")
+    known = sorted({x for x in labels if x}) if labels is not None else []
+    placements = sorted({x.split("/", 1)[0] for x in known if "/" in x})
+    out = list(data.distances)
+    for item in distances:
+        a, b, d = (
+            parse_distance(item)
+            if isinstance(item, str)
+            else (str(item[0]), str(item[1]), float(item[2]))
+        )
+        pairs = [(a, b)] if a in known and b in known else []
+        if not pairs:
+            pairs = [
+                (f"{p}/{a}", f"{p}/{b}")
+                for p in placements
+                if f"{p}/{a}" in known and f"{p}/{b}" in known
+            ]
+        if not pairs:
+            raise DatasetError(
+                f"distance {a}:{b}: no placement has both sockets (fixed points: {known})"
+            )
+        out += [(x, y, d) for x, y in pairs]
+    return dataclasses.replace(data, distances=tuple(out))
 
 
 def _read_joint_rows(path: Path, n: int) -> tuple[np.ndarray, list[int]]:
@@ -168,4 +183,4 @@ def _read_joint_rows(path: Path, n: int) -> tuple[np.ndarray, list[int]]:
     return np.array(out), lines
 
 
-__all__ = ["SOCKET_PATTERN", "parse_distance", "read_sockets"]
+__all__ = ["SOCKET_PATTERN", "parse_distance", "read_sockets", "with_distances"]

@@ -299,9 +299,10 @@ class CalibrationProblem:
                 sensor's orientation residual (``"none"``: no orientation measured).
             estimate: Parameter names to estimate, or a boolean mask over
                 :attr:`parameter_names`. Default: all DH parameters, the sensor frames if
-                ``measurement_frame="estimate"``, the markers if ``markers="estimate"``,
-                the fixed points and the planes that are not given. The model's base and
-                tool are fixed by default.
+                ``measurement_frame="estimate"``, the markers if ``markers="estimate"``.
+                The fixed points and the planes that are not given are always estimated
+                (they are unknown by definition); the model's base and tool are fixed by
+                default.
             weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (the
                 sensor's pose components it leaves out get 0; ``fixed_point``,
                 ``distance``, ``plane`` left out keep 1) or a sequence over
@@ -467,8 +468,9 @@ class CalibrationProblem:
             mask |= layout.mask(roles=["nuisance"])
             if given:
                 mask &= ~layout.mask(blocks=given)
-        else:
+        else:  # the unknown fixed points and planes are always estimated
             mask = mask_from(estimate, names, "estimate")
+            mask |= layout.mask(roles=["nuisance"]) & ~layout.mask(blocks=given)
         comps = _component_names(models)
         known = {
             c: KNOWN_NOISE_WEIGHT for m in models if m.known_noise for c in m.weight_components

@@ -46,6 +46,7 @@ def _layout(
     source: str,
     joint_names: Sequence[str] | None,
     orientation: str,
+    contacts: bool = False,
 ) -> _Layout:
     index = {c: j for j, c in enumerate(header)}
     given = None if joint_names is None else tuple(str(s) for s in joint_names)
@@ -134,7 +135,7 @@ def _layout(
             f"{source}: orientation was required but the header has no qx,qy,qz,qw or "
             "phix,phiy,phiz columns"
         )
-    if not points and quat is None and rpy is None:
+    if not points and quat is None and rpy is None and not contacts:
         raise DatasetError(
             f"{source}: no measurement columns; expected x,y,z (or x1,y1,z1,...) and/or "
             f"qx,qy,qz,qw / phix,phiy,phiz; header is {list(header)}"

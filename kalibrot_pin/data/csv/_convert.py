@@ -60,7 +60,9 @@ def _build(
 ) -> MeasurementSet:
     length = _unit(length_unit, LENGTH_UNITS, "length_unit")
     angle = _unit(angle_unit, ANGLE_UNITS, "angle_unit")
-    lay = _layout(table.header, table.source, joint_names, _orientation_mode(orientation))
+    labels = table.labels or {}
+    contacts = any(any(x for x in labels.get(c, ())) for c in ("point", "plane"))
+    lay = _layout(table.header, table.source, joint_names, _orientation_mode(orientation), contacts)
     if lay.ignored:
         warnings.warn(
             f"{table.source}: ignoring column(s) {list(lay.ignored)} (not joints of the "
@@ -92,7 +94,7 @@ def _build(
     if lay.quat is not None:
         quat = V[:, list(lay.quat)]
         norm = np.linalg.norm(quat, axis=1)
-        bad = np.abs(norm - 1.0) > quaternion_tolerance
+        bad = (np.abs(norm - 1.0) > quaternion_tolerance) & np.isfinite(norm)
         if bad.any():
             r = int(np.flatnonzero(bad)[0])
             names = ",".join(table.header[j] for j in lay.quat)
@@ -102,6 +104,7 @@ def _build(
                 f"{quaternion_tolerance:g})"
             )
         rot = se3.matrix_from_quat(quat / norm[:, None])
+        rot[~np.isfinite(norm)] = np.nan
     elif lay.rpy is not None:
         rpy = V[:, list(lay.rpy)]
         if angle != 1.0:
@@ -114,4 +117,5 @@ def _build(
         rotations=rot,
         rows=table.rows,
         source=table.source,
+        labels=labels or None,
     )

@@ -47,14 +47,26 @@ def _decode(data: bytes, source: str) -> str:
     return text[1:] if text.startswith("\ufeff") else text
 
 
+LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
+"""Text columns of a measurement CSV: the row's fixed point, plane or sensor (may be empty)."""
+CONTACT_COLUMNS: tuple[str, ...] = ("point", "plane")
+"""Label columns whose rows hold no measured values (their measurement cells may be empty)."""
+
+
 @dataclass(frozen=True)
 class _Table:
-    """A validated numeric table: header names, values (M, C) and file line numbers (M,)."""
+    """A validated table: header names, values (M, C), file line numbers (M,), labels.
+
+    ``header`` and ``values`` hold the numeric columns; ``labels`` the text columns of
+    :data:`LABEL_COLUMNS` (column -> M labels, ``""`` where empty). Cells of a contact row
+    (a row with a ``point`` or ``plane`` label) may be empty: they are NaN in ``values``.
+    """
 
     header: tuple[str, ...]
     values: FloatArray
     rows: NDArray[np.int64]
     source: str
+    labels: dict[str, tuple[str, ...]] | None = None
 
 
 def _is_skipped(line: str) -> bool:
@@ -213,6 +225,8 @@ def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
         if not body:
             raise DatasetError(f"{source}: the header has no data rows below it")
         n_body = len(body)
+        if any(c in LABEL_COLUMNS for c in header):
+            return _labelled_table(header, body, rows, source)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("error")
@@ -243,3 +257,63 @@ def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
             f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
         )
     return _Table(header, values, rows, source)
+
+
+def _labelled_table(
+    header: tuple[str, ...], body: list[str], rows: NDArray[np.int64], source: str
+) -> _Table:
+    """A table with text label columns: labels split off, empty cells of contact rows NaN."""
+    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
+    num_idx = [j for j in range(len(header)) if j not in lab_idx]
+    contact = [j for j in lab_idx if header[j] in CONTACT_COLUMNS]
+    ncol = len(header)
+    labels: dict[str, list[str]] = {header[j]: [] for j in lab_idx}
+    values = np.empty((len(body), len(num_idx)))
+    absent = np.zeros_like(values, dtype=bool)
+    for r, (line, ln) in enumerate(zip(body, rows.tolist(), strict=True)):
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != ncol:
+            raise DatasetError(
+                f"{source}, row {ln}: {len(cells)} field(s) but the header has {ncol} columns"
+            )
+        for j in lab_idx:
+            text = cells[j]
+            if '"' in text or "'" in text:
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: quotes in a label; expected "
+                    "plain text (letters, digits, _ - . /)"
+                )
+            labels[header[j]].append(text)
+        is_contact = any(cells[j] for j in contact)
+        for k, j in enumerate(num_idx):
+            cell = cells[j]
+            if not cell:
+                if is_contact:
+                    values[r, k] = np.nan
+                    absent[r, k] = True
+                    continue
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
+                )
+            if not _VALUE_RE.fullmatch(cell):
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
+                    f"{cell[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
+                )
+            values[r, k] = float(cell)
+    numeric = tuple(header[j] for j in num_idx)
+    finite = np.isfinite(values) | absent
+    if not finite.all():
+        r, k = np.argwhere(~finite)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]} is not "
+            "finite; expected a finite number"
+        )
+    huge = np.abs(np.where(absent, 0.0, values)) > HUGE_VALUE
+    if huge.any():
+        r, k = np.argwhere(huge)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]:.6g} is too "
+            f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
+        )
+    return _Table(numeric, values, rows, source, {k: tuple(v) for k, v in labels.items()})

@@ -54,7 +54,9 @@ def write_measurements(
 
     The header is the joint names, then ``x,y,z`` (one marker) or ``x1,y1,z1,x2,...``
     (several), then ``qx,qy,qz,qw`` or ``phix,phiy,phiz`` (numbered ``...1`` when the markers
-    are numbered) if the set has orientations. Values are written with full precision
+    are numbered) if the set has orientations, then the label columns (``point``, ``plane``,
+    ``sensor``) the set has; a fixed-point or plane row's missing measurements are empty
+    cells. (Known distances are not part of the CSV: ``--distance A:B=D``.) Values are written with full precision
     (shortest repr that reads back to the same float), so ``q`` and ``points`` round-trip
     exactly in SI units; rotations round-trip to ~1e-16 through the quaternion / rpy code.
     The file is written atomically (temporary file in the same directory, then rename).
@@ -112,20 +114,42 @@ def write_measurements(
         blocks.append(data.points.reshape(M, 3 * K) / length)
     if data.rotations is not None:
         suffix = "1" if K > 1 else ""
+        finite = np.all(np.isfinite(data.rotations.reshape(M, 9)), axis=1)
+        safe = np.where(finite[:, None, None], data.rotations, np.eye(3))
         if orientation_format == "quat":
             header += [f"q{a}{suffix}" for a in "xyzw"]
-            blocks.append(se3.quat_from_matrix(data.rotations))
+            ori = se3.quat_from_matrix(safe)
         else:
             header += [f"phi{a}{suffix}" for a in "xyz"]
-            blocks.append(se3.rpy_from_matrix(data.rotations) / angle)
+            ori = se3.rpy_from_matrix(safe) / angle
+        ori[~finite] = np.nan
+        blocks.append(ori)
     values = np.hstack(blocks)
-    if not np.all(np.isfinite(values)):
+    labels = {k: v for k, v in (data.labels or {}).items() if any(v)}
+    contact = np.zeros(M, dtype=bool)
+    for key in ("point", "plane"):
+        if key in labels:
+            contact |= np.array([bool(x) for x in labels[key]])
+    absent = np.isnan(values) & contact[:, None]
+    if not np.all(np.isfinite(values) | absent):
         raise DatasetError("measurements hold non-finite values after unit conversion")
+    for key, vals in labels.items():
+        bad = [x for x in vals if "," in x or '"' in x or "'" in x or x != x.strip()]
+        if bad:
+            raise DatasetError(
+                f"`labels`[{key!r}]: {bad[0]!r} cannot be a CSV label (no commas, quotes or "
+                "surrounding spaces)"
+            )
+    header += list(labels)
     with joined(transaction) as tx:
         tx.add_inputs(in_paths)
         tx.ensure_file(out, force=force, parents=True)
         tx.reserve()  # before the text is built
-        body = "\n".join(",".join(map(repr, row)) for row in values.tolist())
+        cells = [["" if v != v else repr(v) for v in row] for row in values.tolist()]
+        for vals in labels.values():
+            for row, text in zip(cells, vals, strict=True):
+                row.append(text)
+        body = "\n".join(",".join(row) for row in cells)
         tx.write_text(out, ",".join(header) + "\n" + body + "\n")
     logger.info("wrote %d measurements to %s", M, out)
     return out
