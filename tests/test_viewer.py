@@ -2,8 +2,12 @@
 
 from __future__ import annotations
 
+import signal
 import site
+import subprocess
+import sys
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +17,7 @@ pytest.importorskip("meshcat")
 umsgpack = pytest.importorskip("umsgpack")
 
 import browser  # noqa: E402  (tests/ is on sys.path through conftest)
+import processes  # noqa: E402
 
 from kalibrot_pin.data import MeasurementSet  # noqa: E402
 from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError  # noqa: E402
@@ -216,16 +221,96 @@ def test_unknown_robot_kind_is_reported():
         show_calibration("panda.urdf")
 
 
+def _server_pid(viewer) -> int:
+    """PID of the server child of a LiveViewer (before the fix: meshcat's own server)."""
+    server = getattr(viewer, "server", None)
+    return server.process.pid if server is not None else viewer.visualizer.window.server_proc.pid
+
+
 def test_live_server_starts_and_stops(ur_like, capsys):
     viewer = start_viewer(ur_like, _perturbed(ur_like), q=np.zeros(6))
-    proc = viewer.visualizer.window.server_proc
+    pid = _server_pid(viewer)
     try:
         assert viewer.url.startswith("http://127.0.0.1:")
-        assert proc.poll() is None
+        assert processes.alive(pid)
     finally:
         viewer.close()
-    assert proc.poll() is not None  # no leaked server
+    assert processes.wait_gone(pid, timeout=10)  # no leaked server
     assert capsys.readouterr().out == ""  # the library never prints
+
+
+@pytest.mark.skipif(not processes.HAS_PROC, reason="needs Linux /proc")
+def test_live_server_listens_on_loopback_only(ur_like):
+    viewer = start_viewer(ur_like, q=np.zeros(6))
+    pid = _server_pid(viewer)
+    try:
+        port = int(viewer.url.rsplit(":", 1)[1].split("/")[0])
+        with urllib.request.urlopen(viewer.url, timeout=20) as resp:
+            assert resp.status == 200
+        addresses = processes.listening(pid)
+        assert ("127.0.0.1", port) in addresses
+        # the web page and the zmq socket: nothing on 0.0.0.0 or [::] (meshcat's default)
+        assert {a for a, _ in addresses} == {"127.0.0.1"}, addresses
+    finally:
+        viewer.close()
+
+
+@pytest.mark.skipif(not processes.HAS_PROC, reason="needs Linux /proc")
+def test_live_server_host_option_opens_the_page_to_every_interface(ur_like):
+    viewer = start_viewer(ur_like, q=np.zeros(6), host="0.0.0.0")
+    pid = _server_pid(viewer)
+    try:
+        port = int(viewer.url.rsplit(":", 1)[1].split("/")[0])
+        addresses = processes.listening(pid)
+        assert ("0.0.0.0", port) in addresses
+        # the zmq control socket stays on loopback whatever the web host
+        assert {a for a, p in addresses if p != port} == {"127.0.0.1"}
+    finally:
+        viewer.close()
+
+
+def test_live_server_on_a_foreign_address_is_one_clear_error(ur_like):
+    with pytest.raises(OSError, match=r"cannot listen on '192\.0\.2\.1'"):
+        start_viewer(ur_like, q=np.zeros(6), host="192.0.2.1")  # TEST-NET-1: not ours
+
+
+_PARENT = """
+import sys, time
+from kalibrot_pin.model import DHModel
+from kalibrot_pin.viewer import start_viewer
+viewer = start_viewer(DHModel([[0.3, 0.0, 0.2, 0.0]], "r"))
+server = getattr(viewer, "server", None)
+pid = server.process.pid if server is not None else viewer.visualizer.window.server_proc.pid
+print(pid, viewer.url.rsplit(":", 1)[1].split("/")[0], flush=True)
+time.sleep(600)
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not processes.HAS_PROC, reason="needs Linux /proc")
+@pytest.mark.parametrize("signum", [signal.SIGKILL, signal.SIGHUP])
+def test_live_server_dies_with_its_parent(signum):
+    parent = subprocess.Popen(
+        [sys.executable, "-c", _PARENT], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    pid = 0
+    try:
+        line = parent.stdout.readline()
+        assert line, parent.stderr.read()
+        pid, port = (int(v) for v in line.split())
+        assert processes.alive(pid) and processes.port_open(port)
+        parent.send_signal(signum)  # no clean-up runs in the parent
+        parent.wait(timeout=20)
+        assert processes.wait_gone(pid), "the server outlived its parent"
+        assert processes.wait_closed(port)
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+        if pid:
+            processes.kill(pid)
+        parent.stdout.close()
+        parent.stderr.close()
 
 
 # --------------------------------------------------------------------------- Panda + browser
@@ -313,3 +398,226 @@ def test_browser_draws_both_panda_robots(panda_pair, tmp_path):
         browser.screenshot(page2, tmp_path / "n.png", width=960, height=720)
     )
     assert orange2.sum() < orange.sum() / 20 and blue2.sum() > 3 * blue.sum()
+
+
+# ----------------------------------------------------------------- a calibration's scene
+def _sphere_centres(scene, name: str, n: int) -> np.ndarray:
+    """Centres (n, 3) of the n spheres of one triangle soup (scene coordinates)."""
+    attrs = _objects(scene)[f"/meshcat/measurements/{name}"]["object"]["geometries"][0]
+    pos = attrs["data"]["attributes"]["position"]["array"]
+    verts = np.frombuffer(getattr(pos, "data", pos), dtype=np.float32).reshape(-1, 3)
+    assert verts.shape[0] % n == 0
+    return verts.reshape(n, -1, 3).astype(float).mean(axis=1)
+
+
+def _segments(scene) -> np.ndarray:
+    attrs = _objects(scene)["/meshcat/measurements/errors"]["object"]["geometries"][0]
+    pos = attrs["data"]["attributes"]["position"]["array"]
+    return np.frombuffer(getattr(pos, "data", pos), dtype=np.float32).reshape(-1, 2, 3)
+
+
+def _track(scene, path: str) -> np.ndarray:
+    """The animated transforms (F, 4, 4) of a node (position, rotation and scale)."""
+    anim = [d for d in _decoded(scene) if d["type"] == "set_animation"][0]
+    clip = {a["path"]: a["clip"] for a in anim["animations"]}[path]
+    keys = {t["name"]: [k["value"] for k in t["keys"]] for t in clip["tracks"]}
+    from kalibrot_pin.geometry import se3
+
+    T = np.tile(np.eye(4), (len(keys[".position"]), 1, 1))
+    T[:, :3, :3] = se3.matrix_from_quat(np.array(keys[".quaternion"]))
+    T[:, :3, :3] *= np.array(keys[".scale"])[:, None, :]
+    T[:, :3, 3] = keys[".position"]
+    return T
+
+
+def _drawn_tips(scene, robot, root: str, tip_link: str) -> np.ndarray:
+    """T_scene_tip (F, 4, 4) of a drawn SceneRobot, from a mesh that moves with the tip."""
+    pin = pytest.importorskip("pinocchio")
+    pm = robot.model
+    tip = pm.frames[pm.getFrameId(tip_link, pin.FrameType.BODY)]
+    obj = next(o for o in robot.visual_model.geometryObjects if o.parentJoint == tip.parentJoint)
+    T_mesh = _track(scene, f"/meshcat/{root}/visuals/{obj.name}")
+    return T_mesh @ np.linalg.inv(obj.placement.homogeneous) @ tip.placement.homogeneous
+
+
+@pytest.fixture(scope="module")
+def ur5_calibration():
+    """A UR5 calibrated on simulated tracker data (sensor 1 m away), and held-out data."""
+    import warnings
+
+    from kalibrot_pin import calibrate
+    from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.geometry import se3
+    from kalibrot_pin.urdf import load_robot_chain
+
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=7)
+    frame = se3.transform(se3.matrix_from_rpy(np.array([0.1, -0.2, 2.0])), [1.2, -0.4, 0.3])
+    marker = [[0.01, 0.02, 0.08]]
+
+    def measure(m, seed):
+        q = random_configurations(chain.model, m, rng=seed)
+        return simulate_measurements(
+            true, q, measurement_frame=frame, markers=marker, noise_position=5e-5, rng=seed
+        )
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = calibrate(chain.model, measure(150, 1))
+    return chain, result, measure(25, 2)
+
+
+def test_calibration_scene_puts_the_measured_points_on_the_calibrated_robot(ur5_calibration):
+    chain, result, test = ur5_calibration
+    from kalibrot_pin.viewer import SceneRobot, calibration_scene, urdf_scene_robots
+
+    nominal, calibrated = urdf_scene_robots(chain, result.model)
+    assert isinstance(calibrated, SceneRobot)  # the URDF's meshes
+    scene = calibration_scene(nominal, calibrated, result, test)
+    M = test.n_samples
+    measured = _sphere_centres(scene, "measured", M)
+    marker = result.markers[0][:, 3]
+    tips = {r: _drawn_tips(scene, rob, r, chain.tip_link) for r, rob in
+            (("calibrated", calibrated), ("nominal", nominal))}  # fmt: skip
+    assert tips["calibrated"].shape[0] == M  # every configuration is a frame
+    err = {r: np.linalg.norm(measured - (T @ marker)[:, :3], axis=1) for r, T in tips.items()}
+    sigma = 5e-5 * np.sqrt(3)  # the noise of a measured point [m]
+    rms = float(np.sqrt(np.mean(err["calibrated"] ** 2)))
+    assert rms < 1.5 * sigma and err["calibrated"].max() < 5 * sigma, err["calibrated"]
+    assert np.sqrt(np.mean(err["nominal"] ** 2)) > 5 * rms  # the test can tell them apart
+    # the marked "current" point and the error segments agree with the spheres
+    current = _track(scene, "/meshcat/measurements/current")[:, :3, 3]
+    np.testing.assert_allclose(current, measured, atol=1e-6)
+    seg = _segments(scene)
+    np.testing.assert_allclose(seg[:, 0], measured, atol=1e-6)
+    np.testing.assert_allclose(seg[:, 1], _sphere_centres(scene, "predicted", M), atol=1e-6)
+    np.testing.assert_allclose(seg[:, 1], (tips["calibrated"] @ marker)[:, :3], atol=1e-6)
+
+
+def test_calibration_scene_draws_the_sensor_frame_where_the_result_puts_it(ur5_calibration):
+    chain, result, test = ur5_calibration
+    from kalibrot_pin.geometry import se3
+    from kalibrot_pin.viewer import CalibratedSetup, calibration_scene
+
+    setup = CalibratedSetup.from_result(result)
+    scene = calibration_scene(chain.model, None, setup, test, center_view=False)
+    np.testing.assert_allclose(
+        _transforms(scene)["/meshcat/measurements/frame"],
+        se3.inverse(result.measurement_frame),
+        atol=1e-12,
+    )
+    # the DH robots (cylinders) tip: the calibrated tool link ends at FK(q) of the model
+    tool = _track(scene, "/meshcat/calibrated/links/tool")
+    top = (tool @ [0.0, 0.5, 0.0, 1.0])[:, :3]
+    # (a zero-length last link is drawn 1 um long)
+    np.testing.assert_allclose(top, forward_kinematics(result.model, test.q).positions, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def ur5_contacts():
+    """A UR5 calibrated on three sockets (with distances) and on a table plane."""
+    import warnings
+
+    from kalibrot_pin import calibrate
+    from kalibrot_pin.data import perturb_model, simulate_fixed_points, simulate_plane_contacts
+    from kalibrot_pin.urdf import load_robot_chain
+
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=21)
+    ball = np.array([0.0, 0.0, 0.05])
+    sockets = simulate_fixed_points(true, 3, 25, marker=ball, seating_noise=2e-5, rng=3)
+    c = forward_kinematics(true, np.zeros(6)).positions[0] * 0.8
+    table = simulate_plane_contacts(
+        true, [0.0, 0.0, 1.0, c[2]], 80, marker=ball, radius=0.2, contact_noise=2e-5, rng=4
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        fixed = calibrate(chain.model, sockets, markers="estimate")
+        plane = calibrate(chain.model, table, markers="estimate")
+    return chain, (fixed, sockets), (plane, table)
+
+
+def test_calibration_scene_of_fixed_points(ur5_contacts):
+    from kalibrot_pin.viewer import CalibratedSetup, calibration_scene
+
+    chain, (result, data), _ = ur5_contacts
+    setup = CalibratedSetup.from_result(result)
+    assert set(setup.points) == {"P1", "P2", "P3"}
+    scene = calibration_scene(chain.model, None, result, data)
+    objs = _objects(scene)
+    assert "/meshcat/measurements/measured" not in objs  # nothing was measured by a sensor
+    points = _sphere_centres(scene, "fixed_points", 3)
+    np.testing.assert_allclose(points, [setup.points[k] for k in ("P1", "P2", "P3")], atol=1e-6)
+    centres = _sphere_centres(scene, "predicted", data.n_samples)
+    tips = forward_kinematics(result.model, data.q).transforms()
+    np.testing.assert_allclose(centres, (tips @ setup.markers[0][:, 3])[:, :3], atol=1e-6)
+    # each predicted ball centre is within the seating noise of its estimated point
+    labels = data.label("point")
+    target = np.array([setup.points[k] for k in labels])
+    assert np.linalg.norm(centres - target, axis=1).max() < 5 * 2e-5 * np.sqrt(3)
+    seg = _segments(scene)
+    np.testing.assert_allclose(seg[:, 0], centres, atol=1e-6)
+    np.testing.assert_allclose(seg[:, 1], target, atol=1e-6)
+    assert "estimated fixed points" in scene.legend and "predicted ball centres" in scene.legend
+
+
+def test_calibration_scene_of_plane_contacts(ur5_contacts):
+    from kalibrot_pin.viewer import CalibratedSetup, calibration_scene
+
+    chain, _, (result, data) = ur5_contacts
+    setup = CalibratedSetup.from_result(result)
+    (label,) = setup.planes
+    n, d = setup.planes[label]
+    scene = calibration_scene(chain.model, None, result, data)
+    contacts = _sphere_centres(scene, "predicted", data.n_samples)
+    # on the estimated plane to the flatness the result reports (RMS distance from the
+    # contacts' best plane, which no plane beats)
+    rms = float(np.sqrt(np.mean((contacts @ n - d) ** 2)))
+    flatness = result.train_errors.metrics["flatness"]
+    assert flatness * (1 - 1e-6) <= rms < 1.05 * flatness, (rms, flatness)
+    patch = _objects(scene)["/meshcat/measurements/planes"]["object"]["geometries"][0]
+    pos = patch["data"]["attributes"]["position"]["array"]
+    corners = np.frombuffer(getattr(pos, "data", pos), dtype=np.float32).reshape(-1, 3)
+    np.testing.assert_allclose(corners @ n, d, atol=1e-6)  # the patch lies in the plane
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
+    assert np.all(contacts >= lo - 1e-6) and np.all(contacts <= hi + 1e-6)  # and covers them
+    seg = _segments(scene)
+    np.testing.assert_allclose(seg[:, 0], contacts, atol=1e-6)
+    np.testing.assert_allclose(seg[:, 1] @ n, d, atol=1e-6)  # the feet are on the plane
+
+
+def test_kinova_scene_robot_sits_where_the_dh_model_puts_it():
+    """Continuous joints (nq = 2) and a chain below the URDF root: meshes follow the DH FK."""
+    from kalibrot_pin.data import perturb_model, random_configurations
+    from kalibrot_pin.urdf import load_robot_chain
+    from kalibrot_pin.viewer import urdf_scene_robots
+
+    chain = load_robot_chain("kinova")
+    calibrated = perturb_model(chain.model, rng=5)
+    nominal_robot, cal_robot = urdf_scene_robots(chain, calibrated)
+    q = random_configurations(chain.model, 4, rng=6)
+    scene = show_calibration(nominal_robot, cal_robot, q=q)
+    for root, robot, model in (
+        ("nominal", nominal_robot, chain.model),
+        ("calibrated", cal_robot, calibrated),
+    ):
+        pair = (robot.model, robot.visual_model) if hasattr(robot, "model") else robot
+        from types import SimpleNamespace
+
+        tips = _drawn_tips(scene, SimpleNamespace(model=pair[0], visual_model=pair[1]),
+                           root, chain.tip_link)  # fmt: skip
+        np.testing.assert_allclose(tips, forward_kinematics(model, q).transforms(), atol=1e-9)
+
+
+def test_urdf_without_meshes_falls_back_to_cylinders_and_says_so():
+    import dataclasses
+
+    from kalibrot_pin.exceptions import KalibrotWarning
+    from kalibrot_pin.urdf import load_robot_chain
+    from kalibrot_pin.viewer import urdf_scene_robots
+
+    chain = load_robot_chain("ur5")
+    lost = dataclasses.replace(chain, package_dirs=(), urdf_path=None)  # meshes not found
+    with pytest.warns(KalibrotWarning, match="meshes unavailable, drawing the robots as cyl"):
+        nominal, calibrated = urdf_scene_robots(lost, _perturbed(chain.model))
+    assert isinstance(nominal, DHModel) and isinstance(calibrated, DHModel)

@@ -1,8 +1,20 @@
-"""``kalibrot-pin view``: the nominal and calibrated robot in meshcat, live or as HTML."""
+"""``kalibrot-pin view``: the nominal and calibrated robot in meshcat, live or as HTML.
+
+With ``--result RESULT.json`` the scene is the calibration's: the measured points of
+``--data`` in the robot's (URDF root) frame, ``inv(measurement_frame) · p_sensor``, next to
+the calibrated model's predictions ``FK_root_tip(q) · markers[k]`` and the error segments;
+fixed points and planes with the predicted ball centres and contacts. RESULT.json is read
+and checked as ``evaluate`` does (its robot's tip, base, convention and CSV units are the
+defaults). The robots are drawn with the URDF's meshes when they can be loaded (cylinders
+otherwise, with a warning saying so). The live server listens on loopback unless ``--host``
+says otherwise and never outlives the command.
+"""
 
 from __future__ import annotations
 
 import argparse
+import signal
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -14,7 +26,25 @@ from kalibrot_pin.cli._common import (
     _read_data,
     _require_file,
 )
+from kalibrot_pin.cli._evaluate import (
+    _LENGTH_UNITS,
+    MATCH_TOL,
+    MAX_LENGTH,
+    _agree,
+    _check_robot,
+    _Fields,
+    _kind,
+    _load_given_robot,
+    _load_result_json,
+    _max_pose_gap,
+    _read_saved,
+    _Saved,
+)
 from kalibrot_pin.exceptions import ProblemError
+
+DEFAULT_HOST = "127.0.0.1"
+WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
+"""Hosts that mean every interface (a warning says so)."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -22,66 +52,244 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     view = sub.add_parser(
         "view",
         help="show the nominal and calibrated robot in meshcat",
-        description="Serve a meshcat scene (prints the URL, opens nothing by default) or write a "
-        "self-contained HTML file with --html.",
+        description="Serve a meshcat scene (prints the URL, opens nothing by default; the "
+        "server listens on 127.0.0.1 unless --host says otherwise) or write a "
+        "self-contained HTML file with --html. With --result, the measured points of "
+        "--data are drawn in the robot's frame with the calibrated model's predictions and "
+        "the error segments. The robots are drawn with the URDF's meshes when they load.",
     )
     _add_robot_options(view)
-    view.add_argument("--calibrated", type=Path, metavar="CALIBRATED.urdf")
+    view.set_defaults(convention=None)  # None: RESULT.json's, or standard
+    view.add_argument(
+        "--calibrated",
+        type=Path,
+        metavar="CALIBRATED.urdf",
+        help="the calibrated URDF (default with --result: RESULT.json's model)",
+    )
+    view.add_argument(
+        "--result",
+        type=Path,
+        metavar="RESULT.json",
+        help="the calibration's result: measurement frame, markers, fixed points, planes",
+    )
     view.add_argument(
         "--data", type=Path, metavar="DATA.csv", help="step through these configurations"
     )
-    view.add_argument("--length-unit", choices=("m", "cm", "mm"), default="m")
+    view.add_argument(
+        "--length-unit",
+        choices=_LENGTH_UNITS,
+        help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
+    )
+    view.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
+    view.add_argument(
+        "--cylinders",
+        action="store_true",
+        help="draw the robots as cylinders between DH frames, not with the URDF's meshes",
+    )
     view.add_argument(
         "--html", type=Path, metavar="FILE", help="write a static HTML scene instead of serving"
     )
     view.add_argument("--open", action="store_true", help="open a browser on the live scene")
+    view.add_argument(
+        "--host",
+        default=DEFAULT_HOST,
+        metavar="ADDRESS",
+        help="address the live server listens on (default 127.0.0.1, this machine only; "
+        "0.0.0.0 or :: for every interface)",
+    )
     view.add_argument("--force", action="store_true")
     view.set_defaults(func=_cmd_view)
 
 
+def _fixtures(path: Path, payload: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """RESULT.json's ``points`` (label -> xyz) and ``planes`` (label -> (normal, offset))."""
+    import numpy as np
+
+    f = _Fields(path)
+    points: dict[str, Any] = {}
+    planes: dict[str, Any] = {}
+    raw = f.get(payload, "points", "points", required=False)
+    if raw is not None and not isinstance(raw, dict):
+        raise f.fail("points", f"expected an object, got {_kind(raw)}")
+    for label, value in (raw or {}).items():
+        key = f"points.{label}.xyz"
+        points[label] = f.numbers(f.get(value, "xyz", key), key, 3, MAX_LENGTH, "m")
+    raw = f.get(payload, "planes", "planes", required=False)
+    if raw is not None and not isinstance(raw, dict):
+        raise f.fail("planes", f"expected an object, got {_kind(raw)}")
+    for label, value in (raw or {}).items():
+        key = f"planes.{label}"
+        normal = f.numbers(f.get(value, "normal", f"{key}.normal"), f"{key}.normal", 3, 2.0, "")
+        if not np.linalg.norm(normal) > 0.5:
+            raise f.fail(f"{key}.normal", f"not a unit normal (norm {np.linalg.norm(normal):.6g})")
+        offset = f.number(f.get(value, "offset", f"{key}.offset"), f"{key}.offset", MAX_LENGTH, "m")
+        planes[label] = (normal, offset)
+    return points, planes
+
+
+def _calibrated_chain(args: argparse.Namespace, robot: Any) -> Any:
+    """The chain of --calibrated, to the tip that carries the calibrated tool."""
+    from kalibrot_pin.exceptions import FrameNotFound, URDFError
+    from kalibrot_pin.urdf import dh_from_urdf
+
+    _require_file(args.calibrated, "--calibrated")
+    chain = robot.chain
+    tip = chain.tip if chain is not None else args.tip
+    if tip is None:
+        raise ProblemError("--tip FRAME is required with --calibrated")
+    base = chain.base_link if chain is not None else args.base
+    dirs = list(getattr(chain, "package_dirs", ())) + [str(d) for d in args.package_dir]
+    convention = chain.model.convention if chain is not None else (args.convention or "standard")
+    options: dict[str, Any] = {"package_dirs": dirs, "convention": convention}
+    if chain is not None:
+        # calibrate adds a "<tip>_calibrated" link carrying the calibrated tool when the
+        # tip is the child of the last moving joint: the model ends there
+        text = args.calibrated.read_text(encoding="utf-8", errors="replace")
+        special = f"{chain.tip_link}_calibrated"
+        if any(f"{c}{special}{c}" in text for c in "\"'"):
+            try:
+                found = dh_from_urdf(args.calibrated, special, base, **options)
+            except (FrameNotFound, URDFError):
+                found = None
+            if found is not None and found.joint_names == chain.joint_names:
+                return found
+    return dh_from_urdf(args.calibrated, tip, base, **options)
+
+
+def _check_calibrated(args: argparse.Namespace, cal: Any, saved: _Saved, q: Any) -> None:
+    """--calibrated must be the calibrated model of --result (the predictions use the latter)."""
+    import math
+
+    if tuple(cal.model.joint_names) != tuple(saved.model.joint_names):
+        raise ProblemError(
+            f"--calibrated {args.calibrated} has joints {list(cal.model.joint_names)} but "
+            f"{args.result}: model.joint_names are {list(saved.model.joint_names)}"
+        )
+    dp, dr = _max_pose_gap(cal.model, saved.model, q)
+    if dp > MATCH_TOL or dr > MATCH_TOL:
+        raise ProblemError(
+            f"--calibrated {args.calibrated} is not the calibrated model of {args.result}: "
+            f"their tip poses differ by up to {dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg; "
+            "give the URDF written with this result, or leave --calibrated out"
+        )
+
+
+def _sample_q(model: Any) -> Any:
+    """A few configurations within the joint limits (for model comparisons without data)."""
+    import numpy as np
+
+    from kalibrot_pin.data import random_configurations
+
+    return np.vstack([np.zeros(model.n_joints), random_configurations(model, 8, rng=0)])
+
+
 def _cmd_view(args: argparse.Namespace) -> int:
-    robot = _load_robot(args)
+    saved = None
+    points: dict[str, Any] = {}
+    planes: dict[str, Any] = {}
+    if args.result is not None:
+        payload = _load_result_json(args.result)
+        saved = _read_saved(args.result, payload)
+        points, planes = _fixtures(args.result, payload)
+        args.length_unit = _agree(
+            args.length_unit,
+            saved.length_unit,
+            "--length-unit",
+            args.result,
+            "units.input_length_unit",
+        )
+        args.angle_unit = saved.angle_unit
+        robot = _load_given_robot(args, saved)
+        assert robot is not None  # a robot option is required
+    else:
+        args.convention = args.convention or "standard"
+        robot = _load_robot(args)
     if args.html is not None:
-        _check_output(args.html, robot.inputs, args.force, "--html")
+        inputs = [*robot.inputs, args.calibrated, args.data, args.result]
+        _check_output(args.html, [p for p in inputs if p is not None], args.force, "--html")
     from kalibrot_pin import viewer
 
+    cal_chain = _calibrated_chain(args, robot) if args.calibrated is not None else None
+    data = _read_data(args.data, robot, args, "--data") if args.data is not None else None
+    if saved is not None:
+        q = data.q if data is not None else _sample_q(robot.model)
+        if data is not None:
+            _check_robot(args, robot, saved, q)
+        elif tuple(robot.model.joint_names) != tuple(saved.model.joint_names):
+            raise ProblemError(
+                f"the robot's joints {list(robot.model.joint_names)} are not those of "
+                f"{args.result}: model.joint_names are {list(saved.model.joint_names)}"
+            )
+        if cal_chain is not None:
+            _check_calibrated(args, cal_chain, saved, q)
+        if data is not None and data.n_markers != len(saved.markers) and data.n_markers:
+            raise ProblemError(
+                f"--data {args.data} has {data.n_markers} markers but --result {args.result} "
+                f"has {len(saved.markers)} (choose them with --use-markers)"
+            )
+    calibrated_model = (
+        cal_chain.model if cal_chain is not None else saved.model if saved is not None else None
+    )
     nominal: Any = robot.model
-    calibrated: Any = None
-    options: dict[str, Any] = {}
-    if args.calibrated is not None:
-        from kalibrot_pin.urdf import dh_from_urdf
-
-        _require_file(args.calibrated, "--calibrated")
-        tip = robot.chain.tip if robot.chain is not None else args.tip
-        if tip is None:
-            raise ProblemError("--tip FRAME is required with --calibrated")
-        base = robot.chain.base_link if robot.chain is not None else args.base
-        cal_chain = dh_from_urdf(
-            args.calibrated, tip, base, package_dirs=list(getattr(robot.chain, "package_dirs", ()))
+    calibrated: Any = calibrated_model
+    if robot.chain is not None and not args.cylinders:
+        nominal, calibrated = viewer.urdf_scene_robots(
+            robot.chain,
+            cal_chain if cal_chain is not None else calibrated_model,
+            package_dirs=[str(d) for d in args.package_dir],
         )
-        calibrated = cal_chain.model
-    if args.data is not None:
-        data = _read_data(args.data, robot, args, "--data")
-        options["q"] = data.q
-        options["measured"] = data.points
+    if saved is not None:
+        setup = viewer.CalibratedSetup(
+            model=saved.model,
+            measurement_frame=saved.frame,
+            markers=tuple(saved.markers),
+            points=points,
+            planes=planes,
+        )
+        scene = viewer.calibration_scene(nominal, calibrated, setup, data)
+    else:
+        options: dict[str, Any] = {}
+        if data is not None:
+            options["q"] = data.q
+            if data.n_markers:
+                options["measured"] = data.points
+                print(
+                    f"kalibrot-pin: warning: {args.data}: the measured points are drawn in "
+                    "the sensor's frame, not the robot's; give --result RESULT.json to "
+                    "place them on the robot",
+                    file=sys.stderr,
+                )
+        scene = viewer.show_calibration(nominal, calibrated, **options)
     if args.html is not None:
-        viewer.write_static_html(args.html, nominal, calibrated, force=args.force, **options)
+        scene.write_html(args.html, force=args.force)
         print(f"wrote {args.html}")
         return 0
-    import signal
+    return _serve(scene, args)
+
+
+def _serve(scene: Any, args: argparse.Namespace) -> int:
+    """Serve ``scene`` until Ctrl-C, SIGTERM or SIGHUP; the server never outlives us."""
 
     def _stop(signum: int, frame: Any) -> None:
         raise KeyboardInterrupt
 
-    live = viewer.start_viewer(nominal, calibrated, open=args.open, **options)
-    previous = signal.signal(signal.SIGTERM, _stop)  # `kill` stops the server too
-    print(f"meshcat scene at {live.url} (Ctrl-C to stop)", flush=True)
+    live = scene.serve(open=args.open, host=args.host)
+    stops = [signal.SIGTERM] + ([signal.SIGHUP] if hasattr(signal, "SIGHUP") else [])
+    previous = {s: signal.signal(s, _stop) for s in stops}  # `kill` stops the server too
     try:
+        if args.host.strip() in WILDCARD_HOSTS:
+            print(
+                f"kalibrot-pin: warning: --host {args.host or '(empty)'}: the viewer listens on "
+                "every interface; anyone who can reach this machine can open the scene",
+                file=sys.stderr,
+            )
+        print(f"meshcat scene at {live.url} (Ctrl-C to stop)", flush=True)
         while True:
             time.sleep(3600)
     except KeyboardInterrupt:
         pass
     finally:
         live.close()
-        signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
     return 0

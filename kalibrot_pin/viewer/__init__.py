@@ -27,7 +27,8 @@ models' base transforms are already expressed in the measurement frame).
 
 from __future__ import annotations
 
-from kalibrot_pin.viewer._geometry import urdf_scene_robots as urdf_scene_robots
+from kalibrot_pin.viewer._calibration import CalibratedSetup, calibration_scene
+from kalibrot_pin.viewer._geometry import SceneRobot, urdf_scene_robots
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer
 from kalibrot_pin.viewer._show import show_calibration, start_viewer, static_html, write_static_html
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
@@ -35,8 +36,11 @@ from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
 __all__ = [
     "CALIBRATED_COLOR",
     "NOMINAL_COLOR",
+    "CalibratedSetup",
     "CalibrationScene",
     "LiveViewer",
+    "SceneRobot",
+    "calibration_scene",
     "show_calibration",
     "start_viewer",
     "static_html",

@@ -8,6 +8,7 @@ its meshes (triangle soups, so that each robot gets its own colour).
 from __future__ import annotations
 
 import logging
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -147,6 +148,21 @@ def _spheres_mesh(centers: FloatArray, radius: float) -> Any:
     return _mesh_geometry(verts.astype(np.float32), faces.reshape(-1, 3).astype(np.uint32))
 
 
+def _planes_mesh(planes: Sequence[tuple[FloatArray, FloatArray, float]]) -> Any:
+    """One triangle mesh of square patches: (centre (3,), unit normal (3,), half side) [m]."""
+    verts, faces = [], []
+    for k, (c, n, h) in enumerate(planes):
+        ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        u = np.cross(n, ref)
+        u /= np.linalg.norm(u)
+        w = np.cross(n, u)
+        verts += [c + h * (a * u + b * w) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+        faces += [[4 * k, 4 * k + 1, 4 * k + 2], [4 * k, 4 * k + 2, 4 * k + 3]]
+    return _mesh_geometry(
+        np.array(verts, dtype=np.float32), np.array(faces, dtype=np.uint32).reshape(-1, 3)
+    )
+
+
 def _bvh_mesh(geom: Any) -> Any:
     """Triangle mesh (meshcat) of a coal BVH model (vertices float32, faces uint32)."""
     vertices = np.asarray(geom.vertices(), dtype=np.float32)
@@ -197,18 +213,74 @@ def _RotatedCylinder(height: float, radius: float) -> Any:  # noqa: N802 - a fac
     return _rotated_cylinder_class()(height, radius)
 
 
-def _pin_configurations(pin_model: Any, q: FloatArray, label: str) -> FloatArray:
-    """(M, nq) configurations; a q with fewer columns fills the first ones (rest neutral)."""
+@dataclass(frozen=True, eq=False)
+class SceneRobot:
+    """A robot with its meshes, for a scene.
+
+    A Pinocchio model, its visual geometry, and the joints of the calibrated chain.
+
+    Attributes:
+        model: The ``pinocchio.Model`` of the whole URDF (world = the URDF root).
+        visual_model: Its visual ``pinocchio.GeometryModel``.
+        joint_names: The URDF joints that the columns of ``q`` hold, in order (the chain's
+            moving joints); the model's other joints stay at their neutral values.
+        source: Where the robot came from, for messages.
+    """
+
+    model: Any
+    visual_model: Any
+    joint_names: tuple[str, ...]
+    source: str = ""
+
+
+def _pin_configurations(
+    pin_model: Any, q: FloatArray, label: str, joint_names: Sequence[str] | None = None
+) -> FloatArray:
+    """(M, nq) Pinocchio configurations of joint values ``q`` (M, n).
+
+    With ``joint_names`` the columns of ``q`` are those joints (continuous ones written as
+    ``(cos q, sin q)``, as :meth:`~kalibrot_pin.urdf.URDFChain.pinocchio_configuration`
+    does); without, a ``q`` of ``nq`` columns is a configuration as it stands, and a shorter
+    one holds the values of the model's first joints, in order. Other joints are neutral.
+    """
     import pinocchio as pin
 
     nq = int(pin_model.nq)
-    if q.shape[1] > nq:
-        raise DatasetError(
-            f"`q` has {q.shape[1]} columns but the {label} Pinocchio model has nq = {nq}"
-        )
     full = np.tile(pin.neutral(pin_model), (q.shape[0], 1))
-    full[:, : q.shape[1]] = q
+    if joint_names is None:
+        if q.shape[1] == nq:
+            return q.copy()
+        joint_names = [str(pin_model.names[j]) for j in range(1, pin_model.njoints)]
+        joint_names = joint_names[: q.shape[1]]
+    names = list(joint_names)
+    if len(names) != q.shape[1]:
+        raise DatasetError(
+            f"`q` has {q.shape[1]} columns but the {label} robot names {len(names)} joints"
+        )
+    for c, name in enumerate(names):
+        if not pin_model.existJointName(name):
+            raise ModelError(f"joint {name!r} of `q` is not a joint of the {label} Pinocchio model")
+        joint = pin_model.joints[pin_model.getJointId(name)]
+        iq, jnq, jnv = int(joint.idx_q), int(joint.nq), int(joint.nv)
+        if jnq == 1:
+            full[:, iq] = q[:, c]
+        elif jnq == 2 and jnv == 1:  # continuous (revolute unbounded): cos, sin
+            full[:, iq] = np.cos(q[:, c])
+            full[:, iq + 1] = np.sin(q[:, c])
+        else:
+            raise ModelError(
+                f"joint {name!r} of the {label} Pinocchio model has {jnq} configuration "
+                "values; only 1-DOF joints can take a column of `q`"
+            )
     return full
+
+
+def _mesh_key(geom_model: Any, j: int, obj: Any) -> tuple[Any, ...]:
+    """Cache key of a geometry's drawing: its mesh file and scale, else the object."""
+    path = str(getattr(obj, "meshPath", ""))
+    if path and path != "BOX" and not path.startswith("SPHERE") and "." in path:
+        return (path, tuple(float(v) for v in np.asarray(obj.meshScale).reshape(-1)))
+    return (id(geom_model), j)
 
 
 def _pin_drawing(
@@ -217,12 +289,13 @@ def _pin_drawing(
     q: FloatArray,
     rgba: RGBA,
     label: str,
-    cache: dict[tuple[int, int], Any],
+    cache: dict[tuple[Any, ...], Any],
+    joint_names: Sequence[str] | None = None,
 ) -> _Drawing:
     """Meshes of a Pinocchio visual model at each configuration (one FK per configuration)."""
     import pinocchio as pin
 
-    qq = _pin_configurations(pin_model, q, label)
+    qq = _pin_configurations(pin_model, q, label, joint_names)
     data = pin_model.createData()
     gdata = pin.GeometryData(geom_model)
     mg = _import_meshcat().geometry
@@ -231,7 +304,7 @@ def _pin_drawing(
     objs = list(geom_model.geometryObjects)
     paths: list[str | None] = []
     for j, obj in enumerate(objs):
-        key = (id(geom_model), j)  # geom_model outlives the call; obj.geometry ids do not
+        key = _mesh_key(geom_model, j, obj)  # geom_model outlives the call
         geom = cache.get(key)
         if geom is None:
             geom = _geometry_of(obj)
@@ -262,16 +335,31 @@ def _robot_drawing(
     label: str,
     *,
     triads: bool,
-    cache: dict[tuple[int, int], Any],
+    cache: dict[tuple[Any, ...], Any],
+    joint_names: Sequence[str] | None = None,
 ) -> _Drawing:
+    """The drawing of one robot.
+
+    ``joint_names`` name the columns of ``q`` (a :class:`SceneRobot` names them itself).
+    """
     if isinstance(robot, DHModel):
         qq = np.zeros((1, robot.n_joints)) if q is None else as_configurations(robot, q)
         return _dh_drawing(robot, qq, rgba, triads=triads)
     pair = _as_pinocchio_pair(robot, label)
-    qa = np.zeros((1, 0)) if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+    if isinstance(robot, SceneRobot):
+        joint_names = robot.joint_names
+    if q is None:
+        qa = np.zeros((1, len(joint_names))) if joint_names is not None else np.zeros((1, 0))
+    else:
+        qa = np.atleast_2d(np.asarray(q, dtype=float))
     if qa.ndim != 2 or not np.all(np.isfinite(qa)):
         raise DatasetError(f"`q` must be a finite (M, nq) array, got shape {qa.shape}")
-    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache)
+    if joint_names is None and qa.shape[1] > int(pair[0].nq):
+        raise DatasetError(
+            f"`q` has {qa.shape[1]} columns but the {label} Pinocchio model has "
+            f"nq = {int(pair[0].nq)}"
+        )
+    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache, joint_names)
 
 
 def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
@@ -281,8 +369,9 @@ def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
         pair = (robot.model, robot.visual_model)
     else:
         raise ModelError(
-            f"`{label}` must be a DHModel, a (pinocchio.Model, pinocchio.GeometryModel) pair or "
-            f"an object with `model` and `visual_model` attributes, got {type(robot).__name__}"
+            f"`{label}` must be a DHModel, a SceneRobot, a (pinocchio.Model, "
+            "pinocchio.GeometryModel) pair or an object with `model` and `visual_model` "
+            f"attributes, got {type(robot).__name__}"
         )
     if not hasattr(pair[0], "nq") or not hasattr(pair[1], "geometryObjects"):
         raise ModelError(
@@ -292,31 +381,79 @@ def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
     return pair
 
 
-def urdf_scene_robots(chain: Any, calibrated: DHModel) -> tuple[Any, Any]:
+def _scene_robot(chain: Any, loader: Any, dirs: Sequence[str]) -> SceneRobot:
+    """The :class:`SceneRobot` of a URDF chain (meshes through the shared ``loader``)."""
+    import pinocchio as pin
+
+    from kalibrot_pin.exceptions import URDFError
+
+    source = chain.source
+    try:
+        model = pin.buildModelFromXML(chain.urdf_text)
+        search = [*dict.fromkeys([*chain.package_dirs, *dirs])]
+        if chain.urdf_path is not None:
+            search.append(str(chain.urdf_path.parent))
+        visual = pin.buildGeomFromUrdfString(
+            model,
+            chain.urdf_text,
+            pin.GeometryType.VISUAL,
+            package_dirs=search,
+            mesh_loader=loader,
+        )
+    except (RuntimeError, ValueError) as err:
+        raise URDFError(f"{source}: cannot load the visual geometry: {err}") from err
+    if not len(visual.geometryObjects):
+        raise URDFError(f"{source} has no visual geometry")
+    return SceneRobot(model, visual, tuple(chain.joint_names), source)
+
+
+def urdf_scene_robots(
+    chain: Any, calibrated: Any | None = None, *, package_dirs: Sequence[str] = ()
+) -> tuple[Any, Any]:
     """The nominal and the calibrated robot of a URDF chain, with their meshes, for a scene.
 
     Args:
         chain: The :class:`~kalibrot_pin.urdf.URDFChain` the calibration started from.
-        calibrated: The calibrated DH model (``chain.model``'s parametrisation).
+        calibrated: The calibrated DH model (``chain.model``'s parametrisation), the
+            :class:`~kalibrot_pin.urdf.URDFChain` of a calibrated URDF file, or None (the
+            nominal robot only: the second robot returned is None).
+        package_dirs: More directories resolving ``package://`` mesh paths (the chains'
+            own and their URDFs' folders are searched too).
 
     Returns:
-        Two ``(pinocchio.Model, visual GeometryModel)`` pairs: the original URDF and the
-        calibrated URDF (:func:`~kalibrot_pin.urdf.export.calibrated_urdf_text`), both built
-        from text (nothing is written). When the meshes cannot be loaded, the two DH models
-        instead (drawn as simple link geometry).
+        Two :class:`SceneRobot`: the original URDF and the calibrated one (for a DH model,
+        :func:`~kalibrot_pin.urdf.export.calibrated_urdf_text`, built from text: nothing is
+        written); the meshes are loaded once for both. When the URDF has no visual
+        geometry or its meshes cannot be found, the two DH models instead (drawn as
+        cylinders), with a :class:`~kalibrot_pin.exceptions.KalibrotWarning` that says so.
     """
     import dataclasses
+    import warnings
 
-    from kalibrot_pin.exceptions import URDFError
+    from kalibrot_pin.exceptions import KalibrotWarning, URDFError
     from kalibrot_pin.urdf import calibrated_urdf_text
 
+    if calibrated is None or isinstance(calibrated, DHModel):
+        cal_model = calibrated
+        cal_chain = None
+    else:
+        cal_model = calibrated.model
+        cal_chain = calibrated
     try:
-        cal_chain = dataclasses.replace(chain, urdf_text=calibrated_urdf_text(chain, calibrated))
-        pairs = []
-        for c in (chain, cal_chain):
-            model = c.pinocchio_model()
-            pairs.append((model, c.pinocchio_geometry(model)))
-    except (URDFError, OSError, RuntimeError, ValueError) as err:
-        logger.info("meshes unavailable (%s): drawing the DH models", err)
-        return chain.model, calibrated
-    return pairs[0], pairs[1]
+        import coal
+
+        if cal_chain is None and cal_model is not None:
+            text = calibrated_urdf_text(chain, cal_model)
+            cal_chain = dataclasses.replace(chain, urdf_text=text)
+        loader = coal.CachedMeshLoader()
+        dirs = [str(d) for d in package_dirs]
+        nominal = _scene_robot(chain, loader, dirs)
+        robots = (nominal, None if cal_chain is None else _scene_robot(cal_chain, loader, dirs))
+    except (ImportError, URDFError, OSError, RuntimeError, ValueError) as err:
+        warnings.warn(
+            f"meshes unavailable, drawing the robots as cylinders: {err}",
+            KalibrotWarning,
+            stacklevel=2,
+        )
+        return chain.model, cal_model
+    return robots

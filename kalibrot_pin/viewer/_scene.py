@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.files import write_text_atomic
+from kalibrot_pin.viewer._server import DEFAULT_HOST, ServerProcess, start_server
 from kalibrot_pin.viewer._style import RGBA, _hex, _import_meshcat
 
 
@@ -108,20 +109,45 @@ class CalibrationScene:
             sock.send_multipart([c.kind.encode("utf-8"), c.path.encode("utf-8"), c.data])
             sock.recv()
 
-    def serve(self, *, open: bool = False, zmq_url: str | None = None) -> LiveViewer:  # noqa: A002
+    def serve(
+        self,
+        *,
+        open: bool = False,  # noqa: A002
+        zmq_url: str | None = None,
+        host: str = DEFAULT_HOST,
+        port: int | None = None,
+    ) -> LiveViewer:
         """Start a meshcat server (or connect to ``zmq_url``) and show the scene there.
+
+        The server's web page listens on ``host`` only (loopback by default: meshcat's own
+        server listens on every interface) and the server exits with this process, even
+        when it is killed (SIGKILL, SIGHUP).
 
         Args:
             open: Open the page in the default web browser (False: only return the URL).
             zmq_url: Connect to a running ``meshcat-server`` instead of starting one.
+            host: Address of the web server: ``127.0.0.1`` (default), ``localhost``, an
+                address of this machine, or ``0.0.0.0`` / ``::`` for every interface
+                (anyone who can reach the machine sees the scene).
+            port: Web port (default: the first free one from 7000).
 
         Returns:
             A :class:`LiveViewer` (``.url``; call ``.close()`` or use it as a context manager).
+
+        Raises:
+            OSError: The server cannot listen on ``host`` / ``port``, or did not start.
         """
         meshcat = _import_meshcat()
-        with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL
-            vis = meshcat.Visualizer(zmq_url=zmq_url)
-        viewer = LiveViewer(visualizer=vis, url=str(vis.url()))
+        server = None if zmq_url is not None else start_server(host, port)
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL
+                vis = meshcat.Visualizer(zmq_url=zmq_url if server is None else server.zmq_url)
+        except BaseException:
+            if server is not None:
+                server.stop()
+            raise
+        url = str(vis.url()) if server is None else server.web_url
+        viewer = LiveViewer(visualizer=vis, url=url, server=server)
         try:
             self.replay(vis)
         except BaseException:
@@ -134,28 +160,26 @@ class CalibrationScene:
 
 @dataclass
 class LiveViewer:
-    """A running meshcat viewer: ``url`` to open in a browser, ``close()`` to stop the server."""
+    """A running meshcat viewer: ``url`` to open in a browser, ``close()`` to stop the server.
+
+    Attributes:
+        visualizer: The connected ``meshcat.Visualizer``.
+        url: The page's URL.
+        server: The server child this process started (None when connected to another
+            one through ``zmq_url``); ``server.process`` is its ``subprocess.Popen``.
+    """
 
     visualizer: Any
     url: str
+    server: ServerProcess | None = None
 
     def close(self) -> None:
         """Close the zmq socket and stop the server subprocess this process started (if any)."""
         window = self.visualizer.window
         with contextlib.suppress(Exception):
             window.zmq_socket.close(linger=0)
-        proc = getattr(window, "server_proc", None)
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except Exception:  # pragma: no cover - a stuck server
-                proc.kill()
-                proc.wait(timeout=5)
-        if proc is not None:
-            for stream in (proc.stdout, proc.stderr):
-                if stream is not None:
-                    stream.close()
+        if self.server is not None:
+            self.server.stop()
 
     def __enter__(self) -> LiveViewer:
         return self

@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -13,14 +14,16 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError, ModelError, OutputError
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.viewer._geometry import _robot_drawing, _spheres_mesh
+from kalibrot_pin.viewer._geometry import _planes_mesh, _robot_drawing, _spheres_mesh
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
 from kalibrot_pin.viewer._style import (
     CALIBRATED_COLOR,
     ERROR_COLOR,
+    FIXED_POINT_COLOR,
     MAX_SPHERES,
     MEASURED_COLOR,
     NOMINAL_COLOR,
+    PLANE_COLOR,
     PREDICTED_COLOR,
     RGBA,
     ROOT,
@@ -127,15 +130,10 @@ def show_calibration(
         ModelError: A robot of an unknown kind, a bad colour or measurement frame.
         DatasetError: Joint values or points of the wrong shape, or not finite.
     """
-    ncol = _check_rgba(nominal_color, "nominal_color")
-    ccol = _check_rgba(calibrated_color, "calibrated_color")
     Tm = _check_frame(measurement_frame, "measurement_frame")
-    if max_frames < 1:
-        raise ModelError(f"`max_frames` must be >= 1, got {max_frames}")
-    if not fps > 0:
-        raise ModelError(f"`fps` must be positive, got {fps}")
     if q is None and measured is not None and hasattr(measured, "q"):
         q = measured.q
+    joint_names = getattr(measured, "joint_names", None) if hasattr(measured, "q") else None
     meas = _as_points(measured, "measured")
     pred = _as_points(predicted, "predicted")
     qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
@@ -147,10 +145,95 @@ def show_calibration(
         raise DatasetError(
             f"`predicted` has shape {pred.shape} but `measured` has shape {meas.shape}"
         )
+
+    def world(arr: FloatArray) -> FloatArray:
+        return arr @ Tm[:3, :3].T + Tm[:3, 3]
+
+    overlay = _Overlay(
+        measured=None if meas is None else world(meas.reshape(-1, 3)),
+        predicted=None if pred is None else world(pred.reshape(-1, 3)),
+        current=None if meas is None else world(meas[:, 0]),
+        frame=Tm if (measurement_frame is not None or meas is not None) else None,
+    )
+    if meas is not None and pred is not None:
+        overlay.segments = np.stack([overlay.measured, overlay.predicted], axis=1)  # type: ignore[list-item]
+    return _build_scene(
+        nominal,
+        calibrated,
+        qa,
+        overlay,
+        joint_names=joint_names,
+        nominal_color=nominal_color,
+        calibrated_color=calibrated_color,
+        max_frames=max_frames,
+        fps=fps,
+        play=play,
+        frame_triads=frame_triads,
+        background=background,
+        camera=camera,
+        center_view=center_view,
+        grid=grid,
+        title=title,
+    )
+
+
+@dataclass
+class _Overlay:
+    """What is drawn besides the robots, in the robots' world frame [m].
+
+    ``measured`` / ``predicted``: points (N, 3); ``segments``: error segments (S, 2, 3);
+    ``fixed_points``: estimated fixed points (P, 3); ``planes``: (centre (3,), unit normal
+    (3,), half side [m]) each; ``current``: the point (M, 3) marked at each configuration;
+    ``frame``: ``T_world_sensor`` drawn as a triad.
+    """
+
+    measured: FloatArray | None = None
+    predicted: FloatArray | None = None
+    segments: FloatArray | None = None
+    fixed_points: FloatArray | None = None
+    planes: list[tuple[FloatArray, FloatArray, float]] = field(default_factory=list)
+    current: FloatArray | None = None
+    frame: FloatArray | None = None
+    labels: dict[str, str] = field(default_factory=dict)
+
+    def positions(self) -> list[FloatArray]:
+        """Every drawn point (for the view's centre and the camera)."""
+        out = [a for a in (self.measured, self.predicted, self.fixed_points) if a is not None]
+        out += [c[None, :] for c, _, _ in self.planes]
+        return [a for a in out if a.size]
+
+
+def _build_scene(
+    nominal: Any,
+    calibrated: Any | None,
+    qa: FloatArray | None,
+    overlay: _Overlay,
+    *,
+    joint_names: Sequence[str] | None,
+    nominal_color: Sequence[float],
+    calibrated_color: Sequence[float],
+    max_frames: int,
+    fps: float,
+    play: bool,
+    frame_triads: bool,
+    background: Sequence[float] | None,
+    camera: ArrayLike | None,
+    center_view: bool,
+    grid: bool,
+    title: str,
+) -> CalibrationScene:
+    """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``."""
+    ncol = _check_rgba(nominal_color, "nominal_color")
+    ccol = _check_rgba(calibrated_color, "calibrated_color")
+    if max_frames < 1:
+        raise ModelError(f"`max_frames` must be >= 1, got {max_frames}")
+    if not fps > 0:
+        raise ModelError(f"`fps` must be positive, got {fps}")
+    M = 1 if qa is None else qa.shape[0]
     frames_idx = np.unique(np.linspace(0, M - 1, min(M, max_frames)).round().astype(int))
     q_shown = None if qa is None else qa[frames_idx]
 
-    cache: dict[tuple[int, int], Any] = {}
+    cache: dict[tuple[Any, ...], Any] = {}
     robots = [("nominal", nominal, ncol)]
     if calibrated is not None:
         robots.append(("calibrated", calibrated, ccol))
@@ -166,7 +249,15 @@ def show_calibration(
         return MPath((*ROOT, *rel.split("/")))
 
     for root, robot, rgba in robots:
-        drawing = _robot_drawing(robot, q_shown, rgba, root, triads=frame_triads, cache=cache)
+        drawing = _robot_drawing(
+            robot,
+            q_shown,
+            rgba,
+            root,
+            triads=frame_triads,
+            cache=cache,
+            joint_names=joint_names,
+        )
         for rel, obj in drawing.objects.items():
             commands.append(_pack(SetObject(obj, path=mpath(f"{root}/{rel}")).lower()))
         for rel, poses in drawing.poses.items():
@@ -180,52 +271,59 @@ def show_calibration(
     if calibrated is not None:
         legend["calibrated"] = ccol
     scale = 0.01
-    if meas is not None or pred is not None:
-        ref = meas if meas is not None else pred
-        assert ref is not None
-        world = ref @ Tm[:3, :3].T + Tm[:3, 3]
-        extent = float(np.ptp(world.reshape(-1, 3), axis=0).max()) if world.size else 1.0
+    drawn = overlay.positions()
+    if drawn:
+        pts_all = np.concatenate(drawn)
+        extent = float(np.ptp(pts_all, axis=0).max()) if pts_all.shape[0] > 1 else 1.0
         scale = min(max(0.02 * extent, 0.006), 0.04)
-    for arr, name, rgba in (
-        (meas, "measured", MEASURED_COLOR),
-        (pred, "predicted", PREDICTED_COLOR),
+    labels = {
+        "measured": "measured points",
+        "predicted": "predicted points",
+        "fixed_points": "estimated fixed points",
+        "errors": "error segments",
+        "planes": "estimated planes",
+        **overlay.labels,
+    }
+    for arr, name, rgba, size in (
+        (overlay.measured, "measured", MEASURED_COLOR, 0.5),
+        (overlay.predicted, "predicted", PREDICTED_COLOR, 0.5),
+        (overlay.fixed_points, "fixed_points", FIXED_POINT_COLOR, 1.2),
     ):
-        if arr is None:
+        if arr is None or not arr.size:
             continue
-        world = arr.reshape(-1, 3) @ Tm[:3, :3].T + Tm[:3, 3]
-        if world.shape[0] <= MAX_SPHERES:
-            obj = mg.Mesh(_spheres_mesh(world, 0.5 * scale), _material(rgba))
+        if arr.shape[0] <= MAX_SPHERES:
+            obj = mg.Mesh(_spheres_mesh(arr, size * scale), _material(rgba))
         else:  # too many for meshes: screen-facing squares
-            colors = np.tile(np.array(rgba[:3], dtype=np.float32), (world.shape[0], 1))
+            colors = np.tile(np.array(rgba[:3], dtype=np.float32), (arr.shape[0], 1))
             obj = mg.Points(
-                mg.PointsGeometry(world.astype(np.float32).T, color=colors.T),
+                mg.PointsGeometry(arr.astype(np.float32).T, color=colors.T),
                 mg.PointsMaterial(size=scale, color=0xFFFFFF),
             )
         commands.append(_pack(SetObject(obj, path=mpath(f"measurements/{name}")).lower()))
-        legend[f"{name} points"] = rgba
-    if meas is not None and pred is not None:
-        seg = np.stack([meas.reshape(-1, 3), pred.reshape(-1, 3)], axis=1).reshape(-1, 3)
-        seg = (seg @ Tm[:3, :3].T + Tm[:3, 3]).astype(np.float32)
+        legend[labels[name]] = rgba
+    if overlay.planes:
+        obj = mg.Mesh(_planes_mesh(overlay.planes), _material(PLANE_COLOR))
+        commands.append(_pack(SetObject(obj, path=mpath("measurements/planes")).lower()))
+        legend[labels["planes"]] = PLANE_COLOR
+    if overlay.segments is not None and overlay.segments.size:
+        seg = overlay.segments.reshape(-1, 3).astype(np.float32)
         obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
         commands.append(_pack(SetObject(obj, path=mpath("measurements/errors")).lower()))
-        legend["error segments"] = ERROR_COLOR
-    if meas is not None and len(frames_idx) > 1:
-        current = meas[frames_idx, 0]
+        legend[labels["errors"]] = ERROR_COLOR
+    if overlay.current is not None and len(frames_idx) > 1:
         T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
-        T[:, :3, 3] = current @ Tm[:3, :3].T + Tm[:3, 3]
+        T[:, :3, 3] = overlay.current[frames_idx]
         p = mpath("measurements/current")
         commands.append(
             _pack(SetObject(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR), p).lower())
         )
         commands.append(_pack(SetTransform(T[0], p).lower()))
         tracks[p.lower()] = T
-    if measurement_frame is not None or meas is not None:
+    if overlay.frame is not None:
         p = mpath("measurements/frame")
         commands.append(_pack(SetObject(mg.triad(0.15), path=p).lower()))
-        commands.append(_pack(SetTransform(Tm, p).lower()))
-    positions = [P[:, :3, 3] for P in all_poses]
-    if meas is not None:
-        positions.append(meas.reshape(-1, 3) @ Tm[:3, :3].T + Tm[:3, 3])
+        commands.append(_pack(SetTransform(overlay.frame, p).lower()))
+    positions = [P[:, :3, 3] for P in all_poses] + drawn
     pts = np.concatenate(positions)
     # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
     # the middle of what is drawn sits there. `scene_shift` is reported in the docs.
@@ -321,11 +419,16 @@ def start_viewer(
     *,
     open: bool = False,  # noqa: A002
     zmq_url: str | None = None,
+    host: str = "127.0.0.1",
+    port: int | None = None,
     **options: Any,
 ) -> LiveViewer:
     """Show :func:`show_calibration`'s scene (same options) in a live meshcat server.
 
-    Never opens a browser unless ``open`` is True. Returns a :class:`LiveViewer`: its
-    ``url`` to visit, and ``close()`` (or a ``with`` block) to stop the server subprocess.
+    Never opens a browser unless ``open`` is True. The page listens on ``host`` only
+    (loopback by default) and the server exits with this process (see
+    :meth:`CalibrationScene.serve`). Returns a :class:`LiveViewer`: its ``url`` to visit,
+    and ``close()`` (or a ``with`` block) to stop the server subprocess.
     """
-    return show_calibration(nominal, calibrated, **options).serve(open=open, zmq_url=zmq_url)
+    scene = show_calibration(nominal, calibrated, **options)
+    return scene.serve(open=open, zmq_url=zmq_url, host=host, port=port)

@@ -16,6 +16,8 @@ CALIBRATED_COLOR: RGBA = (1.0, 0.5, 0.05, 1.0)
 MEASURED_COLOR: RGBA = (0.1, 0.7, 0.2, 1.0)
 PREDICTED_COLOR: RGBA = (0.6, 0.2, 0.8, 1.0)
 ERROR_COLOR: RGBA = (0.85, 0.1, 0.1, 1.0)
+FIXED_POINT_COLOR: RGBA = (0.1, 0.35, 0.85, 1.0)
+PLANE_COLOR: RGBA = (0.3, 0.55, 0.9, 0.35)
 ROOT = ("meshcat",)
 MAX_SPHERES = 5000
 _INSTALL_HINT = "the 3-D view needs meshcat: pip install 'meshcat>=0.3.2'"

@@ -1,0 +1,265 @@
+"""The scene of a calibration result on data: everything in the robot's frame.
+
+:func:`calibration_scene` draws, in the URDF root frame (the DH world frame, where the
+robots stand):
+
+- sensor rows: the measured points brought into the root frame,
+  ``inv(measurement_frame) · p_sensor``, the points the calibrated model predicts,
+  ``FK_root_tip(q) · markers[k]``, and a red segment from each measured point to its
+  prediction;
+- fixed-point rows (a ``point`` label): the predicted ball centres ``FK · markers[0]``, the
+  estimated fixed points (``points``), and a segment from each centre to its point;
+- plane rows (a ``plane`` label): the predicted contacts, the estimated planes as square
+  patches around the contacts, and a segment from each contact to the plane.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from kalibrot_pin.exceptions import DatasetError, KalibrotWarning, ModelError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import DHModel, forward_kinematics
+from kalibrot_pin.viewer._scene import CalibrationScene
+from kalibrot_pin.viewer._show import _build_scene, _check_frame, _Overlay
+from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
+
+FloatArray = NDArray[np.float64]
+
+_DISPLAY = {
+    "nominal_color": NOMINAL_COLOR,
+    "calibrated_color": CALIBRATED_COLOR,
+    "max_frames": 60,
+    "fps": 2.0,
+    "play": False,
+    "frame_triads": True,
+    "background": (1.0, 1.0, 1.0),
+    "camera": None,
+    "center_view": True,
+    "grid": False,
+    "title": "kalibrot-pin calibration",
+}
+"""The display options of :func:`show_calibration`, with their defaults."""
+
+
+def _rigid(T: ArrayLike, name: str) -> FloatArray:
+    return _check_frame(T, name)
+
+
+@dataclass(frozen=True, eq=False)
+class CalibratedSetup:
+    """What a scene needs of a calibration besides the robots (immutable).
+
+    Attributes:
+        model: The calibrated DH model; its world frame is the URDF root (the robots'
+            world frame in the scene).
+        measurement_frame: ``T_sensor_root`` (4, 4): the pose of the URDF root in the
+            sensor's frame, as in ``RESULT.json`` (identity: points given in the root frame).
+        markers: Marker poses ``T_tip_marker`` (4, 4) each, in the data's marker order.
+        points: Estimated fixed points by label, (3,) each [m], in the root frame.
+        planes: Estimated planes by label, ``(normal (3,), offset [m])``: the plane
+            ``normal · p = offset`` in the root frame.
+    """
+
+    model: DHModel
+    measurement_frame: FloatArray = field(default_factory=lambda: np.eye(4))
+    markers: tuple[FloatArray, ...] = field(default_factory=lambda: (np.eye(4),))
+    points: Mapping[str, FloatArray] = field(default_factory=dict)
+    planes: Mapping[str, tuple[FloatArray, float]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.model, DHModel):
+            raise ModelError(f"`model` must be a DHModel, got {type(self.model).__name__}")
+        frame = _rigid(self.measurement_frame, "measurement_frame")
+        markers = tuple(_rigid(m, f"markers[{k}]") for k, m in enumerate(self.markers))
+        if not markers:
+            raise ModelError("`markers` must hold at least one marker pose")
+        points = {}
+        for label, p in self.points.items():
+            arr = np.asarray(p, dtype=float).reshape(-1)
+            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+                raise ModelError(f"`points[{label!r}]` must be a finite (3,) position [m]")
+            points[str(label)] = arr
+        planes = {}
+        for label, pl in self.planes.items():
+            try:
+                normal, offset = pl
+                n = np.asarray(normal, dtype=float).reshape(-1)
+                d = float(offset)
+            except (TypeError, ValueError) as err:
+                raise ModelError(
+                    f"`planes[{label!r}]` must be (normal (3,), offset): {err}"
+                ) from err
+            norm = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+            if not (norm > 0 and np.isfinite(norm) and np.isfinite(d)):
+                raise ModelError(f"`planes[{label!r}]`: the normal must be a finite non-zero (3,)")
+            planes[str(label)] = (n / norm, d / norm)
+        object.__setattr__(self, "measurement_frame", frame)
+        object.__setattr__(self, "markers", markers)
+        object.__setattr__(self, "points", points)
+        object.__setattr__(self, "planes", planes)
+
+    @classmethod
+    def from_result(cls, result: Any) -> CalibratedSetup:
+        """The set-up of a :class:`~kalibrot_pin.results.CalibrationResult`.
+
+        Its ``model``, ``measurement_frame`` and ``markers``, and the fixed points and planes
+        of its ``to_dict()`` (the ``points`` and ``planes`` of ``RESULT.json``).
+        """
+        for attr in ("model", "measurement_frame", "markers"):
+            if not hasattr(result, attr):
+                raise ModelError(
+                    "`result` must be a CalibrationResult or a CalibratedSetup, got "
+                    f"{type(result).__name__} (no `{attr}`)"
+                )
+        payload = result.to_dict() if hasattr(result, "to_dict") else {}
+        points = {k: v["xyz"] for k, v in (payload.get("points") or {}).items()}
+        planes = {k: (v["normal"], v["offset"]) for k, v in (payload.get("planes") or {}).items()}
+        return cls(
+            model=result.model,
+            measurement_frame=np.asarray(result.measurement_frame, dtype=float),
+            markers=tuple(np.asarray(m, dtype=float) for m in result.markers),
+            points=points,
+            planes=planes,
+        )
+
+
+def _labels(data: Any, column: str) -> NDArray[np.str_]:
+    lab = data.label(column)
+    return np.full(data.n_samples, "", dtype=object) if lab is None else lab.astype(object)
+
+
+def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
+    """Measured / predicted points, segments, fixed points and planes, in the root frame."""
+    fk = forward_kinematics(setup.model, data.q).transforms()  # (M, 4, 4) T_root_tip
+    mk = np.stack(setup.markers)[:, :, 3]  # (K, 4) marker origins in the tip frame
+    predicted = np.einsum("mij,kj->mki", fk, mk)[:, :, :3]  # (M, K, 3)
+    T_root_sensor = se3.inverse(setup.measurement_frame)
+    fixed, plane = _labels(data, "point"), _labels(data, "plane")
+    sensor = _labels(data, "sensor")
+    contact = (fixed != "") | (plane != "")
+    rows = data.sensor_rows & ~contact & (data.n_markers > 0)
+    other = rows & (sensor != "")
+    if np.any(other):
+        names = sorted(set(sensor[other]))
+        warnings.warn(
+            f"{data.source or 'data'}: rows of sensor(s) {', '.join(names)} are not drawn "
+            "(the result holds the frame of the default sensor only)",
+            KalibrotWarning,
+            stacklevel=3,
+        )
+        rows &= ~other
+    K = data.n_markers
+    if np.any(rows) and K != len(setup.markers):
+        raise DatasetError(
+            f"{data.source or 'data'} has {K} markers but the result has {len(setup.markers)}"
+        )
+    out = _Overlay()
+    current = predicted[:, 0].copy()
+    meas_parts, pred_parts, seg_parts = [], [], []
+    if np.any(rows):
+        meas = data.points[rows].reshape(-1, 3) @ T_root_sensor[:3, :3].T + T_root_sensor[:3, 3]
+        pred = predicted[rows, :K].reshape(-1, 3)
+        meas_parts.append(meas)
+        pred_parts.append(pred)
+        seg_parts.append(np.stack([meas, pred], axis=1))
+        current[rows] = meas.reshape(-1, K, 3)[:, 0]
+        out.frame = T_root_sensor
+    ball = fixed != ""
+    if np.any(ball):
+        centres = predicted[ball, 0]
+        pred_parts.append(centres)
+        known = np.array([lab in setup.points for lab in fixed[ball]])
+        if np.any(known):
+            targets = np.array([setup.points[lab] for lab in fixed[ball][known]])
+            seg_parts.append(np.stack([centres[known], targets], axis=1))
+        out.fixed_points = np.array([setup.points[k] for k in sorted(setup.points)]).reshape(-1, 3)
+    touch = plane != ""
+    if np.any(touch):
+        contacts = predicted[touch, 0]
+        pred_parts.append(contacts)
+        for lab in sorted(set(plane[touch])):
+            if lab not in setup.planes:
+                continue
+            n, d = setup.planes[lab]
+            c = contacts[plane[touch] == lab]
+            feet = c - np.outer(c @ n - d, n)
+            seg_parts.append(np.stack([c, feet], axis=1))
+            centre = feet.mean(axis=0)
+            half = max(1.15 * float(np.max(np.abs(feet - centre))), 0.05)
+            out.planes.append((centre, n, half))
+    if meas_parts:
+        out.measured = np.concatenate(meas_parts)
+    if pred_parts:
+        out.predicted = np.concatenate(pred_parts)
+    if seg_parts:
+        out.segments = np.concatenate(seg_parts)
+    if not np.any(rows):
+        kind = "ball centres" if np.any(ball) and not np.any(touch) else "contacts"
+        if np.any(ball) and np.any(touch):
+            kind = "points"
+        out.labels["predicted"] = f"predicted {kind}"
+    out.current = current if (np.any(rows) or np.any(contact)) else None
+    return out
+
+
+def calibration_scene(
+    nominal: Any,
+    calibrated: Any | None,
+    result: Any,
+    data: Any | None = None,
+    **options: Any,
+) -> CalibrationScene:
+    """The scene of a calibration result on data, in the robot's (URDF root) frame.
+
+    The robots step through the configurations of ``data``; the measured points are brought
+    into the robot's frame with the result's measurement frame, next to the calibrated
+    model's predictions and the error segments between them; fixed points and planes are
+    drawn with the predicted ball centres and contacts (see the module's docstring).
+
+    Args:
+        nominal: The nominal robot (a :class:`SceneRobot` from :func:`urdf_scene_robots`
+            draws the URDF's meshes, a :class:`~kalibrot_pin.model.DHModel` cylinders; any
+            robot :func:`show_calibration` takes).
+        calibrated: The calibrated robot (same kinds), or None for ``result``'s DH model.
+        result: A :class:`~kalibrot_pin.results.CalibrationResult` or a
+            :class:`CalibratedSetup` (e.g. from a ``RESULT.json``).
+        data: A :class:`~kalibrot_pin.data.MeasurementSet` whose joints are the model's
+            (None: the robots at zero, no points).
+        **options: The display options of :func:`show_calibration` (``max_frames``,
+            ``fps``, ``play``, ``camera``, ``title``, colours, ...).
+
+    Returns:
+        A :class:`CalibrationScene`.
+
+    Raises:
+        ModelError: A bad robot, result or option.
+        DatasetError: Data whose joints or markers are not the result's.
+    """
+    unknown = sorted(set(options) - set(_DISPLAY))
+    if unknown:
+        raise ModelError(
+            f"unknown option(s) {', '.join(unknown)}; expected some of {', '.join(_DISPLAY)}"
+        )
+    setup = result if isinstance(result, CalibratedSetup) else CalibratedSetup.from_result(result)
+    if calibrated is None:
+        calibrated = setup.model
+    display = {**_DISPLAY, **options}
+    if data is None:
+        return _build_scene(nominal, calibrated, None, _Overlay(), joint_names=None, **display)
+    names = tuple(setup.model.joint_names)
+    if tuple(data.joint_names) != names:
+        if sorted(data.joint_names) != sorted(names):
+            raise DatasetError(
+                f"{data.source or 'data'}: joints {list(data.joint_names)} are not the "
+                f"result's {list(names)}"
+            )
+        data = data.reorder_joints(names)
+    overlay = _overlay(setup, data)
+    return _build_scene(nominal, calibrated, data.q, overlay, joint_names=names, **display)
