@@ -95,14 +95,23 @@ def show_calibration(
 ) -> CalibrationScene:
     """Build the scene of a calibration: two robots, measured and predicted points.
 
+    Points are given in the measurement frame and placed with ``measurement_frame``; for a
+    calibration result on data, :func:`calibration_scene` does that from the result.
+
     Args:
-        nominal: The nominal robot: a :class:`DHModel`, a ``(pinocchio.Model,
-            pinocchio.GeometryModel)`` pair or an object with ``model`` / ``visual_model``.
+        nominal: The nominal robot: a :class:`DHModel`, a :class:`SceneRobot` (a URDF's
+            meshes and the chain's joints, from :func:`urdf_scene_robots`), a
+            ``(pinocchio.Model, pinocchio.GeometryModel)`` pair or an object with ``model`` /
+            ``visual_model``.
         calibrated: The calibrated robot (same kinds), or None to show only ``nominal``.
-        q: Joint values, shape (M, n) or (n,) [rad, m]. For a Pinocchio model with more
-            configuration entries (``nq``, e.g. Panda's fingers) the missing trailing ones
-            take their neutral values. Default: ``measured.q`` if ``measured`` is a
-            :class:`~kalibrot_pin.data.measurements.MeasurementSet`, else the zero configuration.
+        q: Joint values, shape (M, n) or (n,) [rad, m]. A :class:`SceneRobot` puts them on
+            its chain's joints (continuous joints as ``(cos, sin)``, the other joints at
+            their neutral values); so does a Pinocchio pair when ``measured`` is a
+            ``MeasurementSet`` (its ``joint_names``). Otherwise a ``q`` of ``nq`` columns is
+            a Pinocchio configuration, and a shorter one holds the model's first joints
+            (e.g. Panda's 7 arm joints; the fingers neutral). Default: ``measured.q`` if
+            ``measured`` is a :class:`~kalibrot_pin.data.measurements.MeasurementSet`, else
+            the zero configuration.
         measured: Measured points in the measurement frame, shape (M, K, 3) or (M, 3) [m],
             or a ``MeasurementSet`` (its ``points``).
         predicted: Points the calibrated model predicts, same shape as ``measured`` [m], in
