@@ -283,7 +283,7 @@ def test_live_view_serves_on_loopback_only_and_stops_on_sigterm():
         assert {a for a, _ in addresses} == {"127.0.0.1"}, addresses
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
-        assert "Traceback" not in proc.stderr.read()
+        assert proc.stderr.read() == ""  # no traceback, no warning (e.g. an unclosed socket)
         assert processes.wait_gone(server) and processes.wait_closed(port)
     finally:
         _cleanup(proc, server)
@@ -317,8 +317,11 @@ def test_live_view_host_opts_out_of_loopback_with_a_warning():
         assert ("0.0.0.0", port) in processes.listening(server)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=30) == 0
-        err = proc.stderr.read()
-        assert "kalibrot-pin: warning: --host 0.0.0.0: the viewer listens on every interface" in err
+        err = proc.stderr.read().splitlines()
+        assert len(err) == 1, err
+        assert err[0].startswith(
+            "kalibrot-pin: warning: --host 0.0.0.0: the viewer listens on every interface"
+        )
     finally:
         _cleanup(proc, server)
 

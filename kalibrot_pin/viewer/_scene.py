@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import base64
 import contextlib
+import gc
 import html as html_lib
 import io
 import os
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -140,8 +142,12 @@ class CalibrationScene:
         meshcat = _import_meshcat()
         server = None if zmq_url is not None else start_server(host, port)
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL
+            # meshcat prints the URL, and drops (unclosed) its first zmq socket when it
+            # connects to a running server: neither is for our users
+            with contextlib.redirect_stdout(io.StringIO()), warnings.catch_warnings():
+                warnings.simplefilter("ignore", ResourceWarning)
                 vis = meshcat.Visualizer(zmq_url=zmq_url if server is None else server.zmq_url)
+                gc.collect()  # the dropped socket's warning comes when it is collected
         except BaseException:
             if server is not None:
                 server.stop()
