@@ -607,6 +607,15 @@ def test_kinova_scene_robot_sits_where_the_dh_model_puts_it():
         tips = _drawn_tips(scene, SimpleNamespace(model=pair[0], visual_model=pair[1]),
                            root, chain.tip_link)  # fmt: skip
         np.testing.assert_allclose(tips, forward_kinematics(model, q).transforms(), atol=1e-9)
+    # a bare Pinocchio pair takes the joints' names from a MeasurementSet
+    pair = (cal_robot.model, cal_robot.visual_model)
+    data = MeasurementSet(q, chain.joint_names, forward_kinematics(calibrated, q).positions)
+    scene = show_calibration(pair, measured=data)
+    from types import SimpleNamespace
+
+    tips = _drawn_tips(scene, SimpleNamespace(model=pair[0], visual_model=pair[1]),
+                       "nominal", chain.tip_link)  # fmt: skip
+    np.testing.assert_allclose(tips, forward_kinematics(calibrated, q).transforms(), atol=1e-9)
 
 
 def test_urdf_without_meshes_falls_back_to_cylinders_and_says_so():

@@ -348,6 +348,8 @@ def _robot_drawing(
     pair = _as_pinocchio_pair(robot, label)
     if isinstance(robot, SceneRobot):
         joint_names = robot.joint_names
+    elif joint_names is not None and not all(pair[0].existJointName(n) for n in joint_names):
+        joint_names = None  # the data's names are not this model's: columns by position
     if q is None:
         qa = np.zeros((1, len(joint_names))) if joint_names is not None else np.zeros((1, 0))
     else:
