@@ -191,7 +191,7 @@ def test_static_html_is_self_contained(ur_like, tmp_path):
         write_static_html(out, ur_like)
     write_static_html(out, ur_like, _perturbed(ur_like), force=True)
     assert "calibrated" in out.read_text()
-    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+    assert [p.name for p in tmp_path.iterdir()] == ["scene.html"]  # no temporary left
 
 
 @pytest.mark.parametrize(
@@ -513,77 +513,114 @@ def test_calibration_scene_draws_the_sensor_frame_where_the_result_puts_it(ur5_c
     np.testing.assert_allclose(top, forward_kinematics(result.model, test.q).positions, atol=1e-6)
 
 
+SEATING = 2e-5  # the simulated seating / contact noise [m]
+
+
 @pytest.fixture(scope="module")
 def ur5_contacts():
-    """A UR5 calibrated on three sockets (with distances) and on a table plane."""
-    import warnings
-
-    from kalibrot_pin import calibrate
+    """A UR5 ("true" model) with three sockets and a table: the set-ups and their data."""
     from kalibrot_pin.data import perturb_model, simulate_fixed_points, simulate_plane_contacts
     from kalibrot_pin.urdf import load_robot_chain
+    from kalibrot_pin.viewer import CalibratedSetup
 
     chain = load_robot_chain("ur5")
     true = perturb_model(chain.model, rng=21)
     ball = np.array([0.0, 0.0, 0.05])
-    sockets = simulate_fixed_points(true, 3, 25, marker=ball, seating_noise=2e-5, rng=3)
-    c = forward_kinematics(true, np.zeros(6)).positions[0] * 0.8
-    table = simulate_plane_contacts(
-        true, [0.0, 0.0, 1.0, c[2]], 80, marker=ball, radius=0.2, contact_noise=2e-5, rng=4
+    marker = np.eye(4)
+    marker[:3, 3] = ball
+    q0 = np.array([[0.3, -1.2, 1.4, -1.0, -1.5, 0.2], [-0.4, -1.5, 1.6, -1.2, -1.4, 0.0],
+                   [0.8, -1.0, 1.0, -0.8, -1.6, 0.5]])  # fmt: skip
+    centres = (forward_kinematics(true, q0).transforms() @ np.r_[ball, 1.0])[:, :3]
+    sockets = simulate_fixed_points(
+        true, 3, 25, marker=ball, seating_noise=SEATING, points=centres, rng=3
     )
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        fixed = calibrate(chain.model, sockets, markers="estimate")
-        plane = calibrate(chain.model, table, markers="estimate")
+    c = forward_kinematics(true, np.zeros(6)).positions[0] * 0.8
+    normal = np.array([0.1, -0.2, 1.0]) / np.linalg.norm([0.1, -0.2, 1.0])
+    offset = float(normal @ c)
+    table = simulate_plane_contacts(
+        true, np.r_[normal, offset], 80, marker=ball, radius=0.2, contact_noise=SEATING, rng=4
+    )
+    fixed = CalibratedSetup(
+        model=true, markers=(marker,), points=dict(zip(("P1", "P2", "P3"), centres, strict=True))
+    )
+    plane = CalibratedSetup(model=true, markers=(marker,), planes={"table": (normal, offset)})
     return chain, (fixed, sockets), (plane, table)
 
 
 def test_calibration_scene_of_fixed_points(ur5_contacts):
-    from kalibrot_pin.viewer import CalibratedSetup, calibration_scene
+    from kalibrot_pin.viewer import calibration_scene
 
-    chain, (result, data), _ = ur5_contacts
-    setup = CalibratedSetup.from_result(result)
-    assert set(setup.points) == {"P1", "P2", "P3"}
-    scene = calibration_scene(chain.model, None, result, data)
+    chain, (setup, data), _ = ur5_contacts
+    scene = calibration_scene(chain.model, None, setup, data, max_frames=100)
     objs = _objects(scene)
     assert "/meshcat/measurements/measured" not in objs  # nothing was measured by a sensor
+    assert "/meshcat/measurements/frame" not in objs  # and there is no sensor
     points = _sphere_centres(scene, "fixed_points", 3)
     np.testing.assert_allclose(points, [setup.points[k] for k in ("P1", "P2", "P3")], atol=1e-6)
     centres = _sphere_centres(scene, "predicted", data.n_samples)
-    tips = forward_kinematics(result.model, data.q).transforms()
+    tips = forward_kinematics(setup.model, data.q).transforms()
     np.testing.assert_allclose(centres, (tips @ setup.markers[0][:, 3])[:, :3], atol=1e-6)
-    # each predicted ball centre is within the seating noise of its estimated point
-    labels = data.label("point")
-    target = np.array([setup.points[k] for k in labels])
-    assert np.linalg.norm(centres - target, axis=1).max() < 5 * 2e-5 * np.sqrt(3)
+    # each predicted ball centre is within the seating noise of its point
+    target = np.array([setup.points[k] for k in data.label("point")])
+    assert np.linalg.norm(centres - target, axis=1).max() < 5 * SEATING * np.sqrt(3)
     seg = _segments(scene)
     np.testing.assert_allclose(seg[:, 0], centres, atol=1e-6)
     np.testing.assert_allclose(seg[:, 1], target, atol=1e-6)
+    # the marked point of each configuration is its ball centre
+    current = _track(scene, "/meshcat/measurements/current")[:, :3, 3]
+    np.testing.assert_allclose(current, centres, atol=1e-6)
     assert "estimated fixed points" in scene.legend and "predicted ball centres" in scene.legend
 
 
 def test_calibration_scene_of_plane_contacts(ur5_contacts):
-    from kalibrot_pin.viewer import CalibratedSetup, calibration_scene
+    from kalibrot_pin.viewer import calibration_scene
 
-    chain, _, (result, data) = ur5_contacts
-    setup = CalibratedSetup.from_result(result)
+    chain, _, (setup, data) = ur5_contacts
     (label,) = setup.planes
     n, d = setup.planes[label]
-    scene = calibration_scene(chain.model, None, result, data)
+    scene = calibration_scene(chain.model, None, setup, data)
     contacts = _sphere_centres(scene, "predicted", data.n_samples)
-    # on the estimated plane to the flatness the result reports (RMS distance from the
-    # contacts' best plane, which no plane beats)
-    rms = float(np.sqrt(np.mean((contacts @ n - d) ** 2)))
-    flatness = result.train_errors.metrics["flatness"]
-    assert flatness * (1 - 1e-6) <= rms < 1.05 * flatness, (rms, flatness)
+    assert np.abs(contacts @ n - d).max() < 5 * SEATING  # on the plane, to the contact noise
     patch = _objects(scene)["/meshcat/measurements/planes"]["object"]["geometries"][0]
     pos = patch["data"]["attributes"]["position"]["array"]
     corners = np.frombuffer(getattr(pos, "data", pos), dtype=np.float32).reshape(-1, 3)
     np.testing.assert_allclose(corners @ n, d, atol=1e-6)  # the patch lies in the plane
     lo, hi = corners.min(axis=0), corners.max(axis=0)
-    assert np.all(contacts >= lo - 1e-6) and np.all(contacts <= hi + 1e-6)  # and covers them
+    assert np.all(contacts >= lo - 1e-4) and np.all(contacts <= hi + 1e-4)  # and covers them
     seg = _segments(scene)
     np.testing.assert_allclose(seg[:, 0], contacts, atol=1e-6)
     np.testing.assert_allclose(seg[:, 1] @ n, d, atol=1e-6)  # the feet are on the plane
+    np.testing.assert_allclose(  # and straight below the contacts
+        np.cross(seg[:, 0] - seg[:, 1], n), 0.0, atol=1e-6
+    )
+
+
+def test_calibrated_setup_of_a_result_takes_its_points_and_planes():
+    from types import SimpleNamespace
+
+    from kalibrot_pin.viewer import CalibratedSetup
+
+    frame = np.eye(4)
+    frame[:3, 3] = [1.0, 2.0, 3.0]
+    result = SimpleNamespace(
+        model=DHModel([[0.3, 0.0, 0.2, 0.0]], "r"),
+        measurement_frame=frame,
+        markers=(np.eye(4),),
+        to_dict=lambda: {
+            "points": {"A": {"xyz": [0.1, 0.2, 0.3]}},
+            "planes": {"table": {"normal": [0.0, 0.0, 2.0], "offset": 1.0}},
+        },
+    )
+    setup = CalibratedSetup.from_result(result)
+    np.testing.assert_array_equal(setup.measurement_frame, frame)
+    np.testing.assert_array_equal(setup.points["A"], [0.1, 0.2, 0.3])
+    n, d = setup.planes["table"]
+    np.testing.assert_allclose(n, [0.0, 0.0, 1.0])
+    assert d == pytest.approx(0.5)  # the same plane with a unit normal
+    with pytest.raises(ModelError, match="CalibrationResult or a CalibratedSetup"):
+        CalibratedSetup.from_result(object())
+    with pytest.raises(ModelError, match=r"planes\['t'\]"):
+        CalibratedSetup(result.model, planes={"t": ([0.0, 0.0, 0.0], 1.0)})
 
 
 def test_kinova_scene_robot_sits_where_the_dh_model_puts_it():

@@ -21,7 +21,6 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
-    _check_output,
     _load_robot,
     _read_data,
     _require_file,
@@ -41,6 +40,7 @@ from kalibrot_pin.cli._evaluate import (
     _Saved,
 )
 from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.files import OutputTransaction
 
 DEFAULT_HOST = "127.0.0.1"
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
@@ -184,6 +184,11 @@ def _sample_q(model: Any) -> Any:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
+    with OutputTransaction(force=args.force, hint="--force") as tx:
+        return _view(args, tx)
+
+
+def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     saved = None
     points: dict[str, Any] = {}
     planes: dict[str, Any] = {}
@@ -205,8 +210,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
         args.convention = args.convention or "standard"
         robot = _load_robot(args)
     if args.html is not None:
-        inputs = [*robot.inputs, args.calibrated, args.data, args.result]
-        _check_output(args.html, [p for p in inputs if p is not None], args.force, "--html")
+        chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+        tx.add_inputs([*robot.inputs, chain_urdf, args.calibrated, args.data, args.result])
+        tx.add_file(args.html, label="--html")
+        tx.reserve()  # before the scene is built
     from kalibrot_pin import viewer
 
     cal_chain = _calibrated_chain(args, robot) if args.calibrated is not None else None
@@ -261,7 +268,8 @@ def _cmd_view(args: argparse.Namespace) -> int:
                 )
         scene = viewer.show_calibration(nominal, calibrated, **options)
     if args.html is not None:
-        scene.write_html(args.html, force=args.force)
+        scene.write_html(args.html, transaction=tx)
+        tx.commit()
         print(f"wrote {args.html}")
         return 0
     return _serve(scene, args)
