@@ -109,11 +109,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _load_result_json(path: Path) -> Any:
     """The decoded JSON of ``--result`` (the one place RESULT.json is read)."""
     _require_file(path, "--result")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, RecursionError, ValueError) as err:
-        # ValueError: json.JSONDecodeError and the integer-digits limit
-        raise ProblemError(f"--result {path}: not a readable JSON file ({err})") from err
+    from kalibrot_pin.data import read_json  # strict: duplicate keys, NaN, depth, huge integers
+
+    return read_json(path, "--result", error=ProblemError)
 
 
 # ------------------------------------------------------------------------ RESULT.json
