@@ -16,6 +16,7 @@ Reading and writing the CSV format lives in :mod:`kalibrot_pin.data.csv`.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -23,6 +24,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import split_table
 
 FloatArray = NDArray[np.float64]
 
@@ -34,6 +37,15 @@ def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
 @dataclass(frozen=True, eq=False)
 class MeasurementSet:
     """Joint values and measurements of M configurations (immutable).
+
+    ``q``, ``points`` and ``rotations`` may be given as tables (pandas ``DataFrame`` s or
+    alike: :func:`kalibrot_pin.model.split_table`), read by their column names: ``q``'s
+    columns are matched to ``joint_names`` (any order); ``points``' columns are ``x, y, z``
+    (one marker) or ``x1, y1, z1, x2, ...``; ``rotations``' columns are a quaternion
+    ``qx, qy, qz, qw`` or roll-pitch-yaw angles ``phix, phiy, phiz`` [rad] (Pinocchio's
+    ``R = Rz Ry Rx``). Other columns are left out; a table whose names are not these is
+    refused (:class:`~kalibrot_pin.exceptions.DatasetError`), and a table with the default
+    labels ``0 .. C-1`` is read by position.
 
     Attributes:
         q: Joint values, shape (M, n) [rad, or m for prismatic joints].
@@ -63,21 +75,21 @@ class MeasurementSet:
 
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
-        q = np.array(self.q, dtype=float)
+        names = tuple(str(s) for s in self.joint_names)
+        q = np.array(_joint_table(self.q, names, where), dtype=float)
         if q.ndim != 2:
             raise DatasetError(f"`q`{where} must have shape (M, n), got {q.shape}")
         M, n = q.shape
-        names = tuple(str(s) for s in self.joint_names)
         if len(names) != n:
             raise DatasetError(f"`joint_names`{where} has {len(names)} names for {n} joint columns")
-        pts = np.array(self.points, dtype=float)
+        pts = np.array(_point_table(self.points, where), dtype=float)
         if pts.ndim == 2 and pts.shape[1] == 3:
             pts = pts[:, None, :]
         if pts.ndim != 3 or pts.shape[0] != M or pts.shape[2] != 3:
             raise DatasetError(f"`points`{where} must have shape ({M}, K, 3), got {pts.shape}")
         rot = None
         if self.rotations is not None:
-            rot = np.array(self.rotations, dtype=float)
+            rot = np.array(_rotation_table(self.rotations, where), dtype=float)
             if rot.shape != (M, 3, 3):
                 raise DatasetError(
                     f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}"
@@ -234,6 +246,102 @@ class MeasurementSet:
 
 LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
 """The label columns a measurement set may carry."""
+
+_POINT_NAME = re.compile(r"^([xyz])(\d*)$")
+_QUAT_NAME = re.compile(r"^q([xyzw])(1?)$")
+_RPY_NAME = re.compile(r"^phi([xyz])(1?)$")
+_QUATERNION_TOLERANCE = 1e-3
+
+
+def _joint_table(q: object, joint_names: tuple[str, ...], where: str) -> object:
+    """Joint values of a table (``DataFrame``) in the order of ``joint_names``, by name."""
+    table = split_table(q)
+    if table is None:
+        return q
+    values, names = table
+    if names is None:
+        return values
+    missing = [j for j in joint_names if j not in names]
+    twice = sorted({j for j in joint_names if names.count(j) > 1})
+    if missing or twice:
+        what = f"name {twice} twice" if twice and not missing else f"lack {missing}"
+        raise DatasetError(
+            f"`q`{where}: the table's columns {names} {what}; expected one column per joint "
+            f"named as `joint_names` {list(joint_names)} (in any order), or plain numbers "
+            "(`q.to_numpy()`) in the order of `joint_names`"
+        )
+    return values[..., [names.index(j) for j in joint_names]]
+
+
+def _point_table(points: object, where: str) -> object:
+    """Points (M, K, 3) of a table by its column names ``x, y, z`` or ``x1, y1, z1, x2, ...``."""
+    table = split_table(points)
+    if table is None:
+        return points
+    values, names = table
+    if names is None:
+        return values
+    groups: dict[int | None, dict[str, int]] = {}
+    for j, c in enumerate(names):
+        m = _POINT_NAME.match(c)
+        if m:
+            groups.setdefault(int(m.group(2)) if m.group(2) else None, {})[m.group(1)] = j
+    expected = "expected x, y, z (one marker) or x1, y1, z1, x2, y2, z2, ... (in any order)"
+    if not groups:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} name no point; {expected}"
+        )
+    numbers = sorted(k for k in groups if k is not None)
+    if None in groups and numbers:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} mix x, y, z with numbered markers; "
+            + expected
+        )
+    if numbers and numbers != list(range(1, len(numbers) + 1)):
+        raise DatasetError(
+            f"`points`{where}: the table's markers are numbered {numbers}; expected consecutive "
+            "numbers from 1 (x1, y1, z1, x2, ...)"
+        )
+    cols: list[int] = []
+    for key in [None] if None in groups else numbers:
+        suffix = "" if key is None else str(key)
+        missing = [f"{a}{suffix}" for a in "xyz" if a not in groups[key]]
+        if missing:
+            raise DatasetError(
+                f"`points`{where}: the table has no column {', '.join(missing)}; {expected}"
+            )
+        cols += [groups[key][a] for a in "xyz"]
+    return values[:, cols].reshape(len(values), len(cols) // 3, 3)
+
+
+def _rotation_table(rotations: object, where: str) -> object:
+    """Rotations (M, 3, 3) of a table: quaternion ``qx, qy, qz, qw`` or ``phix, phiy, phiz``."""
+    table = split_table(rotations)
+    if table is None:
+        return rotations
+    values, names = table
+    quat = {m.group(1): j for j, m in enumerate(_QUAT_NAME.match(c) for c in names or ()) if m}
+    rpy = {m.group(1): j for j, m in enumerate(_RPY_NAME.match(c) for c in names or ()) if m}
+    expected = (
+        "expected quaternion columns qx, qy, qz, qw or roll-pitch-yaw columns phix, phiy, "
+        "phiz [rad] (in any order), or an array (M, 3, 3)"
+    )
+    if names is None or (len(quat) == 4) == (len(rpy) == 3):
+        shown = "have no names" if names is None else f"{names}"
+        raise DatasetError(f"`rotations`{where}: the table's columns {shown}; {expected}")
+    V = np.asarray(values, dtype=float)
+    if len(quat) == 4:
+        Q = V[:, [quat[a] for a in "xyzw"]]
+        norm = np.linalg.norm(Q, axis=1)
+        bad = ~(np.abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
+        if np.any(bad):
+            r = int(np.flatnonzero(bad)[0])
+            raise DatasetError(
+                f"`rotations`{where}, table row {r}: quaternion norm {norm[r]:.6g}; expected a "
+                f"unit quaternion (|norm - 1| <= {_QUATERNION_TOLERANCE:g})"
+            )
+        return se3.matrix_from_quat(Q / norm[:, None])
+    return se3.matrix_from_rpy(V[:, [rpy[a] for a in "xyz"]])
 
 
 def _check_labels(

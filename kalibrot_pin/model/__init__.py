@@ -30,6 +30,7 @@ from kalibrot_pin.model.kinematics import (
     model_quaternions,
     orientation_rows,
     pose_jacobian,
+    split_table,
 )
 from kalibrot_pin.model.pin_model import (
     TOOL_FRAME,
@@ -62,6 +63,7 @@ __all__ = [
     "pinocchio_tool_poses",
     "pose_jacobian",
     "split_link",
+    "split_table",
     "to_pinocchio_model",
     "to_pinocchio_parameter_model",
 ]

@@ -27,7 +27,7 @@ unit parameter), then orientation rows in one of these forms:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,8 +41,85 @@ Orientation = Literal["angular", "local", "log", "quaternion", "none"]
 ORIENTATIONS: tuple[str, ...] = ("angular", "local", "log", "quaternion", "none")
 
 
+def split_table(x: object) -> tuple[NDArray[Any], list[str] | None] | None:
+    """Values and column names of a table (a pandas ``DataFrame`` or alike), else None.
+
+    A table is recognised by duck typing (pandas is not a dependency): an object with
+    ``columns`` and ``to_numpy()`` is a table of rows; one with ``index`` and ``to_numpy()``
+    but no ``columns`` (a pandas ``Series``) is one row whose names are its index.
+
+    Returns:
+        None when ``x`` is not a table; else ``(values, names)``: ``values = x.to_numpy()``
+        and ``names`` the labels as strings, or None when they are the default positions
+        ``0 .. C-1`` (no names were given).
+    """
+    if not hasattr(x, "to_numpy"):
+        return None
+    labels = getattr(x, "columns", None)
+    if labels is None:
+        labels = getattr(x, "index", None)
+        if labels is None or callable(labels):
+            return None
+    labels = list(labels)
+    values = np.asarray(x.to_numpy())  # type: ignore[attr-defined]
+    positional = all(
+        isinstance(c, (int, np.integer)) and not isinstance(c, bool) and int(c) == i
+        for i, c in enumerate(labels)
+    )
+    return values, None if positional else [str(c) for c in labels]
+
+
+def _joint_table(model: DHModel, q: object, name: str) -> object:
+    """A table of joint values, its columns matched by name to the model's joints."""
+    table = split_table(q)
+    if table is None:
+        return q
+    values, names = table
+    if names is None:
+        return values
+    joints = list(model.joint_names)
+    missing = [j for j in joints if j not in names]
+    twice = sorted({j for j in joints if names.count(j) > 1})
+    if missing or twice:
+        what = f"name {twice} twice" if twice and not missing else f"lack {missing}"
+        raise DatasetError(
+            f"`{name}`: the table's columns {names} {what}; expected one column per joint "
+            f"named {joints} (in any order), or plain numbers (`{name}.to_numpy()`) "
+            "in the joints' order"
+        )
+    return values[..., [names.index(j) for j in joints]]
+
+
+def _quaternion_table(reference: object) -> object:
+    """Reference quaternions (M, 4) (x, y, z, w) of a table, by its column names."""
+    table = split_table(reference)
+    if table is None:
+        return reference
+    values, names = table
+    if names is None:
+        return values
+    missing = [f"q{a}" for a in "xyzw" if f"q{a}" not in names]
+    if missing:
+        raise ProblemError(
+            f"`reference`: the table's columns {names} lack {missing}; expected quaternion "
+            "columns qx, qy, qz, qw (in any order)"
+        )
+    return values[:, [names.index(f"q{a}") for a in "xyzw"]]
+
+
 def as_configurations(model: DHModel, q: ArrayLike, name: str = "q") -> FloatArray:
-    """Validate joint values: (M, n) or (n,) -> float array (M, n), finite."""
+    """Validate joint values: (M, n) or (n,) -> float array (M, n), finite.
+
+    A table (a pandas ``DataFrame`` of rows, or a ``Series`` for one configuration: see
+    :func:`split_table`) is read by its column names: the model's joints are taken in the
+    model's order whatever the table's order (other columns are left out); a table whose
+    names do not include every joint is refused. Default labels ``0 .. n-1`` are positional.
+
+    Raises:
+        DatasetError: Not numeric, wrong shape, a non-finite value, or a table whose column
+            names are not the joints'.
+    """
+    q = _joint_table(model, q, name)  # type: ignore[assignment]
     try:
         arr = np.asarray(q, dtype=float)
     except (TypeError, ValueError) as err:
@@ -276,7 +353,8 @@ def forward_kinematics(model: DHModel, q: ArrayLike, *, frames: bool = False) ->
 
     Args:
         model: The robot model.
-        q: Joint values, shape (M, n) or (n,) [rad for revolute, m for prismatic joints].
+        q: Joint values, shape (M, n) or (n,) [rad for revolute, m for prismatic joints],
+            or a table whose columns are named after the joints (:func:`as_configurations`).
         frames: Also return the world pose of every DH frame 0..n (for plots).
 
     Returns:
@@ -378,12 +456,14 @@ def pose_jacobian(
 
     Args:
         model: The robot model.
-        q: Joint values, shape (M, n) or (n,).
+        q: Joint values, shape (M, n) or (n,), or a table whose columns are named after the
+            joints (:func:`as_configurations`).
         orientation: Form of the orientation rows: ``"angular"`` (world angular velocity),
             ``"local"`` (tool-frame angular velocity), ``"log"`` (rotation-vector error
             ``log(R_ref^T R)``), ``"quaternion"`` (4 rows, ``qx, qy, qz, qw``) or ``"none"``.
         reference: Reference rotations (M, 3, 3) for ``"log"`` or quaternions (M, 4) for
-            ``"quaternion"`` (see :func:`orientation_rows`).
+            ``"quaternion"`` (see :func:`orientation_rows`); a table of quaternions is read
+            by its column names ``qx, qy, qz, qw``.
         base_tool: Include the 6 base and 6 tool columns after the 4 n DH columns.
 
     Returns:
@@ -411,7 +491,7 @@ def pose_jacobian(
     if orientation == "none":
         rows = pos
     else:
-        ref = None if reference is None else np.asarray(reference, dtype=float)
+        ref = None if reference is None else np.asarray(_quaternion_table(reference), dtype=float)
         rot = orientation_rows(J[:, 3:6], cp.rotation, orientation, ref)
         rows = np.concatenate([pos, rot], axis=1)
     return np.ascontiguousarray(np.moveaxis(rows, (0, 1, 2), (2, 1, 0)))
