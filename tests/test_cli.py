@@ -799,3 +799,208 @@ def test_estimate_joint_offsets_only(
     # position about the last axis; the other offsets are estimated
     assert moved == offsets - {"theta1", "theta6"}
     assert set(payload["unidentifiable"]) == {"theta1", "theta6"}
+
+
+# --------------------------------------------------------------------------- several data files
+TRACKERS = {
+    "A": np.array([1.0, 0.2, -0.3, 0.1, -0.2, 0.3]),
+    "B": np.array([-0.5, 1.1, 0.2, 0.4, 0.3, -1.2]),
+}
+NOISE = 5e-5  # per coordinate: a 3-D RMS of sqrt(3) * 5e-5 = 0.087 mm
+
+
+@pytest.fixture(scope="module")
+def two_trackers(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """One simulated UR5, measured by a tracker in two poses: A.csv, B.csv and test files."""
+    from kalibrot_pin.geometry import exp6
+
+    folder = tmp_path_factory.mktemp("two trackers")
+    rng = np.random.default_rng(3)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=rng)
+    files: dict[str, object] = {"folder": folder, "true": true}
+    for name, xi in TRACKERS.items():
+        files[f"T_{name}"] = exp6(xi)
+        for tag, n in (("", 60), ("_test", 30)):
+            data = simulate_measurements(
+                true, random_configurations(chain.model, n, rng), measurement_frame=exp6(xi),
+                markers=[np.array([0.0, 0.01, 0.1])], noise_position=NOISE, rng=rng,
+            )  # fmt: skip
+            files[name + tag] = write_measurements(folder / f"{name}{tag}.csv", data)
+    return files
+
+
+def test_several_files_in_one_frame_are_pooled_and_rows_named_by_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    rng = np.random.default_rng(5)
+    chain = load_robot_chain("ur5")
+    true = perturb_model(chain.model, rng=rng)
+    paths = []
+    for name, n in (("A", 40), ("B", 30)):
+        data = simulate_measurements(
+            true, random_configurations(chain.model, n, rng),
+            markers=[np.array([0.0, 0.01, 0.1])], noise_position=NOISE, rng=rng,
+        )  # fmt: skip
+        if name == "B":  # line 17 of B.csv is 30 mm off
+            pts = data.points.copy()
+            pts[15, 0] += [0.03, 0.0, 0.0]
+            data = MeasurementSet(data.q, data.joint_names, pts)
+        paths.append(write_measurements(tmp_path / f"{name}.csv", data))
+    res = tmp_path / "r.json"
+    code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", *paths, "--result", res)
+    assert code == 0
+    assert "outlier rows by file: B.csv:17" in out
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    assert payload["train"]["n_samples"] == 70
+    assert [o["where"] for o in payload["outliers"]] == ["B.csv:17"]
+    assert payload["outliers"][0]["row"] == 41 + 17  # lines numbered as in `cat A.csv B.csv`
+    # the rows are left out by file and line, not by an ambiguous line number
+    res2 = tmp_path / "r2.json"
+    code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", *paths, "--result", res2,
+                       "--exclude-rows", "B.csv:17")  # fmt: skip
+    assert code == 0 and "outlier" not in out
+    again = json.loads(res2.read_text(encoding="utf-8"))
+    assert again["train"]["n_samples"] == 69
+    assert again["train"]["position_rms"] < 1.5e-4
+    for rows, fragment in (
+        ("17", "'17': the data come from several files; name each row FILE:LINE (e.g. A.csv:2)"),
+        ("C.csv:3", "'C.csv:3': no data file named 'C.csv'; the files are A.csv, B.csv"),
+        ("B.csv:40", "B.csv:40 holds no configuration (data lines of B.csv: 2..31)"),
+    ):
+        assert_error(
+            run(capsys, "calibrate", "--robot", "ur5", "--data", *paths, "--result",
+                tmp_path / "x.json", "--exclude-rows", rows),
+            "--exclude-rows: " + fragment,
+        )  # fmt: skip
+    assert not (tmp_path / "x.json").exists()
+
+
+def test_several_files_must_have_the_same_columns(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    data = read_measurements(ur5_csv)
+    two = MeasurementSet(data.q, data.joint_names, np.concatenate([data.points] * 2, axis=1))
+    other = write_measurements(tmp_path / "two.csv", two)
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, other, "--result",
+            tmp_path / "r.json"),
+        "two.csv: 2 markers (x1,y1,z1 ... x2,y2,z2) differ from those of train données.csv "
+        "(1 marker (x,y,z)); expected the same marker columns in every file",
+    )  # fmt: skip
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, ur5_csv, "--result",
+            tmp_path / "r.json"),
+        "--data: ", "is given twice",
+    )  # fmt: skip
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_sensor_per_file_gives_each_file_its_frame(
+    two_trackers: dict[str, object], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Issue 12 item 20: --data A.csv B.csv, a tracker moved between the two sessions."""
+    from kalibrot_pin.geometry import xyz_quat_from_pose
+
+    f = two_trackers
+    data = [f["A"], f["B"]]
+    test = [f["A_test"], f["B_test"]]
+    pooled = tmp_path / "pooled.json"
+    # pooled into one frame: the data checks see two frames and say what to do
+    assert_error(
+        run(capsys, "calibrate", "--robot", "ur5", "--data", *data, "--test", *test,
+            "--result", pooled),
+        "the files fit the nominal model each in its own frame (registration residual A.csv",
+        "their points are in different sensor frames", "--sensor-per-file",
+    )  # fmt: skip
+    assert not pooled.exists()
+    # without the data checks, one frame for both files is a hopeless fit
+    from kalibrot_pin.solvers import calibrate
+
+    chain = load_robot_chain("ur5")
+    sets = [read_measurements(p, joint_names=chain.model.joint_names) for p in data]
+    tests = [read_measurements(p, joint_names=chain.model.joint_names) for p in test]
+    bad = calibrate(chain.model, MeasurementSet.concatenate(sets),
+                    test=MeasurementSet.concatenate(tests), check_data=False)  # fmt: skip
+    assert bad.test_errors.position_rms > 0.1  # metres
+    res = tmp_path / "per_file.json"
+    code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", *data, "--test", *test,
+                       "--sensor-per-file", "--result", res)  # fmt: skip
+    assert code == 0
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    assert payload["test"]["n_samples"] == 60
+    assert payload["test"]["position_rms"] < 1.5 * np.sqrt(3) * NOISE  # the noise floor
+    frames = payload["measurement_frames"]
+    assert set(frames) == {"A", "B"}
+    for name in ("A", "B"):
+        xyz, quat = xyz_quat_from_pose(f[f"T_{name}"])
+        np.testing.assert_allclose(frames[name]["xyz"], xyz, atol=2e-3)
+        assert abs(abs(float(np.dot(frames[name]["quat_xyzw"], quat))) - 1.0) < 1e-5
+    assert payload["measurement_frame"] == frames["A"]  # the default sensor's
+    names = {p["name"] for p in payload["parameters"]}
+    assert {"frame_A_x", "frame_B_rz"} <= names and "frame_x" not in names
+    assert "frame_A_x" in out
+
+
+def test_sensor_per_file_bad_uses(
+    two_trackers: dict[str, object], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    f = two_trackers
+    res = tmp_path / "r.json"
+    base = ["calibrate", "--robot", "ur5", "--result", res, "--sensor-per-file"]
+    assert_error(
+        run(capsys, *base, "--data", f["A"]),
+        "--sensor-per-file needs several --data files (one sensor frame each)",
+    )
+    assert_error(
+        run(capsys, *base, "--data", f["A"], f["B"], "--test", f["A_test"]),
+        "--sensor-per-file: 1 --test file(s) for 2 --data files; expected one test file per "
+        "data file, in the same order (the same sensor)",
+    )
+    assert_error(
+        run(capsys, *base, "--data", f["A"], f["B"], "--measurement-frame", "identity"),
+        "--sensor-per-file estimates one sensor frame per file",
+    )
+    other = tmp_path / "sub"
+    other.mkdir()
+    same = other / "A.csv"
+    same.write_bytes(Path(str(f["A"])).read_bytes())
+    assert_error(
+        run(capsys, *base, "--data", f["A"], same),
+        "have the same name 'A'; the files name the sensors, so their names must differ",
+    )
+    assert not res.exists()
+
+
+def test_concatenate_keeps_rows_unique_and_named() -> None:
+    """The library side of several files: rows stay unique, messages name file and line."""
+    from kalibrot_pin.exceptions import DatasetError
+
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-1, 1, (5, 2))
+    a = MeasurementSet(q, ("q1", "q2"), rng.normal(size=(5, 3)), source="/x/A.csv")
+    b = MeasurementSet(q[:3, ::-1], ("q2", "q1"), rng.normal(size=(3, 3)), source="/y/B.csv",
+                       rows=[4, 7, 9])  # fmt: skip
+    ab = MeasurementSet.concatenate([a, b], sensors=["A", "B"])
+    assert ab.rows.tolist() == [2, 3, 4, 5, 6, 10, 13, 15]  # B's lines after A's 6 lines
+    assert ab.row_names(ab.rows) == ["A.csv:2", "A.csv:3", "A.csv:4", "A.csv:5", "A.csv:6",
+                                     "B.csv:4", "B.csv:7", "B.csv:9"]  # fmt: skip
+    np.testing.assert_array_equal(ab.q[5:], q[:3])  # B's joints reordered to A's
+    assert ab.labels == {"sensor": ("A",) * 5 + ("B",) * 3}
+    assert ab.source == "/x/A.csv + /y/B.csv"
+    sub = ab.subset([0, 6])  # subsets and nested pools keep the names
+    assert sub.row_names(sub.rows) == ["A.csv:2", "B.csv:7"]
+    aba = MeasurementSet.concatenate([ab, a])
+    assert aba.row_names(aba.rows[-2:]) == ["A.csv:5", "A.csv:6"]
+    assert aba.label("sensor").tolist()[-1] == ""  # the third set: the default sensor
+    same_name = MeasurementSet(q, ("q1", "q2"), np.zeros((5, 3)), source="/z/A.csv")
+    assert MeasurementSet.concatenate([a, same_name]).row_name(8) == "/z/A.csv:2"
+    with pytest.raises(DatasetError, match=r"B.csv: joint columns \['q1', 'q3'\] differ"):
+        MeasurementSet.concatenate([a, MeasurementSet(q, ("q1", "q3"), np.zeros((5, 3)),
+                                                      source="B.csv")])  # fmt: skip
+    with_rot = MeasurementSet(q, ("q1", "q2"), np.zeros((5, 3)), rotations=np.tile(np.eye(3),
+                              (5, 1, 1)), source="C.csv")  # fmt: skip
+    with pytest.raises(DatasetError, match="A.csv: no orientation columns .* but C.csv has"):
+        MeasurementSet.concatenate([a, with_rot])
+    with pytest.raises(DatasetError, match="at least one"):
+        MeasurementSet.concatenate([])

@@ -68,6 +68,10 @@ def test_joint_table_is_read_by_name() -> None:
     np.testing.assert_array_equal(as_configurations(ARM, wide), q)
     row = FakeSeries(["q2", "q1"], q[0, ::-1])
     np.testing.assert_array_equal(as_configurations(ARM, row), q[:1])
+    # every function that takes joint values goes through as_configurations
+    np.testing.assert_array_equal(
+        simulate_measurements(ARM, swapped).points, simulate_measurements(ARM, q).points
+    )
 
 
 def test_joint_table_with_other_names_is_refused() -> None:
@@ -208,5 +212,6 @@ def test_pandas_measurement_set_with_zyx_columns_calibrates() -> None:
     np.testing.assert_array_equal(data.q, true.q)
     res = calibrate(model, data, estimate=["frame_x", "frame_y", "frame_z"], markers=None)
     assert res.success and res.train_errors.position_rms < 2e-4
+    np.testing.assert_allclose(res.predict(qdf[list(model.joint_names)[::-1]]), res.predict(q))
     with pytest.raises(DatasetError, match="name no point"):
         MeasurementSet(qdf, model.joint_names, pdf.rename(columns=str.upper))

@@ -5,7 +5,8 @@
   matrix;
 * noise levels (:mod:`.weighting`): variance components of the residual groups;
 * data checks before a fit (:mod:`.diagnostics`): unit and convention slips, data that
-  cannot identify some parameters.
+  cannot identify some parameters, markers of the rigid tool whose distances change
+  (swapped labels).
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from kalibrot_pin.analysis._findings import (
     Finding,
 )
 from kalibrot_pin.analysis._residuals import orientation_residual, position_residual, reach_bound
+from kalibrot_pin.analysis._rigid import RIGID_SIGMAS, RIGID_TOLERANCE, rigid_marker_findings
 from kalibrot_pin.analysis.diagnostics import check_data, diagnose
 from kalibrot_pin.analysis.identifiability import (
     DEFAULT_RANK_TOL,
@@ -52,6 +54,8 @@ __all__ = [
     "MAX_SAMPLES",
     "MIN_REDUNDANCY",
     "MIN_SAMPLES",
+    "RIGID_SIGMAS",
+    "RIGID_TOLERANCE",
     "STATIC_RANGE",
     "SUSPICIOUS_ANGLE",
     "SUSPICIOUS_FRACTION",
@@ -71,6 +75,7 @@ __all__ = [
     "parameter_std",
     "position_residual",
     "reach_bound",
+    "rigid_marker_findings",
     "singular_values",
     "variance_components",
 ]

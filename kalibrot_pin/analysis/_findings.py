@@ -46,7 +46,8 @@ class Finding:
         check: Name of the check (``"length_unit"``, ``"angle_unit"``, ``"joint_limits"``,
             ``"quaternion_order"``, ``"joint_order"``, ``"static_joint"``,
             ``"identical_configurations"``, ``"few_configurations"``,
-            ``"collinear_points"``, ``"marker_orientation"``).
+            ``"collinear_points"``, ``"marker_orientation"``, ``"marker_labels"``,
+            ``"rigid_markers"``, ``"sensor_frames"``).
         severity: ``"error"`` (the fit would be meaningless), ``"warning"`` (suspicious) or
             ``"rank"`` (some parameters cannot be identified).
         message: What was seen, the figure that triggered it and what to do.

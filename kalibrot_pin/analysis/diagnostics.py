@@ -39,6 +39,7 @@ from kalibrot_pin.analysis._findings import (
     MIN_SAMPLES,
     DataDiagnosis,
 )
+from kalibrot_pin.analysis._pooled import pooled_frame_findings
 from kalibrot_pin.analysis._residuals import (
     _fixed_markers,
     _fk,
@@ -46,6 +47,7 @@ from kalibrot_pin.analysis._residuals import (
     position_residual,
     reach_bound,
 )
+from kalibrot_pin.analysis._rigid import rigid_marker_findings
 from kalibrot_pin.analysis._slips import _residual_findings
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, DataWarning
@@ -77,6 +79,7 @@ def diagnose(
     findings = _static_joint_findings(problem, obs) + _count_findings(problem, obs)
     joint_findings, maybe_deg, maybe_rad = _joint_value_findings(problem, obs)
     findings += joint_findings
+    findings += rigid_marker_findings(data)  # marker distances of the rigid tool
     sensor = problem.sensor
     if sensor is None:  # fixed points and planes: no registration residual to check
         findings.sort(key=lambda f: {"error": 0, "warning": 1, "rank": 2}[f.severity])
@@ -99,6 +102,7 @@ def diagnose(
         findings += _residual_findings(
             problem, sub, p_tool, R_tool, pos_res, ori_res, reach, maybe_deg, maybe_rad
         )
+        findings += pooled_frame_findings(data, sub.rows, p_tool, R_tool, sub.points, mk, pos_res)
     order = {"error": 0, "warning": 1, "rank": 2}
     findings.sort(key=lambda f: order[f.severity])
     return DataDiagnosis(tuple(findings), pos_res, ori_res, reach, int(idx.size))

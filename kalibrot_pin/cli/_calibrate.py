@@ -16,6 +16,7 @@ from typing import Any
 from kalibrot_pin.cli._common import (
     _add_robot_options,
     _check_output,
+    _check_rigid,
     _ints,
     _load_robot,
     _read_data,
@@ -46,9 +47,23 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="DIR",
         help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
     )
-    cal.add_argument("--data", type=Path, metavar="TRAIN.csv", help="training measurements")
+    cal.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        metavar="TRAIN.csv",
+        help="training measurements; several files are pooled (the same columns; rows named "
+        "FILE:LINE), or see --sensor-per-file",
+    )
     tg = cal.add_mutually_exclusive_group()
-    tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
+    tg.add_argument(
+        "--test",
+        type=Path,
+        nargs="+",
+        metavar="TEST.csv",
+        help="held-out measurements (several files: as --data; with --sensor-per-file one "
+        "per --data file, in the same order)",
+    )
     tg.add_argument(
         "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
     )
@@ -89,7 +104,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument(
         "--exclude-rows",
         metavar="LINES",
-        help="leave out these CSV line numbers (as reported in the result's outliers)",
+        help="leave out these CSV line numbers (as reported in the result's outliers); with "
+        "several --data files FILE:LINE, e.g. B.csv:17",
     )
     cal.add_argument(
         "--kfold",
@@ -98,6 +114,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="also report K-fold cross-validated (held-out) errors",
     )
     cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    cal.add_argument(
+        "--sensor-per-file",
+        action="store_true",
+        help="each --data file has its own sensor frame (e.g. a tracker moved between "
+        "sessions), named after the file (frame_<stem>_x, ...)",
+    )
     cal.add_argument(
         "--estimate",
         metavar="NAMES",
@@ -175,9 +197,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     args.orientation = args.orientation or "log"
     args.measurement_frame = args.measurement_frame or "estimate"
     args.markers = args.markers or "estimate"
+    sensors = _sensor_labels(args)
     robot = _load_robot(args)
     inputs = list(robot.inputs)
-    inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
+    inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
     _check_output(args.out, inputs, args.force, "--out")
     _check_output(args.result, inputs, args.force, "--result")
     _check_output(args.report, inputs, args.force, "--report")
@@ -188,10 +211,10 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         data = _select_rows(ds.train, args)
         test: Any = ds.test if ds.test is not None else None
     else:
-        data = _read_data(args.data, robot, args, "--data")
+        data = _read_data(args.data, robot, args, "--data", sensors=sensors)
         test = None
     if args.test is not None:
-        test = _read_data(args.test, robot, args, "--test")
+        test = _read_data(args.test, robot, args, "--test", sensors=sensors)
     elif test is None:
         test = args.test_fraction
     from kalibrot_pin.solvers import calibrate
@@ -199,6 +222,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     options = _calibration_options(robot, args, data)
     result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    if payload is not None and data.parts:
+        for item in payload.get("outliers", []):
+            item["where"] = data.row_name(item["row"])  # the file and its line
     if args.kfold is not None:
         cv = _kfold(robot, args, data, options, result)
         if payload is not None:
@@ -212,6 +238,9 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         _write_report(args.report, result, data, test, robot)
     if not args.quiet:
         print(result.summary())
+        if data.parts and result.outliers:
+            where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
+            print(f"  outlier rows by file: {where}")
         if args.kfold is not None:
             pos = cv["position_rms"]
             ori = cv["orientation_rms"]
@@ -229,16 +258,43 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0 if result.success else 1
 
 
+def _sensor_labels(args: argparse.Namespace) -> list[str] | None:
+    """--sensor-per-file: the sensor labels of the --data files (their stems), or None."""
+    if not args.sensor_per_file:
+        return None
+    if args.loaded_dataset is not None or not args.data or len(args.data) < 2:
+        raise ProblemError("--sensor-per-file needs several --data files (one sensor frame each)")
+    if args.measurement_frame == "identity":
+        raise ProblemError(
+            "--sensor-per-file estimates one sensor frame per file; it cannot be combined "
+            "with --measurement-frame identity"
+        )
+    stems = [p.stem for p in args.data]
+    for i, stem in enumerate(stems):
+        if stem in stems[:i]:
+            raise ProblemError(
+                f"--sensor-per-file: {args.data[stems.index(stem)]} and {args.data[i]} have the "
+                f"same name {stem!r}; the files name the sensors, so their names must differ"
+            )
+    if args.test is not None and len(args.test) != len(args.data):
+        raise ProblemError(
+            f"--sensor-per-file: {len(args.test)} --test file(s) for {len(args.data)} --data "
+            "files; expected one test file per data file, in the same order (the same sensor)"
+        )
+    return stems
+
+
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
     """--use-markers and --exclude-rows on a dataset's measurements."""
     from kalibrot_pin.data.datasets import exclude_rows, select_markers
 
-    use = _ints(getattr(args, "use_markers", None), "--use-markers")
-    if use is not None:
-        data = select_markers(data, use, f"--use-markers: {data.source}")
     rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
     if rows:
         data = exclude_rows(data, rows, f"--exclude-rows: {data.source}")
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        _check_rigid(data, use, Path(str(data.source)))  # on every marker of the file
+        data = select_markers(data, use, f"--use-markers: {data.source}")
     return data
 
 

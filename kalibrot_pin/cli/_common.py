@@ -156,7 +156,33 @@ def _floats(value: str, count: int, option: str) -> list[float]:
     return out
 
 
-def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+def _read_data(
+    paths: Path | Sequence[Path],
+    robot: _Robot,
+    args: argparse.Namespace,
+    option: str,
+    *,
+    sensors: Sequence[str] | None = None,
+) -> Any:
+    """Read one measurement file, or several pooled into one set (rows named ``B.csv:17``).
+
+    ``sensors``: one sensor label per file (``--sensor-per-file``), or None (one sensor).
+    """
+    from kalibrot_pin.data import MeasurementSet
+
+    files = [paths] if isinstance(paths, Path) else list(paths)
+    seen = [p.resolve() for p in files]
+    for i, p in enumerate(seen):
+        if p in seen[:i]:
+            raise ProblemError(f"{option}: {files[i]} is given twice")
+    parts = [_read_file(path, robot, args, option) for path in files]
+    if len(parts) == 1 and sensors is None:
+        return _select(parts[0], args, files[0])
+    data = MeasurementSet.concatenate(parts, sensors=sensors)
+    return _select(data, args, Path(data.source or option))
+
+
+def _read_file(path: Path, robot: _Robot, args: argparse.Namespace, option: str) -> Any:
     from kalibrot_pin.data.csv import read_measurements
 
     _require_file(path, option)
@@ -165,7 +191,7 @@ def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
         for n, t in zip(robot.model.joint_names, robot.model.joint_types, strict=True)
         if t == "prismatic"
     ]
-    data = read_measurements(
+    return read_measurements(
         path,
         joint_names=robot.model.joint_names,
         length_unit=getattr(args, "length_unit", None) or "m",
@@ -173,15 +199,22 @@ def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
         orientation="ignore" if getattr(args, "positions_only", False) else None,
         prismatic_joints=prismatic,
     )
-    return _select(data, args, path)
 
 
 def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
-    """Apply --use-markers and --exclude-rows; warn about markers copied in every row."""
+    """Apply --exclude-rows and --use-markers; warn about markers copied in every row.
+
+    With --use-markers the marker distances of the rigid tool are checked on every marker
+    of the file first (a swap of markers 1 and 2 corrupts marker 1 alone).
+    """
     from kalibrot_pin.data.datasets import duplicate_markers, exclude_rows, select_markers
 
+    rows = _row_spec(getattr(args, "exclude_rows", None), data, "--exclude-rows")
+    if rows:
+        data = exclude_rows(data, rows, f"--exclude-rows: {path}")
     use = _ints(getattr(args, "use_markers", None), "--use-markers")
     if use is not None:
+        _check_rigid(data, use, path)
         data = select_markers(data, use, f"--use-markers: {path}")
     else:
         dup = duplicate_markers(data)
@@ -193,10 +226,63 @@ def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
                 DataWarning,
                 stacklevel=2,
             )
-    rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
-    if rows:
-        data = exclude_rows(data, rows, f"--exclude-rows: {path}")
     return data
+
+
+def _check_rigid(data: Any, use: Sequence[int], path: Path) -> None:
+    """Marker distances on every marker of the file, for the markers ``use``d.
+
+    Errors raise; warnings are issued only when fewer than two markers are used (with two
+    or more, the calibration's own data checks see and report them).
+    """
+    from kalibrot_pin.analysis import rigid_marker_findings
+    from kalibrot_pin.exceptions import DatasetError
+
+    if max(use) > data.n_markers:
+        return  # select_markers names the missing marker
+    found = rigid_marker_findings(data, use)
+    errors = [f.message for f in found if f.severity == "error"]
+    if errors:
+        raise DatasetError(f"{path}: " + "; ".join(errors))
+    if len(set(use)) < 2:
+        for f in found:
+            warnings.warn(f"{path}: {f.message}", DataWarning, stacklevel=3)
+
+
+def _row_spec(value: str | None, data: Any, option: str) -> list[int] | None:
+    """Source rows of ``--exclude-rows``: line numbers, or FILE:LINE with several files."""
+    if value is None:
+        return None
+    items = [s.strip() for s in value.split(",") if s.strip()]
+    parts = dict(data.parts) if getattr(data, "parts", ()) else {}
+    if not parts:
+        return _ints(value, option)
+    expected = f"name each row FILE:LINE (e.g. {next(iter(parts))}:2)"
+    have = {int(r) for r in data.rows}
+    out = []
+    for item in items:
+        name, sep, line = item.rpartition(":")
+        if not sep:
+            raise ProblemError(f"{option}: {item!r}: the data come from several files; {expected}")
+        if name not in parts:
+            raise ProblemError(
+                f"{option}: {item!r}: no data file named {name!r}; the files are {', '.join(parts)}"
+            )
+        n = _ints(line, f"{option} {item}")
+        assert n is not None
+        row = parts[name] + n[0]
+        if row not in have or data.row_name(row) != f"{name}:{n[0]}":
+            lines = sorted(
+                int(r) - parts[name] for r in have if data.row_name(r).startswith(f"{name}:")
+            )
+            span = f"{lines[0]}..{lines[-1]}" if lines else "none"
+            raise ProblemError(
+                f"{option}: {item} holds no configuration (data lines of {name}: {span})"
+            )
+        out.append(row)
+    if not out:
+        raise ProblemError(f"{option}: expected comma-separated rows, got {value!r}; {expected}")
+    return out
 
 
 def _ints(value: str | None, option: str) -> list[int] | None:

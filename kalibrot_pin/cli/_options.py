@@ -56,7 +56,9 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         weights = _weight_spec(args.weights)
     return {
         "solver": args.solver,
-        "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
+        "estimate": _estimate_names(
+            robot, args, data.n_markers, data.has_orientation, _sensors(data)
+        ),
         "bounds": _bounds(robot),
         "weights": weights,
         "orientation": args.orientation,
@@ -93,8 +95,18 @@ def _weight_spec(value: str) -> dict[str, float]:
     return out
 
 
+def _sensors(data: Any) -> list[str] | None:
+    """The sensor labels of the data's rows (``--sensor-per-file``), or None (one sensor)."""
+    labels = data.label("sensor")
+    return None if labels is None else sorted({str(s) for s in labels})
+
+
 def _estimate_names(
-    robot: _Robot, args: argparse.Namespace, n_markers: int, orientation: bool
+    robot: _Robot,
+    args: argparse.Namespace,
+    n_markers: int,
+    orientation: bool,
+    sensors: list[str] | None = None,
 ) -> Any:
     """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults)."""
     from kalibrot_pin.problem import CalibrationProblem
@@ -109,6 +121,7 @@ def _estimate_names(
         orientation="log" if orientation else "none",
         measurement_frame=args.measurement_frame,
         markers=None if args.markers == "tool" else "estimate",
+        sensors=sensors,
     )
     names = list(probe.parameter_names)
     if explicit is not None:

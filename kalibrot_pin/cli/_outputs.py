@@ -32,6 +32,9 @@ def result_payload(
 ) -> dict[str, Any]:
     """RESULT.json content: ``result.to_dict()`` with the robot, the units and named frames.
 
+    With several sensors (``--sensor-per-file``), ``measurement_frames`` maps each sensor
+    label to its frame and ``measurement_frame`` is the default sensor's.
+
     ``measurement_frame`` is ``result.measurement_frame`` unchanged: the pose of the DH
     model's world frame in the measurement frame, which for a URDF chain is the URDF ROOT
     link (so that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated
@@ -58,6 +61,12 @@ def result_payload(
     if elapsed is not None:
         payload["wall_time"] = elapsed
     T_sensor_root = np.asarray(result.measurement_frame, dtype=float)
+    frames = _sensor_frames(result)
+    if frames:  # several sensors (--sensor-per-file): each one's frame, by label
+        payload["measurement_frames"] = {s: pose(T) for s, T in frames.items()}
+        default = result.problem.sensor.sensor
+        T_sensor_root = frames[default]  # the default sensor's, also when every row is labelled
+        payload["measurement_frame"] = pose(T_sensor_root)
     if robot.chain is not None:
         chain = robot.chain
         payload["root_link"] = chain.root_link
@@ -73,8 +82,23 @@ def result_payload(
             "pose of the DH model's world frame in the measurement frame: "
             "p = measurement_frame * FK_tool(q) * markers[k]"
         )
+    if frames:
+        payload["measurement_frame_meaning"] += (
+            f"; it is the frame of sensor {result.problem.sensor.sensor!r}, and "
+            "measurement_frames holds every sensor's frame (the same meaning), by sensor label"
+        )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
     return payload
+
+
+def _sensor_frames(result: Any) -> dict[str, Any]:
+    """``T_sensor_world`` of each sensor by label, when the rows name their sensors; else {}."""
+    from kalibrot_pin.problem import frame_block
+
+    labels = [m.sensor for m in result.problem.sensors]
+    if not any(labels):
+        return {}
+    return {s: result.state.values[frame_block(s)] for s in labels}
 
 
 def _write_model_output(robot: _Robot, result: Any, out: Path) -> None:

@@ -19,6 +19,7 @@ import dataclasses
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -62,6 +63,11 @@ class MeasurementSet:
             None. Rows with a ``point`` or ``plane`` label may hold no points (all NaN).
         distances: Known distances ``(a, b, d)`` [m] between fixed points (labels of the
             ``point`` column) or markers (``marker1``, ...).
+        parts: The files of a set pooled from several (:meth:`concatenate`): ``(name,
+            offset)`` pairs, offsets increasing; ``rows`` then number the lines of the files
+            one after the other (as in their concatenation, headers included): a row ``r``
+            with ``offset_i < r <= offset_{i+1}`` is line ``r - offset_i`` of file ``i``
+            (:meth:`row_name`). Empty for one file.
     """
 
     q: FloatArray
@@ -72,6 +78,7 @@ class MeasurementSet:
     source: str | None = None
     labels: Mapping[str, tuple[str, ...]] | None = None
     distances: tuple[tuple[str, str, float], ...] = ()
+    parts: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
@@ -123,6 +130,7 @@ class MeasurementSet:
                 r = int(np.argwhere(bad_rot)[0][0])
                 raise DatasetError(f"`rotations`{where}, row {rows[r]}: value is not finite")
         dists = _check_distances(self.distances, labels, where)
+        parts = _check_parts(self.parts, where)
         for frozen in (q, pts, rot, rows):
             if frozen is not None:
                 frozen.setflags(write=False)
@@ -133,6 +141,7 @@ class MeasurementSet:
         object.__setattr__(self, "rows", rows)
         object.__setattr__(self, "labels", labels)
         object.__setattr__(self, "distances", dists)
+        object.__setattr__(self, "parts", parts)
 
     @property
     def n_samples(self) -> int:
@@ -180,6 +189,112 @@ class MeasurementSet:
         return (
             f"MeasurementSet({self.n_samples} samples, {len(self.joint_names)} joints, "
             f"{self.n_markers} markers{ori}{src})"
+        )
+
+    def row_name(self, row: int) -> str:
+        """How messages name source row ``row``: ``"17"``, or ``"B.csv:17"`` in a pooled set."""
+        r = int(row)
+        for name, offset in reversed(self.parts):
+            if r > offset:
+                return f"{name}:{r - offset}"
+        return str(r)
+
+    def row_names(self, rows: ArrayLike) -> list[str]:
+        """:meth:`row_name` of each of ``rows``."""
+        return [self.row_name(int(r)) for r in np.asarray(rows).ravel()]
+
+    @staticmethod
+    def concatenate(
+        sets: Sequence[MeasurementSet], *, sensors: Sequence[str] | None = None
+    ) -> MeasurementSet:
+        """One set pooled from several (files of one campaign), rows named by file and line.
+
+        Args:
+            sets: The sets, each typically read from one file: the same joints (in any
+                order: ``q`` follows the first set's), the same number of markers, and
+                orientations in all of them or none.
+            sensors: One sensor label per set (the ``sensor`` label column: each set then
+                has its own sensor frame, e.g. a tracker moved between sessions), or None
+                (one sensor: the sets' own ``sensor`` labels, if any, are kept).
+
+        Returns:
+            The pooled set: ``rows`` are kept unique by numbering the files' lines one after
+            the other (see :attr:`parts`; :meth:`row_name` gives ``"B.csv:17"``), ``source``
+            names every file, labels and known distances are joined.
+
+        Raises:
+            DatasetError: No set, or sets whose columns disagree (the message names the set
+                and the columns).
+        """
+        if not sets:
+            raise DatasetError("nothing to concatenate: expected at least one measurement set")
+        if sensors is not None and len(sensors) != len(sets):
+            raise DatasetError(f"{len(sensors)} sensor labels for {len(sets)} measurement sets")
+        names = _part_names([s.source or f"set {i + 1}" for i, s in enumerate(sets)])
+        first = sets[0]
+        joints = first.joint_names
+        parts: list[tuple[str, int]] = []
+        labels: dict[str, list[str]] = {}
+        pieces = []
+        set_offsets: list[int] = []
+        offset = 0
+        M = 0
+        for i, (data, name) in enumerate(zip(sets, names, strict=True)):
+            if set(data.joint_names) != set(joints) or len(data.joint_names) != len(joints):
+                raise DatasetError(
+                    f"{name}: joint columns {list(data.joint_names)} differ from those of "
+                    f"{names[0]} {list(joints)}; expected the same joint columns in every file"
+                )
+            if data.n_markers != first.n_markers:
+                raise DatasetError(
+                    f"{name}: {_marker_columns(data.n_markers)} differ from those of "
+                    f"{names[0]} ({_marker_columns(first.n_markers)}); expected the same "
+                    "marker columns in every file"
+                )
+            if data.has_orientation != first.has_orientation:
+                has, lacks = (name, names[0]) if data.has_orientation else (names[0], name)
+                raise DatasetError(
+                    f"{lacks}: no orientation columns (qx,qy,qz,qw or phix,phiy,phiz), but "
+                    f"{has} has them; expected the same columns in every file"
+                )
+            if sensors is not None and data.label("sensor") is not None:
+                raise DatasetError(
+                    f"{name}: the rows already have sensor labels; give one sensor per file or "
+                    "sensor labels in the files, not both"
+                )
+            if data.joint_names != joints:
+                data = data.reorder_joints(joints)
+            pieces.append(data)
+            set_offsets.append(offset)
+            assert data.rows is not None  # always set after validation
+            inner = data.parts or ((name, 0),)
+            parts += [(n, offset + o) for n, o in inner]
+            for key in (set(labels) | set(data.labels or {})) - {"sensor" if sensors else ""}:
+                lab = data.label(key)
+                labels.setdefault(key, [""] * M)
+                labels[key] += [""] * data.n_samples if lab is None else [str(x) for x in lab]
+            if sensors is not None:
+                labels.setdefault("sensor", [""] * M)
+                labels["sensor"] += [str(sensors[i])] * data.n_samples
+            M += data.n_samples
+            offset += int(data.rows.max(initial=0)) if data.n_samples else 0
+        offsets = np.repeat(set_offsets, [p.n_samples for p in pieces])
+        rows = np.concatenate([p.rows for p in pieces if p.rows is not None]) + offsets
+        rotations = (
+            np.concatenate([p.rotations for p in pieces if p.rotations is not None])
+            if first.has_orientation
+            else None
+        )
+        return MeasurementSet(
+            q=np.concatenate([p.q for p in pieces]),
+            joint_names=joints,
+            points=np.concatenate([p.points for p in pieces]),
+            rotations=rotations,
+            rows=rows,
+            source=" + ".join(s.source or f"set {i + 1}" for i, s in enumerate(sets)),
+            labels={k: tuple(v) for k, v in labels.items()} or None,
+            distances=tuple(dict.fromkeys(d for p in pieces for d in p.distances)),
+            parts=tuple(parts),
         )
 
     def subset(self, index: ArrayLike) -> MeasurementSet:
@@ -362,6 +477,34 @@ def _check_labels(
             raise DatasetError(f"`labels`{where}[{key!r}] has {len(vals)} entries for {M} rows")
         out[key] = vals
     return out
+
+
+def _check_parts(parts: Sequence[tuple[str, int]], where: str) -> tuple[tuple[str, int], ...]:
+    out: list[tuple[str, int]] = []
+    for item in parts or ():
+        try:
+            name, offset = item
+            offset = int(offset)
+        except (TypeError, ValueError):
+            raise DatasetError(
+                f"`parts`{where}: expected (name, row offset), got {item!r}"
+            ) from None
+        if out and offset <= out[-1][1]:
+            raise DatasetError(f"`parts`{where}: row offsets must increase, got {list(parts)}")
+        out.append((str(name), offset))
+    return tuple(out)
+
+
+def _part_names(sources: list[str]) -> list[str]:
+    """Short names of the pooled files for messages: the file names when they differ."""
+    short = [Path(s).name for s in sources]
+    return short if len(set(short)) == len(short) else sources
+
+
+def _marker_columns(k: int) -> str:
+    if k == 0:
+        return "no marker columns"
+    return "1 marker (x,y,z)" if k == 1 else f"{k} markers (x1,y1,z1 ... x{k},y{k},z{k})"
 
 
 def _check_distances(
