@@ -2,7 +2,7 @@
 
 Issue 12 item 16: in a real 3-marker file, markers 1 and 2 swap labels in 8 of 21 rows; the
 outlier cut-off flagged nothing and the fit was worse than nominal. The real TIAGo file is
-read from tests/data/figaroh-plus/ when it is there, else from ../shared (skipped without).
+read from tests/data/figaroh-plus/ (a copy of ../shared/datasets/figaroh-plus).
 """
 
 from __future__ import annotations
@@ -148,13 +148,10 @@ def _random_pose(rng: np.random.Generator) -> np.ndarray:
 
 # --------------------------------------------------------------------------- real data
 def _tiago_csv() -> Path:
-    for folder in (
-        HERE / "data" / "figaroh-plus",
-        HERE.parents[1] / "shared" / "datasets" / "figaroh-plus",
-    ):
-        if (folder / TIAGO_CSV).is_file():
-            return folder / TIAGO_CSV
-    pytest.skip(f"{TIAGO_CSV} is neither in tests/data/figaroh-plus nor in ../shared")
+    path = HERE / "data" / "figaroh-plus" / TIAGO_CSV
+    if not path.is_file():
+        pytest.skip(f"{path} is missing")
+    return path
 
 
 @pytest.fixture
