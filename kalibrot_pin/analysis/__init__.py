@@ -5,7 +5,8 @@
   matrix;
 * noise levels (:mod:`.weighting`): variance components of the residual groups;
 * data checks before a fit (:mod:`.diagnostics`): unit and convention slips, data that
-  cannot identify some parameters.
+  cannot identify some parameters, markers of the rigid tool whose distances change
+  (swapped labels).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from kalibrot_pin.analysis._residuals import (
     position_scale,
     reach_bound,
 )
+from kalibrot_pin.analysis._rigid import RIGID_SIGMAS, RIGID_TOLERANCE, rigid_marker_findings
 from kalibrot_pin.analysis.diagnostics import check_data, diagnose
 from kalibrot_pin.analysis.identifiability import (
     DEFAULT_RANK_TOL,
@@ -64,6 +66,8 @@ __all__ = [
     "MAX_SAMPLES",
     "MIN_REDUNDANCY",
     "MIN_SAMPLES",
+    "RIGID_SIGMAS",
+    "RIGID_TOLERANCE",
     "SLIP_TOLERANCE",
     "SPAN_RATIO_WARNING",
     "STATIC_RANGE",
@@ -87,6 +91,7 @@ __all__ = [
     "position_residual",
     "position_scale",
     "reach_bound",
+    "rigid_marker_findings",
     "singular_values",
     "variance_components",
 ]
