@@ -162,7 +162,15 @@ def test_property_position_scale_is_the_similarity_scale(model, seed, log_scale,
     T = se3.exp6(rng.normal(size=6))
     y = s * pts @ T[:3, :3].T + T[:3, 3]
     est = position_scale(fk.positions, fk.rotations, y[:, None, :], marker[None] if fixed else None)
-    assert est == pytest.approx(s, rel=1e-6)
+    if est == pytest.approx(s, rel=1e-6):
+        return
+    # a degenerate chain (e.g. intersecting axes moving the points on a sphere) whose points a
+    # marker elsewhere reproduces at another scale: the estimate must then fit as well as s
+    from kalibrot_pin.analysis import position_residual
+
+    span = float(np.ptp(pts, axis=0).max())
+    mk = marker[None] if fixed else None
+    assert position_residual(fk.positions, fk.rotations, y[:, None, :] / est, mk) < 1e-6 * span
 
 
 def test_millimetre_csv_end_to_end_and_the_fix(tmp_path):
