@@ -165,7 +165,14 @@ def test_the_plane_tangent_is_the_derivative_of_its_retraction():
 
 
 def test_the_registries_name_every_kind():
-    assert set(MEASUREMENT_TYPES) == {"sensor", "fixed_point", "distance", "plane", "prior"}
+    assert set(MEASUREMENT_TYPES) == {
+        "sensor",
+        "fixed_point",
+        "distance",
+        "plane",
+        "prior",
+        "tree_sensor",
+    }
     assert set(BLOCK_TYPES) == {"dh", "pose", "rotation", "point", "plane"}
     for kind, cls in MEASUREMENT_TYPES.items():
         assert cls.kind == kind

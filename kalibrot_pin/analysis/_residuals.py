@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,7 +11,7 @@ from numpy.typing import NDArray
 from kalibrot_pin.analysis._findings import SUSPICIOUS_ANGLE
 from kalibrot_pin.geometry import kabsch, project_rotation, se3
 from kalibrot_pin.model import chain_pass
-from kalibrot_pin.problem import CalibrationProblem
+from kalibrot_pin.problem import MARKER_ROTATION_BLOCK, CalibrationProblem, Observations
 
 FloatArray = NDArray[np.float64]
 
@@ -202,7 +203,19 @@ def reach_bound(problem: CalibrationProblem, q: FloatArray) -> float:
     return max(total, 1e-3)
 
 
-def _fk(problem: CalibrationProblem, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+def _fk(
+    problem: CalibrationProblem, q: FloatArray, obs: Observations | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Nominal tool poses (p (M, 3), R (M, 3, 3)) in the frame the sensor's frame maps from.
+
+    One chain: the world. A sensor on the robot (several chains): the sensor link's frame
+    (the default sensor's :meth:`~kalibrot_pin.problem.SensorMeasurement.reference_tool`,
+    with the main chain's joints ``q`` and the other chains' joints of ``obs``).
+    """
+    if problem.chain_models:
+        assert obs is not None and problem.sensor is not None
+        sub = dataclasses.replace(obs, q=q)
+        return problem.sensor.reference_tool(problem.initial, sub, np.arange(q.shape[0]))
     cp = chain_pass(problem.model, q, jacobian=False)
     return cp.position.T, np.moveaxis(cp.rotation, -1, 0)
 
@@ -217,9 +230,9 @@ def _fmt_len(v: float) -> str:
 
 def _fixed_markers(problem: CalibrationProblem) -> tuple[FloatArray | None, FloatArray | None]:
     """The problem's marker positions / rotation when they are not estimated (else None)."""
-    kinds = problem.parameter_kinds
-    est_mk = any(e and k == "marker" for e, k in zip(problem.estimate, kinds, strict=True))
-    est_rx = any(e and k == "marker_rot" for e, k in zip(problem.estimate, kinds, strict=True))
+    layout, est = problem.layout, problem.estimate
+    est_mk = bool(np.any(est & layout.mask(roles=["marker"], kinds=["point"])))
+    est_rx = bool(np.any(est & layout.mask(blocks=[MARKER_ROTATION_BLOCK])))
     return (
         None if est_mk else problem.markers,
         None if est_rx else problem.marker_rotation,

@@ -54,7 +54,7 @@ def _residual_findings(
     mk, rx = _fixed_markers(problem)
 
     def residual_of(q: FloatArray) -> float:
-        p, R = _fk(problem, q)
+        p, R = _fk(problem, q, sub)
         if pos_res is not None:
             return position_residual(p, R, sub.points, mk)
         assert rotations is not None
@@ -133,7 +133,7 @@ def _length_findings(
             if prismatic.any():
                 q2 = sub.q.copy()
                 q2[:, prismatic] *= scale
-                p2, R2 = _fk(problem, q2)
+                p2, R2 = _fk(problem, q2, sub)
                 tried.append((position_residual(p2, R2, pts * scale, markers), scale, msg))
     if tried:
         alt, scale, msg = min(tried)

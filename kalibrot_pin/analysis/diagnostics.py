@@ -96,8 +96,13 @@ def diagnose(
     sub = obs.subset(idx)
     reach = reach_bound(problem, sub.q)
     pos_res = ori_res = None
-    if M >= MIN_SAMPLES and np.unique(sub.q, axis=0).shape[0] >= MIN_SAMPLES:
-        p_tool, R_tool = _fk(problem, sub.q)
+    branches = len(problem.sensors) > 1 and bool(problem.chain_models)
+    if (
+        not branches  # markers on several branches: no single tool pose to register
+        and M >= MIN_SAMPLES
+        and np.unique(sub.q, axis=0).shape[0] >= MIN_SAMPLES
+    ):
+        p_tool, R_tool = _fk(problem, sub.q, sub)
         mk, rx = _fixed_markers(problem)
         if problem.n_markers:
             pos_res = position_residual(p_tool, R_tool, sub.points, mk)

@@ -27,6 +27,19 @@ class _Robot:
     spec: Any = None  # DHModelSpec (bounds, mask) for --dh
     source: str = ""
     inputs: tuple[Path, ...] = ()
+    sensor_chain: Any = None  # URDFChain to the sensor link (--sensor), or None
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The joints the data hold: the tip chain's, then the sensor chain's."""
+        extra = () if self.sensor_chain is None else self.sensor_chain.model.joint_names
+        return tuple(self.model.joint_names) + tuple(extra)
+
+    @property
+    def joint_types(self) -> tuple[str, ...]:
+        """Joint types in the order of :attr:`joint_names`."""
+        extra = () if self.sensor_chain is None else self.sensor_chain.model.joint_types
+        return tuple(self.model.joint_types) + tuple(extra)
 
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -40,6 +53,12 @@ class _Robot:
                 tip=self.chain.tip,
                 hayati_links=list(self.chain.hayati_links),
             )
+        if self.sensor_chain is not None:
+            info["sensor"] = {
+                "link": self.sensor_chain.tip,
+                "joint_names": list(self.sensor_chain.model.joint_names),
+                "hayati_links": list(self.sensor_chain.hayati_links),
+            }
         return info
 
 
@@ -67,6 +86,13 @@ def _add_robot_options(
         "--tip", metavar="FRAME", required=tip_required, help="tip link or frame of the chain"
     )
     g.add_argument("--base", metavar="LINK", help="base link of the chain (default: the URDF root)")
+    g.add_argument(
+        "--sensor",
+        metavar="LINK",
+        help="the measurements are in the frame of this link of the same URDF (a camera on "
+        "the robot): the tip and sensor branches from their common ancestor are calibrated "
+        "together (the data hold the joints of both)",
+    )
     g.add_argument(
         "--package-dir",
         action="append",
@@ -97,12 +123,31 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
     if getattr(args, "dh", None) is not None:
         from kalibrot_pin.data.model_file import read_dh_model
 
+        if getattr(args, "sensor", None):
+            raise ProblemError("--sensor LINK needs the robot's URDF: --urdf FILE or --robot NAME")
         _require_file(args.dh, "--dh")
         spec = read_dh_model(args.dh)
         return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
+    sensor = getattr(args, "sensor", None)
     if getattr(args, "robot", None) is not None:
-        from kalibrot_pin.urdf import load_robot_chain
+        from kalibrot_pin.urdf import dh_chains_from_urdf, load_robot_chain, load_robot_description
 
+        if sensor:
+            desc = load_robot_description(args.robot)
+            tip_chain, sensor_chain = dh_chains_from_urdf(
+                desc.urdf_path,
+                args.tip or desc.default_tip,
+                sensor,
+                args.base,
+                package_dirs=desc.package_dirs,
+                convention=args.convention,
+            )
+            return _Robot(
+                tip_chain.model,
+                chain=tip_chain,
+                source=f"robot:{args.robot}",
+                sensor_chain=sensor_chain,
+            )
         chain = load_robot_chain(args.robot, args.tip, args.base, convention=args.convention)
         return _Robot(chain.model, chain=chain, source=f"robot:{args.robot}")
     from kalibrot_pin.urdf import dh_from_urdf
@@ -111,6 +156,19 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
     if not args.tip:
         raise ProblemError("--tip FRAME is required with --urdf")
     dirs = [str(d) for d in args.package_dir] or [str(args.urdf.resolve().parent)]
+    if sensor:
+        from kalibrot_pin.urdf import dh_chains_from_urdf
+
+        tip_chain, sensor_chain = dh_chains_from_urdf(
+            args.urdf, args.tip, sensor, args.base, package_dirs=dirs, convention=args.convention
+        )
+        return _Robot(
+            tip_chain.model,
+            chain=tip_chain,
+            source=str(args.urdf),
+            inputs=(args.urdf.resolve(),),
+            sensor_chain=sensor_chain,
+        )
     chain = dh_from_urdf(
         args.urdf, args.tip, args.base, package_dirs=dirs, convention=args.convention
     )
@@ -231,13 +289,12 @@ def _read_file(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
 
     _require_file(path, option)
     prismatic = [
-        n
-        for n, t in zip(robot.model.joint_names, robot.model.joint_types, strict=True)
-        if t == "prismatic"
+        n for n, t in zip(robot.joint_names, robot.joint_types, strict=True) if t == "prismatic"
     ]
     return read_measurements(
         path,
-        joint_names=robot.model.joint_names,
+        joint_names=robot.joint_names,
+        optional_joints=robot.joint_names if robot.sensor_chain is not None else (),
         length_unit=getattr(args, "length_unit", None) or "m",
         angle_unit=getattr(args, "angle_unit", None) or "rad",
         orientation="ignore" if getattr(args, "positions_only", False) else None,

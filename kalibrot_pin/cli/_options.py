@@ -72,7 +72,15 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         "identifiable_only": not args.all_parameters,
         "auto_weights": False if getattr(args, "unit_weights", False) else args.auto_weights,
         "outlier_threshold": args.outlier_threshold,
+        **_chain_options(robot),
     }
+
+
+def _chain_options(robot: _Robot) -> dict[str, Any]:
+    """``sensor_chain=`` for a sensor on the robot (--sensor), else nothing."""
+    if robot.sensor_chain is None:
+        return {}
+    return {"sensor_chain": robot.sensor_chain.model}
 
 
 def _weight_spec(value: str) -> dict[str, float]:
@@ -115,6 +123,7 @@ def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
         data,
         measurement_frame=args.measurement_frame,
         markers=None if args.markers == "tool" else "estimate",
+        **_chain_options(robot),
     )
     layout = probe.layout
     names = list(probe.parameter_names)
@@ -126,9 +135,9 @@ def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
         chosen = []
         for item in explicit:
             if item == "dh":
-                chosen += list(robot.model.parameter_names)
+                chosen += group(layout.mask(kinds=["dh"]))
             elif item == "offsets":
-                chosen += list(robot.model.joint_offset_names)
+                chosen += [n for b in layout.select(kinds=["dh"]) for n in b.joint_offsets()]
             elif item in ("frame", "measurement_frame"):
                 chosen += group(layout.mask(roles=["sensor"]))
             elif item == "markers":  # marker rotations only when orientations are measured

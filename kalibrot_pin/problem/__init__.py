@@ -3,8 +3,8 @@
 * :mod:`.blocks`: the parameter blocks (DH table, poses, rotations, points, planes), each
   knowing its names, units, manifold, default bounds and retraction;
 * :mod:`.measurements`: the measurement models (points and orientations in a sensor's
-  frame, fixed points, known distances, plane contacts), each giving residual rows and their
-  exact Jacobian per block;
+  frame, fixed points, known distances, plane contacts, a sensor on the robot or several
+  tips on a tree), each giving residual rows and their exact Jacobian per block;
 * :class:`ParameterLayout`: the blocks' flat parameter vector; :class:`CalibrationState`:
   a value per block;
 * :class:`CalibrationProblem`: layout + models + what is estimated, weighted, bounded; it
@@ -37,6 +37,7 @@ from kalibrot_pin.problem.measurements import (
     MeasurementModel,
     PlaneMeasurement,
     SensorMeasurement,
+    TreeSensorMeasurement,
     consistency,
     predicted_points,
 )
@@ -46,6 +47,7 @@ from kalibrot_pin.problem.problem import (
     JACOBIAN_METHODS,
     LOSSES,
     RIGID_SAMPLES,
+    SENSOR_CHAIN,
     CalibrationProblem,
     rigid_parameters,
     robust_rho,
@@ -60,10 +62,13 @@ from kalibrot_pin.problem.state import (
     CalibrationState,
     NormalEquations,
     Observations,
+    base_block,
+    dh_block,
     frame_block,
     marker_block,
     plane_block,
     point_block,
+    tool_block,
 )
 
 __all__ = [
@@ -84,6 +89,7 @@ __all__ = [
     "POSITION_COMPONENTS",
     "REGISTRATION_SAMPLES",
     "RIGID_SAMPLES",
+    "SENSOR_CHAIN",
     "TOOL_BLOCK",
     "CalibrationProblem",
     "CalibrationState",
@@ -102,7 +108,10 @@ __all__ = [
     "PoseBlock",
     "RotationBlock",
     "SensorMeasurement",
+    "TreeSensorMeasurement",
+    "base_block",
     "consistency",
+    "dh_block",
     "frame_block",
     "initial_state",
     "marker_block",
@@ -111,4 +120,5 @@ __all__ = [
     "predicted_points",
     "rigid_parameters",
     "robust_rho",
+    "tool_block",
 ]

@@ -17,6 +17,7 @@ Everything is vectorised over samples and accumulated in chunks: the normal equa
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.data import MeasurementSet
-from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
 from kalibrot_pin.geometry import quat_from_matrix
 from kalibrot_pin.model import DHModel, as_configurations
 from kalibrot_pin.problem import assembly, start
@@ -48,6 +49,7 @@ from kalibrot_pin.problem.measurements import (
     PlaneMeasurement,
     PriorMeasurement,
     SensorMeasurement,
+    TreeSensorMeasurement,
 )
 from kalibrot_pin.problem.options import (
     KNOWN_NOISE_WEIGHT,
@@ -69,10 +71,13 @@ from kalibrot_pin.problem.state import (
     CalibrationState,
     NormalEquations,
     Observations,
+    base_block,
+    dh_block,
     frame_block,
     marker_block,
     plane_block,
     point_block,
+    tool_block,
 )
 
 FloatArray = NDArray[np.float64]
@@ -82,6 +87,9 @@ LOSSES: tuple[str, ...] = ("linear", "huber", "soft_l1")
 DEFAULT_CHUNK = 4096
 """Samples per chunk when the residuals and normal equations are accumulated."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
+SENSOR_CHAIN = "sensor"
+"""Name of the chain from the main chain's world to a sensor on the robot (its tool is the
+sensor mount; its parameters are ``sensor_d1, ...``, the mount ``mount_x ... mount_rz``)."""
 
 
 def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, FloatArray]:
@@ -289,6 +297,8 @@ class CalibrationProblem:
         rank_tol: float = 1e-7,
         chunk_size: int = DEFAULT_CHUNK,
         jacobian_method: str = "analytic",
+        sensor_chain: DHModel | None = None,
+        branches: Mapping[str, DHModel] | None = None,
     ) -> CalibrationProblem:
         """Build a problem with sensible defaults.
 
@@ -340,6 +350,19 @@ class CalibrationProblem:
             jacobian_method: ``"analytic"`` (default) or ``"fd"``: central finite
                 differences of the residuals (2 forward passes per parameter; for
                 comparisons only).
+            sensor_chain: A sensor on the robot itself (a head camera): the chain from the
+                main model's world frame (the common ancestor of the sensor and the tip)
+                to the sensor's frame (its ``tool``: the sensor mount). The measurements
+                are then expressed in that frame, ``p = inv(S(q)) · T_tip(q) · m``; its DH
+                parameters (``sensor_d1, ...``) and mount (``mount_x ... mount_rz``,
+                estimated with the frame) are estimated, and the main model's base (the tip
+                branch relative to the sensor branch) too. ``measurement_frame="identity"``
+                keeps the nominal mount.
+            branches: Several tips on one trunk (two hands on a torso): name -> the chain
+                from the main model's tool (the trunk's end) to that tip. Marker column ``k``
+                of the data is measured on branch ``k`` (in this order); the trunk's
+                parameters are shared, each branch's base (its mount on the trunk) and DH
+                parameters ``<name>_d1, ...`` are estimated.
 
         Returns:
             The problem.
@@ -359,21 +382,76 @@ class CalibrationProblem:
         dists = distances_option(distances, distance_std)
         if not (sensor_labels or fixed or plane_values):
             raise ProblemError("a problem needs measured points or an orientation form")
+        chains: dict[str, DHModel] = {}
+        if sensor_chain is not None:
+            if isinstance(measurement_frame, str) and measurement_frame == "identity":
+                measurement_frame = "fixed"
+            elif not (isinstance(measurement_frame, str) and measurement_frame == "estimate"):
+                raise ProblemError(
+                    "with a sensor on the robot the measurements are in the sensor's frame: "
+                    "`measurement_frame` must be 'estimate' (the mount is estimated) or "
+                    "'identity' (the nominal mount is kept)"
+                )
+            chains[SENSOR_CHAIN] = _chain_option(sensor_chain, "sensor_chain")
+        for bname, bmodel in (branches or {}).items():
+            if not bname or ":" in bname or bname == SENSOR_CHAIN or bname in chains:
+                raise ProblemError(
+                    f"`branches`: names must be non-empty, without ':', not {SENSOR_CHAIN!r} "
+                    f"and distinct; got {bname!r}"
+                )
+            chains[str(bname)] = _chain_option(bmodel, f"branches[{bname!r}]")
+        tree = bool(chains)
+        if tree and len(sensor_labels) > 1:
+            raise ProblemError(
+                "several sensors with a sensor on the robot or several branches are not "
+                f"supported; got sensors {list(sensor_labels)}"
+            )
+        fixed_mount = isinstance(measurement_frame, str) and measurement_frame == "fixed"
+        if fixed_mount:
+            measurement_frame = "identity"
         frame, register, est_frame = measurement_frame_option(measurement_frame)
+        if fixed_mount:
+            register = est_frame = False
+        elif sensor_chain is not None:
+            register, est_frame = True, True
         K = n_markers if sensor_labels else 0
+        names_b = tuple(branches or ())
+        if names_b and sensor_labels and K != len(names_b):
+            raise ProblemError(
+                f"{len(names_b)} branches {list(names_b)} but {K} points per configuration; "
+                "expected one marker column per branch, in the order of `branches`"
+            )
         n_marker_blocks = max(K, 1 if (fixed or plane_values) else 0)
         mk, R_X, est_markers = markers_option(markers, n_marker_blocks)
 
         # the models, then the blocks they need
-        models: list[MeasurementModel] = [
-            SensorMeasurement(
-                name="sensor" if not s else f"sensor:{s}",
-                sensor=s,
-                n_markers=K,
-                orientation=orientation,
-            )  # fmt: skip
-            for s in sensor_labels
-        ]
+        models: list[MeasurementModel]
+        if not tree:
+            models = [
+                SensorMeasurement(
+                    name="sensor" if not s else f"sensor:{s}",
+                    sensor=s,
+                    n_markers=K,
+                    orientation=orientation,
+                )  # fmt: skip
+                for s in sensor_labels
+            ]
+        else:
+            on = (SENSOR_CHAIN,) if sensor_chain is not None else ()
+            paths = [(("", b), (k,)) for k, b in enumerate(names_b)] or [(("",), tuple(range(K)))]
+            models = [
+                TreeSensorMeasurement(
+                    name=f"sensor:{tip[-1]}" if tip[-1] else "sensor",
+                    sensor=s,
+                    n_markers=len(cols),
+                    orientation=orientation if 0 in cols else "none",
+                    tip_chains=tip,
+                    sensor_chains=on,
+                    marker_columns=cols,
+                )
+                for s in sensor_labels
+                for tip, cols in paths
+            ]
         models += [FixedPointMeasurement(name=f"fixed_point:{p}", label=p) for p in fixed]
         models += [PlaneMeasurement(name=f"plane:{p}", label=p) for p in plane_values]
         known_points = {point_block(p) for p in fixed} | {
@@ -408,6 +486,18 @@ class CalibrationProblem:
             PoseBlock(name=BASE_BLOCK, role="robot", owner="base", prefix="base"),
             PoseBlock(name=TOOL_BLOCK, role="robot", owner="tool", prefix="tool"),
         ]
+        for c, cm in chains.items():
+            mount = c == SENSOR_CHAIN
+            blocks += [
+                DHBlock.of(cm, name=dh_block(c), prefix=f"{c}_"),
+                PoseBlock(name=base_block(c), role="robot", owner=f"{c}_base", prefix=f"{c}_base"),
+                PoseBlock(
+                    name=tool_block(c),
+                    role="sensor" if mount else "robot",
+                    owner="sensor_mount" if mount else f"{c}_tool",
+                    prefix="mount" if mount else f"{c}_tool",
+                ),
+            ]
         blocks += [
             PoseBlock(
                 name=frame_block(s),
@@ -415,7 +505,7 @@ class CalibrationProblem:
                 owner="measurement_frame" if not s else s,
                 prefix=FRAME_BLOCK if not s else f"{FRAME_BLOCK}_{s}",
             )  # fmt: skip
-            for s in sensor_labels
+            for s in (() if sensor_chain is not None else sensor_labels)
         ]
         blocks += [
             PointBlock(
@@ -441,8 +531,13 @@ class CalibrationProblem:
             TOOL_BLOCK: model.tool,
             MARKER_ROTATION_BLOCK: R_X,
         }
-        for s in sensor_labels:
-            values[frame_block(s)] = frame
+        for c, cm in chains.items():
+            values[dh_block(c)] = cm.params
+            values[base_block(c)] = cm.base
+            values[tool_block(c)] = cm.tool
+        if sensor_chain is None:
+            for s in sensor_labels:
+                values[frame_block(s)] = frame
         for k in range(n_marker_blocks):
             values[marker_block(k + 1)] = mk[k]
         for p in fixed:
@@ -457,7 +552,7 @@ class CalibrationProblem:
         names = layout.names
         gauge = _gauge(model, bool(sensor_labels), bool(dists))
         if estimate is None:
-            mask = layout.mask(blocks=[DH_BLOCK])
+            mask = layout.mask(kinds=["dh"])
             mask &= ~np.isin(np.array(names), list(gauge))
             if est_frame:
                 mask |= layout.mask(roles=["sensor"])
@@ -465,6 +560,11 @@ class CalibrationProblem:
                 mask |= layout.mask(kinds=["point"], roles=["marker"])
                 if orientation != "none" and sensor_labels:
                     mask |= layout.mask(blocks=[MARKER_ROTATION_BLOCK])
+            mask |= layout.mask(blocks=[base_block(b) for b in names_b])
+            if sensor_chain is not None:
+                mask |= layout.mask(blocks=[BASE_BLOCK])
+                if fixed_mount:
+                    mask &= ~layout.mask(blocks=[tool_block(SENSOR_CHAIN)])
             mask |= layout.mask(roles=["nuisance"])
             if given:
                 mask &= ~layout.mask(blocks=given)
@@ -490,7 +590,13 @@ class CalibrationProblem:
             weights=w,
             lower=lower,
             upper=upper,
-            register=tuple(frame_block(s) for s in sensor_labels) if register else (),
+            register=tuple(
+                dict.fromkeys(
+                    m.registered_block for m in models if isinstance(m, SensorMeasurement)
+                )
+            )
+            if register
+            else (),
             given=tuple(given),
             loss=loss,
             loss_scale=loss_scale,
@@ -578,7 +684,21 @@ class CalibrationProblem:
     @property
     def n_markers(self) -> int:
         """Points per configuration K measured by the sensors (0 without a sensor)."""
-        return max((m.n_markers for m in self.sensors), default=0)
+        return max((max(m.columns, default=-1) + 1 for m in self.sensors), default=0)
+
+    @property
+    def chain_models(self) -> dict[str, DHModel]:
+        """The nominal extra chains by name (a sensor on the robot, branches)."""
+        return {
+            b.name.split(":", 1)[1]: b.model  # type: ignore[attr-defined]
+            for b in self.layout
+            if b.kind == "dh" and ":" in b.name
+        }
+
+    @property
+    def sensor_chain(self) -> DHModel | None:
+        """The nominal chain to a sensor on the robot, or None (an external sensor)."""
+        return self.chain_models.get(SENSOR_CHAIN)
 
     @property
     def orientation(self) -> str:
@@ -634,7 +754,15 @@ class CalibrationProblem:
         if not isinstance(data, MeasurementSet):
             raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
         model = self.model
-        if tuple(data.joint_names) != tuple(model.joint_names):
+        where = f" {data.source}" if data.source else ""
+        chains = self.chain_models
+        chain_q = {
+            c: _joint_columns(data, m, f"chain {c!r}" if c != SENSOR_CHAIN else "sensor chain")
+            for c, m in chains.items()
+        }
+        if chains:
+            q = _joint_columns(data, model, "main chain")
+        elif tuple(data.joint_names) != tuple(model.joint_names):
             if set(model.joint_names) <= set(data.joint_names):
                 data = data.reorder_joints(model.joint_names)
             elif len(data.joint_names) == model.n_joints:
@@ -644,8 +772,8 @@ class CalibrationProblem:
                     f"data joints {list(data.joint_names)} do not match the model's "
                     f"{list(model.joint_names)}"
                 )
-        q = as_configurations(model, data.q)
-        where = f" {data.source}" if data.source else ""
+        if not chains:
+            q = as_configurations(model, data.q)
         if self.sensors and data.n_markers != self.n_markers:
             raise DatasetError(
                 f"data{where} have {data.n_markers} points per configuration but the problem "
@@ -667,7 +795,9 @@ class CalibrationProblem:
             rot = None
         rows = np.asarray(data.rows) if data.rows is not None else np.arange(2, len(q) + 2)
         labels = {k: np.asarray(v, dtype=str) for k, v in (data.labels or {}).items()}
-        obs = Observations(q, np.asarray(data.points), rot, quat, rows, data.source, labels)
+        obs = Observations(
+            q, np.asarray(data.points), rot, quat, rows, data.source, labels, (), chain_q
+        )
         samples = tuple(m.sample_rows(obs) if m.uses_rows else None for m in self.measurements)
         for m, s in zip(self.measurements, samples, strict=True):
             if s is not None and s.size == 0:
@@ -690,7 +820,37 @@ class CalibrationProblem:
         s = self.sensor
         if s is None:
             raise ProblemError("the problem has no sensor: nothing is measured in a sensor frame")
+        if self.chain_models:
+            raise ProblemError(
+                "the problem's measurements run through several chains: predict from "
+                "observations, e.g. problem.predict_rows(state, obs)"
+            )
         return s.predict(state, q)
+
+    def predict_rows(
+        self, state: CalibrationState, obs: Observations, rows: ArrayLike | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """Predicted points (M, K, 3) [m] and rotations (M, 3, 3) on rows of ``obs``.
+
+        Every sensor model predicts its own point columns on the rows; a model's columns
+        that another model measures stay NaN otherwise. Default rows: all.
+        """
+        idx = (
+            np.arange(obs.n_samples, dtype=np.int64)
+            if rows is None
+            else np.asarray(rows, dtype=np.int64)
+        )
+        K = self.n_markers
+        pts = np.full((idx.size, K, 3), np.nan)
+        R = np.full((idx.size, 3, 3), np.nan)
+        if not self.sensors:
+            raise ProblemError("the problem has no sensor: nothing is measured in a sensor frame")
+        for m in self.sensors:
+            p, Rm = m.predict_rows(state, obs, idx)
+            pts[:, list(m.columns)] = p
+            if 0 in m.columns:
+                R = Rm
+        return pts, R
 
     def residuals_by_model(
         self, state: CalibrationState, obs: Observations
@@ -765,6 +925,36 @@ class CalibrationProblem:
         return assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
+def _chain_option(model: object, option: str) -> DHModel:
+    if not isinstance(model, DHModel):
+        raise ProblemError(f"`{option}` must be a DHModel, got {type(model).__name__}")
+    return model
+
+
+def _joint_columns(data: MeasurementSet, model: DHModel, what: str) -> FloatArray:
+    """The columns (M, n) of ``model``'s joints in ``data``, by name; absent ones at zero.
+
+    Absent joints (a torso that did not move and was not logged) are named in one
+    :class:`~kalibrot_pin.exceptions.DataWarning`.
+    """
+    names = list(data.joint_names)
+    q = np.zeros((data.n_samples, model.n_joints))
+    missing = []
+    for j, jn in enumerate(model.joint_names):
+        if jn in names:
+            q[:, j] = np.asarray(data.q)[:, names.index(jn)]
+        else:
+            missing.append(jn)
+    if missing:
+        where = f"{data.source}: " if data.source else ""
+        warnings.warn(
+            f"{where}joint(s) {missing} of the {what} are not in the data; held at zero",
+            DataWarning,
+            stacklevel=4,
+        )
+    return as_configurations(model, q)
+
+
 def _gauge(model: DHModel, sensor: bool, distance: bool) -> dict[str, str]:
     """The gauge of a set-up (see :attr:`CalibrationProblem.gauge`)."""
     if sensor:
@@ -803,6 +993,7 @@ __all__ = [
     "DEFAULT_CHUNK",
     "RIGID_SAMPLES",
     "JACOBIAN_METHODS",
+    "SENSOR_CHAIN",
     "LOSSES",
     "CalibrationProblem",
     "rigid_parameters",

@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.geometry import kabsch, project_rotation, transform
-from kalibrot_pin.model import chain_pass
+from kalibrot_pin.problem.measurements import SensorMeasurement
 from kalibrot_pin.problem.state import (
     MARKER_ROTATION_BLOCK,
     CalibrationState,
@@ -24,7 +24,6 @@ from kalibrot_pin.problem.state import (
 )
 
 if TYPE_CHECKING:
-    from kalibrot_pin.problem.measurements import SensorMeasurement
     from kalibrot_pin.problem.problem import CalibrationProblem
 
 FloatArray = NDArray[np.float64]
@@ -57,13 +56,15 @@ def initial_state(problem: CalibrationProblem, obs: Observations) -> Calibration
         np.any(est & layout.mask(blocks=[marker_block(k + 1) for k in range(K)]))
     )
     est_rx = bool(np.any(est & layout.mask(blocks=[MARKER_ROTATION_BLOCK])))
-    for i, sensor in enumerate(problem.sensors):
-        rows = obs.samples[i] if i < len(obs.samples) else None
+    for i, model in enumerate(problem.measurements):
+        if not isinstance(model, SensorMeasurement):
+            continue
+        rows = obs.samples[i]
         if rows is None or rows.size == 0:
             continue
-        register = sensor.frame in problem.register
+        register = model.registered_block in problem.register
         if register or est_mk or est_rx:
-            state = _register(problem, state, obs, rows, sensor, register, est_mk, est_rx)
+            state = _register(state, obs, rows, model, register, est_mk, est_rx)
     for i, model in enumerate(problem.measurements):
         rows = obs.samples[i]
         if rows is None or rows.size == 0:
@@ -77,7 +78,6 @@ def initial_state(problem: CalibrationProblem, obs: Observations) -> Calibration
 
 
 def _register(
-    problem: CalibrationProblem,
     state: CalibrationState,
     obs: Observations,
     rows: NDArray[np.int64],
@@ -86,23 +86,22 @@ def _register(
     est_mk: bool,
     est_rx: bool,
 ) -> CalibrationState:
-    """A sensor's frame (and the markers, the tracked frame's rotation) in closed form."""
+    """A sensor's frame or mount (and the markers, the tracked rotation) in closed form."""
     if rows.size > REGISTRATION_SAMPLES:  # a starting point: a strided subset will do
         stride = -(-rows.size // REGISTRATION_SAMPLES)
         rows = rows[::stride]
-    cp = chain_pass(state.model, obs.q[rows], jacobian=False)
-    p_tool = cp.position.T  # (M, 3) world
-    R_tool = np.moveaxis(cp.rotation, -1, 0)  # (M, 3, 3)
-    K = sensor.n_markers
-    markers = state.markers[:K].copy()
-    frame = np.asarray(state.values[sensor.frame], dtype=float)
+    p_tool, R_tool = sensor.reference_tool(state, obs, rows)  # (M, 3), (M, 3, 3)
+    cols = list(sensor.columns)
+    K = len(cols)
+    markers = np.array([state.values[marker_block(c + 1)] for c in cols]).reshape(-1, 3)
+    frame = sensor.registration_frame(state)
     rotations = None if obs.rotations is None else obs.rotations[rows]
     if K == 0:
         if rotations is not None and register:
             Rm = np.einsum("mij,mkj->ik", rotations, R_tool @ state.marker_rotation)
             frame = transform(project_rotation(Rm), np.zeros(3))
-        return state.replace(**{sensor.frame: frame})
-    points = obs.points[rows, :K]
+        return state.replace(**sensor.registration_values(frame))
+    points = obs.points[rows][:, cols]
     meas = points.reshape(-1, 3)
     # alternate: rigid registration (Kabsch) given the markers, then the markers in
     # closed form (mean of the tool-frame points) given the frame
@@ -118,10 +117,10 @@ def _register(
             markers = new
             if change < 1e-13:
                 break
-    values: dict[str, object] = {sensor.frame: frame}
-    for k in range(K):
-        values[marker_block(k + 1)] = markers[k]
-    if est_rx and rotations is not None:
+    values: dict[str, object] = dict(sensor.registration_values(frame))
+    for k, c in enumerate(cols):
+        values[marker_block(c + 1)] = markers[k]
+    if est_rx and rotations is not None and 0 in cols:
         pred = frame[:3, :3] @ R_tool  # (M, 3, 3)
         values[MARKER_ROTATION_BLOCK] = project_rotation(np.einsum("mji,mjk->ik", pred, rotations))
     return state.replace(**values)

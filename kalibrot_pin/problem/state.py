@@ -34,6 +34,21 @@ MARKER_ROTATION_BLOCK = "marker_rot"
 """Name of the block of the tracked frame's rotation ``R_X`` in the tool frame."""
 
 
+def dh_block(chain: str = "") -> str:
+    """Name of the DH block of chain ``chain`` (``""``: the main chain, ``"dh"``)."""
+    return DH_BLOCK if not chain else f"{DH_BLOCK}:{chain}"
+
+
+def base_block(chain: str = "") -> str:
+    """Name of the base-pose block of chain ``chain`` (``""``: the main chain, ``"base"``)."""
+    return BASE_BLOCK if not chain else f"{BASE_BLOCK}:{chain}"
+
+
+def tool_block(chain: str = "") -> str:
+    """Name of the tool-pose block of chain ``chain`` (``""``: the main chain, ``"tool"``)."""
+    return TOOL_BLOCK if not chain else f"{TOOL_BLOCK}:{chain}"
+
+
 def marker_block(k: int) -> str:
     """Name of the block of marker ``k`` (1-based), its position in the tool frame."""
     return f"marker{k}"
@@ -108,6 +123,34 @@ class CalibrationState:
 
         return self._cached("_model", make)  # type: ignore[no-any-return]
 
+    def chain_model(self, chain: str = "") -> DHModel:
+        """The DH model of chain ``chain`` (``""``: :attr:`model`), from its three blocks.
+
+        Extra chains (a sensor on the robot, a second arm) have the blocks
+        :func:`dh_block`, :func:`base_block` and :func:`tool_block` of their name; their
+        base pose is in the world frame of the chain they hang from.
+        """
+        if not chain:
+            return self.model
+
+        def make() -> DHModel:
+            nominal = self.layout[dh_block(chain)].model  # type: ignore[attr-defined]
+            return dataclasses.replace(
+                nominal,
+                params=self.values[dh_block(chain)],
+                base=self.values[base_block(chain)],
+                tool=self.values[tool_block(chain)],
+            )
+
+        return self._cached(f"_chain_model:{chain}", make)  # type: ignore[no-any-return]
+
+    @property
+    def chains(self) -> tuple[str, ...]:
+        """Names of the extra chains of the layout (the main chain ``""`` not included)."""
+        return tuple(
+            b.name.split(":", 1)[1] for b in self.layout if b.kind == "dh" and ":" in b.name
+        )
+
     @property
     def frame(self) -> FloatArray:
         """``T_sensor_world`` (4, 4) of the default sensor (identity when there is none)."""
@@ -167,6 +210,8 @@ class Observations:
             ``"sensor"``); ``""`` where a row has none.
         samples: Per measurement model of the problem, the rows of the data it uses, or
             None for a model of constraints that uses no row (a known distance).
+        chain_q: Per extra chain (a sensor on the robot, a second arm), its joint values
+            (M, n_c) [rad or m] in that chain's joint order.
     """
 
     q: FloatArray
@@ -177,11 +222,16 @@ class Observations:
     source: str | None
     labels: Mapping[str, NDArray[np.str_]] = dataclasses.field(default_factory=dict)
     samples: tuple[NDArray[np.int64] | None, ...] = ()
+    chain_q: Mapping[str, FloatArray] = dataclasses.field(default_factory=dict)
 
     @property
     def n_samples(self) -> int:
         """Number of configurations M."""
         return int(self.q.shape[0])
+
+    def q_of(self, chain: str = "") -> FloatArray:
+        """Joint values (M, n_c) of chain ``chain`` (``""``: the main chain, :attr:`q`)."""
+        return self.q if not chain else self.chain_q[chain]
 
     def subset(self, idx: slice | NDArray[np.int64]) -> Observations:
         """Observations of a subset of the configurations (sample indices remapped)."""
@@ -204,6 +254,7 @@ class Observations:
             self.source,
             {k: v[keep] for k, v in self.labels.items()},
             tuple(samples),
+            {k: v[keep] for k, v in self.chain_q.items()},
         )
 
 
@@ -237,8 +288,11 @@ __all__ = [
     "CalibrationState",
     "NormalEquations",
     "Observations",
+    "base_block",
+    "dh_block",
     "frame_block",
     "marker_block",
     "plane_block",
     "point_block",
+    "tool_block",
 ]

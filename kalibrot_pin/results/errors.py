@@ -158,7 +158,7 @@ def compute_errors(
                 y = signal[:, c]
                 sst = float(np.sum((y - y.mean()) ** 2))
                 r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
-            _, R_pred = sensor.predict(state, obs.q[rows])
+            _, R_pred = sensor.predict_rows(state, obs, rows)
             ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", rotations, R_pred)), axis=1)
             ori_rms = float(np.sqrt(np.mean(ang**2)))
     metrics = model_metrics(problem, state, obs)
@@ -216,7 +216,7 @@ def find_outliers(
     res = problem.residuals(state, obs) if residuals is None else residuals
     ang = None
     if sensor.orientation != "none" and obs.rotations is not None:
-        _, R_pred = sensor.predict(state, obs.q[rows])
+        _, R_pred = sensor.predict_rows(state, obs, rows)
         ang = np.linalg.norm(
             se3.log3(np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)), axis=1
         )

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.analysis import BaseParameters, ObservabilityIndices, VarianceComponents
 from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, as_configurations
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState
@@ -209,24 +210,28 @@ class CalibrationResult:
         raise FrameNotFound(name, self.parameter_names, kind="parameter")
 
     # ---------------------------------------------------------------- predictions
-    def _q(self, data: MeasurementSet | ArrayLike) -> FloatArray:
+    def _predict(self, data: MeasurementSet | ArrayLike) -> tuple[FloatArray, FloatArray]:
         if isinstance(data, MeasurementSet):
-            return evaluation_setup(self.problem, self.state, data)[2].q
-        return as_configurations(self.model, data)
+            problem, state, obs = evaluation_setup(self.problem, self.state, data)
+            return problem.predict_rows(state, obs)
+        if self.problem.chain_models:
+            raise ProblemError(
+                "the measurements run through several chains: predict from a MeasurementSet "
+                "holding the joints of every chain"
+            )
+        return self.problem.predict(self.state, as_configurations(self.model, data))
 
     def predict(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         """Predicted marker positions in the sensor frame, shape (M, K, 3) [m].
 
         Args:
-            data: A :class:`MeasurementSet` or joint values (M, n).
+            data: A :class:`MeasurementSet` or joint values (M, n) (one chain only).
         """
-        pts, _ = self.problem.predict(self.state, self._q(data))
-        return pts
+        return self._predict(data)[0]
 
     def predict_rotations(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         """Predicted tracked-frame orientations in the sensor frame, shape (M, 3, 3)."""
-        _, R = self.problem.predict(self.state, self._q(data))
-        return R
+        return self._predict(data)[1]
 
     def residuals(self, data: MeasurementSet) -> FloatArray:
         """Unweighted residuals (M, rows) of the sensor's rows, measured minus predicted.

@@ -36,6 +36,8 @@ def calibrate(
     distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
     planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
     prior: float | tuple[float, float] | Mapping[str, float] | None = None,
+    sensor_chain: DHModel | None = None,
+    branches: Mapping[str, DHModel] | None = None,
     loss: str = "linear",
     loss_scale: float | None = None,
     test: MeasurementSet | float | None = None,
@@ -115,6 +117,12 @@ def calibrate(
         prior: Tolerances of the nominal DH parameters, a regulariser that steers only what
             the data cannot tell apart: one number [m and rad], a pair (lengths [m], angles
             [rad]) or a mapping name -> tolerance (:mod:`kalibrot_pin.problem.measurements.prior`).
+        sensor_chain: A sensor on the robot (a head camera): the chain from ``model``'s world
+            (the common ancestor) to the sensor's frame, whose tool is the sensor mount; the
+            data are then in that frame and hold the joints of both chains (see
+            :meth:`CalibrationProblem.create`).
+        branches: Several tips on one trunk (``model``): name -> the chain from the trunk's
+            tool to that tip; marker column ``k`` is measured on branch ``k``.
         loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
         loss_scale: Robust scale [m] (default automatic).
         test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
@@ -214,6 +222,10 @@ def calibrate(
             extra["planes"] = planes
         if prior is not None:
             extra["prior"] = prior
+        if sensor_chain is not None:
+            extra["sensor_chain"] = sensor_chain
+        if branches is not None:
+            extra["branches"] = branches
         problem = CalibrationProblem.for_data(
             model,
             data,
@@ -603,7 +615,7 @@ def _beyond_noise(
                 o = res[:, 3 * model.n_markers :][:, wo > 0]
                 ang2 = np.sum(o * o, axis=1)
             else:
-                _, R_pred = model.predict(result.state, obs.q[rows])
+                _, R_pred = model.predict_rows(result.state, obs, rows)
                 rel = np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)
                 ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
             rms = float(np.sqrt(np.mean(ang2[kept])))

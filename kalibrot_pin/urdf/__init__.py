@@ -4,6 +4,8 @@
 * :func:`dh_from_urdf` fits DH (or Hayati) frames to the chain's joint axes and returns a
   :class:`URDFChain`: the :class:`~kalibrot_pin.model.DHModel` plus the constant offsets
   from each DH frame to its URDF link frame, so that export is exact;
+  :func:`dh_chains_from_urdf` gives the two chains of a sensor on the robot (tip and sensor
+  branches from their common ancestor);
 * :func:`write_calibrated_urdf` patches only the chain's joint ``<origin>`` elements in the
   original text (meshes, ``<mimic>``, ``<transmission>`` and comments kept verbatim);
   :func:`urdf_from_dh` generates a URDF from a bare DH model;
@@ -12,7 +14,12 @@
 
 from __future__ import annotations
 
-from kalibrot_pin.urdf.chain import URDFChain, dh_from_urdf
+from kalibrot_pin.urdf.chain import (
+    URDFChain,
+    common_ancestor,
+    dh_chains_from_urdf,
+    dh_from_urdf,
+)
 from kalibrot_pin.urdf.export import (
     MARKER_LINK_PREFIX,
     MEASUREMENT_FRAME_LINK,
@@ -44,6 +51,8 @@ __all__ = [
     "available_robots",
     "calibrated_link_poses",
     "calibrated_urdf_text",
+    "common_ancestor",
+    "dh_chains_from_urdf",
     "dh_frames",
     "dh_from_urdf",
     "joint_frames",

@@ -352,7 +352,9 @@ def dh_from_urdf(
     if base not in parents:
         raise URDFError(
             f"{source}: tip {tip!r} (link {tip_link!r}) is not below base link {base!r}; "
-            f"its ancestors are {parents[::-1]}"
+            f"its ancestors are {parents[::-1]}. If the measurements are expressed in the "
+            f"frame of {base!r} (a sensor on the robot), use dh_chains_from_urdf (the command "
+            f"line's --sensor {base})"
         )
     path_joints = full[parents.index(base) :]
     moving: list[URDFJoint] = []
@@ -441,4 +443,66 @@ def dh_from_urdf(
     return chain
 
 
-__all__ = ["URDFChain", "dh_from_urdf"]
+def common_ancestor(tree: URDFTree, a: str, b: str) -> str:
+    """The deepest link above (or equal to) both links ``a`` and ``b`` of ``tree``."""
+    pa = [tree.joints[j].parent for j in tree.path_to(a)] + [a]
+    pb = set([tree.joints[j].parent for j in tree.path_to(b)] + [b])
+    common = [lk for lk in pa if lk in pb]
+    if not common:
+        raise URDFError(f"{tree.source}: links {a!r} and {b!r} are in different trees")
+    return common[-1]
+
+
+def dh_chains_from_urdf(
+    urdf: str | os.PathLike[str],
+    tip: str,
+    sensor: str,
+    base: str | None = None,
+    **options: Any,
+) -> tuple[URDFChain, URDFChain]:
+    """The two chains of a sensor on the robot: ``base -> tip`` and ``base -> sensor``.
+
+    A camera on a robot's head watching a board in its hand measures through two branches
+    of one tree; the prediction runs from the sensor up to their common ancestor and down to
+    the tip (:class:`~kalibrot_pin.problem.TreeSensorMeasurement`).
+
+    Args:
+        urdf: Path to a URDF file, or its XML text.
+        tip: The tip frame (a link or a joint).
+        sensor: The link whose frame the measurements are expressed in (a camera's optical
+            frame); its fixed joints on the way form the sensor mount (the chain's tool).
+        base: The link both chains start from; default: the deepest common ancestor of
+            ``tip`` and ``sensor`` (joints above it cancel from the measurement).
+        **options: Passed to :func:`dh_from_urdf` (``package_dirs``, ``convention``...).
+
+    Returns:
+        ``(tip_chain, sensor_chain)``, both with the world frame of the URDF root.
+
+    Raises:
+        URDFError: No moving joint between the base and the tip or the sensor, the sensor
+            below the tip or the tip below the sensor, unknown links (see
+            :func:`dh_from_urdf`).
+    """
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    tip_link = _resolve_tip(tree, tip)
+    if sensor not in tree.links:
+        raise _not_found(sensor, tree.links, "sensor link", source)
+    ancestor = common_ancestor(tree, tip_link, sensor)
+    if ancestor in (tip_link, sensor):
+        lower, upper = (sensor, tip_link) if ancestor == tip_link else (tip_link, sensor)
+        raise URDFError(
+            f"{source}: {lower!r} is below {upper!r}: one serial chain, not two branches; "
+            f"calibrate the chain {upper!r} -> {lower!r} without a sensor link"
+        )
+    if base is None:
+        base = ancestor
+    src = path if path is not None else text
+    return (
+        dh_from_urdf(src, tip, base, **options),
+        dh_from_urdf(src, sensor, base, **options),
+    )
+
+
+__all__ = ["URDFChain", "common_ancestor", "dh_chains_from_urdf", "dh_from_urdf"]

@@ -29,6 +29,7 @@ class _Layout:
     quat: tuple[int, int, int, int] | None
     rpy: tuple[int, int, int] | None
     ignored: tuple[str, ...]
+    absent: tuple[str, ...] = ()
 
 
 def _measurement_kind(name: str) -> tuple[str, str, int | None] | None:
@@ -47,6 +48,7 @@ def _layout(
     joint_names: Sequence[str] | None,
     orientation: str,
     contacts: bool = False,
+    optional_joints: Sequence[str] = (),
 ) -> _Layout:
     index = {c: j for j, c in enumerate(header)}
     given = None if joint_names is None else tuple(str(s) for s in joint_names)
@@ -142,8 +144,11 @@ def _layout(
         )
     # joints ---------------------------------------------------------------
     ignored: list[str] = []
+    absent: list[str] = []
     if given is not None:
         missing = [s for s in given if s not in index]
+        absent = [s for s in missing if s in set(optional_joints)]
+        missing = [s for s in missing if s not in absent]
         if missing:
             raise DatasetError(
                 f"{source}: joint column(s) {missing} missing; the header has {list(header)}"
@@ -161,10 +166,11 @@ def _layout(
     if orientation == "ignore":
         ignored += [header[j] for k in ori_keys for j in groups[k].values()]
     return _Layout(
-        joints=tuple(index[s] for s in jnames),
+        joints=tuple(index.get(s, -1) for s in jnames),
         joint_names=jnames,
         points=tuple(points),
         quat=quat,
         rpy=rpy,
         ignored=tuple(ignored),
+        absent=tuple(absent),
     )

@@ -57,12 +57,20 @@ def _build(
     prismatic_joints: Collection[str] | None,
     quaternion_tolerance: float,
     stacklevel: int = 3,
+    optional_joints: Collection[str] = (),
 ) -> MeasurementSet:
     length = _unit(length_unit, LENGTH_UNITS, "length_unit")
     angle = _unit(angle_unit, ANGLE_UNITS, "angle_unit")
     labels = table.labels or {}
     contacts = any(any(x for x in labels.get(c, ())) for c in ("point", "plane"))
-    lay = _layout(table.header, table.source, joint_names, _orientation_mode(orientation), contacts)
+    lay = _layout(
+        table.header,
+        table.source,
+        joint_names,
+        _orientation_mode(orientation),
+        contacts,
+        tuple(optional_joints),
+    )
     if lay.ignored:
         warnings.warn(
             f"{table.source}: ignoring column(s) {list(lay.ignored)} (not joints of the "
@@ -70,8 +78,17 @@ def _build(
             DataWarning,
             stacklevel=stacklevel,
         )
+    if lay.absent:
+        warnings.warn(
+            f"{table.source}: joint column(s) {list(lay.absent)} missing; held at zero",
+            DataWarning,
+            stacklevel=stacklevel,
+        )
     V = table.values
-    q = V[:, list(lay.joints)]
+    q = np.zeros((V.shape[0], len(lay.joints)))
+    for j, col in enumerate(lay.joints):
+        if col >= 0:
+            q[:, j] = V[:, col]
     prismatic = set(prismatic_joints or ())
     unknown = sorted(prismatic - set(lay.joint_names))
     if unknown:

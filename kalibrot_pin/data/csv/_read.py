@@ -94,6 +94,7 @@ def read_measurements(
     orientation: str | bool | None = None,
     prismatic_joints: Collection[str] | None = None,
     quaternion_tolerance: float = QUATERNION_TOLERANCE,
+    optional_joints: Collection[str] = (),
 ) -> MeasurementSet:
     """Read a measurement CSV file (format in ``docs/formats.md``).
 
@@ -114,6 +115,9 @@ def read_measurements(
         prismatic_joints: Names of joint columns that hold lengths.
         quaternion_tolerance: Largest accepted ``|norm - 1|`` of a quaternion (default 1e-3);
             the accepted ones are renormalised.
+        optional_joints: Joints of ``joint_names`` that the file may lack (a torso that
+            did not move and was not logged): held at zero, named in one
+            :class:`~kalibrot_pin.exceptions.DataWarning`.
 
     Returns:
         A :class:`MeasurementSet` with ``rows`` = line numbers in the file and ``source`` = path.
@@ -133,6 +137,7 @@ def read_measurements(
         orientation=orientation,
         prismatic_joints=prismatic_joints,
         quaternion_tolerance=quaternion_tolerance,
+        optional_joints=optional_joints,
     )
 
 

@@ -29,23 +29,26 @@ class DHBlock(ParameterBlock):
 
     Attributes:
         model: The nominal model: its structure gives the names, units and owners.
+        prefix: Prefix of the parameter names (``"sensor_"``: ``sensor_d1, ...``), for the
+            extra chains of a problem; ``""`` for the main chain.
     """
 
     model: DHModel = field(default=None, compare=False)  # type: ignore[assignment]
+    prefix: str = ""
 
     kind: ClassVar[str] = "dh"
     manifold: ClassVar[str] = "euclidean"
     additive: ClassVar[bool] = True
 
     @classmethod
-    def of(cls, model: DHModel, name: str = "dh") -> DHBlock:
+    def of(cls, model: DHModel, name: str = "dh", prefix: str = "") -> DHBlock:
         """The DH block of ``model``."""
-        return cls(name=name, role="robot", owner=model.name, model=model)
+        return cls(name=name, role="robot", owner=model.name, model=model, prefix=prefix)
 
     @property
     def names(self) -> tuple[str, ...]:
-        """``d1, theta1, a1, alpha1, ...`` (``beta<i>`` on Hayati links)."""
-        return self.model.parameter_names
+        """``d1, theta1, a1, alpha1, ...`` (``beta<i>`` on Hayati links), with the prefix."""
+        return tuple(self.prefix + n for n in self.model.parameter_names)
 
     @property
     def units(self) -> tuple[str, ...]:
@@ -61,7 +64,7 @@ class DHBlock(ParameterBlock):
 
     def joint_offsets(self) -> tuple[str, ...]:
         """Names of the joint zero offsets: ``theta<i>`` (revolute), ``d<i>`` (prismatic)."""
-        return self.model.joint_offset_names
+        return tuple(self.prefix + n for n in self.model.joint_offset_names)
 
     def coordinates(self, value: Any) -> FloatArray:
         """The flat parameter vector (4 n,)."""

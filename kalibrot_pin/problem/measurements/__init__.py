@@ -9,7 +9,9 @@ its class. A new kind of measurement is one new module with a subclass plus an e
 * ``fixed_point``: a group of configurations puts a marker at one unknown point;
 * ``distance``: a known distance between two points (fixed points or markers);
 * ``plane``: a group of configurations puts a marker on one plane;
-* ``prior``: the nominal parameters are known to a tolerance (a regulariser).
+* ``prior``: the nominal parameters are known to a tolerance (a regulariser);
+* ``tree_sensor``: points (and one orientation) through several chains of a tree: a sensor
+  on the robot itself (a head camera), markers on several branches (two hands on a torso).
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from kalibrot_pin.problem.measurements.sensor import (
     POSITION_COMPONENTS,
     SensorMeasurement,
 )
+from kalibrot_pin.problem.measurements.tree_sensor import TreeSensorMeasurement
 
 MEASUREMENT_TYPES: dict[str, type[MeasurementModel]] = {
     cls.kind: cls
@@ -38,6 +41,7 @@ MEASUREMENT_TYPES: dict[str, type[MeasurementModel]] = {
         DistanceMeasurement,
         PlaneMeasurement,
         PriorMeasurement,
+        TreeSensorMeasurement,
     )
 }
 """Measurement kind -> class."""
@@ -55,6 +59,7 @@ __all__ = [
     "PlaneMeasurement",
     "PriorMeasurement",
     "SensorMeasurement",
+    "TreeSensorMeasurement",
     "consistency",
     "predicted_points",
 ]

@@ -123,6 +123,37 @@ class SensorMeasurement(MeasurementModel):
                 mine &= np.all(np.isfinite(obs.rotations.reshape(M, 9)), axis=1)
         return np.flatnonzero(mine).astype(np.int64)
 
+    @property
+    def columns(self) -> tuple[int, ...]:
+        """The data's point columns this model measures (0-based): ``0 .. K - 1``."""
+        return tuple(range(self.n_markers))
+
+    @property
+    def registered_block(self) -> str:
+        """The block started by registration: this sensor's frame."""
+        return self.frame
+
+    def predict_rows(
+        self, state: CalibrationState, obs: Observations, idx: IntArray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Predicted points (Mc, K, 3) [m] and rotations (Mc, 3, 3) on rows ``idx`` of ``obs``."""
+        return self.predict(state, obs.q[idx])
+
+    def reference_tool(
+        self, state: CalibrationState, obs: Observations, idx: IntArray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Tool poses (p (Mc, 3), R (Mc, 3, 3)) in the world, which the frame maps to the sensor."""
+        cp = chain_pass(state.model, obs.q[idx], jacobian=False)
+        return cp.position.T, np.moveaxis(cp.rotation, -1, 0)
+
+    def registration_frame(self, state: CalibrationState) -> np.ndarray:
+        """The transform the registration estimates (world -> sensor): the frame."""
+        return np.asarray(state.values[self.frame], dtype=float)
+
+    def registration_values(self, T: np.ndarray) -> dict[str, np.ndarray]:
+        """Block values for a registered ``T``: the frame."""
+        return {self.frame: T}
+
     def predict(self, state: CalibrationState, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Predicted points (M, K, 3) [m] and tracked-frame rotations (M, 3, 3), sensor frame."""
         cp = chain_pass(state.sensor_model(self.sensor), q, jacobian=False)

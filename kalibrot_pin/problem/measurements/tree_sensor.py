@@ -1,0 +1,332 @@
+"""Points (and one orientation) in a sensor's frame, on a kinematic tree of several chains.
+
+A robot often measures itself: a camera on its head watches a board in its hand, or a
+motion-capture system sees both hands of a humanoid whose arms share a torso. The
+measurement then runs through several serial chains of one kinematic tree, each a
+:class:`~kalibrot_pin.model.DHModel` with its own blocks (:func:`dh_block`,
+:func:`base_block`, :func:`tool_block` of its name; ``""`` is the problem's main chain).
+
+A **path** is a sequence of chains from the world (the frame the first chain's base is
+expressed in) down to a frame: the tip path ``T_tip(q) = A_1(q_1) ··· A_L(q_L)`` ends at
+the tool that carries the markers; the sensor path ``S(q) = B_1 ··· B_J`` ends at the
+sensor's frame (a camera's optical frame: the last chain's tool is the camera mount). Then::
+
+    p_k   = inv(S(q)) · T_tip(q) · m_k             (sensor on the robot)
+    p_k   = T_sensor_world · T_tip(q) · m_k        (external sensor: no sensor path)
+    R_obs = R_S^T · R_tip · R_X
+
+The Jacobian is exact: each chain's pass gives the twist of its tool (origin velocity and
+angular velocity, per parameter), carried to the world through the chains above it; a point
+moving with the tip moves by ``v + w x (p - o)``. A chain on both paths (a torso above a
+head and an arm) cancels exactly, as it must.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+
+from kalibrot_pin.geometry import inverse, log3, quat_from_matrix
+from kalibrot_pin.model import chain_pass, orientation_rows
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray
+from kalibrot_pin.problem.measurements.sensor import SensorMeasurement
+from kalibrot_pin.problem.state import (
+    MARKER_ROTATION_BLOCK,
+    CalibrationState,
+    Observations,
+    base_block,
+    dh_block,
+    marker_block,
+    tool_block,
+)
+
+FloatArray = np.ndarray
+
+
+@dataclass(frozen=True)
+class _Link:
+    """One chain's share of a path: its block Jacobians as twists in the path's world."""
+
+    chain: str
+    n4: int
+    Jv: FloatArray | None  # (4 n + 12, 3, M): velocity of the chain's tool origin
+    Jw: FloatArray | None  # (4 n + 12, 3, M): angular velocity
+    origin: FloatArray  # (3, M): the chain's tool origin in the path's world
+
+
+@dataclass(frozen=True)
+class _Path:
+    rotation: FloatArray  # (3, 3, M) of the path's last tool, in the world
+    position: FloatArray  # (3, M)
+    links: tuple[_Link, ...]
+
+
+def _path(
+    state: CalibrationState, obs: Observations, idx: IntArray, chains: tuple[str, ...], jac: bool
+) -> _Path:
+    """The pose of the frame at the end of ``chains`` and each chain's twist Jacobian."""
+    M = idx.size
+    R = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, M))
+    p = np.zeros((3, M))
+    links = []
+    for c in chains:
+        model = state.chain_model(c)
+        cp = chain_pass(model, obs.q_of(c)[idx], jacobian=jac)
+        Jv = Jw = None
+        if jac:
+            assert cp.jacobian_points is not None and cp.jacobian_angular is not None
+            Jv = np.einsum("ijm,cjm->cim", R, cp.jacobian_points)
+            Jw = np.einsum("ijm,cjm->cim", R, cp.jacobian_angular)
+        p = p + np.einsum("ijm,jm->im", R, cp.position)
+        R = np.einsum("ijm,jkm->ikm", R, cp.rotation)
+        links.append(_Link(c, model.n_params, Jv, Jw, p))
+    return _Path(R, p, tuple(links))
+
+
+def _point_rows(link: _Link, P: FloatArray) -> FloatArray:
+    """Derivatives (4 n + 12, 3, M) of world points ``P`` (3, M) moving with the link's tool."""
+    assert link.Jv is not None and link.Jw is not None
+    return link.Jv + np.cross(link.Jw, (P - link.origin)[None], axisa=1, axisb=1, axisc=1)
+
+
+@dataclass(frozen=True)
+class TreeSensorMeasurement(SensorMeasurement):
+    """K points (and one orientation) per configuration, through chains of a tree.
+
+    Attributes:
+        sensor: Sensor label (``""``: the default sensor).
+        n_markers: Points per configuration K this model measures.
+        orientation: ``"log"``, ``"quaternion"`` or ``"none"`` (needs marker column 0).
+        tip_chains: The chains from the world to the tool carrying the markers.
+        sensor_chains: The chains from the world to the sensor's frame (its last chain's
+            tool is the sensor mount); ``()``: an external sensor with a frame block.
+        marker_columns: The data's point columns (0-based) this model measures, one per
+            marker; marker ``k`` of the data is the block ``marker<k + 1>``. Default
+            ``0 .. K - 1``.
+    """
+
+    tip_chains: tuple[str, ...] = ("",)
+    sensor_chains: tuple[str, ...] = ()
+    marker_columns: tuple[int, ...] = ()
+
+    kind: ClassVar[str] = "tree_sensor"
+
+    def __post_init__(self) -> None:
+        if not self.marker_columns:
+            object.__setattr__(self, "marker_columns", tuple(range(self.n_markers)))
+        if len(self.marker_columns) != self.n_markers:
+            raise ValueError("`marker_columns` must hold one column per marker")
+        if not self.tip_chains:
+            raise ValueError("`tip_chains` must name at least one chain")
+
+    # ------------------------------------------------------------------ structure
+    @property
+    def columns(self) -> tuple[int, ...]:
+        """The data's point columns this model measures."""
+        return self.marker_columns
+
+    @property
+    def on_robot(self) -> bool:
+        """Whether the sensor sits on the robot (a sensor path) rather than in the world."""
+        return bool(self.sensor_chains)
+
+    @property
+    def mount(self) -> str:
+        """The block registered at the start: the sensor mount or the sensor's frame."""
+        return tool_block(self.sensor_chains[-1]) if self.on_robot else self.frame
+
+    @property
+    def registered_block(self) -> str:
+        """The block started by registration (the mount or the frame)."""
+        return self.mount
+
+    def _chain_blocks(self) -> list[str]:
+        out: list[str] = []
+        for c in dict.fromkeys(self.tip_chains + self.sensor_chains):
+            out += [dh_block(c), base_block(c), tool_block(c)]
+        return out
+
+    @property
+    def blocks(self) -> tuple[str, ...]:
+        """The blocks of every chain on both paths, the frame, the markers, ``marker_rot``."""
+        out = self._chain_blocks()
+        if not self.on_robot:
+            out.append(self.frame)
+        out += [marker_block(c + 1) for c in self.marker_columns]
+        if self.orientation != "none":
+            out.append(MARKER_ROTATION_BLOCK)
+        return tuple(out)
+
+    def sample_rows(self, obs: Observations) -> IntArray:
+        """Rows of this sensor with all its points (and the orientation) measured."""
+        M = obs.n_samples
+        mine = np.ones(M, dtype=bool)
+        labels = obs.labels.get("sensor")
+        if labels is not None:
+            mine &= labels == self.sensor
+        elif self.sensor:
+            mine[:] = False
+        cols = list(self.marker_columns)
+        if cols:
+            mine &= np.all(np.isfinite(obs.points[:, cols].reshape(M, -1)), axis=1)
+        if self.orientation != "none":
+            if obs.rotations is None:
+                mine[:] = False
+            else:
+                mine &= np.all(np.isfinite(obs.rotations.reshape(M, 9)), axis=1)
+        return np.flatnonzero(mine).astype(np.int64)
+
+    # ------------------------------------------------------------------ kinematics
+    def _sensor_pose(
+        self, state: CalibrationState, obs: Observations, idx: IntArray, jac: bool
+    ) -> tuple[FloatArray, FloatArray, _Path | None]:
+        """``T_sensor_world`` as (R (3, 3, M), t (3, M)), and the sensor path if any."""
+        M = idx.size
+        if not self.on_robot:
+            F = np.asarray(state.values[self.frame], dtype=float)
+            R = np.broadcast_to(F[:3, :3, None], (3, 3, M))
+            return R, np.broadcast_to(F[:3, 3:4], (3, M)), None
+        S = _path(state, obs, idx, self.sensor_chains, jac)
+        Rt = np.swapaxes(S.rotation, 0, 1)
+        return Rt, -np.einsum("ijm,jm->im", Rt, S.position), S
+
+    def predict_rows(
+        self, state: CalibrationState, obs: Observations, idx: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Predicted points (Mc, K, 3) [m] and tracked-frame rotations (Mc, 3, 3), sensor frame."""
+        tip = _path(state, obs, idx, self.tip_chains, False)
+        Rs, ts, _ = self._sensor_pose(state, obs, idx, False)
+        mk = np.array([state.values[marker_block(c + 1)] for c in self.marker_columns])
+        mk = mk.reshape(-1, 3)
+        P = tip.position[None] + np.einsum("ijm,kj->kim", tip.rotation, mk)  # (K, 3, M)
+        y = np.einsum("ijm,kjm->mki", Rs, P) + ts.T[:, None, :]
+        R = np.einsum("ijm,jkm,kl->mil", Rs, tip.rotation, state.marker_rotation)
+        return y, R
+
+    def predict(self, state: CalibrationState, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Not available: the prediction needs every chain's joints (use :meth:`predict_rows`)."""
+        raise NotImplementedError(
+            "a sensor on a tree needs the joints of every chain: use predict_rows(state, obs, rows)"
+        )
+
+    def evaluate(
+        self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
+    ) -> Evaluation:
+        """Residuals (3 K + o, Mc) and the Jacobians of the predictions."""
+        assert idx is not None
+        K = self.n_markers
+        Mc = idx.size
+        tip = _path(state, obs, idx, self.tip_chains, jacobian)
+        Rs, ts, spath = self._sensor_pose(state, obs, idx, jacobian)
+        mk = np.array([state.values[marker_block(c + 1)] for c in self.marker_columns])
+        mk = mk.reshape(-1, 3)
+        P = tip.position[None] + np.einsum("ijm,kj->kim", tip.rotation, mk)  # (K, 3, M) world
+        y = np.einsum("ijm,kjm->kim", Rs, P) + ts[None]  # (K, 3, M) sensor frame
+        o_rows = len(self.orientation_components)
+        res = np.empty((3 * K + o_rows, Mc))
+        points = obs.points[idx]
+        for k, c in enumerate(self.marker_columns):
+            res[3 * k : 3 * k + 3] = points[:, c, :].T - y[k]
+        R_tool = np.einsum("ijm,jkm->ikm", Rs, tip.rotation)  # tool in the sensor frame
+        R_pred = rotations = quaternions = None
+        if o_rows:
+            R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
+            if self.orientation == "log":
+                assert obs.rotations is not None
+                rotations = obs.rotations[idx]
+                res[3 * K :] = -log3(np.einsum("mji,jkm->mik", rotations, R_pred)).T
+            else:
+                assert obs.quaternions is not None
+                quaternions = obs.quaternions[idx]
+                qm = quat_from_matrix(np.moveaxis(R_pred, -1, 0))
+                flip = np.einsum("mi,mi->m", qm, quaternions) < 0.0
+                qm[flip] = -qm[flip]
+                res[3 * K :] = (quaternions - qm).T
+        if not jacobian:
+            return Evaluation(res)
+        reference = rotations if self.orientation == "log" else quaternions
+        rows = 3 * K + o_rows
+
+        def sensor_rows(dP: list[FloatArray], w: FloatArray) -> FloatArray:
+            """Rows (n, R, Mc) from world point derivatives and world angular rows."""
+            out = np.empty((w.shape[0], rows, Mc))
+            for k in range(K):
+                out[:, 3 * k : 3 * k + 3] = np.einsum("ijm,cjm->cim", Rs, dP[k])
+            if o_rows:
+                assert R_pred is not None
+                ws = np.einsum("ijm,cjm->cim", Rs, w)
+                out[:, 3 * K :] = orientation_rows(ws, R_pred, self.orientation, reference)
+            return out
+
+        per_chain: dict[str, FloatArray] = {}
+        for link in tip.links:
+            J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
+            per_chain[link.chain] = per_chain.get(link.chain, 0.0) + J
+        jac: dict[str, FloatArray] = {}
+        if spath is not None:
+            for link in spath.links:  # the sensor moves: the points move the other way
+                J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
+                per_chain[link.chain] = per_chain.get(link.chain, 0.0) - J
+        else:  # frame increments: dy = R_F (v + w x P); angular R_F w
+            eye = np.eye(3)
+            Jf: list[FloatArray] = []
+            for k in range(K):
+                D = np.empty((6, 3, Mc))
+                D[:3] = eye[:, :, None]
+                D[3:] = np.cross(eye[:, :, None], P[k][None], axisa=1, axisb=1, axisc=1)
+                Jf.append(D)
+            W = np.zeros((6, 3, Mc))
+            W[3:] = eye[:, :, None]
+            jac[self.frame] = sensor_rows(Jf, W)
+        for c, J in per_chain.items():
+            n4 = state.chain_model(c).n_params
+            jac[dh_block(c)] = J[:n4]
+            jac[base_block(c)] = J[n4 : n4 + 6]
+            jac[tool_block(c)] = J[n4 + 6 : n4 + 12]
+        for k, c in enumerate(self.marker_columns):  # along the tool axes, point k only
+            E = np.zeros((3, rows, Mc))
+            for a in range(3):
+                E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
+            jac[marker_block(c + 1)] = E
+        if o_rows:  # tracked-frame rotation: angular velocity R_tool R_X e_j (sensor frame)
+            assert R_pred is not None
+            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)
+            E = np.zeros((3, rows, Mc))
+            E[:, 3 * K :] = orientation_rows(w, R_pred, self.orientation, reference)
+            jac[MARKER_ROTATION_BLOCK] = E
+        return Evaluation(res, jac)
+
+    # ------------------------------------------------------------------ registration
+    def reference_tool(
+        self, state: CalibrationState, obs: Observations, idx: IntArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The tool pose (p (M, 3), R (M, 3, 3)) in the frame the registration maps from.
+
+        External sensor: the world. Sensor on the robot: the last sensor chain's DH frame
+        before its tool (the mount ``tool`` maps the sensor frame into it).
+        """
+        tip = _path(state, obs, idx, self.tip_chains, False)
+        p, R = tip.position, tip.rotation
+        if self.on_robot:
+            S = _path(state, obs, idx, self.sensor_chains, False)
+            mount = np.asarray(state.values[self.mount], dtype=float)
+            S0R = np.einsum("ijm,kj->ikm", S.rotation, mount[:3, :3])  # R_S · R_mount^T
+            S0p = S.position - np.einsum("ijm,j->im", S0R, mount[:3, 3])
+            Rt = np.swapaxes(S0R, 0, 1)
+            p = np.einsum("ijm,jm->im", Rt, p - S0p)
+            R = np.einsum("ijm,jkm->ikm", Rt, R)
+        return p.T, np.moveaxis(R, -1, 0)
+
+    def registration_frame(self, state: CalibrationState) -> FloatArray:
+        """The transform the registration estimates: reference frame -> sensor frame."""
+        T = np.asarray(state.values[self.mount], dtype=float)
+        return inverse(T) if self.on_robot else T
+
+    def registration_values(self, T: FloatArray) -> dict[str, FloatArray]:
+        """Block values for a registered ``T`` (reference -> sensor frame)."""
+        return {self.mount: inverse(T) if self.on_robot else T}
+
+
+__all__ = ["TreeSensorMeasurement"]
