@@ -69,7 +69,16 @@ def result_payload(
         default = result.problem.sensor.sensor
         T_sensor_root = frames[default]  # the default sensor's, also when every row is labelled
         payload["measurement_frame"] = pose(T_sensor_root)
-    if robot.chain is not None:
+    if robot.sensor_chain is not None:
+        sc = robot.sensor_chain
+        payload["root_link"] = robot.chain.root_link
+        payload["sensor_link"] = sc.tip_link
+        payload["measurement_frame_meaning"] = (
+            f"pose of the sensor link {sc.tip_link!r} in the measurement frame (identity: the "
+            "measurements are in its frame and the mount is in the calibrated URDF): "
+            "p = measurement_frame * inv(FK_root_sensor(q)) * FK_root_tip(q) * markers[k]"
+        )
+    elif robot.chain is not None:
         chain = robot.chain
         payload["root_link"] = chain.root_link
         payload["measurement_frame_base_link"] = pose(T_sensor_root @ chain.base_link_pose)
@@ -121,7 +130,13 @@ def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransac
         from kalibrot_pin.urdf import write_calibrated_urdf
 
         write_calibrated_urdf(
-            robot.chain, result.model, out, measurement_frame=None, markers=markers, transaction=tx
+            robot.chain,
+            result.model,
+            out,
+            measurement_frame=None,
+            markers=markers,
+            others=_other_chains(robot, result),
+            transaction=tx,
         )
         return
     if out.suffix.lower() == ".json":
@@ -140,6 +155,15 @@ def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransac
     from kalibrot_pin.urdf import urdf_from_dh
 
     tx.write_text(out, urdf_from_dh(result.model))
+
+
+def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, Any]]:
+    """The sensor chain (--sensor) and its calibrated model, to patch into the URDF too."""
+    if robot.sensor_chain is None:
+        return []
+    from kalibrot_pin.problem import SENSOR_CHAIN
+
+    return [(robot.sensor_chain, result.state.chain_model(SENSOR_CHAIN))]
 
 
 def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> None:

@@ -27,6 +27,7 @@ link per DH frame and a ``tool`` link).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Sequence
@@ -125,6 +126,7 @@ def calibrated_urdf_text(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[URDFChain, DHModel]] = (),
 ) -> str:
     """The original URDF text with the chain's joint origins set to the calibrated model.
 
@@ -138,6 +140,9 @@ def calibrated_urdf_text(
             ``measurement_frame_joint`` to the old root.
         markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
             calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
+        others: Other chains of the same URDF and their calibrated models, patched the same
+            way (a sensor branch with its mount, a second arm). The chains must not share
+            joints: a tree's branches from their common ancestor.
 
     Returns:
         The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
@@ -146,6 +151,22 @@ def calibrated_urdf_text(
     Raises:
         URDFError: Incompatible model, bad transforms or a new link name that already exists.
     """
+    if others:
+        mine = set(chain.path_joint_names)
+        text = chain.urdf_text
+        for other, model in others:
+            shared = sorted(mine & set(other.path_joint_names))
+            if shared:
+                raise URDFError(
+                    f"{chain.source}: chains {chain.tip!r} and {other.tip!r} share joints "
+                    f"{shared}; patch the branches from their common ancestor"
+                )
+            mine |= set(other.path_joint_names)
+            moved = dataclasses.replace(other, urdf_text=text)
+            moved.__dict__.pop("tree", None)
+            text = calibrated_urdf_text(moved, model)
+        chain = dataclasses.replace(chain, urdf_text=text)
+        chain.__dict__.pop("tree", None)
     poses, residual = calibrated_link_poses(chain, calibrated)
     text = chain.urdf_text
     source = chain.source
@@ -242,6 +263,7 @@ def write_calibrated_urdf(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[URDFChain, DHModel]] = (),
     force: bool = False,
     transaction: files.OutputTransaction | None = None,
 ) -> Path:
@@ -253,6 +275,7 @@ def write_calibrated_urdf(
         path: Output file; never the chain's input URDF. Its folder must exist.
         measurement_frame: Optional ``T_meas_root`` (4, 4), see :func:`calibrated_urdf_text`.
         markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
+        others: Other chains and their calibrated models, see :func:`calibrated_urdf_text`.
         force: Overwrite an existing output file.
         transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
             (committed by its owner with the other outputs) instead of on its own.
@@ -269,7 +292,7 @@ def write_calibrated_urdf(
         tx.ensure_file(path, force=force)
         tx.reserve()  # before any work
         text = calibrated_urdf_text(
-            chain, calibrated, measurement_frame=measurement_frame, markers=markers
+            chain, calibrated, measurement_frame=measurement_frame, markers=markers, others=others
         )
         tx.write_text(path, text)
     return Path(path)
