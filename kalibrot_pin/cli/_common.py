@@ -28,18 +28,25 @@ class _Robot:
     source: str = ""
     inputs: tuple[Path, ...] = ()
     sensor_chain: Any = None  # URDFChain to the sensor link (--sensor), or None
+    branches: Any = None  # tip -> URDFChain from the trunk (--tip A,B), or None
+
+    def _extra(self) -> list[Any]:
+        out = [] if self.sensor_chain is None else [self.sensor_chain]
+        return out + list((self.branches or {}).values())
 
     @property
     def joint_names(self) -> tuple[str, ...]:
-        """The joints the data hold: the tip chain's, then the sensor chain's."""
-        extra = () if self.sensor_chain is None else self.sensor_chain.model.joint_names
-        return tuple(self.model.joint_names) + tuple(extra)
+        """The joints the data hold: the main chain's, then the sensor chain's, the branches'."""
+        return tuple(self.model.joint_names) + tuple(
+            n for c in self._extra() for n in c.model.joint_names
+        )
 
     @property
     def joint_types(self) -> tuple[str, ...]:
         """Joint types in the order of :attr:`joint_names`."""
-        extra = () if self.sensor_chain is None else self.sensor_chain.model.joint_types
-        return tuple(self.model.joint_types) + tuple(extra)
+        return tuple(self.model.joint_types) + tuple(
+            t for c in self._extra() for t in c.model.joint_types
+        )
 
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -53,6 +60,11 @@ class _Robot:
                 tip=self.chain.tip,
                 hayati_links=list(self.chain.hayati_links),
             )
+        if self.branches:
+            info["branches"] = {
+                t: {"joint_names": list(c.model.joint_names), "marker": k + 1}
+                for k, (t, c) in enumerate(self.branches.items())
+            }
         if self.sensor_chain is not None:
             info["sensor"] = {
                 "link": self.sensor_chain.tip,
@@ -129,6 +141,9 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
         spec = read_dh_model(args.dh)
         return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
     sensor = getattr(args, "sensor", None)
+    tips = [t.strip() for t in args.tip.split(",")] if args.tip and "," in args.tip else None
+    if tips is not None:
+        return _load_tree(args, tips, sensor)
     if getattr(args, "robot", None) is not None:
         from kalibrot_pin.urdf import dh_chains_from_urdf, load_robot_chain, load_robot_description
 
@@ -173,6 +188,28 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
         args.urdf, args.tip, args.base, package_dirs=dirs, convention=args.convention
     )
     return _Robot(chain.model, chain=chain, source=str(args.urdf), inputs=(args.urdf.resolve(),))
+
+
+def _load_tree(args: argparse.Namespace, tips: list[str], sensor: str | None) -> _Robot:
+    """--tip A,B: the trunk and one branch per tip (marker column k on tip k)."""
+    from kalibrot_pin.urdf import dh_tree_from_urdf, load_robot_description
+
+    if sensor:
+        raise ProblemError("--sensor with several --tip frames is not supported; give one of them")
+    if any(not t for t in tips):
+        raise ProblemError(f"--tip: expected comma-separated frame names, got {args.tip!r}")
+    if getattr(args, "robot", None) is not None:
+        desc = load_robot_description(args.robot)
+        urdf, dirs, source, inputs = desc.urdf_path, desc.package_dirs, f"robot:{args.robot}", ()
+    else:
+        _require_file(args.urdf, "--urdf")
+        urdf = args.urdf
+        dirs = tuple(str(d) for d in args.package_dir) or (str(args.urdf.resolve().parent),)
+        source, inputs = str(args.urdf), (args.urdf.resolve(),)
+    trunk, branches = dh_tree_from_urdf(
+        urdf, tips, args.base, package_dirs=dirs, convention=args.convention
+    )
+    return _Robot(trunk.model, chain=trunk, source=source, inputs=inputs, branches=branches)
 
 
 def _require_file(path: Path, option: str) -> None:
@@ -294,7 +331,7 @@ def _read_file(path: Path, robot: _Robot, args: argparse.Namespace, option: str)
     return read_measurements(
         path,
         joint_names=robot.joint_names,
-        optional_joints=robot.joint_names if robot.sensor_chain is not None else (),
+        optional_joints=robot.joint_names if robot._extra() else (),
         length_unit=getattr(args, "length_unit", None) or "m",
         angle_unit=getattr(args, "angle_unit", None) or "rad",
         orientation="ignore" if getattr(args, "positions_only", False) else None,

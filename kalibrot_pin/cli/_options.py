@@ -77,10 +77,13 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
 
 
 def _chain_options(robot: _Robot) -> dict[str, Any]:
-    """``sensor_chain=`` for a sensor on the robot (--sensor), else nothing."""
-    if robot.sensor_chain is None:
-        return {}
-    return {"sensor_chain": robot.sensor_chain.model}
+    """``sensor_chain=`` (--sensor) and ``branches=`` (--tip A,B), else nothing."""
+    out: dict[str, Any] = {}
+    if robot.sensor_chain is not None:
+        out["sensor_chain"] = robot.sensor_chain.model
+    if robot.branches:
+        out["branches"] = {t: c.model for t, c in robot.branches.items()}
+    return out
 
 
 def _weight_spec(value: str) -> dict[str, float]:

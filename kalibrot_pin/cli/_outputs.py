@@ -125,7 +125,7 @@ def _plan_outputs(
 
 def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransaction) -> None:
     """Write the calibrated model: a patched URDF, or a DH JSON / generated URDF."""
-    markers = list(result.markers)
+    markers = [] if robot.branches else list(result.markers)
     if robot.chain is not None:
         from kalibrot_pin.urdf import write_calibrated_urdf
 
@@ -157,13 +157,20 @@ def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransac
     tx.write_text(out, urdf_from_dh(result.model))
 
 
-def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, Any]]:
-    """The sensor chain (--sensor) and its calibrated model, to patch into the URDF too."""
-    if robot.sensor_chain is None:
-        return []
+def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, ...]]:
+    """The sensor chain (--sensor) or the branches (--tip A,B), calibrated, to patch too.
+
+    A branch carries its marker (marker column k on branch k).
+    """
     from kalibrot_pin.problem import SENSOR_CHAIN
 
-    return [(robot.sensor_chain, result.state.chain_model(SENSOR_CHAIN))]
+    out: list[tuple[Any, ...]] = []
+    if robot.sensor_chain is not None:
+        out.append((robot.sensor_chain, result.state.chain_model(SENSOR_CHAIN)))
+    markers = list(result.markers)
+    for k, (tip, chain) in enumerate((robot.branches or {}).items()):
+        out.append((chain, result.state.chain_model(tip), markers[k : k + 1]))
+    return out
 
 
 def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> None:

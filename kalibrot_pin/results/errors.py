@@ -21,7 +21,13 @@ from numpy.typing import NDArray
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.problem import CalibrationProblem, CalibrationState, Observations
+from kalibrot_pin.problem import (
+    ORIENTATION_COMPONENTS,
+    POSITION_COMPONENTS,
+    CalibrationProblem,
+    CalibrationState,
+    Observations,
+)
 from kalibrot_pin.results.records import _f
 
 __all__ = [
@@ -111,6 +117,72 @@ class Outlier:
         }
 
 
+@dataclass(frozen=True)
+class _SensorResiduals:
+    """Every sensor model's residuals on the data rows they use, side by side.
+
+    Several sensor models either share rows (markers on several branches, each model its
+    own point columns) or split them (one frame per file): both fit one (M, K, 3) table of
+    point errors by data row and point column, NaN where no model measures.
+    """
+
+    rows: NDArray[np.int64]  # data rows measured by some sensor model
+    points: FloatArray  # (Mu, K, 3) measured minus predicted [m], NaN where not measured
+    used: NDArray[np.bool_]  # (3,) the position components with a weight
+    orientation: FloatArray | None  # (Mu, o) orientation rows, NaN where not measured
+    angle: FloatArray | None  # (Mu,) rotation error [rad], NaN where not measured
+    form: str  # orientation form of the models that measure one
+
+
+def _sensor_residuals(
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Observations,
+    residuals: FloatArray | None = None,
+) -> _SensorResiduals:
+    sensors = problem.sensors
+    K = problem.n_markers
+    M = obs.n_samples
+    pts = np.full((M, K, 3), np.nan)
+    by_model = None
+    form = next((m.orientation for m in sensors if m.orientation != "none"), "none")
+    n_o = len(ORIENTATION_COMPONENTS[form])
+    ori = np.full((M, n_o), np.nan) if n_o else None
+    ang = np.full(M, np.nan) if n_o else None
+    measured = np.zeros(M, dtype=bool)
+    used = np.zeros(3, dtype=bool)
+    for m in sensors:
+        rows = obs.samples[problem.measurements.index(m)]
+        assert rows is not None
+        if m is problem.sensor and residuals is not None and len(sensors) == 1:
+            res = residuals
+        else:
+            if by_model is None:
+                by_model = problem.residuals_by_model(state, obs)
+            res = by_model[m.name]
+        k = m.n_markers
+        if k:
+            pts[rows[:, None], list(m.columns)] = res[:, : 3 * k].reshape(-1, k, 3)
+            used |= problem.row_weights_of(m)[:3] > 0
+        if m.orientation != "none" and obs.rotations is not None and ori is not None:
+            assert ang is not None
+            ori[rows] = res[:, 3 * k :]
+            _, R_pred = m.predict_rows(state, obs, rows)
+            ang[rows] = np.linalg.norm(
+                se3.log3(np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)), axis=1
+            )
+        measured[rows] = True
+    idx = np.flatnonzero(measured).astype(np.int64)
+    return _SensorResiduals(
+        idx,
+        pts[idx],
+        used,
+        None if ori is None else ori[idx],
+        None if ang is None else ang[idx],
+        form,
+    )
+
+
 def compute_errors(
     problem: CalibrationProblem,
     state: CalibrationState,
@@ -119,6 +191,8 @@ def compute_errors(
 ) -> ErrorReport:
     """Errors of the model at ``state`` on the observations (all components, unweighted).
 
+    All sensor models pooled (markers on several branches, one frame per file): the point
+    errors of every measured point, the orientation errors of every measured orientation.
     ``residuals`` (M, rows), if given, are the default sensor's ``problem.residuals(state,
     obs)`` already computed. The other measurement models give :attr:`ErrorReport.metrics`.
     """
@@ -128,39 +202,37 @@ def compute_errors(
     r2: dict[str, float | None] = {}
     pos_rms = max_pos = ori_rms = None
     if sensor is not None:
-        rows = obs.samples[problem.measurements.index(sensor)]
-        assert rows is not None
-        res = problem.residuals(state, obs) if residuals is None else residuals  # (M, rows)
-        K = sensor.n_markers
-        comps = sensor.weight_components
-        points = obs.points[rows]
+        sr = _sensor_residuals(problem, state, obs, residuals)
+        K = problem.n_markers
+        comps = POSITION_COMPONENTS + ORIENTATION_COMPONENTS[sr.form]
+        points = obs.points[sr.rows][:, :K]
         if K:
-            dp = res[:, : 3 * K].reshape(-1, K, 3)
+            dp = sr.points
             for c in range(3):
                 e = dp[:, :, c]
-                mse[comps[c]] = float(np.mean(e * e))
-                y = points[:, :, c]
+                ok = np.isfinite(e)
+                mse[comps[c]] = float(np.mean(e[ok] ** 2))
+                y = points[:, :, c][ok]
                 sst = float(np.sum((y - y.mean()) ** 2))
-                r2[comps[c]] = 1.0 - float(np.sum(e * e)) / sst if sst > 1e-300 else None
+                r2[comps[c]] = 1.0 - float(np.sum(e[ok] ** 2)) / sst if sst > 1e-300 else None
             dist2 = np.sum(dp * dp, axis=2)
+            dist2 = dist2[np.isfinite(dist2)]
             pos_rms = float(np.sqrt(dist2.mean()))
             max_pos = float(np.sqrt(dist2.max()))
-        if sensor.orientation != "none" and obs.rotations is not None:
-            rotations = obs.rotations[rows]
-            o = res[:, 3 * K :]
-            if sensor.orientation == "log":
-                signal = se3.log3(rotations)
+        if sr.orientation is not None and sr.angle is not None and obs.rotations is not None:
+            ok = np.isfinite(sr.angle)
+            o = sr.orientation[ok]
+            if sr.form == "log":
+                signal = se3.log3(obs.rotations[sr.rows[ok]])
             else:
                 assert obs.quaternions is not None
-                signal = obs.quaternions[rows]
+                signal = obs.quaternions[sr.rows[ok]]
             for c, name in enumerate(comps[3:]):
                 mse[name] = float(np.mean(o[:, c] ** 2))
                 y = signal[:, c]
                 sst = float(np.sum((y - y.mean()) ** 2))
                 r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
-            _, R_pred = sensor.predict_rows(state, obs, rows)
-            ang = np.linalg.norm(se3.log3(np.einsum("mji,mjk->mik", rotations, R_pred)), axis=1)
-            ori_rms = float(np.sqrt(np.mean(ang**2)))
+            ori_rms = float(np.sqrt(np.mean(sr.angle[ok] ** 2)))
     metrics = model_metrics(problem, state, obs)
     return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos, metrics)
 
@@ -210,27 +282,22 @@ def find_outliers(
     sensor = problem.sensor
     if sensor is None:
         return _contact_outliers(problem, state, obs, threshold)
-    rows = obs.samples[problem.measurements.index(sensor)]
-    assert rows is not None
-    K = sensor.n_markers
-    res = problem.residuals(state, obs) if residuals is None else residuals
-    ang = None
-    if sensor.orientation != "none" and obs.rotations is not None:
-        _, R_pred = sensor.predict_rows(state, obs, rows)
-        ang = np.linalg.norm(
-            se3.log3(np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)), axis=1
-        )
+    sr = _sensor_residuals(problem, state, obs, residuals)
+    rows = sr.rows
+    K = problem.n_markers
+    ang = sr.angle
     if K:
-        used = np.tile(problem.row_weights_of(sensor)[:3] > 0, K)
-        dp = res[:, : 3 * K][:, used]
-        e = np.sqrt(np.sum(dp * dp, axis=1))
+        dp = sr.points[:, :, sr.used]  # (Mu, K, used)
+        e = np.sqrt(np.nansum(dp * dp, axis=(1, 2)))
         if threshold is None:
-            sigma = 1.4826 * float(np.median(np.abs(dp))) if dp.size else 0.0
-            threshold = 3.0 * sigma * np.sqrt(max(int(used.sum()), 1))
+            flat = np.abs(dp[np.isfinite(dp)])
+            sigma = 1.4826 * float(np.median(flat)) if flat.size else 0.0
+            per_row = np.isfinite(dp).sum(axis=(1, 2))
+            threshold = 3.0 * sigma * np.sqrt(max(int(np.max(per_row, initial=1)), 1))
     elif ang is not None:
-        e = ang
+        e = np.nan_to_num(ang)
         if threshold is None:
-            threshold = 3.0 * 1.4826 * float(np.median(ang))
+            threshold = 3.0 * 1.4826 * float(np.nanmedian(ang))
     else:  # pragma: no cover - a sensor always has points or orientation
         return (), float("nan")
     thr = float(threshold)
@@ -241,7 +308,7 @@ def find_outliers(
             row=int(obs.rows[rows[i]]),
             index=int(rows[i]),
             position_error=float(e[i]),
-            orientation_error=None if ang is None else float(ang[i]),
+            orientation_error=None if ang is None or not np.isfinite(ang[i]) else float(ang[i]),
         )
         for i in idx
     )

@@ -5,7 +5,8 @@
   :class:`URDFChain`: the :class:`~kalibrot_pin.model.DHModel` plus the constant offsets
   from each DH frame to its URDF link frame, so that export is exact;
   :func:`dh_chains_from_urdf` gives the two chains of a sensor on the robot (tip and sensor
-  branches from their common ancestor);
+  branches from their common ancestor), :func:`dh_tree_from_urdf` a trunk and its branches
+  (two hands on a torso);
 * :func:`write_calibrated_urdf` patches only the chain's joint ``<origin>`` elements in the
   original text (meshes, ``<mimic>``, ``<transmission>`` and comments kept verbatim);
   :func:`urdf_from_dh` generates a URDF from a bare DH model;
@@ -19,6 +20,7 @@ from kalibrot_pin.urdf.chain import (
     common_ancestor,
     dh_chains_from_urdf,
     dh_from_urdf,
+    dh_tree_from_urdf,
 )
 from kalibrot_pin.urdf.export import (
     MARKER_LINK_PREFIX,
@@ -55,6 +57,7 @@ __all__ = [
     "dh_chains_from_urdf",
     "dh_frames",
     "dh_from_urdf",
+    "dh_tree_from_urdf",
     "joint_frames",
     "load_robot_chain",
     "load_robot_description",

@@ -292,6 +292,7 @@ def dh_from_urdf(
     parallel_tolerance: float = DEFAULT_PARALLEL_TOLERANCE,
     hayati: bool = True,
     name: str | None = None,
+    world: str = "root",
 ) -> URDFChain:
     """Extract the serial chain ``base -> tip`` of a URDF as an exact DH model.
 
@@ -308,6 +309,9 @@ def dh_from_urdf(
             and a revolute link uses Hayati's variant.
         hayati: Allow Hayati's variant (False: classic DH everywhere, possibly with huge d).
         name: Name of the DH model (default: the URDF robot name).
+        world: ``"root"`` (default): the DH world frame is the URDF root link;
+            ``"base"``: it is the base link itself (a branch hanging from another chain's
+            tip, :func:`dh_tree_from_urdf`); :attr:`URDFChain.root_link` names it.
 
     Returns:
         A :class:`URDFChain` whose ``model`` has the URDF's forward kinematics:
@@ -408,7 +412,11 @@ def dh_from_urdf(
     # the DH frames were fitted in the base link frame (so the DH table does not depend on
     # where the base link sits); the model's world frame is the URDF root: every pose below
     # is in the root frame, with the joints between the root and the base link at zero
+    if world not in ("root", "base"):
+        raise URDFError(f"`world` must be 'root' or 'base', got {world!r}")
     root_link, T_root_base = _root_pose(tree, base)
+    if world == "base":
+        root_link, T_root_base = base, np.eye(4)
     model = model.replace(base=T_root_base @ T_base)
     poses_arr = T_root_base @ poses_arr
     child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
@@ -505,4 +513,63 @@ def dh_chains_from_urdf(
     )
 
 
-__all__ = ["URDFChain", "common_ancestor", "dh_chains_from_urdf", "dh_from_urdf"]
+def dh_tree_from_urdf(
+    urdf: str | os.PathLike[str],
+    tips: Sequence[str],
+    base: str | None = None,
+    **options: Any,
+) -> tuple[URDFChain, dict[str, URDFChain]]:
+    """Several tips on one trunk (two hands on a torso): the trunk and one branch per tip.
+
+    Args:
+        urdf: Path to a URDF file, or its XML text.
+        tips: Two or more tip frames (links or joints), each on its own branch.
+        base: The trunk's base link (default as in :func:`dh_from_urdf`).
+        **options: Passed to :func:`dh_from_urdf` (``package_dirs``, ``convention``...).
+
+    Returns:
+        ``(trunk, branches)``: the chain ``base -> fork`` (the deepest common ancestor of
+        the tips; world: the URDF root) and, by tip name, the chains ``fork -> tip`` whose
+        world is the fork link (the trunk's tool frame), so that ``T_root_tip(q) =
+        FK_trunk(q_trunk) · FK_branch(q_branch)``.
+
+    Raises:
+        URDFError: Fewer than two tips, a tip below another, or no moving joint between
+            the base and the fork (arms on a fixed base: calibrate each arm on its own).
+    """
+    if len(tips) < 2 or len(set(tips)) != len(tips):
+        raise URDFError(
+            f"several tips on one trunk need two or more distinct tips, got {list(tips)}"
+        )
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    links = [_resolve_tip(tree, t) for t in tips]
+    fork = links[0]
+    for lk in links[1:]:
+        fork = common_ancestor(tree, fork, lk)
+    for t, lk in zip(tips, links, strict=True):
+        if lk == fork:
+            raise URDFError(
+                f"{source}: tip {t!r} is above the other tips; expected one branch each"
+            )
+    src = path if path is not None else text
+    try:
+        trunk = dh_from_urdf(src, fork, base, **options)
+    except URDFError as err:
+        if "no moving joint" not in str(err):
+            raise
+        raise URDFError(
+            f"{source}: the tips {list(tips)} fork at {fork!r} with no moving joint above it: "
+            "nothing is shared between the branches; calibrate each tip on its own"
+        ) from None
+    return trunk, {t: dh_from_urdf(src, t, fork, world="base", **options) for t in tips}
+
+
+__all__ = [
+    "URDFChain",
+    "common_ancestor",
+    "dh_chains_from_urdf",
+    "dh_from_urdf",
+    "dh_tree_from_urdf",
+]

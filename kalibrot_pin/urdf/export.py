@@ -32,6 +32,7 @@ import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -126,7 +127,7 @@ def calibrated_urdf_text(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
-    others: Sequence[tuple[URDFChain, DHModel]] = (),
+    others: Sequence[tuple[Any, ...]] = (),
 ) -> str:
     """The original URDF text with the chain's joint origins set to the calibrated model.
 
@@ -141,8 +142,12 @@ def calibrated_urdf_text(
         markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
             calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
         others: Other chains of the same URDF and their calibrated models, patched the same
-            way (a sensor branch with its mount, a second arm). The chains must not share
-            joints: a tree's branches from their common ancestor.
+            way (a sensor branch with its mount, a second arm): ``(chain, model)`` or
+            ``(chain, model, markers)`` with markers fixed to that chain's tip (numbered after
+            ``markers``, in order). The chains must not share joints: siblings from a
+            common ancestor (world: the URDF root), or branches hanging from this chain's
+            tip (world: that tip link, :func:`~kalibrot_pin.urdf.dh_tree_from_urdf`), whose
+            base is then taken in the calibrated tool frame.
 
     Returns:
         The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
@@ -151,10 +156,15 @@ def calibrated_urdf_text(
     Raises:
         URDFError: Incompatible model, bad transforms or a new link name that already exists.
     """
+    tool_link = True
     if others:
         mine = set(chain.path_joint_names)
         text = chain.urdf_text
-        for other, model in others:
+        first = len(markers or ()) + 1
+        _, residual = calibrated_link_poses(chain, calibrated)
+        for item in others:
+            other, model = item[0], item[1]
+            extra = list(item[2]) if len(item) > 2 else []
             shared = sorted(mine & set(other.path_joint_names))
             if shared:
                 raise URDFError(
@@ -162,11 +172,32 @@ def calibrated_urdf_text(
                     f"{shared}; patch the branches from their common ancestor"
                 )
             mine |= set(other.path_joint_names)
+            if other.root_link == chain.tip_link and other.base_link == chain.tip_link:
+                # a branch hangs from the calibrated tool frame, the tip link times `residual`
+                model = model.replace(base=residual @ model.base)
+                tool_link = bool(markers)
             moved = dataclasses.replace(other, urdf_text=text)
             moved.__dict__.pop("tree", None)
-            text = calibrated_urdf_text(moved, model)
+            text = _patched(moved, model, None, extra, first)
+            first += len(extra)
         chain = dataclasses.replace(chain, urdf_text=text)
         chain.__dict__.pop("tree", None)
+    return _patched(chain, calibrated, measurement_frame, markers, 1, tool_link)
+
+
+def _patched(
+    chain: URDFChain,
+    calibrated: DHModel,
+    measurement_frame: ArrayLike | None,
+    markers: Sequence[ArrayLike] | None,
+    first: int,
+    tool_link: bool = True,
+) -> str:
+    """One chain patched into its text; markers numbered from ``first``.
+
+    ``tool_link``: whether a calibrated tool pose off the tip link gets its own link (not
+    when branches hanging from the tip absorb it).
+    """
     poses, residual = calibrated_link_poses(chain, calibrated)
     text = chain.urdf_text
     source = chain.source
@@ -215,7 +246,7 @@ def calibrated_urdf_text(
             f"  </joint>"
         )
     tip_parent = chain.tip_link
-    if np.abs(residual - np.eye(4)).max() > 1e-12:
+    if tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
         tool_link = f"{chain.tip_link}_calibrated"
         if tool_link in existing:
             raise URDFError(f"{source}: a link named {tool_link!r} already exists")
@@ -229,7 +260,7 @@ def calibrated_urdf_text(
         tip_parent = tool_link
     for i, mk in enumerate(markers or ()):
         T_tm = _check_rigid(mk, f"`markers[{i}]`")
-        name = f"{MARKER_LINK_PREFIX}{i + 1}"
+        name = f"{MARKER_LINK_PREFIX}{first + i}"
         if name in existing:
             raise URDFError(f"{source}: a link named {name!r} already exists")
         tail.append(_fixed_link_text(name, tip_parent, T_tm))
@@ -263,7 +294,7 @@ def write_calibrated_urdf(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
-    others: Sequence[tuple[URDFChain, DHModel]] = (),
+    others: Sequence[tuple[Any, ...]] = (),
     force: bool = False,
     transaction: files.OutputTransaction | None = None,
 ) -> Path:
