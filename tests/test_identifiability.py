@@ -34,8 +34,7 @@ def _rank(seed: int, full_pose: bool, convention: str) -> tuple[int, int, int]:
         model, orientation="log" if full_pose else "none", measurement_frame="identity"
     )
     est = problem.estimate.copy()
-    kinds = problem.parameter_kinds
-    est |= np.array([k == "frame" for k in kinds])
+    est |= problem.layout.mask(roles=["sensor"])
     obs = problem.observations(data)
     state = problem.initial_state(obs)
     cols = np.flatnonzero(est)

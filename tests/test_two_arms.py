@@ -127,7 +127,9 @@ def test_both_hands_jacobians_are_exact_against_central_differences(talos):
         assert np.all(J[:, :, pb.layout.slices[f"dh:{other}"]] == 0.0)
 
 
-def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(talos, simulated, tmp_path):
+def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(
+    talos, simulated, tmp_path, capsys
+):
     desc, trunk, branches = talos
     out, result = tmp_path / "talos_calibrated.urdf", tmp_path / "RESULT.json"
     with warnings.catch_warnings():
@@ -141,6 +143,11 @@ def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(talos, simulat
     r = json.loads(result.read_text())
     floor = math.sqrt(3) * NOISE
     assert r["test"]["position_rms"] < 1.15 * floor
+    capsys.readouterr()  # `evaluate` rebuilds the trunk and both branches from RESULT.json
+    test_csv = str(simulated / "test.csv")
+    assert main(["evaluate", "--result", str(result), "--data", test_csv, "--json"]) == 0
+    again = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(again["position_rms"], r["test"]["position_rms"], rtol=1e-9)
     # the torso's parameters exist once, unprefixed, and are estimated (they are shared)
     names = [p["name"] for p in r["parameters"]]
     estimated = {p["name"] for p in r["parameters"] if p["estimated"]}

@@ -141,7 +141,7 @@ def test_the_head_camera_jacobian_is_exact_against_central_differences(chains):
 
 
 def test_a_simulated_head_camera_reaches_the_noise_floor_and_pinocchio_agrees(
-    chains, simulated, tmp_path
+    chains, simulated, tmp_path, capsys
 ):
     out, result = tmp_path / "calibrated.urdf", tmp_path / "RESULT.json"
     with warnings.catch_warnings():
@@ -160,6 +160,15 @@ def test_a_simulated_head_camera_reaches_the_noise_floor_and_pinocchio_agrees(
     estimated = {p["name"] for p in r["parameters"] if p["estimated"]}
     assert {f"mount_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")} <= estimated
     assert {"sensor_a1", "sensor_alpha1", "base_rz"} <= estimated  # pan-tilt axes, arm mount
+    # `evaluate` rebuilds both chains from RESULT.json and finds the same held-out error
+    capsys.readouterr()
+    assert (
+        main(["evaluate", "--result", str(result), "--data", str(simulated / "test.csv"), "--json"])
+        == 0
+    )
+    again = json.loads(capsys.readouterr().out)
+    np.testing.assert_allclose(again["position_rms"], held, rtol=1e-9)
+    assert set(r["chains"]) == {"sensor"}
     # the README's formula with the sensor link: Pinocchio on the calibrated URDF
     test = read_measurements(simulated / "test.csv", joint_names=_joints(chains))
     T = _pinocchio_poses(out.read_text(), _joints(chains), test.q)

@@ -87,12 +87,13 @@ def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Find
         pts = obs.points[srows, 0, :]
         s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
         if s[0] > 0 and s[1] <= COLLINEAR_RATIO * s[0]:
+            sensor_rows = problem.estimate & problem.layout.mask(
+                blocks=[sensor.registered_block]
+            )
             frame = tuple(
                 n
-                for n, k, e in zip(
-                    problem.parameter_names, problem.parameter_kinds, problem.estimate, strict=True
-                )
-                if k == "frame" and e and n[-2:] in ("rx", "ry", "rz")
+                for n, e in zip(problem.parameter_names, sensor_rows, strict=True)
+                if e and n[-2:] in ("rx", "ry", "rz")
             )
             out.append(
                 Finding(
@@ -107,13 +108,8 @@ def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Find
                 )
             )
     if obs.rotations is None:
-        rot = tuple(
-            n
-            for n, k, e in zip(
-                problem.parameter_names, problem.parameter_kinds, problem.estimate, strict=True
-            )
-            if k == "marker_rot" and e
-        )
+        rot_mask = problem.estimate & problem.layout.mask(roles=["marker"], kinds=["rotation"])
+        rot = tuple(n for n, e in zip(problem.parameter_names, rot_mask, strict=True) if e)
         if rot:
             out.append(
                 Finding(

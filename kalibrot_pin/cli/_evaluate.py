@@ -16,6 +16,7 @@ swapped joints) as ``calibrate``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import warnings
@@ -127,6 +128,14 @@ class _Saved:
     base_link: str | None  # robot.base_link
     length_unit: str | None  # units.input_length_unit
     angle_unit: str | None  # units.input_angle_unit
+    chains: dict[str, Any] = dataclasses.field(default_factory=dict)  # name -> DHModel
+
+
+@dataclass(frozen=True)
+class _Bare:
+    """A chain known by its DH model only (RESULT.json ``chains``), for reading the data."""
+
+    model: Any  # DHModel
 
 
 class _Fields:
@@ -234,63 +243,63 @@ def _kind(value: Any) -> str:
     return "an object"
 
 
-def _saved_model(f: _Fields, payload: dict[str, Any]) -> Any:
-    """RESULT.json ``model`` -> DHModel (every entry checked)."""
+def _saved_model(f: _Fields, payload: dict[str, Any], key: str = "model") -> Any:
+    """RESULT.json ``model`` (or a ``chains`` entry) -> DHModel (every entry checked)."""
     import numpy as np
 
     from kalibrot_pin.model import CONVENTIONS, DHModel
 
-    m = f.get(payload, "model", "model")
+    m = f.get(payload, key.rsplit(".", 1)[-1], key)
     if not isinstance(m, dict):
-        raise f.fail("model", f"expected an object, got {_kind(m)}")
-    types = f.get(m, "joint_types", "model.joint_types")
+        raise f.fail(key, f"expected an object, got {_kind(m)}")
+    types = f.get(m, "joint_types", f"{key}.joint_types")
     if not isinstance(types, list) or not types:
-        raise f.fail("model.joint_types", f"expected a non-empty list, got {_kind(types)}")
+        raise f.fail(f"{key}.joint_types", f"expected a non-empty list, got {_kind(types)}")
     n = len(types)
     for i, t in enumerate(types):
-        f.string(t, f"model.joint_types[{i}]", ("revolute", "prismatic"))
-    names = f.strings(f.get(m, "joint_names", "model.joint_names"), "model.joint_names", n)
+        f.string(t, f"{key}.joint_types[{i}]", ("revolute", "prismatic"))
+    names = f.strings(f.get(m, "joint_names", f"{key}.joint_names"), f"{key}.joint_names", n)
     if len(set(names)) != n:
-        raise f.fail("model.joint_names", f"names repeat: {names}")
-    hay_raw = f.get(m, "hayati", "model.hayati")
+        raise f.fail(f"{key}.joint_names", f"names repeat: {names}")
+    hay_raw = f.get(m, "hayati", f"{key}.hayati")
     if not isinstance(hay_raw, list) or len(hay_raw) != n:
-        raise f.fail("model.hayati", f"expected a list of {n} booleans, got {_kind(hay_raw)}")
-    hay = [f.boolean(h, f"model.hayati[{i}]") for i, h in enumerate(hay_raw)]
-    rows = f.get(m, "params", "model.params")
+        raise f.fail(f"{key}.hayati", f"expected a list of {n} booleans, got {_kind(hay_raw)}")
+    hay = [f.boolean(h, f"{key}.hayati[{i}]") for i, h in enumerate(hay_raw)]
+    rows = f.get(m, "params", f"{key}.params")
     if not isinstance(rows, list) or len(rows) != n:
         raise f.fail(
-            "model.params", f"expected {n} rows [d or beta, theta, a, alpha], got {_kind(rows)}"
+            f"{key}.params", f"expected {n} rows [d or beta, theta, a, alpha], got {_kind(rows)}"
         )
     params = []
     for i, row in enumerate(rows):
-        key = f"model.params[{i}]"
+        where = f"{key}.params[{i}]"
         if not isinstance(row, list) or len(row) != 4:
-            raise f.fail(key, f"expected [d or beta, theta, a, alpha], got {_kind(row)}")
+            raise f.fail(where, f"expected [d or beta, theta, a, alpha], got {_kind(row)}")
         bounds = (MAX_ANGLE if hay[i] else MAX_LENGTH, MAX_ANGLE, MAX_LENGTH, MAX_ANGLE)
         units = ("rad" if hay[i] else "m", "rad", "m", "rad")
         params.append(
             [
-                f.number(v, f"{key}[{j}]", b, u)
+                f.number(v, f"{where}[{j}]", b, u)
                 for j, (v, b, u) in enumerate(zip(row, bounds, units, strict=True))
             ]
         )
     convention = f.string(
-        f.get(m, "convention", "model.convention"), "model.convention", CONVENTIONS
+        f.get(m, "convention", f"{key}.convention"), f"{key}.convention", CONVENTIONS
     )
-    name = f.get(m, "name", "model.name", required=False)
+    name = f.get(m, "name", f"{key}.name", required=False)
     try:
         return DHModel(
             params=np.array(params),
             joint_types=tuple(types),
             convention=convention,
             hayati=tuple(hay),
-            base=f.matrix(f.get(m, "base", "model.base"), "model.base"),
-            tool=f.matrix(f.get(m, "tool", "model.tool"), "model.tool"),
+            base=f.matrix(f.get(m, "base", f"{key}.base"), f"{key}.base"),
+            tool=f.matrix(f.get(m, "tool", f"{key}.tool"), f"{key}.tool"),
             joint_names=tuple(names),
             name=name if isinstance(name, str) and name else "robot",
         )
     except KalibrotError as err:
-        raise f.fail("model", str(err)) from err
+        raise f.fail(key, str(err)) from err
 
 
 def _read_saved(path: Path, payload: Any) -> _Saved:
@@ -338,7 +347,13 @@ def _read_saved(path: Path, payload: Any) -> _Saved:
             length = f.string(units["input_length_unit"], "units.input_length_unit", _LENGTH_UNITS)
         if "input_angle_unit" in units:
             angle = f.string(units["input_angle_unit"], "units.input_angle_unit", _ANGLE_UNITS)
-    return _Saved(model, frame, markers, source, tip, base, length, angle)
+    raw_chains = payload.get("chains", {})
+    if not isinstance(raw_chains, dict):
+        raise f.fail("chains", f"expected an object, got {_kind(raw_chains)}")
+    chains = {
+        str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains
+    }
+    return _Saved(model, frame, markers, source, tip, base, length, angle, chains)
 
 
 # ------------------------------------------------------------------- options vs RESULT
@@ -498,7 +513,13 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         args.angle_unit, saved.angle_unit, "--angle-unit", args.result, "units.input_angle_unit"
     )
     given = _load_given_robot(args, saved)
-    reader = _Robot(saved.model, source=str(args.result))
+    sensor = saved.chains.get("sensor")
+    reader = _Robot(
+        saved.model,
+        source=str(args.result),
+        sensor_chain=None if sensor is None else _Bare(sensor),
+        branches={c: _Bare(m) for c, m in saved.chains.items() if c != "sensor"} or None,
+    )
     if args.sockets is not None:
         from kalibrot_pin.cli._calibrate import _read_sockets
 
@@ -516,11 +537,18 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if given is not None:
         _check_robot(args, given, saved, data.q)
+    tree: dict[str, Any] = {}
+    if "sensor" in saved.chains:
+        tree["sensor_chain"] = saved.chains["sensor"]
+    branches = {c: m for c, m in saved.chains.items() if c != "sensor"}
+    if branches:
+        tree["branches"] = branches
     problem = CalibrationProblem.for_data(
         saved.model,
         data,
         estimate=[],
-        measurement_frame=saved.frame,
+        measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
+        **tree,
         # orientations only (or fixed points): the first pose carries the marker
         markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,

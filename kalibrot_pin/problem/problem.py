@@ -143,16 +143,6 @@ def rigid_parameters(model: DHModel) -> tuple[str, ...]:
     )
 
 
-def _legacy_kind(block: ParameterBlock) -> str:
-    if block.kind in ("dh", "point", "plane") and block.role != "marker":
-        return block.kind
-    if block.kind == "pose":
-        return block.name.split(":")[0]
-    if block.kind == "rotation":
-        return "marker_rot"
-    return "marker"
-
-
 # --------------------------------------------------------------------------- problem
 @dataclass(frozen=True, eq=False)
 class CalibrationProblem:
@@ -651,15 +641,6 @@ class CalibrationProblem:
         return self.layout.names
 
     @property
-    def parameter_kinds(self) -> tuple[str, ...]:
-        """Per parameter, a short name of its block's kind.
-
-        One of ``dh``, ``base``, ``tool``, ``frame``, ``marker``, ``marker_rot``, ``point``,
-        ``plane``.
-        """
-        return tuple(_legacy_kind(b) for b in self.layout for _ in range(b.size))
-
-    @property
     def parameter_joints(self) -> tuple[str, ...]:
         """Per parameter, the joint (DH) or the object it belongs to."""
         return self.layout.owners
@@ -709,7 +690,19 @@ class CalibrationProblem:
     @property
     def measurement_frame(self) -> FloatArray:
         """Initial (or fixed) ``T_sensor_world`` (4, 4) of the default sensor."""
-        return self.initial.frame
+        return self.frame_of(self.initial)
+
+    def frame_of(self, state: CalibrationState) -> FloatArray:
+        """``T_sensor_world`` (4, 4) of the default sensor at ``state``.
+
+        The frame block of the default sensor (also when every row names its sensor);
+        identity for a sensor on the robot (the measurements are in its link's frame) or
+        without a sensor.
+        """
+        s = self.sensor
+        if s is None or s.frame not in self.layout:
+            return np.eye(4)
+        return np.asarray(state.values[s.frame], dtype=float)
 
     @property
     def markers(self) -> FloatArray:

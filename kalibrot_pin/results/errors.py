@@ -360,6 +360,8 @@ def evaluation_setup(
     Raises:
         DatasetError: ``data`` does not fit the problem (joints, marker count).
     """
+    if problem.chain_models:  # a tree: the same measurement models on other data
+        return problem, state, problem.observations(data)
     try:
         obs = problem.observations(data)
     except DatasetError:
@@ -370,7 +372,7 @@ def evaluation_setup(
         problem.model,
         data,
         orientation=problem.orientation if problem.orientation != "none" else "log",
-        measurement_frame=state.frame,
+        measurement_frame=problem.frame_of(state),
         markers=None,
     )
     shared = {b.name: state.values[b.name] for b in test.layout if b.name in state.layout}

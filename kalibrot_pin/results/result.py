@@ -336,15 +336,9 @@ class CalibrationResult:
             "cost": _f(self.cost),
             "initial_cost": _f(self.initial_cost),
             "optimality": _f(self.optimality),
-            "model": {
-                "name": self.model.name,
-                "convention": self.model.convention,
-                "joint_types": list(self.model.joint_types),
-                "joint_names": list(self.model.joint_names),
-                "hayati": list(self.model.hayati),
-                "params": self.model.params.tolist(),
-                "base": self.model.base.tolist(),
-                "tool": self.model.tool.tolist(),
+            "model": _model_dict(self.model),
+            "chains": {
+                c: _model_dict(self.state.chain_model(c)) for c in self.problem.chain_models
             },
             "measurement_frame": _pose_dict(self.measurement_frame),
             "markers": [_pose_dict(T) for T in self.markers],
@@ -392,3 +386,17 @@ class CalibrationResult:
 
 
 __all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]
+
+
+def _model_dict(model: DHModel) -> dict[str, Any]:
+    """A DH model as JSON (RESULT.json ``model`` and ``chains``)."""
+    return {
+        "name": model.name,
+        "convention": model.convention,
+        "joint_types": list(model.joint_types),
+        "joint_names": list(model.joint_names),
+        "hayati": list(model.hayati),
+        "params": model.params.tolist(),
+        "base": model.base.tolist(),
+        "tool": model.tool.tolist(),
+    }

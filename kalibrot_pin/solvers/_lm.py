@@ -604,7 +604,7 @@ class _Run:
             std=std,
             covariance=cov,
             covariance_names=tuple(names[j] for j in scols),
-            measurement_frame=state.frame,
+            measurement_frame=problem.frame_of(state),
             markers=tuple(state.marker_poses()),
             history=tuple(self.history),
             train_errors=train_err,
