@@ -253,3 +253,20 @@ def test_the_tip_not_below_the_base_names_the_sensor_option():
     with pytest.raises(FrameNotFound):
         dh_chains_from_urdf(URDF, TIP, "xtion")
     assert SENSOR_CHAIN == "sensor"
+
+
+def test_a_sensor_frame_off_by_quarter_turns_is_found_by_the_registration(tmp_path):
+    """``xtion_rgb_frame`` is the optical frame turned by 90 deg twice: the mount absorbs it."""
+    out = {}
+    for link in (CAMERA, "xtion_rgb_frame"):
+        result = tmp_path / f"{link}.json"
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            code = main([
+                "calibrate", "--urdf", str(URDF), "--tip", TIP, "--sensor", link,
+                "--data", str(DATA), "--result", str(result), "--quiet",
+            ])  # fmt: skip
+        assert code == 0
+        out[link] = json.loads(result.read_text())["train"]["position_rms"]
+    np.testing.assert_allclose(out["xtion_rgb_frame"], out[CAMERA], rtol=1e-6)
+    assert out[CAMERA] < 12e-3

@@ -83,13 +83,11 @@ def _count_findings(problem: CalibrationProblem, obs: Observations) -> list[Find
         )
     sensor = problem.sensor
     srows = None if sensor is None else obs.samples[problem.measurements.index(sensor)]
-    if problem.n_markers and srows is not None and srows.size >= 3:
+    if sensor is not None and problem.n_markers and srows is not None and srows.size >= 3:
         pts = obs.points[srows, 0, :]
         s = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
         if s[0] > 0 and s[1] <= COLLINEAR_RATIO * s[0]:
-            sensor_rows = problem.estimate & problem.layout.mask(
-                blocks=[sensor.registered_block]
-            )
+            sensor_rows = problem.estimate & problem.layout.mask(blocks=[sensor.registered_block])
             frame = tuple(
                 n
                 for n, e in zip(problem.parameter_names, sensor_rows, strict=True)

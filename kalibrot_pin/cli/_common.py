@@ -198,9 +198,10 @@ def _load_tree(args: argparse.Namespace, tips: list[str], sensor: str | None) ->
         raise ProblemError("--sensor with several --tip frames is not supported; give one of them")
     if any(not t for t in tips):
         raise ProblemError(f"--tip: expected comma-separated frame names, got {args.tip!r}")
+    inputs: tuple[Path, ...] = ()
     if getattr(args, "robot", None) is not None:
         desc = load_robot_description(args.robot)
-        urdf, dirs, source, inputs = desc.urdf_path, desc.package_dirs, f"robot:{args.robot}", ()
+        urdf, dirs, source = desc.urdf_path, desc.package_dirs, f"robot:{args.robot}"
     else:
         _require_file(args.urdf, "--urdf")
         urdf = args.urdf

@@ -350,9 +350,7 @@ def _read_saved(path: Path, payload: Any) -> _Saved:
     raw_chains = payload.get("chains", {})
     if not isinstance(raw_chains, dict):
         raise f.fail("chains", f"expected an object, got {_kind(raw_chains)}")
-    chains = {
-        str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains
-    }
+    chains = {str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains}
     return _Saved(model, frame, markers, source, tip, base, length, angle, chains)
 
 

@@ -115,7 +115,7 @@ def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
     frame's rotation when orientations are measured); fixed points and planes are always
     estimated.
     """
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.problem import CalibrationProblem, DHBlock
 
     explicit = _names(args.estimate)
     fixed = set(_names(args.fix) or [])
@@ -140,7 +140,12 @@ def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
             if item == "dh":
                 chosen += group(layout.mask(kinds=["dh"]))
             elif item == "offsets":
-                chosen += [n for b in layout.select(kinds=["dh"]) for n in b.joint_offsets()]
+                chosen += [
+                    n
+                    for b in layout.select(kinds=["dh"])
+                    if isinstance(b, DHBlock)
+                    for n in b.joint_offsets()
+                ]
             elif item in ("frame", "measurement_frame"):
                 chosen += group(layout.mask(roles=["sensor"]))
             elif item == "markers":  # marker rotations only when orientations are measured

@@ -428,7 +428,9 @@ class CalibrationProblem:
             ]
         else:
             on = (SENSOR_CHAIN,) if sensor_chain is not None else ()
-            paths = [(("", b), (k,)) for k, b in enumerate(names_b)] or [(("",), tuple(range(K)))]
+            paths: list[tuple[tuple[str, ...], tuple[int, ...]]] = [
+                (("", b), (k,)) for k, b in enumerate(names_b)
+            ] or [(("",), tuple(range(K)))]
             models = [
                 TreeSensorMeasurement(
                     name=f"sensor:{tip[-1]}" if tip[-1] else "sensor",

@@ -156,7 +156,7 @@ def calibrated_urdf_text(
     Raises:
         URDFError: Incompatible model, bad transforms or a new link name that already exists.
     """
-    tool_link = True
+    add_tool_link = True
     if others:
         mine = set(chain.path_joint_names)
         text = chain.urdf_text
@@ -175,14 +175,14 @@ def calibrated_urdf_text(
             if other.root_link == chain.tip_link and other.base_link == chain.tip_link:
                 # a branch hangs from the calibrated tool frame, the tip link times `residual`
                 model = model.replace(base=residual @ model.base)
-                tool_link = bool(markers)
+                add_tool_link = bool(markers)
             moved = dataclasses.replace(other, urdf_text=text)
             moved.__dict__.pop("tree", None)
             text = _patched(moved, model, None, extra, first)
             first += len(extra)
         chain = dataclasses.replace(chain, urdf_text=text)
         chain.__dict__.pop("tree", None)
-    return _patched(chain, calibrated, measurement_frame, markers, 1, tool_link)
+    return _patched(chain, calibrated, measurement_frame, markers, 1, add_tool_link)
 
 
 def _patched(
@@ -191,11 +191,11 @@ def _patched(
     measurement_frame: ArrayLike | None,
     markers: Sequence[ArrayLike] | None,
     first: int,
-    tool_link: bool = True,
+    add_tool_link: bool = True,
 ) -> str:
     """One chain patched into its text; markers numbered from ``first``.
 
-    ``tool_link``: whether a calibrated tool pose off the tip link gets its own link (not
+    ``add_tool_link``: whether a calibrated tool pose off the tip link gets its own link (not
     when branches hanging from the tip absorb it).
     """
     poses, residual = calibrated_link_poses(chain, calibrated)
@@ -246,7 +246,7 @@ def _patched(
             f"  </joint>"
         )
     tip_parent = chain.tip_link
-    if tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
+    if add_tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
         tool_link = f"{chain.tip_link}_calibrated"
         if tool_link in existing:
             raise URDFError(f"{source}: a link named {tool_link!r} already exists")

@@ -262,11 +262,13 @@ class TreeSensorMeasurement(SensorMeasurement):
 
         per_chain: dict[str, FloatArray] = {}
         for link in tip.links:
+            assert link.Jw is not None
             J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
             per_chain[link.chain] = per_chain.get(link.chain, 0.0) + J
         jac: dict[str, FloatArray] = {}
         if spath is not None:
             for link in spath.links:  # the sensor moves: the points move the other way
+                assert link.Jw is not None
                 J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
                 per_chain[link.chain] = per_chain.get(link.chain, 0.0) - J
         else:  # frame increments: dy = R_F (v + w x P); angular R_F w
@@ -280,11 +282,11 @@ class TreeSensorMeasurement(SensorMeasurement):
             W = np.zeros((6, 3, Mc))
             W[3:] = eye[:, :, None]
             jac[self.frame] = sensor_rows(Jf, W)
-        for c, J in per_chain.items():
-            n4 = state.chain_model(c).n_params
-            jac[dh_block(c)] = J[:n4]
-            jac[base_block(c)] = J[n4 : n4 + 6]
-            jac[tool_block(c)] = J[n4 + 6 : n4 + 12]
+        for chain, J in per_chain.items():
+            n4 = state.chain_model(chain).n_params
+            jac[dh_block(chain)] = J[:n4]
+            jac[base_block(chain)] = J[n4 : n4 + 6]
+            jac[tool_block(chain)] = J[n4 + 6 : n4 + 12]
         for k, c in enumerate(self.marker_columns):  # along the tool axes, point k only
             E = np.zeros((3, rows, Mc))
             for a in range(3):
