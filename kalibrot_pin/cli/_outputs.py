@@ -200,4 +200,4 @@ def _urdf_scenes(robot: _Robot, result: Any) -> tuple[Any, Any]:
     """(pinocchio model, visual geometry) of the nominal and the calibrated URDF."""
     from kalibrot_pin.viewer import urdf_scene_robots
 
-    return urdf_scene_robots(robot.chain, result.model)
+    return urdf_scene_robots(robot.chain, result.model, others=_other_chains(robot, result))

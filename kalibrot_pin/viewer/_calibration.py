@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 from kalibrot_pin.exceptions import DatasetError, KalibrotWarning, ModelError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, forward_kinematics
+from kalibrot_pin.problem import SENSOR_CHAIN
 from kalibrot_pin.viewer._scene import CalibrationScene
 from kalibrot_pin.viewer._show import _build_scene, _check_frame, _Overlay
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
@@ -65,6 +66,11 @@ class CalibratedSetup:
         points: Estimated fixed points by label, (3,) each [m], in the root frame.
         planes: Estimated planes by label, ``(normal (3,), offset [m])``: the plane
             ``normal · p = offset`` in the root frame.
+        sensor_model: For a sensor on the robot (a head camera), the calibrated chain from
+            the root to the sensor's frame: the measurements are in that moving frame
+            (``measurement_frame`` is then the identity). None: a sensor in the world.
+        branches: For several tips on one trunk (``model``), the calibrated chains from the
+            trunk's tool to each tip, in the data's marker order (marker k on branch k).
     """
 
     model: DHModel
@@ -72,10 +78,25 @@ class CalibratedSetup:
     markers: tuple[FloatArray, ...] = field(default_factory=lambda: (np.eye(4),))
     points: Mapping[str, FloatArray] = field(default_factory=dict)
     planes: Mapping[str, tuple[FloatArray, float]] = field(default_factory=dict)
+    sensor_model: DHModel | None = None
+    branches: Mapping[str, DHModel] = field(default_factory=dict)
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The joints of every chain: the model's, the sensor chain's, the branches'."""
+        out = tuple(self.model.joint_names)
+        if self.sensor_model is not None:
+            out += tuple(self.sensor_model.joint_names)
+        for m in self.branches.values():
+            out += tuple(m.joint_names)
+        return out
 
     def __post_init__(self) -> None:
         if not isinstance(self.model, DHModel):
             raise ModelError(f"`model` must be a DHModel, got {type(self.model).__name__}")
+        for name, m in [("sensor_model", self.sensor_model), *self.branches.items()]:
+            if m is not None and not isinstance(m, DHModel):
+                raise ModelError(f"`{name}` must be a DHModel, got {type(m).__name__}")
         frame = _rigid(self.measurement_frame, "measurement_frame")
         markers = tuple(_rigid(m, f"markers[{k}]") for k, m in enumerate(self.markers))
         if not markers:
@@ -121,12 +142,18 @@ class CalibratedSetup:
         payload = result.to_dict() if hasattr(result, "to_dict") else {}
         points = {k: v["xyz"] for k, v in (payload.get("points") or {}).items()}
         planes = {k: (v["normal"], v["offset"]) for k, v in (payload.get("planes") or {}).items()}
+        chains: dict[str, DHModel] = {}
+        problem = getattr(result, "problem", None)
+        if problem is not None and hasattr(problem, "chain_models"):
+            chains = {c: result.state.chain_model(c) for c in problem.chain_models}
         return cls(
             model=result.model,
             measurement_frame=np.asarray(result.measurement_frame, dtype=float),
             markers=tuple(np.asarray(m, dtype=float) for m in result.markers),
             points=points,
             planes=planes,
+            sensor_model=chains.pop(SENSOR_CHAIN, None),
+            branches=chains,
         )
 
 
@@ -135,12 +162,32 @@ def _labels(data: Any, column: str) -> NDArray[np.str_]:
     return np.full(data.n_samples, "", dtype=object) if lab is None else lab.astype(object)
 
 
+def _columns(data: Any, model: DHModel) -> FloatArray:
+    names = list(data.joint_names)
+    return np.asarray(data.q)[:, [names.index(n) for n in model.joint_names]]
+
+
 def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
     """Measured / predicted points, segments, fixed points and planes, in the root frame."""
-    fk = forward_kinematics(setup.model, data.q).transforms()  # (M, 4, 4) T_root_tip
+    fk = forward_kinematics(setup.model, _columns(data, setup.model)).transforms()  # T_root_tip
     mk = np.stack(setup.markers)[:, :, 3]  # (K, 4) marker origins in the tip frame
-    predicted = np.einsum("mij,kj->mki", fk, mk)[:, :, :3]  # (M, K, 3)
+    if setup.branches:  # marker k on branch k, which hangs from the trunk's tool
+        predicted = np.stack(
+            [
+                (fk @ forward_kinematics(m, _columns(data, m)).transforms() @ mk[k])[:, :3]
+                for k, m in enumerate(setup.branches.values())
+            ],
+            axis=1,
+        )
+    else:
+        predicted = np.einsum("mij,kj->mki", fk, mk)[:, :, :3]  # (M, K, 3)
     T_root_sensor = se3.inverse(setup.measurement_frame)
+    moving = None  # (M, 4, 4) T_root_sensor(q) of a sensor on the robot
+    if setup.sensor_model is not None:
+        moving = (
+            forward_kinematics(setup.sensor_model, _columns(data, setup.sensor_model)).transforms()
+            @ T_root_sensor
+        )
     fixed, plane = _labels(data, "point"), _labels(data, "plane")
     sensor = _labels(data, "sensor")
     contact = (fixed != "") | (plane != "")
@@ -164,13 +211,19 @@ def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
     current = predicted[:, 0].copy()
     meas_parts, pred_parts, seg_parts = [], [], []
     if np.any(rows):
-        meas = data.points[rows].reshape(-1, 3) @ T_root_sensor[:3, :3].T + T_root_sensor[:3, 3]
+        if moving is None:
+            meas = data.points[rows].reshape(-1, 3) @ T_root_sensor[:3, :3].T + T_root_sensor[:3, 3]
+            out.frame = T_root_sensor
+        else:  # the sensor moves with the robot: its frame at each configuration
+            T = moving[rows]
+            meas = np.einsum("mij,mkj->mki", T[:, :3, :3], data.points[rows]) + T[:, None, :3, 3]
+            meas = meas.reshape(-1, 3)
+            out.frames = moving
         pred = predicted[rows, :K].reshape(-1, 3)
         meas_parts.append(meas)
         pred_parts.append(pred)
         seg_parts.append(np.stack([meas, pred], axis=1))
         current[rows] = meas.reshape(-1, K, 3)[:, 0]
-        out.frame = T_root_sensor
     ball = fixed != ""
     if np.any(ball):
         centres = predicted[ball, 0]
@@ -253,7 +306,7 @@ def calibration_scene(
     display = {**_DISPLAY, **options}
     if data is None:
         return _build_scene(nominal, calibrated, None, _Overlay(), joint_names=None, **display)
-    names = tuple(setup.model.joint_names)
+    names = setup.joint_names
     if tuple(data.joint_names) != names:
         if sorted(data.joint_names) != sorted(names):
             raise DatasetError(

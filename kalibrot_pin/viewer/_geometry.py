@@ -89,6 +89,49 @@ def _dh_drawing(model: DHModel, q: FloatArray, rgba: RGBA, *, triads: bool) -> _
     return out
 
 
+@dataclass(frozen=True, eq=False)
+class DHTree:
+    """Several DH chains of one robot drawn together (a head and an arm, two arms).
+
+    Attributes:
+        chains: ``(name, model, parent)`` per chain: ``parent`` None for a chain whose world
+            is the robot's (the main chain, a sensor branch), else the name of the chain
+            whose tool it hangs from (a branch on a trunk). The columns of ``q`` hold the
+            chains' joints in this order.
+    """
+
+    chains: tuple[tuple[str, DHModel, str | None], ...]
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """Every chain's joints, in the order of :attr:`chains`."""
+        return tuple(n for _, m, _ in self.chains for n in m.joint_names)
+
+
+def _tree_drawing(tree: DHTree, q: FloatArray | None, rgba: RGBA, *, triads: bool) -> _Drawing:
+    """Each chain's cylinders, moved by the tool of the chain it hangs from."""
+    M = 1 if q is None else q.shape[0]
+    out = _Drawing()
+    tools: dict[str, FloatArray] = {}
+    start = 0
+    for name, model, parent in tree.chains:
+        n = model.n_joints
+        qq = np.zeros((M, n)) if q is None else as_configurations(model, q[:, start : start + n])
+        start += n
+        prefix = tools.get(parent) if parent is not None else None
+        drawing = _dh_drawing(model, qq, rgba, triads=triads)
+        tool = forward_kinematics(model, qq).transforms()
+        if prefix is not None:
+            tool = prefix @ tool
+        tools[name] = tool
+        for path, obj in drawing.objects.items():
+            key = f"{name or 'main'}/{path}"
+            out.objects[key] = obj
+            poses = drawing.poses[path]
+            out.poses[key] = poses if prefix is None else prefix @ poses
+    return out
+
+
 def _vertex_normals(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> NDArray[np.float32]:
     """Area-weighted unit vertex normals (V, 3) of a triangle mesh."""
     v = vertices.astype(np.float64)
@@ -345,6 +388,9 @@ def _robot_drawing(
     if isinstance(robot, DHModel):
         qq = np.zeros((1, robot.n_joints)) if q is None else as_configurations(robot, q)
         return _dh_drawing(robot, qq, rgba, triads=triads)
+    if isinstance(robot, DHTree):
+        qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
+        return _tree_drawing(robot, qa, rgba, triads=triads)
     pair = _as_pinocchio_pair(robot, label)
     if isinstance(robot, SceneRobot):
         joint_names = robot.joint_names
@@ -383,7 +429,9 @@ def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
     return pair
 
 
-def _scene_robot(chain: Any, loader: Any, dirs: Sequence[str]) -> SceneRobot:
+def _scene_robot(
+    chain: Any, loader: Any, dirs: Sequence[str], joints: Sequence[str] = ()
+) -> SceneRobot:
     """The :class:`SceneRobot` of a URDF chain (meshes through the shared ``loader``)."""
     import pinocchio as pin
 
@@ -406,11 +454,15 @@ def _scene_robot(chain: Any, loader: Any, dirs: Sequence[str]) -> SceneRobot:
         raise URDFError(f"{source}: cannot load the visual geometry: {err}") from err
     if not len(visual.geometryObjects):
         raise URDFError(f"{source} has no visual geometry")
-    return SceneRobot(model, visual, tuple(chain.joint_names), source)
+    return SceneRobot(model, visual, tuple(chain.joint_names) + tuple(joints), source)
 
 
 def urdf_scene_robots(
-    chain: Any, calibrated: Any | None = None, *, package_dirs: Sequence[str] = ()
+    chain: Any,
+    calibrated: Any | None = None,
+    *,
+    package_dirs: Sequence[str] = (),
+    others: Sequence[tuple[Any, ...]] = (),
 ) -> tuple[Any, Any]:
     """The nominal and the calibrated robot of a URDF chain, with their meshes, for a scene.
 
@@ -421,6 +473,10 @@ def urdf_scene_robots(
             nominal robot only: the second robot returned is None).
         package_dirs: More directories resolving ``package://`` mesh paths (the chains'
             own and their URDFs' folders are searched too).
+        others: The other chains of a tree and their calibrated models, ``(chain, model)``
+            each, as :func:`~kalibrot_pin.urdf.calibrated_urdf_text` takes them (a head
+            camera's branch, the arms on a torso): patched into the calibrated robot, and
+            their joints are columns of ``q`` after the chain's.
 
     Returns:
         Two :class:`SceneRobot`: the original URDF and the calibrated one (for a DH model,
@@ -445,17 +501,36 @@ def urdf_scene_robots(
         import coal
 
         if cal_chain is None and cal_model is not None:
-            text = calibrated_urdf_text(chain, cal_model)
+            text = calibrated_urdf_text(chain, cal_model, others=[o[:2] for o in others])
             cal_chain = dataclasses.replace(chain, urdf_text=text)
         loader = coal.CachedMeshLoader()
         dirs = [str(d) for d in package_dirs]
-        nominal = _scene_robot(chain, loader, dirs)
-        robots = (nominal, None if cal_chain is None else _scene_robot(cal_chain, loader, dirs))
+        joints = [n for o in others for n in o[0].joint_names]
+        nominal = _scene_robot(chain, loader, dirs, joints)
+        robots = (
+            nominal,
+            None if cal_chain is None else _scene_robot(cal_chain, loader, dirs, joints),
+        )
     except (ImportError, URDFError, OSError, RuntimeError, ValueError) as err:
         warnings.warn(
             f"meshes unavailable, drawing the robots as cylinders: {err}",
             KalibrotWarning,
             stacklevel=2,
         )
-        return chain.model, cal_model
+        if not others:
+            return chain.model, cal_model
+        return _dh_tree(chain, chain.model, [(o[0], o[0].model) for o in others]), (
+            None
+            if cal_model is None
+            else _dh_tree(chain, cal_model, [(o[0], o[1]) for o in others])
+        )
     return robots
+
+
+def _dh_tree(main: Any, model: DHModel, others: Sequence[tuple[Any, DHModel]]) -> DHTree:
+    """The cylinders of a tree: branches whose world is the main tip hang from its tool."""
+    chains: list[tuple[str, DHModel, str | None]] = [("", model, None)]
+    for other, m in others:
+        hangs = other.root_link == main.tip_link and other.base_link == main.tip_link
+        chains.append((other.tip, m, "" if hangs else None))
+    return DHTree(tuple(chains))

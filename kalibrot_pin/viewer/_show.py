@@ -194,7 +194,8 @@ class _Overlay:
     ``measured`` / ``predicted``: points (N, 3); ``segments``: error segments (S, 2, 3);
     ``fixed_points``: estimated fixed points (P, 3); ``planes``: (centre (3,), unit normal
     (3,), half side [m]) each; ``current``: the point (M, 3) marked at each configuration;
-    ``frame``: ``T_world_sensor`` drawn as a triad.
+    ``frame``: ``T_world_sensor`` drawn as a triad; ``frames``: (M, 4, 4) the same at each
+    configuration, for a sensor that moves with the robot (a head camera).
     """
 
     measured: FloatArray | None = None
@@ -204,6 +205,7 @@ class _Overlay:
     planes: list[tuple[FloatArray, FloatArray, float]] = field(default_factory=list)
     current: FloatArray | None = None
     frame: FloatArray | None = None
+    frames: FloatArray | None = None
     labels: dict[str, str] = field(default_factory=dict)
 
     def positions(self) -> list[FloatArray]:
@@ -333,6 +335,13 @@ def _build_scene(
         p = mpath("measurements/frame")
         commands.append(_pack(SetObject(mg.triad(0.15), path=p).lower()))
         commands.append(_pack(SetTransform(overlay.frame, p).lower()))
+    if overlay.frames is not None:  # a sensor on the robot: its frame moves along
+        p = mpath("measurements/frame")
+        shown = overlay.frames[frames_idx]
+        commands.append(_pack(SetObject(mg.triad(0.1), path=p).lower()))
+        commands.append(_pack(SetTransform(shown[0], p).lower()))
+        if len(frames_idx) > 1:
+            tracks[p.lower()] = shown
     positions = [P[:, :3, 3] for P in all_poses] + drawn
     pts = np.concatenate(positions)
     # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
