@@ -195,6 +195,12 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     if args.result is not None:
         payload = _load_result_json(args.result)
         saved = _read_saved(args.result, payload)
+        if saved.chains:
+            raise ProblemError(
+                f"--result {args.result} calibrates several chains ({', '.join(saved.chains)}): "
+                "view draws one chain; the report of the calibration (calibrate --report DIR) "
+                "draws every branch and the moving sensor frame"
+            )
         points, planes = _fixtures(args.result, payload)
         args.length_unit = _agree(
             args.length_unit,

@@ -12,7 +12,8 @@ A robot is a :class:`~kalibrot_pin.model.dh.DHModel`, drawn with simple geometry
 (cylinders between the DH frame origins, one cylinder per revolute joint axis, a box
 per prismatic joint), a :class:`SceneRobot` (a URDF's Pinocchio model and visual meshes,
 with the chain's joints: :func:`urdf_scene_robots` builds the nominal and the calibrated
-one), or a ``(pinocchio.Model, pinocchio.GeometryModel)`` pair, e.g. from
+one), a :class:`DHTree` (several DH chains of one tree: a head and an arm, two arms on a
+torso), or a ``(pinocchio.Model, pinocchio.GeometryModel)`` pair, e.g. from
 ``pinocchio.buildModelsFromUrdf(path, package_dirs=..., geometry_types=VISUAL)``;
 any object with ``model`` and ``visual_model`` attributes (a ``RobotWrapper``) works too.
 Meshes are sent as triangle soups (the BVH Pinocchio loaded), because meshcat
@@ -37,7 +38,7 @@ already expressed in the measurement frame).
 from __future__ import annotations
 
 from kalibrot_pin.viewer._calibration import CalibratedSetup, calibration_scene
-from kalibrot_pin.viewer._geometry import SceneRobot, urdf_scene_robots
+from kalibrot_pin.viewer._geometry import DHTree, SceneRobot, urdf_scene_robots
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer
 from kalibrot_pin.viewer._show import show_calibration, start_viewer, static_html, write_static_html
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
@@ -47,6 +48,7 @@ __all__ = [
     "NOMINAL_COLOR",
     "CalibratedSetup",
     "CalibrationScene",
+    "DHTree",
     "LiveViewer",
     "SceneRobot",
     "calibration_scene",
