@@ -270,3 +270,39 @@ def test_a_sensor_frame_off_by_quarter_turns_is_found_by_the_registration(tmp_pa
         out[link] = json.loads(result.read_text())["train"]["position_rms"]
     np.testing.assert_allclose(out["xtion_rgb_frame"], out[CAMERA], rtol=1e-6)
     assert out[CAMERA] < 12e-3
+
+
+def test_the_3d_view_moves_the_camera_frame_and_draws_both_branches(chains):
+    """The measured points go through the camera's frame at each configuration."""
+    from test_viewer import _segments, _sphere_centres, _track
+
+    from kalibrot_pin.model import forward_kinematics
+    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.viewer import DHTree, calibration_scene, urdf_scene_robots
+
+    arm, head = chains
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        data = read_measurements(DATA, joint_names=_joints(chains))
+        result = calibrate(arm.model, data, sensor_chain=head.model)
+        head_cal = result.state.chain_model(SENSOR_CHAIN)
+        nominal, calibrated = urdf_scene_robots(arm, result.model, others=[(head, head_cal)])
+    assert isinstance(calibrated, DHTree)  # no meshes in tests/data: cylinders, both chains
+    sub = data.subset(np.arange(30))
+    scene = calibration_scene(nominal, calibrated, result, sub, center_view=False)
+    cam = _track(scene, "/meshcat/measurements/frame")
+    np.testing.assert_allclose(
+        cam, forward_kinematics(head_cal, sub.q[:, 7:]).transforms(), atol=1e-6
+    )
+    measured = _sphere_centres(scene, "measured", 30)
+    expected = np.einsum("mij,mj->mi", cam[:, :3, :3], sub.points[:, 0]) + cam[:, :3, 3]
+    np.testing.assert_allclose(measured, expected, atol=1e-5)
+    # the error segments are the residuals of the result, in metres
+    seg = _segments(scene)
+    lengths = np.linalg.norm(seg[:, 1] - seg[:, 0], axis=1)
+    np.testing.assert_allclose(
+        lengths, np.linalg.norm(result.residuals(sub)[:, :3], axis=1), atol=1e-5
+    )
+    # the head's cylinders move with the head joints: its tool is the camera
+    tool = _track(scene, "/meshcat/calibrated/xtion_rgb_optical_frame/frames/tool")
+    np.testing.assert_allclose(tool[:, :3, 3], cam[:, :3, 3], atol=1e-6)
