@@ -114,7 +114,8 @@ def run_case(name: str, out: Path, seed: int) -> dict[str, object]:
         worst = max(moved, key=lambda i: abs(err[i]))
         print(
             f"  {solver:<4} {res.message.split(':')[0]}: {res.nit} iterations, cost "
-            f"{res.initial_cost:.5g} -> {res.cost:.5g} (Kalibrot's mean squared residual "
+            f"{res.initial_cost:.5g} -> {res.cost:.5g} (2 cost / M, the form of Kalibrot's err "
+            "on sign-aligned, renormalised quaternions: "
             f"{2 * res.initial_cost / data.n_samples:.4g} -> {2 * res.cost / data.n_samples:.4g}), "
             f"{elapsed:.2f} s"
         )
