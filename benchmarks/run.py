@@ -76,14 +76,22 @@ print(wall, usage.ru_maxrss, own, os.waitstatus_to_exitcode(status))
 """
 
 
-def run_process(cmd: list[str]) -> dict[str, float]:
+def run_process(
+    cmd: list[str], env: dict[str, str] | None = None, cwd: Path | None = None
+) -> dict[str, float]:
     """Run a command from a fresh small launcher; wall time [s], peak RSS [MB], exit status.
 
     ``launcher_peak_rss_MB`` is the launcher's own peak: the floor below which the measured
-    process's figure cannot go (what it inherits at fork).
+    process's figure cannot go (what it inherits at fork). ``env`` and ``cwd`` are those of
+    the measured process (default: this one's).
     """
     proc = subprocess.run(
-        [sys.executable, "-S", "-c", LAUNCHER, *cmd], capture_output=True, text=True, check=False
+        [sys.executable, "-S", "-c", LAUNCHER, *cmd],
+        capture_output=True,
+        text=True,
+        check=False,
+        env=env,
+        cwd=cwd,
     )
     try:
         wall, child_kb, own_kb, code = proc.stdout.split()
@@ -235,6 +243,135 @@ def make_stanford_data(workdir: Path) -> tuple[Path, Path]:
     return data_path, model_path
 
 
+W4_CONFIGURATIONS = 20_000
+W4_SOCKETS = 10
+W4_SEATING_NOISE = 1e-4
+
+
+def make_fixed_point_data() -> dict[str, object]:
+    """W4: a ball-in-socket campaign and a tracker campaign of the same 20,000 configurations.
+
+    The perturbed Panda of W2 (same seed), a ball at :data:`MARKER` in the tool frame seated
+    in 10 sockets, 2,000 configurations each (0.1 mm seating noise), one known distance
+    (the first two sockets); the same configurations seen by a tracker
+    (:data:`FRAME`, 0.05 mm noise). The two sets share the joint values, so the two
+    problems' kinematic passes are the same work. Simulated in memory (about 2 s).
+    """
+    import dataclasses
+
+    from kalibrot_pin.data import perturb_model, simulate_fixed_points, simulate_measurements
+    from kalibrot_pin.urdf import load_robot_chain
+
+    rng = np.random.default_rng(2021)
+    chain = load_robot_chain("panda", PANDA_TIP)
+    true = perturb_model(chain.model, rng=rng)
+    fixed = simulate_fixed_points(
+        true,
+        n_points=W4_SOCKETS,
+        per_point=W4_CONFIGURATIONS // W4_SOCKETS,
+        marker=MARKER,
+        spread=0.4,
+        seating_noise=W4_SEATING_NOISE,
+        rng=rng,
+    )
+    fixed = dataclasses.replace(fixed, distances=fixed.distances[:1])
+    seen = simulate_measurements(
+        true,
+        fixed.q,
+        measurement_frame=_orthonormal(FRAME),
+        markers=[MARKER],
+        noise_position=NOISE,
+        rng=rng,
+    )
+    return {"fixed_points": fixed, "points": seen}
+
+
+def fixed_point_cost(repeat: int) -> dict[str, object]:
+    """W4: time per residual row, fixed points against tracker points, same configurations.
+
+    Per problem (default settings of :meth:`CalibrationProblem.for_data`, all requested
+    parameters' columns): one normal-equation pass at the start point (best of ``repeat``,
+    BLAS single-threaded as in the solver) divided by its residual rows, with its split
+    (kinematics / accumulation); and one whole :func:`kalibrot_pin.solvers.calibrate`
+    (default settings: noise-level weights; and unit weights: one round, divided also by its
+    rows times its normal-equation passes). The two problems are measured alternately,
+    ``repeat`` times. The whole calibrations run with BLAS held to one thread: the solver
+    does so itself, but the noise-level weights' variance-component passes run outside it
+    (see README, W2), and this figure compares the measurement types, not BLAS threads.
+    """
+    import warnings
+
+    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.solvers._threads import single_threaded_blas
+    from kalibrot_pin.urdf import load_robot_chain
+
+    chain = load_robot_chain("panda", PANDA_TIP)
+    sets = make_fixed_point_data()
+    out: dict[str, dict[str, float]] = {k: {} for k in sets}
+    for _ in range(repeat):
+        for kind, data in sets.items():
+            problem = CalibrationProblem.for_data(chain.model, data)
+            obs = problem.observations(data)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                state = problem.initial_state(obs)
+            cols = np.flatnonzero(problem.estimate)
+            with single_threaded_blas():
+                t0 = time.perf_counter()
+                ne = problem.normal_equations(state, obs, cols)
+                t = time.perf_counter() - t0
+            row = out[kind]
+            if t < row.get("normal_equations_s", np.inf):
+                row.update(
+                    normal_equations_s=t,
+                    kinematics_s=ne.kinematics_time,
+                    accumulate_s=ne.accumulate_time,
+                    residual_rows=ne.n_residuals,
+                    columns=int(cols.size),
+                    configurations=int(data.n_samples),
+                    normal_equations_us_per_row=1e6 * t / ne.n_residuals,
+                )
+            for weights in (None, "unit"):
+                tag = "calibrate" if weights is None else "calibrate_unit"
+                with warnings.catch_warnings(), single_threaded_blas():
+                    warnings.simplefilter("ignore")
+                    t0 = time.perf_counter()
+                    res = calibrate(chain.model, data, weights=weights)
+                    t = time.perf_counter() - t0
+                if t < row.get(f"{tag}_s", np.inf):
+                    vc = res.variance_components
+                    row.update({
+                        f"{tag}_s": t,
+                        f"{tag}_iterations": res.nit,
+                        f"{tag}_normal_equation_passes": res.njev,
+                        f"{tag}_us_per_row": 1e6 * t / ne.n_residuals,
+                        f"{tag}_train_rms_m": res.train_errors.position_rms,
+                        f"{tag}_train_consistency_m": res.train_errors.consistency,
+                    })  # fmt: skip
+                    if weights is None:
+                        rounds = vc.rounds if vc is not None else 1
+                        row["calibrate_weight_rounds"] = rounds
+                        row["calibrate_us_per_row_and_round"] = 1e6 * t / (ne.n_residuals * rounds)
+                    else:  # one round: njev is every normal-equation pass
+                        row["calibrate_unit_us_per_row_and_pass"] = (
+                            1e6 * t / (ne.n_residuals * res.njev)
+                        )
+    fp, pt = out["fixed_points"], out["points"]
+    return {
+        **out,
+        "ratio_normal_equations_per_row": fp["normal_equations_us_per_row"]
+        / pt["normal_equations_us_per_row"],
+        "ratio_calibrate_per_row": fp["calibrate_us_per_row"] / pt["calibrate_us_per_row"],
+        "ratio_calibrate_per_row_and_round": fp["calibrate_us_per_row_and_round"]
+        / pt["calibrate_us_per_row_and_round"],
+        "ratio_calibrate_unit_per_row": fp["calibrate_unit_us_per_row"]
+        / pt["calibrate_unit_us_per_row"],
+        "ratio_calibrate_unit_per_row_and_pass": fp["calibrate_unit_us_per_row_and_pass"]
+        / pt["calibrate_unit_us_per_row_and_pass"],
+    }
+
+
 def held_out_rms(result_json: Path) -> float | None:
     payload = json.loads(result_json.read_text(encoding="utf-8"))
     test = payload.get("test") or {}
@@ -315,7 +452,10 @@ def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
-        "--workloads", nargs="+", default=["W1", "W2", "W3"], choices=["W1", "W2", "W3"]
+        "--workloads",
+        nargs="+",
+        default=["W1", "W2", "W3", "W4"],
+        choices=["W1", "W2", "W3", "W4"],
     )
     ap.add_argument("--workdir", type=Path, default=Path(__file__).resolve().parent / "data")
     ap.add_argument("--json", type=Path, help="write all figures to this JSON file")
@@ -341,6 +481,8 @@ def main() -> None:
                 proc = run_process(calibrate_cmd(robot, data_path, res, solver, None))
                 rows[solver] = {**proc, **summarise(res)}
             rows["finite_differences"] = fd_comparison(data_path, model_path)
+        elif w == "W4":
+            rows = fixed_point_cost(args.repeat)
         else:
             m = 63_500 if w == "W2" else 1_000_000
             train, test, _ = make_panda_data(args.workdir, m, w.lower())
