@@ -119,3 +119,23 @@ def test_export_and_view(tmp_path: Path) -> None:
         float(v) for v in re.findall(r"difference to the calibrated DH model ([0-9.e+-]+) m", out)
     ]
     assert diffs and diffs[0] < 1e-9
+
+
+def test_mukca_sockets_quick(tmp_path: Path) -> None:
+    """The two bar splits of the real MUKCa Pandas (tests/data/mukca): nominal, three settings."""
+    out = run("mukca_sockets.py", tmp_path, "--quick")
+    for name in ("mukca_tables.md", "mukca_tables.json", "mukca_held_out.png"):
+        assert (tmp_path / name).stat().st_size > 100
+    bar = {"front": (7.72, 0.619, 0.61), "front_center": (7.53, 0.440, 0.17)}
+    for train, (nominal, bar_c, bar_d) in bar.items():
+        (line,) = re.findall(rf"^\s+{train}\s+\d+\s+(.*)$", out, re.M)
+        nums = [float(v) for v in re.findall(r"[0-9]+\.[0-9]+", line)]
+        assert len(nums) == 8  # nominal, default, prior, paper: consistency / distance
+        (nom_c, _), default, prior, paper = (nums[i : i + 2] for i in range(0, 8, 2))
+        assert abs(nom_c - nominal) < 0.01
+        # the original optimiser's regulariser as a prior reproduces its figures
+        assert abs(paper[0] - bar_c) < 0.005 and abs(paper[1] - bar_d) < 0.02
+        # every setting removes more than 90 % of the nominal held-out error
+        assert all(c < 0.1 * nom_c for c, _ in (default, prior, paper))
+        # within a bootstrap spread of the bar (0.045 mm panda_1, 0.021 mm panda_2)
+        assert default[0] < bar_c + 0.03 and prior[0] < bar_c + 0.01
