@@ -161,13 +161,26 @@ def run_robot(
                 train = MeasurementSet.concatenate([sets[p] for p in names if p != test_name])
                 res = fit(model, train, setting)
                 e = res.evaluate(sets[test_name])
-                per[test_name] = {"consistency": e.consistency, "distance_error": e.distance_error}
+                per[test_name] = {
+                    "consistency": e.consistency,
+                    "distance_error": e.distance_error,
+                    "success": bool(res.success),
+                    "status": int(res.status),
+                }
             out["leave_one_out"][setting] = per
     return out
 
 
 def _mm(x: float) -> str:
     return f"{x * 1e3:.3f}"
+
+
+FAILED = "!"
+"""Marks a figure of a fit that did not succeed (not converged, or implausible lengths)."""
+
+
+def _flag(fit: dict[str, Any]) -> str:
+    return "" if fit.get("success", True) else FAILED
 
 
 def tables(robot: str, r: dict[str, Any]) -> list[str]:
@@ -187,7 +200,7 @@ def tables(robot: str, r: dict[str, Any]) -> list[str]:
             c, d = row[s]["held_out_consistency"], row[s]["held_out_distance_error"]
             means[s].append((c, d))
             own = "" if s == "nominal" else f" ({_mm(row[s]['train']['consistency'])})"
-            cells.append(f"{_mm(c)} / {_mm(d)}{own}")
+            cells.append(f"{_mm(c)} / {_mm(d)}{own}{_flag(row[s])}")
         bold = "**" if BAR[robot][0] == p else ""
         lines.append(f"| {bold}{p}{bold} | {r['rows'][p]} | " + " | ".join(cells) + " |")
     if len(splits) > 1:
@@ -198,6 +211,8 @@ def tables(robot: str, r: dict[str, Any]) -> list[str]:
         lines.append("| mean | | " + " | ".join(cells) + " |")
     bar_p, bar_c, bar_d = BAR[robot]
     lines += ["", f"The bar (original optimiser, trained on `{bar_p}`): {bar_c} / {bar_d} mm.", ""]
+    lines += [f"`{FAILED}`: the fit did not succeed (not converged in 100 iterations, or DH lengths "
+              "moved implausibly: `success` false); its figures are those of where it stopped.", ""]  # fmt: skip
     for s in SETTINGS:
         for metric, label in (("consistency", "consistency"), ("distance_error", "distance error")):
             lines.append(f"{s}: held-out {label} [mm], train (rows) x test (columns):")
@@ -210,6 +225,7 @@ def tables(robot: str, r: dict[str, Any]) -> list[str]:
                     else _mm(row[s]["test"][q][metric])
                     for q in names
                 ]
+                cells[0] += _flag(row[s])
                 lines.append(f"| {p} | " + " | ".join(cells) + " |")
             lines.append("")
     lines.append("Nominal model per placement, consistency / distance error [mm]: " + ", ".join(
@@ -224,7 +240,7 @@ def tables(robot: str, r: dict[str, Any]) -> list[str]:
         lines.append("| --- |" + " --- |" * len(r["leave_one_out"]))
         for p in names:
             cells = [
-                f"{_mm(v[p]['consistency'])} / {_mm(v[p]['distance_error'])}"
+                f"{_mm(v[p]['consistency'])} / {_mm(v[p]['distance_error'])}{_flag(v[p])}"
                 for v in r["leave_one_out"].values()
             ]
             lines.append(f"| {p} | " + " | ".join(cells) + " |")
@@ -300,6 +316,7 @@ def main(argv: list[str] | None = None) -> int:
         for p, row in r["splits"].items():
             cells = [
                 f"{_mm(row[s]['held_out_consistency'])} / {_mm(row[s]['held_out_distance_error'])}"
+                f"{_flag(row[s])}"
                 for s in ("nominal", *SETTINGS)
             ]
             print(f"  {p:<13} {r['rows'][p]:>4}  " + " ".join(f"{c:<15}" for c in cells))
@@ -315,7 +332,10 @@ def main(argv: list[str] | None = None) -> int:
         for s, per in r.get("leave_one_out", {}).items():
             c = np.mean([v["consistency"] for v in per.values()])
             d = np.mean([v["distance_error"] for v in per.values()])
-            print(f"  leave one placement out, {s}: {_mm(float(c))} / {_mm(float(d))}")
+            bad = [p for p, v in per.items() if not v["success"]]
+            note = f" ({FAILED} failed when testing on {', '.join(bad)})" if bad else ""
+            print(f"  leave one placement out, {s}: {_mm(float(c))} / {_mm(float(d))}{note}")
+    print(f"  ({FAILED}: the fit did not succeed: not converged, or implausible DH lengths)")
     (args.out / "mukca_tables.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
     (args.out / "mukca_tables.json").write_text(json.dumps(results, indent=1) + "\n", "utf-8")
     figure(results, args.out, args.show)
