@@ -363,14 +363,14 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
         if args.kfold is not None:
             pos = cv["position_rms"]
             ori = cv["orientation_rms"]
-            line = f"  {cv['k']}-fold held-out: position RMS "
-            line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+            parts = [] if pos is None else [f"position RMS {pos * 1e3:.4g} mm"]
             if cv.get("consistency") is not None:
-                line += f", consistency {cv['consistency'] * 1e3:.4g} mm (by placement)"
+                parts.append(f"consistency {cv['consistency'] * 1e3:.4g} mm (by placement)")
             if cv.get("distance_error") is not None:
-                line += f", distance error {cv['distance_error'] * 1e3:.4g} mm"
+                parts.append(f"distance error {cv['distance_error'] * 1e3:.4g} mm")
             if ori is not None:
-                line += f", rotation RMS {math.degrees(ori):.4g} deg"
+                parts.append(f"rotation RMS {math.degrees(ori):.4g} deg")
+            line = f"  {cv['k']}-fold held-out: " + ", ".join(parts)
             ref = cv.get("reference")
             if ref is not None and ref["position_rms"] is not None:
                 line += f"; nominal model ({ref['estimated']}): {ref['position_rms'] * 1e3:.4g} mm"

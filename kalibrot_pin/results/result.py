@@ -279,9 +279,13 @@ class CalibrationResult:
             lines.append(line)
         vc = self.variance_components
         if vc is not None:
-            units = {
-                "orientation": " rad" if self.problem.orientation == "log" else " (quaternion)",
-            }
+            units: dict[str, str] = {}
+            for m in self.problem.measurements:  # the unit of each group's rows
+                for g, u in zip(m.row_groups, m.row_units, strict=True):
+                    if m.known_noise:  # rows divided by their given std: a factor
+                        units[g] = " x the given std"
+                    else:
+                        units[g] = {"m": " m", "rad": " rad"}.get(u, " (quaternion)")
             noise = ", ".join(
                 f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
                 for g, s in zip(vc.groups, vc.sigma, strict=True)

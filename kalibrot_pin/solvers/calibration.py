@@ -16,6 +16,7 @@ from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock, SensorMeasurement
 from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
+from kalibrot_pin.solvers._threads import single_threaded_blas
 from kalibrot_pin.solvers.registry import get_solver
 
 logger = logging.getLogger(__name__)
@@ -273,13 +274,14 @@ def calibrate(
             max_rotation_residual=max_rotation_residual,
         )
 
-    result = solve(problem)
-    if auto_weights:
-        if problem.loss != "linear":
-            raise ProblemError(
-                f"`auto_weights=True` needs loss='linear', got loss={problem.loss!r}"
-            )
-        result = _reweighted(result, data, solve, verbose)
+    if auto_weights and problem.loss != "linear":
+        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={problem.loss!r}")
+    # the whole fit, the noise-level rounds and the checks after the solver are small
+    # normal-equation products: one BLAS thread (see kalibrot_pin.solvers._threads)
+    with single_threaded_blas():
+        result = solve(problem)
+        if auto_weights:
+            result = _reweighted(result, data, solve, verbose)
     return result
 
 
