@@ -31,6 +31,10 @@ class ProblemError(KalibrotError, ValueError):
     """A calibration problem is inconsistent (mask, weights, bounds, data)."""
 
 
+class PlanningError(ProblemError):
+    """A measurement campaign cannot be planned (no feasible candidate, too few configurations)."""
+
+
 class URDFError(KalibrotError, ValueError):
     """A URDF file cannot be read or does not describe the requested serial chain."""
 
@@ -78,6 +82,7 @@ __all__ = [
     "KalibrotWarning",
     "ModelError",
     "OutputError",
+    "PlanningError",
     "ProblemError",
     "RankDeficientWarning",
     "SolverNotFound",

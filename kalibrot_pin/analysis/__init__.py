@@ -5,11 +5,26 @@
   matrix;
 * noise levels (:mod:`.weighting`): variance components of the residual groups;
 * data checks before a fit (:mod:`.diagnostics`): unit and convention slips, data that
-  cannot identify some parameters.
+  cannot identify some parameters;
+* campaign planning (:mod:`.planning`): which configurations to measure (feasible
+  candidates, D- or E-optimal selection, a short tour) and the accuracy they will give.
 """
 
 from __future__ import annotations
 
+from kalibrot_pin.analysis._candidates import (
+    CandidatePool,
+    SelfCollision,
+    WorkingVolume,
+    planning_limits,
+)
+from kalibrot_pin.analysis._design import (
+    CRITERIA,
+    Design,
+    greedy_design,
+    path_length,
+    visiting_order,
+)
 from kalibrot_pin.analysis._findings import (
     COLLINEAR_RATIO,
     EXTENT_RATIO,
@@ -44,6 +59,12 @@ from kalibrot_pin.analysis.identifiability import (
     parameter_std,
     singular_values,
 )
+from kalibrot_pin.analysis.planning import (
+    DEFAULT_MARKER,
+    MEASURES,
+    CampaignPlan,
+    plan_campaign,
+)
 from kalibrot_pin.analysis.weighting import (
     KNOWN_NOISE_FLOOR,
     MAX_ROUNDS,
@@ -55,6 +76,19 @@ from kalibrot_pin.analysis.weighting import (
 
 __all__ = [
     "COLLINEAR_RATIO",
+    "CRITERIA",
+    "DEFAULT_MARKER",
+    "MEASURES",
+    "CampaignPlan",
+    "CandidatePool",
+    "Design",
+    "SelfCollision",
+    "WorkingVolume",
+    "greedy_design",
+    "path_length",
+    "plan_campaign",
+    "planning_limits",
+    "visiting_order",
     "DEFAULT_RANK_TOL",
     "EXTENT_RATIO",
     "IMPROVEMENT_RATIO",

@@ -39,6 +39,7 @@ __all__ = [
     "IK_TOLERANCE",
     "perturb_model",
     "random_configurations",
+    "reach_points",
     "simulate_fixed_points",
     "simulate_measurements",
     "simulate_plane_contacts",
@@ -282,6 +283,41 @@ def _reach(
     ok = np.linalg.norm(targets.T - cp.points[0], axis=0) < 1e3 * IK_TOLERANCE
     ok &= np.all((q >= limits[:, 0]) & (q <= limits[:, 1]), axis=1)
     return q, ok
+
+
+def reach_points(
+    model: DHModel,
+    q0: ArrayLike,
+    targets: ArrayLike,
+    *,
+    marker: ArrayLike = (0.0, 0.0, 0.0),
+    iterations: int = 100,
+) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """Configurations that put a marker at given points, by inverse kinematics (vectorised).
+
+    Batched damped least squares on the marker's position, one start per target.
+
+    Args:
+        model: The robot model.
+        q0: Starting configurations (M, n) [rad or m].
+        targets: Points (M, 3) [m] in the model's world frame, one per start.
+        marker: The marker in the tool frame (3,) [m].
+        iterations: Largest number of Gauss-Newton steps.
+
+    Returns:
+        The configurations (M, n) and a mask (M,) of those that put the marker within
+        ``1e3 * IK_TOLERANCE`` of their target and stay within the joint limits (the
+        model's, or the defaults of :func:`random_configurations`).
+
+    Raises:
+        DatasetError: Shapes that do not match.
+    """
+    q = as_configurations(model, q0).copy()
+    t = np.asarray(targets, dtype=float)
+    if t.shape != (q.shape[0], 3) or not np.all(np.isfinite(t)):
+        raise DatasetError(f"`targets` must be finite, of shape ({q.shape[0]}, 3), got {t.shape}")
+    m = np.asarray(marker, dtype=float).reshape(3)
+    return _reach(model, q, t, m, _limits(model), iterations)
 
 
 def _limits(model: DHModel) -> FloatArray:

@@ -1,0 +1,300 @@
+"""``kalibrot-pin plan``: which configurations to measure, and the accuracy they will give."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot
+from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.files import OutputTransaction
+
+PLAN_FORMAT = "kalibrot-pin/plan@1"
+"""The ``format`` of the ``--result`` file."""
+
+
+def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
+    """Add the ``plan`` command to ``sub``."""
+    p = sub.add_parser(
+        "plan",
+        help="choose the configurations of a measurement campaign",
+        description="Choose N configurations to measure (feasible: joint limits less a margin, "
+        "no self-collision on the URDF's collision geometry, the marker in a working volume) that "
+        "maximise the information on the identifiable parameters, write them in visiting order as "
+        "a CSV of joint values, and predict the held-out accuracy of the calibrated model.",
+    )
+    _add_robot_options(p)
+    size = p.add_mutually_exclusive_group(required=True)
+    size.add_argument("--count", type=int, metavar="N", help="number of configurations")
+    size.add_argument(
+        "--target-rms",
+        type=float,
+        metavar="M",
+        help="instead of --count: the fewest configurations whose predicted held-out position "
+        "RMS [m] is at most M (the model's own error for fixed points and planes)",
+    )
+    p.add_argument(
+        "--measure",
+        choices=("points", "pose", "fixed-points", "plane"),
+        default="points",
+        help="what will be measured: a marker's position in a sensor frame (default), with the "
+        "orientation (pose), a ball seated in sockets (fixed-points), probe contacts with a plane",
+    )
+    p.add_argument(
+        "--noise",
+        type=float,
+        default=5e-5,
+        metavar="SIGMA",
+        help="position noise per coordinate [m] (seating / contact noise; default 5e-5)",
+    )
+    p.add_argument(
+        "--orientation-noise",
+        type=float,
+        default=1e-3,
+        metavar="RAD",
+        help="orientation noise per component [rad] for --measure pose (default 1e-3)",
+    )
+    p.add_argument("--seed", type=int, default=0, help="seed of the candidate pool (default 0)")
+    p.add_argument(
+        "--out", type=Path, required=True, metavar="POSES.csv", help="the configurations"
+    )
+    p.add_argument(
+        "--result", type=Path, metavar="PLAN.json", help="the plan and its predicted accuracy"
+    )
+    p.add_argument(
+        "--criterion",
+        choices=("D", "E"),
+        default="D",
+        help="D-optimal (log det, O1; default) or E-optimal (smallest eigenvalue, O3)",
+    )
+    p.add_argument(
+        "--margin",
+        type=float,
+        default=0.02,
+        metavar="F",
+        help="keep off the joint limits by this fraction of each joint's range (default 0.02)",
+    )
+    vol = p.add_mutually_exclusive_group()
+    vol.add_argument(
+        "--box",
+        metavar="X0,Y0,Z0,X1,Y1,Z1",
+        help="the marker stays in this box [m] (world frame: the URDF root link)",
+    )
+    vol.add_argument(
+        "--cone",
+        metavar="X,Y,Z,AX,AY,AZ,DEG[,FAR]",
+        help="the marker stays in the line of sight of a sensor at X,Y,Z looking along AX,AY,AZ "
+        "(half angle DEG degrees, up to FAR metres) [m, world frame]",
+    )
+    p.add_argument(
+        "--marker",
+        metavar="X,Y,Z",
+        help="marker position in the tip frame [m] (default 0.05,0,0.1)",
+    )
+    p.add_argument(
+        "--sockets",
+        metavar="X,Y,Z[;X,Y,Z...]",
+        help="fixed points [m, world frame] for --measure fixed-points (default: two, 0.2 m "
+        "apart, in front of the robot; their distances are taken as known)",
+    )
+    p.add_argument(
+        "--plane",
+        metavar="NX,NY,NZ,D",
+        help="the plane n . p = D [m, world frame] for --measure plane (default: horizontal, "
+        "within reach)",
+    )
+    p.add_argument(
+        "--pool",
+        type=int,
+        default=5000,
+        metavar="N",
+        help="number of candidate configurations (default 5000)",
+    )
+    p.add_argument(
+        "--start", metavar="Q1,...,QN", help="the configuration the tour starts from (default zero)"
+    )
+    p.add_argument("--srdf", type=Path, metavar="FILE", help="SRDF of collision pairs to ignore")
+    p.add_argument("--no-collision-check", action="store_true", help="do not check self-collision")
+    p.add_argument("--force", action="store_true", help="replace existing outputs")
+    p.add_argument("--quiet", action="store_true", help="print nothing on success")
+    p.set_defaults(func=_cmd_plan)
+
+
+def _cmd_plan(args: argparse.Namespace) -> int:
+    with OutputTransaction(force=args.force, hint="--force") as tx:
+        return _run(args, tx)
+
+
+def _check(args: argparse.Namespace) -> None:
+    """Reject out-of-range numeric options before any work."""
+    checks = [
+        ("--noise", args.noise, "a number > 0 [m]", math.isfinite(args.noise) and args.noise > 0),
+        (
+            "--orientation-noise",
+            args.orientation_noise,
+            "a number > 0 [rad]",
+            math.isfinite(args.orientation_noise) and args.orientation_noise > 0,
+        ),
+        (
+            "--margin",
+            args.margin,
+            "a fraction in [0, 0.5)",
+            math.isfinite(args.margin) and 0 <= args.margin < 0.5,
+        ),
+        ("--pool", args.pool, "an integer >= 10", args.pool >= 10),
+    ]
+    if args.count is not None:
+        checks.append(("--count", args.count, "an integer >= 1", args.count >= 1))
+    if args.target_rms is not None:
+        t = args.target_rms
+        checks.append(("--target-rms", t, "a number > 0 [m]", math.isfinite(t) and t > 0))
+    for option, value, expected, ok in checks:
+        if not ok:
+            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+    if args.sockets is not None and args.measure != "fixed-points":
+        raise ProblemError("--sockets applies to --measure fixed-points only")
+    if args.plane is not None and args.measure != "plane":
+        raise ProblemError("--plane applies to --measure plane only")
+
+
+def _volume(args: argparse.Namespace) -> Any:
+    from kalibrot_pin.analysis import WorkingVolume
+
+    if args.box is not None:
+        v = _floats(args.box, 6, "--box")
+        return WorkingVolume.box(v[:3], v[3:])
+    if args.cone is not None:
+        parts = args.cone.split(",")
+        v = _floats(args.cone, 8 if len(parts) == 8 else 7, "--cone")
+        far = v[7] if len(v) == 8 else math.inf
+        return WorkingVolume.cone(v[:3], v[3:6], math.radians(v[6]), far=far)
+    return None
+
+
+def _sockets(value: str | None) -> Any:
+    if value is None:
+        return None
+    groups = [g for g in value.split(";") if g.strip()]
+    if not groups:
+        raise ProblemError(f"--sockets: expected X,Y,Z[;X,Y,Z...] [m], got {value!r}")
+    return [_floats(g, 3, "--sockets") for g in groups]
+
+
+def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
+    _check(args)
+    volume = _volume(args)
+    marker = _floats(args.marker, 3, "--marker") if args.marker else None
+    sockets = _sockets(args.sockets)
+    plane = _floats(args.plane, 4, "--plane") if args.plane else None
+    robot = _load_robot(args)
+    start = None
+    if args.start is not None:
+        start = _floats(args.start, robot.model.n_joints, "--start")
+    if args.srdf is not None and not args.srdf.is_file():
+        raise ProblemError(f"--srdf: file not found: {args.srdf}")
+    chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+    tx.add_inputs([*robot.inputs, chain_urdf, args.srdf])
+    tx.add_file(args.out, label="--out")
+    tx.add_file(args.result, label="--result")
+    tx.reserve()  # before the work
+
+    from kalibrot_pin.analysis import DEFAULT_MARKER, plan_campaign
+
+    plan = plan_campaign(
+        robot.chain if robot.chain is not None else robot.model,
+        args.count,
+        measure=args.measure,
+        noise=args.noise,
+        orientation_noise=args.orientation_noise,
+        target_rms=args.target_rms,
+        criterion=args.criterion,
+        marker=marker if marker is not None else DEFAULT_MARKER,
+        sockets=sockets,
+        planes=plane,
+        volume=volume,
+        margin=args.margin,
+        pool_size=args.pool,
+        collisions=not args.no_collision_check,
+        srdf=str(args.srdf) if args.srdf is not None else None,
+        start=start,
+        rng=args.seed,
+    )
+    tx.write_text(args.out, poses_csv(plan))
+    if args.result is not None:
+        payload = {"format": PLAN_FORMAT, "robot": robot.describe(), **plan.to_dict()}
+        tx.write_text(args.result, json.dumps(payload, indent=1, allow_nan=False) + "\n")
+    tx.commit()
+    if not args.quiet:
+        print(summary(plan, robot.model.name, args.out, args.result))
+    return 0
+
+
+def poses_csv(plan: Any) -> str:
+    """The CSV text: a header of the joint names, one row per configuration in visiting order.
+
+    Radians (metres for prismatic joints), full precision. Fixed points and planes: a comment
+    line ``# point P1 at x, y, z m`` (or ``# plane ...``) before the rows of each group.
+    """
+    lines = [",".join(plan.joint_names)]
+    current = None
+    kind = "point" if plan.measure == "fixed-points" else "plane"
+    for q, label in zip(plan.q.tolist(), plan.labels, strict=True):
+        if label and label != current:
+            where = ", ".join(f"{v:.6g}" for v in plan.targets[label])
+            unit = " m" if kind == "point" else " (n_x, n_y, n_z, d [m])"
+            lines.append(f"# {kind} {label} at {where}{unit}: the rows below")
+            current = label
+        lines.append(",".join(map(repr, q)))
+    return "\n".join(lines) + "\n"
+
+
+def summary(plan: Any, name: str, out: Path, result: Path | None) -> str:
+    """What ``plan`` prints."""
+
+    def mm(v: float | None) -> str:
+        return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.4g} mm"
+
+    c = dict(plan.candidates)
+    drawn, kept = c.pop("drawn"), c.pop("kept")
+    rejected = "; rejected: " + ", ".join(f"{n} {why}" for why, n in c.items()) if c else ""
+    lines = [
+        f"planned {plan.count} configurations of {name} ({plan.measure}, {plan.criterion}-optimal "
+        f"over {len(plan.identifiable)} identifiable parameters, rank {plan.rank}): wrote {out}"
+        + (f" and {result}" if result is not None else ""),
+        f"candidates: {drawn} tried, {kept} kept{rejected}",
+        *plan.notes,
+    ]
+    if plan.predicted_rms is not None:
+        floor = math.sqrt(3.0) * plan.noise
+        lines.append(
+            f"predicted held-out position RMS: {mm(plan.predicted_rms)} against measurements with "
+            f"{mm(plan.noise)} noise per coordinate (noise floor {mm(floor)}); the model's own "
+            f"error over the working volume: {mm(plan.predicted_model_rms)}"
+        )
+    else:
+        lines.append(
+            f"predicted error of the calibrated model over the working volume: "
+            f"{mm(plan.predicted_model_rms)} (after the rigid motion"
+            + (" and scale" if plan.alignment == "similarity" else "")
+            + " the measurements cannot fix)"
+        )
+    if plan.predicted_orientation_rms is not None:
+        lines.append(
+            f"predicted held-out orientation RMS: {math.degrees(plan.predicted_orientation_rms):.4g}"
+            " deg"
+        )
+    lines.append(
+        f"random {plan.count} from the same pool: the model's error {mm(plan.random_model_rms)}"
+    )
+    un = ", ".join(plan.unidentifiable) if plan.unidentifiable else "none"
+    lines.append(f"unidentifiable with this design (held at nominal): {un}")
+    if plan.gauge:
+        lines.append("not determined by this measurement type: " + ", ".join(plan.gauge))
+    lines.append(
+        f"visiting order: joint travel {plan.travel:.4g} (rad, m) from the start, "
+        f"{plan.travel_unordered:.4g} in the order chosen"
+    )
+    return "\n".join(lines)
