@@ -7,6 +7,7 @@ traceback, and no output file.
 from __future__ import annotations
 
 import json
+import math
 import os
 import subprocess
 import sys
@@ -27,7 +28,7 @@ from kalibrot_pin.urdf import load_robot_chain
 
 REPO = Path(__file__).resolve().parents[1]
 PLANAR = REPO / "urdf" / "planar_3r.urdf"
-COMMANDS = ("calibrate", "evaluate", "dh", "simulate", "view", "datasets", "demo")
+COMMANDS = ("calibrate", "evaluate", "dh", "simulate", "plan", "view", "datasets", "demo")
 
 
 def run(capsys: pytest.CaptureFixture[str], *args: object) -> tuple[int, str, str]:
@@ -970,3 +971,88 @@ def test_kfold_warning_puts_corrupt_data_before_the_sample_size(
     first = warning.index("(1) corrupt or mislabelled data: the training residual")
     assert first < warning.index("(2) too few configurations") < warning.index("(3) overfitting")
     assert "too few for the" not in warning  # the old message blamed the sample size only
+
+
+# --------------------------------------------------------------------------- plan
+def test_plan_writes_the_poses_and_the_prediction(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out, res = tmp_path / "poses.csv", tmp_path / "plan.json"
+    code, stdout, err = run(
+        capsys, "plan", "--robot", "ur5", "--count", 14, "--pool", 600, "--out", out,
+        "--result", res,
+    )  # fmt: skip
+    assert code == 0, err
+    chain = load_robot_chain("ur5")
+    lines = out.read_text(encoding="utf-8").splitlines()
+    assert lines[0] == ",".join(chain.joint_names)
+    q = np.array([[float(v) for v in line.split(",")] for line in lines[1:]])
+    assert q.shape == (14, 6)
+    lim = np.asarray(chain.model.joint_limits)
+    assert np.all((q >= lim[:, 0]) & (q <= lim[:, 1]))
+    payload = json.loads(res.read_text(encoding="utf-8"))
+    assert payload["format"] == "kalibrot-pin/plan@1"
+    assert np.array_equal(np.array(payload["configurations"]), q)  # same order, full precision
+    predicted = payload["predicted_rms"]
+    assert predicted > math.sqrt(3) * 5e-5
+    assert f"predicted held-out position RMS: {predicted * 1e3:.4g} mm" in stdout
+    assert "unidentifiable with this design (held at nominal): " in stdout
+    for name in payload["unidentifiable"]:
+        assert name in stdout
+    # the same seed, the same plan; --force replaces it
+    code, _, _ = run(
+        capsys, "plan", "--robot", "ur5", "--count", 14, "--pool", 600, "--out", out, "--force",
+        "--quiet",
+    )  # fmt: skip
+    assert code == 0 and out.read_text(encoding="utf-8").splitlines() == lines
+
+
+def test_plan_fixed_points_marks_each_socket(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "poses.csv"
+    code, stdout, err = run(
+        capsys, "plan", "--robot", "ur5", "--count", 16, "--pool", 600, "--measure",
+        "fixed-points", "--sockets", "0.45,-0.1,0.2;0.45,0.15,0.2", "--out", out,
+    )  # fmt: skip
+    assert code == 0, err
+    text = out.read_text(encoding="utf-8")
+    assert "# point P1 at 0.45, -0.1, 0.2 m: the rows below" in text
+    assert "# point P2 at 0.45, 0.15, 0.2 m: the rows below" in text
+    assert "after the rigid motion the measurements cannot fix" in stdout
+
+
+@pytest.mark.parametrize(
+    "extra, fragment",
+    [
+        (["--count", "0"], "--count: expected an integer >= 1"),
+        (["--count", "4"], "plan at least 9 configurations"),
+        (["--count", "10", "--noise", "-1"], "--noise: expected a number > 0"),
+        (["--count", "10", "--margin", "0.6"], "--margin: expected a fraction"),
+        (["--count", "10", "--box", "1,2,3"], "--box: expected 6 comma-separated numbers"),
+        (["--count", "10", "--box", "1,0,0,0,1,1"], "lower corner"),
+        (["--count", "10", "--cone", "2,0,0,-1,0,0,100"], "half angle"),
+        (["--count", "10", "--sockets", "0.4,0,0.3"], "--sockets applies to --measure"),
+        (["--count", "10", "--start", "0,0"], "--start: expected 6 comma-separated numbers"),
+        (["--target-rms", "5e-5"], "noise floor"),
+        (["--count", "10", "--box", "5,5,5,6,6,6"], "no candidate configuration found"),
+        (["--count", "10", "--srdf", "missing.srdf"], "--srdf: file not found"),
+    ],
+)
+def test_plan_bad_input(
+    extra: list[str], fragment: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "poses.csv"
+    result = run(capsys, "plan", "--robot", "ur5", "--pool", 300, "--out", out, *extra)
+    assert_error(result, fragment)
+    assert not out.exists()
+
+
+def test_plan_refuses_an_existing_output(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "poses.csv"
+    out.write_text("keep", encoding="utf-8")
+    assert_error(run(capsys, "plan", "--robot", "ur5", "--count", 10, "--out", out), "pass --force")
+    assert out.read_text(encoding="utf-8") == "keep"
+    assert_error(run(capsys, "plan", "--robot", "ur5", "--out", out), "--count")

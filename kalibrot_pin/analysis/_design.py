@@ -23,6 +23,7 @@ criterion. :func:`visiting_order` orders the chosen configurations for the robot
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -40,6 +41,10 @@ RIDGE = 1e-6
 candidate) so that the first greedy steps have an inverse."""
 REFRESH_EVERY = 16
 """Greedy steps between recomputations of every ``G_i`` from the inverse (rounding)."""
+REFRESH_JUMP = math.log(100.0)
+"""A step that changes ``det M`` by more than this factor (in log) is followed by an exact
+recomputation of ``A`` and every ``G_i`` (the low-rank update would lose about as many
+digits): the first steps from the ridge, removals of an essential configuration."""
 EXCHANGE_PASSES = 2
 """Largest number of passes of the exchange over the chosen configurations."""
 EXCHANGE_GAIN = 1e-9
@@ -101,8 +106,10 @@ def batch_log_det(X: FloatArray) -> FloatArray:
         d = a * (e * i - f * f) - b * (b * i - f * c) + c * (b * f - e * c)
         ok = (a > 0) & (minor > 0) & (d > 0)
     else:
-        sign, val = np.linalg.slogdet(X)
-        return np.where(sign > 0, val, -np.inf)
+        lam = np.linalg.eigvalsh(X)
+        ok = lam[:, 0] > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(ok, np.log(np.where(ok[:, None], lam, 1.0)).sum(axis=1), -np.inf)
     with np.errstate(divide="ignore", invalid="ignore"):
         return np.where(ok, np.log(np.where(ok, d, 1.0)), -np.inf)
 
@@ -152,6 +159,10 @@ class _Greedy:
         self.info += sign * self.J[k].T @ self.J[k]
         delta = log_det(S)
         self.logdet += delta
+        if abs(delta) > REFRESH_JUMP:  # a large change cancels digits: recompute exactly
+            self.A = np.linalg.inv(self.info)
+            self.refresh()
+            self.logdet = log_det(self.info)
         return delta
 
     def swap_gains(self, s: int) -> FloatArray:
