@@ -231,9 +231,9 @@ class SelfCollision:
         ]
         for a, b in adjacent:
             gm.removeCollisionPair(pin.CollisionPair(a, b))
-        path = Path(srdf) if srdf is not None else _find_srdf(chain)
         if srdf is not None and not Path(srdf).is_file():
-            raise PlanningError(f"--srdf: file not found: {srdf}")
+            raise PlanningError(f"SRDF file not found: {srdf}")
+        path = Path(srdf) if srdf is not None else _find_srdf(chain)
         if path is not None:
             try:
                 pin.removeCollisionPairs(pm, gm, str(path))

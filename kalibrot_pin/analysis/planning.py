@@ -431,12 +431,20 @@ def _socket_pool(
     for lab, P in sockets.items():
         starts = limits[:, 0] + rng.random((per, limits.shape[0])) * (limits[:, 1] - limits[:, 0])
         targets = np.broadcast_to(P, (per, 3)).copy()
-        pools.append(
-            target_pool(
-                model, targets, [lab] * per, starts, limits, marker=marker, collision=collision
-            )
+        pool = target_pool(
+            model, targets, [lab] * per, starts, limits, marker=marker, collision=collision
         )
+        if pool.size == 0:
+            raise PlanningError(
+                f"fixed point {lab} at {np.round(P, 6).tolist()} m: no configuration seats the "
+                f"marker there ({_rejections(pool)}); move the socket within reach"
+            )
+        pools.append(pool)
     return merge(pools)
+
+
+def _rejections(pool: CandidatePool) -> str:
+    return f"{pool.drawn} tried: " + ", ".join(f"{n} {why}" for why, n in pool.rejected.items())
 
 
 def _plane_pool(
@@ -679,8 +687,8 @@ def _plan(
         pool = volume_pool
     if pool.size == 0:
         raise PlanningError(
-            f"no candidate configuration: {pool.drawn} tried, "
-            + ", ".join(f"{n} {why}" for why, n in pool.rejected.items())
+            f"no configuration puts the marker on the plane ({_rejections(pool)}); move the "
+            "plane within reach"
         )
     if measure not in ("points", "pose"):
         notes.append(f"held-out pool: {volume_pool.size} configurations of the working volume")
