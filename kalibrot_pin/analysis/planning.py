@@ -73,6 +73,7 @@ from kalibrot_pin.problem import (
     plane_block,
     point_block,
 )
+from kalibrot_pin.problem.measurements import DISTANCE_STD
 
 if TYPE_CHECKING:  # pragma: no cover
     from kalibrot_pin.urdf import URDFChain
@@ -243,6 +244,7 @@ def _setup(
     orientation_noise: float,
     targets: dict[str, FloatArray],
     known_distances: bool,
+    distance_std: float,
 ) -> _Setup:
     if measure in ("points", "pose"):
         orient = "log" if measure == "pose" else "none"
@@ -260,7 +262,12 @@ def _setup(
                 for b in labels[i + 1 :]
             }
         problem = CalibrationProblem.create(
-            model, n_markers=0, orientation="none", fixed_points=labels, distances=dist
+            model,
+            n_markers=0,
+            orientation="none",
+            fixed_points=labels,
+            distances=dist,
+            distance_std=distance_std,
         )
         sigma = np.full(3, noise)
         rows = {lab: f"fixed_point:{lab}" for lab in labels}
@@ -535,6 +542,7 @@ def plan_campaign(
     sockets: ArrayLike | None = None,
     planes: ArrayLike | None = None,
     known_distances: bool = True,
+    distance_std: float = DISTANCE_STD,
     volume: WorkingVolume | None = None,
     margin: float = DEFAULT_MARGIN,
     pool_size: int = DEFAULT_POOL,
@@ -568,6 +576,8 @@ def plan_campaign(
             Default: a horizontal plane within reach.
         known_distances: Whether the distances between the sockets are known (a machined
             fixture); they fix the scale.
+        distance_std: Their accuracy [m] (the calibration's default
+            :data:`kalibrot_pin.problem.measurements.DISTANCE_STD` if it is not told otherwise).
         volume: Where the marker may be (a :class:`WorkingVolume`), or None.
         margin: Distance from the joint limits, a fraction of each joint's range.
         pool_size: Number of candidates.
@@ -593,7 +603,7 @@ def plan_campaign(
     with threadpool_limits(limits=1, user_api="blas"):
         return _plan(
             robot, count, measure, noise, orientation_noise, target_rms, criterion, marker,
-            sockets, planes, known_distances, volume, margin, pool_size, holdout_size,
+            sockets, planes, known_distances, distance_std, volume, margin, pool_size, holdout_size,
             collisions, srdf, start, exchange, rng,
         )  # fmt: skip
 
@@ -610,6 +620,7 @@ def _plan(
     sockets: ArrayLike | None,
     planes: ArrayLike | None,
     known_distances: bool,
+    distance_std: float,
     volume: WorkingVolume | None,
     margin: float,
     pool_size: int,
@@ -630,7 +641,11 @@ def _plan(
         raise PlanningError(f"unknown measurement type {measure!r}; expected one of {MEASURES}")
     if criterion not in CRITERIA:
         raise PlanningError(f"unknown criterion {criterion!r}; expected one of {CRITERIA}")
-    for name, value in (("noise", noise), ("orientation_noise", orientation_noise)):
+    for name, value in (
+        ("noise", noise),
+        ("orientation_noise", orientation_noise),
+        ("distance_std", distance_std),
+    ):
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise PlanningError(f"{name}: expected a number > 0, got {value!r}")
     if count is None and target_rms is None:
@@ -675,7 +690,11 @@ def _plan(
         if len(targets) > 1:
             notes.append(
                 "the distances between the sockets are "
-                + ("known (they fix the scale)" if known_distances else "unknown")
+                + (
+                    f"known to {distance_std * 1e3:.3g} mm (they fix the scale)"
+                    if known_distances
+                    else "unknown"
+                )
             )
     elif measure == "plane":
         pool = _plane_pool(
@@ -695,7 +714,14 @@ def _plan(
 
     t1 = time.perf_counter()
     setup = _setup(
-        model, measure, mk, float(noise), float(orientation_noise), targets, known_distances
+        model,
+        measure,
+        mk,
+        float(noise),
+        float(orientation_noise),
+        targets,
+        known_distances,
+        float(distance_std),
     )
     names = setup.problem.parameter_names
     est_names = [names[c] for c in setup.columns]

@@ -101,6 +101,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "apart, in front of the robot; their distances are taken as known)",
     )
     p.add_argument(
+        "--distance-std",
+        type=float,
+        default=5e-5,
+        metavar="M",
+        help="accuracy [m] of the known distances between the sockets (default 5e-5)",
+    )
+    p.add_argument(
         "--plane",
         metavar="NX,NY,NZ,D",
         help="the plane n . p = D [m, world frame] for --measure plane (default: horizontal, "
@@ -145,6 +152,12 @@ def _check(args: argparse.Namespace) -> None:
             math.isfinite(args.margin) and 0 <= args.margin < 0.5,
         ),
         ("--pool", args.pool, "an integer >= 10", args.pool >= 10),
+        (
+            "--distance-std",
+            args.distance_std,
+            "a number > 0 [m]",
+            math.isfinite(args.distance_std) and args.distance_std > 0,
+        ),
     ]
     if args.count is not None:
         checks.append(("--count", args.count, "an integer >= 1", args.count >= 1))
@@ -213,6 +226,7 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
         criterion=args.criterion,
         marker=marker if marker is not None else DEFAULT_MARKER,
         sockets=sockets,
+        distance_std=args.distance_std,
         planes=plane,
         volume=volume,
         margin=args.margin,
