@@ -124,7 +124,9 @@ def fixed_trial(chain, q, labels, sockets, seed, collision, distance_std) -> flo
     seated, ok = reach_points(true, q, target, marker=MARKER)  # the operator seats the ball
     assert np.all(ok), "the true robot cannot seat the ball at a planned configuration"
     names = list(index)
-    d = float(np.linalg.norm(sockets[0] - sockets[1])) + rng.normal(0.0, distance_std)
+    # the fixture's error: one draw per seed, the same for every N and design
+    fixture = np.random.default_rng(3000 + seed).normal(0.0, distance_std)
+    d = float(np.linalg.norm(sockets[0] - sockets[1])) + fixture
     data = MeasurementSet(
         q=seated,
         joint_names=nominal.joint_names,
@@ -249,17 +251,23 @@ def curves(counts, seeds, *, kind: str, distance_std: float = DISTANCE_ACCURACY)
 def curve_table(counts, c, kind: str) -> list[str]:
     """The curves as Markdown rows, with the random N that gives the planned accuracy."""
     head = "| N | planned: achieved model error [mm] | predicted [mm] | random: achieved [mm] | "
-    head += "predicted [mm] | random N for the planned accuracy | N planned / N random |"
+    head += "predicted [mm] | random N for the planned accuracy: achieved, predicted | "
+    head += "N planned / N random: achieved, predicted |"
     if kind == "points":
         head += " test RMS planned / random [mm] |"
     lines = [head, "|" + " --- |" * (head.count("|") - 1)]
     for k, n in enumerate(counts):
         nr = n_for(c["planned"][k], counts, c["random"])
-        ratio = f"{n / nr:.2f}" if math.isfinite(nr) else "-"
-        nr_s = f"{nr:.1f}" if math.isfinite(nr) else f"> {counts[-1]}"
+        npr = n_for(c["predicted"][k], counts, c["predicted_random"])
+
+        def fmt(v: float, form: str) -> str:
+            return form.format(v) if math.isfinite(v) else f"> {counts[-1]}"
+
         row = (
             f"| {n} | {c['planned'][k] * 1e3:.4f} | {c['predicted'][k] * 1e3:.4f} | "
-            f"{c['random'][k] * 1e3:.4f} | {c['predicted_random'][k] * 1e3:.4f} | {nr_s} | {ratio} |"
+            f"{c['random'][k] * 1e3:.4f} | {c['predicted_random'][k] * 1e3:.4f} | "
+            f"{fmt(nr, '{:.1f}')}, {fmt(npr, '{:.1f}')} | "
+            f"{fmt(n / nr, '{:.2f}')}, {fmt(n / npr, '{:.2f}')} |"
         )
         if kind == "points":
             t, tr = c["total"][k]
@@ -274,7 +282,7 @@ def figure(panels, path: Path) -> None:
 
     from kalibrot_pin.plots import save_figure
 
-    fig = Figure(figsize=(5.0 * len(panels), 4.0), layout="constrained")
+    fig = Figure(figsize=(5.4 * len(panels), 4.2), layout="constrained")
     for i, (counts, c, title) in enumerate(panels):
         ax = fig.add_subplot(1, len(panels), i + 1)
         mm = 1e3
@@ -286,12 +294,36 @@ def figure(panels, path: Path) -> None:
         )
         ax.set_xscale("log")
         ax.set_yscale("log")
+        ax.set_xticks(counts, [str(n) for n in counts])
+        ax.minorticks_off()
         ax.set_xlabel("configurations N")
         ax.set_ylabel("model error over the working volume [mm]")
         ax.set_title(title, fontsize=10)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     save_figure(fig, path, formats=("png",))
+
+
+def types_table() -> list[str]:
+    """Predicted model error of D- and E-optimal plans and of random designs, per type."""
+    lines = [
+        "| robot | measure | D-optimal [mm] | E-optimal [mm] | random from the pool [mm] | "
+        "D / random | plan time D [s] |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for name in ("ur5", "panda"):
+        chain = load_robot_chain(name)
+        for measure in ("points", "pose", "fixed-points", "plane"):
+            t = time.perf_counter()
+            d = plan_campaign(chain, 30, measure=measure, noise=NOISE, rng=0)
+            td = time.perf_counter() - t
+            e = plan_campaign(chain, 30, measure=measure, noise=NOISE, criterion="E", rng=0)
+            lines.append(
+                f"| {name} | {measure} | {d.predicted_model_rms * 1e3:.4f} | "
+                f"{e.predicted_model_rms * 1e3:.4f} | {d.random_model_rms * 1e3:.4f} | "
+                f"{d.predicted_model_rms / d.random_model_rms:.2f} | {td:.1f} |"
+            )
+    return lines
 
 
 def main() -> None:
@@ -309,17 +341,20 @@ def main() -> None:
     counts_p = [10, 15, 20, 30, 45, 60, 90] if not args.quick else [10, 20, 40]
     counts_f = [12, 15, 20, 30, 45, 60, 90] if not args.quick else [12, 20, 40]
     curve_seeds = range(2) if args.quick else range(6)
+    fixed_seeds = range(2) if args.quick else range(12)
     print("\n## Points: planned against random (UR5)\n", flush=True)
     cp = curves(counts_p, curve_seeds, kind="points")
     print("\n".join(curve_table(counts_p, cp, "points")), flush=True)
     panels = [(counts_p, cp, "UR5, points in a tracker's frame (0.05 mm)")]
     for std in (DISTANCE_ACCURACY, DISTANCE_ACCURACY / 10):
-        title = f"socket distance known to {std * 1e3:g} mm"
+        title = f"distance known to {std * 1e3:g} mm"
         print(f"\n## Fixed points: planned against random (UR5, {title})\n", flush=True)
-        cf = curves(counts_f, curve_seeds, kind="fixed", distance_std=std)
+        cf = curves(counts_f, fixed_seeds, kind="fixed", distance_std=std)
         print("\n".join(curve_table(counts_f, cf, "fixed")), flush=True)
-        panels.append((counts_f, cf, f"UR5, ball in 2 sockets ({title})"))
+        panels.append((counts_f, cf, f"UR5, ball in 2 sockets, {title}"))
     figure(panels, args.out)
+    print("\n## Every measurement type: predicted, planned against random (N = 30)\n")
+    print("\n".join(types_table()), flush=True)
     print(
         f"\nwrote {args.out}.png; {time.perf_counter() - t0:.0f} s, load average "
         f"{os.getloadavg()[0]:.1f}"

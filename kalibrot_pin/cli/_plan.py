@@ -242,7 +242,8 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
         tx.write_text(args.result, json.dumps(payload, indent=1, allow_nan=False) + "\n")
     tx.commit()
     if not args.quiet:
-        print(summary(plan, robot.model.name, args.out, args.result))
+        unit = "rad and m" if any(robot.model.is_prismatic) else "rad"
+        print(summary(plan, robot.model.name, args.out, args.result, unit))
     return 0
 
 
@@ -265,7 +266,7 @@ def poses_csv(plan: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
-def summary(plan: Any, name: str, out: Path, result: Path | None) -> str:
+def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "rad") -> str:
     """What ``plan`` prints."""
 
     def mm(v: float | None) -> str:
@@ -308,7 +309,7 @@ def summary(plan: Any, name: str, out: Path, result: Path | None) -> str:
     if plan.gauge:
         lines.append("not determined by this measurement type: " + ", ".join(plan.gauge))
     lines.append(
-        f"visiting order: joint travel {plan.travel:.4g} (rad, m) from the start, "
-        f"{plan.travel_unordered:.4g} in the order chosen"
+        f"visiting order: joint travel {plan.travel:.4g} {unit} from the start (the sum of "
+        f"|dq| over the moves and joints), {plan.travel_unordered:.4g} in the order chosen"
     )
     return "\n".join(lines)
