@@ -153,7 +153,10 @@ BAD_INPUTS = [
     ),
     (["calibrate", "--robot", "ur5", "--data", "{csv}", "--out", "nodir/o.urdf"], "does not exist"),
     (["simulate", "--robot", "ur5", "--out", "s.csv", "--frame", "1,2"], "comma-separated numbers"),
-    (["plan", "--robot", "ur5", "--count", "4", "--pool", "300", "--out", "p.csv"], "plan at least"),
+    (
+        ["plan", "--robot", "ur5", "--count", "4", "--pool", "300", "--out", "p.csv"],
+        "plan at least",
+    ),
 ]
 
 
