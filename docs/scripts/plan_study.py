@@ -295,6 +295,10 @@ def figure(panels, path: Path) -> None:
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xticks(counts, [str(n) for n in counts])
+        values = np.concatenate([np.asarray(c[k]) * mm for k in ("planned", "random")])
+        ticks = [t for t in (0.02, 0.03, 0.05, 0.07, 0.1, 0.15, 0.2, 0.3, 0.5, 1.0)]
+        ticks = [t for t in ticks if values.min() / 1.2 <= t <= values.max() * 1.2]
+        ax.set_yticks(ticks, [f"{t:g}" for t in ticks])
         ax.minorticks_off()
         ax.set_xlabel("configurations N")
         ax.set_ylabel("model error over the working volume [mm]")
