@@ -16,10 +16,14 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
+    _check_rigid,
     _ints,
     _load_robot,
     _read_data,
     _Robot,
+    integer,
+    limit,
+    number,
 )
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
@@ -70,11 +74,25 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="DIR",
         help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
     )
-    cal.add_argument("--data", type=Path, metavar="TRAIN.csv", help="training measurements")
+    cal.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        metavar="TRAIN.csv",
+        help="training measurements; several files are pooled (the same columns; rows named "
+        "FILE:LINE), or see --sensor-per-file",
+    )
     tg = cal.add_mutually_exclusive_group()
-    tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
     tg.add_argument(
-        "--test-fraction", type=float, metavar="F", help="hold out a seeded fraction of --data"
+        "--test",
+        type=Path,
+        nargs="+",
+        metavar="TEST.csv",
+        help="held-out measurements (several files: as --data; with --sensor-per-file one "
+        "per --data file, in the same order)",
+    )
+    tg.add_argument(
+        "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
     cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
@@ -99,11 +117,53 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="per-component weights on squared residuals, e.g. x=1,y=1,z=1,rx=0.01,ry=0.01,"
         "rz=0.01 (components not named get 0; instead of --components)",
     )
-    cal.add_argument(
+    wg = cal.add_mutually_exclusive_group()
+    wg.add_argument(
         "--auto-weights",
+        action="store_const",
+        const=True,
+        help="weight every group of rows (positions, orientations, fixed points, planes) by its "
+        "noise level, estimated from the residuals (the default unless --weights or "
+        "--components are given or the loss is robust)",
+    )
+    wg.add_argument(
+        "--unit-weights",
         action="store_true",
-        help="weight orientation against positions by their noise levels, estimated from the "
-        "residuals (re-calibrates until the weights settle)",
+        help="unit weights (Kalibrot's): no noise-level weighting",
+    )
+    cal.add_argument(
+        "--sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="ball-in-socket recordings instead of --data: one folder per placement holding one "
+        "header-less CSV of joint values per socket (docs/formats.md)",
+    )
+    cal.add_argument(
+        "--test-sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="held-out socket recordings (other placements)",
+    )
+    cal.add_argument(
+        "--distance",
+        action="append",
+        metavar="A:B=D",
+        help="a known distance between two fixed points (socket names, in --length-unit), "
+        "e.g. hole_0:hole_1=0.050; repeatable",
+    )
+    cal.add_argument(
+        "--distance-std",
+        type=float,
+        metavar="M",
+        help="accuracy of the known distances [m] (default 5e-5)",
+    )
+    cal.add_argument(
+        "--prior",
+        metavar="LENGTH,ANGLE",
+        help="tolerances of the nominal DH parameters, e.g. 0.002,0.002 [m, rad]: a prior that "
+        "steers only what the data cannot tell apart",
     )
     cal.add_argument(
         "--use-markers",
@@ -113,15 +173,22 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument(
         "--exclude-rows",
         metavar="LINES",
-        help="leave out these CSV line numbers (as reported in the result's outliers)",
+        help="leave out these CSV line numbers (as reported in the result's outliers); with "
+        "several --data files FILE:LINE, e.g. B.csv:17",
     )
     cal.add_argument(
         "--kfold",
-        type=int,
+        type=integer,
         metavar="K",
         help="also report K-fold cross-validated (held-out) errors",
     )
     cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    cal.add_argument(
+        "--sensor-per-file",
+        action="store_true",
+        help="each --data file has its own sensor frame (e.g. a tracker moved between "
+        "sessions), named after the file (frame_<stem>_x, ...)",
+    )
     cal.add_argument(
         "--estimate",
         metavar="NAMES",
@@ -146,27 +213,29 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         default="linear",
         help="robust loss (IRLS)",
     )
-    cal.add_argument("--loss-scale", type=float, metavar="M", help="robust loss scale [m]")
+    cal.add_argument("--loss-scale", type=number, metavar="M", help="robust loss scale [m]")
     cal.add_argument(
         "--outlier-threshold",
-        type=float,
+        type=number,
         metavar="M",
         help="outlier distance [m] (default 3 robust sigmas)",
     )
-    cal.add_argument("--max-iter", type=int, default=100, help="maximum iterations (default 100)")
     cal.add_argument(
-        "--damping", type=float, default=1e-3, help="initial Levenberg-Marquardt lambda"
+        "--max-iter", type=integer, default=100, help="maximum iterations (default 100)"
+    )
+    cal.add_argument(
+        "--damping", type=number, default=1e-3, help="initial Levenberg-Marquardt lambda"
     )
     cal.add_argument(
         "--max-residual",
-        type=float,
+        type=limit,
         metavar="M",
         help="training position RMS [m] above which the fit is not a calibration (exit 4; "
         "default 0.02, or a tenth of the robot's reach if smaller; inf: no limit)",
     )
     cal.add_argument(
         "--max-rotation-residual",
-        type=float,
+        type=limit,
         metavar="DEG",
         help="training rotation RMS [deg] above which the fit is not a calibration (exit 4; "
         "default 5)",
@@ -176,9 +245,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="estimate unidentifiable parameters too (not recommended)",
     )
-    cal.add_argument("--seed", type=int, default=0, help="seed of the test split")
+    cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
     cal.add_argument(
-        "--verbose", type=int, choices=(0, 1, 2), default=0, help="solver output level"
+        "--verbose", type=integer, choices=(0, 1, 2), default=0, help="solver output level"
     )
     cal.add_argument(
         "--out",
@@ -218,29 +287,48 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             raise ProblemError(f"{option}: expected a number > 0 (inf: no limit), got {value!r}")
     _apply_dataset(args)
     ds = args.loaded_dataset
-    if ds is None and args.data is None:
-        raise ProblemError("give the measurements: --data TRAIN.csv (or --dataset DIR)")
+    if args.sockets is not None and (args.data is not None or ds is not None):
+        raise ProblemError("--sockets: give the measurements once (--sockets, --data or --dataset)")
+    if ds is None and args.data is None and args.sockets is None:
+        raise ProblemError(
+            "give the measurements: --data TRAIN.csv (or --sockets DIR..., --dataset DIR)"
+        )
     args.solver = args.solver or "pinv"
     args.orientation = args.orientation or "log"
     args.measurement_frame = args.measurement_frame or "estimate"
     args.markers = args.markers or "estimate"
+    sensors = _sensor_labels(args)
     robot = _load_robot(args)
     inputs = list(robot.inputs)
-    inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
+    inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
+    inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
     _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
     if ds is not None:
         data = _select_rows(ds.train, args)
         test: Any = ds.test if ds.test is not None else None
+    elif args.sockets is not None:
+        data = _read_sockets(args.sockets, robot, args, "--sockets")
+        test = None
     else:
-        data = _read_data(args.data, robot, args, "--data")
+        data = _with_distances(_read_data(args.data, robot, args, "--data", sensors=sensors), args)
         test = None
     if args.test is not None:
-        test = _read_data(args.test, robot, args, "--test")
+        test = _with_distances(_read_data(args.test, robot, args, "--test", sensors=sensors), args)
+    elif args.test_sockets is not None:
+        test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
     elif test is None:
         test = args.test_fraction
     from kalibrot_pin.solvers import calibrate
 
     options = _calibration_options(robot, args, data)
+    if args.distance_std is not None:
+        if not (math.isfinite(args.distance_std) and args.distance_std > 0):
+            raise ProblemError(
+                f"--distance-std: expected a positive number [m], got {args.distance_std!r}"
+            )
+        options["distances"] = [(*d, args.distance_std) for d in data.distances]
+    if args.prior is not None:
+        options["prior"] = _prior(args.prior)
     options["max_residual"] = args.max_residual
     if args.max_rotation_residual is not None:
         options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
@@ -252,6 +340,9 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
         print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
         return _REJECTED[result.status]
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    if payload is not None and data.parts:
+        for item in payload.get("outliers", []):
+            item["where"] = data.row_name(item["row"])  # the file and its line
     if args.kfold is not None:
         cv = _kfold(robot, args, data, options, result)
         if payload is not None:
@@ -266,11 +357,18 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     tx.commit()  # all outputs or none
     if not args.quiet:
         print(result.summary())
+        if data.parts and result.outliers:
+            where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
+            print(f"  outlier rows by file: {where}")
         if args.kfold is not None:
             pos = cv["position_rms"]
             ori = cv["orientation_rms"]
             line = f"  {cv['k']}-fold held-out: position RMS "
             line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+            if cv.get("consistency") is not None:
+                line += f", consistency {cv['consistency'] * 1e3:.4g} mm (by placement)"
+            if cv.get("distance_error") is not None:
+                line += f", distance error {cv['distance_error'] * 1e3:.4g} mm"
             if ori is not None:
                 line += f", rotation RMS {math.degrees(ori):.4g} deg"
             ref = cv.get("reference")
@@ -283,16 +381,114 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     return 0 if result.success else 1
 
 
+def _distances(args: argparse.Namespace) -> list[tuple[str, str, float]]:
+    """The --distance options, in metres."""
+    from kalibrot_pin.data import parse_distance
+    from kalibrot_pin.data.csv import LENGTH_UNITS
+    from kalibrot_pin.exceptions import DatasetError
+
+    unit = LENGTH_UNITS[getattr(args, "length_unit", None) or "m"]
+    out = []
+    for text in getattr(args, "distance", None) or []:
+        try:
+            a, b, d = parse_distance(text)
+        except DatasetError as err:
+            raise ProblemError(f"--distance: {err}") from None
+        out.append((a, b, d * unit))
+    return out
+
+
+def _with_distances(data: Any, args: argparse.Namespace) -> Any:
+    """A CSV's measurements with the --distance options between its fixed points."""
+    from kalibrot_pin.data import with_distances
+    from kalibrot_pin.exceptions import DatasetError
+
+    distances = _distances(args)
+    if not distances:
+        return data
+    try:
+        return with_distances(data, distances)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+
+
+def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+    """Socket recordings (one folder per placement) with the --distance options."""
+    from kalibrot_pin.data import read_sockets
+    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+    from kalibrot_pin.exceptions import DatasetError
+
+    unit = LENGTH_UNITS[args.length_unit or "m"]
+    try:
+        distances = _distances(args)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+    try:
+        return read_sockets(
+            folders,
+            robot.model.joint_names,
+            distances=distances,
+            length_scale=unit,
+            angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
+            prismatic=[t == "prismatic" for t in robot.model.joint_types],
+        )
+    except DatasetError as err:
+        if str(err).startswith("distance "):
+            raise ProblemError(f"--distance: {err}") from None
+        raise
+
+
+def _prior(text: str) -> tuple[float, float]:
+    """``--prior 0.002,0.002`` -> (lengths [m], angles [rad])."""
+    parts = [s.strip() for s in text.split(",")]
+    try:
+        values = tuple(float(v) for v in parts)
+    except ValueError:
+        values = ()
+    if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):
+        raise ProblemError(
+            f"--prior: expected two positive numbers LENGTH,ANGLE [m, rad], e.g. 0.002,0.002, got {text!r}"
+        )
+    return values[0], values[1]
+
+
+def _sensor_labels(args: argparse.Namespace) -> list[str] | None:
+    """--sensor-per-file: the sensor labels of the --data files (their stems), or None."""
+    if not args.sensor_per_file:
+        return None
+    if args.loaded_dataset is not None or not args.data or len(args.data) < 2:
+        raise ProblemError("--sensor-per-file needs several --data files (one sensor frame each)")
+    if args.measurement_frame == "identity":
+        raise ProblemError(
+            "--sensor-per-file estimates one sensor frame per file; it cannot be combined "
+            "with --measurement-frame identity"
+        )
+    stems = [p.stem for p in args.data]
+    for i, stem in enumerate(stems):
+        if stem in stems[:i]:
+            raise ProblemError(
+                f"--sensor-per-file: {args.data[stems.index(stem)]} and {args.data[i]} have the "
+                f"same name {stem!r}; the files name the sensors, so their names must differ"
+            )
+    if args.test is not None and len(args.test) != len(args.data):
+        raise ProblemError(
+            f"--sensor-per-file: {len(args.test)} --test file(s) for {len(args.data)} --data "
+            "files; expected one test file per data file, in the same order (the same sensor)"
+        )
+    return stems
+
+
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
     """--use-markers and --exclude-rows on a dataset's measurements."""
     from kalibrot_pin.data.datasets import exclude_rows, select_markers
 
-    use = _ints(getattr(args, "use_markers", None), "--use-markers")
-    if use is not None:
-        data = select_markers(data, use, f"--use-markers: {data.source}")
     rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
     if rows:
         data = exclude_rows(data, rows, f"--exclude-rows: {data.source}")
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        _check_rigid(data, use, Path(str(data.source)))  # on every marker of the file
+        data = select_markers(data, use, f"--use-markers: {data.source}")
     return data
 
 
@@ -356,22 +552,33 @@ def _kfold(
     calibration estimates them): the ``reference``. A calibrated model that predicts the
     held-out configurations worse than that reference overfits, and a warning says so.
     """
+    import numpy as np
+
     from kalibrot_pin.exceptions import DatasetError
 
     k = int(args.kfold)
-    if k > data.n_samples:
+    groups = data.placements()
+    if groups is None and k > data.n_samples:
         raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    if groups is not None and k > len(set(groups.tolist())):
+        raise DatasetError(
+            f"--kfold {k}: the data have only {len(set(groups.tolist()))} placements (the folds "
+            "hold out whole placements)"
+        )
     out = _kfold_run(robot, args, data, options, k)
     problem = result.problem
-    kinds = problem.parameter_kinds
-    est = [bool(e) for e in problem.estimate]
-    n_dh = sum(e and kd == "dh" for e, kd in zip(est, kinds, strict=True))
-    if n_dh == 0:
+    layout = problem.layout
+    est = np.asarray(problem.estimate, dtype=bool)
+    if not np.any(est & layout.mask(blocks=["dh"])):
         return out
     pose = [
         n
-        for n, kd, e in zip(problem.parameter_names, kinds, est, strict=True)
-        if e and kd in ("frame", "marker", "marker_rot")
+        for n, e in zip(
+            problem.parameter_names,
+            est & layout.mask(roles=["sensor", "marker"]),
+            strict=True,
+        )
+        if e
     ]
     ref_options = dict(options, estimate=pose) if pose else dict(options, max_iter=0)
     ref = _kfold_run(robot, args, data, ref_options, k)
@@ -402,8 +609,9 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     import numpy as np
 
     cal, k = out["position_rms"], out["k"]
-    rows = int(np.count_nonzero(result.problem.row_weights))
-    E, n, M = data.n_samples * rows, len(result.estimated_names), data.n_samples
+    problem = result.problem
+    E = int(problem.sample_dofs(problem.observations(data)).sum())
+    n, M = len(result.estimated_names), data.n_samples
     train = result.train_errors.position_rms
     known = (
         f"the calibrated model predicts held-out configurations worse than the nominal one "
@@ -411,7 +619,7 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     )
     if train is not None:
         known += f"; it fits its training data to {train * 1e3:.4g} mm"
-    known += f" with {n} parameters from {M} configurations x {rows} rows = {E} equations"
+    known += f" with {n} parameters from {M} configurations ({E} equations)"
     evidence = []
     gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
     if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
@@ -487,9 +695,11 @@ def _kfold_run(
     folds = []
     pos2 = ori2 = 0.0
     n_pos = n_ori = 0
+    cons, dists = [], []
+    groups = data.placements()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed)):
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=groups)):
             res = calibrate(robot.model, train, test=test, verbose=0, **options)
             err = res.test_errors
             assert err is not None  # a test set was given
@@ -502,6 +712,14 @@ def _kfold_run(
                 "test_orientation_rms": err.orientation_rms,
                 "success": bool(res.success),
             }
+            if groups is not None:
+                fold["test_placements"] = sorted(set(test.placements().tolist()))
+                fold["test_consistency"] = err.consistency
+                fold["test_distance_error"] = err.distance_error
+                if err.consistency is not None:
+                    cons.append(err.consistency)
+                if err.distance_error is not None:
+                    dists.append(err.distance_error)
             folds.append(fold)
             if err.position_rms is not None:
                 pos2 += err.position_rms**2 * test.n_samples
@@ -514,5 +732,7 @@ def _kfold_run(
         "seed": args.seed,
         "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
         "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
+        "consistency": float(np.mean(cons)) if cons else None,
+        "distance_error": float(np.mean(dists)) if dists else None,
         "folds": folds,
     }

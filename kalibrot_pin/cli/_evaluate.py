@@ -16,6 +16,7 @@ swapped joints) as ``calibrate``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import warnings
@@ -72,7 +73,23 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     for action in ev._actions:
         action.help = defaults.get(action.dest, action.help)
     ev.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
-    ev.add_argument("--data", type=Path, required=True, metavar="TEST.csv")
+    src = ev.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", type=Path, metavar="TEST.csv")
+    src.add_argument(
+        "--sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="held-out ball-in-socket recordings (one folder per placement): reports the "
+        "consistency and the distance error",
+    )
+    ev.add_argument(
+        "--distance",
+        action="append",
+        metavar="A:B=D",
+        help="a known distance between two sockets (in the length unit), e.g. "
+        "hole_0:hole_1=0.050; repeatable",
+    )
     ev.add_argument(
         "--length-unit",
         choices=_LENGTH_UNITS,
@@ -93,11 +110,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _load_result_json(path: Path) -> Any:
     """The decoded JSON of ``--result`` (the one place RESULT.json is read)."""
     _require_file(path, "--result")
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, RecursionError, ValueError) as err:
-        # ValueError: json.JSONDecodeError and the integer-digits limit
-        raise ProblemError(f"--result {path}: not a readable JSON file ({err})") from err
+    from kalibrot_pin.data import read_json  # strict: duplicate keys, NaN, depth, huge integers
+
+    return read_json(path, "--result", error=ProblemError)
 
 
 # ------------------------------------------------------------------------ RESULT.json
@@ -113,6 +128,14 @@ class _Saved:
     base_link: str | None  # robot.base_link
     length_unit: str | None  # units.input_length_unit
     angle_unit: str | None  # units.input_angle_unit
+    chains: dict[str, Any] = dataclasses.field(default_factory=dict)  # name -> DHModel
+
+
+@dataclass(frozen=True)
+class _Bare:
+    """A chain known by its DH model only (RESULT.json ``chains``), for reading the data."""
+
+    model: Any  # DHModel
 
 
 class _Fields:
@@ -220,63 +243,63 @@ def _kind(value: Any) -> str:
     return "an object"
 
 
-def _saved_model(f: _Fields, payload: dict[str, Any]) -> Any:
-    """RESULT.json ``model`` -> DHModel (every entry checked)."""
+def _saved_model(f: _Fields, payload: dict[str, Any], key: str = "model") -> Any:
+    """RESULT.json ``model`` (or a ``chains`` entry) -> DHModel (every entry checked)."""
     import numpy as np
 
     from kalibrot_pin.model import CONVENTIONS, DHModel
 
-    m = f.get(payload, "model", "model")
+    m = f.get(payload, key.rsplit(".", 1)[-1], key)
     if not isinstance(m, dict):
-        raise f.fail("model", f"expected an object, got {_kind(m)}")
-    types = f.get(m, "joint_types", "model.joint_types")
+        raise f.fail(key, f"expected an object, got {_kind(m)}")
+    types = f.get(m, "joint_types", f"{key}.joint_types")
     if not isinstance(types, list) or not types:
-        raise f.fail("model.joint_types", f"expected a non-empty list, got {_kind(types)}")
+        raise f.fail(f"{key}.joint_types", f"expected a non-empty list, got {_kind(types)}")
     n = len(types)
     for i, t in enumerate(types):
-        f.string(t, f"model.joint_types[{i}]", ("revolute", "prismatic"))
-    names = f.strings(f.get(m, "joint_names", "model.joint_names"), "model.joint_names", n)
+        f.string(t, f"{key}.joint_types[{i}]", ("revolute", "prismatic"))
+    names = f.strings(f.get(m, "joint_names", f"{key}.joint_names"), f"{key}.joint_names", n)
     if len(set(names)) != n:
-        raise f.fail("model.joint_names", f"names repeat: {names}")
-    hay_raw = f.get(m, "hayati", "model.hayati")
+        raise f.fail(f"{key}.joint_names", f"names repeat: {names}")
+    hay_raw = f.get(m, "hayati", f"{key}.hayati")
     if not isinstance(hay_raw, list) or len(hay_raw) != n:
-        raise f.fail("model.hayati", f"expected a list of {n} booleans, got {_kind(hay_raw)}")
-    hay = [f.boolean(h, f"model.hayati[{i}]") for i, h in enumerate(hay_raw)]
-    rows = f.get(m, "params", "model.params")
+        raise f.fail(f"{key}.hayati", f"expected a list of {n} booleans, got {_kind(hay_raw)}")
+    hay = [f.boolean(h, f"{key}.hayati[{i}]") for i, h in enumerate(hay_raw)]
+    rows = f.get(m, "params", f"{key}.params")
     if not isinstance(rows, list) or len(rows) != n:
         raise f.fail(
-            "model.params", f"expected {n} rows [d or beta, theta, a, alpha], got {_kind(rows)}"
+            f"{key}.params", f"expected {n} rows [d or beta, theta, a, alpha], got {_kind(rows)}"
         )
     params = []
     for i, row in enumerate(rows):
-        key = f"model.params[{i}]"
+        where = f"{key}.params[{i}]"
         if not isinstance(row, list) or len(row) != 4:
-            raise f.fail(key, f"expected [d or beta, theta, a, alpha], got {_kind(row)}")
+            raise f.fail(where, f"expected [d or beta, theta, a, alpha], got {_kind(row)}")
         bounds = (MAX_ANGLE if hay[i] else MAX_LENGTH, MAX_ANGLE, MAX_LENGTH, MAX_ANGLE)
         units = ("rad" if hay[i] else "m", "rad", "m", "rad")
         params.append(
             [
-                f.number(v, f"{key}[{j}]", b, u)
+                f.number(v, f"{where}[{j}]", b, u)
                 for j, (v, b, u) in enumerate(zip(row, bounds, units, strict=True))
             ]
         )
     convention = f.string(
-        f.get(m, "convention", "model.convention"), "model.convention", CONVENTIONS
+        f.get(m, "convention", f"{key}.convention"), f"{key}.convention", CONVENTIONS
     )
-    name = f.get(m, "name", "model.name", required=False)
+    name = f.get(m, "name", f"{key}.name", required=False)
     try:
         return DHModel(
             params=np.array(params),
             joint_types=tuple(types),
             convention=convention,
             hayati=tuple(hay),
-            base=f.matrix(f.get(m, "base", "model.base"), "model.base"),
-            tool=f.matrix(f.get(m, "tool", "model.tool"), "model.tool"),
+            base=f.matrix(f.get(m, "base", f"{key}.base"), f"{key}.base"),
+            tool=f.matrix(f.get(m, "tool", f"{key}.tool"), f"{key}.tool"),
             joint_names=tuple(names),
             name=name if isinstance(name, str) and name else "robot",
         )
     except KalibrotError as err:
-        raise f.fail("model", str(err)) from err
+        raise f.fail(key, str(err)) from err
 
 
 def _read_saved(path: Path, payload: Any) -> _Saved:
@@ -324,7 +347,11 @@ def _read_saved(path: Path, payload: Any) -> _Saved:
             length = f.string(units["input_length_unit"], "units.input_length_unit", _LENGTH_UNITS)
         if "input_angle_unit" in units:
             angle = f.string(units["input_angle_unit"], "units.input_angle_unit", _ANGLE_UNITS)
-    return _Saved(model, frame, markers, source, tip, base, length, angle)
+    raw_chains = payload.get("chains", {})
+    if not isinstance(raw_chains, dict):
+        raise f.fail("chains", f"expected an object, got {_kind(raw_chains)}")
+    chains = {str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains}
+    return _Saved(model, frame, markers, source, tip, base, length, angle, chains)
 
 
 # ------------------------------------------------------------------- options vs RESULT
@@ -484,8 +511,22 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         args.angle_unit, saved.angle_unit, "--angle-unit", args.result, "units.input_angle_unit"
     )
     given = _load_given_robot(args, saved)
-    reader = _Robot(saved.model, source=str(args.result))
-    data = _read_data(args.data, reader, args, "--data")
+    sensor = saved.chains.get("sensor")
+    reader = _Robot(
+        saved.model,
+        source=str(args.result),
+        sensor_chain=None if sensor is None else _Bare(sensor),
+        branches={c: _Bare(m) for c, m in saved.chains.items() if c != "sensor"} or None,
+    )
+    if args.sockets is not None:
+        from kalibrot_pin.cli._calibrate import _read_sockets
+
+        data = _read_sockets(args.sockets, reader, args, "--sockets")
+        args.data = ", ".join(str(f) for f in args.sockets)
+    else:
+        from kalibrot_pin.cli._calibrate import _with_distances
+
+        data = _with_distances(_read_data(args.data, reader, args, "--data"), args)
     if data.n_markers != len(saved.markers) and not (
         data.n_markers == 0 and len(saved.markers) == 1
     ):
@@ -494,14 +535,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if given is not None:
         _check_robot(args, given, saved, data.q)
-    orient = "log" if data.has_orientation else "none"
-    problem = CalibrationProblem.create(
+    tree: dict[str, Any] = {}
+    if "sensor" in saved.chains:
+        tree["sensor_chain"] = saved.chains["sensor"]
+    branches = {c: m for c, m in saved.chains.items() if c != "sensor"}
+    if branches:
+        tree["branches"] = branches
+    problem = CalibrationProblem.for_data(
         saved.model,
-        n_markers=data.n_markers,
-        orientation=orient,
+        data,
         estimate=[],
-        measurement_frame=saved.frame,
-        # orientations only: the first pose carries the tracked frame's rotation
+        measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
+        **tree,
+        # orientations only (or fixed points): the first pose carries the marker
         markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,
     )
@@ -548,6 +594,15 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
         if errors.orientation_rms is not None:
             print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
+        if errors.consistency is not None:
+            print(f"  fixed-point consistency {errors.consistency * 1e3:.4f} mm (mean distance of "
+                  "the predicted points from their socket's mean)")  # fmt: skip
+            for key, v in errors.metrics.items():
+                if key.startswith("consistency:"):
+                    print(f"    {key.split(':', 1)[1]}: {v * 1e3:.4f} mm")
+        if errors.distance_error is not None:
+            print(f"  distance error {errors.distance_error * 1e3:.4f} mm (mean |error|; max "
+                  f"{errors.metrics['distance_error_max'] * 1e3:.4f} mm)")  # fmt: skip
         for k, v in errors.mse.items():
             unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
             scale = 1e6 if k in ("x", "y", "z") else 1.0

@@ -11,6 +11,7 @@ import math
 from typing import Any
 
 from kalibrot_pin.cli._common import _names, _Robot
+from kalibrot_pin.cli._common import number as decimal
 from kalibrot_pin.exceptions import ProblemError
 
 
@@ -44,7 +45,7 @@ def _check_numbers(args: argparse.Namespace) -> None:
 
 def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> dict[str, Any]:
     """Keyword arguments of :func:`kalibrot_pin.calibrate` from the command line."""
-    weights = None
+    weights: dict[str, float] | str | None = None
     comps = _names(args.components)
     if comps is not None:
         if not comps:
@@ -54,9 +55,11 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         if comps is not None:
             raise ProblemError("--weights and --components: give one of them, not both")
         weights = _weight_spec(args.weights)
+    if weights is None and getattr(args, "unit_weights", False):
+        weights = "unit"
     return {
         "solver": args.solver,
-        "estimate": _estimate_names(robot, args, data.n_markers, data.has_orientation),
+        "estimate": _estimate_names(robot, args, data),
         "bounds": _bounds(robot),
         "weights": weights,
         "orientation": args.orientation,
@@ -67,9 +70,20 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         "max_iter": args.max_iter,
         "damping": args.damping,
         "identifiable_only": not args.all_parameters,
-        "auto_weights": args.auto_weights,
+        "auto_weights": False if getattr(args, "unit_weights", False) else args.auto_weights,
         "outlier_threshold": args.outlier_threshold,
+        **_chain_options(robot),
     }
+
+
+def _chain_options(robot: _Robot) -> dict[str, Any]:
+    """``sensor_chain=`` (--sensor) and ``branches=`` (--tip A,B), else nothing."""
+    out: dict[str, Any] = {}
+    if robot.sensor_chain is not None:
+        out["sensor_chain"] = robot.sensor_chain.model
+    if robot.branches:
+        out["branches"] = {t: c.model for t, c in robot.branches.items()}
+    return out
 
 
 def _weight_spec(value: str) -> dict[str, float]:
@@ -79,7 +93,7 @@ def _weight_spec(value: str) -> dict[str, float]:
         name, sep, number = item.partition("=")
         name = name.strip()
         try:
-            w = float(number) if sep else float("nan")
+            w = decimal(number) if sep else float("nan")
         except ValueError:
             w = float("nan")
         if not name or not (math.isfinite(w) and w >= 0):
@@ -93,42 +107,51 @@ def _weight_spec(value: str) -> dict[str, float]:
     return out
 
 
-def _estimate_names(
-    robot: _Robot, args: argparse.Namespace, n_markers: int, orientation: bool
-) -> Any:
-    """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults)."""
-    from kalibrot_pin.problem import CalibrationProblem
+def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
+    """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults).
+
+    ``--estimate`` takes parameter names and the groups ``dh``, ``offsets`` (the joint zero
+    offsets), ``frame`` (the sensor frames) and ``markers`` (positions, and the tracked
+    frame's rotation when orientations are measured); fixed points and planes are always
+    estimated.
+    """
+    from kalibrot_pin.problem import CalibrationProblem, DHBlock
 
     explicit = _names(args.estimate)
     fixed = set(_names(args.fix) or [])
     if explicit is None and not fixed and (robot.spec is None or robot.spec.estimate is None):
         return None
-    probe = CalibrationProblem.create(
+    probe = CalibrationProblem.for_data(
         robot.model,
-        n_markers=n_markers,
-        orientation="log" if orientation else "none",
+        data,
         measurement_frame=args.measurement_frame,
         markers=None if args.markers == "tool" else "estimate",
+        **_chain_options(robot),
     )
+    layout = probe.layout
     names = list(probe.parameter_names)
+
+    def group(mask: Any) -> list[str]:
+        return [s for s, m in zip(names, mask, strict=True) if m]
+
     if explicit is not None:
         chosen = []
         for item in explicit:
             if item == "dh":
-                chosen += list(robot.model.parameter_names)
+                chosen += group(layout.mask(kinds=["dh"]))
             elif item == "offsets":
-                chosen += list(robot.model.joint_offset_names)
+                chosen += [
+                    n
+                    for b in layout.select(kinds=["dh"])
+                    if isinstance(b, DHBlock)
+                    for n in b.joint_offsets()
+                ]
             elif item in ("frame", "measurement_frame"):
-                chosen += [
-                    s for s, k in zip(names, probe.parameter_kinds, strict=True) if k == "frame"
-                ]
-            elif item == "markers":
-                # marker rotations only when orientations are measured
-                chosen += [
-                    s
-                    for s, k in zip(names, probe.parameter_kinds, strict=True)
-                    if k == "marker" or (k == "marker_rot" and orientation)
-                ]
+                chosen += group(layout.mask(roles=["sensor"]))
+            elif item == "markers":  # marker rotations only when orientations are measured
+                chosen += group(layout.mask(roles=["marker"], kinds=["point"]))
+                if probe.orientation != "none":
+                    chosen += group(layout.mask(roles=["marker"], kinds=["rotation"]))
             elif item in names:
                 chosen.append(item)
             else:
@@ -144,7 +167,8 @@ def _estimate_names(
     for item in fixed:
         if item not in names:
             raise ProblemError(f"--fix: unknown parameter {item!r}; valid: {', '.join(names)}")
-    return [s for s in chosen if s not in fixed]
+    nuisance = set(group(layout.mask(roles=["nuisance"])))  # estimated anyway, per data set
+    return [s for s in chosen if s not in fixed and s not in nuisance]
 
 
 def _bounds(robot: _Robot) -> Any:

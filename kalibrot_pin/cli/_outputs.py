@@ -34,6 +34,9 @@ def result_payload(
 ) -> dict[str, Any]:
     """RESULT.json content: ``result.to_dict()`` with the robot, the units and named frames.
 
+    With several sensors (``--sensor-per-file``), ``measurement_frames`` maps each sensor
+    label to its frame and ``measurement_frame`` is the default sensor's.
+
     ``measurement_frame`` is ``result.measurement_frame`` unchanged: the pose of the DH
     model's world frame in the measurement frame, which for a URDF chain is the URDF ROOT
     link (so that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated
@@ -60,7 +63,22 @@ def result_payload(
     if elapsed is not None:
         payload["wall_time"] = elapsed
     T_sensor_root = np.asarray(result.measurement_frame, dtype=float)
-    if robot.chain is not None:
+    frames = _sensor_frames(result)
+    if frames:  # several sensors (--sensor-per-file): each one's frame, by label
+        payload["measurement_frames"] = {s: pose(T) for s, T in frames.items()}
+        default = result.problem.sensor.sensor
+        T_sensor_root = frames[default]  # the default sensor's, also when every row is labelled
+        payload["measurement_frame"] = pose(T_sensor_root)
+    if robot.sensor_chain is not None:
+        sc = robot.sensor_chain
+        payload["root_link"] = robot.chain.root_link
+        payload["sensor_link"] = sc.tip_link
+        payload["measurement_frame_meaning"] = (
+            f"pose of the sensor link {sc.tip_link!r} in the measurement frame (identity: the "
+            "measurements are in its frame and the mount is in the calibrated URDF): "
+            "p = measurement_frame * inv(FK_root_sensor(q)) * FK_root_tip(q) * markers[k]"
+        )
+    elif robot.chain is not None:
         chain = robot.chain
         payload["root_link"] = chain.root_link
         payload["measurement_frame_base_link"] = pose(T_sensor_root @ chain.base_link_pose)
@@ -75,8 +93,23 @@ def result_payload(
             "pose of the DH model's world frame in the measurement frame: "
             "p = measurement_frame * FK_tool(q) * markers[k]"
         )
+    if frames:
+        payload["measurement_frame_meaning"] += (
+            f"; it is the frame of sensor {result.problem.sensor.sensor!r}, and "
+            "measurement_frames holds every sensor's frame (the same meaning), by sensor label"
+        )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
     return payload
+
+
+def _sensor_frames(result: Any) -> dict[str, Any]:
+    """``T_sensor_world`` of each sensor by label, when the rows name their sensors; else {}."""
+    from kalibrot_pin.problem import frame_block
+
+    labels = [m.sensor for m in result.problem.sensors]
+    if not any(labels):
+        return {}
+    return {s: result.state.values[frame_block(s)] for s in labels}
 
 
 def _plan_outputs(
@@ -92,12 +125,18 @@ def _plan_outputs(
 
 def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransaction) -> None:
     """Write the calibrated model: a patched URDF, or a DH JSON / generated URDF."""
-    markers = list(result.markers)
+    markers = [] if robot.branches else list(result.markers)
     if robot.chain is not None:
         from kalibrot_pin.urdf import write_calibrated_urdf
 
         write_calibrated_urdf(
-            robot.chain, result.model, out, measurement_frame=None, markers=markers, transaction=tx
+            robot.chain,
+            result.model,
+            out,
+            measurement_frame=None,
+            markers=markers,
+            others=_other_chains(robot, result),
+            transaction=tx,
         )
         return
     if out.suffix.lower() == ".json":
@@ -116,6 +155,22 @@ def _write_model_output(robot: _Robot, result: Any, out: Path, tx: OutputTransac
     from kalibrot_pin.urdf import urdf_from_dh
 
     tx.write_text(out, urdf_from_dh(result.model))
+
+
+def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, ...]]:
+    """The sensor chain (--sensor) or the branches (--tip A,B), calibrated, to patch too.
+
+    A branch carries its marker (marker column k on branch k).
+    """
+    from kalibrot_pin.problem import SENSOR_CHAIN
+
+    out: list[tuple[Any, ...]] = []
+    if robot.sensor_chain is not None:
+        out.append((robot.sensor_chain, result.state.chain_model(SENSOR_CHAIN)))
+    markers = list(result.markers)
+    for k, (tip, chain) in enumerate((robot.branches or {}).items()):
+        out.append((chain, result.state.chain_model(tip), markers[k : k + 1]))
+    return out
 
 
 def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> None:
@@ -145,4 +200,4 @@ def _urdf_scenes(robot: _Robot, result: Any) -> tuple[Any, Any]:
     """(pinocchio model, visual geometry) of the nominal and the calibrated URDF."""
     from kalibrot_pin.viewer import urdf_scene_robots
 
-    return urdf_scene_robots(robot.chain, result.model)
+    return urdf_scene_robots(robot.chain, result.model, others=_other_chains(robot, result))

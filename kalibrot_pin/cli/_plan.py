@@ -236,7 +236,7 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
         start=start,
         rng=args.seed,
     )
-    tx.write_text(args.out, poses_csv(plan))
+    _write_poses(args.out, plan, tx)
     if args.result is not None:
         payload = {"format": PLAN_FORMAT, "robot": robot.describe(), **plan.to_dict()}
         tx.write_text(args.result, json.dumps(payload, indent=1, allow_nan=False) + "\n")
@@ -247,23 +247,31 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     return 0
 
 
-def poses_csv(plan: Any) -> str:
-    """The CSV text: a header of the joint names, one row per configuration in visiting order.
+def _write_poses(path: Path, plan: Any, tx: OutputTransaction) -> None:
+    """POSES.csv: a header of the joint names, one row per configuration in visiting order.
 
-    Radians (metres for prismatic joints), full precision. Fixed points and planes: a comment
-    line ``# point P1 at x, y, z m`` (or ``# plane ...``) before the rows of each group.
+    Radians (metres for prismatic joints), full precision. Fixed points and planes: the
+    ``point`` (``plane``) label column too, so that the file, with the joint values recorded
+    at each seating, is the measurement CSV ``calibrate`` reads.
     """
+    if plan.measure in ("fixed-points", "plane"):
+        import numpy as np
+
+        from kalibrot_pin.data import MeasurementSet
+        from kalibrot_pin.data.csv import write_measurements
+
+        column = "point" if plan.measure == "fixed-points" else "plane"
+        data = MeasurementSet(
+            q=plan.q,
+            joint_names=plan.joint_names,
+            points=np.zeros((plan.count, 0, 3)),
+            labels={column: tuple(plan.labels)},
+        )
+        write_measurements(path, data, transaction=tx)
+        return
     lines = [",".join(plan.joint_names)]
-    current = None
-    kind = "point" if plan.measure == "fixed-points" else "plane"
-    for q, label in zip(plan.q.tolist(), plan.labels, strict=True):
-        if label and label != current:
-            where = ", ".join(f"{v:.6g}" for v in plan.targets[label])
-            unit = " m" if kind == "point" else " (n_x, n_y, n_z, d [m])"
-            lines.append(f"# {kind} {label} at {where}{unit}: the rows below")
-            current = label
-        lines.append(",".join(map(repr, q)))
-    return "\n".join(lines) + "\n"
+    lines += [",".join(map(repr, q)) for q in plan.q.tolist()]
+    tx.write_text(path, "\n".join(lines) + "\n")
 
 
 def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "rad") -> str:
@@ -296,6 +304,14 @@ def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "r
             + (" and scale" if plan.alignment == "similarity" else "")
             + " the measurements cannot fix)"
         )
+    if plan.measure == "fixed-points" and len(plan.targets) > 1:
+        labels = list(plan.targets)
+        pairs = " ".join(
+            f"--distance {a}:{b}={_norm(plan.targets[a], plan.targets[b]):.6g}"
+            for i, a in enumerate(labels)
+            for b in labels[i + 1 :]
+        )
+        lines.append(f"calibrate the recorded file with the known distances: {pairs}")
     if plan.predicted_orientation_rms is not None:
         lines.append(
             f"predicted held-out orientation RMS: {math.degrees(plan.predicted_orientation_rms):.4g}"
@@ -313,3 +329,7 @@ def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "r
         f"|dq| over the moves and joints), {plan.travel_unordered:.4g} in the order chosen"
     )
     return "\n".join(lines)
+
+
+def _norm(a: Any, b: Any) -> float:
+    return math.dist([float(v) for v in a], [float(v) for v in b])

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.analysis import BaseParameters, ObservabilityIndices, VarianceComponents
 from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, as_configurations
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState
@@ -170,9 +171,34 @@ class CalibrationResult:
 
     @property
     def unidentifiable_names(self) -> tuple[str, ...]:
-        """Requested parameters held at their initial value (not identifiable separately)."""
-        req = set(self.problem.estimated_names)
-        return tuple(p.name for p in self.parameters if p.name in req and not p.estimated)
+        """Requested parameters held at their initial value (not identifiable separately).
+
+        Parameters a bounded solver kept because ``lower == upper`` are not among them (see
+        :attr:`frozen_names`).
+        """
+        req, frozen = set(self.problem.estimated_names), set(self.frozen_names)
+        return tuple(
+            p.name
+            for p in self.parameters
+            if p.name in req and not p.estimated and p.name not in frozen
+        )
+
+    @property
+    def frozen_names(self) -> tuple[str, ...]:
+        """Requested parameters frozen by their bounds (``lower == upper``, bounded solver).
+
+        A bounded solver (``"qp"``) does not move them; the others (``"pinv"``) ignore bounds
+        and estimate them, and then they are not frozen. The base parameters
+        (:attr:`base`) are over the parameters the solver was free to move, so a frozen
+        parameter is not among their names.
+        """
+        req, free = set(self.problem.estimated_names), set(self.base.names)
+        lower, upper = self.problem.lower, self.problem.upper
+        return tuple(
+            p.name
+            for j, p in enumerate(self.parameters)
+            if p.name in req and not p.estimated and lower[j] == upper[j] and p.name not in free
+        )
 
     def parameter(self, name: str) -> ParameterRow:
         """The table row of parameter ``name``."""
@@ -184,24 +210,28 @@ class CalibrationResult:
         raise FrameNotFound(name, self.parameter_names, kind="parameter")
 
     # ---------------------------------------------------------------- predictions
-    def _q(self, data: MeasurementSet | ArrayLike) -> FloatArray:
+    def _predict(self, data: MeasurementSet | ArrayLike) -> tuple[FloatArray, FloatArray]:
         if isinstance(data, MeasurementSet):
-            return evaluation_setup(self.problem, self.state, data)[2].q
-        return as_configurations(self.model, data)
+            problem, state, obs = evaluation_setup(self.problem, self.state, data)
+            return problem.predict_rows(state, obs)
+        if self.problem.chain_models:
+            raise ProblemError(
+                "the measurements run through several chains: predict from a MeasurementSet "
+                "holding the joints of every chain"
+            )
+        return self.problem.predict(self.state, as_configurations(self.model, data))
 
     def predict(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         """Predicted marker positions in the sensor frame, shape (M, K, 3) [m].
 
         Args:
-            data: A :class:`MeasurementSet` or joint values (M, n).
+            data: A :class:`MeasurementSet` or joint values (M, n) (one chain only).
         """
-        pts, _ = self.problem.predict(self.state, self._q(data))
-        return pts
+        return self._predict(data)[0]
 
     def predict_rotations(self, data: MeasurementSet | ArrayLike) -> FloatArray:
         """Predicted tracked-frame orientations in the sensor frame, shape (M, 3, 3)."""
-        _, R = self.problem.predict(self.state, self._q(data))
-        return R
+        return self._predict(data)[1]
 
     def residuals(self, data: MeasurementSet) -> FloatArray:
         """Unweighted residuals (M, rows) of the sensor's rows, measured minus predicted.
@@ -250,11 +280,12 @@ class CalibrationResult:
         vc = self.variance_components
         if vc is not None:
             units = {
-                "position": " m",
                 "orientation": " rad" if self.problem.orientation == "log" else " (quaternion)",
             }
             noise = ", ".join(
-                f"{g} {s:.3g}{units[g]}" for g, s in zip(vc.groups, vc.sigma, strict=True)
+                f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
+                for g, s in zip(vc.groups, vc.sigma, strict=True)
+                if np.isfinite(s)
             )
             state = "" if vc.converged else ", not settled"
             lines.append(
@@ -266,6 +297,10 @@ class CalibrationResult:
             lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.frozen_names:
+            lines.append(
+                f"  frozen by their bounds (lower = upper): {', '.join(self.frozen_names)}"
+            )
         if self.problem.gauge:
             held = ", ".join(self.problem.gauge)
             lines.append(
@@ -276,11 +311,12 @@ class CalibrationResult:
             more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
             lines.append(f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}")
         lines.append(f"  {'parameter':<12} {'joint':<18} {'initial':>12} {'final':>12} {'std':>10}")
+        frozen = set(self.frozen_names)
         for p in self.parameters:
             if not (p.estimated or p.name in self.problem.estimated_names):
                 continue
             std = f"{p.std:.3g}" if np.isfinite(p.std) else "-"
-            flag = "" if p.estimated else "  (held)"
+            flag = "" if p.estimated else "  (frozen)" if p.name in frozen else "  (held)"
             lines.append(
                 f"  {p.name:<12} {p.joint:<18} {p.initial:>12.6f} {p.final:>12.6f} {std:>10}{flag}"
             )
@@ -300,15 +336,9 @@ class CalibrationResult:
             "cost": _f(self.cost),
             "initial_cost": _f(self.initial_cost),
             "optimality": _f(self.optimality),
-            "model": {
-                "name": self.model.name,
-                "convention": self.model.convention,
-                "joint_types": list(self.model.joint_types),
-                "joint_names": list(self.model.joint_names),
-                "hayati": list(self.model.hayati),
-                "params": self.model.params.tolist(),
-                "base": self.model.base.tolist(),
-                "tool": self.model.tool.tolist(),
+            "model": _model_dict(self.model),
+            "chains": {
+                c: _model_dict(self.state.chain_model(c)) for c in self.problem.chain_models
             },
             "measurement_frame": _pose_dict(self.measurement_frame),
             "markers": [_pose_dict(T) for T in self.markers],
@@ -328,6 +358,7 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),
@@ -355,3 +386,17 @@ class CalibrationResult:
 
 
 __all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]
+
+
+def _model_dict(model: DHModel) -> dict[str, Any]:
+    """A DH model as JSON (RESULT.json ``model`` and ``chains``)."""
+    return {
+        "name": model.name,
+        "convention": model.convention,
+        "joint_types": list(model.joint_types),
+        "joint_names": list(model.joint_names),
+        "hayati": list(model.hayati),
+        "params": model.params.tolist(),
+        "base": model.base.tolist(),
+        "tool": model.tool.tolist(),
+    }

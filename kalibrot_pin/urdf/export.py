@@ -27,10 +27,12 @@ link per DH frame and a ``tool`` link).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -91,7 +93,7 @@ def calibrated_link_poses(chain: URDFChain, calibrated: DHModel) -> tuple[FloatA
     for k, (body, T) in enumerate(zip(chain.path_bodies, chain.link_poses, strict=True)):
         poses[k] = T if body == 0 else moves[body - 1] @ T
     T_tool = Fc[-1] @ calibrated.tool
-    tree_joints = parse_urdf(chain.urdf_text, chain.source).joints
+    tree_joints = chain.tree.joints
     last = tree_joints[chain.path_joint_names[-1]]
     residual = np.eye(4)
     if last.type == "fixed":
@@ -125,6 +127,7 @@ def calibrated_urdf_text(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[Any, ...]] = (),
 ) -> str:
     """The original URDF text with the chain's joint origins set to the calibrated model.
 
@@ -138,6 +141,13 @@ def calibrated_urdf_text(
             ``measurement_frame_joint`` to the old root.
         markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
             calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
+        others: Other chains of the same URDF and their calibrated models, patched the same
+            way (a sensor branch with its mount, a second arm): ``(chain, model)`` or
+            ``(chain, model, markers)`` with markers fixed to that chain's tip (numbered after
+            ``markers``, in order). The chains must not share joints: siblings from a
+            common ancestor (world: the URDF root), or branches hanging from this chain's
+            tip (world: that tip link, :func:`~kalibrot_pin.urdf.dh_tree_from_urdf`), whose
+            base is then taken in the calibrated tool frame.
 
     Returns:
         The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
@@ -146,10 +156,52 @@ def calibrated_urdf_text(
     Raises:
         URDFError: Incompatible model, bad transforms or a new link name that already exists.
     """
+    add_tool_link = True
+    if others:
+        mine = set(chain.path_joint_names)
+        text = chain.urdf_text
+        first = len(markers or ()) + 1
+        _, residual = calibrated_link_poses(chain, calibrated)
+        for item in others:
+            other, model = item[0], item[1]
+            extra = list(item[2]) if len(item) > 2 else []
+            shared = sorted(mine & set(other.path_joint_names))
+            if shared:
+                raise URDFError(
+                    f"{chain.source}: chains {chain.tip!r} and {other.tip!r} share joints "
+                    f"{shared}; patch the branches from their common ancestor"
+                )
+            mine |= set(other.path_joint_names)
+            if other.root_link == chain.tip_link and other.base_link == chain.tip_link:
+                # a branch hangs from the calibrated tool frame, the tip link times `residual`
+                model = model.replace(base=residual @ model.base)
+                add_tool_link = bool(markers)
+            moved = dataclasses.replace(other, urdf_text=text)
+            moved.__dict__.pop("tree", None)
+            text = _patched(moved, model, None, extra, first)
+            first += len(extra)
+        chain = dataclasses.replace(chain, urdf_text=text)
+        chain.__dict__.pop("tree", None)
+    return _patched(chain, calibrated, measurement_frame, markers, 1, add_tool_link)
+
+
+def _patched(
+    chain: URDFChain,
+    calibrated: DHModel,
+    measurement_frame: ArrayLike | None,
+    markers: Sequence[ArrayLike] | None,
+    first: int,
+    add_tool_link: bool = True,
+) -> str:
+    """One chain patched into its text; markers numbered from ``first``.
+
+    ``add_tool_link``: whether a calibrated tool pose off the tip link gets its own link (not
+    when branches hanging from the tip absorb it).
+    """
     poses, residual = calibrated_link_poses(chain, calibrated)
     text = chain.urdf_text
     source = chain.source
-    tree = parse_urdf(text, source)
+    tree = chain.tree
     spans, robot_open, robot_close = _scan_joints(text, source)
     edits: list[tuple[int, int, str]] = []
     for k, jn in enumerate(chain.path_joint_names):
@@ -194,7 +246,7 @@ def calibrated_urdf_text(
             f"  </joint>"
         )
     tip_parent = chain.tip_link
-    if np.abs(residual - np.eye(4)).max() > 1e-12:
+    if add_tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
         tool_link = f"{chain.tip_link}_calibrated"
         if tool_link in existing:
             raise URDFError(f"{source}: a link named {tool_link!r} already exists")
@@ -208,7 +260,7 @@ def calibrated_urdf_text(
         tip_parent = tool_link
     for i, mk in enumerate(markers or ()):
         T_tm = _check_rigid(mk, f"`markers[{i}]`")
-        name = f"{MARKER_LINK_PREFIX}{i + 1}"
+        name = f"{MARKER_LINK_PREFIX}{first + i}"
         if name in existing:
             raise URDFError(f"{source}: a link named {name!r} already exists")
         tail.append(_fixed_link_text(name, tip_parent, T_tm))
@@ -242,6 +294,7 @@ def write_calibrated_urdf(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[Any, ...]] = (),
     force: bool = False,
     transaction: files.OutputTransaction | None = None,
 ) -> Path:
@@ -253,6 +306,7 @@ def write_calibrated_urdf(
         path: Output file; never the chain's input URDF. Its folder must exist.
         measurement_frame: Optional ``T_meas_root`` (4, 4), see :func:`calibrated_urdf_text`.
         markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
+        others: Other chains and their calibrated models, see :func:`calibrated_urdf_text`.
         force: Overwrite an existing output file.
         transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
             (committed by its owner with the other outputs) instead of on its own.
@@ -269,7 +323,7 @@ def write_calibrated_urdf(
         tx.ensure_file(path, force=force)
         tx.reserve()  # before any work
         text = calibrated_urdf_text(
-            chain, calibrated, measurement_frame=measurement_frame, markers=markers
+            chain, calibrated, measurement_frame=measurement_frame, markers=markers, others=others
         )
         tx.write_text(path, text)
     return Path(path)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.exceptions import DatasetError, DataWarning
 
 FloatArray = NDArray[np.float64]
 
@@ -24,6 +24,12 @@ HUGE_VALUE = 1e6
 
 _NUMBER_RE = re.compile(
     r"^\s*[-+]?(\d+\.?\d*([eE][-+]?\d+)?|\.\d+([eE][-+]?\d+)?|nan|inf)\s*$", re.I
+)
+# a value cell: plain ASCII decimal notation (what numpy.loadtxt reads), or nan / inf, which
+# are refused afterwards as "not finite"; Python's float() also takes "1_0.5" and
+# full-width or other Unicode digits, which are not numbers here
+_VALUE_RE = re.compile(
+    r"[+-]?(?:(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?|nan|inf(?:inity)?)", re.I
 )
 
 
@@ -41,14 +47,26 @@ def _decode(data: bytes, source: str) -> str:
     return text[1:] if text.startswith("\ufeff") else text
 
 
+LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
+"""Text columns of a measurement CSV: the row's fixed point, plane or sensor (may be empty)."""
+CONTACT_COLUMNS: tuple[str, ...] = ("point", "plane")
+"""Label columns whose rows hold no measured values (their measurement cells may be empty)."""
+
+
 @dataclass(frozen=True)
 class _Table:
-    """A validated numeric table: header names, values (M, C) and file line numbers (M,)."""
+    """A validated table: header names, values (M, C), file line numbers (M,), labels.
+
+    ``header`` and ``values`` hold the numeric columns; ``labels`` the text columns of
+    :data:`LABEL_COLUMNS` (column -> M labels, ``""`` where empty). Cells of a contact row
+    (a row with a ``point`` or ``plane`` label) may be empty: they are NaN in ``values``.
+    """
 
     header: tuple[str, ...]
     values: FloatArray
     rows: NDArray[np.int64]
     source: str
+    labels: dict[str, tuple[str, ...]] | None = None
 
 
 def _is_skipped(line: str) -> bool:
@@ -102,6 +120,37 @@ def _parse_header(line: str, line_no: int, source: str) -> tuple[str, ...]:
     return tuple(cells)
 
 
+def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int) -> list[str]:
+    """Drop empty columns at the end of every line (a trailing comma), with a warning.
+
+    Only when the header's last cells are empty AND every data row's cells in those columns
+    are empty; otherwise the lines are returned unchanged (an empty column name is then an
+    error of :func:`_parse_header`).
+    """
+    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]
+    if not keep:
+        return lines
+    cells = lines[keep[0]].split(",")
+    k = 0
+    while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
+        k += 1
+    if k == 0 or not any(c.strip() for c in cells[:-k]):
+        return lines
+    out = list(lines)
+    for i in keep:
+        parts = lines[i].rsplit(",", k)
+        if len(parts) != k + 1 or any(c.strip() for c in parts[1:]):
+            return lines
+        out[i] = parts[0]
+    warnings.warn(
+        f"{source}: the header and every row end with {k} empty column(s) (a trailing comma "
+        "on every line); ignored",
+        DataWarning,
+        stacklevel=stacklevel,
+    )
+    return out
+
+
 def _scan_rows(
     lines: Sequence[str], line_nos: Sequence[int], header: tuple[str, ...], source: str
 ) -> FloatArray:
@@ -122,18 +171,22 @@ def _scan_rows(
                 raise DatasetError(
                     f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
                 )
-            try:
-                out[r, j] = float(cell)
-            except ValueError:
+            value = cell.strip()
+            if not _VALUE_RE.fullmatch(value):
                 raise DatasetError(
                     f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
-                    f"{cell.strip()[:40]!r}"
-                ) from None
+                    f"{value[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
+                )
+            out[r, j] = float(value)
     return out
 
 
-def _parse_table(text: str, source: str) -> _Table:
-    """Header + numeric body of a comma-separated text, fully validated."""
+def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
+    """Header + numeric body of a comma-separated text, fully validated.
+
+    Empty columns at the end of every line (a trailing comma) are dropped with a
+    :class:`~kalibrot_pin.exceptions.DataWarning` (``stacklevel`` points it at the caller).
+    """
     if text.startswith("\ufeff"):
         text = text[1:]
     if not text or text.isspace():
@@ -149,6 +202,7 @@ def _parse_table(text: str, source: str) -> _Table:
     lines = text.split("\n")
     while lines and not lines[-1].strip():
         lines.pop()
+    lines = _drop_trailing_empty_columns(lines, source, stacklevel + 1)
     quick = "\n#" not in text and "\n\n" not in text and not re.match(r"\s*#", text)
     values: FloatArray | None = None
     hint: int | None = None
@@ -171,6 +225,8 @@ def _parse_table(text: str, source: str) -> _Table:
         if not body:
             raise DatasetError(f"{source}: the header has no data rows below it")
         n_body = len(body)
+        if any(c in LABEL_COLUMNS for c in header):
+            return _labelled_table(header, body, rows, source)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("error")
@@ -201,3 +257,63 @@ def _parse_table(text: str, source: str) -> _Table:
             f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
         )
     return _Table(header, values, rows, source)
+
+
+def _labelled_table(
+    header: tuple[str, ...], body: list[str], rows: NDArray[np.int64], source: str
+) -> _Table:
+    """A table with text label columns: labels split off, empty cells of contact rows NaN."""
+    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
+    num_idx = [j for j in range(len(header)) if j not in lab_idx]
+    contact = [j for j in lab_idx if header[j] in CONTACT_COLUMNS]
+    ncol = len(header)
+    labels: dict[str, list[str]] = {header[j]: [] for j in lab_idx}
+    values = np.empty((len(body), len(num_idx)))
+    absent = np.zeros_like(values, dtype=bool)
+    for r, (line, ln) in enumerate(zip(body, rows.tolist(), strict=True)):
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) != ncol:
+            raise DatasetError(
+                f"{source}, row {ln}: {len(cells)} field(s) but the header has {ncol} columns"
+            )
+        for j in lab_idx:
+            text = cells[j]
+            if '"' in text or "'" in text:
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: quotes in a label; expected "
+                    "plain text (letters, digits, _ - . /)"
+                )
+            labels[header[j]].append(text)
+        is_contact = any(cells[j] for j in contact)
+        for k, j in enumerate(num_idx):
+            cell = cells[j]
+            if not cell:
+                if is_contact:
+                    values[r, k] = np.nan
+                    absent[r, k] = True
+                    continue
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
+                )
+            if not _VALUE_RE.fullmatch(cell):
+                raise DatasetError(
+                    f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
+                    f"{cell[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
+                )
+            values[r, k] = float(cell)
+    numeric = tuple(header[j] for j in num_idx)
+    finite = np.isfinite(values) | absent
+    if not finite.all():
+        r, k = np.argwhere(~finite)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]} is not "
+            "finite; expected a finite number"
+        )
+    huge = np.abs(np.where(absent, 0.0, values)) > HUGE_VALUE
+    if huge.any():
+        r, k = np.argwhere(huge)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]:.6g} is too "
+            f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
+        )
+    return _Table(numeric, values, rows, source, {k: tuple(v) for k, v in labels.items()})
