@@ -15,15 +15,19 @@ from kalibrot_pin.exceptions import DatasetError, OutputError  # noqa: E402
 from kalibrot_pin.model import DHModel, forward_kinematics  # noqa: E402
 from kalibrot_pin.plots import (  # noqa: E402
     parameter_group,
+    plot_configuration_errors,
     plot_convergence,
     plot_identification_matrix,
     plot_observability,
+    plot_parameter_changes,
     plot_parameter_errors,
     plot_parameters,
     plot_residuals,
     plot_robot,
+    plot_singular_values,
     save_figure,
 )
+from kalibrot_pin.plots._fit import chi2_quantile  # noqa: E402
 
 NAMES = ["d1", "theta1", "a1", "alpha1", "d2", "theta2", "a2", "alpha2"]
 
@@ -160,23 +164,102 @@ def test_observability_layouts_agree():
     assert plot_observability([1.0, 2.0], log=False).get_yscale() == "linear"
 
 
-def test_residuals_histograms_and_norm():
+def test_residuals_histograms_per_component_unit():
     rng = np.random.default_rng(1)
-    before = rng.normal(0.0, 2e-3, (50, 3))
-    after = rng.normal(0.0, 2e-4, (40, 3))
-    fig = plot_residuals(before, after, ["x", "y", "z"], scale=1e3, unit="mm", bins=10)
+    before = rng.normal(0.0, 2e-3, (50, 4))
+    after = rng.normal(0.0, 2e-4, (40, 4))
+    units = [(1e3, "mm")] * 3 + [(180 / np.pi, "deg")]
+    fig = plot_residuals(before, after, ["x", "y", "z", "rx"], units=units, bins=10)
     axes = fig.get_axes()
-    assert len(axes) == 4
-    for ax, name in zip(axes[:3], "xyz", strict=True):
-        assert len(ax.patches) == 20  # 10 bins before + 10 after
-        assert ax.get_xlabel() == f"{name} [mm]"
-        heights = [p.get_height() for p in ax.patches]
-        assert sum(heights[:10]) == 50 and sum(heights[10:]) == 40
-    norm_ax = axes[3]
-    (nb,) = _lines(norm_ax, "norm-before")
-    np.testing.assert_allclose(nb.get_ydata(), 1e3 * np.linalg.norm(before, axis=1))
+    assert len(axes) == 4  # one panel per component, no norm mixing metres and radians
+    assert [ax.get_xlabel() for ax in axes] == ["x [mm]", "y [mm]", "z [mm]", "rx [deg]"]
+    for k, ax in enumerate(axes):
+        (hb,) = [p for p in ax.patches if p.get_gid() == "before"]
+        (ha,) = [p for p in ax.patches if p.get_gid() == "after"]
+        assert hb.get_data().values.sum() == 50 and ha.get_data().values.sum() == 40
+        f = units[k][0]
+        edges = hb.get_data().edges
+        assert edges[0] <= f * min(before[:, k].min(), after[:, k].min()) + 1e-12
+    fig = plot_residuals(before[:, :3], after[:, :3], ["x", "y", "z"], scale=1e3, unit="mm")
+    assert fig.get_axes()[0].get_xlabel() == "x [mm]"
     with pytest.raises(DatasetError, match="3 component names"):
         plot_residuals(before[:, :2], after, ["x", "y", "z"])
+    with pytest.raises(DatasetError, match="`units` has 1 entries for 4 components"):
+        plot_residuals(before, after, ["x", "y", "z", "rx"], units=units[:1])
+
+
+def test_convergence_and_observability_ticks_are_integers():
+    ax = plot_convergence([10.0, 1.0, 0.1])
+    ax.figure.canvas.draw()
+    ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+    assert ticks and all(float(t).is_integer() for t in ticks)
+    ax = plot_observability({"O1": [1.0, 2.0, 3.0]})
+    ax.figure.canvas.draw()
+    assert all(float(t).is_integer() for t in ax.get_xticks())
+
+
+@pytest.mark.parametrize("dof", [1, 3, 6, 30, 150])
+def test_chi2_quantile_matches_scipy(dof):
+    stats = pytest.importorskip("scipy.stats")
+    for p in (0.05, 0.5, 0.95, 0.999):
+        assert chi2_quantile(p, dof) == pytest.approx(stats.chi2.ppf(p, dof), rel=1e-9)
+
+
+def test_configuration_errors_against_the_noise_lines():
+    rng = np.random.default_rng(2)
+    sigma = 5e-5
+    errors = np.linalg.norm(rng.normal(0.0, sigma, (400, 3)), axis=1)
+    errors[:3] = 10 * sigma  # three bad rows
+    ax = plot_configuration_errors(errors, sigma)
+    (rms,) = _lines(ax, "noise-rms")
+    (q95,) = _lines(ax, "noise-95")
+    assert rms.get_ydata()[0] == pytest.approx(np.sqrt(3) * sigma * 1e3)
+    assert q95.get_ydata()[0] == pytest.approx(np.sqrt(7.814727903251) * sigma * 1e3)
+    (above,) = _lines(ax, "above")
+    n_above = len(above.get_xdata())
+    assert 3 <= n_above <= 3 + 40  # the bad rows, and about 5 % of pure noise
+    np.testing.assert_array_equal(above.get_xdata()[:3], [1, 2, 3])  # 1-based configurations
+    assert ax.get_ylabel() == "position error [mm]"
+    # K markers: the RMS over 3 K coordinates, 95 % line from chi2_3K / K
+    ax = plot_configuration_errors(errors, sigma, dof=6)
+    (q95,) = _lines(ax, "noise-95")
+    assert q95.get_ydata()[0] == pytest.approx(np.sqrt(chi2_quantile(0.95, 6) / 2) * sigma * 1e3)
+    assert not _lines(plot_configuration_errors(errors), "noise-rms")  # no sigma: no lines
+
+
+def test_singular_values_bars_below_the_threshold_are_red():
+    s = np.array([2.0, 1.0, 0.5, 1e-9, 1e-12])
+    ax = plot_singular_values(s, 1e-7)
+    seen = [p for p in ax.patches if p.get_gid() == "seen"]
+    unseen = [p for p in ax.patches if p.get_gid() == "unseen"]
+    assert len(seen) == 3 and len(unseen) == 2
+    np.testing.assert_allclose([p.get_height() for p in seen], s[:3])
+    assert [p.get_x() + p.get_width() / 2 for p in unseen] == [4, 5]
+    assert ax.get_yscale() == "log"
+    (thr,) = _lines(ax, "threshold")
+    assert thr.get_ydata()[0] == 1e-7
+
+
+def test_parameter_changes_one_panel_per_unit_with_two_sigma():
+    names = ["d1", "theta1", "a1", "alpha1", "frame_x"]
+    change = np.array([0.27, -0.13, 1.9, 0.2, 0.15])
+    std = np.array([0.003, 0.0004, np.nan, 0.001, 0.003])
+    units = ["mm", "deg", "mm", "deg", "mm"]
+    fig = plot_parameter_changes(names, change, std, units, at_bound=[0, 0, 1, 0, 0])
+    mm, deg = fig.get_axes()
+    assert mm.get_ylabel() == "change [mm]" and deg.get_ylabel() == "change [deg]"
+    assert _ticklabels(mm) == ["d1", "a1", "frame_x"] and _ticklabels(deg) == ["theta1", "alpha1"]
+    bars = [p.get_height() for p in mm.patches if p.get_gid() == "change"]
+    np.testing.assert_allclose(bars, [0.27, 1.9, 0.15])
+    (whiskers,) = [c for c in mm.containers if c.get_label() == "± 2 std"]
+    segs = whiskers.lines[2][0].get_segments()
+    assert len(segs) == 2  # a1 has no std
+    np.testing.assert_allclose([s[1][1] - s[0][1] for s in segs], [4 * 0.003, 4 * 0.003])
+    (bound,) = _lines(mm, "at-bound")
+    np.testing.assert_allclose(bound.get_xdata(), [1.0])  # only a1 stopped at its bound
+    assert not _lines(deg, "at-bound")
+    with pytest.raises(DatasetError, match="`units` has 2 entries for 5 parameters"):
+        plot_parameter_changes(names, change, std, units[:2])
 
 
 def test_robot_links_join_frame_origins():

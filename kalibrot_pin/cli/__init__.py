@@ -1,14 +1,14 @@
 """The ``kalibrot-pin`` command line: parses arguments, calls the library, writes files.
 
-Subcommands: ``calibrate``, ``evaluate``, ``dh``, ``simulate``, ``view``, ``datasets`` and
-``demo``. Every subcommand exits 0 on success and, on bad input, prints one line
+Subcommands: ``calibrate``, ``evaluate``, ``dh``, ``diff``, ``simulate``, ``view``,
+``datasets`` and ``demo``. Every subcommand exits 0 on success and, on bad input, prints one line
 ``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (a command's
 outputs are one ``kalibrot_pin.files.OutputTransaction``: reserved before any work and
 written all or none). Heavy modules are imported inside the
 subcommands so that ``kalibrot-pin --help`` stays fast.
 
 The package holds one module per command (``_calibrate``, ``_evaluate``, ``_dh``,
-``_simulate``, ``_view``, ``_datasets``, ``demo``, each with its options and its run), the
+``_diff``, ``_simulate``, ``_view``, ``_datasets``, ``demo``, each with its options and its run), the
 pieces they share (``_common``), the calibration settings (``_options``) and what
 ``calibrate`` writes (``_outputs``); this module assembles the parser and runs a command.
 """
@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from kalibrot_pin import __version__
-from kalibrot_pin.cli import _calibrate, _datasets, _dh, _evaluate, _simulate, _view, demo
+from kalibrot_pin.cli import _calibrate, _datasets, _dh, _diff, _evaluate, _simulate, _view, demo
 from kalibrot_pin.exceptions import KalibrotError
 
 __all__ = ["get_argument_parser", "main"]
@@ -55,6 +55,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _calibrate.add_parser(sub)
     _evaluate.add_parser(sub)
     _dh.add_parser(sub)
+    _diff.add_parser(sub)
     _simulate.add_parser(sub)
     _view.add_parser(sub)
     _datasets.add_parser(sub)

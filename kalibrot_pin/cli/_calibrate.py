@@ -7,10 +7,13 @@ cross-validation.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import sys
+import threading
 import time
 import warnings
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -244,43 +247,112 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     options["max_residual"] = args.max_residual
     if args.max_rotation_residual is not None:
         options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
-    result = calibrate(robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options)
+    progress = _Progress(args.quiet)
+    with progress.step(f"calibrating on {data.n_samples} configurations"):
+        result = calibrate(
+            robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options
+        )
     if result.status in _REJECTED:  # not a calibration: nothing is written
         if not args.quiet:
             print(result.summary())
         reason = " ".join(result.message.split())
         print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
         return _REJECTED[result.status]
+    if not args.quiet:  # as soon as the solve ends, before the outputs are written
+        print(result.summary(), flush=True)
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    cv = None
     if args.kfold is not None:
-        cv = _kfold(robot, args, data, options, result)
+        with progress.step(f"{args.kfold}-fold cross-validation"):
+            cv = _kfold(robot, args, data, options, result)
         if payload is not None:
             payload["kfold"] = cv
+        if not args.quiet:
+            print(_kfold_line(cv), flush=True)
     if args.out is not None:
         _write_model_output(robot, result, args.out, tx)
     if payload is not None:
         payload["wall_time"] = time.perf_counter() - t0
         _write_json(args.result, payload, tx)
     if args.report is not None:
-        _write_report(args.report, result, data, test, robot, tx)
+        with progress.step("writing the report") as part:
+            _write_report(args.report, result, data, test, robot, tx, kfold=cv, progress=part)
     tx.commit()  # all outputs or none
     if not args.quiet:
-        print(result.summary())
-        if args.kfold is not None:
-            pos = cv["position_rms"]
-            ori = cv["orientation_rms"]
-            line = f"  {cv['k']}-fold held-out: position RMS "
-            line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
-            if ori is not None:
-                line += f", rotation RMS {math.degrees(ori):.4g} deg"
-            ref = cv.get("reference")
-            if ref is not None and ref["position_rms"] is not None:
-                line += f"; nominal model ({ref['estimated']}): {ref['position_rms'] * 1e3:.4g} mm"
-            print(line)
         for path in (args.out, args.result, args.report):
             if path is not None:
                 print(f"wrote {path}")
     return 0 if result.success else 1
+
+
+PROGRESS_DELAY = 1.0
+"""Seconds after which a step that is still running says so on stderr (``--quiet``: never)."""
+
+
+class _Progress:
+    """Progress lines on stderr for the steps that take longer than :data:`PROGRESS_DELAY`.
+
+    A step that ends sooner prints nothing. A longer one prints ``kalibrot-pin: <step> ...``
+    once it has run that long, each of its parts as it starts (``<step>: <part> ...``) and
+    ``<step>: done in <t> s`` at its end. With ``quiet`` nothing is printed.
+    """
+
+    def __init__(self, quiet: bool) -> None:
+        self.quiet = quiet
+
+    @contextlib.contextmanager
+    def step(self, label: str) -> Iterator[Callable[[str], None]]:
+        """Run a step; yields a function that names the part of the step now running."""
+        if self.quiet:
+            yield lambda _part: None
+            return
+        lock = threading.Lock()
+        state = {"now": label, "shown": False, "done": False}
+
+        def say(text: str) -> None:
+            print(f"kalibrot-pin: {text}", file=sys.stderr, flush=True)
+
+        def announce() -> None:
+            with lock:
+                if not state["done"] and not state["shown"]:
+                    state["shown"] = True
+                    say(f"{state['now']} ...")
+
+        def part(name: str) -> None:
+            with lock:
+                state["now"] = f"{label}: {name}"
+                if state["shown"]:
+                    say(f"{state['now']} ...")
+
+        t0 = time.perf_counter()
+        timer = threading.Timer(PROGRESS_DELAY, announce)
+        timer.daemon = True
+        if PROGRESS_DELAY <= 0:
+            announce()
+        else:
+            timer.start()
+        try:
+            yield part
+        finally:
+            timer.cancel()
+            with lock:
+                state["done"] = True
+                if state["shown"]:
+                    say(f"{label}: done in {time.perf_counter() - t0:.1f} s")
+
+
+def _kfold_line(cv: dict[str, Any]) -> str:
+    """The summary line of the k-fold cross-validation."""
+    pos = cv["position_rms"]
+    ori = cv["orientation_rms"]
+    line = f"  {cv['k']}-fold held-out: position RMS "
+    line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+    if ori is not None:
+        line += f", rotation RMS {math.degrees(ori):.4g} deg"
+    ref = cv.get("reference")
+    if ref is not None and ref["position_rms"] is not None:
+        line += f"; nominal model ({ref['estimated']}): {ref['position_rms'] * 1e3:.4g} mm"
+    return line
 
 
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -123,20 +123,33 @@ def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> N
 
 
 def _write_report(
-    directory: Path, result: Any, data: Any, test: Any, robot: _Robot, tx: OutputTransaction
+    directory: Path,
+    result: Any,
+    data: Any,
+    test: Any,
+    robot: _Robot,
+    tx: OutputTransaction,
+    *,
+    kfold: dict[str, Any] | None = None,
+    progress: Callable[[str], None] | None = None,
 ) -> None:
     from kalibrot_pin.report import write_report
 
     nominal_scene = calibrated_scene = None
     if robot.chain is not None:
+        if progress is not None:
+            progress("loading the meshes")
         nominal_scene, calibrated_scene = _urdf_scenes(robot, result)
     write_report(
         directory,
         result,
         data,
         test if not isinstance(test, float) else None,
+        chain=robot.chain,
+        kfold=kfold,
         nominal_scene=nominal_scene,
         calibrated_scene=calibrated_scene,
+        progress=progress,
         transaction=tx,
     )
 

@@ -117,6 +117,7 @@ def _run_demo(folder: Path, solver: str, report: bool, seed: int, tx: OutputTran
             result,
             data["train"],
             data["test"],
+            chain=chain,
             nominal_scene=nominal_scene,
             calibrated_scene=calibrated_scene,
             transaction=tx,

@@ -6,14 +6,22 @@ multi-panel plots). Figures are created with :class:`matplotlib.figure.Figure`, 
 through ``pyplot``: nothing is ever shown, no global state is touched and any backend
 works headless. :func:`save_figure` writes PNG and SVG files atomically.
 
-Units: parameters are plotted in their SI units (m for lengths, rad for angles); the
-residual plots take a ``scale`` and ``unit`` (e.g. ``1e3`` and ``"mm"``).
+Units: :func:`plot_parameters` and :func:`plot_parameter_errors` plot parameters in their
+SI units (m for lengths, rad for angles); :func:`plot_parameter_changes` takes values already
+in the units to show (mm, deg) with one panel per unit; the residual plots take a ``scale``
+and ``unit`` (e.g. ``1e3`` and ``"mm"``), or one per component.
 """
 
 from __future__ import annotations
 
 from kalibrot_pin.plots._figure import save_figure
-from kalibrot_pin.plots._fit import plot_convergence, plot_observability, plot_residuals
+from kalibrot_pin.plots._fit import (
+    plot_configuration_errors,
+    plot_convergence,
+    plot_observability,
+    plot_residuals,
+    plot_singular_values,
+)
 from kalibrot_pin.plots._parameters import BOUND_COLOR as BOUND_COLOR
 from kalibrot_pin.plots._parameters import FINAL_STYLE as FINAL_STYLE
 from kalibrot_pin.plots._parameters import INITIAL_STYLE as INITIAL_STYLE
@@ -21,6 +29,7 @@ from kalibrot_pin.plots._parameters import TRUE_STYLE as TRUE_STYLE
 from kalibrot_pin.plots._parameters import (
     parameter_group,
     plot_identification_matrix,
+    plot_parameter_changes,
     plot_parameter_errors,
     plot_parameters,
 )
@@ -28,12 +37,15 @@ from kalibrot_pin.plots._robot import plot_robot
 
 __all__ = [
     "parameter_group",
+    "plot_configuration_errors",
     "plot_convergence",
     "plot_identification_matrix",
     "plot_observability",
+    "plot_parameter_changes",
     "plot_parameter_errors",
     "plot_parameters",
     "plot_residuals",
     "plot_robot",
+    "plot_singular_values",
     "save_figure",
 ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -10,6 +11,55 @@ from numpy.typing import ArrayLike
 
 from kalibrot_pin.exceptions import DatasetError
 from kalibrot_pin.plots._figure import FloatArray, _new_axes, _vector
+
+
+def chi2_quantile(p: float, dof: int) -> float:
+    """The ``p`` quantile of the chi-square distribution with ``dof`` degrees of freedom.
+
+    Bisection on the regularised lower incomplete gamma function ``P(dof / 2, x / 2)``
+    (its power series), to 1e-12 relative; no SciPy import (``scipy.stats`` takes seconds
+    to import, longer than the figure it serves).
+
+    Args:
+        p: Probability in (0, 1).
+        dof: Degrees of freedom (>= 1).
+
+    Returns:
+        ``x`` with ``P(chi2_dof <= x) = p``.
+    """
+    if not 0.0 < p < 1.0 or dof < 1:
+        raise DatasetError(f"chi2_quantile needs 0 < p < 1 and dof >= 1, got p={p}, dof={dof}")
+    a = 0.5 * dof
+
+    def cdf(x: float) -> float:
+        z = 0.5 * x
+        if z <= 0.0:
+            return 0.0
+        term = total = 1.0 / a
+        n = 0
+        while abs(term) > 1e-17 * abs(total) and n < 10000:
+            n += 1
+            term *= z / (a + n)
+            total += term
+        return min(1.0, math.exp(a * math.log(z) - z - math.lgamma(a)) * total)
+
+    lo, hi = 0.0, max(1.0, 2.0 * dof)
+    while cdf(hi) < p:
+        hi *= 2.0
+    while hi - lo > 1e-12 * hi:
+        mid = 0.5 * (lo + hi)
+        if cdf(mid) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _integer_ticks(ax: Any) -> None:
+    """Whole numbers only on the x axis (iterations)."""
+    from matplotlib.ticker import MaxNLocator
+
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
 
 
 def _positive(values: ArrayLike, name: str) -> FloatArray:
@@ -47,6 +97,7 @@ def plot_convergence(
         ax.plot(np.arange(y.size), y, marker=".", label=str(label))
     ax.set_yscale("log")
     ax.set_xlabel("iteration")
+    _integer_ticks(ax)
     ax.set_ylabel(ylabel)
     ax.grid(True, which="both", alpha=0.3)
     if title:
@@ -95,6 +146,7 @@ def plot_observability(
     if log:
         ax.set_yscale("log")
     ax.set_xlabel("iteration")
+    _integer_ticks(ax)
     ax.set_ylabel("index value")
     ax.grid(True, which="both", alpha=0.3)
     if title:
@@ -110,25 +162,28 @@ def plot_residuals(
     *,
     scale: float = 1.0,
     unit: str = "m",
+    units: Sequence[tuple[float, str]] | None = None,
     bins: int = 30,
     fig: Any = None,
     title: str | None = "Residuals before and after calibration",
 ) -> Any:
-    """Histograms of each residual component before and after, and the per-sample norm.
+    """Histograms of each residual component before and after calibration, in its unit.
 
     Args:
         before: Residuals (measured - predicted) with the nominal model, shape (M, c).
         after: Residuals with the calibrated model, shape (M', c) (e.g. another data set).
         component_names: Names of the c components (``"x", "y", "z"``, ...).
-        scale: Factor applied to the values before plotting (``1e3`` for mm).
+        scale: Factor applied to every component before plotting (``1e3`` for mm).
         unit: Unit label of the scaled values.
+        units: Per component ``(scale, unit)`` (c entries, e.g. ``(1e3, "mm")`` for ``x``
+            and ``(57.3, "deg")`` for ``rx``), instead of ``scale`` and ``unit``.
         bins: Number of histogram bins.
         fig: A matplotlib Figure to draw on (default: a new one).
         title: Figure title.
 
     Returns:
-        The Figure: c histogram panels (two histograms each, ``before`` in grey, ``after``
-        in orange), then a panel with the error norm per sample (one line each).
+        The Figure: c panels, each with two step histograms over the same bins (``before``
+        in grey, gid ``"before"``; ``after`` in orange, gid ``"after"``).
     """
     b = np.asarray(before, dtype=float)
     a = np.asarray(after, dtype=float)
@@ -140,38 +195,147 @@ def plot_residuals(
             raise DatasetError(
                 f"`{label}` has shape {arr.shape} but there are {len(names)} component names"
             )
+    per = [(float(scale), str(unit))] * len(names) if units is None else list(units)
+    if len(per) != len(names):
+        raise DatasetError(f"`units` has {len(per)} entries for {len(names)} components")
+    c = len(names)
+    ncols = min(c, 3)
+    nrows = int(np.ceil(c / ncols))
     if fig is None:
         from matplotlib.figure import Figure
 
-        c = len(names)
-        fig = Figure(figsize=(3.0 * min(c, 3) + 0.5, 2.6 * (int(np.ceil(c / 3)) + 1)))
+        fig = Figure(figsize=(3.0 * ncols + 0.5, 2.3 * nrows + 0.5))
         fig.set_layout_engine("constrained")
-    c = len(names)
-    ncols = min(c, 3)
-    nrows = int(np.ceil(c / ncols)) + 1
     gs = fig.add_gridspec(nrows, ncols)
     for k, name in enumerate(names):
         ax = fig.add_subplot(gs[k // ncols, k % ncols])
-        vb, va = scale * b[:, k], scale * a[:, k]
+        f, u = per[k]
+        vb, va = f * b[:, k], f * a[:, k]
         both = np.concatenate([vb, va])
         both = both[np.isfinite(both)]
         edges = np.histogram_bin_edges(both if both.size else [0.0, 1.0], bins=bins)
-        ax.hist(vb, bins=edges, color="0.6", alpha=0.7, label="before")
-        ax.hist(va, bins=edges, color="tab:orange", alpha=0.7, label="after")
-        ax.set_xlabel(f"{name} [{unit}]")
+        hb, _ = np.histogram(vb[np.isfinite(vb)], bins=edges)
+        ha, _ = np.histogram(va[np.isfinite(va)], bins=edges)
+        ax.stairs(hb, edges, color="0.5", fill=True, alpha=0.5, label="before", gid="before")
+        ax.stairs(ha, edges, color="tab:orange", linewidth=1.5, label="after", gid="after")
+        ax.set_xlabel(f"{name} [{u}]")
         ax.set_ylabel("count")
         if k == 0:
             ax.legend(fontsize=7)
-    ax = fig.add_subplot(gs[nrows - 1, :])
-    nb = scale * np.linalg.norm(b, axis=1)
-    na = scale * np.linalg.norm(a, axis=1)
-    ax.plot(np.arange(nb.size), nb, color="0.45", linewidth=0.9, label="before", gid="norm-before")
-    ax.plot(
-        np.arange(na.size), na, color="tab:orange", linewidth=0.9, label="after", gid="norm-after"
-    )
-    ax.set_xlabel("sample")
-    ax.set_ylabel(f"error norm [{unit}]")
-    ax.legend(fontsize=7)
     if title:
         fig.suptitle(title)
     return fig
+
+
+def plot_configuration_errors(
+    errors: ArrayLike,
+    sigma: float | None = None,
+    *,
+    scale: float = 1e3,
+    unit: str = "mm",
+    dof: int = 3,
+    ax: Any = None,
+    xlabel: str = "held-out configuration",
+    ylabel: str = "position error",
+    title: str | None = "Error per held-out configuration against the noise level",
+) -> Any:
+    """The error of each configuration, against what the sensor's noise alone would give.
+
+    With a noise level ``sigma`` per coordinate, a pure-noise error of ``dof`` coordinates
+    has RMS ``sqrt(dof) sigma`` (solid line, gid ``"noise-rms"``) and stays below
+    ``sigma sqrt(chi2_dof(0.95))`` in 95 % of the configurations (dashed, gid
+    ``"noise-95"``); configurations above that line are drawn in red (gid ``"above"``).
+
+    Args:
+        errors: Error per configuration (M,) [m or rad], e.g. the distance between the
+            measured and the predicted point.
+        sigma: Noise level per coordinate [same unit] (None: no noise lines).
+        scale: Factor to the plotted unit (``1e3``: m -> mm).
+        unit: The plotted unit.
+        dof: Coordinates per error (3 for a point; ``3 K`` for the RMS of K markers, which
+            is then ``sqrt(chi2_3K / K)``-distributed: pass ``dof=3 * K`` and the RMS).
+        ax: Axes to draw on (default: a new figure).
+        xlabel: Label of the x axis.
+        ylabel: Label of the y axis (the unit is appended).
+        title: Axes title.
+
+    Returns:
+        The matplotlib Axes.
+    """
+    e = _vector(errors, "errors")
+    assert e is not None
+    ax = _new_axes(ax, figsize=(6.0, 3.2))
+    x = np.arange(1, e.size + 1)
+    y = scale * e
+    above = np.zeros(e.size, dtype=bool)
+    if sigma is not None and np.isfinite(sigma) and sigma > 0:
+        per = 3 if dof % 3 == 0 else 1
+        k = max(dof // per, 1)
+        rms = scale * sigma * np.sqrt(per)
+        q95 = scale * sigma * np.sqrt(chi2_quantile(0.95, dof) / k)
+        ax.axhline(rms, color="tab:green", linewidth=1.2, gid="noise-rms",
+                   label=f"noise RMS ({rms:.3g} {unit})")  # fmt: skip
+        ax.axhline(q95, color="tab:green", linestyle="--", linewidth=1.0, gid="noise-95",
+                   label="95 % of pure noise below")  # fmt: skip
+        above = y > q95
+    ax.plot(x[~above], y[~above], ".", color="tab:orange", markersize=4, gid="below",
+            label="configurations")  # fmt: skip
+    if above.any():
+        ax.plot(x[above], y[above], ".", color="tab:red", markersize=6, gid="above",
+                label=f"{int(above.sum())} above the 95 % line")  # fmt: skip
+    _integer_ticks(ax)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"{ylabel} [{unit}]")
+    ax.set_ylim(bottom=0.0)
+    ax.grid(True, alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=7, loc="upper right")
+    return ax
+
+
+def plot_singular_values(
+    values: ArrayLike,
+    threshold: float | None = None,
+    *,
+    ax: Any = None,
+    title: str | None = "What the data can see: singular values",
+) -> Any:
+    """Singular values of the column-scaled identification Jacobian as bars (log scale).
+
+    One bar per direction in parameter space, largest first. Bars below ``threshold`` (the
+    rank threshold) are directions the data cannot see (red, gid ``"unseen"``); the others
+    are orange (gid ``"seen"``).
+
+    Args:
+        values: Singular values (N,) (dimensionless: each Jacobian column scaled to norm 1).
+        threshold: Rank threshold (dashed line, gid ``"threshold"``), or None.
+        ax: Axes to draw on (default: a new figure).
+        title: Axes title.
+
+    Returns:
+        The matplotlib Axes.
+    """
+    s = _vector(values, "values")
+    assert s is not None
+    ax = _new_axes(ax, figsize=(6.0, 3.2))
+    x = np.arange(1, s.size + 1)
+    floor = max(float(np.min(s[s > 0])) * 0.3 if np.any(s > 0) else 1e-16, 1e-16)
+    shown = np.maximum(s, floor)
+    unseen = np.zeros(s.size, dtype=bool) if threshold is None else s <= threshold
+    ax.bar(x[~unseen], shown[~unseen], color="tab:orange", gid="seen", label="seen")
+    if unseen.any():
+        ax.bar(x[unseen], shown[unseen], color="tab:red", gid="unseen",
+               label=f"{int(unseen.sum())} not seen")  # fmt: skip
+    if threshold is not None and threshold > 0:
+        ax.axhline(threshold, color="0.3", linestyle="--", linewidth=1.0, gid="threshold",
+                   label="rank threshold")  # fmt: skip
+    ax.set_yscale("log")
+    _integer_ticks(ax)
+    ax.set_xlabel("direction in parameter space (largest first)")
+    ax.set_ylabel("singular value (scaled)")
+    ax.grid(True, axis="y", which="major", alpha=0.3)
+    if title:
+        ax.set_title(title)
+    ax.legend(fontsize=7)
+    return ax

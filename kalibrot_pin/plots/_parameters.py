@@ -233,3 +233,82 @@ def plot_identification_matrix(
     if title:
         ax.set_title(title)
     return ax
+
+
+def plot_parameter_changes(
+    names: Sequence[str],
+    change: ArrayLike,
+    std: ArrayLike | None,
+    units: Sequence[str],
+    *,
+    at_bound: ArrayLike | None = None,
+    groups: Sequence[str] | None = None,
+    fig: Any = None,
+    title: str | None = "Change of each estimated parameter",
+    ylabel: str = "change",
+) -> Any:
+    """Parameter changes in their own units, one panel per unit, with +-2 sigma whiskers.
+
+    Args:
+        names: Parameter names, length p.
+        change: Final minus initial value (p,), in the display units ``units`` (e.g. mm
+            and deg: scale them first).
+        std: 1-sigma standard deviations (p,) in the same units (NaN: none), or None.
+        units: The unit of each parameter (p,), e.g. ``"mm"`` / ``"deg"``: one panel per
+            distinct unit, in order of appearance.
+        at_bound: Per parameter -1 / 0 / +1 (stopped at its lower / upper bound): such
+            bars get a red triangle at their end (gid ``"at-bound"``); other bounds are not
+            drawn (they do not bind).
+        groups: Group (joint) label of each parameter (default from the names).
+        fig: A matplotlib Figure to draw on (default: a new one).
+        title: Figure title.
+        ylabel: y label of each panel (the unit is appended).
+
+    Returns:
+        The Figure, one Axes per unit: bars (gid ``"change"``), whiskers ``+- 2 std``
+        (gid ``"two-sigma"``, where a std is known).
+    """
+    names = [str(s) for s in names]
+    p = len(names)
+    ch = _vector(change, "change", p)
+    sd = _vector(std, "std", p) if std is not None else np.full(p, np.nan)
+    assert ch is not None and sd is not None
+    units = [str(u) for u in units]
+    if len(units) != p:
+        raise DatasetError(f"`units` has {len(units)} entries for {p} parameters")
+    ab = np.zeros(p) if at_bound is None else _vector(at_bound, "at_bound", p)
+    assert ab is not None
+    groups = [parameter_group(s) for s in names] if groups is None else [str(g) for g in groups]
+    if len(groups) != p:
+        raise DatasetError(f"`groups` has {len(groups)} entries for {p} parameters")
+    panels = list(dict.fromkeys(units))
+    if fig is None:
+        from matplotlib.figure import Figure
+
+        widest = max((sum(1 for u in units if u == k) for k in panels), default=1)
+        fig = Figure(figsize=(max(6.0, 0.3 * widest + 2.0), 2.8 * max(len(panels), 1) + 0.6))
+        fig.set_layout_engine("constrained")
+    axes = fig.subplots(max(len(panels), 1), 1, squeeze=False)[:, 0]
+    for ax, unit in zip(axes, panels, strict=False):
+        idx = [i for i in range(p) if units[i] == unit]
+        x = np.arange(len(idx), dtype=float)
+        y, s = ch[idx], sd[idx]
+        ax.bar(x, y, 0.7, color="tab:orange", gid="change", label="change")
+        known = np.isfinite(s)
+        if known.any():
+            ax.errorbar(
+                x[known], y[known], yerr=2.0 * s[known], fmt="none", ecolor="0.2",
+                elinewidth=1.0, capsize=2, gid="two-sigma", label="± 2 std",
+            )  # fmt: skip
+        bound = ab[idx] != 0
+        if bound.any():
+            ax.plot(x[bound], y[bound], linestyle="none", marker="v", color=BOUND_COLOR,
+                    markersize=7, gid="at-bound", label="at a bound")  # fmt: skip
+        ax.axhline(0.0, color="0.5", linewidth=0.6, zorder=0)
+        _name_ticks(ax, [names[i] for i in idx])
+        _group_separators(ax, [names[i] for i in idx], [groups[i] for i in idx])
+        ax.set_ylabel(f"{ylabel} [{unit}]")
+        ax.legend(fontsize=7, loc="best")
+    if title:
+        fig.suptitle(title)
+    return fig

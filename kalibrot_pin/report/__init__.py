@@ -1,27 +1,43 @@
-"""An HTML report of a calibration: summary tables, figures (PNG + SVG) and the 3-D scene.
+"""An HTML report of a calibration: a first screen that answers, figures, tables, 3-D scene.
 
 :func:`write_report` writes, into one directory::
 
-    index.html          summary, errors before/after (train and test), parameter table,
-                        observability, solver and timing; embeds the figures, links the scene
-    parameters.png/svg  initial vs calibrated parameters with their bounds
-    convergence.png/svg cost per iteration (log)
-    observability.png/svg  observability indices per iteration
-    identification.png/svg identification matrix (when available)
-    residuals_train.png/svg (and residuals_test) residual histograms before / after
-    parameter_errors.png/svg   when the true parameters are known (synthetic data)
-    scene.html          self-contained meshcat scene (nominal grey, calibrated orange)
+    index.html              the first screen: the verdict (converged? held-out error against
+                            the noise level the fit estimated, warnings), errors before and
+                            after, what changed in the URDF (joint origins in mm and deg with
+                            their 1-sigma std) and what the data could not tell; then the
+                            figures with their captions, the parameter table (mm, deg), the
+                            solver's figures and the 3-D scene
+    parameters.png          change of each estimated parameter (mm, deg) with +-2 sigma
+    parameter_errors.png    estimate minus the true value (when the true values are known)
+    configuration_errors.png  error per held-out configuration against the noise level
+    residuals_train.png (and residuals_test) residual histograms before / after, per unit
+    convergence.png         cost per iteration (log)
+    singular_values.png     what the data can see: singular values as bars
+    identification.png      identification matrix (when some parameters were held)
+    scene.html              self-contained meshcat scene (nominal grey, calibrated orange)
 
 The inputs are duck-typed: ``result`` is a :class:`~kalibrot_pin.results.result.CalibrationResult`
-or the dictionary of its ``to_dict()`` (keys ``parameters``, ``train``, ``test``,
-``solver``, ``iterations``, ``message``, ``history``, ``observability``, ``rank``,
-``timings``); missing keys leave out the matching part. Residuals before calibration
-and the scene need the result object (or explicit ``residuals`` / robots).
+or the dictionary of its ``to_dict()`` (RESULT.json); missing keys leave out the matching
+part. Residuals before calibration, the singular values, the std of the URDF changes and the
+scene need the result object (or explicit ``residuals`` / robots).
 """
 
 from __future__ import annotations
 
 from kalibrot_pin.report._inputs import result_dict
-from kalibrot_pin.report._write import ReportFiles, write_report
+from kalibrot_pin.report._verdict import AT_NOISE, CLOSE_TO_NOISE, DISAGREE, Verdict, judge
+from kalibrot_pin.report._write import CAPTIONS, FIGURE_FORMATS, ReportFiles, write_report
 
-__all__ = ["ReportFiles", "result_dict", "write_report"]
+__all__ = [
+    "AT_NOISE",
+    "CAPTIONS",
+    "CLOSE_TO_NOISE",
+    "DISAGREE",
+    "FIGURE_FORMATS",
+    "ReportFiles",
+    "Verdict",
+    "judge",
+    "result_dict",
+    "write_report",
+]

@@ -1,22 +1,37 @@
-"""What the report reads from a result: its dictionary, residuals and error statistics.
+"""What the report reads from a result: parameters in mm and deg, errors, what was held.
 
-The residuals before and after calibration, the names of their components, and the position
-and orientation errors computed from them.
+The result's dictionary, the parameter rows in engineering units, residuals and errors
+before and after, what was held and why (in words), and the singular values of the
+identification problem.
+
+Everything here works from ``result.to_dict()`` (or RESULT.json); the result object adds
+the residuals before calibration, the covariance (the std of the URDF changes) and the
+singular values.
 """
 
 from __future__ import annotations
 
 import logging
+import math
+import re
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.report._numbers import display_unit, significant, unit_of
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger("kalibrot_pin.report")  # one logger for the package, as before
+
+BOUND_TOL = 1e-9
+"""A parameter within this [m or rad] of a bound is at it (the bound binds)."""
+CHANGE_TOL = 1e-15
+"""A parameter not estimated that moved by less than this [m or rad] did not move."""
+_TERM_RE = re.compile(r"\s([+-])\s(\S+)\s(\S+)")
 
 
 def result_dict(result: Any) -> dict[str, Any]:
@@ -30,35 +45,267 @@ def result_dict(result: Any) -> dict[str, Any]:
     )
 
 
-def _residual_pair(result: Any, data: Any) -> tuple[FloatArray, FloatArray] | None:
-    """(before, after) residuals (M, c) of the nominal and calibrated models on ``data``."""
+# ----------------------------------------------------------------------------- parameters
+@dataclass(frozen=True)
+class ParameterView:
+    """One parameter in display units (mm, deg).
+
+    Attributes:
+        name, joint: As in the result's table. unit: display unit (``mm``, ``deg``).
+        scale: SI -> display factor. initial, final, change, std: display units (std None
+        when not estimated). estimated, identifiable: the table's flags. lower, upper:
+        bounds (display units, None when unbounded). at_bound: ``-1`` / ``0`` / ``+1``.
+        stands_for: the base-parameter expression an estimated, not separately identifiable
+        parameter stands for (``frame_z + d1``), else None. structural: not estimated, not
+        requested, and unchanged (a row that is always zero).
+    """
+
+    name: str
+    joint: str
+    unit: str
+    scale: float
+    initial: float
+    final: float
+    std: float | None
+    estimated: bool
+    identifiable: bool
+    lower: float | None
+    upper: float | None
+    at_bound: int
+    stands_for: str | None
+    structural: bool
+
+    @property
+    def change(self) -> float:
+        """Final minus initial [display unit]."""
+        return self.final - self.initial
+
+
+def _units(result: Any, names: Sequence[str]) -> list[str]:
+    layout = getattr(getattr(result, "problem", None), "layout", None)
+    units = list(getattr(layout, "units", ()) or ())
+    layout_names = list(getattr(layout, "names", ()) or ())
+    if layout_names == list(names) and len(units) == len(names):
+        return [str(u) for u in units]
+    return [unit_of(n) for n in names]
+
+
+def _opt(v: Any, scale: float) -> float | None:
+    if v is None:
+        return None
+    x = float(v)
+    return x * scale if math.isfinite(x) else None
+
+
+def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterView]:
+    """The parameter table of ``summary`` in display units, with its flags."""
+    rows = list(summary.get("parameters") or [])
+    names = [str(p.get("name")) for p in rows]
+    units = _units(result, names)
+    requested = set(summary.get("unidentifiable") or []) | set(summary.get("gauge") or {})
     problem = getattr(result, "problem", None)
-    if data is None or problem is None or not hasattr(result, "residuals"):
+    if problem is not None:
+        requested |= set(getattr(problem, "estimated_names", ()) or ())
+    stands = _stands_for(summary)
+    active = getattr(result, "active_mask", None)
+    active_by_name: dict[str, int] = {}
+    if active is not None and len(active) == len(getattr(result, "parameter_names", ())):
+        active_by_name = {n: int(a) for n, a in zip(result.parameter_names, active, strict=True)}
+    out = []
+    for p, unit in zip(rows, units, strict=True):
+        scale, label = display_unit(unit)
+        name = str(p.get("name"))
+        ini, fin = float(p.get("initial") or 0.0), float(p.get("final") or 0.0)
+        lo, hi = _opt(p.get("lower"), 1.0), _opt(p.get("upper"), 1.0)
+        est = bool(p.get("estimated"))
+        at = active_by_name.get(name, 0)
+        if not active_by_name and est:
+            if lo is not None and abs(fin - lo) <= BOUND_TOL:
+                at = -1
+            elif hi is not None and abs(fin - hi) <= BOUND_TOL:
+                at = 1
+        out.append(
+            ParameterView(
+                name=name,
+                joint=str(p.get("joint") or ""),
+                unit=label,
+                scale=scale,
+                initial=ini * scale,
+                final=fin * scale,
+                std=_opt(p.get("std"), scale) if est else None,
+                estimated=est,
+                identifiable=bool(p.get("identifiable")),
+                lower=None if lo is None else lo * scale,
+                upper=None if hi is None else hi * scale,
+                at_bound=at,
+                stands_for=stands.get(name) if est and not p.get("identifiable") else None,
+                structural=not est and name not in requested and abs(fin - ini) <= CHANGE_TOL,
+            )
+        )
+    return out
+
+
+# ----------------------------------------------------------------------------- held
+def _terms(expression: str) -> tuple[str, list[tuple[float, str]]]:
+    """``"frame_z + 1 d1"`` -> ("frame_z", [(1.0, "d1")])."""
+    head, _, rest = expression.strip().partition(" ")
+    terms = []
+    for sign, coef, name in _TERM_RE.findall(" " + rest):
+        try:
+            c = float(coef)
+        except ValueError:
+            continue
+        terms.append((-c if sign == "-" else c, name))
+    return head, terms
+
+
+def _expression_text(head: str, terms: Sequence[tuple[float, str]]) -> str:
+    out = head
+    for c, name in terms:
+        mag = abs(c)
+        coef = "" if abs(mag - 1.0) < 1e-9 else f"{significant(mag)} "
+        out += f" {'-' if c < 0 else '+'} {coef}{name}"
+    return out
+
+
+def _stands_for(summary: Mapping[str, Any]) -> dict[str, str]:
+    out = {}
+    for e in summary.get("base_parameters") or []:
+        head, terms = _terms(str(e))
+        if terms:
+            out[head] = _expression_text(head, terms)
+    return out
+
+
+def _owner_words(owner: str) -> str:
+    if owner == "measurement_frame" or owner.startswith("measurement_frame"):
+        return "the measurement frame"
+    m = re.fullmatch(r"marker(\d+)", owner)
+    if m:
+        return f"marker {m.group(1)}"
+    if owner in ("base", "tool"):
+        return f"the {owner} pose"
+    return f"joint {owner}" if owner else "another parameter"
+
+
+def _names(names: Sequence[str]) -> str:
+    return ", ".join(f"`{n}`" for n in names)
+
+
+def held_in_words(summary: Mapping[str, Any]) -> list[str]:
+    """What the fit held at its initial value and why, one sentence per cause.
+
+    Names are in backticks. From the result's ``base_parameters`` (``frame_z + 1 d1``: the
+    data determine only that sum), ``unidentifiable``, ``gauge`` and ``at_default_bounds``.
+    """
+    rows = {str(p.get("name")): p for p in summary.get("parameters") or []}
+    owner = {n: str(p.get("joint") or "") for n, p in rows.items()}
+    held = [str(n) for n in summary.get("unidentifiable") or []]
+    gauge = dict(summary.get("gauge") or {})
+    absorbed: dict[str, list[tuple[str, str]]] = {}  # absorbing owner -> (expression, held)
+    explained: set[str] = set()
+    for e in summary.get("base_parameters") or []:
+        head, terms = _terms(str(e))
+        deps = [n for _, n in terms if n in held]
+        if not deps:
+            continue
+        absorbed.setdefault(owner.get(head, ""), []).append((_expression_text(head, terms), head))
+        explained.update(deps)
+    out = []
+    for who, items in absorbed.items():
+        exprs = [x for x, _ in items]
+        deps = [n for n in held if any(re.search(rf"\b{re.escape(n)}\b", x) for x in exprs)]
+        held_owner = {owner.get(n, "") for n in deps}
+        whose = f" ({_owner_words(held_owner.pop())})" if len(held_owner) == 1 else ""
+        out.append(
+            f"{_names(deps)}{whose} held at {'its' if len(deps) == 1 else 'their'} nominal "
+            f"value{'s' if len(deps) > 1 else ''}: the data see "
+            f"{'it' if len(deps) == 1 else 'them'} only in {_names(exprs)}, the same effect as "
+            f"a change of {_owner_words(who)}, which absorbs "
+            f"{'it' if len(deps) == 1 else 'them'}."
+        )
+    rest = [n for n in held if n not in explained and n not in gauge]
+    if rest:
+        out.append(
+            f"{_names(rest)} held at nominal: no effect on these measurements (or none the "
+            "other parameters cannot make)."
+        )
+    for n, why in gauge.items():
+        out.append(f"{_names([n])} held by the set-up: {why}.")
+    bounded = list(summary.get("at_default_bounds") or [])
+    if bounded:
+        out.append(
+            f"{_names(bounded)} stopped on {'its' if len(bounded) == 1 else 'their'} default "
+            "bound (nominal ± 0.1 m / 0.3 rad): the data pull further; check the nominal model."
+        )
+    return out
+
+
+# ----------------------------------------------------------------------------- residuals
+def _nominal_state(result: Any, data: Any) -> Any:
+    problem = result.problem
+    return problem.initial_state(problem.observations(data))
+
+
+def errors_before(result: Any, data: Any, test: Any) -> dict[str, Any]:
+    """Error reports (``ErrorReport.to_dict()``) of the nominal model on train and test."""
+    from kalibrot_pin.results import compute_errors, evaluation_setup
+
+    out: dict[str, Any] = {}
+    if data is None or getattr(result, "problem", None) is None:
+        return out
+    try:
+        state0 = _nominal_state(result, data)
+        for key, ds in (("train", data), ("test", test)):
+            if ds is not None:
+                out[key] = compute_errors(*evaluation_setup(result.problem, state0, ds)).to_dict()
+    except Exception as err:  # a result of another layout: leave the column empty
+        logger.warning("errors before calibration not available for the report: %s", err)
+    return out
+
+
+def residual_pair(
+    result: Any, data: Any, state0: Any = None
+) -> tuple[FloatArray, FloatArray] | None:
+    """(before, after) sensor residuals (M, c) of the nominal and calibrated models on ``data``."""
+    problem = getattr(result, "problem", None)
+    if data is None or problem is None or getattr(problem, "sensor", None) is None:
         return None
     try:
-        obs = problem.observations(data)
-        before = problem.residuals(problem.initial_state(obs), obs)
+        from kalibrot_pin.results import evaluation_setup
+
+        if state0 is None:
+            state0 = _nominal_state(result, data)
+        p0, s0, obs0 = evaluation_setup(problem, state0, data)
+        before = p0.residuals(s0, obs0)
         after = result.residuals(data)
     except Exception as err:  # a result of another layout: leave the figure out
         logger.warning("residuals not available for the report: %s", err)
         return None
+    if np.shape(before) != np.shape(after):
+        return None
     return np.asarray(before, dtype=float), np.asarray(after, dtype=float)
 
 
-def _component_names(result: Any, c: int) -> list[str]:
+def component_names(result: Any, c: int) -> list[str]:
+    """Names of the c residual columns of the result's sensor (``x1, y1, ...`` per marker)."""
+    sensor = getattr(getattr(result, "problem", None), "sensor", None)
+    names = list(getattr(sensor, "row_components", ()) or ())
+    if len(names) == c:
+        k = int(getattr(sensor, "n_markers", 1) or 1)
+        if k > 1:
+            pos = [f"{a}{i + 1}" for i in range(k) for a in "xyz"]
+            return pos + names[3 * k :]
+        return names
     names = list(getattr(getattr(result, "problem", None), "component_names", ()) or ())
     if len(names) == c:
         return names
-    n_markers = int(getattr(getattr(result, "problem", None), "n_markers", 0) or 0)
-    if n_markers > 1 and len(names) >= 3 and c == 3 * n_markers + len(names) - 3:
-        pos = [f"{a}{k + 1}" for k in range(n_markers) for a in "xyz"]
-        return pos + names[3:]
     return [f"r{k + 1}" for k in range(c)]
 
 
-def _error_stats(res: FloatArray, names: Sequence[str]) -> dict[str, float | None]:
+def error_stats(res: FloatArray, names: Sequence[str]) -> dict[str, float | None]:
     """Position RMS / max [m] and orientation RMS [rad] from residuals (M, c)."""
-    pos_cols = [k for k, s in enumerate(names) if s[:1] in "xyz" and s[1:].isdigit() or s in "xyz"]
+    pos_cols = [k for k, s in enumerate(names) if s[:1] in "xyz" and (s[1:].isdigit() or not s[1:])]
     out: dict[str, float | None] = {"position_rms": None, "max_position_error": None}
     if pos_cols and len(pos_cols) % 3 == 0:
         P = res[:, pos_cols].reshape(res.shape[0], -1, 3)
@@ -72,5 +319,56 @@ def _error_stats(res: FloatArray, names: Sequence[str]) -> dict[str, float | Non
     return out
 
 
-def _nan(v: Any, default: float) -> float:
-    return default if v is None else float(v)
+def configuration_errors(res: FloatArray, names: Sequence[str]) -> dict[str, FloatArray]:
+    """Per configuration: position error [m] (RMS over the markers), rotation angle [rad]."""
+    out: dict[str, FloatArray] = {}
+    pos_cols = [k for k, s in enumerate(names) if s[:1] in "xyz" and (s[1:].isdigit() or not s[1:])]
+    if pos_cols and len(pos_cols) % 3 == 0:
+        P = res[:, pos_cols].reshape(res.shape[0], -1, 3)
+        out["position"] = np.sqrt(np.mean(np.sum(P * P, axis=2), axis=1))
+    rot = [k for k, s in enumerate(names) if s in ("rx", "ry", "rz")]
+    if len(rot) == 3:
+        out["orientation"] = np.linalg.norm(res[:, rot], axis=1)  # small-angle: the angle
+    return out
+
+
+# ----------------------------------------------------------------------------- observability
+@dataclass(frozen=True)
+class SingularValues:
+    """Singular values (descending) of the column-scaled Jacobian of the requested parameters.
+
+    Attributes:
+        values: (N,) dimensionless (each column scaled to unit norm).
+        threshold: Rank threshold ``rank_tol * s_max``; values below it are directions the
+            data cannot see.
+        names: The requested parameters (the columns).
+    """
+
+    values: FloatArray
+    threshold: float
+    names: tuple[str, ...] = field(default_factory=tuple)
+
+
+def singular_values(result: Any, data: Any) -> SingularValues | None:
+    """The singular values of the result's requested parameters on its training ``data``."""
+    problem = getattr(result, "problem", None)
+    if problem is None or data is None or getattr(result, "state", None) is None:
+        return None
+    try:
+        cols = np.flatnonzero(np.asarray(problem.estimate, dtype=bool))
+        if cols.size == 0:
+            return None
+        obs = problem.observations(data)
+        ne = problem.normal_equations(result.state, obs, cols)
+        H = np.asarray(ne.H, dtype=float)
+    except Exception as err:  # a result of another layout: leave the figure out
+        logger.warning("singular values not available for the report: %s", err)
+        return None
+    d = np.sqrt(np.clip(np.diag(H), 0.0, None))
+    live = d > 1e-12 * max(float(d.max()), 1e-300)
+    Hs = np.zeros_like(H)
+    Hs[np.ix_(live, live)] = H[np.ix_(live, live)] / np.outer(d[live], d[live])
+    s = np.sqrt(np.clip(np.linalg.eigvalsh(Hs), 0.0, None))[::-1]
+    tol = float(getattr(problem, "rank_tol", 1e-7))
+    names = tuple(problem.parameter_names[j] for j in cols)
+    return SingularValues(s, tol * float(s[0]) if s.size else 0.0, names)

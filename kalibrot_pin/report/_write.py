@@ -1,30 +1,67 @@
-""":func:`write_report`: the figures (PNG + SVG), the 3-D scene and the page, into one directory."""
+""":func:`write_report`: the figures (each rendered once), the 3-D scene and the page."""
 
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from kalibrot_pin.exceptions import OutputError
+from kalibrot_pin.exceptions import OutputError, ProblemError
 from kalibrot_pin.files import OutputTransaction, joined
-from kalibrot_pin.report._html import _index_html
+from kalibrot_pin.report._html import PageParts, index_html
 from kalibrot_pin.report._inputs import (
     FloatArray,
-    _component_names,
-    _error_stats,
-    _nan,
-    _residual_pair,
+    ParameterView,
+    SingularValues,
+    component_names,
+    configuration_errors,
+    error_stats,
+    errors_before,
+    held_in_words,
+    parameter_views,
+    residual_pair,
     result_dict,
+    singular_values,
 )
+from kalibrot_pin.report._numbers import display_unit
+from kalibrot_pin.report._verdict import judge, noise_levels
 
 logger = logging.getLogger("kalibrot_pin.report")  # one logger for the package, as before
+
+FIGURE_FORMATS: tuple[str, ...] = ("png",)
+"""Default formats of the figures: PNG only (dense plots; an SVG of them is larger and
+slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vector copies."""
+
+CAPTIONS: dict[str, str] = {
+    "parameters": "Change of each estimated parameter from its nominal value (lengths in mm, "
+    "angles in degrees); whiskers ±2σ: a bar whose whiskers cross zero did not change "
+    "significantly; a red triangle marks a bound that stopped the parameter.",
+    "parameter_errors": "Estimate minus the true value (simulated data), whiskers ±2σ: about "
+    "95 % of the whiskers should cross zero.",
+    "configuration_errors": "Each dot is one held-out configuration; with a model as good as "
+    "the sensor about 95 % of them lie below the dashed line (from the noise level σ the fit "
+    "estimated); red dots are configurations worth a look.",
+    "residuals_train": "Residual of each measured component on the training set, before "
+    "(grey) and after (orange) calibration: after, narrow and centred on zero.",
+    "residuals_test": "The same on the held-out set: a wider orange histogram than on the "
+    "training set means the model does not carry over to new configurations.",
+    "convergence": "Cost per iteration (log scale): a steep drop, then flat, means the "
+    "solver converged.",
+    "singular_values": "What the data can see: one bar per direction in parameter space "
+    "(singular values of the column-scaled Jacobian); red bars under the dashed rank "
+    "threshold are combinations the data cannot see (the parameters held above).",
+    "identification": "The combinations: each row is an estimated parameter that stands for "
+    "the black cells of its row (itself and the held parameters it absorbs); the data see "
+    "each row only as a whole.",
+}
+"""One line per figure: how to read it."""
 
 
 @dataclass(frozen=True)
@@ -43,17 +80,28 @@ def write_report(
     data: Any = None,
     test: Any = None,
     *,
+    chain: Any = None,
+    kfold: Mapping[str, Any] | None = None,
     nominal_scene: Any = None,
     calibrated_scene: Any = None,
     scene: bool = True,
-    true_parameters: Mapping[str, float] | None = None,
+    true_parameters: Mapping[str, float] | Any = None,
     residuals: Mapping[str, tuple[Any, Any]] | None = None,
     residual_components: Sequence[str] | None = None,
     title: str | None = None,
+    figure_formats: Sequence[str] = FIGURE_FORMATS,
+    progress: Callable[[str], None] | None = None,
     force: bool = False,
     transaction: OutputTransaction | None = None,
 ) -> ReportFiles:
     """Write the HTML report of a calibration into ``directory``, all files or none.
+
+    The first screen of ``index.html`` answers: did it work and how good is the model
+    against the sensor's noise (the verdict line), the errors before and after, what changed
+    in the URDF (joint origins in mm and degrees with 1-sigma std; with a bare DH model the
+    DH changes) and what the data could not tell. Below: the figures, each with a caption,
+    the parameter table in mm and degrees, the solver's figures and the 3-D scene. See
+    ``docs/visualization.md``.
 
     The report is built in a temporary folder next to ``directory`` and renamed into place
     when complete (see :class:`~kalibrot_pin.files.OutputTransaction`): a failure leaves no
@@ -64,19 +112,29 @@ def write_report(
             folder. An existing report needs ``force``.
         result: A :class:`~kalibrot_pin.results.result.CalibrationResult`, or its ``to_dict()``.
         data: Training :class:`~kalibrot_pin.data.measurements.MeasurementSet` (residual plots,
-            errors before calibration and the points of the scene need it).
-        test: Optional test set (residual plots of the test set).
+            errors before calibration, the singular values and the points of the scene).
+        test: Optional held-out set (its residuals and its errors per configuration).
+        chain: The :class:`~kalibrot_pin.urdf.URDFChain` the calibration started from: the
+            first screen then lists the URDF joint-origin changes (and the marker links
+            ``--out`` adds) with their std; without it, the DH parameter changes.
+        kfold: The ``kfold`` part of RESULT.json (``calibrate --kfold``): its held-out RMS
+            stands in for a test set, and the verdict warns when its check fired.
         nominal_scene: Nominal robot for the 3-D scene: a DHModel or a ``(pinocchio.Model,
             GeometryModel)`` pair (e.g. a URDF with meshes). Default: the result's nominal
             DH model.
         calibrated_scene: Calibrated robot for the scene (default: ``result.model``).
         scene: Write ``scene.html`` (needs robots: from the result object or given above).
-        true_parameters: ``{name: true value}`` (synthetic data): adds the parameter-error
-            figure and a column of the table.
+        true_parameters: The true values (synthetic data): ``{name: value}``, an array
+            (N,) over the result's ``parameter_names``, or a DHModel (its
+            ``parameter_names`` and ``vector``). Adds the parameter-error figure and a
+            column of the table.
         residuals: Explicit ``{"train": (before, after), "test": (before, after)}`` residuals
             (M, c) when ``result`` is a plain dictionary.
         residual_components: Names of the c residual columns (default from the problem).
         title: Page title (default ``"Calibration of <robot name>"``).
+        figure_formats: File formats of each figure; the first is embedded in the page.
+        progress: Called with a short label (``"figures"``, ``"3-D scene"``, ``"page"``) as
+            each part starts, e.g. to print progress; the library itself only logs.
         force: Replace a report written earlier into ``directory`` by kalibrot-pin: its
             files (those named in its manifest ``.kalibrot-output.json``) are replaced or
             removed, any other file in the folder is kept. A folder that kalibrot-pin did
@@ -93,10 +151,14 @@ def write_report(
         OutputError: ``directory`` is a file; it is not empty and ``force`` is False; it
             holds files kalibrot-pin did not write; it is being written by another run; or
             it cannot be written.
+        ProblemError: ``true_parameters`` is an array of another length than the result's
+            parameters.
     """
     t_start = time.perf_counter()
     final = Path(directory)
     summary = result_dict(result)
+    true_parameters = _true_values(true_parameters, summary)  # before any file is written
+    formats = tuple(str(f).lower() for f in figure_formats) or FIGURE_FORMATS
     with joined(transaction) as tx:
         tx.ensure_directory(final, label="report directory", force=force, parents=True)
         out = tx.temporary(final)  # reserved, before any work; renamed to `final` at commit
@@ -107,6 +169,8 @@ def write_report(
                 result,
                 data,
                 test,
+                chain=chain,
+                kfold=kfold,
                 nominal_scene=nominal_scene,
                 calibrated_scene=calibrated_scene,
                 scene=scene,
@@ -114,6 +178,8 @@ def write_report(
                 residuals=residuals,
                 residual_components=residual_components,
                 title=title,
+                formats=formats,
+                progress=progress or (lambda _label: None),
             )
         except OSError as err:  # a full disk: name the report, not its temporary folder
             cause = err.__cause__ if isinstance(err.__cause__, OSError) else err
@@ -134,6 +200,106 @@ def write_report(
     )
 
 
+def _true_values(true: Any, summary: Mapping[str, Any]) -> dict[str, float] | None:
+    """``true_parameters`` as ``{name: value}``: from a mapping, a DHModel or an array (N,)."""
+    if true is None:
+        return None
+    if isinstance(true, Mapping):
+        return {str(k): float(v) for k, v in true.items()}
+    if hasattr(true, "parameter_names") and hasattr(true, "vector"):  # a DHModel
+        return dict(zip(true.parameter_names, map(float, true.vector), strict=True))
+    names = [str(p["name"]) for p in summary.get("parameters") or []]
+    try:
+        values = np.asarray(true, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ProblemError(f"`true_parameters` must be numbers: {err}") from err
+    if values.shape != (len(names),):
+        raise ProblemError(
+            f"`true_parameters` has shape {values.shape}; expected ({len(names)},), one value "
+            "per name of the result's parameter_names, a {name: value} mapping or a DHModel"
+        )
+    return dict(zip(names, map(float, values), strict=True))
+
+
+# ----------------------------------------------------------------------------- the parts
+@dataclass
+class _Residuals:
+    pairs: dict[str, tuple[FloatArray, FloatArray]] = field(default_factory=dict)
+    components: list[str] = field(default_factory=list)
+
+
+def _residuals(
+    result: Any,
+    data: Any,
+    test: Any,
+    explicit: Mapping[str, tuple[Any, Any]] | None,
+    names: Sequence[str] | None,
+) -> _Residuals:
+    out = _Residuals()
+    if explicit is not None:
+        for key, (b, a) in explicit.items():
+            out.pairs[key] = (np.asarray(b, dtype=float), np.asarray(a, dtype=float))
+    else:
+        for key, ds in (("train", data), ("test", test)):
+            pair = residual_pair(result, ds)
+            if pair is not None:
+                out.pairs[key] = pair
+    if out.pairs:
+        c = next(iter(out.pairs.values()))[0].shape[1]
+        out.components = list(names) if names else component_names(result, c)
+    return out
+
+
+def _component_units(names: Sequence[str], summary: Mapping[str, Any]) -> list[tuple[float, str]]:
+    log = "rx" in list(summary.get("weight_components") or []) or any(
+        n in ("rx", "ry", "rz") for n in names
+    )
+    out = []
+    for n in names:
+        if n[:1] in "xyz" and (n[1:].isdigit() or not n[1:]):
+            out.append(display_unit("m"))
+        elif n in ("rx", "ry", "rz") and log:
+            out.append(display_unit("rad"))
+        else:
+            out.append((1.0, "quaternion" if n.startswith("q") else ""))
+    return out
+
+
+def _markers(
+    result: Any, chain: Any, params: Sequence[ParameterView]
+) -> list[tuple[str, str, Sequence[float], Sequence[float] | None]]:
+    from kalibrot_pin.urdf import MARKER_LINK_PREFIX
+
+    markers = list(getattr(result, "markers", ()) or ())
+    by_name = {p.name: p for p in params}
+    out = []
+    for k, T in enumerate(markers):
+        xyz = np.asarray(T, dtype=float)[:3, 3] * 1e3
+        rows = [by_name.get(f"marker{k + 1}_{a}") for a in "xyz"]
+        std = None
+        if all(r is not None and r.std is not None for r in rows):
+            std = [float(r.std) for r in rows]  # type: ignore[union-attr]
+        out.append((f"{MARKER_LINK_PREFIX}{k + 1}", str(chain.tip_link), xyz, std))
+    return out
+
+
+def _origin_changes(result: Any, chain: Any) -> tuple[Any, ...] | None:
+    if chain is None or getattr(result, "model", None) is None:
+        return None
+    from kalibrot_pin.urdf import calibration_origin_changes
+
+    try:
+        return calibration_origin_changes(
+            chain,
+            result.model,
+            covariance=getattr(result, "covariance", None),
+            covariance_names=getattr(result, "covariance_names", None),
+        )
+    except Exception as err:  # another chain than the result's: no table rather than none
+        logger.warning("URDF changes not available for the report: %s", err)
+        return None
+
+
 def _write_files(
     out: Path,
     summary: dict[str, Any],
@@ -141,6 +307,8 @@ def _write_files(
     data: Any,
     test: Any,
     *,
+    chain: Any,
+    kfold: Mapping[str, Any] | None,
     nominal_scene: Any,
     calibrated_scene: Any,
     scene: bool,
@@ -148,110 +316,260 @@ def _write_files(
     residuals: Mapping[str, tuple[Any, Any]] | None,
     residual_components: Sequence[str] | None,
     title: str | None,
+    formats: tuple[str, ...],
+    progress: Callable[[str], None],
 ) -> tuple[Path, dict[str, list[Path]], Path | None, dict[str, float]]:
     """The report's files, written into the (temporary) folder ``out``."""
-    from kalibrot_pin import plots
-
     timings: dict[str, float] = {}
-    figures: dict[str, list[Path]] = {}
-    captions: dict[str, str] = {}
-
-    def save(name: str, fig: Any, caption: str) -> None:
-        figures[name] = plots.save_figure(fig, out / name, force=False)
-        captions[name] = caption
-
     t0 = time.perf_counter()
-    params = list(summary.get("parameters") or [])
-    shown = [p for p in params if p.get("estimated") or p.get("identifiable")] or params
-    if shown:
-        names = [str(p["name"]) for p in shown]
-        init = np.array([float(p["initial"]) for p in shown])
-        fin = np.array([float(p["final"]) for p in shown])
-        lo = np.array([_nan(p.get("lower"), -np.inf) for p in shown])
-        hi = np.array([_nan(p.get("upper"), np.inf) for p in shown])
-        has_bounds = bool(np.any(np.isfinite(lo) | np.isfinite(hi)))
-        tru = None
-        if true_parameters is not None:
-            tru = np.array([float(true_parameters.get(s, np.nan)) for s in names])
-        ax = plots.plot_parameters(
-            names, init, fin, tru, lo if has_bounds else None, hi if has_bounds else None,
-            relative=True, title="Calibrated change of the parameters (bounds in red)",
-            groups=[str(p.get("joint") or plots.parameter_group(str(p["name"]))) for p in shown],
-        )  # fmt: skip
-        save("parameters", ax, "Change of each estimated parameter from its initial value")
-        known = np.isfinite(tru) if tru is not None else np.zeros(len(names), dtype=bool)
-        if tru is not None and known.any():
-            ax = plots.plot_parameter_errors(
-                [s for s, k in zip(names, known, strict=True) if k],
-                fin[known], tru[known], initial=init[known],
-            )  # fmt: skip
-            save("parameter_errors", ax, "Parameter errors against the true values")
-    history = list(summary.get("history") or [])
-    costs = [summary.get("initial_cost")] + [h.get("cost") for h in history]
-    costs_arr = np.array([np.nan if c is None else float(c) for c in costs])
-    if np.isfinite(costs_arr).sum() >= 1:
-        label = str(summary.get("solver", "cost"))
-        save("convergence", plots.plot_convergence({label: costs_arr}), "Cost per iteration")
-    obs_hist = [h.get("observability") for h in history if h.get("observability")]
-    if obs_hist:
-        keys = [
-            k for k in ("log_o1", "o2", "o3", "o4") if all(o.get(k) is not None for o in obs_hist)
-        ]
-        series = {k: [float(o[k]) for o in obs_hist] for k in keys}
-        if series:
-            ax = plots.plot_observability(series)
-            save("observability", ax, "Observability indices per iteration")
-    base = getattr(result, "base", None)
-    if base is not None and getattr(base, "K", None) is not None:
-        ax = plots.plot_identification_matrix(base.K, list(base.names))
-        save("identification", ax, "Identification matrix (black: non-zero)")
-    timings["figures"] = time.perf_counter() - t0
-
-    t0 = time.perf_counter()
-    res_pairs: dict[str, tuple[FloatArray, FloatArray]] = {}
-    if residuals is not None:
-        for key, (b, a) in residuals.items():
-            res_pairs[key] = (np.asarray(b, dtype=float), np.asarray(a, dtype=float))
-    else:
-        for key, ds in (("train", data), ("test", test)):
-            pair = _residual_pair(result, ds)
-            if pair is not None:
-                res_pairs[key] = pair
-    stats_before: dict[str, dict[str, float | None]] = {}
-    comps: list[str] = []
-    for key, (b, a) in res_pairs.items():
-        comps = (
-            list(residual_components)
-            if residual_components
-            else _component_names(result, b.shape[1])
-        )
-        position = [k for k, s in enumerate(comps) if s[:1] in "xyz"]
-        scale, unit = (1e3, "mm") if len(position) == len(comps) else (1.0, "m or rad")
-        fig = plots.plot_residuals(
-            b, a, comps, scale=scale, unit=unit, title=f"Residuals on the {key} set"
-        )
-        save(f"residuals_{key}", fig, f"Residuals before / after calibration ({key} set)")
-        stats_before[key] = _error_stats(b, comps)
+    res = _residuals(result, data, test, residuals, residual_components)
+    before: dict[str, Any] = errors_before(result, data, test) if residuals is None else {}
+    for key, (b, a) in res.pairs.items():
+        before.setdefault(key, error_stats(b, res.components))
         if summary.get(key) is None:
-            summary[key] = {"n_samples": int(a.shape[0]), **_error_stats(a, comps)}
-    timings["residuals"] = time.perf_counter() - t0
+            summary[key] = {"n_samples": int(a.shape[0]), **error_stats(a, res.components)}
+    params = parameter_views(result, summary)
+    sv = singular_values(result, data)
+    changes = _origin_changes(result, chain)
+    markers = _markers(result, chain, params) if changes is not None else []
+    n_eq = None
+    problem = getattr(result, "problem", None)
+    if problem is not None and data is not None and getattr(problem, "sensor", None) is not None:
+        n_eq = int(np.count_nonzero(problem.row_weights)) * int(data.n_samples)
+    verdict = judge(summary, kfold=kfold, n_equations=n_eq)
+    timings["inputs"] = time.perf_counter() - t0
+
+    progress("figures")
+    t0 = time.perf_counter()
+    figures, captions = _figures(
+        out, summary, result, params, res, sv, true_parameters, verdict, formats
+    )
+    timings["figures"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     scene_path: Path | None = None
     if scene:
+        progress("3-D scene")
         scene_path = _write_scene(out, result, data, nominal_scene, calibrated_scene, title)
     timings["scene"] = time.perf_counter() - t0
 
+    progress("page")
     t0 = time.perf_counter()
-    name = (
-        summary.get("model", {}).get("name") if isinstance(summary.get("model"), Mapping) else None
+    model = summary.get("model")
+    name = model.get("name") if isinstance(model, Mapping) else None
+    parts = PageParts(
+        title=title or f"Calibration of {name or 'the robot'}",
+        summary=summary,
+        verdict=verdict,
+        before=before,
+        parameters=params,
+        held=held_in_words(summary),
+        origin_changes=changes,
+        markers=markers,
+        captions=captions,
+        figure_files={k: [p.name for p in v] for k, v in figures.items()},
+        scene=scene_path,
+        true_parameters=true_parameters,
     )
-    page_title = title or f"Calibration of {name or 'the robot'}"
-    text = _index_html(page_title, summary, stats_before, captions, scene_path, true_parameters)
     index = out / "index.html"
-    index.write_text(text, encoding="utf-8")  # the folder is renamed into place when complete
+    index.write_text(index_html(parts), encoding="utf-8")  # the folder is renamed when complete
     timings["index"] = time.perf_counter() - t0
     return index, figures, scene_path, timings
+
+
+def _sheet(
+    width: float,
+    height: float,
+    *,
+    left: float = 0.75,
+    right: float = 0.15,
+    bottom: float = 0.5,
+    top: float = 0.35,
+    hspace: float = 0.0,
+    wspace: float = 0.0,
+) -> Any:
+    """A Figure (inches) with fixed margins [in] instead of a layout engine.
+
+    Matplotlib's constrained layout measures every text twice per figure: fixed margins,
+    chosen per figure for its labels, make the figures several times cheaper to draw.
+    """
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(width, height), dpi=100)
+    fig.subplots_adjust(
+        left=left / width, right=1.0 - right / width, bottom=bottom / height,
+        top=1.0 - top / height, hspace=hspace, wspace=wspace,
+    )  # fmt: skip
+    return fig
+
+
+def _name_margin(names: Sequence[str]) -> float:
+    """Height [in] of parameter names written vertically at 7 pt (about 0.06 in a character)."""
+    return 0.2 + 0.062 * max((len(n) for n in names), default=4)
+
+
+def _figures(
+    out: Path,
+    summary: Mapping[str, Any],
+    result: Any,
+    params: Sequence[ParameterView],
+    res: _Residuals,
+    sv: SingularValues | None,
+    truth: Mapping[str, float] | None,
+    verdict: Any,
+    formats: tuple[str, ...],
+) -> tuple[dict[str, list[Path]], dict[str, str]]:
+    """Each figure built and saved once (in ``formats``), with its caption, in page order."""
+    from kalibrot_pin import plots
+
+    figures: dict[str, list[Path]] = {}
+    captions: dict[str, str] = {}
+
+    def save(name: str, fig: Any) -> None:
+        figures[name] = plots.save_figure(fig, out / name, formats=formats, dpi=100, force=False)
+        captions[name] = CAPTIONS[name]
+
+    est = [p for p in params if p.estimated]
+    groups = _short_groups(result, params)
+    for name, shown, values, title, ylabel in (
+        ("parameters", est, [p.change for p in est], "Change of each estimated parameter",
+         "change"),
+        ("parameter_errors", [p for p in est if truth is not None and p.name in truth],
+         [p.final - float(truth[p.name]) * p.scale for p in est
+          if truth is not None and p.name in truth],
+         "Estimate minus the true value", "error"),
+    ):  # fmt: skip
+        if not shown:
+            continue
+        units_ = [p.unit for p in shown]
+        n_panels = len(set(units_))
+        widest = max(units_.count(u) for u in set(units_))
+        margin = _name_margin([p.name for p in shown])
+        fig = _sheet(max(6.0, 0.22 * widest + 1.2), (1.9 + margin + 0.3) * n_panels + 0.35,
+                     bottom=margin, top=0.6, hspace=(margin + 0.3) / 1.9)  # fmt: skip
+        fig = plots.plot_parameter_changes(
+            [p.name for p in shown],
+            values,
+            [np.nan if p.std is None else p.std for p in shown],
+            units_,
+            at_bound=[p.at_bound for p in shown] if name == "parameters" else None,
+            groups=[groups.get(p.name, "") for p in shown],
+            fig=fig,
+            title=title,
+            ylabel=ylabel,
+        )
+        save(name, fig)
+    key = "test" if "test" in res.pairs else None
+    noise = noise_levels(summary)
+    if key is not None:
+        errs = configuration_errors(res.pairs[key][1], res.components)
+        if errs:
+            save(
+                "configuration_errors", _configuration_figure(errs, noise, res.components, summary)
+            )
+    units = _component_units(res.components, summary)
+    for k in ("train", "test"):
+        if k in res.pairs:
+            b, a = res.pairs[k]
+            label = "training" if k == "train" else "held-out"
+            c = len(res.components)
+            rows = int(np.ceil(c / min(c, 3)))
+            fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
+                         top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
+            fig = plots.plot_residuals(b, a, res.components, units=units, bins=25, fig=fig,
+                                       title=f"Residuals on the {label} set")  # fmt: skip
+            save(f"residuals_{k}", fig)
+    history = list(summary.get("history") or [])
+    costs = [summary.get("initial_cost")] + [h.get("cost") for h in history]
+    costs_arr = np.array([np.nan if c is None else float(c) for c in costs])
+    if np.isfinite(costs_arr).sum() >= 2:
+        label = str(summary.get("solver", "cost"))
+        ax = _sheet(5.0, 3.0).add_subplot()
+        save("convergence", plots.plot_convergence({label: costs_arr}, ax=ax))
+    if sv is not None and sv.values.size:
+        ax = _sheet(6.0, 3.0, left=0.7).add_subplot()
+        save("singular_values", plots.plot_singular_values(sv.values, sv.threshold, ax=ax))
+    sub = _combinations(result)
+    if sub is not None:
+        K, rows, cols = sub
+        bottom, left = _name_margin(cols), _name_margin(rows)
+        w, h = 0.28 * len(cols), 0.28 * len(rows)
+        ax = _sheet(max(w + left + 0.3, 3.5), h + bottom + 0.45, left=left, bottom=bottom,
+                    right=0.3, top=0.45).add_subplot()  # fmt: skip
+        ax = plots.plot_identification_matrix(
+            K, cols, row_names=rows, ax=ax, title="Combinations the data see"
+        )
+        save("identification", ax)
+    return figures, captions
+
+
+def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None:
+    """The part of the identification matrix K with the combinations: (K_sub, rows, columns).
+
+    Rows: the identifiable parameters that stand for a combination (a non-zero entry in a
+    held parameter's column); columns: those parameters and the held ones they combine.
+    None when every requested parameter is identifiable on its own.
+    """
+    base = getattr(result, "base", None)
+    K = getattr(base, "K", None)
+    if K is None:
+        return None
+    K = np.asarray(K, dtype=float)
+    names = list(getattr(base, "names", ()))
+    independent = np.asarray(getattr(base, "independent", np.ones(len(names), bool)), bool)
+    if K.shape != (len(names), len(names)) or independent.all():
+        return None
+    dep = ~independent
+    rows = [i for i in np.flatnonzero(independent) if np.any(np.abs(K[i, dep]) > 1e-8)]
+    if not rows:
+        return None
+    cols = sorted({int(j) for i in rows for j in np.flatnonzero(np.abs(K[i]) > 1e-8)})
+    return K[np.ix_(rows, cols)], [names[i] for i in rows], [names[j] for j in cols]
+
+
+def _short_groups(result: Any, params: Sequence[ParameterView]) -> dict[str, str]:
+    """Short group labels of the parameter figures: joint numbers, ``frame``, ``marker 1``."""
+    model = getattr(result, "model", None)
+    joints = list(getattr(model, "joint_names", ()) or ())
+    out = {}
+    for p in params:
+        if p.joint in joints:
+            out[p.name] = str(joints.index(p.joint) + 1)
+        elif p.joint.startswith("measurement_frame"):
+            out[p.name] = "frame"
+        else:
+            out[p.name] = p.joint.replace("marker", "marker ") if p.joint else ""
+    return out
+
+
+def _configuration_figure(
+    errs: Mapping[str, FloatArray],
+    noise: Mapping[str, float],
+    components: Sequence[str],
+    summary: Mapping[str, Any],
+) -> Any:
+    from kalibrot_pin import plots
+
+    keys = [k for k in ("position", "orientation") if k in errs]
+    if "orientation" in keys and "rx" not in list(summary.get("weight_components") or []):
+        keys.remove("orientation")  # quaternion residuals: no angle per configuration
+    fig = _sheet(6.0, 2.3 * len(keys) + 0.45, top=0.35, bottom=0.45, hspace=0.35)
+    axes = fig.subplots(len(keys), 1, squeeze=False)[:, 0]
+    k_markers = max(1, sum(1 for c in components if c[:1] == "x"))
+    for ax, key in zip(axes, keys, strict=True):
+        if key == "position":
+            plots.plot_configuration_errors(
+                errs[key], noise.get("position"), scale=1e3, unit="mm", dof=3 * k_markers,
+                ax=ax, title=None,
+                ylabel="position error" + (" (RMS over markers)" if k_markers > 1 else ""),
+            )  # fmt: skip
+        else:
+            plots.plot_configuration_errors(
+                errs[key], noise.get("orientation"), scale=180.0 / math.pi, unit="deg", dof=3,
+                ax=ax, title=None, ylabel="rotation error",
+            )  # fmt: skip
+    fig.suptitle("Error per held-out configuration against the noise level")
+    return fig
 
 
 def _write_scene(

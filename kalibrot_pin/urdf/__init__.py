@@ -7,17 +7,27 @@
 * :func:`write_calibrated_urdf` patches only the chain's joint ``<origin>`` elements in the
   original text (meshes, ``<mimic>``, ``<transmission>`` and comments kept verbatim);
   :func:`urdf_from_dh` generates a URDF from a bare DH model;
+* :func:`urdf_origin_changes` / :func:`calibration_origin_changes` list what a calibration
+  changed, joint origin by joint origin, in the URDF's own frames (with 1-sigma std from a
+  covariance);
 * :func:`load_robot_chain` gives the robots of example-robot-data by name.
 """
 
 from __future__ import annotations
 
 from kalibrot_pin.urdf.chain import URDFChain, dh_from_urdf
+from kalibrot_pin.urdf.diff import (
+    OriginChange,
+    calibration_origin_changes,
+    format_origin_changes,
+    urdf_origin_changes,
+)
 from kalibrot_pin.urdf.export import (
     MARKER_LINK_PREFIX,
     MEASUREMENT_FRAME_LINK,
     calibrated_link_poses,
     calibrated_urdf_text,
+    nearest_rpy,
     write_calibrated_urdf,
 )
 from kalibrot_pin.urdf.fit import DEFAULT_PARALLEL_TOLERANCE, dh_frames, joint_frames
@@ -37,20 +47,25 @@ __all__ = [
     "MARKER_LINK_PREFIX",
     "MEASUREMENT_FRAME_LINK",
     "MOVING_TYPES",
+    "OriginChange",
     "RobotDescription",
     "URDFChain",
     "URDFJoint",
     "URDFTree",
     "available_robots",
     "calibrated_link_poses",
+    "calibration_origin_changes",
     "calibrated_urdf_text",
     "dh_frames",
     "dh_from_urdf",
+    "format_origin_changes",
     "joint_frames",
     "load_robot_chain",
     "load_robot_description",
+    "nearest_rpy",
     "parse_urdf",
     "robots_directory",
     "urdf_from_dh",
+    "urdf_origin_changes",
     "write_calibrated_urdf",
 ]

@@ -19,7 +19,13 @@ How the calibrated geometry is mapped onto the URDF:
   to it absorbs the tool change). If the tip is directly the child of the last moving joint,
   an extra fixed link ``<tip>_calibrated`` carries the calibrated tool pose;
 * joint zero offsets (theta, d) are folded into the origins, never into
-  ``<calibration rising>`` (which Pinocchio and robot_state_publisher ignore).
+  ``<calibration rising>`` (which Pinocchio and robot_state_publisher ignore);
+* a patched ``rpy`` is, of the equivalent triples ``(r, p, y)`` and
+  ``(r + pi, pi - p, y + pi)`` (each angle up to a multiple of 2 pi), the one nearest the
+  ``rpy`` the original file wrote (:func:`nearest_rpy`): a 0.5 deg change of
+  ``0 1.5708 0`` stays near ``0 1.5708 0`` instead of flipping to ``-3.12 1.56 -3.12``.
+  Near pitch +-90 deg roll and yaw are coupled, so they can still move much more than the
+  rotation does; ``kalibrot-pin diff`` reports the rotation angle itself.
 
 :func:`urdf_from_dh` generates a URDF from a bare DH model (cylinders along the links, one
 link per DH frame and a ``tool`` link).
@@ -29,6 +35,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -39,7 +46,14 @@ from kalibrot_pin import files
 from kalibrot_pin.exceptions import URDFError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.urdf._text import _indent_before, _scan_joints, _set_attr, origin_attributes
+from kalibrot_pin.urdf._text import (
+    _fmt,
+    _indent_before,
+    _rpy,
+    _scan_joints,
+    _set_attr,
+    origin_attributes,
+)
 from kalibrot_pin.urdf.chain import URDFChain
 from kalibrot_pin.urdf.fit import dh_frames, joint_frames
 from kalibrot_pin.urdf.tree import parse_urdf
@@ -50,6 +64,49 @@ logger = logging.getLogger(__name__)
 MEASUREMENT_FRAME_LINK = "measurement_frame"
 MARKER_LINK_PREFIX = "marker_"
 _UNCHANGED_TOL = 1e-14
+_RPY_ATTR_RE = re.compile(r"\brpy\s*=\s*(?:\"([^\"]*)\"|'([^']*)')")
+
+
+def nearest_rpy(R: ArrayLike, reference: ArrayLike = (0.0, 0.0, 0.0)) -> FloatArray:
+    """Roll, pitch, yaw [rad] of ``R`` nearest ``reference``, among the equivalent triples.
+
+    ``R = Rz(y) Ry(p) Rx(r)`` holds for ``(r, p, y)`` (Pinocchio's ``matrixToRpy``, pitch in
+    [-pi/2, pi/2]) and for ``(r + pi, pi - p, y + pi)``, and for either with any angle moved
+    by a multiple of 2 pi. Each candidate's angles are moved by the multiple of 2 pi that
+    puts them nearest the reference's; the candidate with the smaller largest difference
+    wins (the first one on a tie).
+
+    Args:
+        R: Rotation matrix (3, 3).
+        reference: The rpy triple (3,) [rad] to stay near, e.g. the one the original URDF
+            wrote for this origin.
+
+    Returns:
+        The triple (3,) [rad]; ``matrix_from_rpy`` of it is ``R`` to rounding.
+    """
+    ref = np.asarray(reference, dtype=float).reshape(3)
+    r, p, y = _rpy(np.asarray(R, dtype=float))
+    best: FloatArray | None = None
+    best_gap = np.inf
+    for cand in (np.array([r, p, y]), np.array([r + np.pi, np.pi - p, y + np.pi])):
+        cand = cand + 2.0 * np.pi * np.round((ref - cand) / (2.0 * np.pi))
+        gap = float(np.max(np.abs(cand - ref)))
+        if gap < best_gap - 1e-12:
+            best, best_gap = cand, gap
+    assert best is not None
+    return best
+
+
+def _written_rpy(tag: str) -> FloatArray:
+    """The ``rpy`` an ``<origin .../>`` tag wrote (zeros when absent or unreadable)."""
+    m = _RPY_ATTR_RE.search(tag)
+    if m is None:
+        return np.zeros(3)
+    try:
+        vals = np.array([float(v) for v in (m.group(1) or m.group(2) or "").split()])
+    except ValueError:
+        return np.zeros(3)
+    return vals if vals.shape == (3,) and np.all(np.isfinite(vals)) else np.zeros(3)
 
 
 def _check_rigid(T: ArrayLike, what: str) -> FloatArray:
@@ -160,7 +217,9 @@ def calibrated_urdf_text(
         span = spans.get(jn)
         if span is None:  # pragma: no cover - parse_urdf and the scanner agree on joints
             raise URDFError(f"{source}: cannot locate <joint name={jn!r}> in the text")
-        xyz, rpy = origin_attributes(new)
+        xyz, _ = origin_attributes(new)
+        reference = np.zeros(3) if span.origin is None else _written_rpy(text[slice(*span.origin)])
+        rpy = " ".join(_fmt(v) for v in nearest_rpy(new[:3, :3], reference))
         if span.origin is not None:
             a, b = span.origin
             tag = _set_attr(_set_attr(text[a:b], "xyz", xyz), "rpy", rpy)
@@ -280,5 +339,6 @@ __all__ = [
     "MEASUREMENT_FRAME_LINK",
     "calibrated_link_poses",
     "calibrated_urdf_text",
+    "nearest_rpy",
     "write_calibrated_urdf",
 ]

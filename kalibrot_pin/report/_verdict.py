@@ -1,0 +1,261 @@
+"""The report's verdict: did it work, and how good is the model against the sensor's noise.
+
+The noise level is the one the fit estimated from its training residuals (the variance
+components, :class:`~kalibrot_pin.analysis.VarianceComponents`: ``sigma`` per coordinate
+and group). A held-out figure is compared with what pure noise of that level would give:
+
+* points: the held-out 3-D RMS against ``sqrt(3) sigma_position`` (the RMS length of a
+  3-D error with ``sigma`` per coordinate);
+* orientations (rotation-vector residual): the held-out RMS rotation angle against
+  ``sqrt(3) sigma_orientation``;
+* fixed points: the held-out consistency (mean distance of the predicted points from their
+  mean) against ``sqrt(8 / pi) sigma_fixed_point`` (the mean length of such an error).
+
+The ratio is judged in bands (:data:`BANDS`). With a right model and enough data the
+ratio is about ``sqrt(1 + n / E)`` (``n`` parameters, ``E`` equations), i.e. close to 1.
+The noise level comes from the same fit: a model error that looks like noise on the
+training and the test data alike is counted as noise, so compare ``sigma`` with the
+sensor's own specification too (the page shows it).
+
+Warnings: the held-out and training errors disagree by more than :data:`DISAGREE` once the
+parameters' share is accounted for (``test / train`` against ``sqrt((E + n) / (E - n))``),
+and the k-fold check of ``calibrate --kfold`` fires (the calibrated model predicts held-out
+folds worse than the nominal one).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from kalibrot_pin.report._numbers import significant
+
+AT_NOISE = 1.2
+"""Ratio up to which a held-out error is at the noise level."""
+CLOSE_TO_NOISE = 2.0
+"""Ratio up to which it is close to the noise level (above: the model is worse)."""
+DISAGREE = 1.5
+"""Factor between the held-out and the training error (after the parameters' share) above
+which (or below whose inverse) the report warns that train and test disagree."""
+BANDS: tuple[tuple[float, str, str], ...] = (
+    (
+        AT_NOISE,
+        "good",
+        "at the noise level: the model is as good as the sensor allows",
+    ),
+    (
+        CLOSE_TO_NOISE,
+        "close",
+        "close to the noise level: a small model error remains, or the held-out "
+        "configurations reach where the training ones did not",
+    ),
+    (
+        math.inf,
+        "poor",
+        "the model explains the data worse than the sensor's noise: look at the errors per "
+        "held-out configuration (a few bad rows?), at what was held (a parameter the model "
+        "needs?) and at the tip, marker and joint columns",
+    ),
+)
+"""(upper ratio, level, judgement in plain words)."""
+
+_POINT_RMS = math.sqrt(3.0)  # RMS length of a 3-D error with unit std per coordinate
+_POINT_MEAN = math.sqrt(8.0 / math.pi)  # mean length of the same (Maxwell distribution)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What the first line of the report says.
+
+    Attributes:
+        level: ``"good"``, ``"close"``, ``"poor"`` (by the worst ratio), ``"unknown"``
+            (nothing held out or no noise level) or ``"failed"`` (not converged).
+        text: The verdict line (plain text).
+        ratios: Held-out figure / what noise gives, per group (``position``,
+            ``orientation``, ``fixed_point``).
+        warnings: Plain-text warnings (train and test disagree, the k-fold check fired).
+        notes: Plain-text notes (where the noise level comes from).
+    """
+
+    level: str
+    text: str
+    ratios: dict[str, float]
+    warnings: tuple[str, ...]
+    notes: tuple[str, ...]
+
+
+def noise_levels(summary: Mapping[str, Any]) -> dict[str, float]:
+    """``{group: sigma}`` [m or rad per coordinate] of the result's variance components."""
+    vc = summary.get("variance_components")
+    if not isinstance(vc, Mapping):
+        return {}
+    out = {}
+    for g, s in zip(vc.get("groups") or [], vc.get("sigma") or [], strict=False):
+        if s is not None and math.isfinite(float(s)) and float(s) > 0:
+            out[str(g)] = float(s)
+    return out
+
+
+def band(ratio: float) -> tuple[str, str]:
+    """(level, judgement) of a ratio (see :data:`BANDS`)."""
+    for upper, level, words in BANDS:
+        if ratio <= upper:
+            return level, words
+    return BANDS[-1][1], BANDS[-1][2]  # pragma: no cover - the last band is unbounded
+
+
+def _log_orientation(summary: Mapping[str, Any]) -> bool:
+    return "rx" in list(summary.get("weight_components") or [])
+
+
+def _held_out(summary: Mapping[str, Any], kfold: Mapping[str, Any] | None) -> tuple[dict, str]:
+    test = summary.get("test")
+    if isinstance(test, Mapping) and test:
+        return dict(test), "held-out"
+    if isinstance(kfold, Mapping) and kfold.get("position_rms") is not None:
+        return {
+            "position_rms": kfold.get("position_rms"),
+            "orientation_rms": kfold.get("orientation_rms"),
+        }, f"{kfold.get('k')}-fold held-out"
+    return {}, ""
+
+
+def judge(
+    summary: Mapping[str, Any],
+    *,
+    kfold: Mapping[str, Any] | None = None,
+    n_equations: int | None = None,
+    n_parameters: int | None = None,
+) -> Verdict:
+    """The verdict of a result dictionary (``CalibrationResult.to_dict()`` or RESULT.json).
+
+    Args:
+        summary: The result's dictionary.
+        kfold: The ``kfold`` part of RESULT.json (``calibrate --kfold``), if any.
+        n_equations: Training residual equations E (default from the variance components).
+        n_parameters: Estimated parameters n (default: the table's estimated rows).
+
+    Returns:
+        A :class:`Verdict`.
+    """
+    ok = summary.get("success")
+    message = " ".join(str(summary.get("message") or "").split())
+    head = "Converged." if ok else ("Not converged: " + message if ok is not None else "")
+    noise = noise_levels(summary)
+    held, which = _held_out(summary, kfold)
+    ratios: dict[str, float] = {}
+    parts: list[str] = []
+    sigma_parts: list[str] = []
+    pos, sp = held.get("position_rms"), noise.get("position")
+    if pos is not None and sp is not None:
+        ratios["position"] = float(pos) / (_POINT_RMS * sp)
+        parts.append(
+            f"{which.capitalize()} position RMS {significant(pos, scale=1e3)} mm = "
+            f"{ratios['position']:.2f} × the noise level"
+        )
+        sigma_parts.append(f"{significant(sp, scale=1e3)} mm")
+    ori, so = held.get("orientation_rms"), noise.get("orientation")
+    if ori is not None and so is not None and _log_orientation(summary):
+        ratios["orientation"] = float(ori) / (_POINT_RMS * so)
+        parts.append(
+            f"rotation RMS {significant(math.degrees(float(ori)))} deg = "
+            f"{ratios['orientation']:.2f} ×"
+        )
+        sigma_parts.append(f"{significant(math.degrees(so))} deg")
+    cons = (held.get("metrics") or {}).get("consistency")
+    sf = noise.get("fixed_point")
+    if cons is not None and sf is not None:
+        ratios["fixed_point"] = float(cons) / (_POINT_MEAN * sf)
+        parts.append(
+            f"{which.capitalize()} fixed-point consistency {significant(cons, scale=1e3)} mm = "
+            f"{ratios['fixed_point']:.2f} × the noise level"
+        )
+        sigma_parts.append(f"fixed points {significant(sf, scale=1e3)} mm")
+    notes: list[str] = []
+    if ratios:
+        level, words = band(max(ratios.values()))
+        text = f"{head} {'; '.join(parts)} (σ {', '.join(sigma_parts)} per coordinate): {words}."
+        notes.append(
+            "σ is the noise level the fit estimated from its training residuals; compare it "
+            "with your sensor's specification: a model error that looks like noise counts as "
+            "noise here."
+        )
+    elif not held:
+        level = "unknown"
+        text = (
+            f"{head} No held-out data: training errors always look better than new "
+            "configurations will; hold some configurations out (--test or --test-fraction, "
+            "or --kfold) to judge the model against the sensor's noise."
+        )
+    else:
+        level = "unknown"
+        text = (
+            f"{head} No noise level was estimated (weights='unit'): the held-out errors are below."
+        )
+    if ok is False:
+        level = "failed"
+    warnings = _disagreement(summary, held, which, n_equations, n_parameters)
+    warnings += _kfold_warning(kfold)
+    return Verdict(level, " ".join(text.split()), ratios, tuple(warnings), tuple(notes))
+
+
+def _disagreement(
+    summary: Mapping[str, Any],
+    held: Mapping[str, Any],
+    which: str,
+    E: int | None,
+    n: int | None,
+) -> list[str]:
+    train = summary.get("train") if isinstance(summary.get("train"), Mapping) else {}
+    tr, te = (train or {}).get("position_rms"), held.get("position_rms")
+    if tr is None or te is None or float(tr) <= 0 or which != "held-out":
+        return []
+    if n is None:
+        n = sum(1 for p in summary.get("parameters") or [] if p.get("estimated"))
+    if E is None:
+        vc = summary.get("variance_components")
+        rows = list((vc or {}).get("n_rows") or []) if isinstance(vc, Mapping) else []
+        E = int(sum(rows)) if rows else 3 * int((train or {}).get("n_samples") or 0)
+    if E <= n:
+        return []
+    expected = math.sqrt((E + n) / (E - n))
+    r = float(te) / float(tr) / expected
+    shown = (
+        f"held-out {significant(te, scale=1e3)} mm against training {significant(tr, scale=1e3)} "
+        f"mm RMS, where fitting {n} parameters to {E} equations explains a factor {expected:.3f}"
+    )
+    if r > DISAGREE:
+        return [
+            f"Train and test disagree: the held-out configurations are predicted {r:.2g} times "
+            f"worse than the training ones ({shown}): overfitting (see the standard deviations), "
+            "held-out configurations outside the training workspace, or the robot or sensor "
+            "changed between the two sets."
+        ]
+    if r < 1.0 / DISAGREE:
+        return [
+            f"Train and test disagree: the held-out configurations are predicted {1 / r:.2g} "
+            f"times better than the training ones ({shown}): the training data may hold bad "
+            "rows (see the outliers)."
+        ]
+    return []
+
+
+def _kfold_warning(kfold: Mapping[str, Any] | None) -> list[str]:
+    if not isinstance(kfold, Mapping):
+        return []
+    ref = kfold.get("reference")
+    cal = kfold.get("position_rms")
+    if not isinstance(ref, Mapping) or cal is None or ref.get("position_rms") is None:
+        return []
+    nom = float(ref["position_rms"])
+    if float(cal) <= nom:
+        return []
+    return [
+        f"The k-fold check fired: in {kfold.get('k')}-fold cross-validation the calibrated "
+        f"model predicts held-out configurations worse than the nominal one "
+        f"({significant(cal, scale=1e3)} mm vs {significant(nom, scale=1e3)} mm RMS, "
+        f"{ref.get('estimated', 'frame and markers fitted')} for the nominal): see the likely "
+        "causes calibrate printed."
+    ]
