@@ -511,7 +511,9 @@ def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None
     None when every requested parameter is identifiable on its own.
     """
     base = getattr(result, "base", None)
-    K = getattr(base, "K", None)
+    K = getattr(base, "K_display", None)  # without a fitted geometry's small cross-terms
+    if K is None:
+        K = getattr(base, "K", None)
     if K is None:
         return None
     K = np.asarray(K, dtype=float)
