@@ -104,7 +104,7 @@ tr.held td { color: #888; } tr.added td { color: #555; font-style: italic; }
 .verdict.unknown { background: #eef2f7; border-left: 6px solid #6b7c93; }
 ul.warnings { margin: 4px 0; padding-left: 20px; color: #9a3412; }
 .first { display: flex; gap: 24px; flex-wrap: wrap; align-items: flex-start; }
-.first > section { flex: 1 1 520px; }
+.first > section { flex: 1 1 420px; } .first > section#errors { flex: 0 1 auto; }
 ul.held { margin: 4px 0; padding-left: 18px; } ul.held li { margin-bottom: 3px; }
 p.note { font-size: 12px; color: #555; margin: 2px 0 4px; }
 code { font-size: 12px; background: #f4f4f4; padding: 0 2px; }
@@ -151,21 +151,26 @@ def _errors_html(summary: Mapping[str, Any], before: Mapping[str, Any]) -> str:
             for k in sets
         )  # fmt: skip
     ]
-    header = ["set"]
-    for _, label, _, unit in used:
-        header += [f"{label} before [{unit}]", f"{label} after [{unit}]"]
+    top = '<th rowspan="2">set (configurations)</th>' + "".join(
+        f'<th colspan="2">{label} [{unit}]</th>' for _, label, _, unit in used
+    )
+    sub = "<th>before</th><th>after</th>" * len(used)
     rows = []
     for k in sets:
         after, b = summary.get(k) or {}, before.get(k) or {}
         n = after.get("n_samples") if isinstance(after, Mapping) else None
-        row = [f"{k} ({n} configurations)" if n is not None else k]
+        row = [f"{k} ({n})" if n is not None else k]
         for key, _, scale, _ in used:
             row += [
                 significant(get(b, key), scale=scale),
                 significant(get(after, key), scale=scale),
             ]
-        rows.append(row)
-    return _table(header, rows, "errors")
+        rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>")
+    return (
+        f'<table class="errors"><thead><tr>{top}</tr><tr>{sub}</tr></thead><tbody>\n'
+        + "\n".join(rows)
+        + "\n</tbody></table>"
+    )
 
 
 def _urdf_html(changes: Sequence[Any], markers: Sequence[Any]) -> str:

@@ -57,7 +57,9 @@ class ParameterView:
         bounds (display units, None when unbounded). at_bound: ``-1`` / ``0`` / ``+1``.
         stands_for: the base-parameter expression an estimated, not separately identifiable
         parameter stands for (``frame_z + d1``), else None. structural: not estimated, not
-        requested, and unchanged (a row that is always zero).
+        requested, and unchanged (a row that is always zero). kind: the block's kind
+        (``dh``, ``base``, ``tool``, ``frame``, ``marker``, ``marker_rot``, ``point``,
+        ``plane``); points and planes are nuisance parameters (where the sockets are).
     """
 
     name: str
@@ -74,6 +76,7 @@ class ParameterView:
     at_bound: int
     stands_for: str | None
     structural: bool
+    kind: str = ""
 
     @property
     def change(self) -> float:
@@ -107,12 +110,15 @@ def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterVi
     if problem is not None:
         requested |= set(getattr(problem, "estimated_names", ()) or ())
     stands = _stands_for(summary)
+    kinds = list(getattr(problem, "parameter_kinds", ()) or ())
+    if len(kinds) != len(names):
+        kinds = [n.split(":")[0] if n.startswith(("point:", "plane:")) else "" for n in names]
     active = getattr(result, "active_mask", None)
     active_by_name: dict[str, int] = {}
     if active is not None and len(active) == len(getattr(result, "parameter_names", ())):
         active_by_name = {n: int(a) for n, a in zip(result.parameter_names, active, strict=True)}
     out = []
-    for p, unit in zip(rows, units, strict=True):
+    for p, unit, kind in zip(rows, units, kinds, strict=True):
         scale, label = display_unit(unit)
         name = str(p.get("name"))
         ini, fin = float(p.get("initial") or 0.0), float(p.get("final") or 0.0)
@@ -140,6 +146,7 @@ def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterVi
                 at_bound=at,
                 stands_for=stands.get(name) if est and not p.get("identifiable") else None,
                 structural=not est and name not in requested and abs(fin - ini) <= CHANGE_TOL,
+                kind=str(kind),
             )
         )
     return out
@@ -230,8 +237,11 @@ def held_in_words(summary: Mapping[str, Any]) -> list[str]:
             f"{_names(rest)} held at nominal: no effect on these measurements (or none the "
             "other parameters cannot make)."
         )
+    reasons: dict[str, list[str]] = {}
     for n, why in gauge.items():
-        out.append(f"{_names([n])} held by the set-up: {why}.")
+        reasons.setdefault(str(why), []).append(n)
+    for why, names in reasons.items():
+        out.append(f"{_names(names)} held by the set-up: {why}.")
     bounded = list(summary.get("at_default_bounds") or [])
     if bounded:
         out.append(
@@ -330,6 +340,31 @@ def configuration_errors(res: FloatArray, names: Sequence[str]) -> dict[str, Flo
     if len(rot) == 3:
         out["orientation"] = np.linalg.norm(res[:, rot], axis=1)  # small-angle: the angle
     return out
+
+
+def fixed_point_errors(result: Any, data: Any) -> FloatArray | None:
+    """Per configuration of fixed-point ``data``: the distance [m] from its socket's point.
+
+    The socket's point of a held-out placement is the mean of its predictions. None without
+    fixed points.
+    """
+    problem = getattr(result, "problem", None)
+    if data is None or problem is None or getattr(result, "state", None) is None:
+        return None
+    try:
+        from kalibrot_pin.results import evaluation_setup
+
+        p, s, obs = evaluation_setup(problem, result.state, data)
+        by_model = p.residuals_by_model(s, obs)
+        parts = [
+            np.linalg.norm(np.asarray(by_model[m.name], dtype=float), axis=1)
+            for m in p.measurements
+            if getattr(m, "kind", "") == "fixed_point" and m.name in by_model
+        ]
+    except Exception as err:  # a result of another layout: leave the figure out
+        logger.warning("fixed-point errors not available for the report: %s", err)
+        return None
+    return np.concatenate(parts) if parts else None
 
 
 # ----------------------------------------------------------------------------- observability

@@ -209,22 +209,31 @@ def _disagreement(
     n: int | None,
 ) -> list[str]:
     train = summary.get("train") if isinstance(summary.get("train"), Mapping) else {}
-    tr, te = (train or {}).get("position_rms"), held.get("position_rms")
-    if tr is None or te is None or float(tr) <= 0 or which != "held-out":
+    train = train or {}
+    if which != "held-out":
+        return []
+    tr, te = train.get("position_rms"), held.get("position_rms")
+    what = "RMS"
+    if tr is None or te is None:  # fixed points: their consistency
+        tr = (train.get("metrics") or {}).get("consistency")
+        te = (held.get("metrics") or {}).get("consistency")
+        what = "consistency"
+    if tr is None or te is None or float(tr) <= 0:
         return []
     if n is None:
         n = sum(1 for p in summary.get("parameters") or [] if p.get("estimated"))
     if E is None:
         vc = summary.get("variance_components")
         rows = list((vc or {}).get("n_rows") or []) if isinstance(vc, Mapping) else []
-        E = int(sum(rows)) if rows else 3 * int((train or {}).get("n_samples") or 0)
+        E = int(sum(rows)) if rows else 3 * int(train.get("n_samples") or 0)
     if E <= n:
         return []
     expected = math.sqrt((E + n) / (E - n))
     r = float(te) / float(tr) / expected
     shown = (
         f"held-out {significant(te, scale=1e3)} mm against training {significant(tr, scale=1e3)} "
-        f"mm RMS, where fitting {n} parameters to {E} equations explains a factor {expected:.3f}"
+        f"mm {what}, where fitting {n} parameters to {E} equations explains a factor "
+        f"{expected:.3f}"
     )
     if r > DISAGREE:
         return [

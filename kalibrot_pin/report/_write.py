@@ -24,6 +24,7 @@ from kalibrot_pin.report._inputs import (
     configuration_errors,
     error_stats,
     errors_before,
+    fixed_point_errors,
     held_in_words,
     parameter_views,
     residual_pair,
@@ -41,7 +42,7 @@ slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vecto
 
 CAPTIONS: dict[str, str] = {
     "parameters": "Change of each estimated parameter from its nominal value (lengths in mm, "
-    "angles in degrees); whiskers ±2σ: a bar whose whiskers cross zero did not change "
+    "angles in degrees; the sockets' and planes' positions are in the table); whiskers ±2σ: a bar whose whiskers cross zero did not change "
     "significantly; a red triangle marks a bound that stopped the parameter.",
     "parameter_errors": "Estimate minus the true value (simulated data), whiskers ±2σ: about "
     "95 % of the whiskers should cross zero.",
@@ -342,7 +343,7 @@ def _write_files(
     progress("figures")
     t0 = time.perf_counter()
     figures, captions = _figures(
-        out, summary, result, params, res, sv, true_parameters, verdict, formats
+        out, summary, result, params, res, sv, true_parameters, test, formats
     )
     timings["figures"] = time.perf_counter() - t0
 
@@ -416,7 +417,7 @@ def _figures(
     res: _Residuals,
     sv: SingularValues | None,
     truth: Mapping[str, float] | None,
-    verdict: Any,
+    test: Any,
     formats: tuple[str, ...],
 ) -> tuple[dict[str, list[Path]], dict[str, str]]:
     """Each figure built and saved once (in ``formats``), with its caption, in page order."""
@@ -429,7 +430,7 @@ def _figures(
         figures[name] = plots.save_figure(fig, out / name, formats=formats, dpi=100, force=False)
         captions[name] = CAPTIONS[name]
 
-    est = [p for p in params if p.estimated]
+    est = [p for p in params if p.estimated and p.kind not in ("point", "plane")]
     groups = _short_groups(result, params)
     for name, shown, values, title, ylabel in (
         ("parameters", est, [p.change for p in est], "Change of each estimated parameter",
@@ -459,14 +460,17 @@ def _figures(
             ylabel=ylabel,
         )
         save(name, fig)
-    key = "test" if "test" in res.pairs else None
     noise = noise_levels(summary)
-    if key is not None:
-        errs = configuration_errors(res.pairs[key][1], res.components)
-        if errs:
-            save(
-                "configuration_errors", _configuration_figure(errs, noise, res.components, summary)
-            )
+    errs: dict[str, FloatArray] = {}
+    if "test" in res.pairs:
+        errs = configuration_errors(res.pairs["test"][1], res.components)
+    elif test is not None:
+        fp = fixed_point_errors(result, test)
+        if fp is not None and fp.size:
+            errs = {"fixed_point": fp}
+    if errs:
+        fig = _configuration_figure(errs, noise, res.components, summary)
+        save("configuration_errors", fig)
     units = _component_units(res.components, summary)
     for k in ("train", "test"):
         if k in res.pairs:
@@ -552,7 +556,7 @@ def _configuration_figure(
 ) -> Any:
     from kalibrot_pin import plots
 
-    keys = [k for k in ("position", "orientation") if k in errs]
+    keys = [k for k in ("position", "orientation", "fixed_point") if k in errs]
     if "orientation" in keys and "rx" not in list(summary.get("weight_components") or []):
         keys.remove("orientation")  # quaternion residuals: no angle per configuration
     fig = _sheet(6.0, 2.3 * len(keys) + 0.45, top=0.35, bottom=0.45, hspace=0.35)
@@ -565,10 +569,15 @@ def _configuration_figure(
                 ax=ax, title=None,
                 ylabel="position error" + (" (RMS over markers)" if k_markers > 1 else ""),
             )  # fmt: skip
-        else:
+        elif key == "orientation":
             plots.plot_configuration_errors(
                 errs[key], noise.get("orientation"), scale=180.0 / math.pi, unit="deg", dof=3,
                 ax=ax, title=None, ylabel="rotation error",
+            )  # fmt: skip
+        else:
+            plots.plot_configuration_errors(
+                errs[key], noise.get("fixed_point"), scale=1e3, unit="mm", dof=3, ax=ax,
+                title=None, ylabel="distance to socket",
             )  # fmt: skip
     fig.suptitle("Error per held-out configuration against the noise level")
     return fig
