@@ -79,6 +79,8 @@ def significant(value: Any, digits: int = 3, scale: float = 1.0) -> str:
         return "&ndash;"
     if isinstance(value, bool):
         return "yes" if value else "no"
+    if isinstance(value, int) and scale == 1.0:  # a count: as it is
+        return str(value)
     try:
         x = float(value) * scale
     except (TypeError, ValueError):
