@@ -180,6 +180,12 @@ def test_residuals_histograms_per_component_unit():
         f = units[k][0]
         edges = hb.get_data().edges
         assert edges[0] <= f * min(before[:, k].min(), after[:, k].min()) + 1e-12
+    held = rng.normal(0.0, 3e-4, (20, 4))
+    fig = plot_residuals(before, after, ["x", "y", "z", "rx"], units=units, held_out=held)
+    for k, ax in enumerate(fig.get_axes()):
+        (hh,) = [p for p in ax.patches if p.get_gid() == "held-out"]
+        assert hh.get_data().values.sum() == pytest.approx(40)  # scaled to the count of after
+        assert hh.get_data().edges[-1] >= units[k][0] * held[:, k].max() - 1e-12
     fig = plot_residuals(before[:, :3], after[:, :3], ["x", "y", "z"], scale=1e3, unit="mm")
     assert fig.get_axes()[0].get_xlabel() == "x [mm]"
     with pytest.raises(DatasetError, match="3 component names"):

@@ -20,8 +20,9 @@ import browser  # noqa: E402
 
 from kalibrot_pin.exceptions import OutputError, ProblemError  # noqa: E402
 from kalibrot_pin.model import DHModel  # noqa: E402
-from kalibrot_pin.report import CAPTIONS, judge, result_dict, write_report  # noqa: E402
+from kalibrot_pin.report import judge, result_dict, write_report  # noqa: E402
 from kalibrot_pin.report._numbers import significant, unit_of, with_std  # noqa: E402
+from kalibrot_pin.report._write import CAPTIONS  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -232,8 +233,8 @@ def test_report_files_and_tables(calibrated, report):
     out = files.index.parent
     text = files.index.read_text()
     expected = {
-        "parameters", "parameter_errors", "configuration_errors", "residuals_train",
-        "residuals_test", "convergence", "singular_values", "identification",
+        "parameters", "parameter_errors", "configuration_errors", "residuals", "convergence",
+        "singular_values", "identification",
     }  # fmt: skip
     assert set(files.figures) == expected
     for name in expected:
@@ -316,7 +317,7 @@ def test_report_with_explicit_residuals_and_scene_robots(calibrated, tmp_path):
         nominal_scene=nominal,
         calibrated_scene=result.model,
     )
-    assert "residuals_train" in files.figures and files.scene is not None
+    assert "residuals" in files.figures and files.scene is not None
     row = _cells(files.index.read_text(), "errors")[2]
     rms = lambda r: np.sqrt(np.mean(np.sum(r**2, axis=1))) * 1e3  # noqa: E731
     assert float(row[1]) == pytest.approx(rms(before), rel=5e-3)

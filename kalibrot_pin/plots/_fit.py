@@ -187,6 +187,7 @@ def plot_residuals(
     scale: float = 1.0,
     unit: str = "m",
     units: Sequence[tuple[float, str]] | None = None,
+    held_out: ArrayLike | None = None,
     bins: int = 30,
     fig: Any = None,
     title: str | None = "Residuals before and after calibration",
@@ -201,18 +202,24 @@ def plot_residuals(
         unit: Unit label of the scaled values.
         units: Per component ``(scale, unit)`` (c entries, e.g. ``(1e3, "mm")`` for ``x``
             and ``(57.3, "deg")`` for ``rx``), instead of ``scale`` and ``unit``.
+        held_out: Optional residuals of the calibrated model on held-out data, shape
+            (M'', c): a third histogram (blue outline, gid ``"held-out"``), scaled to the
+            count of ``after`` so that the two shapes compare.
         bins: Number of histogram bins.
         fig: A matplotlib Figure to draw on (default: a new one).
         title: Figure title.
 
     Returns:
-        The Figure: c panels, each with two step histograms over the same bins (``before``
-        in grey, gid ``"before"``; ``after`` in orange, gid ``"after"``).
+        The Figure: c panels, each with step histograms over the same bins (``before``
+        in grey, gid ``"before"``; ``after`` in orange, gid ``"after"``; ``held_out``).
     """
     b = np.asarray(before, dtype=float)
     a = np.asarray(after, dtype=float)
+    h = None if held_out is None else np.asarray(held_out, dtype=float)
     names = [str(s) for s in component_names]
-    for arr, label in ((b, "before"), (a, "after")):
+    for arr, label in ((b, "before"), (a, "after"), (h, "held_out")):
+        if arr is None:
+            continue
         if arr.ndim == 1:
             raise DatasetError(f"`{label}` must have shape (M, {len(names)}), got {arr.shape}")
         if arr.ndim != 2 or arr.shape[1] != len(names):
@@ -235,13 +242,19 @@ def plot_residuals(
         ax = fig.add_subplot(gs[k // ncols, k % ncols])
         f, u = per[k]
         vb, va = f * b[:, k], f * a[:, k]
-        both = np.concatenate([vb, va])
+        both = np.concatenate([vb, va] + ([] if h is None else [f * h[:, k]]))
         both = both[np.isfinite(both)]
         edges = np.histogram_bin_edges(both if both.size else [0.0, 1.0], bins=bins)
         hb, _ = np.histogram(vb[np.isfinite(vb)], bins=edges)
         ha, _ = np.histogram(va[np.isfinite(va)], bins=edges)
         ax.stairs(hb, edges, color="0.5", fill=True, alpha=0.5, label="before", gid="before")
         ax.stairs(ha, edges, color="tab:orange", linewidth=1.5, label="after", gid="after")
+        if h is not None:
+            vh = f * h[:, k]
+            hh, _ = np.histogram(vh[np.isfinite(vh)], bins=edges)
+            ratio = a.shape[0] / max(h.shape[0], 1)
+            ax.stairs(hh * ratio, edges, color="tab:blue", linewidth=1.0, linestyle="--",
+                      label="held-out, after", gid="held-out")  # fmt: skip
         ax.set_xlabel(f"{name} [{u}]")
         ax.set_ylabel("count")
         if k == 0:

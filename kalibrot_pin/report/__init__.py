@@ -11,7 +11,7 @@
     parameters.png          change of each estimated parameter (mm, deg) with +-2 sigma
     parameter_errors.png    estimate minus the true value (when the true values are known)
     configuration_errors.png  error per held-out configuration against the noise level
-    residuals_train.png (and residuals_test) residual histograms before / after, per unit
+    residuals.png           residual histograms before / after (and held-out), per unit
     convergence.png         cost per iteration (log)
     singular_values.png     what the data can see: singular values as bars
     identification.png      identification matrix (when some parameters were held)
@@ -27,14 +27,12 @@ from __future__ import annotations
 
 from kalibrot_pin.report._inputs import result_dict
 from kalibrot_pin.report._verdict import AT_NOISE, CLOSE_TO_NOISE, DISAGREE, Verdict, judge
-from kalibrot_pin.report._write import CAPTIONS, FIGURE_FORMATS, ReportFiles, write_report
+from kalibrot_pin.report._write import ReportFiles, write_report
 
 __all__ = [
     "AT_NOISE",
-    "CAPTIONS",
     "CLOSE_TO_NOISE",
     "DISAGREE",
-    "FIGURE_FORMATS",
     "ReportFiles",
     "Verdict",
     "judge",

@@ -49,10 +49,9 @@ CAPTIONS: dict[str, str] = {
     "configuration_errors": "Each dot is one held-out configuration; with a model as good as "
     "the sensor about 95 % of them lie below the dashed line (from the noise level σ the fit "
     "estimated); red dots are configurations worth a look.",
-    "residuals_train": "Residual of each measured component on the training set, before "
-    "(grey) and after (orange) calibration: after, narrow and centred on zero.",
-    "residuals_test": "The same on the held-out set: a wider orange histogram than on the "
-    "training set means the model does not carry over to new configurations.",
+    "residuals": "Residual of each measured component before (grey) and after (orange) "
+    "calibration on the training set, and after on the held-out set (blue, dashed, scaled to "
+    "the same count): after, narrow and centred on zero, the same on both sets.",
     "convergence": "Cost per iteration (log scale): a steep drop, then flat, means the "
     "solver converged.",
     "singular_values": "What the data can see: one bar per direction in parameter space "
@@ -472,17 +471,18 @@ def _figures(
         fig = _configuration_figure(errs, noise, res.components, summary)
         save("configuration_errors", fig)
     units = _component_units(res.components, summary)
-    for k in ("train", "test"):
-        if k in res.pairs:
-            b, a = res.pairs[k]
-            label = "training" if k == "train" else "held-out"
-            c = len(res.components)
-            rows = int(np.ceil(c / min(c, 3)))
-            fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
-                         top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
-            fig = plots.plot_residuals(b, a, res.components, units=units, bins=25, fig=fig,
-                                       title=f"Residuals on the {label} set")  # fmt: skip
-            save(f"residuals_{k}", fig)
+    pair = res.pairs.get("train") or res.pairs.get("test")
+    if pair is not None:
+        b, a = pair
+        held = res.pairs["test"][1] if "train" in res.pairs and "test" in res.pairs else None
+        c = len(res.components)
+        rows = int(np.ceil(c / min(c, 3)))
+        fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
+                     top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
+        label = "training" if "train" in res.pairs else "held-out"
+        fig = plots.plot_residuals(b, a, res.components, units=units, held_out=held, bins=25,
+                                   fig=fig, title=f"Residuals ({label} set before / after)")  # fmt: skip
+        save("residuals", fig)
     history = list(summary.get("history") or [])
     costs = [summary.get("initial_cost")] + [h.get("cost") for h in history]
     costs_arr = np.array([np.nan if c is None else float(c) for c in costs])
