@@ -6,8 +6,9 @@ Two measurements, best of ``--repeat`` each:
   300 training and 100 held-out configurations of one marker seen by a tracker). The solve is
   ``calibrate()`` in the same process (warm); the report is what the CLI does for
   ``--report``: the robots with their meshes (``urdf_scene_robots``) and ``write_report``
-  (figures, tables, the 3-D scene). Reports both times, ``report / solve`` and the
-  report's own split (``ReportFiles.timings``).
+  (figures, tables, the 3-D scene). Reports both times (wall and CPU: the CPU ratio moves
+  less with the machine's load), ``report / solve`` and the report's own split
+  (``ReportFiles.timings``).
 * ``cli`` (``--cli``): the same data through ``kalibrot-pin calibrate`` in a fresh process,
   with and without ``--report``: what a user waits for. Reports both wall times and
   ``(with - without) / without``, the report's cost as a ratio to the run without it.
@@ -81,24 +82,29 @@ def bench_demo(repeat: int, tmp: Path) -> dict[str, object]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         calibrate(chain.model, train, test=test)  # warm-up: imports
-        solve = report = np.inf
+        solve = report = solve_cpu = report_cpu = np.inf
         split: dict[str, float] = {}
         for i in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             result = calibrate(chain.model, train, test=test)
             solve = min(solve, time.perf_counter() - t0)
-            t0 = time.perf_counter()
+            solve_cpu = min(solve_cpu, time.process_time() - c0)
+            t0, c0 = time.perf_counter(), time.process_time()
             nominal, calibrated = urdf_scene_robots(chain, result.model)
             extra = {"chain": chain} if takes_chain else {}
             files = write_report(tmp / f"demo{i}", result, train, test, nominal_scene=nominal,
                                  calibrated_scene=calibrated, **extra)  # fmt: skip
             dt = time.perf_counter() - t0
+            report_cpu = min(report_cpu, time.process_time() - c0)
             if dt < report:
                 report, split = dt, dict(files.timings)
     return {
         "solve_s": solve,
         "report_s": report,
         "report_over_solve": report / solve,
+        "solve_cpu_s": solve_cpu,
+        "report_cpu_s": report_cpu,
+        "report_over_solve_cpu": report_cpu / solve_cpu,
         "report_timings_s": split,
     }
 

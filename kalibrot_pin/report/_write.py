@@ -272,14 +272,15 @@ def _markers(
 
     markers = list(getattr(result, "markers", ()) or ())
     by_name = {p.name: p for p in params}
-    out = []
+    out: list[tuple[str, str, Sequence[float], Sequence[float] | None]] = []
     for k, T in enumerate(markers):
         xyz = np.asarray(T, dtype=float)[:3, 3] * 1e3
-        rows = [by_name.get(f"marker{k + 1}_{a}") for a in "xyz"]
-        std = None
-        if all(r is not None and r.std is not None for r in rows):
-            std = [float(r.std) for r in rows]  # type: ignore[union-attr]
-        out.append((f"{MARKER_LINK_PREFIX}{k + 1}", str(chain.tip_link), xyz, std))
+        stds = [getattr(by_name.get(f"marker{k + 1}_{a}"), "std", None) for a in "xyz"]
+        std = [float(v) for v in stds if v is not None]
+        out.append(
+            (f"{MARKER_LINK_PREFIX}{k + 1}", str(chain.tip_link), [float(v) for v in xyz],
+             std if len(std) == 3 else None)
+        )  # fmt: skip
     return out
 
 
@@ -495,13 +496,13 @@ def _figures(
         save("singular_values", plots.plot_singular_values(sv.values, sv.threshold, ax=ax))
     sub = _combinations(result)
     if sub is not None:
-        K, rows, cols = sub
-        bottom, left = _name_margin(cols), _name_margin(rows)
-        w, h = 0.28 * len(cols), 0.28 * len(rows)
+        K, row_names, col_names = sub
+        bottom, left = _name_margin(col_names), _name_margin(row_names)
+        w, h = 0.28 * len(col_names), 0.28 * len(row_names)
         ax = _sheet(max(w + left + 0.3, 3.5), h + bottom + 0.45, left=left, bottom=bottom,
                     right=0.3, top=0.45).add_subplot()  # fmt: skip
         ax = plots.plot_identification_matrix(
-            K, cols, row_names=rows, ax=ax, title="Combinations the data see"
+            K, col_names, row_names=row_names, ax=ax, title="Combinations the data see"
         )
         save("identification", ax)
     return figures, captions
@@ -526,10 +527,12 @@ def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None
     if K.shape != (len(names), len(names)) or independent.all():
         return None
     dep = ~independent
-    rows = [i for i in np.flatnonzero(independent) if np.any(np.abs(K[i, dep]) > 1e-8)]
-    if not rows:
+    rows = np.array(
+        [i for i in np.flatnonzero(independent) if np.any(np.abs(K[i, dep]) > 1e-8)], dtype=int
+    )
+    if not rows.size:
         return None
-    cols = sorted({int(j) for i in rows for j in np.flatnonzero(np.abs(K[i]) > 1e-8)})
+    cols = np.array(sorted({int(j) for i in rows for j in np.flatnonzero(np.abs(K[i]) > 1e-8)}))
     return K[np.ix_(rows, cols)], [names[i] for i in rows], [names[j] for j in cols]
 
 

@@ -49,7 +49,7 @@ FloatArray = NDArray[np.float64]
 UNCHANGED_TOL = 1e-12
 """An origin whose matrix entries all move by less than this [m, or rotation entries] is
 unchanged (the calibrated URDF writes every float exactly)."""
-FD_STEP = 1e-6
+ORIGIN_FD_STEP = 1e-6
 """Central-difference step [m or rad] of the parameters -> origins map (for the std)."""
 _REVOLUTE = ("revolute", "continuous")
 
@@ -279,7 +279,7 @@ def calibration_origin_changes(
 
     The calibrated origins are those :func:`~kalibrot_pin.urdf.calibrated_urdf_text`
     writes. With a covariance, each number's 1-sigma standard deviation comes from
-    ``J C J^T``, ``J`` the central-difference derivative (step :data:`FD_STEP`) of the
+    ``J C J^T``, ``J`` the central-difference derivative (step :data:`ORIGIN_FD_STEP`) of the
     origins with respect to the covariance's parameters.
 
     Args:
@@ -340,9 +340,9 @@ def _feature_std(
     cols = [i for i, n in enumerate(names) if n in movers]
     J = np.zeros((*base.shape, len(cols)))
     for c, i in enumerate(cols):
-        plus = _origin_features(chain, _perturbed(model, names[i], FD_STEP), joints)
-        minus = _origin_features(chain, _perturbed(model, names[i], -FD_STEP), joints)
-        J[:, :, c] = (plus - minus) / (2.0 * FD_STEP)
+        plus = _origin_features(chain, _perturbed(model, names[i], ORIGIN_FD_STEP), joints)
+        minus = _origin_features(chain, _perturbed(model, names[i], -ORIGIN_FD_STEP), joints)
+        J[:, :, c] = (plus - minus) / (2.0 * ORIGIN_FD_STEP)
     Cs = C[np.ix_(cols, cols)]
     out = np.zeros((base.shape[0], 5))
     for k in range(base.shape[0]):
@@ -439,7 +439,7 @@ def format_origin_changes(changes: Sequence[OriginChange], *, decimals: int = 3)
 
 
 __all__ = [
-    "FD_STEP",
+    "ORIGIN_FD_STEP",
     "UNCHANGED_TOL",
     "OriginChange",
     "calibration_origin_changes",
