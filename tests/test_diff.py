@@ -233,3 +233,9 @@ def test_cli_diff_bad_input(argv, phrase, tmp_path, monkeypatch, capsys):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("kalibrot-pin: error: ") and phrase in err[0]
+
+
+def test_cli_diff_help(capsys):
+    assert cli.main(["diff", "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("usage: kalibrot-pin diff") and "--tip LINK" in out
