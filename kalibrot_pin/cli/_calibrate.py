@@ -19,6 +19,7 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
+    _check_rigid,
     _ints,
     _load_robot,
     _read_data,
@@ -76,9 +77,23 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         metavar="DIR",
         help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
     )
-    cal.add_argument("--data", type=Path, metavar="TRAIN.csv", help="training measurements")
+    cal.add_argument(
+        "--data",
+        type=Path,
+        nargs="+",
+        metavar="TRAIN.csv",
+        help="training measurements; several files are pooled (the same columns; rows named "
+        "FILE:LINE), or see --sensor-per-file",
+    )
     tg = cal.add_mutually_exclusive_group()
-    tg.add_argument("--test", type=Path, metavar="TEST.csv", help="held-out measurements")
+    tg.add_argument(
+        "--test",
+        type=Path,
+        nargs="+",
+        metavar="TEST.csv",
+        help="held-out measurements (several files: as --data; with --sensor-per-file one "
+        "per --data file, in the same order)",
+    )
     tg.add_argument(
         "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
@@ -161,7 +176,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     cal.add_argument(
         "--exclude-rows",
         metavar="LINES",
-        help="leave out these CSV line numbers (as reported in the result's outliers)",
+        help="leave out these CSV line numbers (as reported in the result's outliers); with "
+        "several --data files FILE:LINE, e.g. B.csv:17",
     )
     cal.add_argument(
         "--kfold",
@@ -170,6 +186,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="also report K-fold cross-validated (held-out) errors",
     )
     cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    cal.add_argument(
+        "--sensor-per-file",
+        action="store_true",
+        help="each --data file has its own sensor frame (e.g. a tracker moved between "
+        "sessions), named after the file (frame_<stem>_x, ...)",
+    )
     cal.add_argument(
         "--estimate",
         metavar="NAMES",
@@ -278,9 +300,10 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     args.orientation = args.orientation or "log"
     args.measurement_frame = args.measurement_frame or "estimate"
     args.markers = args.markers or "estimate"
+    sensors = _sensor_labels(args)
     robot = _load_robot(args)
     inputs = list(robot.inputs)
-    inputs += [p.resolve() for p in (args.data, args.test) if p is not None]
+    inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
     inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
     _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
     if ds is not None:
@@ -290,10 +313,10 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
         data = _read_sockets(args.sockets, robot, args, "--sockets")
         test = None
     else:
-        data = _read_data(args.data, robot, args, "--data")
+        data = _with_distances(_read_data(args.data, robot, args, "--data", sensors=sensors), args)
         test = None
     if args.test is not None:
-        test = _read_data(args.test, robot, args, "--test")
+        test = _with_distances(_read_data(args.test, robot, args, "--test", sensors=sensors), args)
     elif args.test_sockets is not None:
         test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
     elif test is None:
@@ -325,7 +348,13 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
         return _REJECTED[result.status]
     if not args.quiet:  # as soon as the solve ends, before the outputs are written
         print(result.summary(), flush=True)
+        if data.parts and result.outliers:
+            where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
+            print(f"  outlier rows by file: {where}", flush=True)
     payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
+    if payload is not None and data.parts:
+        for item in payload.get("outliers", []):
+            item["where"] = data.row_name(item["row"])  # the file and its line
     cv = None
     if args.kfold is not None:
         with progress.step(f"{args.kfold}-fold cross-validation"):
@@ -412,6 +441,10 @@ def _kfold_line(cv: dict[str, Any]) -> str:
     ori = cv["orientation_rms"]
     line = f"  {cv['k']}-fold held-out: position RMS "
     line += "-" if pos is None else f"{pos * 1e3:.4g} mm"
+    if cv.get("consistency") is not None:
+        line += f", consistency {cv['consistency'] * 1e3:.4g} mm (by placement)"
+    if cv.get("distance_error") is not None:
+        line += f", distance error {cv['distance_error'] * 1e3:.4g} mm"
     if ori is not None:
         line += f", rotation RMS {math.degrees(ori):.4g} deg"
     ref = cv.get("reference")
@@ -420,28 +453,61 @@ def _kfold_line(cv: dict[str, Any]) -> str:
     return line
 
 
-def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
-    """Socket recordings (one folder per placement) with the --distance options."""
-    from kalibrot_pin.data import parse_distance, read_sockets
-    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+def _distances(args: argparse.Namespace) -> list[tuple[str, str, float]]:
+    """The --distance options, in metres."""
+    from kalibrot_pin.data import parse_distance
+    from kalibrot_pin.data.csv import LENGTH_UNITS
     from kalibrot_pin.exceptions import DatasetError
 
-    unit = LENGTH_UNITS[args.length_unit or "m"]
-    distances = []
-    for text in args.distance or []:
+    unit = LENGTH_UNITS[getattr(args, "length_unit", None) or "m"]
+    out = []
+    for text in getattr(args, "distance", None) or []:
         try:
             a, b, d = parse_distance(text)
         except DatasetError as err:
             raise ProblemError(f"--distance: {err}") from None
-        distances.append((a, b, d * unit))
-    return read_sockets(
-        folders,
-        robot.model.joint_names,
-        distances=distances,
-        length_scale=unit,
-        angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
-        prismatic=[t == "prismatic" for t in robot.model.joint_types],
-    )
+        out.append((a, b, d * unit))
+    return out
+
+
+def _with_distances(data: Any, args: argparse.Namespace) -> Any:
+    """A CSV's measurements with the --distance options between its fixed points."""
+    from kalibrot_pin.data import with_distances
+    from kalibrot_pin.exceptions import DatasetError
+
+    distances = _distances(args)
+    if not distances:
+        return data
+    try:
+        return with_distances(data, distances)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+
+
+def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+    """Socket recordings (one folder per placement) with the --distance options."""
+    from kalibrot_pin.data import read_sockets
+    from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+    from kalibrot_pin.exceptions import DatasetError
+
+    unit = LENGTH_UNITS[args.length_unit or "m"]
+    try:
+        distances = _distances(args)
+    except DatasetError as err:
+        raise ProblemError(f"--distance: {err}") from None
+    try:
+        return read_sockets(
+            folders,
+            robot.model.joint_names,
+            distances=distances,
+            length_scale=unit,
+            angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
+            prismatic=[t == "prismatic" for t in robot.model.joint_types],
+        )
+    except DatasetError as err:
+        if str(err).startswith("distance "):
+            raise ProblemError(f"--distance: {err}") from None
+        raise
 
 
 def _prior(text: str) -> tuple[float, float]:
@@ -458,16 +524,43 @@ def _prior(text: str) -> tuple[float, float]:
     return values[0], values[1]
 
 
+def _sensor_labels(args: argparse.Namespace) -> list[str] | None:
+    """--sensor-per-file: the sensor labels of the --data files (their stems), or None."""
+    if not args.sensor_per_file:
+        return None
+    if args.loaded_dataset is not None or not args.data or len(args.data) < 2:
+        raise ProblemError("--sensor-per-file needs several --data files (one sensor frame each)")
+    if args.measurement_frame == "identity":
+        raise ProblemError(
+            "--sensor-per-file estimates one sensor frame per file; it cannot be combined "
+            "with --measurement-frame identity"
+        )
+    stems = [p.stem for p in args.data]
+    for i, stem in enumerate(stems):
+        if stem in stems[:i]:
+            raise ProblemError(
+                f"--sensor-per-file: {args.data[stems.index(stem)]} and {args.data[i]} have the "
+                f"same name {stem!r}; the files name the sensors, so their names must differ"
+            )
+    if args.test is not None and len(args.test) != len(args.data):
+        raise ProblemError(
+            f"--sensor-per-file: {len(args.test)} --test file(s) for {len(args.data)} --data "
+            "files; expected one test file per data file, in the same order (the same sensor)"
+        )
+    return stems
+
+
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
     """--use-markers and --exclude-rows on a dataset's measurements."""
     from kalibrot_pin.data.datasets import exclude_rows, select_markers
 
-    use = _ints(getattr(args, "use_markers", None), "--use-markers")
-    if use is not None:
-        data = select_markers(data, use, f"--use-markers: {data.source}")
     rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
     if rows:
         data = exclude_rows(data, rows, f"--exclude-rows: {data.source}")
+    use = _ints(getattr(args, "use_markers", None), "--use-markers")
+    if use is not None:
+        _check_rigid(data, use, Path(str(data.source)))  # on every marker of the file
+        data = select_markers(data, use, f"--use-markers: {data.source}")
     return data
 
 
@@ -554,7 +647,7 @@ def _kfold(
         n
         for n, e in zip(
             problem.parameter_names,
-            est & layout.mask(roles=["sensor", "marker", "nuisance"]),
+            est & layout.mask(roles=["sensor", "marker"]),
             strict=True,
         )
         if e
@@ -588,8 +681,9 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     import numpy as np
 
     cal, k = out["position_rms"], out["k"]
-    rows = int(np.count_nonzero(result.problem.row_weights))
-    E, n, M = data.n_samples * rows, len(result.estimated_names), data.n_samples
+    problem = result.problem
+    E = int(problem.sample_dofs(problem.observations(data)).sum())
+    n, M = len(result.estimated_names), data.n_samples
     train = result.train_errors.position_rms
     known = (
         f"the calibrated model predicts held-out configurations worse than the nominal one "
@@ -597,7 +691,7 @@ def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what
     )
     if train is not None:
         known += f"; it fits its training data to {train * 1e3:.4g} mm"
-    known += f" with {n} parameters from {M} configurations x {rows} rows = {E} equations"
+    known += f" with {n} parameters from {M} configurations ({E} equations)"
     evidence = []
     gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
     if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
@@ -673,9 +767,11 @@ def _kfold_run(
     folds = []
     pos2 = ori2 = 0.0
     n_pos = n_ori = 0
+    cons, dists = [], []
+    groups = data.placements()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=data.placements())):
+        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=groups)):
             res = calibrate(robot.model, train, test=test, verbose=0, **options)
             err = res.test_errors
             assert err is not None  # a test set was given
@@ -688,6 +784,14 @@ def _kfold_run(
                 "test_orientation_rms": err.orientation_rms,
                 "success": bool(res.success),
             }
+            if groups is not None:
+                fold["test_placements"] = sorted(set(test.placements().tolist()))
+                fold["test_consistency"] = err.consistency
+                fold["test_distance_error"] = err.distance_error
+                if err.consistency is not None:
+                    cons.append(err.consistency)
+                if err.distance_error is not None:
+                    dists.append(err.distance_error)
             folds.append(fold)
             if err.position_rms is not None:
                 pos2 += err.position_rms**2 * test.n_samples
@@ -700,5 +804,7 @@ def _kfold_run(
         "seed": args.seed,
         "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
         "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
+        "consistency": float(np.mean(cons)) if cons else None,
+        "distance_error": float(np.mean(dists)) if dists else None,
         "folds": folds,
     }

@@ -27,6 +27,26 @@ class _Robot:
     spec: Any = None  # DHModelSpec (bounds, mask) for --dh
     source: str = ""
     inputs: tuple[Path, ...] = ()
+    sensor_chain: Any = None  # URDFChain to the sensor link (--sensor), or None
+    branches: Any = None  # tip -> URDFChain from the trunk (--tip A,B), or None
+
+    def _extra(self) -> list[Any]:
+        out = [] if self.sensor_chain is None else [self.sensor_chain]
+        return out + list((self.branches or {}).values())
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """The joints the data hold: the main chain's, then the sensor chain's, the branches'."""
+        return tuple(self.model.joint_names) + tuple(
+            n for c in self._extra() for n in c.model.joint_names
+        )
+
+    @property
+    def joint_types(self) -> tuple[str, ...]:
+        """Joint types in the order of :attr:`joint_names`."""
+        return tuple(self.model.joint_types) + tuple(
+            t for c in self._extra() for t in c.model.joint_types
+        )
 
     def describe(self) -> dict[str, Any]:
         info: dict[str, Any] = {
@@ -40,6 +60,17 @@ class _Robot:
                 tip=self.chain.tip,
                 hayati_links=list(self.chain.hayati_links),
             )
+        if self.branches:
+            info["branches"] = {
+                t: {"joint_names": list(c.model.joint_names), "marker": k + 1}
+                for k, (t, c) in enumerate(self.branches.items())
+            }
+        if self.sensor_chain is not None:
+            info["sensor"] = {
+                "link": self.sensor_chain.tip,
+                "joint_names": list(self.sensor_chain.model.joint_names),
+                "hayati_links": list(self.sensor_chain.hayati_links),
+            }
         return info
 
 
@@ -67,6 +98,13 @@ def _add_robot_options(
         "--tip", metavar="FRAME", required=tip_required, help="tip link or frame of the chain"
     )
     g.add_argument("--base", metavar="LINK", help="base link of the chain (default: the URDF root)")
+    g.add_argument(
+        "--sensor",
+        metavar="LINK",
+        help="the measurements are in the frame of this link of the same URDF (a camera on "
+        "the robot): the tip and sensor branches from their common ancestor are calibrated "
+        "together (the data hold the joints of both)",
+    )
     g.add_argument(
         "--package-dir",
         action="append",
@@ -97,12 +135,34 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
     if getattr(args, "dh", None) is not None:
         from kalibrot_pin.data.model_file import read_dh_model
 
+        if getattr(args, "sensor", None):
+            raise ProblemError("--sensor LINK needs the robot's URDF: --urdf FILE or --robot NAME")
         _require_file(args.dh, "--dh")
         spec = read_dh_model(args.dh)
         return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
+    sensor = getattr(args, "sensor", None)
+    tips = [t.strip() for t in args.tip.split(",")] if args.tip and "," in args.tip else None
+    if tips is not None:
+        return _load_tree(args, tips, sensor)
     if getattr(args, "robot", None) is not None:
-        from kalibrot_pin.urdf import load_robot_chain
+        from kalibrot_pin.urdf import dh_chains_from_urdf, load_robot_chain, load_robot_description
 
+        if sensor:
+            desc = load_robot_description(args.robot)
+            tip_chain, sensor_chain = dh_chains_from_urdf(
+                desc.urdf_path,
+                args.tip or desc.default_tip,
+                sensor,
+                args.base,
+                package_dirs=desc.package_dirs,
+                convention=args.convention,
+            )
+            return _Robot(
+                tip_chain.model,
+                chain=tip_chain,
+                source=f"robot:{args.robot}",
+                sensor_chain=sensor_chain,
+            )
         chain = load_robot_chain(args.robot, args.tip, args.base, convention=args.convention)
         return _Robot(chain.model, chain=chain, source=f"robot:{args.robot}")
     from kalibrot_pin.urdf import dh_from_urdf
@@ -111,10 +171,45 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
     if not args.tip:
         raise ProblemError("--tip FRAME is required with --urdf")
     dirs = [str(d) for d in args.package_dir] or [str(args.urdf.resolve().parent)]
+    if sensor:
+        from kalibrot_pin.urdf import dh_chains_from_urdf
+
+        tip_chain, sensor_chain = dh_chains_from_urdf(
+            args.urdf, args.tip, sensor, args.base, package_dirs=dirs, convention=args.convention
+        )
+        return _Robot(
+            tip_chain.model,
+            chain=tip_chain,
+            source=str(args.urdf),
+            inputs=(args.urdf.resolve(),),
+            sensor_chain=sensor_chain,
+        )
     chain = dh_from_urdf(
         args.urdf, args.tip, args.base, package_dirs=dirs, convention=args.convention
     )
     return _Robot(chain.model, chain=chain, source=str(args.urdf), inputs=(args.urdf.resolve(),))
+
+
+def _load_tree(args: argparse.Namespace, tips: list[str], sensor: str | None) -> _Robot:
+    """--tip A,B: the trunk and one branch per tip (marker column k on tip k)."""
+    from kalibrot_pin.urdf import dh_tree_from_urdf, load_robot_description
+
+    if sensor:
+        raise ProblemError("--sensor with several --tip frames is not supported; give one of them")
+    if any(not t for t in tips):
+        raise ProblemError(f"--tip: expected comma-separated frame names, got {args.tip!r}")
+    if getattr(args, "robot", None) is not None:
+        desc = load_robot_description(args.robot)
+        urdf, dirs, source, inputs = desc.urdf_path, desc.package_dirs, f"robot:{args.robot}", ()
+    else:
+        _require_file(args.urdf, "--urdf")
+        urdf = args.urdf
+        dirs = tuple(str(d) for d in args.package_dir) or (str(args.urdf.resolve().parent),)
+        source, inputs = str(args.urdf), (args.urdf.resolve(),)
+    trunk, branches = dh_tree_from_urdf(
+        urdf, tips, args.base, package_dirs=dirs, convention=args.convention
+    )
+    return _Robot(trunk.model, chain=trunk, source=source, inputs=inputs, branches=branches)
 
 
 def _require_file(path: Path, option: str) -> None:
@@ -200,32 +295,64 @@ def _floats(value: str, count: int, option: str) -> list[float]:
     return out
 
 
-def _read_data(path: Path, robot: _Robot, args: argparse.Namespace, option: str) -> Any:
+def _read_data(
+    paths: Path | Sequence[Path],
+    robot: _Robot,
+    args: argparse.Namespace,
+    option: str,
+    *,
+    sensors: Sequence[str] | None = None,
+) -> Any:
+    """Read one measurement file, or several pooled into one set (rows named ``B.csv:17``).
+
+    ``sensors``: one sensor label per file (``--sensor-per-file``), or None (one sensor).
+    """
+    from kalibrot_pin.data import MeasurementSet
+
+    files = [paths] if isinstance(paths, Path) else list(paths)
+    seen = [p.resolve() for p in files]
+    for i, p in enumerate(seen):
+        if p in seen[:i]:
+            raise ProblemError(f"{option}: {files[i]} is given twice")
+    parts = [_read_file(path, robot, args, option) for path in files]
+    if len(parts) == 1 and sensors is None:
+        return _select(parts[0], args, files[0])
+    data = MeasurementSet.concatenate(parts, sensors=sensors)
+    return _select(data, args, Path(data.source or option))
+
+
+def _read_file(path: Path, robot: _Robot, args: argparse.Namespace, option: str) -> Any:
     from kalibrot_pin.data.csv import read_measurements
 
     _require_file(path, option)
     prismatic = [
-        n
-        for n, t in zip(robot.model.joint_names, robot.model.joint_types, strict=True)
-        if t == "prismatic"
+        n for n, t in zip(robot.joint_names, robot.joint_types, strict=True) if t == "prismatic"
     ]
-    data = read_measurements(
+    return read_measurements(
         path,
-        joint_names=robot.model.joint_names,
+        joint_names=robot.joint_names,
+        optional_joints=robot.joint_names if robot._extra() else (),
         length_unit=getattr(args, "length_unit", None) or "m",
         angle_unit=getattr(args, "angle_unit", None) or "rad",
         orientation="ignore" if getattr(args, "positions_only", False) else None,
         prismatic_joints=prismatic,
     )
-    return _select(data, args, path)
 
 
 def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
-    """Apply --use-markers and --exclude-rows; warn about markers copied in every row."""
+    """Apply --exclude-rows and --use-markers; warn about markers copied in every row.
+
+    With --use-markers the marker distances of the rigid tool are checked on every marker
+    of the file first (a swap of markers 1 and 2 corrupts marker 1 alone).
+    """
     from kalibrot_pin.data.datasets import duplicate_markers, exclude_rows, select_markers
 
+    rows = _row_spec(getattr(args, "exclude_rows", None), data, "--exclude-rows")
+    if rows:
+        data = exclude_rows(data, rows, f"--exclude-rows: {path}")
     use = _ints(getattr(args, "use_markers", None), "--use-markers")
     if use is not None:
+        _check_rigid(data, use, path)
         data = select_markers(data, use, f"--use-markers: {path}")
     else:
         dup = duplicate_markers(data)
@@ -237,10 +364,63 @@ def _select(data: Any, args: argparse.Namespace, path: Path) -> Any:
                 DataWarning,
                 stacklevel=2,
             )
-    rows = _ints(getattr(args, "exclude_rows", None), "--exclude-rows")
-    if rows:
-        data = exclude_rows(data, rows, f"--exclude-rows: {path}")
     return data
+
+
+def _check_rigid(data: Any, use: Sequence[int], path: Path) -> None:
+    """Marker distances on every marker of the file, for the markers ``use``d.
+
+    Errors raise; warnings are issued only when fewer than two markers are used (with two
+    or more, the calibration's own data checks see and report them).
+    """
+    from kalibrot_pin.analysis import rigid_marker_findings
+    from kalibrot_pin.exceptions import DatasetError
+
+    if max(use) > data.n_markers:
+        return  # select_markers names the missing marker
+    found = rigid_marker_findings(data, use)
+    errors = [f.message for f in found if f.severity == "error"]
+    if errors:
+        raise DatasetError(f"{path}: " + "; ".join(errors))
+    if len(set(use)) < 2:
+        for f in found:
+            warnings.warn(f"{path}: {f.message}", DataWarning, stacklevel=3)
+
+
+def _row_spec(value: str | None, data: Any, option: str) -> list[int] | None:
+    """Source rows of ``--exclude-rows``: line numbers, or FILE:LINE with several files."""
+    if value is None:
+        return None
+    items = [s.strip() for s in value.split(",") if s.strip()]
+    parts = dict(data.parts) if getattr(data, "parts", ()) else {}
+    if not parts:
+        return _ints(value, option)
+    expected = f"name each row FILE:LINE (e.g. {next(iter(parts))}:2)"
+    have = {int(r) for r in data.rows}
+    out = []
+    for item in items:
+        name, sep, line = item.rpartition(":")
+        if not sep:
+            raise ProblemError(f"{option}: {item!r}: the data come from several files; {expected}")
+        if name not in parts:
+            raise ProblemError(
+                f"{option}: {item!r}: no data file named {name!r}; the files are {', '.join(parts)}"
+            )
+        n = _ints(line, f"{option} {item}")
+        assert n is not None
+        row = parts[name] + n[0]
+        if row not in have or data.row_name(row) != f"{name}:{n[0]}":
+            lines = sorted(
+                int(r) - parts[name] for r in have if data.row_name(r).startswith(f"{name}:")
+            )
+            span = f"{lines[0]}..{lines[-1]}" if lines else "none"
+            raise ProblemError(
+                f"{option}: {item} holds no configuration (data lines of {name}: {span})"
+            )
+        out.append(row)
+    if not out:
+        raise ProblemError(f"{option}: expected comma-separated rows, got {value!r}; {expected}")
+    return out
 
 
 def _ints(value: str | None, option: str) -> list[int] | None:

@@ -16,13 +16,17 @@ Reading and writing the CSV format lives in :mod:`kalibrot_pin.data.csv`.
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.geometry import se3
+from kalibrot_pin.model import split_table
 
 FloatArray = NDArray[np.float64]
 
@@ -34,6 +38,15 @@ def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
 @dataclass(frozen=True, eq=False)
 class MeasurementSet:
     """Joint values and measurements of M configurations (immutable).
+
+    ``q``, ``points`` and ``rotations`` may be given as tables (pandas ``DataFrame`` s or
+    alike: :func:`kalibrot_pin.model.split_table`), read by their column names: ``q``'s
+    columns are matched to ``joint_names`` (any order); ``points``' columns are ``x, y, z``
+    (one marker) or ``x1, y1, z1, x2, ...``; ``rotations``' columns are a quaternion
+    ``qx, qy, qz, qw`` or roll-pitch-yaw angles ``phix, phiy, phiz`` [rad] (Pinocchio's
+    ``R = Rz Ry Rx``). Other columns are left out; a table whose names are not these is
+    refused (:class:`~kalibrot_pin.exceptions.DatasetError`), and a table with the default
+    labels ``0 .. C-1`` is read by position.
 
     Attributes:
         q: Joint values, shape (M, n) [rad, or m for prismatic joints].
@@ -50,6 +63,11 @@ class MeasurementSet:
             None. Rows with a ``point`` or ``plane`` label may hold no points (all NaN).
         distances: Known distances ``(a, b, d)`` [m] between fixed points (labels of the
             ``point`` column) or markers (``marker1``, ...).
+        parts: The files of a set pooled from several (:meth:`concatenate`): ``(name,
+            offset)`` pairs, offsets increasing; ``rows`` then number the lines of the files
+            one after the other (as in their concatenation, headers included): a row ``r``
+            with ``offset_i < r <= offset_{i+1}`` is line ``r - offset_i`` of file ``i``
+            (:meth:`row_name`). Empty for one file.
     """
 
     q: FloatArray
@@ -60,24 +78,25 @@ class MeasurementSet:
     source: str | None = None
     labels: Mapping[str, tuple[str, ...]] | None = None
     distances: tuple[tuple[str, str, float], ...] = ()
+    parts: tuple[tuple[str, int], ...] = ()
 
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
-        q = np.array(self.q, dtype=float)
+        names = tuple(str(s) for s in self.joint_names)
+        q = np.array(_joint_table(self.q, names, where), dtype=float)
         if q.ndim != 2:
             raise DatasetError(f"`q`{where} must have shape (M, n), got {q.shape}")
         M, n = q.shape
-        names = tuple(str(s) for s in self.joint_names)
         if len(names) != n:
             raise DatasetError(f"`joint_names`{where} has {len(names)} names for {n} joint columns")
-        pts = np.array(self.points, dtype=float)
+        pts = np.array(_point_table(self.points, where), dtype=float)
         if pts.ndim == 2 and pts.shape[1] == 3:
             pts = pts[:, None, :]
         if pts.ndim != 3 or pts.shape[0] != M or pts.shape[2] != 3:
             raise DatasetError(f"`points`{where} must have shape ({M}, K, 3), got {pts.shape}")
         rot = None
         if self.rotations is not None:
-            rot = np.array(self.rotations, dtype=float)
+            rot = np.array(_rotation_table(self.rotations, where), dtype=float)
             if rot.shape != (M, 3, 3):
                 raise DatasetError(
                     f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}"
@@ -111,6 +130,7 @@ class MeasurementSet:
                 r = int(np.argwhere(bad_rot)[0][0])
                 raise DatasetError(f"`rotations`{where}, row {rows[r]}: value is not finite")
         dists = _check_distances(self.distances, labels, where)
+        parts = _check_parts(self.parts, where)
         for frozen in (q, pts, rot, rows):
             if frozen is not None:
                 frozen.setflags(write=False)
@@ -121,6 +141,7 @@ class MeasurementSet:
         object.__setattr__(self, "rows", rows)
         object.__setattr__(self, "labels", labels)
         object.__setattr__(self, "distances", dists)
+        object.__setattr__(self, "parts", parts)
 
     @property
     def n_samples(self) -> int:
@@ -168,6 +189,112 @@ class MeasurementSet:
         return (
             f"MeasurementSet({self.n_samples} samples, {len(self.joint_names)} joints, "
             f"{self.n_markers} markers{ori}{src})"
+        )
+
+    def row_name(self, row: int) -> str:
+        """How messages name source row ``row``: ``"17"``, or ``"B.csv:17"`` in a pooled set."""
+        r = int(row)
+        for name, offset in reversed(self.parts):
+            if r > offset:
+                return f"{name}:{r - offset}"
+        return str(r)
+
+    def row_names(self, rows: ArrayLike) -> list[str]:
+        """:meth:`row_name` of each of ``rows``."""
+        return [self.row_name(int(r)) for r in np.asarray(rows).ravel()]
+
+    @staticmethod
+    def concatenate(
+        sets: Sequence[MeasurementSet], *, sensors: Sequence[str] | None = None
+    ) -> MeasurementSet:
+        """One set pooled from several (files of one campaign), rows named by file and line.
+
+        Args:
+            sets: The sets, each typically read from one file: the same joints (in any
+                order: ``q`` follows the first set's), the same number of markers, and
+                orientations in all of them or none.
+            sensors: One sensor label per set (the ``sensor`` label column: each set then
+                has its own sensor frame, e.g. a tracker moved between sessions), or None
+                (one sensor: the sets' own ``sensor`` labels, if any, are kept).
+
+        Returns:
+            The pooled set: ``rows`` are kept unique by numbering the files' lines one after
+            the other (see :attr:`parts`; :meth:`row_name` gives ``"B.csv:17"``), ``source``
+            names every file, labels and known distances are joined.
+
+        Raises:
+            DatasetError: No set, or sets whose columns disagree (the message names the set
+                and the columns).
+        """
+        if not sets:
+            raise DatasetError("nothing to concatenate: expected at least one measurement set")
+        if sensors is not None and len(sensors) != len(sets):
+            raise DatasetError(f"{len(sensors)} sensor labels for {len(sets)} measurement sets")
+        names = _part_names([s.source or f"set {i + 1}" for i, s in enumerate(sets)])
+        first = sets[0]
+        joints = first.joint_names
+        parts: list[tuple[str, int]] = []
+        labels: dict[str, list[str]] = {}
+        pieces = []
+        set_offsets: list[int] = []
+        offset = 0
+        M = 0
+        for i, (data, name) in enumerate(zip(sets, names, strict=True)):
+            if set(data.joint_names) != set(joints) or len(data.joint_names) != len(joints):
+                raise DatasetError(
+                    f"{name}: joint columns {list(data.joint_names)} differ from those of "
+                    f"{names[0]} {list(joints)}; expected the same joint columns in every file"
+                )
+            if data.n_markers != first.n_markers:
+                raise DatasetError(
+                    f"{name}: {_marker_columns(data.n_markers)} differ from those of "
+                    f"{names[0]} ({_marker_columns(first.n_markers)}); expected the same "
+                    "marker columns in every file"
+                )
+            if data.has_orientation != first.has_orientation:
+                has, lacks = (name, names[0]) if data.has_orientation else (names[0], name)
+                raise DatasetError(
+                    f"{lacks}: no orientation columns (qx,qy,qz,qw or phix,phiy,phiz), but "
+                    f"{has} has them; expected the same columns in every file"
+                )
+            if sensors is not None and data.label("sensor") is not None:
+                raise DatasetError(
+                    f"{name}: the rows already have sensor labels; give one sensor per file or "
+                    "sensor labels in the files, not both"
+                )
+            if data.joint_names != joints:
+                data = data.reorder_joints(joints)
+            pieces.append(data)
+            set_offsets.append(offset)
+            assert data.rows is not None  # always set after validation
+            inner = data.parts or ((name, 0),)
+            parts += [(n, offset + o) for n, o in inner]
+            for key in (set(labels) | set(data.labels or {})) - {"sensor" if sensors else ""}:
+                lab = data.label(key)
+                labels.setdefault(key, [""] * M)
+                labels[key] += [""] * data.n_samples if lab is None else [str(x) for x in lab]
+            if sensors is not None:
+                labels.setdefault("sensor", [""] * M)
+                labels["sensor"] += [str(sensors[i])] * data.n_samples
+            M += data.n_samples
+            offset += int(data.rows.max(initial=0)) if data.n_samples else 0
+        offsets = np.repeat(set_offsets, [p.n_samples for p in pieces])
+        rows = np.concatenate([p.rows for p in pieces if p.rows is not None]) + offsets
+        rotations = (
+            np.concatenate([p.rotations for p in pieces if p.rotations is not None])
+            if first.has_orientation
+            else None
+        )
+        return MeasurementSet(
+            q=np.concatenate([p.q for p in pieces]),
+            joint_names=joints,
+            points=np.concatenate([p.points for p in pieces]),
+            rotations=rotations,
+            rows=rows,
+            source=" + ".join(s.source or f"set {i + 1}" for i, s in enumerate(sets)),
+            labels={k: tuple(v) for k, v in labels.items()} or None,
+            distances=tuple(dict.fromkeys(d for p in pieces for d in p.distances)),
+            parts=tuple(parts),
         )
 
     def subset(self, index: ArrayLike) -> MeasurementSet:
@@ -265,6 +392,102 @@ class MeasurementSet:
 LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
 """The label columns a measurement set may carry."""
 
+_POINT_NAME = re.compile(r"^([xyz])(\d*)$")
+_QUAT_NAME = re.compile(r"^q([xyzw])(1?)$")
+_RPY_NAME = re.compile(r"^phi([xyz])(1?)$")
+_QUATERNION_TOLERANCE = 1e-3
+
+
+def _joint_table(q: object, joint_names: tuple[str, ...], where: str) -> object:
+    """Joint values of a table (``DataFrame``) in the order of ``joint_names``, by name."""
+    table = split_table(q)
+    if table is None:
+        return q
+    values, names = table
+    if names is None:
+        return values
+    missing = [j for j in joint_names if j not in names]
+    twice = sorted({j for j in joint_names if names.count(j) > 1})
+    if missing or twice:
+        what = f"name {twice} twice" if twice and not missing else f"lack {missing}"
+        raise DatasetError(
+            f"`q`{where}: the table's columns {names} {what}; expected one column per joint "
+            f"named as `joint_names` {list(joint_names)} (in any order), or plain numbers "
+            "(`q.to_numpy()`) in the order of `joint_names`"
+        )
+    return values[..., [names.index(j) for j in joint_names]]
+
+
+def _point_table(points: object, where: str) -> object:
+    """Points (M, K, 3) of a table by its column names ``x, y, z`` or ``x1, y1, z1, x2, ...``."""
+    table = split_table(points)
+    if table is None:
+        return points
+    values, names = table
+    if names is None:
+        return values
+    groups: dict[int | None, dict[str, int]] = {}
+    for j, c in enumerate(names):
+        m = _POINT_NAME.match(c)
+        if m:
+            groups.setdefault(int(m.group(2)) if m.group(2) else None, {})[m.group(1)] = j
+    expected = "expected x, y, z (one marker) or x1, y1, z1, x2, y2, z2, ... (in any order)"
+    if not groups:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} name no point; {expected}"
+        )
+    numbers = sorted(k for k in groups if k is not None)
+    if None in groups and numbers:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} mix x, y, z with numbered markers; "
+            + expected
+        )
+    if numbers and numbers != list(range(1, len(numbers) + 1)):
+        raise DatasetError(
+            f"`points`{where}: the table's markers are numbered {numbers}; expected consecutive "
+            "numbers from 1 (x1, y1, z1, x2, ...)"
+        )
+    cols: list[int] = []
+    for key in [None] if None in groups else numbers:
+        suffix = "" if key is None else str(key)
+        missing = [f"{a}{suffix}" for a in "xyz" if a not in groups[key]]
+        if missing:
+            raise DatasetError(
+                f"`points`{where}: the table has no column {', '.join(missing)}; {expected}"
+            )
+        cols += [groups[key][a] for a in "xyz"]
+    return values[:, cols].reshape(len(values), len(cols) // 3, 3)
+
+
+def _rotation_table(rotations: object, where: str) -> object:
+    """Rotations (M, 3, 3) of a table: quaternion ``qx, qy, qz, qw`` or ``phix, phiy, phiz``."""
+    table = split_table(rotations)
+    if table is None:
+        return rotations
+    values, names = table
+    quat = {m.group(1): j for j, m in enumerate(_QUAT_NAME.match(c) for c in names or ()) if m}
+    rpy = {m.group(1): j for j, m in enumerate(_RPY_NAME.match(c) for c in names or ()) if m}
+    expected = (
+        "expected quaternion columns qx, qy, qz, qw or roll-pitch-yaw columns phix, phiy, "
+        "phiz [rad] (in any order), or an array (M, 3, 3)"
+    )
+    if names is None or (len(quat) == 4) == (len(rpy) == 3):
+        shown = "have no names" if names is None else f"{names}"
+        raise DatasetError(f"`rotations`{where}: the table's columns {shown}; {expected}")
+    V = np.asarray(values, dtype=float)
+    if len(quat) == 4:
+        Q = V[:, [quat[a] for a in "xyzw"]]
+        norm = np.linalg.norm(Q, axis=1)
+        bad = ~(np.abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
+        if np.any(bad):
+            r = int(np.flatnonzero(bad)[0])
+            raise DatasetError(
+                f"`rotations`{where}, table row {r}: quaternion norm {norm[r]:.6g}; expected a "
+                f"unit quaternion (|norm - 1| <= {_QUATERNION_TOLERANCE:g})"
+            )
+        return se3.matrix_from_quat(Q / norm[:, None])
+    return se3.matrix_from_rpy(V[:, [rpy[a] for a in "xyz"]])
+
 
 def _check_labels(
     labels: Mapping[str, Sequence[str]] | None, M: int, where: str
@@ -284,6 +507,34 @@ def _check_labels(
             raise DatasetError(f"`labels`{where}[{key!r}] has {len(vals)} entries for {M} rows")
         out[key] = vals
     return out
+
+
+def _check_parts(parts: Sequence[tuple[str, int]], where: str) -> tuple[tuple[str, int], ...]:
+    out: list[tuple[str, int]] = []
+    for item in parts or ():
+        try:
+            name, offset = item
+            offset = int(offset)
+        except (TypeError, ValueError):
+            raise DatasetError(
+                f"`parts`{where}: expected (name, row offset), got {item!r}"
+            ) from None
+        if out and offset <= out[-1][1]:
+            raise DatasetError(f"`parts`{where}: row offsets must increase, got {list(parts)}")
+        out.append((str(name), offset))
+    return tuple(out)
+
+
+def _part_names(sources: list[str]) -> list[str]:
+    """Short names of the pooled files for messages: the file names when they differ."""
+    short = [Path(s).name for s in sources]
+    return short if len(set(short)) == len(short) else sources
+
+
+def _marker_columns(k: int) -> str:
+    if k == 0:
+        return "no marker columns"
+    return "1 marker (x,y,z)" if k == 1 else f"{k} markers (x1,y1,z1 ... x{k},y{k},z{k})"
 
 
 def _check_distances(

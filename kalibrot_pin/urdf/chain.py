@@ -292,6 +292,7 @@ def dh_from_urdf(
     parallel_tolerance: float = DEFAULT_PARALLEL_TOLERANCE,
     hayati: bool = True,
     name: str | None = None,
+    world: str = "root",
 ) -> URDFChain:
     """Extract the serial chain ``base -> tip`` of a URDF as an exact DH model.
 
@@ -308,6 +309,9 @@ def dh_from_urdf(
             and a revolute link uses Hayati's variant.
         hayati: Allow Hayati's variant (False: classic DH everywhere, possibly with huge d).
         name: Name of the DH model (default: the URDF robot name).
+        world: ``"root"`` (default): the DH world frame is the URDF root link;
+            ``"base"``: it is the base link itself (a branch hanging from another chain's
+            tip, :func:`dh_tree_from_urdf`); :attr:`URDFChain.root_link` names it.
 
     Returns:
         A :class:`URDFChain` whose ``model`` has the URDF's forward kinematics:
@@ -352,7 +356,9 @@ def dh_from_urdf(
     if base not in parents:
         raise URDFError(
             f"{source}: tip {tip!r} (link {tip_link!r}) is not below base link {base!r}; "
-            f"its ancestors are {parents[::-1]}"
+            f"its ancestors are {parents[::-1]}. If the measurements are expressed in the "
+            f"frame of {base!r} (a sensor on the robot), use dh_chains_from_urdf (the command "
+            f"line's --sensor {base})"
         )
     path_joints = full[parents.index(base) :]
     moving: list[URDFJoint] = []
@@ -406,7 +412,11 @@ def dh_from_urdf(
     # the DH frames were fitted in the base link frame (so the DH table does not depend on
     # where the base link sits); the model's world frame is the URDF root: every pose below
     # is in the root frame, with the joints between the root and the base link at zero
+    if world not in ("root", "base"):
+        raise URDFError(f"`world` must be 'root' or 'base', got {world!r}")
     root_link, T_root_base = _root_pose(tree, base)
+    if world == "base":
+        root_link, T_root_base = base, np.eye(4)
     model = model.replace(base=T_root_base @ T_base)
     poses_arr = T_root_base @ poses_arr
     child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
@@ -441,4 +451,125 @@ def dh_from_urdf(
     return chain
 
 
-__all__ = ["URDFChain", "dh_from_urdf"]
+def common_ancestor(tree: URDFTree, a: str, b: str) -> str:
+    """The deepest link above (or equal to) both links ``a`` and ``b`` of ``tree``."""
+    pa = [tree.joints[j].parent for j in tree.path_to(a)] + [a]
+    pb = set([tree.joints[j].parent for j in tree.path_to(b)] + [b])
+    common = [lk for lk in pa if lk in pb]
+    if not common:
+        raise URDFError(f"{tree.source}: links {a!r} and {b!r} are in different trees")
+    return common[-1]
+
+
+def dh_chains_from_urdf(
+    urdf: str | os.PathLike[str],
+    tip: str,
+    sensor: str,
+    base: str | None = None,
+    **options: Any,
+) -> tuple[URDFChain, URDFChain]:
+    """The two chains of a sensor on the robot: ``base -> tip`` and ``base -> sensor``.
+
+    A camera on a robot's head watching a board in its hand measures through two branches
+    of one tree; the prediction runs from the sensor up to their common ancestor and down to
+    the tip (:class:`~kalibrot_pin.problem.TreeSensorMeasurement`).
+
+    Args:
+        urdf: Path to a URDF file, or its XML text.
+        tip: The tip frame (a link or a joint).
+        sensor: The link whose frame the measurements are expressed in (a camera's optical
+            frame); its fixed joints on the way form the sensor mount (the chain's tool).
+        base: The link both chains start from; default: the deepest common ancestor of
+            ``tip`` and ``sensor`` (joints above it cancel from the measurement).
+        **options: Passed to :func:`dh_from_urdf` (``package_dirs``, ``convention``...).
+
+    Returns:
+        ``(tip_chain, sensor_chain)``, both with the world frame of the URDF root.
+
+    Raises:
+        URDFError: No moving joint between the base and the tip or the sensor, the sensor
+            below the tip or the tip below the sensor, unknown links (see
+            :func:`dh_from_urdf`).
+    """
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    tip_link = _resolve_tip(tree, tip)
+    if sensor not in tree.links:
+        raise _not_found(sensor, tree.links, "sensor link", source)
+    ancestor = common_ancestor(tree, tip_link, sensor)
+    if ancestor in (tip_link, sensor):
+        lower, upper = (sensor, tip_link) if ancestor == tip_link else (tip_link, sensor)
+        raise URDFError(
+            f"{source}: {lower!r} is below {upper!r}: one serial chain, not two branches; "
+            f"calibrate the chain {upper!r} -> {lower!r} without a sensor link"
+        )
+    if base is None:
+        base = ancestor
+    src = path if path is not None else text
+    return (
+        dh_from_urdf(src, tip, base, **options),
+        dh_from_urdf(src, sensor, base, **options),
+    )
+
+
+def dh_tree_from_urdf(
+    urdf: str | os.PathLike[str],
+    tips: Sequence[str],
+    base: str | None = None,
+    **options: Any,
+) -> tuple[URDFChain, dict[str, URDFChain]]:
+    """Several tips on one trunk (two hands on a torso): the trunk and one branch per tip.
+
+    Args:
+        urdf: Path to a URDF file, or its XML text.
+        tips: Two or more tip frames (links or joints), each on its own branch.
+        base: The trunk's base link (default as in :func:`dh_from_urdf`).
+        **options: Passed to :func:`dh_from_urdf` (``package_dirs``, ``convention``...).
+
+    Returns:
+        ``(trunk, branches)``: the chain ``base -> fork`` (the deepest common ancestor of
+        the tips; world: the URDF root) and, by tip name, the chains ``fork -> tip`` whose
+        world is the fork link (the trunk's tool frame), so that ``T_root_tip(q) =
+        FK_trunk(q_trunk) · FK_branch(q_branch)``.
+
+    Raises:
+        URDFError: Fewer than two tips, a tip below another, or no moving joint between
+            the base and the fork (arms on a fixed base: calibrate each arm on its own).
+    """
+    if len(tips) < 2 or len(set(tips)) != len(tips):
+        raise URDFError(
+            f"several tips on one trunk need two or more distinct tips, got {list(tips)}"
+        )
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    links = [_resolve_tip(tree, t) for t in tips]
+    fork = links[0]
+    for lk in links[1:]:
+        fork = common_ancestor(tree, fork, lk)
+    for t, lk in zip(tips, links, strict=True):
+        if lk == fork:
+            raise URDFError(
+                f"{source}: tip {t!r} is above the other tips; expected one branch each"
+            )
+    src = path if path is not None else text
+    try:
+        trunk = dh_from_urdf(src, fork, base, **options)
+    except URDFError as err:
+        if "no moving joint" not in str(err):
+            raise
+        raise URDFError(
+            f"{source}: the tips {list(tips)} fork at {fork!r} with no moving joint above it: "
+            "nothing is shared between the branches; calibrate each tip on its own"
+        ) from None
+    return trunk, {t: dh_from_urdf(src, t, fork, world="base", **options) for t in tips}
+
+
+__all__ = [
+    "URDFChain",
+    "common_ancestor",
+    "dh_chains_from_urdf",
+    "dh_from_urdf",
+    "dh_tree_from_urdf",
+]

@@ -33,11 +33,13 @@ link per DH frame and a ``tool`` link).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -182,6 +184,7 @@ def calibrated_urdf_text(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[Any, ...]] = (),
 ) -> str:
     """The original URDF text with the chain's joint origins set to the calibrated model.
 
@@ -195,6 +198,13 @@ def calibrated_urdf_text(
             ``measurement_frame_joint`` to the old root.
         markers: Optional marker poses ``T_tip_marker`` ((4, 4) or (3,) points [m]) in the
             calibrated tip frame; adds links ``marker_1, marker_2, ...`` fixed to the tip.
+        others: Other chains of the same URDF and their calibrated models, patched the same
+            way (a sensor branch with its mount, a second arm): ``(chain, model)`` or
+            ``(chain, model, markers)`` with markers fixed to that chain's tip (numbered after
+            ``markers``, in order). The chains must not share joints: siblings from a
+            common ancestor (world: the URDF root), or branches hanging from this chain's
+            tip (world: that tip link, :func:`~kalibrot_pin.urdf.dh_tree_from_urdf`), whose
+            base is then taken in the calibrated tool frame.
 
     Returns:
         The patched URDF XML text. Only the ``<origin>`` elements of joints whose placement
@@ -202,6 +212,48 @@ def calibrated_urdf_text(
 
     Raises:
         URDFError: Incompatible model, bad transforms or a new link name that already exists.
+    """
+    tool_link = True
+    if others:
+        mine = set(chain.path_joint_names)
+        text = chain.urdf_text
+        first = len(markers or ()) + 1
+        _, residual = calibrated_link_poses(chain, calibrated)
+        for item in others:
+            other, model = item[0], item[1]
+            extra = list(item[2]) if len(item) > 2 else []
+            shared = sorted(mine & set(other.path_joint_names))
+            if shared:
+                raise URDFError(
+                    f"{chain.source}: chains {chain.tip!r} and {other.tip!r} share joints "
+                    f"{shared}; patch the branches from their common ancestor"
+                )
+            mine |= set(other.path_joint_names)
+            if other.root_link == chain.tip_link and other.base_link == chain.tip_link:
+                # a branch hangs from the calibrated tool frame, the tip link times `residual`
+                model = model.replace(base=residual @ model.base)
+                tool_link = bool(markers)
+            moved = dataclasses.replace(other, urdf_text=text)
+            moved.__dict__.pop("tree", None)
+            text = _patched(moved, model, None, extra, first)
+            first += len(extra)
+        chain = dataclasses.replace(chain, urdf_text=text)
+        chain.__dict__.pop("tree", None)
+    return _patched(chain, calibrated, measurement_frame, markers, 1, tool_link)
+
+
+def _patched(
+    chain: URDFChain,
+    calibrated: DHModel,
+    measurement_frame: ArrayLike | None,
+    markers: Sequence[ArrayLike] | None,
+    first: int,
+    tool_link: bool = True,
+) -> str:
+    """One chain patched into its text; markers numbered from ``first``.
+
+    ``tool_link``: whether a calibrated tool pose off the tip link gets its own link (not
+    when branches hanging from the tip absorb it).
     """
     poses, residual = calibrated_link_poses(chain, calibrated)
     text = chain.urdf_text
@@ -253,7 +305,7 @@ def calibrated_urdf_text(
             f"  </joint>"
         )
     tip_parent = chain.tip_link
-    if np.abs(residual - np.eye(4)).max() > 1e-12:
+    if tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
         tool_link = f"{chain.tip_link}_calibrated"
         if tool_link in existing:
             raise URDFError(f"{source}: a link named {tool_link!r} already exists")
@@ -267,7 +319,7 @@ def calibrated_urdf_text(
         tip_parent = tool_link
     for i, mk in enumerate(markers or ()):
         T_tm = _check_rigid(mk, f"`markers[{i}]`")
-        name = f"{MARKER_LINK_PREFIX}{i + 1}"
+        name = f"{MARKER_LINK_PREFIX}{first + i}"
         if name in existing:
             raise URDFError(f"{source}: a link named {name!r} already exists")
         tail.append(_fixed_link_text(name, tip_parent, T_tm))
@@ -301,6 +353,7 @@ def write_calibrated_urdf(
     *,
     measurement_frame: ArrayLike | None = None,
     markers: Sequence[ArrayLike] | None = None,
+    others: Sequence[tuple[Any, ...]] = (),
     force: bool = False,
     transaction: files.OutputTransaction | None = None,
 ) -> Path:
@@ -312,6 +365,7 @@ def write_calibrated_urdf(
         path: Output file; never the chain's input URDF. Its folder must exist.
         measurement_frame: Optional ``T_meas_root`` (4, 4), see :func:`calibrated_urdf_text`.
         markers: Optional marker poses in the tip frame, see :func:`calibrated_urdf_text`.
+        others: Other chains and their calibrated models, see :func:`calibrated_urdf_text`.
         force: Overwrite an existing output file.
         transaction: Write within this :class:`~kalibrot_pin.files.OutputTransaction`
             (committed by its owner with the other outputs) instead of on its own.
@@ -328,7 +382,7 @@ def write_calibrated_urdf(
         tx.ensure_file(path, force=force)
         tx.reserve()  # before any work
         text = calibrated_urdf_text(
-            chain, calibrated, measurement_frame=measurement_frame, markers=markers
+            chain, calibrated, measurement_frame=measurement_frame, markers=markers, others=others
         )
         tx.write_text(path, text)
     return Path(path)
