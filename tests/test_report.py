@@ -595,3 +595,15 @@ def test_cli_prints_the_summary_first_and_progress_on_stderr(tmp_path, capsys, m
     assert out == "" and not [
         s for s in err.splitlines() if not s.startswith("kalibrot-pin: warning:")
     ]
+
+
+def test_a_scene_that_cannot_be_drawn_leaves_the_rest_of_the_report(calibrated, tmp_path):
+    from kalibrot_pin.exceptions import KalibrotWarning
+
+    _, result, train, test, _ = calibrated
+    planar = DHModel([[0, 0, 0.3, 0], [0, 0, 0.2, 0]], "rr", name="planar")  # 2 joints, q has 6
+    with pytest.warns(KalibrotWarning, match=r"the report has no 3-D scene: .*q"):
+        files = write_report(tmp_path / "rep", result, train, test, nominal_scene=planar)
+    assert files.scene is None and not (tmp_path / "rep" / "scene.html").exists()
+    text = files.index.read_text()
+    assert "<iframe" not in text and 'id="verdict"' in text and files.figures

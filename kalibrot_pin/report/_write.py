@@ -6,6 +6,7 @@ import logging
 import math
 import os
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -13,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from kalibrot_pin.exceptions import OutputError, ProblemError
+from kalibrot_pin.exceptions import KalibrotError, KalibrotWarning, OutputError, ProblemError
 from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.report._html import PageParts, index_html
 from kalibrot_pin.report._inputs import (
@@ -614,7 +615,11 @@ def _write_scene(
         T_sensor_world = getattr(result, "measurement_frame", None)
         if T_sensor_world is not None:
             options["measurement_frame"] = se3.inverse(np.asarray(T_sensor_world, dtype=float))
-    scene = show_calibration(
-        nominal, calibrated, title=title or "kalibrot-pin calibration", **options
-    )
+    try:
+        scene = show_calibration(
+            nominal, calibrated, title=title or "kalibrot-pin calibration", **options
+        )
+    except KalibrotError as err:  # e.g. robots that do not take these joint columns
+        warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
+        return None
     return scene.write_html(out / "scene.html")
