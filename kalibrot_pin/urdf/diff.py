@@ -239,8 +239,7 @@ def urdf_origin_changes(
 
 # ----------------------------------------------------------------------------- a calibration
 def _path_joints(chain: URDFChain) -> list[URDFJoint]:
-    tree = parse_urdf(chain.urdf_text, chain.source)
-    return [tree.joints[n] for n in chain.path_joint_names]
+    return [chain.tree.joints[n] for n in chain.path_joint_names]
 
 
 def _origin_features(chain: URDFChain, model: DHModel, joints: Sequence[URDFJoint]) -> FloatArray:
