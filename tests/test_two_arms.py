@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import warnings
 
 import numpy as np
@@ -23,7 +24,12 @@ from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import URDFError
 from kalibrot_pin.geometry import exp3, transform
 from kalibrot_pin.problem import CalibrationProblem
-from kalibrot_pin.urdf import calibrated_urdf_text, dh_tree_from_urdf, load_robot_description
+from kalibrot_pin.urdf import (
+    calibrated_urdf_text,
+    dh_tree_from_urdf,
+    load_robot_description,
+    urdf_origin_changes,
+)
 
 TIPS = ("gripper_left_base_link", "gripper_right_base_link")
 NOISE = 0.3e-3  # [m] per coordinate
@@ -137,10 +143,22 @@ def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(
         code = main([
             "calibrate", "--robot", "talos", "--tip", ",".join(TIPS),
             "--data", str(simulated / "train.csv"), "--test", str(simulated / "test.csv"),
-            "--out", str(out), "--result", str(result), "--quiet",
+            "--out", str(out), "--result", str(result), "--report", str(tmp_path / "report"),
+            "--quiet",
         ])  # fmt: skip
     assert code == 0
     r = json.loads(result.read_text())
+    # the report's URDF table: the joints of the torso and of both arms the export moved
+    table = re.search(r'<table class="urdf-changes">(.*?)</table>',
+                      (tmp_path / "report" / "index.html").read_text(), re.S).group(1)  # fmt: skip
+    shown = re.findall(r"<tr[^>]*>\s*<t[dh][^>]*>(.*?)</t[dh]>", table, re.S)[1:]
+    moved = [c.joint for c in urdf_origin_changes(desc.urdf_path, out)]
+    assert [j for j in shown if not j.startswith("marker_")] == [
+        j for j in moved if not j.startswith("marker_")
+    ]
+    assert any(j.startswith("arm_left") for j in shown) and any(
+        j.startswith("arm_right") for j in shown
+    )
     floor = math.sqrt(3) * NOISE
     assert r["test"]["position_rms"] < 1.15 * floor
     capsys.readouterr()  # `evaluate` rebuilds the trunk and both branches from RESULT.json

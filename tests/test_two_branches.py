@@ -306,3 +306,35 @@ def test_the_3d_view_moves_the_camera_frame_and_draws_both_branches(chains):
     # the head's cylinders move with the head joints: its tool is the camera
     tool = _track(scene, "/meshcat/calibrated/xtion_rgb_optical_frame/frames/tool")
     np.testing.assert_allclose(tool[:, :3, 3], cam[:, :3, 3], atol=1e-6)
+
+
+def test_the_report_lists_the_head_joints_the_export_changes(tmp_path):
+    """The report's URDF table has the sensor chain's joints (head_2, the camera mount),
+    with the numbers ``diff`` reads from the exported file."""
+    import re
+
+    from kalibrot_pin.urdf import urdf_origin_changes
+
+    out, report = tmp_path / "cal.urdf", tmp_path / "report"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = main([
+            "calibrate", "--urdf", str(URDF), "--tip", TIP, "--sensor", CAMERA,
+            "--data", str(DATA), "--out", str(out), "--report", str(report), "--quiet",
+        ])  # fmt: skip
+    assert code == 0
+    table = re.search(
+        r'<table class="urdf-changes">(.*?)</table>', (report / "index.html").read_text(), re.S
+    ).group(1)
+    rows = [
+        re.findall(r"<t[dh][^>]*>(.*?)</t[dh]>", r, re.S)
+        for r in re.findall(r"<tr[^>]*>(.*?)</tr>", table, re.S)
+    ][1:]
+    changes = {c.joint: c for c in urdf_origin_changes(URDF, out) if c.joint != "marker_1_joint"}
+    shown = {r[0]: r for r in rows if not r[0].startswith("marker_")}
+    assert set(shown) == set(changes)
+    assert {"head_2_joint", "xtion_rgb_optical_joint"} <= set(shown)  # the sensor branch
+    for name in ("head_2_joint", "xtion_rgb_optical_joint"):
+        dx, std = (float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", shown[name][1]))
+        assert dx == pytest.approx(changes[name].translation[0] * 1e3, abs=std)
+        assert 0 < std < 5.0  # mm: the mount and the head are estimated, with their std

@@ -162,14 +162,25 @@ def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, ...]]:
 
     A branch carries its marker (marker column k on branch k).
     """
+    markers = list(result.markers)
+    out: list[tuple[Any, ...]] = []
+    for chain, name in _other_names(robot):
+        item: tuple[Any, ...] = (chain, result.state.chain_model(name))
+        if robot.branches:
+            k = list(robot.branches).index(name)
+            item += (markers[k : k + 1],)
+        out.append(item)
+    return out
+
+
+def _other_names(robot: _Robot) -> list[tuple[Any, str]]:
+    """The other chains of :func:`_other_chains` with their names in the problem."""
     from kalibrot_pin.problem import SENSOR_CHAIN
 
-    out: list[tuple[Any, ...]] = []
+    out: list[tuple[Any, str]] = []
     if robot.sensor_chain is not None:
-        out.append((robot.sensor_chain, result.state.chain_model(SENSOR_CHAIN)))
-    markers = list(result.markers)
-    for k, (tip, chain) in enumerate((robot.branches or {}).items()):
-        out.append((chain, result.state.chain_model(tip), markers[k : k + 1]))
+        out.append((robot.sensor_chain, SENSOR_CHAIN))
+    out.extend((chain, tip) for tip, chain in (robot.branches or {}).items())
     return out
 
 
@@ -201,6 +212,7 @@ def _write_report(
         data,
         test if not isinstance(test, float) else None,
         chain=robot.chain,
+        others=_other_names(robot),
         kfold=kfold,
         nominal_scene=nominal_scene,
         calibrated_scene=calibrated_scene,

@@ -82,6 +82,7 @@ def write_report(
     test: Any = None,
     *,
     chain: Any = None,
+    others: Sequence[tuple[Any, str]] = (),
     kfold: Mapping[str, Any] | None = None,
     nominal_scene: Any = None,
     calibrated_scene: Any = None,
@@ -118,6 +119,10 @@ def write_report(
         chain: The :class:`~kalibrot_pin.urdf.URDFChain` the calibration started from: the
             first screen then lists the URDF joint-origin changes (and the marker links
             ``--out`` adds) with their std; without it, the DH parameter changes.
+        others: The other chains of a tree calibration (``calibrate --sensor`` or
+            ``--tip A,B``): ``(URDFChain, chain name)`` pairs, the chain name that of the
+            problem (``"sensor"``, the branch's tip); their joint-origin changes follow
+            the main chain's, as the export writes them.
         kfold: The ``kfold`` part of RESULT.json (``calibrate --kfold``): its held-out RMS
             stands in for a test set, and the verdict warns when its check fired.
         nominal_scene: Nominal robot for the 3-D scene: a DHModel or a ``(pinocchio.Model,
@@ -171,6 +176,7 @@ def write_report(
                 data,
                 test,
                 chain=chain,
+                others=others,
                 kfold=kfold,
                 nominal_scene=nominal_scene,
                 calibrated_scene=calibrated_scene,
@@ -285,21 +291,50 @@ def _markers(
     return out
 
 
-def _origin_changes(result: Any, chain: Any) -> tuple[Any, ...] | None:
+def _origin_changes(
+    result: Any, chain: Any, others: Sequence[tuple[Any, str]] = ()
+) -> tuple[Any, ...] | None:
     if chain is None or getattr(result, "model", None) is None:
         return None
     from kalibrot_pin.urdf import calibration_origin_changes
 
+    names = getattr(result, "covariance_names", None)
     try:
+        extra = [
+            (other, result.state.chain_model(name), _chain_names(result, name, names))
+            for other, name in others
+        ]
         return calibration_origin_changes(
             chain,
             result.model,
             covariance=getattr(result, "covariance", None),
-            covariance_names=getattr(result, "covariance_names", None),
+            covariance_names=names,
+            others=extra,
         )
     except Exception as err:  # another chain than the result's: no table rather than none
         logger.warning("URDF changes not available for the report: %s", err)
         return None
+
+
+def _chain_names(result: Any, chain: str, names: Sequence[str] | None) -> list[str] | None:
+    """The covariance's names in chain ``chain``'s own terms (d1, base_x, tool_x).
+
+    The others are prefixed with ``"/"``, which no chain's names have.
+    """
+    if names is None:
+        return None
+    from kalibrot_pin.model import BASE_TOOL_NAMES
+    from kalibrot_pin.problem import base_block, dh_block, tool_block
+
+    layout = result.state.layout
+    own: dict[str, str] = {}
+    for block, mine in (
+        (dh_block(chain), result.state.chain_model(chain).parameter_names),
+        (base_block(chain), BASE_TOOL_NAMES[:6]),
+        (tool_block(chain), BASE_TOOL_NAMES[6:]),
+    ):
+        own.update(zip(layout[block].names, mine, strict=True))
+    return [own.get(n, "/" + n) for n in names]
 
 
 def _write_files(
@@ -310,6 +345,7 @@ def _write_files(
     test: Any,
     *,
     chain: Any,
+    others: Sequence[tuple[Any, str]],
     kfold: Mapping[str, Any] | None,
     nominal_scene: Any,
     calibrated_scene: Any,
@@ -332,7 +368,7 @@ def _write_files(
             summary[key] = {"n_samples": int(a.shape[0]), **error_stats(a, res.components)}
     params = parameter_views(result, summary)
     sv = singular_values(result, data)
-    changes = _origin_changes(result, chain)
+    changes = _origin_changes(result, chain, others)
     markers = _markers(result, chain, params) if changes is not None else []
     n_eq = None
     problem = getattr(result, "problem", None)

@@ -272,6 +272,7 @@ def calibration_origin_changes(
     *,
     covariance: ArrayLike | None = None,
     covariance_names: Sequence[str] | None = None,
+    others: Sequence[tuple[URDFChain, DHModel, Sequence[str] | None]] = (),
     tol: float = UNCHANGED_TOL,
 ) -> tuple[OriginChange, ...]:
     """The joint-origin changes a calibration makes to its URDF, with their std.
@@ -289,11 +290,18 @@ def calibration_origin_changes(
             ``base_*`` / ``tool_*`` the translation [m] and rotation vector [rad].
         covariance_names: The P names of its rows (``CalibrationResult.covariance_names``);
             names that do not move the URDF (sensor frame, markers) are ignored.
+        others: The other chains of a tree calibration, as ``calibrated_urdf_text`` patches
+            them: ``(chain, calibrated model, names)``, ``names`` the covariance's names
+            in that chain's own terms (``d1 ...``, ``base_x ...``, ``tool_x ...``; any
+            other name is ignored) or None for no std. A chain that hangs from the tip link
+            takes the calibrated tool pose into its base, as the export does (the tip then
+            gets no ``<tip>_calibrated`` row).
         tol: Entries that move by less than this count as unchanged (and have no row).
 
     Returns:
         One :class:`OriginChange` per changed joint of the chain (root to tip), then the
-        fixed joint of a calibrated tool link when the tip needs one (``<tip>_calibrated``).
+        fixed joint of a calibrated tool link when the tip needs one (``<tip>_calibrated``),
+        then those of each of ``others``.
 
     Raises:
         URDFError: ``calibrated`` does not fit the chain, or the covariance's shape does
@@ -311,12 +319,26 @@ def calibration_origin_changes(
         if not _changed(j.origin, new, tol):
             continue
         out.append(_with_std(_change(j, j.origin, new), None if stds is None else stds[k]))
-    if _changed(np.eye(4), residual, tol):
+    hangs = [o.root_link == chain.tip_link and o.base_link == chain.tip_link for o, *_ in others]
+    if not any(hangs) and _changed(np.eye(4), residual, tol):
         name = f"{chain.tip_link}_calibrated"
         tool = URDFJoint(f"{name}_joint", "fixed", chain.tip_link, name, np.eye(4),
                          np.array([0.0, 0.0, 1.0]), (-np.inf, np.inf))  # fmt: skip
         change = _change(tool, np.eye(4), residual)
         out.append(_with_std(change, None if stds is None else stds[-1]))
+    for (other, model, names), hanging in zip(others, hangs, strict=True):
+        if hanging:  # the branch's base moves with the calibrated tool frame
+            model = model.replace(base=residual @ model.base)
+        with_std = covariance is not None and names is not None
+        out.extend(
+            calibration_origin_changes(
+                other,
+                model,
+                covariance=covariance if with_std else None,
+                covariance_names=names if with_std else None,
+                tol=tol,
+            )
+        )
     return tuple(out)
 
 
