@@ -8,6 +8,7 @@ that proves something: train on one placement, report on every other one.
 from __future__ import annotations
 
 import json
+import re
 import warnings
 from pathlib import Path
 
@@ -210,3 +211,20 @@ def test_mukca_kfold_holds_out_placements(tmp_path, capsys):
     assert tested == ["back-high", "front", "right"]
     assert all(f["success"] for f in cv["folds"])
     assert cv["consistency"] < 1.5e-3
+
+
+def test_a_loose_link_is_refused_with_the_prior_as_advice(tmp_path, capsys):
+    """Without a prior, pooled panda_1 sockets move d6 by 0.13 m within about 3 sigma: the
+    refusal names the standard deviation and advises a prior, not a unit slip."""
+    result = tmp_path / "r.json"
+    code = main([
+        "calibrate", "--urdf", str(URDF), "--tip", "ball_link",
+        "--sockets", *[str(p) for p in sorted((MUKCA / "panda_1").iterdir())],
+        "--distance", "hole_0:hole_1=0.050", "--result", str(result), "--quiet",
+    ])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 4 and not result.exists()
+    assert "d6 moved by 0.13" in err and "(0 -> -0.13" in err
+    assert re.search(r"with a standard deviation of 0\.0\d+ m\. The data hardly determine it", err)
+    assert "--prior 0.002,0.002" in err
+    assert "times too large" not in err and "times too small" not in err  # not a unit slip

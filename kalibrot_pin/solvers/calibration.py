@@ -394,6 +394,11 @@ SCALE_CHANGE_LIMIT = 0.05
 implausible (sensor scale errors are below 1 %, manufacturing tolerances too)."""
 
 
+LOOSE_FRACTION = 0.1
+"""An implausible length change within ``1 / LOOSE_FRACTION`` standard deviations is blamed on
+the data leaving the parameter loose (advice: a prior), not on a unit slip."""
+
+
 def plausibility_guard(
     result: CalibrationResult,
     data: MeasurementSet,
@@ -527,14 +532,20 @@ def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str
     if bad.size == 0 and scale is None:
         return None
     parts = []
+    loose = False
     if bad.size:
         j = int(bad[np.argmax(moved[bad])])
         others = f", and {bad.size - 1} more DH length(s)" if bad.size > 1 else ""
         parts.append(
-            f"{names[j]} moved by {moved[j]:.3g} m ({x0[j]:.4g} -> {x1[j]:.4g} m; limit "
+            f"{names[j]} moved by {moved[j]:.3g} m ({_clean(x0[j]):.4g} -> {_clean(x1[j]):.4g} m; "
+            "limit "
             f"{limit:.3g} m, the default bound {DEFAULT_LENGTH_BOUND:g} m or "
             f"{LENGTH_CHANGE_FRACTION:.0%} of the reach {reach:.3g} m, the smaller){others}"
         )
+        std = dict(zip(result.parameter_names, result.std, strict=True)).get(names[j])
+        if std is not None and np.isfinite(std) and std >= LOOSE_FRACTION * moved[j]:
+            loose = True  # the move is within a few sigma: the data hardly fix it
+            parts[-1] += f", with a standard deviation of {std:.3g} m"
     if scale is not None:
         what = f"the estimated DH lengths changed together by a factor {scale:.3g}"
         slip = length_slip(scale)
@@ -548,12 +559,23 @@ def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str
         else:
             what += " (another robot, or a sensor with a scale error?)"
         parts.append(what)
-    return (
-        " "
-        + "; ".join(parts)
-        + ". Check the length unit and the robot; for a rough nominal model, give the bounds "
+    advice = (
+        "Check the length unit and the robot; for a rough nominal model, give the bounds "
         "you find plausible (bounds=, or a DH model file with bounds): they replace this check."
     )
+    if loose and scale is None:  # not a slip: a direction the data leave loose
+        advice = (
+            "The data hardly determine it (a direction along which the cost is nearly flat, "
+            "common with fixed points and planes): give a prior on the nominal model "
+            "(prior=(0.002, 0.002) / --prior 0.002,0.002: lengths known to 2 mm, angles to "
+            "2 mrad), or measure configurations that move it. " + advice
+        )
+    return " " + "; ".join(parts) + ". " + advice
+
+
+def _clean(value: float) -> float:
+    """``value`` with rounding noise (below 1e-12 m) shown as 0."""
+    return 0.0 if abs(value) < 1e-12 else float(value)
 
 
 def _beyond_noise(
