@@ -338,3 +338,17 @@ def test_the_report_lists_the_head_joints_the_export_changes(tmp_path):
         dx, std = (float(v) for v in re.findall(r"-?\d+(?:\.\d+)?", shown[name][1]))
         assert dx == pytest.approx(changes[name].translation[0] * 1e3, abs=std)
         assert 0 < std < 5.0  # mm: the mount and the head are estimated, with their std
+
+
+@pytest.mark.parametrize("command", ["dh", "simulate", "plan"])
+def test_commands_of_one_chain_refuse_a_sensor_or_several_tips(command, tmp_path, capsys):
+    """dh, simulate and plan work on one chain: --sensor and --tip A,B are refused, not
+    silently dropped (they planned and simulated the arm alone)."""
+    out = ["--out", str(tmp_path / "x.csv")] if command != "dh" else []
+    extra = ["--count", "40"] if command == "plan" else []
+    base = [command, "--urdf", str(URDF), *out, *extra]
+    assert main([*base, "--tip", TIP, "--sensor", CAMERA]) == 2
+    assert "unrecognized arguments: --sensor" in capsys.readouterr().err
+    assert main([*base, "--tip", f"{TIP},{CAMERA}"]) == 2
+    assert "this command takes one tip" in capsys.readouterr().err
+    assert not (tmp_path / "x.csv").exists()

@@ -80,8 +80,13 @@ def _add_robot_options(
     tip_required: bool = False,
     dataset: bool = False,
     optional: str | None = None,
+    trees: bool = True,
 ) -> None:
-    """The robot options; ``optional``: the title's note when none of them is required."""
+    """The robot options; ``optional``: the title's note when none of them is required.
+
+    ``trees``: the command calibrates a tree (``--sensor LINK``, ``--tip A,B``); without it
+    there is no ``--sensor`` and :func:`_load_robot` refuses several tips.
+    """
     title = "robot (one of --urdf, --robot, --dh" + (", or --dataset)" if dataset else ")")
     if optional is not None:
         title = f"robot (at most one of --urdf, --robot, --dh; {optional})"
@@ -98,13 +103,14 @@ def _add_robot_options(
         "--tip", metavar="FRAME", required=tip_required, help="tip link or frame of the chain"
     )
     g.add_argument("--base", metavar="LINK", help="base link of the chain (default: the URDF root)")
-    g.add_argument(
-        "--sensor",
-        metavar="LINK",
-        help="the measurements are in the frame of this link of the same URDF (a camera on "
-        "the robot): the tip and sensor branches from their common ancestor are calibrated "
-        "together (the data hold the joints of both)",
-    )
+    if trees:
+        g.add_argument(
+            "--sensor",
+            metavar="LINK",
+            help="the measurements are in the frame of this link of the same URDF (a camera on "
+            "the robot): the tip and sensor branches from their common ancestor are calibrated "
+            "together (the data hold the joints of both)",
+        )
     g.add_argument(
         "--package-dir",
         action="append",
@@ -120,7 +126,7 @@ def _add_robot_options(
     )
 
 
-def _load_robot(args: argparse.Namespace) -> _Robot:
+def _load_robot(args: argparse.Namespace, *, trees: bool = True) -> _Robot:
     if getattr(args, "loaded_dataset", None) is not None:
         ds = args.loaded_dataset
         return _Robot(
@@ -142,6 +148,11 @@ def _load_robot(args: argparse.Namespace) -> _Robot:
         return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
     sensor = getattr(args, "sensor", None)
     tips = [t.strip() for t in args.tip.split(",")] if args.tip and "," in args.tip else None
+    if tips is not None and not trees:
+        raise ProblemError(
+            f"--tip {args.tip}: this command takes one tip (several tips, a tree, are for "
+            "calibrate, evaluate and view)"
+        )
     if tips is not None:
         return _load_tree(args, tips, sensor)
     if getattr(args, "robot", None) is not None:

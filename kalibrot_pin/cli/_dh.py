@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="print the DH table of a URDF chain",
         description="Print the DH table (and base/tool transforms) of a URDF chain or DH model.",
     )
-    _add_robot_options(dh)
+    _add_robot_options(dh, trees=False)
     dh.add_argument("--json", action="store_true", help="print the DH model file (docs/formats.md)")
     dh.set_defaults(func=_cmd_dh)
 
@@ -24,7 +24,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 def _cmd_dh(args: argparse.Namespace) -> int:
     import numpy as np
 
-    robot = _load_robot(args)
+    robot = _load_robot(args, trees=False)
     model = robot.model
     if args.json:
         from kalibrot_pin.data.model_file import dh_model_to_dict

@@ -26,7 +26,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "maximise the information on the identifiable parameters, write them in visiting order as "
         "a CSV of joint values, and predict the held-out accuracy of the calibrated model.",
     )
-    _add_robot_options(p)
+    _add_robot_options(p, trees=False)
     size = p.add_mutually_exclusive_group(required=True)
     size.add_argument("--count", type=int, metavar="N", help="number of configurations")
     size.add_argument(
@@ -202,7 +202,7 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     marker = _floats(args.marker, 3, "--marker") if args.marker else None
     sockets = _sockets(args.sockets)
     plane = _floats(args.plane, 4, "--plane") if args.plane else None
-    robot = _load_robot(args)
+    robot = _load_robot(args, trees=False)
     start = None
     if args.start is not None:
         start = _floats(args.start, robot.model.n_joints, "--start")

@@ -18,7 +18,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         description="Simulate measurements of a (optionally perturbed) robot: the Kalibrot paper's "
         "protocol or random configurations, noise, an unknown sensor frame and a marker.",
     )
-    _add_robot_options(sim)
+    _add_robot_options(sim, trees=False)
     sim.add_argument("--out", type=Path, required=True, metavar="DATA.csv")
     sim.add_argument("--protocol", choices=("random", "paper"), default="random")
     sim.add_argument(
@@ -63,7 +63,7 @@ def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     from kalibrot_pin.data.paper import paper_configurations
     from kalibrot_pin.geometry import matrix_from_rpy, transform
 
-    robot = _load_robot(args)
+    robot = _load_robot(args, trees=False)
     chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
     tx.add_inputs([*robot.inputs, chain_urdf])
     tx.add_file(args.out, label="--out")
