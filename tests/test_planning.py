@@ -136,7 +136,7 @@ def test_exchange_reaches_the_best_pair_of_a_small_pool() -> None:
 
 # --------------------------------------------------------------------------- the tour
 @settings(max_examples=30, deadline=None)
-@given(seed=st.integers(0, 2**31), n=st.integers(1, 9))
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 12))
 def test_the_tour_is_a_shorter_permutation(seed: int, n: int) -> None:
     rng = np.random.default_rng(seed)
     q = rng.uniform(-3, 3, size=(n, 4))
@@ -147,9 +147,17 @@ def test_the_tour_is_a_shorter_permutation(seed: int, n: int) -> None:
     assert length <= path_length(q, start) + 1e-9
     nearest = visiting_order(q, start, two_opt=False)
     assert length <= path_length(q[nearest], start) + 1e-9
-    if n <= 6:  # within 1.5 times the shortest open path (all orders)
+    if n <= 6:  # up to EXACT_TOUR configurations: the shortest open path (all orders)
         shortest = min(path_length(q[list(p)], start) for p in itertools.permutations(range(n)))
-        assert length <= 1.5 * shortest + 1e-9
+        assert length == pytest.approx(shortest, rel=1e-12)
+
+
+def test_the_tour_is_never_longer_than_the_given_order() -> None:
+    """seed 20767, 3 configurations: nearest neighbour + 2-opt ended 1.4 % longer than the
+    order given (a 2-opt local optimum); the tour now keeps the better."""
+    q = np.random.default_rng(20767).uniform(-3, 3, size=(3, 4))
+    start = np.zeros(4)
+    assert path_length(q[visiting_order(q, start)], start) <= path_length(q, start) + 1e-12
 
 
 # --------------------------------------------------------------------------- feasibility

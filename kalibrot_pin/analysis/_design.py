@@ -335,7 +335,10 @@ def visiting_order(q: FloatArray, start: FloatArray, *, two_opt: bool = True) ->
 
     A greedy nearest-neighbour tour in joint space (distance: the sum of ``|dq|`` over the
     joints), improved by 2-opt moves (reversing a stretch of the path) while they shorten
-    it. The path starts at ``start`` and ends at the last configuration.
+    it; the given order, improved the same way, is kept when it ends shorter (2-opt stops at
+    a local optimum), so the tour is never longer than either. Up to
+    :data:`EXACT_TOUR` configurations every order is tried. The path starts at ``start``
+    and ends at the last configuration.
     """
     N = q.shape[0]
     if N == 0:
@@ -351,9 +354,34 @@ def visiting_order(q: FloatArray, start: FloatArray, *, two_opt: bool = True) ->
         order.append(k)
         free[k] = False
     path = np.array(order)
-    if two_opt:
-        path = _two_opt(path, D)
+    if not two_opt:
+        return path[1:] - 1
+    if N <= EXACT_TOUR:
+        return _shortest(D)
+    path = _two_opt(path, D)
+    given = _two_opt(np.arange(N + 1), D)
+    if _length(given, D) < _length(path, D):
+        path = given
     return path[1:] - 1
+
+
+EXACT_TOUR = 7
+"""Up to this many configurations :func:`visiting_order` tries every order (5,040 at 7)."""
+
+
+def _length(path: IntArray, D: FloatArray) -> float:
+    return float(D[path[:-1], path[1:]].sum())
+
+
+def _shortest(D: FloatArray) -> IntArray:
+    """The shortest open path from node 0 over all the others (all orders, vectorised)."""
+    import itertools
+
+    N = D.shape[0] - 1
+    perms = np.array(list(itertools.permutations(range(1, N + 1))), dtype=np.int64)
+    paths = np.hstack([np.zeros((perms.shape[0], 1), dtype=np.int64), perms])
+    lengths = D[paths[:, :-1], paths[:, 1:]].sum(axis=1)
+    return perms[int(np.argmin(lengths))] - 1
 
 
 def _two_opt(path: IntArray, D: FloatArray) -> IntArray:
