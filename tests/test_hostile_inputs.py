@@ -427,6 +427,52 @@ def test_cli_numbers_are_plain_ascii_decimals(tmp_path, argv, needle):
     _assert_clean_error(code, err, "--exclude-rows: expected comma-separated positive integers")
 
 
+def test_no_command_option_takes_python_float_or_int():
+    """Every numeric option of every command goes through the plain-decimal parsers
+    (``float`` and ``int`` take ``1_0`` and full-width digits: plan, --distance-std and
+    --prior did)."""
+    import argparse
+
+    from kalibrot_pin.cli import get_argument_parser
+
+    sub = next(
+        a for a in get_argument_parser()._actions if isinstance(a, argparse._SubParsersAction)
+    )
+    loose = [
+        f"{name} {'/'.join(a.option_strings)}"
+        for name, p in sub.choices.items()
+        for a in p._actions
+        if a.type in (float, int)
+    ]
+    assert loose == []
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["plan", "--robot", "ur5", "--count", "1_0"], "argument --count: invalid integer value"),
+        (
+            ["plan", "--robot", "ur5", "--count", "\uff11\uff10"],
+            "argument --count: invalid integer",
+        ),
+        (["plan", "--robot", "ur5", "--count", "10", "--pool", "2_00"], "argument --pool: invalid"),
+        (["calibrate", "--prior", "0.00_2,0.002"], "--prior: expected two positive numbers"),
+        (["calibrate", "--prior", "\uff10.002,0.002"], "--prior: expected two positive numbers"),
+        (["calibrate", "--distance-std", "1_0"], "argument --distance-std: invalid number"),
+        (["calibrate", "--distance", "hole_0:hole_1=\uff10.050"], "expected A:B=DISTANCE"),
+    ],
+)
+def test_numbers_of_plan_prior_and_distances_are_plain_ascii(tmp_path, argv, needle):
+    out = tmp_path / "out.csv"
+    if argv[0] == "calibrate":
+        argv = [*argv[:1], "--dh", MODEL_JSON, "--data", CSV, "--result", out, *argv[1:]]
+    else:
+        argv = [*argv, "--out", out, "--no-collision-check"]
+    code, _, err = _cli(argv)
+    _assert_clean_error(code, err, needle)
+    assert not out.exists()
+
+
 def test_cli_reads_a_trailing_comma_file_with_one_warning(tmp_path):
     lines = [ln + "," for ln in CSV_TEXT.split("\n") if ln]
     data = tmp_path / "trailing.csv"

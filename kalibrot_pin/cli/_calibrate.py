@@ -158,7 +158,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument(
         "--distance-std",
-        type=float,
+        type=number,
         metavar="M",
         help="accuracy of the known distances [m] (default 5e-5)",
     )
@@ -514,7 +514,7 @@ def _prior(text: str) -> tuple[float, float]:
     """``--prior 0.002,0.002`` -> (lengths [m], angles [rad])."""
     parts = [s.strip() for s in text.split(",")]
     try:
-        values = tuple(float(v) for v in parts)
+        values = tuple(number(v) for v in parts)
     except ValueError:
         values = ()
     if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):

@@ -8,7 +8,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot
+from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot, integer, number
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 
@@ -28,10 +28,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     _add_robot_options(p, trees=False)
     size = p.add_mutually_exclusive_group(required=True)
-    size.add_argument("--count", type=int, metavar="N", help="number of configurations")
+    size.add_argument("--count", type=integer, metavar="N", help="number of configurations")
     size.add_argument(
         "--target-rms",
-        type=float,
+        type=number,
         metavar="M",
         help="instead of --count: the fewest configurations whose predicted held-out position "
         "RMS [m] is at most M (the model's own error for fixed points and planes)",
@@ -45,19 +45,19 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument(
         "--noise",
-        type=float,
+        type=number,
         default=5e-5,
         metavar="SIGMA",
         help="position noise per coordinate [m] (seating / contact noise; default 5e-5)",
     )
     p.add_argument(
         "--orientation-noise",
-        type=float,
+        type=number,
         default=1e-3,
         metavar="RAD",
         help="orientation noise per component [rad] for --measure pose (default 1e-3)",
     )
-    p.add_argument("--seed", type=int, default=0, help="seed of the candidate pool (default 0)")
+    p.add_argument("--seed", type=integer, default=0, help="seed of the candidate pool (default 0)")
     p.add_argument(
         "--out", type=Path, required=True, metavar="POSES.csv", help="the configurations"
     )
@@ -72,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument(
         "--margin",
-        type=float,
+        type=number,
         default=0.02,
         metavar="F",
         help="keep off the joint limits by this fraction of each joint's range (default 0.02)",
@@ -102,7 +102,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument(
         "--distance-std",
-        type=float,
+        type=number,
         default=5e-5,
         metavar="M",
         help="accuracy [m] of the known distances between the sockets (default 5e-5)",
@@ -115,7 +115,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     p.add_argument(
         "--pool",
-        type=int,
+        type=integer,
         default=5000,
         metavar="N",
         help="number of candidate configurations (default 5000)",

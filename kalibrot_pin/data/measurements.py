@@ -392,7 +392,7 @@ class MeasurementSet:
 LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
 """The label columns a measurement set may carry."""
 
-_POINT_NAME = re.compile(r"^([xyz])(\d*)$")
+_POINT_NAME = re.compile(r"^([xyz])([0-9]*)$")
 _QUAT_NAME = re.compile(r"^q([xyzw])(1?)$")
 _RPY_NAME = re.compile(r"^phi([xyz])(1?)$")
 _QUATERNION_TOLERANCE = 1e-3

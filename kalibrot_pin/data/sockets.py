@@ -26,7 +26,7 @@ from kalibrot_pin.exceptions import DatasetError
 
 SOCKET_PATTERN = "*.csv"
 """Socket files of a placement folder (every CSV file, sorted by name)."""
-_NUMBER = re.compile(r"[-+]?(\d+(\.\d*)?|\.\d+)([eE][-+]?\d+)?")
+_NUMBER = re.compile(r"[-+]?([0-9]+(\.[0-9]*)?|\.[0-9]+)([eE][-+]?[0-9]+)?")  # ASCII digits only
 
 
 def parse_distance(text: str) -> tuple[str, str, float]:

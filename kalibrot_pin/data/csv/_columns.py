@@ -16,9 +16,9 @@ from kalibrot_pin.exceptions import DatasetError
 TIME_COLUMNS: frozenset[str] = frozenset({"t", "time", "timestamp", "stamp", "time_s"})
 """Column names ignored (with a :class:`DataWarning`) when the joint names are not given."""
 
-_POINT_RE = re.compile(r"^([xyz])(\d*)$")
-_QUAT_RE = re.compile(r"^q([xyzw])(\d*)$")
-_RPY_RE = re.compile(r"^phi([xyz])(\d*)$")
+_POINT_RE = re.compile(r"^([xyz])([0-9]*)$")
+_QUAT_RE = re.compile(r"^q([xyzw])([0-9]*)$")
+_RPY_RE = re.compile(r"^phi([xyz])([0-9]*)$")
 
 
 @dataclass(frozen=True)
