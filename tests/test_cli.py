@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -622,13 +623,15 @@ def test_evaluate_marker_count_and_moved_sensor(
         "has 2",
     )
     # a sensor that moved 0.3 m since the calibration: the errors are reported, with a warning
+    # and exit 4 (far beyond any sensor noise: not a model of these data)
     moved = json.loads(json.dumps(payload))
     moved["measurement_frame"]["xyz"][0] += 0.3
     path = tmp_path / "moved.json"
     path.write_text(json.dumps(moved), encoding="utf-8")
     code, out, err = run(capsys, "evaluate", "--result", path, "--data", ur5_result["csv"])
-    assert code == 0 and "position RMS 300." in out
+    assert code == 4 and "position RMS 300." in out
     assert "kalibrot-pin: warning:" in err and "registered afresh on these data" in err
+    assert "far beyond any plausible sensor noise" in err
 
 
 def test_evaluate_library_file_checks_a_robot_option_against_its_model(
@@ -1126,12 +1129,43 @@ def test_a_fit_beyond_sensor_noise_exits_4_unless_the_limit_is_raised(
     code, _, err = run(capsys, *args)
     assert code == 4
     (line,) = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
-    assert line.startswith("kalibrot-pin: error: Not a calibration: the training residual")
+    assert line.startswith("kalibrot-pin: error: Not a calibration: the training (or held-out)")
+    assert "training position RMS" in line
     assert "mm > 20 mm" in line and "--max-residual M" in line
     _no_outputs(tmp_path, "r.json")
     code, _, err = run(capsys, *args, "--max-residual", "inf", "--quiet")
     assert code == 0 and (tmp_path / "r.json").is_file(), err
     assert_error(run(capsys, *args, "--max-residual", "0"), "--max-residual: expected a number > 0")
+
+
+def test_a_held_out_set_far_beyond_sensor_noise_is_not_a_success(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The training file fits, the test file was measured after the tracker moved by 0.3 m:
+    calibrate exits 4 writing nothing (it said "success" at 300 mm held-out), and evaluate of
+    a good result on that file exits 4 too (issue 12, item 18)."""
+    from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.data.csv import read_measurements
+
+    chain = load_robot_chain("ur5")
+    data = read_measurements(ur5_csv, joint_names=chain.model.joint_names)
+    moved = tmp_path / "moved.csv"
+    write_measurements(moved, MeasurementSet(data.q, data.joint_names, data.points + [0.3, 0, 0]))
+    out = tmp_path / "cal.urdf"
+    args = ("calibrate", "--robot", "ur5", "--data", ur5_csv, "--result", tmp_path / "r.json")
+    code, stdout, err = run(capsys, *args, "--test", moved, "--out", out)
+    assert code == 4
+    (line,) = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
+    assert re.search(r"held-out position RMS 300(\.\d+)? mm > 20 mm", line), line
+    assert "(training fits: position RMS 0.0" in line and "another sensor frame" in line
+    assert "FAILED" in stdout
+    _no_outputs(tmp_path, "r.json", "cal.urdf")
+    code, _, err = run(capsys, *args, "--quiet")
+    assert code == 0, err
+    assert run(capsys, "evaluate", "--result", tmp_path / "r.json", "--data", ur5_csv)[0] == 0
+    code, stdout, err = run(capsys, "evaluate", "--result", tmp_path / "r.json", "--data", moved)
+    assert code == 4 and "position RMS 300" in stdout  # the figures are still printed
+    assert re.search(r"error: .*moved.csv: position RMS 300(\.\d+)? mm > 20 mm, far beyond", err)
 
 
 def _swapped_marker_sets(tmp_path: Path) -> tuple[Path, Path]:

@@ -18,6 +18,8 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import (
+    EXIT_NOT_A_CALIBRATION,
+    EXIT_NOTHING_IDENTIFIED,
     _add_robot_options,
     _check_rigid,
     _ints,
@@ -39,11 +41,6 @@ from kalibrot_pin.cli._outputs import (
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 
-EXIT_NOTHING_IDENTIFIED = 3
-"""Exit code of a calibration that identified nothing (status -5); nothing is written."""
-EXIT_NOT_A_CALIBRATION = 4
-"""Exit code of a fit that is not a calibration (status -6 implausible lengths, -7 residual far
-beyond any sensor noise); nothing is written."""
 _REJECTED = {-5: EXIT_NOTHING_IDENTIFIED, -6: EXIT_NOT_A_CALIBRATION, -7: EXIT_NOT_A_CALIBRATION}
 FEW_EQUATIONS_PER_PARAMETER = 5
 """K-fold warning: fewer residual equations per estimated parameter than this support "too few

@@ -252,6 +252,14 @@ def _names(value: str | None) -> list[str] | None:
     return [s.strip() for s in value.split(",") if s.strip()]
 
 
+EXIT_NOTHING_IDENTIFIED = 3
+"""Exit code of a calibration that identified nothing (status -5); nothing is written."""
+EXIT_NOT_A_CALIBRATION = 4
+"""Exit code of a fit that is not a calibration (status -6 implausible lengths, -7 residual far
+beyond any sensor noise, training or held-out; nothing is written), and of ``evaluate`` when
+the calibration predicts the data with errors far beyond any sensor noise."""
+
+
 # plain ASCII decimal notation only (Python's float() and int() also take "1_0.5", "nan" and
 # full-width or other Unicode digits)
 _DECIMAL_RE = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]+)?")

@@ -19,12 +19,14 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import (
+    EXIT_NOT_A_CALIBRATION,
     _add_robot_options,
     _load_robot,
     _read_data,
@@ -607,4 +609,29 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
             scale = 1e6 if k in ("x", "y", "z") else 1.0
             print(f"  MSE {k}: {v * scale:.6g} {unit}")
-    return 0
+    return _beyond_noise(args, problem, obs, errors)
+
+
+def _beyond_noise(args: argparse.Namespace, problem: Any, obs: Any, errors: Any) -> int:
+    """0, or exit 4 with one line when the errors are far beyond any sensor noise.
+
+    The position limit of ``calibrate``'s plausibility check: not a model of these data.
+    Rotations are not judged here: RESULT.json does not say which components the
+    calibration used (a fit of the positions alone leaves the rotation unconstrained).
+    """
+    from kalibrot_pin.analysis import reach_bound
+    from kalibrot_pin.solvers import MAX_RESIDUAL, MAX_RESIDUAL_FRACTION
+
+    limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach_bound(problem, obs.q))
+    parts = []
+    if errors.position_rms is not None and errors.position_rms > limit:
+        parts.append(f"position RMS {errors.position_rms * 1e3:.4g} mm > {limit * 1e3:.4g} mm")
+    if not parts:
+        return 0
+    print(
+        f"kalibrot-pin: error: {args.data}: {'; '.join(parts)}, far beyond any plausible sensor "
+        f"noise: the calibration of {args.result} does not predict these data (another sensor "
+        "frame, robot, tip or markers, or another unit or joint order)",
+        file=sys.stderr,
+    )
+    return EXIT_NOT_A_CALIBRATION

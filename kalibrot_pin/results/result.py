@@ -39,9 +39,9 @@ FloatArray = NDArray[np.float64]
 RESULT_FORMAT = "kalibrot-pin/result@1"
 
 TERMINATION_MESSAGES: dict[int, str] = {
-    -7: "Not a calibration: the training residual is far beyond any plausible sensor noise, so "
-    "the model does not explain the data (wrong tip frame, wrong or swapped markers, joint "
-    "columns in the wrong order or unit, or another robot).",
+    -7: "Not a calibration: the training (or held-out) residual is far beyond any plausible "
+    "sensor noise, so the model does not explain the data (wrong tip frame, wrong or swapped "
+    "markers, joint columns in the wrong order or unit, or another robot).",
     -6: "Implausible: DH lengths changed by more than a calibration corrects (a length-unit "
     "slip, another robot or a wrong nominal model); the estimate is not trustworthy.",
     -5: "Nothing identified: the data determine none of the requested robot parameters, or "

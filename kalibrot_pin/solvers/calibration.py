@@ -272,6 +272,7 @@ def calibrate(
             data,
             max_residual=max_residual,
             max_rotation_residual=max_rotation_residual,
+            test=test_set,
         )
 
     if auto_weights and problem.loss != "linear":
@@ -405,6 +406,7 @@ def plausibility_guard(
     *,
     max_residual: float | None = None,
     max_rotation_residual: float | None = None,
+    test: MeasurementSet | None = None,
 ) -> CalibrationResult:
     """Mark a result that is not a calibration as such (``success=False``, negative status).
 
@@ -426,7 +428,9 @@ def plausibility_guard(
     * status -7, **residual beyond sensor noise**: the training position RMS (over the used
       components, the reported outliers left out) exceeds ``max_residual`` (default
       ``min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)``), or the orientation RMS exceeds
-      ``max_rotation_residual`` (default :data:`MAX_ROTATION_RESIDUAL`).
+      ``max_rotation_residual`` (default :data:`MAX_ROTATION_RESIDUAL`); the same limits
+      apply to the held-out errors of a test set (a 300 mm held-out error is not a success
+      however well the training data fit).
 
     Results already failed (negative status) are returned unchanged; a non-converged one
     (status 0) can still become -6 or -7. The message is the status's
@@ -438,6 +442,8 @@ def plausibility_guard(
         data: The training measurements of that result.
         max_residual: Position RMS limit [m] (``math.inf``: no limit), or None (default).
         max_rotation_residual: Orientation RMS limit [rad], or None (default).
+        test: The held-out measurements of that result, judged with the same limits when the
+            training data pass (over the used components).
 
     Returns:
         ``result`` unchanged, or a copy with ``success=False``, ``status`` -5, -6 or -7.
@@ -447,7 +453,7 @@ def plausibility_guard(
     for status, detail in (
         (-5, _nothing_identified(result, data)),
         (-6, _implausible_lengths(result, data)),
-        (-7, _beyond_noise(result, data, max_residual, max_rotation_residual)),
+        (-7, _beyond_noise(result, data, max_residual, max_rotation_residual, test)),
     ):
         if detail is None:
             continue
@@ -573,6 +579,13 @@ def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str
     return " " + "; ".join(parts) + ". " + advice
 
 
+def _train_rms(result: CalibrationResult) -> str:
+    err = result.train_errors
+    if err is None or err.position_rms is None:
+        return "within the limits"
+    return f"position RMS {err.position_rms * 1e3:.4g} mm"
+
+
 def _clean(value: float) -> float:
     """``value`` with rounding noise (below 1e-12 m) shown as 0."""
     return 0.0 if abs(value) < 1e-12 else float(value)
@@ -583,9 +596,9 @@ def _beyond_noise(
     data: MeasurementSet,
     max_residual: float | None,
     max_rotation_residual: float | None,
+    test: MeasurementSet | None = None,
 ) -> str | None:
     from kalibrot_pin.analysis import reach_bound
-    from kalibrot_pin.geometry import se3
 
     problem = result.problem
     obs = problem.observations(data)
@@ -604,7 +617,48 @@ def _beyond_noise(
         )
     else:
         limit, how = float(max_residual), "max_residual"
-    parts = []
+    rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
+    parts = [
+        f"training {what} RMS {text}{left_out} > {bound}"
+        for what, text, bound in _rms_beyond(result, obs, keep, limit, how, rlim)
+    ]
+    if parts or test is None or test.n_samples == 0:
+        return _noise_message(result, parts) if parts else None
+    test_obs = problem.observations(test)
+    every = np.ones(test_obs.n_samples, dtype=bool)
+    parts = [
+        f"held-out {what} RMS {text} > {bound}"
+        for what, text, bound in _rms_beyond(result, test_obs, every, limit, how, rlim)
+    ]
+    if not parts:
+        return None
+    # the training data fit, the held-out data do not
+    return (
+        " "
+        + "; ".join(parts)
+        + f" (training fits: {_train_rms(result)}). The held-out data do not belong to "
+        "the calibrated robot and sensor: measured in another sensor frame (the tracker "
+        "moved between the files), on another robot, with other markers or tip, or a "
+        "test file in another unit or joint order."
+    )
+
+
+def _rms_beyond(
+    result: CalibrationResult,
+    obs: Any,
+    keep: Any,
+    limit: float,
+    how: str,
+    rlim: float,
+) -> list[tuple[str, str, str]]:
+    """(what, RMS text, limit text) of each residual kind of ``obs`` beyond its limit.
+
+    Over the used components only, the rows ``keep`` (the outliers left out).
+    """
+    from kalibrot_pin.geometry import se3
+
+    problem = result.problem
+    out = []
     by_model = problem.residuals_by_model(result.state, obs)
     for model, rows in zip(problem.measurements, obs.samples, strict=True):
         if rows is None or rows.size == 0:
@@ -626,15 +680,18 @@ def _beyond_noise(
         if d2 is not None:
             rms = float(np.sqrt(np.mean(d2)))
             if not rms <= limit:
-                parts.append(
-                    f"training {what} RMS {rms * 1e3:.4g} mm{left_out} > {limit * 1e3:.4g} mm "
-                    f"({how}; max_residual= / --max-residual M to change it)"
+                out.append(
+                    (
+                        what,
+                        f"{rms * 1e3:.4g} mm",
+                        f"{limit * 1e3:.4g} mm ({how}; max_residual= / --max-residual M to "
+                        "change it)",
+                    )
                 )
         if isinstance(model, SensorMeasurement) and model.orientation != "none":
             wo = w[3 * model.n_markers :]
             if not (wo > 0).any() or obs.rotations is None:
                 continue
-            rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
             if model.orientation == "log":
                 o = res[:, 3 * model.n_markers :][:, wo > 0]
                 ang2 = np.sum(o * o, axis=1)
@@ -644,13 +701,18 @@ def _beyond_noise(
                 ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
             rms = float(np.sqrt(np.mean(ang2[kept])))
             if not rms <= rlim:
-                parts.append(
-                    f"training rotation RMS {math.degrees(rms):.4g} deg{left_out} > "
-                    f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
-                    "--max-rotation-residual DEG to change it)"
+                out.append(
+                    (
+                        "rotation",
+                        f"{math.degrees(rms):.4g} deg",
+                        f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
+                        "--max-rotation-residual DEG to change it)",
+                    )
                 )
-    if not parts:
-        return None
+    return out
+
+
+def _noise_message(result: CalibrationResult, parts: list[str]) -> str:
     worst = ""
     if result.outliers:
         listed = ", ".join(str(o.row) for o in result.outliers[:5])
