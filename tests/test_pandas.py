@@ -1,6 +1,6 @@
 """Tables (pandas DataFrames and alike) as joint values, points and rotations: read by name.
 
-pandas is not a dependency: a table is anything with ``columns`` (or ``index``) and
+pandas is not a dependency of the package (it is one of the test extra): a table is anything with ``columns`` (or ``index``) and
 ``to_numpy()``. The fake tables below run always; the pandas tests are skipped without it.
 """
 
