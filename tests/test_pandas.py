@@ -1,7 +1,8 @@
 """Tables (pandas DataFrames and alike) as joint values, points and rotations: read by name.
 
-pandas is not a dependency of the package (it is one of the test extra): a table is anything with ``columns`` (or ``index``) and
-``to_numpy()``. The fake tables below run always; the pandas tests are skipped without it.
+pandas is not a dependency of the package (the test extra installs it): a table is anything
+with ``columns`` (or ``index``) and ``to_numpy()``. The fake tables below run always; the
+pandas tests are skipped without pandas.
 """
 
 from __future__ import annotations
