@@ -639,6 +639,17 @@ def _write_scene(
         return None
     if nominal is None:
         nominal, calibrated = calibrated, None
+    if data is not None and problem is not None:  # the view's scene: `view --result`
+        from kalibrot_pin.viewer import calibration_scene
+
+        try:
+            scene = calibration_scene(
+                nominal, calibrated, result, data, title=title or "kalibrot-pin calibration"
+            )
+        except KalibrotError as err:  # e.g. robots that do not take these joint columns
+            warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
+            return None
+        return scene.write_html(out / "scene.html")
     options: dict[str, Any] = {}
     if data is not None:
         options["q"] = data.q

@@ -12,7 +12,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from kalibrot_pin.data import MeasurementSet
-from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.exceptions import DatasetError, KalibrotError, ProblemError
 from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock, SensorMeasurement
 from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
@@ -624,7 +624,11 @@ def _beyond_noise(
     ]
     if parts or test is None or test.n_samples == 0:
         return _noise_message(result, parts) if parts else None
-    test_obs = problem.observations(test)
+    try:
+        test_obs = problem.observations(test)
+    except KalibrotError:  # other fixed points or planes than the training ones: not rows
+        # of this problem (their held-out figures are consistencies, not residuals)
+        return None
     every = np.ones(test_obs.n_samples, dtype=bool)
     parts = [
         f"held-out {what} RMS {text} > {bound}"
