@@ -166,6 +166,15 @@ def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(
     assert main(["evaluate", "--result", str(result), "--data", test_csv, "--json"]) == 0
     again = json.loads(capsys.readouterr().out)
     np.testing.assert_allclose(again["position_rms"], r["test"]["position_rms"], rtol=1e-9)
+    # `view --result` draws both hands' points in the robot's frame, by their predictions
+    from test_cli_view import _centres, _commands
+
+    page = tmp_path / "view.html"
+    assert main(["view", "--robot", "talos", "--result", str(result), "--data", test_csv,
+                 "--html", str(page), "--cylinders"]) == 0  # fmt: skip
+    n = 2 * sum(1 for _ in open(test_csv)) - 2  # two markers per configuration
+    gap = _centres(_commands(page), "measured", n) - _centres(_commands(page), "predicted", n)
+    assert np.sqrt(np.mean(np.sum(gap**2, axis=1))) < 1.15 * floor
     # the torso's parameters exist once, unprefixed, and are estimated (they are shared)
     names = [p["name"] for p in r["parameters"]]
     estimated = {p["name"] for p in r["parameters"] if p["estimated"]}

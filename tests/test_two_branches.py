@@ -352,3 +352,40 @@ def test_commands_of_one_chain_refuse_a_sensor_or_several_tips(command, tmp_path
     assert main([*base, "--tip", f"{TIP},{CAMERA}"]) == 2
     assert "this command takes one tip" in capsys.readouterr().err
     assert not (tmp_path / "x.csv").exists()
+
+
+def test_view_result_of_the_head_camera_puts_the_points_through_the_moving_camera(chains, tmp_path):
+    """`view --result` of a tree: the measured points go through the calibrated camera
+    frame of each configuration (Pinocchio on the exported URDF), next to the predictions."""
+    from test_cli_view import _centres, _commands
+
+    cal, result, page = tmp_path / "cal.urdf", tmp_path / "R.json", tmp_path / "view.html"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert main([
+            "calibrate", "--urdf", str(URDF), "--tip", TIP, "--sensor", CAMERA,
+            "--data", str(DATA), "--out", str(cal), "--result", str(result), "--quiet",
+        ]) == 0  # fmt: skip
+        # the sensor link and the tip come from RESULT.json
+        code = main(["view", "--urdf", str(URDF), "--result", str(result), "--data", str(DATA),
+                     "--html", str(page)])  # fmt: skip
+        data = read_measurements(DATA, joint_names=_joints(chains))
+    assert code == 0
+    M = data.n_samples
+    model = pin.buildModelFromXML(cal.read_text())
+    pdata = model.createData()
+    cam_f, marker_f = model.getFrameId(CAMERA), model.getFrameId("marker_1")
+    idx = [model.joints[model.getJointId(j)].idx_q for j in data.joint_names]
+    measured, predicted = np.empty((M, 3)), np.empty((M, 3))
+    for m in range(M):
+        x = pin.neutral(model)
+        x[idx] = data.q[m]
+        pin.framesForwardKinematics(model, pdata, x)
+        measured[m] = pdata.oMf[cam_f].act(data.points[m, 0])
+        predicted[m] = pdata.oMf[marker_f].translation
+    cmds = _commands(page)
+    np.testing.assert_allclose(_centres(cmds, "measured", M), measured, atol=2e-5)
+    np.testing.assert_allclose(_centres(cmds, "predicted", M), predicted, atol=2e-5)
+    rms = np.sqrt(np.mean(np.sum((measured - predicted) ** 2, axis=1)))
+    train = json.loads(result.read_text())["train"]["position_rms"]
+    assert rms == pytest.approx(train, rel=1e-6)  # the drawn errors are the fit's residuals

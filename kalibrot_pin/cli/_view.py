@@ -196,11 +196,7 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
         payload = _load_result_json(args.result)
         saved = _read_saved(args.result, payload)
         if saved.chains:
-            raise ProblemError(
-                f"--result {args.result} calibrates several chains ({', '.join(saved.chains)}): "
-                "view draws one chain; the report of the calibration (calibrate --report DIR) "
-                "draws every branch and the moving sensor frame"
-            )
+            _tree_options(args, payload)
         points, planes = _fixtures(args.result, payload)
         args.length_unit = _agree(
             args.length_unit,
@@ -245,11 +241,14 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     )
     nominal: Any = robot.model
     calibrated: Any = calibrated_model
-    if robot.chain is not None and not args.cylinders:
+    others = _saved_others(robot, saved)
+    if robot.chain is not None and (not args.cylinders or others):
         nominal, calibrated = viewer.urdf_scene_robots(
             robot.chain,
             cal_chain if cal_chain is not None else calibrated_model,
             package_dirs=[str(d) for d in args.package_dir],
+            others=others,
+            meshes=not args.cylinders,
         )
     if saved is not None:
         setup = viewer.CalibratedSetup(
@@ -258,6 +257,8 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
             markers=tuple(saved.markers),
             points=points,
             planes=planes,
+            sensor_model=saved.chains.get("sensor"),
+            branches={c: m for c, m in saved.chains.items() if c != "sensor"},
         )
         scene = viewer.calibration_scene(nominal, calibrated, setup, data)
     else:
@@ -279,6 +280,44 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
         print(f"wrote {args.html}")
         return 0
     return _serve(scene, args)
+
+
+def _tree_options(args: argparse.Namespace, payload: Any) -> None:
+    """A RESULT.json of a tree: its sensor link / branch tips become --sensor / --tip."""
+    info = payload.get("robot") if isinstance(payload, dict) else None
+    info = info if isinstance(info, dict) else {}
+    if args.dh is not None or (args.urdf is None and args.robot is None):
+        raise ProblemError(
+            f"--result {args.result} calibrates several chains: give the robot's URDF "
+            "(--urdf FILE or --robot NAME) to draw them"
+        )
+    if args.calibrated is not None:
+        raise ProblemError(
+            f"--result {args.result} calibrates several chains: the calibrated robot is "
+            "rebuilt from it; drop --calibrated"
+        )
+    sensor = info.get("sensor")
+    if isinstance(sensor, dict):
+        link = sensor.get("link")
+        if not isinstance(link, str) or not link:
+            raise ProblemError(f"--result {args.result}: robot.sensor.link must be a link name")
+        args.sensor = _agree(args.sensor, link, "--sensor", args.result, "robot.sensor.link")
+    branches = info.get("branches")
+    if isinstance(branches, dict) and branches:
+        tips = ",".join(str(t) for t in branches)
+        args.tip = _agree(args.tip, tips, "--tip", args.result, "robot.branches")
+
+
+def _saved_others(robot: Any, saved: _Saved | None) -> list[tuple[Any, ...]]:
+    """The sensor chain or the branches of a tree, with RESULT.json's calibrated models."""
+    if saved is None or not saved.chains:
+        return []
+    out: list[tuple[Any, ...]] = []
+    if robot.sensor_chain is not None:
+        out.append((robot.sensor_chain, saved.chains["sensor"]))
+    for k, (tip, chain) in enumerate((robot.branches or {}).items()):
+        out.append((chain, saved.chains[tip], saved.markers[k : k + 1]))
+    return out
 
 
 def _serve(scene: Any, args: argparse.Namespace) -> int:

@@ -463,6 +463,7 @@ def urdf_scene_robots(
     *,
     package_dirs: Sequence[str] = (),
     others: Sequence[tuple[Any, ...]] = (),
+    meshes: bool = True,
 ) -> tuple[Any, Any]:
     """The nominal and the calibrated robot of a URDF chain, with their meshes, for a scene.
 
@@ -477,6 +478,7 @@ def urdf_scene_robots(
             each, as :func:`~kalibrot_pin.urdf.calibrated_urdf_text` takes them (a head
             camera's branch, the arms on a torso): patched into the calibrated robot, and
             their joints are columns of ``q`` after the chain's.
+        meshes: False: the DH cylinders (of every chain) without trying the meshes.
 
     Returns:
         Two :class:`SceneRobot`: the original URDF and the calibrated one (for a DH model,
@@ -497,6 +499,8 @@ def urdf_scene_robots(
     else:
         cal_model = calibrated.model
         cal_chain = calibrated
+    if not meshes:
+        return _cylinders(chain, cal_model, others)
     try:
         import coal
 
@@ -517,14 +521,17 @@ def urdf_scene_robots(
             KalibrotWarning,
             stacklevel=2,
         )
-        if not others:
-            return chain.model, cal_model
-        return _dh_tree(chain, chain.model, [(o[0], o[0].model) for o in others]), (
-            None
-            if cal_model is None
-            else _dh_tree(chain, cal_model, [(o[0], o[1]) for o in others])
-        )
+        return _cylinders(chain, cal_model, others)
     return robots
+
+
+def _cylinders(chain: Any, cal_model: Any, others: Sequence[tuple[Any, ...]]) -> tuple[Any, Any]:
+    """The DH models (a :class:`DHTree` with ``others``) of the nominal and calibrated robot."""
+    if not others:
+        return chain.model, cal_model
+    return _dh_tree(chain, chain.model, [(o[0], o[0].model) for o in others]), (
+        None if cal_model is None else _dh_tree(chain, cal_model, [(o[0], o[1]) for o in others])
+    )
 
 
 def _dh_tree(main: Any, model: DHModel, others: Sequence[tuple[Any, DHModel]]) -> DHTree:
