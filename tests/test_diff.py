@@ -239,3 +239,15 @@ def test_cli_diff_help(capsys):
     assert cli.main(["diff", "--help"]) == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: kalibrot-pin diff") and "--tip LINK" in out
+
+
+def test_diff_of_two_different_robots_is_an_error(capsys):
+    """A UR5 against a Panda gave a table of every joint removed and added, exit 0."""
+    from kalibrot_pin.cli import main
+    from kalibrot_pin.urdf import load_robot_description
+
+    ur5, panda = (load_robot_description(r).urdf_path for r in ("ur5", "panda"))
+    assert main(["diff", str(ur5), str(panda)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("kalibrot-pin: error: ") and "share no joint name" in err
+    assert len(err.strip().splitlines()) == 1

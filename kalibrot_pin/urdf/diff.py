@@ -202,11 +202,17 @@ def urdf_origin_changes(
         the nominal file's order, then added ones, then removed ones (without std).
 
     Raises:
-        URDFError: A file cannot be read or parsed.
+        URDFError: A file cannot be read or parsed, or the two share no joint name (two
+            different robots).
         FrameNotFound: ``tip`` is neither a link nor a joint of the nominal URDF.
     """
     a, b = _tree(nominal), _tree(calibrated)
     names = list(a.joints)
+    if names and b.joints and not set(names) & set(b.joints):
+        raise URDFError(
+            f"{b.source} and {a.source} share no joint name: not a calibration of that "
+            "robot (the joints are matched by name)"
+        )
     if tip is not None:
         link = tip
         if link not in a.links:
