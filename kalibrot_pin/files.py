@@ -289,11 +289,42 @@ def _take_over(path: Path, probe: _Probe, token: str) -> tuple[int, tuple[int, i
 
 
 def _create_placeholder(path: Path, token: str) -> tuple[int, tuple[int, int], bytes]:
-    """Create ``path`` exclusively as a locked placeholder (raises FileExistsError)."""
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
+    """Create ``path`` exclusively as a locked placeholder (raises FileExistsError).
+
+    The placeholder is written and locked under a temporary name, then hard-linked to
+    ``path`` (which fails if ``path`` exists): another run never sees ``path`` empty or
+    half-written (it took a placeholder being written for a user's file). Where hard links
+    are not supported, ``path`` is created directly (that short window remains there).
+    """
+    text = _placeholder_text(token)
+    tmp = path.with_name(_temp_name(path.name, "tmp"))
+    fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
     try:
         _lock(fd)  # a new file: nobody else holds it yet
-        text = _placeholder_text(token)
+        os.write(fd, text)
+        try:
+            os.link(tmp, path, follow_symlinks=False)
+        except FileExistsError:
+            raise
+        except OSError:  # no hard links here: create the path itself
+            os.close(fd)
+            fd = -1
+            return _create_in_place(path, text)
+        st = os.fstat(fd)
+    except BaseException:
+        if fd >= 0:
+            os.close(fd)
+        raise
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    return fd, (st.st_dev, st.st_ino), text
+
+
+def _create_in_place(path: Path, text: bytes) -> tuple[int, tuple[int, int], bytes]:
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
+    try:
+        _lock(fd)
         os.write(fd, text)
         st = os.fstat(fd)
     except BaseException:

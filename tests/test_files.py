@@ -409,7 +409,11 @@ def test_a_run_killed_between_the_renames_of_a_directory_commit_is_undone(tmp_pa
 
 
 # --------------------------------------------------------------------------- races
-def test_of_threads_racing_on_one_path_exactly_one_wins(tmp_path):
+@pytest.mark.parametrize("trial", range(40))
+def test_of_threads_racing_on_one_path_exactly_one_wins(tmp_path, trial):
+    """Exactly one wins, and every loser is told the path is being written (before the
+    placeholder was written under a temporary name and linked, a loser could see it empty
+    and be told to pass --force: 31 to 45 of 300 trials)."""
     n = 6
     out = tmp_path / "out.txt"
     start, reserved = threading.Barrier(n), threading.Barrier(n)
