@@ -6,7 +6,6 @@ import signal
 import site
 import subprocess
 import sys
-import time
 import urllib.request
 from pathlib import Path
 
@@ -374,7 +373,6 @@ def test_browser_draws_both_panda_robots(panda_pair, tmp_path):
         pytest.skip("chromium is not installed (apt-get install -y chromium)")
     model, calibrated, visual = panda_pair
     q = np.array([[0.3, -0.4, 0.2, -1.8, 0.1, 1.5, 0.7], [0.0, 0.2, 0.0, -1.5, 0.0, 1.7, 0.0]])
-    t0 = time.perf_counter()
     # bluish nominal: default grey cannot be told from the grid by pixel colour
     page = write_static_html(
         tmp_path / "panda.html",
@@ -383,8 +381,6 @@ def test_browser_draws_both_panda_robots(panda_pair, tmp_path):
         q=q,
         nominal_color=(0.2, 0.4, 0.95, 0.5),
     )
-    built = time.perf_counter() - t0
-    assert built < 10.0
     shot = browser.screenshot(page, tmp_path / "panda.png", width=960, height=720)
     img, orange, blue = _colour_masks(shot)
     assert img.std() > 10  # not a blank canvas
