@@ -173,6 +173,27 @@ def test_property_position_scale_is_the_similarity_scale(model, seed, log_scale,
     assert position_residual(fk.positions, fk.rotations, y[:, None, :] / est, mk) < 1e-6 * span
 
 
+def test_position_scale_of_a_revolute_prismatic_prismatic_chain_is_exact():
+    """The case hypothesis found: an R-P-P chain, markers fitted; the Gauss-Newton step
+    raised the cost and the fit stopped at 1.000288 (the step is now halved)."""
+    from kalibrot_pin.model import DHModel, forward_kinematics
+
+    params = [[0.25188331141501885, 0.7557417199937491, -0.37324303402738557, -3.1262805483011644],
+              [0.47110022661891815, 1.9162608201723517, 0.22524285282165313, 2.926567700908384],
+              [-0.22739504331209115, -1.2883509534850959, 0.34865486367539666, 0.13875899237955425]]  # fmt: skip
+    model = DHModel(np.array(params), joint_types=("revolute", "prismatic", "prismatic"))
+    q = configurations(model, 40, 1)
+    fk = forward_kinematics(model, q)
+    rng = np.random.default_rng(1)
+    marker = rng.uniform(-0.1, 0.1, 3)
+    pts = fk.positions + np.einsum("mij,j->mi", fk.rotations, marker)
+    T = se3.exp6(rng.normal(size=6))
+    for s in (1.0, 10.0, 1e-3):
+        y = s * pts @ T[:3, :3].T + T[:3, 3]
+        est = position_scale(fk.positions, fk.rotations, y[:, None, :], None)
+        assert est == pytest.approx(s, rel=1e-9)
+
+
 def test_millimetre_csv_end_to_end_and_the_fix(tmp_path):
     data = _data(80)
     path = tmp_path / "in mm.csv"

@@ -70,7 +70,7 @@ def position_scale(
     model's length unit, 10, 100 or 1000 (or their inverses) after a length-unit slip.
 
     The start alternates Kabsch rotations with the exact linear solve for ``s``, ``s m_k``
-    and ``R^T t`` given the rotation; Gauss-Newton steps on all of them (accepted while the
+    and ``R^T t`` given the rotation; Gauss-Newton steps on all of them (halved until the
     cost decreases) then converge quadratically.
 
     Args:
@@ -131,15 +131,18 @@ def position_scale(
             step: FloatArray = np.asarray(
                 np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0], dtype=np.float64
             )
-            turn: FloatArray = se3.exp3(step[1:4])
-            trial = (
-                s + float(step[0]),
-                R @ turn,
-                t + step[4:7],
-                mk if fixed else mk + step[7:].reshape(K, 3),
-            )
-            r_new = residual(*trial)
-            new_cost = float(np.sum(r_new * r_new))
+            for _halving in range(20):  # the full step, else halved until the cost drops
+                trial = (
+                    s + float(step[0]),
+                    R @ se3.exp3(step[1:4]),
+                    t + step[4:7],
+                    mk if fixed else mk + step[7:].reshape(K, 3),
+                )
+                r_new = residual(*trial)
+                new_cost = float(np.sum(r_new * r_new))
+                if new_cost < cost:
+                    break
+                step = 0.5 * step
             if not new_cost < cost:
                 break
             s, R, t, mk = trial
