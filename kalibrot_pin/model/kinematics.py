@@ -211,6 +211,7 @@ def chain_pass(
     jacobian: bool = True,
     frames: bool = False,
     points: FloatArray | None = None,
+    angular: bool = True,
 ) -> ChainPass:
     """Forward kinematics (and optionally the Jacobian) in one vectorised pass.
 
@@ -223,6 +224,8 @@ def chain_pass(
         points: Points rigidly attached to the tool, shape (K, 3) [m] in the tool frame,
             whose positions and position Jacobians are wanted (default: the tool origin).
             K may be 0 (angular rows only).
+        angular: Whether to build the world angular rows with the Jacobian (``False``:
+            ``jacobian_angular`` is None, for callers that measure positions only).
 
     Returns:
         A :class:`ChainPass`.
@@ -272,7 +275,7 @@ def chain_pass(
     if jacobian:
         N = model.n_params + 12
         Jp = np.empty((N, 3 * K, M))
-        Jw = np.empty((N, 3, M))
+        Jw = np.empty((N, 3, M)) if angular else None
         tmp = np.empty(M)
         diff = np.empty((3, M))
         for c, kind, w, o in records:
@@ -280,11 +283,13 @@ def chain_pass(
                 for kk in range(K):
                     np.subtract(P[kk], o, out=diff)
                     _cross_into(Jp[c, 3 * kk : 3 * kk + 3], w, diff, tmp)
-                Jw[c] = w
+                if Jw is not None:
+                    Jw[c] = w
             else:
                 for kk in range(K):
                     Jp[c, 3 * kk : 3 * kk + 3] = w
-                Jw[c] = 0.0
+                if Jw is not None:
+                    Jw[c] = 0.0
         off = model.n_params
         base_o = B[:3, 3:4]
         for j in range(3):
@@ -297,10 +302,11 @@ def chain_pass(
                 Jp[off + 6 + j, rows] = cols[j]
                 np.subtract(P[kk], p, out=diff)
                 _cross_into(Jp[off + 9 + j, rows], cols[j], diff, tmp)
-            Jw[off + j] = 0.0
-            Jw[off + 3 + j] = w_b
-            Jw[off + 6 + j] = 0.0
-            Jw[off + 9 + j] = cols[j]
+            if Jw is not None:
+                Jw[off + j] = 0.0
+                Jw[off + 3 + j] = w_b
+                Jw[off + 6 + j] = 0.0
+                Jw[off + 9 + j] = cols[j]
     F = None
     if frames:
         F = np.zeros((M, n + 1, 4, 4))

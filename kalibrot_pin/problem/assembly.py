@@ -2,16 +2,18 @@
 
 Each measurement model evaluates its residuals and the Jacobian of its predictions on a
 chunk of its samples, per parameter block it touches (views of its kinematic pass where it
-can); the columns asked for are gathered block by block into one (n, R Mc) array and the
-normal equations ``H = J^T W J``, ``g = J^T W r`` accumulated with one BLAS product per
-chunk. The tall stacked Jacobian is never formed. The problem's methods call these.
+can); the normal equations ``H = J^T W J``, ``g = J^T W r`` are accumulated block by block
+(``J_b^T W J_c`` and ``J_b^T W r``, one BLAS product per pair of blocks and chunk, on those
+views: no Jacobian row is copied when a model's rows share one weight), and placed into the
+requested columns once at the end. The tall stacked Jacobian is never formed. The
+problem's methods call these.
 """
 
 from __future__ import annotations
 
 import time
-from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +27,7 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+K = TypeVar("K")
 
 
 def chunks(
@@ -108,17 +111,56 @@ def _columns_of(
     return out
 
 
-def _gather(ev: Evaluation, parts: list[tuple[str, IntArray, IntArray]]) -> FloatArray:
-    """The requested Jacobian columns of a chunk, stacked: (n, R, Mc)."""
-    assert ev.jacobians is not None
-    blocks = []
-    for b, local, _ in parts:
-        J = ev.jacobians[b]
-        if local.size == J.shape[0] and np.array_equal(local, np.arange(local.size)):
-            blocks.append(J)
-        else:
-            blocks.append(J[local])
-    return blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=0)
+def _rows_of(J: FloatArray, local: IntArray) -> tuple[FloatArray, IntArray]:
+    """The rows of a block's Jacobian ``J`` (n_b, R, Mc) to accumulate, flat (n, R Mc).
+
+    Returns the rows and, per requested local index, its row among them. The whole block
+    or a contiguous run of it is a view; a scattered selection of at least half the block
+    is accumulated on the whole block (a few extra products cost less than copying the
+    rows); otherwise the rows are copied.
+    """
+    n_b = J.shape[0]
+    flat = J.reshape(n_b, -1)
+    lo, hi = int(local[0]), int(local[-1]) + 1
+    if hi - lo == local.size and np.all(np.diff(local) == 1):
+        return flat[lo:hi], local - lo
+    if 2 * local.size >= n_b:
+        return flat, local
+    return flat[local], np.arange(local.size)
+
+
+def _groups(
+    jacobians: Mapping[str, FloatArray], parts: list[tuple[str, IntArray, IntArray]]
+) -> tuple[list[FloatArray], list[IntArray], list[IntArray]]:
+    """The requested blocks of a chunk as at most two groups of flat rows (n_g, R Mc).
+
+    The block with the most rows (the chain's DH parameters) stays a view (:func:`_rows_of`);
+    the others, small, are stacked into one array, so that a chunk costs three products
+    (two rank-k updates and one product of the groups) whatever the number of blocks.
+
+    Returns:
+        Per group: its rows, per requested column its row among them, and its positions in
+        the requested columns.
+    """
+    picked = [(_rows_of(jacobians[b], local), pos) for b, local, pos in parts]
+    big = max(range(len(picked)), key=lambda a: picked[a][0][0].shape[0])
+    (A, s), p = picked[big]
+    rows, sel, pos = [A], [s], [p]
+    rest = [x for a, x in enumerate(picked) if a != big]
+    if rest:
+        offsets = np.cumsum([0] + [A_.shape[0] for (A_, _), _ in rest])
+        rows.append(np.concatenate([A_ for (A_, _), _ in rest]) if len(rest) > 1 else rest[0][0][0])
+        sel.append(np.concatenate([s_ + o for ((_, s_), _), o in zip(rest, offsets, strict=False)]))
+        pos.append(np.concatenate([p_ for _, p_ in rest]))
+    return rows, sel, pos
+
+
+def _add(acc: dict[K, FloatArray], key: K, value: FloatArray) -> None:
+    """``acc[key] += value`` (``value`` is a fresh array, kept on the first call)."""
+    if key in acc:
+        acc[key] += value
+    else:
+        acc[key] = value
 
 
 def _fd_evaluation(
@@ -175,6 +217,13 @@ def normal_equations(
     weights = [problem.row_weights_of(m) for m in problem.measurements]
     parts_of = [_columns_of(problem, m, columns) for m in problem.measurements]
     fd = problem.jacobian_method == "fd"
+    # per model and requested block: the accumulated J_b^T W J_c and J_b^T W r on the rows
+    # of _rows_of (the same every chunk), placed into H and g once at the end
+    acc_H: dict[tuple[int, int, int], FloatArray] = {}
+    acc_g: dict[tuple[int, int], FloatArray] = {}
+    sel: dict[tuple[int, int], IntArray] = {}
+    pos_of: dict[tuple[int, int], IntArray] = {}
+    scale = [1.0] * len(problem.measurements)
     t_kin = t_acc = 0.0
     n_res = 0
     for i, model, idx, sl in chunks(problem, obs):
@@ -190,24 +239,37 @@ def normal_equations(
         s_all[sl] = w @ (res * res)
         n_res += int(np.count_nonzero(w)) * res.shape[1]
         if parts:
-            A = _gather(ev, parts)  # (n, R, Mc)
-            n = A.shape[0]
-            if point_weights is None and np.all(w == 1.0):
-                Af = A.reshape(n, -1)
-                Hc = Af @ Af.T
-                gc = Af @ res.reshape(-1)
+            assert ev.jacobians is not None
+            rows, sel_i, pos_i = _groups(ev.jacobians, parts)
+            for a in range(len(rows)):
+                sel[i, a], pos_of[i, a] = sel_i[a], pos_i[a]
+            left, right, r = rows, rows, res.reshape(-1)
+            if point_weights is None and np.all(w == w[0]):
+                scale[i] = float(w[0])  # one weight: H = w J^T J, g = w J^T r
             else:
                 pw = np.ones(res.shape[1]) if point_weights is None else point_weights[sl]
-                wr = w[:, None] * pw[None, :]
-                Af = A.reshape(n, -1)
-                Aw = (A * wr[None]).reshape(n, -1)
-                Hc = Aw @ Af.T
-                gc = Af @ (res * wr).reshape(-1)
-            pos = np.concatenate([p for _, _, p in parts])
-            H[np.ix_(pos, pos)] += Hc
-            g[pos] += gc
+                wr = (w[:, None] * pw[None, :]).reshape(-1)
+                if np.all(wr >= 0.0):  # J^T W J = (W^1/2 J)^T (W^1/2 J): Gram products
+                    sw = np.sqrt(wr)
+                    left = right = [A * sw for A in rows]
+                    r = r * sw
+                else:
+                    left = [A * wr for A in rows]
+            for a, A in enumerate(left):
+                _add(acc_g, (i, a), A @ r)
+                for c in range(a, len(right)):
+                    _add(acc_H, (i, a, c), A @ right[c].T)  # a rank-k update when c == a
         t_acc += time.perf_counter() - t1
         t_kin += t1 - t0
+    t1 = time.perf_counter()
+    for (i, a, c), Hc in acc_H.items():
+        blk = scale[i] * Hc[np.ix_(sel[i, a], sel[i, c])]
+        H[np.ix_(pos_of[i, a], pos_of[i, c])] += blk
+        if c != a:
+            H[np.ix_(pos_of[i, c], pos_of[i, a])] += blk.T
+    for (i, a), gc in acc_g.items():
+        g[pos_of[i, a]] += scale[i] * gc[sel[i, a]]
+    t_acc += time.perf_counter() - t1
     return NormalEquations(
         H=0.5 * (H + H.T),
         g=g,

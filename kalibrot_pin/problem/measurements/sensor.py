@@ -170,10 +170,10 @@ class SensorMeasurement(MeasurementModel):
         K = self.n_markers
         q = obs.q[idx]
         model = state.sensor_model(self.sensor)
-        cp = chain_pass(model, q, jacobian=jacobian, points=state.markers[:K])
+        o_rows = len(self.orientation_components)
+        cp = chain_pass(model, q, jacobian=jacobian, points=state.markers[:K], angular=o_rows > 0)
         Mc = q.shape[0]
         R_tool = cp.rotation  # (3, 3, Mc), in the sensor frame
-        o_rows = len(self.orientation_components)
         res = np.empty((3 * K + o_rows, Mc))
         points = obs.points[idx]
         for k in range(K):
@@ -196,16 +196,18 @@ class SensorMeasurement(MeasurementModel):
                 res[3 * K :] = (quaternions - qm).T
         if not jacobian:
             return Evaluation(res)
-        assert cp.jacobian_points is not None and cp.jacobian_angular is not None
+        assert cp.jacobian_points is not None
         n4 = state.model.n_params
         reference = rotations if self.orientation == "log" else quaternions
-        chain = np.empty((n4 + 12, 3 * K + o_rows, Mc))
-        chain[:, : 3 * K] = cp.jacobian_points
         if o_rows:
-            assert R_pred is not None
+            assert R_pred is not None and cp.jacobian_angular is not None
+            chain = np.empty((n4 + 12, 3 * K + o_rows, Mc))
+            chain[:, : 3 * K] = cp.jacobian_points
             chain[:, 3 * K :] = orientation_rows(
                 cp.jacobian_angular, R_pred, self.orientation, reference
             )
+        else:  # the chain pass's rows are the prediction rows: views, no copy
+            chain = cp.jacobian_points
         base = chain[n4 : n4 + 6]
         # a frame increment is the chain's base increment through Ad(base^-1)
         Ad = adjoint(inverse(state.model.base))
@@ -213,7 +215,7 @@ class SensorMeasurement(MeasurementModel):
             DH_BLOCK: chain[:n4],
             BASE_BLOCK: base,
             TOOL_BLOCK: chain[n4 + 6 : n4 + 12],
-            self.frame: np.einsum("jc,jrm->crm", Ad, base),
+            self.frame: (Ad.T @ base.reshape(6, -1)).reshape(base.shape),
         }
         for k in range(K):  # marker k moves point k only, along the tool axes
             E = np.zeros((3, 3 * K + o_rows, Mc))
