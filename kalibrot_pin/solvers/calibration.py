@@ -247,10 +247,6 @@ def calibrate(
         raise ProblemError(
             f"`model` must be a DHModel or a CalibrationProblem, got {type(model).__name__}"
         )
-    if check_data:
-        from kalibrot_pin.analysis import check_data as _check
-
-        _check(problem, data, stacklevel=2)
 
     def solve(p: CalibrationProblem) -> CalibrationResult:
         result = run(
@@ -276,9 +272,14 @@ def calibrate(
 
     if auto_weights and problem.loss != "linear":
         raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={problem.loss!r}")
-    # the whole fit, the noise-level rounds and the checks after the solver are small
-    # normal-equation products: one BLAS thread (see kalibrot_pin.solvers._threads)
+    # the checks of the data, the whole fit, the noise-level rounds and the checks after
+    # the solver are small products: one BLAS thread (see kalibrot_pin.solvers._threads;
+    # a multi-threaded product before the fit leaves OpenBLAS threads spinning into it)
     with single_threaded_blas():
+        if check_data:
+            from kalibrot_pin.analysis import check_data as _check
+
+            _check(problem, data, stacklevel=2)
         result = solve(problem)
         if auto_weights:
             result = _reweighted(result, data, solve, verbose)

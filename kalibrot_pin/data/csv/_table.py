@@ -127,15 +127,16 @@ def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int)
     are empty; otherwise the lines are returned unchanged (an empty column name is then an
     error of :func:`_parse_header`).
     """
-    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]
-    if not keep:
+    header = next((ln for ln in lines if not _is_skipped(ln)), None)
+    if header is None:
         return lines
-    cells = lines[keep[0]].split(",")
+    cells = header.split(",")
     k = 0
     while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
         k += 1
     if k == 0 or not any(c.strip() for c in cells[:-k]):
         return lines
+    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]  # only now: every line
     out = list(lines)
     for i in keep:
         parts = lines[i].rsplit(",", k)
