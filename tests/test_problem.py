@@ -192,3 +192,61 @@ def test_an_unknown_orientation_name_is_a_problem_error():
     with pytest.raises(ProblemError, match=r"unknown orientation 'rpy'") as info:
         orientation_rows(w, R, "rpy")
     assert isinstance(info.value, ValueError)  # callers catching ValueError still work
+
+
+@pytest.mark.parametrize("orientation", ["none", "log"])
+@pytest.mark.parametrize(
+    "pick", ["all", "dh run", "most of dh", "few of dh", "one", "frame and marker"]
+)
+@pytest.mark.parametrize("weighting", ["unit", "one weight", "rows", "points", "negative"])
+def test_normal_equations_on_any_columns_match_the_dense_jacobian(orientation, pick, weighting):
+    rng = np.random.default_rng(11)
+    problem, obs, state = _random_case(rng, orientation, "standard", K=2, M=9)
+    n4 = problem.model.n_params
+    names = problem.parameter_names
+    cols = {
+        "all": np.arange(len(names)),
+        "dh run": np.arange(3, 11),
+        "most of dh": np.array([0, 2, 3, 5, 6, 7, 9, 10, 12, 14]),
+        "few of dh": np.array([1, 8, 13]),
+        "one": np.array([5]),
+        "frame and marker": np.array(
+            [j for j, n in enumerate(names) if j >= n4 + 12 and not n.startswith("marker2")]
+        ),
+    }[pick].astype(np.int64)
+    R = problem.n_rows
+    comps = problem.component_names
+    if weighting == "one weight":
+        problem = problem.replace(weights=np.full(len(comps), 2.5))
+    elif weighting in ("rows", "points", "negative"):
+        problem = problem.replace(weights=rng.uniform(0.5, 2.0, len(comps)))
+    pw = None
+    if weighting == "points":
+        pw = rng.uniform(0.1, 1.0, obs.n_samples)
+    elif weighting == "negative":
+        pw = rng.uniform(0.1, 1.0, obs.n_samples)
+        pw[3] = -0.5
+    ne = problem.replace(chunk_size=4).normal_equations(state, obs, cols, pw)
+    J = problem.jacobian(state, obs, cols)  # (M, R, n)
+    r = problem.residuals(state, obs)
+    W = problem.row_weights[None, :] * (np.ones(obs.n_samples) if pw is None else pw)[:, None]
+    assert W.shape == (obs.n_samples, R)
+    H = np.einsum("mrj,mr,mrk->jk", J, W, J)
+    g = np.einsum("mrj,mr,mr->j", J, W, r)
+    np.testing.assert_allclose(ne.H, H, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(ne.g, g, rtol=1e-10, atol=1e-12)
+
+
+def test_residuals_of_a_state_are_the_same_when_asked_again():
+    rng = np.random.default_rng(12)
+    problem, obs, state = _random_case(rng, "log", "standard", M=11)
+    first = problem.residuals(state, obs)
+    first[:] = 0.0  # the caller's copy: changing it changes nothing kept
+    again = problem.residuals(state, obs)
+    fresh = problem.residuals(state.retract(np.zeros(len(problem.parameter_names))), obs)
+    np.testing.assert_array_equal(again, fresh)
+    assert again.flags.writeable
+    other = obs.subset(np.arange(5))
+    assert not obs.same_measurements(other)
+    np.testing.assert_array_equal(problem.residuals(state, other), fresh[:5])
+    np.testing.assert_array_equal(problem.residuals(state, obs), fresh)

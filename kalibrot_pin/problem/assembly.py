@@ -28,6 +28,8 @@ if TYPE_CHECKING:
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 K = TypeVar("K")
+RESIDUAL_MEMO = 2
+"""Residual sets kept per state (the training and the held-out measurements)."""
 
 
 def chunks(
@@ -72,16 +74,38 @@ def sample_dofs(problem: CalibrationProblem, obs: Observations) -> NDArray[np.in
 def residuals_by_model(
     problem: CalibrationProblem, state: CalibrationState, obs: Observations
 ) -> dict[str, FloatArray]:
-    """Unweighted residuals per model: name -> (M_i, R_i), measured minus predicted."""
+    """Unweighted residuals per model: name -> (M_i, R_i), measured minus predicted.
+
+    The last :data:`RESIDUAL_MEMO` residual sets of a state are kept with it (read-only;
+    copies are returned): the solver's result, the plausibility check and the noise-level
+    estimate all ask for the residuals at the final state on the training measurements
+    (between them, the held-out ones), and each would otherwise cost a forward pass over
+    all the data.
+    """
+    memo: list[tuple[tuple[MeasurementModel, ...], Observations, dict[str, FloatArray]]]
+    memo = state._cached("_residuals_memo", list)
+    for i, (models, seen, kept) in enumerate(memo):
+        same_models = len(models) == len(problem.measurements) and all(
+            a is b for a, b in zip(models, problem.measurements, strict=True)
+        )
+        if same_models and seen.same_measurements(obs):
+            memo.insert(0, memo.pop(i))
+            return {name: r.copy() for name, r in kept.items()}
     parts: dict[str, list[FloatArray]] = {m.name: [] for m in problem.measurements}
     for _, model, idx, _ in chunks(problem, obs):
         parts[model.name].append(model.evaluate(state, obs, idx, False).residuals.T)
-    return {
+    out = {
         m.name: np.concatenate(parts[m.name], axis=0)
         if parts[m.name]
         else np.zeros((0, m.rows_per_sample))
         for m in problem.measurements
     }
+    kept = {name: r.copy() for name, r in out.items()}
+    for r in kept.values():
+        r.setflags(write=False)
+    memo.insert(0, (problem.measurements, obs, kept))
+    del memo[RESIDUAL_MEMO:]
+    return out
 
 
 def sq_norms(problem: CalibrationProblem, state: CalibrationState, obs: Observations) -> FloatArray:

@@ -229,6 +229,38 @@ class Observations:
         """Number of configurations M."""
         return int(self.q.shape[0])
 
+    def same_measurements(self, other: Observations) -> bool:
+        """Whether ``other`` holds the same measurements (equal arrays, labels, samples).
+
+        The row numbers and the source name are not compared: they do not change a
+        prediction or a residual.
+        """
+        if other is self:
+            return True
+
+        def same(a: Any, b: Any) -> bool:
+            if a is None or b is None:
+                return a is b
+            a, b = np.asarray(a), np.asarray(b)
+            if a is b:
+                return True
+            floating = a.dtype.kind == "f" and b.dtype.kind == "f"
+            return bool(np.array_equal(a, b, equal_nan=floating))
+
+        def same_maps(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+
+        return (
+            len(self.samples) == len(other.samples)
+            and all(same(a, b) for a, b in zip(self.samples, other.samples, strict=True))
+            and same(self.q, other.q)
+            and same(self.points, other.points)
+            and same(self.rotations, other.rotations)
+            and same(self.quaternions, other.quaternions)
+            and same_maps(self.labels, other.labels)
+            and same_maps(self.chain_q, other.chain_q)
+        )
+
     def q_of(self, chain: str = "") -> FloatArray:
         """Joint values (M, n_c) of chain ``chain`` (``""``: the main chain, :attr:`q`)."""
         return self.q if not chain else self.chain_q[chain]
