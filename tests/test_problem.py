@@ -250,3 +250,29 @@ def test_residuals_of_a_state_are_the_same_when_asked_again():
     assert not obs.same_measurements(other)
     np.testing.assert_array_equal(problem.residuals(state, other), fresh[:5])
     np.testing.assert_array_equal(problem.residuals(state, obs), fresh)
+
+
+def test_normal_equations_asked_again_on_fewer_columns_are_those_of_a_fresh_pass():
+    rng = np.random.default_rng(13)
+    problem, obs, state = _random_case(rng, "log", "standard", M=13)
+    cols = np.flatnonzero(problem.estimate)
+    full = problem.normal_equations(state, obs, cols)
+    full.H[:] = 0.0  # the caller's arrays: changing them changes nothing kept
+    some = cols[[5, 1, 7]]
+    again = problem.normal_equations(state, obs, some)
+    fresh_state = state.retract(np.zeros(len(problem.parameter_names)))
+    fresh = problem.normal_equations(fresh_state, obs, some)
+    np.testing.assert_allclose(again.H, fresh.H, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(again.g, fresh.g, rtol=1e-12, atol=1e-14)
+    assert again.cost == pytest.approx(fresh.cost, rel=1e-12)
+    heavier = problem.replace(weights=np.array(problem.weights) * 3.0)
+    np.testing.assert_allclose(
+        heavier.normal_equations(state, obs, some).H, 3.0 * fresh.H, rtol=1e-12, atol=1e-14
+    )
+    other = obs.subset(np.arange(6))
+    np.testing.assert_allclose(
+        problem.normal_equations(state, other, some).H,
+        problem.normal_equations(fresh_state.retract(0 * fresh_state.coordinates()), other, some).H,
+        rtol=1e-12,
+        atol=1e-14,
+    )

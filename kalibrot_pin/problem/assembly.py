@@ -11,6 +11,7 @@ problem's methods call these.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Iterator, Mapping
 from typing import TYPE_CHECKING, TypeVar
@@ -234,6 +235,13 @@ def normal_equations(
         The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
     """
     columns = np.asarray(columns, dtype=np.int64)
+    memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]] = []
+    if point_weights is None:  # the last unweighted pass of a state is kept with it
+        memo = state._cached("_normal_equations_memo", list)
+        for seen_problem, seen_obs, seen_cols, seen in memo:
+            hit = _from_memo(problem, obs, columns, seen_problem, seen_obs, seen_cols, seen)
+            if hit is not None:
+                return hit
     nc = columns.size
     H = np.zeros((nc, nc))
     g = np.zeros(nc)
@@ -294,7 +302,7 @@ def normal_equations(
     for (i, a), gc in acc_g.items():
         g[pos_of[i, a]] += scale[i] * gc[sel[i, a]]
     t_acc += time.perf_counter() - t1
-    return NormalEquations(
+    ne = NormalEquations(
         H=0.5 * (H + H.T),
         g=g,
         cost=0.5 * float(s_all.sum()),
@@ -302,6 +310,50 @@ def normal_equations(
         n_residuals=n_res,
         kinematics_time=t_kin,
         accumulate_time=t_acc,
+    )
+    if point_weights is None:
+        kept = dataclasses.replace(ne, H=ne.H.copy(), g=ne.g.copy(), sq_norms=s_all.copy())
+        memo[:] = [(problem, obs, columns.copy(), kept)]
+    return ne
+
+
+def _from_memo(
+    problem: CalibrationProblem,
+    obs: Observations,
+    columns: IntArray,
+    seen_problem: CalibrationProblem,
+    seen_obs: Observations,
+    seen_cols: IntArray,
+    seen: NormalEquations,
+) -> NormalEquations | None:
+    """The normal equations of a kept pass over ``columns``, if it covers them, else None.
+
+    The same measurement models, weights, chunk size and Jacobian method, the same
+    measurements, and every requested column among the kept ones (then ``H`` and ``g`` are
+    the kept ones' rows and columns; no time is spent in the models).
+    """
+    same = (
+        seen_problem.chunk_size == problem.chunk_size
+        and seen_problem.jacobian_method == problem.jacobian_method
+        and len(seen_problem.measurements) == len(problem.measurements)
+        and all(
+            a is b for a, b in zip(seen_problem.measurements, problem.measurements, strict=True)
+        )
+        and np.array_equal(seen_problem.weights, problem.weights)
+    )
+    if not same:
+        return None
+    where = {int(c): i for i, c in enumerate(seen_cols)}
+    if not all(int(c) in where for c in columns) or not seen_obs.same_measurements(obs):
+        return None
+    pos = np.array([where[int(c)] for c in columns], dtype=np.int64)
+    return dataclasses.replace(
+        seen,
+        H=seen.H[np.ix_(pos, pos)],
+        g=seen.g[pos],
+        sq_norms=seen.sq_norms.copy(),
+        kinematics_time=0.0,
+        accumulate_time=0.0,
     )
 
 

@@ -266,8 +266,13 @@ class Observations:
         return self.q if not chain else self.chain_q[chain]
 
     def subset(self, idx: slice | NDArray[np.int64]) -> Observations:
-        """Observations of a subset of the configurations (sample indices remapped)."""
+        """Observations of a subset of the configurations (sample indices remapped).
+
+        All configurations in order: these observations themselves (they are immutable).
+        """
         keep = np.arange(self.n_samples)[idx]
+        if keep.size == self.n_samples and np.array_equal(keep, np.arange(keep.size)):
+            return self
         position = np.full(self.n_samples, -1, dtype=np.int64)
         position[keep] = np.arange(keep.size)
         samples: list[NDArray[np.int64] | None] = []
