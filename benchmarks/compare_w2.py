@@ -74,16 +74,18 @@ with warnings.catch_warnings():
     state = problem.initial_state(obs)
 cols = np.flatnonzero(problem.estimate)
 best = {"normal_equations_s": np.inf, "forward_pass_s": np.inf}
+zero = np.zeros(len(problem.parameter_names))
 with single_threaded_blas():
     for _ in range(3):
+        st = state.retract(zero)  # a fresh state each time: a state keeps its last pass
         t0 = time.perf_counter()
-        ne = problem.normal_equations(state, obs, cols)
+        ne = problem.normal_equations(st, obs, cols)
         t = time.perf_counter() - t0
         if t < best["normal_equations_s"]:
             best.update(normal_equations_s=t, kinematics_s=ne.kinematics_time,
                         accumulate_s=ne.accumulate_time)
         t0 = time.perf_counter()
-        problem.sq_norms(state, obs)
+        problem.sq_norms(st, obs)
         best["forward_pass_s"] = min(best["forward_pass_s"], time.perf_counter() - t0)
 print(json.dumps(best))
 """

@@ -174,9 +174,11 @@ def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
     cols = np.flatnonzero(problem.estimate)
     best_ne = best_fk = np.inf
     with single_threaded_blas():
+        zero = np.zeros(len(problem.parameter_names))
         for _ in range(3):
+            st = state.retract(zero)  # a fresh state: a state keeps its last pass
             t0 = time.perf_counter()
-            ne = problem.normal_equations(state, obs, cols)
+            ne = problem.normal_equations(st, obs, cols)
             d = np.sqrt(np.diag(ne.H)) + 1e-300
             pinv_step(ne.H / np.outer(d, d), ne.g / d, 1e-3, d, d)
             best_ne = min(best_ne, time.perf_counter() - t0)
