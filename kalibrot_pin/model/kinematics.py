@@ -212,6 +212,7 @@ def chain_pass(
     frames: bool = False,
     points: FloatArray | None = None,
     angular: bool = True,
+    out: FloatArray | None = None,
 ) -> ChainPass:
     """Forward kinematics (and optionally the Jacobian) in one vectorised pass.
 
@@ -226,6 +227,8 @@ def chain_pass(
             K may be 0 (angular rows only).
         angular: Whether to build the world angular rows with the Jacobian (``False``:
             ``jacobian_angular`` is None, for callers that measure positions only).
+        out: An array (4 n + 12, 3 K, M) to write the points' Jacobian into (it is then
+            ``jacobian_points``), e.g. rows of a caller's larger array; default: a new one.
 
     Returns:
         A :class:`ChainPass`.
@@ -274,7 +277,9 @@ def chain_pass(
     Jp = Jw = None
     if jacobian:
         N = model.n_params + 12
-        Jp = np.empty((N, 3 * K, M))
+        if out is not None and out.shape != (N, 3 * K, M):
+            raise ValueError(f"`out` must have shape {(N, 3 * K, M)}, got {out.shape}")
+        Jp = np.empty((N, 3 * K, M)) if out is None else out
         Jw = np.empty((N, 3, M)) if angular else None
         tmp = np.empty(M)
         diff = np.empty((3, M))

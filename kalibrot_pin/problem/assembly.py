@@ -159,25 +159,73 @@ def _groups(
 ) -> tuple[list[FloatArray], list[IntArray], list[IntArray]]:
     """The requested blocks of a chunk as at most two groups of flat rows (n_g, R Mc).
 
-    The block with the most rows (the chain's DH parameters) stays a view (:func:`_rows_of`);
-    the others, small, are stacked into one array, so that a chunk costs three products
-    (two rank-k updates and one product of the groups) whatever the number of blocks.
+    Blocks that are consecutive rows of one array (a model's blocks laid out together)
+    are one group, a view (:func:`_merged`); then the group with the most rows stays a
+    view (:func:`_rows_of`) and the others, small, are stacked into one array, so that a
+    chunk costs one or three products (rank-k updates and one product of the groups)
+    whatever the number of blocks.
 
     Returns:
         Per group: its rows, per requested column its row among them, and its positions in
         the requested columns.
     """
-    picked = [(_rows_of(jacobians[b], local), pos) for b, local, pos in parts]
-    big = max(range(len(picked)), key=lambda a: picked[a][0][0].shape[0])
-    (A, s), p = picked[big]
+    picked = _merged([(*_rows_of(jacobians[b], local), pos) for b, local, pos in parts])
+    big = max(range(len(picked)), key=lambda a: picked[a][0].shape[0])
+    A, s, p = picked[big]
     rows, sel, pos = [A], [s], [p]
     rest = [x for a, x in enumerate(picked) if a != big]
     if rest:
-        offsets = np.cumsum([0] + [A_.shape[0] for (A_, _), _ in rest])
-        rows.append(np.concatenate([A_ for (A_, _), _ in rest]) if len(rest) > 1 else rest[0][0][0])
-        sel.append(np.concatenate([s_ + o for ((_, s_), _), o in zip(rest, offsets, strict=False)]))
-        pos.append(np.concatenate([p_ for _, p_ in rest]))
+        offsets = np.cumsum([0] + [A_.shape[0] for A_, _, _ in rest])
+        rows.append(np.concatenate([A_ for A_, _, _ in rest]) if len(rest) > 1 else rest[0][0])
+        sel.append(np.concatenate([s_ + o for (_, s_, _), o in zip(rest, offsets, strict=False)]))
+        pos.append(np.concatenate([p_ for _, _, p_ in rest]))
     return rows, sel, pos
+
+
+def _root(a: np.ndarray) -> np.ndarray:
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def _merged(
+    picked: list[tuple[FloatArray, IntArray, IntArray]],
+) -> list[tuple[FloatArray, IntArray, IntArray]]:
+    """Merge groups ``(rows, sel, pos)`` whose rows follow each other in one array.
+
+    Two C-contiguous row blocks of the same allocation, the second starting where the first
+    ends, are one view of both (their ``sel`` offset, their ``pos`` concatenated).
+    """
+    if len(picked) < 2:
+        return picked
+
+    def start(A: FloatArray) -> int:
+        return int(A.__array_interface__["data"][0])
+
+    order = sorted(picked, key=lambda x: start(x[0]))
+    out = [order[0]]
+    roots = [_root(order[0][0])]
+    for A, s, p in order[1:]:
+        P, ps, pp = out[-1]
+        root = _root(A)
+        follows = (
+            A.flags.c_contiguous
+            and P.flags.c_contiguous
+            and A.ndim == P.ndim == 2
+            and A.shape[1] == P.shape[1]
+            and A.dtype == P.dtype
+            and root is roots[-1]
+            and start(A) == start(P) + P.shape[0] * P.strides[0]
+        )
+        if follows:
+            both = np.lib.stride_tricks.as_strided(
+                P, shape=(P.shape[0] + A.shape[0], P.shape[1]), strides=P.strides, writeable=False
+            )
+            out[-1] = (both, np.concatenate([ps, s + P.shape[0]]), np.concatenate([pp, p]))
+        else:
+            out.append((A, s, p))
+            roots.append(root)
+    return out
 
 
 def _add(acc: dict[K, FloatArray], key: K, value: FloatArray) -> None:
@@ -249,12 +297,12 @@ def normal_equations(
     weights = [problem.row_weights_of(m) for m in problem.measurements]
     parts_of = [_columns_of(problem, m, columns) for m in problem.measurements]
     fd = problem.jacobian_method == "fd"
-    # per model and requested block: the accumulated J_b^T W J_c and J_b^T W r on the rows
-    # of _rows_of (the same every chunk), placed into H and g once at the end
-    acc_H: dict[tuple[int, int, int], FloatArray] = {}
-    acc_g: dict[tuple[int, int], FloatArray] = {}
-    sel: dict[tuple[int, int], IntArray] = {}
-    pos_of: dict[tuple[int, int], IntArray] = {}
+    # per model and group of requested columns (_groups): the accumulated J_b^T W J_c and
+    # J_b^T W r on the group's rows, placed into H and g once at the end
+    acc_H: dict[tuple[tuple[int, bytes], tuple[int, bytes]], FloatArray] = {}
+    acc_g: dict[tuple[int, bytes], FloatArray] = {}
+    sel: dict[tuple[int, bytes], IntArray] = {}
+    pos_of: dict[tuple[int, bytes], IntArray] = {}
     scale = [1.0] * len(problem.measurements)
     t_kin = t_acc = 0.0
     n_res = 0
@@ -273,8 +321,11 @@ def normal_equations(
         if parts:
             assert ev.jacobians is not None
             rows, sel_i, pos_i = _groups(ev.jacobians, parts)
-            for a in range(len(rows)):
-                sel[i, a], pos_of[i, a] = sel_i[a], pos_i[a]
+            keys = []  # a group is known by the requested columns it holds
+            for s_a, p_a in zip(sel_i, pos_i, strict=True):
+                key = (i, p_a.tobytes())
+                sel[key], pos_of[key] = s_a, p_a
+                keys.append(key)
             left, right, r = rows, rows, res.reshape(-1)
             if point_weights is None and np.all(w == w[0]):
                 scale[i] = float(w[0])  # one weight: H = w J^T J, g = w J^T r
@@ -288,19 +339,19 @@ def normal_equations(
                 else:
                     left = [A * wr for A in rows]
             for a, A in enumerate(left):
-                _add(acc_g, (i, a), A @ r)
-                for c in range(a, len(right)):
-                    _add(acc_H, (i, a, c), A @ right[c].T)  # a rank-k update when c == a
+                _add(acc_g, keys[a], A @ r)
+                for c in range(a, len(right)):  # a rank-k update when c == a
+                    _add(acc_H, (keys[a], keys[c]), A @ right[c].T)
         t_acc += time.perf_counter() - t1
         t_kin += t1 - t0
     t1 = time.perf_counter()
-    for (i, a, c), Hc in acc_H.items():
-        blk = scale[i] * Hc[np.ix_(sel[i, a], sel[i, c])]
-        H[np.ix_(pos_of[i, a], pos_of[i, c])] += blk
-        if c != a:
-            H[np.ix_(pos_of[i, c], pos_of[i, a])] += blk.T
-    for (i, a), gc in acc_g.items():
-        g[pos_of[i, a]] += scale[i] * gc[sel[i, a]]
+    for (ka, kc), Hc in acc_H.items():
+        blk = scale[ka[0]] * Hc[np.ix_(sel[ka], sel[kc])]
+        H[np.ix_(pos_of[ka], pos_of[kc])] += blk
+        if kc != ka:
+            H[np.ix_(pos_of[kc], pos_of[ka])] += blk.T
+    for ka, gc in acc_g.items():
+        g[pos_of[ka]] += scale[ka[0]] * gc[sel[ka]]
     t_acc += time.perf_counter() - t1
     ne = NormalEquations(
         H=0.5 * (H + H.T),

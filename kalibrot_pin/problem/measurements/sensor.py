@@ -171,8 +171,23 @@ class SensorMeasurement(MeasurementModel):
         q = obs.q[idx]
         model = state.sensor_model(self.sensor)
         o_rows = len(self.orientation_components)
-        cp = chain_pass(model, q, jacobian=jacobian, points=state.markers[:K], angular=o_rows > 0)
         Mc = q.shape[0]
+        R = 3 * K + o_rows
+        # with the Jacobian, every block is rows of one array: frame, markers, marker
+        # rotation, then the chain's DH, base and tool rows (written there by the chain
+        # pass when there are no orientation rows), so that the blocks usually estimated
+        # together (frame, markers, DH) are one run of rows (see assembly._merged)
+        lead = 6 + 3 * K + (3 if o_rows else 0)
+        n_chain = model.n_params + 12
+        buf = np.empty((lead + n_chain, R, Mc)) if jacobian else None
+        cp = chain_pass(
+            model,
+            q,
+            jacobian=jacobian,
+            points=state.markers[:K],
+            angular=o_rows > 0,
+            out=buf[lead:] if buf is not None and not o_rows else None,
+        )
         R_tool = cp.rotation  # (3, 3, Mc), in the sensor frame
         res = np.empty((3 * K + o_rows, Mc))
         points = obs.points[idx]
@@ -199,33 +214,34 @@ class SensorMeasurement(MeasurementModel):
         assert cp.jacobian_points is not None
         n4 = state.model.n_params
         reference = rotations if self.orientation == "log" else quaternions
+        assert buf is not None
+        chain = buf[lead:]
         if o_rows:
             assert R_pred is not None and cp.jacobian_angular is not None
-            chain = np.empty((n4 + 12, 3 * K + o_rows, Mc))
             chain[:, : 3 * K] = cp.jacobian_points
             chain[:, 3 * K :] = orientation_rows(
                 cp.jacobian_angular, R_pred, self.orientation, reference
             )
-        else:  # the chain pass's rows are the prediction rows: views, no copy
-            chain = cp.jacobian_points
         base = chain[n4 : n4 + 6]
         # a frame increment is the chain's base increment through Ad(base^-1)
         Ad = adjoint(inverse(state.model.base))
+        np.matmul(Ad.T, base.reshape(6, -1), out=buf[:6].reshape(6, -1))
         jac = {
             DH_BLOCK: chain[:n4],
             BASE_BLOCK: base,
             TOOL_BLOCK: chain[n4 + 6 : n4 + 12],
-            self.frame: (Ad.T @ base.reshape(6, -1)).reshape(base.shape),
+            self.frame: buf[:6],
         }
+        buf[6:lead] = 0.0
         for k in range(K):  # marker k moves point k only, along the tool axes
-            E = np.zeros((3, 3 * K + o_rows, Mc))
+            E = buf[6 + 3 * k : 9 + 3 * k]
             for a in range(3):
                 E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
             jac[marker_block(k + 1)] = E
         if o_rows:  # tracked-frame rotation: angular velocity R_tool R_X e_j
             assert R_pred is not None
             w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)  # (3, 3, Mc)
-            E = np.zeros((3, 3 * K + o_rows, Mc))
+            E = buf[lead - 3 : lead]
             E[:, 3 * K :] = orientation_rows(w, R_pred, self.orientation, reference)
             jac[MARKER_ROTATION_BLOCK] = E
         return Evaluation(res, jac)
