@@ -211,6 +211,8 @@ def chain_pass(
     jacobian: bool = True,
     frames: bool = False,
     points: FloatArray | None = None,
+    angular: bool = True,
+    out: FloatArray | None = None,
 ) -> ChainPass:
     """Forward kinematics (and optionally the Jacobian) in one vectorised pass.
 
@@ -223,6 +225,10 @@ def chain_pass(
         points: Points rigidly attached to the tool, shape (K, 3) [m] in the tool frame,
             whose positions and position Jacobians are wanted (default: the tool origin).
             K may be 0 (angular rows only).
+        angular: Whether to build the world angular rows with the Jacobian (``False``:
+            ``jacobian_angular`` is None, for callers that measure positions only).
+        out: An array (4 n + 12, 3 K, M) to write the points' Jacobian into (it is then
+            ``jacobian_points``), e.g. rows of a caller's larger array; default: a new one.
 
     Returns:
         A :class:`ChainPass`.
@@ -271,8 +277,10 @@ def chain_pass(
     Jp = Jw = None
     if jacobian:
         N = model.n_params + 12
-        Jp = np.empty((N, 3 * K, M))
-        Jw = np.empty((N, 3, M))
+        if out is not None and out.shape != (N, 3 * K, M):
+            raise ValueError(f"`out` must have shape {(N, 3 * K, M)}, got {out.shape}")
+        Jp = np.empty((N, 3 * K, M)) if out is None else out
+        Jw = np.empty((N, 3, M)) if angular else None
         tmp = np.empty(M)
         diff = np.empty((3, M))
         for c, kind, w, o in records:
@@ -280,11 +288,13 @@ def chain_pass(
                 for kk in range(K):
                     np.subtract(P[kk], o, out=diff)
                     _cross_into(Jp[c, 3 * kk : 3 * kk + 3], w, diff, tmp)
-                Jw[c] = w
+                if Jw is not None:
+                    Jw[c] = w
             else:
                 for kk in range(K):
                     Jp[c, 3 * kk : 3 * kk + 3] = w
-                Jw[c] = 0.0
+                if Jw is not None:
+                    Jw[c] = 0.0
         off = model.n_params
         base_o = B[:3, 3:4]
         for j in range(3):
@@ -297,10 +307,11 @@ def chain_pass(
                 Jp[off + 6 + j, rows] = cols[j]
                 np.subtract(P[kk], p, out=diff)
                 _cross_into(Jp[off + 9 + j, rows], cols[j], diff, tmp)
-            Jw[off + j] = 0.0
-            Jw[off + 3 + j] = w_b
-            Jw[off + 6 + j] = 0.0
-            Jw[off + 9 + j] = cols[j]
+            if Jw is not None:
+                Jw[off + j] = 0.0
+                Jw[off + 3 + j] = w_b
+                Jw[off + 6 + j] = 0.0
+                Jw[off + 9 + j] = cols[j]
     F = None
     if frames:
         F = np.zeros((M, n + 1, 4, 4))

@@ -2,16 +2,19 @@
 
 Each measurement model evaluates its residuals and the Jacobian of its predictions on a
 chunk of its samples, per parameter block it touches (views of its kinematic pass where it
-can); the columns asked for are gathered block by block into one (n, R Mc) array and the
-normal equations ``H = J^T W J``, ``g = J^T W r`` accumulated with one BLAS product per
-chunk. The tall stacked Jacobian is never formed. The problem's methods call these.
+can); the normal equations ``H = J^T W J``, ``g = J^T W r`` are accumulated block by block
+(``J_b^T W J_c`` and ``J_b^T W r``, one BLAS product per pair of blocks and chunk, on those
+views: no Jacobian row is copied when a model's rows share one weight), and placed into the
+requested columns once at the end. The tall stacked Jacobian is never formed. The
+problem's methods call these.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from collections.abc import Iterator, Mapping
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -25,6 +28,9 @@ if TYPE_CHECKING:
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
+K = TypeVar("K")
+RESIDUAL_MEMO = 2
+"""Residual sets kept per state (the training and the held-out measurements)."""
 
 
 def chunks(
@@ -69,16 +75,38 @@ def sample_dofs(problem: CalibrationProblem, obs: Observations) -> NDArray[np.in
 def residuals_by_model(
     problem: CalibrationProblem, state: CalibrationState, obs: Observations
 ) -> dict[str, FloatArray]:
-    """Unweighted residuals per model: name -> (M_i, R_i), measured minus predicted."""
+    """Unweighted residuals per model: name -> (M_i, R_i), measured minus predicted.
+
+    The last :data:`RESIDUAL_MEMO` residual sets of a state are kept with it (read-only;
+    copies are returned): the solver's result, the plausibility check and the noise-level
+    estimate all ask for the residuals at the final state on the training measurements
+    (between them, the held-out ones), and each would otherwise cost a forward pass over
+    all the data.
+    """
+    memo: list[tuple[tuple[MeasurementModel, ...], Observations, dict[str, FloatArray]]]
+    memo = state._cached("_residuals_memo", list)
+    for i, (models, seen, kept) in enumerate(memo):
+        same_models = len(models) == len(problem.measurements) and all(
+            a is b for a, b in zip(models, problem.measurements, strict=True)
+        )
+        if same_models and seen.same_measurements(obs):
+            memo.insert(0, memo.pop(i))
+            return {name: r.copy() for name, r in kept.items()}
     parts: dict[str, list[FloatArray]] = {m.name: [] for m in problem.measurements}
     for _, model, idx, _ in chunks(problem, obs):
         parts[model.name].append(model.evaluate(state, obs, idx, False).residuals.T)
-    return {
+    out = {
         m.name: np.concatenate(parts[m.name], axis=0)
         if parts[m.name]
         else np.zeros((0, m.rows_per_sample))
         for m in problem.measurements
     }
+    kept = {name: r.copy() for name, r in out.items()}
+    for r in kept.values():
+        r.setflags(write=False)
+    memo.insert(0, (problem.measurements, obs, kept))
+    del memo[RESIDUAL_MEMO:]
+    return out
 
 
 def sq_norms(problem: CalibrationProblem, state: CalibrationState, obs: Observations) -> FloatArray:
@@ -108,17 +136,104 @@ def _columns_of(
     return out
 
 
-def _gather(ev: Evaluation, parts: list[tuple[str, IntArray, IntArray]]) -> FloatArray:
-    """The requested Jacobian columns of a chunk, stacked: (n, R, Mc)."""
-    assert ev.jacobians is not None
-    blocks = []
-    for b, local, _ in parts:
-        J = ev.jacobians[b]
-        if local.size == J.shape[0] and np.array_equal(local, np.arange(local.size)):
-            blocks.append(J)
+def _rows_of(J: FloatArray, local: IntArray) -> tuple[FloatArray, IntArray]:
+    """The rows of a block's Jacobian ``J`` (n_b, R, Mc) to accumulate, flat (n, R Mc).
+
+    Returns the rows and, per requested local index, its row among them. The whole block
+    or a contiguous run of it is a view; a scattered selection of at least half the block
+    is accumulated on the whole block (a few extra products cost less than copying the
+    rows); otherwise the rows are copied.
+    """
+    n_b = J.shape[0]
+    flat = J.reshape(n_b, -1)
+    lo, hi = int(local[0]), int(local[-1]) + 1
+    if hi - lo == local.size and np.all(np.diff(local) == 1):
+        return flat[lo:hi], local - lo
+    if 2 * local.size >= n_b:
+        return flat, local
+    return flat[local], np.arange(local.size)
+
+
+def _groups(
+    jacobians: Mapping[str, FloatArray], parts: list[tuple[str, IntArray, IntArray]]
+) -> tuple[list[FloatArray], list[IntArray], list[IntArray]]:
+    """The requested blocks of a chunk as at most two groups of flat rows (n_g, R Mc).
+
+    Blocks that are consecutive rows of one array (a model's blocks laid out together)
+    are one group, a view (:func:`_merged`); then the group with the most rows stays a
+    view (:func:`_rows_of`) and the others, small, are stacked into one array, so that a
+    chunk costs one or three products (rank-k updates and one product of the groups)
+    whatever the number of blocks.
+
+    Returns:
+        Per group: its rows, per requested column its row among them, and its positions in
+        the requested columns.
+    """
+    picked = _merged([(*_rows_of(jacobians[b], local), pos) for b, local, pos in parts])
+    big = max(range(len(picked)), key=lambda a: picked[a][0].shape[0])
+    A, s, p = picked[big]
+    rows, sel, pos = [A], [s], [p]
+    rest = [x for a, x in enumerate(picked) if a != big]
+    if rest:
+        offsets = np.cumsum([0] + [A_.shape[0] for A_, _, _ in rest])
+        rows.append(np.concatenate([A_ for A_, _, _ in rest]) if len(rest) > 1 else rest[0][0])
+        sel.append(np.concatenate([s_ + o for (_, s_, _), o in zip(rest, offsets, strict=False)]))
+        pos.append(np.concatenate([p_ for _, _, p_ in rest]))
+    return rows, sel, pos
+
+
+def _root(a: np.ndarray) -> np.ndarray:
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def _merged(
+    picked: list[tuple[FloatArray, IntArray, IntArray]],
+) -> list[tuple[FloatArray, IntArray, IntArray]]:
+    """Merge groups ``(rows, sel, pos)`` whose rows follow each other in one array.
+
+    Two C-contiguous row blocks of the same allocation, the second starting where the first
+    ends, are one view of both (their ``sel`` offset, their ``pos`` concatenated).
+    """
+    if len(picked) < 2:
+        return picked
+
+    def start(A: FloatArray) -> int:
+        return int(A.__array_interface__["data"][0])
+
+    order = sorted(picked, key=lambda x: start(x[0]))
+    out = [order[0]]
+    roots = [_root(order[0][0])]
+    for A, s, p in order[1:]:
+        P, ps, pp = out[-1]
+        root = _root(A)
+        follows = (
+            A.flags.c_contiguous
+            and P.flags.c_contiguous
+            and A.ndim == P.ndim == 2
+            and A.shape[1] == P.shape[1]
+            and A.dtype == P.dtype
+            and root is roots[-1]
+            and start(A) == start(P) + P.shape[0] * P.strides[0]
+        )
+        if follows:
+            both = np.lib.stride_tricks.as_strided(
+                P, shape=(P.shape[0] + A.shape[0], P.shape[1]), strides=P.strides, writeable=False
+            )
+            out[-1] = (both, np.concatenate([ps, s + P.shape[0]]), np.concatenate([pp, p]))
         else:
-            blocks.append(J[local])
-    return blocks[0] if len(blocks) == 1 else np.concatenate(blocks, axis=0)
+            out.append((A, s, p))
+            roots.append(root)
+    return out
+
+
+def _add(acc: dict[K, FloatArray], key: K, value: FloatArray) -> None:
+    """``acc[key] += value`` (``value`` is a fresh array, kept on the first call)."""
+    if key in acc:
+        acc[key] += value
+    else:
+        acc[key] = value
 
 
 def _fd_evaluation(
@@ -168,6 +283,13 @@ def normal_equations(
         The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
     """
     columns = np.asarray(columns, dtype=np.int64)
+    memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]] = []
+    if point_weights is None:  # the last unweighted pass of a state is kept with it
+        memo = state._cached("_normal_equations_memo", list)
+        for seen_problem, seen_obs, seen_cols, seen in memo:
+            hit = _from_memo(problem, obs, columns, seen_problem, seen_obs, seen_cols, seen)
+            if hit is not None:
+                return hit
     nc = columns.size
     H = np.zeros((nc, nc))
     g = np.zeros(nc)
@@ -175,6 +297,13 @@ def normal_equations(
     weights = [problem.row_weights_of(m) for m in problem.measurements]
     parts_of = [_columns_of(problem, m, columns) for m in problem.measurements]
     fd = problem.jacobian_method == "fd"
+    # per model and group of requested columns (_groups): the accumulated J_b^T W J_c and
+    # J_b^T W r on the group's rows, placed into H and g once at the end
+    acc_H: dict[tuple[tuple[int, bytes], tuple[int, bytes]], FloatArray] = {}
+    acc_g: dict[tuple[int, bytes], FloatArray] = {}
+    sel: dict[tuple[int, bytes], IntArray] = {}
+    pos_of: dict[tuple[int, bytes], IntArray] = {}
+    scale = [1.0] * len(problem.measurements)
     t_kin = t_acc = 0.0
     n_res = 0
     for i, model, idx, sl in chunks(problem, obs):
@@ -190,25 +319,41 @@ def normal_equations(
         s_all[sl] = w @ (res * res)
         n_res += int(np.count_nonzero(w)) * res.shape[1]
         if parts:
-            A = _gather(ev, parts)  # (n, R, Mc)
-            n = A.shape[0]
-            if point_weights is None and np.all(w == 1.0):
-                Af = A.reshape(n, -1)
-                Hc = Af @ Af.T
-                gc = Af @ res.reshape(-1)
+            assert ev.jacobians is not None
+            rows, sel_i, pos_i = _groups(ev.jacobians, parts)
+            keys = []  # a group is known by the requested columns it holds
+            for s_a, p_a in zip(sel_i, pos_i, strict=True):
+                key = (i, p_a.tobytes())
+                sel[key], pos_of[key] = s_a, p_a
+                keys.append(key)
+            left, right, r = rows, rows, res.reshape(-1)
+            if point_weights is None and np.all(w == w[0]):
+                scale[i] = float(w[0])  # one weight: H = w J^T J, g = w J^T r
             else:
                 pw = np.ones(res.shape[1]) if point_weights is None else point_weights[sl]
-                wr = w[:, None] * pw[None, :]
-                Af = A.reshape(n, -1)
-                Aw = (A * wr[None]).reshape(n, -1)
-                Hc = Aw @ Af.T
-                gc = Af @ (res * wr).reshape(-1)
-            pos = np.concatenate([p for _, _, p in parts])
-            H[np.ix_(pos, pos)] += Hc
-            g[pos] += gc
+                wr = (w[:, None] * pw[None, :]).reshape(-1)
+                if np.all(wr >= 0.0):  # J^T W J = (W^1/2 J)^T (W^1/2 J): Gram products
+                    sw = np.sqrt(wr)
+                    left = right = [A * sw for A in rows]
+                    r = r * sw
+                else:
+                    left = [A * wr for A in rows]
+            for a, A in enumerate(left):
+                _add(acc_g, keys[a], A @ r)
+                for c in range(a, len(right)):  # a rank-k update when c == a
+                    _add(acc_H, (keys[a], keys[c]), A @ right[c].T)
         t_acc += time.perf_counter() - t1
         t_kin += t1 - t0
-    return NormalEquations(
+    t1 = time.perf_counter()
+    for (ka, kc), Hc in acc_H.items():
+        blk = scale[ka[0]] * Hc[np.ix_(sel[ka], sel[kc])]
+        H[np.ix_(pos_of[ka], pos_of[kc])] += blk
+        if kc != ka:
+            H[np.ix_(pos_of[kc], pos_of[ka])] += blk.T
+    for ka, gc in acc_g.items():
+        g[pos_of[ka]] += scale[ka[0]] * gc[sel[ka]]
+    t_acc += time.perf_counter() - t1
+    ne = NormalEquations(
         H=0.5 * (H + H.T),
         g=g,
         cost=0.5 * float(s_all.sum()),
@@ -216,6 +361,50 @@ def normal_equations(
         n_residuals=n_res,
         kinematics_time=t_kin,
         accumulate_time=t_acc,
+    )
+    if point_weights is None:
+        kept = dataclasses.replace(ne, H=ne.H.copy(), g=ne.g.copy(), sq_norms=s_all.copy())
+        memo[:] = [(problem, obs, columns.copy(), kept)]
+    return ne
+
+
+def _from_memo(
+    problem: CalibrationProblem,
+    obs: Observations,
+    columns: IntArray,
+    seen_problem: CalibrationProblem,
+    seen_obs: Observations,
+    seen_cols: IntArray,
+    seen: NormalEquations,
+) -> NormalEquations | None:
+    """The normal equations of a kept pass over ``columns``, if it covers them, else None.
+
+    The same measurement models, weights, chunk size and Jacobian method, the same
+    measurements, and every requested column among the kept ones (then ``H`` and ``g`` are
+    the kept ones' rows and columns; no time is spent in the models).
+    """
+    same = (
+        seen_problem.chunk_size == problem.chunk_size
+        and seen_problem.jacobian_method == problem.jacobian_method
+        and len(seen_problem.measurements) == len(problem.measurements)
+        and all(
+            a is b for a, b in zip(seen_problem.measurements, problem.measurements, strict=True)
+        )
+        and np.array_equal(seen_problem.weights, problem.weights)
+    )
+    if not same:
+        return None
+    where = {int(c): i for i, c in enumerate(seen_cols)}
+    if not all(int(c) in where for c in columns) or not seen_obs.same_measurements(obs):
+        return None
+    pos = np.array([where[int(c)] for c in columns], dtype=np.int64)
+    return dataclasses.replace(
+        seen,
+        H=seen.H[np.ix_(pos, pos)],
+        g=seen.g[pos],
+        sq_norms=seen.sq_norms.copy(),
+        kinematics_time=0.0,
+        accumulate_time=0.0,
     )
 
 
