@@ -34,7 +34,6 @@ from kalibrot_pin.cli._common import (
     _Robot,
 )
 from kalibrot_pin.exceptions import DatasetError, DataWarning, KalibrotError, ProblemError
-from kalibrot_pin.results import RESULT_FORMAT
 
 QUAT_TOL = 1e-4
 """A quaternion whose norm is further than this from 1 is refused (closer: normalised)."""
@@ -306,6 +305,8 @@ def _saved_model(f: _Fields, payload: dict[str, Any], key: str = "model") -> Any
 
 def _read_saved(path: Path, payload: Any) -> _Saved:
     """Validate the fields of RESULT.json that ``evaluate`` uses."""
+    from kalibrot_pin.results import RESULT_FORMAT
+
     f = _Fields(path)
     if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
         raise ProblemError(f"--result {path}: expected a {RESULT_FORMAT!r} file")

@@ -13,7 +13,6 @@ from typing import Any
 
 from kalibrot_pin.cli._common import _Robot
 from kalibrot_pin.files import OutputTransaction
-from kalibrot_pin.results import RESULT_FORMAT
 
 
 def _result_payload(
@@ -46,6 +45,7 @@ def result_payload(
     import numpy as np
 
     from kalibrot_pin.geometry import xyz_quat_from_pose
+    from kalibrot_pin.results import RESULT_FORMAT
 
     def pose(T: Any) -> dict[str, list[float]]:
         xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
