@@ -113,24 +113,38 @@ class FixedPointMeasurement(MeasurementModel):
         assert idx is not None
         k = self.marker - 1
         q = obs.q[idx]
-        cp = chain_pass(state.model, q, jacobian=jacobian, points=state.markers[k : k + 1])
+        n4 = state.model.n_params
+        Mc = q.shape[0]
+        # with the Jacobian, every block is rows of one array: the marker, the point, then
+        # the chain's DH, base and tool rows (written there by the chain pass), so that the
+        # blocks estimated together are one run of rows (see assembly._merged)
+        buf = np.empty((6 + n4 + 12, 3, Mc)) if jacobian else None
+        cp = chain_pass(
+            state.model,
+            q,
+            jacobian=jacobian,
+            points=state.markers[k : k + 1],
+            angular=False,
+            out=None if buf is None else buf[6:],
+        )
         P = np.asarray(state.values[self.point], dtype=float)
         res = P[:, None] - cp.points[0]
         if not jacobian:
             return Evaluation(res)
-        assert cp.jacobian_points is not None
-        n4 = state.model.n_params
-        J = cp.jacobian_points
-        Mc = q.shape[0]
-        # the point is "measured": the prediction's derivative along it is -I
-        point = np.zeros((3, 3, Mc))
+        assert buf is not None
+        chain = buf[6:]
+        marker = buf[:3]  # the marker moves the point along the tool axes
+        for a in range(3):
+            marker[a] = cp.rotation[:, a]
+        point = buf[3:6]  # the point is "measured": the prediction's derivative is -I
+        point[...] = 0.0
         for a in range(3):
             point[a, a] = -1.0
         jac = {
-            DH_BLOCK: J[:n4],
-            BASE_BLOCK: J[n4 : n4 + 6],
-            TOOL_BLOCK: J[n4 + 6 : n4 + 12],
-            marker_block(self.marker): np.ascontiguousarray(np.swapaxes(cp.rotation, 0, 1)),
+            DH_BLOCK: chain[:n4],
+            BASE_BLOCK: chain[n4 : n4 + 6],
+            TOOL_BLOCK: chain[n4 + 6 : n4 + 12],
+            marker_block(self.marker): marker,
             self.point: point,
         }
         return Evaluation(res, jac)
