@@ -1252,7 +1252,7 @@ def test_plan_fixed_points_marks_each_socket(
     out = tmp_path / "poses.csv"
     code, stdout, err = run(
         capsys, "plan", "--robot", "ur5", "--count", 16, "--pool", 600, "--measure",
-        "fixed-points", "--sockets", "0.45,-0.1,0.2;0.45,0.15,0.2", "--out", out,
+        "fixed-points", "--socket-positions", "0.45,-0.1,0.2;0.45,0.15,0.2", "--out", out,
     )  # fmt: skip
     assert code == 0, err
     chain = load_robot_chain("ur5")
@@ -1280,7 +1280,10 @@ def test_plan_fixed_points_marks_each_socket(
         (["--count", "10", "--box", "1,2,3"], "--box: expected 6 comma-separated numbers"),
         (["--count", "10", "--box", "1,0,0,0,1,1"], "lower corner"),
         (["--count", "10", "--cone", "2,0,0,-1,0,0,100"], "half angle"),
-        (["--count", "10", "--sockets", "0.4,0,0.3"], "--sockets applies to --measure"),
+        (
+            ["--count", "10", "--socket-positions", "0.4,0,0.3"],
+            "--socket-positions applies to --measure",
+        ),
         (["--count", "10", "--start", "0,0"], "--start: expected 6 comma-separated numbers"),
         (["--target-rms", "5e-5"], "noise floor"),
         (["--count", "10", "--box", "5,5,5,6,6,6"], "no candidate configuration found"),

@@ -95,9 +95,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="marker position in the tip frame [m] (default 0.05,0,0.1)",
     )
     p.add_argument(
-        "--sockets",
+        "--socket-positions",
         metavar="X,Y,Z[;X,Y,Z...]",
-        help="fixed points [m, world frame] for --measure fixed-points (default: two, 0.2 m "
+        help="where the sockets will be [m, world frame], for --measure fixed-points (default: two, 0.2 m "
         "apart, in front of the robot; their distances are taken as known)",
     )
     p.add_argument(
@@ -167,8 +167,8 @@ def _check(args: argparse.Namespace) -> None:
     for option, value, expected, ok in checks:
         if not ok:
             raise ProblemError(f"{option}: expected {expected}, got {value!r}")
-    if args.sockets is not None and args.measure != "fixed-points":
-        raise ProblemError("--sockets applies to --measure fixed-points only")
+    if args.socket_positions is not None and args.measure != "fixed-points":
+        raise ProblemError("--socket-positions applies to --measure fixed-points only")
     if args.plane is not None and args.measure != "plane":
         raise ProblemError("--plane applies to --measure plane only")
 
@@ -192,15 +192,15 @@ def _sockets(value: str | None) -> Any:
         return None
     groups = [g for g in value.split(";") if g.strip()]
     if not groups:
-        raise ProblemError(f"--sockets: expected X,Y,Z[;X,Y,Z...] [m], got {value!r}")
-    return [_floats(g, 3, "--sockets") for g in groups]
+        raise ProblemError(f"--socket-positions: expected X,Y,Z[;X,Y,Z...] [m], got {value!r}")
+    return [_floats(g, 3, "--socket-positions") for g in groups]
 
 
 def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     _check(args)
     volume = _volume(args)
     marker = _floats(args.marker, 3, "--marker") if args.marker else None
-    sockets = _sockets(args.sockets)
+    sockets = _sockets(args.socket_positions)
     plane = _floats(args.plane, 4, "--plane") if args.plane else None
     robot = _load_robot(args, trees=False)
     start = None
