@@ -176,6 +176,7 @@ def test_property_position_scale_is_the_similarity_scale(model, seed, log_scale,
 def test_position_scale_of_a_revolute_prismatic_prismatic_chain_is_exact():
     """The case hypothesis found: an R-P-P chain, markers fitted; the Gauss-Newton step
     raised the cost and the fit stopped at 1.000288 (the step is now halved)."""
+    from kalibrot_pin.analysis import position_residual
     from kalibrot_pin.model import DHModel, forward_kinematics
 
     params = [[0.25188331141501885, 0.7557417199937491, -0.37324303402738557, -3.1262805483011644],
@@ -192,6 +193,11 @@ def test_position_scale_of_a_revolute_prismatic_prismatic_chain_is_exact():
         y = s * pts @ T[:3, :3].T + T[:3, 3]
         est = position_scale(fk.positions, fk.rotations, y[:, None, :], None)
         assert est == pytest.approx(s, rel=1e-9)
+    # and the rigid registration at the true scale fits exactly (the alternation alone
+    # stayed at 2.9 mm on this chain)
+    y = pts @ T[:3, :3].T + T[:3, 3]
+    span = float(np.ptp(pts, axis=0).max())
+    assert position_residual(fk.positions, fk.rotations, y[:, None, :], None) < 1e-9 * span
 
 
 def test_millimetre_csv_end_to_end_and_the_fix(tmp_path):

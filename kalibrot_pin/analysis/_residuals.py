@@ -52,7 +52,51 @@ def position_residual(
         pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
         pred = pts.reshape(-1, 3) @ frame[:3, :3].T + frame[:3, 3]
         value = float(np.sqrt(np.mean(np.sum((pred - meas) ** 2, axis=1))))
+        if not fixed and not done and math.isfinite(value):
+            # the alternation crawls along a valley (e.g. markers along the only rotation
+            # axis of an R-P-P chain): Gauss-Newton on the frame and markers from there
+            cost = _rigid_refine(p_tool, R_tool, points, frame, markers)
+            value = min(value, math.sqrt(cost / (M * K)))
     return value if math.isfinite(value) else math.inf
+
+
+def _rigid_refine(
+    p_tool: FloatArray, R_tool: FloatArray, points: FloatArray, frame: FloatArray, mk: FloatArray
+) -> float:
+    """Least-squares cost ``sum ||y - R p_k - t||^2`` after Gauss-Newton on R, t, markers."""
+    M, K, _ = points.shape
+    eye = np.broadcast_to(np.eye(3), (M, K, 3, 3))
+    tool = np.zeros((M, K, 3, 3 * K))
+    for k in range(K):
+        tool[:, k, :, 3 * k : 3 * k + 3] = R_tool
+    R, t = frame[:3, :3], frame[:3, 3]
+
+    def residual(R: FloatArray, t: FloatArray, m: FloatArray) -> FloatArray:
+        q = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, m)
+        return points - np.einsum("ij,mkj->mki", R, q) - t
+
+    r = residual(R, t, mk)
+    cost = float(np.sum(r * r))
+    for _ in range(30):
+        q = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, mk)
+        cols = [np.einsum("ij,mkjl->mkil", R, se3.skew(q)), -eye]
+        cols.append(-np.einsum("ij,mkjl->mkil", R, tool))
+        J = np.concatenate(cols, axis=3).reshape(3 * M * K, -1)
+        step = np.asarray(np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0], dtype=np.float64)
+        for _halving in range(20):
+            trial = (R @ se3.exp3(step[:3]), t + step[3:6], mk + step[6:].reshape(K, 3))
+            r_new = residual(*trial)
+            new_cost = float(np.sum(r_new * r_new))
+            if new_cost < cost:
+                break
+            step = 0.5 * step
+        if not new_cost < cost:
+            break
+        R, t, mk = trial
+        r, cost = r_new, new_cost
+        if float(np.abs(step).max()) <= 1e-12:
+            break
+    return cost
 
 
 def position_scale(
