@@ -136,3 +136,27 @@ def test_a_package_exports_only_its_own_names(package: str) -> None:
             assert home.startswith(f"kalibrot_pin.{package}"), (
                 f"{package} re-exports {name} of {home}"
             )
+
+
+# the viewer's server is a child process that reports its URLs to its parent on stdout
+_PRINTS_ALLOWED = {"cli", "viewer/_server.py"}
+
+
+def test_only_the_command_line_prints() -> None:
+    """The library logs or returns; only ``kalibrot_pin.cli`` prints (the solver's verbose
+    table printed from the library before)."""
+    import ast
+
+    printing = []
+    for path in sorted(PKG.rglob("*.py")):
+        rel = path.relative_to(PKG).as_posix()
+        if rel.split("/")[0] in _PRINTS_ALLOWED or rel in _PRINTS_ALLOWED:
+            continue
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if (
+                isinstance(node, ast.Call)
+                and isinstance(node.func, ast.Name)
+                and node.func.id == "print"
+            ):
+                printing.append(f"{rel}:{node.lineno}")
+    assert printing == []

@@ -1307,3 +1307,17 @@ def test_plan_refuses_an_existing_output(
     assert_error(run(capsys, "plan", "--robot", "ur5", "--count", 10, "--out", out), "pass --force")
     assert out.read_text(encoding="utf-8") == "keep"
     assert_error(run(capsys, "plan", "--robot", "ur5", "--out", out), "--count")
+
+
+def test_verbose_prints_the_solver_table_on_stdout(
+    ur5_csv: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv,
+                       "--result", tmp_path / "r.json", "--verbose", "2")  # fmt: skip
+    assert code == 0
+    lines = out.splitlines()
+    assert lines[0].split() == ["iter", "cost", "trial", "cost", "lambda", "|step|", "ok"]
+    assert lines[1].split()[0] == "0"
+    code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", ur5_csv, "--result",
+                       tmp_path / "r.json", "--force")  # fmt: skip
+    assert code == 0 and "trial cost" not in out  # the handler is gone after the run

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import MARKER_POSE, SENSOR_FRAME, arm6
+from strategies import MARKER_POSE, SENSOR_FRAME, arm6, ur5_like
 
 from kalibrot_pin.data import MeasurementSet, simulate_measurements
 from kalibrot_pin.data.paper import paper_3r, paper_stanford
@@ -687,3 +687,24 @@ def test_max_residual_must_be_positive(value):
     data = _data(_truth(), 10, 0)
     with pytest.raises(ProblemError, match="`max_residual` must be a number > 0"):
         calibrate(NOMINAL, data, max_residual=value)
+
+
+def test_verbose_output_is_logged_not_printed(capsys, caplog):
+    """verbose=2 logs the per-iteration table on PROGRESS_LOGGER; the library prints nothing
+    (the CLI's --verbose prints it)."""
+    import logging
+
+    from kalibrot_pin.data import simulate_measurements
+    from kalibrot_pin.solvers import PROGRESS_LOGGER, calibrate
+
+    model = ur5_like()
+    rng = np.random.default_rng(3)
+    q = rng.uniform(-np.pi, np.pi, (60, model.n_joints))
+    data = simulate_measurements(model, q, noise_position=5e-5, rng=rng)
+    with caplog.at_level(logging.INFO, logger=PROGRESS_LOGGER), warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        calibrate(model, data, verbose=2)
+    assert capsys.readouterr().out == ""
+    lines = [r.getMessage() for r in caplog.records if r.name == PROGRESS_LOGGER]
+    assert lines[0].split() == ["iter", "cost", "trial", "cost", "lambda", "|step|", "ok"]
+    assert lines[1].split()[0] == "0" and "iterations)" in lines[-1]

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
 import math
 import sys
 import threading
@@ -247,7 +248,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
     cal.add_argument(
-        "--verbose", type=integer, choices=(0, 1, 2), default=0, help="solver output level"
+        "--verbose",
+        type=integer,
+        choices=(0, 1, 2),
+        default=0,
+        help="solver output on stdout: 1 a final report, 2 a table per iteration",
     )
     cal.add_argument(
         "--out",
@@ -333,7 +338,10 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     if args.max_rotation_residual is not None:
         options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
     progress = _Progress(args.quiet)
-    with progress.step(f"calibrating on {data.n_samples} configurations"):
+    with (
+        progress.step(f"calibrating on {data.n_samples} configurations"),
+        _solver_output(args.verbose),
+    ):
         result = calibrate(
             robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options
         )
@@ -430,6 +438,29 @@ class _Progress:
                 state["done"] = True
                 if state["shown"]:
                     say(f"{label}: done in {time.perf_counter() - t0:.1f} s")
+
+
+@contextlib.contextmanager
+def _solver_output(verbose: int) -> Iterator[None]:
+    """Print the solver's ``verbose`` lines (its progress logger) on stdout meanwhile."""
+    if not verbose:
+        yield
+        return
+    from kalibrot_pin.solvers import PROGRESS_LOGGER
+
+    log = logging.getLogger(PROGRESS_LOGGER)
+    handler = logging.StreamHandler(sys.stdout)
+    handler.setFormatter(logging.Formatter("%(message)s"))
+    level, propagate = log.level, log.propagate
+    log.addHandler(handler)
+    log.setLevel(logging.INFO)
+    log.propagate = False  # printed here, not twice through a root handler
+    try:
+        yield
+    finally:
+        log.removeHandler(handler)
+        log.setLevel(level)
+        log.propagate = propagate
 
 
 def _kfold_line(cv: dict[str, Any]) -> str:

@@ -9,6 +9,7 @@ solver is one module with a ``solve(problem, data, **options)`` function plus an
 
 from __future__ import annotations
 
+from kalibrot_pin.solvers._lm import PROGRESS_LOGGER
 from kalibrot_pin.solvers.calibration import (
     DIVERGENCE_FLOOR,
     LENGTH_CHANGE_FRACTION,
@@ -28,6 +29,7 @@ __all__ = [
     "MAX_RESIDUAL",
     "MAX_RESIDUAL_FRACTION",
     "MAX_ROTATION_RESIDUAL",
+    "PROGRESS_LOGGER",
     "SCALE_CHANGE_LIMIT",
     "SOLVERS",
     "available_solvers",

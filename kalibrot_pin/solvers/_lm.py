@@ -65,6 +65,13 @@ from kalibrot_pin.solvers._threads import blas_single_threaded
 FloatArray = NDArray[np.float64]
 StepFunction = Callable[[FloatArray, FloatArray, float, FloatArray, FloatArray], FloatArray]
 logger = logging.getLogger(__name__)
+PROGRESS_LOGGER = "kalibrot_pin.solvers.progress"
+"""Name of the logger of the ``verbose`` output (the final report, the per-iteration table).
+
+The library never prints: with ``verbose`` 1 or 2 these lines are logged at INFO on this
+logger (``logging.basicConfig(level=logging.INFO)`` shows them); ``kalibrot-pin calibrate
+--verbose N`` prints them on stdout."""
+progress = logging.getLogger(PROGRESS_LOGGER)
 
 
 MAX_DAMPING = 1e16
@@ -275,7 +282,9 @@ class _Run:
                     "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
                 )
         if opts.verbose == 2 and self.warm_note:
-            print(f"warm start on {sub.n_samples} of {M} configurations: {pre.nit} iterations")
+            progress.info(
+                "warm start on %d of %d configurations: %d iterations", sub.n_samples, M, pre.nit
+            )
 
     def start(self) -> None:
         """Normal equations and the identifiable subset at the starting point."""
@@ -299,11 +308,14 @@ class _Run:
         if self.status is None and self.scols.size == 0:
             self.status = 6
         if self.opts.verbose == 2:
-            print(
+            progress.info(
+                "%s",
                 f"{'iter':>5} {'cost':>14} {'trial cost':>14} {'lambda':>10} {'|step|':>10} "
-                f"{'ok':>3}"
+                f"{'ok':>3}",
             )
-            print(f"{0:>5} {self.cost:>14.8g} {'':>14} {self.lam:>10.3g} {'':>10} {'':>3}")
+            progress.info(
+                "%s", f"{0:>5} {self.cost:>14.8g} {'':>14} {self.lam:>10.3g} {'':>10} {'':>3}"
+            )
         if self.ne is not None and bp is not None:
             self.last_obs = self.obs_of(self.ne.H)
             self.last_K, self.last_rank, self.last_exprs = bp.K, bp.rank, bp.expressions
@@ -520,9 +532,10 @@ class _Run:
             )
         )
         if self.opts.verbose == 2:
-            print(
+            progress.info(
+                "%s",
                 f"{self.nit:>5} {self.cost:>14.8g} {trial_cost:>14.8g} {self.lam:>10.3g} "
-                f"{step_norm:>10.3g} {'y' if accepted else 'n':>3}"
+                f"{step_norm:>10.3g} {'y' if accepted else 'n':>3}",
             )
         if self.opts.callback is not None:
             try:
@@ -629,7 +642,10 @@ class _Run:
             else float(np.median(np.broadcast_to(self.c_scale, self.s_cur.shape))),
         )
         if opts.verbose >= 1:
-            print(result.summary() if opts.verbose == 1 else f"{message} ({self.nit} iterations)")
+            progress.info(
+                "%s",
+                result.summary() if opts.verbose == 1 else f"{message} ({self.nit} iterations)",
+            )
         logger.debug(
             "%s: %s after %d iterations, cost %.6g", opts.solver_name, message, self.nit,
             self.cost,
@@ -682,7 +698,8 @@ def run_levenberg_marquardt(
         xtol: Stop when ``||dx|| <= xtol (xtol + ||x||)`` over the estimated parameters.
         gtol: Stop when ``max_j |J_j^T W r| / (||J_j|| ||r||) <= gtol``.
         cost_tol: Stop when the cost is at most ``cost_tol``.
-        verbose: 0 silent, 1 final report, 2 per-iteration table (printed).
+        verbose: 0 silent, 1 final report, 2 per-iteration table (logged at INFO on
+            :data:`PROGRESS_LOGGER`; the library never prints).
         callback: ``callback(IntermediateResult)`` after every iteration; raising
             ``StopIteration`` stops cleanly.
         outlier_threshold: Distance [m] above which a configuration is reported as an

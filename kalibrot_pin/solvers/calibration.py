@@ -16,10 +16,12 @@ from kalibrot_pin.exceptions import DatasetError, KalibrotError, ProblemError
 from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock, SensorMeasurement
 from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
+from kalibrot_pin.solvers._lm import PROGRESS_LOGGER
 from kalibrot_pin.solvers._threads import single_threaded_blas
 from kalibrot_pin.solvers.registry import get_solver
 
 logger = logging.getLogger(__name__)
+progress = logging.getLogger(PROGRESS_LOGGER)
 
 
 def calibrate(
@@ -133,7 +135,8 @@ def calibrate(
         xtol: Step tolerance.
         gtol: Gradient tolerance.
         cost_tol: Absolute cost threshold.
-        verbose: 0, 1 (final report) or 2 (per-iteration table).
+        verbose: 0, 1 (final report) or 2 (per-iteration table), logged at INFO on the
+            logger :data:`~kalibrot_pin.solvers.PROGRESS_LOGGER` (the library never prints).
         callback: Called with an :class:`IntermediateResult` after every iteration;
             ``StopIteration`` stops cleanly.
         identifiable_only: Restrict estimation to an identifiable subset.
@@ -309,7 +312,7 @@ def _reweighted(
         noise = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
         logger.info("auto_weights round %d: noise %s; weight change %.3g", rounds, noise, change)
         if verbose == 2:  # a line of the per-iteration output (the solver's verbose table)
-            print(f"weights round {rounds}: noise {noise}; weight change {change:.3g}")
+            progress.info("weights round %d: noise %s; weight change %.3g", rounds, noise, change)
         if change <= math.log1p(WEIGHT_RTOL):
             converged = True
             break
