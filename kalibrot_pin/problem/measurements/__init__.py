@@ -17,12 +17,9 @@ its class. A new kind of measurement is one new module with a subclass plus an e
 from __future__ import annotations
 
 from kalibrot_pin.problem.measurements.base import Evaluation, MeasurementModel
+from kalibrot_pin.problem.measurements.contact import ContactMeasurement, predicted_points
 from kalibrot_pin.problem.measurements.distance import DISTANCE_STD, DistanceMeasurement
-from kalibrot_pin.problem.measurements.fixed_point import (
-    FixedPointMeasurement,
-    consistency,
-    predicted_points,
-)
+from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, consistency
 from kalibrot_pin.problem.measurements.plane import PlaneMeasurement
 from kalibrot_pin.problem.measurements.prior import PriorMeasurement
 from kalibrot_pin.problem.measurements.sensor import (
@@ -52,6 +49,7 @@ __all__ = [
     "ORIENTATION_COMPONENTS",
     "ORIENTATION_FORMS",
     "POSITION_COMPONENTS",
+    "ContactMeasurement",
     "DistanceMeasurement",
     "Evaluation",
     "FixedPointMeasurement",

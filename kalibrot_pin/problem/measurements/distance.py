@@ -23,7 +23,8 @@ from typing import ClassVar
 import numpy as np
 
 from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
-from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, predicted_points
+from kalibrot_pin.problem.measurements.contact import predicted_points
+from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement
 from kalibrot_pin.problem.state import CalibrationState, Observations
 
 DISTANCE_STD = 5e-5

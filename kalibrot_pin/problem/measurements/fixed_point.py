@@ -20,7 +20,8 @@ import numpy as np
 
 from kalibrot_pin.model import chain_pass
 from kalibrot_pin.problem.blocks import PointBlock
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray
+from kalibrot_pin.problem.measurements.contact import ContactMeasurement, predicted_points
 from kalibrot_pin.problem.state import (
     BASE_BLOCK,
     DH_BLOCK,
@@ -35,19 +36,13 @@ if TYPE_CHECKING:
     from kalibrot_pin.problem.blocks import ParameterBlock
 
 
-def predicted_points(state: CalibrationState, q: np.ndarray, marker: int = 1) -> np.ndarray:
-    """World positions (M, 3) [m] of marker ``marker`` at the configurations ``q`` (M, n)."""
-    cp = chain_pass(state.model, q, jacobian=False, points=state.markers[marker - 1 : marker])
-    return np.ascontiguousarray(cp.points[0].T)
-
-
 def consistency(points: np.ndarray) -> float:
     """Mean distance [m] of points (M, 3) from their mean (the socket's consistency)."""
     return float(np.mean(np.linalg.norm(points - points.mean(axis=0), axis=1)))
 
 
 @dataclass(frozen=True)
-class FixedPointMeasurement(MeasurementModel):
+class FixedPointMeasurement(ContactMeasurement):
     """The configurations of one group put a marker at one unknown point.
 
     Attributes:
@@ -55,12 +50,8 @@ class FixedPointMeasurement(MeasurementModel):
         marker: The marker (1-based) that touches the point.
     """
 
-    label: str = ""
-    marker: int = 1
-
     kind: ClassVar[str] = "fixed_point"
     label_column: ClassVar[str] = "point"
-    """The label column of the data that selects this model's rows."""
 
     @property
     def point(self) -> str:
@@ -68,9 +59,9 @@ class FixedPointMeasurement(MeasurementModel):
         return point_block(self.label)
 
     @property
-    def blocks(self) -> tuple[str, ...]:
-        """DH, base, tool, the marker and the point."""
-        return (DH_BLOCK, BASE_BLOCK, TOOL_BLOCK, marker_block(self.marker), self.point)
+    def target(self) -> str:
+        """The point's block."""
+        return self.point
 
     @property
     def row_components(self) -> tuple[str, ...]:
@@ -94,13 +85,6 @@ class FixedPointMeasurement(MeasurementModel):
                 name=self.point, role="nuisance", owner=self.label, prefix=f"point_{self.label}"
             ),
         )
-
-    def sample_rows(self, obs: Observations) -> IntArray:
-        """Rows labelled ``label`` in the ``point`` column."""
-        labels = obs.labels.get(self.label_column)
-        if labels is None:
-            return np.zeros(0, dtype=np.int64)
-        return np.flatnonzero(labels == self.label).astype(np.int64)
 
     def start(self, state: CalibrationState, obs: Observations, rows: IntArray) -> dict[str, Any]:
         """The point at the mean of the nominal predictions."""
@@ -161,5 +145,4 @@ class FixedPointMeasurement(MeasurementModel):
 __all__ = [
     "FixedPointMeasurement",
     "consistency",
-    "predicted_points",
 ]

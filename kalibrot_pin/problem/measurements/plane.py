@@ -20,8 +20,8 @@ import numpy as np
 
 from kalibrot_pin.model import chain_pass
 from kalibrot_pin.problem.blocks import PlaneBlock, fit_plane
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
-from kalibrot_pin.problem.measurements.fixed_point import predicted_points
+from kalibrot_pin.problem.measurements.base import Evaluation, IntArray
+from kalibrot_pin.problem.measurements.contact import ContactMeasurement, predicted_points
 from kalibrot_pin.problem.state import (
     BASE_BLOCK,
     DH_BLOCK,
@@ -37,7 +37,7 @@ if TYPE_CHECKING:
 
 
 @dataclass(frozen=True)
-class PlaneMeasurement(MeasurementModel):
+class PlaneMeasurement(ContactMeasurement):
     """The configurations of one group put a marker on one plane.
 
     Attributes:
@@ -45,12 +45,8 @@ class PlaneMeasurement(MeasurementModel):
         marker: The marker (1-based) that touches the plane.
     """
 
-    label: str = ""
-    marker: int = 1
-
     kind: ClassVar[str] = "plane"
     label_column: ClassVar[str] = "plane"
-    """The label column of the data that selects this model's rows."""
 
     @property
     def plane(self) -> str:
@@ -58,9 +54,9 @@ class PlaneMeasurement(MeasurementModel):
         return plane_block(self.label)
 
     @property
-    def blocks(self) -> tuple[str, ...]:
-        """DH, base, tool, the marker and the plane."""
-        return (DH_BLOCK, BASE_BLOCK, TOOL_BLOCK, marker_block(self.marker), self.plane)
+    def target(self) -> str:
+        """The plane's block."""
+        return self.plane
 
     @property
     def row_components(self) -> tuple[str, ...]:
@@ -84,13 +80,6 @@ class PlaneMeasurement(MeasurementModel):
                 name=self.plane, role="nuisance", owner=self.label, prefix=f"plane_{self.label}"
             ),
         )
-
-    def sample_rows(self, obs: Observations) -> IntArray:
-        """Rows labelled ``label`` in the ``plane`` column."""
-        labels = obs.labels.get(self.label_column)
-        if labels is None:
-            return np.zeros(0, dtype=np.int64)
-        return np.flatnonzero(labels == self.label).astype(np.int64)
 
     def start(self, state: CalibrationState, obs: Observations, rows: IntArray) -> dict[str, Any]:
         """The least-squares plane through the nominal predictions."""
