@@ -26,7 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.model import split_table
+from kalibrot_pin.model import joint_columns, split_table
 
 FloatArray = NDArray[np.float64]
 
@@ -83,7 +83,7 @@ class MeasurementSet:
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
         names = tuple(str(s) for s in self.joint_names)
-        q = np.array(_joint_table(self.q, names, where), dtype=float)
+        q = np.array(joint_columns(self.q, names, "q", where), dtype=float)
         if q.ndim != 2:
             raise DatasetError(f"`q`{where} must have shape (M, n), got {q.shape}")
         M, n = q.shape
@@ -396,26 +396,6 @@ _POINT_NAME = re.compile(r"^([xyz])([0-9]*)$")
 _QUAT_NAME = re.compile(r"^q([xyzw])(1?)$")
 _RPY_NAME = re.compile(r"^phi([xyz])(1?)$")
 _QUATERNION_TOLERANCE = 1e-3
-
-
-def _joint_table(q: object, joint_names: tuple[str, ...], where: str) -> object:
-    """Joint values of a table (``DataFrame``) in the order of ``joint_names``, by name."""
-    table = split_table(q)
-    if table is None:
-        return q
-    values, names = table
-    if names is None:
-        return values
-    missing = [j for j in joint_names if j not in names]
-    twice = sorted({j for j in joint_names if names.count(j) > 1})
-    if missing or twice:
-        what = f"name {twice} twice" if twice and not missing else f"lack {missing}"
-        raise DatasetError(
-            f"`q`{where}: the table's columns {names} {what}; expected one column per joint "
-            f"named as `joint_names` {list(joint_names)} (in any order), or plain numbers "
-            "(`q.to_numpy()`) in the order of `joint_names`"
-        )
-    return values[..., [names.index(j) for j in joint_names]]
 
 
 def _point_table(points: object, where: str) -> object:

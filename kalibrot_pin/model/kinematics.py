@@ -26,6 +26,7 @@ unit parameter), then orientation rows in one of these forms:
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -69,22 +70,38 @@ def split_table(x: object) -> tuple[NDArray[Any], list[str] | None] | None:
     return values, None if positional else [str(c) for c in labels]
 
 
-def _joint_table(model: DHModel, q: object, name: str) -> object:
-    """A table of joint values, its columns matched by name to the model's joints."""
+def joint_columns(
+    q: object, joint_names: Sequence[str], label: str = "q", where: str = ""
+) -> object:
+    """Joint values of a table (a ``DataFrame``, see :func:`split_table`) by column name.
+
+    Args:
+        q: A table, or anything else (returned as it is).
+        joint_names: The joints wanted, in order.
+        label: The argument's name in messages (``"q"``).
+        where: Text after the name in messages (e.g. which set).
+
+    Returns:
+        ``q`` itself when it is not a table or its columns are positional, else its values
+        with the columns in the order of ``joint_names``.
+
+    Raises:
+        DatasetError: A named table that lacks a joint or names one twice.
+    """
     table = split_table(q)
     if table is None:
         return q
     values, names = table
     if names is None:
         return values
-    joints = list(model.joint_names)
+    joints = list(joint_names)
     missing = [j for j in joints if j not in names]
     twice = sorted({j for j in joints if names.count(j) > 1})
     if missing or twice:
         what = f"name {twice} twice" if twice and not missing else f"lack {missing}"
         raise DatasetError(
-            f"`{name}`: the table's columns {names} {what}; expected one column per joint "
-            f"named {joints} (in any order), or plain numbers (`{name}.to_numpy()`) "
+            f"`{label}`{where}: the table's columns {names} {what}; expected one column per "
+            f"joint named {joints} (in any order), or plain numbers (`{label}.to_numpy()`) "
             "in the joints' order"
         )
     return values[..., [names.index(j) for j in joints]]
@@ -119,7 +136,7 @@ def as_configurations(model: DHModel, q: ArrayLike, name: str = "q") -> FloatArr
         DatasetError: Not numeric, wrong shape, a non-finite value, or a table whose column
             names are not the joints'.
     """
-    q = _joint_table(model, q, name)  # type: ignore[assignment]
+    q = joint_columns(q, model.joint_names, name)  # type: ignore[assignment]
     try:
         arr = np.asarray(q, dtype=float)
     except (TypeError, ValueError) as err:
