@@ -55,48 +55,11 @@ def position_residual(
         if not fixed and not done and math.isfinite(value):
             # the alternation crawls along a valley (e.g. markers along the only rotation
             # axis of an R-P-P chain): Gauss-Newton on the frame and markers from there
-            cost = _rigid_refine(p_tool, R_tool, points, frame, markers)
-            value = min(value, math.sqrt(cost / (M * K)))
+            fit = _gauss_newton(
+                p_tool, R_tool, points, 1.0, frame[:3, :3], frame[:3, 3], markers, scale=False
+            )
+            value = min(value, math.sqrt(fit[4] / (M * K)))
     return value if math.isfinite(value) else math.inf
-
-
-def _rigid_refine(
-    p_tool: FloatArray, R_tool: FloatArray, points: FloatArray, frame: FloatArray, mk: FloatArray
-) -> float:
-    """Least-squares cost ``sum ||y - R p_k - t||^2`` after Gauss-Newton on R, t, markers."""
-    M, K, _ = points.shape
-    eye = np.broadcast_to(np.eye(3), (M, K, 3, 3))
-    tool = np.zeros((M, K, 3, 3 * K))
-    for k in range(K):
-        tool[:, k, :, 3 * k : 3 * k + 3] = R_tool
-    R, t = frame[:3, :3], frame[:3, 3]
-
-    def residual(R: FloatArray, t: FloatArray, m: FloatArray) -> FloatArray:
-        q = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, m)
-        return points - np.einsum("ij,mkj->mki", R, q) - t
-
-    r = residual(R, t, mk)
-    cost = float(np.sum(r * r))
-    for _ in range(30):
-        q = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, mk)
-        cols = [np.einsum("ij,mkjl->mkil", R, se3.skew(q)), -eye]
-        cols.append(-np.einsum("ij,mkjl->mkil", R, tool))
-        J = np.concatenate(cols, axis=3).reshape(3 * M * K, -1)
-        step = np.asarray(np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0], dtype=np.float64)
-        for _halving in range(20):
-            trial = (R @ se3.exp3(step[:3]), t + step[3:6], mk + step[6:].reshape(K, 3))
-            r_new = residual(*trial)
-            new_cost = float(np.sum(r_new * r_new))
-            if new_cost < cost:
-                break
-            step = 0.5 * step
-        if not new_cost < cost:
-            break
-        R, t, mk = trial
-        r, cost = r_new, new_cost
-        if float(np.abs(step).max()) <= 1e-12:
-            break
-    return cost
 
 
 def position_scale(
@@ -130,10 +93,7 @@ def position_scale(
     fixed = markers is not None
     mk = np.zeros((K, 3)) if markers is None else np.asarray(markers, dtype=float)
     meas = points.reshape(-1, 3)
-    eye = np.broadcast_to(np.eye(3), (M, K, 3, 3))
-    tool = np.zeros((M, K, 3, 3 * K))  # d(R_m m_k)/d(m), block k
-    for k in range(K):
-        tool[:, k, :, 3 * k : 3 * k + 3] = R_tool
+    eye, tool = _derivative_blocks(R_tool, K)
 
     def marker_points(m: FloatArray) -> FloatArray:
         return p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, m)  # (M, K, 3)
@@ -157,44 +117,81 @@ def position_scale(
             t = R @ sol[-3:]
             R = kabsch(marker_points(mk).reshape(-1, 3), meas)[:3, :3]
 
-        def residual(s: float, R: FloatArray, t: FloatArray, m: FloatArray) -> FloatArray:
-            return points - s * np.einsum("ij,mkj->mki", R, marker_points(m)) - t
+        s = _gauss_newton(p_tool, R_tool, points, s, R, t, mk, fixed_markers=fixed)[0]
+    return s if math.isfinite(s) and s > 0 else 0.0
 
+
+def _derivative_blocks(R_tool: FloatArray, K: int) -> tuple[FloatArray, FloatArray]:
+    """``d t`` (identity, (M, K, 3, 3)) and ``d(R_tool m_k)/d m`` ((M, K, 3, 3 K), block k)."""
+    M = R_tool.shape[0]
+    eye = np.broadcast_to(np.eye(3), (M, K, 3, 3))
+    tool = np.zeros((M, K, 3, 3 * K))
+    for k in range(K):
+        tool[:, k, :, 3 * k : 3 * k + 3] = R_tool
+    return eye, tool
+
+
+def _gauss_newton(
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    points: FloatArray,
+    s: float,
+    R: FloatArray,
+    t: FloatArray,
+    mk: FloatArray,
+    *,
+    scale: bool = True,
+    fixed_markers: bool = False,
+) -> tuple[float, FloatArray, FloatArray, FloatArray, float]:
+    """Gauss-Newton on ``y_k ~ s R (p_tool + R_tool m_k) + t`` from the given values.
+
+    The unknowns are the rotation vector of ``R``, ``t``, and ``s`` and the markers unless
+    ``scale`` is False or ``fixed_markers``; a step that does not lower the cost is halved
+    (up to 20 times). Returns ``(s, R, t, markers, cost)``, cost ``sum ||r||^2`` [m^2].
+    """
+    M, K, _ = points.shape
+    eye, tool = _derivative_blocks(R_tool, K)
+
+    def marker_points(m: FloatArray) -> FloatArray:
+        return p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, m)  # (M, K, 3)
+
+    def residual(s: float, R: FloatArray, t: FloatArray, m: FloatArray) -> FloatArray:
+        return points - s * np.einsum("ij,mkj->mki", R, marker_points(m)) - t
+
+    with np.errstate(all="ignore"):
         r = residual(s, R, t, mk)
         cost = float(np.sum(r * r))
-        for _ in range(30):  # Gauss-Newton on (s, rotation vector, t, markers)
+        for _ in range(30):
             q = marker_points(mk)
-            cols = [
-                -np.einsum("ij,mkj->mki", R, q)[..., None],
-                s * np.einsum("ij,mkjl->mkil", R, se3.skew(q)),
-                -eye,
-            ]
-            if not fixed:
+            cols = [-np.einsum("ij,mkj->mki", R, q)[..., None]] if scale else []
+            cols += [s * np.einsum("ij,mkjl->mkil", R, se3.skew(q)), -eye]
+            if not fixed_markers:
                 cols.append(-s * np.einsum("ij,mkjl->mkil", R, tool))
             J = np.concatenate(cols, axis=3).reshape(3 * M * K, -1)
             step: FloatArray = np.asarray(
                 np.linalg.lstsq(J, -r.reshape(-1), rcond=None)[0], dtype=np.float64
             )
+            ds, rest = (float(step[0]), step[1:]) if scale else (0.0, step)
             for _halving in range(20):  # the full step, else halved until the cost drops
                 trial = (
-                    s + float(step[0]),
-                    R @ se3.exp3(step[1:4]),
-                    t + step[4:7],
-                    mk if fixed else mk + step[7:].reshape(K, 3),
+                    s + ds,
+                    R @ se3.exp3(rest[:3]),
+                    t + rest[3:6],
+                    mk if fixed_markers else mk + rest[6:].reshape(K, 3),
                 )
                 r_new = residual(*trial)
                 new_cost = float(np.sum(r_new * r_new))
                 if new_cost < cost:
                     break
-                step = 0.5 * step
+                ds, rest = 0.5 * ds, 0.5 * rest
             if not new_cost < cost:
                 break
             s, R, t, mk = trial
-            small = float(np.abs(step).max()) <= 1e-12 * (1.0 + abs(s))
+            small = max(abs(ds), float(np.abs(rest).max())) <= 1e-12 * (1.0 + abs(s))
             r, cost = r_new, new_cost
             if small:
                 break
-    return s if math.isfinite(s) and s > 0 else 0.0
+    return s, R, t, mk, cost
 
 
 def orientation_residual(

@@ -104,7 +104,7 @@ class SensorMeasurement(MeasurementModel):
         return ("m",) * (3 * self.n_markers) + (unit,) * o
 
     def sample_rows(self, obs: Observations) -> IntArray:
-        """Rows of this sensor that hold its measurements."""
+        """Rows of this sensor with all its points (:attr:`columns`) and orientation measured."""
         M = obs.n_samples
         mine = np.ones(M, dtype=bool)
         labels = obs.labels.get("sensor")
@@ -112,10 +112,9 @@ class SensorMeasurement(MeasurementModel):
             mine &= labels == self.sensor
         elif self.sensor:
             mine[:] = False
-        if self.n_markers:
-            mine &= np.all(
-                np.isfinite(obs.points[:, : self.n_markers].reshape(M, 3 * self.n_markers)), axis=1
-            )
+        cols = list(self.columns)
+        if cols:
+            mine &= np.all(np.isfinite(obs.points[:, cols].reshape(M, -1)), axis=1)
         if self.orientation != "none":
             if obs.rotations is None:
                 mine[:] = False

@@ -159,25 +159,6 @@ class TreeSensorMeasurement(SensorMeasurement):
             out.append(MARKER_ROTATION_BLOCK)
         return tuple(out)
 
-    def sample_rows(self, obs: Observations) -> IntArray:
-        """Rows of this sensor with all its points (and the orientation) measured."""
-        M = obs.n_samples
-        mine = np.ones(M, dtype=bool)
-        labels = obs.labels.get("sensor")
-        if labels is not None:
-            mine &= labels == self.sensor
-        elif self.sensor:
-            mine[:] = False
-        cols = list(self.marker_columns)
-        if cols:
-            mine &= np.all(np.isfinite(obs.points[:, cols].reshape(M, -1)), axis=1)
-        if self.orientation != "none":
-            if obs.rotations is None:
-                mine[:] = False
-            else:
-                mine &= np.all(np.isfinite(obs.rotations.reshape(M, 9)), axis=1)
-        return np.flatnonzero(mine).astype(np.int64)
-
     # ------------------------------------------------------------------ kinematics
     def _sensor_pose(
         self, state: CalibrationState, obs: Observations, idx: IntArray, jac: bool
