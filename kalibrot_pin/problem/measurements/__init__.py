@@ -16,7 +16,11 @@ its class. A new kind of measurement is one new module with a subclass plus an e
 
 from __future__ import annotations
 
-from kalibrot_pin.problem.measurements.base import Evaluation, MeasurementModel
+from kalibrot_pin.problem.measurements.base import (
+    ConstraintMeasurement,
+    Evaluation,
+    MeasurementModel,
+)
 from kalibrot_pin.problem.measurements.contact import ContactMeasurement, predicted_points
 from kalibrot_pin.problem.measurements.distance import DISTANCE_STD, DistanceMeasurement
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, consistency
@@ -49,6 +53,7 @@ __all__ = [
     "ORIENTATION_COMPONENTS",
     "ORIENTATION_FORMS",
     "POSITION_COMPONENTS",
+    "ConstraintMeasurement",
     "ContactMeasurement",
     "DistanceMeasurement",
     "Evaluation",

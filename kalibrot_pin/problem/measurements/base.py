@@ -141,4 +141,24 @@ class MeasurementModel(ABC):
         return {}
 
 
-__all__ = ["Evaluation", "IntArray", "MeasurementModel"]
+@dataclass(frozen=True)
+class ConstraintMeasurement(MeasurementModel):
+    """A model that uses no data row: one constraint between parameters.
+
+    A known distance, a prior: its rows are normalised by given standard deviations.
+    """
+
+    uses_rows: ClassVar[bool] = False
+    known_noise: ClassVar[bool] = True
+
+    @property
+    def n_constraints(self) -> int:
+        """One constraint (one sample of this model's rows)."""
+        return 1
+
+    def sample_rows(self, obs: Observations) -> IntArray:
+        """None: a constraint uses no data row."""
+        return np.zeros(0, dtype=np.int64)
+
+
+__all__ = ["ConstraintMeasurement", "Evaluation", "IntArray", "MeasurementModel"]

@@ -22,7 +22,7 @@ from typing import ClassVar
 
 import numpy as np
 
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.measurements.base import ConstraintMeasurement, Evaluation, IntArray
 from kalibrot_pin.problem.measurements.contact import predicted_points
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement
 from kalibrot_pin.problem.state import CalibrationState, Observations
@@ -32,7 +32,7 @@ DISTANCE_STD = 5e-5
 
 
 @dataclass(frozen=True)
-class DistanceMeasurement(MeasurementModel):
+class DistanceMeasurement(ConstraintMeasurement):
     """The distance between two point blocks is known.
 
     Attributes:
@@ -47,8 +47,6 @@ class DistanceMeasurement(MeasurementModel):
     std: float = DISTANCE_STD
 
     kind: ClassVar[str] = "distance"
-    uses_rows: ClassVar[bool] = False
-    known_noise: ClassVar[bool] = True
 
     @property
     def blocks(self) -> tuple[str, ...]:
@@ -69,15 +67,6 @@ class DistanceMeasurement(MeasurementModel):
     def row_units(self) -> tuple[str, ...]:
         """Normalised by the accuracy (no unit)."""
         return ("1",)
-
-    @property
-    def n_constraints(self) -> int:
-        """One constraint."""
-        return 1
-
-    def sample_rows(self, obs: Observations) -> IntArray:
-        """None: the constraint uses no data row."""
-        return np.zeros(0, dtype=np.int64)
 
     def evaluate(
         self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool

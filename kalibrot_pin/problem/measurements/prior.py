@@ -20,12 +20,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.measurements.base import ConstraintMeasurement, Evaluation, IntArray
 from kalibrot_pin.problem.state import DH_BLOCK, CalibrationState, Observations
 
 
 @dataclass(frozen=True)
-class PriorMeasurement(MeasurementModel):
+class PriorMeasurement(ConstraintMeasurement):
     """The nominal DH parameters, known to per-parameter tolerances.
 
     Attributes:
@@ -37,8 +37,6 @@ class PriorMeasurement(MeasurementModel):
     sigma: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     kind: ClassVar[str] = "prior"
-    uses_rows: ClassVar[bool] = False
-    known_noise: ClassVar[bool] = True
 
     @property
     def blocks(self) -> tuple[str, ...]:
@@ -59,15 +57,6 @@ class PriorMeasurement(MeasurementModel):
     def row_units(self) -> tuple[str, ...]:
         """Normalised (no unit)."""
         return ("1",) * int(self.sigma.size)
-
-    @property
-    def n_constraints(self) -> int:
-        """One sample of 4 n rows."""
-        return 1
-
-    def sample_rows(self, obs: Observations) -> IntArray:
-        """None: the prior uses no data row."""
-        return np.zeros(0, dtype=np.int64)
 
     def evaluate(
         self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
