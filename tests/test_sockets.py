@@ -86,7 +86,9 @@ def test_bad_socket_files_name_the_file_row_and_column(tmp_path, panda):
     folder = tmp_path / "front"
     folder.mkdir()
     (folder / "hole_0.csv").write_text("0,0,0,0,0,0,0\n0,0,0,zero,0,0,0\n")
-    with pytest.raises(DatasetError, match=r"hole_0.csv, row 2, column 4: 'zero' is not"):
+    with pytest.raises(
+        DatasetError, match=r"hole_0.csv, row 2, column 4 \(panda_joint4\): 'zero' is not"
+    ):
         read_sockets([folder], panda.joint_names)
     (folder / "hole_0.csv").write_text("0,0,0,0,0,0\n")
     with pytest.raises(DatasetError, match=r"row 1: 6 value\(s\), expected one per joint \(7\)"):
