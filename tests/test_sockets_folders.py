@@ -95,7 +95,7 @@ def test_a_pose_file_with_other_rows_than_its_socket_is_a_warning():
 
 
 def test_pose_files_are_not_read_non_csv_and_hidden_files_are_ignored(tmp_path):
-    pose = "0.6,-0.03,0.04,-0.07,0.95,-0.02,-0.31\n"  # x, y, z, qx, qy, qz, qw: 7 columns
+    pose = "0.6,-0.03,0.04,-0.31,-0.07,0.95,-0.02\n"  # x, y, z, qw, qx, qy, qz: 7 columns
     folder = _folder(tmp_path, {
         "hole_0.csv": ROW * 2, "hole_0_pose.csv": pose * 2, "comments.txt": "tool on row 4",
         "hole_1.CSV": ROW, "._hole_0.csv": b"\x00\x05\x16\x07\xff",  # macOS metadata

@@ -7,8 +7,8 @@ per seating (the chain's joints in order, radians; metres for prismatic joints).
 
 The folders are read as their authors publish them: beside a socket file ``<socket>.csv``,
 a ``<socket>_pose.csv`` holds the end-effector pose the robot's own controller reported at
-each seating (``x, y, z, qx, qy, qz, qw``: not joint values, though it may have as many
-columns). It is not read as a socket: only its rows are counted against the socket's
+each seating (a position and a quaternion: 7 columns, as many as a Panda's joints, but not
+joint values). It is not read as a socket: only its rows are counted against the socket's
 seatings (a :class:`~kalibrot_pin.exceptions.DataWarning` when they differ). Files that are
 not CSV (``comments.txt``) and hidden files (``.*``) are ignored.
 
@@ -84,7 +84,7 @@ def read_sockets(
       (in the order of ``joint_names``; ASCII, ``-0.25`` or ``1.5e-3``, ``|value| <=``
       :data:`~kalibrot_pin.data.csv.HUGE_VALUE`); blank lines and ``#`` lines skipped.
     * ``<socket>_pose.csv`` beside ``<socket>.csv``: the robot's own end-effector pose at
-      each seating (``x, y, z, qx, qy, qz, qw``, as MUKCa's recorder writes it), not read;
+      each seating (a position and a quaternion, 7 columns), not read;
       a :class:`~kalibrot_pin.exceptions.DataWarning` when its number of rows is not the
       socket's number of seatings (a seating may be missing from one of the two files).
       A ``*_pose.csv`` without its socket file is an error.
