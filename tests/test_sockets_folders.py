@@ -312,6 +312,7 @@ def _message_cases(tmp_path: Path) -> list[tuple[str, object]]:
         ("one name", twice("t2", lambda a: _folder(t, {"h0.csv": ROW}, name="t2b/p"))),
         ("no folder", lambda: read_sockets([], JOINTS)),
         ("one path", lambda: read_sockets(str(t), JOINTS)),
+        ("prismatic", lambda: read_sockets([t], JOINTS, prismatic=[False] * 6)),
         ("not a folder", lambda: read_sockets([t / "missing"], JOINTS)),
         ("link to nothing", lambda: read_sockets([t / "loop"], JOINTS)),
         ("orphan pose", folder("f1", {"h0.csv": ROW, "h1_pose.csv": ROW})),
@@ -382,14 +383,15 @@ def test_every_message_is_plain_text_naming_what_is_wrong(tmp_path, monkeypatch)
             warnings.simplefilter("always")
             try:
                 call()
-            except (DatasetError, TypeError) as err:
+            except (DatasetError, TypeError, ValueError) as err:
                 text = str(err)
             else:
                 assert caught, f"{name}: no error and no warning"
                 text = str(caught[0].message)
         assert "np." not in text and "numpy" not in text, f"{name}: {text}"
-        assert text.startswith((str(tmp_path), "distance ", "folders: ", "no placement")), text
-        assert re.search(r"expected|must be|fixed points: \[", text), f"{name}: {text}"
+        starts = (str(tmp_path), "distance ", "folders: ", "prismatic: ", "no placement")
+        assert text.startswith(starts), text
+        assert re.search(r"expected|must be|fixed points: \[|for 7 joints", text), f"{name}: {text}"
         seen.append(text)
     for piece in _module_messages():  # every message of the module was triggered
         assert any(piece in text for text in seen), f"no case triggers {piece!r}"

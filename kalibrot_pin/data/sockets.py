@@ -117,6 +117,7 @@ def read_sockets(
             distance naming no pair of sockets. One line naming the folder or the file
             (and the row and the column), and what was expected.
         TypeError: ``folders`` is one path, not a sequence of folders.
+        ValueError: ``prismatic`` does not hold one flag per joint.
     """
     if isinstance(folders, (str, bytes, os.PathLike)):
         raise TypeError(
@@ -126,6 +127,8 @@ def read_sockets(
     pris = (
         np.zeros(len(names), dtype=bool) if prismatic is None else np.asarray(prismatic, dtype=bool)
     )
+    if pris.shape != (len(names),):
+        raise ValueError(f"prismatic: {pris.size} flag(s) for {len(names)} joints")
     scale = np.where(pris, length_scale, angle_scale)
     qs: list[np.ndarray] = []
     labels: list[str] = []
