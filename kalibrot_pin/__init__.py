@@ -40,7 +40,7 @@ from kalibrot_pin.exceptions import (
     SolverNotFound,
     URDFError,
 )
-from kalibrot_pin.model import DHModel, forward_kinematics, pose_jacobian
+from kalibrot_pin.model import DHModel, KinematicTree, forward_kinematics, pose_jacobian
 
 __version__ = "0.1.0"
 
@@ -60,6 +60,9 @@ _LAZY = {
     "load_robot_chain": "kalibrot_pin.urdf",
     "write_calibrated_urdf": "kalibrot_pin.urdf",
     "CalibrationProblem": "kalibrot_pin.problem",
+    "ProblemOptions": "kalibrot_pin.problem",
+    "CheckOptions": "kalibrot_pin.solvers",
+    "SolverOptions": "kalibrot_pin.solvers",
     "base_parameters": "kalibrot_pin.analysis",
     "identification_matrix": "kalibrot_pin.analysis",
     "observability_indices": "kalibrot_pin.analysis",
@@ -80,10 +83,10 @@ if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from kalibrot_pin.data.csv import read_measurements, write_measurements
     from kalibrot_pin.data.datasets import load_dataset
     from kalibrot_pin.data.model_file import read_dh_model, write_dh_model
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.report import write_report
     from kalibrot_pin.results import CalibrationResult
-    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
     from kalibrot_pin.urdf import URDFChain, dh_from_urdf, load_robot_chain, write_calibrated_urdf
     from kalibrot_pin.viewer import show_calibration
 
@@ -104,6 +107,7 @@ def __dir__() -> list[str]:
 __all__ = [
     "CalibrationProblem",
     "CalibrationResult",
+    "CheckOptions",
     "ConventionError",
     "DHModel",
     "DataWarning",
@@ -111,12 +115,15 @@ __all__ = [
     "FrameNotFound",
     "KalibrotError",
     "KalibrotWarning",
+    "KinematicTree",
     "MeasurementSet",
     "ModelError",
     "OutputError",
     "ProblemError",
+    "ProblemOptions",
     "RankDeficientWarning",
     "SolverNotFound",
+    "SolverOptions",
     "URDFChain",
     "URDFError",
     "__version__",

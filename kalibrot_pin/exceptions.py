@@ -27,6 +27,15 @@ class DatasetError(KalibrotError, ValueError):
     """A measurement file or array is malformed (names the file, row and column)."""
 
 
+class InsufficientData(DatasetError):
+    """The data are too few or too degenerate for a measurement to determine anything.
+
+    One seating of a socket, two contacts with a plane: the message names the source, the
+    label or rows and what the measurement needs. The command line exits 3 ("nothing
+    identified") and writes nothing.
+    """
+
+
 class ProblemError(KalibrotError, ValueError):
     """A calibration problem is inconsistent (mask, weights, bounds, data)."""
 
@@ -78,6 +87,7 @@ __all__ = [
     "DataWarning",
     "DatasetError",
     "FrameNotFound",
+    "InsufficientData",
     "KalibrotError",
     "KalibrotWarning",
     "ModelError",

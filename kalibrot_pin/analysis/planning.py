@@ -7,7 +7,7 @@ of the identifiable parameters (D-optimal by default, E-optimal as an option;
 :mod:`._design`), and predicts the accuracy of the calibrated model.
 
 The information matrix is that of the calibration the package would run on the data
-(:meth:`kalibrot_pin.problem.CalibrationProblem.create` for the measurement type, every
+(:meth:`kalibrot_pin.problem.CalibrationProblem.build` for the measurement type, every
 parameter it estimates by default), linearised at the nominal model, each residual row
 weighted by ``1 / noise^2``. The identifiable subset is the pivoted-QR subset of the whole
 pool (:func:`kalibrot_pin.analysis.base_parameters`); a parameter outside it cannot be
@@ -69,6 +69,12 @@ from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem import (
     CalibrationProblem,
     CalibrationState,
+    DistanceMeasurement,
+    FixedPointMeasurement,
+    MeasurementModel,
+    PlaneMeasurement,
+    ProblemOptions,
+    SensorMeasurement,
     marker_block,
     plane_block,
     point_block,
@@ -248,33 +254,34 @@ def _setup(
 ) -> _Setup:
     if measure in ("points", "pose"):
         orient = "log" if measure == "pose" else "none"
-        problem = CalibrationProblem.create(model, n_markers=1, orientation=orient)
+        problem = CalibrationProblem.build(
+            model, [SensorMeasurement(name="sensor", n_markers=1, orientation=orient)]
+        )
         sigma = np.array([noise] * 3 + ([orientation_noise] * 3 if measure == "pose" else []))
         rows = {"": "sensor"}
         holdout = "sensor"
     elif measure == "fixed-points":
         labels = list(targets)
-        dist = None
+        models: list[MeasurementModel] = [
+            FixedPointMeasurement(name=f"fixed_point:{lab}", label=lab) for lab in labels
+        ]
         if known_distances and len(labels) > 1:
-            dist = {
-                (a, b): float(np.linalg.norm(targets[a] - targets[b]))
+            models += [
+                DistanceMeasurement.between(
+                    a, b, float(np.linalg.norm(targets[a] - targets[b])), distance_std
+                )
                 for i, a in enumerate(labels)
                 for b in labels[i + 1 :]
-            }
-        problem = CalibrationProblem.create(
-            model,
-            n_markers=0,
-            orientation="none",
-            fixed_points=labels,
-            distances=dist,
-            distance_std=distance_std,
-        )
+            ]
+        problem = CalibrationProblem.build(model, models)
         sigma = np.full(3, noise)
         rows = {lab: f"fixed_point:{lab}" for lab in labels}
         holdout = rows[labels[0]]
     else:
         labels = list(targets)
-        problem = CalibrationProblem.create(model, n_markers=0, orientation="none", planes=labels)
+        problem = CalibrationProblem.build(
+            model, [PlaneMeasurement(name=f"plane:{lab}", label=lab) for lab in labels]
+        )
         sigma = np.full(1, noise)
         rows = {lab: f"plane:{lab}" for lab in labels}
         holdout = ""
@@ -306,7 +313,7 @@ def _constraint_jacobian(
         points=np.zeros((len(labels), 0, 3)),
         labels={"point": tuple(labels)},
     )
-    obs = problem.observations(data)
+    obs = problem.observations(data, check=False)  # candidates, not data
     J = problem.jacobian(state, obs, columns, model=name)  # (n_c, R, p)
     return J.reshape(-1, columns.size)
 
@@ -341,7 +348,7 @@ def _rows(setup: _Setup, q: FloatArray, label: str, model_name: str) -> FloatArr
     parts = []
     for start in range(0, q.shape[0], JACOBIAN_CHUNK):
         qc = q[start : start + JACOBIAN_CHUNK]
-        obs = setup.problem.observations(_observations_data(setup, qc, label))
+        obs = setup.problem.observations(_observations_data(setup, qc, label), check=False)
         parts.append(setup.problem.jacobian(setup.state, obs, setup.columns, model=model_name))
     return np.concatenate(parts, axis=0) if parts else out
 
@@ -375,8 +382,10 @@ def _holdout_information(
             Hrot = Jr.T @ Jr
         return Jp.T @ Jp, Hrot
     # the world position of the marker: a points problem with the world as sensor frame
-    ref = CalibrationProblem.create(
-        problem.model, n_markers=1, orientation="none", measurement_frame="identity"
+    ref = CalibrationProblem.build(
+        problem.model,
+        [SensorMeasurement(name="sensor", n_markers=1)],
+        ProblemOptions(measurement_frame="identity"),
     )
     ref_state = ref.initial.replace(**{marker_block(1): marker})
     names = problem.parameter_names

@@ -34,7 +34,8 @@ from kalibrot_pin.cli import (
     _view,
     demo,
 )
-from kalibrot_pin.exceptions import KalibrotError
+from kalibrot_pin.cli._common import EXIT_NOTHING_IDENTIFIED
+from kalibrot_pin.exceptions import InsufficientData, KalibrotError
 
 __all__ = ["get_argument_parser", "main"]
 
@@ -77,9 +78,10 @@ def get_argument_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit status.
 
-    0 success, 1 not converged, 2 bad input; ``calibrate`` also 3 (nothing identified) and 4
-    (the fit is not a calibration: implausible lengths, residual beyond sensor noise), with
-    nothing written.
+    0 success, 1 not converged, 2 bad input, 3 nothing identified (too few or degenerate
+    data for a measurement, or a fit that determines no robot parameter), 4 the fit is not a
+    calibration (diverged, implausible lengths, residual beyond sensor noise); with 3 and 4
+    nothing is written.
 
     Errors are one line on stderr, ``kalibrot-pin: error: ...``, never a traceback; a
     closed output pipe (``kalibrot-pin dh ... | head``) ends the command quietly.
@@ -121,6 +123,10 @@ def _run(args: argparse.Namespace) -> int:
     except BrokenPipeError:
         _silence_stdout()
         return 0
+    except InsufficientData as err:  # nothing can be identified: as a refused calibration
+        print(f"kalibrot-pin: error: Nothing identified: {_one_line(err)} Nothing written.",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_NOTHING_IDENTIFIED
     except KalibrotError as err:
         print(f"kalibrot-pin: error: {_one_line(err)}", file=sys.stderr)
         return 2

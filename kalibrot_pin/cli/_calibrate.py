@@ -31,6 +31,7 @@ from kalibrot_pin.cli._common import (
     limit,
     number,
 )
+from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
     _plan_outputs,
@@ -42,22 +43,15 @@ from kalibrot_pin.cli._outputs import (
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 
-_REJECTED = {-5: EXIT_NOTHING_IDENTIFIED, -6: EXIT_NOT_A_CALIBRATION, -7: EXIT_NOT_A_CALIBRATION}
-FEW_EQUATIONS_PER_PARAMETER = 5
-"""K-fold warning: fewer residual equations per estimated parameter than this support "too few
-configurations" (the noise fitted into the parameters inflates held-out errors by
-``sqrt((r + 1) / (r - 1))``, 22 % at r = 5)."""
-NOISY_RESIDUAL = 0.01
-"""K-fold warning: a training RMS corrected for the fitted parameters (``train * sqrt(E / (E -
-n))``, the noise estimate of a right model) above this [m] is more than the sensors used for
-calibration measure (tracker 0.01-0.1 mm, motion capture about 1 mm, a camera a few mm): the
-data hold errors other than noise."""
-CORRUPT_FACTOR = 2.0
-"""K-fold warning: a held-out RMS above this times what fitting the noise explains
-(``train * sqrt((E_f + n) / (E_f - n))``, E_f equations of a fold's training part, n
-parameters) points at corrupt data; judged only with at least
-:data:`FEW_EQUATIONS_PER_PARAMETER` equations per parameter in a fold (with fewer, held-out
-errors of an ill-conditioned fit are not predictable)."""
+_REJECTED = {
+    -1: EXIT_NOT_A_CALIBRATION,  # a numerical failure
+    -3: EXIT_NOT_A_CALIBRATION,  # not finite at the start
+    -4: EXIT_NOT_A_CALIBRATION,  # diverged
+    -5: EXIT_NOTHING_IDENTIFIED,
+    -6: EXIT_NOT_A_CALIBRATION,
+    -7: EXIT_NOT_A_CALIBRATION,
+}
+"""Statuses that are not a calibration (nothing is written) and their exit codes."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -146,25 +140,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         type=Path,
         metavar="DIR",
         help="held-out socket recordings (other placements)",
-    )
-    cal.add_argument(
-        "--distance",
-        action="append",
-        metavar="A:B=D",
-        help="a known distance between two fixed points (socket names, in --length-unit), "
-        "e.g. hole_0:hole_1=0.050; repeatable",
-    )
-    cal.add_argument(
-        "--distance-std",
-        type=number,
-        metavar="M",
-        help="accuracy of the known distances [m] (default 5e-5)",
-    )
-    cal.add_argument(
-        "--prior",
-        metavar="LENGTH,ANGLE",
-        help="tolerances of the nominal DH parameters, e.g. 0.002,0.002 [m, rad]: a prior that "
-        "steers only what the data cannot tell apart",
     )
     cal.add_argument(
         "--use-markers",
@@ -271,6 +246,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument("--force", action="store_true", help="replace existing outputs")
     cal.add_argument("--quiet", action="store_true", help="print nothing on success")
+    add_measurement_options(cal)
     cal.set_defaults(func=_cmd_calibrate)
 
 
@@ -302,49 +278,33 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     args.orientation = args.orientation or "log"
     args.measurement_frame = args.measurement_frame or "estimate"
     args.markers = args.markers or "estimate"
+    measurements = measurement_values(args, args.length_unit)
     sensors = _sensor_labels(args)
     robot = _load_robot(args)
     inputs = list(robot.inputs)
     inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
     inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
     _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
-    if ds is not None:
-        data = _select_rows(ds.train, args)
-        test: Any = ds.test if ds.test is not None else None
-    elif args.sockets is not None:
-        data = _read_sockets(args.sockets, robot, args, "--sockets")
-        test = None
-    else:
-        data = _with_distances(_read_data(args.data, robot, args, "--data", sensors=sensors), args)
-        test = None
-    if args.test is not None:
-        test = _with_distances(_read_data(args.test, robot, args, "--test", sensors=sensors), args)
-    elif args.test_sockets is not None:
-        test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
-    elif test is None:
-        test = args.test_fraction
-    from kalibrot_pin.solvers import calibrate
+    data, test = _inputs(args, robot, ds, sensors)
+    from kalibrot_pin.solvers import CheckOptions, calibrate
 
-    options = _calibration_options(robot, args, data)
-    if args.distance_std is not None:
-        if not (math.isfinite(args.distance_std) and args.distance_std > 0):
-            raise ProblemError(
-                f"--distance-std: expected a positive number [m], got {args.distance_std!r}"
-            )
-        options["distances"] = [(*d, args.distance_std) for d in data.distances]
-    if args.prior is not None:
-        options["prior"] = _prior(args.prior)
-    options["max_residual"] = args.max_residual
-    if args.max_rotation_residual is not None:
-        options["max_rotation_residual"] = math.radians(args.max_rotation_residual)
+    problem, solver_options, auto = _calibration_options(robot, args, data, measurements)
+    checks = CheckOptions(
+        max_residual=args.max_residual,
+        max_rotation_residual=None
+        if args.max_rotation_residual is None
+        else math.radians(args.max_rotation_residual),
+    )
+    settings: dict[str, Any] = {
+        "solver": args.solver, "problem": problem, "options": solver_options, "checks": checks,
+        "auto_weights": auto,
+    }  # fmt: skip
     progress = _Progress(args.quiet)
     with (
         progress.step(f"calibrating on {data.n_samples} configurations"),
         _solver_output(args.verbose),
     ):
-        result = calibrate(
-            robot.model, data, test=test, verbose=args.verbose, rng=args.seed, **options
-        )
+        result = calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
     if result.status in _REJECTED:  # not a calibration: nothing is written
         if not args.quiet:
             print(result.summary())
@@ -362,12 +322,17 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             item["where"] = data.row_name(item["row"])  # the file and its line
     cv = None
     if args.kfold is not None:
+        from kalibrot_pin.solvers import cross_validate
+
         with progress.step(f"{args.kfold}-fold cross-validation"):
-            cv = _kfold(robot, args, data, options, result)
+            folds = cross_validate(
+                robot.tree, data, int(args.kfold), seed=args.seed, result=result, **settings
+            )
+        cv = folds.to_dict()
         if payload is not None:
             payload["kfold"] = cv
         if not args.quiet:
-            print(_kfold_line(cv), flush=True)
+            print(folds.summary(), flush=True)
     if args.out is not None:
         _write_model_output(robot, result, args.out, tx)
     if payload is not None:
@@ -382,6 +347,26 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             if path is not None:
                 print(f"wrote {path}")
     return 0 if result.success else 1
+
+
+def _inputs(args: argparse.Namespace, robot: _Robot, ds: Any, sensors: Any) -> tuple[Any, Any]:
+    """(training data, held-out data or fraction) of --dataset, --sockets or --data."""
+    if ds is not None:
+        data = _select_rows(ds.train, args)
+        test: Any = ds.test if ds.test is not None else None
+    elif args.sockets is not None:
+        data = _read_sockets(args.sockets, robot, args, "--sockets")
+        test = None
+    else:
+        data = _read_data(args.data, robot, args, "--data", sensors=sensors)
+        test = None
+    if args.test is not None:
+        test = _read_data(args.test, robot, args, "--test", sensors=sensors)
+    elif args.test_sockets is not None:
+        test = _read_sockets(args.test_sockets, robot, args, "--test-sockets")
+    elif test is None:
+        test = args.test_fraction
+    return data, test
 
 
 PROGRESS_DELAY = 1.0
@@ -463,93 +448,21 @@ def _solver_output(verbose: int) -> Iterator[None]:
         log.propagate = propagate
 
 
-def _kfold_line(cv: dict[str, Any]) -> str:
-    """The summary line of the k-fold cross-validation (only the figures it has)."""
-    pos = cv["position_rms"]
-    ori = cv["orientation_rms"]
-    parts = [] if pos is None else [f"position RMS {pos * 1e3:.4g} mm"]
-    if cv.get("consistency") is not None:
-        parts.append(f"consistency {cv['consistency'] * 1e3:.4g} mm (by placement)")
-    if cv.get("distance_error") is not None:
-        parts.append(f"distance error {cv['distance_error'] * 1e3:.4g} mm")
-    if ori is not None:
-        parts.append(f"rotation RMS {math.degrees(ori):.4g} deg")
-    line = f"  {cv['k']}-fold held-out: " + ", ".join(parts)
-    ref = cv.get("reference")
-    if ref is not None and ref["position_rms"] is not None:
-        line += f"; nominal model ({ref['estimated']}): {ref['position_rms'] * 1e3:.4g} mm"
-    return line
-
-
-def _distances(args: argparse.Namespace) -> list[tuple[str, str, float]]:
-    """The --distance options, in metres."""
-    from kalibrot_pin.data import parse_distance
-    from kalibrot_pin.data.csv import LENGTH_UNITS
-    from kalibrot_pin.exceptions import DatasetError
-
-    unit = LENGTH_UNITS[getattr(args, "length_unit", None) or "m"]
-    out = []
-    for text in getattr(args, "distance", None) or []:
-        try:
-            a, b, d = parse_distance(text)
-        except DatasetError as err:
-            raise ProblemError(f"--distance: {err}") from None
-        out.append((a, b, d * unit))
-    return out
-
-
-def _with_distances(data: Any, args: argparse.Namespace) -> Any:
-    """A CSV's measurements with the --distance options between its fixed points."""
-    from kalibrot_pin.data import with_distances
-    from kalibrot_pin.exceptions import DatasetError
-
-    distances = _distances(args)
-    if not distances:
-        return data
-    try:
-        return with_distances(data, distances)
-    except DatasetError as err:
-        raise ProblemError(f"--distance: {err}") from None
-
-
 def _read_sockets(folders: list[Path], robot: _Robot, args: argparse.Namespace, option: str) -> Any:
-    """Socket recordings (one folder per placement) with the --distance options."""
+    """Socket recordings (one folder per placement).
+
+    Their known distances are the ``--distance`` options (the distance measurement type's).
+    """
     from kalibrot_pin.data import read_sockets
     from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
-    from kalibrot_pin.exceptions import DatasetError
 
-    unit = LENGTH_UNITS[args.length_unit or "m"]
-    try:
-        distances = _distances(args)
-    except DatasetError as err:
-        raise ProblemError(f"--distance: {err}") from None
-    try:
-        return read_sockets(
-            folders,
-            robot.model.joint_names,
-            distances=distances,
-            length_scale=unit,
-            angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
-            prismatic=[t == "prismatic" for t in robot.model.joint_types],
-        )
-    except DatasetError as err:
-        if str(err).startswith("distance "):
-            raise ProblemError(f"--distance: {err}") from None
-        raise
-
-
-def _prior(text: str) -> tuple[float, float]:
-    """``--prior 0.002,0.002`` -> (lengths [m], angles [rad])."""
-    parts = [s.strip() for s in text.split(",")]
-    try:
-        values = tuple(number(v) for v in parts)
-    except ValueError:
-        values = ()
-    if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):
-        raise ProblemError(
-            f"--prior: expected two positive numbers LENGTH,ANGLE [m, rad], e.g. 0.002,0.002, got {text!r}"
-        )
-    return values[0], values[1]
+    return read_sockets(
+        folders,
+        robot.model.joint_names,
+        length_scale=LENGTH_UNITS[args.length_unit or "m"],
+        angle_scale=ANGLE_UNITS[args.angle_unit or "rad"],
+        prismatic=[t == "prismatic" for t in robot.model.joint_types],
+    )
 
 
 def _sensor_labels(args: argparse.Namespace) -> list[str] | None:
@@ -636,203 +549,3 @@ def _apply_dataset(args: argparse.Namespace) -> None:
         args.markers = info.marker_mode
     if args.solver is None and info.solver is not None:
         args.solver = info.solver
-
-
-def _kfold(
-    robot: _Robot,
-    args: argparse.Namespace,
-    data: Any,
-    options: dict[str, Any],
-    result: Any,
-) -> dict[str, Any]:
-    """K-fold cross-validation: held-out errors of fits on k - 1 folds.
-
-    When DH parameters are estimated, the same folds are also fitted with the DH model held
-    at its nominal values (only the measurement frame and markers estimated, as far as the
-    calibration estimates them): the ``reference``. A calibrated model that predicts the
-    held-out configurations worse than that reference overfits, and a warning says so.
-    """
-    import numpy as np
-
-    from kalibrot_pin.exceptions import DatasetError
-
-    k = int(args.kfold)
-    groups = data.placements()
-    if groups is None and k > data.n_samples:
-        raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
-    if groups is not None and k > len(set(groups.tolist())):
-        raise DatasetError(
-            f"--kfold {k}: the data have only {len(set(groups.tolist()))} placements (the folds "
-            "hold out whole placements)"
-        )
-    out = _kfold_run(robot, args, data, options, k)
-    problem = result.problem
-    layout = problem.layout
-    est = np.asarray(problem.estimate, dtype=bool)
-    if not np.any(est & layout.mask(blocks=["dh"])):
-        return out
-    pose = [
-        n
-        for n, e in zip(
-            problem.parameter_names,
-            est & layout.mask(roles=["sensor", "marker"]),
-            strict=True,
-        )
-        if e
-    ]
-    ref_options = dict(options, estimate=pose) if pose else dict(options, max_iter=0)
-    ref = _kfold_run(robot, args, data, ref_options, k)
-    what = "frame and markers fitted" if pose else "nothing fitted"
-    out["reference"] = {
-        "estimated": what,
-        "position_rms": ref["position_rms"],
-        "orientation_rms": ref["orientation_rms"],
-    }
-    cal, nom = out["position_rms"], ref["position_rms"]
-    if cal is not None and nom is not None and cal > nom:
-        warnings.warn(_kfold_warning(result, data, out, nom, what), stacklevel=2)
-    return out
-
-
-def _kfold_warning(result: Any, data: Any, out: dict[str, Any], nom: float, what: str) -> str:
-    """What is known when the calibrated model predicts held-out data worse than the nominal.
-
-    The held-out and training figures, then the likely causes, most likely first: corrupt or
-    mislabelled data (when configurations lie more than twice the outlier threshold off, one
-    fold predicts far worse than the others,
-    the training residual corrected for the fitted parameters exceeds :data:`NOISY_RESIDUAL`,
-    or the held-out error is more than :data:`CORRUPT_FACTOR` times what fitting the noise
-    into the parameters explains), too few configurations (only when there are fewer than
-    :data:`FEW_EQUATIONS_PER_PARAMETER` residual equations per estimated parameter), and
-    overfitting.
-    """
-    import numpy as np
-
-    cal, k = out["position_rms"], out["k"]
-    problem = result.problem
-    E = int(problem.sample_dofs(problem.observations(data)).sum())
-    n, M = len(result.estimated_names), data.n_samples
-    train = result.train_errors.position_rms
-    known = (
-        f"the calibrated model predicts held-out configurations worse than the nominal one "
-        f"({cal * 1e3:.4g} mm vs {nom * 1e3:.4g} mm RMS, {k}-fold, {what} for the nominal)"
-    )
-    if train is not None:
-        known += f"; it fits its training data to {train * 1e3:.4g} mm"
-    known += f" with {n} parameters from {M} configurations ({E} equations)"
-    evidence = []
-    gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
-    if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
-        listed = ", ".join(str(o.row) for o in gross[:8])
-        more = ", ..." if len(gross) > 8 else ""
-        evidence.append(
-            f"{len(gross)} configuration(s) more than twice the outlier threshold "
-            f"({result.outlier_threshold * 1e3:.3g} mm) off, at rows {listed}{more}"
-        )
-    folds = [f for f in out["folds"] if f["test_position_rms"] is not None]
-    if len(folds) >= 3:
-        errs = np.array([f["test_position_rms"] for f in folds])
-        worst = int(np.argmax(errs))
-        rest = float(np.median(np.delete(errs, worst)))
-        if errs[worst] > 3.0 * rest:
-            f = folds[worst]
-            rows_of = "" if f["test_rows"] is None else f" (rows {_rows(f['test_rows'])})"
-            evidence.append(
-                f"fold {f['fold']}{rows_of} is predicted to {errs[worst] * 1e3:.4g} mm, the "
-                f"others to {rest * 1e3:.4g} mm (median)"
-            )
-    if train is not None and E > n:
-        sigma = train * math.sqrt(E / (E - n))
-        if sigma > NOISY_RESIDUAL:
-            evidence.append(
-                f"the training residual, {sigma * 1e3:.4g} mm once corrected for the {n} "
-                f"fitted parameters, is more than a sensor's noise (> {NOISY_RESIDUAL * 1e3:g} mm)"
-            )
-        E_fold = E * (k - 1) / k
-        expected = train * math.sqrt((E_fold + n) / max(E_fold - n, 1e-300))
-        if E_fold >= FEW_EQUATIONS_PER_PARAMETER * n and cal > CORRUPT_FACTOR * expected:
-            evidence.append(
-                f"the held-out error is {cal / expected:.3g} times what fitting the noise into "
-                f"{n} parameters explains ({expected * 1e3:.4g} mm)"
-            )
-    causes = []
-    if evidence:
-        named = bool(gross) or any(e.startswith("fold") for e in evidence)
-        causes.append(
-            "corrupt or mislabelled data: "
-            + "; ".join(evidence)
-            + ("; check those rows (--exclude-rows)" if named else "; check the marker labels")
-            + " or try --loss huber"
-        )
-    if E < FEW_EQUATIONS_PER_PARAMETER * n:
-        causes.append(
-            f"too few configurations: {E / max(n, 1):.3g} equations per parameter (fewer than "
-            f"{FEW_EQUATIONS_PER_PARAMETER}); measure more configurations or estimate fewer "
-            "(--estimate, --fix)"
-        )
-    causes.append(
-        "overfitting: some estimated parameters are poorly excited by these configurations "
-        "(see their standard deviations in the result); estimate fewer (--estimate, --fix) or "
-        "spread the configurations over the workspace"
-    )
-    listed = "; ".join(f"({i}) {c}" for i, c in enumerate(causes, 1))
-    return f"{known}. Likely causes, most likely first: {listed}"
-
-
-def _rows(rows: list[int]) -> str:
-    shown = ", ".join(str(r) for r in rows[:8])
-    return shown + (", ..." if len(rows) > 8 else "")
-
-
-def _kfold_run(
-    robot: _Robot, args: argparse.Namespace, data: Any, options: dict[str, Any], k: int
-) -> dict[str, Any]:
-    """Fit on k - 1 folds, predict the k-th; per-fold and pooled held-out errors."""
-    import numpy as np
-
-    from kalibrot_pin.solvers import calibrate
-
-    folds = []
-    pos2 = ori2 = 0.0
-    n_pos = n_ori = 0
-    cons, dists = [], []
-    groups = data.placements()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for i, (train, test) in enumerate(data.kfold(k, rng=args.seed, groups=groups)):
-            res = calibrate(robot.model, train, test=test, verbose=0, **options)
-            err = res.test_errors
-            assert err is not None  # a test set was given
-            fold = {
-                "fold": i + 1,
-                "train_samples": train.n_samples,
-                "test_rows": [int(r) for r in test.rows] if test.rows is not None else None,
-                "train_position_rms": res.train_errors.position_rms,
-                "test_position_rms": err.position_rms,
-                "test_orientation_rms": err.orientation_rms,
-                "success": bool(res.success),
-            }
-            if groups is not None:
-                fold["test_placements"] = sorted(set(test.placements().tolist()))
-                fold["test_consistency"] = err.consistency
-                fold["test_distance_error"] = err.distance_error
-                if err.consistency is not None:
-                    cons.append(err.consistency)
-                if err.distance_error is not None:
-                    dists.append(err.distance_error)
-            folds.append(fold)
-            if err.position_rms is not None:
-                pos2 += err.position_rms**2 * test.n_samples
-                n_pos += test.n_samples
-            if err.orientation_rms is not None:
-                ori2 += err.orientation_rms**2 * test.n_samples
-                n_ori += test.n_samples
-    return {
-        "k": k,
-        "seed": args.seed,
-        "position_rms": float(np.sqrt(pos2 / n_pos)) if n_pos else None,
-        "orientation_rms": float(np.sqrt(ori2 / n_ori)) if n_ori else None,
-        "consistency": float(np.mean(cons)) if cons else None,
-        "distance_error": float(np.mean(dists)) if dists else None,
-        "folds": folds,
-    }

@@ -30,6 +30,17 @@ class _Robot:
     sensor_chain: Any = None  # URDFChain to the sensor link (--sensor), or None
     branches: Any = None  # tip -> URDFChain from the trunk (--tip A,B), or None
 
+    @property
+    def tree(self) -> Any:
+        """The robot's chains (a KinematicTree): main, sensor chain (--sensor), branches."""
+        from kalibrot_pin.model import KinematicTree
+
+        return KinematicTree(
+            self.model,
+            None if self.sensor_chain is None else self.sensor_chain.model,
+            {t: c.model for t, c in (self.branches or {}).items()},
+        )
+
     def _extra(self) -> list[Any]:
         out = [] if self.sensor_chain is None else [self.sensor_chain]
         return out + list((self.branches or {}).values())

@@ -33,6 +33,7 @@ from kalibrot_pin.cli._common import (
     _require_file,
     _Robot,
 )
+from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
 from kalibrot_pin.exceptions import DatasetError, DataWarning, KalibrotError, ProblemError
 
 QUAT_TOL = 1e-4
@@ -85,13 +86,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "consistency and the distance error",
     )
     ev.add_argument(
-        "--distance",
-        action="append",
-        metavar="A:B=D",
-        help="a known distance between two sockets (in the length unit), e.g. "
-        "hole_0:hole_1=0.050; repeatable",
-    )
-    ev.add_argument(
         "--length-unit",
         choices=_LENGTH_UNITS,
         help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
@@ -105,6 +99,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
     ev.add_argument("--exclude-rows", metavar="LINES", help="leave out these CSV line numbers")
     ev.add_argument("--json", action="store_true", help="print the errors as JSON")
+    add_measurement_options(ev, evaluation=True)
     ev.set_defaults(func=_cmd_evaluate)
 
 
@@ -502,7 +497,8 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
 def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from kalibrot_pin.analysis import check_data
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.model import KinematicTree
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.results import compute_errors
 
     payload = _load_result_json(args.result)
@@ -521,15 +517,14 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         sensor_chain=None if sensor is None else _Bare(sensor),
         branches={c: _Bare(m) for c, m in saved.chains.items() if c != "sensor"} or None,
     )
+    measurements = measurement_values(args, args.length_unit)
     if args.sockets is not None:
         from kalibrot_pin.cli._calibrate import _read_sockets
 
         data = _read_sockets(args.sockets, reader, args, "--sockets")
         args.data = ", ".join(str(f) for f in args.sockets)
     else:
-        from kalibrot_pin.cli._calibrate import _with_distances
-
-        data = _with_distances(_read_data(args.data, reader, args, "--data"), args)
+        data = _read_data(args.data, reader, args, "--data")
     if data.n_markers != len(saved.markers) and not (
         data.n_markers == 0 and len(saved.markers) == 1
     ):
@@ -538,22 +533,20 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         )
     if given is not None:
         _check_robot(args, given, saved, data.q)
-    tree: dict[str, Any] = {}
-    if "sensor" in saved.chains:
-        tree["sensor_chain"] = saved.chains["sensor"]
-    branches = {c: m for c, m in saved.chains.items() if c != "sensor"}
-    if branches:
-        tree["branches"] = branches
-    problem = CalibrationProblem.for_data(
+    tree = KinematicTree(
         saved.model,
-        data,
+        saved.chains.get("sensor"),
+        {c: m for c, m in saved.chains.items() if c != "sensor"},
+    )
+    options = ProblemOptions(
         estimate=[],
         measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
-        **tree,
         # orientations only (or fixed points): the first pose carries the marker
         markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
         identifiable_only=False,
+        measurements=measurements,
     )
+    problem = CalibrationProblem.for_data(tree, data, options)
     try:
         diagnosis = check_data(problem, data)  # unit slips, quaternion order, swapped joints
     except DatasetError as err:

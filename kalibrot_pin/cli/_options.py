@@ -43,8 +43,16 @@ def _check_numbers(args: argparse.Namespace) -> None:
             raise ProblemError(f"{option}: expected {expected}, got {value!r}")
 
 
-def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> dict[str, Any]:
-    """Keyword arguments of :func:`kalibrot_pin.calibrate` from the command line."""
+def _calibration_options(
+    robot: _Robot, args: argparse.Namespace, data: Any, measurements: dict[str, Any]
+) -> tuple[Any, Any, bool | None]:
+    """(ProblemOptions, SolverOptions, auto_weights) of :func:`kalibrot_pin.calibrate`.
+
+    ``measurements``: the measurement types' options (``--distance``, ``--prior``, ...).
+    """
+    from kalibrot_pin.problem import ProblemOptions
+    from kalibrot_pin.solvers import SolverOptions
+
     weights: dict[str, float] | str | None = None
     comps = _names(args.components)
     if comps is not None:
@@ -57,33 +65,28 @@ def _calibration_options(robot: _Robot, args: argparse.Namespace, data: Any) -> 
         weights = _weight_spec(args.weights)
     if weights is None and getattr(args, "unit_weights", False):
         weights = "unit"
-    return {
-        "solver": args.solver,
-        "estimate": _estimate_names(robot, args, data),
-        "bounds": _bounds(robot),
-        "weights": weights,
-        "orientation": args.orientation,
-        "measurement_frame": args.measurement_frame,
-        "markers": None if args.markers == "tool" else "estimate",
-        "loss": args.loss,
-        "loss_scale": args.loss_scale,
-        "max_iter": args.max_iter,
-        "damping": args.damping,
-        "identifiable_only": not args.all_parameters,
-        "auto_weights": False if getattr(args, "unit_weights", False) else args.auto_weights,
-        "outlier_threshold": args.outlier_threshold,
-        **_chain_options(robot),
-    }
-
-
-def _chain_options(robot: _Robot) -> dict[str, Any]:
-    """``sensor_chain=`` (--sensor) and ``branches=`` (--tip A,B), else nothing."""
-    out: dict[str, Any] = {}
-    if robot.sensor_chain is not None:
-        out["sensor_chain"] = robot.sensor_chain.model
-    if robot.branches:
-        out["branches"] = {t: c.model for t, c in robot.branches.items()}
-    return out
+    base = ProblemOptions(
+        measurement_frame=args.measurement_frame,
+        markers=None if args.markers == "tool" else "estimate",
+        orientation=args.orientation,
+        measurements=measurements,
+    )
+    problem = base.replace(
+        estimate=_estimate_names(robot, data, base, args),
+        bounds=_bounds(robot),
+        weights=weights,
+        loss=args.loss,
+        loss_scale=args.loss_scale,
+        identifiable_only=not args.all_parameters,
+    )
+    solver = SolverOptions(
+        max_iter=args.max_iter,
+        damping=args.damping,
+        verbose=args.verbose,
+        outlier_threshold=args.outlier_threshold,
+    )
+    auto = False if getattr(args, "unit_weights", False) else args.auto_weights
+    return problem, solver, auto
 
 
 def _weight_spec(value: str) -> dict[str, float]:
@@ -107,7 +110,7 @@ def _weight_spec(value: str) -> dict[str, float]:
     return out
 
 
-def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
+def _estimate_names(robot: _Robot, data: Any, base: Any, args: argparse.Namespace) -> Any:
     """The names to estimate from --estimate / --fix / the DH file's mask, or None (defaults).
 
     ``--estimate`` takes parameter names and the groups ``dh``, ``offsets`` (the joint zero
@@ -121,13 +124,7 @@ def _estimate_names(robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
     fixed = set(_names(args.fix) or [])
     if explicit is None and not fixed and (robot.spec is None or robot.spec.estimate is None):
         return None
-    probe = CalibrationProblem.for_data(
-        robot.model,
-        data,
-        measurement_frame=args.measurement_frame,
-        markers=None if args.markers == "tool" else "estimate",
-        **_chain_options(robot),
-    )
+    probe = CalibrationProblem.for_data(robot.tree, data, base)
     layout = probe.layout
     names = list(probe.parameter_names)
 

@@ -175,7 +175,7 @@ def _other_chains(robot: _Robot, result: Any) -> list[tuple[Any, ...]]:
 
 def _other_names(robot: _Robot) -> list[tuple[Any, str]]:
     """The other chains of :func:`_other_chains` with their names in the problem."""
-    from kalibrot_pin.problem import SENSOR_CHAIN
+    from kalibrot_pin.model import SENSOR_CHAIN
 
     out: list[tuple[Any, str]] = []
     if robot.sensor_chain is not None:

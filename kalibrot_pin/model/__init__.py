@@ -2,7 +2,8 @@
 
 :class:`DHModel` is the frozen value type; :func:`forward_kinematics` and
 :func:`pose_jacobian` are batched over configurations (numpy only, one pass for all of
-them); :func:`to_pinocchio_model` builds the equivalent Pinocchio model (the oracle the
+them); :class:`KinematicTree` names the chains of a robot measured through several of
+them (a sensor on its head, two arms); :func:`to_pinocchio_model` builds the equivalent Pinocchio model (the oracle the
 tests check the analytic Jacobian against; Pinocchio is imported inside the functions).
 """
 
@@ -40,16 +41,19 @@ from kalibrot_pin.model.pin_model import (
     to_pinocchio_model,
     to_pinocchio_parameter_model,
 )
+from kalibrot_pin.model.tree import SENSOR_CHAIN, KinematicTree
 
 __all__ = [
     "BASE_TOOL_NAMES",
     "CONVENTIONS",
     "JOINT_TYPES",
     "ORIENTATIONS",
+    "SENSOR_CHAIN",
     "TOOL_FRAME",
     "ChainPass",
     "DHModel",
     "FKResult",
+    "KinematicTree",
     "LinkStructure",
     "as_configurations",
     "chain_pass",

@@ -1,14 +1,18 @@
-"""The options of :meth:`kalibrot_pin.problem.CalibrationProblem.create`, checked and parsed.
+"""The options of a calibration problem (:class:`ProblemOptions`), checked and parsed.
 
-Each function turns one user-facing option (the measurement frame, the markers, the
-estimate mask, the weights, the bounds, the known distances and planes) into arrays, or
-raises :class:`~kalibrot_pin.exceptions.ProblemError` naming the option and what was
-expected.
+:class:`ProblemOptions` gathers what a problem estimates, weights and bounds, how its
+orientation residuals and robust loss work, and the measurement options of the registered
+measurement types (:attr:`ProblemOptions.measurements`). Each function below turns one of
+them (the measurement frame, the markers, the estimate mask, the weights, the bounds) into
+arrays, or raises :class:`~kalibrot_pin.exceptions.ProblemError` naming the option and
+what was expected.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -20,6 +24,97 @@ BoolArray = NDArray[np.bool_]
 
 FD_STEP = 1e-6
 """Step of the central differences of ``jacobian_method="fd"``."""
+LOSSES: tuple[str, ...] = ("linear", "huber", "soft_l1")
+"""Robust losses (SciPy's names)."""
+DEFAULT_CHUNK = 4096
+"""Samples per chunk when the residuals and normal equations are accumulated."""
+JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
+"""How Jacobians are computed: exactly, or by central differences (for comparisons)."""
+ORIENTATIONS: tuple[str, ...] = ("log", "quaternion", "none")
+"""Orientation residual forms (``"log"`` falls back to ``"none"`` without orientations)."""
+
+
+@dataclass(frozen=True)
+class ProblemOptions:
+    """What a calibration problem estimates, weights and bounds, and how (immutable).
+
+    Attributes:
+        estimate: Parameter names to estimate, or a boolean mask over the problem's
+            parameter names. Default (None): every DH parameter of every chain (less those
+            the set-up cannot determine, :attr:`CalibrationProblem.gauge`), the sensor
+            frames if ``measurement_frame="estimate"``, the markers if
+            ``markers="estimate"``; the unknown fixed points and planes always.
+        weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (the
+            sensor's pose components it leaves out get 0; ``fixed_point``, ``distance``,
+            ``plane``, ``prior`` left out keep their default), a sequence over the
+            problem's component names, or ``"unit"``. Default: ones (rows normalised by a
+            given accuracy: :data:`KNOWN_NOISE_WEIGHT`).
+        bounds: ``(lower, upper)`` over the DH parameters (4 n) or over all parameters, or
+            a mapping name -> (lo, hi); DH parameters not given keep the default bounds
+            (nominal +- 0.1 m / +- 0.3 rad). Only the ``"qp"`` solver enforces bounds.
+        orientation: ``"log"`` (rotation-vector error), ``"quaternion"`` (Kalibrot's 4
+            rows) or ``"none"``; ``"log"`` falls back to ``"none"`` without orientations.
+        measurement_frame: ``"estimate"`` (registered, then estimated), ``"identity"``
+            (fixed) or a fixed (4, 4) ``T_sensor_world``; with a sensor on the robot,
+            ``"estimate"`` (the mount is estimated) or ``"identity"`` (the nominal mount).
+        markers: ``"estimate"``, None / ``"none"`` (at the tool origin, fixed), or fixed
+            positions (K, 3) / poses (K, 4, 4) in the tool frame.
+        loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (robust, by IRLS).
+        loss_scale: Robust scale [m] (in weighted residual units), or None (automatic).
+        identifiable_only: Estimate only an identifiable subset (pivoted QR).
+        rank_tol: Relative singular-value threshold of the column-scaled Jacobian.
+        chunk_size: Samples per chunk of the normal equations.
+        jacobian_method: ``"analytic"`` or ``"fd"`` (central differences, for comparisons).
+        measurements: The measurement options of the registered measurement types by name
+            (:func:`kalibrot_pin.problem.measurements.measurement_options`), SI values:
+            e.g. ``{"distance": [("hole_0", "hole_1", 0.05)], "prior": (0.002, 0.002),
+            "point_at": {"A": (0.5, 0.1, 0.0)}}``.
+    """
+
+    estimate: Sequence[str] | ArrayLike | None = None
+    weights: Mapping[str, float] | ArrayLike | str | None = None
+    bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None
+    orientation: str = "log"
+    measurement_frame: str | ArrayLike = "estimate"
+    markers: str | ArrayLike | None = "estimate"
+    loss: str = "linear"
+    loss_scale: float | None = None
+    identifiable_only: bool = True
+    rank_tol: float = 1e-7
+    chunk_size: int = DEFAULT_CHUNK
+    jacobian_method: str = "analytic"
+    measurements: Mapping[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for name, value, choices in (
+            ("orientation", self.orientation, ORIENTATIONS),
+            ("loss", self.loss, LOSSES),
+            ("jacobian_method", self.jacobian_method, JACOBIAN_METHODS),
+        ):
+            if not isinstance(value, str) or value not in choices:
+                raise ProblemError(f"unknown `{name}` {value!r}; expected one of {choices}")
+        if self.loss_scale is not None and not (
+            isinstance(self.loss_scale, (int, float)) and self.loss_scale > 0
+        ):
+            raise ProblemError(f"`loss_scale` must be > 0 [m], got {self.loss_scale!r}")
+        if isinstance(self.chunk_size, bool) or not isinstance(self.chunk_size, int):
+            raise ProblemError(f"`chunk_size` must be an integer, got {self.chunk_size!r}")
+        if self.chunk_size < 1:
+            raise ProblemError(f"`chunk_size` must be >= 1, got {self.chunk_size}")
+        if not (isinstance(self.rank_tol, (int, float)) and 0 < self.rank_tol < 1):
+            raise ProblemError(f"`rank_tol` must be in (0, 1), got {self.rank_tol!r}")
+        if not isinstance(self.measurements, Mapping):
+            raise ProblemError(
+                "`measurements` must be a mapping option name -> value, got "
+                f"{type(self.measurements).__name__}"
+            )
+        object.__setattr__(self, "measurements", dict(self.measurements))
+
+    def replace(self, **changes: Any) -> ProblemOptions:
+        """A copy with some options changed."""
+        import dataclasses
+
+        return dataclasses.replace(self, **changes)
 
 
 def check_pose(T: FloatArray, name: str) -> None:
@@ -187,114 +282,18 @@ def bounds_option(
     return lower, upper, defaulted
 
 
-def distances_option(
-    distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None,
-    std: float,
-) -> tuple[tuple[str, str, float, float], ...]:
-    """Known distances ``(a, b, d, std)`` [m] from ``{(a, b): d}`` or triples ``(a, b, d)``.
-
-    A quadruple ``(a, b, d, std)`` (or a mapping value ``(d, std)``) gives the distance's
-    own accuracy; otherwise ``std``.
-    """
-    if not distances:
-        return ()
-    items = (
-        [(a, b, *(d if isinstance(d, (tuple, list)) else (d,))) for (a, b), d in distances.items()]
-        if isinstance(distances, Mapping)
-        else [tuple(x) for x in distances]
-    )
-    out = []
-    for item in items:
-        try:
-            if len(item) not in (3, 4):
-                raise ValueError
-            a, b = item[0], item[1]
-            d = float(item[2])  # type: ignore[arg-type]
-            s = float(item[3]) if len(item) == 4 else float(std)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            raise ProblemError(
-                f"`distances`: expected (a, b, distance[, std]) or {{(a, b): distance}}, got "
-                f"{item!r}"
-            ) from None
-        if not (np.isfinite(d) and d > 0):
-            raise ProblemError(f"`distances`: {a}:{b} must be a positive distance [m], got {d}")
-        if not (np.isfinite(s) and s > 0):
-            raise ProblemError(f"`distances`: {a}:{b} needs a positive accuracy [m], got {s}")
-        if a == b:
-            raise ProblemError(f"`distances`: {a}:{b} names the same point twice")
-        out.append((str(a), str(b), d, s))
-    return tuple(out)
-
-
-def prior_option(
-    prior: float | tuple[float, float] | Mapping[str, float] | None,
-    names: tuple[str, ...],
-    units: tuple[str, ...],
-) -> FloatArray | None:
-    """Tolerances (4 n,) [m, rad] of the DH parameters from the ``prior`` option.
-
-    A number applies to lengths [m] and angles [rad] alike; a pair is (lengths, angles); a
-    mapping name -> tolerance sets some parameters (the others get no prior: infinite).
-    """
-    if prior is None:
-        return None
-    if isinstance(prior, Mapping):
-        sigma = np.full(len(names), np.inf)
-        for key, value in prior.items():
-            if key not in names:
-                raise ProblemError(
-                    f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
-                )
-            sigma[names.index(key)] = float(value)
-    else:
-        try:
-            values = np.atleast_1d(np.asarray(prior, dtype=float))
-            pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
-        except (TypeError, ValueError):
-            raise ProblemError(
-                f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
-            ) from None
-        if len(pair) != 2:
-            raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
-        sigma = np.array([pair[0] if u == "m" else pair[1] for u in units])
-    if np.any(~(sigma > 0)):
-        raise ProblemError(f"`prior` tolerances must be positive, got {prior!r}")
-    return sigma
-
-
-def planes_option(
-    planes: Sequence[str] | Mapping[str, ArrayLike | None] | None,
-) -> dict[str, FloatArray | None]:
-    """Plane labels -> a given plane (4,) ``(n, d)`` (unit normal, offset [m]) or None."""
-    if not planes:
-        return {}
-    if not isinstance(planes, Mapping):
-        return {str(p): None for p in planes}
-    out: dict[str, FloatArray | None] = {}
-    for label, value in planes.items():
-        if value is None:
-            out[str(label)] = None
-            continue
-        v = np.array(value, dtype=float).reshape(-1)
-        if v.shape != (4,) or not np.all(np.isfinite(v)):
-            raise ProblemError(f"`planes`: {label!r} must be (n_x, n_y, n_z, d), got {value!r}")
-        norm = float(np.linalg.norm(v[:3]))
-        if not norm > 0:
-            raise ProblemError(f"`planes`: {label!r} has a zero normal")
-        out[str(label)] = np.concatenate([v[:3] / norm, [v[3] / norm]])
-    return out
-
-
 __all__ = [
+    "DEFAULT_CHUNK",
     "FD_STEP",
+    "JACOBIAN_METHODS",
+    "LOSSES",
+    "ORIENTATIONS",
+    "ProblemOptions",
     "KNOWN_NOISE_WEIGHT",
-    "prior_option",
     "bounds_option",
     "check_pose",
-    "distances_option",
     "markers_option",
     "mask_from",
     "measurement_frame_option",
-    "planes_option",
     "weights_option",
 ]

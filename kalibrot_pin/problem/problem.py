@@ -20,7 +20,6 @@ import dataclasses
 import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -28,68 +27,19 @@ from numpy.typing import ArrayLike, NDArray
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
 from kalibrot_pin.geometry import quat_from_matrix
-from kalibrot_pin.model import DHModel, as_configurations
-from kalibrot_pin.problem import assembly, start
-from kalibrot_pin.problem.blocks import (
-    DHBlock,
-    ParameterBlock,
-    PointBlock,
-    PoseBlock,
-    RotationBlock,
-)
+from kalibrot_pin.model import SENSOR_CHAIN, DHModel, KinematicTree, as_configurations
+from kalibrot_pin.problem import assembly, build, start
 from kalibrot_pin.problem.layout import ParameterLayout
-from kalibrot_pin.problem.measurements import (
-    DISTANCE_STD,
-    ORIENTATION_COMPONENTS,
-    ORIENTATION_FORMS,
-    POSITION_COMPONENTS,
-    DistanceMeasurement,
-    FixedPointMeasurement,
-    MeasurementModel,
-    PlaneMeasurement,
-    PriorMeasurement,
-    SensorMeasurement,
-    TreeSensorMeasurement,
-)
-from kalibrot_pin.problem.options import (
-    KNOWN_NOISE_WEIGHT,
-    bounds_option,
-    distances_option,
-    markers_option,
-    mask_from,
-    measurement_frame_option,
-    planes_option,
-    prior_option,
-    weights_option,
-)
+from kalibrot_pin.problem.measurements import MeasurementModel, SensorMeasurement
+from kalibrot_pin.problem.options import JACOBIAN_METHODS, LOSSES, ProblemOptions
 from kalibrot_pin.problem.state import (
-    BASE_BLOCK,
-    DH_BLOCK,
-    FRAME_BLOCK,
-    MARKER_ROTATION_BLOCK,
-    TOOL_BLOCK,
     CalibrationState,
     NormalEquations,
     Observations,
-    base_block,
-    dh_block,
-    frame_block,
-    marker_block,
-    plane_block,
-    point_block,
-    tool_block,
 )
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-LOSSES: tuple[str, ...] = ("linear", "huber", "soft_l1")
-DEFAULT_CHUNK = 4096
-"""Samples per chunk when the residuals and normal equations are accumulated."""
-JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
-SENSOR_CHAIN = "sensor"
-"""Name of the chain from the main chain's world to a sensor on the robot (its tool is the
-sensor mount; its parameters are ``sensor_d1, ...``, the mount ``mount_x ... mount_rz``)."""
 
 
 def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, FloatArray]:
@@ -112,43 +62,13 @@ def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, Floa
     raise ProblemError(f"unknown loss {loss!r}; expected one of {LOSSES}")
 
 
-RIGID_SAMPLES = 12
-"""Random configurations on which :func:`rigid_parameters` compares the twists."""
-
-
-def rigid_parameters(model: DHModel) -> tuple[str, ...]:
-    """DH parameters whose change moves the whole robot rigidly (like its base).
-
-    A parameter is *rigid* when the twist it induces on the tool (in the world frame, at the
-    origin) is the same at every configuration: ``d1`` and ``theta1`` of a standard DH
-    chain (they precede or commute with joint 1), all of link 1 in the modified convention.
-    Nothing measured in the world alone (fixed points, planes) can tell such a change from
-    a move of the world itself.
-    """
-    from kalibrot_pin.model import chain_pass
-
-    rng = np.random.default_rng(0)
-    q = rng.uniform(-2.0, 2.0, (RIGID_SAMPLES, model.n_joints))
-    cp = chain_pass(model, q, jacobian=True)
-    assert cp.jacobian_points is not None and cp.jacobian_angular is not None
-    n4 = model.n_params
-    w = cp.jacobian_angular[:n4]
-    v = cp.jacobian_points[:n4, 0:3] - np.cross(w, cp.position[None], axis=1)
-    twist = np.concatenate([v, w], axis=1)  # (4 n, 6, M)
-    dev = np.abs(twist - twist[:, :, :1]).max(axis=(1, 2))
-    size = np.abs(twist).max(axis=(1, 2))
-    names = model.parameter_names
-    return tuple(
-        names[j] for j in range(n4) if size[j] > 0 and dev[j] <= 1e-9 * max(1.0, float(size[j]))
-    )
-
-
 # --------------------------------------------------------------------------- problem
 @dataclass(frozen=True, eq=False)
 class CalibrationProblem:
     """What to estimate from which measurements (immutable).
 
-    Build it with :meth:`create` or :meth:`for_data`.
+    Build it with :meth:`build` (a robot and measurement models) or :meth:`for_data` (the
+    models the registered measurement types find in the data).
 
     Attributes:
         model: Nominal DH model (initial guess), with its own base and tool.
@@ -180,6 +100,7 @@ class CalibrationProblem:
             sensor frame, the DH parameters that move the robot rigidly (the world is
             where the fixed points and planes are); without a sensor or a known distance,
             one length that fixes the overall scale.
+        options: The :class:`ProblemOptions` it was built with.
     """
 
     model: DHModel
@@ -196,10 +117,11 @@ class CalibrationProblem:
     loss_scale: float | None = None
     identifiable_only: bool = True
     rank_tol: float = 1e-7
-    chunk_size: int = DEFAULT_CHUNK
+    chunk_size: int = 4096
     jacobian_method: str = "analytic"
     default_bounded: BoolArray | None = None
     gauge: Mapping[str, str] = field(default_factory=dict)
+    options: ProblemOptions = field(default_factory=ProblemOptions)
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
@@ -208,7 +130,7 @@ class CalibrationProblem:
             raise ProblemError("a problem needs at least one measurement model")
         names = {m.name for m in self.measurements}
         if len(names) != len(self.measurements):
-            raise ProblemError("measurement models must have distinct names")
+            raise ProblemError("the measurement models of a problem must have distinct names")
         for m in self.measurements:
             missing = [b for b in m.blocks if b not in self.layout]
             if missing:
@@ -264,373 +186,48 @@ class CalibrationProblem:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def create(
+    def build(
         cls,
-        model: DHModel,
-        *,
-        n_markers: int = 1,
-        orientation: str = "log",
-        estimate: Sequence[str] | ArrayLike | None = None,
-        weights: Mapping[str, float] | ArrayLike | None = None,
-        bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
-        measurement_frame: str | ArrayLike = "estimate",
-        markers: str | ArrayLike | None = "estimate",
-        fixed_points: Sequence[str] = (),
-        distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
-        planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
-        sensors: Sequence[str] | None = None,
-        distance_std: float = DISTANCE_STD,
-        prior: float | tuple[float, float] | Mapping[str, float] | None = None,
-        loss: str = "linear",
-        loss_scale: float | None = None,
-        identifiable_only: bool = True,
-        rank_tol: float = 1e-7,
-        chunk_size: int = DEFAULT_CHUNK,
-        jacobian_method: str = "analytic",
-        sensor_chain: DHModel | None = None,
-        branches: Mapping[str, DHModel] | None = None,
+        robot: DHModel | KinematicTree,
+        measurements: Sequence[MeasurementModel],
+        options: ProblemOptions | None = None,
     ) -> CalibrationProblem:
-        """Build a problem with sensible defaults.
+        """A problem from a robot and a list of measurement models.
 
         Args:
-            model: Nominal DH model (initial guess).
-            n_markers: Points per configuration K measured by the sensor(s) (0: none).
-            orientation: ``"log"`` (default), ``"quaternion"`` or ``"none"``: the form of the
-                sensor's orientation residual (``"none"``: no orientation measured).
-            estimate: Parameter names to estimate, or a boolean mask over
-                :attr:`parameter_names`. Default: all DH parameters, the sensor frames if
-                ``measurement_frame="estimate"``, the markers if ``markers="estimate"``.
-                The fixed points and the planes that are not given are always estimated
-                (they are unknown by definition); the model's base and tool are fixed by
-                default.
-            weights: Per-component weights: a mapping ``{"x": 1, "y": 1, "rz": 1}`` (the
-                sensor's pose components it leaves out get 0; ``fixed_point``,
-                ``distance``, ``plane`` left out keep 1) or a sequence over
-                :attr:`component_names`. Default: all ones.
-            bounds: ``(lower, upper)`` full vectors (over the 4 n DH parameters or over all
-                parameters), or a mapping name -> (lo, hi). With a mapping (or None) every
-                DH parameter left out keeps the **default** bounds: nominal +- 0.1 m for
-                lengths, +- 0.3 rad for angles; points and pose parameters are unbounded.
-                Only the ``"qp"`` solver enforces bounds.
-            measurement_frame: ``"estimate"`` (initialised by registration), ``"identity"``
-                (fixed) or a (4, 4) ``T_sensor_world`` (fixed unless listed in ``estimate``).
-            markers: ``"estimate"`` (initialised at the tool origin, then refined by an
-                alternating registration), None / ``"none"`` (markers at the tool origin,
-                fixed), or (K, 3) positions / a list of (4, 4) poses (fixed unless listed).
-            fixed_points: Labels of the fixed-point groups (the ``point`` column of the data):
-                each group's configurations put marker 1 at one unknown point.
-            distances: Known distances [m] between fixed points or markers:
-                ``{("A", "B"): 0.05}`` names fixed points ``A``, ``B`` (or ``marker1``...).
-            planes: Labels of the plane-contact groups (the ``plane`` column), or a mapping
-                label -> a known plane ``(n_x, n_y, n_z, d)`` (``n · p = d`` in the world
-                frame [m]) or None (unknown).
-            sensors: Sensor labels (the ``sensor`` column): one frame block per sensor.
-                Default: one sensor when there are measured points or orientations.
-            distance_std: Accuracy [m] of the known distances that do not give their own
-                (``{("A", "B"): (0.05, 1e-4)}``).
-            prior: Tolerances of the nominal DH parameters (a regulariser, see
-                :mod:`kalibrot_pin.problem.measurements.prior`): one number [m and rad], a
-                pair (lengths [m], angles [rad]), or a mapping name -> tolerance. None: no
-                prior.
-            loss: ``"linear"``, ``"huber"`` or ``"soft_l1"``.
-            loss_scale: Robust scale [m] or None (automatic).
-            identifiable_only: Estimate only an identifiable subset.
-            rank_tol: Relative singular value threshold for the rank.
-            chunk_size: Samples per chunk.
-            jacobian_method: ``"analytic"`` (default) or ``"fd"``: central finite
-                differences of the residuals (2 forward passes per parameter; for
-                comparisons only).
-            sensor_chain: A sensor on the robot itself (a head camera): the chain from the
-                main model's world frame (the common ancestor of the sensor and the tip)
-                to the sensor's frame (its ``tool``: the sensor mount). The measurements
-                are then expressed in that frame, ``p = inv(S(q)) · T_tip(q) · m``; its DH
-                parameters (``sensor_d1, ...``) and mount (``mount_x ... mount_rz``,
-                estimated with the frame) are estimated, and the main model's base (the tip
-                branch relative to the sensor branch) too. ``measurement_frame="identity"``
-                keeps the nominal mount.
-            branches: Several tips on one trunk (two hands on a torso): name -> the chain
-                from the main model's tool (the trunk's end) to that tip. Marker column ``k``
-                of the data is measured on branch ``k`` (in this order); the trunk's
-                parameters are shared, each branch's base (its mount on the trunk) and DH
-                parameters ``<name>_d1, ...`` are estimated.
+            robot: The nominal robot: one chain (:class:`~kalibrot_pin.model.DHModel`) or
+                several (:class:`~kalibrot_pin.model.KinematicTree`: a sensor on the robot,
+                branches).
+            measurements: The measurement models
+                (:mod:`kalibrot_pin.problem.measurements`); the blocks they declare and
+                bring join the robot's (:mod:`kalibrot_pin.problem.build`).
+            options: What is estimated, weighted and bounded (:class:`ProblemOptions`;
+                its ``measurements`` options are for :meth:`for_data`).
 
         Returns:
             The problem.
         """
-        if orientation not in ORIENTATION_FORMS:
-            raise ProblemError(
-                f"unknown orientation form {orientation!r}; expected one of {ORIENTATION_FORMS}"
-            )
-        if n_markers < 0:
-            raise ProblemError(f"`n_markers` must be >= 0, got {n_markers}")
-        has_sensor = n_markers > 0 or orientation != "none"
-        sensor_labels = tuple(sensors) if sensors is not None else (("",) if has_sensor else ())
-        if sensor_labels and not has_sensor:
-            raise ProblemError("sensors are given but nothing is measured in their frames")
-        fixed = tuple(str(p) for p in fixed_points)
-        plane_values = planes_option(planes)
-        dists = distances_option(distances, distance_std)
-        if not (sensor_labels or fixed or plane_values):
-            raise ProblemError("a problem needs measured points or an orientation form")
-        chains: dict[str, DHModel] = {}
-        if sensor_chain is not None:
-            if isinstance(measurement_frame, str) and measurement_frame == "identity":
-                measurement_frame = "fixed"
-            elif not (isinstance(measurement_frame, str) and measurement_frame == "estimate"):
-                raise ProblemError(
-                    "with a sensor on the robot the measurements are in the sensor's frame: "
-                    "`measurement_frame` must be 'estimate' (the mount is estimated) or "
-                    "'identity' (the nominal mount is kept)"
-                )
-            chains[SENSOR_CHAIN] = _chain_option(sensor_chain, "sensor_chain")
-        for bname, bmodel in (branches or {}).items():
-            if not bname or ":" in bname or bname == SENSOR_CHAIN or bname in chains:
-                raise ProblemError(
-                    f"`branches`: names must be non-empty, without ':', not {SENSOR_CHAIN!r} "
-                    f"and distinct; got {bname!r}"
-                )
-            chains[str(bname)] = _chain_option(bmodel, f"branches[{bname!r}]")
-        tree = bool(chains)
-        if tree and len(sensor_labels) > 1:
-            raise ProblemError(
-                "several sensors with a sensor on the robot or several branches are not "
-                f"supported; got sensors {list(sensor_labels)}"
-            )
-        fixed_mount = isinstance(measurement_frame, str) and measurement_frame == "fixed"
-        if fixed_mount:
-            measurement_frame = "identity"
-        frame, register, est_frame = measurement_frame_option(measurement_frame)
-        if fixed_mount:
-            register = est_frame = False
-        elif sensor_chain is not None:
-            register, est_frame = True, True
-        K = n_markers if sensor_labels else 0
-        names_b = tuple(branches or ())
-        if names_b and sensor_labels and K != len(names_b):
-            raise ProblemError(
-                f"{len(names_b)} branches {list(names_b)} but {K} points per configuration; "
-                "expected one marker column per branch, in the order of `branches`"
-            )
-        n_marker_blocks = max(K, 1 if (fixed or plane_values) else 0)
-        mk, R_X, est_markers = markers_option(markers, n_marker_blocks)
-
-        # the models, then the blocks they need
-        models: list[MeasurementModel]
-        if not tree:
-            models = [
-                SensorMeasurement(
-                    name="sensor" if not s else f"sensor:{s}",
-                    sensor=s,
-                    n_markers=K,
-                    orientation=orientation,
-                )  # fmt: skip
-                for s in sensor_labels
-            ]
-        else:
-            on = (SENSOR_CHAIN,) if sensor_chain is not None else ()
-            paths: list[tuple[tuple[str, ...], tuple[int, ...]]] = [
-                (("", b), (k,)) for k, b in enumerate(names_b)
-            ] or [(("",), tuple(range(K)))]
-            models = [
-                TreeSensorMeasurement(
-                    name=f"sensor:{tip[-1]}" if tip[-1] else "sensor",
-                    sensor=s,
-                    n_markers=len(cols),
-                    orientation=orientation if 0 in cols else "none",
-                    tip_chains=tip,
-                    sensor_chains=on,
-                    marker_columns=cols,
-                )
-                for s in sensor_labels
-                for tip, cols in paths
-            ]
-        models += [FixedPointMeasurement(name=f"fixed_point:{p}", label=p) for p in fixed]
-        models += [PlaneMeasurement(name=f"plane:{p}", label=p) for p in plane_values]
-        known_points = {point_block(p) for p in fixed} | {
-            marker_block(k + 1) for k in range(n_marker_blocks)
-        }
-        for a, b, d, d_std in dists:
-            ends = [x if x.startswith("marker") else point_block(x) for x in (a, b)]
-            for x, blk in zip((a, b), ends, strict=True):
-                if blk not in known_points:
-                    raise ProblemError(
-                        f"`distances`: {x!r} is neither a fixed point ({list(fixed)}) nor a "
-                        f"marker (marker1..marker{n_marker_blocks})"
-                    )
-            models.append(
-                DistanceMeasurement(
-                    name=f"distance:{a}:{b}", a=ends[0], b=ends[1], distance=d, std=d_std
-                )
-            )
-        sigma = prior_option(prior, model.parameter_names, DHBlock.of(model).units)
-        if sigma is not None:
-            finite = np.isfinite(sigma)
-            models.append(
-                PriorMeasurement(
-                    name="prior",
-                    nominal=np.where(finite, model.vector, 0.0),
-                    sigma=np.where(finite, sigma, 1.0),
-                )
-            )
-
-        blocks: list[ParameterBlock] = [
-            DHBlock.of(model),
-            PoseBlock(name=BASE_BLOCK, role="robot", owner="base", prefix="base"),
-            PoseBlock(name=TOOL_BLOCK, role="robot", owner="tool", prefix="tool"),
-        ]
-        for c, cm in chains.items():
-            mount = c == SENSOR_CHAIN
-            blocks += [
-                DHBlock.of(cm, name=dh_block(c), prefix=f"{c}_"),
-                PoseBlock(name=base_block(c), role="robot", owner=f"{c}_base", prefix=f"{c}_base"),
-                PoseBlock(
-                    name=tool_block(c),
-                    role="sensor" if mount else "robot",
-                    owner="sensor_mount" if mount else f"{c}_tool",
-                    prefix="mount" if mount else f"{c}_tool",
-                ),
-            ]
-        blocks += [
-            PoseBlock(
-                name=frame_block(s),
-                role="sensor",
-                owner="measurement_frame" if not s else s,
-                prefix=FRAME_BLOCK if not s else f"{FRAME_BLOCK}_{s}",
-            )  # fmt: skip
-            for s in (() if sensor_chain is not None else sensor_labels)
-        ]
-        blocks += [
-            PointBlock(
-                name=marker_block(k + 1),
-                role="marker",
-                owner=marker_block(k + 1),
-                prefix=marker_block(k + 1),
-            )  # fmt: skip
-            for k in range(n_marker_blocks)
-        ]
-        blocks.append(
-            RotationBlock(
-                name=MARKER_ROTATION_BLOCK, role="marker", owner="marker1", prefix="marker"
-            )
-        )
-        for m in models:
-            blocks += list(m.new_blocks())
-        layout = ParameterLayout(tuple(blocks))
-
-        values: dict[str, Any] = {
-            DH_BLOCK: model.params,
-            BASE_BLOCK: model.base,
-            TOOL_BLOCK: model.tool,
-            MARKER_ROTATION_BLOCK: R_X,
-        }
-        for c, cm in chains.items():
-            values[dh_block(c)] = cm.params
-            values[base_block(c)] = cm.base
-            values[tool_block(c)] = cm.tool
-        if sensor_chain is None:
-            for s in sensor_labels:
-                values[frame_block(s)] = frame
-        for k in range(n_marker_blocks):
-            values[marker_block(k + 1)] = mk[k]
-        for p in fixed:
-            values[point_block(p)] = np.zeros(3)
-        given = []
-        for label, plane in plane_values.items():
-            values[plane_block(label)] = np.array([0.0, 0.0, 1.0, 0.0]) if plane is None else plane
-            if plane is not None:
-                given.append(plane_block(label))
-        initial = CalibrationState(layout, values)
-
-        names = layout.names
-        gauge = _gauge(model, bool(sensor_labels), bool(dists))
-        if estimate is None:
-            mask = layout.mask(kinds=["dh"])
-            mask &= ~np.isin(np.array(names), list(gauge))
-            if est_frame:
-                mask |= layout.mask(roles=["sensor"])
-            if est_markers:
-                mask |= layout.mask(kinds=["point"], roles=["marker"])
-                if orientation != "none" and sensor_labels:
-                    mask |= layout.mask(blocks=[MARKER_ROTATION_BLOCK])
-            mask |= layout.mask(blocks=[base_block(b) for b in names_b])
-            if sensor_chain is not None:
-                mask |= layout.mask(blocks=[BASE_BLOCK])
-                if fixed_mount:
-                    mask &= ~layout.mask(blocks=[tool_block(SENSOR_CHAIN)])
-            mask |= layout.mask(roles=["nuisance"])
-            if given:
-                mask &= ~layout.mask(blocks=given)
-        else:  # the unknown fixed points and planes are always estimated
-            mask = mask_from(estimate, names, "estimate")
-            mask |= layout.mask(roles=["nuisance"]) & ~layout.mask(blocks=given)
-        comps = _component_names(models)
-        known = {
-            c: KNOWN_NOISE_WEIGHT for m in models if m.known_noise for c in m.weight_components
-        }
-        w = weights_option(
-            weights, comps, POSITION_COMPONENTS + ORIENTATION_COMPONENTS[orientation], known
-        )
-        lower, upper = layout.default_bounds(initial)
-        n4 = model.n_params
-        lower, upper, defaulted = bounds_option(bounds, names, n4, lower, upper)
-        return cls(
-            model=model,
-            layout=layout,
-            measurements=tuple(models),
-            initial=initial,
-            estimate=mask,
-            weights=w,
-            lower=lower,
-            upper=upper,
-            register=tuple(
-                dict.fromkeys(
-                    m.registered_block for m in models if isinstance(m, SensorMeasurement)
-                )
-            )
-            if register
-            else (),
-            given=tuple(given),
-            loss=loss,
-            loss_scale=loss_scale,
-            identifiable_only=identifiable_only,
-            rank_tol=rank_tol,
-            chunk_size=chunk_size,
-            jacobian_method=jacobian_method,
-            default_bounded=defaulted,
-            gauge=gauge,
-        )
+        return cls(**build.problem_fields(robot, measurements, options))
 
     @classmethod
     def for_data(
-        cls, model: DHModel, data: MeasurementSet, *, orientation: str = "log", **options: Any
+        cls,
+        robot: DHModel | KinematicTree,
+        data: MeasurementSet,
+        options: ProblemOptions | None = None,
+        measurements: Sequence[MeasurementModel] = (),
     ) -> CalibrationProblem:
-        """A problem for the measurement types found in ``data`` (see :meth:`create`).
+        """A problem for the measurements found in ``data`` (and ``measurements``).
 
-        The sensor's markers and orientation, the fixed-point and plane groups (the
-        ``point`` and ``plane`` label columns), the sensors (the ``sensor`` column) and the
-        known distances of ``data`` define the measurement models; ``orientation="log"``
-        falls back to ``"none"`` when no orientation is measured.
+        Every registered measurement type makes its models from the data's columns and
+        labels and from the measurement options of ``options``
+        (:func:`~kalibrot_pin.problem.build.models_for_data`): the sensors' points and
+        orientations, the fixed points and planes of the ``point`` and ``plane`` label
+        columns, the known distances, a prior... ``measurements`` come first (they claim
+        their labels).
         """
-        labels = data.labels or {}
-        sensor_rows = data.sensor_rows
-        K = data.n_markers if np.any(sensor_rows) else 0
-        orient = orientation if data.rotations is not None and np.any(sensor_rows) else "none"
-        sensors = (
-            sorted({str(s) for s, r in zip(labels["sensor"], sensor_rows, strict=True) if r})
-            if "sensor" in labels
-            else None
-        )
-        if sensors is None and not (K or orient != "none"):
-            sensors = []
-        opts = dict(options)
-        opts.setdefault(
-            "fixed_points", tuple(dict.fromkeys(x for x in labels.get("point", ()) if x))
-        )
-        if "planes" not in opts:
-            opts["planes"] = tuple(dict.fromkeys(x for x in labels.get("plane", ()) if x))
-        if data.distances and "distances" not in opts:
-            opts["distances"] = data.distances
-        return cls.create(model, n_markers=K, orientation=orient, sensors=sensors, **opts)
+        models = build.models_for_data(robot, data, options, measurements)
+        return cls.build(robot, models, options)
 
     def replace(self, **changes: object) -> CalibrationProblem:
         """Return a copy with some fields changed (``dataclasses.replace``)."""
@@ -650,7 +247,7 @@ class CalibrationProblem:
     @property
     def component_names(self) -> tuple[str, ...]:
         """Weight components: ``x, y, z``, the orientation components, ``fixed_point``..."""
-        return _component_names(self.measurements)
+        return tuple(dict.fromkeys(c for m in self.measurements for c in m.weight_components))
 
     @property
     def sensors(self) -> tuple[SensorMeasurement, ...]:
@@ -677,6 +274,16 @@ class CalibrationProblem:
             for b in self.layout
             if b.kind == "dh" and ":" in b.name
         }
+
+    @property
+    def tree(self) -> KinematicTree:
+        """The nominal robot's chains (the main chain, a sensor chain, branches)."""
+        chains = self.chain_models
+        return KinematicTree(
+            self.model,
+            chains.get(SENSOR_CHAIN),
+            {c: m for c, m in chains.items() if c != SENSOR_CHAIN},
+        )
 
     @property
     def sensor_chain(self) -> DHModel | None:
@@ -744,8 +351,14 @@ class CalibrationProblem:
         return tuple(n for n, e in zip(self.parameter_names, self.estimate, strict=True) if e)
 
     # ------------------------------------------------------------------ data
-    def observations(self, data: MeasurementSet) -> Observations:
-        """Validate ``data`` against the problem and return arrays in the model's joint order."""
+    def observations(self, data: MeasurementSet, *, check: bool = True) -> Observations:
+        """Validate ``data`` against the problem and return arrays in the model's joint order.
+
+        With ``check`` (default), every measurement model validates its samples
+        (:meth:`~kalibrot_pin.problem.MeasurementModel.validate`: too few or degenerate data
+        raise :class:`~kalibrot_pin.exceptions.InsufficientData`); without, the arrays are
+        only shaped (hypothetical configurations, e.g. the candidates of campaign planning).
+        """
         if not isinstance(data, MeasurementSet):
             raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
         model = self.model
@@ -797,7 +410,11 @@ class CalibrationProblem:
         for m, s in zip(self.measurements, samples, strict=True):
             if s is not None and s.size == 0:
                 raise DatasetError(f"data{where} hold no sample for the measurement {m.name!r}")
-        return dataclasses.replace(obs, samples=samples)
+        obs = dataclasses.replace(obs, samples=samples)
+        if check:
+            for m, s in zip(self.measurements, samples, strict=True):
+                m.validate(self.initial, obs, s)
+        return obs
 
     def initial_state(self, obs: Observations) -> CalibrationState:
         """Starting point: nominal model, registered (or given) frames, markers, points.
@@ -920,12 +537,6 @@ class CalibrationProblem:
         return assembly.normal_equations(self, state, obs, columns, point_weights)
 
 
-def _chain_option(model: object, option: str) -> DHModel:
-    if not isinstance(model, DHModel):
-        raise ProblemError(f"`{option}` must be a DHModel, got {type(model).__name__}")
-    return model
-
-
 def _joint_columns(data: MeasurementSet, model: DHModel, what: str) -> FloatArray:
     """The columns (M, n) of ``model``'s joints in ``data``, by name; absent ones at zero.
 
@@ -950,47 +561,7 @@ def _joint_columns(data: MeasurementSet, model: DHModel, what: str) -> FloatArra
     return as_configurations(model, q)
 
 
-def _gauge(model: DHModel, sensor: bool, distance: bool) -> dict[str, str]:
-    """The gauge of a set-up (see :attr:`CalibrationProblem.gauge`)."""
-    if sensor:
-        return {}
-    out = {
-        n: "nothing measured in a sensor frame: fixed points and planes do not fix the "
-        "robot's base pose"
-        for n in rigid_parameters(model)
-    }
-    if not distance:
-        units = DHBlock.of(model).units
-        lengths = [
-            (abs(float(v)), n)
-            for n, u, v in zip(model.parameter_names, units, model.vector, strict=True)
-            if u == "m" and n not in out
-        ]
-        if lengths and max(lengths)[0] > 0:
-            name = max(lengths)[1]
-            out[name] = (
-                "no known distance: the overall scale is not identifiable; it is fixed by "
-                f"the nominal {name}"
-            )
-    return out
-
-
-def _component_names(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
-    out: list[str] = []
-    for m in models:
-        for c in m.weight_components:
-            if c not in out:
-                out.append(c)
-    return tuple(out)
-
-
 __all__ = [
-    "DEFAULT_CHUNK",
-    "RIGID_SAMPLES",
-    "JACOBIAN_METHODS",
-    "SENSOR_CHAIN",
-    "LOSSES",
     "CalibrationProblem",
-    "rigid_parameters",
     "robust_rho",
 ]

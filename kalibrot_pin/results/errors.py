@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.data import MeasurementSet
-from kalibrot_pin.exceptions import DatasetError
+from kalibrot_pin.exceptions import DatasetError, InsufficientData
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.problem import (
     ORIENTATION_COMPONENTS,
@@ -27,6 +27,7 @@ from kalibrot_pin.problem import (
     CalibrationProblem,
     CalibrationState,
     Observations,
+    models_for_data,
 )
 from kalibrot_pin.results.records import _f
 
@@ -240,22 +241,30 @@ def compute_errors(
 def model_metrics(
     problem: CalibrationProblem, state: CalibrationState, obs: Observations
 ) -> dict[str, float]:
-    """The figures of the measurement models other than sensors (see :class:`ErrorReport`)."""
+    """The measurement models' own figures (see :class:`ErrorReport`).
+
+    Each model's figures under ``<key>:<label>``, and per key the figures of all models
+    pooled as their type says (:attr:`~kalibrot_pin.problem.MeasurementModel.metric_pooling`:
+    the mean, the RMS, or the mean absolute value with its maximum as ``<key>_max``).
+    """
     out: dict[str, float] = {}
     groups: dict[str, list[float]] = {}
+    pooling: dict[str, str] = {}
     for model, rows in zip(problem.measurements, obs.samples, strict=True):
         for key, value in model.metrics(state, obs, rows).items():
             label = model.name.split(":", 1)[1] if ":" in model.name else model.name
             out[f"{key}:{label}"] = value
             groups.setdefault(key, []).append(value)
+            pooling.setdefault(key, model.metric_pooling.get(key, "mean"))
     for key, values in groups.items():
-        if key == "distance_error":
-            out[key] = float(np.mean(np.abs(values)))
-            out["distance_error_max"] = float(np.max(np.abs(values)))
-        elif key == "flatness":
-            out[key] = float(np.sqrt(np.mean(np.square(values))))
+        v = np.asarray(values, dtype=float)
+        if pooling[key] == "mean_abs":
+            out[key] = float(np.mean(np.abs(v)))
+            out[f"{key}_max"] = float(np.max(np.abs(v)))
+        elif pooling[key] == "rms":
+            out[key] = float(np.sqrt(np.mean(v * v)))
         else:
-            out[key] = float(np.mean(values))
+            out[key] = float(np.mean(v))
     return out
 
 
@@ -350,41 +359,41 @@ def evaluation_setup(
 ) -> tuple[CalibrationProblem, CalibrationState, Observations]:
     """The problem, state and observations to evaluate ``state`` on (held-out) ``data``.
 
-    When ``data`` holds samples for every measurement model of ``problem`` (and nothing
-    else), these are ``problem`` and ``state`` themselves. Otherwise (another placement's
-    fixed points, a test file without orientations...) a problem for the measurement types
-    of ``data`` is built, holding the calibrated robot, sensor frames and markers fixed, and
-    its own nuisance blocks (the new fixed points and planes) are started from the
-    calibrated model's predictions; the figures of :class:`ErrorReport` do not depend on them.
+    When the measurement models that the registered types find in ``data`` are all models
+    of ``problem`` (and the data fit it), these are ``problem`` and ``state`` themselves.
+    Otherwise (another placement's fixed points, a test file without orientations...) a
+    problem of those models is built, holding the calibrated robot, sensor frames and
+    markers fixed, and its own nuisance blocks (the new fixed points and planes) are started
+    from the calibrated model's predictions; the figures of :class:`ErrorReport` do not
+    depend on them.
 
     Raises:
-        DatasetError: ``data`` does not fit the problem (joints, marker count).
+        DatasetError: ``data`` does not fit the problem (joints, marker count), or holds too
+            few data for a measurement
+            (:class:`~kalibrot_pin.exceptions.InsufficientData`).
     """
     if problem.chain_models:  # a tree: the same measurement models on other data
         return problem, state, problem.observations(data)
     try:
         obs = problem.observations(data)
+    except InsufficientData:
+        raise
     except DatasetError:
         obs = None
-    if obs is not None and _labels_known(problem, data):
-        return problem, state, obs
-    test = CalibrationProblem.for_data(
-        problem.model,
-        data,
+    options = problem.options.replace(
         orientation=problem.orientation if problem.orientation != "none" else "log",
         measurement_frame=problem.frame_of(state),
         markers=None,
+        estimate=None,
+        weights=None,
+        bounds=None,
     )
+    models = models_for_data(problem.tree, data, options)
+    known = {m.name for m in problem.measurements}
+    if obs is not None and {m.name for m in models} <= known:
+        return problem, state, obs
+    test = CalibrationProblem.build(problem.tree, models, options)
     shared = {b.name: state.values[b.name] for b in test.layout if b.name in state.layout}
     test = test.replace(initial=test.initial.replace(**shared))
     obs = test.observations(data)
     return test, test.initial_state(obs), obs
-
-
-def _labels_known(problem: CalibrationProblem, data: MeasurementSet) -> bool:
-    known = {m.name for m in problem.measurements}
-    for column, prefix in (("point", "fixed_point"), ("plane", "plane")):
-        labels = data.label(column)
-        if labels is not None and any(f"{prefix}:{x}" not in known for x in set(labels) if x):
-            return False
-    return True

@@ -3,8 +3,9 @@
 Both run the Levenberg-Marquardt engine of :mod:`._lm` on the small normal equations and
 differ only in the step of one iteration. :func:`calibrate` is the one call from a model and
 measurements to a result; :func:`solve` runs a registered solver on a ready problem. A new
-solver is one module with a ``solve(problem, data, **options)`` function plus an entry in
-:data:`SOLVERS`.
+solver is one module with a ``solve(problem, data, *, test, options)`` function plus an entry
+in :data:`SOLVERS`; :class:`SolverOptions` is what every solver takes, :class:`CheckOptions`
+what :func:`calibrate` checks around it.
 """
 
 from __future__ import annotations
@@ -21,6 +22,8 @@ from kalibrot_pin.solvers.calibration import (
     divergence_guard,
     plausibility_guard,
 )
+from kalibrot_pin.solvers.kfold import CrossValidation, cross_validate, overfit_warning
+from kalibrot_pin.solvers.options import CheckOptions, SolverOptions
 from kalibrot_pin.solvers.registry import SOLVERS, available_solvers, get_solver, solve
 
 __all__ = [
@@ -32,10 +35,15 @@ __all__ = [
     "PROGRESS_LOGGER",
     "SCALE_CHANGE_LIMIT",
     "SOLVERS",
+    "CheckOptions",
+    "CrossValidation",
+    "SolverOptions",
     "available_solvers",
     "calibrate",
+    "cross_validate",
     "divergence_guard",
     "get_solver",
+    "overfit_warning",
     "plausibility_guard",
     "solve",
 ]

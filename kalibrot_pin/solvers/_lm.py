@@ -30,6 +30,7 @@ from kalibrot_pin.analysis import (
     parameter_std,
 )
 from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.problem import CalibrationProblem, CalibrationState, robust_rho
 from kalibrot_pin.results import (
     TERMINATION_MESSAGES,
@@ -52,7 +53,6 @@ from kalibrot_pin.solvers._subset import (
 )
 from kalibrot_pin.solvers._support import (
     bound_notes,
-    check_options,
     full_circle,
     parameter_rows,
     reset_coordinates,
@@ -61,6 +61,7 @@ from kalibrot_pin.solvers._support import (
     wrap_into,
 )
 from kalibrot_pin.solvers._threads import blas_single_threaded
+from kalibrot_pin.solvers.options import SolverOptions
 
 FloatArray = NDArray[np.float64]
 StepFunction = Callable[[FloatArray, FloatArray, float, FloatArray, FloatArray], FloatArray]
@@ -81,22 +82,16 @@ WARM_START_SAMPLES = 4_096
 """Size of that subset (every k-th configuration)."""
 
 
-@dataclasses.dataclass
-class _Options:
-    """The options of one run (see :func:`run_levenberg_marquardt`)."""
+@dataclasses.dataclass(frozen=True)
+class _Options(SolverOptions):
+    """The options of one run: the solver's options and its step.
 
-    step: StepFunction
-    solver_name: str
-    bounded: bool
-    max_iter: int
-    damping: float
-    ftol: float
-    xtol: float
-    gtol: float
-    cost_tol: float
-    verbose: int
-    callback: Callable[[IntermediateResult], Any] | None
-    outlier_threshold: float | None
+    See :func:`run_levenberg_marquardt`.
+    """
+
+    step: StepFunction = pinv_step
+    solver_name: str = "pinv"
+    bounded: bool = False
 
 
 class _Run:
@@ -257,9 +252,11 @@ class _Run:
             warnings.simplefilter("ignore")  # the full-data run below reports what it finds
             pre = run_levenberg_marquardt(
                 self.problem, sub, step=opts.step, solver_name=opts.solver_name,
-                bounded=opts.bounded, max_iter=opts.max_iter, damping=opts.damping,
-                ftol=max(opts.ftol, 1e-8), xtol=opts.xtol, gtol=opts.gtol, verbose=0,
-                _start=self.state,
+                bounded=opts.bounded, _start=self.state,
+                options=SolverOptions(
+                    max_iter=opts.max_iter, damping=opts.damping, ftol=max(opts.ftol, 1e-8),
+                    xtol=opts.xtol, gtol=opts.gtol,
+                ),
             )  # fmt: skip
         self.nfev += pre.nfev
         self.timers["kin"] += pre.timings.kinematics
@@ -662,15 +659,7 @@ def run_levenberg_marquardt(
     solver_name: str,
     bounded: bool,
     test: MeasurementSet | None = None,
-    max_iter: int = 100,
-    damping: float = 1e-3,
-    ftol: float = 1e-8,
-    xtol: float = 1e-10,
-    gtol: float = 1e-10,
-    cost_tol: float = 0.0,
-    verbose: int = 0,
-    callback: Callable[[IntermediateResult], Any] | None = None,
-    outlier_threshold: float | None = None,
+    options: SolverOptions | None = None,
     _start: CalibrationState | None = None,
 ) -> CalibrationResult:
     """Levenberg-Marquardt on the normal equations; ``step`` computes one scaled step.
@@ -691,28 +680,18 @@ def run_levenberg_marquardt(
         bounded: Whether the solver enforces the bounds (QP): parameters with
             ``lower == upper`` are then frozen and the iterates stay in the box.
         test: Optional test measurements for the test errors.
-        max_iter: Maximum number of iterations (accepted or rejected steps).
-        damping: Initial lambda (relative to the unit diagonal of the scaled H).
-        ftol: Stop when an accepted step decreases the cost by less than ``ftol · cost``, or
-            when the undamped (Gauss-Newton) model predicts less than that.
-        xtol: Stop when ``||dx|| <= xtol (xtol + ||x||)`` over the estimated parameters.
-        gtol: Stop when ``max_j |J_j^T W r| / (||J_j|| ||r||) <= gtol``.
-        cost_tol: Stop when the cost is at most ``cost_tol``.
-        verbose: 0 silent, 1 final report, 2 per-iteration table (logged at INFO on
-            :data:`PROGRESS_LOGGER`; the library never prints).
-        callback: ``callback(IntermediateResult)`` after every iteration; raising
-            ``StopIteration`` stops cleanly.
-        outlier_threshold: Distance [m] above which a configuration is reported as an
-            outlier (default 3 robust sigmas).
+        options: The run's :class:`~kalibrot_pin.solvers.SolverOptions` (default: the
+            defaults).
 
     Returns:
         A :class:`CalibrationResult` (never raises on non-convergence).
     """
-    check_options(max_iter, damping, ftol, xtol, gtol, cost_tol, verbose)
+    given = SolverOptions() if options is None else options
+    if not isinstance(given, SolverOptions):
+        raise ProblemError(f"`options` must be SolverOptions, got {type(given).__name__}")
     opts = _Options(
-        step=step, solver_name=solver_name, bounded=bounded, max_iter=max_iter,
-        damping=damping, ftol=ftol, xtol=xtol, gtol=gtol, cost_tol=cost_tol, verbose=verbose,
-        callback=callback, outlier_threshold=outlier_threshold,
+        **{f.name: getattr(given, f.name) for f in dataclasses.fields(SolverOptions)},
+        step=step, solver_name=solver_name, bounded=bounded,
     )  # fmt: skip
     run = _Run(problem, data, test, opts, _start)
     run.warm_start()

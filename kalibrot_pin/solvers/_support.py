@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.analysis import BaseParameters
-from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
+from kalibrot_pin.exceptions import RankDeficientWarning
 from kalibrot_pin.problem import (
     DEFAULT_ANGLE_BOUND,
     DEFAULT_LENGTH_BOUND,
@@ -47,21 +47,6 @@ def external_stacklevel() -> int:
         frame = frame.f_back  # type: ignore[assignment]
         level += 1
     return level
-
-
-def check_options(
-    max_iter: int, damping: float, ftol: float, xtol: float, gtol: float, cost_tol: float,
-    verbose: int,
-) -> None:  # fmt: skip
-    if not (isinstance(max_iter, (int, np.integer)) and max_iter >= 0):
-        raise ProblemError(f"`max_iter` must be a non-negative integer, got {max_iter!r}")
-    if not (np.isfinite(damping) and damping > 0):
-        raise ProblemError(f"`damping` must be a positive number, got {damping!r}")
-    for name, v in (("ftol", ftol), ("xtol", xtol), ("gtol", gtol), ("cost_tol", cost_tol)):
-        if not (np.isfinite(v) and v >= 0):
-            raise ProblemError(f"`{name}` must be a non-negative number, got {v!r}")
-    if verbose not in (0, 1, 2):
-        raise ProblemError(f"`verbose` must be 0, 1 or 2, got {verbose!r}")
 
 
 def full_circle(problem: CalibrationProblem) -> NDArray[np.bool_]:
@@ -201,7 +186,6 @@ def parameter_rows(
 
 __all__ = [
     "bound_notes",
-    "check_options",
     "external_stacklevel",
     "full_circle",
     "parameter_rows",

@@ -5,19 +5,25 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import ArrayLike
 
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, KalibrotError, ProblemError
-from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import DEFAULT_CHUNK, CalibrationProblem, DHBlock, SensorMeasurement
-from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult, IntermediateResult
+from kalibrot_pin.model import DHModel, KinematicTree
+from kalibrot_pin.problem import (
+    CalibrationProblem,
+    DHBlock,
+    MeasurementModel,
+    ProblemOptions,
+    SensorMeasurement,
+)
+from kalibrot_pin.results import TERMINATION_MESSAGES, CalibrationResult
 from kalibrot_pin.solvers._lm import PROGRESS_LOGGER
 from kalibrot_pin.solvers._threads import single_threaded_blas
+from kalibrot_pin.solvers.options import CheckOptions, SolverOptions
 from kalibrot_pin.solvers.registry import get_solver
 
 logger = logging.getLogger(__name__)
@@ -25,46 +31,23 @@ progress = logging.getLogger(PROGRESS_LOGGER)
 
 
 def calibrate(
-    model: DHModel | CalibrationProblem,
+    model: DHModel | KinematicTree | CalibrationProblem,
     data: MeasurementSet,
     *,
     solver: str = "pinv",
-    estimate: Sequence[str] | ArrayLike | None = None,
-    bounds: tuple[ArrayLike, ArrayLike] | Mapping[str, tuple[float, float]] | None = None,
-    weights: Mapping[str, float] | ArrayLike | str | None = None,
-    auto_weights: bool | None = None,
-    orientation: str = "log",
-    measurement_frame: str | ArrayLike = "estimate",
-    markers: str | ArrayLike | None = "estimate",
-    distances: Mapping[tuple[str, str], float] | Sequence[tuple[str, str, float]] | None = None,
-    planes: Sequence[str] | Mapping[str, ArrayLike | None] | None = None,
-    prior: float | tuple[float, float] | Mapping[str, float] | None = None,
-    sensor_chain: DHModel | None = None,
-    branches: Mapping[str, DHModel] | None = None,
-    loss: str = "linear",
-    loss_scale: float | None = None,
+    problem: ProblemOptions | None = None,
+    measurements: Sequence[MeasurementModel] = (),
+    options: SolverOptions | None = None,
+    checks: CheckOptions | None = None,
     test: MeasurementSet | float | None = None,
-    max_iter: int = 100,
-    damping: float = 1e-3,
-    ftol: float = 1e-8,
-    xtol: float = 1e-10,
-    gtol: float = 1e-10,
-    cost_tol: float = 0.0,
-    verbose: int = 0,
-    callback: Callable[[IntermediateResult], Any] | None = None,
-    identifiable_only: bool = True,
-    rank_tol: float = 1e-7,
-    outlier_threshold: float | None = None,
-    chunk_size: int = DEFAULT_CHUNK,
+    auto_weights: bool | None = None,
     rng: np.random.Generator | int | None = None,
-    check_data: bool = True,
-    max_residual: float | None = None,
-    max_rotation_residual: float | None = None,
 ) -> CalibrationResult:
-    r"""Calibrate a robot model on measured points (and orientations).
+    r"""Calibrate a robot model on measurements.
 
-    Minimises, over the estimated parameters ``x`` (DH parameters, measurement frame,
-    markers; the paper's equation 5 with weights and a robust loss)::
+    Minimises, over the estimated parameters ``x`` (DH parameters, sensor frames, markers,
+    the measurement types' own parameters; the paper's equation 5 with weights and a robust
+    loss)::
 
         cost(x) = 0.5 sum_m rho( sum_rows w_row (y_m,row - f_row(q_m, x))^2 )
 
@@ -78,91 +61,37 @@ def calibrate(
     that a small move off an exact geometry made barely identifiable.
 
     Args:
-        model: Nominal :class:`DHModel` (initial guess), or a ready
-            :class:`CalibrationProblem` (then the problem options below are ignored).
+        model: The nominal robot (a :class:`DHModel`, or a :class:`KinematicTree` of several
+            chains), or a ready :class:`CalibrationProblem` (then ``problem`` and
+            ``measurements`` must not be given).
         data: Training measurements.
         solver: ``"pinv"`` or ``"qp"``.
-        estimate: Parameter names (or a mask over the problem's parameter names) to
-            estimate. Default: every DH parameter, plus the measurement frame and markers
-            when they are ``"estimate"``.
-        bounds: ``(lower, upper)`` over the DH parameters (4 n) or over all parameters, or a
-            mapping name -> (lo, hi). DH parameters not given (all of them by default, those
-            left out of a mapping) get the default bounds nominal +- 0.1 m / +- 0.3 rad.
-            Enforced by ``"qp"`` only; when the QP ends with an estimated parameter on a
-            default bound, the result lists it in ``at_default_bounds`` and says so in its
-            message (give that parameter's bounds explicitly if the limit is unintended).
-        weights: Per-component weights, e.g. ``{"x": 1, "y": 1, "rz": 1}`` for a planar
-            robot (components x, y, z, then rx, ry, rz or qx, qy, qz, qw; ``fixed_point``,
-            ``plane``, ``distance``, ``prior``). A component with weight 0 is not used.
-            ``"unit"``: unit weights (Kalibrot's), no noise-level weighting.
+        problem: What is estimated, weighted and bounded, the orientation residual, the
+            robust loss, and the measurement options of the registered measurement types
+            (:class:`~kalibrot_pin.problem.ProblemOptions`; e.g. known distances, a prior,
+            known points).
+        measurements: Measurement models to use besides those the registered types find
+            in ``data`` (see :meth:`CalibrationProblem.for_data`).
+        options: The solver's options (:class:`SolverOptions`: ``max_iter``, ``damping``,
+            tolerances, ``verbose``, ``callback``, ``outlier_threshold``).
+        checks: What is checked before and after the solver (:class:`CheckOptions`: the
+            data checks, the residual limits of a calibration).
+        test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
         auto_weights: Weight every group of residual rows (positions, orientations, fixed
             points, plane contacts) by its noise level, estimated from the residuals
             (variance components, :mod:`kalibrot_pin.analysis.weighting`): calibrate,
             estimate, re-weight, until the weights settle (usually 2-3 calibrations); rows
             normalised by a given accuracy (known distances, a prior) are weighted by the
-            reference group's noise. Default (None): on, unless ``weights`` are given or the
-            loss is robust. ``weights`` give the start and which components are used. The
-            result's ``variance_components`` holds the noise levels. ``verbose`` and
-            ``callback`` see the iterations of every round.
-        orientation: ``"log"`` (rotation-vector error, default), ``"quaternion"`` (Kalibrot's
-            4 quaternion rows, sign aligned to the measurement) or ``"none"``. With
-            position-only data ``"log"`` falls back to ``"none"``.
-        measurement_frame: ``"estimate"`` (registered, then estimated), ``"identity"`` or a
-            fixed (4, 4) ``T_sensor_world``.
-        markers: ``"estimate"``, None (at the tool origin, fixed) or fixed positions (K, 3)
-            / poses (K, 4, 4) in the tool frame.
-        distances: Known distances [m] between fixed points (labels of the data's
-            ``point`` column) or markers, ``{("A", "B"): 0.05}``; default: those of the
-            data (:attr:`MeasurementSet.distances`).
-        planes: Plane-contact groups: labels, or a mapping label -> a known plane
-            ``(n_x, n_y, n_z, d)`` in the world frame (``n · p = d`` [m]) or None; default:
-            the labels of the data's ``plane`` column, all unknown.
-        prior: Tolerances of the nominal DH parameters, a regulariser that steers only what
-            the data cannot tell apart: one number [m and rad], a pair (lengths [m], angles
-            [rad]) or a mapping name -> tolerance (:mod:`kalibrot_pin.problem.measurements.prior`).
-        sensor_chain: A sensor on the robot (a head camera): the chain from ``model``'s world
-            (the common ancestor) to the sensor's frame, whose tool is the sensor mount; the
-            data are then in that frame and hold the joints of both chains (see
-            :meth:`CalibrationProblem.create`).
-        branches: Several tips on one trunk (``model``): name -> the chain from the trunk's
-            tool to that tip; marker column ``k`` is measured on branch ``k``.
-        loss: ``"linear"``, ``"huber"`` or ``"soft_l1"`` (IRLS).
-        loss_scale: Robust scale [m] (default automatic).
-        test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
-        max_iter: Maximum iterations.
-        damping: Initial LM lambda (relative to the unit diagonal of the scaled system).
-        ftol: Relative cost decrease tolerance.
-        xtol: Step tolerance.
-        gtol: Gradient tolerance.
-        cost_tol: Absolute cost threshold.
-        verbose: 0, 1 (final report) or 2 (per-iteration table), logged at INFO on the
-            logger :data:`~kalibrot_pin.solvers.PROGRESS_LOGGER` (the library never prints).
-        callback: Called with an :class:`IntermediateResult` after every iteration;
-            ``StopIteration`` stops cleanly.
-        identifiable_only: Restrict estimation to an identifiable subset.
-        rank_tol: Relative singular-value threshold for the rank.
-        outlier_threshold: Outlier distance [m] (default 3 robust sigmas).
-        chunk_size: Configurations per chunk of the normal equations.
+            reference group's noise. Default (None): on, unless weights are given or the
+            loss is robust. The given weights give the start and which components are used.
+            The result's ``variance_components`` holds the noise levels.
         rng: Seed or generator for the test split.
-        check_data: Check the data against the nominal model before the solver
-            (:func:`kalibrot_pin.analysis.diagnostics.check_data`): unit slips (millimetres read as
-            metres, degrees as radians), quaternions in (w, x, y, z) order, swapped joint
-            columns raise :class:`DatasetError`; suspicious values issue a
-            :class:`DataWarning`; data that cannot identify some parameters (a joint that
-            never moves, identical configurations, collinear points) a
-            :class:`RankDeficientWarning`. Costs a few forward passes on at most 400
-            configurations.
-        max_residual: Training position RMS [m] above which the fit is not a calibration
-            (status -7, see :func:`plausibility_guard`). Default: :data:`MAX_RESIDUAL`
-            (20 mm) or :data:`MAX_RESIDUAL_FRACTION` of the robot's reach, the smaller;
-            ``math.inf`` turns the check off.
-        max_rotation_residual: The same for the orientation RMS [rad] (default
-            :data:`MAX_ROTATION_RESIDUAL`, 5 deg).
 
     Raises:
-        DatasetError: Malformed data, or (with ``check_data``) a detected unit or
+        DatasetError: Malformed data, or (with ``checks.check_data``) a detected unit or
             convention slip; the message names the likely cause and the option to pass.
-        ProblemError: Inconsistent options.
+        ProblemError: Inconsistent options (among them problem options given with a ready
+            problem).
 
     Returns:
         A :class:`CalibrationResult`; non-convergence is reported by ``success`` /
@@ -174,12 +103,14 @@ def calibrate(
         >>> import numpy as np
         >>> from kalibrot_pin import DHModel, forward_kinematics
         >>> from kalibrot_pin.data.measurements import MeasurementSet
+        >>> from kalibrot_pin.problem import ProblemOptions
         >>> true = DHModel([[0, 0.01, 1.0, 0], [0, -0.02, 0.52, 0]], "rr")
         >>> q = np.random.default_rng(0).uniform(-2, 2, (50, 2))
         >>> data = MeasurementSet(q, true.joint_names, forward_kinematics(true, q).positions)
         >>> nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")
-        >>> res = calibrate(nominal, data, estimate=["theta1", "a1", "theta2", "a2"],
-        ...                 measurement_frame="identity", markers=None, weights=[1, 1, 0])
+        >>> res = calibrate(nominal, data, problem=ProblemOptions(
+        ...     estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity",
+        ...     markers=None, weights=[1, 1, 0]))
         >>> res.success, round(float(res.model.params[1, 2]), 6)
         (True, 0.52)
     """
@@ -188,106 +119,83 @@ def calibrate(
     if data.n_samples == 0:
         where = f"{data.source}: " if data.source else ""
         raise DatasetError(f"{where}the measurements hold no configuration; expected at least 1")
-    test_set: MeasurementSet | None
-    if test is None or isinstance(test, MeasurementSet):
-        test_set = test
-    elif isinstance(test, (float, int)) and not isinstance(test, bool):
-        data, test_set = data.split(float(test), rng=rng)
-    else:
-        raise ProblemError(
-            f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
-        )
-    for option, value in (
-        ("max_residual", max_residual),
-        ("max_rotation_residual", max_rotation_residual),
+    for name, value, kind in (
+        ("problem", problem, ProblemOptions),
+        ("options", options, SolverOptions),
+        ("checks", checks, CheckOptions),
     ):
-        if value is not None and (
-            isinstance(value, bool) or not (isinstance(value, (int, float)) and value > 0)
-        ):
-            raise ProblemError(
-                f"`{option}` must be a number > 0 (math.inf: no limit), got {value!r}"
-            )
+        if value is not None and not isinstance(value, kind):
+            raise ProblemError(f"`{name}` must be {kind.__name__}, got {type(value).__name__}")
     run = get_solver(solver)  # validates the name before any work
+    checks = CheckOptions() if checks is None else checks
+    data, test_set = _test_set(data, test, rng)
+    ready = _problem(model, data, problem, measurements)
     if auto_weights is None:
-        auto_weights = (
-            weights is None
-            and loss == "linear"
-            and not (isinstance(model, CalibrationProblem) and model.loss != "linear")
-        )
-    if auto_weights and loss != "linear":
-        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={loss!r}")
-    if isinstance(model, CalibrationProblem):
-        problem = model
-    elif isinstance(model, DHModel):
-        extra: dict[str, Any] = {}
-        if distances is not None:
-            extra["distances"] = distances
-        if planes is not None:
-            extra["planes"] = planes
-        if prior is not None:
-            extra["prior"] = prior
-        if sensor_chain is not None:
-            extra["sensor_chain"] = sensor_chain
-        if branches is not None:
-            extra["branches"] = branches
-        problem = CalibrationProblem.for_data(
-            model,
-            data,
-            orientation=orientation,
-            estimate=estimate,
-            weights=weights,
-            bounds=bounds,
-            measurement_frame=measurement_frame,
-            markers=markers,
-            loss=loss,
-            loss_scale=loss_scale,
-            identifiable_only=identifiable_only,
-            rank_tol=rank_tol,
-            chunk_size=chunk_size,
-            **extra,
-        )
-    else:
-        raise ProblemError(
-            f"`model` must be a DHModel or a CalibrationProblem, got {type(model).__name__}"
-        )
+        auto_weights = ready.options.weights is None and ready.loss == "linear"
+    if auto_weights and ready.loss != "linear":
+        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={ready.loss!r}")
+    verbose = 0 if options is None else options.verbose
 
     def solve(p: CalibrationProblem) -> CalibrationResult:
-        result = run(
-            p,
-            data,
-            test=test_set,
-            max_iter=max_iter,
-            damping=damping,
-            ftol=ftol,
-            xtol=xtol,
-            gtol=gtol,
-            cost_tol=cost_tol,
-            verbose=verbose,
-            callback=callback,
-            outlier_threshold=outlier_threshold,
-        )
+        result = run(p, data, test=test_set, options=options)
         return plausibility_guard(
             divergence_guard(result),
             data,
-            max_residual=max_residual,
-            max_rotation_residual=max_rotation_residual,
+            max_residual=checks.max_residual,
+            max_rotation_residual=checks.max_rotation_residual,
             test=test_set,
         )
 
-    if auto_weights and problem.loss != "linear":
-        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={problem.loss!r}")
     # the checks of the data, the whole fit, the noise-level rounds and the checks after
     # the solver are small products: one BLAS thread (see kalibrot_pin.solvers._threads;
     # a multi-threaded product before the fit leaves OpenBLAS threads spinning into it)
     with single_threaded_blas():
-        if check_data:
+        if checks.check_data:
             from kalibrot_pin.analysis import check_data as _check
 
-            _check(problem, data, stacklevel=2)
-        result = solve(problem)
+            _check(ready, data, stacklevel=2)
+        result = solve(ready)
         if auto_weights:
             result = _reweighted(result, data, solve, verbose)
     return result
+
+
+def _test_set(
+    data: MeasurementSet, test: MeasurementSet | float | None, rng: Any
+) -> tuple[MeasurementSet, MeasurementSet | None]:
+    """(training data, held-out data): ``test`` itself, or a seeded split of ``data``."""
+    if test is None or isinstance(test, MeasurementSet):
+        return data, test
+    if isinstance(test, (float, int)) and not isinstance(test, bool):
+        return data.split(float(test), rng=rng)
+    raise ProblemError(
+        f"`test` must be a MeasurementSet or a fraction in (0, 1), got {type(test).__name__}"
+    )
+
+
+def _problem(
+    model: Any,
+    data: MeasurementSet,
+    options: ProblemOptions | None,
+    measurements: Sequence[MeasurementModel],
+) -> CalibrationProblem:
+    """The problem of ``model`` (ready, or built for ``data``)."""
+    if isinstance(model, CalibrationProblem):
+        given = [n for n, v in (("problem", options), ("measurements", measurements)) if v]
+        if given:
+            raise ProblemError(
+                f"`{'` and `'.join(given)}` given with a ready CalibrationProblem, which already "
+                "holds its options and measurement models; build the problem with them "
+                "(CalibrationProblem.for_data(robot, data, options, measurements)) or pass the "
+                "robot model"
+            )
+        return model
+    if isinstance(model, (DHModel, KinematicTree)):
+        return CalibrationProblem.for_data(model, data, options, measurements)
+    raise ProblemError(
+        "`model` must be a DHModel, a KinematicTree or a CalibrationProblem, got "
+        f"{type(model).__name__}"
+    )
 
 
 def _reweighted(

@@ -15,31 +15,36 @@ predicted decrease), rejected ones multiply it by ``nu`` (2, 4, 8, ...).
 
 from __future__ import annotations
 
-from typing import Any
-
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.results import CalibrationResult
 from kalibrot_pin.solvers._lm import run_levenberg_marquardt
 from kalibrot_pin.solvers._step import pinv_step
+from kalibrot_pin.solvers.options import SolverOptions
 
 
-def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> CalibrationResult:
+def solve(
+    problem: CalibrationProblem,
+    data: MeasurementSet,
+    *,
+    test: MeasurementSet | None = None,
+    options: SolverOptions | None = None,
+) -> CalibrationResult:
     """Calibrate with the ``pinv`` solver (damped least squares, LM, bounds not enforced).
 
     Args:
         problem: The calibration problem.
         data: Training measurements.
-        **options: Keyword options of :func:`run_levenberg_marquardt` (``max_iter``,
-            ``damping``, ``ftol``, ``xtol``, ``gtol``, ``cost_tol``, ``verbose``,
-            ``callback``, ``test``, ``outlier_threshold``).
+        test: Optional held-out measurements (their errors are in the result).
+        options: The run's :class:`~kalibrot_pin.solvers.SolverOptions`.
 
     Returns:
         A :class:`CalibrationResult`.
     """
     return run_levenberg_marquardt(
-        problem, data, step=pinv_step, solver_name="pinv", bounded=False, **options
-    )
+        problem, data, step=pinv_step, solver_name="pinv", bounded=False, test=test,
+        options=options,
+    )  # fmt: skip
 
 
 __all__ = ["solve"]

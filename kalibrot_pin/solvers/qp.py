@@ -18,7 +18,6 @@ their interval at the end, so that a value near ``+-pi`` is not blocked by the w
 from __future__ import annotations
 
 import logging
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +28,7 @@ from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.results import CalibrationResult
 from kalibrot_pin.solvers._lm import run_levenberg_marquardt
 from kalibrot_pin.solvers._step import pinv_step
+from kalibrot_pin.solvers.options import SolverOptions
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
@@ -81,21 +81,27 @@ def qp_step(
     return x
 
 
-def solve(problem: CalibrationProblem, data: MeasurementSet, **options: Any) -> CalibrationResult:
+def solve(
+    problem: CalibrationProblem,
+    data: MeasurementSet,
+    *,
+    test: MeasurementSet | None = None,
+    options: SolverOptions | None = None,
+) -> CalibrationResult:
     """Calibrate with the ``qp`` solver (LM steps as box-constrained QPs, eq. 17).
 
     Args:
         problem: The calibration problem (its ``lower`` / ``upper`` bounds are enforced).
         data: Training measurements.
-        **options: Keyword options of
-            :func:`kalibrot_pin.solvers._lm.run_levenberg_marquardt`.
+        test: Optional held-out measurements (their errors are in the result).
+        options: The run's :class:`~kalibrot_pin.solvers.SolverOptions`.
 
     Returns:
         A :class:`CalibrationResult` whose DH parameters and marker positions lie within
         the bounds.
     """
     return run_levenberg_marquardt(
-        problem, data, step=qp_step, solver_name="qp", bounded=True, **options
+        problem, data, step=qp_step, solver_name="qp", bounded=True, test=test, options=options
     )
 
 

@@ -2,8 +2,9 @@
 
 ``"pinv"``: damped least squares with Levenberg-Marquardt adaptation (the paper's eq. 16);
 ``"qp"``: the same step as a box-constrained QP through proxsuite (eq. 17). A new solver is
-one module with a ``solve(problem, data, **options) -> CalibrationResult`` function plus an
-entry in :data:`SOLVERS`.
+one module with a ``solve(problem, data, *, test=None, options=None) -> CalibrationResult``
+function (``options``: :class:`~kalibrot_pin.solvers.SolverOptions`) plus an entry in
+:data:`SOLVERS`.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import SolverNotFound
 from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.results import CalibrationResult
+from kalibrot_pin.solvers.options import SolverOptions
 
 SOLVERS: dict[str, str] = {
     "pinv": "kalibrot_pin.solvers.pinv",
@@ -37,7 +39,12 @@ def get_solver(name: str) -> Any:
 
 
 def solve(
-    problem: CalibrationProblem, data: MeasurementSet, solver: str = "pinv", **options: Any
+    problem: CalibrationProblem,
+    data: MeasurementSet,
+    solver: str = "pinv",
+    *,
+    test: MeasurementSet | None = None,
+    options: SolverOptions | None = None,
 ) -> CalibrationResult:
     """Run solver ``solver`` on ``problem`` with the measurements ``data``.
 
@@ -45,13 +52,13 @@ def solve(
         problem: The calibration problem.
         data: Training measurements.
         solver: ``"pinv"`` or ``"qp"``.
-        **options: Solver options (``max_iter``, ``damping``, ``ftol``, ``xtol``, ``gtol``,
-            ``cost_tol``, ``verbose``, ``callback``, ``test``, ``outlier_threshold``).
+        test: Optional held-out measurements.
+        options: The run's :class:`~kalibrot_pin.solvers.SolverOptions`.
 
     Returns:
         A :class:`CalibrationResult`.
     """
-    return get_solver(solver)(problem, data, **options)  # type: ignore[no-any-return]
+    return get_solver(solver)(problem, data, test=test, options=options)  # type: ignore[no-any-return]
 
 
 __all__ = ["SOLVERS", "available_solvers", "get_solver", "solve"]

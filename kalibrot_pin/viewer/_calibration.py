@@ -25,8 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import DatasetError, KalibrotWarning, ModelError
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.model import DHModel, forward_kinematics
-from kalibrot_pin.problem import SENSOR_CHAIN
+from kalibrot_pin.model import SENSOR_CHAIN, DHModel, forward_kinematics
 from kalibrot_pin.viewer._scene import CalibrationScene
 from kalibrot_pin.viewer._show import _build_scene, _check_frame, _Overlay
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR

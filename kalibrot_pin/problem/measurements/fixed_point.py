@@ -13,6 +13,7 @@ points move with it) nor, without a known distance, its overall scale.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
@@ -52,6 +53,11 @@ class FixedPointMeasurement(ContactMeasurement):
 
     kind: ClassVar[str] = "fixed_point"
     label_column: ClassVar[str] = "point"
+    noun: ClassVar[str] = "fixed point"
+    min_distinct: ClassVar[int] = 2
+    priority: ClassVar[int] = 60
+    metric_pooling: ClassVar[Mapping[str, str]] = {"consistency": "mean"}
+    metric_labels: ClassVar[Mapping[str, str]] = {"consistency": "consistency"}
 
     @property
     def point(self) -> str:
@@ -84,6 +90,21 @@ class FixedPointMeasurement(ContactMeasurement):
             PointBlock(
                 name=self.point, role="nuisance", owner=self.label, prefix=f"point_{self.label}"
             ),
+        )
+
+    def initial_values(self) -> dict[str, Any]:
+        """The point at the origin (started from the data, :meth:`start`)."""
+        return {self.point: np.zeros(3)}
+
+    def too_few(self) -> str:
+        """One seating only places the point."""
+        return "one seating only places the point and tells nothing of the robot"
+
+    def limitations(self) -> tuple[str, ...]:
+        """The point moves with the robot; alone, so does the scale."""
+        return (
+            "fixed points do not tell the robot's base pose (each unknown point moves with "
+            "it), nor without a known distance its overall scale",
         )
 
     def start(self, state: CalibrationState, obs: Observations, rows: IntArray) -> dict[str, Any]:

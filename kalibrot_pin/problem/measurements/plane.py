@@ -13,15 +13,29 @@ the distance to the plane: a plane alone leaves the motions within it free (see
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
+from kalibrot_pin.exceptions import InsufficientData, ProblemError
 from kalibrot_pin.model import chain_pass
 from kalibrot_pin.problem.blocks import PlaneBlock, fit_plane
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray
-from kalibrot_pin.problem.measurements.contact import ContactMeasurement, predicted_points
+from kalibrot_pin.problem.measurements.base import (
+    Evaluation,
+    IntArray,
+    MeasurementModel,
+    ModelContext,
+    ModelOption,
+)
+from kalibrot_pin.problem.measurements.contact import (
+    ContactMeasurement,
+    listed_rows,
+    predicted_points,
+    where,
+)
 from kalibrot_pin.problem.state import (
     BASE_BLOCK,
     DH_BLOCK,
@@ -33,7 +47,45 @@ from kalibrot_pin.problem.state import (
 )
 
 if TYPE_CHECKING:
+    from kalibrot_pin.data import MeasurementSet
     from kalibrot_pin.problem.blocks import ParameterBlock
+
+COLLINEAR = 1e-6
+"""Contacts are collinear when the second singular value of their spread is at most this
+fraction of the first."""
+
+
+def _normalised(value: Sequence[float], label: str) -> tuple[float, ...]:
+    """A plane ``(n, d)`` with a unit normal, or a :class:`ProblemError` naming ``label``."""
+    try:
+        v = np.array(value, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        v = np.zeros(0)
+    if v.shape != (4,) or not np.all(np.isfinite(v)):
+        raise ProblemError(f"plane {label!r}: expected (n_x, n_y, n_z, d), got {value!r}")
+    norm = float(np.linalg.norm(v[:3]))
+    if not norm > 0:
+        raise ProblemError(f"plane {label!r}: the normal is zero")
+    if abs(norm - 1.0) > 1e-6:
+        raise ProblemError(
+            f"plane {label!r}: the normal ({v[0]:g}, {v[1]:g}, {v[2]:g}) has length {norm:.6g}; "
+            "expected a unit normal (n . p = d with |n| = 1, d in metres)"
+        )
+    return tuple(float(x) for x in np.concatenate([v[:3] / norm, [v[3] / norm]]))
+
+
+def _parse_plane(text: str, length: float) -> tuple[str, tuple[float, ...]]:
+    """``"table=0,0,1,0.02"`` -> ``("table", (0, 0, 1, 0.02 * length))``."""
+    from kalibrot_pin.problem.measurements.base import parse_numbers
+
+    label, _, rest = text.partition("=")
+    values = parse_numbers(rest, 4)
+    if not label.strip() or values is None:
+        raise ProblemError(
+            f"--plane-at: expected LABEL=NX,NY,NZ,D (a unit normal and the offset), got {text!r}"
+        )
+    n = values[:3]
+    return label.strip(), (*n, values[3] * length)
 
 
 @dataclass(frozen=True)
@@ -47,6 +99,53 @@ class PlaneMeasurement(ContactMeasurement):
 
     kind: ClassVar[str] = "plane"
     label_column: ClassVar[str] = "plane"
+    noun: ClassVar[str] = "plane"
+    min_distinct: ClassVar[int] = 3
+    priority: ClassVar[int] = 70
+    metric_pooling: ClassVar[Mapping[str, str]] = {"flatness": "rms"}
+    metric_labels: ClassVar[Mapping[str, str]] = {"flatness": "plane flatness"}
+    options: ClassVar[tuple[ModelOption, ...]] = (
+        ModelOption(
+            name="plane_at",
+            flag="--plane-at",
+            metavar="LABEL=NX,NY,NZ,D",
+            help="a plane of known position in the robot's root frame (n . p = D, D in the "
+            "length unit), for the rows labelled LABEL in the plane column; repeatable",
+            parse=lambda text, units: _parse_plane(text, units.length),
+            repeat=True,
+        ),
+    )
+
+    plane_value: tuple[float, ...] = ()
+    """The known plane ``(n_x, n_y, n_z, d)`` (unit normal, offset [m]), or ``()``: unknown."""
+
+    def __post_init__(self) -> None:
+        if self.plane_value:
+            object.__setattr__(self, "plane_value", _normalised(self.plane_value, self.label))
+
+    @classmethod
+    def from_data(cls, data: MeasurementSet, context: ModelContext) -> tuple[MeasurementModel, ...]:
+        """One model per ``plane`` label, known where ``plane_at`` (or ``planes``) gives it.
+
+        Raises:
+            ProblemError: A known plane for a label no row has.
+        """
+        known = dict(context.option("plane_at", ()))
+        labels = data.label(cls.label_column)
+        present = set() if labels is None else {str(x) for x in labels if x}
+        missing = sorted(set(known) - present)
+        if missing:
+            raise ProblemError(
+                f"--plane-at / plane_at: no row has the plane label {missing[0]!r} (plane "
+                f"labels of the data: {sorted(present)})"
+            )
+        models = super().from_data(data, context)
+        return tuple(
+            dataclasses.replace(m, plane_value=tuple(known[m.label]))  # type: ignore[attr-defined]
+            if m.label in known  # type: ignore[attr-defined]
+            else m
+            for m in models
+        )
 
     @property
     def plane(self) -> str:
@@ -79,6 +178,54 @@ class PlaneMeasurement(ContactMeasurement):
             PlaneBlock(
                 name=self.plane, role="nuisance", owner=self.label, prefix=f"plane_{self.label}"
             ),
+        )
+
+    def initial_values(self) -> dict[str, Any]:
+        """The known plane, or the plane z = 0 (started from the data, :meth:`start`)."""
+        value = self.plane_value or (0.0, 0.0, 1.0, 0.0)
+        return {self.plane: np.array(value, dtype=float)}
+
+    def given_blocks(self) -> tuple[str, ...]:
+        """The plane, when it is known."""
+        return (self.plane,) if self.plane_value else ()
+
+    def minimum(self) -> int:
+        """3 contacts for an unknown plane (it has 3 parameters), 1 for a known one."""
+        return 1 if self.plane_value else self.min_distinct
+
+    def validate(self, state: CalibrationState, obs: Observations, rows: IntArray | None) -> None:
+        """At least :meth:`minimum` distinct contacts; those of an unknown plane not collinear.
+
+        Raises:
+            InsufficientData: Too few contacts, or contacts on one line (the nominal model's
+                predictions), which leave the plane's tilt about that line free.
+        """
+        super().validate(state, obs, rows)
+        if rows is None or self.plane_value:
+            return
+        pts = predicted_points(state, obs.q[rows], self.marker)
+        spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+        if spread[1] <= COLLINEAR * max(float(spread[0]), 1e-300):
+            raise InsufficientData(
+                f"{where(obs)}plane {self.label!r}: its {rows.size} contacts (rows "
+                f"{listed_rows(obs, rows)}) lie on one line (nominal model); a plane needs "
+                "at least 3 contacts that are not collinear, or its tilt about that line is "
+                "free"
+            )
+
+    def too_few(self) -> str:
+        """An unknown plane needs 3 contacts to be placed."""
+        return "an unknown plane needs 3 contacts just to be placed (it has 3 parameters)"
+
+    def fixes(self, estimated: Callable[[str], bool]) -> frozenset[str]:
+        """A known plane fixes part of the world pose; an unknown one nothing."""
+        return frozenset()
+
+    def limitations(self) -> tuple[str, ...]:
+        """Contacts tell only the distance to the plane."""
+        return (
+            "a plane's contacts tell only the distance to it: the robot's moves within the "
+            "plane (and, for an unknown plane, its base pose) are not determined",
         )
 
     def start(self, state: CalibrationState, obs: Observations, rows: IntArray) -> dict[str, Any]:

@@ -15,13 +15,77 @@ a marker near a joint axis) and leaves the well-identified ones to the data.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from kalibrot_pin.problem.measurements.base import ConstraintMeasurement, Evaluation, IntArray
+from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.problem.blocks import DHBlock
+from kalibrot_pin.problem.measurements.base import (
+    ConstraintMeasurement,
+    Evaluation,
+    IntArray,
+    MeasurementModel,
+    ModelContext,
+    ModelOption,
+    Units,
+    parse_numbers,
+)
 from kalibrot_pin.problem.state import DH_BLOCK, CalibrationState, Observations
+
+if TYPE_CHECKING:
+    from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.model import DHModel
+
+
+def _parse_prior(text: str, units: Units) -> tuple[float, float]:
+    """``--prior 0.002,0.002`` -> (lengths [m], angles [rad])."""
+    values = parse_numbers(text, 2)
+    if values is None or not all(v > 0 for v in values):
+        raise ProblemError(
+            "--prior: expected two positive numbers LENGTH,ANGLE [m, rad], e.g. 0.002,0.002, "
+            f"got {text!r}"
+        )
+    return values[0], values[1]
+
+
+def prior_tolerances(
+    prior: float | tuple[float, float] | Mapping[str, float], model: DHModel
+) -> np.ndarray:
+    """Tolerances (4 n,) [m, rad] of ``model``'s DH parameters from a ``prior`` option.
+
+    A number applies to lengths [m] and angles [rad] alike; a pair is (lengths, angles); a
+    mapping name -> tolerance sets some parameters (the others get no prior: infinite).
+
+    Raises:
+        ProblemError: Not one of those forms, an unknown name or a tolerance <= 0.
+    """
+    names = model.parameter_names
+    units = DHBlock.of(model).units
+    if isinstance(prior, Mapping):
+        sigma = np.full(len(names), np.inf)
+        for key, value in prior.items():
+            if key not in names:
+                raise ProblemError(
+                    f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
+                )
+            sigma[names.index(key)] = float(value)
+    else:
+        try:
+            values = np.atleast_1d(np.asarray(prior, dtype=float))
+            pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
+        except (TypeError, ValueError):
+            raise ProblemError(
+                f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
+            ) from None
+        if len(pair) != 2:
+            raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
+        sigma = np.array([pair[0] if u == "m" else pair[1] for u in units])
+    if np.any(~(sigma > 0)):
+        raise ProblemError(f"`prior` tolerances must be positive, got {prior!r}")
+    return sigma
 
 
 @dataclass(frozen=True)
@@ -35,8 +99,60 @@ class PriorMeasurement(ConstraintMeasurement):
 
     nominal: np.ndarray = field(default_factory=lambda: np.zeros(0))
     sigma: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    index: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Positions (p,) of the parameters with a prior in the DH block's coordinates (default:
+    all, in order)."""
 
     kind: ClassVar[str] = "prior"
+    priority: ClassVar[int] = 90
+    regularizer: ClassVar[bool] = True
+    options: ClassVar[tuple[ModelOption, ...]] = (
+        ModelOption(
+            name="prior",
+            flag="--prior",
+            metavar="LENGTH,ANGLE",
+            help="tolerances of the nominal DH parameters, e.g. 0.002,0.002 [m, rad]: a prior "
+            "that steers only what the data cannot tell apart",
+            parse=_parse_prior,
+            evaluation=False,
+        ),
+    )
+
+    def __post_init__(self) -> None:
+        nominal = np.asarray(self.nominal, dtype=float).reshape(-1)
+        sigma = np.asarray(self.sigma, dtype=float).reshape(-1)
+        index = np.asarray(self.index, dtype=float).reshape(-1)
+        if index.size == 0:
+            index = np.arange(nominal.size, dtype=float)
+        ok = np.all(np.isfinite(sigma)) and np.all(sigma > 0) and np.all(np.isfinite(nominal))
+        if nominal.shape != sigma.shape or index.shape != sigma.shape or not ok:
+            raise ProblemError(
+                "a prior needs one finite nominal value and one positive finite tolerance per "
+                "parameter it constrains"
+            )
+        if np.any(index != np.round(index)) or np.any(index < 0):
+            raise ProblemError("a prior's `index` must hold parameter positions (integers >= 0)")
+        object.__setattr__(self, "nominal", nominal)
+        object.__setattr__(self, "sigma", sigma)
+        object.__setattr__(self, "index", index.astype(np.int64))
+
+    @classmethod
+    def of(
+        cls, model: DHModel, prior: float | tuple[float, float] | Mapping[str, float]
+    ) -> PriorMeasurement:
+        """The prior on ``model``'s DH parameters (see :func:`prior_tolerances`)."""
+        sigma = prior_tolerances(prior, model)
+        index = np.flatnonzero(np.isfinite(sigma))
+        return cls(
+            name="prior", nominal=np.asarray(model.vector, dtype=float)[index],
+            sigma=sigma[index], index=index,
+        )  # fmt: skip
+
+    @classmethod
+    def from_data(cls, data: MeasurementSet, context: ModelContext) -> tuple[MeasurementModel, ...]:
+        """The prior of the ``prior`` option on the main chain, if given."""
+        prior = context.option("prior")
+        return () if prior is None else (cls.of(context.tree.main, prior),)
 
     @property
     def blocks(self) -> tuple[str, ...]:
@@ -61,13 +177,14 @@ class PriorMeasurement(ConstraintMeasurement):
     def evaluate(
         self, state: CalibrationState, obs: Observations, idx: IntArray | None, jacobian: bool
     ) -> Evaluation:
-        """Residuals ``(x0 - x) / sigma`` (4 n, 1) and the Jacobian ``diag(1 / sigma)``."""
+        """Residuals ``(x0 - x) / sigma`` (p, 1) and the Jacobian (4 n, p, 1) of the prediction."""
         x = np.asarray(state.values[DH_BLOCK], dtype=float).reshape(-1)
-        res = ((self.nominal - x) / self.sigma)[:, None]
+        res = ((self.nominal - x[self.index]) / self.sigma)[:, None]
         if not jacobian:
             return Evaluation(res)
-        J = np.diag(1.0 / self.sigma)[:, :, None]  # (4 n params, 4 n rows, 1)
+        J = np.zeros((x.size, self.sigma.size, 1))  # (4 n params, p rows, 1)
+        J[self.index, np.arange(self.sigma.size), 0] = 1.0 / self.sigma
         return Evaluation(res, {DH_BLOCK: J})
 
 
-__all__ = ["PriorMeasurement"]
+__all__ = ["PriorMeasurement", "prior_tolerances"]

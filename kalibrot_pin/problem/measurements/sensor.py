@@ -16,14 +16,28 @@ the inverse right Jacobian of SO(3)), and ``"quaternion"``, Kalibrot's 4 rows
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.geometry import adjoint, inverse, log3, quat_from_matrix
 from kalibrot_pin.model import chain_pass, orientation_rows
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray, MeasurementModel
+from kalibrot_pin.problem.measurements._blocks import (
+    marker_point_block,
+    marker_rotation_block,
+    sensor_frame_block,
+)
+from kalibrot_pin.problem.measurements.base import (
+    SCALE,
+    WORLD,
+    Evaluation,
+    IntArray,
+    MeasurementModel,
+    ModelContext,
+)
 from kalibrot_pin.problem.state import (
     BASE_BLOCK,
     DH_BLOCK,
@@ -34,6 +48,10 @@ from kalibrot_pin.problem.state import (
     frame_block,
     marker_block,
 )
+
+if TYPE_CHECKING:
+    from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.problem.blocks import ParameterBlock
 
 POSITION_COMPONENTS: tuple[str, ...] = ("x", "y", "z")
 ORIENTATION_COMPONENTS: dict[str, tuple[str, ...]] = {
@@ -60,6 +78,64 @@ class SensorMeasurement(MeasurementModel):
     orientation: str = "none"
 
     kind: ClassVar[str] = "sensor"
+    priority: ClassVar[int] = 10
+
+    def __post_init__(self) -> None:
+        if self.orientation not in ORIENTATION_FORMS:
+            raise ProblemError(
+                f"unknown orientation form {self.orientation!r}; expected one of "
+                f"{ORIENTATION_FORMS}"
+            )
+        if self.n_markers < 0:
+            raise ProblemError(f"`n_markers` must be >= 0, got {self.n_markers}")
+
+    @classmethod
+    def from_data(cls, data: MeasurementSet, context: ModelContext) -> tuple[MeasurementModel, ...]:
+        """One model per sensor (the ``sensor`` label column) measuring points or orientations.
+
+        None on a tree (:class:`~kalibrot_pin.problem.measurements.TreeSensorMeasurement`
+        measures through its chains) or when no row measures anything.
+        """
+        if context.tree.is_tree:
+            return ()
+        found = sensors_of(data, context)
+        if found is None:
+            return ()
+        labels, K, orientation = found
+        return tuple(
+            cls(name="sensor" if not s else f"sensor:{s}", sensor=s, n_markers=K,
+                orientation=orientation)
+            for s in labels
+        )  # fmt: skip
+
+    def declared_blocks(self) -> tuple[ParameterBlock, ...]:
+        """The sensor's frame, the markers it measures and the tracked frame's rotation."""
+        return (
+            sensor_frame_block(self.sensor),
+            *(marker_point_block(c + 1) for c in self.columns),
+            marker_rotation_block(),
+        )
+
+    @property
+    def absorber(self) -> str:
+        """The estimated block that takes up a rigid move of the robot (the frame)."""
+        return self.frame
+
+    def fixes(self, estimated: Callable[[str], bool]) -> frozenset[str]:
+        """The scale always; the robot's world pose when the frame is not estimated."""
+        return frozenset({SCALE} if estimated(self.absorber) else {SCALE, WORLD})
+
+    def gauge_reason(self) -> str:
+        """The estimated frame absorbs a rigid move of the robot."""
+        return (
+            "the sensor's frame is estimated: it absorbs any rigid move of the robot's base "
+            "(these parameters move the robot rigidly)"
+        )
+
+    @property
+    def selectable_components(self) -> tuple[str, ...]:
+        """The pose components: a weights mapping that leaves one out does not use it."""
+        return self.weight_components
 
     @property
     def frame(self) -> str:
@@ -246,9 +322,31 @@ class SensorMeasurement(MeasurementModel):
         return Evaluation(res, jac)
 
 
+def sensors_of(data: MeasurementSet, context: ModelContext) -> tuple[list[str], int, str] | None:
+    """(sensor labels, markers K, orientation form) of ``data``, or None if nothing is measured.
+
+    Raises:
+        ProblemError: The rows name sensors but measure nothing in their frames.
+    """
+    sensor_rows = np.asarray(data.sensor_rows, dtype=bool)
+    label = data.label("sensor")
+    measured = bool(np.any(sensor_rows))
+    K = data.n_markers if measured else 0
+    orientation = context.orientation if data.rotations is not None and measured else "none"
+    if not (K or orientation != "none"):
+        if label is not None and any(str(s) for s in label):
+            raise ProblemError("sensors are given but nothing is measured in their frames")
+        return None
+    if label is None:
+        return [""], K, orientation
+    names = sorted({str(s) for s, r in zip(label, sensor_rows, strict=True) if r})
+    return names, K, orientation
+
+
 __all__ = [
     "ORIENTATION_COMPONENTS",
     "ORIENTATION_FORMS",
     "POSITION_COMPONENTS",
     "SensorMeasurement",
+    "sensors_of",
 ]

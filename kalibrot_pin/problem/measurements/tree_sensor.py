@@ -24,14 +24,25 @@ head and an arm) cancels exactly, as it must.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.geometry import inverse, log3, quat_from_matrix
-from kalibrot_pin.model import chain_pass, orientation_rows
-from kalibrot_pin.problem.measurements.base import Evaluation, IntArray
-from kalibrot_pin.problem.measurements.sensor import SensorMeasurement
+from kalibrot_pin.model import SENSOR_CHAIN, chain_pass, orientation_rows
+from kalibrot_pin.problem.measurements._blocks import (
+    marker_point_block,
+    marker_rotation_block,
+    sensor_frame_block,
+)
+from kalibrot_pin.problem.measurements.base import (
+    Evaluation,
+    IntArray,
+    MeasurementModel,
+    ModelContext,
+)
+from kalibrot_pin.problem.measurements.sensor import SensorMeasurement, sensors_of
 from kalibrot_pin.problem.state import (
     MARKER_ROTATION_BLOCK,
     CalibrationState,
@@ -41,6 +52,10 @@ from kalibrot_pin.problem.state import (
     marker_block,
     tool_block,
 )
+
+if TYPE_CHECKING:
+    from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.problem.blocks import ParameterBlock
 
 FloatArray = np.ndarray
 
@@ -112,14 +127,87 @@ class TreeSensorMeasurement(SensorMeasurement):
     marker_columns: tuple[int, ...] = ()
 
     kind: ClassVar[str] = "tree_sensor"
+    priority: ClassVar[int] = 10
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if not self.marker_columns:
             object.__setattr__(self, "marker_columns", tuple(range(self.n_markers)))
         if len(self.marker_columns) != self.n_markers:
-            raise ValueError("`marker_columns` must hold one column per marker")
+            raise ProblemError("`marker_columns` must hold one column per marker")
         if not self.tip_chains:
-            raise ValueError("`tip_chains` must name at least one chain")
+            raise ProblemError("`tip_chains` must name at least one chain")
+
+    @classmethod
+    def from_data(cls, data: MeasurementSet, context: ModelContext) -> tuple[MeasurementModel, ...]:
+        """On a tree: one model per tip path (per branch, or the main chain), one sensor.
+
+        Marker column ``k`` of the data is measured on branch ``k`` (in the tree's order);
+        with a sensor chain the points are in the sensor's frame on the robot.
+
+        Raises:
+            ProblemError: Several sensors, or not one marker column per branch.
+        """
+        tree = context.tree
+        if not tree.is_tree:
+            return ()
+        found = sensors_of(data, context)
+        if found is None:
+            return ()
+        labels, K, orientation = found
+        if len(labels) > 1:
+            raise ProblemError(
+                "several sensors with a sensor on the robot or several branches are not "
+                f"supported; got sensors {labels}"
+            )
+        names_b = tuple(tree.branches)
+        if names_b and K != len(names_b):
+            raise ProblemError(
+                f"{len(names_b)} branches {list(names_b)} but {K} points per configuration; "
+                "expected one marker column per branch, in the order of `branches`"
+            )
+        on = (SENSOR_CHAIN,) if tree.sensor_chain is not None else ()
+        paths: list[tuple[tuple[str, ...], tuple[int, ...]]] = [
+            (("", b), (k,)) for k, b in enumerate(names_b)
+        ] or [(("",), tuple(range(K)))]
+        return tuple(
+            cls(
+                name=f"sensor:{tip[-1]}" if tip[-1] else "sensor",
+                sensor=s,
+                n_markers=len(cols),
+                orientation=orientation if 0 in cols else "none",
+                tip_chains=tip,
+                sensor_chains=on,
+                marker_columns=cols,
+            )
+            for s in labels
+            for tip, cols in paths
+        )
+
+    def declared_blocks(self) -> tuple[ParameterBlock, ...]:
+        """The frame (an external sensor), the markers it measures, the tracked rotation."""
+        frame = () if self.on_robot else (sensor_frame_block(self.sensor),)
+        markers = tuple(marker_point_block(c + 1) for c in self.marker_columns)
+        return (*frame, *markers, marker_rotation_block())
+
+    @property
+    def absorber(self) -> str:
+        """The estimated block that takes up a rigid move of the main chain.
+
+        An external sensor's frame; for a sensor on the robot, the main chain's base (the
+        tip branch relative to the sensor branch).
+        """
+        return base_block("") if self.on_robot else self.frame
+
+    def gauge_reason(self) -> str:
+        """The estimated frame or main base absorbs a rigid move of the main chain."""
+        if self.on_robot:
+            return (
+                "the main chain's base (the tip branch relative to the sensor branch) is "
+                "estimated: it absorbs any rigid move of the chain (these parameters move it "
+                "rigidly)"
+            )
+        return super().gauge_reason()
 
     # ------------------------------------------------------------------ structure
     @property
