@@ -133,6 +133,7 @@ def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
 BASELINE_SCRIPT = """
 import sys, numpy as np, pinocchio as pin
 from kalibrot_pin.urdf.robots import load_robot_chain
+from kalibrot_pin.problem import ProblemOptions
 chain = load_robot_chain("panda", "panda_hand_tcp")
 model = chain.pinocchio_model(); data = model.createData(); fid = chain.tip_frame_id
 header = open(sys.argv[1], encoding="utf-8").readline().strip().split(",")
@@ -339,7 +340,7 @@ def fixed_point_cost(repeat: int) -> dict[str, object]:
                 with warnings.catch_warnings(), single_threaded_blas():
                     warnings.simplefilter("ignore")
                     t0 = time.perf_counter()
-                    res = calibrate(chain.model, data, weights=weights)
+                    res = calibrate(chain.model, data, problem=ProblemOptions(weights=weights))
                     t = time.perf_counter() - t0
                 if t < row.get(f"{tag}_s", np.inf):
                     vc = res.variance_components

@@ -28,6 +28,7 @@ import numpy as np
 from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
 from kalibrot_pin.data.csv import write_measurements
 from kalibrot_pin.geometry import matrix_from_rpy, transform
+from kalibrot_pin.problem import ProblemOptions
 from kalibrot_pin.solvers import calibrate
 from kalibrot_pin.urdf import load_robot_chain, write_calibrated_urdf
 
@@ -70,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
         write_measurements(args.out / f"{name}.csv", sets[name], force=True)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        result = calibrate(chain.model, sets["train"], test=sets["test"], orientation="log")
+        result = calibrate(
+            chain.model, sets["train"], problem=ProblemOptions(orientation="log"), test=sets["test"]
+        )
     for w in caught:
         print(f"warning: {w.message}")
     print(result.summary().split("\n  parameter")[0])

@@ -57,7 +57,8 @@ import numpy as np
 
 from kalibrot_pin.data import MeasurementSet, read_sockets
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
 from kalibrot_pin.urdf import dh_from_urdf
 
 HERE = Path(__file__).resolve().parent
@@ -95,8 +96,9 @@ def options(setting: str, model: DHModel, train: MeasurementSet) -> dict[str, An
     if setting == "default":
         return {}
     if setting == "prior":
-        return {"prior": (0.002, 0.002)}
-    return {"weights": "unit", "prior": paper_prior(model, train.n_samples)}
+        return {"problem": ProblemOptions(measurements={"prior": (0.002, 0.002)})}
+    prior = paper_prior(model, train.n_samples)
+    return {"problem": ProblemOptions(weights="unit", measurements={"prior": prior})}
 
 
 def fit(model: DHModel, train: MeasurementSet, setting: str) -> Any:
@@ -109,7 +111,9 @@ def nominal_errors(model: DHModel, data: MeasurementSet) -> tuple[float, float]:
     """Consistency and distance error [m] of the nominal model (nothing fitted)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        err = calibrate(model, data, max_iter=0, check_data=False).train_errors
+        err = calibrate(
+            model, data, options=SolverOptions(max_iter=0), checks=CheckOptions(check_data=False)
+        ).train_errors
     return float(err.consistency), float(err.distance_error)
 
 

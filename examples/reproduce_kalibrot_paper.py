@@ -39,7 +39,8 @@ from kalibrot_pin.analysis import base_parameters
 from kalibrot_pin.data import simulate_measurements
 from kalibrot_pin.data.paper import COMPONENTS, paper_3r, paper_kuka, paper_stanford
 from kalibrot_pin.model import forward_kinematics, pose_jacobian
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
 
 NOISE_POSITION = 0.1  # [m], the paper's noise on x, y, z
 NOISE_QUATERNION = 0.05  # on each quaternion component
@@ -90,18 +91,17 @@ def run_case(name: str, out: Path, seed: int) -> dict[str, object]:
             res = calibrate(
                 case.initial,
                 data,
+                problem=ProblemOptions(
+                    estimate=estimate,
+                    bounds=(case.lower, case.upper),
+                    weights=weights,
+                    orientation="quaternion" if with_orientation else "none",
+                    measurement_frame="identity",
+                    markers=None,
+                ),
+                options=SolverOptions(damping=case.damping, max_iter=200),
+                checks=CheckOptions(max_residual=1.0, max_rotation_residual=math.pi),
                 solver=solver,
-                estimate=estimate,
-                bounds=(case.lower, case.upper),
-                weights=weights,
-                orientation="quaternion" if with_orientation else "none",
-                measurement_frame="identity",
-                markers=None,
-                damping=case.damping,
-                max_iter=200,
-                # the paper's noise is far beyond any real sensor: accept its residual
-                max_residual=1.0,
-                max_rotation_residual=math.pi,
             )
         elapsed = time.perf_counter() - t0
         results[solver] = res

@@ -87,3 +87,11 @@ SENSOR_FRAME = exp6(np.array([1.2, -0.4, 0.3, 0.2, -0.1, 0.7]))
 """A tracker pose ``T_sensor_world`` far from the identity."""
 MARKER_POSE = exp6(np.array([0.03, -0.02, 0.06, 0.1, 0.2, -0.3]))
 """A marker pose in the tool frame, off the last axis."""
+
+
+def sensor_problem(model: DHModel, n_markers: int = 1, orientation: str = "log", options=None):
+    """A problem of one sensor measuring ``n_markers`` points (and an orientation)."""
+    from kalibrot_pin.problem import CalibrationProblem, SensorMeasurement
+
+    sensor = SensorMeasurement(name="sensor", n_markers=n_markers, orientation=orientation)
+    return CalibrationProblem.build(model, [sensor], options)

@@ -25,6 +25,7 @@ from kalibrot_pin.data import (
     simulate_measurements,
 )
 from kalibrot_pin.data.csv import read_measurements, write_measurements
+from kalibrot_pin.solvers import CheckOptions
 from kalibrot_pin.urdf import load_robot_chain
 
 REPO = Path(__file__).resolve().parents[1]
@@ -927,8 +928,7 @@ def test_sensor_per_file_gives_each_file_its_frame(
     chain = load_robot_chain("ur5")
     sets = [read_measurements(p, joint_names=chain.model.joint_names) for p in data]
     tests = [read_measurements(p, joint_names=chain.model.joint_names) for p in test]
-    bad = calibrate(chain.model, MeasurementSet.concatenate(sets),
-                    test=MeasurementSet.concatenate(tests), check_data=False)  # fmt: skip
+    bad = calibrate(chain.model, MeasurementSet.concatenate(sets), checks=CheckOptions(check_data=False), test=MeasurementSet.concatenate(tests))  # fmt: skip
     assert bad.test_errors.position_rms > 0.1  # metres
     res = tmp_path / "per_file.json"
     code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", *data, "--test", *test,
@@ -1109,7 +1109,7 @@ def test_nothing_identified_exits_3_writing_nothing(
     three.write_text("\n".join(ur5_csv.read_text(encoding="utf-8").splitlines()[:4]) + "\n")
     outs = ("--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json")
     for data, extra, fragment in (
-        (three, (), "None of the 24 requested robot parameters is identifiable"),
+        (three, (), "None of the 22 requested robot parameters is identifiable"),
         (ur5_csv, ("--estimate", ""), "No parameter was requested"),
     ):
         code, out, err = run(capsys, "calibrate", "--robot", "ur5", "--data", data, *outs, *extra)

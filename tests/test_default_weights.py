@@ -25,7 +25,8 @@ import pytest
 
 from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
 from kalibrot_pin.geometry import matrix_from_rpy, transform
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import SolverOptions, calibrate
 from kalibrot_pin.urdf import load_robot_chain
 
 NOISE_POSITION = 2e-4  # [m]
@@ -59,9 +60,13 @@ def simulate_and_calibrate():
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the held link-1 / link-7 parameters
             default = calibrate(chain.model, train, test=test)
-            unit = calibrate(chain.model, train, test=test, weights="unit")
+            unit = calibrate(chain.model, train, problem=ProblemOptions(weights="unit"), test=test)
             truth = calibrate(
-                true, train, test=test, measurement_frame=MOCAP, markers=[BODY], max_iter=0
+                true,
+                train,
+                problem=ProblemOptions(measurement_frame=MOCAP, markers=[BODY]),
+                options=SolverOptions(max_iter=0),
+                test=test,
             )
         runs.append((default, unit, truth))
     return runs

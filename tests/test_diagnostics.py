@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from strategies import configurations, dh_models, ur5_like
+from strategies import configurations, dh_models, sensor_problem, ur5_like
 
 from kalibrot_pin.analysis import (
     IMPROVEMENT_RATIO,
@@ -23,8 +23,8 @@ from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measuremen
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import DatasetError, DataWarning
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.problem import CalibrationProblem
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
 
 P2 = np.pi / 2
 UR5 = ur5_like(("shoulder_pan", "shoulder_lift", "elbow", "wrist_1", "wrist_2", "wrist_3"))
@@ -47,9 +47,7 @@ def _data(m=150, seed=0, orientation=True, noise=1e-4):
 
 
 def _problem(data):
-    return CalibrationProblem.create(
-        UR5, n_markers=data.n_markers, orientation="log" if data.has_orientation else "none"
-    )
+    return sensor_problem(UR5, data.n_markers, "log" if data.has_orientation else "none")
 
 
 def _replace(data, **changes):
@@ -101,10 +99,7 @@ def test_unit_slips_are_found_with_the_frame_and_markers_of_a_result(scale, what
     # `evaluate` checks new data against a calibration's fixed frame and markers
     data = _data(60, orientation=False)
     bad = _replace(data, points=data.points * scale, rotations=None)
-    prob = CalibrationProblem.create(
-        UR5, n_markers=1, orientation="none", measurement_frame=FRAME, markers=[MARKER],
-        identifiable_only=False,
-    )  # fmt: skip
+    prob = sensor_problem(UR5, 1, "none", ProblemOptions(measurement_frame=FRAME, markers=[MARKER], identifiable_only=False))  # fmt: skip
     with pytest.raises(DatasetError, match=f"{what}.*--length-unit {unit}"):
         check_data(prob, bad)
     check_data(prob, data)  # the right unit passes
@@ -121,7 +116,7 @@ def test_a_slip_with_a_prismatic_joint_scales_its_values_too():
     q_cm = data.q.copy()
     q_cm[:, prismatic] *= 0.1  # centimetres read as millimetres
     bad = MeasurementSet(q_cm, data.joint_names, data.points * 0.1)
-    prob = CalibrationProblem.create(pc.true, n_markers=1, orientation="none")
+    prob = sensor_problem(pc.true, 1, "none")
     with pytest.raises(DatasetError, match="centimetres read as millimetres.*--length-unit cm"):
         check_data(prob, bad)
 
@@ -245,11 +240,11 @@ def test_joint_limits_are_checked():
     data = _data()
     limits = np.tile([[-1.0, 1.0]], (6, 1))
     model = UR5.replace(joint_limits=limits)
-    prob = CalibrationProblem.create(model, n_markers=1)
+    prob = sensor_problem(model, 1, "log")
     diag = diagnose(prob, data)
     lim = [f for f in diag.warnings if f.check == "joint_limits"]
     assert len(lim) == 6 and "outside its limits [-1, 1]" in lim[0].message
-    ok = CalibrationProblem.create(UR5.replace(joint_limits=np.tile([[-2.1, 2.1]], (6, 1))))
+    ok = sensor_problem(UR5.replace(joint_limits=np.tile([[-2.1, 2.1]], (6, 1))), 1, "log")
     assert not [f for f in diagnose(ok, data).findings if f.check == "joint_limits"]
 
 
@@ -275,7 +270,9 @@ def test_swapped_joint_columns_are_detected_from_the_csv_header(tmp_path):
     read = read_measurements(path, joint_names=UR5.joint_names)
     with pytest.raises(DatasetError, match="'shoulder_pan' and 'wrist_1' look swapped"):
         calibrate(UR5, read)
-    res = calibrate(UR5, read, check_data=False, max_iter=3)  # the option turns checks off
+    res = calibrate(
+        UR5, read, options=SolverOptions(max_iter=3), checks=CheckOptions(check_data=False)
+    )  # the option turns checks off
     assert res.train_errors.position_rms > 0.01
 
 
@@ -283,7 +280,7 @@ def test_poor_fit_without_a_known_cause_only_warns():
     data = _data(100, orientation=False)
     far = UR5.with_vector(UR5.vector + np.random.default_rng(3).normal(scale=0.1, size=24))
     with pytest.warns(DataWarning, match="fits the data poorly"):
-        check_data(CalibrationProblem.create(far, n_markers=1, orientation="none"), data)
+        check_data(sensor_problem(far, 1, "none"), data)
 
 
 def test_registration_residuals_are_rigid_invariant_and_scale_sensitive():

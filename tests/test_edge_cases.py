@@ -17,7 +17,8 @@ from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measuremen
 from kalibrot_pin.exceptions import DatasetError, DataWarning, RankDeficientWarning
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import SolverOptions, calibrate
 
 P2 = np.pi / 2
 NOMINAL = ur5_like()
@@ -103,7 +104,7 @@ def test_position_only_data_cannot_give_the_marker_orientation():
     est = list(NOMINAL.parameter_names) + ["marker_rx", "marker_ry", "marker_rz"]
     est += ["marker1_x", "marker1_y", "marker1_z"]
     est += [f"frame_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")]
-    res, rank, dw = _record(calibrate, NOMINAL, data, estimate=est)
+    res, rank, dw = _record(calibrate, NOMINAL, data, problem=ProblemOptions(estimate=est))
     assert any("marker_rx, marker_ry, marker_rz" in m and "positions only" in m for m in dw)
     held = _held_named(res, rank)
     assert {"marker_rx", "marker_ry", "marker_rz"} <= set(held)
@@ -131,7 +132,7 @@ def test_a_far_off_start_stops_cleanly_inside_the_bounds(solver):
     rng = np.random.default_rng(6)
     data = _sim(rng.uniform(-2, 2, (100, 6)), noise_position=1e-4, rng=7)
     far = NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=[0.3, 0.6, 0.3, 0.6] * 6))
-    res, _, _ = _record(calibrate, far, data, solver=solver, max_iter=40)
+    res, _, _ = _record(calibrate, far, data, options=SolverOptions(max_iter=40), solver=solver)
     assert np.all(np.isfinite(res.x)) and np.isfinite(res.cost)
     # -6: lengths 0.3 m off the truth are moved back by more than a calibration corrects,
     # so the result is flagged as implausible (the far-off start is the nominal model)
@@ -175,7 +176,10 @@ def test_a_wrong_tip_frame_is_flagged_and_does_not_blow_up():
         TRUE.replace(tool=tool), q, measurement_frame=FRAME, orientation=True
     )
     res, _, dw = _record(
-        calibrate, NOMINAL, data, markers=None, estimate=list(NOMINAL.parameter_names)
+        calibrate,
+        NOMINAL,
+        data,
+        problem=ProblemOptions(markers=None, estimate=list(NOMINAL.parameter_names)),
     )
     assert any("wrong tip frame" in m for m in dw)
     assert np.all(np.isfinite(res.x))
@@ -201,7 +205,15 @@ def test_results_are_bitwise_deterministic(solver):
     rng = np.random.default_rng(11)
     data = _sim(rng.uniform(-2, 2, (80, 6)), orientation=True, noise_position=1e-4, rng=12)
     runs = [
-        _record(calibrate, NOMINAL, data, solver=solver, test=0.25, rng=3, loss="huber")[0]
+        _record(
+            calibrate,
+            NOMINAL,
+            data,
+            problem=ProblemOptions(loss="huber"),
+            solver=solver,
+            test=0.25,
+            rng=3,
+        )[0]
         for _ in range(2)
     ]
     a, b = runs
@@ -226,7 +238,8 @@ def test_cli_estimate_markers_asks_for_marker_rotations_only_with_orientations(o
 
     rot = np.tile(np.eye(3), (4, 1, 1)) if orientation else None
     data = MeasurementSet(np.zeros((4, 2)), model.joint_names, np.zeros((4, 2, 3)), rot)
-    names = _estimate_names(_Robot(model=model), args, data)
+    base = ProblemOptions(measurement_frame="estimate", markers="estimate")
+    names = _estimate_names(_Robot(model=model), data, base, args)
     assert [n for n in names if n.startswith("marker") and n[6] != "_"] == [
         "marker1_x", "marker1_y", "marker1_z", "marker2_x", "marker2_y", "marker2_z",
     ]  # fmt: skip

@@ -25,7 +25,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.data.csv import write_measurements
 from kalibrot_pin.geometry import exp3, inverse, pose_from_xyz_quat, transform
 from kalibrot_pin.model import forward_kinematics
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.solvers import SolverOptions, calibrate
 from kalibrot_pin.urdf import (
     available_robots,
     calibrated_urdf_text,
@@ -241,7 +241,7 @@ def test_library_and_cli_measurement_frames_predict_with_pinocchio(
     # the library
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # unidentifiable parameters are held: expected
-        res = calibrate(chain.model, data, max_iter=15)
+        res = calibrate(chain.model, data, options=SolverOptions(max_iter=15))
     assert np.abs(res.measurement_frame[:3, 3] - SENSOR[:3, 3]).max() < 1e-3
     lib_pred = predict(res.measurement_frame, T_nominal, res.markers[0][:3, 3])
     assert np.abs(lib_pred - meas).max() < tol

@@ -287,12 +287,12 @@ def test_paths_with_spaces_and_non_ascii_round_trip(tmp_path):
 def test_write_report_is_atomic_and_needs_force(tmp_path, monkeypatch):
     pytest.importorskip("matplotlib")
     from kalibrot_pin.report import write_report
-    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.solvers import SolverOptions, calibrate
 
     data = _dataset(20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(MODEL, data, max_iter=5)
+        res = calibrate(MODEL, data, options=SolverOptions(max_iter=5))
     folder = tmp_path / "rapport é"
     files = write_report(folder, res, data, scene=False)
     index = folder / "index.html"
@@ -458,7 +458,7 @@ def test_no_command_option_takes_python_float_or_int():
         (["plan", "--robot", "ur5", "--count", "10", "--pool", "2_00"], "argument --pool: invalid"),
         (["calibrate", "--prior", "0.00_2,0.002"], "--prior: expected two positive numbers"),
         (["calibrate", "--prior", "\uff10.002,0.002"], "--prior: expected two positive numbers"),
-        (["calibrate", "--distance-std", "1_0"], "argument --distance-std: invalid number"),
+        (["calibrate", "--distance-std", "1_0"], "--distance-std: expected a positive number"),
         (["calibrate", "--distance", "hole_0:hole_1=\uff10.050"], "expected A:B=DISTANCE"),
     ],
 )
@@ -675,6 +675,7 @@ def test_a_full_disk_while_writing_the_report_leaves_no_output(tmp_path, monkeyp
 _SLOW_COMMIT = """
 import os, sys, time
 from kalibrot_pin.cli import main
+from kalibrot_pin.solvers import SolverOptions
 
 def slow(*a, **k):  # the run is killed while it puts its output in place
     print("writing", flush=True)
@@ -762,12 +763,12 @@ def test_write_report_never_overwrites_the_users_own_files(tmp_path):
     pytest.importorskip("matplotlib")
     pytest.importorskip("meshcat")
     from kalibrot_pin.report import write_report
-    from kalibrot_pin.solvers import calibrate
+    from kalibrot_pin.solvers import SolverOptions, calibrate
 
     data = _dataset(20)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(MODEL, data, max_iter=5)
+        res = calibrate(MODEL, data, options=SolverOptions(max_iter=5))
     mine = tmp_path / "my plots"
     mine.mkdir()
     (mine / "convergence.png").write_bytes(b"my own figure")

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import sensor_problem
 
 from kalibrot_pin.analysis import (
     base_parameters,
@@ -17,7 +18,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import CalibrationProblem
+from kalibrot_pin.problem import ProblemOptions
 
 
 def _rank(seed: int, full_pose: bool, convention: str) -> tuple[int, int, int]:
@@ -30,8 +31,8 @@ def _rank(seed: int, full_pose: bool, convention: str) -> tuple[int, int, int]:
     q = rng.uniform(-2, 2, size=(80, n))
     R = np.stack([se3.exp3(v) for v in rng.normal(size=(80, 3))]) if full_pose else None
     data = MeasurementSet(q, model.joint_names, rng.normal(size=(80, 1, 3)), R)
-    problem = CalibrationProblem.create(
-        model, orientation="log" if full_pose else "none", measurement_frame="identity"
+    problem = sensor_problem(
+        model, 1, "log" if full_pose else "none", ProblemOptions(measurement_frame="identity")
     )
     est = problem.estimate.copy()
     est |= problem.layout.mask(roles=["sensor"])
@@ -198,7 +199,7 @@ def test_parameters_frozen_by_equal_bounds_are_not_reported_unidentifiable():
     start = arm.with_vector(arm.vector + 0.01)
     # d2 and d3 move the tip together (parallel axes 2 and 3): one of them is held; a2 is
     # frozen by its bounds (min = max, as Kalibrot's DH_param_lims allow)
-    kw = dict(
+    kw = ProblemOptions(
         estimate=["theta1", "a1", "d2", "theta2", "a2", "d3", "theta3", "a3"],
         bounds={"a2": (0.41, 0.41)},
         measurement_frame="identity",
@@ -207,7 +208,7 @@ def test_parameters_frozen_by_equal_bounds_are_not_reported_unidentifiable():
     )
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = calibrate(start, data, solver="qp", **kw)
+        res = calibrate(start, data, solver="qp", problem=kw)
     assert res.unidentifiable_names == ("d3",)
     assert res.frozen_names == ("a2",)
     assert res.model.vector[arm.parameter_names.index("a2")] == 0.41
@@ -221,5 +222,5 @@ def test_parameters_frozen_by_equal_bounds_are_not_reported_unidentifiable():
     # pinv ignores bounds: it estimates a2, which is then not frozen
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        free = calibrate(start, data, solver="pinv", **kw)
+        free = calibrate(start, data, solver="pinv", problem=kw)
     assert free.frozen_names == () and "a2" in free.estimated_names

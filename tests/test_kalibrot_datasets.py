@@ -28,7 +28,8 @@ from kalibrot_pin.data.paper import kalibrot_metric, paper_3r, paper_kuka, paper
 from kalibrot_pin.exceptions import DataWarning, RankDeficientWarning
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import forward_kinematics
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
 
 ROOT = Path(__file__).resolve().parents[1]
 # Kalibrot's files are not redistributable: without them these tests are skipped and the end
@@ -159,26 +160,26 @@ def _run(case, solver, **options):
     if orientation == "none":
         data = data.__class__(data.q, data.joint_names, data.points, None, data.rows, data.source)
     estimate = [n for n, e in zip(pc.initial.parameter_names, pc.estimate, strict=True) if e]
-    kw = dict(
-        solver=solver,
+    problem = ProblemOptions(
         estimate=estimate,
         bounds=(pc.lower, pc.upper),
         weights={c: 1.0 for c in pc.components},
         orientation=orientation,
         measurement_frame="identity",
         markers=None,
-        damping=pc.damping,
-        max_iter=300,
-        # the files' noise, 0.1 m per coordinate and 0.05 per quaternion component, is far
-        # beyond any real sensor: the caller says so, else the fit is "not a calibration" (-7)
-        max_residual=1.0,
-        max_rotation_residual=np.pi,
+        identifiable_only=options.pop("identifiable_only", True),
     )
-    kw.update(options)
+    solver_options = SolverOptions(damping=pc.damping, max_iter=300)
+    # the files' noise, 0.1 m per coordinate and 0.05 per quaternion component, is far
+    # beyond any real sensor: the caller says so, else the fit is "not a calibration" (-7)
+    checks = CheckOptions(max_residual=1.0, max_rotation_residual=np.pi)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RankDeficientWarning)
         warnings.simplefilter("ignore", DataWarning)  # the initial guesses are far off
-        res = calibrate(pc.initial, data, **kw)
+        res = calibrate(
+            pc.initial, data, solver=solver, problem=problem, options=solver_options,
+            checks=checks, **options,
+        )  # fmt: skip
     return pc, res, _metric(case, res.model, "aligned"), _metric(case, pc.initial, "aligned")
 
 

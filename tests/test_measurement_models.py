@@ -25,13 +25,16 @@ from kalibrot_pin.problem import (
     BLOCK_TYPES,
     MEASUREMENT_TYPES,
     CalibrationProblem,
+    DistanceMeasurement,
+    FixedPointMeasurement,
     PlaneBlock,
     PointBlock,
     PoseBlock,
+    ProblemOptions,
     RotationBlock,
     rigid_parameters,
 )
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.solvers import SolverOptions, calibrate
 
 
 def _contact_set(model, rng, *, fixed=True, plane=True, sensor=False):
@@ -72,7 +75,7 @@ def test_every_model_jacobian_matches_central_differences(model, seed, sensor):
     rng = np.random.default_rng(seed)
     data = _contact_set(model, rng, sensor=sensor)
     problem = CalibrationProblem.for_data(model, data)
-    obs = problem.observations(data)
+    obs = problem.observations(data, check=False)  # random, not seatings
     state = _random_state(problem, rng)
     N = problem.layout.size
     eps = 1e-6
@@ -98,7 +101,7 @@ def test_the_normal_equations_sum_every_model():
     model = ur5_like()
     data = _contact_set(model, rng, sensor=True)
     problem = CalibrationProblem.for_data(model, data)
-    obs = problem.observations(data)
+    obs = problem.observations(data, check=False)  # random, not seatings
     state = _random_state(problem, rng)
     cols = np.flatnonzero(problem.estimate)
     ne = problem.normal_equations(state, obs, cols)
@@ -167,6 +170,7 @@ def test_the_plane_tangent_is_the_derivative_of_its_retraction():
 def test_the_registries_name_every_kind():
     assert set(MEASUREMENT_TYPES) == {
         "sensor",
+        "known_point",
         "fixed_point",
         "distance",
         "plane",
@@ -225,12 +229,12 @@ def test_fixed_points_with_a_known_distance_recover_the_robot_without_noise(pand
     test = _sockets(true, ball, [0.05, -0.2, 0.05], rng, labels=("C", "D"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(nominal, data, test=test, markers="estimate")
+        res = calibrate(nominal, data, problem=ProblemOptions(markers="estimate"), test=test)
     assert res.success
     assert res.train_errors.consistency < 1e-8
     assert res.test_errors.consistency < 1e-7  # a placement it never saw
     assert abs(res.test_errors.distance_error) < 1e-7
-    nominal_err = calibrate(nominal, data, test=test, max_iter=0).test_errors
+    nominal_err = calibrate(nominal, data, options=SolverOptions(max_iter=0), test=test).test_errors
     assert nominal_err.consistency > 1e-3  # the nominal model is millimetres off
     assert set(res.problem.gauge) == {"d1", "theta1"}  # the distance fixes the scale
 
@@ -249,7 +253,9 @@ def test_fixed_points_with_noise_reach_the_noise_floor_on_held_out_placements(pa
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         res = calibrate(nominal, data, test=test)
-        floor = calibrate(true, test, max_iter=0, markers=ball).train_errors.consistency
+        floor = calibrate(
+            true, test, problem=ProblemOptions(markers=ball), options=SolverOptions(max_iter=0)
+        ).train_errors.consistency
     assert res.success
     # the true model's own consistency on the held-out sockets is the noise floor
     assert res.test_errors.consistency < 1.3 * floor, (res.test_errors.consistency, floor)
@@ -290,8 +296,8 @@ def test_plane_contacts_identify_a_stated_rank_and_predict_more_contacts():
     assert bp.rank == 21  # one plane leaves 6 directions free (docs/identifiability.md)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(nominal, data, test=more, markers="estimate")
-        before = calibrate(nominal, data, test=more, max_iter=0)
+        res = calibrate(nominal, data, problem=ProblemOptions(markers="estimate"), test=more)
+        before = calibrate(nominal, data, options=SolverOptions(max_iter=0), test=more)
     assert res.success
     assert res.train_errors.metrics["flatness"] < 1e-8
     assert res.test_errors.metrics["flatness"] < 1e-7
@@ -315,10 +321,17 @@ def test_one_set_may_mix_a_tracker_and_fixed_points():
         "fixed_point",
         "distance",
     ]
-    assert problem.gauge == {}  # the tracker fixes the world and the scale
+    # the tracker fixes the scale; its frame is estimated and the sockets are unknown: nothing
+    # fixes the robot's base pose, whose rigid parameters are held (theta1 was estimated
+    # with a 0.1 rad standard deviation before: 0.7 mrad off, the cost equal to 11 digits)
+    assert set(problem.gauge) == set(rigid_parameters(model)) == {"d1", "theta1"}
+    assert "the sensor's frame is estimated" in problem.gauge["theta1"]
+    assert "fixed points do not fix the robot's base pose" in problem.gauge["theta1"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = calibrate(model, data, weights="unit")  # noise-free: no noise level to weigh by
+        res = calibrate(
+            model, data, problem=ProblemOptions(weights="unit")
+        )  # noise-free: no noise level to weigh by
     assert res.success
     assert res.train_errors.position_rms < 1e-9
     assert res.train_errors.consistency < 1e-9
@@ -339,9 +352,12 @@ def test_contact_rows_must_be_labelled_and_labels_checked():
         MeasurementSet(
             q, ("a", "b"), pts, labels={"point": ("A",) * 3}, distances=(("A", "Z", 0.05),)
         )
-    with pytest.raises(ProblemError, match="neither a fixed point"):
-        CalibrationProblem.create(ur5_like(), n_markers=0, orientation="none", fixed_points=["A"],
-                                  distances={("A", "Q"): 0.05})  # fmt: skip
+    with pytest.raises(ProblemError, match="point:Q, which no measurement of the problem brings"):
+        CalibrationProblem.build(
+            ur5_like(),
+            [FixedPointMeasurement(name="fixed_point:A", label="A"),
+             DistanceMeasurement.between("A", "Q", 0.05)],
+        )  # fmt: skip
 
 
 def _merge(parts: list[MeasurementSet]) -> MeasurementSet:

@@ -23,6 +23,7 @@ from kalibrot_pin.model import (
     pose_jacobian,
     split_table,
 )
+from kalibrot_pin.problem import ProblemOptions
 from kalibrot_pin.solvers import calibrate
 
 
@@ -211,7 +212,11 @@ def test_pandas_measurement_set_with_zyx_columns_calibrates() -> None:
     )
     np.testing.assert_array_equal(data.points, true.points)
     np.testing.assert_array_equal(data.q, true.q)
-    res = calibrate(model, data, estimate=["frame_x", "frame_y", "frame_z"], markers=None)
+    res = calibrate(
+        model,
+        data,
+        problem=ProblemOptions(estimate=["frame_x", "frame_y", "frame_z"], markers=None),
+    )
     assert res.success and res.train_errors.position_rms < 2e-4
     np.testing.assert_allclose(res.predict(qdf[list(model.joint_names)[::-1]]), res.predict(q))
     with pytest.raises(DatasetError, match="name no point"):

@@ -6,12 +6,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from strategies import sensor_problem
 
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.geometry import adjoint, kabsch, se3
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import CalibrationProblem, robust_rho
+from kalibrot_pin.problem import ProblemOptions, robust_rho
 
 
 def _random_case(rng, orientation, convention, K=2, M=7):
@@ -28,7 +29,7 @@ def _random_case(rng, orientation, convention, K=2, M=7):
     data = MeasurementSet(
         q, model.joint_names, rng.normal(size=(M, K, 3)), R if orientation != "none" else None
     )
-    problem = CalibrationProblem.create(model, n_markers=K, orientation=orientation)
+    problem = sensor_problem(model, K, orientation)
     frame, markers, R_X = (
         se3.exp6(rng.normal(size=6)),
         rng.normal(size=(K, 3)),
@@ -106,7 +107,7 @@ def test_registration_recovers_frame_and_markers_without_noise():
     pts = fk.positions[:, None, :] + np.einsum("mij,kj->mki", fk.rotations, markers)
     pts = pts @ frame[:3, :3].T + frame[:3, 3]
     data = MeasurementSet(q, model.joint_names, pts)
-    problem = CalibrationProblem.create(model, n_markers=2, orientation="none")
+    problem = sensor_problem(model, 2, "none")
     state = problem.initial_state(problem.observations(data))
     np.testing.assert_allclose(state.frame, frame, atol=1e-8)
     np.testing.assert_allclose(state.markers, markers, atol=1e-8)
@@ -129,10 +130,12 @@ def test_robust_losses_match_their_definitions():
 
 
 def test_default_parameters_and_bounds(planar_2r):
-    p = CalibrationProblem.create(planar_2r, n_markers=1, orientation="none")
+    p = sensor_problem(planar_2r, 1, "none")
     names = p.parameter_names
     assert names[:8] == ("d1", "theta1", "a1", "alpha1", "d2", "theta2", "a2", "alpha2")
-    assert set(p.estimated_names) == set(names[:8]) | {
+    # d1, theta1 and d2 move a planar arm rigidly: the estimated frame absorbs them
+    assert p.gauge.keys() == {"d1", "theta1", "d2"}
+    assert set(p.estimated_names) == set(names[:8]) - set(p.gauge) | {
         "frame_x", "frame_y", "frame_z", "frame_rx", "frame_ry", "frame_rz",
         "marker1_x", "marker1_y", "marker1_z",
     }  # fmt: skip
@@ -141,30 +144,30 @@ def test_default_parameters_and_bounds(planar_2r):
     j = names.index("theta2")
     assert (p.lower[j], p.upper[j]) == pytest.approx((-0.3, 0.3))
     assert np.all(np.isinf(p.lower[8:]))
-    q = CalibrationProblem.create(planar_2r, weights={"x": 1, "y": 1, "rz": 1})
+    q = sensor_problem(planar_2r, 1, "log", ProblemOptions(weights={"x": 1, "y": 1, "rz": 1}))
     np.testing.assert_array_equal(q.weights, [1, 1, 0, 0, 0, 1])
 
 
 def test_invalid_problems_are_rejected_with_named_messages(planar_2r):
     with pytest.raises(ProblemError, match="unknown parameter 'a9'"):
-        CalibrationProblem.create(planar_2r, estimate=["a9"])
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(estimate=["a9"]))
     with pytest.raises(ProblemError, match="unknown component"):
-        CalibrationProblem.create(planar_2r, weights={"w": 1})
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(weights={"w": 1}))
     with pytest.raises(ProblemError, match="weights"):
-        CalibrationProblem.create(planar_2r, weights=[1, 2])
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(weights=[1, 2]))
     with pytest.raises(ProblemError, match="pose parameters"):
-        CalibrationProblem.create(planar_2r, bounds={"frame_x": (-1, 1)})
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(bounds={"frame_x": (-1, 1)}))
     with pytest.raises(ProblemError, match="a1: lower bound"):
-        CalibrationProblem.create(planar_2r, bounds={"a1": (2, 1)})
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(bounds={"a1": (2, 1)}))
     with pytest.raises(ProblemError, match="orientation form"):
-        CalibrationProblem.create(planar_2r, orientation="euler")
+        sensor_problem(planar_2r, 1, "euler")
     with pytest.raises(ProblemError, match="measurement_frame"):
-        CalibrationProblem.create(planar_2r, measurement_frame="guess")
+        sensor_problem(planar_2r, 1, "log", ProblemOptions(measurement_frame="guess"))
     data = MeasurementSet(np.zeros((3, 2)), ("q1", "q2"), np.zeros((3, 1, 3)))
     with pytest.raises(ProblemError, match="needs measured orientations"):
-        CalibrationProblem.create(planar_2r, orientation="log").observations(data)
+        sensor_problem(planar_2r, 1, "log").observations(data)
     with pytest.raises(DatasetError, match="1 points per configuration but the problem expects 2"):
-        CalibrationProblem.create(planar_2r, n_markers=2, orientation="none").observations(data)
+        sensor_problem(planar_2r, 2, "none").observations(data)
 
 
 def test_finite_difference_normal_equations_match_the_analytic_ones():
@@ -178,7 +181,7 @@ def test_finite_difference_normal_equations_match_the_analytic_ones():
     np.testing.assert_allclose(fd.g, a.g, atol=1e-6 * (np.abs(a.g).max() + 1e-30))
     assert fd.cost == a.cost
     with pytest.raises(ProblemError, match="unknown `jacobian_method`"):
-        CalibrationProblem.create(problem.model, jacobian_method="numeric")
+        sensor_problem(problem.model, 1, "log", ProblemOptions(jacobian_method="numeric"))
 
 
 def test_an_unknown_orientation_name_is_a_problem_error():

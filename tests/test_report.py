@@ -20,6 +20,7 @@ import browser  # noqa: E402
 
 from kalibrot_pin.exceptions import OutputError, ProblemError  # noqa: E402
 from kalibrot_pin.model import DHModel  # noqa: E402
+from kalibrot_pin.problem import ProblemOptions
 from kalibrot_pin.report import judge, result_dict, write_report  # noqa: E402
 from kalibrot_pin.report._numbers import significant, unit_of, with_std  # noqa: E402
 from kalibrot_pin.report._write import CAPTIONS  # noqa: E402
@@ -54,7 +55,9 @@ def calibrated():
     train, test = data.split(0.25, rng=0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # rank deficiency is expected (base/tool vs DH)
-        result = calibrate(nominal, train, test=test, solver="qp", weights="unit")
+        result = calibrate(
+            nominal, train, problem=ProblemOptions(weights="unit"), test=test, solver="qp"
+        )
     truth = dict(zip(nominal.parameter_names, true.vector, strict=True))
     return nominal, result, train, test, truth
 
@@ -261,7 +264,8 @@ def test_report_files_and_tables(calibrated, report):
     # the parameter table: no row that is structurally zero, held rows grey
     params = _cells(text, "parameters")
     structural = [p for p in result.parameters if not p.estimated and p.final == p.initial
-                  and p.name not in result.problem.estimated_names]  # fmt: skip
+                  and p.name not in result.problem.estimated_names
+                  and p.name not in result.problem.gauge]  # fmt: skip
     assert len(params) - 1 == len(result.parameters) - len(structural)
     shown = {r[0] for r in params[1:]}
     assert not shown & {p.name for p in structural}
@@ -358,8 +362,11 @@ def test_first_screen_of_a_urdf_calibration(ur5_urdf):
     assert marker[0] == pytest.approx(result.markers[0][2, 3] * 1e3, abs=1e-3)
     # what was held and why, in words, from the base-parameter expressions
     held = re.search(r'<ul class="held">(.*?)</ul>', text, re.S).group(1)
-    assert "<code>d1</code>" in held and "<code>frame_z + d1</code>" in held
-    assert "the same effect as a change of the measurement frame" in held
+    # d1 and theta1 move the robot rigidly: the estimated frame absorbs them (the gauge)
+    assert "<code>d1</code>" in held and "<code>theta1</code>" in held
+    assert "the sensor's frame is estimated: it absorbs any rigid move" in held.replace(
+        "&#x27;", "'"
+    )
     # no structurally zero rows: base and tool are named once, below the table
     names = {r[0] for r in _cells(text, "parameters")[1:]}
     assert not {n for n in names if n.startswith(("base_", "tool_"))}
@@ -430,7 +437,7 @@ def test_fixed_point_report(tmp_path):
     header = _cells(text, "errors")[0]
     assert "fixed-point consistency [mm]" in header and "distance error [mm]" in header
     assert "configuration_errors" in files.figures
-    assert "held by the set-up: nothing measured in a sensor frame" in text
+    assert "held by the set-up: fixed points do not fix the robot&#x27;s base pose" in text
     assert not [r for r in _cells(text, "urdf-changes")[1:] if r[0].startswith("point")]
 
 

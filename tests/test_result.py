@@ -11,8 +11,9 @@ from kalibrot_pin.data import simulate_measurements
 from kalibrot_pin.exceptions import RankDeficientWarning
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel
+from kalibrot_pin.problem import ProblemOptions
 from kalibrot_pin.results import RESULT_FORMAT
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.solvers import CheckOptions, calibrate
 
 NOMINAL = DHModel([[0.3, 0, 0.1, np.pi / 2], [0, 0.2, 0.5, 0], [0.1, 0, 0.3, -np.pi / 2]], "rrr")
 FRAME = se3.exp6(np.array([0.5, 0.2, -0.1, 0.0, 0.1, 0.4]))
@@ -82,21 +83,22 @@ def test_a_qp_stopped_by_a_default_bound_says_so():
     nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.5, 0]], "rr")
     q = np.random.default_rng(0).uniform(-2, 2, (40, 2))
     data = MeasurementSet(q, true.joint_names, forward_kinematics(true, q).positions)
-    opts = dict(
-        solver="qp", estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity",
-        markers=None, weights=[1, 1, 0], check_data=False,
+    base = ProblemOptions(
+        estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity", markers=None,
+        weights=[1, 1, 0],
     )  # fmt: skip
-    partial = calibrate(nominal, data, bounds={"theta1": (-1.0, 1.0)}, **opts)
+    opts = dict(solver="qp", checks=CheckOptions(check_data=False))
+    partial = calibrate(nominal, data, problem=base.replace(bounds={"theta1": (-1.0, 1.0)}), **opts)
     assert partial.at_default_bounds == ("a1",)
     assert partial.model.params[0, 2] == 1.1  # stopped at nominal + 0.1 m
     assert "a1 ended on a default bound (nominal +- 0.1 m" in partial.message
     # the data want a1 0.15 m off its nominal: not a calibration of that nominal (issue 12)
     assert partial.status == -6 and not partial.success and "a1 moved by 0.1 m" in partial.message
     assert json.loads(json.dumps(partial.to_dict()))["at_default_bounds"] == ["a1"]
-    explicit = calibrate(nominal, data, bounds={"a1": (0.9, 1.1)}, **opts)
+    explicit = calibrate(nominal, data, problem=base.replace(bounds={"a1": (0.9, 1.1)}), **opts)
     assert explicit.at_default_bounds == () and "default bound" not in explicit.message
     assert explicit.active_mask[explicit.parameter_names.index("a1")] == 1  # on its own bound
-    free = calibrate(nominal, data, bounds={"a1": (0.5, 1.5)}, **opts)
+    free = calibrate(nominal, data, problem=base.replace(bounds={"a1": (0.5, 1.5)}), **opts)
     assert free.at_default_bounds == () and abs(free.model.params[0, 2] - 1.15) < 1e-9
-    pinv = calibrate(nominal, data, **{**opts, "solver": "pinv"})
+    pinv = calibrate(nominal, data, problem=base, **{**opts, "solver": "pinv"})
     assert pinv.at_default_bounds == ()  # bounds are not enforced

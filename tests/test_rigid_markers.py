@@ -24,7 +24,7 @@ from kalibrot_pin.analysis import (
 from kalibrot_pin.cli import main
 from kalibrot_pin.data import MeasurementSet, simulate_measurements
 from kalibrot_pin.exceptions import DatasetError
-from kalibrot_pin.problem import CalibrationProblem
+from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
 from kalibrot_pin.solvers import calibrate
 
 HERE = Path(__file__).resolve().parent
@@ -56,7 +56,7 @@ def test_swapped_labels_are_an_error_naming_markers_and_rows() -> None:
     msg = found[0].message
     assert f"markers 1 and 2 look swapped in 8 of 21 rows (rows {lines})" in msg
     assert "--exclude-rows " + ",".join(str(i + 2) for i in SWAPPED) in msg
-    problem = CalibrationProblem.for_data(ur5_like(), data, orientation="none")
+    problem = CalibrationProblem.for_data(ur5_like(), data, ProblemOptions(orientation="none"))
     assert "marker_labels" in {f.check for f in diagnose(problem, data).errors}
     with pytest.raises(DatasetError, match="hand.csv: markers 1 and 2 look swapped"):
         check_data(problem, data)

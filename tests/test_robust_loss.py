@@ -10,7 +10,8 @@ from strategies import configurations, ur5_like
 
 from kalibrot_pin.data import MeasurementSet, perturb_model, simulate_measurements
 from kalibrot_pin.geometry import transform
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import CheckOptions, calibrate
 
 NOISE = 1e-4
 FRAME = transform(None, np.array([2.0, 0.0, 0.3]))
@@ -34,7 +35,13 @@ def campaign():
 def _fit(nominal, data, test, loss):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return calibrate(nominal, data, test=test, loss=loss, check_data=False)
+        return calibrate(
+            nominal,
+            data,
+            problem=ProblemOptions(loss=loss),
+            checks=CheckOptions(check_data=False),
+            test=test,
+        )
 
 
 @pytest.mark.parametrize("loss", ["huber", "soft_l1"])

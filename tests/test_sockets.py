@@ -20,7 +20,7 @@ from kalibrot_pin.cli import main
 from kalibrot_pin.data import MeasurementSet, parse_distance, read_sockets, with_distances
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import DatasetError
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
 from kalibrot_pin.urdf import dh_from_urdf
 
 URDF = MUKCA / "panda.urdf"
@@ -151,7 +151,10 @@ def _held_out(result, robot: str, train: str) -> tuple[float, float, float]:
             warnings.simplefilter("ignore")
             nom.append(
                 calibrate(
-                    result.problem.model, data, max_iter=0, check_data=False
+                    result.problem.model,
+                    data,
+                    options=SolverOptions(max_iter=0),
+                    checks=CheckOptions(check_data=False),
                 ).train_errors.consistency
             )
     return float(np.mean(cons)), float(np.mean(dist)), float(np.mean(nom))

@@ -14,7 +14,14 @@ from kalibrot_pin.data import MeasurementSet, simulate_measurements
 from kalibrot_pin.data.paper import paper_3r, paper_stanford
 from kalibrot_pin.exceptions import ProblemError, RankDeficientWarning, SolverNotFound
 from kalibrot_pin.model import DHModel, forward_kinematics
-from kalibrot_pin.solvers import available_solvers, calibrate, get_solver
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import (
+    CheckOptions,
+    SolverOptions,
+    available_solvers,
+    calibrate,
+    get_solver,
+)
 
 NOMINAL = arm6(name="arm6")
 FRAME = SENSOR_FRAME
@@ -54,17 +61,26 @@ def test_registry_and_unknown_solver():
 def test_noise_free_recovery_with_unknown_frame_and_marker(solver):
     # first find which parameters the data cannot identify, then make a truth that differs
     # from the nominal model only in identifiable ones: they must be recovered exactly
-    probe = _quiet(calibrate, NOMINAL, _data(_truth(), 60, 1), solver=solver, max_iter=50)
-    held = set(probe.unidentifiable_names)
+    probe = _quiet(
+        calibrate,
+        NOMINAL,
+        _data(_truth(), 60, 1),
+        options=SolverOptions(max_iter=50),
+        solver=solver,
+    )
+    held = set(probe.unidentifiable_names) | set(probe.problem.gauge)
+    assert set(probe.problem.gauge) == {"d1", "theta1"}  # the estimated frame absorbs them
     assert len(held) == 24 + 12 - (4 * 6 + 6)  # 4R + 6 identifiable with full-pose data
     x = NOMINAL.vector.copy()
     perturb = _truth().vector - NOMINAL.vector
     keep = np.array([n not in held for n in NOMINAL.parameter_names])
     true = NOMINAL.with_vector(x + perturb * keep)
     train, test = _data(true, 60, 2), _data(true, 30, 3)
-    res = _quiet(calibrate, NOMINAL, train, solver=solver, test=test, max_iter=50)
+    res = _quiet(
+        calibrate, NOMINAL, train, options=SolverOptions(max_iter=50), solver=solver, test=test
+    )
     assert res.success, res.message
-    assert set(res.unidentifiable_names) == held
+    assert set(res.unidentifiable_names) | set(res.problem.gauge) == held
     np.testing.assert_allclose(res.model.vector, true.vector, atol=1e-9)
     np.testing.assert_allclose(res.measurement_frame, FRAME, atol=1e-9)
     np.testing.assert_allclose(res.markers[0], MARKER, atol=1e-9)
@@ -86,7 +102,13 @@ def test_noisy_test_error_is_at_the_noise_floor(solver):
     initial_rms = np.sqrt(
         np.mean(
             np.sum(
-                (_quiet(calibrate, NOMINAL, test, max_iter=0).predict(test) - test.points) ** 2,
+                (
+                    _quiet(calibrate, NOMINAL, test, options=SolverOptions(max_iter=0)).predict(
+                        test
+                    )
+                    - test.points
+                )
+                ** 2,
                 axis=2,
             )
         )
@@ -104,10 +126,7 @@ def test_qp_never_leaves_its_bounds(seed, width):
     data = simulate_measurements(true, q, orientation=True)
     x0 = nominal.vector
     lo, hi = x0 - width, x0 + width * rng.uniform(0.2, 1.0, size=12)
-    res = _quiet(
-        calibrate, nominal, data, solver="qp", bounds=(lo, hi), measurement_frame="identity",
-        markers=None, max_iter=15,
-    )  # fmt: skip
+    res = _quiet(calibrate, nominal, data, problem=ProblemOptions(bounds=(lo, hi), measurement_frame="identity", markers=None), options=SolverOptions(max_iter=15), solver="qp")  # fmt: skip
     x = res.model.vector
     assert np.all(x >= lo) and np.all(x <= hi)
     assert np.all(np.isfinite(res.x))
@@ -119,8 +138,8 @@ def test_qp_agrees_with_pinv_without_active_bounds():
     true = _truth(7)
     data = _data(true, 80, 8, noise=1e-4)
     wide = (NOMINAL.vector - 1.0, NOMINAL.vector + 1.0)
-    a = _quiet(calibrate, NOMINAL, data, solver="pinv", bounds=wide)
-    b = _quiet(calibrate, NOMINAL, data, solver="qp", bounds=wide)
+    a = _quiet(calibrate, NOMINAL, data, problem=ProblemOptions(bounds=wide), solver="pinv")
+    b = _quiet(calibrate, NOMINAL, data, problem=ProblemOptions(bounds=wide), solver="qp")
     assert not np.any(b.active_mask)
     np.testing.assert_allclose(a.x, b.x, atol=1e-8)
     assert a.nit == b.nit
@@ -138,7 +157,13 @@ def test_masked_parameters_do_not_move(solver):
         "alpha5",
         *[f"frame_{c}" for c in ("x", "y", "z", "rx", "ry", "rz")],
     ]
-    res = _quiet(calibrate, NOMINAL, data, solver=solver, estimate=est, markers=MARKER)
+    res = _quiet(
+        calibrate,
+        NOMINAL,
+        data,
+        problem=ProblemOptions(estimate=est, markers=MARKER),
+        solver=solver,
+    )
     for p in res.parameters:
         if p.name not in est:
             assert p.final == p.initial, p.name
@@ -161,7 +186,7 @@ def test_shuffling_rows_changes_nothing(solver):
 
 def test_stopping_reasons_are_results_not_exceptions():
     data = _data(_truth(14), 40, 15, noise=1e-3)
-    res = _quiet(calibrate, NOMINAL, data, max_iter=1)
+    res = _quiet(calibrate, NOMINAL, data, options=SolverOptions(max_iter=1))
     assert (res.status, res.success, res.nit) == (0, False, 1)
     assert "maximum number of iterations" in res.message
     seen = []
@@ -171,13 +196,13 @@ def test_stopping_reasons_are_results_not_exceptions():
         if info.nit == 2:
             raise StopIteration
 
-    res = _quiet(calibrate, NOMINAL, data, callback=cb)
+    res = _quiet(calibrate, NOMINAL, data, options=SolverOptions(callback=cb))
     assert (res.status, res.success, res.nit, seen) == (-2, False, 2, [1, 2])
     assert "callback" in res.message
     with pytest.raises(ProblemError, match="max_iter"):
-        calibrate(NOMINAL, data, max_iter=-1)
+        calibrate(NOMINAL, data, options=SolverOptions(max_iter=-1))
     with pytest.raises(ProblemError, match="damping"):
-        calibrate(NOMINAL, data, damping=0.0)
+        calibrate(NOMINAL, data, options=SolverOptions(damping=0.0))
 
 
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
@@ -190,7 +215,9 @@ def test_far_off_start_and_metre_outliers_stay_sane(solver):
     pts[bad] += rng.normal(scale=2.0, size=(6, 1, 3))
     dirty = MeasurementSet(data.q, data.joint_names, pts, data.rotations)
     far = NOMINAL.with_vector(NOMINAL.vector + rng.normal(scale=0.08, size=24))
-    res = _quiet(calibrate, far, dirty, solver=solver, loss="huber", loss_scale=0.01)
+    res = _quiet(
+        calibrate, far, dirty, problem=ProblemOptions(loss="huber", loss_scale=0.01), solver=solver
+    )
     assert np.all(np.isfinite(res.x))
     assert np.abs(res.model.params[:, [0, 2]]).max() < 2.0
     assert res.status in (0, 1, 2, 3, 5)
@@ -214,8 +241,10 @@ def test_robust_loss_beats_linear_on_outliers():
     pts[bad] += rng.normal(scale=0.5, size=(8, 1, 3))
     dirty = MeasurementSet(data.q, data.joint_names, pts, data.rotations)
     lin = _quiet(calibrate, NOMINAL, dirty, test=test)
-    hub = _quiet(calibrate, NOMINAL, dirty, test=test, loss="huber", loss_scale=0.002)
-    soft = _quiet(calibrate, NOMINAL, dirty, test=test, loss="soft_l1")
+    hub = _quiet(
+        calibrate, NOMINAL, dirty, problem=ProblemOptions(loss="huber", loss_scale=0.002), test=test
+    )
+    soft = _quiet(calibrate, NOMINAL, dirty, problem=ProblemOptions(loss="soft_l1"), test=test)
     assert hub.test_errors.position_rms < 0.2 * lin.test_errors.position_rms
     assert soft.test_errors.position_rms < 0.2 * lin.test_errors.position_rms
     assert hub.test_errors.position_rms < 1e-3
@@ -241,7 +270,8 @@ def test_a_joint_that_never_moves_is_reported():
     res, msg = _warned_names(calibrate, NOMINAL, data)
     assert res.rank == 26
     held = res.unidentifiable_names
-    assert len(held) == 36 - 26 and all(n in msg for n in held)
+    assert set(res.problem.gauge) == {"d1", "theta1"}  # held by the set-up, not requested
+    assert len(held) == 36 - 2 - 26 and all(n in msg for n in held)
     assert res.success
     np.testing.assert_allclose(res.predict(data), data.points, atol=1e-9)
 
@@ -252,7 +282,9 @@ def test_identical_configurations_and_too_few_configurations():
     data = simulate_measurements(
         true, q, measurement_frame=FRAME, markers=[MARKER], orientation=True
     )
-    res, msg = _warned_names(calibrate, NOMINAL, data, measurement_frame=FRAME, markers=[MARKER])
+    res, msg = _warned_names(
+        calibrate, NOMINAL, data, problem=ProblemOptions(measurement_frame=FRAME, markers=[MARKER])
+    )
     assert res.rank <= 6 and res.success
     np.testing.assert_allclose(res.predict(data), data.points, atol=1e-9)
     few = _data(true, 3, 26)  # 3 configurations x 6 rows = 18 < 24 + 12 parameters
@@ -273,10 +305,7 @@ def test_position_only_data_cannot_give_a_marker_orientation():
         "marker_ry",
         "marker_rz",
     ]
-    res, msg = _warned_names(
-        calibrate, NOMINAL.with_vector(np.r_[true.vector[:4], NOMINAL.vector[4:8], true.vector[8:]]),
-        data, estimate=est, measurement_frame=FRAME,
-    )  # fmt: skip
+    res, msg = _warned_names(calibrate, NOMINAL.with_vector(np.r_[true.vector[:4], NOMINAL.vector[4:8], true.vector[8:]]), data, problem=ProblemOptions(estimate=est, measurement_frame=FRAME))  # fmt: skip
     for name in ("marker_rx", "marker_ry", "marker_rz"):
         assert name in msg
         assert not res.parameter(name).estimated
@@ -298,12 +327,7 @@ def _paper_run(make, solver):
     est = [n for n, e in zip(pc.initial.parameter_names, pc.estimate, strict=True) if e]
     # the paper's noise, 0.1 m per coordinate (0.17 m RMS), is far beyond any real sensor:
     # the caller says so (max_residual), else the result is "not a calibration" (status -7)
-    res = _quiet(
-        calibrate, pc.initial, data, solver=solver, estimate=est, bounds=(pc.lower, pc.upper),
-        weights={c: 1.0 for c in pc.components}, orientation="quaternion",
-        measurement_frame="identity", markers=None, damping=pc.damping, max_iter=300,
-        max_residual=1.0, max_rotation_residual=np.pi,
-    )  # fmt: skip
+    res = _quiet(calibrate, pc.initial, data, problem=ProblemOptions(estimate=est, bounds=(pc.lower, pc.upper), weights={c: 1.0 for c in pc.components}, orientation="quaternion", measurement_frame="identity", markers=None), options=SolverOptions(damping=pc.damping, max_iter=300), checks=CheckOptions(max_residual=1.0, max_rotation_residual=np.pi), solver=solver)  # fmt: skip
     return pc, data, res
 
 
@@ -352,14 +376,8 @@ def test_stanford_keeps_its_identifiable_subset(solver, frame):
         pc.true, pc.configurations(), orientation=True, noise_position=1e-2,
         noise_orientation=5e-3, rng=0,
     )  # fmt: skip
-    first = _quiet(
-        calibrate, pc.initial, data, solver=solver, measurement_frame=frame, markers=None,
-        bounds=(pc.lower, pc.upper), max_iter=0,
-    )  # fmt: skip
-    res = _quiet(
-        calibrate, pc.initial, data, solver=solver, measurement_frame=frame, markers=None,
-        bounds=(pc.lower, pc.upper),
-    )  # fmt: skip
+    first = _quiet(calibrate, pc.initial, data, problem=ProblemOptions(measurement_frame=frame, markers=None, bounds=(pc.lower, pc.upper)), options=SolverOptions(max_iter=0), solver=solver)  # fmt: skip
+    res = _quiet(calibrate, pc.initial, data, problem=ProblemOptions(measurement_frame=frame, markers=None, bounds=(pc.lower, pc.upper)), solver=solver)  # fmt: skip
     expected = 21 if frame == "identity" else 25  # the frame absorbs d1 and theta1
     assert first.rank == res.rank == expected
     assert {h.rank for h in res.history} == {expected}
@@ -381,10 +399,13 @@ def test_a_robust_rank_increase_is_taken():
     # a2 = 0 for a true 0.5 m is a deliberately far-off start: the explicit bounds say that
     # the caller finds a2 anywhere in [-1, 1] plausible (else status -6, implausible change)
     opts = dict(
-        estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity", markers=None,
-        weights=[1, 1, 0], check_data=False, bounds={"a2": (-1.0, 1.0)},
+        problem=ProblemOptions(
+            estimate=["theta1", "a1", "theta2", "a2"], measurement_frame="identity",
+            markers=None, weights=[1, 1, 0], bounds={"a2": (-1.0, 1.0)},
+        ),
+        checks=CheckOptions(check_data=False),
     )  # fmt: skip
-    first = _quiet(calibrate, nominal, data, max_iter=0, **opts)
+    first = _quiet(calibrate, nominal, data, options=SolverOptions(max_iter=0), **opts)
     assert first.rank == 3 and first.unidentifiable_names == ("theta2",)
     with warnings.catch_warnings():
         warnings.simplefilter("error", RankDeficientWarning)
@@ -401,12 +422,15 @@ def test_rank_warning_points_at_the_callers_line(entry):
     nominal = DHModel([[0, 0, 1.0, 0], [0, 0, 0.0, 0]], "rr")  # theta2 has no effect
     q = np.random.default_rng(0).uniform(-2, 2, (20, 2))
     data = MeasurementSet(q, nominal.joint_names, forward_kinematics(nominal, q).positions)
-    opts = dict(estimate=["theta1", "a1", "theta2"], measurement_frame="identity", markers=None)
-    problem = CalibrationProblem.create(nominal, orientation="none", weights=[1, 1, 0], **opts)
+    opts = ProblemOptions(
+        estimate=["theta1", "a1", "theta2"], measurement_frame="identity", markers=None,
+        weights=[1, 1, 0], orientation="none",
+    )  # fmt: skip
+    problem = CalibrationProblem.for_data(nominal, data, opts)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         if entry == "calibrate":
-            calibrate(nominal, data, weights=[1, 1, 0], check_data=False, **opts)
+            calibrate(nominal, data, problem=opts, checks=CheckOptions(check_data=False))
         elif entry == "solvers.solve":
             solve(problem, data)
         else:
@@ -437,7 +461,7 @@ def test_a_marker_on_the_last_axis_of_a_modified_dh_ur5_converges():
     )  # fmt: skip
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = calibrate(nominal, train, test=test, check_data=False)
+        res = calibrate(nominal, train, checks=CheckOptions(check_data=False), test=test)
     assert res.success and res.nit <= 15, (res.status, res.nit)
     assert res.test_errors.position_rms < 1.05 * 5e-5 * np.sqrt(3)  # at the noise floor
     assert res.rank == 25 and res.observability.o2 < 100
@@ -500,7 +524,7 @@ def test_noise_directions_of_a_narrow_valley_are_held_before_the_solver_creeps(s
     test = _arm_session(true, 400, np.random.default_rng(1000 + seed), 0.0)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
-        res = calibrate(nominal, train, test=test, check_data=False)
+        res = calibrate(nominal, train, checks=CheckOptions(check_data=False), test=test)
     assert res.success and res.nit < 30, (res.status, res.nit)  # before: 30, 51
     assert max(h.cost for h in res.history) <= res.initial_cost  # LM never climbs
     msg = [str(w.message) for w in caught if issubclass(w.category, RankDeficientWarning)]
@@ -538,12 +562,14 @@ def test_all_parameters_with_columns_that_move_nothing(solver):
     rng = np.random.default_rng(8)
     q = rng.uniform(-2.5, 2.5, size=(300, 6))
     data = simulate_measurements(true, q, orientation=False, noise_position=1e-4, rng=rng)
-    kw = dict(
-        solver=solver, measurement_frame="identity", markers=None, orientation="none",
+    kw = ProblemOptions(
+        measurement_frame="identity", markers=None, orientation="none",
         estimate=["a2", "d4", "a3", "d6", "theta6", "alpha6"],
     )  # fmt: skip
-    sub = _quiet(calibrate, NOMINAL, data, **kw)
-    full = _quiet(calibrate, NOMINAL, data, identifiable_only=False, **kw)
+    sub = _quiet(calibrate, NOMINAL, data, solver=solver, problem=kw)
+    full = _quiet(
+        calibrate, NOMINAL, data, solver=solver, problem=kw.replace(identifiable_only=False)
+    )
     assert sub.success and full.success, (sub.message, full.message)
     names = NOMINAL.parameter_names
     assert set(sub.unidentifiable_names) == {"theta6", "alpha6"}
@@ -576,7 +602,13 @@ def _points(model, M, seed, noise=1e-4):
 def test_a_unit_slip_fitted_with_the_checks_off_is_never_a_success(solver, scale):
     # centimetres read as millimetres used to give "success" and links shrunk tenfold
     data = _points(_truth(7), 120, 8)
-    res = _quiet(calibrate, NOMINAL, _scaled(data, scale), solver=solver, check_data=False)
+    res = _quiet(
+        calibrate,
+        NOMINAL,
+        _scaled(data, scale),
+        checks=CheckOptions(check_data=False),
+        solver=solver,
+    )
     assert not res.success and res.status in (-4, -6, -7), res.message
     if solver == "pinv" and res.status == -6:  # the lengths scaled by the slip: unit named
         unit = {1e1: "mm", 1e2: "cm", 1e3: "mm", 1e-1: "cm", 1e-2: "m", 1e-3: "m"}[scale]
@@ -587,7 +619,9 @@ def test_lengths_scaled_together_are_implausible_even_when_each_move_is_small():
     # a robot 8 % larger than the nominal (another model of the family, or a sensor with a
     # scale error): every length moves by less than the 0.1 m limit, together by 1.08
     true = NOMINAL.with_vector(NOMINAL.vector * np.where(_lengths(NOMINAL), 1.08, 1.0))
-    res = _quiet(calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), check_data=False)
+    res = _quiet(
+        calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), checks=CheckOptions(check_data=False)
+    )
     moved = np.abs(res.model.vector - NOMINAL.vector)[_lengths(NOMINAL)]
     assert moved.max() < 0.1
     assert res.status == -6 and not res.success
@@ -596,7 +630,9 @@ def test_lengths_scaled_together_are_implausible_even_when_each_move_is_small():
     # the same change is accepted when the caller's bounds allow it
     bounds = {n: (-2.0, 2.0) for n, is_len in zip(NOMINAL.parameter_names, _lengths(NOMINAL),
                                                   strict=True) if is_len}  # fmt: skip
-    ok = _quiet(calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), bounds=bounds)
+    ok = _quiet(
+        calibrate, NOMINAL, _data(true, 150, 9, noise=1e-4), problem=ProblemOptions(bounds=bounds)
+    )
     assert ok.success, ok.message
 
 
@@ -608,7 +644,9 @@ def test_a_length_moved_beyond_the_default_bound_is_implausible():
     params = NOMINAL.params.copy()
     params[1, 2] += 0.15  # a2: 0.45 -> 0.60 m, a different robot
     true = NOMINAL.replace(params=params)
-    res = _quiet(calibrate, NOMINAL, _data(true, 150, 10, noise=1e-4), check_data=False)
+    res = _quiet(
+        calibrate, NOMINAL, _data(true, 150, 10, noise=1e-4), checks=CheckOptions(check_data=False)
+    )
     assert res.status == -6 and not res.success
     assert "a2 moved by 0.15 m (0.45 -> 0.6 m; limit 0.1 m" in res.message
 
@@ -616,7 +654,7 @@ def test_a_length_moved_beyond_the_default_bound_is_implausible():
 @pytest.mark.parametrize(
     ("m", "options", "fragment"),
     [
-        (3, {}, "None of the 24 requested robot parameters is identifiable"),
+        (3, {}, "None of the 22 requested robot parameters is identifiable"),
         (40, {"estimate": []}, "No parameter was requested"),
         (4, {"identifiable_only": False}, "4 configurations x 3 residual rows = 12 equations"),
     ],
@@ -625,7 +663,10 @@ def test_a_fit_that_identifies_nothing_is_status_minus_5(m, options, fragment):
     # three configurations (9 equations for 33 parameters) used to be a "success" whose
     # calibrated model is the nominal one plus a fitted frame and marker
     data = _points(_truth(11), m, 12)
-    res = _quiet(calibrate, NOMINAL, data, check_data=False, **options)
+    res = _quiet(
+        calibrate, NOMINAL, data, problem=ProblemOptions(**options),
+        checks=CheckOptions(check_data=False),
+    )  # fmt: skip
     assert res.status == -5 and not res.success
     assert res.message.startswith("Nothing identified") and fragment in res.message
 
@@ -635,7 +676,7 @@ def test_registration_alone_is_a_calibration_of_the_frame():
     data = _data(_truth(13), 30, 14, noise=1e-4)
     names = [f"frame_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")]
     names += ["marker1_x", "marker1_y", "marker1_z", "marker_rx", "marker_ry", "marker_rz"]
-    res = _quiet(calibrate, NOMINAL, data, estimate=names)
+    res = _quiet(calibrate, NOMINAL, data, problem=ProblemOptions(estimate=names))
     assert res.success and res.status > 0, res.message
 
 
@@ -646,14 +687,19 @@ def test_a_residual_beyond_sensor_noise_is_not_a_success():
     tool[:3, 3] = [0.0, 0.2, 0.25]
     data = _points(_truth(15).replace(tool=tool), 100, 16)
     est = [*NOMINAL.joint_offset_names, *(f"frame_{a}" for a in ("x", "y", "z", "rx", "ry", "rz"))]
-    res = _quiet(calibrate, NOMINAL, data, markers=None, check_data=False, estimate=est)
+    res = _quiet(
+        calibrate,
+        NOMINAL,
+        data,
+        problem=ProblemOptions(markers=None, estimate=est),
+        checks=CheckOptions(check_data=False),
+    )
     rms = res.train_errors.position_rms
     assert rms > 0.02
     assert res.status == -7 and not res.success
     assert f"training position RMS {rms * 1e3:.4g} mm > 20 mm" in res.message
     assert "Check the tip frame (--tip)" in res.message
-    off = _quiet(calibrate, NOMINAL, data, markers=None, check_data=False, estimate=est,
-                 max_residual=np.inf)  # fmt: skip
+    off = _quiet(calibrate, NOMINAL, data, problem=ProblemOptions(markers=None, estimate=est), checks=CheckOptions(check_data=False, max_residual=np.inf))  # fmt: skip
     assert off.success and off.x.tobytes() == res.x.tobytes()
 
 
@@ -664,10 +710,15 @@ def test_orientations_beyond_sensor_noise_are_not_a_success():
 
     noisy = MeasurementSet(data.q, data.joint_names, data.points,
                            data.rotations @ exp3(rng.normal(scale=0.1, size=(120, 3))))  # fmt: skip
-    res = _quiet(calibrate, NOMINAL, noisy, check_data=False)
+    res = _quiet(calibrate, NOMINAL, noisy, checks=CheckOptions(check_data=False))
     assert res.status == -7 and "training rotation RMS" in res.message
     assert "> 5 deg" in res.message
-    ok = _quiet(calibrate, NOMINAL, noisy, check_data=False, max_rotation_residual=np.pi)
+    ok = _quiet(
+        calibrate,
+        NOMINAL,
+        noisy,
+        checks=CheckOptions(check_data=False, max_rotation_residual=np.pi),
+    )
     assert ok.success, ok.message
 
 
@@ -676,7 +727,13 @@ def test_gross_outliers_are_left_out_of_the_residual_verdict():
     pts = data.points.copy()
     pts[[3, 50, 90]] += 2.0  # three points 3.5 m off: reported as outliers, not the fit
     dirty = MeasurementSet(data.q, data.joint_names, pts, rows=data.rows)
-    res = _quiet(calibrate, NOMINAL, dirty, loss="huber", check_data=False)
+    res = _quiet(
+        calibrate,
+        NOMINAL,
+        dirty,
+        problem=ProblemOptions(loss="huber"),
+        checks=CheckOptions(check_data=False),
+    )
     assert res.train_errors.position_rms > 0.1  # the plain RMS counts the outliers
     assert res.success, res.message
     assert {o.index for o in res.outliers} >= {3, 50, 90}
@@ -686,7 +743,7 @@ def test_gross_outliers_are_left_out_of_the_residual_verdict():
 def test_max_residual_must_be_positive(value):
     data = _data(_truth(), 10, 0)
     with pytest.raises(ProblemError, match="`max_residual` must be a number > 0"):
-        calibrate(NOMINAL, data, max_residual=value)
+        calibrate(NOMINAL, data, checks=CheckOptions(max_residual=value))
 
 
 def test_verbose_output_is_logged_not_printed(capsys, caplog):
@@ -703,7 +760,7 @@ def test_verbose_output_is_logged_not_printed(capsys, caplog):
     data = simulate_measurements(model, q, noise_position=5e-5, rng=rng)
     with caplog.at_level(logging.INFO, logger=PROGRESS_LOGGER), warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        calibrate(model, data, verbose=2)
+        calibrate(model, data, options=SolverOptions(verbose=2))
     assert capsys.readouterr().out == ""
     lines = [r.getMessage() for r in caplog.records if r.name == PROGRESS_LOGGER]
     assert lines[0].split() == ["iter", "cost", "trial", "cost", "lambda", "|step|", "ok"]

@@ -17,7 +17,7 @@ from strategies import configurations, ur5_like
 
 from kalibrot_pin.data import perturb_model, simulate_measurements
 from kalibrot_pin.geometry import matrix_from_rpy, transform
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.solvers import CheckOptions, calibrate
 
 DRAWS = 48
 NOISE = 1e-4  # m
@@ -39,7 +39,7 @@ def monte_carlo():
                 true, q, measurement_frame=frame, markers=[marker], noise_position=NOISE,
                 rng=1000 + draw,
             )  # fmt: skip
-            res = calibrate(nominal, data, check_data=False)
+            res = calibrate(nominal, data, checks=CheckOptions(check_data=False))
             est = [p.estimated for p in res.parameters]
             if names is None:
                 names = [p.name for p, e in zip(res.parameters, est, strict=True) if e]

@@ -23,6 +23,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import URDFError
 from kalibrot_pin.geometry import exp3, transform
+from kalibrot_pin.model import KinematicTree
 from kalibrot_pin.problem import CalibrationProblem
 from kalibrot_pin.urdf import (
     calibrated_urdf_text,
@@ -111,7 +112,7 @@ def test_both_hands_jacobians_are_exact_against_central_differences(talos):
         rng.uniform(-0.5, 0.5, (10, len(joints))), joints, rng.normal(size=(10, 2, 3))
     )
     pb = CalibrationProblem.for_data(
-        trunk.model, data, branches={t: c.model for t, c in branches.items()}
+        KinematicTree(trunk.model, branches={t: c.model for t, c in branches.items()}), data
     )
     obs = pb.observations(data)
     state = pb.initial.retract(rng.normal(0, 0.02, pb.layout.size))

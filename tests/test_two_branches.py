@@ -24,7 +24,8 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.data.csv import read_measurements, write_measurements
 from kalibrot_pin.exceptions import FrameNotFound, URDFError
 from kalibrot_pin.geometry import exp3, transform
-from kalibrot_pin.problem import SENSOR_CHAIN, CalibrationProblem
+from kalibrot_pin.model import SENSOR_CHAIN, KinematicTree
+from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
 from kalibrot_pin.urdf import calibrated_urdf_text, dh_chains_from_urdf
 
 URDF = FIGAROH / "tiago_hey5.urdf"
@@ -120,7 +121,9 @@ def test_the_head_camera_jacobian_is_exact_against_central_differences(chains):
     for orientation in ("log", "quaternion"):
         data = MeasurementSet(q, _joints(chains), pts, rotations=rot)
         pb = CalibrationProblem.for_data(
-            arm.model, data, orientation=orientation, sensor_chain=head.model
+            KinematicTree(arm.model, sensor_chain=head.model),
+            data,
+            ProblemOptions(orientation=orientation),
         )
         obs = pb.observations(data)
         state = pb.initial.retract(rng.normal(0, 0.02, pb.layout.size))
@@ -284,7 +287,7 @@ def test_the_3d_view_moves_the_camera_frame_and_draws_both_branches(chains):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         data = read_measurements(DATA, joint_names=_joints(chains))
-        result = calibrate(arm.model, data, sensor_chain=head.model)
+        result = calibrate(KinematicTree(arm.model, sensor_chain=head.model), data)
         head_cal = result.state.chain_model(SENSOR_CHAIN)
         nominal, calibrated = urdf_scene_robots(arm, result.model, others=[(head, head_cal)])
     assert isinstance(calibrated, DHTree)  # no meshes in tests/data: cylinders, both chains

@@ -13,7 +13,8 @@ from strategies import MARKER_POSE, SENSOR_FRAME, arm6
 from kalibrot_pin.analysis import variance_components
 from kalibrot_pin.data import simulate_measurements
 from kalibrot_pin.exceptions import DataWarning, ProblemError, RankDeficientWarning
-from kalibrot_pin.solvers import calibrate
+from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.solvers import SolverOptions, calibrate
 
 NOMINAL = arm6()
 FRAME = SENSOR_FRAME
@@ -66,7 +67,7 @@ def test_noise_weights_restore_the_position_accuracy():
     sp, so = 1e-4, 5e-2
     true = _truth(3)
     train, test = _data(true, 300, 4, sp, so), _data(true, 300, 5, sp, so)
-    unit = _quiet(NOMINAL, train, test=test, weights="unit")
+    unit = _quiet(NOMINAL, train, problem=ProblemOptions(weights="unit"), test=test)
     auto = _quiet(NOMINAL, train, test=test)  # noise-level weights by default
     floor = np.sqrt(3) * sp
     assert unit.test_errors.position_rms > 3 * floor
@@ -99,7 +100,13 @@ def test_the_result_records_the_weights_and_the_noise():
     assert d["weights"][3] == pytest.approx(vc["weights"][3])
     assert vc["weights"][3] == pytest.approx((vc["sigma"][0] / vc["sigma"][1]) ** 2, rel=0.03)
     assert (
-        _quiet(NOMINAL, train, max_iter=2, weights="unit").to_dict()["variance_components"] is None
+        _quiet(
+            NOMINAL,
+            train,
+            problem=ProblemOptions(weights="unit"),
+            options=SolverOptions(max_iter=2),
+        ).to_dict()["variance_components"]
+        is None
     )
     line = [s for s in _quiet(NOMINAL, train, auto_weights=True).summary().splitlines()
             if "noise estimated" in s]  # fmt: skip
@@ -109,7 +116,7 @@ def test_the_result_records_the_weights_and_the_noise():
 def test_a_robust_loss_is_refused():
     train = _data(_truth(8), 50, 9, 1e-3, 1e-2)
     with pytest.raises(ProblemError, match="auto_weights=True. needs loss='linear'"):
-        calibrate(NOMINAL, train, auto_weights=True, loss="huber")
+        calibrate(NOMINAL, train, problem=ProblemOptions(loss="huber"), auto_weights=True)
 
 
 @settings(max_examples=10, deadline=None)
@@ -123,7 +130,7 @@ def test_redundancy_shares_add_up(log_sp, log_so, m, seed):
     # whatever the noise levels and the number of configurations, the two groups' shares of
     # the redundancy are each within (0, n_g) and add up to n_rows - n_estimated
     train = _data(_truth(seed), m, seed + 1, 10.0**log_sp, 10.0**log_so)
-    res = _quiet(NOMINAL, train, max_iter=30)
+    res = _quiet(NOMINAL, train, options=SolverOptions(max_iter=30))
     vc = variance_components(res, train)
     assert vc.groups == ("position", "orientation")
     assert all(0 < r < n for r, n in zip(vc.redundancy, vc.n_rows, strict=True))
@@ -136,6 +143,6 @@ def test_redundancy_shares_add_up(log_sp, log_so, m, seed):
 def test_weights_that_are_not_numbers_get_a_clear_error():
     train = _data(_truth(8), 30, 9, 1e-3, 1e-2)
     with pytest.raises(ProblemError, match=r"`weights` must be a mapping .*auto_weights=True"):
-        calibrate(NOMINAL, train, weights="auto")
+        calibrate(NOMINAL, train, problem=ProblemOptions(weights="auto"))
     with pytest.raises(ProblemError, match=r"`weights` must be a mapping component -> weight"):
-        calibrate(NOMINAL, train, weights=[1, 1, 1, "a", 1, 1])
+        calibrate(NOMINAL, train, problem=ProblemOptions(weights=[1, 1, 1, "a", 1, 1]))

@@ -15,6 +15,7 @@ import numpy as np
 
 from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
 from kalibrot_pin.geometry import matrix_from_rpy, transform
+from kalibrot_pin.problem import ProblemOptions
 from kalibrot_pin.solvers import calibrate
 from kalibrot_pin.urdf import load_robot_chain
 
@@ -54,8 +55,8 @@ def trial(
         r = calibrate(
             chain.model,
             train,
+            problem=ProblemOptions(markers="estimate" if estimate_markers else np.array([marker])),
             test=test,
-            markers="estimate" if estimate_markers else np.array([marker]),
             auto_weights=auto_weights,
         )
     return r.test_errors.position_rms, r.observability.log_o1, r.observability.o3, r.rank

@@ -25,6 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
+from kalibrot_pin.problem import ProblemOptions
+
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "tests"))  # browser.py: the chromium helpers of the tests
 
@@ -65,7 +67,9 @@ def panda_mocap(folder: Path) -> Path:
         )  # fmt: skip
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        result = calibrate(chain.model, sets["train"], test=sets["test"], orientation="log")
+        result = calibrate(
+            chain.model, sets["train"], problem=ProblemOptions(orientation="log"), test=sets["test"]
+        )
         nominal, calibrated = urdf_scene_robots(chain, result.model)
     write_report(
         folder / "report", result, sets["train"], sets["test"], chain=chain,

@@ -324,6 +324,14 @@ def problem_fields(
     models = tuple(models)
     check_models(models)
     layout = ParameterLayout(tuple(robot_blocks(tree) + model_blocks(models)))
+    for m in models:
+        missing = [b for b in m.blocks if b not in layout]
+        if missing:
+            raise ProblemError(
+                f"measurement {m.name!r} needs {', '.join(missing)}, which no measurement of the "
+                "problem brings (a fixed point is a point label of the data, a marker a point "
+                "column of a sensor or the marker of a fixed point)"
+            )
     frame, register, est_frame, fixed_mount = _frame_option(tree, opts)
     values, est_markers = initial_values(tree, layout, models, frame, opts)
     initial = CalibrationState(layout, values)

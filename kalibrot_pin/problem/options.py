@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.problem.measurements import ORIENTATION_FORMS
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -30,8 +31,6 @@ DEFAULT_CHUNK = 4096
 """Samples per chunk when the residuals and normal equations are accumulated."""
 JACOBIAN_METHODS: tuple[str, ...] = ("analytic", "fd")
 """How Jacobians are computed: exactly, or by central differences (for comparisons)."""
-ORIENTATIONS: tuple[str, ...] = ("log", "quaternion", "none")
-"""Orientation residual forms (``"log"`` falls back to ``"none"`` without orientations)."""
 
 
 @dataclass(frozen=True)
@@ -87,7 +86,7 @@ class ProblemOptions:
 
     def __post_init__(self) -> None:
         for name, value, choices in (
-            ("orientation", self.orientation, ORIENTATIONS),
+            ("orientation", self.orientation, ORIENTATION_FORMS),
             ("loss", self.loss, LOSSES),
             ("jacobian_method", self.jacobian_method, JACOBIAN_METHODS),
         ):
@@ -287,7 +286,6 @@ __all__ = [
     "FD_STEP",
     "JACOBIAN_METHODS",
     "LOSSES",
-    "ORIENTATIONS",
     "ProblemOptions",
     "KNOWN_NOISE_WEIGHT",
     "bounds_option",
