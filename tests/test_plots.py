@@ -27,7 +27,6 @@ from kalibrot_pin.plots import (  # noqa: E402
     plot_singular_values,
     save_figure,
 )
-from kalibrot_pin.plots._fit import chi2_quantile  # noqa: E402
 
 NAMES = ["d1", "theta1", "a1", "alpha1", "d2", "theta2", "a2", "alpha2"]
 
@@ -204,11 +203,20 @@ def test_convergence_and_observability_ticks_are_integers():
     assert all(float(t).is_integer() for t in ax.get_xticks())
 
 
-@pytest.mark.parametrize("dof", [1, 3, 6, 30, 150])
-def test_chi2_quantile_matches_scipy(dof):
+@pytest.mark.parametrize("dof", [1, 2, 3, 6, 30, 150])
+def test_the_95_percent_line_is_the_chi2_quantile_of_scipy(dof):
+    """RMS of ``K = dof / 3`` points (or ``dof`` coordinates): ``sigma sqrt(chi2_dof(0.95) / K)``."""
     stats = pytest.importorskip("scipy.stats")
-    for p in (0.05, 0.5, 0.95, 0.999):
-        assert chi2_quantile(p, dof) == pytest.approx(stats.chi2.ppf(p, dof), rel=1e-9)
+    sigma, k = 2e-5, (dof // 3 if dof % 3 == 0 else dof)
+    ax = plot_configuration_errors(np.full(5, sigma), sigma, dof=dof)
+    (q95,) = _lines(ax, "noise-95")
+    expected = np.sqrt(stats.chi2.ppf(0.95, dof) / k) * sigma * 1e3
+    assert q95.get_ydata()[0] == pytest.approx(expected, rel=1e-9)
+
+
+def test_configuration_errors_refuse_a_dof_below_one():
+    with pytest.raises(DatasetError, match="needs dof >= 1, got dof=0"):
+        plot_configuration_errors([1e-4, 2e-4], 1e-5, dof=0)
 
 
 def test_configuration_errors_against_the_noise_lines():
@@ -229,7 +237,7 @@ def test_configuration_errors_against_the_noise_lines():
     # K markers: the RMS over 3 K coordinates, 95 % line from chi2_3K / K
     ax = plot_configuration_errors(errors, sigma, dof=6)
     (q95,) = _lines(ax, "noise-95")
-    assert q95.get_ydata()[0] == pytest.approx(np.sqrt(chi2_quantile(0.95, 6) / 2) * sigma * 1e3)
+    assert q95.get_ydata()[0] == pytest.approx(np.sqrt(12.591587243743977 / 2) * sigma * 1e3)
     assert not _lines(plot_configuration_errors(errors), "noise-rms")  # no sigma: no lines
 
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -11,48 +10,6 @@ from numpy.typing import ArrayLike
 
 from kalibrot_pin.exceptions import DatasetError
 from kalibrot_pin.plots._figure import FloatArray, _new_axes, _vector
-
-
-def chi2_quantile(p: float, dof: int) -> float:
-    """The ``p`` quantile of the chi-square distribution with ``dof`` degrees of freedom.
-
-    Bisection on the regularised lower incomplete gamma function ``P(dof / 2, x / 2)``
-    (its power series), to 1e-12 relative; no SciPy import (``scipy.stats`` takes seconds
-    to import, longer than the figure it serves).
-
-    Args:
-        p: Probability in (0, 1).
-        dof: Degrees of freedom (>= 1).
-
-    Returns:
-        ``x`` with ``P(chi2_dof <= x) = p``.
-    """
-    if not 0.0 < p < 1.0 or dof < 1:
-        raise DatasetError(f"chi2_quantile needs 0 < p < 1 and dof >= 1, got p={p}, dof={dof}")
-    a = 0.5 * dof
-
-    def cdf(x: float) -> float:
-        z = 0.5 * x
-        if z <= 0.0:
-            return 0.0
-        term = total = 1.0 / a
-        n = 0
-        while abs(term) > 1e-17 * abs(total) and n < 10000:
-            n += 1
-            term *= z / (a + n)
-            total += term
-        return min(1.0, math.exp(a * math.log(z) - z - math.lgamma(a)) * total)
-
-    lo, hi = 0.0, max(1.0, 2.0 * dof)
-    while cdf(hi) < p:
-        hi *= 2.0
-    while hi - lo > 1e-12 * hi:
-        mid = 0.5 * (lo + hi)
-        if cdf(mid) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
 
 
 def _integer_ticks(ax: Any) -> None:
@@ -309,7 +266,11 @@ def plot_configuration_errors(
         per = 3 if dof % 3 == 0 else 1
         k = max(dof // per, 1)
         rms = scale * sigma * np.sqrt(per)
-        q95 = scale * sigma * np.sqrt(chi2_quantile(0.95, dof) / k)
+        if dof < 1:
+            raise DatasetError(f"plot_configuration_errors needs dof >= 1, got dof={dof}")
+        from scipy.stats import chi2  # here, not at the top: scipy.stats takes ~0.5 s to import
+
+        q95 = scale * sigma * np.sqrt(float(chi2.ppf(0.95, dof)) / k)
         ax.axhline(rms, color="tab:green", linewidth=1.2, gid="noise-rms",
                    label=f"noise RMS ({rms:.3g} {unit})")  # fmt: skip
         ax.axhline(q95, color="tab:green", linestyle="--", linewidth=1.0, gid="noise-95",
