@@ -93,3 +93,53 @@ def test_project_rotation_of_an_improper_matrix(seed):
     np.testing.assert_allclose(R, ref.as_matrix(), atol=1e-8)
     for w in rng.normal(size=(100, 3)) * 1e-2:
         assert np.linalg.norm(se3.exp3(w) @ R - M) >= np.linalg.norm(R - M) - 1e-12
+
+
+# --------------------------------------------------------------------------- pivoted QR
+def _businger_golub(A: np.ndarray) -> np.ndarray:
+    """The textbook column-pivoted Householder QR (norms recomputed at every step)."""
+    R = np.array(A, dtype=float)
+    m, n = R.shape
+    piv = np.arange(n)
+    for k in range(min(m, n)):
+        j = k + int(np.argmax(np.sum(R[k:, k:] ** 2, axis=0)))
+        R[:, [k, j]], piv[[k, j]] = R[:, [j, k]], piv[[j, k]]
+        v = R[k:, k].copy()
+        v[0] += np.copysign(np.linalg.norm(v), v[0])
+        if np.linalg.norm(v) == 0.0:
+            break
+        v /= np.linalg.norm(v)
+        R[k:, k:] -= 2.0 * np.outer(v, v @ R[k:, k:])
+    return piv
+
+
+@pytest.mark.parametrize("shape", [(3, 8), (8, 3), (6, 6), (1, 5)])
+@pytest.mark.parametrize("seed", range(5))
+def test_qr_pivots_is_the_businger_golub_column_order(shape, seed):
+    """Same order as the textbook algorithm, and ``A[:, piv] = Q R`` with each ``|R_kk|``
+    the largest remaining column norm (so non-increasing)."""
+    from kalibrot_pin.geometry import qr_pivots
+
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=shape) * rng.uniform(0.1, 10.0, shape[1])  # distinct column norms
+    piv = qr_pivots(A)
+    assert piv.dtype == np.int64 and sorted(piv) == list(range(shape[1]))
+    np.testing.assert_array_equal(piv, _businger_golub(A))
+    R = np.linalg.qr(A[:, piv], mode="r")
+    for k in range(min(shape)):
+        remaining = np.linalg.norm(R[k:, k:], axis=0)
+        assert abs(R[k, k]) == pytest.approx(remaining.max(), rel=1e-12)
+
+
+def test_qr_pivots_reveals_a_rank_deficiency():
+    """One column a combination of two others: the last ``|R_kk|`` is zero, the others not."""
+    from kalibrot_pin.geometry import qr_pivots
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(6, 3))
+    A = np.column_stack([A, A[:, 0] + A[:, 1]])  # column 3 depends on 0 and 1
+    A[:, 3] *= 0.1  # and is the shortest
+    piv = qr_pivots(A)
+    R = np.linalg.qr(A[:, piv], mode="r")
+    assert abs(R[3, 3]) < 1e-12 * abs(R[0, 0])
+    assert min(abs(np.diag(R)[:3])) > 0.1

@@ -1,7 +1,8 @@
-"""Private dense linear algebra on the small normal-equation matrices (numpy only).
+"""Private dense linear algebra on the small normal-equation matrices.
 
-The matrices here are at most a few hundred wide, so plain numpy is fast enough, and
-avoiding ``scipy.linalg`` keeps the import of the calibration path about 0.3 s faster.
+Cholesky solves and pseudo-inverses are plain numpy. The pivoted QR is
+``scipy.linalg.qr``, imported inside :func:`qr_pivots` so that ``import kalibrot_pin`` does
+not load scipy (importing ``scipy.linalg`` takes about 0.2 s, paid by the first call).
 """
 
 from __future__ import annotations
@@ -15,33 +16,20 @@ FloatArray = NDArray[np.float64]
 def qr_pivots(A: FloatArray) -> NDArray[np.int64]:
     """Column order of the Householder QR of ``A`` with column pivoting (Businger-Golub).
 
-    At each step the remaining column of largest norm (the first one on ties) is moved to
-    the front, as LAPACK's ``dgeqp3`` does; norms are recomputed exactly, not downdated.
+    LAPACK's ``dgeqp3`` through ``scipy.linalg.qr(pivoting=True)``: at each step the
+    remaining column of largest norm is moved to the front (on exact ties the order is
+    LAPACK's; callers that care break ties by scaling the columns).
 
     Args:
-        A: Matrix (m, n).
+        A: Matrix (m, n), finite.
 
     Returns:
         The permutation (n,): ``A[:, piv] = Q R`` with ``|R_kk|`` non-increasing.
     """
-    R = np.array(A, dtype=float, copy=True)
-    m, n = R.shape
-    piv = np.arange(n)
-    for k in range(min(m, n)):
-        norms = np.einsum("ij,ij->j", R[k:, k:], R[k:, k:])
-        j = k + int(np.argmax(norms))
-        if j != k:
-            R[:, [k, j]] = R[:, [j, k]]
-            piv[[k, j]] = piv[[j, k]]
-        x = R[k:, k]
-        alpha = float(np.linalg.norm(x))
-        if alpha == 0.0:
-            break
-        v = x.copy()
-        v[0] += np.copysign(alpha, x[0])
-        v /= np.linalg.norm(v)
-        R[k:, k:] -= 2.0 * np.outer(v, v @ R[k:, k:])
-    return piv
+    from scipy.linalg import qr
+
+    _, piv = qr(np.asarray(A, dtype=float), mode="r", pivoting=True)
+    return np.asarray(piv, dtype=np.int64)
 
 
 def solve_spd(A: FloatArray, b: FloatArray) -> FloatArray:
