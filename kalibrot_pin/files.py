@@ -1,46 +1,56 @@
 """Outputs as one transaction: all or none, never over an input, safe against a second run.
 
 Every file and folder the package writes goes through an :class:`OutputTransaction`. A
-command plans its outputs (files and directories) before any expensive work; a library
-writer (``write_measurements``, ``write_report``, ...) is a transaction of one output, or
-joins the caller's transaction (``transaction=``). The transaction
+command plans its outputs before any expensive work; a library writer
+(``write_measurements``, ``write_report``, ...) is a transaction of one output, or joins
+the caller's (``transaction=``). The protocol, and the file-system guarantee each step
+rests on:
 
-1. **plans**: it refuses an output that is one of the inputs (paths resolved, symlinks
-   followed, hard links recognised), two outputs on one path, an output inside a planned
-   output directory and an input inside one;
-2. **reserves** (:meth:`OutputTransaction.reserve`, before the work): each output's directory
-   must exist (or is created, for the library writers) and be writable: its temporary sibling
-   ``.NAME.kalibrot-tmp-PID-RANDOM`` is created there. A path that does not exist is created
-   exclusively (``O_EXCL``) as a small *placeholder* file, locked while the run lives (a
-   directory: created, holding a locked ``.kalibrot-reservation`` file), so that a second run
-   writing the same path is refused instead of silently replaced, and a file created at the
-   path by another program during the run is noticed at commit. Without ``force`` an
-   existing path is refused;
-3. **commits**: it checks that every reservation is intact, then renames every temporary
-   over its path. A failure anywhere (an exception, Ctrl-C, a full disk, a rename failing
-   half way through the commit) undoes what was done: temporaries and reservations are
-   removed, replaced files and folders put back;
-4. **cleans up after a killed run**: temporaries (and the ``.NAME.kalibrot-old-PID-RANDOM``
-   copies of a commit) whose PID no longer runs, and placeholders whose lock is free, are
-   removed (or restored) the next time the path is planned.
+1. **Plan**: an output that is one of the inputs (paths resolved, symlinks followed, hard
+   links recognised by device and inode), two outputs on one path, an output inside a
+   planned output directory and an input inside one are refused.
+2. **Reserve** (:meth:`OutputTransaction.reserve`, before the work): the output's folder
+   must exist (or is created, for the library writers, and removed again on failure) and
+   accept a new entry: the output's temporary sibling ``.NAME.kalibrot-tmp-PID-RANDOM`` is
+   created there (``O_EXCL``). A path that does not exist is claimed with a *placeholder*,
+   a small file starting ``kalibrot-pin reservation`` and naming the run's PID, written and
+   locked (``flock``) under a temporary name, then hard-linked to the path: ``os.link``
+   never replaces an existing path, so of two runs exactly one gets it and none sees it
+   half-written (where there are no hard links it is created in place with ``O_EXCL``). A
+   directory output is created (or an existing empty folder used) and holds the
+   placeholder ``.kalibrot-reservation``. The lock lives as long as the run: another run
+   finding it held is refused with the PID; one finding it free (the run was killed) takes
+   the placeholder over. Without ``force`` an existing path is refused.
+3. **Write**: each output goes to its temporary only.
+4. **Commit** (:meth:`OutputTransaction.commit`): each placeholder must still be ours (same
+   inode, same content): a file another program created or changed at the path during the
+   run is never replaced, the commit is refused. Each temporary is synced and renamed over
+   its path (``os.replace``: atomic, and the path is always either old or new); a file being
+   replaced is first hard-linked to ``.NAME.kalibrot-old-PID-RANDOM``, a directory moved
+   there. A failure anywhere (an exception, Ctrl-C, a full disk, a rename failing half way)
+   puts every path back from those copies and removes temporaries and placeholders: all
+   outputs or none. The copies are removed after the last rename.
+5. **Clean up after a killed run**, the next time the path is reserved: temporaries and
+   copies whose PID no longer runs are removed (a directory's copy is put back if its path
+   is missing), and placeholders whose lock is free are taken over.
 
-A directory output (a report) is built in a temporary sibling directory and renamed into
-place at commit. With ``force`` an existing directory is replaced only if it was written by
-kalibrot-pin (it holds the manifest ``.kalibrot-output.json`` naming its files): those
-files are replaced or removed, any other file in it is kept (carried over as a hard link);
-the old directory is moved aside and removed only after the rename succeeded. A folder
-that kalibrot-pin did not write is never replaced, even with ``force``; an existing empty
-folder is used as if it were new.
+A directory output (a report) is built in its temporary directory, which gets the manifest
+``.kalibrot-output.json`` naming its files, and renamed into place. With ``force`` an
+existing directory is replaced only if it holds that manifest (kalibrot-pin wrote it): the
+files it lists are replaced or removed, any other file in it is carried over (as a hard
+link). A folder without the manifest is never replaced, even with ``force``.
 
 Leaving the ``with`` block without :meth:`OutputTransaction.commit` rolls everything back.
 Limits: a SIGKILL in the microseconds of the final renames can leave some outputs new and
-others old; temporaries of a run on another machine sharing the folder (NFS) are recognised
-by their PID only on the machine that wrote them.
+others old; where ``flock`` is not available a placeholder is judged by its PID only, and
+temporaries of a run on another machine sharing the folder (NFS) are recognised by their
+PID only on the machine that wrote them.
 """
 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import logging
 import os
@@ -52,7 +62,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Literal
+from typing import ClassVar, Literal, TypeGuard
 
 from kalibrot_pin.exceptions import OutputError
 
@@ -96,9 +106,7 @@ def _strerror(err: OSError) -> str:
 
 def _pid_alive(pid: int) -> bool:
     """Whether process ``pid`` runs on this machine (True when it cannot be known)."""
-    if pid == os.getpid():
-        return True
-    if os.name != "posix" or pid <= 0:
+    if pid == os.getpid() or os.name != "posix" or pid <= 0:
         return True
     try:
         os.kill(pid, 0)
@@ -160,11 +168,8 @@ def _carry(src: Path, dst: Path) -> None:
         _link_or_copy(str(src), str(dst))
 
 
-def _fsync_path(path: Path) -> None:
-    """Fsync every file of ``path`` (a file or a directory tree); best effort."""
-    paths = [path]
-    if path.is_dir():
-        paths = [Path(root) / f for root, _, names in os.walk(path) for f in names]
+def _fsync(paths: Iterable[Path]) -> None:
+    """Flush each file (or directory entry list) to disk; best effort."""
     for p in paths:
         with contextlib.suppress(OSError):
             fd = os.open(p, os.O_RDONLY | _O_BINARY)
@@ -174,15 +179,17 @@ def _fsync_path(path: Path) -> None:
                 os.close(fd)
 
 
-def _fsync_dir(path: Path) -> None:
-    if os.name != "posix":  # pragma: no cover
-        return
-    with contextlib.suppress(OSError):
-        fd = os.open(path, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+def _files_of(path: Path) -> list[Path]:
+    if not path.is_dir():
+        return [path]
+    return [Path(root) / f for root, _, names in os.walk(path) for f in names]
+
+
+def _valid_names(names: object) -> TypeGuard[list[str]]:
+    return isinstance(names, list) and all(
+        isinstance(n, str) and n and "/" not in n and "\\" not in n and n not in (".", "..")
+        for n in names
+    )
 
 
 def read_manifest(directory: PathLike) -> list[str] | None:
@@ -193,32 +200,62 @@ def read_manifest(directory: PathLike) -> list[str] | None:
         when the directory has no valid manifest (it was not written by kalibrot-pin).
     """
     try:
-        text = (Path(directory) / MANIFEST).read_text(encoding="utf-8")
-        data = json.loads(text)
+        data = json.loads((Path(directory) / MANIFEST).read_text(encoding="utf-8"))
     except (OSError, ValueError, RecursionError):
         return None
     if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT:
         return None
     names = data.get("files")
-    if not isinstance(names, list) or not all(
-        isinstance(n, str) and n and "/" not in n and "\\" not in n and n not in (".", "..")
-        for n in names
-    ):
-        return None
-    return list(names)
+    return list(names) if _valid_names(names) else None
 
 
-# --------------------------------------------------------------------------- reservations
-@dataclass
-class _Probe:
-    kind: Literal["other", "live", "stale", "gone"]
-    pid: int | None = None
-    fd: int | None = None  # "stale": open, locked, ready to be taken over
+# --------------------------------------------------------------------------- placeholders
+class _Busy(Exception):
+    """A live run holds the placeholder (``args[0]``: the PID it names, or None)."""
 
 
-def _placeholder_text(token: str) -> bytes:
+@dataclass(eq=False)
+class _Placeholder:
+    """A placeholder this run holds: ``fd`` open and locked while the run lives."""
+
+    path: Path
+    fd: int
+    text: bytes
+    ident: tuple[int, int] = (0, 0)
+
+    def __post_init__(self) -> None:
+        st = os.fstat(self.fd)
+        self.ident = (st.st_dev, st.st_ino)
+
+    def intact(self) -> bool:
+        """Whether the path still is this placeholder (same inode, same content)."""
+        try:
+            st = os.lstat(self.path)
+            if (st.st_dev, st.st_ino) != self.ident or st.st_size != len(self.text):
+                return False
+            with open(self.path, "rb") as f:
+                return f.read(len(self.text) + 1) == self.text
+        except OSError:
+            return False
+
+    def close(self) -> None:
+        """Give up the lock (the file stays)."""
+        if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                os.close(self.fd)
+            self.fd = -1
+
+    def remove(self) -> None:
+        """Remove the placeholder if it still is ours, and give up the lock."""
+        if self.intact():
+            with contextlib.suppress(OSError):
+                os.unlink(self.path)
+        self.close()
+
+
+def _placeholder_text() -> bytes:
     return _HEADER + (
-        f"pid {os.getpid()}\ntoken {token}\n"
+        f"pid {os.getpid()}\ntoken {secrets.token_hex(8)}\n"
         "A kalibrot-pin run is writing this path. If no kalibrot-pin run is active, "
         "delete this file.\n"
     ).encode("ascii")
@@ -237,145 +274,469 @@ def _lock(fd: int) -> Literal["locked", "busy", "unsupported"]:
     return "locked"
 
 
-def _probe(path: Path) -> _Probe:
-    """Is ``path`` a reservation placeholder, and is its run alive?"""
-    try:
-        if not stat.S_ISREG(os.lstat(path).st_mode):  # a symlink, a folder, a device
-            return _Probe("other")
-        fd = os.open(path, os.O_RDWR | _O_NOFOLLOW | _O_BINARY)
-    except FileNotFoundError:
-        return _Probe("gone")
-    except OSError:  # a symlink, a directory, no permission: an ordinary existing path
-        return _Probe("other")
-    try:
-        st = os.fstat(fd)
-        if st.st_size > _MAX_PLACEHOLDER:
-            os.close(fd)
-            return _Probe("other")
-        head = os.read(fd, _MAX_PLACEHOLDER)
-    except OSError:
-        os.close(fd)
-        return _Probe("other")
-    if not head.startswith(_HEADER):
-        os.close(fd)
-        return _Probe("other")
-    m = re.search(rb"^pid (\d+)$", head, re.MULTILINE)
-    pid = int(m.group(1)) if m else None
-    lock = _lock(fd)
-    if lock == "busy" or (lock == "unsupported" and (pid is None or _pid_alive(pid))):
-        os.close(fd)
-        return _Probe("live", pid)
-    return _Probe("stale", pid, fd)
-
-
-def _take_over(path: Path, probe: _Probe, token: str) -> tuple[int, tuple[int, int], bytes] | None:
-    """Make a stale placeholder ours (it is locked by ``probe.fd``); None if it moved."""
-    fd = probe.fd
-    assert fd is not None
-    try:
-        st, now = os.fstat(fd), os.lstat(path)
-        if (st.st_dev, st.st_ino) != (now.st_dev, now.st_ino):
-            os.close(fd)
-            return None
-        text = _placeholder_text(token)
-        os.ftruncate(fd, 0)
-        os.lseek(fd, 0, os.SEEK_SET)
-        os.write(fd, text)
-    except OSError:
-        os.close(fd)
-        return None
-    logger.info("took over the reservation of %s left by process %s", path, probe.pid)
-    return fd, (st.st_dev, st.st_ino), text
-
-
-def _create_placeholder(path: Path, token: str) -> tuple[int, tuple[int, int], bytes]:
-    """Create ``path`` exclusively as a locked placeholder (raises FileExistsError).
-
-    The placeholder is written and locked under a temporary name, then hard-linked to
-    ``path`` (which fails if ``path`` exists): another run never sees ``path`` empty or
-    half-written (it took a placeholder being written for a user's file). Where hard links
-    are not supported, ``path`` is created directly (that short window remains there).
-    """
-    text = _placeholder_text(token)
-    tmp = path.with_name(_temp_name(path.name, "tmp"))
-    fd = os.open(tmp, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
+def _new_locked_file(path: Path, text: bytes) -> int:
+    """Create ``path`` exclusively (FileExistsError), locked, holding ``text``."""
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
     try:
         _lock(fd)  # a new file: nobody else holds it yet
         os.write(fd, text)
-        try:
-            os.link(tmp, path, follow_symlinks=False)
-        except FileExistsError:
-            raise
-        except OSError:  # no hard links here: create the path itself
-            os.close(fd)
-            fd = -1
-            return _create_in_place(path, text)
-        st = os.fstat(fd)
-    except BaseException:
-        if fd >= 0:
-            os.close(fd)
-        raise
-    finally:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-    return fd, (st.st_dev, st.st_ino), text
-
-
-def _create_in_place(path: Path, text: bytes) -> tuple[int, tuple[int, int], bytes]:
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666)
-    try:
-        _lock(fd)
-        os.write(fd, text)
-        st = os.fstat(fd)
     except BaseException:
         os.close(fd)
         with contextlib.suppress(OSError):
             os.unlink(path)
         raise
-    return fd, (st.st_dev, st.st_ino), text
+    return fd
 
 
-def _placeholder_intact(path: Path, ident: tuple[int, int], text: bytes) -> bool:
+def _create_placeholder(path: Path, text: bytes) -> _Placeholder:
+    """Create ``path`` as a locked placeholder; FileExistsError if it exists.
+
+    Written and locked under a temporary name, then hard-linked to ``path``: another run
+    never sees ``path`` empty or half-written (it would take it for a user's file). Where
+    there are no hard links ``path`` is created in place (that short window remains there).
+    """
+    tmp = path.with_name(_temp_name(path.name, "tmp"))
+    fd = _new_locked_file(tmp, text)
     try:
-        st = os.lstat(path)
-        if (st.st_dev, st.st_ino) != ident or st.st_size != len(text):
-            return False
-        with open(path, "rb") as f:
-            return f.read(len(text) + 1) == text
+        os.link(tmp, path, follow_symlinks=False)  # never over an existing path
+    except OSError as err:
+        os.close(fd)
+        if isinstance(err, FileExistsError):
+            raise
+        fd = _new_locked_file(path, text)  # no hard links here: the path itself
+    except BaseException:
+        os.close(fd)
+        raise
+    finally:
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+    return _Placeholder(path, fd, text)
+
+
+def _open_placeholder(path: Path) -> tuple[int, int | None] | None:
+    """``(fd, pid)`` of the placeholder at ``path``; None when ``path`` is something else.
+
+    Raises:
+        FileNotFoundError: Nothing is at ``path``.
+    """
+    try:
+        if not stat.S_ISREG(os.lstat(path).st_mode):  # a symlink, a folder, a device
+            return None
+        fd = os.open(path, os.O_RDWR | _O_NOFOLLOW | _O_BINARY)
+    except FileNotFoundError:
+        raise
+    except OSError:  # a symlink, a directory, no permission: an ordinary existing path
+        return None
+    try:
+        small = os.fstat(fd).st_size <= _MAX_PLACEHOLDER
+        head = os.read(fd, _MAX_PLACEHOLDER) if small else b""
     except OSError:
-        return False
+        head = b""
+    if not head.startswith(_HEADER):
+        os.close(fd)
+        return None
+    m = re.search(rb"^pid (\d+)$", head, re.MULTILINE)
+    return fd, int(m.group(1)) if m else None
 
 
-# --------------------------------------------------------------------------- the transaction
+def _take_over(path: Path, fd: int, pid: int | None, text: bytes) -> _Placeholder | None:
+    """Make the placeholder open as ``fd`` ours if its run is gone; None if it moved.
+
+    Raises:
+        _Busy: Its run is alive (the lock is held, or without locks, its PID runs).
+    """
+    lock = _lock(fd)
+    if lock == "busy" or (lock == "unsupported" and (pid is None or _pid_alive(pid))):
+        os.close(fd)
+        raise _Busy(pid)
+    try:
+        st, now = os.fstat(fd), os.lstat(path)
+        moved = (st.st_dev, st.st_ino) != (now.st_dev, now.st_ino)
+        if not moved:
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, text)
+    except OSError:
+        moved = True
+    if moved:
+        os.close(fd)
+        return None
+    logger.info("took over the reservation of %s left by process %s", path, pid)
+    return _Placeholder(path, fd, text)
+
+
+def _claim(path: Path) -> _Placeholder | None:
+    """Reserve ``path``: a new placeholder, or the placeholder of a killed run taken over.
+
+    Returns:
+        The placeholder, or None when ``path`` is an ordinary existing file or folder.
+
+    Raises:
+        _Busy: A live run holds ``path`` (or it kept changing).
+        OSError: The placeholder cannot be created.
+    """
+    text = _placeholder_text()
+    for _ in range(5):
+        try:
+            return _create_placeholder(path, text)
+        except FileExistsError:
+            pass
+        try:
+            found = _open_placeholder(path)
+        except FileNotFoundError:
+            continue
+        if found is None:
+            return None
+        taken = _take_over(path, *found, text)
+        if taken is not None:
+            return taken
+    raise _Busy(None)
+
+
+def _remove_stale(parent: Path, name: str) -> None:
+    """Remove the temporaries of ``parent / name`` left by runs that no longer exist.
+
+    A ``.NAME.kalibrot-old-...`` left by a run killed between the two renames of a
+    directory commit is put back when ``NAME`` is missing.
+    """
+    pattern = _temp_pattern(name)
+    try:
+        entries = list(os.scandir(parent))
+    except OSError:
+        return
+    target = parent / name
+    for entry in entries:
+        m = pattern.match(entry.name)
+        if m is None or _pid_alive(int(m.group(2))):
+            continue
+        path = Path(entry.path)
+        try:
+            if m.group(1) == "old" and not os.path.lexists(target):
+                os.rename(path, target)
+                logger.warning("restored %s from %s (left by a killed run)", target, path)
+            else:
+                _remove_tree(path)
+                logger.info("removed %s (left by a killed run)", path)
+        except OSError as err:
+            logger.warning("could not remove %s: %s", path, _strerror(err))
+
+
+# --------------------------------------------------------------------------- one output
 @dataclass(eq=False)
 class _Output:
-    """One planned output and what the transaction did for it."""
+    """One planned output and what the transaction did for it (a file or a directory)."""
 
+    kind: ClassVar[Literal["file", "dir"]]
     path: Path  # as given (messages)
     abspath: Path  # absolute, symlinks not followed (where it is written)
     resolved: Path  # symlinks followed (comparisons)
-    kind: Literal["file", "dir"]
     label: str
     force: bool
     parents: bool
-    reserved: bool = False  # we hold a placeholder (file) or a reservation marker (dir)
-    lock_fd: int | None = None
-    ident: tuple[int, int] | None = None  # of the placeholder / marker
-    text: bytes = b""
-    created_dir: bool = False  # dir output: the directory at the path was made by us
+    hint: str  # how the user asks for force, in messages
+    placeholder: _Placeholder | None = None  # at the path (file) or inside it (directory)
+    created_dir: bool = False  # directory output: the folder at the path was made by us
     replacing: bool = False  # an existing path is replaced (force)
     tmp: Path | None = None
     written: bool = False
     created_parents: list[Path] = field(default_factory=list)
-    # commit
-    backup: Path | None = None  # the old file (hard link) or directory (moved aside)
+    backup: Path | None = None  # commit: the old file (hard link) or directory (moved aside)
     applied: bool = False
+
+    @property
+    def name(self) -> str:
+        return f"{self.label} {self.path}"
+
+    def cannot(self, err: OSError, what: str = "written") -> OutputError:
+        return OutputError(f"{self.name}: cannot be {what} ({_strerror(err)})")
+
+    def busy(self, pid: int | None) -> OutputError:
+        who = f" (pid {pid})" if pid is not None else ""
+        return OutputError(
+            f"{self.name} is being written by another kalibrot-pin run{who}; "
+            "wait for it to end or choose another path"
+        )
+
+    def exists(self) -> OutputError:
+        return OutputError(f"{self.name} exists; pass {self.hint} to replace it")
+
+    def changed(self) -> OutputError:
+        return OutputError(
+            f"{self.name} was created or changed by another program during the run; "
+            f"nothing was written (run again with {self.hint} to replace it, or choose "
+            "another path)"
+        )
+
+    def check_input(self, entry: tuple[Path, Path, tuple[int, int] | None]) -> None:
+        path, resolved, ident = entry
+        if resolved == self.resolved or (ident is not None and ident == _stat_id(self.abspath)):
+            raise OutputError(f"{self.name} is also an input file; choose another output path")
+        if self.kind == "dir" and resolved.is_relative_to(self.resolved):
+            raise OutputError(f"{self.name} contains the input file {path}; choose another folder")
+
+    def check_apart(self, other: _Output) -> None:
+        """Refuse two outputs on one path, or one inside the other (a directory)."""
+        ident = _stat_id(self.abspath)
+        if other.resolved == self.resolved or (
+            ident is not None and ident == _stat_id(other.abspath)
+        ):
+            raise OutputError(
+                f"{other.name} and {self.name} are the same path; give different output paths"
+            )
+        for inner, outer in ((self, other), (other, self)):
+            if outer.kind == "dir" and inner.resolved.is_relative_to(outer.resolved):
+                raise OutputError(
+                    f"{inner.name} is inside {outer.name}; give an output path outside that folder"
+                )
+
+    # ---------------------------------------------------------------- reservation
+    def reserve(self) -> None:
+        """Check the folder, clean up after killed runs, make the temporary, claim the path."""
+        self._make_parents()
+        _remove_stale(self.abspath.parent, self.abspath.name)
+        tmp = self.abspath.parent / _temp_name(self.abspath.name, "tmp")
+        try:
+            if self.kind == "file":
+                os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666))
+            else:
+                os.mkdir(tmp)
+            self.tmp = tmp
+            self._claim_path()
+        except _Busy as busy:
+            raise self.busy(busy.args[0]) from None
+        except OutputError:
+            raise
+        except OSError as err:
+            raise self.cannot(err) from err
+
+    def _make_parents(self) -> None:
+        parent = self.abspath.parent
+        if parent.is_dir():
+            return
+        if os.path.lexists(parent):
+            raise OutputError(f"{self.name}: {parent} is not a directory")
+        if not self.parents:
+            raise OutputError(f"{self.name}: directory {parent} does not exist")
+        missing = list(itertools.takewhile(lambda p: not os.path.lexists(p), parent.parents))
+        top = (missing[-1] if missing else parent).parent
+        if not top.is_dir():
+            raise OutputError(f"{self.name}: {top} is not a directory")
+        for d in [*reversed(missing), parent]:
+            self._mkdir_parent(d)
+
+    def _mkdir_parent(self, d: Path) -> None:
+        try:
+            os.mkdir(d)
+        except FileExistsError:
+            if not d.is_dir():
+                raise OutputError(f"{self.name}: {d} is not a directory") from None
+            return
+        except OSError as err:
+            raise OutputError(
+                f"{self.name}: cannot create the directory {d} ({_strerror(err)})"
+            ) from err
+        self.created_parents.append(d)
+
+    def _claim_path(self) -> None:
+        raise NotImplementedError
+
+    # ---------------------------------------------------------------- commit
+    def verify(self) -> None:
+        """Refuse the commit if the path changed under us since it was reserved."""
+
+    def prepare(self) -> None:
+        """Make the temporary final (for a directory, its manifest), on disk."""
+        assert self.tmp is not None
+        _fsync(_files_of(self.tmp))
+
+    def apply(self) -> None:
+        """Rename the temporary over the path (keeping what it replaces for an undo)."""
+        raise NotImplementedError
+
+    def undo(self) -> None:
+        """Put back what :meth:`apply` replaced."""
+        raise NotImplementedError
+
+    def release(self) -> None:
+        """Remove the temporary, the placeholder and the folders the reservation made."""
+        if self.tmp is not None:
+            with contextlib.suppress(OSError):
+                _remove_tree(self.tmp)
+            self.tmp = None
+        if self.placeholder is not None:
+            self.placeholder.remove()
+            self.placeholder = None
+        if self.created_dir:
+            with contextlib.suppress(OSError):
+                os.rmdir(self.abspath)  # only if still empty
+            self.created_dir = False
+        for d in reversed(self.created_parents):
+            with contextlib.suppress(OSError):
+                os.rmdir(d)
+        self.created_parents = []
+        self.written = False
+
+
+class _File(_Output):
+    kind = "file"
+
+    def _claim_path(self) -> None:
+        for _ in range(5):
+            self.placeholder = _claim(self.abspath)
+            if self.placeholder is not None:
+                return
+            try:
+                mode = os.lstat(self.abspath).st_mode
+            except FileNotFoundError:
+                continue
+            if stat.S_ISDIR(mode):
+                raise OutputError(f"{self.name} is a directory; give a file name")
+            if not self.force:
+                raise self.exists()
+            if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
+                raise OutputError(
+                    f"{self.name} is not a regular file (a device, a pipe or a socket); "
+                    "give a file name"
+                )
+            self.replacing = True
+            return
+        raise self.busy(None)
+
+    def verify(self) -> None:
+        if self.placeholder is not None and not self.placeholder.intact():
+            raise self.changed()
+        if self.abspath.is_dir() and not self.abspath.is_symlink():
+            raise OutputError(f"{self.name} is a directory; give a file name")
+
+    def apply(self) -> None:
+        assert self.tmp is not None
+        if self.replacing and os.path.lexists(self.abspath):
+            backup = self.abspath.with_name(_temp_name(self.abspath.name, "old"))
+            _link_or_copy(str(self.abspath), str(backup))
+            self.backup = backup
+        try:
+            os.replace(self.tmp, self.abspath)
+        except BaseException:
+            if self.backup is not None:  # the old file is still in place
+                with contextlib.suppress(OSError):
+                    os.unlink(self.backup)
+                self.backup = None
+            raise
+        self.tmp = None
+        self.applied = True
+
+    def undo(self) -> None:
+        if self.backup is not None:
+            os.replace(self.backup, self.abspath)
+            self.backup = None
+        else:
+            os.unlink(self.abspath)
+        self.applied = False
+
+
+class _Directory(_Output):
+    kind = "dir"
 
     @property
     def marker(self) -> Path:
         return self.abspath / RESERVATION_MARKER
 
+    def not_ours(self) -> OutputError:
+        return OutputError(
+            f"{self.name} holds files that kalibrot-pin did not write (no {MANIFEST}); "
+            f"refusing to replace them, even with {self.hint}: choose a new or empty folder"
+        )
 
+    def _claim_path(self) -> None:
+        entries = self._entries()
+        if RESERVATION_MARKER in entries or not entries:
+            self.placeholder = _claim(self.marker)
+            if self.placeholder is not None and entries <= {RESERVATION_MARKER}:
+                return  # a new or empty folder (or the empty folder of a killed run)
+            if self.placeholder is not None:  # a killed run's, in a folder that holds files
+                self.placeholder.remove()
+                self.placeholder = None
+        if not self.force:
+            raise self.exists()
+        if read_manifest(self.abspath) is None:
+            raise self.not_ours()
+        self.replacing = True
+
+    def _entries(self) -> set[str]:
+        """The names in the folder at the path (made if missing)."""
+        path = self.abspath
+        if path.is_symlink():
+            raise OutputError(f"{self.name} is a symbolic link; give the folder it points to")
+        if not path.exists():
+            with contextlib.suppress(FileExistsError):  # made meanwhile: listed below
+                os.mkdir(path)
+                self.created_dir = True
+        if not path.is_dir():
+            raise OutputError(f"{self.name} is an existing file; give a folder")
+        try:
+            return set(os.listdir(path))
+        except OSError as err:
+            raise self.cannot(err, "read") from err
+
+    def verify(self) -> None:
+        if self.placeholder is not None:
+            try:
+                entries = set(os.listdir(self.abspath))
+            except OSError:
+                entries = set()
+            if entries != {RESERVATION_MARKER} or not self.placeholder.intact():
+                raise self.changed()
+        elif self.replacing and self.abspath.exists() and read_manifest(self.abspath) is None:
+            raise self.not_ours()
+
+    def prepare(self) -> None:
+        """Write the manifest; carry over the user's files of the folder it replaces."""
+        assert self.tmp is not None
+        names = sorted(n for n in os.listdir(self.tmp) if n != MANIFEST)
+        manifest = json.dumps({"format": MANIFEST_FORMAT, "files": names}, indent=1) + "\n"
+        (self.tmp / MANIFEST).write_text(manifest, encoding="utf-8")
+        if self.replacing and self.abspath.is_dir():
+            owned = set(read_manifest(self.abspath) or ()) | {MANIFEST, RESERVATION_MARKER}
+            for name in sorted(set(os.listdir(self.abspath)) - owned):
+                if name in names:
+                    raise OutputError(
+                        f"{self.name}: {self.abspath / name} was not written by kalibrot-pin; "
+                        "move it away or choose another folder"
+                    )
+                _carry(self.abspath / name, self.tmp / name)
+        super().prepare()
+
+    def apply(self) -> None:
+        assert self.tmp is not None
+        if self.placeholder is not None:  # rename over the empty reserved folder
+            os.unlink(self.marker)
+        elif os.path.lexists(self.abspath):
+            backup = self.abspath.with_name(_temp_name(self.abspath.name, "old"))
+            os.rename(self.abspath, backup)
+            self.backup = backup
+        try:
+            os.rename(self.tmp, self.abspath)
+        except BaseException:
+            if self.backup is not None:
+                os.rename(self.backup, self.abspath)
+                self.backup = None
+            raise
+        self.tmp = None
+        self.applied = True
+
+    def undo(self) -> None:
+        aside = self.abspath.with_name(_temp_name(self.abspath.name, "tmp"))
+        os.rename(self.abspath, aside)
+        if self.backup is not None:
+            os.rename(self.backup, self.abspath)
+            self.backup = None
+        elif not self.created_dir:
+            os.mkdir(self.abspath)  # the empty folder that was there
+        _remove_tree(aside)
+        self.applied = False
+
+
+# --------------------------------------------------------------------------- the transaction
 class OutputTransaction:
     """The outputs of one command (or one library writer), written all or none.
 
@@ -436,7 +797,7 @@ class OutputTransaction:
                 continue
             self._inputs.append(entry)
             for o in self._outputs:
-                self._check_input(o, entry)
+                o.check_input(entry)
 
     def add_file(
         self,
@@ -462,7 +823,7 @@ class OutputTransaction:
             OutputError: ``path`` is an input, another planned output, or inside a planned
                 output directory.
         """
-        return self._add(path, "file", label, force, parents)
+        return self._add(path, _File, label, force, parents)
 
     def add_directory(
         self,
@@ -483,7 +844,7 @@ class OutputTransaction:
         Raises:
             OutputError: as :meth:`add_file`, or the directory contains an input.
         """
-        return self._add(path, "dir", label, force, parents)
+        return self._add(path, _Directory, label, force, parents)
 
     def ensure_file(
         self,
@@ -503,7 +864,7 @@ class OutputTransaction:
             OutputError: as :meth:`add_file`, or ``path`` was written already in this
                 transaction.
         """
-        return self._ensure(path, "file", label, force, parents)
+        return self._ensure(path, _File, label, force, parents)
 
     def ensure_directory(
         self,
@@ -517,34 +878,31 @@ class OutputTransaction:
 
         See :meth:`ensure_file`.
         """
-        return self._ensure(path, "dir", label, force, parents)
+        return self._ensure(path, _Directory, label, force, parents)
 
-    def _ensure(self, path: PathLike, kind: str, label: str, force: bool, parents: bool) -> Path:
+    def _ensure(
+        self, path: PathLike, cls: type[_Output], label: str, force: bool, parents: bool
+    ) -> Path:
         o = self._find(path)
         if o is None:
-            added = self._add(path, kind, label, force or self.force, parents)  # type: ignore[arg-type]
+            added = self._add(path, cls, label, force or self.force, parents)
             assert added is not None
             return added
-        if o.kind != kind:
+        if o.kind != cls.kind:
             what = "a file" if o.kind == "file" else "a directory"
-            raise OutputError(f"{o.label} {o.path} is planned as {what}")
+            raise OutputError(f"{o.name} is planned as {what}")
         if o.written:
-            raise OutputError(
-                f"{o.label} {o.path} is written twice in one run; give different output paths"
-            )
+            raise OutputError(f"{o.name} is written twice in one run; give different output paths")
         return o.path
 
     def _find(self, path: PathLike) -> _Output | None:
         resolved = _resolve(Path(path))
-        for o in self._outputs:
-            if o.resolved == resolved:
-                return o
-        return None
+        return next((o for o in self._outputs if o.resolved == resolved), None)
 
     def _add(
         self,
         path: PathLike | None,
-        kind: Literal["file", "dir"],
+        cls: type[_Output],
         label: str,
         force: bool | None,
         parents: bool,
@@ -556,45 +914,21 @@ class OutputTransaction:
         p = Path(path)
         if p.name in ("", ".", ".."):
             p = Path(os.path.abspath(p))
-        o = _Output(
+        o = cls(
             path=p,
             abspath=Path(os.path.abspath(p)),
             resolved=_resolve(p),
-            kind=kind,
             label=label,
             force=self.force if force is None else force,
             parents=parents,
+            hint=self.hint,
         )
         for entry in self._inputs:
-            self._check_input(o, entry)
-        ident = _stat_id(o.abspath)
+            o.check_input(entry)
         for other in self._outputs:
-            if other.resolved == o.resolved or (
-                ident is not None and ident == _stat_id(other.abspath)
-            ):
-                raise OutputError(
-                    f"{other.label} {other.path} and {o.label} {o.path} are the same path; "
-                    "give different output paths"
-                )
-            for inner, outer in ((o, other), (other, o)):
-                if outer.kind == "dir" and inner.resolved.is_relative_to(outer.resolved):
-                    raise OutputError(
-                        f"{inner.label} {inner.path} is inside {outer.label} {outer.path}; "
-                        "give an output path outside that folder"
-                    )
+            o.check_apart(other)
         self._outputs.append(o)
         return p
-
-    def _check_input(self, o: _Output, entry: tuple[Path, Path, tuple[int, int] | None]) -> None:
-        path, resolved, ident = entry
-        if resolved == o.resolved or (ident is not None and ident == _stat_id(o.abspath)):
-            raise OutputError(
-                f"{o.label} {o.path} is also an input file; choose another output path"
-            )
-        if o.kind == "dir" and resolved.is_relative_to(o.resolved):
-            raise OutputError(
-                f"{o.label} {o.path} contains the input file {path}; choose another folder"
-            )
 
     # ------------------------------------------------------------------ reservation
     def reserve(self) -> None:
@@ -609,183 +943,17 @@ class OutputTransaction:
         todo = [o for o in self._outputs if o.tmp is None]
         try:
             for o in todo:
-                self._reserve(o)
+                o.reserve()
         except BaseException:
             for o in reversed(todo):
-                self._release(o)
+                o.release()
             raise
-
-    def _reserve(self, o: _Output) -> None:
-        parent = o.abspath.parent
-        self._check_parent(o, parent)
-        _remove_stale(parent, o.abspath.name)
-        tmp = parent / _temp_name(o.abspath.name, "tmp")
-        try:
-            if o.kind == "file":
-                os.close(os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL | _O_BINARY, 0o666))
-            else:
-                os.mkdir(tmp)
-        except OSError as err:
-            raise OutputError(f"{o.label} {o.path}: cannot be written ({_strerror(err)})") from err
-        o.tmp = tmp
-        if o.kind == "file":
-            self._reserve_file(o)
-        else:
-            self._reserve_dir(o)
-
-    def _check_parent(self, o: _Output, parent: Path) -> None:
-        if parent.is_dir():
-            return
-        if parent.exists() or parent.is_symlink():
-            raise OutputError(f"{o.label} {o.path}: {parent} is not a directory")
-        if not o.parents:
-            raise OutputError(f"{o.label} {o.path}: directory {parent} does not exist")
-        missing = []
-        p = parent
-        while not p.exists() and not p.is_symlink() and p != p.parent:
-            missing.append(p)
-            p = p.parent
-        if not p.is_dir():
-            raise OutputError(f"{o.label} {o.path}: {p} is not a directory")
-        for d in reversed(missing):
-            try:
-                os.mkdir(d)
-            except FileExistsError:
-                if not d.is_dir():
-                    raise OutputError(f"{o.label} {o.path}: {d} is not a directory") from None
-                continue
-            except OSError as err:
-                raise OutputError(
-                    f"{o.label} {o.path}: cannot create the directory {d} ({_strerror(err)})"
-                ) from err
-            o.created_parents.append(d)
-
-    def _busy(self, o: _Output, pid: int | None) -> OutputError:
-        who = f" (pid {pid})" if pid is not None else ""
-        return OutputError(
-            f"{o.label} {o.path} is being written by another kalibrot-pin run{who}; "
-            "wait for it to end or choose another path"
-        )
-
-    def _exists(self, o: _Output) -> OutputError:
-        return OutputError(f"{o.label} {o.path} exists; pass {self.hint} to replace it")
-
-    def _reserve_file(self, o: _Output) -> None:
-        token = secrets.token_hex(8)
-        for _ in range(5):
-            if o.abspath.is_dir() and not o.abspath.is_symlink():
-                raise OutputError(f"{o.label} {o.path} is a directory; give a file name")
-            try:
-                o.lock_fd, o.ident, o.text = _create_placeholder(o.abspath, token)
-                o.reserved = True
-                return
-            except FileExistsError:
-                pass
-            except OSError as err:
-                raise OutputError(
-                    f"{o.label} {o.path}: cannot be written ({_strerror(err)})"
-                ) from err
-            probe = _probe(o.abspath)
-            if probe.kind == "gone":
-                continue
-            if probe.kind == "live":
-                raise self._busy(o, probe.pid)
-            if probe.kind == "stale":
-                taken = _take_over(o.abspath, probe, token)
-                if taken is None:
-                    continue
-                o.lock_fd, o.ident, o.text = taken
-                o.reserved = True
-                return
-            if o.abspath.is_dir() and not o.abspath.is_symlink():
-                continue  # raised above
-            if not o.force:
-                raise self._exists(o)
-            try:
-                mode = os.lstat(o.abspath).st_mode
-            except FileNotFoundError:
-                continue
-            if not (stat.S_ISREG(mode) or stat.S_ISLNK(mode)):
-                raise OutputError(
-                    f"{o.label} {o.path} is not a regular file (a device, a pipe or a "
-                    "socket); give a file name"
-                )
-            o.replacing = True
-            return
-        raise self._busy(o, None)
-
-    def _reserve_dir(self, o: _Output) -> None:
-        token = secrets.token_hex(8)
-        path = o.abspath
-        for _ in range(5):
-            if path.is_symlink():
-                raise OutputError(
-                    f"{o.label} {o.path} is a symbolic link; give the folder it points to"
-                )
-            if not path.exists():
-                try:
-                    os.mkdir(path)
-                except FileExistsError:
-                    continue
-                except OSError as err:
-                    raise OutputError(
-                        f"{o.label} {o.path}: cannot be written ({_strerror(err)})"
-                    ) from err
-                o.created_dir = True
-            if not path.is_dir():
-                raise OutputError(f"{o.label} {o.path} is an existing file; give a folder")
-            try:
-                entries = set(os.listdir(path))
-            except OSError as err:
-                raise OutputError(f"{o.label} {o.path}: cannot be read ({_strerror(err)})") from err
-            if RESERVATION_MARKER in entries:
-                probe = _probe(o.marker)
-                if probe.kind == "live":
-                    raise self._busy(o, probe.pid)
-                if probe.kind == "stale":
-                    taken = _take_over(o.marker, probe, token)
-                    if taken is None:
-                        continue
-                    if entries == {RESERVATION_MARKER}:  # the empty folder of a killed run
-                        o.lock_fd, o.ident, o.text = taken
-                        o.reserved = True
-                        return
-                    with contextlib.suppress(OSError):
-                        os.unlink(o.marker)
-                    os.close(taken[0])
-                    continue
-                if probe.kind == "gone":
-                    continue
-            if not entries:
-                try:
-                    o.lock_fd, o.ident, o.text = _create_placeholder(o.marker, token)
-                except FileExistsError:
-                    continue
-                except OSError as err:
-                    raise OutputError(
-                        f"{o.label} {o.path}: cannot be written ({_strerror(err)})"
-                    ) from err
-                o.reserved = True
-                return
-            if not o.force:
-                raise self._exists(o)
-            if read_manifest(path) is None:
-                raise self._not_ours(o)
-            o.replacing = True
-            return
-        raise self._busy(o, None)
-
-    def _not_ours(self, o: _Output) -> OutputError:
-        return OutputError(
-            f"{o.label} {o.path} holds files that kalibrot-pin did not write (no {MANIFEST}); "
-            f"refusing to replace them, even with {self.hint}: choose a new or empty folder"
-        )
 
     # ------------------------------------------------------------------ writing
     def describe(self, path: PathLike) -> str:
         """The planned output ``path`` as messages name it (``"--report out/rep"``)."""
         o = self._find(path)
-        return f"output {path}" if o is None else f"{o.label} {o.path}"
+        return f"output {path}" if o is None else o.name
 
     def _planned(self, path: PathLike) -> _Output:
         o = self._find(path)
@@ -814,21 +982,13 @@ class OutputTransaction:
         """
         o = self._planned(path)
         if o.kind != "file":
-            raise OutputError(f"{o.label} {o.path} is planned as a directory")
+            raise OutputError(f"{o.name} is planned as a directory")
         tmp = self.temporary(path)
         try:
-            fd = os.open(tmp, os.O_WRONLY | os.O_TRUNC | _O_BINARY)
-            try:
-                f = os.fdopen(fd, "wb")
-            except BaseException:
-                os.close(fd)
-                raise
-            with f:
+            with os.fdopen(os.open(tmp, os.O_WRONLY | os.O_TRUNC | _O_BINARY), "wb") as f:
                 f.write(data)
         except OSError as err:
-            if isinstance(err, OutputError):
-                raise
-            raise OutputError(f"{o.label} {o.path}: cannot be written ({_strerror(err)})") from err
+            raise o.cannot(err) from err
         return o.path
 
     def write_text(self, path: PathLike, text: str) -> Path:
@@ -851,157 +1011,45 @@ class OutputTransaction:
         """
         self._require_open()
         todo = [o for o in self._outputs if o.written]
-        current: _Output | None = None
         try:
             for o in self._outputs:
                 if not o.written:
-                    self._release(o)
-            for step in (self._verify, self._prepare, self._apply):
+                    o.release()
+            for step in ("verify", "prepare", "apply"):
                 for o in todo:
-                    current = o
-                    step(o)
-        except BaseException as err:
-            problems = self._undo(todo)
-            self.abort()
-            if problems:
-                logger.error("could not restore %s", "; ".join(problems))
-            if isinstance(err, OSError) and not isinstance(err, OutputError):
-                where = f"{current.label} {current.path}" if current is not None else "output"
-                raise OutputError(f"{where}: cannot be written ({_strerror(err)})") from err
+                    _step(o, step)
+        except BaseException:
+            self._roll_back(todo)
             raise
         self._state = "committed"
         for o in todo:
             self._finish(o)
-        for parent in {o.abspath.parent for o in todo}:
-            _fsync_dir(parent)
         return [o.path for o in todo]
 
-    def _verify(self, o: _Output) -> None:
-        assert o.tmp is not None
-        if o.kind == "file":
-            if o.reserved and not _placeholder_intact(o.abspath, o.ident or (0, 0), o.text):
-                raise self._changed(o)
-            if o.abspath.is_dir() and not o.abspath.is_symlink():
-                raise OutputError(f"{o.label} {o.path} is a directory; give a file name")
-            return
-        if o.reserved:
-            try:
-                entries = set(os.listdir(o.abspath))
-            except OSError:
-                entries = set()
-            if entries != {RESERVATION_MARKER} or not _placeholder_intact(
-                o.marker, o.ident or (0, 0), o.text
-            ):
-                raise self._changed(o)
-        elif o.replacing and o.abspath.exists() and read_manifest(o.abspath) is None:
-            raise self._not_ours(o)
-
-    def _changed(self, o: _Output) -> OutputError:
-        return OutputError(
-            f"{o.label} {o.path} was created or changed by another program during the run; "
-            f"nothing was written (run again with {self.hint} to replace it, or choose "
-            "another path)"
-        )
-
-    def _prepare(self, o: _Output) -> None:
-        """Make the temporary final: on disk, and for a directory its manifest.
-
-        A directory replacing an earlier output gets the user's own files of that folder
-        (those its manifest does not list), as hard links.
-        """
-        assert o.tmp is not None
-        if o.kind == "dir":
-            names = sorted(n for n in os.listdir(o.tmp) if n != MANIFEST)
-            manifest = {"format": MANIFEST_FORMAT, "files": names}
-            (o.tmp / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
-            if o.replacing and o.abspath.is_dir():
-                owned = set(read_manifest(o.abspath) or ()) | {MANIFEST, RESERVATION_MARKER}
-                for name in sorted(set(os.listdir(o.abspath)) - owned):
-                    if name in names:
-                        raise OutputError(
-                            f"{o.label} {o.path}: {o.abspath / name} was not written by "
-                            "kalibrot-pin; move it away or choose another folder"
-                        )
-                    _carry(o.abspath / name, o.tmp / name)
-        _fsync_path(o.tmp)
-
-    def _apply(self, o: _Output) -> None:
-        assert o.tmp is not None
-        parent, name = o.abspath.parent, o.abspath.name
-        if o.kind == "file":
-            if o.replacing and os.path.lexists(o.abspath):
-                backup = parent / _temp_name(name, "old")
-                try:
-                    os.link(o.abspath, backup, follow_symlinks=False)
-                except OSError:
-                    shutil.copy2(o.abspath, backup, follow_symlinks=False)
-                o.backup = backup
-            try:
-                os.replace(o.tmp, o.abspath)
-            except BaseException:
-                if o.backup is not None:  # the old file is still in place
-                    with contextlib.suppress(OSError):
-                        os.unlink(o.backup)
-                    o.backup = None
-                raise
-        else:
-            if o.reserved:
-                os.unlink(o.marker)
-                o.reserved = False
-                os.rename(o.tmp, o.abspath)  # over the empty reserved folder
-            else:
-                if os.path.lexists(o.abspath):
-                    old = parent / _temp_name(name, "old")
-                    os.rename(o.abspath, old)
-                    o.backup = old
-                try:
-                    os.rename(o.tmp, o.abspath)
-                except BaseException:
-                    if o.backup is not None:
-                        os.rename(o.backup, o.abspath)
-                        o.backup = None
-                    raise
-        o.tmp = None
-        o.applied = True
-
-    def _undo(self, todo: Sequence[_Output]) -> list[str]:
-        """Put back what the commit changed (in reverse); returns what could not be."""
+    def _roll_back(self, todo: Sequence[_Output]) -> None:
+        """Put back what the commit changed (in reverse), then abort."""
         problems = []
         for o in reversed(todo):
-            if not o.applied:
-                continue
-            try:
-                if o.kind == "file":
-                    if o.backup is not None:
-                        os.replace(o.backup, o.abspath)
-                        o.backup = None
-                    else:
-                        os.unlink(o.abspath)
-                else:
-                    aside = o.abspath.parent / _temp_name(o.abspath.name, "tmp")
-                    os.rename(o.abspath, aside)
-                    if o.backup is not None:
-                        os.rename(o.backup, o.abspath)
-                        o.backup = None
-                    elif not o.created_dir:
-                        os.mkdir(o.abspath)  # the empty folder that was there
-                    _remove_tree(aside)
-                o.applied = False
-            except OSError as err:
-                problems.append(f"{o.path} ({_strerror(err)})")
-        return problems
+            if o.applied:
+                try:
+                    o.undo()
+                except OSError as err:
+                    problems.append(f"{o.path} ({_strerror(err)})")
+        if problems:
+            logger.error("could not restore %s", "; ".join(problems))
+        self.abort()
 
     def _finish(self, o: _Output) -> None:
+        """After the commit: remove what an undo would have needed, give up the lock."""
         if o.backup is not None:
             try:
                 _remove_tree(o.backup)
             except OSError as err:
                 logger.warning("could not remove %s: %s", o.backup, _strerror(err))
             o.backup = None
-        if o.lock_fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(o.lock_fd)
-            o.lock_fd = None
+        if o.placeholder is not None:
+            o.placeholder.close()
+        _fsync([o.abspath.parent])  # the renames, on disk
 
     # ------------------------------------------------------------------ abort
     def abort(self) -> None:
@@ -1010,33 +1058,7 @@ class OutputTransaction:
             return
         self._state = "aborted"
         for o in reversed(self._outputs):
-            self._release(o)
-
-    def _release(self, o: _Output) -> None:
-        """Undo the reservation of one output (its temporary, placeholder, folders)."""
-        if o.tmp is not None:
-            with contextlib.suppress(OSError):
-                _remove_tree(o.tmp)
-            o.tmp = None
-        if o.reserved:
-            target = o.abspath if o.kind == "file" else o.marker
-            if _placeholder_intact(target, o.ident or (0, 0), o.text):
-                with contextlib.suppress(OSError):
-                    os.unlink(target)
-            o.reserved = False
-        if o.kind == "dir" and o.created_dir:
-            with contextlib.suppress(OSError):
-                os.rmdir(o.abspath)  # only if still empty
-            o.created_dir = False
-        if o.lock_fd is not None:
-            with contextlib.suppress(OSError):
-                os.close(o.lock_fd)
-            o.lock_fd = None
-        for d in reversed(o.created_parents):
-            with contextlib.suppress(OSError):
-                os.rmdir(d)
-        o.created_parents = []
-        o.written = False
+            o.release()
 
     def _require_open(self) -> None:
         if self._state != "open":
@@ -1054,32 +1076,14 @@ class OutputTransaction:
         self.abort()  # nothing if committed
 
 
-def _remove_stale(parent: Path, name: str) -> None:
-    """Remove the temporaries of ``parent / name`` left by runs that no longer exist.
-
-    A ``.NAME.kalibrot-old-...`` left by a run killed between the two renames of a
-    directory commit is put back when ``NAME`` is missing.
-    """
-    pattern = _temp_pattern(name)
+def _step(o: _Output, step: str) -> None:
+    """One step of the commit of ``o``; a file-system error names the output."""
     try:
-        entries = list(os.scandir(parent))
-    except OSError:
-        return
-    target = parent / name
-    for entry in entries:
-        m = pattern.match(entry.name)
-        if m is None or _pid_alive(int(m.group(2))):
-            continue
-        path = Path(entry.path)
-        try:
-            if m.group(1) == "old" and not os.path.lexists(target):
-                os.rename(path, target)
-                logger.warning("restored %s from %s (left by a killed run)", target, path)
-            else:
-                _remove_tree(path)
-                logger.info("removed %s (left by a killed run)", path)
-        except OSError as err:
-            logger.warning("could not remove %s: %s", path, _strerror(err))
+        getattr(o, step)()
+    except OutputError:
+        raise
+    except OSError as err:
+        raise o.cannot(err) from err
 
 
 @contextlib.contextmanager
