@@ -1,50 +1,44 @@
 """Outputs as one transaction: all or none, never over an input, safe against a second run.
 
-Every file and folder the package writes goes through an :class:`OutputTransaction`. A
-command plans its outputs before any expensive work; a library writer
-(``write_measurements``, ``write_report``, ...) is a transaction of one output, or joins
-the caller's (``transaction=``). The protocol, and the file-system guarantee each step
-rests on:
+Every file and folder the package writes goes through an :class:`OutputTransaction`; a
+library writer (``write_measurements``, ``write_report``, ...) is a transaction of one
+output, or joins the caller's (``transaction=``). The protocol, and what each step rests on:
 
-1. **Plan**: an output that is one of the inputs (paths resolved, symlinks followed, hard
-   links recognised by device and inode), two outputs on one path, an output inside a
-   planned output directory and an input inside one are refused.
-2. **Reserve** (:meth:`OutputTransaction.reserve`, before the work): the output's folder
-   must exist (or is created, for the library writers, and removed again on failure) and
-   accept a new entry: the output's temporary sibling ``.NAME.kalibrot-tmp-PID-RANDOM`` is
-   created there (``O_EXCL``). A path that does not exist is claimed with a *placeholder*,
-   a small file starting ``kalibrot-pin reservation`` and naming the run's PID, written and
-   locked (``flock``) under a temporary name, then hard-linked to the path: ``os.link``
-   never replaces an existing path, so of two runs exactly one gets it and none sees it
-   half-written (where there are no hard links it is created in place with ``O_EXCL``). A
-   directory output is created (or an existing empty folder used) and holds the
-   placeholder ``.kalibrot-reservation``. The lock lives as long as the run: another run
-   finding it held is refused with the PID; one finding it free (the run was killed) takes
-   the placeholder over. Without ``force`` an existing path is refused.
-3. **Write**: each output goes to its temporary only.
-4. **Commit** (:meth:`OutputTransaction.commit`): each placeholder must still be ours (same
-   inode, same content): a file another program created or changed at the path during the
+1. **Plan**: refuse an output that is an input (paths resolved, symlinks followed, hard
+   links recognised by device and inode), two outputs on one path, and an output or an
+   input inside a planned output directory.
+2. **Reserve** (:meth:`OutputTransaction.reserve`, before the work). The folder must exist
+   (the library writers create it, and remove it on failure) and take the output's
+   temporary sibling ``.NAME.kalibrot-tmp-PID-RANDOM`` (``O_EXCL``). A new path is claimed
+   with a *placeholder* (``kalibrot-pin reservation``, the PID, a token), written and
+   ``flock``-ed under a temporary name and hard-linked to the path: ``os.link`` never
+   replaces a path, so of two runs exactly one gets it, and none sees it half-written
+   (without hard links it is created in place, ``O_EXCL``). A directory output is created
+   (or an empty folder used) holding the placeholder ``.kalibrot-reservation``. The lock
+   lives as long as the run: a second run finding it held is refused, naming the PID; one
+   finding it free (the run was killed) takes the placeholder over. Without ``force`` an
+   existing path is refused.
+3. **Write**: only to the temporaries.
+4. **Commit** (:meth:`OutputTransaction.commit`): every placeholder must still be ours
+   (same inode and content): what another program created or changed at a path during the
    run is never replaced, the commit is refused. Each temporary is synced and renamed over
-   its path (``os.replace``: atomic, and the path is always either old or new); a file being
-   replaced is first hard-linked to ``.NAME.kalibrot-old-PID-RANDOM``, a directory moved
-   there. A failure anywhere (an exception, Ctrl-C, a full disk, a rename failing half way)
-   puts every path back from those copies and removes temporaries and placeholders: all
-   outputs or none. The copies are removed after the last rename.
-5. **Clean up after a killed run**, the next time the path is reserved: temporaries and
-   copies whose PID no longer runs are removed (a directory's copy is put back if its path
-   is missing), and placeholders whose lock is free are taken over.
+   its path (``os.replace``: the path is old or new, never partial); a file it replaces is
+   first hard-linked to ``.NAME.kalibrot-old-PID-RANDOM``, a directory moved there. Any
+   failure (an exception, Ctrl-C, a full disk, a rename failing half way) puts every path
+   back from those and removes temporaries and placeholders: all outputs or none.
+5. **After a killed run**, when the path is next reserved: its temporaries and ``old``
+   copies (whose PID no longer runs) are removed, or a directory's copy put back if its
+   path is missing, and its placeholders (lock free) taken over.
 
-A directory output (a report) is built in its temporary directory, which gets the manifest
-``.kalibrot-output.json`` naming its files, and renamed into place. With ``force`` an
-existing directory is replaced only if it holds that manifest (kalibrot-pin wrote it): the
-files it lists are replaced or removed, any other file in it is carried over (as a hard
-link). A folder without the manifest is never replaced, even with ``force``.
+A directory output is built in its temporary directory, which gets the manifest
+``.kalibrot-output.json`` naming its files. With ``force`` an existing directory is
+replaced only if it holds that manifest: the files listed are replaced or removed, any
+other file is carried over (hard link). A folder without it is never replaced.
 
 Leaving the ``with`` block without :meth:`OutputTransaction.commit` rolls everything back.
 Limits: a SIGKILL in the microseconds of the final renames can leave some outputs new and
-others old; where ``flock`` is not available a placeholder is judged by its PID only, and
-temporaries of a run on another machine sharing the folder (NFS) are recognised by their
-PID only on the machine that wrote them.
+others old; without ``flock`` a placeholder is judged by its PID, and a run on another
+machine sharing the folder (NFS) by its PID only on the machine that wrote it.
 """
 
 from __future__ import annotations
@@ -221,7 +215,7 @@ class _Placeholder:
     path: Path
     fd: int
     text: bytes
-    ident: tuple[int, int] = (0, 0)
+    ident: tuple[int, int] = field(init=False)
 
     def __post_init__(self) -> None:
         st = os.fstat(self.fd)
@@ -1119,13 +1113,8 @@ def check_output(
         OutputError: with the path and what to do.
     """
     out = Path(path)
-    resolved = _resolve(out)
-    ident = _stat_id(out)
-    for inp in inputs:
-        if resolved == _resolve(Path(inp)) or (ident is not None and ident == _stat_id(inp)):
-            raise OutputError(
-                f"output file {out} is also an input file; choose another output path"
-            )
+    with OutputTransaction(inputs=inputs) as tx:  # "output file OUT is also an input file"
+        tx.add_file(out)
     if out.is_dir():
         raise OutputError(f"output file {out} is a directory; give a file name")
     if out.exists() and not force:
