@@ -531,3 +531,59 @@ def test_stale_temporaries_of_live_processes_are_kept(tmp_path):
         p.write_text("partial")
     write_text_atomic(tmp_path / "x.csv", "done")
     assert sorted(os.listdir(tmp_path)) == sorted([mine.name, unrelated.name, "x.csv"])
+
+
+def _placeholder(path: Path, pid: int) -> None:
+    """What a run with process ``pid`` leaves at a path it reserved (its lock is gone)."""
+    path.write_bytes(
+        f"kalibrot-pin reservation\npid {pid}\ntoken 0123456789abcdef\nA kalibrot-pin run "
+        "is writing this path. If no kalibrot-pin run is active, delete this file.\n".encode()
+    )
+
+
+def test_a_placeholder_whose_lock_is_free_is_taken_over_whatever_pid_it_names(tmp_path):
+    out = tmp_path / "cal.urdf"
+    _placeholder(out, os.getpid())  # a PID that runs (ours): the free lock decides
+    with OutputTransaction() as tx:  # no --force: nothing of the killed run is kept
+        tx.add_file(out)
+        tx.write_text(out, "calibrated")
+        tx.commit()
+    assert _tree(tmp_path) == {"cal.urdf": b"calibrated"}
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    _placeholder(rep / RESERVATION_MARKER, _dead_pid())
+    (rep / "mine.txt").write_text("the user's")  # put in the reserved folder after the kill
+    with OutputTransaction(hint="--force") as tx:
+        tx.add_directory(rep, label="--report")
+        with pytest.raises(OutputError, match=r"--report .*rep exists; pass --force"):
+            tx.reserve()
+    assert _tree(rep) == {"mine.txt": b"the user's"}  # the stale marker is gone, the file kept
+
+
+def test_without_hard_links_the_placeholder_is_created_in_place(tmp_path, monkeypatch):
+    """A file system without hard links (FAT, some SMB shares): os.link fails with EPERM."""
+
+    def no_links(*a, **k):
+        raise OSError(errno.EPERM, os.strerror(errno.EPERM))
+
+    monkeypatch.setattr(os, "link", no_links)
+    out = tmp_path / "sim.csv"
+    (tmp_path / "old.csv").write_text("previous")
+    with OutputTransaction(force=True) as tx:
+        tx.add_file(out)
+        tx.add_file(tmp_path / "old.csv")
+        tx.reserve()
+        assert out.read_bytes().startswith(b"kalibrot-pin reservation\npid ")
+        with (
+            OutputTransaction() as other,
+            pytest.raises(
+                OutputError,
+                match=rf"being written by another kalibrot-pin run \(pid {os.getpid()}\)",
+            ),
+        ):
+            other.add_file(out)
+            other.reserve()
+        tx.write_text(out, "simulated")
+        tx.write_text(tmp_path / "old.csv", "new")
+        tx.commit()  # the replaced file is copied aside instead of hard-linked
+    assert _tree(tmp_path) == {"sim.csv": b"simulated", "old.csv": b"new"}
