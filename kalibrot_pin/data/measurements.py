@@ -83,52 +83,16 @@ class MeasurementSet:
     def __post_init__(self) -> None:
         where = f" in {self.source}" if self.source else ""
         names = tuple(str(s) for s in self.joint_names)
-        q = np.array(joint_columns(self.q, names, "q", where), dtype=float)
-        if q.ndim != 2:
-            raise DatasetError(f"`q`{where} must have shape (M, n), got {q.shape}")
-        M, n = q.shape
-        if len(names) != n:
-            raise DatasetError(f"`joint_names`{where} has {len(names)} names for {n} joint columns")
-        pts = np.array(_point_table(self.points, where), dtype=float)
-        if pts.ndim == 2 and pts.shape[1] == 3:
-            pts = pts[:, None, :]
-        if pts.ndim != 3 or pts.shape[0] != M or pts.shape[2] != 3:
-            raise DatasetError(f"`points`{where} must have shape ({M}, K, 3), got {pts.shape}")
-        rot = None
-        if self.rotations is not None:
-            rot = np.array(_rotation_table(self.rotations, where), dtype=float)
-            if rot.shape != (M, 3, 3):
-                raise DatasetError(
-                    f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}"
-                )
-        rows = np.arange(2, M + 2) if self.rows is None else np.array(self.rows, dtype=np.int64)
-        if rows.shape != (M,):
-            raise DatasetError(f"`rows`{where} must have shape ({M},), got {rows.shape}")
+        q = _joint_values(self.q, names, where)
+        M = q.shape[0]
+        pts = _point_values(self.points, M, where)
+        rot = None if self.rotations is None else _rotation_values(self.rotations, M, where)
+        rows = _row_numbers(self.rows, M, where)
         labels = _check_labels(self.labels, M, where)
-        contact = np.zeros(M, dtype=bool)
-        for key in ("point", "plane"):
-            if labels is not None and key in labels:
-                contact |= np.array([bool(x) for x in labels[key]])
+        contact = _contact_rows(labels, M)
         if pts.shape[1] == 0 and rot is None and not np.any(contact):
             raise DatasetError(f"measurements{where} hold neither points nor orientations")
-        bad = ~np.isfinite(q)
-        if np.any(bad):
-            r = int(np.argwhere(bad)[0][0])
-            raise DatasetError(f"`q`{where}, row {rows[r]}: value is not finite")
-        # a row without points (NaN) must be a contact row; no infinities anywhere
-        flat = pts.reshape(M, pts.shape[1] * 3)
-        absent = np.all(np.isnan(flat), axis=1) & (pts.shape[1] > 0)
-        bad_pts = ~np.isfinite(flat) & ~(absent & contact)[:, None]
-        if np.any(bad_pts):
-            r = int(np.argwhere(bad_pts)[0][0])
-            raise DatasetError(f"`points`{where}, row {rows[r]}: value is not finite")
-        if rot is not None:
-            rflat = rot.reshape(M, 9)
-            r_absent = np.all(np.isnan(rflat), axis=1)
-            bad_rot = ~np.isfinite(rflat) & ~(r_absent & contact)[:, None]
-            if np.any(bad_rot):
-                r = int(np.argwhere(bad_rot)[0][0])
-                raise DatasetError(f"`rotations`{where}, row {rows[r]}: value is not finite")
+        _check_finite(q, pts, rot, rows, contact, where)
         dists = _check_distances(self.distances, labels, where)
         parts = _check_parts(self.parts, where)
         for frozen in (q, pts, rot, rows):
@@ -230,88 +194,21 @@ class MeasurementSet:
             raise DatasetError("nothing to concatenate: expected at least one measurement set")
         if sensors is not None and len(sensors) != len(sets):
             raise DatasetError(f"{len(sensors)} sensor labels for {len(sets)} measurement sets")
-        names = _part_names([s.source or f"set {i + 1}" for i, s in enumerate(sets)])
+        sources = [s.source or f"set {i + 1}" for i, s in enumerate(sets)]
+        names = _part_names(sources)
         first = sets[0]
         joints = first.joint_names
-        parts: list[tuple[str, int]] = []
-        labels: dict[str, list[str]] = {}
-        pieces = []
-        set_offsets: list[int] = []
-        offset = 0
-        M = 0
-        for i, (data, name) in enumerate(zip(sets, names, strict=True)):
-            if set(data.joint_names) != set(joints) or len(data.joint_names) != len(joints):
-                raise DatasetError(
-                    f"{name}: joint columns {list(data.joint_names)} differ from those of "
-                    f"{names[0]} {list(joints)}; expected the same joint columns in every file"
-                )
-            if data.n_markers != first.n_markers:
-                raise DatasetError(
-                    f"{name}: {_marker_columns(data.n_markers)} differ from those of "
-                    f"{names[0]} ({_marker_columns(first.n_markers)}); expected the same "
-                    "marker columns in every file"
-                )
-            if data.has_orientation != first.has_orientation:
-                has, lacks = (name, names[0]) if data.has_orientation else (names[0], name)
-                raise DatasetError(
-                    f"{lacks}: no orientation columns (qx,qy,qz,qw or phix,phiy,phiz), but "
-                    f"{has} has them; expected the same columns in every file"
-                )
-            if sensors is not None and data.label("sensor") is not None:
-                raise DatasetError(
-                    f"{name}: the rows already have sensor labels; give one sensor per file or "
-                    "sensor labels in the files, not both"
-                )
-            if data.joint_names != joints:
-                data = data.reorder_joints(joints)
-            pieces.append(data)
-            set_offsets.append(offset)
-            assert data.rows is not None  # always set after validation
-            inner = data.parts or ((name, 0),)
-            parts += [(n, offset + o) for n, o in inner]
-            for key in (set(labels) | set(data.labels or {})) - {"sensor" if sensors else ""}:
-                lab = data.label(key)
-                labels.setdefault(key, [""] * M)
-                labels[key] += [""] * data.n_samples if lab is None else [str(x) for x in lab]
-            if sensors is not None:
-                labels.setdefault("sensor", [""] * M)
-                labels["sensor"] += [str(sensors[i])] * data.n_samples
-            M += data.n_samples
-            offset += int(data.rows.max(initial=0)) if data.n_samples else 0
-        offsets = np.repeat(set_offsets, [p.n_samples for p in pieces])
-        rows = np.concatenate([p.rows for p in pieces if p.rows is not None]) + offsets
-        rotations = (
-            np.concatenate([p.rotations for p in pieces if p.rotations is not None])
-            if first.has_orientation
-            else None
-        )
-        return MeasurementSet(
-            q=np.concatenate([p.q for p in pieces]),
-            joint_names=joints,
-            points=np.concatenate([p.points for p in pieces]),
-            rotations=rotations,
-            rows=rows,
-            source=" + ".join(s.source or f"set {i + 1}" for i, s in enumerate(sets)),
-            labels={k: tuple(v) for k, v in labels.items()} or None,
-            distances=tuple(dict.fromkeys(d for p in pieces for d in p.distances)),
-            parts=tuple(parts),
-        )
+        for data, name in zip(sets, names, strict=True):
+            _check_poolable(data, name, first, names[0], sensors is not None)
+        pieces = [s if s.joint_names == joints else s.reorder_joints(joints) for s in sets]
+        return _pooled_set(pieces, names, " + ".join(sources), sensors)
 
     def subset(self, index: ArrayLike) -> MeasurementSet:
         """The measurements at ``index`` (integer indices or a boolean mask over samples)."""
         idx = np.asarray(index)
         if idx.dtype == bool:
             idx = np.flatnonzero(idx)
-        labels = (
-            None
-            if self.labels is None
-            else {k: tuple(np.asarray(v, dtype=object)[idx]) for k, v in self.labels.items()}
-        )
-        points = set(labels.get("point", ())) if labels else set()
-        kept = tuple(
-            d for d in self.distances
-            if all(x in points or x.startswith("marker") for x in d[:2])
-        )  # fmt: skip
+        labels = None if self.labels is None else _subset_labels(self.labels, idx)
         return dataclasses.replace(
             self,
             q=self.q[idx],
@@ -319,7 +216,7 @@ class MeasurementSet:
             rotations=None if self.rotations is None else self.rotations[idx],
             rows=self.rows[idx] if self.rows is not None else None,
             labels=labels,
-            distances=kept,
+            distances=_kept_distances(self.distances, labels),
         )
 
     def reorder_joints(self, joint_names: Sequence[str]) -> MeasurementSet:
@@ -398,6 +295,238 @@ _RPY_NAME = re.compile(r"^phi([xyz])(1?)$")
 _QUATERNION_TOLERANCE = 1e-3
 
 
+def _joint_values(q: object, names: tuple[str, ...], where: str) -> FloatArray:
+    """The joint values (M, n) as a new float array, one column per name."""
+    values = np.array(joint_columns(q, names, "q", where), dtype=float)
+    if values.ndim != 2:
+        raise DatasetError(f"`q`{where} must have shape (M, n), got {values.shape}")
+    n = values.shape[1]
+    if len(names) != n:
+        raise DatasetError(f"`joint_names`{where} has {len(names)} names for {n} joint columns")
+    return values
+
+
+def _point_values(points: object, M: int, where: str) -> FloatArray:
+    """The points (M, K, 3) as a new float array; (M, 3) is one marker."""
+    pts = np.array(_point_table(points, where), dtype=float)
+    if pts.ndim == 2 and pts.shape[1] == 3:
+        pts = pts[:, None, :]
+    if pts.ndim != 3 or pts.shape[0] != M or pts.shape[2] != 3:
+        raise DatasetError(f"`points`{where} must have shape ({M}, K, 3), got {pts.shape}")
+    return pts
+
+
+def _rotation_values(rotations: object, M: int, where: str) -> FloatArray:
+    """The rotations (M, 3, 3) as a new float array."""
+    rot = np.array(_rotation_table(rotations, where), dtype=float)
+    if rot.shape != (M, 3, 3):
+        raise DatasetError(f"`rotations`{where} must have shape ({M}, 3, 3), got {rot.shape}")
+    return rot
+
+
+def _row_numbers(rows: object, M: int, where: str) -> NDArray[np.int64]:
+    """The source row numbers (M,), 2..M+1 by default."""
+    out = np.arange(2, M + 2) if rows is None else np.array(rows, dtype=np.int64)
+    if out.shape != (M,):
+        raise DatasetError(f"`rows`{where} must have shape ({M},), got {out.shape}")
+    return out
+
+
+def _contact_rows(labels: Mapping[str, tuple[str, ...]] | None, M: int) -> NDArray[np.bool_]:
+    """Mask (M,) of the rows with a ``point`` or ``plane`` label."""
+    contact = np.zeros(M, dtype=bool)
+    for key in ("point", "plane"):
+        if labels is not None and key in labels:
+            contact |= np.array([bool(x) for x in labels[key]])
+    return contact
+
+
+def _refuse_non_finite(
+    bad: NDArray[np.bool_], rows: NDArray[np.int64], what: str, where: str
+) -> None:
+    """Refuse the first row with a ``bad`` value (mask (M, C)), naming the attribute."""
+    if np.any(bad):
+        r = int(np.argwhere(bad)[0][0])
+        raise DatasetError(f"`{what}`{where}, row {rows[r]}: value is not finite")
+
+
+def _check_finite(
+    q: FloatArray,
+    pts: FloatArray,
+    rot: FloatArray | None,
+    rows: NDArray[np.int64],
+    contact: NDArray[np.bool_],
+    where: str,
+) -> None:
+    """Refuse non-finite values; only a contact row may lack its points (all NaN)."""
+    M = q.shape[0]
+    _refuse_non_finite(~np.isfinite(q), rows, "q", where)
+    flat = pts.reshape(M, pts.shape[1] * 3)
+    absent = np.all(np.isnan(flat), axis=1) & (pts.shape[1] > 0)
+    _refuse_non_finite(~np.isfinite(flat) & ~(absent & contact)[:, None], rows, "points", where)
+    if rot is None:
+        return
+    rflat = rot.reshape(M, 9)
+    r_absent = np.all(np.isnan(rflat), axis=1)
+    _refuse_non_finite(
+        ~np.isfinite(rflat) & ~(r_absent & contact)[:, None], rows, "rotations", where
+    )
+
+
+def _check_poolable(
+    data: MeasurementSet, name: str, first: MeasurementSet, first_name: str, sensors: bool
+) -> None:
+    """Refuse a set whose columns differ from the first set's (or sensor labels twice)."""
+    joints = first.joint_names
+    if set(data.joint_names) != set(joints) or len(data.joint_names) != len(joints):
+        raise DatasetError(
+            f"{name}: joint columns {list(data.joint_names)} differ from those of "
+            f"{first_name} {list(joints)}; expected the same joint columns in every file"
+        )
+    if data.n_markers != first.n_markers:
+        raise DatasetError(
+            f"{name}: {_marker_columns(data.n_markers)} differ from those of "
+            f"{first_name} ({_marker_columns(first.n_markers)}); expected the same "
+            "marker columns in every file"
+        )
+    if data.has_orientation != first.has_orientation:
+        has, lacks = (name, first_name) if data.has_orientation else (first_name, name)
+        raise DatasetError(
+            f"{lacks}: no orientation columns (qx,qy,qz,qw or phix,phiy,phiz), but "
+            f"{has} has them; expected the same columns in every file"
+        )
+    if sensors and data.label("sensor") is not None:
+        raise DatasetError(
+            f"{name}: the rows already have sensor labels; give one sensor per file or "
+            "sensor labels in the files, not both"
+        )
+
+
+def _pooled_set(
+    pieces: Sequence[MeasurementSet],
+    names: Sequence[str],
+    source: str,
+    sensors: Sequence[str] | None,
+) -> MeasurementSet:
+    """One set of the checked ``pieces`` (the same joints in the same order).
+
+    The rows are numbered one file after the other (see :meth:`MeasurementSet.concatenate`).
+    """
+    labels = _pooled_labels(pieces, sensors)
+    rows, parts = _pooled_rows(pieces, names)
+    return MeasurementSet(
+        q=np.concatenate([p.q for p in pieces]),
+        joint_names=pieces[0].joint_names,
+        points=np.concatenate([p.points for p in pieces]),
+        rotations=_pooled_rotations(pieces),
+        rows=rows,
+        source=source,
+        labels={k: tuple(v) for k, v in labels.items()} or None,
+        distances=tuple(dict.fromkeys(d for p in pieces for d in p.distances)),
+        parts=tuple(parts),
+    )
+
+
+def _pooled_labels(
+    pieces: Sequence[MeasurementSet], sensors: Sequence[str] | None
+) -> dict[str, list[str]]:
+    """The labels of the pooled rows (``""`` where a set lacks a column).
+
+    ``sensors``: one sensor label per set, replacing the sets' own, or None.
+    """
+    labels: dict[str, list[str]] = {}
+    M = 0
+    for i, data in enumerate(pieces):
+        for key in (set(labels) | set(data.labels or {})) - {"sensor" if sensors else ""}:
+            lab = data.label(key)
+            labels.setdefault(key, [""] * M)
+            labels[key] += [""] * data.n_samples if lab is None else [str(x) for x in lab]
+        if sensors is not None:
+            labels.setdefault("sensor", [""] * M)
+            labels["sensor"] += [str(sensors[i])] * data.n_samples
+        M += data.n_samples
+    return labels
+
+
+def _pooled_rotations(pieces: Sequence[MeasurementSet]) -> FloatArray | None:
+    """The pooled sets' rotations (all have them, or none: checked before)."""
+    if not pieces[0].has_orientation:
+        return None
+    return np.concatenate([p.rotations for p in pieces if p.rotations is not None])
+
+
+def _pooled_rows(
+    pieces: Sequence[MeasurementSet], names: Sequence[str]
+) -> tuple[NDArray[np.int64], list[tuple[str, int]]]:
+    """The pooled sets' rows, numbered one file after the other, and their parts."""
+    parts: list[tuple[str, int]] = []
+    set_offsets: list[int] = []
+    offset = 0
+    for data, name in zip(pieces, names, strict=True):
+        assert data.rows is not None  # always set after validation
+        set_offsets.append(offset)
+        inner = data.parts or ((name, 0),)
+        parts += [(n, offset + o) for n, o in inner]
+        offset += int(data.rows.max(initial=0)) if data.n_samples else 0
+    offsets = np.repeat(set_offsets, [p.n_samples for p in pieces])
+    rows = np.concatenate([p.rows for p in pieces if p.rows is not None]) + offsets
+    return rows, parts
+
+
+def _subset_labels(
+    labels: Mapping[str, tuple[str, ...]], idx: NDArray[np.int64]
+) -> dict[str, tuple[str, ...]]:
+    """The labels of the rows ``idx``."""
+    return {k: tuple(np.asarray(v, dtype=object)[idx]) for k, v in labels.items()}
+
+
+def _kept_distances(
+    distances: tuple[tuple[str, str, float], ...],
+    labels: Mapping[str, tuple[str, ...]] | None,
+) -> tuple[tuple[str, str, float], ...]:
+    """The known distances between the fixed points left in ``labels`` (or markers)."""
+    points = set(labels.get("point", ())) if labels else set()
+    return tuple(
+        d for d in distances
+        if all(x in points or x.startswith("marker") for x in d[:2])
+    )  # fmt: skip
+
+
+def _point_groups(names: Sequence[str]) -> dict[int | None, dict[str, int]]:
+    """Point columns by marker number (None for ``x, y, z``): axis -> column index."""
+    groups: dict[int | None, dict[str, int]] = {}
+    for j, c in enumerate(names):
+        m = _POINT_NAME.match(c)
+        if m:
+            groups.setdefault(int(m.group(2)) if m.group(2) else None, {})[m.group(1)] = j
+    return groups
+
+
+_POINTS_EXPECTED = "expected x, y, z (one marker) or x1, y1, z1, x2, y2, z2, ... (in any order)"
+
+
+def _marker_keys(
+    groups: dict[int | None, dict[str, int]], names: Sequence[str], where: str
+) -> list[int | None]:
+    """The markers of a table's point columns, in order: ``[None]`` or ``[1, 2, ...]``."""
+    if not groups:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} name no point; {_POINTS_EXPECTED}"
+        )
+    numbers = sorted(k for k in groups if k is not None)
+    if None in groups and numbers:
+        raise DatasetError(
+            f"`points`{where}: the table's columns {names} mix x, y, z with numbered markers; "
+            + _POINTS_EXPECTED
+        )
+    if numbers and numbers != list(range(1, len(numbers) + 1)):
+        raise DatasetError(
+            f"`points`{where}: the table's markers are numbered {numbers}; expected consecutive "
+            "numbers from 1 (x1, y1, z1, x2, ...)"
+        )
+    return [None] if None in groups else list(numbers)
+
+
 def _point_table(points: object, where: str) -> object:
     """Points (M, K, 3) of a table by its column names ``x, y, z`` or ``x1, y1, z1, x2, ...``."""
     table = split_table(points)
@@ -406,37 +535,36 @@ def _point_table(points: object, where: str) -> object:
     values, names = table
     if names is None:
         return values
-    groups: dict[int | None, dict[str, int]] = {}
-    for j, c in enumerate(names):
-        m = _POINT_NAME.match(c)
-        if m:
-            groups.setdefault(int(m.group(2)) if m.group(2) else None, {})[m.group(1)] = j
-    expected = "expected x, y, z (one marker) or x1, y1, z1, x2, y2, z2, ... (in any order)"
-    if not groups:
-        raise DatasetError(
-            f"`points`{where}: the table's columns {names} name no point; {expected}"
-        )
-    numbers = sorted(k for k in groups if k is not None)
-    if None in groups and numbers:
-        raise DatasetError(
-            f"`points`{where}: the table's columns {names} mix x, y, z with numbered markers; "
-            + expected
-        )
-    if numbers and numbers != list(range(1, len(numbers) + 1)):
-        raise DatasetError(
-            f"`points`{where}: the table's markers are numbered {numbers}; expected consecutive "
-            "numbers from 1 (x1, y1, z1, x2, ...)"
-        )
+    groups = _point_groups(names)
     cols: list[int] = []
-    for key in [None] if None in groups else numbers:
+    for key in _marker_keys(groups, names, where):
         suffix = "" if key is None else str(key)
         missing = [f"{a}{suffix}" for a in "xyz" if a not in groups[key]]
         if missing:
             raise DatasetError(
-                f"`points`{where}: the table has no column {', '.join(missing)}; {expected}"
+                f"`points`{where}: the table has no column {', '.join(missing)}; "
+                + _POINTS_EXPECTED
             )
         cols += [groups[key][a] for a in "xyz"]
     return values[:, cols].reshape(len(values), len(cols) // 3, 3)
+
+
+def _named_axes(names: Sequence[str] | None, pattern: re.Pattern[str]) -> dict[str, int]:
+    """Axis -> column index of the columns whose name matches ``pattern``."""
+    return {m.group(1): j for j, m in enumerate(pattern.match(c) for c in names or ()) if m}
+
+
+def _quaternion_matrices(Q: FloatArray, where: str) -> FloatArray:
+    """Rotations (M, 3, 3) of quaternions (M, 4) (x, y, z, w), renormalised."""
+    norm = np.linalg.norm(Q, axis=1)
+    bad = ~(np.abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
+    if np.any(bad):
+        r = int(np.flatnonzero(bad)[0])
+        raise DatasetError(
+            f"`rotations`{where}, table row {r}: quaternion norm {norm[r]:.6g}; expected a "
+            f"unit quaternion (|norm - 1| <= {_QUATERNION_TOLERANCE:g})"
+        )
+    return se3.matrix_from_quat(Q / norm[:, None])
 
 
 def _rotation_table(rotations: object, where: str) -> object:
@@ -445,8 +573,8 @@ def _rotation_table(rotations: object, where: str) -> object:
     if table is None:
         return rotations
     values, names = table
-    quat = {m.group(1): j for j, m in enumerate(_QUAT_NAME.match(c) for c in names or ()) if m}
-    rpy = {m.group(1): j for j, m in enumerate(_RPY_NAME.match(c) for c in names or ()) if m}
+    quat = _named_axes(names, _QUAT_NAME)
+    rpy = _named_axes(names, _RPY_NAME)
     expected = (
         "expected quaternion columns qx, qy, qz, qw or roll-pitch-yaw columns phix, phiy, "
         "phiz [rad] (in any order), or an array (M, 3, 3)"
@@ -456,16 +584,7 @@ def _rotation_table(rotations: object, where: str) -> object:
         raise DatasetError(f"`rotations`{where}: the table's columns {shown}; {expected}")
     V = np.asarray(values, dtype=float)
     if len(quat) == 4:
-        Q = V[:, [quat[a] for a in "xyzw"]]
-        norm = np.linalg.norm(Q, axis=1)
-        bad = ~(np.abs(norm - 1.0) <= _QUATERNION_TOLERANCE)
-        if np.any(bad):
-            r = int(np.flatnonzero(bad)[0])
-            raise DatasetError(
-                f"`rotations`{where}, table row {r}: quaternion norm {norm[r]:.6g}; expected a "
-                f"unit quaternion (|norm - 1| <= {_QUATERNION_TOLERANCE:g})"
-            )
-        return se3.matrix_from_quat(Q / norm[:, None])
+        return _quaternion_matrices(V[:, [quat[a] for a in "xyzw"]], where)
     return se3.matrix_from_rpy(V[:, [rpy[a] for a in "xyz"]])
 
 
@@ -517,6 +636,18 @@ def _marker_columns(k: int) -> str:
     return "1 marker (x,y,z)" if k == 1 else f"{k} markers (x1,y1,z1 ... x{k},y{k},z{k})"
 
 
+def _distance(item: tuple[str, str, float], where: str) -> tuple[str, str, float]:
+    """One known distance ``(a, b, d)`` with ``d > 0`` [m] (the names as given)."""
+    try:
+        a, b, d = item
+        d = float(d)
+    except (TypeError, ValueError):
+        raise DatasetError(f"`distances`{where}: expected (a, b, distance), got {item!r}") from None
+    if not (np.isfinite(d) and d > 0):
+        raise DatasetError(f"`distances`{where}: {a}:{b} must be a positive distance, got {d}")
+    return a, b, d
+
+
 def _check_distances(
     distances: Sequence[tuple[str, str, float]],
     labels: Mapping[str, tuple[str, ...]] | None,
@@ -525,15 +656,7 @@ def _check_distances(
     out = []
     points = set(labels.get("point", ())) if labels else set()
     for item in distances or ():
-        try:
-            a, b, d = item
-            d = float(d)
-        except (TypeError, ValueError):
-            raise DatasetError(
-                f"`distances`{where}: expected (a, b, distance), got {item!r}"
-            ) from None
-        if not (np.isfinite(d) and d > 0):
-            raise DatasetError(f"`distances`{where}: {a}:{b} must be a positive distance, got {d}")
+        a, b, d = _distance(item, where)
         for x in (a, b):
             if not (x in points or str(x).startswith("marker")):
                 raise DatasetError(

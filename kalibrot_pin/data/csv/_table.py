@@ -7,6 +7,7 @@ and the finite / magnitude checks. What the columns mean is decided in ``_column
 
 from __future__ import annotations
 
+import math
 import re
 import warnings
 from collections.abc import Sequence
@@ -84,31 +85,33 @@ def _looks_like_number(cell: str) -> bool:
     return True
 
 
-def _parse_header(line: str, line_no: int, source: str) -> tuple[str, ...]:
+def _header_cells(line: str) -> list[str]:
+    """The header line's cells, stripped, one pair of surrounding double quotes removed."""
     cells = [c.strip() for c in line.split(",")]
-    cells = [c[1:-1].strip() if len(c) >= 2 and c[0] == c[-1] == '"' else c for c in cells]
-    if len(cells) == 1 and (";" in cells[0] or "\t" in cells[0]):
-        sep = "';'" if ";" in cells[0] else "a tab"
+    return [c[1:-1].strip() if len(c) >= 2 and c[0] == c[-1] == '"' else c for c in cells]
+
+
+def _check_header_cell(cell: str, j: int, line_no: int, source: str) -> None:
+    """Refuse an empty, numeric, quoted or unprintable column name (``j`` from 0)."""
+    if not cell:
         raise DatasetError(
-            f"{source}, row {line_no}: the header is one column separated by {sep}; "
-            "expected comma-separated values"
+            f"{source}, row {line_no}, column {j + 1}: empty column name in the header; "
+            "expected a name for every column"
         )
-    for j, c in enumerate(cells):
-        if not c:
-            raise DatasetError(
-                f"{source}, row {line_no}, column {j + 1}: empty column name in the header; "
-                "expected a name for every column"
-            )
-        if _looks_like_number(c):
-            raise DatasetError(
-                f"{source}, row {line_no}, column {j + 1}: header cell {c!r} is a number; "
-                "expected a header row of column names (e.g. q1,q2,x,y,z) before the data"
-            )
-        if any(ch in c for ch in "\"'\x00") or not c.isprintable():
-            raise DatasetError(
-                f"{source}, row {line_no}, column {j + 1}: column name {c!r} has quotes or "
-                "control characters; expected a plain name"
-            )
+    if _looks_like_number(cell):
+        raise DatasetError(
+            f"{source}, row {line_no}, column {j + 1}: header cell {cell!r} is a number; "
+            "expected a header row of column names (e.g. q1,q2,x,y,z) before the data"
+        )
+    if any(ch in cell for ch in "\"'\x00") or not cell.isprintable():
+        raise DatasetError(
+            f"{source}, row {line_no}, column {j + 1}: column name {cell!r} has quotes or "
+            "control characters; expected a plain name"
+        )
+
+
+def _check_unique_names(cells: list[str], line_no: int, source: str) -> None:
+    """Refuse a column name given twice."""
     seen: dict[str, int] = {}
     for j, c in enumerate(cells):
         if c in seen:
@@ -117,7 +120,44 @@ def _parse_header(line: str, line_no: int, source: str) -> tuple[str, ...]:
                 f"{seen[c] + 1} and {j + 1}); expected unique names"
             )
         seen[c] = j
+
+
+def _parse_header(line: str, line_no: int, source: str) -> tuple[str, ...]:
+    cells = _header_cells(line)
+    if len(cells) == 1 and (";" in cells[0] or "\t" in cells[0]):
+        sep = "';'" if ";" in cells[0] else "a tab"
+        raise DatasetError(
+            f"{source}, row {line_no}: the header is one column separated by {sep}; "
+            "expected comma-separated values"
+        )
+    for j, c in enumerate(cells):
+        _check_header_cell(c, j, line_no, source)
+    _check_unique_names(cells, line_no, source)
     return tuple(cells)
+
+
+def _droppable_columns(header: str) -> int:
+    """How many empty cells end the header line (0 when none, or when it names nothing else)."""
+    cells = header.split(",")
+    k = 0
+    while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
+        k += 1
+    if k == 0 or not any(c.strip() for c in cells[:-k]):
+        return 0
+    return k
+
+
+def _without_last_columns(lines: list[str], k: int) -> list[str] | None:
+    """The lines without their ``k`` last cells, or None when a line has a value there."""
+    out = list(lines)
+    for i, line in enumerate(lines):
+        if _is_skipped(line):
+            continue
+        parts = line.rsplit(",", k)
+        if len(parts) != k + 1 or any(c.strip() for c in parts[1:]):
+            return None
+        out[i] = parts[0]
+    return out
 
 
 def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int) -> list[str]:
@@ -128,21 +168,12 @@ def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int)
     error of :func:`_parse_header`).
     """
     header = next((ln for ln in lines if not _is_skipped(ln)), None)
-    if header is None:
+    k = 0 if header is None else _droppable_columns(header)
+    if k == 0:
         return lines
-    cells = header.split(",")
-    k = 0
-    while k < len(cells) - 1 and cells[-1 - k].strip() in ("", '""'):
-        k += 1
-    if k == 0 or not any(c.strip() for c in cells[:-k]):
+    out = _without_last_columns(lines, k)
+    if out is None:
         return lines
-    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]  # only now: every line
-    out = list(lines)
-    for i in keep:
-        parts = lines[i].rsplit(",", k)
-        if len(parts) != k + 1 or any(c.strip() for c in parts[1:]):
-            return lines
-        out[i] = parts[0]
     warnings.warn(
         f"{source}: the header and every row end with {k} empty column(s) (a trailing comma "
         "on every line); ignored",
@@ -150,6 +181,20 @@ def _drop_trailing_empty_columns(lines: list[str], source: str, stacklevel: int)
         stacklevel=stacklevel,
     )
     return out
+
+
+def _number(cell: str, column: str, line_no: int, source: str) -> float:
+    """The value of a stripped numeric cell; an empty or malformed cell is an error."""
+    if not cell:
+        raise DatasetError(
+            f"{source}, row {line_no}, column {column!r}: empty cell; expected a number"
+        )
+    if not _VALUE_RE.fullmatch(cell):
+        raise DatasetError(
+            f"{source}, row {line_no}, column {column!r}: expected a number, got "
+            f"{cell[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
+        )
+    return float(cell)
 
 
 def _scan_rows(
@@ -168,18 +213,124 @@ def _scan_rows(
                 f"{source}, row {ln}: {len(cells)} field(s) but the header has {ncol} columns{hint}"
             )
         for j, cell in enumerate(cells):
-            if not cell.strip():
-                raise DatasetError(
-                    f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
-                )
-            value = cell.strip()
-            if not _VALUE_RE.fullmatch(value):
-                raise DatasetError(
-                    f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
-                    f"{value[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
-                )
-            out[r, j] = float(value)
+            out[r, j] = _number(cell.strip(), header[j], ln, source)
     return out
+
+
+def _scan_near(
+    body: list[str], rows: NDArray[np.int64], header: tuple[str, ...], source: str, hint: int | None
+) -> FloatArray:
+    """:func:`_scan_rows`, first near the row numpy complained about (``hint``, from 0)."""
+    if hint is not None:
+        lo, hi = max(0, hint - 2), min(len(body), hint + 2)
+        _scan_rows(body[lo:hi], rows[lo:hi].tolist(), header, source)
+    return _scan_rows(body, rows.tolist(), header, source)
+
+
+def _check_values(
+    values: FloatArray,
+    rows: NDArray[np.int64],
+    header: tuple[str, ...],
+    source: str,
+    absent: NDArray[np.bool_] | None = None,
+) -> None:
+    """Refuse non-finite or huge values, naming the first one's row and column.
+
+    ``absent`` marks the empty cells of contact rows (NaN, accepted), or is None.
+    """
+    finite = np.isfinite(values) if absent is None else np.isfinite(values) | absent
+    if not finite.all():
+        r, j = np.argwhere(~finite)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {header[j]!r}: value {values[r, j]} is not "
+            "finite; expected a finite number"
+        )
+    magnitude = np.abs(values) if absent is None else np.abs(np.where(absent, 0.0, values))
+    huge = magnitude > HUGE_VALUE
+    if huge.any():
+        r, j = np.argwhere(huge)[0]
+        raise DatasetError(
+            f"{source}, row {rows[r]}, column {header[j]!r}: value {values[r, j]:.6g} is too "
+            f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
+        )
+
+
+def _normalised_text(text: str, source: str) -> str:
+    """The text without a BOM, with LF line endings; empty text and lone CRs are errors."""
+    if text.startswith("\ufeff"):
+        text = text[1:]
+    if not text or text.isspace():
+        raise DatasetError(f"{source}: the file is empty; expected a header row and data rows")
+    if "\r" not in text:
+        return text
+    text = text.replace("\r\n", "\n")
+    if "\r" in text:
+        line = text.count("\n", 0, text.index("\r")) + 1
+        raise DatasetError(
+            f"{source}, row {line}: carriage return without line feed (old Mac line "
+            "endings?); expected LF or CRLF line endings"
+        )
+    return text
+
+
+def _text_lines(text: str) -> list[str]:
+    """The text's lines, without the blank lines at the end."""
+    lines = text.split("\n")
+    while lines and not lines[-1].strip():
+        lines.pop()
+    return lines
+
+
+_Body = tuple[int, list[str], NDArray[np.int64]]
+"""Index of the header line, the data lines, their line numbers in the file."""
+
+
+def _quick_body(lines: list[str]) -> _Body:
+    """Every line below the header (the text has no comment and no blank line)."""
+    h = next(i for i, ln in enumerate(lines) if not _is_skipped(ln))
+    body = lines[h + 1 :]
+    return h, body, np.arange(h + 2, h + 2 + len(body), dtype=np.int64)
+
+
+def _filtered_body(lines: list[str], source: str) -> _Body:
+    """The lines below the header that are not comments or blank."""
+    keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]
+    if not keep:
+        raise DatasetError(f"{source}: no header row (only comments or blank lines)")
+    body = [lines[i] for i in keep[1:]]
+    return keep[0], body, np.asarray(keep[1:], dtype=np.int64) + 1
+
+
+def _loadtxt(body: list[str], ncol: int, hint: int | None) -> tuple[FloatArray | None, int | None]:
+    """``numpy.loadtxt`` of the data lines: (values or None when it fails, hint).
+
+    The hint is the row (from 0) numpy's error names (None when it names none); it is
+    ``hint`` unchanged when numpy raised nothing.
+    """
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            parsed = np.loadtxt(body, delimiter=",", comments=None, ndmin=2, dtype=float)
+    except (ValueError, TypeError, UserWarning, OverflowError) as err:
+        m = re.search(r"at row (\d+)", str(err))
+        return None, (int(m.group(1)) if m else None)
+    return (parsed if parsed.shape == (len(body), ncol) else None), hint
+
+
+def _checked_table(
+    header: tuple[str, ...], values: FloatArray, rows: NDArray[np.int64], source: str
+) -> _Table:
+    _check_values(values, rows, header, source)
+    return _Table(header, values, rows, source)
+
+
+def _maybe_plain(text: str) -> bool:
+    """Whether no line may be skipped: none starts with ``#``, none is empty.
+
+    A cheap test on the text; a line of spaces is not seen here (``numpy.loadtxt`` then
+    fails on it, and the lines are filtered).
+    """
+    return "\n#" not in text and "\n\n" not in text and not re.match(r"\s*#", text)
 
 
 def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
@@ -187,134 +338,90 @@ def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
 
     Empty columns at the end of every line (a trailing comma) are dropped with a
     :class:`~kalibrot_pin.exceptions.DataWarning` (``stacklevel`` points it at the caller).
+    The body is read by ``numpy.loadtxt``: first every line below the header when the text
+    has no comment or blank line, then without the skipped lines; when both fail, row by
+    row to name the first bad cell.
     """
-    if text.startswith("\ufeff"):
-        text = text[1:]
-    if not text or text.isspace():
-        raise DatasetError(f"{source}: the file is empty; expected a header row and data rows")
-    if "\r" in text:
-        text = text.replace("\r\n", "\n")
-        if "\r" in text:
-            line = text.count("\n", 0, text.index("\r")) + 1
-            raise DatasetError(
-                f"{source}, row {line}: carriage return without line feed (old Mac line "
-                "endings?); expected LF or CRLF line endings"
-            )
-    lines = text.split("\n")
-    while lines and not lines[-1].strip():
-        lines.pop()
-    lines = _drop_trailing_empty_columns(lines, source, stacklevel + 1)
-    quick = "\n#" not in text and "\n\n" not in text and not re.match(r"\s*#", text)
-    values: FloatArray | None = None
+    text = _normalised_text(text, source)
+    lines = _drop_trailing_empty_columns(_text_lines(text), source, stacklevel + 1)
+    quick = _maybe_plain(text)
     hint: int | None = None
     n_body = -1
     for attempt in ("quick", "filtered") if quick else ("filtered",):
-        if attempt == "quick":
-            h = next(i for i, ln in enumerate(lines) if not _is_skipped(ln))
-            body = lines[h + 1 :]
-            rows = np.arange(h + 2, h + 2 + len(body), dtype=np.int64)
-        else:
-            keep = [i for i, ln in enumerate(lines) if not _is_skipped(ln)]
-            if not keep:
-                raise DatasetError(f"{source}: no header row (only comments or blank lines)")
-            h = keep[0]
-            body = [lines[i] for i in keep[1:]]
-            rows = np.asarray(keep[1:], dtype=np.int64) + 1
-            if len(body) == n_body:  # nothing was filtered: parsing again would fail again
-                break
+        h, body, rows = _quick_body(lines) if attempt == "quick" else _filtered_body(lines, source)
+        if len(body) == n_body:  # nothing was filtered: parsing again would fail again
+            break
         header = _parse_header(lines[h], h + 1, source)
         if not body:
             raise DatasetError(f"{source}: the header has no data rows below it")
         n_body = len(body)
         if any(c in LABEL_COLUMNS for c in header):
             return _labelled_table(header, body, rows, source)
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("error")
-                parsed = np.loadtxt(body, delimiter=",", comments=None, ndmin=2, dtype=float)
-            if parsed.shape == (len(body), len(header)):
-                values = parsed
-                break
-        except (ValueError, TypeError, UserWarning, OverflowError) as err:
-            m = re.search(r"at row (\d+)", str(err))
-            hint = int(m.group(1)) if m else None
-    if values is None:
-        if hint is not None:  # look near the row numpy complained about first
-            lo, hi = max(0, hint - 2), min(len(body), hint + 2)
-            _scan_rows(body[lo:hi], rows[lo:hi].tolist(), header, source)
-        values = _scan_rows(body, rows.tolist(), header, source)
-    finite = np.isfinite(values)
-    if not finite.all():
-        r, j = np.argwhere(~finite)[0]
+        values, hint = _loadtxt(body, len(header), hint)
+        if values is not None:
+            return _checked_table(header, values, rows, source)
+    return _checked_table(header, _scan_near(body, rows, header, source, hint), rows, source)
+
+
+def _label(text: str, column: str, line_no: int, source: str) -> str:
+    """A stripped label cell; quotes are refused."""
+    if '"' in text or "'" in text:
         raise DatasetError(
-            f"{source}, row {rows[r]}, column {header[j]!r}: value {values[r, j]} is not "
-            "finite; expected a finite number"
+            f"{source}, row {line_no}, column {column!r}: quotes in a label; expected "
+            "plain text (letters, digits, _ - . /)"
         )
-    huge = np.abs(values) > HUGE_VALUE
-    if huge.any():
-        r, j = np.argwhere(huge)[0]
+    return text
+
+
+def _label_columns(header: tuple[str, ...]) -> tuple[list[int], list[int], list[int]]:
+    """Indices of the label columns, of the numeric columns, of the contact label columns."""
+    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
+    num_idx = [j for j in range(len(header)) if j not in lab_idx]
+    contact = [j for j in lab_idx if header[j] in CONTACT_COLUMNS]
+    return lab_idx, num_idx, contact
+
+
+def _labelled_row(
+    line: str,
+    line_no: int,
+    header: tuple[str, ...],
+    columns: tuple[list[int], list[int], list[int]],
+    source: str,
+) -> tuple[list[str], list[float], list[bool]]:
+    """One line of a labelled table: its labels, its values and which values are absent.
+
+    ``columns`` are the indices of the label, the numeric and the contact label columns; a
+    contact row's empty numeric cells are absent (NaN).
+    """
+    lab_idx, num_idx, contact = columns
+    cells = [c.strip() for c in line.split(",")]
+    if len(cells) != len(header):
         raise DatasetError(
-            f"{source}, row {rows[r]}, column {header[j]!r}: value {values[r, j]:.6g} is too "
-            f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
+            f"{source}, row {line_no}: {len(cells)} field(s) but the header has {len(header)} columns"
         )
-    return _Table(header, values, rows, source)
+    labels = [_label(cells[j], header[j], line_no, source) for j in lab_idx]
+    is_contact = any(cells[j] for j in contact)
+    gaps = [is_contact and not cells[j] for j in num_idx]
+    values = [
+        math.nan if gap else _number(cells[j], header[j], line_no, source)
+        for j, gap in zip(num_idx, gaps, strict=True)
+    ]
+    return labels, values, gaps
 
 
 def _labelled_table(
     header: tuple[str, ...], body: list[str], rows: NDArray[np.int64], source: str
 ) -> _Table:
     """A table with text label columns: labels split off, empty cells of contact rows NaN."""
-    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
-    num_idx = [j for j in range(len(header)) if j not in lab_idx]
-    contact = [j for j in lab_idx if header[j] in CONTACT_COLUMNS]
-    ncol = len(header)
+    columns = _label_columns(header)
+    lab_idx, num_idx, _ = columns
     labels: dict[str, list[str]] = {header[j]: [] for j in lab_idx}
     values = np.empty((len(body), len(num_idx)))
     absent = np.zeros_like(values, dtype=bool)
     for r, (line, ln) in enumerate(zip(body, rows.tolist(), strict=True)):
-        cells = [c.strip() for c in line.split(",")]
-        if len(cells) != ncol:
-            raise DatasetError(
-                f"{source}, row {ln}: {len(cells)} field(s) but the header has {ncol} columns"
-            )
-        for j in lab_idx:
-            text = cells[j]
-            if '"' in text or "'" in text:
-                raise DatasetError(
-                    f"{source}, row {ln}, column {header[j]!r}: quotes in a label; expected "
-                    "plain text (letters, digits, _ - . /)"
-                )
+        texts, values[r], absent[r] = _labelled_row(line, ln, header, columns, source)
+        for j, text in zip(lab_idx, texts, strict=True):
             labels[header[j]].append(text)
-        is_contact = any(cells[j] for j in contact)
-        for k, j in enumerate(num_idx):
-            cell = cells[j]
-            if not cell:
-                if is_contact:
-                    values[r, k] = np.nan
-                    absent[r, k] = True
-                    continue
-                raise DatasetError(
-                    f"{source}, row {ln}, column {header[j]!r}: empty cell; expected a number"
-                )
-            if not _VALUE_RE.fullmatch(cell):
-                raise DatasetError(
-                    f"{source}, row {ln}, column {header[j]!r}: expected a number, got "
-                    f"{cell[:40]!r} (plain ASCII decimal notation, e.g. -0.25 or 1.5e-3)"
-                )
-            values[r, k] = float(cell)
     numeric = tuple(header[j] for j in num_idx)
-    finite = np.isfinite(values) | absent
-    if not finite.all():
-        r, k = np.argwhere(~finite)[0]
-        raise DatasetError(
-            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]} is not "
-            "finite; expected a finite number"
-        )
-    huge = np.abs(np.where(absent, 0.0, values)) > HUGE_VALUE
-    if huge.any():
-        r, k = np.argwhere(huge)[0]
-        raise DatasetError(
-            f"{source}, row {rows[r]}, column {numeric[k]!r}: value {values[r, k]:.6g} is too "
-            f"large (|value| > {HUGE_VALUE:g}); expected metres and radians (check the unit)"
-        )
+    _check_values(values, rows, numeric, source, absent)
     return _Table(numeric, values, rows, source, {k: tuple(v) for k, v in labels.items()})
