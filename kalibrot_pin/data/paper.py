@@ -435,6 +435,20 @@ def kalibrot_metric(
         raise ProblemError(f"`model` must be a DHModel, got {type(model).__name__}")
     q = as_configurations(model, Q, "Q")
     M = q.shape[0]
+    P = _measured_poses(P_m, M)
+    idx = _component_indices(dim)
+    fk = forward_kinematics(model, q)
+    quat = kalibrot_quaternions(fk.rotations)
+    if variant == "aligned":
+        quat = np.where((np.sum(quat * P[:, 3:], axis=1) < 0.0)[:, None], -quat, quat)
+    r = (P - np.concatenate([fk.positions, quat], axis=1))[:, idx]
+    if W is not None:
+        r = r * _residual_weights(W, M, len(idx))
+    return float(np.sum(r * r) / M)
+
+
+def _measured_poses(P_m: ArrayLike, M: int) -> FloatArray:
+    """The measured poses (M, 7) ``[x y z qx qy qz qw]`` of :func:`kalibrot_metric`."""
     try:
         P = np.array(P_m, dtype=float)
     except (TypeError, ValueError) as err:
@@ -451,21 +465,18 @@ def kalibrot_metric(
     if not np.all(np.isfinite(P)):
         r, c = np.argwhere(~np.isfinite(P))[0]
         raise DatasetError(f"`P_m` row {r}, component {COMPONENTS[c]}: value is not finite")
-    idx = _component_indices(dim)
-    fk = forward_kinematics(model, q)
-    quat = kalibrot_quaternions(fk.rotations)
-    if variant == "aligned":
-        quat = np.where((np.sum(quat * P[:, 3:], axis=1) < 0.0)[:, None], -quat, quat)
-    r = (P - np.concatenate([fk.positions, quat], axis=1))[:, idx]
-    if W is not None:
-        try:
-            w = np.array(W, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise ProblemError(f"`W` must be numeric: {err}") from err
-        if w.shape not in ((), (len(idx),), (M, len(idx))) or not np.all(np.isfinite(w)):
-            raise ProblemError(
-                f"`W` must be finite, a scalar or of shape ({len(idx)},) or ({M}, {len(idx)}) "
-                f"for {len(idx)} used components, got shape {w.shape}"
-            )
-        r = r * w
-    return float(np.sum(r * r) / M)
+    return P
+
+
+def _residual_weights(W: ArrayLike, M: int, k: int) -> FloatArray:
+    """The weights of :func:`kalibrot_metric`: a scalar, (k,) or (M, k), finite."""
+    try:
+        w = np.array(W, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ProblemError(f"`W` must be numeric: {err}") from err
+    if w.shape not in ((), (k,), (M, k)) or not np.all(np.isfinite(w)):
+        raise ProblemError(
+            f"`W` must be finite, a scalar or of shape ({k},) or ({M}, {k}) "
+            f"for {k} used components, got shape {w.shape}"
+        )
+    return w

@@ -55,6 +55,19 @@ def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
 
 
 # --------------------------------------------------------------------------- configurations
+def _given_limits(value: ArrayLike) -> FloatArray:
+    """Joint limits (n, 2) given as numbers: finite, at least one joint."""
+    try:
+        lim = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"joint limits must be numeric (n, 2), got {value!r}") from err
+    if lim.ndim != 2 or lim.shape[1] != 2 or lim.shape[0] < 1:
+        raise DatasetError(f"joint limits must have shape (n, 2), got {lim.shape}")
+    if not np.all(np.isfinite(lim)):
+        raise DatasetError("joint limits must be finite")
+    return lim
+
+
 def random_configurations(
     model_or_limits: DHModel | ArrayLike,
     m: int,
@@ -78,23 +91,9 @@ def random_configurations(
     if not isinstance(m, int | np.integer) or m < 1:
         raise DatasetError(f"`m` must be a positive integer, got {m!r}")
     if isinstance(model_or_limits, DHModel):
-        model = model_or_limits
-        default = np.array(
-            [DEFAULT_PRISMATIC_RANGE if p else DEFAULT_REVOLUTE_RANGE for p in model.is_prismatic]
-        )
-        lim = default if model.joint_limits is None else np.array(model.joint_limits, dtype=float)
-        lim = np.where(np.isfinite(lim), lim, default)
+        lim = _limits(model_or_limits)
     else:
-        try:
-            lim = np.array(model_or_limits, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise DatasetError(
-                f"joint limits must be numeric (n, 2), got {model_or_limits!r}"
-            ) from err
-        if lim.ndim != 2 or lim.shape[1] != 2 or lim.shape[0] < 1:
-            raise DatasetError(f"joint limits must have shape (n, 2), got {lim.shape}")
-        if not np.all(np.isfinite(lim)):
-            raise DatasetError("joint limits must be finite")
+        lim = _given_limits(model_or_limits)
     if np.any(lim[:, 0] > lim[:, 1]):
         i = int(np.flatnonzero(lim[:, 0] > lim[:, 1])[0])
         raise DatasetError(f"joint {i + 1}: lower limit {lim[i, 0]} above upper limit {lim[i, 1]}")
@@ -103,6 +102,37 @@ def random_configurations(
 
 
 # --------------------------------------------------------------------------- measurements
+def _is_rigid(T: FloatArray) -> bool:
+    """Whether a (4, 4) matrix is a finite rigid transform (rotation to 1e-6, det > 0)."""
+    R = T[:3, :3]
+    return bool(
+        np.all(np.isfinite(T))
+        and np.allclose(T[3], [0, 0, 0, 1])
+        and np.abs(R.T @ R - np.eye(3)).max() <= 1e-6
+        and np.linalg.det(R) >= 0
+    )
+
+
+def _marker_pose(k: int, marker: ArrayLike) -> FloatArray:
+    """Pose (4, 4) in the tool frame of marker ``k``, a point (3,) or a pose (4, 4)."""
+    try:
+        arr = np.array(marker, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`markers[{k}]` must be numeric, got {marker!r}") from err
+    if arr.shape == (3,):
+        T = np.eye(4)
+        T[:3, 3] = arr
+    elif arr.shape == (4, 4):
+        if not _is_rigid(arr):
+            raise DatasetError(f"`markers[{k}]` is not a rigid transform")
+        T = arr
+    else:
+        raise DatasetError(f"`markers[{k}]` must be a point (3,) or a pose (4, 4), got {arr.shape}")
+    if not np.all(np.isfinite(T)):
+        raise DatasetError(f"`markers[{k}]` must be finite")
+    return T
+
+
 def _marker_poses(markers: Sequence[ArrayLike] | None) -> FloatArray:
     if markers is None:
         return np.eye(4)[None]
@@ -110,30 +140,7 @@ def _marker_poses(markers: Sequence[ArrayLike] | None) -> FloatArray:
         raise DatasetError("`markers` must hold at least one marker (or be None)")
     out = np.empty((len(markers), 4, 4))
     for k, mk in enumerate(markers):
-        try:
-            arr = np.array(mk, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise DatasetError(f"`markers[{k}]` must be numeric, got {mk!r}") from err
-        if arr.shape == (3,):
-            T = np.eye(4)
-            T[:3, 3] = arr
-        elif arr.shape == (4, 4):
-            T = arr
-            R = T[:3, :3]
-            if (
-                not np.all(np.isfinite(T))
-                or not np.allclose(T[3], [0, 0, 0, 1])
-                or np.abs(R.T @ R - np.eye(3)).max() > 1e-6
-                or np.linalg.det(R) < 0
-            ):
-                raise DatasetError(f"`markers[{k}]` is not a rigid transform")
-        else:
-            raise DatasetError(
-                f"`markers[{k}]` must be a point (3,) or a pose (4, 4), got {arr.shape}"
-            )
-        if not np.all(np.isfinite(T)):
-            raise DatasetError(f"`markers[{k}]` must be finite")
-        out[k] = T
+        out[k] = _marker_pose(k, mk)
     return out
 
 
@@ -146,12 +153,7 @@ def _frame(T: ArrayLike | None, name: str) -> FloatArray:
         raise DatasetError(f"`{name}` must be a numeric (4, 4) transform") from err
     if arr.shape != (4, 4) or not np.all(np.isfinite(arr)):
         raise DatasetError(f"`{name}` must be a finite (4, 4) transform, got shape {arr.shape}")
-    R = arr[:3, :3]
-    if (
-        not np.allclose(arr[3], [0, 0, 0, 1])
-        or np.abs(R.T @ R - np.eye(3)).max() > 1e-6
-        or np.linalg.det(R) < 0
-    ):
+    if not _is_rigid(arr):
         raise DatasetError(f"`{name}` is not a rigid transform")
     return arr
 
@@ -164,6 +166,34 @@ def _nonneg(value: float, name: str) -> float:
     if not math.isfinite(v) or v < 0:
         raise DatasetError(f"`{name}` must be finite and >= 0, got {value!r}")
     return v
+
+
+def _orientation_noise(
+    noise_orientation: float, quaternion_noise: float | None, orientation: bool
+) -> tuple[float, float]:
+    """The orientation noise levels (rotation vector, quaternion), at most one above 0."""
+    so = _nonneg(noise_orientation, "noise_orientation")
+    sq = None if quaternion_noise is None else _nonneg(quaternion_noise, "quaternion_noise")
+    if not orientation and (so > 0 or (sq is not None and sq > 0)):
+        raise DatasetError("orientation noise was given but `orientation` is False")
+    if so > 0 and sq is not None and sq > 0:
+        raise DatasetError("give either `noise_orientation` or `quaternion_noise`, not both")
+    return so, 0.0 if sq is None else sq
+
+
+def _noisy_rotations(
+    rot: FloatArray, noise_orientation: float, quaternion_noise: float, gen: np.random.Generator
+) -> FloatArray:
+    """Measured rotations (M, 3, 3): ``exp([w]x) R``, or the renormalised noisy quaternion."""
+    M = rot.shape[0]
+    if noise_orientation > 0:
+        rot = se3.exp3(gen.normal(0.0, noise_orientation, size=(M, 3))) @ rot
+    if quaternion_noise > 0:
+        quat = se3.quat_from_matrix(rot) + gen.normal(0.0, quaternion_noise, size=(M, 4))
+        norm = np.linalg.norm(quat, axis=1)
+        quat[norm < 1e-9] = [0.0, 0.0, 0.0, 1.0]
+        rot = se3.matrix_from_quat(quat)
+    return rot
 
 
 def simulate_measurements(
@@ -212,12 +242,7 @@ def simulate_measurements(
     S = _frame(measurement_frame, "measurement_frame")
     mk = _marker_poses(markers)
     sp = _nonneg(noise_position, "noise_position")
-    so = _nonneg(noise_orientation, "noise_orientation")
-    sq = None if quaternion_noise is None else _nonneg(quaternion_noise, "quaternion_noise")
-    if not orientation and (so > 0 or (sq is not None and sq > 0)):
-        raise DatasetError("orientation noise was given but `orientation` is False")
-    if so > 0 and sq is not None and sq > 0:
-        raise DatasetError("give either `noise_orientation` or `quaternion_noise`, not both")
+    so, sq = _orientation_noise(noise_orientation, quaternion_noise, orientation)
     gen = _rng(rng)
     fk = forward_kinematics(model, qq)
     Rs, ts = S[:3, :3], S[:3, 3]
@@ -226,16 +251,7 @@ def simulate_measurements(
     pts = np.einsum("mij,kj->mki", R, mk[:, :3, 3]) + p[:, None, :]
     if sp > 0:
         pts = pts + gen.normal(0.0, sp, size=pts.shape)
-    rot = None
-    if orientation:
-        rot = R @ mk[0, :3, :3]
-        if so > 0:
-            rot = se3.exp3(gen.normal(0.0, so, size=(qq.shape[0], 3))) @ rot
-        if sq is not None and sq > 0:
-            quat = se3.quat_from_matrix(rot) + gen.normal(0.0, sq, size=(qq.shape[0], 4))
-            norm = np.linalg.norm(quat, axis=1)
-            quat[norm < 1e-9] = [0.0, 0.0, 0.0, 1.0]
-            rot = se3.matrix_from_quat(quat)
+    rot = _noisy_rotations(R @ mk[0, :3, :3], so, sq, gen) if orientation else None
     return MeasurementSet(q=qq, joint_names=model.joint_names, points=pts, rotations=rot)
 
 
@@ -335,6 +351,66 @@ def _limits(model: DHModel) -> FloatArray:
     return lim
 
 
+@dataclasses.dataclass(frozen=True)
+class _Seating:
+    """How :func:`simulate_fixed_points` draws a group's configurations."""
+
+    model: DHModel
+    marker: FloatArray
+    """The ball's centre in the tool frame (3,) [m]."""
+    limits: FloatArray
+    per_point: int
+    spread: float
+    seating_noise: float
+
+
+def _seated(
+    s: _Seating, q_c: FloatArray, point: FloatArray, gen: np.random.Generator
+) -> FloatArray:
+    """Up to ``per_point`` configurations around ``q_c`` with the marker at ``point``."""
+    n = s.model.n_joints
+    found = np.zeros((0, n))
+    for _round in range(20):
+        need = s.per_point - found.shape[0]
+        if need <= 0:
+            break
+        start = q_c + gen.uniform(-s.spread, s.spread, size=(2 * need, n))
+        start = np.clip(start, s.limits[:, 0], s.limits[:, 1])
+        target = point + gen.normal(0.0, s.seating_noise, size=(2 * need, 3))
+        q, ok = _reach(s.model, start, target, s.marker, s.limits)
+        found = np.vstack([found, q[ok][:need]])
+    return found
+
+
+def _group_attempt(
+    s: _Seating, given: FloatArray | None, gen: np.random.Generator
+) -> tuple[FloatArray, FloatArray] | None:
+    """One try at a group: its configurations and point, or None when it falls short.
+
+    The point is ``given``, or the marker's position at a random configuration.
+    """
+    q_c = random_configurations(s.limits * 0.8, 1, gen)[0]
+    if given is not None:
+        q_r, ok = _reach(s.model, q_c[None, :], given[None, :], s.marker, s.limits)
+        if not ok[0]:
+            return None
+        q_c = q_r[0]
+    P = forward_kinematics(s.model, q_c).transforms()[0] @ np.r_[s.marker, 1.0]
+    found = _seated(s, q_c, P[:3], gen)
+    return (found, P[:3]) if found.shape[0] == s.per_point else None
+
+
+def _fixed_point_group(
+    s: _Seating, name: str, given: FloatArray | None, gen: np.random.Generator
+) -> tuple[FloatArray, FloatArray]:
+    """A group's configurations (per_point, n) and its point (3,) [m], in 50 tries."""
+    for _attempt in range(50):
+        group = _group_attempt(s, given, gen)
+        if group is not None:
+            return group
+    raise DatasetError(f"could not reach point {name} from {s.per_point} configurations")
+
+
 def simulate_fixed_points(
     model: DHModel,
     n_points: int = 2,
@@ -378,35 +454,16 @@ def simulate_fixed_points(
     names = list(labels) if labels is not None else [f"P{g + 1}" for g in range(n_points)]
     if len(names) != n_points:
         raise DatasetError(f"`labels` has {len(names)} names for {n_points} points")
-    lim = _limits(model)
+    seating = _Seating(model, m, _limits(model), per_point, spread, seating_noise)
     given = None if points is None else np.asarray(points, dtype=float).reshape(n_points, 3)
     qs, labs, centres = [], [], []
     for g in range(n_points):
-        for _attempt in range(50):
-            q_c = random_configurations(lim * 0.8, 1, gen)[0]
-            if given is not None:
-                q_c, ok = _reach(model, q_c[None, :], given[g][None, :], m, lim)
-                if not ok[0]:
-                    continue
-                q_c = q_c[0]
-            P = forward_kinematics(model, q_c).transforms()[0] @ np.r_[m, 1.0]
-            found = np.zeros((0, model.n_joints))
-            for _round in range(20):
-                need = per_point - found.shape[0]
-                if need <= 0:
-                    break
-                start = q_c + gen.uniform(-spread, spread, size=(2 * need, model.n_joints))
-                start = np.clip(start, lim[:, 0], lim[:, 1])
-                target = P[:3] + gen.normal(0.0, seating_noise, size=(2 * need, 3))
-                q, ok = _reach(model, start, target, m, lim)
-                found = np.vstack([found, q[ok][:need]])
-            if found.shape[0] == per_point:
-                break
-        else:
-            raise DatasetError(f"could not reach point {names[g]} from {per_point} configurations")
+        found, centre = _fixed_point_group(
+            seating, names[g], None if given is None else given[g], gen
+        )
         qs.append(found)
         labs += [names[g]] * per_point
-        centres.append(P[:3])
+        centres.append(centre)
     q = np.vstack(qs)
     if joint_noise > 0:
         q = q + gen.normal(0.0, joint_noise, size=q.shape)

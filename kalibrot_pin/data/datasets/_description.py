@@ -130,6 +130,134 @@ def _int_list(src: str, key: str, value: object, minimum: int) -> tuple[int, ...
     return tuple(value)
 
 
+def _optional_str(
+    src: str, key: str, value: object, choices: Sequence[str] | None = None
+) -> str | None:
+    """:func:`_str` of ``value``, or None when it is null or absent."""
+    return None if value is None else _str(src, key, value, choices)
+
+
+def _robot_source(src: str, root: Path, robot: dict[str, Any]) -> dict[str, Any]:
+    """The one robot source: ``urdf`` or ``dh`` (a file), or ``example_robot_data`` (a name)."""
+    sources = [k for k in ("urdf", "dh", "example_robot_data") if k in robot]
+    if len(sources) != 1:
+        raise DatasetError(
+            f"{src}: 'robot' needs exactly one of 'urdf', 'dh', 'example_robot_data'; "
+            f"got {sources or 'none'}"
+        )
+    key = sources[0]
+    if key == "example_robot_data":
+        name = _str(src, "robot.example_robot_data", robot[key])
+        return {"urdf": None, "dh": None, "robot": name}
+    path = _rel_path(src, root, f"robot.{key}", robot[key])
+    return {"urdf": None, "dh": None, "robot": None, key: path}
+
+
+def _package_dirs(src: str, root: Path, value: object) -> tuple[Path, ...]:
+    """The ``robot.package_dirs`` folders (inside the dataset folder; may not exist)."""
+    if not isinstance(value, list):
+        raise DatasetError(f"{src}: 'robot.package_dirs' must be a list of folders")
+    return tuple(
+        _rel_path(src, root, f"robot.package_dirs[{i}]", p, must_exist=False)
+        for i, p in enumerate(value)
+    )
+
+
+def _robot_entries(src: str, root: Path, value: object) -> dict[str, Any]:
+    """The :class:`DatasetInfo` fields of the ``robot`` object."""
+    robot = _object(src, "robot", value)
+    _unknown(src, "robot", robot, _ROBOT_KEYS)
+    out = _robot_source(src, root, robot)
+    out["tip"] = _optional_str(src, "robot.tip", robot.get("tip"))
+    if out["urdf"] is not None and out["tip"] is None:
+        raise DatasetError(f"{src}: 'robot.tip' (the tip frame) is required with 'robot.urdf'")
+    out["base"] = _optional_str(src, "robot.base", robot.get("base"))
+    out["convention"] = _str(
+        src, "robot.convention", robot.get("convention", "standard"), ("standard", "modified")
+    )
+    out["package_dirs"] = _package_dirs(src, root, robot.get("package_dirs", []))
+    return out
+
+
+def _markers(src: str, value: object) -> tuple[int, ...] | None:
+    """``measurements.markers``: a non-empty list of marker numbers from 1, or None (all)."""
+    if value is None:
+        return None
+    markers = _int_list(src, "measurements.markers", value, 1)
+    if not markers:
+        raise DatasetError(f"{src}: 'measurements.markers' must not be empty")
+    return markers
+
+
+def _quaternion_tolerance(src: str, value: object) -> float:
+    """``measurements.quaternion_tolerance``: a number in (0, 1)."""
+    if not isinstance(value, (int, float)) or isinstance(value, bool) or not 0 < value < 1:
+        raise DatasetError(f"{src}: 'measurements.quaternion_tolerance' must be in (0, 1)")
+    return float(value)
+
+
+def _measurement_entries(src: str, root: Path, value: object) -> dict[str, Any]:
+    """The :class:`DatasetInfo` fields of the ``measurements`` object."""
+    meas = _object(src, "measurements", value)
+    _unknown(src, "measurements", meas, _MEAS_KEYS)
+    if "train" not in meas:
+        raise DatasetError(f"{src}: 'measurements.train' (the measurement CSV) is required")
+    test = meas.get("test")
+    return {
+        "train": _measurement_file(src, root, "train", meas["train"]),
+        "test": _measurement_file(src, root, "test", test) if test else None,
+        "length_unit": _str(
+            src, "measurements.length_unit", meas.get("length_unit", "m"), ("m", "cm", "mm")
+        ),
+        "angle_unit": _str(
+            src, "measurements.angle_unit", meas.get("angle_unit", "rad"), ("rad", "deg")
+        ),
+        "orientation": _str(
+            src, "measurements.orientation", meas.get("orientation", "auto"), ("auto", "ignore")
+        ),
+        "markers": _markers(src, meas.get("markers")),
+        "exclude_rows": _int_list(
+            src, "measurements.exclude_rows", meas.get("exclude_rows", []), 1
+        ),
+        "quaternion_tolerance": _quaternion_tolerance(src, meas.get("quaternion_tolerance", 1e-3)),
+    }
+
+
+def _components(src: str, value: object) -> tuple[str, ...] | None:
+    """``calibration.components``: a non-empty list of component names, or None."""
+    if value is None:
+        return None
+    if not isinstance(value, list) or not value or not all(isinstance(c, str) for c in value):
+        raise DatasetError(f"{src}: 'calibration.components' must be a list of names")
+    return tuple(value)
+
+
+def _calibration_entries(src: str, value: object) -> dict[str, Any]:
+    """The :class:`DatasetInfo` fields of the ``calibration`` object."""
+    cal = _object(src, "calibration", value)
+    _unknown(src, "calibration", cal, _CAL_KEYS)
+    return {
+        "components": _components(src, cal.get("components")),
+        "solver": _optional_str(src, "calibration.solver", cal.get("solver"), ("pinv", "qp")),
+        "orientation_residual": _str(
+            src, "calibration.orientation", cal.get("orientation", "log"), ("log", "quaternion")
+        ),
+        "measurement_frame": _str(
+            src,
+            "calibration.measurement_frame",
+            cal.get("measurement_frame", "estimate"),
+            ("estimate", "identity"),
+        ),
+        "marker_mode": _str(
+            src, "calibration.markers", cal.get("markers", "estimate"), ("estimate", "tool")
+        ),
+    }
+
+
+_ENTRY_KEYS = ("format", "name", "description", "robot", "measurements", "calibration")
+"""Top-level keys read into :class:`DatasetInfo` fields; the others are its metadata."""
+
+
 def dataset_from_dict(data: object, folder: str | os.PathLike[str]) -> DatasetInfo:
     """Check a parsed ``dataset.json`` object and resolve its paths against ``folder``.
 
@@ -154,111 +282,17 @@ def dataset_from_dict(data: object, folder: str | os.PathLike[str]) -> DatasetIn
     description = obj.get("description", "")
     if not isinstance(description, str):
         raise DatasetError(f"{src}: 'description' must be a string")
-    robot = _object(src, "robot", obj.get("robot"))
-    _unknown(src, "robot", robot, _ROBOT_KEYS)
-    sources = [k for k in ("urdf", "dh", "example_robot_data") if k in robot]
-    if len(sources) != 1:
-        raise DatasetError(
-            f"{src}: 'robot' needs exactly one of 'urdf', 'dh', 'example_robot_data'; "
-            f"got {sources or 'none'}"
-        )
-    urdf = _rel_path(src, root, "robot.urdf", robot["urdf"]) if "urdf" in robot else None
-    dh = _rel_path(src, root, "robot.dh", robot["dh"]) if "dh" in robot else None
-    erd = (
-        _str(src, "robot.example_robot_data", robot["example_robot_data"])
-        if not (urdf or dh)
-        else None
-    )
-    tip = robot.get("tip")
-    if tip is not None:
-        tip = _str(src, "robot.tip", tip)
-    if urdf is not None and tip is None:
-        raise DatasetError(f"{src}: 'robot.tip' (the tip frame) is required with 'robot.urdf'")
-    base = robot.get("base")
-    if base is not None:
-        base = _str(src, "robot.base", base)
-    convention = _str(
-        src, "robot.convention", robot.get("convention", "standard"), ("standard", "modified")
-    )
-    pkg = robot.get("package_dirs", [])
-    if not isinstance(pkg, list):
-        raise DatasetError(f"{src}: 'robot.package_dirs' must be a list of folders")
-    package_dirs = tuple(
-        _rel_path(src, root, f"robot.package_dirs[{i}]", p, must_exist=False)
-        for i, p in enumerate(pkg)
-    )
-
-    meas = _object(src, "measurements", obj.get("measurements"))
-    _unknown(src, "measurements", meas, _MEAS_KEYS)
-    if "train" not in meas:
-        raise DatasetError(f"{src}: 'measurements.train' (the measurement CSV) is required")
-    train = _measurement_file(src, root, "train", meas["train"])
-    test = _measurement_file(src, root, "test", meas["test"]) if meas.get("test") else None
-    length_unit = _str(
-        src, "measurements.length_unit", meas.get("length_unit", "m"), ("m", "cm", "mm")
-    )
-    angle_unit = _str(src, "measurements.angle_unit", meas.get("angle_unit", "rad"), ("rad", "deg"))
-    orientation = _str(
-        src, "measurements.orientation", meas.get("orientation", "auto"), ("auto", "ignore")
-    )
-    markers = None
-    if meas.get("markers") is not None:
-        markers = _int_list(src, "measurements.markers", meas["markers"], 1)
-        if not markers:
-            raise DatasetError(f"{src}: 'measurements.markers' must not be empty")
-    exclude = _int_list(src, "measurements.exclude_rows", meas.get("exclude_rows", []), 1)
-    qtol = meas.get("quaternion_tolerance", 1e-3)
-    if not isinstance(qtol, (int, float)) or isinstance(qtol, bool) or not 0 < qtol < 1:
-        raise DatasetError(f"{src}: 'measurements.quaternion_tolerance' must be in (0, 1)")
-
-    cal = _object(src, "calibration", obj.get("calibration", {}))
-    _unknown(src, "calibration", cal, _CAL_KEYS)
-    components = None
-    if cal.get("components") is not None:
-        comps = cal["components"]
-        if not isinstance(comps, list) or not comps or not all(isinstance(c, str) for c in comps):
-            raise DatasetError(f"{src}: 'calibration.components' must be a list of names")
-        components = tuple(comps)
-    solver = cal.get("solver")
-    if solver is not None:
-        solver = _str(src, "calibration.solver", solver, ("pinv", "qp"))
-    meta = {k: obj[k] for k in obj if k not in ("format", "name", "description")}
-    for k in ("robot", "measurements", "calibration"):
-        meta.pop(k, None)
+    robot = _robot_entries(src, root, obj.get("robot"))
+    measurements = _measurement_entries(src, root, obj.get("measurements"))
+    calibration = _calibration_entries(src, obj.get("calibration", {}))
     return DatasetInfo(
         folder=root,
         name=name,
         description=description,
-        urdf=urdf,
-        dh=dh,
-        robot=erd,
-        tip=tip,
-        base=base,
-        convention=convention,
-        package_dirs=package_dirs,
-        train=train,
-        test=test,
-        length_unit=length_unit,
-        angle_unit=angle_unit,
-        orientation=orientation,
-        markers=markers,
-        exclude_rows=exclude,
-        quaternion_tolerance=float(qtol),
-        components=components,
-        orientation_residual=_str(
-            src, "calibration.orientation", cal.get("orientation", "log"), ("log", "quaternion")
-        ),
-        measurement_frame=_str(
-            src,
-            "calibration.measurement_frame",
-            cal.get("measurement_frame", "estimate"),
-            ("estimate", "identity"),
-        ),
-        marker_mode=_str(
-            src, "calibration.markers", cal.get("markers", "estimate"), ("estimate", "tool")
-        ),
-        solver=solver,
-        metadata=meta,
+        **robot,
+        **measurements,
+        **calibration,
+        metadata={k: obj[k] for k in obj if k not in _ENTRY_KEYS},
     )
 
 

@@ -71,18 +71,19 @@ def exclude_rows(data: MeasurementSet, rows: Sequence[int], source: str = "") ->
     """
     if not rows:
         return data
+    where = source or data.source
     if data.rows is None:
-        raise DatasetError(f"{source or data.source}: the data have no source row numbers")
+        raise DatasetError(f"{where}: the data have no source row numbers")
     have = set(int(r) for r in data.rows)
     missing = [r for r in rows if int(r) not in have]
     if missing:
         raise DatasetError(
-            f"{source or data.source}: line(s) {missing} hold no configuration "
+            f"{where}: line(s) {missing} hold no configuration "
             f"(data lines are {min(have)}..{max(have)})"
         )
     keep = ~np.isin(data.rows, np.asarray(rows, dtype=int))
     if not keep.any():
-        raise DatasetError(f"{source or data.source}: every configuration is excluded")
+        raise DatasetError(f"{where}: every configuration is excluded")
     return data.subset(keep)
 
 

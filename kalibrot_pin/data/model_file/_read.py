@@ -11,6 +11,7 @@ import difflib
 import math
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -131,6 +132,222 @@ def _units(ctx: _Ctx, value: object) -> tuple[float, float]:
     return _LENGTHS[length], _ANGLES[angle]
 
 
+def _check_format(ctx: _Ctx, fmt: object) -> None:
+    """Refuse a ``format`` other than :data:`FORMAT` (naming an unknown version)."""
+    if fmt == FORMAT:
+        return
+    if isinstance(fmt, str) and fmt.startswith(_FORMAT_PREFIX):
+        raise ctx.fail("format", f"unsupported version {fmt!r}; this reader knows {FORMAT!r}")
+    raise ctx.fail("format", f"expected {FORMAT!r}, got {_describe(fmt)}")
+
+
+def _model_name(ctx: _Ctx, data: Mapping[str, Any]) -> str:
+    """The model's ``name`` (``"robot"`` by default); ``description`` must be a string."""
+    name = data.get("name", "robot")
+    if not isinstance(name, str) or not name:
+        raise ctx.fail("name", f"must be a non-empty string, got {_describe(name)}")
+    if "description" in data and not isinstance(data["description"], str):
+        raise ctx.fail("description", f"must be a string, got {_describe(data['description'])}")
+    return name
+
+
+def _convention(ctx: _Ctx, value: object) -> str:
+    if value not in ("standard", "modified"):
+        raise ctx.fail("convention", f"must be 'standard' or 'modified', got {_describe(value)}")
+    return str(value)
+
+
+@dataclass(frozen=True)
+class _Joint:
+    """One checked entry of ``joints``, in SI units."""
+
+    name: str
+    type: str
+    hayati: bool
+    params: list[float]
+    """The four DH parameters in :func:`_joint_param_names` order."""
+    limits: tuple[float, float] | None
+    bounds: dict[int, tuple[float, float]]
+    """Parameter index (0..3) -> (lower, upper) bounds, for the bounded parameters."""
+    estimate: list[bool] | None
+
+
+def _joint_name(ctx: _Ctx, where: str, value: object, i: int, names: list[str]) -> str:
+    """The joint's name (``q{i + 1}`` by default), unique among ``names`` (the previous ones)."""
+    if value is None:
+        value = f"q{i + 1}"
+    if not isinstance(value, str) or not value.strip():
+        raise ctx.fail(where, f"'name' must be a non-empty string, got {_describe(value)}")
+    if value in names:
+        raise ctx.fail(where, f"'name' {value!r} is already used by joints[{names.index(value)}]")
+    return value
+
+
+def _joint_type(ctx: _Ctx, where: str, value: object) -> str:
+    """``"revolute"`` or ``"prismatic"`` (the spellings :func:`parse_joint_types` accepts)."""
+    try:
+        jtype = parse_joint_types([value])[0] if isinstance(value, str) else ""
+    except ModelError:
+        jtype = ""
+    if not jtype:
+        raise ctx.fail(where, f"'type' must be 'revolute' or 'prismatic', got {_describe(value)}")
+    return jtype
+
+
+def _hayati(ctx: _Ctx, where: str, value: object, jtype: str) -> bool:
+    """Whether the link is a Hayati link (revolute joints only)."""
+    if not isinstance(value, bool):
+        raise ctx.fail(where, f"'hayati' must be true or false, got {_describe(value)}")
+    if value and jtype != "revolute":
+        raise ctx.fail(where, "'hayati': true needs a revolute joint")
+    return value
+
+
+def _scale(key: str, length: float, angle: float) -> float:
+    """The unit factor of DH parameter ``key``: a length (``d``, ``a``) or an angle."""
+    return length if key in _LENGTH_PARAMS else angle
+
+
+def _dh_params(
+    ctx: _Ctx, where: str, joint: Mapping[str, Any], hayati: bool, length: float, angle: float
+) -> list[float]:
+    """The joint's four DH parameters in SI units (``d`` or, for Hayati, ``beta`` first)."""
+    pnames = _joint_param_names(hayati)
+    wrong = "d" if hayati else "beta"
+    if wrong in joint:
+        why = "a Hayati link has 'beta' instead of 'd'" if hayati else "'beta' needs 'hayati': true"
+        raise ctx.fail(where, f"unexpected key {wrong!r}: {why}")
+    params = []
+    for key in pnames:
+        if key not in joint:
+            raise ctx.fail(where, f"missing key {key!r} (expected {', '.join(pnames)})")
+        params.append(_number(ctx, where, key, joint[key]) * _scale(key, length, angle))
+    return params
+
+
+def _interval(pair: list[float | None], scale: float) -> tuple[float, float]:
+    """(lower, upper) of a ``[lo, hi]`` pair in SI units; ``null`` is open."""
+    lo = -math.inf if pair[0] is None else pair[0] * scale
+    hi = math.inf if pair[1] is None else pair[1] * scale
+    return lo, hi
+
+
+def _limits(ctx: _Ctx, where: str, value: object, scale: float) -> tuple[float, float] | None:
+    """The joint's ``limits`` in SI units, or None when not given."""
+    if value is None:
+        return None
+    lim = _numbers(ctx, where, "limits", value, 2, allow_null=True)
+    lo, hi = _interval(lim, scale)
+    if lo > hi:
+        raise ctx.fail(where, f"'limits' lower {lim[0]} is above upper {lim[1]}")
+    return lo, hi
+
+
+def _bounds(
+    ctx: _Ctx, where: str, value: object, pnames: Sequence[str], length: float, angle: float
+) -> dict[int, tuple[float, float]]:
+    """The joint's parameter ``bounds`` in SI units, by parameter index (empty: none)."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ctx.fail(
+            where, f"'bounds' must be an object like {{'a': [lo, hi]}}, got {_describe(value)}"
+        )
+    _unknown_keys(ctx, f"{where}: 'bounds'", value, pnames)
+    out = {}
+    for key, b in value.items():
+        pair = _numbers(ctx, where, f"bounds.{key}", b, 2, allow_null=True)
+        lo, hi = _interval(pair, _scale(key, length, angle))
+        if lo > hi:
+            raise ctx.fail(where, f"'bounds.{key}' lower {pair[0]} is above upper {pair[1]}")
+        out[pnames.index(key)] = (lo, hi)
+    return out
+
+
+def _estimate(ctx: _Ctx, where: str, value: object, pnames: Sequence[str]) -> list[bool] | None:
+    """The joint's ``estimate`` flags (4), or None when not given."""
+    if value is None:
+        return None
+    if isinstance(value, bool):
+        return [value] * 4
+    if isinstance(value, list) and all(isinstance(k, str) for k in value):
+        _unknown_keys(ctx, f"{where}: 'estimate'", {k: None for k in value}, pnames)
+        if len(set(value)) != len(value):
+            raise ctx.fail(where, f"'estimate' repeats a name: {value}")
+        return [k in value for k in pnames]
+    raise ctx.fail(
+        where,
+        f"'estimate' must be true, false or a list of parameter names from "
+        f"{list(pnames)}, got {_describe(value)}",
+    )
+
+
+def _joint(
+    ctx: _Ctx, i: int, joint: object, names: list[str], length: float, angle: float
+) -> _Joint:
+    """Entry ``i`` of ``joints``, checked (``names``: the names of the previous entries)."""
+    jname = joint.get("name") if isinstance(joint, dict) else None
+    where = f"joints[{i}]" + (f" ({jname!r})" if isinstance(jname, str) else "")
+    if not isinstance(joint, dict):
+        raise ctx.fail(where, f"must be an object, got {_describe(joint)}")
+    _unknown_keys(ctx, where, joint, _JOINT_KEYS)
+    name = _joint_name(ctx, where, jname, i, names)
+    jtype = _joint_type(ctx, where, joint.get("type", "revolute"))
+    hay = _hayati(ctx, where, joint.get("hayati", False), jtype)
+    pnames = _joint_param_names(hay)
+    params = _dh_params(ctx, where, joint, hay, length, angle)
+    jscale = length if jtype == "prismatic" else angle
+    return _Joint(
+        name=name,
+        type=jtype,
+        hayati=hay,
+        params=params,
+        limits=_limits(ctx, where, joint.get("limits"), jscale),
+        bounds=_bounds(ctx, where, joint.get("bounds"), pnames, length, angle),
+        estimate=_estimate(ctx, where, joint.get("estimate"), pnames),
+    )
+
+
+def _joints(ctx: _Ctx, value: object, length: float, angle: float) -> list[_Joint]:
+    """The checked entries of ``joints`` (a non-empty list, unique names)."""
+    if not isinstance(value, list) or not value:
+        raise ctx.fail(
+            "joints", f"must be a non-empty list of joint objects, got {_describe(value)}"
+        )
+    out: list[_Joint] = []
+    names: list[str] = []
+    for i, joint in enumerate(value):
+        out.append(_joint(ctx, i, joint, names, length, angle))
+        names.append(out[-1].name)
+    return out
+
+
+def _joint_limits(joints: Sequence[_Joint]) -> FloatArray | None:
+    """The joint limits (n, 2), open where a joint gives none; None when no joint does."""
+    if all(j.limits is None for j in joints):
+        return None
+    return np.array([(-math.inf, math.inf) if j.limits is None else j.limits for j in joints])
+
+
+def _parameter_bounds(joints: Sequence[_Joint]) -> tuple[FloatArray, FloatArray] | None:
+    """The (lower, upper) bounds (4 n,) of the DH parameters; None when no joint has any."""
+    if not any(j.bounds for j in joints):
+        return None
+    lower = np.full(4 * len(joints), -math.inf)
+    upper = np.full(4 * len(joints), math.inf)
+    for i, j in enumerate(joints):
+        for c, (lo, hi) in j.bounds.items():
+            lower[4 * i + c], upper[4 * i + c] = lo, hi
+    return lower, upper
+
+
+def _estimate_mask(joints: Sequence[_Joint]) -> tuple[bool, ...] | None:
+    """The estimate mask (4 n,), True where a joint says nothing; None when none does."""
+    if all(j.estimate is None for j in joints):
+        return None
+    return tuple(f for j in joints for f in (j.estimate or [True] * 4))
+
+
 def dh_model_from_dict(data: object, source: str = "<dict>") -> DHModelSpec:
     """Build a :class:`DHModelSpec` from the parsed JSON of a model file.
 
@@ -148,149 +365,31 @@ def dh_model_from_dict(data: object, source: str = "<dict>") -> DHModelSpec:
     if not isinstance(data, dict):
         raise ctx.fail("", f"expected a JSON object at the top level, got {type(data).__name__}")
     _unknown_keys(ctx, "", data, _TOP_KEYS)
-    fmt = data.get("format")
-    if fmt != FORMAT:
-        if isinstance(fmt, str) and fmt.startswith(_FORMAT_PREFIX):
-            raise ctx.fail("format", f"unsupported version {fmt!r}; this reader knows {FORMAT!r}")
-        raise ctx.fail("format", f"expected {FORMAT!r}, got {_describe(fmt)}")
-    name = data.get("name", "robot")
-    if not isinstance(name, str) or not name:
-        raise ctx.fail("name", f"must be a non-empty string, got {_describe(name)}")
-    if "description" in data and not isinstance(data["description"], str):
-        raise ctx.fail("description", f"must be a string, got {_describe(data['description'])}")
-    convention = data.get("convention", "standard")
-    if convention not in ("standard", "modified"):
-        raise ctx.fail(
-            "convention", f"must be 'standard' or 'modified', got {_describe(convention)}"
-        )
+    _check_format(ctx, data.get("format"))
+    name = _model_name(ctx, data)
+    convention = _convention(ctx, data.get("convention", "standard"))
     length, angle = _units(ctx, data.get("units"))
-    joints = data.get("joints")
-    if not isinstance(joints, list) or not joints:
-        raise ctx.fail(
-            "joints", f"must be a non-empty list of joint objects, got {_describe(joints)}"
-        )
-    n = len(joints)
-    params = np.zeros((n, 4))
-    types: list[str] = []
-    hayati: list[bool] = []
-    names: list[str] = []
-    limits = np.full((n, 2), np.nan)
-    any_limits = False
-    lower = np.full(4 * n, -math.inf)
-    upper = np.full(4 * n, math.inf)
-    any_bounds = False
-    estimate = [True] * (4 * n)
-    any_estimate = False
-    for i, joint in enumerate(joints):
-        jname = joint.get("name") if isinstance(joint, dict) else None
-        where = f"joints[{i}]" + (f" ({jname!r})" if isinstance(jname, str) else "")
-        if not isinstance(joint, dict):
-            raise ctx.fail(where, f"must be an object, got {_describe(joint)}")
-        _unknown_keys(ctx, where, joint, _JOINT_KEYS)
-        if jname is None:
-            jname = f"q{i + 1}"
-        if not isinstance(jname, str) or not jname.strip():
-            raise ctx.fail(where, f"'name' must be a non-empty string, got {_describe(jname)}")
-        if jname in names:
-            raise ctx.fail(
-                where, f"'name' {jname!r} is already used by joints[{names.index(jname)}]"
-            )
-        names.append(jname)
-        jtype = joint.get("type", "revolute")
-        try:
-            types.append(parse_joint_types([jtype])[0] if isinstance(jtype, str) else "")
-        except ModelError:
-            types.append("")
-        if not types[-1]:
-            raise ctx.fail(
-                where, f"'type' must be 'revolute' or 'prismatic', got {_describe(jtype)}"
-            )
-        hay = joint.get("hayati", False)
-        if not isinstance(hay, bool):
-            raise ctx.fail(where, f"'hayati' must be true or false, got {_describe(hay)}")
-        if hay and types[-1] != "revolute":
-            raise ctx.fail(where, "'hayati': true needs a revolute joint")
-        hayati.append(hay)
-        pnames = _joint_param_names(hay)
-        wrong = "d" if hay else "beta"
-        if wrong in joint:
-            why = (
-                "a Hayati link has 'beta' instead of 'd'" if hay else "'beta' needs 'hayati': true"
-            )
-            raise ctx.fail(where, f"unexpected key {wrong!r}: {why}")
-        for c, key in enumerate(pnames):
-            if key not in joint:
-                raise ctx.fail(where, f"missing key {key!r} (expected {', '.join(pnames)})")
-            scale = length if key in _LENGTH_PARAMS else angle
-            params[i, c] = _number(ctx, where, key, joint[key]) * scale
-        jscale = length if types[-1] == "prismatic" else angle
-        if "limits" in joint and joint["limits"] is not None:
-            lim = _numbers(ctx, where, "limits", joint["limits"], 2, allow_null=True)
-            lo = -math.inf if lim[0] is None else lim[0] * jscale
-            hi = math.inf if lim[1] is None else lim[1] * jscale
-            if lo > hi:
-                raise ctx.fail(where, f"'limits' lower {lim[0]} is above upper {lim[1]}")
-            limits[i] = (lo, hi)
-            any_limits = True
-        if "bounds" in joint and joint["bounds"] is not None:
-            bounds = joint["bounds"]
-            if not isinstance(bounds, dict):
-                raise ctx.fail(
-                    where,
-                    f"'bounds' must be an object like {{'a': [lo, hi]}}, got {_describe(bounds)}",
-                )
-            _unknown_keys(ctx, f"{where}: 'bounds'", bounds, pnames)
-            for key, b in bounds.items():
-                c = pnames.index(key)
-                scale = length if key in _LENGTH_PARAMS else angle
-                pair = _numbers(ctx, where, f"bounds.{key}", b, 2, allow_null=True)
-                lo = -math.inf if pair[0] is None else pair[0] * scale
-                hi = math.inf if pair[1] is None else pair[1] * scale
-                if lo > hi:
-                    raise ctx.fail(
-                        where, f"'bounds.{key}' lower {pair[0]} is above upper {pair[1]}"
-                    )
-                lower[4 * i + c], upper[4 * i + c] = lo, hi
-                any_bounds = True
-        if "estimate" in joint and joint["estimate"] is not None:
-            est = joint["estimate"]
-            any_estimate = True
-            if isinstance(est, bool):
-                flags = [est] * 4
-            elif isinstance(est, list) and all(isinstance(k, str) for k in est):
-                _unknown_keys(ctx, f"{where}: 'estimate'", {k: None for k in est}, pnames)
-                if len(set(est)) != len(est):
-                    raise ctx.fail(where, f"'estimate' repeats a name: {est}")
-                flags = [k in est for k in pnames]
-            else:
-                raise ctx.fail(
-                    where,
-                    f"'estimate' must be true, false or a list of parameter names from "
-                    f"{list(pnames)}, got {_describe(est)}",
-                )
-            estimate[4 * i : 4 * i + 4] = flags
+    joints = _joints(ctx, data.get("joints"), length, angle)
     base = _frame(ctx, "base", data.get("base"), length, angle)
     tool = _frame(ctx, "tool", data.get("tool"), length, angle)
-    if any_limits:
-        default = np.array([[-math.inf, math.inf]] * n)
-        limits = np.where(np.isnan(limits), default, limits)
+    bounds = _parameter_bounds(joints)
     try:
         model = DHModel(
-            params=params,
-            joint_types=tuple(types),
+            params=np.array([j.params for j in joints]),
+            joint_types=tuple(j.type for j in joints),
             convention=convention,
-            hayati=tuple(hayati),
+            hayati=tuple(j.hayati for j in joints),
             base=base,
             tool=tool,
-            joint_names=tuple(names),
-            joint_limits=limits if any_limits else None,
+            joint_names=tuple(j.name for j in joints),
+            joint_limits=_joint_limits(joints),
             name=name,
         )
         return DHModelSpec(
             model=model,
-            lower=lower if any_bounds else None,
-            upper=upper if any_bounds else None,
-            estimate=tuple(estimate) if any_estimate else None,
+            lower=None if bounds is None else bounds[0],
+            upper=None if bounds is None else bounds[1],
+            estimate=_estimate_mask(joints),
             source=source,
         )
     except ModelError as err:

@@ -39,6 +39,58 @@ def _frame_dict(T: FloatArray) -> dict[str, list[float]] | None:
     return out
 
 
+def _bound_arrays(spec: DHModelSpec) -> tuple[FloatArray, FloatArray] | None:
+    """The (lower, upper) bounds (4 n,), open where not given; None without any bounds."""
+    if spec.lower is None and spec.upper is None:
+        return None
+    N = spec.model.n_params
+    lo = spec.lower if spec.lower is not None else np.full(N, -math.inf)
+    hi = spec.upper if spec.upper is not None else np.full(N, math.inf)
+    return lo, hi
+
+
+def _bounds_entry(
+    bounds: tuple[FloatArray, FloatArray], i: int, pnames: Sequence[str]
+) -> dict[str, list[float | None]]:
+    """Joint ``i``'s ``bounds`` object: ``[lo, hi]`` (``null`` when open) per bounded key."""
+    lo, hi = bounds
+    return {
+        key: [_json_number(lo[4 * i + c]), _json_number(hi[4 * i + c])]
+        for c, key in enumerate(pnames)
+        if math.isfinite(lo[4 * i + c]) or math.isfinite(hi[4 * i + c])
+    }
+
+
+def _estimate_entry(flags: Sequence[bool], pnames: Sequence[str]) -> bool | list[str]:
+    """A joint's ``estimate``: true / false when its four flags agree, else the names."""
+    if all(flags) or not any(flags):
+        return all(flags)
+    return [k for k, f in zip(pnames, flags, strict=True) if f]
+
+
+def _joint_dict(
+    model: DHModel,
+    i: int,
+    bounds: tuple[FloatArray, FloatArray] | None,
+    estimate: tuple[bool, ...] | None,
+) -> dict[str, Any]:
+    """The JSON object of joint ``i`` (metres, radians)."""
+    pnames = _joint_param_names(model.hayati[i])
+    j: dict[str, Any] = {"name": model.joint_names[i], "type": model.joint_types[i]}
+    if model.hayati[i]:
+        j["hayati"] = True
+    for c, key in enumerate(pnames):
+        j[key] = float(model.params[i, c])
+    if model.joint_limits is not None:
+        j["limits"] = [_json_number(v) for v in model.joint_limits[i]]
+    entry = None if bounds is None else _bounds_entry(bounds, i, pnames)
+    if entry:
+        j["bounds"] = entry
+    if estimate is not None:
+        j["estimate"] = _estimate_entry(estimate[4 * i : 4 * i + 4], pnames)
+    return j
+
+
 def dh_model_to_dict(
     model: DHModel,
     lower: ArrayLike | None = None,
@@ -62,33 +114,8 @@ def dh_model_to_dict(
         upper=upper,  # type: ignore[arg-type]
         estimate=estimate,  # type: ignore[arg-type]
     )
-    joints = []
-    for i in range(model.n_joints):
-        pnames = _joint_param_names(model.hayati[i])
-        j: dict[str, Any] = {"name": model.joint_names[i], "type": model.joint_types[i]}
-        if model.hayati[i]:
-            j["hayati"] = True
-        for c, key in enumerate(pnames):
-            j[key] = float(model.params[i, c])
-        if model.joint_limits is not None:
-            j["limits"] = [_json_number(v) for v in model.joint_limits[i]]
-        if spec.lower is not None or spec.upper is not None:
-            lo = spec.lower if spec.lower is not None else np.full(model.n_params, -math.inf)
-            hi = spec.upper if spec.upper is not None else np.full(model.n_params, math.inf)
-            b = {
-                key: [_json_number(lo[4 * i + c]), _json_number(hi[4 * i + c])]
-                for c, key in enumerate(pnames)
-                if math.isfinite(lo[4 * i + c]) or math.isfinite(hi[4 * i + c])
-            }
-            if b:
-                j["bounds"] = b
-        if spec.estimate is not None:
-            flags = spec.estimate[4 * i : 4 * i + 4]
-            if all(flags) or not any(flags):
-                j["estimate"] = all(flags)
-            else:
-                j["estimate"] = [k for k, f in zip(pnames, flags, strict=True) if f]
-        joints.append(j)
+    bounds = _bound_arrays(spec)
+    joints = [_joint_dict(model, i, bounds, spec.estimate) for i in range(model.n_joints)]
     out: dict[str, Any] = {
         "format": FORMAT,
         "name": model.name,
