@@ -373,6 +373,16 @@ def _label(text: str, column: str, line_no: int, source: str) -> str:
     return text
 
 
+def _odd_cell(cell: str, column: str, line_no: int, source: str, is_contact: bool) -> float:
+    """A numeric cell that is not a plain number: NaN when empty in a contact row.
+
+    Any other such cell is an error (see :func:`_number`).
+    """
+    if is_contact and not cell:
+        return math.nan
+    return _number(cell, column, line_no, source)
+
+
 def _label_columns(header: tuple[str, ...]) -> tuple[list[int], list[int], list[int]]:
     """Indices of the label columns, of the numeric columns, of the contact label columns."""
     lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
@@ -401,11 +411,13 @@ def _labelled_row(
         )
     labels = [_label(cells[j], header[j], line_no, source) for j in lab_idx]
     is_contact = any(cells[j] for j in contact)
-    gaps = [is_contact and not cells[j] for j in num_idx]
     values = [
-        math.nan if gap else _number(cells[j], header[j], line_no, source)
-        for j, gap in zip(num_idx, gaps, strict=True)
+        float(cells[j])
+        if _VALUE_RE.fullmatch(cells[j])
+        else _odd_cell(cells[j], header[j], line_no, source, is_contact)
+        for j in num_idx
     ]
+    gaps = [is_contact and not cells[j] for j in num_idx]
     return labels, values, gaps
 
 
