@@ -172,6 +172,19 @@ ERRORS = [
     ("q1,x,y,z\n1;2;3;4\n", r"row 2: 1 field\(s\).*expected comma-separated values"),
     ("q1,x,y,z\r1,2,3,4\r", r"row 1: carriage return without line feed"),
     ("q1,x,y,z,qx2,qy2,qz2,qw2\n" + "0," * 7 + "1\n", r"orientation columns for marker 2"),
+    ("q1,x,y,z,x2,y2,z2\n0,1,2,3,4,5,6\n", r"mixes unnumbered x,y,z with numbered markers \[2\]"),
+    ("q1,x,y,z,qx,qy,qz,qw,qx1,qy1,qz1,qw1\n" + "0," * 11 + "1\n", r"has two sets of orientation"),
+    (
+        "q1,x,y,z,phix,phiy\n0,1,2,3,4,5\n",
+        r"\['phix', 'phiy'\] without \['phiz'\]; expected all of phix,phiy,phiz",
+    ),
+    # tables with label columns are read row by row: the same messages
+    ("q1,x,y,z,point\n0,1,2,3,P\n0,1,2\n", r"row 3: 3 field\(s\) but the header has 5 columns"),
+    ("q1,x,y,z,point\n0,,,,'P'\n", r"row 2, column 'point': quotes in a label"),
+    ("q1,x,y,z,sensor\n0,1,x,3,s\n", r"row 2, column 'y': expected a number, got 'x'"),
+    ("q1,x,y,z,sensor\n0,1,,3,s\n", r"row 2, column 'y': empty cell; expected a number"),
+    ("q1,x,y,z,point\n0,1,2,3,\n0,1,nan,3,P\n", r"row 3, column 'y': value nan is not finite"),
+    ("q1,x,y,z,plane\n0,1,2e6,3,T\n", r"row 2, column 'y': value 2e\+06 is too large"),
 ]
 
 
@@ -180,6 +193,58 @@ def test_errors_name_file_row_and_column(text, match):
     with pytest.raises(DatasetError, match=match) as info:
         parse_measurements(text, source="f.csv")
     assert str(info.value).startswith("f.csv")
+
+
+def test_contact_rows_may_leave_their_measurements_empty():
+    d = parse_measurements(_csv("q1,x,y,z,point,sensor", "0.5,,,,P,", "0.25,1,2,3,,s"))
+    assert np.isnan(d.points[0]).all() and np.array_equal(d.points[1, 0], [1.0, 2.0, 3.0])
+    assert d.labels == {"point": ("P", ""), "sensor": ("", "s")}
+    assert d.q[:, 0].tolist() == [0.5, 0.25]
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"joint_names": ["q1", "q1"]}, r"`joint_names` must be unique; repeated: \['q1'\]"),
+        ({"joint_names": ["q1", "q9"]}, r"f\.csv: joint column\(s\) \['q9'\] missing"),
+        ({"orientation": "maybe"}, r"`orientation` must be None or one of"),
+        ({"orientation": True}, r"f\.csv: orientation was required"),
+        ({"prismatic_joints": ["q9"]}, r"names \['q9'\], which are not joint columns of f\.csv"),
+        ({"length_unit": "km"}, r"`length_unit` must be one of"),
+    ],
+)
+def test_bad_read_options(options, match):
+    with pytest.raises(DatasetError, match=match):
+        parse_measurements(_csv("q1,x,y,z", "0,1,2,3"), source="f.csv", **options)
+
+
+def test_orientation_false_ignores_the_columns_with_a_warning():
+    text = _csv("q1,x,y,z,qx,qy,qz,qw", "0,1,2,3,0,0,0,1")
+    with pytest.warns(DataWarning, match=r"ignoring column\(s\) \['qx', 'qy', 'qz', 'qw'\]"):
+        d = parse_measurements(text, orientation=False)
+    assert d.rotations is None and d.n_markers == 1
+    assert parse_measurements(text, orientation=True).rotations.shape == (1, 3, 3)
+
+
+def test_write_refuses_bad_options_and_values(tmp_path):
+    d = _random_set(np.random.default_rng(0), 3, 2, 1, False)
+    out = tmp_path / "o.csv"
+    with pytest.raises(DatasetError, match="`data` must be a MeasurementSet, got dict"):
+        write_measurements(out, {"q": d.q})
+    with pytest.raises(DatasetError, match="`orientation_format` must be 'quat' or 'rpy'"):
+        write_measurements(out, d, orientation_format="euler")
+    with pytest.raises(DatasetError, match=r"`prismatic_joints` names \['q9'\], not joints"):
+        write_measurements(out, d, prismatic_joints=["q9"])
+    huge = MeasurementSet(d.q, d.joint_names, np.full((3, 1, 3), 1e306))
+    with (
+        np.errstate(over="ignore"),  # numpy's own overflow warning comes first
+        pytest.raises(DatasetError, match="non-finite values after unit conversion"),
+    ):
+        write_measurements(out, huge, length_unit="mm")  # 1e306 m is 1e309 mm
+    bad = MeasurementSet(d.q, d.joint_names, d.points, labels={"sensor": ("a", "b,c", "d")})
+    with pytest.raises(DatasetError, match=r"`labels`\['sensor'\]: 'b,c' cannot be a CSV label"):
+        write_measurements(out, bad)
+    assert not out.exists()
 
 
 def test_non_utf8_names_row():

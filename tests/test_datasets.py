@@ -16,6 +16,7 @@ from kalibrot_pin.cli import main
 from kalibrot_pin.data.datasets import (
     DATASET_FORMAT,
     dataset_from_dict,
+    exclude_rows,
     find_datasets,
     generate_paper_datasets,
     load_dataset,
@@ -142,6 +143,42 @@ def _minimal(folder: Path) -> dict:
         (lambda d: d["measurements"].update(exclude_rows=[2, 2]), "repeated"),
         (lambda d: d.update(calibration={"solver": "lm"}), "solver"),
         (lambda d: d["measurements"].pop("train"), "train"),
+        (lambda d: d.update(description=3), "'description' must be a string"),
+        (
+            lambda d: d.update(robot={"urdf": "model.json"}),
+            r"'robot.tip' \(the tip frame\) is required",
+        ),
+        (lambda d: d["robot"].update(package_dirs="meshes"), "'robot.package_dirs' must be a list"),
+        (
+            lambda d: d["robot"].update(package_dirs=["../meshes"]),
+            r"'robot.package_dirs\[0\]'.*relative",
+        ),
+        (lambda d: d["robot"].update(tip=""), "'robot.tip' must be a non-empty string"),
+        (
+            lambda d: d["measurements"].update(markers=[]),
+            "'measurements.markers' must not be empty",
+        ),
+        (
+            lambda d: d["measurements"].update(quaternion_tolerance=1),
+            r"quaternion_tolerance' must be in \(0, 1\)",
+        ),
+        (
+            lambda d: d["measurements"].update(quaternion_tolerance=True),
+            r"quaternion_tolerance' must be in \(0, 1\)",
+        ),
+        (
+            lambda d: d["measurements"].update(train={"joints": "m.csv"}),
+            "needs 'joints' and 'poses'",
+        ),
+        (
+            lambda d: d.update(calibration={"components": []}),
+            "'calibration.components' must be a list of names",
+        ),
+        (
+            lambda d: d.update(calibration={"markers": "glued"}),
+            "'calibration.markers' must be one of",
+        ),
+        (lambda d: d.update(calibration=[]), "'calibration' must be a JSON object, got list"),
     ],
 )
 def test_bad_dataset_json(tmp_path: Path, change, match: str) -> None:
@@ -149,6 +186,57 @@ def test_bad_dataset_json(tmp_path: Path, change, match: str) -> None:
     change(d)
     with pytest.raises(DatasetError, match=match):
         dataset_from_dict(d, tmp_path)
+
+
+def test_every_entry_is_read_and_the_rest_kept_as_metadata(tmp_path: Path) -> None:
+    d = _minimal(tmp_path)
+    (tmp_path / "P.csv").write_text("x,y,z,qx,qy,qz,qw\n", "utf-8")
+    d.update(description="three rows", licence="CC0-1.0", notes="n", sensor={"kind": "laser"})
+    d["robot"] = {"example_robot_data": "ur5", "tip": "tool0", "base": "base_link"}
+    d["measurements"].update(
+        train={"joints": "m.csv", "poses": "P.csv"},
+        test="m.csv",
+        angle_unit="deg",
+        orientation="ignore",
+        markers=[2, 1],
+        exclude_rows=[3],
+        quaternion_tolerance=0.25,
+    )
+    d["calibration"] = {"components": ["x", "y"], "solver": "qp", "markers": "tool"}
+    info = dataset_from_dict(d, tmp_path)
+    assert (info.robot, info.urdf, info.dh, info.tip, info.base) == (
+        "ur5",
+        None,
+        None,
+        "tool0",
+        "base_link",
+    )
+    assert info.train.files == (tmp_path / "m.csv", tmp_path / "P.csv")
+    assert info.test.files == (tmp_path / "m.csv",)
+    assert (info.angle_unit, info.orientation, info.markers, info.exclude_rows) == (
+        "deg",
+        "ignore",
+        (2, 1),
+        (3,),
+    )
+    assert info.quaternion_tolerance == 0.25 and info.name == tmp_path.name
+    assert (info.components, info.solver, info.marker_mode, info.orientation_residual) == (
+        ("x", "y"),
+        "qp",
+        "tool",
+        "log",
+    )
+    assert info.metadata == {"licence": "CC0-1.0", "notes": "n", "sensor": {"kind": "laser"}}
+    assert info.licence == "CC0-1.0" and info.description == "three rows"
+
+
+def test_excluding_every_row_is_an_error(tmp_path: Path) -> None:
+    data = load_dataset(dataset_from_dict(_minimal(tmp_path), tmp_path)).train
+    assert exclude_rows(data, [3], "m.csv").rows.tolist() == [2, 4]
+    with pytest.raises(DatasetError, match="m.csv: every configuration is excluded"):
+        exclude_rows(data, data.rows.tolist(), "m.csv")
+    with pytest.raises(DatasetError, match=r"m.csv: line\(s\) \[9\] hold no configuration"):
+        exclude_rows(data, [9], "m.csv")
 
 
 def test_bad_files_and_cli_listing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -203,6 +203,13 @@ ERRORS = [
     (_mut(["tool"], {"quat_xyzw": [0, 0, 0, 2]}), r"tool: 'quat_xyzw' must be a unit quaternion"),
     (_mut(["tool", "scale"], 1), r"tool: unknown key\(s\) 'scale'"),
     (_mut(["robot"], "x"), r"m\.json: unknown key\(s\) 'robot'"),
+    (_mut(["joints", 0, "a"], math.inf), r"joints\[0\] \('shoulder'\): 'a' must be finite, got inf"),
+    (_mut(["joints", 0, "name"], 3), r"m\.json: joints\[0\]: 'name' must be a non-empty string, got 3"),
+    (_mut(["joints", 0, "hayati"], 1), r"joints\[0\] \('shoulder'\): 'hayati' must be true or false, got 1"),
+    (_mut(["joints", 0, "bounds"], [0, 1]), r"joints\[0\] \('shoulder'\): 'bounds' must be an object like"),
+    (_mut(["joints", 0, "estimate"], ["d", "d"]), r"joints\[0\] \('shoulder'\): 'estimate' repeats a name: \['d', 'd'\]"),
+    (_mut(["name"], ""), r"m\.json: name: must be a non-empty string, got ''"),
+    (_mut(["description"], 3), r"m\.json: description: must be a string, got 3"),
 ]  # fmt: skip
 
 
@@ -210,6 +217,20 @@ ERRORS = [
 def test_errors_name_file_joint_and_key(data, match):
     with pytest.raises(ModelError, match=match):
         dh_model_from_dict(data, source="m.json")
+
+
+def test_bounds_limits_and_mask_are_none_unless_a_joint_gives_them():
+    d = _example()
+    for joint in d["joints"]:
+        for key in ("limits", "bounds", "estimate"):
+            joint.pop(key, None)
+    d["joints"][0]["bounds"] = {}  # an empty object bounds nothing
+    d["joints"][1]["limits"] = None
+    spec = dh_model_from_dict(d)
+    assert spec.lower is None and spec.upper is None and spec.estimate is None
+    assert spec.model.joint_limits is None
+    d["joints"][2]["estimate"] = ["a"]  # the other joints: every parameter estimated
+    assert dh_model_from_dict(d).estimate == (True,) * 8 + (False, False, True, False)
 
 
 @pytest.mark.parametrize(

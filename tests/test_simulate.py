@@ -11,15 +11,21 @@ from conftest import KALIBROT
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+from kalibrot_pin.data import (
+    perturb_model,
+    random_configurations,
+    simulate_fixed_points,
+    simulate_measurements,
+)
 from kalibrot_pin.data.paper import (
     COMPONENTS,
+    kalibrot_metric,
     paper_3r,
     paper_configurations,
     paper_kuka,
     paper_stanford,
 )
-from kalibrot_pin.exceptions import DatasetError, ModelError
+from kalibrot_pin.exceptions import DatasetError, ModelError, ProblemError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import DHModel, forward_kinematics
 
@@ -177,6 +183,103 @@ def test_simulate_errors():
         simulate_measurements(model, q, measurement_frame=np.ones((4, 4)))
     with pytest.raises(DatasetError, match=r"shape \(M, 3\)"):
         simulate_measurements(model, np.zeros((2, 2)))
+
+
+def _not_rigid() -> np.ndarray:
+    T = np.eye(4)
+    T[0, 0] = 2.0
+    return T
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"markers": []}, r"`markers` must hold at least one marker"),
+        ({"markers": [["a", "b", "c"]]}, r"`markers\[0\]` must be numeric"),
+        ({"markers": [(0, 0, 0), _not_rigid()]}, r"`markers\[1\]` is not a rigid transform"),
+        ({"markers": [(0, 0, math.nan)]}, r"`markers\[0\]` must be finite"),
+        ({"measurement_frame": "x"}, r"`measurement_frame` must be a numeric \(4, 4\) transform"),
+        ({"measurement_frame": np.eye(3)}, r"finite \(4, 4\) transform, got shape \(3, 3\)"),
+        ({"measurement_frame": _not_rigid()}, r"`measurement_frame` is not a rigid transform"),
+        ({"noise_position": "x"}, r"`noise_position` must be a number, got 'x'"),
+        ({"orientation": True, "noise_orientation": 0.1, "quaternion_noise": 0.1}, "not both"),
+        ({"quaternion_noise": 0.1}, "orientation noise was given but `orientation` is False"),
+    ],
+)
+def test_simulate_refuses_bad_markers_frames_and_noise(kwargs, match):
+    with pytest.raises(DatasetError, match=match):
+        simulate_measurements(_arm(), np.zeros((2, 3)), **kwargs)
+
+
+def test_simulated_marker_poses_and_quaternion_noise_are_seeded():
+    model, q = _arm(), random_configurations(_arm(), 20, 4)
+    pose = se3.transform(se3.rot_z(0.3), np.array([0.0, 0.1, 0.0]))
+    a = simulate_measurements(
+        model, q, markers=[pose], orientation=True, quaternion_noise=0.01, rng=5
+    )
+    b = simulate_measurements(
+        model, q, markers=[pose], orientation=True, quaternion_noise=0.01, rng=5
+    )
+    clean = simulate_measurements(model, q, markers=[pose], orientation=True)
+    np.testing.assert_array_equal(a.rotations, b.rotations)
+    np.testing.assert_array_equal(a.points, clean.points)  # the noise is on the rotations only
+    tilt = np.linalg.norm(
+        [se3.log3(R) for R in np.einsum("mji,mjk->mik", clean.rotations, a.rotations)], axis=1
+    )
+    assert 0.0 < tilt.max() < 0.2
+
+
+@pytest.mark.parametrize(
+    ("limits", "match"),
+    [
+        ("ab", "joint limits must be numeric"),
+        ([[0, 1, 2]], r"joint limits must have shape \(n, 2\), got \(1, 3\)"),
+        ([[0, math.inf]], "joint limits must be finite"),
+        ([[0, 1], [2, 1]], "joint 2: lower limit 2.0 above upper limit 1.0"),
+    ],
+)
+def test_random_configurations_refuse_bad_limits(limits, match):
+    with pytest.raises(DatasetError, match=match):
+        random_configurations(limits, 3)
+    with pytest.raises(DatasetError, match="`m` must be a positive integer, got 0"):
+        random_configurations([[0, 1]], 0)
+
+
+def test_a_model_s_infinite_limits_are_the_default_ranges():
+    m = DHModel(np.zeros((3, 4)), "rpr", joint_limits=[[-1, np.inf], [-np.inf, np.inf], [0, 1]])
+    np.testing.assert_array_equal(
+        random_configurations(m, 50, 7),
+        random_configurations([[-1, np.pi], [0.0, 0.5], [0, 1]], 50, 7),
+    )
+
+
+def test_fixed_point_campaign_options():
+    model = _arm()
+    with pytest.raises(DatasetError, match="`labels` has 1 names for 2 points"):
+        simulate_fixed_points(model, 2, 4, labels=["A"])
+    with pytest.raises(DatasetError, match="could not reach point far from 3 configurations"):
+        simulate_fixed_points(model, 1, 3, labels=["far"], points=[[30.0, 0.0, 0.0]], rng=1)
+    clean = simulate_fixed_points(model, 2, 40, rng=2)
+    noisy = simulate_fixed_points(model, 2, 40, joint_noise=1e-3, rng=2)  # same draws before
+    assert clean.labels == noisy.labels and clean.distances == noisy.distances
+    err = noisy.q - clean.q
+    assert abs(err.std() - 1e-3) < 2e-4 and abs(err.mean()) < 2e-4
+
+
+def test_kalibrot_metric_refuses_bad_inputs_and_reads_one_pose():
+    case = paper_3r()
+    q = random_configurations(case.true, 4, 0)
+    fk = forward_kinematics(case.true, q)
+    P = np.hstack([fk.positions, se3.quat_from_matrix(fk.rotations)]) + 0.01
+    with pytest.raises(ProblemError, match="`model` must be a DHModel, got str"):
+        kalibrot_metric("robot", q, P)
+    with pytest.raises(DatasetError, match="`P_m` must be numeric"):
+        kalibrot_metric(case.true, q, [["x"] * 7] * 4)
+    with pytest.raises(ProblemError, match="`W` must be numeric"):
+        kalibrot_metric(case.true, q, P, W="heavy")
+    one = kalibrot_metric(case.true, q[:1], P[0], ("x", "y", "z"))  # one pose as a (7,) row
+    assert one == pytest.approx(3 * 0.01**2, rel=1e-9)  # every position residual is 0.01 m
+    assert one == kalibrot_metric(case.true, q[:1], P[:1], ("x", "y", "z"))
 
 
 # --------------------------------------------------------------------------- perturbation
