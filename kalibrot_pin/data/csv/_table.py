@@ -320,6 +320,7 @@ def _loadtxt(body: list[str], ncol: int, hint: int | None) -> tuple[FloatArray |
 def _checked_table(
     header: tuple[str, ...], values: FloatArray, rows: NDArray[np.int64], source: str
 ) -> _Table:
+    """The table of a numeric body, once its values are checked (:func:`_check_values`)."""
     _check_values(values, rows, header, source)
     return _Table(header, values, rows, source)
 

@@ -152,6 +152,7 @@ def _model_name(ctx: _Ctx, data: Mapping[str, Any]) -> str:
 
 
 def _convention(ctx: _Ctx, value: object) -> str:
+    """The DH convention: ``"standard"`` or ``"modified"``."""
     if value not in ("standard", "modified"):
         raise ctx.fail("convention", f"must be 'standard' or 'modified', got {_describe(value)}")
     return str(value)
