@@ -129,7 +129,7 @@ def test_shipped_data_are_as_their_readmes_say() -> None:
         assert (folder / "LICENSE").is_file() and (folder / "README.md").is_file()
     assert "Apache License, Version 2.0" in (FIGAROH / "LICENSE").read_text(encoding="utf-8")
     assert "MIT License" in (MUKCA / "LICENSE").read_text(encoding="utf-8")
-    files = sorted(MUKCA.glob("panda_*/*/hole_*.csv"))
+    files = sorted(MUKCA.glob("panda_[12]/*/hole_?.csv"))
     placements = {f.parent.relative_to(MUKCA).as_posix() for f in files}
     assert len(placements) == 3 + 9 and len(files) == 24
     rows = [np.loadtxt(f, delimiter=",", ndmin=2) for f in files]
@@ -137,4 +137,7 @@ def test_shipped_data_are_as_their_readmes_say() -> None:
     assert sum(r.shape[0] for r in rows) == 741
     chain = dh_from_urdf(MUKCA / "panda.urdf", "ball_link", "panda_link0")
     assert chain.joint_names == tuple(f"panda_joint{i}" for i in range(1, 8))
-    assert sum(f.stat().st_size for f in DATA.rglob("*") if f.is_file()) < 500_000
+    three = sorted(MUKCA.glob("panda_3/*/hole_?.csv"))  # beside them: hole_?_pose.csv, comments.txt
+    assert len({f.parent for f in three}) == 6 and len(three) == 12
+    assert sum(np.loadtxt(f, delimiter=",", ndmin=2).shape[0] for f in three) == 387
+    assert sum(f.stat().st_size for f in DATA.rglob("*") if f.is_file()) < 600_000

@@ -114,10 +114,10 @@ def read_sockets(
             folders of one name; a folder without socket files, a pose file without its
             socket file, a name outside the characters above; a socket file that cannot
             be read or whose rows do not hold one plain decimal number per joint; a
-            distance naming no pair of sockets. One line naming the folder or the file
-            (and the row and the column), and what was expected.
+            distance naming no pair of sockets; ``prismatic`` not one flag per joint. One
+            line naming the folder or the file (and the row and the column), and what was
+            expected.
         TypeError: ``folders`` is one path, not a sequence of folders.
-        ValueError: ``prismatic`` does not hold one flag per joint.
     """
     if isinstance(folders, (str, bytes, os.PathLike)):
         raise TypeError(
@@ -128,7 +128,7 @@ def read_sockets(
         np.zeros(len(names), dtype=bool) if prismatic is None else np.asarray(prismatic, dtype=bool)
     )
     if pris.shape != (len(names),):
-        raise ValueError(f"prismatic: {pris.size} flag(s) for {len(names)} joints")
+        raise DatasetError(f"prismatic: {pris.size} flag(s) for {len(names)} joints")
     scale = np.where(pris, length_scale, angle_scale)
     qs: list[np.ndarray] = []
     labels: list[str] = []
