@@ -226,7 +226,8 @@ def _folds(
     pos2 = ori2 = 0.0
     n_pos = n_ori = 0
     pooled: dict[str, list[float]] = {}
-    groups = data.placements()
+    placements = data.placements()
+    groups = None if placements is None else [str(g) for g in placements]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for i, (train, test) in enumerate(data.kfold(k, rng=seed, groups=groups)):
@@ -244,7 +245,8 @@ def _folds(
             }
             figures = {key: v for key, v in err.metrics.items() if ":" not in key}
             if groups is not None:
-                fold["test_placements"] = sorted(set(test.placements().tolist()))
+                held = test.placements()
+                fold["test_placements"] = [] if held is None else sorted(set(held.tolist()))
                 fold["test_consistency"] = figures.get("consistency")
                 fold["test_distance_error"] = figures.get("distance_error")
             fold["test_metrics"] = figures

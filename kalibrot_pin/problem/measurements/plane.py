@@ -139,13 +139,13 @@ class PlaneMeasurement(ContactMeasurement):
                 f"--plane-at / plane_at: no row has the plane label {missing[0]!r} (plane "
                 f"labels of the data: {sorted(present)})"
             )
-        models = super().from_data(data, context)
-        return tuple(
-            dataclasses.replace(m, plane_value=tuple(known[m.label]))  # type: ignore[attr-defined]
-            if m.label in known  # type: ignore[attr-defined]
-            else m
-            for m in models
-        )
+        out: list[MeasurementModel] = []
+        for m in super().from_data(data, context):
+            assert isinstance(m, PlaneMeasurement)
+            out.append(
+                dataclasses.replace(m, plane_value=tuple(known[m.label])) if m.label in known else m
+            )
+        return tuple(out)
 
     @property
     def plane(self) -> str:
