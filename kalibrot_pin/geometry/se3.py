@@ -231,7 +231,12 @@ def rpy_from_matrix(R: FloatArray) -> FloatArray:
     R = np.asarray(R, dtype=float)
     pitch = np.arctan2(-R[..., 2, 0], np.hypot(R[..., 0, 0], R[..., 1, 0]))
     yaw = np.arctan2(R[..., 1, 0], R[..., 0, 0])
-    roll = np.arctan2(R[..., 2, 1], R[..., 2, 2])
+    # roll from the second row of Rz(-yaw) R = Ry(pitch) Rx(roll), [0, cos, -sin]: exact
+    # also near pitch = +-pi/2, where R[2, 1] and R[2, 2] lose their digits
+    sy, cy = np.sin(yaw), np.cos(yaw)
+    roll = np.arctan2(
+        sy * R[..., 0, 2] - cy * R[..., 1, 2], cy * R[..., 1, 1] - sy * R[..., 0, 1]
+    )
     # gimbal lock: |cos(pitch)| ~ 0, put everything in yaw
     lock = np.hypot(R[..., 0, 0], R[..., 1, 0]) < 1e-10
     if np.any(lock):

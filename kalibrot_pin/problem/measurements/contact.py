@@ -107,7 +107,7 @@ class ContactMeasurement(MeasurementModel):
 
     def gauge_reason(self) -> str:
         """The unknown target moves with the robot."""
-        return f"{self.noun}s do not fix the robot's base pose (each unknown one moves with it)"
+        return f"{self.noun}s do not fix the robot's base pose: each unknown one moves with it"
 
     def minimum(self) -> int:
         """Fewest distinct configurations this group needs (:attr:`min_distinct`)."""

@@ -128,8 +128,7 @@ class SensorMeasurement(MeasurementModel):
     def gauge_reason(self) -> str:
         """The estimated frame absorbs a rigid move of the robot."""
         return (
-            "the sensor's frame is estimated: it absorbs any rigid move of the robot's base "
-            "(these parameters move the robot rigidly)"
+            "the estimated sensor frame absorbs them: they move the whole robot rigidly"
         )
 
     @property

@@ -203,9 +203,8 @@ class TreeSensorMeasurement(SensorMeasurement):
         """The estimated frame or main base absorbs a rigid move of the main chain."""
         if self.on_robot:
             return (
-                "the main chain's base (the tip branch relative to the sensor branch) is "
-                "estimated: it absorbs any rigid move of the chain (these parameters move it "
-                "rigidly)"
+                "the estimated base of the main chain (the tip branch relative to the sensor "
+                "branch) absorbs them: they move the whole chain rigidly"
             )
         return super().gauge_reason()
 
