@@ -66,18 +66,63 @@ def _random_state(problem, rng):
     return problem.initial.retract(delta)
 
 
+PRIOR_FORMS = ("none", "number", "pair", "mapping")
+
+
+def _prior(form, model, rng):
+    """A ``prior`` option of one of the forms ``create`` takes (random tolerances)."""
+    if form == "none":
+        return None
+    if form == "number":
+        return float(rng.uniform(1e-3, 1e-2))
+    if form == "pair":
+        return (float(rng.uniform(1e-3, 1e-2)), float(rng.uniform(1e-3, 1e-2)))
+    names = list(model.parameter_names)
+    some = rng.choice(len(names), size=max(1, len(names) // 2), replace=False)
+    return {names[i]: float(rng.uniform(1e-3, 1e-2)) for i in some}
+
+
 @settings(max_examples=20, deadline=None)
-@given(dh_models(min_joints=2, max_joints=6), st.integers(0, 2**31 - 1), st.booleans())
-def test_every_model_jacobian_matches_central_differences(model, seed, sensor):
+@given(
+    dh_models(min_joints=2, max_joints=6),
+    st.integers(0, 2**31 - 1),
+    st.booleans(),
+    st.sampled_from(PRIOR_FORMS),
+)
+def test_every_model_jacobian_matches_central_differences(model, seed, sensor, prior_form):
     rng = np.random.default_rng(seed)
     data = _contact_set(model, rng, sensor=sensor)
-    problem = CalibrationProblem.for_data(model, data)
+    prior = _prior(prior_form, model, rng)
+    problem = CalibrationProblem.for_data(model, data, prior=prior)
+    assert ("prior" in [m.kind for m in problem.measurements]) == (prior is not None)
+    _assert_jacobians_match_central_differences(problem, data, rng)
+
+
+@pytest.mark.parametrize("prior_form", PRIOR_FORMS[1:])
+def test_the_prior_jacobian_matches_central_differences(prior_form):
+    """Every tolerance form, every run (the property test above draws them at random): the
+    prior's rows ``(x0 - x) / sigma`` against finite differences, on a problem with fixed
+    points, a plane and a tracker, at a state off the nominal."""
+    rng = np.random.default_rng(PRIOR_FORMS.index(prior_form))
+    model = ur5_like()
+    data = _contact_set(model, rng, sensor=True)
+    problem = CalibrationProblem.for_data(model, data, prior=_prior(prior_form, model, rng))
+    prior = next(m for m in problem.measurements if m.kind == "prior")
+    _assert_jacobians_match_central_differences(problem, data, rng, only=prior.name)
+
+
+def _assert_jacobians_match_central_differences(problem, data, rng, only=None):
+    """Each model's analytic Jacobian (of the prediction) against central differences of
+    its residuals, at a random state off the nominal, parameter by parameter."""
     obs = problem.observations(data)
     state = _random_state(problem, rng)
     N = problem.layout.size
     eps = 1e-6
     for m in problem.measurements:
+        if only is not None and m.name != only:
+            continue
         J = problem.jacobian(state, obs, model=m.name)
+        assert np.abs(J).max() > 0, m.name  # a model that depends on nothing checks nothing
         for j in range(N):
             d = np.zeros(N)
             d[j] = eps
