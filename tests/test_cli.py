@@ -7,7 +7,6 @@ traceback, and no output file.
 from __future__ import annotations
 
 import json
-import math
 import os
 import re
 import subprocess
@@ -16,7 +15,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from planning_oracle import predicted_errors, working_volume
 
+from kalibrot_pin.analysis import DEFAULT_MARKER
 from kalibrot_pin.cli import main
 from kalibrot_pin.data import (
     MeasurementSet,
@@ -1233,7 +1234,17 @@ def test_plan_writes_the_poses_and_the_prediction(
     assert payload["format"] == "kalibrot-pin/plan@1"
     assert np.array_equal(np.array(payload["configurations"]), q)  # same order, full precision
     predicted = payload["predicted_rms"]
-    assert predicted > math.sqrt(3) * 5e-5
+    # what it should be: the noise floor 3 sigma^2 plus the model's error computed anew
+    # (finite differences, a working volume drawn anew; planning_oracle), within 4 standard
+    # errors of the plan's mean over its pool of 600 configurations
+    oracle = predicted_errors(
+        chain.model, q, working_volume(chain, 3000, 9), payload["identifiable"],
+        DEFAULT_MARKER, payload["noise"],
+    )  # fmt: skip
+    assert payload["noise"] == 5e-5
+    oracle.assert_agrees(
+        3 * 5e-5**2 + oracle.position, predicted**2, 600, "predicted held-out RMS^2"
+    )
     assert f"predicted held-out position RMS: {predicted * 1e3:.4g} mm" in stdout
     assert "unidentifiable with this design (held at nominal): " in stdout
     for name in payload["unidentifiable"]:

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from planning_oracle import predicted_errors, working_volume
 
 from kalibrot_pin.analysis import (
     DEFAULT_MARKER,
@@ -275,11 +276,28 @@ def test_plane_contacts_lie_on_the_plane(ur5) -> None:
     assert plan.alignment == "similarity"
 
 
-def test_pose_predicts_an_orientation_error_above_its_noise(ur5) -> None:
+def test_pose_predictions_equal_an_independent_computation(ur5) -> None:
+    """The held-out orientation and position RMS of a pose plan: the noise floor (3 sigma^2)
+    plus the model's error computed anew (finite differences in a chart of its own, the
+    orientation rows weighted by the orientation noise, a working volume drawn anew:
+    tests/planning_oracle.py), within 4 standard errors of the plan's mean over its pool of
+    500 configurations (about 0.3 % and 0.7 % of the mean squares here)."""
     plan = plan_campaign(ur5, 12, measure="pose", orientation_noise=2e-3, pool_size=500, rng=0)
-    assert plan.predicted_orientation_rms is not None
-    assert plan.predicted_orientation_rms > math.sqrt(3) * 2e-3
-    assert plan.predicted_rms > math.sqrt(3) * plan.noise
+    assert plan.predicted_orientation_rms is not None and plan.predicted_rms is not None
+    assert plan.orientation_noise == 2e-3
+    oracle = predicted_errors(
+        ur5.model, plan.q, working_volume(ur5, 3000, 9), plan.identifiable, MARKER, plan.noise,
+        orientation_noise=2e-3,
+    )  # fmt: skip
+    assert oracle.orientation is not None
+    oracle.assert_agrees(
+        3 * 2e-3**2 + oracle.orientation, plan.predicted_orientation_rms**2, 500,
+        "predicted held-out orientation RMS^2",
+    )  # fmt: skip
+    oracle.assert_agrees(
+        3 * plan.noise**2 + oracle.position, plan.predicted_rms**2, 500,
+        "predicted held-out position RMS^2",
+    )  # fmt: skip
 
 
 def test_too_few_configurations_are_refused(ur5) -> None:
