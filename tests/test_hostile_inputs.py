@@ -1,4 +1,4 @@
-"""Hostile inputs end to end: CLI fuzzing, atomic outputs, unusual paths, message census.
+"""Hostile inputs end to end: CLI fuzzing, atomic outputs, unusual paths, raise sites.
 
 Every malformed input must end in a KalibrotError (library) or in exit code 2 with ONE line
 ``kalibrot-pin: error: ...`` on stderr (CLI), never in a traceback or a silent result.
@@ -8,6 +8,7 @@ Outputs are written atomically, never over an input, and replaced only with ``fo
 from __future__ import annotations
 
 import ast
+import builtins
 import contextlib
 import io
 import json
@@ -489,36 +490,168 @@ def test_cli_reads_a_trailing_comma_file_with_one_warning(tmp_path):
     ]
 
 
-# --------------------------------------------------------------------------- census
-def _error_templates():
-    """Distinct ``raise XError(<message>)`` message templates in kalibrot_pin/**/*.py."""
-    templates = set()
+# --------------------------------------------------------------------------- raise sites
+# Builtin exceptions the package may raise, by site (file, function, exception): none is raised
+# on a user's input that reaches the command line (there it would be a traceback).
+BUILTIN_RAISES = {
+    ("__init__.py", "__getattr__", "AttributeError"): "the module __getattr__ protocol",
+    ("__main__.py", "", "SystemExit"): "python -m kalibrot_pin: the exit status",
+    ("cli/_common.py", "number", "ValueError"): "argparse type: argparse makes a usage error",
+    ("cli/_common.py", "integer", "ValueError"): "argparse type: argparse makes a usage error",
+    ("cli/_view.py", "_serve._stop", "KeyboardInterrupt"): "SIGTERM/SIGHUP end view as Ctrl-C",
+    ("model/kinematics.py", "chain_pass", "ValueError"): "internal: the shape of its `out` buffer",
+    ("problem/measurements/tree_sensor.py", "TreeSensorMeasurement.__post_init__",
+     "ValueError"): "internal: CalibrationProblem.create builds these models",
+    ("problem/measurements/tree_sensor.py", "TreeSensorMeasurement.predict",
+     "NotImplementedError"): "internal: tree predictions go through predict_rows",
+    ("problem/options.py", "distances_option", "ValueError"): "caught on the spot: ProblemError",
+    ("urdf/fit.py", "_last_x", "AssertionError"): "internal invariant",
+    ("viewer/_server.py", "start_server", "OSError"): "the CLI reports OSError as one line",
+    ("viewer/_style.py", "_import_meshcat", "ImportError"): "meshcat missing: the install hint",
+}  # fmt: skip
+
+
+def _kalibrot_errors() -> dict[str, type]:
+    import kalibrot_pin.exceptions as exc
+
+    return {
+        n: c
+        for n, c in vars(exc).items()
+        if isinstance(c, type) and issubclass(c, exc.KalibrotError)
+    }
+
+
+def _raise_sites():
+    """Every ``raise`` of an exception in kalibrot_pin: (file, enclosing function or class
+    names, the raised name, whether it is a call, the names of the enclosing functions'
+    parameters annotated with a KalibrotError type, the line)."""
     for path in sorted(PACKAGE.rglob("*.py")):
         tree = ast.parse(path.read_text(encoding="utf-8"))
+        yield from _visit(tree, path.relative_to(PACKAGE).as_posix(), [], set())
+
+
+def _visit(node, path, scope, typed):
+    """The raise sites under ``node`` (see :func:`_raise_sites`)."""
+    named = isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
+    if named:
+        scope = [*scope, node.name]
+    if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        args = [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs]
+        typed = typed | {
+            a.arg for a in args if a.annotation is not None
+            and "Error" in ast.unparse(a.annotation) and "type[" in ast.unparse(a.annotation)
+        }  # fmt: skip
+    if isinstance(node, ast.Raise) and node.exc is not None:
+        call = isinstance(node.exc, ast.Call)
+        target = node.exc.func if call else node.exc
+        name = target.id if isinstance(target, ast.Name) else getattr(target, "attr", "")
+        yield path, ".".join(scope), name, call, name in typed, node.lineno
+    for child in ast.iter_child_nodes(node):
+        yield from _visit(child, path, scope, typed)
+
+
+def _definitions():
+    """Per file: function name -> return annotations of its definitions there, and the
+    exception classes not derived from a KalibrotError with whether the file catches them."""
+    kalibrot = set(_kalibrot_errors())
+    helpers: dict[str, dict[str, set[str]]] = {}
+    sentinels: dict[tuple[str, str], bool] = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE).as_posix()
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        caught = {
+            getattr(h.type, "id", None) for h in ast.walk(tree) if isinstance(h, ast.ExceptHandler)
+        }
+        mine = helpers.setdefault(rel, {})
         for node in ast.walk(tree):
-            if not isinstance(node, ast.Raise) or not isinstance(node.exc, ast.Call):
-                continue
-            func = node.exc.func
-            name = func.id if isinstance(func, ast.Name) else getattr(func, "attr", "")
-            if not (name.endswith(("Error", "NotFound")) or name in ("fail", "_not_found")):
-                continue
-            if name in ("AssertionError", "NotImplementedError"):
-                continue
-            args = node.exc.args
-            text = ast.unparse(args[0]) if args else "<no message>"
-            templates.add((name, text))
-    return templates
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                ann = ast.unparse(node.returns) if node.returns is not None else ""
+                mine.setdefault(node.name, set()).add(ann.strip("'\""))
+            if isinstance(node, ast.ClassDef):
+                bases = {getattr(b, "id", getattr(b, "attr", "")) for b in node.bases}
+                if not bases & kalibrot:
+                    sentinels[(rel, node.name)] = node.name in caught
+    return helpers, sentinels
 
 
-def test_error_message_census():
-    templates = _error_templates()
-    kinds = Counter(name for name, _ in templates)
-    print(f"\ndistinct error message templates: {len(templates)} ({dict(kinds)})")
-    assert len(templates) >= 200
-    # builtins raised inside the package: internal sentinels caught on the spot (cli, model_io),
-    # the lazy-import hint (viewer) and kinematics' orientation-name check (report to lead)
-    builtin = {n for n in kinds if n in dir(__builtins__) or n in ("ValueError", "ImportError")}
-    assert sum(kinds[n] for n in builtin) <= 6, builtin
+def test_every_raise_in_the_package_is_a_clean_error_or_a_listed_builtin():
+    """What the user sees of an error is behaviour: the command line turns a
+    :class:`KalibrotError` (and an OSError) into one ``kalibrot-pin: error:`` line and lets
+    anything else through as a traceback (checked below), so a raise site's *class* decides
+    whether bad input ends cleanly. Every raise site of the package must raise a
+    KalibrotError subclass: directly, through a helper annotated to return one (looked up in
+    its own file first), or through a parameter typed ``type[...Error]``; or an internal
+    sentinel caught in its own file; or a builtin at one of the sites of
+    :data:`BUILTIN_RAISES`, each with its reason (a stale entry fails too).
+
+    This replaces a census that asserted at least 200 distinct message templates: it
+    rewarded adding messages, not behaviour. The better check, that every raise line whose
+    message is built from user input runs under some test, needs line coverage: ``coverage``
+    is not in the project's environment (and is not to be installed into it), Python 3.11
+    has no ``sys.monitoring``, and a ``sys.settrace`` hook over the suite would slow it
+    several-fold, so this checks what is decidable per site instead.
+    """
+    kalibrot = set(_kalibrot_errors())
+    helpers, sentinels = _definitions()
+    everywhere: dict[str, set[str]] = {}
+    for defs in helpers.values():
+        for name, anns in defs.items():
+            everywhere.setdefault(name, set()).update(anns)
+    problems, used, sites = [], set(), 0
+    for path, where, name, call, typed, line in _raise_sites():
+        sites += 1
+        at = f"kalibrot_pin/{path}:{line} ({where or 'module'})"
+        returns = helpers[path].get(name) or everywhere.get(name)
+        if name in kalibrot or typed:
+            continue
+        if (path, name) in sentinels:
+            if not sentinels[(path, name)]:
+                problems.append(f"{at}: {name} is not caught in its file")
+        elif isinstance(getattr(builtins, name, None), type):
+            if (path, where, name) in BUILTIN_RAISES:
+                used.add((path, where, name))
+            else:
+                problems.append(f"{at}: raises the builtin {name}")
+        elif call and returns is not None:
+            if not returns <= kalibrot:
+                problems.append(f"{at}: helper {name} returns {sorted(returns)}")
+        elif call:
+            problems.append(f"{at}: cannot tell what {name}(...) raises")
+        # else a caught exception raised again (`raise err`)
+    assert not problems, "\n".join(problems)
+    assert used == set(BUILTIN_RAISES), set(BUILTIN_RAISES) - used  # no stale entry
+    assert sites > 500  # the walk sees the package (636 raise sites when written)
+
+
+@pytest.mark.parametrize("name", sorted(_kalibrot_errors()))
+def test_the_command_line_reports_every_package_error_as_one_line(name, monkeypatch):
+    """Each KalibrotError class raised inside a command: exit 2, its message on one
+    ``kalibrot-pin: error:`` line, no traceback; a builtin ValueError is not hidden (it is a
+    bug, and the reason why the package raises none on user input)."""
+    cls = _kalibrot_errors()[name]
+    from kalibrot_pin.exceptions import FrameNotFound
+
+    err = (
+        FrameNotFound("tool0", ["base", "tool"], kind="link")
+        if cls is FrameNotFound
+        else cls("data.csv, row 3, column z:\n  expected a number, got 'x'")
+    )
+    shown = " ".join(str(err).split())
+
+    def command(args):
+        raise err
+
+    monkeypatch.setattr("kalibrot_pin.cli._dh._cmd_dh", command)
+    code, out, stderr = _cli(["dh", "--robot", "ur5"])
+    assert code == 2 and out == "", (code, out)
+    assert stderr == f"kalibrot-pin: error: {shown}\n", stderr
+
+    def bug(args):
+        raise ValueError("a bug")
+
+    monkeypatch.setattr("kalibrot_pin.cli._dh._cmd_dh", bug)
+    with pytest.raises(ValueError, match="a bug"):
+        _cli(["dh", "--robot", "ur5"])
 
 
 def test_fuzz_count_recorded():
