@@ -13,6 +13,7 @@ import contextlib
 import io
 import json
 import os
+import re
 import tempfile
 import warnings
 from collections import Counter
@@ -523,19 +524,20 @@ def _kalibrot_errors() -> dict[str, type]:
 
 def _raise_sites():
     """Every ``raise`` of an exception in kalibrot_pin: (file, enclosing function or class
-    names, the raised name, whether it is a call, the names of the enclosing functions'
-    parameters annotated with a KalibrotError type, the line)."""
+    names, the raised name, whether it is a call, whether it is a parameter of an enclosing
+    function annotated ``type[...Error]``, the innermost function's node, the line)."""
     for path in sorted(PACKAGE.rglob("*.py")):
         tree = ast.parse(path.read_text(encoding="utf-8"))
-        yield from _visit(tree, path.relative_to(PACKAGE).as_posix(), [], set())
+        yield from _visit(tree, path.relative_to(PACKAGE).as_posix(), [], set(), None)
 
 
-def _visit(node, path, scope, typed):
+def _visit(node, path, scope, typed, function):
     """The raise sites under ``node`` (see :func:`_raise_sites`)."""
     named = isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef))
     if named:
         scope = [*scope, node.name]
     if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+        function = node
         args = [*node.args.posonlyargs, *node.args.args, *node.args.kwonlyargs]
         typed = typed | {
             a.arg for a in args if a.annotation is not None
@@ -545,9 +547,24 @@ def _visit(node, path, scope, typed):
         call = isinstance(node.exc, ast.Call)
         target = node.exc.func if call else node.exc
         name = target.id if isinstance(target, ast.Name) else getattr(target, "attr", "")
-        yield path, ".".join(scope), name, call, name in typed, node.lineno
+        yield path, ".".join(scope), name, call, name in typed, function, node.lineno
     for child in ast.iter_child_nodes(node):
-        yield from _visit(child, path, scope, typed)
+        yield from _visit(child, path, scope, typed, function)
+
+
+def _documented_or_abstract(function, name: str) -> bool:
+    """Whether ``function`` documents raising the builtin ``name`` under ``Raises:`` (a
+    library caller's misuse, e.g. a wrong argument type: the command line never passes one)
+    or is an abstract method (its body: a docstring and ``raise NotImplementedError``)."""
+    if function is None:
+        return False
+    body = [b for b in function.body if not (isinstance(b, ast.Expr)
+                                            and isinstance(b.value, ast.Constant))]  # fmt: skip
+    if name == "NotImplementedError" and len(body) == 1 and isinstance(body[0], ast.Raise):
+        return True
+    doc = ast.get_docstring(function) or ""
+    raises = doc.split("Raises:", 1)[1] if "Raises:" in doc else ""
+    return re.search(rf"^\s+{name}:", raises, re.M) is not None
 
 
 def _definitions():
@@ -582,7 +599,9 @@ def test_every_raise_in_the_package_is_a_clean_error_or_a_listed_builtin():
     KalibrotError subclass: directly, through a helper annotated to return one (looked up in
     its own file first), or through a parameter typed ``type[...Error]``; or an internal
     sentinel caught in its own file; or a builtin at one of the sites of
-    :data:`BUILTIN_RAISES`, each with its reason (a stale entry fails too).
+    :data:`BUILTIN_RAISES`, each with its reason (a stale entry fails too), or one its
+    function documents under ``Raises:`` (a library caller's misuse), or an abstract
+    method's ``NotImplementedError``.
 
     This replaces a census that asserted at least 200 distinct message templates: it
     rewarded adding messages, not behaviour. The better check, that every raise line whose
@@ -598,7 +617,7 @@ def test_every_raise_in_the_package_is_a_clean_error_or_a_listed_builtin():
         for name, anns in defs.items():
             everywhere.setdefault(name, set()).update(anns)
     problems, used, sites = [], set(), 0
-    for path, where, name, call, typed, line in _raise_sites():
+    for path, where, name, call, typed, function, line in _raise_sites():
         sites += 1
         at = f"kalibrot_pin/{path}:{line} ({where or 'module'})"
         returns = helpers[path].get(name) or everywhere.get(name)
@@ -610,7 +629,7 @@ def test_every_raise_in_the_package_is_a_clean_error_or_a_listed_builtin():
         elif isinstance(getattr(builtins, name, None), type):
             if (path, where, name) in BUILTIN_RAISES:
                 used.add((path, where, name))
-            else:
+            elif not _documented_or_abstract(function, name):
                 problems.append(f"{at}: raises the builtin {name}")
         elif call and returns is not None:
             if not returns <= kalibrot:
