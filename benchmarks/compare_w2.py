@@ -67,7 +67,11 @@ except ImportError:  # the layout before the redesign (2ac149b)
 from kalibrot_pin.problem import CalibrationProblem
 chain = load_robot_chain("panda", "panda_hand_tcp")
 data = read_measurements(sys.argv[1], joint_names=chain.joint_names)
-problem = CalibrationProblem.create(chain.model, n_markers=data.n_markers, orientation="none")
+try:  # the problem built from its models (after issue 21)
+    from kalibrot_pin.problem import ProblemOptions
+    problem = CalibrationProblem.for_data(chain.model, data, ProblemOptions(orientation="none"))
+except ImportError:
+    problem = CalibrationProblem.create(chain.model, n_markers=data.n_markers, orientation="none")
 obs = problem.observations(data)
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")

@@ -133,7 +133,6 @@ def baseline_load_and_fk(csv: Path, joint_names: list[str]) -> dict[str, float]:
 BASELINE_SCRIPT = """
 import sys, numpy as np, pinocchio as pin
 from kalibrot_pin.urdf.robots import load_robot_chain
-from kalibrot_pin.problem import ProblemOptions
 chain = load_robot_chain("panda", "panda_hand_tcp")
 model = chain.pinocchio_model(); data = model.createData(); fid = chain.tip_frame_id
 header = open(sys.argv[1], encoding="utf-8").readline().strip().split(",")
@@ -167,7 +166,7 @@ def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
 
     chain = load_robot_chain("panda", PANDA_TIP)
     data = read_measurements(train, joint_names=joint_names)
-    problem = CalibrationProblem.create(chain.model, n_markers=data.n_markers, orientation="none")
+    problem = CalibrationProblem.for_data(chain.model, data, ProblemOptions(orientation="none"))
     obs = problem.observations(data)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -304,7 +303,7 @@ def fixed_point_cost(repeat: int) -> dict[str, object]:
     """
     import warnings
 
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.solvers import calibrate
     from kalibrot_pin.solvers._threads import single_threaded_blas
     from kalibrot_pin.urdf import load_robot_chain
@@ -437,8 +436,8 @@ def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float]:
     results = {}
     for jac in ("analytic", "fd"):
         t0 = time.perf_counter()
-        problem = CalibrationProblem.create(
-            spec.model, n_markers=data.n_markers, orientation="log", jacobian_method=jac
+        problem = CalibrationProblem.for_data(
+            spec.model, data, ProblemOptions(orientation="log", jacobian_method=jac)
         )
         res = calibrate(problem, data)
         out[f"{jac}_s"] = time.perf_counter() - t0

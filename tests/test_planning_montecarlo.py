@@ -41,8 +41,8 @@ from kalibrot_pin.data import (
 )
 from kalibrot_pin.geometry import matrix_from_rpy, transform
 from kalibrot_pin.model import forward_kinematics
-from kalibrot_pin.problem.measurements import DISTANCE_STD
 from kalibrot_pin.problem import ProblemOptions
+from kalibrot_pin.problem.measurements import DISTANCE_STD
 from kalibrot_pin.solvers import calibrate
 from kalibrot_pin.urdf import load_robot_chain
 
@@ -191,9 +191,7 @@ def test_fixed_points_with_a_known_distance_predict_the_model_error(nominal) -> 
             res = calibrate(
                 nominal,
                 data,
-                problem=ProblemOptions(
-                    measurements={"distance": [("P1", "P2", known)]}
-                ),
+                problem=ProblemOptions(measurements={"distance": [("P1", "P2", known)]}),
             )
             assert res.success, res.message
             mse = _aligned_mse(

@@ -364,9 +364,7 @@ def test_first_screen_of_a_urdf_calibration(ur5_urdf):
     held = re.search(r'<ul class="held">(.*?)</ul>', text, re.S).group(1)
     # d1 and theta1 move the robot rigidly: the estimated frame absorbs them (the gauge)
     assert "<code>d1</code>" in held and "<code>theta1</code>" in held
-    assert "the sensor's frame is estimated: it absorbs any rigid move" in held.replace(
-        "&#x27;", "'"
-    )
+    assert "the estimated sensor frame absorbs them" in held
     # no structurally zero rows: base and tool are named once, below the table
     names = {r[0] for r in _cells(text, "parameters")[1:]}
     assert not {n for n in names if n.startswith(("base_", "tool_"))}

@@ -234,9 +234,7 @@ def rpy_from_matrix(R: FloatArray) -> FloatArray:
     # roll from the second row of Rz(-yaw) R = Ry(pitch) Rx(roll), [0, cos, -sin]: exact
     # also near pitch = +-pi/2, where R[2, 1] and R[2, 2] lose their digits
     sy, cy = np.sin(yaw), np.cos(yaw)
-    roll = np.arctan2(
-        sy * R[..., 0, 2] - cy * R[..., 1, 2], cy * R[..., 1, 1] - sy * R[..., 0, 1]
-    )
+    roll = np.arctan2(sy * R[..., 0, 2] - cy * R[..., 1, 2], cy * R[..., 1, 1] - sy * R[..., 0, 1])
     # gimbal lock: |cos(pitch)| ~ 0, put everything in yaw
     lock = np.hypot(R[..., 0, 0], R[..., 1, 0]) < 1e-10
     if np.any(lock):

@@ -127,9 +127,7 @@ class SensorMeasurement(MeasurementModel):
 
     def gauge_reason(self) -> str:
         """The estimated frame absorbs a rigid move of the robot."""
-        return (
-            "the estimated sensor frame absorbs them: they move the whole robot rigidly"
-        )
+        return "the estimated sensor frame absorbs them: they move the whole robot rigidly"
 
     @property
     def selectable_components(self) -> tuple[str, ...]:
