@@ -159,7 +159,7 @@ def iteration_cost(train: Path, joint_names: list[str]) -> dict[str, float]:
     import warnings
 
     from kalibrot_pin.data.csv import read_measurements
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.solvers._step import pinv_step
     from kalibrot_pin.solvers._threads import single_threaded_blas
     from kalibrot_pin.urdf import load_robot_chain
@@ -427,7 +427,7 @@ def fd_comparison(data_path: Path, model_path: Path) -> dict[str, float]:
     """W1 with analytic vs finite-difference Jacobians (library call, same options)."""
     from kalibrot_pin.data.csv import read_measurements
     from kalibrot_pin.data.model_file import read_dh_model
-    from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.solvers import calibrate
 
     spec = read_dh_model(model_path)
