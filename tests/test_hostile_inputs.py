@@ -661,7 +661,7 @@ def test_the_command_line_reports_every_package_error_as_one_line(name, monkeypa
     code, out, stderr = _cli(["dh", "--robot", "ur5"])
     if cls is InsufficientData:  # too few data for a measurement: nothing identified
         assert code == 3 and out == "", (code, out)
-        assert stderr == f"kalibrot-pin: error: Nothing identified: {shown} Nothing written.\n"
+        assert stderr == f"kalibrot-pin: error: Nothing identified: {shown}. Nothing written.\n"
     else:
         assert code == 2 and out == "", (code, out)
         assert stderr == f"kalibrot-pin: error: {shown}\n", stderr

@@ -124,7 +124,9 @@ def _run(args: argparse.Namespace) -> int:
         _silence_stdout()
         return 0
     except InsufficientData as err:  # nothing can be identified: as a refused calibration
-        print(f"kalibrot-pin: error: Nothing identified: {_one_line(err)} Nothing written.",
+        text = _one_line(err)
+        end = "" if text.endswith(".") else "."
+        print(f"kalibrot-pin: error: Nothing identified: {text}{end} Nothing written.",
               file=sys.stderr)  # fmt: skip
         return EXIT_NOTHING_IDENTIFIED
     except KalibrotError as err:

@@ -96,7 +96,8 @@ class CalibrationResult:
         history: Per-iteration records.
         train_errors / test_errors: :class:`ErrorReport` (test None without a test set).
         outliers: Suspicious configurations. outlier_threshold: the threshold used [m].
-        rank: Rank of the column-scaled Jacobian of the requested parameters (final).
+        rank: Rank of the column-scaled Jacobian of the requested parameters (final), from
+            the data: the rows of a regulariser (a prior) left aside.
         base: :class:`BaseParameters` at the final point (over the requested parameters).
         observability: :class:`ObservabilityIndices` on the estimated subset (final).
         solver: Solver name. timings: :class:`Timings`.
@@ -108,6 +109,10 @@ class CalibrationResult:
         variance_components: With ``auto_weights=True``: the noise levels estimated from the
             residuals and the weights used (:class:`kalibrot_pin.analysis.weighting.VarianceComponents`);
             None otherwise.
+        prior_determined: Estimated parameters that the data alone do not determine (one
+            per combination the data leave free, the others of the combination kept as
+            the identifiable subset would): only a regulariser (a prior) fixes them; their
+            standard deviations are (about) the prior's tolerances.
     """
 
     x: FloatArray
@@ -144,6 +149,7 @@ class CalibrationResult:
     state: CalibrationState
     variance_components: VarianceComponents | None = None
     loss_scale: float | None = None
+    prior_determined: tuple[str, ...] = ()
 
     # ---------------------------------------------------------------- views
     @property
@@ -301,6 +307,13 @@ class CalibrationResult:
             lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
+        if self.prior_determined:
+            n = len(self.prior_determined)
+            lines.append(
+                f"  determined by the prior only: {', '.join(self.prior_determined)} (the data "
+                f"leave {n} combination{'s' if n > 1 else ''} of the parameters free; their "
+                "standard deviations are the prior's)"
+            )
         if self.frozen_names:
             lines.append(
                 f"  frozen by their bounds (lower = upper): {', '.join(self.frozen_names)}"
@@ -362,6 +375,7 @@ class CalibrationResult:
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
+            "prior_determined": list(self.prior_determined),
             "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),

@@ -318,6 +318,20 @@ class _Run:
             self.last_K, self.last_rank, self.last_exprs = bp.K, bp.rank, bp.expressions
         self.bp_final = bp
 
+    def _data_rank(
+        self, H: FloatArray, state: CalibrationState, scols: NDArray[np.int64], spos: Any
+    ) -> tuple[int, tuple[str, ...]]:
+        """The data's rank of the estimated parameters, and those only a prior determines.
+
+        The rows of a regulariser (a prior) are left out of the normal matrix ``H``.
+        """
+        reg = _constraint_normal(self.problem, state, self.obs, scols, "regularizer")
+        pref = self.preference(self.ne.H)[spos]
+        bp = base_parameters(
+            H - reg.weighted, normal=True, rank_tol=self.problem.rank_tol, preference=pref
+        )
+        return bp.rank, tuple(self.names[j] for j in scols[~bp.independent])
+
     def obs_of(self, H: FloatArray) -> ObservabilityIndices:
         """Observability indices of ``H`` on the estimated subset."""
         return observability_indices(H[np.ix_(self.spos, self.spos)], normal=True)
@@ -566,14 +580,17 @@ class _Run:
         std = np.full(N, np.nan)
         cov = np.zeros((scols.size, scols.size))
         ne = self.ne
+        rank, prior_only = self.last_rank, tuple[str, ...]()
         if ne is not None and scols.size and status != -1:
-            lin_cost = 0.5 * float(np.sum(self.s_cur))
-            dof = max(ne.n_residuals - scols.size, 1)
-            _, cov_local = parameter_std(ne.H[np.ix_(spos, spos)], 2.0 * lin_cost / dof)
+            H = ne.H[np.ix_(spos, spos)]
+            known = _constraint_normal(problem, state, self.obs, scols, "known_noise")
+            cov_local = _covariance(H, known, float(np.sum(self.s_cur)), ne.n_residuals)
             # the steps' covariance mapped onto the reported coordinates (rotation vectors)
             A = problem.layout.coordinate_jacobian(state)[np.ix_(scols, scols)]
             cov = A @ cov_local @ A.T
             std[scols] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+            if any(m.regularizer for m in problem.measurements):
+                rank, prior_only = self._data_rank(H, state, scols, spos)
         identifiable = np.zeros(N, dtype=bool)
         if self.bp_final is not None:
             identifiable[fcols] = self.bp_final.identifiable
@@ -621,7 +638,8 @@ class _Run:
             test_errors=test_err,
             outliers=outliers,
             outlier_threshold=thr,
-            rank=self.last_rank,
+            rank=rank,
+            prior_determined=prior_only,
             base=base_final,
             observability=self.last_obs,
             solver=opts.solver_name,
@@ -648,6 +666,69 @@ class _Run:
             self.cost,
         )  # fmt: skip
         return result
+
+
+@dataclasses.dataclass(frozen=True)
+class _Constraints:
+    """Normal matrices of some constraint models over some columns: weighted and unit."""
+
+    weighted: FloatArray  # J^T W J
+    unit: FloatArray  # J^T J: the rows are normalised by their given accuracy
+    cost: float  # 0.5 sum w r^2
+    rows: int  # rows with a non-zero weight
+
+
+def _constraint_normal(
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Any,
+    cols: NDArray[np.int64],
+    flag: str,
+) -> _Constraints:
+    """The constraint models (no data row) whose class attribute ``flag`` is set."""
+    n = cols.size
+    Hw, Hu = np.zeros((n, n)), np.zeros((n, n))
+    cost, rows = 0.0, 0
+    residuals = None
+    for m in problem.measurements:
+        if m.uses_rows or not getattr(m, flag):
+            continue
+        J = problem.jacobian(state, obs, cols, model=m.name)  # (M, R, n)
+        w = problem.row_weights_of(m)
+        Hw += np.einsum("mrj,r,mrk->jk", J, w, J)
+        Hu += np.einsum("mrj,mrk->jk", J, J)
+        if residuals is None:
+            residuals = problem.residuals_by_model(state, obs)
+        r = residuals[m.name]
+        cost += 0.5 * float(np.sum(w * r * r))
+        rows += int(np.count_nonzero(w)) * r.shape[0]
+    return _Constraints(Hw, Hu, cost, rows)
+
+
+VARIANCE_FLOOR = 1e-24
+"""Smallest variance factor of the data rows [weighted units^2, m^2 for unit weights]: a
+noise-free fit is not believed below (1 pm)^2."""
+
+
+def _covariance(H: FloatArray, known: _Constraints, s_sum: float, n_residuals: int) -> FloatArray:
+    """Covariance of the estimated steps: ``(H_d / s^2 + H_k)^-1``.
+
+    ``H_d`` is the normal matrix of the data rows, whose variance factor ``s^2`` is
+    estimated from their residuals (redundancy: their rows less the parameters they
+    determine); ``H_k`` that of the rows normalised by a given accuracy (known distances, a
+    prior), of unit variance. A parameter only a prior determines gets the prior's
+    tolerance; without such rows this is ``s^2 H^-1``.
+    """
+    Hd = H - known.weighted
+    if not known.rows:
+        dof = max(n_residuals - H.shape[0], 1)
+        return parameter_std(H, s_sum / dof)[1]
+    d = np.sqrt(np.clip(np.diag(Hd), 0.0, None))
+    scaled = Hd / np.outer(np.where(d > 0, d, 1.0), np.where(d > 0, d, 1.0))
+    data_rank = int(np.linalg.matrix_rank(scaled, tol=1e-9)) if H.size else 0
+    dof = max(n_residuals - known.rows - data_rank, 1)
+    s2 = max((s_sum - 2.0 * known.cost) / dof, VARIANCE_FLOOR)
+    return parameter_std(Hd / s2 + known.unit, 1.0)[1]
 
 
 @blas_single_threaded

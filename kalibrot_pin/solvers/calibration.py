@@ -380,10 +380,11 @@ def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str 
     robot_mask = problem.layout.mask(roles=["robot"])
     is_robot = dict(zip(problem.parameter_names, robot_mask, strict=True))
     requested = problem.estimated_names
-    estimated = result.estimated_names
+    # what the data determine: a prior's rows are not data
+    estimated = tuple(n for n in result.estimated_names if n not in result.prior_determined)
     robot = [n for n in requested if is_robot[n]]
     obs = problem.observations(data)
-    equations = int(problem.sample_dofs(obs).sum())
+    equations = _data_equations(problem, obs)
     per_row = equations / max(data.n_samples, 1)
     need = math.ceil(5 * max(len(requested), 1) / max(per_row, 1e-9))
     more = (
@@ -416,6 +417,18 @@ def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str 
             + more
         )
     return None
+
+
+def _data_equations(problem: CalibrationProblem, obs: Any) -> int:
+    """Residual equations of the data (rows of non-zero weight; a regulariser's left out)."""
+    dofs = problem.sample_dofs(obs)
+    out, start = 0, 0
+    for m, rows in zip(problem.measurements, obs.samples, strict=True):
+        n = m.n_constraints if rows is None else rows.size
+        if not m.regularizer:
+            out += int(dofs[start : start + n].sum())
+        start += n
+    return out
 
 
 def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str | None:
