@@ -208,6 +208,11 @@ def test_internals_names_every_module() -> None:
             for name in re.findall(r"`([^`]+)`", cells[1]):
                 rows[name] = cells[3] if len(cells) > 3 else ""
     pkg = ROOT / "kalibrot_pin"
+    # a measurement type is documented by its module and the registry (the row says "one
+    # module per registered type"): adding one does not edit this page
+    from kalibrot_pin.problem.measurements import measurement_types
+
+    typed = {c.__module__.rsplit(".", 1)[-1] + ".py" for c in measurement_types()}
     missing = []
     for path in sorted(pkg.rglob("*.py")):
         rel = path.relative_to(pkg)
@@ -216,6 +221,15 @@ def test_internals_names_every_module() -> None:
                 missing.append(str(rel))
             continue
         row = rows.get(rel.parent.as_posix() + "/")
+        if rel.parent.as_posix() == "problem/measurements" and path.name in typed:
+            continue
         if row is None or (path.stem != "__init__" and f"`{path.name}`" not in row):
             missing.append(str(rel))
     assert not missing, f"docs/internals.md does not name: {missing}"
+    stale = [
+        name
+        for row in rows.values()
+        for name in re.findall(r"`([a-z_]+\.py)`", row)
+        if not any(pkg.rglob(name))
+    ]
+    assert not stale, f"docs/internals.md names modules that do not exist: {stale}"
