@@ -11,6 +11,7 @@ kind of measurement is one new module with a subclass plus an entry in
 * ``sensor``: points (and one orientation) in a sensor's frame (tracker, motion capture);
 * ``tree_sensor``: points (and one orientation) through several chains of a tree: a sensor
   on the robot itself (a head camera), markers on several branches (two hands on a torso);
+* ``known_point``: a group of configurations puts a marker at a point of known position;
 * ``fixed_point``: a group of configurations puts a marker at one unknown point;
 * ``plane``: a group of configurations puts a marker on one plane (unknown or known);
 * ``distance``: a known distance between two points (fixed points or markers);
@@ -45,6 +46,7 @@ from kalibrot_pin.problem.measurements.distance import (
     parse_distance_option,
 )
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement, consistency
+from kalibrot_pin.problem.measurements.known_point import KnownPointMeasurement
 from kalibrot_pin.problem.measurements.plane import PlaneMeasurement
 from kalibrot_pin.problem.measurements.prior import PriorMeasurement, prior_tolerances
 from kalibrot_pin.problem.measurements.sensor import (
@@ -60,6 +62,7 @@ MEASUREMENT_TYPES: dict[str, type[MeasurementModel]] = {
     for cls in (
         SensorMeasurement,
         TreeSensorMeasurement,
+        KnownPointMeasurement,
         FixedPointMeasurement,
         PlaneMeasurement,
         DistanceMeasurement,
@@ -147,6 +150,7 @@ __all__ = [
     "DistanceMeasurement",
     "Evaluation",
     "FixedPointMeasurement",
+    "KnownPointMeasurement",
     "MeasurementModel",
     "ModelContext",
     "ModelOption",
