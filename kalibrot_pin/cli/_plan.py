@@ -187,13 +187,41 @@ def _volume(args: argparse.Namespace) -> Any:
     return None
 
 
+SOCKET_GAP = 1e-3
+"""[m] Two planned sockets closer than this are one socket given twice."""
+
+
 def _sockets(value: str | None) -> Any:
     if value is None:
         return None
     groups = [g for g in value.split(";") if g.strip()]
     if not groups:
         raise ProblemError(f"--socket-positions: expected X,Y,Z[;X,Y,Z...] [m], got {value!r}")
-    return [_floats(g, 3, "--socket-positions") for g in groups]
+    sockets = [_floats(g, 3, "--socket-positions") for g in groups]
+    for i, a in enumerate(sockets):
+        for j in range(i):
+            gap = sum((u - v) ** 2 for u, v in zip(a, sockets[j], strict=True)) ** 0.5
+            if gap < SOCKET_GAP:
+                raise ProblemError(
+                    f"--socket-positions: sockets {j + 1} and {i + 1} are the same place "
+                    f"({', '.join(f'{v:g}' for v in a)}; {gap * 1e3:.3g} mm apart); give "
+                    "each socket once"
+                )
+    return sockets
+
+
+def _plane(value: str | None) -> Any:
+    """--plane NX,NY,NZ,D: a unit normal and the offset [m]."""
+    if value is None:
+        return None
+    plane = _floats(value, 4, "--plane")
+    norm = sum(v * v for v in plane[:3]) ** 0.5
+    if abs(norm - 1.0) > 1e-6:
+        raise ProblemError(
+            f"--plane: the normal ({', '.join(f'{v:g}' for v in plane[:3])}) has length "
+            f"{norm:.6g}; expected a unit normal NX,NY,NZ and the offset D [m] of n . p = D"
+        )
+    return plane
 
 
 def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
@@ -201,7 +229,7 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     volume = _volume(args)
     marker = _floats(args.marker, 3, "--marker") if args.marker else None
     sockets = _sockets(args.socket_positions)
-    plane = _floats(args.plane, 4, "--plane") if args.plane else None
+    plane = _plane(args.plane)
     robot = _load_robot(args, trees=False)
     start = None
     if args.start is not None:

@@ -42,6 +42,8 @@ from kalibrot_pin.cli._evaluate import (
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 
+UNIT_TOL = 1e-6
+"""A plane normal of RESULT.json further than this from unit length is refused."""
 DEFAULT_HOST = "127.0.0.1"
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
 """Hosts that mean every interface (a warning says so)."""
@@ -120,7 +122,7 @@ def _fixtures(path: Path, payload: Any) -> tuple[dict[str, Any], dict[str, Any]]
     for label, value in (raw or {}).items():
         key = f"planes.{label}"
         normal = f.numbers(f.get(value, "normal", f"{key}.normal"), f"{key}.normal", 3, 2.0, "")
-        if not np.linalg.norm(normal) > 0.5:
+        if abs(float(np.linalg.norm(normal)) - 1.0) > UNIT_TOL:
             raise f.fail(f"{key}.normal", f"not a unit normal (norm {np.linalg.norm(normal):.6g})")
         offset = f.number(f.get(value, "offset", f"{key}.offset"), f"{key}.offset", MAX_LENGTH, "m")
         planes[label] = (normal, offset)

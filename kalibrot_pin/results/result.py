@@ -276,12 +276,9 @@ class CalibrationResult:
             line = f"  {label}: {err.n_samples} samples"
             if err.position_rms is not None or err.orientation_rms is not None:
                 line += f", position RMS {pos}, rotation RMS {ori}"
-            if err.consistency is not None:
-                line += f", consistency {err.consistency * 1e3:.4g} mm"
-            if err.distance_error is not None:
-                line += f", distance error {err.distance_error * 1e3:.4g} mm"
-            if "flatness" in err.metrics:
-                line += f", plane flatness {err.metrics['flatness'] * 1e3:.4g} mm"
+            for key, value in err.metrics.items():  # the measurement types' own figures
+                if ":" not in key and not key.endswith("_max"):
+                    line += f", {_metric_label(key)} {value * 1e3:.4g} mm"
             lines.append(line)
         vc = self.variance_components
         if vc is not None:
@@ -367,6 +364,7 @@ class CalibrationResult:
                 b.owner: b.describe(self.state.values[b.name])
                 for b in self.problem.layout.select(kinds=["plane"])
             },
+            "measurements": [m.to_json() for m in self.problem.measurements],
             "parameters": [p.to_dict() for p in self.parameters],
             "train": self.train_errors.to_dict(),
             "test": None if self.test_errors is None else self.test_errors.to_dict(),
@@ -404,6 +402,14 @@ class CalibrationResult:
 
 
 __all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]
+
+
+def _metric_label(key: str) -> str:
+    """A metric's name in words, as its measurement type says (else its key)."""
+    from kalibrot_pin.problem import measurement_types
+
+    labels = {k: v for cls in measurement_types() for k, v in cls.metric_labels.items()}
+    return labels.get(key, key.replace("_", " "))
 
 
 def _model_dict(model: DHModel) -> dict[str, Any]:
