@@ -79,7 +79,7 @@ def diagnose(
     Raises:
         DatasetError: The data do not fit the problem at all (joint names, marker count).
     """
-    obs = problem.observations(data)
+    obs = problem.observations(data, check=False)  # the models' own checks: check_data
     findings = _static_joint_findings(problem, obs) + _count_findings(problem, obs)
     joint_findings, maybe_deg, maybe_rad = _joint_value_findings(problem, obs)
     findings += joint_findings
@@ -137,12 +137,15 @@ def check_data(
 
     Raises:
         DatasetError: A finding of severity ``"error"`` (all errors in one message, naming
-            the source file when known).
+            the source file when known), checked before the measurement models' own checks
+            (a unit slip is named as such, not as an implausible known distance); then
+            those checks (:meth:`~kalibrot_pin.problem.MeasurementModel.validate`).
     """
     diag = diagnose(problem, data, max_samples=max_samples)
     where = f"{data.source}: " if data.source else ""
     if diag.errors:
         raise DatasetError(where + "; ".join(f.message for f in diag.errors))
+    problem.observations(data)  # then each measurement model's checks of its data
     for f in diag.warnings:
         warnings.warn(where + f.message, DataWarning, stacklevel=stacklevel + 1)
     return diag

@@ -16,7 +16,6 @@ swapped joints) as ``calibrate``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import sys
@@ -30,29 +29,19 @@ from kalibrot_pin.cli._common import (
     _add_robot_options,
     _load_robot,
     _read_data,
-    _require_file,
     _Robot,
 )
 from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
-from kalibrot_pin.exceptions import DatasetError, DataWarning, KalibrotError, ProblemError
+from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
+from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
+from kalibrot_pin.results import SavedResult, read_result
 
-QUAT_TOL = 1e-4
-"""A quaternion whose norm is further than this from 1 is refused (closer: normalised)."""
-ROT_TOL = 1e-6
-"""A 4 x 4 transform whose rotation block is further than this from orthonormal is refused."""
-MAX_LENGTH = 1e6
-"""Largest length [m] accepted in RESULT.json (no robot or sensor is 1000 km away)."""
-MAX_ANGLE = 1e3
-"""Largest DH angle [rad] accepted in RESULT.json."""
 MATCH_TOL = 1e-6
 """A robot option reproduces RESULT.json's model when the tip poses agree to this [m, rad]."""
 SUSPICIOUS_RATIO = 10.0
 """Warn when RESULT.json's frame and markers predict this many times worse than the same
 model registered afresh on the data (with at least :data:`SUSPICIOUS_MIN` [m])."""
 SUSPICIOUS_MIN = 1e-3
-
-_LENGTH_UNITS = ("m", "cm", "mm")
-_ANGLE_UNITS = ("rad", "deg")
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -87,12 +76,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument(
         "--length-unit",
-        choices=_LENGTH_UNITS,
+        choices=tuple(LENGTH_UNITS),
         help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
     )
     ev.add_argument(
         "--angle-unit",
-        choices=_ANGLE_UNITS,
+        choices=tuple(ANGLE_UNITS),
         help="unit of the CSV angles (default: RESULT.json's units.input_angle_unit, or rad)",
     )
     ev.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
@@ -101,255 +90,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--json", action="store_true", help="print the errors as JSON")
     add_measurement_options(ev, evaluation=True)
     ev.set_defaults(func=_cmd_evaluate)
-
-
-def _load_result_json(path: Path) -> Any:
-    """The decoded JSON of ``--result`` (the one place RESULT.json is read)."""
-    _require_file(path, "--result")
-    from kalibrot_pin.data import read_json  # strict: duplicate keys, NaN, depth, huge integers
-
-    return read_json(path, "--result", error=ProblemError)
-
-
-# ------------------------------------------------------------------------ RESULT.json
-@dataclass(frozen=True)
-class _Saved:
-    """The validated fields of RESULT.json that ``evaluate`` uses."""
-
-    model: Any  # DHModel
-    frame: Any  # (4, 4) T_sensor_world
-    markers: list[Any]  # (4, 4) T_tip_marker each
-    source: str | None  # robot.source
-    tip: str | None  # robot.tip
-    base_link: str | None  # robot.base_link
-    length_unit: str | None  # units.input_length_unit
-    angle_unit: str | None  # units.input_angle_unit
-    chains: dict[str, Any] = dataclasses.field(default_factory=dict)  # name -> DHModel
-
-
-@dataclass(frozen=True)
-class _Bare:
-    """A chain known by its DH model only (RESULT.json ``chains``), for reading the data."""
-
-    model: Any  # DHModel
-
-
-class _Fields:
-    """Checks of decoded JSON values; every error names the file and the key."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-
-    def fail(self, key: str, what: str) -> ProblemError:
-        return ProblemError(f"{self.path}: {key}: {what}")
-
-    def get(self, obj: Any, key: str, name: str, *, required: bool = True) -> Any:
-        if not isinstance(obj, dict):
-            raise self.fail(name.rsplit(".", 1)[0] or name, f"expected an object, got {_kind(obj)}")
-        if key not in obj:
-            if required:
-                raise self.fail(name, "missing")
-            return None
-        return obj[key]
-
-    def number(self, value: Any, key: str, bound: float | None = None, unit: str = "") -> float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise self.fail(key, f"expected a number, got {_kind(value)}")
-        try:
-            out = float(value)
-        except OverflowError:
-            raise self.fail(key, "number out of range") from None
-        if not math.isfinite(out):
-            raise self.fail(key, f"expected a finite number, got {out}")
-        if bound is not None and abs(out) > bound:
-            raise self.fail(key, f"{out:g} {unit} is out of range (at most {bound:g} {unit})")
-        return out
-
-    def numbers(self, value: Any, key: str, n: int, bound: float, unit: str) -> list[float]:
-        if not isinstance(value, list) or len(value) != n:
-            raise self.fail(key, f"expected a list of {n} numbers, got {_kind(value)}")
-        return [self.number(v, f"{key}[{i}]", bound, unit) for i, v in enumerate(value)]
-
-    def string(self, value: Any, key: str, choices: tuple[str, ...] | None = None) -> str:
-        if not isinstance(value, str) or not value:
-            raise self.fail(key, f"expected a non-empty string, got {_kind(value)}")
-        if choices is not None and value not in choices:
-            raise self.fail(key, f"expected one of {', '.join(choices)}, got {value!r}")
-        return value
-
-    def strings(self, value: Any, key: str, n: int | None = None) -> list[str]:
-        if not isinstance(value, list) or (n is not None and len(value) != n):
-            what = "a list of strings" if n is None else f"a list of {n} strings"
-            raise self.fail(key, f"expected {what}, got {_kind(value)}")
-        return [self.string(v, f"{key}[{i}]") for i, v in enumerate(value)]
-
-    def pose(self, value: Any, key: str) -> Any:
-        """``{"xyz": [3], "quat_xyzw": [4]}`` -> (4, 4); a unit quaternion within QUAT_TOL."""
-        import numpy as np
-
-        from kalibrot_pin.geometry import pose_from_xyz_quat
-
-        xyz = self.numbers(self.get(value, "xyz", f"{key}.xyz"), f"{key}.xyz", 3, MAX_LENGTH, "m")
-        quat = np.array(
-            self.numbers(
-                self.get(value, "quat_xyzw", f"{key}.quat_xyzw"), f"{key}.quat_xyzw", 4, 2.0, ""
-            )
-        )
-        norm = float(np.linalg.norm(quat))
-        if abs(norm - 1.0) > QUAT_TOL:
-            raise self.fail(f"{key}.quat_xyzw", f"not a unit quaternion (norm {norm:.6g})")
-        return pose_from_xyz_quat(np.array(xyz), quat / norm)
-
-    def matrix(self, value: Any, key: str) -> Any:
-        """A proper rigid (4, 4) transform as nested lists."""
-        import numpy as np
-
-        if not isinstance(value, list) or len(value) != 4:
-            raise self.fail(key, f"expected 4 rows of 4 numbers, got {_kind(value)}")
-        T = np.array(
-            [self.numbers(r, f"{key}[{i}]", 4, MAX_LENGTH, "") for i, r in enumerate(value)]
-        )
-        R = T[:3, :3]
-        err = float(np.abs(R.T @ R - np.eye(3)).max())
-        if err > ROT_TOL or np.linalg.det(R) < 0 or np.abs(T[3] - [0, 0, 0, 1]).max() > 1e-12:
-            raise self.fail(
-                key, f"not a rigid transform (rotation off orthonormal by {err:.3g}, "
-                f"det {np.linalg.det(R):.3g}, last row {T[3].tolist()})"
-            )  # fmt: skip
-        return T
-
-    def boolean(self, value: Any, key: str) -> bool:
-        if not isinstance(value, bool):
-            raise self.fail(key, f"expected true or false, got {_kind(value)}")
-        return value
-
-
-def _kind(value: Any) -> str:
-    """A short description of a JSON value for messages."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if value is None:
-        return "null"
-    if isinstance(value, (int, float)):
-        return repr(value) if len(repr(value)) <= 30 else "a number"
-    if isinstance(value, str):
-        return repr(value) if len(value) <= 40 else "a string"
-    if isinstance(value, list):
-        return f"a list of {len(value)}"
-    return "an object"
-
-
-def _saved_model(f: _Fields, payload: dict[str, Any], key: str = "model") -> Any:
-    """RESULT.json ``model`` (or a ``chains`` entry) -> DHModel (every entry checked)."""
-    import numpy as np
-
-    from kalibrot_pin.model import CONVENTIONS, DHModel
-
-    m = f.get(payload, key.rsplit(".", 1)[-1], key)
-    if not isinstance(m, dict):
-        raise f.fail(key, f"expected an object, got {_kind(m)}")
-    types = f.get(m, "joint_types", f"{key}.joint_types")
-    if not isinstance(types, list) or not types:
-        raise f.fail(f"{key}.joint_types", f"expected a non-empty list, got {_kind(types)}")
-    n = len(types)
-    for i, t in enumerate(types):
-        f.string(t, f"{key}.joint_types[{i}]", ("revolute", "prismatic"))
-    names = f.strings(f.get(m, "joint_names", f"{key}.joint_names"), f"{key}.joint_names", n)
-    if len(set(names)) != n:
-        raise f.fail(f"{key}.joint_names", f"names repeat: {names}")
-    hay_raw = f.get(m, "hayati", f"{key}.hayati")
-    if not isinstance(hay_raw, list) or len(hay_raw) != n:
-        raise f.fail(f"{key}.hayati", f"expected a list of {n} booleans, got {_kind(hay_raw)}")
-    hay = [f.boolean(h, f"{key}.hayati[{i}]") for i, h in enumerate(hay_raw)]
-    rows = f.get(m, "params", f"{key}.params")
-    if not isinstance(rows, list) or len(rows) != n:
-        raise f.fail(
-            f"{key}.params", f"expected {n} rows [d or beta, theta, a, alpha], got {_kind(rows)}"
-        )
-    params = []
-    for i, row in enumerate(rows):
-        where = f"{key}.params[{i}]"
-        if not isinstance(row, list) or len(row) != 4:
-            raise f.fail(where, f"expected [d or beta, theta, a, alpha], got {_kind(row)}")
-        bounds = (MAX_ANGLE if hay[i] else MAX_LENGTH, MAX_ANGLE, MAX_LENGTH, MAX_ANGLE)
-        units = ("rad" if hay[i] else "m", "rad", "m", "rad")
-        params.append(
-            [
-                f.number(v, f"{where}[{j}]", b, u)
-                for j, (v, b, u) in enumerate(zip(row, bounds, units, strict=True))
-            ]
-        )
-    convention = f.string(
-        f.get(m, "convention", f"{key}.convention"), f"{key}.convention", CONVENTIONS
-    )
-    name = f.get(m, "name", f"{key}.name", required=False)
-    try:
-        return DHModel(
-            params=np.array(params),
-            joint_types=tuple(types),
-            convention=convention,
-            hayati=tuple(hay),
-            base=f.matrix(f.get(m, "base", f"{key}.base"), f"{key}.base"),
-            tool=f.matrix(f.get(m, "tool", f"{key}.tool"), f"{key}.tool"),
-            joint_names=tuple(names),
-            name=name if isinstance(name, str) and name else "robot",
-        )
-    except KalibrotError as err:
-        raise f.fail(key, str(err)) from err
-
-
-def _read_saved(path: Path, payload: Any) -> _Saved:
-    """Validate the fields of RESULT.json that ``evaluate`` uses."""
-    from kalibrot_pin.results import RESULT_FORMAT
-
-    f = _Fields(path)
-    if not isinstance(payload, dict) or payload.get("format") != RESULT_FORMAT:
-        raise ProblemError(f"--result {path}: expected a {RESULT_FORMAT!r} file")
-    model = _saved_model(f, payload)
-    frame = f.pose(f.get(payload, "measurement_frame", "measurement_frame"), "measurement_frame")
-    raw = f.get(payload, "markers", "markers")
-    if not isinstance(raw, list) or not raw:
-        raise f.fail("markers", f"expected a non-empty list of poses, got {_kind(raw)}")
-    markers = [f.pose(mk, f"markers[{k}]") for k, mk in enumerate(raw)]
-    source = tip = base = length = angle = None
-    robot = f.get(payload, "robot", "robot", required=False)
-    if robot is not None:
-        if not isinstance(robot, dict):
-            raise f.fail("robot", f"expected an object, got {_kind(robot)}")
-        source = f.string(f.get(robot, "source", "robot.source"), "robot.source")
-        if "tip" in robot:
-            tip = f.string(robot["tip"], "robot.tip")
-        if "base_link" in robot:
-            base = f.string(robot["base_link"], "robot.base_link")
-        if "joint_names" in robot:
-            names = f.strings(robot["joint_names"], "robot.joint_names")
-            if tuple(names) != model.joint_names:
-                raise f.fail(
-                    "robot.joint_names",
-                    f"{names} disagree with model.joint_names {list(model.joint_names)}",
-                )
-        if "convention" in robot:
-            conv = f.string(robot["convention"], "robot.convention")
-            if conv != model.convention:
-                raise f.fail(
-                    "robot.convention",
-                    f"{conv!r} disagrees with model.convention {model.convention!r}",
-                )
-    units = f.get(payload, "units", "units", required=False)
-    if units is not None:
-        if not isinstance(units, dict):
-            raise f.fail("units", f"expected an object, got {_kind(units)}")
-        f.string(f.get(units, "length", "units.length"), "units.length", ("m",))
-        f.string(f.get(units, "angle", "units.angle"), "units.angle", ("rad",))
-        if "input_length_unit" in units:
-            length = f.string(units["input_length_unit"], "units.input_length_unit", _LENGTH_UNITS)
-        if "input_angle_unit" in units:
-            angle = f.string(units["input_angle_unit"], "units.input_angle_unit", _ANGLE_UNITS)
-    raw_chains = payload.get("chains", {})
-    if not isinstance(raw_chains, dict):
-        raise f.fail("chains", f"expected an object, got {_kind(raw_chains)}")
-    chains = {str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains}
-    return _Saved(model, frame, markers, source, tip, base, length, angle, chains)
 
 
 # ------------------------------------------------------------------- options vs RESULT
@@ -370,7 +110,7 @@ def _robot_option(args: argparse.Namespace) -> tuple[str, str] | None:
     return None
 
 
-def _is_saved_robot(option: str, value: str, saved: _Saved) -> bool:
+def _is_saved_robot(option: str, value: str, saved: SavedResult) -> bool:
     """The robot option names RESULT.json's ``robot.source`` (the robot calibrated)."""
     src = saved.source
     if src is None:
@@ -396,7 +136,47 @@ def _max_pose_gap(a: Any, b: Any, q: Any) -> tuple[float, float]:
     return dp, float(np.arccos(cos).max())
 
 
-def _check_robot(args: argparse.Namespace, robot: _Robot, saved: _Saved, q: Any) -> None:
+def _chain_q(data: Any, model: Any) -> Any:
+    """The columns (M, n) of ``model``'s joints in ``data`` (absent ones at zero)."""
+    import numpy as np
+
+    names = list(data.joint_names)
+    q = np.zeros((data.n_samples, model.n_joints))
+    for j, name in enumerate(model.joint_names):
+        if name in names:
+            q[:, j] = np.asarray(data.q)[:, names.index(name)]
+    return q
+
+
+def _check_chains(args: argparse.Namespace, robot: _Robot, saved: SavedResult, data: Any) -> None:
+    """The robot option's chains must be RESULT.json's: each one's nominal or calibrated model.
+
+    A tree (a sensor on the robot, branches) is checked chain by chain on its own joints.
+    """
+    _check_robot(args, robot, saved, _chain_q(data, saved.model))
+    extra = {"sensor": robot.sensor_chain, **(robot.branches or {})}
+    for name, chain in extra.items():
+        if chain is None:
+            continue
+        cal = saved.chains[name]
+        if tuple(chain.model.joint_names) != tuple(cal.joint_names):
+            raise ProblemError(
+                f"the chain {name!r} of the robot option has joints {list(chain.model.joint_names)} "
+                f"but {args.result}: chains.{name}.joint_names are {list(cal.joint_names)}"
+            )
+        option, value = _robot_option(args) or ("", "")
+        if _is_saved_robot(option, value, saved):
+            continue
+        dp, dr = _max_pose_gap(chain.model, cal, _chain_q(data, cal))
+        if dp > MATCH_TOL or dr > MATCH_TOL:
+            raise ProblemError(
+                f"{option} {value}: its chain {name!r} is not the calibrated one of "
+                f"{args.result}: up to {dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg off on "
+                f"{args.data}; give the calibrated URDF written with this result"
+            )
+
+
+def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q: Any) -> None:
     """A robot option must be RESULT.json's robot or reproduce its calibrated model."""
     given = _robot_option(args)
     assert given is not None
@@ -434,7 +214,7 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: _Saved, q: Any)
     )
 
 
-def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
+def _load_given_robot(args: argparse.Namespace, saved: SavedResult) -> _Robot | None:
     """The robot of --urdf / --robot / --dh with RESULT.json's tip, base and convention."""
     if _robot_option(args) is None:
         # RESULT.json's model is the robot: --tip / --base can only confirm its robot fields
@@ -464,6 +244,16 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
         if not explicit_tip:
             args.tip = saved.tip
         args.base = args.base if args.base is not None else saved.base_link
+    if getattr(args, "sensor", None) is not None or saved.sensor_link is not None:
+        if saved.sensor_link is None:
+            raise ProblemError(
+                f"--sensor {args.sensor}: {args.result} calibrated no sensor on the robot "
+                "(no robot.sensor); leave --sensor out"
+            )
+        args.sensor = _agree(
+            getattr(args, "sensor", None), saved.sensor_link, "--sensor", args.result,
+            "robot.sensor.link",
+        )  # fmt: skip
     args.convention = _agree(
         args.convention, saved.model.convention, "--convention", args.result, "model.convention"
     )
@@ -493,16 +283,21 @@ def _load_given_robot(args: argparse.Namespace, saved: _Saved) -> _Robot | None:
     return robot
 
 
+@dataclass(frozen=True)
+class _Bare:
+    """A chain known by its DH model only (RESULT.json ``chains``), for reading the data."""
+
+    model: Any  # DHModel
+
+
 # ------------------------------------------------------------------------------ command
 def _cmd_evaluate(args: argparse.Namespace) -> int:
 
     from kalibrot_pin.analysis import check_data
-    from kalibrot_pin.model import KinematicTree
     from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.results import compute_errors
 
-    payload = _load_result_json(args.result)
-    saved = _read_saved(args.result, payload)
+    saved = read_result(args.result)
     args.length_unit = _agree(
         args.length_unit, saved.length_unit, "--length-unit", args.result, "units.input_length_unit"
     )
@@ -532,12 +327,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             f"--data {args.data} has {data.n_markers} markers but --result {args.result} has {len(saved.markers)}"
         )
     if given is not None:
-        _check_robot(args, given, saved, data.q)
-    tree = KinematicTree(
-        saved.model,
-        saved.chains.get("sensor"),
-        {c: m for c, m in saved.chains.items() if c != "sensor"},
-    )
+        _check_chains(args, given, saved, data)
+    tree = saved.tree
     options = ProblemOptions(
         estimate=[],
         measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
@@ -614,12 +405,18 @@ def _beyond_noise(args: argparse.Namespace, problem: Any, obs: Any, errors: Any)
     calibration used (a fit of the positions alone leaves the rotation unconstrained).
     """
     from kalibrot_pin.analysis import reach_bound
+    from kalibrot_pin.problem import measurement_types
     from kalibrot_pin.solvers import MAX_RESIDUAL, MAX_RESIDUAL_FRACTION
 
     limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach_bound(problem, obs.q))
     parts = []
     if errors.position_rms is not None and errors.position_rms > limit:
         parts.append(f"position RMS {errors.position_rms * 1e3:.4g} mm > {limit * 1e3:.4g} mm")
+    labels = {k: v for cls in measurement_types() for k, v in cls.metric_labels.items()}
+    for key, value in errors.metrics.items():  # the measurement types' figures, all lengths
+        if ":" not in key and not key.endswith("_max") and abs(value) > limit:
+            what = labels.get(key, key.replace("_", " "))
+            parts.append(f"{what} {abs(value) * 1e3:.4g} mm > {limit * 1e3:.4g} mm")
     if not parts:
         return 0
     print(

@@ -6,7 +6,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,85 +30,18 @@ def result_payload(
     *,
     angle_unit: str = "rad",
 ) -> dict[str, Any]:
-    """RESULT.json content: ``result.to_dict()`` with the robot, the units and named frames.
+    """RESULT.json content of a command's robot (:func:`kalibrot_pin.results.result_record`)."""
+    from kalibrot_pin.results import result_record
 
-    With several sensors (``--sensor-per-file``), ``measurement_frames`` maps each sensor
-    label to its frame and ``measurement_frame`` is the default sensor's.
-
-    ``measurement_frame`` is ``result.measurement_frame`` unchanged: the pose of the DH
-    model's world frame in the measurement frame, which for a URDF chain is the URDF ROOT
-    link (so that ``p = measurement_frame * FK_root_tip(q) * markers[k]`` with the calibrated
-    URDF in Pinocchio, joints off the chain at zero); ``measurement_frame_base_link`` is the
-    pose of the chain's base link in the measurement frame.
-    """
-    import numpy as np
-
-    from kalibrot_pin.geometry import xyz_quat_from_pose
-    from kalibrot_pin.results import RESULT_FORMAT
-
-    def pose(T: Any) -> dict[str, list[float]]:
-        xyz, quat = xyz_quat_from_pose(np.asarray(T, dtype=float))
-        return {"xyz": [float(v) for v in xyz], "quat_xyzw": [float(v) for v in quat]}
-
-    payload = result.to_dict()
-    payload["format"] = RESULT_FORMAT
-    payload["robot"] = robot.describe()
-    payload["units"] = {
-        "length": "m",
-        "angle": "rad",
-        "input_length_unit": length_unit,
-        "input_angle_unit": angle_unit,
-    }
-    if elapsed is not None:
-        payload["wall_time"] = elapsed
-    T_sensor_root = np.asarray(result.measurement_frame, dtype=float)
-    frames = _sensor_frames(result)
-    if frames:  # several sensors (--sensor-per-file): each one's frame, by label
-        payload["measurement_frames"] = {s: pose(T) for s, T in frames.items()}
-        default = result.problem.sensor.sensor
-        T_sensor_root = frames[default]  # the default sensor's, also when every row is labelled
-        payload["measurement_frame"] = pose(T_sensor_root)
-    if robot.sensor_chain is not None:
-        sc = robot.sensor_chain
-        payload["root_link"] = robot.chain.root_link
-        payload["sensor_link"] = sc.tip_link
-        payload["measurement_frame_meaning"] = (
-            f"pose of the sensor link {sc.tip_link!r} in the measurement frame (identity: the "
-            "measurements are in its frame and the mount is in the calibrated URDF): "
-            "p = measurement_frame * inv(FK_root_sensor(q)) * FK_root_tip(q) * markers[k]"
-        )
-    elif robot.chain is not None:
-        chain = robot.chain
-        payload["root_link"] = chain.root_link
-        payload["measurement_frame_base_link"] = pose(T_sensor_root @ chain.base_link_pose)
-        payload["measurement_frame_meaning"] = (
-            f"pose of the URDF root link {chain.root_link!r} in the measurement frame: "
-            "p = measurement_frame * FK_root_tip(q) * markers[k] (joints off the chain at 0); "
-            "measurement_frame_base_link is the pose of the chain's base link "
-            f"{chain.base_link!r}"
-        )
-    else:
-        payload["measurement_frame_meaning"] = (
-            "pose of the DH model's world frame in the measurement frame: "
-            "p = measurement_frame * FK_tool(q) * markers[k]"
-        )
-    if frames:
-        payload["measurement_frame_meaning"] += (
-            f"; it is the frame of sensor {result.problem.sensor.sensor!r}, and "
-            "measurement_frames holds every sensor's frame (the same meaning), by sensor label"
-        )
-    payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
-    return payload
-
-
-def _sensor_frames(result: Any) -> dict[str, Any]:
-    """``T_sensor_world`` of each sensor by label, when the rows name their sensors; else {}."""
-    from kalibrot_pin.problem import frame_block
-
-    labels = [m.sensor for m in result.problem.sensors]
-    if not any(labels):
-        return {}
-    return {s: result.state.values[frame_block(s)] for s in labels}
+    return result_record(
+        result,
+        robot=robot.describe(),
+        chain=robot.chain,
+        sensor_chain=robot.sensor_chain,
+        length_unit=length_unit,
+        angle_unit=angle_unit,
+        elapsed=elapsed,
+    )
 
 
 def _plan_outputs(
@@ -185,7 +117,9 @@ def _other_names(robot: _Robot) -> list[tuple[Any, str]]:
 
 
 def _write_json(path: Path, payload: dict[str, Any], tx: OutputTransaction) -> None:
-    tx.write_text(path, json.dumps(payload, indent=1, allow_nan=False) + "\n")
+    from kalibrot_pin.results import write_result
+
+    write_result(path, payload, transaction=tx)
 
 
 def _write_report(

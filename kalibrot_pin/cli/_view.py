@@ -26,24 +26,17 @@ from kalibrot_pin.cli._common import (
     _require_file,
 )
 from kalibrot_pin.cli._evaluate import (
-    _LENGTH_UNITS,
     MATCH_TOL,
-    MAX_LENGTH,
     _agree,
-    _check_robot,
-    _Fields,
-    _kind,
+    _check_chains,
     _load_given_robot,
-    _load_result_json,
     _max_pose_gap,
-    _read_saved,
-    _Saved,
 )
+from kalibrot_pin.data.csv import LENGTH_UNITS
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
+from kalibrot_pin.results import SavedResult, read_result
 
-UNIT_TOL = 1e-6
-"""A plane normal of RESULT.json further than this from unit length is refused."""
 DEFAULT_HOST = "127.0.0.1"
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
 """Hosts that mean every interface (a warning says so)."""
@@ -79,7 +72,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     view.add_argument(
         "--length-unit",
-        choices=_LENGTH_UNITS,
+        choices=tuple(LENGTH_UNITS),
         help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
     )
     view.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
@@ -101,32 +94,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     view.add_argument("--force", action="store_true")
     view.set_defaults(func=_cmd_view)
-
-
-def _fixtures(path: Path, payload: Any) -> tuple[dict[str, Any], dict[str, Any]]:
-    """RESULT.json's ``points`` (label -> xyz) and ``planes`` (label -> (normal, offset))."""
-    import numpy as np
-
-    f = _Fields(path)
-    points: dict[str, Any] = {}
-    planes: dict[str, Any] = {}
-    raw = f.get(payload, "points", "points", required=False)
-    if raw is not None and not isinstance(raw, dict):
-        raise f.fail("points", f"expected an object, got {_kind(raw)}")
-    for label, value in (raw or {}).items():
-        key = f"points.{label}.xyz"
-        points[label] = f.numbers(f.get(value, "xyz", key), key, 3, MAX_LENGTH, "m")
-    raw = f.get(payload, "planes", "planes", required=False)
-    if raw is not None and not isinstance(raw, dict):
-        raise f.fail("planes", f"expected an object, got {_kind(raw)}")
-    for label, value in (raw or {}).items():
-        key = f"planes.{label}"
-        normal = f.numbers(f.get(value, "normal", f"{key}.normal"), f"{key}.normal", 3, 2.0, "")
-        if abs(float(np.linalg.norm(normal)) - 1.0) > UNIT_TOL:
-            raise f.fail(f"{key}.normal", f"not a unit normal (norm {np.linalg.norm(normal):.6g})")
-        offset = f.number(f.get(value, "offset", f"{key}.offset"), f"{key}.offset", MAX_LENGTH, "m")
-        planes[label] = (normal, offset)
-    return points, planes
 
 
 def _calibrated_chain(args: argparse.Namespace, robot: Any) -> Any:
@@ -158,7 +125,7 @@ def _calibrated_chain(args: argparse.Namespace, robot: Any) -> Any:
     return dh_from_urdf(args.calibrated, tip, base, **options)
 
 
-def _check_calibrated(args: argparse.Namespace, cal: Any, saved: _Saved, q: Any) -> None:
+def _check_calibrated(args: argparse.Namespace, cal: Any, saved: SavedResult, q: Any) -> None:
     """--calibrated must be the calibrated model of --result (the predictions use the latter)."""
     import math
 
@@ -195,11 +162,10 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     points: dict[str, Any] = {}
     planes: dict[str, Any] = {}
     if args.result is not None:
-        payload = _load_result_json(args.result)
-        saved = _read_saved(args.result, payload)
+        saved = read_result(args.result)
         if saved.chains:
-            _tree_options(args, payload)
-        points, planes = _fixtures(args.result, payload)
+            _tree_options(args, saved.payload)
+        points, planes = dict(saved.points), dict(saved.planes)
         args.length_unit = _agree(
             args.length_unit,
             saved.length_unit,
@@ -225,7 +191,7 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     if saved is not None:
         q = data.q if data is not None else _sample_q(robot.model)
         if data is not None:
-            _check_robot(args, robot, saved, q)
+            _check_chains(args, robot, saved, data)
         elif tuple(robot.model.joint_names) != tuple(saved.model.joint_names):
             raise ProblemError(
                 f"the robot's joints {list(robot.model.joint_names)} are not those of "
@@ -310,7 +276,7 @@ def _tree_options(args: argparse.Namespace, payload: Any) -> None:
         args.tip = _agree(args.tip, tips, "--tip", args.result, "robot.branches")
 
 
-def _saved_others(robot: Any, saved: _Saved | None) -> list[tuple[Any, ...]]:
+def _saved_others(robot: Any, saved: SavedResult | None) -> list[tuple[Any, ...]]:
     """The sensor chain or the branches of a tree, with RESULT.json's calibrated models."""
     if saved is None or not saved.chains:
         return []

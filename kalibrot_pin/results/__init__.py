@@ -3,7 +3,8 @@
 Field names follow SciPy's ``OptimizeResult`` where they apply; the result adds the
 calibrated model, the parameter table, the history, errors on the training and test sets,
 outliers, identifiability and timings, and :meth:`CalibrationResult.to_dict` gives the
-``kalibrot-pin/result@1`` JSON.
+``kalibrot-pin/result@1`` JSON; :func:`result_record`, :func:`write_result` and
+:func:`read_result` are the one writer and reader of RESULT.json files.
 """
 
 from __future__ import annotations
@@ -18,6 +19,12 @@ from kalibrot_pin.results.errors import (
 )
 from kalibrot_pin.results.records import IntermediateResult, IterationRecord, ParameterRow, Timings
 from kalibrot_pin.results.result import RESULT_FORMAT, TERMINATION_MESSAGES, CalibrationResult
+from kalibrot_pin.results.result_file import (
+    SavedResult,
+    read_result,
+    result_record,
+    write_result,
+)
 
 __all__ = [
     "RESULT_FORMAT",
@@ -28,9 +35,13 @@ __all__ = [
     "IterationRecord",
     "Outlier",
     "ParameterRow",
+    "SavedResult",
     "Timings",
     "compute_errors",
     "evaluation_setup",
     "find_outliers",
     "model_metrics",
+    "read_result",
+    "result_record",
+    "write_result",
 ]

@@ -229,7 +229,8 @@ class DistanceMeasurement(ConstraintMeasurement):
         raise ProblemError(
             f"{where(obs)}known distance {self._pair()} = {self.distance:g} m, but the nominal "
             f"model puts the two points {nominal:.4g} m apart{hint}; a calibration corrects "
-            "millimetres: check the distance's value and unit and which points it names"
+            "millimetres: check the distance's value and unit, which points it names, and the "
+            "joint values (their unit: --angle-unit)"
         )
 
     @property
