@@ -227,7 +227,8 @@ class DistanceMeasurement(ConstraintMeasurement):
                     f"length unit of the data, --length-unit {unit} for {unit})"
                 )
         raise ProblemError(
-            f"{where(obs)}known distance {self._pair()} = {self.distance:g} m, but the nominal "
+            f"{where(obs)}known distance (--distance / distances) {self._pair()} = "
+            f"{self.distance:g} m, but the nominal "
             f"model puts the two points {nominal:.4g} m apart{hint}; a calibration corrects "
             "millimetres: check the distance's value and unit, which points it names, and the "
             "joint values (their unit: --angle-unit)"
