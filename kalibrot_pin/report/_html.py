@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.report._inputs import ParameterView
+from kalibrot_pin.report._inputs import ParameterView, metric_words
 from kalibrot_pin.report._numbers import (
     DEFAULT_DECIMALS,
     decimals_for,
@@ -126,46 +126,65 @@ def _verdict_html(v: Verdict) -> str:
     return "\n".join(parts)
 
 
+_SENSOR_COLUMNS: tuple[tuple[str, str, float, str], ...] = (
+    ("position_rms", "position RMS", 1e3, "mm"),
+    ("max_position_error", "max", 1e3, "mm"),
+    ("orientation_rms", "rotation RMS", _RAD2DEG, "deg"),
+)
+"""The sensor's columns of the errors table: (key, words, SI -> display scale, unit)."""
+
+
+def _error_columns() -> list[tuple[str, str, float, str]]:
+    """The sensor's columns, then one per metric of the registered measurement types [mm]."""
+    metrics = [(key, words, 1e3, "mm") for key, words in metric_words().items()]
+    return [*_SENSOR_COLUMNS, *metrics]
+
+
+def _figure(report: Any, key: str) -> Any:
+    """A figure of an error report (``ErrorReport.to_dict()``): its own key or a metric's."""
+    if not isinstance(report, Mapping):
+        return None
+    return report.get(key) if key in report else (report.get("metrics") or {}).get(key)
+
+
+def _errors_row(
+    name: str, after: Any, before: Any, columns: Sequence[tuple[str, str, float, str]]
+) -> str:
+    """One set's row: its name (configurations), then before / after per column."""
+    n = after.get("n_samples") if isinstance(after, Mapping) else None
+    row = [f"{name} ({n})" if n is not None else name]
+    for key, _, scale, _ in columns:
+        row += [significant(_figure(before, key), scale=scale),
+                significant(_figure(after, key), scale=scale)]  # fmt: skip
+    return "<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>"
+
+
+def _error_sets(
+    summary: Mapping[str, Any], before: Mapping[str, Any]
+) -> list[tuple[str, Any, Any]]:
+    """(set, its report after, its report before) of ``train`` and ``test``, those there are."""
+    return [
+        (k, summary.get(k) or {}, before.get(k) or {})
+        for k in ("train", "test")
+        if summary.get(k) is not None or k in before
+    ]
+
+
+def _shown(sets: Sequence[tuple[str, Any, Any]], key: str) -> bool:
+    """Whether a report of some set, before or after, has the figure ``key``."""
+    return any(_figure(a, key) is not None or _figure(b, key) is not None for _, a, b in sets)
+
+
 def _errors_html(summary: Mapping[str, Any], before: Mapping[str, Any]) -> str:
-    sets = [k for k in ("train", "test") if summary.get(k) is not None or k in before]
+    sets = _error_sets(summary, before)
     if not sets:
         return ""
-
-    def get(rep: Any, key: str) -> Any:
-        if not isinstance(rep, Mapping):
-            return None
-        return rep.get(key) if key in rep else (rep.get("metrics") or {}).get(key)
-
-    cols = [
-        ("position_rms", "position RMS", 1e3, "mm"),
-        ("max_position_error", "max", 1e3, "mm"),
-        ("orientation_rms", "rotation RMS", _RAD2DEG, "deg"),
-        ("consistency", "fixed-point consistency", 1e3, "mm"),
-        ("distance_error", "distance error", 1e3, "mm"),
-    ]
-    used = [
-        c
-        for c in cols
-        if any(
-            get(summary.get(k), c[0]) is not None or get(before.get(k), c[0]) is not None
-            for k in sets
-        )  # fmt: skip
-    ]
+    used = [c for c in _error_columns() if _shown(sets, c[0])]
     top = '<th rowspan="2">set (configurations)</th>' + "".join(
-        f'<th colspan="2">{label} [{unit}]</th>' for _, label, _, unit in used
+        f'<th colspan="2">{html.escape(label)} [{unit}]</th>' for _, label, _, unit in used
     )
     sub = "<th>before</th><th>after</th>" * len(used)
-    rows = []
-    for k in sets:
-        after, b = summary.get(k) or {}, before.get(k) or {}
-        n = after.get("n_samples") if isinstance(after, Mapping) else None
-        row = [f"{k} ({n})" if n is not None else k]
-        for key, _, scale, _ in used:
-            row += [
-                significant(get(b, key), scale=scale),
-                significant(get(after, key), scale=scale),
-            ]
-        rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>")
+    rows = [_errors_row(k, after, b, used) for k, after, b in sets]
     return (
         f'<table class="errors"><thead><tr>{top}</tr><tr>{sub}</tr></thead><tbody>\n'
         + "\n".join(rows)
@@ -173,83 +192,125 @@ def _errors_html(summary: Mapping[str, Any], before: Mapping[str, Any]) -> str:
     )
 
 
+def _scaled(value: float | None, scale: float) -> float | None:
+    return None if value is None else float(value) * scale
+
+
+def _zero_offset_cell(c: Any) -> str:
+    """A joint's zero offset ± std: mm for a prismatic joint, deg otherwise, or a dash."""
+    if c.zero_offset is None:
+        return "&ndash;"
+    if c.type == "prismatic":
+        return with_std(c.zero_offset * 1e3, _scaled(c.zero_offset_std, 1e3), "mm") + " mm"
+    return with_std(math.degrees(c.zero_offset), _scaled(c.zero_offset_std, _RAD2DEG), "deg")
+
+
+def _origin_row(c: Any) -> list[str]:
+    """A joint-origin change: joint, dx, dy, dz [mm], rotation [deg], zero offset."""
+    ts = c.translation_std
+    cells = [
+        with_std(float(c.translation[i]) * 1e3, None if ts is None else float(ts[i]) * 1e3, "mm")
+        for i in range(3)
+    ]
+    rot = with_std(math.degrees(c.rotation_angle), _scaled(c.rotation_std, _RAD2DEG), "deg")
+    return [html.escape(c.joint), *cells, rot, _zero_offset_cell(c)]
+
+
+def _marker_row(
+    name: str, parent: str, xyz: Sequence[float], std: Sequence[float] | None
+) -> list[str]:
+    """An added marker link: its joint, dx, dy, dz [mm] (no rotation, no offset)."""
+    cells = [
+        with_std(float(xyz[i]), None if std is None else float(std[i]), "mm") for i in range(3)
+    ]
+    return [f"{html.escape(name)}_joint (added link on {html.escape(parent)})", *cells,
+            "&ndash;", "&ndash;"]  # fmt: skip
+
+
 def _urdf_html(changes: Sequence[Any], markers: Sequence[Any]) -> str:
-    rows, classes = [], []
-    for c in changes:
-        ts = c.translation_std
-        cells = [
-            with_std(
-                float(c.translation[i]) * 1e3, None if ts is None else float(ts[i]) * 1e3, "mm"
-            )
-            for i in range(3)
-        ]
-        rot = with_std(
-            math.degrees(c.rotation_angle),
-            None if c.rotation_std is None else math.degrees(c.rotation_std),
-            "deg",
-        )
-        if c.zero_offset is None:
-            off = "&ndash;"
-        elif c.type == "prismatic":
-            std = None if c.zero_offset_std is None else c.zero_offset_std * 1e3
-            off = with_std(c.zero_offset * 1e3, std, "mm") + " mm"
-        else:
-            std = None if c.zero_offset_std is None else math.degrees(c.zero_offset_std)
-            off = with_std(math.degrees(c.zero_offset), std, "deg")
-        rows.append([html.escape(c.joint), *cells, rot, off])
-        classes.append("")
-    for name, parent, xyz, std in markers:
-        cells = [
-            with_std(float(xyz[i]), None if std is None else float(std[i]), "mm") for i in range(3)
-        ]
-        rows.append([f"{html.escape(name)}_joint (added link on {html.escape(parent)})", *cells,
-                     "&ndash;", "&ndash;"])  # fmt: skip
-        classes.append("added")
+    rows = [_origin_row(c) for c in changes] + [_marker_row(*m) for m in markers]
     if not rows:
         return "<p>No joint origin changed.</p>"
+    classes = [""] * len(changes) + ["added"] * len(markers)
     header = ["joint", "dx [mm]", "dy [mm]", "dz [mm]", "rotation [deg]", "zero offset [deg]"]
     return _table(header, rows, "urdf-changes", classes)
 
 
-def _dh_html(params: Sequence[ParameterView]) -> str:
-    """Per joint, the changes of the estimated DH parameters (no URDF to show)."""
-    kinds = ("d", "theta", "a", "alpha", "beta")
+_DH_COLUMNS: dict[str, str] = {
+    "d": "&Delta;d [mm]",
+    "theta": "&Delta;&theta; [deg]",
+    "a": "&Delta;a [mm]",
+    "alpha": "&Delta;&alpha; [deg]",
+    "beta": "&Delta;&beta; [deg]",
+}
+"""The DH parameter kinds, in the table's order, and their column headers."""
+
+
+def _dh_by_joint(params: Sequence[ParameterView]) -> dict[str, dict[str, ParameterView]]:
+    """The estimated DH parameters by joint and kind (``d``, ``theta``, ...)."""
     by_joint: dict[str, dict[str, ParameterView]] = {}
     for p in params:
         m = re.fullmatch(r"(d|theta|a|alpha|beta)(\d+)", p.name)
         if m and p.estimated:
             by_joint.setdefault(p.joint or m.group(2), {})[m.group(1)] = p
-    used = [k for k in kinds if any(k in v for v in by_joint.values())]
+    return by_joint
+
+
+def _dh_html(params: Sequence[ParameterView]) -> str:
+    """Per joint, the changes of the estimated DH parameters (no URDF to show)."""
+    by_joint = _dh_by_joint(params)
+    used = [k for k in _DH_COLUMNS if any(k in v for v in by_joint.values())]
     if not used:
         return "<p>No DH parameter was estimated.</p>"
-    header = ["joint"] + [
-        f"&Delta;{'&theta;' if k == 'theta' else '&alpha;' if k == 'alpha' else '&beta;' if k == 'beta' else k} "
-        f"[{'mm' if k in ('d', 'a') else 'deg'}]"
-        for k in used
+    header = ["joint"] + [_DH_COLUMNS[k] for k in used]
+    rows = [
+        [html.escape(joint)]
+        + [with_std(ps[k].change, ps[k].std, ps[k].unit) if k in ps else "&ndash;" for k in used]
+        for joint, ps in by_joint.items()
     ]
-    rows = []
-    for joint, ps in by_joint.items():
-        rows.append(
-            [html.escape(joint)]
-            + [
-                with_std(ps[k].change, ps[k].std, ps[k].unit) if k in ps else "&ndash;"
-                for k in used
-            ]
-        )
     return _table(header, rows, "dh-changes")
+
+
+def _n_samples(summary: Mapping[str, Any], key: str) -> Any:
+    """The configurations of the ``train`` or ``test`` errors (None if not there)."""
+    rep = summary.get(key)
+    return rep.get("n_samples") if isinstance(rep, Mapping) else None
+
+
+def _subtitle(summary: Mapping[str, Any]) -> str:
+    """The solver, and the training / held-out configurations."""
+    n_train, n_test = _n_samples(summary, "train"), _n_samples(summary, "test")
+    sub = [str(summary.get("solver", ""))]
+    if n_train is not None:
+        sub.append(f"{n_train} training" + (f" / {n_test} held-out" if n_test else "")
+                   + " configurations")  # fmt: skip
+    return " · ".join(sub)
+
+
+def _changes_html(parts: PageParts) -> str:
+    """What changed: the URDF's joint origins, or (a bare DH model) the DH parameters."""
+    if parts.origin_changes is not None:
+        return (
+            '<section id="urdf"><h2>What changed in the URDF</h2><p class="note">Joint '
+            "<code>&lt;origin&gt;</code>s, in each joint's parent link frame, ± one standard "
+            "deviation (1σ). Rotation: the origin's rotation change (for a revolute joint, the "
+            "tilt of its axis); zero offset: the turn about the joint's own axis (the joint "
+            "reads q where it used to read q + offset). <code>kalibrot-pin diff</code> prints "
+            "the same from two URDF files.</p>"
+            + _urdf_html(parts.origin_changes, parts.markers)
+            + "</section>"
+        )
+    return (
+        '<section id="dh"><h2>What changed in the DH model</h2><p class="note">Per joint, '
+        "the change of each estimated DH parameter, ± one standard deviation (1σ).</p>"
+        + _dh_html(parts.parameters)
+        + "</section>"
+    )
 
 
 def _first_screen(parts: PageParts) -> str:
     s = parts.summary
-    n_train = (
-        (s.get("train") or {}).get("n_samples") if isinstance(s.get("train"), Mapping) else None
-    )
-    n_test = (s.get("test") or {}).get("n_samples") if isinstance(s.get("test"), Mapping) else None
-    sub = [str(s.get("solver", ""))]
-    if n_train is not None:
-        sub.append(f"{n_train} training" + (f" / {n_test} held-out" if n_test else "")
-                   + " configurations")  # fmt: skip
-    out = [f"<h1>{html.escape(parts.title)} <small>{html.escape(' · '.join(sub))}</small></h1>",
+    out = [f"<h1>{html.escape(parts.title)} <small>{html.escape(_subtitle(s))}</small></h1>",
            _verdict_html(parts.verdict)]  # fmt: skip
     errors = _errors_html(s, parts.before)
     held = (
@@ -263,24 +324,7 @@ def _first_screen(parts: PageParts) -> str:
                    "</section>")  # fmt: skip
     out.append(f'<section id="held"><h2>What the data could not tell</h2>{held}</section>')
     out.append("</div>")
-    if parts.origin_changes is not None:
-        out.append(
-            '<section id="urdf"><h2>What changed in the URDF</h2><p class="note">Joint '
-            "<code>&lt;origin&gt;</code>s, in each joint's parent link frame, ± one standard "
-            "deviation (1σ). Rotation: the origin's rotation change (for a revolute joint, the "
-            "tilt of its axis); zero offset: the turn about the joint's own axis (the joint "
-            "reads q where it used to read q + offset). <code>kalibrot-pin diff</code> prints "
-            "the same from two URDF files.</p>"
-            + _urdf_html(parts.origin_changes, parts.markers)
-            + "</section>"
-        )
-    else:
-        out.append(
-            '<section id="dh"><h2>What changed in the DH model</h2><p class="note">Per joint, '
-            "the change of each estimated DH parameter, ± one standard deviation (1σ).</p>"
-            + _dh_html(parts.parameters)
-            + "</section>"
-        )
+    out.append(_changes_html(parts))
     return "\n".join(out)
 
 
@@ -300,6 +344,42 @@ def _figures_html(parts: PageParts) -> str:
     return "\n".join(out)
 
 
+def _determined_as(p: ParameterView) -> str:
+    """How the fit determined a parameter: held, through a base parameter, or itself."""
+    if not p.estimated:
+        return "held (see above)"
+    if p.stands_for:
+        return f"<code>{html.escape(p.stands_for)}</code>"
+    return "itself"
+
+
+def _parameter_row(p: ParameterView, truth: Mapping[str, float] | None) -> list[str]:
+    """A row of the parameter table (display units; the true value when known)."""
+    d = p.std
+    dec = decimals_for(d, DEFAULT_DECIMALS.get(p.unit, 4))
+    bound = {-1: "at lower bound", 1: "at upper bound"}.get(p.at_bound, "")
+    row = [
+        html.escape(p.name), html.escape(p.joint), p.unit, fixed(p.initial, dec),
+        fixed(p.final, dec), with_std(p.change, d, p.unit) if p.estimated else "0",
+        "yes" if p.estimated else "no", _determined_as(p), bound,
+    ]  # fmt: skip
+    if truth is not None:
+        t = truth.get(p.name)
+        row.append("&ndash;" if t is None else fixed(float(t) * p.scale, dec))
+    return row
+
+
+def _structural_note(parameters: Sequence[ParameterView]) -> str:
+    """The rows left out of the table: not part of this calibration."""
+    structural = [p.name for p in parameters if p.structural]
+    if not structural:
+        return ""
+    return (
+        f'<p class="note">Not part of this calibration (not estimated, unchanged; in '
+        f"RESULT.json): {html.escape(', '.join(structural))}.</p>"
+    )
+
+
 def _parameters_html(parts: PageParts) -> str:
     params = [p for p in parts.parameters if not p.structural]
     if not params:
@@ -309,46 +389,74 @@ def _parameters_html(parts: PageParts) -> str:
     truth = parts.true_parameters
     if truth is not None:
         header.append("true")
-    rows, classes = [], []
-    for p in params:
-        d = p.std
-        dec = decimals_for(d, DEFAULT_DECIMALS.get(p.unit, 4))
-        if not p.estimated:
-            what = "held (see above)"
-        elif p.stands_for:
-            what = f"<code>{html.escape(p.stands_for)}</code>"
-        else:
-            what = "itself"
-        bound = {-1: "at lower bound", 1: "at upper bound"}.get(p.at_bound, "")
-        row = [
-            html.escape(p.name), html.escape(p.joint), p.unit, fixed(p.initial, dec),
-            fixed(p.final, dec), with_std(p.change, d, p.unit) if p.estimated else "0",
-            "yes" if p.estimated else "no", what, bound,
-        ]  # fmt: skip
-        if truth is not None:
-            t = truth.get(p.name)
-            row.append("&ndash;" if t is None else fixed(float(t) * p.scale, dec))
-        rows.append(row)
-        classes.append("" if p.estimated else "held")
-    structural = [p.name for p in parts.parameters if p.structural]
-    note = (
-        f'<p class="note">Not part of this calibration (not estimated, unchanged; in '
-        f"RESULT.json): {html.escape(', '.join(structural))}.</p>"
-        if structural
-        else ""
-    )
+    rows = [_parameter_row(p, truth) for p in params]
+    classes = ["" if p.estimated else "held" for p in params]
     return (
         '<h2>Parameters</h2><p class="note">Lengths in mm, angles in degrees (pose and '
         "rotation parameters: translation and rotation-vector components); each change is "
         "rounded to two significant digits of its standard deviation.</p>"
         + _table(header, rows, "parameters", classes)
-        + note
+        + _structural_note(parts.parameters)
     )
+
+
+def _noise_row(s: Mapping[str, Any]) -> list[str] | None:
+    """The noise levels the fit estimated (σ per coordinate and group), or None."""
+    vc = s.get("variance_components")
+    if not (isinstance(vc, Mapping) and vc.get("sigma")):
+        return None
+    units = {"position": (1e3, "mm"), "orientation": (_RAD2DEG, "deg")}
+    log = "rx" in list(s.get("weight_components") or [])
+    noise = []
+    for g, v in zip(vc.get("groups") or [], vc.get("sigma") or [], strict=False):
+        scale, unit = units.get(str(g), (1e3, "mm"))
+        if str(g) == "orientation" and not log:
+            scale, unit = 1.0, "(quaternion)"
+        noise.append(f"{html.escape(str(g))} {significant(v, scale=scale)} {unit}")
+    return [
+        "noise estimated from the residuals (σ per coordinate)",
+        f"{', '.join(noise)} ({significant(vc.get('rounds'), 3)} rounds)",
+    ]
+
+
+def _outliers_row(s: Mapping[str, Any]) -> list[str] | None:
+    """The CSV rows of the outliers (the first ten), or None."""
+    outliers = s.get("outliers") or []
+    if not outliers:
+        return None
+    shown = ", ".join(str(o.get("row")) for o in outliers[:10])
+    more = "" if len(outliers) <= 10 else f" ... ({len(outliers)} in all)"
+    return ["outliers (CSV rows)", shown + more]
+
+
+def _loss_row(s: Mapping[str, Any]) -> list[str] | None:
+    """The robust loss, or None for the linear (least-squares) one."""
+    loss = s.get("loss")
+    if isinstance(loss, Mapping) and loss.get("name") not in (None, "linear"):
+        return ["robust loss", html.escape(str(loss.get("name")))]
+    return None
+
+
+_OBSERVABILITY = {"log_o1": "log O1", "o2": "O2 (condition number)",
+                  "o3": "O3 (min singular value)", "o4": "O4 (noise amplification)",
+                  "n_params": "parameters"}  # fmt: skip
+"""The observability indices' names."""
+
+
+def _observability_html(s: Mapping[str, Any]) -> list[str]:
+    """The observability indices' heading and table (nothing without them)."""
+    obs = s.get("observability")
+    if not (isinstance(obs, Mapping) and obs):
+        return []
+    rows = [[_OBSERVABILITY.get(k, html.escape(str(k))), significant(v, 4)] for k, v in obs.items()]
+    return [
+        "<h2>Observability indices (final)</h2>",
+        _table(["index", "value"], rows, "observability"),
+    ]
 
 
 def _details_html(s: Mapping[str, Any]) -> str:
     timings = s.get("timings") or {}
-    vc = s.get("variance_components")
     rows = [
         ["solver", html.escape(str(s.get("solver", "")))],
         ["iterations", significant(s.get("iterations"), 6)],
@@ -357,38 +465,10 @@ def _details_html(s: Mapping[str, Any]) -> str:
          f"{significant(s.get('initial_cost'), 4)} &rarr; {significant(s.get('cost'), 4)}"],
         ["rank", significant(s.get("rank"), 6)],
     ]  # fmt: skip
-    if isinstance(vc, Mapping) and vc.get("sigma"):
-        units = {"position": (1e3, "mm"), "orientation": (_RAD2DEG, "deg")}
-        noise = []
-        for g, v in zip(vc.get("groups") or [], vc.get("sigma") or [], strict=False):
-            scale, unit = units.get(str(g), (1e3, "mm"))
-            if str(g) == "orientation" and "rx" not in list(s.get("weight_components") or []):
-                scale, unit = 1.0, "(quaternion)"
-            noise.append(f"{html.escape(str(g))} {significant(v, scale=scale)} {unit}")
-        rows.append([
-            "noise estimated from the residuals (σ per coordinate)",
-            f"{', '.join(noise)} ({significant(vc.get('rounds'), 3)} rounds)",
-        ])  # fmt: skip
-    loss = s.get("loss")
-    if isinstance(loss, Mapping) and loss.get("name") not in (None, "linear"):
-        rows.append(["robust loss", html.escape(str(loss.get("name")))])
-    outliers = s.get("outliers") or []
-    if outliers:
-        shown = ", ".join(str(o.get("row")) for o in outliers[:10])
-        more = "" if len(outliers) <= 10 else f" ... ({len(outliers)} in all)"
-        rows.append(["outliers (CSV rows)", shown + more])
+    rows += [r for r in (_noise_row(s), _loss_row(s), _outliers_row(s)) if r is not None]
     rows.append(["solve time [s]", significant(timings.get("total"), 3)])
     out = ["<h2>Solver and noise</h2>", _table(["", "value"], rows, "summary")]
-    obs = s.get("observability")
-    if isinstance(obs, Mapping) and obs:
-        labels = {"log_o1": "log O1", "o2": "O2 (condition number)", "o3": "O3 (min singular value)",
-                  "o4": "O4 (noise amplification)", "n_params": "parameters"}  # fmt: skip
-        orows = [[labels.get(k, html.escape(str(k))), significant(v, 4)] for k, v in obs.items()]
-        out += [
-            "<h2>Observability indices (final)</h2>",
-            _table(["index", "value"], orows, "observability"),
-        ]
-    return "\n".join(out)
+    return "\n".join(out + _observability_html(s))
 
 
 def index_html(parts: PageParts) -> str:

@@ -45,6 +45,27 @@ def result_dict(result: Any) -> dict[str, Any]:
     )
 
 
+# ----------------------------------------------------------------------------- metrics
+_WORDS: dict[str, str] = {"consistency": "fixed-point consistency"}
+"""Metric key -> the page's words where they differ from the type's ``metric_labels``.
+
+The errors table has always said "fixed-point consistency" where the fixed-point type's
+label (shared with the k-fold line) says "consistency"."""
+
+
+def metric_words() -> dict[str, str]:
+    """Per metric key of the registered measurement types, its words on the page.
+
+    The keys and words of :attr:`~kalibrot_pin.problem.MeasurementModel.metric_labels` over
+    :func:`~kalibrot_pin.problem.measurement_types` (in the types' order): the figures of
+    ``ErrorReport.metrics`` [m] a new measurement type brings appear without a change here.
+    """
+    from kalibrot_pin.problem import measurement_types
+
+    labels = {k: v for cls in measurement_types() for k, v in cls.metric_labels.items()}
+    return {key: _WORDS.get(key, words) for key, words in labels.items()}
+
+
 # ----------------------------------------------------------------------------- parameters
 @dataclass(frozen=True)
 class ParameterView:
