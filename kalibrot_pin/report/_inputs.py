@@ -121,56 +121,98 @@ def _opt(v: Any, scale: float) -> float | None:
     return x * scale if math.isfinite(x) else None
 
 
-def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterView]:
-    """The parameter table of ``summary`` in display units, with its flags."""
-    rows = list(summary.get("parameters") or [])
-    names = [str(p.get("name")) for p in rows]
-    units = _units(result, names)
+def _requested(result: Any, summary: Mapping[str, Any]) -> set[str]:
+    """The parameters the calibration was asked to estimate (or could not, or held by gauge)."""
     requested = set(summary.get("unidentifiable") or []) | set(summary.get("gauge") or {})
     problem = getattr(result, "problem", None)
     if problem is not None:
         requested |= set(getattr(problem, "estimated_names", ()) or ())
-    stands = _stands_for(summary)
-    kinds = list(getattr(problem, "parameter_kinds", ()) or ())
-    if len(kinds) != len(names):
-        kinds = [n.split(":")[0] if n.startswith(("point:", "plane:")) else "" for n in names]
+    return requested
+
+
+def _kinds(result: Any, names: Sequence[str]) -> list[str]:
+    """Per parameter, its block's kind: the problem's, else from the name (``point:``)."""
+    kinds = list(getattr(getattr(result, "problem", None), "parameter_kinds", ()) or ())
+    if len(kinds) == len(names):
+        return [str(k) for k in kinds]
+    return [n.split(":")[0] if n.startswith(("point:", "plane:")) else "" for n in names]
+
+
+def _active_bounds(result: Any) -> dict[str, int]:
+    """Parameter -> the bound the solver found active (-1, 0, +1); empty if it says none."""
     active = getattr(result, "active_mask", None)
-    active_by_name: dict[str, int] = {}
-    if active is not None and len(active) == len(getattr(result, "parameter_names", ())):
-        active_by_name = {n: int(a) for n, a in zip(result.parameter_names, active, strict=True)}
-    out = []
-    for p, unit, kind in zip(rows, units, kinds, strict=True):
-        scale, label = display_unit(unit)
-        name = str(p.get("name"))
-        ini, fin = float(p.get("initial") or 0.0), float(p.get("final") or 0.0)
-        lo, hi = _opt(p.get("lower"), 1.0), _opt(p.get("upper"), 1.0)
-        est = bool(p.get("estimated"))
-        at = active_by_name.get(name, 0)
-        if not active_by_name and est:
-            if lo is not None and abs(fin - lo) <= BOUND_TOL:
-                at = -1
-            elif hi is not None and abs(fin - hi) <= BOUND_TOL:
-                at = 1
-        out.append(
-            ParameterView(
-                name=name,
-                joint=str(p.get("joint") or ""),
-                unit=label,
-                scale=scale,
-                initial=ini * scale,
-                final=fin * scale,
-                std=_opt(p.get("std"), scale) if est else None,
-                estimated=est,
-                identifiable=bool(p.get("identifiable")),
-                lower=None if lo is None else lo * scale,
-                upper=None if hi is None else hi * scale,
-                at_bound=at,
-                stands_for=stands.get(name) if est and not p.get("identifiable") else None,
-                structural=not est and name not in requested and abs(fin - ini) <= CHANGE_TOL,
-                kind=str(kind),
-            )
-        )
-    return out
+    names = getattr(result, "parameter_names", ())
+    if active is None or len(active) != len(names):
+        return {}
+    return {n: int(a) for n, a in zip(names, active, strict=True)}
+
+
+def _at_bound(
+    name: str,
+    estimated: bool,
+    final: float,
+    bounds: tuple[float | None, float | None],
+    active: Mapping[str, int],
+) -> int:
+    """-1 / +1 at the lower / upper bound, else 0.
+
+    The solver's active set when it gives one; else, for an estimated parameter, whether
+    ``final`` is within :data:`BOUND_TOL` of a bound.
+    """
+    lower, upper = bounds
+    if active or not estimated:
+        return active.get(name, 0)
+    if lower is not None and abs(final - lower) <= BOUND_TOL:
+        return -1
+    if upper is not None and abs(final - upper) <= BOUND_TOL:
+        return 1
+    return 0
+
+
+@dataclass(frozen=True)
+class _Context:
+    """What every row of the parameter table needs besides its own entry."""
+
+    requested: set[str]
+    stands: dict[str, str]
+    active: dict[str, int]
+
+
+def _view(p: Mapping[str, Any], unit: str, kind: str, ctx: _Context) -> ParameterView:
+    """One row of the result's parameter table in display units."""
+    scale, label = display_unit(unit)
+    name = str(p.get("name"))
+    ini, fin = float(p.get("initial") or 0.0), float(p.get("final") or 0.0)
+    lo, hi = _opt(p.get("lower"), 1.0), _opt(p.get("upper"), 1.0)
+    est = bool(p.get("estimated"))
+    return ParameterView(
+        name=name,
+        joint=str(p.get("joint") or ""),
+        unit=label,
+        scale=scale,
+        initial=ini * scale,
+        final=fin * scale,
+        std=_opt(p.get("std"), scale) if est else None,
+        estimated=est,
+        identifiable=bool(p.get("identifiable")),
+        lower=_opt(lo, scale),
+        upper=_opt(hi, scale),
+        at_bound=_at_bound(name, est, fin, (lo, hi), ctx.active),
+        stands_for=ctx.stands.get(name) if est and not p.get("identifiable") else None,
+        structural=not est and name not in ctx.requested and abs(fin - ini) <= CHANGE_TOL,
+        kind=kind,
+    )
+
+
+def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterView]:
+    """The parameter table of ``summary`` in display units, with its flags."""
+    rows = list(summary.get("parameters") or [])
+    names = [str(p.get("name")) for p in rows]
+    ctx = _Context(_requested(result, summary), _stands_for(summary), _active_bounds(result))
+    return [
+        _view(p, unit, kind, ctx)
+        for p, unit, kind in zip(rows, _units(result, names), _kinds(result, names), strict=True)
+    ]
 
 
 # ----------------------------------------------------------------------------- held
@@ -220,55 +262,87 @@ def _names(names: Sequence[str]) -> str:
     return ", ".join(f"`{n}`" for n in names)
 
 
+def _owners(summary: Mapping[str, Any]) -> dict[str, str]:
+    """Parameter -> the joint or object it belongs to (the table's ``joint``)."""
+    return {str(p.get("name")): str(p.get("joint") or "") for p in summary.get("parameters") or []}
+
+
+def _absorbed(
+    summary: Mapping[str, Any], held: Sequence[str], owner: Mapping[str, str]
+) -> tuple[dict[str, list[str]], set[str]]:
+    """The base parameters that absorb held ones, by the owner of the absorbing parameter.
+
+    Returns ``({owner: [expression, ...]}, the held parameters they explain)``.
+    """
+    absorbed: dict[str, list[str]] = {}
+    explained: set[str] = set()
+    for e in summary.get("base_parameters") or []:
+        head, terms = _terms(str(e))
+        deps = [n for _, n in terms if n in held]
+        if deps:
+            absorbed.setdefault(owner.get(head, ""), []).append(_expression_text(head, terms))
+            explained.update(deps)
+    return absorbed, explained
+
+
+def _absorbed_sentence(
+    who: str, exprs: Sequence[str], held: Sequence[str], owner: Mapping[str, str]
+) -> str:
+    """Which held parameters the expressions hold, and whose change absorbs them."""
+    deps = [n for n in held if any(re.search(rf"\b{re.escape(n)}\b", x) for x in exprs)]
+    held_owner = {owner.get(n, "") for n in deps}
+    whose = f" ({_owner_words(held_owner.pop())})" if len(held_owner) == 1 else ""
+    its, values, it = ("its", "value", "it") if len(deps) == 1 else ("their", "values", "them")
+    return (
+        f"{_names(deps)}{whose} held at {its} nominal {values}: the data see {it} only in "
+        f"{_names(exprs)}, the same effect as a change of {_owner_words(who)}, which absorbs "
+        f"{it}."
+    )
+
+
+def _no_effect_sentences(rest: Sequence[str]) -> list[str]:
+    """The held parameters no combination explains (none: no sentence)."""
+    if not rest:
+        return []
+    return [
+        f"{_names(rest)} held at nominal: no effect on these measurements (or none the "
+        "other parameters cannot make)."
+    ]
+
+
+def _gauge_sentences(gauge: Mapping[str, Any]) -> list[str]:
+    """One sentence per reason the set-up holds parameters (the result's ``gauge``)."""
+    reasons: dict[str, list[str]] = {}
+    for n, why in gauge.items():
+        reasons.setdefault(str(why), []).append(n)
+    return [f"{_names(names)} held by the set-up: {why}." for why, names in reasons.items()]
+
+
+def _bound_sentences(bounded: Sequence[str]) -> list[str]:
+    """The parameters that stopped on their default bound (none: no sentence)."""
+    if not bounded:
+        return []
+    its = "its" if len(bounded) == 1 else "their"
+    return [
+        f"{_names(bounded)} stopped on {its} default bound (nominal ± 0.1 m / 0.3 rad): the "
+        "data pull further; check the nominal model."
+    ]
+
+
 def held_in_words(summary: Mapping[str, Any]) -> list[str]:
     """What the fit held at its initial value and why, one sentence per cause.
 
     Names are in backticks. From the result's ``base_parameters`` (``frame_z + 1 d1``: the
     data determine only that sum), ``unidentifiable``, ``gauge`` and ``at_default_bounds``.
     """
-    rows = {str(p.get("name")): p for p in summary.get("parameters") or []}
-    owner = {n: str(p.get("joint") or "") for n, p in rows.items()}
+    owner = _owners(summary)
     held = [str(n) for n in summary.get("unidentifiable") or []]
     gauge = dict(summary.get("gauge") or {})
-    absorbed: dict[str, list[tuple[str, str]]] = {}  # absorbing owner -> (expression, held)
-    explained: set[str] = set()
-    for e in summary.get("base_parameters") or []:
-        head, terms = _terms(str(e))
-        deps = [n for _, n in terms if n in held]
-        if not deps:
-            continue
-        absorbed.setdefault(owner.get(head, ""), []).append((_expression_text(head, terms), head))
-        explained.update(deps)
-    out = []
-    for who, items in absorbed.items():
-        exprs = [x for x, _ in items]
-        deps = [n for n in held if any(re.search(rf"\b{re.escape(n)}\b", x) for x in exprs)]
-        held_owner = {owner.get(n, "") for n in deps}
-        whose = f" ({_owner_words(held_owner.pop())})" if len(held_owner) == 1 else ""
-        out.append(
-            f"{_names(deps)}{whose} held at {'its' if len(deps) == 1 else 'their'} nominal "
-            f"value{'s' if len(deps) > 1 else ''}: the data see "
-            f"{'it' if len(deps) == 1 else 'them'} only in {_names(exprs)}, the same effect as "
-            f"a change of {_owner_words(who)}, which absorbs "
-            f"{'it' if len(deps) == 1 else 'them'}."
-        )
-    rest = [n for n in held if n not in explained and n not in gauge]
-    if rest:
-        out.append(
-            f"{_names(rest)} held at nominal: no effect on these measurements (or none the "
-            "other parameters cannot make)."
-        )
-    reasons: dict[str, list[str]] = {}
-    for n, why in gauge.items():
-        reasons.setdefault(str(why), []).append(n)
-    for why, names in reasons.items():
-        out.append(f"{_names(names)} held by the set-up: {why}.")
-    bounded = list(summary.get("at_default_bounds") or [])
-    if bounded:
-        out.append(
-            f"{_names(bounded)} stopped on {'its' if len(bounded) == 1 else 'their'} default "
-            "bound (nominal ± 0.1 m / 0.3 rad): the data pull further; check the nominal model."
-        )
+    absorbed, explained = _absorbed(summary, held, owner)
+    out = [_absorbed_sentence(who, exprs, held, owner) for who, exprs in absorbed.items()]
+    out += _no_effect_sentences([n for n in held if n not in explained and n not in gauge])
+    out += _gauge_sentences(gauge)
+    out += _bound_sentences(list(summary.get("at_default_bounds") or []))
     return out
 
 

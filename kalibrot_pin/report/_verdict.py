@@ -26,7 +26,7 @@ folds worse than the nominal one).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -122,6 +122,94 @@ def _held_out(summary: Mapping[str, Any], kfold: Mapping[str, Any] | None) -> tu
     return {}, ""
 
 
+@dataclass(frozen=True)
+class _Ratio:
+    """A held-out figure against what noise gives: its group, the ratio and its words."""
+
+    group: str
+    value: float
+    part: str  # the held-out figure and its ratio, in words
+    sigma: str  # the noise level, in words
+
+
+def _position_ratio(
+    held: Mapping[str, Any], noise: Mapping[str, float], which: str, summary: Mapping[str, Any]
+) -> _Ratio | None:
+    """Held-out 3-D RMS against ``sqrt(3) sigma_position``."""
+    pos, sp = held.get("position_rms"), noise.get("position")
+    if pos is None or sp is None:
+        return None
+    r = float(pos) / (_POINT_RMS * sp)
+    return _Ratio(
+        "position",
+        r,
+        f"{which.capitalize()} position RMS {significant(pos, scale=1e3)} mm = "
+        f"{r:.2f} × the noise level",
+        f"{significant(sp, scale=1e3)} mm",
+    )
+
+
+def _orientation_ratio(
+    held: Mapping[str, Any], noise: Mapping[str, float], which: str, summary: Mapping[str, Any]
+) -> _Ratio | None:
+    """Held-out RMS rotation angle against ``sqrt(3) sigma_orientation`` (rotation vectors)."""
+    ori, so = held.get("orientation_rms"), noise.get("orientation")
+    if ori is None or so is None or not _log_orientation(summary):
+        return None
+    r = float(ori) / (_POINT_RMS * so)
+    return _Ratio(
+        "orientation",
+        r,
+        f"rotation RMS {significant(math.degrees(float(ori)))} deg = {r:.2f} ×",
+        f"{significant(math.degrees(so))} deg",
+    )
+
+
+def _fixed_point_ratio(
+    held: Mapping[str, Any], noise: Mapping[str, float], which: str, summary: Mapping[str, Any]
+) -> _Ratio | None:
+    """Held-out fixed-point consistency against ``sqrt(8 / pi) sigma_fixed_point``."""
+    cons, sf = (held.get("metrics") or {}).get("consistency"), noise.get("fixed_point")
+    if cons is None or sf is None:
+        return None
+    r = float(cons) / (_POINT_MEAN * sf)
+    return _Ratio(
+        "fixed_point",
+        r,
+        f"{which.capitalize()} fixed-point consistency {significant(cons, scale=1e3)} mm = "
+        f"{r:.2f} × the noise level",
+        f"fixed points {significant(sf, scale=1e3)} mm",
+    )
+
+
+_RATIOS = (_position_ratio, _orientation_ratio, _fixed_point_ratio)
+"""The held-out figures judged against the noise level, in the verdict's order."""
+
+_NOISE_NOTE = (
+    "σ is the noise level the fit estimated from its training residuals; compare it "
+    "with your sensor's specification: a model error that looks like noise counts as "
+    "noise here."
+)
+
+
+def _verdict_line(head: str, found: Sequence[_Ratio], held: Mapping[str, Any]) -> tuple[str, str]:
+    """(level, text) of the verdict before the convergence is looked at."""
+    if found:
+        level, words = band(max(r.value for r in found))
+        parts = "; ".join(r.part for r in found)
+        sigmas = ", ".join(r.sigma for r in found)
+        return level, f"{head} {parts} (σ {sigmas} per coordinate): {words}."
+    if not held:
+        return "unknown", (
+            f"{head} No held-out data: training errors always look better than new "
+            "configurations will; hold some configurations out (--test or --test-fraction, "
+            "or --kfold) to judge the model against the sensor's noise."
+        )
+    return "unknown", (
+        f"{head} No noise level was estimated (weights='unit'): the held-out errors are below."
+    )
+
+
 def judge(
     summary: Mapping[str, Any],
     *,
@@ -145,96 +233,46 @@ def judge(
     head = "Converged." if ok else ("Not converged: " + message if ok is not None else "")
     noise = noise_levels(summary)
     held, which = _held_out(summary, kfold)
-    ratios: dict[str, float] = {}
-    parts: list[str] = []
-    sigma_parts: list[str] = []
-    pos, sp = held.get("position_rms"), noise.get("position")
-    if pos is not None and sp is not None:
-        ratios["position"] = float(pos) / (_POINT_RMS * sp)
-        parts.append(
-            f"{which.capitalize()} position RMS {significant(pos, scale=1e3)} mm = "
-            f"{ratios['position']:.2f} × the noise level"
-        )
-        sigma_parts.append(f"{significant(sp, scale=1e3)} mm")
-    ori, so = held.get("orientation_rms"), noise.get("orientation")
-    if ori is not None and so is not None and _log_orientation(summary):
-        ratios["orientation"] = float(ori) / (_POINT_RMS * so)
-        parts.append(
-            f"rotation RMS {significant(math.degrees(float(ori)))} deg = "
-            f"{ratios['orientation']:.2f} ×"
-        )
-        sigma_parts.append(f"{significant(math.degrees(so))} deg")
-    cons = (held.get("metrics") or {}).get("consistency")
-    sf = noise.get("fixed_point")
-    if cons is not None and sf is not None:
-        ratios["fixed_point"] = float(cons) / (_POINT_MEAN * sf)
-        parts.append(
-            f"{which.capitalize()} fixed-point consistency {significant(cons, scale=1e3)} mm = "
-            f"{ratios['fixed_point']:.2f} × the noise level"
-        )
-        sigma_parts.append(f"fixed points {significant(sf, scale=1e3)} mm")
-    notes: list[str] = []
-    if ratios:
-        level, words = band(max(ratios.values()))
-        text = f"{head} {'; '.join(parts)} (σ {', '.join(sigma_parts)} per coordinate): {words}."
-        notes.append(
-            "σ is the noise level the fit estimated from its training residuals; compare it "
-            "with your sensor's specification: a model error that looks like noise counts as "
-            "noise here."
-        )
-    elif not held:
-        level = "unknown"
-        text = (
-            f"{head} No held-out data: training errors always look better than new "
-            "configurations will; hold some configurations out (--test or --test-fraction, "
-            "or --kfold) to judge the model against the sensor's noise."
-        )
-    else:
-        level = "unknown"
-        text = (
-            f"{head} No noise level was estimated (weights='unit'): the held-out errors are below."
-        )
+    found = [r for f in _RATIOS if (r := f(held, noise, which, summary)) is not None]
+    level, text = _verdict_line(head, found, held)
     if ok is False:
         level = "failed"
     warnings = _disagreement(summary, held, which, n_equations, n_parameters)
     warnings += _kfold_warning(kfold)
-    return Verdict(level, " ".join(text.split()), ratios, tuple(warnings), tuple(notes))
-
-
-def _disagreement(
-    summary: Mapping[str, Any],
-    held: Mapping[str, Any],
-    which: str,
-    E: int | None,
-    n: int | None,
-) -> list[str]:
-    train = summary.get("train") if isinstance(summary.get("train"), Mapping) else {}
-    train = train or {}
-    if which != "held-out":
-        return []
-    tr, te = train.get("position_rms"), held.get("position_rms")
-    what = "RMS"
-    if tr is None or te is None:  # fixed points: their consistency
-        tr = (train.get("metrics") or {}).get("consistency")
-        te = (held.get("metrics") or {}).get("consistency")
-        what = "consistency"
-    if tr is None or te is None or float(tr) <= 0:
-        return []
-    if n is None:
-        n = sum(1 for p in summary.get("parameters") or [] if p.get("estimated"))
-    if E is None:
-        vc = summary.get("variance_components")
-        rows = list((vc or {}).get("n_rows") or []) if isinstance(vc, Mapping) else []
-        E = int(sum(rows)) if rows else 3 * int(train.get("n_samples") or 0)
-    if E <= n:
-        return []
-    expected = math.sqrt((E + n) / (E - n))
-    r = float(te) / float(tr) / expected
-    shown = (
-        f"held-out {significant(te, scale=1e3)} mm against training {significant(tr, scale=1e3)} "
-        f"mm {what}, where fitting {n} parameters to {E} equations explains a factor "
-        f"{expected:.3f}"
+    return Verdict(
+        level,
+        " ".join(text.split()),
+        {r.group: r.value for r in found},
+        tuple(warnings),
+        (_NOISE_NOTE,) if found else (),
     )
+
+
+def _train_and_held(train: Mapping[str, Any], held: Mapping[str, Any]) -> tuple[Any, Any, str]:
+    """(training, held-out) figure and its name: the position RMS, else the consistency."""
+    tr, te = train.get("position_rms"), held.get("position_rms")
+    if tr is not None and te is not None:
+        return tr, te, "RMS"
+    # fixed points: their consistency
+    tr = (train.get("metrics") or {}).get("consistency")
+    te = (held.get("metrics") or {}).get("consistency")
+    return tr, te, "consistency"
+
+
+def _n_estimated(summary: Mapping[str, Any]) -> int:
+    """Estimated parameters n: the table's estimated rows."""
+    return sum(1 for p in summary.get("parameters") or [] if p.get("estimated"))
+
+
+def _n_equations(summary: Mapping[str, Any], train: Mapping[str, Any]) -> int:
+    """Training equations E: the variance components' rows, else 3 per training sample."""
+    vc = summary.get("variance_components")
+    rows = list((vc or {}).get("n_rows") or []) if isinstance(vc, Mapping) else []
+    return int(sum(rows)) if rows else 3 * int(train.get("n_samples") or 0)
+
+
+def _disagreement_words(r: float, shown: str) -> list[str]:
+    """The warning when ``r`` (held-out / training, after the parameters' share) is off."""
     if r > DISAGREE:
         return [
             f"Train and test disagree: the held-out configurations are predicted {r:.2g} times "
@@ -249,6 +287,34 @@ def _disagreement(
             "rows (see the outliers)."
         ]
     return []
+
+
+def _disagreement(
+    summary: Mapping[str, Any],
+    held: Mapping[str, Any],
+    which: str,
+    E: int | None,
+    n: int | None,
+) -> list[str]:
+    train = summary.get("train") if isinstance(summary.get("train"), Mapping) else {}
+    train = train or {}
+    if which != "held-out":
+        return []
+    tr, te, what = _train_and_held(train, held)
+    if tr is None or te is None or float(tr) <= 0:
+        return []
+    n = _n_estimated(summary) if n is None else n
+    E = _n_equations(summary, train) if E is None else E
+    if E <= n:
+        return []
+    expected = math.sqrt((E + n) / (E - n))
+    r = float(te) / float(tr) / expected
+    shown = (
+        f"held-out {significant(te, scale=1e3)} mm against training {significant(tr, scale=1e3)} "
+        f"mm {what}, where fitting {n} parameters to {E} equations explains a factor "
+        f"{expected:.3f}"
+    )
+    return _disagreement_words(r, shown)
 
 
 def _kfold_warning(kfold: Mapping[str, Any] | None) -> list[str]:
