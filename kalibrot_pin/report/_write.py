@@ -258,18 +258,20 @@ def _residuals(
 
 
 def _component_units(names: Sequence[str], summary: Mapping[str, Any]) -> list[tuple[float, str]]:
+    """(scale, display unit) of each residual component: mm, deg, quaternion or none."""
     log = "rx" in list(summary.get("weight_components") or []) or any(
         n in ("rx", "ry", "rz") for n in names
     )
-    out = []
-    for n in names:
-        if n[:1] in "xyz" and (n[1:].isdigit() or not n[1:]):
-            out.append(display_unit("m"))
-        elif n in ("rx", "ry", "rz") and log:
-            out.append(display_unit("rad"))
-        else:
-            out.append((1.0, "quaternion" if n.startswith("q") else ""))
-    return out
+    return [_component_unit(n, log) for n in names]
+
+
+def _component_unit(name: str, log: bool) -> tuple[float, str]:
+    """(scale, display unit) of one residual component (``log``: rotation vectors)."""
+    if name[:1] in "xyz" and (name[1:].isdigit() or not name[1:]):
+        return display_unit("m")
+    if name in ("rx", "ry", "rz") and log:
+        return display_unit("rad")
+    return (1.0, "quaternion" if name.startswith("q") else "")
 
 
 def _markers(
@@ -337,6 +339,36 @@ def _chain_names(result: Any, chain: str, names: Sequence[str] | None) -> list[s
     return [own.get(n, "/" + n) for n in names]
 
 
+def _errors_before(
+    summary: dict[str, Any], result: Any, data: Any, test: Any, res: _Residuals, *, explicit: bool
+) -> dict[str, Any]:
+    """The nominal model's errors per set; the residuals' figures fill what is missing.
+
+    A set the summary has no errors for gets those of its residuals after calibration.
+    """
+    before: dict[str, Any] = {} if explicit else errors_before(result, data, test)
+    for key, (b, a) in res.pairs.items():
+        before.setdefault(key, error_stats(b, res.components))
+        if summary.get(key) is None:
+            summary[key] = {"n_samples": int(a.shape[0]), **error_stats(a, res.components)}
+    return before
+
+
+def _n_equations(result: Any, data: Any) -> int | None:
+    """Training equations E of a sensor's problem on ``data`` (None: let the verdict count)."""
+    problem = getattr(result, "problem", None)
+    if problem is None or data is None or getattr(problem, "sensor", None) is None:
+        return None
+    return int(np.count_nonzero(problem.row_weights)) * int(data.n_samples)
+
+
+def _default_title(summary: Mapping[str, Any]) -> str:
+    """``Calibration of <the model's name>``."""
+    model = summary.get("model")
+    name = model.get("name") if isinstance(model, Mapping) else None
+    return f"Calibration of {name or 'the robot'}"
+
+
 def _write_files(
     out: Path,
     summary: dict[str, Any],
@@ -361,20 +393,12 @@ def _write_files(
     timings: dict[str, float] = {}
     t0 = time.perf_counter()
     res = _residuals(result, data, test, residuals, residual_components)
-    before: dict[str, Any] = errors_before(result, data, test) if residuals is None else {}
-    for key, (b, a) in res.pairs.items():
-        before.setdefault(key, error_stats(b, res.components))
-        if summary.get(key) is None:
-            summary[key] = {"n_samples": int(a.shape[0]), **error_stats(a, res.components)}
+    before = _errors_before(summary, result, data, test, res, explicit=residuals is not None)
     params = parameter_views(result, summary)
     sv = singular_values(result, data)
     changes = _origin_changes(result, chain, others)
     markers = _markers(result, chain, params) if changes is not None else []
-    n_eq = None
-    problem = getattr(result, "problem", None)
-    if problem is not None and data is not None and getattr(problem, "sensor", None) is not None:
-        n_eq = int(np.count_nonzero(problem.row_weights)) * int(data.n_samples)
-    verdict = judge(summary, kfold=kfold, n_equations=n_eq)
+    verdict = judge(summary, kfold=kfold, n_equations=_n_equations(result, data))
     timings["inputs"] = time.perf_counter() - t0
 
     progress("figures")
@@ -393,10 +417,8 @@ def _write_files(
 
     progress("page")
     t0 = time.perf_counter()
-    model = summary.get("model")
-    name = model.get("name") if isinstance(model, Mapping) else None
     parts = PageParts(
-        title=title or f"Calibration of {name or 'the robot'}",
+        title=title or _default_title(summary),
         summary=summary,
         verdict=verdict,
         before=before,
@@ -446,6 +468,27 @@ def _name_margin(names: Sequence[str]) -> float:
     return 0.2 + 0.062 * max((len(n) for n in names), default=4)
 
 
+@dataclass
+class _Figures:
+    """The figures saved so far (in page order) and their captions."""
+
+    out: Path
+    formats: tuple[str, ...]
+    files: dict[str, list[Path]] = field(default_factory=dict)
+    captions: dict[str, str] = field(default_factory=dict)
+
+    def save(self, name: str, fig: Any) -> None:
+        """Save figure ``name`` once in every format (nothing when ``fig`` is None)."""
+        if fig is None:
+            return
+        from kalibrot_pin import plots
+
+        self.files[name] = plots.save_figure(
+            fig, self.out / name, formats=self.formats, dpi=100, force=False
+        )
+        self.captions[name] = CAPTIONS[name]
+
+
 def _figures(
     out: Path,
     summary: Mapping[str, Any],
@@ -458,100 +501,158 @@ def _figures(
     formats: tuple[str, ...],
 ) -> tuple[dict[str, list[Path]], dict[str, str]]:
     """Each figure built and saved once (in ``formats``), with its caption, in page order."""
-    from kalibrot_pin import plots
+    figures = _Figures(out, formats)
+    for name, fig in _parameter_figures(result, params, truth):
+        figures.save(name, fig)
+    figures.save("configuration_errors", _configuration_errors_figure(summary, result, res, test))
+    figures.save("residuals", _residuals_figure(summary, res))
+    figures.save("convergence", _convergence_figure(summary))
+    figures.save("singular_values", _singular_values_figure(sv))
+    figures.save("identification", _identification_figure(result))
+    return figures.files, figures.captions
 
-    figures: dict[str, list[Path]] = {}
-    captions: dict[str, str] = {}
 
-    def save(name: str, fig: Any) -> None:
-        figures[name] = plots.save_figure(fig, out / name, formats=formats, dpi=100, force=False)
-        captions[name] = CAPTIONS[name]
-
+def _parameter_figures(
+    result: Any, params: Sequence[ParameterView], truth: Mapping[str, float] | None
+) -> list[tuple[str, Any]]:
+    """The change of each estimated parameter and, with the true values, its error."""
     est = [p for p in params if p.estimated and p.kind not in ("point", "plane")]
+    known, errors = _truth_errors(est, truth)
     groups = _short_groups(result, params)
+    out = []
     for name, shown, values, title, ylabel in (
         ("parameters", est, [p.change for p in est], "Change of each estimated parameter",
          "change"),
-        ("parameter_errors", [p for p in est if truth is not None and p.name in truth],
-         [p.final - float(truth[p.name]) * p.scale for p in est
-          if truth is not None and p.name in truth],
-         "Estimate minus the true value", "error"),
+        ("parameter_errors", known, errors, "Estimate minus the true value", "error"),
     ):  # fmt: skip
-        if not shown:
-            continue
-        units_ = [p.unit for p in shown]
-        n_panels = len(set(units_))
-        widest = max(units_.count(u) for u in set(units_))
-        margin = _name_margin([p.name for p in shown])
-        fig = _sheet(max(6.0, 0.22 * widest + 1.2), (1.9 + margin + 0.3) * n_panels + 0.35,
-                     bottom=margin, top=0.6, hspace=(margin + 0.3) / 1.9)  # fmt: skip
-        fig = plots.plot_parameter_changes(
-            [p.name for p in shown],
-            values,
-            [np.nan if p.std is None else p.std for p in shown],
-            units_,
-            at_bound=[p.at_bound for p in shown] if name == "parameters" else None,
-            groups=[groups.get(p.name, "") for p in shown],
-            fig=fig,
-            title=title,
-            ylabel=ylabel,
-        )
-        save(name, fig)
-    noise = noise_levels(summary)
-    errs: dict[str, FloatArray] = {}
+        if shown:
+            bounds = [p.at_bound for p in shown] if name == "parameters" else None
+            out.append((name, _change_figure(shown, values, bounds, groups, title, ylabel)))
+    return out
+
+
+def _truth_errors(
+    est: Sequence[ParameterView], truth: Mapping[str, float] | None
+) -> tuple[list[ParameterView], list[float]]:
+    """The parameters whose true value is known, and estimate minus truth (display units)."""
+    if truth is None:
+        return [], []
+    known = [p for p in est if p.name in truth]
+    return known, [p.final - float(truth[p.name]) * p.scale for p in known]
+
+
+def _change_figure(
+    shown: Sequence[ParameterView],
+    values: Sequence[float],
+    at_bound: Sequence[int] | None,
+    groups: Mapping[str, str],
+    title: str,
+    ylabel: str,
+) -> Any:
+    """Bars of ``values`` (display units) with ±2σ whiskers, one panel per unit."""
+    from kalibrot_pin import plots
+
+    units = [p.unit for p in shown]
+    n_panels = len(set(units))
+    widest = max(units.count(u) for u in set(units))
+    margin = _name_margin([p.name for p in shown])
+    fig = _sheet(max(6.0, 0.22 * widest + 1.2), (1.9 + margin + 0.3) * n_panels + 0.35,
+                 bottom=margin, top=0.6, hspace=(margin + 0.3) / 1.9)  # fmt: skip
+    return plots.plot_parameter_changes(
+        [p.name for p in shown],
+        values,
+        [np.nan if p.std is None else p.std for p in shown],
+        units,
+        at_bound=at_bound,
+        groups=[groups.get(p.name, "") for p in shown],
+        fig=fig,
+        title=title,
+        ylabel=ylabel,
+    )
+
+
+def _held_out_errors(result: Any, res: _Residuals, test: Any) -> dict[str, FloatArray]:
+    """Per held-out configuration: the sensor's errors, else the distances to the sockets."""
     if "test" in res.pairs:
-        errs = configuration_errors(res.pairs["test"][1], res.components)
-    elif test is not None:
-        fp = fixed_point_errors(result, test)
-        if fp is not None and fp.size:
-            errs = {"fixed_point": fp}
-    if errs:
-        fig = _configuration_figure(errs, noise, res.components, summary)
-        save("configuration_errors", fig)
-    units = _component_units(res.components, summary)
+        return configuration_errors(res.pairs["test"][1], res.components)
+    if test is None:
+        return {}
+    fp = fixed_point_errors(result, test)
+    return {"fixed_point": fp} if fp is not None and fp.size else {}
+
+
+def _configuration_errors_figure(
+    summary: Mapping[str, Any], result: Any, res: _Residuals, test: Any
+) -> Any:
+    """The error per held-out configuration against the noise level (None: no held-out)."""
+    errs = _held_out_errors(result, res, test)
+    if not errs:
+        return None
+    return _configuration_figure(errs, noise_levels(summary), res.components, summary)
+
+
+def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
+    """Residual histograms before / after, per component (None without residuals)."""
     pair = res.pairs.get("train") or res.pairs.get("test")
-    if pair is not None:
-        b, a = pair
-        held = res.pairs["test"][1] if "train" in res.pairs and "test" in res.pairs else None
-        c = len(res.components)
-        rows = int(np.ceil(c / min(c, 3)))
-        fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
-                     top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
-        label = "training" if "train" in res.pairs else "held-out"
-        fig = plots.plot_residuals(b, a, res.components, units=units, held_out=held, bins=25,
-                                   fig=fig, title=f"Residuals ({label} set before / after)")  # fmt: skip
-        save("residuals", fig)
+    if pair is None:
+        return None
+    from kalibrot_pin import plots
+
+    b, a = pair
+    held = res.pairs["test"][1] if "train" in res.pairs and "test" in res.pairs else None
+    c = len(res.components)
+    rows = int(np.ceil(c / min(c, 3)))
+    fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
+                 top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
+    label = "training" if "train" in res.pairs else "held-out"
+    units = _component_units(res.components, summary)
+    return plots.plot_residuals(b, a, res.components, units=units, held_out=held, bins=25,
+                                fig=fig, title=f"Residuals ({label} set before / after)")  # fmt: skip
+
+
+def _convergence_figure(summary: Mapping[str, Any]) -> Any:
+    """The cost per iteration (None with fewer than two finite costs)."""
     history = list(summary.get("history") or [])
     costs = [summary.get("initial_cost")] + [h.get("cost") for h in history]
     costs_arr = np.array([np.nan if c is None else float(c) for c in costs])
-    if np.isfinite(costs_arr).sum() >= 2:
-        label = str(summary.get("solver", "cost"))
-        ax = _sheet(5.0, 3.0).add_subplot()
-        save("convergence", plots.plot_convergence({label: costs_arr}, ax=ax))
-    if sv is not None and sv.values.size:
-        ax = _sheet(6.0, 3.0, left=0.7).add_subplot()
-        save("singular_values", plots.plot_singular_values(sv.values, sv.threshold, ax=ax))
+    if np.isfinite(costs_arr).sum() < 2:
+        return None
+    from kalibrot_pin import plots
+
+    label = str(summary.get("solver", "cost"))
+    ax = _sheet(5.0, 3.0).add_subplot()
+    return plots.plot_convergence({label: costs_arr}, ax=ax)
+
+
+def _singular_values_figure(sv: SingularValues | None) -> Any:
+    """The singular values as bars against the rank threshold (None without them)."""
+    if sv is None or not sv.values.size:
+        return None
+    from kalibrot_pin import plots
+
+    ax = _sheet(6.0, 3.0, left=0.7).add_subplot()
+    return plots.plot_singular_values(sv.values, sv.threshold, ax=ax)
+
+
+def _identification_figure(result: Any) -> Any:
+    """The combinations the data see (None when every parameter stands for itself)."""
     sub = _combinations(result)
-    if sub is not None:
-        K, row_names, col_names = sub
-        bottom, left = _name_margin(col_names), _name_margin(row_names)
-        w, h = 0.28 * len(col_names), 0.28 * len(row_names)
-        ax = _sheet(max(w + left + 0.3, 3.5), h + bottom + 0.45, left=left, bottom=bottom,
-                    right=0.3, top=0.45).add_subplot()  # fmt: skip
-        ax = plots.plot_identification_matrix(
-            K, col_names, row_names=row_names, ax=ax, title="Combinations the data see"
-        )
-        save("identification", ax)
-    return figures, captions
+    if sub is None:
+        return None
+    from kalibrot_pin import plots
+
+    K, row_names, col_names = sub
+    bottom, left = _name_margin(col_names), _name_margin(row_names)
+    w, h = 0.28 * len(col_names), 0.28 * len(row_names)
+    ax = _sheet(max(w + left + 0.3, 3.5), h + bottom + 0.45, left=left, bottom=bottom,
+                right=0.3, top=0.45).add_subplot()  # fmt: skip
+    return plots.plot_identification_matrix(
+        K, col_names, row_names=row_names, ax=ax, title="Combinations the data see"
+    )
 
 
-def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None:
-    """The part of the identification matrix K with the combinations: (K_sub, rows, columns).
-
-    Rows: the identifiable parameters that stand for a combination (a non-zero entry in a
-    held parameter's column); columns: those parameters and the held ones they combine.
-    None when every requested parameter is identifiable on its own.
-    """
+def _identification_matrix(result: Any) -> tuple[FloatArray, list[str], Any] | None:
+    """The result's identification matrix K (N, N), its names and its independent mask."""
     base = getattr(result, "base", None)
     K = getattr(base, "K_display", None)  # without a fitted geometry's small cross-terms
     if K is None:
@@ -561,7 +662,23 @@ def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None
     K = np.asarray(K, dtype=float)
     names = list(getattr(base, "names", ()))
     independent = np.asarray(getattr(base, "independent", np.ones(len(names), bool)), bool)
-    if K.shape != (len(names), len(names)) or independent.all():
+    if K.shape != (len(names), len(names)):
+        return None
+    return K, names, independent
+
+
+def _combinations(result: Any) -> tuple[FloatArray, list[str], list[str]] | None:
+    """The part of the identification matrix K with the combinations: (K_sub, rows, columns).
+
+    Rows: the identifiable parameters that stand for a combination (a non-zero entry in a
+    held parameter's column); columns: those parameters and the held ones they combine.
+    None when every requested parameter is identifiable on its own.
+    """
+    found = _identification_matrix(result)
+    if found is None:
+        return None
+    K, names, independent = found
+    if independent.all():
         return None
     dep = ~independent
     rows = np.array(
@@ -588,6 +705,21 @@ def _short_groups(result: Any, params: Sequence[ParameterView]) -> dict[str, str
     return out
 
 
+def _panel(
+    key: str, noise: Mapping[str, float], k_markers: int
+) -> tuple[float | None, dict[str, Any]]:
+    """The noise level and the options of one panel of the configuration errors."""
+    if key == "position":
+        more = " (RMS over markers)" if k_markers > 1 else ""
+        return noise.get("position"), {"scale": 1e3, "unit": "mm", "dof": 3 * k_markers,
+                                       "ylabel": "position error" + more}  # fmt: skip
+    if key == "orientation":
+        return noise.get("orientation"), {"scale": 180.0 / math.pi, "unit": "deg", "dof": 3,
+                                          "ylabel": "rotation error"}  # fmt: skip
+    return noise.get("fixed_point"), {"scale": 1e3, "unit": "mm", "dof": 3,
+                                      "ylabel": "distance to socket"}  # fmt: skip
+
+
 def _configuration_figure(
     errs: Mapping[str, FloatArray],
     noise: Mapping[str, float],
@@ -603,69 +735,62 @@ def _configuration_figure(
     axes = fig.subplots(len(keys), 1, squeeze=False)[:, 0]
     k_markers = max(1, sum(1 for c in components if c[:1] == "x"))
     for ax, key in zip(axes, keys, strict=True):
-        if key == "position":
-            plots.plot_configuration_errors(
-                errs[key], noise.get("position"), scale=1e3, unit="mm", dof=3 * k_markers,
-                ax=ax, title=None,
-                ylabel="position error" + (" (RMS over markers)" if k_markers > 1 else ""),
-            )  # fmt: skip
-        elif key == "orientation":
-            plots.plot_configuration_errors(
-                errs[key], noise.get("orientation"), scale=180.0 / math.pi, unit="deg", dof=3,
-                ax=ax, title=None, ylabel="rotation error",
-            )  # fmt: skip
-        else:
-            plots.plot_configuration_errors(
-                errs[key], noise.get("fixed_point"), scale=1e3, unit="mm", dof=3, ax=ax,
-                title=None, ylabel="distance to socket",
-            )  # fmt: skip
+        sigma, options = _panel(key, noise, k_markers)
+        plots.plot_configuration_errors(errs[key], sigma, ax=ax, title=None, **options)
     fig.suptitle("Error per held-out configuration against the noise level")
     return fig
+
+
+def _scene_robots(result: Any, nominal: Any, calibrated: Any) -> tuple[Any, Any] | None:
+    """(nominal, calibrated) robots of the scene: given, else the result's; None: no robot."""
+    if nominal is None:
+        nominal = getattr(getattr(result, "problem", None), "model", None)
+    if calibrated is None:
+        calibrated = getattr(result, "model", None)
+    if nominal is None and calibrated is None:
+        return None
+    if nominal is None:
+        return calibrated, None
+    return nominal, calibrated
+
+
+def _show_options(result: Any, data: Any) -> dict[str, Any]:
+    """:func:`~kalibrot_pin.viewer.show_calibration`'s data options of a result without a problem."""
+    from kalibrot_pin.geometry import se3
+
+    if data is None:
+        return {}
+    options: dict[str, Any] = {"q": data.q}
+    options["measured"] = data.points if data.points.shape[1] else None
+    if hasattr(result, "predict") and data.points.shape[1]:
+        try:
+            options["predicted"] = result.predict(data)
+        except Exception as err:  # a result of another layout
+            logger.warning("predictions not available for the scene: %s", err)
+    T_sensor_world = getattr(result, "measurement_frame", None)
+    if T_sensor_world is not None:
+        options["measurement_frame"] = se3.inverse(np.asarray(T_sensor_world, dtype=float))
+    return options
 
 
 def _write_scene(
     out: Path, result: Any, data: Any, nominal: Any, calibrated: Any, title: str | None
 ) -> Path | None:
-    from kalibrot_pin.geometry import se3
-    from kalibrot_pin.viewer import show_calibration
+    from kalibrot_pin.viewer import calibration_scene, show_calibration
 
-    problem = getattr(result, "problem", None)
-    if nominal is None:
-        nominal = getattr(problem, "model", None)
-    if calibrated is None:
-        calibrated = getattr(result, "model", None)
-    if nominal is None and calibrated is None:
+    robots = _scene_robots(result, nominal, calibrated)
+    if robots is None:
         logger.info("no robot model for the 3-D scene (pass nominal_scene=...); skipped")
         return None
-    if nominal is None:
-        nominal, calibrated = calibrated, None
-    if data is not None and problem is not None:  # the view's scene: `view --result`
-        from kalibrot_pin.viewer import calibration_scene
-
-        try:
-            scene = calibration_scene(
-                nominal, calibrated, result, data, title=title or "kalibrot-pin calibration"
-            )
-        except KalibrotError as err:  # e.g. robots that do not take these joint columns
-            warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
-            return None
-        return scene.write_html(out / "scene.html")
-    options: dict[str, Any] = {}
-    if data is not None:
-        options["q"] = data.q
-        options["measured"] = data.points if data.points.shape[1] else None
-        if hasattr(result, "predict") and data.points.shape[1]:
-            try:
-                options["predicted"] = result.predict(data)
-            except Exception as err:  # a result of another layout
-                logger.warning("predictions not available for the scene: %s", err)
-        T_sensor_world = getattr(result, "measurement_frame", None)
-        if T_sensor_world is not None:
-            options["measurement_frame"] = se3.inverse(np.asarray(T_sensor_world, dtype=float))
+    nominal, calibrated = robots
+    title = title or "kalibrot-pin calibration"
+    of_result = data is not None and getattr(result, "problem", None) is not None
+    options = {} if of_result else _show_options(result, data)
     try:
-        scene = show_calibration(
-            nominal, calibrated, title=title or "kalibrot-pin calibration", **options
-        )
+        if of_result:  # the view's scene: `view --result`
+            scene = calibration_scene(nominal, calibrated, result, data, title=title)
+        else:
+            scene = show_calibration(nominal, calibrated, title=title, **options)
     except KalibrotError as err:  # e.g. robots that do not take these joint columns
         warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
         return None
