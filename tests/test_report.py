@@ -398,7 +398,47 @@ def test_verdict_of_a_robot_that_changed_between_train_and_test(tmp_path):
                      r"held-out configurations are predicted [\d.]+ times worse", text)  # fmt: skip
 
 
-def test_fixed_point_report(tmp_path):
+def test_errors_table_has_a_column_per_metric_of_the_registered_types(tmp_path):
+    """The metric columns come from the measurement types' ``metric_labels``: a type
+    registered outside the package brings its own, in the registry's order."""
+    from kalibrot_pin.problem import (
+        MeasurementModel,
+        measurement_types,
+        register_measurement_type,
+        unregister_measurement_type,
+    )
+
+    class Wobble(MeasurementModel):  # only its metadata is read: never instantiated
+        kind = "wobble_for_the_report_test"
+        metric_labels = {"wobble": "tool wobble"}
+
+    figures = {
+        "consistency": 2.5e-4,
+        "flatness": 3.1e-5,
+        "distance_error": 4.2e-4,
+        "wobble": 1.7e-3,
+    }
+    d = {"success": True, "train": {"n_samples": 12, "metrics": figures},
+         "test": {"n_samples": 4, "metrics": {k: 2 * v for k, v in figures.items()}}}  # fmt: skip
+    register_measurement_type(Wobble)
+    try:
+        order = [k for cls in measurement_types() for k in cls.metric_labels]
+        text = write_report(tmp_path / "rep", d, scene=False).index.read_text()
+    finally:
+        unregister_measurement_type(Wobble.kind)
+    header, _, train, test = _cells(text, "errors")
+    words = {"consistency": "fixed-point consistency", "flatness": "plane flatness",
+             "distance_error": "distance error", "wobble": "tool wobble"}  # fmt: skip
+    assert header[1:] == [f"{words[k]} [mm]" for k in order]
+    assert order.index("wobble") == len(order) - 1  # priority 100: after the package's types
+    assert train[2::2] == [significant(figures[k], scale=1e3) for k in order]  # after
+    assert test[2::2] == [significant(2 * figures[k], scale=1e3) for k in order]
+    # without the type, its figure has no column (the page names only registered metrics)
+    text = write_report(tmp_path / "again", d, scene=False).index.read_text()
+    assert "tool wobble" not in text and _cells(text, "errors")[0][-1] == "distance error [mm]"
+
+
+def test_fixed_point_report(tmp_path, monkeypatch):
     from kalibrot_pin.data import perturb_model, simulate_fixed_points
     from kalibrot_pin.model import forward_kinematics
     from kalibrot_pin.solvers import calibrate
@@ -423,8 +463,25 @@ def test_fixed_point_report(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         result = calibrate(chain.model, data, test=test)
+    from kalibrot_pin import plots
+
+    drawn = []
+
+    def recording(names, *args, **kwargs):
+        drawn.append(list(names))
+        return plot_parameter_changes(names, *args, **kwargs)
+
+    plot_parameter_changes = plots.plot_parameter_changes
+    monkeypatch.setattr(plots, "plot_parameter_changes", recording)
     files = write_report(tmp_path / "rep", result, data, test, chain=chain, scene=False)
     text = files.index.read_text()
+    # the sockets' positions are in the table, not in the figure of the changes
+    sockets = {n for b in result.problem.layout.select(roles=["nuisance"]) for n in b.names}
+    assert sockets and len(drawn) == 1
+    estimated = [p.name for p in result.parameters if p.estimated]
+    assert drawn[0] == [n for n in estimated if n not in sockets]
+    rows = {r[0] for r in _cells(text, "parameters")[1:]}
+    assert sockets <= rows
     sigma = dict(zip(result.variance_components.groups, result.variance_components.sigma,
                      strict=True))["fixed_point"]  # fmt: skip
     ratio = result.test_errors.consistency / (math.sqrt(8 / math.pi) * sigma)

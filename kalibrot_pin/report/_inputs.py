@@ -79,8 +79,9 @@ class ParameterView:
         stands_for: the base-parameter expression an estimated, not separately identifiable
         parameter stands for (``frame_z + d1``), else None. structural: not estimated, not
         requested, and unchanged (a row that is always zero). kind: the block's kind
-        (``dh``, ``base``, ``tool``, ``frame``, ``marker``, ``marker_rot``, ``point``,
-        ``plane``); points and planes are nuisance parameters (where the sockets are).
+        (``dh``, ``pose``, ``rotation``, ``point``, ``plane``; empty when unknown).
+        nuisance: a parameter of the set-up, not of the robot, its sensor or its markers
+        (the block's role ``nuisance``: where the sockets and the planes are).
     """
 
     name: str
@@ -98,6 +99,7 @@ class ParameterView:
     stands_for: str | None
     structural: bool
     kind: str = ""
+    nuisance: bool = False
 
     @property
     def change(self) -> float:
@@ -130,12 +132,31 @@ def _requested(result: Any, summary: Mapping[str, Any]) -> set[str]:
     return requested
 
 
-def _kinds(result: Any, names: Sequence[str]) -> list[str]:
-    """Per parameter, its block's kind: the problem's, else from the name (``point:``)."""
-    kinds = list(getattr(getattr(result, "problem", None), "parameter_kinds", ()) or ())
-    if len(kinds) == len(names):
-        return [str(k) for k in kinds]
-    return [n.split(":")[0] if n.startswith(("point:", "plane:")) else "" for n in names]
+def _blocks(
+    result: Any, summary: Mapping[str, Any], names: Sequence[str]
+) -> list[tuple[str, bool]]:
+    """Per parameter, its block's kind and whether it is a nuisance of the set-up.
+
+    From the problem's layout; without it (a result's dictionary), the parameters of the
+    fixed points and planes it lists (``points``, ``planes``, by the owner of each row).
+    """
+    layout = getattr(getattr(result, "problem", None), "layout", None)
+    if layout is not None and list(layout.names) == list(names):
+        return [(str(b.kind), b.role == "nuisance") for b in layout.blocks for _ in range(b.size)]
+    return _listed_blocks(summary, names)
+
+
+def _listed_blocks(summary: Mapping[str, Any], names: Sequence[str]) -> list[tuple[str, bool]]:
+    """:func:`_blocks` of a dictionary: by the fixed points and planes it lists.
+
+    ``("point", True)`` for a parameter of a fixed point, ``("plane", True)`` for a plane's,
+    ``("", False)`` for the others.
+    """
+    owner = _owners(summary)
+    targets = {o: "point" for o in summary.get("points") or {}}
+    targets.update({o: "plane" for o in summary.get("planes") or {}})
+    kinds = [targets.get(owner.get(n, "")) for n in names]
+    return [("", False) if k is None else (k, True) for k in kinds]
 
 
 def _active_bounds(result: Any) -> dict[str, int]:
@@ -178,7 +199,7 @@ class _Context:
     active: dict[str, int]
 
 
-def _view(p: Mapping[str, Any], unit: str, kind: str, ctx: _Context) -> ParameterView:
+def _view(p: Mapping[str, Any], unit: str, block: tuple[str, bool], ctx: _Context) -> ParameterView:
     """One row of the result's parameter table in display units."""
     scale, label = display_unit(unit)
     name = str(p.get("name"))
@@ -200,7 +221,8 @@ def _view(p: Mapping[str, Any], unit: str, kind: str, ctx: _Context) -> Paramete
         at_bound=_at_bound(name, est, fin, (lo, hi), ctx.active),
         stands_for=ctx.stands.get(name) if est and not p.get("identifiable") else None,
         structural=not est and name not in ctx.requested and abs(fin - ini) <= CHANGE_TOL,
-        kind=kind,
+        kind=block[0],
+        nuisance=block[1],
     )
 
 
@@ -209,10 +231,8 @@ def parameter_views(result: Any, summary: Mapping[str, Any]) -> list[ParameterVi
     rows = list(summary.get("parameters") or [])
     names = [str(p.get("name")) for p in rows]
     ctx = _Context(_requested(result, summary), _stands_for(summary), _active_bounds(result))
-    return [
-        _view(p, unit, kind, ctx)
-        for p, unit, kind in zip(rows, _units(result, names), _kinds(result, names), strict=True)
-    ]
+    units, blocks = _units(result, names), _blocks(result, summary, names)
+    return [_view(p, u, b, ctx) for p, u, b in zip(rows, units, blocks, strict=True)]
 
 
 # ----------------------------------------------------------------------------- held

@@ -516,7 +516,7 @@ def _parameter_figures(
     result: Any, params: Sequence[ParameterView], truth: Mapping[str, float] | None
 ) -> list[tuple[str, Any]]:
     """The change of each estimated parameter and, with the true values, its error."""
-    est = [p for p in params if p.estimated and p.kind not in ("point", "plane")]
+    est = [p for p in params if p.estimated and not p.nuisance]  # sockets, planes: the table
     known, errors = _truth_errors(est, truth)
     groups = _short_groups(result, params)
     out = []
