@@ -141,38 +141,22 @@ def show_calibration(
         DatasetError: Joint values or points of the wrong shape, or not finite.
     """
     Tm = _check_frame(measurement_frame, "measurement_frame")
-    if q is None and measured is not None and hasattr(measured, "q"):
+    from_set = hasattr(measured, "q")  # a MeasurementSet: its joint values and names
+    if q is None and measured is not None and from_set:
         q = measured.q
-    joint_names = getattr(measured, "joint_names", None) if hasattr(measured, "q") else None
     meas = _as_points(measured, "measured")
     pred = _as_points(predicted, "predicted")
     qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
-    M = 1 if qa is None else qa.shape[0]
-    for arr, name in ((meas, "measured"), (pred, "predicted")):
-        if arr is not None and qa is not None and arr.shape[0] != M:
-            raise DatasetError(f"`{name}` has {arr.shape[0]} samples but `q` has {M} rows")
-    if meas is not None and pred is not None and meas.shape != pred.shape:
-        raise DatasetError(
-            f"`predicted` has shape {pred.shape} but `measured` has shape {meas.shape}"
-        )
-
-    def world(arr: FloatArray) -> FloatArray:
-        return arr @ Tm[:3, :3].T + Tm[:3, 3]
-
-    overlay = _Overlay(
-        measured=None if meas is None else world(meas.reshape(-1, 3)),
-        predicted=None if pred is None else world(pred.reshape(-1, 3)),
-        current=None if meas is None else world(meas[:, 0]),
-        frame=Tm if (measurement_frame is not None or meas is not None) else None,
-    )
-    if meas is not None and pred is not None:
-        overlay.segments = np.stack([overlay.measured, overlay.predicted], axis=1)  # type: ignore[list-item]
+    _check_samples(meas, pred, qa)
+    overlay = _points_overlay(meas, pred, Tm)
+    if measurement_frame is not None or meas is not None:
+        overlay.frame = Tm
     return _build_scene(
         nominal,
         calibrated,
         qa,
         overlay,
-        joint_names=joint_names,
+        joint_names=getattr(measured, "joint_names", None) if from_set else None,
         nominal_color=nominal_color,
         calibrated_color=calibrated_color,
         max_frames=max_frames,
@@ -185,6 +169,39 @@ def show_calibration(
         grid=grid,
         title=title,
     )
+
+
+def _check_samples(meas: FloatArray | None, pred: FloatArray | None, qa: FloatArray | None) -> None:
+    """Refuse points (M, K, 3) of another count of samples than ``q`` or of each other."""
+    M = 1 if qa is None else qa.shape[0]
+    for arr, name in ((meas, "measured"), (pred, "predicted")):
+        if arr is not None and qa is not None and arr.shape[0] != M:
+            raise DatasetError(f"`{name}` has {arr.shape[0]} samples but `q` has {M} rows")
+    if meas is not None and pred is not None and meas.shape != pred.shape:
+        raise DatasetError(
+            f"`predicted` has shape {pred.shape} but `measured` has shape {meas.shape}"
+        )
+
+
+def _points_overlay(meas: FloatArray | None, pred: FloatArray | None, Tm: FloatArray) -> _Overlay:
+    """Measured and predicted points (M, K, 3) in the world frame, and the error segments.
+
+    ``Tm`` is ``T_world_measurement``; the marked point of each configuration is its first
+    measured point.
+    """
+
+    def world(arr: FloatArray) -> FloatArray:
+        return arr @ Tm[:3, :3].T + Tm[:3, 3]
+
+    overlay = _Overlay()
+    if meas is not None:
+        overlay.measured = world(meas.reshape(-1, 3))
+        overlay.current = world(meas[:, 0])
+    if pred is not None:
+        overlay.predicted = world(pred.reshape(-1, 3))
+    if overlay.measured is not None and overlay.predicted is not None:
+        overlay.segments = np.stack([overlay.measured, overlay.predicted], axis=1)
+    return overlay
 
 
 @dataclass
@@ -215,6 +232,205 @@ class _Overlay:
         return [a for a in out if a.size]
 
 
+_LABELS = {
+    "measured": "measured points",
+    "predicted": "predicted points",
+    "fixed_points": "estimated fixed points",
+    "errors": "error segments",
+    "planes": "estimated planes",
+}
+"""The legend's words of the overlay's parts (an overlay's ``labels`` override them)."""
+
+
+@dataclass
+class _Recorder:
+    """The scene's commands as they are built, the animated nodes and the legend."""
+
+    commands: list[_Command] = field(default_factory=list)
+    tracks: dict[str, FloatArray] = field(default_factory=dict)
+    legend: dict[str, RGBA] = field(default_factory=dict)
+
+    def add(self, command: Any) -> None:
+        """Record a meshcat command (``SetObject``, ``SetTransform``, ``SetProperty``)."""
+        self.commands.append(_pack(command.lower()))
+
+    def place(self, rel: str, obj: Any, poses: FloatArray | None = None) -> None:
+        """Set ``obj`` at ``/meshcat/<rel>``; with poses (F, 4, 4), its first pose.
+
+        Over several frames, the poses are the node's animation track.
+        """
+        from meshcat.commands import SetObject, SetTransform
+
+        p = _mpath(rel)
+        self.add(SetObject(obj, path=p))
+        if poses is None:
+            return
+        self.add(SetTransform(poses[0], p))
+        if poses.shape[0] > 1:
+            self.tracks[p.lower()] = poses
+
+
+def _mpath(rel: str) -> Any:
+    """The meshcat path of ``rel`` (``a/b``) under the scene's root."""
+    from meshcat.path import Path as MPath
+
+    return MPath((*ROOT, *rel.split("/")))
+
+
+def _check_display(
+    nominal_color: Sequence[float], calibrated_color: Sequence[float], max_frames: int, fps: float
+) -> tuple[RGBA, RGBA]:
+    """The robots' colours, after the display options are checked."""
+    ncol = _check_rgba(nominal_color, "nominal_color")
+    ccol = _check_rgba(calibrated_color, "calibrated_color")
+    if max_frames < 1:
+        raise ModelError(f"`max_frames` must be >= 1, got {max_frames}")
+    if not fps > 0:
+        raise ModelError(f"`fps` must be positive, got {fps}")
+    return ncol, ccol
+
+
+def _draw_robots(
+    rec: _Recorder,
+    robots: Sequence[tuple[str, Any, RGBA]],
+    q_shown: FloatArray | None,
+    *,
+    triads: bool,
+    joint_names: Sequence[str] | None,
+) -> list[FloatArray]:
+    """Each robot's objects and poses under its root; returns every pose track (F, 4, 4)."""
+    from meshcat.commands import SetObject, SetTransform
+
+    cache: dict[tuple[Any, ...], Any] = {}
+    all_poses: list[FloatArray] = []
+    for root, robot, rgba in robots:
+        drawing = _robot_drawing(
+            robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names
+        )
+        for rel, obj in drawing.objects.items():
+            rec.add(SetObject(obj, path=_mpath(f"{root}/{rel}")))
+        for rel, poses in drawing.poses.items():
+            all_poses.append(poses)
+            p = _mpath(f"{root}/{rel}")
+            rec.add(SetTransform(poses[0], p))
+            if poses.shape[0] > 1:
+                rec.tracks[p.lower()] = poses
+        rec.legend[root] = rgba
+    return all_poses
+
+
+def _point_size(drawn: Sequence[FloatArray]) -> float:
+    """The size unit [m] of the drawn points: 2 % of the overlay's extent, within limits."""
+    if not drawn:
+        return 0.01
+    pts_all = np.concatenate(drawn)
+    extent = float(np.ptp(pts_all, axis=0).max()) if pts_all.shape[0] > 1 else 1.0
+    return min(max(0.02 * extent, 0.006), 0.04)
+
+
+def _points_object(arr: FloatArray, rgba: RGBA, radius: float, size: float) -> Any:
+    """Spheres of ``radius`` [m] at the points (N, 3), or screen-facing squares if too many."""
+    mg = _import_meshcat().geometry
+    if arr.shape[0] <= MAX_SPHERES:
+        return mg.Mesh(_spheres_mesh(arr, radius), _material(rgba))
+    colors = np.tile(np.array(rgba[:3], dtype=np.float32), (arr.shape[0], 1))
+    return mg.Points(
+        mg.PointsGeometry(arr.astype(np.float32).T, color=colors.T),
+        mg.PointsMaterial(size=size, color=0xFFFFFF),
+    )
+
+
+def _draw_overlay(
+    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+) -> None:
+    """The points, planes, error segments, the marked point and the sensor's frame."""
+    mg = _import_meshcat().geometry
+    labels = {**_LABELS, **overlay.labels}
+    for arr, name, rgba, size in (
+        (overlay.measured, "measured", MEASURED_COLOR, 0.5),
+        (overlay.predicted, "predicted", PREDICTED_COLOR, 0.5),
+        (overlay.fixed_points, "fixed_points", FIXED_POINT_COLOR, 1.2),
+    ):
+        if arr is not None and arr.size:
+            rec.place(f"measurements/{name}", _points_object(arr, rgba, size * scale, scale))
+            rec.legend[labels[name]] = rgba
+    if overlay.planes:
+        rec.place(
+            "measurements/planes", mg.Mesh(_planes_mesh(overlay.planes), _material(PLANE_COLOR))
+        )
+        rec.legend[labels["planes"]] = PLANE_COLOR
+    if overlay.segments is not None and overlay.segments.size:
+        seg = overlay.segments.reshape(-1, 3).astype(np.float32)
+        obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
+        rec.place("measurements/errors", obj)
+        rec.legend[labels["errors"]] = ERROR_COLOR
+    _draw_current(rec, overlay, scale, frames_idx)
+    _draw_frame(rec, overlay, frames_idx)
+
+
+def _draw_current(
+    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+) -> None:
+    """A sphere on the point of the configuration shown (animated; one frame: nothing)."""
+    if overlay.current is None or len(frames_idx) <= 1:
+        return
+    mg = _import_meshcat().geometry
+    T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
+    T[:, :3, 3] = overlay.current[frames_idx]
+    rec.place("measurements/current", mg.Mesh(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR)), T)
+
+
+def _draw_frame(rec: _Recorder, overlay: _Overlay, frames_idx: NDArray[np.int64]) -> None:
+    """The sensor's frame as a triad: fixed, or moving with the robot (a head camera)."""
+    mg = _import_meshcat().geometry
+    if overlay.frame is not None:
+        rec.place("measurements/frame", mg.triad(0.15), overlay.frame[None])
+    if overlay.frames is not None:  # a sensor on the robot: its frame moves along
+        rec.place("measurements/frame", mg.triad(0.1), overlay.frames[frames_idx])
+
+
+def _draw_view(
+    rec: _Recorder,
+    pts: FloatArray,
+    *,
+    center_view: bool,
+    grid: bool,
+    camera: ArrayLike | None,
+    background: Sequence[float] | None,
+) -> None:
+    """The scene's shift to the orbit centre, the grid, the camera and the background."""
+    from meshcat.commands import SetProperty, SetTransform
+    from meshcat.path import Path as MPath
+
+    # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
+    # the middle of what is drawn sits there. `scene_shift` is reported in the docs.
+    center = np.zeros(3)
+    if center_view and pts.size:
+        center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    shift = np.eye(4)
+    shift[:3, 3] = -center
+    for node in (ROOT, ("Grid",), ("Axes",)):
+        rec.add(SetTransform(shift, MPath(node)))
+    if not grid:
+        rec.add(SetProperty("visible", False, MPath(("Grid",))))
+    cam = _default_camera(pts - center) if camera is None else _check_camera(camera)
+    cam_path = MPath(("Cameras", "default", "rotated", "<object>"))
+    # three.js frame of the rotated camera group: (x, z_up, -y) of the scene
+    rec.add(SetProperty("position", [float(cam[0]), float(cam[2]), float(-cam[1])], cam_path))
+    if background is not None:
+        bg = list(_check_rgba(background, "background")[:3])
+        for key in ("top_color", "bottom_color"):
+            rec.add(SetProperty(key, bg, MPath(("Background",))))
+
+
+def _check_camera(camera: ArrayLike) -> FloatArray:
+    """A camera position (3,) [m], checked."""
+    cam = np.asarray(camera, dtype=float).reshape(-1)
+    if cam.shape != (3,) or not np.all(np.isfinite(cam)):
+        raise ModelError(f"`camera` must be a finite position (3,) [m], got {camera!r}")
+    return cam
+
+
 def _build_scene(
     nominal: Any,
     calibrated: Any | None,
@@ -235,144 +451,26 @@ def _build_scene(
     title: str,
 ) -> CalibrationScene:
     """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``."""
-    ncol = _check_rgba(nominal_color, "nominal_color")
-    ccol = _check_rgba(calibrated_color, "calibrated_color")
-    if max_frames < 1:
-        raise ModelError(f"`max_frames` must be >= 1, got {max_frames}")
-    if not fps > 0:
-        raise ModelError(f"`fps` must be positive, got {fps}")
+    ncol, ccol = _check_display(nominal_color, calibrated_color, max_frames, fps)
     M = 1 if qa is None else qa.shape[0]
     frames_idx = np.unique(np.linspace(0, M - 1, min(M, max_frames)).round().astype(int))
     q_shown = None if qa is None else qa[frames_idx]
-
-    cache: dict[tuple[Any, ...], Any] = {}
     robots = [("nominal", nominal, ncol)]
     if calibrated is not None:
         robots.append(("calibrated", calibrated, ccol))
-    commands: list[_Command] = []
-    tracks: dict[str, FloatArray] = {}
-    all_poses: list[FloatArray] = []
-    mcat = _import_meshcat()
-    mg = mcat.geometry
-    from meshcat.commands import SetObject, SetProperty, SetTransform
-    from meshcat.path import Path as MPath
-
-    def mpath(rel: str) -> Any:
-        return MPath((*ROOT, *rel.split("/")))
-
-    for root, robot, rgba in robots:
-        drawing = _robot_drawing(
-            robot,
-            q_shown,
-            rgba,
-            root,
-            triads=frame_triads,
-            cache=cache,
-            joint_names=joint_names,
-        )
-        for rel, obj in drawing.objects.items():
-            commands.append(_pack(SetObject(obj, path=mpath(f"{root}/{rel}")).lower()))
-        for rel, poses in drawing.poses.items():
-            all_poses.append(poses)
-            p = mpath(f"{root}/{rel}")
-            commands.append(_pack(SetTransform(poses[0], p).lower()))
-            if poses.shape[0] > 1:
-                tracks[p.lower()] = poses
-
-    legend: dict[str, RGBA] = {"nominal": ncol}
-    if calibrated is not None:
-        legend["calibrated"] = ccol
-    scale = 0.01
+    _import_meshcat()
+    rec = _Recorder()
+    all_poses = _draw_robots(rec, robots, q_shown, triads=frame_triads, joint_names=joint_names)
     drawn = overlay.positions()
-    if drawn:
-        pts_all = np.concatenate(drawn)
-        extent = float(np.ptp(pts_all, axis=0).max()) if pts_all.shape[0] > 1 else 1.0
-        scale = min(max(0.02 * extent, 0.006), 0.04)
-    labels = {
-        "measured": "measured points",
-        "predicted": "predicted points",
-        "fixed_points": "estimated fixed points",
-        "errors": "error segments",
-        "planes": "estimated planes",
-        **overlay.labels,
-    }
-    for arr, name, rgba, size in (
-        (overlay.measured, "measured", MEASURED_COLOR, 0.5),
-        (overlay.predicted, "predicted", PREDICTED_COLOR, 0.5),
-        (overlay.fixed_points, "fixed_points", FIXED_POINT_COLOR, 1.2),
-    ):
-        if arr is None or not arr.size:
-            continue
-        if arr.shape[0] <= MAX_SPHERES:
-            obj = mg.Mesh(_spheres_mesh(arr, size * scale), _material(rgba))
-        else:  # too many for meshes: screen-facing squares
-            colors = np.tile(np.array(rgba[:3], dtype=np.float32), (arr.shape[0], 1))
-            obj = mg.Points(
-                mg.PointsGeometry(arr.astype(np.float32).T, color=colors.T),
-                mg.PointsMaterial(size=scale, color=0xFFFFFF),
-            )
-        commands.append(_pack(SetObject(obj, path=mpath(f"measurements/{name}")).lower()))
-        legend[labels[name]] = rgba
-    if overlay.planes:
-        obj = mg.Mesh(_planes_mesh(overlay.planes), _material(PLANE_COLOR))
-        commands.append(_pack(SetObject(obj, path=mpath("measurements/planes")).lower()))
-        legend[labels["planes"]] = PLANE_COLOR
-    if overlay.segments is not None and overlay.segments.size:
-        seg = overlay.segments.reshape(-1, 3).astype(np.float32)
-        obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
-        commands.append(_pack(SetObject(obj, path=mpath("measurements/errors")).lower()))
-        legend[labels["errors"]] = ERROR_COLOR
-    if overlay.current is not None and len(frames_idx) > 1:
-        T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
-        T[:, :3, 3] = overlay.current[frames_idx]
-        p = mpath("measurements/current")
-        commands.append(
-            _pack(SetObject(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR), p).lower())
-        )
-        commands.append(_pack(SetTransform(T[0], p).lower()))
-        tracks[p.lower()] = T
-    if overlay.frame is not None:
-        p = mpath("measurements/frame")
-        commands.append(_pack(SetObject(mg.triad(0.15), path=p).lower()))
-        commands.append(_pack(SetTransform(overlay.frame, p).lower()))
-    if overlay.frames is not None:  # a sensor on the robot: its frame moves along
-        p = mpath("measurements/frame")
-        shown = overlay.frames[frames_idx]
-        commands.append(_pack(SetObject(mg.triad(0.1), path=p).lower()))
-        commands.append(_pack(SetTransform(shown[0], p).lower()))
-        if len(frames_idx) > 1:
-            tracks[p.lower()] = shown
-    positions = [P[:, :3, 3] for P in all_poses] + drawn
-    pts = np.concatenate(positions)
-    # meshcat 0.3 orbits about the world origin: shift the scene (and the grid) so that
-    # the middle of what is drawn sits there. `scene_shift` is reported in the docs.
-    center = np.zeros(3)
-    if center_view and pts.size:
-        center = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    shift = np.eye(4)
-    shift[:3, 3] = -center
-    for node in (ROOT, ("Grid",), ("Axes",)):
-        commands.append(_pack(SetTransform(shift, MPath(node)).lower()))
-    if not grid:
-        commands.append(_pack(SetProperty("visible", False, MPath(("Grid",))).lower()))
-    if camera is not None:
-        cam = np.asarray(camera, dtype=float).reshape(-1)
-        if cam.shape != (3,) or not np.all(np.isfinite(cam)):
-            raise ModelError(f"`camera` must be a finite position (3,) [m], got {camera!r}")
-    else:
-        cam = _default_camera(pts - center)
-    cam_path = MPath(("Cameras", "default", "rotated", "<object>"))
-    # three.js frame of the rotated camera group: (x, z_up, -y) of the scene
-    cam3 = [float(cam[0]), float(cam[2]), float(-cam[1])]
-    commands.append(_pack(SetProperty("position", cam3, cam_path).lower()))
-    if background is not None:
-        bg = list(_check_rgba(background, "background")[:3])
-        for key in ("top_color", "bottom_color"):
-            commands.append(_pack(SetProperty(key, bg, MPath(("Background",))).lower()))
-    if tracks:
-        commands.append(_pack(_animation_command(tracks, fps=fps, play=play)))
-    logger.debug("scene: %d commands, %d animated nodes", len(commands), len(tracks))
-    return CalibrationScene(commands=commands, legend=legend, n_frames=len(frames_idx), title=title)
+    _draw_overlay(rec, overlay, _point_size(drawn), frames_idx)
+    pts = np.concatenate([P[:, :3, 3] for P in all_poses] + drawn)
+    _draw_view(rec, pts, center_view=center_view, grid=grid, camera=camera, background=background)
+    if rec.tracks:
+        rec.commands.append(_pack(_animation_command(rec.tracks, fps=fps, play=play)))
+    logger.debug("scene: %d commands, %d animated nodes", len(rec.commands), len(rec.tracks))
+    return CalibrationScene(
+        commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title
+    )
 
 
 def _default_camera(points: FloatArray) -> FloatArray:
