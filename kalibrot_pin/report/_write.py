@@ -606,8 +606,10 @@ def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
                  top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
     label = "training" if "train" in res.pairs else "held-out"
     units = _component_units(res.components, summary)
-    return plots.plot_residuals(b, a, res.components, units=units, held_out=held, bins=25,
-                                fig=fig, title=f"Residuals ({label} set before / after)")  # fmt: skip
+    title = f"Residuals ({label} set before / after)"
+    return plots.plot_residuals(
+        b, a, res.components, units=units, held_out=held, bins=25, fig=fig, title=title
+    )
 
 
 def _convergence_figure(summary: Mapping[str, Any]) -> Any:
@@ -755,7 +757,7 @@ def _scene_robots(result: Any, nominal: Any, calibrated: Any) -> tuple[Any, Any]
 
 
 def _show_options(result: Any, data: Any) -> dict[str, Any]:
-    """:func:`~kalibrot_pin.viewer.show_calibration`'s data options of a result without a problem."""
+    """The data options of :func:`~kalibrot_pin.viewer.show_calibration` (no problem)."""
     from kalibrot_pin.geometry import se3
 
     if data is None:

@@ -91,35 +91,13 @@ class CalibratedSetup:
         return out
 
     def __post_init__(self) -> None:
-        if not isinstance(self.model, DHModel):
-            raise ModelError(f"`model` must be a DHModel, got {type(self.model).__name__}")
-        for name, m in [("sensor_model", self.sensor_model), *self.branches.items()]:
-            if m is not None and not isinstance(m, DHModel):
-                raise ModelError(f"`{name}` must be a DHModel, got {type(m).__name__}")
+        _check_models(self.model, self.sensor_model, self.branches)
         frame = _rigid(self.measurement_frame, "measurement_frame")
         markers = tuple(_rigid(m, f"markers[{k}]") for k, m in enumerate(self.markers))
         if not markers:
             raise ModelError("`markers` must hold at least one marker pose")
-        points = {}
-        for label, p in self.points.items():
-            arr = np.asarray(p, dtype=float).reshape(-1)
-            if arr.shape != (3,) or not np.all(np.isfinite(arr)):
-                raise ModelError(f"`points[{label!r}]` must be a finite (3,) position [m]")
-            points[str(label)] = arr
-        planes = {}
-        for label, pl in self.planes.items():
-            try:
-                normal, offset = pl
-                n = np.asarray(normal, dtype=float).reshape(-1)
-                d = float(offset)
-            except (TypeError, ValueError) as err:
-                raise ModelError(
-                    f"`planes[{label!r}]` must be (normal (3,), offset): {err}"
-                ) from err
-            norm = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
-            if not (norm > 0 and np.isfinite(norm) and np.isfinite(d)):
-                raise ModelError(f"`planes[{label!r}]`: the normal must be a finite non-zero (3,)")
-            planes[str(label)] = (n / norm, d / norm)
+        points = {str(label): _checked_point(label, p) for label, p in self.points.items()}
+        planes = {str(label): _checked_plane(label, pl) for label, pl in self.planes.items()}
         object.__setattr__(self, "measurement_frame", frame)
         object.__setattr__(self, "markers", markers)
         object.__setattr__(self, "points", points)
@@ -141,10 +119,7 @@ class CalibratedSetup:
         payload = result.to_dict() if hasattr(result, "to_dict") else {}
         points = {k: v["xyz"] for k, v in (payload.get("points") or {}).items()}
         planes = {k: (v["normal"], v["offset"]) for k, v in (payload.get("planes") or {}).items()}
-        chains: dict[str, DHModel] = {}
-        problem = getattr(result, "problem", None)
-        if problem is not None and hasattr(problem, "chain_models"):
-            chains = {c: result.state.chain_model(c) for c in problem.chain_models}
+        chains = _result_chains(result)
         return cls(
             model=result.model,
             measurement_frame=np.asarray(result.measurement_frame, dtype=float),
@@ -154,6 +129,45 @@ class CalibratedSetup:
             sensor_model=chains.pop(SENSOR_CHAIN, None),
             branches=chains,
         )
+
+
+def _check_models(model: Any, sensor_model: Any, branches: Mapping[str, Any]) -> None:
+    """Refuse a chain that is not a :class:`~kalibrot_pin.model.DHModel`."""
+    if not isinstance(model, DHModel):
+        raise ModelError(f"`model` must be a DHModel, got {type(model).__name__}")
+    for name, m in [("sensor_model", sensor_model), *branches.items()]:
+        if m is not None and not isinstance(m, DHModel):
+            raise ModelError(f"`{name}` must be a DHModel, got {type(m).__name__}")
+
+
+def _checked_point(label: str, p: ArrayLike) -> FloatArray:
+    """A fixed point (3,) [m], checked."""
+    arr = np.asarray(p, dtype=float).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ModelError(f"`points[{label!r}]` must be a finite (3,) position [m]")
+    return arr
+
+
+def _checked_plane(label: str, pl: Any) -> tuple[FloatArray, float]:
+    """A plane ``(normal, offset)``, checked and scaled to a unit normal."""
+    try:
+        normal, offset = pl
+        n = np.asarray(normal, dtype=float).reshape(-1)
+        d = float(offset)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"`planes[{label!r}]` must be (normal (3,), offset): {err}") from err
+    norm = float(np.linalg.norm(n)) if n.shape == (3,) else 0.0
+    if not (norm > 0 and np.isfinite(norm) and np.isfinite(d)):
+        raise ModelError(f"`planes[{label!r}]`: the normal must be a finite non-zero (3,)")
+    return n / norm, d / norm
+
+
+def _result_chains(result: Any) -> dict[str, DHModel]:
+    """The calibrated chains of a tree result besides its main one, by chain name."""
+    problem = getattr(result, "problem", None)
+    if problem is None or not hasattr(problem, "chain_models"):
+        return {}
+    return {c: result.state.chain_model(c) for c in problem.chain_models}
 
 
 def _labels(data: Any, column: str) -> NDArray[np.str_]:
@@ -166,30 +180,41 @@ def _columns(data: Any, model: DHModel) -> FloatArray:
     return np.asarray(data.q)[:, [names.index(n) for n in model.joint_names]]
 
 
-def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
-    """Measured / predicted points, segments, fixed points and planes, in the root frame."""
+def _predicted(setup: CalibratedSetup, data: Any) -> FloatArray:
+    """The markers the calibrated model predicts, (M, K, 3) in the root frame."""
     fk = forward_kinematics(setup.model, _columns(data, setup.model)).transforms()  # T_root_tip
     mk = np.stack(setup.markers)[:, :, 3]  # (K, 4) marker origins in the tip frame
-    if setup.branches:  # marker k on branch k, which hangs from the trunk's tool
-        predicted = np.stack(
-            [
-                (fk @ forward_kinematics(m, _columns(data, m)).transforms() @ mk[k])[:, :3]
-                for k, m in enumerate(setup.branches.values())
-            ],
-            axis=1,
-        )
-    else:
-        predicted = np.einsum("mij,kj->mki", fk, mk)[:, :, :3]  # (M, K, 3)
-    T_root_sensor = se3.inverse(setup.measurement_frame)
-    moving = None  # (M, 4, 4) T_root_sensor(q) of a sensor on the robot
-    if setup.sensor_model is not None:
-        moving = (
-            forward_kinematics(setup.sensor_model, _columns(data, setup.sensor_model)).transforms()
-            @ T_root_sensor
-        )
-    fixed, plane = _labels(data, "point"), _labels(data, "plane")
+    if not setup.branches:
+        return np.einsum("mij,kj->mki", fk, mk)[:, :, :3]
+    # marker k on branch k, which hangs from the trunk's tool
+    return np.stack(
+        [
+            (fk @ forward_kinematics(m, _columns(data, m)).transforms() @ mk[k])[:, :3]
+            for k, m in enumerate(setup.branches.values())
+        ],
+        axis=1,
+    )
+
+
+def _sensor_frames(
+    setup: CalibratedSetup, data: Any, T_root_sensor: FloatArray
+) -> FloatArray | None:
+    """``T_root_sensor(q)`` (M, 4, 4) of a sensor on the robot; None for one in the world."""
+    if setup.sensor_model is None:
+        return None
+    chain = setup.sensor_model
+    return forward_kinematics(chain, _columns(data, chain)).transforms() @ T_root_sensor
+
+
+def _sensor_rows(
+    setup: CalibratedSetup, data: Any, contact: NDArray[np.bool_]
+) -> NDArray[np.bool_]:
+    """The rows of the default sensor's points (other sensors' rows: a warning, not drawn).
+
+    Raises:
+        DatasetError: The data have another number of markers than the result.
+    """
     sensor = _labels(data, "sensor")
-    contact = (fixed != "") | (plane != "")
     rows = data.sensor_rows & ~contact & (data.n_markers > 0)
     other = rows & (sensor != "")
     if np.any(other):
@@ -198,7 +223,7 @@ def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
             f"{data.source or 'data'}: rows of sensor(s) {', '.join(names)} are not drawn "
             "(the result holds the frame of the default sensor only)",
             KalibrotWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
         rows &= ~other
     K = data.n_markers
@@ -206,58 +231,125 @@ def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
         raise DatasetError(
             f"{data.source or 'data'} has {K} markers but the result has {len(setup.markers)}"
         )
-    out = _Overlay()
+    return rows
+
+
+@dataclass
+class _Parts:
+    """The overlay's measured and predicted points (N, 3) and segments (S, 2, 3), by part."""
+
+    measured: list[FloatArray] = field(default_factory=list)
+    predicted: list[FloatArray] = field(default_factory=list)
+    segments: list[FloatArray] = field(default_factory=list)
+
+    def fill(self, out: _Overlay) -> None:
+        """Put the parts, joined, into ``out`` (what has none stays None)."""
+        if self.measured:
+            out.measured = np.concatenate(self.measured)
+        if self.predicted:
+            out.predicted = np.concatenate(self.predicted)
+        if self.segments:
+            out.segments = np.concatenate(self.segments)
+
+
+def _add_sensor(
+    out: _Overlay,
+    parts: _Parts,
+    points: FloatArray,
+    predicted: FloatArray,
+    T_root_sensor: FloatArray,
+    moving: FloatArray | None,
+) -> FloatArray:
+    """The sensor rows' points in the root frame, their predictions and error segments.
+
+    ``points`` (Mr, K, 3) are the measurements in the sensor's frame, ``moving`` the sensor's
+    frames of those rows (a sensor on the robot) or None (``T_root_sensor``, drawn as the
+    overlay's frame). Returns the measured points (Mr, K, 3) in the root frame.
+    """
+    if moving is None:
+        meas = points.reshape(-1, 3) @ T_root_sensor[:3, :3].T + T_root_sensor[:3, 3]
+        out.frame = T_root_sensor
+    else:  # the sensor moves with the robot: its frame at each configuration
+        meas = np.einsum("mij,mkj->mki", moving[:, :3, :3], points) + moving[:, None, :3, 3]
+        meas = meas.reshape(-1, 3)
+    pred = predicted.reshape(-1, 3)
+    parts.measured.append(meas)
+    parts.predicted.append(pred)
+    parts.segments.append(np.stack([meas, pred], axis=1))
+    return meas.reshape(points.shape)
+
+
+def _add_fixed_points(
+    out: _Overlay, parts: _Parts, setup: CalibratedSetup, labels: NDArray[Any], centres: FloatArray
+) -> None:
+    """The predicted ball centres (N, 3), a segment from each to its point, the points.
+
+    ``labels`` (N,) name each row's fixed point; a label the set-up does not know has no
+    segment.
+    """
+    parts.predicted.append(centres)
+    known = np.array([lab in setup.points for lab in labels])
+    if np.any(known):
+        targets = np.array([setup.points[lab] for lab in labels[known]])
+        parts.segments.append(np.stack([centres[known], targets], axis=1))
+    out.fixed_points = np.array([setup.points[k] for k in sorted(setup.points)]).reshape(-1, 3)
+
+
+def _add_planes(
+    out: _Overlay, parts: _Parts, setup: CalibratedSetup, labels: NDArray[Any], contacts: FloatArray
+) -> None:
+    """The predicted contacts (N, 3), a segment from each to its plane, the planes.
+
+    Each plane the set-up knows (``labels`` (N,) name each row's) is a square patch around
+    the feet of its contacts.
+    """
+    parts.predicted.append(contacts)
+    for lab in sorted(set(labels)):
+        if lab not in setup.planes:
+            continue
+        n, d = setup.planes[lab]
+        c = contacts[labels == lab]
+        feet = c - np.outer(c @ n - d, n)
+        parts.segments.append(np.stack([c, feet], axis=1))
+        centre = feet.mean(axis=0)
+        half = max(1.15 * float(np.max(np.abs(feet - centre))), 0.05)
+        out.planes.append((centre, n, half))
+
+
+def _predicted_words(ball: bool, touch: bool) -> str:
+    """The legend of the predictions without sensor rows: ball centres, contacts or points."""
+    if ball and touch:
+        return "predicted points"
+    return "predicted ball centres" if ball else "predicted contacts"
+
+
+def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
+    """Measured / predicted points, segments, fixed points and planes, in the root frame."""
+    predicted = _predicted(setup, data)
+    T_root_sensor = se3.inverse(setup.measurement_frame)
+    moving = _sensor_frames(setup, data, T_root_sensor)
+    fixed, plane = _labels(data, "point"), _labels(data, "plane")
+    ball, touch = fixed != "", plane != ""
+    rows = _sensor_rows(setup, data, ball | touch)
+    out, parts = _Overlay(), _Parts()
     current = predicted[:, 0].copy()
-    meas_parts, pred_parts, seg_parts = [], [], []
     if np.any(rows):
-        if moving is None:
-            meas = data.points[rows].reshape(-1, 3) @ T_root_sensor[:3, :3].T + T_root_sensor[:3, 3]
-            out.frame = T_root_sensor
-        else:  # the sensor moves with the robot: its frame at each configuration
-            T = moving[rows]
-            meas = np.einsum("mij,mkj->mki", T[:, :3, :3], data.points[rows]) + T[:, None, :3, 3]
-            meas = meas.reshape(-1, 3)
+        K = data.n_markers
+        meas = _add_sensor(
+            out, parts, data.points[rows], predicted[rows, :K], T_root_sensor,
+            None if moving is None else moving[rows],
+        )  # fmt: skip
+        if moving is not None:
             out.frames = moving
-        pred = predicted[rows, :K].reshape(-1, 3)
-        meas_parts.append(meas)
-        pred_parts.append(pred)
-        seg_parts.append(np.stack([meas, pred], axis=1))
-        current[rows] = meas.reshape(-1, K, 3)[:, 0]
-    ball = fixed != ""
+        current[rows] = meas[:, 0]
     if np.any(ball):
-        centres = predicted[ball, 0]
-        pred_parts.append(centres)
-        known = np.array([lab in setup.points for lab in fixed[ball]])
-        if np.any(known):
-            targets = np.array([setup.points[lab] for lab in fixed[ball][known]])
-            seg_parts.append(np.stack([centres[known], targets], axis=1))
-        out.fixed_points = np.array([setup.points[k] for k in sorted(setup.points)]).reshape(-1, 3)
-    touch = plane != ""
+        _add_fixed_points(out, parts, setup, fixed[ball], predicted[ball, 0])
     if np.any(touch):
-        contacts = predicted[touch, 0]
-        pred_parts.append(contacts)
-        for lab in sorted(set(plane[touch])):
-            if lab not in setup.planes:
-                continue
-            n, d = setup.planes[lab]
-            c = contacts[plane[touch] == lab]
-            feet = c - np.outer(c @ n - d, n)
-            seg_parts.append(np.stack([c, feet], axis=1))
-            centre = feet.mean(axis=0)
-            half = max(1.15 * float(np.max(np.abs(feet - centre))), 0.05)
-            out.planes.append((centre, n, half))
-    if meas_parts:
-        out.measured = np.concatenate(meas_parts)
-    if pred_parts:
-        out.predicted = np.concatenate(pred_parts)
-    if seg_parts:
-        out.segments = np.concatenate(seg_parts)
+        _add_planes(out, parts, setup, plane[touch], predicted[touch, 0])
+    parts.fill(out)
     if not np.any(rows):
-        kind = "ball centres" if np.any(ball) and not np.any(touch) else "contacts"
-        if np.any(ball) and np.any(touch):
-            kind = "points"
-        out.labels["predicted"] = f"predicted {kind}"
-    out.current = current if (np.any(rows) or np.any(contact)) else None
+        out.labels["predicted"] = _predicted_words(bool(np.any(ball)), bool(np.any(touch)))
+    out.current = current if (np.any(rows) or np.any(ball | touch)) else None
     return out
 
 

@@ -392,22 +392,40 @@ def _robot_drawing(
         qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
         return _tree_drawing(robot, qa, rgba, triads=triads)
     pair = _as_pinocchio_pair(robot, label)
+    names = _pin_joint_names(robot, pair[0], joint_names)
+    qa = _pin_joint_values(q, names, int(pair[0].nq), label)
+    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache, names)
+
+
+def _pin_joint_names(
+    robot: Any, model: Any, joint_names: Sequence[str] | None
+) -> Sequence[str] | None:
+    """The joints the columns of ``q`` are (None: the columns by position).
+
+    A :class:`SceneRobot`'s own; the data's ``joint_names`` when the Pinocchio model has
+    them all.
+    """
     if isinstance(robot, SceneRobot):
-        joint_names = robot.joint_names
-    elif joint_names is not None and not all(pair[0].existJointName(n) for n in joint_names):
-        joint_names = None  # the data's names are not this model's: columns by position
+        return robot.joint_names
+    if joint_names is not None and not all(model.existJointName(n) for n in joint_names):
+        return None  # the data's names are not this model's: columns by position
+    return joint_names
+
+
+def _pin_joint_values(
+    q: FloatArray | None, joint_names: Sequence[str] | None, nq: int, label: str
+) -> FloatArray:
+    """The joint values (M, n) for a Pinocchio robot, checked (None: one zero configuration)."""
     if q is None:
-        qa = np.zeros((1, len(joint_names))) if joint_names is not None else np.zeros((1, 0))
-    else:
-        qa = np.atleast_2d(np.asarray(q, dtype=float))
+        return np.zeros((1, len(joint_names))) if joint_names is not None else np.zeros((1, 0))
+    qa = np.atleast_2d(np.asarray(q, dtype=float))
     if qa.ndim != 2 or not np.all(np.isfinite(qa)):
         raise DatasetError(f"`q` must be a finite (M, nq) array, got shape {qa.shape}")
-    if joint_names is None and qa.shape[1] > int(pair[0].nq):
+    if joint_names is None and qa.shape[1] > nq:
         raise DatasetError(
-            f"`q` has {qa.shape[1]} columns but the {label} Pinocchio model has "
-            f"nq = {int(pair[0].nq)}"
+            f"`q` has {qa.shape[1]} columns but the {label} Pinocchio model has nq = {nq}"
         )
-    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache, joint_names)
+    return qa
 
 
 def _as_pinocchio_pair(robot: Any, label: str) -> tuple[Any, Any]:
@@ -494,27 +512,16 @@ def urdf_scene_robots(
     from kalibrot_pin.urdf import calibrated_urdf_text
 
     if calibrated is None or isinstance(calibrated, DHModel):
-        cal_model = calibrated
-        cal_chain = None
+        cal_model, cal_chain = calibrated, None
     else:
-        cal_model = calibrated.model
-        cal_chain = calibrated
+        cal_model, cal_chain = calibrated.model, calibrated
     if not meshes:
         return _cylinders(chain, cal_model, others)
     try:
-        import coal
-
         if cal_chain is None and cal_model is not None:
             text = calibrated_urdf_text(chain, cal_model, others=[o[:2] for o in others])
             cal_chain = dataclasses.replace(chain, urdf_text=text)
-        loader = coal.CachedMeshLoader()
-        dirs = [str(d) for d in package_dirs]
-        joints = [n for o in others for n in o[0].joint_names]
-        nominal = _scene_robot(chain, loader, dirs, joints)
-        robots = (
-            nominal,
-            None if cal_chain is None else _scene_robot(cal_chain, loader, dirs, joints),
-        )
+        robots = _mesh_robots(chain, cal_chain, package_dirs, others)
     except (ImportError, URDFError, OSError, RuntimeError, ValueError) as err:
         warnings.warn(
             f"meshes unavailable, drawing the robots as cylinders: {err}",
@@ -523,6 +530,19 @@ def urdf_scene_robots(
         )
         return _cylinders(chain, cal_model, others)
     return robots
+
+
+def _mesh_robots(
+    chain: Any, cal_chain: Any, package_dirs: Sequence[str], others: Sequence[tuple[Any, ...]]
+) -> tuple[SceneRobot, SceneRobot | None]:
+    """The :class:`SceneRobot` of the nominal and the calibrated URDF (meshes loaded once)."""
+    import coal
+
+    loader = coal.CachedMeshLoader()
+    dirs = [str(d) for d in package_dirs]
+    joints = [n for o in others for n in o[0].joint_names]
+    nominal = _scene_robot(chain, loader, dirs, joints)
+    return nominal, None if cal_chain is None else _scene_robot(cal_chain, loader, dirs, joints)
 
 
 def _cylinders(chain: Any, cal_model: Any, others: Sequence[tuple[Any, ...]]) -> tuple[Any, Any]:
