@@ -48,37 +48,31 @@ from kalibrot_pin.analysis._candidates import (
     WorkingVolume,
     free_pool,
     marker_positions,
-    merge,
     planning_limits,
-    target_pool,
 )
 from kalibrot_pin.analysis._design import (
     CRITERIA,
+    Design,
     greedy_design,
     path_length,
     visiting_order,
 )
+from kalibrot_pin.analysis._information import (
+    Setup,
+    calibration_setup,
+    candidate_rows,
+    holdout_information,
+    preference,
+)
+from kalibrot_pin.analysis._targets import plan_targets, plane_pool, rejections, socket_pool
 from kalibrot_pin.analysis.identifiability import (
+    BaseParameters,
     ObservabilityIndices,
     base_parameters,
     observability_indices,
 )
-from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import PlanningError
 from kalibrot_pin.model import DHModel
-from kalibrot_pin.problem import (
-    CalibrationProblem,
-    CalibrationState,
-    DistanceMeasurement,
-    FixedPointMeasurement,
-    MeasurementModel,
-    PlaneMeasurement,
-    ProblemOptions,
-    SensorMeasurement,
-    marker_block,
-    plane_block,
-    point_block,
-)
 from kalibrot_pin.problem.measurements import DISTANCE_STD
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -103,12 +97,8 @@ DEFAULT_HOLDOUT = 2000
 """Default size of the held-out pool of the working volume (fixed points and planes)."""
 DEFAULT_MARGIN = 0.02
 """Default margin off the joint limits, a fraction of each joint's range."""
-SOCKET_SPACING = 0.2
-"""Distance [m] between the two default sockets."""
 RANDOM_DRAWS = 5
 """Random designs from the pool whose predicted accuracy is reported beside the plan's."""
-JACOBIAN_CHUNK = 4096
-"""Candidates per Jacobian evaluation."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -228,315 +218,6 @@ class CampaignPlan:
         }
 
 
-# --------------------------------------------------------------------------- the set-up
-@dataclass(frozen=True, eq=False)
-class _Setup:
-    """The calibration a campaign is planned for, linearised at the nominal model."""
-
-    problem: CalibrationProblem
-    state: CalibrationState
-    columns: IntArray  # estimated parameters
-    rows: dict[str, str]  # candidate label -> measurement model name
-    sigma: FloatArray  # noise per residual row (r,)
-    prior: FloatArray  # information every design holds (p_est, p_est)
-    holdout_model: str  # model whose first 3 rows are the held-out position
-
-
-def _setup(
-    model: DHModel,
-    measure: str,
-    marker: FloatArray,
-    noise: float,
-    orientation_noise: float,
-    targets: dict[str, FloatArray],
-    known_distances: bool,
-    distance_std: float,
-) -> _Setup:
-    if measure in ("points", "pose"):
-        orient = "log" if measure == "pose" else "none"
-        problem = CalibrationProblem.build(
-            model, [SensorMeasurement(name="sensor", n_markers=1, orientation=orient)]
-        )
-        sigma = np.array([noise] * 3 + ([orientation_noise] * 3 if measure == "pose" else []))
-        rows = {"": "sensor"}
-        holdout = "sensor"
-    elif measure == "fixed-points":
-        labels = list(targets)
-        models: list[MeasurementModel] = [
-            FixedPointMeasurement(name=f"fixed_point:{lab}", label=lab) for lab in labels
-        ]
-        if known_distances and len(labels) > 1:
-            models += [
-                DistanceMeasurement.between(
-                    a, b, float(np.linalg.norm(targets[a] - targets[b])), distance_std
-                )
-                for i, a in enumerate(labels)
-                for b in labels[i + 1 :]
-            ]
-        problem = CalibrationProblem.build(model, models)
-        sigma = np.full(3, noise)
-        rows = {lab: f"fixed_point:{lab}" for lab in labels}
-        holdout = rows[labels[0]]
-    else:
-        labels = list(targets)
-        problem = CalibrationProblem.build(
-            model, [PlaneMeasurement(name=f"plane:{lab}", label=lab) for lab in labels]
-        )
-        sigma = np.full(1, noise)
-        rows = {lab: f"plane:{lab}" for lab in labels}
-        holdout = ""
-    values: dict[str, Any] = {marker_block(1): marker}
-    for lab, t in targets.items():
-        values[point_block(lab) if measure == "fixed-points" else plane_block(lab)] = t
-    state = problem.initial.replace(**values)
-    columns = np.flatnonzero(problem.estimate).astype(np.int64)
-    prior = np.zeros((columns.size, columns.size))
-    for m in problem.measurements:
-        if not m.uses_rows:  # a constraint (a known distance): in every design
-            J = _constraint_jacobian(problem, state, m.name, columns, list(targets))
-            prior += J.T @ J
-    return _Setup(problem, state, columns, rows, sigma, prior, holdout)
-
-
-def _constraint_jacobian(
-    problem: CalibrationProblem,
-    state: CalibrationState,
-    name: str,
-    columns: IntArray,
-    labels: Sequence[str],
-) -> FloatArray:
-    """Rows (n_constraints, p) of a model that uses no data row (rows already normalised)."""
-    model = problem.model
-    data = MeasurementSet(
-        q=np.zeros((len(labels), model.n_joints)),
-        joint_names=model.joint_names,
-        points=np.zeros((len(labels), 0, 3)),
-        labels={"point": tuple(labels)},
-    )
-    obs = problem.observations(data, check=False)  # candidates, not data
-    J = problem.jacobian(state, obs, columns, model=name)  # (n_c, R, p)
-    return J.reshape(-1, columns.size)
-
-
-def _observations_data(setup: _Setup, q: FloatArray, label: str) -> MeasurementSet:
-    problem, model = setup.problem, setup.problem.model
-    M = q.shape[0]
-    sensor = problem.sensor
-    if sensor is not None:
-        pts, R = sensor.predict(setup.state, q)
-        return MeasurementSet(
-            q=q,
-            joint_names=model.joint_names,
-            points=pts,
-            rotations=R if sensor.orientation != "none" else None,
-        )
-    # every model needs a sample: one row at zero for each other fixed point or plane
-    column = "point" if any(n.startswith("fixed_point:") for n in setup.rows.values()) else "plane"
-    others = [lab for lab in setup.rows if lab != label]
-    qq = np.vstack([q, np.zeros((len(others), model.n_joints))])
-    return MeasurementSet(
-        q=qq,
-        joint_names=model.joint_names,
-        points=np.zeros((M + len(others), 0, 3)),
-        labels={column: (label,) * M + tuple(others)},
-    )
-
-
-def _rows(setup: _Setup, q: FloatArray, label: str, model_name: str) -> FloatArray:
-    """Prediction Jacobian rows (M, r, p_est) of ``model_name`` at ``q`` (M, n), in chunks."""
-    out = np.empty((q.shape[0], 0, setup.columns.size))
-    parts = []
-    for start in range(0, q.shape[0], JACOBIAN_CHUNK):
-        qc = q[start : start + JACOBIAN_CHUNK]
-        obs = setup.problem.observations(_observations_data(setup, qc, label), check=False)
-        parts.append(setup.problem.jacobian(setup.state, obs, setup.columns, model=model_name))
-    return np.concatenate(parts, axis=0) if parts else out
-
-
-def candidate_rows(setup: _Setup, pool: CandidatePool) -> FloatArray:
-    """Weighted Jacobian rows (M, r, p_est) of every candidate (rows / noise)."""
-    labels = np.array(pool.labels)
-    J = np.empty((pool.size, setup.sigma.size, setup.columns.size))
-    for lab, name in setup.rows.items():
-        idx = np.flatnonzero(labels == lab)
-        if idx.size:
-            J[idx] = _rows(setup, pool.q[idx], lab, name)
-    return J / setup.sigma[None, :, None]
-
-
-def _holdout_information(
-    setup: _Setup, q: FloatArray, marker: FloatArray
-) -> tuple[FloatArray, FloatArray | None]:
-    """Unweighted information of the held-out positions (p_est, p_est), and of orientations.
-
-    Fixed points and planes: the positions of the marker in the world, the rigid motion
-    (and the scale, without a known distance) of the predictions projected out.
-    """
-    problem = setup.problem
-    if problem.sensor is not None:
-        J = _rows(setup, q, "", "sensor")
-        Jp = J[:, :3, :].reshape(-1, J.shape[2])
-        Hrot = None
-        if J.shape[1] > 3:
-            Jr = J[:, 3:6, :].reshape(-1, J.shape[2])
-            Hrot = Jr.T @ Jr
-        return Jp.T @ Jp, Hrot
-    # the world position of the marker: a points problem with the world as sensor frame
-    ref = CalibrationProblem.build(
-        problem.model,
-        [SensorMeasurement(name="sensor", n_markers=1)],
-        ProblemOptions(measurement_frame="identity"),
-    )
-    ref_state = ref.initial.replace(**{marker_block(1): marker})
-    names = problem.parameter_names
-    ref_index = {n: j for j, n in enumerate(ref.parameter_names)}
-    cols = [ref_index.get(names[c], -1) for c in setup.columns]
-    have = np.array([c >= 0 for c in cols])
-    ref_cols = np.array([c for c in cols if c >= 0], dtype=np.int64)
-    J = np.zeros((q.shape[0], 3, setup.columns.size))
-    for start in range(0, q.shape[0], JACOBIAN_CHUNK):
-        qc = q[start : start + JACOBIAN_CHUNK]
-        pts, _ = ref.predict(ref_state, qc)
-        data = MeasurementSet(q=qc, joint_names=problem.model.joint_names, points=pts)
-        obs = ref.observations(data)
-        J[start : start + qc.shape[0], :, have] = ref.jacobian(ref_state, obs, ref_cols)
-    p = marker_positions(problem.model, q, marker)
-    c = p - p.mean(axis=0)
-    basis = [np.broadcast_to(np.eye(3), (q.shape[0], 3, 3))]
-    skew = np.zeros((q.shape[0], 3, 3))  # rotation about the centroid: w x c = -[c]x w
-    skew[:, 0, 1], skew[:, 0, 2] = c[:, 2], -c[:, 1]
-    skew[:, 1, 0], skew[:, 1, 2] = -c[:, 2], c[:, 0]
-    skew[:, 2, 0], skew[:, 2, 1] = c[:, 1], -c[:, 0]
-    basis.append(skew)
-    if not any(m.kind == "distance" for m in problem.measurements):
-        basis.append(c[:, :, None])
-    R = np.concatenate(basis, axis=2).reshape(-1, sum(b.shape[2] for b in basis))
-    Jf = J.reshape(-1, J.shape[2])
-    JR = Jf.T @ R
-    H = Jf.T @ Jf - JR @ np.linalg.solve(R.T @ R, JR.T)
-    return 0.5 * (H + H.T), None
-
-
-# --------------------------------------------------------------------------- targets
-def _default_sockets(model: DHModel, reach: FloatArray) -> FloatArray:
-    """Two sockets 0.2 m apart in front of the robot (+x of the world), at mid height."""
-    horizontal = np.linalg.norm(reach[:, :2] - model.base[:2, 3], axis=1)
-    r = 0.5 * float(np.quantile(horizontal, 0.95))
-    z = float(np.median(reach[:, 2]))
-    o = model.base[:3, 3]
-    c = np.array([o[0] + r, o[1], z])
-    return np.array([c - [0, SOCKET_SPACING / 2, 0], c + [0, SOCKET_SPACING / 2, 0]])
-
-
-def _default_plane(reach: FloatArray) -> FloatArray:
-    """A horizontal plane (0, 0, 1, d) at the median height of the reachable marker positions."""
-    return np.array([0.0, 0.0, 1.0, float(np.quantile(reach[:, 2], 0.35))])
-
-
-def _socket_pool(
-    model: DHModel,
-    sockets: dict[str, FloatArray],
-    size: int,
-    limits: FloatArray,
-    rng: np.random.Generator,
-    marker: FloatArray,
-    collision: SelfCollision,
-) -> CandidatePool:
-    per = max(1, size // len(sockets))
-    pools = []
-    for lab, P in sockets.items():
-        starts = limits[:, 0] + rng.random((per, limits.shape[0])) * (limits[:, 1] - limits[:, 0])
-        targets = np.broadcast_to(P, (per, 3)).copy()
-        pool = target_pool(
-            model, targets, [lab] * per, starts, limits, marker=marker, collision=collision
-        )
-        if pool.size == 0:
-            raise PlanningError(
-                f"fixed point {lab} at {np.round(P, 6).tolist()} m: no configuration seats the "
-                f"marker there ({_rejections(pool)}); move the socket within reach"
-            )
-        pools.append(pool)
-    return merge(pools)
-
-
-def _rejections(pool: CandidatePool) -> str:
-    return f"{pool.drawn} tried: " + ", ".join(f"{n} {why}" for why, n in pool.rejected.items())
-
-
-def _plane_pool(
-    model: DHModel,
-    planes: dict[str, FloatArray],
-    size: int,
-    limits: FloatArray,
-    rng: np.random.Generator,
-    marker: FloatArray,
-    collision: SelfCollision,
-    volume_q: FloatArray,
-    reach: FloatArray,
-) -> CandidatePool:
-    per = max(1, size // len(planes))
-    pools = []
-    radius = 0.6 * float(np.quantile(np.linalg.norm(reach - reach.mean(axis=0), axis=1), 0.9))
-    for lab, v in planes.items():
-        n, d = v[:3], float(v[3])
-        centre = reach.mean(axis=0)
-        centre = centre - (n @ centre - d) * n
-        u = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
-        u /= np.linalg.norm(u)
-        w = np.cross(n, u)
-        rr = radius * np.sqrt(rng.random(per))
-        a = rng.uniform(0.0, 2 * np.pi, per)
-        targets = centre + (rr * np.cos(a))[:, None] * u + (rr * np.sin(a))[:, None] * w
-        near = np.empty(per, dtype=np.int64)
-        for s in range(0, per, 512):
-            t = targets[s : s + 512]
-            near[s : s + 512] = np.argmin(
-                ((t[:, None, :] - reach[None, :, :]) ** 2).sum(axis=2), axis=1
-            )
-        pools.append(
-            target_pool(
-                model,
-                targets,
-                [lab] * per,
-                volume_q[near],
-                limits,
-                marker=marker,
-                collision=collision,
-            )
-        )
-    return merge(pools)
-
-
-def _targets(
-    measure: str,
-    model: DHModel,
-    sockets: ArrayLike | None,
-    planes: ArrayLike | None,
-    reach: FloatArray,
-) -> dict[str, FloatArray]:
-    if measure == "fixed-points":
-        P = _default_sockets(model, reach) if sockets is None else np.asarray(sockets, float)
-        P = np.atleast_2d(P)
-        if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1 or not np.all(np.isfinite(P)):
-            raise PlanningError(f"sockets: expected finite points (S, 3) [m], got shape {P.shape}")
-        return {f"P{i + 1}": P[i] for i in range(P.shape[0])}
-    if measure == "plane":
-        V = _default_plane(reach) if planes is None else np.asarray(planes, float)
-        V = np.atleast_2d(V)
-        if V.ndim != 2 or V.shape[1] != 4 or not np.all(np.isfinite(V)):
-            raise PlanningError(
-                f"plane: expected (n_x, n_y, n_z, d) per plane, got shape {V.shape}"
-            )
-        out = {}
-        for i, v in enumerate(V):
-            norm = float(np.linalg.norm(v[:3]))
-            if norm == 0:
-                raise PlanningError(f"plane {i + 1}: the normal is zero")
-            out[f"plane{i + 1}" if V.shape[0] > 1 else "plane"] = v / norm
-        return out
-    return {}
-
-
 # --------------------------------------------------------------------------- the plan
 def plan_campaign(
     robot: DHModel | URDFChain,
@@ -610,14 +291,81 @@ def plan_campaign(
 
     # small, memory-bound products: one BLAS thread (threads only spin on a loaded machine)
     with threadpool_limits(limits=1, user_api="blas"):
-        return _plan(
+        request = _request(
             robot, count, measure, noise, orientation_noise, target_rms, criterion, marker,
             sockets, planes, known_distances, distance_std, volume, margin, pool_size, holdout_size,
-            collisions, srdf, start, exchange, rng,
+            collisions, srdf, start, exchange,
         )  # fmt: skip
+        gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
+        return _plan(request, gen)
 
 
-def _plan(
+def _plan(request: _Request, gen: np.random.Generator) -> CampaignPlan:
+    """The phases of a plan: candidates, their information, the design, its prediction, the tour."""
+    t0 = time.perf_counter()
+    candidates = _candidates(request, gen)
+    t1 = time.perf_counter()
+    info = _information(request, candidates)
+    t2 = time.perf_counter()
+    count = _design_size(request, info)
+    design = greedy_design(
+        info.Js, count, criterion=request.criterion, prior=info.prior_s, exchange=request.exchange
+    )
+    t3 = time.perf_counter()
+    prediction = _prediction(request, info, design.selected, gen)
+    tour = _visit(request, candidates, design.selected)
+    timings = {
+        "candidates": t1 - t0,
+        "jacobians": t2 - t1,
+        "selection": t3 - t2,
+        "prediction": time.perf_counter() - t3,
+        "total": time.perf_counter() - t0,
+    }
+    plan = _campaign_plan(request, candidates, info, design, prediction, tour, timings)
+    logger.info(
+        "planned %d of %d candidates (%s-optimal): predicted model RMS %.4g m",
+        count,
+        info.Js.shape[0],
+        request.criterion,
+        plan.predicted_model_rms,
+    )
+    return plan
+
+
+# --------------------------------------------------------------------------- the options
+@dataclass(frozen=True, eq=False)
+class _Request:
+    """The checked options of :func:`plan_campaign` (see there; noises as floats [m, rad])."""
+
+    model: DHModel
+    chain: URDFChain | None
+    measure: str
+    criterion: str
+    count: int | None
+    target_rms: float | None
+    noise: float
+    orientation_noise: float
+    distance_std: float
+    marker: FloatArray
+    sockets: ArrayLike | None
+    planes: ArrayLike | None
+    known_distances: bool
+    volume: WorkingVolume | None
+    margin: float
+    pool_size: int
+    holdout_size: int
+    collisions: bool
+    srdf: str | None
+    start: ArrayLike | None
+    exchange: bool
+
+    @property
+    def free_space(self) -> bool:
+        """Whether the candidates are configurations of the working volume (points, poses)."""
+        return self.measure in ("points", "pose")
+
+
+def _request(
     robot: DHModel | URDFChain,
     count: int | None,
     measure: str,
@@ -638,76 +386,126 @@ def _plan(
     srdf: str | None,
     start: ArrayLike | None,
     exchange: bool,
-    rng: np.random.Generator | int | None,
-) -> CampaignPlan:
+) -> _Request:
+    """Check the options of :func:`plan_campaign`, in the order its errors are raised."""
+    model, chain = _robot(robot)
+    if measure not in MEASURES:
+        raise PlanningError(f"unknown measurement type {measure!r}; expected one of {MEASURES}")
+    if criterion not in CRITERIA:
+        raise PlanningError(f"unknown criterion {criterion!r}; expected one of {CRITERIA}")
+    _check_positive(
+        ("noise", noise), ("orientation_noise", orientation_noise), ("distance_std", distance_std)
+    )
+    _check_size(count, target_rms)
+    _check_pools(("pool size", pool_size), ("held-out pool size", holdout_size))
+    return _Request(
+        model=model,
+        chain=chain,
+        measure=measure,
+        criterion=criterion,
+        count=count,
+        target_rms=target_rms,
+        noise=float(noise),
+        orientation_noise=float(orientation_noise),
+        distance_std=float(distance_std),
+        marker=_marker(marker),
+        sockets=sockets,
+        planes=planes,
+        known_distances=known_distances,
+        volume=volume,
+        margin=margin,
+        pool_size=pool_size,
+        holdout_size=holdout_size,
+        collisions=collisions,
+        srdf=srdf,
+        start=start,
+        exchange=exchange,
+    )
+
+
+def _robot(robot: DHModel | URDFChain) -> tuple[DHModel, URDFChain | None]:
+    """The nominal model, and the URDF chain (its collision geometry) if there is one."""
     from kalibrot_pin.urdf import URDFChain
 
     chain = robot if isinstance(robot, URDFChain) else None
     model = robot.model if isinstance(robot, URDFChain) else robot
     if not isinstance(model, DHModel):
         raise PlanningError(f"`robot` must be a URDFChain or a DHModel, got {type(robot).__name__}")
-    if measure not in MEASURES:
-        raise PlanningError(f"unknown measurement type {measure!r}; expected one of {MEASURES}")
-    if criterion not in CRITERIA:
-        raise PlanningError(f"unknown criterion {criterion!r}; expected one of {CRITERIA}")
-    for name, value in (
-        ("noise", noise),
-        ("orientation_noise", orientation_noise),
-        ("distance_std", distance_std),
-    ):
+    return model, chain
+
+
+def _check_positive(*named: tuple[str, float]) -> None:
+    for name, value in named:
         if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
             raise PlanningError(f"{name}: expected a number > 0, got {value!r}")
+
+
+def _check_size(count: int | None, target_rms: float | None) -> None:
+    """A count of configurations (an integer >= 1), a target accuracy (> 0 [m]), or both."""
     if count is None and target_rms is None:
         raise PlanningError("give the number of configurations (count) or a target accuracy")
     if count is not None and not (isinstance(count, int | np.integer) and count >= 1):
         raise PlanningError(f"count: expected an integer >= 1, got {count!r}")
     if target_rms is not None and not (math.isfinite(target_rms) and target_rms > 0):
         raise PlanningError(f"target accuracy: expected a number > 0 [m], got {target_rms!r}")
-    for name, value in (("pool size", pool_size), ("held-out pool size", holdout_size)):
+
+
+def _check_pools(*named: tuple[str, int]) -> None:
+    for name, value in named:
         if not (isinstance(value, int | np.integer) and value >= 10):
             raise PlanningError(f"{name}: expected an integer >= 10, got {value!r}")
+
+
+def _marker(marker: ArrayLike) -> FloatArray:
     mk = np.asarray(marker, dtype=float).reshape(-1)
     if mk.shape != (3,) or not np.all(np.isfinite(mk)):
         raise PlanningError(f"marker: expected 3 finite numbers [m], got {marker!r}")
-    gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
-    t0 = time.perf_counter()
-    limits = planning_limits(model, margin)
-    collision = SelfCollision(chain if collisions else None, srdf)
-    notes = [collision.note if collisions else "self-collision not checked (asked not to)"]
-    notes.append(
-        f"joint limits less {100 * margin:.3g} % of each range"
-        + (
-            " (continuous joints: [-pi, pi])"
-            if model.joint_limits is None or not np.all(np.isfinite(model.joint_limits))
-            else ""
-        )  # fmt: skip
-    )
-    if volume is not None:
-        notes.append(f"marker within the working volume: {volume.describe()}")
+    return mk
 
-    # the working volume (free-space candidates, held-out pool)
-    free_n = pool_size if measure in ("points", "pose") else holdout_size
+
+# --------------------------------------------------------------------------- the candidates
+@dataclass(frozen=True, eq=False)
+class _Candidates:
+    """The candidate pool, the held-out pool of the working volume, and what the plan notes.
+
+    Attributes:
+        limits: The joint limits less the margin (n, 2).
+        volume: Configurations of the working volume: the candidates of points and poses,
+            the held-out pool of every type.
+        pool: The candidates.
+        targets: Fixed points or planes (label -> value), world frame.
+        notes: What the plan checked or assumed.
+    """
+
+    limits: FloatArray
+    volume: CandidatePool
+    pool: CandidatePool
+    targets: dict[str, FloatArray]
+    notes: list[str]
+
+
+def _candidates(request: _Request, gen: np.random.Generator) -> _Candidates:
+    """The working volume, the targets within its reach, and the candidates that touch them.
+
+    Raises:
+        PlanningError: No feasible candidate.
+    """
+    model, mk = request.model, request.marker
+    limits = planning_limits(model, request.margin)
+    collision = SelfCollision(request.chain if request.collisions else None, request.srdf)
+    notes = _feasibility_notes(request, collision)
+    free_n = request.pool_size if request.free_space else request.holdout_size
     volume_pool = free_pool(
-        model, free_n, limits, gen, marker=mk, volume=volume, collision=collision
+        model, free_n, limits, gen, marker=mk, volume=request.volume, collision=collision
     )
     reach = marker_positions(model, volume_pool.q, mk)
-    targets = _targets(measure, model, sockets, planes, reach)
-    if measure == "fixed-points":
-        pool = _socket_pool(model, targets, pool_size, limits, gen, mk, collision)
-        where = ", ".join(f"{k} at {np.round(v, 4).tolist()} m" for k, v in targets.items())
-        notes.append(f"fixed points (world frame): {where}")
-        if len(targets) > 1:
-            notes.append(
-                "the distances between the sockets are "
-                + (
-                    f"known to {distance_std * 1e3:.3g} mm (they fix the scale)"
-                    if known_distances
-                    else "unknown"
-                )
-            )
-    elif measure == "plane":
-        pool = _plane_pool(
-            model, targets, pool_size, limits, gen, mk, collision, volume_pool.q, reach
+    targets = plan_targets(request.measure, model, request.sockets, request.planes, reach)
+    if request.measure == "fixed-points":
+        pool = socket_pool(model, targets, request.pool_size, limits, gen, mk, collision)
+        notes += _socket_notes(request, targets)
+    elif request.measure == "plane":
+        pool = plane_pool(
+            model, targets, request.pool_size, limits, gen, mk, collision, volume_pool.q, reach
         )
         where = ", ".join(f"{k} {np.round(v, 4).tolist()}" for k, v in targets.items())
         notes.append(f"planes (n_x, n_y, n_z, d) in the world frame: {where}")
@@ -715,197 +513,306 @@ def _plan(
         pool = volume_pool
     if pool.size == 0:
         raise PlanningError(
-            f"no configuration puts the marker on the plane ({_rejections(pool)}); move the "
+            f"no configuration puts the marker on the plane ({rejections(pool)}); move the "
             "plane within reach"
         )
-    if measure not in ("points", "pose"):
+    if not request.free_space:
         notes.append(f"held-out pool: {volume_pool.size} configurations of the working volume")
+    return _Candidates(limits, volume_pool, pool, targets, notes)
 
-    t1 = time.perf_counter()
-    setup = _setup(
-        model,
-        measure,
-        mk,
-        float(noise),
-        float(orientation_noise),
-        targets,
-        known_distances,
-        float(distance_std),
+
+def _feasibility_notes(request: _Request, collision: SelfCollision) -> list[str]:
+    """The notes on self-collision, the joint limits and the working volume."""
+    model = request.model
+    notes = [collision.note if request.collisions else "self-collision not checked (asked not to)"]
+    notes.append(
+        f"joint limits less {100 * request.margin:.3g} % of each range"
+        + (
+            " (continuous joints: [-pi, pi])"
+            if model.joint_limits is None or not np.all(np.isfinite(model.joint_limits))
+            else ""
+        )  # fmt: skip
     )
-    names = setup.problem.parameter_names
-    est_names = [names[c] for c in setup.columns]
-    J = candidate_rows(setup, pool)  # (M, r, p_est), weighted
-    M, r, p_est = J.shape
-    Jf = J.reshape(M * r, p_est)
-    H_pool = Jf.T @ Jf + setup.prior
-    pref = _preference(setup, H_pool)
-    bp = base_parameters(
-        H_pool, est_names, normal=True, rank_tol=setup.problem.rank_tol, preference=pref
-    )
-    S = np.flatnonzero(bp.independent)
-    p = S.size
-    if p == 0:
-        raise PlanningError(f"the {measure} measurements identify no parameter of this robot")
-    H_hold, H_rot = _holdout_information(setup, volume_pool.q, mk)
-    t2 = time.perf_counter()
-    has_distance = any(m.kind == "distance" for m in setup.problem.measurements)
-    n_hold = volume_pool.size
-    diag = np.diag(H_pool)[S] / M
-    scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))
-    Js = J[:, :, S] * scale[None, None, :]
-    prior_s = setup.prior[np.ix_(S, S)] * np.outer(scale, scale)
-    hold_s = H_hold[np.ix_(S, S)] * np.outer(scale, scale)
-    prior_rank = int(np.linalg.matrix_rank(prior_s)) if np.any(prior_s) else 0
-    needed = math.ceil(max(p - prior_rank, 0) / r)
-    sigma_pos = float(noise)
-    noise_floor2 = 3.0 * sigma_pos**2 if measure in ("points", "pose") else 0.0
+    if request.volume is not None:
+        notes.append(f"marker within the working volume: {request.volume.describe()}")
+    return notes
 
-    def total(model_mse: float) -> float:
-        return math.sqrt(noise_floor2 + max(model_mse, 0.0))
 
-    if count is not None and count < needed:
-        raise PlanningError(
-            f"count {count}: {count} configurations give {count * r} equations for {p} "
-            f"identifiable parameters; plan at least {needed} configurations"
+def _socket_notes(request: _Request, targets: dict[str, FloatArray]) -> list[str]:
+    """Where the fixed points are, and whether the distances between them are known."""
+    where = ", ".join(f"{k} at {np.round(v, 4).tolist()} m" for k, v in targets.items())
+    notes = [f"fixed points (world frame): {where}"]
+    if len(targets) > 1:
+        known = f"known to {request.distance_std * 1e3:.3g} mm (they fix the scale)"
+        notes.append(
+            "the distances between the sockets are "
+            + (known if request.known_distances else "unknown")
         )
-    if count is not None and count > M:
-        raise PlanningError(
-            f"count {count}: only {M} candidate configurations qualify; reduce the count or "
-            "enlarge the pool"
-        )
-    if target_rms is not None:
-        if noise_floor2 and target_rms <= math.sqrt(noise_floor2):
-            raise PlanningError(
-                f"target accuracy {target_rms:.6g} m is not above the noise floor sqrt(3) * "
-                f"noise = {math.sqrt(noise_floor2):.6g} m of held-out measurements"
-            )
-        most = count if count is not None else min(M, max(20 * p // r, needed + 1))
-        trial = greedy_design(
-            Js,
-            most,
-            criterion=criterion,
-            prior=prior_s,
-            exchange=False,
-            monitor=lambda A: float(np.sum(A * hold_s)) / n_hold,
-        )
-        reached = np.flatnonzero(
-            (np.arange(1, most + 1) >= needed)
-            & (np.array([total(v) for v in trial.monitor]) <= target_rms)
-        )
-        if reached.size == 0:
-            best = total(float(trial.monitor[-1]))
-            raise PlanningError(
-                f"target accuracy {target_rms:.6g} m is not reached with {most} configurations "
-                f"(predicted {best:.6g} m); raise the count or the target"
-            )
-        count = int(reached[0]) + 1
-    assert count is not None
-    design = greedy_design(Js, count, criterion=criterion, prior=prior_s, exchange=exchange)
-    chosen = design.selected
-    t3 = time.perf_counter()
+    return notes
 
-    def model_mse(idx: IntArray) -> float:
-        Jd = Js[idx].reshape(-1, p)
-        info = Jd.T @ Jd + prior_s
+
+# --------------------------------------------------------------------------- the information
+@dataclass(frozen=True, eq=False)
+class _Information:
+    """The candidates' information over the identifiable parameters, column-scaled.
+
+    Attributes:
+        setup: The calibration planned for.
+        names: The estimated parameters (p_est,).
+        J: Weighted Jacobian rows (M, r, p_est) of every candidate.
+        S: The identifiable subset (p,), indices into ``names``.
+        scale: Column scaling (p,) of the identifiable parameters (per-candidate unit
+            diagonal on average).
+        Js: Scaled rows (M, r, p) of the identifiable parameters.
+        prior_s: Scaled information every design holds (p, p).
+        hold_s: Scaled information of the held-out positions (p, p).
+        H_rot: Unscaled information of the held-out orientations (p_est, p_est), or None.
+        n_hold: Size H of the held-out pool.
+        needed: Fewest configurations whose equations can identify the subset.
+        noise_floor2: Mean squared test noise ``3 sigma^2`` [m^2] of a held-out position
+            measured by the sensor (0 for fixed points and planes: not measured so).
+    """
+
+    setup: Setup
+    names: list[str]
+    J: FloatArray
+    S: IntArray
+    scale: FloatArray
+    Js: FloatArray
+    prior_s: FloatArray
+    hold_s: FloatArray
+    H_rot: FloatArray | None
+    n_hold: int
+    needed: int
+    noise_floor2: float
+
+    def total(self, model_mse: float) -> float:
+        """Predicted held-out RMS [m] of a model mean squared error [m^2], test noise added."""
+        return math.sqrt(self.noise_floor2 + max(model_mse, 0.0))
+
+    def model_mse(self, idx: IntArray) -> float:
+        """The model's mean squared error [m^2] over the held-out pool of the design ``idx``."""
+        p = self.S.size
+        Jd = self.Js[idx].reshape(-1, p)
+        info = Jd.T @ Jd + self.prior_s
         try:
             L = np.linalg.cholesky(info)
         except np.linalg.LinAlgError:
             return math.inf
         Linv = np.linalg.solve(L, np.eye(p))
         C = Linv.T @ Linv
-        return float(np.sum(C * hold_s)) / n_hold
+        return float(np.sum(C * self.hold_s)) / self.n_hold
 
-    mse = model_mse(chosen)
-    rand = [model_mse(np.sort(gen.choice(M, count, replace=False))) for _ in range(RANDOM_DRAWS)]
-    random_rms = math.sqrt(float(np.mean(rand))) if np.all(np.isfinite(rand)) else math.inf
-    orient_rms = None
-    if H_rot is not None:
-        Jd = Js[chosen].reshape(-1, p)
-        C = np.linalg.inv(Jd.T @ Jd + prior_s)
-        rot_s = H_rot[np.ix_(S, S)] * np.outer(scale, scale)
-        orient_rms = math.sqrt(
-            3.0 * float(orientation_noise) ** 2 + float(np.sum(C * rot_s)) / n_hold
-        )
-    H_design = J[chosen].reshape(-1, p_est)
-    H_design = H_design.T @ H_design + setup.prior
-    bp_design = base_parameters(
-        H_design,
-        est_names,
-        normal=True,
-        rank_tol=setup.problem.rank_tol,
-        preference=_preference(setup, H_design),
+
+def _information(request: _Request, candidates: _Candidates) -> _Information:
+    """The calibration's information per candidate, its identifiable subset, the held-out pool.
+
+    Raises:
+        PlanningError: The measurements identify no parameter.
+    """
+    setup = calibration_setup(
+        request.model,
+        request.measure,
+        request.marker,
+        request.noise,
+        request.orientation_noise,
+        candidates.targets,
+        request.known_distances,
+        request.distance_std,
     )
-    obs_idx = observability_indices(H_design[np.ix_(S, S)], normal=True)
+    names = setup.problem.parameter_names
+    est_names = [names[c] for c in setup.columns]
+    J = candidate_rows(setup, candidates.pool)  # (M, r, p_est), weighted
+    M, r, p_est = J.shape
+    Jf = J.reshape(M * r, p_est)
+    H_pool = Jf.T @ Jf + setup.prior
+    S = _identifiable_subset(setup, H_pool, est_names, request.measure)
+    H_hold, H_rot = holdout_information(setup, candidates.volume.q, request.marker)
+    diag = np.diag(H_pool)[S] / M
+    scale = 1.0 / np.sqrt(np.where(diag > 0, diag, 1.0))
+    outer = np.outer(scale, scale)
+    prior_s = setup.prior[np.ix_(S, S)] * outer
+    prior_rank = int(np.linalg.matrix_rank(prior_s)) if np.any(prior_s) else 0
+    return _Information(
+        setup=setup,
+        names=est_names,
+        J=J,
+        S=S,
+        scale=scale,
+        Js=J[:, :, S] * scale[None, None, :],
+        prior_s=prior_s,
+        hold_s=H_hold[np.ix_(S, S)] * outer,
+        H_rot=H_rot,
+        n_hold=candidates.volume.size,
+        needed=math.ceil(max(S.size - prior_rank, 0) / r),
+        noise_floor2=3.0 * request.noise**2 if request.free_space else 0.0,
+    )
 
-    # the tour
-    q_sel = pool.q[chosen]
-    lab_sel = [pool.labels[i] for i in chosen]
+
+def _identifiable_subset(setup: Setup, H: FloatArray, names: list[str], measure: str) -> IntArray:
+    """The pivoted-QR identifiable subset of the whole pool's information ``H``.
+
+    Raises:
+        PlanningError: It is empty.
+    """
+    bp = base_parameters(
+        H, names, normal=True, rank_tol=setup.problem.rank_tol, preference=preference(setup, H)
+    )
+    S = np.flatnonzero(bp.independent)
+    if S.size == 0:
+        raise PlanningError(f"the {measure} measurements identify no parameter of this robot")
+    return S
+
+
+# --------------------------------------------------------------------------- the design size
+def _design_size(request: _Request, info: _Information) -> int:
+    """The number of configurations: the count asked for, or the fewest reaching the target.
+
+    Raises:
+        PlanningError: Too few configurations for the identifiable subset, more than the
+            candidates, or a target accuracy that cannot be reached.
+    """
+    count = request.count
+    M, r, p = info.Js.shape
+    if count is not None and count < info.needed:
+        raise PlanningError(
+            f"count {count}: {count} configurations give {count * r} equations for {p} "
+            f"identifiable parameters; plan at least {info.needed} configurations"
+        )
+    if count is not None and count > M:
+        raise PlanningError(
+            f"count {count}: only {M} candidate configurations qualify; reduce the count or "
+            "enlarge the pool"
+        )
+    if request.target_rms is not None:
+        count = _count_for_target(request, info, request.target_rms)
+    assert count is not None
+    return count
+
+
+def _count_for_target(request: _Request, info: _Information, target_rms: float) -> int:
+    """The fewest configurations of the greedy (no exchange) predicted to reach ``target_rms``."""
+    floor = math.sqrt(info.noise_floor2)
+    if info.noise_floor2 and target_rms <= floor:
+        raise PlanningError(
+            f"target accuracy {target_rms:.6g} m is not above the noise floor sqrt(3) * "
+            f"noise = {floor:.6g} m of held-out measurements"
+        )
+    M, r, p = info.Js.shape
+    count = request.count
+    most = count if count is not None else min(M, max(20 * p // r, info.needed + 1))
+    trial = greedy_design(
+        info.Js,
+        most,
+        criterion=request.criterion,
+        prior=info.prior_s,
+        exchange=False,
+        monitor=lambda A: float(np.sum(A * info.hold_s)) / info.n_hold,
+    )
+    reached = np.flatnonzero(
+        (np.arange(1, most + 1) >= info.needed)
+        & (np.array([info.total(v) for v in trial.monitor]) <= target_rms)
+    )
+    if reached.size == 0:
+        best = info.total(float(trial.monitor[-1]))
+        raise PlanningError(
+            f"target accuracy {target_rms:.6g} m is not reached with {most} configurations "
+            f"(predicted {best:.6g} m); raise the count or the target"
+        )
+    return int(reached[0]) + 1
+
+
+# --------------------------------------------------------------------------- the prediction
+@dataclass(frozen=True, eq=False)
+class _Prediction:
+    """The design's predicted accuracy and what it identifies.
+
+    Attributes:
+        mse: The model's mean squared position error [m^2] over the held-out pool.
+        random_rms: The model's RMS error [m] of random designs of the same size.
+        orientation_rms: Held-out orientation RMS [rad] against noisy measurements, or None.
+        base: The design's base parameters over the estimated parameters.
+        observability: Observability indices over the identifiable subset.
+    """
+
+    mse: float
+    random_rms: float
+    orientation_rms: float | None
+    base: BaseParameters
+    observability: ObservabilityIndices
+
+
+def _prediction(
+    request: _Request, info: _Information, chosen: IntArray, gen: np.random.Generator
+) -> _Prediction:
+    """The design's predicted accuracy, that of random designs, its rank and observability."""
+    M = info.Js.shape[0]
+    count = chosen.size
+    mse = info.model_mse(chosen)
+    rand = [
+        info.model_mse(np.sort(gen.choice(M, count, replace=False))) for _ in range(RANDOM_DRAWS)
+    ]
+    H_design = info.J[chosen].reshape(-1, info.J.shape[2])
+    H_design = H_design.T @ H_design + info.setup.prior
+    base = base_parameters(
+        H_design,
+        info.names,
+        normal=True,
+        rank_tol=info.setup.problem.rank_tol,
+        preference=preference(info.setup, H_design),
+    )
+    return _Prediction(
+        mse=mse,
+        random_rms=math.sqrt(float(np.mean(rand))) if np.all(np.isfinite(rand)) else math.inf,
+        orientation_rms=_orientation_rms(request, info, chosen),
+        base=base,
+        observability=observability_indices(H_design[np.ix_(info.S, info.S)], normal=True),
+    )
+
+
+def _orientation_rms(request: _Request, info: _Information, chosen: IntArray) -> float | None:
+    """Predicted held-out orientation RMS [rad] against noisy measurements (poses), or None."""
+    if info.H_rot is None:
+        return None
+    Jd = info.Js[chosen].reshape(-1, info.S.size)
+    C = np.linalg.inv(Jd.T @ Jd + info.prior_s)
+    rot_s = info.H_rot[np.ix_(info.S, info.S)] * np.outer(info.scale, info.scale)
+    return math.sqrt(3.0 * request.orientation_noise**2 + float(np.sum(C * rot_s)) / info.n_hold)
+
+
+# --------------------------------------------------------------------------- the tour
+@dataclass(frozen=True, eq=False)
+class _Tour:
+    """The design in visiting order.
+
+    Attributes:
+        start: The configuration (n,) the tour starts from.
+        q: The chosen configurations (N, n), in the order chosen.
+        labels: Their fixed points or planes, in the order chosen.
+        order: The visiting order (N,), indices into ``q``.
+    """
+
+    start: FloatArray
+    q: FloatArray
+    labels: list[str]
+    order: IntArray
+
+
+def _visit(request: _Request, candidates: _Candidates, chosen: IntArray) -> _Tour:
+    """The visiting order of the chosen candidates from the start.
+
+    Raises:
+        PlanningError: A start that is not n finite joint values.
+    """
+    model, start, limits = request.model, request.start, candidates.limits
+    q_sel = candidates.pool.q[chosen]
+    lab_sel = [candidates.pool.labels[i] for i in chosen]
     q0 = np.zeros(model.n_joints) if start is None else np.asarray(start, dtype=float).reshape(-1)
     if q0.shape != (model.n_joints,) or not np.all(np.isfinite(q0)):
         raise PlanningError(f"start: expected {model.n_joints} finite joint values, got {start!r}")
     if start is None:
         q0 = np.clip(q0, limits[:, 0], limits[:, 1])
-    order = _tour(q_sel, lab_sel, q0)
-    q_tour = q_sel[order]
-    plan = CampaignPlan(
-        q=q_tour,
-        joint_names=tuple(model.joint_names),
-        labels=tuple(lab_sel[i] for i in order),
-        measure=measure,
-        criterion=criterion,
-        criterion_value=design.value,
-        criterion_history=design.history,
-        observability=obs_idx,
-        noise=float(noise),
-        orientation_noise=float(orientation_noise) if measure == "pose" else None,
-        predicted_model_rms=math.sqrt(mse) if math.isfinite(mse) else math.inf,
-        predicted_rms=total(mse) if noise_floor2 else None,
-        predicted_orientation_rms=orient_rms,
-        alignment=None if noise_floor2 else ("rigid" if has_distance else "similarity"),
-        random_model_rms=random_rms,
-        identifiable=tuple(est_names[j] for j in S),
-        unidentifiable=bp_design.dependent_names,
-        gauge=dict(setup.problem.gauge),
-        rank=bp_design.rank,
-        candidates=pool.counts(),
-        notes=tuple(notes),
-        start=q0,
-        travel=path_length(q_tour, q0),
-        travel_unordered=path_length(q_sel, q0),
-        targets=targets,
-        timings={
-            "candidates": t1 - t0,
-            "jacobians": t2 - t1,
-            "selection": t3 - t2,
-            "prediction": time.perf_counter() - t3,
-            "total": time.perf_counter() - t0,
-        },
-    )
-    logger.info(
-        "planned %d of %d candidates (%s-optimal): predicted model RMS %.4g m",
-        count,
-        M,
-        criterion,
-        plan.predicted_model_rms,
-    )
-    return plan
-
-
-def _preference(setup: _Setup, H: FloatArray) -> FloatArray:
-    """Which parameters to keep in the identifiable subset first, as the solvers do.
-
-    The column norm times the width of the parameter's bounds; unbounded parameters (the
-    sensor frame, the markers, angles free over a whole turn) first.
-    """
-    problem, cols = setup.problem, setup.columns
-    d = np.sqrt(np.clip(np.diag(H), 0.0, None))
-    width = (problem.upper - problem.lower)[cols]
-    layout = problem.layout
-    turn = (layout.additive & layout.angles)[cols] & (width >= 2 * math.pi - 1e-9)
-    big = np.isinf(width) | turn
-    finite = d * np.where(big, 0.0, width)
-    top = float(finite.max()) if finite.size and finite.max() > 0 else 1.0
-    return np.maximum(np.where(big, 10.0 * top, finite), 1e-12 * top)
+    return _Tour(q0, q_sel, lab_sel, _tour(q_sel, lab_sel, q0))
 
 
 def _tour(q: FloatArray, labels: Sequence[str], start: FloatArray) -> IntArray:
@@ -925,6 +832,50 @@ def _tour(q: FloatArray, labels: Sequence[str], start: FloatArray) -> IntArray:
         out += sub.tolist()
         here = q[sub[-1]]
     return np.array(out, dtype=np.int64)
+
+
+# --------------------------------------------------------------------------- the result
+def _campaign_plan(
+    request: _Request,
+    candidates: _Candidates,
+    info: _Information,
+    design: Design,
+    prediction: _Prediction,
+    tour: _Tour,
+    timings: dict[str, float],
+) -> CampaignPlan:
+    """The :class:`CampaignPlan` of the phases' results."""
+    mse, floor2 = prediction.mse, info.noise_floor2
+    has_distance = any(m.kind == "distance" for m in info.setup.problem.measurements)
+    q_tour = tour.q[tour.order]
+    return CampaignPlan(
+        q=q_tour,
+        joint_names=tuple(request.model.joint_names),
+        labels=tuple(tour.labels[i] for i in tour.order),
+        measure=request.measure,
+        criterion=request.criterion,
+        criterion_value=design.value,
+        criterion_history=design.history,
+        observability=prediction.observability,
+        noise=request.noise,
+        orientation_noise=request.orientation_noise if request.measure == "pose" else None,
+        predicted_model_rms=math.sqrt(mse) if math.isfinite(mse) else math.inf,
+        predicted_rms=info.total(mse) if floor2 else None,
+        predicted_orientation_rms=prediction.orientation_rms,
+        alignment=None if floor2 else ("rigid" if has_distance else "similarity"),
+        random_model_rms=prediction.random_rms,
+        identifiable=tuple(info.names[j] for j in info.S),
+        unidentifiable=prediction.base.dependent_names,
+        gauge=dict(info.setup.problem.gauge),
+        rank=prediction.base.rank,
+        candidates=candidates.pool.counts(),
+        notes=tuple(candidates.notes),
+        start=tour.start,
+        travel=path_length(q_tour, tour.start),
+        travel_unordered=path_length(tour.q, tour.start),
+        targets=candidates.targets,
+        timings=timings,
+    )
 
 
 __all__ = [
