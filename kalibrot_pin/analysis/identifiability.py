@@ -241,20 +241,7 @@ def base_parameters(
     """
     H = _as_normal(matrix, normal)
     N = H.shape[0]
-    if names is None:
-        names = [f"p{j + 1}" for j in range(N)]
-    names = tuple(str(s) for s in names)
-    if len(names) != N:
-        raise ProblemError(f"{len(names)} names given for {N} parameters")
-    pref = np.ones(N) if preference is None else np.asarray(preference, dtype=float).reshape(-1)
-    if pref.shape != (N,) or np.any(~(pref > 0)):
-        raise ProblemError(f"`preference` must be {N} positive numbers")
-    if rank is not None and not (
-        isinstance(rank, (int, np.integer)) and not isinstance(rank, bool) and 0 <= rank <= N
-    ):
-        raise ProblemError(f"`rank` must be an integer in [0, {N}], got {rank!r}")
-    if not (isinstance(display_tol, (int, float)) and 0.0 <= display_tol < 1.0):
-        raise ProblemError(f"`display_tol` must be a number in [0, 1), got {display_tol!r}")
+    names, pref = _checked_options(N, names, preference, rank, display_tol)
     if N == 0:
         empty = np.zeros((0, 0))
         return BaseParameters(
@@ -263,6 +250,75 @@ def base_parameters(
     d = np.sqrt(np.clip(np.diag(H), 0.0, None))
     dmax = float(d.max())
     active = d > 1e-12 * dmax if dmax > 0 else np.zeros(N, dtype=bool)
+    V2, r = _null_space(H, d, active, rank_tol, rank)
+    n_dep = N - r
+    independent = np.ones(N, dtype=bool)
+    K = np.eye(N)
+    if n_dep:
+        dep = _dependent_set(V2, d, active, pref, n_dep)
+        independent[dep] = False
+        K = _identification(V2, independent, dep)
+    identifiable = (
+        np.all(np.abs(V2 * np.where(d > 0, d, 1.0)[:, None]) < 1e-6, axis=1)
+        if n_dep
+        else (np.ones(N, dtype=bool))
+    )
+    identifiable &= active
+    expressions, K_display = _expressions(K, d, names, independent, display_tol)
+    return BaseParameters(
+        names=names,
+        rank=r,
+        independent=independent,
+        identifiable=identifiable,
+        K=K,
+        expressions=expressions,
+        null_space=V2,
+        K_display=K_display,
+    )
+
+
+def _checked_options(
+    N: int,
+    names: Sequence[str] | None,
+    preference: ArrayLike | None,
+    rank: int | None,
+    display_tol: float,
+) -> tuple[tuple[str, ...], FloatArray]:
+    """The names (default ``p1..pN``) and the preference (default ones) of N parameters.
+
+    Raises:
+        ProblemError: Names, preference, rank or display tolerance out of their range.
+    """
+    if names is None:
+        names = [f"p{j + 1}" for j in range(N)]
+    names = tuple(str(s) for s in names)
+    if len(names) != N:
+        raise ProblemError(f"{len(names)} names given for {N} parameters")
+    pref = np.ones(N) if preference is None else np.asarray(preference, dtype=float).reshape(-1)
+    if pref.shape != (N,) or np.any(~(pref > 0)):
+        raise ProblemError(f"`preference` must be {N} positive numbers")
+    _check_rank(N, rank)
+    if not (isinstance(display_tol, (int, float)) and 0.0 <= display_tol < 1.0):
+        raise ProblemError(f"`display_tol` must be a number in [0, 1), got {display_tol!r}")
+    return names, pref
+
+
+def _check_rank(N: int, rank: int | None) -> None:
+    if rank is not None and not (
+        isinstance(rank, (int, np.integer)) and not isinstance(rank, bool) and 0 <= rank <= N
+    ):
+        raise ProblemError(f"`rank` must be an integer in [0, {N}], got {rank!r}")
+
+
+def _null_space(
+    H: FloatArray, d: FloatArray, active: BoolArray, rank_tol: float, rank: int | None
+) -> tuple[FloatArray, int]:
+    """Unidentifiable directions (N, N - r) in parameter units, unit columns, and the rank r.
+
+    First the parameters without effect (``active`` False: column norm ``d`` zero), then the
+    null vectors of the column-scaled ``H`` of the others.
+    """
+    N = H.shape[0]
     idx = np.flatnonzero(active)
     null_cols = []
     for j in np.flatnonzero(~active):
@@ -284,35 +340,52 @@ def base_parameters(
             v[idx] = col / d[idx]  # back to parameter units
             null_cols.append(v / np.linalg.norm(v))
     V2 = np.array(null_cols).T if null_cols else np.zeros((N, 0))
-    n_dep = N - r
-    independent = np.ones(N, dtype=bool)
-    K = np.eye(N)
-    if n_dep:
-        # dependent set: pivoted QR of V2^T in scaled units, less preferred columns first
-        V2s = V2 * d[:, None]
-        V2s[~active] = V2[~active]
-        colnorm = np.linalg.norm(V2s, axis=0)
-        V2s = V2s / np.where(colnorm > 0, colnorm, 1.0)
-        # ties: keep earlier parameters independent (dependent ones are the later columns)
-        tie = 1.0 + 1e-3 * (N - np.arange(N)) / N
-        piv = qr_pivots(V2s.T / (pref * tie)[None, :])
-        dep = np.sort(piv[:n_dep])
-        independent[dep] = False
-        ind = np.flatnonzero(independent)
-        V21 = V2[ind]
-        V22 = V2[dep]
-        coef = -V21 @ np.linalg.solve(V22, np.eye(n_dep)) if ind.size else np.zeros((0, n_dep))
-        K = np.zeros((N, N))
-        K[ind, ind] = 1.0
-        K[np.ix_(ind, dep)] = coef
-    identifiable = (
-        np.all(np.abs(V2 * np.where(d > 0, d, 1.0)[:, None]) < 1e-6, axis=1)
-        if n_dep
-        else (np.ones(N, dtype=bool))
-    )
-    identifiable &= active
-    # a term is shown when it matters in the column-scaled (effect) units: a cross-term of
-    # the fitted geometry is not a combination the data define; K itself keeps every one
+    return V2, r
+
+
+def _dependent_set(
+    V2: FloatArray, d: FloatArray, active: BoolArray, pref: FloatArray, n_dep: int
+) -> NDArray[np.intp]:
+    """The ``n_dep`` dependent parameters (sorted): pivoted QR of ``V2^T`` in scaled units.
+
+    Less preferred columns first; ties keep earlier parameters independent.
+    """
+    N = V2.shape[0]
+    V2s = V2 * d[:, None]
+    V2s[~active] = V2[~active]
+    colnorm = np.linalg.norm(V2s, axis=0)
+    V2s = V2s / np.where(colnorm > 0, colnorm, 1.0)
+    # ties: keep earlier parameters independent (dependent ones are the later columns)
+    tie = 1.0 + 1e-3 * (N - np.arange(N)) / N
+    piv = qr_pivots(V2s.T / (pref * tie)[None, :])
+    return np.sort(piv[:n_dep])
+
+
+def _identification(V2: FloatArray, independent: BoolArray, dep: NDArray[np.intp]) -> FloatArray:
+    """K (N, N): ``dx_B = dx_1 - V_21 V_22^{-1} dx_2`` on the rows of the independent ones."""
+    N, n_dep = V2.shape[0], dep.size
+    ind = np.flatnonzero(independent)
+    V21 = V2[ind]
+    V22 = V2[dep]
+    coef = -V21 @ np.linalg.solve(V22, np.eye(n_dep)) if ind.size else np.zeros((0, n_dep))
+    K = np.zeros((N, N))
+    K[ind, ind] = 1.0
+    K[np.ix_(ind, dep)] = coef
+    return K
+
+
+def _expressions(
+    K: FloatArray,
+    d: FloatArray,
+    names: tuple[str, ...],
+    independent: BoolArray,
+    display_tol: float,
+) -> tuple[tuple[str, ...], FloatArray]:
+    """One expression per base parameter, and K with the terms they leave out set to 0.
+
+    A term is shown when it matters in the column-scaled (effect) units: a cross-term of the
+    fitted geometry is not a combination the data define; K itself keeps every one.
+    """
     K_display = K.copy()
     expressions = []
     for j in np.flatnonzero(independent):
@@ -325,16 +398,7 @@ def base_parameters(
             else:
                 K_display[j, c] = 0.0
         expressions.append(" ".join(terms))
-    return BaseParameters(
-        names=names,
-        rank=r,
-        independent=independent,
-        identifiable=identifiable,
-        K=K,
-        expressions=tuple(expressions),
-        null_space=V2,
-        K_display=K_display,
-    )
+    return tuple(expressions), K_display
 
 
 def identification_matrix(
