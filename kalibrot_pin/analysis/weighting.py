@@ -30,6 +30,7 @@ weight stays as given.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -40,9 +41,11 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.geometry import pinvh
 
 if TYPE_CHECKING:
+    from kalibrot_pin.problem import CalibrationProblem
     from kalibrot_pin.results import CalibrationResult
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 WEIGHT_RTOL = 0.01
 """Relative change of the orientation/position weight ratio that ends the rounds."""
@@ -114,6 +117,57 @@ def variance_components(result: CalibrationResult, data: MeasurementSet) -> Vari
     obs = problem.observations(data)
     comps = problem.component_names
     w = np.asarray(problem.weights, dtype=float)
+    group_of = _group_of(problem)
+    order = _weighted_groups(comps, w, group_of)
+    cols = np.array([j for j, p in enumerate(result.parameters) if p.estimated], dtype=np.int64)
+    residuals = problem.residuals_by_model(state, obs)
+    Ns, sums, counts = [], [], []
+    for g in order:
+        wg = np.where(_members(comps, group_of, g), w, 0.0)
+        pg = dataclasses.replace(problem, weights=wg)
+        Ns.append(pg.normal_equations(state, obs, cols).H)
+        total, n = _weighted_square_sum(pg, residuals)
+        sums.append(total)
+        counts.append(n)
+    reds = _redundancies(Ns, counts, cols.size)
+    factors = [
+        total / red if red >= MIN_REDUNDANCY else float("nan")
+        for total, red in zip(sums, reds, strict=True)
+    ]
+    sigmas = [
+        _sigma(s2, _mean_weight(comps, w, group_of, g))
+        for g, s2 in zip(order, factors, strict=True)
+    ]
+    return VarianceComponents(
+        groups=tuple(order),
+        sigma=tuple(sigmas),
+        redundancy=tuple(reds),
+        n_rows=tuple(counts),
+        weights=tuple(float(x) for x in _next_weights(problem, order, factors, group_of, w)),
+    )
+
+
+def _members(comps: Sequence[str], group_of: dict[str, str], group: str) -> BoolArray:
+    """Which weight components (len(comps),) belong to ``group``."""
+    return np.array([group_of[c] == group for c in comps])
+
+
+def _mean_weight(
+    comps: Sequence[str], w: FloatArray, group_of: dict[str, str], group: str
+) -> float:
+    """The mean of the non-zero weights of the group's components."""
+    return float(
+        np.mean([wc for c, wc in zip(comps, w, strict=True) if group_of[c] == group and wc > 0])
+    )
+
+
+def _sigma(s2: float, w_ref: float) -> float:
+    """Noise per row of a variance factor ``s2`` under the weight ``w_ref`` (NaN for NaN)."""
+    return float(np.sqrt(s2 / w_ref)) if s2 == s2 else float("nan")
+
+
+def _group_of(problem: CalibrationProblem) -> dict[str, str]:
+    """Weight component -> noise group (components without rows by their name)."""
     group_of = {
         c: g
         for m in problem.measurements
@@ -122,55 +176,73 @@ def variance_components(result: CalibrationResult, data: MeasurementSet) -> Vari
     for m in problem.measurements:  # components without rows (x, y, z without markers)
         for c in m.weight_components:
             group_of.setdefault(c, "position" if c in ("x", "y", "z") else "orientation")
+    return group_of
+
+
+def _weighted_groups(comps: Sequence[str], w: FloatArray, group_of: dict[str, str]) -> list[str]:
+    """The groups of the components of non-zero weight, in the components' order."""
     order: list[str] = []
     for c, wc in zip(comps, w, strict=True):
         g = group_of[c]
         if wc > 0 and g not in order:
             order.append(g)
-    cols = np.array([j for j, p in enumerate(result.parameters) if p.estimated], dtype=np.int64)
-    residuals = problem.residuals_by_model(state, obs)
-    Ns, sums, counts = [], [], []
-    for g in order:
-        wg = np.where([group_of[c] == g for c in comps], w, 0.0)
-        pg = dataclasses.replace(problem, weights=wg)
-        Ns.append(pg.normal_equations(state, obs, cols).H)
-        total, n = 0.0, 0
-        for m in problem.measurements:
-            rw = pg.row_weights_of(m)
-            r = residuals[m.name]
-            total += float(np.sum(r * r * rw[None, :]))
-            n += int(np.count_nonzero(rw)) * r.shape[0]
-        sums.append(total)
-        counts.append(n)
-    N = np.sum(Ns, axis=0) if Ns else np.zeros((cols.size, cols.size))
+    return order
+
+
+def _weighted_square_sum(
+    problem: CalibrationProblem, residuals: dict[str, FloatArray]
+) -> tuple[float, int]:
+    """``sum w r^2`` over the rows of non-zero weight of ``problem``, and their number."""
+    total, n = 0.0, 0
+    for m in problem.measurements:
+        rw = problem.row_weights_of(m)
+        r = residuals[m.name]
+        total += float(np.sum(r * r * rw[None, :]))
+        n += int(np.count_nonzero(rw)) * r.shape[0]
+    return total, n
+
+
+def _redundancies(Ns: list[FloatArray], counts: list[int], p: int) -> list[float]:
+    """Each group's share ``n_g - tr(N^-1 N_g)`` of the redundancy (``p`` estimated)."""
+    N = np.sum(Ns, axis=0) if Ns else np.zeros((p, p))
     d = np.sqrt(np.clip(np.diag(N), 0.0, None))
     d = np.where(d > 0, d, 1.0)
     dd = np.outer(d, d)
-    inv = pinvh(N / dd) if cols.size else np.zeros((0, 0))  # traces are scale-invariant
-    sigmas, reds, factors = [], [], []
-    for g, Ng, total, n_g in zip(order, Ns, sums, counts, strict=True):
-        red = float(n_g - np.trace(inv @ (Ng / dd))) if cols.size else float(n_g)
-        s2 = total / red if red >= MIN_REDUNDANCY else float("nan")
-        w_ref = np.mean([wc for c, wc in zip(comps, w, strict=True) if group_of[c] == g and wc > 0])
-        factors.append(s2)
-        sigmas.append(float(np.sqrt(s2 / float(w_ref))) if s2 == s2 else float("nan"))
-        reds.append(red)
+    inv = pinvh(N / dd) if p else np.zeros((0, 0))  # traces are scale-invariant
+    return [
+        float(n_g - np.trace(inv @ (Ng / dd))) if p else float(n_g)
+        for Ng, n_g in zip(Ns, counts, strict=True)
+    ]
+
+
+def _next_weights(
+    problem: CalibrationProblem,
+    order: list[str],
+    factors: list[float],
+    group_of: dict[str, str],
+    w: FloatArray,
+) -> FloatArray:
+    """The next round's weights: each group by ``s_ref^2 / s_g^2`` relative to the first.
+
+    Rows normalised by a given accuracy get the reference's variance factor; a group without
+    an estimate of its own keeps its weights, as do all when the reference has none.
+    """
     new_w = w.copy()
-    known = {g for m in problem.measurements if m.known_noise for g in m.row_groups}
-    if factors and np.isfinite(factors[0]) and factors[0] > 0:
-        for g, f in zip(order[1:], factors[1:], strict=True):
-            sel = np.array([group_of[c] == g for c in comps])
-            if g in known:  # unit noise by construction: weighted by the reference's
-                new_w[sel] = max(factors[0], KNOWN_NOISE_FLOOR)
-            elif np.isfinite(f) and f > 0:
-                new_w[sel] = w[sel] * factors[0] / f
-    return VarianceComponents(
-        groups=tuple(order),
-        sigma=tuple(sigmas),
-        redundancy=tuple(reds),
-        n_rows=tuple(counts),
-        weights=tuple(float(x) for x in new_w),
-    )
+    if not (factors and np.isfinite(factors[0]) and factors[0] > 0):
+        return new_w
+    comps, known = problem.component_names, _known_noise_groups(problem)
+    for g, f in zip(order[1:], factors[1:], strict=True):
+        sel = _members(comps, group_of, g)
+        if g in known:  # unit noise by construction: weighted by the reference's
+            new_w[sel] = max(factors[0], KNOWN_NOISE_FLOOR)
+        elif np.isfinite(f) and f > 0:
+            new_w[sel] = w[sel] * factors[0] / f
+    return new_w
+
+
+def _known_noise_groups(problem: CalibrationProblem) -> set[str]:
+    """The groups of rows normalised by a given accuracy (known distances, a prior)."""
+    return {g for m in problem.measurements if m.known_noise for g in m.row_groups}
 
 
 __all__ = [
