@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
@@ -24,6 +25,7 @@ from kalibrot_pin.analysis._findings import Finding
 from kalibrot_pin.data import MeasurementSet
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 RIGID_SIGMAS = 6.0
 """A marker distance deviating from its median by more than this many robust sigmas
@@ -59,81 +61,142 @@ def rigid_marker_findings(
     full = np.flatnonzero(np.all(np.isfinite(flat), axis=1))
     if full.size < MIN_RIGID_ROWS:
         return []
-    P = data.points[full]  # (m, K, 3)
-    pairs = list(itertools.combinations(range(K), 2))
-    ia = np.array([a for a, _ in pairs])
-    ib = np.array([b for _, b in pairs])
-    D = np.linalg.norm(P[:, ia] - P[:, ib], axis=2)  # (m, pairs)
+    check = _distance_check(data.points[full], full)
+    bad = np.flatnonzero(np.any(check.dev > 1.0, axis=1))
+    if bad.size == 0:
+        return []
+    fixes = _swap_fixes(check, data.points[full][bad])
+    use = set(range(K)) if markers is None else {int(k) - 1 for k in markers}
+    findings = _label_findings(data, check, bad, fixes, use)
+    rest = bad[~fixes.any(axis=1)]
+    keep = [r for r in rest if _culprits(check.dev[r] > 1.0, check.pairs, K) & use]
+    if keep:
+        findings.append(_rigid_warning(data, check, np.array(keep)))
+    return findings
+
+
+@dataclass(frozen=True, eq=False)
+class _DistanceCheck:
+    """The distances between the markers in the rows with every marker, and their spread.
+
+    Attributes:
+        full: Sample indices (m,) of the rows with every marker.
+        pairs: The pairs of markers (0-based), in order.
+        D: Distance (m, pairs) [m] of each pair in each row.
+        ref: Each pair's median distance (pairs,) [m].
+        tol: Each pair's tolerance (pairs,) [m].
+        dev: ``|D - ref| / tol`` (m, pairs): above 1 breaks the rigid tool.
+    """
+
+    full: IntArray
+    pairs: list[tuple[int, int]]
+    D: FloatArray
+    ref: FloatArray
+    tol: FloatArray
+    dev: FloatArray
+
+    def worst(self, rows: IntArray) -> tuple[int, int]:
+        """The row of ``rows`` (indices into ``full``) that deviates most, and its pair."""
+        worst = rows[np.argmax(self.dev[rows].max(axis=1))]
+        return int(worst), int(np.argmax(self.dev[worst]))
+
+
+def _distance_check(P: FloatArray, full: IntArray) -> _DistanceCheck:
+    """Robust distances of every pair of markers over the rows ``P`` (m, K, 3)."""
+    pairs = list(itertools.combinations(range(P.shape[1]), 2))
+    D = _pair_distances(P, pairs)  # (m, pairs)
     ref = np.median(D, axis=0)
     sigma = 1.4826 * np.median(np.abs(D - ref), axis=0)
     tol = np.maximum(RIGID_SIGMAS * sigma, RIGID_TOLERANCE)
     dev = np.abs(D - ref) / tol
-    bad = np.flatnonzero(np.any(dev > 1.0, axis=1))
-    if bad.size == 0:
-        return []
-    # which exchanges of two markers make the row consistent again (several: a symmetric body)
-    fixes = np.zeros((bad.size, len(pairs)), dtype=bool)
-    for t, (a, b) in enumerate(pairs):
+    return _DistanceCheck(full, pairs, D, ref, tol, dev)
+
+
+def _pair_distances(P: FloatArray, pairs: list[tuple[int, int]]) -> FloatArray:
+    """Distances (m, pairs) [m] between the markers of each pair in the rows ``P`` (m, K, 3)."""
+    ia = np.array([a for a, _ in pairs])
+    ib = np.array([b for _, b in pairs])
+    return np.linalg.norm(P[:, ia] - P[:, ib], axis=2)
+
+
+def _swap_fixes(check: _DistanceCheck, P_bad: FloatArray) -> NDArray[np.bool_]:
+    """Which exchanges of two markers (bad rows, pairs) make a row consistent again.
+
+    Several for a symmetric body.
+    """
+    K = P_bad.shape[1]
+    fixes = np.zeros((P_bad.shape[0], len(check.pairs)), dtype=bool)
+    for t, (a, b) in enumerate(check.pairs):
         perm = np.arange(K)
         perm[[a, b]] = perm[[b, a]]
-        Q = P[bad][:, perm]
-        Dq = np.linalg.norm(Q[:, ia] - Q[:, ib], axis=2)
-        fixes[:, t] = np.all(np.abs(Dq - ref) <= tol, axis=1)
-    use = set(range(K)) if markers is None else {int(k) - 1 for k in markers}
+        Dq = _pair_distances(P_bad[:, perm], check.pairs)
+        fixes[:, t] = np.all(np.abs(Dq - check.ref) <= check.tol, axis=1)
+    return fixes
+
+
+def _label_findings(
+    data: MeasurementSet,
+    check: _DistanceCheck,
+    bad: IntArray,
+    fixes: NDArray[np.bool_],
+    use: set[int],
+) -> list[Finding]:
+    """An error per set of exchanges that fixes rows, when it concerns a marker in use."""
     findings: list[Finding] = []
     keys = [tuple(np.flatnonzero(f).tolist()) for f in fixes]
     for key in sorted({k for k in keys if k}):
-        swaps = [pairs[t] for t in key]
-        if not any(a in use or b in use for a, b in swaps):
-            continue
-        rows = bad[[k == key for k in keys]]
-        worst = rows[np.argmax(dev[rows].max(axis=1))]
-        j = int(np.argmax(dev[worst]))
-        seen, usual = D[worst, j] * 1e3, ref[j] * 1e3
-        a2, b2 = pairs[j]
-        which = " or ".join(f"markers {a + 1} and {b + 1}" for a, b in swaps)
-        findings.append(
-            Finding(
-                check="marker_labels",
-                severity="error",
-                message=(
-                    f"{which} look swapped in {rows.size} of {full.size} "
-                    f"rows ({_rows(data, full[rows])}): the distances between the markers of "
-                    f"the rigid tool differ there from the other rows' (|{a2 + 1}-{b2 + 1}| "
-                    f"{seen:.4g} mm vs {usual:.4g} mm, tolerance {tol[j] * 1e3:.3g} mm) and "
-                    f"exchanging {which} makes them agree; fix the marker "
-                    "labels of these rows, or leave the rows out "
-                    f"({_leave_out(data, full[rows])})"
-                ),
-                value=float(dev[worst, j] * tol[j]),
-                threshold=float(tol[j]),
-            )
-        )
-    rest = bad[~fixes.any(axis=1)]
-    if rest.size:
-        keep = [r for r in rest if _culprits(dev[r] > 1.0, pairs, K) & use]
-        if keep:
-            rows = np.array(keep)
-            worst = rows[np.argmax(dev[rows].max(axis=1))]
-            j = int(np.argmax(dev[worst]))
-            a2, b2 = pairs[j]
-            findings.append(
-                Finding(
-                    check="rigid_markers",
-                    severity="warning",
-                    message=(
-                        f"the distances between the markers of the rigid tool change in "
-                        f"{rows.size} of {full.size} rows ({_rows(data, full[rows])}; worst "
-                        f"|{a2 + 1}-{b2 + 1}| {D[worst, j] * 1e3:.4g} mm vs {ref[j] * 1e3:.4g} "
-                        f"mm in most rows, tolerance {tol[j] * 1e3:.3g} mm): a marker is wrong "
-                        "there (occluded, reflected or mislabelled?); check these rows or "
-                        f"leave them out ({_leave_out(data, full[rows])})"
-                    ),
-                    value=float(dev[worst, j] * tol[j]),
-                    threshold=float(tol[j]),
-                )
-            )
+        swaps = [check.pairs[t] for t in key]
+        if any(a in use or b in use for a, b in swaps):
+            rows = bad[[k == key for k in keys]]
+            findings.append(_label_error(data, check, rows, swaps))
     return findings
+
+
+def _label_error(
+    data: MeasurementSet, check: _DistanceCheck, rows: IntArray, swaps: list[tuple[int, int]]
+) -> Finding:
+    """The error for the rows (indices into ``full``) that the exchanges ``swaps`` fix."""
+    full, tol = check.full, check.tol
+    worst, j = check.worst(rows)
+    seen, usual = check.D[worst, j] * 1e3, check.ref[j] * 1e3
+    a2, b2 = check.pairs[j]
+    which = " or ".join(f"markers {a + 1} and {b + 1}" for a, b in swaps)
+    return Finding(
+        check="marker_labels",
+        severity="error",
+        message=(
+            f"{which} look swapped in {rows.size} of {full.size} "
+            f"rows ({_rows(data, full[rows])}): the distances between the markers of "
+            f"the rigid tool differ there from the other rows' (|{a2 + 1}-{b2 + 1}| "
+            f"{seen:.4g} mm vs {usual:.4g} mm, tolerance {tol[j] * 1e3:.3g} mm) and "
+            f"exchanging {which} makes them agree; fix the marker "
+            "labels of these rows, or leave the rows out "
+            f"({_leave_out(data, full[rows])})"
+        ),
+        value=float(check.dev[worst, j] * tol[j]),
+        threshold=float(tol[j]),
+    )
+
+
+def _rigid_warning(data: MeasurementSet, check: _DistanceCheck, rows: IntArray) -> Finding:
+    """The warning for the inconsistent rows no exchange explains."""
+    full, D, ref, tol = check.full, check.D, check.ref, check.tol
+    worst, j = check.worst(rows)
+    a2, b2 = check.pairs[j]
+    return Finding(
+        check="rigid_markers",
+        severity="warning",
+        message=(
+            f"the distances between the markers of the rigid tool change in "
+            f"{rows.size} of {full.size} rows ({_rows(data, full[rows])}; worst "
+            f"|{a2 + 1}-{b2 + 1}| {D[worst, j] * 1e3:.4g} mm vs {ref[j] * 1e3:.4g} "
+            f"mm in most rows, tolerance {tol[j] * 1e3:.3g} mm): a marker is wrong "
+            "there (occluded, reflected or mislabelled?); check these rows or "
+            f"leave them out ({_leave_out(data, full[rows])})"
+        ),
+        value=float(check.dev[worst, j] * tol[j]),
+        threshold=float(tol[j]),
+    )
 
 
 def _culprits(broken: NDArray[np.bool_], pairs: list[tuple[int, int]], K: int) -> set[int]:

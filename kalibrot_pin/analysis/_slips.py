@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,22 +49,81 @@ def _residual_findings(
 
     A later check runs only when no earlier one explained the data.
     """
-    model = problem.model
-    revolute = np.array([t == "revolute" for t in model.joint_types])
-    rotations = sub.rotations
+    base_err = pos_res if pos_res is not None else ori_res
+    if base_err is None:
+        return []
+    residual_of = _residual_of(problem, sub, pos_res is not None)
+    unit = "m" if pos_res is not None else "rad"
+    angle = _angle_findings(problem, sub, base_err, unit, residual_of, maybe_deg, maybe_rad)
+    if angle:
+        return angle
+    out = _unit_findings(problem, sub, p_tool, R_tool, pos_res, ori_res, reach)
+    if any(f.severity == "error" for f in out):
+        return out
+    if _poor_fit(problem, base_err, pos_res is not None, reach):
+        out = [f for f in out if f.check != "quaternion_order"]
+        out += _swap_findings(problem, sub, base_err, residual_of, unit)
+    return out
+
+
+def _unit_findings(
+    problem: CalibrationProblem,
+    sub: Observations,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    pos_res: float | None,
+    ori_res: float | None,
+    reach: float,
+) -> list[Finding]:
+    """Length-unit slips of the positions, quaternion orders of the orientations."""
     mk, rx = _fixed_markers(problem)
+    out: list[Finding] = []
+    if pos_res is not None:
+        out += _length_findings(problem, sub, pos_res, reach, p_tool, R_tool, mk)
+    if sub.rotations is not None and ori_res is not None:
+        out += _quaternion_findings(R_tool, sub.rotations, ori_res, rx)
+    return out
+
+
+def _poor_fit(problem: CalibrationProblem, err: float, positions: bool, reach: float) -> bool:
+    """Whether the registration residual is large enough to search for swapped joints."""
+    threshold = (
+        max(SUSPICIOUS_RESIDUAL, SUSPICIOUS_FRACTION * reach) if positions else SUSPICIOUS_ANGLE
+    )
+    return err > threshold and 2 <= problem.model.n_joints <= 12
+
+
+def _residual_of(
+    problem: CalibrationProblem, sub: Observations, positions: bool
+) -> Callable[[FloatArray], float]:
+    """The registration residual of the nominal model at other joint values (M, n).
+
+    Of the positions [m] when ``positions``, else of the orientations [rad].
+    """
+    mk, rx = _fixed_markers(problem)
+    rotations = sub.rotations
 
     def residual_of(q: FloatArray) -> float:
         p, R = _fk(problem, q, sub)
-        if pos_res is not None:
+        if positions:
             return position_residual(p, R, sub.points, mk)
         assert rotations is not None
         return orientation_residual(R, rotations, rx)
 
-    base_err = pos_res if pos_res is not None else ori_res
-    if base_err is None:
-        return []
-    unit = "m" if pos_res is not None else "rad"
+    return residual_of
+
+
+def _angle_findings(
+    problem: CalibrationProblem,
+    sub: Observations,
+    base_err: float,
+    unit: str,
+    residual_of: Callable[[FloatArray], float],
+    maybe_deg: bool,
+    maybe_rad: bool,
+) -> list[Finding]:
+    """An angle-unit slip (degrees as radians, or the reverse) that converting undoes."""
+    revolute = np.array([t == "revolute" for t in problem.model.joint_types])
     for flag, factor, msg, hint in (
         (maybe_deg, math.pi / 180.0, "joint values look like degrees", "deg"),
         (maybe_rad, 180.0 / math.pi, "joint values look like radians read as degrees", "rad"),
@@ -84,22 +144,7 @@ def _residual_findings(
                     IMPROVEMENT_RATIO,
                 )
             ]
-    out: list[Finding] = []
-    if pos_res is not None:
-        out += _length_findings(problem, sub, pos_res, reach, p_tool, R_tool, mk)
-    if rotations is not None and ori_res is not None:
-        out += _quaternion_findings(R_tool, rotations, ori_res, rx)
-    if any(f.severity == "error" for f in out):
-        return out
-    threshold = (
-        max(SUSPICIOUS_RESIDUAL, SUSPICIOUS_FRACTION * reach)
-        if pos_res is not None
-        else SUSPICIOUS_ANGLE
-    )
-    if base_err > threshold and 2 <= model.n_joints <= 12:
-        out = [f for f in out if f.check != "quaternion_order"]
-        out += _swap_findings(problem, sub, base_err, residual_of, unit)
-    return out
+    return []
 
 
 def _length_findings(
@@ -119,27 +164,14 @@ def _length_findings(
     reader scales by the same unit) and registered again. A slip that divides the residual by
     :data:`IMPROVEMENT_RATIO` is an error naming the unit to pass.
     """
-    out: list[Finding] = []
     pts = sub.points
-    flat = pts.reshape(-1, 3)
-    extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
     ratio = position_scale(p_tool, R_tool, pts, markers)
     span = f"the points span {ratio:.4g} times what the nominal model predicts"
-    prismatic = np.array([t == "prismatic" for t in problem.model.joint_types])
-    tried = []
     if res > SUSPICIOUS_RESIDUAL:
-        for scale, msg in _LENGTH_SCALES:
-            tried.append((position_residual(p_tool, R_tool, pts * scale, markers), scale, msg))
-            if prismatic.any():
-                q2 = sub.q.copy()
-                q2[:, prismatic] *= scale
-                p2, R2 = _fk(problem, q2, sub)
-                tried.append((position_residual(p2, R2, pts * scale, markers), scale, msg))
-    if tried:
-        alt, scale, msg = min(tried)
+        alt, scale, msg = min(_rescaled_residuals(problem, sub, p_tool, R_tool, markers))
         if alt * IMPROVEMENT_RATIO <= res:
             hint = _LENGTH_HINT[scale]
-            out.append(
+            return [
                 Finding(
                     "length_unit",
                     "error",
@@ -149,10 +181,11 @@ def _length_findings(
                     res / max(alt, 1e-300),
                     IMPROVEMENT_RATIO,
                 )
-            )
-            return out
+            ]
+    flat = pts.reshape(-1, 3)
+    extent = float(np.linalg.norm(flat - flat.mean(axis=0), axis=1).max())
     if extent > EXTENT_RATIO * reach or extent < reach / EXTENT_RATIO:
-        out.append(
+        return [
             Finding(
                 "length_unit",
                 "warning",
@@ -161,11 +194,11 @@ def _length_findings(
                 extent / reach,
                 EXTENT_RATIO,
             )
-        )
-    elif not (1.0 / SPAN_RATIO_WARNING <= ratio <= SPAN_RATIO_WARNING):
+        ]
+    if not (1.0 / SPAN_RATIO_WARNING <= ratio <= SPAN_RATIO_WARNING):
         slip = length_slip(ratio)
         cause = f"{slip[1]}?" if slip else "wrong length unit, wrong robot or wrong joint values?"
-        out.append(
+        return [
             Finding(
                 "span",
                 "warning",
@@ -174,8 +207,32 @@ def _length_findings(
                 ratio,
                 SPAN_RATIO_WARNING,
             )
-        )
-    return out
+        ]
+    return []
+
+
+def _rescaled_residuals(
+    problem: CalibrationProblem,
+    sub: Observations,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    markers: FloatArray | None,
+) -> list[tuple[float, float, str]]:
+    """(residual [m], scale, message) of each length slip undone on the points.
+
+    And on the prismatic joint values too, when there are any.
+    """
+    pts = sub.points
+    prismatic = np.array([t == "prismatic" for t in problem.model.joint_types])
+    tried = []
+    for scale, msg in _LENGTH_SCALES:
+        tried.append((position_residual(p_tool, R_tool, pts * scale, markers), scale, msg))
+        if prismatic.any():
+            q2 = sub.q.copy()
+            q2[:, prismatic] *= scale
+            p2, R2 = _fk(problem, q2, sub)
+            tried.append((position_residual(p2, R2, pts * scale, markers), scale, msg))
+    return tried
 
 
 def _reorder(R: FloatArray, order: tuple[int, int, int, int]) -> FloatArray:
@@ -219,7 +276,11 @@ def _quaternion_findings(
 
 
 def _swap_findings(
-    problem: CalibrationProblem, sub: Observations, res: float, residual_of: object, unit: str
+    problem: CalibrationProblem,
+    sub: Observations,
+    res: float,
+    residual_of: Callable[[FloatArray], float],
+    unit: str,
 ) -> list[Finding]:
     model = problem.model
     n = model.n_joints
@@ -230,7 +291,7 @@ def _swap_findings(
                 continue
             q2 = sub.q.copy()
             q2[:, [i, j]] = q2[:, [j, i]]
-            alt = residual_of(q2)  # type: ignore[operator]
+            alt = residual_of(q2)
             if alt < best[0]:
                 best = (alt, i, j)
     alt, i, j = best
