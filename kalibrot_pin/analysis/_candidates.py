@@ -219,27 +219,9 @@ class SelfCollision:
             )
             return
         gm.addAllCollisionPairs()
-        # copies: the pairs Pinocchio hands out are references into a vector that shrinks
-        adjacent = [
-            (int(cp.first), int(cp.second))
-            for cp in gm.collisionPairs
-            if _adjacent(
-                pm,
-                gm.geometryObjects[cp.first].parentJoint,
-                gm.geometryObjects[cp.second].parentJoint,
-            )  # fmt: skip
-        ]
-        for a, b in adjacent:
-            gm.removeCollisionPair(pin.CollisionPair(a, b))
-        if srdf is not None and not Path(srdf).is_file():
-            raise PlanningError(f"SRDF file not found: {srdf}")
-        path = Path(srdf) if srdf is not None else _find_srdf(chain)
-        if path is not None:
-            try:
-                pin.removeCollisionPairs(pm, gm, str(path))
-            except (RuntimeError, ValueError) as err:
-                raise URDFError(f"{path}: cannot read the SRDF: {err}") from err
-            self.srdf = path
+        _remove_adjacent_pairs(pm, gm)
+        path = _remove_srdf_pairs(chain, pm, gm, srdf)
+        self.srdf = path
         self.n_pairs = len(gm.collisionPairs)
         self._model = pm
         self._geometry = gm
@@ -262,6 +244,44 @@ class SelfCollision:
         Q = np.asfortranarray(self.chain.pinocchio_configuration(qq).T)
         out = pin.computeCollisionsInParallel(1, self._pool, Q, True, False)
         return np.asarray(out, dtype=bool).reshape(-1)
+
+
+def _remove_adjacent_pairs(pm: Any, gm: Any) -> None:
+    """Remove the pairs of objects on the same or adjacent joints from the geometry ``gm``."""
+    import pinocchio as pin
+
+    # copies: the pairs Pinocchio hands out are references into a vector that shrinks
+    adjacent = [
+        (int(cp.first), int(cp.second))
+        for cp in gm.collisionPairs
+        if _adjacent(
+            pm,
+            gm.geometryObjects[cp.first].parentJoint,
+            gm.geometryObjects[cp.second].parentJoint,
+        )  # fmt: skip
+    ]
+    for a, b in adjacent:
+        gm.removeCollisionPair(pin.CollisionPair(a, b))
+
+
+def _remove_srdf_pairs(chain: URDFChain, pm: Any, gm: Any, srdf: str | Path | None) -> Path | None:
+    """Remove the pairs an SRDF disables (given, or the robot's own); the SRDF used.
+
+    Raises:
+        PlanningError: The given SRDF does not exist.
+        URDFError: The SRDF cannot be read.
+    """
+    import pinocchio as pin
+
+    if srdf is not None and not Path(srdf).is_file():
+        raise PlanningError(f"SRDF file not found: {srdf}")
+    path = Path(srdf) if srdf is not None else _find_srdf(chain)
+    if path is not None:
+        try:
+            pin.removeCollisionPairs(pm, gm, str(path))
+        except (RuntimeError, ValueError) as err:
+            raise URDFError(f"{path}: cannot read the SRDF: {err}") from err
+    return path
 
 
 def _adjacent(pm: Any, a: int, b: int) -> bool:

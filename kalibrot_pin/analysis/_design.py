@@ -213,30 +213,7 @@ def greedy_design(
         raise PlanningError(f"cannot choose {count} of {M} candidates")
     M0 = ridge * np.eye(p) + (np.zeros((p, p)) if prior is None else np.asarray(prior, float))
     g = _Greedy(J, M0)
-    chosen = np.zeros(M, dtype=bool)
-    selected: list[int] = []
-    history: list[float] = []
-    watched: list[float] = []
-    full_rank = False
-    for step in range(count):
-        if criterion == "E" and not full_rank:
-            lam = np.linalg.eigvalsh(g.info - ridge * np.eye(p))
-            full_rank = bool(lam[0] > 1e-9 * max(lam[-1], 1e-300))
-        if criterion == "E" and full_rank:
-            k = _best_e(g, g.info, chosen)
-        else:
-            gain = g.gains()
-            gain[chosen] = -np.inf
-            k = int(np.argmax(gain))
-        g.update(k, 1.0)
-        chosen[k] = True
-        selected.append(k)
-        history.append(g.logdet if criterion == "D" else lambda_min(g.info))
-        if monitor is not None:
-            watched.append(float(monitor(g.A)))
-        if (step + 1) % REFRESH_EVERY == 0:
-            g.A = np.linalg.inv(g.info)
-            g.refresh()
+    selected, chosen, history, watched = _additions(g, count, criterion, ridge, monitor)
     n_ex = 0
     if exchange and count < M:
         n_ex = (_exchange_d if criterion == "D" else _exchange_e)(g, selected, chosen, history)
@@ -248,6 +225,54 @@ def greedy_design(
         np.array(watched),
         n_ex,
     )
+
+
+def _additions(
+    g: _Greedy,
+    count: int,
+    criterion: str,
+    ridge: float,
+    monitor: Callable[[FloatArray], float] | None,
+) -> tuple[list[int], NDArray[np.bool_], list[float], list[float]]:
+    """The greedy: ``count`` additions, each the best for the criterion.
+
+    Returns:
+        The candidates in the order added, the mask of the chosen ones, the criterion and
+        the monitor after each addition.
+    """
+    p = g.p
+    chosen = np.zeros(g.M, dtype=bool)
+    selected: list[int] = []
+    history: list[float] = []
+    watched: list[float] = []
+    full_rank = False
+    for step in range(count):
+        if criterion == "E" and not full_rank:
+            full_rank = _full_rank(g.info - ridge * np.eye(p))
+        k = _best_e(g, g.info, chosen) if criterion == "E" and full_rank else _best_d(g, chosen)
+        g.update(k, 1.0)
+        chosen[k] = True
+        selected.append(k)
+        history.append(g.logdet if criterion == "D" else lambda_min(g.info))
+        if monitor is not None:
+            watched.append(float(monitor(g.A)))
+        if (step + 1) % REFRESH_EVERY == 0:
+            g.A = np.linalg.inv(g.info)
+            g.refresh()
+    return selected, chosen, history, watched
+
+
+def _full_rank(info: FloatArray) -> bool:
+    """Whether the information matrix (without the ridge) has full rank (E-optimal start)."""
+    lam = np.linalg.eigvalsh(info)
+    return bool(lam[0] > 1e-9 * max(lam[-1], 1e-300))
+
+
+def _best_d(g: _Greedy, chosen: NDArray[np.bool_]) -> int:
+    """The candidate not chosen yet whose addition increases ``log det`` the most."""
+    gain = g.gains()
+    gain[chosen] = -np.inf
+    return int(np.argmax(gain))
 
 
 def _exchange_d(

@@ -51,14 +51,7 @@ def pooled_frame_findings(
     """
     if len(data.parts) < 2 or residual is None or residual <= SUSPICIOUS_RESIDUAL:
         return []
-    offsets = np.array([o for _, o in data.parts])
-    part = np.searchsorted(offsets, np.asarray(rows), side="left") - 1
-    alone: list[tuple[str, float]] = []
-    for i, (name, _) in enumerate(data.parts):
-        sel = np.flatnonzero(part == i)
-        if sel.size < MIN_SAMPLES:
-            continue
-        alone.append((name, position_residual(p_tool[sel], R_tool[sel], points[sel], markers)))
+    alone = _file_residuals(data, rows, p_tool, R_tool, points, markers)
     if len(alone) < 2:
         return []
     worst = max(r for _, r in alone)
@@ -80,6 +73,25 @@ def pooled_frame_findings(
             threshold=float(IMPROVEMENT_RATIO * worst),
         )
     ]
+
+
+def _file_residuals(
+    data: MeasurementSet,
+    rows: NDArray[np.int64],
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    points: FloatArray,
+    markers: FloatArray | None,
+) -> list[tuple[str, float]]:
+    """(file, registration residual [m]) of each file with enough configurations."""
+    offsets = np.array([o for _, o in data.parts])
+    part = np.searchsorted(offsets, np.asarray(rows), side="left") - 1
+    alone: list[tuple[str, float]] = []
+    for i, (name, _) in enumerate(data.parts):
+        sel = np.flatnonzero(part == i)
+        if sel.size >= MIN_SAMPLES:
+            alone.append((name, position_residual(p_tool[sel], R_tool[sel], points[sel], markers)))
+    return alone
 
 
 def _mm(v: float) -> str:
