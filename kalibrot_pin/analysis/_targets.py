@@ -51,11 +51,22 @@ def plan_targets(
     return {}
 
 
+SOCKET_GAP = 1e-3
+"""[m] Two planned sockets closer than this are one socket given twice."""
+
+
 def _sockets(model: DHModel, sockets: ArrayLike | None, reach: FloatArray) -> dict[str, FloatArray]:
     P = _default_sockets(model, reach) if sockets is None else np.asarray(sockets, float)
     P = np.atleast_2d(P)
     if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 1 or not np.all(np.isfinite(P)):
         raise PlanningError(f"sockets: expected finite points (S, 3) [m], got shape {P.shape}")
+    gaps = np.linalg.norm(P[:, None] - P[None], axis=2) + np.eye(P.shape[0])
+    if np.any(gaps < SOCKET_GAP):
+        i, j = sorted(np.argwhere(gaps < SOCKET_GAP)[0])
+        raise PlanningError(
+            f"sockets: sockets {i + 1} and {j + 1} are the same place ({gaps[i, j] * 1e3:.3g} mm "
+            "apart); give each socket once"
+        )
     return {f"P{i + 1}": P[i] for i in range(P.shape[0])}
 
 
@@ -67,8 +78,11 @@ def _planes(planes: ArrayLike | None, reach: FloatArray) -> dict[str, FloatArray
     out = {}
     for i, v in enumerate(V):
         norm = float(np.linalg.norm(v[:3]))
-        if norm == 0:
-            raise PlanningError(f"plane {i + 1}: the normal is zero")
+        if abs(norm - 1.0) > 1e-6:
+            raise PlanningError(
+                f"plane {i + 1}: the normal has length {norm:.6g}; expected a unit normal "
+                "(n . p = d with |n| = 1)"
+            )
         out[f"plane{i + 1}" if V.shape[0] > 1 else "plane"] = v / norm
     return out
 
