@@ -85,28 +85,42 @@ def residuals_by_model(
     """
     memo: list[tuple[tuple[MeasurementModel, ...], Observations, dict[str, FloatArray]]]
     memo = state._cached("_residuals_memo", list)
-    for i, (models, seen, kept) in enumerate(memo):
-        same_models = len(models) == len(problem.measurements) and all(
-            a is b for a, b in zip(models, problem.measurements, strict=True)
-        )
-        if same_models and seen.same_measurements(obs):
-            memo.insert(0, memo.pop(i))
-            return {name: r.copy() for name, r in kept.items()}
+    kept = _kept_residuals(memo, problem, obs)
+    if kept is not None:
+        return {name: r.copy() for name, r in kept.items()}
     parts: dict[str, list[FloatArray]] = {m.name: [] for m in problem.measurements}
     for _, model, idx, _ in chunks(problem, obs):
         parts[model.name].append(model.evaluate(state, obs, idx, False).residuals.T)
-    out = {
-        m.name: np.concatenate(parts[m.name], axis=0)
-        if parts[m.name]
-        else np.zeros((0, m.rows_per_sample))
-        for m in problem.measurements
-    }
+    out = {m.name: _stacked(parts[m.name], m.rows_per_sample) for m in problem.measurements}
     kept = {name: r.copy() for name, r in out.items()}
     for r in kept.values():
         r.setflags(write=False)
     memo.insert(0, (problem.measurements, obs, kept))
     del memo[RESIDUAL_MEMO:]
     return out
+
+
+def _same_models(a: tuple[MeasurementModel, ...], b: tuple[MeasurementModel, ...]) -> bool:
+    """Whether two problems' model tuples hold the same model objects, in order."""
+    return len(a) == len(b) and all(x is y for x, y in zip(a, b, strict=True))
+
+
+def _kept_residuals(
+    memo: list[tuple[tuple[MeasurementModel, ...], Observations, dict[str, FloatArray]]],
+    problem: CalibrationProblem,
+    obs: Observations,
+) -> dict[str, FloatArray] | None:
+    """The kept residuals of ``problem``'s models on ``obs`` (moved to the memo's front), or None."""
+    for i, (models, seen, kept) in enumerate(memo):
+        if _same_models(models, problem.measurements) and seen.same_measurements(obs):
+            memo.insert(0, memo.pop(i))
+            return kept
+    return None
+
+
+def _stacked(parts: list[FloatArray], n_rows: int) -> FloatArray:
+    """A model's chunks of residuals (Mc, R) one under the other (M, R); (0, R) without any."""
+    return np.concatenate(parts, axis=0) if parts else np.zeros((0, n_rows))
 
 
 def sq_norms(problem: CalibrationProblem, state: CalibrationState, obs: Observations) -> FloatArray:
@@ -286,72 +300,32 @@ def normal_equations(
     memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]] = []
     if point_weights is None:  # the last unweighted pass of a state is kept with it
         memo = state._cached("_normal_equations_memo", list)
-        for seen_problem, seen_obs, seen_cols, seen in memo:
-            hit = _from_memo(problem, obs, columns, seen_problem, seen_obs, seen_cols, seen)
-            if hit is not None:
-                return hit
-    nc = columns.size
-    H = np.zeros((nc, nc))
-    g = np.zeros(nc)
+        hit = _memo_lookup(memo, problem, obs, columns)
+        if hit is not None:
+            return hit
     s_all = np.empty(n_samples(problem, obs))
     weights = [problem.row_weights_of(m) for m in problem.measurements]
     parts_of = [_columns_of(problem, m, columns) for m in problem.measurements]
     fd = problem.jacobian_method == "fd"
-    # per model and group of requested columns (_groups): the accumulated J_b^T W J_c and
-    # J_b^T W r on the group's rows, placed into H and g once at the end
-    acc_H: dict[tuple[tuple[int, bytes], tuple[int, bytes]], FloatArray] = {}
-    acc_g: dict[tuple[int, bytes], FloatArray] = {}
-    sel: dict[tuple[int, bytes], IntArray] = {}
-    pos_of: dict[tuple[int, bytes], IntArray] = {}
-    scale = [1.0] * len(problem.measurements)
+    acc = _Accumulation(len(problem.measurements))
     t_kin = t_acc = 0.0
     n_res = 0
     for i, model, idx, sl in chunks(problem, obs):
         w = weights[i]
         t0 = time.perf_counter()
-        if fd:
-            ev, parts = _fd_evaluation(problem, model, state, obs, idx, columns)
-        else:
-            parts = parts_of[i]
-            ev = model.evaluate(state, obs, idx, bool(parts))
+        ev, parts = _evaluated(problem, model, state, obs, idx, columns, parts_of[i], fd)
         t1 = time.perf_counter()
         res = ev.residuals
         s_all[sl] = w @ (res * res)
         n_res += int(np.count_nonzero(w)) * res.shape[1]
         if parts:
             assert ev.jacobians is not None
-            rows, sel_i, pos_i = _groups(ev.jacobians, parts)
-            keys = []  # a group is known by the requested columns it holds
-            for s_a, p_a in zip(sel_i, pos_i, strict=True):
-                key = (i, p_a.tobytes())
-                sel[key], pos_of[key] = s_a, p_a
-                keys.append(key)
-            left, right, r = rows, rows, res.reshape(-1)
-            if point_weights is None and np.all(w == w[0]):
-                scale[i] = float(w[0])  # one weight: H = w J^T J, g = w J^T r
-            else:
-                pw = np.ones(res.shape[1]) if point_weights is None else point_weights[sl]
-                wr = (w[:, None] * pw[None, :]).reshape(-1)
-                if np.all(wr >= 0.0):  # J^T W J = (W^1/2 J)^T (W^1/2 J): Gram products
-                    sw = np.sqrt(wr)
-                    left = right = [A * sw for A in rows]
-                    r = r * sw
-                else:
-                    left = [A * wr for A in rows]
-            for a, A in enumerate(left):
-                _add(acc_g, keys[a], A @ r)
-                for c in range(a, len(right)):  # a rank-k update when c == a
-                    _add(acc_H, (keys[a], keys[c]), A @ right[c].T)
+            pw = None if point_weights is None else point_weights[sl]
+            acc.add(i, _groups(ev.jacobians, parts), res, w, pw)
         t_acc += time.perf_counter() - t1
         t_kin += t1 - t0
     t1 = time.perf_counter()
-    for (ka, kc), Hc in acc_H.items():
-        blk = scale[ka[0]] * Hc[np.ix_(sel[ka], sel[kc])]
-        H[np.ix_(pos_of[ka], pos_of[kc])] += blk
-        if kc != ka:
-            H[np.ix_(pos_of[kc], pos_of[ka])] += blk.T
-    for ka, gc in acc_g.items():
-        g[pos_of[ka]] += scale[ka[0]] * gc[sel[ka]]
+    H, g = acc.placed(columns.size)
     t_acc += time.perf_counter() - t1
     ne = NormalEquations(
         H=0.5 * (H + H.T),
@@ -366,6 +340,136 @@ def normal_equations(
         kept = dataclasses.replace(ne, H=ne.H.copy(), g=ne.g.copy(), sq_norms=s_all.copy())
         memo[:] = [(problem, obs, columns.copy(), kept)]
     return ne
+
+
+def _evaluated(
+    problem: CalibrationProblem,
+    model: MeasurementModel,
+    state: CalibrationState,
+    obs: Observations,
+    idx: IntArray | None,
+    columns: IntArray,
+    parts: list[tuple[str, IntArray, IntArray]],
+    fd: bool,
+) -> tuple[Evaluation, list[tuple[str, IntArray, IntArray]]]:
+    """A chunk's evaluation and its requested columns per block (:func:`_columns_of`).
+
+    The model's own Jacobian on the requested blocks ``parts``, or central differences
+    (``fd``) on the requested columns.
+    """
+    if fd:
+        return _fd_evaluation(problem, model, state, obs, idx, columns)
+    return model.evaluate(state, obs, idx, bool(parts)), parts
+
+
+_GroupKey = tuple[int, bytes]
+"""A group of requested columns of a model: (model index, its positions in the columns)."""
+
+
+class _Accumulation:
+    """``J_b^T W J_c`` and ``J_b^T W r`` per model and group of requested columns.
+
+    Accumulated chunk by chunk on the groups' rows (:func:`_groups`), and placed into
+    ``H`` and ``g`` once at the end (:meth:`placed`).
+    """
+
+    def __init__(self, n_models: int) -> None:
+        self.H: dict[tuple[_GroupKey, _GroupKey], FloatArray] = {}
+        self.g: dict[_GroupKey, FloatArray] = {}
+        self.sel: dict[_GroupKey, IntArray] = {}
+        self.pos: dict[_GroupKey, IntArray] = {}
+        self.scale = [1.0] * n_models  # a model's one row weight, applied at the end
+
+    def add(
+        self,
+        i: int,
+        groups: tuple[list[FloatArray], list[IntArray], list[IntArray]],
+        res: FloatArray,
+        w: FloatArray,
+        pw: FloatArray | None,
+    ) -> None:
+        """Add a chunk of model ``i``.
+
+        Args:
+            i: The model's index.
+            groups: Its requested blocks as groups of rows (:func:`_groups`).
+            res: Its residuals (R, Mc).
+            w: Its row weights (R,).
+            pw: The IRLS weights of its samples (Mc,), or None.
+        """
+        rows, sel_i, pos_i = groups
+        keys = []  # a group is known by the requested columns it holds
+        for s_a, p_a in zip(sel_i, pos_i, strict=True):
+            key = (i, p_a.tobytes())
+            self.sel[key], self.pos[key] = s_a, p_a
+            keys.append(key)
+        left, right, r, scale = _weighted(rows, res, w, pw)
+        if scale is not None:
+            self.scale[i] = scale
+        for a, A in enumerate(left):
+            _add(self.g, keys[a], A @ r)
+            for c in range(a, len(right)):  # a rank-k update when c == a
+                _add(self.H, (keys[a], keys[c]), A @ right[c].T)
+
+    def placed(self, nc: int) -> tuple[FloatArray, FloatArray]:
+        """``H`` (nc, nc) (its upper part and the blocks' mirror) and ``g`` (nc,)."""
+        H = np.zeros((nc, nc))
+        g = np.zeros(nc)
+        sel, pos = self.sel, self.pos
+        for (ka, kc), Hc in self.H.items():
+            blk = self.scale[ka[0]] * Hc[np.ix_(sel[ka], sel[kc])]
+            H[np.ix_(pos[ka], pos[kc])] += blk
+            if kc != ka:
+                H[np.ix_(pos[kc], pos[ka])] += blk.T
+        for ka, gc in self.g.items():
+            g[pos[ka]] += self.scale[ka[0]] * gc[sel[ka]]
+        return H, g
+
+
+def _weighted(
+    rows: list[FloatArray], res: FloatArray, w: FloatArray, pw: FloatArray | None
+) -> tuple[list[FloatArray], list[FloatArray], FloatArray, float | None]:
+    """The factors ``(left, right, r, scale)`` with ``J^T W J = scale sum left^T right``.
+
+    One row weight and no IRLS weights: the rows themselves and the weight as ``scale``
+    (``H = w J^T J``, ``g = w J^T r``); non-negative weights: ``W^1/2 J`` on both sides
+    (Gram products); else ``W J`` on the left. ``res`` is (R, Mc), ``w`` (R,), ``pw``
+    (Mc,) or None.
+    """
+    r = res.reshape(-1)
+    if pw is None and np.all(w == w[0]):
+        return rows, rows, r, float(w[0])
+    pw = np.ones(res.shape[1]) if pw is None else pw
+    wr = (w[:, None] * pw[None, :]).reshape(-1)
+    if np.all(wr >= 0.0):  # J^T W J = (W^1/2 J)^T (W^1/2 J): Gram products
+        sw = np.sqrt(wr)
+        scaled = [A * sw for A in rows]
+        return scaled, scaled, r * sw, None
+    return [A * wr for A in rows], rows, r, None
+
+
+def _memo_lookup(
+    memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]],
+    problem: CalibrationProblem,
+    obs: Observations,
+    columns: IntArray,
+) -> NormalEquations | None:
+    """The normal equations of the kept pass (:func:`_from_memo`), or None."""
+    for seen_problem, seen_obs, seen_cols, seen in memo:
+        hit = _from_memo(problem, obs, columns, seen_problem, seen_obs, seen_cols, seen)
+        if hit is not None:
+            return hit
+    return None
+
+
+def _same_setup(problem: CalibrationProblem, seen: CalibrationProblem) -> bool:
+    """The same measurement models, weights, chunk size and Jacobian method."""
+    return (
+        seen.chunk_size == problem.chunk_size
+        and seen.jacobian_method == problem.jacobian_method
+        and _same_models(seen.measurements, problem.measurements)
+        and np.array_equal(seen.weights, problem.weights)
+    )
 
 
 def _from_memo(
@@ -383,16 +487,7 @@ def _from_memo(
     measurements, and every requested column among the kept ones (then ``H`` and ``g`` are
     the kept ones' rows and columns; no time is spent in the models).
     """
-    same = (
-        seen_problem.chunk_size == problem.chunk_size
-        and seen_problem.jacobian_method == problem.jacobian_method
-        and len(seen_problem.measurements) == len(problem.measurements)
-        and all(
-            a is b for a, b in zip(seen_problem.measurements, problem.measurements, strict=True)
-        )
-        and np.array_equal(seen_problem.weights, problem.weights)
-    )
-    if not same:
+    if not _same_setup(problem, seen_problem):
         return None
     where = {int(c): i for i, c in enumerate(seen_cols)}
     if not all(int(c) in where for c in columns) or not seen_obs.same_measurements(obs):
