@@ -24,7 +24,7 @@ import numpy as np
 
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.geometry import adjoint, inverse, log3, quat_from_matrix
-from kalibrot_pin.model import chain_pass, orientation_rows
+from kalibrot_pin.model import ChainPass, chain_pass, orientation_rows
 from kalibrot_pin.problem.measurements._blocks import (
     marker_point_block,
     marker_rotation_block,
@@ -260,39 +260,43 @@ class SensorMeasurement(MeasurementModel):
             angular=o_rows > 0,
             out=buf[lead:] if buf is not None and not o_rows else None,
         )
-        R_tool = cp.rotation  # (3, 3, Mc), in the sensor frame
         res = np.empty((3 * K + o_rows, Mc))
         points = obs.points[idx]
         for k in range(K):
             res[3 * k : 3 * k + 3] = points[:, k, :].T - cp.points[k]
-        R_pred = None
-        rotations = quaternions = None
+        orient = None
         if o_rows:
-            R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
-            if self.orientation == "log":
-                assert obs.rotations is not None
-                rotations = obs.rotations[idx]
-                err = log3(np.einsum("mji,jkm->mik", rotations, R_pred))
-                res[3 * K :] = -err.T
-            else:
-                assert obs.quaternions is not None
-                quaternions = obs.quaternions[idx]
-                qm = quat_from_matrix(np.moveaxis(R_pred, -1, 0))
-                flip = np.einsum("mi,mi->m", qm, quaternions) < 0.0
-                qm[flip] = -qm[flip]
-                res[3 * K :] = (quaternions - qm).T
+            orient = _orientation_residuals(
+                self.orientation, obs, idx, cp.rotation, state.marker_rotation, res[3 * K :]
+            )
         if not jacobian:
             return Evaluation(res)
-        assert cp.jacobian_points is not None
-        n4 = state.model.n_params
-        reference = rotations if self.orientation == "log" else quaternions
         assert buf is not None
+        return Evaluation(res, self._jacobians(state, cp, buf, lead, orient))
+
+    def _jacobians(
+        self,
+        state: CalibrationState,
+        cp: ChainPass,
+        buf: np.ndarray,
+        lead: int,
+        orient: _Orientation | None,
+    ) -> dict[str, np.ndarray]:
+        """The Jacobian of the predictions per block, rows of ``buf`` (see :meth:`evaluate`).
+
+        ``buf[lead:]`` holds the chain's rows (the chain pass wrote its point rows there
+        when there are no orientation rows), ``buf[:lead]`` gets the frame, the markers
+        and the tracked frame's rotation; ``orient`` is None without orientation rows.
+        """
+        assert cp.jacobian_points is not None
+        K = self.n_markers
+        n4 = state.model.n_params
         chain = buf[lead:]
-        if o_rows:
-            assert R_pred is not None and cp.jacobian_angular is not None
+        if orient is not None:
+            assert cp.jacobian_angular is not None
             chain[:, : 3 * K] = cp.jacobian_points
             chain[:, 3 * K :] = orientation_rows(
-                cp.jacobian_angular, R_pred, self.orientation, reference
+                cp.jacobian_angular, orient.R_pred, self.orientation, orient.reference
             )
         base = chain[n4 : n4 + 6]
         # a frame increment is the chain's base increment through Ad(base^-1)
@@ -305,18 +309,85 @@ class SensorMeasurement(MeasurementModel):
             self.frame: buf[:6],
         }
         buf[6:lead] = 0.0
+        R_tool = cp.rotation  # (3, 3, Mc), in the sensor frame
         for k in range(K):  # marker k moves point k only, along the tool axes
-            E = buf[6 + 3 * k : 9 + 3 * k]
-            for a in range(3):
-                E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
-            jac[marker_block(k + 1)] = E
-        if o_rows:  # tracked-frame rotation: angular velocity R_tool R_X e_j
-            assert R_pred is not None
-            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)  # (3, 3, Mc)
+            jac[marker_block(k + 1)] = _marker_rows(buf[6 + 3 * k : 9 + 3 * k], k, R_tool)
+        if orient is not None:
             E = buf[lead - 3 : lead]
-            E[:, 3 * K :] = orientation_rows(w, R_pred, self.orientation, reference)
+            _rotation_rows(E, 3 * K, R_tool, state.marker_rotation, self.orientation, orient)
             jac[MARKER_ROTATION_BLOCK] = E
-        return Evaluation(res, jac)
+        return jac
+
+
+@dataclass(frozen=True)
+class _Orientation:
+    """A chunk's predicted tracked-frame rotations and what their residuals refer to.
+
+    Attributes:
+        R_pred: Predicted rotations (3, 3, Mc) in the sensor frame.
+        reference: The measured rotations (Mc, 3, 3) (``"log"``) or quaternions (Mc, 4)
+            (``"quaternion"``) of the chunk.
+    """
+
+    R_pred: np.ndarray
+    reference: np.ndarray
+
+
+def _orientation_residuals(
+    form: str,
+    obs: Observations,
+    idx: IntArray,
+    R_tool: np.ndarray,
+    R_X: np.ndarray,
+    out: np.ndarray,
+) -> _Orientation:
+    """Write the orientation residuals (o, Mc) of rows ``idx`` into ``out``.
+
+    ``R_tool`` (3, 3, Mc) is the tool's rotation in the sensor frame, ``R_X`` (3, 3) the
+    tracked frame's. ``"log"``: ``-log(R_meas^T R_pred)``; ``"quaternion"``: the measured
+    quaternion minus the predicted one, its sign aligned to the measured one.
+    """
+    R_pred = np.einsum("ijm,jk->ikm", R_tool, R_X)
+    if form == "log":
+        assert obs.rotations is not None
+        rotations = obs.rotations[idx]
+        err = log3(np.einsum("mji,jkm->mik", rotations, R_pred))
+        out[...] = -err.T
+        return _Orientation(R_pred, rotations)
+    assert obs.quaternions is not None
+    quaternions = obs.quaternions[idx]
+    qm = quat_from_matrix(np.moveaxis(R_pred, -1, 0))
+    flip = np.einsum("mi,mi->m", qm, quaternions) < 0.0
+    qm[flip] = -qm[flip]
+    out[...] = (quaternions - qm).T
+    return _Orientation(R_pred, quaternions)
+
+
+def _marker_rows(E: np.ndarray, k: int, R_tool: np.ndarray) -> np.ndarray:
+    """Marker ``k``'s rows ``E`` (3, R, Mc), zero but point k's: along the tool axes.
+
+    ``R_tool`` (3, 3, Mc) is the tool's rotation in the sensor frame; returns ``E``.
+    """
+    for a in range(3):
+        E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
+    return E
+
+
+def _rotation_rows(
+    E: np.ndarray,
+    first: int,
+    R_tool: np.ndarray,
+    R_X: np.ndarray,
+    form: str,
+    orient: _Orientation,
+) -> None:
+    """The tracked-frame rotation's rows ``E`` (3, R, Mc) from row ``first`` on.
+
+    Its angular velocity ``R_tool R_X e_j`` (sensor frame) as orientation rows of ``form``;
+    the rows above ``first`` (the points') are left as they are (zero).
+    """
+    w = np.einsum("ijm,jk->kim", R_tool, R_X)  # (3, 3, Mc)
+    E[:, first:] = orientation_rows(w, orient.R_pred, form, orient.reference)
 
 
 def sensors_of(data: MeasurementSet, context: ModelContext) -> tuple[list[str], int, str] | None:
@@ -334,10 +405,14 @@ def sensors_of(data: MeasurementSet, context: ModelContext) -> tuple[list[str], 
         if label is not None and any(str(s) for s in label):
             raise ProblemError("sensors are given but nothing is measured in their frames")
         return None
+    return _sensor_labels(label, sensor_rows), K, orientation
+
+
+def _sensor_labels(label: np.ndarray | None, sensor_rows: np.ndarray) -> list[str]:
+    """The sensors named on the measuring rows, sorted (``[""]``: no ``sensor`` column)."""
     if label is None:
-        return [""], K, orientation
-    names = sorted({str(s) for s, r in zip(label, sensor_rows, strict=True) if r})
-    return names, K, orientation
+        return [""]
+    return sorted({str(s) for s, r in zip(label, sensor_rows, strict=True) if r})
 
 
 __all__ = [

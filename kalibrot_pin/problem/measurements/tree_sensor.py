@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, ClassVar
 import numpy as np
 
 from kalibrot_pin.exceptions import ProblemError
-from kalibrot_pin.geometry import inverse, log3, quat_from_matrix
+from kalibrot_pin.geometry import inverse
 from kalibrot_pin.model import SENSOR_CHAIN, chain_pass, orientation_rows
 from kalibrot_pin.problem.measurements._blocks import (
     marker_point_block,
@@ -42,7 +42,14 @@ from kalibrot_pin.problem.measurements.base import (
     MeasurementModel,
     ModelContext,
 )
-from kalibrot_pin.problem.measurements.sensor import SensorMeasurement, sensors_of
+from kalibrot_pin.problem.measurements.sensor import (
+    SensorMeasurement,
+    _marker_rows,
+    _Orientation,
+    _orientation_residuals,
+    _rotation_rows,
+    sensors_of,
+)
 from kalibrot_pin.problem.state import (
     MARKER_ROTATION_BLOCK,
     CalibrationState,
@@ -55,6 +62,7 @@ from kalibrot_pin.problem.state import (
 
 if TYPE_CHECKING:
     from kalibrot_pin.data import MeasurementSet
+    from kalibrot_pin.model import KinematicTree
     from kalibrot_pin.problem.blocks import ParameterBlock
 
 FloatArray = np.ndarray
@@ -76,6 +84,18 @@ class _Path:
     rotation: FloatArray  # (3, 3, M) of the path's last tool, in the world
     position: FloatArray  # (3, M)
     links: tuple[_Link, ...]
+
+
+@dataclass(frozen=True)
+class _TreePass:
+    """A chunk's kinematics through a tree: both paths and the markers."""
+
+    tip: _Path  # the tip path
+    spath: _Path | None  # the sensor path (a sensor on the robot), or None
+    Rs: FloatArray  # (3, 3, M) rotation of T_sensor_world
+    P: FloatArray  # (K, 3, M) the markers in the world
+    y: FloatArray  # (K, 3, M) the markers in the sensor frame
+    R_tool: FloatArray  # (3, 3, M) the tool's rotation in the sensor frame
 
 
 def _path(
@@ -104,6 +124,24 @@ def _point_rows(link: _Link, P: FloatArray) -> FloatArray:
     """Derivatives (4 n + 12, 3, M) of world points ``P`` (3, M) moving with the link's tool."""
     assert link.Jv is not None and link.Jw is not None
     return link.Jv + np.cross(link.Jw, (P - link.origin)[None], axisa=1, axisb=1, axisc=1)
+
+
+def _tip_paths(tree: KinematicTree, K: int) -> list[tuple[tuple[str, ...], tuple[int, ...]]]:
+    """The tip paths of a tree and the marker columns each measures.
+
+    One per branch (the main chain then the branch, marker column ``k`` on branch ``k``),
+    or the main chain with every column.
+
+    Raises:
+        ProblemError: Branches, but not one marker column per branch.
+    """
+    names_b = tuple(tree.branches)
+    if names_b and K != len(names_b):
+        raise ProblemError(
+            f"{len(names_b)} branches {list(names_b)} but {K} points per configuration; "
+            "expected one marker column per branch, in the order of `branches`"
+        )
+    return [(("", b), (k,)) for k, b in enumerate(names_b)] or [(("",), tuple(range(K)))]
 
 
 @dataclass(frozen=True)
@@ -160,16 +198,8 @@ class TreeSensorMeasurement(SensorMeasurement):
                 "several sensors with a sensor on the robot or several branches are not "
                 f"supported; got sensors {labels}"
             )
-        names_b = tuple(tree.branches)
-        if names_b and K != len(names_b):
-            raise ProblemError(
-                f"{len(names_b)} branches {list(names_b)} but {K} points per configuration; "
-                "expected one marker column per branch, in the order of `branches`"
-            )
         on = (SENSOR_CHAIN,) if tree.sensor_chain is not None else ()
-        paths: list[tuple[tuple[str, ...], tuple[int, ...]]] = [
-            (("", b), (k,)) for k, b in enumerate(names_b)
-        ] or [(("",), tuple(range(K)))]
+        paths = _tip_paths(tree, K)
         return tuple(
             cls(
                 name=f"sensor:{tip[-1]}" if tip[-1] else "sensor",
@@ -286,87 +316,115 @@ class TreeSensorMeasurement(SensorMeasurement):
         assert idx is not None
         K = self.n_markers
         Mc = idx.size
-        tip = _path(state, obs, idx, self.tip_chains, jacobian)
-        Rs, ts, spath = self._sensor_pose(state, obs, idx, jacobian)
-        mk = np.array([state.values[marker_block(c + 1)] for c in self.marker_columns])
-        mk = mk.reshape(-1, 3)
-        P = tip.position[None] + np.einsum("ijm,kj->kim", tip.rotation, mk)  # (K, 3, M) world
-        y = np.einsum("ijm,kjm->kim", Rs, P) + ts[None]  # (K, 3, M) sensor frame
+        kin = self._kinematics(state, obs, idx, jacobian)
         o_rows = len(self.orientation_components)
         res = np.empty((3 * K + o_rows, Mc))
         points = obs.points[idx]
         for k, c in enumerate(self.marker_columns):
-            res[3 * k : 3 * k + 3] = points[:, c, :].T - y[k]
-        R_tool = np.einsum("ijm,jkm->ikm", Rs, tip.rotation)  # tool in the sensor frame
-        R_pred = rotations = quaternions = None
+            res[3 * k : 3 * k + 3] = points[:, c, :].T - kin.y[k]
+        orient = None
         if o_rows:
-            R_pred = np.einsum("ijm,jk->ikm", R_tool, state.marker_rotation)
-            if self.orientation == "log":
-                assert obs.rotations is not None
-                rotations = obs.rotations[idx]
-                res[3 * K :] = -log3(np.einsum("mji,jkm->mik", rotations, R_pred)).T
-            else:
-                assert obs.quaternions is not None
-                quaternions = obs.quaternions[idx]
-                qm = quat_from_matrix(np.moveaxis(R_pred, -1, 0))
-                flip = np.einsum("mi,mi->m", qm, quaternions) < 0.0
-                qm[flip] = -qm[flip]
-                res[3 * K :] = (quaternions - qm).T
+            orient = _orientation_residuals(
+                self.orientation, obs, idx, kin.R_tool, state.marker_rotation, res[3 * K :]
+            )
         if not jacobian:
             return Evaluation(res)
-        reference = rotations if self.orientation == "log" else quaternions
-        rows = 3 * K + o_rows
+        return Evaluation(res, self._jacobians(state, kin, orient))
 
-        def sensor_rows(dP: list[FloatArray], w: FloatArray) -> FloatArray:
-            """Rows (n, R, Mc) from world point derivatives and world angular rows."""
-            out = np.empty((w.shape[0], rows, Mc))
-            for k in range(K):
-                out[:, 3 * k : 3 * k + 3] = np.einsum("ijm,cjm->cim", Rs, dP[k])
-            if o_rows:
-                assert R_pred is not None
-                ws = np.einsum("ijm,cjm->cim", Rs, w)
-                out[:, 3 * K :] = orientation_rows(ws, R_pred, self.orientation, reference)
-            return out
+    def _kinematics(
+        self, state: CalibrationState, obs: Observations, idx: IntArray, jac: bool
+    ) -> _TreePass:
+        """Both paths on rows ``idx``, the markers in the world and in the sensor frame."""
+        tip = _path(state, obs, idx, self.tip_chains, jac)
+        Rs, ts, spath = self._sensor_pose(state, obs, idx, jac)
+        mk = np.array([state.values[marker_block(c + 1)] for c in self.marker_columns])
+        mk = mk.reshape(-1, 3)
+        P = tip.position[None] + np.einsum("ijm,kj->kim", tip.rotation, mk)  # (K, 3, M) world
+        y = np.einsum("ijm,kjm->kim", Rs, P) + ts[None]  # (K, 3, M) sensor frame
+        R_tool = np.einsum("ijm,jkm->ikm", Rs, tip.rotation)  # tool in the sensor frame
+        return _TreePass(tip, spath, Rs, P, y, R_tool)
 
-        per_chain: dict[str, FloatArray] = {}
-        for link in tip.links:
-            assert link.Jw is not None
-            J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
-            per_chain[link.chain] = per_chain.get(link.chain, 0.0) + J
+    def _jacobians(
+        self, state: CalibrationState, kin: _TreePass, orient: _Orientation | None
+    ) -> dict[str, FloatArray]:
+        """The Jacobian of the predictions per block (``orient``: None without orientations)."""
+        K = self.n_markers
+        rows, Mc = 3 * K + len(self.orientation_components), kin.y.shape[2]
+        per_chain = self._chain_rows(kin, orient)
         jac: dict[str, FloatArray] = {}
-        if spath is not None:
-            for link in spath.links:  # the sensor moves: the points move the other way
-                assert link.Jw is not None
-                J = sensor_rows([_point_rows(link, P[k]) for k in range(K)], link.Jw)
-                per_chain[link.chain] = per_chain.get(link.chain, 0.0) - J
-        else:  # frame increments: dy = R_F (v + w x P); angular R_F w
-            eye = np.eye(3)
-            Jf: list[FloatArray] = []
-            for k in range(K):
-                D = np.empty((6, 3, Mc))
-                D[:3] = eye[:, :, None]
-                D[3:] = np.cross(eye[:, :, None], P[k][None], axisa=1, axisb=1, axisc=1)
-                Jf.append(D)
-            W = np.zeros((6, 3, Mc))
-            W[3:] = eye[:, :, None]
-            jac[self.frame] = sensor_rows(Jf, W)
+        if kin.spath is None:
+            jac[self.frame] = self._frame_rows(kin, orient)
         for chain, J in per_chain.items():
             n4 = state.chain_model(chain).n_params
             jac[dh_block(chain)] = J[:n4]
             jac[base_block(chain)] = J[n4 : n4 + 6]
             jac[tool_block(chain)] = J[n4 + 6 : n4 + 12]
         for k, c in enumerate(self.marker_columns):  # along the tool axes, point k only
+            jac[marker_block(c + 1)] = _marker_rows(np.zeros((3, rows, Mc)), k, kin.R_tool)
+        if orient is not None:  # tracked-frame rotation: angular velocity R_tool R_X e_j
             E = np.zeros((3, rows, Mc))
-            for a in range(3):
-                E[a, 3 * k : 3 * k + 3] = R_tool[:, a]
-            jac[marker_block(c + 1)] = E
-        if o_rows:  # tracked-frame rotation: angular velocity R_tool R_X e_j (sensor frame)
-            assert R_pred is not None
-            w = np.einsum("ijm,jk->kim", R_tool, state.marker_rotation)
-            E = np.zeros((3, rows, Mc))
-            E[:, 3 * K :] = orientation_rows(w, R_pred, self.orientation, reference)
+            _rotation_rows(E, 3 * K, kin.R_tool, state.marker_rotation, self.orientation, orient)
             jac[MARKER_ROTATION_BLOCK] = E
-        return Evaluation(res, jac)
+        return jac
+
+    def _sensor_rows(
+        self, kin: _TreePass, orient: _Orientation | None, dP: list[FloatArray], w: FloatArray
+    ) -> FloatArray:
+        """Rows (n, R, Mc) in the sensor frame from world derivatives.
+
+        ``dP`` holds per marker the derivatives (n, 3, Mc) of its world position, ``w`` the
+        world angular rows (n, 3, Mc).
+        """
+        K = self.n_markers
+        Rs = kin.Rs
+        rows, Mc = 3 * K + len(self.orientation_components), kin.y.shape[2]
+        out = np.empty((w.shape[0], rows, Mc))
+        for k in range(K):
+            out[:, 3 * k : 3 * k + 3] = np.einsum("ijm,cjm->cim", Rs, dP[k])
+        if orient is not None:
+            ws = np.einsum("ijm,cjm->cim", Rs, w)
+            out[:, 3 * K :] = orientation_rows(
+                ws, orient.R_pred, self.orientation, orient.reference
+            )
+        return out
+
+    def _chain_rows(self, kin: _TreePass, orient: _Orientation | None) -> dict[str, FloatArray]:
+        """Per chain, the rows (4 n + 12, R, Mc) of its blocks.
+
+        The tip path's rows less the sensor path's (the sensor moves: the points move the
+        other way); a chain on both paths cancels.
+        """
+        per_chain: dict[str, FloatArray] = {}
+        for link in kin.tip.links:
+            per_chain[link.chain] = per_chain.get(link.chain, 0.0) + self._link_rows(
+                kin, orient, link
+            )
+        if kin.spath is not None:
+            for link in kin.spath.links:
+                per_chain[link.chain] = per_chain.get(link.chain, 0.0) - self._link_rows(
+                    kin, orient, link
+                )
+        return per_chain
+
+    def _link_rows(self, kin: _TreePass, orient: _Orientation | None, link: _Link) -> FloatArray:
+        """The rows (4 n + 12, R, Mc) of one chain's blocks on one path, in the sensor frame."""
+        assert link.Jw is not None
+        dP = [_point_rows(link, kin.P[k]) for k in range(self.n_markers)]
+        return self._sensor_rows(kin, orient, dP, link.Jw)
+
+    def _frame_rows(self, kin: _TreePass, orient: _Orientation | None) -> FloatArray:
+        """An external sensor's frame rows: ``dy = R_F (v + w x P)``; angular ``R_F w``."""
+        Mc = kin.y.shape[2]
+        eye = np.eye(3)
+        Jf: list[FloatArray] = []
+        for k in range(self.n_markers):
+            D = np.empty((6, 3, Mc))
+            D[:3] = eye[:, :, None]
+            D[3:] = np.cross(eye[:, :, None], kin.P[k][None], axisa=1, axisb=1, axisc=1)
+            Jf.append(D)
+        W = np.zeros((6, 3, Mc))
+        W[3:] = eye[:, :, None]
+        return self._sensor_rows(kin, orient, Jf, W)
 
     # ------------------------------------------------------------------ registration
     def reference_tool(
