@@ -124,6 +124,14 @@ class CalibrationProblem:
     options: ProblemOptions = field(default_factory=ProblemOptions)
 
     def __post_init__(self) -> None:
+        self._check_models()
+        self._freeze_masks()
+        self._check_bounds()
+        self._freeze_weights()
+        self._check_settings()
+
+    def _check_models(self) -> None:
+        """A known loss; at least one model, distinct names, every block a model needs."""
         if self.loss not in LOSSES:
             raise ProblemError(f"unknown loss {self.loss!r}; expected one of {LOSSES}")
         if not self.measurements:
@@ -135,6 +143,9 @@ class CalibrationProblem:
             missing = [b for b in m.blocks if b not in self.layout]
             if missing:
                 raise ProblemError(f"measurement {m.name!r} needs missing blocks {missing}")
+
+    def _freeze_masks(self) -> None:
+        """``default_bounded``, ``estimate``, ``lower``, ``upper`` as read-only arrays (N,)."""
         N = self.layout.size
         if self.default_bounded is not None:
             db = np.array(self.default_bounded, dtype=bool)
@@ -148,6 +159,9 @@ class CalibrationProblem:
                 raise ProblemError(f"`{name}` must have shape ({N},), got {arr.shape}")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    def _check_bounds(self) -> None:
+        """No NaN, ``lower <= upper``, finite bounds on additive coordinates only."""
         if np.any(np.isnan(self.lower)) or np.any(np.isnan(self.upper)):
             raise ProblemError("bounds contain NaN")
         bad = np.flatnonzero(self.lower > self.upper)
@@ -165,6 +179,9 @@ class CalibrationProblem:
                 "bounds apply to DH parameters and point positions only; finite bounds given "
                 f"for pose parameters {names_}"
             )
+
+    def _freeze_weights(self) -> None:
+        """``weights``: one finite non-negative number per component, read-only."""
         w = np.array(self.weights, dtype=float)
         n_w = len(self.component_names)
         if w.shape != (n_w,) or np.any(~np.isfinite(w)) or np.any(w < 0):
@@ -174,6 +191,9 @@ class CalibrationProblem:
             )
         w.setflags(write=False)
         object.__setattr__(self, "weights", w)
+
+    def _check_settings(self) -> None:
+        """A positive loss scale (or None), a chunk size >= 1, a known Jacobian method."""
         if self.loss_scale is not None and not self.loss_scale > 0:
             raise ProblemError(f"`loss_scale` must be > 0 [m], got {self.loss_scale}")
         if self.chunk_size < 1:
@@ -362,7 +382,6 @@ class CalibrationProblem:
         if not isinstance(data, MeasurementSet):
             raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
         model = self.model
-        where = f" {data.source}" if data.source else ""
         chains = self.chain_models
         chain_q = {
             c: _joint_columns(data, m, f"chain {c!r}" if c != SENSOR_CHAIN else "sensor chain")
@@ -370,51 +389,63 @@ class CalibrationProblem:
         }
         if chains:
             q = _joint_columns(data, model, "main chain")
-        elif tuple(data.joint_names) != tuple(model.joint_names):
-            if set(model.joint_names) <= set(data.joint_names):
-                data = data.reorder_joints(model.joint_names)
-            elif len(data.joint_names) == model.n_joints:
-                pass  # positional match (e.g. q1..qn against named joints)
-            else:
-                raise DatasetError(
-                    f"data joints {list(data.joint_names)} do not match the model's "
-                    f"{list(model.joint_names)}"
-                )
-        if not chains:
-            q = as_configurations(model, data.q)
-        if self.sensors and data.n_markers != self.n_markers:
-            raise DatasetError(
-                f"data{where} have {data.n_markers} points per configuration but the problem "
-                f"expects {self.n_markers}"
-            )
-        rot = data.rotations
-        quat = None
-        if self.orientation != "none":
-            if rot is None:
-                raise ProblemError(
-                    f"orientation form {self.orientation!r} needs measured orientations, but the "
-                    "data hold positions only; use orientation='none'"
-                )
-            finite = np.all(np.isfinite(rot.reshape(len(rot), 9)), axis=1)
-            quat = np.full((len(rot), 4), np.nan)
-            if np.any(finite):
-                quat[finite] = quat_from_matrix(rot[finite])
         else:
-            rot = None
+            data = _in_joint_order(data, model)
+            q = as_configurations(model, data.q)
+        self._check_markers(data)
+        rot, quat = self._orientations(data)
         rows = np.asarray(data.rows) if data.rows is not None else np.arange(2, len(q) + 2)
         labels = {k: np.asarray(v, dtype=str) for k, v in (data.labels or {}).items()}
         obs = Observations(
             q, np.asarray(data.points), rot, quat, rows, data.source, labels, (), chain_q
         )
+        obs = self._with_samples(obs, data)
+        if check:
+            for m, s in zip(self.measurements, obs.samples, strict=True):
+                m.validate(self.initial, obs, s)
+        return obs
+
+    def _check_markers(self, data: MeasurementSet) -> None:
+        """The data's points per configuration must be the sensors' (when there are any)."""
+        if self.sensors and data.n_markers != self.n_markers:
+            where = f" {data.source}" if data.source else ""
+            raise DatasetError(
+                f"data{where} have {data.n_markers} points per configuration but the problem "
+                f"expects {self.n_markers}"
+            )
+
+    def _orientations(self, data: MeasurementSet) -> tuple[FloatArray | None, FloatArray | None]:
+        """The measured rotations (M, 3, 3) and quaternions (M, 4) the sensors use, or None.
+
+        None for both when the sensors measure no orientation; quaternions NaN where the
+        rotation is not finite.
+        """
+        if self.orientation == "none":
+            return None, None
+        rot = data.rotations
+        if rot is None:
+            raise ProblemError(
+                f"orientation form {self.orientation!r} needs measured orientations, but the "
+                "data hold positions only; use orientation='none'"
+            )
+        finite = np.all(np.isfinite(rot.reshape(len(rot), 9)), axis=1)
+        quat = np.full((len(rot), 4), np.nan)
+        if np.any(finite):
+            quat[finite] = quat_from_matrix(rot[finite])
+        return rot, quat
+
+    def _with_samples(self, obs: Observations, data: MeasurementSet) -> Observations:
+        """``obs`` with every model's sample rows (None for a constraint model).
+
+        Raises:
+            DatasetError: A model that uses data rows has none in ``data``.
+        """
         samples = tuple(m.sample_rows(obs) if m.uses_rows else None for m in self.measurements)
         for m, s in zip(self.measurements, samples, strict=True):
             if s is not None and s.size == 0:
+                where = f" {data.source}" if data.source else ""
                 raise DatasetError(f"data{where} hold no sample for the measurement {m.name!r}")
-        obs = dataclasses.replace(obs, samples=samples)
-        if check:
-            for m, s in zip(self.measurements, samples, strict=True):
-                m.validate(self.initial, obs, s)
-        return obs
+        return dataclasses.replace(obs, samples=samples)
 
     def initial_state(self, obs: Observations) -> CalibrationState:
         """Starting point: nominal model, registered (or given) frames, markers, points.
@@ -535,6 +566,23 @@ class CalibrationProblem:
             The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
         """
         return assembly.normal_equations(self, state, obs, columns, point_weights)
+
+
+def _in_joint_order(data: MeasurementSet, model: DHModel) -> MeasurementSet:
+    """``data`` with its joint columns in ``model``'s order (by name, else by position).
+
+    Raises:
+        DatasetError: The names do not match and the counts differ.
+    """
+    if tuple(data.joint_names) == tuple(model.joint_names):
+        return data
+    if set(model.joint_names) <= set(data.joint_names):
+        return data.reorder_joints(model.joint_names)
+    if len(data.joint_names) == model.n_joints:
+        return data  # positional match (e.g. q1..qn against named joints)
+    raise DatasetError(
+        f"data joints {list(data.joint_names)} do not match the model's {list(model.joint_names)}"
+    )
 
 
 def _joint_columns(data: MeasurementSet, model: DHModel, what: str) -> FloatArray:
