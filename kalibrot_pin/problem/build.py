@@ -14,7 +14,7 @@ contract of :class:`~kalibrot_pin.problem.measurements.MeasurementModel`.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -109,6 +109,20 @@ def check_models(models: Sequence[MeasurementModel]) -> None:
             )
     for cls in dict.fromkeys(type(m) for m in models):
         cls.check_models(models)
+    _check_names(models)
+    if not any(m.uses_rows for m in models):
+        raise ProblemError(
+            "a problem needs measured points, orientations, fixed points or plane contacts "
+            f"(its models {[m.name for m in models]} measure nothing)"
+        )
+
+
+def _check_names(models: Sequence[MeasurementModel]) -> None:
+    """Every model of a problem needs its own name.
+
+    Raises:
+        ProblemError: Two models of one name (naming both kinds).
+    """
     seen: dict[str, MeasurementModel] = {}
     for m in models:
         if m.name in seen:
@@ -117,11 +131,6 @@ def check_models(models: Sequence[MeasurementModel]) -> None:
                 f"{m.kind}); each model of a problem needs its own name"
             )
         seen[m.name] = m
-    if not any(m.uses_rows for m in models):
-        raise ProblemError(
-            "a problem needs measured points, orientations, fixed points or plane contacts "
-            f"(its models {[m.name for m in models]} measure nothing)"
-        )
 
 
 # --------------------------------------------------------------------------- blocks
@@ -197,6 +206,22 @@ def initial_values(
     from ``options.markers``; each model's own blocks at its
     :meth:`~MeasurementModel.initial_values` (else the block's neutral value).
     """
+    values = _chain_values(tree)
+    K = _marker_count(layout)
+    mk, R_X, est_markers = markers_option(options.markers, K)
+    for b in layout:
+        if b.name not in values:
+            values.update(_set_up_value(b, frame, mk, R_X))
+    for m in models:
+        values.update(m.initial_values())
+    missing = [b.name for b in layout if b.name not in values]
+    if missing:
+        raise ProblemError(f"no initial value for the block(s) {missing}")
+    return values, est_markers
+
+
+def _chain_values(tree: KinematicTree) -> dict[str, Any]:
+    """The DH table, base and tool of every chain of ``tree``, at their nominal values."""
     values: dict[str, Any] = {
         DH_BLOCK: tree.main.params,
         BASE_BLOCK: tree.main.base,
@@ -204,23 +229,23 @@ def initial_values(
     }
     for c, cm in tree.chains.items():
         values.update({dh_block(c): cm.params, base_block(c): cm.base, tool_block(c): cm.tool})
-    K = _marker_count(layout)
-    mk, R_X, est_markers = markers_option(options.markers, K)
-    for b in layout:
-        if b.name in values:
-            continue
-        if b.role == "sensor" and b.kind == "pose":
-            values[b.name] = frame
-        elif b.name == MARKER_ROTATION_BLOCK:
-            values[b.name] = R_X
-        elif b.role == "marker" and b.kind == "point":
-            values[b.name] = mk[int(b.name[len("marker") :]) - 1]
-    for m in models:
-        values.update(m.initial_values())
-    missing = [b.name for b in layout if b.name not in values]
-    if missing:
-        raise ProblemError(f"no initial value for the block(s) {missing}")
-    return values, est_markers
+    return values
+
+
+def _set_up_value(
+    b: ParameterBlock, frame: FloatArray, mk: FloatArray, R_X: FloatArray
+) -> dict[str, Any]:
+    """The value of a set-up block from the options: a sensor frame, a marker, ``R_X``.
+
+    ``{}`` for any other block (a model's own: :meth:`~MeasurementModel.initial_values`).
+    """
+    if b.role == "sensor" and b.kind == "pose":
+        return {b.name: frame}
+    if b.name == MARKER_ROTATION_BLOCK:
+        return {b.name: R_X}
+    if b.role == "marker" and b.kind == "point":
+        return {b.name: mk[int(b.name[len("marker") :]) - 1]}
+    return {}
 
 
 # --------------------------------------------------------------------------- estimate
@@ -275,19 +300,25 @@ def gauge(
         )
         out.update({n: reasons for n in rigid_parameters(model)})
     if SCALE not in fixed:
-        units = DHBlock.of(model).units
-        lengths = [
-            (abs(float(v)), n)
-            for n, u, v in zip(model.parameter_names, units, model.vector, strict=True)
-            if u == "m" and n not in out
-        ]
-        if lengths and max(lengths)[0] > 0:
-            name = max(lengths)[1]
-            out[name] = (
-                "no known distance: the overall scale is not identifiable; it is fixed by "
-                f"the nominal {name}"
-            )
+        out.update(_scale_gauge(model, out))
     return out
+
+
+def _scale_gauge(model: DHModel, held: Mapping[str, str]) -> dict[str, str]:
+    """The longest DH length not ``held`` already, which fixes the scale (``{}``: none > 0)."""
+    units = DHBlock.of(model).units
+    lengths = [
+        (abs(float(v)), n)
+        for n, u, v in zip(model.parameter_names, units, model.vector, strict=True)
+        if u == "m" and n not in held
+    ]
+    if not (lengths and max(lengths)[0] > 0):
+        return {}
+    name = max(lengths)[1]
+    return {
+        name: "no known distance: the overall scale is not identifiable; it is fixed by "
+        f"the nominal {name}"
+    }
 
 
 # --------------------------------------------------------------------------- problem
@@ -324,38 +355,19 @@ def problem_fields(
     models = tuple(models)
     check_models(models)
     layout = ParameterLayout(tuple(robot_blocks(tree) + model_blocks(models)))
-    for m in models:
-        missing = [b for b in m.blocks if b not in layout]
-        if missing:
-            raise ProblemError(
-                f"measurement {m.name!r} needs {', '.join(missing)}, which no measurement of the "
-                "problem brings (a fixed point is a point label of the data, a marker a point "
-                "column of a sensor or the marker of a fixed point)"
-            )
+    _check_blocks(models, layout)
     frame, register, est_frame, fixed_mount = _frame_option(tree, opts)
     values, est_markers = initial_values(tree, layout, models, frame, opts)
     initial = CalibrationState(layout, values)
     given = tuple(dict.fromkeys(b for m in models for b in m.given_blocks()))
     mask = default_estimate(tree, layout, models, est_frame, est_markers, fixed_mount)
     set_up = gauge(tree.main, layout, models, mask)
-    names = layout.names
-    if opts.estimate is None:
-        mask &= ~np.isin(np.array(names), list(set_up))
-    else:  # the unknown fixed points and planes are always estimated
-        mask = mask_from(opts.estimate, names, "estimate") | layout.mask(roles=["nuisance"])
-    if given:
-        mask &= ~layout.mask(blocks=given)
-    comps = tuple(dict.fromkeys(c for m in models for c in m.weight_components))
-    known = {c: KNOWN_NOISE_WEIGHT for m in models if m.known_noise for c in m.weight_components}
-    selectable = tuple(dict.fromkeys(c for m in models for c in m.selectable_components))
-    weights = weights_option(opts.weights, comps, selectable, known)
+    mask = _estimate_mask(opts, layout, mask, set_up, given)
+    weights = _weights(opts, models)
     lower, upper = layout.default_bounds(initial)
+    names = layout.names
     lower, upper, defaulted = bounds_option(opts.bounds, names, tree.main.n_params, lower, upper)
-    registered = (
-        tuple(dict.fromkeys(m.registered_block for m in models if m.registered_block))
-        if register
-        else ()
-    )
+    registered = _registered(models) if register else ()
     return {
         "model": tree.main,
         "layout": layout,
@@ -377,6 +389,60 @@ def problem_fields(
         "gauge": set_up,
         "options": opts,
     }
+
+
+def _check_blocks(models: Sequence[MeasurementModel], layout: ParameterLayout) -> None:
+    """Every block a model needs must be in the layout.
+
+    Raises:
+        ProblemError: A block no model brings (naming the model and the blocks).
+    """
+    for m in models:
+        missing = [b for b in m.blocks if b not in layout]
+        if missing:
+            raise ProblemError(
+                f"measurement {m.name!r} needs {', '.join(missing)}, which no measurement of the "
+                "problem brings (a fixed point is a point label of the data, a marker a point "
+                "column of a sensor or the marker of a fixed point)"
+            )
+
+
+def _estimate_mask(
+    opts: ProblemOptions,
+    layout: ParameterLayout,
+    mask: BoolArray,
+    set_up: Mapping[str, str],
+    given: tuple[str, ...],
+) -> BoolArray:
+    """What is estimated: the default ``mask`` less the gauge, or ``opts.estimate``.
+
+    The unknown fixed points and planes are always estimated; the ``given`` blocks never.
+    """
+    names = layout.names
+    if opts.estimate is None:
+        mask &= ~np.isin(np.array(names), list(set_up))
+    else:  # the unknown fixed points and planes are always estimated
+        mask = mask_from(opts.estimate, names, "estimate") | layout.mask(roles=["nuisance"])
+    if given:
+        mask &= ~layout.mask(blocks=given)
+    return mask
+
+
+def _weights(opts: ProblemOptions, models: Sequence[MeasurementModel]) -> FloatArray:
+    """The weights over the models' components (:func:`weights_option`).
+
+    Components of rows normalised by a given accuracy start at :data:`KNOWN_NOISE_WEIGHT`;
+    a sensor's pose components are selectable (a mapping leaving them out sets them to 0).
+    """
+    comps = tuple(dict.fromkeys(c for m in models for c in m.weight_components))
+    known = {c: KNOWN_NOISE_WEIGHT for m in models if m.known_noise for c in m.weight_components}
+    selectable = tuple(dict.fromkeys(c for m in models for c in m.selectable_components))
+    return weights_option(opts.weights, comps, selectable, known)
+
+
+def _registered(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
+    """The blocks the models start by registration, once each, in order."""
+    return tuple(dict.fromkeys(m.registered_block for m in models if m.registered_block))
 
 
 __all__ = [
