@@ -92,14 +92,8 @@ class ProblemOptions:
         ):
             if not isinstance(value, str) or value not in choices:
                 raise ProblemError(f"unknown `{name}` {value!r}; expected one of {choices}")
-        if self.loss_scale is not None and not (
-            isinstance(self.loss_scale, (int, float)) and self.loss_scale > 0
-        ):
-            raise ProblemError(f"`loss_scale` must be > 0 [m], got {self.loss_scale!r}")
-        if isinstance(self.chunk_size, bool) or not isinstance(self.chunk_size, int):
-            raise ProblemError(f"`chunk_size` must be an integer, got {self.chunk_size!r}")
-        if self.chunk_size < 1:
-            raise ProblemError(f"`chunk_size` must be >= 1, got {self.chunk_size}")
+        _check_loss_scale(self.loss_scale)
+        _check_chunk_size(self.chunk_size)
         if not (isinstance(self.rank_tol, (int, float)) and 0 < self.rank_tol < 1):
             raise ProblemError(f"`rank_tol` must be in (0, 1), got {self.rank_tol!r}")
         if not isinstance(self.measurements, Mapping):
@@ -114,6 +108,20 @@ class ProblemOptions:
         import dataclasses
 
         return dataclasses.replace(self, **changes)
+
+
+def _check_loss_scale(value: Any) -> None:
+    """``loss_scale``: None (automatic) or a number > 0 [m]."""
+    if value is not None and not (isinstance(value, (int, float)) and value > 0):
+        raise ProblemError(f"`loss_scale` must be > 0 [m], got {value!r}")
+
+
+def _check_chunk_size(value: Any) -> None:
+    """``chunk_size``: an integer >= 1 (not a boolean)."""
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ProblemError(f"`chunk_size` must be an integer, got {value!r}")
+    if value < 1:
+        raise ProblemError(f"`chunk_size` must be >= 1, got {value}")
 
 
 def check_pose(T: FloatArray, name: str) -> None:
@@ -146,14 +154,31 @@ def markers_option(
     markers: str | ArrayLike | None, n_markers: int
 ) -> tuple[FloatArray, FloatArray, bool]:
     """``markers`` -> (positions (K, 3) [m], tracked-frame rotation R_X (3, 3), estimate?)."""
-    R_X = np.eye(3)
-    if markers is None or (isinstance(markers, str) and markers in ("none", "identity")):
-        return np.zeros((n_markers, 3)), R_X, False
-    if isinstance(markers, str):
+    if markers is None or isinstance(markers, str):
+        return _named_markers(markers, n_markers)
+    mk, R_X = _given_markers(np.array(markers, dtype=float), n_markers)
+    if mk.shape[0] != n_markers:
+        raise ProblemError(
+            f"`markers` gives {mk.shape[0]} markers but the data have {n_markers} points"
+        )
+    return mk, R_X, False
+
+
+def _named_markers(markers: str | None, n_markers: int) -> tuple[FloatArray, FloatArray, bool]:
+    """``"estimate"``, None / ``"none"`` / ``"identity"``: markers at the tool origin."""
+    if markers is not None and markers not in ("none", "identity"):
         if markers != "estimate":
             raise ProblemError(f"`markers` must be 'estimate', 'none' or arrays, got {markers!r}")
-        return np.zeros((n_markers, 3)), R_X, True
-    arr = np.array(markers, dtype=float)
+        return np.zeros((n_markers, 3)), np.eye(3), True
+    return np.zeros((n_markers, 3)), np.eye(3), False
+
+
+def _given_markers(arr: FloatArray, n_markers: int) -> tuple[FloatArray, FloatArray]:
+    """Fixed markers: poses (K, 4, 4), one pose (4, 4) or positions -> (positions, R_X).
+
+    The tracked frame's rotation is the first pose's (identity for positions).
+    """
+    R_X = np.eye(3)
     if arr.ndim == 3 and arr.shape[1:] == (4, 4):
         for k in range(arr.shape[0]):
             check_pose(arr[k], f"markers[{k}]")
@@ -166,11 +191,7 @@ def markers_option(
         R_X = arr[:3, :3]
     else:
         mk = arr.reshape(-1, 3) if arr.size else np.zeros((0, 3))
-    if mk.shape[0] != n_markers:
-        raise ProblemError(
-            f"`markers` gives {mk.shape[0]} markers but the data have {n_markers} points"
-        )
-    return mk, R_X, False
+    return mk, R_X
 
 
 def mask_from(value: Sequence[str] | ArrayLike, names: tuple[str, ...], what: str) -> BoolArray:
@@ -210,17 +231,29 @@ def weights_option(
     ``selectable`` components (the pose components of a sensor) that it leaves out get 0
     (the mapping selects which ones are used); the others keep their default.
     """
-    base = {c: 1.0 for c in comps}
-    base.update({c: w for c, w in (defaults or {}).items() if c in base})
     if weights is None or (isinstance(weights, str) and weights == "unit"):
+        base = {c: 1.0 for c in comps}
+        base.update({c: w for c, w in (defaults or {}).items() if c in base})
         return np.array([base[c] for c in comps])
     if isinstance(weights, Mapping):
-        unknown = [k for k in weights if k not in comps]
-        if unknown:
-            raise ProblemError(
-                f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
-            )
-        return np.array([float(weights.get(c, 0.0 if c in selectable else 1.0)) for c in comps])
+        return _mapped_weights(weights, comps, selectable)
+    return _listed_weights(weights, comps)
+
+
+def _mapped_weights(
+    weights: Mapping[str, float], comps: tuple[str, ...], selectable: tuple[str, ...]
+) -> FloatArray:
+    """Weights from a mapping component -> weight (left-out ``selectable`` ones: 0, others 1)."""
+    unknown = [k for k in weights if k not in comps]
+    if unknown:
+        raise ProblemError(
+            f"`weights`: unknown component(s) {unknown}; components are {list(comps)}"
+        )
+    return np.array([float(weights.get(c, 0.0 if c in selectable else 1.0)) for c in comps])
+
+
+def _listed_weights(weights: ArrayLike | str, comps: tuple[str, ...]) -> FloatArray:
+    """Weights from one number per component, in the order of ``comps``."""
     hint = " (noise-level weights: auto_weights=True)" if isinstance(weights, str) else ""
     try:
         w = np.array(weights, dtype=float).reshape(-1)
