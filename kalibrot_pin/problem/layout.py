@@ -126,16 +126,10 @@ class ParameterLayout:
         kinds: Iterable[str] | None = None,
     ) -> BoolArray:
         """Mask (N,) of the parameters of the blocks selected by name, role and/or kind."""
-        bset = None if blocks is None else set(blocks)
-        rset = None if roles is None else set(roles)
-        kset = None if kinds is None else set(kinds)
+        wanted = _Selection.of(blocks, roles, kinds)
         out = np.zeros(self.size, dtype=bool)
         for b in self.blocks:
-            if (
-                (bset is None or b.name in bset)
-                and (rset is None or b.role in rset)
-                and (kset is None or b.kind in kset)
-            ):
+            if wanted.holds(b):
                 out[self.slices[b.name]] = True
         return out
 
@@ -143,13 +137,8 @@ class ParameterLayout:
         self, *, roles: Iterable[str] | None = None, kinds: Iterable[str] | None = None
     ) -> tuple[ParameterBlock, ...]:
         """The blocks of the given roles and/or kinds, in order."""
-        rset = None if roles is None else set(roles)
-        kset = None if kinds is None else set(kinds)
-        return tuple(
-            b
-            for b in self.blocks
-            if (rset is None or b.role in rset) and (kset is None or b.kind in kset)
-        )
+        wanted = _Selection.of(None, roles, kinds)
+        return tuple(b for b in self.blocks if wanted.holds(b))
 
     # ------------------------------------------------------------------ values
     def coordinates(self, state: CalibrationState) -> FloatArray:
@@ -207,6 +196,33 @@ class ParameterLayout:
         if not self.blocks:
             return np.zeros(0)
         return np.concatenate([b.scales() for b in self.blocks])
+
+
+@dataclass(frozen=True)
+class _Selection:
+    """Blocks selected by name, role and kind (None: any)."""
+
+    names: frozenset[str] | None
+    roles: frozenset[str] | None
+    kinds: frozenset[str] | None
+
+    @classmethod
+    def of(
+        cls,
+        names: Iterable[str] | None,
+        roles: Iterable[str] | None,
+        kinds: Iterable[str] | None,
+    ) -> _Selection:
+        """The selection of the given names, roles and kinds."""
+        return cls(*(None if x is None else frozenset(x) for x in (names, roles, kinds)))
+
+    def holds(self, b: ParameterBlock) -> bool:
+        """Whether block ``b`` is selected (its name, role and kind all selected)."""
+        return (
+            (self.names is None or b.name in self.names)
+            and (self.roles is None or b.role in self.roles)
+            and (self.kinds is None or b.kind in self.kinds)
+        )
 
 
 __all__ = ["ParameterLayout"]
