@@ -15,7 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.geometry import kabsch, project_rotation, transform
-from kalibrot_pin.problem.measurements import SensorMeasurement
+from kalibrot_pin.problem.measurements import MeasurementModel, SensorMeasurement
 from kalibrot_pin.problem.state import (
     MARKER_ROTATION_BLOCK,
     CalibrationState,
@@ -49,6 +49,21 @@ def initial_state(problem: CalibrationProblem, obs: Observations) -> Calibration
         The initial :class:`CalibrationState`.
     """
     state = problem.initial
+    est_mk, est_rx = _estimated_markers(problem)
+    for i, model in enumerate(problem.measurements):
+        rows = obs.samples[i]
+        if not isinstance(model, SensorMeasurement) or rows is None or rows.size == 0:
+            continue
+        register = model.registered_block in problem.register
+        if register or est_mk or est_rx:
+            state = _register(state, obs, rows, model, register, est_mk, est_rx)
+    for i, model in enumerate(problem.measurements):
+        state = _start_blocks(problem, model, state, obs, obs.samples[i])
+    return state
+
+
+def _estimated_markers(problem: CalibrationProblem) -> tuple[bool, bool]:
+    """Whether the markers the sensors measure, and the tracked frame's rotation, are estimated."""
     layout = problem.layout
     est = problem.estimate
     K = problem.n_markers
@@ -56,25 +71,24 @@ def initial_state(problem: CalibrationProblem, obs: Observations) -> Calibration
         np.any(est & layout.mask(blocks=[marker_block(k + 1) for k in range(K)]))
     )
     est_rx = bool(np.any(est & layout.mask(blocks=[MARKER_ROTATION_BLOCK])))
-    for i, model in enumerate(problem.measurements):
-        if not isinstance(model, SensorMeasurement):
-            continue
-        rows = obs.samples[i]
-        if rows is None or rows.size == 0:
-            continue
-        register = model.registered_block in problem.register
-        if register or est_mk or est_rx:
-            state = _register(state, obs, rows, model, register, est_mk, est_rx)
-    for i, model in enumerate(problem.measurements):
-        rows = obs.samples[i]
-        if rows is None or rows.size == 0:
-            continue
-        new = {b.name for b in model.new_blocks()} - set(problem.given)
-        if new:
-            values = {k: v for k, v in model.start(state, obs, rows).items() if k in new}
-            if values:
-                state = state.replace(**values)
-    return state
+    return est_mk, est_rx
+
+
+def _start_blocks(
+    problem: CalibrationProblem,
+    model: MeasurementModel,
+    state: CalibrationState,
+    obs: Observations,
+    rows: NDArray[np.int64] | None,
+) -> CalibrationState:
+    """``state`` with the blocks ``model`` brings started by it (not the given ones)."""
+    if rows is None or rows.size == 0:
+        return state
+    new = {b.name for b in model.new_blocks()} - set(problem.given)
+    if not new:
+        return state
+    values = {k: v for k, v in model.start(state, obs, rows).items() if k in new}
+    return state.replace(**values) if values else state
 
 
 def _register(
@@ -92,19 +106,63 @@ def _register(
         rows = rows[::stride]
     p_tool, R_tool = sensor.reference_tool(state, obs, rows)  # (M, 3), (M, 3, 3)
     cols = list(sensor.columns)
-    K = len(cols)
     markers = np.array([state.values[marker_block(c + 1)] for c in cols]).reshape(-1, 3)
     frame = sensor.registration_frame(state)
     rotations = None if obs.rotations is None else obs.rotations[rows]
-    if K == 0:
+    if not cols:
         if rotations is not None and register:
-            Rm = np.einsum("mij,mkj->ik", rotations, R_tool @ state.marker_rotation)
-            frame = transform(project_rotation(Rm), np.zeros(3))
+            frame = _rotation_frame(rotations, R_tool, state.marker_rotation)
         return state.replace(**sensor.registration_values(frame))
     points = obs.points[rows][:, cols]
+    frame, markers = _alternate(points, p_tool, R_tool, frame, markers, register, est_mk)
+    values: dict[str, object] = dict(sensor.registration_values(frame))
+    for k, c in enumerate(cols):
+        values[marker_block(c + 1)] = markers[k]
+    if est_rx and 0 in cols:
+        values.update(_tracked_rotation(frame, R_tool, rotations))
+    return state.replace(**values)
+
+
+def _tracked_rotation(
+    frame: FloatArray, R_tool: FloatArray, rotations: FloatArray | None
+) -> dict[str, object]:
+    """The tracked frame's rotation ``R_X`` in closed form, given the frame.
+
+    ``{}`` without measured ``rotations`` (M, 3, 3); ``R_tool`` (M, 3, 3) are the tool
+    rotations the frame maps.
+    """
+    if rotations is None:
+        return {}
+    pred = frame[:3, :3] @ R_tool  # (M, 3, 3)
+    return {MARKER_ROTATION_BLOCK: project_rotation(np.einsum("mji,mjk->ik", pred, rotations))}
+
+
+def _rotation_frame(rotations: FloatArray, R_tool: FloatArray, R_X: FloatArray) -> FloatArray:
+    """The frame (4, 4) of a sensor that measures orientations only (no translation).
+
+    Its rotation in closed form from the measured ``rotations`` (M, 3, 3); ``R_tool`` (M, 3, 3) are the tool rotations the frame maps, ``R_X`` (3, 3) the tracked
+    frame's rotation.
+    """
+    Rm = np.einsum("mij,mkj->ik", rotations, R_tool @ R_X)
+    return transform(project_rotation(Rm), np.zeros(3))
+
+
+def _alternate(
+    points: FloatArray,
+    p_tool: FloatArray,
+    R_tool: FloatArray,
+    frame: FloatArray,
+    markers: FloatArray,
+    register: bool,
+    est_mk: bool,
+) -> tuple[FloatArray, FloatArray]:
+    """The frame (4, 4) and markers (K, 3) [m] from measured ``points`` (M, K, 3).
+
+    Alternates rigid registration (Kabsch) given the markers and the markers in closed
+    form (the mean of the tool-frame points) given the frame, as far as each is estimated;
+    ``p_tool`` (M, 3), ``R_tool`` (M, 3, 3) are the tool poses the frame maps.
+    """
     meas = points.reshape(-1, 3)
-    # alternate: rigid registration (Kabsch) given the markers, then the markers in
-    # closed form (mean of the tool-frame points) given the frame
     for _ in range(200 if (est_mk and register) else 1):
         if register:
             pts = p_tool[:, None, :] + np.einsum("mij,kj->mki", R_tool, markers)
@@ -117,13 +175,7 @@ def _register(
             markers = new
             if change < 1e-13:
                 break
-    values: dict[str, object] = dict(sensor.registration_values(frame))
-    for k, c in enumerate(cols):
-        values[marker_block(c + 1)] = markers[k]
-    if est_rx and rotations is not None and 0 in cols:
-        pred = frame[:3, :3] @ R_tool  # (M, 3, 3)
-        values[MARKER_ROTATION_BLOCK] = project_rotation(np.einsum("mji,mjk->ik", pred, rotations))
-    return state.replace(**values)
+    return frame, markers
 
 
 __all__ = ["REGISTRATION_SAMPLES", "initial_state"]
