@@ -93,6 +93,17 @@ def register_measurement_type(cls: type[MeasurementModel]) -> type[MeasurementMo
             f"{cls.__name__}: the measurement kind {kind!r} is already registered by "
             f"{MEASUREMENT_TYPES[kind].__name__}"
         )
+    _check_options(cls)
+    MEASUREMENT_TYPES[kind] = cls
+    return cls
+
+
+def _check_options(cls: type[MeasurementModel]) -> None:
+    """No option name or flag of ``cls`` may be another registered type's.
+
+    Raises:
+        ProblemError: Naming the option and the type that has it.
+    """
     taken = {
         key: other.__name__
         for other in MEASUREMENT_TYPES.values()
@@ -106,8 +117,6 @@ def register_measurement_type(cls: type[MeasurementModel]) -> type[MeasurementMo
                 raise ProblemError(
                     f"{cls.__name__}: the measurement option {key!r} is already {taken[key]}'s"
                 )
-    MEASUREMENT_TYPES[kind] = cls
-    return cls
 
 
 def unregister_measurement_type(kind: str) -> None:

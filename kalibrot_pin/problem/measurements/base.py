@@ -409,29 +409,50 @@ def _jsonable(value: Any) -> Any:
 
 def _from_jsonable(value: Any, f: dataclasses.Field[Any], where: str) -> Any:
     """A decoded JSON value for field ``f`` (tuples for tuple defaults, arrays for arrays)."""
-    default = f.default if f.default is not dataclasses.MISSING else None
-    if f.default_factory is not dataclasses.MISSING:
-        default = f.default_factory()
+    default = _field_default(f)
+    key = f"{where}.{f.name}"
     if isinstance(default, np.ndarray):
-        arr = np.asarray(value, dtype=float)
-        if not np.all(np.isfinite(arr)):
-            raise ProblemError(f"{where}.{f.name}: expected finite numbers")
-        return arr
+        return _json_array(value, key)
     if isinstance(default, tuple) or (isinstance(value, list) and default is None):
-        if not isinstance(value, list):
-            raise ProblemError(f"{where}.{f.name}: expected a list, got {type(value).__name__}")
-        return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        return _json_tuple(value, key)
     if isinstance(default, bool):
         if not isinstance(value, bool):
-            raise ProblemError(f"{where}.{f.name}: expected true or false")
+            raise ProblemError(f"{key}: expected true or false")
         return value
-    if isinstance(default, (int, float)) and not isinstance(default, bool):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ProblemError(f"{where}.{f.name}: expected a number")
-        return type(default)(value)
+    if isinstance(default, (int, float)):
+        return _json_number(value, type(default), key)
     if isinstance(default, str) and not isinstance(value, str):
-        raise ProblemError(f"{where}.{f.name}: expected a string")
+        raise ProblemError(f"{key}: expected a string")
     return value
+
+
+def _field_default(f: dataclasses.Field[Any]) -> Any:
+    """A dataclass field's default (its factory's value), or None without one."""
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return f.default if f.default is not dataclasses.MISSING else None
+
+
+def _json_array(value: Any, key: str) -> np.ndarray:
+    """An array field: finite numbers."""
+    arr = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ProblemError(f"{key}: expected finite numbers")
+    return arr
+
+
+def _json_tuple(value: Any, key: str) -> tuple[Any, ...]:
+    """A tuple field: a list (its lists as tuples)."""
+    if not isinstance(value, list):
+        raise ProblemError(f"{key}: expected a list, got {type(value).__name__}")
+    return tuple(tuple(v) if isinstance(v, list) else v for v in value)
+
+
+def _json_number(value: Any, kind: type, key: str) -> Any:
+    """A number field (not a boolean), converted to the default's type ``kind``."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ProblemError(f"{key}: expected a number")
+    return kind(value)
 
 
 @dataclass(frozen=True)

@@ -297,6 +297,11 @@ def _label(block: str) -> str:
     return block.split(":", 1)[1] if block.startswith("point:") else block
 
 
+def _named(x: str, known: Sequence[str]) -> bool:
+    """Whether ``x`` is a label of the data or a marker (``marker<k>``)."""
+    return (x in known) or re.fullmatch(r"marker[1-9][0-9]*", x) is not None
+
+
 def _pairs(a: str, b: str, known: Sequence[str]) -> list[tuple[str, str]]:
     """The label pairs that a distance between ``a`` and ``b`` names in the data.
 
@@ -306,8 +311,7 @@ def _pairs(a: str, b: str, known: Sequence[str]) -> list[tuple[str, str]]:
     Raises:
         ProblemError: No pair.
     """
-    is_marker = [re.fullmatch(r"marker[1-9][0-9]*", x) is not None for x in (a, b)]
-    if all((x in known) or m for x, m in zip((a, b), is_marker, strict=True)):
+    if all(_named(x, known) for x in (a, b)):
         return [(a, b)]
     placements = sorted({x.split("/", 1)[0] for x in known if "/" in x})
     pairs = [

@@ -62,30 +62,39 @@ def prior_tolerances(
     Raises:
         ProblemError: Not one of those forms, an unknown name or a tolerance <= 0.
     """
-    names = model.parameter_names
-    units = DHBlock.of(model).units
     if isinstance(prior, Mapping):
-        sigma = np.full(len(names), np.inf)
-        for key, value in prior.items():
-            if key not in names:
-                raise ProblemError(
-                    f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
-                )
-            sigma[names.index(key)] = float(value)
+        sigma = _named_tolerances(prior, model.parameter_names)
     else:
-        try:
-            values = np.atleast_1d(np.asarray(prior, dtype=float))
-            pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
-        except (TypeError, ValueError):
-            raise ProblemError(
-                f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
-            ) from None
-        if len(pair) != 2:
-            raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
-        sigma = np.array([pair[0] if u == "m" else pair[1] for u in units])
+        sigma = _unit_tolerances(prior, DHBlock.of(model).units)
     if np.any(~(sigma > 0)):
         raise ProblemError(f"`prior` tolerances must be positive, got {prior!r}")
     return sigma
+
+
+def _named_tolerances(prior: Mapping[str, float], names: tuple[str, ...]) -> np.ndarray:
+    """Tolerances (4 n,) from a mapping name -> tolerance (infinite for the others)."""
+    sigma = np.full(len(names), np.inf)
+    for key, value in prior.items():
+        if key not in names:
+            raise ProblemError(
+                f"`prior`: unknown DH parameter {key!r}; parameters are {list(names)}"
+            )
+        sigma[names.index(key)] = float(value)
+    return sigma
+
+
+def _unit_tolerances(prior: float | tuple[float, float], units: tuple[str, ...]) -> np.ndarray:
+    """Tolerances (4 n,) by unit from one number or a pair (lengths [m], angles [rad])."""
+    try:
+        values = np.atleast_1d(np.asarray(prior, dtype=float))
+        pair = tuple(float(v) for v in (values if values.size == 2 else np.repeat(values, 2)))
+    except (TypeError, ValueError):
+        raise ProblemError(
+            f"`prior` must be a tolerance, (lengths, angles) or a mapping, got {prior!r}"
+        ) from None
+    if len(pair) != 2:
+        raise ProblemError(f"`prior` must be (lengths [m], angles [rad]), got {prior!r}")
+    return np.array([pair[0] if u == "m" else pair[1] for u in units])
 
 
 @dataclass(frozen=True)
