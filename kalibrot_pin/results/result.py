@@ -265,43 +265,40 @@ class CalibrationResult:
             f"rank {self.rank}, {len(self.estimated_names)} parameters estimated",
         ]
         for label, err in (("train", self.train_errors), ("test", self.test_errors)):
-            if err is None:
-                continue
-            pos = f"{err.position_rms * 1e3:.4g} mm" if err.position_rms is not None else "-"
-            ori = (
-                f"{np.degrees(err.orientation_rms):.4g} deg"
-                if err.orientation_rms is not None
-                else "-"
-            )
-            line = f"  {label}: {err.n_samples} samples"
-            if err.position_rms is not None or err.orientation_rms is not None:
-                line += f", position RMS {pos}, rotation RMS {ori}"
-            for key, value in err.metrics.items():  # the measurement types' own figures
-                if ":" not in key and not key.endswith("_max"):
-                    line += f", {_metric_label(key)} {value * 1e3:.4g} mm"
-            lines.append(line)
+            if err is not None:
+                lines.append(_error_line(label, err))
+        lines += self._noise_lines()
+        lines += self._loss_lines()
+        lines += self._held_lines()
+        lines += self._outlier_lines()
+        lines += self._parameter_lines()
+        return "\n".join(lines)
+
+    def _noise_lines(self) -> list[str]:
+        """The noise levels estimated from the residuals (with noise-level weights)."""
         vc = self.variance_components
-        if vc is not None:
-            units: dict[str, str] = {}
-            for m in self.problem.measurements:  # the unit of each group's rows
-                for g, u in zip(m.row_groups, m.row_units, strict=True):
-                    if m.known_noise:  # rows divided by their given std: a factor
-                        units[g] = " x the given std"
-                    else:
-                        units[g] = {"m": " m", "rad": " rad"}.get(u, " (quaternion)")
-            noise = ", ".join(
-                f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
-                for g, s in zip(vc.groups, vc.sigma, strict=True)
-                if np.isfinite(s)
-            )
-            state = "" if vc.converged else ", not settled"
-            lines.append(
-                f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"
-            )
-        if self.problem.loss != "linear":
-            scale = "-" if self.loss_scale is None else f"{self.loss_scale * 1e3:.3g} mm"
-            how = "automatic" if self.problem.loss_scale is None else "given"
-            lines.append(f"  robust loss {self.problem.loss}, scale {scale} ({how})")
+        if vc is None:
+            return []
+        units = _group_units(self.problem)
+        noise = ", ".join(
+            f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
+            for g, s in zip(vc.groups, vc.sigma, strict=True)
+            if np.isfinite(s)
+        )
+        state = "" if vc.converged else ", not settled"
+        return [f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"]
+
+    def _loss_lines(self) -> list[str]:
+        """The robust loss and its scale (none for the linear loss)."""
+        if self.problem.loss == "linear":
+            return []
+        scale = "-" if self.loss_scale is None else f"{self.loss_scale * 1e3:.3g} mm"
+        how = "automatic" if self.problem.loss_scale is None else "given"
+        return [f"  robust loss {self.problem.loss}, scale {scale} ({how})"]
+
+    def _held_lines(self) -> list[str]:
+        """The requested parameters not estimated freely, and why."""
+        lines = []
         if self.unidentifiable_names:
             lines.append(f"  held (not identifiable): {', '.join(self.unidentifiable_names)}")
         if self.prior_determined:
@@ -320,11 +317,19 @@ class CalibrationResult:
             lines.append(
                 f"  held by the set-up: {held} ({'; '.join(sorted(set(self.problem.gauge.values())))})"
             )
-        if self.outliers:
-            rows = ", ".join(str(o.row) for o in self.outliers[:10])
-            more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
-            lines.append(f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}")
-        lines.append(f"  {'parameter':<12} {'joint':<18} {'initial':>12} {'final':>12} {'std':>10}")
+        return lines
+
+    def _outlier_lines(self) -> list[str]:
+        """The rows of the outliers (the first 10)."""
+        if not self.outliers:
+            return []
+        rows = ", ".join(str(o.row) for o in self.outliers[:10])
+        more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
+        return [f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}"]
+
+    def _parameter_lines(self) -> list[str]:
+        """The table of the estimated and requested parameters."""
+        lines = [f"  {'parameter':<12} {'joint':<18} {'initial':>12} {'final':>12} {'std':>10}"]
         frozen = set(self.frozen_names)
         for p in self.parameters:
             if not (p.estimated or p.name in self.problem.estimated_names):
@@ -334,7 +339,7 @@ class CalibrationResult:
             lines.append(
                 f"  {p.name:<12} {p.joint:<18} {p.initial:>12.6f} {p.final:>12.6f} {std:>10}{flag}"
             )
-        return "\n".join(lines)
+        return lines
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary (format ``"kalibrot-pin/result@1"``)."""
@@ -356,14 +361,8 @@ class CalibrationResult:
             },
             "measurement_frame": _pose_dict(self.measurement_frame),
             "markers": [_pose_dict(T) for T in self.markers],
-            "points": {
-                b.owner: b.describe(self.state.values[b.name])
-                for b in self.problem.layout.select(kinds=["point"], roles=["nuisance"])
-            },
-            "planes": {
-                b.owner: b.describe(self.state.values[b.name])
-                for b in self.problem.layout.select(kinds=["plane"])
-            },
+            "points": self._described(kinds=["point"], roles=["nuisance"]),
+            "planes": self._described(kinds=["plane"]),
             "measurements": [m.to_json() for m in self.problem.measurements],
             "parameters": [p.to_dict() for p in self.parameters],
             "train": self.train_errors.to_dict(),
@@ -380,18 +379,27 @@ class CalibrationResult:
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],
             "timings": self.timings.to_dict(),
-            "loss": {
-                "name": self.problem.loss,
-                "scale": "automatic"
-                if self.problem.loss_scale is None
-                else self.problem.loss_scale,
-                "final_scale": None if self.loss_scale is None else _f(self.loss_scale),
-            },
+            "loss": self._loss_dict(),
             "weights": [float(w) for w in self.problem.weights],
             "weight_components": list(self.problem.component_names),
             "variance_components": None
             if self.variance_components is None
             else self.variance_components.to_dict(),
+        }
+
+    def _described(self, **selection: list[str]) -> dict[str, Any]:
+        """The blocks of some kinds (and roles) by owner, as their RESULT.json records."""
+        return {
+            b.owner: b.describe(self.state.values[b.name])
+            for b in self.problem.layout.select(**selection)
+        }
+
+    def _loss_dict(self) -> dict[str, Any]:
+        """RESULT.json ``loss``: its name, its scale (given or automatic) and the final one."""
+        return {
+            "name": self.problem.loss,
+            "scale": "automatic" if self.problem.loss_scale is None else self.problem.loss_scale,
+            "final_scale": None if self.loss_scale is None else _f(self.loss_scale),
         }
 
     def __repr__(self) -> str:
@@ -402,6 +410,31 @@ class CalibrationResult:
 
 
 __all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]
+
+
+def _error_line(label: str, err: ErrorReport) -> str:
+    """One line of the summary: a data set's samples, RMS errors and the types' own figures."""
+    pos = f"{err.position_rms * 1e3:.4g} mm" if err.position_rms is not None else "-"
+    ori = f"{np.degrees(err.orientation_rms):.4g} deg" if err.orientation_rms is not None else "-"
+    line = f"  {label}: {err.n_samples} samples"
+    if err.position_rms is not None or err.orientation_rms is not None:
+        line += f", position RMS {pos}, rotation RMS {ori}"
+    for key, value in err.metrics.items():  # the measurement types' own figures
+        if ":" not in key and not key.endswith("_max"):
+            line += f", {_metric_label(key)} {value * 1e3:.4g} mm"
+    return line
+
+
+def _group_units(problem: CalibrationProblem) -> dict[str, str]:
+    """The unit of each noise group's rows, as the summary writes it after a noise level."""
+    units: dict[str, str] = {}
+    for m in problem.measurements:  # the unit of each group's rows
+        for g, u in zip(m.row_groups, m.row_units, strict=True):
+            if m.known_noise:  # rows divided by their given std: a factor
+                units[g] = " x the given std"
+            else:
+                units[g] = {"m": " m", "rad": " rad"}.get(u, " (quaternion)")
+    return units
 
 
 def _metric_label(key: str) -> str:
