@@ -12,6 +12,7 @@ Re-exported by :mod:`kalibrot_pin.results.result`.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -141,26 +142,16 @@ def _sensor_residuals(
     obs: Observations,
     residuals: FloatArray | None = None,
 ) -> _SensorResiduals:
-    sensors = problem.sensors
-    K = problem.n_markers
     M = obs.n_samples
-    pts = np.full((M, K, 3), np.nan)
-    by_model = None
-    form = next((m.orientation for m in sensors if m.orientation != "none"), "none")
-    n_o = len(ORIENTATION_COMPONENTS[form])
-    ori = np.full((M, n_o), np.nan) if n_o else None
-    ang = np.full(M, np.nan) if n_o else None
+    pts = np.full((M, problem.n_markers, 3), np.nan)
+    form, ori, ang = _orientation_tables(problem, M)
     measured = np.zeros(M, dtype=bool)
     used = np.zeros(3, dtype=bool)
-    for m in sensors:
+    by_model = _residuals_of_sensors(problem, state, obs, residuals)
+    for m in problem.sensors:
         rows = obs.samples[problem.measurements.index(m)]
         assert rows is not None
-        if m is problem.sensor and residuals is not None and len(sensors) == 1:
-            res = residuals
-        else:
-            if by_model is None:
-                by_model = problem.residuals_by_model(state, obs)
-            res = by_model[m.name]
+        res = by_model[m.name]
         k = m.n_markers
         if k:
             pts[rows[:, None], list(m.columns)] = res[:, : 3 * k].reshape(-1, k, 3)
@@ -174,14 +165,86 @@ def _sensor_residuals(
             )
         measured[rows] = True
     idx = np.flatnonzero(measured).astype(np.int64)
-    return _SensorResiduals(
-        idx,
-        pts[idx],
-        used,
-        None if ori is None else ori[idx],
-        None if ang is None else ang[idx],
-        form,
-    )
+    return _SensorResiduals(idx, pts[idx], used, _taken(ori, idx), _taken(ang, idx), form)
+
+
+def _orientation_tables(
+    problem: CalibrationProblem, M: int
+) -> tuple[str, FloatArray | None, FloatArray | None]:
+    """The sensors' orientation form, and NaN tables of its rows (M, o) and angles (M,).
+
+    The tables are None when no sensor measures an orientation.
+    """
+    form = next((m.orientation for m in problem.sensors if m.orientation != "none"), "none")
+    n_o = len(ORIENTATION_COMPONENTS[form])
+    if not n_o:
+        return form, None, None
+    return form, np.full((M, n_o), np.nan), np.full(M, np.nan)
+
+
+def _residuals_of_sensors(
+    problem: CalibrationProblem,
+    state: CalibrationState,
+    obs: Observations,
+    residuals: FloatArray | None,
+) -> Mapping[str, FloatArray]:
+    """The sensor models' residuals by name: ``residuals`` when they are the one sensor's."""
+    sensors = problem.sensors
+    if residuals is not None and len(sensors) == 1 and sensors[0] is problem.sensor:
+        return {sensors[0].name: residuals}
+    return problem.residuals_by_model(state, obs)
+
+
+def _taken(table: FloatArray | None, idx: NDArray[np.int64]) -> FloatArray | None:
+    """The rows ``idx`` of a table, or None without one."""
+    return None if table is None else table[idx]
+
+
+def _mse_r2(e: FloatArray, y: FloatArray) -> tuple[float, float | None]:
+    """Mean squared error of errors ``e`` and the R^2 of the measured values ``y``.
+
+    R^2 is None when ``y`` does not vary.
+    """
+    sst = float(np.sum((y - y.mean()) ** 2))
+    return float(np.mean(e**2)), 1.0 - float(np.sum(e**2)) / sst if sst > 1e-300 else None
+
+
+def _position_errors(
+    sr: _SensorResiduals, points: FloatArray, comps: tuple[str, ...]
+) -> tuple[dict[str, float], dict[str, float | None], float, float]:
+    """Per position component its MSE and R^2, the position RMS and the largest error [m].
+
+    ``points`` (Mu, K, 3) are the measured points of the rows ``sr.rows``.
+    """
+    mse: dict[str, float] = {}
+    r2: dict[str, float | None] = {}
+    dp = sr.points
+    for c in range(3):
+        e = dp[:, :, c]
+        ok = np.isfinite(e)
+        mse[comps[c]], r2[comps[c]] = _mse_r2(e[ok], points[:, :, c][ok])
+    dist2 = np.sum(dp * dp, axis=2)
+    dist2 = dist2[np.isfinite(dist2)]
+    return mse, r2, float(np.sqrt(dist2.mean())), float(np.sqrt(dist2.max()))
+
+
+def _orientation_errors(
+    sr: _SensorResiduals, obs: Observations, comps: tuple[str, ...]
+) -> tuple[dict[str, float], dict[str, float | None], float]:
+    """Per orientation component its MSE and R^2, and the RMS rotation error [rad]."""
+    assert sr.orientation is not None and sr.angle is not None and obs.rotations is not None
+    mse: dict[str, float] = {}
+    r2: dict[str, float | None] = {}
+    ok = np.isfinite(sr.angle)
+    o = sr.orientation[ok]
+    if sr.form == "log":
+        signal = se3.log3(obs.rotations[sr.rows[ok]])
+    else:
+        assert obs.quaternions is not None
+        signal = obs.quaternions[sr.rows[ok]]
+    for c, name in enumerate(comps):
+        mse[name], r2[name] = _mse_r2(o[:, c], signal[:, c])
+    return mse, r2, float(np.sqrt(np.mean(sr.angle[ok] ** 2)))
 
 
 def compute_errors(
@@ -197,43 +260,21 @@ def compute_errors(
     ``residuals`` (M, rows), if given, are the default sensor's ``problem.residuals(state,
     obs)`` already computed. The other measurement models give :attr:`ErrorReport.metrics`.
     """
-    sensor = problem.sensor
     comps: tuple[str, ...] = ()
     mse: dict[str, float] = {}
     r2: dict[str, float | None] = {}
     pos_rms = max_pos = ori_rms = None
-    if sensor is not None:
+    if problem.sensor is not None:
         sr = _sensor_residuals(problem, state, obs, residuals)
         K = problem.n_markers
         comps = POSITION_COMPONENTS + ORIENTATION_COMPONENTS[sr.form]
-        points = obs.points[sr.rows][:, :K]
         if K:
-            dp = sr.points
-            for c in range(3):
-                e = dp[:, :, c]
-                ok = np.isfinite(e)
-                mse[comps[c]] = float(np.mean(e[ok] ** 2))
-                y = points[:, :, c][ok]
-                sst = float(np.sum((y - y.mean()) ** 2))
-                r2[comps[c]] = 1.0 - float(np.sum(e[ok] ** 2)) / sst if sst > 1e-300 else None
-            dist2 = np.sum(dp * dp, axis=2)
-            dist2 = dist2[np.isfinite(dist2)]
-            pos_rms = float(np.sqrt(dist2.mean()))
-            max_pos = float(np.sqrt(dist2.max()))
+            points = obs.points[sr.rows][:, :K]
+            mse, r2, pos_rms, max_pos = _position_errors(sr, points, comps)
         if sr.orientation is not None and sr.angle is not None and obs.rotations is not None:
-            ok = np.isfinite(sr.angle)
-            o = sr.orientation[ok]
-            if sr.form == "log":
-                signal = se3.log3(obs.rotations[sr.rows[ok]])
-            else:
-                assert obs.quaternions is not None
-                signal = obs.quaternions[sr.rows[ok]]
-            for c, name in enumerate(comps[3:]):
-                mse[name] = float(np.mean(o[:, c] ** 2))
-                y = signal[:, c]
-                sst = float(np.sum((y - y.mean()) ** 2))
-                r2[name] = 1.0 - float(np.sum(o[:, c] ** 2)) / sst if sst > 1e-300 else None
-            ori_rms = float(np.sqrt(np.mean(sr.angle[ok] ** 2)))
+            mse_o, r2_o, ori_rms = _orientation_errors(sr, obs, comps[3:])
+            mse.update(mse_o)
+            r2.update(r2_o)
     metrics = model_metrics(problem, state, obs)
     return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos, metrics)
 
@@ -293,16 +334,9 @@ def find_outliers(
         return _contact_outliers(problem, state, obs, threshold)
     sr = _sensor_residuals(problem, state, obs, residuals)
     rows = sr.rows
-    K = problem.n_markers
     ang = sr.angle
-    if K:
-        dp = sr.points[:, :, sr.used]  # (Mu, K, used)
-        e = np.sqrt(np.nansum(dp * dp, axis=(1, 2)))
-        if threshold is None:
-            flat = np.abs(dp[np.isfinite(dp)])
-            sigma = 1.4826 * float(np.median(flat)) if flat.size else 0.0
-            per_row = np.isfinite(dp).sum(axis=(1, 2))
-            threshold = 3.0 * sigma * np.sqrt(max(int(np.max(per_row, initial=1)), 1))
+    if problem.n_markers:
+        e, threshold = _point_errors(sr, threshold)
     elif ang is not None:
         e = np.nan_to_num(ang)
         if threshold is None:
@@ -322,6 +356,22 @@ def find_outliers(
         for i in idx
     )
     return out, thr
+
+
+def _point_errors(sr: _SensorResiduals, threshold: float | None) -> tuple[FloatArray, float]:
+    """Per row the distance of its used position components [m], and the threshold.
+
+    Default threshold: ``3 sigma sqrt(k)``, with the robust sigma ``1.4826 · median(|r|)``
+    over the weighted position components and k the used position rows per configuration.
+    """
+    dp = sr.points[:, :, sr.used]  # (Mu, K, used)
+    e = np.sqrt(np.nansum(dp * dp, axis=(1, 2)))
+    if threshold is None:
+        flat = np.abs(dp[np.isfinite(dp)])
+        sigma = 1.4826 * float(np.median(flat)) if flat.size else 0.0
+        per_row = np.isfinite(dp).sum(axis=(1, 2))
+        threshold = 3.0 * sigma * np.sqrt(max(int(np.max(per_row, initial=1)), 1))
+    return e, threshold
 
 
 def _contact_outliers(
@@ -374,12 +424,7 @@ def evaluation_setup(
     """
     if problem.chain_models:  # a tree: the same measurement models on other data
         return problem, state, problem.observations(data)
-    try:
-        obs = problem.observations(data)
-    except InsufficientData:
-        raise
-    except DatasetError:
-        obs = None
+    obs = _fitting_observations(problem, data)
     options = problem.options.replace(
         orientation=problem.orientation if problem.orientation != "none" else "log",
         measurement_frame=problem.frame_of(state),
@@ -397,3 +442,17 @@ def evaluation_setup(
     test = test.replace(initial=test.initial.replace(**shared))
     obs = test.observations(data)
     return test, test.initial_state(obs), obs
+
+
+def _fitting_observations(problem: CalibrationProblem, data: MeasurementSet) -> Observations | None:
+    """``problem``'s observations of ``data``, or None when the data do not fit it.
+
+    Raises:
+        InsufficientData: The data fit, but hold too few data for a measurement.
+    """
+    try:
+        return problem.observations(data)
+    except InsufficientData:
+        raise
+    except DatasetError:
+        return None
