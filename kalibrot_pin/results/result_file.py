@@ -158,12 +158,8 @@ def _saved_model(f: Fields, payload: dict[str, Any], key: str = "model") -> Any:
     m = f.get(payload, key.rsplit(".", 1)[-1], key)
     if not isinstance(m, dict):
         raise f.fail(key, f"expected an object, got {kind_of(m)}")
-    types = f.get(m, "joint_types", f"{key}.joint_types")
-    if not isinstance(types, list) or not types:
-        raise f.fail(f"{key}.joint_types", f"expected a non-empty list, got {kind_of(types)}")
+    types = _joint_types(f, m, key)
     n = len(types)
-    for i, t in enumerate(types):
-        f.string(t, f"{key}.joint_types[{i}]", ("revolute", "prismatic"))
     names = f.strings(f.get(m, "joint_names", f"{key}.joint_names"), f"{key}.joint_names", n)
     if len(set(names)) != n:
         raise f.fail(f"{key}.joint_names", f"names repeat: {names}")
@@ -171,6 +167,42 @@ def _saved_model(f: Fields, payload: dict[str, Any], key: str = "model") -> Any:
     if not isinstance(hay_raw, list) or len(hay_raw) != n:
         raise f.fail(f"{key}.hayati", f"expected a list of {n} booleans, got {kind_of(hay_raw)}")
     hay = [f.boolean(h, f"{key}.hayati[{i}]") for i, h in enumerate(hay_raw)]
+    params = _dh_rows(f, m, key, hay)
+    convention = f.string(
+        f.get(m, "convention", f"{key}.convention"), f"{key}.convention", CONVENTIONS
+    )
+    name = f.get(m, "name", f"{key}.name", required=False)
+    try:
+        return DHModel(
+            params=np.array(params),
+            joint_types=tuple(types),
+            convention=convention,
+            hayati=tuple(hay),
+            base=f.matrix(f.get(m, "base", f"{key}.base"), f"{key}.base"),
+            tool=f.matrix(f.get(m, "tool", f"{key}.tool"), f"{key}.tool"),
+            joint_names=tuple(names),
+            name=name if isinstance(name, str) and name else "robot",
+        )
+    except KalibrotError as err:
+        raise f.fail(key, str(err)) from err
+
+
+def _joint_types(f: Fields, m: dict[str, Any], key: str) -> list[Any]:
+    """``<key>.joint_types``: a non-empty list of ``revolute`` / ``prismatic``."""
+    types = f.get(m, "joint_types", f"{key}.joint_types")
+    if not isinstance(types, list) or not types:
+        raise f.fail(f"{key}.joint_types", f"expected a non-empty list, got {kind_of(types)}")
+    for i, t in enumerate(types):
+        f.string(t, f"{key}.joint_types[{i}]", ("revolute", "prismatic"))
+    return types
+
+
+def _dh_rows(f: Fields, m: dict[str, Any], key: str, hay: list[bool]) -> list[list[float]]:
+    """``<key>.params``: per joint ``[d or beta, theta, a, alpha]`` [m, rad], in range.
+
+    A Hayati joint's first entry is the angle beta [rad], else the length d [m].
+    """
+    n = len(hay)
     rows = f.get(m, "params", f"{key}.params")
     if not isinstance(rows, list) or len(rows) != n:
         raise f.fail(
@@ -189,23 +221,7 @@ def _saved_model(f: Fields, payload: dict[str, Any], key: str = "model") -> Any:
                 for j, (v, b, u) in enumerate(zip(row, bounds, units, strict=True))
             ]
         )
-    convention = f.string(
-        f.get(m, "convention", f"{key}.convention"), f"{key}.convention", CONVENTIONS
-    )
-    name = f.get(m, "name", f"{key}.name", required=False)
-    try:
-        return DHModel(
-            params=np.array(params),
-            joint_types=tuple(types),
-            convention=convention,
-            hayati=tuple(hay),
-            base=f.matrix(f.get(m, "base", f"{key}.base"), f"{key}.base"),
-            tool=f.matrix(f.get(m, "tool", f"{key}.tool"), f"{key}.tool"),
-            joint_names=tuple(names),
-            name=name if isinstance(name, str) and name else "robot",
-        )
-    except KalibrotError as err:
-        raise f.fail(key, str(err)) from err
+    return params
 
 
 # --------------------------------------------------------------------------- the reader
@@ -365,6 +381,19 @@ def _check_tree(f: Fields, payload: dict[str, Any], chains: Mapping[str, DHModel
     robot = payload.get("robot") if isinstance(payload.get("robot"), dict) else None
     if robot is None:
         return
+    named = _named_chains(f, robot)
+    for name, info in named.items():
+        _check_chain(f, name, info, chains)
+    extra = sorted(set(chains) - set(named))
+    if extra:
+        raise f.fail(
+            f"chains.{extra[0]}",
+            "a chain the robot record names neither as its sensor nor as a branch",
+        )
+
+
+def _named_chains(f: Fields, robot: dict[str, Any]) -> dict[str, Any]:
+    """The chains the robot record names: its sensor's and its branches', with their records."""
     named: dict[str, Any] = {}
     if robot.get("sensor") is not None:
         named[SENSOR_CHAIN] = robot["sensor"]
@@ -373,25 +402,23 @@ def _check_tree(f: Fields, payload: dict[str, Any], chains: Mapping[str, DHModel
         if not isinstance(branches, dict):
             raise f.fail("robot.branches", f"expected an object, got {kind_of(branches)}")
         named.update(branches)
-    for name, info in named.items():
-        key = "robot.sensor" if name == SENSOR_CHAIN else f"robot.branches.{name}"
-        if name not in chains:
-            raise f.fail(
-                f"chains.{name}", f"missing: {key} is calibrated, so its chain must be recorded"
-            )
-        if not isinstance(info, dict):
-            raise f.fail(key, f"expected an object, got {kind_of(info)}")
-        joints = f.strings(f.get(info, "joint_names", f"{key}.joint_names"), f"{key}.joint_names")
-        if tuple(joints) != chains[name].joint_names:
-            raise f.fail(
-                f"chains.{name}.joint_names",
-                f"{list(chains[name].joint_names)} disagree with {key}.joint_names {joints}",
-            )
-    extra = sorted(set(chains) - set(named))
-    if extra:
+    return named
+
+
+def _check_chain(f: Fields, name: str, info: Any, chains: Mapping[str, DHModel]) -> None:
+    """The chain ``name`` the robot record names is recorded, with the record's joints."""
+    key = "robot.sensor" if name == SENSOR_CHAIN else f"robot.branches.{name}"
+    if name not in chains:
         raise f.fail(
-            f"chains.{extra[0]}",
-            "a chain the robot record names neither as its sensor nor as a branch",
+            f"chains.{name}", f"missing: {key} is calibrated, so its chain must be recorded"
+        )
+    if not isinstance(info, dict):
+        raise f.fail(key, f"expected an object, got {kind_of(info)}")
+    joints = f.strings(f.get(info, "joint_names", f"{key}.joint_names"), f"{key}.joint_names")
+    if tuple(joints) != chains[name].joint_names:
+        raise f.fail(
+            f"chains.{name}.joint_names",
+            f"{list(chains[name].joint_names)} disagree with {key}.joint_names {joints}",
         )
 
 
@@ -410,28 +437,38 @@ def _measurement_fields(
     out: list[MeasurementModel] = []
     for i, entry in enumerate(raw):
         key = f"measurements[{i}]"
-        kind = f.string(f.get(entry, "kind", f"{key}.kind"), f"{key}.kind")
-        cls = MEASUREMENT_TYPES.get(kind)
-        if cls is None:
-            raise f.fail(
-                f"{key}.kind",
-                f"unknown measurement kind {kind!r}; registered: {', '.join(MEASUREMENT_TYPES)} "
-                "(a type defined outside the package must be registered before reading)",
-            )
-        try:
-            model = cls.from_json(entry, f"{f.path}: {key}")
-        except (KalibrotError, TypeError, ValueError) as err:
-            raise f.fail(key, str(err)) from None
-        for chain in (*getattr(model, "tip_chains", ()), *getattr(model, "sensor_chains", ())):
-            if chain and chain not in chains:
-                raise f.fail(
-                    key, f"measures through the chain {chain!r}, which chains does not hold"
-                )
-        columns = getattr(model, "columns", ())
-        if columns and max(columns) >= n_markers:
-            raise f.fail(key, f"measures marker {max(columns) + 1}, but markers holds {n_markers}")
+        model = _saved_measurement(f, entry, key)
+        _check_measurement(f, model, key, chains, n_markers)
         out.append(model)
     return tuple(out)
+
+
+def _saved_measurement(f: Fields, entry: Any, key: str) -> MeasurementModel:
+    """One ``measurements`` entry, rebuilt by the registered type of its ``kind``."""
+    kind = f.string(f.get(entry, "kind", f"{key}.kind"), f"{key}.kind")
+    cls = MEASUREMENT_TYPES.get(kind)
+    if cls is None:
+        raise f.fail(
+            f"{key}.kind",
+            f"unknown measurement kind {kind!r}; registered: {', '.join(MEASUREMENT_TYPES)} "
+            "(a type defined outside the package must be registered before reading)",
+        )
+    try:
+        return cls.from_json(entry, f"{f.path}: {key}")
+    except (KalibrotError, TypeError, ValueError) as err:
+        raise f.fail(key, str(err)) from None
+
+
+def _check_measurement(
+    f: Fields, model: MeasurementModel, key: str, chains: Mapping[str, DHModel], n_markers: int
+) -> None:
+    """A model measures through chains the file holds, and markers it records."""
+    for chain in (*getattr(model, "tip_chains", ()), *getattr(model, "sensor_chains", ())):
+        if chain and chain not in chains:
+            raise f.fail(key, f"measures through the chain {chain!r}, which chains does not hold")
+    columns = getattr(model, "columns", ())
+    if columns and max(columns) >= n_markers:
+        raise f.fail(key, f"measures marker {max(columns) + 1}, but markers holds {n_markers}")
 
 
 def _point_fields(f: Fields, payload: dict[str, Any]) -> dict[str, Any]:
