@@ -329,7 +329,7 @@ class TreeSensorMeasurement(SensorMeasurement):
             )
         if not jacobian:
             return Evaluation(res)
-        return Evaluation(res, self._jacobians(state, kin, orient))
+        return Evaluation(res, self._path_jacobians(state, kin, orient))
 
     def _kinematics(
         self, state: CalibrationState, obs: Observations, idx: IntArray, jac: bool
@@ -344,7 +344,7 @@ class TreeSensorMeasurement(SensorMeasurement):
         R_tool = np.einsum("ijm,jkm->ikm", Rs, tip.rotation)  # tool in the sensor frame
         return _TreePass(tip, spath, Rs, P, y, R_tool)
 
-    def _jacobians(
+    def _path_jacobians(
         self, state: CalibrationState, kin: _TreePass, orient: _Orientation | None
     ) -> dict[str, FloatArray]:
         """The Jacobian of the predictions per block (``orient``: None without orientations)."""
