@@ -63,6 +63,17 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "the calibrated URDF, RESULT.json and an optional HTML report.",
     )
     _add_robot_options(cal, dataset=True)
+    _add_data_options(cal)
+    _add_cost_options(cal)
+    _add_selection_options(cal)
+    _add_model_options(cal)
+    _add_output_options(cal)
+    add_measurement_options(cal)
+    cal.set_defaults(func=_cmd_calibrate)
+
+
+def _add_data_options(cal: argparse.ArgumentParser) -> None:
+    """The measurement files: --dataset, --data and the held-out --test / --test-fraction."""
     cal.add_argument(
         "--dataset",
         type=Path,
@@ -89,6 +100,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     tg.add_argument(
         "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
+
+
+def _add_cost_options(cal: argparse.ArgumentParser) -> None:
+    """The solver, the CSV units and the cost: components, weights, noise-level weighting."""
     cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
         "--length-unit", choices=("m", "cm", "mm"), help="unit of the CSV positions (default m)"
@@ -126,6 +141,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="unit weights (Kalibrot's): no noise-level weighting",
     )
+
+
+def _add_selection_options(cal: argparse.ArgumentParser) -> None:
+    """Sockets, the markers and rows used, K-fold, sensors per file and --estimate."""
     cal.add_argument(
         "--sockets",
         nargs="+",
@@ -171,6 +190,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="comma-separated parameters to estimate: 'dh' (all DH parameters), 'offsets' (the "
         "joint zero offsets), 'frame', 'markers' or parameter names",
     )
+
+
+def _add_model_options(cal: argparse.ArgumentParser) -> None:
+    """--fix, the sensor frame and markers, the robust loss, the iterations and the limits."""
     cal.add_argument("--fix", metavar="NAMES", help="comma-separated parameters to hold at nominal")
     cal.add_argument(
         "--measurement-frame",
@@ -221,6 +244,10 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         action="store_true",
         help="estimate unidentifiable parameters too (not recommended)",
     )
+
+
+def _add_output_options(cal: argparse.ArgumentParser) -> None:
+    """The seed, the solver output, the files written and --force / --quiet."""
     cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
     cal.add_argument(
         "--verbose",
@@ -246,8 +273,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     cal.add_argument("--force", action="store_true", help="replace existing outputs")
     cal.add_argument("--quiet", action="store_true", help="print nothing on success")
-    add_measurement_options(cal)
-    cal.set_defaults(func=_cmd_calibrate)
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -257,82 +282,26 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     t0 = time.perf_counter()
-    if args.out is None and args.result is None and args.report is None:
-        raise ProblemError("nothing to write: give --out, --result and/or --report")
-    _check_numbers(args)
-    for option, value in (
-        ("--max-residual", args.max_residual),
-        ("--max-rotation-residual", args.max_rotation_residual),
-    ):
-        if value is not None and not value > 0:
-            raise ProblemError(f"{option}: expected a number > 0 (inf: no limit), got {value!r}")
+    _check_options(args)
     _apply_dataset(args)
     ds = args.loaded_dataset
-    if args.sockets is not None and (args.data is not None or ds is not None):
-        raise ProblemError("--sockets: give the measurements once (--sockets, --data or --dataset)")
-    if ds is None and args.data is None and args.sockets is None:
-        raise ProblemError(
-            "give the measurements: --data TRAIN.csv (or --sockets DIR..., --dataset DIR)"
-        )
-    args.solver = args.solver or "pinv"
-    args.orientation = args.orientation or "log"
-    args.measurement_frame = args.measurement_frame or "estimate"
-    args.markers = args.markers or "estimate"
+    _check_sources(args, ds)
+    _default_settings(args)
     measurements = measurement_values(args, args.length_unit)
     sensors = _sensor_labels(args)
     robot = _load_robot(args)
-    inputs = list(robot.inputs)
-    inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
-    inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
-    _plan_outputs(tx, args, robot, inputs)  # checked and reserved before any work
+    # the outputs are checked and reserved before any work
+    _plan_outputs(tx, args, robot, _input_files(args, robot))
     data, test = _inputs(args, robot, ds, sensors)
-    from kalibrot_pin.solvers import CheckOptions, calibrate
-
-    problem, solver_options, auto = _calibration_options(robot, args, data, measurements)
-    checks = CheckOptions(
-        max_residual=args.max_residual,
-        max_rotation_residual=None
-        if args.max_rotation_residual is None
-        else math.radians(args.max_rotation_residual),
-    )
-    settings: dict[str, Any] = {
-        "solver": args.solver, "problem": problem, "options": solver_options, "checks": checks,
-        "auto_weights": auto,
-    }  # fmt: skip
+    settings = _settings(args, robot, data, measurements)
     progress = _Progress(args.quiet)
-    with (
-        progress.step(f"calibrating on {data.n_samples} configurations"),
-        _solver_output(args.verbose),
-    ):
-        result = calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
+    result = _solve(args, robot, data, test, settings, progress)
     if result.status in _REJECTED:  # not a calibration: nothing is written
-        if not args.quiet:
-            print(result.summary())
-        reason = " ".join(result.message.split())
-        print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
-        return _REJECTED[result.status]
+        return _rejected(result, args.quiet)
     if not args.quiet:  # as soon as the solve ends, before the outputs are written
-        print(result.summary(), flush=True)
-        if data.parts and result.outliers:
-            where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
-            print(f"  outlier rows by file: {where}", flush=True)
-    payload = _result_payload(result, robot, args, 0.0) if args.result is not None else None
-    if payload is not None and data.parts:
-        for item in payload.get("outliers", []):
-            item["where"] = data.row_name(item["row"])  # the file and its line
-    cv = None
-    if args.kfold is not None:
-        from kalibrot_pin.solvers import cross_validate
-
-        with progress.step(f"{args.kfold}-fold cross-validation"):
-            folds = cross_validate(
-                robot.tree, data, int(args.kfold), seed=args.seed, result=result, **settings
-            )
-        cv = folds.to_dict()
-        if payload is not None:
-            payload["kfold"] = cv
-        if not args.quiet:
-            print(folds.summary(), flush=True)
+        _print_summary(result, data)
+    payload = _payload(result, robot, args, data)
+    cv = _cross_validate(args, robot, data, result, settings, progress, payload)
     if args.out is not None:
         _write_model_output(robot, result, args.out, tx)
     if payload is not None:
@@ -343,10 +312,144 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
             _write_report(args.report, result, data, test, robot, tx, kfold=cv, progress=part)
     tx.commit()  # all outputs or none
     if not args.quiet:
-        for path in (args.out, args.result, args.report):
-            if path is not None:
-                print(f"wrote {path}")
+        _print_written(args)
     return 0 if result.success else 1
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """The checks that read no file: something to write, the numbers, the residual limits."""
+    if args.out is None and args.result is None and args.report is None:
+        raise ProblemError("nothing to write: give --out, --result and/or --report")
+    _check_numbers(args)
+    for option, value in (
+        ("--max-residual", args.max_residual),
+        ("--max-rotation-residual", args.max_rotation_residual),
+    ):
+        if value is not None and not value > 0:
+            raise ProblemError(f"{option}: expected a number > 0 (inf: no limit), got {value!r}")
+
+
+def _check_sources(args: argparse.Namespace, ds: Any) -> None:
+    """The measurements are given once: --sockets, --data or --dataset."""
+    if args.sockets is not None and (args.data is not None or ds is not None):
+        raise ProblemError("--sockets: give the measurements once (--sockets, --data or --dataset)")
+    if ds is None and args.data is None and args.sockets is None:
+        raise ProblemError(
+            "give the measurements: --data TRAIN.csv (or --sockets DIR..., --dataset DIR)"
+        )
+
+
+def _default_settings(args: argparse.Namespace) -> None:
+    """The defaults of the settings neither an option nor the dataset gave."""
+    args.solver = args.solver or "pinv"
+    args.orientation = args.orientation or "log"
+    args.measurement_frame = args.measurement_frame or "estimate"
+    args.markers = args.markers or "estimate"
+
+
+def _input_files(args: argparse.Namespace, robot: _Robot) -> list[Path]:
+    """Every input file (no output may be one of them): the robot's, the data, the sockets."""
+    inputs = list(robot.inputs)
+    inputs += [p.resolve() for p in [*(args.data or ()), *(args.test or ())]]
+    inputs += [p.resolve() for p in (args.sockets or []) + (args.test_sockets or [])]
+    return inputs
+
+
+def _settings(
+    args: argparse.Namespace, robot: _Robot, data: Any, measurements: dict[str, Any]
+) -> dict[str, Any]:
+    """The keyword arguments of :func:`kalibrot_pin.calibrate` (and of its cross-validation)."""
+    from kalibrot_pin.solvers import CheckOptions
+
+    problem, solver_options, auto = _calibration_options(robot, args, data, measurements)
+    checks = CheckOptions(
+        max_residual=args.max_residual,
+        max_rotation_residual=None
+        if args.max_rotation_residual is None
+        else math.radians(args.max_rotation_residual),
+    )
+    return {
+        "solver": args.solver, "problem": problem, "options": solver_options, "checks": checks,
+        "auto_weights": auto,
+    }  # fmt: skip
+
+
+def _solve(
+    args: argparse.Namespace,
+    robot: _Robot,
+    data: Any,
+    test: Any,
+    settings: dict[str, Any],
+    progress: _Progress,
+) -> Any:
+    """The calibration (with the solver's ``--verbose`` output on stdout)."""
+    from kalibrot_pin.solvers import calibrate
+
+    with (
+        progress.step(f"calibrating on {data.n_samples} configurations"),
+        _solver_output(args.verbose),
+    ):
+        return calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
+
+
+def _rejected(result: Any, quiet: bool) -> int:
+    """A fit that is not a calibration: its summary, one error line and its exit code."""
+    if not quiet:
+        print(result.summary())
+    reason = " ".join(result.message.split())
+    print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
+    return _REJECTED[result.status]
+
+
+def _print_summary(result: Any, data: Any) -> None:
+    """The result's summary, and the outlier rows by file when several files were pooled."""
+    print(result.summary(), flush=True)
+    if data.parts and result.outliers:
+        where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
+        print(f"  outlier rows by file: {where}", flush=True)
+
+
+def _payload(result: Any, robot: _Robot, args: argparse.Namespace, data: Any) -> Any:
+    """RESULT.json's content for --result (outliers named FILE:LINE with several files), or None."""
+    if args.result is None:
+        return None
+    payload = _result_payload(result, robot, args, 0.0)
+    if data.parts:
+        for item in payload.get("outliers", []):
+            item["where"] = data.row_name(item["row"])  # the file and its line
+    return payload
+
+
+def _cross_validate(
+    args: argparse.Namespace,
+    robot: _Robot,
+    data: Any,
+    result: Any,
+    settings: dict[str, Any],
+    progress: _Progress,
+    payload: dict[str, Any] | None,
+) -> dict[str, Any] | None:
+    """--kfold K: the folds' figures (also in ``payload``, printed unless --quiet), or None."""
+    if args.kfold is None:
+        return None
+    from kalibrot_pin.solvers import cross_validate
+
+    with progress.step(f"{args.kfold}-fold cross-validation"):
+        folds = cross_validate(
+            robot.tree, data, int(args.kfold), seed=args.seed, result=result, **settings
+        )
+    cv: dict[str, Any] = folds.to_dict()
+    if payload is not None:
+        payload["kfold"] = cv
+    if not args.quiet:
+        print(folds.summary(), flush=True)
+    return cv
+
+
+def _print_written(args: argparse.Namespace) -> None:
+    for path in (args.out, args.result, args.report):
+        if path is not None:
+            print(f"wrote {path}")
 
 
 def _inputs(args: argparse.Namespace, robot: _Robot, ds: Any, sensors: Any) -> tuple[Any, Any]:
@@ -476,19 +579,24 @@ def _sensor_labels(args: argparse.Namespace) -> list[str] | None:
             "--sensor-per-file estimates one sensor frame per file; it cannot be combined "
             "with --measurement-frame identity"
         )
-    stems = [p.stem for p in args.data]
-    for i, stem in enumerate(stems):
-        if stem in stems[:i]:
-            raise ProblemError(
-                f"--sensor-per-file: {args.data[stems.index(stem)]} and {args.data[i]} have the "
-                f"same name {stem!r}; the files name the sensors, so their names must differ"
-            )
+    _check_distinct_stems(args.data)
     if args.test is not None and len(args.test) != len(args.data):
         raise ProblemError(
             f"--sensor-per-file: {len(args.test)} --test file(s) for {len(args.data)} --data "
             "files; expected one test file per data file, in the same order (the same sensor)"
         )
-    return stems
+    return [p.stem for p in args.data]
+
+
+def _check_distinct_stems(files: list[Path]) -> None:
+    """--sensor-per-file: the files name the sensors, so no two may have the same stem."""
+    stems = [p.stem for p in files]
+    for i, stem in enumerate(stems):
+        if stem in stems[:i]:
+            raise ProblemError(
+                f"--sensor-per-file: {files[stems.index(stem)]} and {files[i]} have the "
+                f"same name {stem!r}; the files name the sensors, so their names must differ"
+            )
 
 
 def _select_rows(data: Any, args: argparse.Namespace) -> Any:
@@ -505,47 +613,67 @@ def _select_rows(data: Any, args: argparse.Namespace) -> Any:
     return data
 
 
+_DATASET_GIVES = (
+    ("--urdf", "urdf"),
+    ("--robot", "robot"),
+    ("--dh", "dh"),
+    ("--data", "data"),
+    ("--tip", "tip"),
+    ("--base", "base"),
+)
+"""The options a ``--dataset`` gives (with it, refused when set)."""
+_DATASET_UNITS = (("--length-unit", "length_unit"), ("--angle-unit", "angle_unit"))
+"""The unit options a ``--dataset`` gives (with it, refused when given at all)."""
+
+
 def _apply_dataset(args: argparse.Namespace) -> None:
     """Load --dataset DIR into ``args`` (robot, data, units, calibration settings)."""
     args.loaded_dataset = None
     if getattr(args, "dataset", None) is None:
         return
-    given = [o for o, v in (("--urdf", args.urdf), ("--robot", args.robot), ("--dh", args.dh)) if v]
-    given += [
-        o for o, v in (("--data", args.data), ("--tip", args.tip), ("--base", args.base)) if v
-    ]
-    given += [
-        o
-        for o, v in (("--length-unit", args.length_unit), ("--angle-unit", args.angle_unit))
-        if v is not None
-    ]
+    _refuse_dataset_options(args)
+    from kalibrot_pin.data.datasets import load_dataset
+
+    ds = load_dataset(args.dataset)
+    _check_dataset_selection(args, ds.info)
+    for note in ds.warnings:
+        warnings.warn(note, stacklevel=2)
+    args.loaded_dataset = ds
+    _dataset_settings(args, ds.info)
+
+
+def _refuse_dataset_options(args: argparse.Namespace) -> None:
+    """--dataset gives the robot, the data and their units: no option may give them too."""
+    given = [option for option, attr in _DATASET_GIVES if getattr(args, attr)]
+    given += [option for option, attr in _DATASET_UNITS if getattr(args, attr) is not None]
     if given:
         raise ProblemError(
             f"--dataset {args.dataset} gives the robot, the data and their units; "
             f"do not combine it with {', '.join(given)}"
         )
-    from kalibrot_pin.data.datasets import load_dataset
 
-    ds = load_dataset(args.dataset)
-    info = ds.info
+
+def _check_dataset_selection(args: argparse.Namespace, info: Any) -> None:
+    """--use-markers and --test, refused when the dataset already makes that choice."""
     if args.use_markers is not None and info.markers is not None:
         raise ProblemError(
             f"--use-markers: the dataset {args.dataset} already selects markers {list(info.markers)}"
         )
     if args.test is not None and info.test is not None:
         raise ProblemError(f"--test: the dataset {args.dataset} already has a test set")
-    for note in ds.warnings:
-        warnings.warn(note, stacklevel=2)
-    args.loaded_dataset = ds
+
+
+def _dataset_settings(args: argparse.Namespace, info: Any) -> None:
+    """The dataset's units, and its calibration settings where no option gave them."""
     args.length_unit = info.length_unit
     args.angle_unit = info.angle_unit
     if args.components is None and args.weights is None and info.components is not None:
         args.components = ",".join(info.components)
-    if args.orientation is None:
-        args.orientation = info.orientation_residual
-    if args.measurement_frame is None:
-        args.measurement_frame = info.measurement_frame
-    if args.markers is None:
-        args.markers = info.marker_mode
-    if args.solver is None and info.solver is not None:
-        args.solver = info.solver
+    for attr, value in (
+        ("orientation", info.orientation_residual),
+        ("measurement_frame", info.measurement_frame),
+        ("markers", info.marker_mode),
+        ("solver", info.solver),  # None: the default
+    ):
+        if getattr(args, attr) is None:
+            setattr(args, attr, value)
