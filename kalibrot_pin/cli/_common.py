@@ -138,78 +138,104 @@ def _add_robot_options(
 
 
 def _load_robot(args: argparse.Namespace, *, trees: bool = True) -> _Robot:
+    """The robot of the options: the --dataset's, a --dh model, a --robot or a --urdf chain.
+
+    A URDF chain can come with a sensor chain (``--sensor LINK``) or be a tree (``--tip
+    A,B``; only when ``trees``).
+    """
     if getattr(args, "loaded_dataset", None) is not None:
-        ds = args.loaded_dataset
-        return _Robot(
-            ds.model,
-            chain=ds.chain,
-            spec=ds.spec,
-            source=f"dataset:{ds.info.folder}",
-            inputs=tuple(p.resolve() for p in ds.info.input_files),
-        )
+        return _dataset_robot(args.loaded_dataset)
     if args.urdf is None and args.robot is None and args.dh is None:
         raise ProblemError("give the robot: one of --urdf FILE, --robot NAME, --dh MODEL.json")
     if getattr(args, "dh", None) is not None:
-        from kalibrot_pin.data.model_file import read_dh_model
-
-        if getattr(args, "sensor", None):
-            raise ProblemError("--sensor LINK needs the robot's URDF: --urdf FILE or --robot NAME")
-        _require_file(args.dh, "--dh")
-        spec = read_dh_model(args.dh)
-        return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
+        return _dh_robot(args)
     sensor = getattr(args, "sensor", None)
-    tips = [t.strip() for t in args.tip.split(",")] if args.tip and "," in args.tip else None
-    if tips is not None and not trees:
+    tips = _tips(args, trees)
+    if tips is not None:
+        return _load_tree(args, tips, sensor)
+    if getattr(args, "robot", None) is not None:
+        return _named_robot(args, sensor)
+    return _urdf_robot(args, sensor)
+
+
+def _dataset_robot(ds: Any) -> _Robot:
+    """The robot of a loaded --dataset folder."""
+    return _Robot(
+        ds.model,
+        chain=ds.chain,
+        spec=ds.spec,
+        source=f"dataset:{ds.info.folder}",
+        inputs=tuple(p.resolve() for p in ds.info.input_files),
+    )
+
+
+def _dh_robot(args: argparse.Namespace) -> _Robot:
+    """--dh MODEL.json: a bare DH model (its bounds and mask in ``spec``)."""
+    from kalibrot_pin.data.model_file import read_dh_model
+
+    if getattr(args, "sensor", None):
+        raise ProblemError("--sensor LINK needs the robot's URDF: --urdf FILE or --robot NAME")
+    _require_file(args.dh, "--dh")
+    spec = read_dh_model(args.dh)
+    return _Robot(spec.model, spec=spec, source=str(args.dh), inputs=(args.dh.resolve(),))
+
+
+def _tips(args: argparse.Namespace, trees: bool) -> list[str] | None:
+    """--tip A,B: the tips of a tree; None for one tip (or none)."""
+    if not args.tip or "," not in args.tip:
+        return None
+    if not trees:
         raise ProblemError(
             f"--tip {args.tip}: this command takes one tip (several tips, a tree, are for "
             "calibrate, evaluate and view)"
         )
-    if tips is not None:
-        return _load_tree(args, tips, sensor)
-    if getattr(args, "robot", None) is not None:
-        from kalibrot_pin.urdf import dh_chains_from_urdf, load_robot_chain, load_robot_description
+    return [t.strip() for t in args.tip.split(",")]
 
-        if sensor:
-            desc = load_robot_description(args.robot)
-            tip_chain, sensor_chain = dh_chains_from_urdf(
-                desc.urdf_path,
-                args.tip or desc.default_tip,
-                sensor,
-                args.base,
-                package_dirs=desc.package_dirs,
-                convention=args.convention,
-            )
-            return _Robot(
-                tip_chain.model,
-                chain=tip_chain,
-                source=f"robot:{args.robot}",
-                sensor_chain=sensor_chain,
-            )
+
+def _named_robot(args: argparse.Namespace, sensor: str | None) -> _Robot:
+    """--robot NAME: an example-robot-data robot's chain (with its sensor chain for --sensor)."""
+    from kalibrot_pin.urdf import dh_chains_from_urdf, load_robot_chain, load_robot_description
+
+    source = f"robot:{args.robot}"
+    if not sensor:
         chain = load_robot_chain(args.robot, args.tip, args.base, convention=args.convention)
-        return _Robot(chain.model, chain=chain, source=f"robot:{args.robot}")
-    from kalibrot_pin.urdf import dh_from_urdf
+        return _Robot(chain.model, chain=chain, source=source)
+    desc = load_robot_description(args.robot)
+    tip_chain, sensor_chain = dh_chains_from_urdf(
+        desc.urdf_path,
+        args.tip or desc.default_tip,
+        sensor,
+        args.base,
+        package_dirs=desc.package_dirs,
+        convention=args.convention,
+    )
+    return _Robot(tip_chain.model, chain=tip_chain, source=source, sensor_chain=sensor_chain)
+
+
+def _urdf_robot(args: argparse.Namespace, sensor: str | None) -> _Robot:
+    """--urdf FILE --tip FRAME: the URDF's chain (with its sensor chain for --sensor)."""
+    from kalibrot_pin.urdf import dh_chains_from_urdf, dh_from_urdf
 
     _require_file(args.urdf, "--urdf")
     if not args.tip:
         raise ProblemError("--tip FRAME is required with --urdf")
     dirs = [str(d) for d in args.package_dir] or [str(args.urdf.resolve().parent)]
+    source, inputs = str(args.urdf), (args.urdf.resolve(),)
     if sensor:
-        from kalibrot_pin.urdf import dh_chains_from_urdf
-
         tip_chain, sensor_chain = dh_chains_from_urdf(
             args.urdf, args.tip, sensor, args.base, package_dirs=dirs, convention=args.convention
         )
         return _Robot(
             tip_chain.model,
             chain=tip_chain,
-            source=str(args.urdf),
-            inputs=(args.urdf.resolve(),),
+            source=source,
+            inputs=inputs,
             sensor_chain=sensor_chain,
         )
     chain = dh_from_urdf(
         args.urdf, args.tip, args.base, package_dirs=dirs, convention=args.convention
     )
-    return _Robot(chain.model, chain=chain, source=str(args.urdf), inputs=(args.urdf.resolve(),))
+    return _Robot(chain.model, chain=chain, source=source, inputs=inputs)
 
 
 def _load_tree(args: argparse.Namespace, tips: list[str], sensor: str | None) -> _Robot:
@@ -426,32 +452,45 @@ def _row_spec(value: str | None, data: Any, option: str) -> list[int] | None:
     parts = dict(data.parts) if getattr(data, "parts", ()) else {}
     if not parts:
         return _ints(value, option)
-    expected = f"name each row FILE:LINE (e.g. {next(iter(parts))}:2)"
     have = {int(r) for r in data.rows}
-    out = []
-    for item in items:
-        name, sep, line = item.rpartition(":")
-        if not sep:
-            raise ProblemError(f"{option}: {item!r}: the data come from several files; {expected}")
-        if name not in parts:
-            raise ProblemError(
-                f"{option}: {item!r}: no data file named {name!r}; the files are {', '.join(parts)}"
-            )
-        n = _ints(line, f"{option} {item}")
-        assert n is not None
-        row = parts[name] + n[0]
-        if row not in have or data.row_name(row) != f"{name}:{n[0]}":
-            lines = sorted(
-                int(r) - parts[name] for r in have if data.row_name(r).startswith(f"{name}:")
-            )
-            span = f"{lines[0]}..{lines[-1]}" if lines else "none"
-            raise ProblemError(
-                f"{option}: {item} holds no configuration (data lines of {name}: {span})"
-            )
-        out.append(row)
+    out = [_file_row(item, data, parts, have, option) for item in items]
     if not out:
-        raise ProblemError(f"{option}: expected comma-separated rows, got {value!r}; {expected}")
+        raise ProblemError(
+            f"{option}: expected comma-separated rows, got {value!r}; {_file_row_hint(parts)}"
+        )
     return out
+
+
+def _file_row_hint(parts: dict[str, int]) -> str:
+    return f"name each row FILE:LINE (e.g. {next(iter(parts))}:2)"
+
+
+def _file_row(item: str, data: Any, parts: dict[str, int], have: set[int], option: str) -> int:
+    """The source row of one ``FILE:LINE`` of ``option`` (``parts``: file -> first row)."""
+    name, sep, line = item.rpartition(":")
+    if not sep:
+        raise ProblemError(
+            f"{option}: {item!r}: the data come from several files; {_file_row_hint(parts)}"
+        )
+    if name not in parts:
+        raise ProblemError(
+            f"{option}: {item!r}: no data file named {name!r}; the files are {', '.join(parts)}"
+        )
+    n = _ints(line, f"{option} {item}")
+    assert n is not None
+    row = parts[name] + n[0]
+    if row not in have or data.row_name(row) != f"{name}:{n[0]}":
+        raise ProblemError(
+            f"{option}: {item} holds no configuration (data lines of {name}: "
+            f"{_line_span(data, have, name, parts[name])})"
+        )
+    return row
+
+
+def _line_span(data: Any, have: set[int], name: str, start: int) -> str:
+    """The data lines of the file ``name`` (its rows from ``start``), e.g. ``2..41``."""
+    lines = sorted(int(r) - start for r in have if data.row_name(r).startswith(f"{name}:"))
+    return f"{lines[0]}..{lines[-1]}" if lines else "none"
 
 
 def _ints(value: str | None, option: str) -> list[int] | None:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import math
+from collections.abc import Callable
 from typing import Any
 
 from kalibrot_pin.cli._common import _names, _Robot
@@ -15,31 +16,42 @@ from kalibrot_pin.cli._common import number as decimal
 from kalibrot_pin.exceptions import ProblemError
 
 
+def _at_least_one(value: Any) -> bool:
+    return value is not None and value >= 1
+
+
+def _at_least_two(value: Any) -> bool:
+    return bool(value >= 2)
+
+
+def _non_negative(value: Any) -> bool:
+    return math.isfinite(value) and value >= 0
+
+
+def _positive(value: Any) -> bool:
+    return math.isfinite(value) and value > 0
+
+
+def _fraction(value: Any) -> bool:
+    return math.isfinite(value) and 0 < value < 1
+
+
+_NUMBER_CHECKS: tuple[tuple[str, str, bool, Callable[[Any], bool], str], ...] = (
+    ("--max-iter", "max_iter", True, _at_least_one, "an integer >= 1"),
+    ("--damping", "damping", True, _non_negative, "a finite number >= 0"),
+    ("--loss-scale", "loss_scale", False, _positive, "a finite number > 0"),
+    ("--outlier-threshold", "outlier_threshold", False, _positive, "a finite number > 0"),
+    ("--test-fraction", "test_fraction", False, _fraction, "a number in (0, 1)"),
+    ("--kfold", "kfold", False, _at_least_two, "an integer >= 2"),
+)
+"""(option, attribute, checked when not given too, accepted values, what is expected)."""
+
+
 def _check_numbers(args: argparse.Namespace) -> None:
     """Reject out-of-range numeric options before any work."""
-    checks = [
-        ("--max-iter", args.max_iter, args.max_iter is not None and args.max_iter >= 1),
-        ("--damping", args.damping, math.isfinite(args.damping) and args.damping >= 0),
-    ]
-    for option, value in (
-        ("--loss-scale", args.loss_scale),
-        ("--outlier-threshold", args.outlier_threshold),
-    ):
-        if value is not None:
-            checks.append((option, value, math.isfinite(value) and value > 0))
-    if args.test_fraction is not None:
-        f = args.test_fraction
-        checks.append(("--test-fraction", f, math.isfinite(f) and 0 < f < 1))
-    if args.kfold is not None:
-        checks.append(("--kfold", args.kfold, args.kfold >= 2))
-    for option, value, ok in checks:
-        if not ok:
-            expected = {
-                "--max-iter": "an integer >= 1",
-                "--damping": "a finite number >= 0",
-                "--test-fraction": "a number in (0, 1)",
-                "--kfold": "an integer >= 2",
-            }.get(option, "a finite number > 0")
+    for option, attr, always, accepted, expected in _NUMBER_CHECKS:
+        value = getattr(args, attr)
+        if (always or value is not None) and not accepted(value):
             raise ProblemError(f"{option}: expected {expected}, got {value!r}")
 
 
@@ -118,54 +130,96 @@ def _estimate_names(robot: _Robot, data: Any, base: Any, args: argparse.Namespac
     frame's rotation when orientations are measured); fixed points and planes are always
     estimated.
     """
-    from kalibrot_pin.problem import CalibrationProblem, DHBlock
+    from kalibrot_pin.problem import CalibrationProblem
 
     explicit = _names(args.estimate)
     fixed = set(_names(args.fix) or [])
-    if explicit is None and not fixed and (robot.spec is None or robot.spec.estimate is None):
+    masked = robot.spec is not None and robot.spec.estimate is not None
+    if explicit is None and not fixed and not masked:
         return None
     probe = CalibrationProblem.for_data(robot.tree, data, base)
-    layout = probe.layout
     names = list(probe.parameter_names)
+    chosen = _chosen_names(explicit, robot, probe, names)
+    _check_fixed(fixed, names)
+    # the nuisance parameters are estimated anyway, per data set
+    held = fixed | set(_masked(names, probe.layout.mask(roles=["nuisance"])))
+    return [s for s in chosen if s not in held]
 
-    def group(mask: Any) -> list[str]:
-        return [s for s, m in zip(names, mask, strict=True) if m]
 
-    if explicit is not None:
-        chosen = []
-        for item in explicit:
-            if item == "dh":
-                chosen += group(layout.mask(kinds=["dh"]))
-            elif item == "offsets":
-                chosen += [
-                    n
-                    for b in layout.select(kinds=["dh"])
-                    if isinstance(b, DHBlock)
-                    for n in b.joint_offsets()
-                ]
-            elif item in ("frame", "measurement_frame"):
-                chosen += group(layout.mask(roles=["sensor"]))
-            elif item == "markers":  # marker rotations only when orientations are measured
-                chosen += group(layout.mask(roles=["marker"], kinds=["point"]))
-                if probe.orientation != "none":
-                    chosen += group(layout.mask(roles=["marker"], kinds=["rotation"]))
-            elif item in names:
-                chosen.append(item)
-            else:
-                raise ProblemError(
-                    f"--estimate: unknown parameter {item!r}; valid: {', '.join(names)}"
-                )
-    else:
-        chosen = [s for s, e in zip(names, probe.estimate, strict=True) if e]
-        if robot.spec is not None and robot.spec.estimate is not None:
-            dh_names = robot.model.parameter_names
-            off = {s for s, e in zip(dh_names, robot.spec.estimate, strict=True) if not e}
-            chosen = [s for s in chosen if s not in off]
+def _chosen_names(
+    explicit: list[str] | None, robot: _Robot, probe: Any, names: list[str]
+) -> list[str]:
+    """The names --estimate gives (its groups expanded), or the defaults without it."""
+    if explicit is None:
+        return _default_names(robot, probe, names)
+    return [n for item in explicit for n in _expand(item, probe, names)]
+
+
+def _check_fixed(fixed: set[str], names: list[str]) -> None:
     for item in fixed:
         if item not in names:
             raise ProblemError(f"--fix: unknown parameter {item!r}; valid: {', '.join(names)}")
-    nuisance = set(group(layout.mask(roles=["nuisance"])))  # estimated anyway, per data set
-    return [s for s in chosen if s not in fixed and s not in nuisance]
+
+
+def _masked(names: list[str], mask: Any) -> list[str]:
+    """The ``names`` where ``mask`` is true."""
+    return [s for s, m in zip(names, mask, strict=True) if m]
+
+
+def _dh_names(probe: Any, names: list[str]) -> list[str]:
+    """--estimate dh: every DH parameter."""
+    return _masked(names, probe.layout.mask(kinds=["dh"]))
+
+
+def _offset_names(probe: Any, names: list[str]) -> list[str]:
+    """--estimate offsets: the joint zero offsets of every DH block."""
+    from kalibrot_pin.problem import DHBlock
+
+    blocks = probe.layout.select(kinds=["dh"])
+    return [n for b in blocks if isinstance(b, DHBlock) for n in b.joint_offsets()]
+
+
+def _frame_names(probe: Any, names: list[str]) -> list[str]:
+    """--estimate frame: the sensor frames."""
+    return _masked(names, probe.layout.mask(roles=["sensor"]))
+
+
+def _marker_names(probe: Any, names: list[str]) -> list[str]:
+    """--estimate markers: their positions, and rotations when orientations are measured."""
+    out = _masked(names, probe.layout.mask(roles=["marker"], kinds=["point"]))
+    if probe.orientation != "none":
+        out += _masked(names, probe.layout.mask(roles=["marker"], kinds=["rotation"]))
+    return out
+
+
+_ESTIMATE_GROUPS: dict[str, Callable[[Any, list[str]], list[str]]] = {
+    "dh": _dh_names,
+    "offsets": _offset_names,
+    "frame": _frame_names,
+    "measurement_frame": _frame_names,
+    "markers": _marker_names,
+}
+"""The groups --estimate takes, by name (before parameter names)."""
+
+
+def _expand(item: str, probe: Any, names: list[str]) -> list[str]:
+    """One --estimate item: a group's parameter names, or the parameter itself."""
+    group = _ESTIMATE_GROUPS.get(item)
+    if group is not None:
+        return group(probe, names)
+    if item in names:
+        return [item]
+    raise ProblemError(f"--estimate: unknown parameter {item!r}; valid: {', '.join(names)}")
+
+
+def _default_names(robot: _Robot, probe: Any, names: list[str]) -> list[str]:
+    """The problem's default estimate, less the DH parameters the DH file's mask holds."""
+    chosen = [s for s, e in zip(names, probe.estimate, strict=True) if e]
+    if robot.spec is not None and robot.spec.estimate is not None:
+        dh_names = robot.model.parameter_names
+        off = {s for s, e in zip(dh_names, robot.spec.estimate, strict=True) if not e}
+        chosen = [s for s in chosen if s not in off]
+    return chosen
 
 
 def _bounds(robot: _Robot) -> Any:
