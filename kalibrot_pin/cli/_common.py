@@ -261,6 +261,30 @@ def _load_tree(args: argparse.Namespace, tips: list[str], sensor: str | None) ->
     return _Robot(trunk.model, chain=trunk, source=source, inputs=inputs, branches=branches)
 
 
+def _calibrated_tip_chain(
+    urdf: Any, text: str, chain: Any, base: str | None, **options: Any
+) -> Any:
+    """The chain to the ``<tip>_calibrated`` link of a calibrated URDF, or None.
+
+    ``calibrate`` adds a ``<tip>_calibrated`` link carrying the calibrated tool when the tip
+    is the child of the last moving joint: the calibrated model ends there. ``urdf``: the
+    calibrated URDF (a path or its text), ``text`` its text, ``chain`` the chain to the tip;
+    ``options``: of :func:`kalibrot_pin.urdf.dh_from_urdf`. None when the URDF has no such
+    link, or the chain to it cannot be built or has other joints than ``chain``.
+    """
+    from kalibrot_pin.exceptions import FrameNotFound, URDFError
+    from kalibrot_pin.urdf import dh_from_urdf
+
+    special = f"{chain.tip_link}_calibrated"
+    if not any(f"{c}{special}{c}" in text for c in "\"'"):
+        return None
+    try:
+        found = dh_from_urdf(urdf, special, base, **options)
+    except (FrameNotFound, URDFError):
+        return None
+    return found if found.joint_names == chain.joint_names else None
+
+
 def _require_file(path: Path, option: str) -> None:
     if not path.is_file():
         raise ProblemError(f"{option}: file not found: {path}")

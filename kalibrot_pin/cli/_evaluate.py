@@ -27,6 +27,7 @@ from typing import Any
 from kalibrot_pin.cli._common import (
     EXIT_NOT_A_CALIBRATION,
     _add_robot_options,
+    _calibrated_tip_chain,
     _load_robot,
     _read_data,
     _Robot,
@@ -184,22 +185,27 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q:
     what = f"{option} {value}"
     if robot.chain is not None:
         what += f" (chain {robot.chain.base_link!r} -> {robot.chain.tip!r})"
-    if robot.model.joint_names != saved.model.joint_names:
-        raise ProblemError(
-            f"{what} has joints {list(robot.model.joint_names)} but {args.result}: "
-            f"model.joint_names are {list(saved.model.joint_names)}"
-        )
-    if robot.model.joint_types != saved.model.joint_types:
-        raise ProblemError(
-            f"{what} has joint types {list(robot.model.joint_types)} but {args.result}: "
-            f"model.joint_types are {list(saved.model.joint_types)}"
-        )
+    _check_joints(what, robot.model, saved, args.result)
     if _is_saved_robot(option, value, saved):
         return  # the nominal robot of the calibration: the prediction uses RESULT.json's model
     dp, dr = _max_pose_gap(robot.model, saved.model, q)
     if dp <= MATCH_TOL and dr <= MATCH_TOL:
         return  # the calibrated URDF / DH file of this result
-    gap = f"{dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg"
+    _refuse_other_model(args, saved, what, f"{dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg")
+
+
+def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None:
+    """The robot option's joints (names, then types) must be RESULT.json's model's."""
+    for key, label in (("joint_names", "joints"), ("joint_types", "joint types")):
+        mine, theirs = getattr(model, key), getattr(saved.model, key)
+        if mine != theirs:
+            raise ProblemError(
+                f"{what} has {label} {list(mine)} but {path}: model.{key} are {list(theirs)}"
+            )
+
+
+def _refuse_other_model(args: argparse.Namespace, saved: SavedResult, what: str, gap: str) -> None:
+    """The robot option is another model than RESULT.json's (``gap``: how far off its tip is)."""
     if args.tip is not None and saved.tip is not None and args.tip != saved.tip:
         raise ProblemError(
             f"--tip {args.tip} disagrees with {args.result}: robot.tip is {saved.tip!r} (the "
@@ -216,20 +222,46 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q:
 
 def _load_given_robot(args: argparse.Namespace, saved: SavedResult) -> _Robot | None:
     """The robot of --urdf / --robot / --dh with RESULT.json's tip, base and convention."""
-    if _robot_option(args) is None:
-        # RESULT.json's model is the robot: --tip / --base can only confirm its robot fields
-        for option, value, known, key in (
-            ("--tip", args.tip, saved.tip, "robot.tip"),
-            ("--base", args.base, saved.base_link, "robot.base_link"),
-        ):
-            if value is not None and known is None:
-                raise ProblemError(
-                    f"{option} {value}: {args.result} names no {key}; give the calibrated "
-                    "URDF with --urdf to choose a chain"
-                )
-            _agree(value, known, option, args.result, key)
+    given = _robot_option(args)
+    if given is None:
+        _confirm_saved_chain(args, saved)
         return None
-    option, value = _robot_option(args) or ("", "")
+    _check_robot_source(args, saved, *given)
+    explicit_tip = args.tip is not None
+    _result_defaults(args, saved)
+    robot = _load_robot(args)
+    if robot.chain is None or explicit_tip:
+        return robot
+    chain = _calibrated_tip_chain(
+        robot.chain.urdf_text,
+        robot.chain.urdf_text,
+        robot.chain,
+        robot.chain.base_link,
+        convention=robot.chain.model.convention,
+    )
+    if chain is None:
+        return robot
+    return _Robot(chain.model, chain=chain, source=robot.source, inputs=robot.inputs)
+
+
+def _confirm_saved_chain(args: argparse.Namespace, saved: SavedResult) -> None:
+    """No robot option: RESULT.json's model is the robot; --tip / --base can only confirm it."""
+    for option, value, known, key in (
+        ("--tip", args.tip, saved.tip, "robot.tip"),
+        ("--base", args.base, saved.base_link, "robot.base_link"),
+    ):
+        if value is not None and known is None:
+            raise ProblemError(
+                f"{option} {value}: {args.result} names no {key}; give the calibrated "
+                "URDF with --urdf to choose a chain"
+            )
+        _agree(value, known, option, args.result, key)
+
+
+def _check_robot_source(
+    args: argparse.Namespace, saved: SavedResult, option: str, value: str
+) -> None:
+    """--robot NAME must be RESULT.json's robot when that is an example-robot-data robot."""
     if (
         option == "--robot"
         and saved.source is not None
@@ -239,48 +271,28 @@ def _load_given_robot(args: argparse.Namespace, saved: SavedResult) -> _Robot | 
         raise ProblemError(
             f"--robot {value} disagrees with {args.result}: robot.source is {saved.source!r}"
         )
-    explicit_tip = args.tip is not None
+
+
+def _result_defaults(args: argparse.Namespace, saved: SavedResult) -> None:
+    """RESULT.json's tip, base link, sensor and convention, where no option gave them.
+
+    An option that disagrees with RESULT.json is an error naming both.
+    """
     if args.dh is None:
-        if not explicit_tip:
+        if args.tip is None:
             args.tip = saved.tip
         args.base = args.base if args.base is not None else saved.base_link
-    if getattr(args, "sensor", None) is not None or saved.sensor_link is not None:
+    given = getattr(args, "sensor", None)
+    if given is not None or saved.sensor_link is not None:
         if saved.sensor_link is None:
             raise ProblemError(
                 f"--sensor {args.sensor}: {args.result} calibrated no sensor on the robot "
                 "(no robot.sensor); leave --sensor out"
             )
-        args.sensor = _agree(
-            getattr(args, "sensor", None), saved.sensor_link, "--sensor", args.result,
-            "robot.sensor.link",
-        )  # fmt: skip
+        args.sensor = _agree(given, saved.sensor_link, "--sensor", args.result, "robot.sensor.link")
     args.convention = _agree(
         args.convention, saved.model.convention, "--convention", args.result, "model.convention"
     )
-    robot = _load_robot(args)
-    calibrated_tip = "" if robot.chain is None else f"{robot.chain.tip_link}_calibrated"
-    if (
-        robot.chain is not None
-        and not explicit_tip
-        and any(f"{c}{calibrated_tip}{c}" in robot.chain.urdf_text for c in "\"'")
-    ):
-        # a tip that is the child of the last moving joint got a "<tip>_calibrated" link
-        # carrying the calibrated tool in the calibrated URDF: use it when it is there
-        from kalibrot_pin.exceptions import FrameNotFound, URDFError
-        from kalibrot_pin.urdf import dh_from_urdf
-
-        try:
-            chain = dh_from_urdf(
-                robot.chain.urdf_text,
-                calibrated_tip,
-                robot.chain.base_link,
-                convention=robot.chain.model.convention,
-            )
-        except (FrameNotFound, URDFError):
-            chain = None
-        if chain is not None and chain.joint_names == robot.chain.joint_names:
-            robot = _Robot(chain.model, chain=chain, source=robot.source, inputs=robot.inputs)
-    return robot
 
 
 @dataclass(frozen=True)
@@ -292,43 +304,79 @@ class _Bare:
 
 # ------------------------------------------------------------------------------ command
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-
-    from kalibrot_pin.analysis import check_data
-    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
     from kalibrot_pin.results import compute_errors
 
     saved = read_result(args.result)
+    _agree_units(args, saved)
+    given = _load_given_robot(args, saved)
+    reader = _reader(saved, args)
+    measurements = measurement_values(args, args.length_unit)
+    data = _read_evaluation_data(args, reader)
+    _check_markers(args, data, saved)
+    if given is not None:
+        _check_chains(args, given, saved, data)
+    problem = _evaluation_problem(saved, data, measurements)
+    diagnosis = _check_evaluation_data(args, problem, data)
+    obs = problem.observations(data)
+    errors = compute_errors(problem, problem.initial_state(obs), obs)
+    report = errors.to_dict()
+    values = [v for v in (errors.position_rms, errors.orientation_rms) if v is not None]
+    if not all(math.isfinite(v) for v in values):  # pragma: no cover - the fields are bounded
+        raise ProblemError(f"--result {args.result}: the prediction is not finite")
+    _warn_if_suspicious(args, errors.position_rms, diagnosis.position_residual)
+    if args.json:
+        print(json.dumps(report, indent=1))
+    else:
+        _print_errors(args.data, errors)
+    return _beyond_noise(args, problem, obs, errors)
+
+
+def _agree_units(args: argparse.Namespace, saved: SavedResult) -> None:
+    """--length-unit / --angle-unit: RESULT.json's units of the training CSV by default."""
     args.length_unit = _agree(
         args.length_unit, saved.length_unit, "--length-unit", args.result, "units.input_length_unit"
     )
     args.angle_unit = _agree(
         args.angle_unit, saved.angle_unit, "--angle-unit", args.result, "units.input_angle_unit"
     )
-    given = _load_given_robot(args, saved)
+
+
+def _reader(saved: SavedResult, args: argparse.Namespace) -> _Robot:
+    """RESULT.json's chains as a robot, for reading the data (their joints)."""
     sensor = saved.chains.get("sensor")
-    reader = _Robot(
+    return _Robot(
         saved.model,
         source=str(args.result),
         sensor_chain=None if sensor is None else _Bare(sensor),
         branches={c: _Bare(m) for c, m in saved.chains.items() if c != "sensor"} or None,
     )
-    measurements = measurement_values(args, args.length_unit)
-    if args.sockets is not None:
-        from kalibrot_pin.cli._calibrate import _read_sockets
 
-        data = _read_sockets(args.sockets, reader, args, "--sockets")
-        args.data = ", ".join(str(f) for f in args.sockets)
-    else:
-        data = _read_data(args.data, reader, args, "--data")
+
+def _read_evaluation_data(args: argparse.Namespace, reader: _Robot) -> Any:
+    """The --data CSV, or the --sockets recordings (then ``args.data`` names their folders)."""
+    if args.sockets is None:
+        return _read_data(args.data, reader, args, "--data")
+    from kalibrot_pin.cli._calibrate import _read_sockets
+
+    data = _read_sockets(args.sockets, reader, args, "--sockets")
+    args.data = ", ".join(str(f) for f in args.sockets)
+    return data
+
+
+def _check_markers(args: argparse.Namespace, data: Any, saved: SavedResult) -> None:
+    """The data hold RESULT.json's markers (or none, for orientations alone of one marker)."""
     if data.n_markers != len(saved.markers) and not (
         data.n_markers == 0 and len(saved.markers) == 1
     ):
         raise ProblemError(
             f"--data {args.data} has {data.n_markers} markers but --result {args.result} has {len(saved.markers)}"
         )
-    if given is not None:
-        _check_chains(args, given, saved, data)
-    tree = saved.tree
+
+
+def _evaluation_problem(saved: SavedResult, data: Any, measurements: dict[str, Any]) -> Any:
+    """The problem of ``data`` with everything at RESULT.json's values and nothing estimated."""
+    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
+
     options = ProblemOptions(
         estimate=[],
         measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
@@ -337,11 +385,19 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         identifiable_only=False,
         measurements=measurements,
     )
-    problem = CalibrationProblem.for_data(tree, data, options)
+    return CalibrationProblem.for_data(saved.tree, data, options)
+
+
+def _check_evaluation_data(args: argparse.Namespace, problem: Any, data: Any) -> Any:
+    """The data checks of ``calibrate`` (unit slips, quaternion order, swapped joints).
+
+    A unit slip names the file as the remedy: evaluate reads it in RESULT.json's unit.
+    """
+    from kalibrot_pin.analysis import check_data
+
     try:
-        diagnosis = check_data(problem, data)  # unit slips, quaternion order, swapped joints
+        return check_data(problem, data)
     except DatasetError as err:
-        # evaluate reads the CSV in RESULT.json's unit: the remedy is the file, not an option
         text = str(err)
         if ": pass length_unit=" not in text:
             raise
@@ -352,49 +408,52 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
             f"units.input_length_unit); the file looks like {unit}: convert it "
             f"(kalibrot_pin.data.csv.write_measurements(..., length_unit='{args.length_unit}'))"
         ) from None
-    obs = problem.observations(data)
-    errors = compute_errors(problem, problem.initial_state(obs), obs)
-    report = errors.to_dict()
-    values = [v for v in (errors.position_rms, errors.orientation_rms) if v is not None]
-    if not all(math.isfinite(v) for v in values):  # pragma: no cover - the fields are bounded
-        raise ProblemError(f"--result {args.result}: the prediction is not finite")
-    fresh = diagnosis.position_residual
-    if (
-        errors.position_rms is not None
-        and fresh is not None
-        and errors.position_rms > max(SUSPICIOUS_RATIO * fresh, SUSPICIOUS_MIN)
-    ):
+
+
+def _warn_if_suspicious(args: argparse.Namespace, rms: float | None, fresh: float | None) -> None:
+    """Warn when RESULT.json predicts far worse (``rms``) than a fresh registration (``fresh``)."""
+    if rms is None or fresh is None:
+        return
+    if rms > max(SUSPICIOUS_RATIO * fresh, SUSPICIOUS_MIN):
         warnings.warn(
             f"{args.data}: the measurement frame and markers of {args.result} predict the points "
-            f"with {errors.position_rms * 1e3:.4g} mm RMS, while the same model registered "
+            f"with {rms * 1e3:.4g} mm RMS, while the same model registered "
             f"afresh on these data fits them to {fresh * 1e3:.4g} mm: the sensor or the "
             "markers moved since the calibration, or the result belongs to other data",
             DataWarning,
-            stacklevel=2,
+            stacklevel=3,  # the line that runs the command, as before the split
         )
-    if args.json:
-        print(json.dumps(report, indent=1))
-    else:
-        print(f"{args.data}: {errors.n_samples} samples")
-        if errors.position_rms is not None:
-            worst = errors.max_position_error or 0.0
-            print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
-        if errors.orientation_rms is not None:
-            print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
-        if errors.consistency is not None:
-            print(f"  fixed-point consistency {errors.consistency * 1e3:.4f} mm (mean distance of "
-                  "the predicted points from their socket's mean)")  # fmt: skip
-            for key, v in errors.metrics.items():
-                if key.startswith("consistency:"):
-                    print(f"    {key.split(':', 1)[1]}: {v * 1e3:.4f} mm")
-        if errors.distance_error is not None:
-            print(f"  distance error {errors.distance_error * 1e3:.4f} mm (mean |error|; max "
-                  f"{errors.metrics['distance_error_max'] * 1e3:.4f} mm)")  # fmt: skip
-        for k, v in errors.mse.items():
-            unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
-            scale = 1e6 if k in ("x", "y", "z") else 1.0
-            print(f"  MSE {k}: {v * scale:.6g} {unit}")
-    return _beyond_noise(args, problem, obs, errors)
+
+
+def _print_errors(where: Any, errors: Any) -> None:
+    """The errors as text: RMS and max, the measurement types' figures, the MSE per component."""
+    print(f"{where}: {errors.n_samples} samples")
+    if errors.position_rms is not None:
+        worst = errors.max_position_error or 0.0
+        print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
+    if errors.orientation_rms is not None:
+        print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
+    if errors.consistency is not None:
+        _print_consistency(errors)
+    if errors.distance_error is not None:
+        print(f"  distance error {errors.distance_error * 1e3:.4f} mm (mean |error|; max "
+              f"{errors.metrics['distance_error_max'] * 1e3:.4f} mm)")  # fmt: skip
+    _print_mse(errors)
+
+
+def _print_consistency(errors: Any) -> None:
+    print(f"  fixed-point consistency {errors.consistency * 1e3:.4f} mm (mean distance of "
+          "the predicted points from their socket's mean)")  # fmt: skip
+    for key, v in errors.metrics.items():
+        if key.startswith("consistency:"):
+            print(f"    {key.split(':', 1)[1]}: {v * 1e3:.4f} mm")
+
+
+def _print_mse(errors: Any) -> None:
+    for k, v in errors.mse.items():
+        unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
+        scale = 1e6 if k in ("x", "y", "z") else 1.0
+        print(f"  MSE {k}: {v * scale:.6g} {unit}")
 
 
 def _beyond_noise(args: argparse.Namespace, problem: Any, obs: Any, errors: Any) -> int:
