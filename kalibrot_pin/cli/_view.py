@@ -21,6 +21,7 @@ from typing import Any
 
 from kalibrot_pin.cli._common import (
     _add_robot_options,
+    _calibrated_tip_chain,
     _load_robot,
     _read_data,
     _require_file,
@@ -98,7 +99,6 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
 
 def _calibrated_chain(args: argparse.Namespace, robot: Any) -> Any:
     """The chain of --calibrated, to the tip that carries the calibrated tool."""
-    from kalibrot_pin.exceptions import FrameNotFound, URDFError
     from kalibrot_pin.urdf import dh_from_urdf
 
     _require_file(args.calibrated, "--calibrated")
@@ -107,22 +107,20 @@ def _calibrated_chain(args: argparse.Namespace, robot: Any) -> Any:
     if tip is None:
         raise ProblemError("--tip FRAME is required with --calibrated")
     base = chain.base_link if chain is not None else args.base
+    options = _calibrated_options(args, chain)
+    if chain is not None:
+        text = args.calibrated.read_text(encoding="utf-8", errors="replace")
+        found = _calibrated_tip_chain(args.calibrated, text, chain, base, **options)
+        if found is not None:
+            return found
+    return dh_from_urdf(args.calibrated, tip, base, **options)
+
+
+def _calibrated_options(args: argparse.Namespace, chain: Any) -> dict[str, Any]:
+    """The package directories and DH convention of the --calibrated URDF's chain."""
     dirs = list(getattr(chain, "package_dirs", ())) + [str(d) for d in args.package_dir]
     convention = chain.model.convention if chain is not None else (args.convention or "standard")
-    options: dict[str, Any] = {"package_dirs": dirs, "convention": convention}
-    if chain is not None:
-        # calibrate adds a "<tip>_calibrated" link carrying the calibrated tool when the
-        # tip is the child of the last moving joint: the model ends there
-        text = args.calibrated.read_text(encoding="utf-8", errors="replace")
-        special = f"{chain.tip_link}_calibrated"
-        if any(f"{c}{special}{c}" in text for c in "\"'"):
-            try:
-                found = dh_from_urdf(args.calibrated, special, base, **options)
-            except (FrameNotFound, URDFError):
-                found = None
-            if found is not None and found.joint_names == chain.joint_names:
-                return found
-    return dh_from_urdf(args.calibrated, tip, base, **options)
+    return {"package_dirs": dirs, "convention": convention}
 
 
 def _check_calibrated(args: argparse.Namespace, cal: Any, saved: SavedResult, q: Any) -> None:
@@ -158,102 +156,152 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
-    saved = None
-    points: dict[str, Any] = {}
-    planes: dict[str, Any] = {}
-    if args.result is not None:
-        saved = read_result(args.result)
-        if saved.chains:
-            _tree_options(args, saved.payload)
-        points, planes = dict(saved.points), dict(saved.planes)
-        args.length_unit = _agree(
-            args.length_unit,
-            saved.length_unit,
-            "--length-unit",
-            args.result,
-            "units.input_length_unit",
-        )
-        args.angle_unit = saved.angle_unit
-        robot = _load_given_robot(args, saved)
-        assert robot is not None  # a robot option is required
-    else:
-        args.convention = args.convention or "standard"
-        robot = _load_robot(args)
+    saved, robot = _view_robot(args)
     if args.html is not None:
-        chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
-        tx.add_inputs([*robot.inputs, chain_urdf, args.calibrated, args.data, args.result])
-        tx.add_file(args.html, label="--html")
-        tx.reserve()  # before the scene is built
+        _reserve_html(args, robot, tx)
     from kalibrot_pin import viewer
 
     cal_chain = _calibrated_chain(args, robot) if args.calibrated is not None else None
     data = _read_data(args.data, robot, args, "--data") if args.data is not None else None
     if saved is not None:
-        q = data.q if data is not None else _sample_q(robot.model)
-        if data is not None:
-            _check_chains(args, robot, saved, data)
-        elif tuple(robot.model.joint_names) != tuple(saved.model.joint_names):
-            raise ProblemError(
-                f"the robot's joints {list(robot.model.joint_names)} are not those of "
-                f"{args.result}: model.joint_names are {list(saved.model.joint_names)}"
-            )
-        if cal_chain is not None:
-            _check_calibrated(args, cal_chain, saved, q)
-        if data is not None and data.n_markers != len(saved.markers) and data.n_markers:
-            raise ProblemError(
-                f"--data {args.data} has {data.n_markers} markers but --result {args.result} "
-                f"has {len(saved.markers)} (choose them with --use-markers)"
-            )
-    calibrated_model = (
+        _check_view_inputs(args, robot, saved, data, cal_chain)
+    scene = _scene(viewer, args, robot, cal_chain, saved, data)
+    if args.html is None:
+        return _serve(scene, args)
+    scene.write_html(args.html, transaction=tx)
+    tx.commit()
+    print(f"wrote {args.html}")
+    return 0
+
+
+def _view_robot(args: argparse.Namespace) -> tuple[SavedResult | None, Any]:
+    """(RESULT.json or None, the robot): with --result, its tip, base, units by default."""
+    if args.result is None:
+        args.convention = args.convention or "standard"
+        return None, _load_robot(args)
+    saved = read_result(args.result)
+    if saved.chains:
+        _tree_options(args, saved.payload)
+    args.length_unit = _agree(
+        args.length_unit,
+        saved.length_unit,
+        "--length-unit",
+        args.result,
+        "units.input_length_unit",
+    )
+    args.angle_unit = saved.angle_unit
+    robot = _load_given_robot(args, saved)
+    assert robot is not None  # a robot option is required
+    return saved, robot
+
+
+def _reserve_html(args: argparse.Namespace, robot: Any, tx: OutputTransaction) -> None:
+    """Check and reserve --html before the scene is built (no input may be the output)."""
+    chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+    tx.add_inputs([*robot.inputs, chain_urdf, args.calibrated, args.data, args.result])
+    tx.add_file(args.html, label="--html")
+    tx.reserve()
+
+
+def _check_view_inputs(
+    args: argparse.Namespace, robot: Any, saved: SavedResult, data: Any, cal_chain: Any
+) -> None:
+    """The robot, --calibrated and --data must be those of RESULT.json."""
+    q = data.q if data is not None else _sample_q(robot.model)
+    if data is not None:
+        _check_chains(args, robot, saved, data)
+    elif tuple(robot.model.joint_names) != tuple(saved.model.joint_names):
+        raise ProblemError(
+            f"the robot's joints {list(robot.model.joint_names)} are not those of "
+            f"{args.result}: model.joint_names are {list(saved.model.joint_names)}"
+        )
+    if cal_chain is not None:
+        _check_calibrated(args, cal_chain, saved, q)
+    if data is not None and data.n_markers != len(saved.markers) and data.n_markers:
+        raise ProblemError(
+            f"--data {args.data} has {data.n_markers} markers but --result {args.result} "
+            f"has {len(saved.markers)} (choose them with --use-markers)"
+        )
+
+
+def _scene(
+    viewer: Any,
+    args: argparse.Namespace,
+    robot: Any,
+    cal_chain: Any,
+    saved: SavedResult | None,
+    data: Any,
+) -> Any:
+    """The calibration's scene (--result), or the robots stepping through --data."""
+    nominal, calibrated = _scene_robots(viewer, args, robot, cal_chain, saved)
+    if saved is None:
+        return _plain_scene(viewer, args, nominal, calibrated, data)
+    setup = viewer.CalibratedSetup(
+        model=saved.model,
+        measurement_frame=saved.frame,
+        markers=tuple(saved.markers),
+        points=dict(saved.points),
+        planes=dict(saved.planes),
+        sensor_model=saved.chains.get("sensor"),
+        branches={c: m for c, m in saved.chains.items() if c != "sensor"},
+    )
+    return viewer.calibration_scene(nominal, calibrated, setup, data)
+
+
+def _scene_robots(
+    viewer: Any, args: argparse.Namespace, robot: Any, cal_chain: Any, saved: SavedResult | None
+) -> tuple[Any, Any]:
+    """The nominal and calibrated robots drawn: URDF meshes when possible, else DH models."""
+    calibrated = (
         cal_chain.model if cal_chain is not None else saved.model if saved is not None else None
     )
-    nominal: Any = robot.model
-    calibrated: Any = calibrated_model
     others = _saved_others(robot, saved)
-    if robot.chain is not None and (not args.cylinders or others):
-        nominal, calibrated = viewer.urdf_scene_robots(
-            robot.chain,
-            cal_chain if cal_chain is not None else calibrated_model,
-            package_dirs=[str(d) for d in args.package_dir],
-            others=others,
-            meshes=not args.cylinders,
-        )
-    if saved is not None:
-        setup = viewer.CalibratedSetup(
-            model=saved.model,
-            measurement_frame=saved.frame,
-            markers=tuple(saved.markers),
-            points=points,
-            planes=planes,
-            sensor_model=saved.chains.get("sensor"),
-            branches={c: m for c, m in saved.chains.items() if c != "sensor"},
-        )
-        scene = viewer.calibration_scene(nominal, calibrated, setup, data)
-    else:
-        options: dict[str, Any] = {}
-        if data is not None:
-            options["q"] = data.q
-            if data.n_markers:
-                options["measured"] = data.points
-                print(
-                    f"kalibrot-pin: warning: {args.data}: the measured points are drawn in "
-                    "the sensor's frame, not the robot's; give --result RESULT.json to "
-                    "place them on the robot",
-                    file=sys.stderr,
-                )
-        scene = viewer.show_calibration(nominal, calibrated, **options)
-    if args.html is not None:
-        scene.write_html(args.html, transaction=tx)
-        tx.commit()
-        print(f"wrote {args.html}")
-        return 0
-    return _serve(scene, args)
+    if robot.chain is None or (args.cylinders and not others):
+        return robot.model, calibrated
+    return viewer.urdf_scene_robots(
+        robot.chain,
+        cal_chain if cal_chain is not None else calibrated,
+        package_dirs=[str(d) for d in args.package_dir],
+        others=others,
+        meshes=not args.cylinders,
+    )
+
+
+def _plain_scene(
+    viewer: Any, args: argparse.Namespace, nominal: Any, calibrated: Any, data: Any
+) -> Any:
+    """Without --result: the robots, and --data's configurations and points (sensor frame)."""
+    options: dict[str, Any] = {}
+    if data is not None:
+        options["q"] = data.q
+        if data.n_markers:
+            options["measured"] = data.points
+            print(
+                f"kalibrot-pin: warning: {args.data}: the measured points are drawn in "
+                "the sensor's frame, not the robot's; give --result RESULT.json to "
+                "place them on the robot",
+                file=sys.stderr,
+            )
+    return viewer.show_calibration(nominal, calibrated, **options)
 
 
 def _tree_options(args: argparse.Namespace, payload: Any) -> None:
     """A RESULT.json of a tree: its sensor link / branch tips become --sensor / --tip."""
     info = payload.get("robot") if isinstance(payload, dict) else None
     info = info if isinstance(info, dict) else {}
+    _check_tree_robot_options(args)
+    sensor = info.get("sensor")
+    if isinstance(sensor, dict):
+        link = _sensor_link(args, sensor)
+        args.sensor = _agree(args.sensor, link, "--sensor", args.result, "robot.sensor.link")
+    branches = info.get("branches")
+    if isinstance(branches, dict) and branches:
+        tips = ",".join(str(t) for t in branches)
+        args.tip = _agree(args.tip, tips, "--tip", args.result, "robot.branches")
+
+
+def _check_tree_robot_options(args: argparse.Namespace) -> None:
+    """A tree is drawn from the robot's URDF and RESULT.json alone."""
     if args.dh is not None or (args.urdf is None and args.robot is None):
         raise ProblemError(
             f"--result {args.result} calibrates several chains: give the robot's URDF "
@@ -264,16 +312,14 @@ def _tree_options(args: argparse.Namespace, payload: Any) -> None:
             f"--result {args.result} calibrates several chains: the calibrated robot is "
             "rebuilt from it; drop --calibrated"
         )
-    sensor = info.get("sensor")
-    if isinstance(sensor, dict):
-        link = sensor.get("link")
-        if not isinstance(link, str) or not link:
-            raise ProblemError(f"--result {args.result}: robot.sensor.link must be a link name")
-        args.sensor = _agree(args.sensor, link, "--sensor", args.result, "robot.sensor.link")
-    branches = info.get("branches")
-    if isinstance(branches, dict) and branches:
-        tips = ",".join(str(t) for t in branches)
-        args.tip = _agree(args.tip, tips, "--tip", args.result, "robot.branches")
+
+
+def _sensor_link(args: argparse.Namespace, sensor: dict[str, Any]) -> str:
+    """RESULT.json's robot.sensor.link, checked."""
+    link = sensor.get("link")
+    if not isinstance(link, str) or not link:
+        raise ProblemError(f"--result {args.result}: robot.sensor.link must be a link name")
+    return link
 
 
 def _saved_others(robot: Any, saved: SavedResult | None) -> list[tuple[Any, ...]]:
