@@ -10,7 +10,7 @@ import argparse
 import math
 import re
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -362,6 +362,27 @@ def integer(text: str) -> int:
     if not _INTEGER_RE.fullmatch(s) or len(s) > 18:
         raise ValueError(f"not an integer in plain digits: {text!r}")
     return int(s)
+
+
+_RangeCheck = tuple[str, str, bool, Callable[[Any], bool], str]
+"""(option, attribute, checked when not given too, accepted values, what is expected)."""
+
+
+def _check_ranges(args: argparse.Namespace, checks: Sequence[_RangeCheck]) -> None:
+    """Reject the first option of ``checks`` out of its range, before any work.
+
+    Raises:
+        ProblemError: ``<option>: expected <what>, got <value>``.
+    """
+    for option, attr, always, accepted, expected in checks:
+        value = getattr(args, attr)
+        if (always or value is not None) and not accepted(value):
+            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+
+
+def _positive(value: Any) -> bool:
+    """A finite number > 0."""
+    return math.isfinite(value) and value > 0
 
 
 def _floats(value: str, count: int, option: str) -> list[float]:

@@ -11,7 +11,7 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from kalibrot_pin.cli._common import _names, _Robot
+from kalibrot_pin.cli._common import _check_ranges, _names, _positive, _RangeCheck, _Robot
 from kalibrot_pin.cli._common import number as decimal
 from kalibrot_pin.exceptions import ProblemError
 
@@ -28,15 +28,11 @@ def _non_negative(value: Any) -> bool:
     return math.isfinite(value) and value >= 0
 
 
-def _positive(value: Any) -> bool:
-    return math.isfinite(value) and value > 0
-
-
 def _fraction(value: Any) -> bool:
     return math.isfinite(value) and 0 < value < 1
 
 
-_NUMBER_CHECKS: tuple[tuple[str, str, bool, Callable[[Any], bool], str], ...] = (
+_NUMBER_CHECKS: tuple[_RangeCheck, ...] = (
     ("--max-iter", "max_iter", True, _at_least_one, "an integer >= 1"),
     ("--damping", "damping", True, _non_negative, "a finite number >= 0"),
     ("--loss-scale", "loss_scale", False, _positive, "a finite number > 0"),
@@ -44,15 +40,12 @@ _NUMBER_CHECKS: tuple[tuple[str, str, bool, Callable[[Any], bool], str], ...] = 
     ("--test-fraction", "test_fraction", False, _fraction, "a number in (0, 1)"),
     ("--kfold", "kfold", False, _at_least_two, "an integer >= 2"),
 )
-"""(option, attribute, checked when not given too, accepted values, what is expected)."""
+"""The ranges of ``calibrate``'s numeric options (option, attribute, checked when not given, accepted, expected)."""
 
 
 def _check_numbers(args: argparse.Namespace) -> None:
     """Reject out-of-range numeric options before any work."""
-    for option, attr, always, accepted, expected in _NUMBER_CHECKS:
-        value = getattr(args, attr)
-        if (always or value is not None) and not accepted(value):
-            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+    _check_ranges(args, _NUMBER_CHECKS)
 
 
 def _calibration_options(

@@ -8,7 +8,17 @@ import math
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot, integer, number
+from kalibrot_pin.cli._common import (
+    _add_robot_options,
+    _check_ranges,
+    _floats,
+    _load_robot,
+    _positive,
+    _RangeCheck,
+    _Robot,
+    integer,
+    number,
+)
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 
@@ -135,38 +145,34 @@ def _cmd_plan(args: argparse.Namespace) -> int:
         return _run(args, tx)
 
 
+def _margin_fraction(value: Any) -> bool:
+    return math.isfinite(value) and 0 <= value < 0.5
+
+
+def _pool_size(value: Any) -> bool:
+    return bool(value >= 10)
+
+
+def _at_least_one(value: Any) -> bool:
+    return bool(value >= 1)
+
+
+_NUMBER_CHECKS: tuple[_RangeCheck, ...] = (
+    ("--noise", "noise", True, _positive, "a number > 0 [m]"),
+    ("--orientation-noise", "orientation_noise", True, _positive, "a number > 0 [rad]"),
+    ("--margin", "margin", True, _margin_fraction, "a fraction in [0, 0.5)"),
+    ("--pool", "pool", True, _pool_size, "an integer >= 10"),
+    ("--distance-std", "distance_std", True, _positive, "a number > 0 [m]"),
+    ("--count", "count", False, _at_least_one, "an integer >= 1"),
+    ("--target-rms", "target_rms", False, _positive, "a number > 0 [m]"),
+)
+"""The ranges of the numeric options (option, attribute, checked when not given, accepted,
+expected)."""
+
+
 def _check(args: argparse.Namespace) -> None:
     """Reject out-of-range numeric options before any work."""
-    checks = [
-        ("--noise", args.noise, "a number > 0 [m]", math.isfinite(args.noise) and args.noise > 0),
-        (
-            "--orientation-noise",
-            args.orientation_noise,
-            "a number > 0 [rad]",
-            math.isfinite(args.orientation_noise) and args.orientation_noise > 0,
-        ),
-        (
-            "--margin",
-            args.margin,
-            "a fraction in [0, 0.5)",
-            math.isfinite(args.margin) and 0 <= args.margin < 0.5,
-        ),
-        ("--pool", args.pool, "an integer >= 10", args.pool >= 10),
-        (
-            "--distance-std",
-            args.distance_std,
-            "a number > 0 [m]",
-            math.isfinite(args.distance_std) and args.distance_std > 0,
-        ),
-    ]
-    if args.count is not None:
-        checks.append(("--count", args.count, "an integer >= 1", args.count >= 1))
-    if args.target_rms is not None:
-        t = args.target_rms
-        checks.append(("--target-rms", t, "a number > 0 [m]", math.isfinite(t) and t > 0))
-    for option, value, expected, ok in checks:
-        if not ok:
-            raise ProblemError(f"{option}: expected {expected}, got {value!r}")
+    _check_ranges(args, _NUMBER_CHECKS)
     if args.socket_positions is not None and args.measure != "fixed-points":
         raise ProblemError("--socket-positions applies to --measure fixed-points only")
     if args.plane is not None and args.measure != "plane":
@@ -198,6 +204,12 @@ def _sockets(value: str | None) -> Any:
     if not groups:
         raise ProblemError(f"--socket-positions: expected X,Y,Z[;X,Y,Z...] [m], got {value!r}")
     sockets = [_floats(g, 3, "--socket-positions") for g in groups]
+    _check_distinct_sockets(sockets)
+    return sockets
+
+
+def _check_distinct_sockets(sockets: list[list[float]]) -> None:
+    """No two sockets closer than :data:`SOCKET_GAP` (one socket given twice)."""
     for i, a in enumerate(sockets):
         for j in range(i):
             gap = sum((u - v) ** 2 for u, v in zip(a, sockets[j], strict=True)) ** 0.5
@@ -207,7 +219,6 @@ def _sockets(value: str | None) -> Any:
                     f"({', '.join(f'{v:g}' for v in a)}; {gap * 1e3:.3g} mm apart); give "
                     "each socket once"
                 )
-    return sockets
 
 
 def _plane(value: str | None) -> Any:
@@ -226,44 +237,13 @@ def _plane(value: str | None) -> Any:
 
 def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     _check(args)
-    volume = _volume(args)
-    marker = _floats(args.marker, 3, "--marker") if args.marker else None
-    sockets = _sockets(args.socket_positions)
-    plane = _plane(args.plane)
+    design = _design(args)
     robot = _load_robot(args, trees=False)
     start = None
     if args.start is not None:
         start = _floats(args.start, robot.model.n_joints, "--start")
-    if args.srdf is not None and not args.srdf.is_file():
-        raise ProblemError(f"--srdf: file not found: {args.srdf}")
-    chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
-    tx.add_inputs([*robot.inputs, chain_urdf, args.srdf])
-    tx.add_file(args.out, label="--out")
-    tx.add_file(args.result, label="--result")
-    tx.reserve()  # before the work
-
-    from kalibrot_pin.analysis import DEFAULT_MARKER, plan_campaign
-
-    plan = plan_campaign(
-        robot.chain if robot.chain is not None else robot.model,
-        args.count,
-        measure=args.measure,
-        noise=args.noise,
-        orientation_noise=args.orientation_noise,
-        target_rms=args.target_rms,
-        criterion=args.criterion,
-        marker=marker if marker is not None else DEFAULT_MARKER,
-        sockets=sockets,
-        distance_std=args.distance_std,
-        planes=plane,
-        volume=volume,
-        margin=args.margin,
-        pool_size=args.pool,
-        collisions=not args.no_collision_check,
-        srdf=str(args.srdf) if args.srdf is not None else None,
-        start=start,
-        rng=args.seed,
-    )
+    _reserve(args, robot, tx)  # before the work
+    plan = _plan(args, robot, design, start)
     _write_poses(args.out, plan, tx)
     if args.result is not None:
         payload = {"format": PLAN_FORMAT, "robot": robot.describe(), **plan.to_dict()}
@@ -273,6 +253,53 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
         unit = "rad and m" if any(robot.model.is_prismatic) else "rad"
         print(summary(plan, robot.model.name, args.out, args.result, unit))
     return 0
+
+
+def _design(args: argparse.Namespace) -> dict[str, Any]:
+    """The geometry of the campaign: working volume, marker (None: the default), sockets, plane."""
+    volume = _volume(args)
+    marker = _floats(args.marker, 3, "--marker") if args.marker else None
+    sockets = _sockets(args.socket_positions)
+    plane = _plane(args.plane)
+    return {"volume": volume, "marker": marker, "sockets": sockets, "planes": plane}
+
+
+def _reserve(args: argparse.Namespace, robot: _Robot, tx: OutputTransaction) -> None:
+    """Check --srdf and reserve --out and --result (no input may be an output)."""
+    if args.srdf is not None and not args.srdf.is_file():
+        raise ProblemError(f"--srdf: file not found: {args.srdf}")
+    chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
+    tx.add_inputs([*robot.inputs, chain_urdf, args.srdf])
+    tx.add_file(args.out, label="--out")
+    tx.add_file(args.result, label="--result")
+    tx.reserve()
+
+
+def _plan(args: argparse.Namespace, robot: _Robot, design: dict[str, Any], start: Any) -> Any:
+    """:func:`kalibrot_pin.analysis.plan_campaign` with the options."""
+    from kalibrot_pin.analysis import DEFAULT_MARKER, plan_campaign
+
+    marker = design["marker"]
+    return plan_campaign(
+        robot.chain if robot.chain is not None else robot.model,
+        args.count,
+        measure=args.measure,
+        noise=args.noise,
+        orientation_noise=args.orientation_noise,
+        target_rms=args.target_rms,
+        criterion=args.criterion,
+        marker=marker if marker is not None else DEFAULT_MARKER,
+        sockets=design["sockets"],
+        distance_std=args.distance_std,
+        planes=design["planes"],
+        volume=design["volume"],
+        margin=args.margin,
+        pool_size=args.pool,
+        collisions=not args.no_collision_check,
+        srdf=str(args.srdf) if args.srdf is not None else None,
+        start=start,
+        rng=args.seed,
+    )
 
 
 def _write_poses(path: Path, plan: Any, tx: OutputTransaction) -> None:
@@ -304,10 +331,6 @@ def _write_poses(path: Path, plan: Any, tx: OutputTransaction) -> None:
 
 def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "rad") -> str:
     """What ``plan`` prints."""
-
-    def mm(v: float | None) -> str:
-        return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.4g} mm"
-
     c = dict(plan.candidates)
     drawn, kept = c.pop("drawn"), c.pop("kept")
     rejected = "; rejected: " + ", ".join(f"{n} {why}" for why, n in c.items()) if c else ""
@@ -317,37 +340,11 @@ def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "r
         + (f" and {result}" if result is not None else ""),
         f"candidates: {drawn} tried, {kept} kept{rejected}",
         *plan.notes,
+        _prediction_line(plan),
+        *_distance_lines(plan),
+        *_orientation_lines(plan),
+        f"random {plan.count} from the same pool: the model's error {_mm(plan.random_model_rms)}",
     ]
-    if plan.predicted_rms is not None:
-        floor = math.sqrt(3.0) * plan.noise
-        lines.append(
-            f"predicted held-out position RMS: {mm(plan.predicted_rms)} against measurements with "
-            f"{mm(plan.noise)} noise per coordinate (noise floor {mm(floor)}); the model's own "
-            f"error over the working volume: {mm(plan.predicted_model_rms)}"
-        )
-    else:
-        lines.append(
-            f"predicted error of the calibrated model over the working volume: "
-            f"{mm(plan.predicted_model_rms)} (after the rigid motion"
-            + (" and scale" if plan.alignment == "similarity" else "")
-            + " the measurements cannot fix)"
-        )
-    if plan.measure == "fixed-points" and len(plan.targets) > 1:
-        labels = list(plan.targets)
-        pairs = " ".join(
-            f"--distance {a}:{b}={_norm(plan.targets[a], plan.targets[b]):.6g}"
-            for i, a in enumerate(labels)
-            for b in labels[i + 1 :]
-        )
-        lines.append(f"calibrate the recorded file with the known distances: {pairs}")
-    if plan.predicted_orientation_rms is not None:
-        lines.append(
-            f"predicted held-out orientation RMS: {math.degrees(plan.predicted_orientation_rms):.4g}"
-            " deg"
-        )
-    lines.append(
-        f"random {plan.count} from the same pool: the model's error {mm(plan.random_model_rms)}"
-    )
     un = ", ".join(plan.unidentifiable) if plan.unidentifiable else "none"
     lines.append(f"unidentifiable with this design (held at nominal): {un}")
     if plan.gauge:
@@ -357,6 +354,49 @@ def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "r
         f"|dq| over the moves and joints), {plan.travel_unordered:.4g} in the order chosen"
     )
     return "\n".join(lines)
+
+
+def _mm(v: float | None) -> str:
+    return "-" if v is None or not math.isfinite(v) else f"{v * 1e3:.4g} mm"
+
+
+def _prediction_line(plan: Any) -> str:
+    """The predicted held-out position RMS, or the model's own error (fixed points, planes)."""
+    if plan.predicted_rms is not None:
+        floor = math.sqrt(3.0) * plan.noise
+        return (
+            f"predicted held-out position RMS: {_mm(plan.predicted_rms)} against measurements "
+            f"with {_mm(plan.noise)} noise per coordinate (noise floor {_mm(floor)}); the "
+            f"model's own error over the working volume: {_mm(plan.predicted_model_rms)}"
+        )
+    return (
+        f"predicted error of the calibrated model over the working volume: "
+        f"{_mm(plan.predicted_model_rms)} (after the rigid motion"
+        + (" and scale" if plan.alignment == "similarity" else "")
+        + " the measurements cannot fix)"
+    )
+
+
+def _distance_lines(plan: Any) -> list[str]:
+    """Fixed points: the known distances between the planned sockets, as --distance options."""
+    if plan.measure != "fixed-points" or len(plan.targets) <= 1:
+        return []
+    labels = list(plan.targets)
+    pairs = " ".join(
+        f"--distance {a}:{b}={_norm(plan.targets[a], plan.targets[b]):.6g}"
+        for i, a in enumerate(labels)
+        for b in labels[i + 1 :]
+    )
+    return [f"calibrate the recorded file with the known distances: {pairs}"]
+
+
+def _orientation_lines(plan: Any) -> list[str]:
+    if plan.predicted_orientation_rms is None:
+        return []
+    return [
+        f"predicted held-out orientation RMS: {math.degrees(plan.predicted_orientation_rms):.4g}"
+        " deg"
+    ]
 
 
 def _norm(a: Any, b: Any) -> float:

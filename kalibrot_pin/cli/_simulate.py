@@ -6,7 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _floats, _load_robot, integer, number
+from kalibrot_pin.cli._common import (
+    _add_robot_options,
+    _floats,
+    _load_robot,
+    _Robot,
+    integer,
+    number,
+)
 from kalibrot_pin.files import OutputTransaction
 
 
@@ -58,10 +65,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     import numpy as np
 
-    from kalibrot_pin.data import perturb_model, random_configurations, simulate_measurements
+    from kalibrot_pin.data import perturb_model, simulate_measurements
     from kalibrot_pin.data.csv import write_measurements
-    from kalibrot_pin.data.paper import paper_configurations
-    from kalibrot_pin.geometry import matrix_from_rpy, transform
 
     robot = _load_robot(args, trees=False)
     chain_urdf = robot.chain.urdf_path if robot.chain is not None else None
@@ -72,23 +77,8 @@ def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     rng = np.random.default_rng(args.seed)
     model = robot.model
     true = perturb_model(model, rng=rng) if args.perturb else model
-    if args.protocol == "paper":
-        if model.joint_limits is not None and np.all(np.isfinite(model.joint_limits)):
-            lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
-        else:
-            lo = np.where(model.is_prismatic, 0.0, -np.pi)
-            hi = np.where(model.is_prismatic, 0.5, np.pi)
-        q = paper_configurations(lo, hi)
-    else:
-        q = random_configurations(model, args.samples, rng)
-    frame = None
-    if args.frame:
-        v = _floats(args.frame, 6, "--frame")
-        frame = transform(matrix_from_rpy(np.array(v[3:])), np.array(v[:3]))
-    markers = None
-    if args.marker:
-        v = _floats(args.marker, 3, "--marker")
-        markers = [np.array(v)]
+    q = _configurations(args, model, rng)
+    frame, markers = _frame(args), _markers(args)
     data = simulate_measurements(
         true,
         q,
@@ -101,14 +91,7 @@ def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     )
     write_measurements(args.out, data, length_unit=args.length_unit, transaction=tx)
     if args.true_out is not None:
-        if robot.chain is not None:
-            from kalibrot_pin.urdf import write_calibrated_urdf
-
-            write_calibrated_urdf(robot.chain, true, args.true_out, transaction=tx)
-        else:
-            from kalibrot_pin.data.model_file import write_dh_model
-
-            write_dh_model(args.true_out, true, transaction=tx)
+        _write_true(robot, true, args.true_out, tx)
     tx.commit()
     print(
         f"wrote {args.out}: {data.n_samples} configurations, {data.n_markers} marker(s)"
@@ -117,3 +100,57 @@ def _simulate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     if args.true_out is not None:
         print(f"wrote {args.true_out} (the simulated true robot)")
     return 0
+
+
+def _configurations(args: argparse.Namespace, model: Any, rng: Any) -> Any:
+    """The paper's protocol over the joint ranges, or --samples random configurations.
+
+    The paper's ranges are the joint limits when all are finite, else -pi..pi (revolute)
+    and 0..0.5 m (prismatic).
+    """
+    import numpy as np
+
+    from kalibrot_pin.data import random_configurations
+    from kalibrot_pin.data.paper import paper_configurations
+
+    if args.protocol != "paper":
+        return random_configurations(model, args.samples, rng)
+    if model.joint_limits is not None and np.all(np.isfinite(model.joint_limits)):
+        lo, hi = model.joint_limits[:, 0], model.joint_limits[:, 1]
+    else:
+        lo = np.where(model.is_prismatic, 0.0, -np.pi)
+        hi = np.where(model.is_prismatic, 0.5, np.pi)
+    return paper_configurations(lo, hi)
+
+
+def _frame(args: argparse.Namespace) -> Any:
+    """--frame X,Y,Z,R,P,Y as a 4x4 transform [m, rad], or None."""
+    import numpy as np
+
+    from kalibrot_pin.geometry import matrix_from_rpy, transform
+
+    if not args.frame:
+        return None
+    v = _floats(args.frame, 6, "--frame")
+    return transform(matrix_from_rpy(np.array(v[3:])), np.array(v[:3]))
+
+
+def _markers(args: argparse.Namespace) -> Any:
+    """--marker X,Y,Z as the one marker [m], or None."""
+    import numpy as np
+
+    if not args.marker:
+        return None
+    return [np.array(_floats(args.marker, 3, "--marker"))]
+
+
+def _write_true(robot: _Robot, true: Any, path: Path, tx: OutputTransaction) -> None:
+    """--true-out: the simulated true robot, a calibrated-style URDF or a DH model file."""
+    if robot.chain is not None:
+        from kalibrot_pin.urdf import write_calibrated_urdf
+
+        write_calibrated_urdf(robot.chain, true, path, transaction=tx)
+    else:
+        from kalibrot_pin.data.model_file import write_dh_model
+
+        write_dh_model(path, true, transaction=tx)
