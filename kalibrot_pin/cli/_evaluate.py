@@ -196,12 +196,16 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q:
 
 def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None:
     """The robot option's joints (names, then types) must be RESULT.json's model's."""
-    for key, label in (("joint_names", "joints"), ("joint_types", "joint types")):
-        mine, theirs = getattr(model, key), getattr(saved.model, key)
-        if mine != theirs:
-            raise ProblemError(
-                f"{what} has {label} {list(mine)} but {path}: model.{key} are {list(theirs)}"
-            )
+    if model.joint_names != saved.model.joint_names:
+        raise ProblemError(
+            f"{what} has joints {list(model.joint_names)} but {path}: "
+            f"model.joint_names are {list(saved.model.joint_names)}"
+        )
+    if model.joint_types != saved.model.joint_types:
+        raise ProblemError(
+            f"{what} has joint types {list(model.joint_types)} but {path}: "
+            f"model.joint_types are {list(saved.model.joint_types)}"
+        )
 
 
 def _refuse_other_model(args: argparse.Namespace, saved: SavedResult, what: str, gap: str) -> None:
