@@ -1,7 +1,9 @@
 """Pieces shared by the commands.
 
-The robot options and the robot they load, the measurement files, the checks of the output
-paths (made before any work) and the parsing of option values.
+The robot options and the robot they load (a chain, a sensor chain, a tree; the chain to
+the ``<tip>_calibrated`` link of a calibrated URDF), the measurement files, the range checks
+of numeric options and the parsing of option values. The output paths are checked by
+:class:`kalibrot_pin.files.OutputTransaction`.
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.exceptions import DataWarning, OutputError, ProblemError
+from kalibrot_pin.exceptions import DataWarning, ProblemError
 
 
 @dataclass(frozen=True)
@@ -288,23 +290,6 @@ def _calibrated_tip_chain(
 def _require_file(path: Path, option: str) -> None:
     if not path.is_file():
         raise ProblemError(f"{option}: file not found: {path}")
-
-
-def _check_output(path: Path | None, inputs: Sequence[Path], force: bool, option: str) -> None:
-    """Refuse, before any work, an output that is an input or exists without --force."""
-    if path is None:
-        return
-    resolved = path.resolve()
-    for inp in inputs:
-        if resolved == Path(inp).resolve():
-            raise OutputError(f"{option} {path} is also an input file; choose another output path")
-    if path.exists() and not force:
-        raise OutputError(f"{option} {path} exists; pass --force to replace it")
-    if path.exists() and path.is_dir() and option != "--report":
-        raise OutputError(f"{option} {path} is a directory")
-    parent = resolved.parent
-    if not parent.is_dir():
-        raise OutputError(f"{option} {path}: directory {parent} does not exist")
 
 
 def _names(value: str | None) -> list[str] | None:
