@@ -208,7 +208,8 @@ def _merged(
     """Merge groups ``(rows, sel, pos)`` whose rows follow each other in one array.
 
     Two C-contiguous row blocks of the same allocation, the second starting where the first
-    ends, are one view of both (their ``sel`` offset, their ``pos`` concatenated).
+    ends, are one view of both (their ``sel`` offset, their ``pos`` concatenated). The
+    groups come out in the order of their first column (deterministic across runs).
     """
     if len(picked) < 2:
         return picked
@@ -239,7 +240,9 @@ def _merged(
         else:
             out.append((A, s, p))
             roots.append(root)
-    return out
+    # the groups of separate allocations in the order of their columns, not of their
+    # addresses: the products (and their rounding) are then the same in every run
+    return sorted(out, key=lambda x: int(x[2].min()) if x[2].size else -1)
 
 
 def _add(acc: dict[K, FloatArray], key: K, value: FloatArray) -> None:
