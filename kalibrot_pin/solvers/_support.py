@@ -128,32 +128,59 @@ def bound_notes(
     solver_name: str,
 ) -> tuple[NDArray[np.int64], str]:
     """Active-bound mask (N,) (-1 / 0 / +1) and the message notes on bounds."""
-    names = problem.parameter_names
-    N = len(names)
-    message = ""
-    active = np.zeros(N, dtype=np.int64)
-    if bounded:
-        tol = 1e-10 * np.maximum(1.0, np.abs(x))
-        active[(x - problem.lower <= tol) & estimated] = -1
-        active[(problem.upper - x <= tol) & estimated] = 1
-    if bounded and problem.default_bounded is not None:
-        on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
-        if on_default:
-            logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
-            message += (
-                f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
-                f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
-                "bounds if that limit is not intended."
-            )
     if not bounded:
-        outside = [
-            names[j]
-            for j in np.flatnonzero(estimated)
-            if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
-        ]
-        if outside:
-            message += f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
-    return active, message
+        active = np.zeros(len(problem.parameter_names), dtype=np.int64)
+        return active, _outside_note(problem, x, estimated, circle, solver_name)
+    active = _active_bounds(problem, x, estimated)
+    return active, _default_bound_note(problem, active, solver_name)
+
+
+def _active_bounds(
+    problem: CalibrationProblem, x: FloatArray, estimated: NDArray[np.bool_]
+) -> NDArray[np.int64]:
+    """-1 / +1 where an estimated parameter is at its lower / upper bound, 0 elsewhere (N,)."""
+    active = np.zeros(len(problem.parameter_names), dtype=np.int64)
+    tol = 1e-10 * np.maximum(1.0, np.abs(x))
+    active[(x - problem.lower <= tol) & estimated] = -1
+    active[(problem.upper - x <= tol) & estimated] = 1
+    return active
+
+
+def _default_bound_note(
+    problem: CalibrationProblem, active: NDArray[np.int64], solver_name: str
+) -> str:
+    """The note naming the parameters that ended on a default bound ("" if none)."""
+    if problem.default_bounded is None:
+        return ""
+    names = problem.parameter_names
+    on_default = [names[j] for j in np.flatnonzero((active != 0) & problem.default_bounded)]
+    if not on_default:
+        return ""
+    logger.info("%s ended on default bounds: %s", solver_name, ", ".join(on_default))
+    return (
+        f" Note: {', '.join(on_default)} ended on a default bound (nominal +- "
+        f"{DEFAULT_LENGTH_BOUND} m / +- {DEFAULT_ANGLE_BOUND} rad); give explicit "
+        "bounds if that limit is not intended."
+    )
+
+
+def _outside_note(
+    problem: CalibrationProblem,
+    x: FloatArray,
+    estimated: NDArray[np.bool_],
+    circle: NDArray[np.bool_],
+    solver_name: str,
+) -> str:
+    """The note of a solver that ignores bounds: the estimates outside them ("" if none)."""
+    names = problem.parameter_names
+    outside = [
+        names[j]
+        for j in np.flatnonzero(estimated)
+        if not problem.lower[j] - 1e-12 <= x[j] <= problem.upper[j] + 1e-12 and not circle[j]
+    ]
+    if not outside:
+        return ""
+    return f" Note: {solver_name} ignores bounds; outside them: {', '.join(outside)}."
 
 
 def parameter_rows(

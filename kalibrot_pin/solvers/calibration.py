@@ -9,11 +9,13 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, KalibrotError, ProblemError
 from kalibrot_pin.model import DHModel, KinematicTree
 from kalibrot_pin.problem import (
+    DEFAULT_LENGTH_BOUND,
     CalibrationProblem,
     DHBlock,
     MeasurementModel,
@@ -26,6 +28,7 @@ from kalibrot_pin.solvers._threads import single_threaded_blas
 from kalibrot_pin.solvers.options import CheckOptions, SolverOptions
 from kalibrot_pin.solvers.registry import get_solver
 
+FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
 progress = logging.getLogger(PROGRESS_LOGGER)
 
@@ -114,26 +117,12 @@ def calibrate(
         >>> res.success, round(float(res.model.params[1, 2]), 6)
         (True, 0.52)
     """
-    if not isinstance(data, MeasurementSet):
-        raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
-    if data.n_samples == 0:
-        where = f"{data.source}: " if data.source else ""
-        raise DatasetError(f"{where}the measurements hold no configuration; expected at least 1")
-    for name, value, kind in (
-        ("problem", problem, ProblemOptions),
-        ("options", options, SolverOptions),
-        ("checks", checks, CheckOptions),
-    ):
-        if value is not None and not isinstance(value, kind):
-            raise ProblemError(f"`{name}` must be {kind.__name__}, got {type(value).__name__}")
+    _check_arguments(data, problem, options, checks)
     run = get_solver(solver)  # validates the name before any work
     checks = CheckOptions() if checks is None else checks
     data, test_set = _test_set(data, test, rng)
     ready = _problem(model, data, problem, measurements)
-    if auto_weights is None:
-        auto_weights = ready.options.weights is None and ready.loss == "linear"
-    if auto_weights and ready.loss != "linear":
-        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={ready.loss!r}")
+    auto_weights = _auto_weights(ready, auto_weights)
     verbose = 0 if options is None else options.verbose
 
     def solve(p: CalibrationProblem) -> CalibrationResult:
@@ -158,6 +147,31 @@ def calibrate(
         if auto_weights:
             result = _reweighted(result, data, solve, verbose)
     return result
+
+
+def _check_arguments(data: Any, problem: Any, options: Any, checks: Any) -> None:
+    """Raise on data that are not measurements (or hold none) and on options of a wrong type."""
+    if not isinstance(data, MeasurementSet):
+        raise DatasetError(f"`data` must be a MeasurementSet, got {type(data).__name__}")
+    if data.n_samples == 0:
+        where = f"{data.source}: " if data.source else ""
+        raise DatasetError(f"{where}the measurements hold no configuration; expected at least 1")
+    for name, value, kind in (
+        ("problem", problem, ProblemOptions),
+        ("options", options, SolverOptions),
+        ("checks", checks, CheckOptions),
+    ):
+        if value is not None and not isinstance(value, kind):
+            raise ProblemError(f"`{name}` must be {kind.__name__}, got {type(value).__name__}")
+
+
+def _auto_weights(ready: CalibrationProblem, auto_weights: bool | None) -> bool:
+    """Whether to re-weight by variance components (default: no weights given, linear loss)."""
+    if auto_weights is None:
+        auto_weights = ready.options.weights is None and ready.loss == "linear"
+    if auto_weights and ready.loss != "linear":
+        raise ProblemError(f"`auto_weights=True` needs loss='linear', got loss={ready.loss!r}")
+    return auto_weights
 
 
 def _test_set(
@@ -210,17 +224,10 @@ def _reweighted(
     rounds, converged = 1, False
     while True:
         vc = variance_components(result, data)
-        used = np.asarray(result.problem.weights, dtype=float)
         if len(vc.groups) < 2 or not result.success:
             converged = len(vc.groups) < 2
             break
-        new = np.asarray(vc.weights, dtype=float)
-        on = used > 0
-        change = float(np.max(np.abs(np.log(new[on] / used[on]))))
-        noise = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
-        logger.info("auto_weights round %d: noise %s; weight change %.3g", rounds, noise, change)
-        if verbose == 2:  # a line of the per-iteration output (the solver's verbose table)
-            progress.info("weights round %d: noise %s; weight change %.3g", rounds, noise, change)
+        new, change = _weight_change(result, vc, rounds, verbose)
         if change <= math.log1p(WEIGHT_RTOL):
             converged = True
             break
@@ -235,6 +242,24 @@ def _reweighted(
     if not converged and rounds > 1:
         logger.warning("auto_weights: the weights did not settle in %d rounds", rounds)
     return dataclasses.replace(result, variance_components=vc)
+
+
+def _weight_change(
+    result: CalibrationResult, vc: Any, rounds: int, verbose: int
+) -> tuple[Any, float]:
+    """The new weights of the variance components ``vc`` and their largest log change.
+
+    Logged (and a line of the verbose table with ``verbose`` 2).
+    """
+    used = np.asarray(result.problem.weights, dtype=float)
+    new = np.asarray(vc.weights, dtype=float)
+    on = used > 0
+    change = float(np.max(np.abs(np.log(new[on] / used[on]))))
+    noise = ", ".join(f"{g} {s:.4g}" for g, s in zip(vc.groups, vc.sigma, strict=True))
+    logger.info("auto_weights round %d: noise %s; weight change %.3g", rounds, noise, change)
+    if verbose == 2:  # a line of the per-iteration output (the solver's verbose table)
+        progress.info("weights round %d: noise %s; weight change %.3g", rounds, noise, change)
+    return new, change
 
 
 DIVERGENCE_FLOOR = 1.0
@@ -377,46 +402,68 @@ def plausibility_guard(
 
 def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str | None:
     problem = result.problem
-    robot_mask = problem.layout.mask(roles=["robot"])
-    is_robot = dict(zip(problem.parameter_names, robot_mask, strict=True))
     requested = problem.estimated_names
     # what the data determine: a prior's rows are not data
     estimated = tuple(n for n in result.estimated_names if n not in result.prior_determined)
-    robot = [n for n in requested if is_robot[n]]
-    obs = problem.observations(data)
-    equations = _data_equations(problem, obs)
-    per_row = equations / max(data.n_samples, 1)
-    need = math.ceil(5 * max(len(requested), 1) / max(per_row, 1e-9))
-    more = (
-        f" Measure more configurations, moving every joint (about {need} for the "
-        f"{len(requested)} requested parameters, 5 equations per parameter)."
-    )
+    equations = _data_equations(problem, problem.observations(data))
+    more = _more_configurations(equations, data.n_samples, len(requested))
+    if not estimated and not requested:
+        return " No parameter was requested (the estimate list is empty)."
+    verdict = _unidentified(problem, requested, estimated, result.rank)
+    if verdict is not None:
+        return verdict + more
+    if equations <= len(estimated):
+        return _no_redundancy(problem, data.n_samples, equations, len(estimated)) + more
+    return None
+
+
+def _unidentified(
+    problem: CalibrationProblem,
+    requested: Sequence[str],
+    estimated: Sequence[str],
+    rank: int,
+) -> str | None:
+    """The verdict when none of the requested (robot) parameters is identified, or None."""
     if not estimated:
-        if not requested:
-            return " No parameter was requested (the estimate list is empty)."
         return (
             f" None of the {len(requested)} requested parameters is identifiable from these "
-            f"data (rank {result.rank})." + more
+            f"data (rank {rank})."
         )
+    is_robot = dict(zip(problem.parameter_names, problem.layout.mask(roles=["robot"]), strict=True))
+    robot = [n for n in requested if is_robot[n]]
     if robot and not any(is_robot[n] for n in estimated):
         return (
             f" None of the {len(robot)} requested robot parameters is identifiable from these "
-            f"data (rank {result.rank}); only {', '.join(estimated)} were fitted, so the "
-            "model is the nominal one." + more
-        )
-    if equations <= len(estimated):
-        rows = problem.n_rows if len(problem.measurements) == 1 else None
-        what = (
-            f"{data.n_samples} configurations x {rows} residual rows = {equations} equations"
-            if rows is not None
-            else f"{data.n_samples} configurations give {equations} equations"
-        )
-        return (
-            f" {what} for {len(estimated)} estimated parameters: the fit interpolates the data "
-            "(no redundancy; the residual is zero whatever the noise), so nothing is verified."
-            + more
+            f"data (rank {rank}); only {', '.join(estimated)} were fitted, so the "
+            "model is the nominal one."
         )
     return None
+
+
+def _more_configurations(equations: int, n_samples: int, n_requested: int) -> str:
+    """The advice to measure more: 5 equations per requested parameter."""
+    per_row = equations / max(n_samples, 1)
+    need = math.ceil(5 * max(n_requested, 1) / max(per_row, 1e-9))
+    return (
+        f" Measure more configurations, moving every joint (about {need} for the "
+        f"{n_requested} requested parameters, 5 equations per parameter)."
+    )
+
+
+def _no_redundancy(
+    problem: CalibrationProblem, n_samples: int, equations: int, n_estimated: int
+) -> str:
+    """The verdict on data that give no more equations than estimated parameters."""
+    rows = problem.n_rows if len(problem.measurements) == 1 else None
+    what = (
+        f"{n_samples} configurations x {rows} residual rows = {equations} equations"
+        if rows is not None
+        else f"{n_samples} configurations give {equations} equations"
+    )
+    return (
+        f" {what} for {n_estimated} estimated parameters: the fit interpolates the data "
+        "(no redundancy; the residual is zero whatever the noise), so nothing is verified."
+    )
 
 
 def _data_equations(problem: CalibrationProblem, obs: Any) -> int:
@@ -432,76 +479,120 @@ def _data_equations(problem: CalibrationProblem, obs: Any) -> int:
 
 
 def _implausible_lengths(result: CalibrationResult, data: MeasurementSet) -> str | None:
-    from kalibrot_pin.analysis import length_slip, reach_bound
-    from kalibrot_pin.problem import DEFAULT_LENGTH_BOUND
+    from kalibrot_pin.analysis import reach_bound
 
     problem = result.problem
-    nominal = problem.model
-    n4 = nominal.n_params
-    names = nominal.parameter_names
-    x0 = np.asarray(nominal.vector, dtype=float)
+    x0 = np.asarray(problem.model.vector, dtype=float)
     x1 = np.asarray(result.model.vector, dtype=float)
-    estimated = set(result.estimated_names)
-    db = problem.default_bounded
-    defaulted = np.zeros(n4, dtype=bool) if db is None else np.asarray(db[:n4], dtype=bool)
-    lengths = np.array([u == "m" for u in DHBlock.of(nominal).units])
-    checked = lengths & defaulted & np.array([n in estimated for n in names])
+    checked = _checked_lengths(result)
     if not checked.any():
         return None
     reach = reach_bound(problem, problem.observations(data).q)
     limit = min(DEFAULT_LENGTH_BOUND, LENGTH_CHANGE_FRACTION * reach)
     moved = np.abs(x1 - x0)
     bad = np.flatnonzero(checked & (moved >= limit * (1.0 - 1e-9)))
-    scale = None
-    big = checked & (np.abs(x0) >= 0.01 * reach)
-    if np.count_nonzero(big) >= 2:
-        L0, L1 = x0[big], x1[big]
-        s = float(L0 @ L1 / (L0 @ L0))
-        change = float(np.linalg.norm(L1 - L0))
-        if abs(s - 1.0) > SCALE_CHANGE_LIMIT and np.linalg.norm(L1 - s * L0) <= 0.5 * change:
-            scale = s
+    scale = _common_scale(checked, x0, x1, reach)
     if bad.size == 0 and scale is None:
         return None
     parts = []
     loose = False
     if bad.size:
-        j = int(bad[np.argmax(moved[bad])])
-        others = f", and {bad.size - 1} more DH length(s)" if bad.size > 1 else ""
-        parts.append(
-            f"{names[j]} moved by {moved[j]:.3g} m ({_clean(x0[j]):.4g} -> {_clean(x1[j]):.4g} m; "
-            "limit "
-            f"{limit:.3g} m, the default bound {DEFAULT_LENGTH_BOUND:g} m or "
-            f"{LENGTH_CHANGE_FRACTION:.0%} of the reach {reach:.3g} m, the smaller){others}"
-        )
-        std = dict(zip(result.parameter_names, result.std, strict=True)).get(names[j])
-        if std is not None and np.isfinite(std) and std >= LOOSE_FRACTION * moved[j]:
-            loose = True  # the move is within a few sigma: the data hardly fix it
-            parts[-1] += f", with a standard deviation of {std:.3g} m"
+        part, loose = _moved_too_far(result, bad, x0, x1, limit, reach)
+        parts.append(part)
     if scale is not None:
-        what = f"the estimated DH lengths changed together by a factor {scale:.3g}"
-        slip = length_slip(scale)
-        if slip is not None:
-            k, how, unit = slip
-            size = f"{10.0**k:g} times too large" if k > 0 else f"{10.0**-k:g} times too small"
-            what += (
-                f": the positions are {size} for this robot, {how}? pass "
-                f"length_unit='{unit}' / --length-unit {unit}"
-            )
-        else:
-            what += " (another robot, or a sensor with a scale error?)"
-        parts.append(what)
+        parts.append(_scale_change(scale))
+    return " " + "; ".join(parts) + ". " + _length_advice(loose and scale is None)
+
+
+def _checked_lengths(result: CalibrationResult) -> NDArray[np.bool_]:
+    """The estimated DH lengths (``d<i>``, ``a<i>``) with default bounds (n_params,)."""
+    problem = result.problem
+    nominal = problem.model
+    n4 = nominal.n_params
+    estimated = set(result.estimated_names)
+    db = problem.default_bounded
+    defaulted = np.zeros(n4, dtype=bool) if db is None else np.asarray(db[:n4], dtype=bool)
+    lengths = np.array([u == "m" for u in DHBlock.of(nominal).units])
+    return lengths & defaulted & np.array([n in estimated for n in nominal.parameter_names])
+
+
+def _common_scale(
+    checked: NDArray[np.bool_], x0: FloatArray, x1: FloatArray, reach: float
+) -> float | None:
+    """The common factor of the checked lengths' change, when it is off 1 and explains it.
+
+    Over the lengths at least 1 % of the reach (two or more): the least-squares factor ``s``
+    of ``x1 ~ s x0``, returned when ``|s - 1|`` exceeds :data:`SCALE_CHANGE_LIMIT` and the
+    change less that factor is at most half the change.
+    """
+    big = checked & (np.abs(x0) >= 0.01 * reach)
+    if np.count_nonzero(big) < 2:
+        return None
+    L0, L1 = x0[big], x1[big]
+    s = float(L0 @ L1 / (L0 @ L0))
+    change = float(np.linalg.norm(L1 - L0))
+    if abs(s - 1.0) > SCALE_CHANGE_LIMIT and np.linalg.norm(L1 - s * L0) <= 0.5 * change:
+        return s
+    return None
+
+
+def _moved_too_far(
+    result: CalibrationResult,
+    bad: NDArray[np.int64],
+    x0: FloatArray,
+    x1: FloatArray,
+    limit: float,
+    reach: float,
+) -> tuple[str, bool]:
+    """The verdict on the length that moved most, and whether the data leave it loose."""
+    names = result.problem.model.parameter_names
+    moved = np.abs(x1 - x0)
+    j = int(bad[np.argmax(moved[bad])])
+    others = f", and {bad.size - 1} more DH length(s)" if bad.size > 1 else ""
+    text = (
+        f"{names[j]} moved by {moved[j]:.3g} m ({_clean(x0[j]):.4g} -> {_clean(x1[j]):.4g} m; "
+        "limit "
+        f"{limit:.3g} m, the default bound {DEFAULT_LENGTH_BOUND:g} m or "
+        f"{LENGTH_CHANGE_FRACTION:.0%} of the reach {reach:.3g} m, the smaller){others}"
+    )
+    std = dict(zip(result.parameter_names, result.std, strict=True)).get(names[j])
+    if std is not None and np.isfinite(std) and std >= LOOSE_FRACTION * moved[j]:
+        # the move is within a few sigma: the data hardly fix it
+        return text + f", with a standard deviation of {std:.3g} m", True
+    return text, False
+
+
+def _scale_change(scale: float) -> str:
+    """The verdict on lengths changed by a common factor (a unit slip named if it is one)."""
+    from kalibrot_pin.analysis import length_slip
+
+    what = f"the estimated DH lengths changed together by a factor {scale:.3g}"
+    slip = length_slip(scale)
+    if slip is None:
+        return what + " (another robot, or a sensor with a scale error?)"
+    k, how, unit = slip
+    size = f"{10.0**k:g} times too large" if k > 0 else f"{10.0**-k:g} times too small"
+    return what + (
+        f": the positions are {size} for this robot, {how}? pass "
+        f"length_unit='{unit}' / --length-unit {unit}"
+    )
+
+
+def _length_advice(loose: bool) -> str:
+    """What to do about implausible lengths (a prior first when the data leave one loose)."""
     advice = (
         "Check the length unit and the robot; for a rough nominal model, give the bounds "
         "you find plausible (bounds=, or a DH model file with bounds): they replace this check."
     )
-    if loose and scale is None:  # not a slip: a direction the data leave loose
-        advice = (
-            "The data hardly determine it (a direction along which the cost is nearly flat, "
-            "common with fixed points and planes): give a prior on the nominal model "
-            "(prior=(0.002, 0.002) / --prior 0.002,0.002: lengths known to 2 mm, angles to "
-            "2 mrad), or measure configurations that move it. " + advice
-        )
-    return " " + "; ".join(parts) + ". " + advice
+    if not loose:
+        return advice
+    # not a slip: a direction the data leave loose
+    return (
+        "The data hardly determine it (a direction along which the cost is nearly flat, "
+        "common with fixed points and planes): give a prior on the nominal model "
+        "(prior=(0.002, 0.002) / --prior 0.002,0.002: lengths known to 2 mm, angles to "
+        "2 mrad), or measure configurations that move it. " + advice
+    )
 
 
 def _train_rms(result: CalibrationResult) -> str:
@@ -523,25 +614,10 @@ def _beyond_noise(
     max_rotation_residual: float | None,
     test: MeasurementSet | None = None,
 ) -> str | None:
-    from kalibrot_pin.analysis import reach_bound
-
     problem = result.problem
     obs = problem.observations(data)
-    M = obs.n_samples
-    keep = np.ones(M, dtype=bool)
-    keep[[o.index for o in result.outliers if 0 <= o.index < M]] = False
-    if not keep.any():
-        keep[:] = True
-    left_out = f", {M - int(keep.sum())} outlier configurations left out" if not keep.all() else ""
-    if max_residual is None:
-        reach = reach_bound(problem, obs.q)
-        limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)
-        how = (
-            f"the default: {MAX_RESIDUAL * 1e3:g} mm, or {MAX_RESIDUAL_FRACTION:.0%} of "
-            f"the reach {reach:.3g} m if smaller"
-        )
-    else:
-        limit, how = float(max_residual), "max_residual"
+    keep, left_out = _kept_rows(result, obs.n_samples)
+    limit, how = _residual_limit(problem, obs, max_residual)
     rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
     parts = [
         f"training {what} RMS {text}{left_out} > {bound}"
@@ -549,8 +625,45 @@ def _beyond_noise(
     ]
     if parts or test is None or test.n_samples == 0:
         return _noise_message(result, parts) if parts else None
+    return _held_out_beyond(result, test, limit, how, rlim)
+
+
+def _kept_rows(result: CalibrationResult, M: int) -> tuple[NDArray[np.bool_], str]:
+    """The configurations judged (M,) and the note on those left out ("" if none).
+
+    The reported outliers are left out, unless they are all the configurations.
+    """
+    keep = np.ones(M, dtype=bool)
+    keep[[o.index for o in result.outliers if 0 <= o.index < M]] = False
+    if not keep.any():
+        keep[:] = True
+    left_out = f", {M - int(keep.sum())} outlier configurations left out" if not keep.all() else ""
+    return keep, left_out
+
+
+def _residual_limit(
+    problem: CalibrationProblem, obs: Any, max_residual: float | None
+) -> tuple[float, str]:
+    """The position RMS limit [m] and how it was set (the default, or ``max_residual``)."""
+    from kalibrot_pin.analysis import reach_bound
+
+    if max_residual is not None:
+        return float(max_residual), "max_residual"
+    reach = reach_bound(problem, obs.q)
+    limit = min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)
+    how = (
+        f"the default: {MAX_RESIDUAL * 1e3:g} mm, or {MAX_RESIDUAL_FRACTION:.0%} of "
+        f"the reach {reach:.3g} m if smaller"
+    )
+    return limit, how
+
+
+def _held_out_beyond(
+    result: CalibrationResult, test: MeasurementSet, limit: float, how: str, rlim: float
+) -> str | None:
+    """The verdict on held-out data beyond the limits when the training data fit (or None)."""
     try:
-        test_obs = problem.observations(test)
+        test_obs = result.problem.observations(test)
     except KalibrotError:  # other fixed points or planes than the training ones: not rows
         # of this problem (their held-out figures are consistencies, not residuals)
         return None
@@ -584,8 +697,6 @@ def _rms_beyond(
 
     Over the used components only, the rows ``keep`` (the outliers left out).
     """
-    from kalibrot_pin.geometry import se3
-
     problem = result.problem
     out = []
     by_model = problem.residuals_by_model(result.state, obs)
@@ -597,15 +708,7 @@ def _rms_beyond(
         kept = keep[rows]
         if not kept.any():
             kept[:] = True
-        metres = np.array([u == "m" for u in model.row_units]) & (w > 0)
-        if isinstance(model, SensorMeasurement):
-            K = model.n_markers
-            dp = res[:, : 3 * K].reshape(-1, K, 3)[:, :, w[:3] > 0] if K else np.zeros((0, 0, 0))
-            d2 = np.sum(dp**2, axis=2)[kept] if K and (w[:3] > 0).any() else None
-            what = "position"
-        else:
-            d2 = np.sum(res[:, metres] ** 2, axis=1)[kept, None] if metres.any() else None
-            what = model.kind.replace("_", " ")
+        what, d2 = _squared_distances(model, res, w, kept)
         if d2 is not None:
             rms = float(np.sqrt(np.mean(d2)))
             if not rms <= limit:
@@ -617,28 +720,62 @@ def _rms_beyond(
                         "change it)",
                     )
                 )
-        if isinstance(model, SensorMeasurement) and model.orientation != "none":
-            wo = w[3 * model.n_markers :]
-            if not (wo > 0).any() or obs.rotations is None:
-                continue
-            if model.orientation == "log":
-                o = res[:, 3 * model.n_markers :][:, wo > 0]
-                ang2 = np.sum(o * o, axis=1)
-            else:
-                _, R_pred = model.predict_rows(result.state, obs, rows)
-                rel = np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)
-                ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
-            rms = float(np.sqrt(np.mean(ang2[kept])))
-            if not rms <= rlim:
-                out.append(
-                    (
-                        "rotation",
-                        f"{math.degrees(rms):.4g} deg",
-                        f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
-                        "--max-rotation-residual DEG to change it)",
-                    )
+        rms = _rotation_rms(result, model, res, w, kept, obs, rows)
+        if rms is not None and not rms <= rlim:
+            out.append(
+                (
+                    "rotation",
+                    f"{math.degrees(rms):.4g} deg",
+                    f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
+                    "--max-rotation-residual DEG to change it)",
                 )
+            )
     return out
+
+
+def _squared_distances(
+    model: MeasurementModel, res: FloatArray, w: FloatArray, kept: NDArray[np.bool_]
+) -> tuple[str, FloatArray | None]:
+    """What a model's metre rows measure and their squared distances on the kept rows.
+
+    A sensor's: per marker, over the used position components ("position"); another
+    model's: over its used rows in metres (its kind). None when it has no such row.
+    """
+    if isinstance(model, SensorMeasurement):
+        K = model.n_markers
+        dp = res[:, : 3 * K].reshape(-1, K, 3)[:, :, w[:3] > 0] if K else np.zeros((0, 0, 0))
+        d2 = np.sum(dp**2, axis=2)[kept] if K and (w[:3] > 0).any() else None
+        return "position", d2
+    metres = np.array([u == "m" for u in model.row_units]) & (w > 0)
+    d2 = np.sum(res[:, metres] ** 2, axis=1)[kept, None] if metres.any() else None
+    return model.kind.replace("_", " "), d2
+
+
+def _rotation_rms(
+    result: CalibrationResult,
+    model: MeasurementModel,
+    res: FloatArray,
+    w: FloatArray,
+    kept: NDArray[np.bool_],
+    obs: Any,
+    rows: NDArray[np.int64],
+) -> float | None:
+    """The orientation RMS [rad] of a sensor's kept rows (None without used orientations)."""
+    from kalibrot_pin.geometry import se3
+
+    if not isinstance(model, SensorMeasurement) or model.orientation == "none":
+        return None
+    wo = w[3 * model.n_markers :]
+    if not (wo > 0).any() or obs.rotations is None:
+        return None
+    if model.orientation == "log":
+        o = res[:, 3 * model.n_markers :][:, wo > 0]
+        ang2 = np.sum(o * o, axis=1)
+    else:
+        _, R_pred = model.predict_rows(result.state, obs, rows)
+        rel = np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)
+        ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
+    return float(np.sqrt(np.mean(ang2[kept])))
 
 
 def _noise_message(result: CalibrationResult, parts: list[str]) -> str:

@@ -149,14 +149,7 @@ def cross_validate(
     Returns:
         The :class:`CrossValidation`.
     """
-    groups = data.placements()
-    if groups is None and k > data.n_samples:
-        raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
-    if groups is not None and k > len(set(groups.tolist())):
-        raise DatasetError(
-            f"--kfold {k}: the data have only {len(set(groups.tolist()))} placements (the folds "
-            "hold out whole placements)"
-        )
+    _check_fold_count(data, k)
     quiet = SolverOptions() if options is None else _quiet(options)
     run = {
         "solver": solver, "problem": problem, "measurements": measurements, "options": quiet,
@@ -174,6 +167,18 @@ def cross_validate(
     if cal is not None and nom is not None and cal > nom:
         warnings.warn(overfit_warning(result, data, out, nom, reference["estimated"]), stacklevel=2)
     return out
+
+
+def _check_fold_count(data: MeasurementSet, k: int) -> None:
+    """Raise :class:`DatasetError` if ``data`` have fewer configurations (placements) than k."""
+    groups = data.placements()
+    if groups is None and k > data.n_samples:
+        raise DatasetError(f"--kfold {k}: the data have only {data.n_samples} configurations")
+    if groups is not None and k > len(set(groups.tolist())):
+        raise DatasetError(
+            f"--kfold {k}: the data have only {len(set(groups.tolist()))} placements (the folds "
+            "hold out whole placements)"
+        )
 
 
 def _quiet(options: SolverOptions) -> SolverOptions:
@@ -223,9 +228,7 @@ def _folds(
 ) -> CrossValidation:
     """Fit on k - 1 folds, predict the k-th; per-fold and pooled held-out errors."""
     folds = []
-    pos2 = ori2 = 0.0
-    n_pos = n_ori = 0
-    pooled: dict[str, list[float]] = {}
+    pool = _Pool()
     placements = data.placements()
     groups = None if placements is None else [str(g) for g in placements]
     with warnings.catch_warnings():
@@ -234,40 +237,75 @@ def _folds(
             res = calibrate(model, train, test=test, **run)
             err = res.test_errors
             assert err is not None  # a test set was given
-            fold: dict[str, Any] = {
-                "fold": i + 1,
-                "train_samples": train.n_samples,
-                "test_rows": [int(r) for r in test.rows] if test.rows is not None else None,
-                "train_position_rms": res.train_errors.position_rms,
-                "test_position_rms": err.position_rms,
-                "test_orientation_rms": err.orientation_rms,
-                "success": bool(res.success),
-            }
-            figures = {key: v for key, v in err.metrics.items() if ":" not in key}
-            if groups is not None:
-                held = test.placements()
-                fold["test_placements"] = [] if held is None else sorted(set(held.tolist()))
-                fold["test_consistency"] = figures.get("consistency")
-                fold["test_distance_error"] = figures.get("distance_error")
-            fold["test_metrics"] = figures
-            for key, v in figures.items():
-                if not key.endswith("_max"):
-                    pooled.setdefault(key, []).append(v)
+            fold = _fold_record(i, train, test, res, by_placement=groups is not None)
+            pool.add(fold["test_metrics"], err, test.n_samples)
             folds.append(fold)
-            if err.position_rms is not None:
-                pos2 += err.position_rms**2 * test.n_samples
-                n_pos += test.n_samples
-            if err.orientation_rms is not None:
-                ori2 += err.orientation_rms**2 * test.n_samples
-                n_ori += test.n_samples
     return CrossValidation(
         k=k,
         seed=seed,
-        position_rms=float(np.sqrt(pos2 / n_pos)) if n_pos else None,
-        orientation_rms=float(np.sqrt(ori2 / n_ori)) if n_ori else None,
-        metrics={key: float(np.mean(v)) for key, v in pooled.items()},
+        position_rms=pool.rms(pool.pos2, pool.n_pos),
+        orientation_rms=pool.rms(pool.ori2, pool.n_ori),
+        metrics={key: float(np.mean(v)) for key, v in pool.metrics.items()},
         folds=tuple(folds),
     )
+
+
+def _fold_record(
+    i: int,
+    train: MeasurementSet,
+    test: MeasurementSet,
+    res: CalibrationResult,
+    *,
+    by_placement: bool,
+) -> dict[str, Any]:
+    """The JSON-ready dictionary of fold ``i`` (see :attr:`CrossValidation.folds`)."""
+    err = res.test_errors
+    assert err is not None
+    fold: dict[str, Any] = {
+        "fold": i + 1,
+        "train_samples": train.n_samples,
+        "test_rows": [int(r) for r in test.rows] if test.rows is not None else None,
+        "train_position_rms": res.train_errors.position_rms,
+        "test_position_rms": err.position_rms,
+        "test_orientation_rms": err.orientation_rms,
+        "success": bool(res.success),
+    }
+    figures = {key: v for key, v in err.metrics.items() if ":" not in key}
+    if by_placement:
+        held = test.placements()
+        fold["test_placements"] = [] if held is None else sorted(set(held.tolist()))
+        fold["test_consistency"] = figures.get("consistency")
+        fold["test_distance_error"] = figures.get("distance_error")
+    fold["test_metrics"] = figures
+    return fold
+
+
+@dataclass
+class _Pool:
+    """The held-out errors pooled over the folds: sums of squares and counts."""
+
+    pos2: float = 0.0
+    ori2: float = 0.0
+    n_pos: int = 0
+    n_ori: int = 0
+    metrics: dict[str, list[float]] = field(default_factory=dict)
+
+    def add(self, figures: dict[str, float], err: Any, n: int) -> None:
+        """Add one fold's figures (maxima left out) and errors over its ``n`` configurations."""
+        for key, v in figures.items():
+            if not key.endswith("_max"):
+                self.metrics.setdefault(key, []).append(v)
+        if err.position_rms is not None:
+            self.pos2 += err.position_rms**2 * n
+            self.n_pos += n
+        if err.orientation_rms is not None:
+            self.ori2 += err.orientation_rms**2 * n
+            self.n_ori += n
+
+    @staticmethod
+    def rms(sum2: float, n: int) -> float | None:
+        """The pooled RMS (None without any configuration)."""
+        return float(np.sqrt(sum2 / n)) if n else None
 
 
 def overfit_warning(
@@ -325,42 +363,60 @@ def _corruption_evidence(
     result: CalibrationResult, cv: CrossValidation, train: float | None, E: int, n: int
 ) -> list[str]:
     """The signs of corrupt data: gross outliers, one bad fold, a noisy or far residual."""
-    evidence = []
-    gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
-    if gross:  # twice the outlier threshold (6 robust sigmas): not noise of an overfit
-        listed = ", ".join(str(o.row) for o in gross[:8])
-        more = ", ..." if len(gross) > 8 else ""
-        evidence.append(
-            f"{len(gross)} configuration(s) more than twice the outlier threshold "
-            f"({result.outlier_threshold * 1e3:.3g} mm) off, at rows {listed}{more}"
-        )
-    folds = [f for f in cv.folds if f["test_position_rms"] is not None]
-    if len(folds) >= 3:
-        errs = np.array([f["test_position_rms"] for f in folds])
-        worst = int(np.argmax(errs))
-        rest = float(np.median(np.delete(errs, worst)))
-        if errs[worst] > 3.0 * rest:
-            f = folds[worst]
-            rows_of = "" if f["test_rows"] is None else f" (rows {_rows(f['test_rows'])})"
-            evidence.append(
-                f"fold {f['fold']}{rows_of} is predicted to {errs[worst] * 1e3:.4g} mm, the "
-                f"others to {rest * 1e3:.4g} mm (median)"
-            )
+    evidence = _gross_outliers(result) + _bad_fold(cv)
     cal = cv.position_rms
     if train is not None and cal is not None and E > n:
-        sigma = train * math.sqrt(E / (E - n))
-        if sigma > NOISY_RESIDUAL:
-            evidence.append(
-                f"the training residual, {sigma * 1e3:.4g} mm once corrected for the {n} "
-                f"fitted parameters, is more than a sensor's noise (> {NOISY_RESIDUAL * 1e3:g} mm)"
-            )
-        E_fold = E * (cv.k - 1) / cv.k
-        expected = train * math.sqrt((E_fold + n) / max(E_fold - n, 1e-300))
-        if E_fold >= FEW_EQUATIONS_PER_PARAMETER * n and cal > CORRUPT_FACTOR * expected:
-            evidence.append(
-                f"the held-out error is {cal / expected:.3g} times what fitting the noise into "
-                f"{n} parameters explains ({expected * 1e3:.4g} mm)"
-            )
+        evidence += _residual_evidence(train, cal, cv.k, E, n)
+    return evidence
+
+
+def _gross_outliers(result: CalibrationResult) -> list[str]:
+    """Configurations twice the outlier threshold (6 robust sigmas) off: not noise of an overfit."""
+    gross = [o for o in result.outliers if o.position_error > 2.0 * result.outlier_threshold]
+    if not gross:
+        return []
+    listed = ", ".join(str(o.row) for o in gross[:8])
+    more = ", ..." if len(gross) > 8 else ""
+    return [
+        f"{len(gross)} configuration(s) more than twice the outlier threshold "
+        f"({result.outlier_threshold * 1e3:.3g} mm) off, at rows {listed}{more}"
+    ]
+
+
+def _bad_fold(cv: CrossValidation) -> list[str]:
+    """One fold (of at least 3) predicted more than 3 times worse than the others' median."""
+    folds = [f for f in cv.folds if f["test_position_rms"] is not None]
+    if len(folds) < 3:
+        return []
+    errs = np.array([f["test_position_rms"] for f in folds])
+    worst = int(np.argmax(errs))
+    rest = float(np.median(np.delete(errs, worst)))
+    if not errs[worst] > 3.0 * rest:
+        return []
+    f = folds[worst]
+    rows_of = "" if f["test_rows"] is None else f" (rows {_rows(f['test_rows'])})"
+    return [
+        f"fold {f['fold']}{rows_of} is predicted to {errs[worst] * 1e3:.4g} mm, the "
+        f"others to {rest * 1e3:.4g} mm (median)"
+    ]
+
+
+def _residual_evidence(train: float, cal: float, k: int, E: int, n: int) -> list[str]:
+    """A training residual above a sensor's noise; a held-out error beyond fitted noise."""
+    evidence = []
+    sigma = train * math.sqrt(E / (E - n))
+    if sigma > NOISY_RESIDUAL:
+        evidence.append(
+            f"the training residual, {sigma * 1e3:.4g} mm once corrected for the {n} "
+            f"fitted parameters, is more than a sensor's noise (> {NOISY_RESIDUAL * 1e3:g} mm)"
+        )
+    E_fold = E * (k - 1) / k
+    expected = train * math.sqrt((E_fold + n) / max(E_fold - n, 1e-300))
+    if E_fold >= FEW_EQUATIONS_PER_PARAMETER * n and cal > CORRUPT_FACTOR * expected:
+        evidence.append(
+            f"the held-out error is {cal / expected:.3g} times what fitting the noise into "
+            f"{n} parameters explains ({expected * 1e3:.4g} mm)"
+        )
     return evidence
 
 

@@ -49,22 +49,10 @@ class SolverOptions:
     outlier_threshold: float | None = None
 
     def __post_init__(self) -> None:
-        it = self.max_iter
-        if isinstance(it, bool) or not (isinstance(it, (int, np.integer)) and it >= 0):
-            raise ProblemError(f"`max_iter` must be a non-negative integer, got {it!r}")
-        if not (_real(self.damping) and math.isfinite(self.damping) and self.damping > 0):
-            raise ProblemError(f"`damping` must be a positive number, got {self.damping!r}")
-        for name in ("ftol", "xtol", "gtol", "cost_tol"):
-            v = getattr(self, name)
-            if not (_real(v) and math.isfinite(v) and v >= 0):
-                raise ProblemError(f"`{name}` must be a non-negative number, got {v!r}")
-        if self.verbose not in (0, 1, 2) or isinstance(self.verbose, bool):
-            raise ProblemError(f"`verbose` must be 0, 1 or 2, got {self.verbose!r}")
-        if self.callback is not None and not callable(self.callback):
-            raise ProblemError(f"`callback` must be callable, got {self.callback!r}")
-        t = self.outlier_threshold
-        if t is not None and not (_real(t) and t > 0):
-            raise ProblemError(f"`outlier_threshold` must be a number > 0 [m], got {t!r}")
+        for problem_of in _OPTION_CHECKS:
+            error = problem_of(self)
+            if error is not None:
+                raise ProblemError(error)
 
 
 @dataclass(frozen=True)
@@ -92,6 +80,70 @@ class CheckOptions:
             v = getattr(self, name)
             if v is not None and not (_real(v) and v > 0):
                 raise ProblemError(f"`{name}` must be a number > 0 (math.inf: no limit), got {v!r}")
+
+
+def _max_iter_error(opts: SolverOptions) -> str | None:
+    it = opts.max_iter
+    if isinstance(it, bool) or not (isinstance(it, (int, np.integer)) and it >= 0):
+        return f"`max_iter` must be a non-negative integer, got {it!r}"
+    return None
+
+
+def _finite_positive(value: Any) -> bool:
+    return math.isfinite(value) and value > 0
+
+
+def _finite_non_negative(value: Any) -> bool:
+    return math.isfinite(value) and value >= 0
+
+
+_NUMBER_RULES: tuple[tuple[str, str, Callable[[Any], bool]], ...] = (
+    ("damping", "a positive number", _finite_positive),
+    ("ftol", "a non-negative number", _finite_non_negative),
+    ("xtol", "a non-negative number", _finite_non_negative),
+    ("gtol", "a non-negative number", _finite_non_negative),
+    ("cost_tol", "a non-negative number", _finite_non_negative),
+)
+"""The real-valued options of :class:`SolverOptions`: (name, what it must be, the test
+after :func:`_real`), checked in this order."""
+
+
+def _number_error(opts: SolverOptions) -> str | None:
+    for name, what, valid in _NUMBER_RULES:
+        v = getattr(opts, name)
+        if not (_real(v) and valid(v)):
+            return f"`{name}` must be {what}, got {v!r}"
+    return None
+
+
+def _verbose_error(opts: SolverOptions) -> str | None:
+    if opts.verbose not in (0, 1, 2) or isinstance(opts.verbose, bool):
+        return f"`verbose` must be 0, 1 or 2, got {opts.verbose!r}"
+    return None
+
+
+def _callback_error(opts: SolverOptions) -> str | None:
+    if opts.callback is not None and not callable(opts.callback):
+        return f"`callback` must be callable, got {opts.callback!r}"
+    return None
+
+
+def _threshold_error(opts: SolverOptions) -> str | None:
+    t = opts.outlier_threshold
+    if t is not None and not (_real(t) and t > 0):
+        return f"`outlier_threshold` must be a number > 0 [m], got {t!r}"
+    return None
+
+
+_OPTION_CHECKS: tuple[Callable[[SolverOptions], str | None], ...] = (
+    _max_iter_error,
+    _number_error,
+    _verbose_error,
+    _callback_error,
+    _threshold_error,
+)
+"""The checks of :class:`SolverOptions`, in the order they are made: each returns the
+error message of the first bad option it sees, or None."""
 
 
 def _real(value: Any) -> bool:

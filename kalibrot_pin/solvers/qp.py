@@ -18,6 +18,7 @@ their interval at the end, so that a value near ``+-pi`` is not blocked by the w
 from __future__ import annotations
 
 import logging
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +50,19 @@ def qp_step(
     if np.all(np.isfinite(free_step)) and np.all(free_step >= lb) and np.all(free_step <= ub):
         return free_step  # no bound active: the QP's solution is the unconstrained step
     P = np.ascontiguousarray(Hs + damping * np.eye(n))
-    qp = proxqp.dense.QP(n, 0, 0, True)
+    x = _proxqp_solution(proxqp, P, gs, lb, ub)
+    if x is None:
+        x = pinv_step(Hs, gs, damping, lb, ub)
+        if not np.all(np.isfinite(x)):
+            x = np.zeros(n)
+    return _polished(np.clip(x, lb, ub), P, gs, lb, ub)
+
+
+def _proxqp_solution(
+    proxqp: Any, P: FloatArray, gs: FloatArray, lb: FloatArray, ub: FloatArray
+) -> FloatArray | None:
+    """ProxQP's solution of ``min 0.5 x^T P x - gs^T x, lb <= x <= ub`` (None if it failed)."""
+    qp = proxqp.dense.QP(P.shape[0], 0, 0, True)
     qp.settings.eps_abs = 1e-12
     qp.settings.eps_rel = 0.0
     qp.settings.max_iter = 10_000
@@ -60,24 +73,31 @@ def qp_step(
         logger.debug(
             "ProxQP status %s; using the clipped unconstrained step", qp.results.info.status
         )
-        x = pinv_step(Hs, gs, damping, lb, ub)
-        if not np.all(np.isfinite(x)):
-            x = np.zeros(n)
-    x = np.clip(x, lb, ub)
-    # polish on the active set (ProxQP is accurate to eps_abs only): fix the variables at
-    # their bounds and solve the equality-constrained rest exactly
+        return None
+    return x
+
+
+def _polished(
+    x: FloatArray, P: FloatArray, gs: FloatArray, lb: FloatArray, ub: FloatArray
+) -> FloatArray:
+    """``x`` polished on its active set.
+
+    ProxQP is accurate to ``eps_abs`` only: the variables at their bounds are fixed and the
+    equality-constrained rest is solved exactly (kept if it stays within the box).
+    """
     tol = 1e-9 * (1.0 + np.abs(x))
     fixed = (x - lb <= tol) | (ub - x <= tol)
-    if np.any(~fixed):
-        f = ~fixed
-        rhs = gs[f] - P[np.ix_(f, fixed)] @ x[fixed]
-        try:
-            xf = np.linalg.solve(P[np.ix_(f, f)], rhs)
-        except np.linalg.LinAlgError:  # pragma: no cover - P is positive definite
-            return x
-        if np.all(xf >= lb[f]) and np.all(xf <= ub[f]):
-            x = x.copy()
-            x[f] = xf
+    if not np.any(~fixed):
+        return x
+    f = ~fixed
+    rhs = gs[f] - P[np.ix_(f, fixed)] @ x[fixed]
+    try:
+        xf = np.linalg.solve(P[np.ix_(f, f)], rhs)
+    except np.linalg.LinAlgError:  # pragma: no cover - P is positive definite
+        return x
+    if np.all(xf >= lb[f]) and np.all(xf <= ub[f]):
+        x = x.copy()
+        x[f] = xf
     return x
 
 
