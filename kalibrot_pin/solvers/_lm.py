@@ -241,13 +241,28 @@ class _Run:
     # ------------------------------------------------------------------ phases
     def warm_start(self) -> None:
         """Iterate first on a strided subset when the data are large (coarse to fine)."""
-        opts, M = self.opts, self.obs.n_samples
-        if self.given_start or self.problem.loss != "linear" or M < WARM_START_MIN:
-            return
-        if opts.max_iter <= 0:
+        M = self.obs.n_samples
+        if not self._warm_start_applies(M):
             return
         stride = math.ceil(M / WARM_START_SAMPLES)
         sub = self.data.subset(np.arange(0, M, stride))
+        pre = self._warm_run(sub)
+        if pre.status >= 0 and np.isfinite(pre.cost) and self.fcols.size:
+            self._adopt_warm(pre, sub)
+        if self.opts.verbose == 2 and self.warm_note:
+            progress.info(
+                "warm start on %d of %d configurations: %d iterations", sub.n_samples, M, pre.nit
+            )
+
+    def _warm_start_applies(self, M: int) -> bool:
+        """Whether the run starts on a subset: no given start, linear loss, large data."""
+        if self.given_start or self.problem.loss != "linear" or M < WARM_START_MIN:
+            return False
+        return self.opts.max_iter > 0
+
+    def _warm_run(self, sub: MeasurementSet) -> CalibrationResult:
+        """The run on the subset ``sub`` (its warnings silenced); its costs are counted."""
+        opts = self.opts
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the full-data run below reports what it finds
             pre = run_levenberg_marquardt(
@@ -262,45 +277,28 @@ class _Run:
         self.timers["kin"] += pre.timings.kinematics
         self.timers["ne"] += pre.timings.normal_equations
         self.timers["step"] += pre.timings.step
-        if pre.status >= 0 and np.isfinite(pre.cost) and self.fcols.size:
-            # the normal equations at the warm point also give its cost: keep them
-            ne_try = self.evaluate(pre.state, self.s_cur)
-            s_warm = ne_try.sq_norms
-            self.nfev += 1
-            if np.all(np.isfinite(s_warm)) and self.cost_of(s_warm) < self.cost:
-                self.state, self.s_cur, self.ne = pre.state, s_warm, ne_try
-                self.cost = self.cost_of(self.s_cur)
-                if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
-                    self.lam = min(self.lam, max(pre.history[-1].damping, 1e-12))
-                self.warm_note = (
-                    f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
-                )
-                logger.info(
-                    "warm start on %d configurations: %d iterations", sub.n_samples, pre.nit
-                )
-        if opts.verbose == 2 and self.warm_note:
-            progress.info(
-                "warm start on %d of %d configurations: %d iterations", sub.n_samples, M, pre.nit
-            )
+        return pre
+
+    def _adopt_warm(self, pre: CalibrationResult, sub: MeasurementSet) -> None:
+        """Start from the subset's point if it has a lower cost on the full data."""
+        # the normal equations at the warm point also give its cost: keep them
+        ne_try = self.evaluate(pre.state, self.s_cur)
+        s_warm = ne_try.sq_norms
+        self.nfev += 1
+        if not (np.all(np.isfinite(s_warm)) and self.cost_of(s_warm) < self.cost):
+            return
+        self.state, self.s_cur, self.ne = pre.state, s_warm, ne_try
+        self.cost = self.cost_of(self.s_cur)
+        if pre.history:  # continue with the damping the subset reached (near Gauss-Newton)
+            self.lam = min(self.lam, max(pre.history[-1].damping, 1e-12))
+        self.warm_note = f" (warm start: {pre.nit} iterations on {sub.n_samples} configurations)"
+        logger.info("warm start on %d configurations: %d iterations", sub.n_samples, pre.nit)
 
     def start(self) -> None:
         """Normal equations and the identifiable subset at the starting point."""
-        problem = self.problem
         if not np.isfinite(self.cost):
             self.status = -3
-        bp: BaseParameters | None = None
-        if self.status is None and self.fcols.size:
-            if self.ne is None:
-                self.ne = self.evaluate(self.state, self.s_cur)
-            if not (np.all(np.isfinite(self.ne.H)) and np.all(np.isfinite(self.ne.g))):
-                self.status = -3
-        else:
-            self.ne = None
-        if self.ne is not None and self.status is None:
-            bp = self.base(
-                self.ne.H, rank_tol=problem.rank_tol, preference=self.preference(self.ne.H)
-            )
-            self.scols = self.fcols[bp.independent] if problem.identifiable_only else self.fcols
+        bp = self._start_subset()
         self.spos = np.searchsorted(self.fcols, self.scols)  # positions of S inside F
         if self.status is None and self.scols.size == 0:
             self.status = 6
@@ -317,6 +315,24 @@ class _Run:
             self.last_obs = self.obs_of(self.ne.H)
             self.last_K, self.last_rank, self.last_exprs = bp.K, bp.rank, bp.expressions
         self.bp_final = bp
+
+    def _start_subset(self) -> BaseParameters | None:
+        """The normal equations at the start and their base parameters (sets :attr:`scols`).
+
+        None (and no subset) when nothing is free or the start is not finite (status -3).
+        """
+        if self.status is not None or not self.fcols.size:
+            self.ne = None
+            return None
+        if self.ne is None:
+            self.ne = self.evaluate(self.state, self.s_cur)
+        if not (np.all(np.isfinite(self.ne.H)) and np.all(np.isfinite(self.ne.g))):
+            self.status = -3
+            return None
+        problem = self.problem
+        bp = self.base(self.ne.H, rank_tol=problem.rank_tol, preference=self.preference(self.ne.H))
+        self.scols = self.fcols[bp.independent] if problem.identifiable_only else self.fcols
+        return bp
 
     def _data_rank(
         self, H: FloatArray, state: CalibrationState, scols: NDArray[np.int64], spos: Any
@@ -347,31 +363,10 @@ class _Run:
             Hs, gs, d = scaled_system(
                 ne.H[np.ix_(self.spos, self.spos)], ne.g[self.spos], self.scales[self.scols]
             )
-            rnorm = math.sqrt(max(2.0 * self.cost, 0.0))
-            self.optimality = float(np.max(np.abs(gs)) / rnorm) if rnorm > 0 else 0.0
-            if self.cost <= opts.cost_tol:
-                self.status = 4
-                break
-            if self.optimality <= opts.gtol:
-                self.status = 1
-                break
-            t0 = time.perf_counter()
-            gn = pinv_step(Hs, gs, 1e-12, gs, gs)
-            self.timers["step"] += time.perf_counter() - t0
-            if 0.5 * float(gs @ gn) <= opts.ftol * self.cost * 0.5:
-                self.status = 2
-                break
-            if self.nit >= opts.max_iter:
-                self.status = 0
+            if self._stopped(Hs, gs):
                 break
             x_cur = self.state.coordinates()
-            scols = self.scols
-            lb = np.full(scols.size, -np.inf)
-            ub = np.full(scols.size, np.inf)
-            if opts.bounded:
-                add = self.additive[scols]
-                lb = np.where(add, self.lower[scols] - x_cur[scols], -np.inf) * d
-                ub = np.where(add, self.upper[scols] - x_cur[scols], np.inf) * d
+            lb, ub = self._step_bounds(d, x_cur)
             t0 = time.perf_counter()
             ds = opts.step(Hs, gs, self.lam, lb, ub)
             self.timers["step"] += time.perf_counter() - t0
@@ -387,15 +382,55 @@ class _Run:
                 rho = actual / pred if pred > 0 else 0.0
                 self.lam *= max(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
                 self.nu = 2.0
-                x_norm = float(np.linalg.norm(x_cur[scols]))
+                x_norm = float(np.linalg.norm(x_cur[self.scols]))
                 self._accept(trial, s_trial, ne_trial, actual, step_norm, x_norm)
             else:
-                self.lam *= self.nu
-                self.nu *= 2.0
-                if self.lam > MAX_DAMPING:
-                    finite = np.isfinite(trial_cost) or np.all(np.isfinite(dx))
-                    self.status = 5 if finite else -1
+                self._reject(trial_cost, dx)
             self._record(trial_cost, step_norm, accepted)
+
+    def _stopped(self, Hs: FloatArray, gs: FloatArray) -> bool:
+        """The stopping tests before a step (sets :attr:`optimality` and :attr:`status`).
+
+        In order: the cost (``cost_tol``), the gradient (``gtol``), the decrease the
+        Gauss-Newton model predicts (``ftol``), the iteration count (``max_iter``).
+        """
+        opts = self.opts
+        rnorm = math.sqrt(max(2.0 * self.cost, 0.0))
+        self.optimality = float(np.max(np.abs(gs)) / rnorm) if rnorm > 0 else 0.0
+        if self.cost <= opts.cost_tol:
+            self.status = 4
+        elif self.optimality <= opts.gtol:
+            self.status = 1
+        elif self._model_decrease(Hs, gs) <= opts.ftol * self.cost * 0.5:
+            self.status = 2
+        elif self.nit >= opts.max_iter:
+            self.status = 0
+        return self.status is not None
+
+    def _model_decrease(self, Hs: FloatArray, gs: FloatArray) -> float:
+        """The decrease ``0.5 gs^T ds`` of the (nearly) undamped Gauss-Newton step."""
+        t0 = time.perf_counter()
+        gn = pinv_step(Hs, gs, 1e-12, gs, gs)
+        self.timers["step"] += time.perf_counter() - t0
+        return 0.5 * float(gs @ gn)
+
+    def _step_bounds(self, d: FloatArray, x_cur: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The scaled step bounds (S,) of the estimated parameters (+-inf where unbounded)."""
+        scols = self.scols
+        if not self.opts.bounded:
+            return np.full(scols.size, -np.inf), np.full(scols.size, np.inf)
+        add = self.additive[scols]
+        lb = np.where(add, self.lower[scols] - x_cur[scols], -np.inf) * d
+        ub = np.where(add, self.upper[scols] - x_cur[scols], np.inf) * d
+        return lb, ub
+
+    def _reject(self, trial_cost: float, dx: FloatArray) -> None:
+        """A rejected step: more damping; stop (status 5, or -1 if not finite) past the limit."""
+        self.lam *= self.nu
+        self.nu *= 2.0
+        if self.lam > MAX_DAMPING:
+            finite = np.isfinite(trial_cost) or np.all(np.isfinite(dx))
+            self.status = 5 if finite else -1
 
     def _trial(
         self, dx: FloatArray, optimistic: bool
@@ -449,35 +484,53 @@ class _Run:
         if not (np.all(np.isfinite(ne.H)) and np.all(np.isfinite(ne.g))):
             self.status = -1
             return
-        pref = self.preference(ne.H)
-        bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
-        demoted = np.zeros(0, dtype=np.int64)
-        if problem.identifiable_only:
-            dof = max(ne.n_residuals - self.scols.size, 1)
-            sigma2 = 2.0 * ne.cost / dof
-            self.scols = update_subset(
-                ne.H, self.fcols, self.scols, bp_it, pref, sigma2, self.scales, problem.rank_tol
-            )
-            self.spos = np.searchsorted(self.fcols, self.scols)
-            demoted = self._hold_noise_directions(pref, sigma2)
-            if demoted.size:
-                ne = self.ne
-                pref = self.preference(ne.H)
-                bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
-            if bp_it.rank != self.scols.size:
-                # describe the subset actually kept (the same held parameters)
-                bp_it = self.base(
-                    ne.H, preference=favour(pref, self.spos), rank=int(self.scols.size)
-                )
-        self.bp_final = bp_it
-        self.last_rank, self.last_K, self.last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
-        self.last_obs = self.obs_of(ne.H)
+        demoted = self._reselect(ne)
         if demoted.size:
             pass  # the reset point is a new start: no convergence test yet
         elif actual <= opts.ftol * old_cost:
             self.status = 2
         elif step_norm <= opts.xtol * (opts.xtol + x_norm):
             self.status = 3
+
+    def _reselect(self, ne: Any) -> NDArray[np.int64]:
+        """The base parameters and the estimated subset at the new point ``ne``.
+
+        Returns the columns demoted to their initial values (empty when none).
+        """
+        problem = self.problem
+        pref = self.preference(ne.H)
+        bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
+        demoted = np.zeros(0, dtype=np.int64)
+        if problem.identifiable_only:
+            bp_it, demoted = self._update_subset(ne, pref, bp_it)
+        self.bp_final = bp_it
+        self.last_rank, self.last_K, self.last_exprs = bp_it.rank, bp_it.K, bp_it.expressions
+        self.last_obs = self.obs_of(self.ne.H)
+        return demoted
+
+    def _update_subset(
+        self, ne: Any, pref: FloatArray, bp_it: BaseParameters
+    ) -> tuple[BaseParameters, NDArray[np.int64]]:
+        """The estimated subset with hysteresis, then the noise-decided directions held.
+
+        Returns the base parameters describing the subset kept, and the demoted columns.
+        """
+        problem = self.problem
+        dof = max(ne.n_residuals - self.scols.size, 1)
+        sigma2 = 2.0 * ne.cost / dof
+        self.scols = update_subset(
+            ne.H, self.fcols, self.scols, bp_it, pref, sigma2, self.scales, problem.rank_tol
+        )
+        self.spos = np.searchsorted(self.fcols, self.scols)
+        demoted = self._hold_noise_directions(pref, sigma2)
+        if demoted.size:
+            ne = self.ne
+            pref = self.preference(ne.H)
+            bp_it = self.base(ne.H, rank_tol=problem.rank_tol, preference=pref)
+        if bp_it.rank != self.scols.size:
+            # describe the subset actually kept (the same held parameters)
+            bp_it = self.base(ne.H, preference=favour(pref, self.spos), rank=int(self.scols.size))
+        return bp_it, demoted
 
     def _hold_noise_directions(self, pref: FloatArray, sigma2: float) -> NDArray[np.int64]:
         """Hold the directions the noise decides, once the fit is at the noise level.
@@ -565,53 +618,17 @@ class _Run:
         status = self.status
         assert status is not None
         names, N = self.names, len(self.names)
-        fcols, scols, spos = self.fcols, self.scols, self.spos
-        warn_held(problem, fcols, scols, self.bp_final, self.held_by_noise)
-        state = self.state
-        x = state.coordinates()
-        if opts.bounded and np.any(self.circle):
-            xw = wrap_into(x, problem.lower, problem.upper, self.circle)
-            if np.any(xw != x):
-                state = set_additive(state, xw, problem)
-                x = state.coordinates()
-        message = TERMINATION_MESSAGES[status] + self.warm_note
+        scols = self.scols
+        warn_held(problem, self.fcols, scols, self.bp_final, self.held_by_noise)
+        state, x = self._final_state()
         estimated = np.zeros(N, dtype=bool)
         estimated[scols] = True
-        std = np.full(N, np.nan)
-        cov = np.zeros((scols.size, scols.size))
-        ne = self.ne
-        rank, prior_only = self.last_rank, tuple[str, ...]()
-        if ne is not None and scols.size and status != -1:
-            H = ne.H[np.ix_(spos, spos)]
-            known = _constraint_normal(problem, state, self.obs, scols, "known_noise")
-            cov_local = _covariance(H, known, float(np.sum(self.s_cur)), ne.n_residuals)
-            # the steps' covariance mapped onto the reported coordinates (rotation vectors)
-            A = problem.layout.coordinate_jacobian(state)[np.ix_(scols, scols)]
-            cov = A @ cov_local @ A.T
-            std[scols] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
-            if any(m.regularizer for m in problem.measurements):
-                rank, prior_only = self._data_rank(H, state, scols, spos)
-        identifiable = np.zeros(N, dtype=bool)
-        if self.bp_final is not None:
-            identifiable[fcols] = self.bp_final.identifiable
+        std, cov, rank, prior_only = self._uncertainty(state, status)
         active, notes = bound_notes(
             problem, x, estimated, opts.bounded, self.circle, opts.solver_name
         )
-        message += notes
-        obs = self.obs
-        res_train = problem.residuals(state, obs) if problem.sensor is not None else None
-        train_err = compute_errors(problem, state, obs, res_train)
-        test_err = (
-            compute_errors(*evaluation_setup(problem, state, self.test))
-            if self.test is not None
-            else None
-        )
-        outliers, thr = find_outliers(problem, state, obs, opts.outlier_threshold, res_train)
-        timers = self.timers
-        total = time.perf_counter() - self.t_start
-        base_final = self.bp_final
-        if base_final is None or len(base_final.names) != len(fcols):
-            base_final = base_parameters(np.zeros((0, 0)), [])
+        message = TERMINATION_MESSAGES[status] + self.warm_note + notes
+        train_err, test_err, outliers, thr = self._errors(state)
         result = CalibrationResult(
             x=x,
             x0=self.x0,
@@ -627,7 +644,7 @@ class _Run:
             active_mask=active,
             model=state.model,
             parameter_names=names,
-            parameters=parameter_rows(problem, self.x0, x, std, estimated, identifiable),
+            parameters=parameter_rows(problem, self.x0, x, std, estimated, self._identifiable()),
             std=std,
             covariance=cov,
             covariance_names=tuple(names[j] for j in scols),
@@ -640,22 +657,101 @@ class _Run:
             outlier_threshold=thr,
             rank=rank,
             prior_determined=prior_only,
-            base=base_final,
+            base=self._base_final(),
             observability=self.last_obs,
             solver=opts.solver_name,
-            timings=Timings(
-                kinematics=timers["kin"],
-                normal_equations=timers["ne"],
-                step=timers["step"],
-                bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0),
-                total=total,
-            ),
+            timings=self._timings(),
             problem=problem,
             state=state,
-            loss_scale=None
-            if problem.loss == "linear"
-            else float(np.median(np.broadcast_to(self.c_scale, self.s_cur.shape))),
+            loss_scale=self._loss_scale(),
         )
+        self._report(result, message)
+        return result
+
+    def _final_state(self) -> tuple[CalibrationState, FloatArray]:
+        """The final state and its coordinates (full-turn angles wrapped into their bounds)."""
+        problem, state = self.problem, self.state
+        x = state.coordinates()
+        if self.opts.bounded and np.any(self.circle):
+            xw = wrap_into(x, problem.lower, problem.upper, self.circle)
+            if np.any(xw != x):
+                state = set_additive(state, xw, problem)
+                x = state.coordinates()
+        return state, x
+
+    def _uncertainty(
+        self, state: CalibrationState, status: int
+    ) -> tuple[FloatArray, FloatArray, int, tuple[str, ...]]:
+        """Standard deviations (N,), covariance (S, S), the data's rank, prior-only names.
+
+        The covariance of the estimated steps mapped onto the reported coordinates
+        (rotation vectors); NaN standard deviations for the parameters not estimated.
+        """
+        problem, scols, spos, ne = self.problem, self.scols, self.spos, self.ne
+        std = np.full(len(self.names), np.nan)
+        cov = np.zeros((scols.size, scols.size))
+        rank, prior_only = self.last_rank, tuple[str, ...]()
+        if ne is None or not scols.size or status == -1:
+            return std, cov, rank, prior_only
+        H = ne.H[np.ix_(spos, spos)]
+        known = _constraint_normal(problem, state, self.obs, scols, "known_noise")
+        cov_local = _covariance(H, known, float(np.sum(self.s_cur)), ne.n_residuals)
+        # the steps' covariance mapped onto the reported coordinates (rotation vectors)
+        A = problem.layout.coordinate_jacobian(state)[np.ix_(scols, scols)]
+        cov = A @ cov_local @ A.T
+        std[scols] = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+        if any(m.regularizer for m in problem.measurements):
+            rank, prior_only = self._data_rank(H, state, scols, spos)
+        return std, cov, rank, prior_only
+
+    def _identifiable(self) -> NDArray[np.bool_]:
+        """Which parameters (N,) the final base parameters identify."""
+        identifiable = np.zeros(len(self.names), dtype=bool)
+        if self.bp_final is not None:
+            identifiable[self.fcols] = self.bp_final.identifiable
+        return identifiable
+
+    def _errors(self, state: CalibrationState) -> tuple[Any, Any, Any, Any]:
+        """Training errors, held-out errors (or None), outliers and their threshold."""
+        problem, obs = self.problem, self.obs
+        res_train = problem.residuals(state, obs) if problem.sensor is not None else None
+        train_err = compute_errors(problem, state, obs, res_train)
+        test_err = (
+            compute_errors(*evaluation_setup(problem, state, self.test))
+            if self.test is not None
+            else None
+        )
+        outliers, thr = find_outliers(problem, state, obs, self.opts.outlier_threshold, res_train)
+        return train_err, test_err, outliers, thr
+
+    def _timings(self) -> Timings:
+        """The run's time so far, by phase [s]."""
+        timers = self.timers
+        total = time.perf_counter() - self.t_start
+        return Timings(
+            kinematics=timers["kin"],
+            normal_equations=timers["ne"],
+            step=timers["step"],
+            bookkeeping=max(total - timers["kin"] - timers["ne"] - timers["step"], 0.0),
+            total=total,
+        )
+
+    def _base_final(self) -> BaseParameters:
+        """The final base parameters over the free columns (empty when there are none)."""
+        base_final = self.bp_final
+        if base_final is None or len(base_final.names) != len(self.fcols):
+            base_final = base_parameters(np.zeros((0, 0)), [])
+        return base_final
+
+    def _loss_scale(self) -> float | None:
+        """The robust loss scale (median over samples; None for the linear loss)."""
+        if self.problem.loss == "linear":
+            return None
+        return float(np.median(np.broadcast_to(self.c_scale, self.s_cur.shape)))
+
+    def _report(self, result: CalibrationResult, message: str) -> None:
+        """The verbose report (final summary or one line) and the debug log line."""
+        opts = self.opts
         if opts.verbose >= 1:
             progress.info(
                 "%s",
@@ -665,7 +761,6 @@ class _Run:
             "%s: %s after %d iterations, cost %.6g", opts.solver_name, message, self.nit,
             self.cost,
         )  # fmt: skip
-        return result
 
 
 @dataclasses.dataclass(frozen=True)

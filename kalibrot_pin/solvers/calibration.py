@@ -720,12 +720,12 @@ def _rms_beyond(
                         "change it)",
                     )
                 )
-        rms = _rotation_rms(result, model, res, w, kept, obs, rows)
-        if rms is not None and not rms <= rlim:
+        rot = _rotation_rms(result, model, res, w, kept, obs, rows)
+        if rot is not None and not rot <= rlim:
             out.append(
                 (
                     "rotation",
-                    f"{math.degrees(rms):.4g} deg",
+                    f"{math.degrees(rot):.4g} deg",
                     f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
                     "--max-rotation-residual DEG to change it)",
                 )
