@@ -40,7 +40,7 @@ from kalibrot_pin.data.paper import paper_stanford
 from kalibrot_pin.exceptions import RankDeficientWarning
 from kalibrot_pin.model import forward_kinematics
 from kalibrot_pin.problem import ProblemOptions
-from kalibrot_pin.solvers import CheckOptions, SolverOptions, calibrate
+from kalibrot_pin.solvers import CheckOptions, calibrate
 from kalibrot_pin.urdf import load_robot_chain
 
 MARKER = np.array(DEFAULT_MARKER)
@@ -187,11 +187,20 @@ def _tracker_noise_free():
     [_ur5_plane_with_a_tip, _stanford, _modified_ur5_marker_on_the_last_axis, _tracker_noise_free],
 )
 @pytest.mark.parametrize("solver", ["pinv", "qp"])
-def test_a_parameter_reported_as_held_never_moves(setup, solver):
+@pytest.mark.parametrize("warm", [False, True], ids=["cold", "warm"])
+def test_a_parameter_reported_as_held_never_moves(setup, solver, warm, monkeypatch):
+    """Also after a warm start on every second configuration, whose final subset need not be
+    the one the full data choose at its end point."""
+    from kalibrot_pin.solvers import _lm as lm_module
+
     nominal, data, kwargs = setup()
+    if warm:
+        monkeypatch.setattr(lm_module, "WARM_START_MIN", 10)
+        monkeypatch.setattr(lm_module, "WARM_START_SAMPLES", data.n_samples // 2)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         res = calibrate(nominal, data, solver=solver, **kwargs)
+    assert ("warm start" in res.message) == warm
     _assert_held_never_moved(res)
     # the warning's list of held parameters is the result's
     for w in caught:
@@ -201,15 +210,15 @@ def test_a_parameter_reported_as_held_never_moves(setup, solver):
             assert set(listed.split(", ")) == set(res.unidentifiable_names)
 
 
-def test_the_first_iterations_of_the_plane_case_are_not_spent_on_what_it_cannot_see(
-    ur5, plane_plan
-):
-    """a1 and d4 may be estimated at the start (the tilted initial plane makes them look
-    identifiable); once they are found unidentifiable they return to their initial values at
-    once, and the run ends with the subset of the plan (its 21 identifiable parameters)."""
+def test_the_plane_case_estimates_the_plans_subset_at_every_iteration(ur5, plane_plan):
+    """a1 and d4 may be in the subset at the start (the tilted initial plane makes them look
+    identifiable, and theta5, alpha5 do not with the marker estimate on the flange); at the
+    first rank increase the solver takes theta5 and alpha5 and holds a1 and d4 (standard
+    deviations 9 to 19 times their range), instead of estimating 23 parameters: the subset
+    has the plan's rank at every iteration and ends as the plan's identifiable set."""
     _, res = _plane_run(ur5, plane_plan, 4, noise=0.0)
-    assert res.rank == len(plane_plan.identifiable) == 21
+    assert len(plane_plan.identifiable) == 21
+    assert {h.rank for h in res.history} == {21}
     dh = set(ur5.parameter_names)
     assert set(res.estimated_names) & dh == set(plane_plan.identifiable) & dh
-    assert res.nit <= 40
-    assert SolverOptions().max_iter > res.nit
+    assert res.success and res.nit <= 15, (res.status, res.nit)

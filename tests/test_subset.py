@@ -17,7 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from kalibrot_pin.analysis import base_parameters
-from kalibrot_pin.solvers._subset import ROBUST_STD_FRACTION, update_subset
+from kalibrot_pin.solvers._subset import (
+    ROBUST_STD_FRACTION,
+    UNIDENTIFIED_FRACTION,
+    update_subset,
+)
 
 RANK_TOL = 1e-6
 FCOLS = np.array([0, 1])
@@ -74,3 +78,36 @@ def test_a_well_determined_member_needs_no_allowance(rho2):
     a, c = 1.0, 1e6
     scales = np.array([1e3, 1e3])
     np.testing.assert_array_equal(_update(a, c, math.sqrt(rho2), scales), [0, 1])
+
+
+def _update3(H: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """Parameters 0 and 1 estimated, parameter 2 has become identifiable (unit variance)."""
+    pref = np.ones(3)
+    bp_free = base_parameters(H, normal=True, rank_tol=RANK_TOL, preference=pref)
+    assert bp_free.rank == 3
+    return update_subset(H, np.arange(3), np.array([0, 1]), bp_free, pref, 1.0, scales, RANK_TOL)
+
+
+@pytest.mark.parametrize(("ratio", "expected"), [(0.4, [0, 1, 2]), (0.6, [0, 2]), (30.0, [0, 2])])
+def test_a_member_the_data_do_not_determine_is_held_when_the_rank_increases(ratio, expected):
+    """Parameter 1's standard deviation is ``ratio`` times its range (the plane case: a1, d4
+    at 9 to 19): above UNIDENTIFIED_FRACTION it is held while parameter 2 joins."""
+    H = np.diag([1e4, 1.0, 1e6])
+    std = np.sqrt(np.diag(np.linalg.inv(H)))  # the oracle: (H^-1)_jj, unit variance
+    scales = np.array([100 * std[0], std[1] / ratio, 1000 * std[2]])
+    assert ratio <= UNIDENTIFIED_FRACTION or expected == [0, 2]
+    np.testing.assert_array_equal(_update3(H, scales), expected)
+
+
+def test_a_near_dependent_pair_is_never_exchanged():
+    """Parameters 1 and 2 act nearly alike (the Stanford arm's theta3, theta4 once alpha3
+    left 0): either alone is determined, together neither is. Parameter 1 has a std far
+    above its range together with 2, and 2 would be determined once 1 is held; the larger
+    subset is refused (2 judged with 1 in), not swapped for 1."""
+    c = 1.0 - 1e-8
+    H = np.array([[1e4, 0.0, 0.0], [0.0, 1.0, c], [0.0, c, 1.0]])
+    together = np.sqrt(np.diag(np.linalg.inv(H)))
+    alone = np.sqrt(1.0 / np.diag(H))
+    scales = np.array([100 * together[0], alone[1] * 10, alone[2] * 1000])
+    assert together[1] > UNIDENTIFIED_FRACTION * scales[1]  # 1 is not determined with 2
+    np.testing.assert_array_equal(_update3(H, scales), [0, 1])

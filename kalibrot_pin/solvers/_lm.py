@@ -332,6 +332,12 @@ class _Run:
         problem = self.problem
         bp = self.base(self.ne.H, rank_tol=problem.rank_tol, preference=self.preference(self.ne.H))
         self.scols = self.fcols[bp.independent] if problem.identifiable_only else self.fcols
+        if self.warm_note and self._hold_dropped(self.fcols).size:
+            # the subset of the warm point holds some the warm start had estimated: they are
+            # back at their initial values; describe the subset kept at the new point
+            spos = np.searchsorted(self.fcols, self.scols)
+            pref = favour(self.preference(self.ne.H), spos)
+            bp = self.base(self.ne.H, preference=pref, rank=int(self.scols.size))
         return bp
 
     def _data_rank(
@@ -518,11 +524,14 @@ class _Run:
         problem = self.problem
         dof = max(ne.n_residuals - self.scols.size, 1)
         sigma2 = 2.0 * ne.cost / dof
+        before = self.scols
         self.scols = update_subset(
             ne.H, self.fcols, self.scols, bp_it, pref, sigma2, self.scales, problem.rank_tol
         )
         self.spos = np.searchsorted(self.fcols, self.scols)
-        demoted = self._hold_noise_directions(pref, sigma2)
+        demoted = self._hold_dropped(before)
+        if not demoted.size:
+            demoted = self._hold_noise_directions(pref, sigma2)
         if demoted.size:
             ne = self.ne
             pref = self.preference(ne.H)
@@ -541,7 +550,7 @@ class _Run:
         the initial cost (the others had moved with them), the run restarts from the
         initial point. Returns the demoted columns (empty when nothing changed).
         """
-        ne, problem = self.ne, self.problem
+        ne = self.ne
         spos, scols = self.spos, self.scols
         # the cost the normal equations model (IRLS-weighted for robust losses)
         pw = self.point_weights(self.s_cur)
@@ -565,7 +574,43 @@ class _Run:
             self.opts.solver_name, n_weak, ", ".join(names[j] for j in demoted),
         )  # fmt: skip
         self.held_by_noise.extend(names[j] for j in demoted)
-        state = reset_coordinates(self.state, self.x0, demoted, problem)
+        self._back_to_initial(demoted)
+        return demoted
+
+    def _hold_dropped(self, before: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Put the columns ``before`` had and the subset lost back to their initial values.
+
+        A member leaves the subset when it stops being identifiable or is found not
+        determined at a rank increase (see :func:`update_subset`), typically because an
+        estimate reached an exact geometry (a plane estimate levelled out, a marker reached
+        an axis) after the member had moved along the near-dependence; after a warm start,
+        the subset at the warm point may hold a parameter the warm start estimated. A
+        parameter not estimated is reported held at its initial value, so it goes back
+        there (the others re-fit without it; see :meth:`_back_to_initial`). Returns the
+        columns put back (empty when none of the lost ones had moved: nothing changes).
+        """
+        lost = np.setdiff1d(before, self.scols)
+        if not lost.size:
+            return lost
+        x = self.state.coordinates()
+        if np.all(x[lost] == self.x0[lost]):
+            return np.zeros(0, dtype=np.int64)
+        logger.info(
+            "%s: not estimated any more, back to their initial values: %s",
+            self.opts.solver_name, ", ".join(self.names[j] for j in lost),
+        )  # fmt: skip
+        self._back_to_initial(lost)
+        return lost
+
+    def _back_to_initial(self, columns: NDArray[np.int64]) -> None:
+        """Reset ``columns`` to their initial values; a new start for the iterations.
+
+        If that lands above the initial cost (the others had moved with them), the run
+        restarts from the initial point. The normal equations are formed at the new point
+        and the damping starts afresh.
+        """
+        problem = self.problem
+        state = reset_coordinates(self.state, self.x0, columns, problem)
         s = self.sq_norms(state)
         if not self.cost_of(s) <= self.cost_of(self.s_start):
             logger.info("%s: restarting from the initial point", self.opts.solver_name)
@@ -576,7 +621,6 @@ class _Run:
         self.cost = self.cost_of(self.s_cur)
         self.ne = self.evaluate(self.state, self.s_cur)
         self.lam, self.nu = float(self.opts.damping), 2.0
-        return demoted
 
     def _record(self, trial_cost: float, step_norm: float, accepted: bool) -> None:
         """History, the verbose table row and the callback of one iteration."""

@@ -71,6 +71,18 @@ def update_subset(
       ``theta4`` differ by a hair) gives standard deviations of the order of a radian and
       is not taken: the solver would otherwise drift along it.
 
+    When the larger subset is taken, a current member that the data do not determine at
+    all (its standard deviation there above :data:`UNIDENTIFIED_FRACTION` of its plausible
+    range) is not kept but held: it came in at the start only through an inexact geometry,
+    and kept, the solver would drift along it. E.g. plane contacts of a UR5: the initial
+    plane estimate, tilted by a degree, makes ``a1`` and ``d4`` (horizontal moves, which a
+    horizontal plane never sees) look identifiable at the start, while ``theta5`` and
+    ``alpha5`` do not with the marker estimate on the flange; after the first step those
+    two are identified clearly and join, and ``a1`` and ``d4`` (standard deviations of 9 to
+    19 times their range) are held, not estimated while the plane estimate levels out. The
+    new members are judged with those members in, so a near-dependent pair is never
+    exchanged (``theta4`` for ``theta3``: both have such standard deviations together).
+
     Args:
         H: Normal matrix over the free columns ``fcols`` (F, F).
         fcols: Free parameter indices (F,), sorted.
@@ -101,11 +113,20 @@ def update_subset(
     limit = ROBUST_STD_FRACTION * scales[cand]
     inside = np.searchsorted(cand, scols)
     limit[inside] = np.maximum(limit[inside], 2.0 * std_s)
-    if np.all(np.isfinite(std_c)) and np.all(std_c <= limit):
-        logger.info("rank increased to %d: estimating %d more parameters", cand.size,
-                    cand.size - scols.size)  # fmt: skip
-        return cand
-    return scols
+    if not (np.all(np.isfinite(std_c)) and np.all(std_c <= limit)):
+        return scols
+    loose = np.zeros(cand.size, dtype=bool)
+    loose[inside] = std_c[inside] > UNIDENTIFIED_FRACTION * scales[scols]
+    if loose.any():
+        logger.info(
+            "rank increased to %d: estimating %d more parameters, holding %d that the data "
+            "do not determine (standard deviation above %g of the range)", cand.size,
+            cand.size - scols.size, int(loose.sum()), UNIDENTIFIED_FRACTION,
+        )  # fmt: skip
+        return cand[~loose]
+    logger.info("rank increased to %d: estimating %d more parameters", cand.size,
+                cand.size - scols.size)  # fmt: skip
+    return cand
 
 
 NOISE_LEVEL = 0.5
