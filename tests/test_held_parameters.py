@@ -73,10 +73,10 @@ def _similarity_rms(P: np.ndarray, Q: np.ndarray) -> float:
     return float(np.sqrt(((s * p @ R.T - q) ** 2).sum(axis=1).mean()))
 
 
-def _plane_run(nominal, plan, seed: int, noise: float):
+def _plane_run(nominal, plan, seed: int, noise: float, estimate=None):
     """Plane contacts of a true UR5 that differs from ``nominal`` only in the parameters
     the plan says the plane identifies; calibrated with the defaults (every parameter
-    requested). Returns (true model, result)."""
+    requested) or with ``estimate``. Returns (true model, result)."""
     held = (set(plan.unidentifiable) | set(plan.gauge)) & set(nominal.parameter_names)
     keep = np.array([name in held for name in nominal.parameter_names])
     n, d = plan.targets["plane"][:3], float(plan.targets["plane"][3])
@@ -90,9 +90,10 @@ def _plane_run(nominal, plan, seed: int, noise: float):
     data = MeasurementSet(
         q, nominal.joint_names, np.zeros((len(q), 0, 3)), labels={"plane": plan.labels}
     )
+    problem = None if estimate is None else ProblemOptions(estimate=list(estimate))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RankDeficientWarning)
-        return true, calibrate(nominal, data)
+        return true, calibrate(nominal, data, problem=problem)
 
 
 def _assert_held_never_moved(res) -> None:
@@ -125,15 +126,21 @@ def test_noise_free_plane_contacts_recover_the_truth_and_hold_what_the_plane_can
     assert error < 1e-8, f"model {error * 1e3:.3g} mm off the truth"
 
 
-@pytest.mark.parametrize("seed", [8, 9, 10, 11])
-def test_noisy_plane_contacts_stay_near_the_truth(ur5, plane_plan, seed):
-    """With contact noise the model error is of the order the plan predicts (0.2 mm), never
-    centimetres or a divergence ("a1 moved by 291 m")."""
+@pytest.mark.parametrize("seed", range(8, 20))
+def test_noisy_plane_contacts_reach_the_model_of_the_plans_subset(ur5, plane_plan, seed):
+    """With contact noise, left to itself (every parameter requested), the calibration ends
+    where it ends when told the plan's identifiable parameters: the same model (the plan's
+    predicted error, 0.2 mm, is the Monte Carlo's business), not millimetres to centimetres
+    off with parameters held by a misled noise check, or diverged ("a1 moved by 291 m")."""
     true, res = _plane_run(ur5, plane_plan, seed, noise=PLANE_NOISE)
-    assert res.success, res.message
+    _, told = _plane_run(ur5, plane_plan, seed, noise=PLANE_NOISE, estimate=plane_plan.identifiable)
+    assert res.success and told.success, (res.message, told.message)
     _assert_held_never_moved(res)
     qh = random_configurations(ur5, 500, 7)
-    error = _similarity_rms(_world(res.model, qh, res.markers[0][:3, 3]), _world(true, qh, MARKER))
+    ours = _world(res.model, qh, res.markers[0][:3, 3])
+    gap = _similarity_rms(ours, _world(told.model, qh, told.markers[0][:3, 3]))
+    assert gap < 1e-6, f"{gap * 1e3:.3g} mm from the model of the plan's subset"
+    error = _similarity_rms(ours, _world(true, qh, MARKER))
     assert error < 5 * plane_plan.predicted_model_rms, f"model {error * 1e3:.3g} mm off"
 
 

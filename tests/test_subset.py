@@ -111,3 +111,21 @@ def test_a_near_dependent_pair_is_never_exchanged():
     scales = np.array([100 * together[0], alone[1] * 10, alone[2] * 1000])
     assert together[1] > UNIDENTIFIED_FRACTION * scales[1]  # 1 is not determined with 2
     np.testing.assert_array_equal(_update3(H, scales), [0, 1])
+
+
+def test_the_least_determined_member_is_held_first():
+    """Parameters 1 and 2 are coupled (a1 and a plane's offset): together both have stds
+    above their ranges' UNIDENTIFIED_FRACTION, parameter 1 (10 ranges) far more than 2 (1
+    range); without 1, parameter 2 is determined (0.01 of its range). Only 1 is held while
+    the new parameter 3 joins."""
+    rho = math.sqrt(1.0 - 1e-4)
+    H = np.eye(4) * [1e4, 1.0, 1.0, 1e6]
+    H[1, 2] = H[2, 1] = rho
+    together = np.sqrt(np.diag(np.linalg.inv(H)))  # 100 for parameters 1 and 2
+    scales = np.array([100 * together[0], together[1] / 10, together[2], 1000 * together[3]])
+    assert 1 / scales[2] < UNIDENTIFIED_FRACTION  # parameter 2 alone: std 1 [its unit]
+    pref = np.ones(4)
+    bp_free = base_parameters(H, normal=True, rank_tol=RANK_TOL, preference=pref)
+    assert bp_free.rank == 4
+    out = update_subset(H, np.arange(4), np.array([0, 1, 2]), bp_free, pref, 1.0, scales, RANK_TOL)
+    np.testing.assert_array_equal(out, [0, 2, 3])

@@ -115,8 +115,7 @@ def update_subset(
     limit[inside] = np.maximum(limit[inside], 2.0 * std_s)
     if not (np.all(np.isfinite(std_c)) and np.all(std_c <= limit)):
         return scols
-    loose = np.zeros(cand.size, dtype=bool)
-    loose[inside] = std_c[inside] > UNIDENTIFIED_FRACTION * scales[scols]
+    loose = _not_determined(H[np.ix_(cpos, cpos)], std_c, inside, sigma2, scales[cand])
     if loose.any():
         logger.info(
             "rank increased to %d: estimating %d more parameters, holding %d that the data "
@@ -127,6 +126,41 @@ def update_subset(
     logger.info("rank increased to %d: estimating %d more parameters", cand.size,
                 cand.size - scols.size)  # fmt: skip
     return cand
+
+
+def _not_determined(
+    H_c: FloatArray, std_c: FloatArray, inside: NDArray[np.int64], sigma2: float, scales: FloatArray
+) -> NDArray[np.bool_]:
+    """The current members (positions ``inside`` of the candidate) the data do not determine.
+
+    The least determined first: the member whose standard deviation is the largest multiple
+    of its range above :data:`UNIDENTIFIED_FRACTION` is held, and the others are judged
+    again without it (a parameter coupled only to a held one, such as a plane's offset to
+    ``a1``, is then determined), until every member left is below.
+
+    Args:
+        H_c: Normal matrix of the candidate subset (C, C).
+        std_c: Standard deviations in the candidate (C,).
+        inside: Positions of the current members in the candidate.
+        sigma2: Residual variance estimate.
+        scales: Plausible ranges (C,) of the candidate's parameters.
+
+    Returns:
+        Mask (C,) of the members to hold.
+    """
+    current = np.zeros(std_c.size, dtype=bool)
+    current[inside] = True
+    loose = np.zeros(std_c.size, dtype=bool)
+    std = std_c
+    while True:
+        ratio = np.where(current & ~loose, std / scales, 0.0)
+        worst = int(np.argmax(ratio))
+        if not ratio[worst] > UNIDENTIFIED_FRACTION:
+            return loose
+        loose[worst] = True
+        keep = np.flatnonzero(~loose)
+        std = np.zeros(std_c.size)
+        std[keep] = parameter_std(H_c[np.ix_(keep, keep)], sigma2)[0]
 
 
 NOISE_LEVEL = 0.5
