@@ -71,6 +71,18 @@ def update_subset(
       ``theta4`` differ by a hair) gives standard deviations of the order of a radian and
       is not taken: the solver would otherwise drift along it.
 
+    When the larger subset is taken, a current member that the data do not determine at
+    all (its standard deviation there above :data:`UNIDENTIFIED_FRACTION` of its plausible
+    range) is not kept but held: it came in at the start only through an inexact geometry,
+    and kept, the solver would drift along it. E.g. plane contacts of a UR5: the initial
+    plane estimate, tilted by a degree, makes ``a1`` and ``d4`` (horizontal moves, which a
+    horizontal plane never sees) look identifiable at the start, while ``theta5`` and
+    ``alpha5`` do not with the marker estimate on the flange; after the first step those
+    two are identified clearly and join, and ``a1`` and ``d4`` (standard deviations of 9 to
+    19 times their range) are held, not estimated while the plane estimate levels out. The
+    new members are judged with those members in, so a near-dependent pair is never
+    exchanged (``theta4`` for ``theta3``: both have such standard deviations together).
+
     Args:
         H: Normal matrix over the free columns ``fcols`` (F, F).
         fcols: Free parameter indices (F,), sorted.
@@ -101,11 +113,54 @@ def update_subset(
     limit = ROBUST_STD_FRACTION * scales[cand]
     inside = np.searchsorted(cand, scols)
     limit[inside] = np.maximum(limit[inside], 2.0 * std_s)
-    if np.all(np.isfinite(std_c)) and np.all(std_c <= limit):
-        logger.info("rank increased to %d: estimating %d more parameters", cand.size,
-                    cand.size - scols.size)  # fmt: skip
-        return cand
-    return scols
+    if not (np.all(np.isfinite(std_c)) and np.all(std_c <= limit)):
+        return scols
+    loose = _not_determined(H[np.ix_(cpos, cpos)], std_c, inside, sigma2, scales[cand])
+    if loose.any():
+        logger.info(
+            "rank increased to %d: estimating %d more parameters, holding %d that the data "
+            "do not determine (standard deviation above %g of the range)", cand.size,
+            cand.size - scols.size, int(loose.sum()), UNIDENTIFIED_FRACTION,
+        )  # fmt: skip
+        return cand[~loose]
+    logger.info("rank increased to %d: estimating %d more parameters", cand.size,
+                cand.size - scols.size)  # fmt: skip
+    return cand
+
+
+def _not_determined(
+    H_c: FloatArray, std_c: FloatArray, inside: NDArray[np.int64], sigma2: float, scales: FloatArray
+) -> NDArray[np.bool_]:
+    """The current members (positions ``inside`` of the candidate) the data do not determine.
+
+    The least determined first: the member whose standard deviation is the largest multiple
+    of its range above :data:`UNIDENTIFIED_FRACTION` is held, and the others are judged
+    again without it (a parameter coupled only to a held one, such as a plane's offset to
+    ``a1``, is then determined), until every member left is below.
+
+    Args:
+        H_c: Normal matrix of the candidate subset (C, C).
+        std_c: Standard deviations in the candidate (C,).
+        inside: Positions of the current members in the candidate.
+        sigma2: Residual variance estimate.
+        scales: Plausible ranges (C,) of the candidate's parameters.
+
+    Returns:
+        Mask (C,) of the members to hold.
+    """
+    current = np.zeros(std_c.size, dtype=bool)
+    current[inside] = True
+    loose = np.zeros(std_c.size, dtype=bool)
+    std = std_c
+    while True:
+        ratio = np.where(current & ~loose, std / scales, 0.0)
+        worst = int(np.argmax(ratio))
+        if not ratio[worst] > UNIDENTIFIED_FRACTION:
+            return loose
+        loose[worst] = True
+        keep = np.flatnonzero(~loose)
+        std = np.zeros(std_c.size)
+        std[keep] = parameter_std(H_c[np.ix_(keep, keep)], sigma2)[0]
 
 
 NOISE_LEVEL = 0.5
