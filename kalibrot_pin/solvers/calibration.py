@@ -61,7 +61,9 @@ def calibrate(
     That subset is kept during the iterations: it only shrinks if it becomes rank deficient
     and only grows if the larger subset is identified robustly (every standard deviation
     below 1 % of the parameter's range), so that the solver never drifts along a direction
-    that a small move off an exact geometry made barely identifiable.
+    that a small move off an exact geometry made barely identifiable. A parameter that
+    leaves the subset goes back to its initial value (held means unmoved); at a rank
+    increase, members the data no longer determine at all are held.
 
     Args:
         model: The nominal robot (a :class:`DHModel`, or a :class:`KinematicTree` of several
