@@ -95,6 +95,12 @@ def joint_columns(
     if names is None:
         return values
     joints = list(joint_names)
+    _check_joint_columns(names, joints, label, where)
+    return values[..., [names.index(j) for j in joints]]
+
+
+def _check_joint_columns(names: list[str], joints: list[str], label: str, where: str) -> None:
+    """Raise DatasetError unless every joint names exactly one of the table's columns."""
     missing = [j for j in joints if j not in names]
     twice = sorted({j for j in joints if names.count(j) > 1})
     if missing or twice:
@@ -104,7 +110,6 @@ def joint_columns(
             f"joint named {joints} (in any order), or plain numbers (`{label}.to_numpy()`) "
             "in the joints' order"
         )
-    return values[..., [names.index(j) for j in joints]]
 
 
 def _quaternion_table(reference: object) -> object:
@@ -221,6 +226,177 @@ def _cross_into(out: FloatArray, w: FloatArray, d: FloatArray, tmp: FloatArray) 
         out[i] -= tmp
 
 
+# One Jacobian column of the chain: (column, "R" or "T", world axis (3, M), world origin
+# of the elementary motion (3, M)), recorded on the way down.
+_Record = tuple[int, str, FloatArray, FloatArray]
+
+
+def _rotate_element(
+    cols: list[FloatArray], axis: int, value: float, joint: FloatArray | None
+) -> None:
+    """In place: R <- R · Rot(axis, value [+ joint]) (a zero constant angle is skipped)."""
+    if joint is not None:
+        ang = joint + value
+        _rotate(cols, axis, np.cos(ang), np.sin(ang))
+    elif value != 0.0:
+        _rotate(cols, axis, np.cos(value), np.sin(value))
+
+
+def _translate_element(
+    p: FloatArray, direction: FloatArray, value: float, joint: FloatArray | None
+) -> FloatArray:
+    """``p + direction · (value [+ joint])`` (``p`` itself for a zero constant offset)."""
+    if joint is not None:
+        return p + direction * (joint + value)
+    if value != 0.0:
+        return p + direction * value
+    return p
+
+
+def _link_pass(
+    cols: list[FloatArray],
+    p: FloatArray,
+    model: DHModel,
+    i: int,
+    qi: FloatArray,
+    records: list[_Record] | None,
+) -> FloatArray:
+    """Move the frame (``cols`` in place, ``p`` returned) through link ``i``'s motions.
+
+    With ``records``, each elementary motion's Jacobian column is appended (a rotation's
+    axis is taken after the rotation, which leaves it unchanged; a translation's before).
+    """
+    st = link_structure(model.convention, model.joint_types[i], model.hayati[i])
+    params = model.params
+    for k, (kind, axis, col) in enumerate(st.elements):
+        value = params[i, col]
+        joint = qi if k == st.joint_at else None
+        if kind == "R":
+            _rotate_element(cols, axis, value, joint)
+            if records is not None:
+                records.append((4 * i + col, "R", cols[axis], p))
+        else:
+            if records is not None:
+                records.append((4 * i + col, "T", cols[axis], p))
+            p = _translate_element(p, cols[axis], value, joint)
+    return p
+
+
+def _tool_points(cols: list[FloatArray], p: FloatArray, offsets: FloatArray) -> FloatArray:
+    """World positions (K, 3, M) of the tool-frame points ``offsets`` (K, 3) [m]."""
+    K = offsets.shape[0]
+    P = np.empty((K, 3, p.shape[1]))
+    for kk in range(K):
+        m = offsets[kk]
+        P[kk] = p + cols[0] * m[0] + cols[1] * m[1] + cols[2] * m[2]
+    return P
+
+
+def _translation_rows(J: FloatArray, w: FloatArray, K: int) -> None:
+    """Rows (3 K, M) of a translation along the world axis ``w``: ``w`` for every point."""
+    for kk in range(K):
+        J[3 * kk : 3 * kk + 3] = w
+
+
+def _rotation_rows(
+    J: FloatArray, w: FloatArray, o: FloatArray, P: FloatArray, diff: FloatArray, tmp: FloatArray
+) -> None:
+    """Rows (3 K, M) of a rotation about the world axis ``w`` through ``o``: ``w x (P_k - o)``.
+
+    ``diff`` (3, M) and ``tmp`` (M,) are scratch arrays.
+    """
+    for kk in range(P.shape[0]):
+        np.subtract(P[kk], o, out=diff)
+        _cross_into(J[3 * kk : 3 * kk + 3], w, diff, tmp)
+
+
+def _chain_rows(
+    records: list[_Record],
+    P: FloatArray,
+    Jp: FloatArray,
+    Jw: FloatArray | None,
+    diff: FloatArray,
+    tmp: FloatArray,
+) -> None:
+    """The 4 n DH columns of the points' (and the angular) Jacobian, from the records."""
+    K = P.shape[0]
+    for c, kind, w, o in records:
+        if kind == "R":
+            _rotation_rows(Jp[c], w, o, P, diff, tmp)
+            if Jw is not None:
+                Jw[c] = w
+        else:
+            _translation_rows(Jp[c], w, K)
+            if Jw is not None:
+                Jw[c] = 0.0
+
+
+def _base_tool_rows(
+    model: DHModel,
+    cols: list[FloatArray],
+    p: FloatArray,
+    P: FloatArray,
+    Jp: FloatArray,
+    Jw: FloatArray | None,
+    diff: FloatArray,
+    tmp: FloatArray,
+) -> None:
+    """The 6 base then 6 tool columns: local increments of ``base`` and of ``tool``.
+
+    A base increment moves the points about the base frame's axes and origin, a tool
+    increment about the tool frame's (``cols``, ``p``: the tool frame in the world).
+    """
+    K = P.shape[0]
+    off = model.n_params
+    B = model.base
+    base_o = B[:3, 3:4]
+    for j in range(3):
+        w_b = B[:3, j : j + 1]
+        _translation_rows(Jp[off + j], w_b, K)
+        _rotation_rows(Jp[off + 3 + j], w_b, base_o, P, diff, tmp)
+        _translation_rows(Jp[off + 6 + j], cols[j], K)
+        _rotation_rows(Jp[off + 9 + j], cols[j], p, P, diff, tmp)
+        if Jw is not None:
+            Jw[off + j] = 0.0
+            Jw[off + 3 + j] = w_b
+            Jw[off + 6 + j] = 0.0
+            Jw[off + 9 + j] = cols[j]
+
+
+def _jacobian(
+    model: DHModel,
+    records: list[_Record],
+    cols: list[FloatArray],
+    p: FloatArray,
+    P: FloatArray,
+    angular: bool,
+    out: FloatArray | None,
+) -> tuple[FloatArray, FloatArray | None]:
+    """The points' Jacobian (4 n + 12, 3 K, M) (into ``out`` if given) and the angular rows."""
+    K, _, M = P.shape
+    N = model.n_params + 12
+    if out is not None and out.shape != (N, 3 * K, M):
+        raise ValueError(f"`out` must have shape {(N, 3 * K, M)}, got {out.shape}")
+    Jp = np.empty((N, 3 * K, M)) if out is None else out
+    Jw = np.empty((N, 3, M)) if angular else None
+    tmp = np.empty(M)
+    diff = np.empty((3, M))
+    _chain_rows(records, P, Jp, Jw, diff, tmp)
+    _base_tool_rows(model, cols, p, P, Jp, Jw, diff, tmp)
+    return Jp, Jw
+
+
+def _frame_array(frame_list: list[tuple[list[FloatArray], FloatArray]], M: int) -> FloatArray:
+    """World poses (M, n + 1, 4, 4) of the frames recorded on the way down."""
+    F = np.zeros((M, len(frame_list), 4, 4))
+    for i, (fc, fp) in enumerate(frame_list):
+        for j in range(3):
+            F[:, i, :3, j] = np.broadcast_to(fc[j], (3, M)).T
+        F[:, i, :3, 3] = np.broadcast_to(fp, (3, M)).T
+        F[:, i, 3, 3] = 1.0
+    return F
+
+
 def chain_pass(
     model: DHModel,
     q: FloatArray,
@@ -251,99 +427,31 @@ def chain_pass(
         A :class:`ChainPass`.
     """
     M = q.shape[0]
-    n = model.n_joints
     qT = np.ascontiguousarray(q.T)
     B = model.base
     cols = [np.broadcast_to(B[:3, j : j + 1], (3, M)) for j in range(3)]
     p = np.broadcast_to(B[:3, 3:4], (3, M))
-    records: list[tuple[int, str, FloatArray, FloatArray]] = []
+    records: list[_Record] | None = [] if jacobian else None
     frame_list: list[tuple[list[FloatArray], FloatArray]] = [(list(cols), p)] if frames else []
-    params = model.params
-    for i in range(n):
-        st = link_structure(model.convention, model.joint_types[i], model.hayati[i])
-        for k, (kind, axis, col) in enumerate(st.elements):
-            value = params[i, col]
-            is_joint = k == st.joint_at
-            if kind == "R":
-                if is_joint:
-                    ang = qT[i] + value
-                    _rotate(cols, axis, np.cos(ang), np.sin(ang))
-                elif value != 0.0:
-                    _rotate(cols, axis, np.cos(value), np.sin(value))
-                if jacobian:  # the rotation axis is unchanged by the rotation itself
-                    records.append((4 * i + col, "R", cols[axis], p))
-            else:
-                if jacobian:
-                    records.append((4 * i + col, "T", cols[axis], p))
-                if is_joint:
-                    p = p + cols[axis] * (qT[i] + value)
-                elif value != 0.0:
-                    p = p + cols[axis] * value
+    for i in range(model.n_joints):
+        p = _link_pass(cols, p, model, i, qT[i], records)
         if frames:
             frame_list.append((list(cols), p))
     cols, p = _apply_constant(cols, p, model.tool)
     cols = [np.broadcast_to(c, (3, M)) for c in cols]
     p = np.broadcast_to(p, (3, M))
-    R_tool_world = np.stack(cols, axis=1)  # (3, 3, M)
     offsets = np.zeros((1, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
-    K = offsets.shape[0]
-    P = np.empty((K, 3, M))
-    for kk in range(K):
-        m = offsets[kk]
-        P[kk] = p + cols[0] * m[0] + cols[1] * m[1] + cols[2] * m[2]
+    P = _tool_points(cols, p, offsets)
     Jp = Jw = None
-    if jacobian:
-        N = model.n_params + 12
-        if out is not None and out.shape != (N, 3 * K, M):
-            raise ValueError(f"`out` must have shape {(N, 3 * K, M)}, got {out.shape}")
-        Jp = np.empty((N, 3 * K, M)) if out is None else out
-        Jw = np.empty((N, 3, M)) if angular else None
-        tmp = np.empty(M)
-        diff = np.empty((3, M))
-        for c, kind, w, o in records:
-            if kind == "R":
-                for kk in range(K):
-                    np.subtract(P[kk], o, out=diff)
-                    _cross_into(Jp[c, 3 * kk : 3 * kk + 3], w, diff, tmp)
-                if Jw is not None:
-                    Jw[c] = w
-            else:
-                for kk in range(K):
-                    Jp[c, 3 * kk : 3 * kk + 3] = w
-                if Jw is not None:
-                    Jw[c] = 0.0
-        off = model.n_params
-        base_o = B[:3, 3:4]
-        for j in range(3):
-            w_b = B[:3, j : j + 1]
-            for kk in range(K):
-                rows = slice(3 * kk, 3 * kk + 3)
-                Jp[off + j, rows] = w_b
-                np.subtract(P[kk], base_o, out=diff)
-                _cross_into(Jp[off + 3 + j, rows], w_b, diff, tmp)
-                Jp[off + 6 + j, rows] = cols[j]
-                np.subtract(P[kk], p, out=diff)
-                _cross_into(Jp[off + 9 + j, rows], cols[j], diff, tmp)
-            if Jw is not None:
-                Jw[off + j] = 0.0
-                Jw[off + 3 + j] = w_b
-                Jw[off + 6 + j] = 0.0
-                Jw[off + 9 + j] = cols[j]
-    F = None
-    if frames:
-        F = np.zeros((M, n + 1, 4, 4))
-        for i, (fc, fp) in enumerate(frame_list):
-            for j in range(3):
-                F[:, i, :3, j] = np.broadcast_to(fc[j], (3, M)).T
-            F[:, i, :3, 3] = np.broadcast_to(fp, (3, M)).T
-            F[:, i, 3, 3] = 1.0
+    if records is not None:
+        Jp, Jw = _jacobian(model, records, cols, p, P, angular, out)
     return ChainPass(
         position=np.ascontiguousarray(p),
-        rotation=R_tool_world,
+        rotation=np.stack(cols, axis=1),  # (3, 3, M)
         points=P,
         jacobian_points=Jp,
         jacobian_angular=Jw,
-        frames=F,
+        frames=_frame_array(frame_list, M) if frames else None,
     )
 
 
