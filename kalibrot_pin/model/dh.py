@@ -86,6 +86,77 @@ def _check_transform(T: FloatArray, name: str) -> None:
         )
 
 
+def _params_array(value: ArrayLike) -> FloatArray:
+    """The DH table as a new float array (n, 4), n >= 1 (not yet checked for finiteness)."""
+    try:
+        params = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise ModelError(f"`params` must be a numeric (n, 4) array: {err}") from err
+    if params.ndim != 2 or params.shape[1] != PARAMS_PER_LINK or params.shape[0] < 1:
+        raise ModelError(
+            f"`params` must have shape (n, 4) with n >= 1 (columns d, theta, a, alpha), "
+            f"got {params.shape}"
+        )
+    return params
+
+
+def _hayati_flags(hayati: Sequence[bool], n: int) -> tuple[bool, ...]:
+    """Per link whether it is a Hayati link (default: none), checked to have n entries."""
+    flags = tuple(bool(h) for h in hayati) if len(hayati) else (False,) * n
+    if len(flags) != n:
+        raise ModelError(f"`hayati` has {len(flags)} entries but the model has {n} links")
+    return flags
+
+
+def _joint_names(joint_names: Sequence[str], n: int) -> tuple[str, ...]:
+    """The n joint names as strings (default ``q1 .. qn``), checked to be unique."""
+    names = (
+        tuple(str(s) for s in joint_names)
+        if len(joint_names)
+        else tuple(f"q{i + 1}" for i in range(n))
+    )
+    if len(names) != n:
+        raise ModelError(f"`joint_names` has {len(names)} entries but the model has {n} joints")
+    if len(set(names)) != n:
+        dup = sorted({s for s in names if names.count(s) > 1})
+        raise ModelError(f"`joint_names` must be unique; repeated: {dup}")
+    return names
+
+
+def _check_finite(params: FloatArray, hayati: Sequence[bool]) -> None:
+    """Raise ModelError naming every DH parameter that is not finite."""
+    pnames = _parameter_names(hayati)
+    bad = ~np.isfinite(params.reshape(-1))
+    if np.any(bad):
+        which = [pnames[k] for k in np.flatnonzero(bad)]
+        raise ModelError(f"DH parameters must be finite; not finite: {', '.join(which)}")
+
+
+def _check_hayati_joints(
+    hayati: Sequence[bool], joint_types: Sequence[str], names: Sequence[str]
+) -> None:
+    """Raise ConventionError for the first Hayati link whose joint is not revolute."""
+    for i, (h, jt) in enumerate(zip(hayati, joint_types, strict=True)):
+        if h and jt != "revolute":
+            raise ConventionError(
+                f"link {i + 1} ({names[i]}): Hayati's variant needs a revolute joint"
+            )
+
+
+def _joint_limits(value: ArrayLike, names: Sequence[str]) -> FloatArray:
+    """The joint limits as a read-only (n, 2) array, lower <= upper, no NaN."""
+    lim = _frozen_array(value, "joint_limits", (len(names), 2))
+    if np.any(np.isnan(lim)):
+        raise ModelError("`joint_limits` contains NaN")
+    bad_rows = np.flatnonzero(lim[:, 0] > lim[:, 1])
+    if bad_rows.size:
+        i = int(bad_rows[0])
+        raise ModelError(
+            f"joint {names[i]}: lower limit {lim[i, 0]} is above upper limit {lim[i, 1]}"
+        )
+    return lim
+
+
 def parse_joint_types(joint_types: str | Sequence[str]) -> tuple[str, ...]:
     """Normalise joint types: ``"rrp"`` or ``["revolute", "prismatic"]`` -> full names."""
     items: Sequence[str] = list(joint_types) if isinstance(joint_types, str) else joint_types
@@ -129,15 +200,7 @@ class DHModel:
     name: str = "robot"
 
     def __post_init__(self) -> None:
-        try:
-            params = np.array(self.params, dtype=float)
-        except (TypeError, ValueError) as err:
-            raise ModelError(f"`params` must be a numeric (n, 4) array: {err}") from err
-        if params.ndim != 2 or params.shape[1] != PARAMS_PER_LINK or params.shape[0] < 1:
-            raise ModelError(
-                f"`params` must have shape (n, 4) with n >= 1 (columns d, theta, a, alpha), "
-                f"got {params.shape}"
-            )
+        params = _params_array(self.params)
         n = params.shape[0]
         jt = parse_joint_types(self.joint_types)
         if len(jt) != n:
@@ -146,32 +209,13 @@ class DHModel:
             raise ConventionError(
                 f"unknown DH convention {self.convention!r}; expected one of {CONVENTIONS}"
             )
-        hayati = tuple(bool(h) for h in self.hayati) if len(self.hayati) else (False,) * n
-        if len(hayati) != n:
-            raise ModelError(f"`hayati` has {len(hayati)} entries but the model has {n} links")
-        names = (
-            tuple(str(s) for s in self.joint_names)
-            if len(self.joint_names)
-            else tuple(f"q{i + 1}" for i in range(n))
-        )
-        if len(names) != n:
-            raise ModelError(f"`joint_names` has {len(names)} entries but the model has {n} joints")
-        if len(set(names)) != n:
-            dup = sorted({s for s in names if names.count(s) > 1})
-            raise ModelError(f"`joint_names` must be unique; repeated: {dup}")
+        hayati = _hayati_flags(self.hayati, n)
+        names = _joint_names(self.joint_names, n)
         object.__setattr__(self, "joint_types", jt)
         object.__setattr__(self, "hayati", hayati)
         object.__setattr__(self, "joint_names", names)
-        pnames = _parameter_names(hayati)
-        bad = ~np.isfinite(params.reshape(-1))
-        if np.any(bad):
-            which = [pnames[k] for k in np.flatnonzero(bad)]
-            raise ModelError(f"DH parameters must be finite; not finite: {', '.join(which)}")
-        for i in range(n):
-            if hayati[i] and jt[i] != "revolute":
-                raise ConventionError(
-                    f"link {i + 1} ({names[i]}): Hayati's variant needs a revolute joint"
-                )
+        _check_finite(params, hayati)
+        _check_hayati_joints(hayati, jt, names)
         params.setflags(write=False)
         object.__setattr__(self, "params", params)
         base = _frozen_array(self.base, "base", (4, 4))
@@ -181,16 +225,7 @@ class DHModel:
         object.__setattr__(self, "base", base)
         object.__setattr__(self, "tool", tool)
         if self.joint_limits is not None:
-            lim = _frozen_array(self.joint_limits, "joint_limits", (n, 2))
-            if np.any(np.isnan(lim)):
-                raise ModelError("`joint_limits` contains NaN")
-            bad_rows = np.flatnonzero(lim[:, 0] > lim[:, 1])
-            if bad_rows.size:
-                i = int(bad_rows[0])
-                raise ModelError(
-                    f"joint {names[i]}: lower limit {lim[i, 0]} is above upper limit {lim[i, 1]}"
-                )
-            object.__setattr__(self, "joint_limits", lim)
+            object.__setattr__(self, "joint_limits", _joint_limits(self.joint_limits, names))
 
     # ------------------------------------------------------------------ views
     @property

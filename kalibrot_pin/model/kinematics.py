@@ -282,6 +282,25 @@ def _link_pass(
     return p
 
 
+def _split_transform(T: FloatArray) -> tuple[list[FloatArray], FloatArray]:
+    """Columns (3, 1) of the rotation and the origin (3, 1) of a (4, 4) transform (views)."""
+    return [T[:3, j : j + 1] for j in range(3)], T[:3, 3:4]
+
+
+def _broadcast_frame(
+    cols: list[FloatArray], p: FloatArray, M: int
+) -> tuple[list[FloatArray], FloatArray]:
+    """A frame's columns and origin as read-only (3, M) views (no copy)."""
+    return [np.broadcast_to(c, (3, M)) for c in cols], np.broadcast_to(p, (3, M))
+
+
+def _tool_offsets(points: FloatArray | None) -> FloatArray:
+    """Tool-frame points (K, 3) [m]: ``points``, or the tool origin (1, 3) by default."""
+    if points is None:
+        return np.zeros((1, 3))
+    return np.asarray(points, dtype=float).reshape(-1, 3)
+
+
 def _tool_points(cols: list[FloatArray], p: FloatArray, offsets: FloatArray) -> FloatArray:
     """World positions (K, 3, M) of the tool-frame points ``offsets`` (K, 3) [m]."""
     K = offsets.shape[0]
@@ -372,11 +391,13 @@ def _jacobian(
     angular: bool,
     out: FloatArray | None,
 ) -> tuple[FloatArray, FloatArray | None]:
-    """The points' Jacobian (4 n + 12, 3 K, M) (into ``out`` if given) and the angular rows."""
+    """The points' Jacobian (4 n + 12, 3 K, M) and the angular rows (or None).
+
+    The points' rows are written into ``out`` (of that shape) when given; the angular rows
+    (4 n + 12, 3, M) are built only when ``angular``.
+    """
     K, _, M = P.shape
     N = model.n_params + 12
-    if out is not None and out.shape != (N, 3 * K, M):
-        raise ValueError(f"`out` must have shape {(N, 3 * K, M)}, got {out.shape}")
     Jp = np.empty((N, 3 * K, M)) if out is None else out
     Jw = np.empty((N, 3, M)) if angular else None
     tmp = np.empty(M)
@@ -428,20 +449,18 @@ def chain_pass(
     """
     M = q.shape[0]
     qT = np.ascontiguousarray(q.T)
-    B = model.base
-    cols = [np.broadcast_to(B[:3, j : j + 1], (3, M)) for j in range(3)]
-    p = np.broadcast_to(B[:3, 3:4], (3, M))
+    cols, p = _broadcast_frame(*_split_transform(model.base), M)
     records: list[_Record] | None = [] if jacobian else None
     frame_list: list[tuple[list[FloatArray], FloatArray]] = [(list(cols), p)] if frames else []
     for i in range(model.n_joints):
         p = _link_pass(cols, p, model, i, qT[i], records)
         if frames:
             frame_list.append((list(cols), p))
-    cols, p = _apply_constant(cols, p, model.tool)
-    cols = [np.broadcast_to(c, (3, M)) for c in cols]
-    p = np.broadcast_to(p, (3, M))
-    offsets = np.zeros((1, 3)) if points is None else np.asarray(points, dtype=float).reshape(-1, 3)
-    P = _tool_points(cols, p, offsets)
+    cols, p = _broadcast_frame(*_apply_constant(cols, p, model.tool), M)
+    P = _tool_points(cols, p, _tool_offsets(points))
+    shape = (model.n_params + 12, 3 * P.shape[0], M)
+    if jacobian and out is not None and out.shape != shape:
+        raise ValueError(f"`out` must have shape {shape}, got {out.shape}")
     Jp = Jw = None
     if records is not None:
         Jp, Jw = _jacobian(model, records, cols, p, P, angular, out)

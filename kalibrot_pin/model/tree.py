@@ -47,13 +47,7 @@ class KinematicTree:
                 raise ModelError(f"`{what}` must be a DHModel, got {type(m).__name__}")
         branches = dict(self.branches or {})
         for name, m in branches.items():
-            if not isinstance(name, str) or not name or ":" in name or name == SENSOR_CHAIN:
-                raise ModelError(
-                    f"`branches`: names must be non-empty strings without ':', not "
-                    f"{SENSOR_CHAIN!r}; got {name!r}"
-                )
-            if not isinstance(m, DHModel):
-                raise ModelError(f"`branches[{name!r}]` must be a DHModel, got {type(m).__name__}")
+            _check_branch(name, m)
         object.__setattr__(self, "branches", branches)
 
     @classmethod
@@ -78,6 +72,17 @@ class KinematicTree:
             out[SENSOR_CHAIN] = self.sensor_chain
         out.update(self.branches)
         return out
+
+
+def _check_branch(name: object, m: object) -> None:
+    """Raise ModelError unless ``name`` is a valid branch name and ``m`` a DHModel."""
+    if not isinstance(name, str) or not name or ":" in name or name == SENSOR_CHAIN:
+        raise ModelError(
+            f"`branches`: names must be non-empty strings without ':', not "
+            f"{SENSOR_CHAIN!r}; got {name!r}"
+        )
+    if not isinstance(m, DHModel):
+        raise ModelError(f"`branches[{name!r}]` must be a DHModel, got {type(m).__name__}")
 
 
 __all__ = ["SENSOR_CHAIN", "KinematicTree"]
