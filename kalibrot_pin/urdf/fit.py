@@ -205,6 +205,38 @@ def _build_modified(
 ) -> tuple[FloatArray, FloatArray, tuple[bool, ...]]:
     n = axes.points.shape[0]
     P, U = axes.points, axes.dirs
+    hay, parallel = _modified_flags(U, revolute, tol, use_hayati)
+    origins, feet_next = _modified_origins(P, U, T_tip, hay, parallel)
+    F0 = _first_frame(P[0], U[0])
+    frames = [F0]
+    x_prev = F0[:3, 0]
+    for i in range(n):
+        z = U[i]
+        if i == n - 1:
+            x = _last_x(T_tip, z, x_prev)
+        else:
+            v = feet_next[i] - origins[i]
+            x = _modified_x(z, U[i + 1], v, x_prev, parallel[i] or hay[i + 1])
+        F = _frame(origins[i], x, z)
+        frames.append(F)
+        x_prev = F[:3, 0]
+    params = np.zeros((n, 4))
+    for i in range(n):
+        T = se3.inverse(frames[i]) @ frames[i + 1]
+        params[i] = _modified_params(T, hay[i])
+    return params, F0, tuple(hay)
+
+
+def _modified_flags(
+    U: FloatArray, revolute: Sequence[bool], tol: float, use_hayati: bool
+) -> tuple[list[bool], list[bool]]:
+    """Per link whether it uses Hayati's variant, per pair (i, i+1) whether exactly parallel.
+
+    In the modified convention link i + 1 takes Hayati's variant when axes i and i + 1 are
+    parallel within ``tol`` [rad] (and its joint is revolute); a nearly parallel pair that
+    cannot is logged as a warning.
+    """
+    n = U.shape[0]
     hay = [False] * n  # link index (0-based) using Hayati
     parallel = [False] * n  # pair (i, i+1) exactly parallel
     for i in range(n - 1):
@@ -217,8 +249,22 @@ def _build_modified(
                 "Hayati's variant; the common normal may be far away",
                 i + 1, i + 2, s, i + 2,
             )  # fmt: skip
+    return hay, parallel
+
+
+def _modified_origins(
+    P: FloatArray, U: FloatArray, T_tip: FloatArray, hay: list[bool], parallel: list[bool]
+) -> tuple[FloatArray, list[FloatArray]]:
+    """Origins (n, 3) of modified DH frames 1..n on their axes, and the normals' far feet.
+
+    Walked from the tip back: the last origin is the tip's projection on the last axis;
+    frame i's origin is the foot on axis i of the common normal to axis i + 1 (for parallel
+    or Hayati pairs, the projection of the next origin). ``feet_next[i]`` is the foot on
+    axis i + 1 of the normal leaving axis i.
+    """
+    n = P.shape[0]
     origins = np.zeros((n, 3))
-    feet_next = [np.zeros(3)] * n  # foot on axis i+1 of the normal leaving axis i
+    feet_next = [np.zeros(3)] * n
     origins[n - 1] = _project_on_line(T_tip[:3, 3], P[n - 1], U[n - 1])
     for i in range(n - 2, -1, -1):
         if hay[i + 1] or parallel[i]:
@@ -228,36 +274,31 @@ def _build_modified(
             f1, f2 = _common_normal(P[i], U[i], P[i + 1], U[i + 1])
             origins[i] = f1
             feet_next[i] = f2
-    F0 = _first_frame(P[0], U[0])
-    frames = [F0]
-    x_prev = F0[:3, 0]
-    for i in range(n):
-        z = U[i]
-        if i == n - 1:
-            x = _last_x(T_tip, z, x_prev)
-        else:
-            v = feet_next[i] - origins[i]
-            c = np.cross(z, U[i + 1])
-            nv, nc = float(np.linalg.norm(v)), float(np.linalg.norm(c))
-            if nv > _EPS_SMALL and nv >= nc:
-                x = v / nv
-            elif not parallel[i] and not hay[i + 1]:
-                x = c / nc
-                if (nv > _EPS_SMALL and x @ v < 0) or (nv <= _EPS_SMALL and x @ x_prev < 0):
-                    x = -x
-            elif nv > _EPS_SMALL:
-                x = v / nv
-            else:
-                xp = _perp_unit(x_prev, z)
-                x = xp if xp is not None else _last_x(np.eye(4), z, x_prev)
-        F = _frame(origins[i], x, z)
-        frames.append(F)
-        x_prev = F[:3, 0]
-    params = np.zeros((n, 4))
-    for i in range(n):
-        T = se3.inverse(frames[i]) @ frames[i + 1]
-        params[i] = _modified_params(T, hay[i])
-    return params, F0, tuple(hay)
+    return origins, feet_next
+
+
+def _modified_x(
+    z: FloatArray, z_next: FloatArray, v: FloatArray, x_prev: FloatArray, aligned: bool
+) -> FloatArray:
+    """The x axis of a modified DH frame on axis ``z``, towards the next axis ``z_next``.
+
+    Along the common normal ``v`` (origin to the foot on the next axis) when it is longer
+    than the axes' cross product; else, for axes not ``aligned`` (neither parallel nor a
+    Hayati pair), along ``z x z_next`` signed as ``v`` (or as ``x_prev`` for intersecting
+    axes); for aligned axes along ``v`` if not tiny, else ``x_prev`` made perpendicular.
+    """
+    c = np.cross(z, z_next)
+    nv, nc = float(np.linalg.norm(v)), float(np.linalg.norm(c))
+    if nv > _EPS_SMALL and nv >= nc:
+        return v / nv
+    if not aligned:
+        x = c / nc
+        ref = v if nv > _EPS_SMALL else x_prev
+        return -x if x @ ref < 0 else x
+    if nv > _EPS_SMALL:
+        return v / nv
+    xp = _perp_unit(x_prev, z)
+    return xp if xp is not None else _last_x(np.eye(4), z, x_prev)
 
 
 def dh_frames(model: DHModel, q: ArrayLike | None = None) -> FloatArray:
