@@ -323,32 +323,91 @@ def dh_from_urdf(
             unsupported joint type (floating, planar) in the chain, no moving joint.
         FrameNotFound: Unknown base or tip (the message lists the valid names).
     """
+    _check_fit_options(convention, parallel_tolerance)
+    text, path = _read_source(urdf)
+    source = str(path) if path is not None else "<string>"
+    tree = parse_urdf(text, source)
+    tip_link = _resolve_tip(tree, tip)
+    base = _resolve_base(tree, base, tip_link, source)
+    walk = _walk_path(tree, _path_joints(tree, base, tip, tip_link, source), base, source)
+    if not walk.moving:
+        raise URDFError(f"{source}: no moving joint between {base!r} and {tip!r}")
+    model = _fitted_model(
+        walk, convention, float(parallel_tolerance), hayati, name if name is not None else tree.name
+    )
+    # the DH frames were fitted in the base link frame (so the DH table does not depend on
+    # where the base link sits); the model's world frame is the URDF root: every pose below
+    # is in the root frame, with the joints between the root and the base link at zero
+    root_link, T_root_base = _world_frame(tree, base, world)
+    model = model.replace(base=T_root_base @ model.base)
+    poses = T_root_base @ walk.poses
+    frames = dh_frames(model)
+    model = model.replace(tool=se3.inverse(frames[-1]) @ poses[-1])
+    chain = URDFChain(
+        model=model,
+        base_link=base,
+        root_link=root_link,
+        base_link_pose=T_root_base,
+        tip=tip,
+        tip_link=tip_link,
+        joint_names=model.joint_names,
+        urdf_joint_types=tuple(j.type for j in walk.moving),
+        fixed_joint_names=tuple(walk.fixed),
+        path_joint_names=tuple(walk.joints),
+        path_links=tuple(walk.links),
+        path_bodies=tuple(walk.bodies),
+        link_offsets=_link_offsets(frames, T_root_base, walk, poses),
+        link_poses=poses,
+        hayati_links=tuple(i + 1 for i, h in enumerate(model.hayati) if h),
+        urdf_text=text,
+        urdf_path=path,
+        package_dirs=tuple(str(p) for p in (package_dirs or ())),
+    )
+    chain.__dict__["tree"] = tree  # the cached_property's slot: the text is parsed once
+    return chain
+
+
+def _check_fit_options(convention: str, parallel_tolerance: float) -> None:
+    """Raise unless the convention is known and the tolerance in [0, pi/4) rad."""
     if convention not in CONVENTIONS:
         raise ConventionError(
             f"unknown DH convention {convention!r}; expected one of {CONVENTIONS}"
         )
     if not (0.0 <= float(parallel_tolerance) < math.pi / 4):
         raise URDFError(f"`parallel_tolerance` must be in [0, pi/4) rad, got {parallel_tolerance}")
-    text, path = _read_source(urdf)
-    source = str(path) if path is not None else "<string>"
-    tree = parse_urdf(text, source)
-    tip_link = _resolve_tip(tree, tip)
+
+
+def _resolve_base(tree: URDFTree, base: str | None, tip_link: str, source: str) -> str:
+    """The chain's base link: ``base`` (a link of the tree) or the default one."""
     if base is None:
-        roots = tree.roots
-        if len(roots) != 1:
-            raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; pass `base`")
-        base = roots[0]
-        # a floating (free-flyer) or planar ROOT joint (no moving joint above it) cannot be
-        # in a serial chain: by default the chain starts below it, the joint at the identity
-        # (Pinocchio's neutral)
-        for jn in tree.path_to(tip_link):
-            jtype = tree.joints[jn].type
-            if jtype in MOVING_TYPES:
-                break
-            if jtype in ("floating", "planar"):
-                base = tree.joints[jn].child
-    elif base not in tree.links:
+        return _default_base(tree, tip_link, source)
+    if base not in tree.links:
         raise _not_found(base, tree.links, "base link", source)
+    return base
+
+
+def _default_base(tree: URDFTree, tip_link: str, source: str) -> str:
+    """The default base link above ``tip_link``: the root, or the child of a free root joint.
+
+    A floating (free-flyer) or planar ROOT joint (no moving joint above it) cannot be in a
+    serial chain: by default the chain starts below it, the joint at the identity
+    (Pinocchio's neutral).
+    """
+    roots = tree.roots
+    if len(roots) != 1:
+        raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; pass `base`")
+    base = roots[0]
+    for jn in tree.path_to(tip_link):
+        jtype = tree.joints[jn].type
+        if jtype in MOVING_TYPES:
+            break
+        if jtype in ("floating", "planar"):
+            base = tree.joints[jn].child
+    return base
+
+
+def _path_joints(tree: URDFTree, base: str, tip: str, tip_link: str, source: str) -> list[str]:
+    """The joints from ``base`` down to ``tip_link``, in order (refused unless below)."""
     full = tree.path_to(tip_link)
     parents = [tree.joints[j].parent for j in full]
     if base == tip_link:
@@ -360,7 +419,48 @@ def dh_from_urdf(
             f"frame of {base!r} (a sensor on the robot), use dh_chains_from_urdf (the command "
             f"line's --sensor {base})"
         )
-    path_joints = full[parents.index(base) :]
+    return full[parents.index(base) :]
+
+
+@dataclass(frozen=True)
+class _ChainPath:
+    """The URDF path of a chain, base link to tip link, at q = 0 (in the base link frame).
+
+    Attributes:
+        joints: The joint names, in order.
+        moving: The moving joints, in order.
+        fixed: The names of the fixed joints, in order.
+        links: The links, base link first (``len(joints) + 1``).
+        bodies: Per link, the number of moving joints above it on the path (its DH body).
+        poses: Per link, its pose in the base link frame, shape (len(links), 4, 4).
+    """
+
+    joints: list[str]
+    moving: list[URDFJoint]
+    fixed: list[str]
+    links: list[str]
+    bodies: list[int]
+    poses: FloatArray
+
+    def child_poses(self, poses: FloatArray) -> dict[str, FloatArray]:
+        """Link name -> its entry of ``poses`` (one per link of the path)."""
+        return {lk: poses[k] for k, lk in enumerate(self.links)}
+
+
+def _check_chain_joint(j: URDFJoint, source: str) -> None:
+    """Refuse a joint that cannot be part of a serial chain (free, planar or mimic)."""
+    where = f"{source}: joint {j.name!r}"
+    if j.type in ("floating", "planar"):
+        raise URDFError(f"{where} of type {j.type!r} is inside the chain; not supported")
+    if j.type in MOVING_TYPES and j.mimic is not None:
+        raise URDFError(
+            f"{where} mimics joint {j.mimic!r} inside the chain (not a serial chain of "
+            "independent joints)"
+        )
+
+
+def _walk_path(tree: URDFTree, path_joints: list[str], base: str, source: str) -> _ChainPath:
+    """Walk the path's joints at q = 0: moving and fixed joints, links, bodies and poses."""
     moving: list[URDFJoint] = []
     fixed: list[str] = []
     links = [base]
@@ -369,14 +469,7 @@ def dh_from_urdf(
     T = np.eye(4)
     for jn in path_joints:
         j = tree.joints[jn]
-        where = f"{source}: joint {jn!r}"
-        if j.type in ("floating", "planar"):
-            raise URDFError(f"{where} of type {j.type!r} is inside the chain; not supported")
-        if j.type in MOVING_TYPES and j.mimic is not None:
-            raise URDFError(
-                f"{where} mimics joint {j.mimic!r} inside the chain (not a serial chain of "
-                "independent joints)"
-            )
+        _check_chain_joint(j, source)
         if j.type in MOVING_TYPES:
             moving.append(j)
         else:
@@ -385,70 +478,52 @@ def dh_from_urdf(
         links.append(j.child)
         bodies.append(len(moving))
         poses.append(T.copy())
-    if not moving:
-        raise URDFError(f"{source}: no moving joint between {base!r} and {tip!r}")
-    poses_arr = np.array(poses)
-    child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
+    return _ChainPath(path_joints, moving, fixed, links, bodies, np.array(poses))
+
+
+def _fitted_model(
+    walk: _ChainPath, convention: str, tolerance: float, hayati: bool, name: str
+) -> DHModel:
+    """The DH model fitted to the path's joint axes, in the base link frame (tool: identity)."""
+    moving = walk.moving
+    child_pose = walk.child_poses(walk.poses)
     points = np.array([child_pose[j.child][:3, 3] for j in moving])
     dirs = np.array([child_pose[j.child][:3, :3] @ j.axis for j in moving])
     revolute = [j.type != "prismatic" for j in moving]
-    T_tip = poses_arr[-1]
-    axes = _Axes(points, dirs)
     builder = _build_standard if convention == "standard" else _build_modified
-    params, T_base, hay = builder(axes, revolute, T_tip, float(parallel_tolerance), hayati)
-    jtypes = tuple("prismatic" if j.type == "prismatic" else "revolute" for j in moving)
-    limits = np.array([j.limits for j in moving], dtype=float)
-    model = DHModel(
+    params, T_base, hay = builder(_Axes(points, dirs), revolute, walk.poses[-1], tolerance, hayati)
+    return DHModel(
         params=params,
-        joint_types=jtypes,
+        joint_types=tuple("prismatic" if j.type == "prismatic" else "revolute" for j in moving),
         convention=convention,
         hayati=hay,
         base=T_base,
         tool=np.eye(4),
         joint_names=tuple(j.name for j in moving),
-        joint_limits=limits,
-        name=name if name is not None else tree.name,
+        joint_limits=np.array([j.limits for j in moving], dtype=float),
+        name=name,
     )
-    # the DH frames were fitted in the base link frame (so the DH table does not depend on
-    # where the base link sits); the model's world frame is the URDF root: every pose below
-    # is in the root frame, with the joints between the root and the base link at zero
+
+
+def _world_frame(tree: URDFTree, base: str, world: str) -> tuple[str, FloatArray]:
+    """The DH world link and ``T_world_baselink`` (4, 4): the URDF root, or the base link."""
     if world not in ("root", "base"):
         raise URDFError(f"`world` must be 'root' or 'base', got {world!r}")
-    root_link, T_root_base = _root_pose(tree, base)
     if world == "base":
-        root_link, T_root_base = base, np.eye(4)
-    model = model.replace(base=T_root_base @ T_base)
-    poses_arr = T_root_base @ poses_arr
-    child_pose = {lk: poses_arr[k] for k, lk in enumerate(links)}
-    T_tip = poses_arr[-1]
-    frames = dh_frames(model)
-    model = model.replace(tool=se3.inverse(frames[-1]) @ T_tip)
-    offsets = np.empty((len(moving) + 1, 4, 4))
+        return base, np.eye(4)
+    return _root_pose(tree, base)
+
+
+def _link_offsets(
+    frames: FloatArray, T_root_base: FloatArray, walk: _ChainPath, poses: FloatArray
+) -> FloatArray:
+    """``T_DHk_linkk`` (n + 1, 4, 4): the base link, then each moving joint's child link."""
+    child_pose = walk.child_poses(poses)
+    offsets = np.empty((len(walk.moving) + 1, 4, 4))
     offsets[0] = se3.inverse(frames[0]) @ T_root_base
-    for i, j in enumerate(moving):
+    for i, j in enumerate(walk.moving):
         offsets[i + 1] = se3.inverse(frames[i + 1]) @ child_pose[j.child]
-    chain = URDFChain(
-        model=model,
-        base_link=base,
-        root_link=root_link,
-        base_link_pose=T_root_base,
-        tip=tip,
-        tip_link=tip_link,
-        joint_names=model.joint_names,
-        urdf_joint_types=tuple(j.type for j in moving),
-        fixed_joint_names=tuple(fixed),
-        path_joint_names=tuple(path_joints),
-        path_links=tuple(links),
-        path_bodies=tuple(bodies),
-        link_offsets=offsets,
-        link_poses=poses_arr,
-        hayati_links=tuple(i + 1 for i, h in enumerate(hay) if h),
-        urdf_text=text,
-        urdf_path=path,
-        package_dirs=tuple(str(p) for p in (package_dirs or ())),
-    )
-    chain.__dict__["tree"] = tree  # the cached_property's slot: the text is parsed once
-    return chain
+    return offsets
 
 
 def common_ancestor(tree: URDFTree, a: str, b: str) -> str:
@@ -544,15 +619,7 @@ def dh_tree_from_urdf(
     text, path = _read_source(urdf)
     source = str(path) if path is not None else "<string>"
     tree = parse_urdf(text, source)
-    links = [_resolve_tip(tree, t) for t in tips]
-    fork = links[0]
-    for lk in links[1:]:
-        fork = common_ancestor(tree, fork, lk)
-    for t, lk in zip(tips, links, strict=True):
-        if lk == fork:
-            raise URDFError(
-                f"{source}: tip {t!r} is above the other tips; expected one branch each"
-            )
+    fork = _fork(tree, tips, source)
     src = path if path is not None else text
     try:
         trunk = dh_from_urdf(src, fork, base, **options)
@@ -564,6 +631,20 @@ def dh_tree_from_urdf(
             "nothing is shared between the branches; calibrate each tip on its own"
         ) from None
     return trunk, {t: dh_from_urdf(src, t, fork, world="base", **options) for t in tips}
+
+
+def _fork(tree: URDFTree, tips: Sequence[str], source: str) -> str:
+    """The deepest common ancestor of the tips' links, none of which may be it."""
+    links = [_resolve_tip(tree, t) for t in tips]
+    fork = links[0]
+    for lk in links[1:]:
+        fork = common_ancestor(tree, fork, lk)
+    for t, lk in zip(tips, links, strict=True):
+        if lk == fork:
+            raise URDFError(
+                f"{source}: tip {t!r} is above the other tips; expected one branch each"
+            )
+    return fork
 
 
 __all__ = [
