@@ -65,30 +65,51 @@ def save_figure(
         OutputError: A file exists (without ``force``), is being written by another run, or
             cannot be written.
     """
-    figure = getattr(fig, "figure", None) if not hasattr(fig, "savefig") else fig
-    if figure is None or not hasattr(figure, "savefig"):
-        raise OutputError(f"`fig` must be a matplotlib Figure or Axes, got {type(fig).__name__}")
-    base = Path(path_without_ext)
-    if base.suffix.lower().lstrip(".") in {f.lower() for f in formats}:
-        base = base.with_suffix("")
-    targets = [base.with_name(f"{base.name}.{fmt}") for fmt in formats]
-    engine = figure.get_layout_engine()
+    figure = _figure_of(fig)
+    targets = _targets(Path(path_without_ext), formats)
     with joined(transaction) as tx:
         for target in targets:
             tx.ensure_file(target, force=force, parents=True)
         tx.reserve()
-        try:
-            for fmt, target in zip(formats, targets, strict=True):
-                tmp = tx.temporary(target)
-                try:
-                    figure.savefig(tmp, format=fmt, dpi=dpi)
-                except OSError as err:
-                    raise OutputError(
-                        f"output file {target}: cannot be written ({err.strerror or err})"
-                    ) from err
-                if engine is not None:  # the layout is done: do not redo it for every format
-                    figure.set_layout_engine("none")
-        finally:
-            if engine is not None:
-                figure.set_layout_engine(engine)
+        _write_formats(tx, figure, formats, targets, dpi)
     return targets
+
+
+def _figure_of(fig: Any) -> Any:
+    """The matplotlib Figure itself, or the figure of an Axes."""
+    figure = getattr(fig, "figure", None) if not hasattr(fig, "savefig") else fig
+    if figure is None or not hasattr(figure, "savefig"):
+        raise OutputError(f"`fig` must be a matplotlib Figure or Axes, got {type(fig).__name__}")
+    return figure
+
+
+def _targets(base: Path, formats: Sequence[str]) -> list[Path]:
+    """One path per format: ``base`` with the extension (a given one of them dropped first)."""
+    if base.suffix.lower().lstrip(".") in {f.lower() for f in formats}:
+        base = base.with_suffix("")
+    return [base.with_name(f"{base.name}.{fmt}") for fmt in formats]
+
+
+def _write_formats(
+    tx: OutputTransaction, figure: Any, formats: Sequence[str], targets: Sequence[Path], dpi: int
+) -> None:
+    """Save the figure in each format to the transaction's temporary of its target.
+
+    The layout is computed once: the layout engine is switched off after the first format
+    and restored at the end.
+    """
+    engine = figure.get_layout_engine()
+    try:
+        for fmt, target in zip(formats, targets, strict=True):
+            tmp = tx.temporary(target)
+            try:
+                figure.savefig(tmp, format=fmt, dpi=dpi)
+            except OSError as err:
+                raise OutputError(
+                    f"output file {target}: cannot be written ({err.strerror or err})"
+                ) from err
+            if engine is not None:  # the layout is done: do not redo it for every format
+                figure.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            figure.set_layout_engine(engine)

@@ -73,20 +73,30 @@ def _history_series(history: Any) -> tuple[FloatArray | None, dict[str, FloatArr
         return None, {str(k): np.asarray(v, dtype=float).reshape(-1) for k, v in history.items()}
     items = list(history)
     if items and hasattr(items[0], "observability"):  # result.history: IterationRecord's
-        kept = [it for it in items if getattr(it, "observability", None) is not None]
-        x = np.array([float(getattr(it, "iteration", k + 1)) for k, it in enumerate(kept)])
-        return x, {
-            k: np.array([float(getattr(it.observability, k)) for it in kept])
-            for k in _OBSERVABILITY_KEYS
-        }
+        return _record_series(items)
     if items and all(hasattr(it, "o3") for it in items):  # ObservabilityIndices
-        return None, {
-            k: np.array([float(getattr(it, k)) for it in items]) for k in _OBSERVABILITY_KEYS
-        }
+        return None, _index_series(items)
     if items and isinstance(items[0], Mapping):
-        keys = [k for k in items[0] if all(k in it for it in items)]
-        return None, {str(k): np.array([float(it[k]) for it in items]) for k in keys}
+        return None, _dict_series(items)
     return None, {"observability": np.asarray(items, dtype=float).reshape(-1)}
+
+
+def _index_series(indices: Sequence[Any]) -> dict[str, FloatArray]:
+    """``{key: values}`` of the drawn indices of a sequence of ``ObservabilityIndices``."""
+    return {k: np.array([float(getattr(it, k)) for it in indices]) for k in _OBSERVABILITY_KEYS}
+
+
+def _record_series(records: Sequence[Any]) -> tuple[FloatArray, dict[str, FloatArray]]:
+    """Iteration numbers and indices of the ``IterationRecord``'s that have indices."""
+    kept = [it for it in records if getattr(it, "observability", None) is not None]
+    x = np.array([float(getattr(it, "iteration", k + 1)) for k, it in enumerate(kept)])
+    return x, _index_series([it.observability for it in kept])
+
+
+def _dict_series(items: Sequence[Mapping[Any, Any]]) -> dict[str, FloatArray]:
+    """``{key: values}`` of per-iteration dicts, for the keys every dict has."""
+    keys = [k for k in items[0] if all(k in it for it in items)]
+    return {str(k): np.array([float(it[k]) for it in items]) for k in keys}
 
 
 def plot_observability(
@@ -175,43 +185,15 @@ def plot_residuals(
     h = None if held_out is None else np.asarray(held_out, dtype=float)
     names = [str(s) for s in component_names]
     for arr, label in ((b, "before"), (a, "after"), (h, "held_out")):
-        if arr is None:
-            continue
-        if arr.ndim == 1:
-            raise DatasetError(f"`{label}` must have shape (M, {len(names)}), got {arr.shape}")
-        if arr.ndim != 2 or arr.shape[1] != len(names):
-            raise DatasetError(
-                f"`{label}` has shape {arr.shape} but there are {len(names)} component names"
-            )
+        _check_residuals(arr, label, len(names))
     per = [(float(scale), str(unit))] * len(names) if units is None else list(units)
     if len(per) != len(names):
         raise DatasetError(f"`units` has {len(per)} entries for {len(names)} components")
-    c = len(names)
-    ncols = min(c, 3)
-    nrows = int(np.ceil(c / ncols))
-    if fig is None:
-        from matplotlib.figure import Figure
-
-        fig = Figure(figsize=(3.0 * ncols + 0.5, 2.3 * nrows + 0.5))
-        fig.set_layout_engine("constrained")
-    gs = fig.add_gridspec(nrows, ncols)
+    fig, gs, ncols = _panel_grid(fig, len(names))
     for k, name in enumerate(names):
         ax = fig.add_subplot(gs[k // ncols, k % ncols])
         f, u = per[k]
-        vb, va = f * b[:, k], f * a[:, k]
-        both = np.concatenate([vb, va] + ([] if h is None else [f * h[:, k]]))
-        both = both[np.isfinite(both)]
-        edges = np.histogram_bin_edges(both if both.size else [0.0, 1.0], bins=bins)
-        hb, _ = np.histogram(vb[np.isfinite(vb)], bins=edges)
-        ha, _ = np.histogram(va[np.isfinite(va)], bins=edges)
-        ax.stairs(hb, edges, color="0.5", fill=True, alpha=0.5, label="before", gid="before")
-        ax.stairs(ha, edges, color="tab:orange", linewidth=1.5, label="after", gid="after")
-        if h is not None:
-            vh = f * h[:, k]
-            hh, _ = np.histogram(vh[np.isfinite(vh)], bins=edges)
-            ratio = a.shape[0] / max(h.shape[0], 1)
-            ax.stairs(hh * ratio, edges, color="tab:blue", linewidth=1.0, linestyle="--",
-                      label="held-out, after", gid="held-out")  # fmt: skip
+        _residual_histograms(ax, f * b[:, k], f * a[:, k], None if h is None else f * h[:, k], bins)
         ax.set_xlabel(f"{name} [{u}]")
         ax.set_ylabel("count")
         if k == 0:
@@ -219,6 +201,50 @@ def plot_residuals(
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _panel_grid(fig: Any, c: int) -> tuple[Any, Any, int]:
+    """The figure (a new one when None), a grid for ``c`` panels three a row, its columns."""
+    ncols = min(c, 3)
+    nrows = int(np.ceil(c / ncols))
+    if fig is None:
+        from matplotlib.figure import Figure
+
+        fig = Figure(figsize=(3.0 * ncols + 0.5, 2.3 * nrows + 0.5))
+        fig.set_layout_engine("constrained")
+    return fig, fig.add_gridspec(nrows, ncols), ncols
+
+
+def _check_residuals(arr: FloatArray | None, label: str, c: int) -> None:
+    """Refuse residuals (when given) that are not of shape (M, c)."""
+    if arr is None:
+        return
+    if arr.ndim == 1:
+        raise DatasetError(f"`{label}` must have shape (M, {c}), got {arr.shape}")
+    if arr.ndim != 2 or arr.shape[1] != c:
+        raise DatasetError(f"`{label}` has shape {arr.shape} but there are {c} component names")
+
+
+def _residual_histograms(
+    ax: Any, vb: FloatArray, va: FloatArray, vh: FloatArray | None, bins: int
+) -> None:
+    """One component's step histograms over common bins: before, after, held-out.
+
+    The held-out counts are scaled to the number of ``after`` values; non-finite values are
+    left out.
+    """
+    both = np.concatenate([vb, va] + ([] if vh is None else [vh]))
+    both = both[np.isfinite(both)]
+    edges = np.histogram_bin_edges(both if both.size else [0.0, 1.0], bins=bins)
+    hb, _ = np.histogram(vb[np.isfinite(vb)], bins=edges)
+    ha, _ = np.histogram(va[np.isfinite(va)], bins=edges)
+    ax.stairs(hb, edges, color="0.5", fill=True, alpha=0.5, label="before", gid="before")
+    ax.stairs(ha, edges, color="tab:orange", linewidth=1.5, label="after", gid="after")
+    if vh is not None:
+        hh, _ = np.histogram(vh[np.isfinite(vh)], bins=edges)
+        ratio = va.shape[0] / max(vh.shape[0], 1)
+        ax.stairs(hh * ratio, edges, color="tab:blue", linewidth=1.0, linestyle="--",
+                  label="held-out, after", gid="held-out")  # fmt: skip
 
 
 def plot_configuration_errors(

@@ -13,7 +13,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from kalibrot_pin.exceptions import DatasetError
-from kalibrot_pin.plots._figure import _new_axes, _vector
+from kalibrot_pin.plots._figure import FloatArray, _new_axes, _vector
 
 INITIAL_STYLE = {"color": "0.45", "marker": "o", "linestyle": "none", "markersize": 5}
 FINAL_STYLE = {"color": "tab:orange", "marker": "x", "linestyle": "none", "markersize": 7}
@@ -30,11 +30,17 @@ def parameter_group(name: str) -> str:
     return name.split("_", 1)[0] if "_" in name else name
 
 
+def _group_labels(names: Sequence[str], groups: Sequence[str] | None) -> list[str]:
+    """The group label of each parameter: ``groups`` (one per name) or from the names."""
+    labels = [parameter_group(s) for s in names] if groups is None else [str(g) for g in groups]
+    if len(labels) != len(names):
+        raise DatasetError(f"`groups` has {len(labels)} entries for {len(names)} parameters")
+    return labels
+
+
 def _group_separators(ax: Any, names: Sequence[str], groups: Sequence[str] | None = None) -> None:
     """Thin vertical lines between joints and the joint label above each group."""
-    groups = [parameter_group(s) for s in names] if groups is None else [str(g) for g in groups]
-    if len(groups) != len(names):
-        raise DatasetError(f"`groups` has {len(groups)} entries for {len(names)} parameters")
+    groups = _group_labels(names, groups)
     starts = [0] + [i for i in range(1, len(groups)) if groups[i] != groups[i - 1]]
     ends = [*starts[1:], len(groups)]
     for s in starts[1:]:
@@ -100,28 +106,12 @@ def plot_parameters(
     hi = _vector(upper, "upper", p)
     assert init is not None and fin is not None
     if relative:
-        shift = init.copy()
-        init, fin = init - shift, fin - shift
-        tru = None if tru is None else tru - shift
-        lo = None if lo is None else lo - shift
-        hi = None if hi is None else hi - shift
+        init, fin, tru, lo, hi = _shifted(init.copy(), init, fin, tru, lo, hi)
+        assert init is not None and fin is not None
     ax = _new_axes(ax, figsize=(max(6.0, 0.28 * p + 2.0), 4.0))
     x = np.arange(p, dtype=float)
     if lo is not None or hi is not None:
-        lo_ = np.full(p, -np.inf) if lo is None else lo
-        hi_ = np.full(p, np.inf) if hi is None else hi
-        finite = np.isfinite(lo_) | np.isfinite(hi_)
-        ref = fin
-        span = max(float(np.ptp(np.concatenate([init, fin]))), 1e-3)
-        bottom = np.where(np.isfinite(lo_), lo_, ref - span)
-        top = np.where(np.isfinite(hi_), hi_, ref + span)
-        ax.vlines(
-            x[finite], bottom[finite], top[finite], colors=BOUND_COLOR, linewidth=1.2,
-            label="bounds", gid="bounds",
-        )  # fmt: skip
-        for vals, gid in ((lo_, "lower-caps"), (hi_, "upper-caps")):
-            ok = np.isfinite(vals)
-            ax.plot(x[ok], vals[ok], linestyle="none", marker="_", color=BOUND_COLOR, gid=gid)
+        _draw_bounds(ax, x, lo, hi, init, fin)
     ax.plot(x, init, label="initial", gid="initial", **INITIAL_STYLE)
     ax.plot(x, fin, label="calibrated", gid="final", **FINAL_STYLE)
     if tru is not None:
@@ -134,6 +124,41 @@ def plot_parameters(
         ax.set_title(title, pad=14)
     ax.legend(fontsize=8, loc="best")
     return ax
+
+
+def _shifted(shift: FloatArray, *series: FloatArray | None) -> tuple[FloatArray | None, ...]:
+    """Each series minus ``shift`` (None stays None)."""
+    return tuple(None if v is None else v - shift for v in series)
+
+
+def _draw_bounds(
+    ax: Any,
+    x: FloatArray,
+    lo: FloatArray | None,
+    hi: FloatArray | None,
+    init: FloatArray,
+    fin: FloatArray,
+) -> None:
+    """Red segments from lower to upper bound (capped where finite), gid ``"bounds"``.
+
+    A one-sided bound's segment reaches the calibrated value plus or minus the span of the
+    values; a parameter unbounded on both sides gets none.
+    """
+    p = x.size
+    lo_ = np.full(p, -np.inf) if lo is None else lo
+    hi_ = np.full(p, np.inf) if hi is None else hi
+    finite = np.isfinite(lo_) | np.isfinite(hi_)
+    ref = fin
+    span = max(float(np.ptp(np.concatenate([init, fin]))), 1e-3)
+    bottom = np.where(np.isfinite(lo_), lo_, ref - span)
+    top = np.where(np.isfinite(hi_), hi_, ref + span)
+    ax.vlines(
+        x[finite], bottom[finite], top[finite], colors=BOUND_COLOR, linewidth=1.2,
+        label="bounds", gid="bounds",
+    )  # fmt: skip
+    for vals, gid in ((lo_, "lower-caps"), (hi_, "upper-caps")):
+        ok = np.isfinite(vals)
+        ax.plot(x[ok], vals[ok], linestyle="none", marker="_", color=BOUND_COLOR, gid=gid)
 
 
 def plot_parameter_errors(
@@ -210,25 +235,8 @@ def plot_identification_matrix(
     Returns:
         The matplotlib Axes; its image holds the 0/1 mask.
     """
-    if hasattr(K, "K_display") and hasattr(K, "names"):  # BaseParameters
-        if names is None:
-            names = list(K.names)
-        K = K.K_display
-    if names is None:
-        raise DatasetError("`names` are needed with a K matrix (or pass result.base)")
-    try:
-        M = np.asarray(K, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise DatasetError(f"`K` must be a numeric matrix: {err}") from err
-    if M.ndim != 2:
-        raise DatasetError(f"`K` must be a 2-D matrix, got shape {M.shape}")
-    names = [str(s) for s in names]
-    if M.shape[1] != len(names):
-        raise DatasetError(f"`K` has {M.shape[1]} columns but there are {len(names)} names")
-    if row_names is None:
-        row_names = names if M.shape[0] == M.shape[1] else [str(i + 1) for i in range(M.shape[0])]
-    if len(row_names) != M.shape[0]:
-        raise DatasetError(f"`K` has {M.shape[0]} rows but there are {len(row_names)} row names")
+    M, names = _identification_matrix(K, names)
+    row_names = _row_names(M, names, row_names)
     mask = (np.abs(M) > tol).astype(float)
     size = 0.2 * max(M.shape) + 2.0
     ax = _new_axes(ax, figsize=(size, size))
@@ -242,6 +250,35 @@ def plot_identification_matrix(
     if title:
         ax.set_title(title)
     return ax
+
+
+def _identification_matrix(K: Any, names: Sequence[str] | None) -> tuple[FloatArray, list[str]]:
+    """The matrix (r, p) and its p column names, from a matrix and names or BaseParameters."""
+    if hasattr(K, "K_display") and hasattr(K, "names"):  # BaseParameters
+        if names is None:
+            names = list(K.names)
+        K = K.K_display
+    if names is None:
+        raise DatasetError("`names` are needed with a K matrix (or pass result.base)")
+    try:
+        M = np.asarray(K, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"`K` must be a numeric matrix: {err}") from err
+    if M.ndim != 2:
+        raise DatasetError(f"`K` must be a 2-D matrix, got shape {M.shape}")
+    labels = [str(s) for s in names]
+    if M.shape[1] != len(labels):
+        raise DatasetError(f"`K` has {M.shape[1]} columns but there are {len(labels)} names")
+    return M, labels
+
+
+def _row_names(M: FloatArray, names: list[str], row_names: Sequence[str] | None) -> list[str]:
+    """The names of the rows: given (one per row), else the column names if square, else 1..r."""
+    if row_names is None:
+        row_names = names if M.shape[0] == M.shape[1] else [str(i + 1) for i in range(M.shape[0])]
+    if len(row_names) != M.shape[0]:
+        raise DatasetError(f"`K` has {M.shape[0]} rows but there are {len(row_names)} row names")
+    return list(row_names)
 
 
 def plot_parameter_changes(
@@ -282,42 +319,68 @@ def plot_parameter_changes(
     ch = _vector(change, "change", p)
     sd = _vector(std, "std", p) if std is not None else np.full(p, np.nan)
     assert ch is not None and sd is not None
-    units = [str(u) for u in units]
-    if len(units) != p:
-        raise DatasetError(f"`units` has {len(units)} entries for {p} parameters")
-    ab = np.zeros(p) if at_bound is None else _vector(at_bound, "at_bound", p)
-    assert ab is not None
-    groups = [parameter_group(s) for s in names] if groups is None else [str(g) for g in groups]
-    if len(groups) != p:
-        raise DatasetError(f"`groups` has {len(groups)} entries for {p} parameters")
+    units = _unit_labels(units, p)
+    ab = _at_bound_flags(at_bound, p)
+    groups = _group_labels(names, groups)
     panels = list(dict.fromkeys(units))
     if fig is None:
-        from matplotlib.figure import Figure
-
-        widest = max((sum(1 for u in units if u == k) for k in panels), default=1)
-        fig = Figure(figsize=(max(6.0, 0.3 * widest + 2.0), 2.8 * max(len(panels), 1) + 0.6))
-        fig.set_layout_engine("constrained")
+        fig = _changes_figure(units, panels)
     axes = fig.subplots(max(len(panels), 1), 1, squeeze=False)[:, 0]
     for ax, unit in zip(axes, panels, strict=False):
         idx = [i for i in range(p) if units[i] == unit]
-        x = np.arange(len(idx), dtype=float)
-        y, s = ch[idx], sd[idx]
-        ax.bar(x, y, 0.7, color="tab:orange", gid="change", label="change")
-        known = np.isfinite(s)
-        if known.any():
-            ax.errorbar(
-                x[known], y[known], yerr=2.0 * s[known], fmt="none", ecolor="0.2",
-                elinewidth=1.0, capsize=2, gid="two-sigma", label="± 2 std",
-            )  # fmt: skip
-        bound = ab[idx] != 0
-        if bound.any():
-            ax.plot(x[bound], y[bound], linestyle="none", marker="v", color=BOUND_COLOR,
-                    markersize=7, gid="at-bound", label="at a bound")  # fmt: skip
-        ax.axhline(0.0, color="0.5", linewidth=0.6, zorder=0)
-        _name_ticks(ax, [names[i] for i in idx])
-        _group_separators(ax, [names[i] for i in idx], [groups[i] for i in idx])
+        _draw_changes(ax, ch[idx], sd[idx], ab[idx])
+        _label_panel(ax, names, groups, idx)
         ax.set_ylabel(f"{ylabel} [{unit}]")
         ax.legend(fontsize=7, loc="best")
     if title:
         fig.suptitle(title)
     return fig
+
+
+def _label_panel(ax: Any, names: Sequence[str], groups: Sequence[str], idx: list[int]) -> None:
+    """The names of the parameters ``idx`` as x ticks and their joint groups above them."""
+    shown = [names[i] for i in idx]
+    _name_ticks(ax, shown)
+    _group_separators(ax, shown, [groups[i] for i in idx])
+
+
+def _unit_labels(units: Sequence[str], p: int) -> list[str]:
+    """The unit of each of the p parameters, as strings."""
+    labels = [str(u) for u in units]
+    if len(labels) != p:
+        raise DatasetError(f"`units` has {len(labels)} entries for {p} parameters")
+    return labels
+
+
+def _at_bound_flags(at_bound: ArrayLike | None, p: int) -> FloatArray:
+    """Per parameter -1 / 0 / +1 (at its lower / no / upper bound); zeros by default."""
+    ab = np.zeros(p) if at_bound is None else _vector(at_bound, "at_bound", p)
+    assert ab is not None
+    return ab
+
+
+def _changes_figure(units: Sequence[str], panels: Sequence[str]) -> Any:
+    """A new figure sized for one panel per unit, as wide as the most parameters of a unit."""
+    from matplotlib.figure import Figure
+
+    widest = max((sum(1 for u in units if u == k) for k in panels), default=1)
+    fig = Figure(figsize=(max(6.0, 0.3 * widest + 2.0), 2.8 * max(len(panels), 1) + 0.6))
+    fig.set_layout_engine("constrained")
+    return fig
+
+
+def _draw_changes(ax: Any, y: FloatArray, s: FloatArray, at_bound: FloatArray) -> None:
+    """Bars of the changes ``y``, whiskers ``+- 2 s`` where known, a triangle at a bound."""
+    x = np.arange(y.size, dtype=float)
+    ax.bar(x, y, 0.7, color="tab:orange", gid="change", label="change")
+    known = np.isfinite(s)
+    if known.any():
+        ax.errorbar(
+            x[known], y[known], yerr=2.0 * s[known], fmt="none", ecolor="0.2",
+            elinewidth=1.0, capsize=2, gid="two-sigma", label="± 2 std",
+        )  # fmt: skip
+    bound = at_bound != 0
+    if bound.any():
+        ax.plot(x[bound], y[bound], linestyle="none", marker="v", color=BOUND_COLOR,
+                markersize=7, gid="at-bound", label="at a bound")  # fmt: skip
+    ax.axhline(0.0, color="0.5", linewidth=0.6, zorder=0)
