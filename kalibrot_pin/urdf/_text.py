@@ -63,38 +63,64 @@ class _Span:
 
 def _scan_joints(text: str, source: str) -> tuple[dict[str, _Span], int, int]:
     """Spans of top-level ``<joint>`` elements, end of ``<robot>`` start tag, ``</robot>``."""
-    masked = _mask(text)
-    stack: list[str] = []
-    joints: dict[str, _Span] = {}
-    current: _Span | None = None
-    robot_open = robot_close = -1
-    for m in _TAG_RE.finditer(masked):
+    scan = _JointScan(source)
+    for m in _TAG_RE.finditer(_mask(text)):
         closing, tag, attrs, selfclose = m.group(1), m.group(2), m.group(3), m.group(4)
         if closing:
-            if not stack or stack[-1] != tag:
-                raise URDFError(f"{source}: unbalanced </{tag}> at character {m.start()}")
-            stack.pop()
-            if tag == "joint" and current is not None and len(stack) == 1:
-                current.end = m.end()
-                current = None
-            if tag == "robot" and not stack:
-                robot_close = m.start()
-            continue
+            scan.close(m, tag)
+        else:
+            scan.open(m, tag, attrs, bool(selfclose))
+    if scan.robot_open < 0 or scan.robot_close < 0:
+        raise URDFError(f"{source}: no <robot> ... </robot> element")
+    return scan.joints, scan.robot_open, scan.robot_close
+
+
+class _JointScan:
+    """The state of :func:`_scan_joints`: the open tags and the joints found so far."""
+
+    def __init__(self, source: str) -> None:
+        self.source = source
+        self.stack: list[str] = []
+        self.joints: dict[str, _Span] = {}
+        self.current: _Span | None = None  # the top-level joint being read
+        self.robot_open = -1  # end of the <robot> start tag
+        self.robot_close = -1  # start of </robot>
+
+    def close(self, m: re.Match[str], tag: str) -> None:
+        """A closing tag ``</tag>``: it must close the innermost open tag."""
+        stack = self.stack
+        if not stack or stack[-1] != tag:
+            raise URDFError(f"{self.source}: unbalanced </{tag}> at character {m.start()}")
+        stack.pop()
+        if tag == "joint" and self.current is not None and len(stack) == 1:
+            self.current.end = m.end()
+            self.current = None
         if tag == "robot" and not stack:
-            robot_open = m.end()
-        if tag == "joint" and stack == ["robot"] and not selfclose:
-            nm = _NAME_RE.search(attrs)
-            if nm:
-                current = _Span(m.start(), m.end())
-                joints[nm.group(1) if nm.group(1) is not None else nm.group(2)] = current
-        if tag == "origin" and stack == ["robot", "joint"] and current is not None:
-            if current.origin is None:
-                current.origin = (m.start(), m.end())
+            self.robot_close = m.start()
+
+    def open(self, m: re.Match[str], tag: str, attrs: str, selfclose: bool) -> None:
+        """A start (or self-closing) tag: the robot, a top-level joint or its origin."""
+        stack = self.stack
+        if tag == "robot" and not stack:
+            self.robot_open = m.end()
+        elif tag == "joint" and stack == ["robot"] and not selfclose:
+            self._open_joint(m, attrs)
+        elif tag == "origin" and stack == ["robot", "joint"]:
+            self._note_origin(m)
         if not selfclose:
             stack.append(tag)
-    if robot_open < 0 or robot_close < 0:
-        raise URDFError(f"{source}: no <robot> ... </robot> element")
-    return joints, robot_open, robot_close
+
+    def _open_joint(self, m: re.Match[str], attrs: str) -> None:
+        """A top-level ``<joint>`` start tag: a new span if it has a name."""
+        nm = _NAME_RE.search(attrs)
+        if nm:
+            self.current = _Span(m.start(), m.end())
+            self.joints[nm.group(1) if nm.group(1) is not None else nm.group(2)] = self.current
+
+    def _note_origin(self, m: re.Match[str]) -> None:
+        """An ``<origin>`` directly in a joint: the first one is the joint's."""
+        if self.current is not None and self.current.origin is None:
+            self.current.origin = (m.start(), m.end())
 
 
 def _set_attr(tag: str, attr: str, value: str) -> str:

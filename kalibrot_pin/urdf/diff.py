@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 from kalibrot_pin.exceptions import URDFError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import BASE_TOOL_NAMES, DHModel
-from kalibrot_pin.urdf.chain import URDFChain, _not_found
+from kalibrot_pin.urdf.chain import URDFChain, _resolve_tip
 from kalibrot_pin.urdf.export import calibrated_link_poses, nearest_rpy
 from kalibrot_pin.urdf.tree import URDFJoint, URDFTree, _read_source, parse_urdf
 
@@ -207,20 +207,25 @@ def urdf_origin_changes(
         FrameNotFound: ``tip`` is neither a link nor a joint of the nominal URDF.
     """
     a, b = _tree(nominal), _tree(calibrated)
-    names = list(a.joints)
-    if names and b.joints and not set(names) & set(b.joints):
+    if a.joints and b.joints and not set(a.joints) & set(b.joints):
         raise URDFError(
             f"{b.source} and {a.source} share no joint name: not a calibration of that "
             "robot (the joints are matched by name)"
         )
-    if tip is not None:
-        link = tip
-        if link not in a.links:
-            if tip in a.joints:
-                link = a.joints[tip].child
-            else:
-                raise _not_found(tip, [*a.links, *a.joints], "tip link or joint", a.source)
-        names = a.path_to(link)
+    if tip is None:
+        return (*_nominal_changes(a, b, list(a.joints), tol), *_added_changes(a, b, None))
+    link = _resolve_tip(a, tip)
+    names = a.path_to(link)
+    # the links an added joint may hang from: the path's, then those added below them
+    below = {a.joints[n].child for n in names}
+    below.add(a.joints[names[0]].parent if names else link)
+    return (*_nominal_changes(a, b, names, tol), *_added_changes(a, b, below))
+
+
+def _nominal_changes(
+    a: URDFTree, b: URDFTree, names: Sequence[str], tol: float
+) -> list[OriginChange]:
+    """The joints ``names`` of ``a`` that ``b`` changed (origin or type) or removed."""
     out = []
     for name in names:
         ja, jb = a.joints[name], b.joints.get(name)
@@ -228,10 +233,15 @@ def urdf_origin_changes(
             out.append(_change(ja, ja.origin, None))
         elif _changed(ja.origin, jb.origin, tol) or ja.type != jb.type:
             out.append(_change(jb, ja.origin, jb.origin))
-    below: set[str] | None = None  # with a tip: the links an added joint may hang from
-    if tip is not None:
-        below = {a.joints[n].child for n in names}
-        below.add(a.joints[names[0]].parent if names else link)
+    return out
+
+
+def _added_changes(a: URDFTree, b: URDFTree, below: set[str] | None) -> list[OriginChange]:
+    """The joints of ``b`` that ``a`` has not, in ``b``'s order.
+
+    With ``below``, only those hanging from these links (each added child joins them).
+    """
+    out = []
     for name, jb in b.joints.items():
         if name in a.joints:
             continue
@@ -240,7 +250,7 @@ def urdf_origin_changes(
         out.append(_change(jb, None, jb.origin))
         if below is not None:
             below.add(jb.child)
-    return tuple(out)
+    return out
 
 
 # ----------------------------------------------------------------------------- a calibration
@@ -319,33 +329,56 @@ def calibration_origin_changes(
     stds: FloatArray | None = None
     if covariance is not None:
         stds = _feature_std(chain, calibrated, joints, base, covariance, covariance_names)
+    out = _path_changes(joints, poses, stds, tol)
+    hangs = [o.root_link == chain.tip_link and o.base_link == chain.tip_link for o, *_ in others]
+    if not any(hangs) and _changed(np.eye(4), residual, tol):
+        out.append(_tool_link_change(chain, residual, None if stds is None else stds[-1]))
+    for (other, model, names), hanging in zip(others, hangs, strict=True):
+        if hanging:  # the branch's base moves with the calibrated tool frame
+            model = model.replace(base=residual @ model.base)
+        out.extend(_other_changes(other, model, covariance, names, tol))
+    return tuple(out)
+
+
+def _path_changes(
+    joints: Sequence[URDFJoint], poses: FloatArray, stds: FloatArray | None, tol: float
+) -> list[OriginChange]:
+    """The path joints whose calibrated origin (from the link ``poses``) changed, with std."""
     out = []
     for k, j in enumerate(joints):
         new = se3.inverse(poses[k]) @ poses[k + 1]
         if not _changed(j.origin, new, tol):
             continue
         out.append(_with_std(_change(j, j.origin, new), None if stds is None else stds[k]))
-    hangs = [o.root_link == chain.tip_link and o.base_link == chain.tip_link for o, *_ in others]
-    if not any(hangs) and _changed(np.eye(4), residual, tol):
-        name = f"{chain.tip_link}_calibrated"
-        tool = URDFJoint(f"{name}_joint", "fixed", chain.tip_link, name, np.eye(4),
-                         np.array([0.0, 0.0, 1.0]), (-np.inf, np.inf))  # fmt: skip
-        change = _change(tool, np.eye(4), residual)
-        out.append(_with_std(change, None if stds is None else stds[-1]))
-    for (other, model, names), hanging in zip(others, hangs, strict=True):
-        if hanging:  # the branch's base moves with the calibrated tool frame
-            model = model.replace(base=residual @ model.base)
-        with_std = covariance is not None and names is not None
-        out.extend(
-            calibration_origin_changes(
-                other,
-                model,
-                covariance=covariance if with_std else None,
-                covariance_names=names if with_std else None,
-                tol=tol,
-            )
-        )
-    return tuple(out)
+    return out
+
+
+def _tool_link_change(
+    chain: URDFChain, residual: FloatArray, std: FloatArray | None
+) -> OriginChange:
+    """The fixed joint of the ``<tip>_calibrated`` link that carries the tool's change."""
+    name = f"{chain.tip_link}_calibrated"
+    tool = URDFJoint(f"{name}_joint", "fixed", chain.tip_link, name, np.eye(4),
+                     np.array([0.0, 0.0, 1.0]), (-np.inf, np.inf))  # fmt: skip
+    return _with_std(_change(tool, np.eye(4), residual), std)
+
+
+def _other_changes(
+    other: URDFChain,
+    model: DHModel,
+    covariance: ArrayLike | None,
+    names: Sequence[str] | None,
+    tol: float,
+) -> tuple[OriginChange, ...]:
+    """The changes of another chain of the tree, with std when it names its covariance."""
+    with_std = covariance is not None and names is not None
+    return calibration_origin_changes(
+        other,
+        model,
+        covariance=covariance if with_std else None,
+        covariance_names=names if with_std else None,
+        tol=tol,
+    )
 
 
 def _feature_std(
@@ -428,41 +461,47 @@ def format_origin_changes(changes: Sequence[OriginChange], *, decimals: int = 3)
         f"{'rotation [deg]':>15} {'zero offset':>15}"
     )
     lines = [header]
-    for c in changes:
-        if c.status != "changed":
-            continue
-        t, ts = c.translation * 1e3, c.translation_std
-        cells = [
-            _pm(float(t[i]), None if ts is None else float(ts[i]) * 1e3, decimals) for i in range(3)
-        ]
-        rot = _pm(
-            math.degrees(c.rotation_angle),
-            None if c.rotation_std is None else math.degrees(c.rotation_std),
-            decimals,
-        )
-        off = "-"
-        if c.zero_offset is not None:
-            scale, unit = (1e3, "mm") if c.type == "prismatic" else (180.0 / math.pi, "deg")
-            std = None if c.zero_offset_std is None else c.zero_offset_std * scale
-            off = f"{_pm(c.zero_offset * scale, std, decimals)} {unit}"
-        lines.append(
-            f"{c.joint:<{w}} {c.type:<10} {cells[0]:>10} {cells[1]:>10} {cells[2]:>10} "
-            f"{rot:>15} {off:>15}"
-        )
+    lines += [_changed_row(c, w, decimals) for c in changes if c.status == "changed"]
     if any(c.translation_std is not None for c in changes):
         lines.append("(± one standard deviation)")
-    for c in changes:
-        if c.status == "changed":
-            continue
-        T = c.new if c.new is not None else c.old
-        assert T is not None
-        xyz = " ".join(_num(v * 1e3, decimals) for v in T[:3, 3])
-        rpy = " ".join(_num(math.degrees(v), decimals) for v in nearest_rpy(T[:3, :3]))
-        lines.append(
-            f"{c.status}: {c.joint} ({c.type}, {c.parent} -> {c.child}): "
-            f"xyz {xyz} mm, rpy {rpy} deg"
-        )
+    lines += [_added_or_removed_row(c, decimals) for c in changes if c.status != "changed"]
     return "\n".join(lines)
+
+
+def _changed_row(c: OriginChange, width: int, decimals: int) -> str:
+    """A changed joint's row: ``dx dy dz`` [mm], rotation [deg], zero offset [deg or mm]."""
+    t, ts = c.translation * 1e3, c.translation_std
+    cells = [
+        _pm(float(t[i]), None if ts is None else float(ts[i]) * 1e3, decimals) for i in range(3)
+    ]
+    rot = _pm(
+        math.degrees(c.rotation_angle),
+        None if c.rotation_std is None else math.degrees(c.rotation_std),
+        decimals,
+    )
+    off = _zero_offset_cell(c, decimals)
+    return (
+        f"{c.joint:<{width}} {c.type:<10} {cells[0]:>10} {cells[1]:>10} {cells[2]:>10} "
+        f"{rot:>15} {off:>15}"
+    )
+
+
+def _zero_offset_cell(c: OriginChange, decimals: int) -> str:
+    """The zero offset in deg (revolute) or mm (prismatic) with its std, ``-`` for none."""
+    if c.zero_offset is None:
+        return "-"
+    scale, unit = (1e3, "mm") if c.type == "prismatic" else (180.0 / math.pi, "deg")
+    std = None if c.zero_offset_std is None else c.zero_offset_std * scale
+    return f"{_pm(c.zero_offset * scale, std, decimals)} {unit}"
+
+
+def _added_or_removed_row(c: OriginChange, decimals: int) -> str:
+    """An added or removed joint's line: its origin, ``xyz`` [mm] and ``rpy`` [deg]."""
+    T = c.new if c.new is not None else c.old
+    assert T is not None
+    xyz = " ".join(_num(v * 1e3, decimals) for v in T[:3, 3])
+    rpy = " ".join(_num(math.degrees(v), decimals) for v in nearest_rpy(T[:3, :3]))
+    return f"{c.status}: {c.joint} ({c.type}, {c.parent} -> {c.child}): xyz {xyz} mm, rpy {rpy} deg"
 
 
 __all__ = [

@@ -54,11 +54,12 @@ from kalibrot_pin.urdf._text import (
     _rpy,
     _scan_joints,
     _set_attr,
+    _Span,
     origin_attributes,
 )
 from kalibrot_pin.urdf.chain import URDFChain
 from kalibrot_pin.urdf.fit import dh_frames, joint_frames
-from kalibrot_pin.urdf.tree import parse_urdf
+from kalibrot_pin.urdf.tree import URDFTree, parse_urdf
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger(__name__)
@@ -260,6 +261,30 @@ def _patched(
     source = chain.source
     tree = chain.tree
     spans, robot_open, robot_close = _scan_joints(text, source)
+    edits = _origin_edits(chain, poses, spans)
+    existing = set(tree.links)
+    if measurement_frame is not None:
+        head = _measurement_frame_text(measurement_frame, tree, existing, source)
+        edits.append((robot_open, robot_open, head))
+    tail = _tip_links_text(chain, residual, markers, first, add_tool_link, existing)
+    if tail:
+        edits.append((robot_close, robot_close, tail + "\n"))
+    out = text
+    for a, b, rep in sorted(edits, key=lambda e: e[0], reverse=True):
+        out = out[:a] + rep + out[b:]
+    parse_urdf(out, f"patched {source}")  # the result must still be a valid tree
+    return out
+
+
+def _origin_edits(
+    chain: URDFChain, poses: FloatArray, spans: dict[str, _Span]
+) -> list[tuple[int, int, str]]:
+    """Text edits ``(start, end, replacement)`` of the path joints whose origin changed.
+
+    A joint's ``<origin>`` tag gets the new ``xyz`` and ``rpy`` (the rpy nearest the one it
+    wrote); a joint without one gets an ``<origin>`` inserted after its start tag.
+    """
+    text, source, tree = chain.urdf_text, chain.source, chain.tree
     edits: list[tuple[int, int, str]] = []
     for k, jn in enumerate(chain.path_joint_names):
         new = se3.inverse(poses[k]) @ poses[k + 1]
@@ -278,32 +303,43 @@ def _patched(
             edits.append((a, b, tag))
         else:
             ind = _indent_before(text, span.start)
-            edits.append(
-                (
-                    span.start_tag_end,
-                    span.start_tag_end,
-                    f'\n{ind}  <origin xyz="{xyz}" rpy="{rpy}"/>',
-                )
-            )
-    existing = set(tree.links)
-    head: list[str] = []
+            inserted = f'\n{ind}  <origin xyz="{xyz}" rpy="{rpy}"/>'
+            edits.append((span.start_tag_end, span.start_tag_end, inserted))
+    return edits
+
+
+def _measurement_frame_text(
+    measurement_frame: ArrayLike, tree: URDFTree, existing: set[str], source: str
+) -> str:
+    """The new root link ``measurement_frame`` and its fixed joint to the old root."""
+    T_mr = _check_rigid(measurement_frame, "`measurement_frame`")
+    roots = tree.roots
+    if len(roots) != 1:
+        raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; cannot add a parent")
+    if MEASUREMENT_FRAME_LINK in existing:
+        raise URDFError(f"{source}: a link named {MEASUREMENT_FRAME_LINK!r} already exists")
+    xyz, rpy = origin_attributes(T_mr)
+    return (
+        f'\n  <link name="{MEASUREMENT_FRAME_LINK}"/>\n'
+        f'  <joint name="{MEASUREMENT_FRAME_LINK}_joint" type="fixed">\n'
+        f'    <parent link="{MEASUREMENT_FRAME_LINK}"/>\n'
+        f'    <child link="{roots[0]}"/>\n'
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
+        f"  </joint>"
+    )
+
+
+def _tip_links_text(
+    chain: URDFChain,
+    residual: FloatArray,
+    markers: Sequence[ArrayLike] | None,
+    first: int,
+    add_tool_link: bool,
+    existing: set[str],
+) -> str:
+    """The fixed links added below the tip: ``<tip>_calibrated``, then the markers."""
+    source = chain.source
     tail: list[str] = []
-    if measurement_frame is not None:
-        T_mr = _check_rigid(measurement_frame, "`measurement_frame`")
-        roots = tree.roots
-        if len(roots) != 1:
-            raise URDFError(f"{source}: {len(roots)} root links {list(roots)}; cannot add a parent")
-        if MEASUREMENT_FRAME_LINK in existing:
-            raise URDFError(f"{source}: a link named {MEASUREMENT_FRAME_LINK!r} already exists")
-        xyz, rpy = origin_attributes(T_mr)
-        head.append(
-            f'\n  <link name="{MEASUREMENT_FRAME_LINK}"/>\n'
-            f'  <joint name="{MEASUREMENT_FRAME_LINK}_joint" type="fixed">\n'
-            f'    <parent link="{MEASUREMENT_FRAME_LINK}"/>\n'
-            f'    <child link="{roots[0]}"/>\n'
-            f'    <origin xyz="{xyz}" rpy="{rpy}"/>\n'
-            f"  </joint>"
-        )
     tip_parent = chain.tip_link
     if add_tool_link and np.abs(residual - np.eye(4)).max() > 1e-12:
         tool_link = f"{chain.tip_link}_calibrated"
@@ -323,15 +359,7 @@ def _patched(
         if name in existing:
             raise URDFError(f"{source}: a link named {name!r} already exists")
         tail.append(_fixed_link_text(name, tip_parent, T_tm))
-    if head:
-        edits.append((robot_open, robot_open, "".join(head)))
-    if tail:
-        edits.append((robot_close, robot_close, "".join(tail) + "\n"))
-    out = text
-    for a, b, rep in sorted(edits, key=lambda e: e[0], reverse=True):
-        out = out[:a] + rep + out[b:]
-    parse_urdf(out, f"patched {source}")  # the result must still be a valid tree
-    return out
+    return "".join(tail)
 
 
 def _fixed_link_text(name: str, parent: str, T: FloatArray) -> str:

@@ -84,34 +84,7 @@ def urdf_from_dh(model: DHModel, *, name: str | None = None, link_radius: float 
     lines.append('  <link name="frame_0"/>')
     for i in range(model.n_joints):
         pre, kind, axis, post = split_link(model, i)
-        jname = model.joint_names[i]
-        lo, hi = (
-            (-math.pi, math.pi)
-            if model.joint_limits is None and kind == "R"
-            else (-1.0, 1.0)
-            if model.joint_limits is None
-            else tuple(float(v) for v in model.joint_limits[i])
-        )
-        jtype = "revolute" if kind == "R" else "prismatic"
-        if kind == "R" and math.isinf(lo) and math.isinf(hi):
-            jtype = "continuous"
-        ax = ["0", "0", "0"]
-        ax[axis] = "1"
-        xyz, rpy = origin_attributes(pre)
-        lines += [
-            f'  <joint name="{jname}" type="{jtype}">',
-            f'    <parent link="frame_{i}"/>',
-            f'    <child link="link_{i + 1}"/>',
-            f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
-            f'    <axis xyz="{" ".join(ax)}"/>',
-        ]
-        if jtype != "continuous":
-            lim_lo = _fmt(lo) if math.isfinite(lo) else "-1e9"
-            lim_hi = _fmt(hi) if math.isfinite(hi) else "1e9"
-            lines.append(
-                f'    <limit lower="{lim_lo}" upper="{lim_hi}" effort="100" velocity="2"/>'
-            )
-        lines.append("  </joint>")
+        lines += _joint_lines(model, i, pre, kind, axis)
         vis = _joint_visual(axis, link_radius) + _cylinder_visual(post[:3, 3], link_radius, "link")
         lines.append(f'  <link name="link_{i + 1}">\n{vis}  </link>')
         lines += _fixed_joint_lines(f"frame_{i + 1}_joint", f"link_{i + 1}", f"frame_{i + 1}", post)
@@ -135,3 +108,39 @@ def _fixed_joint_lines(name: str, parent: str, child: str, T: FloatArray) -> lis
         f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
         "  </joint>",
     ]
+
+
+def _joint_range(model: DHModel, i: int, kind: str) -> tuple[float, float]:
+    """Joint ``i``'s limits: the model's, else +-pi rad (revolute) or +-1 m (prismatic)."""
+    if model.joint_limits is not None:
+        lo, hi = (float(v) for v in model.joint_limits[i])
+        return lo, hi
+    return (-math.pi, math.pi) if kind == "R" else (-1.0, 1.0)
+
+
+def _joint_lines(model: DHModel, i: int, pre: FloatArray, kind: str, axis: int) -> list[str]:
+    """The ``<joint>`` element of joint ``i``: from ``frame_i`` to ``link_<i+1>`` at ``pre``.
+
+    Infinite revolute limits make a continuous joint (no ``<limit>``); an infinite limit of
+    another joint is written as +-1e9.
+    """
+    lo, hi = _joint_range(model, i, kind)
+    jtype = "revolute" if kind == "R" else "prismatic"
+    if kind == "R" and math.isinf(lo) and math.isinf(hi):
+        jtype = "continuous"
+    ax = ["0", "0", "0"]
+    ax[axis] = "1"
+    xyz, rpy = origin_attributes(pre)
+    lines = [
+        f'  <joint name="{model.joint_names[i]}" type="{jtype}">',
+        f'    <parent link="frame_{i}"/>',
+        f'    <child link="link_{i + 1}"/>',
+        f'    <origin xyz="{xyz}" rpy="{rpy}"/>',
+        f'    <axis xyz="{" ".join(ax)}"/>',
+    ]
+    if jtype != "continuous":
+        lim_lo = _fmt(lo) if math.isfinite(lo) else "-1e9"
+        lim_hi = _fmt(hi) if math.isfinite(hi) else "1e9"
+        lines.append(f'    <limit lower="{lim_lo}" upper="{lim_hi}" effort="100" velocity="2"/>')
+    lines.append("  </joint>")
+    return lines

@@ -214,12 +214,38 @@ def parse_urdf(text: str, source: str = "<string>") -> URDFTree:
 
 
 def _parse_tree(text: str, source: str) -> URDFTree:
+    root = _robot_element(text, source)
+    links = _link_names(root, source)
+    # one pass over the joints checks them in file order (the first bad one is reported);
+    # the origin matrices are then built in one vectorised step
+    table = _JointTable(set(links))
+    for el in root.findall("joint"):
+        table.add(el, source)
+    joints = table.joints()
+    if not links:
+        raise URDFError(f"{source}: no <link> element")
+    return URDFTree(
+        name=root.get("name", "robot"),
+        links=tuple(links),
+        joints=joints,
+        parent_joint=table.parent_joint,
+        source=source,
+    )
+
+
+def _robot_element(text: str, source: str) -> ET.Element:
+    """The ``<robot>`` root element of the XML text."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as err:
         raise URDFError(f"{source}: malformed XML: {err}") from err
     if root.tag != "robot":
         raise URDFError(f"{source}: root element is <{root.tag}>, expected <robot>")
+    return root
+
+
+def _link_names(root: ET.Element, source: str) -> list[str]:
+    """The names of the top-level ``<link>`` elements, in file order (each named once)."""
     links: list[str] = []
     link_set: set[str] = set()
     for el in root.findall("link"):
@@ -230,89 +256,108 @@ def _parse_tree(text: str, source: str) -> URDFTree:
             raise URDFError(f"{source}: link {name!r} is defined twice")
         links.append(name)
         link_set.add(name)
-    # one pass over the joints checks them in file order (the first bad one is reported);
-    # the origin matrices are then built in one vectorised step
-    fields: list[tuple[str, str, str, str, tuple[float, float], str | None]] = []
-    xyzs: list[list[float]] = []
-    rpys: list[list[float]] = []
-    axes: list[list[float]] = []
-    parent_joint: dict[str, str] = {}
-    joint_names: set[str] = set()
-    for el in root.findall("joint"):
+    return links
+
+
+class _JointTable:
+    """The joints read so far, column by column (origins are built at the end, at once)."""
+
+    def __init__(self, link_set: set[str]) -> None:
+        self.link_set = link_set
+        self.fields: list[tuple[str, str, str, str, tuple[float, float], str | None]] = []
+        self.xyzs: list[list[float]] = []
+        self.rpys: list[list[float]] = []
+        self.axes: list[list[float]] = []
+        self.parent_joint: dict[str, str] = {}
+        self.names: set[str] = set()
+
+    def add(self, el: ET.Element, source: str) -> None:
+        """Check one ``<joint>`` element and append it (errors name the file and joint)."""
         name = el.get("name")
         if not name:
             raise URDFError(f"{source}: a <joint> has no name")
         where = f"{source}: joint {name!r}"
-        if name in joint_names:
+        if name in self.names:
             raise URDFError(f"{where} is defined twice")
-        joint_names.add(name)
+        self.names.add(name)
         jtype = el.get("type", "")
         if jtype not in KNOWN_TYPES:
             raise URDFError(f"{where}: unknown type {jtype!r}; expected one of {KNOWN_TYPES}")
+        parent, child = self._links(el, where)
+        axis = _joint_axis(el, jtype, where)
+        limits = _joint_limits(el, jtype, where)
+        xyz, rpy = _origin(el.find("origin"), where)
+        me = el.find("mimic")
+        mimic = me.get("joint") if me is not None else None
+        self.fields.append((name, jtype, parent, child, limits, mimic))
+        self.xyzs.append(xyz)
+        self.rpys.append(rpy)
+        self.axes.append(axis)
+        self.parent_joint[child] = name
+
+    def _links(self, el: ET.Element, where: str) -> tuple[str, str]:
+        """``(parent, child)`` links of a joint: both defined, the child not yet a child."""
         pe, ce = el.find("parent"), el.find("child")
         parent = pe.get("link") if pe is not None else None
         child = ce.get("link") if ce is not None else None
         if not parent or not child:
             raise URDFError(f"{where}: needs <parent link=...> and <child link=...>")
         for role, lk in (("parent", parent), ("child", child)):
-            if lk not in link_set:
+            if lk not in self.link_set:
                 raise URDFError(f"{where}: {role} link {lk!r} is not defined")
-        if child in parent_joint:
+        if child in self.parent_joint:
             raise URDFError(
-                f"{where}: link {child!r} is already the child of joint {parent_joint[child]!r} "
-                "(a kinematic loop; a URDF must be a tree)"
+                f"{where}: link {child!r} is already the child of joint "
+                f"{self.parent_joint[child]!r} (a kinematic loop; a URDF must be a tree)"
             )
-        axis = [1.0, 0.0, 0.0]
-        if jtype in MOVING_TYPES:
-            ae = el.find("axis")
-            axis = _floats(ae.get("xyz") if ae is not None else None, 3, (1.0, 0.0, 0.0),
-                           f"{where} <axis xyz>")  # fmt: skip
-            norm = math.hypot(*axis)
-            if norm < 1e-9:
-                raise URDFError(f"{where}: zero-length <axis xyz={ae.get('xyz')!r}>")  # type: ignore[union-attr]
-            axis = [a / norm for a in axis]
-        lo, hi = -math.inf, math.inf
-        le = el.find("limit")
-        if le is not None and jtype in ("revolute", "prismatic"):
-            lo = _floats(le.get("lower"), 1, (0.0,), f"{where} <limit lower>")[0]
-            hi = _floats(le.get("upper"), 1, (0.0,), f"{where} <limit upper>")[0]
-            if lo > hi:
-                raise URDFError(f"{where}: <limit> lower {lo} is above upper {hi}")
-        xyz, rpy = _origin(el.find("origin"), where)
-        me = el.find("mimic")
-        mimic = me.get("joint") if me is not None else None
-        fields.append((name, jtype, parent, child, (lo, hi), mimic))
-        xyzs.append(xyz)
-        rpys.append(rpy)
-        axes.append(axis)
-        parent_joint[child] = name
-    origins = np.zeros((len(fields), 4, 4))
-    if fields:
-        origins[:, :3, :3] = se3.matrix_from_rpy(np.array(rpys, dtype=float))
-        origins[:, :3, 3] = np.array(xyzs, dtype=float)
-        origins[:, 3, 3] = 1.0
-    axis_arr = np.array(axes, dtype=float).reshape(-1, 3)
-    joints: dict[str, URDFJoint] = {}
-    for k, (name, jtype, parent, child, limits, mimic) in enumerate(fields):
-        joints[name] = URDFJoint(
-            name=name,
-            type=jtype,
-            parent=parent,
-            child=child,
-            origin=origins[k],
-            axis=axis_arr[k],
-            limits=limits,
-            mimic=mimic,
-        )
-    if not links:
-        raise URDFError(f"{source}: no <link> element")
-    return URDFTree(
-        name=root.get("name", "robot"),
-        links=tuple(links),
-        joints=joints,
-        parent_joint=parent_joint,
-        source=source,
-    )
+        return parent, child
+
+    def joints(self) -> dict[str, URDFJoint]:
+        """The joints by name, in file order, with their origin matrices built at once."""
+        origins = np.zeros((len(self.fields), 4, 4))
+        if self.fields:
+            origins[:, :3, :3] = se3.matrix_from_rpy(np.array(self.rpys, dtype=float))
+            origins[:, :3, 3] = np.array(self.xyzs, dtype=float)
+            origins[:, 3, 3] = 1.0
+        axis_arr = np.array(self.axes, dtype=float).reshape(-1, 3)
+        joints: dict[str, URDFJoint] = {}
+        for k, (name, jtype, parent, child, limits, mimic) in enumerate(self.fields):
+            joints[name] = URDFJoint(
+                name=name,
+                type=jtype,
+                parent=parent,
+                child=child,
+                origin=origins[k],
+                axis=axis_arr[k],
+                limits=limits,
+                mimic=mimic,
+            )
+        return joints
+
+
+def _joint_axis(el: ET.Element, jtype: str, where: str) -> list[float]:
+    """Unit ``<axis xyz>`` of a moving joint (default x; ``[1, 0, 0]`` for other types)."""
+    if jtype not in MOVING_TYPES:
+        return [1.0, 0.0, 0.0]
+    ae = el.find("axis")
+    axis = _floats(ae.get("xyz") if ae is not None else None, 3, (1.0, 0.0, 0.0),
+                   f"{where} <axis xyz>")  # fmt: skip
+    norm = math.hypot(*axis)
+    if norm < 1e-9:
+        raise URDFError(f"{where}: zero-length <axis xyz={ae.get('xyz')!r}>")  # type: ignore[union-attr]
+    return [a / norm for a in axis]
+
+
+def _joint_limits(el: ET.Element, jtype: str, where: str) -> tuple[float, float]:
+    """``(lower, upper)`` of a revolute or prismatic joint's ``<limit>`` (else infinite)."""
+    le = el.find("limit")
+    if le is None or jtype not in ("revolute", "prismatic"):
+        return -math.inf, math.inf
+    lo = _floats(le.get("lower"), 1, (0.0,), f"{where} <limit lower>")[0]
+    hi = _floats(le.get("upper"), 1, (0.0,), f"{where} <limit upper>")[0]
+    if lo > hi:
+        raise URDFError(f"{where}: <limit> lower {lo} is above upper {hi}")
+    return lo, hi
 
 
 __all__ = ["KNOWN_TYPES", "MOVING_TYPES", "URDFJoint", "URDFTree", "parse_urdf"]
