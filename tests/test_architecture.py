@@ -100,6 +100,12 @@ def test_every_package_has_a_floor() -> None:
     assert not missing, f"docs/internals.md gives no floor to {missing}"
 
 
+def test_no_import_circle_even_through_type_only_imports() -> None:
+    # issue 21: results <-> analysis (weighting's CalibrationResult), assembly <-> problem,
+    # layout <-> state were circles through `if TYPE_CHECKING:` imports
+    assert layout.circles(layout.load(PKG, type_only=True)) == []
+
+
 def test_layout_counts() -> None:
     stats = layout.stats(PKG)
     assert len(stats["root entries"]) <= 16, stats["root entries"]

@@ -422,7 +422,8 @@ def test_errors_table_has_a_column_per_metric_of_the_registered_types(tmp_path):
          "test": {"n_samples": 4, "metrics": {k: 2 * v for k, v in figures.items()}}}  # fmt: skip
     register_measurement_type(Wobble)
     try:
-        order = [k for cls in measurement_types() for k in cls.metric_labels]
+        registered = dict.fromkeys(k for cls in measurement_types() for k in cls.metric_labels)
+        order = [k for k in registered if k in figures]  # the columns of the figures present
         text = write_report(tmp_path / "rep", d, scene=False).index.read_text()
     finally:
         unregister_measurement_type(Wobble.kind)

@@ -49,8 +49,11 @@ def _private(part: str) -> bool:
     return part.startswith("_") and not (part.startswith("__") and part.endswith("__"))
 
 
-def load(package_dir: Path) -> dict[str, Module]:
-    """Every module of the package below ``package_dir``, with its run-time imports."""
+def load(package_dir: Path, type_only: bool = False) -> dict[str, Module]:
+    """Every module of the package below ``package_dir``, with its run-time imports.
+
+    ``type_only``: also the imports under ``if TYPE_CHECKING:`` (for type annotations).
+    """
     out: dict[str, Module] = {}
     for path in sorted(package_dir.rglob("*.py")):
         rel = path.relative_to(package_dir.parent).with_suffix("")
@@ -62,7 +65,7 @@ def load(package_dir: Path) -> dict[str, Module]:
         mod = Module(".".join(parts), tree, is_pkg)
         skip: set[int] = set()
         for node in ast.walk(tree):
-            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            if not type_only and isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
                 skip.update(id(n) for n in ast.walk(node))
         for node in ast.walk(tree):
             if id(node) in skip or not isinstance(node, ast.ImportFrom) or node.level:

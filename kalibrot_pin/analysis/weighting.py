@@ -32,7 +32,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -41,11 +41,31 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.geometry import pinvh
 
 if TYPE_CHECKING:
-    from kalibrot_pin.problem import CalibrationProblem
-    from kalibrot_pin.results import CalibrationResult
+    from kalibrot_pin.problem import CalibrationProblem, CalibrationState
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+
+class FittedResult(Protocol):
+    """What :func:`variance_components` reads of a calibration result.
+
+    A :class:`~kalibrot_pin.results.CalibrationResult`, typed by its attributes so that
+    ``analysis`` does not import ``results`` (which imports it).
+    """
+
+    @property
+    def problem(self) -> CalibrationProblem:
+        """The problem that was solved."""
+
+    @property
+    def state(self) -> CalibrationState:
+        """The final state."""
+
+    @property
+    def parameters(self) -> Sequence[Any]:
+        """The parameter table (rows with an ``estimated`` flag)."""
+
 
 WEIGHT_RTOL = 0.01
 """Relative change of the orientation/position weight ratio that ends the rounds."""
@@ -99,7 +119,7 @@ class VarianceComponents:
         }
 
 
-def variance_components(result: CalibrationResult, data: MeasurementSet) -> VarianceComponents:
+def variance_components(result: FittedResult, data: MeasurementSet) -> VarianceComponents:
     """Estimate the noise level of every residual group from a calibration's residuals.
 
     Uses the training data and the result's problem and state: one pass for the residuals

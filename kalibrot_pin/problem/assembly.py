@@ -14,17 +14,15 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Iterator, Mapping
-from typing import TYPE_CHECKING, TypeVar
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kalibrot_pin.problem._protocols import ProblemLike
 from kalibrot_pin.problem.measurements import Evaluation, MeasurementModel
 from kalibrot_pin.problem.options import FD_STEP
 from kalibrot_pin.problem.state import CalibrationState, NormalEquations, Observations
-
-if TYPE_CHECKING:
-    from kalibrot_pin.problem.problem import CalibrationProblem
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -34,7 +32,7 @@ RESIDUAL_MEMO = 2
 
 
 def chunks(
-    problem: CalibrationProblem, obs: Observations
+    problem: ProblemLike, obs: Observations
 ) -> Iterator[tuple[int, MeasurementModel, IntArray | None, slice]]:
     """``(model index, model, sample rows or None, slice into the concatenated samples)``.
 
@@ -55,7 +53,7 @@ def chunks(
         offset += rows.size
 
 
-def n_samples(problem: CalibrationProblem, obs: Observations) -> int:
+def n_samples(problem: ProblemLike, obs: Observations) -> int:
     """Total number of samples (all models)."""
     return sum(
         (m.n_constraints if s is None else s.size)
@@ -63,7 +61,7 @@ def n_samples(problem: CalibrationProblem, obs: Observations) -> int:
     )
 
 
-def sample_dofs(problem: CalibrationProblem, obs: Observations) -> NDArray[np.int64]:
+def sample_dofs(problem: ProblemLike, obs: Observations) -> NDArray[np.int64]:
     """Rows with a non-zero weight per sample, all models' samples in order (see :func:`chunks`)."""
     parts = []
     for m, rows in zip(problem.measurements, obs.samples, strict=True):
@@ -73,7 +71,7 @@ def sample_dofs(problem: CalibrationProblem, obs: Observations) -> NDArray[np.in
 
 
 def residuals_by_model(
-    problem: CalibrationProblem, state: CalibrationState, obs: Observations
+    problem: ProblemLike, state: CalibrationState, obs: Observations
 ) -> dict[str, FloatArray]:
     """Unweighted residuals per model: name -> (M_i, R_i), measured minus predicted.
 
@@ -107,7 +105,7 @@ def _same_models(a: tuple[MeasurementModel, ...], b: tuple[MeasurementModel, ...
 
 def _kept_residuals(
     memo: list[tuple[tuple[MeasurementModel, ...], Observations, dict[str, FloatArray]]],
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     obs: Observations,
 ) -> dict[str, FloatArray] | None:
     """The kept residuals of ``problem``'s models on ``obs`` (moved to the memo's front), or None."""
@@ -123,7 +121,7 @@ def _stacked(parts: list[FloatArray], n_rows: int) -> FloatArray:
     return np.concatenate(parts, axis=0) if parts else np.zeros((0, n_rows))
 
 
-def sq_norms(problem: CalibrationProblem, state: CalibrationState, obs: Observations) -> FloatArray:
+def sq_norms(problem: ProblemLike, state: CalibrationState, obs: Observations) -> FloatArray:
     """Per-sample weighted squared residual norms ``s_m``, all models in order (no Jacobian)."""
     out = np.empty(n_samples(problem, obs))
     weights = [problem.row_weights_of(m) for m in problem.measurements]
@@ -134,7 +132,7 @@ def sq_norms(problem: CalibrationProblem, state: CalibrationState, obs: Observat
 
 
 def _columns_of(
-    problem: CalibrationProblem, model: MeasurementModel, columns: IntArray
+    problem: ProblemLike, model: MeasurementModel, columns: IntArray
 ) -> list[tuple[str, IntArray, IntArray]]:
     """The requested columns that belong to each block of ``model``.
 
@@ -202,6 +200,23 @@ def _root(a: np.ndarray) -> np.ndarray:
     return a
 
 
+def _start(A: FloatArray) -> int:
+    """Address of ``A``'s first element."""
+    return int(A.__array_interface__["data"][0])
+
+
+def _follows(P: FloatArray, A: FloatArray) -> bool:
+    """Whether the C-contiguous 2-D rows ``A`` start where the rows ``P`` end (same layout)."""
+    return (
+        A.flags.c_contiguous
+        and P.flags.c_contiguous
+        and A.ndim == P.ndim == 2
+        and A.shape[1] == P.shape[1]
+        and A.dtype == P.dtype
+        and _start(A) == _start(P) + P.shape[0] * P.strides[0]
+    )
+
+
 def _merged(
     picked: list[tuple[FloatArray, IntArray, IntArray]],
 ) -> list[tuple[FloatArray, IntArray, IntArray]]:
@@ -214,25 +229,13 @@ def _merged(
     if len(picked) < 2:
         return picked
 
-    def start(A: FloatArray) -> int:
-        return int(A.__array_interface__["data"][0])
-
-    order = sorted(picked, key=lambda x: start(x[0]))
+    order = sorted(picked, key=lambda x: _start(x[0]))
     out = [order[0]]
     roots = [_root(order[0][0])]
     for A, s, p in order[1:]:
         P, ps, pp = out[-1]
         root = _root(A)
-        follows = (
-            A.flags.c_contiguous
-            and P.flags.c_contiguous
-            and A.ndim == P.ndim == 2
-            and A.shape[1] == P.shape[1]
-            and A.dtype == P.dtype
-            and root is roots[-1]
-            and start(A) == start(P) + P.shape[0] * P.strides[0]
-        )
-        if follows:
+        if root is roots[-1] and _follows(P, A):
             both = np.lib.stride_tricks.as_strided(
                 P, shape=(P.shape[0] + A.shape[0], P.shape[1]), strides=P.strides, writeable=False
             )
@@ -254,7 +257,7 @@ def _add(acc: dict[K, FloatArray], key: K, value: FloatArray) -> None:
 
 
 def _fd_evaluation(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     model: MeasurementModel,
     state: CalibrationState,
     obs: Observations,
@@ -281,7 +284,7 @@ def _fd_evaluation(
 
 
 def normal_equations(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     state: CalibrationState,
     obs: Observations,
     columns: NDArray[np.int64],
@@ -300,7 +303,7 @@ def normal_equations(
         The :class:`NormalEquations` (``cost`` is the *linear* cost ``0.5 sum s_m``).
     """
     columns = np.asarray(columns, dtype=np.int64)
-    memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]] = []
+    memo: list[tuple[ProblemLike, Observations, IntArray, NormalEquations]] = []
     if point_weights is None:  # the last unweighted pass of a state is kept with it
         memo = state._cached("_normal_equations_memo", list)
         hit = _memo_lookup(memo, problem, obs, columns)
@@ -346,7 +349,7 @@ def normal_equations(
 
 
 def _evaluated(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     model: MeasurementModel,
     state: CalibrationState,
     obs: Observations,
@@ -452,8 +455,8 @@ def _weighted(
 
 
 def _memo_lookup(
-    memo: list[tuple[CalibrationProblem, Observations, IntArray, NormalEquations]],
-    problem: CalibrationProblem,
+    memo: list[tuple[ProblemLike, Observations, IntArray, NormalEquations]],
+    problem: ProblemLike,
     obs: Observations,
     columns: IntArray,
 ) -> NormalEquations | None:
@@ -465,7 +468,7 @@ def _memo_lookup(
     return None
 
 
-def _same_setup(problem: CalibrationProblem, seen: CalibrationProblem) -> bool:
+def _same_setup(problem: ProblemLike, seen: ProblemLike) -> bool:
     """The same measurement models, weights, chunk size and Jacobian method."""
     return (
         seen.chunk_size == problem.chunk_size
@@ -476,10 +479,10 @@ def _same_setup(problem: CalibrationProblem, seen: CalibrationProblem) -> bool:
 
 
 def _from_memo(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     obs: Observations,
     columns: IntArray,
-    seen_problem: CalibrationProblem,
+    seen_problem: ProblemLike,
     seen_obs: Observations,
     seen_cols: IntArray,
     seen: NormalEquations,
@@ -507,7 +510,7 @@ def _from_memo(
 
 
 def jacobian(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     state: CalibrationState,
     obs: Observations,
     columns: ArrayLike | None,

@@ -7,10 +7,10 @@ kind. A :class:`~kalibrot_pin.problem.state.CalibrationState` holds one value pe
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,11 +18,22 @@ from numpy.typing import NDArray
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.problem.blocks import ANGLE, ParameterBlock
 
-if TYPE_CHECKING:
-    from kalibrot_pin.problem.state import CalibrationState
-
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+
+class StateLike(Protocol):
+    """A value per block (:class:`~kalibrot_pin.problem.state.CalibrationState`)."""
+
+    @property
+    def values(self) -> Mapping[str, Any]:
+        """Block name -> value."""
+
+    def with_values(self: S, values: Mapping[str, Any]) -> S:
+        """A state of the same layout with other values."""
+
+
+S = TypeVar("S", bound=StateLike)
 
 
 @dataclass(frozen=True, eq=False)
@@ -141,13 +152,13 @@ class ParameterLayout:
         return tuple(b for b in self.blocks if wanted.holds(b))
 
     # ------------------------------------------------------------------ values
-    def coordinates(self, state: CalibrationState) -> FloatArray:
+    def coordinates(self, state: StateLike) -> FloatArray:
         """Flat coordinates (N,) of a state, in the order of :attr:`names`."""
         if not self.blocks:
             return np.zeros(0)
         return np.concatenate([b.coordinates(state.values[b.name]) for b in self.blocks])
 
-    def retract(self, state: CalibrationState, delta: FloatArray) -> CalibrationState:
+    def retract(self, state: S, delta: FloatArray) -> S:
         """The state moved by a full-length step ``delta`` (N,), block by block."""
         values = dict(state.values)
         for b in self.blocks:
@@ -156,10 +167,10 @@ class ParameterLayout:
 
     def with_coordinates(
         self,
-        state: CalibrationState,
+        state: S,
         coords: FloatArray,
         columns: Sequence[int] | NDArray[np.int64],
-    ) -> CalibrationState:
+    ) -> S:
         """The state with the coordinates at ``columns`` set to ``coords[columns]`` (N,)."""
         which = np.zeros(self.size, dtype=bool)
         which[np.asarray(columns, dtype=np.int64)] = True
@@ -172,7 +183,7 @@ class ParameterLayout:
                 changed = True
         return state.with_values(values) if changed else state
 
-    def coordinate_jacobian(self, state: CalibrationState) -> FloatArray:
+    def coordinate_jacobian(self, state: StateLike) -> FloatArray:
         """Block-diagonal derivative (N, N) of the coordinates with respect to a step."""
         out = np.zeros((self.size, self.size))
         for b in self.blocks:
@@ -180,7 +191,7 @@ class ParameterLayout:
             out[sl, sl] = b.coordinate_jacobian(state.values[b.name])
         return out
 
-    def default_bounds(self, state: CalibrationState) -> tuple[FloatArray, FloatArray]:
+    def default_bounds(self, state: StateLike) -> tuple[FloatArray, FloatArray]:
         """Default bounds (lower, upper), each (N,), around the values of ``state``."""
         lo, hi = [], []
         for b in self.blocks:

@@ -9,12 +9,11 @@ started by the model itself from the nominal predictions.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 from numpy.typing import NDArray
 
 from kalibrot_pin.geometry import kabsch, project_rotation, transform
+from kalibrot_pin.problem._protocols import ProblemLike
 from kalibrot_pin.problem.measurements import MeasurementModel, SensorMeasurement
 from kalibrot_pin.problem.state import (
     MARKER_ROTATION_BLOCK,
@@ -23,16 +22,13 @@ from kalibrot_pin.problem.state import (
     marker_block,
 )
 
-if TYPE_CHECKING:
-    from kalibrot_pin.problem.problem import CalibrationProblem
-
 FloatArray = NDArray[np.float64]
 
 REGISTRATION_SAMPLES = 8192
 """Most configurations the initial registration uses (a strided subset beyond)."""
 
 
-def initial_state(problem: CalibrationProblem, obs: Observations) -> CalibrationState:
+def initial_state(problem: ProblemLike, obs: Observations) -> CalibrationState:
     """Starting point: nominal model, registered (or given) frames, markers, points, planes.
 
     For each sensor whose frame is to be registered, rigid registration (Kabsch) of the
@@ -62,7 +58,7 @@ def initial_state(problem: CalibrationProblem, obs: Observations) -> Calibration
     return state
 
 
-def _estimated_markers(problem: CalibrationProblem) -> tuple[bool, bool]:
+def _estimated_markers(problem: ProblemLike) -> tuple[bool, bool]:
     """Whether the markers the sensors measure, and the tracked frame's rotation, are estimated."""
     layout = problem.layout
     est = problem.estimate
@@ -75,7 +71,7 @@ def _estimated_markers(problem: CalibrationProblem) -> tuple[bool, bool]:
 
 
 def _start_blocks(
-    problem: CalibrationProblem,
+    problem: ProblemLike,
     model: MeasurementModel,
     state: CalibrationState,
     obs: Observations,
