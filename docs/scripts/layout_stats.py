@@ -65,7 +65,11 @@ def load(package_dir: Path, type_only: bool = False) -> dict[str, Module]:
         mod = Module(".".join(parts), tree, is_pkg)
         skip: set[int] = set()
         for node in ast.walk(tree):
-            if not type_only and isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+            if (
+                not type_only
+                and isinstance(node, ast.If)
+                and "TYPE_CHECKING" in ast.unparse(node.test)
+            ):
                 skip.update(id(n) for n in ast.walk(node))
         for node in ast.walk(tree):
             if id(node) in skip or not isinstance(node, ast.ImportFrom) or node.level:
