@@ -96,35 +96,21 @@ def test_project_rotation_of_an_improper_matrix(seed):
 
 
 # --------------------------------------------------------------------------- pivoted QR
-def _businger_golub(A: np.ndarray) -> np.ndarray:
-    """The textbook column-pivoted Householder QR (norms recomputed at every step)."""
-    R = np.array(A, dtype=float)
-    m, n = R.shape
-    piv = np.arange(n)
-    for k in range(min(m, n)):
-        j = k + int(np.argmax(np.sum(R[k:, k:] ** 2, axis=0)))
-        R[:, [k, j]], piv[[k, j]] = R[:, [j, k]], piv[[j, k]]
-        v = R[k:, k].copy()
-        v[0] += np.copysign(np.linalg.norm(v), v[0])
-        if np.linalg.norm(v) == 0.0:
-            break
-        v /= np.linalg.norm(v)
-        R[k:, k:] -= 2.0 * np.outer(v, v @ R[k:, k:])
-    return piv
-
-
-@pytest.mark.parametrize("shape", [(3, 8), (8, 3), (6, 6), (1, 5)])
+@pytest.mark.parametrize("shape", [(3, 8), (8, 3), (6, 6), (1, 5), (12, 40)])
 @pytest.mark.parametrize("seed", range(5))
-def test_qr_pivots_is_the_businger_golub_column_order(shape, seed):
-    """Same order as the textbook algorithm, and ``A[:, piv] = Q R`` with each ``|R_kk|``
-    the largest remaining column norm (so non-increasing)."""
+def test_qr_pivots_is_lapacks_column_order(shape, seed):
+    """Same permutation as LAPACK's ``dgeqp3`` (``scipy.linalg.qr(pivoting=True)``, the
+    oracle), and ``A[:, piv] = Q R`` with each ``|R_kk|`` the largest remaining column norm."""
+    import scipy.linalg
+
     from kalibrot_pin.geometry import qr_pivots
 
     rng = np.random.default_rng(seed)
     A = rng.normal(size=shape) * rng.uniform(0.1, 10.0, shape[1])  # distinct column norms
     piv = qr_pivots(A)
     assert piv.dtype == np.int64 and sorted(piv) == list(range(shape[1]))
-    np.testing.assert_array_equal(piv, _businger_golub(A))
+    _, oracle = scipy.linalg.qr(A, mode="r", pivoting=True)
+    np.testing.assert_array_equal(piv, oracle)
     R = np.linalg.qr(A[:, piv], mode="r")
     for k in range(min(shape)):
         remaining = np.linalg.norm(R[k:, k:], axis=0)

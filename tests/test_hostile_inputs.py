@@ -496,6 +496,9 @@ def test_cli_reads_a_trailing_comma_file_with_one_warning(tmp_path):
 # on a user's input that reaches the command line (there it would be a traceback).
 BUILTIN_RAISES = {
     ("__init__.py", "__getattr__", "AttributeError"): "the module __getattr__ protocol",
+    ("analysis/__init__.py", "__getattr__", "AttributeError"): "the module __getattr__ protocol",
+    ("data/__init__.py", "__getattr__", "AttributeError"): "the module __getattr__ protocol",
+    ("solvers/__init__.py", "__getattr__", "AttributeError"): "the module __getattr__ protocol",
     ("__main__.py", "", "SystemExit"): "python -m kalibrot_pin: the exit status",
     ("cli/_common.py", "number", "ValueError"): "argparse type: argparse makes a usage error",
     ("cli/_common.py", "integer", "ValueError"): "argparse type: argparse makes a usage error",

@@ -13,19 +13,9 @@
 
 from __future__ import annotations
 
-from kalibrot_pin.analysis._candidates import (
-    CandidatePool,
-    SelfCollision,
-    WorkingVolume,
-    planning_limits,
-)
-from kalibrot_pin.analysis._design import (
-    CRITERIA,
-    Design,
-    greedy_design,
-    path_length,
-    visiting_order,
-)
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from kalibrot_pin.analysis._findings import (
     COLLINEAR_RATIO,
     EXTENT_RATIO,
@@ -61,12 +51,6 @@ from kalibrot_pin.analysis.identifiability import (
     parameter_std,
     singular_values,
 )
-from kalibrot_pin.analysis.planning import (
-    DEFAULT_MARKER,
-    MEASURES,
-    CampaignPlan,
-    plan_campaign,
-)
 from kalibrot_pin.analysis.weighting import (
     KNOWN_NOISE_FLOOR,
     MAX_ROUNDS,
@@ -75,6 +59,53 @@ from kalibrot_pin.analysis.weighting import (
     VarianceComponents,
     variance_components,
 )
+
+# campaign planning: imported on first attribute access (PEP 562), not by a calibration
+_LAZY = {
+    "CandidatePool": "kalibrot_pin.analysis._candidates",
+    "SelfCollision": "kalibrot_pin.analysis._candidates",
+    "WorkingVolume": "kalibrot_pin.analysis._candidates",
+    "planning_limits": "kalibrot_pin.analysis._candidates",
+    "CRITERIA": "kalibrot_pin.analysis._design",
+    "Design": "kalibrot_pin.analysis._design",
+    "greedy_design": "kalibrot_pin.analysis._design",
+    "path_length": "kalibrot_pin.analysis._design",
+    "visiting_order": "kalibrot_pin.analysis._design",
+    "DEFAULT_MARKER": "kalibrot_pin.analysis.planning",
+    "MEASURES": "kalibrot_pin.analysis.planning",
+    "CampaignPlan": "kalibrot_pin.analysis.planning",
+    "plan_campaign": "kalibrot_pin.analysis.planning",
+}
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from kalibrot_pin.analysis._candidates import (
+        CandidatePool,
+        SelfCollision,
+        WorkingVolume,
+        planning_limits,
+    )
+    from kalibrot_pin.analysis._design import (
+        CRITERIA,
+        Design,
+        greedy_design,
+        path_length,
+        visiting_order,
+    )
+    from kalibrot_pin.analysis.planning import DEFAULT_MARKER, MEASURES, CampaignPlan, plan_campaign
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'kalibrot_pin.analysis' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "COLLINEAR_RATIO",

@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.cli._common import (
+    ANGLE_UNIT_CHOICES,
     EXIT_NOT_A_CALIBRATION,
     EXIT_NOTHING_IDENTIFIED,
+    LENGTH_UNIT_CHOICES,
     _add_robot_options,
     _check_rigid,
     _ints,
@@ -106,10 +108,10 @@ def _add_cost_options(cal: argparse.ArgumentParser) -> None:
     """The solver, the CSV units and the cost: components, weights, noise-level weighting."""
     cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
     cal.add_argument(
-        "--length-unit", choices=("m", "cm", "mm"), help="unit of the CSV positions (default m)"
+        "--length-unit", choices=LENGTH_UNIT_CHOICES, help="unit of the CSV positions (default m)"
     )
     cal.add_argument(
-        "--angle-unit", choices=("rad", "deg"), help="unit of the CSV angles (default rad)"
+        "--angle-unit", choices=ANGLE_UNIT_CHOICES, help="unit of the CSV angles (default rad)"
     )
     cal.add_argument(
         "--orientation",

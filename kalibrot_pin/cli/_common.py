@@ -298,6 +298,12 @@ def _names(value: str | None) -> list[str] | None:
     return [s.strip() for s in value.split(",") if s.strip()]
 
 
+LENGTH_UNIT_CHOICES = ("m", "cm", "mm")
+"""The ``--length-unit`` choices (the keys of ``kalibrot_pin.data.csv.LENGTH_UNITS``, spelled out
+so that ``--help`` does not import the readers)."""
+ANGLE_UNIT_CHOICES = ("rad", "deg")
+"""The ``--angle-unit`` choices (the keys of ``kalibrot_pin.data.csv.ANGLE_UNITS``)."""
+
 EXIT_NOTHING_IDENTIFIED = 3
 """Exit code of a calibration that identified nothing (status -5); nothing is written."""
 EXIT_NOT_A_CALIBRATION = 4

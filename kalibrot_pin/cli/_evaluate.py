@@ -22,10 +22,12 @@ import sys
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kalibrot_pin.cli._common import (
+    ANGLE_UNIT_CHOICES,
     EXIT_NOT_A_CALIBRATION,
+    LENGTH_UNIT_CHOICES,
     _add_robot_options,
     _calibrated_tip_chain,
     _load_robot,
@@ -33,9 +35,7 @@ from kalibrot_pin.cli._common import (
     _Robot,
 )
 from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
-from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
 from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
-from kalibrot_pin.results import SavedResult, read_result
 
 MATCH_TOL = 1e-6
 """A robot option reproduces RESULT.json's model when the tip poses agree to this [m, rad]."""
@@ -43,6 +43,9 @@ SUSPICIOUS_RATIO = 10.0
 """Warn when RESULT.json's frame and markers predict this many times worse than the same
 model registered afresh on the data (with at least :data:`SUSPICIOUS_MIN` [m])."""
 SUSPICIOUS_MIN = 1e-3
+
+if TYPE_CHECKING:
+    from kalibrot_pin.results import SavedResult
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -77,12 +80,12 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     ev.add_argument(
         "--length-unit",
-        choices=tuple(LENGTH_UNITS),
+        choices=LENGTH_UNIT_CHOICES,
         help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
     )
     ev.add_argument(
         "--angle-unit",
-        choices=tuple(ANGLE_UNITS),
+        choices=ANGLE_UNIT_CHOICES,
         help="unit of the CSV angles (default: RESULT.json's units.input_angle_unit, or rad)",
     )
     ev.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
@@ -308,7 +311,7 @@ class _Bare:
 
 # ------------------------------------------------------------------------------ command
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from kalibrot_pin.results import compute_errors
+    from kalibrot_pin.results import compute_errors, read_result
 
     saved = read_result(args.result)
     _agree_units(args, saved)

@@ -17,9 +17,10 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from kalibrot_pin.cli._common import (
+    LENGTH_UNIT_CHOICES,
     _add_robot_options,
     _calibrated_tip_chain,
     _load_robot,
@@ -33,14 +34,15 @@ from kalibrot_pin.cli._evaluate import (
     _load_given_robot,
     _max_pose_gap,
 )
-from kalibrot_pin.data.csv import LENGTH_UNITS
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
-from kalibrot_pin.results import SavedResult, read_result
 
 DEFAULT_HOST = "127.0.0.1"
 WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
 """Hosts that mean every interface (a warning says so)."""
+
+if TYPE_CHECKING:
+    from kalibrot_pin.results import SavedResult
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -73,7 +75,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     )
     view.add_argument(
         "--length-unit",
-        choices=tuple(LENGTH_UNITS),
+        choices=LENGTH_UNIT_CHOICES,
         help="unit of the CSV positions (default: RESULT.json's units.input_length_unit, or m)",
     )
     view.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
@@ -179,6 +181,8 @@ def _view_robot(args: argparse.Namespace) -> tuple[SavedResult | None, Any]:
     if args.result is None:
         args.convention = args.convention or "standard"
         return None, _load_robot(args)
+    from kalibrot_pin.results import read_result
+
     saved = read_result(args.result)
     if saved.chains:
         _tree_options(args, saved.payload)

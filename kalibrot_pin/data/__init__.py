@@ -9,19 +9,59 @@ reader :func:`read_json` (:mod:`kalibrot_pin.data.json_file`).
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from kalibrot_pin.data.json_file import JSON_MAX_DEPTH, JSON_MAX_INT_DIGITS, loads_json, read_json
 from kalibrot_pin.data.measurements import LABEL_COLUMNS, MeasurementSet
-from kalibrot_pin.data.simulate import (
-    DEFAULT_PRISMATIC_RANGE,
-    DEFAULT_REVOLUTE_RANGE,
-    perturb_model,
-    random_configurations,
-    reach_points,
-    simulate_fixed_points,
-    simulate_measurements,
-    simulate_plane_contacts,
-)
-from kalibrot_pin.data.sockets import SOCKET_PATTERN, parse_distance, read_sockets, with_distances
+
+# simulation and socket recordings: imported on first attribute access (PEP 562)
+_LAZY = {
+    "DEFAULT_PRISMATIC_RANGE": "kalibrot_pin.data.simulate",
+    "DEFAULT_REVOLUTE_RANGE": "kalibrot_pin.data.simulate",
+    "perturb_model": "kalibrot_pin.data.simulate",
+    "random_configurations": "kalibrot_pin.data.simulate",
+    "reach_points": "kalibrot_pin.data.simulate",
+    "simulate_fixed_points": "kalibrot_pin.data.simulate",
+    "simulate_measurements": "kalibrot_pin.data.simulate",
+    "simulate_plane_contacts": "kalibrot_pin.data.simulate",
+    "SOCKET_PATTERN": "kalibrot_pin.data.sockets",
+    "parse_distance": "kalibrot_pin.data.sockets",
+    "read_sockets": "kalibrot_pin.data.sockets",
+    "with_distances": "kalibrot_pin.data.sockets",
+}
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from kalibrot_pin.data.simulate import (
+        DEFAULT_PRISMATIC_RANGE,
+        DEFAULT_REVOLUTE_RANGE,
+        perturb_model,
+        random_configurations,
+        reach_points,
+        simulate_fixed_points,
+        simulate_measurements,
+        simulate_plane_contacts,
+    )
+    from kalibrot_pin.data.sockets import (
+        SOCKET_PATTERN,
+        parse_distance,
+        read_sockets,
+        with_distances,
+    )
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'kalibrot_pin.data' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "DEFAULT_PRISMATIC_RANGE",

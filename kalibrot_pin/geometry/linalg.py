@@ -1,8 +1,9 @@
 """Private dense linear algebra on the small normal-equation matrices.
 
-Cholesky solves and pseudo-inverses are plain numpy. The pivoted QR is
-``scipy.linalg.qr``, imported inside :func:`qr_pivots` so that ``import kalibrot_pin`` does
-not load scipy (importing ``scipy.linalg`` takes about 0.2 s, paid by the first call).
+Plain numpy. The pivoted QR (:func:`qr_pivots`) is a short loop rather than
+``scipy.linalg.qr(pivoting=True)``: every ``calibrate`` needs it for the base parameters, and
+importing ``scipy.linalg`` costs 0.12-0.15 s on the reference machine, about a fifth of the
+whole 63,500-point W2 run; the tests check it against ``scipy.linalg.qr`` as the oracle.
 """
 
 from __future__ import annotations
@@ -16,9 +17,9 @@ FloatArray = NDArray[np.float64]
 def qr_pivots(A: FloatArray) -> NDArray[np.int64]:
     """Column order of the Householder QR of ``A`` with column pivoting (Businger-Golub).
 
-    LAPACK's ``dgeqp3`` through ``scipy.linalg.qr(pivoting=True)``: at each step the
-    remaining column of largest norm is moved to the front (on exact ties the order is
-    LAPACK's; callers that care break ties by scaling the columns).
+    At each step the remaining column of largest norm (the first one on ties) is moved to
+    the front, as LAPACK's ``dgeqp3`` does; norms are recomputed exactly, not downdated. The
+    loop runs ``min(m, n)`` times on matrices of a few dozen columns.
 
     Args:
         A: Matrix (m, n), finite.
@@ -26,10 +27,24 @@ def qr_pivots(A: FloatArray) -> NDArray[np.int64]:
     Returns:
         The permutation (n,): ``A[:, piv] = Q R`` with ``|R_kk|`` non-increasing.
     """
-    from scipy.linalg import qr
-
-    _, piv = qr(np.asarray(A, dtype=float), mode="r", pivoting=True)
-    return np.asarray(piv, dtype=np.int64)
+    R = np.array(A, dtype=float, copy=True)
+    m, n = R.shape
+    piv = np.arange(n, dtype=np.int64)
+    for k in range(min(m, n)):
+        norms = np.einsum("ij,ij->j", R[k:, k:], R[k:, k:])
+        j = k + int(np.argmax(norms))
+        if j != k:
+            R[:, [k, j]] = R[:, [j, k]]
+            piv[[k, j]] = piv[[j, k]]
+        x = R[k:, k]
+        alpha = float(np.linalg.norm(x))
+        if alpha == 0.0:
+            break
+        v = x.copy()
+        v[0] += np.copysign(alpha, x[0])
+        v /= np.linalg.norm(v)
+        R[k:, k:] -= 2.0 * np.outer(v, v @ R[k:, k:])
+    return piv
 
 
 def solve_spd(A: FloatArray, b: FloatArray) -> FloatArray:

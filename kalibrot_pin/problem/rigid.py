@@ -12,7 +12,18 @@ import numpy as np
 from kalibrot_pin.model import DHModel, chain_pass
 
 RIGID_SAMPLES = 12
-"""Random configurations on which :func:`rigid_parameters` compares the twists."""
+"""Configurations on which :func:`rigid_parameters` compares the twists."""
+
+
+def _spread(m: int, n: int) -> np.ndarray:
+    """``m`` configurations of ``n`` joints spread over [-2, 2) rad.
+
+    A Kronecker sequence on the square roots of the primes: deterministic, no two joints in
+    step, no random state.
+    """
+    primes = [p for p in range(2, 20 * n + 20) if all(p % d for d in range(2, int(p**0.5) + 1))]
+    alpha = np.sqrt(np.asarray(primes[:n], dtype=float)) % 1.0
+    return -2.0 + 4.0 * ((np.arange(1, m + 1)[:, None] * alpha[None, :]) % 1.0)
 
 
 def rigid_parameters(model: DHModel) -> tuple[str, ...]:
@@ -22,8 +33,7 @@ def rigid_parameters(model: DHModel) -> tuple[str, ...]:
     origin) is the same at every configuration: ``d1`` and ``theta1`` of a standard DH
     chain (they precede or commute with joint 1), all of link 1 in the modified convention.
     """
-    rng = np.random.default_rng(0)
-    q = rng.uniform(-2.0, 2.0, (RIGID_SAMPLES, model.n_joints))
+    q = _spread(RIGID_SAMPLES, model.n_joints)
     cp = chain_pass(model, q, jacobian=True)
     assert cp.jacobian_points is not None and cp.jacobian_angular is not None
     n4 = model.n_params

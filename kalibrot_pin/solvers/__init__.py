@@ -10,6 +10,9 @@ what :func:`calibrate` checks around it.
 
 from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from kalibrot_pin.solvers._lm import PROGRESS_LOGGER
 from kalibrot_pin.solvers.calibration import (
     DIVERGENCE_FLOOR,
@@ -22,9 +25,32 @@ from kalibrot_pin.solvers.calibration import (
     divergence_guard,
     plausibility_guard,
 )
-from kalibrot_pin.solvers.kfold import CrossValidation, cross_validate, overfit_warning
 from kalibrot_pin.solvers.options import CheckOptions, SolverOptions
 from kalibrot_pin.solvers.registry import SOLVERS, available_solvers, get_solver, solve
+
+# k-fold cross-validation: imported on first attribute access (PEP 562), not by a calibration
+_LAZY = {
+    "CrossValidation": "kalibrot_pin.solvers.kfold",
+    "cross_validate": "kalibrot_pin.solvers.kfold",
+    "overfit_warning": "kalibrot_pin.solvers.kfold",
+}
+
+if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
+    from kalibrot_pin.solvers.kfold import CrossValidation, cross_validate, overfit_warning
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'kalibrot_pin.solvers' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)
+
 
 __all__ = [
     "DIVERGENCE_FLOOR",
