@@ -162,22 +162,34 @@ def test_a_distance_given_twice_is_refused_naming_the_option(tmp_path, distances
 
 
 @pytest.mark.parametrize(
-    ("distance", "needle"),
-    [("50", "1000 times: the distance in mm given as metres"), ("20", "0.05 m apart")],
-    ids=["mm as m", "beyond any robot"],
+    ("distance", "exit_code", "needles"),
+    [
+        ("50", 3, ("Nothing identified", "no two points this robot reaches", "mm given as metres")),
+        ("20", 3, ("Nothing identified", "no two points this robot reaches", "m apart")),
+        ("0.3", 2, ("the nominal model puts the two points 0.05", "corrects millimetres")),
+    ],
+    ids=["mm as m", "beyond any robot", "far from the nominal"],
 )
-def test_a_distance_no_calibration_reaches_is_refused_before_the_fit(tmp_path, distance, needle):
-    # `--distance hole_0:hole_1=50` (mm without --length-unit) used to end "diverged",
-    # exit 1, with a URDF whose joint 6 was at -23 m
+def test_a_distance_no_calibration_reaches_is_refused_before_the_fit(
+    tmp_path, distance, exit_code, needles
+):
+    """A distance no two points of the robot's reach can span is "Nothing identified" (exit
+    3, with the unit hint when it is one); one within reach but far from the nominal sockets
+    is bad input (exit 2). `--distance hole_0:hole_1=50` (mm without --length-unit) used to
+    end "diverged", exit 1, with a URDF whose joint 6 was at -23 m."""
     outs = ["--out", tmp_path / "cal.urdf", "--result", tmp_path / "r.json"]
     code, _, err = run(
         "calibrate", *PANDA, "--sockets", MUKCA / "panda_2" / "front_center",
         "--distance", f"hole_0:hole_1={distance}", *outs,
     )  # fmt: skip
-    line = refused(
-        code, err, 2, "known distance (--distance / distances)", "hole_0:front_center/hole_1"
+    refused(
+        code,
+        err,
+        exit_code,
+        "known distance (--distance / distances)",
+        "hole_0:front_center/hole_1",
+        *needles,
     )
-    assert needle.split(":")[0] in line or "apart" in line
     nothing_in(tmp_path, "cal.urdf", "r.json")
 
 

@@ -61,6 +61,16 @@ def predicted_points(state: CalibrationState, q: np.ndarray, marker: int = 1) ->
     return np.ascontiguousarray(cp.points[0].T)
 
 
+def reach(state: CalibrationState) -> float:
+    """A bound [m] on how far the tool reaches from the base.
+
+    The sum of ``|a|`` and ``|d|`` of the chain plus the tool offset (no marker: it is not
+    known before the fit).
+    """
+    P = np.abs(state.model.params)
+    return float(P[:, 0].sum() + P[:, 2].sum() + np.linalg.norm(state.model.tool[:3, 3]))
+
+
 @dataclass(frozen=True)
 class ContactMeasurement(MeasurementModel):
     """The configurations of one labelled group put a marker on one unknown target.
@@ -152,4 +162,4 @@ class ContactMeasurement(MeasurementModel):
         return np.flatnonzero(labels == self.label).astype(np.int64)
 
 
-__all__ = ["ContactMeasurement", "predicted_points"]
+__all__ = ["ContactMeasurement", "predicted_points", "reach"]

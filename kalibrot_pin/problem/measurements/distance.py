@@ -24,7 +24,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.exceptions import InsufficientData, ProblemError
 from kalibrot_pin.problem.measurements._blocks import marker_point_block
 from kalibrot_pin.problem.measurements.base import (
     SCALE,
@@ -37,7 +37,7 @@ from kalibrot_pin.problem.measurements.base import (
     Units,
     parse_number,
 )
-from kalibrot_pin.problem.measurements.contact import predicted_points, where
+from kalibrot_pin.problem.measurements.contact import predicted_points, reach, where
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement
 from kalibrot_pin.problem.state import CalibrationState, Observations, point_block
 
@@ -54,6 +54,17 @@ corrects millimetres, not a unit or a wrong pair of sockets."""
 NOMINAL_SLACK = 0.05
 """[m]: see :data:`NOMINAL_TOLERANCE`."""
 _PAIR = re.compile(r"\s*([^:=\s][^:=]*?)\s*:\s*([^:=\s][^:=]*?)\s*=\s*(\S+)\s*")
+
+
+def _unit_hint(ratio: float) -> str:
+    """`` (1000 times: the distance in mm given as metres? ...)`` when ``ratio`` is a unit's."""
+    for factor, unit in ((1e3, "mm"), (1e2, "cm")):
+        if abs(ratio / factor - 1.0) < 0.2:
+            return (
+                f" ({factor:g} times: the distance in {unit} given as metres? give it in the "
+                f"length unit of the data, --length-unit {unit} for {unit})"
+            )
+    return ""
 
 
 def parse_distance_option(text: str, units: Units) -> tuple[str, str, float]:
@@ -209,6 +220,8 @@ class DistanceMeasurement(ConstraintMeasurement):
         """A distance between two fixed points must be near what the nominal model predicts.
 
         Raises:
+            InsufficientData: No two points the robot reaches are that far apart: no
+                calibration can meet the distance, nothing can be identified from it.
             ProblemError: The nominal model puts the two points further from the known
                 distance than a calibration corrects (a unit slip, the wrong sockets).
         """
@@ -218,20 +231,18 @@ class DistanceMeasurement(ConstraintMeasurement):
         nominal = float(np.linalg.norm(ends[0] - ends[1]))
         if abs(nominal - self.distance) <= max(NOMINAL_TOLERANCE * self.distance, NOMINAL_SLACK):
             return
-        ratio = self.distance / max(nominal, 1e-300)
-        hint = ""
-        for factor, unit in ((1e3, "mm"), (1e2, "cm")):
-            if abs(ratio / factor - 1.0) < 0.2:
-                hint = (
-                    f" ({factor:g} times: the distance in {unit} given as metres? give it in the "
-                    f"length unit of the data, --length-unit {unit} for {unit})"
-                )
+        hint = _unit_hint(self.distance / max(nominal, 1e-300))
+        span = 2.0 * (reach(state) + float(np.linalg.norm(state.markers, axis=1).max(initial=0.0)))
+        said = f"{where(obs)}known distance (--distance / distances) {self._pair()} = {self.distance:g} m"
+        if self.distance > span:
+            raise InsufficientData(
+                f"{said}, but no two points this robot reaches are more than {span:.3g} m apart"
+                f"{hint}: no calibration can meet it; check the distance's value and unit"
+            )
         raise ProblemError(
-            f"{where(obs)}known distance (--distance / distances) {self._pair()} = "
-            f"{self.distance:g} m, but the nominal "
-            f"model puts the two points {nominal:.4g} m apart{hint}; a calibration corrects "
-            "millimetres: check the distance's value and unit, which points it names, and the "
-            "joint values (their unit: --angle-unit)"
+            f"{said}, but the nominal model puts the two points {nominal:.4g} m apart{hint}; a "
+            "calibration corrects millimetres: check the distance's value and unit, which "
+            "points it names, and the joint values (their unit: --angle-unit)"
         )
 
     @property

@@ -32,7 +32,7 @@ from kalibrot_pin.problem.measurements.base import (
     Units,
     parse_numbers,
 )
-from kalibrot_pin.problem.measurements.contact import predicted_points, where
+from kalibrot_pin.problem.measurements.contact import predicted_points, reach, where
 from kalibrot_pin.problem.measurements.fixed_point import FixedPointMeasurement
 
 NOMINAL_GAP = 0.25
@@ -149,9 +149,7 @@ class KnownPointMeasurement(FixedPointMeasurement):
             return
         pts = predicted_points(state, obs.q[rows], self.marker)
         gap = float(np.linalg.norm(pts.mean(axis=0) - np.array(self.position)))
-        P = np.abs(state.model.params)
-        reach = float(P[:, 0].sum() + P[:, 2].sum() + np.linalg.norm(state.model.tool[:3, 3]))
-        if gap <= max(NOMINAL_GAP, reach):  # the marker (a probe, a ball) is not known yet
+        if gap <= max(NOMINAL_GAP, reach(state)):  # the marker (a probe, a ball) is not known yet
             return
         scale = float(np.linalg.norm(self.position)) / max(
             float(np.linalg.norm(pts.mean(axis=0))), 1e-300
