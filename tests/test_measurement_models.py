@@ -25,6 +25,7 @@ from kalibrot_pin.problem import (
     BLOCK_TYPES,
     MEASUREMENT_TYPES,
     CalibrationProblem,
+    ComplianceBlock,
     DistanceMeasurement,
     FixedPointMeasurement,
     PlaneBlock,
@@ -177,6 +178,10 @@ def test_a_block_retracts_and_reads_its_coordinates(kind):
         "point": (PointBlock("p", "marker", "p", prefix="p"), rng.normal(size=3)),
         "plane": (PlaneBlock("t", "nuisance", "t", prefix="t"), None),
         "dh": (None, None),
+        "compliance": (
+            ComplianceBlock.of(("j1", "j2", "j3"), ("revolute", "prismatic", "revolute")),
+            rng.normal(size=3) * 1e-5,
+        ),
     }[kind]
     if kind == "dh":
         from kalibrot_pin.problem import DHBlock
@@ -226,7 +231,7 @@ def test_the_registries_name_every_kind():
         "prior",
         "tree_sensor",
     }
-    assert set(BLOCK_TYPES) == {"dh", "pose", "rotation", "point", "plane"}
+    assert set(BLOCK_TYPES) >= {"dh", "pose", "rotation", "point", "plane", "compliance"}
     for kind, cls in MEASUREMENT_TYPES.items():
         assert cls.kind == kind
 

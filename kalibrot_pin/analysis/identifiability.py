@@ -357,7 +357,11 @@ def _dependent_set(
     V2s = V2s / np.where(colnorm > 0, colnorm, 1.0)
     # ties: keep earlier parameters independent (dependent ones are the later columns)
     tie = 1.0 + 1e-3 * (N - np.arange(N)) / N
-    piv = qr_pivots(V2s.T / (pref * tie)[None, :])
+    # a parameter of no preference (a zero column: its preference, range x column norm, is
+    # 0) is the least preferred, not a division by zero
+    positive = pref[pref > 0]
+    floor = 1e-6 * float(positive.min()) if positive.size else 1.0
+    piv = qr_pivots(V2s.T / (np.where(pref > 0, pref, floor) * tie)[None, :])
     return np.sort(piv[:n_dep])
 
 

@@ -16,8 +16,10 @@ from __future__ import annotations
 
 from kalibrot_pin.problem.blocks import (
     BLOCK_TYPES,
+    COMPLIANCE_BOUND,
     DEFAULT_ANGLE_BOUND,
     DEFAULT_LENGTH_BOUND,
+    ComplianceBlock,
     DHBlock,
     ParameterBlock,
     PlaneBlock,
@@ -26,6 +28,7 @@ from kalibrot_pin.problem.blocks import (
     RotationBlock,
 )
 from kalibrot_pin.problem.build import models_for_data
+from kalibrot_pin.problem.compliance import COMPLIANCE_BLOCK
 from kalibrot_pin.problem.layout import ParameterLayout
 from kalibrot_pin.problem.measurements import (
     MEASUREMENT_TYPES,
@@ -81,6 +84,9 @@ from kalibrot_pin.problem.state import (
 )
 
 __all__ = [
+    "COMPLIANCE_BLOCK",
+    "COMPLIANCE_BOUND",
+    "ComplianceBlock",
     "BASE_BLOCK",
     "BLOCK_TYPES",
     "DEFAULT_ANGLE_BOUND",

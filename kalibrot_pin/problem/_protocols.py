@@ -14,6 +14,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import NDArray
 
+from kalibrot_pin.model import DHModel
 from kalibrot_pin.problem.layout import ParameterLayout
 from kalibrot_pin.problem.measurements import MeasurementModel
 from kalibrot_pin.problem.state import CalibrationState
@@ -21,6 +22,10 @@ from kalibrot_pin.problem.state import CalibrationState
 
 class ProblemLike(Protocol):
     """The attributes of a calibration problem that its helpers use."""
+
+    @property
+    def model(self) -> DHModel:
+        """The nominal main chain."""
 
     @property
     def layout(self) -> ParameterLayout:

@@ -19,6 +19,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kalibrot_pin.problem import compliance
 from kalibrot_pin.problem._protocols import ProblemLike
 from kalibrot_pin.problem.measurements import Evaluation, MeasurementModel
 from kalibrot_pin.problem.options import FD_STEP
@@ -87,8 +88,10 @@ def residuals_by_model(
     if kept is not None:
         return {name: r.copy() for name, r in kept.items()}
     parts: dict[str, list[FloatArray]] = {m.name: [] for m in problem.measurements}
+    seen = compliance.deflected(problem, state, obs)
     for _, model, idx, _ in chunks(problem, obs):
-        parts[model.name].append(model.evaluate(state, obs, idx, False).residuals.T)
+        used = seen if model.joint_driven else obs
+        parts[model.name].append(model.evaluate(state, used, idx, False).residuals.T)
     out = {m.name: _stacked(parts[m.name], m.rows_per_sample) for m in problem.measurements}
     kept = {name: r.copy() for name, r in out.items()}
     for r in kept.values():
@@ -125,8 +128,9 @@ def sq_norms(problem: ProblemLike, state: CalibrationState, obs: Observations) -
     """Per-sample weighted squared residual norms ``s_m``, all models in order (no Jacobian)."""
     out = np.empty(n_samples(problem, obs))
     weights = [problem.row_weights_of(m) for m in problem.measurements]
+    seen = compliance.deflected(problem, state, obs)
     for i, model, idx, sl in chunks(problem, obs):
-        res = model.evaluate(state, obs, idx, False).residuals
+        res = model.evaluate(state, seen if model.joint_driven else obs, idx, False).residuals
         out[sl] = weights[i] @ (res * res)
     return out
 
@@ -140,7 +144,7 @@ def _columns_of(
         ``(block, local indices in the block, positions in columns)`` per block.
     """
     out = []
-    for b in model.blocks:
+    for b in compliance.touched_blocks(problem, model):
         sl = problem.layout.slices[b]
         pos = np.flatnonzero((columns >= sl.start) & (columns < sl.stop))
         if pos.size:
@@ -267,16 +271,22 @@ def _fd_evaluation(
     """Residuals and the Jacobian of the predictions by central differences (baseline).
 
     Two evaluations per requested parameter, step :data:`FD_STEP` on the retraction (the
-    same coordinates as the analytic Jacobian).
+    same coordinates as the analytic Jacobian); ``obs`` are the measured joint values (each
+    state deflects them by its own compliances).
     """
-    ev = model.evaluate(state, obs, idx, False)
+
+    def residuals(at: CalibrationState) -> FloatArray:
+        used = compliance.deflected(problem, at, obs) if model.joint_driven else obs
+        return model.evaluate(at, used, idx, False).residuals
+
+    ev = Evaluation(residuals(state))
     N = problem.layout.size
     J = np.empty((columns.size, *ev.residuals.shape))
     for ci, c in enumerate(columns):
         d = np.zeros(N)
         d[c] = FD_STEP
-        plus = model.evaluate(state.retract(d), obs, idx, False).residuals
-        minus = model.evaluate(state.retract(-d), obs, idx, False).residuals
+        plus = residuals(state.retract(d))
+        minus = residuals(state.retract(-d))
         J[ci] = (minus - plus) / (2.0 * FD_STEP)  # residual = measured - predicted
     return Evaluation(ev.residuals, {"*": J}), [
         ("*", np.arange(columns.size), np.arange(columns.size))
@@ -365,7 +375,31 @@ def _evaluated(
     """
     if fd:
         return _fd_evaluation(problem, model, state, obs, idx, columns)
-    return model.evaluate(state, obs, idx, bool(parts)), parts
+    return _analytic(problem, model, state, obs, idx, bool(parts)), parts
+
+
+def _analytic(
+    problem: ProblemLike,
+    model: MeasurementModel,
+    state: CalibrationState,
+    obs: Observations,
+    idx: IntArray | None,
+    jacobian: bool,
+) -> Evaluation:
+    """A chunk's residuals and (with ``jacobian``) the model's Jacobian.
+
+    At the joint values the geometry sees (``obs`` deflected by the state's compliances),
+    with the compliances' rows (:mod:`kalibrot_pin.problem.compliance`).
+    """
+    if not model.joint_driven:
+        return model.evaluate(state, obs, idx, jacobian)
+    used = compliance.deflected(problem, state, obs)
+    ev = model.evaluate(state, used, idx, jacobian)
+    if ev.jacobians is None or not compliance.has_compliance(problem):
+        return ev
+    jac = dict(ev.jacobians)
+    compliance.add_jacobian(problem, model, obs, idx, jac)
+    return Evaluation(ev.residuals, jac)
 
 
 _GroupKey = tuple[int, bytes]
@@ -522,7 +556,7 @@ def jacobian(
     i = next(k for k, m in enumerate(problem.measurements) if m.name == name)
     model = problem.measurements[i]
     rows = obs.samples[i]
-    ev = model.evaluate(state, obs, rows, True)
+    ev = _analytic(problem, model, state, obs, rows, True)
     assert ev.jacobians is not None
     R, M = ev.residuals.shape
     J = np.zeros((cols.size, R, M))

@@ -22,7 +22,8 @@ from numpy.typing import NDArray
 
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.model import SENSOR_CHAIN, DHModel, KinematicTree
-from kalibrot_pin.problem.blocks import DHBlock, ParameterBlock, PoseBlock
+from kalibrot_pin.problem.blocks import ComplianceBlock, DHBlock, ParameterBlock, PoseBlock
+from kalibrot_pin.problem.compliance import COMPLIANCE_BLOCK
 from kalibrot_pin.problem.layout import ParameterLayout
 from kalibrot_pin.problem.measurements import (
     SCALE,
@@ -159,6 +160,48 @@ def robot_blocks(tree: KinematicTree) -> list[ParameterBlock]:
     return blocks
 
 
+def compliance_blocks(tree: KinematicTree, options: ProblemOptions) -> list[ParameterBlock]:
+    """The main chain's joint compliances when ``options.compliance`` asks for them.
+
+    Raises:
+        ProblemError: Compliance on a robot of several chains, joint names not of the
+            chain, or torques of other joints.
+    """
+    if options.compliance is False:
+        return []
+    main = tree.main
+    if tree.chains:
+        raise ProblemError(
+            "`compliance`: joint compliance is modelled on one chain (the torques of a tree's "
+            "joints depend on every branch); calibrate without it, or chain by chain"
+        )
+    if not isinstance(options.compliance, bool):
+        unknown = [j for j in options.compliance if j not in main.joint_names]
+        if unknown:
+            raise ProblemError(
+                f"`compliance`: unknown joint(s) {unknown}; the chain's joints are "
+                f"{list(main.joint_names)}"
+            )
+    missing = [j for j in main.joint_names if j not in tuple(options.gravity.joint_names)]
+    if missing:
+        raise ProblemError(
+            f"`gravity` gives the torques of {list(options.gravity.joint_names)}, not of the "
+            f"chain's joint(s) {missing}"
+        )
+    return [ComplianceBlock.of(main.joint_names, main.joint_types, name=COMPLIANCE_BLOCK)]
+
+
+def compliance_mask(layout: ParameterLayout, options: ProblemOptions) -> BoolArray:
+    """The compliances ``options.compliance`` estimates (all of the block with True)."""
+    mask = layout.mask(blocks=[COMPLIANCE_BLOCK]) if COMPLIANCE_BLOCK in layout else None
+    if mask is None:
+        return np.zeros(layout.size, dtype=bool)
+    if not isinstance(options.compliance, bool):
+        names = np.array(layout.names)
+        mask &= np.isin(names, [f"compliance_{j}" for j in options.compliance])
+    return mask
+
+
 def model_blocks(models: Sequence[MeasurementModel]) -> list[ParameterBlock]:
     """The blocks the models declare (one per name) and bring (one per model).
 
@@ -207,6 +250,8 @@ def initial_values(
     :meth:`~MeasurementModel.initial_values` (else the block's neutral value).
     """
     values = _chain_values(tree)
+    if COMPLIANCE_BLOCK in layout:  # rigid joints until the data say otherwise
+        values[COMPLIANCE_BLOCK] = np.zeros(tree.main.n_joints)
     K = _marker_count(layout)
     mk, R_X, est_markers = markers_option(options.markers, K)
     for b in layout:
@@ -354,13 +399,15 @@ def problem_fields(
     opts = ProblemOptions() if options is None else options
     models = tuple(models)
     check_models(models)
-    layout = ParameterLayout(tuple(robot_blocks(tree) + model_blocks(models)))
+    blocks = robot_blocks(tree) + compliance_blocks(tree, opts) + model_blocks(models)
+    layout = ParameterLayout(tuple(blocks))
     _check_blocks(models, layout)
     frame, register, est_frame, fixed_mount = _frame_option(tree, opts)
     values, est_markers = initial_values(tree, layout, models, frame, opts)
     initial = CalibrationState(layout, values)
     given = tuple(dict.fromkeys(b for m in models for b in m.given_blocks()))
     mask = default_estimate(tree, layout, models, est_frame, est_markers, fixed_mount)
+    mask |= compliance_mask(layout, opts)
     set_up = gauge(tree.main, layout, models, mask)
     mask = _estimate_mask(opts, layout, mask, set_up, given)
     weights = _weights(opts, models)
@@ -447,6 +494,8 @@ def _registered(models: Sequence[MeasurementModel]) -> tuple[str, ...]:
 
 __all__ = [
     "check_models",
+    "compliance_blocks",
+    "compliance_mask",
     "default_estimate",
     "gauge",
     "initial_values",

@@ -64,6 +64,12 @@ class ProblemOptions:
         rank_tol: Relative singular-value threshold of the column-scaled Jacobian.
         chunk_size: Samples per chunk of the normal equations.
         jacobian_method: ``"analytic"`` or ``"fd"`` (central differences, for comparisons).
+        compliance: Joint compliance (:class:`~kalibrot_pin.problem.blocks.ComplianceBlock`):
+            False (none), True (every joint of the main chain) or the joint names whose
+            compliance is estimated; the joints' torques come from ``gravity``.
+        gravity: The torques the joints carry, an object with ``joint_names`` and
+            ``torques(q) -> (M, n)`` [N·m, N] (a :class:`~kalibrot_pin.urdf.GravityModel`:
+            the gravity torques of the robot's inertial model at its nominal geometry).
         measurements: The measurement options of the registered measurement types by name
             (:func:`kalibrot_pin.problem.measurements.measurement_options`), SI values:
             e.g. ``{"distance": [("hole_0", "hole_1", 0.05)], "prior": (0.002, 0.002),
@@ -82,6 +88,8 @@ class ProblemOptions:
     rank_tol: float = 1e-7
     chunk_size: int = DEFAULT_CHUNK
     jacobian_method: str = "analytic"
+    compliance: bool | Sequence[str] = False
+    gravity: Any = None
     measurements: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -102,12 +110,38 @@ class ProblemOptions:
                 f"{type(self.measurements).__name__}"
             )
         object.__setattr__(self, "measurements", dict(self.measurements))
+        _check_compliance(self.compliance, self.gravity)
+        if not isinstance(self.compliance, bool):
+            object.__setattr__(self, "compliance", tuple(str(j) for j in self.compliance))
 
     def replace(self, **changes: Any) -> ProblemOptions:
         """A copy with some options changed."""
         import dataclasses
 
         return dataclasses.replace(self, **changes)
+
+
+def _check_compliance(compliance: Any, gravity: Any) -> None:
+    """``compliance``: a boolean or joint names; with it, ``gravity`` gives the torques."""
+    if isinstance(compliance, str) or not (
+        isinstance(compliance, bool)
+        or (isinstance(compliance, Sequence) and all(isinstance(j, str) for j in compliance))
+    ):
+        raise ProblemError(
+            f"`compliance` must be True, False or a list of joint names, got {compliance!r}"
+        )
+    if compliance and gravity is None:
+        raise ProblemError(
+            "`compliance` needs the torques the joints carry: give `gravity` (an inertial "
+            "model, kalibrot_pin.urdf.gravity_model(chain) or with inertias=...; CLI --inertias)"
+        )
+    if gravity is not None and not (
+        callable(getattr(gravity, "torques", None)) and hasattr(gravity, "joint_names")
+    ):
+        raise ProblemError(
+            "`gravity` must have `joint_names` and `torques(q)` (a kalibrot_pin.urdf.GravityModel), "
+            f"got {type(gravity).__name__}"
+        )
 
 
 def _check_loss_scale(value: Any) -> None:

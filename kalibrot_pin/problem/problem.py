@@ -28,7 +28,7 @@ from kalibrot_pin.data import MeasurementSet
 from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
 from kalibrot_pin.geometry import quat_from_matrix
 from kalibrot_pin.model import SENSOR_CHAIN, DHModel, KinematicTree, as_configurations
-from kalibrot_pin.problem import assembly, build, start
+from kalibrot_pin.problem import assembly, build, compliance, start
 from kalibrot_pin.problem.layout import ParameterLayout
 from kalibrot_pin.problem.measurements import MeasurementModel, SensorMeasurement
 from kalibrot_pin.problem.options import JACOBIAN_METHODS, LOSSES, ProblemOptions
@@ -40,6 +40,10 @@ from kalibrot_pin.problem.state import (
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
+
+TORQUE_ROUNDING = 1e-9
+"""Torques below this fraction of the largest one (or of 1 N·m) are the inertial model's
+rounding errors and are set to zero (see :meth:`CalibrationProblem.observations`)."""
 
 
 def robust_rho(s: FloatArray, loss: str, scale: float) -> tuple[FloatArray, FloatArray]:
@@ -247,7 +251,25 @@ class CalibrationProblem:
         their labels).
         """
         models = build.models_for_data(robot, data, options, measurements)
-        return cls.build(robot, models, options)
+        problem = cls.build(robot, models, options)
+        return problem._without_weak_compliances(data)
+
+    def _without_weak_compliances(self, data: MeasurementSet) -> CalibrationProblem:
+        """The problem with the compliances ``data``'s torques cannot determine held.
+
+        Only the default estimate changes (with ``options.estimate`` the caller chose); the
+        held ones join :attr:`gauge` with the reason
+        (:func:`~kalibrot_pin.problem.compliance.weak_compliances`).
+        """
+        if not compliance.has_compliance(self) or self.options.estimate is not None:
+            return self
+        obs = self.observations(data, check=False)
+        assert obs.torques is not None
+        weak = compliance.weak_compliances(self.model.joint_names, obs.torques)
+        held = np.isin(np.array(self.parameter_names), list(weak))
+        if not np.any(held & self.estimate):
+            return self
+        return self.replace(estimate=self.estimate & ~held, gauge={**self.gauge, **weak})
 
     def replace(self, **changes: object) -> CalibrationProblem:
         """Return a copy with some fields changed (``dataclasses.replace``)."""
@@ -397,13 +419,42 @@ class CalibrationProblem:
         rows = np.asarray(data.rows) if data.rows is not None else np.arange(2, len(q) + 2)
         labels = {k: np.asarray(v, dtype=str) for k, v in (data.labels or {}).items()}
         obs = Observations(
-            q, np.asarray(data.points), rot, quat, rows, data.source, labels, (), chain_q
-        )
+            q, np.asarray(data.points), rot, quat, rows, data.source, labels, (), chain_q,
+            self._torques(q, data.source),
+        )  # fmt: skip
         obs = self._with_samples(obs, data)
         if check:
             for m, s in zip(self.measurements, obs.samples, strict=True):
                 m.validate(self.initial, obs, s)
         return obs
+
+    def _torques(self, q: FloatArray, source: str | None = None) -> FloatArray | None:
+        """The torques (M, n) the main chain's joints carry (with compliance), else None.
+
+        From ``options.gravity`` at the measured joint values (the nominal geometry).
+
+        Raises:
+            DatasetError: A torque that is not finite (the inertial model, or the data).
+        """
+        if not compliance.has_compliance(self):
+            return None
+        gravity = self.options.gravity
+        names = list(gravity.joint_names)
+        order = [names.index(j) for j in self.model.joint_names]
+        qg = np.zeros((q.shape[0], len(names)))
+        qg[:, order] = q
+        tau = np.asarray(gravity.torques(qg), dtype=float)[:, order]
+        if tau.shape != q.shape or not np.all(np.isfinite(tau)):
+            where = f"{source}: " if source else ""
+            raise DatasetError(
+                f"{where}the joint torques of the inertial model ({getattr(gravity, 'source', '?')}) "
+                f"are not finite numbers of shape {q.shape}"
+            )
+        # a joint whose axis stays vertical carries rounding errors (1e-15 N m), not torques:
+        # exact zeros, so that its compliance is a zero column (not identifiable), not noise
+        tau[np.abs(tau) <= TORQUE_ROUNDING * max(float(np.abs(tau).max(initial=0.0)), 1.0)] = 0.0
+        tau.setflags(write=False)
+        return tau
 
     def _check_markers(self, data: MeasurementSet) -> None:
         """The data's points per configuration must be the sensors' (when there are any)."""
@@ -468,6 +519,9 @@ class CalibrationProblem:
                 "the problem's measurements run through several chains: predict from "
                 "observations, e.g. problem.predict_rows(state, obs)"
             )
+        tau = self._torques(np.asarray(q, dtype=float))
+        if tau is not None:  # the joint values the geometry sees
+            q = np.asarray(q, dtype=float) + tau * state.values[compliance.COMPLIANCE_BLOCK]
         return s.predict(state, q)
 
     def predict_rows(
@@ -488,6 +542,7 @@ class CalibrationProblem:
         R = np.full((idx.size, 3, 3), np.nan)
         if not self.sensors:
             raise ProblemError("the problem has no sensor: nothing is measured in a sensor frame")
+        obs = compliance.deflected(self, state, obs)
         for m in self.sensors:
             p, Rm = m.predict_rows(state, obs, idx)
             pts[:, list(m.columns)] = p

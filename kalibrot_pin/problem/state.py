@@ -212,6 +212,8 @@ class Observations:
             None for a model of constraints that uses no row (a known distance).
         chain_q: Per extra chain (a sensor on the robot, a second arm), its joint values
             (M, n_c) [rad or m] in that chain's joint order.
+        torques: (M, n) torques [N·m, N] the main chain's joints carry at each
+            configuration (for joint compliance), or None.
     """
 
     q: FloatArray
@@ -223,6 +225,7 @@ class Observations:
     labels: Mapping[str, NDArray[np.str_]] = dataclasses.field(default_factory=dict)
     samples: tuple[NDArray[np.int64] | None, ...] = ()
     chain_q: Mapping[str, FloatArray] = dataclasses.field(default_factory=dict)
+    torques: FloatArray | None = None
 
     @property
     def n_samples(self) -> int:
@@ -259,6 +262,7 @@ class Observations:
             and same(self.quaternions, other.quaternions)
             and same_maps(self.labels, other.labels)
             and same_maps(self.chain_q, other.chain_q)
+            and same(self.torques, other.torques)
         )
 
     def q_of(self, chain: str = "") -> FloatArray:
@@ -292,6 +296,7 @@ class Observations:
             {k: v[keep] for k, v in self.labels.items()},
             tuple(samples),
             {k: v[keep] for k, v in self.chain_q.items()},
+            None if self.torques is None else self.torques[keep],
         )
 
 

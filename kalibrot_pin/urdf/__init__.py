@@ -41,6 +41,7 @@ from kalibrot_pin.urdf.export import (
 )
 from kalibrot_pin.urdf.fit import DEFAULT_PARALLEL_TOLERANCE, dh_frames, joint_frames
 from kalibrot_pin.urdf.generate import urdf_from_dh
+from kalibrot_pin.urdf.gravity import AXIS_TOLERANCE, GRAVITY, GravityModel, gravity_model
 from kalibrot_pin.urdf.robots import (
     RobotDescription,
     available_robots,
@@ -51,7 +52,10 @@ from kalibrot_pin.urdf.robots import (
 from kalibrot_pin.urdf.tree import KNOWN_TYPES, MOVING_TYPES, URDFJoint, URDFTree, parse_urdf
 
 __all__ = [
+    "AXIS_TOLERANCE",
     "DEFAULT_PARALLEL_TOLERANCE",
+    "GRAVITY",
+    "GravityModel",
     "KNOWN_TYPES",
     "MARKER_LINK_PREFIX",
     "MEASUREMENT_FRAME_LINK",
@@ -71,6 +75,7 @@ __all__ = [
     "dh_from_urdf",
     "dh_tree_from_urdf",
     "format_origin_changes",
+    "gravity_model",
     "joint_frames",
     "load_robot_chain",
     "load_robot_description",

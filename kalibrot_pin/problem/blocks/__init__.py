@@ -17,6 +17,13 @@ from kalibrot_pin.problem.blocks.base import (
     UNITS,
     ParameterBlock,
 )
+from kalibrot_pin.problem.blocks.compliance import (
+    COMPLIANCE_BOUND,
+    COMPLIANCE_SCALE,
+    PRISMATIC_COMPLIANCE,
+    REVOLUTE_COMPLIANCE,
+    ComplianceBlock,
+)
 from kalibrot_pin.problem.blocks.dh import DHBlock
 from kalibrot_pin.problem.blocks.plane import PlaneBlock, fit_plane, plane_frame, tilt_vector
 from kalibrot_pin.problem.blocks.point import PointBlock
@@ -24,7 +31,8 @@ from kalibrot_pin.problem.blocks.pose import AXES, PoseBlock
 from kalibrot_pin.problem.blocks.rotation import RotationBlock
 
 BLOCK_TYPES: dict[str, type[ParameterBlock]] = {
-    cls.kind: cls for cls in (DHBlock, PoseBlock, RotationBlock, PointBlock, PlaneBlock)
+    cls.kind: cls
+    for cls in (DHBlock, PoseBlock, RotationBlock, PointBlock, PlaneBlock, ComplianceBlock)
 }
 """Block kind -> class."""
 
@@ -32,11 +40,16 @@ __all__ = [
     "ANGLE",
     "AXES",
     "BLOCK_TYPES",
+    "COMPLIANCE_BOUND",
+    "COMPLIANCE_SCALE",
     "DEFAULT_ANGLE_BOUND",
     "DEFAULT_LENGTH_BOUND",
     "LENGTH",
+    "PRISMATIC_COMPLIANCE",
+    "REVOLUTE_COMPLIANCE",
     "ROLES",
     "UNITS",
+    "ComplianceBlock",
     "DHBlock",
     "ParameterBlock",
     "PlaneBlock",

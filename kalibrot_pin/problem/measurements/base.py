@@ -251,6 +251,11 @@ class MeasurementModel(ABC):
     """Whether the rows are not measurements but a regulariser (a prior on the nominal
     parameters): identifiability is judged from the other rows (what the data determine),
     and a parameter only the regulariser determines is reported as such."""
+    joint_driven: ClassVar[bool] = False
+    """Whether the prediction runs through the main chain at the row's joint values ``q``,
+    so that its Jacobian on the ``dh`` block's joint offsets (``theta_i``, ``d_i`` of a
+    prismatic joint) is its derivative with respect to ``q_i``: joint compliance then moves
+    it (``q_i + c_i tau_i``; :mod:`kalibrot_pin.problem.compliance`)."""
 
     @property
     def n_constraints(self) -> int:

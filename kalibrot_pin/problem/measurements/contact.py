@@ -89,6 +89,7 @@ class ContactMeasurement(MeasurementModel):
     """What the target is called in messages (``"fixed point"``, ``"plane"``)."""
     min_distinct: ClassVar[int] = 1
     """Fewest distinct configurations of a group (see :meth:`validate`)."""
+    joint_driven: ClassVar[bool] = True
 
     @classmethod
     def from_data(cls, data: MeasurementSet, context: ModelContext) -> tuple[MeasurementModel, ...]:

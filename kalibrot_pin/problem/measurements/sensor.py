@@ -78,6 +78,7 @@ class SensorMeasurement(MeasurementModel):
     orientation: str = "none"
 
     kind: ClassVar[str] = "sensor"
+    joint_driven: ClassVar[bool] = True
     priority: ClassVar[int] = 10
 
     def __post_init__(self) -> None:

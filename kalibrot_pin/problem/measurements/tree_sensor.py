@@ -166,6 +166,7 @@ class TreeSensorMeasurement(SensorMeasurement):
 
     kind: ClassVar[str] = "tree_sensor"
     priority: ClassVar[int] = 10
+    joint_driven: ClassVar[bool] = False  # through several chains (compliance: main chain only)
 
     def __post_init__(self) -> None:
         super().__post_init__()
