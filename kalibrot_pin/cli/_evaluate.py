@@ -382,17 +382,7 @@ def _check_markers(args: argparse.Namespace, data: Any, saved: SavedResult) -> N
 
 def _evaluation_problem(saved: SavedResult, data: Any, measurements: dict[str, Any]) -> Any:
     """The problem of ``data`` with everything at RESULT.json's values and nothing estimated."""
-    from kalibrot_pin.problem import CalibrationProblem, ProblemOptions
-
-    options = ProblemOptions(
-        estimate=[],
-        measurement_frame="identity" if "sensor" in saved.chains else saved.frame,
-        # orientations only (or fixed points): the first pose carries the marker
-        markers=saved.markers[0] if data.n_markers == 0 else list(saved.markers),
-        identifiable_only=False,
-        measurements=measurements,
-    )
-    return CalibrationProblem.for_data(saved.tree, data, options)
+    return saved.problem_for(data, measurements)
 
 
 def _check_evaluation_data(args: argparse.Namespace, problem: Any, data: Any) -> Any:

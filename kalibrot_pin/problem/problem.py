@@ -498,6 +498,15 @@ class CalibrationProblem:
                 raise DatasetError(f"data{where} hold no sample for the measurement {m.name!r}")
         return dataclasses.replace(obs, samples=samples)
 
+    def deflected(self, state: CalibrationState, obs: Observations) -> Observations:
+        """``obs`` at the joint values the geometry sees, ``q + c tau`` (joint compliance).
+
+        ``obs`` itself without compliance (:mod:`kalibrot_pin.problem.compliance`). The
+        problem's residuals and normal equations deflect by themselves; a measurement
+        model's own methods (``predict_rows``, ``metrics``) take the deflected observations.
+        """
+        return compliance.deflected(self, state, obs)
+
     def initial_state(self, obs: Observations) -> CalibrationState:
         """Starting point: nominal model, registered (or given) frames, markers, points.
 

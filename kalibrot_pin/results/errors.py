@@ -159,7 +159,7 @@ def _sensor_residuals(
         if m.orientation != "none" and obs.rotations is not None and ori is not None:
             assert ang is not None
             ori[rows] = res[:, 3 * k :]
-            _, R_pred = m.predict_rows(state, obs, rows)
+            _, R_pred = m.predict_rows(state, problem.deflected(state, obs), rows)
             ang[rows] = np.linalg.norm(
                 se3.log3(np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)), axis=1
             )
@@ -291,6 +291,7 @@ def model_metrics(
     out: dict[str, float] = {}
     groups: dict[str, list[float]] = {}
     pooling: dict[str, str] = {}
+    obs = problem.deflected(state, obs)  # the joint values the geometry sees
     for model, rows in zip(problem.measurements, obs.samples, strict=True):
         for key, value in model.metrics(state, obs, rows).items():
             label = model.name.split(":", 1)[1] if ":" in model.name else model.name

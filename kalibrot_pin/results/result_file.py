@@ -247,6 +247,8 @@ class SavedResult:
         planes: Planes by label: (unit normal (3,), offset [m]).
         measurements: The calibration's measurement models (``measurements``), rebuilt
             through the registry; empty for files written before they were recorded.
+        compliance: The main chain's joint compliances by joint [rad/(N·m), m/N]
+            (``compliance.joints``), empty without joint compliance.
         payload: The decoded JSON.
     """
 
@@ -264,7 +266,54 @@ class SavedResult:
     points: Mapping[str, Any] = field(default_factory=dict)
     planes: Mapping[str, tuple[Any, float]] = field(default_factory=dict)
     measurements: tuple[MeasurementModel, ...] = ()
+    compliance: Mapping[str, float] = field(default_factory=dict)
     payload: Mapping[str, Any] = field(default_factory=dict)
+
+    def gravity(self) -> Any:
+        """The inertial model of the compliances, or None without compliance.
+
+        A :class:`~kalibrot_pin.urdf.GravityModel` rebuilt from ``compliance.inertias``.
+
+        Raises:
+            URDFError: The inertial model cannot be found again or lacks the joints.
+        """
+        if not self.compliance:
+            return None
+        from kalibrot_pin.urdf import gravity_from_record
+
+        return gravity_from_record(self.payload["compliance"]["inertias"], str(self.path))
+
+    def problem_for(self, data: Any, measurements: Mapping[str, Any] | None = None) -> Any:
+        """The problem of ``data`` with every block at this calibration's values.
+
+        Nothing is estimated: its predictions are the calibration's, compliance included.
+
+        Args:
+            data: Measurements (:class:`~kalibrot_pin.data.MeasurementSet`) of the robot.
+            measurements: Measurement options (known distances...), SI values.
+
+        Returns:
+            A :class:`~kalibrot_pin.problem.CalibrationProblem` whose ``initial`` state is
+            the calibration (``compute_errors(problem, problem.initial_state(obs), obs)``).
+        """
+        from kalibrot_pin.problem import COMPLIANCE_BLOCK, CalibrationProblem, ProblemOptions
+
+        gravity = self.gravity()
+        options = ProblemOptions(
+            estimate=[],
+            measurement_frame="identity" if SENSOR_CHAIN in self.chains else self.frame,
+            # orientations only (or fixed points): the first pose carries the marker
+            markers=self.markers[0] if data.n_markers == 0 else list(self.markers),
+            identifiable_only=False,
+            compliance=gravity is not None,
+            gravity=gravity,
+            measurements=dict(measurements or {}),
+        )
+        problem = CalibrationProblem.for_data(self.tree, data, options)
+        if gravity is None:
+            return problem
+        c = np.array([self.compliance[j] for j in self.model.joint_names], dtype=float)
+        return problem.replace(initial=problem.initial.replace(**{COMPLIANCE_BLOCK: c}))
 
     @property
     def tree(self) -> KinematicTree:
@@ -313,8 +362,39 @@ def read_result(path: str | Path, option: str = "--result") -> SavedResult:
     return SavedResult(
         path=path, model=model, frame=frame, markers=markers, chains=chains, **robot, **units,
         points=_point_fields(f, payload), planes=_plane_fields(f, payload),
-        measurements=measurements, payload=payload,
+        measurements=measurements, compliance=_compliance_fields(f, payload, model),
+        payload=payload,
     )  # fmt: skip
+
+
+def _compliance_fields(f: Fields, payload: dict[str, Any], model: DHModel) -> dict[str, float]:
+    """``compliance.joints``: one finite compliance per joint of the main chain.
+
+    And the inertial model's record (``compliance.inertias.source``, ``.joints``).
+    """
+    from kalibrot_pin.problem import COMPLIANCE_BOUND
+
+    raw = payload.get("compliance")
+    if raw is None:
+        return {}
+    if not isinstance(raw, dict):
+        raise f.fail("compliance", f"expected an object, got {kind_of(raw)}")
+    joints = f.get(raw, "joints", "compliance.joints")
+    if not isinstance(joints, dict) or list(joints) != list(model.joint_names):
+        raise f.fail(
+            "compliance.joints",
+            f"expected one compliance per joint of the chain, {list(model.joint_names)}",
+        )
+    out = {
+        j: f.number(v, f"compliance.joints.{j}", bound=100 * COMPLIANCE_BOUND, unit="rad/(N m)")
+        for j, v in joints.items()
+    }
+    inertias = f.get(raw, "inertias", "compliance.inertias")
+    if not isinstance(inertias, dict) or not isinstance(inertias.get("source"), str):
+        raise f.fail("compliance.inertias", "expected an object with the inertial model's source")
+    if inertias.get("joints") != list(model.joint_names):
+        raise f.fail("compliance.inertias.joints", f"expected {list(model.joint_names)}")
+    return out
 
 
 def _robot_fields(f: Fields, payload: dict[str, Any], model: DHModel) -> dict[str, Any]:
@@ -564,7 +644,37 @@ def result_record(
             "every sensor's frame (the same meaning), by sensor label"
         )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
+    payload.update(_compliance_record(result))
     return payload
+
+
+def _compliance_record(result: CalibrationResult) -> dict[str, Any]:
+    """``compliance`` (the joints' compliances, the inertial model) and ``payload``, if used.
+
+    The compliances are also parameters (``compliance_<joint>``, with their std); the
+    inertial model's record rebuilds the torques for ``evaluate`` and ``view``.
+    """
+    from kalibrot_pin.problem import COMPLIANCE_BLOCK
+
+    problem = result.problem
+    if COMPLIANCE_BLOCK not in problem.layout:
+        return {}
+    gravity = problem.options.gravity
+    values = np.asarray(result.state.values[COMPLIANCE_BLOCK], dtype=float)
+    out: dict[str, Any] = {
+        "compliance": {
+            "joints": {j: float(c) for j, c in zip(problem.model.joint_names, values, strict=True)},
+            "unit": "rad/(N m) (m/N for a prismatic joint)",
+            "meaning": "the joint value the geometry sees is q + c * tau(q), tau the gravity "
+            "torque of the inertial model at the nominal geometry (a motor's holding torque: "
+            "a joint that sags has c < 0, stiffness -1/c)",
+            "inertias": gravity.record(),
+        }
+    }
+    payload = out["compliance"]["inertias"]["payload"]
+    if payload is not None:
+        out["payload"] = {"mass": payload["mass"], "com": payload["com"]}
+    return out
 
 
 def _frame_meaning(

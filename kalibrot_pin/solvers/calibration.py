@@ -774,7 +774,9 @@ def _rotation_rms(
         o = res[:, 3 * model.n_markers :][:, wo > 0]
         ang2 = np.sum(o * o, axis=1)
     else:
-        _, R_pred = model.predict_rows(result.state, obs, rows)
+        _, R_pred = model.predict_rows(
+            result.state, result.problem.deflected(result.state, obs), rows
+        )
         rel = np.einsum("mji,mjk->mik", obs.rotations[rows], R_pred)
         ang2 = np.sum(se3.log3(rel) ** 2, axis=1)
     return float(np.sqrt(np.mean(ang2[kept])))

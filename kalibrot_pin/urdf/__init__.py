@@ -41,7 +41,13 @@ from kalibrot_pin.urdf.export import (
 )
 from kalibrot_pin.urdf.fit import DEFAULT_PARALLEL_TOLERANCE, dh_frames, joint_frames
 from kalibrot_pin.urdf.generate import urdf_from_dh
-from kalibrot_pin.urdf.gravity import AXIS_TOLERANCE, GRAVITY, GravityModel, gravity_model
+from kalibrot_pin.urdf.gravity import (
+    AXIS_TOLERANCE,
+    GRAVITY,
+    GravityModel,
+    gravity_from_record,
+    gravity_model,
+)
 from kalibrot_pin.urdf.robots import (
     RobotDescription,
     available_robots,
@@ -75,6 +81,7 @@ __all__ = [
     "dh_from_urdf",
     "dh_tree_from_urdf",
     "format_origin_changes",
+    "gravity_from_record",
     "gravity_model",
     "joint_frames",
     "load_robot_chain",

@@ -107,6 +107,31 @@ class GravityModel:
             out[m] = [tau[iv] for _, _, iv in index]
         return out
 
+    def record(self) -> dict[str, Any]:
+        """What RESULT.json keeps of it: enough to rebuild it (:func:`gravity_from_record`).
+
+        ``source`` (``robot:<name>`` or the inertial URDF's absolute path), ``joints``,
+        ``origin_gap`` [m], ``mass`` [kg], and ``payload`` (``mass`` [kg], ``com`` [m] in
+        ``link``) or None.
+        """
+        source = self.source
+        if not source.startswith("robot:") and Path(source).is_file():
+            source = str(Path(source).resolve())
+        payload = None
+        if self.payload_mass > 0:
+            payload = {
+                "mass": float(self.payload_mass),
+                "com": [float(v) for v in self.payload_com],
+                "link": self.tip_link,
+            }
+        return {
+            "source": source,
+            "joints": list(self.joint_names),
+            "origin_gap": float(self.origin_gap),
+            "mass": float(self.mass),
+            "payload": payload,
+        }
+
     def with_payload(self, mass: float, com: ArrayLike, tip_link: str) -> GravityModel:
         """The same model with a payload ``mass`` [kg] at ``com`` (3,) [m] in ``tip_link``."""
         if not (math.isfinite(mass) and mass >= 0):
@@ -168,6 +193,52 @@ def gravity_model(chain: URDFChain, source: str | Path | None = None) -> Gravity
     return GravityModel(tuple(chain.joint_names), where, text, gap, mass, tip_link=chain.tip_link)
 
 
+def gravity_from_record(record: Any, where: str = "RESULT.json") -> GravityModel:
+    """The gravity model a RESULT.json ``compliance.inertias`` record describes.
+
+    Args:
+        record: :meth:`GravityModel.record`'s dictionary.
+        where: The file, for messages.
+
+    Raises:
+        URDFError: A malformed record, an inertial model that cannot be found again (a file
+            moved: give its new place), or one that lacks the recorded joints.
+    """
+    import pinocchio as pin
+
+    if not isinstance(record, dict) or not isinstance(record.get("source"), str):
+        raise URDFError(f"{where}: compliance.inertias: expected an object with a source")
+    joints = record.get("joints")
+    if not isinstance(joints, list) or not joints or not all(isinstance(j, str) for j in joints):
+        raise URDFError(f"{where}: compliance.inertias.joints: expected the chain's joint names")
+    source = record["source"]
+    if source.startswith("robot:"):
+        text, _ = _inertial_text(None, source.removeprefix("robot:"))  # type: ignore[arg-type]
+    elif Path(source).is_file():
+        text = Path(source).read_text(encoding="utf-8")
+    else:
+        raise URDFError(
+            f"{where}: compliance.inertias.source: the inertial model {source} is not there any "
+            "more; give it again (--inertias FILE)"
+        )
+    inertial = pin.buildModelFromXML(text)
+    missing = [j for j in joints if not inertial.existJointName(j)]
+    if missing:
+        raise URDFError(f"{where}: the inertial model {source} has no joint(s) {missing}")
+    model = GravityModel(
+        tuple(joints), source, text, float(record.get("origin_gap", 0.0)),
+        float(record.get("mass", 0.0)),
+    )  # fmt: skip
+    payload = record.get("payload")
+    if payload is None:
+        return model
+    if not isinstance(payload, dict):
+        raise URDFError(f"{where}: compliance.inertias.payload: expected an object or null")
+    return model.with_payload(
+        float(payload.get("mass", 0.0)), payload.get("com", [0, 0, 0]), str(payload.get("link", ""))
+    )
+
+
 def _inertial_text(chain: URDFChain, source: str | Path | None) -> tuple[str, str]:
     """(URDF text, what to call it) of the inertial model."""
     if source is None:
@@ -204,4 +275,4 @@ def _axis(model: Any, joint: str) -> tuple[FloatArray, FloatArray]:
     return a / np.linalg.norm(a), np.asarray(M.translation, dtype=float)
 
 
-__all__ = ["AXIS_TOLERANCE", "GRAVITY", "GravityModel", "gravity_model"]
+__all__ = ["AXIS_TOLERANCE", "GRAVITY", "GravityModel", "gravity_from_record", "gravity_model"]
