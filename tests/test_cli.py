@@ -772,6 +772,17 @@ def test_kfold_compares_with_the_nominal_model(
     )  # fmt: skip
     csv = write_measurements(tmp_path / "few.csv", data)
     res = tmp_path / "few.json"
+    # the model chosen by cross-validation (by default from 20 configurations): even the
+    # best one predicts worse than the nominal robot: exit 5, nothing written
+    code, out, err = run(
+        capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res,
+        "--select", "cv",
+    )  # fmt: skip
+    assert code == 5 and not res.exists()
+    assert "even the best model" in err and "Nothing written" in err
+    assert "model selection (5-fold by rows, held-out position rms)" in out
+    # without selection (14 configurations: none by default): written, with the k-fold's
+    # overfit warning
     code, _, err = run(
         capsys, "calibrate", "--robot", "ur5", "--data", csv, "--kfold", 7, "--result", res
     )
@@ -1201,7 +1212,16 @@ def test_kfold_warning_puts_corrupt_data_before_the_sample_size(
     assert code == 0 and "predicts held-out configurations worse" not in err  # same poses: fine
     cv = json.loads((tmp_path / "clean.json").read_text(encoding="utf-8"))["kfold"]
     assert cv["position_rms"] < cv["reference"]["position_rms"] / 2
+    # by default the model is chosen by cross-validation: the full geometry predicts the
+    # swapped markers worse than the joint offsets, which are no worse than the nominal robot
     code, _, err = run(capsys, *args, "--data", swapped, "--result", tmp_path / "bad.json")
+    sel = json.loads((tmp_path / "bad.json").read_text(encoding="utf-8"))["selection"]
+    scores = {c["name"]: c["score"] for c in sel["candidates"]}
+    assert code == 0 and sel["chosen"] == "offsets" and not sel["worse_than_nominal"]
+    assert scores["offsets"] <= sel["nominal"] < scores["geometry"]
+    # the geometry forced: the k-fold's warning says why
+    code, _, err = run(capsys, *args, "--data", swapped, "--result", tmp_path / "bad.json",
+                       "--model", "geometry", "--force")  # fmt: skip
     (warning,) = [s for s in err.splitlines() if "predicts held-out configurations worse" in s]
     cv = json.loads((tmp_path / "bad.json").read_text(encoding="utf-8"))["kfold"]
     known = (

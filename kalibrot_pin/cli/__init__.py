@@ -80,8 +80,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     0 success, 1 not converged, 2 bad input, 3 nothing identified (too few or degenerate
     data for a measurement, or a fit that determines no robot parameter), 4 the fit is not a
-    calibration (diverged, implausible lengths, residual beyond sensor noise); with 3 and 4
-    nothing is written.
+    calibration (diverged, implausible lengths, residual beyond sensor noise), 5 even the
+    model chosen by cross-validation predicts held-out data worse than the nominal robot
+    (``calibrate``, without ``--keep-worse``); with 3, 4 and 5 nothing is written.
 
     Errors are one line on stderr, ``kalibrot-pin: error: ...``, never a traceback; a
     closed output pipe (``kalibrot-pin dh ... | head``) ends the command quietly.

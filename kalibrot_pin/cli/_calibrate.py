@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import math
 import sys
@@ -22,6 +23,7 @@ from kalibrot_pin.cli._common import (
     ANGLE_UNIT_CHOICES,
     EXIT_NOT_A_CALIBRATION,
     EXIT_NOTHING_IDENTIFIED,
+    EXIT_WORSE_THAN_NOMINAL,
     LENGTH_UNIT_CHOICES,
     _add_robot_options,
     _check_rigid,
@@ -34,6 +36,7 @@ from kalibrot_pin.cli._common import (
     number,
 )
 from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
+from kalibrot_pin.cli._model import add_model_choice, choose
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
     _plan_outputs,
@@ -70,6 +73,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     _add_selection_options(cal)
     _add_model_options(cal)
     _add_output_options(cal)
+    add_model_choice(cal)
     add_measurement_options(cal)
     cal.set_defaults(func=_cmd_calibrate)
 
@@ -297,9 +301,15 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     data, test = _inputs(args, robot, ds, sensors)
     settings = _settings(args, robot, data, measurements)
     progress = _Progress(args.quiet)
+    with progress.step("choosing the model by cross-validation"):
+        settings, selection = choose(args, robot, data, settings)
     result = _solve(args, robot, data, test, settings, progress)
+    if selection is not None:
+        result = dataclasses.replace(result, selection=selection)
     if result.status in _REJECTED:  # not a calibration: nothing is written
         return _rejected(result, args.quiet)
+    if selection is not None and selection.worse_than_nominal and not args.keep_worse:
+        return _worse_than_nominal(result, selection, args.quiet)
     if not args.quiet:  # as soon as the solve ends, before the outputs are written
         _print_summary(result, data)
     payload = _payload(result, robot, args, data)
@@ -392,6 +402,23 @@ def _solve(
         _solver_output(args.verbose),
     ):
         return calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
+
+
+def _worse_than_nominal(result: Any, selection: Any, quiet: bool) -> int:
+    """Even the chosen model predicts held-out data worse than the nominal one: exit 5."""
+    if not quiet:
+        print(result.summary())
+    best = selection.chosen_score
+    print(
+        f"kalibrot-pin: error: Not a calibration: even the best model ({selection.chosen}) "
+        f"predicts held-out configurations worse than the nominal robot ({selection.k}-fold "
+        f"{selection.metric.replace('_', ' ')} {best * 1e3:.4g} mm against "
+        f"{selection.nominal * 1e3:.4g} mm with only the set-up fitted): these data do not "
+        "support a calibration (too few or too similar configurations, or errors the model "
+        "cannot express). Nothing written (--keep-worse writes it anyway).",
+        file=sys.stderr,
+    )
+    return EXIT_WORSE_THAN_NOMINAL
 
 
 def _rejected(result: Any, quiet: bool) -> int:

@@ -310,6 +310,9 @@ EXIT_NOT_A_CALIBRATION = 4
 """Exit code of a fit that is not a calibration (status -6 implausible lengths, -7 residual far
 beyond any sensor noise, training or held-out; nothing is written), and of ``evaluate`` when
 the calibration predicts the data with errors far beyond any sensor noise."""
+EXIT_WORSE_THAN_NOMINAL = 5
+"""Exit code of ``calibrate`` when even the model chosen by cross-validation predicts held-out
+configurations worse than the nominal robot (nothing is written without --keep-worse)."""
 
 
 # plain ASCII decimal notation only (Python's float() and int() also take "1_0.5", "nan" and

@@ -94,13 +94,17 @@ def weak_compliances(joint_names: tuple[str, ...], torques: NDArray[np.float64])
 
     span = np.ptp(torques, axis=0) if torques.shape[0] else np.zeros(torques.shape[1])
     top = float(span.max(initial=0.0))
-    out = {}
-    for name, v in zip(joint_names, span, strict=True):
-        if v < MIN_TORQUE_FRACTION * top or v * COMPLIANCE_SCALE < MIN_DEFLECTION:
-            out[f"compliance_{name}"] = (
-                f"the torque of {name} varies by {v:.3g} N·m over the data (the largest "
-                f"joint's by {top:.3g}): too little to tell its compliance from its zero offset"
-            )
+    weak = [
+        (name, float(v))
+        for name, v in zip(joint_names, span, strict=True)
+        if v < MIN_TORQUE_FRACTION * top or v * COMPLIANCE_SCALE < MIN_DEFLECTION
+    ]
+    listed = ", ".join(f"{name} {v:.2g} N·m" for name, v in weak)
+    reason = (
+        f"their joints' torques vary too little over the data ({listed}; the largest joint's "
+        f"by {top:.3g} N·m) to tell a compliance from a zero offset"
+    )
+    out = {f"compliance_{name}": reason for name, _ in weak}
     return out
 
 

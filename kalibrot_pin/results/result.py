@@ -113,6 +113,9 @@ class CalibrationResult:
             per combination the data leave free, the others of the combination kept as
             the identifiable subset would): only a regulariser (a prior) fixes them; their
             standard deviations are (about) the prior's tolerances.
+        selection: The model selection that chose what this calibration estimates (a
+            :class:`kalibrot_pin.solvers.ModelSelection`: its candidates' k-fold held-out
+            errors), or None.
     """
 
     x: FloatArray
@@ -150,6 +153,7 @@ class CalibrationResult:
     variance_components: VarianceComponents | None = None
     loss_scale: float | None = None
     prior_determined: tuple[str, ...] = ()
+    selection: Any = None
 
     # ---------------------------------------------------------------- views
     @property
@@ -269,6 +273,7 @@ class CalibrationResult:
                 lines.append(_error_line(label, err))
         lines += self._noise_lines()
         lines += self._loss_lines()
+        lines += [] if self.selection is None else list(self.selection.table())
         lines += self._held_lines()
         lines += self._outlier_lines()
         lines += self._parameter_lines()
@@ -312,11 +317,11 @@ class CalibrationResult:
             lines.append(
                 f"  frozen by their bounds (lower = upper): {', '.join(self.frozen_names)}"
             )
-        if self.problem.gauge:
-            held = ", ".join(self.problem.gauge)
-            lines.append(
-                f"  held by the set-up: {held} ({'; '.join(sorted(set(self.problem.gauge.values())))})"
-            )
+        by_reason: dict[str, list[str]] = {}
+        for name, reason in self.problem.gauge.items():  # one line per reason
+            by_reason.setdefault(reason, []).append(name)
+        for reason, names in by_reason.items():
+            lines.append(f"  held by the set-up: {', '.join(names)} ({reason})")
         return lines
 
     def _outlier_lines(self) -> list[str]:
@@ -373,6 +378,7 @@ class CalibrationResult:
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
             "prior_determined": list(self.prior_determined),
+            "selection": None if self.selection is None else self.selection.to_dict(),
             "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
             "at_default_bounds": list(self.at_default_bounds),

@@ -33,10 +33,28 @@ _LAZY = {
     "CrossValidation": "kalibrot_pin.solvers.kfold",
     "cross_validate": "kalibrot_pin.solvers.kfold",
     "overfit_warning": "kalibrot_pin.solvers.kfold",
+    "Candidate": "kalibrot_pin.solvers.selection",
+    "CandidateScore": "kalibrot_pin.solvers.selection",
+    "ModelSelection": "kalibrot_pin.solvers.selection",
+    "SELECT_FOLDS": "kalibrot_pin.solvers.selection",
+    "SELECT_MAX_SAMPLES": "kalibrot_pin.solvers.selection",
+    "SELECT_MIN_SAMPLES": "kalibrot_pin.solvers.selection",
+    "model_candidates": "kalibrot_pin.solvers.selection",
+    "select_model": "kalibrot_pin.solvers.selection",
 }
 
 if TYPE_CHECKING:  # pragma: no cover - for type checkers and IDEs only
     from kalibrot_pin.solvers.kfold import CrossValidation, cross_validate, overfit_warning
+    from kalibrot_pin.solvers.selection import (
+        SELECT_FOLDS,
+        SELECT_MAX_SAMPLES,
+        SELECT_MIN_SAMPLES,
+        Candidate,
+        CandidateScore,
+        ModelSelection,
+        model_candidates,
+        select_model,
+    )
 
 
 def __getattr__(name: str) -> Any:
@@ -60,16 +78,24 @@ __all__ = [
     "MAX_ROTATION_RESIDUAL",
     "PROGRESS_LOGGER",
     "SCALE_CHANGE_LIMIT",
+    "SELECT_FOLDS",
+    "SELECT_MAX_SAMPLES",
+    "SELECT_MIN_SAMPLES",
     "SOLVERS",
+    "Candidate",
+    "CandidateScore",
     "CheckOptions",
     "CrossValidation",
+    "ModelSelection",
     "SolverOptions",
     "available_solvers",
     "calibrate",
     "cross_validate",
     "divergence_guard",
     "get_solver",
+    "model_candidates",
     "overfit_warning",
     "plausibility_guard",
+    "select_model",
     "solve",
 ]

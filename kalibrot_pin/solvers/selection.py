@@ -1,0 +1,422 @@
+"""The model a calibration estimates, chosen by cross-validation (its held-out error).
+
+On small data the full geometry may predict configurations it never saw worse than fewer
+parameters; joint compliance may or may not explain what the geometry cannot; orientations
+weighted by their estimated noise may pull a small fit. :func:`select_model` cross-validates
+the candidates of :func:`model_candidates` on the training data (folds across whole
+placements for fixed points when there are enough of them, across rows otherwise) and keeps,
+among the candidates in order of complexity, the **simplest one whose held-out error is within
+one standard error of the best** (the paired standard error of the difference over the
+folds: the "one-standard-error rule"), so that a candidate is taken for what the data show,
+not for a difference the fold assignment could reverse. The nominal model (only the sensor
+frames and markers fitted) is scored on the same folds: when even the chosen candidate
+predicts worse than it, the data do not support a calibration (:attr:`ModelSelection.worse_than_nominal`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from kalibrot_pin.data import MeasurementSet
+from kalibrot_pin.exceptions import DatasetError, ProblemError
+from kalibrot_pin.model import DHModel, KinematicTree
+from kalibrot_pin.problem import CalibrationProblem, MeasurementModel, ProblemOptions
+from kalibrot_pin.solvers.calibration import calibrate
+from kalibrot_pin.solvers.options import CheckOptions, SolverOptions
+
+SELECT_MAX_SAMPLES = 5000
+"""Configurations up to which the command line selects the model by default (above: one
+fit of the full geometry, as without selection; ``--select cv`` selects anyway)."""
+NUMERICAL_TIE = 1e-9
+"""[m] Held-out figures closer than this are equal (rounding, not a difference)."""
+SELECT_FOLDS = 5
+SELECT_MIN_SAMPLES = 4 * SELECT_FOLDS
+"""Configurations from which the command line selects by default (fewer cannot be folded into
+training sets that still determine the model: one fit, judged by itself)."""
+"""Folds of the selection's cross-validation."""
+METRICS: tuple[str, ...] = ("position_rms", "consistency", "point_error", "flatness")
+"""The held-out figure a selection compares, the first the data have (positions measured by a
+sensor, else the fixed points' consistency, known points' error, planes' flatness)."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One model a calibration may estimate (immutable).
+
+    Attributes:
+        name: Short name (``offsets``, ``geometry``, ``geometry + compliance``,
+            ``geometry, positions only``...).
+        options: The :class:`~kalibrot_pin.problem.ProblemOptions` that define it.
+        complexity: Its rank in the order of complexity (lower: simpler); the one-standard-
+            error rule prefers lower ranks.
+        description: What it estimates, in words.
+    """
+
+    name: str
+    options: ProblemOptions
+    complexity: int
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class CandidateScore:
+    """A candidate's cross-validated held-out error (immutable).
+
+    Attributes:
+        name: The candidate's name. description: What it estimates.
+        score: The pooled held-out figure (:attr:`ModelSelection.metric`) [m], or None if a
+            fold failed.
+        folds: The figure per fold [m] (NaN for a failed fold).
+        chosen: Whether the selection kept it.
+    """
+
+    name: str
+    description: str
+    score: float | None
+    folds: tuple[float, ...]
+    chosen: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary."""
+        return {
+            "name": self.name,
+            "description": self.description,
+            "score": self.score,
+            "folds": [None if not math.isfinite(v) else float(v) for v in self.folds],
+            "chosen": self.chosen,
+        }
+
+
+@dataclass(frozen=True)
+class ModelSelection:
+    """The outcome of :func:`select_model` (immutable).
+
+    Attributes:
+        metric: The held-out figure compared (one of :data:`METRICS`).
+        k: Folds. seed: Seed of the fold assignment. folds_by: ``"placements"`` or ``"rows"``.
+        candidates: Every candidate's score, in order of complexity.
+        chosen: The name of the candidate kept.
+        reason: Why it was kept, in words.
+        nominal: The nominal model's score on the same folds (sensor frames and markers
+            fitted, the robot nominal), or None.
+    """
+
+    metric: str
+    k: int
+    seed: int
+    folds_by: str
+    candidates: tuple[CandidateScore, ...]
+    chosen: str
+    reason: str
+    nominal: float | None = None
+
+    @property
+    def chosen_score(self) -> float | None:
+        """The kept candidate's held-out figure [m]."""
+        return next(c.score for c in self.candidates if c.name == self.chosen)
+
+    @property
+    def worse_than_nominal(self) -> bool:
+        """Whether even the kept candidate predicts held-out data worse than the nominal model.
+
+        By more than :data:`NUMERICAL_TIE` (data the nominal robot predicts exactly).
+        """
+        s = self.chosen_score
+        return s is not None and self.nominal is not None and s > self.nominal + NUMERICAL_TIE
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready dictionary (RESULT.json ``selection``)."""
+        return {
+            "metric": self.metric,
+            "k": self.k,
+            "seed": self.seed,
+            "folds_by": self.folds_by,
+            "candidates": [c.to_dict() for c in self.candidates],
+            "chosen": self.chosen,
+            "reason": self.reason,
+            "nominal": self.nominal,
+            "worse_than_nominal": self.worse_than_nominal,
+        }
+
+    def table(self) -> list[str]:
+        """The table as text lines: candidate, k-fold held-out figure, chosen."""
+        what = self.metric.replace("_", " ")
+        lines = [f"  model selection ({self.k}-fold by {self.folds_by}, held-out {what}):"]
+        for c in self.candidates:
+            score = "failed" if c.score is None else f"{c.score * 1e3:.4g} mm"
+            mark = "  <- chosen" if c.chosen else ""
+            lines.append(f"    {c.name:<34} {score}{mark}")
+        if self.nominal is not None:
+            lines.append(
+                f"    {'nominal (frame and markers fitted)':<34} {self.nominal * 1e3:.4g} mm"
+            )
+        lines.append(f"    {self.reason}")
+        return lines
+
+
+# --------------------------------------------------------------------------- candidates
+def model_candidates(
+    robot: DHModel | KinematicTree,
+    data: MeasurementSet,
+    base: ProblemOptions | None = None,
+    *,
+    gravity: Any = None,
+) -> tuple[Candidate, ...]:
+    """The candidate models for ``data``, in order of complexity.
+
+    * ``offsets``: the joint zero offsets only (with the sensor frames, markers, fixed
+      points and planes the problem estimates anyway);
+    * ``geometry``: every DH parameter the set-up can determine (the default);
+    * ``geometry + compliance``: and the joints' compliances, when ``gravity`` (an inertial
+      model) is given and the robot is one chain;
+    * with measured orientations, each of the above also with positions only
+      (``orientation="none"``): the orientation columns left out of the cost.
+
+    Args:
+        robot: The nominal robot.
+        data: The training measurements.
+        base: The options every candidate starts from (the measurement options, the frame,
+            the markers...); its ``estimate``, ``compliance`` and ``gravity`` are replaced.
+        gravity: The inertial model for the compliance candidate, or None.
+    """
+    opts = ProblemOptions() if base is None else base
+    opts = opts.replace(estimate=None, compliance=False, gravity=None)
+    offsets = _offsets_estimate(robot, data, opts)
+    structures = [
+        ("offsets", opts.replace(estimate=offsets), "the joint zero offsets"),
+        ("geometry", opts, "every DH parameter the set-up determines"),
+    ]
+    if gravity is not None and not KinematicTree.of(robot).chains:
+        structures.append(
+            (
+                "geometry + compliance",
+                opts.replace(compliance=True, gravity=gravity),
+                "the geometry and the joints' compliances (gravity torques)",
+            )
+        )
+    out = [Candidate(n, o, i, d) for i, (n, o, d) in enumerate(structures)]
+    if data.rotations is not None and opts.orientation != "none":
+        n = len(out)
+        out += [
+            Candidate(
+                f"{c.name}, positions only",
+                c.options.replace(orientation="none"),
+                n + c.complexity,
+                f"{c.description}, orientations left out",
+            )
+            for c in list(out)
+        ]
+    return tuple(out)
+
+
+def _offsets_estimate(
+    robot: DHModel | KinematicTree, data: MeasurementSet, opts: ProblemOptions
+) -> list[str]:
+    """The default estimate with, of the DH parameters, only the main chain's joint offsets."""
+    probe = CalibrationProblem.for_data(robot, data, opts)
+    dh = probe.layout.mask(kinds=["dh"])
+    offsets = set(probe.model.joint_offset_names)
+    return [
+        n
+        for n, e, d in zip(probe.parameter_names, probe.estimate, dh, strict=True)
+        if e and (not d or n in offsets)
+    ]
+
+
+# --------------------------------------------------------------------------- selection
+def select_model(
+    robot: DHModel | KinematicTree,
+    data: MeasurementSet,
+    candidates: Sequence[Candidate],
+    *,
+    k: int = SELECT_FOLDS,
+    seed: int = 0,
+    solver: str = "pinv",
+    measurements: Sequence[MeasurementModel] = (),
+    options: SolverOptions | None = None,
+    checks: CheckOptions | None = None,
+    auto_weights: bool | None = None,
+) -> ModelSelection:
+    """Cross-validate ``candidates`` on ``data`` and keep one (see the module's docstring).
+
+    Args:
+        robot: The nominal robot.
+        data: The training measurements (the held-out set, if any, is not used).
+        candidates: The models to compare (:func:`model_candidates`), in any order.
+        k: Folds (>= 2): whole placements of fixed points when there are at least ``k``,
+            rows otherwise.
+        seed: Seed of the fold assignment (the same folds for every candidate).
+        solver: As for :func:`~kalibrot_pin.solvers.calibrate`, for every fold.
+        measurements: Measurement models besides those found in the data.
+        options: The solver's options (``verbose`` is ignored: the folds print nothing).
+        checks: The checks around the solver.
+        auto_weights: Noise-level weights (as for :func:`~kalibrot_pin.solvers.calibrate`).
+
+    Raises:
+        ProblemError: No candidate. DatasetError: Fewer configurations than folds.
+
+    Returns:
+        The :class:`ModelSelection`.
+    """
+    if not candidates:
+        raise ProblemError("select_model: no candidate model")
+    ordered = sorted(candidates, key=lambda c: c.complexity)
+    groups = _fold_groups(data, k)
+    quiet = SolverOptions() if options is None else dataclasses.replace(options, verbose=0)
+    run = {
+        "solver": solver, "measurements": measurements, "options": quiet, "checks": checks,
+        "auto_weights": auto_weights,
+    }  # fmt: skip
+    folds = data.kfold(k, rng=seed, groups=groups)
+    metric = _metric(robot, data, ordered[0].options)
+    scores = [_scores(robot, folds, c.options, run, metric) for c in ordered]
+    chosen, reason = _one_standard_error(ordered, scores)
+    nominal = _nominal_score(robot, data, folds, ordered[0].options, run, metric)
+    table = tuple(
+        CandidateScore(c.name, c.description, _pooled(s, metric), tuple(s), chosen=(i == chosen))
+        for i, (c, s) in enumerate(zip(ordered, scores, strict=True))
+    )
+    return ModelSelection(
+        metric, k, seed, "rows" if groups is None else "placements", table,
+        ordered[chosen].name, reason, _pooled(nominal, metric) if nominal is not None else None,
+    )  # fmt: skip
+
+
+def _fold_groups(data: MeasurementSet, k: int) -> list[str] | None:
+    """Whole placements when there are at least ``k`` of them, else None (rows).
+
+    Raises:
+        DatasetError: Fewer configurations than folds.
+    """
+    if k < 2 or k > data.n_samples:
+        raise DatasetError(
+            f"model selection: {k} folds need at least {k} configurations (the data have "
+            f"{data.n_samples})"
+        )
+    placements = data.placements()
+    if placements is None or len(set(placements.tolist())) < k:
+        return None
+    return [str(g) for g in placements]
+
+
+def _metric(robot: DHModel | KinematicTree, data: MeasurementSet, opts: ProblemOptions) -> str:
+    """The first of :data:`METRICS` the data's measurement models give."""
+    probe = CalibrationProblem.for_data(robot, data, opts)
+    if probe.sensors and probe.n_markers:
+        return "position_rms"
+    keys = {key for m in probe.measurements for key in m.metric_labels}
+    for key in METRICS[1:]:
+        if key in keys:
+            return key
+    raise ProblemError(
+        "model selection: the data give no held-out figure to compare (positions, fixed "
+        "points, known points or planes)"
+    )
+
+
+def _scores(
+    robot: DHModel | KinematicTree,
+    folds: list[tuple[MeasurementSet, MeasurementSet]],
+    opts: ProblemOptions,
+    run: dict[str, Any],
+    metric: str,
+    *,
+    calibration: bool = True,
+) -> list[float]:
+    """The held-out figure of each fold [m] (NaN where the fit failed or has no figure).
+
+    ``calibration``: a fit that is not a calibration counts as failed (the nominal model's
+    folds, which fit no robot parameter by design, are scored anyway).
+    """
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for train, test in folds:
+            try:
+                res = calibrate(robot, train, test=test, problem=opts, **run)
+            except DatasetError:  # a fold too small for a candidate: it cannot be scored
+                out.append(math.nan)
+                continue
+            out.append(_figure(res, metric) if res.success or not calibration else math.nan)
+    return out
+
+
+def _figure(res: Any, metric: str) -> float:
+    """A result's held-out figure [m]."""
+    err = res.test_errors
+    value = err.position_rms if metric == "position_rms" else err.metrics.get(metric)
+    return math.nan if value is None else float(value)
+
+
+def _pooled(values: Sequence[float], metric: str) -> float | None:
+    """The folds' figure pooled: the RMS of the RMS values, the mean of the others."""
+    v = np.asarray(values, dtype=float)
+    if v.size == 0 or not np.all(np.isfinite(v)):
+        return None
+    if metric == "position_rms":
+        return float(np.sqrt(np.mean(v**2)))
+    return float(np.mean(v))
+
+
+def _one_standard_error(
+    ordered: Sequence[Candidate], scores: Sequence[Sequence[float]]
+) -> tuple[int, str]:
+    """The simplest candidate within one paired standard error of the best, and why."""
+    arr = np.array(scores, dtype=float)  # (candidates, folds)
+    valid = np.all(np.isfinite(arr), axis=1)
+    if not np.any(valid):
+        return 1 if len(ordered) > 1 else 0, "no candidate could be scored on every fold"
+    means = np.where(valid, np.nanmean(np.where(valid[:, None], arr, np.nan), axis=1), np.inf)
+    best = int(np.argmin(means))
+    k = arr.shape[1]
+    for i in range(len(ordered)):
+        if not valid[i]:
+            continue
+        d = arr[i] - arr[best]
+        se = float(np.std(d, ddof=1) / math.sqrt(k)) if k > 1 else 0.0
+        if means[i] <= means[best] + se:
+            if i == best:
+                return i, f"{ordered[i].name}: the best held-out figure"
+            return i, (
+                f"{ordered[i].name}: within one standard error ({se * 1e3:.3g} mm) of the best, "
+                f"{ordered[best].name}, and simpler"
+            )
+    return best, f"{ordered[best].name}: the best held-out figure"  # pragma: no cover
+
+
+def _nominal_score(
+    robot: DHModel | KinematicTree,
+    data: MeasurementSet,
+    folds: list[tuple[MeasurementSet, MeasurementSet]],
+    opts: ProblemOptions,
+    run: dict[str, Any],
+    metric: str,
+) -> list[float] | None:
+    """The nominal robot's held-out figures (its sensor frames and markers fitted), or None."""
+    probe = CalibrationProblem.for_data(robot, data, opts)
+    pose = probe.layout.mask(roles=["sensor", "marker", "nuisance"]) & probe.estimate
+    names = [n for n, e in zip(probe.parameter_names, pose, strict=True) if e]
+    if not names:
+        return None
+    return _scores(robot, folds, opts.replace(estimate=names), run, metric, calibration=False)
+
+
+__all__ = [
+    "METRICS",
+    "NUMERICAL_TIE",
+    "SELECT_FOLDS",
+    "SELECT_MAX_SAMPLES",
+    "SELECT_MIN_SAMPLES",
+    "Candidate",
+    "CandidateScore",
+    "ModelSelection",
+    "model_candidates",
+    "select_model",
+]
