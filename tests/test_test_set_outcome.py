@@ -34,7 +34,27 @@ URDF = FIGAROH / "tiago_hey5.urdf"
 DATA = FIGAROH / "tiago_eye_hand_palhey5_401.csv"
 TIP, CAMERA = "hand_tool_link", "xtion_rgb_optical_frame"
 # 19 of the 401 rows (0-based, header not counted): numpy's default_rng(125).permutation
-HELD_OUT = (3, 17, 77, 88, 111, 177, 185, 199, 215, 239, 254, 262, 278, 300, 305, 309, 317, 322, 393)
+HELD_OUT = (
+    3,
+    17,
+    77,
+    88,
+    111,
+    177,
+    185,
+    199,
+    215,
+    239,
+    254,
+    262,
+    278,
+    300,
+    305,
+    309,
+    317,
+    322,
+    393,
+)
 
 NOMINAL = arm6()
 INF = CheckOptions(max_residual=math.inf, max_rotation_residual=math.inf)

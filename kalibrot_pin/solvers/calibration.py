@@ -126,15 +126,14 @@ def calibrate(
     ready = _problem(model, data, problem, measurements)
     auto_weights = _auto_weights(ready, auto_weights)
     verbose = 0 if options is None else options.verbose
+    limit, rotation_limit = checks.max_residual, checks.max_rotation_residual
 
     def solve(p: CalibrationProblem) -> CalibrationResult:
+        # a fit of the training data: the held-out set is only evaluated (its errors in the
+        # result), never judged here, so that it cannot stop the weighting rounds
         result = run(p, data, test=test_set, options=options)
         return plausibility_guard(
-            divergence_guard(result),
-            data,
-            max_residual=checks.max_residual,
-            max_rotation_residual=checks.max_rotation_residual,
-            test=test_set,
+            divergence_guard(result), data, max_residual=limit, max_rotation_residual=rotation_limit
         )
 
     # the checks of the data, the whole fit, the noise-level rounds and the checks after
@@ -148,6 +147,10 @@ def calibrate(
         result = solve(ready)
         if auto_weights:
             result = _reweighted(result, data, solve, verbose)
+        # the held-out data judge the final model, once
+        result = _held_out_guard(
+            result, data, test_set, max_residual=limit, max_rotation_residual=rotation_limit
+        )
     return result
 
 
@@ -368,8 +371,12 @@ def plausibility_guard(
       components, the reported outliers left out) exceeds ``max_residual`` (default
       ``min(MAX_RESIDUAL, MAX_RESIDUAL_FRACTION * reach)``), or the orientation RMS exceeds
       ``max_rotation_residual`` (default :data:`MAX_ROTATION_RESIDUAL`); the same limits
-      apply to the held-out errors of a test set (a 300 mm held-out error is not a success
-      however well the training data fit).
+      apply to the held-out errors of a test set when the training data pass (a 300 mm
+      held-out error is not a success however well the training data fit). The message of
+      a held-out refusal quotes the training figures of the same kind and how the model was
+      weighted, and names a cause that fits them: the held-out data (another sensor frame,
+      robot, unit...) when the held-out error is more than twice the training one, else the
+      model or the limit (the model fits neither set to the limit).
 
     Results already failed (negative status) are returned unchanged; a non-converged one
     (status 0) can still become -6 or -7. The message is the status's
@@ -382,7 +389,8 @@ def plausibility_guard(
         max_residual: Position RMS limit [m] (``math.inf``: no limit), or None (default).
         max_rotation_residual: Orientation RMS limit [rad], or None (default).
         test: The held-out measurements of that result, judged with the same limits when the
-            training data pass (over the used components).
+            training data pass (over the used components). :func:`calibrate` judges them
+            once, on its final model (after the noise-level weighting rounds).
 
     Returns:
         ``result`` unchanged, or a copy with ``success=False``, ``status`` -5, -6 or -7.
@@ -392,14 +400,42 @@ def plausibility_guard(
     for status, detail in (
         (-5, _nothing_identified(result, data)),
         (-6, _implausible_lengths(result, data)),
-        (-7, _beyond_noise(result, data, max_residual, max_rotation_residual, test)),
+        (-7, _beyond_noise(result, data, max_residual, max_rotation_residual)),
     ):
-        if detail is None:
-            continue
-        logger.info("not a calibration (status %d):%s", status, detail)
-        message = f"{TERMINATION_MESSAGES[status]}{detail} The solver: {result.message}"
-        return dataclasses.replace(result, success=False, status=status, message=message)
-    return result
+        if detail is not None:
+            return _not_a_calibration(result, status, detail)
+    return _held_out_guard(
+        result, data, test, max_residual=max_residual, max_rotation_residual=max_rotation_residual
+    )
+
+
+def _not_a_calibration(result: CalibrationResult, status: int, detail: str) -> CalibrationResult:
+    """``result`` failed with ``status``: its message, the figures and causes, the solver's."""
+    logger.info("not a calibration (status %d):%s", status, detail)
+    message = f"{TERMINATION_MESSAGES[status]}{detail} The solver: {result.message}"
+    return dataclasses.replace(result, success=False, status=status, message=message)
+
+
+def _held_out_guard(
+    result: CalibrationResult,
+    data: MeasurementSet,
+    test: MeasurementSet | None,
+    *,
+    max_residual: float | None,
+    max_rotation_residual: float | None,
+) -> CalibrationResult:
+    """``result`` failed with status -7 if its held-out errors exceed the limits.
+
+    The held-out half of :func:`plausibility_guard`: results already failed, and results
+    without held-out data, are returned unchanged.
+    """
+    if result.problem is None or result.status < 0 or test is None or test.n_samples == 0:
+        return result
+    obs = result.problem.observations(data)
+    limit, how = _residual_limit(result.problem, obs, max_residual)
+    rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
+    detail = _held_out_beyond(result, obs, test, _Limits(limit, how, rlim))
+    return result if detail is None else _not_a_calibration(result, -7, detail)
 
 
 def _nothing_identified(result: CalibrationResult, data: MeasurementSet) -> str | None:
@@ -614,7 +650,6 @@ def _beyond_noise(
     data: MeasurementSet,
     max_residual: float | None,
     max_rotation_residual: float | None,
-    test: MeasurementSet | None = None,
 ) -> str | None:
     problem = result.problem
     obs = problem.observations(data)
@@ -622,12 +657,10 @@ def _beyond_noise(
     limit, how = _residual_limit(problem, obs, max_residual)
     rlim = MAX_ROTATION_RESIDUAL if max_rotation_residual is None else max_rotation_residual
     parts = [
-        f"training {what} RMS {text}{left_out} > {bound}"
-        for what, text, bound in _rms_beyond(result, obs, keep, limit, how, rlim)
+        f"training {rms.what} RMS {rms.text}{left_out} > {bound}"
+        for rms, bound in _Limits(limit, how, rlim).beyond(_rms_figures(result, obs, keep))
     ]
-    if parts or test is None or test.n_samples == 0:
-        return _noise_message(result, parts) if parts else None
-    return _held_out_beyond(result, test, limit, how, rlim)
+    return _noise_message(result, parts) if parts else None
 
 
 def _kept_rows(result: CalibrationResult, M: int) -> tuple[NDArray[np.bool_], str]:
@@ -660,42 +693,114 @@ def _residual_limit(
     return limit, how
 
 
+_HELD_OUT_RATIO = 2.0
+"""A held-out RMS beyond its limit is blamed on the held-out data (another sensor frame,
+robot, unit...) only when it exceeds this factor times the training RMS of the same kind;
+within it, the model fits neither set to the limit (:func:`plausibility_guard`)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class _Rms:
+    """The RMS of one kind of a measurement model's residuals (m, or rad for "rotation")."""
+
+    model: str
+    what: str  # "position", "rotation", or the model's kind ("fixed point", ...)
+    value: float
+
+    @property
+    def text(self) -> str:
+        """The value as the summary prints it (mm or deg, 4 digits)."""
+        if self.what == "rotation":
+            return f"{math.degrees(self.value):.4g} deg"
+        return f"{self.value * 1e3:.4g} mm"
+
+
+@dataclasses.dataclass(frozen=True)
+class _Limits:
+    """The position limit [m] and how it was set, the rotation limit [rad]."""
+
+    position: float
+    how: str
+    rotation: float
+
+    def beyond(self, figures: list[_Rms]) -> list[tuple[_Rms, str]]:
+        """The figures beyond their limit, each with the limit's text."""
+        out = []
+        for rms in figures:
+            if rms.what == "rotation":
+                if not rms.value <= self.rotation:
+                    bound = (
+                        f"{math.degrees(self.rotation):.4g} deg (max_rotation_residual= / "
+                        "--max-rotation-residual DEG to change it)"
+                    )
+                    out.append((rms, bound))
+            elif not rms.value <= self.position:
+                bound = (
+                    f"{self.position * 1e3:.4g} mm ({self.how}; max_residual= / "
+                    "--max-residual M to change it)"
+                )
+                out.append((rms, bound))
+        return out
+
+
 def _held_out_beyond(
-    result: CalibrationResult, test: MeasurementSet, limit: float, how: str, rlim: float
+    result: CalibrationResult, obs: Any, test: MeasurementSet, limits: _Limits
 ) -> str | None:
-    """The verdict on held-out data beyond the limits when the training data fit (or None)."""
+    """The verdict on held-out data beyond the limits (or None); ``obs``: the training rows."""
     try:
         test_obs = result.problem.observations(test)
     except KalibrotError:  # other fixed points or planes than the training ones: not rows
         # of this problem (their held-out figures are consistencies, not residuals)
         return None
     every = np.ones(test_obs.n_samples, dtype=bool)
-    parts = [
-        f"held-out {what} RMS {text} > {bound}"
-        for what, text, bound in _rms_beyond(result, test_obs, every, limit, how, rlim)
-    ]
-    if not parts:
+    beyond = limits.beyond(_rms_figures(result, test_obs, every))
+    if not beyond:
         return None
-    # the training data fit, the held-out data do not
+    parts = "; ".join(f"held-out {rms.what} RMS {rms.text} > {bound}" for rms, bound in beyond)
+    # the training figures of the same kinds, over every training row (as the summary)
+    train = {(t.model, t.what): t for t in _rms_figures(result, obs, np.ones(obs.n_samples, bool))}
+    pairs = [(rms, train.get((rms.model, rms.what))) for rms, _ in beyond]
+    return f" {parts}" + _held_out_cause(result, pairs)
+
+
+def _held_out_cause(result: CalibrationResult, pairs: list[tuple[_Rms, _Rms | None]]) -> str:
+    """The final model's training figures and the cause that fits them.
+
+    ``pairs``: each held-out figure beyond its limit with the training figure of the same
+    kind (None if the training data have none). The held-out data are blamed when one is
+    more than :data:`_HELD_OUT_RATIO` times its training figure, else the model or the limit.
+    """
+    fit = ", ".join(f"{t.what} RMS {t.text}" for _, t in pairs if t is not None)
+    fit = fit or _train_rms(result)
+    weighting = _weighting(result)
+    if any(t is None or not rms.value <= _HELD_OUT_RATIO * t.value for rms, t in pairs):
+        # the training data fit, the held-out data do not
+        return (
+            f" (training fits: {fit}; the final model, {weighting}). The held-out data do not "
+            "belong to the calibrated robot and sensor: measured in another sensor frame (the "
+            "tracker moved between the files), on another robot, with other markers or tip, "
+            "or a test file in another unit or joint order."
+        )
     return (
-        " "
-        + "; ".join(parts)
-        + f" (training fits: {_train_rms(result)}). The held-out data do not belong to "
-        "the calibrated robot and sensor: measured in another sensor frame (the tracker "
-        "moved between the files), on another robot, with other markers or tip, or a "
-        "test file in another unit or joint order."
+        f" (the final model, {weighting}: training {fit}; the held-out error is at most "
+        f"{_HELD_OUT_RATIO:g} times that). The held-out data are not the cause: the model fits "
+        "neither set to the limit (the training error is itself near it). The robot moves in "
+        "ways the model cannot express (elastic joints, gear or encoder errors, a mount that "
+        "flexes), or the sensor is noisier than the limit allows (then raise the limit)."
     )
 
 
-def _rms_beyond(
-    result: CalibrationResult,
-    obs: Any,
-    keep: Any,
-    limit: float,
-    how: str,
-    rlim: float,
-) -> list[tuple[str, str, str]]:
-    """(what, RMS text, limit text) of each residual kind of ``obs`` beyond its limit.
+def _weighting(result: CalibrationResult) -> str:
+    """How the final model was weighted: the noise-level weighting rounds, or one fit."""
+    vc = result.variance_components
+    if vc is None:
+        return "one fit, no noise-level weighting"
+    settled = "" if vc.converged else ", the weights not settled"
+    return f"after {vc.rounds} noise-level weighting round{'' if vc.rounds == 1 else 's'}{settled}"
+
+
+def _rms_figures(result: CalibrationResult, obs: Any, keep: Any) -> list[_Rms]:
+    """The RMS of each residual kind of each measurement model of ``obs``.
 
     Over the used components only, the rows ``keep`` (the outliers left out).
     """
@@ -712,26 +817,10 @@ def _rms_beyond(
             kept[:] = True
         what, d2 = _squared_distances(model, res, w, kept)
         if d2 is not None:
-            rms = float(np.sqrt(np.mean(d2)))
-            if not rms <= limit:
-                out.append(
-                    (
-                        what,
-                        f"{rms * 1e3:.4g} mm",
-                        f"{limit * 1e3:.4g} mm ({how}; max_residual= / --max-residual M to "
-                        "change it)",
-                    )
-                )
+            out.append(_Rms(model.name, what, float(np.sqrt(np.mean(d2)))))
         rot = _rotation_rms(result, model, res, w, kept, obs, rows)
-        if rot is not None and not rot <= rlim:
-            out.append(
-                (
-                    "rotation",
-                    f"{math.degrees(rot):.4g} deg",
-                    f"{math.degrees(rlim):.4g} deg (max_rotation_residual= / "
-                    "--max-rotation-residual DEG to change it)",
-                )
-            )
+        if rot is not None:
+            out.append(_Rms(model.name, "rotation", rot))
     return out
 
 
