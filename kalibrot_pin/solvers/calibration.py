@@ -82,6 +82,11 @@ def calibrate(
         checks: What is checked before and after the solver (:class:`CheckOptions`: the
             data checks, the residual limits of a calibration).
         test: Test measurements, or a fraction in (0, 1) for a seeded split of ``data``.
+            They never enter the fit or its weights (every weighting round fits ``data``
+            alone): the result's ``test_errors`` are those of the final model, and the
+            held-out checks of :func:`plausibility_guard` judge that model once, so a test
+            set changes the outcome only when the final model's own held-out error is beyond
+            the limits.
         auto_weights: Weight every group of residual rows (positions, orientations, fixed
             points, plane contacts) by its noise level, estimated from the residuals
             (variance components, :mod:`kalibrot_pin.analysis.weighting`): calibrate,
