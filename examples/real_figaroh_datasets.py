@@ -94,8 +94,8 @@ def calibrate_case(
     args += [*extra, "--kfold", str(kfold), "--result", str(result), "--force", "--quiet"]
     if nominal:  # as the datasets' README: the registration with unit weights
         args += ["--estimate", "frame,markers", "--unit-weights"]
-    else:
-        args += ["--out", str(out / f"{tag}.urdf")]
+    else:  # the full geometry (the tool's own choice by cross-validation: --model auto)
+        args += ["--out", str(out / f"{tag}.urdf"), "--model", "geometry"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         code = main(args)

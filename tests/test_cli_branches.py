@@ -133,12 +133,13 @@ def test_max_rotation_residual_is_in_degrees(tmp_path, capsys):
     capsys.readouterr()
     res = tmp_path / "r.json"
     # about 1 deg RMS of orientation noise: above a 0.5 deg limit, below a 3 deg one (in
-    # radians, 0.5 would be 29 deg and let the fit through)
+    # radians, 0.5 would be 29 deg and let the fit through); the geometry with orientations
+    # (the selection may leave the orientations out, and their limit with them)
     code, _, err = run(capsys, "calibrate", "--robot", "ur5", "--data", csv, "--result", res,
-                       "--max-rotation-residual", "0.5")  # fmt: skip
+                       "--max-rotation-residual", "0.5", "--model", "geometry")  # fmt: skip
     assert code == 4 and "0.5 deg" in err and not res.exists()
     code, _, err = run(capsys, "calibrate", "--robot", "ur5", "--data", csv, "--result", res,
-                       "--max-rotation-residual", "3", "--quiet")  # fmt: skip
+                       "--max-rotation-residual", "3", "--quiet", "--model", "geometry")  # fmt: skip
     assert code == 0, err
     rms = json.loads(res.read_text(encoding="utf-8"))["train"]["orientation_rms"]
     assert math.radians(0.5) < rms < math.radians(3)

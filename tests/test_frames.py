@@ -248,7 +248,10 @@ def test_library_and_cli_measurement_frames_predict_with_pinocchio(
     # the command line: RESULT.json and the calibrated URDF file in Pinocchio
     csv, out, result = tmp_path / "d.csv", tmp_path / "cal.urdf", tmp_path / "RESULT.json"
     write_measurements(csv, data)
-    args = ["calibrate", "--robot", robot, "--data", csv, "--out", out, "--result", result]
+    # the data are the nominal robot's: no model predicts them better, so the default choice
+    # (cross-validation) would write nothing (exit 5); the geometry is fitted as above
+    args = ["calibrate", "--robot", robot, "--data", csv, "--out", out, "--result", result,
+            "--select", "off"]  # fmt: skip
     code = main([str(a) for a in [*args, "--max-iter", "15", "--quiet"]])
     capsys.readouterr()
     assert code in (0, 1)  # 1: max_iter reached (the fit is at the noise floor anyway)
@@ -288,8 +291,8 @@ def test_cli_base_below_moving_joints(tmp_path: Path, capsys: pytest.CaptureFixt
     csv, out, result = tmp_path / "d.csv", tmp_path / "cal.urdf", tmp_path / "R.json"
     write_measurements(csv, data)
     args = ["calibrate", "--robot", "tiago", "--base", "torso_lift_link", "--data", csv]
-    args += ["--out", out, "--result", result, "--max-iter", "15", "--quiet"]
-    assert main([str(a) for a in args]) in (0, 1)
+    args += ["--out", out, "--result", result, "--max-iter", "15", "--quiet", "--select", "off"]
+    assert main([str(a) for a in args]) in (0, 1)  # (the nominal robot's data: see above)
     capsys.readouterr()
     payload = json.loads(result.read_text(encoding="utf-8"))
     frame, marker = _frame_and_marker(payload)

@@ -642,6 +642,11 @@ def test_cli_prints_the_summary_first_and_progress_on_stderr(tmp_path, capsys, m
     assert "kalibrot-pin calibration" not in out  # printed once
     assert out.splitlines()[-2:] == [f"wrote {tmp_path / 'c.urdf'}", f"wrote {tmp_path / 'rep'}"]
     progress = [s for s in err.splitlines() if not s.startswith("kalibrot-pin: warning:")]
+    # 60 configurations: the model is chosen by cross-validation first
+    assert progress[0] == "kalibrot-pin: choosing the model by cross-validation ..."
+    assert re.fullmatch(r"kalibrot-pin: choosing the model by cross-validation: done in \d+\.\d s",
+                        progress[1])  # fmt: skip
+    progress = progress[2:]
     assert progress[0] == "kalibrot-pin: calibrating on 60 configurations ..."
     assert re.fullmatch(r"kalibrot-pin: calibrating on 60 configurations: done in \d+\.\d s",
                         progress[1])  # fmt: skip

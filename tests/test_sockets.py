@@ -220,13 +220,22 @@ def test_mukca_kfold_holds_out_placements(tmp_path, capsys):
 
 def test_a_loose_link_is_refused_with_the_prior_as_advice(tmp_path, capsys):
     """Without a prior, pooled panda_1 sockets move d6 by 0.13 m within about 3 sigma: the
-    refusal names the standard deviation and advises a prior, not a unit slip."""
+    geometry alone (--model geometry) is refused, the refusal names the standard deviation
+    and advises a prior, not a unit slip; by default the cross-validated choice takes the
+    geometry with a prior (the geometry alone fails on its folds)."""
     result = tmp_path / "r.json"
-    code = main([
+    args = [
         "calibrate", "--urdf", str(URDF), "--tip", "ball_link",
         "--sockets", *[str(p) for p in sorted((MUKCA / "panda_1").iterdir())],
         "--distance", "hole_0:hole_1=0.050", "--result", str(result), "--quiet",
-    ])  # fmt: skip
+    ]  # fmt: skip
+    assert main(args) == 0, capsys.readouterr().err
+    sel = json.loads(result.read_text())["selection"]
+    scores = {c["name"]: c["score"] for c in sel["candidates"]}
+    assert sel["chosen"].startswith("geometry, prior") and scores["geometry"] is None
+    assert scores[sel["chosen"]] < 0.5 * scores["offsets"]
+    result.unlink()
+    code = main([*args, "--model", "geometry"])
     err = capsys.readouterr().err
     assert code == 4 and not result.exists()
     assert "d6 moved by 0.13" in err and "(0 -> -0.13" in err

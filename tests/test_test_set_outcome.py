@@ -197,7 +197,10 @@ def tiago(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _cli(capsys: pytest.CaptureFixture[str], folder: Path, result: str, *extra: str):
     args = [
         "calibrate", "--urdf", str(URDF), "--tip", TIP, "--sensor", CAMERA,
-        "--data", str(folder / "train.csv"), "--result", str(folder / result), "--force", *extra,
+        "--data", str(folder / "train.csv"), "--result", str(folder / result), "--force",
+        # the geometry with orientations, weighted by their noise over several rounds (the
+        # cross-validated choice would leave the orientations out here: one round)
+        "--model", "geometry", *extra,
     ]  # fmt: skip
     capsys.readouterr()
     with warnings.catch_warnings():

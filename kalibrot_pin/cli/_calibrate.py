@@ -301,8 +301,7 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     data, test = _inputs(args, robot, ds, sensors)
     settings = _settings(args, robot, data, measurements)
     progress = _Progress(args.quiet)
-    with progress.step("choosing the model by cross-validation"):
-        settings, selection = choose(args, robot, data, settings)
+    settings, selection = choose(args, robot, data, settings, progress)
     result = _solve(args, robot, data, test, settings, progress)
     if selection is not None:
         result = dataclasses.replace(result, selection=selection)

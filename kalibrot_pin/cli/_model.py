@@ -164,22 +164,29 @@ def forced_options(args: argparse.Namespace, robot: _Robot, data: Any, problem: 
 
 
 def choose(
-    args: argparse.Namespace, robot: _Robot, data: Any, settings: dict[str, Any]
+    args: argparse.Namespace, robot: _Robot, data: Any, settings: dict[str, Any], progress: Any
 ) -> tuple[dict[str, Any], Any]:
-    """(the calibration's settings with the chosen model, the ModelSelection or None)."""
+    """(the calibration's settings with the chosen model, the ModelSelection or None).
+
+    ``progress``: the command's progress reporter (a step while the candidates are fitted).
+    """
     from kalibrot_pin.solvers import model_candidates, select_model
 
     problem = forced_options(args, robot, data, settings["problem"])
     if problem is not settings["problem"] or not selection_wanted(args, robot, data):
         return dict(settings, problem=problem), None
+    from kalibrot_pin.problem import CalibrationProblem
+
+    # the data's own refusals first (too few seatings, a plane touched twice...): as without
+    # selection, not from a fold
+    CalibrationProblem.for_data(robot.tree, data, problem).observations(data)
     gravity = gravity_of(args, robot)
     cands = model_candidates(robot.tree, data, problem, gravity=gravity)
     run = {k: settings[k] for k in ("solver", "options", "checks", "auto_weights")}
-    with warnings.catch_warnings():
+    with progress.step("choosing the model by cross-validation"), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         selection = select_model(robot.tree, data, cands, seed=args.seed or 0, **run)
-    chosen = next(c for c in cands if c.name == selection.chosen)
-    return dict(settings, problem=chosen.options), selection
+    return dict(settings, problem=selection.options), selection
 
 
 __all__ = [

@@ -105,6 +105,9 @@ class CalibrationProblem:
             where the fixed points and planes are); without a sensor or a known distance,
             one length that fixes the overall scale.
         options: The :class:`ProblemOptions` it was built with.
+        weak: Parameters these data cannot determine although the set-up could (a joint's
+            compliance whose torque hardly varies over the data), with the reason: held at
+            their initial values by default (:meth:`for_data`).
     """
 
     model: DHModel
@@ -126,6 +129,7 @@ class CalibrationProblem:
     default_bounded: BoolArray | None = None
     gauge: Mapping[str, str] = field(default_factory=dict)
     options: ProblemOptions = field(default_factory=ProblemOptions)
+    weak: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         self._check_models()
@@ -258,7 +262,7 @@ class CalibrationProblem:
         """The problem with the compliances ``data``'s torques cannot determine held.
 
         Only the default estimate changes (with ``options.estimate`` the caller chose); the
-        held ones join :attr:`gauge` with the reason
+        held ones are :attr:`weak`, with the reason
         (:func:`~kalibrot_pin.problem.compliance.weak_compliances`).
         """
         if not compliance.has_compliance(self) or self.options.estimate is not None:
@@ -269,7 +273,7 @@ class CalibrationProblem:
         held = np.isin(np.array(self.parameter_names), list(weak))
         if not np.any(held & self.estimate):
             return self
-        return self.replace(estimate=self.estimate & ~held, gauge={**self.gauge, **weak})
+        return self.replace(estimate=self.estimate & ~held, weak=weak)
 
     def replace(self, **changes: object) -> CalibrationProblem:
         """Return a copy with some fields changed (``dataclasses.replace``)."""

@@ -322,6 +322,10 @@ class CalibrationResult:
             by_reason.setdefault(reason, []).append(name)
         for reason, names in by_reason.items():
             lines.append(f"  held by the set-up: {', '.join(names)} ({reason})")
+        if self.problem.weak:
+            weak = ", ".join(self.problem.weak)
+            why = next(iter(self.problem.weak.values()))
+            lines.append(f"  held (the data cannot tell): {weak} ({why})")
         return lines
 
     def _outlier_lines(self) -> list[str]:
@@ -381,6 +385,7 @@ class CalibrationResult:
             "selection": None if self.selection is None else self.selection.to_dict(),
             "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
+            "weak": dict(self.problem.weak),
             "at_default_bounds": list(self.at_default_bounds),
             "observability": self.observability.to_dict(),
             "history": [h.to_dict() for h in self.history],

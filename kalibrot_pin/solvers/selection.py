@@ -19,7 +19,7 @@ import dataclasses
 import math
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,8 @@ SELECT_MAX_SAMPLES = 5000
 fit of the full geometry, as without selection; ``--select cv`` selects anyway)."""
 NUMERICAL_TIE = 1e-9
 """[m] Held-out figures closer than this are equal (rounding, not a difference)."""
+PRIOR_WIDTHS: tuple[tuple[float, float], ...] = ((2e-3, 2e-3),)
+"""The widths (length [m], angle [rad]) of the prior of the regularised candidates."""
 SELECT_FOLDS = 5
 SELECT_MIN_SAMPLES = 4 * SELECT_FOLDS
 """Configurations from which the command line selects by default (fewer cannot be folded into
@@ -43,7 +45,8 @@ training sets that still determine the model: one fit, judged by itself)."""
 """Folds of the selection's cross-validation."""
 METRICS: tuple[str, ...] = ("position_rms", "consistency", "point_error", "flatness")
 """The held-out figure a selection compares, the first the data have (positions measured by a
-sensor, else the fixed points' consistency, known points' error, planes' flatness)."""
+sensor, else the fixed points' consistency, known points' error, planes' flatness, else the
+first figure of the measurement types that use rows, :attr:`MeasurementModel.metric_labels`)."""
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,8 @@ class ModelSelection:
         reason: Why it was kept, in words.
         nominal: The nominal model's score on the same folds (sensor frames and markers
             fitted, the robot nominal), or None.
+        options: The kept candidate's :class:`~kalibrot_pin.problem.ProblemOptions` (what
+            to calibrate with).
     """
 
     metric: str
@@ -116,6 +121,7 @@ class ModelSelection:
     chosen: str
     reason: str
     nominal: float | None = None
+    options: ProblemOptions | None = field(default=None, compare=False, repr=False)
 
     @property
     def chosen_score(self) -> float | None:
@@ -168,16 +174,20 @@ def model_candidates(
     base: ProblemOptions | None = None,
     *,
     gravity: Any = None,
+    priors: Sequence[tuple[float, float]] = PRIOR_WIDTHS,
 ) -> tuple[Candidate, ...]:
     """The candidate models for ``data``, in order of complexity.
 
     * ``offsets``: the joint zero offsets only (with the sensor frames, markers, fixed
       points and planes the problem estimates anyway);
+    * ``geometry, prior W``: every DH parameter the set-up can determine, each held near its
+      nominal value by a prior of width W (lengths [m], angles [rad]; one candidate per
+      width of ``priors``, unless ``base`` has a prior of its own);
     * ``geometry``: every DH parameter the set-up can determine (the default);
     * ``geometry + compliance``: and the joints' compliances, when ``gravity`` (an inertial
       model) is given and the robot is one chain;
-    * with measured orientations, each of the above also with positions only
-      (``orientation="none"``): the orientation columns left out of the cost.
+    * with measured orientations, ``positions only``: the simplest of the above that
+      :func:`select_model` keeps, with the orientation columns left out of the cost.
 
     Args:
         robot: The nominal robot.
@@ -185,48 +195,55 @@ def model_candidates(
         base: The options every candidate starts from (the measurement options, the frame,
             the markers...); its ``estimate``, ``compliance`` and ``gravity`` are replaced.
         gravity: The inertial model for the compliance candidate, or None.
+        priors: The prior widths ``(length [m], angle [rad])`` of the regularised candidates.
     """
     opts = ProblemOptions() if base is None else base
     opts = opts.replace(estimate=None, compliance=False, gravity=None)
-    offsets = _offsets_estimate(robot, data, opts)
-    structures = [
-        ("offsets", opts.replace(estimate=offsets), "the joint zero offsets"),
-        ("geometry", opts, "every DH parameter the set-up determines"),
-    ]
+    structures = [("offsets", opts.replace(estimate=_offsets_estimate(robot, data, opts)),
+                   "the joint zero offsets")]  # fmt: skip
+    if "prior" not in opts.measurements or opts.measurements["prior"] is None:
+        for length, angle in priors:
+            with_prior = {**opts.measurements, "prior": (float(length), float(angle))}
+            structures.append((
+                f"geometry, prior {length * 1e3:g} mm / {angle * 1e3:g} mrad",
+                opts.replace(measurements=with_prior),
+                "every DH parameter, each held near its nominal value by a prior",
+            ))  # fmt: skip
+    structures.append(("geometry", opts, "every DH parameter the set-up determines"))
     if gravity is not None and not KinematicTree.of(robot).chains:
-        structures.append(
-            (
-                "geometry + compliance",
-                opts.replace(compliance=True, gravity=gravity),
-                "the geometry and the joints' compliances (gravity torques)",
-            )
-        )
-    out = [Candidate(n, o, i, d) for i, (n, o, d) in enumerate(structures)]
-    if data.rotations is not None and opts.orientation != "none":
-        n = len(out)
-        out += [
-            Candidate(
-                f"{c.name}, positions only",
-                c.options.replace(orientation="none"),
-                n + c.complexity,
-                f"{c.description}, orientations left out",
-            )
-            for c in list(out)
-        ]
-    return tuple(out)
+        structures.append((
+            "geometry + compliance", opts.replace(compliance=True, gravity=gravity),
+            "the geometry and the joints' compliances (gravity torques)",
+        ))  # fmt: skip
+    return tuple(Candidate(n, o, i, d) for i, (n, o, d) in enumerate(structures))
+
+
+def positions_only(candidate: Candidate) -> Candidate:
+    """``candidate`` with the orientation columns left out of the cost."""
+    return Candidate(
+        f"{candidate.name}, positions only",
+        candidate.options.replace(orientation="none"),
+        candidate.complexity + 1000,
+        f"{candidate.description}, orientations left out",
+    )
 
 
 def _offsets_estimate(
     robot: DHModel | KinematicTree, data: MeasurementSet, opts: ProblemOptions
 ) -> list[str]:
-    """The default estimate with, of the DH parameters, only the main chain's joint offsets."""
+    """The default estimate with, of the DH parameters, only the main chain's joint offsets.
+
+    The fixed points and planes are left out of the list (they are estimated anyway, per
+    data set: a fold without a placement has none of its points).
+    """
     probe = CalibrationProblem.for_data(robot, data, opts)
     dh = probe.layout.mask(kinds=["dh"])
+    own = probe.layout.mask(roles=["nuisance"])
     offsets = set(probe.model.joint_offset_names)
     return [
         n
-        for n, e, d in zip(probe.parameter_names, probe.estimate, dh, strict=True)
-        if e and (not d or n in offsets)
+        for n, e, d, o in zip(probe.parameter_names, probe.estimate, dh, own, strict=True)
+        if e and not o and (not d or n in offsets)
     ]
 
 
@@ -278,6 +295,14 @@ def select_model(
     metric = _metric(robot, data, ordered[0].options)
     scores = [_scores(robot, folds, c.options, run, metric) for c in ordered]
     chosen, reason = _one_standard_error(ordered, scores)
+    if _has_orientations(robot, data, ordered[chosen].options):
+        # the kept model with positions only, taken if better by more than a standard error
+        alt = positions_only(ordered[chosen])
+        ordered.append(alt)
+        scores.append(_scores(robot, folds, alt.options, run, metric))
+        better, why = _one_standard_error([ordered[chosen], alt], [scores[chosen], scores[-1]])
+        if better == 1:
+            chosen, reason = len(ordered) - 1, why
     nominal = _nominal_score(robot, data, folds, ordered[0].options, run, metric)
     table = tuple(
         CandidateScore(c.name, c.description, _pooled(s, metric), tuple(s), chosen=(i == chosen))
@@ -286,7 +311,17 @@ def select_model(
     return ModelSelection(
         metric, k, seed, "rows" if groups is None else "placements", table,
         ordered[chosen].name, reason, _pooled(nominal, metric) if nominal is not None else None,
+        ordered[chosen].options,
     )  # fmt: skip
+
+
+def _has_orientations(
+    robot: DHModel | KinematicTree, data: MeasurementSet, opts: ProblemOptions
+) -> bool:
+    """Whether the problem of ``opts`` on ``data`` has orientation rows in its cost."""
+    if data.rotations is None or opts.orientation == "none":
+        return False
+    return CalibrationProblem.for_data(robot, data, opts).orientation != "none"
 
 
 def _fold_groups(data: MeasurementSet, k: int) -> list[str] | None:
@@ -311,10 +346,12 @@ def _metric(robot: DHModel | KinematicTree, data: MeasurementSet, opts: ProblemO
     probe = CalibrationProblem.for_data(robot, data, opts)
     if probe.sensors and probe.n_markers:
         return "position_rms"
-    keys = {key for m in probe.measurements for key in m.metric_labels}
+    keys = [key for m in probe.measurements if m.uses_rows for key in m.metric_labels]
     for key in METRICS[1:]:
         if key in keys:
             return key
+    if keys:  # a measurement type of its own: its first figure
+        return keys[0]
     raise ProblemError(
         "model selection: the data give no held-out figure to compare (positions, fixed "
         "points, known points or planes)"
@@ -371,8 +408,9 @@ def _one_standard_error(
     """The simplest candidate within one paired standard error of the best, and why."""
     arr = np.array(scores, dtype=float)  # (candidates, folds)
     valid = np.all(np.isfinite(arr), axis=1)
-    if not np.any(valid):
-        return 1 if len(ordered) > 1 else 0, "no candidate could be scored on every fold"
+    if not np.any(valid):  # the default model: its own fit says what is wrong
+        default = [i for i, c in enumerate(ordered) if c.name == "geometry"]
+        return (default or [0])[0], "no candidate could be scored on every fold"
     means = np.where(valid, np.nanmean(np.where(valid[:, None], arr, np.nan), axis=1), np.inf)
     best = int(np.argmin(means))
     k = arr.shape[1]
@@ -401,15 +439,16 @@ def _nominal_score(
 ) -> list[float] | None:
     """The nominal robot's held-out figures (its sensor frames and markers fitted), or None."""
     probe = CalibrationProblem.for_data(robot, data, opts)
-    pose = probe.layout.mask(roles=["sensor", "marker", "nuisance"]) & probe.estimate
+    pose = probe.layout.mask(roles=["sensor", "marker"]) & probe.estimate
     names = [n for n, e in zip(probe.parameter_names, pose, strict=True) if e]
-    if not names:
+    if not names and not probe.layout.mask(roles=["nuisance"]).any():
         return None
     return _scores(robot, folds, opts.replace(estimate=names), run, metric, calibration=False)
 
 
 __all__ = [
     "METRICS",
+    "PRIOR_WIDTHS",
     "NUMERICAL_TIE",
     "SELECT_FOLDS",
     "SELECT_MAX_SAMPLES",
@@ -418,5 +457,6 @@ __all__ = [
     "CandidateScore",
     "ModelSelection",
     "model_candidates",
+    "positions_only",
     "select_model",
 ]
