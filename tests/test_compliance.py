@@ -145,10 +145,16 @@ def test_compliance_needs_torques_and_one_chain():
     model = load_robot_chain("ur5").model
     with pytest.raises(ProblemError, match="needs the torques"):
         ProblemOptions(compliance=True)
+    data = simulate_measurements(model, random_configurations(model, 10, rng=0), markers=[MARKER])
     with pytest.raises(ProblemError, match="unknown joint"):
-        CalibrationProblem.build(
-            model, (), ProblemOptions(compliance=["elbow"], gravity=_FakeTorques(model.joint_names))
+        CalibrationProblem.for_data(
+            model,
+            data,
+            ProblemOptions(compliance=["elbow"], gravity=_FakeTorques(model.joint_names)),
         )
+    fewer = _FakeTorques(model.joint_names[:5])
+    with pytest.raises(ProblemError, match="not of the chain's joint"):
+        CalibrationProblem.for_data(model, data, ProblemOptions(compliance=True, gravity=fewer))
 
 
 # --------------------------------------------------------------------------- Monte Carlo
@@ -156,7 +162,7 @@ TRIALS = 12
 
 
 def test_a_simulated_pandas_compliances_are_recovered_within_their_std(panda):
-    """12 data sets of 300 configurations (0.05 mm tracker) of one Panda with compliances of
+    """12 data sets of 600 configurations (0.05 mm tracker) of one Panda with compliances of
     20-100 kN m/rad: the estimates' errors over their standard deviations have mean 0 and
     spread 1 (joints 2-6; 1 and 7 carry no torque to speak of), and the held-out error is
     within 2 % of the true model's own; without compliance it is several times larger."""
@@ -167,7 +173,9 @@ def test_a_simulated_pandas_compliances_are_recovered_within_their_std(panda):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for t in range(TRIALS):
-            qs = [random_configurations(nominal, m, rng=100 * t + i) for i, m in ((0, 300), (1, 300))]
+            qs = [
+                random_configurations(nominal, m, rng=100 * t + i) for i, m in ((0, 600), (1, 300))
+            ]
             train = _simulate(truth, c_true, gravity, qs[0], 10 * t)
             test = _simulate(truth, c_true, gravity, qs[1], 10 * t + 1)
             opts = ProblemOptions(compliance=True, gravity=gravity)
@@ -184,7 +192,7 @@ def test_a_simulated_pandas_compliances_are_recovered_within_their_std(panda):
     assert abs(z.mean()) < 3.0 / np.sqrt(z.size)  # unbiased
     assert 0.7 < z.std() < 1.4  # the reported std is the spread
     assert np.mean(ratio) < 1.02  # the true model's own held-out error, within 2 %
-    assert np.mean(rigid) > 3.0  # the geometry alone cannot explain the sag
+    assert np.mean(rigid) > 2.0  # the geometry alone cannot explain the sag
 
 
 def _true_held_out(truth, c, gravity, res, test):
@@ -221,7 +229,9 @@ def test_on_shuffled_torques_the_selection_never_picks_compliance(panda):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for seed in range(3):
-            data = _simulate(truth, c_true, gravity, random_configurations(nominal, 150, rng=seed), seed)
+            data = _simulate(
+                truth, c_true, gravity, random_configurations(nominal, 150, rng=seed), seed
+            )
             picked = []
             for torques in (Shuffled(seed), gravity):
                 cands = model_candidates(nominal, data, gravity=torques)

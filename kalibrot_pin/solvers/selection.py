@@ -180,10 +180,11 @@ def model_candidates(
 
     * ``offsets``: the joint zero offsets only (with the sensor frames, markers, fixed
       points and planes the problem estimates anyway);
-    * ``geometry, prior W``: every DH parameter the set-up can determine, each held near its
-      nominal value by a prior of width W (lengths [m], angles [rad]; one candidate per
-      width of ``priors``, unless ``base`` has a prior of its own);
     * ``geometry``: every DH parameter the set-up can determine (the default);
+    * ``geometry, prior W``: the same, each held near its nominal value by a prior of width
+      W (lengths [m], angles [rad]; one candidate per width of ``priors``, unless ``base``
+      has a prior of its own): after the geometry, so that it is kept only when it predicts
+      better by more than a standard error (the geometry alone overfits or fails);
     * ``geometry + compliance``: and the joints' compliances, when ``gravity`` (an inertial
       model) is given and the robot is one chain;
     * with measured orientations, ``positions only``: the simplest of the above that
@@ -201,6 +202,7 @@ def model_candidates(
     opts = opts.replace(estimate=None, compliance=False, gravity=None)
     structures = [("offsets", opts.replace(estimate=_offsets_estimate(robot, data, opts)),
                    "the joint zero offsets")]  # fmt: skip
+    structures.append(("geometry", opts, "every DH parameter the set-up determines"))
     if "prior" not in opts.measurements or opts.measurements["prior"] is None:
         for length, angle in priors:
             with_prior = {**opts.measurements, "prior": (float(length), float(angle))}
@@ -209,7 +211,6 @@ def model_candidates(
                 opts.replace(measurements=with_prior),
                 "every DH parameter, each held near its nominal value by a prior",
             ))  # fmt: skip
-    structures.append(("geometry", opts, "every DH parameter the set-up determines"))
     if gravity is not None and not KinematicTree.of(robot).chains:
         structures.append((
             "geometry + compliance", opts.replace(compliance=True, gravity=gravity),
