@@ -305,13 +305,17 @@ def select_model(
         if better == 1:
             chosen, reason = len(ordered) - 1, why
     nominal = _nominal_score(robot, data, folds, ordered[0].options, run, metric)
+    sizes = [test.n_samples for _, test in folds]
     table = tuple(
-        CandidateScore(c.name, c.description, _pooled(s, metric), tuple(s), chosen=(i == chosen))
+        CandidateScore(
+            c.name, c.description, _pooled(s, metric, sizes), tuple(s), chosen=(i == chosen)
+        )
         for i, (c, s) in enumerate(zip(ordered, scores, strict=True))
     )
     return ModelSelection(
         metric, k, seed, "rows" if groups is None else "placements", table,
-        ordered[chosen].name, reason, _pooled(nominal, metric) if nominal is not None else None,
+        ordered[chosen].name, reason,
+        _pooled(nominal, metric, sizes) if nominal is not None else None,
         ordered[chosen].options,
     )  # fmt: skip
 
@@ -393,13 +397,18 @@ def _figure(res: Any, metric: str) -> float:
     return math.nan if value is None else float(value)
 
 
-def _pooled(values: Sequence[float], metric: str) -> float | None:
-    """The folds' figure pooled: the RMS of the RMS values, the mean of the others."""
+def _pooled(values: Sequence[float], metric: str, sizes: Sequence[int]) -> float | None:
+    """The folds' figure pooled as :func:`~kalibrot_pin.solvers.cross_validate` pools it.
+
+    The position RMS over every held-out configuration (the folds' squares weighted by
+    their sizes), the mean of the other figures over the folds.
+    """
     v = np.asarray(values, dtype=float)
     if v.size == 0 or not np.all(np.isfinite(v)):
         return None
     if metric == "position_rms":
-        return float(np.sqrt(np.mean(v**2)))
+        n = np.asarray(sizes, dtype=float)
+        return float(np.sqrt(np.sum(n * v**2) / np.sum(n)))
     return float(np.mean(v))
 
 
