@@ -276,3 +276,44 @@ def test_result_json_carries_the_compliances_and_evaluate_applies_them(panda, tm
     # without the compliances the same saved geometry predicts far worse
     rigid = problem.replace(initial=problem.initial.replace(**{COMPLIANCE_BLOCK: np.zeros(7)}))
     assert compute_errors(rigid, rigid.initial_state(obs), obs).position_rms > 3 * err.position_rms
+
+
+def test_a_payload_adds_its_torques_and_is_recorded(panda, tmp_path):
+    """--payload 2,0,0,0.05: RESULT.json records it; the rebuilt torques are the robot's and
+    the payload's (Pinocchio with the payload's inertia on the last link, the oracle)."""
+    import pinocchio as pin
+
+    from kalibrot_pin.cli import main
+
+    chain, nominal, gravity = panda
+    truth, c_true = _truth(nominal, 17)
+    heavy = gravity.with_payload(2.0, [0.0, 0.0, 0.05], chain.tip_link)
+    train = _simulate(truth, c_true, heavy, random_configurations(nominal, 150, rng=6), 6)
+    write_measurements(tmp_path / "train.csv", train)
+    out = tmp_path / "r.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        code = main(["calibrate", "--robot", "panda", "--data", str(tmp_path / "train.csv"),
+                     "--model", "compliance", "--payload", "2,0,0,0.05", "--result", str(out),
+                     "--quiet"])  # fmt: skip
+    assert code == 0
+    payload = json.loads(out.read_text(encoding="utf-8"))
+    assert payload["payload"] == {"mass": 2.0, "com": [0.0, 0.0, 0.05]}
+    rebuilt = read_result(out).gravity()
+    q = random_configurations(nominal, 5, rng=7)
+    pm = pin.buildModelFromUrdf(str(chain.urdf_path))
+    fid = pm.getFrameId(chain.tip_link)
+    frame = pm.frames[fid]
+    pm.inertias[frame.parentJoint] += pin.Inertia(
+        2.0, frame.placement.act(np.array([0.0, 0.0, 0.05])), np.zeros((3, 3))
+    )
+    full = pin.neutral(pm)
+    for m in range(5):
+        full[: nominal.n_joints] = q[m]
+        tau = pin.computeGeneralizedGravity(pm, pm.createData(), full)[: nominal.n_joints]
+        np.testing.assert_allclose(rebuilt.torques(q[m : m + 1])[0], tau, atol=1e-9)
+    assert np.abs(rebuilt.torques(q) - gravity.torques(q)).max() > 1.0  # 2 kg matter
+    with pytest.raises(Exception, match="--payload: expected KG,X,Y,Z"):
+        from kalibrot_pin.cli._model import _with_payload
+
+        _with_payload(type("A", (), {"payload": "2,0,0", "length_unit": None})(), gravity)

@@ -60,6 +60,12 @@ def add_model_choice(cal: argparse.ArgumentParser) -> None:
         "panda)",
     )
     g.add_argument(
+        "--payload",
+        metavar="KG,X,Y,Z",
+        help="a payload at the tip for the compliance's gravity torques: its mass [kg] and "
+        "centre of mass in the tip frame (in --length-unit)",
+    )
+    g.add_argument(
         "--keep-worse",
         action="store_true",
         help="write the calibration even when it predicts held-out configurations worse than "
@@ -91,13 +97,41 @@ def gravity_of(args: argparse.Namespace, robot: _Robot) -> Any:
         src: str | Path = Path(source) if Path(source).is_file() else source
         gravity = gravity_model(robot.chain, src)
         _warn_gap(gravity)
-        return gravity
+        return _with_payload(args, gravity)
     if not single:
+        if getattr(args, "payload", None) is not None:
+            raise ProblemError("--payload: joint compliance is modelled on one URDF chain")
         return None
     try:
-        return gravity_model(robot.chain)
+        return _with_payload(args, gravity_model(robot.chain))
     except URDFError:  # no <inertial> tags: compliance is not a candidate
+        if getattr(args, "payload", None) is not None:
+            raise ProblemError(
+                "--payload needs the robot's inertias: its URDF has no <inertial> tags; give "
+                "--inertias"
+            ) from None
         return None
+
+
+def _with_payload(args: argparse.Namespace, gravity: Any) -> Any:
+    """``gravity`` with ``--payload KG,X,Y,Z`` at the tip (unchanged without it)."""
+    from kalibrot_pin.cli._common import number
+    from kalibrot_pin.data.csv import LENGTH_UNITS
+
+    text = getattr(args, "payload", None)
+    if text is None:
+        return gravity
+    try:
+        values = [number(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 4 or not values[0] >= 0:
+        raise ProblemError(
+            f"--payload: expected KG,X,Y,Z (a mass >= 0 and the centre of mass in the tip "
+            f"frame), got {text!r}"
+        )
+    scale = LENGTH_UNITS[getattr(args, "length_unit", None) or "m"]
+    return gravity.with_payload(values[0], [v * scale for v in values[1:]], gravity.tip_link)
 
 
 def _warn_gap(gravity: Any) -> None:
@@ -170,12 +204,11 @@ def choose(
 
     ``progress``: the command's progress reporter (a step while the candidates are fitted).
     """
-    from kalibrot_pin.solvers import model_candidates, select_model
-
     problem = forced_options(args, robot, data, settings["problem"])
     if problem is not settings["problem"] or not selection_wanted(args, robot, data):
         return dict(settings, problem=problem), None
     from kalibrot_pin.problem import CalibrationProblem
+    from kalibrot_pin.solvers import model_candidates, select_model
 
     # the data's own refusals first (too few seatings, a plane touched twice...): as without
     # selection, not from a fold
