@@ -208,6 +208,9 @@ def test_tiago_eye_hand_five_fold_through_the_command_line(tmp_path):
     r = json.loads(result.read_text())
     cv = r["kfold"]
     assert cv["position_rms"] <= 12.3e-3  # FIGAROH 1.0.2's camera-on-head model: 12.3 mm
+    # by default the model is chosen by cross-validation (issue 22): at or below 11.4 mm
+    assert cv["position_rms"] <= 11.4e-3
+    assert r["selection"]["chosen"] == "geometry, positions only"
     assert cv["reference"]["position_rms"] > 20e-3  # the nominal robot: about 25 mm
     estimated = {p["name"] for p in r["parameters"] if p["estimated"]}
     assert {f"mount_{a}" for a in ("x", "y", "z", "rx", "ry", "rz")} <= estimated
