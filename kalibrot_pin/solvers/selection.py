@@ -274,7 +274,8 @@ def select_model(
         solver: As for :func:`~kalibrot_pin.solvers.calibrate`, for every fold.
         measurements: Measurement models besides those found in the data.
         options: The solver's options (``verbose`` is ignored: the folds print nothing).
-        checks: The checks around the solver.
+        checks: The checks around the solver; the data checks run once on ``data`` (a
+            slip raises), not on every fold.
         auto_weights: Noise-level weights (as for :func:`~kalibrot_pin.solvers.calibrate`).
 
     Raises:
@@ -288,10 +289,14 @@ def select_model(
     ordered = sorted(candidates, key=lambda c: c.complexity)
     groups = _fold_groups(data, k)
     quiet = SolverOptions() if options is None else dataclasses.replace(options, verbose=0)
+    # the data checks (unit slips, swapped joints) judge the whole set, not each fold
+    fold_checks = dataclasses.replace(checks or CheckOptions(), check_data=False)
     run = {
-        "solver": solver, "measurements": measurements, "options": quiet, "checks": checks,
-        "auto_weights": auto_weights,
+        "solver": solver, "measurements": measurements, "options": quiet,
+        "checks": fold_checks, "auto_weights": auto_weights,
     }  # fmt: skip
+    if checks is None or checks.check_data:
+        _check_once(robot, data, ordered[0].options, measurements)
     folds = data.kfold(k, rng=seed, groups=groups)
     metric = _metric(robot, data, ordered[0].options)
     scores = [_scores(robot, folds, c.options, run, metric) for c in ordered]
@@ -318,6 +323,25 @@ def select_model(
         _pooled(nominal, metric, sizes) if nominal is not None else None,
         ordered[chosen].options,
     )  # fmt: skip
+
+
+def _check_once(
+    robot: DHModel | KinematicTree,
+    data: MeasurementSet,
+    opts: ProblemOptions,
+    measurements: Sequence[MeasurementModel],
+) -> None:
+    """The data checks of :func:`~kalibrot_pin.solvers.calibrate`, once on the whole set.
+
+    A slip (unit, quaternion order, swapped joints) raises; the warnings are left to the
+    calibration that follows (the folds run without the checks).
+    """
+    from kalibrot_pin.analysis import check_data
+
+    problem = CalibrationProblem.for_data(robot, data, opts, measurements)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_data(problem, data)
 
 
 def _has_orientations(
