@@ -146,6 +146,7 @@ class CampaignPlan:
         travel: Total joint travel [rad, m] of the tour from ``start``.
         travel_unordered: The same for the design in the order it was chosen.
         targets: Fixed points (label -> (3,) [m], world frame) or planes (label -> (4,)).
+        marker: The marker (ball, probe tip) the plan assumed, (3,) [m] in the tip frame.
         timings: Seconds spent on the candidates (sampling, inverse kinematics,
             collisions), their Jacobians, the selection, the prediction, and in all.
     """
@@ -176,6 +177,7 @@ class CampaignPlan:
     travel_unordered: float
     targets: dict[str, FloatArray] = field(default_factory=dict)
     timings: dict[str, float] = field(default_factory=dict)
+    marker: FloatArray = field(default_factory=lambda: np.array(DEFAULT_MARKER))
 
     @property
     def count(self) -> int:
@@ -214,6 +216,7 @@ class CampaignPlan:
             "travel": self.travel,
             "travel_unordered": self.travel_unordered,
             "targets": {k: np.asarray(v).tolist() for k, v in self.targets.items()},
+            "marker": np.asarray(self.marker, dtype=float).tolist(),
             "timings": dict(self.timings),
         }
 
@@ -533,9 +536,28 @@ def _feasibility_notes(request: _Request, collision: SelfCollision) -> list[str]
             else ""
         )  # fmt: skip
     )
+    notes.append(_assumption_note(request))
     if request.volume is not None:
         notes.append(f"marker within the working volume: {request.volume.describe()}")
     return notes
+
+
+def _assumption_note(request: _Request) -> str:
+    """What the plan assumed of the marker, the sensor and the line of sight."""
+    mk = ", ".join(f"{v:.4g}" for v in request.marker)
+    what = {"points": "marker", "pose": "marker", "fixed-points": "ball centre"}.get(
+        request.measure, "probe tip"
+    )
+    note = f"assumed: the {what} at {mk} m in the tip frame"
+    if request.measure not in ("points", "pose"):
+        return note
+    note += "; the sensor's pose is estimated by the calibration (the plan does not need it)"
+    if request.volume is not None and request.volume.kind == "cone":
+        return note + (
+            "; line of sight: the marker inside the sensor's cone (the robot's own links "
+            "between them are not checked)"
+        )
+    return note + "; line of sight to the sensor not checked (--cone checks a field of view)"
 
 
 def _socket_notes(request: _Request, targets: dict[str, FloatArray]) -> list[str]:
@@ -875,6 +897,7 @@ def _campaign_plan(
         travel_unordered=path_length(tour.q, tour.start),
         targets=candidates.targets,
         timings=timings,
+        marker=np.array(request.marker, dtype=float),
     )
 
 

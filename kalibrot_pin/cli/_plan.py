@@ -350,8 +350,9 @@ def summary(plan: Any, name: str, out: Path, result: Path | None, unit: str = "r
     if plan.gauge:
         lines.append("not determined by this measurement type: " + ", ".join(plan.gauge))
     lines.append(
-        f"visiting order: joint travel {plan.travel:.4g} {unit} from the start (the sum of "
-        f"|dq| over the moves and joints), {plan.travel_unordered:.4g} in the order chosen"
+        f"tour: {plan.travel:.4g} {unit} of joint travel (the sum over the moves of every "
+        f"joint's |dq|) from the start configuration through the {plan.count} configurations in "
+        f"the order of {out.name}; {plan.travel_unordered:.4g} {unit} in the order they were chosen"
     )
     return "\n".join(lines)
 
