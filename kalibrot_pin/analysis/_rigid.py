@@ -209,11 +209,11 @@ def _culprits(broken: NDArray[np.bool_], pairs: list[tuple[int, int]], K: int) -
 
 
 def _rows(data: MeasurementSet, index: NDArray[np.int64]) -> str:
-    """The source rows of sample indices, as messages name them (at most :data:`_SHOWN`)."""
+    """The CSV lines of sample indices, as messages and --exclude-rows name them (at most :data:`_SHOWN`)."""
     assert data.rows is not None
     names = data.row_names(data.rows[index])
     head = ", ".join(names[:_SHOWN])
-    return f"rows {head}" + (f" ... ({len(names)} in all)" if len(names) > _SHOWN else "")
+    return f"lines {head}" + (f" ... ({len(names)} in all)" if len(names) > _SHOWN else "")
 
 
 def _leave_out(data: MeasurementSet, index: NDArray[np.int64]) -> str:

@@ -89,7 +89,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """
     parser = get_argument_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(_datasets.older_form(sys.argv[1:] if argv is None else argv))
     except _UsageError as err:
         print(f"kalibrot-pin: error: {err}", file=sys.stderr)
         return 2

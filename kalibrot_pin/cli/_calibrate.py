@@ -31,12 +31,13 @@ from kalibrot_pin.cli._common import (
     _load_robot,
     _read_data,
     _Robot,
+    examples,
     integer,
     limit,
     number,
 )
 from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
-from kalibrot_pin.cli._model import add_model_choice, choose
+from kalibrot_pin.cli._model import add_keep_worse, add_model_choice, choose
 from kalibrot_pin.cli._options import _calibration_options, _check_numbers
 from kalibrot_pin.cli._outputs import (
     _plan_outputs,
@@ -59,6 +60,30 @@ _REJECTED = {
 """Statuses that are not a calibration (nothing is written) and their exit codes."""
 
 
+EXAMPLES = (
+    "kalibrot-pin calibrate --robot ur5 --data kalibrot-demo/train.csv --test "
+    "kalibrot-demo/test.csv --out cal.urdf --result result.json --quiet",
+    "kalibrot-pin calibrate --robot ur5 --data kalibrot-demo/train.csv --model offsets "
+    "--kfold 5 --result offsets.json",
+    "kalibrot-pin calibrate --robot ur5 --data kalibrot-demo/train.csv --exclude-rows 141,152 "
+    "--out cal2.urdf --quiet",
+    "kalibrot-pin calibrate --robot ur5 --data kalibrot-demo/train.csv --markers tool "
+    "--estimate offsets,frame --result tool.json --quiet  "
+    "# exits 4: the marker is 10 cm off the tip, nothing written",
+)
+"""The command lines that end ``calibrate --help`` (run by tests/test_help_examples.py)."""
+
+GROUPS = {
+    "data": "data (CSV lines are numbered from the header, line 1)",
+    "measurements": "data: the measurement types' own options (docs/formats.md)",
+    "model": "model and parameters (docs/solvers.md#the-model-chosen-by-cross-validation)",
+    "solver": "solver (the cost, its weights, the iterations)",
+    "checks": "checks and limits (exit 4 or 5: not a calibration, nothing written)",
+    "outputs": "outputs (one or more of --out, --result, --report)",
+}
+"""The titles of ``calibrate``'s option groups (after the robot's), in ``--help`` order."""
+
+
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     """Add the ``calibrate`` command to ``sub``."""
     cal = sub.add_parser(
@@ -66,27 +91,31 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="calibrate a URDF or DH model on measurements",
         description="Calibrate a robot from a URDF (or a DH model) on a measurement CSV and write "
         "the calibrated URDF, RESULT.json and an optional HTML report.",
+        **examples(*EXAMPLES),
     )
     _add_robot_options(cal, dataset=True)
-    _add_data_options(cal)
-    _add_cost_options(cal)
-    _add_selection_options(cal)
-    _add_model_options(cal)
-    _add_output_options(cal)
-    add_model_choice(cal)
-    add_measurement_options(cal)
+    _add_data_options(cal.add_argument_group(GROUPS["data"]))
+    add_measurement_options(cal, title=GROUPS["measurements"])
+    model = cal.add_argument_group(GROUPS["model"])
+    add_model_choice(model)
+    _add_parameter_options(model)
+    _add_solver_options(cal.add_argument_group(GROUPS["solver"]))
+    checks = cal.add_argument_group(GROUPS["checks"])
+    _add_check_options(checks)
+    add_keep_worse(checks)
+    _add_output_options(cal.add_argument_group(GROUPS["outputs"]))
     cal.set_defaults(func=_cmd_calibrate)
 
 
-def _add_data_options(cal: argparse.ArgumentParser) -> None:
-    """The measurement files: --dataset, --data and the held-out --test / --test-fraction."""
-    cal.add_argument(
+def _add_data_options(g: argparse._ArgumentGroup) -> None:
+    """The measurement files, their units and the rows and markers used."""
+    g.add_argument(
         "--dataset",
         type=Path,
         metavar="DIR",
         help="a dataset folder (dataset.json: robot, data, units; docs/datasets.md)",
     )
-    cal.add_argument(
+    g.add_argument(
         "--data",
         type=Path,
         nargs="+",
@@ -94,7 +123,7 @@ def _add_data_options(cal: argparse.ArgumentParser) -> None:
         help="training measurements; several files are pooled (the same columns; rows named "
         "FILE:LINE), or see --sensor-per-file",
     )
-    tg = cal.add_mutually_exclusive_group()
+    tg = g.add_mutually_exclusive_group()
     tg.add_argument(
         "--test",
         type=Path,
@@ -106,34 +135,95 @@ def _add_data_options(cal: argparse.ArgumentParser) -> None:
     tg.add_argument(
         "--test-fraction", type=number, metavar="F", help="hold out a seeded fraction of --data"
     )
-
-
-def _add_cost_options(cal: argparse.ArgumentParser) -> None:
-    """The solver, the CSV units and the cost: components, weights, noise-level weighting."""
-    cal.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
-    cal.add_argument(
+    g.add_argument(
+        "--sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="ball-in-socket recordings instead of --data: one folder per placement holding one "
+        "header-less CSV of joint values per socket (docs/formats.md)",
+    )
+    g.add_argument(
+        "--test-sockets",
+        nargs="+",
+        type=Path,
+        metavar="DIR",
+        help="held-out socket recordings (other placements)",
+    )
+    g.add_argument(
         "--length-unit", choices=LENGTH_UNIT_CHOICES, help="unit of the CSV positions (default m)"
     )
-    cal.add_argument(
+    g.add_argument(
         "--angle-unit", choices=ANGLE_UNIT_CHOICES, help="unit of the CSV angles (default rad)"
     )
-    cal.add_argument(
+    g.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
+    g.add_argument(
+        "--use-markers",
+        metavar="LIST",
+        help="CSV marker numbers to use, e.g. 1 or 1,2,3 (default all)",
+    )
+    g.add_argument(
+        "--exclude-rows",
+        metavar="LINES",
+        help="leave out these CSV line numbers (the header is line 1; the summary's and "
+        "RESULT.json's outliers are named so), e.g. 141,152; with several --data files "
+        "FILE:LINE, e.g. B.csv:17",
+    )
+    g.add_argument(
+        "--sensor-per-file",
+        action="store_true",
+        help="each --data file has its own sensor frame (e.g. a tracker moved between "
+        "sessions), named after the file (frame_<stem>_x, ...)",
+    )
+
+
+def _add_parameter_options(g: argparse._ArgumentGroup) -> None:
+    """What is estimated: --estimate, --fix, the sensor frame and the markers."""
+    g.add_argument(
+        "--estimate",
+        metavar="NAMES",
+        help="comma-separated parameters to estimate: 'dh' (all DH parameters), 'offsets' (the "
+        "joint zero offsets), 'frame', 'markers' or parameter names",
+    )
+    g.add_argument("--fix", metavar="NAMES", help="comma-separated parameters to hold at nominal")
+    g.add_argument(
+        "--all-parameters",
+        action="store_true",
+        help="estimate unidentifiable parameters too (not recommended)",
+    )
+    g.add_argument(
+        "--measurement-frame",
+        choices=("estimate", "identity"),
+        help="estimate the sensor frame (default) or take it as the robot's world frame (the "
+        "URDF root link)",
+    )
+    g.add_argument(
+        "--markers",
+        choices=("estimate", "tool"),
+        help="estimate the marker offsets (default) or put them at the tip origin",
+    )
+
+
+def _add_solver_options(g: argparse._ArgumentGroup) -> None:
+    """The solver, the cost (components, weights, loss) and the iterations."""
+    g.add_argument("--solver", choices=("pinv", "qp"), help="solver (default pinv)")
+    g.add_argument(
         "--orientation",
         choices=("log", "quaternion"),
         help="orientation residual when orientations are measured (default log)",
     )
-    cal.add_argument(
+    g.add_argument(
         "--components",
         metavar="NAMES",
         help="pose components in the cost, e.g. x,y,qz,qw (default all)",
     )
-    cal.add_argument(
+    g.add_argument(
         "--weights",
         metavar="SPEC",
         help="per-component weights on squared residuals, e.g. x=1,y=1,z=1,rx=0.01,ry=0.01,"
         "rz=0.01 (components not named get 0; instead of --components)",
     )
-    wg = cal.add_mutually_exclusive_group()
+    wg = g.add_mutually_exclusive_group()
     wg.add_argument(
         "--auto-weights",
         action="store_const",
@@ -147,138 +237,81 @@ def _add_cost_options(cal: argparse.ArgumentParser) -> None:
         action="store_true",
         help="unit weights (Kalibrot's): no noise-level weighting",
     )
-
-
-def _add_selection_options(cal: argparse.ArgumentParser) -> None:
-    """Sockets, the markers and rows used, K-fold, sensors per file and --estimate."""
-    cal.add_argument(
-        "--sockets",
-        nargs="+",
-        type=Path,
-        metavar="DIR",
-        help="ball-in-socket recordings instead of --data: one folder per placement holding one "
-        "header-less CSV of joint values per socket (docs/formats.md)",
-    )
-    cal.add_argument(
-        "--test-sockets",
-        nargs="+",
-        type=Path,
-        metavar="DIR",
-        help="held-out socket recordings (other placements)",
-    )
-    cal.add_argument(
-        "--use-markers",
-        metavar="LIST",
-        help="CSV marker numbers to use, e.g. 1 or 1,2,3 (default all)",
-    )
-    cal.add_argument(
-        "--exclude-rows",
-        metavar="LINES",
-        help="leave out these CSV line numbers (as reported in the result's outliers); with "
-        "several --data files FILE:LINE, e.g. B.csv:17",
-    )
-    cal.add_argument(
-        "--kfold",
-        type=integer,
-        metavar="K",
-        help="also report K-fold cross-validated (held-out) errors",
-    )
-    cal.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
-    cal.add_argument(
-        "--sensor-per-file",
-        action="store_true",
-        help="each --data file has its own sensor frame (e.g. a tracker moved between "
-        "sessions), named after the file (frame_<stem>_x, ...)",
-    )
-    cal.add_argument(
-        "--estimate",
-        metavar="NAMES",
-        help="comma-separated parameters to estimate: 'dh' (all DH parameters), 'offsets' (the "
-        "joint zero offsets), 'frame', 'markers' or parameter names",
-    )
-
-
-def _add_model_options(cal: argparse.ArgumentParser) -> None:
-    """--fix, the sensor frame and markers, the robust loss, the iterations and the limits."""
-    cal.add_argument("--fix", metavar="NAMES", help="comma-separated parameters to hold at nominal")
-    cal.add_argument(
-        "--measurement-frame",
-        choices=("estimate", "identity"),
-        help="estimate the sensor frame (default) or take it as the robot's world frame (the "
-        "URDF root link)",
-    )
-    cal.add_argument(
-        "--markers",
-        choices=("estimate", "tool"),
-        help="estimate the marker offsets (default) or put them at the tip origin",
-    )
-    cal.add_argument(
+    g.add_argument(
         "--loss",
         choices=("linear", "huber", "soft_l1"),
         default="linear",
         help="robust loss (IRLS)",
     )
-    cal.add_argument("--loss-scale", type=number, metavar="M", help="robust loss scale [m]")
-    cal.add_argument(
-        "--outlier-threshold",
-        type=number,
-        metavar="M",
-        help="outlier distance [m] (default 3 robust sigmas)",
-    )
-    cal.add_argument(
-        "--max-iter", type=integer, default=100, help="maximum iterations (default 100)"
-    )
-    cal.add_argument(
+    g.add_argument("--loss-scale", type=number, metavar="M", help="robust loss scale [m]")
+    g.add_argument("--max-iter", type=integer, default=100, help="maximum iterations (default 100)")
+    g.add_argument(
         "--damping", type=number, default=1e-3, help="initial Levenberg-Marquardt lambda"
     )
-    cal.add_argument(
-        "--max-residual",
-        type=limit,
-        metavar="M",
-        help="training position RMS [m] above which the fit is not a calibration (exit 4; "
-        "default 0.02, or a tenth of the robot's reach if smaller; inf: no limit)",
-    )
-    cal.add_argument(
-        "--max-rotation-residual",
-        type=limit,
-        metavar="DEG",
-        help="training rotation RMS [deg] above which the fit is not a calibration (exit 4; "
-        "default 5)",
-    )
-    cal.add_argument(
-        "--all-parameters",
-        action="store_true",
-        help="estimate unidentifiable parameters too (not recommended)",
-    )
-
-
-def _add_output_options(cal: argparse.ArgumentParser) -> None:
-    """The seed, the solver output, the files written and --force / --quiet."""
-    cal.add_argument("--seed", type=integer, default=0, help="seed of the test split")
-    cal.add_argument(
+    g.add_argument(
         "--verbose",
         type=integer,
         choices=(0, 1, 2),
         default=0,
         help="solver output on stdout: 1 a final report, 2 a table per iteration",
     )
-    cal.add_argument(
+
+
+def _add_check_options(g: argparse._ArgumentGroup) -> None:
+    """K-fold, the seed, the outlier threshold and the residual limits."""
+    g.add_argument(
+        "--kfold",
+        type=integer,
+        metavar="K",
+        help="also report K-fold cross-validated (held-out) errors",
+    )
+    g.add_argument(
+        "--seed",
+        type=integer,
+        default=0,
+        help="seed of the test split (--test-fraction), the folds and the model choice",
+    )
+    g.add_argument(
+        "--outlier-threshold",
+        type=number,
+        metavar="M",
+        help="outlier distance [m] (default 3 robust sigmas)",
+    )
+    g.add_argument(
+        "--max-residual",
+        type=limit,
+        metavar="M",
+        help="training position RMS [m] above which the fit is not a calibration (exit 4; "
+        "default 0.02, or a tenth of the robot's reach if smaller; inf: no limit)",
+    )
+    g.add_argument(
+        "--max-rotation-residual",
+        type=limit,
+        metavar="DEG",
+        help="training rotation RMS [deg] above which the fit is not a calibration (exit 4; "
+        "default 5)",
+    )
+
+
+def _add_output_options(g: argparse._ArgumentGroup) -> None:
+    """The files written and --force / --quiet."""
+    g.add_argument(
         "--out",
         type=Path,
         metavar="CALIBRATED.urdf",
         help="calibrated URDF (or .json DH model for --dh)",
     )
-    cal.add_argument(
+    g.add_argument(
         "--result",
         type=Path,
         metavar="RESULT.json",
         help="result file (format kalibrot-pin/result@1)",
     )
-    cal.add_argument(
+    g.add_argument(
         "--report", type=Path, metavar="DIR", help="write an HTML report (plots, 3-D scene) here"
     )
-    cal.add_argument("--force", action="store_true", help="replace existing outputs")
-    cal.add_argument("--quiet", action="store_true", help="print nothing on success")
+    g.add_argument("--force", action="store_true", help="replace existing outputs")
+    g.add_argument("--quiet", action="store_true", help="print nothing on success")
 
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
@@ -306,9 +339,9 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     if selection is not None:
         result = dataclasses.replace(result, selection=selection)
     if result.status in _REJECTED:  # not a calibration: nothing is written
-        return _rejected(result, args.quiet)
+        return _rejected(result, args.quiet, data.row_name)
     if selection is not None and selection.worse_than_nominal and not args.keep_worse:
-        return _worse_than_nominal(result, selection, args.quiet)
+        return _worse_than_nominal(result, selection, args.quiet, data.row_name)
     if not args.quiet:  # as soon as the solve ends, before the outputs are written
         _print_summary(result, data)
     payload = _payload(result, robot, args, data)
@@ -403,10 +436,12 @@ def _solve(
         return calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
 
 
-def _worse_than_nominal(result: Any, selection: Any, quiet: bool) -> int:
+def _worse_than_nominal(
+    result: Any, selection: Any, quiet: bool, row_name: Callable[[int], str]
+) -> int:
     """Even the chosen model predicts held-out data worse than the nominal one: exit 5."""
     if not quiet:
-        print(result.summary())
+        print(result.summary(row_name=row_name))
     best = selection.chosen_score
     print(
         f"kalibrot-pin: error: Not a calibration: even the best model ({selection.chosen}) "
@@ -420,21 +455,23 @@ def _worse_than_nominal(result: Any, selection: Any, quiet: bool) -> int:
     return EXIT_WORSE_THAN_NOMINAL
 
 
-def _rejected(result: Any, quiet: bool) -> int:
-    """A fit that is not a calibration: its summary, one error line and its exit code."""
+def _rejected(result: Any, quiet: bool, row_name: Callable[[int], str]) -> int:
+    """A fit that is not a calibration: its summary, one error line and its exit code.
+
+    The reason (the result's message) is the error line's: the summary leaves it out, so
+    that it is printed once.
+    """
     if not quiet:
-        print(result.summary())
+        lines = result.summary(row_name=row_name).splitlines()
+        print("\n".join(line for line in lines if line != f"  {result.message}"))
     reason = " ".join(result.message.split())
     print(f"kalibrot-pin: error: {reason} Nothing written.", file=sys.stderr)
     return _REJECTED[result.status]
 
 
 def _print_summary(result: Any, data: Any) -> None:
-    """The result's summary, and the outlier rows by file when several files were pooled."""
-    print(result.summary(), flush=True)
-    if data.parts and result.outliers:
-        where = ", ".join(data.row_name(o.row) for o in result.outliers[:10])
-        print(f"  outlier rows by file: {where}", flush=True)
+    """The result's summary, its outliers named by CSV line (``B.csv:17`` for pooled files)."""
+    print(result.summary(row_name=data.row_name), flush=True)
 
 
 def _payload(result: Any, robot: _Robot, args: argparse.Namespace, data: Any) -> Any:

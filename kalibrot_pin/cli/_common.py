@@ -20,6 +20,31 @@ from typing import Any
 from kalibrot_pin.exceptions import DataWarning, ProblemError
 
 
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Wraps the description's paragraphs; keeps indented lines (the examples) as written."""
+
+    def _fill_text(self, text: str, width: int, indent: str) -> str:
+        out: list[str] = []
+        for block in re.split(r"\n\s*\n", text.strip("\n")):
+            if block.startswith(" ") or "\n " in block:  # an indented block: as written
+                out.append("".join(indent + line for line in block.splitlines(keepends=True)))
+            else:
+                out.append(argparse.HelpFormatter._fill_text(self, block, width, indent))
+        return "\n\n".join(out)
+
+
+def examples(*lines: str) -> dict[str, Any]:
+    """The ``add_parser`` keywords of a command's help ending with example command lines.
+
+    Each of ``lines`` is one command line (``kalibrot-pin calibrate ...``), optionally
+    followed by a comment (``# exits 4 ...``, the exit status when not 0);
+    ``tests/test_help_examples.py`` runs them (in a folder holding ``kalibrot-pin demo --out
+    kalibrot-demo``'s files, one command's examples in order).
+    """
+    body = "\n".join(f"  {line}" for line in lines)
+    return {"formatter_class": _HelpFormatter, "epilog": f"examples:\n{body}"}
+
+
 @dataclass(frozen=True)
 class _Robot:
     """The robot a command works on: a DH model, and the URDF chain it came from."""

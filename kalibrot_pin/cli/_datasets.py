@@ -1,4 +1,10 @@
-"""``kalibrot-pin datasets``: list and validate dataset folders, or generate the paper's sets."""
+"""``kalibrot-pin datasets``: two jobs, two subcommands.
+
+``datasets check [FOLDER]`` lists and validates the dataset folders under FOLDER;
+``datasets generate NAME FOLDER`` writes the Kalibrot paper's simulated datasets. The older
+forms ``datasets [FOLDER]`` and ``datasets --generate NAME FOLDER`` still work
+(:func:`older_form`).
+"""
 
 from __future__ import annotations
 
@@ -6,40 +12,101 @@ import argparse
 import json
 import sys
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import integer, number
+from kalibrot_pin.cli._common import examples, integer, number
 from kalibrot_pin.exceptions import KalibrotError, ProblemError
+
+EXAMPLES = (
+    "kalibrot-pin datasets generate paper-3r paper",
+    "kalibrot-pin datasets check paper",
+    "kalibrot-pin datasets check paper --json",
+)
+"""The command lines that end ``datasets --help`` (run by tests/test_help_examples.py)."""
+CHECK_EXAMPLES = ("kalibrot-pin datasets check kalibrot-demo  # exits 2: no dataset.json in it",)
+GENERATE_EXAMPLES = (
+    "kalibrot-pin datasets generate paper-stanford stanford --noise 5e-5 --seed 1",
+)
+JOBS = ("check", "generate")
+"""The subcommands of ``datasets``."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
-    """Add the ``datasets`` command to ``sub``."""
+    """Add the ``datasets`` command (and its ``check`` and ``generate``) to ``sub``."""
     dsp = sub.add_parser(
         "datasets",
-        help="list and validate dataset folders, or generate the paper's simulated sets",
-        description="List and validate every dataset folder (a folder with a dataset.json, "
-        "docs/datasets.md) under FOLDER (default: the current folder), or, with --generate, "
-        "write the Kalibrot paper's simulated datasets (3R, Stanford arm, KUKA) into FOLDER.",
+        help="check dataset folders, or generate the paper's simulated sets",
+        description="Two jobs: 'check' lists and validates every dataset folder (a folder with "
+        "a dataset.json, docs/datasets.md) under a folder; 'generate' writes the Kalibrot "
+        "paper's simulated datasets (3R, Stanford arm, KUKA) into a folder. The older forms "
+        "'datasets [FOLDER]' and 'datasets --generate NAME FOLDER' still work.",
+        **examples(*EXAMPLES),
     )
-    dsp.add_argument("folder", nargs="?", type=Path, metavar="FOLDER")
-    dsp.add_argument(
-        "--generate",
+    jobs = dsp.add_subparsers(dest="job", metavar="JOB", parser_class=type(dsp))
+    check = jobs.add_parser(
+        "check",
+        help="list and validate the dataset folders under FOLDER",
+        description="List and validate every dataset folder (a folder with a dataset.json, "
+        "docs/datasets.md) under FOLDER (default: the current folder); exit 2 when one is "
+        "invalid or there is none.",
+        **examples(*EXAMPLES, *CHECK_EXAMPLES),
+    )
+    check.add_argument(
+        "folder",
+        nargs="?",
+        type=Path,
+        metavar="FOLDER",
+        help="where to look, subfolders included (default: the current folder)",
+    )
+    check.add_argument("--json", action="store_true", help="print the listing as JSON")
+    check.set_defaults(func=_cmd_check)
+    gen = jobs.add_parser(
+        "generate",
+        help="write the paper's simulated datasets into FOLDER",
+        description="Write the Kalibrot paper's simulated datasets (3R, Stanford arm, KUKA) "
+        "into FOLDER, one dataset folder each (dataset.json, measurements.csv, model.json, "
+        "true.json).",
+        **examples(EXAMPLES[0], *GENERATE_EXAMPLES),
+    )
+    gen.add_argument(
+        "name",
         metavar="NAME",
         help="paper-3r, paper-stanford, paper-kuka or paper (all three)",
     )
-    dsp.add_argument("--noise", type=number, default=0.0, help="position noise std [m] (default 0)")
-    dsp.add_argument("--seed", type=integer, default=0, help="seed of the noise")
-    dsp.add_argument("--json", action="store_true", help="print the listing as JSON")
-    dsp.add_argument("--force", action="store_true", help="replace generated files")
-    dsp.set_defaults(func=_cmd_datasets)
+    gen.add_argument("folder", type=Path, metavar="FOLDER", help="the folder to write into")
+    gen.add_argument("--noise", type=number, default=0.0, help="position noise std [m] (default 0)")
+    gen.add_argument("--seed", type=integer, default=0, help="seed of the noise")
+    gen.add_argument("--force", action="store_true", help="replace generated files")
+    gen.set_defaults(func=_generate)
+    dsp.set_defaults(func=_cmd_check, folder=None, json=False)  # bare `datasets`: check
 
 
-def _cmd_datasets(args: argparse.Namespace) -> int:
+def older_form(argv: Sequence[str]) -> list[str]:
+    """``argv`` with the older ``datasets`` forms spelt as the subcommands.
+
+    ``datasets [FOLDER] [--json]`` is ``datasets check ...`` and ``datasets --generate NAME
+    FOLDER ...`` is ``datasets generate NAME FOLDER ...``; anything else is unchanged.
+    """
+    args = list(argv)
+    if not args or args[0] != "datasets" or len(args) == 1:
+        return args
+    rest = args[1:]
+    if rest[0] in (*JOBS, "-h", "--help"):
+        return args
+    for i, word in enumerate(rest):
+        if word == "--generate" and i + 1 < len(rest):
+            return ["datasets", "generate", rest[i + 1], *rest[:i], *rest[i + 2 :]]
+        if word.startswith("--generate="):
+            return ["datasets", "generate", word.partition("=")[2], *rest[:i], *rest[i + 1 :]]
+    return ["datasets", "check", *rest]
+
+
+def _cmd_check(args: argparse.Namespace) -> int:
+    """``datasets check [FOLDER]``: list and validate; 2 when one is invalid or none is found."""
     from kalibrot_pin.data.datasets import find_datasets
 
-    if args.generate is not None:
-        return _generate(args)
     root = args.folder if args.folder is not None else Path.cwd()
     found = find_datasets(root)
     if not found:
@@ -61,13 +128,11 @@ def _cmd_datasets(args: argparse.Namespace) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    """--generate NAME DIR: write the paper's simulated datasets."""
+    """``datasets generate NAME FOLDER``: write the paper's simulated datasets."""
     from kalibrot_pin.data.datasets import generate_paper_datasets, generator_cases
     from kalibrot_pin.files import OutputTransaction
 
-    cases = generator_cases(args.generate)
-    if args.folder is None:
-        raise ProblemError("--generate NAME needs the output folder: datasets --generate NAME DIR")
+    cases = generator_cases(args.name)
     with OutputTransaction(force=args.force, hint="--force") as tx:
         folders = generate_paper_datasets(
             args.folder, cases, noise_position=args.noise, seed=args.seed, transaction=tx

@@ -6,7 +6,14 @@ import argparse
 import json
 from typing import Any
 
-from kalibrot_pin.cli._common import _add_robot_options, _load_robot
+from kalibrot_pin.cli._common import _add_robot_options, _load_robot, examples
+
+EXAMPLES = (
+    "kalibrot-pin dh --robot ur5",
+    "kalibrot-pin dh --urdf kalibrot-demo/ur5_calibrated.urdf --tip tool0 --json",
+    "kalibrot-pin dh --robot panda --tip panda_hand --convention modified",
+)
+"""The command lines that end ``dh --help`` (run by tests/test_help_examples.py)."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -15,6 +22,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "dh",
         help="print the DH table of a URDF chain",
         description="Print the DH table (and base/tool transforms) of a URDF chain or DH model.",
+        **examples(*EXAMPLES),
     )
     _add_robot_options(dh, trees=False)
     dh.add_argument("--json", action="store_true", help="print the DH model file (docs/formats.md)")

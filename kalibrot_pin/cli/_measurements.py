@@ -19,16 +19,20 @@ def _dest(name: str) -> str:
     return f"measurement_{name}"
 
 
-def add_measurement_options(parser: argparse.ArgumentParser, *, evaluation: bool = False) -> None:
-    """Add every registered type's options to ``parser`` (one group).
+DEFAULT_TITLE = "measurement types (each registered type's own options; docs/formats.md)"
+"""The title of the group of the measurement types' options."""
+
+
+def add_measurement_options(
+    parser: argparse.ArgumentParser, *, evaluation: bool = False, title: str = DEFAULT_TITLE
+) -> None:
+    """Add every registered type's options to ``parser`` (one group, titled ``title``).
 
     ``evaluation``: only the options that apply to evaluating a calibration on other data.
     """
     from kalibrot_pin.problem import measurement_options
 
-    group = parser.add_argument_group(
-        "measurement types (each registered type's own options; docs/formats.md)"
-    )
+    group = parser.add_argument_group(title)
     for option in measurement_options():
         if evaluation and not option.evaluation:
             continue

@@ -34,11 +34,8 @@ EXPLICIT = (
 """Options that already say what is estimated or weighted: no selection by default."""
 
 
-def add_model_choice(cal: argparse.ArgumentParser) -> None:
-    """``--model``, ``--select``, ``--inertias`` and ``--keep-worse``."""
-    g = cal.add_argument_group(
-        "model choice (docs/solvers.md#the-model-chosen-by-cross-validation)"
-    )
+def add_model_choice(g: argparse._ArgumentGroup) -> None:
+    """``--model``, ``--select``, ``--inertias`` and ``--payload``, in the group ``g``."""
     g.add_argument(
         "--model",
         choices=MODELS,
@@ -65,6 +62,10 @@ def add_model_choice(cal: argparse.ArgumentParser) -> None:
         help="a payload at the tip for the compliance's gravity torques: its mass [kg] and "
         "centre of mass in the tip frame (in --length-unit)",
     )
+
+
+def add_keep_worse(g: argparse._ArgumentGroup) -> None:
+    """``--keep-worse``: write a calibration the cross-validated choice finds worse (exit 5)."""
     g.add_argument(
         "--keep-worse",
         action="store_true",
@@ -225,6 +226,7 @@ def choose(
 __all__ = [
     "EXPLICIT",
     "MODELS",
+    "add_keep_worse",
     "add_model_choice",
     "choose",
     "forced_options",

@@ -16,11 +16,21 @@ from kalibrot_pin.cli._common import (
     _positive,
     _RangeCheck,
     _Robot,
+    examples,
     integer,
     number,
 )
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
+
+EXAMPLES = (
+    "kalibrot-pin plan --robot ur5 --count 30 --out poses.csv --result plan.json",
+    "kalibrot-pin plan --robot panda --tip panda_hand --target-rms 1e-4 --pool 1000 --out "
+    "panda_poses.csv --quiet",
+    "kalibrot-pin plan --robot ur5 --measure fixed-points --count 20 --pool 1000 --out "
+    "sockets.csv --quiet",
+)
+"""The command lines that end ``plan --help`` (run by tests/test_help_examples.py)."""
 
 PLAN_FORMAT = "kalibrot-pin/plan@1"
 """The ``format`` of the ``--result`` file."""
@@ -35,6 +45,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "no self-collision on the URDF's collision geometry, the marker in a working volume) that "
         "maximise the information on the identifiable parameters, write them in visiting order as "
         "a CSV of joint values, and predict the held-out accuracy of the calibrated model.",
+        **examples(*EXAMPLES),
     )
     _add_robot_options(p, trees=False)
     size = p.add_mutually_exclusive_group(required=True)

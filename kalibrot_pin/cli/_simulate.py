@@ -11,10 +11,20 @@ from kalibrot_pin.cli._common import (
     _floats,
     _load_robot,
     _Robot,
+    examples,
     integer,
     number,
 )
 from kalibrot_pin.files import OutputTransaction
+
+EXAMPLES = (
+    "kalibrot-pin simulate --robot ur5 --samples 50 --perturb --out sim.csv --true-out "
+    "sim_true.urdf",
+    "kalibrot-pin simulate --robot panda --tip panda_hand --samples 50 --orientation "
+    "--orientation-noise 1e-3 --out panda.csv",
+    "kalibrot-pin simulate --robot ur5 --protocol paper --length-unit mm --out paper_mm.csv",
+)
+"""The command lines that end ``simulate --help`` (run by tests/test_help_examples.py)."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -24,6 +34,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="write a simulated measurement CSV",
         description="Simulate measurements of a (optionally perturbed) robot: the Kalibrot paper's "
         "protocol or random configurations, noise, an unknown sensor frame and a marker.",
+        **examples(*EXAMPLES),
     )
     _add_robot_options(sim, trees=False)
     sim.add_argument("--out", type=Path, required=True, metavar="DATA.csv")

@@ -26,6 +26,7 @@ from kalibrot_pin.cli._common import (
     _load_robot,
     _read_data,
     _require_file,
+    examples,
 )
 from kalibrot_pin.cli._evaluate import (
     MATCH_TOL,
@@ -44,6 +45,15 @@ WILDCARD_HOSTS = ("", "0.0.0.0", "::", "*")
 if TYPE_CHECKING:
     from kalibrot_pin.results import SavedResult
 
+EXAMPLES = (
+    "kalibrot-pin view --robot ur5 --result kalibrot-demo/result.json --data "
+    "kalibrot-demo/test.csv --html scene.html",
+    "kalibrot-pin view --robot ur5 --calibrated kalibrot-demo/ur5_calibrated.urdf --cylinders "
+    "--html robots.html",
+)
+"""The command lines that end ``view --help`` (run by tests/test_help_examples.py; each
+writes a static --html scene: without it, view serves the scene until interrupted)."""
+
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     """Add the ``view`` command to ``sub``."""
@@ -55,6 +65,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "self-contained HTML file with --html. With --result, the measured points of "
         "--data are drawn in the robot's frame with the calibrated model's predictions and "
         "the error segments. The robots are drawn with the URDF's meshes when they load.",
+        **examples(*EXAMPLES),
     )
     _add_robot_options(view)
     view.set_defaults(convention=None)  # None: RESULT.json's, or standard

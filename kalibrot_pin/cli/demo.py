@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from kalibrot_pin.cli._common import examples
 from kalibrot_pin.exceptions import OutputError
 from kalibrot_pin.files import OutputTransaction
 
@@ -136,6 +137,15 @@ def _run_demo(folder: Path, solver: str, report: bool, seed: int, tx: OutputTran
     return "\n".join(lines)
 
 
+EXAMPLES = (
+    "kalibrot-pin demo --out my-demo --no-report",
+    "kalibrot-pin demo --out my-demo --no-report --solver qp --force",
+    "kalibrot-pin demo --out kalibrot-demo  # exits 2: the folder holds a demo (--force "
+    "replaces it)",
+)
+"""The command lines that end ``demo --help`` (run by tests/test_help_examples.py)."""
+
+
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     """Add the ``demo`` command to ``sub``."""
     demo = sub.add_parser(
@@ -144,6 +154,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         description="Simulate a UR5 (example-robot-data) off by ~1 mm and 0.2 deg, measured by a "
         "laser tracker of unknown pose with a marker 10 cm from the flange; calibrate it and write "
         "the data, the calibrated URDF, RESULT.json and the report into --out.",
+        **examples(*EXAMPLES),
     )
     demo.add_argument("--out", type=Path, default=Path("kalibrot-demo"), metavar="DIR")
     demo.add_argument("--solver", choices=("pinv", "qp"), default="pinv")

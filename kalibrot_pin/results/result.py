@@ -15,6 +15,7 @@ errors and outliers (:class:`ErrorReport`, :func:`compute_errors`, :class:`Outli
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -260,8 +261,13 @@ class CalibrationResult:
         return compute_errors(*evaluation_setup(self.problem, self.state, data))
 
     # ---------------------------------------------------------------- reports
-    def summary(self) -> str:
-        """A human-readable report: status, errors, parameter table."""
+    def summary(self, row_name: Callable[[int], str] = str) -> str:
+        """A human-readable report: status, errors, parameter table.
+
+        Args:
+            row_name: How the outliers' source rows (CSV lines) are named, e.g.
+                :meth:`MeasurementSet.row_name` (``B.csv:17`` in a set pooled from files).
+        """
         lines = [
             f"kalibrot-pin calibration ({self.solver}): {'success' if self.success else 'FAILED'}",
             f"  {self.message}",
@@ -275,7 +281,7 @@ class CalibrationResult:
         lines += self._loss_lines()
         lines += [] if self.selection is None else list(self.selection.table())
         lines += self._held_lines()
-        lines += self._outlier_lines()
+        lines += self._outlier_lines(row_name)
         lines += self._parameter_lines()
         return "\n".join(lines)
 
@@ -286,12 +292,13 @@ class CalibrationResult:
             return []
         units = _group_units(self.problem)
         noise = ", ".join(
-            f"{g.replace('_', ' ')} {s:.3g}{units.get(g, ' m')}"
+            f"{g.replace('_', ' ')} {_noise_text(s, units.get(g, 'm'))}"
             for g, s in zip(vc.groups, vc.sigma, strict=True)
             if np.isfinite(s)
         )
         state = "" if vc.converged else ", not settled"
-        return [f"  noise estimated from the residuals: {noise} ({vc.rounds} rounds{state})"]
+        rounds = f"{vc.rounds} round{'' if vc.rounds == 1 else 's'}"
+        return [f"  noise estimated from the residuals: {noise} ({rounds}{state})"]
 
     def _loss_lines(self) -> list[str]:
         """The robust loss and its scale (none for the linear loss)."""
@@ -328,13 +335,14 @@ class CalibrationResult:
             lines.append(f"  held (the data cannot tell): {weak} ({why})")
         return lines
 
-    def _outlier_lines(self) -> list[str]:
-        """The rows of the outliers (the first 10)."""
+    def _outlier_lines(self, row_name: Callable[[int], str]) -> list[str]:
+        """The CSV lines of the outliers (the first 10), as ``--exclude-rows`` takes them."""
         if not self.outliers:
             return []
-        rows = ", ".join(str(o.row) for o in self.outliers[:10])
+        rows = ", ".join(row_name(o.row) for o in self.outliers[:10])
         more = "" if len(self.outliers) <= 10 else f" ... ({len(self.outliers)} in all)"
-        return [f"  outliers (> {self.outlier_threshold:.3g} m) at rows {rows}{more}"]
+        limit = f"{self.outlier_threshold * 1e3:.3g} mm"
+        return [f"  outliers (> {limit}) at lines {rows}{more}"]
 
     def _parameter_lines(self) -> list[str]:
         """The table of the estimated and requested parameters."""
@@ -437,15 +445,25 @@ def _error_line(label: str, err: ErrorReport) -> str:
 
 
 def _group_units(problem: CalibrationProblem) -> dict[str, str]:
-    """The unit of each noise group's rows, as the summary writes it after a noise level."""
+    """The unit of each noise group's rows: ``m``, ``rad``, ``quaternion`` or ``std``."""
     units: dict[str, str] = {}
     for m in problem.measurements:  # the unit of each group's rows
         for g, u in zip(m.row_groups, m.row_units, strict=True):
             if m.known_noise:  # rows divided by their given std: a factor
-                units[g] = " x the given std"
+                units[g] = "std"
             else:
-                units[g] = {"m": " m", "rad": " rad"}.get(u, " (quaternion)")
+                units[g] = u if u in ("m", "rad") else "quaternion"
     return units
+
+
+def _noise_text(sigma: float, unit: str) -> str:
+    """A noise level as the summary writes it: ``0.0499 mm``, ``0.0573 deg``, ``1.02 x ...``."""
+    scale, name = {
+        "m": (1e3, " mm"),
+        "rad": (180.0 / np.pi, " deg"),
+        "std": (1.0, " x the given std"),
+    }.get(unit, (1.0, " (quaternion)"))
+    return f"{sigma * scale:.3g}{name}"
 
 
 def _metric_label(key: str) -> str:

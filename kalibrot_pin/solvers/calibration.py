@@ -881,7 +881,7 @@ def _noise_message(result: CalibrationResult, parts: list[str]) -> str:
     if result.outliers:
         listed = ", ".join(str(o.row) for o in result.outliers[:5])
         more = ", ..." if len(result.outliers) > 5 else ""
-        worst = f"; outliers at rows {listed}{more}"
+        worst = f"; outliers at CSV lines {listed}{more}"
     return (
         " "
         + "; ".join(parts)

@@ -379,7 +379,7 @@ def _gross_outliers(result: CalibrationResult) -> list[str]:
     more = ", ..." if len(gross) > 8 else ""
     return [
         f"{len(gross)} configuration(s) more than twice the outlier threshold "
-        f"({result.outlier_threshold * 1e3:.3g} mm) off, at rows {listed}{more}"
+        f"({result.outlier_threshold * 1e3:.3g} mm) off, at CSV lines {listed}{more}"
     ]
 
 
@@ -394,7 +394,7 @@ def _bad_fold(cv: CrossValidation) -> list[str]:
     if not errs[worst] > 3.0 * rest:
         return []
     f = folds[worst]
-    rows_of = "" if f["test_rows"] is None else f" (rows {_rows(f['test_rows'])})"
+    rows_of = "" if f["test_rows"] is None else f" (CSV lines {_rows(f['test_rows'])})"
     return [
         f"fold {f['fold']}{rows_of} is predicted to {errs[worst] * 1e3:.4g} mm, the "
         f"others to {rest * 1e3:.4g} mm (median)"

@@ -329,7 +329,9 @@ def dh_from_urdf(
     tree = parse_urdf(text, source)
     tip_link = _resolve_tip(tree, tip)
     base = _resolve_base(tree, base, tip_link, source)
-    walk = _walk_path(tree, _path_joints(tree, base, tip, tip_link, source), base, source)
+    path_joints = _path_joints(tree, base, tip, tip_link, source)
+    _check_gripper(tree, path_joints, tip, source)
+    walk = _walk_path(tree, path_joints, base, source)
     if not walk.moving:
         raise URDFError(f"{source}: no moving joint between {base!r} and {tip!r}")
     model = _fitted_model(
@@ -445,6 +447,43 @@ class _ChainPath:
     def child_poses(self, poses: FloatArray) -> dict[str, FloatArray]:
         """Link name -> its entry of ``poses`` (one per link of the path)."""
         return {lk: poses[k] for k, lk in enumerate(self.links)}
+
+
+def _check_gripper(tree: URDFTree, path: list[str], tip: str, source: str) -> None:
+    """Refuse a chain through a gripper joint: the tip is on a finger, not the hand.
+
+    A gripper joint is a moving joint that a sibling (a joint of the same parent link)
+    mimics, or whose name says ``finger``. The message names the links before it that
+    move with the hand (its parent link and what hangs from it on fixed joints).
+    """
+    for name in path:
+        j = tree.joints[name]
+        why = _gripper_reason(tree, j)
+        if why is not None:
+            links = _rigid_links(tree, j.parent)
+            raise URDFError(
+                f"{source}: tip {tip!r} is behind the gripper joint {j.name!r} ({why}): a "
+                f"calibration chain ends at the hand; choose a tip before it: "
+                f"{' or '.join(links)}"
+            )
+
+
+def _gripper_reason(tree: URDFTree, j: URDFJoint) -> str | None:
+    """Why the joint ``j`` is a gripper joint (see :func:`_check_gripper`), or None."""
+    if j.type not in MOVING_TYPES:
+        return None
+    for other in tree.joints.values():
+        if other.name != j.name and other.parent == j.parent and other.mimic == j.name:
+            return f"a finger: joint {other.name!r} mimics it"
+    return "a finger joint" if "finger" in j.name.lower() else None
+
+
+def _rigid_links(tree: URDFTree, link: str) -> list[str]:
+    """``link`` and the links below it on fixed joints only (they move with it)."""
+    out = [link]
+    for lk in out:  # grows while iterated: breadth first
+        out += [j.child for j in tree.joints.values() if j.parent == lk and j.type == "fixed"]
+    return out
 
 
 def _check_chain_joint(j: URDFJoint, source: str) -> None:

@@ -450,26 +450,32 @@ def format_origin_changes(changes: Sequence[OriginChange], *, decimals: int = 3)
 
     One row per changed joint: ``dx dy dz`` [mm] (parent link frame), the rotation [deg]
     (for a revolute joint: the tilt of its axis) and the zero offset [deg] (revolute) or
-    [mm] (prismatic); ``± std`` (1 sigma) when known. Added and removed joints follow, with
+    [mm] (prismatic; the units in the header, and in the cells when both kinds changed);
+    ``± std`` (1 sigma) when known. Added and removed joints follow, with
     their origin (``xyz`` [mm], ``rpy`` [deg]).
     """
     if not changes:
         return "no joint origin changed"
-    w = max([len("joint"), *(len(c.joint) for c in changes if c.status == "changed")])
+    changed = [c for c in changes if c.status == "changed"]
+    w = max([len("joint"), *(len(c.joint) for c in changed)])
+    units = sorted({_zero_offset_unit(c) for c in changed if c.zero_offset is not None})
     header = (
         f"{'joint':<{w}} {'type':<10} {'dx [mm]':>10} {'dy [mm]':>10} {'dz [mm]':>10} "
-        f"{'rotation [deg]':>15} {'zero offset':>15}"
+        f"{'rotation [deg]':>15} {'zero offset [' + ', '.join(units or ['deg']) + ']':>18}"
     )
     lines = [header]
-    lines += [_changed_row(c, w, decimals) for c in changes if c.status == "changed"]
+    lines += [_changed_row(c, w, decimals, len(units) > 1) for c in changed]
     if any(c.translation_std is not None for c in changes):
         lines.append("(± one standard deviation)")
     lines += [_added_or_removed_row(c, decimals) for c in changes if c.status != "changed"]
     return "\n".join(lines)
 
 
-def _changed_row(c: OriginChange, width: int, decimals: int) -> str:
-    """A changed joint's row: ``dx dy dz`` [mm], rotation [deg], zero offset [deg or mm]."""
+def _changed_row(c: OriginChange, width: int, decimals: int, unit: bool) -> str:
+    """A changed joint's row: ``dx dy dz`` [mm], rotation [deg], zero offset [deg or mm].
+
+    ``unit``: write the zero offset's unit in the cell (revolute and prismatic joints mixed).
+    """
     t, ts = c.translation * 1e3, c.translation_std
     cells = [
         _pm(float(t[i]), None if ts is None else float(ts[i]) * 1e3, decimals) for i in range(3)
@@ -479,20 +485,29 @@ def _changed_row(c: OriginChange, width: int, decimals: int) -> str:
         None if c.rotation_std is None else math.degrees(c.rotation_std),
         decimals,
     )
-    off = _zero_offset_cell(c, decimals)
+    off = _zero_offset_cell(c, decimals, unit)
     return (
         f"{c.joint:<{width}} {c.type:<10} {cells[0]:>10} {cells[1]:>10} {cells[2]:>10} "
-        f"{rot:>15} {off:>15}"
+        f"{rot:>15} {off:>18}"
     )
 
 
-def _zero_offset_cell(c: OriginChange, decimals: int) -> str:
-    """The zero offset in deg (revolute) or mm (prismatic) with its std, ``-`` for none."""
+def _zero_offset_unit(c: OriginChange) -> str:
+    """The unit of a joint's zero offset in the table: mm (prismatic) or deg."""
+    return "mm" if c.type == "prismatic" else "deg"
+
+
+def _zero_offset_cell(c: OriginChange, decimals: int, unit: bool) -> str:
+    """The zero offset in deg (revolute) or mm (prismatic) with its std, ``-`` for none.
+
+    ``unit``: followed by its unit.
+    """
     if c.zero_offset is None:
         return "-"
-    scale, unit = (1e3, "mm") if c.type == "prismatic" else (180.0 / math.pi, "deg")
+    scale = 1e3 if c.type == "prismatic" else 180.0 / math.pi
     std = None if c.zero_offset_std is None else c.zero_offset_std * scale
-    return f"{_pm(c.zero_offset * scale, std, decimals)} {unit}"
+    text = _pm(c.zero_offset * scale, std, decimals)
+    return f"{text} {_zero_offset_unit(c)}" if unit else text
 
 
 def _added_or_removed_row(c: OriginChange, decimals: int) -> str:

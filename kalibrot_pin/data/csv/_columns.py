@@ -201,8 +201,28 @@ def _given_joints(
     if missing:
         raise DatasetError(
             f"{source}: joint column(s) {missing} missing; the header has {list(header)}"
+            + _did_you_mean(missing, others)
         )
     return given, list(others), absent
+
+
+def _did_you_mean(missing: Sequence[str], others: Sequence[str]) -> str:
+    """``; column 'elbow_jiont': did you mean elbow_joint?`` for each misspelt joint column.
+
+    ``others``: the header's columns that are neither measurements nor joints; each missing
+    joint is matched to the closest of them (:func:`difflib.get_close_matches`), each
+    column at most once.
+    """
+    import difflib
+
+    free = list(others)
+    hints = []
+    for name in missing:
+        close = difflib.get_close_matches(name, free, n=1, cutoff=0.6)
+        if close:
+            free.remove(close[0])
+            hints.append(f"; column {close[0]!r}: did you mean {name}?")
+    return "".join(hints)
 
 
 def _header_joints(
