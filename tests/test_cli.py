@@ -870,7 +870,7 @@ def test_several_files_in_one_frame_are_pooled_and_rows_named_by_file(
     res = tmp_path / "r.json"
     code, out, _ = run(capsys, "calibrate", "--robot", "ur5", "--data", *paths, "--result", res)
     assert code == 0
-    assert "outlier rows by file: B.csv:17" in out
+    assert "outliers (> " in out and ") at lines B.csv:17\n" in out  # as --exclude-rows takes it
     payload = json.loads(res.read_text(encoding="utf-8"))
     assert payload["train"]["n_samples"] == 70
     assert [o["where"] for o in payload["outliers"]] == ["B.csv:17"]

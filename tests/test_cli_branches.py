@@ -332,9 +332,10 @@ def test_datasets_listing_errors(tmp_path, capsys):
         run(capsys, "datasets", tmp_path),
         f"{tmp_path}: no dataset folder (no dataset.json) found",
     )
+    # the older form is datasets generate NAME FOLDER: argparse names the missing FOLDER
     assert_error(
         run(capsys, "datasets", "--generate", "paper-3r"),
-        "--generate NAME needs the output folder: datasets --generate NAME DIR",
+        "datasets generate: the following arguments are required: FOLDER",
     )
     assert files(tmp_path) == []
 

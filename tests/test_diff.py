@@ -191,9 +191,10 @@ def test_format_in_mm_and_degrees_with_std():
     )
     lines = text.splitlines()
     assert lines[0].split()[:3] == ["joint", "type", "dx"]
+    assert lines[0].endswith("zero offset [deg]")  # the units in the header
     j2 = next(line for line in lines if line.startswith("j2 "))
     assert "1.500 ± 0.010" in j2  # dz [mm] of the d1 change, 1 sigma of 10 um
-    assert j2.rstrip().endswith("0.250 ± 0.001 deg")  # the zero offset [deg]
+    assert j2.rstrip().endswith(" 0.250 ± 0.001")  # the zero offset [deg]
     assert lines[-1] == "(± one standard deviation)"
     assert format_origin_changes(()) == "no joint origin changed"
 
@@ -212,7 +213,8 @@ def test_cli_diff(tmp_path, capsys):
     lift = rows["shoulder_lift_joint"].split()
     c = expected["shoulder_lift_joint"]
     assert float(lift[2]) == pytest.approx(c.translation[0] * 1e3, abs=6e-4)
-    assert float(lift[-2]) == pytest.approx(math.degrees(c.zero_offset), abs=6e-4)
+    assert out[1].endswith("zero offset [deg]")  # units in the header, none in the cells
+    assert float(lift[-1]) == pytest.approx(math.degrees(c.zero_offset), abs=6e-4)
     assert out[-1].startswith("added: marker_1_joint (fixed, tool0 -> marker_1): xyz 0.000")
     nominal = str(chain.urdf_path)
     assert cli.main(["diff", nominal, str(cal), "--json"]) == 0
@@ -223,8 +225,10 @@ def test_cli_diff(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv, phrase",
     [
-        (["diff", "a.urdf"], "diff: give NOMINAL.urdf CALIBRATED.urdf (or --robot NAME"),
-        (["diff", "--robot", "ur5", "a.urdf", "b.urdf"], "give only the calibrated URDF, got 2"),
+        (["diff", "a.urdf"], "diff: give one nominal and one calibrated URDF (--urdf "),
+        (["diff", "--robot", "ur5", "a.urdf", "b.urdf"], "got --robot ur5 and 2 URDF file(s)"),
+        (["diff", "--urdf", "a.urdf"], "calibrated CALIBRATED.urdf; or NOMINAL.urdf CALIBRATED"),
+        (["diff", "--calibrated", "a.urdf", "b.urdf", "c.urdf"], "got --calibrated a.urdf and 2"),
         (["diff", "missing.urdf", "other.urdf"], "URDF file not found: missing.urdf"),
     ],
 )

@@ -111,7 +111,8 @@ def test_tiago_kfold_warning_names_the_corrupt_row_before_the_sample_size(
         "(1) corrupt or mislabelled data: 1 configuration(s) more than twice" in warnings_of["all"]
     )
     assert (
-        "at rows 11;" in warnings_of["all"] and "(2) too few configurations" in warnings_of["all"]
+        "at CSV lines 11;" in warnings_of["all"]  # the line --exclude-rows 11 leaves out
+        and "(2) too few configurations" in warnings_of["all"]
     )
     # without it: 34 rows for 32 parameters, the sample size first, no corrupt data
     assert "(1) too few configurations: 3.19 equations per" in warnings_of["clean"]

@@ -54,7 +54,7 @@ def test_swapped_labels_are_an_error_naming_markers_and_rows() -> None:
     assert [(f.check, f.severity) for f in found] == [("marker_labels", "error")]
     lines = ", ".join(str(i + 2) for i in SWAPPED)
     msg = found[0].message
-    assert f"markers 1 and 2 look swapped in 8 of 21 rows (rows {lines})" in msg
+    assert f"markers 1 and 2 look swapped in 8 of 21 rows (lines {lines})" in msg
     assert "--exclude-rows " + ",".join(str(i + 2) for i in SWAPPED) in msg
     problem = CalibrationProblem.for_data(ur5_like(), data, ProblemOptions(orientation="none"))
     assert "marker_labels" in {f.check for f in diagnose(problem, data).errors}
@@ -64,7 +64,7 @@ def test_swapped_labels_are_an_error_naming_markers_and_rows() -> None:
         calibrate(ur5_like(), data)
     # the swap of markers 2 and 3 is told apart from that of 1 and 2
     other = rigid_marker_findings(_swap(_three_markers(), [3, 5], 1, 2))
-    assert "markers 2 and 3 look swapped in 2 of 21 rows (rows 5, 7)" in other[0].message
+    assert "markers 2 and 3 look swapped in 2 of 21 rows (lines 5, 7)" in other[0].message
 
 
 def test_a_displaced_marker_is_a_warning_naming_the_rows() -> None:
@@ -76,7 +76,7 @@ def test_a_displaced_marker_is_a_warning_naming_the_rows() -> None:
     bad = MeasurementSet(data.q, data.joint_names, pts)
     found = rigid_marker_findings(bad)
     assert [(f.check, f.severity) for f in found] == [("rigid_markers", "warning")]
-    assert "change in 2 of 21 rows (rows 4, 12;" in found[0].message
+    assert "change in 2 of 21 rows (lines 4, 12;" in found[0].message
     assert "--exclude-rows 4,12" in found[0].message
     assert rigid_marker_findings(bad, markers=[1, 2]) == []  # marker 3 is the wrong one
     assert rigid_marker_findings(bad, markers=[3])[0].check == "rigid_markers"
@@ -103,7 +103,7 @@ def test_pooled_rows_are_named_by_file() -> None:
     b = _swap(_three_markers(n=12, seed=2), [3])
     b = MeasurementSet(b.q, b.joint_names, b.points, source="B.csv")
     found = rigid_marker_findings(MeasurementSet.concatenate([a, b]))
-    assert "1 of 22 rows (rows B.csv:5)" in found[0].message
+    assert "1 of 22 rows (lines B.csv:5)" in found[0].message
     assert "--exclude-rows B.csv:5" in found[0].message
 
 
@@ -137,7 +137,7 @@ def test_any_minority_swap_is_found_exactly(body: list[np.ndarray], n: int, seed
     assert f"markers {a + 1} and {b + 1}" in msg.split(" look swapped")[0]  # (or a symmetric pair)
     assert f" look swapped in {len(rows)} of {n} rows" in msg
     if len(rows) <= 12:
-        assert f"(rows {named})" in found[0].message
+        assert f"(lines {named})" in found[0].message
 
 
 def _random_pose(rng: np.random.Generator) -> np.ndarray:
@@ -191,7 +191,7 @@ def test_real_tiago_file_with_swapped_labels_is_refused(
         assert code == 2 and not out.exists()
         line = [s for s in err.splitlines() if s.startswith("kalibrot-pin: error:")]
         assert len(line) == 1, err
-        assert f"markers 1 and 2 look swapped in 8 of 21 rows (rows {listed})" in line[0]
+        assert f"markers 1 and 2 look swapped in 8 of 21 rows (lines {listed})" in line[0]
     # marker 3 alone is not touched by the swap of 1 and 2; the clean file raises nothing
     for data, use in ((swapped, "3"), (clean, "1,2,3")):
         code = main(["calibrate", *TIAGO, "--data", str(data), "--use-markers", use,

@@ -110,7 +110,7 @@ def test_the_result_records_the_weights_and_the_noise():
     )
     line = [s for s in _quiet(NOMINAL, train, auto_weights=True).summary().splitlines()
             if "noise estimated" in s]  # fmt: skip
-    assert len(line) == 1 and " m, orientation " in line[0] and " rad (" in line[0]
+    assert len(line) == 1 and " mm, orientation " in line[0] and " deg (" in line[0]
 
 
 def test_a_robust_loss_is_refused():

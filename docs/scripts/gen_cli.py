@@ -85,11 +85,77 @@ def _exclusive_notes(parser: argparse.ArgumentParser) -> list[str]:
     return notes
 
 
+def _subparsers(parser: argparse.ArgumentParser) -> argparse._SubParsersAction | None:  # type: ignore[type-arg]
+    return next(
+        (a for a in parser._actions if isinstance(a, argparse._SubParsersAction)),  # noqa: SLF001
+        None,
+    )
+
+
+def _positional(action: argparse.Action) -> str:
+    """A positional argument in the synopsis: ``NAME``, ``[FOLDER]``, ``[URDF ...]``."""
+    name = str(action.metavar or action.dest)
+    return {"?": f"[{name}]", "*": f"[{name} ...]", "+": f"{name} [{name} ...]"}.get(
+        str(action.nargs), name
+    )
+
+
+def _examples(parser: argparse.ArgumentParser) -> list[str]:
+    """The example command lines that end the command's ``--help`` (its epilog)."""
+    _, sep, tail = (parser.epilog or "").partition("examples:\n")
+    return [line.strip() for line in tail.splitlines() if sep and line.strip()]
+
+
+def _command(name: str, p: argparse.ArgumentParser, level: str = "##") -> list[str]:
+    """The section of one command (and of its own subcommands, one level down)."""
+    lines = [f"{level} {name}\n"]
+    if p.description:
+        lines.append(_cell(p.description) + "\n")
+    required = [
+        f"{a.option_strings[0]} {a.metavar or a.dest.upper()}"
+        for a in p._actions  # noqa: SLF001
+        if a.required and a.option_strings
+    ]
+    positional = [
+        _positional(a)
+        for a in p._actions  # noqa: SLF001
+        if not a.option_strings and not isinstance(a, argparse._SubParsersAction)  # noqa: SLF001
+    ]
+    synopsis = " ".join([f"kalibrot-pin {name}", *required, "[options]", *positional])
+    jobs = _subparsers(p)
+    if jobs is not None:
+        synopsis = f"kalibrot-pin {name} {{{','.join(jobs.choices)}}} ..."
+    elif p.usage:
+        synopsis = p.usage
+    lines.append(f"```text\n{synopsis}\n```\n")
+    for title, actions in _groups(p):
+        lines.append(f"**{title}**\n")
+        lines.append("| option | meaning |\n| --- | --- |")
+        lines.extend(_option_row(a) for a in actions)
+        lines.append("")
+    notes = _exclusive_notes(p)
+    if notes:
+        lines.append("Constraints:\n")
+        lines.extend(notes)
+        lines.append("")
+    examples = _examples(p)
+    if examples:
+        lines.append(
+            "Examples (`--help` ends with them; `tests/test_help_examples.py` runs them):\n"
+        )
+        lines.append("```bash\n" + "\n".join(examples) + "\n```\n")
+    if jobs is not None:
+        for job, jp in jobs.choices.items():
+            lines += _command(f"{name} {job}", jp, level + "#")
+    return lines
+
+
 def render() -> str:
     """The Markdown text of ``docs/cli.md``."""
     parser = get_argument_parser()
     lines = [HEADER]
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    sub = _subparsers(parser)
+    assert sub is not None
     helps = {c.dest: c.help for c in sub._choices_actions}  # noqa: SLF001
     lines.append("| command | what it does |\n| --- | --- |")
     for name in sub.choices:
@@ -97,26 +163,7 @@ def render() -> str:
     lines.append("")
     lines.append("Global options: `--version`, `-h/--help` (also after every command).\n")
     for name, p in sub.choices.items():
-        lines.append(f"## {name}\n")
-        if p.description:
-            lines.append(_cell(p.description) + "\n")
-        required = [
-            f"{a.option_strings[0]} {a.metavar or a.dest.upper()}"
-            for a in p._actions  # noqa: SLF001
-            if a.required and a.option_strings
-        ]
-        synopsis = " ".join([f"kalibrot-pin {name}", *required, "[options]"])
-        lines.append(f"```text\n{synopsis}\n```\n")
-        for title, actions in _groups(p):
-            lines.append(f"**{title}**\n")
-            lines.append("| option | meaning |\n| --- | --- |")
-            lines.extend(_option_row(a) for a in actions)
-            lines.append("")
-        notes = _exclusive_notes(p)
-        if notes:
-            lines.append("Constraints:\n")
-            lines.extend(notes)
-            lines.append("")
+        lines += _command(name, p)
     return "\n".join(lines).rstrip() + "\n"
 
 

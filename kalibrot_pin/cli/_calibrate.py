@@ -338,10 +338,9 @@ def _calibrate(args: argparse.Namespace, tx: OutputTransaction) -> int:
     result = _solve(args, robot, data, test, settings, progress)
     if selection is not None:
         result = dataclasses.replace(result, selection=selection)
-    if result.status in _REJECTED:  # not a calibration: nothing is written
-        return _rejected(result, args.quiet, data.row_name)
-    if selection is not None and selection.worse_than_nominal and not args.keep_worse:
-        return _worse_than_nominal(result, selection, args.quiet, data.row_name)
+    refused = _refused(result, selection, args, data)
+    if refused is not None:  # not a calibration: nothing is written
+        return refused
     if not args.quiet:  # as soon as the solve ends, before the outputs are written
         _print_summary(result, data)
     payload = _payload(result, robot, args, data)
@@ -434,6 +433,15 @@ def _solve(
         _solver_output(args.verbose),
     ):
         return calibrate(robot.tree, data, test=test, rng=args.seed, **settings)
+
+
+def _refused(result: Any, selection: Any, args: argparse.Namespace, data: Any) -> int | None:
+    """The exit code of a fit that is not a calibration (after its messages), or None."""
+    if result.status in _REJECTED:
+        return _rejected(result, args.quiet, data.row_name)
+    if selection is not None and selection.worse_than_nominal and not args.keep_worse:
+        return _worse_than_nominal(result, selection, args.quiet, data.row_name)
+    return None
 
 
 def _worse_than_nominal(

@@ -59,6 +59,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     diff.add_argument(
         "urdfs",
         nargs="*",
+        default=[],
         type=Path,
         metavar="URDF",
         help="the older form: NOMINAL.urdf CALIBRATED.urdf (or only CALIBRATED.urdf with "

@@ -296,6 +296,8 @@ class CalibrationResult:
             for g, s in zip(vc.groups, vc.sigma, strict=True)
             if np.isfinite(s)
         )
+        if not noise:  # no group's level could be estimated (e.g. as many equations as unknowns)
+            return []
         state = "" if vc.converged else ", not settled"
         rounds = f"{vc.rounds} round{'' if vc.rounds == 1 else 's'}"
         return [f"  noise estimated from the residuals: {noise} ({rounds}{state})"]

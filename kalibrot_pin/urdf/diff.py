@@ -458,23 +458,24 @@ def format_origin_changes(changes: Sequence[OriginChange], *, decimals: int = 3)
         return "no joint origin changed"
     changed = [c for c in changes if c.status == "changed"]
     w = max([len("joint"), *(len(c.joint) for c in changed)])
-    units = sorted({_zero_offset_unit(c) for c in changed if c.zero_offset is not None})
+    offset, mixed = _zero_offset_title(changed)
     header = (
         f"{'joint':<{w}} {'type':<10} {'dx [mm]':>10} {'dy [mm]':>10} {'dz [mm]':>10} "
-        f"{'rotation [deg]':>15} {'zero offset [' + ', '.join(units or ['deg']) + ']':>18}"
+        f"{'rotation [deg]':>15} {offset:>18}"
     )
     lines = [header]
-    lines += [_changed_row(c, w, decimals, len(units) > 1) for c in changed]
+    lines += [_changed_row(c, (w, len(offset)), decimals, mixed) for c in changed]
     if any(c.translation_std is not None for c in changes):
         lines.append("(± one standard deviation)")
     lines += [_added_or_removed_row(c, decimals) for c in changes if c.status != "changed"]
     return "\n".join(lines)
 
 
-def _changed_row(c: OriginChange, width: int, decimals: int, unit: bool) -> str:
+def _changed_row(c: OriginChange, widths: tuple[int, int], decimals: int, unit: bool) -> str:
     """A changed joint's row: ``dx dy dz`` [mm], rotation [deg], zero offset [deg or mm].
 
-    ``unit``: write the zero offset's unit in the cell (revolute and prismatic joints mixed).
+    ``widths``: of the joint and zero offset columns; ``unit``: write the zero offset's unit
+    in the cell (revolute and prismatic joints mixed).
     """
     t, ts = c.translation * 1e3, c.translation_std
     cells = [
@@ -486,10 +487,17 @@ def _changed_row(c: OriginChange, width: int, decimals: int, unit: bool) -> str:
         decimals,
     )
     off = _zero_offset_cell(c, decimals, unit)
+    width, off_width = widths
     return (
         f"{c.joint:<{width}} {c.type:<10} {cells[0]:>10} {cells[1]:>10} {cells[2]:>10} "
-        f"{rot:>15} {off:>18}"
+        f"{rot:>15} {off:>{max(18, off_width)}}"
     )
+
+
+def _zero_offset_title(changed: Sequence[OriginChange]) -> tuple[str, bool]:
+    """(The zero offset column's title with its units, whether both units occur)."""
+    units = sorted({_zero_offset_unit(c) for c in changed if c.zero_offset is not None})
+    return f"zero offset [{', '.join(units or ['deg'])}]", len(units) > 1
 
 
 def _zero_offset_unit(c: OriginChange) -> str:
