@@ -46,9 +46,12 @@ def test_cli_page_lists_every_option() -> None:
     page = (DOCS / "cli.md").read_text(encoding="utf-8")
     parser = cli.get_argument_parser()
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
-    for name, p in sub.choices.items():
-        assert f"## {name}" in page
+    commands = list(sub.choices.items())
+    for name, p in commands:  # grows while iterated: the subcommands' own (datasets check)
+        assert f"## {name}\n" in page
         for action in p._actions:
+            if action.__class__.__name__ == "_SubParsersAction":
+                commands += [(f"{name} {job}", jp) for job, jp in action.choices.items()]
             for flag in action.option_strings:
                 if flag not in ("-h", "--help"):
                     assert f"`{flag}`" in page, f"{name} {flag}"
