@@ -213,7 +213,8 @@ def test_prismatic_zero_offset_is_the_shift_along_its_axis():
     assert change.joint == "j2" and change.zero_offset_unit == "m"
     # the axis is x of the joint frame, whose rotation about x leaves x where it was
     assert change.zero_offset == pytest.approx(0.002, abs=1e-15)
-    assert "2.000 mm" in format_origin_changes([change])
+    head, row = format_origin_changes([change]).splitlines()
+    assert head.endswith("zero offset [mm]") and row.endswith(" 2.000")  # the unit in the header
 
 
 def test_removed_joints_are_listed_with_their_origin():
