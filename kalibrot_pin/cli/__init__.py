@@ -1,14 +1,14 @@
 """The ``kalibrot-pin`` command line: parses arguments, calls the library, writes files.
 
-Subcommands: ``calibrate``, ``evaluate``, ``dh``, ``diff``, ``simulate``, ``plan``,
-``view``, ``datasets`` and ``demo``. Every subcommand exits 0 on success and, on bad input, prints one line
-``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (a command's
+Subcommands: ``calibrate``, ``evaluate``, ``compensate``, ``dh``, ``diff``, ``simulate``,
+``plan``, ``view``, ``datasets`` and ``demo``. Every subcommand exits 0 on success and, on
+bad input, prints one line ``kalibrot-pin: error: ...`` to stderr and exits 2, having written nothing (a command's
 outputs are one ``kalibrot_pin.files.OutputTransaction``: reserved before any work and
 written all or none). Heavy modules are imported inside the
 subcommands so that ``kalibrot-pin --help`` stays fast.
 
-The package holds one module per command (``_calibrate``, ``_evaluate``, ``_dh``,
-``_diff``, ``_simulate``, ``_plan``, ``_view``, ``_datasets``, ``demo``, each with its
+The package holds one module per command (``_calibrate``, ``_evaluate``, ``_compensate``,
+``_dh``, ``_diff``, ``_simulate``, ``_plan``, ``_view``, ``_datasets``, ``demo``, each with its
 options and its run), the pieces they share (``_common``), the calibration settings (``_options``) and what
 ``calibrate`` writes (``_outputs``); this module assembles the parser and runs a command.
 """
@@ -25,6 +25,7 @@ from typing import Any
 from kalibrot_pin import __version__
 from kalibrot_pin.cli import (
     _calibrate,
+    _compensate,
     _datasets,
     _dh,
     _diff,
@@ -65,6 +66,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     _calibrate.add_parser(sub)
     _evaluate.add_parser(sub)
+    _compensate.add_parser(sub)
     _dh.add_parser(sub)
     _diff.add_parser(sub)
     _simulate.add_parser(sub)

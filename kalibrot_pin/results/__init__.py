@@ -4,11 +4,13 @@ Field names follow SciPy's ``OptimizeResult`` where they apply; the result adds 
 calibrated model, the parameter table, the history, errors on the training and test sets,
 outliers, identifiability and timings, and :meth:`CalibrationResult.to_dict` gives the
 ``kalibrot-pin/result@1`` JSON; :func:`result_record`, :func:`write_result` and
-:func:`read_result` are the one writer and reader of RESULT.json files.
+:func:`read_result` are the one writer and reader of RESULT.json files; :func:`compensate` turns
+desired configurations or tool poses into the commands that reach them on the calibrated arm.
 """
 
 from __future__ import annotations
 
+from kalibrot_pin.results.compensation import Compensation, compensate
 from kalibrot_pin.results.errors import (
     ErrorReport,
     Outlier,
@@ -30,6 +32,7 @@ __all__ = [
     "RESULT_FORMAT",
     "TERMINATION_MESSAGES",
     "CalibrationResult",
+    "Compensation",
     "ErrorReport",
     "IntermediateResult",
     "IterationRecord",
@@ -37,6 +40,7 @@ __all__ = [
     "ParameterRow",
     "SavedResult",
     "Timings",
+    "compensate",
     "compute_errors",
     "evaluation_setup",
     "find_outliers",

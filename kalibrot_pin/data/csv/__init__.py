@@ -18,6 +18,10 @@ Units are metres and radians unless ``length_unit`` / ``angle_unit`` say otherwi
 ``prismatic_joints``), ``angle_unit`` scales the roll-pitch-yaw columns and every joint
 column not listed in ``prismatic_joints``. Quaternion columns have no unit.
 
+:func:`read_configurations` reads the same grammar without measurements: joint columns
+alone (configurations to reach), or tool poses ``x,y,z,qx,qy,qz,qw`` with optional joint
+columns (``kalibrot-pin compensate``).
+
 Every value is checked before any work; every problem is a
 :class:`~kalibrot_pin.exceptions.DatasetError` naming the file, the line number in the file
 (the header is line 1 when nothing precedes it) and the column.
@@ -26,6 +30,11 @@ Every value is checked before any work; every problem is a
 from __future__ import annotations
 
 from kalibrot_pin.data.csv._columns import TIME_COLUMNS as TIME_COLUMNS
+from kalibrot_pin.data.csv._configurations import (
+    POSE_COLUMNS,
+    Configurations,
+    read_configurations,
+)
 from kalibrot_pin.data.csv._convert import ANGLE_UNITS, LENGTH_UNITS
 from kalibrot_pin.data.csv._convert import QUATERNION_TOLERANCE as QUATERNION_TOLERANCE
 from kalibrot_pin.data.csv._read import parse_measurements, read_kalibrot_pair, read_measurements
@@ -33,10 +42,13 @@ from kalibrot_pin.data.csv._table import HUGE_VALUE
 from kalibrot_pin.data.csv._write import write_measurements
 
 __all__ = [
+    "POSE_COLUMNS",
+    "Configurations",
     "HUGE_VALUE",
     "LENGTH_UNITS",
     "ANGLE_UNITS",
     "parse_measurements",
+    "read_configurations",
     "read_kalibrot_pair",
     "read_measurements",
     "write_measurements",
