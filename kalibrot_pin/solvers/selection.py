@@ -180,10 +180,11 @@ def model_candidates(
 
     * ``offsets``: the joint zero offsets only (with the sensor frames, markers, fixed
       points and planes the problem estimates anyway);
-    * ``geometry, prior W``: every DH parameter the set-up can determine, each held near its
-      nominal value by a prior of width W (lengths [m], angles [rad]; one candidate per
-      width of ``priors``, unless ``base`` has a prior of its own);
     * ``geometry``: every DH parameter the set-up can determine (the default);
+    * ``geometry, prior W``: the same, each held near its nominal value by a prior of width
+      W (lengths [m], angles [rad]; one candidate per width of ``priors``, unless ``base``
+      has a prior of its own): after the geometry, so that it is kept only when it predicts
+      better by more than a standard error (the geometry alone overfits or fails);
     * ``geometry + compliance``: and the joints' compliances, when ``gravity`` (an inertial
       model) is given and the robot is one chain;
     * with measured orientations, ``positions only``: the simplest of the above that
@@ -201,6 +202,7 @@ def model_candidates(
     opts = opts.replace(estimate=None, compliance=False, gravity=None)
     structures = [("offsets", opts.replace(estimate=_offsets_estimate(robot, data, opts)),
                    "the joint zero offsets")]  # fmt: skip
+    structures.append(("geometry", opts, "every DH parameter the set-up determines"))
     if "prior" not in opts.measurements or opts.measurements["prior"] is None:
         for length, angle in priors:
             with_prior = {**opts.measurements, "prior": (float(length), float(angle))}
@@ -209,7 +211,6 @@ def model_candidates(
                 opts.replace(measurements=with_prior),
                 "every DH parameter, each held near its nominal value by a prior",
             ))  # fmt: skip
-    structures.append(("geometry", opts, "every DH parameter the set-up determines"))
     if gravity is not None and not KinematicTree.of(robot).chains:
         structures.append((
             "geometry + compliance", opts.replace(compliance=True, gravity=gravity),
@@ -304,13 +305,17 @@ def select_model(
         if better == 1:
             chosen, reason = len(ordered) - 1, why
     nominal = _nominal_score(robot, data, folds, ordered[0].options, run, metric)
+    sizes = [test.n_samples for _, test in folds]
     table = tuple(
-        CandidateScore(c.name, c.description, _pooled(s, metric), tuple(s), chosen=(i == chosen))
+        CandidateScore(
+            c.name, c.description, _pooled(s, metric, sizes), tuple(s), chosen=(i == chosen)
+        )
         for i, (c, s) in enumerate(zip(ordered, scores, strict=True))
     )
     return ModelSelection(
         metric, k, seed, "rows" if groups is None else "placements", table,
-        ordered[chosen].name, reason, _pooled(nominal, metric) if nominal is not None else None,
+        ordered[chosen].name, reason,
+        _pooled(nominal, metric, sizes) if nominal is not None else None,
         ordered[chosen].options,
     )  # fmt: skip
 
@@ -392,13 +397,18 @@ def _figure(res: Any, metric: str) -> float:
     return math.nan if value is None else float(value)
 
 
-def _pooled(values: Sequence[float], metric: str) -> float | None:
-    """The folds' figure pooled: the RMS of the RMS values, the mean of the others."""
+def _pooled(values: Sequence[float], metric: str, sizes: Sequence[int]) -> float | None:
+    """The folds' figure pooled as :func:`~kalibrot_pin.solvers.cross_validate` pools it.
+
+    The position RMS over every held-out configuration (the folds' squares weighted by
+    their sizes), the mean of the other figures over the folds.
+    """
     v = np.asarray(values, dtype=float)
     if v.size == 0 or not np.all(np.isfinite(v)):
         return None
     if metric == "position_rms":
-        return float(np.sqrt(np.mean(v**2)))
+        n = np.asarray(sizes, dtype=float)
+        return float(np.sqrt(np.sum(n * v**2) / np.sum(n)))
     return float(np.mean(v))
 
 
