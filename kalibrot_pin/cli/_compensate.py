@@ -6,9 +6,13 @@ root frame, with optional joint columns as the starting configurations) and writ
 COMMANDS.csv: the chain's joint columns (the commands, full precision, in the input's units),
 then ``position_error`` and ``rotation_error`` (the predicted residual, in ``--length-unit``
 and ``--angle-unit``), ``correction`` (the largest change of a joint from its target or seed,
-in the joint columns' units) and ``converged`` (1, or 0 for a row not reached, named in a
-warning). The joint limits are those of RESULT.json's ``robot.source`` when it can be read
-(RESULT.json records none). The method is :mod:`kalibrot_pin.results.compensation`'s.
+in the joint columns' units), ``converged`` (1, or 0 for a row not reached) and ``reason``
+(empty, or why the row was not reached: its status first, ``joint limit``, ``singular``,
+``correction limit`` or ``unreachable``, then the joints; values in SI units). The rows not
+reached are also named in one warning. The joint limits are those of RESULT.json's
+``robot.source`` when it can be read (RESULT.json records none). The method is
+:mod:`kalibrot_pin.results.compensation`'s. Exit status 0 when COMMANDS.csv is written (every
+row flagged), 2 on bad input (nothing written).
 """
 
 from __future__ import annotations
@@ -32,8 +36,52 @@ UNIT_SLIP_REACH = 5.0
 """A pose further from the base than this many times the arm's reach is in another unit."""
 LIMIT_SLACK = 1e-9
 """[rad, m] A target this far beyond a joint limit is still within it (rounding)."""
-COLUMNS = ("position_error", "rotation_error", "correction", "converged")
+COLUMNS = ("position_error", "rotation_error", "correction", "converged", "reason")
 """The columns COMMANDS.csv adds after the joints."""
+LENGTHS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3}
+"""Metres per length unit."""
+ANGLES = {"rad": 1.0, "deg": math.pi / 180.0}
+"""Radians per angle unit."""
+
+DESCRIPTION = """\
+Turn desired joint configurations (as the nominal model understands them: the target is
+their tool pose on the nominal robot) or tool poses in the robot's root frame into the
+commands that put the calibrated, deflected arm of RESULT.json there, by inverse
+kinematics on the calibrated model (joint compliance and payload included), within the
+joint limits, and write them with the predicted residual of each row and why a row was
+not reached. Exit status 0 when COMMANDS.csv is written (the rows not reached are flagged
+and named in a warning), 2 on bad input (nothing written)."""
+
+_DEMO = "--result kalibrot-demo/result.json --data kalibrot-demo/test.csv"
+EXAMPLES = (
+    "examples:\n"
+    f"  kalibrot-pin compensate {_DEMO} --out commands.csv\n"
+    f"  kalibrot-pin compensate {_DEMO} --marker 1 --positions-only --out tcp-commands.csv\n"
+    f"  kalibrot-pin compensate {_DEMO} --max-correction inf --out exact-commands.csv\n"
+)
+"""The epilog of ``--help``: command lines that run after ``kalibrot-pin demo``."""
+
+
+def _positive(text: str) -> float:
+    """A number > 0 (``inf`` allowed), for ``--max-correction``."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0 (or inf), got {text!r}") from None
+    if not value > 0:  # NaN too
+        raise argparse.ArgumentTypeError(f"expected a number > 0 (or inf), got {text!r}")
+    return value
+
+
+def _index(text: str) -> int:
+    """An integer >= 1, for ``--marker``."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return value
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -41,28 +89,45 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p = sub.add_parser(
         "compensate",
         help="commands that reach desired configurations or poses on the calibrated arm",
-        description="Turn desired joint configurations (as the nominal model understands them: "
-        "the target is their tool pose on the nominal robot) or tool poses into the commands "
-        "that put the calibrated, deflected arm of RESULT.json there, by inverse kinematics on "
-        "the calibrated model (joint compliance included), and write them with the predicted "
-        "residual of each row.",
+        description=DESCRIPTION,
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
+    p.add_argument(
+        "--result", type=Path, required=True, metavar="RESULT.json", help="the calibration"
+    )
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument(
         "--data",
         type=Path,
         metavar="TARGETS.csv",
-        help="desired configurations: one column per joint of the chain",
+        help="desired configurations: one column per joint of the chain (other columns are "
+        "ignored with a warning)",
     )
     src.add_argument(
         "--poses",
         type=Path,
         metavar="POSES.csv",
-        help="desired tool poses x,y,z,qx,qy,qz,qw in the robot's root frame, optionally with "
-        "every joint column (the starting configuration of the row)",
+        help="desired tool poses x,y,z,qx,qy,qz,qw in the robot's root frame (not the sensor "
+        "frame), optionally with every joint column (the starting configuration of the row)",
     )
     p.add_argument("--out", type=Path, required=True, metavar="COMMANDS.csv", help="the commands")
+    p.add_argument(
+        "--marker",
+        type=_index,
+        metavar="K",
+        help="the tool is marker K of RESULT.json (1 = the first, the parameters marker1_*), "
+        "fixed to the tip (default: the tip frame, robot.tip)",
+    )
+    p.add_argument(
+        "--max-correction",
+        type=_positive,
+        metavar="X",
+        help="with --data: largest change of a joint from its desired value, in --angle-unit "
+        "(prismatic joints: --length-unit; inf: no bound); a target that needs more is near a "
+        "singularity and flagged (default 0.1 rad, 0.1 m); with --poses: from the seed "
+        "(default: no bound)",
+    )
     p.add_argument(
         "--angle-unit",
         choices=ANGLE_UNIT_CHOICES,
@@ -84,7 +149,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument(
         "--positions-only",
         action="store_true",
-        help="reach the tool positions only (an arm of fewer than 6 joints)",
+        help="reach the tool positions only (an arm of fewer than 6 joints; a 6-joint arm keeps "
+        "the smallest correction)",
     )
     p.add_argument("--force", action="store_true", help="replace an existing --out")
     p.add_argument("--quiet", action="store_true", help="print nothing on success")
@@ -108,7 +174,9 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
         q=table.q if args.poses is None else None,
         poses=None if args.poses is None else _poses(table),
         seed=_seed(args, saved, table, target),
+        marker=None if args.marker is None else args.marker - 1,
         limits=limits,
+        max_correction=_bound(args, saved.model),
         positions_only=args.positions_only,
         warn=False,  # the rows not reached are named below, by their lines
     )
@@ -117,7 +185,7 @@ def _run(args: argparse.Namespace, tx: OutputTransaction) -> int:
     tx.write_text(args.out, commands_text(comp, saved.model, args.angle_unit, args.length_unit))
     tx.commit()
     if not args.quiet:
-        print(summary(comp, target, args, note))
+        print(summary(comp, target, args, note, saved))
     return 0
 
 
@@ -130,20 +198,33 @@ def _prepare(args: argparse.Namespace, tx: OutputTransaction) -> tuple[Any, Path
             "--seed applies to --poses only (the configurations of --data start at themselves)"
         )
     target = args.data if args.data is not None else args.poses
+    _require_file(args.result, "--result")
+    _require_file(target, "--data" if args.data is not None else "--poses")
+    tx.add_inputs([args.result, target])
+    tx.add_file(args.out, label="--out")
     saved = read_result(args.result)
+    tx.add_inputs([_source_file(saved)])
     args.angle_unit = args.angle_unit or saved.angle_unit or "rad"
     args.length_unit = args.length_unit or saved.length_unit or "m"
-    _require_file(target, "--data" if args.data is not None else "--poses")
-    tx.add_inputs([args.result, target, _source_file(saved)])
-    tx.add_file(args.out, label="--out")
+    _check_marker(args, saved)
     tx.reserve()  # before the work
     return saved, target
 
 
+def _check_marker(args: argparse.Namespace, saved: Any) -> None:
+    """``--marker K`` names one of RESULT.json's markers."""
+    if args.marker is not None and args.marker > len(saved.markers):
+        raise ProblemError(
+            f"--marker {args.marker}: {args.result} has {len(saved.markers)} marker(s); give "
+            f"1 to {len(saved.markers)}"
+        )
+
+
 # ------------------------------------------------------------------------- the inputs
-def _prismatic(model: Any) -> list[str]:
+def _scales(model: Any, angle_unit: str, length_unit: str) -> list[float]:
+    """SI units per column unit of each joint (rad or m)."""
     return [
-        n for n, t in zip(model.joint_names, model.joint_types, strict=True) if t == "prismatic"
+        LENGTHS[length_unit] if t == "prismatic" else ANGLES[angle_unit] for t in model.joint_types
     ]
 
 
@@ -151,13 +232,16 @@ def _read_targets(args: argparse.Namespace, saved: Any, path: Path) -> Any:
     """The rows of --data or --poses, in SI units."""
     from kalibrot_pin.data.csv import read_configurations
 
+    model = saved.model
     return read_configurations(
         path,
-        joint_names=saved.model.joint_names,
+        joint_names=model.joint_names,
         poses=args.poses is not None,
         length_unit=args.length_unit,
         angle_unit=args.angle_unit,
-        prismatic_joints=_prismatic(saved.model),
+        prismatic_joints=[
+            n for n, t in zip(model.joint_names, model.joint_types, strict=True) if t == "prismatic"
+        ],
     )
 
 
@@ -184,12 +268,16 @@ def _seed(args: argparse.Namespace, saved: Any, table: Any, path: Path) -> Any:
         )
     model = saved.model
     values = _floats(args.seed, model.n_joints, "--seed")
-    scale = {"deg": math.pi / 180.0}.get(args.angle_unit, 1.0)
-    length = {"mm": 1e-3, "cm": 1e-2}.get(args.length_unit, 1.0)
-    return [
-        v * (length if t == "prismatic" else scale)
-        for v, t in zip(values, model.joint_types, strict=True)
-    ]
+    scale = _scales(model, args.angle_unit, args.length_unit)
+    return [v * s for v, s in zip(values, scale, strict=True)]
+
+
+def _bound(args: argparse.Namespace, model: Any) -> Any:
+    """``--max-correction`` per joint [rad, m], or None (the library's default)."""
+    if args.max_correction is None:
+        return None
+    scale = _scales(model, args.angle_unit, args.length_unit)
+    return [args.max_correction * s for s in scale]
 
 
 def _check_targets(
@@ -215,7 +303,7 @@ def _check_limits(
     r, j = (int(v) for v in np.argwhere(out)[0])
     revolute = model.joint_types[j] != "prismatic"
     unit = args.angle_unit if revolute else args.length_unit
-    scale = (math.pi / 180.0 if unit == "deg" else 1.0) if revolute else _length(unit)
+    scale = ANGLES[unit] if revolute else LENGTHS[unit]
     hint = ""
     as_deg = q[:, j] * math.pi / 180.0
     if revolute and unit == "rad" and np.all((as_deg >= limits[j, 0]) & (as_deg <= limits[j, 1])):
@@ -225,10 +313,6 @@ def _check_limits(
         f"{path}, row {table.rows[r]}, column {model.joint_names[j]!r}: {q[r, j] / scale:.6g} "
         f"{unit} is beyond the joint limits [{lo:.6g}, {hi:.6g}] {unit}{hint}"
     )
-
-
-def _length(unit: str) -> float:
-    return {"m": 1.0, "cm": 1e-2, "mm": 1e-3}[unit]
 
 
 def _reach(model: Any) -> float:
@@ -250,7 +334,8 @@ def _check_reach(args: argparse.Namespace, model: Any, table: Any, path: Path) -
         raise ProblemError(
             f"{path}, row {table.rows[r]}: the pose is {far[r]:.4g} m from the robot's base, "
             f"more than {UNIT_SLIP_REACH:g} times its reach ({reach:.3g} m): x,y,z are read in "
-            f"{args.length_unit}; give --length-unit with the file's unit (mm, cm)"
+            f"{args.length_unit}; give --length-unit with the file's unit (mm, cm), and poses "
+            "in the robot's root frame, not the sensor's"
         )
 
 
@@ -315,17 +400,17 @@ def _limits_of(src: str, joints: tuple[str, ...]) -> tuple[Any, str]:
 
 # ------------------------------------------------------------------------ the outputs
 def commands_text(comp: Any, model: Any, angle_unit: str, length_unit: str) -> str:
-    """COMMANDS.csv: the joints (full precision), the residual, the correction, the flag.
+    """COMMANDS.csv: the joints (full precision), the residual, the correction, the flags.
 
     Revolute joints and ``rotation_error`` in ``angle_unit``, prismatic joints and
     ``position_error`` in ``length_unit``; ``correction`` is the largest ``|q_c - q_ref|``
-    over the joints in their columns' units; ``converged`` is 1 or 0.
+    over the joints in their columns' units; ``converged`` is 1 or 0 and ``reason`` empty or
+    why (no comma, values in SI units).
     """
     import numpy as np
 
-    angle = 180.0 / math.pi if angle_unit == "deg" else 1.0
-    length = 1.0 / _length(length_unit)
-    scale = np.array([length if t == "prismatic" else angle for t in model.joint_types])
+    scale = 1.0 / np.array(_scales(model, angle_unit, length_unit))
+    angle, length = 1.0 / ANGLES[angle_unit], 1.0 / LENGTHS[length_unit]
     q = comp.commands * scale
     corr = np.abs(comp.correction * scale).max(axis=1)
     lines = [",".join([*model.joint_names, *COLUMNS])]
@@ -336,6 +421,7 @@ def commands_text(comp: Any, model: Any, angle_unit: str, length_unit: str) -> s
             repr(float(comp.rotation_error[k] * angle)),
             repr(float(corr[k])),
             "1" if comp.converged[k] else "0",
+            comp.reasons[k].replace(",", ";"),
         ]
         lines.append(",".join(cells))
     return "\n".join(lines) + "\n"
@@ -344,27 +430,33 @@ def commands_text(comp: Any, model: Any, angle_unit: str, length_unit: str) -> s
 def _not_reached(path: Path, rows: Any, comp: Any, out: Path) -> str:
     """The warning naming the rows not reached (their line numbers) and why."""
     bad = [k for k in range(comp.n_rows) if not comp.converged[k]]
-    shown = ", ".join(f"row {int(rows[k])} ({comp.reasons[k]})" for k in bad[:10])
+    shown = ", ".join(f"row {int(rows[k])} ({comp.status[k]})" for k in bad[:10])
     more = f" and {len(bad) - 10} more" if len(bad) > 10 else ""
     return (
         f"{path}: {len(bad)} of {comp.n_rows} target(s) not reached: {shown}{more}; their "
-        f"commands in {out} are the closest found, with converged = 0 and the predicted residual"
+        f"commands in {out} are the closest found, with converged = 0, the predicted residual "
+        "and the reason"
     )
 
 
-def summary(comp: Any, path: Path, args: argparse.Namespace, limits_note: str) -> str:
+def summary(comp: Any, path: Path, args: argparse.Namespace, limits_note: str, saved: Any) -> str:
     """What ``compensate`` prints."""
+    import collections
+
     import numpy as np
 
-    angle = 180.0 / math.pi if args.angle_unit == "deg" else 1.0
+    angle = 1.0 / ANGLES[args.angle_unit]
     n_ok = int(comp.converged.sum())
-    corr = np.abs(comp.correction).max(initial=0.0) * angle
+    reached = np.abs(comp.correction[comp.converged]).max(initial=0.0) * angle
+    counts = collections.Counter(s for s in comp.status if s != "reached")
+    flagged = "".join(f", {n} {s}" for s, n in sorted(counts.items()))
     lines = [
-        f"compensated {comp.n_rows} target(s) of {path} with {args.result}: wrote {args.out}",
-        f"reached {n_ok} of {comp.n_rows}: predicted residual up to "
-        f"{comp.position_error.max(initial=0.0) * 1e3:.3g} mm and "
-        f"{math.degrees(comp.rotation_error.max(initial=0.0)):.3g} deg; joint corrections up to "
-        f"{corr:.4g} {args.angle_unit}",
+        f"compensated {comp.n_rows} target(s) of {path} with {args.result} (tool: {comp.tool}): "
+        f"wrote {args.out}",
+        f"reached {n_ok} of {comp.n_rows}{flagged}; on the reached rows: predicted residual up "
+        f"to {comp.position_error[comp.converged].max(initial=0.0) * 1e3:.3g} mm and "
+        f"{math.degrees(comp.rotation_error[comp.converged].max(initial=0.0)):.3g} deg, joint "
+        f"corrections up to {reached:.4g} {args.angle_unit}",
         f"joint limits: {limits_note}",
     ]
     if np.any(comp.deflection):
@@ -372,7 +464,24 @@ def summary(comp: Any, path: Path, args: argparse.Namespace, limits_note: str) -
             f"joint compliance: deflections up to {np.abs(comp.deflection).max() * 1e3:.3g} mrad "
             f"at the commands ({comp.rounds} rounds of torques)"
         )
+    held = _not_determined(saved)
+    if held:
+        lines.append(
+            f"not corrected (the calibration could not determine them, held nominal): {held}"
+        )
     return "\n".join(lines)
+
+
+def _not_determined(saved: Any) -> str:
+    """The robot parameters RESULT.json's data could not determine (gauge, unidentifiable)."""
+    names: list[str] = []
+    for key in ("gauge", "unidentifiable"):
+        value = saved.payload.get(key)
+        items = (
+            value.keys() if isinstance(value, dict) else value if isinstance(value, list) else ()
+        )
+        names += [str(n) for n in items if str(n) in saved.model.parameter_names]
+    return ", ".join(dict.fromkeys(names))
 
 
 __all__ = ["add_parser", "commands_text", "summary"]

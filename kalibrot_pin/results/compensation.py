@@ -668,7 +668,8 @@ def _unit(model: DHModel, j: int) -> str:
 def _joint_list(model: DHModel, mask: BoolArray, values: FloatArray) -> str:
     """``name (value unit)`` of the joints in ``mask``, joined by "and"."""
     return " and ".join(
-        f"{model.joint_names[j]} ({values[j]:.4g} {_unit(model, j)})" for j in np.flatnonzero(mask)
+        f"{model.joint_names[j]} ({values[j]:.4g} {_unit(model, int(j))})"
+        for j in np.flatnonzero(mask)
     )
 
 
