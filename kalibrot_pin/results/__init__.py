@@ -10,7 +10,12 @@ desired configurations or tool poses into the commands that reach them on the ca
 
 from __future__ import annotations
 
-from kalibrot_pin.results.compensation import Compensation, compensate
+from kalibrot_pin.results.compensation import (
+    MAX_CORRECTION,
+    STATUSES,
+    Compensation,
+    compensate,
+)
 from kalibrot_pin.results.errors import (
     ErrorReport,
     Outlier,
@@ -29,7 +34,9 @@ from kalibrot_pin.results.result_file import (
 )
 
 __all__ = [
+    "MAX_CORRECTION",
     "RESULT_FORMAT",
+    "STATUSES",
     "TERMINATION_MESSAGES",
     "CalibrationResult",
     "Compensation",

@@ -863,12 +863,4 @@ def compensate(
     )  # fmt: skip
 
 
-__all__ = [
-    "COMPENSATION_TOLERANCE",
-    "DEFLECTION_TOLERANCE",
-    "MAX_CORRECTION",
-    "MAX_ITERATIONS",
-    "STATUSES",
-    "Compensation",
-    "compensate",
-]
+__all__ = ["MAX_CORRECTION", "STATUSES", "Compensation", "compensate"]
