@@ -63,6 +63,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from kalibrot_pin.data.csv import POSE_COLUMNS, QUATERNION_TOLERANCE
 from kalibrot_pin.exceptions import DataWarning, ProblemError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import (
@@ -116,10 +117,6 @@ DAMPING_ZONE = 1e-2
 """A Jacobian whose smallest singular value is below this fraction of its largest is damped."""
 DAMPING = 1e-3
 """The damping there, at most this fraction of the largest singular value."""
-POSE_COLUMNS = ("x", "y", "z", "qx", "qy", "qz", "qw")
-"""The columns of a table of poses: position [m], quaternion (x, y, z, w)."""
-QUATERNION_TOLERANCE = 1e-3
-"""A pose's quaternion whose norm is further than this from 1 is refused."""
 ROTATION_TOLERANCE = 1e-6
 """A pose's rotation block further than this from orthonormal is refused."""
 STATUSES = ("reached", "joint limit", "singular", "correction limit", "unreachable")
