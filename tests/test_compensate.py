@@ -581,8 +581,43 @@ def test_read_configurations_units_lines_and_columns(tmp_path):
     path.write_text("a,x,y,z,qx,qy,qz,qw\n0,1,2,3,0,0,0,1\n")
     with pytest.raises(DatasetError, match=r"\['b'\] missing \(the starting configurations"):
         read_configurations(path, joint_names=["a", "b"], poses=True)
+    path.write_text("point,x,y,z,qx,qy,qz,qw\nA,,2,3,0,0,0,1\n")  # a contact row's empty cell
+    with pytest.warns(DataWarning), pytest.raises(DatasetError, match="row 2, column 'x'"):
+        read_configurations(path, joint_names=["a", "b"], poses=True)
     path.write_text("x,y,z,qx,qy,qz,qw\n1,2,3,0,0,0.7071068,0.7071068\n")
     got = read_configurations(path, joint_names=["a", "b"], poses=True, length_unit="cm")
     assert got.q is None
     np.testing.assert_allclose(got.positions, [[0.01, 0.02, 0.03]])
     np.testing.assert_allclose(got.rotations[0], se3.rot_z(math.pi / 2), atol=1e-6)
+
+
+def test_a_prismatic_joint_is_compensated_in_metres(stanford, tmp_path):
+    """The Stanford arm (a prismatic third joint), calibrated from poses: the commands put the
+    calibrated arm's tool (Pinocchio on its generated URDF) on the nominal poses; a bound of
+    0.1 mm on the prismatic joint holds it there and the reason says so in metres."""
+    from kalibrot_pin.urdf import urdf_from_dh
+
+    nominal = stanford.replace(
+        joint_limits=[[-math.pi, math.pi]] * 2 + [[0.0, 0.5]] + [[-math.pi, math.pi]] * 3
+    )
+    truth = perturb_model(nominal, rng=4)
+    q = random_configurations(nominal, 80, rng=5)
+    data = simulate_measurements(truth, q, orientation=True, noise_position=1e-6, rng=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = calibrate(nominal, data)
+    for name, model in (("cal", result.model), ("nom", nominal)):
+        (tmp_path / f"{name}.urdf").write_text(urdf_from_dh(model))
+    cal, nom = (_Pin(tmp_path / f"{n}.urdf", nominal.joint_names) for n in ("cal", "nom"))
+    inner = np.array([[-2.5, 2.5]] * 2 + [[0.1, 0.4]] + [[-2.5, 2.5]] * 3)
+    qd = random_configurations(inner, 20, rng=7)
+    qd = qd[_well_conditioned(nom, "tool", qd)]
+    comp = compensate(result, qd, warn=False)
+    assert comp.converged.all() and np.abs(comp.correction[:, 2]).max() > 1e-4
+    dp, dr = _pose_errors(cal.pose("tool", comp.commands), nom.pose("tool", qd))
+    assert dp.max() < 1e-9 and dr.max() < 1e-9
+    bound = [0.1, 0.1, 1e-4, 0.1, 0.1, 0.1]
+    held = compensate(result, qd, max_correction=bound, warn=False)
+    k = int(np.argmax(np.abs(comp.correction[:, 2])))
+    assert not held.converged[k] and "(0.0001 m)" in held.reasons[k]
+    assert abs(held.correction[k, 2]) <= 1e-4 + 1e-12

@@ -432,8 +432,10 @@ def _not_reached(path: Path, rows: Any, comp: Any, out: Path) -> str:
     bad = [k for k in range(comp.n_rows) if not comp.converged[k]]
     shown = ", ".join(f"row {int(rows[k])} ({comp.status[k]})" for k in bad[:10])
     more = f" and {len(bad) - 10} more" if len(bad) > 10 else ""
+    n = comp.commands.shape[1]
+    hint = f" (a {n}-joint arm cannot reach every pose: --positions-only)" if n < 6 else ""
     return (
-        f"{path}: {len(bad)} of {comp.n_rows} target(s) not reached: {shown}{more}; their "
+        f"{path}: {len(bad)} of {comp.n_rows} target(s) not reached{hint}: {shown}{more}; their "
         f"commands in {out} are the closest found, with converged = 0, the predicted residual "
         "and the reason"
     )

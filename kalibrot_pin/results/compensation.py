@@ -718,10 +718,13 @@ def _verdicts(
     sub = goal.rows(bad)
     at_ref = _singular_ratio(arm, sub, sub.reference)
     at_q = _singular_ratio(arm, sub, q[bad])
-    at_box = (q[bad] <= sub.lower + LIMIT_GAP) | (q[bad] >= sub.upper - LIMIT_GAP)
-    at_bound = at_box & (np.abs(q[bad] - sub.reference) >= bound - 2 * LIMIT_GAP)
+    err = _errors(arm.model, sub, q[bad], jacobian=True)
+    assert err.jacobian is not None
+    # the joints the projection holds: at a side of the box the descent pushes outward
+    held = _held(sub, q[bad], np.einsum("mrn,mr->mn", err.jacobian, err.e))
+    at_bound = held & (np.abs(q[bad] - sub.reference) >= bound - 2 * LIMIT_GAP)
     for k, r in enumerate(bad):
-        if limits is not None and np.any(at_box[k] & ~at_bound[k]):
+        if limits is not None and np.any(held[k] & ~at_bound[k]):
             text = _limit_reason(arm.model, q[r], goal.reference[r], limits)
         elif np.any(at_bound[k]):
             text = _bound_reason(arm.model, at_bound[k], bound, float(at_ref[k]))

@@ -111,6 +111,7 @@ def read_configurations(
     if not poses:
         return Configurations(q, joints, None, None, table.rows, source)
     index = {c: j for j, c in enumerate(table.header)}
+    _require_values(table, [index[c] for c in POSE_COLUMNS])
     positions = table.values[:, [index[c] for c in POSE_COLUMNS[:3]]] * length
     quat = (index["qx"], index["qy"], index["qz"], index["qw"])
     rotations = _quaternion_rotations(table, quat, quaternion_tolerance)
@@ -150,6 +151,17 @@ def _require_pose_columns(table: _Table) -> None:
         )
 
 
+def _require_values(table: _Table, columns: Sequence[int]) -> None:
+    """Refuse an empty cell (a labelled contact row) among ``columns`` of ``table``."""
+    bad = ~np.isfinite(table.values[:, list(columns)])
+    if bad.any():
+        r, j = np.argwhere(bad)[0]
+        raise DatasetError(
+            f"{table.source}, row {table.rows[r]}, column {table.header[columns[j]]!r}: empty "
+            "cell; expected a number"
+        )
+
+
 def _joints(
     table: _Table,
     joints: tuple[str, ...],
@@ -167,15 +179,8 @@ def _joints(
         rpy=None,
         ignored=(),
     )
-    q = _joint_values(table, lay, prismatic_joints, length, angle)
-    bad = ~np.isfinite(q)
-    if bad.any():  # an empty joint cell of a labelled (contact) row
-        r, j = np.argwhere(bad)[0]
-        raise DatasetError(
-            f"{table.source}, row {table.rows[r]}, column {joints[j]!r}: empty cell; "
-            "expected a number"
-        )
-    return q
+    _require_values(table, lay.joints)  # an empty joint cell of a labelled (contact) row
+    return _joint_values(table, lay, prismatic_joints, length, angle)
 
 
 __all__ = ["POSE_COLUMNS", "Configurations", "read_configurations"]
