@@ -510,7 +510,9 @@ BAD = [
     ("--out in no folder", ["--data", "{targets}", "--out", "{nodir}"], "does not exist"),
     ("--seed with --data", ["--data", "{targets}", "--seed", "0,0,0,0,0,0"], "--poses only"),
     ("--marker beyond", ["--data", "{targets}", "--marker", "2"], "has 1 marker(s)"),
+    ("--marker 0", ["--data", "{targets}", "--marker", "0"], "give 1 to 1"),
     ("--max-correction", ["--data", "{targets}", "--max-correction", "-1"], "a number > 0"),
+    ("--max-correction nan", ["--data", "{targets}", "--max-correction", "nan"], "(or inf)"),
 ]
 
 

@@ -28,6 +28,8 @@ from kalibrot_pin.cli._common import (
     LENGTH_UNIT_CHOICES,
     _floats,
     _require_file,
+    integer,
+    number,
 )
 from kalibrot_pin.exceptions import DataWarning, ProblemError, URDFError
 from kalibrot_pin.files import OutputTransaction
@@ -62,28 +64,6 @@ EXAMPLES = (
 """The epilog of ``--help``: command lines that run after ``kalibrot-pin demo``."""
 
 
-def _positive(text: str) -> float:
-    """A number > 0 (``inf`` allowed), for ``--max-correction``."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number > 0 (or inf), got {text!r}") from None
-    if not value > 0:  # NaN too
-        raise argparse.ArgumentTypeError(f"expected a number > 0 (or inf), got {text!r}")
-    return value
-
-
-def _index(text: str) -> int:
-    """An integer >= 1, for ``--marker``."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
-    return value
-
-
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     """Add the ``compensate`` command to ``sub``."""
     p = sub.add_parser(
@@ -114,14 +94,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     p.add_argument("--out", type=Path, required=True, metavar="COMMANDS.csv", help="the commands")
     p.add_argument(
         "--marker",
-        type=_index,
+        type=integer,
         metavar="K",
         help="the tool is marker K of RESULT.json (1 = the first, the parameters marker1_*), "
         "fixed to the tip (default: the tip frame, robot.tip)",
     )
     p.add_argument(
         "--max-correction",
-        type=_positive,
         metavar="X",
         help="with --data: largest change of a joint from its desired value, in --angle-unit "
         "(prismatic joints: --length-unit; inf: no bound); a target that needs more is near a "
@@ -213,7 +192,7 @@ def _prepare(args: argparse.Namespace, tx: OutputTransaction) -> tuple[Any, Path
 
 def _check_marker(args: argparse.Namespace, saved: Any) -> None:
     """``--marker K`` names one of RESULT.json's markers."""
-    if args.marker is not None and args.marker > len(saved.markers):
+    if args.marker is not None and not 1 <= args.marker <= len(saved.markers):
         raise ProblemError(
             f"--marker {args.marker}: {args.result} has {len(saved.markers)} marker(s); give "
             f"1 to {len(saved.markers)}"
@@ -276,8 +255,17 @@ def _bound(args: argparse.Namespace, model: Any) -> Any:
     """``--max-correction`` per joint [rad, m], or None (the library's default)."""
     if args.max_correction is None:
         return None
+    text = args.max_correction.strip()
+    try:
+        value = math.inf if text.lower() in ("inf", "infinity") else number(text)
+    except ValueError:
+        value = math.nan
+    if not value > 0:  # NaN too
+        raise ProblemError(
+            f"--max-correction: expected a number > 0 (or inf), got {args.max_correction!r}"
+        )
     scale = _scales(model, args.angle_unit, args.length_unit)
-    return [args.max_correction * s for s in scale]
+    return [value * s for s in scale]
 
 
 def _check_targets(
