@@ -253,28 +253,37 @@ def test_the_deflected_true_panda_reaches_the_targets(panda, tmp_path):
 
 
 # --------------------------------------------------------------------------- (c) --poses
-def _panda_files(tmp_path, panda):
-    chain = panda["chain"]
-    q = random_configurations(chain.model, 150, rng=21)
-    inertial = panda["inertial"]
-    data = simulate_measurements(
-        panda["truth"], q + panda["c"] * inertial.gravity(q), markers=[[0.0, 0.02, 0.1]],
-        noise_position=NOISE, rng=22,
-    )  # fmt: skip
-    write_measurements(tmp_path / "train.csv", dataclasses.replace(data, q=q))
-    return tmp_path / "train.csv"
+PAYLOAD = (2.0, [0.0, 0.0, 0.05])  # kg, m in the tip frame
+
+
+def _with_payload(pinned, link):
+    """``pinned`` with :data:`PAYLOAD` on ``link`` (its inertia added to the parent joint)."""
+    frame = pinned.model.frames[pinned.model.getFrameId(link)]
+    inertia = pin.Inertia(PAYLOAD[0], frame.placement.act(np.array(PAYLOAD[1])), np.zeros((3, 3)))
+    pinned.model.inertias[frame.parentJoint] += inertia
+    pinned.data = pinned.model.createData()
+    return pinned
 
 
 def test_poses_by_inverse_kinematics_on_the_calibrated_urdf_with_compliance(panda, tmp_path):
-    """calibrate --model compliance writes the calibrated URDF and RESULT.json; compensate
-    --poses turns tool poses (with seeds) into commands: Pinocchio on that URDF at
-    ``q_c + c tau(q_c)`` (c from RESULT.json, tau from Pinocchio) is the pose to 1e-9."""
-    train = _panda_files(tmp_path, panda)
+    """calibrate --model compliance --payload 2,0,0,0.05 writes the calibrated URDF and
+    RESULT.json; compensate --poses turns tool poses (with seeds) into commands: Pinocchio on
+    that URDF at ``q_c + c tau(q_c)`` (c from RESULT.json, tau from Pinocchio with the 2 kg
+    payload on the tip) is the pose to 1e-9; without the payload's torques it is not."""
+    chain = panda["chain"]
+    heavy = _with_payload(_Pin(chain.urdf_path, chain.model.joint_names), chain.tip_link)
+    q = random_configurations(chain.model, 150, rng=21)
+    data = simulate_measurements(
+        panda["truth"], q + panda["c"] * heavy.gravity(q), markers=[[0.0, 0.02, 0.1]],
+        noise_position=NOISE, rng=22,
+    )  # fmt: skip
+    write_measurements(tmp_path / "train.csv", dataclasses.replace(data, q=q))
     urdf, result = tmp_path / "cal.urdf", tmp_path / "r.json"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        code = main(["calibrate", "--robot", "panda", "--data", str(train), "--model",
-                     "compliance", "--out", str(urdf), "--result", str(result), "--quiet"])  # fmt: skip
+        code = main(["calibrate", "--robot", "panda", "--data", str(tmp_path / "train.csv"),
+                     "--model", "compliance", "--payload", "2,0,0,0.05", "--out", str(urdf),
+                     "--result", str(result), "--quiet"])  # fmt: skip
     assert code == 0
     chain = panda["chain"]
     joints = chain.model.joint_names
@@ -299,9 +308,11 @@ def test_poses_by_inverse_kinematics_on_the_calibrated_urdf_with_compliance(pand
     assert np.all(table["converged"] == 1)
     c = np.array([json.loads(result.read_text())["compliance"]["joints"][j] for j in joints])
     cal = _Pin(urdf, joints)
-    dp, dr = _pose_errors(cal.pose(chain.tip_link, q + c * panda["inertial"].gravity(q)), poses)
+    dp, dr = _pose_errors(cal.pose(chain.tip_link, q + c * heavy.gravity(q)), poses)
     assert dp.max() < 1e-9 and dr.max() < 1e-9
     assert np.abs(q - seeds).max() < 0.5  # started from the seeds
+    light = _pose_errors(cal.pose(chain.tip_link, q + c * panda["inertial"].gravity(q)), poses)
+    assert light[0].max() > 1e-5  # the payload's torques are in the commands
 
 
 # --------------------------------------------------------------------------- properties
