@@ -503,8 +503,8 @@ class _Errors:
 def _errors(model: DHModel, goal: _Goal, q: FloatArray, jacobian: bool) -> _Errors:
     """Pose errors at the commands ``q`` (M, n), at the deflected angles ``q + deflection``.
 
-    ``e = ((p - p_T) / L, log(R_T^T R))`` (the first half alone with positions only); the
-    Jacobian is with respect to ``q`` (the deflection held).
+    ``e = ((p - p_T) / l, log(R_T^T R))``, ``l`` = ``goal.length`` (the first half alone with
+    positions only); the Jacobian is with respect to ``q`` (the deflection held).
     """
     cp = chain_pass(model, q + goal.deflection, jacobian=jacobian, angular=True)
     dp = cp.position.T - goal.position
