@@ -1,16 +1,20 @@
-"""``kalibrot-pin evaluate``: errors of a calibrated model (RESULT.json, URDF) on other data.
+"""``kalibrot-pin evaluate``: did the calibration help? Both models of a RESULT.json on new data.
 
 RESULT.json holds all a prediction needs: the calibrated DH model (``model``; for a URDF
 chain its world frame is the URDF root), ``measurement_frame`` and ``markers``, and, when
-the command line wrote it, the robot (``robot``: source, tip, base link) and the units of
-the training CSV (``units``). Every field used is checked (types, finite and plausible
+the command line wrote it, the robot (``robot``: source, tip, base link), the units of
+the training CSV (``units``) and the nominal robot with its own set-up fitted on the same
+training data (``nominal``). Every field used is checked (types, finite and plausible
 numbers, unit quaternions, proper rigid transforms) with one line naming the file and the
 key. The tip, base, DH convention and CSV units default to RESULT.json's; an explicit option
-that disagrees is an error naming both. A robot option is accepted if it is RESULT.json's
-robot, or if its chain reproduces RESULT.json's model (the calibrated URDF or DH file);
-the prediction always uses RESULT.json's model. The data go through the same reader and the
-same checks (:func:`kalibrot_pin.analysis.check_data`: unit slips, quaternion order,
-swapped joints) as ``calibrate``.
+that disagrees is an error naming both. The command predicts the data with both models
+(:func:`kalibrot_pin.results.compare_models`) and prints them side by side with a verdict.
+A robot option is recognised as RESULT.json's nominal robot (its ``robot.source``, or a
+chain that reproduces the nominal model) or as its calibrated model (the calibrated URDF
+or DH file), and names that model; any other robot is refused, saying what it is. The
+data go through the same reader and the same checks
+(:func:`kalibrot_pin.analysis.check_data`: unit slips, quaternion order, swapped joints) as
+``calibrate``.
 """
 
 from __future__ import annotations
@@ -44,21 +48,36 @@ SUSPICIOUS_RATIO = 10.0
 model registered afresh on the data (with at least :data:`SUSPICIOUS_MIN` [m])."""
 SUSPICIOUS_MIN = 1e-3
 
+EXAMPLES = """\
+examples:
+  kalibrot-pin evaluate --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
+  kalibrot-pin evaluate --result kalibrot-demo/result.json --data kalibrot-demo/test.csv --json
+  kalibrot-pin evaluate --urdf kalibrot-demo/ur5_calibrated.urdf --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
+  kalibrot-pin evaluate --robot ur5 --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
+"""
+"""``--help``'s examples: runnable after ``kalibrot-pin demo --out kalibrot-demo``."""
+
 if TYPE_CHECKING:
-    from kalibrot_pin.results import SavedResult
+    from kalibrot_pin.results import ModelComparison, SavedResult
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     """Add the ``evaluate`` command to ``sub``."""
     ev = sub.add_parser(
         "evaluate",
-        help="errors of a calibrated model on other data",
-        description="Predict p = measurement_frame * FK_tip(q) * marker with the calibrated model "
-        "of RESULT.json and report the errors on a measurement CSV. The robot, tip, DH "
-        "convention and CSV units default to those of RESULT.json; a robot option must be "
-        "RESULT.json's robot or reproduce its calibrated model (the calibrated URDF).",
+        help="did calibration help? the nominal and the calibrated model on other data",
+        description="Predict p = measurement_frame * FK_tip(q) * marker with the calibrated "
+        "model of RESULT.json and with the nominal robot (its sensor frame and markers fitted "
+        "on the same training data, RESULT.json's nominal), and report both side by side on a "
+        "measurement CSV or socket recordings: RMS and max in mm and deg, RMS per axis, the "
+        "ratio to the noise level the fit estimated, and a verdict (better, no better, "
+        "worse). The robot, tip, DH convention and CSV units default to those of "
+        "RESULT.json; a robot option must be RESULT.json's nominal robot or its calibrated "
+        "model (the calibrated URDF), and names it.",
+        epilog=EXAMPLES,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    _add_robot_options(ev, optional="default: the calibrated model of RESULT.json")
+    _add_robot_options(ev, optional="default: the models of RESULT.json")
     ev.set_defaults(convention=None)  # None: RESULT.json's
     defaults = {
         "tip": "tip link or frame of the chain (default: RESULT.json's robot.tip)",
@@ -91,7 +110,11 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     ev.add_argument("--positions-only", action="store_true", help="ignore orientation columns")
     ev.add_argument("--use-markers", metavar="LIST", help="CSV marker numbers to use")
     ev.add_argument("--exclude-rows", metavar="LINES", help="leave out these CSV line numbers")
-    ev.add_argument("--json", action="store_true", help="print the errors as JSON")
+    ev.add_argument(
+        "--json",
+        action="store_true",
+        help="print the comparison as JSON (nominal and calibrated entries, SI units)",
+    )
     add_measurement_options(ev, evaluation=True)
     ev.set_defaults(func=_cmd_evaluate)
 
@@ -152,36 +175,56 @@ def _chain_q(data: Any, model: Any) -> Any:
     return q
 
 
-def _check_chains(args: argparse.Namespace, robot: _Robot, saved: SavedResult, data: Any) -> None:
-    """The robot option's chains must be RESULT.json's: each one's nominal or calibrated model.
+def _gap_text(gap: tuple[float, float]) -> str:
+    return f"{gap[0] * 1e3:.4g} mm and {math.degrees(gap[1]):.4g} deg"
 
-    A tree (a sensor on the robot, branches) is checked chain by chain on its own joints.
-    """
-    _check_robot(args, robot, saved, _chain_q(data, saved.model))
+
+def _within(gap: tuple[float, float] | None) -> bool:
+    return gap is not None and gap[0] <= MATCH_TOL and gap[1] <= MATCH_TOL
+
+
+def _extra_chains(robot: _Robot) -> dict[str, Any]:
+    """The robot option's chains besides the main one: its sensor's and its branches'."""
     extra = {"sensor": robot.sensor_chain, **(robot.branches or {})}
-    for name, chain in extra.items():
-        if chain is None:
-            continue
+    return {name: chain for name, chain in extra.items() if chain is not None}
+
+
+def _check_chain_joints(args: argparse.Namespace, robot: _Robot, saved: SavedResult) -> None:
+    """Each extra chain of the robot option has the joints of RESULT.json's chain."""
+    for name, chain in _extra_chains(robot).items():
         cal = saved.chains[name]
         if tuple(chain.model.joint_names) != tuple(cal.joint_names):
             raise ProblemError(
                 f"the chain {name!r} of the robot option has joints {list(chain.model.joint_names)} "
                 f"but {args.result}: chains.{name}.joint_names are {list(cal.joint_names)}"
             )
-        option, value = _robot_option(args) or ("", "")
-        if _is_saved_robot(option, value, saved):
-            continue
-        dp, dr = _max_pose_gap(chain.model, cal, _chain_q(data, cal))
-        if dp > MATCH_TOL or dr > MATCH_TOL:
-            raise ProblemError(
-                f"{option} {value}: its chain {name!r} is not the calibrated one of "
-                f"{args.result}: up to {dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg off on "
-                f"{args.data}; give the calibrated URDF written with this result"
-            )
 
 
-def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q: Any) -> None:
-    """A robot option must be RESULT.json's robot or reproduce its calibrated model."""
+def _gap(robot: _Robot, models: SavedResult, data: Any, *, mount: bool) -> tuple[float, float]:
+    """Largest tip gap [m, rad] of the robot option's chains from ``models``' over ``data``.
+
+    ``mount``: the sensor chain's mount counts (False for the nominal model, whose mount
+    is fitted: the nominal URDF's differs from it).
+    """
+    dp, dr = _max_pose_gap(robot.model, models.model, _chain_q(data, models.model))
+    for name, chain in _extra_chains(robot).items():
+        ref = models.chains[name]
+        if name == "sensor" and not mount:
+            ref = ref.replace(tool=chain.model.tool)
+        p, r = _max_pose_gap(chain.model, ref, _chain_q(data, ref))
+        dp, dr = max(dp, p), max(dr, r)
+    return dp, dr
+
+
+def _recognise(
+    args: argparse.Namespace, robot: _Robot, saved: SavedResult, data: Any
+) -> tuple[str, str]:
+    """(which, name) of the robot option: RESULT.json's nominal robot or its calibrated model.
+
+    The nominal robot: RESULT.json's ``robot.source``, or chains that reproduce the recorded
+    nominal model. The calibrated model: chains that reproduce the calibrated one (the
+    calibrated URDF or DH file). Anything else is refused, saying what it is.
+    """
     given = _robot_option(args)
     assert given is not None
     option, value = given
@@ -189,12 +232,20 @@ def _check_robot(args: argparse.Namespace, robot: _Robot, saved: SavedResult, q:
     if robot.chain is not None:
         what += f" (chain {robot.chain.base_link!r} -> {robot.chain.tip!r})"
     _check_joints(what, robot.model, saved, args.result)
+    _check_chain_joints(args, robot, saved)
     if _is_saved_robot(option, value, saved):
-        return  # the nominal robot of the calibration: the prediction uses RESULT.json's model
-    dp, dr = _max_pose_gap(robot.model, saved.model, q)
-    if dp <= MATCH_TOL and dr <= MATCH_TOL:
-        return  # the calibrated URDF / DH file of this result
-    _refuse_other_model(args, saved, what, f"{dp * 1e3:.4g} mm and {math.degrees(dr):.4g} deg")
+        return (
+            "nominal",
+            f"{value} ({option}: the nominal robot of {args.result}, its robot.source)",
+        )
+    cal = _gap(robot, saved, data, mount=True)
+    if _within(cal):
+        return "calibrated", f"{value} ({option}: the calibrated model of {args.result})"
+    nom = None if saved.nominal is None else _gap(robot, saved.nominal, data, mount=False)
+    if _within(nom):
+        return "nominal", f"{value} ({option}: the nominal robot of {args.result})"
+    _refuse_other_model(args, saved, what, cal, nom)
+    raise AssertionError  # pragma: no cover - refused above
 
 
 def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None:
@@ -211,20 +262,42 @@ def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None
         )
 
 
-def _refuse_other_model(args: argparse.Namespace, saved: SavedResult, what: str, gap: str) -> None:
-    """The robot option is another model than RESULT.json's (``gap``: how far off its tip is)."""
+def _refuse_other_model(
+    args: argparse.Namespace,
+    saved: SavedResult,
+    what: str,
+    cal: tuple[float, float],
+    nom: tuple[float, float] | None,
+) -> None:
+    """The robot option is neither model of RESULT.json (``cal``, ``nom``: how far off)."""
+    gap = _gap_text(cal)
     if args.tip is not None and saved.tip is not None and args.tip != saved.tip:
         raise ProblemError(
             f"--tip {args.tip} disagrees with {args.result}: robot.tip is {saved.tip!r} (the "
             f"chain to {args.tip!r} is up to {gap} off its calibrated model on {args.data})"
         )
-    src = "" if saved.source is None else f" nor its robot.source {saved.source!r}"
-    neither = "is not" if saved.source is None else "is neither"
+    if saved.source is None and nom is None:
+        raise ProblemError(
+            f"{what} is not the calibrated model of {args.result}: their tip poses differ "
+            f"by up to {gap} on {args.data}; give the calibrated URDF written with this result "
+            "(and its tip), or no robot option"
+        )
+    src = "" if saved.source is None else f" (robot.source {saved.source!r})"
+    off = "" if nom is None else f", and by up to {_gap_text(nom)} from the nominal model's"
     raise ProblemError(
-        f"{what} {neither} the calibrated model of {args.result}{src}: their tip poses differ "
-        f"by up to {gap} on {args.data}; give the calibrated URDF written with this result "
-        "(and its tip), or no robot option"
+        f"{what} is neither the calibrated model of {args.result} nor its nominal robot{src}: "
+        f"their tip poses differ by up to {gap} from the calibrated model's{off} on "
+        f"{args.data}; give the calibrated URDF written with this result or the robot it "
+        "calibrated (and its tip), or no robot option"
     )
+
+
+def _check_chains(args: argparse.Namespace, robot: _Robot, saved: SavedResult, data: Any) -> None:
+    """The robot option must be RESULT.json's nominal robot or its calibrated model (``view``).
+
+    A tree (a sensor on the robot, branches) is checked chain by chain on its own joints.
+    """
+    _recognise(args, robot, saved, data)
 
 
 def _load_given_robot(args: argparse.Namespace, saved: SavedResult) -> _Robot | None:
@@ -311,7 +384,7 @@ class _Bare:
 
 # ------------------------------------------------------------------------------ command
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from kalibrot_pin.results import compute_errors, read_result
+    from kalibrot_pin.results import compare_models, read_result
 
     saved = read_result(args.result)
     _agree_units(args, saved)
@@ -320,22 +393,23 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     measurements = measurement_values(args, args.length_unit)
     data = _read_evaluation_data(args, reader)
     _check_markers(args, data, saved)
+    names = {}
     if given is not None:
-        _check_chains(args, given, saved, data)
+        which, name = _recognise(args, given, saved, data)
+        names[which] = name
     problem = _evaluation_problem(saved, data, measurements)
     diagnosis = _check_evaluation_data(args, problem, data)
-    obs = problem.observations(data)
-    errors = compute_errors(problem, problem.initial_state(obs), obs)
-    report = errors.to_dict()
+    comparison = compare_models(saved, data, measurements, names=names)
+    errors = comparison.calibrated.errors
     values = [v for v in (errors.position_rms, errors.orientation_rms) if v is not None]
     if not all(math.isfinite(v) for v in values):  # pragma: no cover - the fields are bounded
         raise ProblemError(f"--result {args.result}: the prediction is not finite")
     _warn_if_suspicious(args, errors.position_rms, diagnosis.position_residual)
     if args.json:
-        print(json.dumps(report, indent=1))
+        print(json.dumps(comparison.to_dict(), indent=1))
     else:
-        _print_errors(args.data, errors)
-    return _beyond_noise(args, problem, obs, errors)
+        _print_comparison(args.data, comparison)
+    return _beyond_noise(args, problem, problem.observations(data), errors)
 
 
 def _agree_units(args: argparse.Namespace, saved: SavedResult) -> None:
@@ -422,35 +496,97 @@ def _warn_if_suspicious(args: argparse.Namespace, rms: float | None, fresh: floa
         )
 
 
-def _print_errors(where: Any, errors: Any) -> None:
-    """The errors as text: RMS and max, the measurement types' figures, the MSE per component."""
-    print(f"{where}: {errors.n_samples} samples")
-    if errors.position_rms is not None:
-        worst = errors.max_position_error or 0.0
-        print(f"  position RMS {errors.position_rms * 1e3:.4f} mm, max {worst * 1e3:.4f} mm")
-    if errors.orientation_rms is not None:
-        print(f"  rotation RMS {math.degrees(errors.orientation_rms):.4f} deg")
-    if errors.consistency is not None:
-        _print_consistency(errors)
-    if errors.distance_error is not None:
-        print(f"  distance error {errors.distance_error * 1e3:.4f} mm (mean |error|; max "
-              f"{errors.metrics['distance_error_max'] * 1e3:.4f} mm)")  # fmt: skip
-    _print_mse(errors)
+# ----------------------------------------------------------------------------- output
+_WIDTH = 34
+"""Width of the figure's name in the table."""
 
 
-def _print_consistency(errors: Any) -> None:
-    print(f"  fixed-point consistency {errors.consistency * 1e3:.4f} mm (mean distance of "
-          "the predicted points from their socket's mean)")  # fmt: skip
-    for key, v in errors.metrics.items():
-        if key.startswith("consistency:"):
-            print(f"    {key.split(':', 1)[1]}: {v * 1e3:.4f} mm")
+def _print_comparison(where: Any, c: ModelComparison) -> None:
+    """The comparison as text: which models, the table side by side, the noise, the verdict."""
+    print(f"{where}: {c.n_samples} samples")
+    entries = [e for e in (c.nominal, c.calibrated) if e is not None]
+    if c.nominal is None:
+        print(f"  nominal     {c.nominal_model}")
+    for e in entries:
+        print(f"  {e.which:<11} {e.model}: {e.setup}")
+    for note in c.notes:
+        print(f"  {note}")
+    print(f"  {'':<{_WIDTH}}" + "".join(f"{e.which:>14}" for e in entries))
+    for label, values in _table(entries):
+        print(f"  {label:<{_WIDTH}}{''.join(_cell(v) for v in values)}")
+    print(f"  {_noise_words(c.noise)}")
+    print(f"  {c.verdict_line()}")
 
 
-def _print_mse(errors: Any) -> None:
-    for k, v in errors.mse.items():
-        unit = "mm^2" if k in ("x", "y", "z") else "rad^2"
-        scale = 1e6 if k in ("x", "y", "z") else 1.0
-        print(f"  MSE {k}: {v * scale:.6g} {unit}")
+def _cell(value: float | None) -> str:
+    """A table cell: the value with 4 decimals, or ``-``."""
+    return f"{'-' if value is None else f'{value:.4f}':>14}"
+
+
+def _table(entries: list[Any]) -> list[tuple[str, list[float | None]]]:
+    """The table's rows: (figure [unit], one value per entry)."""
+    reports = [e.errors for e in entries]
+    rows: list[tuple[str, list[float | None]]] = []
+
+    def row(label: str, get: Any, scale: float) -> None:
+        values = [get(r) for r in reports]
+        if any(v is not None for v in values):
+            rows.append((label, [None if v is None else v * scale for v in values]))
+
+    deg = math.degrees(1.0)
+    row("position RMS [mm]", lambda r: r.position_rms, 1e3)
+    row("position max [mm]", lambda r: r.max_position_error, 1e3)
+    for k in ("x", "y", "z"):
+        row(f"  {k} RMS [mm]", lambda r, k=k: r.rms.get(k), 1e3)
+    row("rotation RMS [deg]", lambda r: r.orientation_rms, deg)
+    row("rotation max [deg]", lambda r: r.max_orientation_error, deg)
+    for k in reports[-1].components[3:]:
+        unit, scale = ("deg", deg) if k.startswith("r") else ("-", 1.0)
+        row(f"  {k} RMS [{unit}]", lambda r, k=k: r.rms.get(k), scale)
+    for key in reports[-1].metrics:
+        row(f"{_metric_name(key)} [mm]", lambda r, key=key: r.metrics.get(key), 1e3)
+    for group, label in (("position", "position RMS"), ("orientation", "rotation RMS"),
+                         ("fixed_point", "consistency")):  # fmt: skip
+        row(f"{label} / noise level", lambda r, g=group, e=entries: _ratio(e, r, g), 1.0)
+    return rows
+
+
+def _ratio(entries: list[Any], report: Any, group: str) -> float | None:
+    """The noise ratio of ``group`` of the entry whose report is ``report``."""
+    for e in entries:
+        if e.errors is report:
+            return e.noise_ratio.get(group)  # type: ignore[no-any-return]
+    return None  # pragma: no cover - every report is an entry's
+
+
+def _metric_name(key: str) -> str:
+    """A metric key in words: ``consistency``, ``  consistency front/hole_0``, ``... max``."""
+    from kalibrot_pin.problem import measurement_types
+
+    labels = {k: v for cls in measurement_types() for k, v in cls.metric_labels.items()}
+    head, _, label = key.partition(":")
+    if head.endswith("_max"):
+        return labels.get(head[:-4], head[:-4].replace("_", " ")) + " max"
+    name = labels.get(head, head.replace("_", " "))
+    if head == "distance_error" and not label:
+        name += " (mean |error|)"
+    return f"  {name} {label.replace(':', '-')}" if label else name
+
+
+def _noise_words(noise: dict[str, float]) -> str:
+    """The noise level the fit estimated, in mm and deg per coordinate, and the ratios' rule."""
+    if not noise:
+        return "noise level: none estimated by the fit (no ratio to it)"
+    parts = []
+    for group, sigma in noise.items():
+        if group == "orientation":
+            parts.append(f"orientation {math.degrees(sigma):.3g} deg")
+        else:
+            parts.append(f"{group.replace('_', ' ')} {sigma * 1e3:.3g} mm")
+    return (
+        f"noise level estimated by the fit: {', '.join(parts)} per coordinate (a ratio is "
+        "RMS / (sqrt(3) sigma), consistency / (sqrt(8/pi) sigma): 1 is the noise itself)"
+    )
 
 
 def _beyond_noise(args: argparse.Namespace, problem: Any, obs: Any, errors: Any) -> int:

@@ -15,11 +15,23 @@ from kalibrot_pin.files import OutputTransaction
 
 
 def _result_payload(
-    result: Any, robot: _Robot, args: argparse.Namespace, elapsed: float
+    result: Any, robot: _Robot, args: argparse.Namespace, elapsed: float, data: Any = None
 ) -> dict[str, Any]:
+    """RESULT.json of ``calibrate``; ``data``: what --data / --sockets / --dataset gave.
+
+    With --test-fraction the nominal model is fitted on the training part, split off as
+    :func:`kalibrot_pin.solvers.calibrate` split it (``args.seed``).
+    """
+    n_train = result.train_errors.n_samples
+    fraction = getattr(args, "test_fraction", None)
+    if data is not None and data.n_samples != n_train and isinstance(fraction, float):
+        data = data.split(fraction, rng=args.seed)[0]
+    if data is not None and data.n_samples != n_train:  # pragma: no cover - not the training set
+        data = None
     return result_payload(
-        result, robot, args.length_unit or "m", elapsed, angle_unit=args.angle_unit or "rad"
-    )
+        result, robot, args.length_unit or "m", elapsed, angle_unit=args.angle_unit or "rad",
+        data=data,
+    )  # fmt: skip
 
 
 def result_payload(
@@ -29,8 +41,12 @@ def result_payload(
     elapsed: float | None = None,
     *,
     angle_unit: str = "rad",
+    data: Any = None,
 ) -> dict[str, Any]:
-    """RESULT.json content of a command's robot (:func:`kalibrot_pin.results.result_record`)."""
+    """RESULT.json content of a command's robot (:func:`kalibrot_pin.results.result_record`).
+
+    ``data``: the training data; RESULT.json's ``nominal`` entry is fitted on them.
+    """
     from kalibrot_pin.results import result_record
 
     return result_record(
@@ -41,6 +57,7 @@ def result_payload(
         length_unit=length_unit,
         angle_unit=angle_unit,
         elapsed=elapsed,
+        data=data,
     )
 
 

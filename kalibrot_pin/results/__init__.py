@@ -4,11 +4,20 @@ Field names follow SciPy's ``OptimizeResult`` where they apply; the result adds 
 calibrated model, the parameter table, the history, errors on the training and test sets,
 outliers, identifiability and timings, and :meth:`CalibrationResult.to_dict` gives the
 ``kalibrot-pin/result@1`` JSON; :func:`result_record`, :func:`write_result` and
-:func:`read_result` are the one writer and reader of RESULT.json files.
+:func:`read_result` are the one writer and reader of RESULT.json files. :func:`fit_nominal`
+is the "before" of a calibration (the nominal robot with its set-up fitted on the same
+training data, RESULT.json ``nominal``), and :func:`compare_models` judges the nominal and
+the calibrated model on new data.
 """
 
 from __future__ import annotations
 
+from kalibrot_pin.results.comparison import (
+    ModelComparison,
+    ModelErrors,
+    compare_models,
+    noise_levels,
+)
 from kalibrot_pin.results.errors import (
     ErrorReport,
     Outlier,
@@ -17,6 +26,7 @@ from kalibrot_pin.results.errors import (
     find_outliers,
     model_metrics,
 )
+from kalibrot_pin.results.nominal import NominalFit, fit_nominal
 from kalibrot_pin.results.records import IntermediateResult, IterationRecord, ParameterRow, Timings
 from kalibrot_pin.results.result import RESULT_FORMAT, TERMINATION_MESSAGES, CalibrationResult
 from kalibrot_pin.results.result_file import (
@@ -33,14 +43,20 @@ __all__ = [
     "ErrorReport",
     "IntermediateResult",
     "IterationRecord",
+    "ModelComparison",
+    "ModelErrors",
+    "NominalFit",
     "Outlier",
     "ParameterRow",
     "SavedResult",
     "Timings",
+    "compare_models",
     "compute_errors",
     "evaluation_setup",
     "find_outliers",
+    "fit_nominal",
     "model_metrics",
+    "noise_levels",
     "read_result",
     "result_record",
     "write_result",

@@ -56,6 +56,7 @@ class ErrorReport:
         position_rms: ``sqrt(mean ||p_meas - p_pred||^2)`` over points [m].
         orientation_rms: RMS of the rotation angle of ``R_meas^T R_pred`` [rad] (or None).
         max_position_error: Largest point distance [m].
+        max_orientation_error: Largest rotation angle of ``R_meas^T R_pred`` [rad] (or None).
         metrics: Figures of the other measurement types [m], from the predictions:
             ``consistency`` (mean over the fixed-point groups of the mean distance of the
             predicted points from their group's mean) and ``consistency:<label>`` per
@@ -72,6 +73,7 @@ class ErrorReport:
     orientation_rms: float | None
     max_position_error: float | None
     metrics: dict[str, float] = field(default_factory=dict)
+    max_orientation_error: float | None = None
 
     @property
     def consistency(self) -> float | None:
@@ -82,6 +84,11 @@ class ErrorReport:
     def distance_error(self) -> float | None:
         """Mean absolute error of the known distances [m] (None without distances)."""
         return self.metrics.get("distance_error")
+
+    @property
+    def rms(self) -> dict[str, float]:
+        """RMS error per component, ``sqrt(mse)`` [m for x, y, z; rad or unitless after]."""
+        return {k: float(np.sqrt(v)) for k, v in self.mse.items()}
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dictionary."""
@@ -96,6 +103,10 @@ class ErrorReport:
             "max_position_error": _f(self.max_position_error)
             if self.max_position_error is not None
             else None,
+            "max_orientation_error": None
+            if self.max_orientation_error is None
+            else _f(self.max_orientation_error),
+            "rms": {k: _f(v) for k, v in self.rms.items()},
             "metrics": {k: _f(v) for k, v in self.metrics.items()},
         }
 
@@ -230,8 +241,8 @@ def _position_errors(
 
 def _orientation_errors(
     sr: _SensorResiduals, obs: Observations, comps: tuple[str, ...]
-) -> tuple[dict[str, float], dict[str, float | None], float]:
-    """Per orientation component its MSE and R^2, and the RMS rotation error [rad]."""
+) -> tuple[dict[str, float], dict[str, float | None], float, float]:
+    """Per orientation component its MSE and R^2, the RMS and largest rotation error [rad]."""
     assert sr.orientation is not None and sr.angle is not None and obs.rotations is not None
     mse: dict[str, float] = {}
     r2: dict[str, float | None] = {}
@@ -244,7 +255,8 @@ def _orientation_errors(
         signal = obs.quaternions[sr.rows[ok]]
     for c, name in enumerate(comps):
         mse[name], r2[name] = _mse_r2(o[:, c], signal[:, c])
-    return mse, r2, float(np.sqrt(np.mean(sr.angle[ok] ** 2)))
+    angle = sr.angle[ok]
+    return mse, r2, float(np.sqrt(np.mean(angle**2))), float(np.max(angle, initial=0.0))
 
 
 def compute_errors(
@@ -263,7 +275,7 @@ def compute_errors(
     comps: tuple[str, ...] = ()
     mse: dict[str, float] = {}
     r2: dict[str, float | None] = {}
-    pos_rms = max_pos = ori_rms = None
+    pos_rms = max_pos = ori_rms = max_ori = None
     if problem.sensor is not None:
         sr = _sensor_residuals(problem, state, obs, residuals)
         K = problem.n_markers
@@ -272,11 +284,21 @@ def compute_errors(
             points = obs.points[sr.rows][:, :K]
             mse, r2, pos_rms, max_pos = _position_errors(sr, points, comps)
         if sr.orientation is not None and sr.angle is not None and obs.rotations is not None:
-            mse_o, r2_o, ori_rms = _orientation_errors(sr, obs, comps[3:])
+            mse_o, r2_o, ori_rms, max_ori = _orientation_errors(sr, obs, comps[3:])
             mse.update(mse_o)
             r2.update(r2_o)
     metrics = model_metrics(problem, state, obs)
-    return ErrorReport(obs.n_samples, comps, mse, r2, pos_rms, ori_rms, max_pos, metrics)
+    return ErrorReport(
+        obs.n_samples,
+        comps,
+        mse,
+        r2,
+        pos_rms,
+        ori_rms,
+        max_pos,
+        metrics,
+        max_orientation_error=max_ori,
+    )
 
 
 def model_metrics(

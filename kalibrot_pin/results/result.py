@@ -375,14 +375,14 @@ class CalibrationResult:
             "measurements": [m.to_json() for m in self.problem.measurements],
             "parameters": [p.to_dict() for p in self.parameters],
             "train": self.train_errors.to_dict(),
-            "test": None if self.test_errors is None else self.test_errors.to_dict(),
+            "test": _dict_or_none(self.test_errors),
             "outliers": [o.to_dict() for o in self.outliers],
             "outlier_threshold": _f(self.outlier_threshold),
             "rank": self.rank,
             "base_parameters": list(self.base.expressions),
             "unidentifiable": list(self.unidentifiable_names),
             "prior_determined": list(self.prior_determined),
-            "selection": None if self.selection is None else self.selection.to_dict(),
+            "selection": _dict_or_none(self.selection),
             "frozen": list(self.frozen_names),
             "gauge": dict(self.problem.gauge),
             "weak": dict(self.problem.weak),
@@ -393,9 +393,7 @@ class CalibrationResult:
             "loss": self._loss_dict(),
             "weights": [float(w) for w in self.problem.weights],
             "weight_components": list(self.problem.component_names),
-            "variance_components": None
-            if self.variance_components is None
-            else self.variance_components.to_dict(),
+            "variance_components": _dict_or_none(self.variance_components),
         }
 
     def _described(self, **selection: list[str]) -> dict[str, Any]:
@@ -421,6 +419,11 @@ class CalibrationResult:
 
 
 __all__ = ["CalibrationResult", "RESULT_FORMAT", "TERMINATION_MESSAGES"]
+
+
+def _dict_or_none(part: Any) -> Any:
+    """``part.to_dict()``, or None without the part."""
+    return None if part is None else part.to_dict()
 
 
 def _error_line(label: str, err: ErrorReport) -> str:

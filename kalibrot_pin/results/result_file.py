@@ -13,6 +13,7 @@ every measurement model through the registry) with one line naming the file and 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from collections.abc import Mapping
@@ -26,7 +27,8 @@ from kalibrot_pin.data.csv import ANGLE_UNITS, LENGTH_UNITS
 from kalibrot_pin.exceptions import KalibrotError, ProblemError
 from kalibrot_pin.geometry import pose_from_xyz_quat, xyz_quat_from_pose
 from kalibrot_pin.model import CONVENTIONS, SENSOR_CHAIN, DHModel, KinematicTree
-from kalibrot_pin.problem import MEASUREMENT_TYPES, MeasurementModel, frame_block
+from kalibrot_pin.problem import MEASUREMENT_TYPES, MeasurementModel
+from kalibrot_pin.results.nominal import fit_nominal, sensor_frames
 from kalibrot_pin.results.result import RESULT_FORMAT, CalibrationResult
 
 QUAT_TOL = 1e-4
@@ -249,7 +251,10 @@ class SavedResult:
             through the registry; empty for files written before they were recorded.
         compliance: The main chain's joint compliances by joint [rad/(N·m), m/N]
             (``compliance.joints``), empty without joint compliance.
-        payload: The decoded JSON.
+        payload: The decoded JSON (of the ``nominal`` entry for :attr:`nominal`).
+        nominal: The nominal robot with its set-up fitted on the training data (RESULT.json
+            ``nominal``: its model, chains, frame, markers, points and planes; no
+            compliance; the rest as here), or None in files written without it.
     """
 
     path: Path
@@ -268,6 +273,7 @@ class SavedResult:
     measurements: tuple[MeasurementModel, ...] = ()
     compliance: Mapping[str, float] = field(default_factory=dict)
     payload: Mapping[str, Any] = field(default_factory=dict)
+    nominal: SavedResult | None = None
 
     def gravity(self) -> Any:
         """The inertial model of the compliances, or None without compliance.
@@ -359,12 +365,60 @@ def read_result(path: str | Path, option: str = "--result") -> SavedResult:
     chains = {str(c): _saved_model(f, raw_chains, f"chains.{c}") for c in raw_chains}
     _check_tree(f, payload, chains)
     measurements = _measurement_fields(f, payload, chains, len(markers))
-    return SavedResult(
+    saved = SavedResult(
         path=path, model=model, frame=frame, markers=markers, chains=chains, **robot, **units,
         points=_point_fields(f, payload), planes=_plane_fields(f, payload),
         measurements=measurements, compliance=_compliance_fields(f, payload, model),
         payload=payload,
     )  # fmt: skip
+    return dataclasses.replace(saved, nominal=_saved_nominal(f, payload, saved))
+
+
+def _saved_nominal(f: Fields, payload: dict[str, Any], saved: SavedResult) -> SavedResult | None:
+    """``nominal``: the nominal model and its fitted set-up, checked against the calibrated."""
+    raw = payload.get("nominal")
+    if raw is None:
+        return None
+    if not isinstance(raw, dict):
+        raise f.fail("nominal", f"expected an object, got {kind_of(raw)}")
+    model = _saved_model(f, raw, "nominal.model")
+    for key in ("joint_names", "joint_types"):
+        if getattr(model, key) != getattr(saved.model, key):
+            raise f.fail(
+                f"nominal.model.{key}",
+                f"{list(getattr(model, key))} disagree with model.{key} "
+                f"{list(getattr(saved.model, key))}",
+            )
+    key = "nominal.measurement_frame"
+    frame = f.pose(f.get(raw, "measurement_frame", key), key)
+    markers = raw.get("markers")
+    if not isinstance(markers, list) or len(markers) != len(saved.markers):
+        raise f.fail(
+            "nominal.markers", f"expected {len(saved.markers)} poses, got {kind_of(markers)}"
+        )
+    chains = _nominal_chains(f, raw, saved)
+    return dataclasses.replace(
+        saved, model=model, frame=frame,
+        markers=tuple(f.pose(mk, f"nominal.markers[{k}]") for k, mk in enumerate(markers)),
+        chains=chains, points=_point_fields(f, raw, "nominal.points"),
+        planes=_plane_fields(f, raw, "nominal.planes"), compliance={}, payload=raw, nominal=None,
+    )  # fmt: skip
+
+
+def _nominal_chains(f: Fields, raw: dict[str, Any], saved: SavedResult) -> dict[str, DHModel]:
+    """``nominal.chains``: the calibrated model's chains, each with the same joints."""
+    chains = raw.get("chains", {})
+    if not isinstance(chains, dict) or set(chains) != set(saved.chains):
+        raise f.fail("nominal.chains", f"expected the chains {sorted(saved.chains)}")
+    out = {str(c): _saved_model(f, chains, f"nominal.chains.{c}") for c in chains}
+    for c, m in out.items():
+        if m.joint_names != saved.chains[c].joint_names:
+            raise f.fail(
+                f"nominal.chains.{c}.joint_names",
+                f"{list(m.joint_names)} disagree with chains.{c}.joint_names "
+                f"{list(saved.chains[c].joint_names)}",
+            )
+    return out
 
 
 def _compliance_fields(f: Fields, payload: dict[str, Any], model: DHModel) -> dict[str, float]:
@@ -551,26 +605,28 @@ def _check_measurement(
         raise f.fail(key, f"measures marker {max(columns) + 1}, but markers holds {n_markers}")
 
 
-def _point_fields(f: Fields, payload: dict[str, Any]) -> dict[str, Any]:
-    """``points``: label -> position (3,) [m]."""
-    raw = f.get(payload, "points", "points", required=False)
+def _point_fields(f: Fields, payload: dict[str, Any], name: str = "points") -> dict[str, Any]:
+    """``points`` (``name``: its full key): label -> position (3,) [m]."""
+    raw = f.get(payload, "points", name, required=False)
     if raw is not None and not isinstance(raw, dict):
-        raise f.fail("points", f"expected an object, got {kind_of(raw)}")
+        raise f.fail(name, f"expected an object, got {kind_of(raw)}")
     out: dict[str, Any] = {}
     for label, value in (raw or {}).items():
-        key = f"points.{label}.xyz"
+        key = f"{name}.{label}.xyz"
         out[label] = np.array(f.numbers(f.get(value, "xyz", key), key, 3, MAX_LENGTH, "m"))
     return out
 
 
-def _plane_fields(f: Fields, payload: dict[str, Any]) -> dict[str, tuple[Any, float]]:
-    """``planes``: label -> (unit normal (3,), offset [m])."""
-    raw = f.get(payload, "planes", "planes", required=False)
+def _plane_fields(
+    f: Fields, payload: dict[str, Any], name: str = "planes"
+) -> dict[str, tuple[Any, float]]:
+    """``planes`` (``name``: its full key): label -> (unit normal (3,), offset [m])."""
+    raw = f.get(payload, "planes", name, required=False)
     if raw is not None and not isinstance(raw, dict):
-        raise f.fail("planes", f"expected an object, got {kind_of(raw)}")
+        raise f.fail(name, f"expected an object, got {kind_of(raw)}")
     out: dict[str, tuple[Any, float]] = {}
     for label, value in (raw or {}).items():
-        key = f"planes.{label}"
+        key = f"{name}.{label}"
         normal = np.array(
             f.numbers(f.get(value, "normal", f"{key}.normal"), f"{key}.normal", 3, 2.0, "")
         )
@@ -596,8 +652,13 @@ def result_record(
     length_unit: str = "m",
     angle_unit: str = "rad",
     elapsed: float | None = None,
+    data: Any = None,
 ) -> dict[str, Any]:
     """RESULT.json content: ``result.to_dict()`` with the robot, the units and named frames.
+
+    With the training ``data``, ``nominal`` holds the nominal robot with its set-up fitted
+    on them (:func:`~kalibrot_pin.results.fit_nominal`): what ``evaluate`` compares the
+    calibrated model with.
 
     With several sensors (``--sensor-per-file``), ``measurement_frames`` maps each sensor
     label to its frame and ``measurement_frame`` is the default sensor's.
@@ -617,6 +678,8 @@ def result_record(
         length_unit: The length unit of the input files.
         angle_unit: Their angle unit.
         elapsed: The run's wall time [s], or None.
+        data: The training data (:class:`~kalibrot_pin.data.MeasurementSet`: the rows the
+            calibration was fitted on), or None (no ``nominal`` entry).
     """
     payload = result.to_dict()
     payload["format"] = RESULT_FORMAT
@@ -629,7 +692,7 @@ def result_record(
     if elapsed is not None:
         payload["wall_time"] = elapsed
     T_sensor_root = np.asarray(result.measurement_frame, dtype=float)
-    frames = _sensor_frames(result)
+    frames = sensor_frames(result.problem, result.state)
     default = result.problem.sensor
     if frames and default is not None:  # several sensors: each one's frame, by label
         payload["measurement_frames"] = {s: _pose(T) for s, T in frames.items()}
@@ -645,6 +708,8 @@ def result_record(
         )
     payload["markers_meaning"] = "pose of each marker in the tip frame, in the CSV marker order"
     payload.update(_compliance_record(result))
+    if data is not None:
+        payload["nominal"] = fit_nominal(result, data).record()
     return payload
 
 
@@ -702,14 +767,6 @@ def _frame_meaning(
         "pose of the DH model's world frame in the measurement frame: "
         "p = measurement_frame * FK_tool(q) * markers[k]"
     )
-
-
-def _sensor_frames(result: CalibrationResult) -> dict[str, Any]:
-    """``T_sensor_world`` of each sensor by label, when the rows name their sensors; else {}."""
-    labels = [m.sensor for m in result.problem.sensors]
-    if not any(labels):
-        return {}
-    return {s: result.state.values[frame_block(s)] for s in labels}
 
 
 def write_result(path: str | Path, record: Mapping[str, Any], *, transaction: Any = None) -> None:
