@@ -441,7 +441,7 @@ def _payload(result: Any, robot: _Robot, args: argparse.Namespace, data: Any) ->
     """RESULT.json's content for --result (outliers named FILE:LINE with several files), or None."""
     if args.result is None:
         return None
-    payload = _result_payload(result, robot, args, 0.0)
+    payload = _result_payload(result, robot, args, 0.0, data)
     if data.parts:
         for item in payload.get("outliers", []):
             item["where"] = data.row_name(item["row"])  # the file and its line

@@ -105,7 +105,8 @@ def _run_demo(folder: Path, solver: str, report: bool, seed: int, tx: OutputTran
         markers=list(result.markers),
         transaction=tx,
     )
-    payload = result_payload(result, _Robot(chain.model, chain=chain, source="robot:ur5"))
+    robot = _Robot(chain.model, chain=chain, source="robot:ur5")
+    payload = result_payload(result, robot, data=data["train"])
     tx.write_text(folder / "result.json", json.dumps(payload, indent=1, allow_nan=False) + "\n")
     if report:
         from kalibrot_pin.report import write_report
