@@ -497,8 +497,8 @@ def _warn_if_suspicious(args: argparse.Namespace, rms: float | None, fresh: floa
 
 
 # ----------------------------------------------------------------------------- output
-_WIDTH = 34
-"""Width of the figure's name in the table."""
+_WIDTH = 30
+"""Least width of the figure's name in the table."""
 
 
 def _print_comparison(where: Any, c: ModelComparison) -> None:
@@ -511,9 +511,11 @@ def _print_comparison(where: Any, c: ModelComparison) -> None:
         print(f"  {e.which:<11} {e.model}: {e.setup}")
     for note in c.notes:
         print(f"  {note}")
-    print(f"  {'':<{_WIDTH}}" + "".join(f"{e.which:>14}" for e in entries))
-    for label, values in _table(entries):
-        print(f"  {label:<{_WIDTH}}{''.join(_cell(v) for v in values)}")
+    table = _table(entries)
+    width = max([_WIDTH, *(len(label) + 2 for label, _ in table)])
+    print(f"  {'':<{width}}" + "".join(f"{e.which:>14}" for e in entries))
+    for label, values in table:
+        print(f"  {label:<{width}}{''.join(_cell(v) for v in values)}")
     print(f"  {_noise_words(c.noise)}")
     print(f"  {c.verdict_line()}")
 
@@ -543,7 +545,7 @@ def _table(entries: list[Any]) -> list[tuple[str, list[float | None]]]:
     for k in reports[-1].components[3:]:
         unit, scale = ("deg", deg) if k.startswith("r") else ("-", 1.0)
         row(f"  {k} RMS [{unit}]", lambda r, k=k: r.rms.get(k), scale)
-    for key in reports[-1].metrics:
+    for key in _metric_order(reports[-1].metrics):
         row(f"{_metric_name(key)} [mm]", lambda r, key=key: r.metrics.get(key), 1e3)
     for group, label in (("position", "position RMS"), ("orientation", "rotation RMS"),
                          ("fixed_point", "consistency")):  # fmt: skip
@@ -557,6 +559,16 @@ def _ratio(entries: list[Any], report: Any, group: str) -> float | None:
         if e.errors is report:
             return e.noise_ratio.get(group)  # type: ignore[no-any-return]
     return None  # pragma: no cover - every report is an entry's
+
+
+def _metric_order(metrics: dict[str, float]) -> list[str]:
+    """The metric keys: each pooled figure, its maximum, then its figures per label."""
+    pooled = [k for k in metrics if ":" not in k and not k.endswith("_max")]
+    out: list[str] = []
+    for key in pooled:
+        out += [key] + [k for k in (f"{key}_max",) if k in metrics]
+        out += [k for k in metrics if k.startswith(f"{key}:")]
+    return out + [k for k in metrics if k not in out]
 
 
 def _metric_name(key: str) -> str:

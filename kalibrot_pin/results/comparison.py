@@ -197,7 +197,7 @@ def compare_models(
     log = "rx" in list(saved.payload.get("weight_components") or [])
     cal_name = names.get("calibrated", f"the calibrated model of {saved.path}")
     calibrated = _model_errors(
-        "calibrated", cal_name, "the calibrated robot, sensor frame and markers of RESULT.json",
+        "calibrated", cal_name, "the robot and its set-up as calibrated (RESULT.json)",
         saved, data, measurements, fitted, noise, log,
     )  # fmt: skip
     nom_name = names.get("nominal", _nominal_name(saved))
