@@ -109,7 +109,7 @@ def test_calibrate_evaluate_with_spaces_and_unicode(
         "--json",
     )
     assert code == 0
-    assert json.loads(stdout)["position_rms"] == pytest.approx(train_rms, rel=1e-6)
+    assert json.loads(stdout)["calibrated"]["position_rms"] == pytest.approx(train_rms, rel=1e-6)
 
 
 def test_dh_json_round_trip(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -443,7 +443,7 @@ def ur5_result(ur5_csv: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[
 def _rms(capsys: pytest.CaptureFixture[str], *args: object) -> float:
     code, out, err = run(capsys, "evaluate", *args, "--json")
     assert code == 0, err
-    return float(json.loads(out)["position_rms"])
+    return float(json.loads(out)["calibrated"]["position_rms"])
 
 
 def test_evaluate_takes_tip_units_and_robot_from_result(
@@ -458,7 +458,8 @@ def test_evaluate_takes_tip_units_and_robot_from_result(
     )
     assert _rms(capsys, "--urdf", r["urdf_mm"], "--result", r["result_mm"], "--data",
                 r["mm_csv"]) == pytest.approx(train, rel=1e-9)  # fmt: skip
-    # --robot ur5 is the robot RESULT.json was calibrated from: its calibrated model is used
+    # --robot ur5 is the robot RESULT.json was calibrated from: it names the nominal model,
+    # the calibrated figure stays RESULT.json's (tests/test_evaluate_compare.py: the nominal's)
     assert _rms(capsys, "--robot", "ur5", "--result", r["result_mm"], "--data",
                 r["mm_csv"]) == pytest.approx(train, rel=1e-9)  # fmt: skip
     payload = json.loads(r["result_mm"].read_text(encoding="utf-8"))
@@ -498,9 +499,13 @@ def test_evaluate_takes_tip_units_and_robot_from_result(
             ["--robot", "panda", "--result", "{result}", "--data", "{csv}"],
             ["--robot panda disagrees with", "robot.source is 'robot:ur5'"],
         ),
-        (  # the nominal URDF file: neither RESULT.json's robot (robot:ur5) nor calibrated
-            ["--urdf", "{nominal}", "--result", "{result}", "--data", "{csv}"],
-            ["is neither the calibrated model of", "nor its robot.source 'robot:ur5'"],
+        (  # the true robot's URDF: neither RESULT.json's nominal robot nor its calibrated one
+            ["--urdf", "{true}", "--result", "{result}", "--data", "{csv}"],
+            [
+                "is neither the calibrated model of",
+                "nor its nominal robot (robot.source 'robot:ur5')",
+                "from the nominal model's",
+            ],
         ),
         (
             [
@@ -520,7 +525,7 @@ def test_evaluate_takes_tip_units_and_robot_from_result(
             ["--base shoulder_link disagrees with", "robot.base_link is 'base_link'"],
         ),
     ],
-    ids=["mm", "w-first", "tip", "unit", "robot", "nominal-urdf", "convention", "base"],
+    ids=["mm", "w-first", "tip", "unit", "robot", "other-urdf", "convention", "base"],
 )
 def test_evaluate_refuses_wrong_data_and_disagreeing_options(
     args: list[str],
@@ -542,9 +547,13 @@ def test_evaluate_refuses_wrong_data_and_disagreeing_options(
         rows.append(",".join(cells))
     wfirst = tmp_path / "wfirst.csv"
     wfirst.write_text("\n".join([text[0], *rows]) + "\n", encoding="utf-8")
-    nominal = str(load_robot_chain("ur5").urdf_path)
+    true = tmp_path / "true.urdf"  # the nominal UR5 with the elbow's origin 5 mm off
+    text = load_robot_chain("ur5").urdf_path.read_text(encoding="utf-8")
+    elbow = '<origin rpy="0.0 0.0 0.0" xyz="0.0 -0.1197 0.425"/>'
+    assert text.count(elbow) == 1
+    true.write_text(text.replace(elbow, elbow.replace("0.425", "0.430")), encoding="utf-8")
     names = {k: str(v) for k, v in ur5_result.items()}
-    argv = [a.format(wfirst=wfirst, nominal=nominal, **names) for a in args]
+    argv = [a.format(wfirst=wfirst, true=true, **names) for a in args]
     assert_error(run(capsys, "evaluate", *argv), *fragments)
 
 
@@ -617,6 +626,7 @@ def test_evaluate_marker_count_and_moved_sensor(
 ) -> None:
     payload = json.loads(ur5_result["result"].read_text(encoding="utf-8"))
     two = dict(payload, markers=payload["markers"] * 2)
+    two["nominal"] = dict(payload["nominal"], markers=payload["nominal"]["markers"] * 2)
     bad = tmp_path / "two.json"
     bad.write_text(json.dumps(two), encoding="utf-8")
     assert_error(
@@ -631,9 +641,15 @@ def test_evaluate_marker_count_and_moved_sensor(
     path = tmp_path / "moved.json"
     path.write_text(json.dumps(moved), encoding="utf-8")
     code, out, err = run(capsys, "evaluate", "--result", path, "--data", ur5_result["csv"])
-    assert code == 4 and "position RMS 300." in out
+    assert code == 4 and _calibrated_cell(out, "position RMS [mm]") == pytest.approx(300, abs=1)
     assert "kalibrot-pin: warning:" in err and "registered afresh on these data" in err
     assert "far beyond any plausible sensor noise" in err
+
+
+def _calibrated_cell(text: str, label: str) -> float:
+    """The calibrated model's value (the last column) of a row of evaluate's table."""
+    (line,) = [x for x in text.splitlines() if x.strip().startswith(label)]
+    return float(line.split()[-1])
 
 
 def test_evaluate_library_file_checks_a_robot_option_against_its_model(
@@ -641,7 +657,7 @@ def test_evaluate_library_file_checks_a_robot_option_against_its_model(
 ) -> None:
     """A to_dict() file names no robot: a robot option must reproduce its model."""
     payload = json.loads(ur5_result["result"].read_text(encoding="utf-8"))
-    for key in ("robot", "units", "root_link", "measurement_frame_base_link"):
+    for key in ("robot", "units", "root_link", "measurement_frame_base_link", "nominal"):
         del payload[key]
     lib = tmp_path / "library.json"
     lib.write_text(json.dumps(payload), encoding="utf-8")
@@ -1176,7 +1192,8 @@ def test_a_held_out_set_far_beyond_sensor_noise_is_not_a_success(
     assert code == 0, err
     assert run(capsys, "evaluate", "--result", tmp_path / "r.json", "--data", ur5_csv)[0] == 0
     code, stdout, err = run(capsys, "evaluate", "--result", tmp_path / "r.json", "--data", moved)
-    assert code == 4 and "position RMS 300" in stdout  # the figures are still printed
+    # the figures are still printed
+    assert code == 4 and _calibrated_cell(stdout, "position RMS [mm]") == pytest.approx(300, abs=1)
     assert re.search(r"error: .*moved.csv: position RMS 300(\.\d+)? mm > 20 mm, far beyond", err)
 
 

@@ -219,7 +219,7 @@ def test_evaluate_uses_the_calibrated_tool_link(ur5_tool, capsys):
                          ur5_tool["result"], "--data", ur5_tool["data"], "--json")  # fmt: skip
     assert code == 0, err
     train = json.loads(ur5_tool["result"].read_text(encoding="utf-8"))["train"]["position_rms"]
-    np.testing.assert_allclose(json.loads(out)["position_rms"], train, rtol=1e-6)
+    np.testing.assert_allclose(json.loads(out)["calibrated"]["position_rms"], train, rtol=1e-6)
     # the chain to wrist_3_link itself lacks the calibrated tool: not RESULT.json's model
     assert_error(
         run(capsys, "evaluate", "--urdf", ur5_tool["cal"], "--tip", "wrist_3_link", "--result",

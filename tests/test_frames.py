@@ -219,7 +219,7 @@ def _evaluate_json(capsys: pytest.CaptureFixture[str], *args: object) -> dict:
     code = main(["evaluate", *(str(a) for a in args), "--json"])
     out, err = capsys.readouterr()
     assert code == 0, err
-    return json.loads(out)
+    return json.loads(out)["calibrated"]
 
 
 def _frame_and_marker(payload: dict) -> tuple[np.ndarray, np.ndarray]:

@@ -281,9 +281,9 @@ def test_evaluate_takes_the_calibrated_urdf_of_a_head_camera(head_camera):
     code, out, err = run("evaluate", "--urdf", head_camera / "cal.urdf", "--result", r,
                          "--data", data, "--json")  # fmt: skip
     assert code == 0, err
-    via_urdf = json.loads(out)
+    via_urdf = json.loads(out)["calibrated"]
     code, out, _ = run("evaluate", "--result", r, "--data", data, "--json")
-    assert code == 0 and json.loads(out)["position_rms"] == via_urdf["position_rms"]
+    assert code == 0 and json.loads(out)["calibrated"]["position_rms"] == via_urdf["position_rms"]
     saved = json.loads(r.read_text(encoding="utf-8"))
     assert via_urdf["position_rms"] == pytest.approx(saved["train"]["position_rms"], rel=1e-9)
     code, _, err = run("evaluate", "--urdf", head_camera / "cal.urdf", "--result", r,

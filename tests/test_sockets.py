@@ -195,7 +195,8 @@ def test_mukca_cli_calibrates_sockets_and_evaluates_other_placements(tmp_path, c
                  "--distance", "hole_0:hole_1=0.050"])  # fmt: skip
     text = capsys.readouterr().out
     assert code == 0
-    cons = float(text.split("fixed-point consistency ")[1].split(" mm")[0])
+    (line,) = [x for x in text.splitlines() if x.strip().startswith("consistency [mm]")]
+    cons = float(line.split()[-1])  # the calibrated model's column
     assert cons == pytest.approx(payload["test"]["metrics"]["consistency"] * 1e3, abs=1e-4)
     assert "distance error" in text
 

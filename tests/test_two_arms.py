@@ -165,7 +165,7 @@ def test_simulated_talos_both_hands_at_the_noise_floor_torso_once(
     capsys.readouterr()  # `evaluate` rebuilds the trunk and both branches from RESULT.json
     test_csv = str(simulated / "test.csv")
     assert main(["evaluate", "--result", str(result), "--data", test_csv, "--json"]) == 0
-    again = json.loads(capsys.readouterr().out)
+    again = json.loads(capsys.readouterr().out)["calibrated"]
     np.testing.assert_allclose(again["position_rms"], r["test"]["position_rms"], rtol=1e-9)
     # `view --result` draws both hands' points in the robot's frame, by their predictions
     from test_cli_view import _centres, _commands

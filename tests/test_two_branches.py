@@ -169,7 +169,7 @@ def test_a_simulated_head_camera_reaches_the_noise_floor_and_pinocchio_agrees(
         main(["evaluate", "--result", str(result), "--data", str(simulated / "test.csv"), "--json"])
         == 0
     )
-    again = json.loads(capsys.readouterr().out)
+    again = json.loads(capsys.readouterr().out)["calibrated"]
     np.testing.assert_allclose(again["position_rms"], held, rtol=1e-9)
     assert set(r["chains"]) == {"sensor"}
     # the README's formula with the sensor link: Pinocchio on the calibrated URDF

@@ -244,8 +244,7 @@ def _recognise(
     nom = None if saved.nominal is None else _gap(robot, saved.nominal, data, mount=False)
     if _within(nom):
         return "nominal", f"{value} ({option}: the nominal robot of {args.result})"
-    _refuse_other_model(args, saved, what, cal, nom)
-    raise AssertionError  # pragma: no cover - refused above
+    raise _other_model(args, saved, what, cal, nom)
 
 
 def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None:
@@ -262,29 +261,29 @@ def _check_joints(what: str, model: Any, saved: SavedResult, path: Path) -> None
         )
 
 
-def _refuse_other_model(
+def _other_model(
     args: argparse.Namespace,
     saved: SavedResult,
     what: str,
     cal: tuple[float, float],
     nom: tuple[float, float] | None,
-) -> None:
-    """The robot option is neither model of RESULT.json (``cal``, ``nom``: how far off)."""
+) -> ProblemError:
+    """The error of a robot option that is neither model of RESULT.json (``cal``, ``nom``: how far off)."""
     gap = _gap_text(cal)
     if args.tip is not None and saved.tip is not None and args.tip != saved.tip:
-        raise ProblemError(
+        return ProblemError(
             f"--tip {args.tip} disagrees with {args.result}: robot.tip is {saved.tip!r} (the "
             f"chain to {args.tip!r} is up to {gap} off its calibrated model on {args.data})"
         )
     if saved.source is None and nom is None:
-        raise ProblemError(
+        return ProblemError(
             f"{what} is not the calibrated model of {args.result}: their tip poses differ "
             f"by up to {gap} on {args.data}; give the calibrated URDF written with this result "
             "(and its tip), or no robot option"
         )
     src = "" if saved.source is None else f" (robot.source {saved.source!r})"
     off = "" if nom is None else f", and by up to {_gap_text(nom)} from the nominal model's"
-    raise ProblemError(
+    return ProblemError(
         f"{what} is neither the calibrated model of {args.result} nor its nominal robot{src}: "
         f"their tip poses differ by up to {gap} from the calibrated model's{off} on "
         f"{args.data}; give the calibrated URDF written with this result or the robot it "

@@ -192,7 +192,9 @@ def compare_models(
         The :class:`ModelComparison`.
     """
     names = dict(names or {})
-    fitted = _orientation_fitted(saved)
+    # a calibration of the positions: the tracked frame's rotation unknown, unless the data
+    # hold orientations only (then they are judged with RESULT.json's marker rotation)
+    fitted = _orientation_fitted(saved) or data.n_markers == 0
     noise = noise_levels(saved.payload)
     log = "rx" in list(saved.payload.get("weight_components") or [])
     cal_name = names.get("calibrated", f"the calibrated model of {saved.path}")
