@@ -48,6 +48,19 @@ SUSPICIOUS_RATIO = 10.0
 model registered afresh on the data (with at least :data:`SUSPICIOUS_MIN` [m])."""
 SUSPICIOUS_MIN = 1e-3
 
+DESCRIPTION = """\
+Did calibration help? Predict p = measurement_frame * FK_tip(q) * marker on a measurement
+CSV (or socket recordings) with the two models of RESULT.json: the nominal robot with its
+own sensor frame and markers fitted on the same training data (RESULT.json's nominal),
+and the calibrated model. Both side by side: position and rotation RMS and max in mm and
+deg, RMS per axis, the ratio to the noise level the fit estimated, and a verdict (better,
+no better, worse; the rule is in --json's verdict_rule).
+
+The robot, tip, DH convention and CSV units default to those of RESULT.json. A robot
+option must be RESULT.json's nominal robot (its robot.source, or the same chains) or its
+calibrated model (the calibrated URDF); it names that model.
+"""
+
 EXAMPLES = """\
 examples:
   kalibrot-pin evaluate --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
@@ -66,14 +79,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     ev = sub.add_parser(
         "evaluate",
         help="did calibration help? the nominal and the calibrated model on other data",
-        description="Predict p = measurement_frame * FK_tip(q) * marker with the calibrated "
-        "model of RESULT.json and with the nominal robot (its sensor frame and markers fitted "
-        "on the same training data, RESULT.json's nominal), and report both side by side on a "
-        "measurement CSV or socket recordings: RMS and max in mm and deg, RMS per axis, the "
-        "ratio to the noise level the fit estimated, and a verdict (better, no better, "
-        "worse). The robot, tip, DH convention and CSV units default to those of "
-        "RESULT.json; a robot option must be RESULT.json's nominal robot or its calibrated "
-        "model (the calibrated URDF), and names it.",
+        description=DESCRIPTION,
         epilog=EXAMPLES,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
@@ -86,9 +92,13 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
     }
     for action in ev._actions:
         action.help = defaults.get(action.dest, action.help)
-    ev.add_argument("--result", type=Path, required=True, metavar="RESULT.json")
+    ev.add_argument(
+        "--result", type=Path, required=True, metavar="RESULT.json", help="the calibration"
+    )
     src = ev.add_mutually_exclusive_group(required=True)
-    src.add_argument("--data", type=Path, metavar="TEST.csv")
+    src.add_argument(
+        "--data", type=Path, metavar="TEST.csv", help="held-out measurements (not the training)"
+    )
     src.add_argument(
         "--sockets",
         nargs="+",
