@@ -573,11 +573,14 @@ def _ratio(entries: list[Any], report: Any, group: str) -> float | None:
 def _metric_order(metrics: dict[str, float]) -> list[str]:
     """The metric keys: each pooled figure, its maximum, then its figures per label."""
     pooled = [k for k in metrics if ":" not in k and not k.endswith("_max")]
-    out: list[str] = []
-    for key in pooled:
-        out += [key] + [k for k in (f"{key}_max",) if k in metrics]
-        out += [k for k in metrics if k.startswith(f"{key}:")]
+    out = [k for key in pooled for k in _metric_group(metrics, key)]
     return out + [k for k in metrics if k not in out]
+
+
+def _metric_group(metrics: dict[str, float], key: str) -> list[str]:
+    """A pooled metric's keys: itself, its maximum, its figures per label."""
+    head = [k for k in (key, f"{key}_max") if k in metrics]
+    return head + [k for k in metrics if k.startswith(f"{key}:")]
 
 
 def _metric_name(key: str) -> str:
