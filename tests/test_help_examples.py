@@ -25,7 +25,7 @@ from kalibrot_pin import cli
 
 # Commands finished by other helpers in their own branches, with examples in their epilogs
 # (same format); here they have none yet. The lead removes this allowlist after merging.
-EXPECTED_MISSING = frozenset({"evaluate"})
+EXPECTED_MISSING: frozenset[str] = frozenset()
 
 OUTPUT_OPTIONS = ("--out", "--result", "--report", "--html", "--true-out")
 """Options whose value is a file or folder the example writes."""
