@@ -675,3 +675,27 @@ def test_a_scene_that_cannot_be_drawn_leaves_the_rest_of_the_report(calibrated, 
     assert files.scene is None and not (tmp_path / "rep" / "scene.html").exists()
     text = files.index.read_text()
     assert "<iframe" not in text and 'id="verdict"' in text and files.figures
+
+
+@pytest.mark.parametrize("terminal", [False, True])
+def test_progress_lines_only_on_a_terminal(tmp_path, capsys, monkeypatch, terminal):
+    """A slow step says so on a terminal; in a pipe or a log the output never depends on speed."""
+    import sys
+
+    from kalibrot_pin.cli import _calibrate, main
+    from kalibrot_pin.data import perturb_model
+    from kalibrot_pin.data.csv import write_measurements
+    from kalibrot_pin.urdf import load_robot_chain
+
+    chain = load_robot_chain("ur5")
+    rng = np.random.default_rng(4)
+    train, _ = _ur5_sets(perturb_model(chain.model, rng=rng), chain, rng, 40, 1)
+    csv = write_measurements(tmp_path / "train.csv", train)
+    monkeypatch.setattr(_calibrate, "PROGRESS_DELAY", 1e-9)  # every step is "slow"
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: terminal, raising=False)
+    args = ["calibrate", "--robot", "ur5", "--data", str(csv), "--select", "off",
+            "--result", str(tmp_path / "r.json")]  # fmt: skip
+    assert main(args) == 0
+    err = capsys.readouterr().err
+    lines = [s for s in err.splitlines() if s.endswith(" ...") or " done in " in s]
+    assert bool(lines) is terminal, err

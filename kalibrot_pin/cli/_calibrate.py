@@ -546,7 +546,19 @@ def _inputs(args: argparse.Namespace, robot: _Robot, ds: Any, sensors: Any) -> t
 
 
 PROGRESS_DELAY = 1.0
-"""Seconds after which a step that is still running says so on stderr (``--quiet``: never)."""
+"""Seconds after which a step that is still running says so on stderr (``--quiet``: never).
+
+Only on a terminal: when stderr is a file or a pipe (a script, a log, CI) no progress line is
+printed, so that what a command writes does not depend on how fast the host is (0 or less:
+every step says so at once, wherever stderr goes)."""
+
+
+def _interactive() -> bool:
+    """Whether stderr is a terminal."""
+    try:
+        return sys.stderr.isatty()
+    except (AttributeError, ValueError):  # replaced or closed
+        return False
 
 
 class _Progress:
@@ -554,11 +566,12 @@ class _Progress:
 
     A step that ends sooner prints nothing. A longer one prints ``kalibrot-pin: <step> ...``
     once it has run that long, each of its parts as it starts (``<step>: <part> ...``) and
-    ``<step>: done in <t> s`` at its end. With ``quiet`` nothing is printed.
+    ``<step>: done in <t> s`` at its end. With ``quiet``, or when stderr is not a terminal,
+    nothing is printed (see :data:`PROGRESS_DELAY`).
     """
 
     def __init__(self, quiet: bool) -> None:
-        self.quiet = quiet
+        self.quiet = quiet or (PROGRESS_DELAY > 0 and not _interactive())
 
     @contextlib.contextmanager
     def step(self, label: str) -> Iterator[Callable[[str], None]]:
