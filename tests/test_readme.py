@@ -44,3 +44,24 @@ def test_quick_start_runs_as_written(tmp_path):
     res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     assert "success" in res.stdout and (tmp_path / "ur5_lib.urdf").is_file()
+
+
+@pytest.mark.slow
+def test_other_set_ups_run_as_written(tmp_path):
+    """The README's "Other set-ups" commands, from a folder where tests/ is the repository's."""
+    (tmp_path / "tests").symlink_to(ROOT / "tests")
+    block = next(b for b in _blocks("bash") if "--sockets" in b and "--sensor" in b)
+    commands = [c for c in block.replace("\\\n", " ").splitlines() if c.startswith("kalibrot-pin")]
+    assert [shlex.split(c)[1] for c in commands] == ["calibrate", "calibrate", "evaluate", "plan"]
+    outputs = []
+    for line in commands:
+        args = shlex.split(line)
+        res = subprocess.run(
+            [sys.executable, "-m", "kalibrot_pin", *args[1:]],
+            cwd=tmp_path, capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        assert res.returncode == 0, (line, res.stderr[-2000:])
+        outputs.append(res.stdout)
+    for name in ("sockets.json", "tiago.json", "tiago_calibrated.urdf", "poses.csv"):
+        assert (tmp_path / name).is_file(), name
+    assert "verdict: better" in outputs[2]  # the calibrated TIAGo predicts its data better
