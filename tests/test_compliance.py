@@ -317,3 +317,37 @@ def test_a_payload_adds_its_torques_and_is_recorded(panda, tmp_path):
         from kalibrot_pin.cli._model import _with_payload
 
         _with_payload(type("A", (), {"payload": "2,0,0", "length_unit": None})(), gravity)
+
+
+def test_a_payload_on_a_tip_the_inertial_model_lacks(tmp_path):
+    """MUKCa's ball_link is not in example-robot-data's Panda: the payload goes on the last
+    joint at the tip's placement from the calibration URDF (oracle: J^T m g at the payload's
+    centre, Pinocchio's frame Jacobian on the calibration URDF), and survives RESULT.json."""
+    from pathlib import Path
+
+    import pinocchio as pin
+
+    from kalibrot_pin.urdf import dh_from_urdf, gravity_from_record
+
+    urdf = str(Path(__file__).parent / "data" / "mukca" / "panda.urdf")
+    chain = dh_from_urdf(urdf, "ball_link")
+    bare = gravity_model(chain, "panda")
+    com = np.array([0.01, -0.02, 0.03])
+    heavy = bare.with_payload(0.8, com, chain.tip_link)
+    cal = pin.buildModelFromUrdf(urdf)
+    tip = cal.frames[cal.getFrameId("ball_link")]
+    cal.addFrame(pin.Frame("payload", tip.parentJoint, tip.parentFrame,
+                           tip.placement * pin.SE3(np.eye(3), com), pin.FrameType.OP_FRAME))  # fmt: skip
+    data = cal.createData()
+    q = random_configurations(chain.model, 6, rng=3)
+    for m in range(6):
+        full = pin.neutral(cal)
+        full[:7] = q[m]
+        pin.computeJointJacobians(cal, data, full)
+        pin.updateFramePlacements(cal, data)
+        J = pin.getFrameJacobian(cal, data, cal.getFrameId("payload"), pin.LOCAL_WORLD_ALIGNED)
+        expected = J[:3, :7].T @ (0.8 * np.array([0.0, 0.0, 9.81]))
+        got = heavy.torques(q[m : m + 1])[0] - bare.torques(q[m : m + 1])[0]
+        np.testing.assert_allclose(got, expected, atol=1e-9)
+    rebuilt = gravity_from_record(heavy.record())
+    np.testing.assert_allclose(rebuilt.torques(q), heavy.torques(q), atol=1e-12)

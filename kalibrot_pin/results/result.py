@@ -335,7 +335,23 @@ class CalibrationResult:
             weak = ", ".join(self.problem.weak)
             why = next(iter(self.problem.weak.values()))
             lines.append(f"  held (the data cannot tell): {weak} ({why})")
-        return lines
+        return lines + self._compliance_lines()
+
+    def _compliance_lines(self) -> list[str]:
+        """Where the gravity torques of the joint compliances come from, when they are fitted."""
+        from kalibrot_pin.problem import COMPLIANCE_BLOCK
+
+        gravity = self.problem.options.gravity
+        if gravity is None or COMPLIANCE_BLOCK not in self.problem.layout:
+            return []
+        mass = float(getattr(gravity, "payload_mass", 0.0))
+        load = f", payload {mass:.4g} kg" if mass > 0 else ""
+        return [
+            f"  compliance: gravity torques of {gravity.source} ({gravity.mass:.4g} kg{load}) at "
+            f"the nominal geometry; its joint origins within {gravity.origin_gap * 1e3:.3g} mm of "
+            "the calibration's (the calibrated URDF stays geometric: the deflection q + c tau is "
+            "applied by kalibrot-pin's predictions, evaluate, view and compensate)"
+        ]
 
     def _outlier_lines(self, row_name: Callable[[int], str]) -> list[str]:
         """The CSV lines of the outliers (the first 10), as ``--exclude-rows`` takes them."""

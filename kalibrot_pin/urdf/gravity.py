@@ -15,6 +15,7 @@ model's joint origins are from the calibration chain's.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -54,6 +55,9 @@ class GravityModel:
         payload_mass: Mass [kg] of a payload at the tip (0: none).
         payload_com: Its centre of mass (3,) [m] in the tip link's frame.
         tip_link: The link the payload is on.
+        tip_in_joint: The tip frame in the chain's last joint frame (4, 4), from the
+            calibration URDF (the inertial model may not have the tip link: a ball or a tool
+            added for the calibration), or None (the tip link of the inertial model).
     """
 
     joint_names: tuple[str, ...]
@@ -64,6 +68,7 @@ class GravityModel:
     payload_mass: float = 0.0
     payload_com: FloatArray = field(default_factory=lambda: np.zeros(3))
     tip_link: str = ""
+    tip_in_joint: FloatArray | None = None
 
     @cached_property
     def _model(self) -> tuple[Any, list[tuple[int, int, int]]]:
@@ -71,10 +76,8 @@ class GravityModel:
 
         pm = pin.buildModelFromXML(self.urdf_text)
         if self.payload_mass > 0:
-            fid = pm.getFrameId(self.tip_link, pin.FrameType.BODY)
-            frame = pm.frames[fid]
-            com = frame.placement.act(np.asarray(self.payload_com, dtype=float))
-            pm.inertias[frame.parentJoint] = pm.inertias[frame.parentJoint] + pin.Inertia(
+            joint, com = self._payload_in_joint(pm)
+            pm.inertias[joint] = pm.inertias[joint] + pin.Inertia(
                 float(self.payload_mass), com, np.zeros((3, 3))
             )
         index = []
@@ -82,6 +85,20 @@ class GravityModel:
             joint = pm.joints[pm.getJointId(name)]
             index.append((int(joint.idx_q), int(joint.nq), int(joint.idx_v)))
         return pm, index
+
+    def _payload_in_joint(self, pm: Any) -> tuple[int, FloatArray]:
+        """The joint carrying the payload and its centre of mass (3,) [m] in that joint's frame."""
+        c = np.asarray(self.payload_com, dtype=float)
+        if self.tip_in_joint is not None:
+            T = np.asarray(self.tip_in_joint, dtype=float)
+            return int(pm.getJointId(self.joint_names[-1])), T[:3, :3] @ c + T[:3, 3]
+        if not pm.existFrame(self.tip_link):
+            raise URDFError(
+                f"payload: the inertial model ({self.source}) has no link {self.tip_link!r} to "
+                "put the payload on"
+            )
+        frame = pm.frames[pm.getFrameId(self.tip_link)]
+        return int(frame.parentJoint), frame.placement.act(c)
 
     def torques(self, q: ArrayLike) -> FloatArray:
         """Gravity torques (M, n) [N·m, N for prismatic joints] at the chain's joint values.
@@ -112,7 +129,8 @@ class GravityModel:
 
         ``source`` (``robot:<name>`` or the inertial URDF's absolute path), ``joints``,
         ``origin_gap`` [m], ``mass`` [kg], and ``payload`` (``mass`` [kg], ``com`` [m] in
-        ``link``) or None.
+        ``link``, ``tip_in_joint``: that link's frame in the chain's last joint frame (4, 4)) or
+        None.
         """
         source = self.source
         if not source.startswith("robot:") and Path(source).is_file():
@@ -123,6 +141,9 @@ class GravityModel:
                 "mass": float(self.payload_mass),
                 "com": [float(v) for v in self.payload_com],
                 "link": self.tip_link,
+                "tip_in_joint": (
+                    None if self.tip_in_joint is None else np.asarray(self.tip_in_joint).tolist()
+                ),
             }
         return {
             "source": source,
@@ -141,7 +162,7 @@ class GravityModel:
             raise URDFError(f"payload: the centre of mass must be finite, got {com!r}")
         return GravityModel(
             self.joint_names, self.source, self.urdf_text, self.origin_gap, self.mass,
-            float(mass), c, tip_link,
+            float(mass), c, tip_link, self.tip_in_joint,
         )  # fmt: skip
 
 
@@ -190,7 +211,20 @@ def gravity_model(chain: URDFChain, source: str | Path | None = None) -> Gravity
             "torques need an inertial model; give --inertias with a URDF of the same robot "
             "that has them, or an example-robot-data name (e.g. panda)"
         )
-    return GravityModel(tuple(chain.joint_names), where, text, gap, mass, tip_link=chain.tip_link)
+    return GravityModel(
+        tuple(chain.joint_names), where, text, gap, mass, tip_link=chain.tip_link,
+        tip_in_joint=_tip_in_joint(calibration, chain),
+    )  # fmt: skip
+
+
+def _tip_in_joint(calibration: Any, chain: URDFChain) -> FloatArray | None:
+    """The tip frame in the chain's last joint frame (4, 4), from the calibration URDF."""
+    if not calibration.existFrame(chain.tip_link):
+        return None
+    frame = calibration.frames[calibration.getFrameId(chain.tip_link)]
+    if frame.parentJoint != calibration.getJointId(chain.joint_names[-1]):
+        return None
+    return np.asarray(frame.placement.homogeneous, dtype=float)
 
 
 def gravity_from_record(record: Any, where: str = "RESULT.json") -> GravityModel:
@@ -234,9 +268,21 @@ def gravity_from_record(record: Any, where: str = "RESULT.json") -> GravityModel
         return model
     if not isinstance(payload, dict):
         raise URDFError(f"{where}: compliance.inertias.payload: expected an object or null")
+    model = dataclasses.replace(model, tip_in_joint=_recorded_tip(payload, where))
     return model.with_payload(
         float(payload.get("mass", 0.0)), payload.get("com", [0, 0, 0]), str(payload.get("link", ""))
     )
+
+
+def _recorded_tip(payload: dict[str, Any], where: str) -> FloatArray | None:
+    """``payload.tip_in_joint`` of a record (4, 4), or None (an older RESULT.json)."""
+    value = payload.get("tip_in_joint")
+    if value is None:
+        return None
+    T = np.asarray(value, dtype=float)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise URDFError(f"{where}: compliance.inertias.payload.tip_in_joint: expected a 4x4 matrix")
+    return T
 
 
 def _inertial_text(chain: URDFChain, source: str | Path | None) -> tuple[str, str]:
