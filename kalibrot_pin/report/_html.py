@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.report._inputs import ParameterView, metric_words
+from kalibrot_pin.report._model import compliance_html, selection_html
 from kalibrot_pin.report._numbers import (
     DEFAULT_DECIMALS,
     decimals_for,
@@ -97,6 +98,12 @@ table { border-collapse: collapse; margin: 4px 0 10px; font-size: 13px; }
 th, td { border: 1px solid #ccc; padding: 2px 7px; text-align: right; white-space: nowrap; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
 tr.held td { color: #888; } tr.added td { color: #555; font-style: italic; }
+tr.chosen td { font-weight: 600; background: #eef7ee; } tr.nominal td { color: #555; }
+table.selection th { white-space: normal; max-width: 170px; }
+table.selection td:nth-child(2), table.selection th:nth-child(2) { white-space: normal;
+  text-align: left; min-width: 220px; max-width: 360px; }
+p.chosen { margin: 4px 0; } p.worse { color: #9a3412; font-weight: 600; margin: 4px 0; }
+p.geometric { margin: 4px 0; }
 .verdict { font-size: 15px; padding: 8px 12px; border-radius: 4px; margin: 6px 0; }
 .verdict.good { background: #e6f4ea; border-left: 6px solid #1a7f37; }
 .verdict.close { background: #fff6e0; border-left: 6px solid #d4a017; }
@@ -312,6 +319,9 @@ def _first_screen(parts: PageParts) -> str:
     s = parts.summary
     out = [f"<h1>{html.escape(parts.title)} <small>{html.escape(_subtitle(s))}</small></h1>",
            _verdict_html(parts.verdict)]  # fmt: skip
+    selection = selection_html(s)  # the model the data support: next to the verdict
+    if selection:
+        out.append(selection)
     errors = _errors_html(s, parts.before)
     held = (
         '<ul class="held">' + "".join(f"<li>{_code(h)}</li>" for h in parts.held) + "</ul>"
@@ -325,6 +335,9 @@ def _first_screen(parts: PageParts) -> str:
     out.append(f'<section id="held"><h2>What the data could not tell</h2>{held}</section>')
     out.append("</div>")
     out.append(_changes_html(parts))
+    compliance = compliance_html(s)  # what the URDF cannot hold, after what it does
+    if compliance:
+        out.append(compliance)
     return "\n".join(out)
 
 

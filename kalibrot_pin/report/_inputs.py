@@ -39,10 +39,32 @@ def result_dict(result: Any) -> dict[str, Any]:
     if isinstance(result, Mapping):
         return dict(result)
     if hasattr(result, "to_dict"):
-        return dict(result.to_dict())
+        return {**result.to_dict(), **_compliance_record(result)}
     raise OutputError(
         f"`result` must be a CalibrationResult or its to_dict() mapping, got {type(result).__name__}"
     )
+
+
+def _compliance_record(result: Any) -> dict[str, Any]:
+    """RESULT.json's ``compliance`` and ``payload`` of a result with joint compliance.
+
+    ``to_dict()`` has the compliances as parameters only; :func:`~kalibrot_pin.results.
+    result_record` adds the inertial model and the payload, which the page shows. Empty for
+    a result without compliance (or of another layout).
+    """
+    from kalibrot_pin.problem import COMPLIANCE_BLOCK
+
+    layout = getattr(getattr(result, "problem", None), "layout", None)
+    if layout is None or COMPLIANCE_BLOCK not in layout:
+        return {}
+    from kalibrot_pin.results import result_record
+
+    try:
+        record = result_record(result)
+    except Exception as err:  # a result of another layout: the parameters only
+        logger.warning("the compliances' inertial model is not available for the report: %s", err)
+        return {}
+    return {k: record[k] for k in ("compliance", "payload") if k in record}
 
 
 # ----------------------------------------------------------------------------- metrics

@@ -20,7 +20,8 @@ sensor's own specification too (the page shows it).
 Warnings: the held-out and training errors disagree by more than :data:`DISAGREE` once the
 parameters' share is accounted for (``test / train`` against ``sqrt((E + n) / (E - n))``),
 and the k-fold check of ``calibrate --kfold`` fires (the calibrated model predicts held-out
-folds worse than the nominal one).
+folds worse than the nominal one), and the model selection found that even its chosen model
+predicts held-out configurations worse than the nominal robot (the verdict is then ``poor``).
 """
 
 from __future__ import annotations
@@ -235,9 +236,12 @@ def judge(
     held, which = _held_out(summary, kfold)
     found = [r for f in _RATIOS if (r := f(held, noise, which, summary)) is not None]
     level, text = _verdict_line(head, found, held)
+    worse = _worse_than_nominal(summary)
+    if worse and level in ("good", "close", "unknown"):
+        level = "poor"  # the nominal robot predicts better: not a good calibration
     if ok is False:
         level = "failed"
-    warnings = _disagreement(summary, held, which, n_equations, n_parameters)
+    warnings = worse + _disagreement(summary, held, which, n_equations, n_parameters)
     warnings += _kfold_warning(kfold)
     return Verdict(
         level,
@@ -315,6 +319,22 @@ def _disagreement(
         f"{expected:.3f}"
     )
     return _disagreement_words(r, shown)
+
+
+def _worse_than_nominal(summary: Mapping[str, Any]) -> list[str]:
+    """The warning when even the model the selection kept predicts worse than the nominal one."""
+    sel = summary.get("selection")
+    if not isinstance(sel, Mapping) or not sel.get("worse_than_nominal"):
+        return []
+    score = next((c.get("score") for c in sel.get("candidates") or []
+                  if isinstance(c, Mapping) and c.get("chosen")), None)  # fmt: skip
+    return [
+        f"Worse than nominal: in {sel.get('k')}-fold cross-validation even the chosen model "
+        f"({sel.get('chosen')}) predicts held-out configurations worse than the nominal robot "
+        f"({significant(score, 4, scale=1e3)} mm against "
+        f"{significant(sel.get('nominal'), 4, scale=1e3)} mm): the data do not support a "
+        "calibration; it was written because --keep-worse asked for it."
+    ]
 
 
 def _kfold_warning(kfold: Mapping[str, Any] | None) -> list[str]:
