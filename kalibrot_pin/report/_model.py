@@ -88,23 +88,25 @@ def _difference(folds: np.ndarray, best: np.ndarray) -> str:
     return text if text.startswith("-") else "+" + text
 
 
+def _candidate_row(c: Mapping[str, Any], best_folds: np.ndarray) -> list[str]:
+    """A candidate: name, what it estimates, held-out figure, its SE, vs the best, chosen."""
+    folds = _folds(c)
+    score = c.get("score")
+    return [
+        html.escape(str(c.get("name"))), html.escape(str(c.get("description") or "")),
+        "failed" if score is None else significant(score, SCORE_DIGITS, 1e3),
+        significant(standard_error(folds), 2, 1e3), _difference(folds, best_folds),
+        "&#10004; chosen" if c.get("chosen") else "",
+    ]  # fmt: skip
+
+
 def _selection_rows(sel: Mapping[str, Any]) -> tuple[list[list[str]], list[str]]:
     """The table's rows and row classes: the candidates, then the nominal robot."""
     candidates = [c for c in sel.get("candidates") or [] if isinstance(c, Mapping)]
     best = _best(candidates)
     best_folds = _folds(candidates[best]) if best is not None else np.array([])
-    rows, classes = [], []
-    for c in candidates:
-        folds = _folds(c)
-        score = c.get("score")
-        se = standard_error(folds)
-        rows.append([
-            html.escape(str(c.get("name"))), html.escape(str(c.get("description") or "")),
-            "failed" if score is None else significant(score, SCORE_DIGITS, 1e3),
-            significant(se, 2, 1e3), _difference(folds, best_folds),
-            "&#10004; chosen" if c.get("chosen") else "",
-        ])  # fmt: skip
-        classes.append("chosen" if c.get("chosen") else "")
+    rows = [_candidate_row(c, best_folds) for c in candidates]
+    classes = ["chosen" if c.get("chosen") else "" for c in candidates]
     if sel.get("nominal") is not None:
         rows.append(["nominal robot", "only the sensor frame and the markers (no calibration)",
                      significant(sel.get("nominal"), SCORE_DIGITS, 1e3), "&ndash;", "&ndash;",
@@ -274,7 +276,8 @@ def compliance_html(summary: Mapping[str, Any]) -> str:
     rows = _compliance_rows(summary)
     if not rows:
         return ""
-    weak = summary.get("weak") if isinstance(summary.get("weak"), Mapping) else {}
+    raw = summary.get("weak")
+    weak: Mapping[str, Any] = raw if isinstance(raw, Mapping) else {}
     types = _joint_types(summary)
     cells = [_compliance_row(p, types.get(str(p.get("joint")), "revolute"), weak) for p in rows]
     classes = ["held" if not p.get("estimated") or p.get("name") in weak else "" for p in rows]

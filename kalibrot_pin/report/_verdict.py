@@ -237,10 +237,7 @@ def judge(
     found = [r for f in _RATIOS if (r := f(held, noise, which, summary)) is not None]
     level, text = _verdict_line(head, found, held)
     worse = _worse_than_nominal(summary)
-    if worse and level in ("good", "close", "unknown"):
-        level = "poor"  # the nominal robot predicts better: not a good calibration
-    if ok is False:
-        level = "failed"
+    level = _final_level(level, ok, bool(worse))
     warnings = worse + _disagreement(summary, held, which, n_equations, n_parameters)
     warnings += _kfold_warning(kfold)
     return Verdict(
@@ -319,6 +316,13 @@ def _disagreement(
         f"{expected:.3f}"
     )
     return _disagreement_words(r, shown)
+
+
+def _final_level(level: str, ok: Any, worse: bool) -> str:
+    """``failed`` when not converged; ``poor`` at best when the nominal robot predicts better."""
+    if ok is False:
+        return "failed"
+    return "poor" if worse else level
 
 
 def _worse_than_nominal(summary: Mapping[str, Any]) -> list[str]:
