@@ -248,6 +248,11 @@ def _scene(
         planes=dict(saved.planes),
         sensor_model=saved.chains.get("sensor"),
         branches={c: m for c, m in saved.chains.items() if c != "sensor"},
+        # joint compliance: the calibrated robot drawn at q + c tau(q), as it predicts
+        compliance=[saved.compliance[j] for j in saved.model.joint_names]
+        if saved.compliance
+        else None,
+        gravity=saved.gravity(),
     )
     return viewer.calibration_scene(nominal, calibrated, setup, data)
 

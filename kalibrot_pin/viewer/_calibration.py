@@ -48,6 +48,14 @@ _DISPLAY = {
 """The display options of :func:`show_calibration`, with their defaults."""
 
 
+DEFLECTED_LABELS = {
+    "calibrated": "calibrated, at q + c·τ(q): its joints deflected by their compliance "
+    "(the nominal robot at the measured q)",
+    "predicted": "predicted points (at q + c·τ(q))",
+}
+"""The legend's words of a calibration with joint compliance."""
+
+
 def _rigid(T: ArrayLike, name: str) -> FloatArray:
     return _check_frame(T, name)
 
@@ -70,6 +78,13 @@ class CalibratedSetup:
             (``measurement_frame`` is then the identity). None: a sensor in the world.
         branches: For several tips on one trunk (``model``), the calibrated chains from the
             trunk's tool to each tip, in the data's marker order (marker k on branch k).
+        compliance: The joint compliances (n,) of ``model``'s joints [rad/(N·m), m/N], or
+            None (a rigid robot): the calibrated geometry sees the joint values
+            ``q + c * tau(q)`` (:mod:`kalibrot_pin.problem.compliance`), and the scene draws
+            the calibrated robot and its predictions there.
+        gravity: The torques ``tau`` of the compliances: an object with ``joint_names`` and
+            ``torques(q) -> (M, n)`` [N·m, N] (a :class:`~kalibrot_pin.urdf.GravityModel`,
+            e.g. ``SavedResult.gravity()``); needed with ``compliance``.
     """
 
     model: DHModel
@@ -79,6 +94,8 @@ class CalibratedSetup:
     planes: Mapping[str, tuple[FloatArray, float]] = field(default_factory=dict)
     sensor_model: DHModel | None = None
     branches: Mapping[str, DHModel] = field(default_factory=dict)
+    compliance: FloatArray | None = None
+    gravity: Any = None
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -102,6 +119,30 @@ class CalibratedSetup:
         object.__setattr__(self, "markers", markers)
         object.__setattr__(self, "points", points)
         object.__setattr__(self, "planes", planes)
+        object.__setattr__(self, "compliance", _checked_compliance(self))
+
+    @property
+    def deflects(self) -> bool:
+        """Whether a joint has a non-zero compliance (the calibrated joints are deflected)."""
+        return self.compliance is not None and bool(np.any(self.compliance))
+
+    def joint_values(self, q: ArrayLike) -> FloatArray:
+        """The joint values (M, n) the calibrated geometry sees at measured ``q`` (M, n).
+
+        ``q + c * tau(q)``, ``tau`` the torques of :attr:`gravity` at ``q`` (columns of
+        ``model``'s joints); ``q`` itself without compliance. The same deflection as the
+        calibration's predictions (:func:`kalibrot_pin.problem.compliance.deflected`).
+        """
+        qa = np.atleast_2d(np.asarray(q, dtype=float))
+        if not self.deflects:
+            return qa
+        assert self.compliance is not None
+        names = list(self.gravity.joint_names)
+        order = [names.index(j) for j in self.model.joint_names]
+        qg = np.zeros((qa.shape[0], len(names)))
+        qg[:, order] = qa
+        tau = np.asarray(self.gravity.torques(qg), dtype=float)[:, order]
+        return qa + tau * self.compliance[None, :]
 
     @classmethod
     def from_result(cls, result: Any) -> CalibratedSetup:
@@ -120,6 +161,7 @@ class CalibratedSetup:
         points = {k: v["xyz"] for k, v in (payload.get("points") or {}).items()}
         planes = {k: (v["normal"], v["offset"]) for k, v in (payload.get("planes") or {}).items()}
         chains = _result_chains(result)
+        compliance, gravity = _result_compliance(result)
         return cls(
             model=result.model,
             measurement_frame=np.asarray(result.measurement_frame, dtype=float),
@@ -128,7 +170,45 @@ class CalibratedSetup:
             planes=planes,
             sensor_model=chains.pop(SENSOR_CHAIN, None),
             branches=chains,
+            compliance=compliance,
+            gravity=gravity,
         )
+
+
+def _result_compliance(result: Any) -> tuple[FloatArray | None, Any]:
+    """The compliances (n,) of a result with joint compliance and its torques' model."""
+    from kalibrot_pin.problem import COMPLIANCE_BLOCK
+
+    problem: Any = getattr(result, "problem", None)
+    layout = getattr(problem, "layout", None)
+    if problem is None or layout is None or COMPLIANCE_BLOCK not in layout:
+        return None, None
+    c = np.asarray(result.state.values[COMPLIANCE_BLOCK], dtype=float)
+    return c, problem.options.gravity
+
+
+def _checked_compliance(setup: CalibratedSetup) -> FloatArray | None:
+    """The compliances (n,) of ``setup.model``'s joints, checked (None: a rigid robot).
+
+    Raises:
+        ModelError: Not one finite value per joint; no torques' model (``gravity``) for
+            them, or one without the model's joints; joint compliance with several chains.
+    """
+    if setup.compliance is None:
+        return None
+    c = np.asarray(setup.compliance, dtype=float).reshape(-1)
+    n = setup.model.n_joints
+    if c.shape != (n,) or not np.all(np.isfinite(c)):
+        raise ModelError(f"`compliance` must be {n} finite values, one per joint of `model`")
+    names = set(getattr(setup.gravity, "joint_names", ()) or ())
+    if not hasattr(setup.gravity, "torques") or not names >= set(setup.model.joint_names):
+        raise ModelError(
+            "`compliance` needs `gravity`: a model of the torques with the joints "
+            f"{list(setup.model.joint_names)} (a GravityModel)"
+        )
+    if setup.sensor_model is not None or setup.branches:
+        raise ModelError("`compliance` is modelled on one chain: no sensor_model or branches")
+    return c
 
 
 def _check_models(model: Any, sensor_model: Any, branches: Mapping[str, Any]) -> None:
@@ -181,8 +261,12 @@ def _columns(data: Any, model: DHModel) -> FloatArray:
 
 
 def _predicted(setup: CalibratedSetup, data: Any) -> FloatArray:
-    """The markers the calibrated model predicts, (M, K, 3) in the root frame."""
-    fk = forward_kinematics(setup.model, _columns(data, setup.model)).transforms()  # T_root_tip
+    """The markers the calibrated model predicts, (M, K, 3) in the root frame.
+
+    At the joint values its geometry sees (:meth:`CalibratedSetup.joint_values`).
+    """
+    q = setup.joint_values(_columns(data, setup.model))
+    fk = forward_kinematics(setup.model, q).transforms()  # T_root_tip
     mk = np.stack(setup.markers)[:, :, 3]  # (K, 4) marker origins in the tip frame
     if not setup.branches:
         return np.einsum("mij,kj->mki", fk, mk)[:, :, :3]
@@ -406,4 +490,11 @@ def calibration_scene(
             )
         data = data.reorder_joints(names)
     overlay = _overlay(setup, data)
-    return _build_scene(nominal, calibrated, data.q, overlay, joint_names=names, **display)
+    q_calibrated = None
+    if setup.deflects:  # the calibrated robot where its geometry sees the joints
+        q_calibrated = setup.joint_values(data.q)
+        overlay.labels.update(DEFLECTED_LABELS)
+    return _build_scene(
+        nominal, calibrated, data.q, overlay, joint_names=names, q_calibrated=q_calibrated,
+        **display,
+    )  # fmt: skip

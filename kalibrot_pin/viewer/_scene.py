@@ -9,7 +9,7 @@ import html as html_lib
 import io
 import os
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -75,13 +75,16 @@ class CalibrationScene:
 
     Build it with :func:`show_calibration`. ``commands`` are the meshcat commands in order
     (msgpack-encoded as the meshcat server stores them); ``legend`` maps labels to RGBA
-    colours for the page's legend; ``n_frames`` is the number of configurations shown.
+    colours for the page's legend; ``n_frames`` is the number of configurations shown;
+    ``configurations`` maps each robot's root (``nominal``, ``calibrated``) to the joint
+    values (n_frames, n) it is drawn at [rad, m] (None: its zero configuration).
     """
 
     commands: list[_Command]
     legend: dict[str, RGBA]
     n_frames: int
     title: str = "kalibrot-pin calibration"
+    configurations: dict[str, Any] = field(default_factory=dict)
 
     def html(self) -> str:
         """A self-contained HTML page (three.js and meshes inlined; works offline)."""

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -249,6 +249,7 @@ class _Recorder:
     commands: list[_Command] = field(default_factory=list)
     tracks: dict[str, FloatArray] = field(default_factory=dict)
     legend: dict[str, RGBA] = field(default_factory=dict)
+    configurations: dict[str, FloatArray | None] = field(default_factory=dict)
 
     def add(self, command: Any) -> None:
         """Record a meshcat command (``SetObject``, ``SetTransform``, ``SetProperty``)."""
@@ -292,18 +293,21 @@ def _check_display(
 
 def _draw_robots(
     rec: _Recorder,
-    robots: Sequence[tuple[str, Any, RGBA]],
-    q_shown: FloatArray | None,
+    robots: Sequence[tuple[str, Any, RGBA, FloatArray | None]],
     *,
     triads: bool,
     joint_names: Sequence[str] | None,
+    labels: Mapping[str, str],
 ) -> list[FloatArray]:
-    """Each robot's objects and poses under its root; returns every pose track (F, 4, 4)."""
+    """Each robot's objects and poses under its root; returns every pose track (F, 4, 4).
+
+    ``robots``: (root, robot, colour, joint values (F, n) of the frames shown or None).
+    """
     from meshcat.commands import SetObject, SetTransform
 
     cache: dict[tuple[Any, ...], Any] = {}
     all_poses: list[FloatArray] = []
-    for root, robot, rgba in robots:
+    for root, robot, rgba, q_shown in robots:
         drawing = _robot_drawing(
             robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names
         )
@@ -315,7 +319,8 @@ def _draw_robots(
             rec.add(SetTransform(poses[0], p))
             if poses.shape[0] > 1:
                 rec.tracks[p.lower()] = poses
-        rec.legend[root] = rgba
+        rec.legend[labels.get(root, root)] = rgba
+        rec.configurations[root] = None if q_shown is None else np.array(q_shown)
     return all_poses
 
 
@@ -438,6 +443,7 @@ def _build_scene(
     overlay: _Overlay,
     *,
     joint_names: Sequence[str] | None,
+    q_calibrated: FloatArray | None = None,
     nominal_color: Sequence[float],
     calibrated_color: Sequence[float],
     max_frames: int,
@@ -450,17 +456,24 @@ def _build_scene(
     grid: bool,
     title: str,
 ) -> CalibrationScene:
-    """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``."""
+    """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``.
+
+    ``q_calibrated`` (M, n): the calibrated robot's own joint values (those its geometry
+    sees, with joint compliance), else ``qa``.
+    """
     ncol, ccol = _check_display(nominal_color, calibrated_color, max_frames, fps)
     M = 1 if qa is None else qa.shape[0]
     frames_idx = np.unique(np.linspace(0, M - 1, min(M, max_frames)).round().astype(int))
     q_shown = None if qa is None else qa[frames_idx]
-    robots = [("nominal", nominal, ncol)]
+    robots: list[tuple[str, Any, RGBA, FloatArray | None]] = [("nominal", nominal, ncol, q_shown)]
     if calibrated is not None:
-        robots.append(("calibrated", calibrated, ccol))
+        q_cal = q_shown if q_calibrated is None else q_calibrated[frames_idx]
+        robots.append(("calibrated", calibrated, ccol, q_cal))
     _import_meshcat()
     rec = _Recorder()
-    all_poses = _draw_robots(rec, robots, q_shown, triads=frame_triads, joint_names=joint_names)
+    all_poses = _draw_robots(
+        rec, robots, triads=frame_triads, joint_names=joint_names, labels=overlay.labels
+    )
     drawn = overlay.positions()
     _draw_overlay(rec, overlay, _point_size(drawn), frames_idx)
     pts = np.concatenate([P[:, :3, 3] for P in all_poses] + drawn)
@@ -469,8 +482,9 @@ def _build_scene(
         rec.commands.append(_pack(_animation_command(rec.tracks, fps=fps, play=play)))
     logger.debug("scene: %d commands, %d animated nodes", len(rec.commands), len(rec.tracks))
     return CalibrationScene(
-        commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title
-    )
+        commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title,
+        configurations=rec.configurations,
+    )  # fmt: skip
 
 
 def _default_camera(points: FloatArray) -> FloatArray:
