@@ -27,7 +27,7 @@ from kalibrot_pin.exceptions import DatasetError, KalibrotWarning, ModelError
 from kalibrot_pin.geometry import se3
 from kalibrot_pin.model import SENSOR_CHAIN, DHModel, forward_kinematics
 from kalibrot_pin.viewer._scene import CalibrationScene
-from kalibrot_pin.viewer._show import _build_scene, _check_frame, _Overlay
+from kalibrot_pin.viewer._show import _build_scene, _check_frame, _Overlay, drawn_rows
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
 
 FloatArray = NDArray[np.float64]
@@ -44,6 +44,10 @@ _DISPLAY = {
     "center_view": True,
     "grid": False,
     "title": "kalibrot-pin calibration",
+    "max_points": None,
+    "max_triangles": None,
+    "dots": False,
+    "error_scale": 1.0,
 }
 """The display options of :func:`show_calibration`, with their defaults."""
 
@@ -432,9 +436,27 @@ def _overlay(setup: CalibratedSetup, data: Any) -> _Overlay:
         _add_planes(out, parts, setup, plane[touch], predicted[touch, 0])
     parts.fill(out)
     if not np.any(rows):
-        out.labels["predicted"] = _predicted_words(bool(np.any(ball)), bool(np.any(touch)))
+        words = _predicted_words(bool(np.any(ball)), bool(np.any(touch)))
+        out.labels["predicted"] = words
+        out.labels["current"] = f"large sphere: the {words[:-1]} of the configuration shown"
     out.current = current if (np.any(rows) or np.any(ball | touch)) else None
     return out
+
+
+def _in_order(data: Any, names: tuple[str, ...]) -> Any:
+    """``data`` with its joint columns in the set-up's order.
+
+    Raises:
+        DatasetError: Data of other joints.
+    """
+    if tuple(data.joint_names) == names:
+        return data
+    if sorted(data.joint_names) != sorted(names):
+        raise DatasetError(
+            f"{data.source or 'data'}: joints {list(data.joint_names)} are not the "
+            f"result's {list(names)}"
+        )
+    return data.reorder_joints(names)
 
 
 def calibration_scene(
@@ -479,16 +501,15 @@ def calibration_scene(
     if calibrated is None:
         calibrated = setup.model
     display = {**_DISPLAY, **options}
+    max_points = display.pop("max_points")
     if data is None:
         return _build_scene(nominal, calibrated, None, _Overlay(), joint_names=None, **display)
     names = setup.joint_names
-    if tuple(data.joint_names) != names:
-        if sorted(data.joint_names) != sorted(names):
-            raise DatasetError(
-                f"{data.source or 'data'}: joints {list(data.joint_names)} are not the "
-                f"result's {list(names)}"
-            )
-        data = data.reorder_joints(names)
+    data = _in_order(data, names)
+    rows = drawn_rows(data.n_samples, max_points)
+    drawn = None if rows is None else (len(rows), data.n_samples)
+    if rows is not None:  # a subsample of the configurations, said in the legend
+        data = data.subset(rows)
     overlay = _overlay(setup, data)
     q_calibrated = None
     if setup.deflects:  # the calibrated robot where its geometry sees the joints
@@ -496,5 +517,5 @@ def calibration_scene(
         overlay.labels.update(DEFLECTED_LABELS)
     return _build_scene(
         nominal, calibrated, data.q, overlay, joint_names=names, q_calibrated=q_calibrated,
-        **display,
+        drawn=drawn, **display,
     )  # fmt: skip

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from kalibrot_pin.exceptions import DatasetError, ModelError
 from kalibrot_pin.model import DHModel, as_configurations, forward_kinematics
+from kalibrot_pin.viewer._meshes import mesh_geometry, simplified
 from kalibrot_pin.viewer._style import RGBA, _import_meshcat, _material
 
 FloatArray = NDArray[np.float64]
@@ -41,6 +42,9 @@ def _segment_transforms(p0: FloatArray, p1: FloatArray) -> FloatArray:
     T[:, 3, 3] = 1.0
     return T
 
+
+MIN_MESH_FACES = 64
+"""Fewest triangles a simplified mesh keeps (a small part of a robot stays recognisable)."""
 
 _Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1.0]])
 
@@ -132,90 +136,35 @@ def _tree_drawing(tree: DHTree, q: FloatArray | None, rgba: RGBA, *, triads: boo
     return out
 
 
-def _vertex_normals(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> NDArray[np.float32]:
-    """Area-weighted unit vertex normals (V, 3) of a triangle mesh."""
-    v = vertices.astype(np.float64)
-    face_n = np.cross(v[faces[:, 1]] - v[faces[:, 0]], v[faces[:, 2]] - v[faces[:, 0]])
-    normals = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(normals, faces[:, k], face_n)
-    norm = np.linalg.norm(normals, axis=1, keepdims=True)
-    return (normals / np.where(norm > 0, norm, 1.0)).astype(np.float32)
-
-
-def _mesh_geometry(vertices: NDArray[Any], faces: NDArray[np.uint32]) -> Any:
-    """A meshcat BufferGeometry with positions, vertex normals (for shading) and an index."""
-    mg = _import_meshcat().geometry
-
-    class ShadedMesh(mg.TriangularMeshGeometry):  # type: ignore[misc, name-defined]
-        """Triangle mesh that also sends vertex normals (meshcat's sends none: flat black)."""
-
-        def lower(self, object_data: Any) -> dict[str, Any]:
-            out = super().lower(object_data)
-            normals = _vertex_normals(self.vertices, self.faces)
-            out["data"]["attributes"]["normal"] = mg.pack_numpy_array(normals.T)
-            return out
-
-    return ShadedMesh(vertices, faces)
-
-
-def _unit_sphere(n_lon: int = 10, n_lat: int = 6) -> tuple[FloatArray, NDArray[np.uint32]]:
-    """A low-poly UV sphere of radius 1: vertices (V, 3) and faces (F, 3)."""
-    lat = np.linspace(0.0, np.pi, n_lat + 1)[1:-1]
-    lon = np.linspace(0.0, 2.0 * np.pi, n_lon, endpoint=False)
-    ring = np.stack(
-        [np.outer(np.sin(lat), np.cos(lon)), np.outer(np.sin(lat), np.sin(lon))], axis=-1
-    )
-    z = np.repeat(np.cos(lat)[:, None], n_lon, axis=1)
-    body = np.concatenate([ring, z[..., None]], axis=-1).reshape(-1, 3)
-    vertices = np.vstack([[0.0, 0.0, 1.0], body, [0.0, 0.0, -1.0]])
-    faces = []
-    last = len(vertices) - 1
-    for j in range(n_lon):
-        k = (j + 1) % n_lon
-        faces.append([0, 1 + j, 1 + k])
-        base = 1 + (n_lat - 2) * n_lon
-        faces.append([last, base + k, base + j])
-        for i in range(n_lat - 2):
-            a, b = 1 + i * n_lon + j, 1 + i * n_lon + k
-            c, d = a + n_lon, b + n_lon
-            faces += [[a, c, b], [b, c, d]]
-    return vertices, np.array(faces, dtype=np.uint32)
-
-
-def _spheres_mesh(centers: FloatArray, radius: float) -> Any:
-    """One triangle mesh holding a small sphere [m] at each of ``centers`` (N, 3)."""
-    v, f = _unit_sphere()
-    verts = (centers[:, None, :] + radius * v[None]).reshape(-1, 3)
-    faces = f[None] + (len(v) * np.arange(len(centers), dtype=np.uint32))[:, None, None]
-    return _mesh_geometry(verts.astype(np.float32), faces.reshape(-1, 3).astype(np.uint32))
-
-
-def _planes_mesh(planes: Sequence[tuple[FloatArray, FloatArray, float]]) -> Any:
-    """One triangle mesh of square patches: (centre (3,), unit normal (3,), half side) [m]."""
-    verts, faces = [], []
-    for k, (c, n, h) in enumerate(planes):
-        ref = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        u = np.cross(n, ref)
-        u /= np.linalg.norm(u)
-        w = np.cross(n, u)
-        verts += [c + h * (a * u + b * w) for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
-        faces += [[4 * k, 4 * k + 1, 4 * k + 2], [4 * k, 4 * k + 2, 4 * k + 3]]
-    return _mesh_geometry(
-        np.array(verts, dtype=np.float32), np.array(faces, dtype=np.uint32).reshape(-1, 3)
-    )
-
-
-def _bvh_mesh(geom: Any) -> Any:
-    """Triangle mesh (meshcat) of a coal BVH model (vertices float32, faces uint32)."""
-    vertices = np.asarray(geom.vertices(), dtype=np.float32)
+def _bvh_mesh(geom: Any, max_faces: int | None = None) -> Any:
+    """Triangle mesh (meshcat) of a coal BVH model, simplified to ``max_faces`` if given."""
+    vertices = np.asarray(geom.vertices(), dtype=np.float64)
     tri = geom.tri_indices
-    faces = np.array([[t[0], t[1], t[2]] for t in map(tri, range(geom.num_tris))], dtype=np.uint32)
-    return _mesh_geometry(vertices, faces)
+    faces = np.array([[t[0], t[1], t[2]] for t in map(tri, range(geom.num_tris))], dtype=np.int64)
+    if max_faces is not None:
+        vertices, faces = simplified(vertices, faces, max_faces)
+    return mesh_geometry(vertices, faces)
 
 
-def _geometry_of(obj: Any) -> Any | None:
-    """The meshcat geometry of a Pinocchio GeometryObject, or None (with a log line)."""
+def _n_triangles(obj: Any) -> int:
+    """The triangles of a GeometryObject's mesh (0 for a primitive)."""
+    return int(getattr(obj.geometry, "num_tris", 0) or 0)
+
+
+def _face_budgets(objs: Sequence[Any], max_triangles: int | None) -> list[int | None]:
+    """Per geometry, its share of ``max_triangles`` (by its triangle count); None: as it is."""
+    counts = [_n_triangles(o) for o in objs]
+    total = sum(counts)
+    if max_triangles is None or total <= max_triangles:
+        return [None] * len(objs)
+    return [max(MIN_MESH_FACES, int(max_triangles * n / total)) if n else None for n in counts]
+
+
+def _geometry_of(obj: Any, max_faces: int | None = None) -> Any | None:
+    """The meshcat geometry of a Pinocchio GeometryObject, or None (with a log line).
+
+    ``max_faces``: a mesh is simplified to at most that many triangles.
+    """
     mg = _import_meshcat().geometry
     try:
         import coal
@@ -224,7 +173,7 @@ def _geometry_of(obj: Any) -> Any | None:
     g = obj.geometry
     if coal is not None:
         if isinstance(g, coal.BVHModelBase):
-            return _bvh_mesh(g)
+            return _bvh_mesh(g, max_faces)
         if isinstance(g, coal.Box):
             return mg.Box(tuple(2.0 * np.asarray(g.halfSide)))
         if isinstance(g, coal.Sphere):
@@ -334,8 +283,12 @@ def _pin_drawing(
     label: str,
     cache: dict[tuple[Any, ...], Any],
     joint_names: Sequence[str] | None = None,
+    max_triangles: int | None = None,
 ) -> _Drawing:
-    """Meshes of a Pinocchio visual model at each configuration (one FK per configuration)."""
+    """Meshes of a Pinocchio visual model at each configuration (one FK per configuration).
+
+    ``max_triangles``: the robot's meshes simplified to about that many triangles in all.
+    """
     import pinocchio as pin
 
     qq = _pin_configurations(pin_model, q, label, joint_names)
@@ -345,12 +298,13 @@ def _pin_drawing(
     mat = _material(rgba)
     out = _Drawing()
     objs = list(geom_model.geometryObjects)
+    budgets = _face_budgets(objs, max_triangles)
     paths: list[str | None] = []
     for j, obj in enumerate(objs):
-        key = _mesh_key(geom_model, j, obj)  # geom_model outlives the call
+        key = (*_mesh_key(geom_model, j, obj), budgets[j])  # geom_model outlives the call
         geom = cache.get(key)
         if geom is None:
-            geom = _geometry_of(obj)
+            geom = _geometry_of(obj, budgets[j])
             cache[key] = geom
         path = f"visuals/{obj.name}"
         paths.append(path if geom is not None else None)
@@ -380,10 +334,12 @@ def _robot_drawing(
     triads: bool,
     cache: dict[tuple[Any, ...], Any],
     joint_names: Sequence[str] | None = None,
+    max_triangles: int | None = None,
 ) -> _Drawing:
     """The drawing of one robot.
 
-    ``joint_names`` name the columns of ``q`` (a :class:`SceneRobot` names them itself).
+    ``joint_names`` name the columns of ``q`` (a :class:`SceneRobot` names them itself);
+    ``max_triangles`` simplifies a robot's meshes to about that many triangles.
     """
     if isinstance(robot, DHModel):
         qq = np.zeros((1, robot.n_joints)) if q is None else as_configurations(robot, q)
@@ -394,7 +350,7 @@ def _robot_drawing(
     pair = _as_pinocchio_pair(robot, label)
     names = _pin_joint_names(robot, pair[0], joint_names)
     qa = _pin_joint_values(q, names, int(pair[0].nq), label)
-    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache, names)
+    return _pin_drawing(pair[0], pair[1], qa, rgba, label, cache, names, max_triangles)
 
 
 def _pin_joint_names(

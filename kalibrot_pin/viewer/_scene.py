@@ -43,11 +43,14 @@ body {{ margin: 0; font-family: sans-serif; }}
   padding: 6px 10px; border-radius: 4px; font-size: 13px; line-height: 1.5; }}
 #kalibrot-legend span {{ display: inline-block; width: 12px; height: 12px; margin-right: 6px;
   vertical-align: middle; border: 1px solid #555; }}
+#kalibrot-legend .note {{ font-size: 12px; color: #444; max-width: 420px; }}
+#kalibrot-show button {{ font-size: 13px; margin: 2px 2px 0 0; }}
+#kalibrot-show button.on {{ font-weight: bold; }}
 </style>
 </head>
 <body>
 <div id="meshcat-pane"></div>
-<div id="kalibrot-legend"><b>{title}</b><br>{legend}</div>
+<div id="kalibrot-legend"><b>{title}</b><br>{legend}{notes}{toggle}</div>
 <script>
 {mainjs}
 </script>
@@ -63,6 +66,19 @@ kalibrotCommands.forEach(function (b64) {{
   viewer.handle_command_bytearray(bytes);
 }});
 document.body.setAttribute("data-kalibrot-commands", String(kalibrotCommands.length));
+function kalibrotShow(which) {{
+  ["nominal", "calibrated"].forEach(function (robot) {{
+    viewer.set_property(["meshcat", robot], "visible", which === "both" || which === robot);
+  }});
+  document.querySelectorAll("#kalibrot-show button").forEach(function (b) {{
+    b.className = b.getAttribute("data-show") === which ? "on" : "";
+  }});
+  document.body.setAttribute("data-kalibrot-show", which);
+}}
+if (document.getElementById("kalibrot-show")) {{
+  var kalibrotStart = window.location.hash.replace("#", "");
+  kalibrotShow(["nominal", "calibrated"].indexOf(kalibrotStart) >= 0 ? kalibrotStart : "both");
+}}
 </script>
 </body>
 </html>
@@ -77,7 +93,10 @@ class CalibrationScene:
     (msgpack-encoded as the meshcat server stores them); ``legend`` maps labels to RGBA
     colours for the page's legend; ``n_frames`` is the number of configurations shown;
     ``configurations`` maps each robot's root (``nominal``, ``calibrated``) to the joint
-    values (n_frames, n) it is drawn at [rad, m] (None: its zero configuration).
+    values (n_frames, n) it is drawn at [rad, m] (None: its zero configuration); ``notes``
+    are the legend's sentences under its entries (what was subsampled); ``drawn`` is
+    (configurations drawn, of how many) when the points are a subsample; ``error_scale`` is
+    the factor the error segments are drawn longer by.
     """
 
     commands: list[_Command]
@@ -85,6 +104,9 @@ class CalibrationScene:
     n_frames: int
     title: str = "kalibrot-pin calibration"
     configurations: dict[str, Any] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    drawn: tuple[int, int] | None = None
+    error_scale: float = 1.0
 
     def html(self) -> str:
         """A self-contained HTML page (three.js and meshes inlined; works offline)."""
@@ -99,9 +121,24 @@ class CalibrationScene:
             f"</span>{html_lib.escape(label)}"
             for label, rgba in self.legend.items()
         )
+        notes = "".join(f'<div class="note">{html_lib.escape(n)}</div>' for n in self.notes)
         return _HTML.format(
-            title=html_lib.escape(self.title), legend=legend, mainjs=mainjs, commands=commands
+            title=html_lib.escape(self.title), legend=legend, notes=notes, toggle=self._toggle(),
+            mainjs=mainjs, commands=commands,
+        )  # fmt: skip
+
+    def _toggle(self) -> str:
+        """Buttons that show both robots or one of them (when there are two).
+
+        ``#nominal`` or ``#calibrated`` at the end of the page's address starts with one.
+        """
+        if not {"nominal", "calibrated"} <= set(self.configurations):
+            return ""
+        buttons = "".join(
+            f'<button type="button" data-show="{w}" onclick="kalibrotShow(\'{w}\')">{w}</button>'
+            for w in ("both", "nominal", "calibrated")
         )
+        return f'<div id="kalibrot-show">show: {buttons}</div>'
 
     def write_html(
         self,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -15,7 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 from kalibrot_pin.exceptions import DatasetError, ModelError
 from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.viewer._geometry import _planes_mesh, _robot_drawing, _spheres_mesh
+from kalibrot_pin.viewer._geometry import _robot_drawing
+from kalibrot_pin.viewer._meshes import dots_object, planes_mesh, spheres_mesh
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
 from kalibrot_pin.viewer._style import (
     CALIBRATED_COLOR,
@@ -34,7 +36,10 @@ from kalibrot_pin.viewer._style import (
 )
 
 FloatArray = NDArray[np.float64]
-logger = logging.getLogger("kalibrot_pin.viewer")  # one logger for the package, as before
+logger = logging.getLogger("kalibrot_pin.viewer")
+VISIBLE_SEGMENT = 2.5
+"""``error_scale="auto"``: the median error segment is drawn at least this many times the
+points' size unit (2 % of the scene's extent, a point's diameter), so that it shows."""  # one logger for the package, as before
 
 
 def _as_points(value: Any, name: str) -> FloatArray | None:
@@ -93,6 +98,10 @@ def show_calibration(
     center_view: bool = True,
     grid: bool = False,
     title: str = "kalibrot-pin calibration",
+    max_points: int | None = None,
+    max_triangles: int | None = None,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
 ) -> CalibrationScene:
     """Build the scene of a calibration: two robots, measured and predicted points.
 
@@ -132,6 +141,16 @@ def show_calibration(
             ``/meshcat``) so that the middle of its bounding box is at the orbit centre.
         grid: Show meshcat's ground grid (hidden by default: it renders poorly on white).
         title: Title of the page and of its legend.
+        max_points: At most this many configurations are drawn (evenly spaced rows; the
+            legend says how many of how many), None: all. A page's size grows with them.
+        max_triangles: Each robot's meshes simplified to about this many triangles in all
+            (vertex clustering), None: as loaded (a URDF's meshes weigh megabytes).
+        dots: Points as shaded round sprites (12 bytes each) instead of small spheres
+            (about a kilobyte each); more than :data:`MAX_SPHERES` points are always dots.
+        error_scale: Factor by which the error segments are drawn longer (from the measured
+            point towards the prediction; the legend gives it), or ``"auto"``: the smallest
+            of 1, 2, 5, 10, 20, ... that makes the median segment
+            :data:`VISIBLE_SEGMENT` times the points' size.
 
     Returns:
         A :class:`CalibrationScene` (``.html()``, ``.write_html(path)``, ``.serve()``).
@@ -148,6 +167,7 @@ def show_calibration(
     pred = _as_points(predicted, "predicted")
     qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
     _check_samples(meas, pred, qa)
+    (qa, meas, pred), drawn = _subsample((qa, meas, pred), max_points)
     overlay = _points_overlay(meas, pred, Tm)
     if measurement_frame is not None or meas is not None:
         overlay.frame = Tm
@@ -157,6 +177,10 @@ def show_calibration(
         qa,
         overlay,
         joint_names=getattr(measured, "joint_names", None) if from_set else None,
+        drawn=drawn,
+        max_triangles=max_triangles,
+        dots=dots,
+        error_scale=error_scale,
         nominal_color=nominal_color,
         calibrated_color=calibrated_color,
         max_frames=max_frames,
@@ -169,6 +193,32 @@ def show_calibration(
         grid=grid,
         title=title,
     )
+
+
+def drawn_rows(M: int, max_points: int | None) -> NDArray[np.int64] | None:
+    """The rows (evenly spaced, first and last included) drawn of ``M``; None: all of them.
+
+    Raises:
+        ModelError: ``max_points`` < 1.
+    """
+    if max_points is None:
+        return None
+    if max_points < 1:
+        raise ModelError(f"`max_points` must be >= 1 or None, got {max_points}")
+    if M <= max_points:
+        return None
+    return np.unique(np.linspace(0, M - 1, max_points).round().astype(np.int64))
+
+
+def _subsample(
+    arrays: tuple[FloatArray | None, ...], max_points: int | None
+) -> tuple[tuple[FloatArray | None, ...], tuple[int, int] | None]:
+    """The rows :func:`drawn_rows` keeps of each array (None stays None), and (drawn, of)."""
+    M = max([a.shape[0] for a in arrays if a is not None], default=1)
+    rows = drawn_rows(M, max_points)
+    if rows is None:
+        return arrays, None
+    return tuple(None if a is None else a[rows] for a in arrays), (len(rows), M)
 
 
 def _check_samples(meas: FloatArray | None, pred: FloatArray | None, qa: FloatArray | None) -> None:
@@ -238,6 +288,7 @@ _LABELS = {
     "fixed_points": "estimated fixed points",
     "errors": "error segments",
     "planes": "estimated planes",
+    "current": "large sphere: the measured point of the configuration shown",
 }
 """The legend's words of the overlay's parts (an overlay's ``labels`` override them)."""
 
@@ -250,6 +301,8 @@ class _Recorder:
     tracks: dict[str, FloatArray] = field(default_factory=dict)
     legend: dict[str, RGBA] = field(default_factory=dict)
     configurations: dict[str, FloatArray | None] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    error_scale: float = 1.0
 
     def add(self, command: Any) -> None:
         """Record a meshcat command (``SetObject``, ``SetTransform``, ``SetProperty``)."""
@@ -298,6 +351,7 @@ def _draw_robots(
     triads: bool,
     joint_names: Sequence[str] | None,
     labels: Mapping[str, str],
+    max_triangles: int | None = None,
 ) -> list[FloatArray]:
     """Each robot's objects and poses under its root; returns every pose track (F, 4, 4).
 
@@ -309,8 +363,9 @@ def _draw_robots(
     all_poses: list[FloatArray] = []
     for root, robot, rgba, q_shown in robots:
         drawing = _robot_drawing(
-            robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names
-        )
+            robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names,
+            max_triangles=max_triangles,
+        )  # fmt: skip
         for rel, obj in drawing.objects.items():
             rec.add(SetObject(obj, path=_mpath(f"{root}/{rel}")))
         for rel, poses in drawing.poses.items():
@@ -333,20 +388,68 @@ def _point_size(drawn: Sequence[FloatArray]) -> float:
     return min(max(0.02 * extent, 0.006), 0.04)
 
 
-def _points_object(arr: FloatArray, rgba: RGBA, radius: float, size: float) -> Any:
-    """Spheres of ``radius`` [m] at the points (N, 3), or screen-facing squares if too many."""
+def _points_object(arr: FloatArray, rgba: RGBA, radius: float, dots: bool) -> Any:
+    """Spheres of ``radius`` [m] at the points (N, 3), or shaded dots (``dots``, or many)."""
     mg = _import_meshcat().geometry
-    if arr.shape[0] <= MAX_SPHERES:
-        return mg.Mesh(_spheres_mesh(arr, radius), _material(rgba))
-    colors = np.tile(np.array(rgba[:3], dtype=np.float32), (arr.shape[0], 1))
-    return mg.Points(
-        mg.PointsGeometry(arr.astype(np.float32).T, color=colors.T),
-        mg.PointsMaterial(size=size, color=0xFFFFFF),
+    if dots or arr.shape[0] > MAX_SPHERES:
+        return dots_object(arr, rgba, radius)
+    return mg.Mesh(spheres_mesh(arr, radius), _material(rgba))
+
+
+def _nice_factor(value: float) -> float:
+    """The smallest of 1, 2, 5, 10, 20, 50, ... at or above ``value`` (at most 1e6)."""
+    if not value > 1.0:
+        return 1.0
+    decade = 10.0 ** math.floor(math.log10(value))
+    for step in (1.0, 2.0, 5.0, 10.0):
+        if step * decade >= value * (1.0 - 1e-12):
+            return min(step * decade, 1e6)
+    return min(10.0 * decade, 1e6)  # pragma: no cover - 10 * decade >= value
+
+
+def segment_scale(segments: FloatArray, size: float, error_scale: float | str) -> float:
+    """The factor the error segments (S, 2, 3) are drawn longer by (see ``error_scale``).
+
+    Raises:
+        ModelError: ``error_scale`` neither ``"auto"`` nor a number > 0.
+    """
+    if isinstance(error_scale, str):
+        if error_scale != "auto":
+            raise ModelError(f"`error_scale` must be a number > 0 or 'auto', got {error_scale!r}")
+        lengths = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+        median = float(np.median(lengths)) if lengths.size else 0.0
+        return _nice_factor(VISIBLE_SEGMENT * size / median) if median > 0 else 1.0
+    if not (math.isfinite(float(error_scale)) and float(error_scale) > 0):
+        raise ModelError(f"`error_scale` must be a number > 0 or 'auto', got {error_scale!r}")
+    return float(error_scale)
+
+
+def _draw_segments(
+    rec: _Recorder, segments: FloatArray, size: float, error_scale: float | str, label: str
+) -> None:
+    """The red error segments, drawn ``segment_scale`` times longer (said in the legend)."""
+    mg = _import_meshcat().geometry
+    factor = segment_scale(segments, size, error_scale)
+    seg = segments.copy()
+    seg[:, 1] = seg[:, 0] + factor * (seg[:, 1] - seg[:, 0])
+    obj = mg.LineSegments(
+        mg.PointsGeometry(seg.reshape(-1, 3).astype(np.float32).T), _material(ERROR_COLOR, "line")
     )
+    rec.place("measurements/errors", obj)
+    if factor != 1.0:
+        label = f"{label} ×{factor:g} (drawn {factor:g} times longer than the errors)"
+    rec.legend[label] = ERROR_COLOR
+    rec.error_scale = factor
 
 
 def _draw_overlay(
-    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+    rec: _Recorder,
+    overlay: _Overlay,
+    scale: float,
+    frames_idx: NDArray[np.int64],
+    *,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
 ) -> None:
     """The points, planes, error segments, the marked point and the sensor's frame."""
     mg = _import_meshcat().geometry
@@ -357,24 +460,21 @@ def _draw_overlay(
         (overlay.fixed_points, "fixed_points", FIXED_POINT_COLOR, 1.2),
     ):
         if arr is not None and arr.size:
-            rec.place(f"measurements/{name}", _points_object(arr, rgba, size * scale, scale))
+            rec.place(f"measurements/{name}", _points_object(arr, rgba, size * scale, dots))
             rec.legend[labels[name]] = rgba
     if overlay.planes:
         rec.place(
-            "measurements/planes", mg.Mesh(_planes_mesh(overlay.planes), _material(PLANE_COLOR))
+            "measurements/planes", mg.Mesh(planes_mesh(overlay.planes), _material(PLANE_COLOR))
         )
         rec.legend[labels["planes"]] = PLANE_COLOR
     if overlay.segments is not None and overlay.segments.size:
-        seg = overlay.segments.reshape(-1, 3).astype(np.float32)
-        obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
-        rec.place("measurements/errors", obj)
-        rec.legend[labels["errors"]] = ERROR_COLOR
-    _draw_current(rec, overlay, scale, frames_idx)
+        _draw_segments(rec, overlay.segments, scale, error_scale, labels["errors"])
+    _draw_current(rec, overlay, scale, frames_idx, labels["current"])
     _draw_frame(rec, overlay, frames_idx)
 
 
 def _draw_current(
-    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64], label: str
 ) -> None:
     """A sphere on the point of the configuration shown (animated; one frame: nothing)."""
     if overlay.current is None or len(frames_idx) <= 1:
@@ -383,6 +483,7 @@ def _draw_current(
     T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
     T[:, :3, 3] = overlay.current[frames_idx]
     rec.place("measurements/current", mg.Mesh(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR)), T)
+    rec.legend[label] = MEASURED_COLOR
 
 
 def _draw_frame(rec: _Recorder, overlay: _Overlay, frames_idx: NDArray[np.int64]) -> None:
@@ -444,6 +545,10 @@ def _build_scene(
     *,
     joint_names: Sequence[str] | None,
     q_calibrated: FloatArray | None = None,
+    drawn: tuple[int, int] | None = None,
+    max_triangles: int | None = None,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
     nominal_color: Sequence[float],
     calibrated_color: Sequence[float],
     max_frames: int,
@@ -459,7 +564,8 @@ def _build_scene(
     """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``.
 
     ``q_calibrated`` (M, n): the calibrated robot's own joint values (those its geometry
-    sees, with joint compliance), else ``qa``.
+    sees, with joint compliance), else ``qa``. ``drawn``: (configurations drawn, of how many)
+    when ``qa`` and the overlay are a subsample. The other options: :func:`show_calibration`.
     """
     ncol, ccol = _check_display(nominal_color, calibrated_color, max_frames, fps)
     M = 1 if qa is None else qa.shape[0]
@@ -472,18 +578,25 @@ def _build_scene(
     _import_meshcat()
     rec = _Recorder()
     all_poses = _draw_robots(
-        rec, robots, triads=frame_triads, joint_names=joint_names, labels=overlay.labels
-    )
-    drawn = overlay.positions()
-    _draw_overlay(rec, overlay, _point_size(drawn), frames_idx)
-    pts = np.concatenate([P[:, :3, 3] for P in all_poses] + drawn)
+        rec, robots, triads=frame_triads, joint_names=joint_names, labels=overlay.labels,
+        max_triangles=max_triangles,
+    )  # fmt: skip
+    points = overlay.positions()
+    _draw_overlay(rec, overlay, _point_size(points), frames_idx, dots=dots,
+                  error_scale=error_scale)  # fmt: skip
+    if drawn is not None:
+        rec.notes.append(f"{drawn[0]:,} of {drawn[1]:,} configurations drawn (evenly spaced rows)")
+    if max_triangles is not None:
+        rec.notes.append(f"meshes simplified to about {max_triangles:,} triangles per robot")
+    pts = np.concatenate([P[:, :3, 3] for P in all_poses] + points)
     _draw_view(rec, pts, center_view=center_view, grid=grid, camera=camera, background=background)
     if rec.tracks:
         rec.commands.append(_pack(_animation_command(rec.tracks, fps=fps, play=play)))
     logger.debug("scene: %d commands, %d animated nodes", len(rec.commands), len(rec.tracks))
     return CalibrationScene(
         commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title,
-        configurations=rec.configurations,
+        configurations=rec.configurations, notes=rec.notes, drawn=drawn,
+        error_scale=rec.error_scale,
     )  # fmt: skip
 
 
