@@ -49,6 +49,7 @@ class PageParts:
         captions: Figure name -> caption (in page order).
         figure_files: Figure name -> file names (the first is embedded).
         scene: The scene file, or None.
+        scene_words: What the scene draws besides the legend (:func:`scene_words`).
         true_parameters: ``{name: true value}`` [SI], or None.
     """
 
@@ -65,6 +66,7 @@ class PageParts:
     captions: dict[str, str] = field(default_factory=dict)
     figure_files: dict[str, list[str]] = field(default_factory=dict)
     scene: Path | None = None
+    scene_words: list[str] = field(default_factory=list)
     true_parameters: Mapping[str, float] | None = None
 
 
@@ -484,6 +486,23 @@ def _details_html(s: Mapping[str, Any]) -> str:
     return "\n".join(out + _observability_html(s))
 
 
+def scene_words(scene: Any) -> list[str]:
+    """What a :class:`~kalibrot_pin.viewer.CalibrationScene` draws, for the page.
+
+    Its legend's notes (a subsample of the configurations, simplified meshes, the joint
+    compliance's deflection), and the factor its error segments are drawn longer by.
+    """
+    out = [f"{n[:1].upper()}{n[1:]}." if not n.endswith(".") else n for n in scene.notes]
+    factor = float(getattr(scene, "error_scale", 1.0))
+    if factor != 1.0:
+        out.append(
+            f"The error segments are drawn {factor:g} times longer than the errors (×{factor:g}), "
+            "from each measured point towards its prediction, so that they show at the "
+            "scene's scale."
+        )
+    return out
+
+
 def index_html(parts: PageParts) -> str:
     """The whole page."""
     body = [_first_screen(parts)]
@@ -494,9 +513,11 @@ def index_html(parts: PageParts) -> str:
         body += [
             "<h2>3-D scene</h2>",
             f'<p><a href="{parts.scene.name}">Open the 3-D scene</a> (nominal robot grey, '
-            "calibrated orange, measured points green, predictions purple, errors red; the "
-            "page works offline; the Animations folder of its controls steps through the "
-            "data).</p>",
+            "calibrated orange: the buttons under its legend show one of them at a time; "
+            "measured points green, predictions purple, error segments red; the large green "
+            "sphere marks the configuration shown; the page works offline; the Animations "
+            "folder of its controls steps through the data).</p>",
+            *(f'<p class="note scene">{html.escape(w)}</p>' for w in parts.scene_words),
             f'<iframe src="{parts.scene.name}" loading="lazy" title="3-D scene"></iframe>',
         ]
     text = "\n".join(b for b in body if b)

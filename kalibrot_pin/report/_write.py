@@ -16,7 +16,7 @@ import numpy as np
 
 from kalibrot_pin.exceptions import KalibrotError, KalibrotWarning, OutputError, ProblemError
 from kalibrot_pin.files import OutputTransaction, joined
-from kalibrot_pin.report._html import PageParts, index_html
+from kalibrot_pin.report._html import PageParts, index_html, scene_words
 from kalibrot_pin.report._inputs import (
     FloatArray,
     ParameterView,
@@ -40,6 +40,17 @@ logger = logging.getLogger("kalibrot_pin.report")  # one logger for the package,
 FIGURE_FORMATS: tuple[str, ...] = ("png",)
 """Default formats of the figures: PNG only (dense plots; an SVG of them is larger and
 slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vector copies."""
+
+SCENE_OPTIONS: dict[str, Any] = {
+    "max_points": 1000,
+    "max_triangles": 10_000,
+    "dots": True,
+    "error_scale": "auto",
+}
+"""The report's 3-D scene: at most 1,000 configurations drawn and each robot's meshes
+simplified to about 10,000 triangles (so that the folder stays under 2 MB at any data
+size: the scene's page alone holds 0.85 MB of three.js), points as shaded dots, the error
+segments drawn long enough to see (the factor in its legend). ``view`` draws everything."""
 
 CAPTIONS: dict[str, str] = {
     "parameters": "Change of each estimated parameter from its nominal value (lengths in mm, "
@@ -409,10 +420,11 @@ def _write_files(
     timings["figures"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    scene_path: Path | None = None
+    drawn = None
     if scene:
         progress("3-D scene")
-        scene_path = _write_scene(out, result, data, nominal_scene, calibrated_scene, title)
+        drawn = _write_scene(out, result, data, nominal_scene, calibrated_scene, title)
+    scene_path = None if drawn is None else drawn[0]
     timings["scene"] = time.perf_counter() - t0
 
     progress("page")
@@ -429,6 +441,7 @@ def _write_files(
         captions=captions,
         figure_files={k: [p.name for p in v] for k, v in figures.items()},
         scene=scene_path,
+        scene_words=[] if drawn is None else scene_words(drawn[1]),
         true_parameters=true_parameters,
     )
     index = out / "index.html"
@@ -777,7 +790,8 @@ def _show_options(result: Any, data: Any) -> dict[str, Any]:
 
 def _write_scene(
     out: Path, result: Any, data: Any, nominal: Any, calibrated: Any, title: str | None
-) -> Path | None:
+) -> tuple[Path, Any] | None:
+    """``scene.html`` (:data:`SCENE_OPTIONS`) and the scene; None: no robot, or no scene."""
     from kalibrot_pin.viewer import calibration_scene, show_calibration
 
     robots = _scene_robots(result, nominal, calibrated)
@@ -787,13 +801,13 @@ def _write_scene(
     nominal, calibrated = robots
     title = title or "kalibrot-pin calibration"
     of_result = data is not None and getattr(result, "problem", None) is not None
-    options = {} if of_result else _show_options(result, data)
+    options = {**SCENE_OPTIONS, "title": title}
     try:
         if of_result:  # the view's scene: `view --result`
-            scene = calibration_scene(nominal, calibrated, result, data, title=title)
+            scene = calibration_scene(nominal, calibrated, result, data, **options)
         else:
-            scene = show_calibration(nominal, calibrated, title=title, **options)
+            scene = show_calibration(nominal, calibrated, **options, **_show_options(result, data))
     except KalibrotError as err:  # e.g. robots that do not take these joint columns
         warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
         return None
-    return scene.write_html(out / "scene.html")
+    return scene.write_html(out / "scene.html"), scene

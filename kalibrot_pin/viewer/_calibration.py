@@ -58,6 +58,11 @@ DEFLECTED_LABELS = {
     "predicted": "predicted points (at q + c·τ(q))",
 }
 """The legend's words of a calibration with joint compliance."""
+DEFLECTED_NOTE = (
+    "The calibrated robot is drawn at q + c·τ(q), the joint values its geometry sees (joint "
+    "compliance: the measured q deflected by the gravity torques τ); the nominal robot at q."
+)
+"""The legend's sentence of a calibration with joint compliance."""
 
 
 def _rigid(T: ArrayLike, name: str) -> FloatArray:
@@ -515,6 +520,7 @@ def calibration_scene(
     if setup.deflects:  # the calibrated robot where its geometry sees the joints
         q_calibrated = setup.joint_values(data.q)
         overlay.labels.update(DEFLECTED_LABELS)
+        overlay.notes.append(DEFLECTED_NOTE)
     return _build_scene(
         nominal, calibrated, data.q, overlay, joint_names=names, q_calibrated=q_calibrated,
         drawn=drawn, **display,

@@ -51,10 +51,14 @@ _Y_TO_Z = np.array([[1.0, 0, 0, 0], [0, 0, -1.0, 0], [0, 1.0, 0, 0], [0, 0, 0, 1
 
 @dataclass
 class _Drawing:
-    """Objects of one robot (relative path -> meshcat object) and their world poses."""
+    """Objects of one robot (relative path -> meshcat object) and their world poses.
+
+    ``simplified``: whether some of its meshes were simplified (``max_triangles``).
+    """
 
     objects: dict[str, Any] = field(default_factory=dict)
     poses: dict[str, FloatArray] = field(default_factory=dict)  # path -> (M, 4, 4)
+    simplified: bool = False
 
 
 def _dh_drawing(model: DHModel, q: FloatArray, rgba: RGBA, *, triads: bool) -> _Drawing:
@@ -299,6 +303,7 @@ def _pin_drawing(
     out = _Drawing()
     objs = list(geom_model.geometryObjects)
     budgets = _face_budgets(objs, max_triangles)
+    out.simplified = any(b is not None for b in budgets)
     paths: list[str | None] = []
     for j, obj in enumerate(objs):
         key = (*_mesh_key(geom_model, j, obj), budgets[j])  # geom_model outlives the call

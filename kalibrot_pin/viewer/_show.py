@@ -37,7 +37,7 @@ from kalibrot_pin.viewer._style import (
 
 FloatArray = NDArray[np.float64]
 logger = logging.getLogger("kalibrot_pin.viewer")
-VISIBLE_SEGMENT = 2.5
+VISIBLE_SEGMENT = 1.5
 """``error_scale="auto"``: the median error segment is drawn at least this many times the
 points' size unit (2 % of the scene's extent, a point's diameter), so that it shows."""  # one logger for the package, as before
 
@@ -262,7 +262,8 @@ class _Overlay:
     ``fixed_points``: estimated fixed points (P, 3); ``planes``: (centre (3,), unit normal
     (3,), half side [m]) each; ``current``: the point (M, 3) marked at each configuration;
     ``frame``: ``T_world_sensor`` drawn as a triad; ``frames``: (M, 4, 4) the same at each
-    configuration, for a sensor that moves with the robot (a head camera).
+    configuration, for a sensor that moves with the robot (a head camera); ``labels``: the
+    legend's words for some parts; ``notes``: sentences under the legend.
     """
 
     measured: FloatArray | None = None
@@ -274,6 +275,7 @@ class _Overlay:
     frame: FloatArray | None = None
     frames: FloatArray | None = None
     labels: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     def positions(self) -> list[FloatArray]:
         """Every drawn point (for the view's centre and the camera)."""
@@ -303,6 +305,7 @@ class _Recorder:
     configurations: dict[str, FloatArray | None] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
     error_scale: float = 1.0
+    simplified: bool = False
 
     def add(self, command: Any) -> None:
         """Record a meshcat command (``SetObject``, ``SetTransform``, ``SetProperty``)."""
@@ -375,6 +378,7 @@ def _draw_robots(
             if poses.shape[0] > 1:
                 rec.tracks[p.lower()] = poses
         rec.legend[labels.get(root, root)] = rgba
+        rec.simplified |= drawing.simplified
         rec.configurations[root] = None if q_shown is None else np.array(q_shown)
     return all_poses
 
@@ -584,9 +588,10 @@ def _build_scene(
     points = overlay.positions()
     _draw_overlay(rec, overlay, _point_size(points), frames_idx, dots=dots,
                   error_scale=error_scale)  # fmt: skip
+    rec.notes.extend(overlay.notes)
     if drawn is not None:
         rec.notes.append(f"{drawn[0]:,} of {drawn[1]:,} configurations drawn (evenly spaced rows)")
-    if max_triangles is not None:
+    if max_triangles is not None and rec.simplified:
         rec.notes.append(f"meshes simplified to about {max_triangles:,} triangles per robot")
     pts = np.concatenate([P[:, :3, 3] for P in all_poses] + points)
     _draw_view(rec, pts, center_view=center_view, grid=grid, camera=camera, background=background)
