@@ -10,6 +10,8 @@ Units: :func:`plot_parameters` and :func:`plot_parameter_errors` plot parameters
 SI units (m for lengths, rad for angles); :func:`plot_parameter_changes` takes values already
 in the units to show (mm, deg) with one panel per unit; the residual plots take a ``scale``
 and ``unit`` (e.g. ``1e3`` and ``"mm"``), or one per component.
+:func:`plot_residual_distributions` is the report's: before and after on a log axis per
+configuration, and each axis after calibration on its own bins.
 """
 
 from __future__ import annotations
@@ -33,6 +35,7 @@ from kalibrot_pin.plots._parameters import (
     plot_parameter_errors,
     plot_parameters,
 )
+from kalibrot_pin.plots._residuals import plot_residual_distributions
 from kalibrot_pin.plots._robot import plot_robot
 
 __all__ = [
@@ -44,6 +47,7 @@ __all__ = [
     "plot_parameter_changes",
     "plot_parameter_errors",
     "plot_parameters",
+    "plot_residual_distributions",
     "plot_residuals",
     "plot_robot",
     "plot_singular_values",

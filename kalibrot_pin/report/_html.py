@@ -31,6 +31,8 @@ from kalibrot_pin.report._numbers import (
 from kalibrot_pin.report._verdict import Verdict
 
 _RAD2DEG = 180.0 / math.pi
+WIDE = ("residuals",)
+"""Figures shown across the page at their own size (100 dpi, as wide as the page)."""
 
 
 @dataclass
@@ -119,7 +121,8 @@ p.note { font-size: 12px; color: #555; margin: 2px 0 4px; }
 code { font-size: 12px; background: #f4f4f4; padding: 0 2px; }
 figure { display: inline-block; margin: 8px; vertical-align: top; max-width: 600px; }
 figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: 12px; color: #444; }
+figure.wide { display: block; max-width: 1180px; }
+figcaption { font-size: 12px; color: #444; } figure.wide figcaption { font-size: 14px; }
 iframe { width: 100%; height: 600px; border: 1px solid #ccc; }
 """
 
@@ -352,8 +355,9 @@ def _figures_html(parts: PageParts) -> str:
         files = parts.figure_files.get(name) or [f"{name}.png"]
         alt = html.escape(caption)
         others = "".join(f' (<a href="{f}">{f.rsplit(".", 1)[-1].upper()}</a>)' for f in files[1:])
+        wide = ' class="wide"' if name in WIDE else ""
         out.append(
-            f'<figure id="fig-{name}"><img src="{files[0]}" alt="{alt}">'
+            f'<figure id="fig-{name}"{wide}><img src="{files[0]}" alt="{alt}">'
             f"<figcaption>{alt}{others}</figcaption></figure>"
         )
     return "\n".join(out)

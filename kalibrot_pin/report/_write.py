@@ -37,6 +37,9 @@ from kalibrot_pin.report._verdict import judge, noise_levels
 
 logger = logging.getLogger("kalibrot_pin.report")  # one logger for the package, as before
 
+RESIDUALS_WIDTH = 11.6
+"""Width [in] of the residuals figure: at 100 dpi as wide as the page shows it, unscaled."""
+
 FIGURE_FORMATS: tuple[str, ...] = ("png",)
 """Default formats of the figures: PNG only (dense plots; an SVG of them is larger and
 slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vector copies."""
@@ -61,9 +64,12 @@ CAPTIONS: dict[str, str] = {
     "configuration_errors": "Each dot is one held-out configuration; with a model as good as "
     "the sensor about 95 % of them lie below the dashed line (from the noise level σ the fit "
     "estimated); red dots are configurations worth a look.",
-    "residuals": "Residual of each measured component before (grey) and after (orange) "
-    "calibration on the training set, and after on the held-out set (blue, dashed, scaled to "
-    "the same count): after, narrow and centred on zero, the same on both sets.",
+    "residuals": "Left: the error of each configuration (the length of its residual, log "
+    "scale) before (grey) and after (orange) calibration on the training set, after on the "
+    "held-out set (blue, dashed), and the noise level the fit estimated (green, dotted): "
+    "after, close to the noise and the same on both sets. Right: each axis' residual after "
+    "calibration on its own scale (training solid, held-out dashed): narrow and centred on "
+    "zero.",
     "convergence": "Cost per iteration (log scale): a steep drop, then flat, means the "
     "solver converged.",
     "singular_values": "What the data can see: one bar per direction in parameter space "
@@ -605,7 +611,7 @@ def _configuration_errors_figure(
 
 
 def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
-    """Residual histograms before / after, per component (None without residuals)."""
+    """Residual distributions before / after, per unit (None without residuals)."""
     pair = res.pairs.get("train") or res.pairs.get("test")
     if pair is None:
         return None
@@ -613,16 +619,18 @@ def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
 
     b, a = pair
     held = res.pairs["test"][1] if "train" in res.pairs and "test" in res.pairs else None
-    c = len(res.components)
-    rows = int(np.ceil(c / min(c, 3)))
-    fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
-                 top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
-    label = "training" if "train" in res.pairs else "held-out"
     units = _component_units(res.components, summary)
-    title = f"Residuals ({label} set before / after)"
-    return plots.plot_residuals(
-        b, a, res.components, units=units, held_out=held, bins=25, fig=fig, title=title
-    )
+    rows = len({u for _, u in units})
+    fig = _sheet(RESIDUALS_WIDTH, 3.9 * rows + 0.55, left=0.85, right=0.25, bottom=0.7,
+                 top=0.8, hspace=1.05 / 3.0, wspace=0.24)  # fmt: skip
+    label = "training" if "train" in res.pairs else "held-out"
+    noise = noise_levels(summary)
+    by_unit = {"mm": noise.get("position"), "deg": noise.get("orientation")}
+    return plots.plot_residual_distributions(
+        b, a, res.components, units=units, held_out=held, fig=fig,
+        noise={u: s for u, s in by_unit.items() if s is not None},
+        title=f"Residuals ({label} set) before and after calibration",
+    )  # fmt: skip
 
 
 def _convergence_figure(summary: Mapping[str, Any]) -> Any:
