@@ -245,7 +245,7 @@ def test_report_files_and_tables(calibrated, report):
         assert png == out / f"{name}.png" and png.stat().st_size > 1000
         assert not (out / f"{name}.svg").exists()
         caption = re.search(
-            rf'<figure id="fig-{name}">.*?<figcaption>(.*?)</figcaption>', text, re.S
+            rf'<figure id="fig-{name}"[^>]*>.*?<figcaption>(.*?)</figcaption>', text, re.S
         )
         assert caption and caption.group(1) == CAPTIONS[name].replace("'", "&#x27;")
     srcs = re.findall(r'<img src="([^"]+)"', text)
