@@ -248,3 +248,32 @@ def test_the_buttons_show_one_robot_at_a_time(demo, tmp_path):
     assert orange["both"] > 2000, orange
     # "#nominal" (the button's state at load): the orange robot is gone (a triad's axis stays)
     assert orange["nominal"] < orange["both"] / 5, orange
+
+
+@pytest.mark.slow
+def test_the_compact_animation_plays_as_meshcats_own(tmp_path):
+    """The report's float32 animation (``compact``) ends where meshcat's key lists end, and
+    not where it starts (a real browser plays both to their last frame)."""
+    if browser.find_chromium() is None:
+        pytest.skip("chromium is not installed (apt-get install -y chromium)")
+    from PIL import Image
+
+    from kalibrot_pin.viewer import calibration_scene
+
+    chain, data, _ = _demo_sets(10, 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = calibrate(chain.model, data)
+    nominal, calibrated = urdf_scene_robots(chain, result.model)
+    shots = {}
+    for tag, options in (("first", {"play": False}), ("plain", {"play": True, "fps": 4.0}),
+                         ("compact", {"play": True, "fps": 4.0, "compact": True})):  # fmt: skip
+        scene = calibration_scene(nominal, calibrated, result, data, **options)
+        page = scene.write_html(tmp_path / f"{tag}.html")
+        png = browser.screenshot(page, tmp_path / f"{tag}.png", width=800, height=600)
+        shots[tag] = np.asarray(Image.open(png).convert("RGB")).astype(int)
+    assert np.abs(shots["plain"] - shots["first"]).mean() > 0.5  # the robots moved
+    assert np.abs(shots["compact"] - shots["plain"]).mean() < 0.05  # to the same place
+    plain = len(calibration_scene(nominal, calibrated, result, data).html())
+    compact = len(calibration_scene(nominal, calibrated, result, data, compact=True).html())
+    assert compact < plain

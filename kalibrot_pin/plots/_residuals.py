@@ -231,18 +231,32 @@ def plot_residual_distributions(
         fig = Figure(figsize=(11.6, 3.9 * len(groups) + 0.5), dpi=100, layout="constrained")
     axes = fig.subplots(len(groups), 2, squeeze=False)
     for row, cols in zip(axes, groups, strict=True):
-        scale, unit = per[cols[0]]
-        sets = {"before": scale * _lengths(b, cols), "after": scale * _lengths(a, cols)}
-        if h is not None:
-            sets["held-out"] = scale * _lengths(h, cols)
-        sigma = (noise or {}).get(unit)
-        _lengths_panel(row[0], sets, unit, None if sigma is None else math.sqrt(3.0) * sigma
-                       * scale, font_size)  # fmt: skip
-        _axes_panel(row[1], scale * a[:, cols], None if h is None else scale * h[:, cols],
-                    [names[k] for k in cols], unit, font_size)  # fmt: skip
-        for ax in row:
-            ax.tick_params(labelsize=font_size)
-            ax.grid(True, alpha=0.3)
+        _unit_row(row, (b, a, h), [names[k] for k in cols], cols, per[cols[0]], noise, font_size)
     if title:
         fig.suptitle(title, fontsize=font_size + 2)
     return fig
+
+
+def _unit_row(
+    row: Sequence[Any],
+    residuals: tuple[FloatArray, FloatArray, FloatArray | None],
+    names: Sequence[str],
+    cols: Sequence[int],
+    unit_scale: tuple[float, str],
+    noise: Mapping[str, float] | None,
+    fs: float,
+) -> None:
+    """One unit's two panels: the error per configuration, and each axis after."""
+    b, a, h = residuals
+    scale, unit = unit_scale
+    sets = {"before": scale * _lengths(b, cols), "after": scale * _lengths(a, cols)}
+    if h is not None:
+        sets["held-out"] = scale * _lengths(h, cols)
+    sigma = (noise or {}).get(unit)
+    line = None if sigma is None else math.sqrt(3.0) * sigma * scale
+    _lengths_panel(row[0], sets, unit, line, fs)
+    _axes_panel(row[1], scale * a[:, cols], None if h is None else scale * h[:, cols], names,
+                unit, fs)  # fmt: skip
+    for ax in row:
+        ax.tick_params(labelsize=fs)
+        ax.grid(True, alpha=0.3)

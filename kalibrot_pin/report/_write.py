@@ -47,13 +47,16 @@ slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vecto
 SCENE_OPTIONS: dict[str, Any] = {
     "max_points": 1000,
     "max_triangles": 10_000,
+    "max_frames": 30,
     "dots": True,
     "error_scale": "auto",
+    "compact": True,
 }
-"""The report's 3-D scene: at most 1,000 configurations drawn and each robot's meshes
-simplified to about 10,000 triangles (so that the folder stays under 2 MB at any data
-size: the scene's page alone holds 0.85 MB of three.js), points as shaded dots, the error
-segments drawn long enough to see (the factor in its legend). ``view`` draws everything."""
+"""The report's 3-D scene: at most 1,000 configurations drawn (30 of them animated), each
+robot's meshes simplified to about 10,000 triangles and the animation packed as float32, so that the
+folder stays under 2 MB at any data size (the scene's page alone holds 0.85 MB of
+three.js); points as shaded dots, the error segments drawn long enough to see (the factor
+in its legend). ``view`` draws everything."""
 
 CAPTIONS: dict[str, str] = {
     "parameters": "Change of each estimated parameter from its nominal value (lengths in mm, "

@@ -48,6 +48,7 @@ _DISPLAY = {
     "max_triangles": None,
     "dots": False,
     "error_scale": 1.0,
+    "compact": False,
 }
 """The display options of :func:`show_calibration`, with their defaults."""
 

@@ -279,6 +279,36 @@ def _mesh_key(geom_model: Any, j: int, obj: Any) -> tuple[Any, ...]:
     return (id(geom_model), j)
 
 
+def _pin_objects(
+    out: _Drawing,
+    geom_model: Any,
+    rgba: RGBA,
+    cache: dict[tuple[Any, ...], Any],
+    max_triangles: int | None,
+) -> list[str | None]:
+    """The meshcat objects of a visual model into ``out``; per geometry its path (or None).
+
+    A geometry is built once per mesh file, scale and triangle budget (``cache``).
+    """
+    mg = _import_meshcat().geometry
+    mat = _material(rgba)
+    objs = list(geom_model.geometryObjects)
+    budgets = _face_budgets(objs, max_triangles)
+    out.simplified = any(b is not None for b in budgets)
+    paths: list[str | None] = []
+    for j, obj in enumerate(objs):
+        key = (*_mesh_key(geom_model, j, obj), budgets[j])  # geom_model outlives the call
+        geom = cache.get(key)
+        if geom is None:
+            geom = _geometry_of(obj, budgets[j])
+            cache[key] = geom
+        path = f"visuals/{obj.name}"
+        paths.append(path if geom is not None else None)
+        if geom is not None:
+            out.objects[path] = mg.Mesh(geom, mat)
+    return paths
+
+
 def _pin_drawing(
     pin_model: Any,
     geom_model: Any,
@@ -298,23 +328,9 @@ def _pin_drawing(
     qq = _pin_configurations(pin_model, q, label, joint_names)
     data = pin_model.createData()
     gdata = pin.GeometryData(geom_model)
-    mg = _import_meshcat().geometry
-    mat = _material(rgba)
     out = _Drawing()
     objs = list(geom_model.geometryObjects)
-    budgets = _face_budgets(objs, max_triangles)
-    out.simplified = any(b is not None for b in budgets)
-    paths: list[str | None] = []
-    for j, obj in enumerate(objs):
-        key = (*_mesh_key(geom_model, j, obj), budgets[j])  # geom_model outlives the call
-        geom = cache.get(key)
-        if geom is None:
-            geom = _geometry_of(obj, budgets[j])
-            cache[key] = geom
-        path = f"visuals/{obj.name}"
-        paths.append(path if geom is not None else None)
-        if geom is not None:
-            out.objects[path] = mg.Mesh(geom, mat)
+    paths = _pin_objects(out, geom_model, rgba, cache, max_triangles)
     scales = [np.asarray(obj.meshScale, dtype=float) for obj in objs]
     poses = np.zeros((len(objs), qq.shape[0], 4, 4))
     for m in range(qq.shape[0]):  # Pinocchio has no batched FK; M is small (frames shown)

@@ -102,6 +102,7 @@ def show_calibration(
     max_triangles: int | None = None,
     dots: bool = False,
     error_scale: float | str = 1.0,
+    compact: bool = False,
 ) -> CalibrationScene:
     """Build the scene of a calibration: two robots, measured and predicted points.
 
@@ -151,6 +152,9 @@ def show_calibration(
             point towards the prediction; the legend gives it), or ``"auto"``: the smallest
             of 1, 2, 5, 10, 20, ... that makes the median segment
             :data:`VISIBLE_SEGMENT` times the points' size.
+        compact: The animation's keys as float32 arrays (three.js's flat form: a third of
+            the size, 1e-7 m at a metre from the origin) instead of meshcat's key lists, and
+            no track for a scale that does not change.
 
     Returns:
         A :class:`CalibrationScene` (``.html()``, ``.write_html(path)``, ``.serve()``).
@@ -181,6 +185,7 @@ def show_calibration(
         max_triangles=max_triangles,
         dots=dots,
         error_scale=error_scale,
+        compact=compact,
         nominal_color=nominal_color,
         calibrated_color=calibrated_color,
         max_frames=max_frames,
@@ -323,8 +328,13 @@ class _Recorder:
         if poses is None:
             return
         self.add(SetTransform(poses[0], p))
-        if poses.shape[0] > 1:
+        if _moves(poses):
             self.tracks[p.lower()] = poses
+
+
+def _moves(poses: FloatArray) -> bool:
+    """Whether a node's poses (F, 4, 4) change over the frames (else no animation track)."""
+    return poses.shape[0] > 1 and not np.array_equal(poses, np.broadcast_to(poses[0], poses.shape))
 
 
 def _mpath(rel: str) -> Any:
@@ -375,7 +385,7 @@ def _draw_robots(
             all_poses.append(poses)
             p = _mpath(f"{root}/{rel}")
             rec.add(SetTransform(poses[0], p))
-            if poses.shape[0] > 1:
+            if _moves(poses):
                 rec.tracks[p.lower()] = poses
         rec.legend[labels.get(root, root)] = rgba
         rec.simplified |= drawing.simplified
@@ -553,6 +563,7 @@ def _build_scene(
     max_triangles: int | None = None,
     dots: bool = False,
     error_scale: float | str = 1.0,
+    compact: bool = False,
     nominal_color: Sequence[float],
     calibrated_color: Sequence[float],
     max_frames: int,
@@ -596,7 +607,8 @@ def _build_scene(
     pts = np.concatenate([P[:, :3, 3] for P in all_poses] + points)
     _draw_view(rec, pts, center_view=center_view, grid=grid, camera=camera, background=background)
     if rec.tracks:
-        rec.commands.append(_pack(_animation_command(rec.tracks, fps=fps, play=play)))
+        command = _animation_command(rec.tracks, fps=fps, play=play, compact=compact)
+        rec.commands.append(_pack(command))
     logger.debug("scene: %d commands, %d animated nodes", len(rec.commands), len(rec.tracks))
     return CalibrationScene(
         commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title,
@@ -613,23 +625,42 @@ def _default_camera(points: FloatArray) -> FloatArray:
     return 1.9 * radius * direction / np.linalg.norm(direction)
 
 
-def _animation_command(tracks: dict[str, FloatArray], *, fps: float, play: bool) -> dict[str, Any]:
-    """A meshcat ``set_animation`` command: per node, position / quaternion / scale keys."""
+def _clip_track(name: str, jstype: str, values: FloatArray, compact: bool) -> dict[str, Any]:
+    """One animated property (``.position``...) over the frames, as three.js parses it.
+
+    ``compact``: float32 ``times`` and ``values`` arrays (three.js's flat form, a third of
+    the size) instead of meshcat's list of ``{time, value}`` keys.
+    """
+    if not compact:
+        keys = [{"time": k, "value": [float(v) for v in row]} for k, row in enumerate(values)]
+        return {"name": name, "type": jstype, "keys": keys}
+    import umsgpack
+
+    times = np.arange(values.shape[0], dtype=np.float32)
+    return {
+        "name": name,
+        "type": jstype,
+        "times": umsgpack.Ext(0x17, times.tobytes()),
+        "values": umsgpack.Ext(0x17, np.ascontiguousarray(values, dtype=np.float32).tobytes()),
+    }
+
+
+def _animation_command(
+    tracks: dict[str, FloatArray], *, fps: float, play: bool, compact: bool = False
+) -> dict[str, Any]:
+    """A meshcat ``set_animation`` command: per node, position / quaternion / scale tracks."""
     animations = []
     for path, T in tracks.items():
         pos, quat, scl = _pose_keys(T)
-        keys = range(T.shape[0])
         clip_tracks = [
-            {
-                "name": f".{name}",
-                "type": jstype,
-                "keys": [{"time": k, "value": [float(v) for v in values[k]]} for k in keys],
-            }
+            _clip_track(f".{name}", jstype, values, compact)
             for name, jstype, values in (
                 ("position", "vector3", pos),
                 ("quaternion", "quaternion", quat),
                 ("scale", "vector3", scl),
             )
+            # compact: a constant scale (a mesh's) is the node's own, set with its pose
+            if not (compact and name == "scale" and np.allclose(values, values[0], atol=1e-12))
         ]
         animations.append(
             {"path": path, "clip": {"fps": float(fps), "name": "default", "tracks": clip_tracks}}
