@@ -20,6 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from kalibrot_pin.report._inputs import ParameterView, metric_words
+from kalibrot_pin.report._model import compliance_html, selection_html
 from kalibrot_pin.report._numbers import (
     DEFAULT_DECIMALS,
     decimals_for,
@@ -30,6 +31,8 @@ from kalibrot_pin.report._numbers import (
 from kalibrot_pin.report._verdict import Verdict
 
 _RAD2DEG = 180.0 / math.pi
+WIDE = ("residuals",)
+"""Figures shown across the page at their own size (100 dpi, as wide as the page)."""
 
 
 @dataclass
@@ -48,6 +51,7 @@ class PageParts:
         captions: Figure name -> caption (in page order).
         figure_files: Figure name -> file names (the first is embedded).
         scene: The scene file, or None.
+        scene_words: What the scene draws besides the legend (:func:`scene_words`).
         true_parameters: ``{name: true value}`` [SI], or None.
     """
 
@@ -64,6 +68,7 @@ class PageParts:
     captions: dict[str, str] = field(default_factory=dict)
     figure_files: dict[str, list[str]] = field(default_factory=dict)
     scene: Path | None = None
+    scene_words: list[str] = field(default_factory=list)
     true_parameters: Mapping[str, float] | None = None
 
 
@@ -97,6 +102,12 @@ table { border-collapse: collapse; margin: 4px 0 10px; font-size: 13px; }
 th, td { border: 1px solid #ccc; padding: 2px 7px; text-align: right; white-space: nowrap; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
 tr.held td { color: #888; } tr.added td { color: #555; font-style: italic; }
+tr.chosen td { font-weight: 600; background: #eef7ee; } tr.nominal td { color: #555; }
+table.selection th { white-space: normal; max-width: 170px; }
+table.selection td:nth-child(2), table.selection th:nth-child(2) { white-space: normal;
+  text-align: left; min-width: 220px; max-width: 360px; }
+p.chosen { margin: 4px 0; } p.worse { color: #9a3412; font-weight: 600; margin: 4px 0; }
+p.geometric { margin: 4px 0; }
 .verdict { font-size: 15px; padding: 8px 12px; border-radius: 4px; margin: 6px 0; }
 .verdict.good { background: #e6f4ea; border-left: 6px solid #1a7f37; }
 .verdict.close { background: #fff6e0; border-left: 6px solid #d4a017; }
@@ -110,7 +121,8 @@ p.note { font-size: 12px; color: #555; margin: 2px 0 4px; }
 code { font-size: 12px; background: #f4f4f4; padding: 0 2px; }
 figure { display: inline-block; margin: 8px; vertical-align: top; max-width: 600px; }
 figure img { max-width: 100%; border: 1px solid #ddd; }
-figcaption { font-size: 12px; color: #444; }
+figure.wide { display: block; max-width: 1180px; }
+figcaption { font-size: 12px; color: #444; } figure.wide figcaption { font-size: 14px; }
 iframe { width: 100%; height: 600px; border: 1px solid #ccc; }
 """
 
@@ -312,6 +324,9 @@ def _first_screen(parts: PageParts) -> str:
     s = parts.summary
     out = [f"<h1>{html.escape(parts.title)} <small>{html.escape(_subtitle(s))}</small></h1>",
            _verdict_html(parts.verdict)]  # fmt: skip
+    selection = selection_html(s)  # the model the data support: next to the verdict
+    if selection:
+        out.append(selection)
     errors = _errors_html(s, parts.before)
     held = (
         '<ul class="held">' + "".join(f"<li>{_code(h)}</li>" for h in parts.held) + "</ul>"
@@ -325,6 +340,9 @@ def _first_screen(parts: PageParts) -> str:
     out.append(f'<section id="held"><h2>What the data could not tell</h2>{held}</section>')
     out.append("</div>")
     out.append(_changes_html(parts))
+    compliance = compliance_html(s)  # what the URDF cannot hold, after what it does
+    if compliance:
+        out.append(compliance)
     return "\n".join(out)
 
 
@@ -337,8 +355,9 @@ def _figures_html(parts: PageParts) -> str:
         files = parts.figure_files.get(name) or [f"{name}.png"]
         alt = html.escape(caption)
         others = "".join(f' (<a href="{f}">{f.rsplit(".", 1)[-1].upper()}</a>)' for f in files[1:])
+        wide = ' class="wide"' if name in WIDE else ""
         out.append(
-            f'<figure id="fig-{name}"><img src="{files[0]}" alt="{alt}">'
+            f'<figure id="fig-{name}"{wide}><img src="{files[0]}" alt="{alt}">'
             f"<figcaption>{alt}{others}</figcaption></figure>"
         )
     return "\n".join(out)
@@ -471,6 +490,23 @@ def _details_html(s: Mapping[str, Any]) -> str:
     return "\n".join(out + _observability_html(s))
 
 
+def scene_words(scene: Any) -> list[str]:
+    """What a :class:`~kalibrot_pin.viewer.CalibrationScene` draws, for the page.
+
+    Its legend's notes (a subsample of the configurations, simplified meshes, the joint
+    compliance's deflection), and the factor its error segments are drawn longer by.
+    """
+    out = [f"{n[:1].upper()}{n[1:]}." if not n.endswith(".") else n for n in scene.notes]
+    factor = float(getattr(scene, "error_scale", 1.0))
+    if factor != 1.0:
+        out.append(
+            f"The error segments are drawn {factor:g} times longer than the errors (×{factor:g}), "
+            "from each measured point towards its prediction, so that they show at the "
+            "scene's scale."
+        )
+    return out
+
+
 def index_html(parts: PageParts) -> str:
     """The whole page."""
     body = [_first_screen(parts)]
@@ -481,9 +517,11 @@ def index_html(parts: PageParts) -> str:
         body += [
             "<h2>3-D scene</h2>",
             f'<p><a href="{parts.scene.name}">Open the 3-D scene</a> (nominal robot grey, '
-            "calibrated orange, measured points green, predictions purple, errors red; the "
-            "page works offline; the Animations folder of its controls steps through the "
-            "data).</p>",
+            "calibrated orange: the buttons under its legend show one of them at a time; "
+            "measured points green, predictions purple, error segments red; the large green "
+            "sphere marks the configuration shown; the page works offline; the Animations "
+            "folder of its controls steps through the data).</p>",
+            *(f'<p class="note scene">{html.escape(w)}</p>' for w in parts.scene_words),
             f'<iframe src="{parts.scene.name}" loading="lazy" title="3-D scene"></iframe>',
         ]
     text = "\n".join(b for b in body if b)

@@ -16,7 +16,7 @@ import numpy as np
 
 from kalibrot_pin.exceptions import KalibrotError, KalibrotWarning, OutputError, ProblemError
 from kalibrot_pin.files import OutputTransaction, joined
-from kalibrot_pin.report._html import PageParts, index_html
+from kalibrot_pin.report._html import PageParts, index_html, scene_words
 from kalibrot_pin.report._inputs import (
     FloatArray,
     ParameterView,
@@ -37,9 +37,26 @@ from kalibrot_pin.report._verdict import judge, noise_levels
 
 logger = logging.getLogger("kalibrot_pin.report")  # one logger for the package, as before
 
+RESIDUALS_WIDTH = 11.6
+"""Width [in] of the residuals figure: at 100 dpi as wide as the page shows it, unscaled."""
+
 FIGURE_FORMATS: tuple[str, ...] = ("png",)
 """Default formats of the figures: PNG only (dense plots; an SVG of them is larger and
 slower and shows nothing more); pass ``figure_formats=("png", "svg")`` for vector copies."""
+
+SCENE_OPTIONS: dict[str, Any] = {
+    "max_points": 1000,
+    "max_triangles": 10_000,
+    "max_frames": 30,
+    "dots": True,
+    "error_scale": "auto",
+    "compact": True,
+}
+"""The report's 3-D scene: at most 1,000 configurations drawn (30 of them animated), each
+robot's meshes simplified to about 10,000 triangles and the animation packed as float32, so that the
+folder stays under 2 MB at any data size (the scene's page alone holds 0.85 MB of
+three.js); points as shaded dots, the error segments drawn long enough to see (the factor
+in its legend). ``view`` draws everything."""
 
 CAPTIONS: dict[str, str] = {
     "parameters": "Change of each estimated parameter from its nominal value (lengths in mm, "
@@ -50,9 +67,12 @@ CAPTIONS: dict[str, str] = {
     "configuration_errors": "Each dot is one held-out configuration; with a model as good as "
     "the sensor about 95 % of them lie below the dashed line (from the noise level σ the fit "
     "estimated); red dots are configurations worth a look.",
-    "residuals": "Residual of each measured component before (grey) and after (orange) "
-    "calibration on the training set, and after on the held-out set (blue, dashed, scaled to "
-    "the same count): after, narrow and centred on zero, the same on both sets.",
+    "residuals": "Left: the error of each configuration (the length of its residual, log "
+    "scale) before (grey) and after (orange) calibration on the training set, after on the "
+    "held-out set (blue, dashed), and the noise level the fit estimated (green, dotted): "
+    "after, close to the noise and the same on both sets. Right: each axis' residual after "
+    "calibration on its own scale (training solid, held-out dashed): narrow and centred on "
+    "zero.",
     "convergence": "Cost per iteration (log scale): a steep drop, then flat, means the "
     "solver converged.",
     "singular_values": "What the data can see: one bar per direction in parameter space "
@@ -409,10 +429,11 @@ def _write_files(
     timings["figures"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    scene_path: Path | None = None
+    drawn = None
     if scene:
         progress("3-D scene")
-        scene_path = _write_scene(out, result, data, nominal_scene, calibrated_scene, title)
+        drawn = _write_scene(out, result, data, nominal_scene, calibrated_scene, title)
+    scene_path = None if drawn is None else drawn[0]
     timings["scene"] = time.perf_counter() - t0
 
     progress("page")
@@ -429,6 +450,7 @@ def _write_files(
         captions=captions,
         figure_files={k: [p.name for p in v] for k, v in figures.items()},
         scene=scene_path,
+        scene_words=[] if drawn is None else scene_words(drawn[1]),
         true_parameters=true_parameters,
     )
     index = out / "index.html"
@@ -592,7 +614,7 @@ def _configuration_errors_figure(
 
 
 def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
-    """Residual histograms before / after, per component (None without residuals)."""
+    """Residual distributions before / after, per unit (None without residuals)."""
     pair = res.pairs.get("train") or res.pairs.get("test")
     if pair is None:
         return None
@@ -600,16 +622,18 @@ def _residuals_figure(summary: Mapping[str, Any], res: _Residuals) -> Any:
 
     b, a = pair
     held = res.pairs["test"][1] if "train" in res.pairs and "test" in res.pairs else None
-    c = len(res.components)
-    rows = int(np.ceil(c / min(c, 3)))
-    fig = _sheet(3.0 * min(c, 3) + 0.6, 2.1 * rows + 0.4, left=0.55, bottom=0.45,
-                 top=0.35, hspace=0.55, wspace=0.35)  # fmt: skip
-    label = "training" if "train" in res.pairs else "held-out"
     units = _component_units(res.components, summary)
-    title = f"Residuals ({label} set before / after)"
-    return plots.plot_residuals(
-        b, a, res.components, units=units, held_out=held, bins=25, fig=fig, title=title
-    )
+    rows = len({u for _, u in units})
+    fig = _sheet(RESIDUALS_WIDTH, 3.9 * rows + 0.55, left=0.85, right=0.25, bottom=0.7,
+                 top=0.8, hspace=1.05 / 3.0, wspace=0.24)  # fmt: skip
+    label = "training" if "train" in res.pairs else "held-out"
+    noise = noise_levels(summary)
+    by_unit = {"mm": noise.get("position"), "deg": noise.get("orientation")}
+    return plots.plot_residual_distributions(
+        b, a, res.components, units=units, held_out=held, fig=fig,
+        noise={u: s for u, s in by_unit.items() if s is not None},
+        title=f"Residuals ({label} set) before and after calibration",
+    )  # fmt: skip
 
 
 def _convergence_figure(summary: Mapping[str, Any]) -> Any:
@@ -777,7 +801,8 @@ def _show_options(result: Any, data: Any) -> dict[str, Any]:
 
 def _write_scene(
     out: Path, result: Any, data: Any, nominal: Any, calibrated: Any, title: str | None
-) -> Path | None:
+) -> tuple[Path, Any] | None:
+    """``scene.html`` (:data:`SCENE_OPTIONS`) and the scene; None: no robot, or no scene."""
     from kalibrot_pin.viewer import calibration_scene, show_calibration
 
     robots = _scene_robots(result, nominal, calibrated)
@@ -787,13 +812,13 @@ def _write_scene(
     nominal, calibrated = robots
     title = title or "kalibrot-pin calibration"
     of_result = data is not None and getattr(result, "problem", None) is not None
-    options = {} if of_result else _show_options(result, data)
+    options = {**SCENE_OPTIONS, "title": title}
     try:
         if of_result:  # the view's scene: `view --result`
-            scene = calibration_scene(nominal, calibrated, result, data, title=title)
+            scene = calibration_scene(nominal, calibrated, result, data, **options)
         else:
-            scene = show_calibration(nominal, calibrated, title=title, **options)
+            scene = show_calibration(nominal, calibrated, **options, **_show_options(result, data))
     except KalibrotError as err:  # e.g. robots that do not take these joint columns
         warnings.warn(f"the report has no 3-D scene: {err}", KalibrotWarning, stacklevel=3)
         return None
-    return scene.write_html(out / "scene.html")
+    return scene.write_html(out / "scene.html"), scene

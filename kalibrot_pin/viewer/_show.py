@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import logging
+import math
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,7 +16,8 @@ from numpy.typing import ArrayLike, NDArray
 from kalibrot_pin.exceptions import DatasetError, ModelError
 from kalibrot_pin.files import OutputTransaction, joined
 from kalibrot_pin.geometry import se3
-from kalibrot_pin.viewer._geometry import _planes_mesh, _robot_drawing, _spheres_mesh
+from kalibrot_pin.viewer._geometry import _robot_drawing
+from kalibrot_pin.viewer._meshes import dots_object, planes_mesh, spheres_mesh
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer, _Command, _pack
 from kalibrot_pin.viewer._style import (
     CALIBRATED_COLOR,
@@ -34,7 +36,10 @@ from kalibrot_pin.viewer._style import (
 )
 
 FloatArray = NDArray[np.float64]
-logger = logging.getLogger("kalibrot_pin.viewer")  # one logger for the package, as before
+logger = logging.getLogger("kalibrot_pin.viewer")
+VISIBLE_SEGMENT = 1.5
+"""``error_scale="auto"``: the median error segment is drawn at least this many times the
+points' size unit (2 % of the scene's extent, a point's diameter), so that it shows."""  # one logger for the package, as before
 
 
 def _as_points(value: Any, name: str) -> FloatArray | None:
@@ -93,6 +98,11 @@ def show_calibration(
     center_view: bool = True,
     grid: bool = False,
     title: str = "kalibrot-pin calibration",
+    max_points: int | None = None,
+    max_triangles: int | None = None,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
+    compact: bool = False,
 ) -> CalibrationScene:
     """Build the scene of a calibration: two robots, measured and predicted points.
 
@@ -132,6 +142,19 @@ def show_calibration(
             ``/meshcat``) so that the middle of its bounding box is at the orbit centre.
         grid: Show meshcat's ground grid (hidden by default: it renders poorly on white).
         title: Title of the page and of its legend.
+        max_points: At most this many configurations are drawn (evenly spaced rows; the
+            legend says how many of how many), None: all. A page's size grows with them.
+        max_triangles: Each robot's meshes simplified to about this many triangles in all
+            (vertex clustering), None: as loaded (a URDF's meshes weigh megabytes).
+        dots: Points as shaded round sprites (12 bytes each) instead of small spheres
+            (about a kilobyte each); more than :data:`MAX_SPHERES` points are always dots.
+        error_scale: Factor by which the error segments are drawn longer (from the measured
+            point towards the prediction; the legend gives it), or ``"auto"``: the smallest
+            of 1, 2, 5, 10, 20, ... that makes the median segment
+            :data:`VISIBLE_SEGMENT` times the points' size.
+        compact: The animation's keys as float32 arrays (three.js's flat form: a third of
+            the size, 1e-7 m at a metre from the origin) instead of meshcat's key lists, and
+            no track for a scale that does not change.
 
     Returns:
         A :class:`CalibrationScene` (``.html()``, ``.write_html(path)``, ``.serve()``).
@@ -148,6 +171,7 @@ def show_calibration(
     pred = _as_points(predicted, "predicted")
     qa = None if q is None else np.atleast_2d(np.asarray(q, dtype=float))
     _check_samples(meas, pred, qa)
+    (qa, meas, pred), drawn = _subsample((qa, meas, pred), max_points)
     overlay = _points_overlay(meas, pred, Tm)
     if measurement_frame is not None or meas is not None:
         overlay.frame = Tm
@@ -157,6 +181,11 @@ def show_calibration(
         qa,
         overlay,
         joint_names=getattr(measured, "joint_names", None) if from_set else None,
+        drawn=drawn,
+        max_triangles=max_triangles,
+        dots=dots,
+        error_scale=error_scale,
+        compact=compact,
         nominal_color=nominal_color,
         calibrated_color=calibrated_color,
         max_frames=max_frames,
@@ -169,6 +198,32 @@ def show_calibration(
         grid=grid,
         title=title,
     )
+
+
+def drawn_rows(M: int, max_points: int | None) -> NDArray[np.int64] | None:
+    """The rows (evenly spaced, first and last included) drawn of ``M``; None: all of them.
+
+    Raises:
+        ModelError: ``max_points`` < 1.
+    """
+    if max_points is None:
+        return None
+    if max_points < 1:
+        raise ModelError(f"`max_points` must be >= 1 or None, got {max_points}")
+    if M <= max_points:
+        return None
+    return np.unique(np.linspace(0, M - 1, max_points).round().astype(np.int64))
+
+
+def _subsample(
+    arrays: tuple[FloatArray | None, ...], max_points: int | None
+) -> tuple[tuple[FloatArray | None, ...], tuple[int, int] | None]:
+    """The rows :func:`drawn_rows` keeps of each array (None stays None), and (drawn, of)."""
+    M = max([a.shape[0] for a in arrays if a is not None], default=1)
+    rows = drawn_rows(M, max_points)
+    if rows is None:
+        return arrays, None
+    return tuple(None if a is None else a[rows] for a in arrays), (len(rows), M)
 
 
 def _check_samples(meas: FloatArray | None, pred: FloatArray | None, qa: FloatArray | None) -> None:
@@ -212,7 +267,8 @@ class _Overlay:
     ``fixed_points``: estimated fixed points (P, 3); ``planes``: (centre (3,), unit normal
     (3,), half side [m]) each; ``current``: the point (M, 3) marked at each configuration;
     ``frame``: ``T_world_sensor`` drawn as a triad; ``frames``: (M, 4, 4) the same at each
-    configuration, for a sensor that moves with the robot (a head camera).
+    configuration, for a sensor that moves with the robot (a head camera); ``labels``: the
+    legend's words for some parts; ``notes``: sentences under the legend.
     """
 
     measured: FloatArray | None = None
@@ -224,6 +280,7 @@ class _Overlay:
     frame: FloatArray | None = None
     frames: FloatArray | None = None
     labels: dict[str, str] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
 
     def positions(self) -> list[FloatArray]:
         """Every drawn point (for the view's centre and the camera)."""
@@ -238,6 +295,7 @@ _LABELS = {
     "fixed_points": "estimated fixed points",
     "errors": "error segments",
     "planes": "estimated planes",
+    "current": "large sphere: the measured point of the configuration shown",
 }
 """The legend's words of the overlay's parts (an overlay's ``labels`` override them)."""
 
@@ -249,6 +307,10 @@ class _Recorder:
     commands: list[_Command] = field(default_factory=list)
     tracks: dict[str, FloatArray] = field(default_factory=dict)
     legend: dict[str, RGBA] = field(default_factory=dict)
+    configurations: dict[str, FloatArray | None] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    error_scale: float = 1.0
+    simplified: bool = False
 
     def add(self, command: Any) -> None:
         """Record a meshcat command (``SetObject``, ``SetTransform``, ``SetProperty``)."""
@@ -266,8 +328,13 @@ class _Recorder:
         if poses is None:
             return
         self.add(SetTransform(poses[0], p))
-        if poses.shape[0] > 1:
+        if _moves(poses):
             self.tracks[p.lower()] = poses
+
+
+def _moves(poses: FloatArray) -> bool:
+    """Whether a node's poses (F, 4, 4) change over the frames (else no animation track)."""
+    return poses.shape[0] > 1 and not np.array_equal(poses, np.broadcast_to(poses[0], poses.shape))
 
 
 def _mpath(rel: str) -> Any:
@@ -292,30 +359,37 @@ def _check_display(
 
 def _draw_robots(
     rec: _Recorder,
-    robots: Sequence[tuple[str, Any, RGBA]],
-    q_shown: FloatArray | None,
+    robots: Sequence[tuple[str, Any, RGBA, FloatArray | None]],
     *,
     triads: bool,
     joint_names: Sequence[str] | None,
+    labels: Mapping[str, str],
+    max_triangles: int | None = None,
 ) -> list[FloatArray]:
-    """Each robot's objects and poses under its root; returns every pose track (F, 4, 4)."""
+    """Each robot's objects and poses under its root; returns every pose track (F, 4, 4).
+
+    ``robots``: (root, robot, colour, joint values (F, n) of the frames shown or None).
+    """
     from meshcat.commands import SetObject, SetTransform
 
     cache: dict[tuple[Any, ...], Any] = {}
     all_poses: list[FloatArray] = []
-    for root, robot, rgba in robots:
+    for root, robot, rgba, q_shown in robots:
         drawing = _robot_drawing(
-            robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names
-        )
+            robot, q_shown, rgba, root, triads=triads, cache=cache, joint_names=joint_names,
+            max_triangles=max_triangles,
+        )  # fmt: skip
         for rel, obj in drawing.objects.items():
             rec.add(SetObject(obj, path=_mpath(f"{root}/{rel}")))
         for rel, poses in drawing.poses.items():
             all_poses.append(poses)
             p = _mpath(f"{root}/{rel}")
             rec.add(SetTransform(poses[0], p))
-            if poses.shape[0] > 1:
+            if _moves(poses):
                 rec.tracks[p.lower()] = poses
-        rec.legend[root] = rgba
+        rec.legend[labels.get(root, root)] = rgba
+        rec.simplified |= drawing.simplified
+        rec.configurations[root] = None if q_shown is None else np.array(q_shown)
     return all_poses
 
 
@@ -328,20 +402,68 @@ def _point_size(drawn: Sequence[FloatArray]) -> float:
     return min(max(0.02 * extent, 0.006), 0.04)
 
 
-def _points_object(arr: FloatArray, rgba: RGBA, radius: float, size: float) -> Any:
-    """Spheres of ``radius`` [m] at the points (N, 3), or screen-facing squares if too many."""
+def _points_object(arr: FloatArray, rgba: RGBA, radius: float, dots: bool) -> Any:
+    """Spheres of ``radius`` [m] at the points (N, 3), or shaded dots (``dots``, or many)."""
     mg = _import_meshcat().geometry
-    if arr.shape[0] <= MAX_SPHERES:
-        return mg.Mesh(_spheres_mesh(arr, radius), _material(rgba))
-    colors = np.tile(np.array(rgba[:3], dtype=np.float32), (arr.shape[0], 1))
-    return mg.Points(
-        mg.PointsGeometry(arr.astype(np.float32).T, color=colors.T),
-        mg.PointsMaterial(size=size, color=0xFFFFFF),
+    if dots or arr.shape[0] > MAX_SPHERES:
+        return dots_object(arr, rgba, radius)
+    return mg.Mesh(spheres_mesh(arr, radius), _material(rgba))
+
+
+def _nice_factor(value: float) -> float:
+    """The smallest of 1, 2, 5, 10, 20, 50, ... at or above ``value`` (at most 1e6)."""
+    if not value > 1.0:
+        return 1.0
+    decade = 10.0 ** math.floor(math.log10(value))
+    for step in (1.0, 2.0, 5.0, 10.0):
+        if step * decade >= value * (1.0 - 1e-12):
+            return min(step * decade, 1e6)
+    return min(10.0 * decade, 1e6)  # pragma: no cover - 10 * decade >= value
+
+
+def segment_scale(segments: FloatArray, size: float, error_scale: float | str) -> float:
+    """The factor the error segments (S, 2, 3) are drawn longer by (see ``error_scale``).
+
+    Raises:
+        ModelError: ``error_scale`` neither ``"auto"`` nor a number > 0.
+    """
+    if isinstance(error_scale, str):
+        if error_scale != "auto":
+            raise ModelError(f"`error_scale` must be a number > 0 or 'auto', got {error_scale!r}")
+        lengths = np.linalg.norm(segments[:, 1] - segments[:, 0], axis=1)
+        median = float(np.median(lengths)) if lengths.size else 0.0
+        return _nice_factor(VISIBLE_SEGMENT * size / median) if median > 0 else 1.0
+    if not (math.isfinite(float(error_scale)) and float(error_scale) > 0):
+        raise ModelError(f"`error_scale` must be a number > 0 or 'auto', got {error_scale!r}")
+    return float(error_scale)
+
+
+def _draw_segments(
+    rec: _Recorder, segments: FloatArray, size: float, error_scale: float | str, label: str
+) -> None:
+    """The red error segments, drawn ``segment_scale`` times longer (said in the legend)."""
+    mg = _import_meshcat().geometry
+    factor = segment_scale(segments, size, error_scale)
+    seg = segments.copy()
+    seg[:, 1] = seg[:, 0] + factor * (seg[:, 1] - seg[:, 0])
+    obj = mg.LineSegments(
+        mg.PointsGeometry(seg.reshape(-1, 3).astype(np.float32).T), _material(ERROR_COLOR, "line")
     )
+    rec.place("measurements/errors", obj)
+    if factor != 1.0:
+        label = f"{label} ×{factor:g} (drawn {factor:g} times longer than the errors)"
+    rec.legend[label] = ERROR_COLOR
+    rec.error_scale = factor
 
 
 def _draw_overlay(
-    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+    rec: _Recorder,
+    overlay: _Overlay,
+    scale: float,
+    frames_idx: NDArray[np.int64],
+    *,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
 ) -> None:
     """The points, planes, error segments, the marked point and the sensor's frame."""
     mg = _import_meshcat().geometry
@@ -352,24 +474,21 @@ def _draw_overlay(
         (overlay.fixed_points, "fixed_points", FIXED_POINT_COLOR, 1.2),
     ):
         if arr is not None and arr.size:
-            rec.place(f"measurements/{name}", _points_object(arr, rgba, size * scale, scale))
+            rec.place(f"measurements/{name}", _points_object(arr, rgba, size * scale, dots))
             rec.legend[labels[name]] = rgba
     if overlay.planes:
         rec.place(
-            "measurements/planes", mg.Mesh(_planes_mesh(overlay.planes), _material(PLANE_COLOR))
+            "measurements/planes", mg.Mesh(planes_mesh(overlay.planes), _material(PLANE_COLOR))
         )
         rec.legend[labels["planes"]] = PLANE_COLOR
     if overlay.segments is not None and overlay.segments.size:
-        seg = overlay.segments.reshape(-1, 3).astype(np.float32)
-        obj = mg.LineSegments(mg.PointsGeometry(seg.T), _material(ERROR_COLOR, "line"))
-        rec.place("measurements/errors", obj)
-        rec.legend[labels["errors"]] = ERROR_COLOR
-    _draw_current(rec, overlay, scale, frames_idx)
+        _draw_segments(rec, overlay.segments, scale, error_scale, labels["errors"])
+    _draw_current(rec, overlay, scale, frames_idx, labels["current"])
     _draw_frame(rec, overlay, frames_idx)
 
 
 def _draw_current(
-    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64]
+    rec: _Recorder, overlay: _Overlay, scale: float, frames_idx: NDArray[np.int64], label: str
 ) -> None:
     """A sphere on the point of the configuration shown (animated; one frame: nothing)."""
     if overlay.current is None or len(frames_idx) <= 1:
@@ -378,6 +497,7 @@ def _draw_current(
     T = np.tile(np.eye(4), (len(frames_idx), 1, 1))
     T[:, :3, 3] = overlay.current[frames_idx]
     rec.place("measurements/current", mg.Mesh(mg.Sphere(1.6 * scale), _material(MEASURED_COLOR)), T)
+    rec.legend[label] = MEASURED_COLOR
 
 
 def _draw_frame(rec: _Recorder, overlay: _Overlay, frames_idx: NDArray[np.int64]) -> None:
@@ -438,6 +558,12 @@ def _build_scene(
     overlay: _Overlay,
     *,
     joint_names: Sequence[str] | None,
+    q_calibrated: FloatArray | None = None,
+    drawn: tuple[int, int] | None = None,
+    max_triangles: int | None = None,
+    dots: bool = False,
+    error_scale: float | str = 1.0,
+    compact: bool = False,
     nominal_color: Sequence[float],
     calibrated_color: Sequence[float],
     max_frames: int,
@@ -450,27 +576,45 @@ def _build_scene(
     grid: bool,
     title: str,
 ) -> CalibrationScene:
-    """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``."""
+    """The scene's commands: robots at the configurations ``qa`` (M, n), then ``overlay``.
+
+    ``q_calibrated`` (M, n): the calibrated robot's own joint values (those its geometry
+    sees, with joint compliance), else ``qa``. ``drawn``: (configurations drawn, of how many)
+    when ``qa`` and the overlay are a subsample. The other options: :func:`show_calibration`.
+    """
     ncol, ccol = _check_display(nominal_color, calibrated_color, max_frames, fps)
     M = 1 if qa is None else qa.shape[0]
     frames_idx = np.unique(np.linspace(0, M - 1, min(M, max_frames)).round().astype(int))
     q_shown = None if qa is None else qa[frames_idx]
-    robots = [("nominal", nominal, ncol)]
+    robots: list[tuple[str, Any, RGBA, FloatArray | None]] = [("nominal", nominal, ncol, q_shown)]
     if calibrated is not None:
-        robots.append(("calibrated", calibrated, ccol))
+        q_cal = q_shown if q_calibrated is None else q_calibrated[frames_idx]
+        robots.append(("calibrated", calibrated, ccol, q_cal))
     _import_meshcat()
     rec = _Recorder()
-    all_poses = _draw_robots(rec, robots, q_shown, triads=frame_triads, joint_names=joint_names)
-    drawn = overlay.positions()
-    _draw_overlay(rec, overlay, _point_size(drawn), frames_idx)
-    pts = np.concatenate([P[:, :3, 3] for P in all_poses] + drawn)
+    all_poses = _draw_robots(
+        rec, robots, triads=frame_triads, joint_names=joint_names, labels=overlay.labels,
+        max_triangles=max_triangles,
+    )  # fmt: skip
+    points = overlay.positions()
+    _draw_overlay(rec, overlay, _point_size(points), frames_idx, dots=dots,
+                  error_scale=error_scale)  # fmt: skip
+    rec.notes.extend(overlay.notes)
+    if drawn is not None:
+        rec.notes.append(f"{drawn[0]:,} of {drawn[1]:,} configurations drawn (evenly spaced rows)")
+    if max_triangles is not None and rec.simplified:
+        rec.notes.append(f"meshes simplified to about {max_triangles:,} triangles per robot")
+    pts = np.concatenate([P[:, :3, 3] for P in all_poses] + points)
     _draw_view(rec, pts, center_view=center_view, grid=grid, camera=camera, background=background)
     if rec.tracks:
-        rec.commands.append(_pack(_animation_command(rec.tracks, fps=fps, play=play)))
+        command = _animation_command(rec.tracks, fps=fps, play=play, compact=compact)
+        rec.commands.append(_pack(command))
     logger.debug("scene: %d commands, %d animated nodes", len(rec.commands), len(rec.tracks))
     return CalibrationScene(
-        commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title
-    )
+        commands=rec.commands, legend=rec.legend, n_frames=len(frames_idx), title=title,
+        configurations=rec.configurations, notes=rec.notes, drawn=drawn,
+        error_scale=rec.error_scale,
+    )  # fmt: skip
 
 
 def _default_camera(points: FloatArray) -> FloatArray:
@@ -481,23 +625,42 @@ def _default_camera(points: FloatArray) -> FloatArray:
     return 1.9 * radius * direction / np.linalg.norm(direction)
 
 
-def _animation_command(tracks: dict[str, FloatArray], *, fps: float, play: bool) -> dict[str, Any]:
-    """A meshcat ``set_animation`` command: per node, position / quaternion / scale keys."""
+def _clip_track(name: str, jstype: str, values: FloatArray, compact: bool) -> dict[str, Any]:
+    """One animated property (``.position``...) over the frames, as three.js parses it.
+
+    ``compact``: float32 ``times`` and ``values`` arrays (three.js's flat form, a third of
+    the size) instead of meshcat's list of ``{time, value}`` keys.
+    """
+    if not compact:
+        keys = [{"time": k, "value": [float(v) for v in row]} for k, row in enumerate(values)]
+        return {"name": name, "type": jstype, "keys": keys}
+    import umsgpack
+
+    times = np.arange(values.shape[0], dtype=np.float32)
+    return {
+        "name": name,
+        "type": jstype,
+        "times": umsgpack.Ext(0x17, times.tobytes()),
+        "values": umsgpack.Ext(0x17, np.ascontiguousarray(values, dtype=np.float32).tobytes()),
+    }
+
+
+def _animation_command(
+    tracks: dict[str, FloatArray], *, fps: float, play: bool, compact: bool = False
+) -> dict[str, Any]:
+    """A meshcat ``set_animation`` command: per node, position / quaternion / scale tracks."""
     animations = []
     for path, T in tracks.items():
         pos, quat, scl = _pose_keys(T)
-        keys = range(T.shape[0])
         clip_tracks = [
-            {
-                "name": f".{name}",
-                "type": jstype,
-                "keys": [{"time": k, "value": [float(v) for v in values[k]]} for k in keys],
-            }
+            _clip_track(f".{name}", jstype, values, compact)
             for name, jstype, values in (
                 ("position", "vector3", pos),
                 ("quaternion", "quaternion", quat),
                 ("scale", "vector3", scl),
             )
+            # compact: a constant scale (a mesh's) is the node's own, set with its pose
+            if not (compact and name == "scale" and np.allclose(values, values[0], atol=1e-12))
         ]
         animations.append(
             {"path": path, "clip": {"fps": float(fps), "name": "default", "tracks": clip_tracks}}
