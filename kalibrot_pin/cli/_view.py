@@ -35,7 +35,8 @@ from kalibrot_pin.cli._evaluate import (
     _load_given_robot,
     _max_pose_gap,
 )
-from kalibrot_pin.exceptions import ProblemError
+from kalibrot_pin.cli._view_plan import is_plan_view, plan_view_scene
+from kalibrot_pin.exceptions import DatasetError, ProblemError
 from kalibrot_pin.files import OutputTransaction
 
 DEFAULT_HOST = "127.0.0.1"
@@ -50,6 +51,8 @@ EXAMPLES = (
     "kalibrot-demo/test.csv --html scene.html",
     "kalibrot-pin view --robot ur5 --calibrated kalibrot-demo/ur5_calibrated.urdf --cylinders "
     "--html robots.html",
+    "kalibrot-pin plan --robot ur5 --count 20 --pool 500 --out poses.csv --result plan.json",
+    "kalibrot-pin view --robot ur5 --data poses.csv --plan plan.json --cylinders --html plan.html",
 )
 """The command lines that end ``view --help`` (run by tests/test_help_examples.py; each
 writes a static --html scene: without it, view serves the scene until interrupted)."""
@@ -82,7 +85,18 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         help="the calibration's result: measurement frame, markers, fixed points, planes",
     )
     view.add_argument(
-        "--data", type=Path, metavar="DATA.csv", help="step through these configurations"
+        "--data",
+        type=Path,
+        metavar="DATA.csv",
+        help="step through these configurations (a measurement CSV, or joint values only: "
+        "what `plan` writes)",
+    )
+    view.add_argument(
+        "--plan",
+        type=Path,
+        metavar="PLAN.json",
+        help="a plan (`plan --result`): its configurations (unless --data), with the marker, "
+        "sockets or planes it assumed",
     )
     view.add_argument(
         "--length-unit",
@@ -175,16 +189,35 @@ def _view(args: argparse.Namespace, tx: OutputTransaction) -> int:
     from kalibrot_pin import viewer
 
     cal_chain = _calibrated_chain(args, robot) if args.calibrated is not None else None
-    data = _read_data(args.data, robot, args, "--data") if args.data is not None else None
-    if saved is not None:
-        _check_view_inputs(args, robot, saved, data, cal_chain)
-    scene = _scene(viewer, args, robot, cal_chain, saved, data)
+    data, data_error = _measurements(args, robot, saved)
+    if saved is None and is_plan_view(args, data_error):
+        scene = plan_view_scene(
+            viewer, args, robot, _scene_robots(viewer, args, robot, None, None)[0]
+        )
+    else:
+        if saved is not None:
+            _check_view_inputs(args, robot, saved, data, cal_chain)
+        scene = _scene(viewer, args, robot, cal_chain, saved, data)
     if args.html is None:
         return _serve(scene, args)
     scene.write_html(args.html, transaction=tx)
     tx.commit()
     print(f"wrote {args.html}")
     return 0
+
+
+def _measurements(
+    args: argparse.Namespace, robot: Any, saved: SavedResult | None
+) -> tuple[Any, DatasetError | None]:
+    """--data as measurements, or (None, why not) for a file a plan's view can show."""
+    if args.data is None or (saved is None and args.plan is not None):
+        return None, None
+    try:
+        return _read_data(args.data, robot, args, "--data"), None
+    except DatasetError as err:
+        if saved is not None or not is_plan_view(args, err):
+            raise
+        return None, err
 
 
 def _view_robot(args: argparse.Namespace) -> tuple[SavedResult | None, Any]:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 from kalibrot_pin.viewer._calibration import CalibratedSetup, calibration_scene
 from kalibrot_pin.viewer._geometry import DHTree, SceneRobot, urdf_scene_robots
+from kalibrot_pin.viewer._plan import PLAN_LABELS, plan_scene
 from kalibrot_pin.viewer._scene import CalibrationScene, LiveViewer
 from kalibrot_pin.viewer._show import show_calibration, start_viewer, static_html, write_static_html
 from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
@@ -46,12 +47,14 @@ from kalibrot_pin.viewer._style import CALIBRATED_COLOR, NOMINAL_COLOR
 __all__ = [
     "CALIBRATED_COLOR",
     "NOMINAL_COLOR",
+    "PLAN_LABELS",
     "CalibratedSetup",
     "CalibrationScene",
     "DHTree",
     "LiveViewer",
     "SceneRobot",
     "calibration_scene",
+    "plan_scene",
     "show_calibration",
     "start_viewer",
     "static_html",
