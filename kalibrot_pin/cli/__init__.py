@@ -29,6 +29,7 @@ from kalibrot_pin.cli import (
     _dh,
     _diff,
     _evaluate,
+    _import_bag,
     _plan,
     _simulate,
     _view,
@@ -68,6 +69,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _dh.add_parser(sub)
     _diff.add_parser(sub)
     _simulate.add_parser(sub)
+    _import_bag.add_parser(sub)
     _plan.add_parser(sub)
     _view.add_parser(sub)
     _datasets.add_parser(sub)
