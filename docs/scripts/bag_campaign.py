@@ -135,7 +135,7 @@ def write_bag(
     path: Path,
     c: Campaign,
     *,
-    measure: str = "point",
+    measure: str | None = "point",
     storage: str = "sqlite3",
     compress: bool = False,
     gripper: bool = True,
@@ -148,7 +148,7 @@ def write_bag(
 
     ``measure``: ``"point"`` (``/tracker/point``, PointStamped), ``"pose"``
     (``/tracker/pose``, PoseStamped) or ``"tf"`` (``/tf``: ``world -> base_link`` and
-    ``tracker -> tool_marker`` in every message); ``storage``: ``"sqlite3"`` or ``"mcap"``
+    ``tracker -> tool_marker`` in every message) or None (no tracker); ``storage``: ``"sqlite3"`` or ``"mcap"``
     (``compress``: zstd chunks); ``zero_stamps``: the tracker leaves its stamps at zero (its
     receive times are then the stamps' would-be values); the receive time of every message
     is its true time plus ``transport`` (plus the lag for the tracker).
@@ -177,7 +177,8 @@ def write_bag(
                 name=js_names, position=pos, velocity=empty, effort=empty,
             )  # fmt: skip
             writer.write(jc, _ns(t + transport), ts.serialize_cdr(msg, msg.__msgtype__))
-        _write_tracker(writer, ts, c, measure, zero_stamps, transport)
+        if measure is not None:
+            _write_tracker(writer, ts, c, measure, zero_stamps, transport)
         if label_topic is not None:
             lc = writer.add_connection(label_topic, "std_msgs/msg/String", typestore=ts)
             for t, text in c.labels:
@@ -225,6 +226,25 @@ def _write_tracker(
                         transform=T["geometry_msgs/msg/Transform"](translation=V(x=p[0], y=p[1], z=p[2]), rotation=Quat(x=o[0], y=o[1], z=o[2], w=o[3])))  # fmt: skip
             msg = T[kind](transforms=[robot, tool])
         writer.write(conn, _ns(stamp + transport), ts.serialize_cdr(msg, msg.__msgtype__))
+
+
+def socket_labels(c: Campaign, groups: Sequence[tuple[str, int]]) -> list[tuple[str, float, float]]:
+    """Label a campaign whose poses are groups of seatings: ``(label, first, last)`` times.
+
+    ``groups``: ``(label, number of poses)`` in the order of the poses. Sets ``c.labels``
+    (a label message 0.2 s after the previous group's last still pose ends, an empty one
+    0.2 s after the group's last) and returns each group's time range, from 0.2 s after the
+    previous group to 0.2 s after its own last pose (true times [s]).
+    """
+    out, first = [], 0
+    c.labels = []
+    for label, n in groups:
+        begin = c.still[first - 1, 1] + 0.2 if first else c.still[0, 0] - 0.5
+        end = c.still[first + n - 1, 1] + 0.2
+        c.labels += [(begin, label), (end, "")]
+        out.append((label, begin, end))
+        first += n
+    return out
 
 
 def ur5_campaign(n_poses: int = 40, *, seed: int = 0, **kw) -> tuple[object, object, Campaign]:

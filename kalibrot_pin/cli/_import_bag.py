@@ -133,7 +133,7 @@ _RANGES = (
 
 
 def _cmd_import_bag(args: argparse.Namespace) -> int:
-    from kalibrot_pin.data.bags import StillOptions, import_bag, windows_path
+    from kalibrot_pin.data.bags import StillOptions, bag_files, import_bag, windows_path
 
     _check_ranges(args, _RANGES)
     options = StillOptions(
@@ -144,7 +144,7 @@ def _cmd_import_bag(args: argparse.Namespace) -> int:
     robot = _load_robot(args, trees=False)
     side = args.windows if args.windows is not None else windows_path(args.out)
     with OutputTransaction(force=args.force, hint="--force") as tx:
-        tx.add_inputs([args.bag, *robot.inputs])
+        tx.add_inputs([*bag_files(args.bag), *robot.inputs])
         tx.add_file(args.out, label="--out")
         tx.add_file(side, label="--windows")
         tx.reserve()  # before reading the bag

@@ -38,7 +38,7 @@ from kalibrot_pin.data.bags._import import (
     windows_path,
 )
 from kalibrot_pin.data.bags._labels import PointRange
-from kalibrot_pin.data.bags._read import MEASURE_TYPES, ROSBAGS_HINT, MeasureTopic
+from kalibrot_pin.data.bags._read import MEASURE_TYPES, ROSBAGS_HINT, MeasureTopic, bag_files
 
 __all__ = [
     "BagImport",
@@ -60,6 +60,7 @@ __all__ = [
     "STILL_SPEED",
     "StillOptions",
     "WINDOW_STATUSES",
+    "bag_files",
     "import_bag",
     "windows_path",
 ]

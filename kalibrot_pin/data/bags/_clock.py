@@ -11,8 +11,10 @@ starts), edge by edge: there the measured speed is the joint speed times a const
 lever of the pose the robot leaves or reaches), while over a whole move that factor varies
 with the configuration and would shift a global correlation's peak (by tens of
 milliseconds for moves of a few seconds), and so would mixing edges of different levers in
-one normalisation. The score of a lag is the mean over the edges of the normalised
-correlation (a cosine over the samples both streams cover: occlusions leave holes); its
+one normalisation. The score of a lag is the mean over the edges (weighted by the motion
+each shows) of the correlation coefficient of the squared speeds (over the samples both streams cover: occlusions leave
+holes; the sensors' noise adds a constant to a squared speed, which the coefficient
+ignores, where it would distort the speed itself near the onsets); its
 peak is refined by a parabola through its three best lags, to a fraction of the grid step.
 Every edge is correlated at once (batched FFTs, in chunks of edges).
 """
@@ -98,30 +100,63 @@ def _edge_scores(
     centres: NDArray[np.int64],
     H: int,
     L: int,
-) -> tuple[FloatArray, FloatArray]:
-    """Sum over edges of the normalised correlation at each lag -L..L, and the edges counted."""
+    moving: float,
+) -> tuple[FloatArray, float]:
+    """Weighted sum over edges of the correlation coefficient at each lag -L..L, and weights.
+
+    ``moving``: a joint speed above which the robot moves (an edge without it is the
+    recording's first or last instant, not a start or a stop).
+    """
     a, wa, b, wb = profiles
-    size = 1 << int(np.ceil(np.log2(2 * H + 2 * L + 2 * H)))
+    size = 1 << int(np.ceil(np.log2(4 * H + 2 * L)))
     total = np.zeros(2 * L + 1)
-    count = np.zeros(2 * L + 1)
+    weights = 0.0
     for c in range(0, centres.size, _CHUNK):
         first = centres[c : c + _CHUNK] - H
-        sa, swa = _segments(a, first, 2 * H), _segments(wa, first, 2 * H)
-        sb, swb = _segments(b, first - L, 2 * H + 2 * L), _segments(wb, first - L, 2 * H + 2 * L)
+        seg_a = (_segments(a, first, 2 * H), _segments(wa, first, 2 * H))
+        seg_b = (_segments(b, first - L, 2 * H + 2 * L), _segments(wb, first - L, 2 * H + 2 * L))
+        part, weight = _chunk_scores(seg_a, seg_b, size, L, moving)
+        total += part
+        weights += weight
+    return total, weights
 
-        def corr(x: FloatArray, y: FloatArray) -> FloatArray:
-            # sum_j x[j] y[j + m] for m = 0 .. 2L (lag m - L), every edge at once
-            f = np.fft.irfft(np.fft.rfft(y, size) * np.conj(np.fft.rfft(x, size)), size)
-            return f[:, : 2 * L + 1]
 
-        num = corr(sa, sb)
-        den = corr(sa * sa, swb) * corr(swa, sb * sb)
-        ok = den > 1e-12 * max(float(den.max(initial=0.0)), 1e-300)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            r = np.where(ok, num / np.sqrt(np.where(ok, den, 1.0)), 0.0)
-        total += r.sum(axis=0)
-        count += ok.sum(axis=0)
-    return total, count
+def _chunk_scores(
+    seg_a: tuple[FloatArray, FloatArray],
+    seg_b: tuple[FloatArray, FloatArray],
+    size: int,
+    L: int,
+    moving: float,
+) -> tuple[FloatArray, float]:
+    """Per edge and lag, Pearson's coefficient over the samples both streams cover.
+
+    The means are removed, so the noise floors of the two squared speeds do not pull the
+    peak. An edge counts when the joints move in it (not the recording's first or last
+    instant) and the measurement covers most of it at every lag (a lag where it does not
+    vary scores 0); it is weighted by the most motion its measurement shows (one weight per
+    edge, whatever the lag): the slow starts of long moves, mostly noise, count little.
+    """
+    sa, swa = seg_a
+    sb, swb = seg_b
+    fa = {k: np.conj(np.fft.rfft(x, size)) for k, x in (("a", sa), ("aa", sa * sa), ("w", swa))}
+    fb = {k: np.fft.rfft(y, size) for k, y in (("b", sb), ("bb", sb * sb), ("w", swb))}
+
+    def corr(x: str, y: str) -> FloatArray:
+        # sum_j x[j] y[j + m] for m = 0 .. 2L (lag m - L), every edge at once
+        return np.fft.irfft(fb[y] * fa[x], size)[:, : 2 * L + 1]
+
+    n = np.maximum(corr("w", "w"), 1.0)
+    sum_a, sum_b = corr("a", "w"), corr("w", "b")
+    cov = corr("a", "b") - sum_a * sum_b / n
+    var_a = corr("aa", "w") - sum_a**2 / n
+    var_b = corr("w", "bb") - sum_b**2 / n
+    covered = np.all(corr("w", "w") >= 0.8 * swa.sum(axis=1, keepdims=True), axis=1)
+    use = covered & (sa.max(axis=1, initial=0.0) > moving**2)
+    den = var_a[use] * var_b[use]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = np.where(den > 1e-60, cov[use] / np.sqrt(np.where(den > 1e-60, den, 1.0)), 0.0)
+    weight = np.sqrt(np.max(np.maximum(var_b[use], 0.0), axis=1, initial=0.0))
+    return weight @ r, float(weight.sum())
 
 
 def _peak(r: FloatArray, lags: NDArray[np.int64]) -> tuple[float, float]:
@@ -144,6 +179,7 @@ def estimate_offset(
     *,
     max_offset: float,
     edges: FloatArray,
+    moving: float,
 ) -> OffsetEstimate:
     """The clock offset of a measurement stream from the two speed profiles.
 
@@ -156,6 +192,7 @@ def estimate_offset(
         max_offset: The largest offset searched, either sign [s].
         edges: The starts and ends of the still windows on the joints' clock, shape (E,)
             [s].
+        moving: The joint speed above which the robot moves (the still threshold) [rad/s].
 
     Returns:
         The :class:`OffsetEstimate` (offset NaN when no edge shows motion in both streams).
@@ -164,15 +201,16 @@ def estimate_offset(
         return OffsetEstimate(float("nan"), 0.0, 0.0)
     grid, step = _grid(t_joints)
     gap = 3.0 * float(np.median(np.diff(t_measure))) + step
-    a, wa = _resampled(grid, t_joints, joint_speed, 3.0 * step)
-    b, wb = _resampled(grid, t_measure, measure_speed, gap)
+    # squared speeds: the sensors' noise adds a constant to them (|v + n|^2 averages to
+    # |v|^2 + var n), which the correlation coefficient ignores; the norm's floor would not be
+    a, wa = _resampled(grid, t_joints, joint_speed**2, 3.0 * step)
+    b, wb = _resampled(grid, t_measure, measure_speed**2, gap)
     H = max(int(EDGE_HALF_WIDTH / step), 2)
     L = max(int(max_offset / step), 1)
     centres = np.round((np.sort(edges) - grid[0]) / step).astype(np.int64)
-    total, count = _edge_scores((a, wa, b, wb), centres, H, L)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        score = np.where(count > 0, total / count, np.nan)
-    if not np.any(np.isfinite(score)):
+    total, weight = _edge_scores((a, wa, b, wb), centres, H, L, moving)
+    if not weight > 0:
         return OffsetEstimate(float("nan"), 0.0, step)
+    score = total / weight
     lag, best = _peak(score, np.arange(-L, L + 1))
     return OffsetEstimate(lag * step, best, step)

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from kalibrot_pin.data.bags._clock import OffsetEstimate, estimate_offset
 from kalibrot_pin.data.bags._labels import PointRange, range_labels, topic_labels
-from kalibrot_pin.data.bags._read import MeasureTopic, Recording, Stream, read_bag
+from kalibrot_pin.data.bags._read import MeasureTopic, Recording, Stream, bag_files, read_bag
 from kalibrot_pin.data.bags._windows import (
     finite_difference_velocity,
     quaternion_means,
@@ -370,7 +370,7 @@ class BagImport:
         out = Path(path)
         side = windows_path(out) if windows is None else Path(windows)
         with joined(transaction) as tx:
-            tx.add_inputs([self.source])
+            tx.add_inputs(bag_files(self.source))
             tx.ensure_file(out, label="measurement CSV", force=force)
             tx.ensure_file(side, label="windows CSV", force=force)
             tx.reserve()
@@ -418,6 +418,7 @@ class _Streams:
     t_joints: FloatArray
     q: FloatArray
     speed: FloatArray  # every joint: max |v| (NaN: unknown, counts as moving)
+    speed_time: FloatArray  # the time each velocity is at (differences: their midpoint)
     speed_norm: FloatArray  # |v|, for the clock estimate
     t_measure: tuple[FloatArray, ...]  # on each stream's own clock
 
@@ -493,7 +494,7 @@ def import_bag(
     )
     edges = np.r_[start, end]
     estimates = tuple(
-        _estimate(streams, s, t, max_offset, edges)
+        _estimate(streams, s, t, max_offset, edges, opts.speed)
         for s, t in zip(rec.streams, streams.t_measure, strict=True)
     )
     offsets = _offsets(time_offset, estimates, specs)
@@ -558,14 +559,15 @@ def _times(rec: Recording, opts: StillOptions) -> _Streams:
                 "take the speed from the positions"
             )
         vel = rec.joints.velocity
+        centre = tj
     else:
-        vel = finite_difference_velocity(tj, rec.joints.q, SPEED_SPAN)
+        centre, vel = finite_difference_velocity(tj, rec.joints.q, SPEED_SPAN)
     with np.errstate(invalid="ignore"):
         speed = np.max(np.abs(vel), axis=1)
     tm = tuple((s.t - rec.start) / _NS for s in rec.streams)
     for s, t in zip(rec.streams, tm, strict=True):
         _check_clock(t, duration, str(s.spec))
-    return _Streams(tj, rec.joints.q, speed, np.linalg.norm(vel, axis=1), tm)
+    return _Streams(tj, rec.joints.q, speed, centre, np.linalg.norm(vel, axis=1), tm)
 
 
 def _check_clock(t: FloatArray, duration: float, topic: str) -> None:
@@ -578,12 +580,17 @@ def _check_clock(t: FloatArray, duration: float, topic: str) -> None:
 
 
 def _estimate(
-    streams: _Streams, s: Stream, t: FloatArray, max_offset: float, edges: FloatArray
+    streams: _Streams,
+    s: Stream,
+    t: FloatArray,
+    max_offset: float,
+    edges: FloatArray,
+    moving: float,
 ) -> OffsetEstimate:
-    vel = finite_difference_velocity(t, s.points, SPEED_SPAN)
+    centre, vel = finite_difference_velocity(t, s.points, SPEED_SPAN)
     return estimate_offset(
-        streams.t_joints, streams.speed_norm, t, np.linalg.norm(vel, axis=1),
-        max_offset=max_offset, edges=edges,
+        streams.speed_time, streams.speed_norm, centre, np.linalg.norm(vel, axis=1),
+        max_offset=max_offset, edges=edges, moving=moving,
     )  # fmt: skip
 
 

@@ -383,6 +383,15 @@ def bag_paths(path: Path) -> list[Path]:
     return [path]
 
 
+def bag_files(path: str | Path) -> list[Path]:
+    """The bag and, for a ROS 2 bag folder, the files in it: inputs no output may replace."""
+    p = Path(path)
+    if p.is_file() and p.suffix != ".bag" and (p.parent / "metadata.yaml").is_file():
+        p = p.parent  # a file of a ROS 2 bag folder
+    files = sorted(q for q in p.iterdir() if q.is_file()) if p.is_dir() else []
+    return [p, *files]
+
+
 def _topic_list(topics: dict[str, Any]) -> str:
     return ", ".join(f"{name} ({info.msgtype})" for name, info in sorted(topics.items()))
 

@@ -16,31 +16,41 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 
-def finite_difference_velocity(t: FloatArray, values: FloatArray, span: float) -> FloatArray:
-    """Velocities (N, d) of samples (N, d) by differences over about ``span`` seconds.
+def finite_difference_velocity(
+    t: FloatArray, values: FloatArray, span: float
+) -> tuple[FloatArray, FloatArray]:
+    """Velocities (N, d) of samples (N, d) by central differences over about ``span`` seconds.
 
-    Each sample's velocity is ``(v[hi] - v[lo]) / (t[hi] - t[lo])`` with ``lo`` the first
-    sample at or after ``t - span/2`` and ``hi`` the last at or before ``t + span/2``: a
-    central difference that averages the sensor noise over the span. Where fewer than half
-    the span separate ``lo`` and ``hi`` (a gap in the stream, the ends of the recording),
-    the velocity is NaN.
+    Sample ``i``'s velocity is ``(v[i + h] - v[i - h]) / (t[i + h] - t[i - h])`` with ``h``
+    samples on each side (``h`` from the median sampling period: ``span / 2`` of them, at
+    least 1): symmetric in samples, so that it is the velocity at the midpoint of the two
+    times, returned with it, whatever the rounding of the stamps. It averages the sensor
+    noise over the span. Where the two samples are more than 1.5 spans apart (a gap in the
+    stream) and at the ``h`` first and last samples, the velocity is NaN.
 
     Args:
         t: Sample times, shape (N,), sorted [s].
         values: Samples, shape (N, d) (joint values [rad or m], points [m]).
-        span: The difference's time span [s].
+        span: The differences' time span [s].
 
     Returns:
-        Velocities, shape (N, d) [unit of ``values`` per second], NaN where unknown.
+        ``(centre, velocity)``: the time each velocity is at, shape (N,) [s], and the
+        velocities, shape (N, d) [unit of ``values`` per second], NaN where unknown.
     """
-    lo = np.searchsorted(t, t - 0.5 * span, side="left")
-    hi = np.searchsorted(t, t + 0.5 * span, side="right") - 1
-    dt = t[hi] - t[lo]
-    ok = dt >= 0.5 * span
+    N = t.size
+    vel = np.full(values.shape, np.nan)
+    if N < 3:
+        return t.astype(float), vel
+    h = max(1, int(round(0.5 * span / float(np.median(np.diff(t))))))
+    h = min(h, (N - 1) // 2)
+    dt = t[2 * h :] - t[: N - 2 * h]
     with np.errstate(invalid="ignore", divide="ignore"):
-        vel = (values[hi] - values[lo]) / dt[:, None]
-    vel[~ok] = np.nan
-    return vel
+        inner = (values[2 * h :] - values[: N - 2 * h]) / dt[:, None]
+    inner[~((dt > 0) & (dt <= 1.5 * max(span, 2 * h * float(np.median(np.diff(t))))))] = np.nan
+    vel[h : N - h] = inner
+    centre = t.astype(float).copy()
+    centre[h : N - h] = 0.5 * (t[2 * h :] + t[: N - 2 * h])
+    return centre, vel
 
 
 def still_windows(
