@@ -9,7 +9,7 @@ seconds, silent (occluded) around the poses listed in ``occluded``. The tracker 
 
 Used by ``tests/test_bags.py`` and ``benchmarks/bench_bags.py`` (loaded with importlib), and
 run as a script it writes the bundled example, ``examples/data/ur5_campaign`` (a perturbed
-UR5, 24 poses, 50 Hz, mcap with zstd chunks)::
+UR5, 24 poses, two occluded, 30 Hz, exact joint values, mcap with zstd chunks)::
 
     python docs/scripts/bag_campaign.py [--out examples/data/ur5_campaign] [--force]
 
@@ -269,7 +269,9 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"{args.out} exists (--force replaces it)")
         shutil.rmtree(args.out)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    _, _, c = ur5_campaign(24, seed=7, rate=50.0, tracker_rate=50.0, occluded=(5, 17), still=1.5)
+    _, _, c = ur5_campaign(
+        24, seed=7, rate=30.0, tracker_rate=30.0, speed=3.0, joint_noise=0.0, occluded=(5, 17)
+    )
     write_bag(args.out, c, storage="mcap", compress=True)
     size = sum(p.stat().st_size for p in args.out.iterdir())
     print(

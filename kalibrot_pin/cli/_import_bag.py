@@ -34,8 +34,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         MAX_ANGLE_SPREAD,
         MAX_OFFSET,
         MAX_SPREAD,
-        MIN_SAMPLES,
         MIN_STILL,
+        MIN_WINDOW_SAMPLES,
         STILL_SPEED,
     )
 
@@ -82,8 +82,8 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
                    help=f"leave out windows whose points spread more (default {MAX_SPREAD:g}; inf: keep all)")  # fmt: skip
     g.add_argument("--max-angle-spread", type=limit, default=MAX_ANGLE_SPREAD, metavar="RAD",
                    help=f"the same for orientations (default {MAX_ANGLE_SPREAD:g})")  # fmt: skip
-    g.add_argument("--min-samples", type=integer, default=MIN_SAMPLES, metavar="N",
-                   help=f"fewer measurement samples: no measurement (default {MIN_SAMPLES})")  # fmt: skip
+    g.add_argument("--min-samples", type=integer, default=MIN_WINDOW_SAMPLES, metavar="N",
+                   help=f"fewer measurement samples: no measurement (default {MIN_WINDOW_SAMPLES})")  # fmt: skip
     g.add_argument("--speed-from", choices=("positions", "velocity"), default="positions",
                    help="joint speed from position differences (default) or the velocity field")  # fmt: skip
     c = p.add_argument_group("clocks")
@@ -91,8 +91,9 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "--time-offset",
         type=_offset,
         default=0.0,
-        metavar="SECONDS|auto",
-        help="the measurements' stamps are late by this (default 0); auto: the estimate",
+        metavar="SECONDS",
+        help="the measurements' stamps are late by this many seconds (default 0), or 'auto': "
+        "each topic's estimate",
     )
     c.add_argument("--max-offset", type=number, default=MAX_OFFSET, metavar="SECONDS",
                    help=f"largest offset the estimate searches (default {MAX_OFFSET:g})")  # fmt: skip

@@ -12,11 +12,11 @@ lever of the pose the robot leaves or reaches), while over a whole move that fac
 with the configuration and would shift a global correlation's peak (by tens of
 milliseconds for moves of a few seconds), and so would mixing edges of different levers in
 one normalisation. The score of a lag is the mean over the edges (weighted by the motion
-each shows) of the correlation coefficient of the squared speeds (over the samples both streams cover: occlusions leave
-holes; the sensors' noise adds a constant to a squared speed, which the coefficient
-ignores, where it would distort the speed itself near the onsets); its
-peak is refined by a parabola through its three best lags, to a fraction of the grid step.
-Every edge is correlated at once (batched FFTs, in chunks of edges).
+each shows) of the correlation coefficient of the squared speeds, over the samples both
+streams cover (occlusions leave holes). The sensors' noise adds a constant to a squared
+speed, which the coefficient ignores, where it would distort the speed itself near the
+onsets. The peak is refined by a parabola through its three best lags, to a fraction of
+the grid step. Every edge is correlated at once (batched FFTs, in chunks of edges).
 """
 
 from __future__ import annotations

@@ -48,7 +48,7 @@ MAX_SPREAD = 1e-3
 """Default largest spread (RMS distance from the window mean) of a measured point [m]."""
 MAX_ANGLE_SPREAD = 0.01
 """Default largest spread (RMS angle from the window mean) of a measured orientation [rad]."""
-MIN_SAMPLES = 5
+MIN_WINDOW_SAMPLES = 5
 """Default fewest measurement samples in a window (fewer: the window has no measurement)."""
 MAX_OFFSET = 1.0
 """Default largest clock offset searched by the estimate, either sign [s]."""
@@ -99,7 +99,7 @@ class StillOptions:
     margin: float = MARGIN
     max_spread: float = MAX_SPREAD
     max_angle_spread: float = MAX_ANGLE_SPREAD
-    min_samples: int = MIN_SAMPLES
+    min_samples: int = MIN_WINDOW_SAMPLES
     speed_from: str = "positions"
 
     def __post_init__(self) -> None:
