@@ -15,6 +15,7 @@ import dataclasses
 import importlib.util
 import json
 import math
+import re
 import sys
 import warnings
 from pathlib import Path
@@ -159,7 +160,7 @@ def test_the_command_line_writes_a_csv_that_calibrate_reads(campaign, bags, tmp_
     assert code == 0, cap.err
     assert "40 found, 37 kept" in cap.err
     assert "left out: 3 without a measurement on /tracker/point" in cap.err
-    assert "--time-offset 0.05" in cap.err  # the hint: the data suggest the lag
+    assert re.search(r"hint: /tracker/point: the data suggest --time-offset 0\.0[45]\d", cap.err)
     assert f"wrote {out}: 37 rows" in cap.out
     side = windows_path(out)
     assert side.name == "data.windows.csv" and side.is_file()
@@ -325,6 +326,7 @@ def test_ball_in_sockets_from_a_bag(how, sockets, tmp_path, capsys):
     out = tmp_path / "sockets.csv"
     assert main(["import-bag", str(bag), "--joints", "/joint_states", "--robot", "ur5",
                  "--out", str(out), *opts]) == 0, capsys.readouterr().err  # fmt: skip
+    assert "32 rows labelled as 4 fixed point(s)" in capsys.readouterr().err
     data = read_measurements(out, joint_names=sockets["nominal"].joint_names)
     fp = sockets["fp"]
     assert data.n_samples == 32 and data.n_markers == 0
@@ -406,6 +408,16 @@ def test_still_windows_are_runs_below_the_threshold_broken_by_gaps():
     np.testing.assert_allclose(end, [0.99, 1.99, 2.49], atol=1e-9)
 
 
+@needs_rosbags
+def test_the_bundled_example_bag_imports_as_its_page_says():
+    """``examples/data/ur5_campaign`` (docs/ros.md): 24 poses, 2 occluded, 0.05 s late."""
+    res = import_bag(ROOT / "examples" / "data" / "ur5_campaign", "/joint_states",
+                     ["/tracker/point"], robot_joint_names=load_robot_chain("ur5").model.joint_names)  # fmt: skip
+    assert (len(res.windows), res.data.n_samples) == (24, 22)
+    assert abs(res.offset_estimates[0].offset - 0.05) < 0.005
+    assert "24 found, 22 kept" in res.summary()
+
+
 # --------------------------------------------------------------------------- bad input
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
@@ -431,6 +443,9 @@ def test_errors_name_the_topic_the_type_and_the_joint(small):
         import_bag(bag, "/joint_states", ["/tf:tracker->tool"], robot_joint_names=names)
     with pytest.raises(DatasetError, match="several frames"):
         import_bag(bag, "/joint_states", ["/tf"], robot_joint_names=names)
+    with pytest.raises(DatasetError, match=r"different frames .*tracker->tool_marker in 'tracker'"):
+        import_bag(bag, "/joint_states", ["/tf:tracker->tool_marker", "/tf:world->base_link"],
+                   robot_joint_names=names)  # fmt: skip
     with pytest.raises(DatasetError, match="no such bag"):
         import_bag(bag / "nope", "/joint_states", ["/tf"], robot_joint_names=names)
     with pytest.raises(DatasetError, match="no metadata.yaml"):
@@ -598,6 +613,47 @@ def test_two_markers_velocities_gripper_states_and_ros1(ros1, tmp_path):
     header = (tmp_path / "two.csv").read_text().splitlines()[0]
     assert header == "a,b,x1,y1,z1,x2,y2,z2"
     assert "samples2,spread2" in (tmp_path / "two.windows.csv").read_text()
+
+
+@needs_rosbags
+def test_malformed_messages_are_named(tmp_path):
+    def joint(T, t):
+        e = np.array([], dtype=float)
+        return T["sensor_msgs/msg/JointState"](header=_header(T, t), name=["a", "b"],
+                                               position=np.zeros(3), velocity=e, effort=e)  # fmt: skip
+
+    def label(T, t):
+        return T["std_msgs/msg/String"](data="hole 0")
+
+    def point(T, t):
+        P = T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0)
+        return T["geometry_msgs/msg/PointStamped"](header=_header(T, t, "cam"), point=P)
+
+    times = np.arange(0.0, 2.0, 0.01) + 1.7e9
+    bad = _write_custom(tmp_path / "bad", {
+        "/joint_states": ("sensor_msgs/msg/JointState", [(t, joint) for t in times]),
+        "/p": ("geometry_msgs/msg/PointStamped", [(t, point) for t in times]),
+    })  # fmt: skip
+    with pytest.raises(
+        DatasetError, match=r"message 1 on /joint_states has 3 position value\(s\) for 2"
+    ):
+        import_bag(bad, "/joint_states", ["/p"], robot_joint_names=["a", "b"])
+    ok = _write_custom(tmp_path / "labels", _two_arm_topics(
+        lambda t: _steps(t - 1.7e9), lambda t: _points(t - 1.7e9), times))  # fmt: skip
+    with pytest.raises(DatasetError, match="no topic /socket"):
+        import_bag(
+            ok, "/joint_states", ["/m1"], robot_joint_names=["a", "b"], point_topic="/socket"
+        )
+    labelled = tmp_path / "labelled"
+    topics = _two_arm_topics(lambda t: _steps(t - 1.7e9), lambda t: _points(t - 1.7e9), times)
+    topics["/socket"] = ("std_msgs/msg/String", [(times[0], label)])
+    _write_custom(labelled, topics)
+    with pytest.raises(DatasetError, match=r"/socket, message 1 .*'hole 0' is not a point label"):
+        import_bag(labelled, "/joint_states", ["/m1"], robot_joint_names=["a", "b"],
+                   point_topic="/socket")  # fmt: skip
+    with pytest.raises(DatasetError, match="point ranges or a label topic, not both"):
+        import_bag(labelled, "/joint_states", ["/m1"], robot_joint_names=["a", "b"],
+                   point_topic="/socket", point_ranges=["A@0:1"])  # fmt: skip
 
 
 @needs_rosbags

@@ -167,7 +167,8 @@ def _report(args: argparse.Namespace, result: Any, side: Path) -> None:
     for topic, est, used in zip(
         result.measure_topics, result.offset_estimates, result.time_offsets, strict=True
     ):
-        if est.reliable and abs(est.offset - used) > max(2 * est.step, 0.5 * args.margin):
+        # an offset of a fair part of the margin puts moving samples in the averages
+        if est.reliable and abs(est.offset - used) > max(2 * est.step, 0.25 * args.margin):
             print(
                 f"hint: {topic}: the data suggest --time-offset {est.offset:.3f} (or --time-offset auto)",
                 file=sys.stderr,

@@ -109,8 +109,8 @@ class StillOptions:
                 raise DatasetError(f"`{name}` must be a positive number, got {value!r}")
         if not (isinstance(self.margin, (int, float)) and 0 <= 2 * self.margin < self.min_duration):
             raise DatasetError(
-                f"`margin` must be >= 0 and below half `min_duration` ({self.min_duration:g} s), "
-                f"got {self.margin!r}"
+                f"`margin` (--margin) must be >= 0 and below half the shortest still window "
+                f"(`min_duration`, --min-still: {self.min_duration:g} s), got {self.margin!r}"
             )
         if not (isinstance(self.min_samples, int) and self.min_samples >= 1):
             raise DatasetError(f"`min_samples` must be an integer >= 1, got {self.min_samples!r}")
@@ -298,6 +298,12 @@ class BagImport:
             f" averaged {o.margin:g} s inside each end): {len(w)} found, {int(w.kept.sum())} kept",
         ]
         lines += [f"  left out: {n} {why}" for why, n in self.reasons()]
+        lab = self.data.label("point")
+        if self.labels_from and lab is not None:
+            n_lab = int(np.sum(lab != ""))
+            groups = len(set(lab.tolist()) - {""})
+            where = "time ranges" if self.labels_from == "ranges" else self.labels_from
+            lines.append(f"  {n_lab} rows labelled as {groups} fixed point(s) (from {where})")
         for fig, est, used, n in zip(
             self.spread_figures(), self.offset_estimates, self.time_offsets, self.measure_messages,
             strict=True,
