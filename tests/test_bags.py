@@ -452,7 +452,7 @@ def test_errors_name_the_topic_the_type_and_the_joint(small):
         import_bag(bag.parent, "/joint_states", ["/tf"], robot_joint_names=names)
     with pytest.raises(DatasetError, match="nothing to import"):
         import_bag(bag, "/joint_states", robot_joint_names=names)
-    with pytest.raises(DatasetError, match="`margin` must be"):
+    with pytest.raises(DatasetError, match=r"`margin` \(--margin\) must be"):
         StillOptions(margin=0.3, min_duration=0.5)
     with pytest.raises(DatasetError, match="JointState messages leave `velocity` empty"):
         import_bag(bag, "/joint_states", ["/tf:tracker->tool_marker"], robot_joint_names=names,
