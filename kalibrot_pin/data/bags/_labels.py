@@ -63,16 +63,21 @@ class PointRange:
             DatasetError: The text is not of that form.
         """
         m = _RANGE_RE.match(text)
-        try:
-            if m is None:
-                raise ValueError
-            t0, t1 = float(m.group("t0")), float(m.group("t1"))
-        except ValueError:
+        times = None if m is None else _seconds(m.group("t0"), m.group("t1"))
+        if m is None or times is None:
             raise DatasetError(
                 f"point range {text!r}: expected LABEL@T0:T1 in seconds since the bag's "
                 "first message (e.g. hole_0@12.5:80)"
-            ) from None
-        return cls(m.group("label"), t0, t1)
+            )
+        return cls(m.group("label"), *times)
+
+
+def _seconds(a: str, b: str) -> tuple[float, float] | None:
+    """Two decimal numbers, or None."""
+    try:
+        return float(a), float(b)
+    except ValueError:
+        return None
 
 
 def _check_disjoint(ranges: Sequence[PointRange]) -> list[PointRange]:
