@@ -21,6 +21,8 @@ from pathlib import Path
 
 import pytest
 
+ROOT = Path(__file__).resolve().parents[1]
+
 from kalibrot_pin import cli
 
 # Commands finished by other helpers in their own branches, with examples in their epilogs
@@ -116,6 +118,7 @@ def test_help_ends_with_examples_that_run_as_documented(
     shutil.copytree(
         demo_folder, tmp_path / "kalibrot-demo", ignore=shutil.ignore_patterns("report")
     )
+    (tmp_path / "examples").symlink_to(ROOT / "examples")  # the bundled example data
     monkeypatch.chdir(tmp_path)
     for line in lines:
         argv = shlex.split(line, comments=True)
