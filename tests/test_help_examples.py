@@ -21,9 +21,9 @@ from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-
 from kalibrot_pin import cli
+
+ROOT = Path(__file__).resolve().parents[1]
 
 # Commands finished by other helpers in their own branches, with examples in their epilogs
 # (same format); here they have none yet. The lead removes this allowlist after merging.
