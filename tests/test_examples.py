@@ -139,3 +139,19 @@ def test_mukca_sockets_quick(tmp_path: Path) -> None:
         assert all(c < 0.1 * nom_c for c, _ in (default, prior, paper))
         # within a bootstrap spread of the bar (0.045 mm panda_1, 0.021 mm panda_2)
         assert default[0] < bar_c + 0.03 and prior[0] < bar_c + 0.01
+
+
+@pytest.mark.slow
+def test_engineers_day(tmp_path: Path) -> None:
+    """The day's steps all succeed; the calibrated model and the commands do what they claim."""
+    out = run("engineers_day.py", tmp_path / "day")
+    for name in ("poses.csv", "plan.html", "measured.csv", "check.csv", "result.json",
+                 "panda_calibrated.urdf", "report/index.html", "commands.csv", "scene.html"):  # fmt: skip
+        assert (tmp_path / "day" / name).exists(), name
+    assert "geometry + compliance" in out.split("<- chosen")[0].splitlines()[-1]
+    assert "verdict: better" in out
+    m = re.search(r"RMS ([\d.]+) mm, max [\d.]+ mm driven as the job says, RMS ([\d.]+) mm", out)
+    assert m is not None, out[-2000:]
+    before, after = float(m.group(1)), float(m.group(2))
+    assert before > 1.0  # the URDF alone misses the job's points by millimetres
+    assert after < 3 * 0.0866  # the compensated commands: within a few noise floors

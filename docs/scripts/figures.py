@@ -9,7 +9,7 @@ A page quotes a figure of a run in one of two ways:
 * an output block preceded by ``<!--output:RUN-->``: each line of the block (other than a
   ``$`` command or ``...``) is a line the command ``RUN`` prints.
 
-Every run is a ``kalibrot-pin`` command, run as the page shows it, in a scratch folder where
+Every run is a ``kalibrot-pin`` command (or an example script), run as the page shows it, in a scratch folder where
 ``tests/`` and ``examples/`` are the repository's (so that the paths it prints are the
 page's). A number agrees with a fresh run when they differ by at most half a unit of its last
 quoted digit plus 0.1 % (:data:`RELATIVE`: another BLAS or CPU moves the last digits of an
@@ -49,6 +49,7 @@ PAGES = (
     "docs/mukca.md",
     "docs/trees.md",
     "docs/campaign.md",
+    "docs/day.md",
     "tests/data/figaroh-plus/README.md",
 )
 RELATIVE = 1e-3
@@ -182,6 +183,7 @@ def _mukca(robot: str, name: str, *extra: str) -> Run:
 def _runs() -> dict[str, Run]:
     runs = {
         "demo": Run(("demo", "--out", "kalibrot-demo", "--force")),
+        "day": Run(("examples/engineers_day.py", "--out", "day")),
         "plan.ur5": Run(
             (
                 "plan",
@@ -401,8 +403,14 @@ def run_one(name: str, scratch: Path) -> tuple[str, str, dict[str, Any] | None]:
     cwd = scratch / run.cwd
     env = dict(os.environ, PYTHONPATH=str(ROOT), COLUMNS="100")
     env.pop("PYTHONDONTWRITEBYTECODE", None)
+    script = run.args[0].endswith(".py")  # an example script, else a kalibrot-pin command
+    head = (
+        [sys.executable, str(ROOT / run.args[0])]
+        if script
+        else [sys.executable, "-m", "kalibrot_pin"]
+    )
     res = subprocess.run(
-        [sys.executable, "-m", "kalibrot_pin", *run.args],
+        [*head, *(run.args[1:] if script else run.args)],
         cwd=cwd,
         env=env,
         capture_output=True,

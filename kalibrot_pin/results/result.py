@@ -346,8 +346,12 @@ class CalibrationResult:
             return []
         mass = float(getattr(gravity, "payload_mass", 0.0))
         load = f", payload {mass:.4g} kg" if mass > 0 else ""
+        source = str(gravity.source)  # a robot:<name>, or a file named, not its whole path
+        source = (
+            source if source.startswith("robot:") else source.replace("\\", "/").rsplit("/")[-1]
+        )
         return [
-            f"  compliance: gravity torques of {gravity.source} ({gravity.mass:.4g} kg{load}) at "
+            f"  compliance: gravity torques of {source} ({gravity.mass:.4g} kg{load}) at "
             f"the nominal geometry; its joint origins within {gravity.origin_gap * 1e3:.3g} mm of "
             "the calibration's (the calibrated URDF stays geometric: the deflection q + c tau is "
             "applied by kalibrot-pin's predictions, evaluate, view and compensate)"

@@ -50,6 +50,9 @@ def _decode(data: bytes, source: str) -> str:
 
 LABEL_COLUMNS: tuple[str, ...] = ("point", "plane", "sensor")
 """Text columns of a measurement CSV: the row's fixed point, plane or sensor (may be empty)."""
+NOTE_COLUMNS: tuple[str, ...] = ("reason",)
+"""Text columns readers skip (``compensate``'s ``reason`` of a row it could not reach), so that
+what the package writes can be read back."""
 CONTACT_COLUMNS: tuple[str, ...] = ("point", "plane")
 """Label columns whose rows hold no measured values (their measurement cells may be empty)."""
 
@@ -356,7 +359,7 @@ def _parse_table(text: str, source: str, stacklevel: int = 4) -> _Table:
         if not body:
             raise DatasetError(f"{source}: the header has no data rows below it")
         n_body = len(body)
-        if any(c in LABEL_COLUMNS for c in header):
+        if any(c in LABEL_COLUMNS or c in NOTE_COLUMNS for c in header):
             return _labelled_table(header, body, rows, source)
         values, hint = _loadtxt(body, len(header), hint)
         if values is not None:
@@ -386,7 +389,7 @@ def _odd_cell(cell: str, column: str, line_no: int, source: str, is_contact: boo
 
 def _label_columns(header: tuple[str, ...]) -> tuple[list[int], list[int], list[int]]:
     """Indices of the label columns, of the numeric columns, of the contact label columns."""
-    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS]
+    lab_idx = [j for j, c in enumerate(header) if c in LABEL_COLUMNS or c in NOTE_COLUMNS]
     num_idx = [j for j in range(len(header)) if j not in lab_idx]
     contact = [j for j in lab_idx if header[j] in CONTACT_COLUMNS]
     return lab_idx, num_idx, contact
@@ -437,4 +440,5 @@ def _labelled_table(
             labels[header[j]].append(text)
     numeric = tuple(header[j] for j in num_idx)
     _check_values(values, rows, numeric, source, absent)
-    return _Table(numeric, values, rows, source, {k: tuple(v) for k, v in labels.items()})
+    kept = {k: tuple(v) for k, v in labels.items() if k not in NOTE_COLUMNS}
+    return _Table(numeric, values, rows, source, kept or None)
