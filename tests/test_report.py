@@ -699,3 +699,18 @@ def test_progress_lines_only_on_a_terminal(tmp_path, capsys, monkeypatch, termin
     err = capsys.readouterr().err
     lines = [s for s in err.splitlines() if s.endswith(" ...") or " done in " in s]
     assert bool(lines) is terminal, err
+
+
+def test_without_held_out_data_the_verdict_takes_the_selections_k_fold_figure():
+    floor = math.sqrt(3) * NOISE
+    selection = {"metric": "position_rms", "k": 5, "candidates": [
+        {"name": "offsets", "score": 9 * floor, "chosen": False},
+        {"name": "geometry", "score": 1.5 * floor, "chosen": True}]}  # fmt: skip
+    d = _summary(None, selection=selection)
+    d.pop("test")
+    v = judge(d)
+    assert v.ratios["position"] == pytest.approx(1.5)
+    assert "5-fold held-out (the model selection's) position RMS" in v.text
+    assert v.level == "close"
+    d.pop("selection")
+    assert "No held-out data" in judge(d).text  # nothing held out at all: said so

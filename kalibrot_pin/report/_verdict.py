@@ -120,7 +120,22 @@ def _held_out(summary: Mapping[str, Any], kfold: Mapping[str, Any] | None) -> tu
             "position_rms": kfold.get("position_rms"),
             "orientation_rms": kfold.get("orientation_rms"),
         }, f"{kfold.get('k')}-fold held-out"
-    return {}, ""
+    return _selection_held_out(summary.get("selection"))
+
+
+def _selection_held_out(selection: Any) -> tuple[dict, str]:
+    """The chosen candidate's k-fold figure of the model selection (its folds held out)."""
+    if not isinstance(selection, Mapping):
+        return {}, ""
+    chosen = [
+        c for c in selection.get("candidates") or () if isinstance(c, Mapping) and c.get("chosen")
+    ]
+    score = chosen[0].get("score") if chosen else None
+    metric = selection.get("metric")
+    if score is None or metric not in ("position_rms", "consistency"):
+        return {}, ""
+    held = {"position_rms": score} if metric == "position_rms" else {"metrics": {metric: score}}
+    return held, f"{selection.get('k')}-fold held-out (the model selection's)"
 
 
 @dataclass(frozen=True)
