@@ -151,20 +151,26 @@ def selection_wanted(args: argparse.Namespace, robot: _Robot, data: Any) -> bool
     """Whether the model is chosen by cross-validation (see the module's docstring)."""
     from kalibrot_pin.solvers import SELECT_MAX_SAMPLES, SELECT_MIN_SAMPLES
 
-    select = getattr(args, "select", None) or "auto"
-    model = getattr(args, "model", None) or "auto"
-    if select == "off" or model != "auto":
-        if select == "cv" and model != "auto":
-            raise ProblemError(f"--select cv and --model {model}: give one of them")
-        return False
-    if select == "cv":
-        return True
+    select = _asked_selection(args)
+    if select is not None:
+        return select
     if data.n_samples < SELECT_MIN_SAMPLES:  # too few to fold: one fit, judged by itself
         return False
     masked = robot.spec is not None and robot.spec.estimate is not None  # the DH file says
     if masked or any(_given(args, a) for _, a in EXPLICIT):
         return False
     return bool(data.n_samples <= SELECT_MAX_SAMPLES)
+
+
+def _asked_selection(args: argparse.Namespace) -> bool | None:
+    """What --select / --model say of the selection: on, off, or None (the default decides)."""
+    select = getattr(args, "select", None) or "auto"
+    model = getattr(args, "model", None) or "auto"
+    if select == "cv" and model != "auto":
+        raise ProblemError(f"--select cv and --model {model}: give one of them")
+    if select == "off" or model != "auto":
+        return False
+    return True if select == "cv" else None
 
 
 def _given(args: argparse.Namespace, attr: str) -> bool:

@@ -58,18 +58,19 @@ def plan_inputs(args: argparse.Namespace, robot: Any) -> dict[str, Any]:
     """The configurations (M, n) and the plan's marker, sockets, planes and notes."""
     names = tuple(robot.model.joint_names)
     plan = read_plan(args.plan, names) if args.plan is not None else None
-    if args.data is not None:
-        q = _joint_rows(args, robot)
-    elif plan is not None:
-        q = plan["configurations"]
-    else:  # pragma: no cover - the caller asks for one of them
+    if args.data is None and plan is None:
         raise ProblemError("view: give --data POSES.csv or --plan PLAN.json")
+    q = _joint_rows(args, robot) if args.data is not None else plan["configurations"]  # type: ignore[index]
     if plan is None:
         return {"q": q, "notes": (NO_PLAN_NOTE,)}
+    return {"q": q, **_assumed(plan)}
+
+
+def _assumed(plan: dict[str, Any]) -> dict[str, Any]:
+    """The marker, sockets or planes and notes a plan assumed."""
     targets = plan.get("targets") or {}
     measure = plan["measure"]
     return {
-        "q": q,
         "marker": plan.get("marker") or (0.05, 0.0, 0.1),
         "sockets": targets if measure == "fixed-points" else None,
         "planes": targets if measure == "plane" else None,

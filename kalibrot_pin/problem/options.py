@@ -121,12 +121,17 @@ class ProblemOptions:
         return dataclasses.replace(self, **changes)
 
 
+def _bool_or_names(value: Any) -> bool:
+    """Whether ``value`` is a boolean or a sequence of joint names (not one string)."""
+    if isinstance(value, bool):
+        return True
+    names = isinstance(value, Sequence) and not isinstance(value, str)
+    return names and all(isinstance(j, str) for j in value)
+
+
 def _check_compliance(compliance: Any, gravity: Any) -> None:
     """``compliance``: a boolean or joint names; with it, ``gravity`` gives the torques."""
-    if isinstance(compliance, str) or not (
-        isinstance(compliance, bool)
-        or (isinstance(compliance, Sequence) and all(isinstance(j, str) for j in compliance))
-    ):
+    if not _bool_or_names(compliance):
         raise ProblemError(
             f"`compliance` must be True, False or a list of joint names, got {compliance!r}"
         )

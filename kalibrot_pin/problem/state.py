@@ -194,6 +194,26 @@ class CalibrationState:
         return self._cached(f"_sensor_model:{name}", make)  # type: ignore[no-any-return]
 
 
+_COMPARED_ARRAYS = ("q", "points", "rotations", "quaternions", "torques")
+"""The arrays of :class:`Observations` that :meth:`Observations.same_measurements` compares."""
+
+
+def _same_array(a: Any, b: Any) -> bool:
+    """Equal arrays (NaN equal to NaN for floats), or both None."""
+    if a is None or b is None:
+        return a is b
+    a, b = np.asarray(a), np.asarray(b)
+    if a is b:
+        return True
+    floating = a.dtype.kind == "f" and b.dtype.kind == "f"
+    return bool(np.array_equal(a, b, equal_nan=floating))
+
+
+def _same_map(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
+    """Maps of the same keys and equal arrays."""
+    return a.keys() == b.keys() and all(_same_array(a[k], b[k]) for k in a)
+
+
 @dataclass(frozen=True, eq=False)
 class Observations:
     """Validated measurement arrays in the model's joint order, and who uses which rows.
@@ -240,30 +260,12 @@ class Observations:
         """
         if other is self:
             return True
-
-        def same(a: Any, b: Any) -> bool:
-            if a is None or b is None:
-                return a is b
-            a, b = np.asarray(a), np.asarray(b)
-            if a is b:
-                return True
-            floating = a.dtype.kind == "f" and b.dtype.kind == "f"
-            return bool(np.array_equal(a, b, equal_nan=floating))
-
-        def same_maps(a: Mapping[str, Any], b: Mapping[str, Any]) -> bool:
-            return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
-
-        return (
-            len(self.samples) == len(other.samples)
-            and all(same(a, b) for a, b in zip(self.samples, other.samples, strict=True))
-            and same(self.q, other.q)
-            and same(self.points, other.points)
-            and same(self.rotations, other.rotations)
-            and same(self.quaternions, other.quaternions)
-            and same_maps(self.labels, other.labels)
-            and same_maps(self.chain_q, other.chain_q)
-            and same(self.torques, other.torques)
-        )
+        if len(self.samples) != len(other.samples):
+            return False
+        arrays = [*zip(self.samples, other.samples, strict=True)]
+        arrays += [(getattr(self, f), getattr(other, f)) for f in _COMPARED_ARRAYS]
+        maps = [(self.labels, other.labels), (self.chain_q, other.chain_q)]
+        return all(_same_array(a, b) for a, b in arrays) and all(_same_map(a, b) for a, b in maps)
 
     def q_of(self, chain: str = "") -> FloatArray:
         """Joint values (M, n_c) of chain ``chain`` (``""``: the main chain, :attr:`q`)."""

@@ -288,13 +288,7 @@ def select_model(
         raise ProblemError("select_model: no candidate model")
     ordered = sorted(candidates, key=lambda c: c.complexity)
     groups = _fold_groups(data, k)
-    quiet = SolverOptions() if options is None else dataclasses.replace(options, verbose=0)
-    # the data checks (unit slips, swapped joints) judge the whole set, not each fold
-    fold_checks = dataclasses.replace(checks or CheckOptions(), check_data=False)
-    run = {
-        "solver": solver, "measurements": measurements, "options": quiet,
-        "checks": fold_checks, "auto_weights": auto_weights,
-    }  # fmt: skip
+    run = _fold_run(solver, measurements, options, checks, auto_weights)
     if checks is None or checks.check_data:
         _check_once(robot, data, ordered[0].options, measurements)
     folds = data.kfold(k, rng=seed, groups=groups)
@@ -302,13 +296,9 @@ def select_model(
     scores = [_scores(robot, folds, c.options, run, metric) for c in ordered]
     chosen, reason = _one_standard_error(ordered, scores)
     if _has_orientations(robot, data, ordered[chosen].options):
-        # the kept model with positions only, taken if better by more than a standard error
-        alt = positions_only(ordered[chosen])
-        ordered.append(alt)
-        scores.append(_scores(robot, folds, alt.options, run, metric))
-        better, why = _one_standard_error([ordered[chosen], alt], [scores[chosen], scores[-1]])
-        if better == 1:
-            chosen, reason = len(ordered) - 1, why
+        chosen, reason = _positions_stage(
+            robot, folds, ordered, scores, chosen, reason, run, metric
+        )
     nominal = _nominal_score(robot, data, folds, ordered[0].options, run, metric)
     sizes = [test.n_samples for _, test in folds]
     table = tuple(
@@ -323,6 +313,44 @@ def select_model(
         _pooled(nominal, metric, sizes) if nominal is not None else None,
         ordered[chosen].options,
     )  # fmt: skip
+
+
+def _fold_run(
+    solver: str,
+    measurements: Sequence[MeasurementModel],
+    options: SolverOptions | None,
+    checks: CheckOptions | None,
+    auto_weights: bool | None,
+) -> dict[str, Any]:
+    """The arguments of every fold's calibration: quiet, without the per-fold data checks."""
+    quiet = SolverOptions() if options is None else dataclasses.replace(options, verbose=0)
+    # the data checks (unit slips, swapped joints) judge the whole set, not each fold
+    fold_checks = dataclasses.replace(checks or CheckOptions(), check_data=False)
+    return {
+        "solver": solver, "measurements": measurements, "options": quiet,
+        "checks": fold_checks, "auto_weights": auto_weights,
+    }  # fmt: skip
+
+
+def _positions_stage(
+    robot: DHModel | KinematicTree,
+    folds: list[tuple[MeasurementSet, MeasurementSet]],
+    ordered: list[Candidate],
+    scores: list[list[float]],
+    chosen: int,
+    reason: str,
+    run: dict[str, Any],
+    metric: str,
+) -> tuple[int, str]:
+    """The kept model with positions only, taken if better by more than a standard error.
+
+    Appends the candidate and its scores to ``ordered`` and ``scores``.
+    """
+    alt = positions_only(ordered[chosen])
+    ordered.append(alt)
+    scores.append(_scores(robot, folds, alt.options, run, metric))
+    better, why = _one_standard_error([ordered[chosen], alt], [scores[chosen], scores[-1]])
+    return (len(ordered) - 1, why) if better == 1 else (chosen, reason)
 
 
 def _check_once(

@@ -238,27 +238,9 @@ def gravity_from_record(record: Any, where: str = "RESULT.json") -> GravityModel
         URDFError: A malformed record, an inertial model that cannot be found again (a file
             moved: give its new place), or one that lacks the recorded joints.
     """
-    import pinocchio as pin
-
-    if not isinstance(record, dict) or not isinstance(record.get("source"), str):
-        raise URDFError(f"{where}: compliance.inertias: expected an object with a source")
-    joints = record.get("joints")
-    if not isinstance(joints, list) or not joints or not all(isinstance(j, str) for j in joints):
-        raise URDFError(f"{where}: compliance.inertias.joints: expected the chain's joint names")
+    joints = _recorded_joints(record, where)
     source = record["source"]
-    if source.startswith("robot:"):
-        text, _ = _inertial_text(None, source.removeprefix("robot:"))  # type: ignore[arg-type]
-    elif Path(source).is_file():
-        text = Path(source).read_text(encoding="utf-8")
-    else:
-        raise URDFError(
-            f"{where}: compliance.inertias.source: the inertial model {source} is not there any "
-            "more; give it again (--inertias FILE)"
-        )
-    inertial = pin.buildModelFromXML(text)
-    missing = [j for j in joints if not inertial.existJointName(j)]
-    if missing:
-        raise URDFError(f"{where}: the inertial model {source} has no joint(s) {missing}")
+    text = _recorded_text(source, joints, where)
     model = GravityModel(
         tuple(joints), source, text, float(record.get("origin_gap", 0.0)),
         float(record.get("mass", 0.0)),
@@ -272,6 +254,36 @@ def gravity_from_record(record: Any, where: str = "RESULT.json") -> GravityModel
     return model.with_payload(
         float(payload.get("mass", 0.0)), payload.get("com", [0, 0, 0]), str(payload.get("link", ""))
     )
+
+
+def _recorded_joints(record: Any, where: str) -> list[str]:
+    """The joints of a ``compliance.inertias`` record (checked with its source)."""
+    if not isinstance(record, dict) or not isinstance(record.get("source"), str):
+        raise URDFError(f"{where}: compliance.inertias: expected an object with a source")
+    joints = record.get("joints")
+    if not isinstance(joints, list) or not joints or not all(isinstance(j, str) for j in joints):
+        raise URDFError(f"{where}: compliance.inertias.joints: expected the chain's joint names")
+    return joints
+
+
+def _recorded_text(source: str, joints: list[str], where: str) -> str:
+    """The inertial URDF a record names, found again and holding its joints."""
+    import pinocchio as pin
+
+    if source.startswith("robot:"):
+        text, _ = _inertial_text(None, source.removeprefix("robot:"))  # type: ignore[arg-type]
+    elif Path(source).is_file():
+        text = Path(source).read_text(encoding="utf-8")
+    else:
+        raise URDFError(
+            f"{where}: compliance.inertias.source: the inertial model {source} is not there any "
+            "more; give it again (--inertias FILE)"
+        )
+    inertial = pin.buildModelFromXML(text)
+    missing = [j for j in joints if not inertial.existJointName(j)]
+    if missing:
+        raise URDFError(f"{where}: the inertial model {source} has no joint(s) {missing}")
+    return text
 
 
 def _recorded_tip(payload: dict[str, Any], where: str) -> FloatArray | None:

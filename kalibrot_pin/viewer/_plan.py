@@ -30,6 +30,34 @@ PLAN_LABELS = {
 """The legend's words of a plan's scene."""
 
 
+def _display(options: Mapping[str, Any]) -> dict[str, Any]:
+    unknown = sorted(set(options) - set(_DISPLAY))
+    if unknown:
+        raise ModelError(f"unknown option(s) {', '.join(unknown)}")
+    return {**_DISPLAY, "title": "kalibrot-pin plan", **options}
+
+
+def _checked(model: DHModel, q: ArrayLike, marker: ArrayLike) -> tuple[Any, Any]:
+    """The configurations (M, n) and the marker (3,), checked."""
+    qa = np.atleast_2d(np.asarray(q, dtype=float))
+    if qa.ndim != 2 or qa.shape[1] != model.n_joints:
+        raise ModelError(f"q must have shape (M, {model.n_joints}), got {qa.shape}")
+    mk = np.asarray(marker, dtype=float).reshape(-1)
+    if mk.shape != (3,) or not np.all(np.isfinite(mk)):
+        raise ModelError(f"marker must be 3 finite numbers [m], got {marker!r}")
+    return qa, mk
+
+
+def _patch(plane: Any, at: Any) -> tuple[Any, Any, float]:
+    """A square patch of the plane ``n . p = d`` (4,) around the feet of the points ``at``."""
+    pl = plane.reshape(4)
+    norm = float(np.linalg.norm(pl[:3]))
+    n, d = pl[:3] / norm, pl[3] / norm
+    feet = at - np.outer(at @ n - d, n)
+    centre = feet.mean(axis=0)
+    return centre, n, max(1.15 * float(np.max(np.abs(feet - centre))), 0.05)
+
+
 def marker_positions(model: DHModel, q: ArrayLike, marker: ArrayLike) -> Any:
     """The marker (3,) [m, tip frame] at the configurations ``q`` (M, n): (M, 3) [m], root frame."""
     fk = forward_kinematics(model, np.atleast_2d(np.asarray(q, dtype=float))).transforms()
@@ -63,16 +91,8 @@ def plan_scene(
     Raises:
         ModelError: Configurations of another shape, a marker that is not 3 finite numbers.
     """
-    unknown = sorted(set(options) - set(_DISPLAY))
-    if unknown:
-        raise ModelError(f"unknown option(s) {', '.join(unknown)}")
-    display = {**_DISPLAY, "title": "kalibrot-pin plan", **options}
-    qa = np.atleast_2d(np.asarray(q, dtype=float))
-    if qa.ndim != 2 or qa.shape[1] != model.n_joints:
-        raise ModelError(f"q must have shape (M, {model.n_joints}), got {qa.shape}")
-    mk = np.asarray(marker, dtype=float).reshape(-1)
-    if mk.shape != (3,) or not np.all(np.isfinite(mk)):
-        raise ModelError(f"marker must be 3 finite numbers [m], got {marker!r}")
+    display = _display(options)
+    qa, mk = _checked(model, q, marker)
     rows = drawn_rows(qa.shape[0], display.pop("max_points"))
     drawn = None if rows is None else (len(rows), qa.shape[0])
     if rows is not None:
@@ -81,13 +101,9 @@ def plan_scene(
     out = _Overlay(predicted=at, current=at, labels=dict(PLAN_LABELS), notes=list(notes))
     if sockets:
         out.fixed_points = np.array([np.asarray(sockets[k], dtype=float) for k in sorted(sockets)])
-    for key in sorted(planes or {}):
-        pl = np.asarray((planes or {})[key], dtype=float).reshape(4)
-        n = pl[:3] / np.linalg.norm(pl[:3])
-        d = pl[3] / np.linalg.norm(pl[:3])
-        feet = at - np.outer(at @ n - d, n)
-        centre = feet.mean(axis=0)
-        out.planes.append((centre, n, max(1.15 * float(np.max(np.abs(feet - centre))), 0.05)))
+    out.planes = [
+        _patch(np.asarray(pl, dtype=float), at) for _, pl in sorted((planes or {}).items())
+    ]
     return _build_scene(
         nominal, None, qa, out, joint_names=model.joint_names, drawn=drawn, **display
     )
