@@ -374,6 +374,7 @@ class CalibrationResult:
             "planes": self._described(kinds=["plane"]),
             "measurements": [m.to_json() for m in self.problem.measurements],
             "parameters": [p.to_dict() for p in self.parameters],
+            "covariance": self._covariance_dict(),
             "train": self.train_errors.to_dict(),
             "test": None if self.test_errors is None else self.test_errors.to_dict(),
             "outliers": [o.to_dict() for o in self.outliers],
@@ -396,6 +397,19 @@ class CalibrationResult:
             "variance_components": None
             if self.variance_components is None
             else self.variance_components.to_dict(),
+        }
+
+    def _covariance_dict(self) -> dict[str, Any]:
+        """RESULT.json ``covariance``: the estimated parameters' names and their covariance.
+
+        The matrix (rows in the order of ``names``) is :attr:`covariance`, in the units of
+        the parameters' values (m, rad; rotation vectors for rotations); a non-finite entry
+        is written as null.
+        """
+        C = np.asarray(self.covariance, dtype=float)
+        return {
+            "names": list(self.covariance_names),
+            "matrix": [[_f(float(v)) for v in row] for row in C],
         }
 
     def _described(self, **selection: list[str]) -> dict[str, Any]:

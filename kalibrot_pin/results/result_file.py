@@ -249,6 +249,10 @@ class SavedResult:
             through the registry; empty for files written before they were recorded.
         compliance: The main chain's joint compliances by joint [rad/(N·m), m/N]
             (``compliance.joints``), empty without joint compliance.
+        covariance: The covariance (P, P) of the estimated parameters (``covariance``: the
+            values' units, m and rad; NaN where the file has null), or None for a file
+            written before it was recorded.
+        covariance_names: The P names of its rows (``covariance.names``), () without it.
         payload: The decoded JSON.
     """
 
@@ -267,6 +271,8 @@ class SavedResult:
     planes: Mapping[str, tuple[Any, float]] = field(default_factory=dict)
     measurements: tuple[MeasurementModel, ...] = ()
     compliance: Mapping[str, float] = field(default_factory=dict)
+    covariance: Any = None
+    covariance_names: tuple[str, ...] = ()
     payload: Mapping[str, Any] = field(default_factory=dict)
 
     def gravity(self) -> Any:
@@ -363,8 +369,53 @@ def read_result(path: str | Path, option: str = "--result") -> SavedResult:
         path=path, model=model, frame=frame, markers=markers, chains=chains, **robot, **units,
         points=_point_fields(f, payload), planes=_plane_fields(f, payload),
         measurements=measurements, compliance=_compliance_fields(f, payload, model),
-        payload=payload,
+        **_covariance_fields(f, payload), payload=payload,
     )  # fmt: skip
+
+
+MAX_COVARIANCE = 1e12
+"""Largest covariance entry accepted in RESULT.json (in m^2, rad^2 or their product)."""
+SYMMETRY_TOL = 1e-9
+"""Relative asymmetry of ``covariance.matrix`` above which it is refused."""
+
+
+def _covariance_fields(f: Fields, payload: dict[str, Any]) -> dict[str, Any]:
+    """``covariance``: unique parameter names and a symmetric (P, P) matrix of numbers or null.
+
+    Every name must be one of ``parameters``' names (when the file lists them).
+    """
+    raw = payload.get("covariance")
+    if raw is None:
+        return {"covariance": None, "covariance_names": ()}
+    names = f.strings(f.get(raw, "names", "covariance.names"), "covariance.names")
+    if len(set(names)) != len(names):
+        raise f.fail("covariance.names", "a name is given twice")
+    known = [p.get("name") for p in payload.get("parameters", []) if isinstance(p, dict)]
+    unknown = [n for n in names if known and n not in known]
+    if unknown:
+        raise f.fail("covariance.names", f"{unknown[0]!r} is not one of the parameters")
+    rows = f.get(raw, "matrix", "covariance.matrix")
+    n = len(names)
+    if not isinstance(rows, list) or len(rows) != n:
+        raise f.fail("covariance.matrix", f"expected {n} rows of {n} numbers, got {kind_of(rows)}")
+    C = np.array([_covariance_row(f, r, i, n) for i, r in enumerate(rows)]).reshape(n, n)
+    finite = np.isfinite(C)
+    gap = np.where(finite & finite.T, np.abs(C - C.T), 0.0)
+    scale = np.where(finite, np.abs(C), 0.0).max(initial=0.0)
+    if gap.max(initial=0.0) > SYMMETRY_TOL * max(scale, 1e-300):
+        raise f.fail("covariance.matrix", "not symmetric")
+    return {"covariance": C, "covariance_names": tuple(names)}
+
+
+def _covariance_row(f: Fields, row: Any, i: int, n: int) -> list[float]:
+    """Row ``i`` of ``covariance.matrix``: ``n`` numbers (null read as NaN)."""
+    key = f"covariance.matrix[{i}]"
+    if not isinstance(row, list) or len(row) != n:
+        raise f.fail(key, f"expected a list of {n} numbers, got {kind_of(row)}")
+    return [
+        math.nan if v is None else f.number(v, f"{key}[{j}]", MAX_COVARIANCE, "")
+        for j, v in enumerate(row)
+    ]
 
 
 def _compliance_fields(f: Fields, payload: dict[str, Any], model: DHModel) -> dict[str, float]:
@@ -729,9 +780,11 @@ def write_result(path: str | Path, record: Mapping[str, Any], *, transaction: An
 
 __all__ = [
     "MAX_ANGLE",
+    "MAX_COVARIANCE",
     "MAX_LENGTH",
     "QUAT_TOL",
     "ROT_TOL",
+    "SYMMETRY_TOL",
     "Fields",
     "SavedResult",
     "kind_of",
