@@ -29,6 +29,7 @@ from kalibrot_pin.cli import (
     _dh,
     _diff,
     _evaluate,
+    _fleet,
     _plan,
     _simulate,
     _view,
@@ -71,6 +72,7 @@ def get_argument_parser() -> argparse.ArgumentParser:
     _plan.add_parser(sub)
     _view.add_parser(sub)
     _datasets.add_parser(sub)
+    _fleet.add_parser(sub)
     demo.add_parser(sub)
     return parser
 
