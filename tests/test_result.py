@@ -102,3 +102,36 @@ def test_a_qp_stopped_by_a_default_bound_says_so():
     assert free.at_default_bounds == () and abs(free.model.params[0, 2] - 1.15) < 1e-9
     pinv = calibrate(nominal, data, problem=base, **{**opts, "solver": "pinv"})
     assert pinv.at_default_bounds == ()  # bounds are not enforced
+
+
+def test_the_covariance_is_written_and_read_back_checked(tmp_path):
+    """RESULT.json ``covariance`` (names, matrix) round-trips through read_result, and a
+    malformed one is refused naming the key."""
+    import pytest
+
+    from kalibrot_pin.exceptions import ProblemError
+    from kalibrot_pin.results import read_result, result_record, write_result
+
+    res, _ = _result()
+    record = result_record(res)
+    assert record["covariance"]["names"] == list(res.covariance_names)
+    path = tmp_path / "r.json"
+    write_result(path, record)
+    saved = read_result(path)
+    assert saved.covariance_names == res.covariance_names
+    np.testing.assert_array_equal(saved.covariance, res.covariance)
+    std = {p["name"]: p["std"] for p in record["parameters"]}
+    np.testing.assert_allclose(
+        np.sqrt(np.diag(saved.covariance)), [std[n] for n in saved.covariance_names], rtol=1e-12
+    )
+    for change, match in (
+        (lambda c: c["matrix"][0].__setitem__(1, c["matrix"][0][1] * 2 + 1), "not symmetric"),
+        (lambda c: c["names"].__setitem__(0, "nope"), "'nope' is not one of the parameters"),
+        (lambda c: c["matrix"].pop(), "expected .* rows"),
+        (lambda c: c["names"].__setitem__(1, c["names"][0]), "a name is given twice"),
+    ):
+        bad = json.loads(json.dumps(record))
+        change(bad["covariance"])
+        path.write_text(json.dumps(bad))
+        with pytest.raises(ProblemError, match=f"r.json: covariance.*{match}"):
+            read_result(path)

@@ -9,7 +9,7 @@ records as the campaigns complete:
   process behind); when a worker dies, the pool is started again for the campaigns not
   done (at most :data:`MAX_POOL_RESTARTS` times; then they fail, retried by the next run);
 * ``dask``: Dask distributed, on a ``LocalCluster`` of ``workers`` processes (one thread
-  each, bound to 127.0.0.1, no dashboard) or, given ``scheduler``, on the cluster of that
+  each; every server, HTTP included, bound to 127.0.0.1 on a free port) or, given ``scheduler``, on the cluster of that
   scheduler (``dask scheduler`` / ``dask worker``); a worker lost is retried by the
   scheduler, and a campaign that keeps killing workers fails alone.
 
@@ -203,7 +203,7 @@ def _dask_local(workers: int) -> _DaskEngine:
         processes=True,
         host="127.0.0.1",
         scheduler_port=0,
-        dashboard_address=None,
+        dashboard_address="127.0.0.1:0",  # the HTTP servers too: on loopback, any free port
         silence_logs=logging.ERROR,
     )
     try:
@@ -234,6 +234,42 @@ def _dask_remote(address: str) -> _DaskEngine:
     return _DaskEngine(client, None, n, address)
 
 
+def check_engine(
+    engine: str = "auto", workers: int | None = None, scheduler: str | None = None
+) -> str:
+    """Check the engine's options before any work; the engine that will run.
+
+    Returns:
+        ``"serial"``, ``"processes"``, ``"dask"`` (local) or ``"cluster"`` (``scheduler``).
+
+    Raises:
+        ProblemError: An unknown engine, ``workers`` < 1, both ``workers`` and
+            ``scheduler``, or Dask missing for ``dask`` or ``scheduler`` (with the install
+            line).
+    """
+    if engine not in ENGINES:
+        raise ProblemError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
+    if scheduler is not None:
+        if workers is not None:
+            raise ProblemError(
+                "give --workers N (local processes) or --scheduler ADDRESS, not both"
+            )
+        if engine not in ("auto", "dask"):
+            raise ProblemError(f"--scheduler runs on Dask; engine {engine!r} cannot use it")
+        _import_dask(f"--scheduler {scheduler}")
+        return "cluster"
+    if workers is not None and (
+        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
+    ):
+        raise ProblemError(f"--workers: expected an integer >= 1, got {workers!r}")
+    if engine == "serial":
+        return "serial"
+    if engine == "processes" or (engine == "auto" and not dask_available()):
+        return "processes"
+    _import_dask("the dask engine")
+    return "dask"
+
+
 def open_engine(
     engine: str = "auto", workers: int | None = None, scheduler: str | None = None
 ) -> Engine:
@@ -245,26 +281,16 @@ def open_engine(
         scheduler: A Dask scheduler's address (``tcp://HOST:PORT``): run on its cluster.
 
     Raises:
-        ProblemError: An unknown engine, ``workers`` < 1, both ``workers`` and
-            ``scheduler``, Dask missing for ``dask`` or ``scheduler`` (with the install
-            line), or no scheduler or worker reachable.
+        ProblemError: As :func:`check_engine`, or no scheduler or worker reachable.
     """
-    if engine not in ENGINES:
-        raise ProblemError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
-    if scheduler is not None:
-        if workers is not None:
-            raise ProblemError(
-                "give --workers N (local processes) or --scheduler ADDRESS, not both"
-            )
-        if engine not in ("auto", "dask"):
-            raise ProblemError(f"--scheduler runs on Dask; engine {engine!r} cannot use it")
-        return _dask_remote(scheduler)
+    kind = check_engine(engine, workers, scheduler)
     n = default_workers() if workers is None else workers
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ProblemError(f"--workers: expected an integer >= 1, got {workers!r}")
-    if engine == "serial":
+    if kind == "cluster":
+        assert scheduler is not None
+        return _dask_remote(scheduler)
+    if kind == "serial":
         return Engine(1)
-    if engine == "processes" or (engine == "auto" and not dask_available()):
+    if kind == "processes":
         return _PoolEngine(n)
     return _dask_local(n)
 
@@ -273,6 +299,7 @@ __all__ = [
     "ENGINES",
     "INSTALL_HINT",
     "Engine",
+    "check_engine",
     "dask_available",
     "default_workers",
     "open_engine",

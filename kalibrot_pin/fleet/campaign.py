@@ -133,7 +133,8 @@ class CampaignRecord:
         origins: The joint-origin changes against the nominal URDF with their std
             (:meth:`~kalibrot_pin.urdf.OriginChange.to_dict`, SI units), one per joint of
             the chain; empty when not calibrated or for a DH-model robot.
-        seconds: Wall time of the campaign [s].
+        seconds: Wall time of the campaign [s]. cpu_seconds: Its CPU time [s] (this
+            process's and its children's: the calibrate command's).
         worker: Where it ran (``host:pid``). max_rss: The worker's peak memory [bytes]
             after it (None where unknown).
     """
@@ -151,6 +152,7 @@ class CampaignRecord:
     model: str | None = None
     origins: tuple[Mapping[str, Any], ...] = field(default=(), repr=False)
     seconds: float = 0.0
+    cpu_seconds: float = 0.0
     worker: str = ""
     max_rss: int | None = None
 
@@ -181,6 +183,7 @@ class CampaignRecord:
             "model": self.model,
             "origins": [dict(o) for o in self.origins],
             "seconds": self.seconds,
+            "cpu_seconds": self.cpu_seconds,
             "worker": self.worker,
             "max_rss": self.max_rss,
         }
@@ -208,6 +211,7 @@ class CampaignRecord:
                 outputs=tuple(data["outputs"]), n_samples=data["n_samples"],
                 train_rms=data["train_rms"], held_out=data["held_out"], model=data["model"],
                 origins=tuple(data["origins"]), seconds=float(data["seconds"]),
+                cpu_seconds=float(data.get("cpu_seconds", 0.0)),
                 worker=str(data["worker"]), max_rss=data["max_rss"],
             )  # fmt: skip
         except (KeyError, TypeError, ValueError) as err:
@@ -282,7 +286,7 @@ def run_campaign(job: CampaignJob) -> CampaignRecord:
     Raises:
         OutputError: The RESULTS folder cannot be written (or another run is writing it).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), _cpu()
     out = Path(job.out_dir)
     with OutputTransaction(inputs=[job.folder], force=True, hint="--force") as tx:
         tx.add_directory(out, label=f"campaign {job.key}")
@@ -294,7 +298,7 @@ def run_campaign(job: CampaignJob) -> CampaignRecord:
             code, log = job.calibrate(job.folder, str(urdf), str(result))
         except Exception as err:  # a crash of the command: this campaign fails alone
             code, log = None, traceback.format_exc() + f"\n{type(err).__name__}: {err}\n"
-        record = _record(job, code, log, tmp, time.perf_counter() - t0)
+        record = _record(job, code, log, tmp, time.perf_counter() - t0, _cpu() - c0)
         command = " ".join(
             ["kalibrot-pin", *calibrate_arguments(job.folder, URDF_FILE, RESULT_FILE)]
         )
@@ -342,8 +346,19 @@ def _error_line(log: str, code: int | None) -> str | None:
     return lines[-1] if lines else f"exit {code} without a message"
 
 
+def _cpu() -> float:
+    """CPU seconds of this process and of its children that ended."""
+    t = time.process_time()
+    try:
+        import resource
+    except ImportError:  # pragma: no cover - not POSIX
+        return t
+    kids = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return t + kids.ru_utime + kids.ru_stime
+
+
 def _record(
-    job: CampaignJob, code: int | None, log: str, tmp: Path, seconds: float
+    job: CampaignJob, code: int | None, log: str, tmp: Path, seconds: float, cpu: float
 ) -> CampaignRecord:
     """The campaign's record from the command's exit code, log and outputs."""
     message = _error_line(log, code)
@@ -357,13 +372,23 @@ def _record(
     return CampaignRecord(
         robot=job.robot, campaign=job.campaign, status=_status(code), exit=code,
         message=message, input_hash=job.input_hash,
-        outputs=(*outputs, LOG_FILE, CAMPAIGN_FILE), seconds=seconds,
+        outputs=(*outputs, LOG_FILE, CAMPAIGN_FILE), seconds=seconds, cpu_seconds=cpu,
         worker=f"{socket.gethostname()}:{os.getpid()}", max_rss=_max_rss(), **fields,
     )  # fmt: skip
 
 
 def _max_rss() -> int | None:
-    """This process's peak resident memory [bytes] (Linux, macOS), or None."""
+    """This process's peak resident memory [bytes], or None where unknown.
+
+    Linux: ``VmHWM`` of ``/proc/self/status`` (reset by ``exec``, unlike ``ru_maxrss``, which
+    keeps the forked parent's high-water mark); elsewhere ``ru_maxrss``.
+    """
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         import resource
     except ImportError:  # pragma: no cover - not POSIX

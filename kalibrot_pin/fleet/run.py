@@ -25,7 +25,7 @@ from typing import Any
 from kalibrot_pin import __version__
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
-from kalibrot_pin.fleet._engines import open_engine
+from kalibrot_pin.fleet._engines import check_engine, open_engine
 from kalibrot_pin.fleet.campaign import (
     CALIBRATE_OPTIONS,
     STATUSES,
@@ -199,6 +199,7 @@ def calibrate_fleet(
         OutputError: RESULTS cannot be written, or another run is writing it.
     """
     t0, started = time.perf_counter(), time.time()
+    check_engine(engine, workers, scheduler)
     fl = fleet if isinstance(fleet, Fleet) else read_fleet(fleet)
     out = Path(results)
     _check_apart(fl.root, out)
@@ -207,10 +208,10 @@ def calibrate_fleet(
         tx.add_file(summary, label=f"--out {out}: {SUMMARY_FILE}", parents=True)
         tx.reserve()  # the run's lock on RESULTS, before any work
         jobs, kept = plan_fleet(fl, out, calibrate=calibrate, force=force)
-        for robot in sorted({j.robot for j in jobs}):
-            (out / robot).mkdir(exist_ok=True)  # before the workers, which never create it
         eng = open_engine(engine, workers, scheduler) if jobs else None  # nothing to run
         try:
+            for robot in sorted({j.robot for j in jobs}):
+                (out / robot).mkdir(exist_ok=True)  # before the workers: they never create it
             done = dict(_run(eng.run(jobs) if eng else (), len(jobs), len(kept), progress))
         finally:
             if eng is not None:

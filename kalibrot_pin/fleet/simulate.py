@@ -284,7 +284,7 @@ def simulate_fleet(
     corrupted = _plan_corruptions(rng, keys, corrupt, {f"{r}/{names[-1]}" for r in drifts})
     sim = FleetSimulation(Path(root), ids, names, corrupted, drifts, points, noise, seed)
     with OutputTransaction(force=force, hint="--force") as tx:
-        tx.add_directory(root, label="FLEET")
+        tx.add_directory(root, label="FLEET", parents=True)
         tmp = tx.temporary(root)
         for rid, rtype in ids.items():
             true = perturb_model(models[rtype], rng=rng)
