@@ -13,6 +13,7 @@ The short public API is re-exported here; each subpackage exports its own nouns 
 ``kalibrot_pin.solvers``   ``pinv`` and ``qp``, and :func:`calibrate`
 ``kalibrot_pin.results``   :class:`CalibrationResult` and its parts
 ``kalibrot_pin.plots``, ``.viewer``, ``.report``   figures, meshcat scenes, the HTML report
+``kalibrot_pin.fleet``     many robots: resumable fleet calibration (Dask), drift
 ``kalibrot_pin.cli``       the ``kalibrot-pin`` command
 ========================  =============================================================
 

@@ -108,7 +108,7 @@ def test_no_import_circle_even_through_type_only_imports() -> None:
 
 def test_layout_counts() -> None:
     stats = layout.stats(PKG)
-    assert len(stats["root entries"]) <= 16, stats["root entries"]
+    assert len(stats["root entries"]) <= 17, stats["root entries"]  # 17: fleet/ (issue 24)
     for key in ("private cross-imports", "duplicate import paths", "circles"):
         assert stats[key] == [], f"{key}: {stats[key]}"
 

@@ -105,6 +105,7 @@ SUBPACKAGES = (
     "plots",
     "viewer",
     "report",
+    "fleet",
     "cli",
 )
 """The documented modules, in the order of the floors."""
