@@ -267,22 +267,31 @@ class _Reporter:
         self.last = 0.0
 
     def __call__(self, p: Any) -> None:
-        now = time.monotonic()
         if p.last is not None and p.last.status != "ok":
             print(f"kalibrot-pin: fleet: {p.last.key} {p.last.status}: {p.last.message}",
                   file=sys.stderr, flush=True)  # fmt: skip
+        if self._due(p):
+            print(f"kalibrot-pin: fleet: {self.line(p)}", file=sys.stderr, flush=True)
+
+    def _due(self, p: Any) -> bool:
+        """The first line, the last one, and one every PROGRESS_EVERY seconds between."""
+        now = time.monotonic()
         if p.done == 0 and p.remaining == 0:
-            return
+            return False
         if p.remaining and p.done and now - self.last < PROGRESS_EVERY:
-            return
+            return False
         self.last = now
+        return True
+
+    @staticmethod
+    def line(p: Any) -> str:
+        """``12 done (1 not calibrated), 30 remaining, 0.52 campaigns/s, about 58 s left``."""
         left = f", about {_duration(p.remaining / p.rate)} left" if p.rate and p.remaining else ""
         kept = f" ({p.skipped} unchanged, kept)" if p.skipped else ""
-        print(
-            f"kalibrot-pin: fleet: {p.done} done ({p.failed} not calibrated), {p.remaining} "
-            f"remaining{kept}, {p.rate:.2f} campaigns/s{left}",
-            file=sys.stderr, flush=True,
-        )  # fmt: skip
+        return (
+            f"{p.done} done ({p.failed} not calibrated), {p.remaining} remaining{kept}, "
+            f"{p.rate:.2f} campaigns/s{left}"
+        )
 
 
 def _duration(seconds: float) -> str:

@@ -234,6 +234,19 @@ def _dask_remote(address: str) -> _DaskEngine:
     return _DaskEngine(client, None, n, address)
 
 
+def _positive_int(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and value >= 1
+
+
+def _check_cluster(engine: str, workers: int | None, scheduler: str) -> None:
+    """``scheduler``: Dask, and no local workers."""
+    if workers is not None:
+        raise ProblemError("give --workers N (local processes) or --scheduler ADDRESS, not both")
+    if engine not in ("auto", "dask"):
+        raise ProblemError(f"--scheduler runs on Dask; engine {engine!r} cannot use it")
+    _import_dask(f"--scheduler {scheduler}")
+
+
 def check_engine(
     engine: str = "auto", workers: int | None = None, scheduler: str | None = None
 ) -> str:
@@ -250,17 +263,9 @@ def check_engine(
     if engine not in ENGINES:
         raise ProblemError(f"engine: expected one of {', '.join(ENGINES)}, got {engine!r}")
     if scheduler is not None:
-        if workers is not None:
-            raise ProblemError(
-                "give --workers N (local processes) or --scheduler ADDRESS, not both"
-            )
-        if engine not in ("auto", "dask"):
-            raise ProblemError(f"--scheduler runs on Dask; engine {engine!r} cannot use it")
-        _import_dask(f"--scheduler {scheduler}")
+        _check_cluster(engine, workers, scheduler)
         return "cluster"
-    if workers is not None and (
-        isinstance(workers, bool) or not isinstance(workers, int) or workers < 1
-    ):
+    if workers is not None and not _positive_int(workers):
         raise ProblemError(f"--workers: expected an integer >= 1, got {workers!r}")
     if engine == "serial":
         return "serial"

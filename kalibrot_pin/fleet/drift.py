@@ -404,25 +404,27 @@ def joint_changes(a: CalibratedCampaign, b: CalibratedCampaign) -> tuple[JointCh
     if not origins_a:
         return ()
     diff = {c.joint: c for c in urdf_origin_changes(a.folder / URDF_FILE, b.folder / URDF_FILE)}
-    out = []
-    for name, oa in origins_a.items():
-        ob = origins_b.get(name)
-        if ob is None:
-            continue
-        c = diff.get(name)
-        offset = None if oa.get("zero_offset") is None else 0.0
-        out.append(
-            JointChange(
-                name, oa["type"],
-                np.zeros(3) if c is None else np.asarray(c.translation, dtype=float),
-                0.0 if c is None else c.rotation_angle,
-                offset if c is None or c.zero_offset is None else float(c.zero_offset),
-                _both(oa.get("translation_std"), ob.get("translation_std")),
-                _maybe(_both(oa.get("rotation_std"), ob.get("rotation_std"))),
-                _maybe(_both(oa.get("zero_offset_std"), ob.get("zero_offset_std"))),
-            )
-        )  # fmt: skip
-    return tuple(out)
+    return tuple(
+        _joint_change(name, oa, origins_b[name], diff.get(name))
+        for name, oa in origins_a.items()
+        if name in origins_b
+    )
+
+
+def _joint_change(name: str, oa: Mapping[str, Any], ob: Mapping[str, Any], c: Any) -> JointChange:
+    """One joint's change (``c``: its OriginChange between the URDFs, None if unmoved)."""
+    offset = None if oa.get("zero_offset") is None else 0.0
+    if c is not None and c.zero_offset is not None and offset is not None:
+        offset = float(c.zero_offset)
+    return JointChange(
+        name, oa["type"],
+        np.zeros(3) if c is None else np.asarray(c.translation, dtype=float),
+        0.0 if c is None else c.rotation_angle,
+        offset,
+        _both(oa.get("translation_std"), ob.get("translation_std")),
+        _maybe(_both(oa.get("rotation_std"), ob.get("rotation_std"))),
+        _maybe(_both(oa.get("zero_offset_std"), ob.get("zero_offset_std"))),
+    )  # fmt: skip
 
 
 def _maybe(value: Any) -> float | None:

@@ -98,6 +98,34 @@ def _joint_cell(j: JointChange | None) -> str:
     return f"<td>{_e(j.worst())} <span class='small'>({j.z:.3g} &sigma;)</span></td>"
 
 
+def _pair_head(c: CampaignChange) -> str:
+    flag = " <span class='flag'>drifted</span>" if c.drifted else ""
+    return f"<th>{_e(c.before)} &rarr; {_e(c.after)}{flag}</th>"
+
+
+def _test_cell(c: CampaignChange) -> str:
+    if c.test.compared:
+        return f"<td class='num'>{c.test.p_value:.2g}</td>"
+    return f"<td>not tested: {_e(c.test.reason)}</td>"
+
+
+def _tip_cell(c: CampaignChange) -> str:
+    return f"<td class='num'>{c.tip.max * 1e3:.3g} / {c.tip.rms * 1e3:.3g}</td>"
+
+
+def _history_table(d: RobotDrift) -> str:
+    """A robot's pairs as columns: the test, the tip, then its worst joints."""
+    rows = [
+        f"<tr><td>test (p-value)</td>{''.join(_test_cell(c) for c in d.changes)}</tr>",
+        f"<tr><td>tip max / RMS [mm]</td>{''.join(_tip_cell(c) for c in d.changes)}</tr>",
+    ]
+    for name in _worst_names(d):
+        by = [{j.joint: j for j in c.joints}.get(name) for c in d.changes]
+        rows.append(f"<tr><td>{_e(name)}</td>{''.join(_joint_cell(j) for j in by)}</tr>")
+    head = "".join(_pair_head(c) for c in d.changes)
+    return f"<table><tr><th></th>{head}</tr>{''.join(rows)}</table>"
+
+
 def _history(d: RobotDrift) -> str:
     """A robot's section: its campaigns, then its worst joints pair after pair."""
     camps = ", ".join(f"{_e(c)} ({_e(s)})" for c, s in d.campaigns)
@@ -105,30 +133,8 @@ def _history(d: RobotDrift) -> str:
     if not d.changes:
         out.append("<p>nothing to compare: fewer than 2 calibrated campaigns</p>")
         return "".join(out)
-    head = "".join(
-        f"<th>{_e(c.before)} &rarr; {_e(c.after)}{' <span class=flag>drifted</span>' if c.drifted else ''}</th>"
-        for c in d.changes
-    )
-    rows = [
-        "<tr><td>test (p-value)</td>"
-        + "".join(
-            f"<td class='num'>{c.test.p_value:.2g}</td>"
-            if c.test.compared
-            else f"<td>not tested: {_e(c.test.reason)}</td>"
-            for c in d.changes
-        )
-        + "</tr>",
-        "<tr><td>tip max / RMS [mm]</td>"
-        + "".join(
-            f"<td class='num'>{c.tip.max * 1e3:.3g} / {c.tip.rms * 1e3:.3g}</td>" for c in d.changes
-        )
-        + "</tr>",
-    ]
-    for name in _worst_names(d):
-        by = [{j.joint: j for j in c.joints}.get(name) for c in d.changes]
-        rows.append(f"<tr><td>{_e(name)}</td>{''.join(_joint_cell(j) for j in by)}</tr>")
+    out.append(_history_table(d))
     reasons = [f"<li>{_e(c.after)}: {_e(r)}</li>" for c in d.changes for r in c.reasons]
-    out.append(f"<table><tr><th></th>{head}</tr>{''.join(rows)}</table>")
     if reasons:
         out.append(f"<ul>{''.join(reasons)}</ul>")
     return "".join(out)

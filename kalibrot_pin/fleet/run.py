@@ -208,24 +208,39 @@ def calibrate_fleet(
         tx.add_file(summary, label=f"--out {out}: {SUMMARY_FILE}", parents=True)
         tx.reserve()  # the run's lock on RESULTS, before any work
         jobs, kept = plan_fleet(fl, out, calibrate=calibrate, force=force)
-        eng = open_engine(engine, workers, scheduler) if jobs else None  # nothing to run
-        try:
-            for robot in sorted({j.robot for j in jobs}):
-                (out / robot).mkdir(exist_ok=True)  # before the workers: they never create it
-            done = dict(_run(eng.run(jobs) if eng else (), len(jobs), len(kept), progress))
-        finally:
-            if eng is not None:
-                eng.close()
+        done, name, n = _execute(jobs, out, len(kept), (engine, workers, scheduler), progress)
         run = FleetRun(
             fleet=fl.root, results=out,
             records=tuple(done.get(c.key) or kept[c.key] for c in fl.campaigns),
-            computed=frozenset(done), engine=eng.name if eng else "none",
-            workers=eng.workers if eng else 0,
-            scheduler=scheduler, wall_time=time.perf_counter() - t0, started=started,
+            computed=frozenset(done), engine=name, workers=n, scheduler=scheduler,
+            wall_time=time.perf_counter() - t0, started=started,
         )  # fmt: skip
         tx.write_text(summary, json.dumps(finite(run.to_dict()), indent=1, allow_nan=False) + "\n")
         tx.commit()
     return run
+
+
+def _execute(
+    jobs: Sequence[CampaignJob],
+    out: Path,
+    kept: int,
+    how: tuple[str, int | None, str | None],
+    progress: Callable[[FleetProgress], None] | None,
+) -> tuple[dict[str, CampaignRecord], str, int]:
+    """Run ``jobs`` on the engine ``how`` (engine, workers, scheduler).
+
+    Returns ``(records by key, engine name, workers)``; no engine is started when there is
+    nothing to run.
+    """
+    if not jobs:
+        return {}, "none", 0
+    eng = open_engine(*how)
+    try:
+        for robot in sorted({j.robot for j in jobs}):
+            (out / robot).mkdir(exist_ok=True)  # before the workers: they never create it
+        return dict(_run(eng.run(jobs), len(jobs), kept, progress)), eng.name, eng.workers
+    finally:
+        eng.close()
 
 
 def _run(

@@ -271,7 +271,6 @@ def simulate_fleet(
         OutputError: ``root`` exists (without ``force``) or cannot be written.
     """
     from kalibrot_pin.data import perturb_model
-    from kalibrot_pin.data.csv import write_measurements
     from kalibrot_pin.urdf import load_robot_chain
 
     _check(robots, campaigns, points, corrupt, drift)
@@ -287,21 +286,28 @@ def simulate_fleet(
         tx.add_directory(root, label="FLEET", parents=True)
         tmp = tx.temporary(root)
         for rid, rtype in ids.items():
-            true = perturb_model(models[rtype], rng=rng)
-            for c in names:
-                folder = tmp / rid / c
-                folder.mkdir(parents=True)
-                model = (
-                    _drifted(true, drifts[rid])
-                    if rid in drifts and c >= drifts[rid].campaign
-                    else true
-                )
-                data, unit = _campaign_data(model, points, noise, corrupted.get(f"{rid}/{c}"), rng)
-                write_measurements(folder / "measurements.csv", data, length_unit=unit)
-                (folder / "dataset.json").write_text(_dataset_json(rtype, rid, c, noise))
+            _write_robot(tmp, sim, rid, perturb_model(models[rtype], rng=rng), rng)
         (tmp / SIMULATION_FILE).write_text(json.dumps(sim.to_dict(), indent=1) + "\n")
         tx.commit()
     return sim
+
+
+def _write_robot(
+    tmp: Path, sim: FleetSimulation, rid: str, true: Any, rng: np.random.Generator
+) -> None:
+    """One robot's campaign folders (its drift applied from its campaign on)."""
+    from kalibrot_pin.data.csv import write_measurements
+
+    drift = sim.drifts.get(rid)
+    for c in sim.campaigns:
+        folder = tmp / rid / c
+        folder.mkdir(parents=True)
+        model = _drifted(true, drift) if drift is not None and c >= drift.campaign else true
+        data, unit = _campaign_data(
+            model, sim.points, sim.noise, sim.corrupted.get(f"{rid}/{c}"), rng
+        )
+        write_measurements(folder / "measurements.csv", data, length_unit=unit)
+        (folder / "dataset.json").write_text(_dataset_json(sim.robots[rid], rid, c, sim.noise))
 
 
 __all__ = [

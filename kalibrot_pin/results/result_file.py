@@ -387,13 +387,7 @@ def _covariance_fields(f: Fields, payload: dict[str, Any]) -> dict[str, Any]:
     raw = payload.get("covariance")
     if raw is None:
         return {"covariance": None, "covariance_names": ()}
-    names = f.strings(f.get(raw, "names", "covariance.names"), "covariance.names")
-    if len(set(names)) != len(names):
-        raise f.fail("covariance.names", "a name is given twice")
-    known = [p.get("name") for p in payload.get("parameters", []) if isinstance(p, dict)]
-    unknown = [n for n in names if known and n not in known]
-    if unknown:
-        raise f.fail("covariance.names", f"{unknown[0]!r} is not one of the parameters")
+    names = _covariance_names(f, raw, payload)
     rows = f.get(raw, "matrix", "covariance.matrix")
     n = len(names)
     if not isinstance(rows, list) or len(rows) != n:
@@ -405,6 +399,18 @@ def _covariance_fields(f: Fields, payload: dict[str, Any]) -> dict[str, Any]:
     if gap.max(initial=0.0) > SYMMETRY_TOL * max(scale, 1e-300):
         raise f.fail("covariance.matrix", "not symmetric")
     return {"covariance": C, "covariance_names": tuple(names)}
+
+
+def _covariance_names(f: Fields, raw: Any, payload: dict[str, Any]) -> list[str]:
+    """``covariance.names``: distinct, each one of the file's parameters."""
+    names = f.strings(f.get(raw, "names", "covariance.names"), "covariance.names")
+    if len(set(names)) != len(names):
+        raise f.fail("covariance.names", "a name is given twice")
+    known = [p.get("name") for p in payload.get("parameters", []) if isinstance(p, dict)]
+    unknown = [n for n in names if known and n not in known]
+    if unknown:
+        raise f.fail("covariance.names", f"{unknown[0]!r} is not one of the parameters")
+    return names
 
 
 def _covariance_row(f: Fields, row: Any, i: int, n: int) -> list[float]:
