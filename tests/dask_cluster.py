@@ -69,7 +69,8 @@ def loopback_cluster(folder: Path, workers: int = 1) -> Iterator[dict[str, objec
     """
     folder.mkdir(parents=True, exist_ok=True)
     info = folder / "scheduler.json"
-    env = dict(os.environ)
+    # the workers' profiler grows its history with every task (docs/fleet.md)
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__PROFILE__ENABLED="False")
     log = open(folder / "cluster.log", "wb")  # noqa: SIM115 - closed below
     started: list[subprocess.Popen[bytes]] = []
     state: dict[str, object] = {"pids": []}

@@ -458,10 +458,19 @@ def test_the_test_is_the_chi_square_of_the_robot_parameters() -> None:
     a2 = _fake(dict(zip(names, xa, strict=True)), Ca, prior=("p5",))
     b2 = _fake(dict(zip(names, xb, strict=True)), Cb, prior=("p5",))
     assert parameter_test(a2, b2).dof == 5
-    # different estimated parameters: no test, and why
-    c = _fake(dict(zip(names[1:], xb[1:], strict=True)), Cb[1:, 1:], model="offsets")
+    # nested models (one estimated p0 too): the parameters both estimated, marginal blocks
+    c = _fake(dict(zip(names[1:], xb[1:], strict=True)), Cb[1:, 1:], model="compliance")
     t = parameter_test(a, c)
-    assert not t.compared and not t.rejects and "only in c: -" in t.reason and "p0" in t.reason
+    d = (xb - xa)[1:6]
+    assert t.compared and t.dof == 5 and "also estimated p0" in t.note
+    np.testing.assert_allclose(
+        t.statistic, d @ linalg.solve(Ca[1:6, 1:6] + Cb[1:6, 1:6], d), rtol=1e-9
+    )
+    # neither set holds the other: different gauges, no test, and why
+    names_e = [*names[1:6], "q9", "frame_x"]
+    e = _fake(dict(zip(names_e, xb, strict=True)), Cb, model="offsets")
+    t = parameter_test(a, e)
+    assert not t.compared and not t.rejects and "only in c: p0" in t.reason and "q9" in t.reason
 
 
 def test_the_false_alarm_rate_is_the_one_stated() -> None:

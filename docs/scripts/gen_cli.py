@@ -85,11 +85,54 @@ def _exclusive_notes(parser: argparse.ArgumentParser) -> list[str]:
     return notes
 
 
+def _subcommands(parser: argparse.ArgumentParser) -> argparse._SubParsersAction | None:  # type: ignore[type-arg]
+    return next(
+        (a for a in parser._actions if isinstance(a, argparse._SubParsersAction)),  # noqa: SLF001
+        None,
+    )
+
+
+def _command(lines: list[str], name: str, p: argparse.ArgumentParser, level: str) -> None:
+    """The section of one command (``level``: its heading's ``#``s), its subcommands after."""
+    lines.append(f"{level} {name}\n")
+    if p.description:
+        lines.append(_cell(p.description) + "\n")
+    sub = _subcommands(p)
+    if sub is not None:
+        helps = {c.dest: c.help for c in sub._choices_actions}  # noqa: SLF001
+        lines.append("| subcommand | what it does |\n| --- | --- |")
+        for s in sub.choices:
+            anchor = f"{name} {s}".replace(" ", "-")
+            lines.append(f"| [`{name} {s}`](#{anchor}) | {_cell(helps.get(s, ''))} |")
+        lines.append("")
+        for s, sp in sub.choices.items():
+            _command(lines, f"{name} {s}", sp, level + "#")
+        return
+    required = [
+        f"{a.option_strings[0]} {a.metavar or a.dest.upper()}"
+        for a in p._actions  # noqa: SLF001
+        if a.required and a.option_strings
+    ]
+    synopsis = " ".join([f"kalibrot-pin {name}", *required, "[options]"])
+    lines.append(f"```text\n{synopsis}\n```\n")
+    for title, actions in _groups(p):
+        lines.append(f"**{title}**\n")
+        lines.append("| option | meaning |\n| --- | --- |")
+        lines.extend(_option_row(a) for a in actions)
+        lines.append("")
+    notes = _exclusive_notes(p)
+    if notes:
+        lines.append("Constraints:\n")
+        lines.extend(notes)
+        lines.append("")
+
+
 def render() -> str:
     """The Markdown text of ``docs/cli.md``."""
     parser = get_argument_parser()
     lines = [HEADER]
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))  # noqa: SLF001
+    sub = _subcommands(parser)
+    assert sub is not None
     helps = {c.dest: c.help for c in sub._choices_actions}  # noqa: SLF001
     lines.append("| command | what it does |\n| --- | --- |")
     for name in sub.choices:
@@ -97,26 +140,7 @@ def render() -> str:
     lines.append("")
     lines.append("Global options: `--version`, `-h/--help` (also after every command).\n")
     for name, p in sub.choices.items():
-        lines.append(f"## {name}\n")
-        if p.description:
-            lines.append(_cell(p.description) + "\n")
-        required = [
-            f"{a.option_strings[0]} {a.metavar or a.dest.upper()}"
-            for a in p._actions  # noqa: SLF001
-            if a.required and a.option_strings
-        ]
-        synopsis = " ".join([f"kalibrot-pin {name}", *required, "[options]"])
-        lines.append(f"```text\n{synopsis}\n```\n")
-        for title, actions in _groups(p):
-            lines.append(f"**{title}**\n")
-            lines.append("| option | meaning |\n| --- | --- |")
-            lines.extend(_option_row(a) for a in actions)
-            lines.append("")
-        notes = _exclusive_notes(p)
-        if notes:
-            lines.append("Constraints:\n")
-            lines.extend(notes)
-            lines.append("")
+        _command(lines, name, p, "##")
     return "\n".join(lines).rstrip() + "\n"
 
 

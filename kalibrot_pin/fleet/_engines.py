@@ -165,19 +165,24 @@ class _DaskEngine(Engine):
     def run(self, jobs: Sequence[CampaignJob]) -> Iterator[CampaignRecord]:
         from distributed import as_completed
 
-        futures = {
-            self._client.submit(safe_run, j, key=f"calibrate-{j.key}-{self._token}", pure=False): j
-            for j in jobs
-        }
+        pending: dict[str, tuple[Any, CampaignJob]] = {}
+        done = as_completed()
+        for j in jobs:
+            fut = self._client.submit(safe_run, j, key=f"calibrate-{j.key}-{self._token}",
+                                      pure=False)  # fmt: skip
+            pending[fut.key] = (fut, j)
+            done.add(fut)
         try:
-            for fut in as_completed(list(futures)):
-                job = futures[fut]
+            for fut in done:
+                _, job = pending.pop(fut.key)
                 try:
-                    yield fut.result()
+                    record = fut.result()
                 except Exception as err:  # KilledWorker, a lost connection: this one fails
-                    yield failed_record(job, f"{type(err).__name__}: {err}")
+                    record = failed_record(job, f"{type(err).__name__}: {err}")
+                fut.release()  # the worker may forget the result
+                yield record
         finally:
-            self._client.cancel([f for f in futures if not f.done()])
+            self._client.cancel([f for f, _ in pending.values()])
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
@@ -196,8 +201,22 @@ def _import_dask(why: str) -> Any:
 
 
 def _dask_local(workers: int) -> _DaskEngine:
+    import dask
+
     distributed = _import_dask("the dask engine")
-    cluster = distributed.LocalCluster(
+    # the workers' statistical profiler keeps growing its history (about 0.4 MB a campaign)
+    with dask.config.set({"distributed.worker.profile.enabled": False}):
+        cluster = _local_cluster(distributed, workers)
+    try:
+        client = distributed.Client(cluster)
+    except BaseException:
+        cluster.close()
+        raise
+    return _DaskEngine(client, cluster, workers, cluster.scheduler_address)
+
+
+def _local_cluster(distributed: Any, workers: int) -> Any:
+    return distributed.LocalCluster(
         n_workers=workers,
         threads_per_worker=1,
         processes=True,
@@ -206,12 +225,6 @@ def _dask_local(workers: int) -> _DaskEngine:
         dashboard_address="127.0.0.1:0",  # the HTTP servers too: on loopback, any free port
         silence_logs=logging.ERROR,
     )
-    try:
-        client = distributed.Client(cluster)
-    except BaseException:
-        cluster.close()
-        raise
-    return _DaskEngine(client, cluster, workers, cluster.scheduler_address)
 
 
 def _dask_remote(address: str) -> _DaskEngine:

@@ -22,8 +22,11 @@ For each robot of a RESULTS folder (``fleet calibrate``'s), its calibrated campa
   ``k`` degrees of freedom, so ``T`` above its ``1 - false_alarm`` quantile flags the pair
   at that false-alarm rate per robot and campaign pair, whatever ``k``. The parameters
   compared are identifiable combinations in one gauge (the same ones held at the same
-  nominal values in both); when the two calibrations estimated different parameters
-  (another model chosen) the test is not made and says why.
+  nominal values in both). When one calibration estimated more robot parameters than the
+  other (the model selection added the joint compliances in one campaign), the parameters
+  both estimated are compared, with their marginal covariances (which assumes the extra
+  ones at the nominal value the other held them at); when neither holds the other's set
+  (``offsets`` against ``geometry``) the gauges differ and the test is not made, and says why.
 
 A pair is ``drifted`` when the test rejects, or when the tip's largest change exceeds
 ``tolerance``; a robot is ``drifted`` when one of its pairs is.
@@ -134,6 +137,8 @@ class ParameterTest:
         statistic: ``T``. dof: Its degrees of freedom (the directions tested).
         p_value: ``P(chi2_dof > T)``. threshold: The ``1 - false_alarm`` quantile.
         false_alarm: The test's false-alarm rate.
+        note: How the parameters compared were chosen when the two models differ (one
+            estimated more, e.g. joint compliances), or None.
     """
 
     compared: bool
@@ -146,6 +151,7 @@ class ParameterTest:
     p_value: float = math.nan
     threshold: float = math.nan
     false_alarm: float = FALSE_ALARM
+    note: str | None = None
 
     @property
     def rejects(self) -> bool:
@@ -157,6 +163,7 @@ class ParameterTest:
         return {
             "compared": self.compared,
             "reason": self.reason,
+            "note": self.note,
             "statistic": self.statistic,
             "dof": self.dof,
             "p_value": self.p_value,
@@ -189,15 +196,23 @@ def parameter_test(
     if a.saved.model.joint_names != b.saved.model.joint_names:
         return ParameterTest(False, "the two calibrations are of different robots (joints)")
     na, nb = a.robot_parameters(), b.robot_parameters()
-    if set(na) != set(nb):
-        only_a = sorted(set(na) - set(nb))
-        only_b = sorted(set(nb) - set(na))
+    only_a, only_b = sorted(set(na) - set(nb)), sorted(set(nb) - set(na))
+    note = None
+    if only_a and only_b:  # neither model holds the other: their gauges differ
         why = (
             f"the two calibrations estimated different robot parameters (models "
             f"{a.record.model!r} and {b.record.model!r}; only in {a.campaign}: "
-            f"{', '.join(only_a) or '-'}; only in {b.campaign}: {', '.join(only_b) or '-'})"
+            f"{', '.join(only_a)}; only in {b.campaign}: {', '.join(only_b)})"
         )
         return ParameterTest(False, why, false_alarm=false_alarm)
+    if only_a or only_b:  # nested models: the parameters both estimated
+        more, extra = (a, only_a) if only_a else (b, only_b)
+        note = (
+            f"compared on the {len(na) - len(only_a)} parameters both estimated; "
+            f"{more.campaign} also estimated {', '.join(extra)} (model {more.record.model!r}), "
+            "which the other held at nominal"
+        )
+        na = [n for n in na if n in nb]
     if not na:
         return ParameterTest(False, "no robot parameter was estimated", false_alarm=false_alarm)
     va, vb = a.values(), b.values()
@@ -210,7 +225,7 @@ def parameter_test(
     k = int(keep.sum())
     return ParameterTest(
         True, None, tuple(na), d, np.sqrt(np.clip(np.diag(C), 0.0, None)), T, k,
-        float(stats.chi2.sf(T, k)), float(stats.chi2.isf(false_alarm, k)), false_alarm,
+        float(stats.chi2.sf(T, k)), float(stats.chi2.isf(false_alarm, k)), false_alarm, note,
     )  # fmt: skip
 
 
@@ -659,6 +674,8 @@ def _pair_line(c: CampaignChange) -> str:
         if t.compared
         else f"not tested: {t.reason}"
     )
+    if t.note:
+        test += " on the parameters both models estimated"
     tip = (
         f"tip max {c.tip.max * 1e3:.3g} mm, RMS {c.tip.rms * 1e3:.3g} mm "
         f"(noise alone {c.tip.expected_rms * 1e3:.2g} mm)"
