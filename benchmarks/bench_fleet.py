@@ -10,7 +10,9 @@ calibrate`` processes:
 * the process pool engine (``engine="processes"``, what runs without Dask), 2 workers.
 
 Every figure is a ratio to the ``--workers 1`` run of the same round (rounds alternate the
-order). Also: the engines' start-up (a ``LocalCluster`` of 2 workers until it runs a first
+order); ``worker_cpu_share`` (CPU over wall seconds of a campaign) says how much of a core
+each worker had (1: a core of its own; less: other processes took the rest). Also: the
+engines' start-up (a ``LocalCluster`` of 2 workers until it runs a first
 task that imports the CLI, against a spawned process pool doing the same), each worker's
 peak memory (``VmHWM`` of the worker process, from the campaign records), CPU seconds per
 campaign, and whether every run gives the same numbers (RESULT.json parameters and
@@ -170,7 +172,8 @@ def main(argv: list[str] | None = None) -> int:
     base = statistics.median(r["wall"] for r in runs["workers 1"])
     figures: dict[str, Any] = {
         "settings": {k: str(v) for k, v in vars(args).items()},
-        "load_average": os.getloadavg(),
+        "load_average_after": os.getloadavg(),
+        "cpus": os.cpu_count(),
         "campaigns": runs["workers 1"][0]["campaigns"],
         "runs": {},
         "startup_seconds": {k: statistics.median(v) for k, v in startup.items()},
@@ -190,6 +193,10 @@ def main(argv: list[str] | None = None) -> int:
             ),
             "worker_seconds_per_campaign": statistics.median(
                 r["worker_seconds_per_campaign"] for r in runs[kind]
+            ),
+            # CPU over wall time of a campaign: 1 when each worker has a core of its own
+            "worker_cpu_share": statistics.median(
+                r["cpu_per_campaign"] / r["worker_seconds_per_campaign"] for r in runs[kind]
             ),
             "worker_peak_rss_MB": max(r["worker_peak_rss_MB"] for r in runs[kind]),
             "rounds": runs[kind],

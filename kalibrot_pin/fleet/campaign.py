@@ -35,7 +35,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin import __version__
 from kalibrot_pin.exceptions import KalibrotError, ProblemError
 from kalibrot_pin.files import OutputTransaction
 
@@ -86,6 +85,16 @@ def calibrate_command(folder: str, urdf: str, result: str) -> tuple[int, str]:
     return proc.returncode, proc.stdout + proc.stderr
 
 
+def package_version() -> str:
+    """The installed kalibrot-pin's version (package metadata), or ``"unknown"``."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("kalibrot-pin")
+    except metadata.PackageNotFoundError:  # pragma: no cover - run from a source tree
+        return "unknown"
+
+
 def input_hash(folder: str | os.PathLike[str], options: tuple[str, ...] = CALIBRATE_OPTIONS) -> str:
     """SHA-256 of what a campaign's calibration depends on (hex).
 
@@ -94,7 +103,8 @@ def input_hash(folder: str | os.PathLike[str], options: tuple[str, ...] = CALIBR
     options and the package version.
     """
     root = Path(folder)
-    h = hashlib.sha256(f"kalibrot-pin {__version__}\n{json.dumps(list(options))}\n".encode())
+    head = f"kalibrot-pin {package_version()}\n{json.dumps(list(options))}\n"
+    h = hashlib.sha256(head.encode())
     for path in sorted(root.rglob("*"), key=lambda p: p.relative_to(root).as_posix()):
         rel = path.relative_to(root).as_posix()
         if path.is_symlink():
@@ -251,7 +261,8 @@ class CampaignJob:
         folder: The campaign's dataset folder (absolute).
         out_dir: Its RESULTS folder (absolute), whose parent exists.
         input_hash: :func:`input_hash` of the folder.
-        calibrate: The calibrate command (:data:`CalibrateCommand`).
+        calibrate: The calibrate command (:data:`CalibrateCommand`); None:
+            :func:`calibrate_command`.
     """
 
     robot: str
@@ -259,7 +270,7 @@ class CampaignJob:
     folder: str
     out_dir: str
     input_hash: str
-    calibrate: CalibrateCommand = calibrate_command
+    calibrate: CalibrateCommand | None = None
 
     @property
     def key(self) -> str:
@@ -295,14 +306,13 @@ def run_campaign(job: CampaignJob) -> CampaignRecord:
         urdf, result = tmp / URDF_FILE, tmp / RESULT_FILE
         try:
             code: int | None
-            code, log = job.calibrate(job.folder, str(urdf), str(result))
+            command = job.calibrate or calibrate_command
+            code, log = command(job.folder, str(urdf), str(result))
         except Exception as err:  # a crash of the command: this campaign fails alone
             code, log = None, traceback.format_exc() + f"\n{type(err).__name__}: {err}\n"
         record = _record(job, code, log, tmp, time.perf_counter() - t0, _cpu() - c0)
-        command = " ".join(
-            ["kalibrot-pin", *calibrate_arguments(job.folder, URDF_FILE, RESULT_FILE)]
-        )
-        (tmp / LOG_FILE).write_text(f"$ {command}\n{log}\nexit {code}\n", encoding="utf-8")
+        line = " ".join(["kalibrot-pin", *calibrate_arguments(job.folder, URDF_FILE, RESULT_FILE)])
+        (tmp / LOG_FILE).write_text(f"$ {line}\n{log}\nexit {code}\n", encoding="utf-8")
         text = json.dumps(finite(record.to_dict()), indent=1, allow_nan=False) + "\n"
         (tmp / CAMPAIGN_FILE).write_text(text, encoding="utf-8")
         tx.commit()
@@ -487,6 +497,7 @@ __all__ = [
     "finite",
     "held_out_figures",
     "input_hash",
+    "package_version",
     "read_record",
     "run_campaign",
 ]

@@ -64,7 +64,7 @@ REFERENCE_CONFIGURATIONS = 100
 """Configurations of the reference set of the tip comparison."""
 REFERENCE_SEED = 0
 """Seed of the reference set (uniform in the joint ranges, [-pi, pi] for revolute joints)."""
-FD_STEP = 1e-6
+TIP_FD_STEP = 1e-6
 """Central-difference step [m, rad] of the tip positions' derivative (the expected RMS)."""
 STD_FLOOR = 1e-9
 """A joint's number whose std is below this [m, rad] does not count in its ``z``."""
@@ -276,10 +276,10 @@ def _tip_jacobian(model: Any, q: FloatArray, names: Sequence[str]) -> FloatArray
     for j, name in enumerate(names):
         i = model.parameter_names.index(name)
         plus, minus = x.copy(), x.copy()
-        plus[i] += FD_STEP
-        minus[i] -= FD_STEP
+        plus[i] += TIP_FD_STEP
+        minus[i] -= TIP_FD_STEP
         J[:, j] = (_tips(model.with_vector(plus), q) - _tips(model.with_vector(minus), q)).ravel()
-    return J / (2.0 * FD_STEP)
+    return J / (2.0 * TIP_FD_STEP)
 
 
 def _rigid_projector(p: FloatArray) -> FloatArray:
@@ -305,7 +305,16 @@ def _expected_rms(c: CalibratedCampaign, q: FloatArray, P: FloatArray) -> float:
 
 
 def tip_change(a: CalibratedCampaign, b: CalibratedCampaign, q: FloatArray) -> TipChange:
-    """The tip change from ``a`` to ``b`` over the configurations ``q`` (see the module)."""
+    """The tip change from ``a`` to ``b`` over the reference configurations (see the module).
+
+    Args:
+        a: The earlier calibration.
+        b: The later one.
+        q: The reference configurations, shape (M, n) [rad, m for prismatic joints].
+
+    Returns:
+        The :class:`TipChange` (distances [m], tip frame origins in the DH world frame).
+    """
     from kalibrot_pin.geometry import kabsch
 
     pa, pb = _tips(a.saved.model, q), _tips(b.saved.model, q)
@@ -495,7 +504,15 @@ def compare_campaigns(
     false_alarm: float = FALSE_ALARM,
     tolerance: float | None = None,
 ) -> CampaignChange:
-    """Compare two calibrations of one robot (``a`` before ``b``); see the module."""
+    """Compare two calibrations of one robot (``a`` before ``b``); see the module.
+
+    Args:
+        a: The earlier calibration.
+        b: The later one.
+        q: The robot's reference configurations, shape (M, n) [rad, m for prismatic joints].
+        false_alarm: The test's false-alarm rate.
+        tolerance: Flag a largest tip change above this [m] (None: no tolerance).
+    """
     test = parameter_test(a, b, false_alarm)
     tip = tip_change(a, b, q)
     reasons = []
@@ -710,10 +727,10 @@ __all__ = [
     "DRIFT_FORMAT",
     "EIGEN_TOL",
     "FALSE_ALARM",
-    "FD_STEP",
     "REFERENCE_CONFIGURATIONS",
     "REFERENCE_SEED",
     "STD_FLOOR",
+    "TIP_FD_STEP",
     "CalibratedCampaign",
     "CampaignChange",
     "FleetDrift",

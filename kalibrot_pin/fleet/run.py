@@ -22,7 +22,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin import __version__
 from kalibrot_pin.exceptions import ProblemError
 from kalibrot_pin.files import OutputTransaction
 from kalibrot_pin.fleet._engines import check_engine, open_engine
@@ -32,9 +31,9 @@ from kalibrot_pin.fleet.campaign import (
     CalibrateCommand,
     CampaignJob,
     CampaignRecord,
-    calibrate_command,
     finite,
     input_hash,
+    package_version,
     read_record,
 )
 from kalibrot_pin.fleet.layout import Fleet, read_fleet
@@ -104,7 +103,7 @@ class FleetRun:
         """``fleet.json``: format ``kalibrot-pin/fleet@1`` (SI units)."""
         return {
             "format": FLEET_FORMAT,
-            "kalibrot_pin": __version__,
+            "kalibrot_pin": package_version(),
             "fleet": str(self.fleet),
             "results": str(self.results),
             "calibrate_options": list(CALIBRATE_OPTIONS),
@@ -131,7 +130,7 @@ def _check_apart(fleet: Path, results: Path) -> None:
 
 
 def plan_fleet(
-    fleet: Fleet, results: Path, *, calibrate: CalibrateCommand, force: bool = False
+    fleet: Fleet, results: Path, *, calibrate: CalibrateCommand | None = None, force: bool = False
 ) -> tuple[list[CampaignJob], dict[str, CampaignRecord]]:
     """The jobs to run and the records to keep.
 
@@ -161,7 +160,7 @@ def calibrate_fleet(
     fleet: str | os.PathLike[str] | Fleet,
     results: str | os.PathLike[str],
     *,
-    calibrate: CalibrateCommand = calibrate_command,
+    calibrate: CalibrateCommand | None = None,
     workers: int | None = None,
     scheduler: str | None = None,
     engine: str = "auto",
@@ -181,8 +180,9 @@ def calibrate_fleet(
     Args:
         fleet: The fleet folder (or a :class:`Fleet` from :func:`read_fleet`).
         results: The RESULTS folder (created if missing); apart from the fleet.
-        calibrate: The calibrate command (default: ``kalibrot-pin calibrate`` in a child
-            process per campaign); a picklable callable for process and Dask workers.
+        calibrate: The calibrate command (None: :func:`calibrate_command`,
+            ``kalibrot-pin calibrate`` in a child process per campaign); a picklable callable
+            for process and Dask workers.
         workers: Local workers (default: the CPUs this process may use).
         scheduler: A Dask scheduler's address, ``tcp://HOST:PORT`` (its workers must see
             the fleet and RESULTS folders at the same paths).
