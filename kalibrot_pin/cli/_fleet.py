@@ -317,11 +317,16 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
 
 def _print_run(run: Any) -> None:
     counts = run.counts()
+    kept = len(run.records) - len(run.computed)
+    how = (
+        f"{len(run.computed)} computed on {run.workers} {run.engine} worker(s) in "
+        f"{run.wall_time:.1f} s, {kept} unchanged"
+        if run.computed
+        else f"nothing computed: {kept} unchanged"
+    )
     print(
         f"fleet {run.fleet}: {len(run.records)} campaign(s): {counts['ok']} ok, "
-        f"{counts['refused']} refused, {counts['failed']} failed ({len(run.computed)} computed "
-        f"on {run.workers} {run.engine} worker(s) in {run.wall_time:.1f} s, "
-        f"{len(run.records) - len(run.computed)} unchanged)"
+        f"{counts['refused']} refused, {counts['failed']} failed ({how})"
     )
     for r in run.records:
         if r.status != "ok":

@@ -204,7 +204,7 @@ def _dask_local(workers: int) -> _DaskEngine:
     import dask
 
     distributed = _import_dask("the dask engine")
-    # the workers' statistical profiler keeps growing its history (about 0.4 MB a campaign)
+    # the workers' statistical profiler keeps growing its history (0.5 to 1 MB a campaign)
     with dask.config.set({"distributed.worker.profile.enabled": False}):
         cluster = _local_cluster(distributed, workers)
     try:

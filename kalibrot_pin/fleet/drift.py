@@ -182,6 +182,30 @@ def _block(c: CalibratedCampaign, names: Sequence[str]) -> FloatArray:
     return np.asarray(c.saved.covariance, dtype=float)[np.ix_(idx, idx)]
 
 
+def _compared(a: CalibratedCampaign, b: CalibratedCampaign) -> tuple[list[str], str | None]:
+    """The robot parameters to compare and a note, or ``([], why not)``."""
+    if a.saved.model.joint_names != b.saved.model.joint_names:
+        return [], "the two calibrations are of different robots (joints)"
+    na, nb = a.robot_parameters(), b.robot_parameters()
+    only_a, only_b = sorted(set(na) - set(nb)), sorted(set(nb) - set(na))
+    if only_a and only_b:  # neither model holds the other: their gauges differ
+        return [], (
+            f"the two calibrations estimated different robot parameters (models "
+            f"{a.record.model!r} and {b.record.model!r}; only in {a.campaign}: "
+            f"{', '.join(only_a)}; only in {b.campaign}: {', '.join(only_b)})"
+        )
+    if not (only_a or only_b):
+        return na, None if na else "no robot parameter was estimated"
+    more, extra = (a, only_a) if only_a else (b, only_b)  # nested: those both estimated
+    common = [n for n in na if n in nb]
+    note = (
+        f"compared on the {len(common)} parameters both estimated; {more.campaign} also "
+        f"estimated {', '.join(extra)} (model {more.record.model!r}), which the other held "
+        "at nominal"
+    )
+    return common, note
+
+
 def parameter_test(
     a: CalibratedCampaign, b: CalibratedCampaign, false_alarm: float = FALSE_ALARM
 ) -> ParameterTest:
@@ -193,38 +217,19 @@ def parameter_test(
     """
     from scipy import stats
 
-    if a.saved.model.joint_names != b.saved.model.joint_names:
-        return ParameterTest(False, "the two calibrations are of different robots (joints)")
-    na, nb = a.robot_parameters(), b.robot_parameters()
-    only_a, only_b = sorted(set(na) - set(nb)), sorted(set(nb) - set(na))
-    note = None
-    if only_a and only_b:  # neither model holds the other: their gauges differ
-        why = (
-            f"the two calibrations estimated different robot parameters (models "
-            f"{a.record.model!r} and {b.record.model!r}; only in {a.campaign}: "
-            f"{', '.join(only_a)}; only in {b.campaign}: {', '.join(only_b)})"
-        )
-        return ParameterTest(False, why, false_alarm=false_alarm)
-    if only_a or only_b:  # nested models: the parameters both estimated
-        more, extra = (a, only_a) if only_a else (b, only_b)
-        note = (
-            f"compared on the {len(na) - len(only_a)} parameters both estimated; "
-            f"{more.campaign} also estimated {', '.join(extra)} (model {more.record.model!r}), "
-            "which the other held at nominal"
-        )
-        na = [n for n in na if n in nb]
-    if not na:
-        return ParameterTest(False, "no robot parameter was estimated", false_alarm=false_alarm)
+    names, note = _compared(a, b)
+    if not names:
+        return ParameterTest(False, note, false_alarm=false_alarm)
     va, vb = a.values(), b.values()
-    d = np.array([vb[n] - va[n] for n in na])
-    C = _block(a, na) + _block(b, na)
+    d = np.array([vb[n] - va[n] for n in names])
+    C = _block(a, names) + _block(b, names)
     w, V = np.linalg.eigh(0.5 * (C + C.T))
     keep = w > EIGEN_TOL * max(float(w.max()), 0.0)
     proj = V[:, keep].T @ d
     T = float(np.sum(proj**2 / w[keep]))
     k = int(keep.sum())
     return ParameterTest(
-        True, None, tuple(na), d, np.sqrt(np.clip(np.diag(C), 0.0, None)), T, k,
+        True, None, tuple(names), d, np.sqrt(np.clip(np.diag(C), 0.0, None)), T, k,
         float(stats.chi2.sf(T, k)), float(stats.chi2.isf(false_alarm, k)), false_alarm, note,
     )  # fmt: skip
 
