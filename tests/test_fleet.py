@@ -222,6 +222,19 @@ def test_a_campaign_is_what_calibrate_does_on_its_folder(
     assert slip.message in log and log.rstrip().endswith("exit 2")
 
 
+def test_the_library_default_runs_the_command_in_a_child_process(
+    study: SimpleNamespace, tmp_path: Path
+) -> None:
+    """``calibrate_fleet`` without a calibrate command runs ``python -m kalibrot_pin calibrate``
+    per campaign: the same numbers as the command line's in-process run."""
+    fleet = _ok_fleet(study, tmp_path / "FLEET", campaigns=1)
+    run = calibrate_fleet(fleet, tmp_path / "R", engine="serial")
+    (rec,) = run.records
+    assert rec.status == "ok" and rec.worker.endswith(f":{os.getpid()}")  # serial: here
+    assert rec.cpu_seconds > 0.1  # the child's CPU (an interpreter start and a calibration)
+    _same_numbers(study.results / rec.key / "result.json", tmp_path / "R" / rec.key / "result.json")
+
+
 def test_every_campaign_folder_is_complete(study: SimpleNamespace) -> None:
     for r in study.run.records:
         folder = study.results / r.key
