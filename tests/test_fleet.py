@@ -358,14 +358,12 @@ def test_without_dask_local_runs_use_a_process_pool(monkeypatch: pytest.MonkeyPa
     engine = _engines.open_engine("auto", 1)
     assert engine.name == "processes"
     engine.close()
-    with pytest.raises(
-        ProblemError, match=r"needs Dask distributed: pip install 'kalibrot-pin\[fleet\]'"
-    ):
+    with pytest.raises(ProblemError, match=r"needs Dask distributed: pip install -e '\.\[fleet\]'"):
         _engines.open_engine(scheduler="tcp://127.0.0.1:1")
     argv = ["fleet", "calibrate", str(study.fleet), "--out", str(tmp_path / "R"),
             "--scheduler", "tcp://127.0.0.1:1"]  # fmt: skip
     assert main(argv) == 2
-    assert "pip install 'kalibrot-pin[fleet]'" in capsys.readouterr().err
+    assert "pip install -e '.[fleet]'" in capsys.readouterr().err
 
 
 def test_import_kalibrot_pin_does_not_import_dask() -> None:

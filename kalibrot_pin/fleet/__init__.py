@@ -17,7 +17,7 @@ A fleet folder is ``FLEET/<robot id>/<campaign>/``, each campaign a dataset fold
 * :func:`simulate_fleet` writes a simulated fleet, with corrupted campaigns and drifts
   if asked (:mod:`~kalibrot_pin.fleet.simulate`).
 
-Dask (``pip install 'kalibrot-pin[fleet]'``) is imported only when a run uses it.
+Dask (the ``fleet`` extra: ``pip install -e '.[fleet]'``) is imported only when a run uses it.
 """
 
 from __future__ import annotations

@@ -33,7 +33,9 @@ from kalibrot_pin.fleet.campaign import CampaignJob, CampaignRecord, failed_reco
 
 ENGINES = ("auto", "dask", "processes", "serial")
 """``auto``: Dask's local cluster when Dask is installed, else the process pool."""
-INSTALL_HINT = "pip install 'kalibrot-pin[fleet]' (or pip install 'dask[distributed]')"
+INSTALL_HINT = (
+    "pip install -e '.[fleet]' in the kalibrot-pin folder (or pip install 'dask[distributed]')"
+)
 WORKER_TIMEOUT = 60.0
 """Seconds to wait for a first worker on a cluster's scheduler."""
 MAX_POOL_RESTARTS = 3

@@ -216,7 +216,8 @@ class CampaignRecord:
         try:
             return cls(
                 robot=str(data["robot"]), campaign=str(data["campaign"]),
-                status=_choice(data["status"], STATUSES), exit=_int_or_none(data["exit"]),
+                status=_choice(data["status"], STATUSES, source),
+                exit=_int_or_none(data["exit"], source),
                 message=data["message"], input_hash=str(data["input_hash"]),
                 outputs=tuple(data["outputs"]), n_samples=data["n_samples"],
                 train_rms=data["train_rms"], held_out=data["held_out"], model=data["model"],
@@ -224,21 +225,21 @@ class CampaignRecord:
                 cpu_seconds=float(data.get("cpu_seconds", 0.0)),
                 worker=str(data["worker"]), max_rss=data["max_rss"],
             )  # fmt: skip
-        except (KeyError, TypeError, ValueError) as err:
+        except (KeyError, TypeError, ValueError) as err:  # a missing key, a non-number
             raise ProblemError(f"{source}: malformed record ({type(err).__name__}: {err})") from err
 
 
-def _choice(value: Any, choices: tuple[str, ...]) -> str:
+def _choice(value: Any, choices: tuple[str, ...], source: str) -> str:
     if value not in choices:
-        raise ValueError(f"expected one of {', '.join(choices)}, got {value!r}")
+        raise ProblemError(f"{source}: status: expected one of {', '.join(choices)}, got {value!r}")
     return str(value)
 
 
-def _int_or_none(value: Any) -> int | None:
+def _int_or_none(value: Any, source: str) -> int | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int):
-        raise ValueError(f"expected an integer or null, got {value!r}")
+        raise ProblemError(f"{source}: exit: expected an integer or null, got {value!r}")
     return value
 
 
