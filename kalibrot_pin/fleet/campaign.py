@@ -48,7 +48,7 @@ LOG_FILE = "calibrate.log"
 CALIBRATE_OPTIONS: tuple[str, ...] = ()
 """The options given to every campaign's ``calibrate`` beyond ``--dataset``, ``--out`` and
 ``--result`` (none: the defaults; part of the input hash)."""
-STATUSES = ("ok", "refused", "failed")
+CAMPAIGN_STATUSES = ("ok", "refused", "failed")
 """``ok``: calibrated; ``refused``: the fit is not a calibration (exit 3, 4, 5) or did not
 converge (exit 1, outputs written); ``failed``: bad data or options (exit 2) or a crash."""
 REFUSED_EXITS = (1, 3, 4, 5)
@@ -128,7 +128,7 @@ class CampaignRecord:
 
     Attributes:
         robot: The robot id. campaign: The campaign name.
-        status: ``"ok"``, ``"refused"`` or ``"failed"`` (:data:`STATUSES`).
+        status: ``"ok"``, ``"refused"`` or ``"failed"`` (:data:`CAMPAIGN_STATUSES`).
         exit: The ``calibrate`` exit code (None: it crashed or never ran).
         message: Why it was refused or failed (the error line), or None.
         input_hash: :func:`input_hash` of the inputs it was computed from.
@@ -216,7 +216,7 @@ class CampaignRecord:
         try:
             return cls(
                 robot=str(data["robot"]), campaign=str(data["campaign"]),
-                status=_choice(data["status"], STATUSES, source),
+                status=_choice(data["status"], CAMPAIGN_STATUSES, source),
                 exit=_int_or_none(data["exit"], source),
                 message=data["message"], input_hash=str(data["input_hash"]),
                 outputs=tuple(data["outputs"]), n_samples=data["n_samples"],
@@ -487,7 +487,7 @@ __all__ = [
     "REFUSED_EXITS",
     "RESULT_FILE",
     "RETRIED_EXITS",
-    "STATUSES",
+    "CAMPAIGN_STATUSES",
     "URDF_FILE",
     "CalibrateCommand",
     "CampaignJob",

@@ -27,7 +27,7 @@ from kalibrot_pin.files import OutputTransaction
 from kalibrot_pin.fleet._engines import check_engine, open_engine
 from kalibrot_pin.fleet.campaign import (
     CALIBRATE_OPTIONS,
-    STATUSES,
+    CAMPAIGN_STATUSES,
     CalibrateCommand,
     CampaignJob,
     CampaignRecord,
@@ -92,7 +92,7 @@ class FleetRun:
 
     def counts(self) -> dict[str, int]:
         """Campaigns per status (``ok``, ``refused``, ``failed``)."""
-        return {s: sum(r.status == s for r in self.records) for s in STATUSES}
+        return {s: sum(r.status == s for r in self.records) for s in CAMPAIGN_STATUSES}
 
     @property
     def all_ok(self) -> bool:
@@ -282,7 +282,7 @@ def read_summary(results: str | os.PathLike[str]) -> dict[str, Any]:
 
 def statuses(records: Sequence[CampaignRecord]) -> dict[str, list[str]]:
     """The keys of the campaigns per status."""
-    return {s: [r.key for r in records if r.status == s] for s in STATUSES}
+    return {s: [r.key for r in records if r.status == s] for s in CAMPAIGN_STATUSES}
 
 
 __all__ = [
