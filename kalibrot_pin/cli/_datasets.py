@@ -118,6 +118,8 @@ def _cmd_check(args: argparse.Namespace) -> int:
         for r in reports:
             _print_report(r)
     failures = sum(not r["valid"] for r in reports)
+    if _is_fleet(Path(root), found):
+        failures += _fleet_disagreements(Path(root), quiet=args.json)
     if failures:
         print(
             f"kalibrot-pin: error: {failures} of {len(reports)} dataset(s) are invalid",
@@ -125,6 +127,35 @@ def _cmd_check(args: argparse.Namespace) -> int:
         )
         return 2
     return 0
+
+
+def _is_fleet(root: Path, found: list[Path]) -> bool:
+    """Whether the dataset folders are a fleet's: every one ``root/<robot>/<campaign>/``."""
+    return bool(found) and all(f.resolve().parent.parent == root.resolve() for f in found)
+
+
+def _fleet_disagreements(root: Path, *, quiet: bool) -> int:
+    """A fleet's own checks (each robot's campaigns describe one robot): the failures.
+
+    Prints the campaigns that are valid datasets but disagree with their robot's others, and
+    one line naming the fleet (``kalibrot-pin fleet check`` runs these checks alone).
+    """
+    from kalibrot_pin.exceptions import KalibrotError
+    from kalibrot_pin.fleet import check_fleet
+
+    try:
+        checks = check_fleet(root)
+    except KalibrotError as err:  # dataset folders two levels down, but not a fleet's layout
+        if not quiet:
+            print(f"   not a fleet folder ({err}); checked as dataset folders")
+        return 0
+    bad = [c for c in checks if not c.valid and c.description is not None]
+    if not quiet:
+        robots = len({c.campaign.robot for c in checks})
+        print(f"fleet: {robots} robot(s), {len(checks)} campaign(s) (kalibrot-pin fleet check)")
+        for c in bad:
+            print(f"INVALID {c.campaign.key}: {c.error}")
+    return len(bad)
 
 
 def _generate(args: argparse.Namespace) -> int:
