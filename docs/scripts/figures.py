@@ -32,6 +32,7 @@ import argparse
 import json
 import os
 import re
+import shlex
 import shutil
 import subprocess
 import sys
@@ -84,100 +85,36 @@ def _placements(robot: str) -> list[str]:
     )
 
 
-def _figaroh(name: str, data: str, *extra: str) -> Run:
-    return Run(
-        (
-            "calibrate",
-            "--urdf",
-            "robot.urdf",
-            "--tip",
-            "wrist_3_link",
-            "--data",
-            data,
-            *extra,
-            "--kfold",
-            "5",
-            "--result",
-            f"{name}.json",
-            "--force",
-        ),
-        cwd=FIGAROH,
-        result=f"{name}.json",
-    )
+def _calibrate(name: str, setup: str, *extra: str, cwd: str = ".", kfold: bool = True) -> Run:
+    """``kalibrot-pin calibrate SETUP EXTRA [--kfold 5] --result NAME.json --force`` in ``cwd``.
+
+    ``setup``: the robot and data options as the page writes them (split like a shell);
+    ``extra``: the options that make this run what it is (kept whole: ``--estimate ""``).
+    """
+    tail = ("--kfold", "5") if kfold else ()
+    args = ("calibrate", *shlex.split(setup), *extra, *tail, "--result", f"{name}.json", "--force")
+    return Run(args, cwd=cwd, result=f"{name}.json")
 
 
-def _tiago_mocap(name: str, *extra: str) -> Run:
-    return Run(
-        (
-            "calibrate",
-            "--robot",
-            "tiago",
-            "--tip",
-            "wrist_ft_tool_link",
-            "--data",
-            "qualysis_base_hand_calibration.csv",
-            "--use-markers",
-            "1",
-            "--exclude-rows",
-            "11",
-            *extra,
-            "--kfold",
-            "5",
-            "--result",
-            f"{name}.json",
-            "--force",
-        ),
-        cwd=FIGAROH,
-        result=f"{name}.json",
-    )
-
-
-def _tiago_camera(name: str, *extra: str) -> Run:
-    return Run(
-        (
-            "calibrate",
-            "--urdf",
-            f"{FIGAROH}/tiago_hey5.urdf",
-            "--tip",
-            "hand_tool_link",
-            "--sensor",
-            "xtion_rgb_optical_frame",
-            "--data",
-            f"{FIGAROH}/tiago_eye_hand_palhey5_401.csv",
-            *extra,
-            "--kfold",
-            "5",
-            "--result",
-            f"{name}.json",
-            "--force",
-        ),
-        result=f"{name}.json",
-    )
+UR10E = "--urdf robot.urdf --tip wrist_3_link --data calibration.csv"
+TIAGO_MOCAP = (
+    "--robot tiago --tip wrist_ft_tool_link --data qualysis_base_hand_calibration.csv "
+    "--use-markers 1 --exclude-rows 11"
+)
+TIAGO_CAMERA = (
+    f"--urdf {FIGAROH}/tiago_hey5.urdf --tip hand_tool_link --sensor xtion_rgb_optical_frame "
+    f"--data {FIGAROH}/tiago_eye_hand_palhey5_401.csv"
+)
+SOCKETS = f"--urdf {MUKCA}/panda.urdf --tip ball_link --distance hole_0:hole_1=0.050"
+README_SPLIT = f"--sockets {MUKCA}/panda_2/front_center --test-sockets {MUKCA}/panda_2/front_left"
 
 
 def _mukca(robot: str, name: str, *extra: str) -> Run:
-    return Run(
-        (
-            "calibrate",
-            "--urdf",
-            f"{MUKCA}/panda.urdf",
-            "--tip",
-            "ball_link",
-            "--sockets",
-            f"{MUKCA}/{robot}/{MUKCA_TRAIN[robot]}",
-            "--test-sockets",
-            *_placements(robot),
-            "--distance",
-            "hole_0:hole_1=0.050",
-            "--inertias",
-            "panda",
-            *extra,
-            "--result",
-            f"{name}.json",
-            "--force",
-        ),
-        result=f"{name}.json",
+    """A MUKCa robot trained on its bar placement, tested on every other one."""
+    split = f"--sockets {MUKCA}/{robot}/{MUKCA_TRAIN[robot]} --test-sockets " + " ".join(
+        _placements(robot)
     )
+    return _calibrate(name, f"{SOCKETS} {split} --inertias panda", *extra, kfold=False)
 
 
 def _runs() -> dict[str, Run]:
@@ -185,71 +122,41 @@ def _runs() -> dict[str, Run]:
         "demo": Run(("demo", "--out", "kalibrot-demo", "--force")),
         "day": Run(("examples/engineers_day.py", "--out", "day")),
         "plan.ur5": Run(
-            (
-                "plan",
-                "--robot",
-                "ur5",
-                "--count",
-                "30",
-                "--out",
-                "poses.csv",
-                "--result",
-                "plan.json",
-                "--force",
+            tuple(
+                shlex.split(
+                    "plan --robot ur5 --count 30 --out poses.csv --result plan.json --force"
+                )
             )
         ),
-        "ur10e.nominal": _figaroh("ur10_nominal", "calibration.csv", "--estimate", "frame,markers"),
-        "ur10e.full": _figaroh("ur10_full", "calibration.csv", "--estimate", "dh,frame,markers"),
-        "ur10e.default": _figaroh("ur10_default", "calibration.csv"),
-        "tiago.nominal": _tiago_mocap("tiago_nominal", "--estimate", "frame,markers"),
-        "tiago.full": _tiago_mocap("tiago_full", "--estimate", "dh,frame,markers"),
-        "tiago.offsets": _tiago_mocap("tiago_offsets", "--estimate", "offsets,frame,markers"),
-        "tiago.default": _tiago_mocap("tiago_default"),
-        "tiago_camera.nominal": _tiago_camera(
-            "tiago_cam_nominal", "--estimate", "frame,markers", "--max-residual", "0.05"
+        "ur10e.nominal": _calibrate(
+            "ur10_nominal", UR10E, "--estimate", "frame,markers", cwd=FIGAROH
         ),
-        "tiago_camera.default": _tiago_camera("tiago"),
-        "mukca.readme": Run(
-            (
-                "calibrate",
-                "--urdf",
-                f"{MUKCA}/panda.urdf",
-                "--tip",
-                "ball_link",
-                "--sockets",
-                f"{MUKCA}/panda_2/front_center",
-                "--test-sockets",
-                f"{MUKCA}/panda_2/front_left",
-                "--distance",
-                "hole_0:hole_1=0.050",
-                "--inertias",
-                "panda",
-                "--result",
-                "sockets.json",
-                "--force",
-            ),
-            result="sockets.json",
+        "ur10e.full": _calibrate("ur10_full", UR10E, "--estimate", "dh,frame,markers", cwd=FIGAROH),
+        "ur10e.default": _calibrate("ur10_default", UR10E, cwd=FIGAROH),
+        "tiago.nominal": _calibrate(
+            "tiago_nominal", TIAGO_MOCAP, "--estimate", "frame,markers", cwd=FIGAROH
         ),
-        "mukca.readme_nominal": Run(
-            (
-                "calibrate",
-                "--urdf",
-                f"{MUKCA}/panda.urdf",
-                "--tip",
-                "ball_link",
-                "--sockets",
-                f"{MUKCA}/panda_2/front_center",
-                "--test-sockets",
-                f"{MUKCA}/panda_2/front_left",
-                "--distance",
-                "hole_0:hole_1=0.050",
-                "--estimate",
-                "",
-                "--result",
-                "sockets_nominal.json",
-                "--force",
-            ),
-            result="sockets_nominal.json",
+        "tiago.full": _calibrate(
+            "tiago_full", TIAGO_MOCAP, "--estimate", "dh,frame,markers", cwd=FIGAROH
+        ),
+        "tiago.offsets": _calibrate(
+            "tiago_offsets", TIAGO_MOCAP, "--estimate", "offsets,frame,markers", cwd=FIGAROH
+        ),
+        "tiago.default": _calibrate("tiago_default", TIAGO_MOCAP, cwd=FIGAROH),
+        "tiago_camera.nominal": _calibrate(
+            "tiago_cam_nominal",
+            TIAGO_CAMERA,
+            "--estimate",
+            "frame,markers",
+            "--max-residual",
+            "0.05",
+        ),
+        "tiago_camera.default": _calibrate("tiago", TIAGO_CAMERA),
+        "mukca.readme": _calibrate(
+            "sockets", f"{SOCKETS} {README_SPLIT}", "--inertias", "panda", kfold=False
+        ),
+        "mukca.readme_nominal": _calibrate(
+            "sockets_nominal", f"{SOCKETS} {README_SPLIT}", "--estimate", "", kfold=False
         ),
     }
     for robot in MUKCA_TRAIN:
@@ -261,18 +168,8 @@ def _runs() -> dict[str, Run]:
         runs[f"mukca.{robot}.default"] = _mukca(
             robot, "front" if robot == "panda_1" else f"{robot}_default"
         )
-    runs["mukca.panda_1.evaluate"] = Run(
-        (
-            "evaluate",
-            "--result",
-            "front.json",
-            "--sockets",
-            f"{MUKCA}/panda_1/right",
-            "--distance",
-            "hole_0:hole_1=0.050",
-        ),
-        after=True,
-    )
+    evaluate = f"evaluate --result front.json --sockets {MUKCA}/panda_1/right --distance hole_0:hole_1=0.050"
+    runs["mukca.panda_1.evaluate"] = Run(tuple(shlex.split(evaluate)), after=True)
     return runs
 
 

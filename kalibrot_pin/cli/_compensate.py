@@ -28,6 +28,7 @@ from kalibrot_pin.cli._common import (
     LENGTH_UNIT_CHOICES,
     _floats,
     _require_file,
+    examples,
     integer,
     number,
 )
@@ -56,10 +57,9 @@ and named in a warning), 2 on bad input (nothing written)."""
 
 _DEMO = "--result kalibrot-demo/result.json --data kalibrot-demo/test.csv"
 EXAMPLES = (
-    "examples:\n"
-    f"  kalibrot-pin compensate {_DEMO} --out commands.csv\n"
-    f"  kalibrot-pin compensate {_DEMO} --marker 1 --positions-only --out tcp-commands.csv\n"
-    f"  kalibrot-pin compensate {_DEMO} --max-correction inf --out exact-commands.csv\n"
+    f"kalibrot-pin compensate {_DEMO} --out commands.csv",
+    f"kalibrot-pin compensate {_DEMO} --marker 1 --positions-only --out tcp-commands.csv",
+    f"kalibrot-pin compensate {_DEMO} --max-correction inf --out exact-commands.csv",
 )
 """The epilog of ``--help``: command lines that run after ``kalibrot-pin demo``."""
 
@@ -70,8 +70,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "compensate",
         help="commands that reach desired configurations or poses on the calibrated arm",
         description=DESCRIPTION,
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        **examples(*EXAMPLES),
     )
     p.add_argument(
         "--result", type=Path, required=True, metavar="RESULT.json", help="the calibration"

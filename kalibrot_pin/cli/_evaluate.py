@@ -37,6 +37,7 @@ from kalibrot_pin.cli._common import (
     _load_robot,
     _read_data,
     _Robot,
+    examples,
 )
 from kalibrot_pin.cli._measurements import add_measurement_options, measurement_values
 from kalibrot_pin.exceptions import DatasetError, DataWarning, ProblemError
@@ -61,13 +62,13 @@ option must be RESULT.json's nominal robot (its robot.source, or the same chains
 calibrated model (the calibrated URDF); it names that model.
 """
 
-EXAMPLES = """\
-examples:
-  kalibrot-pin evaluate --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
-  kalibrot-pin evaluate --result kalibrot-demo/result.json --data kalibrot-demo/test.csv --json
-  kalibrot-pin evaluate --urdf kalibrot-demo/ur5_calibrated.urdf --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
-  kalibrot-pin evaluate --robot ur5 --result kalibrot-demo/result.json --data kalibrot-demo/test.csv
-"""
+_DEMO = "--result kalibrot-demo/result.json --data kalibrot-demo/test.csv"
+EXAMPLES = (
+    f"kalibrot-pin evaluate {_DEMO}",
+    f"kalibrot-pin evaluate {_DEMO} --json",
+    f"kalibrot-pin evaluate --urdf kalibrot-demo/ur5_calibrated.urdf {_DEMO}",
+    f"kalibrot-pin evaluate --robot ur5 {_DEMO}",
+)
 """``--help``'s examples: runnable after ``kalibrot-pin demo --out kalibrot-demo``."""
 
 if TYPE_CHECKING:
@@ -80,8 +81,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "evaluate",
         help="did calibration help? the nominal and the calibrated model on other data",
         description=DESCRIPTION,
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        **examples(*EXAMPLES),
     )
     _add_robot_options(ev, optional="default: the models of RESULT.json")
     ev.set_defaults(convention=None)  # None: RESULT.json's

@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from kalibrot_pin.cli._common import integer, number
+from kalibrot_pin.cli._common import examples, integer, number
 from kalibrot_pin.exceptions import ProblemError
 
 EXIT_SOME_NOT_CALIBRATED = 1
@@ -28,12 +28,6 @@ EXIT_INVALID = 2
 """``fleet check``: some campaign is invalid (and every command: bad input)."""
 PROGRESS_EVERY = 2.0
 """Seconds between two progress lines of ``fleet calibrate`` on stderr."""
-
-_RAW = argparse.RawDescriptionHelpFormatter
-
-
-def _examples(*lines: str) -> str:
-    return "examples:\n" + "\n".join(f"  {line}" for line in lines)
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -45,8 +39,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "folder (docs/fleet.md). Calibrate every campaign as 'kalibrot-pin calibrate\n"
         "--dataset' would, resumably, on local processes or a Dask cluster; then compare\n"
         "each robot's calibrations campaign to campaign.",
-        formatter_class=_RAW,
-        epilog=_examples(
+        **examples(
             "kalibrot-pin fleet simulate FLEET --robots 3 --campaigns 2",
             "kalibrot-pin fleet calibrate FLEET --out RESULTS --workers 2",
             "kalibrot-pin fleet drift RESULTS --html drift.html",
@@ -74,8 +67,7 @@ def _add_simulate(fsub: argparse._SubParsersAction[Any]) -> None:
         "set up anew every campaign; optionally a fraction of the campaigns corrupted\n"
         "(unit slip, swapped joint columns, another robot) and of the robots drifting\n"
         "before their last campaign. The truth is in FLEET/simulation.json.",
-        formatter_class=_RAW,
-        epilog=_examples(
+        **examples(
             "kalibrot-pin fleet simulate FLEET --robots 3 --campaigns 2",
             "kalibrot-pin fleet simulate STUDY --robots 12 --campaigns 3 --corrupt 0.05 "
             "--drift 0.1 --points 300",
@@ -108,8 +100,7 @@ def _add_check(fsub: argparse._SubParsersAction[Any]) -> None:
         "campaign loaded as 'kalibrot-pin datasets' does (robot and measurements), and\n"
         "the campaigns of each robot describing the same robot. One line per campaign;\n"
         "exit 2 if any is invalid.",
-        formatter_class=_RAW,
-        epilog=_examples(
+        **examples(
             "kalibrot-pin fleet simulate FLEET --robots 3 --campaigns 2",
             "kalibrot-pin fleet check FLEET",
             "kalibrot-pin fleet check FLEET --json",
@@ -134,8 +125,7 @@ def _add_calibrate(fsub: argparse._SubParsersAction[Any]) -> None:
         "the same paths. Progress on stderr.\n\n"
         "exit status: 0 every campaign calibrated; 1 some were refused or failed (see\n"
         "RESULTS/fleet.json; the others are written); 2 bad input (nothing run).",
-        formatter_class=_RAW,
-        epilog=_examples(
+        **examples(
             "kalibrot-pin fleet simulate FLEET --robots 3 --campaigns 2",
             "kalibrot-pin fleet calibrate FLEET --out RESULTS --workers 2",
             "kalibrot-pin fleet calibrate FLEET --out RESULTS --workers 2 --force --quiet",
@@ -167,8 +157,7 @@ def _add_drift(fsub: argparse._SubParsersAction[Any]) -> None:
         "chi-square test over the robot's identifiable parameters at --false-alarm per\n"
         "robot and campaign pair (docs/fleet.md). A pair is flagged 'drifted' by the\n"
         "test, or when the tip moves by more than --tolerance.",
-        formatter_class=_RAW,
-        epilog=_examples(
+        **examples(
             "kalibrot-pin fleet simulate FLEET --robots 3 --campaigns 2",
             "kalibrot-pin fleet calibrate FLEET --out RESULTS --workers 2",
             "kalibrot-pin fleet drift RESULTS --html drift.html --tolerance 0.5",

@@ -14,17 +14,22 @@ from kalibrot_pin.cli._common import (
     _check_ranges,
     _load_robot,
     _positive,
+    examples,
     integer,
     limit,
     number,
 )
 from kalibrot_pin.files import OutputTransaction
 
-EXAMPLES = """\
-examples:
-  kalibrot-pin import-bag examples/data/ur5_campaign --joints /joint_states --measure /tracker/point --robot ur5 --out data.csv
-  kalibrot-pin import-bag examples/data/ur5_campaign --joints /joint_states --measure /tracker/point --robot ur5 --out data.csv --time-offset auto --force --json
-"""
+_BAG = (
+    "examples/data/ur5_campaign --joints /joint_states --measure /tracker/point --robot ur5 "
+    "--out data.csv"
+)
+EXAMPLES = (
+    f"kalibrot-pin import-bag {_BAG}",
+    f"kalibrot-pin import-bag {_BAG} --time-offset auto --force --json",
+)
+"""``--help``'s examples: the bundled bag (tests/test_help_examples.py runs them)."""
 
 
 def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
@@ -46,8 +51,7 @@ def add_parser(sub: argparse._SubParsersAction[Any]) -> None:
         "'.[ros]'), find the windows where the robot is still, and write one row per window: "
         "the joints and each measurement averaged over it (docs/ros.md). A summary goes to "
         "stderr: windows found, kept, left out and why, spreads, the clock offset estimated.",
-        epilog=EXAMPLES,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        **examples(*EXAMPLES),
     )
     p.add_argument("bag", type=Path, metavar="BAG", help="a ROS 2 bag folder or a ROS 1 .bag file")
     p.add_argument(
