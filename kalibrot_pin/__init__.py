@@ -1,21 +1,28 @@
 """kalibrot-pin: robot kinematic calibration on DH models and URDFs, checked with Pinocchio.
 
 The short public API is re-exported here; each subpackage exports its own nouns and verbs
-(``docs/internals.md``):
+and stands on a floor: it imports only from its own floor and the floors below
+(``docs/internals.md``, checked by ``tests/test_architecture.py``):
 
-========================  =============================================================
-``kalibrot_pin.geometry``  SO(3) / SE(3), rigid registration, small linear algebra
-``kalibrot_pin.model``     DH models, batched forward kinematics and analytic Jacobian
-``kalibrot_pin.urdf``      URDF -> exact DH model, calibrated URDF export, robots by name
-``kalibrot_pin.data``      measurement sets, CSV, DH-model JSON, dataset folders, simulation
-``kalibrot_pin.problem``   the calibration problem: parameters, residuals, normal equations
-``kalibrot_pin.analysis``  identifiability, noise levels, data checks
-``kalibrot_pin.solvers``   ``pinv`` and ``qp``, and :func:`calibrate`
-``kalibrot_pin.results``   :class:`CalibrationResult` and its parts
-``kalibrot_pin.plots``, ``.viewer``, ``.report``   figures, meshcat scenes, the HTML report
-``kalibrot_pin.fleet``     many robots: resumable fleet calibration (Dask), drift
-``kalibrot_pin.cli``       the ``kalibrot-pin`` command
-========================  =============================================================
+=====  ==========================================  ======================================
+floor  entries                                     what they hold
+=====  ==========================================  ======================================
+1      ``geometry``, ``model``,                    SO(3) / SE(3) and registration; DH models,
+       ``exceptions.py``, ``files.py``             batched kinematics and Jacobians; the
+                                                   error types; output transactions
+2      ``urdf``, ``data``                          URDF in and out, inertias; measurement
+                                                   sets, CSV, datasets, simulation, ROS bags
+3      ``problem``                                 parameter blocks, measurement models
+                                                   (one module each), residuals, equations
+4      ``analysis``                                identifiability, noise levels, data
+                                                   checks, campaign planning
+5      ``solvers``, ``results``                    ``pinv`` / ``qp``, :func:`calibrate`,
+                                                   k-fold, model selection; the result,
+                                                   RESULT.json, evaluation, compensation
+6      ``plots``, ``viewer``, ``report``,          figures, meshcat scenes, the HTML report;
+       ``fleet``                                   many robots on Dask, drift
+7      ``cli``, ``__main__.py``                    the ``kalibrot-pin`` command
+=====  ==========================================  ======================================
 
 The numerical core is imported eagerly; everything else on first use, so that
 ``import kalibrot_pin`` stays fast and Pinocchio, matplotlib, meshcat and proxsuite are
